@@ -1,0 +1,158 @@
+"""Scene geometry shared by every backend: the one source of truth for sizes, places and colours.
+
+Frame: the *table frame*. Origin at the centre of the table's top surface, z up, x pointing away
+from the robot, units in metres. The robot base sits at ``ROBOT_BASE_XYZ``. ManiSkill's tabletop
+world frame is this frame as is; other backends translate their world into it.
+
+The relation predicates at the bottom are written with plain arithmetic so that the same code
+runs on NumPy arrays (symbolic success, planning) and on batched torch tensors (ManiSkill's
+``evaluate()``): no task logic is written twice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# ---- robot ---------------------------------------------------------------------------------
+ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)
+"""Robot base position in the table frame (m)."""
+
+# ---- cubes ---------------------------------------------------------------------------------
+NUM_CUBES = 3
+CUBE_HALF_SIZE = 0.02
+"""Half the edge length of every cube (m): 4 cm cubes."""
+CUBE_NAMES = ("red", "green", "blue")
+CUBE_RGBA = (
+    (0.85, 0.10, 0.10, 1.0),
+    (0.10, 0.70, 0.15, 1.0),
+    (0.10, 0.25, 0.85, 1.0),
+)
+CUBE_SPAWN_X = (-0.22, -0.04)
+CUBE_SPAWN_Y = (-0.20, 0.20)
+"""Region (m) where cube centres are sampled at reset, and where ``put_down`` looks for room."""
+CUBE_MIN_SEPARATION = 0.10
+"""Minimum centre-to-centre xy distance between cubes at reset (m): room for open fingers."""
+
+# ---- slots and containers ------------------------------------------------------------------
+NUM_SLOTS = 3
+SLOT_XY = ((0.07, -0.16), (0.07, 0.0), (0.07, 0.16))
+"""Fixed slot centres (m) where the sorting task's containers stand."""
+CONTAINER_INNER_HALF = 0.055
+"""Half the inner width of an open-top bin (m): an 11 cm square floor."""
+CONTAINER_WALL_THICKNESS = 0.008
+CONTAINER_FLOOR_THICKNESS = 0.005
+CONTAINER_HEIGHT = 0.035
+"""Height of the bin walls above the table, floor included (m)."""
+CONTAINER_OUTER_HALF = CONTAINER_INNER_HALF + CONTAINER_WALL_THICKNESS
+
+# Container types. Code 0 means "no container in this slot" (the stacking task).
+CONTAINER_NONE = 0
+CONTAINER_TYPES = ("none", "red", "green", "blue", "brown", "black")
+NUM_CONTAINER_TYPES = len(CONTAINER_TYPES)
+CONTAINER_RGBA = {
+    "red": (0.80, 0.20, 0.20, 1.0),
+    "green": (0.20, 0.65, 0.25, 1.0),
+    "blue": (0.20, 0.35, 0.80, 1.0),
+    "brown": (0.45, 0.30, 0.15, 1.0),
+    "black": (0.08, 0.08, 0.08, 1.0),
+}
+DISTRACTOR_CONTAINERS = ("brown", "black")
+
+
+def container_for_cube(cube: int) -> int:
+    """Container type code that matches cube ``cube`` (0 red, 1 green, 2 blue)."""
+    return CONTAINER_TYPES.index(CUBE_NAMES[cube])
+
+
+# ---- relation tolerances -------------------------------------------------------------------
+STACK_XY_TOL = float(np.hypot(CUBE_HALF_SIZE, CUBE_HALF_SIZE)) + 0.005
+"""Max xy offset (m) between two cubes for the upper one to count as resting on the lower one."""
+REST_Z_TOL = 0.01
+"""Max deviation (m) from the resting height for on-table / on-cube / in-bin relations."""
+TABLE_EXTENT_XY = ((-0.35, 0.25), (-0.35, 0.35))
+"""Part of the table (m) on which a cube counts as lying on the table (and not off its edge)."""
+
+# ---- support codes: one vocabulary for relations, goals and the symbolic state -------------
+SUPPORT_TABLE = 0
+SUPPORT_ON_CUBE = 1  # 1 + j: resting on cube j
+SUPPORT_IN_SLOT = 1 + NUM_CUBES  # 4 + k: inside the container in slot k
+SUPPORT_ANY = SUPPORT_IN_SLOT + NUM_SLOTS  # 7: goal only, "no requirement"
+NUM_SUPPORT_CODES = SUPPORT_ANY + 1  # 8: the size of a goal one-hot
+SUPPORT_HELD = NUM_SUPPORT_CODES  # symbolic state only
+SUPPORT_OFF = NUM_SUPPORT_CODES + 1  # symbolic state only: fallen, tilted or off the table
+
+
+def support_name(code: int) -> str:
+    """Readable name of a support code, e.g. ``on(green)`` or ``in(slot2)``."""
+    if code == SUPPORT_TABLE:
+        return "table"
+    if SUPPORT_ON_CUBE <= code < SUPPORT_IN_SLOT:
+        return f"on({CUBE_NAMES[code - SUPPORT_ON_CUBE]})"
+    if SUPPORT_IN_SLOT <= code < SUPPORT_ANY:
+        return f"in(slot{code - SUPPORT_IN_SLOT})"
+    return {SUPPORT_ANY: "any", SUPPORT_HELD: "held", SUPPORT_OFF: "off"}[code]
+
+
+def _stack(xs, axis):
+    """``np.stack`` or ``torch.stack`` along ``axis``, whichever matches the inputs."""
+    if isinstance(xs[0], np.ndarray):
+        return np.stack(xs, axis)
+    import torch  # only reached with torch inputs, so never at import time
+
+    return torch.stack(xs, axis)
+
+
+def relation_matrix(cube_pos, slot_has_container):
+    """Which support relations hold for each cube, in the goal one-hot's code order.
+
+    Args:
+        cube_pos: (..., 3 cubes, 3) cube centre positions in the table frame (m).
+        slot_has_container: (..., 3 slots) bool, whether a bin stands in each slot.
+
+    Returns:
+        (..., 3 cubes, 8) bool: [on table, on cube 0..2, in slot 0..2, any (always true)].
+        A cube never rests on itself.
+    """
+    half = CUBE_HALF_SIZE
+    x, y, z = cube_pos[..., 0], cube_pos[..., 1], cube_pos[..., 2]
+
+    in_slot = []
+    for k, (sx, sy) in enumerate(SLOT_XY):
+        inside = (
+            (abs(x - sx) <= CONTAINER_INNER_HALF)
+            & (abs(y - sy) <= CONTAINER_INNER_HALF)
+            & (abs(z - (CONTAINER_FLOOR_THICKNESS + half)) <= REST_Z_TOL)
+        )
+        in_slot.append(inside & slot_has_container[..., k : k + 1])
+    in_any_slot = in_slot[0] | in_slot[1] | in_slot[2]
+
+    (x_lo, x_hi), (y_lo, y_hi) = TABLE_EXTENT_XY
+    on_table = (
+        (abs(z - half) <= REST_Z_TOL)
+        & (x >= x_lo) & (x <= x_hi) & (y >= y_lo) & (y <= y_hi)
+        & ~in_any_slot
+    )
+
+    on_cube = []
+    for j in range(NUM_CUBES):
+        d = cube_pos - cube_pos[..., j : j + 1, :]
+        resting = (
+            ((d[..., 0] ** 2 + d[..., 1] ** 2) ** 0.5 <= STACK_XY_TOL)
+            & (abs(d[..., 2] - 2 * half) <= REST_Z_TOL)
+        )
+        on_cube.append(resting)
+    always = abs(z) >= 0  # all true, with the right type and shape
+    return _stack([on_table, *on_cube, *in_slot, always], -1)
+
+
+def goal_satisfied(relations, goal_onehot):
+    """Per-cube goal satisfaction.
+
+    Args:
+        relations: (..., 3, 8) bool from :func:`relation_matrix`.
+        goal_onehot: (..., 3, 8) 0/1 target support per cube (code ``SUPPORT_ANY`` = no requirement).
+
+    Returns:
+        (..., 3) bool.
+    """
+    return (relations * goal_onehot).sum(-1) > 0
