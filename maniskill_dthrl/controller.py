@@ -50,6 +50,28 @@ def _nearest_equivalent(angle: float, reference: float, period: float) -> float:
     return reference + (angle - reference + period / 2) % period - period / 2
 
 
+# The Panda hand seen from above: a box ~22 cm long along the finger-closing axis and ~8 cm wide,
+# whose underside is ~4.5 cm above the TCP. Used to keep it off neighbouring towers.
+HAND_HALF_LENGTH = 0.11
+HAND_HALF_WIDTH = 0.04
+HAND_BOTTOM_ABOVE_TCP = 0.045
+
+
+def hand_clearance(cube_pos: np.ndarray, ignore: set, tcp_xy: np.ndarray, tcp_z: float, yaw: float) -> float:
+    """Smallest gap (m) between the hand's footprint at ``tcp_xy``/``tcp_z``/``yaw`` and any cube
+    not in ``ignore`` that reaches above the hand's underside; +inf when none does."""
+    axis = np.array([np.cos(yaw), np.sin(yaw)])
+    ortho = np.array([-axis[1], axis[0]])
+    cube_radius = g.CUBE_HALF_SIZE * np.sqrt(2)
+    gaps = []
+    for i, p in enumerate(cube_pos):
+        if i in ignore or p[2] + g.CUBE_HALF_SIZE <= tcp_z + HAND_BOTTOM_ABOVE_TCP:
+            continue
+        d = p[:2] - tcp_xy
+        gaps.append(max(abs(d @ axis) - HAND_HALF_LENGTH, abs(d @ ortho) - HAND_HALF_WIDTH) - cube_radius)
+    return min(gaps, default=np.inf)
+
+
 class ManiSkillPrimitiveController(PrimitiveController):
     """Primitive controller over ``StackCubeSequence-v1`` / ``SpatialSort-v1``.
 
@@ -93,6 +115,7 @@ class ManiSkillPrimitiveController(PrimitiveController):
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
         self._budget_left = 0
         self._gripper = GRIPPER_OPEN
+        self._rest_yaw = 0.0
 
     # ---- interface -----------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
@@ -102,6 +125,7 @@ class ManiSkillPrimitiveController(PrimitiveController):
             options["episode_config"] = config.to_dict()
         self.env.reset(seed=seed, options=options)
         self._gripper = GRIPPER_OPEN
+        self._rest_yaw = self._tcp_yaw()
         return self.abstract_state()
 
     def abstract_state(self) -> np.ndarray:
@@ -147,6 +171,20 @@ class ManiSkillPrimitiveController(PrimitiveController):
         rot = self.sim.agent.tcp.pose.to_transformation_matrix()[0, :3, :3].cpu().numpy()
         return float(np.arctan2(rot[1, 1], rot[0, 1]))
 
+    def _choose_yaw(self, yaw: float, s, tcp_target: np.ndarray, ignore: set) -> float:
+        """Of the two hand orientations congruent to ``yaw`` modulo 90 degrees within 90 degrees
+        of the rest pose (so the wrist never winds up), the one that keeps the hand clearest of
+        other cubes; on a tie the one needing the least wrist rotation."""
+        low = self._rest_yaw - np.pi / 2
+        first = low + (yaw - low) % (np.pi / 2)
+        current = self._tcp_yaw()
+
+        def score(candidate):
+            gap = hand_clearance(s.cube_pos, ignore, tcp_target[:2], tcp_target[2], candidate)
+            return (min(gap, 0.02), -abs(_nearest_equivalent(candidate, current, 2 * np.pi) - current))
+
+        return max((first, first + np.pi / 2), key=score)
+
     def _travel_height(self, s, holding: bool) -> float:
         top = float(np.max(s.cube_pos[:, 2])) + g.CUBE_HALF_SIZE
         top = max(top, g.CONTAINER_HEIGHT if self.task.has_containers else 0.0)
@@ -157,8 +195,8 @@ class ManiSkillPrimitiveController(PrimitiveController):
     def _pick(self, cube: int) -> Optional[str]:
         s = self._query()
         target = s.cube_pos[cube]
-        # The fingers may close along any of the cube's four face normals: turn the wrist least.
-        yaw = _nearest_equivalent(float(s.cube_yaw[cube]), self._tcp_yaw(), np.pi / 2)
+        # The fingers may close along any of the cube's four face normals.
+        yaw = self._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})
         travel_z = self._travel_height(s, holding=False)
         self._set_gripper(GRIPPER_OPEN, steps=0)
         self._lift_to(travel_z, yaw)
@@ -199,8 +237,9 @@ class ManiSkillPrimitiveController(PrimitiveController):
             centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + 0.004])
             cube_yaw = float(s.cube_yaw[held])
             expected = g.SUPPORT_TABLE
-        yaw = _nearest_equivalent(cube_yaw - held_rel_yaw, tcp_yaw, np.pi / 2)
         tcp_target = centre - in_hand
+        ignore = {held} | ({action.target} if action.primitive == PLACE_ON else set())
+        yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
         travel_z = self._travel_height(s, holding=True)
         self._lift_to(travel_z, tcp_yaw, carrying=True)
         self._move_to(np.r_[tcp_target[:2], travel_z], yaw, carrying=True)

@@ -24,7 +24,7 @@ import numpy as np
 
 from .controller import PrimitiveController, make_controller
 from .macro_actions import NUM_MACRO_ACTIONS, decode
-from .state import STATE_DIM, STATE_SLICES
+from .state import STATE_BOUND, STATE_DIM, STATE_SLICES
 from .tasks import get_task
 
 
@@ -55,7 +55,7 @@ class HierarchicalEnv(gym.Env):
         self.backend = backend
         self.render_mode = render_mode
         self.max_macro_steps = int(max_macro_steps or self.task.max_macro_steps)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-STATE_BOUND, STATE_BOUND, shape=(STATE_DIM,), dtype=np.float32)
         self.action_space = gym.spaces.Discrete(NUM_MACRO_ACTIONS)
         self.controller: PrimitiveController = make_controller(
             backend, self.task, render=render_mode is not None, **backend_kwargs

@@ -43,6 +43,9 @@ def _slices() -> dict[str, slice]:
 
 STATE_SLICES: dict[str, slice] = _slices()
 STATE_DIM: int = STATE_SLICES["goal"].stop
+STATE_BOUND = 5.0
+"""Every entry lies in [-STATE_BOUND, STATE_BOUND]: positions (m) are clipped there (a cube 5 m
+from the table is lost either way); all other entries are within [-1, 1] or [0, 0.1]."""
 
 
 def one_hot(codes, size: int) -> np.ndarray:
@@ -83,7 +86,7 @@ def encode_state(
     state[STATE_SLICES["robot"]] = np.concatenate([np.asarray(tcp_pos, np.float64), [gripper_opening], held_onehot])
     state[STATE_SLICES["containers"]] = one_hot(slot_containers, NUM_CONTAINER_TYPES).reshape(-1)
     state[STATE_SLICES["goal"]] = one_hot(goal_supports, NUM_SUPPORT_CODES).reshape(-1)
-    return state
+    return np.clip(state, -STATE_BOUND, STATE_BOUND)
 
 
 @dataclass(frozen=True)

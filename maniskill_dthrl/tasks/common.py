@@ -166,8 +166,13 @@ class DTHRLTabletopEnv(BaseEnv):
         return torch.stack([yaw_from_quat_wxyz(c.pose.q) for c in self.cubes], 1)
 
     def cube_grasped(self) -> torch.Tensor:
-        """(num_envs, 3) bool, whether the robot grasps each cube."""
-        return torch.stack([self.agent.is_grasping(c) for c in self.cubes], 1)
+        """(num_envs, 3) bool, whether the robot grasps each cube.
+
+        Contact forces are those of the last physics step, so right after a reset they may still
+        show the previous episode's grasp; fingers opened wider than a cube rule that out.
+        """
+        closed_enough = self.gripper_opening() < 2 * g.CUBE_HALF_SIZE + 0.02
+        return torch.stack([self.agent.is_grasping(c) & closed_enough for c in self.cubes], 1)
 
     def gripper_opening(self) -> torch.Tensor:
         """(num_envs,) distance between the two fingers (m)."""

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Sets up everything DT-HRL needs on a fresh Debian 12 machine, and nothing on a second run:
+#   1. a virtual environment in .venv with the pinned packages (torch 2.13.0 CPU, numpy < 2,
+#      ManiSkill 3.0.1, robosuite 1.5.2 with mujoco < 3.10, ...), reinstalled only when
+#      pyproject.toml changes;
+#   2. Mesa's software Vulkan driver from bookworm-backports, only if SAPIEN finds no render device.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON="${PYTHON:-python3}"
+VENV=.venv
+STAMP="$VENV/.dthrl-installed"
+want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "[setup] creating the virtual environment in $VENV"
+    "$PYTHON" -m venv "$VENV"
+fi
+if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$want" ]; then
+    echo "[setup] installing the Python packages (first run: a few minutes)"
+    # torch first and pinned: an unpinned resolution would fetch a multi-GB CUDA build.
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check torch==2.13.0
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check -e '.[test]'
+    echo "$want" > "$STAMP"
+else
+    echo "[setup] Python packages are up to date"
+fi
+bash scripts/install_vulkan.sh "$VENV/bin/python"

@@ -1,0 +1,57 @@
+"""Shared fixtures. Simulator-backed controllers are created once per module: SAPIEN scenes are
+cheap to reset but take about a second to build."""
+
+import numpy as np
+import pytest
+
+from policies import geometry as g
+from policies.tasks import EpisodeConfig
+
+
+@pytest.fixture(scope="module")
+def stack_controller():
+    from policies.controller import make_controller
+
+    c = make_controller("maniskill", "stack")
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def sort_controller():
+    from policies.controller import make_controller
+
+    c = make_controller("maniskill", "sort")
+    yield c
+    c.close()
+
+
+def table_xyz(*xy):
+    """(n, 3) cube centres resting on the table at the given xy."""
+    return np.array([[x, y, g.CUBE_HALF_SIZE] for x, y in xy])
+
+
+SPREAD_XY = ((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15))
+
+
+def stack_config(order=(0, 1, 2), cube_xyz=None, yaw=(0.0, 0.3, -0.4)) -> EpisodeConfig:
+    xyz = table_xyz(*SPREAD_XY) if cube_xyz is None else np.asarray(cube_xyz, float)
+    return EpisodeConfig("stack", xyz, np.asarray(yaw, float), np.zeros(3, np.int64), np.asarray(order))
+
+
+def sort_config(slots=(1, 2, 3), cube_xyz=None, yaw=(0.2, -0.1, 0.5)) -> EpisodeConfig:
+    xyz = table_xyz(*SPREAD_XY) if cube_xyz is None else np.asarray(cube_xyz, float)
+    return EpisodeConfig("sort", xyz, np.asarray(yaw, float), np.asarray(slots, np.int64))
+
+
+def tower_xyz(order, x=-0.12, y=0.05):
+    """Cube centres of a tower with ``order`` bottom to top."""
+    xyz = np.zeros((3, 3))
+    for level, cube in enumerate(order):
+        xyz[cube] = [x, y, g.CUBE_HALF_SIZE * (1 + 2 * level)]
+    return xyz
+
+
+def in_slot_xyz(slot):
+    sx, sy = g.SLOT_XY[slot]
+    return [sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE]

@@ -1,0 +1,44 @@
+"""The expert and the command line: the symbolic optimal plan against what the expert executes."""
+
+import json
+
+import pytest
+
+from policies.cli import main
+from policies.expert import run_expert
+
+
+@pytest.mark.parametrize("task", ["stack", "sort"])
+def test_expert_matches_the_optimal_plan(task):
+    report, records = run_expert(task, "maniskill", episodes=3, seed=100, progress=False)
+    assert report.success_rate == 1.0, report.failures
+    for r in records:
+        assert r.success and r.macro_steps == r.optimal_steps
+        assert len(r.durations) == r.macro_steps and all(d > 0 for d in r.durations)
+    assert report.mean_macro_steps == report.mean_optimal_steps
+
+
+def test_cli_expert_json(capsys):
+    assert main(["expert", "--task", "sort", "--episodes", "1", "--seed", "3", "--json", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"success_rate", "mean_macro_steps", "mean_optimal_steps", "episodes", "failures"} <= set(out)
+    assert out["episodes"] == 1
+
+
+def test_cli_bad_input(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["expert", "--episodes", "0"])
+    assert exc.value.code == 2
+    assert main(["expert", "--backend", "robosuite", "--episodes", "1", "--no-progress"]) == 2
+    assert "not available yet" in capsys.readouterr().err
+
+
+def test_bench_reports_every_figure():
+    from policies.bench import run_bench
+
+    result = run_bench(steps=20, expert_episodes=1, progress=False)
+    for mode in ("pd_joint_delta_pos", "pd_ee_pose"):
+        table = result["maniskill"][mode]
+        assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
+    assert result["expert_maniskill"]["stack"]["episodes_per_second"] > 0
+    assert result["min_native_ratio"] > 0

@@ -1,0 +1,115 @@
+"""The ManiSkill3 tasks as ManiSkill tasks: registration, observation and reward modes, seeding,
+and success detection on real physics (scenes set up through ``episode_config``)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import maniskill_dthrl  # noqa: F401
+from policies import geometry as g
+
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
+
+IDS = ["StackCubeSequence-v1", "SpatialSort-v1"]
+
+
+def make(env_id, **kw):
+    kw.setdefault("obs_mode", "state")
+    kw.setdefault("render_backend", "none")
+    return gym.make(env_id, sim_backend="physx_cpu", **kw)
+
+
+def test_registered_with_maniskill_and_gymnasium():
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    for env_id in IDS:
+        assert env_id in REGISTERED_ENVS and env_id in gym.registry
+    assert "DTHRL-Stack-v0" in gym.registry and "DTHRL-Sort-v0" in gym.registry
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_obs_and_reward_modes(env_id):
+    env = make(env_id, obs_mode="state_dict", reward_mode="normalized_dense")
+    obs, _ = env.reset(seed=1)
+    assert obs["extra"]["goal"].shape == (1, 3 * g.NUM_SUPPORT_CODES)
+    assert obs["extra"]["slot_containers"].shape == (1, 3 * g.NUM_CONTAINER_TYPES)
+    assert "cube_red_pose" in obs["extra"]
+    _, reward, _, _, info = env.step(env.action_space.sample())
+    assert 0.0 <= float(reward) <= 1.0 and "success" in info
+    env.close()
+    env = make(env_id, obs_mode="state", reward_mode="sparse")
+    obs, _ = env.reset(seed=1)
+    assert obs.ndim == 2 and obs.shape[0] == 1
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert float(reward) == 0.0
+    env.close()
+
+
+def test_camera_observation_and_human_render():
+    env = make("SpatialSort-v1", obs_mode="rgb", render_backend="cpu", render_mode="rgb_array")
+    obs, _ = env.reset(seed=0)
+    rgb = obs["sensor_data"]["base_camera"]["rgb"]
+    assert rgb.shape == (1, 128, 128, 3) and rgb.dtype == torch.uint8
+    frame = env.render()
+    assert frame.shape == (1, 512, 512, 3)
+    assert float(frame.float().std()) > 1.0  # a real image, not a blank
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_same_episode(env_id):
+    env = make(env_id)
+    env.reset(seed=5)
+    a = env.unwrapped.abstract_states()
+    env.reset(seed=6)
+    b = env.unwrapped.abstract_states()
+    env.reset(seed=5)
+    c = env.unwrapped.abstract_states()
+    np.testing.assert_array_equal(a, c)
+    assert not np.allclose(a, b)
+    env.close()
+
+
+def _settle(env, steps=5):
+    # Hold the arm still while the scene settles (zero joint deltas, gripper open).
+    for _ in range(steps):
+        env.step(torch.zeros(env.action_space.shape))
+
+
+def _success_after_reset(env, config):
+    env.reset(seed=0, options={"episode_config": config.to_dict()})
+    _settle(env)
+    return bool(env.unwrapped.evaluate()["success"][0])
+
+
+def test_stack_success_detection():
+    env = make("StackCubeSequence-v1", control_mode="pd_joint_delta_pos")
+    assert _success_after_reset(env, stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((2, 0, 1))))
+    assert not _success_after_reset(env, stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((0, 2, 1))))
+    assert not _success_after_reset(env, stack_config(order=(2, 0, 1)))
+    env.close()
+
+
+def test_sort_success_detection_with_distractors():
+    env = make("SpatialSort-v1", control_mode="pd_joint_delta_pos")
+    # green bin in slot 0, black (distractor) in slot 1, brown (distractor) in slot 2
+    xyz = table_xyz((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15))
+    xyz[1] = in_slot_xyz(0)
+    assert _success_after_reset(env, sort_config(slots=(2, 5, 4), cube_xyz=xyz)), "only green has a bin"
+    xyz[1] = in_slot_xyz(1)  # green cube in the black distractor
+    assert not _success_after_reset(env, sort_config(slots=(2, 5, 4), cube_xyz=xyz))
+    assert not _success_after_reset(env, sort_config(slots=(1, 2, 3)))
+    # the containers of the episode stand in their slots; the others are parked out of the scene
+    env.reset(seed=0, options={"episode_config": sort_config(slots=(2, 5, 4)).to_dict()})
+    containers = env.unwrapped.containers
+    np.testing.assert_allclose(containers[2].pose.p[0, :2].numpy(), g.SLOT_XY[0], atol=1e-6)
+    assert float(containers[1].pose.p[0, 2]) < -1.0
+    env.close()
+
+
+def test_episode_config_for_the_wrong_task_is_rejected():
+    env = make("SpatialSort-v1")
+    with pytest.raises(ValueError, match="episode_config is for task 'stack'"):
+        env.reset(seed=0, options={"episode_config": stack_config().to_dict()})
+    env.close()
