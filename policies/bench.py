@@ -1,8 +1,9 @@
 """``dthrl bench``: simulator throughput of our tasks against the native ManiSkill task, and the
 expert's macro-level speed, measured in one run on this machine.
 
-Control steps/s are timed over ``steps`` calls to ``env.step`` (resets excluded) in two control
-modes: ``pd_joint_delta_pos`` with uniform random actions (ManiSkill's usual benchmark), and
+Control steps/s are timed over ``steps`` calls to ``env.step`` (resets excluded, after a short
+warm-up), ``repeats`` times with the environments interleaved, and the median is reported; two
+control modes: ``pd_joint_delta_pos`` with uniform random actions (ManiSkill's usual benchmark), and
 ``pd_ee_pose`` (the mode our primitives use) with targets jittered around the current TCP pose.
 """
 
@@ -14,6 +15,7 @@ import numpy as np
 
 NATIVE_MANISKILL = "StackCube-v1"
 RESET_EVERY = 100
+WARMUP_STEPS = 20
 
 
 def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: int) -> float:
@@ -28,13 +30,12 @@ def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: 
     )
     rng = np.random.default_rng(seed)
     try:
-        env.reset(seed=seed)
         env.action_space.seed(seed)
         sim = env.unwrapped
-        elapsed, done = 0.0, 0
-        while done < steps:
-            if done % RESET_EVERY == 0:
-                env.reset(seed=seed + done)
+        elapsed = 0.0
+        for k in range(WARMUP_STEPS + steps):
+            if k % RESET_EVERY == 0:
+                env.reset(seed=seed + k)
                 home = sim.agent.tcp.pose.p[0].cpu().numpy() - sim.agent.robot.pose.p[0].cpu().numpy()
             if control_mode == "pd_ee_pose":
                 # Pointing down, within 5 cm of the reset pose: the kind of target a primitive sends.
@@ -43,14 +44,14 @@ def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: 
                 action = env.action_space.sample()
             t = time.perf_counter()
             env.step(torch.as_tensor(action, dtype=torch.float32))
-            elapsed += time.perf_counter() - t
-            done += 1
-        return done / elapsed
+            if k >= WARMUP_STEPS:
+                elapsed += time.perf_counter() - t
+        return steps / elapsed
     finally:
         env.close()
 
 
-def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, progress: bool = True) -> dict:
+def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True) -> dict:
     """All figures of ``dthrl bench`` as one dict (see the module docstring)."""
     from tqdm import tqdm
 
@@ -59,10 +60,13 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, progres
 
     modes = ("pd_joint_delta_pos", "pd_ee_pose")
     envs = [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()]
-    jobs = [(m, e) for m in modes for e in envs]
-    result: dict = {"machine": _machine(), "steps_per_measure": steps, "maniskill": {}}
-    for mode, env_id in tqdm(jobs, desc="bench control steps", disable=not progress, leave=False):
-        result["maniskill"].setdefault(mode, {})[env_id] = _control_steps_per_second(env_id, mode, steps, seed)
+    jobs = [(r, m, e) for r in range(repeats) for m in modes for e in envs]
+    result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats, "maniskill": {}}
+    samples: dict = {}
+    for r, mode, env_id in tqdm(jobs, desc="bench control steps", disable=not progress, leave=False):
+        samples.setdefault((mode, env_id), []).append(_control_steps_per_second(env_id, mode, steps, seed + r))
+    for (mode, env_id), values in samples.items():
+        result["maniskill"].setdefault(mode, {})[env_id] = float(np.median(values))
     for mode in modes:
         native = result["maniskill"][mode][NATIVE_MANISKILL]
         for t in TASKS.values():
@@ -91,7 +95,10 @@ def _machine() -> str:
 
 
 def format_bench(result: dict) -> str:
-    lines = [f"machine: {result['machine']}", f"control steps/s over {result['steps_per_measure']} steps (physx_cpu):"]
+    lines = [
+        f"machine: {result['machine']}",
+        f"control steps/s, median of {result['repeats']} x {result['steps_per_measure']} steps (physx_cpu):",
+    ]
     for mode, table in result["maniskill"].items():
         lines.append(f"  {mode}:")
         for key, value in table.items():

@@ -52,7 +52,10 @@ def _cmd_expert(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import format_bench, run_bench
 
-    result = run_bench(steps=args.steps, expert_episodes=args.expert_episodes, seed=args.seed, progress=not args.no_progress)
+    result = run_bench(
+        steps=args.steps, expert_episodes=args.expert_episodes, seed=args.seed, repeats=args.repeats,
+        progress=not args.no_progress,
+    )
     print(json.dumps(result) if args.json else format_bench(result))
     return 0
 
@@ -84,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="control steps/s of our tasks vs native StackCube-v1, and expert episodes/s")
     p.add_argument("--steps", type=_positive_int, default=500, help="control steps per measurement")
+    p.add_argument("--repeats", type=_positive_int, default=3, help="measurements per figure (median reported)")
     p.add_argument("--expert-episodes", type=_positive_int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object")

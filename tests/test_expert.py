@@ -36,7 +36,7 @@ def test_cli_bad_input(capsys):
 def test_bench_reports_every_figure():
     from policies.bench import run_bench
 
-    result = run_bench(steps=20, expert_episodes=1, progress=False)
+    result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False)
     for mode in ("pd_joint_delta_pos", "pd_ee_pose"):
         table = result["maniskill"][mode]
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0

@@ -38,6 +38,16 @@ def yaw_from_quat_wxyz(q: torch.Tensor) -> torch.Tensor:
     return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def _goal_levels(goal_supports: np.ndarray) -> np.ndarray:
+    """(3,) level of each cube in its goal tower: 0 for a cube whose goal is not on a cube."""
+    levels = np.zeros(len(goal_supports), dtype=np.int64)
+    for _ in range(len(goal_supports)):
+        for i, code in enumerate(goal_supports):
+            if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
+                levels[i] = levels[code - g.SUPPORT_ON_CUBE] + 1
+    return levels
+
+
 def _quat_about_z(yaw: np.ndarray) -> np.ndarray:
     """(n,) yaw -> (n, 4) quaternions (w, x, y, z)."""
     return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], -1)
@@ -91,8 +101,13 @@ class DTHRLTabletopEnv(BaseEnv):
         if self.task_spec.has_containers:
             for i, name in enumerate(g.CONTAINER_TYPES[1:]):
                 self.containers[i + 1] = self._build_container(name, self._parked_pose(i + 1))
-        self.goal_supports = torch.full((self.num_envs, g.NUM_CUBES), g.SUPPORT_ANY, dtype=torch.long, device=self.device)
-        self.slot_containers = torch.zeros((self.num_envs, g.NUM_SLOTS), dtype=torch.long, device=self.device)
+        # Per-episode goal tensors, set at each reset and read at every step.
+        b = self.num_envs
+        self.goal_supports = torch.full((b, g.NUM_CUBES), g.SUPPORT_ANY, dtype=torch.long, device=self.device)
+        self.slot_containers = torch.zeros((b, g.NUM_SLOTS), dtype=torch.long, device=self.device)
+        self._goal_onehot = torch.zeros((b, g.NUM_CUBES, g.NUM_SUPPORT_CODES), device=self.device)
+        self._slot_onehot = torch.zeros((b, g.NUM_SLOTS * g.NUM_CONTAINER_TYPES), device=self.device)
+        self._goal_level = torch.zeros((b, g.NUM_CUBES), dtype=torch.long, device=self.device)
         self.episode_configs: list[EpisodeConfig] = [None] * self.num_envs
 
     def _build_container(self, colour: str, pose: sapien.Pose):
@@ -146,6 +161,12 @@ class DTHRLTabletopEnv(BaseEnv):
             goals = np.stack([c.goal_supports() for c in configs])  # (b, 3)
             self.slot_containers[env_idx] = torch.as_tensor(slots, dtype=torch.long, device=self.device)
             self.goal_supports[env_idx] = torch.as_tensor(goals, dtype=torch.long, device=self.device)
+            self._goal_onehot[env_idx] = torch.nn.functional.one_hot(self.goal_supports[env_idx], g.NUM_SUPPORT_CODES).float()
+            self._slot_onehot[env_idx] = (
+                torch.nn.functional.one_hot(self.slot_containers[env_idx], g.NUM_CONTAINER_TYPES).float().flatten(1)
+            )
+            levels = np.stack([_goal_levels(goal) for goal in goals])
+            self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
             for ctype, actor in self.containers.items():
                 p = np.tile(np.asarray(self._parked_pose(ctype).p, np.float32), (b, 1))
                 for row in range(b):
@@ -165,14 +186,56 @@ class DTHRLTabletopEnv(BaseEnv):
         """(num_envs, 3) cube yaw (rad)."""
         return torch.stack([yaw_from_quat_wxyz(c.pose.q) for c in self.cubes], 1)
 
+    GRASP_MIN_FORCE = 0.5  # N, as Panda.is_grasping
+    GRASP_MAX_ANGLE = np.deg2rad(85)  # between a finger's opening direction and its contact force
+
     def cube_grasped(self) -> torch.Tensor:
         """(num_envs, 3) bool, whether the robot grasps each cube.
 
-        Contact forces are those of the last physics step, so right after a reset they may still
-        show the previous episode's grasp; fingers opened wider than a cube rule that out.
+        The criterion of ManiSkill's ``Panda.is_grasping`` (both fingers push on the cube with at
+        least 0.5 N, within 85 degrees of their closing direction), evaluated for all three cubes
+        from one contact query: it runs at every control step, where the per-cube call was the
+        largest cost of a step. Contact forces are those of the last physics step, so right
+        after a reset they may still show the previous episode's grasp; fingers opened wider
+        than a cube rule that out (and skip the query).
         """
         closed_enough = self.gripper_opening() < 2 * g.CUBE_HALF_SIZE + 0.02
-        return torch.stack([self.agent.is_grasping(c) & closed_enough for c in self.cubes], 1)
+        if not bool(closed_enough.any()):
+            return torch.zeros((self.num_envs, g.NUM_CUBES), dtype=torch.bool, device=self.device)
+        fingers = (self.agent.finger1_link, self.agent.finger2_link)
+        forces = self._finger_cube_contact_forces(fingers)  # (2, b, 3 cubes, 3)
+        if not bool(forces.any()):
+            return torch.zeros((self.num_envs, g.NUM_CUBES), dtype=torch.bool, device=self.device)
+        opening_dirs = torch.stack([
+            fingers[0].pose.to_transformation_matrix()[..., :3, 1],
+            -fingers[1].pose.to_transformation_matrix()[..., :3, 1],
+        ])[:, :, None, :]  # (2, b, 1, 3), unit vectors
+        magnitude = torch.linalg.norm(forces, dim=-1)
+        cosine = (forces * opening_dirs).sum(-1) / magnitude.clamp_min(1e-9)
+        pushing = (magnitude >= self.GRASP_MIN_FORCE) & (cosine >= float(np.cos(self.GRASP_MAX_ANGLE)))
+        return pushing.all(0) & closed_enough[:, None]
+
+    def _finger_cube_contact_forces(self, fingers) -> torch.Tensor:
+        """(2 fingers, num_envs, 3 cubes, 3) contact forces (N) on each finger from each cube."""
+        if self.gpu_sim_enabled:
+            return torch.stack([
+                torch.stack([self.scene.get_pairwise_contact_forces(f, c) for c in self.cubes], 1) for f in fingers
+            ])
+        # CPU: a single pass over the contact list instead of one per (finger, cube) pair.
+        finger_ids = {f._bodies[0].entity: i for i, f in enumerate(fingers)}
+        cube_ids = {c._bodies[0].entity: j for j, c in enumerate(self.cubes)}
+        impulses = np.zeros((2, 1, g.NUM_CUBES, 3))
+        for contact in self.scene.px.get_contacts():
+            e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
+            if e0 in finger_ids and e1 in cube_ids:
+                f, c, sign = finger_ids[e0], cube_ids[e1], 1.0
+            elif e1 in finger_ids and e0 in cube_ids:
+                f, c, sign = finger_ids[e1], cube_ids[e0], -1.0
+            else:
+                continue
+            for point in contact.points:
+                impulses[f, 0, c] += sign * np.asarray(point.impulse)
+        return torch.as_tensor(impulses / self.scene.px.timestep, dtype=torch.float32, device=self.device)
 
     def gripper_opening(self) -> torch.Tensor:
         """(num_envs,) distance between the two fingers (m)."""
@@ -180,11 +243,16 @@ class DTHRLTabletopEnv(BaseEnv):
 
     def goal_onehot(self) -> torch.Tensor:
         """(num_envs, 3, 8) float one-hot target support per cube."""
-        return torch.nn.functional.one_hot(self.goal_supports, g.NUM_SUPPORT_CODES).float()
+        return self._goal_onehot
 
-    def relations(self) -> torch.Tensor:
+    def relations(self, cube_pos: torch.Tensor = None) -> torch.Tensor:
         """(num_envs, 3, 8) bool support relations (see ``policies.geometry.relation_matrix``)."""
-        return g.relation_matrix(self.cube_positions(), self.slot_containers != g.CONTAINER_NONE)
+        pos = self.cube_positions() if cube_pos is None else cube_pos
+        has_container = self.slot_containers != g.CONTAINER_NONE
+        if self.gpu_sim_enabled:
+            return g.relation_matrix(pos, has_container)
+        # CPU: the same predicate on NumPy, several times faster on these tiny arrays.
+        return torch.from_numpy(g.relation_matrix(pos.numpy(), has_container.numpy()))
 
     def abstract_states(self) -> np.ndarray:
         """(num_envs, STATE_DIM) float32 abstract states (see ``policies.state``)."""
@@ -204,13 +272,20 @@ class DTHRLTabletopEnv(BaseEnv):
         ])
 
     # ---- evaluation --------------------------------------------------------------------------
+    STATIC_LIN_VEL = 1e-2  # m/s, as StackCube-v1
+    STATIC_ANG_VEL = 0.5  # rad/s
+
     def evaluate(self) -> dict[str, torch.Tensor]:
-        satisfied = g.goal_satisfied(self.relations(), self.goal_onehot())  # (b, 3)
+        pos = self.cube_positions()
+        satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, 3)
         grasped = self.cube_grasped()
-        static = torch.stack([c.is_static(lin_thresh=1e-2, ang_thresh=0.5) for c in self.cubes], 1)
+        lin = torch.stack([c.linear_velocity for c in self.cubes], 1)  # (b, 3, 3)
+        ang = torch.stack([c.angular_velocity for c in self.cubes], 1)
+        static = (torch.linalg.norm(lin, dim=-1) <= self.STATIC_LIN_VEL) & (torch.linalg.norm(ang, dim=-1) <= self.STATIC_ANG_VEL)
         success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
         return {
             "success": success,
+            "cube_pos": pos,
             "goals_satisfied": satisfied.sum(-1),
             "cube_satisfied": satisfied,
             "cube_grasped": grasped,
@@ -220,8 +295,8 @@ class DTHRLTabletopEnv(BaseEnv):
     def _get_obs_extra(self, info: dict):
         obs = dict(
             tcp_pose=self.agent.tcp.pose.raw_pose,
-            goal=self.goal_onehot().flatten(1),
-            slot_containers=torch.nn.functional.one_hot(self.slot_containers, g.NUM_CONTAINER_TYPES).float().flatten(1),
+            goal=self._goal_onehot.flatten(1),
+            slot_containers=self._slot_onehot,
         )
         if "state" in self.obs_mode:
             for name, cube in zip(g.CUBE_NAMES, self.cubes):
@@ -230,22 +305,17 @@ class DTHRLTabletopEnv(BaseEnv):
         return obs
 
     # ---- rewards -----------------------------------------------------------------------------
-    def _next_cube_and_target(self, satisfied: torch.Tensor):
+    def _next_cube_and_target(self, satisfied: torch.Tensor, pos: torch.Tensor):
         """The first cube (in goal order) whose goal is not met, and where it must go.
 
+        Args: satisfied (b, 3) bool; pos (b, 3, 3) cube centres (m).
         Returns (b,) cube index and (b, 3) target centre (m); rows with every goal met get cube 0.
         """
-        pos = self.cube_positions()
         b = pos.shape[0]
         goal = self.goal_supports
         needs = (~satisfied) & (goal != g.SUPPORT_ANY)
-        # Stacking must proceed bottom-up: rank each cube by its height in the goal tower.
-        depth = torch.zeros_like(goal)
-        for _ in range(g.NUM_CUBES):
-            below = (goal - g.SUPPORT_ON_CUBE).clamp(0, g.NUM_CUBES - 1)
-            is_on = (goal >= g.SUPPORT_ON_CUBE) & (goal < g.SUPPORT_IN_SLOT)
-            depth = torch.where(is_on, torch.gather(depth, 1, below) + 1, torch.zeros_like(depth))
-        rank = torch.where(needs, depth, torch.full_like(depth, 99))
+        # Stacking must proceed bottom-up: the lowest cube of the goal tower that is not in place.
+        rank = torch.where(needs, self._goal_level, torch.full_like(self._goal_level, 99))
         cube = rank.argmin(-1)
         cube_goal = goal[torch.arange(b), cube]
         slot_xy = torch.tensor(g.SLOT_XY, device=self.device, dtype=pos.dtype)
@@ -270,8 +340,9 @@ class DTHRLTabletopEnv(BaseEnv):
         the next cube in goal order; the maximum (``MAX_DENSE_REWARD``) on success."""
         satisfied = info["cube_satisfied"]
         b = satisfied.shape[0]
-        cube, target = self._next_cube_and_target(satisfied)
-        cube_pos = self.cube_positions()[torch.arange(b), cube]
+        all_pos = info["cube_pos"]
+        cube, target = self._next_cube_and_target(satisfied, all_pos)
+        cube_pos = all_pos[torch.arange(b), cube]
         reach = 1 - torch.tanh(5 * torch.linalg.norm(self.agent.tcp.pose.p - cube_pos, dim=-1))
         grasped = info["cube_grasped"][torch.arange(b), cube].float()
         carry = grasped * (1 - torch.tanh(5 * torch.linalg.norm(target - cube_pos, dim=-1)))
