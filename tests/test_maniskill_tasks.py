@@ -26,6 +26,10 @@ def test_registered_with_maniskill_and_gymnasium():
     for env_id in IDS:
         assert env_id in REGISTERED_ENVS and env_id in gym.registry
     assert "DTHRL-Stack-v0" in gym.registry and "DTHRL-Sort-v0" in gym.registry
+    env = gym.make("StackCubeSequence-v1")  # ManiSkill's defaults, as a user would type it
+    obs, _ = env.reset(seed=0)
+    assert obs.shape[0] == 1
+    env.close()
 
 
 @pytest.mark.parametrize("env_id", IDS)

@@ -91,6 +91,35 @@ def test_grasp_missed_is_reported(stack_controller, monkeypatch):
     assert c.execute("pick(red)").success  # the episode goes on
 
 
+def test_placement_missed_is_reported(stack_controller, monkeypatch):
+    c = stack_controller
+    reset(c, stack_config())
+    assert c.execute("pick(blue)").success
+    real_query = c._query
+
+    def misleading_query():
+        s = real_query()
+        s.cube_pos[0, 0] += 0.10  # the place's waypoint query: red looks 10 cm further away
+        return s
+
+    monkeypatch.setattr(c, "_query", misleading_query)
+    r = c.execute("place_on(red)")
+    monkeypatch.setattr(c, "_query", real_query)
+    assert not r.success and r.reason == "placement missed" and r.steps > 0
+    assert supports(c)[2] != g.SUPPORT_ON_CUBE + 0 and symbolic_state(c.abstract_state()).held == -1
+
+
+def test_place_on_a_covered_cube_is_inapplicable(stack_controller):
+    c = stack_controller
+    xyz = table_xyz((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15))
+    xyz[1] = xyz[0] + [0, 0, 2 * g.CUBE_HALF_SIZE]  # green on red
+    reset(c, stack_config(cube_xyz=xyz))
+    assert c.execute("pick(blue)").success
+    r = c.execute("place_on(red)")
+    assert (r.success, r.steps, r.reason) == (False, 0, "target cube is not clear")
+    assert c.execute("place_on(green)").success
+
+
 def test_step_budget_is_enforced():
     from policies.controller import make_controller
 
