@@ -87,7 +87,7 @@ class BackendNotAvailableError(RuntimeError):
 # Backend name -> "module:factory" creating a controller for a task; imported only when used.
 BACKENDS: dict[str, Optional[str]] = {
     "maniskill": "maniskill_dthrl.controller:ManiSkillPrimitiveController",
-    "robosuite": None,  # the robosuite backend is not implemented yet
+    "robosuite": "robosuite_dthrl.controller:RobosuitePrimitiveController",
 }
 
 

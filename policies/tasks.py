@@ -175,6 +175,17 @@ def _transition(sym: SymbolicState, action: MacroAction) -> SymbolicState:
     return SymbolicState(tuple(supports), -1)
 
 
+def goal_levels(goal_supports: Sequence[int]) -> np.ndarray:
+    """(3,) level of each cube in its goal tower (0 for a cube whose goal is not on a cube):
+    the order in which goals can be met bottom-up."""
+    levels = np.zeros(len(goal_supports), dtype=np.int64)
+    for _ in range(len(goal_supports)):
+        for i, code in enumerate(goal_supports):
+            if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
+                levels[i] = levels[code - g.SUPPORT_ON_CUBE] + 1
+    return levels
+
+
 def symbolic_goal_reached(sym: SymbolicState, goal_supports: Sequence[int]) -> bool:
     return sym.held < 0 and all(gs == g.SUPPORT_ANY or s == gs for s, gs in zip(sym.supports, goal_supports))
 

@@ -27,7 +27,7 @@ from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from policies import geometry as g
 from policies.state import encode_state
-from policies.tasks import EpisodeConfig, TaskSpec
+from policies.tasks import EpisodeConfig, TaskSpec, goal_levels
 
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
 
@@ -36,16 +36,6 @@ def yaw_from_quat_wxyz(q: torch.Tensor) -> torch.Tensor:
     """(..., 4) quaternions (w, x, y, z) -> (...,) yaw about world z (rad)."""
     w, x, y, z = q.unbind(-1)
     return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def _goal_levels(goal_supports: np.ndarray) -> np.ndarray:
-    """(3,) level of each cube in its goal tower: 0 for a cube whose goal is not on a cube."""
-    levels = np.zeros(len(goal_supports), dtype=np.int64)
-    for _ in range(len(goal_supports)):
-        for i, code in enumerate(goal_supports):
-            if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
-                levels[i] = levels[code - g.SUPPORT_ON_CUBE] + 1
-    return levels
 
 
 def _quat_about_z(yaw: np.ndarray) -> np.ndarray:
@@ -165,7 +155,7 @@ class DTHRLTabletopEnv(BaseEnv):
             self._slot_onehot[env_idx] = (
                 torch.nn.functional.one_hot(self.slot_containers[env_idx], g.NUM_CONTAINER_TYPES).float().flatten(1)
             )
-            levels = np.stack([_goal_levels(goal) for goal in goals])
+            levels = np.stack([goal_levels(goal) for goal in goals])
             self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
             for ctype, actor in self.containers.items():
                 p = np.tile(np.asarray(self._parked_pose(ctype).p, np.float32), (b, 1))

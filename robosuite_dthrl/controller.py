@@ -1,0 +1,153 @@
+"""The robosuite primitive controller: the same macro-actions on a MuJoCo scene.
+
+The waypoint logic is shared with the ManiSkill backend (``policies.waypoints``); this module
+supplies the robosuite side: the task env (``hard_reset=False``, so a reset does not recompile
+the model), reading the grip site, and executing a waypoint with robosuite's OSC_POSE controller
+in absolute mode (target pose in the world frame, 20 Hz).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import robosuite
+from robosuite.controllers import load_composite_controller_config
+
+from policies.tasks import EpisodeConfig, TaskSpec
+from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
+
+from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
+from .tasks import TABLE_TOP_Z
+
+GRIPPER_LEVEL = {OPEN: -1.0, CLOSED: 1.0, RELEASE: -0.5}
+"""Target of robosuite's incremental Panda gripper command (-1 open, 1 closed) per command;
+``RELEASE`` stops part way, the fingers ~3 cm from the centre each."""
+
+
+def absolute_osc_config(robot: str = "Panda") -> dict:
+    """robosuite's default composite controller for ``robot`` with its arm's OSC_POSE switched to
+    absolute targets in the world frame."""
+    config = load_composite_controller_config(robot=robot)
+    arm = config["body_parts"]["right"] if "right" in config["body_parts"] else config["body_parts"]["arms"]["right"]
+    arm.update(input_type="absolute", input_ref_frame="world", kp=300)
+    return config
+
+
+def _grasp_rotation(yaw: float) -> np.ndarray:
+    """(3, 3) grip-site rotation pointing down, fingers closing along ``yaw`` (rad).
+
+    robosuite's Panda grip site closes its fingers along its x axis and approaches along z."""
+    closing = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    approaching = np.array([0.0, 0.0, -1.0])
+    return np.stack([closing, np.cross(approaching, closing), approaching], axis=1)
+
+
+def make_task_env(task: TaskSpec, render: bool = False, **kwargs: Any):
+    """A robosuite env of ``task`` set up for the primitives (absolute OSC, no hard resets)."""
+    options = dict(
+        robots="Panda",
+        controller_configs=absolute_osc_config("Panda"),
+        has_renderer=False,
+        has_offscreen_renderer=render,
+        use_camera_obs=False,
+        control_freq=20,
+        hard_reset=False,
+        horizon=100000,
+        ignore_done=True,
+        render_camera="frontview",
+    )
+    options.update(kwargs)
+    return robosuite.make(task.robosuite_name, **options)
+
+
+class RobosuitePrimitiveController(WaypointPrimitiveController):
+    """Primitive controller over robosuite's ``StackCubeSequence`` / ``SpatialSort``.
+
+    Args:
+        task: the task spec.
+        render: create the offscreen renderer (needed for ``render()``).
+        budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
+        env_kwargs: extra keyword arguments for ``robosuite.make``.
+    """
+
+    backend = "robosuite"
+    RENDER_SIZE = 512
+    CLOSE_STEPS = 10  # the Panda gripper command moves 0.2 per step from -1 (open) to +1 (closed)
+    RELEASE_STEPS = 9
+
+    def __init__(self, task: TaskSpec, render: bool = False, budgets: Optional[dict[str, int]] = None, **env_kwargs: Any):
+        self.task = task
+        self._init_waypoints(budgets)
+        self._render = render
+        self.env = make_task_env(task, render=render, **env_kwargs)
+        self._site = self.env.robots[0].eef_site_id["right"]
+        self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
+
+    # ---- interface -------------------------------------------------------------------------------
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
+        options = options or {}
+        if seed is not None:
+            # robosuite draws every reset from env.rng: reseeding it makes the episode a function of the seed.
+            self.env.rng = np.random.default_rng(seed)
+            sampler = getattr(self.env, "placement_initializer", None)
+            if sampler is not None:
+                sampler.rng = self.env.rng
+        config = options.get("episode_config")
+        self.env.set_episode_config(config.to_dict() if isinstance(config, EpisodeConfig) else config)
+        self.env.reset()
+        self._begin_episode()
+        return self.abstract_state()
+
+    def abstract_state(self) -> np.ndarray:
+        return self.env.abstract_state()
+
+    def evaluate(self) -> dict[str, Any]:
+        satisfied = self.env.goals_satisfied()
+        grasped = self.env.cube_grasped()
+        static = self.env.cubes_static()
+        return {
+            "success": bool(satisfied.all() and not grasped.any() and static),
+            "goals_satisfied": int(satisfied.sum()),
+            "cube_satisfied": satisfied,
+            "cube_grasped": grasped,
+            "cubes_static": static,
+        }
+
+    def render(self) -> np.ndarray:
+        if not self._render:
+            raise RuntimeError("this controller was made without a renderer; pass render=True")
+        frame = self.env.sim.render(camera_name="frontview", width=self.RENDER_SIZE, height=self.RENDER_SIZE)
+        return np.ascontiguousarray(frame[::-1])  # MuJoCo renders bottom-up
+
+    def close(self) -> None:
+        self.env.close()
+
+    @property
+    def episode_config(self) -> EpisodeConfig:
+        return self.env.episode_config
+
+    # ---- hooks of the shared waypoint logic ------------------------------------------------------
+    def _site_rotation(self) -> np.ndarray:
+        return self.env.sim.data.site_xmat[self._site].reshape(3, 3)
+
+    def _tcp(self) -> np.ndarray:
+        return np.array(self.env.sim.data.site_xpos[self._site]) - self._table
+
+    def _tcp_yaw(self) -> float:
+        rot = self._site_rotation()
+        return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+    def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
+        rotvec = Rotation.from_matrix(_grasp_rotation(yaw)).as_rotvec()
+        # The Panda gripper integrates the sign of its command, 0.2 per step, into its
+        # ``current_action`` (-c, +c) with c = +1 closed: steer c to the command's level.
+        level = self.env.robots[0].gripper["right"].current_action
+        error = GRIPPER_LEVEL[gripper] - (float(level[-1]) if level is not None else 0.0)
+        command = 0.0 if abs(error) < 0.1 else np.sign(error)
+        self.env.step(np.concatenate([tcp_pos + self._table, rotvec, [command]]))
+
+    def _cubes_static(self) -> bool:
+        return self.env.cubes_static()

@@ -1,0 +1,309 @@
+"""The DT-HRL tasks as robosuite environments: ``StackCubeSequence`` and ``SpatialSort``.
+
+Importing this module registers both in robosuite's registry (robosuite registers every
+``ManipulationEnv`` subclass by class name), so that
+
+    import robosuite, robosuite_dthrl
+    env = robosuite.make("SpatialSort", robots="Panda", has_renderer=False, use_camera_obs=False)
+
+works like any robosuite environment. Scene geometry, sampling and goal relations come from
+``policies`` (the same as the ManiSkill tasks); the table frame is robosuite's world translated up
+to the table top (``table_offset``).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Optional
+
+import numpy as np
+
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import BoxObject, CompositeObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.mjcf_utils import add_to_dict
+from robosuite.utils.observables import Observable, sensor
+
+from policies import geometry as g
+from policies.state import encode_state
+from policies.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
+
+TABLE_TOP_Z = 0.8
+"""Height of the table top in robosuite's world (m): the table frame's origin is (0, 0, 0.8)."""
+_PARKED_Z = -1.0  # unused bins wait below the floor
+
+
+class OpenTopBin(CompositeObject):
+    """A static open-top bin of ``policies.geometry``'s size; origin at its bounding-box centre."""
+
+    def __init__(self, name: str, rgba):
+        t, h, inner = g.CONTAINER_WALL_THICKNESS, g.CONTAINER_HEIGHT, g.CONTAINER_INNER_HALF
+        outer, floor = g.CONTAINER_OUTER_HALF, g.CONTAINER_FLOOR_THICKNESS
+        args: dict = {}
+        add_to_dict(dic=args, geom_types="box", geom_locations=(0, 0, -h / 2 + floor / 2),
+                    geom_quats=(1, 0, 0, 0), geom_sizes=(outer, outer, floor / 2), geom_names="floor", geom_rgbas=rgba)
+        for k, (sx, sy) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+            add_to_dict(
+                dic=args, geom_types="box",
+                geom_locations=(sx * (inner + t / 2), sy * (inner + t / 2), 0), geom_quats=(1, 0, 0, 0),
+                geom_sizes=(t / 2 if sx else outer, t / 2 if sy else outer, h / 2),
+                geom_names=f"wall{k}", geom_rgbas=rgba,
+            )
+        super().__init__(
+            name=name, total_size=(outer, outer, h / 2), locations_relative_to_center=True,
+            joints=None, density=1000.0, **args,
+        )
+
+
+class DTHRLTabletopEnv(ManipulationEnv):
+    """Base of the robosuite DT-HRL tasks; subclasses set ``task_spec``.
+
+    Extra arguments beyond robosuite's usual ones:
+        table_full_size: (x, y, z) of the table (m).
+        reward_shaping: staged reward instead of the sparse one.
+    """
+
+    task_spec: TaskSpec = STACK
+
+    def __init__(
+        self,
+        robots="Panda",
+        env_configuration="default",
+        controller_configs=None,
+        gripper_types="default",
+        base_types="default",
+        initialization_noise="default",
+        table_full_size=(0.8, 1.0, 0.05),
+        table_friction=(1.0, 5e-3, 1e-4),
+        use_camera_obs=True,
+        use_object_obs=True,
+        reward_scale=1.0,
+        reward_shaping=False,
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        render_camera="frontview",
+        render_collision_mesh=False,
+        render_visual_mesh=True,
+        render_gpu_device_id=-1,
+        control_freq=20,
+        lite_physics=True,
+        horizon=1000,
+        ignore_done=False,
+        hard_reset=True,
+        camera_names="agentview",
+        camera_heights=256,
+        camera_widths=256,
+        camera_depths=False,
+        camera_segmentations=None,
+        renderer="mjviewer",
+        renderer_config=None,
+        seed=None,
+    ):
+        self.table_full_size = table_full_size
+        self.table_friction = table_friction
+        self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
+        self.reward_scale = reward_scale
+        self.reward_shaping = reward_shaping
+        self.use_object_obs = use_object_obs
+        self.episode_config: Optional[EpisodeConfig] = None
+        self._next_episode_config: Optional[EpisodeConfig] = None
+        super().__init__(
+            robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
+            base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
+            use_camera_obs=use_camera_obs, has_renderer=has_renderer, has_offscreen_renderer=has_offscreen_renderer,
+            render_camera=render_camera, render_collision_mesh=render_collision_mesh,
+            render_visual_mesh=render_visual_mesh, render_gpu_device_id=render_gpu_device_id,
+            control_freq=control_freq, lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
+            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
+            camera_widths=camera_widths, camera_depths=camera_depths, camera_segmentations=camera_segmentations,
+            renderer=renderer, renderer_config=renderer_config, seed=seed,
+        )
+
+    # ---- episodes ----------------------------------------------------------------------------
+    def set_episode_config(self, config) -> None:
+        """Make the next ``reset()`` set up ``config`` (an EpisodeConfig or its dict) instead of sampling."""
+        if config is not None and not isinstance(config, EpisodeConfig):
+            config = EpisodeConfig.from_dict(config)
+        if config is not None and config.task != self.task_spec.name:
+            raise ValueError(f"episode_config is for task {config.task!r}, this env is {self.task_spec.name!r}")
+        self._next_episode_config = config
+
+    # ---- model -------------------------------------------------------------------------------
+    def _load_model(self):
+        super()._load_model()
+        # The robot base stands where it does in the table frame of policies.geometry.
+        self.robots[0].robot_model.set_base_xpos([g.ROBOT_BASE_XYZ[0], g.ROBOT_BASE_XYZ[1], 0.0])
+        arena = TableArena(
+            table_full_size=self.table_full_size, table_friction=self.table_friction, table_offset=self.table_offset,
+        )
+        arena.set_origin([0, 0, 0])
+        self.cubes = [
+            BoxObject(name=f"cube_{name}", size=[g.CUBE_HALF_SIZE] * 3, rgba=list(g.CUBE_RGBA[i]))
+            for i, name in enumerate(g.CUBE_NAMES)
+        ]
+        self.containers = {}
+        if self.task_spec.has_containers:
+            for ctype, colour in enumerate(g.CONTAINER_TYPES[1:], start=1):
+                self.containers[ctype] = OpenTopBin(f"container_{colour}", rgba=list(g.CONTAINER_RGBA[colour]))
+        objects = self.cubes + list(self.containers.values())
+        self.model = ManipulationTask(
+            mujoco_arena=arena, mujoco_robots=[robot.robot_model for robot in self.robots], mujoco_objects=objects,
+        )
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.cube_body_ids = [self.sim.model.body_name2id(c.root_body) for c in self.cubes]
+        self.container_body_ids = {k: self.sim.model.body_name2id(c.root_body) for k, c in self.containers.items()}
+        gripper = self.robots[0].gripper["right"]
+        self.finger_qpos_ids = [self.sim.model.get_joint_qpos_addr(j) for j in gripper.joints]
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        config = self._next_episode_config or self.task_spec.sample_config(self.rng)
+        self._next_episode_config = None
+        self.episode_config = config
+        for cube, xyz, yaw in zip(self.cubes, config.cube_xyz, config.cube_yaw):
+            quat_wxyz = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            self.sim.data.set_joint_qpos(cube.joints[0], np.r_[np.asarray(xyz) + self.table_offset, quat_wxyz])
+        for ctype, body in self.container_body_ids.items():
+            placed = np.flatnonzero(np.asarray(config.slot_containers) == ctype)
+            if len(placed):
+                x, y = g.SLOT_XY[int(placed[0])]
+                pos = [x, y, TABLE_TOP_Z + g.CONTAINER_HEIGHT / 2]
+            else:
+                pos = [2.0 + ctype, 2.0, _PARKED_Z]
+            self.sim.model.body_pos[body] = pos
+        self.goal_supports = config.goal_supports()
+        self._goal_onehot = np.eye(g.NUM_SUPPORT_CODES, dtype=np.float32)[self.goal_supports]
+
+    # ---- state queries -------------------------------------------------------------------------
+    def cube_positions(self) -> np.ndarray:
+        """(3, 3) cube centres in the table frame (m)."""
+        return np.array([self.sim.data.body_xpos[b] for b in self.cube_body_ids]) - self.table_offset
+
+    def cube_yaws(self) -> np.ndarray:
+        """(3,) cube yaw (rad) from the body quaternions (w, x, y, z)."""
+        q = np.array([self.sim.data.body_xquat[b] for b in self.cube_body_ids])
+        w, x, y, z = q.T
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    def tcp_position(self) -> np.ndarray:
+        """(3,) grip site in the table frame (m)."""
+        return np.array(self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]) - self.table_offset
+
+    def gripper_opening(self) -> float:
+        """Distance between the fingers (m)."""
+        q = self.sim.data.qpos[self.finger_qpos_ids]
+        return float(q[0] - q[1])
+
+    def cube_grasped(self) -> np.ndarray:
+        """(3,) bool: robosuite's grasp check (both finger pads touch the cube) per cube."""
+        gripper = self.robots[0].gripper
+        return np.array([self._check_grasp(gripper=gripper, object_geoms=c) for c in self.cubes])
+
+    def cubes_static(self, lin: float = 1e-2, ang: float = 0.5) -> bool:
+        vel = [self.sim.data.get_joint_qvel(c.joints[0]) for c in self.cubes]
+        return all(np.linalg.norm(v[:3]) <= lin and np.linalg.norm(v[3:]) <= ang for v in vel)
+
+    def relations(self) -> np.ndarray:
+        has = np.asarray(self.episode_config.slot_containers) != g.CONTAINER_NONE
+        return g.relation_matrix(self.cube_positions(), has)
+
+    def abstract_state(self) -> np.ndarray:
+        """(STATE_DIM,) float32 abstract state (see ``policies.state``)."""
+        grasped = self.cube_grasped()
+        return encode_state(
+            self.task_spec.task_id, self.cube_positions(), self.cube_yaws(), self.tcp_position(),
+            self.gripper_opening(), int(np.flatnonzero(grasped)[0]) if grasped.any() else -1,
+            self.episode_config.slot_containers, self.goal_supports,
+        )
+
+    # ---- success and reward ---------------------------------------------------------------------
+    def goals_satisfied(self) -> np.ndarray:
+        return g.goal_satisfied(self.relations(), self._goal_onehot)
+
+    def _check_success(self) -> bool:
+        return bool(self.goals_satisfied().all() and not self.cube_grasped().any() and self.cubes_static())
+
+    MAX_STAGED_REWARD = 2.0 * g.NUM_CUBES + 3.0
+
+    def staged_reward(self) -> float:
+        """2 per met goal relation, plus reaching (<=1), grasping (1) and carrying (<=1) for the
+        next cube in goal order (bottom-up for stacking); the maximum on success."""
+        if self._check_success():
+            return self.MAX_STAGED_REWARD
+        satisfied = self.goals_satisfied()
+        goal = self.goal_supports
+        pending = [i for i in np.argsort(goal_levels(goal), kind="stable") if not satisfied[i] and goal[i] != g.SUPPORT_ANY]
+        reward = 2.0 * satisfied.sum()
+        if pending:
+            cube = pending[0]
+            pos = self.cube_positions()
+            target = _goal_target(goal[cube], pos)
+            reward += 1 - np.tanh(5 * np.linalg.norm(self.tcp_position() - pos[cube]))
+            if self.cube_grasped()[cube]:
+                reward += 1 + (1 - np.tanh(5 * np.linalg.norm(target - pos[cube])))
+        return float(reward)
+
+    def reward(self, action=None) -> float:
+        if self.reward_shaping:
+            reward = self.staged_reward() / self.MAX_STAGED_REWARD
+        else:
+            reward = 1.0 if self._check_success() else 0.0
+        return reward * (self.reward_scale if self.reward_scale is not None else 1.0)
+
+    # ---- observables ----------------------------------------------------------------------------
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        if not self.use_object_obs:
+            return observables
+        modality = "object"
+        sensors, names = [], []
+        for i, name in enumerate(g.CUBE_NAMES):
+
+            def pos(obs_cache, i=i):
+                return self.cube_positions()[i]
+
+            def quat(obs_cache, i=i):
+                w, x, y, z = self.sim.data.body_xquat[self.cube_body_ids[i]]
+                return np.array([x, y, z, w])  # robosuite observes quaternions as (x, y, z, w)
+
+            sensors += [sensor(modality=modality)(pos), sensor(modality=modality)(quat)]
+            names += [f"cube_{name}_pos", f"cube_{name}_quat"]
+
+        def goal(obs_cache):
+            return self._goal_onehot.reshape(-1)
+
+        def slot_containers(obs_cache):
+            return np.eye(g.NUM_CONTAINER_TYPES)[np.asarray(self.episode_config.slot_containers)].reshape(-1)
+
+        sensors += [sensor(modality=modality)(goal), sensor(modality=modality)(slot_containers)]
+        names += ["goal", "slot_containers"]
+        for name, s in zip(names, sensors):
+            observables[name] = Observable(name=name, sensor=s, sampling_rate=self.control_freq)
+        return observables
+
+
+def _goal_target(code: int, pos: np.ndarray) -> np.ndarray:
+    """Table-frame centre (m) where a cube with goal support ``code`` must end up."""
+    if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
+        return pos[code - g.SUPPORT_ON_CUBE] + [0, 0, 2 * g.CUBE_HALF_SIZE]
+    if g.SUPPORT_IN_SLOT <= code < g.SUPPORT_ANY:
+        x, y = g.SLOT_XY[code - g.SUPPORT_IN_SLOT]
+        return np.array([x, y, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE])
+    return np.array([pos[0, 0], pos[0, 1], g.CUBE_HALF_SIZE])
+
+
+class StackCubeSequence(DTHRLTabletopEnv):
+    """Stack the red, green and blue cubes in a sampled order (bottom to top); see
+    ``maniskill_dthrl.tasks.stack_cube_sequence`` for the task card (the same task)."""
+
+    task_spec = STACK
+
+
+class SpatialSort(DTHRLTabletopEnv):
+    """Sort each cube into the bin of its colour where present, ignoring distractor bins; see
+    ``maniskill_dthrl.tasks.spatial_sort`` for the task card (the same task)."""
+
+    task_spec = SORT
