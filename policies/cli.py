@@ -1,6 +1,7 @@
 """The ``dthrl`` command line.
 
     dthrl expert --task stack --backend maniskill --episodes 20 --seed 0 [--json]
+    dthrl parity --task both --episodes 50 [--json]
     dthrl bench [--steps 500] [--json]
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
@@ -60,6 +61,22 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_parity(args: argparse.Namespace) -> int:
+    from .parity import format_parity, run_parity
+
+    tasks = ["stack", "sort"] if args.task == "both" else [args.task]
+    reports = [
+        run_parity(t, episodes=args.episodes, seed=args.seed, tolerance=args.tolerance, progress=not args.no_progress)[0]
+        for t in tasks
+    ]
+    if args.json:
+        out = reports[0].to_dict() if len(reports) == 1 else {r.task: r.to_dict() for r in reports}
+        print(json.dumps(out))
+    else:
+        print("\n".join(format_parity(r) for r in reports))
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -84,6 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_expert)
+
+    p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
+    p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
+    p.add_argument("--episodes", type=_positive_int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tolerance", type=float, default=0.01, help="cube position agreement (m)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_parity)
 
     p = sub.add_parser("bench", help="control steps/s of our tasks vs native StackCube-v1, and expert episodes/s")
     p.add_argument("--steps", type=_positive_int, default=500, help="control steps per measurement")

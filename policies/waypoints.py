@@ -74,6 +74,7 @@ class WaypointPrimitiveController(PrimitiveController):
     SETTLE_TOL = 0.004  # m, TCP distance to a waypoint that counts as reached
     GRASP_TOL = 0.003  # m, the same right before grasping or releasing
     SETTLE_STEPS = 12  # extra steps allowed for the TCP to settle on a waypoint
+    SETTLE_SPEED = 0.0015  # m per control step below which the TCP counts as at rest
     CLEARANCE = 0.05  # m above the tallest object for travel
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4
@@ -84,10 +85,12 @@ class WaypointPrimitiveController(PrimitiveController):
         self._budget_left = 0
         self._gripper = OPEN
         self._rest_yaw = 0.0
+        self._target: Optional[tuple[np.ndarray, float]] = None  # last commanded TCP pose
 
     def _begin_episode(self) -> None:
         self._gripper = OPEN
         self._rest_yaw = self._tcp_yaw()
+        self._target = None
 
     # ---- backend hooks ---------------------------------------------------------------------------
     @abstractmethod
@@ -225,6 +228,7 @@ class WaypointPrimitiveController(PrimitiveController):
         if self._budget_left <= 0:
             raise _BudgetExhausted
         self._send(tcp_pos, yaw, self._gripper)
+        self._target = (np.asarray(tcp_pos, dtype=np.float64), float(yaw))
         self._budget_left -= 1
 
     def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None) -> None:
@@ -237,9 +241,14 @@ class WaypointPrimitiveController(PrimitiveController):
         for k in range(1, n + 1):
             self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n)
         tol = self.SETTLE_TOL if tol is None else tol
+        previous = None
         for _ in range(self.SETTLE_STEPS):
-            if np.linalg.norm(self._tcp() - goal) <= tol:
+            here = self._tcp()
+            # Settled: close to the goal and no longer moving (a lagging arm may pass through).
+            slow = previous is not None and np.linalg.norm(here - previous) <= self.SETTLE_SPEED
+            if slow and np.linalg.norm(here - goal) <= tol:
                 break
+            previous = here
             self._step(goal, yaw_goal)
 
     def _lift_to(self, z: float, yaw: float, carrying: bool = False) -> None:
@@ -247,15 +256,20 @@ class WaypointPrimitiveController(PrimitiveController):
         if here[2] < z - self.SETTLE_TOL:
             self._move_to(np.r_[here[:2], z], yaw, carrying=carrying)
 
+    def _hold_pose(self) -> tuple[np.ndarray, float]:
+        """The pose to hold still at: the last commanded one (where a lagging arm is still
+        heading), or where the TCP is at the start of an episode."""
+        return self._target if self._target is not None else (self._tcp(), self._tcp_yaw())
+
     def _set_gripper(self, command: str, steps: int) -> None:
-        """Hold the TCP where it is and drive the gripper for ``steps`` control steps."""
+        """Hold the TCP still and drive the gripper for ``steps`` control steps."""
         self._gripper = command
-        here, yaw = self._tcp(), self._tcp_yaw()
+        here, yaw = self._hold_pose()
         for _ in range(steps):
             self._step(here, yaw)
 
     def _wait_static(self, max_steps: int) -> None:
-        here, yaw = self._tcp(), self._tcp_yaw()
+        here, yaw = self._hold_pose()
         for _ in range(max_steps):
             if self._cubes_static():
                 return

@@ -32,7 +32,9 @@ def absolute_osc_config(robot: str = "Panda") -> dict:
     absolute targets in the world frame."""
     config = load_composite_controller_config(robot=robot)
     arm = config["body_parts"]["right"] if "right" in config["body_parts"] else config["body_parts"]["arms"]["right"]
-    arm.update(input_type="absolute", input_ref_frame="world", kp=300)
+    # Stiffer and over-damped compared with the default (kp 150, damping 1): it settles on a
+    # waypoint in ~10 control steps without the slow ±1 cm oscillation of the default gains.
+    arm.update(input_type="absolute", input_ref_frame="world", kp=800, damping_ratio=2.0)
     return config
 
 
