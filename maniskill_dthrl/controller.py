@@ -43,6 +43,12 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         render: build a renderer (needed for ``render()``); off by default for speed.
         sim_backend: ManiSkill simulation backend, "physx_cpu" by default.
         budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
+        exact_resets: rebuild the scene at every reset (~0.3 s, on by default), so that an
+            episode does not depend on what ran before it even in its contact dynamics: the same
+            seed and macro-actions give bitwise the same episode in every command. With False,
+            resets are ~100x faster and give the same initial state, but a grasp may come out a
+            few millimetres differently after a different previous episode (PhysX keeps state
+            across resets; see ``DTHRLTabletopEnv._forget_contacts``).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 
@@ -54,9 +60,11 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         render: bool = False,
         sim_backend: str = "physx_cpu",
         budgets: Optional[dict[str, int]] = None,
+        exact_resets: bool = True,
         **env_kwargs: Any,
     ):
         self.task = task
+        self.exact_resets = exact_resets
         self._init_waypoints(budgets)
         kwargs = dict(
             obs_mode="state",
@@ -77,6 +85,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         config = options.get("episode_config")
         if isinstance(config, EpisodeConfig):
             options["episode_config"] = config.to_dict()
+        if self.exact_resets:
+            options["reconfigure"] = True
         self.env.reset(seed=seed, options=options)
         self._begin_episode()
         return self.abstract_state()

@@ -123,6 +123,14 @@ class WaypointPrimitiveController(PrimitiveController):
             reason = "step budget exhausted"
         return PrimitiveResult(reason is None, budget - self._budget_left, reason)
 
+    def hold(self, steps: int) -> None:
+        """Hold the TCP still (gripper unchanged) for ``steps`` control steps, e.g. to let a scene
+        set up by ``reset(options={"episode_config": ...})`` settle."""
+        self._budget_left = steps
+        here, yaw = self._hold_pose()
+        for _ in range(steps):
+            self._step(here, yaw)
+
     # ---- step 1: query ---------------------------------------------------------------------------
     def _query(self) -> DecodedState:
         return decode_state(self.abstract_state())

@@ -165,12 +165,13 @@ def test_preconditions():
     assert symbolic_state(state_of(sort_cfg, cube_xyz=occupied)).supports[1] == g.SUPPORT_IN_SLOT + 1
 
 
-def test_unknown_task_and_backend_errors():
-    from policies.controller import BackendNotAvailableError, make_controller
+def test_unknown_task_and_backend_errors(monkeypatch):
+    from policies import controller
 
     with pytest.raises(ValueError, match="unknown task"):
         get_task("juggle")
     with pytest.raises(ValueError, match="unknown backend"):
-        make_controller("pybullet", "stack")
-    with pytest.raises(BackendNotAvailableError, match="not available yet"):
-        make_controller("robosuite", "stack")
+        controller.make_controller("pybullet", "stack")
+    monkeypatch.setitem(controller.BACKENDS, "isaac", None)  # a backend named but not shipped
+    with pytest.raises(controller.BackendNotAvailableError, match="not available yet"):
+        controller.make_controller("isaac", "stack")

@@ -25,12 +25,12 @@ def test_cli_expert_json(capsys):
     assert out["episodes"] == 1
 
 
-def test_cli_bad_input(capsys):
+@pytest.mark.parametrize("argv", [["expert", "--episodes", "0"], ["expert", "--backend", "pybullet"], ["expert", "--task", "juggle"]])
+def test_cli_bad_input(argv, capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["expert", "--episodes", "0"])
+        main(argv)
     assert exc.value.code == 2
-    assert main(["expert", "--backend", "robosuite", "--episodes", "1", "--no-progress"]) == 2
-    assert "not available yet" in capsys.readouterr().err
+    assert "error" in capsys.readouterr().err
 
 
 def test_bench_reports_every_figure():

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import maniskill_dthrl  # noqa: F401
-from policies import STATE_DIM, STATE_SLICES, BackendNotAvailableError
+from policies import STATE_DIM, STATE_SLICES
 
 from conftest import sort_config, stack_config
 
@@ -32,6 +32,18 @@ def test_spaces_and_seeding(env):
     assert info["task_id"] == int(a[STATE_SLICES["task"]].argmax())
     np.testing.assert_array_equal(info["goal"], a[STATE_SLICES["goal"]])
     assert info["optimal_plan_length"] in (2, 4, 6)
+
+
+def test_same_seed_same_steps_whatever_ran_before(env):
+    # A grasp is where PhysX state left over from an earlier episode would show.
+    outcomes = []
+    for previous in (1, 2, 0):
+        env.reset(seed=5)
+        env.step(previous)  # a different episode before each repetition
+        env.reset(seed=21)
+        outcomes.append(env.step(0)[0])
+    for other in outcomes[1:]:
+        np.testing.assert_array_equal(outcomes[0], other)
 
 
 def test_inapplicable_action_fails_without_ending_the_episode(env):
@@ -75,8 +87,3 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.shape == (512, 512, 3) and frame.dtype == np.uint8
     env.close()
-
-
-def test_robosuite_backend_is_accepted_but_not_available_yet():
-    with pytest.raises(BackendNotAvailableError, match="not available yet"):
-        gym.make("DTHRL-Stack-v0", backend="robosuite")

@@ -58,8 +58,9 @@ class DTHRLTabletopEnv(BaseEnv):
     @property
     def _default_sim_config(self):
         # A 5 mm contact offset (ManiSkill's default is 2 cm) keeps a three-cube tower at rest
-        # instead of jittering at ~2 cm/s; 20 position iterations hold grasps firmly.
-        return SimConfig(scene_config=SceneConfig(contact_offset=0.005, solver_position_iterations=20))
+        # instead of jittering at ~2 cm/s; 20 position iterations hold grasps firmly; bodies
+        # never sleep, since whether one slept is state a reset does not restore.
+        return SimConfig(scene_config=SceneConfig(contact_offset=0.005, solver_position_iterations=20, sleep_threshold=0.0))
 
     # ---- cameras -----------------------------------------------------------------------------
     @property
@@ -136,10 +137,34 @@ class DTHRLTabletopEnv(BaseEnv):
             raise ValueError(f"episode_config is for task {config.task!r}, this env is {self.task_spec.name!r}")
         return config
 
+    def _forget_contacts(self) -> None:
+        """CPU only: make the episode independent of how the previous one ended.
+
+        PhysX keeps contact caches and solver state from the last step, so without this a grasp
+        could come out differently after a different previous episode, and the same seed would
+        not give the same episode step for step. One physics step with the cubes and the robot
+        parked far apart (and the robot's drives aimed at its reset pose) clears what it can:
+        repeating an episode then repeats it exactly. After a *different* previous episode a
+        grasp can still differ by a few millimetres (PhysX state we cannot reach); a reset with
+        ``options={"reconfigure": True}`` rebuilds the scene and is exact (~0.3 s).
+        """
+        robot = self.agent.robot
+        qpos, pose = robot.get_qpos().clone(), robot.pose
+        robot.set_joint_drive_targets(qpos, joints=robot.get_active_joints())
+        for j, cube in enumerate(self.cubes):
+            cube.set_pose(sapien.Pose(p=[10.0 + j, 10.0, 10.0]))
+        robot.set_pose(sapien.Pose(p=[-10.0, -10.0, 10.0]))
+        self.scene.px.step()
+        robot.set_pose(pose)
+        robot.set_qpos(qpos)
+        self._clear_sim_state()
+
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         with torch.device(self.device):
             b = len(env_idx)
-            self.table_scene.initialize(env_idx)
+            self.table_scene.initialize(env_idx)  # the robot at its (seeded, noisy) reset pose
+            if not self.gpu_sim_enabled:
+                self._forget_contacts()
             configs = [self._episode_config_for(int(i), options) for i in env_idx.tolist()]
             for i, config in zip(env_idx.tolist(), configs):
                 self.episode_configs[i] = config
@@ -157,6 +182,7 @@ class DTHRLTabletopEnv(BaseEnv):
             )
             levels = np.stack([goal_levels(goal) for goal in goals])
             self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
+            self._cube_pos_before = self.cube_positions().clone()
             for ctype, actor in self.containers.items():
                 p = np.tile(np.asarray(self._parked_pose(ctype).p, np.float32), (b, 1))
                 for row in range(b):
@@ -265,13 +291,19 @@ class DTHRLTabletopEnv(BaseEnv):
     STATIC_LIN_VEL = 1e-2  # m/s, as StackCube-v1
     STATIC_ANG_VEL = 0.5  # rad/s
 
+    def _before_control_step(self):
+        self._cube_pos_before = self.cube_positions().clone()
+
     def evaluate(self) -> dict[str, torch.Tensor]:
         pos = self.cube_positions()
         satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, 3)
         grasped = self.cube_grasped()
-        lin = torch.stack([c.linear_velocity for c in self.cubes], 1)  # (b, 3, 3)
+        # Linear speed from the displacement over the last control step: PhysX's TGS solver reports
+        # ~1.5 cm/s of velocity for the cubes of a tower that does not move at all (unless they
+        # sleep, which we disable for determinism), so reported velocities cannot tell "static".
+        speed = torch.linalg.norm(pos - self._cube_pos_before, dim=-1) * self.control_freq
         ang = torch.stack([c.angular_velocity for c in self.cubes], 1)
-        static = (torch.linalg.norm(lin, dim=-1) <= self.STATIC_LIN_VEL) & (torch.linalg.norm(ang, dim=-1) <= self.STATIC_ANG_VEL)
+        static = (speed <= self.STATIC_LIN_VEL) & (torch.linalg.norm(ang, dim=-1) <= self.STATIC_ANG_VEL)
         success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
         return {
             "success": success,

@@ -1,0 +1,184 @@
+"""The robosuite backend: registration, the tasks as robosuite envs, seeding, success detection,
+the primitives' success and failure paths, the gym views, and parity with ManiSkill."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import robosuite
+import robosuite_dthrl  # noqa: F401
+from policies import STATE_DIM
+from policies import geometry as g
+from policies.controller import make_controller
+from policies.tasks import symbolic_state
+
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
+
+HEADLESS = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
+
+
+@pytest.fixture(scope="module")
+def rs_stack():
+    c = make_controller("robosuite", "stack")
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def rs_sort():
+    c = make_controller("robosuite", "sort")
+    yield c
+    c.close()
+
+
+def supports(c):
+    return symbolic_state(c.abstract_state()).supports
+
+
+def test_registered_in_robosuites_registry():
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    assert {"StackCubeSequence", "SpatialSort"} <= set(REGISTERED_ENVS)
+    env = robosuite.make("SpatialSort", **HEADLESS, seed=3)
+    obs = env.reset()
+    for key in ("cube_red_pos", "cube_blue_quat", "goal", "slot_containers", "object-state", "robot0_proprio-state"):
+        assert key in obs
+    assert obs["goal"].shape == (3 * g.NUM_SUPPORT_CODES,)
+    # cubes rest on the table top, in the table frame
+    np.testing.assert_allclose(obs["cube_red_pos"][2], g.CUBE_HALF_SIZE, atol=2e-3)
+    env.close()
+
+
+def test_camera_observations_render_offscreen():
+    env = robosuite.make(
+        "StackCubeSequence", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
+    )
+    image = env.reset()["agentview_image"]
+    assert image.shape == (64, 64, 3) and image.std() > 1.0
+    env.close()
+
+
+def test_seeding_and_no_hard_reset(rs_sort):
+    sim = rs_sort.env.sim
+    a = rs_sort.reset(seed=7)
+    b = rs_sort.reset(seed=8)
+    c = rs_sort.reset(seed=7)
+    np.testing.assert_array_equal(a, c)
+    assert not np.allclose(a, b)
+    assert rs_sort.env.sim is sim  # hard_reset=False: resets do not recompile the model
+
+
+def test_success_detection(rs_stack, rs_sort):
+    rs_stack.reset(seed=0, options={"episode_config": stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((2, 0, 1)))})
+    rs_stack.hold(3)
+    assert rs_stack.evaluate()["success"] and rs_stack.env._check_success()
+    rs_stack.reset(seed=0, options={"episode_config": stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((0, 2, 1)))})
+    assert not rs_stack.evaluate()["success"]
+    xyz = table_xyz((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15))
+    xyz[1] = in_slot_xyz(0)
+    rs_sort.reset(seed=0, options={"episode_config": sort_config(slots=(2, 5, 4), cube_xyz=xyz)})
+    rs_sort.hold(3)
+    assert rs_sort.evaluate()["success"], "only green has a bin (black and brown are distractors)"
+    xyz[1] = in_slot_xyz(1)
+    rs_sort.reset(seed=0, options={"episode_config": sort_config(slots=(2, 5, 4), cube_xyz=xyz)})
+    rs_sort.hold(3)
+    assert not rs_sort.evaluate()["success"]
+
+
+def test_pick_place_on_and_failures(rs_stack):
+    c = rs_stack
+    c.reset(seed=0, options={"episode_config": stack_config()})
+    assert c.execute("place_on(red)").reason == "not holding a cube"
+    r = c.execute("pick(blue)")
+    assert r.success and 0 < r.steps <= c.budgets["pick"]
+    assert c.execute("pick(red)").reason == "already holding a cube"
+    assert c.execute("place_in(slot0)").reason == "this task has no containers"
+    r = c.execute("place_on(red)")
+    assert r.success, r.reason
+    assert supports(c)[2] == g.SUPPORT_ON_CUBE + 0
+    assert "not clear" in c.execute("pick(red)").reason
+
+
+def test_put_down_and_place_in(rs_sort):
+    c = rs_sort
+    xyz = table_xyz((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15))
+    xyz[2] = in_slot_xyz(2)
+    c.reset(seed=0, options={"episode_config": sort_config(slots=(1, 4, 3), cube_xyz=xyz)})
+    assert c.execute("pick(red)").success
+    assert c.execute("place_in(slot2)").reason == "slot is already occupied"
+    assert c.execute("put_down(table)").success and supports(c)[0] == g.SUPPORT_TABLE
+    assert c.execute("pick(red)").success
+    r = c.execute("place_in(slot0)")
+    assert r.success, r.reason
+    assert c.evaluate()["success"]
+
+
+def test_grasp_missed_placement_missed_and_budget(rs_stack, monkeypatch):
+    c = rs_stack
+    c.reset(seed=0, options={"episode_config": stack_config()})
+    real_query = c._query
+
+    def shifted(dy):
+        def query():
+            s = real_query()
+            s.cube_pos[0, 1] += dy
+            return s
+        return query
+
+    monkeypatch.setattr(c, "_query", shifted(0.08))
+    r = c.execute("pick(red)")
+    assert not r.success and r.reason == "grasp missed"
+    monkeypatch.setattr(c, "_query", real_query)
+    assert c.execute("pick(green)").success
+    monkeypatch.setattr(c, "_query", shifted(0.10))
+    r = c.execute("place_on(red)")
+    assert not r.success and r.reason == "placement missed"
+    monkeypatch.setattr(c, "_query", real_query)
+    c.budgets["pick"] = 5
+    try:
+        r = c.execute("pick(blue)")
+        assert (r.success, r.steps, r.reason) == (False, 5, "step budget exhausted")
+    finally:
+        c.budgets["pick"] = c.STEP_BUDGETS["pick"]
+
+
+@pytest.mark.parametrize("gym_id", ["DTHRL-Stack-v0", "DTHRL-Sort-v0"])
+def test_hierarchical_env_over_robosuite(gym_id):
+    env = gym.make(gym_id, backend="robosuite")
+    assert env.observation_space.shape == (STATE_DIM,) and env.action_space.n == 10
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=4)
+    assert info["optimal_plan_length"] in (2, 4, 6)
+    env.close()
+
+
+def test_low_level_gym_env():
+    env = gym.make("RobosuiteSpatialSort-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    a, _ = env.reset(seed=2)
+    b, _ = env.reset(seed=2)
+    np.testing.assert_array_equal(a, b)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert obs.shape == env.observation_space.shape and reward == 0.0 and not terminated
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["stack", "sort"])
+def test_parity_with_maniskill(task):
+    from policies.parity import run_parity
+
+    report, records = run_parity(task, episodes=2, seed=10, progress=False)
+    assert report.both_succeeded == 1.0, records
+    assert report.max_error <= 0.01
+
+
+def test_cli_expert_on_robosuite(capsys):
+    import json
+
+    from policies.cli import main
+
+    assert main(["expert", "--task", "stack", "--backend", "robosuite", "--episodes", "1", "--json", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["backend"] == "robosuite" and out["success_rate"] == 1.0
