@@ -87,6 +87,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> None:
+    """The options every episode-running command shares."""
+    p.add_argument("--task", choices=["stack", "sort", "both"], default=task)
+    p.add_argument("--episodes", type=_positive_int, default=episodes)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .controller import BACKENDS
 
@@ -94,21 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("expert", help="run the optimal symbolic expert through the primitives and report its success")
-    p.add_argument("--task", choices=["stack", "sort", "both"], default="stack")
+    _add_episode_args(p, task="stack", episodes=20)
     p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
-    p.add_argument("--episodes", type=_positive_int, default=20)
-    p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
-    p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
-    p.add_argument("--episodes", type=_positive_int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    _add_episode_args(p, task="both", episodes=50)
     p.add_argument("--tolerance", type=float, default=0.01, help="cube position agreement (m)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_parity)
 
     p = sub.add_parser("bench", help="control steps/s of our tasks vs native StackCube-v1, and expert episodes/s")

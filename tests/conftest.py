@@ -8,22 +8,24 @@ from policies import geometry as g
 from policies.tasks import EpisodeConfig
 
 
-@pytest.fixture(scope="module")
-def stack_controller():
-    from policies.controller import make_controller
+def controller_fixture(backend: str, task: str):
+    """A module-scoped fixture holding one primitive controller of ``backend`` for ``task``."""
 
-    c = make_controller("maniskill", "stack")
-    yield c
-    c.close()
+    @pytest.fixture(scope="module")
+    def fixture():
+        from policies.controller import make_controller
+
+        c = make_controller(backend, task)
+        yield c
+        c.close()
+
+    return fixture
 
 
-@pytest.fixture(scope="module")
-def sort_controller():
-    from policies.controller import make_controller
-
-    c = make_controller("maniskill", "sort")
-    yield c
-    c.close()
+stack_controller = controller_fixture("maniskill", "stack")
+sort_controller = controller_fixture("maniskill", "sort")
+rs_stack = controller_fixture("robosuite", "stack")
+rs_sort = controller_fixture("robosuite", "sort")
 
 
 def table_xyz(*xy):

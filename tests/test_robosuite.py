@@ -13,23 +13,9 @@ from policies import geometry as g
 from policies.controller import make_controller
 from policies.tasks import symbolic_state
 
-from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
+from conftest import in_slot_xyz, rs_sort, rs_stack, sort_config, stack_config, table_xyz, tower_xyz  # noqa: F401
 
 HEADLESS = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
-
-
-@pytest.fixture(scope="module")
-def rs_stack():
-    c = make_controller("robosuite", "stack")
-    yield c
-    c.close()
-
-
-@pytest.fixture(scope="module")
-def rs_sort():
-    c = make_controller("robosuite", "sort")
-    yield c
-    c.close()
 
 
 def supports(c):
