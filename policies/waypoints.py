@@ -71,6 +71,7 @@ class WaypointPrimitiveController(PrimitiveController):
     """Control steps (20 Hz) a primitive may take before it fails with "step budget exhausted"."""
     MAX_SEGMENT_STEP = 0.025  # m per control step on free moves
     MAX_CARRY_STEP = 0.02  # m per control step while holding a cube
+    MAX_YAW_STEP = 0.12  # rad per control step
     SETTLE_TOL = 0.004  # m, TCP distance to a waypoint that counts as reached
     GRASP_TOL = 0.003  # m, the same right before grasping or releasing
     SETTLE_STEPS = 12  # extra steps allowed for the TCP to settle on a waypoint
@@ -243,9 +244,11 @@ class WaypointPrimitiveController(PrimitiveController):
         """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle."""
         start = self._tcp()
         max_step = self.MAX_CARRY_STEP if carrying else self.MAX_SEGMENT_STEP
-        n = max(1, int(np.ceil(np.linalg.norm(goal - start) / max_step)))
         yaw_start = self._tcp_yaw()
         yaw_goal = nearest_equivalent(yaw, yaw_start, 2 * np.pi)
+        # Turn the wrist gradually too: a large orientation jump sends an operational-space
+        # controller (robosuite's OSC) through wild joint configurations.
+        n = max(1, int(np.ceil(max(np.linalg.norm(goal - start) / max_step, abs(yaw_goal - yaw_start) / self.MAX_YAW_STEP))))
         for k in range(1, n + 1):
             self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n)
         tol = self.SETTLE_TOL if tol is None else tol

@@ -15,12 +15,19 @@ from scipy.spatial.transform import Rotation
 
 import robosuite
 from robosuite.controllers import load_composite_controller_config
+from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 
 from policies.tasks import EpisodeConfig, TaskSpec
 from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
 from .tasks import TABLE_TOP_Z
+
+POSTURE_KP = 400.0
+"""Extra null-space stiffness (1/s^2) pulling the arm towards its reset posture, on top of the
+OSC's own 10. With the hand pointing down the Panda's fifth and seventh joints turn it about
+nearly the same axis, and with only the OSC's gain the fifth one drifted by up to 2.5 rad over an
+episode until the sixth hit its limit and far reaches failed (40 and 150 were not enough)."""
 
 GRIPPER_LEVEL = {OPEN: -1.0, CLOSED: 1.0, RELEASE: -0.5}
 """Target of robosuite's incremental Panda gripper command (-1 open, 1 closed) per command;
@@ -45,6 +52,21 @@ def _grasp_rotation(yaw: float) -> np.ndarray:
     closing = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     approaching = np.array([0.0, 0.0, -1.0])
     return np.stack([closing, np.cross(approaching, closing), approaching], axis=1)
+
+
+def _add_posture_control(arm, joint_kp: float) -> None:
+    """Add null-space posture torques to one OSC arm controller instance (robosuite fixes the
+    gain of its own at 10)."""
+    osc_torques = arm.run_controller
+
+    def run_controller():
+        torques = osc_torques()
+        *_, nullspace = opspace_matrices(arm.mass_matrix, arm.J_full, arm.J_pos, arm.J_ori)
+        return torques + nullspace_torques(
+            arm.mass_matrix, nullspace, arm.initial_joint, arm.joint_pos, arm.joint_vel, joint_kp=joint_kp
+        )
+
+    arm.run_controller = run_controller
 
 
 def make_task_env(task: TaskSpec, render: bool = False, **kwargs: Any):
@@ -100,6 +122,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         config = options.get("episode_config")
         self.env.set_episode_config(config.to_dict() if isinstance(config, EpisodeConfig) else config)
         self.env.reset()
+        # robosuite builds new controllers at every reset: extend this episode's arm controller.
+        _add_posture_control(self.env.robots[0].part_controllers["right"], POSTURE_KP)
         self._begin_episode()
         return self.abstract_state()
 

@@ -31,6 +31,9 @@ from policies.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
 
 TABLE_TOP_Z = 0.8
 """Height of the table top in robosuite's world (m): the table frame's origin is (0, 0, 0.8)."""
+PANDA_MOUNT_HEIGHT = 0.912
+"""Height (m) of the Panda's base above the point ``set_base_xpos`` places, on robosuite's
+default mount (checked by the tests)."""
 _PARKED_Z = -1.0  # unused bins wait below the floor
 
 
@@ -132,8 +135,11 @@ class DTHRLTabletopEnv(ManipulationEnv):
     # ---- model -------------------------------------------------------------------------------
     def _load_model(self):
         super()._load_model()
-        # The robot base stands where it does in the table frame of policies.geometry.
-        self.robots[0].robot_model.set_base_xpos([g.ROBOT_BASE_XYZ[0], g.ROBOT_BASE_XYZ[1], 0.0])
+        # The robot base stands where it does in the table frame of policies.geometry: at the
+        # height of the table top, like ManiSkill's (robosuite's mount would lift it 11 cm higher,
+        # and a top-down reach to the far corner of the spawn region would hit a wrist limit).
+        bx, by, bz = g.ROBOT_BASE_XYZ
+        self.robots[0].robot_model.set_base_xpos([bx, by, TABLE_TOP_Z + bz - PANDA_MOUNT_HEIGHT])
         arena = TableArena(
             table_full_size=self.table_full_size, table_friction=self.table_friction, table_offset=self.table_offset,
         )

@@ -31,8 +31,10 @@ def test_registered_in_robosuites_registry():
     for key in ("cube_red_pos", "cube_blue_quat", "goal", "slot_containers", "object-state", "robot0_proprio-state"):
         assert key in obs
     assert obs["goal"].shape == (3 * g.NUM_SUPPORT_CODES,)
-    # cubes rest on the table top, in the table frame
+    # cubes rest on the table top, in the table frame; the robot base stands where ManiSkill's does
     np.testing.assert_allclose(obs["cube_red_pos"][2], g.CUBE_HALF_SIZE, atol=2e-3)
+    base = env.sim.data.body_xpos[env.sim.model.body_name2id("robot0_base")] - env.table_offset
+    np.testing.assert_allclose(base, g.ROBOT_BASE_XYZ, atol=1e-6)
     env.close()
 
 
