@@ -77,6 +77,7 @@ class WaypointPrimitiveController(PrimitiveController):
     SETTLE_STEPS = 12  # extra steps allowed for the TCP to settle on a waypoint
     SETTLE_SPEED = 0.0015  # m per control step below which the TCP counts as at rest
     CLEARANCE = 0.05  # m above the tallest object for travel
+    HAND_MARGIN = 0.01  # m of gap between the hand and other cubes that counts as clear
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
@@ -148,15 +149,15 @@ class WaypointPrimitiveController(PrimitiveController):
     # ---- step 2: waypoints, and the primitives built from them -------------------------------------
     def _choose_yaw(self, yaw: float, s: DecodedState, tcp_target: np.ndarray, ignore: set) -> float:
         """Of the two hand orientations congruent to ``yaw`` modulo 90 degrees within 90 degrees
-        of the rest pose, the one that keeps the hand clearest of other cubes; on a tie the one
-        needing the least wrist rotation."""
+        of the rest pose, the one that keeps the hand clear of other cubes (by ``HAND_MARGIN``);
+        when both do (or neither), the one nearer the rest pose: big wrist turns are where arms
+        get into awkward joint configurations."""
         low = self._rest_yaw - np.pi / 2
         first = low + (yaw - low) % (np.pi / 2)
-        current = self._tcp_yaw()
 
         def score(candidate):
             gap = hand_clearance(s.cube_pos, ignore, tcp_target[:2], tcp_target[2], candidate)
-            return (min(gap, 0.02), -abs(nearest_equivalent(candidate, current, 2 * np.pi) - current))
+            return (min(gap, self.HAND_MARGIN), -abs(candidate - self._rest_yaw))
 
         return max((first, first + np.pi / 2), key=score)
 
