@@ -13,7 +13,6 @@ to the table top (``table_offset``).
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Optional
 
 import numpy as np

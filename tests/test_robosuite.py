@@ -10,10 +10,9 @@ import robosuite
 import robosuite_dthrl  # noqa: F401
 from policies import STATE_DIM
 from policies import geometry as g
-from policies.controller import make_controller
 from policies.tasks import symbolic_state
 
-from conftest import in_slot_xyz, rs_sort, rs_stack, sort_config, stack_config, table_xyz, tower_xyz  # noqa: F401
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
 HEADLESS = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
 

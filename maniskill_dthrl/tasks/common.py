@@ -10,7 +10,7 @@ GPU simulation give the same episodes for the same seeds.
 
 from __future__ import annotations
 
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 import sapien
