@@ -69,6 +69,10 @@ STACK_XY_TOL = float(np.hypot(CUBE_HALF_SIZE, CUBE_HALF_SIZE)) + 0.005
 """Max xy offset (m) between two cubes for the upper one to count as resting on the lower one."""
 REST_Z_TOL = 0.01
 """Max deviation (m) from the resting height for on-table / on-cube / in-bin relations."""
+STATIC_LIN_SPEED = 1e-2
+"""A cube moving slower than this (m/s) counts as static (StackCube-v1's threshold)."""
+STATIC_ANG_SPEED = 0.5
+"""... and turning slower than this (rad/s)."""
 TABLE_EXTENT_XY = ((-0.35, 0.25), (-0.35, 0.35))
 """Part of the table (m) on which a cube counts as lying on the table (and not off its edge)."""
 

@@ -116,9 +116,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         if seed is not None:
             # robosuite draws every reset from env.rng: reseeding it makes the episode a function of the seed.
             self.env.rng = np.random.default_rng(seed)
-            sampler = getattr(self.env, "placement_initializer", None)
-            if sampler is not None:
-                sampler.rng = self.env.rng
         config = options.get("episode_config")
         self.env.set_episode_config(config.to_dict() if isinstance(config, EpisodeConfig) else config)
         self.env.reset()
@@ -131,16 +128,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         return self.env.abstract_state()
 
     def evaluate(self) -> dict[str, Any]:
-        satisfied = self.env.goals_satisfied()
-        grasped = self.env.cube_grasped()
-        static = self.env.cubes_static()
-        return {
-            "success": bool(satisfied.all() and not grasped.any() and static),
-            "goals_satisfied": int(satisfied.sum()),
-            "cube_satisfied": satisfied,
-            "cube_grasped": grasped,
-            "cubes_static": static,
-        }
+        return self.env.evaluate()
 
     def render(self) -> np.ndarray:
         if not self._render:

@@ -207,9 +207,9 @@ class DTHRLTabletopEnv(ManipulationEnv):
         gripper = self.robots[0].gripper
         return np.array([self._check_grasp(gripper=gripper, object_geoms=c) for c in self.cubes])
 
-    def cubes_static(self, lin: float = 1e-2, ang: float = 0.5) -> bool:
+    def cubes_static(self) -> bool:
         vel = [self.sim.data.get_joint_qvel(c.joints[0]) for c in self.cubes]
-        return all(np.linalg.norm(v[:3]) <= lin and np.linalg.norm(v[3:]) <= ang for v in vel)
+        return all(np.linalg.norm(v[:3]) <= g.STATIC_LIN_SPEED and np.linalg.norm(v[3:]) <= g.STATIC_ANG_SPEED for v in vel)
 
     def relations(self) -> np.ndarray:
         has = np.asarray(self.episode_config.slot_containers) != g.CONTAINER_NONE
@@ -225,20 +225,32 @@ class DTHRLTabletopEnv(ManipulationEnv):
         )
 
     # ---- success and reward ---------------------------------------------------------------------
-    def goals_satisfied(self) -> np.ndarray:
-        return g.goal_satisfied(self.relations(), self._goal_onehot)
+    def evaluate(self) -> dict:
+        """Success and its parts, like the ManiSkill tasks' ``evaluate()``: every goal relation
+        holds, no cube is grasped and all cubes are static."""
+        satisfied = g.goal_satisfied(self.relations(), self._goal_onehot)
+        grasped = self.cube_grasped()
+        static = self.cubes_static()
+        return {
+            "success": bool(satisfied.all() and not grasped.any() and static),
+            "goals_satisfied": int(satisfied.sum()),
+            "cube_satisfied": satisfied,
+            "cube_grasped": grasped,
+            "cubes_static": static,
+        }
 
     def _check_success(self) -> bool:
-        return bool(self.goals_satisfied().all() and not self.cube_grasped().any() and self.cubes_static())
+        return self.evaluate()["success"]
 
     MAX_STAGED_REWARD = 2.0 * g.NUM_CUBES + 3.0
 
     def staged_reward(self) -> float:
         """2 per met goal relation, plus reaching (<=1), grasping (1) and carrying (<=1) for the
         next cube in goal order (bottom-up for stacking); the maximum on success."""
-        if self._check_success():
+        info = self.evaluate()
+        if info["success"]:
             return self.MAX_STAGED_REWARD
-        satisfied = self.goals_satisfied()
+        satisfied = info["cube_satisfied"]
         goal = self.goal_supports
         pending = [i for i in np.argsort(goal_levels(goal), kind="stable") if not satisfied[i] and goal[i] != g.SUPPORT_ANY]
         reward = 2.0 * satisfied.sum()
@@ -247,7 +259,7 @@ class DTHRLTabletopEnv(ManipulationEnv):
             pos = self.cube_positions()
             target = _goal_target(goal[cube], pos)
             reward += 1 - np.tanh(5 * np.linalg.norm(self.tcp_position() - pos[cube]))
-            if self.cube_grasped()[cube]:
+            if info["cube_grasped"][cube]:
                 reward += 1 + (1 - np.tanh(5 * np.linalg.norm(target - pos[cube])))
         return float(reward)
 

@@ -288,9 +288,6 @@ class DTHRLTabletopEnv(BaseEnv):
         ])
 
     # ---- evaluation --------------------------------------------------------------------------
-    STATIC_LIN_VEL = 1e-2  # m/s, as StackCube-v1
-    STATIC_ANG_VEL = 0.5  # rad/s
-
     def _before_control_step(self):
         self._cube_pos_before = self.cube_positions().clone()
 
@@ -303,7 +300,7 @@ class DTHRLTabletopEnv(BaseEnv):
         # sleep, which we disable for determinism), so reported velocities cannot tell "static".
         speed = torch.linalg.norm(pos - self._cube_pos_before, dim=-1) * self.control_freq
         ang = torch.stack([c.angular_velocity for c in self.cubes], 1)
-        static = (speed <= self.STATIC_LIN_VEL) & (torch.linalg.norm(ang, dim=-1) <= self.STATIC_ANG_VEL)
+        static = (speed <= g.STATIC_LIN_SPEED) & (torch.linalg.norm(ang, dim=-1) <= g.STATIC_ANG_SPEED)
         success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
         return {
             "success": success,
