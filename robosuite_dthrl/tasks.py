@@ -257,7 +257,7 @@ class DTHRLTabletopEnv(ManipulationEnv):
         if pending:
             cube = pending[0]
             pos = self.cube_positions()
-            target = _goal_target(goal[cube], pos)
+            target = _goal_target(goal[cube], pos, cube)
             reward += 1 - np.tanh(5 * np.linalg.norm(self.tcp_position() - pos[cube]))
             if info["cube_grasped"][cube]:
                 reward += 1 + (1 - np.tanh(5 * np.linalg.norm(target - pos[cube])))
@@ -302,14 +302,15 @@ class DTHRLTabletopEnv(ManipulationEnv):
         return observables
 
 
-def _goal_target(code: int, pos: np.ndarray) -> np.ndarray:
-    """Table-frame centre (m) where a cube with goal support ``code`` must end up."""
+def _goal_target(code: int, pos: np.ndarray, cube: int) -> np.ndarray:
+    """Table-frame centre (m) where ``cube``, with goal support ``code``, must end up (on the
+    table: where it is, at resting height; as in the ManiSkill tasks' dense reward)."""
     if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
         return pos[code - g.SUPPORT_ON_CUBE] + [0, 0, 2 * g.CUBE_HALF_SIZE]
     if g.SUPPORT_IN_SLOT <= code < g.SUPPORT_ANY:
         x, y = g.SLOT_XY[code - g.SUPPORT_IN_SLOT]
         return np.array([x, y, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE])
-    return np.array([pos[0, 0], pos[0, 1], g.CUBE_HALF_SIZE])
+    return np.array([pos[cube, 0], pos[cube, 1], g.CUBE_HALF_SIZE])
 
 
 class StackCubeSequence(DTHRLTabletopEnv):
