@@ -47,17 +47,17 @@ class EpisodeRecord:
 def run_expert_episode(env: gym.Env, seed: int) -> EpisodeRecord:
     """One expert episode in a hierarchical env (``DTHRL-*-v0``)."""
     task = env.unwrapped.task
-    expert = SymbolicExpert(task)
     obs, info = env.reset(seed=seed)
     record = EpisodeRecord(seed, False, 0, info["optimal_plan_length"], 0, [], [])
     while True:
-        action = expert.act(obs)
-        if action is None:
-            if task.optimal_plan(obs) is None:
+        plan = task.optimal_plan(obs)  # what SymbolicExpert.act reads; the whole plan tells why it is empty
+        if not plan:
+            if plan is None:
                 record.failure = "goal unreachable from the current scene"
             else:
                 record.failure = "symbolic goal reached but the simulator reports no success"
             break
+        action = plan[0]
         obs, reward, terminated, truncated, info = env.step(action)
         record.actions.append(action)
         record.durations.append(info["duration"])
