@@ -21,6 +21,21 @@ RESET_EVERY = 100
 WARMUP_STEPS = 20
 
 
+def _timed_steps(steps: int, reset, action, step) -> float:
+    """Control steps/s of ``step(action())`` over ``steps`` calls after a warm-up, calling
+    ``reset(k)`` every ``RESET_EVERY`` steps; only ``step`` is timed."""
+    elapsed = 0.0
+    for k in range(WARMUP_STEPS + steps):
+        if k % RESET_EVERY == 0:
+            reset(k)
+        a = action()
+        t = time.perf_counter()
+        step(a)
+        if k >= WARMUP_STEPS:
+            elapsed += time.perf_counter() - t
+    return steps / elapsed
+
+
 def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: int) -> float:
     import gymnasium as gym
     import torch
@@ -32,24 +47,22 @@ def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: 
         render_backend="none", disable_env_checker=True,
     )
     rng = np.random.default_rng(seed)
+    env.action_space.seed(seed)
+    sim = env.unwrapped
+    home = {}
+
+    def reset(k):
+        env.reset(seed=seed + k)
+        home["p"] = sim.agent.tcp.pose.p[0].cpu().numpy() - sim.agent.robot.pose.p[0].cpu().numpy()
+
+    def action():
+        if control_mode == "pd_ee_pose":
+            # Pointing down, within 5 cm of the reset pose: the kind of target a primitive sends.
+            return np.r_[home["p"] + rng.uniform(-0.05, 0.05, 3), np.pi, 0.0, 0.0, rng.choice([-1.0, 1.0])]
+        return env.action_space.sample()
+
     try:
-        env.action_space.seed(seed)
-        sim = env.unwrapped
-        elapsed = 0.0
-        for k in range(WARMUP_STEPS + steps):
-            if k % RESET_EVERY == 0:
-                env.reset(seed=seed + k)
-                home = sim.agent.tcp.pose.p[0].cpu().numpy() - sim.agent.robot.pose.p[0].cpu().numpy()
-            if control_mode == "pd_ee_pose":
-                # Pointing down, within 5 cm of the reset pose: the kind of target a primitive sends.
-                action = np.r_[home + rng.uniform(-0.05, 0.05, 3), np.pi, 0.0, 0.0, rng.choice([-1.0, 1.0])]
-            else:
-                action = env.action_space.sample()
-            t = time.perf_counter()
-            env.step(torch.as_tensor(action, dtype=torch.float32))
-            if k >= WARMUP_STEPS:
-                elapsed += time.perf_counter() - t
-        return steps / elapsed
+        return _timed_steps(steps, reset, action, lambda a: env.step(torch.as_tensor(a, dtype=torch.float32)))
     finally:
         env.close()
 
@@ -73,59 +86,62 @@ def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed
     env = robosuite.make(env_name, **kwargs)
     rng = np.random.default_rng(seed)
     low, high = env.action_spec
+    home = {}
+
+    def reset(k):
+        env.reset()
+        site = env.robots[0].eef_site_id["right"]
+        home["p"] = np.array(env.sim.data.site_xpos[site])
+        home["rot"] = Rotation.from_matrix(env.sim.data.site_xmat[site].reshape(3, 3)).as_rotvec()
+
+    def action():
+        if controller == "absolute":
+            return np.r_[home["p"] + rng.uniform(-0.05, 0.05, 3), home["rot"], rng.choice([-1.0, 1.0])]
+        return rng.uniform(low, high)
+
     try:
-        elapsed = 0.0
-        for k in range(WARMUP_STEPS + steps):
-            if k % RESET_EVERY == 0:
-                env.reset()
-                site = env.robots[0].eef_site_id["right"]
-                home = np.array(env.sim.data.site_xpos[site])
-                home_rot = Rotation.from_matrix(env.sim.data.site_xmat[site].reshape(3, 3)).as_rotvec()
-            if controller == "absolute":
-                action = np.r_[home + rng.uniform(-0.05, 0.05, 3), home_rot, rng.choice([-1.0, 1.0])]
-            else:
-                action = rng.uniform(low, high)
-            t = time.perf_counter()
-            env.step(action)
-            if k >= WARMUP_STEPS:
-                elapsed += time.perf_counter() - t
-        return steps / elapsed
+        return _timed_steps(steps, reset, action, env.step)
     finally:
         env.close()
 
 
-def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True) -> dict:
-    """All figures of ``dthrl bench`` as one dict (see the module docstring)."""
+def _interleaved_medians(measure, modes, names, steps: int, seed: int, repeats: int, desc: str, progress: bool) -> dict:
+    """{mode: {name: median steps/s}} of ``measure(name, mode, steps, seed + r)`` over ``repeats``
+    rounds, each round measuring every (mode, name) once, so slow phases of the machine hit all
+    alike; each table also gets ``<name>/native_ratio`` against its first name (the native task)."""
     from tqdm import tqdm
 
+    jobs = [(r, m, n) for r in range(repeats) for m in modes for n in names]
+    samples: dict = {}
+    for r, mode, name in tqdm(jobs, desc=desc, disable=not progress, leave=False):
+        samples.setdefault((mode, name), []).append(measure(name, mode, steps, seed + r))
+    tables: dict = {}
+    for (mode, name), values in samples.items():
+        tables.setdefault(mode, {})[name] = float(np.median(values))
+    native, ours = names[0], names[1:]
+    for table in tables.values():
+        for name in ours:
+            table[f"{name}/native_ratio"] = table[name] / table[native]
+    return tables
+
+
+def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True) -> dict:
+    """All figures of ``dthrl bench`` as one dict (see the module docstring)."""
     from .expert import run_expert
     from .tasks import TASKS
 
-    modes = ("pd_joint_delta_pos", "pd_ee_pose")
-    envs = [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()]
-    jobs = [(r, m, e) for r in range(repeats) for m in modes for e in envs]
-    result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats, "maniskill": {}}
-    samples: dict = {}
-    for r, mode, env_id in tqdm(jobs, desc="bench control steps", disable=not progress, leave=False):
-        samples.setdefault((mode, env_id), []).append(_control_steps_per_second(env_id, mode, steps, seed + r))
-    for (mode, env_id), values in samples.items():
-        result["maniskill"].setdefault(mode, {})[env_id] = float(np.median(values))
-    rs_modes = ("delta", "absolute")
-    rs_envs = [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()]
-    rs_jobs = [(r, m, e) for r in range(repeats) for m in rs_modes for e in rs_envs]
-    rs_samples: dict = {}
-    for r, mode, name in tqdm(rs_jobs, desc="bench robosuite", disable=not progress, leave=False):
-        rs_samples.setdefault((mode, name), []).append(_robosuite_steps_per_second(name, mode, steps, seed + r))
-    result["robosuite"] = {}
-    for (mode, name), values in rs_samples.items():
-        result["robosuite"].setdefault(f"osc_pose_{mode}", {})[name] = float(np.median(values))
-    for table in result["robosuite"].values():
-        for t in TASKS.values():
-            table[f"{t.robosuite_name}/native_ratio"] = table[t.robosuite_name] / table[NATIVE_ROBOSUITE]
-    for mode in modes:
-        native = result["maniskill"][mode][NATIVE_MANISKILL]
-        for t in TASKS.values():
-            result["maniskill"][mode][f"{t.maniskill_id}/native_ratio"] = result["maniskill"][mode][t.maniskill_id] / native
+    result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats}
+    result["maniskill"] = _interleaved_medians(
+        _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose"),
+        [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()],
+        steps, seed, repeats, "bench ManiSkill", progress,
+    )
+    robosuite_tables = _interleaved_medians(
+        _robosuite_steps_per_second, ("delta", "absolute"),
+        [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()],
+        steps, seed, repeats, "bench robosuite", progress,
+    )
+    result["robosuite"] = {f"osc_pose_{mode}": table for mode, table in robosuite_tables.items()}
     for backend in ("maniskill", "robosuite"):
         expert = {}
         for name in TASKS:
@@ -137,7 +153,6 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
                 "episodes": report.episodes,
             }
         result[f"expert_{backend}"] = expert
-    for backend in ("maniskill", "robosuite"):
         result[f"min_native_ratio_{backend}"] = min(
             v for table in result[backend].values() for k, v in table.items() if k.endswith("native_ratio")
         )
