@@ -21,6 +21,7 @@ from policies.tasks import EpisodeConfig, TaskSpec
 from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 from . import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
+from .recording import ManiSkillRecorder
 
 CONTROL_MODE = "pd_ee_pose"
 GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
@@ -49,6 +50,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             resets are ~100x faster and give the same initial state, but a grasp may come out a
             few millimetres differently after a different previous episode (PhysX keeps state
             across resets; see ``DTHRLTabletopEnv._forget_contacts``).
+        record: record every control step in ManiSkill's trajectory format
+            (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 
@@ -61,6 +64,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         sim_backend: str = "physx_cpu",
         budgets: Optional[dict[str, int]] = None,
         exact_resets: bool = True,
+        record: bool = False,
         **env_kwargs: Any,
     ):
         self.task = task
@@ -76,6 +80,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         )
         kwargs.update(env_kwargs)
         self.env = gym.make(task.maniskill_id, disable_env_checker=True, **kwargs)
+        self.env_kwargs = kwargs
+        self.recorder: Optional[ManiSkillRecorder] = None
+        if record:
+            self.env = self.recorder = ManiSkillRecorder(self.env)
         self.sim = self.env.unwrapped
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
 

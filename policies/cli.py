@@ -3,6 +3,10 @@
     dthrl expert --task stack --backend maniskill --episodes 20 --seed 0 [--json]
     dthrl parity --task both --episodes 50 [--json]
     dthrl bench [--steps 500] [--json]
+    dthrl collect --task stack --backend maniskill --episodes 1000 --expert-fraction 0.05 --workers 2 --out F.h5
+    dthrl convert dataset F.h5 G.hdf5 --out D.h5 | cross F.h5 --to robosuite --out G.hdf5 | merge A B --out C
+    dthrl inspect FILE [--json]
+    dthrl verify FILE [--use-env-states] [--json]
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
 error and exit status 2.
@@ -77,6 +81,90 @@ def _cmd_parity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_report(report, text: str, as_json: bool) -> None:
+    print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
+
+
+def _format_collect(r) -> str:
+    mix = ", ".join(f"{q} {n} ({r.success_by_quality[q]:.0%} success)" for q, n in r.qualities.items())
+    lines = [
+        f"wrote {r.out} ({r.backend}, {r.task}): {r.episodes} episodes, success {r.success_rate:.1%}",
+        f"  quality mix      {mix}",
+        f"  this run         {r.recorded_now} episodes in {r.seconds:.1f} s = {r.episodes_per_second:.2f} episodes/s "
+        f"with {r.workers} worker(s)",
+    ]
+    if r.extra:
+        by_q = ", ".join(f"{q} {v:.1%}" for q, v in r.extra["reproduced_by_quality"].items())
+        lines.append(f"  reproduced       {r.extra['reproduced']:.1%} of source outcomes ({by_q})")
+    return "\n".join(lines)
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from demos.collect import CollectionSpec, collect
+
+    spec = CollectionSpec(
+        task=args.task, backend=args.backend, episodes=args.episodes, expert_fraction=args.expert_fraction,
+        suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
+    )
+    report = collect(spec, out=args.out, workers=args.workers, resume=args.resume, overwrite=args.overwrite,
+                     progress=not args.no_progress)
+    _print_report(report, _format_collect(report), args.json)
+    return 0
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from demos import convert
+
+    if args.mode == "dataset":
+        r = convert.to_dataset(args.inputs, args.out, task=args.task, overwrite=args.overwrite)
+        text = (f"wrote {r.out}: {r.episodes} episodes, {r.steps} macro steps, tasks {r.tasks}, "
+                f"qualities {r.qualities}, success {r.success_rate:.1%}")
+        _print_report(r, text, args.json)
+    elif args.mode == "cross":
+        if len(args.inputs) != 1:
+            raise ValueError("cross converts one file at a time")
+        r = convert.cross_simulator(args.inputs[0], args.to, args.out, workers=args.workers, count=args.count,
+                                    resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
+        _print_report(r, _format_collect(r), args.json)
+    else:
+        n = convert.merge_native(args.inputs, args.out, overwrite=args.overwrite)
+        _print_report({"out": args.out, "episodes": n}, f"wrote {args.out}: {n} episodes", args.json)
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from demos.summary import format_inspect, inspect_file
+
+    summary = inspect_file(args.file)
+    _print_report(summary, format_inspect(summary), args.json)
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from demos.native import MANISKILL, open_demo
+    from demos.verify import format_verify, verify_maniskill, verify_robosuite
+
+    fmt = open_demo(args.file).format
+    if fmt == MANISKILL:
+        r = verify_maniskill(args.file, use_env_states=args.use_env_states, count=args.count)
+    elif fmt == "robosuite":
+        r = verify_robosuite(args.file, count=args.count)
+    else:
+        raise ValueError(f"{args.file}: a training dataset has no low-level data to verify")
+    _print_report(r, format_verify(r), args.json)
+    return 0
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -120,6 +208,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("collect", help="record mixed-quality demonstrations in the simulator's native HDF5 format")
+    p.add_argument("--task", choices=["stack", "sort"], default="stack")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--episodes", type=_positive_int, default=100)
+    p.add_argument("--expert-fraction", type=_fraction, default=0.05, help="share of optimal-plan episodes")
+    p.add_argument("--suboptimal-fraction", type=_fraction, default=0.25,
+                   help="share of expert-with-detours episodes; the rest explore at random")
+    p.add_argument("--detour-prob", type=_fraction, default=0.3, help="per-step detour probability of suboptimal episodes")
+    p.add_argument("--noise", type=_fraction, default=0.0, help="probability that any chosen macro-action is replaced by a random one")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel simulator processes")
+    p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_collect)
+
+    p = sub.add_parser("convert", help="demo files -> training dataset (dataset), into the other simulator (cross), or merged (merge)")
+    p.add_argument("mode", choices=["dataset", "cross", "merge"])
+    p.add_argument("inputs", nargs="+", help="input files")
+    p.add_argument("--out", required=True, help="output file")
+    p.add_argument("--task", choices=["stack", "sort"], default=None, help="dataset: require that every input holds this task")
+    p.add_argument("--to", choices=sorted(BACKENDS), default="robosuite", help="cross: the target simulator")
+    p.add_argument("--count", type=_positive_int, default=None, help="cross: convert only the first COUNT episodes")
+    p.add_argument("--workers", type=_positive_int, default=1, help="cross: parallel simulator processes")
+    p.add_argument("--resume", action="store_true", help="cross: continue an interrupted conversion")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser("inspect", help="summarise a demo file or training dataset")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
+    p.add_argument("file")
+    p.add_argument("--use-env-states", action="store_true", help="ManiSkill: replay with --use-env-states")
+    p.add_argument("--count", type=_positive_int, default=None, help="only the first COUNT episodes")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_verify)
     return parser
 
 
@@ -132,8 +264,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (BackendNotAvailableError, ValueError) as exc:
         print(f"dthrl {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"dthrl {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"dthrl {args.command}: interrupted" + (f": {exc}" if str(exc) else ""), file=sys.stderr)
         return 130
 
 

@@ -21,6 +21,7 @@ from policies.tasks import EpisodeConfig, TaskSpec
 from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
+from .recording import RobosuiteRecorder
 from .tasks import TABLE_TOP_Z
 
 POSTURE_KP = 400.0
@@ -69,8 +70,9 @@ def _add_posture_control(arm, joint_kp: float) -> None:
     arm.run_controller = run_controller
 
 
-def make_task_env(task: TaskSpec, render: bool = False, **kwargs: Any):
-    """A robosuite env of ``task`` set up for the primitives (absolute OSC, no hard resets)."""
+def task_env_kwargs(render: bool = False, **kwargs: Any) -> dict[str, Any]:
+    """The ``robosuite.make`` keyword arguments of a task env set up for the primitives (absolute
+    OSC, no hard resets); ``kwargs`` override them."""
     options = dict(
         robots="Panda",
         controller_configs=absolute_osc_config("Panda"),
@@ -84,7 +86,7 @@ def make_task_env(task: TaskSpec, render: bool = False, **kwargs: Any):
         render_camera="frontview",
     )
     options.update(kwargs)
-    return robosuite.make(task.robosuite_name, **options)
+    return options
 
 
 class RobosuitePrimitiveController(WaypointPrimitiveController):
@@ -94,6 +96,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         task: the task spec.
         render: create the offscreen renderer (needed for ``render()``).
         budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
+        record: record every control step in robosuite's demo layout (``self.recorder``, a
+            :class:`~robosuite_dthrl.recording.RobosuiteRecorder`).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -102,11 +106,20 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
     CLOSE_STEPS = 10  # the Panda gripper command moves 0.2 per step from -1 (open) to +1 (closed)
     RELEASE_STEPS = 9
 
-    def __init__(self, task: TaskSpec, render: bool = False, budgets: Optional[dict[str, int]] = None, **env_kwargs: Any):
+    def __init__(
+        self,
+        task: TaskSpec,
+        render: bool = False,
+        budgets: Optional[dict[str, int]] = None,
+        record: bool = False,
+        **env_kwargs: Any,
+    ):
         self.task = task
         self._init_waypoints(budgets)
         self._render = render
-        self.env = make_task_env(task, render=render, **env_kwargs)
+        self.env_kwargs = task_env_kwargs(render, **env_kwargs)
+        self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
+        self.recorder: Optional[RobosuiteRecorder] = RobosuiteRecorder(self.env) if record else None
         self._site = self.env.robots[0].eef_site_id["right"]
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
 
@@ -118,7 +131,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             self.env.rng = np.random.default_rng(seed)
         config = options.get("episode_config")
         self.env.set_episode_config(config.to_dict() if isinstance(config, EpisodeConfig) else config)
-        self.env.reset()
+        obs = self.env.reset()
+        if self.recorder is not None:
+            self.recorder.start(obs, seed, self.env.episode_config.to_dict())
         # robosuite builds new controllers at every reset: extend this episode's arm controller.
         _add_posture_control(self.env.robots[0].part_controllers["right"], POSTURE_KP)
         self._begin_episode()
@@ -161,7 +176,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         level = self.env.robots[0].gripper["right"].current_action
         error = GRIPPER_LEVEL[gripper] - (float(level[-1]) if level is not None else 0.0)
         command = 0.0 if abs(error) < 0.1 else np.sign(error)
-        self.env.step(np.concatenate([tcp_pos + self._table, rotvec, [command]]))
+        (self.recorder or self.env).step(np.concatenate([tcp_pos + self._table, rotvec, [command]]))
 
     def _cubes_static(self) -> bool:
         return self.env.cubes_static()

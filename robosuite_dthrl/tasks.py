@@ -158,7 +158,10 @@ class DTHRLTabletopEnv(ManipulationEnv):
 
     def _setup_references(self):
         super()._setup_references()
-        self.cube_body_ids = [self.sim.model.body_name2id(c.root_body) for c in self.cubes]
+        # Read cube poses from their free joints, not body_xpos: with lite_physics the latter
+        # lag the state by one physics substep (up to mm for a falling cube), and an observation
+        # should be a function of the state that a demo file restores.
+        self.cube_qpos_start = [self.sim.model.get_joint_qpos_addr(c.joints[0])[0] for c in self.cubes]
         self.container_body_ids = {k: self.sim.model.body_name2id(c.root_body) for k, c in self.containers.items()}
         gripper = self.robots[0].gripper["right"]
         self.finger_qpos_ids = [self.sim.model.get_joint_qpos_addr(j) for j in gripper.joints]
@@ -185,12 +188,15 @@ class DTHRLTabletopEnv(ManipulationEnv):
     # ---- state queries -------------------------------------------------------------------------
     def cube_positions(self) -> np.ndarray:
         """(3, 3) cube centres in the table frame (m)."""
-        return np.array([self.sim.data.body_xpos[b] for b in self.cube_body_ids]) - self.table_offset
+        return np.array([self.sim.data.qpos[a : a + 3] for a in self.cube_qpos_start]) - self.table_offset
+
+    def cube_quats_wxyz(self) -> np.ndarray:
+        """(3, 4) cube orientations as (w, x, y, z) quaternions."""
+        return np.array([self.sim.data.qpos[a + 3 : a + 7] for a in self.cube_qpos_start])
 
     def cube_yaws(self) -> np.ndarray:
-        """(3,) cube yaw (rad) from the body quaternions (w, x, y, z)."""
-        q = np.array([self.sim.data.body_xquat[b] for b in self.cube_body_ids])
-        w, x, y, z = q.T
+        """(3,) cube yaw (rad)."""
+        w, x, y, z = self.cube_quats_wxyz().T
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     def tcp_position(self) -> np.ndarray:
@@ -283,7 +289,7 @@ class DTHRLTabletopEnv(ManipulationEnv):
                 return self.cube_positions()[i]
 
             def quat(obs_cache, i=i):
-                w, x, y, z = self.sim.data.body_xquat[self.cube_body_ids[i]]
+                w, x, y, z = self.cube_quats_wxyz()[i]
                 return np.array([x, y, z, w])  # robosuite observes quaternions as (x, y, z, w)
 
             sensors += [sensor(modality=modality)(pos), sensor(modality=modality)(quat)]

@@ -29,6 +29,10 @@ from policies import geometry as g
 from policies.state import encode_state
 from policies.tasks import EpisodeConfig, TaskSpec, goal_levels
 
+MAX_EPISODE_STEPS = 4000
+"""Control-step limit of one episode: above the longest macro-level episode (20 macro-actions of at
+most 160 steps each), so a recorded episode is never cut by the low-level time limit."""
+
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
 
 

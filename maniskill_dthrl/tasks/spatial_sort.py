@@ -15,9 +15,9 @@ from mani_skill.utils.registration import register_env
 
 from policies.tasks import SORT
 
-from .common import DTHRLTabletopEnv
+from .common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
 
 
-@register_env(SORT.maniskill_id, max_episode_steps=2000)
+@register_env(SORT.maniskill_id, max_episode_steps=MAX_EPISODE_STEPS)
 class SpatialSortEnv(DTHRLTabletopEnv):
     task_spec = SORT

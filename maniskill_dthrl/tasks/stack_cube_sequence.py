@@ -16,9 +16,9 @@ from mani_skill.utils.registration import register_env
 
 from policies.tasks import STACK
 
-from .common import DTHRLTabletopEnv
+from .common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
 
 
-@register_env(STACK.maniskill_id, max_episode_steps=2000)
+@register_env(STACK.maniskill_id, max_episode_steps=MAX_EPISODE_STEPS)
 class StackCubeSequenceEnv(DTHRLTabletopEnv):
     task_spec = STACK

@@ -1,0 +1,300 @@
+"""Mixed-quality demonstration collection in the simulator's native format.
+
+    dthrl collect --task stack --backend maniskill --episodes 1000 --expert-fraction 0.05 \\
+        --workers 2 --seed 0 --out runs/demos/stack_maniskill.h5
+
+Episode ``i`` uses simulator seed ``seed + i``, its quality label comes from a seeded shuffle of
+the requested mix and its random choices from ``default_rng([seed, i])``: the file is a function of
+the arguments (worker count and interruptions included). Finished episodes go to
+``OUT.parts/`` one file each; ``--resume`` continues an interrupted run there and the native file
+is assembled atomically at the end (``demos.native``).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import shutil
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from policies.dataset import QUALITIES
+from policies.tasks import get_task
+
+from .episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
+from .native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, write_part
+
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class CollectionSpec:
+    """What to collect (everything the file's content depends on).
+
+    Attributes:
+        task, backend: which task in which simulator.
+        episodes: how many.
+        expert_fraction: share of ``expert`` episodes; ``suboptimal_fraction`` of ``suboptimal``
+            ones; the rest are ``random``.
+        detour_prob, noise: see :class:`demos.episodes.Behaviour`.
+        seed: first simulator seed.
+    """
+
+    task: str
+    backend: str = "maniskill"
+    episodes: int = 100
+    expert_fraction: float = 0.05
+    suboptimal_fraction: float = 0.25
+    detour_prob: float = 0.3
+    noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        get_task(self.task)
+        if self.backend not in NATIVE_SUFFIX:
+            raise ValueError(f"unknown backend {self.backend!r}; choose one of {', '.join(NATIVE_SUFFIX)}")
+        if self.episodes <= 0:
+            raise ValueError(f"episodes must be positive, got {self.episodes}")
+        for name in ("expert_fraction", "suboptimal_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
+        if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
+            raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
+        Behaviour(self.detour_prob, self.noise)  # validates
+
+    @property
+    def behaviour(self) -> Behaviour:
+        return Behaviour(self.detour_prob, self.noise)
+
+    def qualities(self) -> list[str]:
+        """The quality label of each episode: the requested mix in a seeded random order."""
+        n_expert = int(round(self.expert_fraction * self.episodes))
+        n_sub = min(int(round(self.suboptimal_fraction * self.episodes)), self.episodes - n_expert)
+        labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (self.episodes - n_expert - n_sub)
+        order = np.random.default_rng(self.seed).permutation(self.episodes)
+        return [labels[i] for i in order]
+
+    def jobs(self) -> list[EpisodeJob]:
+        return [EpisodeJob(i, self.seed + i, q) for i, q in enumerate(self.qualities())]
+
+    def describe(self) -> str:
+        return (
+            f"{self.episodes} {self.task} episodes: {self.expert_fraction:.0%} expert, "
+            f"{self.suboptimal_fraction:.0%} suboptimal (detour probability {self.detour_prob}), rest random; "
+            f"macro-action noise {self.noise}; seeds {self.seed}..{self.seed + self.episodes - 1}"
+        )
+
+
+@dataclass
+class CollectReport:
+    """Summary of a finished collection (the keys of ``dthrl collect --json``)."""
+
+    out: str
+    task: str
+    backend: str
+    episodes: int
+    recorded_now: int
+    """Episodes recorded in this run (the rest came from an interrupted run via ``--resume``)."""
+    success_rate: float
+    qualities: dict[str, int]
+    success_by_quality: dict[str, float]
+    workers: int
+    seconds: float
+    episodes_per_second: float
+    """Episodes recorded in this run per second of wall time."""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ---- worker side ----------------------------------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def file_metadata(env) -> dict:
+    """The native file's environment description for a hierarchical env's controller."""
+    controller = env.controller
+    if env.backend == "maniskill":
+        from maniskill_dthrl.recording import env_info
+
+        return {"env_info": env_info(controller.recorder, controller.env_kwargs)}
+    from robosuite_dthrl.recording import env_metadata
+
+    return env_metadata(env.task.robosuite_name, controller.env_kwargs)
+
+
+def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int]) -> None:
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    from policies.hier_env import HierarchicalEnv
+
+    env = HierarchicalEnv(task, backend, record=True)
+    _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
+
+
+def _run_job(job: EpisodeJob) -> tuple[RecordedEpisode, dict]:
+    rec = run_episode(_WORKER["env"], job, _WORKER["behaviour"], (_WORKER["rng_base"], job.index))
+    return rec, _WORKER["meta"]
+
+
+def _close_worker() -> None:
+    if "env" in _WORKER:
+        _WORKER.pop("env").close()
+
+
+# ---- main side ------------------------------------------------------------------------------
+
+
+def _prepare(out: str, settings: dict, resume: bool, overwrite: bool) -> tuple[str, dict]:
+    """Check the output paths; return the parts folder and its manifest."""
+    parts_dir = out + ".parts"
+    if os.path.exists(out) and not overwrite:
+        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    manifest_path = os.path.join(parts_dir, MANIFEST)
+    if os.path.isdir(parts_dir):
+        if not resume:
+            raise DemoFileError(
+                f"{parts_dir} holds an interrupted run; pass --resume to continue it or delete the folder"
+            )
+        try:
+            with open(manifest_path) as f:
+                manifest = json.load(f)
+        except (OSError, ValueError):
+            raise DemoFileError(f"{parts_dir}: no readable {MANIFEST}; delete the folder and start again") from None
+        if manifest["settings"] != settings:
+            diff = sorted(k for k in set(settings) | set(manifest["settings"]) if settings.get(k) != manifest["settings"].get(k))
+            raise DemoFileError(f"{parts_dir} was started with other settings ({', '.join(diff)}); "
+                                "rerun with the same arguments or delete the folder")
+        return parts_dir, manifest
+    os.makedirs(parts_dir)
+    manifest = {"settings": settings, "file_meta": None}
+    _write_manifest(parts_dir, manifest)
+    return parts_dir, manifest
+
+
+def _write_manifest(parts_dir: str, manifest: dict) -> None:
+    path = os.path.join(parts_dir, MANIFEST)
+    with open(path + ".tmp", "w") as f:
+        json.dump(manifest, f)
+    os.replace(path + ".tmp", path)
+
+
+def record_jobs(
+    task: str,
+    backend: str,
+    jobs: Sequence[EpisodeJob],
+    behaviour: Behaviour,
+    rng_base: int,
+    out: str,
+    settings: dict,
+    workers: int = 1,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+    description: str = "",
+    on_episode: Optional[Callable[[RecordedEpisode], None]] = None,
+) -> CollectReport:
+    """Record ``jobs`` with ``workers`` processes into the native file ``out`` (resumable)."""
+    from tqdm import tqdm
+
+    if workers <= 0:
+        raise ValueError(f"workers must be positive, got {workers}")
+    out_dir = os.path.dirname(os.path.abspath(out))
+    os.makedirs(out_dir, exist_ok=True)
+    parts_dir, manifest = _prepare(out, settings, resume, overwrite)
+    done = completed_parts(parts_dir)
+    pending = [j for j in jobs if j.index not in done]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc=f"collect {task}/{backend}", unit="ep",
+               disable=not progress, smoothing=0.05)
+    start = time.perf_counter()
+    recorded = 0
+
+    def accept(rec: RecordedEpisode, meta: dict) -> None:
+        nonlocal recorded
+        if manifest["file_meta"] is None:
+            manifest["file_meta"] = meta
+            _write_manifest(parts_dir, manifest)
+        write_part(parts_dir, rec)
+        recorded += 1
+        if on_episode is not None:
+            on_episode(rec)
+        bar.update()
+
+    try:
+        if pending and workers == 1:
+            _init_worker(task, backend, behaviour, rng_base, None)
+            try:
+                for job in pending:
+                    accept(*_run_job(job))
+            finally:
+                _close_worker()
+        elif pending:
+            ctx = mp.get_context("spawn")  # SAPIEN and MuJoCo state must not be forked
+            with ctx.Pool(min(workers, len(pending)), initializer=_init_worker,
+                          initargs=(task, backend, behaviour, rng_base, 1)) as pool:
+                for rec, meta in pool.imap_unordered(_run_job, pending, chunksize=1):
+                    accept(rec, meta)
+    except KeyboardInterrupt:
+        bar.close()
+        raise KeyboardInterrupt(
+            f"{recorded} new episodes kept in {parts_dir}; rerun the same command with --resume to continue"
+        ) from None
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - start
+    parts = completed_parts(parts_dir)
+    ordered = [parts[j.index] for j in jobs]
+    if manifest["file_meta"] is None:
+        raise DemoFileError(f"{parts_dir}: no file metadata recorded; delete the folder and start again")
+    collection = {**settings, "description": description}
+    finalize(backend, out, ordered, manifest["file_meta"], collection)
+    shutil.rmtree(parts_dir)
+    return summarize_file(out, recorded, workers, seconds)
+
+
+def summarize_file(out: str, recorded: int, workers: int, seconds: float) -> CollectReport:
+    from .native import open_demo
+
+    demo = open_demo(out)
+    episodes = list(demo.episodes())
+    counts = Counter(e.quality for e in episodes)
+    by_quality = {q: float(np.mean([e.success for e in episodes if e.quality == q])) for q in QUALITIES if counts[q]}
+    return CollectReport(
+        out=out,
+        task="/".join(demo.tasks),
+        backend=demo.format,
+        episodes=len(episodes),
+        recorded_now=recorded,
+        success_rate=float(np.mean([e.success for e in episodes])),
+        qualities={q: counts[q] for q in QUALITIES if counts[q]},
+        success_by_quality=by_quality,
+        workers=workers,
+        seconds=seconds,
+        episodes_per_second=recorded / max(seconds, 1e-9),
+    )
+
+
+def default_out(task: str, backend: str) -> str:
+    return os.path.join("runs", "demos", f"{task}_{backend}{NATIVE_SUFFIX[backend]}")
+
+
+def collect(spec: CollectionSpec, out: Optional[str] = None, workers: int = 1, resume: bool = False,
+            overwrite: bool = False, progress: bool = True) -> CollectReport:
+    """Collect ``spec`` into ``out`` (default ``runs/demos/<task>_<backend>.h5|.hdf5``)."""
+    out = out or default_out(spec.task, spec.backend)
+    suffix = NATIVE_SUFFIX[spec.backend]
+    if not out.endswith(suffix):
+        raise ValueError(f"{spec.backend} demo files end in {suffix}: got {out}")
+    settings = {"kind": "collect", **asdict(spec)}
+    return record_jobs(spec.task, spec.backend, spec.jobs(), spec.behaviour, spec.seed, out, settings,
+                       workers=workers, resume=resume, overwrite=overwrite, progress=progress,
+                       description=spec.describe())

@@ -1,0 +1,133 @@
+"""The conversion script: native demo files -> training dataset, across simulators, and merging.
+
+    python -m demos.convert dataset runs/demos/stack_maniskill.h5 runs/demos/sort_maniskill.h5 \\
+        --out runs/datasets/maniskill.h5                    # (a) one macro-level training dataset
+    python -m demos.convert cross runs/demos/stack_maniskill.h5 --to robosuite \\
+        --out runs/demos/stack_from_maniskill.hdf5          # (b) re-execute in the other simulator
+    python -m demos.convert merge a.h5 b.h5 --out ab.h5     # (c) concatenate native files
+
+(also ``dthrl convert ...``). (a) needs no simulator: every native file carries its macro-level
+annotation. (b) sets up each episode's initial configuration in the target simulator and runs
+the same macro-actions there, recording natively; each converted episode's ``macro`` group keeps
+``source`` = {file, episode, backend, success, reproduced}.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from policies.dataset import QUALITIES, write_dataset
+
+from .collect import CollectReport, record_jobs
+from .episodes import Behaviour, EpisodeJob
+from .native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, require_task
+
+
+@dataclass
+class DatasetReport:
+    out: str
+    episodes: int
+    steps: int
+    tasks: dict[str, int]
+    qualities: dict[str, int]
+    success_rate: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def to_dataset(paths: Sequence[str], out: str, task: Optional[str] = None, overwrite: bool = False) -> DatasetReport:
+    """(a) Write the macro-level episodes of ``paths`` (native files or datasets, any mix) as one
+    training dataset ``out``; with ``task``, every input must hold only that task."""
+    if os.path.exists(out) and not overwrite:
+        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    demos = [open_demo(p) for p in paths]  # all inputs are checked before anything is written
+    for d in demos:
+        require_task(d, task)
+    episodes = [e for d in demos for e in d.episodes()]
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    write_dataset(out, episodes, sources=[os.path.basename(p) for p in paths])
+    return DatasetReport(
+        out=out,
+        episodes=len(episodes),
+        steps=int(sum(e.length for e in episodes)),
+        tasks=dict(Counter(e.task for e in episodes)),
+        qualities={q: c for q in QUALITIES if (c := sum(e.quality == q for e in episodes))},
+        success_rate=float(np.mean([e.success for e in episodes])),
+    )
+
+
+def cross_simulator(
+    path: str,
+    target: str,
+    out: str,
+    workers: int = 1,
+    count: Optional[int] = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> CollectReport:
+    """(b) Re-execute the episodes of the native file ``path`` in the ``target`` simulator and
+    record them in its native format. ``report.extra`` gives the share of episodes whose success
+    was reproduced, overall and per quality."""
+    demo = open_demo(path)
+    if demo.format == DATASET:
+        raise DemoFileError(f"{path}: a training dataset; cross-simulator conversion needs a native demo file")
+    if target not in NATIVE_SUFFIX:
+        raise ValueError(f"unknown target simulator {target!r}; choose one of {', '.join(NATIVE_SUFFIX)}")
+    if demo.format == target:
+        raise DemoFileError(f"{path} is already a {target} file")
+    if not out.endswith(NATIVE_SUFFIX[target]):
+        raise ValueError(f"{target} demo files end in {NATIVE_SUFFIX[target]}: got {out}")
+    if len(demo.tasks) != 1:
+        raise DemoFileError(f"{path}: holds several tasks ({', '.join(demo.tasks)})")
+    episodes = list(demo.episodes())[:count]
+    jobs = [
+        EpisodeJob(
+            index=i, seed=e.seed, quality=e.quality, actions=[int(a) for a in e.actions],
+            episode_config=e.episode_config,
+            source={"file": os.path.basename(path), "episode": i, "backend": demo.format, "success": e.success},
+        )
+        for i, e in enumerate(episodes)
+    ]
+    settings = {"kind": "cross", "source": os.path.abspath(path), "source_episodes": len(jobs), "target": target}
+    description = f"{len(jobs)} episodes of {os.path.basename(path)} ({demo.format}) re-executed in {target}"
+    reproduced: dict[str, list[bool]] = {}
+
+    report = record_jobs(
+        demo.tasks[0], target, jobs, Behaviour(), 0, out, settings, workers=workers, resume=resume,
+        overwrite=overwrite, progress=progress, description=description,
+    )
+    out_demo = open_demo(out)
+    for e, src in zip(out_demo.episodes(), out_demo.sources()):
+        reproduced.setdefault(e.quality, []).append(bool(src["reproduced"]))
+    every = [r for rs in reproduced.values() for r in rs]
+    report.extra = {
+        "source": path,
+        "reproduced": float(np.mean(every)),
+        "reproduced_by_quality": {q: float(np.mean(rs)) for q, rs in reproduced.items()},
+        "source_success_rate": float(np.mean([e.success for e in episodes])),
+    }
+    return report
+
+
+def merge_native(paths: Sequence[str], out: str, overwrite: bool = False) -> int:
+    """(c) Concatenate native files of one format and environment; returns the episode count."""
+    if os.path.exists(out) and not overwrite:
+        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    return merge(paths, out)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    from policies.cli import main as cli_main
+
+    return cli_main(["convert", *(argv if argv is not None else __import__("sys").argv[1:])])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

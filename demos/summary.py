@@ -1,0 +1,57 @@
+"""``dthrl inspect FILE``: what a demo file or training dataset holds."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from policies.dataset import QUALITIES
+
+from .native import open_demo
+
+
+def inspect_file(path: str) -> dict:
+    """A JSON-friendly summary of ``path`` (any demo format or a training dataset)."""
+    demo = open_demo(path)
+    episodes = list(demo.episodes())
+    wins = [e for e in episodes if e.success]
+    counts = Counter(e.quality for e in episodes)
+    mean = lambda xs: float(np.mean(xs)) if len(xs) else None
+    return {
+        "path": path,
+        "format": demo.format,
+        "tasks": demo.tasks,
+        "recorded_in": sorted({e.backend for e in episodes}),
+        "env": demo.env_info.get("env_id") or demo.env_info.get("env"),
+        "episodes": len(episodes),
+        "success_rate": mean([e.success for e in episodes]),
+        "qualities": {q: counts[q] for q in QUALITIES if counts[q]},
+        "success_by_quality": {q: mean([e.success for e in episodes if e.quality == q]) for q in QUALITIES if counts[q]},
+        "mean_macro_steps": mean([e.length for e in episodes]),
+        "mean_macro_steps_on_success": mean([e.length for e in wins]),
+        "mean_optimal_plan_length": mean([e.optimal_plan_length for e in episodes if e.optimal_plan_length >= 0]),
+        "macro_steps_total": int(sum(e.length for e in episodes)),
+        "control_steps_total": int(sum(int(e.durations.sum()) for e in episodes)),
+        "description": demo.collection.get("description"),
+    }
+
+
+def format_inspect(s: dict) -> str:
+    fmt = lambda v, spec=".2f": "n/a" if v is None else format(v, spec)
+    quality = ", ".join(f"{q} {n} ({fmt(s['success_by_quality'][q], '.0%')} success)" for q, n in s["qualities"].items())
+    lines = [
+        f"{s['path']}",
+        f"  format                {s['format']}" + (f" ({s['env']})" if s["env"] else ""),
+        f"  task                  {', '.join(s['tasks'])}",
+        f"  recorded in           {', '.join(s['recorded_in'])}",
+        f"  episodes              {s['episodes']}",
+        f"  success rate          {fmt(s['success_rate'], '.1%')}",
+        f"  quality mix           {quality}",
+        f"  mean macro length     {fmt(s['mean_macro_steps'])} (on successes {fmt(s['mean_macro_steps_on_success'])}, "
+        f"optimal {fmt(s['mean_optimal_plan_length'])})",
+        f"  steps                 {s['macro_steps_total']} macro, {s['control_steps_total']} control",
+    ]
+    if s["description"]:
+        lines.append(f"  made as               {s['description']}")
+    return "\n".join(lines)

@@ -1,0 +1,139 @@
+"""Low-level recording in ManiSkill's own trajectory format.
+
+ManiSkill stores trajectories as ``NAME.h5`` plus ``NAME.json`` (what ``RecordEpisode`` writes and
+``mani_skill.trajectory.replay_trajectory`` / ``ManiSkillTrajectoryDataset`` read):
+
+    NAME.h5  traj_<id>/actions     (T, 8) float32  pd_ee_pose actions
+             traj_<id>/terminated  (T,) bool, traj_<id>/truncated (T,) bool
+             traj_<id>/success     (T,) bool       the task's evaluate() after each step
+             traj_<id>/rewards     (T,) float32    sparse reward
+             traj_<id>/obs         (T+1, D) float32  "state" observations
+             traj_<id>/env_states/{actors,articulations}/<name>  (T+1, d) float32
+    NAME.json {"env_info": {"env_id", "env_kwargs", "max_episode_steps"}, "episodes": [
+               {"episode_id", "episode_seed", "reset_kwargs", "control_mode", "elapsed_steps",
+                "success", "info"}, ...]}
+
+The recorded env id is ``maniskill_dthrl:<Id>`` so that Gymnasium imports this package before
+making the env: the unmodified replay tool resolves it with no extra import.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+ENV_ID_PREFIX = "maniskill_dthrl:"
+
+
+def _to_numpy(tree):
+    """A (possibly nested) dict of (1, ...) tensors as a dict of (...) NumPy arrays."""
+    if isinstance(tree, dict):
+        return {k: _to_numpy(v) for k, v in tree.items()}
+    if isinstance(tree, torch.Tensor):
+        tree = tree.cpu().numpy()
+    return np.asarray(tree)[0]
+
+
+def _stack(frames: list):
+    """A list of (nested) per-step dicts or arrays stacked along a new first axis."""
+    if isinstance(frames[0], dict):
+        return {k: _stack([f[k] for f in frames]) for k in frames[0]}
+    return np.stack(frames)
+
+
+class ManiSkillRecorder(gym.Wrapper):
+    """Records every control step of a single-env ManiSkill task, one episode at a time.
+
+    ``reset`` starts a new recording (it keeps the reset's seed and options); ``take()`` returns
+    the episode so far as arrays in the layout of ``traj_<id>`` (see the module docstring).
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._reset_kwargs: dict[str, Any] = {}
+        self._clear()
+
+    def _clear(self) -> None:
+        self._actions: list[np.ndarray] = []
+        self._obs: list[np.ndarray] = []
+        self._states: list[dict] = []
+        self._rewards: list[float] = []
+        self._terminated: list[bool] = []
+        self._truncated: list[bool] = []
+        self._success: list[bool] = []
+
+    def _record_state(self, obs) -> None:
+        self._obs.append(_to_numpy(obs).astype(np.float32))
+        self._states.append(_to_numpy(self.env.unwrapped.get_state_dict()))
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._clear()
+        self._reset_kwargs = {"seed": seed, "options": dict(options or {})}
+        self._record_state(obs)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
+        self._rewards.append(float(_to_numpy(reward)))
+        self._terminated.append(bool(_to_numpy(terminated)))
+        self._truncated.append(bool(_to_numpy(truncated)))
+        self._success.append(bool(_to_numpy(info["success"])))
+        self._record_state(obs)
+        return obs, reward, terminated, truncated, info
+
+    @property
+    def num_steps(self) -> int:
+        """Control steps recorded since the last reset."""
+        return len(self._actions)
+
+    def take(self, truncated_at_end: bool = False) -> tuple[dict, dict]:
+        """The episode recorded since the last reset.
+
+        Args:
+            truncated_at_end: mark the last step truncated (the macro-level episode ended there
+                on its step limit).
+        Returns:
+            (arrays, episode): ``arrays`` as stored under ``traj_<id>``; ``episode`` the JSON
+            entry of the episode (without ``episode_id``, set when the file is assembled).
+        """
+        steps = self.num_steps
+        action_dim = int(np.prod(self.env.unwrapped.single_action_space.shape))
+        truncated = np.array(self._truncated, dtype=bool).reshape(steps)
+        if truncated_at_end and steps:
+            truncated[-1] = True
+        arrays = {
+            "actions": np.array(self._actions, dtype=np.float32).reshape(steps, action_dim),
+            "terminated": np.array(self._terminated, dtype=bool).reshape(steps),
+            "truncated": truncated,
+            "success": np.array(self._success, dtype=bool).reshape(steps),
+            "rewards": np.array(self._rewards, dtype=np.float32).reshape(steps),
+            "obs": np.stack(self._obs),
+            "env_states": _stack(self._states),
+        }
+        episode = {
+            "episode_seed": self._reset_kwargs["seed"],
+            "reset_kwargs": self._reset_kwargs,
+            "control_mode": self.env.unwrapped.control_mode,
+            "elapsed_steps": steps,
+            "success": bool(self._success[-1]) if steps else False,
+        }
+        return arrays, episode
+
+
+def env_info(env: gym.Env, env_kwargs: dict) -> dict:
+    """The ``env_info`` entry of the trajectory JSON for a controller's ManiSkill env."""
+    spec_id = env.unwrapped.spec.id if env.unwrapped.spec is not None else type(env.unwrapped).__name__
+    max_steps, layer = None, env
+    while max_steps is None and isinstance(layer, gym.Wrapper):  # ManiSkill's TimeLimitWrapper holds it
+        max_steps = getattr(layer, "_max_episode_steps", None)
+        layer = layer.env
+    return {
+        "env_id": spec_id if ":" in spec_id else ENV_ID_PREFIX + spec_id,
+        "env_kwargs": dict(env_kwargs),
+        "max_episode_steps": max_steps,
+    }

@@ -1,0 +1,110 @@
+"""Low-level recording in robosuite's ``demo.hdf5`` layout (the one robomimic reads).
+
+    demo.hdf5  data.attrs: env (robosuite env name), env_info (JSON of its kwargs),
+                           env_args (JSON {"env_name", "type": 1, "env_kwargs"} as robomimic expects),
+                           total (control steps in all demos), date, time, repository_version
+               data/demo_<i>/states       (T, D) float64  sim.get_state().flatten() BEFORE action t
+               data/demo_<i>/actions      (T, 7) float64  absolute OSC_POSE actions (world frame)
+               data/demo_<i>/rewards      (T,) float64    sparse reward after action t
+               data/demo_<i>/dones        (T,) int64      1 on the episode's last step
+               data/demo_<i>/obs/<key>    (T, ...)        low-dimensional observations before action t
+               data/demo_<i>/next_obs/<key>  (T, ...)     the same after action t
+               data/demo_<i>/final_state  (D,) float64    the state after the last action (ours)
+               data/demo_<i>.attrs: model_file (MJCF XML), num_samples (T), ep_meta (JSON: seed,
+                           episode_config; robosuite 1.5's per-episode metadata key)
+               mask/train, mask/valid     demo names of a 90/10 split (robomimic's filter keys)
+
+A sort episode's bins are placed through ``model.body_pos``, which the XML does not record:
+``ep_meta["episode_config"]`` (set with ``env.set_episode_config`` before ``reset``) restores them.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+
+import robosuite
+
+ROBOSUITE_ENV_TYPE = 1
+"""robomimic's ``EnvType.ROBOSUITE_TYPE``."""
+
+
+def low_dim_obs(obs: dict) -> dict[str, np.ndarray]:
+    """The per-quantity low-dimensional entries of a robosuite observation dict (no images and
+    no ``*-state`` concatenations)."""
+    return {k: np.asarray(v) for k, v in obs.items() if not k.endswith("-state") and np.ndim(v) <= 1}
+
+
+def _stack(frames: list[dict]) -> dict[str, np.ndarray]:
+    return {k: np.stack([f[k] for f in frames]) for k in frames[0]} if frames else {}
+
+
+class RobosuiteRecorder:
+    """Records every control step of a robosuite env, one episode at a time.
+
+    The controller calls ``start(obs, ...)`` after each reset and steps through ``step(action)``;
+    ``take()`` returns the episode as arrays in the layout of ``data/demo_<i>``.
+    """
+
+    def __init__(self, env):
+        self.env = env
+        self._clear()
+        self._meta: dict[str, Any] = {}
+
+    def _clear(self) -> None:
+        self._states: list[np.ndarray] = []
+        self._actions: list[np.ndarray] = []
+        self._rewards: list[float] = []
+        self._obs: list[dict] = []
+
+    def start(self, obs: dict, seed: Optional[int], episode_config: dict) -> None:
+        self._clear()
+        self._obs.append(low_dim_obs(obs))
+        self._meta = {"seed": seed, "episode_config": episode_config}
+
+    def step(self, action: np.ndarray):
+        self._states.append(np.array(self.env.sim.get_state().flatten()))
+        out = self.env.step(action)
+        self._actions.append(np.asarray(action, dtype=np.float64))
+        self._rewards.append(float(out[1]))
+        self._obs.append(low_dim_obs(out[0]))
+        return out
+
+    @property
+    def num_steps(self) -> int:
+        return len(self._actions)
+
+    def take(self) -> tuple[dict, dict]:
+        """(arrays, attrs): the datasets of ``data/demo_<i>`` and its attributes."""
+        steps = self.num_steps
+        dones = np.zeros(steps, dtype=np.int64)
+        if steps:
+            dones[-1] = 1
+        state_dim = len(self.env.sim.get_state().flatten())
+        arrays = {
+            "states": np.array(self._states, dtype=np.float64).reshape(steps, state_dim),
+            "actions": np.array(self._actions, dtype=np.float64).reshape(steps, -1),
+            "rewards": np.array(self._rewards, dtype=np.float64).reshape(steps),
+            "dones": dones,
+            "obs": _stack(self._obs[:-1]),
+            "next_obs": _stack(self._obs[1:]),
+            "final_state": np.array(self.env.sim.get_state().flatten()),
+        }
+        attrs = {
+            "model_file": self.env.sim.model.get_xml(),
+            "num_samples": steps,
+            "ep_meta": self._meta,
+            "success": bool(self._rewards[-1] > 0) if steps else False,
+        }
+        return arrays, attrs
+
+
+def env_metadata(env_name: str, env_kwargs: dict) -> dict[str, Any]:
+    """The ``data`` attributes robosuite and robomimic read (JSON-encoded where they expect it)."""
+    return {
+        "env": env_name,
+        "env_info": env_kwargs,
+        "env_args": {"env_name": env_name, "type": ROBOSUITE_ENV_TYPE, "env_kwargs": env_kwargs},
+        "repository_version": robosuite.__version__,
+    }
