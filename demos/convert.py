@@ -110,7 +110,7 @@ def cross_simulator(
     report.extra = {
         "source": path,
         "reproduced": float(np.mean(every)),
-        "reproduced_by_quality": {q: float(np.mean(rs)) for q, rs in reproduced.items()},
+        "reproduced_by_quality": {q: float(np.mean(reproduced[q])) for q in QUALITIES if q in reproduced},
         "source_success_rate": float(np.mean([e.success for e in episodes])),
     }
     return report
