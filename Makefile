@@ -4,8 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 EPISODES ?= 20
 SEED ?= 0
+DEMO_EPISODES ?= 1000
+WORKERS ?= 2
 
-.PHONY: setup run test bench clean
+.PHONY: setup run test bench demos clean
 
 setup:
 	@bash scripts/setup.sh
@@ -19,6 +21,17 @@ test: setup
 
 bench: setup
 	$(BIN)/dthrl bench
+
+# Mixed-quality ManiSkill demonstrations of both tasks and their training dataset (docs/demonstrations.md).
+# An interrupted collection continues where it stopped; finished files are not made again.
+demos: runs/datasets/maniskill.h5
+
+runs/demos/%_maniskill.h5: | setup
+	$(BIN)/dthrl collect --task $* --backend maniskill --episodes $(DEMO_EPISODES) --expert-fraction 0.05 \
+		--workers $(WORKERS) --seed $(SEED) --out $@ --resume
+
+runs/datasets/maniskill.h5: runs/demos/stack_maniskill.h5 runs/demos/sort_maniskill.h5
+	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
 
 clean:
 	rm -rf $(VENV) .pytest_cache *.egg-info

@@ -1,1 +1,4 @@
-"""Demonstration collection and conversion (ManiSkill .h5/.json, robosuite demo.hdf5): not implemented yet."""
+"""Demonstrations: mixed-quality collection in each simulator's native HDF5 format
+(``demos.collect``), reading and assembling native files (``demos.native``), the conversion
+script (``demos.convert``: training dataset, cross-simulator, merge), ``demos.summary`` and
+``demos.verify``. See docs/demonstrations.md."""

@@ -131,9 +131,12 @@ def file_metadata(env) -> dict:
 
 
 def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int]) -> None:
-    if threads is not None:
+    if threads is not None:  # a pool worker: Ctrl-C is the main process's to handle (it terminates the pool)
+        import signal
+
         import torch
 
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         torch.set_num_threads(threads)
     from policies.hier_env import HierarchicalEnv
 
@@ -216,17 +219,19 @@ def record_jobs(
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc=f"collect {task}/{backend}", unit="ep",
                disable=not progress, smoothing=0.05)
     start = time.perf_counter()
-    recorded = 0
+    recorded, successes = 0, 0
 
     def accept(rec: RecordedEpisode, meta: dict) -> None:
-        nonlocal recorded
+        nonlocal recorded, successes
         if manifest["file_meta"] is None:
             manifest["file_meta"] = meta
             _write_manifest(parts_dir, manifest)
         write_part(parts_dir, rec)
         recorded += 1
+        successes += rec.macro.success
         if on_episode is not None:
             on_episode(rec)
+        bar.set_postfix(success=f"{successes / recorded:.0%}", refresh=False)
         bar.update()
 
     try:

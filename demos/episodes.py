@@ -111,6 +111,10 @@ def run_episode(env: HierarchicalEnv, job: EpisodeJob, behaviour: Behaviour, rng
         rewards.append(reward)
         prim_ok.append(info["primitive_success"])
         reasons.append(info["failure_reason"] or "")
+    if recorder.num_steps == 0:
+        # Every macro-action was inapplicable (0 control steps). ManiSkill's and robomimic's
+        # tools skip or break on empty trajectories: hold still for one step so there is one.
+        env.controller.hold(1)
     if env.backend == "maniskill":
         native, meta = recorder.take(truncated_at_end=bool(truncated))
     else:

@@ -47,14 +47,37 @@ class VerifyReport:
         return asdict(self)
 
 
+class _Tally:
+    """Accumulates per-episode comparisons into a :class:`VerifyReport`."""
+
+    def __init__(self):
+        self.recorded, self.reproduced, self.worst, self.mismatched = [], [], 0.0, []
+
+    def position_error(self, a: np.ndarray, b: np.ndarray) -> None:
+        self.worst = max(self.worst, float(np.abs(a - b).max()))
+
+    def success(self, episode: int, recorded: bool, reproduced: bool) -> None:
+        self.recorded.append(recorded)
+        self.reproduced.append(reproduced)
+        if recorded != reproduced:
+            self.mismatched.append(episode)
+
+    def report(self, path: str, fmt: str, mode: str) -> VerifyReport:
+        n = max(1, len(self.recorded))
+        return VerifyReport(path, fmt, mode, len(self.recorded), 1 - len(self.mismatched) / n,
+                            sum(self.recorded) / n, sum(self.reproduced) / n, self.worst, self.mismatched)
+
+
 def _cube_positions_from_env_states(traj: h5py.Group) -> np.ndarray:
     """(T+1, 3, 3) cube positions from a ManiSkill trajectory's env_states."""
     actors = traj["env_states/actors"]
     return np.stack([actors[f"cube_{c}"][:, :3] for c in g.CUBE_NAMES], axis=1)
 
 
-def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[int] = None, timeout: float = 3600) -> VerifyReport:
-    """Replay ``path`` with ManiSkill's own replay tool and compare with the recording."""
+def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[int] = None, workers: int = 1,
+                     timeout: float = 6 * 3600) -> VerifyReport:
+    """Replay ``path`` with ManiSkill's own replay tool (``-n workers`` processes) and compare
+    with the recording."""
     demo = open_demo(path)
     if demo.format != MANISKILL:
         raise DemoFileError(f"{path}: a {demo.format} file, not a ManiSkill trajectory")
@@ -70,31 +93,28 @@ def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[in
             cmd.append("--use-env-states")
         if count is not None:
             cmd += ["--count", str(count)]
+        if workers > 1:
+            cmd += ["-n", str(workers)]
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
         if run.returncode != 0:
             tail = (run.stderr or run.stdout).strip().splitlines()[-1:] or ["no output"]
             raise DemoFileError(f"ManiSkill's replay tool failed on {path}: {tail[0]}")
         outputs = [p for p in glob.glob(os.path.join(tmp, "*.h5")) if not os.path.samefile(p, src)]
+        # (with -n the tool merges its per-process files, which keep the episode order)
         if len(outputs) != 1:
             raise DemoFileError(f"ManiSkill's replay tool wrote no trajectory for {path}")
         with h5py.File(path, "r") as rec, h5py.File(outputs[0], "r") as rep:
+            tally = _Tally()
             groups = _episode_groups(rec, MANISKILL)[:count]
-            equal, rec_ok, rep_ok, worst, bad = 0, 0, 0, 0.0, []
+            if len(rep.keys()) != len(groups):
+                raise DemoFileError(f"the replay of {path} holds {len(rep.keys())} of its {len(groups)} episodes")
             for i, grp in enumerate(groups):
                 replayed = rep[f"traj_{i}"]
-                a, b = bool(grp["success"][-1]), bool(replayed["success"][-1])
-                rec_ok += a
-                rep_ok += b
-                if a == b:
-                    equal += 1
-                else:
-                    bad.append(i)
+                tally.success(i, bool(grp["success"][-1]), bool(replayed["success"][-1]))
                 pa, pb = _cube_positions_from_env_states(grp), _cube_positions_from_env_states(replayed)
                 n = min(len(pa), len(pb))
-                worst = max(worst, float(np.abs(pa[:n] - pb[:n]).max()))
-    n = len(groups)
-    return VerifyReport(path, MANISKILL, "env states" if use_env_states else "actions", n, equal / n, rec_ok / n,
-                        rep_ok / n, worst, bad)
+                tally.position_error(pa[:n], pb[:n])
+    return tally.report(path, MANISKILL, "env states" if use_env_states else "actions")
 
 
 def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
@@ -109,33 +129,24 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
     env_name = demo.env_info["env"]
     env_kwargs = json.loads(demo.env_info["env_info"])
     env = robosuite.make(env_name, **env_kwargs)
-    equal, rec_ok, rep_ok, worst, bad = 0, 0, 0, 0.0, []
+    tally = _Tally()
     try:
         with h5py.File(path, "r") as f:
-            groups = _episode_groups(f, ROBOSUITE)[:count]
-            for i, grp in enumerate(groups):
+            for i, grp in enumerate(_episode_groups(f, ROBOSUITE)[:count]):
                 env.set_episode_config(json.loads(grp.attrs["ep_meta"])["episode_config"])
                 env.reset()
                 recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in g.CUBE_NAMES], axis=1)
                 for t, state in enumerate(grp["states"][:]):
                     env.sim.set_state_from_flattened(state)
                     env.sim.forward()
-                    worst = max(worst, float(np.abs(env.cube_positions() - recorded[t]).max()))
+                    tally.position_error(env.cube_positions(), recorded[t])
                 env.sim.set_state_from_flattened(grp["final_state"][:])
                 env.sim.forward()
-                final = np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in g.CUBE_NAMES])
-                worst = max(worst, float(np.abs(env.cube_positions() - final).max()))
-                a, b = bool(grp["macro"].attrs["success"]), bool(env.evaluate()["success"])
-                rec_ok += a
-                rep_ok += b
-                if a == b:
-                    equal += 1
-                else:
-                    bad.append(i)
+                tally.position_error(env.cube_positions(), np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in g.CUBE_NAMES]))
+                tally.success(i, bool(grp["macro"].attrs["success"]), bool(env.evaluate()["success"]))
     finally:
         env.close()
-    n = len(groups)
-    return VerifyReport(path, ROBOSUITE, "states", n, equal / n, rec_ok / n, rep_ok / n, worst, bad)
+    return tally.report(path, ROBOSUITE, "states")
 
 
 def format_verify(r: VerifyReport) -> str:

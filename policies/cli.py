@@ -146,7 +146,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     fmt = open_demo(args.file).format
     if fmt == MANISKILL:
-        r = verify_maniskill(args.file, use_env_states=args.use_env_states, count=args.count)
+        r = verify_maniskill(args.file, use_env_states=args.use_env_states, count=args.count, workers=args.workers)
     elif fmt == "robosuite":
         r = verify_robosuite(args.file, count=args.count)
     else:
@@ -250,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--use-env-states", action="store_true", help="ManiSkill: replay with --use-env-states")
     p.add_argument("--count", type=_positive_int, default=None, help="only the first COUNT episodes")
+    p.add_argument("--workers", type=_positive_int, default=1, help="ManiSkill: replay processes (the tool's -n)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_verify)
     return parser

@@ -105,7 +105,8 @@ def test_macro_annotation_matches_the_recording(ms_file):
         for i, e in enumerate(episodes):
             steps = f[f"traj_{i}/actions"].shape[0]
             ends = e.start_step + e.durations
-            assert e.start_step[0] == 0 and ends[-1] == steps
+            assert e.start_step[0] == 0
+            assert ends[-1] == steps or (ends[-1], steps) == (0, 1)  # an all-inapplicable episode holds 1 step
             assert np.array_equal(e.start_step[1:], ends[:-1])  # macro-actions tile the control steps
             assert e.states.shape == (e.length + 1, 66) and e.rewards[-1] == float(e.success)
             assert not np.any(e.primitive_success[e.durations == 0])  # a zero-step macro-action failed
@@ -331,3 +332,18 @@ def test_two_workers_write_the_same_file(ms_file, tmp_path):
         for i in range(2):
             assert np.array_equal(a[f"traj_{i}/actions"][:], b[f"traj_{i}/actions"][:])
             assert np.array_equal(a[f"traj_{i}/macro/states"][:], b[f"traj_{i}/macro/states"][:])
+
+
+def test_an_episode_of_only_inapplicable_actions_still_replays(tmp_path):
+    from demos.episodes import EpisodeJob
+    from demos.verify import verify_maniskill
+
+    # Episode 67 of `collect --task stack --seed 0` draws 16 inapplicable random macro-actions.
+    out = str(tmp_path / "empty.h5")
+    record_jobs("stack", "maniskill", [EpisodeJob(67, 67, "random")], Behaviour(), 0, out, {"kind": "test"}, progress=False)
+    (episode,) = open_demo(out).episodes()
+    assert episode.length == 16 and episode.durations.sum() == 0 and not episode.success
+    with h5py.File(out, "r") as f:
+        assert f["traj_0/actions"].shape[0] == 1  # one hold step: ManiSkill's tools skip empty trajectories
+    report = verify_maniskill(out)
+    assert report.episodes == 1 and report.success_flags_equal == 1.0
