@@ -155,6 +155,63 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _format_eval(r) -> str:
+    fmt = lambda v, spec=".2f": "n/a" if v is None else format(v, spec)
+    return "\n".join([
+        f"{r.task} in {r.backend}: {r.seeds} seeds x {r.episodes // max(1, r.seeds)} episodes",
+        f"  success rate        {r.success_rate_mean:.1%} ± {r.success_rate_std:.1%}",
+        f"  normalized return   {r.normalized_return:.3f} ± {r.normalized_return_std:.3f}",
+        f"  mean macro steps    {fmt(r.mean_macro_steps)} on successes (optimal {fmt(r.mean_optimal_steps)}, "
+        f"ratio {fmt(r.optimal_ratio, '.3f')})",
+        f"  normalized score    {r.normalized_score:.1f} ± {r.normalized_score_std:.1f}",
+    ])
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .train import TrainConfig, train
+
+    cfg = TrainConfig(
+        variant=args.variant, embed_dim=args.embed_dim, layers=args.layers, heads=args.heads, dropout=args.dropout,
+        task_embedding=not args.no_task_embedding, relabel=not args.no_relabel, pel_coef=args.pel_coef,
+        pel_growth=args.pel_growth, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+        checkpoint_every=args.checkpoint_every, eval_every=args.eval_every, seed=args.seed, device=args.device,
+    )
+    evaluate_fn = None
+    if args.eval_every:
+        from .evaluate import learning_curve_evaluator
+
+        evaluate_fn = learning_curve_evaluator(args.eval_backend, args.eval_episodes, progress=False)
+    try:
+        result = train(args.dataset, args.out, cfg, resume=args.resume, progress=not args.no_progress, evaluate_fn=evaluate_fn)
+    finally:
+        if evaluate_fn is not None:
+            evaluate_fn.close()
+    text = (f"trained {cfg.variant} for {result.steps} steps in {result.seconds:.0f} s "
+            f"({result.tokens_per_second:,.0f} tokens/s); final loss {result.final_loss:.4f}; checkpoint {args.out}/ckpt.pt")
+    _print_report({"out": result.out, "steps": result.steps, "final_loss": result.final_loss,
+                   "tokens_per_second": result.tokens_per_second, "seconds": result.seconds}, text, args.json)
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from .evaluate import DTPolicy, evaluate_policy
+    from .train import load_policy_model
+
+    model, _ = load_policy_model(args.checkpoint, device=args.device)
+    tasks = ["stack", "sort"] if args.task == "both" else [args.task]
+    reports = [
+        evaluate_policy(DTPolicy(model, device=args.device), t, args.backend, episodes=args.episodes, seeds=args.seeds,
+                        base_seed=args.seed, progress=not args.no_progress)
+        for t in tasks
+    ]
+    if args.json:
+        for r in reports:
+            print(json.dumps(r.to_dict()))
+    else:
+        print("\n".join(_format_eval(r) for r in reports))
+    return 0
+
+
 def _fraction(text: str) -> float:
     try:
         value = float(text)
@@ -245,6 +302,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser("train", help="train MTGC-DT offline on a macro-level dataset")
+    p.add_argument("--dataset", required=True, help="a training dataset (dthrl convert dataset)")
+    p.add_argument("--out", required=True, help="run folder for checkpoints and history.jsonl")
+    p.add_argument("--variant", choices=["rtg", "goal", "goal_pel"], default="goal_pel")
+    p.add_argument("--steps", type=_positive_int, default=3000)
+    p.add_argument("--batch-size", type=_positive_int, default=64)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--embed-dim", type=_positive_int, default=64)
+    p.add_argument("--layers", type=_positive_int, default=3)
+    p.add_argument("--heads", type=_positive_int, default=4)
+    p.add_argument("--dropout", type=_fraction, default=0.1)
+    p.add_argument("--pel-coef", type=float, default=1.0, help="weight of the path-efficiency loss (goal_pel)")
+    p.add_argument("--pel-growth", type=float, default=1.0, help="growth rate beta of the PEL penalty with the detour")
+    p.add_argument("--no-relabel", action="store_true", help="no hindsight relabelling of failed episodes")
+    p.add_argument("--no-task-embedding", action="store_true", help="ablation: no task embedding")
+    p.add_argument("--checkpoint-every", type=_positive_int, default=1000)
+    p.add_argument("--eval-every", type=int, default=0, help="evaluate in the simulator every N steps (0: never)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=10, help="episodes per task per evaluation")
+    p.add_argument("--eval-backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/ckpt.pt")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a checkpoint in either simulator")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
+    p.add_argument("--episodes", type=_positive_int, default=5, help="episodes per seed")
+    p.add_argument("--seeds", type=_positive_int, default=40, help="evaluation runs (mean ± std across them)")
+    p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--json", action="store_true", help="print one JSON object per task")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
     p.add_argument("file")

@@ -1,0 +1,161 @@
+"""MTGC-DT: the causal mask, the context embeddings, padding, PEL, relabelling, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from policies import geometry as g
+from policies.mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
+from policies.state import STATE_DIM, STATE_SLICES
+
+TINY = dict(embed_dim=32, layers=2, heads=2, max_steps=12, dropout=0.0)
+
+
+def _inputs(b=3, t=6, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    states = torch.randn(b, t, STATE_DIM, generator=gen)
+    actions = torch.randint(0, 10, (b, t), generator=gen)
+    timesteps = torch.arange(t).expand(b, t)
+    mask = torch.ones(b, t, dtype=torch.bool)
+    rtg = torch.ones(b, t)
+    return states, actions, timesteps, mask, rtg
+
+
+@pytest.mark.parametrize("variant", ["rtg", "goal", "goal_pel"])
+def test_a_future_step_does_not_change_earlier_outputs(variant):
+    torch.manual_seed(0)
+    model = MTGCDT(ModelConfig(variant, **TINY)).eval()
+    states, actions, timesteps, mask, rtg = _inputs()
+    before = model(states, actions, timesteps, mask, rtg)
+    states2, actions2, rtg2 = states.clone(), actions.clone(), rtg.clone()
+    states2[:, 4, 2:42] += 1.0  # the observed part of step 4 (the goal is the context of step 0)
+    actions2[:, 3] = (actions2[:, 3] + 1) % 10  # a_3 enters at step 4 as the previous action
+    rtg2[:, 4] = 0.0
+    after = model(states2, actions2, timesteps, mask, rtg2)
+    assert torch.allclose(before[:, :4], after[:, :4], atol=1e-6)
+    assert not torch.allclose(before[:, 4:], after[:, 4:], atol=1e-4)
+
+
+@pytest.mark.parametrize("block", ["task", "goal"])
+def test_context_embeddings_reach_every_token(block):
+    torch.manual_seed(0)
+    model = MTGCDT(ModelConfig("goal", **TINY)).eval()
+    states, actions, timesteps, mask, rtg = _inputs()
+    before = model(states, actions, timesteps, mask, rtg)
+    changed = states.clone()
+    changed[:, 0, STATE_SLICES[block]] = torch.flip(changed[:, 0, STATE_SLICES[block]], dims=[-1])
+    after = model(changed, actions, timesteps, mask, rtg)
+    # changed only in step 0's context block, yet every step's output moves
+    assert all(not torch.allclose(before[:, k], after[:, k], atol=1e-5) for k in range(states.shape[1]))
+
+
+def test_rtg_variant_ignores_the_goal_and_goal_variant_ignores_rtg():
+    torch.manual_seed(0)
+    states, actions, timesteps, mask, rtg = _inputs()
+    changed = states.clone()
+    changed[:, :, STATE_SLICES["goal"]] += 1.0
+    rtg_model = MTGCDT(ModelConfig("rtg", **TINY)).eval()
+    assert torch.allclose(rtg_model(states, actions, timesteps, mask, rtg), rtg_model(changed, actions, timesteps, mask, rtg))
+    goal_model = MTGCDT(ModelConfig("goal", **TINY)).eval()
+    assert torch.allclose(goal_model(states, actions, timesteps, mask, rtg), goal_model(states, actions, timesteps, mask, rtg * 0))
+
+
+def test_padding_does_not_change_real_steps():
+    torch.manual_seed(0)
+    model = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()
+    states, actions, timesteps, mask, rtg = _inputs(b=1, t=4)
+    short = model(states, actions, timesteps, mask, rtg)
+    pad = 3
+    states_p = torch.cat([states, torch.randn(1, pad, STATE_DIM) * 5], 1)
+    actions_p = torch.cat([actions, torch.randint(0, 10, (1, pad))], 1)
+    mask_p = torch.cat([mask, torch.zeros(1, pad, dtype=torch.bool)], 1)
+    padded = model(states_p, actions_p, torch.arange(4 + pad)[None], mask_p, torch.ones(1, 4 + pad))
+    assert torch.allclose(short, padded[:, :4], atol=1e-6)
+
+
+def test_pel_value_and_gradient_on_a_hand_made_case():
+    # two steps; uniform logits over 10 actions -> p = 0.1 for every action
+    logits = torch.zeros(1, 2, 10, requires_grad=True)
+    actions = torch.tensor([[3, 5]])
+    detour = torch.tensor([[0.0, 2.0]])  # a direct step and a step away from the goal
+    mask = torch.tensor([[True, True]])
+    beta = 0.5
+    loss = path_efficiency_loss(logits, actions, detour, mask, growth=beta)
+    expected = (0.1 * 0.0 + 0.1 * (np.exp(beta * 2.0) - 1.0)) / 2
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+    loss.backward()
+    w = (np.exp(beta * 2.0) - 1.0) / 2
+    grad = logits.grad[0, 1]
+    # d p_a / d logit_j = p_a (1[j=a] - p_j)
+    assert grad[5].item() == pytest.approx(w * 0.1 * 0.9, rel=1e-5)
+    assert grad[0].item() == pytest.approx(-w * 0.1 * 0.1, rel=1e-5)
+    assert torch.all(logits.grad[0, 0] == 0)  # no penalty, no gradient on a direct step
+    # a padded step contributes nothing
+    masked = path_efficiency_loss(logits, actions, detour, torch.tensor([[True, False]]), growth=beta)
+    assert masked.item() == 0.0
+    # the growth coefficient sets how fast the penalty rises with the detour
+    steep = path_efficiency_loss(logits, actions, detour, mask, growth=1.0)
+    assert steep.item() > loss.item()
+
+
+def _with(state, held=None, cube=None, xyz=None):
+    """A copy of ``state`` with cube ``held`` in the gripper and/or ``cube`` moved to ``xyz``."""
+    out = state.copy()
+    robot = out[STATE_SLICES["robot"]]
+    robot[4:] = 0.0
+    if held is not None:
+        robot[4 + held] = 1.0
+    out[STATE_SLICES["robot"]] = robot
+    if cube is not None:
+        cubes = out[STATE_SLICES["cubes"]].reshape(3, 5)
+        cubes[cube, :3] = xyz
+        out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
+    return out
+
+
+def test_hindsight_relabelling_and_detours():
+    from policies.dataset import MacroEpisode
+    from policies.sequences import PlanLengths, detours, hindsight
+    from policies.tasks import get_task
+    from tests.conftest import stack_config
+
+    s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)
+    red = s0[STATE_SLICES["cubes"]].reshape(3, 5)[0, :3]
+    lifted = red + [0.0, 0.1, 0.1]
+    on_red = red + [0.0, 0.0, 2 * g.CUBE_HALF_SIZE]
+    green_held = _with(s0, held=1, cube=1, xyz=lifted)
+    green_on_red = _with(s0, cube=1, xyz=on_red)
+    blue_held = _with(green_on_red, held=2, cube=2, xyz=lifted)
+
+    # pick(green), place_on(red), pick(blue): the episode ends holding blue, its goal not reached
+    states = np.stack([s0, green_held, green_on_red, blue_held])
+    ep = MacroEpisode("stack", 0, states, np.array([1, 3, 2]), np.array([40, 45, 41]), np.zeros(3, np.float32),
+                      np.ones(3, bool), "random", False, 4, 0, "maniskill")
+    new = hindsight(ep)
+    # relabelled with what it achieved with nothing held (green on red), cut where that first holds
+    assert new is not None and new.success and new.length == 2 and new.rewards.tolist() == [0.0, 1.0]
+    goal = new.states[0, STATE_SLICES["goal"]].reshape(3, -1).argmax(1)
+    assert goal.tolist() == [g.SUPPORT_TABLE, g.SUPPORT_ON_CUBE + 0, g.SUPPORT_TABLE]
+    assert np.array_equal(new.states[:, :STATE_SLICES["goal"].start], states[:3, :STATE_SLICES["goal"].start])
+    # an episode that ends where it started achieved nothing worth a goal
+    assert hindsight(MacroEpisode("stack", 0, np.stack([s0, green_held, s0]), np.array([1, 9]), np.array([40, 40]),
+                                  np.zeros(2, np.float32), np.ones(2, bool), "random", False, 4, 0, "maniskill")) is None
+
+    lengths = PlanLengths()  # detours for the true goal: red, green, blue bottom to top
+    assert detours(states, lengths).tolist() == [0.0, 0.0, 0.0]  # every step on a shortest path
+    wandering = np.stack([s0, green_held, green_held, _with(s0, cube=1, xyz=red + [0.0, 0.2, 0.0])])
+    assert detours(wandering, lengths).tolist() == [0.0, 1.0, 2.0]  # pick; a wasted step; put it back down
+
+
+def test_checkpoint_round_trip(tmp_path):
+    from policies.train import load_policy_model, save_checkpoint
+
+    torch.manual_seed(0)
+    model = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()
+    path = str(tmp_path / "ckpt.pt")
+    save_checkpoint(path, {"model": model.state_dict(), "model_config": model.cfg.to_dict()})
+    loaded, _ = load_policy_model(path)
+    inputs = _inputs()
+    assert torch.equal(model(*inputs), loaded(*inputs))
+    with pytest.raises(ValueError):
+        load_policy_model(str(tmp_path / "missing.pt"))
