@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 EPISODES ?= 20
 SEED ?= 0
-DEMO_EPISODES ?= 1000
+DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
 .PHONY: setup run test bench demos clean

@@ -186,6 +186,8 @@ def merge(paths: Sequence[str], out: str) -> int:
         raise DemoFileError("merge takes native files of one format (all ManiSkill or all robosuite); "
                             f"got {', '.join(sorted(formats))}")
     fmt = formats.pop()
+    if not out.endswith(NATIVE_SUFFIX[fmt]):
+        raise DemoFileError(f"{fmt} demo files end in {NATIVE_SUFFIX[fmt]}: got {out}")
     env_key = (lambda d: d.env_info["env_id"]) if fmt == MANISKILL else (lambda d: d.env_info["env"])
     envs = {env_key(d) for d in demos}
     if len(envs) != 1:

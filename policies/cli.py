@@ -314,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layers", type=_positive_int, default=3)
     p.add_argument("--heads", type=_positive_int, default=4)
     p.add_argument("--dropout", type=_fraction, default=0.1)
-    p.add_argument("--pel-coef", type=float, default=1.0, help="weight of the path-efficiency loss (goal_pel)")
+    p.add_argument("--pel-coef", type=float, default=5.0, help="weight of the path-efficiency loss (goal_pel)")
     p.add_argument("--pel-growth", type=float, default=1.0, help="growth rate beta of the PEL penalty with the detour")
     p.add_argument("--no-relabel", action="store_true", help="no hindsight relabelling of failed episodes")
     p.add_argument("--no-task-embedding", action="store_true", help="ablation: no task embedding")

@@ -40,7 +40,7 @@ class TrainConfig:
     task_embedding: bool = True
     relabel: bool = True
     """Hindsight-relabel failed episodes (goal variants); False keeps them with their goal."""
-    pel_coef: float = 1.0
+    pel_coef: float = 5.0
     pel_growth: float = 1.0
     steps: int = 3000
     batch_size: int = 64
@@ -77,6 +77,9 @@ def pick_device(name: str) -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
 
+
+_RESUMABLE = {"steps": 0, "checkpoint_every": 0, "eval_every": 0, "device": ""}
+"""Options a resumed run may change (train longer, checkpoint or evaluate at another rate, move device)."""
 
 MAX_STEPS = 32
 """Timestep-embedding length: above every task's macro-step limit (16, 20)."""
@@ -147,7 +150,8 @@ def train(
         ckpt = torch.load(latest, map_location=device, weights_only=False)
         if ckpt["dataset_sha256"] != dataset_hash:
             raise ValueError(f"{latest} was trained on another dataset (SHA-256 differs)")
-        if TrainConfig.from_dict(ckpt["train_config"]) != cfg:
+        saved = TrainConfig.from_dict(ckpt["train_config"])
+        if {**asdict(saved), **_RESUMABLE} != {**asdict(cfg), **_RESUMABLE}:
             raise ValueError(f"{latest} was trained with another configuration; rerun with the same options")
         model.load_state_dict(ckpt["model"])
         optim.load_state_dict(ckpt["optimizer"])
@@ -179,7 +183,7 @@ def train(
         schedule.step()
         step += 1
         tokens += int(batch["mask"].sum()) * tokens_per_step
-        loss_value = float(terms["loss"])
+        loss_value = float(terms["loss"].detach())
         rate = tokens / max(time.perf_counter() - start, 1e-9)
         bar.set_postfix(loss=f"{loss_value:.3f}", pel=f"{float(terms['pel']):.3f}", tok_s=f"{rate:,.0f}", refresh=False)
         bar.update()

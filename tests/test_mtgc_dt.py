@@ -159,3 +159,41 @@ def test_checkpoint_round_trip(tmp_path):
     assert torch.equal(model(*inputs), loaded(*inputs))
     with pytest.raises(ValueError):
         load_policy_model(str(tmp_path / "missing.pt"))
+
+
+def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
+    import json
+
+    from demos.collect import CollectionSpec, collect
+    from demos.convert import to_dataset
+    from policies.cli import main
+    from policies.train import TrainConfig, file_sha256, train
+
+    demo = str(tmp_path / "stack.h5")
+    collect(CollectionSpec("stack", episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3), out=demo, progress=False)
+    data = str(tmp_path / "data.h5")
+    to_dataset([demo], data)
+    cfg = TrainConfig(embed_dim=16, layers=1, heads=2, steps=20, batch_size=4, checkpoint_every=10)
+    result = train(data, str(tmp_path / "run"), cfg, progress=False)
+    assert result.steps == 20 and np.isfinite(result.final_loss) and result.tokens_per_second > 0
+    ckpt = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False)
+    assert ckpt["dataset_sha256"] == file_sha256(data) and ckpt["train_config"]["steps"] == 20
+    assert (tmp_path / "run" / "ckpt_10.pt").exists()
+    with pytest.raises(ValueError, match="resume"):
+        train(data, str(tmp_path / "run"), cfg, progress=False)
+    with pytest.raises(ValueError, match="configuration"):
+        train(data, str(tmp_path / "run"), TrainConfig(**{**cfg.__dict__, "lr": 1e-3}), resume=True, progress=False)
+    # a run stopped at step 10 and resumed to 20 ends exactly where the uninterrupted one did
+    part = tmp_path / "run2"
+    train(data, str(part), TrainConfig(**{**cfg.__dict__, "steps": 10}), progress=False)
+    train(data, str(part), cfg, resume=True, progress=False)
+    a, b = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False), torch.load(part / "ckpt.pt", weights_only=False)
+    assert b["step"] == 20 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+    assert main(["eval", "--checkpoint", str(tmp_path / "run" / "ckpt.pt"), "--task", "stack", "--episodes", "1",
+                 "--seeds", "1", "--json", "--no-progress"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    for key in ("success_rate_mean", "success_rate_std", "mean_macro_steps", "optimal_ratio", "normalized_return",
+                "normalized_score"):
+        assert key in report
+    assert report["episodes"] == 1 and 0.0 <= report["success_rate_mean"] <= 1.0
