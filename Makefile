@@ -7,12 +7,26 @@ SEED ?= 0
 DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
-.PHONY: setup run test bench demos clean
+.PHONY: setup run expert test bench demos clean
 
 setup:
 	@bash scripts/setup.sh
 
-run: setup
+# The main job: demonstrations (200 per task, 5 % expert) -> training dataset -> MTGC-DT goal_pel
+# -> evaluation in ManiSkill, 40 seeds per task. Finished steps are reused; interrupted ones resume.
+TRAIN_STEPS ?= 3000
+EVAL_SEEDS ?= 40
+EVAL_EPISODES ?= 1
+RUN_DIR := runs/train/goal_pel
+
+run: $(RUN_DIR)/ckpt.pt
+	$(BIN)/dthrl eval --checkpoint $(RUN_DIR)/ckpt.pt --backend maniskill --task both \
+		--episodes $(EVAL_EPISODES) --seeds $(EVAL_SEEDS) --workers $(WORKERS)
+
+$(RUN_DIR)/ckpt.pt: runs/datasets/maniskill.h5
+	$(BIN)/dthrl train --dataset $< --variant goal_pel --steps $(TRAIN_STEPS) --out $(RUN_DIR) --resume
+
+expert: setup
 	$(BIN)/dthrl expert --task stack --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 	$(BIN)/dthrl expert --task sort --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 

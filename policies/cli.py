@@ -193,15 +193,22 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_eval(args: argparse.Namespace) -> int:
-    from .evaluate import DTPolicy, evaluate_policy
-    from .train import load_policy_model
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .train import export_checkpoint, load_policy_model
 
-    model, _ = load_policy_model(args.checkpoint, device=args.device)
+    load_policy_model(args.checkpoint)
+    export_checkpoint(args.checkpoint, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate_checkpoint
+
     tasks = ["stack", "sort"] if args.task == "both" else [args.task]
     reports = [
-        evaluate_policy(DTPolicy(model, device=args.device), t, args.backend, episodes=args.episodes, seeds=args.seeds,
-                        base_seed=args.seed, progress=not args.no_progress)
+        evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
+                            base_seed=args.seed, workers=args.workers, progress=not args.no_progress)
         for t in tasks
     ]
     if args.json:
@@ -329,14 +336,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
+    p = sub.add_parser("export", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
+    p.add_argument("checkpoint")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_export)
+
+    from .train import SHIPPED_CHECKPOINT
+
     p = sub.add_parser("eval", help="evaluate a checkpoint in either simulator")
-    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--checkpoint", default=SHIPPED_CHECKPOINT, help="default: the shipped goal_pel checkpoint")
     p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
     p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
     p.add_argument("--episodes", type=_positive_int, default=5, help="episodes per seed")
     p.add_argument("--seeds", type=_positive_int, default=40, help="evaluation runs (mean ± std across them)")
     p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel simulator processes")
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)

@@ -199,3 +199,63 @@ class learning_curve_evaluator:
     def close(self) -> None:
         for env in self.envs.values():
             env.close()
+
+
+# ---- a checkpoint, in parallel worker processes ------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _init_eval_worker(checkpoint: str, task: str, backend: str) -> None:
+    import signal
+
+    import gymnasium as gym
+
+    from .tasks import get_task
+    from .train import load_policy_model
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
+    torch.set_num_threads(1)
+    model, _ = load_policy_model(checkpoint)
+    _WORKER.update(policy=DTPolicy(model), env=gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True))
+
+
+def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
+    run, seed = job
+    return run, run_policy_episode(_WORKER["env"], _WORKER["policy"], seed)
+
+
+def evaluate_checkpoint(
+    checkpoint: str,
+    task: str,
+    backend: str = "maniskill",
+    episodes: int = 5,
+    seeds: int = 40,
+    base_seed: int = 100_000,
+    workers: int = 1,
+    progress: bool = True,
+) -> TaskReport:
+    """:func:`evaluate_policy` for a checkpoint file, over ``workers`` processes (same seeds,
+    same result whatever the worker count: every episode is a function of its seed)."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    from .train import load_policy_model
+
+    if workers <= 1:
+        model, _ = load_policy_model(checkpoint)
+        return evaluate_policy(DTPolicy(model), task, backend, episodes, seeds, base_seed, progress)
+    load_policy_model(checkpoint)  # fail here, with a clear message, not in every worker
+    jobs = [(k, base_seed + 1000 * k + i) for k in range(seeds) for i in range(episodes)]
+    runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
+    start = time.perf_counter()
+    with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker, initargs=(checkpoint, task, backend)) as pool:
+        bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
+        for run, outcome in pool.imap_unordered(_eval_episode, jobs):
+            runs[run].append(outcome)
+            bar.update()
+        bar.close()
+    for run in runs:
+        run.sort(key=lambda o: o.seed)
+    return summarize_runs(task, backend, runs, time.perf_counter() - start)

@@ -215,3 +215,16 @@ def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
     except (KeyError, RuntimeError, EOFError, OSError) as exc:
         raise ValueError(f"{path}: not an MTGC-DT checkpoint ({str(exc).splitlines()[0]})") from None
     return model.to(device).eval(), ckpt
+
+
+SHIPPED_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "mtgc_dt_goal_pel.pt")
+"""The checkpoint shipped in the repository (``dthrl eval``'s default)."""
+
+
+def export_checkpoint(src: str, dst: str) -> None:
+    """Copy a checkpoint without its optimiser and random-generator states (a third of the size):
+    enough to evaluate, not to resume."""
+    ckpt = torch.load(src, map_location="cpu", weights_only=False)
+    keep = ("model", "model_config", "train_config", "step", "history", "dataset", "dataset_sha256")
+    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
+    save_checkpoint(dst, {k: ckpt[k] for k in keep if k in ckpt})

@@ -197,3 +197,18 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
                 "normalized_score"):
         assert key in report
     assert report["episodes"] == 1 and 0.0 <= report["success_rate_mean"] <= 1.0
+
+
+def test_the_shipped_checkpoint_loads_and_acts():
+    from policies.evaluate import DTPolicy
+    from policies.tasks import get_task
+    from policies.train import SHIPPED_CHECKPOINT, load_policy_model
+    from tests.conftest import stack_config
+
+    model, ckpt = load_policy_model(SHIPPED_CHECKPOINT)
+    assert model.cfg.variant == "goal_pel" and len(ckpt["dataset_sha256"]) == 64 and "optimizer" not in ckpt
+    task = get_task("stack")
+    policy = DTPolicy(model)
+    state = task.initial_state(stack_config(order=(2, 0, 1)))
+    # from a clean scene it starts the plan: pick the cube that goes second (red onto blue)
+    assert policy.act(state) == task.optimal_plan(state)[0]
