@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable, Optional
@@ -40,7 +41,7 @@ class TrainConfig:
     task_embedding: bool = True
     relabel: bool = True
     """Hindsight-relabel failed episodes (goal variants); False keeps them with their goal."""
-    pel_coef: float = 5.0
+    pel_coef: float = 10.0
     pel_growth: float = 1.0
     steps: int = 3000
     batch_size: int = 64
@@ -194,7 +195,9 @@ def train(
             history.append(record)
             with open(os.path.join(out, "history.jsonl"), "a") as f:
                 f.write(json.dumps(record) + "\n")
-            bar.write(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in record.items()))
+            if progress:  # learning-curve lines go with the progress bar, to stderr
+                bar.write(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in record.items()),
+                          file=sys.stderr)
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:
             save_checkpoint(latest, payload())
             if step % cfg.checkpoint_every == 0:

@@ -190,6 +190,20 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
     a, b = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False), torch.load(part / "ckpt.pt", weights_only=False)
     assert b["step"] == 20 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
+    # learning curves: the simulator evaluation hook writes history.jsonl
+    from policies.evaluate import learning_curve_evaluator
+
+    curve = learning_curve_evaluator("maniskill", episodes=1)
+    try:
+        train(data, str(tmp_path / "curve"), TrainConfig(**{**cfg.__dict__, "eval_every": 10}), progress=False,
+              evaluate_fn=curve)
+    finally:
+        curve.close()
+    lines = (tmp_path / "curve" / "history.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    assert [r["step"] for r in records] == [10, 20]
+    assert all(0.0 <= r["stack_success"] <= 1.0 and 0.0 <= r["sort_success"] <= 1.0 for r in records)
+
     assert main(["eval", "--checkpoint", str(tmp_path / "run" / "ckpt.pt"), "--task", "stack", "--episodes", "1",
                  "--seeds", "1", "--json", "--no-progress"]) == 0
     report = json.loads(capsys.readouterr().out)
