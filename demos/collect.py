@@ -17,17 +17,15 @@ import multiprocessing as mp
 import os
 import shutil
 import time
-from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from policies.dataset import QUALITIES
 from policies.tasks import get_task
 
 from .episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
-from .native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, write_part
+from .native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 
 MANIFEST = "manifest.json"
 
@@ -160,8 +158,7 @@ def _close_worker() -> None:
 def _prepare(out: str, settings: dict, resume: bool, overwrite: bool) -> tuple[str, dict]:
     """Check the output paths; return the parts folder and its manifest."""
     parts_dir = out + ".parts"
-    if os.path.exists(out) and not overwrite:
-        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    refuse_existing(out, overwrite)
     manifest_path = os.path.join(parts_dir, MANIFEST)
     if os.path.isdir(parts_dir):
         if not resume:
@@ -267,21 +264,18 @@ def record_jobs(
 
 
 def summarize_file(out: str, recorded: int, workers: int, seconds: float) -> CollectReport:
-    from .native import open_demo
+    from .summary import inspect_file
 
-    demo = open_demo(out)
-    episodes = list(demo.episodes())
-    counts = Counter(e.quality for e in episodes)
-    by_quality = {q: float(np.mean([e.success for e in episodes if e.quality == q])) for q in QUALITIES if counts[q]}
+    summary = inspect_file(out)
     return CollectReport(
         out=out,
-        task="/".join(demo.tasks),
-        backend=demo.format,
-        episodes=len(episodes),
+        task="/".join(summary["tasks"]),
+        backend=summary["format"],
+        episodes=summary["episodes"],
         recorded_now=recorded,
-        success_rate=float(np.mean([e.success for e in episodes])),
-        qualities={q: counts[q] for q in QUALITIES if counts[q]},
-        success_by_quality=by_quality,
+        success_rate=summary["success_rate"],
+        qualities=summary["qualities"],
+        success_by_quality=summary["success_by_quality"],
         workers=workers,
         seconds=seconds,
         episodes_per_second=recorded / max(seconds, 1e-9),

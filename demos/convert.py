@@ -25,7 +25,7 @@ from policies.dataset import QUALITIES, write_dataset
 
 from .collect import CollectReport, record_jobs
 from .episodes import Behaviour, EpisodeJob
-from .native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, require_task
+from .native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
 
 
 @dataclass
@@ -44,8 +44,7 @@ class DatasetReport:
 def to_dataset(paths: Sequence[str], out: str, task: Optional[str] = None, overwrite: bool = False) -> DatasetReport:
     """(a) Write the macro-level episodes of ``paths`` (native files or datasets, any mix) as one
     training dataset ``out``; with ``task``, every input must hold only that task."""
-    if os.path.exists(out) and not overwrite:
-        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    refuse_existing(out, overwrite)
     demos = [open_demo(p) for p in paths]  # all inputs are checked before anything is written
     for d in demos:
         require_task(d, task)
@@ -118,8 +117,7 @@ def cross_simulator(
 
 def merge_native(paths: Sequence[str], out: str, overwrite: bool = False) -> int:
     """(c) Concatenate native files of one format and environment; returns the episode count."""
-    if os.path.exists(out) and not overwrite:
-        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
+    refuse_existing(out, overwrite)
     return merge(paths, out)
 
 

@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 
 from policies.dataset import MacroEpisode, is_dataset, load_dataset
+from policies.tasks import TASK_NAMES
 
 from .episodes import RecordedEpisode, read_macro_group, write_macro_group
 
@@ -37,6 +38,12 @@ class DemoFileError(ValueError):
 
 
 # ---- part files ----------------------------------------------------------------------------
+
+
+def refuse_existing(out: str, overwrite: bool) -> None:
+    """Every command that writes a file: an existing one is replaced only when asked to."""
+    if os.path.exists(out) and not overwrite:
+        raise DemoFileError(f"{out} exists; pass --overwrite to replace it")
 
 
 def part_path(parts_dir: str, index: int) -> str:
@@ -298,7 +305,7 @@ def open_demo(path: str) -> DemoFile:
                 )
             collection = json.loads(f.attrs["dthrl"]) if "dthrl" in f.attrs else {}
             if fmt == DATASET:
-                tasks = sorted({["stack", "sort"][int(t)] for t in f["episodes/task_id"][:]})
+                tasks = sorted({TASK_NAMES[int(t)] for t in f["episodes/task_id"][:]})
                 return DemoFile(path, fmt, tasks, int(f["episodes/length"].shape[0]), collection, {})
             groups = _episode_groups(f, fmt)
             missing = [g.name for g in groups if "macro" not in g]
@@ -318,8 +325,7 @@ def open_demo(path: str) -> DemoFile:
                 except (ValueError, KeyError):
                     raise DemoFileError(f"{jpath}: not ManiSkill trajectory metadata (no env_info)") from None
             else:
-                env_info = {k: f["data"].attrs[k] for k in f["data"].attrs}
-                env_info = {k: (v.item() if hasattr(v, "item") else v) for k, v in env_info.items()}
+                env_info = {k: _plain(v) for k, v in f["data"].attrs.items()}
             return DemoFile(path, fmt, tasks, len(groups), collection, env_info)
         except (KeyError, OSError) as exc:
             raise DemoFileError(f"{path}: damaged demo file ({str(exc).splitlines()[0]})") from None

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .macro_actions import NUM_MACRO_ACTIONS
-from .state import NUM_TASKS, STATE_DIM, STATE_SLICES
+from .state import NUM_TASKS, STATE_SLICES
 
 VARIANTS = ("rtg", "goal", "goal_pel")
 """The paper's ablation: (1) task emb + return-to-go, (2) task + goal emb, (3) (2) + path-efficiency loss."""

@@ -20,7 +20,7 @@ from typing import Optional
 import numpy as np
 
 from . import geometry as g
-from .dataset import MacroDataset, MacroEpisode
+from .dataset import QUALITIES, MacroDataset, MacroEpisode
 from .state import STATE_SLICES
 from .tasks import SymbolicState, TASK_NAMES, get_task, symbolic_goal_reached, symbolic_state
 
@@ -116,8 +116,6 @@ def detours(states: np.ndarray, plan_lengths: PlanLengths) -> np.ndarray:
 def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None) -> Sequences:
     """The training sequences of ``dataset``: successful episodes as they are, failed ones
     relabelled in hindsight (``relabel``) or kept with their goal and a return of 0."""
-    from .dataset import QUALITIES
-
     plan_lengths = PlanLengths()
     episodes: list[tuple[MacroEpisode, bool]] = []
     for ep in dataset.episodes():
