@@ -7,7 +7,7 @@ SEED ?= 0
 DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
-.PHONY: setup run expert test bench demos clean
+.PHONY: setup run expert test bench demos demos-robosuite results results-quick peer bench-model clean
 
 setup:
 	@bash scripts/setup.sh
@@ -46,6 +46,31 @@ runs/demos/%_maniskill.h5: | setup
 
 runs/datasets/maniskill.h5: runs/demos/stack_maniskill.h5 runs/demos/sort_maniskill.h5
 	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
+
+# The same demonstrations recorded in robosuite, and their training dataset.
+demos-robosuite: runs/datasets/robosuite.h5
+
+runs/demos/%_robosuite.hdf5: | setup
+	$(BIN)/dthrl collect --task $* --backend robosuite --episodes $(DEMO_EPISODES) --expert-fraction 0.05 \
+		--workers $(WORKERS) --seed $(SEED) --out $@ --resume
+
+runs/datasets/robosuite.h5: runs/demos/stack_robosuite.hdf5 runs/demos/sort_robosuite.hdf5
+	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
+
+# docs/RESULTS.md and docs/figures/: every variant trained and evaluated in both simulators, the
+# peer benchmark (about 1.5 h on 2 cores; finished pieces are cached in runs/results and reused).
+results: demos demos-robosuite peer
+	$(BIN)/dthrl results --workers $(WORKERS)
+
+results-quick: demos demos-robosuite
+	$(BIN)/dthrl results --quick --no-bench --workers $(WORKERS)
+
+# The peer of the model benchmark (transformers), installed only for it.
+peer: setup
+	@$(BIN)/python -c "import transformers" 2>/dev/null || $(BIN)/pip install --quiet --disable-pip-version-check -e '.[peer]'
+
+bench-model: demos peer
+	$(BIN)/dthrl bench-model
 
 clean:
 	rm -rf $(VENV) .pytest_cache *.egg-info

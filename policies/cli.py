@@ -7,6 +7,11 @@
     dthrl convert dataset F.h5 G.hdf5 --out D.h5 | cross F.h5 --to robosuite --out G.hdf5 | merge A B --out C
     dthrl inspect FILE [--json]
     dthrl verify FILE [--use-env-states] [--json]
+    dthrl train --dataset D.h5 --variant goal_pel --steps 3000 --out runs/train/goal_pel [--eval-every 500] [--resume]
+    dthrl eval [--checkpoint CKPT] --backend maniskill --task both --episodes 5 --seeds 40 [--workers 2] [--json]
+    dthrl export CKPT --out SMALL.pt
+    dthrl bench-model [--dataset D.h5] [--json]
+    dthrl results [--quick] [--no-robosuite]
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
 error and exit status 2.
@@ -17,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from typing import Optional, Sequence
 
@@ -219,6 +225,35 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_model(args: argparse.Namespace) -> int:
+    from .model_bench import BenchSettings, format_model_bench, run_model_bench
+
+    settings = BenchSettings(embed_dim=args.embed_dim, layers=args.layers, heads=args.heads, batch_size=args.batch_size,
+                             train_steps=args.train_steps, context=args.context, decisions=args.decisions)
+    result = run_model_bench(args.dataset, settings, progress=not args.no_progress)
+    if args.save:
+        with open(args.save, "w") as f:
+            json.dump(result, f, indent=1)
+    print(json.dumps(result) if args.json else format_model_bench(result))
+    return 0
+
+
+def _cmd_results(args: argparse.Namespace) -> int:
+    from .results import ResultsPlan, run_results
+
+    plan = ResultsPlan.quick() if args.quick else ResultsPlan()
+    for name in ("steps", "episodes", "seeds", "workers"):
+        if getattr(args, name) is not None:
+            setattr(plan, name, getattr(args, name))
+    runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
+    out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
+    robosuite = None if args.no_robosuite else args.robosuite_dataset
+    r = run_results(args.maniskill_dataset, robosuite, out=out, runs_dir=runs, plan=plan, bench=not args.no_bench,
+                    progress=not args.no_progress)
+    print(f"wrote {out} ({len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); every figure in {runs}/results.json")
+    return 0
+
+
 def _fraction(text: str) -> float:
     try:
         value = float(text)
@@ -359,6 +394,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("bench-model", help="training tokens/s and decision latency: MTGC-DT vs transformers' DecisionTransformerModel")
+    p.add_argument("--dataset", default="runs/datasets/maniskill.h5", help="training batches come from this dataset")
+    p.add_argument("--embed-dim", type=_positive_int, default=defaults.embed_dim)
+    p.add_argument("--layers", type=_positive_int, default=defaults.layers)
+    p.add_argument("--heads", type=_positive_int, default=defaults.heads)
+    p.add_argument("--batch-size", type=_positive_int, default=defaults.batch_size)
+    p.add_argument("--train-steps", type=_positive_int, default=100, help="timed training steps per model")
+    p.add_argument("--context", type=_positive_int, default=8, help="macro steps of context for the latency")
+    p.add_argument("--decisions", type=_positive_int, default=300, help="timed decisions per model")
+    p.add_argument("--save", default=None, help="also write the JSON result to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_bench_model)
+
+    p = sub.add_parser("results", help="train the variants, evaluate them in both simulators, write docs/RESULTS.md and figures")
+    p.add_argument("--maniskill-dataset", default="runs/datasets/maniskill.h5")
+    p.add_argument("--robosuite-dataset", default="runs/datasets/robosuite.h5")
+    p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite training or evaluation)")
+    p.add_argument("--quick", action="store_true", help="smoke-run sizes (300 steps, 5 seeds x 1 episode), into runs/results_quick")
+    p.add_argument("--steps", type=_positive_int, default=None, help="training steps per run")
+    p.add_argument("--episodes", type=_positive_int, default=None, help="evaluation episodes per seed")
+    p.add_argument("--seeds", type=_positive_int, default=None, help="evaluation runs per task")
+    p.add_argument("--workers", type=_positive_int, default=None, help="parallel simulator processes")
+    p.add_argument("--runs", default=None, help="cache folder (default runs/results)")
+    p.add_argument("--out", default=None, help="the Markdown file (default docs/RESULTS.md; figures go beside it)")
+    p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_results)
 
     p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
     p.add_argument("file")

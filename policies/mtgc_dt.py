@@ -85,10 +85,12 @@ class CausalSelfAttention(nn.Module):
         self.dropout = cfg.dropout
         self.resid_drop = nn.Dropout(cfg.dropout)
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
+        """``attn_mask`` (B, 1, L, L) bool, or None for the plain causal mask."""
         b, n, d = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask, dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask, is_causal=attn_mask is None,
+                                           dropout_p=self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(y.transpose(1, 2).reshape(b, n, d)))
 
 
@@ -104,7 +106,7 @@ class Block(nn.Module):
             nn.Dropout(cfg.dropout),
         )
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
         x = x + self.attn(self.ln1(x), attn_mask)
         return x + self.mlp(self.ln2(x))
 
@@ -171,9 +173,7 @@ class MTGCDT(nn.Module):
         tokens = torch.stack(parts, dim=2) + self.token_type.weight  # (B, T, k, d)
         tokens = tokens + time.unsqueeze(2) + self.context(states)[:, None, None, :]
         x = self.drop(tokens.reshape(b, t * k, -1))
-        valid = mask.repeat_interleave(k, dim=1)  # (B, T*k)
-        causal = torch.ones(t * k, t * k, dtype=torch.bool, device=x.device).tril()
-        attn_mask = (causal[None] & valid[:, None, :])[:, None]  # (B, 1, L, L)
+        attn_mask = None if _right_padded(mask) else _padded_causal_mask(mask, k)
         for block in self.blocks:
             x = block(x, attn_mask)
         x = self.ln_f(x).view(b, t, k, -1)[:, :, -1]  # the state token of every step
@@ -181,6 +181,21 @@ class MTGCDT(nn.Module):
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def _right_padded(mask: torch.Tensor) -> bool:
+    """True when every row of ``mask`` (B, T) is real steps then padding: the causal mask alone
+    then keeps every real token from seeing padding (which only follows it), and SDPA can use its
+    fused causal kernel instead of a materialised (B, L, L) mask."""
+    return bool((mask[:, 1:] <= mask[:, :-1]).all())
+
+
+def _padded_causal_mask(mask: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
+    """(B, 1, L, L) bool: causal and not attending to padded tokens, for any padding pattern."""
+    valid = mask.repeat_interleave(tokens_per_step, dim=1)  # (B, L)
+    n = valid.shape[1]
+    causal = torch.ones(n, n, dtype=torch.bool, device=mask.device).tril()
+    return (causal[None] & valid[:, None, :])[:, None]
 
 
 def path_efficiency_loss(

@@ -73,6 +73,21 @@ def test_padding_does_not_change_real_steps():
     assert torch.allclose(short, padded[:, :4], atol=1e-6)
 
 
+def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
+    # Right-padded batches skip the (B, L, L) mask; real steps must come out as with it.
+    from policies import mtgc_dt
+
+    torch.manual_seed(0)
+    model = MTGCDT(ModelConfig("rtg", **TINY)).eval()
+    states, actions, timesteps, mask, rtg = _inputs(b=3, t=6)
+    mask[0, 4:] = False
+    mask[1, 2:] = False
+    fused = model(states, actions, timesteps, mask, rtg)
+    monkeypatch.setattr(mtgc_dt, "_right_padded", lambda m: False)
+    explicit = model(states, actions, timesteps, mask, rtg)
+    assert torch.allclose(fused[mask], explicit[mask], atol=1e-5)
+
+
 def test_pel_value_and_gradient_on_a_hand_made_case():
     # two steps; uniform logits over 10 actions -> p = 0.1 for every action
     logits = torch.zeros(1, 2, 10, requires_grad=True)
