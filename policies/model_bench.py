@@ -5,11 +5,16 @@ Both models get the same width, depth, heads, MLP width (4 x width), dropout and
 and the same batches drawn from a training dataset. The peer is configured the way a discrete
 macro-action policy would use it: one-hot previous actions in, logits out (``action_tanh=False``),
 its usual token layout ``[R_t, s_t, a_t]`` per step (3 tokens), trained with the same
-cross-entropy loss and AdamW settings. Ours is measured in the ``rtg`` variant (the same 3-token
+cross-entropy loss and the same optimiser (``policies.train.make_optimizer``). ``peer`` has our
+dropout (0.1 on embeddings and residuals, none on the attention probabilities);
+``peer_gpt2_dropout`` keeps GPT-2's 0.1 on the attention probabilities too. Ours is measured in the ``rtg`` variant (the same 3-token
 layout as the peer) and in ``goal_pel`` (2 tokens per step, task + goal context, PEL in the loss).
 
 - Training throughput: (forward + loss + backward + clip + AdamW step) over ``train_steps`` batches
   after a warm-up, in tokens/s (every real step's tokens, padding excluded) and macro steps/s.
+  Every model sees the same episodes in every batch; ours in its training layout (episodes packed
+  into rows of 32 steps, attention kept within each episode), the peer one episode per row,
+  right-padded (it has no packed layout); both layouts give the same loss for the same weights.
 - Single-decision latency: one forward pass for batch 1 with a context of ``context`` macro steps
   (inference mode, no gradient), median and 95th percentile over ``decisions`` calls; ours also
   through :class:`policies.evaluate.DTPolicy` (the call the evaluation makes, numpy in, action out).
@@ -30,7 +35,7 @@ import torch.nn.functional as F
 
 from .macro_actions import NUM_MACRO_ACTIONS
 from .mtgc_dt import MTGCDT, OBSERVED_DIM, _OBSERVED
-from .train import MAX_STEPS, TrainConfig, _batch, loss_terms
+from .train import MAX_STEPS, TrainConfig, _batch, loss_terms, make_optimizer
 
 PEER_PACKAGE = "transformers"
 
@@ -56,7 +61,7 @@ def peer_version() -> str | None:
     return transformers.__version__
 
 
-def build_peer(s: BenchSettings, dropout: float = 0.1) -> torch.nn.Module:
+def build_peer(s: BenchSettings, dropout: float, attention_dropout: float) -> torch.nn.Module:
     from transformers import DecisionTransformerConfig, DecisionTransformerModel
     from transformers.utils import logging
 
@@ -64,7 +69,7 @@ def build_peer(s: BenchSettings, dropout: float = 0.1) -> torch.nn.Module:
     cfg = DecisionTransformerConfig(
         state_dim=OBSERVED_DIM, act_dim=NUM_MACRO_ACTIONS, hidden_size=s.embed_dim, n_layer=s.layers,
         n_head=s.heads, n_inner=4 * s.embed_dim, max_ep_len=MAX_STEPS, n_positions=3 * MAX_STEPS,
-        action_tanh=False, resid_pdrop=dropout, embd_pdrop=dropout, attn_pdrop=dropout,
+        action_tanh=False, resid_pdrop=dropout, embd_pdrop=dropout, attn_pdrop=attention_dropout,
     )
     return DecisionTransformerModel(cfg)
 
@@ -89,7 +94,7 @@ def _peer_loss(peer: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.T
 
 
 def _train_rate(model: torch.nn.Module, loss_fn: Callable, batches: list, tokens_per_step: int, warmup: int) -> dict:
-    optim = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=0.01)
+    optim = make_optimizer(model, TrainConfig())  # the same optimiser (fused AdamW) for every model
     model.train()
     elapsed, tokens, steps = 0.0, 0, 0
     for k, batch in enumerate(batches):
@@ -135,26 +140,37 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
     rng = np.random.default_rng(s.seed)
     seq = build_sequences(load_dataset(dataset), relabel=True, max_steps=MAX_STEPS)
     cpu = torch.device("cpu")
-    batches = [_batch(seq, rng.integers(len(seq), size=s.batch_size), cpu) for _ in range(s.warmup + s.train_steps)]
-    decision = _batch(seq, np.array([int(np.argmax(seq.mask.sum(1) >= s.context))]), cpu)
+    draws = [rng.integers(len(seq), size=s.batch_size) for _ in range(s.warmup + s.train_steps)]
+    # The same episodes for every model: ours packs them into rows (its training layout), the
+    # peer takes them one per row, right-padded (the layout it supports).
+    packed = [_batch(seq, idx, cpu) for idx in draws]
+    padded = [_batch(seq, idx, cpu, pack=False) for idx in draws]
+    decision = _batch(seq, np.array([int(np.argmax(seq.mask.sum(1) >= s.context))]), cpu, pack=False)
     decision = {k: v[:, : s.context] for k, v in decision.items()}
 
     ours = {}
     for variant in ("rtg", "goal_pel"):
         cfg = TrainConfig(variant=variant, embed_dim=s.embed_dim, layers=s.layers, heads=s.heads)
         ours[variant] = (MTGCDT(cfg.model_config(MAX_STEPS)), cfg)
-    peer = build_peer(s)
+    base = TrainConfig()
+    peers = {
+        # our dropout everywhere it has a knob (0.1 on embeddings and residuals, none on attention)
+        "peer": build_peer(s, base.dropout, base.attention_dropout),
+        # its GPT-2 defaults: 0.1 on the attention probabilities too
+        "peer_gpt2_dropout": build_peer(s, 0.1, 0.1),
+    }
 
     result: dict = {"settings": s.__dict__, "dataset": dataset, "peer": f"{PEER_PACKAGE} {version}",
                     "torch": torch.__version__, "threads": torch.get_num_threads(), "models": {}}
-    jobs = [(f"ours_{v}", m, (lambda m_, b, c=c: loss_terms(m_, b, c)["loss"]), m.cfg.tokens_per_step)
+    jobs = [(f"ours_{v}", m, (lambda m_, b, c=c: loss_terms(m_, b, c)["loss"]), m.cfg.tokens_per_step, packed)
             for v, (m, c) in ours.items()]
-    jobs.append(("peer", peer, _peer_loss, 3))
-    for name, model, loss_fn, per_step in tqdm(jobs, desc="bench-model", disable=not progress):
-        entry = {"parameters": sum(p.numel() for p in model.parameters()), "tokens_per_step": per_step}
+    jobs += [(name, peer, _peer_loss, 3, padded) for name, peer in peers.items()]
+    for name, model, loss_fn, per_step, batches in tqdm(jobs, desc="bench-model", disable=not progress):
+        entry = {"parameters": sum(p.numel() for p in model.parameters()), "tokens_per_step": per_step,
+                 "positions_per_batch": float(np.mean([b["mask"].numel() for b in batches]))}
         entry["train"] = _train_rate(model, loss_fn, batches, per_step, s.warmup)
         model.eval()
-        if name == "peer":
+        if name.startswith("peer"):
             inputs = _peer_inputs(decision)
             entry["latency"] = _latency(lambda: model(**inputs), s.decisions)
         else:
@@ -171,11 +187,10 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
 
             entry["policy_latency"] = _latency(policy_call, s.decisions)
         result["models"][name] = entry
-    peer_rate = result["models"]["peer"]["train"]["tokens_per_second"]
-    for name in ("ours_rtg", "ours_goal_pel"):
-        m = result["models"][name]
-        m["throughput_vs_peer"] = m["train"]["tokens_per_second"] / peer_rate
-        m["macro_steps_vs_peer"] = m["train"]["macro_steps_per_second"] / result["models"]["peer"]["train"]["macro_steps_per_second"]
+    peer = result["models"]["peer"]["train"]
+    for m in result["models"].values():
+        m["throughput_vs_peer"] = m["train"]["tokens_per_second"] / peer["tokens_per_second"]
+        m["macro_steps_vs_peer"] = m["train"]["macro_steps_per_second"] / peer["macro_steps_per_second"]
     return result
 
 
@@ -187,7 +202,7 @@ def format_model_bench(r: dict) -> str:
         f"{'model':16s} {'params':>8s} {'tokens/s':>10s} {'steps/s':>9s} {'vs peer':>8s} {'latency ms (p95)':>17s} {'policy.act ms':>14s}",
     ]
     for name, m in r["models"].items():
-        vs = f"{m['throughput_vs_peer']:.2f}x" if "throughput_vs_peer" in m else "1.00x"
+        vs = f"{m['throughput_vs_peer']:.2f}x"
         pol = f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "-"
         lines.append(
             f"{name:16s} {m['parameters']:8,d} {m['train']['tokens_per_second']:10,.0f} "

@@ -13,8 +13,14 @@ only steps <= t.
     tokens (rtg variant):    [a_{-1}, R_0, s_0, a_0, R_1, s_1, ...]
 
 Shapes: ``states`` (B, T, STATE_DIM) float32, ``actions`` (B, T) int64 (a_t; the model shifts
-them itself), ``rtg`` (B, T) float32, ``timesteps`` (B, T) int64, ``mask`` (B, T) bool (True on
-real steps; episodes are right-padded). Output: logits (B, T, NUM_MACRO_ACTIONS).
+them itself), ``rtg`` (B, T) float32, ``timesteps`` (B, T) int64 (the step within its episode),
+``mask`` (B, T) bool (True on real steps). Output: logits (B, T, NUM_MACRO_ACTIONS).
+
+A row holds one episode (right-padded), or, in training, several episodes packed one after the
+other (``segments`` (B, T) int64 numbers them within the row): attention then stays inside each
+episode, an episode's first previous-action token is the start token, and the context bias comes
+from each step's own task and goal blocks (constant within an episode), so a packed row computes
+exactly what the episodes would compute alone, with no padding in between.
 """
 
 from __future__ import annotations
@@ -46,7 +52,9 @@ class ModelConfig:
         variant: one of ``VARIANTS``.
         embed_dim, layers, heads: width, depth and attention heads.
         max_steps: longest macro-level episode the timestep embedding covers.
-        dropout: on embeddings, attention and MLP outputs during training.
+        dropout: on the embeddings and on the attention and MLP outputs during training.
+        attention_dropout: on the attention probabilities; 0 (the default) lets SDPA use its
+            fused kernel, which has no dropout on the CPU (~30 % faster training there).
         task_embedding: add the task embedding (False only for the ablation).
     """
 
@@ -57,6 +65,7 @@ class ModelConfig:
     max_steps: int = 32
     dropout: float = 0.1
     task_embedding: bool = True
+    attention_dropout: float = 0.0
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -82,7 +91,7 @@ class CausalSelfAttention(nn.Module):
         self.heads = cfg.heads
         self.qkv = nn.Linear(cfg.embed_dim, 3 * cfg.embed_dim)
         self.proj = nn.Linear(cfg.embed_dim, cfg.embed_dim)
-        self.dropout = cfg.dropout
+        self.dropout = cfg.attention_dropout
         self.resid_drop = nn.Dropout(cfg.dropout)
 
     def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
@@ -139,13 +148,12 @@ class MTGCDT(nn.Module):
                 nn.init.zeros_(m.bias)
 
     def context(self, states: torch.Tensor) -> torch.Tensor:
-        """(B, d) the global context bias: task embedding (+ goal embedding), from step 0's state."""
-        first = states[:, 0]
-        bias = torch.zeros(first.shape[0], self.cfg.embed_dim, device=states.device, dtype=states.dtype)
+        """(B, T, d) the context bias of every step: task embedding (+ goal embedding) from its state."""
+        bias = torch.zeros(*states.shape[:2], self.cfg.embed_dim, device=states.device, dtype=states.dtype)
         if self.task_embed is not None:
-            bias = bias + self.task_embed(first[:, STATE_SLICES["task"]])
+            bias = bias + self.task_embed(states[..., STATE_SLICES["task"]])
         if self.goal_embed is not None:
-            bias = bias + self.goal_embed(first[:, _GOAL])
+            bias = bias + self.goal_embed(states[..., _GOAL])
         return bias
 
     def forward(
@@ -155,13 +163,14 @@ class MTGCDT(nn.Module):
         timesteps: torch.Tensor,
         mask: torch.Tensor,
         rtg: torch.Tensor | None = None,
+        segments: torch.Tensor | None = None,
     ) -> torch.Tensor:
         b, t, _ = states.shape
-        if t > self.cfg.max_steps:
+        if t > self.cfg.max_steps and segments is None:
             raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
         prev = torch.full_like(actions, START_TOKEN)
         prev[:, 1:] = actions[:, :-1]
-        prev = prev.masked_fill(~mask, START_TOKEN)
+        prev = prev.masked_fill(~mask | (timesteps == 0), START_TOKEN)
         time = self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1))
         parts = [self.action_embed(prev)]
         if self.rtg_embed is not None:
@@ -171,9 +180,12 @@ class MTGCDT(nn.Module):
         parts.append(self.state_embed(states[..., _OBSERVED]))
         k = len(parts)
         tokens = torch.stack(parts, dim=2) + self.token_type.weight  # (B, T, k, d)
-        tokens = tokens + time.unsqueeze(2) + self.context(states)[:, None, None, :]
+        tokens = tokens + (time + self.context(states)).unsqueeze(2)
         x = self.drop(tokens.reshape(b, t * k, -1))
-        attn_mask = None if _right_padded(mask) else _padded_causal_mask(mask, k)
+        if segments is not None:
+            attn_mask = _packed_causal_mask(mask, segments, k)
+        else:
+            attn_mask = None if _right_padded(mask) else _padded_causal_mask(mask, k)
         for block in self.blocks:
             x = block(x, attn_mask)
         x = self.ln_f(x).view(b, t, k, -1)[:, :, -1]  # the state token of every step
@@ -196,6 +208,15 @@ def _padded_causal_mask(mask: torch.Tensor, tokens_per_step: int) -> torch.Tenso
     n = valid.shape[1]
     causal = torch.ones(n, n, dtype=torch.bool, device=mask.device).tril()
     return (causal[None] & valid[:, None, :])[:, None]
+
+
+def _packed_causal_mask(mask: torch.Tensor, segments: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
+    """(B, 1, L, L) bool: causal and within the same episode of the row (padding is a segment of
+    its own, so real tokens never see it and no row of the mask is empty)."""
+    seg = segments.masked_fill(~mask, -1).repeat_interleave(tokens_per_step, dim=1)  # (B, L)
+    n = seg.shape[1]
+    causal = torch.ones(n, n, dtype=torch.bool, device=mask.device).tril()
+    return (causal[None] & (seg[:, :, None] == seg[:, None, :]))[:, None]
 
 
 def path_efficiency_loss(

@@ -336,7 +336,7 @@ def write_markdown(results: dict, out: str, figure: Optional[str]) -> None:
             "|---|---|---|---|---|---|---|---|",
         ]
         for name, m in bench["models"].items():
-            vs = f"{m['throughput_vs_peer']:.2f}x" if "throughput_vs_peer" in m else "1.00x"
+            vs = f"{m['throughput_vs_peer']:.2f}x"
             act = f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "–"
             lines.append(
                 f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "

@@ -147,3 +147,23 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         out.detour[i, :m] = detours(ep.states, plan_lengths)
         out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
     return out
+
+
+def pack_rows(lengths: np.ndarray, capacity: int) -> list[list[int]]:
+    """Episodes (by position in ``lengths``) packed into rows of at most ``capacity`` steps,
+    first-fit in order of decreasing length (deterministic). A row holds 2-3 episodes of the
+    usual 4-20 macro steps, so a packed batch computes about half the positions of a padded one."""
+    rows: list[list[int]] = []
+    free: list[int] = []
+    for i in sorted(range(len(lengths)), key=lambda i: (-int(lengths[i]), i)):
+        n = int(lengths[i])
+        if n > capacity:
+            raise ValueError(f"an episode of {n} steps does not fit rows of {capacity}")
+        slot = next((r for r, f in enumerate(free) if f >= n), None)
+        if slot is None:
+            rows.append([])
+            free.append(capacity)
+            slot = len(rows) - 1
+        rows[slot].append(i)
+        free[slot] -= n
+    return rows

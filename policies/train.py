@@ -26,7 +26,7 @@ import torch.nn.functional as F
 
 from .dataset import load_dataset
 from .mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
-from .sequences import Sequences, build_sequences
+from .sequences import Sequences, build_sequences, pack_rows
 
 
 @dataclass
@@ -38,6 +38,7 @@ class TrainConfig:
     layers: int = 3
     heads: int = 4
     dropout: float = 0.1
+    attention_dropout: float = 0.0
     task_embedding: bool = True
     relabel: bool = True
     """Hindsight-relabel failed episodes (goal variants); False keeps them with their goal."""
@@ -57,7 +58,7 @@ class TrainConfig:
 
     def model_config(self, max_steps: int) -> ModelConfig:
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
-                           self.task_embedding)
+                           self.task_embedding, self.attention_dropout)
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
@@ -96,25 +97,50 @@ class TrainResult:
     history: list[dict] = field(default_factory=list)
 
 
-def _batch(seq: Sequences, idx: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
-    t = int(seq.mask[idx].sum(1).max())
-    take = lambda a, dtype: torch.as_tensor(a[idx, :t], dtype=dtype, device=device)
-    return {
-        "states": take(seq.states, torch.float32), "actions": take(seq.actions, torch.long),
-        "mask": take(seq.mask, torch.bool), "rtg": take(seq.rtg, torch.float32),
-        "detour": take(seq.detour, torch.float32),
-        "timesteps": torch.arange(t, device=device).expand(len(idx), t),
+def _batch(seq: Sequences, idx: np.ndarray, device: torch.device, pack: bool = True) -> dict[str, torch.Tensor]:
+    """The episodes ``idx`` as model inputs: packed into rows of ``MAX_STEPS`` steps
+    (``segments`` says which episode of its row a step belongs to), or one right-padded
+    episode per row (``pack=False``)."""
+    lengths = seq.mask[idx].sum(1)
+    rows = pack_rows(lengths, MAX_STEPS) if pack else [[i] for i in range(len(idx))]
+    width = max(sum(int(lengths[i]) for i in row) for row in rows)
+    out = {
+        "states": np.zeros((len(rows), width, seq.states.shape[2]), np.float32),
+        "actions": np.zeros((len(rows), width), np.int64), "mask": np.zeros((len(rows), width), bool),
+        "rtg": np.zeros((len(rows), width), np.float32), "detour": np.zeros((len(rows), width), np.float32),
+        "timesteps": np.zeros((len(rows), width), np.int64), "segments": np.zeros((len(rows), width), np.int64),
     }
+    for r, row in enumerate(rows):
+        at = 0
+        for segment, i in enumerate(row):
+            e, n = idx[i], int(lengths[i])
+            where = slice(at, at + n)
+            out["states"][r, where] = seq.states[e, :n]
+            for key in ("actions", "mask", "rtg", "detour"):
+                out[key][r, where] = getattr(seq, key)[e, :n]
+            out["timesteps"][r, where] = np.arange(n)
+            out["segments"][r, where] = segment
+            at += n
+    batch = {k: torch.as_tensor(v, device=device) for k, v in out.items()}
+    if not pack:
+        del batch["segments"]  # one episode per row: the fused causal kernel applies
+    return batch
 
 
 def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> dict[str, torch.Tensor]:
     """{"loss", "bc", "pel"} for one batch."""
-    logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch["rtg"])
+    logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch["rtg"],
+                   batch.get("segments"))
     mask = batch["mask"]
     bc = F.cross_entropy(logits[mask], batch["actions"][mask])
     pel = path_efficiency_loss(logits, batch["actions"], batch["detour"], mask, cfg.pel_growth)
     loss = bc + (cfg.pel_coef * pel if cfg.variant == "goal_pel" else 0.0)
     return {"loss": loss, "bc": bc.detach(), "pel": pel.detach()}
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with its fused kernel (one pass over all parameters; ~15 % faster steps on the CPU)."""
+    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
 
 
 def save_checkpoint(path: str, payload: dict) -> None:
@@ -144,7 +170,7 @@ def train(
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     model = MTGCDT(cfg.model_config(MAX_STEPS)).to(device)
-    optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optim = make_optimizer(model, cfg)
     schedule = torch.optim.lr_scheduler.LambdaLR(optim, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)))
     step, history = 0, []
     if resume and os.path.exists(latest):

@@ -88,6 +88,36 @@ def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
     assert torch.allclose(fused[mask], explicit[mask], atol=1e-5)
 
 
+def test_packed_rows_compute_what_the_episodes_compute_alone():
+    from policies.sequences import pack_rows
+    from policies.train import TrainConfig, _batch, loss_terms
+
+    assert pack_rows(np.array([20, 4, 12, 16, 9]), 32) == [[0, 2], [3, 4, 1]]
+    with pytest.raises(ValueError):
+        pack_rows(np.array([33]), 32)
+    torch.manual_seed(0)
+    n, t = 6, 9
+    lengths = np.array([9, 3, 5, 7, 2, 4])
+    seq = type("Seq", (), {})()
+    seq.states = np.random.default_rng(0).normal(size=(n, t, STATE_DIM)).astype(np.float32)
+    seq.actions = np.random.default_rng(1).integers(0, 10, size=(n, t))
+    seq.mask = np.arange(t)[None] < lengths[:, None]
+    seq.rtg, seq.detour = seq.mask.astype(np.float32), np.random.default_rng(2).uniform(0, 2, (n, t)).astype(np.float32)
+    idx = np.arange(n)
+    for variant in ("rtg", "goal_pel"):
+        cfg = TrainConfig(variant=variant, embed_dim=32, layers=2, heads=2, dropout=0.0)
+        model = MTGCDT(cfg.model_config(12)).eval()
+        packed, padded = _batch(seq, idx, torch.device("cpu")), _batch(seq, idx, torch.device("cpu"), pack=False)
+        assert packed["mask"].numel() < padded["mask"].numel()
+        a, b = loss_terms(model, packed, cfg), loss_terms(model, padded, cfg)
+        assert all(torch.allclose(a[k], b[k], atol=1e-5) for k in a)
+        logits = model(padded["states"], padded["actions"], padded["timesteps"], padded["mask"], padded["rtg"])
+        alone = [model(*(torch.as_tensor(x[None, : lengths[i]]) for x in (seq.states[i], seq.actions[i])),
+                       torch.arange(lengths[i])[None], torch.ones(1, lengths[i], dtype=torch.bool),
+                       torch.ones(1, lengths[i]))[0] for i in range(n)]
+        assert all(torch.allclose(logits[i, : lengths[i]], alone[i], atol=1e-5) for i in range(n))
+
+
 def test_pel_value_and_gradient_on_a_hand_made_case():
     # two steps; uniform logits over 10 actions -> p = 0.1 for every action
     logits = torch.zeros(1, 2, 10, requires_grad=True)
