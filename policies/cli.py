@@ -222,6 +222,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             print(json.dumps(r.to_dict()))
     else:
         print("\n".join(_format_eval(r) for r in reports))
+    if args.video:
+        from .evaluate import record_videos
+
+        seeds = [args.seed + 1000 * (k // args.episodes) + k % args.episodes for k in range(args.video_episodes)]
+        for t in tasks:
+            for path in record_videos(args.checkpoint, t, args.backend, seeds, args.video):
+                print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -391,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_positive_int, default=40, help="evaluation runs (mean ± std across them)")
     p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel simulator processes")
+    p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
+    p.add_argument("--video-episodes", type=_positive_int, default=2, help="episodes per task with --video")
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)

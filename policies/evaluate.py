@@ -15,6 +15,7 @@ Metrics per task, over ``seeds`` runs of ``episodes`` episodes each (run k uses 
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import asdict, dataclass
 from typing import Optional, Protocol
@@ -199,6 +200,51 @@ class learning_curve_evaluator:
     def close(self) -> None:
         for env in self.envs.values():
             env.close()
+
+
+# ---- videos ----------------------------------------------------------------------------------
+
+VIDEO_FPS = 10
+FRAME_EVERY = 2
+"""One frame every FRAME_EVERY control steps (20 Hz control: 10 frames per second of simulated time)."""
+
+
+def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], out_dir: str) -> list[str]:
+    """Play ``checkpoint`` on each simulator seed in ``seeds`` with rendering on and write one MP4
+    per episode, ``out_dir/<task>_<backend>_seed<S>_<success|failure>.mp4`` (real time). The
+    episodes are the evaluation's own: rendering does not change the physics and every episode
+    is a function of its seed."""
+    import gymnasium as gym
+    import imageio.v2 as imageio
+
+    from .tasks import get_task
+    from .train import load_policy_model
+
+    model, _ = load_policy_model(checkpoint)
+    policy = DTPolicy(model)
+    os.makedirs(out_dir, exist_ok=True)
+    env = gym.make(get_task(task).gym_id, backend=backend, render_mode="rgb_array", disable_env_checker=True)
+    controller = env.unwrapped.controller
+    frames: list[np.ndarray] = []
+    count = [0]
+
+    def grab():
+        count[0] += 1
+        if count[0] % FRAME_EVERY == 0:
+            frames.append(controller.render())
+
+    controller.on_control_step = grab
+    paths = []
+    try:
+        for seed in seeds:
+            frames.clear()
+            outcome = run_policy_episode(env, policy, seed)
+            path = os.path.join(out_dir, f"{task}_{backend}_seed{seed}_{'success' if outcome.success else 'failure'}.mp4")
+            imageio.mimwrite(path, frames or [controller.render()], fps=VIDEO_FPS, macro_block_size=8)
+            paths.append(path)
+    finally:
+        env.close()
+    return paths
 
 
 # ---- a checkpoint, in parallel worker processes ------------------------------------------------

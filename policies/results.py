@@ -60,10 +60,11 @@ class RunSpec:
 
 
 def plan_runs(have_robosuite: bool) -> list[RunSpec]:
-    runs = [RunSpec(f"maniskill_{v}", "maniskill", v, curve=True) for v in VARIANT_ORDER]
+    """The training runs, the method first (so that a run cut short has its headline figures)."""
+    runs = [RunSpec("maniskill_goal_pel", "maniskill", "goal_pel", curve=True)]
     if have_robosuite:
         runs.append(RunSpec("robosuite_goal_pel", "robosuite", "goal_pel", curve=False))
-    return runs
+    return runs + [RunSpec(f"maniskill_{v}", "maniskill", v, curve=True) for v in ("goal", "rtg")]
 
 
 def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
@@ -172,17 +173,18 @@ def run_results(
     os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
     started = time.perf_counter()
     runs = plan_runs("robosuite" in datasets)
-    trained = {}
-    for spec in runs:
+    trained, evaluations = {}, []
+    for spec in runs:  # each run is evaluated as soon as it is trained
         trained[spec.name] = _train_run(spec, datasets[spec.dataset_backend], plan,
                                         os.path.join(runs_dir, "train", spec.name), progress)
-    evaluations = []
-    for name, backend in plan_evaluations(runs):
-        checkpoint = os.path.join(runs_dir, "train", name, "ckpt.pt")
-        for task in TASK_ORDER:
-            entry = _cached_eval(checkpoint, backend, task, plan,
-                                 os.path.join(runs_dir, "eval", f"{name}__{backend}__{task}.json"), progress)
-            evaluations.append({"run": name, "backend": backend, "task": task, **entry})
+        for name, backend in plan_evaluations([r for r in runs if r.name in trained]):
+            if any(e["run"] == name and e["backend"] == backend for e in evaluations):
+                continue
+            checkpoint = os.path.join(runs_dir, "train", name, "ckpt.pt")
+            for task in TASK_ORDER:
+                entry = _cached_eval(checkpoint, backend, task, plan,
+                                     os.path.join(runs_dir, "eval", f"{name}__{backend}__{task}.json"), progress)
+                evaluations.append({"run": name, "backend": backend, "task": task, **entry})
     bench_result = _cached_bench(maniskill_dataset, os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
     data_summary = {}
     for backend, path in datasets.items():

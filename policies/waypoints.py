@@ -20,7 +20,7 @@ own), and the outcome is checked against the intended symbolic effect.
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -88,6 +88,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self._gripper = OPEN
         self._rest_yaw = 0.0
         self._target: Optional[tuple[np.ndarray, float]] = None  # last commanded TCP pose
+        self.on_control_step: Optional[Callable[[], None]] = None
+        """Called after every control step (e.g. to grab video frames)."""
 
     def _begin_episode(self) -> None:
         self._gripper = OPEN
@@ -240,6 +242,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self._send(tcp_pos, yaw, self._gripper)
         self._target = (np.asarray(tcp_pos, dtype=np.float64), float(yaw))
         self._budget_left -= 1
+        if self.on_control_step is not None:
+            self.on_control_step()
 
     def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None) -> None:
         """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle."""

@@ -87,3 +87,18 @@ def test_model_bench_against_the_peer(tiny_dataset):
     for m in r["models"].values():
         assert m["train"]["tokens_per_second"] > 0 and m["latency"]["median_ms"] > 0
     assert "peer" in format_model_bench(r)
+
+
+def test_eval_writes_videos_of_the_evaluated_episodes(tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    from policies.cli import main
+
+    assert main(["eval", "--task", "stack", "--episodes", "1", "--seeds", "1", "--json", "--no-progress",
+                 "--video", str(tmp_path), "--video-episodes", "1"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    videos = sorted(tmp_path.glob("*.mp4"))
+    assert [v.name for v in videos] == [f"stack_maniskill_seed100000_{'success' if report['success_rate_mean'] else 'failure'}.mp4"]
+    reader = imageio.get_reader(str(videos[0]))
+    frames = reader.count_frames()
+    assert frames > 20 and reader.get_data(0).shape == (512, 512, 3)
