@@ -9,6 +9,7 @@
     dthrl verify FILE [--use-env-states] [--json]
     dthrl train --dataset D.h5 --variant goal_pel --steps 3000 --out runs/train/goal_pel [--eval-every 500] [--resume]
     dthrl eval [--checkpoint CKPT] --backend maniskill --task both --episodes 5 --seeds 40 [--workers 2] [--json]
+    dthrl train-bc --dataset D.h5 --out runs/train/bc [--filter-fraction 0.1]
     dthrl export CKPT --out SMALL.pt
     dthrl bench-model [--dataset D.h5] [--json]
     dthrl results [--quick] [--no-robosuite]
@@ -199,6 +200,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_bc(args: argparse.Namespace) -> int:
+    from .bc import BCConfig, train_bc
+
+    cfg = BCConfig(filter_fraction=args.filter_fraction, hidden=args.hidden, layers=args.layers, steps=args.steps,
+                   batch_size=args.batch_size, lr=args.lr, seed=args.seed)
+    r = train_bc(args.dataset, args.out, cfg, progress=not args.no_progress)
+    text = (f"trained {'filtered ' if cfg.filter_fraction < 1 else ''}BC on {r['episodes_used']} episodes "
+            f"({r['pairs']} steps) for {r['steps']} steps in {r['seconds']:.0f} s; final loss {r['final_loss']:.4f}; "
+            f"checkpoint {args.out}/ckpt.pt")
+    _print_report(r, text, args.json)
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from .train import export_checkpoint, load_policy_model
 
@@ -382,6 +396,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
+
+    from .bc import BCConfig
+
+    bc = BCConfig()
+    p = sub.add_parser("train-bc", help="baseline: flat behaviour cloning (--filter-fraction < 1: filtered BC)")
+    p.add_argument("--dataset", required=True, help="a training dataset (dthrl convert dataset)")
+    p.add_argument("--out", required=True, help="run folder for ckpt.pt")
+    p.add_argument("--filter-fraction", type=_fraction, default=bc.filter_fraction,
+                   help="keep the best share of episodes (by return, then length); 1 = plain BC")
+    p.add_argument("--hidden", type=_positive_int, default=bc.hidden)
+    p.add_argument("--layers", type=_positive_int, default=bc.layers)
+    p.add_argument("--steps", type=_positive_int, default=bc.steps)
+    p.add_argument("--batch-size", type=_positive_int, default=bc.batch_size)
+    p.add_argument("--lr", type=float, default=bc.lr)
+    p.add_argument("--seed", type=int, default=bc.seed)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_bc)
 
     p = sub.add_parser("export", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
     p.add_argument("checkpoint")

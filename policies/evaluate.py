@@ -202,6 +202,22 @@ class learning_curve_evaluator:
             env.close()
 
 
+def load_macro_policy(checkpoint: str) -> MacroPolicy:
+    """The greedy policy of any checkpoint ``dthrl eval`` takes: MTGC-DT or a BC baseline."""
+    from .bc import bc_policy_from_checkpoint, is_bc_checkpoint
+    from .train import load_policy_model
+
+    if os.path.exists(checkpoint):
+        try:
+            ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        except (RuntimeError, EOFError, OSError) as exc:
+            raise ValueError(f"{checkpoint}: not a checkpoint ({str(exc).splitlines()[0]})") from None
+        if isinstance(ckpt, dict) and is_bc_checkpoint(ckpt):
+            return bc_policy_from_checkpoint(ckpt)
+    model, _ = load_policy_model(checkpoint)
+    return DTPolicy(model)
+
+
 # ---- videos ----------------------------------------------------------------------------------
 
 VIDEO_FPS = 10
@@ -218,10 +234,8 @@ def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], ou
     import imageio.v2 as imageio
 
     from .tasks import get_task
-    from .train import load_policy_model
 
-    model, _ = load_policy_model(checkpoint)
-    policy = DTPolicy(model)
+    policy = load_macro_policy(checkpoint)
     os.makedirs(out_dir, exist_ok=True)
     env = gym.make(get_task(task).gym_id, backend=backend, render_mode="rgb_array", disable_env_checker=True)
     controller = env.unwrapped.controller
@@ -258,12 +272,10 @@ def _init_eval_worker(checkpoint: str, task: str, backend: str) -> None:
     import gymnasium as gym
 
     from .tasks import get_task
-    from .train import load_policy_model
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
     torch.set_num_threads(1)
-    model, _ = load_policy_model(checkpoint)
-    _WORKER.update(policy=DTPolicy(model), env=gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True))
+    _WORKER.update(policy=load_macro_policy(checkpoint), env=gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True))
 
 
 def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
@@ -287,12 +299,9 @@ def evaluate_checkpoint(
 
     from tqdm import tqdm
 
-    from .train import load_policy_model
-
     if workers <= 1:
-        model, _ = load_policy_model(checkpoint)
-        return evaluate_policy(DTPolicy(model), task, backend, episodes, seeds, base_seed, progress)
-    load_policy_model(checkpoint)  # fail here, with a clear message, not in every worker
+        return evaluate_policy(load_macro_policy(checkpoint), task, backend, episodes, seeds, base_seed, progress)
+    load_macro_policy(checkpoint)  # fail here, with a clear message, not in every worker
     jobs = [(k, base_seed + 1000 * k + i) for k in range(seeds) for i in range(episodes)]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()

@@ -8,7 +8,8 @@ what is missing; a cached evaluation is reused only for the same checkpoint byte
 
 1. Training: ``rtg``, ``goal`` and ``goal_pel`` on the ManiSkill dataset, each with a learning
    curve (``curve_episodes`` fixed-seed episodes per task in ManiSkill every ``eval_every`` steps),
-   and ``goal_pel`` on the robosuite dataset.
+   ``goal_pel`` on the robosuite dataset, and ``goal_pel`` without hindsight relabelling (the
+   ablation of that technique).
 2. Evaluation of the final checkpoint of each run (no checkpoint selection): the ManiSkill
    variants in ManiSkill, ``goal_pel`` of each simulator in both simulators (cross-simulator),
    ``seeds`` runs x ``episodes`` episodes per task.
@@ -57,6 +58,8 @@ class RunSpec:
     dataset_backend: str
     variant: str
     curve: bool
+    relabel: bool = True
+    """Hindsight relabelling (False: the ablation)."""
 
 
 def plan_runs(have_robosuite: bool) -> list[RunSpec]:
@@ -64,14 +67,15 @@ def plan_runs(have_robosuite: bool) -> list[RunSpec]:
     runs = [RunSpec("maniskill_goal_pel", "maniskill", "goal_pel", curve=True)]
     if have_robosuite:
         runs.append(RunSpec("robosuite_goal_pel", "robosuite", "goal_pel", curve=False))
-    return runs + [RunSpec(f"maniskill_{v}", "maniskill", v, curve=True) for v in ("goal", "rtg")]
+    runs += [RunSpec(f"maniskill_{v}", "maniskill", v, curve=True) for v in ("goal", "rtg")]
+    return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", "goal_pel", curve=False, relabel=False)]
 
 
 def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
     """(run name, evaluation backend): every run in its own simulator, goal_pel also in the other."""
     evals = [(r.name, r.dataset_backend) for r in runs]
     other = {"maniskill": "robosuite", "robosuite": "maniskill"}
-    evals += [(r.name, other[r.dataset_backend]) for r in runs if r.variant == "goal_pel"]
+    evals += [(r.name, other[r.dataset_backend]) for r in runs if r.variant == "goal_pel" and r.relabel]
     return evals
 
 
@@ -90,7 +94,7 @@ def _train_run(spec: RunSpec, dataset: str, plan: ResultsPlan, folder: str, prog
     from .train import TrainConfig, train
 
     cfg = TrainConfig(variant=spec.variant, steps=plan.steps, eval_every=plan.eval_every if spec.curve else 0,
-                      checkpoint_every=max(plan.steps // 3, 1))
+                      checkpoint_every=max(plan.steps // 3, 1), relabel=spec.relabel)
     if plan.embed_dim is not None:
         cfg.embed_dim, cfg.heads = plan.embed_dim, 2
     summary_path = os.path.join(folder, "summary.json")
@@ -292,11 +296,13 @@ def write_markdown(results: dict, out: str, figure: Optional[str]) -> None:
         "| variant | task | success | normalized return | macro steps (ratio to optimal) | normalized score |",
         "|---|---|---|---|---|---|",
     ]
-    for variant in VARIANT_ORDER:
+    rows = [(f"maniskill_{v}", f"`{v}`") for v in VARIANT_ORDER]
+    rows.append(("maniskill_goal_pel_no_relabel", "`goal_pel` without hindsight relabelling"))
+    for run, label in rows:
         for task in TASK_ORDER:
-            r = by.get((f"maniskill_{variant}", "maniskill", task))
+            r = by.get((run, "maniskill", task))
             if r:
-                lines.append(f"| `{variant}` | {task} | {_row(r)} |")
+                lines.append(f"| {label} | {task} | {_row(r)} |")
     lines += [
         "",
         "## Across simulators (`goal_pel`)",
@@ -305,7 +311,7 @@ def write_markdown(results: dict, out: str, figure: Optional[str]) -> None:
         "|---|---|---|---|---|---|---|",
     ]
     for (run, backend, task), r in by.items():
-        if run.endswith("goal_pel"):
+        if run in ("maniskill_goal_pel", "robosuite_goal_pel"):
             lines.append(f"| {BACKEND_LABEL[train_backend[run]]} | {BACKEND_LABEL[backend]} | {task} | {_row(r)} |")
     if figure:
         rel = os.path.relpath(figure, os.path.dirname(os.path.abspath(out)))

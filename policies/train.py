@@ -198,6 +198,7 @@ def train(
     tokens_per_step = model.cfg.tokens_per_step
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.variant}", unit="step", disable=not progress)
     start, tokens, loss_value = time.perf_counter(), 0, float("nan")
+    eval_seconds = 0.0  # excluded from tokens/s
     model.train()
     while step < cfg.steps:
         idx = rng.integers(len(seq), size=cfg.batch_size)
@@ -211,12 +212,14 @@ def train(
         step += 1
         tokens += int(batch["mask"].sum()) * tokens_per_step
         loss_value = float(terms["loss"].detach())
-        rate = tokens / max(time.perf_counter() - start, 1e-9)
+        rate = tokens / max(time.perf_counter() - start - eval_seconds, 1e-9)
         bar.set_postfix(loss=f"{loss_value:.3f}", pel=f"{float(terms['pel']):.3f}", tok_s=f"{rate:,.0f}", refresh=False)
         bar.update()
         if cfg.eval_every and evaluate_fn is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
             model.eval()
+            eval_start = time.perf_counter()
             record = {"step": step, "loss": loss_value, **evaluate_fn(model, step)}
+            eval_seconds += time.perf_counter() - eval_start
             model.train()
             history.append(record)
             with open(os.path.join(out, "history.jsonl"), "a") as f:
@@ -230,7 +233,7 @@ def train(
                 save_checkpoint(os.path.join(out, f"ckpt_{step}.pt"), payload())
     bar.close()
     seconds = time.perf_counter() - start
-    return TrainResult(out, step, loss_value, tokens / max(seconds, 1e-9), seconds, history)
+    return TrainResult(out, step, loss_value, tokens / max(seconds - eval_seconds, 1e-9), seconds, history)
 
 
 def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
