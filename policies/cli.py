@@ -10,6 +10,7 @@
     dthrl train --dataset D.h5 --variant goal_pel --steps 3000 --out runs/train/goal_pel [--eval-every 500] [--resume]
     dthrl eval [--checkpoint CKPT] --backend maniskill --task both --episodes 5 --seeds 40 [--workers 2] [--json]
     dthrl train-bc --dataset D.h5 --out runs/train/bc [--filter-fraction 0.1]
+    dthrl train-hac --mode online|offline [--dataset D.h5] --out runs/train/hac
     dthrl export CKPT --out SMALL.pt
     dthrl bench-model [--dataset D.h5] [--json]
     dthrl results [--quick] [--no-robosuite]
@@ -210,6 +211,24 @@ def _cmd_train_bc(args: argparse.Namespace) -> int:
             f"({r['pairs']} steps) for {r['steps']} steps in {r['seconds']:.0f} s; final loss {r['final_loss']:.4f}; "
             f"checkpoint {args.out}/ckpt.pt")
     _print_report(r, text, args.json)
+    return 0
+
+
+def _cmd_train_hac(args: argparse.Namespace) -> int:
+    from .hac import HACConfig, train_hac_offline, train_hac_online
+
+    cfg = HACConfig(hidden=args.hidden, lr=args.lr, gamma=args.gamma, updates=args.updates, env_steps=args.env_steps,
+                    epsilon=args.epsilon, seed=args.seed)
+    if args.mode == "offline":
+        if not args.dataset:
+            raise ValueError("--mode offline needs --dataset")
+        r = train_hac_offline(args.dataset, args.out, cfg, progress=not args.no_progress)
+        text = f"trained HAC offline: {r['updates']} updates on {r['transitions']} transitions in {r['seconds']:.0f} s"
+    else:
+        r = train_hac_online(args.out, cfg, backend=args.backend, progress=not args.no_progress)
+        text = (f"trained HAC online in {args.backend}: {r['env_steps']} macro steps ({r['control_steps']} control steps, "
+                f"{r['episodes']} episodes, {r['train_success_rate']:.0%} successful), {r['updates']} updates in {r['seconds']:.0f} s")
+    _print_report(r, text + f"; checkpoint {args.out}/ckpt.pt", args.json)
     return 0
 
 
@@ -414,6 +433,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_bc)
+
+    from .hac import HACConfig
+
+    hac = HACConfig()
+    p = sub.add_parser("train-hac", help="baseline: Hierarchical Actor-Critic over the macro-actions, online or offline")
+    p.add_argument("--mode", choices=["online", "offline"], default="online")
+    p.add_argument("--dataset", default=None, help="offline: the training dataset")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill", help="online: the simulator")
+    p.add_argument("--out", required=True, help="run folder for ckpt.pt")
+    p.add_argument("--env-steps", type=_positive_int, default=hac.env_steps, help="online: macro steps in the simulator")
+    p.add_argument("--updates", type=_positive_int, default=hac.updates, help="offline: gradient updates")
+    p.add_argument("--epsilon", type=_fraction, default=hac.epsilon, help="online: exploration rate")
+    p.add_argument("--hidden", type=_positive_int, default=hac.hidden)
+    p.add_argument("--lr", type=float, default=hac.lr)
+    p.add_argument("--gamma", type=_fraction, default=hac.gamma)
+    p.add_argument("--seed", type=int, default=hac.seed)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_hac)
 
     p = sub.add_parser("export", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
     p.add_argument("checkpoint")

@@ -203,8 +203,9 @@ class learning_curve_evaluator:
 
 
 def load_macro_policy(checkpoint: str) -> MacroPolicy:
-    """The greedy policy of any checkpoint ``dthrl eval`` takes: MTGC-DT or a BC baseline."""
+    """The greedy policy of any checkpoint ``dthrl eval`` takes: MTGC-DT, BC or HAC."""
     from .bc import bc_policy_from_checkpoint, is_bc_checkpoint
+    from .hac import hac_policy_from_checkpoint, is_hac_checkpoint
     from .train import load_policy_model
 
     if os.path.exists(checkpoint):
@@ -214,6 +215,8 @@ def load_macro_policy(checkpoint: str) -> MacroPolicy:
             raise ValueError(f"{checkpoint}: not a checkpoint ({str(exc).splitlines()[0]})") from None
         if isinstance(ckpt, dict) and is_bc_checkpoint(ckpt):
             return bc_policy_from_checkpoint(ckpt)
+        if isinstance(ckpt, dict) and is_hac_checkpoint(ckpt):
+            return hac_policy_from_checkpoint(ckpt)
     model, _ = load_policy_model(checkpoint)
     return DTPolicy(model)
 

@@ -57,3 +57,81 @@ def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
     torch.save({"something": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not an MTGC-DT checkpoint"):
         load_macro_policy(str(tmp_path / "other.pt"))
+
+
+# ---- HAC -----------------------------------------------------------------------------------------
+
+def _stack_scene():
+    from policies import geometry as g
+    from policies.state import STATE_SLICES
+    from policies.tasks import get_task
+    from tests.conftest import stack_config
+
+    s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)  # red, green, blue up
+
+    def moved(state, held=None, cube=None, xyz=None):
+        out = state.copy()
+        robot = out[STATE_SLICES["robot"]]
+        robot[4:] = 0.0
+        if held is not None:
+            robot[4 + held] = 1.0
+        out[STATE_SLICES["robot"]] = robot
+        if cube is not None:
+            cubes = out[STATE_SLICES["cubes"]].reshape(3, 5)
+            cubes[cube, :3] = xyz
+            out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
+        return out
+
+    red = s0[STATE_SLICES["cubes"]].reshape(3, 5)[0, :3]
+    return s0, red, moved, g
+
+
+def test_hac_hindsight_action_and_subgoal_testing_penalty():
+    from policies.hac import HORIZON, HACConfig, episode_transitions, hindsight_action
+    from policies.macro_actions import decode
+    from policies.tasks import symbolic_state
+
+    s0, red, moved, g = _stack_scene()
+    pick_green, place_on_red, put_down = (decode(n).index for n in ("pick(green)", "place_on(red)", "put_down(table)"))
+    green_held = moved(s0, held=1, cube=1, xyz=red + [0.0, 0.1, 0.1])
+    green_dropped = moved(s0, cube=1, xyz=red + [0.0, 0.2, 0.0])  # place_on(red) failed: green on the table
+    green_on_red = moved(s0, cube=1, xyz=red + [0.0, 0.0, 2 * g.CUBE_HALF_SIZE])
+    sym = symbolic_state
+    assert hindsight_action("stack", sym(s0), pick_green, sym(green_held)) == pick_green
+    assert hindsight_action("stack", sym(green_held), place_on_red, sym(green_dropped)) == put_down
+    assert hindsight_action("stack", sym(s0), place_on_red, sym(s0)) is None  # inapplicable: nothing happened
+
+    cfg = HACConfig(her_future=0, gamma=0.5)
+    # pick(green) fine; place_on(red) failed (green ended on the table); place_on(red) while empty-handed
+    t = episode_transitions(np.stack([s0, green_held, green_dropped, green_dropped]),
+                            np.array([pick_green, place_on_red, place_on_red]), cfg, np.random.default_rng(0))
+    assert t.actions.tolist() == [pick_green, place_on_red, put_down, place_on_red]
+    assert t.rewards.tolist() == [-1.0, -HORIZON, -1.0, -HORIZON]  # the failed tests are penalised with -H ...
+    assert t.discounts.tolist() == [0.5, 0.0, 0.5, 0.0]  # ... and not bootstrapped
+    assert np.array_equal(t.states[2], green_held) and np.array_equal(t.next_states[2], green_dropped)
+
+    # hindsight goals: green on red was achieved at the end; relabelled, that last step reaches its goal
+    t = episode_transitions(np.stack([s0, green_held, green_on_red]), np.array([pick_green, place_on_red]),
+                            HACConfig(her_future=4), np.random.default_rng(0))
+    assert len(t) == 2 + 1 + 1  # two real transitions, each also with the goal achieved in s2 (s1 holds a cube: no goal)
+    relabelled_last = [i for i in range(len(t)) if t.actions[i] == place_on_red and t.rewards[i] == 0.0]
+    assert relabelled_last and all(t.discounts[i] == 0.0 for i in relabelled_last)
+    assert all(r == -1.0 for r in t.rewards[:2])  # the true goal (the full tower) is not reached
+
+
+def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
+    import torch
+
+    from policies.evaluate import load_macro_policy
+    from policies.hac import HORIZON, HACConfig, HACLearner, Transitions, _save
+
+    # one state, two actions: action 3 reaches the goal (0), action 5 is a failed test (-H)
+    s = np.zeros((2, STATE_DIM), np.float32)
+    batch = Transitions(s, np.array([3, 5]), np.array([0.0, -HORIZON], np.float32), s, np.zeros(2, np.float32))
+    learner = HACLearner(HACConfig(hidden=32, lr=1e-2))
+    for _ in range(300):
+        learner.update(batch)
+    q = learner.q(torch.as_tensor(s[:1]))[0]
+    assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0) and torch.all(q >= -HORIZON)
+    _save(str(tmp_path), learner, "offline", {})
+    assert load_macro_policy(str(tmp_path / "ckpt.pt")).act(s[0]) == 3
