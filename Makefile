@@ -58,7 +58,7 @@ runs/datasets/robosuite.h5: runs/demos/stack_robosuite.hdf5 runs/demos/sort_robo
 	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
 
 # docs/RESULTS.md and docs/figures/: every variant trained and evaluated in both simulators, the
-# peer benchmark (about 1.5 h on 2 cores; finished pieces are cached in runs/results and reused).
+# peer benchmark (about 80 min on 2 cores; finished pieces are cached in runs/results and reused).
 results: demos demos-robosuite peer
 	$(BIN)/dthrl results --workers $(WORKERS)
 

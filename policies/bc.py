@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .dataset import MacroDataset, load_dataset
+from .evaluate import GreedyStatePolicy
 from .macro_actions import NUM_MACRO_ACTIONS
 from .state import STATE_DIM
 
@@ -119,24 +120,10 @@ def train_bc(dataset_path: str, out: str, cfg: BCConfig, progress: bool = True) 
             "episodes_used": int(len(episodes)), "pairs": int(len(x))}
 
 
-class BCPolicy:
-    """Greedy BC policy (no memory): ``act(state)`` = argmax of the logits."""
-
-    def __init__(self, model: BCNet):
-        self.model = model.eval()
-
-    def reset(self) -> None:
-        pass
-
-    @torch.no_grad()
-    def act(self, state: np.ndarray) -> int:
-        return int(self.model(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0].argmax())
-
-
-def bc_policy_from_checkpoint(ckpt: dict) -> BCPolicy:
+def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
     model = BCNet(BCConfig(**ckpt["bc_config"]))
     model.load_state_dict(ckpt["model"])
-    return BCPolicy(model)
+    return GreedyStatePolicy(model)
 
 
 def is_bc_checkpoint(ckpt: dict) -> bool:

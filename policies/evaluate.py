@@ -64,6 +64,21 @@ class DTPolicy:
         return action
 
 
+class GreedyStatePolicy:
+    """Memoryless greedy policy over a network from (B, STATE_DIM) states to (B, A) scores
+    (BC logits, HAC Q-values): ``act(state)`` = the highest-scoring macro-action."""
+
+    def __init__(self, net: torch.nn.Module):
+        self.net = net.eval()
+
+    def reset(self) -> None:
+        pass
+
+    @torch.no_grad()
+    def act(self, state: np.ndarray) -> int:
+        return int(self.net(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0].argmax())
+
+
 @dataclass
 class EpisodeOutcome:
     seed: int

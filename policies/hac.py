@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import geometry as g
+from .evaluate import GreedyStatePolicy
 from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from .sequences import achieved_goal, with_goal
 from .state import STATE_DIM, STATE_SLICES
@@ -285,24 +286,11 @@ def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progr
     return {"out": out, "mode": "online", "updates": learner.updates, "final_loss": loss, "seconds": seconds, **summary}
 
 
-class HACPolicy:
+def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
     """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
-
-    def __init__(self, q: QNet):
-        self.q = q.eval()
-
-    def reset(self) -> None:
-        pass
-
-    @torch.no_grad()
-    def act(self, state: np.ndarray) -> int:
-        return int(self.q(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0].argmax())
-
-
-def hac_policy_from_checkpoint(ckpt: dict) -> HACPolicy:
     q = QNet(HACConfig(**ckpt["hac_config"]))
     q.load_state_dict(ckpt["model"])
-    return HACPolicy(q)
+    return GreedyStatePolicy(q)
 
 
 def is_hac_checkpoint(ckpt: dict) -> bool:

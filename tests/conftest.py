@@ -57,3 +57,20 @@ def tower_xyz(order, x=-0.12, y=0.05):
 def in_slot_xyz(slot):
     sx, sy = g.SLOT_XY[slot]
     return [sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE]
+
+
+def state_with(state, held=None, cube=None, xyz=None):
+    """A copy of abstract ``state`` with cube ``held`` in the gripper and/or ``cube`` moved to ``xyz``."""
+    from policies.state import STATE_SLICES
+
+    out = state.copy()
+    robot = out[STATE_SLICES["robot"]]
+    robot[4:] = 0.0
+    if held is not None:
+        robot[4 + held] = 1.0
+    out[STATE_SLICES["robot"]] = robot
+    if cube is not None:
+        cubes = out[STATE_SLICES["cubes"]].reshape(3, 5)
+        cubes[cube, :3] = xyz
+        out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
+    return out

@@ -65,25 +65,11 @@ def _stack_scene():
     from policies import geometry as g
     from policies.state import STATE_SLICES
     from policies.tasks import get_task
-    from tests.conftest import stack_config
+    from tests.conftest import stack_config, state_with
 
     s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)  # red, green, blue up
-
-    def moved(state, held=None, cube=None, xyz=None):
-        out = state.copy()
-        robot = out[STATE_SLICES["robot"]]
-        robot[4:] = 0.0
-        if held is not None:
-            robot[4 + held] = 1.0
-        out[STATE_SLICES["robot"]] = robot
-        if cube is not None:
-            cubes = out[STATE_SLICES["cubes"]].reshape(3, 5)
-            cubes[cube, :3] = xyz
-            out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
-        return out
-
     red = s0[STATE_SLICES["cubes"]].reshape(3, 5)[0, :3]
-    return s0, red, moved, g
+    return s0, red, state_with, g
 
 
 def test_hac_hindsight_action_and_subgoal_testing_penalty():

@@ -143,26 +143,12 @@ def test_pel_value_and_gradient_on_a_hand_made_case():
     assert steep.item() > loss.item()
 
 
-def _with(state, held=None, cube=None, xyz=None):
-    """A copy of ``state`` with cube ``held`` in the gripper and/or ``cube`` moved to ``xyz``."""
-    out = state.copy()
-    robot = out[STATE_SLICES["robot"]]
-    robot[4:] = 0.0
-    if held is not None:
-        robot[4 + held] = 1.0
-    out[STATE_SLICES["robot"]] = robot
-    if cube is not None:
-        cubes = out[STATE_SLICES["cubes"]].reshape(3, 5)
-        cubes[cube, :3] = xyz
-        out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
-    return out
-
-
 def test_hindsight_relabelling_and_detours():
     from policies.dataset import MacroEpisode
     from policies.sequences import PlanLengths, detours, hindsight
     from policies.tasks import get_task
     from tests.conftest import stack_config
+    from tests.conftest import state_with as _with
 
     s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)
     red = s0[STATE_SLICES["cubes"]].reshape(3, 5)[0, :3]
