@@ -13,10 +13,10 @@ setup:
 	@bash scripts/setup.sh
 
 # The main job: demonstrations (200 per task, 5 % expert) -> training dataset -> MTGC-DT goal_pel
-# -> evaluation in ManiSkill, 40 seeds per task. Finished steps are reused; interrupted ones resume.
+# -> evaluation in ManiSkill, 40 seeds x 5 episodes per task. Finished steps are reused; interrupted ones resume.
 TRAIN_STEPS ?= 3000
 EVAL_SEEDS ?= 40
-EVAL_EPISODES ?= 1
+EVAL_EPISODES ?= 5
 RUN_DIR := runs/train/goal_pel
 
 run: $(RUN_DIR)/ckpt.pt

@@ -8,8 +8,8 @@ what is missing; a cached evaluation is reused only for the same checkpoint byte
 
 1. Training: ``rtg``, ``goal`` and ``goal_pel`` on the ManiSkill dataset, each with a learning
    curve (``curve_episodes`` fixed-seed episodes per task in ManiSkill every ``eval_every`` steps),
-   ``goal_pel`` on the robosuite dataset, and ``goal_pel`` without hindsight relabelling (the
-   ablation of that technique).
+   ``goal_pel`` on the robosuite dataset, and ``goal_pel`` without hindsight relabelling and
+   without the task embedding (ablations of our additions).
 2. Evaluation of the final checkpoint of each run (no checkpoint selection): the ManiSkill
    variants in ManiSkill, ``goal_pel`` of each simulator in both simulators (cross-simulator),
    ``seeds`` runs x ``episodes`` episodes per task.
@@ -60,6 +60,8 @@ class RunSpec:
     curve: bool
     relabel: bool = True
     """Hindsight relabelling (False: the ablation)."""
+    task_embedding: bool = True
+    """The task embedding (False: the ablation)."""
 
 
 def plan_runs(have_robosuite: bool) -> list[RunSpec]:
@@ -68,14 +70,17 @@ def plan_runs(have_robosuite: bool) -> list[RunSpec]:
     if have_robosuite:
         runs.append(RunSpec("robosuite_goal_pel", "robosuite", "goal_pel", curve=False))
     runs += [RunSpec(f"maniskill_{v}", "maniskill", v, curve=True) for v in ("goal", "rtg")]
-    return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", "goal_pel", curve=False, relabel=False)]
+    return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", "goal_pel", curve=False, relabel=False),
+                   RunSpec("maniskill_goal_pel_no_task_embedding", "maniskill", "goal_pel", curve=False,
+                           task_embedding=False)]
 
 
 def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
     """(run name, evaluation backend): every run in its own simulator, goal_pel also in the other."""
     evals = [(r.name, r.dataset_backend) for r in runs]
     other = {"maniskill": "robosuite", "robosuite": "maniskill"}
-    evals += [(r.name, other[r.dataset_backend]) for r in runs if r.variant == "goal_pel" and r.relabel]
+    evals += [(r.name, other[r.dataset_backend]) for r in runs
+              if r.variant == "goal_pel" and r.relabel and r.task_embedding]
     return evals
 
 
@@ -110,7 +115,8 @@ def _train_run(spec: RunSpec, dataset: str, plan: ResultsPlan, folder: str, prog
     from .train import TrainConfig, train
 
     cfg = TrainConfig(variant=spec.variant, steps=plan.steps, eval_every=plan.eval_every if spec.curve else 0,
-                      checkpoint_every=max(plan.steps // 3, 1), relabel=spec.relabel)
+                      checkpoint_every=max(plan.steps // 3, 1), relabel=spec.relabel,
+                      task_embedding=spec.task_embedding)
     if plan.embed_dim is not None:
         cfg.embed_dim, cfg.heads = plan.embed_dim, 2
     summary_path = os.path.join(folder, "summary.json")
@@ -242,7 +248,8 @@ def plot_learning_curves(trained: dict, path: str) -> Optional[str]:
     import matplotlib.pyplot as plt
 
     curves = {r["variant"]: r["history"] for r in trained.values()
-              if r["history"] and r["dataset_backend"] == "maniskill" and r["train_config"]["relabel"]}
+              if r["history"] and r["dataset_backend"] == "maniskill" and r["train_config"]["relabel"]
+              and r["train_config"]["task_embedding"]}
     if not curves:
         return None
     fig, axes = plt.subplots(len(CURVE_ROWS), len(TASK_ORDER), figsize=(5 * len(TASK_ORDER), 9), sharex=True)
@@ -320,6 +327,7 @@ def write_markdown(results: dict, out: str, figure: Optional[str]) -> None:
     ]
     rows = [(f"maniskill_{v}", f"`{v}`") for v in VARIANT_ORDER]
     rows.append(("maniskill_goal_pel_no_relabel", "`goal_pel` without hindsight relabelling"))
+    rows.append(("maniskill_goal_pel_no_task_embedding", "`goal_pel` without the task embedding"))
     for run, label in rows:
         for task in TASK_ORDER:
             r = by.get((run, "maniskill", task))

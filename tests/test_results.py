@@ -26,20 +26,23 @@ def test_results_pipeline_writes_tables_and_figures_and_reuses_finished_pieces(t
     r = results.run_results(tiny_dataset, None, out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, bench=False,
                             progress=False)
     # three ManiSkill variants with a learning-curve point each, evaluated in ManiSkill; goal_pel also in robosuite
-    assert sorted(r["runs"]) == ["maniskill_goal", "maniskill_goal_pel", "maniskill_goal_pel_no_relabel", "maniskill_rtg"]
+    assert sorted(r["runs"]) == ["maniskill_goal", "maniskill_goal_pel", "maniskill_goal_pel_no_relabel",
+                                 "maniskill_goal_pel_no_task_embedding", "maniskill_rtg"]
     assert all([h["step"] for h in r["runs"][f"maniskill_{v}"]["history"]] == [4] for v in ("rtg", "goal", "goal_pel"))
     assert r["runs"]["maniskill_goal_pel_no_relabel"]["train_config"]["relabel"] is False
+    assert r["runs"]["maniskill_goal_pel_no_task_embedding"]["train_config"]["task_embedding"] is False
     assert sorted({(e["run"], e["backend"]) for e in r["evaluations"]}) == [
         ("maniskill_goal", "maniskill"), ("maniskill_goal_pel", "maniskill"), ("maniskill_goal_pel", "robosuite"),
-        ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_rtg", "maniskill")]
+        ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_goal_pel_no_task_embedding", "maniskill"),
+        ("maniskill_rtg", "maniskill")]
     text = out.read_text()
     for line in ("| `rtg` | stack |", "| `goal_pel` | sort |", "| ManiSkill | robosuite | stack |",
-                 "| `goal_pel` without hindsight relabelling | sort |",
+                 "| `goal_pel` without hindsight relabelling | sort |", "| `goal_pel` without the task embedding | stack |",
                  "figures/learning_curves.png", "not installed"):
         assert line in text
     assert (tmp_path / "docs" / "figures" / "learning_curves.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
-    assert len(saved["evaluations"]) == 10 and saved["evaluations"][0]["report"]["episodes"] == 1
+    assert len(saved["evaluations"]) == 12 and saved["evaluations"][0]["report"]["episodes"] == 1
 
     # a second run trains and evaluates nothing again ...
     def refuse(*args, **kwargs):
