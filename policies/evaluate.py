@@ -221,19 +221,14 @@ def load_macro_policy(checkpoint: str) -> MacroPolicy:
     """The greedy policy of any checkpoint ``dthrl eval`` takes: MTGC-DT, BC or HAC."""
     from .bc import bc_policy_from_checkpoint, is_bc_checkpoint
     from .hac import hac_policy_from_checkpoint, is_hac_checkpoint
-    from .train import load_policy_model
+    from .train import load_checkpoint, model_from_checkpoint
 
-    if os.path.exists(checkpoint):
-        try:
-            ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        except (RuntimeError, EOFError, OSError) as exc:
-            raise ValueError(f"{checkpoint}: not a checkpoint ({str(exc).splitlines()[0]})") from None
-        if isinstance(ckpt, dict) and is_bc_checkpoint(ckpt):
-            return bc_policy_from_checkpoint(ckpt)
-        if isinstance(ckpt, dict) and is_hac_checkpoint(ckpt):
-            return hac_policy_from_checkpoint(ckpt)
-    model, _ = load_policy_model(checkpoint)
-    return DTPolicy(model)
+    ckpt = load_checkpoint(checkpoint)
+    if is_bc_checkpoint(ckpt):
+        return bc_policy_from_checkpoint(ckpt)
+    if is_hac_checkpoint(ckpt):
+        return hac_policy_from_checkpoint(ckpt)
+    return DTPolicy(model_from_checkpoint(ckpt, checkpoint))
 
 
 # ---- videos ----------------------------------------------------------------------------------

@@ -236,17 +236,33 @@ def train(
     return TrainResult(out, step, loss_value, tokens / max(seconds - eval_seconds, 1e-9), seconds, history)
 
 
-def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
-    """A trained model (in eval mode) and its checkpoint dict."""
+def load_checkpoint(path: str, device: str = "cpu") -> dict:
+    """The dict a checkpoint file holds (any kind: MTGC-DT, BC, HAC); ValueError if it is none."""
     if not os.path.exists(path):
         raise ValueError(f"{path}: no such checkpoint")
     try:
         ckpt = torch.load(path, map_location=device, weights_only=False)
+    except (RuntimeError, EOFError, OSError) as exc:
+        raise ValueError(f"{path}: not a checkpoint ({str(exc).splitlines()[0]})") from None
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"{path}: not a checkpoint")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict, path: str, device: str = "cpu") -> MTGCDT:
+    """The MTGC-DT model (in eval mode) of a loaded checkpoint dict (``path`` for messages)."""
+    try:
         model = MTGCDT(ModelConfig(**ckpt["model_config"]))
         model.load_state_dict(ckpt["model"])
-    except (KeyError, RuntimeError, EOFError, OSError) as exc:
+    except (KeyError, RuntimeError, TypeError) as exc:
         raise ValueError(f"{path}: not an MTGC-DT checkpoint ({str(exc).splitlines()[0]})") from None
-    return model.to(device).eval(), ckpt
+    return model.to(device).eval()
+
+
+def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
+    """A trained model (in eval mode) and its checkpoint dict."""
+    ckpt = load_checkpoint(path, device)
+    return model_from_checkpoint(ckpt, path, device), ckpt
 
 
 SHIPPED_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "mtgc_dt_goal_pel.pt")
