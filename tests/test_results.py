@@ -88,9 +88,12 @@ def test_model_bench_against_the_peer(tiny_dataset):
 
     r = run_model_bench(tiny_dataset, BenchSettings(embed_dim=16, heads=2, layers=1, batch_size=4, train_steps=3,
                                                    warmup=1, context=2, decisions=5), progress=False)
-    assert set(r["models"]) == {"ours_rtg", "ours_goal_pel", "peer"}
+    assert set(r["models"]) == {"ours_rtg", "ours_goal_pel", "peer", "peer_gpt2_dropout"}
     for m in r["models"].values():
-        assert m["train"]["tokens_per_second"] > 0 and m["latency"]["median_ms"] > 0
+        assert m["train"]["tokens_per_second"] > 0 and m["latency"]["median_ms"] > 0 and m["throughput_vs_peer"] > 0
+    assert r["models"]["peer"]["throughput_vs_peer"] == 1.0
+    # ours computes fewer positions for the same episodes (packed rows), the peer pads every row
+    assert r["models"]["ours_rtg"]["positions_per_batch"] < r["models"]["peer"]["positions_per_batch"]
     assert "peer" in format_model_bench(r)
 
 
