@@ -51,18 +51,24 @@ class BCConfig:
             raise ValueError(f"filter_fraction must be in (0, 1], got {self.filter_fraction}")
 
 
+def state_mlp(hidden: int, layers: int, dropout: float = 0.0) -> nn.Sequential:
+    """(B, STATE_DIM) -> (B, NUM_MACRO_ACTIONS): ``layers`` ReLU layers of width ``hidden``
+    (each followed by dropout when ``dropout`` > 0), then a linear head. BC's and HAC's network."""
+    modules: list[nn.Module] = []
+    width = STATE_DIM
+    for _ in range(layers):
+        modules += [nn.Linear(width, hidden), nn.ReLU()] + ([nn.Dropout(dropout)] if dropout > 0 else [])
+        width = hidden
+    modules.append(nn.Linear(width, NUM_MACRO_ACTIONS))
+    return nn.Sequential(*modules)
+
+
 class BCNet(nn.Module):
     """(B, STATE_DIM) abstract states -> (B, NUM_MACRO_ACTIONS) logits."""
 
     def __init__(self, cfg: BCConfig):
         super().__init__()
-        layers: list[nn.Module] = []
-        width = STATE_DIM
-        for _ in range(cfg.layers):
-            layers += [nn.Linear(width, cfg.hidden), nn.ReLU(), nn.Dropout(cfg.dropout)]
-            width = cfg.hidden
-        layers.append(nn.Linear(width, NUM_MACRO_ACTIONS))
-        self.net = nn.Sequential(*layers)
+        self.net = state_mlp(cfg.hidden, cfg.layers, cfg.dropout)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         return self.net(states)

@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import geometry as g
+from .bc import state_mlp
 from .evaluate import GreedyStatePolicy
 from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from .sequences import achieved_goal, with_goal
@@ -90,14 +91,19 @@ class Transitions:
     def __len__(self) -> int:
         return len(self.actions)
 
+    _FIELDS = ("states", "actions", "rewards", "next_states", "discounts")
+
+    def take(self, index) -> "Transitions":
+        """The transitions at ``index`` (an index array or a slice)."""
+        return Transitions(*(getattr(self, f)[index] for f in self._FIELDS))
+
     @staticmethod
     def concat(parts: list["Transitions"]) -> "Transitions":
         parts = [p for p in parts if len(p)]
         if not parts:
             return Transitions(np.zeros((0, STATE_DIM), np.float32), np.zeros(0, np.int64), np.zeros(0, np.float32),
                                np.zeros((0, STATE_DIM), np.float32), np.zeros(0, np.float32))
-        return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                             ("states", "actions", "rewards", "next_states", "discounts")))
+        return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in Transitions._FIELDS))
 
 
 def _goal_of(state: np.ndarray) -> tuple[int, ...]:
@@ -152,13 +158,7 @@ class QNet(nn.Module):
 
     def __init__(self, cfg: HACConfig):
         super().__init__()
-        layers: list[nn.Module] = []
-        width = STATE_DIM
-        for _ in range(cfg.layers):
-            layers += [nn.Linear(width, cfg.hidden), nn.ReLU()]
-            width = cfg.hidden
-        layers.append(nn.Linear(width, NUM_MACRO_ACTIONS))
-        self.net = nn.Sequential(*layers)
+        self.net = state_mlp(cfg.hidden, cfg.layers)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         return -HORIZON * torch.sigmoid(self.net(states))
@@ -193,9 +193,7 @@ class HACLearner:
 
 
 def _sample(buffer: Transitions, rng: np.random.Generator, size: int) -> Transitions:
-    idx = rng.integers(len(buffer), size=size)
-    return Transitions(buffer.states[idx], buffer.actions[idx], buffer.rewards[idx], buffer.next_states[idx],
-                       buffer.discounts[idx])
+    return buffer.take(rng.integers(len(buffer), size=size))
 
 
 def _save(out: str, learner: HACLearner, mode: str, extra: dict) -> str:
@@ -271,9 +269,7 @@ def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progr
             new = episode_transitions(np.stack(states), np.array(actions), cfg, rng)
             buffer = Transitions.concat([buffer, new])
             if len(buffer) > cfg.buffer_size:
-                keep = slice(len(buffer) - cfg.buffer_size, None)
-                buffer = Transitions(*(getattr(buffer, f)[keep] for f in
-                                       ("states", "actions", "rewards", "next_states", "discounts")))
+                buffer = buffer.take(slice(len(buffer) - cfg.buffer_size, None))
             bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
     finally:
         bar.close()
