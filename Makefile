@@ -7,7 +7,7 @@ SEED ?= 0
 DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
-.PHONY: setup run expert test bench demos demos-robosuite results results-quick peer bench-model clean
+.PHONY: setup run expert test bench demos demos-robosuite results reproduce results-quick reproduce-quick peer bench-model clean
 
 setup:
 	@bash scripts/setup.sh
@@ -57,13 +57,15 @@ runs/demos/%_robosuite.hdf5: | setup
 runs/datasets/robosuite.h5: runs/demos/stack_robosuite.hdf5 runs/demos/sort_robosuite.hdf5
 	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
 
-# docs/RESULTS.md and docs/figures/: every variant trained and evaluated in both simulators, the
-# peer benchmark (about 80 min on 2 cores; finished pieces are cached in runs/results and reused).
-results: demos demos-robosuite peer
-	$(BIN)/dthrl results --workers $(WORKERS)
+# docs/RESULTS.md and docs/figures/: `dthrl reproduce` collects what data is missing, trains and tunes
+# every method (MTGC-DT variants, HAC online/offline, BC, filtered BC), evaluates them, sweeps the data
+# quality, and runs the peer benchmark. Finished pieces are cached in runs/results and reused.
+results reproduce: demos demos-robosuite peer
+	$(BIN)/dthrl reproduce --workers $(WORKERS)
 
-results-quick: demos demos-robosuite
-	$(BIN)/dthrl results --quick --no-bench --workers $(WORKERS)
+# The same pipeline at smoke-run sizes, with its own small datasets, into runs/results_quick.
+results-quick reproduce-quick: setup
+	$(BIN)/dthrl reproduce --quick --no-bench --workers $(WORKERS)
 
 # The peer of the model benchmark (transformers), installed only for it.
 peer: setup

@@ -1,9 +1,12 @@
 """Flat behaviour-cloning baselines: ``bc`` clones every (state, macro-action) pair of the
 dataset; ``filtered_bc`` only the episodes in the top ``filter_fraction`` by return, then by
-length (successful episodes first, the shortest of them first).
+length (successful episodes first, the shortest of them first). With ``relabel`` the kept failed
+episodes are hindsight-relabelled with the goal they achieved, as MTGC-DT's goal variants do
+(goal-conditioned BC: what our relabelling gives a model without history or a Transformer).
 
     dthrl train-bc --dataset runs/datasets/maniskill.h5 --out runs/train/bc
     dthrl train-bc --dataset runs/datasets/maniskill.h5 --filter-fraction 0.1 --out runs/train/filtered_bc
+    dthrl train-bc --dataset runs/datasets/maniskill.h5 --relabel --out runs/train/bc_relabel
 
 The network is an MLP from the whole abstract state (task and goal blocks included, so one model
 serves both tasks and every goal) to the macro-action logits; no history. Same data, same
@@ -23,9 +26,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .dataset import MacroDataset, load_dataset
+from .dataset import MacroDataset, MacroEpisode, load_dataset
 from .evaluate import GreedyStatePolicy
 from .macro_actions import NUM_MACRO_ACTIONS
+from .sequences import hindsight
 from .state import STATE_DIM
 
 KIND = "bc"
@@ -37,6 +41,8 @@ class BCConfig:
 
     filter_fraction: float = 1.0
     """Share of episodes kept, best first (1.0: plain BC)."""
+    relabel: bool = False
+    """Hindsight-relabel the kept failed episodes (``policies.sequences.hindsight``)."""
     hidden: int = 256
     layers: int = 2
     dropout: float = 0.1
@@ -82,11 +88,19 @@ def top_episodes(dataset: MacroDataset, fraction: float) -> np.ndarray:
     return np.array(sorted(order[:keep]), dtype=np.int64)
 
 
-def step_pairs(dataset: MacroDataset, episodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def training_episodes(dataset: MacroDataset, cfg: BCConfig) -> list[MacroEpisode]:
+    """The episodes BC clones: the top ``cfg.filter_fraction``, failed ones relabelled with ``cfg.relabel``
+    (dropped where they achieved nothing)."""
+    kept = [dataset.episode(int(i)) for i in top_episodes(dataset, cfg.filter_fraction)]
+    if cfg.relabel:
+        kept = [ep if ep.success else hindsight(ep) for ep in kept]
+    return [ep for ep in kept if ep is not None and ep.length]
+
+
+def step_pairs(episodes: list[MacroEpisode]) -> tuple[np.ndarray, np.ndarray]:
     """(N, STATE_DIM) float32 states and (N,) int64 macro-actions of ``episodes``' steps."""
     states, actions = [], []
-    for i in episodes:
-        ep = dataset.episode(int(i))
+    for ep in episodes:
         states.append(ep.states[:-1])
         actions.append(ep.actions)
     return np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.int64)
@@ -100,8 +114,8 @@ def train_bc(dataset_path: str, out: str, cfg: BCConfig, progress: bool = True) 
 
     os.makedirs(out, exist_ok=True)
     dataset = load_dataset(dataset_path)
-    episodes = top_episodes(dataset, cfg.filter_fraction)
-    states, actions = step_pairs(dataset, episodes)
+    episodes = training_episodes(dataset, cfg)
+    states, actions = step_pairs(episodes)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     model = BCNet(cfg)

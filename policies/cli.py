@@ -13,7 +13,7 @@
     dthrl train-hac --mode online|offline [--dataset D.h5] --out runs/train/hac
     dthrl export CKPT --out SMALL.pt
     dthrl bench-model [--dataset D.h5] [--json]
-    dthrl results [--quick] [--no-robosuite]
+    dthrl reproduce [--quick] [--no-robosuite]        (alias: dthrl results)
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
 error and exit status 2.
@@ -204,10 +204,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_train_bc(args: argparse.Namespace) -> int:
     from .bc import BCConfig, train_bc
 
-    cfg = BCConfig(filter_fraction=args.filter_fraction, hidden=args.hidden, layers=args.layers, steps=args.steps,
+    cfg = BCConfig(filter_fraction=args.filter_fraction, relabel=args.relabel, hidden=args.hidden, layers=args.layers, steps=args.steps,
                    batch_size=args.batch_size, lr=args.lr, seed=args.seed)
     r = train_bc(args.dataset, args.out, cfg, progress=not args.no_progress)
-    text = (f"trained {'filtered ' if cfg.filter_fraction < 1 else ''}BC on {r['episodes_used']} episodes "
+    text = (f"trained {'filtered ' if cfg.filter_fraction < 1 else ''}BC{' (hindsight-relabelled)' if cfg.relabel else ''} on {r['episodes_used']} episodes "
             f"({r['pairs']} steps) for {r['steps']} steps in {r['seconds']:.0f} s; final loss {r['final_loss']:.4f}; "
             f"checkpoint {args.out}/ckpt.pt")
     _print_report(r, text, args.json)
@@ -278,19 +278,21 @@ def _cmd_bench_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_results(args: argparse.Namespace) -> int:
-    from .results import ResultsPlan, run_results
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .results import ResultsPlan, run_reproduce
 
     plan = ResultsPlan.quick() if args.quick else ResultsPlan()
     for name in ("steps", "episodes", "seeds", "workers"):
         if getattr(args, name) is not None:
             setattr(plan, name, getattr(args, name))
+    if args.data_dir is not None:
+        plan.data_dir = args.data_dir
     runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
-    robosuite = None if args.no_robosuite else args.robosuite_dataset
-    r = run_results(args.maniskill_dataset, robosuite, out=out, runs_dir=runs, plan=plan, bench=not args.no_bench,
-                    progress=not args.no_progress)
-    print(f"wrote {out} ({len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); every figure in {runs}/results.json")
+    r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
+                      progress=not args.no_progress)
+    print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); "
+          f"every figure in {runs}/results.json")
     return 0
 
 
@@ -424,6 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder for ckpt.pt")
     p.add_argument("--filter-fraction", type=_fraction, default=bc.filter_fraction,
                    help="keep the best share of episodes (by return, then length); 1 = plain BC")
+    p.add_argument("--relabel", action="store_true", help="hindsight-relabel failed episodes (goal-conditioned BC)")
     p.add_argument("--hidden", type=_positive_int, default=bc.hidden)
     p.add_argument("--layers", type=_positive_int, default=bc.layers)
     p.add_argument("--steps", type=_positive_int, default=bc.steps)
@@ -488,20 +491,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bench_model)
 
-    p = sub.add_parser("results", help="train the variants, evaluate them in both simulators, write docs/RESULTS.md and figures")
-    p.add_argument("--maniskill-dataset", default="runs/datasets/maniskill.h5")
-    p.add_argument("--robosuite-dataset", default="runs/datasets/robosuite.h5")
-    p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite training or evaluation)")
-    p.add_argument("--quick", action="store_true", help="smoke-run sizes (300 steps, 5 seeds x 1 episode), into runs/results_quick")
-    p.add_argument("--steps", type=_positive_int, default=None, help="training steps per run")
-    p.add_argument("--episodes", type=_positive_int, default=None, help="evaluation episodes per seed")
+    p = sub.add_parser("reproduce", aliases=["results"],
+                       help="the paper's experiments: data, every method tuned and evaluated, robustness; writes docs/RESULTS.md and figures")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke-run sizes (30 demos per task, 300 steps, 5 seeds x 1 episode), everything in runs/results_quick")
+    p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite data, training or evaluation)")
+    p.add_argument("--data-dir", default=None,
+                   help="demonstrations in DIR/demos, datasets in DIR/datasets (default: runs, as make demos; --quick: the runs folder)")
+    p.add_argument("--steps", type=_positive_int, default=None, help="MTGC-DT training steps per run")
+    p.add_argument("--episodes", type=_positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=_positive_int, default=None, help="evaluation runs per task")
     p.add_argument("--workers", type=_positive_int, default=None, help="parallel simulator processes")
     p.add_argument("--runs", default=None, help="cache folder (default runs/results)")
     p.add_argument("--out", default=None, help="the Markdown file (default docs/RESULTS.md; figures go beside it)")
     p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_results)
+    p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
     p.add_argument("file")

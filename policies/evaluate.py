@@ -202,10 +202,13 @@ class learning_curve_evaluator:
         self.backend, self.episodes, self.base_seed, self.progress = backend, episodes, base_seed, progress
         self.envs = {name: gym.make(spec.gym_id, backend=backend, disable_env_checker=True) for name, spec in TASKS.items()}
 
-    def __call__(self, model: MTGCDT, step: int) -> dict:
+    def __call__(self, model: torch.nn.Module, step: int) -> dict:
+        """``model``: an MTGC-DT, or a network from states to scores (HAC's critic), acted on greedily."""
         out = {}
         for name, env in self.envs.items():
-            r = evaluate_policy(DTPolicy(model, device=str(next(model.parameters()).device)), name, self.backend,
+            policy = (DTPolicy(model, device=str(next(model.parameters()).device)) if isinstance(model, MTGCDT)
+                      else GreedyStatePolicy(model))
+            r = evaluate_policy(policy, name, self.backend,
                                 episodes=self.episodes, seeds=1, base_seed=self.base_seed, progress=self.progress, env=env)
             out[f"{name}_success"] = r.success_rate_mean
             out[f"{name}_macro_steps"] = r.mean_macro_steps

@@ -206,8 +206,33 @@ def _save(out: str, learner: HACLearner, mode: str, extra: dict) -> str:
     return path
 
 
-def train_hac_offline(dataset_path: str, out: str, cfg: HACConfig, progress: bool = True) -> dict:
-    """HAC from the dataset's episodes only (the offline variant)."""
+class _Curve:
+    """Learning-curve points every ``every`` units of progress (updates offline, macro steps online):
+    ``evaluate_fn(critic, progress) -> dict``, as ``dthrl train``'s hook."""
+
+    def __init__(self, evaluate_fn, every: int):
+        self.evaluate_fn, self.every = evaluate_fn, every
+        self.next = every
+        self.history: list[dict] = []
+        self.seconds = 0.0
+        """Time spent evaluating (not training)."""
+
+    def maybe(self, learner: "HACLearner", progress: int, final: bool = False) -> None:
+        if self.evaluate_fn is None or self.every <= 0 or (progress < self.next and not final):
+            return
+        if self.history and self.history[-1]["step"] == progress:
+            return
+        start = time.perf_counter()
+        self.history.append({"step": progress, **self.evaluate_fn(learner.q, progress)})
+        self.seconds += time.perf_counter() - start
+        while self.next <= progress:
+            self.next += self.every
+
+
+def train_hac_offline(dataset_path: str, out: str, cfg: HACConfig, progress: bool = True, evaluate_fn=None,
+                      eval_every: int = 0) -> dict:
+    """HAC from the dataset's episodes only (the offline variant); a learning curve every
+    ``eval_every`` updates with ``evaluate_fn``."""
     from tqdm import tqdm
 
     from .dataset import load_dataset
@@ -218,25 +243,31 @@ def train_hac_offline(dataset_path: str, out: str, cfg: HACConfig, progress: boo
     buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in dataset.episodes()
                                  if ep.length])
     learner = HACLearner(cfg)
+    curve = _Curve(evaluate_fn, eval_every)
     start, loss = time.perf_counter(), float("nan")
     for _ in tqdm(range(cfg.updates), desc="train hac (offline)", unit="update", disable=not progress):
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
-    seconds = time.perf_counter() - start
+        curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
+    seconds = time.perf_counter() - start - curve.seconds
     _save(out, learner, "offline", {"dataset": os.path.abspath(dataset_path), "dataset_sha256": file_sha256(dataset_path),
                                     "transitions": len(buffer)})
     return {"out": out, "mode": "offline", "updates": learner.updates, "transitions": len(buffer), "final_loss": loss,
-            "seconds": seconds}
+            "seconds": seconds, "curve_seconds": curve.seconds,
+            "history": curve.history}
 
 
-def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progress: bool = True) -> dict:
+def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progress: bool = True, evaluate_fn=None,
+                     eval_every: int = 0) -> dict:
     """HAC trained by acting in the simulator: ``cfg.env_steps`` macro steps in all, episodes
-    alternating between the tasks, simulator seeds 500000 + episode."""
+    alternating between the tasks, simulator seeds 500000 + episode; a learning curve after the
+    episode that crosses each ``eval_every`` macro steps (its point at the steps taken by then)."""
     import gymnasium as gym
     from tqdm import tqdm
 
     rng = np.random.default_rng(cfg.seed)
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
     learner = HACLearner(cfg)
+    curve = _Curve(evaluate_fn, eval_every)
     buffer = Transitions.concat([])
     steps = control = episodes = successes = 0
     loss = float("nan")
@@ -270,16 +301,18 @@ def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progr
             buffer = Transitions.concat([buffer, new])
             if len(buffer) > cfg.buffer_size:
                 buffer = buffer.take(slice(len(buffer) - cfg.buffer_size, None))
+            curve.maybe(learner, steps, final=steps >= cfg.env_steps)
             bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
     finally:
         bar.close()
         for env in envs:
             env.close()
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}
     _save(out, learner, "online", summary)
-    return {"out": out, "mode": "online", "updates": learner.updates, "final_loss": loss, "seconds": seconds, **summary}
+    return {"out": out, "mode": "online", "updates": learner.updates, "final_loss": loss, "seconds": seconds,
+            "curve_seconds": curve.seconds, "history": curve.history, **summary}
 
 
 def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:

@@ -36,7 +36,7 @@ def test_filtered_bc_keeps_the_best_episodes_by_return_then_length(tiny):
     assert top_episodes(d, 0.5).tolist() == [0, 3]  # the two shortest successes
     assert top_episodes(d, 0.75).tolist() == [0, 1, 3]  # a failure ranks below every success
     assert top_episodes(d, 0.01).tolist() == [0]
-    states, actions = step_pairs(d, np.array([0, 3]))
+    states, actions = step_pairs([d.episode(0), d.episode(3)])
     assert states.shape == (9, STATE_DIM) and actions.tolist() == [1] * 4 + [4] * 5
 
 
@@ -103,6 +103,32 @@ def test_hac_hindsight_action_and_subgoal_testing_penalty():
     relabelled_last = [i for i in range(len(t)) if t.actions[i] == place_on_red and t.rewards[i] == 0.0]
     assert relabelled_last and all(t.discounts[i] == 0.0 for i in relabelled_last)
     assert all(r == -1.0 for r in t.rewards[:2])  # the true goal (the full tower) is not reached
+
+
+def test_bc_with_relabelling_clones_a_failed_episode_towards_the_goal_it_achieved(tmp_path):
+    from policies.bc import BCConfig, training_episodes
+    from policies.macro_actions import decode
+    from policies.sequences import achieved_goal
+    from policies.tasks import symbolic_state
+
+    s0, red, moved, g = _stack_scene()
+    pick_green, place_on_red = (decode(n).index for n in ("pick(green)", "place_on(red)"))
+    green_on_red = moved(s0, cube=1, xyz=red + [0.0, 0.0, 2 * g.CUBE_HALF_SIZE])
+    states = np.stack([s0, moved(s0, held=1, cube=1, xyz=red + [0.0, 0.1, 0.1]), green_on_red, green_on_red])
+    # a failed episode (the tower is not complete) that put green on red, then wasted a step
+    failed = MacroEpisode("stack", 0, states, np.array([pick_green, place_on_red, pick_green]), np.full(3, 40, np.int32),
+                          np.zeros(3, np.float32), np.ones(3, bool), "random", False, 4, 0, "maniskill")
+    path = str(tmp_path / "failed.h5")
+    write_dataset(path, [failed])
+    d = load_dataset(path)
+    assert [ep.length for ep in training_episodes(d, BCConfig())] == [3]  # plain BC clones it as it is
+    relabelled = training_episodes(d, BCConfig(relabel=True))
+    assert len(relabelled) == 1 and relabelled[0].success and relabelled[0].length == 2  # cut where its goal holds
+    assert relabelled[0].actions.tolist() == [pick_green, place_on_red]
+    goal = achieved_goal(symbolic_state(green_on_red))
+    from policies.hac import _goal_of
+
+    assert _goal_of(relabelled[0].states[0]) == goal
 
 
 def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):

@@ -1,4 +1,4 @@
-"""The results pipeline (``dthrl results``) wired end to end at a tiny size, and the peer benchmark."""
+"""The reproduce pipeline (``dthrl reproduce``) wired end to end at a tiny size, and the peer benchmark."""
 
 import json
 
@@ -18,53 +18,94 @@ def tiny_dataset(tmp_path_factory):
     return data
 
 
-def test_results_pipeline_writes_tables_and_figures_and_reuses_finished_pieces(tiny_dataset, tmp_path, monkeypatch):
-    from policies import evaluate, results, train
+def _tiny_plan(tmp_path):
+    from policies import results
 
-    plan = results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, workers=1, embed_dim=8)
+    return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
+                               tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
+                               demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
+                               data_dir=str(tmp_path / "data"), workers=1, embed_dim=8)
+
+
+def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_path, monkeypatch):
+    from demos import collect as collect_module
+    from policies import bc, evaluate, hac, results, train
+
+    plan = _tiny_plan(tmp_path)
     out = tmp_path / "docs" / "RESULTS.md"
-    r = results.run_results(tiny_dataset, None, out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, bench=False,
-                            progress=False)
-    # three ManiSkill variants with a learning-curve point each, evaluated in ManiSkill; goal_pel also in robosuite
-    assert sorted(r["runs"]) == ["maniskill_goal", "maniskill_goal_pel", "maniskill_goal_pel_no_relabel",
-                                 "maniskill_goal_pel_no_task_embedding", "maniskill_rtg"]
-    assert all([h["step"] for h in r["runs"][f"maniskill_{v}"]["history"]] == [4] for v in ("rtg", "goal", "goal_pel"))
-    assert r["runs"]["maniskill_goal_pel_no_relabel"]["train_config"]["relabel"] is False
-    assert r["runs"]["maniskill_goal_pel_no_task_embedding"]["train_config"]["task_embedding"] is False
-    assert sorted({(e["run"], e["backend"]) for e in r["evaluations"]}) == [
+    r = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
+                              progress=False)
+    # the data: the base mix and one dataset per robustness point, demonstrations in the native format
+    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_noise50"]
+    assert r["datasets"]["maniskill_expert50"]["expert_share"] == 0.5 and r["datasets"]["maniskill_noise50"]["noise"] == 0.5
+    assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_noise50.h5").exists()
+    # every method's two candidates trained and scored on the tuning seeds; one chosen each
+    grid = results.method_candidates()
+    assert set(r["tuning"]) == set(grid) and all(len(t["candidates"]) == 2 for t in r["tuning"].values())
+    tuned = {(e["run"], e["task"]) for e in r["evaluations"] if e["setting"] == "tune"}
+    assert tuned == {(s.name, t) for cands in grid.values() for s in cands for t in ("stack", "sort")}
+    assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED for e in r["evaluations"] if e["setting"] == "tune")
+    assert set(r["comparison"]) == set(results.METHOD_LABEL)
+    assert r["runs"]["maniskill_bc_short"]["config"]["steps"] == 1  # a third of 4 steps, rounded
+    assert r["runs"]["maniskill_filtered_bc_25"]["config"]["filter_fraction"] == 0.25
+    assert r["runs"]["maniskill_bc_relabel"]["config"]["relabel"] is True
+    online = r["runs"]["maniskill_hac_online"]
+    assert online["env_steps"] == 4 and online["control_steps"] > 0 and [h["step"] for h in online["history"]] == [4]
+    compared = {(e["run"], e["task"]) for e in r["evaluations"] if e["setting"] == "compare"}
+    assert {(run, t) for run in r["comparison"].values() for t in ("stack", "sort")} <= compared
+    assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
+                               "maniskill_noise50": "maniskill_noise50_goal_pel"}
+    # the MTGC-DT ablation runs and the cross-simulator evaluation, as before
+    assert {(e["run"], e["backend"]) for e in r["evaluations"] if e["setting"] == "final"} == {
         ("maniskill_goal", "maniskill"), ("maniskill_goal_pel", "maniskill"), ("maniskill_goal_pel", "robosuite"),
         ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_goal_pel_no_task_embedding", "maniskill"),
-        ("maniskill_rtg", "maniskill")]
+        ("maniskill_rtg", "maniskill")}
     text = out.read_text()
-    for line in ("| `rtg` | stack |", "| `goal_pel` | sort |", "| ManiSkill | robosuite | stack |",
-                 "| `goal_pel` without hindsight relabelling | sort |", "| `goal_pel` without the task embedding | stack |",
-                 "figures/learning_curves.png", "not installed"):
-        assert line in text
-    assert (tmp_path / "docs" / "figures" / "learning_curves.png").stat().st_size > 10_000
+    for line in ("| MTGC-DT `goal_pel` (ours) |", "| HAC online |", "| HAC offline |", "| BC |", "| filtered BC |",
+                 "| BC + hindsight relabelling |", "| `maniskill_filtered_bc_25` |", "HAC online's budget: 4 macro steps",
+                 "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
+                 "| ManiSkill | robosuite | stack |", "not installed"):
+        assert line in text, line
+    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness"):
+        assert f"figures/{figure}.png" in text
+        assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
-    assert len(saved["evaluations"]) == 12 and saved["evaluations"][0]["report"]["episodes"] == 1
+    assert saved["comparison"] == r["comparison"]
 
-    # a second run trains and evaluates nothing again ...
+    # a second run collects, trains and evaluates nothing again ...
     def refuse(*args, **kwargs):
         raise AssertionError("should have been cached")
 
-    monkeypatch.setattr(train, "train", refuse)
-    monkeypatch.setattr(evaluate, "evaluate_checkpoint", refuse)
-    again = results.run_results(tiny_dataset, None, out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan,
-                                bench=False, progress=False)
+    for module, name in ((train, "train"), (evaluate, "evaluate_checkpoint"), (bc, "train_bc"),
+                         (hac, "train_hac_offline"), (hac, "train_hac_online"), (collect_module, "collect")):
+        monkeypatch.setattr(module, name, refuse)
+    again = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False,
+                                  bench=False, progress=False)
     assert [e["report"] for e in again["evaluations"]] == [e["report"] for e in r["evaluations"]]
     # ... but other evaluation settings are not served from the cache
     plan.seeds = 2
     with pytest.raises(AssertionError, match="cached"):
-        results.run_results(tiny_dataset, None, out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, bench=False,
-                            progress=False)
+        results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
+                              progress=False)
+
+
+def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path):
+    from demos.collect import CollectionSpec, collect
+    from policies import results
+
+    plan = _tiny_plan(tmp_path)
+    spec = results.DataSpec("maniskill", "maniskill")
+    path = results.demo_path(spec, "stack", plan.data_dir)
+    collect(CollectionSpec("stack", episodes=1, seed=0), out=path, progress=False)  # 1 episode, the plan wants 2
+    with pytest.raises(ValueError, match=r"other settings \(episodes\)"):
+        results.ensure_dataset(spec, plan, plan.data_dir, progress=False)
 
 
 def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeypatch):
     from policies import results, train
 
     plan = results.ResultsPlan(steps=2, eval_every=2, curve_episodes=1, embed_dim=8)
-    spec = results.RunSpec("maniskill_goal", "maniskill", "goal", curve=False)
+    spec = results.RunSpec("maniskill_goal", "maniskill", variant="goal")
     first = results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
     assert first["steps"] == 2
     monkeypatch.setattr(train, "train", lambda *a, **k: (_ for _ in ()).throw(AssertionError("retrained")))
