@@ -46,7 +46,8 @@ from .evaluate import GreedyStatePolicy
 from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from .sequences import achieved_goal, with_goal
 from .state import STATE_DIM, STATE_SLICES
-from .tasks import TASK_NAMES, SymbolicState, _transition, get_task, inapplicable_reason, symbolic_goal_reached, symbolic_state
+from .tasks import (TASK_NAMES, SymbolicState, get_task, inapplicable_reason, symbolic_goal_reached, symbolic_state,
+                    symbolic_transition)
 
 KIND = "hac"
 HORIZON = 20
@@ -68,7 +69,7 @@ class HACConfig:
     updates: int = 5000
     """Gradient updates (offline), or the cap on them (online: ``updates_per_step`` per macro step)."""
     # online only
-    env_steps: int = 3000
+    env_steps: int = 11000
     epsilon: float = 0.2
     learning_starts: int = 200
     updates_per_step: int = 2
@@ -118,7 +119,7 @@ def hindsight_action(task_name: str, before: SymbolicState, action: int, after: 
     candidates = [action] + [b.index for b in VOCABULARY if b.index != action]
     for b in candidates:
         macro = VOCABULARY[b]
-        if inapplicable_reason(task, before, macro) is None and _transition(before, macro) == after:
+        if inapplicable_reason(task, before, macro) is None and symbolic_transition(before, macro) == after:
             return b
     return None
 

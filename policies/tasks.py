@@ -161,8 +161,8 @@ def inapplicable_reason(task: "TaskSpec", sym: SymbolicState, action: MacroActio
     return None  # put_down: always possible while holding
 
 
-def _transition(sym: SymbolicState, action: MacroAction) -> SymbolicState:
-    """The symbolic effect of an applicable action."""
+def symbolic_transition(sym: SymbolicState, action: MacroAction) -> SymbolicState:
+    """The symbolic effect of an applicable action (what the primitive is meant to achieve)."""
     supports = list(sym.supports)
     if action.primitive == PICK:
         supports[action.target] = g.SUPPORT_HELD
@@ -266,7 +266,7 @@ class TaskSpec:
             for action in VOCABULARY:
                 if inapplicable_reason(self, sym, action) is not None:
                     continue
-                nxt = _transition(sym, action)
+                nxt = symbolic_transition(sym, action)
                 if nxt in parents:
                     continue
                 parents[nxt] = (sym, action.index)
