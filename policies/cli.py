@@ -287,6 +287,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             setattr(plan, name, getattr(args, name))
     if args.data_dir is not None:
         plan.data_dir = args.data_dir
+    if args.hac_env_steps is not None:
+        plan.hac_env_steps = args.hac_env_steps
     runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
     r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
@@ -499,6 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data-dir", default=None,
                    help="demonstrations in DIR/demos, datasets in DIR/datasets (default: runs, as make demos; --quick: the runs folder)")
     p.add_argument("--steps", type=_positive_int, default=None, help="MTGC-DT training steps per run")
+    p.add_argument("--hac-env-steps", type=_positive_int, default=None, help="HAC online's budget of macro steps (default 4000)")
     p.add_argument("--episodes", type=_positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=_positive_int, default=None, help="evaluation runs per task")
     p.add_argument("--workers", type=_positive_int, default=None, help="parallel simulator processes")

@@ -69,7 +69,7 @@ class HACConfig:
     updates: int = 5000
     """Gradient updates (offline), or the cap on them (online: ``updates_per_step`` per macro step)."""
     # online only
-    env_steps: int = 11000
+    env_steps: int = 8000
     epsilon: float = 0.2
     learning_starts: int = 200
     updates_per_step: int = 2

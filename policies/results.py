@@ -46,6 +46,8 @@ TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
 TUNE_BASE_SEED = 900_000
+SMALL_EVALUATION = 10
+"""Evaluations of at most this many episodes run in this process (no worker pool)."""
 METHOD_LABEL = {"goal_pel": "MTGC-DT `goal_pel` (ours)", "goal": "MTGC-DT `goal`", "rtg": "MTGC-DT `rtg`",
                 "hac_online": "HAC online", "hac_offline": "HAC offline", "bc": "BC", "filtered_bc": "filtered BC",
                 "bc_relabel": "BC + hindsight relabelling"}
@@ -68,9 +70,9 @@ class ResultsPlan:
     tune_episodes: int = 10
     bc_steps: int = 3000
     hac_updates: int = 5000
-    hac_env_steps: int = 11000
-    """About twice the macro steps in the base dataset (5610): more experience than MTGC-DT learns from."""
-    hac_curve_points: int = 5
+    hac_env_steps: int = 4000
+    """About 0.7 times the macro steps in the base dataset (5610); `dthrl reproduce --hac-env-steps N` gives it more."""
+    hac_curve_points: int = 4
     demo_episodes: int = 200
     expert_fractions: tuple = (0.20, 0.05, 0.01)
     noises: tuple = (0.0, 0.1, 0.3)
@@ -248,15 +250,15 @@ def run_config(spec: RunSpec, plan: ResultsPlan):
             cfg.embed_dim, cfg.heads = plan.embed_dim, 2
     elif spec.method == "bc":
         cfg = BCConfig(steps=max(1, round(plan.bc_steps * scale)), **over)
-        if plan.embed_dim is not None:
-            cfg.hidden = plan.embed_dim
-    elif spec.method in ("hac_offline", "hac_online"):
+    elif spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
+        cfg = HACConfig(updates=plan.hac_updates, **over)
+    elif spec.method == "hac_online":
         cfg = HACConfig(updates=plan.hac_updates, env_steps=plan.hac_env_steps, **over)
         cfg.learning_starts = min(cfg.learning_starts, max(1, plan.hac_env_steps // 4))
-        if plan.embed_dim is not None:
-            cfg.hidden = plan.embed_dim
     else:
         raise ValueError(f"unknown method {spec.method!r}")
+    if spec.method != "mtgc_dt" and plan.embed_dim is not None:
+        cfg.hidden = plan.embed_dim
     return cfg
 
 
@@ -349,8 +351,10 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
         if cached.get("key") == key:
             return cached
     start = time.perf_counter()
+    # a worker pool costs more to start (a simulator per process) than it saves on a handful of episodes
+    workers = plan.workers if seeds * episodes > SMALL_EVALUATION else 1
     report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
-                                 workers=plan.workers, progress=progress)
+                                 workers=workers, progress=progress)
     entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
