@@ -1,8 +1,8 @@
 """``dthrl reproduce``: the paper's experiments on this project's data and primitives, written to
 ``docs/RESULTS.md`` with PNG figures.
 
-    dthrl reproduce                 # full size (make results): about 2.5 h on 2 cores from nothing
-    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick)
+    dthrl reproduce                 # full size (make results): about 3 h on 2 cores from nothing
+    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick): 18 min
 
 What it runs, in this order (every piece is cached under ``--runs``, so a rerun or an interrupted
 run only does what is missing; a finished training run is reused only for the same config and
@@ -660,10 +660,10 @@ def plot_robustness(results: dict, path: str) -> Optional[str]:
                                   label=_task_title(task))
             axes[1, col].plot(xs, [float("nan") if r["mean_macro_steps"] is None else r["mean_macro_steps"] for r in reports],
                               marker="o", label=_task_title(task))
+        if axis == "expert_fraction":
+            axes[0, col].set_xscale("log")
+            axes[0, col].invert_xaxis()  # data quality falls to the right (the column shares its x axis)
         for ax in axes[:, col]:
-            if axis == "expert_fraction":
-                ax.set_xscale("log")
-                ax.invert_xaxis()  # data quality falls to the right
             ax.set_xticks(xs)
             ax.set_xticklabels([f"{x:g}" for x in xs])
             ax.minorticks_off()
