@@ -506,38 +506,43 @@ CURVE_ROWS = (("success", "success (%)", 100.0), ("return", "normalized return",
               ("macro_steps", "mean macro steps on successes", 1.0))
 
 
-def plot_learning_curves(trained: dict, path: str) -> Optional[str]:
-    """Success rate, normalized return and mean macro steps on successes vs training step, per
-    task (columns) and variant (lines); None when no run has a learning curve."""
+def _plot_curve_grid(lines: list[tuple[str, list[float], list[dict], str]], xlabel: str, path: str,
+                     legend_size: Optional[int] = None) -> str:
+    """``CURVE_ROWS`` (rows) per task (columns) for ``lines`` = [(label, x per point, history,
+    line style)] (history: the ``{task}_{row key}`` dicts of ``dthrl train``'s curve hook)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, axes = plt.subplots(len(CURVE_ROWS), len(TASK_ORDER), figsize=(5 * len(TASK_ORDER), 9), sharex=True)
+    for col, task in enumerate(TASK_ORDER):
+        for label, xs, history, style in lines:
+            for row, (key, _, scale) in enumerate(CURVE_ROWS):
+                ys = [float("nan") if h[f"{task}_{key}"] is None else scale * h[f"{task}_{key}"] for h in history]
+                axes[row, col].plot(xs, ys, marker="o", label=label, linestyle=style)
+        axes[0, col].set_title(f"{_task_title(task)} (ManiSkill)")
+        axes[0, col].set_ylim(-5, 105)
+        axes[1, col].set_ylim(-0.05, 1.05)
+        axes[2, col].set_ylim(bottom=0)  # a detour or two should not look like a cliff
+        axes[-1, col].set_xlabel(xlabel)
+        for row, (_, label, _) in enumerate(CURVE_ROWS):
+            axes[row, col].set_ylabel(label)
+            axes[row, col].grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=legend_size)
+    return _save_figure(fig, path)
+
+
+def plot_learning_curves(trained: dict, path: str) -> Optional[str]:
+    """Success rate, normalized return and mean macro steps on successes vs training step, per
+    task (columns) and variant (lines); None when no run has a learning curve."""
     curves = {r["variant"]: r["history"] for r in trained.values()
               if r["history"] and r.get("method", "mtgc_dt") == "mtgc_dt" and r["dataset_backend"] == "maniskill"
               and r["train_config"]["relabel"] and r["train_config"]["task_embedding"]}
     if not curves:
         return None
-    fig, axes = plt.subplots(len(CURVE_ROWS), len(TASK_ORDER), figsize=(5 * len(TASK_ORDER), 9), sharex=True)
-    for col, task in enumerate(TASK_ORDER):
-        for variant in VARIANT_ORDER:
-            if variant not in curves:
-                continue
-            steps = [h["step"] for h in curves[variant]]
-            for row, (key, _, scale) in enumerate(CURVE_ROWS):
-                values = [float("nan") if h[f"{task}_{key}"] is None else scale * h[f"{task}_{key}"] for h in curves[variant]]
-                axes[row, col].plot(steps, values, marker="o", label=variant)
-        axes[0, col].set_title(f"{_task_title(task)} (ManiSkill)")
-        axes[0, col].set_ylim(-5, 105)
-        axes[1, col].set_ylim(-0.05, 1.05)
-        axes[2, col].set_ylim(bottom=0)  # a detour or two should not look like a cliff
-        axes[-1, col].set_xlabel("training step")
-        for row, (_, label, _) in enumerate(CURVE_ROWS):
-            axes[row, col].set_ylabel(label)
-            axes[row, col].grid(alpha=0.3)
-    axes[0, 0].legend()
-    return _save_figure(fig, path)
+    lines = [(v, [h["step"] for h in curves[v]], curves[v], "-") for v in VARIANT_ORDER if v in curves]
+    return _plot_curve_grid(lines, "training step", path)
 
 
 def _task_title(task: str) -> str:
@@ -547,39 +552,23 @@ def _task_title(task: str) -> str:
 def plot_dthrl_vs_hac(results: dict, path: str) -> Optional[str]:
     """MTGC-DT's variants and HAC online on one axis of training progress (% of each run: gradient
     steps for MTGC-DT, environment macro steps for HAC online); rows as ``CURVE_ROWS``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     trained = results["runs"]
+    hac = trained.get("maniskill_hac_online")
+    if not hac or not hac["history"]:
+        return None
+
+    def progress(history: list[dict], total: int) -> list[float]:
+        return [100.0 * h["step"] / total for h in history]
+
     lines = []
     for variant in VARIANT_ORDER:
         r = trained.get(f"maniskill_{variant}")
         if r and r["history"]:
-            lines.append((f"MTGC-DT {variant} ({r['steps']} gradient steps)", r["history"], r["steps"]))
-    hac = trained.get("maniskill_hac_online")
-    if hac and hac["history"]:
-        lines.append((f"HAC online ({hac['env_steps']} env macro steps)", hac["history"], hac["env_steps"]))
-    if not hac or not hac["history"]:
-        return None
-    fig, axes = plt.subplots(len(CURVE_ROWS), len(TASK_ORDER), figsize=(5 * len(TASK_ORDER), 9), sharex=True)
-    for col, task in enumerate(TASK_ORDER):
-        for label, history, total in lines:
-            x = [100.0 * h["step"] / total for h in history]
-            for row, (key, _, scale) in enumerate(CURVE_ROWS):
-                y = [float("nan") if h[f"{task}_{key}"] is None else scale * h[f"{task}_{key}"] for h in history]
-                axes[row, col].plot(x, y, marker="o", label=label, linestyle="--" if label.startswith("HAC") else "-")
-        axes[0, col].set_title(f"{_task_title(task)} (ManiSkill)")
-        axes[0, col].set_ylim(-5, 105)
-        axes[1, col].set_ylim(-0.05, 1.05)
-        axes[2, col].set_ylim(bottom=0)
-        axes[-1, col].set_xlabel("training progress (% of the run)")
-        for row, (_, label, _) in enumerate(CURVE_ROWS):
-            axes[row, col].set_ylabel(label)
-            axes[row, col].grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    return _save_figure(fig, path)
+            lines.append((f"MTGC-DT {variant} ({r['steps']} gradient steps)", progress(r["history"], r["steps"]),
+                          r["history"], "-"))
+    lines.append((f"HAC online ({hac['env_steps']} env macro steps)", progress(hac["history"], hac["env_steps"]),
+                  hac["history"], "--"))
+    return _plot_curve_grid(lines, "training progress (% of the run)", path, legend_size=8)
 
 
 def _save_figure(fig, path: str) -> str:
