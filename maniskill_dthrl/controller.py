@@ -17,10 +17,12 @@ import torch
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
 from policies import geometry as g
+from policies.perception import RGBDFrame
 from policies.tasks import EpisodeConfig, TaskSpec
 from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 from . import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
+from .tasks.common import PERCEPTION_CAMERA_UIDS
 from .recording import ManiSkillRecorder
 
 CONTROL_MODE = "pd_ee_pose"
@@ -52,6 +54,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             across resets; see ``DTHRLTabletopEnv._forget_contacts``).
         record: record every control step in ManiSkill's trajectory format
             (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
+        approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
+            PPO policy) or the path of one (:mod:`policies.approach`).
+        perception: "state" (default) or "camera": read the primitives' target cube from the
+            RGB-D perception camera (:mod:`policies.perception`; builds a renderer).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 
@@ -65,16 +71,18 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         budgets: Optional[dict[str, int]] = None,
         exact_resets: bool = True,
         record: bool = False,
+        approach: Optional[str] = None,
+        perception: str = "state",
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets)
+        self._init_waypoints(budgets, approach, perception)
         kwargs = dict(
             obs_mode="state",
             control_mode=CONTROL_MODE,
             sim_backend=sim_backend,
-            render_backend="cpu" if render else "none",
+            render_backend="cpu" if render or perception == "camera" else "none",
             render_mode="rgb_array" if render else None,
             reward_mode="sparse",
         )
@@ -112,6 +120,30 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
 
     def close(self) -> None:
         self.env.close()
+
+    def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
+        cameras = [self.sim._sensors.get(uid) for uid in PERCEPTION_CAMERA_UIDS]
+        if None in cameras:
+            raise RuntimeError("this controller has no perception cameras; pass perception='camera'")
+        self.sim.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        cube_ids = tuple(int(cube.per_scene_id[0]) for cube in self.sim.cubes)
+        frames = []
+        for camera in cameras:
+            camera.capture()
+            images = camera.get_obs(rgb=rgb, depth=True, position=False, segmentation=True)
+            params = camera.get_params()
+            world_to_camera = np.eye(4)
+            world_to_camera[:3] = params["extrinsic_cv"][0].cpu().numpy()
+            frames.append(RGBDFrame(
+                # int16 millimetres, truncated: +0.5 mm puts each pixel at the middle of its interval
+                depth=(images["depth"][0, ..., 0].cpu().numpy().astype(np.float64) + 0.5) / 1000.0,
+                segmentation=images["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64),
+                cube_ids=cube_ids,
+                intrinsic=params["intrinsic_cv"][0].cpu().numpy().astype(np.float64),
+                cam_to_table=np.linalg.inv(world_to_camera),  # ManiSkill's world frame is the table frame
+                rgb=images["rgb"][0].cpu().numpy() if rgb else None,
+            ))
+        return frames
 
     @property
     def episode_config(self) -> EpisodeConfig:

@@ -1,6 +1,7 @@
 """DT-HRL's backend-agnostic core: tasks, macro-actions, abstract state, the primitive-controller
 interface and the hierarchical Gymnasium environment. Importing it registers the gym ids
-``DTHRL-Stack-v0`` and ``DTHRL-Sort-v0``; no simulator is imported until an env is made."""
+``DTHRL-Stack-v0``, ``DTHRL-Sort-v0`` and
+``DTHRL-Approach-v0`` (the approach primitive's training env); no simulator is imported until an env is made."""
 
 import gymnasium as gym
 
@@ -18,6 +19,8 @@ for _spec in TASKS.values():
             entry_point="policies.hier_env:HierarchicalEnv",
             kwargs={"task": _spec.name},
         )
+if "DTHRL-Approach-v0" not in gym.registry:  # the learned approach primitive's training env
+    gym.register(id="DTHRL-Approach-v0", entry_point="policies.approach_env:ApproachEnv")
 
 __all__ = [
     "BackendNotAvailableError", "EpisodeConfig", "MacroAction", "NUM_MACRO_ACTIONS", "PrimitiveController",

@@ -13,6 +13,10 @@
     dthrl train-hac --mode online|offline [--dataset D.h5] --out runs/train/hac
     dthrl export CKPT --out SMALL.pt
     dthrl bench-model [--dataset D.h5] [--json]
+    dthrl train-primitive [--timesteps 100000] [--out runs/primitives/approach] [--resume]
+    dthrl eval-primitive [--policy P.zip] [--targets 200]
+    dthrl eval-perception [--task both] [--backend maniskill] [--scenes 200]
+    dthrl expert|eval ... [--approach scripted|learned|P.zip] [--perception state|camera]
     dthrl reproduce [--quick] [--no-robosuite]        (alias: dthrl results)
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
@@ -39,14 +43,16 @@ def _cmd_expert(args: argparse.Namespace) -> int:
     tasks = ["stack", "sort"] if args.task == "both" else [args.task]
     reports = []
     for task in tasks:
-        report, _ = run_expert(task, args.backend, episodes=args.episodes, seed=args.seed, progress=not args.no_progress)
+        report, _ = run_expert(task, args.backend, episodes=args.episodes, seed=args.seed, progress=not args.no_progress,
+                               workers=args.workers, **_primitive_kwargs(args))
         reports.append(report)
     if args.json:
         out = reports[0].to_dict() if len(reports) == 1 else {r.task: r.to_dict() for r in reports}
         print(json.dumps(out))
         return 0
     for r in reports:
-        print(f"expert on {r.task} ({r.backend}), {r.episodes} episodes from seed {args.seed}:")
+        print(f"expert on {r.task} ({r.backend}; approach {args.approach}, perception {args.perception}), "
+              f"{r.episodes} episodes from seed {args.seed}:")
         print(f"  success rate           {r.success_rate:.1%}")
         print(f"  mean macro steps       {_fmt(r.mean_macro_steps)} (on successes)")
         print(f"  mean optimal steps     {_fmt(r.mean_optimal_steps)}")
@@ -247,7 +253,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     tasks = ["stack", "sort"] if args.task == "both" else [args.task]
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
-                            base_seed=args.seed, workers=args.workers, progress=not args.no_progress)
+                            base_seed=args.seed, workers=args.workers, progress=not args.no_progress,
+                            controller_kwargs=_primitive_kwargs(args))
         for t in tasks
     ]
     if args.json:
@@ -260,8 +267,38 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
         seeds = [args.seed + 1000 * (k // args.episodes) + k % args.episodes for k in range(args.video_episodes)]
         for t in tasks:
-            for path in record_videos(args.checkpoint, t, args.backend, seeds, args.video):
+            for path in record_videos(args.checkpoint, t, args.backend, seeds, args.video, _primitive_kwargs(args)):
                 print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_train_primitive(args: argparse.Namespace) -> int:
+    from .train_primitive import PrimitiveTrainConfig, train_approach
+
+    config = PrimitiveTrainConfig(timesteps=args.timesteps, n_envs=args.workers, backend=args.backend, seed=args.seed)
+    log = train_approach(args.out, config, resume=args.resume, progress=not args.no_progress)
+    curve = log["config"]["curve"]
+    last = f", last rollout {curve[-1][1]:.0%} of reaches succeeded" if curve else ""
+    print(f"trained the approach policy: {log['timesteps']} control steps in {log['seconds']:.0f} s{last}")
+    print(f"wrote {log['policy']}")
+    return 0
+
+
+def _cmd_eval_primitive(args: argparse.Namespace) -> int:
+    from .primitive_eval import evaluate_approach, format_approach
+
+    report = evaluate_approach(args.policy, args.backend, targets=args.targets, seed=args.seed, progress=not args.no_progress)
+    print(json.dumps(report.to_dict()) if args.json else format_approach(report))
+    return 0
+
+
+def _cmd_eval_perception(args: argparse.Namespace) -> int:
+    from .primitive_eval import evaluate_perception, format_perception
+
+    tasks = ["stack", "sort"] if args.task == "both" else [args.task]
+    for task in tasks:
+        report = evaluate_perception(task, args.backend, scenes=args.scenes, seed=args.seed, progress=not args.no_progress)
+        print(json.dumps(report.to_dict()) if args.json else format_perception(report))
     return 0
 
 
@@ -327,6 +364,27 @@ def _add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> N
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_primitive_args(p: argparse.ArgumentParser) -> None:
+    """How the primitives run: their approach phase and where they read their target object."""
+    p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
+                   help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a policy .zip")
+    p.add_argument("--perception", choices=["state", "camera"], default="state",
+                   help="target object positions from the simulator state or the RGB-D perception camera")
+
+
+def _primitive_kwargs(args: argparse.Namespace) -> dict:
+    """Controller keyword arguments of ``_add_primitive_args``'s options (none at their defaults,
+    so that default runs make the same controllers as before these options existed)."""
+    kwargs = {}
+    if args.approach != "scripted":
+        if args.approach != "learned" and not os.path.isfile(args.approach):
+            raise SystemExit(f"dthrl: error: --approach: no policy file {args.approach!r} (or use scripted / learned)")
+        kwargs["approach"] = args.approach
+    if args.perception != "state":
+        kwargs["perception"] = args.perception
+    return kwargs
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .controller import BACKENDS
 
@@ -336,6 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("expert", help="run the optimal symbolic expert through the primitives and report its success")
     _add_episode_args(p, task="stack", episodes=20)
     p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel simulator processes")
+    _add_primitive_args(p)
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
@@ -475,9 +535,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel simulator processes")
     p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
     p.add_argument("--video-episodes", type=_positive_int, default=2, help="episodes per task with --video")
+    _add_primitive_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)
+
+    from .approach import SHIPPED_APPROACH
+
+    p = sub.add_parser("train-primitive", help="train the learned approach primitive with PPO (Stable-Baselines3) in ManiSkill")
+    p.add_argument("--out", default="runs/primitives/approach", help="output folder (checkpoints, approach_ppo.zip, train_log.json)")
+    p.add_argument("--timesteps", type=_positive_int, default=100_000, help="control steps of experience")
+    p.add_argument("--workers", type=_positive_int, default=2, help="simulator processes (one env each)")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out (a finished run is kept)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_primitive)
+
+    p = sub.add_parser("eval-primitive", help="learned vs scripted approach: success and steps over random targets")
+    p.add_argument("--policy", default=SHIPPED_APPROACH, help="default: the shipped approach policy")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--targets", type=_positive_int, default=200)
+    p.add_argument("--seed", type=int, default=500_000, help="target k uses seed+k")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_eval_primitive)
+
+    p = sub.add_parser("eval-perception", help="camera estimates of the cubes vs the simulator's positions")
+    p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="maniskill")
+    p.add_argument("--scenes", type=_positive_int, default=200)
+    p.add_argument("--seed", type=int, default=600_000, help="scene i uses seed+i")
+    p.add_argument("--json", action="store_true", help="print one JSON object per task")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_eval_perception)
 
     p = sub.add_parser("bench-model", help="training tokens/s and decision latency: MTGC-DT vs transformers' DecisionTransformerModel")
     p.add_argument("--dataset", default="runs/datasets/maniskill.h5", help="training batches come from this dataset")

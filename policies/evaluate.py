@@ -162,8 +162,10 @@ def evaluate_policy(
     base_seed: int = 100_000,
     progress: bool = True,
     env=None,
+    controller_kwargs: Optional[dict] = None,
 ) -> TaskReport:
-    """Evaluate ``policy`` on ``task`` in ``backend``: ``seeds`` runs of ``episodes`` episodes."""
+    """Evaluate ``policy`` on ``task`` in ``backend``: ``seeds`` runs of ``episodes`` episodes.
+    ``controller_kwargs`` go to the primitive controller (e.g. ``approach``, ``perception``)."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -171,7 +173,7 @@ def evaluate_policy(
 
     own_env = env is None
     if own_env:
-        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True)
+        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **(controller_kwargs or {}))
     runs: list[list[EpisodeOutcome]] = []
     start = time.perf_counter()
     bar = tqdm(total=episodes * seeds, desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
@@ -241,7 +243,8 @@ FRAME_EVERY = 2
 """One frame every FRAME_EVERY control steps (20 Hz control: 10 frames per second of simulated time)."""
 
 
-def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], out_dir: str) -> list[str]:
+def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], out_dir: str,
+                  controller_kwargs: Optional[dict] = None) -> list[str]:
     """Play ``checkpoint`` on each simulator seed in ``seeds`` with rendering on and write one MP4
     per episode, ``out_dir/<task>_<backend>_seed<S>_<success|failure>.mp4`` (real time). The
     episodes are the evaluation's own: rendering does not change the physics and every episode
@@ -253,7 +256,8 @@ def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], ou
 
     policy = load_macro_policy(checkpoint)
     os.makedirs(out_dir, exist_ok=True)
-    env = gym.make(get_task(task).gym_id, backend=backend, render_mode="rgb_array", disable_env_checker=True)
+    env = gym.make(get_task(task).gym_id, backend=backend, render_mode="rgb_array", disable_env_checker=True,
+                   **(controller_kwargs or {}))
     controller = env.unwrapped.controller
     frames: list[np.ndarray] = []
     count = [0]
@@ -282,7 +286,7 @@ def record_videos(checkpoint: str, task: str, backend: str, seeds: list[int], ou
 _WORKER: dict = {}
 
 
-def _init_eval_worker(checkpoint: str, task: str, backend: str) -> None:
+def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict) -> None:
     import signal
 
     import gymnasium as gym
@@ -291,7 +295,8 @@ def _init_eval_worker(checkpoint: str, task: str, backend: str) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
     torch.set_num_threads(1)
-    _WORKER.update(policy=load_macro_policy(checkpoint), env=gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True))
+    env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
+    _WORKER.update(policy=load_macro_policy(checkpoint), env=env)
 
 
 def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
@@ -308,20 +313,24 @@ def evaluate_checkpoint(
     base_seed: int = 100_000,
     workers: int = 1,
     progress: bool = True,
+    controller_kwargs: Optional[dict] = None,
 ) -> TaskReport:
     """:func:`evaluate_policy` for a checkpoint file, over ``workers`` processes (same seeds,
     same result whatever the worker count: every episode is a function of its seed)."""
+    controller_kwargs = dict(controller_kwargs or {})
     import multiprocessing as mp
 
     from tqdm import tqdm
 
     if workers <= 1:
-        return evaluate_policy(load_macro_policy(checkpoint), task, backend, episodes, seeds, base_seed, progress)
+        return evaluate_policy(load_macro_policy(checkpoint), task, backend, episodes, seeds, base_seed, progress,
+                               controller_kwargs=controller_kwargs)
     load_macro_policy(checkpoint)  # fail here, with a clear message, not in every worker
     jobs = [(k, base_seed + 1000 * k + i) for k in range(seeds) for i in range(episodes)]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()
-    with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker, initargs=(checkpoint, task, backend)) as pool:
+    with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker,
+                                        initargs=(checkpoint, task, backend, controller_kwargs)) as pool:
         bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
         for run, outcome in pool.imap_unordered(_eval_episode, jobs):
             runs[run].append(outcome)

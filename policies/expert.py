@@ -119,6 +119,20 @@ def summarize(task: str, backend: str, records: list[EpisodeRecord], seconds: fl
     )
 
 
+_WORKER: dict = {}
+
+
+def _init_expert_worker(gym_id: str, backend: str, env_kwargs: dict) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
+    _WORKER["env"] = gym.make(gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
+
+
+def _expert_episode(seed: int) -> EpisodeRecord:
+    return run_expert_episode(_WORKER["env"], seed)
+
+
 def run_expert(
     task: str,
     backend: str = "maniskill",
@@ -126,23 +140,41 @@ def run_expert(
     seed: int = 0,
     progress: bool = True,
     seeds: Optional[Iterable[int]] = None,
+    workers: int = 1,
     **env_kwargs,
 ) -> tuple[ExpertReport, list[EpisodeRecord]]:
-    """Run the expert on ``episodes`` consecutive seeds starting at ``seed``."""
+    """Run the expert on ``episodes`` consecutive seeds starting at ``seed``, in ``workers``
+    processes (the same records whatever the count: an episode is a function of its seed);
+    ``env_kwargs`` go to the env's controller (e.g. ``approach``, ``perception``)."""
+    import multiprocessing as mp
+
     from tqdm import tqdm
 
     spec = get_task(task)
     seeds = list(seeds) if seeds is not None else list(range(seed, seed + episodes))
-    env = gym.make(spec.gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
     records = []
+    bar = tqdm(total=len(seeds), desc=f"expert {task}/{backend}", unit="ep", disable=not progress, leave=False)
+
+    def record(r: EpisodeRecord) -> None:
+        records.append(r)
+        bar.update()
+        bar.set_postfix(success=f"{sum(x.success for x in records)}/{len(records)}")
+
+    start = time.perf_counter()
     try:
-        start = time.perf_counter()
-        bar = tqdm(seeds, desc=f"expert {task}/{backend}", unit="ep", disable=not progress, leave=False)
-        for s in bar:
-            records.append(run_expert_episode(env, s))
-            wins = sum(r.success for r in records)
-            bar.set_postfix(success=f"{wins}/{len(records)}")
-        seconds = time.perf_counter() - start
+        if workers <= 1:
+            env = gym.make(spec.gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
+            try:
+                for s in seeds:
+                    record(run_expert_episode(env, s))
+            finally:
+                env.close()
+        else:
+            with mp.get_context("spawn").Pool(workers, initializer=_init_expert_worker,
+                                              initargs=(spec.gym_id, backend, env_kwargs)) as pool:
+                for r in pool.imap_unordered(_expert_episode, seeds):
+                    record(r)
+            records.sort(key=lambda r: seeds.index(r.seed))
     finally:
-        env.close()
-    return summarize(task, backend, records, seconds), records
+        bar.close()
+    return summarize(task, backend, records, time.perf_counter() - start), records

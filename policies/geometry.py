@@ -64,6 +64,19 @@ def container_for_cube(cube: int) -> int:
     return CONTAINER_TYPES.index(CUBE_NAMES[cube])
 
 
+# ---- the perception camera (RGB-D + segmentation), the same in every backend ---------------
+PERCEPTION_CAMERA_EYES = ((-0.08, 0.75, 0.55), (-0.08, -0.75, 0.55))
+PERCEPTION_CAMERA_TARGET = (-0.08, 0.0, 0.0)
+"""Where the perception cameras sit and what they look at (m, table frame): one on each side of
+the table, 36 degrees above it. A camera in front of the table (facing the robot) has the hand
+between itself and the cubes at the hand's rest pose and above the bins; from one side a tower or
+the hand can hide a cube, and then the other side sees it."""
+PERCEPTION_CAMERA_FOVY = 0.8
+"""Vertical field of view of each (rad)."""
+PERCEPTION_CAMERA_SIZE = (256, 256)
+"""(width, height) in pixels: ~3 mm per pixel on the table, ~80 pixels on a cube's top face."""
+
+
 # ---- relation tolerances -------------------------------------------------------------------
 STACK_XY_TOL = float(np.hypot(CUBE_HALF_SIZE, CUBE_HALF_SIZE)) + 0.005
 """Max xy offset (m) between two cubes for the upper one to count as resting on the lower one."""

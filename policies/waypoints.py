@@ -25,8 +25,11 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import geometry as g
+from . import approach as ap
+from .approach import ApproachPolicy, load_approach
 from .controller import PrimitiveController, PrimitiveResult
 from .macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
+from .perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
 from .state import DecodedState, decode_state
 from .tasks import symbolic_state
 
@@ -81,9 +84,20 @@ class WaypointPrimitiveController(PrimitiveController):
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
+    PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
 
-    def _init_waypoints(self, budgets: Optional[dict[str, int]]) -> None:
+    def _init_waypoints(
+        self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state"
+    ) -> None:
+        """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.approach`);
+        ``perception``: where the primitives read their target object's position, "state"
+        (the simulator) or "camera" (:mod:`policies.perception`)."""
+        if perception not in PERCEPTION_MODES:
+            raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
         self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}
+        self.approach_policy: Optional[ApproachPolicy] = load_approach(approach)
+        self.approach = "scripted" if self.approach_policy is None else "learned"
+        self.perception = perception
         self._budget_left = 0
         self._gripper = OPEN
         self._rest_yaw = 0.0
@@ -113,6 +127,21 @@ class WaypointPrimitiveController(PrimitiveController):
     def _cubes_static(self) -> bool:
         """Whether every cube is at rest."""
 
+    def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
+        """One frame of each perception camera (``geometry.PERCEPTION_CAMERA_*``), with the colour
+        image if ``rgb``; backends with cameras override this."""
+        raise NotImplementedError(f"the {self.backend} backend has no perception camera")
+
+    # ---- where the target object is: the simulator's state or the camera ------------------------
+    def _object_position(self, cube: int, s: DecodedState) -> np.ndarray:
+        """(3,) position (m, table frame) of cube ``cube`` as this controller perceives it."""
+        if self.perception == "state":
+            return s.cube_pos[cube]
+        estimate = estimate_cube_position(self.capture_rgbd(), cube)
+        if estimate is None:
+            raise _PrimitiveFailure("target not visible to the camera")
+        return estimate
+
     # ---- interface -------------------------------------------------------------------------------
     def execute(self, action) -> PrimitiveResult:
         action = decode(action)
@@ -125,6 +154,8 @@ class WaypointPrimitiveController(PrimitiveController):
             reason = self._pick(action.target) if action.primitive == PICK else self._place(action)
         except _BudgetExhausted:
             reason = "step budget exhausted"
+        except _PrimitiveFailure as failure:
+            reason = str(failure)
         return PrimitiveResult(reason is None, budget - self._budget_left, reason)
 
     def hold(self, steps: int) -> None:
@@ -165,13 +196,16 @@ class WaypointPrimitiveController(PrimitiveController):
 
     def _pick(self, cube: int) -> Optional[str]:
         s = self._query()
-        target = s.cube_pos[cube]
+        target = self._object_position(cube, s)
         yaw = self._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})
         travel_z = self._travel_height(s, holding=False)
         self._gripper = OPEN
-        self._lift_to(travel_z, yaw)
-        self._move_to(np.r_[target[:2], travel_z], yaw)
-        self._move_to(np.r_[target[:2], target[2] + 0.04], yaw)
+        # The approach phase (scripted or learned), then the scripted grasp.
+        here = self._tcp()
+        if here[2] < travel_z - self.SETTLE_TOL:
+            self._approach_to(np.r_[here[:2], travel_z], yaw)
+        self._approach_to(np.r_[target[:2], travel_z], yaw)
+        self._approach_to(np.r_[target[:2], target[2] + self.PRE_GRASP_HEIGHT], yaw)
         self._move_to(target, yaw, tol=self.GRASP_TOL)
         self._set_gripper(CLOSED, steps=self.CLOSE_STEPS)
         if self._held() != cube:
@@ -191,7 +225,7 @@ class WaypointPrimitiveController(PrimitiveController):
         in_hand = s.cube_pos[held] - s.tcp_pos
         held_rel_yaw = float(s.cube_yaw[held]) - tcp_yaw  # modulo pi/2
         if action.primitive == PLACE_ON:
-            support = s.cube_pos[action.target]
+            support = self._object_position(action.target, s)
             centre = support + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = float(s.cube_yaw[action.target])
             expected = g.SUPPORT_ON_CUBE + action.target
@@ -272,6 +306,51 @@ class WaypointPrimitiveController(PrimitiveController):
         if here[2] < z - self.SETTLE_TOL:
             self._move_to(np.r_[here[:2], z], yaw, carrying=carrying)
 
+    def _approach_to(self, goal: np.ndarray, yaw: float) -> None:
+        """Bring the TCP to ``goal`` (m) turning the wrist to ``yaw``: a scripted segment, or the
+        learned approach policy (which moves the TCP; the wrist turns at ``MAX_YAW_STEP``)."""
+        if self.approach_policy is None:
+            self._move_to(goal, yaw)
+            return
+        yaw_now = self._tcp_yaw()
+        yaw_goal = nearest_equivalent(yaw, yaw_now, 2 * np.pi)
+        for _ in range(ap.MAX_REACH_STEPS):
+            tcp = self._tcp()
+            if yaw_now == yaw_goal and ap.is_reached(tcp, goal, self._gripper == OPEN):
+                return
+            yaw_now += float(np.clip(yaw_goal - yaw_now, -self.MAX_YAW_STEP, self.MAX_YAW_STEP))
+            self.approach_step(self.approach_policy.act(tcp, goal), yaw_now)
+        raise _PrimitiveFailure("approach did not reach its waypoint")
+
+    # ---- for the approach primitive's training env (policies.approach_env) ----------------------
+    def tcp_position(self) -> np.ndarray:
+        """(3,) TCP position (m, table frame)."""
+        return self._tcp()
+
+    def gripper_open(self) -> bool:
+        return self._gripper == OPEN
+
+    def set_step_budget(self, steps: int) -> None:
+        """Allow ``steps`` more control steps outside a primitive (``approach_step``, ``reach``)."""
+        self._budget_left = steps
+
+    def reach(self, goal: np.ndarray, yaw: float, steps: int) -> int:
+        """The scripted segment to ``goal`` (m) within ``steps`` control steps (the gripper open);
+        returns the steps it took."""
+        self._gripper = OPEN
+        self._budget_left = steps
+        try:
+            self._move_to(goal, yaw)
+        except _BudgetExhausted:
+            pass
+        return steps - self._budget_left
+
+    def approach_step(self, action: np.ndarray, yaw: float) -> None:
+        """One control step of an approach action (:func:`policies.approach.approach_command`)."""
+        tcp_target, gripper_open = ap.approach_command(self._tcp(), action)
+        self._gripper = OPEN if gripper_open else CLOSED
+        self._step(tcp_target, yaw)
+
     def _hold_pose(self) -> tuple[np.ndarray, float]:
         """The pose to hold still at: the last commanded one (where a lagging arm is still
         heading), or where the TCP is at the start of an episode."""
@@ -294,3 +373,7 @@ class WaypointPrimitiveController(PrimitiveController):
 
 class _BudgetExhausted(Exception):
     """Raised inside a primitive when its control-step budget is used up."""
+
+
+class _PrimitiveFailure(Exception):
+    """Raised inside a primitive that cannot go on; its message is the failure reason."""

@@ -17,12 +17,14 @@ import robosuite
 from robosuite.controllers import load_composite_controller_config
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 
+from policies import geometry as g
+from policies.perception import RGBDFrame, intrinsic_from_fovy
 from policies.tasks import EpisodeConfig, TaskSpec
 from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
 from .recording import RobosuiteRecorder
-from .tasks import TABLE_TOP_Z
+from .tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
 
 POSTURE_KP = 400.0
 """Extra null-space stiffness (1/s^2) pulling the arm towards its reset posture, on top of the
@@ -98,6 +100,10 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
         record: record every control step in robosuite's demo layout (``self.recorder``, a
             :class:`~robosuite_dthrl.recording.RobosuiteRecorder`).
+        approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
+            PPO policy, trained in ManiSkill) or the path of one (:mod:`policies.approach`).
+        perception: "state" (default) or "camera": read the primitives' target cube from the
+            RGB-D perception cameras (:mod:`policies.perception`, rendered with MuJoCo's renderer).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -112,10 +118,13 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         render: bool = False,
         budgets: Optional[dict[str, int]] = None,
         record: bool = False,
+        approach: Optional[str] = None,
+        perception: str = "state",
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets)
+        self._init_waypoints(budgets, approach, perception)
+        self._camera_renderer = None
         self._render = render
         self.env_kwargs = task_env_kwargs(render, **env_kwargs)
         self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
@@ -152,7 +161,44 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         return np.ascontiguousarray(frame[::-1])  # MuJoCo renders bottom-up
 
     def close(self) -> None:
+        if self._camera_renderer is not None:
+            self._camera_renderer.close()
+            self._camera_renderer = None
         self.env.close()
+
+    def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
+        import mujoco
+
+        model, data = self.env.sim.model._model, self.env.sim.data._data
+        width, height = g.PERCEPTION_CAMERA_SIZE
+        if self._camera_renderer is None:
+            self._camera_renderer = mujoco.Renderer(model, height=height, width=width)
+        renderer = self._camera_renderer
+        # Segmentation id of a pixel: the body of the geom seen there (-1: no geom).
+        cube_ids = tuple(int(model.body(cube.root_body).id) for cube in self.env.cubes)
+        frames = []
+        for name in PERCEPTION_CAMERA_NAMES:
+            camera = model.camera(name)
+            renderer.update_scene(data, camera=name)
+            colour = renderer.render().copy() if rgb else None
+            renderer.enable_depth_rendering()
+            depth = renderer.render().astype(np.float64)  # metres along the optical axis
+            renderer.disable_depth_rendering()
+            renderer.enable_segmentation_rendering()
+            objects = renderer.render()
+            renderer.disable_segmentation_rendering()
+            is_geom = objects[..., 1] == mujoco.mjtObj.mjOBJ_GEOM
+            segmentation = np.where(is_geom, model.geom_bodyid[np.clip(objects[..., 0], 0, None)], -1)
+            cam_to_table = np.eye(4)
+            # MuJoCo's camera axes (y up, looking along -z) -> OpenCV's (y down, looking along z).
+            cam_to_table[:3, :3] = data.cam_xmat[camera.id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+            cam_to_table[:3, 3] = data.cam_xpos[camera.id] - self._table
+            frames.append(RGBDFrame(
+                depth=depth, segmentation=segmentation, cube_ids=cube_ids,
+                intrinsic=intrinsic_from_fovy(np.radians(model.cam_fovy[camera.id]), width, height),
+                cam_to_table=cam_to_table, rgb=colour,
+            ))
+        return frames
 
     @property
     def episode_config(self) -> EpisodeConfig:

@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
@@ -25,10 +26,13 @@ from robosuite.utils.mjcf_utils import add_to_dict
 from robosuite.utils.observables import Observable, sensor
 
 from policies import geometry as g
+from policies.perception import perception_camera_poses
 from policies.state import encode_state
 from policies.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
 
 TABLE_TOP_Z = 0.8
+PERCEPTION_CAMERA_NAMES = tuple(f"perception_camera_{k}" for k in range(len(g.PERCEPTION_CAMERA_EYES)))
+"""The RGB-D cameras of perception mode, placed as ``geometry.PERCEPTION_CAMERA_*`` says."""
 """Height of the table top in robosuite's world (m): the table frame's origin is (0, 0, 0.8)."""
 PANDA_MOUNT_HEIGHT = 0.912
 """Height (m) of the Panda's base above the point ``set_base_xpos`` places, on robosuite's
@@ -143,6 +147,12 @@ class DTHRLTabletopEnv(ManipulationEnv):
             table_full_size=self.table_full_size, table_friction=self.table_friction, table_offset=self.table_offset,
         )
         arena.set_origin([0, 0, 0])
+        for name, cam_to_table in zip(PERCEPTION_CAMERA_NAMES, perception_camera_poses()):
+            # MuJoCo cameras look along their -z axis with y up: OpenCV's axes with y and z flipped.
+            rotation = cam_to_table[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+            x, y, z, w = Rotation.from_matrix(rotation).as_quat()
+            arena.set_camera(name, cam_to_table[:3, 3] + self.table_offset, [w, x, y, z],
+                             camera_attribs={"fovy": f"{np.degrees(g.PERCEPTION_CAMERA_FOVY):.6f}"})
         self.cubes = [
             BoxObject(name=f"cube_{name}", size=[g.CUBE_HALF_SIZE] * 3, rgba=list(g.CUBE_RGBA[i]))
             for i, name in enumerate(g.CUBE_NAMES)

@@ -33,6 +33,9 @@ MAX_EPISODE_STEPS = 4000
 """Control-step limit of one episode: above the longest macro-level episode (20 macro-actions of at
 most 160 steps each), so a recorded episode is never cut by the low-level time limit."""
 
+PERCEPTION_CAMERA_UIDS = tuple(f"perception_camera_{k}" for k in range(len(g.PERCEPTION_CAMERA_EYES)))
+"""The RGB-D cameras of perception mode, placed as ``geometry.PERCEPTION_CAMERA_*`` says."""
+
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
 
 
@@ -70,7 +73,13 @@ class DTHRLTabletopEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         pose = sapien_utils.look_at(eye=[0.35, 0, 0.55], target=[-0.08, 0, 0.0])
-        return [CameraConfig("base_camera", pose, 128, 128, np.pi / 2, 0.01, 100)]
+        width, height = g.PERCEPTION_CAMERA_SIZE
+        perception = [
+            CameraConfig(uid, sapien_utils.look_at(eye=list(eye), target=list(g.PERCEPTION_CAMERA_TARGET)),
+                         width, height, g.PERCEPTION_CAMERA_FOVY, 0.01, 10)
+            for uid, eye in zip(PERCEPTION_CAMERA_UIDS, g.PERCEPTION_CAMERA_EYES)
+        ]
+        return [CameraConfig("base_camera", pose, 128, 128, np.pi / 2, 0.01, 100), *perception]
 
     @property
     def _default_human_render_camera_configs(self):

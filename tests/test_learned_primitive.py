@@ -1,0 +1,218 @@
+"""The learned approach primitive (PPO) and perception mode (RGB-D cameras), in both simulators."""
+
+import numpy as np
+import pytest
+
+from policies import approach as ap
+from policies import geometry as g
+from policies.perception import (
+    RGBDFrame, backproject, estimate_cube_position, intrinsic_from_fovy, look_at, perception_camera_poses,
+)
+
+from conftest import stack_config
+
+
+# ---- the approach primitive's definitions --------------------------------------------------------
+def test_approach_reward_pays_progress_and_the_bonus_and_charges_a_closed_gripper():
+    step = ap.MAX_STEP
+    assert ap.approach_reward(0.10, 0.10 - step, True, False) == pytest.approx(1.0 - ap.STEP_COST)
+    assert ap.approach_reward(0.10, 0.10 + step / 2, True, False) == pytest.approx(-0.5 - ap.STEP_COST)
+    closed = ap.approach_reward(0.10, 0.10 - step, False, False)
+    assert closed == pytest.approx(1.0 - ap.STEP_COST - ap.CLOSED_GRIPPER_COST)
+    assert ap.approach_reward(0.01, 0.002, True, True) == pytest.approx(0.008 / step - ap.STEP_COST + ap.SUCCESS_BONUS)
+
+
+def test_reached_needs_the_tolerance_and_an_open_gripper():
+    target = np.array([0.0, 0.1, 0.2])
+    near = target + [ap.REACH_TOL * 0.9, 0, 0]
+    assert ap.is_reached(near, target, gripper_open=True)
+    assert not ap.is_reached(near, target, gripper_open=False)
+    assert not ap.is_reached(target + [0, 0, ap.REACH_TOL * 1.1], target, gripper_open=True)
+
+
+def test_approach_command_is_a_clipped_increment():
+    tcp = np.array([0.1, 0.0, 0.2])
+    target, gripper_open = ap.approach_command(tcp, [2.0, -0.5, 0.0, -0.1])
+    np.testing.assert_allclose(target, tcp + [ap.MAX_STEP, -0.5 * ap.MAX_STEP, 0.0])
+    assert not gripper_open
+
+
+# ---- the training env, on ManiSkill --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def approach_env():
+    from policies.approach_env import ApproachEnv
+
+    env = ApproachEnv(backend="maniskill", max_steps=40)
+    yield env
+    env.close()
+
+
+def _towards(env, gripper=1.0):
+    return np.r_[np.clip((env.target - env.tcp) / ap.MAX_STEP, -1, 1), gripper]
+
+
+def test_env_rewards_progress_and_terminates_on_reaching(approach_env):
+    env = approach_env
+    obs, info = env.reset(seed=3, options={"new_scene": True})
+    np.testing.assert_allclose(obs * ap.OBS_SCALE, np.r_[env.tcp, env.target], atol=1e-6)
+    distance, total, terminated, steps = info["distance"], 0.0, False, 0
+    while not terminated:
+        obs, reward, terminated, truncated, info = env.step(_towards(env))
+        progress = (distance - info["distance"]) / ap.MAX_STEP
+        bonus = ap.SUCCESS_BONUS if terminated else 0.0
+        assert reward == pytest.approx(progress - ap.STEP_COST + bonus, abs=1e-9)
+        distance, total, steps = info["distance"], total + reward, steps + 1
+        assert not truncated, "a straight drive at the target reaches it within the limit"
+    assert info["reached"] and info["distance"] <= ap.REACH_TOL
+    assert total > ap.SUCCESS_BONUS
+
+
+def test_env_truncates_at_its_step_limit_and_a_closed_gripper_never_succeeds(approach_env):
+    env = approach_env
+    env.reset(seed=4)
+    outcomes = []
+    for _ in range(env.max_steps):
+        _, reward, terminated, truncated, info = env.step(_towards(env, gripper=-1.0))
+        outcomes.append((terminated, truncated))
+    assert not any(t for t, _ in outcomes[:-1]) and outcomes[-1] == (False, True)
+    assert info["distance"] <= ap.REACH_TOL, "it got there, but with the gripper closed"
+    assert reward < 0
+
+
+# ---- the shipped policy as the pick primitive's approach -----------------------------------------
+class _CountingPolicy:
+    """Wraps an ApproachPolicy and counts its decisions."""
+
+    def __init__(self, policy):
+        self.policy, self.calls = policy, 0
+
+    def act(self, tcp, target):
+        self.calls += 1
+        return self.policy.act(tcp, target)
+
+
+@pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
+def test_shipped_policy_plugs_into_the_pick_primitive(backend):
+    from policies.controller import make_controller
+
+    controller = make_controller(backend, "stack", approach="learned")
+    try:
+        assert controller.approach == "learned" and controller.approach_policy.path == ap.SHIPPED_APPROACH
+        counter = controller.approach_policy = _CountingPolicy(controller.approach_policy)
+        controller.reset(seed=0, options={"episode_config": stack_config()})
+        result = controller.execute("pick(green)")
+        assert result.success, result.reason
+        assert counter.calls >= 10, "the policy drove the approach"
+        assert controller.evaluate()["success"] is False
+    finally:
+        controller.close()
+
+
+def test_a_missing_or_wrong_policy_file_is_refused(tmp_path):
+    with pytest.raises(FileNotFoundError, match="train-primitive"):
+        ap.ApproachPolicy(str(tmp_path / "none.zip"))
+    assert ap.load_approach("scripted") is None and ap.load_approach(None) is None
+
+
+# ---- perception: the camera model ----------------------------------------------------------------
+def _render_plane_points(points, intrinsic, cam_to_table, size):
+    """A depth image with each table-frame point written into its pixel (no occlusion)."""
+    width, height = size
+    table_to_cam = np.linalg.inv(cam_to_table)
+    cam = points @ table_to_cam[:3, :3].T + table_to_cam[:3, 3]
+    uv = cam @ intrinsic.T
+    u, v = uv[:, 0] / uv[:, 2] - 0.5, uv[:, 1] / uv[:, 2] - 0.5
+    depth = np.zeros((height, width))
+    mask = np.zeros((height, width), bool)
+    iu, iv = np.round(u).astype(int), np.round(v).astype(int)
+    depth[iv, iu] = cam[:, 2]
+    mask[iv, iu] = True
+    return depth, mask, (u, v)
+
+
+def test_backprojection_inverts_the_pinhole_projection_on_a_known_camera():
+    pose = look_at([0.0, 0.8, 0.6], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(pose[:3, 2], -pose[:3, 3] / np.linalg.norm(pose[:3, 3]))  # z looks at the target
+    assert pose[2, 1] < 0  # image y points down in the world
+    K = intrinsic_from_fovy(0.8, 64, 48)
+    assert K[0, 0] == pytest.approx(24 / np.tan(0.4)) and K[0, 2] == 32 and K[1, 2] == 24
+    # Points exactly at pixel centres: back-projection must return them.
+    table_to_cam = np.linalg.inv(pose)
+    rng = np.random.default_rng(0)
+    u, v = rng.integers(0, 64, 30), rng.integers(0, 48, 30)
+    keep = np.unique(v * 64 + u, return_index=True)[1]
+    u, v = u[keep], v[keep]
+    z = rng.uniform(0.5, 1.2, len(u))
+    cam = np.stack([(u + 0.5 - 32) / K[0, 0] * z, (v + 0.5 - 24) / K[1, 1] * z, z], 1)
+    truth = cam @ pose[:3, :3].T + pose[:3, 3]
+    depth = np.zeros((48, 64))
+    depth[v, u] = z
+    got = backproject(depth, K, pose)
+    order = np.lexsort((u, v))  # backproject returns pixels in row-major order
+    np.testing.assert_allclose(got, truth[order], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.inv(table_to_cam), pose)
+
+
+def test_cube_centre_from_a_synthetic_top_face():
+    pose = perception_camera_poses()[0]
+    size = (512, 512)
+    K = intrinsic_from_fovy(g.PERCEPTION_CAMERA_FOVY, *size)
+    centre = np.array([-0.1, 0.05, g.CUBE_HALF_SIZE])
+    s = np.linspace(-g.CUBE_HALF_SIZE, g.CUBE_HALF_SIZE, 200)
+    xs, ys = np.meshgrid(s, s)
+    top = np.stack([xs.ravel() + centre[0], ys.ravel() + centre[1], np.full(xs.size, 2 * g.CUBE_HALF_SIZE)], 1)
+    depth, mask, _ = _render_plane_points(top, K, pose, size)
+    frame = RGBDFrame(depth, np.where(mask, 7, 0), (7, 8, 9), K, pose)
+    np.testing.assert_allclose(estimate_cube_position([frame], 0), centre, atol=1.5e-3)
+    assert estimate_cube_position([frame], 1) is None  # not in view
+
+
+# ---- perception in the simulators: known scenes --------------------------------------------------
+@pytest.fixture(scope="module", params=["maniskill", "robosuite"])
+def camera_controller(request):
+    from policies.controller import make_controller
+
+    controller = make_controller(request.param, "stack", perception="camera")
+    yield controller
+    controller.close()
+
+
+def test_cameras_sit_where_the_geometry_says(camera_controller):
+    camera_controller.reset(seed=0, options={"episode_config": stack_config()})
+    frames = camera_controller.capture_rgbd()
+    assert len(frames) == len(g.PERCEPTION_CAMERA_EYES)
+    for frame, pose in zip(frames, perception_camera_poses()):
+        np.testing.assert_allclose(frame.cam_to_table, pose, atol=1e-5)
+        assert frame.depth.shape == tuple(reversed(g.PERCEPTION_CAMERA_SIZE))
+
+
+def test_camera_estimates_on_a_known_scene(camera_controller):
+    h = g.CUBE_HALF_SIZE
+    xyz = np.array([[-0.12, 0.0, h], [-0.06, 0.16, h], [-0.12, 0.0, 3 * h]])  # blue on red, green alone
+    config = stack_config(order=(0, 2, 1), cube_xyz=xyz, yaw=(0.0, 0.4, 0.0))
+    camera_controller.reset(seed=0, options={"episode_config": config})
+    camera_controller.hold(10)
+    truth = camera_controller.abstract_state()
+    from policies.state import decode_state
+
+    cube_pos = decode_state(truth).cube_pos
+    frames = camera_controller.capture_rgbd()
+    for cube in (1, 2):  # green alone, blue on top of red (red's top face is covered)
+        np.testing.assert_allclose(estimate_cube_position(frames, cube), cube_pos[cube], atol=2.5e-3)
+    assert estimate_cube_position(frames, 0) is None
+
+
+@pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
+def test_expert_plan_succeeds_with_perception_and_the_learned_approach(backend):
+    from policies.expert import run_expert
+
+    report, _ = run_expert("sort", backend, episodes=1, seed=7, progress=False, approach="learned", perception="camera")
+    assert report.success_rate == 1.0, report.failures
+
+
+def test_cli_refuses_a_missing_approach_policy(tmp_path, capsys):
+    from policies.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["expert", "--episodes", "1", "--approach", str(tmp_path / "nope.zip")])
+    assert "no policy file" in capsys.readouterr().err
