@@ -3,12 +3,18 @@ interface and the hierarchical Gymnasium environment. Importing it registers the
 ``DTHRL-Stack-v0``, ``DTHRL-Sort-v0`` and
 ``DTHRL-Approach-v0`` (the approach primitive's training env); no simulator is imported until an env is made."""
 
-import gymnasium as gym
+import os
 
-from .controller import BackendNotAvailableError, PrimitiveController, PrimitiveResult, make_controller
-from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, MacroAction, decode
-from .state import STATE_DIM, STATE_SLICES, decode_state, encode_state
-from .tasks import SORT, STACK, TASKS, EpisodeConfig, TaskSpec, get_task
+# MuJoCo picks its OpenGL backend when it is first imported, by whichever package that is (ManiSkill
+# may be first): headless EGL by default, set before any of them (set MUJOCO_GL yourself to override).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+
+from .controller import BackendNotAvailableError, PrimitiveController, PrimitiveResult, make_controller  # noqa: E402
+from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, MacroAction, decode  # noqa: E402
+from .state import STATE_DIM, STATE_SLICES, decode_state, encode_state  # noqa: E402
+from .tasks import SORT, STACK, TASKS, EpisodeConfig, TaskSpec, get_task  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -378,7 +378,7 @@ def _primitive_kwargs(args: argparse.Namespace) -> dict:
     kwargs = {}
     if args.approach != "scripted":
         if args.approach != "learned" and not os.path.isfile(args.approach):
-            raise SystemExit(f"dthrl: error: --approach: no policy file {args.approach!r} (or use scripted / learned)")
+            raise ValueError(f"--approach: no policy file {args.approach!r} (or use scripted / learned)")
         kwargs["approach"] = args.approach
     if args.perception != "state":
         kwargs["perception"] = args.perception
@@ -618,7 +618,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     try:
         return args.func(args)
-    except (BackendNotAvailableError, ValueError) as exc:
+    except (BackendNotAvailableError, ValueError, FileNotFoundError) as exc:
         print(f"dthrl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

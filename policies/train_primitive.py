@@ -4,7 +4,7 @@ The env is :class:`policies.approach_env.ApproachEnv` (real ManiSkill physics, t
 primitive's own control step), one per worker process. Checkpoints are written every
 ``checkpoint_every`` steps, so an interrupted run resumes from the last one (``resume=True``);
 the final policy is ``<out>/approach_ppo.zip``, with ``<out>/train_log.json`` (settings, time,
-success rate per rollout).
+success rate per rollout). Resuming a finished run with more ``timesteps`` continues it.
 """
 
 from __future__ import annotations
@@ -76,7 +76,9 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
     log_path = os.path.join(out_dir, "train_log.json")
     if resume and os.path.isfile(final) and os.path.isfile(log_path):
         with open(log_path) as f:
-            return json.load(f)  # finished: nothing to do
+            log = json.load(f)
+        if log["timesteps"] >= config.timesteps:
+            return log  # finished: nothing to do
     os.makedirs(out_dir, exist_ok=True)
     checkpoints = os.path.join(out_dir, "checkpoints")
     torch.set_num_threads(1)
@@ -84,6 +86,8 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
     venv = SubprocVecEnv(makers, start_method="spawn") if config.n_envs > 1 else DummyVecEnv(makers)
 
     latest = _latest_checkpoint(checkpoints) if resume else None
+    if resume and os.path.isfile(final) and os.path.isfile(log_path) and (latest is None or latest[1] < log["timesteps"]):
+        latest = (final, log["timesteps"])  # a finished run, continued to more steps
     if latest is not None:
         model = PPO.load(latest[0], env=venv, device="cpu")
         done_steps = latest[1]
@@ -95,11 +99,15 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
             policy_kwargs=dict(net_arch=list(config.net_arch), log_std_init=config.log_std_init),
         )
         done_steps = 0
-    previous_curve = []
-    if latest is not None and os.path.isfile(log_path + ".partial"):
+    curve, seconds_before = [], 0.0
+    if latest is not None and os.path.isfile(log_path + ".partial"):  # (written at every rollout)
         with open(log_path + ".partial") as f:
-            previous_curve = [p for p in json.load(f)["curve"] if p[0] <= done_steps]
-    curve = list(previous_curve)
+            partial = json.load(f)
+        curve = [p for p in partial["curve"] if p[0] <= done_steps]
+        seconds_before = partial.get("seconds", 0.0)
+    if latest is not None and latest[0] == final:
+        seconds_before = max(seconds_before, log["seconds"])
+    start = time.perf_counter()
 
     class Progress(BaseCallback):
         """A tqdm bar over control steps, with the success rate of the last rollout's episodes."""
@@ -122,7 +130,7 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
                 curve.append((int(self.num_timesteps), rate))
                 self.bar.set_postfix(success=f"{rate:.0%}", episodes=len(self.outcomes))
                 with open(log_path + ".partial", "w") as f:
-                    json.dump({"curve": curve}, f)
+                    json.dump({"curve": curve, "seconds": seconds_before + time.perf_counter() - start}, f)
             self.outcomes = []
 
         def _on_training_end(self) -> None:
@@ -130,13 +138,12 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
 
     saver = CheckpointCallback(save_freq=max(1, config.checkpoint_every // config.n_envs), save_path=checkpoints,
                                name_prefix="approach")
-    start = time.perf_counter()
     try:
         model.learn(total_timesteps=config.timesteps - done_steps, callback=CallbackList([saver, Progress()]),
                     reset_num_timesteps=latest is None)
     finally:
         venv.close()
-    seconds = time.perf_counter() - start
+    seconds = seconds_before + time.perf_counter() - start  # all sessions of a resumed run
     model.save(final)
     config.curve = curve
     log = {"config": asdict(config), "seconds": seconds, "resumed_from": done_steps, "timesteps": int(model.num_timesteps),

@@ -314,13 +314,14 @@ class WaypointPrimitiveController(PrimitiveController):
             return
         yaw_now = self._tcp_yaw()
         yaw_goal = nearest_equivalent(yaw, yaw_now, 2 * np.pi)
+        # Like a scripted segment that does not settle in time, a reach that runs out of steps
+        # hands over where it is: the grasp after it checks the outcome.
         for _ in range(ap.MAX_REACH_STEPS):
             tcp = self._tcp()
             if yaw_now == yaw_goal and ap.is_reached(tcp, goal, self._gripper == OPEN):
                 return
             yaw_now += float(np.clip(yaw_goal - yaw_now, -self.MAX_YAW_STEP, self.MAX_YAW_STEP))
             self.approach_step(self.approach_policy.act(tcp, goal), yaw_now)
-        raise _PrimitiveFailure("approach did not reach its waypoint")
 
     # ---- for the approach primitive's training env (policies.approach_env) ----------------------
     def tcp_position(self) -> np.ndarray:

@@ -5,16 +5,11 @@ low-level gymnasium ids ``RobosuiteStackCubeSequence-v0`` / ``RobosuiteSpatialSo
 hierarchical ids (via ``policies``).
 """
 
-import os
+import gymnasium as gym
 
-# Headless by default: EGL needs no display (set MUJOCO_GL yourself to override).
-os.environ.setdefault("MUJOCO_GL", "egl")
+import policies  # noqa: F401  (registers the hierarchical gym ids; sets MUJOCO_GL to EGL by default)
 
-import gymnasium as gym  # noqa: E402
-
-import policies  # noqa: E402,F401  (registers the hierarchical gym ids)
-
-from .tasks import DTHRLTabletopEnv, SpatialSort, StackCubeSequence  # noqa: E402
+from .tasks import DTHRLTabletopEnv, SpatialSort, StackCubeSequence
 
 for _name in ("StackCubeSequence", "SpatialSort"):
     if f"Robosuite{_name}-v0" not in gym.registry:

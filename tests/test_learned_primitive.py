@@ -213,6 +213,5 @@ def test_expert_plan_succeeds_with_perception_and_the_learned_approach(backend):
 def test_cli_refuses_a_missing_approach_policy(tmp_path, capsys):
     from policies.cli import main
 
-    with pytest.raises(SystemExit):
-        main(["expert", "--episodes", "1", "--approach", str(tmp_path / "nope.zip")])
+    assert main(["expert", "--episodes", "1", "--approach", str(tmp_path / "nope.zip")]) == 2
     assert "no policy file" in capsys.readouterr().err
