@@ -7,7 +7,7 @@ SEED ?= 0
 DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
-.PHONY: setup run expert test bench demos demos-robosuite results reproduce results-quick reproduce-quick peer bench-model clean
+.PHONY: setup run expert test bench demos demos-robosuite results reproduce results-quick reproduce-quick peer bench-model primitive primitive-eval clean
 
 setup:
 	@bash scripts/setup.sh
@@ -73,6 +73,26 @@ peer: setup
 
 bench-model: demos peer
 	$(BIN)/dthrl bench-model
+
+# The learned approach primitive (docs/learned_primitive.md): PPO training (resumable; ~40 min on
+# 2 cores), then every figure of its results: learned vs scripted approach on 200 random targets,
+# the expert with the learned approach and with perception in both simulators, the camera's error.
+PRIMITIVE_DIR := runs/primitives/approach
+PRIMITIVE_STEPS ?= 200000
+EXPERT_EPISODES ?= 200
+RS_EXPERT_EPISODES ?= 100
+
+primitive: setup
+	$(BIN)/dthrl train-primitive --timesteps $(PRIMITIVE_STEPS) --out $(PRIMITIVE_DIR) --resume --workers $(WORKERS)
+
+primitive-eval: setup
+	$(BIN)/dthrl eval-primitive --targets 200
+	$(BIN)/dthrl eval-perception --task both --backend maniskill --scenes 200
+	$(BIN)/dthrl eval-perception --task both --backend robosuite --scenes 200
+	for mode in "--approach scripted" "--approach learned" "--perception camera" "--approach learned --perception camera"; do \
+		$(BIN)/dthrl expert --task both --backend maniskill --episodes $(EXPERT_EPISODES) --workers $(WORKERS) $$mode; \
+		$(BIN)/dthrl expert --task both --backend robosuite --episodes $(RS_EXPERT_EPISODES) --workers $(WORKERS) $$mode; \
+	done
 
 clean:
 	rm -rf $(VENV) .pytest_cache *.egg-info

@@ -18,7 +18,8 @@ from . import approach as ap
 from .controller import make_controller
 from .expert import SymbolicExpert
 from .state import decode_state
-from .tasks import get_task
+from . import geometry as g
+from .tasks import get_task, symbolic_state
 
 
 @dataclass
@@ -83,12 +84,14 @@ def evaluate_approach(
 
 @dataclass
 class PerceptionReport:
-    """Camera estimates vs ground truth, over every cube not in the hand of every scene (mm)."""
+    """Camera estimates vs ground truth, over every cube a primitive could target (not in the hand,
+    nothing on top of it) of every scene (mm)."""
 
     task: str
     backend: str
     scenes: int
     cubes: int
+    covered_skipped: int  # cubes under another one: no primitive targets them
     not_visible: int
     mean_error_mm: float
     median_error_mm: float
@@ -105,8 +108,9 @@ def evaluate_perception(
     task: str, backend: str = "maniskill", scenes: int = 200, seed: int = 600_000, progress: bool = True,
     controller=None,
 ) -> PerceptionReport:
-    """Camera estimates of all cubes in ``scenes`` scenes (seed ``seed + i``, after ``i % 4``
-    expert macro-actions) vs the simulator's positions."""
+    """Camera estimates of the cubes in ``scenes`` scenes (seed ``seed + i``, after ``i % 4``
+    expert macro-actions) vs the simulator's positions: every cube a primitive could target, i.e.
+    not held and with nothing on it (a covered cube's top face is not in view, by design)."""
     from tqdm import tqdm
 
     from .perception import estimate_cube_position
@@ -115,7 +119,7 @@ def evaluate_perception(
     own = controller is None
     controller = controller or make_controller(backend, spec, perception="camera")
     expert = SymbolicExpert(spec)
-    errors, missing = [], 0
+    errors, missing, covered = [], 0, 0
     start = time.perf_counter()
     try:
         for i in tqdm(range(scenes), desc=f"perception {task}/{backend}", unit="scene", disable=not progress, leave=False):
@@ -127,9 +131,13 @@ def evaluate_perception(
                 controller.execute(action)
                 state = controller.abstract_state()
             truth = decode_state(state)
+            supports = symbolic_state(state).supports
             frames = controller.capture_rgbd()
             for cube in range(len(truth.cube_pos)):
                 if cube == truth.held:
+                    continue
+                if any(s == g.SUPPORT_ON_CUBE + cube for s in supports):
+                    covered += 1
                     continue
                 estimate = estimate_cube_position(frames, cube)
                 if estimate is None:
@@ -143,7 +151,7 @@ def evaluate_perception(
     norms = np.linalg.norm(errors, axis=1)
     stat = (lambda f: float(f(norms))) if len(norms) else (lambda f: float("nan"))
     return PerceptionReport(
-        task, backend, scenes, len(norms) + missing, missing, stat(np.mean), stat(np.median),
+        task, backend, scenes, len(norms) + missing, covered, missing, stat(np.mean), stat(np.median),
         stat(lambda n: np.percentile(n, 95)), stat(np.max), np.round(errors.mean(0), 3).tolist() if len(norms) else [],
         time.perf_counter() - start,
     )
@@ -151,7 +159,8 @@ def evaluate_perception(
 
 def format_perception(r: PerceptionReport) -> str:
     return (
-        f"perception on {r.task} ({r.backend}), {r.scenes} scenes, {r.cubes} cubes: "
+        f"perception on {r.task} ({r.backend}), {r.scenes} scenes, {r.cubes} targetable cubes "
+        f"({r.covered_skipped} covered ones skipped): "
         f"error mean {r.mean_error_mm:.2f} mm, median {r.median_error_mm:.2f}, p95 {r.p95_error_mm:.2f}, "
         f"max {r.max_error_mm:.2f}; not visible {r.not_visible}; mean offset (x, y, z) {r.mean_offset_mm} mm; "
         f"{r.seconds:.0f} s"
