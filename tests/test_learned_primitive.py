@@ -202,11 +202,11 @@ def test_camera_estimates_on_a_known_scene(camera_controller):
     assert estimate_cube_position(frames, 0) is None
 
 
-@pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
-def test_expert_plan_succeeds_with_perception_and_the_learned_approach(backend):
+def test_expert_plan_succeeds_with_perception_and_the_learned_approach():
     from policies.expert import run_expert
 
-    report, _ = run_expert("sort", backend, episodes=1, seed=7, progress=False, approach="learned", perception="camera")
+    # ManiSkill only: robosuite's side of both options is covered above, and its episodes are slow.
+    report, _ = run_expert("sort", "maniskill", episodes=1, seed=7, progress=False, approach="learned", perception="camera")
     assert report.success_rate == 1.0, report.failures
 
 
