@@ -81,13 +81,14 @@ class ApproachEnv(gym.Env):
         return self._observation(), {"distance": self._distance}
 
     def step(self, action):
-        self._yaw += float(np.clip(self._goal_yaw - self._yaw, -self.controller.MAX_YAW_STEP, self.controller.MAX_YAW_STEP))
+        self._yaw = self.controller.turn_wrist(self._yaw, self._goal_yaw)
         self.controller.approach_step(np.asarray(action, dtype=np.float64), self._yaw)
         self._steps += 1
         tcp = self.tcp
         distance = float(np.linalg.norm(tcp - self.target))
-        reached = ap.is_reached(tcp, self.target, self.controller.gripper_open())
-        reward = ap.approach_reward(self._distance, distance, self.controller.gripper_open(), reached)
+        gripper_open = self.controller.gripper_open()
+        reached = ap.is_reached(tcp, self.target, gripper_open)
+        reward = ap.approach_reward(self._distance, distance, gripper_open, reached)
         self._distance = distance
         truncated = not reached and self._steps >= self.max_steps
         info: dict[str, Any] = {"reached": reached, "distance": distance, "is_success": reached}

@@ -318,9 +318,9 @@ class WaypointPrimitiveController(PrimitiveController):
         # hands over where it is: the grasp after it checks the outcome.
         for _ in range(ap.MAX_REACH_STEPS):
             tcp = self._tcp()
-            if yaw_now == yaw_goal and ap.is_reached(tcp, goal, self._gripper == OPEN):
+            if yaw_now == yaw_goal and ap.is_reached(tcp, goal, self.gripper_open()):
                 return
-            yaw_now += float(np.clip(yaw_goal - yaw_now, -self.MAX_YAW_STEP, self.MAX_YAW_STEP))
+            yaw_now = self.turn_wrist(yaw_now, yaw_goal)
             self.approach_step(self.approach_policy.act(tcp, goal), yaw_now)
 
     # ---- for the approach primitive's training env (policies.approach_env) ----------------------
@@ -330,6 +330,10 @@ class WaypointPrimitiveController(PrimitiveController):
 
     def gripper_open(self) -> bool:
         return self._gripper == OPEN
+
+    def turn_wrist(self, yaw: float, goal: float) -> float:
+        """The wrist yaw one control step from ``yaw`` towards ``goal`` (rad), at ``MAX_YAW_STEP``."""
+        return yaw + float(np.clip(goal - yaw, -self.MAX_YAW_STEP, self.MAX_YAW_STEP))
 
     def set_step_budget(self, steps: int) -> None:
         """Allow ``steps`` more control steps outside a primitive (``approach_step``, ``reach``)."""
