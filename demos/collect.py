@@ -22,10 +22,10 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from policies.tasks import get_task
+from policies.core.tasks import get_task
 
-from .episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
-from .native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
+from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
+from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 
 MANIFEST = "manifest.json"
 
@@ -136,7 +136,7 @@ def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, t
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         torch.set_num_threads(threads)
-    from policies.hier_env import HierarchicalEnv
+    from policies.core.hier_env import HierarchicalEnv
 
     env = HierarchicalEnv(task, backend, record=True)
     _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
@@ -264,7 +264,7 @@ def record_jobs(
 
 
 def summarize_file(out: str, recorded: int, workers: int, seconds: float) -> CollectReport:
-    from .summary import inspect_file
+    from demos.summary import inspect_file
 
     summary = inspect_file(out)
     return CollectReport(

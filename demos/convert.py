@@ -21,11 +21,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from policies.dataset import QUALITIES, write_dataset
+from policies.data.dataset import QUALITIES, write_dataset
 
-from .collect import CollectReport, record_jobs
-from .episodes import Behaviour, EpisodeJob
-from .native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
+from demos.collect import CollectReport, record_jobs
+from demos.episodes import Behaviour, EpisodeJob
+from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
 
 
 @dataclass

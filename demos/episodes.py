@@ -1,6 +1,6 @@
 """Episodes of mixed quality, run through the hierarchical env with native recording on.
 
-Behaviours (``policies.dataset.QUALITIES``):
+Behaviours (``policies.data.dataset.QUALITIES``):
 - ``expert``: the optimal symbolic plan, replanned before every macro-action.
 - ``suboptimal``: the same expert, but before each macro-action with probability
   ``detour_prob`` a uniformly random macro-action instead (a detour such as picking the wrong
@@ -22,9 +22,9 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from policies.dataset import QUALITIES, MacroEpisode
-from policies.hier_env import HierarchicalEnv
-from policies.macro_actions import NUM_MACRO_ACTIONS
+from policies.data.dataset import QUALITIES, MacroEpisode
+from policies.core.hier_env import HierarchicalEnv
+from policies.core.macro_actions import NUM_MACRO_ACTIONS
 
 
 @dataclass(frozen=True)

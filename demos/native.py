@@ -21,10 +21,10 @@ from typing import Any, Iterable, Iterator, Optional, Sequence
 import h5py
 import numpy as np
 
-from policies.dataset import MacroEpisode, is_dataset, load_dataset
-from policies.tasks import TASK_NAMES
+from policies.data.dataset import MacroEpisode, is_dataset, load_dataset
+from policies.core.tasks import TASK_NAMES
 
-from .episodes import RecordedEpisode, read_macro_group, write_macro_group
+from demos.episodes import RecordedEpisode, read_macro_group, write_macro_group
 
 MANISKILL, ROBOSUITE, DATASET = "maniskill", "robosuite", "dataset"
 NATIVE_SUFFIX = {MANISKILL: ".h5", ROBOSUITE: ".hdf5"}

@@ -6,9 +6,9 @@ from collections import Counter
 
 import numpy as np
 
-from policies.dataset import QUALITIES
+from policies.data.dataset import QUALITIES
 
-from .native import open_demo
+from demos.native import open_demo
 
 
 def inspect_file(path: str) -> dict:

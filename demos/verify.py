@@ -22,9 +22,9 @@ from typing import Optional
 import h5py
 import numpy as np
 
-from policies import geometry as g
+from policies.core import geometry as g
 
-from .native import MANISKILL, ROBOSUITE, DemoFileError, _episode_groups, json_path_of, open_demo
+from demos.native import MANISKILL, ROBOSUITE, DemoFileError, _episode_groups, json_path_of, open_demo
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """The ManiSkill3 primitive controller: macro-actions executed on a real SAPIEN/PhysX scene.
 
 The waypoint logic of every primitive is shared with the other backends
-(``policies.waypoints``); this module supplies the ManiSkill side: the task env, reading the TCP,
+(``policies.primitives.waypoints``); this module supplies the ManiSkill side: the task env, reading the TCP,
 and executing a waypoint with ManiSkill's ``pd_ee_pose`` controller (absolute TCP pose through
 IK, 20 Hz). ManiSkill's world frame is the table frame.
 """
@@ -16,14 +16,14 @@ import torch
 
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
-from policies import geometry as g
-from policies.perception import RGBDFrame
-from policies.tasks import EpisodeConfig, TaskSpec
-from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
+from policies.core import geometry as g
+from policies.primitives.perception import RGBDFrame
+from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
-from . import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
-from .tasks.common import PERCEPTION_CAMERA_UIDS
-from .recording import ManiSkillRecorder
+from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
+from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
+from maniskill_dthrl.recording import ManiSkillRecorder
 
 CONTROL_MODE = "pd_ee_pose"
 GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
@@ -55,9 +55,9 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         record: record every control step in ManiSkill's trajectory format
             (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
-            PPO policy) or the path of one (:mod:`policies.approach`).
+            PPO policy) or the path of one (:mod:`policies.primitives.approach`).
         perception: "state" (default) or "camera": read the primitives' target cube from the
-            RGB-D perception camera (:mod:`policies.perception`; builds a renderer).
+            RGB-D perception camera (:mod:`policies.primitives.perception`; builds a renderer).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 

@@ -11,10 +11,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
 
-from .controller import BackendNotAvailableError, PrimitiveController, PrimitiveResult, make_controller  # noqa: E402
-from .macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, MacroAction, decode  # noqa: E402
-from .state import STATE_DIM, STATE_SLICES, decode_state, encode_state  # noqa: E402
-from .tasks import SORT, STACK, TASKS, EpisodeConfig, TaskSpec, get_task  # noqa: E402
+from policies.core.controller import BackendNotAvailableError, PrimitiveController, PrimitiveResult, make_controller  # noqa: E402
+from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, MacroAction, decode  # noqa: E402
+from policies.core.state import STATE_DIM, STATE_SLICES, decode_state, encode_state  # noqa: E402
+from policies.core.tasks import SORT, STACK, TASKS, EpisodeConfig, TaskSpec, get_task  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -22,11 +22,11 @@ for _spec in TASKS.values():
     if _spec.gym_id not in gym.registry:
         gym.register(
             id=_spec.gym_id,
-            entry_point="policies.hier_env:HierarchicalEnv",
+            entry_point="policies.core.hier_env:HierarchicalEnv",
             kwargs={"task": _spec.name},
         )
 if "DTHRL-Approach-v0" not in gym.registry:  # the learned approach primitive's training env
-    gym.register(id="DTHRL-Approach-v0", entry_point="policies.approach_env:ApproachEnv")
+    gym.register(id="DTHRL-Approach-v0", entry_point="policies.primitives.approach_env:ApproachEnv")
 
 __all__ = [
     "BackendNotAvailableError", "EpisodeConfig", "MacroAction", "NUM_MACRO_ACTIONS", "PrimitiveController",

@@ -9,7 +9,7 @@ import gymnasium as gym
 
 import policies  # noqa: F401  (registers the hierarchical gym ids; sets MUJOCO_GL to EGL by default)
 
-from .tasks import DTHRLTabletopEnv, SpatialSort, StackCubeSequence
+from robosuite_dthrl.tasks import DTHRLTabletopEnv, SpatialSort, StackCubeSequence
 
 for _name in ("StackCubeSequence", "SpatialSort"):
     if f"Robosuite{_name}-v0" not in gym.registry:

@@ -1,6 +1,6 @@
 """The robosuite primitive controller: the same macro-actions on a MuJoCo scene.
 
-The waypoint logic is shared with the ManiSkill backend (``policies.waypoints``); this module
+The waypoint logic is shared with the ManiSkill backend (``policies.primitives.waypoints``); this module
 supplies the robosuite side: the task env (``hard_reset=False``, so a reset does not recompile
 the model), reading the grip site, and executing a waypoint with robosuite's OSC_POSE controller
 in absolute mode (target pose in the world frame, 20 Hz).
@@ -17,14 +17,14 @@ import robosuite
 from robosuite.controllers import load_composite_controller_config
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 
-from policies import geometry as g
-from policies.perception import RGBDFrame, intrinsic_from_fovy
-from policies.tasks import EpisodeConfig, TaskSpec
-from policies.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
+from policies.core import geometry as g
+from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
+from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
-from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
-from .recording import RobosuiteRecorder
-from .tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
+from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
+from robosuite_dthrl.recording import RobosuiteRecorder
+from robosuite_dthrl.tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
 
 POSTURE_KP = 400.0
 """Extra null-space stiffness (1/s^2) pulling the arm towards its reset posture, on top of the
@@ -101,9 +101,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         record: record every control step in robosuite's demo layout (``self.recorder``, a
             :class:`~robosuite_dthrl.recording.RobosuiteRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
-            PPO policy, trained in ManiSkill) or the path of one (:mod:`policies.approach`).
+            PPO policy, trained in ManiSkill) or the path of one (:mod:`policies.primitives.approach`).
         perception: "state" (default) or "camera": read the primitives' target cube from the
-            RGB-D perception cameras (:mod:`policies.perception`, rendered with MuJoCo's renderer).
+            RGB-D perception cameras (:mod:`policies.primitives.perception`, rendered with MuJoCo's renderer).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 

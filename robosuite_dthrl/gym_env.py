@@ -20,7 +20,7 @@ import numpy as np
 
 import robosuite
 
-from . import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
+from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
 
 OBS_KEYS = ("object-state", "robot0_proprio-state")
 

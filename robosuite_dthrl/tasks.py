@@ -25,10 +25,10 @@ from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import add_to_dict
 from robosuite.utils.observables import Observable, sensor
 
-from policies import geometry as g
-from policies.perception import perception_camera_poses
-from policies.state import encode_state
-from policies.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
+from policies.core import geometry as g
+from policies.primitives.perception import perception_camera_poses
+from policies.core.state import encode_state
+from policies.core.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
 
 TABLE_TOP_Z = 0.8
 PERCEPTION_CAMERA_NAMES = tuple(f"perception_camera_{k}" for k in range(len(g.PERCEPTION_CAMERA_EYES)))
@@ -41,7 +41,7 @@ _PARKED_Z = -1.0  # unused bins wait below the floor
 
 
 class OpenTopBin(CompositeObject):
-    """A static open-top bin of ``policies.geometry``'s size; origin at its bounding-box centre."""
+    """A static open-top bin of ``policies.core.geometry``'s size; origin at its bounding-box centre."""
 
     def __init__(self, name: str, rgba):
         t, h, inner = g.CONTAINER_WALL_THICKNESS, g.CONTAINER_HEIGHT, g.CONTAINER_INNER_HALF
@@ -138,7 +138,7 @@ class DTHRLTabletopEnv(ManipulationEnv):
     # ---- model -------------------------------------------------------------------------------
     def _load_model(self):
         super()._load_model()
-        # The robot base stands where it does in the table frame of policies.geometry: at the
+        # The robot base stands where it does in the table frame of policies.core.geometry: at the
         # height of the table top, like ManiSkill's (robosuite's mount would lift it 11 cm higher,
         # and a top-down reach to the far corner of the spawn region would hit a wrist limit).
         bx, by, bz = g.ROBOT_BASE_XYZ
@@ -232,7 +232,7 @@ class DTHRLTabletopEnv(ManipulationEnv):
         return g.relation_matrix(self.cube_positions(), has)
 
     def abstract_state(self) -> np.ndarray:
-        """(STATE_DIM,) float32 abstract state (see ``policies.state``)."""
+        """(STATE_DIM,) float32 abstract state (see ``policies.core.state``)."""
         grasped = self.cube_grasped()
         return encode_state(
             self.task_spec.task_id, self.cube_positions(), self.cube_yaws(), self.tcp_position(),

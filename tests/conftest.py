@@ -4,8 +4,8 @@ cheap to reset but take about a second to build."""
 import numpy as np
 import pytest
 
-from policies import geometry as g
-from policies.tasks import EpisodeConfig
+from policies.core import geometry as g
+from policies.core.tasks import EpisodeConfig
 
 
 def controller_fixture(backend: str, task: str):
@@ -13,7 +13,7 @@ def controller_fixture(backend: str, task: str):
 
     @pytest.fixture(scope="module")
     def fixture():
-        from policies.controller import make_controller
+        from policies.core.controller import make_controller
 
         c = make_controller(backend, task)
         yield c
@@ -61,7 +61,7 @@ def in_slot_xyz(slot):
 
 def state_with(state, held=None, cube=None, xyz=None):
     """A copy of abstract ``state`` with cube ``held`` in the gripper and/or ``cube`` moved to ``xyz``."""
-    from policies.state import STATE_SLICES
+    from policies.core.state import STATE_SLICES
 
     out = state.copy()
     robot = out[STATE_SLICES["robot"]]

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from policies.dataset import MacroEpisode, load_dataset, write_dataset
-from policies.state import STATE_DIM
+from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
+from policies.core.state import STATE_DIM
 
 
 def _episode(length, success, quality, seed, action=0):
@@ -29,7 +29,7 @@ def tiny(tmp_path):
 
 
 def test_filtered_bc_keeps_the_best_episodes_by_return_then_length(tiny):
-    from policies.bc import step_pairs, top_episodes
+    from policies.methods.bc import step_pairs, top_episodes
 
     d = load_dataset(tiny)
     assert top_episodes(d, 1.0).tolist() == [0, 1, 2, 3]
@@ -41,8 +41,8 @@ def test_filtered_bc_keeps_the_best_episodes_by_return_then_length(tiny):
 
 
 def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
-    from policies.bc import BCConfig, train_bc
-    from policies.evaluate import load_macro_policy
+    from policies.methods.bc import BCConfig, train_bc
+    from policies.evaluation.runner import load_macro_policy
 
     r = train_bc(tiny, str(tmp_path / "bc"), BCConfig(filter_fraction=0.25, hidden=32, steps=200, batch_size=16, dropout=0.0),
                  progress=False)
@@ -62,9 +62,9 @@ def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
 # ---- HAC -----------------------------------------------------------------------------------------
 
 def _stack_scene():
-    from policies import geometry as g
-    from policies.state import STATE_SLICES
-    from policies.tasks import get_task
+    from policies.core import geometry as g
+    from policies.core.state import STATE_SLICES
+    from policies.core.tasks import get_task
     from tests.conftest import stack_config, state_with
 
     s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)  # red, green, blue up
@@ -73,9 +73,9 @@ def _stack_scene():
 
 
 def test_hac_hindsight_action_and_subgoal_testing_penalty():
-    from policies.hac import HORIZON, HACConfig, episode_transitions, hindsight_action
-    from policies.macro_actions import decode
-    from policies.tasks import symbolic_state
+    from policies.methods.hac import HORIZON, HACConfig, episode_transitions, hindsight_action
+    from policies.core.macro_actions import decode
+    from policies.core.tasks import symbolic_state
 
     s0, red, moved, g = _stack_scene()
     pick_green, place_on_red, put_down = (decode(n).index for n in ("pick(green)", "place_on(red)", "put_down(table)"))
@@ -106,10 +106,10 @@ def test_hac_hindsight_action_and_subgoal_testing_penalty():
 
 
 def test_bc_with_relabelling_clones_a_failed_episode_towards_the_goal_it_achieved(tmp_path):
-    from policies.bc import BCConfig, training_episodes
-    from policies.macro_actions import decode
-    from policies.sequences import achieved_goal
-    from policies.tasks import symbolic_state
+    from policies.methods.bc import BCConfig, training_episodes
+    from policies.core.macro_actions import decode
+    from policies.data.sequences import achieved_goal
+    from policies.core.tasks import symbolic_state
 
     s0, red, moved, g = _stack_scene()
     pick_green, place_on_red = (decode(n).index for n in ("pick(green)", "place_on(red)"))
@@ -126,7 +126,7 @@ def test_bc_with_relabelling_clones_a_failed_episode_towards_the_goal_it_achieve
     assert len(relabelled) == 1 and relabelled[0].success and relabelled[0].length == 2  # cut where its goal holds
     assert relabelled[0].actions.tolist() == [pick_green, place_on_red]
     goal = achieved_goal(symbolic_state(green_on_red))
-    from policies.hac import _goal_of
+    from policies.methods.hac import _goal_of
 
     assert _goal_of(relabelled[0].states[0]) == goal
 
@@ -134,8 +134,8 @@ def test_bc_with_relabelling_clones_a_failed_episode_towards_the_goal_it_achieve
 def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
     import torch
 
-    from policies.evaluate import load_macro_policy
-    from policies.hac import HORIZON, HACConfig, HACLearner, Transitions, _save
+    from policies.evaluation.runner import load_macro_policy
+    from policies.methods.hac import HORIZON, HACConfig, HACLearner, Transitions, _save
 
     # one state, two actions: action 3 reaches the goal (0), action 5 is a failed test (-H)
     s = np.zeros((2, STATE_DIM), np.float32)

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from policies import geometry as g
-from policies.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, decode
-from policies.state import STATE_DIM, STATE_SLICES, decode_state, encode_state
-from policies.tasks import SORT, STACK, EpisodeConfig, get_task, symbolic_state
+from policies.core import geometry as g
+from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, decode
+from policies.core.state import STATE_DIM, STATE_SLICES, decode_state, encode_state
+from policies.core.tasks import SORT, STACK, EpisodeConfig, get_task, symbolic_state
 
 from conftest import SPREAD_XY, in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
@@ -166,7 +166,7 @@ def test_preconditions():
 
 
 def test_unknown_task_and_backend_errors(monkeypatch):
-    from policies import controller
+    from policies.core import controller
 
     with pytest.raises(ValueError, match="unknown task"):
         get_task("juggle")

@@ -14,9 +14,9 @@ from demos.convert import cross_simulator, to_dataset
 from demos.episodes import Behaviour
 from demos.native import DemoFileError, open_demo
 from policies.cli import main
-from policies.dataset import load_dataset
-from policies.macro_actions import NUM_MACRO_ACTIONS
-from policies.tasks import get_task
+from policies.data.dataset import load_dataset
+from policies.core.macro_actions import NUM_MACRO_ACTIONS
+from policies.core.tasks import get_task
 
 # 4 episodes: 1 expert, 1 suboptimal, 2 random (in a seeded order).
 MS_SPEC = CollectionSpec("stack", "maniskill", episodes=4, expert_fraction=0.25, suboptimal_fraction=0.25, seed=10)

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from policies.cli import main
-from policies.expert import run_expert
+from policies.core.expert import run_expert
 
 
 @pytest.mark.parametrize("task", ["stack", "sort"])
@@ -34,7 +34,7 @@ def test_cli_bad_input(argv, capsys):
 
 
 def test_bench_reports_every_figure():
-    from policies.bench import run_bench
+    from policies.experiments.bench import run_bench
 
     result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False)
     for mode in ("pd_joint_delta_pos", "pd_ee_pose"):

@@ -57,7 +57,7 @@ def test_inapplicable_action_fails_without_ending_the_episode(env):
 
 
 def test_expert_episode_gives_sparse_reward_and_durations():
-    from policies.expert import SymbolicExpert
+    from policies.core.expert import SymbolicExpert
 
     env = gym.make("DTHRL-Stack-v0")
     obs, info = env.reset(options={"episode_config": stack_config(order=(1, 2, 0))}, seed=0)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from policies import approach as ap
-from policies import geometry as g
-from policies.perception import (
+from policies.primitives import approach as ap
+from policies.core import geometry as g
+from policies.primitives.perception import (
     RGBDFrame, backproject, estimate_cube_position, intrinsic_from_fovy, look_at, perception_camera_poses,
 )
 
@@ -40,7 +40,7 @@ def test_approach_command_is_a_clipped_increment():
 # ---- the training env, on ManiSkill --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def approach_env():
-    from policies.approach_env import ApproachEnv
+    from policies.primitives.approach_env import ApproachEnv
 
     env = ApproachEnv(backend="maniskill", max_steps=40)
     yield env
@@ -93,7 +93,7 @@ class _CountingPolicy:
 
 @pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
 def test_shipped_policy_plugs_into_the_pick_primitive(backend):
-    from policies.controller import make_controller
+    from policies.core.controller import make_controller
 
     controller = make_controller(backend, "stack", approach="learned")
     try:
@@ -170,7 +170,7 @@ def test_cube_centre_from_a_synthetic_top_face():
 # ---- perception in the simulators: known scenes --------------------------------------------------
 @pytest.fixture(scope="module", params=["maniskill", "robosuite"])
 def camera_controller(request):
-    from policies.controller import make_controller
+    from policies.core.controller import make_controller
 
     controller = make_controller(request.param, "stack", perception="camera")
     yield controller
@@ -193,7 +193,7 @@ def test_camera_estimates_on_a_known_scene(camera_controller):
     camera_controller.reset(seed=0, options={"episode_config": config})
     camera_controller.hold(10)
     truth = camera_controller.abstract_state()
-    from policies.state import decode_state
+    from policies.core.state import decode_state
 
     cube_pos = decode_state(truth).cube_pos
     frames = camera_controller.capture_rgbd()
@@ -203,7 +203,7 @@ def test_camera_estimates_on_a_known_scene(camera_controller):
 
 
 def test_expert_plan_succeeds_with_perception_and_the_learned_approach():
-    from policies.expert import run_expert
+    from policies.core.expert import run_expert
 
     # ManiSkill only: robosuite's side of both options is covered above, and its episodes are slow.
     report, _ = run_expert("sort", "maniskill", episodes=1, seed=7, progress=False, approach="learned", perception="camera")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import maniskill_dthrl  # noqa: F401
-from policies import geometry as g
+from policies.core import geometry as g
 
 from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from policies import geometry as g
-from policies.mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
-from policies.state import STATE_DIM, STATE_SLICES
+from policies.core import geometry as g
+from policies.models.mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
+from policies.core.state import STATE_DIM, STATE_SLICES
 
 TINY = dict(embed_dim=32, layers=2, heads=2, max_steps=12, dropout=0.0)
 
@@ -75,7 +75,7 @@ def test_padding_does_not_change_real_steps():
 
 def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
     # Right-padded batches skip the (B, L, L) mask; real steps must come out as with it.
-    from policies import mtgc_dt
+    from policies.models import mtgc_dt
 
     torch.manual_seed(0)
     model = MTGCDT(ModelConfig("rtg", **TINY)).eval()
@@ -89,8 +89,8 @@ def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
 
 
 def test_packed_rows_compute_what_the_episodes_compute_alone():
-    from policies.sequences import pack_rows
-    from policies.train import TrainConfig, _batch, loss_terms
+    from policies.data.sequences import pack_rows
+    from policies.methods.mtgc_dt import TrainConfig, _batch, loss_terms
 
     assert pack_rows(np.array([20, 4, 12, 16, 9]), 32) == [[0, 2], [3, 4, 1]]
     with pytest.raises(ValueError):
@@ -144,9 +144,9 @@ def test_pel_value_and_gradient_on_a_hand_made_case():
 
 
 def test_hindsight_relabelling_and_detours():
-    from policies.dataset import MacroEpisode
-    from policies.sequences import PlanLengths, detours, hindsight
-    from policies.tasks import get_task
+    from policies.data.dataset import MacroEpisode
+    from policies.data.sequences import PlanLengths, detours, hindsight
+    from policies.core.tasks import get_task
     from tests.conftest import stack_config
     from tests.conftest import state_with as _with
 
@@ -179,7 +179,7 @@ def test_hindsight_relabelling_and_detours():
 
 
 def test_checkpoint_round_trip(tmp_path):
-    from policies.train import load_policy_model, save_checkpoint
+    from policies.methods.mtgc_dt import load_policy_model, save_checkpoint
 
     torch.manual_seed(0)
     model = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()
@@ -198,7 +198,7 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
     from demos.collect import CollectionSpec, collect
     from demos.convert import to_dataset
     from policies.cli import main
-    from policies.train import TrainConfig, file_sha256, train
+    from policies.methods.mtgc_dt import TrainConfig, file_sha256, train
 
     demo = str(tmp_path / "stack.h5")
     collect(CollectionSpec("stack", episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3), out=demo, progress=False)
@@ -222,7 +222,7 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
     assert b["step"] == 20 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
     # learning curves: the simulator evaluation hook writes history.jsonl
-    from policies.evaluate import learning_curve_evaluator
+    from policies.evaluation.runner import learning_curve_evaluator
 
     curve = learning_curve_evaluator("maniskill", episodes=1)
     try:
@@ -245,9 +245,9 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
 
 
 def test_the_shipped_checkpoint_loads_and_acts():
-    from policies.evaluate import DTPolicy
-    from policies.tasks import get_task
-    from policies.train import SHIPPED_CHECKPOINT, load_policy_model
+    from policies.evaluation.runner import DTPolicy
+    from policies.core.tasks import get_task
+    from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT, load_policy_model
     from tests.conftest import stack_config
 
     model, ckpt = load_policy_model(SHIPPED_CHECKPOINT)

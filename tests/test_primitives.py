@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from policies import geometry as g
-from policies.tasks import symbolic_state
+from policies.core import geometry as g
+from policies.core.tasks import symbolic_state
 
 from conftest import in_slot_xyz, sort_config, stack_config, table_xyz
 
@@ -121,7 +121,7 @@ def test_place_on_a_covered_cube_is_inapplicable(stack_controller):
 
 
 def test_step_budget_is_enforced():
-    from policies.controller import make_controller
+    from policies.core.controller import make_controller
 
     c = make_controller("maniskill", "stack", budgets={"pick": 7})
     try:

@@ -19,7 +19,7 @@ def tiny_dataset(tmp_path_factory):
 
 
 def _tiny_plan(tmp_path):
-    from policies import results
+    from policies.experiments import reproduce
 
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
                                tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
@@ -29,7 +29,10 @@ def _tiny_plan(tmp_path):
 
 def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_path, monkeypatch):
     from demos import collect as collect_module
-    from policies import bc, evaluate, hac, results, train
+    from policies.evaluation import runner as evaluate
+    from policies.experiments import reproduce as results
+    from policies.methods import bc, hac
+    from policies.methods import mtgc_dt as train
 
     plan = _tiny_plan(tmp_path)
     out = tmp_path / "docs" / "RESULTS.md"
@@ -91,7 +94,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
 def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path):
     from demos.collect import CollectionSpec, collect
-    from policies import results
+    from policies.experiments import reproduce
 
     plan = _tiny_plan(tmp_path)
     spec = results.DataSpec("maniskill", "maniskill")
@@ -102,7 +105,8 @@ def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path)
 
 
 def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeypatch):
-    from policies import results, train
+    from policies.experiments import reproduce as results
+    from policies.methods import mtgc_dt as train
 
     plan = results.ResultsPlan(steps=2, eval_every=2, curve_episodes=1, embed_dim=8)
     spec = results.RunSpec("maniskill_goal", "maniskill", variant="goal")
@@ -116,7 +120,7 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
 
 
 def test_model_bench_needs_the_peer_and_says_how_to_install_it(tiny_dataset, monkeypatch):
-    from policies import model_bench
+    from policies.experiments import model_bench
 
     monkeypatch.setattr(model_bench, "peer_version", lambda: None)
     with pytest.raises(ValueError, match=r"pip install -e '.\[peer\]'"):
@@ -125,7 +129,7 @@ def test_model_bench_needs_the_peer_and_says_how_to_install_it(tiny_dataset, mon
 
 def test_model_bench_against_the_peer(tiny_dataset):
     pytest.importorskip("transformers")
-    from policies.model_bench import BenchSettings, format_model_bench, run_model_bench
+    from policies.experiments.model_bench import BenchSettings, format_model_bench, run_model_bench
 
     r = run_model_bench(tiny_dataset, BenchSettings(embed_dim=16, heads=2, layers=1, batch_size=4, train_steps=3,
                                                    warmup=1, context=2, decisions=5), progress=False)

@@ -9,8 +9,8 @@ from gymnasium.utils.env_checker import check_env
 import robosuite
 import robosuite_dthrl  # noqa: F401
 from policies import STATE_DIM
-from policies import geometry as g
-from policies.tasks import symbolic_state
+from policies.core import geometry as g
+from policies.core.tasks import symbolic_state
 
 from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
@@ -154,7 +154,7 @@ def test_low_level_gym_env():
 
 @pytest.mark.parametrize("task", ["stack", "sort"])
 def test_parity_with_maniskill(task):
-    from policies.parity import run_parity
+    from policies.experiments.parity import run_parity
 
     report, records = run_parity(task, episodes=2, seed=10, progress=False)
     assert report.both_succeeded == 1.0, records

@@ -1,9 +1,9 @@
 """What both DT-HRL ManiSkill tasks share: the table, the robot, the three cubes, the cameras,
-episode initialisation from a backend-agnostic :class:`~policies.tasks.EpisodeConfig`, the
+episode initialisation from a backend-agnostic :class:`~policies.core.tasks.EpisodeConfig`, the
 goal-relation evaluation and the dense reward.
 
 The geometry (cube size, slots, colours, spawn region) and the goal relations come from
-``policies.geometry``; the sampling of scenes and goals from ``policies.tasks``. Each sub-scene
+``policies.core.geometry``; the sampling of scenes and goals from ``policies.core.tasks``. Each sub-scene
 (``num_envs`` > 1) samples its own episode from ManiSkill's per-scene episode RNG, so CPU and
 GPU simulation give the same episodes for the same seeds.
 """
@@ -25,9 +25,9 @@ from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-from policies import geometry as g
-from policies.state import encode_state
-from policies.tasks import EpisodeConfig, TaskSpec, goal_levels
+from policies.core import geometry as g
+from policies.core.state import encode_state
+from policies.core.tasks import EpisodeConfig, TaskSpec, goal_levels
 
 MAX_EPISODE_STEPS = 4000
 """Control-step limit of one episode: above the longest macro-level episode (20 macro-actions of at
@@ -275,7 +275,7 @@ class DTHRLTabletopEnv(BaseEnv):
         return self._goal_onehot
 
     def relations(self, cube_pos: torch.Tensor = None) -> torch.Tensor:
-        """(num_envs, 3, 8) bool support relations (see ``policies.geometry.relation_matrix``)."""
+        """(num_envs, 3, 8) bool support relations (see ``policies.core.geometry.relation_matrix``)."""
         pos = self.cube_positions() if cube_pos is None else cube_pos
         has_container = self.slot_containers != g.CONTAINER_NONE
         if self.gpu_sim_enabled:
@@ -284,7 +284,7 @@ class DTHRLTabletopEnv(BaseEnv):
         return torch.from_numpy(g.relation_matrix(pos.numpy(), has_container.numpy()))
 
     def abstract_states(self) -> np.ndarray:
-        """(num_envs, STATE_DIM) float32 abstract states (see ``policies.state``)."""
+        """(num_envs, STATE_DIM) float32 abstract states (see ``policies.core.state``)."""
         pos = self.cube_positions().cpu().numpy()
         yaw = self.cube_yaws().cpu().numpy()
         tcp = self.agent.tcp.pose.p.cpu().numpy()

@@ -13,9 +13,9 @@ and no cube is grasped. Cubes without a bin carry no requirement.
 
 from mani_skill.utils.registration import register_env
 
-from policies.tasks import SORT
+from policies.core.tasks import SORT
 
-from .common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
+from maniskill_dthrl.tasks.common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
 
 
 @register_env(SORT.maniskill_id, max_episode_steps=MAX_EPISODE_STEPS)

@@ -7,16 +7,16 @@
 target order; the robot's initial joint positions (small noise).
 
 **Success conditions:** the middle cube rests on the bottom one and the top cube on the middle
-one (within ``policies.geometry`` tolerances), every cube is static, and no cube is grasped.
+one (within ``policies.core.geometry`` tolerances), every cube is static, and no cube is grasped.
 
 The goal is observed as a per-cube one-hot target support (``goal`` in the extra observations).
 """
 
 from mani_skill.utils.registration import register_env
 
-from policies.tasks import STACK
+from policies.core.tasks import STACK
 
-from .common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
+from maniskill_dthrl.tasks.common import MAX_EPISODE_STEPS, DTHRLTabletopEnv
 
 
 @register_env(STACK.maniskill_id, max_episode_steps=MAX_EPISODE_STEPS)

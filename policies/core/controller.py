@@ -1,0 +1,106 @@
+"""The primitive-controller interface every simulator backend implements, and the backend registry.
+
+A controller owns one simulator episode. Each macro-action runs the same three-step pipeline:
+(1) query the live simulator state, (2) compute end-effector waypoints from it, (3) execute them
+with the simulator's motion controller, within a step budget. An inapplicable or failed primitive
+returns ``PrimitiveResult(success=False, ...)`` with a reason; it never raises and never hangs.
+
+Backends are chosen by name and imported lazily, so ``policies`` imports no simulator.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+
+from policies.core.macro_actions import MacroAction, decode
+from policies.core.tasks import TaskSpec, get_task
+
+
+@dataclass(frozen=True)
+class PrimitiveResult:
+    """Outcome of one macro-action.
+
+    Attributes:
+        success: whether the primitive achieved its effect (e.g. the cube is now held).
+        steps: low-level control steps it took (the SMDP duration); 0 when inapplicable.
+        reason: why it failed, None on success.
+    """
+
+    success: bool
+    steps: int
+    reason: Optional[str] = None
+
+
+class PrimitiveController(ABC):
+    """One simulator episode driven by macro-actions.
+
+    Attributes:
+        task: the :class:`~policies.core.tasks.TaskSpec` of this controller.
+        backend: the backend's name, e.g. ``"maniskill"``.
+    """
+
+    task: TaskSpec
+    backend: str
+
+    @abstractmethod
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
+        """Start an episode; same seed, same episode. ``options["episode_config"]`` (an
+        :class:`~policies.core.tasks.EpisodeConfig` or its dict) sets the scene instead of sampling it.
+        Returns the (STATE_DIM,) abstract state."""
+
+    @abstractmethod
+    def execute(self, action: MacroAction) -> PrimitiveResult:
+        """Run one macro-action to completion (or failure) within its step budget."""
+
+    @abstractmethod
+    def abstract_state(self) -> np.ndarray:
+        """The (STATE_DIM,) float32 abstract state of the live scene."""
+
+    @abstractmethod
+    def evaluate(self) -> dict[str, Any]:
+        """The simulator's own success check; at least ``{"success": bool}``."""
+
+    @abstractmethod
+    def render(self) -> np.ndarray:
+        """An (H, W, 3) uint8 frame."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the simulator."""
+
+    # Shared helper: the precondition check, so all backends agree with the planner.
+    def precondition_failure(self, action) -> Optional[PrimitiveResult]:
+        """A zero-step failure if ``action`` is inapplicable in the live state, else None."""
+        reason = self.task.inapplicable_reason(self.abstract_state(), decode(action))
+        return None if reason is None else PrimitiveResult(False, 0, reason)
+
+
+class BackendNotAvailableError(RuntimeError):
+    """Raised when a backend is named that this installation cannot provide yet."""
+
+
+# Backend name -> "module:factory" creating a controller for a task; imported only when used.
+BACKENDS: dict[str, Optional[str]] = {
+    "maniskill": "maniskill_dthrl.controller:ManiSkillPrimitiveController",
+    "robosuite": "robosuite_dthrl.controller:RobosuitePrimitiveController",
+}
+
+
+def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveController:
+    """Create a primitive controller of ``backend`` for ``task`` (name or spec)."""
+    spec = task if isinstance(task, TaskSpec) else get_task(task)
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    target = BACKENDS[backend]
+    if target is None:
+        raise BackendNotAvailableError(
+            f"the {backend!r} backend is not available yet; use backend='maniskill'"
+        )
+    module_name, attr = target.split(":")
+    factory = getattr(importlib.import_module(module_name), attr)
+    return factory(spec, **kwargs)

@@ -1,0 +1,120 @@
+"""The hierarchical Gymnasium environment: one step = one macro-action (an SMDP option).
+
+    import gymnasium as gym, policies
+    env = gym.make("DTHRL-Stack-v0")                    # ManiSkill3, CPU
+    obs, info = env.reset(seed=0)                        # obs: (66,) abstract state
+    obs, reward, terminated, truncated, info = env.step(0)   # pick(red)
+
+Observation: the (STATE_DIM,) abstract state of ``policies.core.state`` (task id in ``[0:2]``, goal in
+``[42:66]``; ``info["task_id"]`` and ``info["goal"]`` repeat them). Action: ``Discrete(10)`` over
+``policies.core.macro_actions.VOCABULARY``. Reward: sparse, 1.0 on the step the task succeeds, else 0.
+The episode terminates on success and is truncated after the task's macro-step limit.
+
+``info`` after a step: ``duration`` (low-level control steps the option took), ``success``,
+``primitive_success``, ``failure_reason`` (None on success), ``macro_action`` (its name),
+``macro_steps`` (so far), ``low_level_steps`` (so far).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from policies.core.controller import PrimitiveController, make_controller
+from policies.core.macro_actions import NUM_MACRO_ACTIONS, decode
+from policies.core.state import STATE_BOUND, STATE_DIM, STATE_SLICES
+from policies.core.tasks import get_task
+
+
+class HierarchicalEnv(gym.Env):
+    """Macro-action environment over any backend's primitive controller.
+
+    Args:
+        task: "stack" or "sort".
+        backend: "maniskill" (default) or "robosuite".
+        render_mode: None or "rgb_array".
+        max_macro_steps: override the task's macro-step limit.
+        **backend_kwargs: passed to the backend's controller (e.g. ``sim_backend``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        task: str = "stack",
+        backend: str = "maniskill",
+        render_mode: Optional[str] = None,
+        max_macro_steps: Optional[int] = None,
+        **backend_kwargs: Any,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.task = get_task(task)
+        self.backend = backend
+        self.render_mode = render_mode
+        self.max_macro_steps = int(max_macro_steps or self.task.max_macro_steps)
+        self.observation_space = gym.spaces.Box(-STATE_BOUND, STATE_BOUND, shape=(STATE_DIM,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(NUM_MACRO_ACTIONS)
+        self.controller: PrimitiveController = make_controller(
+            backend, self.task, render=render_mode is not None, **backend_kwargs
+        )
+        self._macro_steps = 0
+        self._low_level_steps = 0
+        self._obs: Optional[np.ndarray] = None
+
+    def _base_info(self, obs: np.ndarray) -> dict[str, Any]:
+        return {
+            "task": self.task.name,
+            "task_id": self.task.task_id,
+            "goal": obs[STATE_SLICES["goal"]].copy(),
+            "macro_steps": self._macro_steps,
+            "low_level_steps": self._low_level_steps,
+        }
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is None:
+            # Draw the simulator's episode seed from our own (seeded) generator: reproducible runs.
+            seed = int(self.np_random.integers(2**31 - 1))
+        obs = self.controller.reset(seed=seed, options=options)
+        self._macro_steps = 0
+        self._low_level_steps = 0
+        self._obs = obs
+        info = self._base_info(obs)
+        info["optimal_plan_length"] = self.task.optimal_plan_length(obs)
+        return obs, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        macro = decode(action)  # ValueError for an index outside the vocabulary
+        result = self.controller.execute(macro)
+        self._macro_steps += 1
+        self._low_level_steps += result.steps
+        obs = self.controller.abstract_state()
+        self._obs = obs
+        success = bool(self.controller.evaluate()["success"])
+        terminated = success
+        truncated = (not terminated) and self._macro_steps >= self.max_macro_steps
+        info = self._base_info(obs)
+        info.update(
+            duration=int(result.steps),
+            success=success,
+            primitive_success=bool(result.success),
+            failure_reason=result.reason,
+            macro_action=macro.name,
+        )
+        return obs, float(success), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        return self.controller.render()
+
+    def close(self):
+        if getattr(self, "controller", None) is not None:
+            self.controller.close()
+            self.controller = None

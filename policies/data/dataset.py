@@ -1,0 +1,228 @@
+"""Macro-level episodes and the backend-agnostic training dataset (one HDF5 file).
+
+A :class:`MacroEpisode` is one episode seen at the level of the high-level policy: the abstract
+state before every macro-action and after the last one, the macro-actions, their durations in
+control steps, the sparse rewards. It is what every native demo file carries as its annotation
+and what MTGC-DT and the baselines train on.
+
+Training dataset schema (``FORMAT`` version ``VERSION``; E episodes, S macro steps in all):
+
+    attrs   format, version, state_dim, num_actions, action_names (JSON list), qualities (JSON
+            list: the codes of episodes/quality), backends (JSON list), sources (JSON list of
+            the files it was made from)
+    states                      (S + E, STATE_DIM) float32  per episode length+1 abstract states
+    steps/actions               (S,) int16    macro-action index (``policies.core.macro_actions``)
+    steps/durations             (S,) int32    control steps the macro-action took (0: inapplicable)
+    steps/rewards               (S,) float32  1.0 on the step the task succeeds, else 0
+    steps/primitive_success     (S,) bool
+    episodes/length             (E,) int32    macro steps
+    episodes/step_offset        (E,) int64    first row in steps/*
+    episodes/state_offset       (E,) int64    first row in states (= step_offset + episode index)
+    episodes/task_id            (E,) int8     0 stack, 1 sort
+    episodes/goal               (E, 24) float32  the goal slice of the state
+    episodes/quality            (E,) int8     index into attrs["qualities"]
+    episodes/success            (E,) bool
+    episodes/optimal_plan_length (E,) int16   from the initial state; -1 if unreachable
+    episodes/seed               (E,) int64    the simulator episode seed
+    episodes/backend            (E,) int8     index into attrs["backends"]: where it was recorded
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
+from policies.core.state import STATE_DIM, STATE_SLICES
+
+FORMAT = "dthrl-macro-dataset"
+VERSION = 1
+QUALITIES = ("expert", "suboptimal", "random")
+"""Episode quality labels: the optimal plan; the expert with detours and wasted macro-actions;
+uniform random exploration over the macro-action vocabulary."""
+BACKEND_NAMES = ("maniskill", "robosuite")
+
+
+@dataclass
+class MacroEpisode:
+    """One episode at the macro level.
+
+    Attributes:
+        task: "stack" or "sort"; ``task_id`` its index.
+        states: (M+1, STATE_DIM) float32 abstract states before each macro-action and at the end.
+        actions: (M,) macro-action indices.
+        durations: (M,) control steps each took.
+        rewards: (M,) sparse rewards.
+        primitive_success: (M,) whether each primitive achieved its effect.
+        quality: one of ``QUALITIES``.
+        success: whether the simulator reported task success at the end.
+        optimal_plan_length: shortest macro-plan from ``states[0]`` (-1: unreachable).
+        seed: the simulator episode seed.
+        backend: where it was recorded.
+        start_step: (M,) first control step of each macro-action in the native recording.
+        episode_config: the scene (``EpisodeConfig.to_dict()``), enough to set it up again.
+        failure_reasons: (M,) why each primitive failed ("" on success).
+    """
+
+    task: str
+    task_id: int
+    states: np.ndarray
+    actions: np.ndarray
+    durations: np.ndarray
+    rewards: np.ndarray
+    primitive_success: np.ndarray
+    quality: str
+    success: bool
+    optimal_plan_length: int
+    seed: int
+    backend: str
+    start_step: Optional[np.ndarray] = None
+    episode_config: Optional[dict] = None
+    failure_reasons: list[str] = field(default_factory=list)
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.states[0, STATE_SLICES["goal"]]
+
+
+class DatasetError(ValueError):
+    """A dataset file that cannot be read as what it claims to be (message is one line)."""
+
+
+def _atomic_h5(path: str):
+    """An h5py file at ``path + '.tmp'`` and a function that moves it into place."""
+    import h5py
+
+    tmp = f"{path}.tmp"
+    handle = h5py.File(tmp, "w")
+
+    def commit():
+        handle.close()
+        os.replace(tmp, path)
+
+    return handle, commit, tmp
+
+
+def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence[str] = ()) -> None:
+    """Write ``episodes`` as a training dataset at ``path`` (atomically: a crash leaves no file)."""
+    if not episodes:
+        raise DatasetError("no episodes to write")
+    lengths = np.array([e.length for e in episodes], dtype=np.int32)
+    step_offset = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    cat = lambda name, dtype: np.concatenate([np.asarray(getattr(e, name), dtype=dtype).reshape(-1) for e in episodes])
+    handle, commit, tmp = _atomic_h5(path)
+    try:
+        a = handle.attrs
+        a["format"], a["version"] = FORMAT, VERSION
+        a["state_dim"], a["num_actions"] = STATE_DIM, NUM_MACRO_ACTIONS
+        a["action_names"] = json.dumps([m.name for m in VOCABULARY])
+        a["qualities"], a["backends"] = json.dumps(list(QUALITIES)), json.dumps(list(BACKEND_NAMES))
+        a["sources"] = json.dumps(list(sources))
+        handle.create_dataset("states", data=np.concatenate([e.states for e in episodes]).astype(np.float32), compression="gzip")
+        steps = handle.create_group("steps")
+        steps["actions"] = cat("actions", np.int16)
+        steps["durations"] = cat("durations", np.int32)
+        steps["rewards"] = cat("rewards", np.float32)
+        steps["primitive_success"] = cat("primitive_success", bool)
+        ep = handle.create_group("episodes")
+        ep["length"], ep["step_offset"] = lengths, step_offset
+        ep["state_offset"] = step_offset + np.arange(len(episodes))
+        ep["task_id"] = np.array([e.task_id for e in episodes], dtype=np.int8)
+        ep["goal"] = np.stack([e.goal for e in episodes]).astype(np.float32)
+        ep["quality"] = np.array([QUALITIES.index(e.quality) for e in episodes], dtype=np.int8)
+        ep["success"] = np.array([e.success for e in episodes], dtype=bool)
+        ep["optimal_plan_length"] = np.array([e.optimal_plan_length for e in episodes], dtype=np.int16)
+        ep["seed"] = np.array([e.seed for e in episodes], dtype=np.int64)
+        ep["backend"] = np.array([BACKEND_NAMES.index(e.backend) for e in episodes], dtype=np.int8)
+        commit()
+    except BaseException:
+        handle.close()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+@dataclass
+class MacroDataset:
+    """A training dataset loaded into memory (arrays named as in the module docstring)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    durations: np.ndarray
+    rewards: np.ndarray
+    primitive_success: np.ndarray
+    length: np.ndarray
+    step_offset: np.ndarray
+    state_offset: np.ndarray
+    task_id: np.ndarray
+    goal: np.ndarray
+    quality: np.ndarray
+    success: np.ndarray
+    optimal_plan_length: np.ndarray
+    seed: np.ndarray
+    backend: np.ndarray
+    sources: list[str]
+
+    def __len__(self) -> int:
+        return len(self.length)
+
+    def episode(self, i: int) -> MacroEpisode:
+        """Episode ``i`` as a :class:`MacroEpisode`."""
+        from policies.core.tasks import TASK_NAMES
+
+        s0, n = int(self.step_offset[i]), int(self.length[i])
+        z0 = int(self.state_offset[i])
+        return MacroEpisode(
+            task=TASK_NAMES[int(self.task_id[i])],
+            task_id=int(self.task_id[i]),
+            states=self.states[z0 : z0 + n + 1],
+            actions=self.actions[s0 : s0 + n].astype(np.int64),
+            durations=self.durations[s0 : s0 + n],
+            rewards=self.rewards[s0 : s0 + n],
+            primitive_success=self.primitive_success[s0 : s0 + n],
+            quality=QUALITIES[int(self.quality[i])],
+            success=bool(self.success[i]),
+            optimal_plan_length=int(self.optimal_plan_length[i]),
+            seed=int(self.seed[i]),
+            backend=BACKEND_NAMES[int(self.backend[i])],
+        )
+
+    def episodes(self) -> list[MacroEpisode]:
+        return [self.episode(i) for i in range(len(self))]
+
+
+def is_dataset(handle) -> bool:
+    """Whether an open h5py file is a training dataset."""
+    return handle.attrs.get("format") == FORMAT
+
+
+def load_dataset(path: str) -> MacroDataset:
+    """Read a training dataset written by :func:`write_dataset`."""
+    import h5py
+
+    if not os.path.exists(path):
+        raise DatasetError(f"{path}: no such file")
+    try:
+        with h5py.File(path, "r") as f:
+            if not is_dataset(f):
+                raise DatasetError(f"{path}: not a DT-HRL training dataset (convert a demo file with `dthrl convert`)")
+            if int(f.attrs["version"]) != VERSION:
+                raise DatasetError(f"{path}: dataset version {f.attrs['version']}, this code reads {VERSION}")
+            steps, ep = f["steps"], f["episodes"]
+            return MacroDataset(
+                states=f["states"][:],
+                sources=json.loads(f.attrs["sources"]),
+                **{k: steps[k][:] for k in ("actions", "durations", "rewards", "primitive_success")},
+                **{k: ep[k][:] for k in ("length", "step_offset", "state_offset", "task_id", "goal", "quality",
+                                         "success", "optimal_plan_length", "seed", "backend")},
+            )
+    except (OSError, KeyError) as exc:
+        raise DatasetError(f"{path}: unreadable training dataset ({str(exc).splitlines()[0]})") from None

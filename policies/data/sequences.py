@@ -1,0 +1,169 @@
+"""From a macro-level dataset to padded training sequences: hindsight relabelling, return-to-go
+and the per-step detour that the path-efficiency loss weighs.
+
+Hindsight relabelling (goal variants): an episode that did not reach its goal still shows how to
+reach where it ended. Its goal block is replaced by the configuration it achieved (each cube's
+final support: table, on a cube or in a slot; "any" for a cube that is held or fell off), and it
+is cut at the first step where that goal holds. Episodes that succeeded keep their goal.
+
+Detour of step t (``detour[t]``): ``1 + d(s_{t+1}) - d(s_t)``, where ``d`` is the optimal plan
+length to the (possibly relabelled) goal. 0 for a step on a shortest path, 1 for a wasted step
+(an inapplicable or failed action), 2 for a step away from the goal (e.g. picking a cube that
+must stay where it is).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from policies.core import geometry as g
+from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
+from policies.core.state import STATE_SLICES
+from policies.core.tasks import SymbolicState, TASK_NAMES, get_task, symbolic_goal_reached, symbolic_state
+
+UNREACHABLE_DISTANCE = 8
+"""Plan length used for a state from which the goal cannot be reached (a cube fell off)."""
+MAX_DETOUR = 4.0
+
+_GOAL = STATE_SLICES["goal"]
+_RELABELLED = set(range(g.SUPPORT_TABLE, g.SUPPORT_ANY))  # table, on cube j, in slot k
+
+
+@dataclass
+class Sequences:
+    """Right-padded per-episode arrays (N episodes, T = longest).
+
+    Attributes:
+        states: (N, T, STATE_DIM) float32, the state before each macro-action (goal block may be relabelled).
+        actions: (N, T) int64 macro-actions.
+        mask: (N, T) bool, real steps.
+        rtg: (N, T) float32 return-to-go under the sparse reward (1 until success on a successful episode).
+        detour: (N, T) float32 detour of each step (see the module docstring).
+        task_id: (N,) int64; quality: (N,) int64 (index into ``policies.data.dataset.QUALITIES``);
+        relabelled: (N,) bool.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    mask: np.ndarray
+    rtg: np.ndarray
+    detour: np.ndarray
+    task_id: np.ndarray
+    quality: np.ndarray
+    relabelled: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def achieved_goal(sym: SymbolicState) -> tuple[int, ...]:
+    """The goal an episode ending in ``sym`` achieved (support codes per cube)."""
+    return tuple(s if s in _RELABELLED else g.SUPPORT_ANY for s in sym.supports)
+
+
+def with_goal(states: np.ndarray, goal: tuple[int, ...]) -> np.ndarray:
+    out = states.copy()
+    out[:, _GOAL] = np.eye(g.NUM_SUPPORT_CODES, dtype=np.float32)[list(goal)].reshape(-1)
+    return out
+
+
+def hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
+    """``ep`` relabelled with the goal it achieved (in its last state with nothing held) and cut
+    where that goal first holds; None if it holds from the start."""
+    syms = [symbolic_state(s) for s in ep.states]
+    last = next((k for k in range(len(syms) - 1, 0, -1) if syms[k].held < 0), None)
+    if last is None:
+        return None
+    goal = achieved_goal(syms[last])
+    first = next(k for k, sym in enumerate(syms) if symbolic_goal_reached(sym, goal))
+    if first == 0:
+        return None
+    rewards = np.zeros(first, np.float32)
+    rewards[-1] = 1.0
+    return MacroEpisode(
+        task=ep.task, task_id=ep.task_id, states=with_goal(ep.states[: first + 1], goal), actions=ep.actions[:first],
+        durations=ep.durations[:first], rewards=rewards, primitive_success=ep.primitive_success[:first],
+        quality=ep.quality, success=True, optimal_plan_length=-1, seed=ep.seed, backend=ep.backend,
+    )
+
+
+class PlanLengths:
+    """Optimal plan length per (symbolic state, goal), cached (the data revisit few of them)."""
+
+    def __init__(self):
+        self._cache: dict = {}
+
+    def __call__(self, state: np.ndarray) -> int:
+        sym = symbolic_state(state)
+        goal = tuple(int(c) for c in state[_GOAL].reshape(g.NUM_CUBES, -1).argmax(1))
+        task = TASK_NAMES[int(state[STATE_SLICES["task"]].argmax())]
+        key = (task, sym, goal)
+        if key not in self._cache:
+            n = get_task(task).optimal_plan_length(state)
+            self._cache[key] = UNREACHABLE_DISTANCE if n is None else n
+        return self._cache[key]
+
+
+def detours(states: np.ndarray, plan_lengths: PlanLengths) -> np.ndarray:
+    """(M,) detour of each step of an episode with (M+1,) ``states``."""
+    d = np.array([plan_lengths(s) for s in states], dtype=np.float32)
+    return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
+
+
+def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None) -> Sequences:
+    """The training sequences of ``dataset``: successful episodes as they are, failed ones
+    relabelled in hindsight (``relabel``) or kept with their goal and a return of 0."""
+    plan_lengths = PlanLengths()
+    episodes: list[tuple[MacroEpisode, bool]] = []
+    for ep in dataset.episodes():
+        if ep.length == 0:
+            continue
+        if ep.success:
+            episodes.append((ep, False))
+        elif relabel:
+            new = hindsight(ep)
+            if new is not None:
+                episodes.append((new, True))
+        else:
+            episodes.append((ep, False))
+    if max_steps is not None:
+        episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    n, t = len(episodes), max(e.length for e, _ in episodes)
+    out = Sequences(
+        states=np.zeros((n, t, episodes[0][0].states.shape[1]), np.float32),
+        actions=np.zeros((n, t), np.int64), mask=np.zeros((n, t), bool), rtg=np.zeros((n, t), np.float32),
+        detour=np.zeros((n, t), np.float32), task_id=np.zeros(n, np.int64), quality=np.zeros(n, np.int64),
+        relabelled=np.zeros(n, bool),
+    )
+    for i, (ep, relabelled) in enumerate(episodes):
+        m = ep.length
+        out.states[i, :m] = ep.states[:m]
+        out.actions[i, :m] = ep.actions
+        out.mask[i, :m] = True
+        out.rtg[i, :m] = float(ep.success)
+        out.detour[i, :m] = detours(ep.states, plan_lengths)
+        out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
+    return out
+
+
+def pack_rows(lengths: np.ndarray, capacity: int) -> list[list[int]]:
+    """Episodes (by position in ``lengths``) packed into rows of at most ``capacity`` steps,
+    first-fit in order of decreasing length (deterministic). A row holds 2-3 episodes of the
+    usual 4-20 macro steps, so a packed batch computes about half the positions of a padded one."""
+    rows: list[list[int]] = []
+    free: list[int] = []
+    for i in sorted(range(len(lengths)), key=lambda i: (-int(lengths[i]), i)):
+        n = int(lengths[i])
+        if n > capacity:
+            raise ValueError(f"an episode of {n} steps does not fit rows of {capacity}")
+        slot = next((r for r, f in enumerate(free) if f >= n), None)
+        if slot is None:
+            rows.append([])
+            free.append(capacity)
+            slot = len(rows) - 1
+        rows[slot].append(i)
+        free[slot] -= n
+    return rows

@@ -1,0 +1,327 @@
+"""Hierarchical Actor-Critic (HAC; Levy et al., 2019) with our primitive library as its lower level.
+
+HAC's top level here chooses among the 10 macro-actions (the primitives are the lower level, the
+same ones MTGC-DT uses), goal-conditioned on the desired objective state in the state's goal
+block. With a discrete action set the actor is greedy in the critic. What HAC contributes is
+kept, adapted to primitives:
+
+- **Rewards and bounds**: -1 per macro step, 0 on the step that reaches the goal (which ends the
+  episode); the critic is bounded to [-H, 0], ``Q = -H * sigmoid(z)``, H = ``HORIZON``.
+- **Hindsight action transitions**: HAC replaces a proposed subgoal by the one the lower level
+  actually reached. A macro-action whose primitive did something other than intended (e.g.
+  ``place_on(blue)`` that left the cube on the table) is relabelled as the macro-action whose
+  intended effect matches what happened (``put_down``), when one exists.
+- **Hindsight goal transitions** (HER, "future" strategy): each transition is also stored with
+  goals achieved later in its episode (every cube's support, nothing held), reward 0 where that
+  goal holds after the step.
+- **Subgoal testing**: HAC penalises a tested subgoal the lower level misses with reward -H and
+  no bootstrapping. Our primitives are deterministic scripted controllers, so every macro-action
+  is a test: one that fails (inapplicable in the state, or its primitive did not achieve its
+  intended effect) gives the penalty transition ``(s, a, -H, s', discount 0)``.
+
+Two ways to train it, reported separately:
+
+- **online** (``train_hac_online``): epsilon-greedy episodes in the simulator, alternating tasks,
+  a replay buffer, ``env_steps`` macro steps in all (the environment-step budget the results
+  report, with the control steps it took);
+- **offline** (``train_hac_offline``): the same transitions built from the very dataset MTGC-DT
+  trains on, no simulator.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from policies.core import geometry as g
+from policies.methods.bc import state_mlp
+from policies.evaluation.runner import GreedyStatePolicy
+from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
+from policies.data.sequences import achieved_goal, with_goal
+from policies.core.state import STATE_DIM, STATE_SLICES
+from policies.core.tasks import (TASK_NAMES, SymbolicState, get_task, inapplicable_reason, symbolic_goal_reached, symbolic_state,
+                    symbolic_transition)
+
+KIND = "hac"
+HORIZON = 20
+"""H: the critic's bound and the subgoal-testing penalty (the longer task's macro-step limit)."""
+
+
+@dataclass
+class HACConfig:
+    """Hyperparameters of a HAC run (stored in its checkpoint)."""
+
+    hidden: int = 256
+    layers: int = 2
+    lr: float = 1e-3
+    gamma: float = 0.98
+    batch_size: int = 256
+    target_tau: float = 0.05
+    her_future: int = 4
+    """Hindsight goals per transition (achieved later in the same episode)."""
+    updates: int = 5000
+    """Gradient updates (offline), or the cap on them (online: ``updates_per_step`` per macro step)."""
+    # online only
+    env_steps: int = 8000
+    epsilon: float = 0.2
+    learning_starts: int = 200
+    updates_per_step: int = 2
+    buffer_size: int = 200_000
+    seed: int = 0
+
+
+@dataclass
+class Transitions:
+    """A batch of transitions (N of them): states/next_states (N, STATE_DIM) float32 with the goal
+    each is conditioned on in its goal block, actions (N,) int64, rewards (N,) float32, discounts
+    (N,) float32 (gamma, or 0 at the end of an episode and on penalty transitions)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_states: np.ndarray
+    discounts: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    _FIELDS = ("states", "actions", "rewards", "next_states", "discounts")
+
+    def take(self, index) -> "Transitions":
+        """The transitions at ``index`` (an index array or a slice)."""
+        return Transitions(*(getattr(self, f)[index] for f in self._FIELDS))
+
+    @staticmethod
+    def concat(parts: list["Transitions"]) -> "Transitions":
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Transitions(np.zeros((0, STATE_DIM), np.float32), np.zeros(0, np.int64), np.zeros(0, np.float32),
+                               np.zeros((0, STATE_DIM), np.float32), np.zeros(0, np.float32))
+        return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in Transitions._FIELDS))
+
+
+def _goal_of(state: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(c) for c in state[STATE_SLICES["goal"]].reshape(g.NUM_CUBES, -1).argmax(1))
+
+
+def hindsight_action(task_name: str, before: SymbolicState, action: int, after: SymbolicState) -> Optional[int]:
+    """The macro-action whose intended effect is what happened (``before`` -> ``after``): the action
+    itself if it did what it should, another one if that matches, None if none does (nothing
+    happened, or a cube fell)."""
+    task = get_task(task_name)
+    candidates = [action] + [b.index for b in VOCABULARY if b.index != action]
+    for b in candidates:
+        macro = VOCABULARY[b]
+        if inapplicable_reason(task, before, macro) is None and symbolic_transition(before, macro) == after:
+            return b
+    return None
+
+
+def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig, rng: np.random.Generator) -> Transitions:
+    """HAC's transitions of one episode: (M+1, STATE_DIM) ``states`` around (M,) ``actions``
+    (see the module docstring for the three kinds)."""
+    task_name = TASK_NAMES[int(states[0, STATE_SLICES["task"]].argmax())]
+    syms = [symbolic_state(s) for s in states]
+    rows: list[tuple[np.ndarray, int, float, np.ndarray, float]] = []
+
+    def add(t: int, action: int, goal: Optional[tuple[int, ...]]):
+        s, s2 = states[t:t + 2] if goal is None else with_goal(states[t:t + 2], goal)
+        reached = symbolic_goal_reached(syms[t + 1], _goal_of(s2))
+        rows.append((s, action, 0.0 if reached else -1.0, s2, 0.0 if reached else cfg.gamma))
+
+    for t, a in enumerate(actions):
+        a = int(a)
+        done = hindsight_action(task_name, syms[t], a, syms[t + 1])
+        if done != a:  # the subgoal test failed: penalise the action as proposed
+            rows.append((states[t], a, -float(HORIZON), states[t + 1], 0.0))
+        if done is None:
+            continue
+        add(t, done, None)
+        future = [j for j in range(t + 1, len(states)) if syms[j].held < 0]
+        for j in rng.choice(future, size=min(cfg.her_future, len(future)), replace=False) if future else []:
+            add(t, done, achieved_goal(syms[int(j)]))
+    if not rows:
+        return Transitions.concat([])
+    s, a, r, s2, d = zip(*rows)
+    return Transitions(np.stack(s).astype(np.float32), np.array(a, np.int64), np.array(r, np.float32),
+                       np.stack(s2).astype(np.float32), np.array(d, np.float32))
+
+
+class QNet(nn.Module):
+    """(B, STATE_DIM) goal-conditioned states -> (B, NUM_MACRO_ACTIONS) Q-values in [-H, 0]."""
+
+    def __init__(self, cfg: HACConfig):
+        super().__init__()
+        self.net = state_mlp(cfg.hidden, cfg.layers)
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        return -HORIZON * torch.sigmoid(self.net(states))
+
+
+class HACLearner:
+    """The critic, its target network and one update rule, for both training modes."""
+
+    def __init__(self, cfg: HACConfig):
+        self.cfg = cfg
+        torch.manual_seed(cfg.seed)
+        self.q = QNet(cfg)
+        self.target = QNet(cfg)
+        self.target.load_state_dict(self.q.state_dict())
+        self.optim = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        self.updates = 0
+
+    def update(self, batch: Transitions) -> float:
+        s, s2 = torch.as_tensor(batch.states), torch.as_tensor(batch.next_states)
+        a, r, d = torch.as_tensor(batch.actions), torch.as_tensor(batch.rewards), torch.as_tensor(batch.discounts)
+        with torch.no_grad():
+            y = (r + d * self.target(s2).max(1).values).clamp(-HORIZON, 0.0)
+        loss = F.mse_loss(self.q(s).gather(1, a[:, None]).squeeze(1), y)
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        with torch.no_grad():
+            for p, tp in zip(self.q.parameters(), self.target.parameters()):
+                tp.lerp_(p, self.cfg.target_tau)
+        self.updates += 1
+        return float(loss.detach())
+
+
+def _sample(buffer: Transitions, rng: np.random.Generator, size: int) -> Transitions:
+    return buffer.take(rng.integers(len(buffer), size=size))
+
+
+def _save(out: str, learner: HACLearner, mode: str, extra: dict) -> str:
+    from policies.methods.mtgc_dt import save_checkpoint
+
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "ckpt.pt")
+    save_checkpoint(path, {"kind": KIND, "mode": mode, "model": learner.q.state_dict(), "hac_config": asdict(learner.cfg),
+                           "updates": learner.updates, **extra})
+    return path
+
+
+class _Curve:
+    """Learning-curve points every ``every`` units of progress (updates offline, macro steps online):
+    ``evaluate_fn(critic, progress) -> dict``, as ``dthrl train``'s hook."""
+
+    def __init__(self, evaluate_fn, every: int):
+        self.evaluate_fn, self.every = evaluate_fn, every
+        self.next = every
+        self.history: list[dict] = []
+        self.seconds = 0.0
+        """Time spent evaluating (not training)."""
+
+    def maybe(self, learner: "HACLearner", progress: int, final: bool = False) -> None:
+        if self.evaluate_fn is None or self.every <= 0 or (progress < self.next and not final):
+            return
+        if self.history and self.history[-1]["step"] == progress:
+            return
+        start = time.perf_counter()
+        self.history.append({"step": progress, **self.evaluate_fn(learner.q, progress)})
+        self.seconds += time.perf_counter() - start
+        while self.next <= progress:
+            self.next += self.every
+
+
+def train_hac_offline(dataset_path: str, out: str, cfg: HACConfig, progress: bool = True, evaluate_fn=None,
+                      eval_every: int = 0) -> dict:
+    """HAC from the dataset's episodes only (the offline variant); a learning curve every
+    ``eval_every`` updates with ``evaluate_fn``."""
+    from tqdm import tqdm
+
+    from policies.data.dataset import load_dataset
+    from policies.methods.mtgc_dt import file_sha256
+
+    rng = np.random.default_rng(cfg.seed)
+    dataset = load_dataset(dataset_path)
+    buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in dataset.episodes()
+                                 if ep.length])
+    learner = HACLearner(cfg)
+    curve = _Curve(evaluate_fn, eval_every)
+    start, loss = time.perf_counter(), float("nan")
+    for _ in tqdm(range(cfg.updates), desc="train hac (offline)", unit="update", disable=not progress):
+        loss = learner.update(_sample(buffer, rng, cfg.batch_size))
+        curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
+    seconds = time.perf_counter() - start - curve.seconds
+    _save(out, learner, "offline", {"dataset": os.path.abspath(dataset_path), "dataset_sha256": file_sha256(dataset_path),
+                                    "transitions": len(buffer)})
+    return {"out": out, "mode": "offline", "updates": learner.updates, "transitions": len(buffer), "final_loss": loss,
+            "seconds": seconds, "curve_seconds": curve.seconds,
+            "history": curve.history}
+
+
+def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progress: bool = True, evaluate_fn=None,
+                     eval_every: int = 0) -> dict:
+    """HAC trained by acting in the simulator: ``cfg.env_steps`` macro steps in all, episodes
+    alternating between the tasks, simulator seeds 500000 + episode; a learning curve after the
+    episode that crosses each ``eval_every`` macro steps (its point at the steps taken by then)."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    rng = np.random.default_rng(cfg.seed)
+    envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
+    learner = HACLearner(cfg)
+    curve = _Curve(evaluate_fn, eval_every)
+    buffer = Transitions.concat([])
+    steps = control = episodes = successes = 0
+    loss = float("nan")
+    start = time.perf_counter()
+    bar = tqdm(total=cfg.env_steps, desc="train hac (online)", unit="step", disable=not progress)
+    try:
+        while steps < cfg.env_steps:
+            env = envs[episodes % len(envs)]
+            obs, _ = env.reset(seed=500_000 + episodes)
+            states, actions = [obs], []
+            while True:
+                if rng.random() < cfg.epsilon:
+                    action = int(rng.integers(NUM_MACRO_ACTIONS))
+                else:
+                    with torch.no_grad():
+                        action = int(learner.q(torch.as_tensor(obs[None], dtype=torch.float32))[0].argmax())
+                obs, _, terminated, truncated, info = env.step(action)
+                states.append(obs)
+                actions.append(action)
+                steps += 1
+                control += info["duration"]
+                bar.update()
+                if len(buffer) >= cfg.learning_starts:
+                    for _ in range(cfg.updates_per_step):
+                        loss = learner.update(_sample(buffer, rng, cfg.batch_size))
+                if terminated or truncated or steps >= cfg.env_steps:
+                    break
+            episodes += 1
+            successes += int(terminated)
+            new = episode_transitions(np.stack(states), np.array(actions), cfg, rng)
+            buffer = Transitions.concat([buffer, new])
+            if len(buffer) > cfg.buffer_size:
+                buffer = buffer.take(slice(len(buffer) - cfg.buffer_size, None))
+            curve.maybe(learner, steps, final=steps >= cfg.env_steps)
+            bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
+    finally:
+        bar.close()
+        for env in envs:
+            env.close()
+    seconds = time.perf_counter() - start - curve.seconds
+    summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
+               "backend": backend}
+    _save(out, learner, "online", summary)
+    return {"out": out, "mode": "online", "updates": learner.updates, "final_loss": loss, "seconds": seconds,
+            "curve_seconds": curve.seconds, "history": curve.history, **summary}
+
+
+def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
+    """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
+    q = QNet(HACConfig(**ckpt["hac_config"]))
+    q.load_state_dict(ckpt["model"])
+    return GreedyStatePolicy(q)
+
+
+def is_hac_checkpoint(ckpt: dict) -> bool:
+    return ckpt.get("kind") == KIND

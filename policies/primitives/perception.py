@@ -1,0 +1,148 @@
+"""Perception mode: a cube's position from a simulated RGB-D camera instead of the simulator state.
+
+Each backend renders one frame of each perception camera (two, one on each side of the table;
+poses and lens in ``policies.core.geometry``: ``PERCEPTION_CAMERA_*``) as an :class:`RGBDFrame`: depth,
+per-pixel segmentation and the camera's calibration. The rest is here once:
+
+1. the cube's pixels (segmentation) are back-projected through the pinhole model with their depth
+   and moved into the table frame (``cam_to_table``): points on the cube's visible faces;
+2. the highest of them form its top face (the camera looks down on the table, so the top face is
+   seen whole unless something covers it); the centroid of the top face gives x and y, its height
+   minus half a cube gives z;
+3. the views that see the top face (well) are averaged.
+
+The centroid of all visible points would sit ~1 cm off the centre towards the camera (only the
+faces turned to it are seen); the top face does not have that bias.
+
+Camera convention (OpenCV): x right, y down, z forward along the optical axis; depth is the z
+coordinate of the surface point in that frame (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from policies.core import geometry as g
+
+PERCEPTION_MODES = ("state", "camera")
+TOP_FACE_BAND = 0.001
+"""Points within this height (m) of a cube's highest visible point count as its top face: above
+the depth noise (~0.3 mm in height from 1 mm depth steps) and below most of the side faces."""
+MIN_TOP_PIXELS = 8
+"""Fewer top-face pixels than this: the cube counts as not visible."""
+MIN_TOP_SPREAD = 0.004
+"""Smallest standard deviation (m) of the top-face points along any horizontal direction: a face
+seen at least ~1.4 cm wide. When another cube covers the top face, the highest visible points are
+a thin strip along the top of a side face, which this rejects."""
+
+
+@dataclass
+class RGBDFrame:
+    """One frame of the perception camera.
+
+    Attributes:
+        depth: (H, W) float depth (m) along the optical axis; 0 or inf where there is no surface.
+        segmentation: (H, W) int, the id of the object seen in each pixel.
+        cube_ids: the segmentation id of each cube (``geometry.CUBE_NAMES`` order).
+        intrinsic: (3, 3) pinhole matrix K (pixels).
+        cam_to_table: (4, 4) rigid transform from the camera frame (OpenCV) to the table frame.
+        rgb: (H, W, 3) uint8 colour image, when the backend renders it.
+    """
+
+    depth: np.ndarray
+    segmentation: np.ndarray
+    cube_ids: tuple
+    intrinsic: np.ndarray
+    cam_to_table: np.ndarray
+    rgb: Optional[np.ndarray] = None
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """(4, 4) camera-to-table transform of a camera at ``eye`` looking at ``target`` (m), OpenCV
+    axes: z towards the target, x to the right of the image, y down."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([right, down, forward], axis=1)
+    pose[:3, 3] = eye
+    return pose
+
+
+def intrinsic_from_fovy(fovy: float, width: int, height: int) -> np.ndarray:
+    """(3, 3) pinhole matrix of square pixels with vertical field of view ``fovy`` (rad), the
+    principal point at the image centre."""
+    f = (height / 2) / np.tan(fovy / 2)
+    return np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
+
+
+def perception_camera_poses() -> list[np.ndarray]:
+    """(4, 4) camera-to-table transforms of the perception cameras (``geometry.PERCEPTION_CAMERA_*``)."""
+    return [look_at(eye, g.PERCEPTION_CAMERA_TARGET) for eye in g.PERCEPTION_CAMERA_EYES]
+
+
+def backproject_camera(depth: np.ndarray, intrinsic: np.ndarray, mask: Optional[np.ndarray] = None) -> np.ndarray:
+    """(N, 3) camera-frame points (m) of the pixels in ``mask`` with a finite, positive depth.
+
+    Pixel (u, v) samples the image at its centre, (u + 0.5, v + 0.5) in K's coordinates."""
+    depth = np.asarray(depth, dtype=np.float64)
+    valid = np.isfinite(depth) & (depth > 0)
+    if mask is not None:
+        valid &= mask
+    v, u = np.nonzero(valid)
+    z = depth[v, u]
+    fx, fy, cx, cy = intrinsic[0, 0], intrinsic[1, 1], intrinsic[0, 2], intrinsic[1, 2]
+    return np.stack([(u + 0.5 - cx) / fx * z, (v + 0.5 - cy) / fy * z, z], axis=1)
+
+
+def to_table(camera_points: np.ndarray, cam_to_table: np.ndarray) -> np.ndarray:
+    """(N, 3) camera-frame points -> (N, 3) table-frame points (m)."""
+    return camera_points @ cam_to_table[:3, :3].T + cam_to_table[:3, 3]
+
+
+def backproject(depth: np.ndarray, intrinsic: np.ndarray, cam_to_table: np.ndarray, mask: Optional[np.ndarray] = None) -> np.ndarray:
+    """(N, 3) table-frame points (m) of the pixels in ``mask`` with a finite, positive depth."""
+    return to_table(backproject_camera(depth, intrinsic, mask), cam_to_table)
+
+
+def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int) -> Optional[np.ndarray]:
+    """(3,) estimated centre (m, table frame) of cube ``cube`` from one or more views, or None if
+    no view shows enough of its top face.
+
+    Views that see at least half as many top-face pixels as the best one are averaged, weighted by
+    their pixel count; a view with less sees the face partly hidden, and its estimate is skewed."""
+    views = [v for v in (_top_face_estimate(f, cube) for f in frames) if v is not None]
+    if not views:
+        return None
+    best = max(count for _, count in views)
+    kept = [(centre, count) for centre, count in views if count >= best / 2]
+    return sum(centre * count for centre, count in kept) / sum(count for _, count in kept)
+
+
+def _top_face_estimate(frame: RGBDFrame, cube: int) -> Optional[tuple[np.ndarray, int]]:
+    """Cube ``cube``'s centre (3,) from one view, and how many top-face pixels it rests on."""
+    camera_points = backproject_camera(frame.depth, frame.intrinsic, frame.segmentation == frame.cube_ids[cube])
+    if len(camera_points) == 0:
+        return None
+    points = to_table(camera_points, frame.cam_to_table)
+    on_top = points[:, 2] >= points[:, 2].max() - TOP_FACE_BAND
+    if on_top.sum() < MIN_TOP_PIXELS:
+        return None
+    spread = max(float(np.linalg.eigvalsh(np.cov(points[on_top, :2].T)).min()), 0.0) ** 0.5
+    if spread < MIN_TOP_SPREAD:
+        return None
+    # Pixels are evenly spread in the image, not on the face: weight each by the area it covers
+    # there, depth^2 cos(off-axis angle) / cos(incidence), or the face's near half counts more.
+    top_camera = camera_points[on_top]
+    distance = np.linalg.norm(top_camera, axis=1)
+    incidence = np.abs(top_camera @ frame.cam_to_table[2, :3]) / distance
+    weight = top_camera[:, 2] ** 3 / (distance * incidence)
+    centre = (points[on_top] * weight[:, None]).sum(0) / weight.sum()
+    centre[2] = float(np.median(points[on_top, 2])) - g.CUBE_HALF_SIZE
+    return centre, int(on_top.sum())

@@ -1,0 +1,384 @@
+"""The primitives' waypoint logic, shared by every backend (it sees only the table frame).
+
+A backend subclasses :class:`WaypointPrimitiveController` and supplies five small hooks: read the
+TCP position and yaw, send one control step towards a TCP pose with a gripper command, tell
+whether the cubes are at rest, and the abstract state. Everything else — the three-step pipeline
+of each primitive — is here once:
+
+1. **query** the live state (cube poses, TCP, the held cube);
+2. **compute waypoints** from it: a travel height above the tallest object, a top-down grasp
+   whose fingers close on two faces of the cube (of the two such hand orientations, the one that
+   keeps the long hand clear of neighbouring towers, always within 90 degrees of the rest pose
+   so the wrist never winds up), release poses that compensate for where the cube actually sits
+   in the hand;
+3. **execute** them along straight Cartesian segments, waiting for the TCP to settle.
+
+A primitive stops at its step budget; preconditions come from ``policies.core.tasks`` (the planner's
+own), and the outcome is checked against the intended symbolic effect.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Callable, Optional
+
+import numpy as np
+
+from policies.core import geometry as g
+from policies.primitives import approach as ap
+from policies.primitives.approach import ApproachPolicy, load_approach
+from policies.core.controller import PrimitiveController, PrimitiveResult
+from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
+from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
+from policies.core.state import DecodedState, decode_state
+from policies.core.tasks import symbolic_state
+
+OPEN, CLOSED, RELEASE = "open", "closed", "release"
+"""Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
+
+# The Panda hand seen from above: a box ~22 cm long along the finger-closing axis and ~8 cm wide,
+# whose underside is ~4.5 cm above the TCP. Used to keep it off neighbouring towers.
+HAND_HALF_LENGTH = 0.11
+HAND_HALF_WIDTH = 0.04
+HAND_BOTTOM_ABOVE_TCP = 0.045
+
+
+def nearest_equivalent(angle: float, reference: float, period: float) -> float:
+    """The angle congruent to ``angle`` modulo ``period`` that is closest to ``reference``."""
+    return reference + (angle - reference + period / 2) % period - period / 2
+
+
+def hand_clearance(cube_pos: np.ndarray, ignore: set, tcp_xy: np.ndarray, tcp_z: float, yaw: float) -> float:
+    """Smallest gap (m) between the hand's footprint at ``tcp_xy``/``tcp_z``/``yaw`` and any cube
+    not in ``ignore`` that reaches above the hand's underside; +inf when none does."""
+    axis = np.array([np.cos(yaw), np.sin(yaw)])
+    ortho = np.array([-axis[1], axis[0]])
+    cube_radius = g.CUBE_HALF_SIZE * np.sqrt(2)
+    gaps = []
+    for i, p in enumerate(cube_pos):
+        if i in ignore or p[2] + g.CUBE_HALF_SIZE <= tcp_z + HAND_BOTTOM_ABOVE_TCP:
+            continue
+        d = p[:2] - tcp_xy
+        gaps.append(max(abs(d @ axis) - HAND_HALF_LENGTH, abs(d @ ortho) - HAND_HALF_WIDTH) - cube_radius)
+    return min(gaps, default=np.inf)
+
+
+class WaypointPrimitiveController(PrimitiveController):
+    """Primitives as Cartesian waypoints for a top-down parallel gripper.
+
+    Subclasses implement ``abstract_state``, ``_tcp``, ``_tcp_yaw``, ``_send`` and
+    ``_cubes_static``, and call ``_begin_episode()`` at the end of ``reset``.
+    """
+
+    STEP_BUDGETS = {PICK: 160, PLACE_ON: 160, PLACE_IN: 160, PUT_DOWN: 160}
+    """Control steps (20 Hz) a primitive may take before it fails with "step budget exhausted"."""
+    MAX_SEGMENT_STEP = 0.025  # m per control step on free moves
+    MAX_CARRY_STEP = 0.02  # m per control step while holding a cube
+    MAX_YAW_STEP = 0.12  # rad per control step
+    SETTLE_TOL = 0.004  # m, TCP distance to a waypoint that counts as reached
+    GRASP_TOL = 0.003  # m, the same right before grasping or releasing
+    SETTLE_STEPS = 12  # extra steps allowed for the TCP to settle on a waypoint
+    SETTLE_SPEED = 0.0015  # m per control step below which the TCP counts as at rest
+    CLEARANCE = 0.05  # m above the tallest object for travel
+    HAND_MARGIN = 0.01  # m of gap between the hand and other cubes that counts as clear
+    CLOSE_STEPS = 6  # control steps to close the gripper on a cube
+    RELEASE_STEPS = 4
+    RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
+    PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
+
+    def _init_waypoints(
+        self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state"
+    ) -> None:
+        """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
+        ``perception``: where the primitives read their target object's position, "state"
+        (the simulator) or "camera" (:mod:`policies.primitives.perception`)."""
+        if perception not in PERCEPTION_MODES:
+            raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
+        self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}
+        self.approach_policy: Optional[ApproachPolicy] = load_approach(approach)
+        self.approach = "scripted" if self.approach_policy is None else "learned"
+        self.perception = perception
+        self._budget_left = 0
+        self._gripper = OPEN
+        self._rest_yaw = 0.0
+        self._target: Optional[tuple[np.ndarray, float]] = None  # last commanded TCP pose
+        self.on_control_step: Optional[Callable[[], None]] = None
+        """Called after every control step (e.g. to grab video frames)."""
+
+    def _begin_episode(self) -> None:
+        self._gripper = OPEN
+        self._rest_yaw = self._tcp_yaw()
+        self._target = None
+
+    # ---- backend hooks ---------------------------------------------------------------------------
+    @abstractmethod
+    def _tcp(self) -> np.ndarray:
+        """(3,) TCP position in the table frame (m)."""
+
+    @abstractmethod
+    def _tcp_yaw(self) -> float:
+        """Current finger-closing direction of the TCP in the table plane (rad)."""
+
+    @abstractmethod
+    def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
+        """One control step towards a top-down TCP pose (table frame) with a gripper command."""
+
+    @abstractmethod
+    def _cubes_static(self) -> bool:
+        """Whether every cube is at rest."""
+
+    def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
+        """One frame of each perception camera (``geometry.PERCEPTION_CAMERA_*``), with the colour
+        image if ``rgb``; backends with cameras override this."""
+        raise NotImplementedError(f"the {self.backend} backend has no perception camera")
+
+    # ---- where the target object is: the simulator's state or the camera ------------------------
+    def _object_position(self, cube: int, s: DecodedState) -> np.ndarray:
+        """(3,) position (m, table frame) of cube ``cube`` as this controller perceives it."""
+        if self.perception == "state":
+            return s.cube_pos[cube]
+        estimate = estimate_cube_position(self.capture_rgbd(), cube)
+        if estimate is None:
+            raise _PrimitiveFailure("target not visible to the camera")
+        return estimate
+
+    # ---- interface -------------------------------------------------------------------------------
+    def execute(self, action) -> PrimitiveResult:
+        action = decode(action)
+        failure = self.precondition_failure(action)
+        if failure is not None:
+            return failure
+        budget = self.budgets[action.primitive]
+        self._budget_left = budget
+        try:
+            reason = self._pick(action.target) if action.primitive == PICK else self._place(action)
+        except _BudgetExhausted:
+            reason = "step budget exhausted"
+        except _PrimitiveFailure as failure:
+            reason = str(failure)
+        return PrimitiveResult(reason is None, budget - self._budget_left, reason)
+
+    def hold(self, steps: int) -> None:
+        """Hold the TCP still (gripper unchanged) for ``steps`` control steps, e.g. to let a scene
+        set up by ``reset(options={"episode_config": ...})`` settle."""
+        self._budget_left = steps
+        here, yaw = self._hold_pose()
+        for _ in range(steps):
+            self._step(here, yaw)
+
+    # ---- step 1: query ---------------------------------------------------------------------------
+    def _query(self) -> DecodedState:
+        return decode_state(self.abstract_state())
+
+    def _held(self) -> int:
+        return self._query().held
+
+    def _travel_height(self, s: DecodedState, holding: bool) -> float:
+        top = float(np.max(s.cube_pos[:, 2])) + g.CUBE_HALF_SIZE
+        top = max(top, g.CONTAINER_HEIGHT if self.task.has_containers else 0.0)
+        # A held cube hangs ~one half-size below the TCP: add a cube height of room for it.
+        return top + self.CLEARANCE + (2 * g.CUBE_HALF_SIZE if holding else 0.0)
+
+    # ---- step 2: waypoints, and the primitives built from them -------------------------------------
+    def _choose_yaw(self, yaw: float, s: DecodedState, tcp_target: np.ndarray, ignore: set) -> float:
+        """Of the two hand orientations congruent to ``yaw`` modulo 90 degrees within 90 degrees
+        of the rest pose, the one that keeps the hand clear of other cubes (by ``HAND_MARGIN``);
+        when both do (or neither), the one nearer the rest pose: big wrist turns are where arms
+        get into awkward joint configurations."""
+        low = self._rest_yaw - np.pi / 2
+        first = low + (yaw - low) % (np.pi / 2)
+
+        def score(candidate):
+            gap = hand_clearance(s.cube_pos, ignore, tcp_target[:2], tcp_target[2], candidate)
+            return (min(gap, self.HAND_MARGIN), -abs(candidate - self._rest_yaw))
+
+        return max((first, first + np.pi / 2), key=score)
+
+    def _pick(self, cube: int) -> Optional[str]:
+        s = self._query()
+        target = self._object_position(cube, s)
+        yaw = self._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})
+        travel_z = self._travel_height(s, holding=False)
+        self._gripper = OPEN
+        # The approach phase (scripted or learned), then the scripted grasp.
+        here = self._tcp()
+        if here[2] < travel_z - self.SETTLE_TOL:
+            self._approach_to(np.r_[here[:2], travel_z], yaw)
+        self._approach_to(np.r_[target[:2], travel_z], yaw)
+        self._approach_to(np.r_[target[:2], target[2] + self.PRE_GRASP_HEIGHT], yaw)
+        self._move_to(target, yaw, tol=self.GRASP_TOL)
+        self._set_gripper(CLOSED, steps=self.CLOSE_STEPS)
+        if self._held() != cube:
+            self._set_gripper(OPEN, steps=3)
+            self._lift_to(travel_z, yaw)
+            return "grasp missed"
+        self._lift_to(travel_z, yaw, carrying=True)
+        if self._held() != cube:
+            return "object dropped while lifting"
+        return None
+
+    def _place(self, action: MacroAction) -> Optional[str]:
+        s = self._query()
+        held = s.held
+        tcp_yaw = self._tcp_yaw()
+        # Where the held cube sits relative to the TCP (it may have slipped while grasping).
+        in_hand = s.cube_pos[held] - s.tcp_pos
+        held_rel_yaw = float(s.cube_yaw[held]) - tcp_yaw  # modulo pi/2
+        if action.primitive == PLACE_ON:
+            support = self._object_position(action.target, s)
+            centre = support + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE + self.RELEASE_GAP])
+            cube_yaw = float(s.cube_yaw[action.target])
+            expected = g.SUPPORT_ON_CUBE + action.target
+        elif action.primitive == PLACE_IN:
+            sx, sy = g.SLOT_XY[action.target]
+            centre = np.array([sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE + self.RELEASE_GAP])
+            cube_yaw = 0.0  # square to the bin's walls
+            expected = g.SUPPORT_IN_SLOT + action.target
+        else:
+            spot = self._free_table_spot(s, held)
+            if spot is None:
+                return "no free spot on the table"
+            centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + self.RELEASE_GAP])
+            cube_yaw = float(s.cube_yaw[held])
+            expected = g.SUPPORT_TABLE
+        tcp_target = centre - in_hand
+        ignore = {held} | ({action.target} if action.primitive == PLACE_ON else set())
+        yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
+        travel_z = self._travel_height(s, holding=True)
+        self._lift_to(travel_z, tcp_yaw, carrying=True)
+        self._move_to(np.r_[tcp_target[:2], travel_z], yaw, carrying=True)
+        if self._held() != held:
+            return "object dropped while carrying"
+        self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
+        self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
+        self._lift_to(tcp_target[2] + 0.06, yaw)
+        self._wait_static(max_steps=10)
+        if symbolic_state(self.abstract_state()).supports[held] != expected:
+            return "placement missed"
+        return None
+
+    def _free_table_spot(self, s: DecodedState, held: int) -> Optional[np.ndarray]:
+        """The spawn-region grid point nearest the TCP that is clear of every other cube."""
+        (x_lo, x_hi), (y_lo, y_hi) = g.CUBE_SPAWN_X, g.CUBE_SPAWN_Y
+        xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, 10), np.linspace(y_lo, y_hi, 21))
+        grid = np.stack([xs.ravel(), ys.ravel()], 1)
+        others = np.delete(s.cube_pos[:, :2], held, axis=0)
+        clear = np.all(np.linalg.norm(grid[:, None] - others[None], axis=-1) >= g.CUBE_MIN_SEPARATION, axis=1)
+        if not clear.any():
+            return None
+        candidates = grid[clear]
+        return candidates[np.argmin(np.linalg.norm(candidates - s.tcp_pos[:2], axis=1))]
+
+    # ---- step 3: execution -------------------------------------------------------------------------
+    def _step(self, tcp_pos: np.ndarray, yaw: float) -> None:
+        if self._budget_left <= 0:
+            raise _BudgetExhausted
+        self._send(tcp_pos, yaw, self._gripper)
+        self._target = (np.asarray(tcp_pos, dtype=np.float64), float(yaw))
+        self._budget_left -= 1
+        if self.on_control_step is not None:
+            self.on_control_step()
+
+    def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None) -> None:
+        """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle."""
+        start = self._tcp()
+        max_step = self.MAX_CARRY_STEP if carrying else self.MAX_SEGMENT_STEP
+        yaw_start = self._tcp_yaw()
+        yaw_goal = nearest_equivalent(yaw, yaw_start, 2 * np.pi)
+        # Turn the wrist gradually too: a large orientation jump sends an operational-space
+        # controller (robosuite's OSC) through wild joint configurations.
+        n = max(1, int(np.ceil(max(np.linalg.norm(goal - start) / max_step, abs(yaw_goal - yaw_start) / self.MAX_YAW_STEP))))
+        for k in range(1, n + 1):
+            self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n)
+        tol = self.SETTLE_TOL if tol is None else tol
+        previous = None
+        for _ in range(self.SETTLE_STEPS):
+            here = self._tcp()
+            # Settled: close to the goal and no longer moving (a lagging arm may pass through).
+            slow = previous is not None and np.linalg.norm(here - previous) <= self.SETTLE_SPEED
+            if slow and np.linalg.norm(here - goal) <= tol:
+                break
+            previous = here
+            self._step(goal, yaw_goal)
+
+    def _lift_to(self, z: float, yaw: float, carrying: bool = False) -> None:
+        here = self._tcp()
+        if here[2] < z - self.SETTLE_TOL:
+            self._move_to(np.r_[here[:2], z], yaw, carrying=carrying)
+
+    def _approach_to(self, goal: np.ndarray, yaw: float) -> None:
+        """Bring the TCP to ``goal`` (m) turning the wrist to ``yaw``: a scripted segment, or the
+        learned approach policy (which moves the TCP; the wrist turns at ``MAX_YAW_STEP``)."""
+        if self.approach_policy is None:
+            self._move_to(goal, yaw)
+            return
+        yaw_now = self._tcp_yaw()
+        yaw_goal = nearest_equivalent(yaw, yaw_now, 2 * np.pi)
+        # Like a scripted segment that does not settle in time, a reach that runs out of steps
+        # hands over where it is: the grasp after it checks the outcome.
+        for _ in range(ap.MAX_REACH_STEPS):
+            tcp = self._tcp()
+            if yaw_now == yaw_goal and ap.is_reached(tcp, goal, self.gripper_open()):
+                return
+            yaw_now = self.turn_wrist(yaw_now, yaw_goal)
+            self.approach_step(self.approach_policy.act(tcp, goal), yaw_now)
+
+    # ---- for the approach primitive's training env (policies.primitives.approach_env) ----------------------
+    def tcp_position(self) -> np.ndarray:
+        """(3,) TCP position (m, table frame)."""
+        return self._tcp()
+
+    def gripper_open(self) -> bool:
+        return self._gripper == OPEN
+
+    def turn_wrist(self, yaw: float, goal: float) -> float:
+        """The wrist yaw one control step from ``yaw`` towards ``goal`` (rad), at ``MAX_YAW_STEP``."""
+        return yaw + float(np.clip(goal - yaw, -self.MAX_YAW_STEP, self.MAX_YAW_STEP))
+
+    def set_step_budget(self, steps: int) -> None:
+        """Allow ``steps`` more control steps outside a primitive (``approach_step``, ``reach``)."""
+        self._budget_left = steps
+
+    def reach(self, goal: np.ndarray, yaw: float, steps: int) -> int:
+        """The scripted segment to ``goal`` (m) within ``steps`` control steps (the gripper open);
+        returns the steps it took."""
+        self._gripper = OPEN
+        self._budget_left = steps
+        try:
+            self._move_to(goal, yaw)
+        except _BudgetExhausted:
+            pass
+        return steps - self._budget_left
+
+    def approach_step(self, action: np.ndarray, yaw: float) -> None:
+        """One control step of an approach action (:func:`policies.primitives.approach.approach_command`)."""
+        tcp_target, gripper_open = ap.approach_command(self._tcp(), action)
+        self._gripper = OPEN if gripper_open else CLOSED
+        self._step(tcp_target, yaw)
+
+    def _hold_pose(self) -> tuple[np.ndarray, float]:
+        """The pose to hold still at: the last commanded one (where a lagging arm is still
+        heading), or where the TCP is at the start of an episode."""
+        return self._target if self._target is not None else (self._tcp(), self._tcp_yaw())
+
+    def _set_gripper(self, command: str, steps: int) -> None:
+        """Hold the TCP still and drive the gripper for ``steps`` control steps."""
+        self._gripper = command
+        here, yaw = self._hold_pose()
+        for _ in range(steps):
+            self._step(here, yaw)
+
+    def _wait_static(self, max_steps: int) -> None:
+        here, yaw = self._hold_pose()
+        for _ in range(max_steps):
+            if self._cubes_static():
+                return
+            self._step(here, yaw)
+
+
+class _BudgetExhausted(Exception):
+    """Raised inside a primitive when its control-step budget is used up."""
+
+
+class _PrimitiveFailure(Exception):
+    """Raised inside a primitive that cannot go on; its message is the failure reason."""
