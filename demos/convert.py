@@ -14,7 +14,10 @@ the same macro-actions there, recording natively; each converted episode's ``mac
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import sys
 from collections import Counter
 from dataclasses import asdict, dataclass
 from typing import Optional, Sequence
@@ -25,6 +28,7 @@ from policies.data.dataset import QUALITIES, write_dataset
 
 from demos.collect import CollectReport, record_jobs
 from demos.episodes import Behaviour, EpisodeJob
+from demos.summary import format_collect
 from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
 
 
@@ -121,10 +125,60 @@ def merge_native(paths: Sequence[str], out: str, overwrite: bool = False) -> int
     return merge(paths, out)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    from policies.cli import main as cli_main
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return int(text)
 
-    return cli_main(["convert", *(argv if argv is not None else __import__("sys").argv[1:])])
+
+def _print_report(report, text: str, as_json: bool) -> None:
+    print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
+
+
+def add_arguments(p: argparse.ArgumentParser, backend_names: Sequence[str] = ("maniskill", "robosuite")) -> None:
+    """The options of the conversion script (``dthrl convert`` and ``python -m demos.convert``)."""
+    p.add_argument("mode", choices=["dataset", "cross", "merge"])
+    p.add_argument("inputs", nargs="+", help="input files")
+    p.add_argument("--out", required=True, help="output file")
+    p.add_argument("--task", choices=["stack", "sort"], default=None, help="dataset: require that every input holds this task")
+    p.add_argument("--to", choices=backend_names, default="robosuite", help="cross: the target simulator")
+    p.add_argument("--count", type=_positive_int, default=None, help="cross: convert only the first COUNT episodes")
+    p.add_argument("--workers", type=_positive_int, default=1, help="cross: parallel simulator processes")
+    p.add_argument("--resume", action="store_true", help="cross: continue an interrupted conversion")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+
+def run(args: argparse.Namespace) -> int:
+    """Carry out the conversion ``args`` name (from :func:`add_arguments`) and print its report."""
+    if args.mode == "dataset":
+        r = to_dataset(args.inputs, args.out, task=args.task, overwrite=args.overwrite)
+        text = (f"wrote {r.out}: {r.episodes} episodes, {r.steps} macro steps, tasks {r.tasks}, "
+                f"qualities {r.qualities}, success {r.success_rate:.1%}")
+        _print_report(r, text, args.json)
+    elif args.mode == "cross":
+        if len(args.inputs) != 1:
+            raise ValueError("cross converts one file at a time")
+        r = cross_simulator(args.inputs[0], args.to, args.out, workers=args.workers, count=args.count,
+                                    resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
+        _print_report(r, format_collect(r), args.json)
+    else:
+        n = merge_native(args.inputs, args.out, overwrite=args.overwrite)
+        _print_report({"out": args.out, "episodes": n}, f"wrote {args.out}: {n} episodes", args.json)
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m demos.convert", description=__doc__.split("\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"demos.convert: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

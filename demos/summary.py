@@ -55,3 +55,18 @@ def format_inspect(s: dict) -> str:
     if s["description"]:
         lines.append(f"  made as               {s['description']}")
     return "\n".join(lines)
+
+
+def format_collect(r) -> str:
+    """The text report of a collection or cross-simulator conversion (a ``CollectReport``)."""
+    mix = ", ".join(f"{q} {n} ({r.success_by_quality[q]:.0%} success)" for q, n in r.qualities.items())
+    lines = [
+        f"wrote {r.out} ({r.backend}, {r.task}): {r.episodes} episodes, success {r.success_rate:.1%}",
+        f"  quality mix      {mix}",
+        f"  this run         {r.recorded_now} episodes in {r.seconds:.1f} s = {r.episodes_per_second:.2f} episodes/s "
+        f"with {r.workers} worker(s)",
+    ]
+    if r.extra:
+        by_q = ", ".join(f"{q} {v:.1%}" for q, v in r.extra["reproduced_by_quality"].items())
+        lines.append(f"  reproduced       {r.extra['reproduced']:.1%} of source outcomes ({by_q})")
+    return "\n".join(lines)

@@ -74,3 +74,30 @@ def state_with(state, held=None, cube=None, xyz=None):
         cubes[cube, :3] = xyz
         out[STATE_SLICES["cubes"]] = cubes.reshape(-1)
     return out
+
+
+def macro_episode(length, success, quality, seed, action=0):
+    """A hand-made stacking episode of ``length`` macro steps that always takes ``action``."""
+    from policies.core.state import STATE_DIM
+    from policies.data.dataset import MacroEpisode
+
+    states = np.zeros((length + 1, STATE_DIM), np.float32)
+    states[:, 0] = 1.0  # task one-hot: stack
+    states[:, 2] = np.arange(length + 1)  # something that tells the steps apart
+    actions = np.full(length, action, np.int64)
+    rewards = np.zeros(length, np.float32)
+    rewards[-1] = float(success)
+    return MacroEpisode("stack", 0, states, actions, np.full(length, 40, np.int32), rewards, np.ones(length, bool),
+                        quality, success, 4, seed, "maniskill")
+
+
+@pytest.fixture
+def tiny_macro_dataset(tmp_path):
+    """A training dataset of four hand-made episodes (no simulator): actions 1-4, one failure."""
+    from policies.data.dataset import write_dataset
+
+    eps = [macro_episode(4, True, "expert", 0, action=1), macro_episode(9, True, "suboptimal", 1, action=2),
+           macro_episode(6, False, "random", 2, action=3), macro_episode(5, True, "suboptimal", 3, action=4)]
+    path = str(tmp_path / "tiny.h5")
+    write_dataset(path, eps)
+    return path

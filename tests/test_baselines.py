@@ -8,24 +8,9 @@ from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
 from policies.core.state import STATE_DIM
 
 
-def _episode(length, success, quality, seed, action=0):
-    states = np.zeros((length + 1, STATE_DIM), np.float32)
-    states[:, 0] = 1.0  # task one-hot: stack
-    states[:, 2] = np.arange(length + 1)  # something that tells the steps apart
-    actions = np.full(length, action, np.int64)
-    rewards = np.zeros(length, np.float32)
-    rewards[-1] = float(success)
-    return MacroEpisode("stack", 0, states, actions, np.full(length, 40, np.int32), rewards, np.ones(length, bool),
-                        quality, success, 4, seed, "maniskill")
-
-
 @pytest.fixture
-def tiny(tmp_path):
-    eps = [_episode(4, True, "expert", 0, action=1), _episode(9, True, "suboptimal", 1, action=2),
-           _episode(6, False, "random", 2, action=3), _episode(5, True, "suboptimal", 3, action=4)]
-    path = str(tmp_path / "tiny.h5")
-    write_dataset(path, eps)
-    return path
+def tiny(tiny_macro_dataset):
+    return tiny_macro_dataset
 
 
 def test_filtered_bc_keeps_the_best_episodes_by_return_then_length(tiny):
@@ -44,8 +29,8 @@ def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
     from policies.methods.bc import BCConfig, train_bc
     from policies.evaluation.runner import load_macro_policy
 
-    r = train_bc(tiny, str(tmp_path / "bc"), BCConfig(filter_fraction=0.25, hidden=32, steps=200, batch_size=16, dropout=0.0),
-                 progress=False)
+    r = train_bc(BCConfig(filter_fraction=0.25, hidden=32, steps=200, batch_size=16, dropout=0.0), str(tmp_path / "bc"),
+                 tiny, progress=False)
     assert r["episodes_used"] == 1 and r["pairs"] == 4 and r["final_loss"] < 0.05
     policy = load_macro_policy(str(tmp_path / "bc" / "ckpt.pt"))
     policy.reset()
@@ -55,7 +40,7 @@ def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
     with pytest.raises(ValueError):
         BCConfig(filter_fraction=0.0)
     torch.save({"something": 1}, tmp_path / "other.pt")
-    with pytest.raises(ValueError, match="not an MTGC-DT checkpoint"):
+    with pytest.raises(ValueError, match="not a checkpoint"):
         load_macro_policy(str(tmp_path / "other.pt"))
 
 
@@ -145,5 +130,5 @@ def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
         learner.update(batch)
     q = learner.q(torch.as_tensor(s[:1]))[0]
     assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0) and torch.all(q >= -HORIZON)
-    _save(str(tmp_path), learner, "offline", {})
+    _save(str(tmp_path), learner, "offline", None, {})
     assert load_macro_policy(str(tmp_path / "ckpt.pt")).act(s[0]) == 3

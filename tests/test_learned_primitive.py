@@ -110,8 +110,138 @@ def test_shipped_policy_plugs_into_the_pick_primitive(backend):
 
 def test_a_missing_or_wrong_policy_file_is_refused(tmp_path):
     with pytest.raises(FileNotFoundError, match="train-primitive"):
-        ap.ApproachPolicy(str(tmp_path / "none.zip"))
+        ap.ApproachPolicy(str(tmp_path / "none.pt"))
     assert ap.load_approach("scripted") is None and ap.load_approach(None) is None
+    import torch
+
+    wrong = tmp_path / "wrong.pt"
+    torch.save({"format": "something-else", "state_dict": {}}, wrong)
+    with pytest.raises(ValueError, match="dthrl-approach"):
+        ap.ApproachPolicy(str(wrong))
+    payload = torch.load(ap.SHIPPED_APPROACH, map_location="cpu", weights_only=True)
+    payload["net_arch"] = [32, 32]  # weights of 64 x 64
+    torch.save(payload, wrong)
+    with pytest.raises(ValueError, match="do not fit net_arch"):
+        ap.ApproachPolicy(str(wrong))
+
+
+# ---- policy files are data: weights only, a file that would run code is refused ------------------
+def test_shipped_policy_is_weights_only_and_acts_as_sb3_predict():
+    import torch
+    from stable_baselines3 import PPO
+
+    payload = torch.load(ap.SHIPPED_APPROACH, map_location="cpu", weights_only=True)
+    assert payload["format"] == ap.APPROACH_FORMAT and payload["format_version"] == ap.APPROACH_FORMAT_VERSION
+    policy = ap.ApproachPolicy()
+    model = PPO.load(ap.SHIPPED_APPROACH_ZIP, device="cpu")  # the shipped, trusted save it was exported from
+    rng = np.random.default_rng(0)
+    lo, hi = np.array(ap.TARGET_BOX).T
+    for _ in range(50):
+        tcp, target = rng.uniform(lo - 0.05, hi + 0.05), rng.uniform(lo - 0.05, hi + 0.05)
+        expected, _ = model.predict(ap.approach_observation(tcp, target), deterministic=True)
+        np.testing.assert_array_equal(policy.act(tcp, target), np.asarray(expected, dtype=np.float64))
+    obs = rng.uniform(-4, 4, (500, 6)).astype(np.float32)  # the whole observation box, clipping included
+    np.testing.assert_array_equal(policy.predict(obs), model.predict(obs, deterministic=True)[0])
+
+
+def test_shipped_policy_is_the_export_of_the_shipped_zip(tmp_path):
+    import torch
+
+    header = ap.export_approach(ap.SHIPPED_APPROACH_ZIP, str(tmp_path / "approach.pt"))
+    assert header["net_arch"] == [64, 64] and header["activation"] == "tanh"
+    mine = torch.load(tmp_path / "approach.pt", map_location="cpu", weights_only=True)
+    shipped = torch.load(ap.SHIPPED_APPROACH, map_location="cpu", weights_only=True)
+    assert {k: v for k, v in mine.items() if k != "state_dict"} == {k: v for k, v in shipped.items() if k != "state_dict"}
+    assert mine["state_dict"].keys() == shipped["state_dict"].keys()
+    for key, tensor in shipped["state_dict"].items():
+        assert torch.equal(mine["state_dict"][key], tensor), key
+
+
+def test_inference_does_not_import_stable_baselines3():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from policies.primitives.approach import load_approach; "
+            "p = load_approach('learned'); p.act(np.zeros(3), np.ones(3) * 0.1); "
+            "assert 'stable_baselines3' not in sys.modules, 'SB3 imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+class _Payload:
+    """Unpickling this runs code: it creates ``path``."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.path!r}, 'w').close()",))
+
+
+def _crafted_files(tmp_path):
+    """Files that would run code (create ``marker``) if unpickled: a torch file and a raw pickle
+    named .pt, and a Stable-Baselines3-looking zip whose entries are the same pickles."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    marker = tmp_path / "marker"
+    torch_file, raw_pickle, sb3_zip = tmp_path / "crafted.pt", tmp_path / "raw.pt", tmp_path / "crafted.zip"
+    torch.save({"format": ap.APPROACH_FORMAT, "state_dict": _Payload(marker)}, torch_file)
+    raw_pickle.write_bytes(pickle.dumps(_Payload(marker)))
+    with zipfile.ZipFile(sb3_zip, "w") as zf:
+        zf.writestr("data", '{"policy_class": {":type:": "x", ":serialized:": "' +
+                    __import__("base64").b64encode(pickle.dumps(_Payload(marker))).decode() + '"}}')
+        zf.writestr("policy.pth", torch_file.read_bytes())
+    return marker, {"torch": torch_file, "pickle": raw_pickle, "zip": sb3_zip}
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+@pytest.mark.parametrize("kind", ["torch", "pickle", "zip"])
+def test_a_file_that_would_run_code_is_refused_in_one_line(tmp_path, kind):
+    import pickle
+
+    marker, files = _crafted_files(tmp_path)
+    pickle.loads(pickle.dumps(_Payload(tmp_path / "check")))  # the payload works when unpickled
+    assert (tmp_path / "check").exists()
+    path = str(files[kind])
+    for load in (ap.load_approach, ap.ApproachPolicy):
+        with pytest.raises(ValueError) as caught:
+            load(path)
+        assert "\n" not in str(caught.value)
+        assert ("export-approach" if kind == "zip" else "not weights-only") in str(caught.value)
+    assert not marker.exists(), "the file's code ran"
+
+
+def test_the_shipped_zip_is_refused_for_inference_with_the_way_out():
+    with pytest.raises(ValueError, match="export-approach"):
+        ap.load_approach(ap.SHIPPED_APPROACH_ZIP)
+
+
+def test_export_reads_an_untrusted_zip_without_running_it(tmp_path):
+    marker, files = _crafted_files(tmp_path)
+    with pytest.raises(ValueError, match="not weights-only"):
+        ap.export_approach(str(files["zip"]), str(tmp_path / "out.pt"))
+    assert not marker.exists() and not (tmp_path / "out.pt").exists()
+
+
+@pytest.mark.parametrize("kind", ["torch", "zip"])
+def test_cli_refuses_a_file_that_would_run_code_before_any_simulator(tmp_path, capsys, monkeypatch, kind):
+    import maniskill_dthrl.controller as ms
+
+    from policies.cli import main
+
+    def no_simulator(*args, **kwargs):
+        raise AssertionError("a simulator was started before the policy file was checked")
+
+    monkeypatch.setattr(ms, "gym", type("NoGym", (), {"make": staticmethod(no_simulator)}))
+    marker, files = _crafted_files(tmp_path)
+    argv = ["expert", "--task", "stack", "--episodes", "1", "--approach", str(files[kind]), "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("dthrl expert: error:")
+    assert ("export-approach" if kind == "zip" else "not weights-only") in err
+    assert not marker.exists(), "the file's code ran"
 
 
 # ---- perception: the camera model ----------------------------------------------------------------

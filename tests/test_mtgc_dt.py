@@ -90,7 +90,8 @@ def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
 
 def test_packed_rows_compute_what_the_episodes_compute_alone():
     from policies.data.sequences import pack_rows
-    from policies.methods.mtgc_dt import TrainConfig, _batch, loss_terms
+    from policies.data.batching import make_batch
+    from policies.methods.mtgc_dt import TrainConfig, loss_terms
 
     assert pack_rows(np.array([20, 4, 12, 16, 9]), 32) == [[0, 2], [3, 4, 1]]
     with pytest.raises(ValueError):
@@ -107,7 +108,7 @@ def test_packed_rows_compute_what_the_episodes_compute_alone():
     for variant in ("rtg", "goal_pel"):
         cfg = TrainConfig(variant=variant, embed_dim=32, layers=2, heads=2, dropout=0.0)
         model = MTGCDT(cfg.model_config(12)).eval()
-        packed, padded = _batch(seq, idx, torch.device("cpu")), _batch(seq, idx, torch.device("cpu"), pack=False)
+        packed, padded = make_batch(seq, idx, torch.device("cpu")), make_batch(seq, idx, torch.device("cpu"), pack=False)
         assert packed["mask"].numel() < padded["mask"].numel()
         a, b = loss_terms(model, packed, cfg), loss_terms(model, padded, cfg)
         assert all(torch.allclose(a[k], b[k], atol=1e-5) for k in a)
@@ -179,12 +180,13 @@ def test_hindsight_relabelling_and_detours():
 
 
 def test_checkpoint_round_trip(tmp_path):
-    from policies.methods.mtgc_dt import load_policy_model, save_checkpoint
+    from policies.methods.checkpoint import make_checkpoint, save_checkpoint
+    from policies.methods.mtgc_dt import load_policy_model
 
     torch.manual_seed(0)
     model = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()
     path = str(tmp_path / "ckpt.pt")
-    save_checkpoint(path, {"model": model.state_dict(), "model_config": model.cfg.to_dict()})
+    save_checkpoint(path, make_checkpoint("mtgc_dt", {}, model.state_dict(), None, {"model_config": model.cfg.to_dict()}))
     loaded, _ = load_policy_model(path)
     inputs = _inputs()
     assert torch.equal(model(*inputs), loaded(*inputs))
@@ -198,35 +200,36 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
     from demos.collect import CollectionSpec, collect
     from demos.convert import to_dataset
     from policies.cli import main
-    from policies.methods.mtgc_dt import TrainConfig, file_sha256, train
+    from policies.methods.checkpoint import file_sha256, load_checkpoint
+    from policies.methods.mtgc_dt import TrainConfig, train
 
     demo = str(tmp_path / "stack.h5")
     collect(CollectionSpec("stack", episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3), out=demo, progress=False)
     data = str(tmp_path / "data.h5")
     to_dataset([demo], data)
     cfg = TrainConfig(embed_dim=16, layers=1, heads=2, steps=20, batch_size=4, checkpoint_every=10)
-    result = train(data, str(tmp_path / "run"), cfg, progress=False)
-    assert result.steps == 20 and np.isfinite(result.final_loss) and result.tokens_per_second > 0
-    ckpt = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False)
-    assert ckpt["dataset_sha256"] == file_sha256(data) and ckpt["train_config"]["steps"] == 20
+    result = train(cfg, str(tmp_path / "run"), data, progress=False)
+    assert result["steps"] == 20 and np.isfinite(result["final_loss"]) and result["tokens_per_second"] > 0
+    ckpt = load_checkpoint(str(tmp_path / "run" / "ckpt.pt"))
+    assert ckpt["kind"] == "mtgc_dt" and ckpt["dataset_sha256"] == file_sha256(data) and ckpt["config"]["steps"] == 20
     assert (tmp_path / "run" / "ckpt_10.pt").exists()
     with pytest.raises(ValueError, match="resume"):
-        train(data, str(tmp_path / "run"), cfg, progress=False)
+        train(cfg, str(tmp_path / "run"), data, progress=False)
     with pytest.raises(ValueError, match="configuration"):
-        train(data, str(tmp_path / "run"), TrainConfig(**{**cfg.__dict__, "lr": 1e-3}), resume=True, progress=False)
+        train(TrainConfig(**{**cfg.__dict__, "lr": 1e-3}), str(tmp_path / "run"), data, resume=True, progress=False)
     # a run stopped at step 10 and resumed to 20 ends exactly where the uninterrupted one did
     part = tmp_path / "run2"
-    train(data, str(part), TrainConfig(**{**cfg.__dict__, "steps": 10}), progress=False)
-    train(data, str(part), cfg, resume=True, progress=False)
-    a, b = torch.load(tmp_path / "run" / "ckpt.pt", weights_only=False), torch.load(part / "ckpt.pt", weights_only=False)
-    assert b["step"] == 20 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    train(TrainConfig(**{**cfg.__dict__, "steps": 10}), str(part), data, progress=False)
+    train(cfg, str(part), data, resume=True, progress=False)
+    a, b = load_checkpoint(str(tmp_path / "run" / "ckpt.pt")), load_checkpoint(str(part / "ckpt.pt"))
+    assert b["meta"]["step"] == 20 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
     # learning curves: the simulator evaluation hook writes history.jsonl
     from policies.evaluation.runner import learning_curve_evaluator
 
     curve = learning_curve_evaluator("maniskill", episodes=1)
     try:
-        train(data, str(tmp_path / "curve"), TrainConfig(**{**cfg.__dict__, "eval_every": 10}), progress=False,
+        train(TrainConfig(**{**cfg.__dict__, "eval_every": 10}), str(tmp_path / "curve"), data, progress=False,
               evaluate_fn=curve)
     finally:
         curve.close()
@@ -245,13 +248,15 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
 
 
 def test_the_shipped_checkpoint_loads_and_acts():
-    from policies.evaluation.runner import DTPolicy
     from policies.core.tasks import get_task
+    from policies.models.policy import DTPolicy
     from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT, load_policy_model
     from tests.conftest import stack_config
 
     model, ckpt = load_policy_model(SHIPPED_CHECKPOINT)
-    assert model.cfg.variant == "goal_pel" and len(ckpt["dataset_sha256"]) == 64 and "optimizer" not in ckpt
+    assert model.cfg.variant == "goal_pel" and len(ckpt["dataset_sha256"]) == 64 and "resume" not in ckpt
+    assert ckpt["format_version"] == 1 and ckpt["kind"] == "mtgc_dt"
+    assert not any(isinstance(v, str) and v.startswith("/") for v in ckpt["meta"].values())  # no machine paths
     task = get_task("stack")
     policy = DTPolicy(model)
     state = task.initial_state(stack_config(order=(2, 0, 1)))

@@ -19,7 +19,7 @@ def tiny_dataset(tmp_path_factory):
 
 
 def _tiny_plan(tmp_path):
-    from policies.experiments import reproduce
+    from policies.experiments import reproduce as results
 
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
                                tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
@@ -29,10 +29,11 @@ def _tiny_plan(tmp_path):
 
 def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_path, monkeypatch):
     from demos import collect as collect_module
+    from dataclasses import replace
+
     from policies.evaluation import runner as evaluate
     from policies.experiments import reproduce as results
-    from policies.methods import bc, hac
-    from policies.methods import mtgc_dt as train
+    from policies.methods import registry
 
     plan = _tiny_plan(tmp_path)
     out = tmp_path / "docs" / "RESULTS.md"
@@ -79,8 +80,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     def refuse(*args, **kwargs):
         raise AssertionError("should have been cached")
 
-    for module, name in ((train, "train"), (evaluate, "evaluate_checkpoint"), (bc, "train_bc"),
-                         (hac, "train_hac_offline"), (hac, "train_hac_online"), (collect_module, "collect")):
+    for name in registry.method_names():  # every method's training, through the registry
+        monkeypatch.setitem(registry._METHODS, name, replace(registry.get_method(name), train=refuse))
+    for module, name in ((evaluate, "evaluate_checkpoint"), (collect_module, "collect")):
         monkeypatch.setattr(module, name, refuse)
     again = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False,
                                   bench=False, progress=False)
@@ -94,7 +96,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
 def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path):
     from demos.collect import CollectionSpec, collect
-    from policies.experiments import reproduce
+    from policies.experiments import reproduce as results
 
     plan = _tiny_plan(tmp_path)
     spec = results.DataSpec("maniskill", "maniskill")
@@ -105,14 +107,17 @@ def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path)
 
 
 def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeypatch):
+    from dataclasses import replace
+
     from policies.experiments import reproduce as results
-    from policies.methods import mtgc_dt as train
+    from policies.methods import registry
 
     plan = results.ResultsPlan(steps=2, eval_every=2, curve_episodes=1, embed_dim=8)
     spec = results.RunSpec("maniskill_goal", "maniskill", variant="goal")
     first = results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
     assert first["steps"] == 2
-    monkeypatch.setattr(train, "train", lambda *a, **k: (_ for _ in ()).throw(AssertionError("retrained")))
+    monkeypatch.setitem(registry._METHODS, "mtgc_dt", replace(registry.get_method("mtgc_dt"),
+                        train=lambda *a, **k: (_ for _ in ()).throw(AssertionError("retrained"))))
     assert results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False) == first
     plan.steps = 3  # longer training continues the run
     with pytest.raises(AssertionError, match="retrained"):

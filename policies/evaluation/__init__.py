@@ -1,0 +1,2 @@
+"""Evaluation of high-level policies: metrics, the episode runner (worker processes, learning
+curves) and videos."""

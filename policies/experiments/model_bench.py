@@ -34,8 +34,9 @@ import torch
 import torch.nn.functional as F
 
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
-from policies.models.mtgc_dt import MTGCDT, OBSERVED_DIM, _OBSERVED
-from policies.methods.mtgc_dt import MAX_STEPS, TrainConfig, _batch, loss_terms, make_optimizer
+from policies.data.batching import MAX_STEPS, make_batch
+from policies.methods.mtgc_dt import TrainConfig, loss_terms, make_optimizer
+from policies.models.mtgc_dt import MTGCDT, OBSERVED, OBSERVED_DIM
 
 PEER_PACKAGE = "transformers"
 
@@ -80,7 +81,7 @@ def _peer_inputs(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     prev = torch.zeros(*actions.shape, NUM_MACRO_ACTIONS)
     prev[:, 1:] = F.one_hot(actions[:, :-1], NUM_MACRO_ACTIONS).float()
     return {
-        "states": batch["states"][..., _OBSERVED], "actions": prev,
+        "states": batch["states"][..., OBSERVED], "actions": prev,
         "rewards": torch.zeros(*actions.shape, 1), "returns_to_go": batch["rtg"].unsqueeze(-1),
         "timesteps": batch["timesteps"], "attention_mask": batch["mask"].long(),
     }
@@ -129,7 +130,7 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
     from tqdm import tqdm
 
     from policies.data.dataset import load_dataset
-    from policies.evaluation.runner import DTPolicy
+    from policies.models.policy import DTPolicy
     from policies.data.sequences import build_sequences
 
     s = settings or BenchSettings()
@@ -143,9 +144,9 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
     draws = [rng.integers(len(seq), size=s.batch_size) for _ in range(s.warmup + s.train_steps)]
     # The same episodes for every model: ours packs them into rows (its training layout), the
     # peer takes them one per row, right-padded (the layout it supports).
-    packed = [_batch(seq, idx, cpu) for idx in draws]
-    padded = [_batch(seq, idx, cpu, pack=False) for idx in draws]
-    decision = _batch(seq, np.array([int(np.argmax(seq.mask.sum(1) >= s.context))]), cpu, pack=False)
+    packed = [make_batch(seq, idx, cpu) for idx in draws]
+    padded = [make_batch(seq, idx, cpu, pack=False) for idx in draws]
+    decision = make_batch(seq, np.array([int(np.argmax(seq.mask.sum(1) >= s.context))]), cpu, pack=False)
     decision = {k: v[:, : s.context] for k, v in decision.items()}
 
     ours = {}

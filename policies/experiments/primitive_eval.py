@@ -46,17 +46,20 @@ def evaluate_approach(
 ) -> ApproachReport:
     """Run the learned approach and the scripted one from the same starts to the same targets.
 
+    ``policy``: a weights-only approach policy ``.pt`` (default: the shipped one); a ``.zip`` or
+    a file that would unpickle code is refused with a ``ValueError`` before any simulator starts.
     Target k: the scene of seed ``seed + k``, the TCP moved (scripted, not counted) to a random
     start in ``TARGET_BOX``, then a random target; both approaches get ``MAX_REACH_STEPS``."""
     from tqdm import tqdm
 
     from policies.primitives.approach_env import ApproachEnv
 
+    policy_net = ap.ApproachPolicy(policy)  # first: a refused file stops here, before any simulator
     start = time.perf_counter()
     results = {}
     for mode in ("learned", "scripted"):
         env = ApproachEnv(backend=backend, random_start=True)
-        learned = ap.ApproachPolicy(policy) if mode == "learned" else None
+        learned = policy_net if mode == "learned" else None
         outcomes = []
         bar = tqdm(range(targets), desc=f"approach {mode}/{backend}", unit="target", disable=not progress, leave=False)
         for k in bar:

@@ -41,6 +41,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Optional
 
+from policies.methods import get_method
+from policies.methods.checkpoint import file_sha256
+
 VARIANT_ORDER = ("rtg", "goal", "goal_pel")
 TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
@@ -82,6 +85,23 @@ class ResultsPlan:
     base_seed: int = 100_000
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
+
+    def budget(self, spec: "RunSpec", scale: float = 1.0) -> dict:
+        """The config fields this plan sets for ``spec``'s method (training length, learning-curve
+        rate); a method it does not list trains with its defaults."""
+        if spec.method == "mtgc_dt":
+            steps = max(1, round(self.steps * scale))
+            return {"variant": spec.variant, "steps": steps, "eval_every": self.eval_every if spec.curve else 0,
+                    "checkpoint_every": max(steps // 3, 1)}
+        if spec.method == "bc":
+            return {"steps": max(1, round(self.bc_steps * scale))}
+        if spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
+            return {"updates": self.hac_updates}
+        if spec.method == "hac_online":
+            return {"updates": self.hac_updates, "env_steps": self.hac_env_steps,
+                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, self.hac_env_steps // 4)),
+                    "eval_every": max(1, self.hac_env_steps // self.hac_curve_points) if spec.curve else 0}
+        return {}
 
     @classmethod
     def quick(cls) -> "ResultsPlan":
@@ -235,30 +255,16 @@ def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
 
 
 def run_config(spec: RunSpec, plan: ResultsPlan):
-    """The method's config for ``spec`` under ``plan`` (TrainConfig, BCConfig or HACConfig)."""
-    from policies.methods.bc import BCConfig
-    from policies.methods.hac import HACConfig
-    from policies.methods.mtgc_dt import TrainConfig
-
+    """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
+    it (``plan.budget``), then the spec's overrides."""
+    method = get_method(spec.method)
     over = dict(spec.overrides)
     scale = over.pop("steps_scale", 1.0)
-    if spec.method == "mtgc_dt":
-        steps = max(1, round(plan.steps * scale))
-        cfg = TrainConfig(variant=spec.variant, steps=steps, eval_every=plan.eval_every if spec.curve else 0,
-                          checkpoint_every=max(steps // 3, 1), **over)
-        if plan.embed_dim is not None:
-            cfg.embed_dim, cfg.heads = plan.embed_dim, 2
-    elif spec.method == "bc":
-        cfg = BCConfig(steps=max(1, round(plan.bc_steps * scale)), **over)
-    elif spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
-        cfg = HACConfig(updates=plan.hac_updates, **over)
-    elif spec.method == "hac_online":
-        cfg = HACConfig(updates=plan.hac_updates, env_steps=plan.hac_env_steps, **over)
-        cfg.learning_starts = min(cfg.learning_starts, max(1, plan.hac_env_steps // 4))
-    else:
-        raise ValueError(f"unknown method {spec.method!r}")
-    if spec.method != "mtgc_dt" and plan.embed_dim is not None:
-        cfg.hidden = plan.embed_dim
+    cfg = method.config(**{**plan.budget(spec, scale), **over})
+    if plan.embed_dim is not None:  # tiny networks for the tests
+        for name, value in (("embed_dim", plan.embed_dim), ("heads", 2), ("hidden", plan.embed_dim)):
+            if hasattr(cfg, name):
+                setattr(cfg, name, value)
     return cfg
 
 
@@ -291,41 +297,30 @@ def _machine() -> str:
 def _train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, progress: bool) -> dict:
     """Train ``spec`` into ``folder`` (``ckpt.pt``, ``summary.json``), or return the summary of the
     same run finished before."""
-    from policies.methods import bc, hac
     from policies.evaluation.runner import learning_curve_evaluator
-    from policies.methods.mtgc_dt import train
 
+    method = get_method(spec.method)
     cfg = run_config(spec, plan)
-    config_key = "train_config" if spec.method == "mtgc_dt" else "config"
     summary_path = os.path.join(folder, "summary.json")
     if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
         with open(summary_path) as f:
             summary = json.load(f)
-        if summary.get(config_key) == asdict(cfg) and summary["dataset"] == dataset:
+        if summary.get("config") == asdict(cfg) and summary["dataset"] == dataset:
             return summary  # finished before: keep its figures (and its training time)
     evaluate_fn = learning_curve_evaluator("maniskill", plan.curve_episodes) if spec.curve else None
     start = time.perf_counter()
     try:
-        if spec.method == "mtgc_dt":
-            result = train(dataset, folder, cfg, resume=True, progress=progress, evaluate_fn=evaluate_fn)
-            extra = {"steps": result.steps, "final_loss": result.final_loss, "history": result.history,
-                     "tokens_per_second": result.tokens_per_second}
-        elif spec.method == "bc":
-            extra = bc.train_bc(dataset, folder, cfg, progress=progress)
-        elif spec.method == "hac_offline":
-            extra = hac.train_hac_offline(dataset, folder, cfg, progress=progress)
-        else:
-            extra = hac.train_hac_online(folder, cfg, progress=progress, evaluate_fn=evaluate_fn,
-                                         eval_every=max(1, plan.hac_env_steps // plan.hac_curve_points))
+        extra = method.train(cfg, folder, dataset if method.needs_dataset else None, resume=True, progress=progress,
+                             evaluate_fn=evaluate_fn)
     finally:
         if evaluate_fn is not None:
             evaluate_fn.close()
+    extra = dict(extra)
     extra.setdefault("history", [])
-    extra.setdefault("steps", extra.get("updates", cfg.steps if hasattr(cfg, "steps") else 0))
     if "seconds" in extra:  # the method's own training time (HAC: without its learning-curve episodes)
         extra["train_seconds"] = extra.pop("seconds")
     summary = {**extra, "name": spec.name, "method": spec.method, "variant": spec.variant, "dataset": dataset,
-               "dataset_backend": spec.backend, "seconds": time.perf_counter() - start, config_key: asdict(cfg)}
+               "dataset_backend": spec.backend, "seconds": time.perf_counter() - start, "config": asdict(cfg)}
     with open(summary_path, "w") as f:
         json.dump(summary, f, indent=1)
     return summary
@@ -340,7 +335,6 @@ def _eval_path(runs_dir: str, run: str, backend: str, task: str, plan: ResultsPl
 def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, path: str, progress: bool,
                  setting: str = "final") -> dict:
     from policies.evaluation.runner import evaluate_checkpoint
-    from policies.methods.mtgc_dt import file_sha256
 
     seeds, episodes, base_seed = plan.eval_size(setting)
     key = {"checkpoint_sha256": file_sha256(checkpoint), "backend": backend, "task": task,
@@ -538,7 +532,7 @@ def plot_learning_curves(trained: dict, path: str) -> Optional[str]:
     task (columns) and variant (lines); None when no run has a learning curve."""
     curves = {r["variant"]: r["history"] for r in trained.values()
               if r["history"] and r.get("method", "mtgc_dt") == "mtgc_dt" and r["dataset_backend"] == "maniskill"
-              and r["train_config"]["relabel"] and r["train_config"]["task_embedding"]}
+              and r["config"]["relabel"] and r["config"]["task_embedding"]}
     if not curves:
         return None
     lines = [(v, [h["step"] for h in curves[v]], curves[v], "-") for v in VARIANT_ORDER if v in curves]
@@ -679,17 +673,8 @@ def _row(r: dict) -> str:
 
 
 def _describe_config(run: dict) -> str:
-    """The settings that tell a run's candidates apart."""
-    method = run.get("method", "mtgc_dt")
-    if method == "mtgc_dt":
-        return f"{run['train_config']['steps']} steps"
-    cfg = run["config"]
-    if method == "bc":
-        return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
-                + (", relabelled" if cfg["relabel"] else ""))
-    if method == "hac_offline":
-        return f"{cfg['updates']} updates, lr {cfg['lr']:g}"
-    return f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, epsilon {cfg['epsilon']}"
+    """The settings that tell a run's candidates apart (the method's own description)."""
+    return get_method(run.get("method", "mtgc_dt")).describe(run["config"])
 
 
 def _figure_link(figure: Optional[str], out: str, alt: str) -> list[str]:
@@ -727,7 +712,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     for name, d in results["datasets"].items():
         lines.append(f"| `{d['path']}` | {BACKEND_LABEL[d['backend']]} | {100 * d['expert_share']:.1f} % | {d['noise']} | "
                      f"{d['episodes']} | {d['macro_steps']} | {100 * d['success_rate']:.1f} % |")
-    cfg = runs["maniskill_goal_pel"]["train_config"]
+    cfg = runs["maniskill_goal_pel"]["config"]
     bc, hac = runs["maniskill_bc"]["config"], runs["maniskill_hac_offline"]["config"]
     lines += [
         "",

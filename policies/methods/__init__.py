@@ -1,0 +1,17 @@
+"""High-level learners behind one registry (``policies.methods.registry``): MTGC-DT (``mtgc_dt``),
+BC and filtered BC (``bc``), HAC offline and online (``hac_offline``, ``hac_online``); one
+checkpoint format for all (``policies.methods.checkpoint``)."""
+
+from policies.methods import bc, hac, mtgc_dt  # noqa: F401  (register the built-in methods)
+from policies.methods.checkpoint import load_checkpoint
+from policies.methods.registry import Method, get_method, method_names, register
+from policies.models.policy import MacroPolicy
+
+
+def load_policy(path: str) -> MacroPolicy:
+    """The greedy policy of the checkpoint file ``path``, whatever method wrote it."""
+    ckpt = load_checkpoint(path)
+    return get_method(ckpt["kind"]).load_policy(ckpt)
+
+
+__all__ = ["Method", "get_method", "load_checkpoint", "load_policy", "method_names", "register"]

@@ -11,7 +11,7 @@ episodes are hindsight-relabelled with the goal they achieved, as MTGC-DT's goal
 The network is an MLP from the whole abstract state (task and goal blocks included, so one model
 serves both tasks and every goal) to the macro-action logits; no history. Same data, same
 macro-action vocabulary and the same evaluation (``dthrl eval --checkpoint OUT/ckpt.pt``) as
-MTGC-DT. Checkpoints carry ``kind = "bc"``, the config and the dataset's SHA-256.
+MTGC-DT. Checkpoints carry ``kind = "bc"`` (``policies.methods.checkpoint``).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -27,10 +28,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
-from policies.evaluation.runner import GreedyStatePolicy
-from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.data.sequences import hindsight
-from policies.core.state import STATE_DIM
+from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
+from policies.methods.registry import Method, register, setting
+from policies.models.mlp import state_mlp
+from policies.models.policy import GreedyStatePolicy
 
 KIND = "bc"
 
@@ -39,15 +41,14 @@ KIND = "bc"
 class BCConfig:
     """Hyperparameters of a BC run (stored in its checkpoint)."""
 
-    filter_fraction: float = 1.0
-    """Share of episodes kept, best first (1.0: plain BC)."""
-    relabel: bool = False
-    """Hindsight-relabel the kept failed episodes (``policies.data.sequences.hindsight``)."""
-    hidden: int = 256
-    layers: int = 2
-    dropout: float = 0.1
-    steps: int = 3000
-    batch_size: int = 256
+    filter_fraction: float = setting(1.0, "keep the best share of episodes (by return, then length); 1 = plain BC",
+                                     check="fraction")
+    relabel: bool = setting(False, "hindsight-relabel the kept failed episodes (goal-conditioned BC)")
+    hidden: int = setting(256, check="positive")
+    layers: int = setting(2, check="positive")
+    dropout: float = setting(0.1, check="fraction")
+    steps: int = setting(3000, "gradient steps", check="positive")
+    batch_size: int = setting(256, check="positive")
     lr: float = 1e-3
     weight_decay: float = 1e-4
     seed: int = 0
@@ -55,18 +56,6 @@ class BCConfig:
     def __post_init__(self):
         if not 0.0 < self.filter_fraction <= 1.0:
             raise ValueError(f"filter_fraction must be in (0, 1], got {self.filter_fraction}")
-
-
-def state_mlp(hidden: int, layers: int, dropout: float = 0.0) -> nn.Sequential:
-    """(B, STATE_DIM) -> (B, NUM_MACRO_ACTIONS): ``layers`` ReLU layers of width ``hidden``
-    (each followed by dropout when ``dropout`` > 0), then a linear head. BC's and HAC's network."""
-    modules: list[nn.Module] = []
-    width = STATE_DIM
-    for _ in range(layers):
-        modules += [nn.Linear(width, hidden), nn.ReLU()] + ([nn.Dropout(dropout)] if dropout > 0 else [])
-        width = hidden
-    modules.append(nn.Linear(width, NUM_MACRO_ACTIONS))
-    return nn.Sequential(*modules)
 
 
 class BCNet(nn.Module):
@@ -106,15 +95,16 @@ def step_pairs(episodes: list[MacroEpisode]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.int64)
 
 
-def train_bc(dataset_path: str, out: str, cfg: BCConfig, progress: bool = True) -> dict:
-    """Train a BC policy; writes ``out/ckpt.pt`` and returns a summary."""
+def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
+             evaluate_fn=None, backend: str = "maniskill") -> dict:
+    """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
+    summary. A finished run is trained again (BC is short); ``evaluate_fn`` and ``backend`` are unused."""
     from tqdm import tqdm
 
-    from policies.methods.mtgc_dt import file_sha256, save_checkpoint
-
+    if dataset is None:
+        raise ValueError("BC trains on a dataset: pass --dataset")
     os.makedirs(out, exist_ok=True)
-    dataset = load_dataset(dataset_path)
-    episodes = training_episodes(dataset, cfg)
+    episodes = training_episodes(load_dataset(dataset), cfg)
     states, actions = step_pairs(episodes)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -131,21 +121,22 @@ def train_bc(dataset_path: str, out: str, cfg: BCConfig, progress: bool = True) 
         optim.step()
         loss_value = float(loss.detach())
     seconds = time.perf_counter() - start
-    save_checkpoint(os.path.join(out, "ckpt.pt"), {
-        "kind": KIND, "model": model.state_dict(), "bc_config": asdict(cfg), "step": cfg.steps,
-        "dataset": os.path.abspath(dataset_path), "dataset_sha256": file_sha256(dataset_path),
-        "episodes_used": int(len(episodes)), "pairs": int(len(x)),
-    })
-    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds,
-            "episodes_used": int(len(episodes)), "pairs": int(len(x))}
+    used = {"episodes_used": int(len(episodes)), "pairs": int(len(x))}
+    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
+        KIND, asdict(cfg), model.state_dict(), file_sha256(dataset), meta={"step": cfg.steps, **used}))
+    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": [], **used}
 
 
 def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
-    model = BCNet(BCConfig(**ckpt["bc_config"]))
+    model = BCNet(METHOD.config_from_dict(ckpt["config"]))
     model.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(model)
 
 
-def is_bc_checkpoint(ckpt: dict) -> bool:
-    return ckpt.get("kind") == KIND
+def describe(cfg: dict) -> str:
+    return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
+            + (", relabelled" if cfg["relabel"] else ""))
 
+
+METHOD = register(Method(KIND, "BC", BCConfig, train=train_bc, load_policy=bc_policy_from_checkpoint,
+                         describe_config=describe))

@@ -41,15 +41,17 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.core import geometry as g
-from policies.methods.bc import state_mlp
-from policies.evaluation.runner import GreedyStatePolicy
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
-from policies.data.sequences import achieved_goal, with_goal
 from policies.core.state import STATE_DIM, STATE_SLICES
+from policies.data.dataset import load_dataset
+from policies.data.sequences import achieved_goal, with_goal
+from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
+from policies.methods.registry import Method, register, setting
+from policies.models.mlp import state_mlp
+from policies.models.policy import GreedyStatePolicy
 from policies.core.tasks import (TASK_NAMES, SymbolicState, get_task, inapplicable_reason, symbolic_goal_reached, symbolic_state,
                     symbolic_transition)
 
-KIND = "hac"
 HORIZON = 20
 """H: the critic's bound and the subgoal-testing penalty (the longer task's macro-step limit)."""
 
@@ -58,19 +60,20 @@ HORIZON = 20
 class HACConfig:
     """Hyperparameters of a HAC run (stored in its checkpoint)."""
 
-    hidden: int = 256
-    layers: int = 2
+    hidden: int = setting(256, check="positive")
+    layers: int = setting(2, check="positive")
     lr: float = 1e-3
-    gamma: float = 0.98
+    gamma: float = setting(0.98, check="fraction")
     batch_size: int = 256
     target_tau: float = 0.05
     her_future: int = 4
     """Hindsight goals per transition (achieved later in the same episode)."""
-    updates: int = 5000
+    updates: int = setting(5000, "offline: gradient updates", check="positive")
     """Gradient updates (offline), or the cap on them (online: ``updates_per_step`` per macro step)."""
+    eval_every: int = setting(0, "a learning-curve point every this many updates (offline) or macro steps (online); 0: none")
     # online only
-    env_steps: int = 8000
-    epsilon: float = 0.2
+    env_steps: int = setting(8000, "online: macro steps in the simulator", check="positive")
+    epsilon: float = setting(0.2, "online: exploration rate", check="fraction")
     learning_starts: int = 200
     updates_per_step: int = 2
     buffer_size: int = 200_000
@@ -197,13 +200,10 @@ def _sample(buffer: Transitions, rng: np.random.Generator, size: int) -> Transit
     return buffer.take(rng.integers(len(buffer), size=size))
 
 
-def _save(out: str, learner: HACLearner, mode: str, extra: dict) -> str:
-    from policies.methods.mtgc_dt import save_checkpoint
-
-    os.makedirs(out, exist_ok=True)
+def _save(out: str, learner: HACLearner, mode: str, dataset_sha256: Optional[str], meta: dict) -> str:
     path = os.path.join(out, "ckpt.pt")
-    save_checkpoint(path, {"kind": KIND, "mode": mode, "model": learner.q.state_dict(), "hac_config": asdict(learner.cfg),
-                           "updates": learner.updates, **extra})
+    save_checkpoint(path, make_checkpoint(f"hac_{mode}", asdict(learner.cfg), learner.q.state_dict(), dataset_sha256,
+                                          meta={"updates": learner.updates, **meta}))
     return path
 
 
@@ -230,45 +230,47 @@ class _Curve:
             self.next += self.every
 
 
-def train_hac_offline(dataset_path: str, out: str, cfg: HACConfig, progress: bool = True, evaluate_fn=None,
-                      eval_every: int = 0) -> dict:
+def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
+                      progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
     """HAC from the dataset's episodes only (the offline variant); a learning curve every
-    ``eval_every`` updates with ``evaluate_fn``."""
+    ``cfg.eval_every`` updates with ``evaluate_fn``. ``resume`` and ``backend`` are unused."""
     from tqdm import tqdm
 
-    from policies.data.dataset import load_dataset
-    from policies.methods.mtgc_dt import file_sha256
-
+    if dataset is None:
+        raise ValueError("HAC offline trains on a dataset: pass --dataset")
+    dataset_path = dataset
+    os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     dataset = load_dataset(dataset_path)
     buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in dataset.episodes()
                                  if ep.length])
     learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, eval_every)
+    curve = _Curve(evaluate_fn, cfg.eval_every)
     start, loss = time.perf_counter(), float("nan")
     for _ in tqdm(range(cfg.updates), desc="train hac (offline)", unit="update", disable=not progress):
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
         curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
     seconds = time.perf_counter() - start - curve.seconds
-    _save(out, learner, "offline", {"dataset": os.path.abspath(dataset_path), "dataset_sha256": file_sha256(dataset_path),
-                                    "transitions": len(buffer)})
-    return {"out": out, "mode": "offline", "updates": learner.updates, "transitions": len(buffer), "final_loss": loss,
+    _save(out, learner, "offline", file_sha256(dataset_path), {"transitions": len(buffer)})
+    return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer), "final_loss": loss,
             "seconds": seconds, "curve_seconds": curve.seconds,
             "history": curve.history}
 
 
-def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progress: bool = True, evaluate_fn=None,
-                     eval_every: int = 0) -> dict:
-    """HAC trained by acting in the simulator: ``cfg.env_steps`` macro steps in all, episodes
+def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
+                     progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
+    """HAC trained by acting in ``backend``: ``cfg.env_steps`` macro steps in all, episodes
     alternating between the tasks, simulator seeds 500000 + episode; a learning curve after the
-    episode that crosses each ``eval_every`` macro steps (its point at the steps taken by then)."""
+    episode that crosses each ``cfg.eval_every`` macro steps (its point at the steps taken by then).
+    ``dataset`` and ``resume`` are unused."""
     import gymnasium as gym
     from tqdm import tqdm
 
+    os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
     learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, eval_every)
+    curve = _Curve(evaluate_fn, cfg.eval_every)
     buffer = Transitions.concat([])
     steps = control = episodes = successes = 0
     loss = float("nan")
@@ -311,17 +313,22 @@ def train_hac_online(out: str, cfg: HACConfig, backend: str = "maniskill", progr
     seconds = time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}
-    _save(out, learner, "online", summary)
-    return {"out": out, "mode": "online", "updates": learner.updates, "final_loss": loss, "seconds": seconds,
+    _save(out, learner, "online", None, summary)
+    return {"out": out, "mode": "online", "steps": learner.updates, "updates": learner.updates, "final_loss": loss, "seconds": seconds,
             "curve_seconds": curve.seconds, "history": curve.history, **summary}
 
 
 def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
     """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
-    q = QNet(HACConfig(**ckpt["hac_config"]))
+    q = QNet(OFFLINE.config_from_dict(ckpt["config"]))
     q.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(q)
 
 
-def is_hac_checkpoint(ckpt: dict) -> bool:
-    return ckpt.get("kind") == KIND
+OFFLINE = register(Method("hac_offline", "HAC offline", HACConfig, train=train_hac_offline,
+                          load_policy=hac_policy_from_checkpoint,
+                          describe_config=lambda cfg: f"{cfg['updates']} updates, lr {cfg['lr']:g}"))
+ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_online,
+                         load_policy=hac_policy_from_checkpoint, needs_dataset=False,
+                         describe_config=lambda cfg: f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
+                                                     f"epsilon {cfg['epsilon']}"))

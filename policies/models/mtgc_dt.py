@@ -38,8 +38,8 @@ VARIANTS = ("rtg", "goal", "goal_pel")
 """The paper's ablation: (1) task emb + return-to-go, (2) task + goal emb, (3) (2) + path-efficiency loss."""
 
 _GOAL = STATE_SLICES["goal"]
-_OBSERVED = slice(STATE_SLICES["task"].stop, STATE_SLICES["goal"].start)  # cubes, robot, containers
-OBSERVED_DIM = _OBSERVED.stop - _OBSERVED.start
+OBSERVED = slice(STATE_SLICES["task"].stop, STATE_SLICES["goal"].start)  # cubes, robot, containers
+OBSERVED_DIM = OBSERVED.stop - OBSERVED.start
 GOAL_DIM = _GOAL.stop - _GOAL.start
 START_TOKEN = NUM_MACRO_ACTIONS  # the "previous action" before the first step
 
@@ -177,7 +177,7 @@ class MTGCDT(nn.Module):
             if rtg is None:
                 raise ValueError("the rtg variant needs return-to-go values")
             parts.append(self.rtg_embed(rtg.unsqueeze(-1)))
-        parts.append(self.state_embed(states[..., _OBSERVED]))
+        parts.append(self.state_embed(states[..., OBSERVED]))
         k = len(parts)
         tokens = torch.stack(parts, dim=2) + self.token_type.weight  # (B, T, k, d)
         tokens = tokens + (time + self.context(states)).unsqueeze(2)

@@ -3,8 +3,14 @@
 The env is :class:`policies.primitives.approach_env.ApproachEnv` (real ManiSkill physics, the pick
 primitive's own control step), one per worker process. Checkpoints are written every
 ``checkpoint_every`` steps, so an interrupted run resumes from the last one (``resume=True``);
-the final policy is ``<out>/approach_ppo.zip``, with ``<out>/train_log.json`` (settings, time,
-success rate per rollout). Resuming a finished run with more ``timesteps`` continues it.
+the final policy is ``<out>/approach.pt`` (weights only, what inference loads: ``--approach
+<out>/approach.pt``), exported from the final Stable-Baselines3 save ``<out>/approach_ppo.zip``,
+with ``<out>/train_log.json`` (settings, time, success rate per rollout). Resuming a finished run
+with more ``timesteps`` continues it.
+
+The ``.zip`` saves (final and checkpoints) are for resuming only: Stable-Baselines3 loads them by
+unpickling, which can run code, so ``resume`` must only meet saves from a trusted source (this
+machine's own runs, or the shipped ``policies/checkpoints/approach_ppo.zip``).
 """
 
 from __future__ import annotations
@@ -71,14 +77,22 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
     from tqdm import tqdm
 
+    from policies.primitives.approach import export_approach
+
     config = config or PrimitiveTrainConfig()
     final = os.path.join(out_dir, "approach_ppo.zip")
+    weights = os.path.join(out_dir, "approach.pt")
     log_path = os.path.join(out_dir, "train_log.json")
     if resume and os.path.isfile(final) and os.path.isfile(log_path):
         with open(log_path) as f:
             log = json.load(f)
-        if log["timesteps"] >= config.timesteps:
-            return log  # finished: nothing to do
+        if log["timesteps"] >= config.timesteps:  # finished: nothing to do (but a run older than the .pt gets one)
+            if not os.path.isfile(weights) or log.get("policy") != weights:
+                export_approach(final, weights)
+                log.update(policy=weights, sb3_save=final)
+                with open(log_path, "w") as f:
+                    json.dump(log, f, indent=1)
+            return log
     os.makedirs(out_dir, exist_ok=True)
     checkpoints = os.path.join(out_dir, "checkpoints")
     torch.set_num_threads(1)
@@ -88,7 +102,7 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
     latest = _latest_checkpoint(checkpoints) if resume else None
     if resume and os.path.isfile(final) and os.path.isfile(log_path) and (latest is None or latest[1] < log["timesteps"]):
         latest = (final, log["timesteps"])  # a finished run, continued to more steps
-    if latest is not None:
+    if latest is not None:  # the resume path: the only place a .zip is unpickled (our own saves)
         model = PPO.load(latest[0], env=venv, device="cpu")
         done_steps = latest[1]
     else:
@@ -145,9 +159,10 @@ def train_approach(out_dir: str, config: Optional[PrimitiveTrainConfig] = None, 
         venv.close()
     seconds = seconds_before + time.perf_counter() - start  # all sessions of a resumed run
     model.save(final)
+    export_approach(final, weights)
     config.curve = curve
     log = {"config": asdict(config), "seconds": seconds, "resumed_from": done_steps, "timesteps": int(model.num_timesteps),
-           "policy": final}
+           "policy": weights, "sb3_save": final}
     with open(log_path, "w") as f:
         json.dump(log, f, indent=1)
     return log

@@ -1,0 +1,108 @@
+"""What the ``dthrl`` commands share: argument types, option groups, output helpers."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+from typing import Optional
+
+
+def tasks_of(args: argparse.Namespace) -> list[str]:
+    """The tasks a ``--task stack|sort|both`` option names."""
+    return ["stack", "sort"] if args.task == "both" else [args.task]
+
+
+def backends() -> list[str]:
+    from policies.core.controller import BACKENDS
+
+    return sorted(BACKENDS)
+
+
+def fmt(value: Optional[float], spec: str = ".2f") -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+
+
+def print_report(report, text: str, as_json: bool) -> None:
+    print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
+
+
+def fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> None:
+    """The options every episode-running command shares."""
+    p.add_argument("--task", choices=["stack", "sort", "both"], default=task)
+    p.add_argument("--episodes", type=positive_int, default=episodes)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_primitive_args(p: argparse.ArgumentParser) -> None:
+    """How the primitives run: their approach phase and where they read their target object."""
+    p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
+                   help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
+    p.add_argument("--perception", choices=["state", "camera"], default="state",
+                   help="target object positions from the simulator state or the RGB-D perception camera")
+
+
+def primitive_kwargs(args: argparse.Namespace) -> dict:
+    """Controller keyword arguments of ``add_primitive_args``'s options (none at their defaults,
+    so that default runs make the same controllers as before these options existed)."""
+    kwargs = {}
+    if args.approach != "scripted":
+        if args.approach != "learned":
+            if not os.path.isfile(args.approach):
+                raise ValueError(f"--approach: no policy file {args.approach!r} (or use scripted / learned)")
+            from policies.primitives.approach import read_approach_file
+
+            read_approach_file(args.approach)  # refuse a bad file here, before any simulator or worker starts
+        kwargs["approach"] = args.approach
+    if args.perception != "state":
+        kwargs["perception"] = args.perception
+    return kwargs
+
+
+def add_config_arguments(p: argparse.ArgumentParser, config_class: type, skip: tuple = ()) -> None:
+    """One option per field of the config dataclass ``config_class`` (``--field-name``), its
+    default and help read from the dataclass (``policies.methods.registry.setting``): the one
+    place training defaults live. Booleans get ``--name/--no-name``."""
+    defaults = config_class()
+    group = p.add_argument_group(f"{config_class.__name__} settings")
+    for f in dataclasses.fields(config_class):
+        if f.name in skip:
+            continue
+        default = getattr(defaults, f.name)
+        meta = f.metadata
+        help_text = (meta.get("help") or "") + f" (default {default})"
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(default, bool):
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+            continue
+        kind = {"positive": positive_int, "fraction": fraction}.get(meta.get("check"), type(default))
+        group.add_argument(flag, dest=f.name, type=kind, default=default, choices=meta.get("choices"), help=help_text)
+
+
+def config_from_args(config_class: type, args: argparse.Namespace):
+    """The config dataclass of the options ``add_config_arguments`` added."""
+    return config_class(**{f.name: getattr(args, f.name) for f in dataclasses.fields(config_class) if hasattr(args, f.name)})

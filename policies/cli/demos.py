@@ -1,0 +1,89 @@
+"""``dthrl collect``, ``convert``, ``inspect``, ``verify``: demonstrations in the simulators' native formats."""
+
+from __future__ import annotations
+
+import argparse
+
+from policies.cli.common import (backends, fraction, positive_int, print_report)
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from demos.collect import CollectionSpec, collect
+    from demos.summary import format_collect
+
+    spec = CollectionSpec(
+        task=args.task, backend=args.backend, episodes=args.episodes, expert_fraction=args.expert_fraction,
+        suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
+    )
+    report = collect(spec, out=args.out, workers=args.workers, resume=args.resume, overwrite=args.overwrite,
+                     progress=not args.no_progress)
+    print_report(report, format_collect(report), args.json)
+    return 0
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from demos import convert
+
+    return convert.run(args)
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from demos.summary import format_inspect, inspect_file
+
+    summary = inspect_file(args.file)
+    print_report(summary, format_inspect(summary), args.json)
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from demos.native import MANISKILL, open_demo
+    from demos.verify import format_verify, verify_maniskill, verify_robosuite
+
+    fmt = open_demo(args.file).format
+    if fmt == MANISKILL:
+        r = verify_maniskill(args.file, use_env_states=args.use_env_states, count=args.count, workers=args.workers)
+    elif fmt == "robosuite":
+        r = verify_robosuite(args.file, count=args.count)
+    else:
+        raise ValueError(f"{args.file}: a training dataset has no low-level data to verify")
+    print_report(r, format_verify(r), args.json)
+    return 0
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("collect", help="record mixed-quality demonstrations in the simulator's native HDF5 format")
+    p.add_argument("--task", choices=["stack", "sort"], default="stack")
+    p.add_argument("--backend", choices=backends(), default="maniskill")
+    p.add_argument("--episodes", type=positive_int, default=100)
+    p.add_argument("--expert-fraction", type=fraction, default=0.05, help="share of optimal-plan episodes")
+    p.add_argument("--suboptimal-fraction", type=fraction, default=0.25,
+                   help="share of expert-with-detours episodes; the rest explore at random")
+    p.add_argument("--detour-prob", type=fraction, default=0.3, help="per-step detour probability of suboptimal episodes")
+    p.add_argument("--noise", type=fraction, default=0.0, help="probability that any chosen macro-action is replaced by a random one")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_collect)
+
+    from demos import convert
+
+    p = sub.add_parser("convert", help="demo files -> training dataset (dataset), into the other simulator (cross), or merged (merge)")
+    convert.add_arguments(p, backends())
+    p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser("inspect", help="summarise a demo file or training dataset")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
+    p.add_argument("file")
+    p.add_argument("--use-env-states", action="store_true", help="ManiSkill: replay with --use-env-states")
+    p.add_argument("--count", type=positive_int, default=None, help="only the first COUNT episodes")
+    p.add_argument("--workers", type=positive_int, default=1, help="ManiSkill: replay processes (the tool's -n)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_verify)

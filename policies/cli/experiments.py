@@ -1,0 +1,80 @@
+"""``dthrl bench-model``, ``dthrl reproduce``: the experiments behind docs/RESULTS.md."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+from policies.cli.common import (positive_int)
+
+
+def _cmd_bench_model(args: argparse.Namespace) -> int:
+    from policies.experiments.model_bench import BenchSettings, format_model_bench, run_model_bench
+
+    settings = BenchSettings(embed_dim=args.embed_dim, layers=args.layers, heads=args.heads, batch_size=args.batch_size,
+                             train_steps=args.train_steps, context=args.context, decisions=args.decisions)
+    result = run_model_bench(args.dataset, settings, progress=not args.no_progress)
+    if args.save:
+        with open(args.save, "w") as f:
+            json.dump(result, f, indent=1)
+    print(json.dumps(result) if args.json else format_model_bench(result))
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from policies.experiments.reproduce import ResultsPlan, run_reproduce
+
+    plan = ResultsPlan.quick() if args.quick else ResultsPlan()
+    for name in ("steps", "episodes", "seeds", "workers"):
+        if getattr(args, name) is not None:
+            setattr(plan, name, getattr(args, name))
+    if args.data_dir is not None:
+        plan.data_dir = args.data_dir
+    if args.hac_env_steps is not None:
+        plan.hac_env_steps = args.hac_env_steps
+    runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
+    out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
+    r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
+                      progress=not args.no_progress)
+    print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); "
+          f"every figure in {runs}/results.json")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    from policies.methods.mtgc_dt import TrainConfig
+
+    defaults = TrainConfig()
+    p = sub.add_parser("bench-model", help="training tokens/s and decision latency: MTGC-DT vs transformers' DecisionTransformerModel")
+    p.add_argument("--dataset", default="runs/datasets/maniskill.h5", help="training batches come from this dataset")
+    p.add_argument("--embed-dim", type=positive_int, default=defaults.embed_dim)
+    p.add_argument("--layers", type=positive_int, default=defaults.layers)
+    p.add_argument("--heads", type=positive_int, default=defaults.heads)
+    p.add_argument("--batch-size", type=positive_int, default=defaults.batch_size)
+    p.add_argument("--train-steps", type=positive_int, default=100, help="timed training steps per model")
+    p.add_argument("--context", type=positive_int, default=8, help="macro steps of context for the latency")
+    p.add_argument("--decisions", type=positive_int, default=300, help="timed decisions per model")
+    p.add_argument("--save", default=None, help="also write the JSON result to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_bench_model)
+
+    p = sub.add_parser("reproduce", aliases=["results"],
+                       help="the paper's experiments: data, every method tuned and evaluated, robustness; writes docs/RESULTS.md and figures")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke-run sizes (30 demos per task, 300 steps, 5 seeds x 1 episode), everything in runs/results_quick")
+    p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite data, training or evaluation)")
+    p.add_argument("--data-dir", default=None,
+                   help="demonstrations in DIR/demos, datasets in DIR/datasets (default: runs, as make demos; --quick: the runs folder)")
+    p.add_argument("--steps", type=positive_int, default=None, help="MTGC-DT training steps per run")
+    p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps (default 4000)")
+    p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
+    p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
+    p.add_argument("--workers", type=positive_int, default=None, help="parallel simulator processes")
+    p.add_argument("--runs", default=None, help="cache folder (default runs/results)")
+    p.add_argument("--out", default=None, help="the Markdown file (default docs/RESULTS.md; figures go beside it)")
+    p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_reproduce)
+

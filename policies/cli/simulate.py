@@ -1,0 +1,91 @@
+"""``dthrl expert``, ``dthrl parity``, ``dthrl bench``: the primitives and simulators themselves."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from policies.cli.common import (add_episode_args, add_primitive_args, backends, fmt, positive_int, primitive_kwargs,
+                                 tasks_of)
+
+
+def _cmd_expert(args: argparse.Namespace) -> int:
+    from policies.core.expert import run_expert
+
+    tasks = tasks_of(args)
+    reports = []
+    for task in tasks:
+        report, _ = run_expert(task, args.backend, episodes=args.episodes, seed=args.seed, progress=not args.no_progress,
+                               workers=args.workers, **primitive_kwargs(args))
+        reports.append(report)
+    if args.json:
+        out = reports[0].to_dict() if len(reports) == 1 else {r.task: r.to_dict() for r in reports}
+        print(json.dumps(out))
+        return 0
+    for r in reports:
+        print(f"expert on {r.task} ({r.backend}; approach {args.approach}, perception {args.perception}), "
+              f"{r.episodes} episodes from seed {args.seed}:")
+        print(f"  success rate           {r.success_rate:.1%}")
+        print(f"  mean macro steps       {fmt(r.mean_macro_steps)} (on successes)")
+        print(f"  mean optimal steps     {fmt(r.mean_optimal_steps)}")
+        print(f"  optimal on successes   {fmt(r.optimal_on_successes, '.1%')}")
+        print(f"  mean low-level steps   {fmt(r.mean_low_level_steps, '.1f')} (on successes)")
+        print(f"  speed                  {r.episodes_per_second:.2f} episodes/s")
+        if r.failures:
+            print("  failures:")
+            for reason, count in r.failures.items():
+                print(f"    {count:4d} x {reason}")
+        else:
+            print("  failures: none")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from policies.experiments.bench import format_bench, run_bench
+
+    result = run_bench(
+        steps=args.steps, expert_episodes=args.expert_episodes, seed=args.seed, repeats=args.repeats,
+        progress=not args.no_progress,
+    )
+    print(json.dumps(result) if args.json else format_bench(result))
+    return 0
+
+
+def _cmd_parity(args: argparse.Namespace) -> int:
+    from policies.experiments.parity import format_parity, run_parity
+
+    tasks = tasks_of(args)
+    reports = [
+        run_parity(t, episodes=args.episodes, seed=args.seed, tolerance=args.tolerance, progress=not args.no_progress)[0]
+        for t in tasks
+    ]
+    if args.json:
+        out = reports[0].to_dict() if len(reports) == 1 else {r.task: r.to_dict() for r in reports}
+        print(json.dumps(out))
+    else:
+        print("\n".join(format_parity(r) for r in reports))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("expert", help="run the optimal symbolic expert through the primitives and report its success")
+    add_episode_args(p, task="stack", episodes=20)
+    p.add_argument("--backend", choices=backends(), default="maniskill")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    add_primitive_args(p)
+    p.set_defaults(func=_cmd_expert)
+
+    p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
+    add_episode_args(p, task="both", episodes=50)
+    p.add_argument("--tolerance", type=float, default=0.01, help="cube position agreement (m)")
+    p.set_defaults(func=_cmd_parity)
+
+    p = sub.add_parser("bench", help="control steps/s of our tasks vs native StackCube-v1, and expert episodes/s")
+    p.add_argument("--steps", type=positive_int, default=500, help="control steps per measurement")
+    p.add_argument("--repeats", type=positive_int, default=3, help="measurements per figure (median reported)")
+    p.add_argument("--expert-episodes", type=positive_int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_bench)
+

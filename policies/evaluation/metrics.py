@@ -1,0 +1,83 @@
+"""Evaluation metrics of a high-level policy, per task, over ``seeds`` runs of ``episodes``
+episodes each, reported as mean ± std across runs:
+
+- ``success_rate``: share of episodes the simulator reports successful.
+- ``normalized_return``: the sparse return (1 on success) discounted per macro step,
+  ``gamma ** (steps - optimal)`` on success and 0 otherwise, so 1.0 means "succeeded along a
+  shortest plan" (gamma = ``RETURN_DISCOUNT``).
+- ``mean_macro_steps``: macro-actions per successful episode; ``optimal_ratio``: their mean
+  ratio to the episode's optimal plan length.
+- ``normalized_score`` = 100 * success_rate * min(1, optimal / steps) averaged over episodes
+  (0 for failures): success weighted by path efficiency, in [0, 100].
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+
+RETURN_DISCOUNT = 0.9
+
+
+@dataclass
+class EpisodeOutcome:
+    seed: int
+    success: bool
+    macro_steps: int
+    optimal_steps: Optional[int]
+    control_steps: int
+
+
+@dataclass
+class TaskReport:
+    """The keys of ``dthrl eval --json`` (one object per task)."""
+
+    task: str
+    backend: str
+    episodes: int
+    seeds: int
+    success_rate_mean: float
+    success_rate_std: float
+    normalized_return: float
+    normalized_return_std: float
+    mean_macro_steps: Optional[float]
+    mean_optimal_steps: Optional[float]
+    optimal_ratio: Optional[float]
+    normalized_score: float
+    normalized_score_std: float
+    episodes_per_second: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _episode_return(o: EpisodeOutcome) -> float:
+    if not o.success or o.optimal_steps is None:
+        return 0.0
+    return RETURN_DISCOUNT ** max(0, o.macro_steps - o.optimal_steps)
+
+
+def _episode_score(o: EpisodeOutcome) -> float:
+    if not o.success or o.optimal_steps is None:
+        return 0.0
+    return 100.0 * min(1.0, o.optimal_steps / max(1, o.macro_steps))
+
+
+def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], seconds: float) -> TaskReport:
+    per_run = lambda f: np.array([np.mean([f(o) for o in run]) for run in runs])
+    wins = [o for run in runs for o in run if o.success]
+    success, ret, score = per_run(lambda o: float(o.success)), per_run(_episode_return), per_run(_episode_score)
+    ratio = [o.macro_steps / o.optimal_steps for o in wins if o.optimal_steps]
+    n = sum(len(r) for r in runs)
+    return TaskReport(
+        task=task, backend=backend, episodes=n, seeds=len(runs),
+        success_rate_mean=float(success.mean()), success_rate_std=float(success.std()),
+        normalized_return=float(ret.mean()), normalized_return_std=float(ret.std()),
+        mean_macro_steps=float(np.mean([o.macro_steps for o in wins])) if wins else None,
+        mean_optimal_steps=float(np.mean([o.optimal_steps for o in wins if o.optimal_steps is not None])) if wins else None,
+        optimal_ratio=float(np.mean(ratio)) if ratio else None,
+        normalized_score=float(score.mean()), normalized_score_std=float(score.std()),
+        episodes_per_second=n / max(seconds, 1e-9),
+    )

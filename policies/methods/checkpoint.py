@@ -1,0 +1,111 @@
+"""One checkpoint format for every method, loaded as data only.
+
+A checkpoint is a ``torch.save``d dict of tensors and plain data (dicts, lists, strings, numbers),
+read back with ``torch.load(weights_only=True)``, so a file from elsewhere cannot run code:
+
+- ``format``: ``"dthrl-checkpoint"``; ``format_version``: ``FORMAT_VERSION``;
+- ``kind``: the method's registry name (``policies.methods.registry``), e.g. ``"mtgc_dt"``;
+- ``config``: the method's config dataclass as a plain dict;
+- ``model``: the network's ``state_dict``;
+- ``dataset_sha256``: SHA-256 of the training dataset file (None for online training);
+- ``meta``: plain data of the method's own (step, learning-curve history, model shape, ...);
+- ``resume`` (training checkpoints only): optimiser, scheduler and random-generator states.
+
+No machine paths are stored. Files written before this format (``train_config`` / ``bc_config`` /
+``hac_config`` headers) are read and upgraded in memory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import re
+from typing import Any, Optional
+
+import torch
+
+FORMAT = "dthrl-checkpoint"
+FORMAT_VERSION = 1
+
+
+def file_sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def make_checkpoint(kind: str, config: dict, model: dict, dataset_sha256: Optional[str], meta: Optional[dict] = None,
+                    resume: Optional[dict] = None) -> dict:
+    """The checkpoint dict of one method's network (see the module docstring)."""
+    ckpt = {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "config": dict(config), "model": model,
+            "dataset_sha256": dataset_sha256, "meta": dict(meta or {})}
+    if resume is not None:
+        ckpt["resume"] = resume
+    return ckpt
+
+
+def save_checkpoint(path: str, ckpt: dict) -> None:
+    """Write ``ckpt`` atomically (a crash leaves the previous file intact)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp"
+    torch.save(ckpt, tmp)
+    os.replace(tmp, path)
+
+
+def read_weights_only(path: str, device: str = "cpu", what: str = "checkpoint") -> Any:
+    """``torch.load(path, weights_only=True)``; ValueError (one line) for a missing file, a file
+    that is no torch file, or one whose pickle would run code or build other objects (refused
+    before anything in it runs)."""
+    if not os.path.exists(path):
+        raise ValueError(f"{path}: no such {what}")
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
+        name = f" (it asks for {found.group(1)})" if found else " (unreadable as one)"
+        raise ValueError(f"{path}: refused: not a weights-only file{name}; "
+                         f"only tensors and plain data are loaded") from None
+    except (RuntimeError, EOFError, OSError, KeyError) as exc:
+        raise ValueError(f"{path}: not a {what} ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+
+
+def load_checkpoint(path: str, device: str = "cpu") -> dict:
+    """The checkpoint dict of ``path`` in the current format (older headers upgraded)."""
+    ckpt = read_weights_only(path, device)
+    if not isinstance(ckpt, dict) or "model" not in ckpt:
+        raise ValueError(f"{path}: not a checkpoint")
+    if ckpt.get("format") == FORMAT:
+        if ckpt.get("format_version", 0) > FORMAT_VERSION:
+            raise ValueError(f"{path}: checkpoint format {ckpt['format_version']} is newer than this "
+                             f"installation reads ({FORMAT_VERSION}); upgrade dthrl")
+        return ckpt
+    return _upgrade(ckpt, path)
+
+
+def _upgrade(old: dict, path: str) -> dict:
+    """A checkpoint of the headers before ``FORMAT`` (one per method) in the current format."""
+    known = {"model", "dataset", "dataset_sha256", "kind", "mode", "train_config", "bc_config", "hac_config",
+             "optimizer", "scheduler", "numpy_rng", "torch_rng"}
+    meta = {k: v for k, v in old.items() if k not in known}
+    if old.get("kind") == "bc":
+        kind, config = "bc", old["bc_config"]
+    elif old.get("kind") == "hac":
+        kind, config = f"hac_{old.get('mode', 'offline')}", old["hac_config"]
+    elif "model_config" in old:
+        kind, config = "mtgc_dt", old.get("train_config", {})
+    else:
+        raise ValueError(f"{path}: not a checkpoint of a known method")
+    resume = ({k: old[k] for k in ("optimizer", "scheduler", "numpy_rng", "torch_rng")}
+              if all(k in old for k in ("optimizer", "scheduler", "numpy_rng", "torch_rng")) else None)
+    return make_checkpoint(kind, config, old["model"], old.get("dataset_sha256"), meta, resume)
+
+
+def export_checkpoint(src: str, dst: str) -> None:
+    """Copy a checkpoint without its ``resume`` states (a third of the size of an MTGC-DT one):
+    enough to evaluate, not to resume. Writes the current format."""
+    ckpt = load_checkpoint(src)
+    ckpt.pop("resume", None)
+    save_checkpoint(dst, ckpt)

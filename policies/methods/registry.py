@@ -1,0 +1,92 @@
+"""The method registry: every high-level learner behind one interface.
+
+A method is one module that defines its config dataclass (every hyperparameter with its default:
+the one place defaults live; the CLI and the reproduce pipeline read them from there), a
+``train`` function and a ``load_policy`` function, and registers them::
+
+    register(Method("my_method", "My method", MyConfig, train=my_train, load_policy=my_policy))
+
+``train(config, out, dataset=None, *, resume=False, progress=True, evaluate_fn=None,
+backend="maniskill") -> dict`` writes ``out/ckpt.pt`` (``policies.methods.checkpoint``) and returns
+a summary with at least ``steps``, ``final_loss``, ``seconds`` and ``history`` (learning-curve
+points from ``evaluate_fn(network, progress) -> dict``). ``load_policy(checkpoint dict)`` returns
+the greedy :class:`~policies.models.policy.MacroPolicy`. ``dthrl train --method NAME``,
+``dthrl eval`` and ``dthrl reproduce`` then work for it unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Callable, Optional
+
+from policies.models.policy import MacroPolicy
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    """Registry key, also the ``kind`` of its checkpoints."""
+    label: str
+    """Human-readable name for tables."""
+    config_class: type
+    """Dataclass of hyperparameters (its defaults are the method's defaults)."""
+    train: Callable[..., dict]
+    load_policy: Callable[[dict], MacroPolicy]
+    needs_dataset: bool = True
+    """False for methods that collect their own experience online."""
+    describe_config: Optional[Callable[[dict], str]] = None
+    """A short description of a stored config for result tables (default: the settings that
+    differ from the defaults)."""
+
+    def describe(self, config: dict) -> str:
+        if self.describe_config is not None:
+            return self.describe_config(config)
+        defaults = asdict(self.config_class())
+        changed = [f"{k} {v}" for k, v in config.items() if k in defaults and defaults[k] != v]
+        return ", ".join(changed) or "defaults"
+
+    def config(self, **overrides: Any):
+        """A config with ``overrides`` over the defaults (unknown names: ValueError)."""
+        unknown = set(overrides) - {f.name for f in fields(self.config_class)}
+        if unknown:
+            raise ValueError(f"{self.name} has no setting {', '.join(sorted(unknown))}")
+        return self.config_class(**overrides)
+
+    def config_from_dict(self, data: dict):
+        """The config a checkpoint stored (names this version does not know are ignored)."""
+        known = {f.name for f in fields(self.config_class)}
+        return self.config_class(**{k: v for k, v in data.items() if k in known})
+
+
+_METHODS: dict[str, Method] = {}
+
+
+def register(method: Method) -> Method:
+    """Add ``method`` to the registry (a later registration of the same name replaces it)."""
+    _METHODS[method.name] = method
+    return method
+
+
+def unregister(name: str) -> None:
+    _METHODS.pop(name, None)
+
+
+def get_method(name: str) -> Method:
+    if name not in _METHODS:
+        raise ValueError(f"unknown method {name!r}; registered: {', '.join(_METHODS)}")
+    return _METHODS[name]
+
+
+def method_names() -> list[str]:
+    return list(_METHODS)
+
+
+def config_dict(config) -> dict:
+    """A config dataclass as plain data (what checkpoints and summaries store)."""
+    return asdict(config)
+
+
+def setting(default: Any, help: str = "", check: Optional[str] = None, choices: Optional[tuple] = None):
+    """A config field with its command-line help; ``check`` is "positive" (an int >= 1) or
+    "fraction" (a float in [0, 1]), ``choices`` the allowed values."""
+    return field(default=default, metadata={"help": help, "check": check, "choices": choices})
