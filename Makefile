@@ -30,7 +30,9 @@ expert: setup
 	$(BIN)/dthrl expert --task stack --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 	$(BIN)/dthrl expert --task sort --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 
+# Lint (ruff, configured in pyproject.toml), then every test; `pytest -m "not sim"` is the fast part.
 test: setup
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
 bench: setup

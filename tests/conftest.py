@@ -1,5 +1,10 @@
 """Shared fixtures. Simulator-backed controllers are created once per module: SAPIEN scenes are
-cheap to reset but take about a second to build."""
+cheap to reset but take about a second to build.
+
+Markers: ``sim`` for a test that starts a simulator (``pytest -m "not sim"`` is the fast suite),
+``slow`` for one that takes more than about 30 s. A test without ``sim`` that makes a primitive
+controller fails, naming the marker it lacks.
+"""
 
 import numpy as np
 import pytest
@@ -8,11 +13,24 @@ from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig
 
 
+def _refuse_simulator(*args, **kwargs):
+    raise AssertionError("this test starts a simulator: mark it @pytest.mark.sim")
+
+
+@pytest.fixture(autouse=True)
+def _simulators_only_in_sim_tests(request, monkeypatch):
+    if request.node.get_closest_marker("sim") is None:
+        from policies.core import controller
+
+        for name in list(controller.BACKENDS):
+            monkeypatch.setitem(controller.BACKENDS, name, "tests.conftest:_refuse_simulator")
+
+
 def controller_fixture(backend: str, task: str):
     """A module-scoped fixture holding one primitive controller of ``backend`` for ``task``."""
 
     @pytest.fixture(scope="module")
-    def fixture():
+    def fixture():  # a test using it must be marked sim
         from policies.core.controller import make_controller
 
         c = make_controller(backend, task)

@@ -8,6 +8,7 @@ from policies.cli import main
 from policies.core.expert import run_expert
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("task", ["stack", "sort"])
 def test_expert_matches_the_optimal_plan(task):
     report, records = run_expert(task, "maniskill", episodes=3, seed=100, progress=False)
@@ -18,6 +19,7 @@ def test_expert_matches_the_optimal_plan(task):
     assert report.mean_macro_steps == report.mean_optimal_steps
 
 
+@pytest.mark.sim
 def test_cli_expert_json(capsys):
     assert main(["expert", "--task", "sort", "--episodes", "1", "--seed", "3", "--json", "--no-progress"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -33,6 +35,7 @@ def test_cli_bad_input(argv, capsys):
     assert "error" in capsys.readouterr().err
 
 
+@pytest.mark.sim
 def test_bench_reports_every_figure():
     from policies.experiments.bench import run_bench
 

@@ -10,6 +10,8 @@ from policies import STATE_DIM, STATE_SLICES
 
 from conftest import sort_config, stack_config
 
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
+
 
 @pytest.fixture(scope="module", params=["DTHRL-Stack-v0", "DTHRL-Sort-v0"])
 def env(request):

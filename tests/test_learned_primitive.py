@@ -51,6 +51,7 @@ def _towards(env, gripper=1.0):
     return np.r_[np.clip((env.target - env.tcp) / ap.MAX_STEP, -1, 1), gripper]
 
 
+@pytest.mark.sim
 def test_env_rewards_progress_and_terminates_on_reaching(approach_env):
     env = approach_env
     obs, info = env.reset(seed=3, options={"new_scene": True})
@@ -67,6 +68,7 @@ def test_env_rewards_progress_and_terminates_on_reaching(approach_env):
     assert total > ap.SUCCESS_BONUS
 
 
+@pytest.mark.sim
 def test_env_truncates_at_its_step_limit_and_a_closed_gripper_never_succeeds(approach_env):
     env = approach_env
     env.reset(seed=4)
@@ -91,6 +93,7 @@ class _CountingPolicy:
         return self.policy.act(tcp, target)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
 def test_shipped_policy_plugs_into_the_pick_primitive(backend):
     from policies.core.controller import make_controller
@@ -307,6 +310,7 @@ def camera_controller(request):
     controller.close()
 
 
+@pytest.mark.sim
 def test_cameras_sit_where_the_geometry_says(camera_controller):
     camera_controller.reset(seed=0, options={"episode_config": stack_config()})
     frames = camera_controller.capture_rgbd()
@@ -316,6 +320,7 @@ def test_cameras_sit_where_the_geometry_says(camera_controller):
         assert frame.depth.shape == tuple(reversed(g.PERCEPTION_CAMERA_SIZE))
 
 
+@pytest.mark.sim
 def test_camera_estimates_on_a_known_scene(camera_controller):
     h = g.CUBE_HALF_SIZE
     xyz = np.array([[-0.12, 0.0, h], [-0.06, 0.16, h], [-0.12, 0.0, 3 * h]])  # blue on red, green alone
@@ -332,6 +337,7 @@ def test_camera_estimates_on_a_known_scene(camera_controller):
     assert estimate_cube_position(frames, 0) is None
 
 
+@pytest.mark.sim
 def test_expert_plan_succeeds_with_perception_and_the_learned_approach():
     from policies.core.expert import run_expert
 

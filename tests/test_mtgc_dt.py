@@ -194,6 +194,8 @@ def test_checkpoint_round_trip(tmp_path):
         load_policy_model(str(tmp_path / "missing.pt"))
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
     import json
 

@@ -8,6 +8,8 @@ from policies.core.tasks import symbolic_state
 
 from conftest import in_slot_xyz, sort_config, stack_config, table_xyz
 
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
+
 
 def reset(controller, config):
     return controller.reset(seed=0, options={"episode_config": config})

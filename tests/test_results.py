@@ -27,10 +27,12 @@ def _tiny_plan(tmp_path):
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8)
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_path, monkeypatch):
-    from demos import collect as collect_module
     from dataclasses import replace
 
+    from demos import collect as collect_module
     from policies.evaluation import runner as evaluate
     from policies.experiments import reproduce as results
     from policies.methods import registry
@@ -94,6 +96,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                               progress=False)
 
 
+@pytest.mark.sim
 def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path):
     from demos.collect import CollectionSpec, collect
     from policies.experiments import reproduce as results
@@ -106,6 +109,7 @@ def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path)
         results.ensure_dataset(spec, plan, plan.data_dir, progress=False)
 
 
+@pytest.mark.sim  # tiny_dataset is collected in ManiSkill
 def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeypatch):
     from dataclasses import replace
 
@@ -114,16 +118,17 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
 
     plan = results.ResultsPlan(steps=2, eval_every=2, curve_episodes=1, embed_dim=8)
     spec = results.RunSpec("maniskill_goal", "maniskill", variant="goal")
-    first = results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
+    first = results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
     assert first["steps"] == 2
     monkeypatch.setitem(registry._METHODS, "mtgc_dt", replace(registry.get_method("mtgc_dt"),
                         train=lambda *a, **k: (_ for _ in ()).throw(AssertionError("retrained"))))
-    assert results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False) == first
+    assert results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False) == first
     plan.steps = 3  # longer training continues the run
     with pytest.raises(AssertionError, match="retrained"):
-        results._train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
+        results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
 
 
+@pytest.mark.sim  # tiny_dataset
 def test_model_bench_needs_the_peer_and_says_how_to_install_it(tiny_dataset, monkeypatch):
     from policies.experiments import model_bench
 
@@ -132,6 +137,7 @@ def test_model_bench_needs_the_peer_and_says_how_to_install_it(tiny_dataset, mon
         model_bench.run_model_bench(tiny_dataset)
 
 
+@pytest.mark.sim  # tiny_dataset
 def test_model_bench_against_the_peer(tiny_dataset):
     pytest.importorskip("transformers")
     from policies.experiments.model_bench import BenchSettings, format_model_bench, run_model_bench
@@ -147,6 +153,7 @@ def test_model_bench_against_the_peer(tiny_dataset):
     assert "peer" in format_model_bench(r)
 
 
+@pytest.mark.sim
 def test_eval_writes_videos_of_the_evaluated_episodes(tmp_path, capsys):
     import imageio.v2 as imageio
 
@@ -156,7 +163,8 @@ def test_eval_writes_videos_of_the_evaluated_episodes(tmp_path, capsys):
                  "--video", str(tmp_path), "--video-episodes", "1"]) == 0
     report = json.loads(capsys.readouterr().out)
     videos = sorted(tmp_path.glob("*.mp4"))
-    assert [v.name for v in videos] == [f"stack_maniskill_seed100000_{'success' if report['success_rate_mean'] else 'failure'}.mp4"]
+    outcome = "success" if report["success_rate_mean"] else "failure"
+    assert [v.name for v in videos] == [f"stack_maniskill_seed100000_{outcome}.mp4"]
     reader = imageio.get_reader(str(videos[0]))
     frames = reader.count_frames()
     assert frames > 20 and reader.get_data(0).shape == (512, 512, 3)

@@ -1,0 +1,70 @@
+"""``dthrl reproduce``: the paper's experiments on this project's data and primitives, written to
+``docs/RESULTS.md`` with PNG figures.
+
+    dthrl reproduce                 # full size (make results): about 3 h on 2 cores from nothing
+    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick): 18 min
+
+What it runs, in this order (every piece is cached under ``--runs``, so a rerun or an interrupted
+run only does what is missing; a finished training run is reused only for the same config and
+dataset, an evaluation only for the same checkpoint bytes and settings):
+
+1. **Data**: the mixed-quality demonstrations of both tasks (``demo_episodes`` per task, 5 % expert,
+   25 % expert with detours, the rest random; seed 0: the files ``make demos`` and
+   ``make demos-robosuite`` make), in ManiSkill and robosuite, and their training datasets;
+   collected only where missing.
+2. **MTGC-DT**: ``rtg``, ``goal`` and ``goal_pel`` on the ManiSkill dataset with learning curves,
+   ``goal_pel`` on the robosuite dataset, and ``goal_pel`` without hindsight relabelling and without
+   the task embedding (ablations of our additions); each evaluated ``seeds`` x ``episodes`` per task,
+   ``goal_pel`` of each simulator in both.
+3. **Baselines** on the same ManiSkill dataset and the same primitives: flat BC, filtered BC, BC on
+   hindsight-relabelled data, HAC offline; HAC online in ManiSkill (its environment-step budget
+   ``hac_env_steps`` macro steps, with a learning curve).
+4. **Tuning**, the same for every method: a small grid per method (``method_candidates``), each
+   candidate scored by its success on ``tune_episodes`` tuning episodes per task (seeds 900000 + i,
+   disjoint from the evaluation seeds); the best mean success (ties: the first listed) is the
+   method's entry in the comparison, evaluated ``seeds`` x ``comparison_episodes`` per task.
+   HAC online takes the learner settings selected for HAC offline (one online run is the budget).
+5. **Robustness**: ``goal_pel`` trained on datasets with a lower or higher expert share
+   (``expert_fractions``) and with macro-action noise (``noises``), evaluated like the comparison.
+6. The peer benchmark (``policies.experiments.model_bench``) when ``transformers`` is installed.
+7. ``RESULTS.md`` and the figures ``learning_curves.png`` (MTGC-DT variants), ``dthrl_vs_hac.png``,
+   ``comparison.png`` and ``robustness.png``.
+
+The package: ``plan`` (what runs: sizes, datasets, runs, tuning grids), ``pipeline`` (collecting,
+training, evaluating, all cached; ``run_reproduce``), ``figures`` (the PNGs) and ``report``
+(``RESULTS.md``).
+"""
+
+from policies.experiments.reproduce.figures import plot_comparison, plot_dthrl_vs_hac, plot_learning_curves, plot_robustness
+from policies.experiments.reproduce.pipeline import SMALL_EVALUATION, ensure_dataset, run_reproduce, train_run
+from policies.experiments.reproduce.plan import (
+    BACKEND_LABEL,
+    BASE_EXPERT_FRACTION,
+    METHOD_LABEL,
+    SHORT,
+    TASK_ORDER,
+    TUNE_BASE_SEED,
+    VARIANT_ORDER,
+    DataSpec,
+    ResultsPlan,
+    RunSpec,
+    demo_path,
+    find_report,
+    hac_online_spec,
+    method_candidates,
+    plan_datasets,
+    plan_evaluations,
+    plan_runs,
+    robustness_points,
+    run_config,
+    select_candidate,
+)
+from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
+
+__all__ = [
+    "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "METHOD_LABEL", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",
+    "VARIANT_ORDER", "DataSpec", "ResultsPlan", "RunSpec", "demo_path", "ensure_dataset", "find_report", "hac_online_spec",
+    "machine_description", "method_candidates", "plan_datasets", "plan_evaluations", "plan_runs",
+    "plot_comparison", "plot_dthrl_vs_hac", "plot_learning_curves", "plot_robustness", "robustness_points", "run_config",
+    "run_reproduce", "select_candidate", "software_description", "train_run", "write_markdown",
+]

@@ -1,0 +1,276 @@
+"""The reproduce pipeline (``run_reproduce``; its steps: the package docstring): collect the data,
+train the runs, evaluate them, run the peer benchmark, then write the figures and RESULTS.md.
+
+Every piece is cached under the runs folder: a dataset is collected and converted only where
+missing, a training run is reused only for the same config and dataset (``train_run``), an
+evaluation only for the same checkpoint bytes and settings. The simulator-facing functions
+(``demos.collect.collect``, ``policies.evaluation.runner.evaluate_checkpoint``, each method's
+``train``) are looked up at call time, so a test can replace them."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Optional
+
+from policies.experiments.reproduce.figures import plot_comparison, plot_dthrl_vs_hac, plot_learning_curves, plot_robustness
+from policies.experiments.reproduce.plan import (
+    TASK_ORDER,
+    DataSpec,
+    ResultsPlan,
+    RunSpec,
+    demo_path,
+    hac_online_spec,
+    method_candidates,
+    plan_datasets,
+    plan_evaluations,
+    plan_runs,
+    run_config,
+    select_candidate,
+)
+from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
+from policies.methods import get_method
+from policies.methods.checkpoint import file_sha256
+
+SMALL_EVALUATION = 10
+"""Evaluations of at most this many episodes run in this process (no worker pool)."""
+
+
+# ---- data ----------------------------------------------------------------------------------------
+
+def _collection(spec: DataSpec, task: str, plan: ResultsPlan):
+    from demos.collect import CollectionSpec
+
+    return CollectionSpec(task, spec.backend, episodes=plan.demo_episodes, expert_fraction=spec.expert_fraction,
+                          noise=spec.noise, seed=0)
+
+
+def _check_demo_file(path: str, wanted) -> None:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        recorded = json.loads(f.attrs["dthrl"]) if "dthrl" in f.attrs else {}
+    differ = sorted(k for k, v in asdict(wanted).items() if recorded.get(k) != v)
+    if differ:
+        raise ValueError(f"{path} was recorded with other settings ({', '.join(differ)}); move it away to collect "
+                         "the demonstrations this run needs")
+
+
+def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool) -> str:
+    """The training dataset of ``spec`` (path), collecting and converting only what is missing."""
+    from demos.collect import collect
+    from demos.convert import to_dataset
+
+    demos = []
+    for task in TASK_ORDER:
+        path, wanted = demo_path(spec, task, data_dir), _collection(spec, task, plan)
+        if os.path.exists(path):
+            _check_demo_file(path, wanted)
+        else:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            collect(wanted, out=path, workers=plan.workers, resume=True, progress=progress)
+        demos.append(path)
+    out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
+    if not os.path.exists(out) or os.path.getmtime(out) < max(os.path.getmtime(d) for d in demos):
+        to_dataset(demos, out, overwrite=True)
+    return out
+
+
+# ---- training and evaluation ---------------------------------------------------------------------
+
+def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, progress: bool) -> dict:
+    """Train ``spec`` into ``folder`` (``ckpt.pt``, ``summary.json``), or return the summary of the
+    same run finished before."""
+    from policies.evaluation.runner import learning_curve_evaluator
+
+    method = get_method(spec.method)
+    cfg = run_config(spec, plan)
+    summary_path = os.path.join(folder, "summary.json")
+    if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
+        with open(summary_path) as f:
+            summary = json.load(f)
+        if summary.get("config") == asdict(cfg) and summary["dataset"] == dataset:
+            return summary  # finished before: keep its figures (and its training time)
+    evaluate_fn = learning_curve_evaluator("maniskill", plan.curve_episodes) if spec.curve else None
+    start = time.perf_counter()
+    try:
+        extra = method.train(cfg, folder, dataset if method.needs_dataset else None, resume=True, progress=progress,
+                             evaluate_fn=evaluate_fn)
+    finally:
+        if evaluate_fn is not None:
+            evaluate_fn.close()
+    extra = dict(extra)
+    extra.setdefault("history", [])
+    if "seconds" in extra:  # the method's own training time (HAC: without its learning-curve episodes)
+        extra["train_seconds"] = extra.pop("seconds")
+    summary = {**extra, "name": spec.name, "method": spec.method, "variant": spec.variant, "dataset": dataset,
+               "dataset_backend": spec.backend, "seconds": time.perf_counter() - start, "config": asdict(cfg)}
+    with open(summary_path, "w") as f:
+        json.dump(summary, f, indent=1)
+    return summary
+
+
+def _eval_path(runs_dir: str, run: str, backend: str, task: str, plan: ResultsPlan, setting: str) -> str:
+    seeds, episodes, base = plan.eval_size(setting)
+    suffix = "" if plan.eval_size(setting) == plan.eval_size("final") else f"__{seeds}x{episodes}_{base}"
+    return os.path.join(runs_dir, "eval", f"{run}__{backend}__{task}{suffix}.json")
+
+
+def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, path: str, progress: bool,
+                 setting: str = "final") -> dict:
+    from policies.evaluation.runner import evaluate_checkpoint
+
+    seeds, episodes, base_seed = plan.eval_size(setting)
+    key = {"checkpoint_sha256": file_sha256(checkpoint), "backend": backend, "task": task,
+           "episodes": episodes, "seeds": seeds, "base_seed": base_seed}
+    if os.path.exists(path):
+        with open(path) as f:
+            cached = json.load(f)
+        if cached.get("key") == key:
+            return cached
+    start = time.perf_counter()
+    # a worker pool costs more to start (a simulator per process) than it saves on a handful of episodes
+    workers = plan.workers if seeds * episodes > SMALL_EVALUATION else 1
+    report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
+                                 workers=workers, progress=progress)
+    entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(entry, f, indent=1)
+    os.replace(tmp, path)
+    return entry
+
+
+def _cached_bench(dataset: str, path: str, progress: bool) -> Optional[dict]:
+    from policies.experiments.model_bench import peer_version, run_model_bench
+
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    if peer_version() is None:
+        return None
+    result = run_model_bench(dataset, progress=progress)
+    with open(path, "w") as f:
+        json.dump(result, f, indent=1)
+    return result
+
+
+@dataclass
+class _Collector:
+    """Trains and evaluates runs for ``run_reproduce``, recording every piece."""
+
+    plan: ResultsPlan
+    runs_dir: str
+    datasets: dict
+    progress: bool
+    trained: dict = field(default_factory=dict)
+    evaluations: list = field(default_factory=list)
+
+    def train(self, spec: RunSpec) -> dict:
+        if spec.name not in self.trained:
+            self.trained[spec.name] = train_run(spec, self.datasets.get(spec.dataset), self.plan,
+                                                os.path.join(self.runs_dir, "train", spec.name), self.progress)
+        return self.trained[spec.name]
+
+    def evaluate(self, run: str, backend: str, setting: str) -> list[dict]:
+        """Both tasks' reports of ``run`` in ``backend`` at ``setting`` (cached)."""
+        reports = []
+        for task in TASK_ORDER:
+            done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
+                         (run, backend, task, setting)), None)
+            if done is None:
+                entry = _cached_eval(os.path.join(self.runs_dir, "train", run, "ckpt.pt"), backend, task, self.plan,
+                                     _eval_path(self.runs_dir, run, backend, task, self.plan, setting), self.progress,
+                                     setting)
+                done = {"run": run, "backend": backend, "task": task, "setting": setting, **entry}
+                self.evaluations.append(done)
+            reports.append(done["report"])
+        return reports
+
+
+# ---- the whole run -------------------------------------------------------------------------------
+
+def run_reproduce(
+    out: str = "docs/RESULTS.md",
+    runs_dir: str = "runs/results",
+    plan: Optional[ResultsPlan] = None,
+    robosuite: bool = True,
+    bench: bool = True,
+    progress: bool = True,
+) -> dict:
+    """Every step of the package docstring (``policies.experiments.reproduce``); returns the
+    collected figures (also in ``runs_dir/results.json``)."""
+    from policies.data.dataset import load_dataset
+
+    plan = plan or ResultsPlan()
+    data_dir = plan.data_dir or runs_dir
+    started = time.perf_counter()
+    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
+    data_specs = plan_datasets(plan, robosuite)
+    datasets: dict[str, str] = {}
+    for spec in data_specs:  # the main datasets now, the robustness ones when they are needed
+        if not spec.label:
+            datasets[spec.name] = ensure_dataset(spec, plan, data_dir, progress)
+    c = _Collector(plan, runs_dir, datasets, progress)
+
+    # 2. MTGC-DT variants and ablations, each evaluated as soon as it is trained
+    runs = plan_runs(robosuite)
+    for i, spec in enumerate(runs):
+        c.train(spec)
+        for name, backend in plan_evaluations(runs[: i + 1]):
+            c.evaluate(name, backend, "final")
+
+    # 3-4. every method's candidates, tuned alike; the chosen one evaluated for the comparison
+    grid = method_candidates()
+    tune_reports, chosen = {}, {}
+    for method, candidates in grid.items():
+        for spec in candidates:
+            c.train(spec)
+            tune_reports[spec.name] = c.evaluate(spec.name, "maniskill", "tune")
+        chosen[method] = select_candidate(candidates, tune_reports)
+        c.evaluate(chosen[method].name, "maniskill", "compare")
+    online = hac_online_spec(chosen["hac_offline"])
+    c.train(online)
+    chosen["hac_online"] = online
+    c.evaluate(online.name, "maniskill", "compare")
+
+    # 5. robustness to the data: goal_pel (default config) on each mix
+    robustness = {"maniskill": "maniskill_goal_pel"}
+    for spec in data_specs:
+        if spec.label:
+            datasets[spec.name] = ensure_dataset(spec, plan, data_dir, progress)
+            robustness[spec.name] = c.train(RunSpec(f"{spec.name}_goal_pel", spec.name))["name"]
+    for run in robustness.values():
+        c.evaluate(run, "maniskill", "compare")
+
+    bench_result = _cached_bench(datasets["maniskill"], os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
+    data_summary = {}
+    for spec in data_specs:
+        d = load_dataset(datasets[spec.name])
+        data_summary[spec.name] = {
+            "path": datasets[spec.name], "backend": spec.backend, "expert_fraction": spec.expert_fraction,
+            "noise": spec.noise, "episodes": len(d), "macro_steps": int(d.length.sum()),
+            "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
+        }
+    results = {
+        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
+        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
+        "tuning": {m: {"candidates": [s.name for s in cands], "chosen": chosen[m].name} for m, cands in grid.items()},
+        "comparison": {m: s.name for m, s in chosen.items()}, "robustness": robustness,
+        "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
+    }
+    with open(os.path.join(runs_dir, "results.json"), "w") as f:
+        json.dump(results, f, indent=1)
+    figures_dir = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
+    figures = {
+        "learning_curves": plot_learning_curves(c.trained, os.path.join(figures_dir, "learning_curves.png")),
+        "dthrl_vs_hac": plot_dthrl_vs_hac(results, os.path.join(figures_dir, "dthrl_vs_hac.png")),
+        "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
+        "robustness": plot_robustness(results, os.path.join(figures_dir, "robustness.png")),
+    }
+    write_markdown(results, out, figures)
+    return results

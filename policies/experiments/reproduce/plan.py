@@ -1,0 +1,225 @@
+"""What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), its datasets (``DataSpec``), its
+training runs (``RunSpec``) and every method's tuning grid, and how to read the collected results
+back by run, task and setting. Pure bookkeeping: nothing here trains, evaluates or starts a
+simulator."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Optional
+
+from policies.methods import get_method
+
+VARIANT_ORDER = ("rtg", "goal", "goal_pel")
+TASK_ORDER = ("stack", "sort")
+BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
+BASE_EXPERT_FRACTION = 0.05
+TUNE_BASE_SEED = 900_000
+METHOD_LABEL = {"goal_pel": "MTGC-DT `goal_pel` (ours)", "goal": "MTGC-DT `goal`", "rtg": "MTGC-DT `rtg`",
+                "hac_online": "HAC online", "hac_offline": "HAC offline", "bc": "BC", "filtered_bc": "filtered BC",
+                "bc_relabel": "BC + hindsight relabelling"}
+"""The comparison's methods, in table order."""
+
+
+@dataclass
+class ResultsPlan:
+    """Sizes of one reproduce run (``--quick`` shrinks them for a smoke run)."""
+
+    steps: int = 3000
+    """MTGC-DT training steps."""
+    eval_every: int = 500
+    curve_episodes: int = 10
+    episodes: int = 5
+    seeds: int = 40
+    comparison_episodes: int = 5
+    """Episodes per seed of the comparison and robustness evaluations (every method alike; equal
+    to ``episodes``, the MTGC-DT rows are the ablation table's evaluations)."""
+    tune_episodes: int = 10
+    bc_steps: int = 3000
+    hac_updates: int = 5000
+    hac_env_steps: int = 4000
+    """About 0.7 times the macro steps in the base dataset (5610); `dthrl reproduce --hac-env-steps N` gives it more."""
+    hac_curve_points: int = 4
+    demo_episodes: int = 200
+    expert_fractions: tuple = (0.20, 0.05, 0.01)
+    noises: tuple = (0.0, 0.1, 0.3)
+    data_dir: Optional[str] = "runs"
+    """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
+    workers: int = 2
+    base_seed: int = 100_000
+    embed_dim: Optional[int] = None
+    """None: the default widths (the tests set a tiny one for every network)."""
+
+    def budget(self, spec: "RunSpec", scale: float = 1.0) -> dict:
+        """The config fields this plan sets for ``spec``'s method (training length, learning-curve
+        rate); a method it does not list trains with its defaults."""
+        if spec.method == "mtgc_dt":
+            steps = max(1, round(self.steps * scale))
+            return {"variant": spec.variant, "steps": steps, "eval_every": self.eval_every if spec.curve else 0,
+                    "checkpoint_every": max(steps // 3, 1)}
+        if spec.method == "bc":
+            return {"steps": max(1, round(self.bc_steps * scale))}
+        if spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
+            return {"updates": self.hac_updates}
+        if spec.method == "hac_online":
+            return {"updates": self.hac_updates, "env_steps": self.hac_env_steps,
+                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, self.hac_env_steps // 4)),
+                    "eval_every": max(1, self.hac_env_steps // self.hac_curve_points) if spec.curve else 0}
+        return {}
+
+    @classmethod
+    def quick(cls) -> "ResultsPlan":
+        return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
+                   tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2,
+                   demo_episodes=30, data_dir=None)
+
+    def eval_size(self, setting: str) -> tuple[int, int, int]:
+        """(seeds, episodes per seed, first seed) of an evaluation setting."""
+        return {"final": (self.seeds, self.episodes, self.base_seed),
+                "compare": (self.seeds, self.comparison_episodes, self.base_seed),
+                "tune": (1, self.tune_episodes, TUNE_BASE_SEED)}[setting]
+
+
+# ---- data ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class DataSpec:
+    """One training dataset: both tasks' demonstrations in ``backend`` with this mix."""
+
+    name: str
+    backend: str
+    expert_fraction: float = BASE_EXPERT_FRACTION
+    noise: float = 0.0
+
+    @property
+    def label(self) -> str:
+        """The robustness label ('expert20', 'noise10'), '' for the base mix."""
+        return self.name[len(self.backend) + 1:]
+
+
+def _pct(x: float) -> str:
+    return f"{round(100 * x):02d}"
+
+
+def plan_datasets(plan: ResultsPlan, have_robosuite: bool) -> list[DataSpec]:
+    specs = [DataSpec("maniskill", "maniskill")] + ([DataSpec("robosuite", "robosuite")] if have_robosuite else [])
+    specs += [DataSpec(f"maniskill_expert{_pct(f)}", "maniskill", expert_fraction=f)
+              for f in plan.expert_fractions if f != BASE_EXPERT_FRACTION]
+    return specs + [DataSpec(f"maniskill_noise{_pct(n)}", "maniskill", noise=n) for n in plan.noises if n != 0.0]
+
+
+def demo_path(spec: DataSpec, task: str, data_dir: str) -> str:
+    from demos.native import NATIVE_SUFFIX
+
+    suffix = NATIVE_SUFFIX[spec.backend]
+    if not spec.label:  # the files of make demos / make demos-robosuite
+        return os.path.join(data_dir, "demos", f"{task}_{spec.backend}{suffix}")
+    return os.path.join(data_dir, "demos", "robustness", f"{task}_{spec.backend}_{spec.label}{suffix}")
+
+
+# ---- runs ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run: ``method`` (mtgc_dt | bc | hac_offline | hac_online) on dataset ``dataset``
+    (a DataSpec name; '' for HAC online), ``overrides`` over the method's default config
+    ((field, value) pairs; ``steps_scale`` scales the plan's training steps)."""
+
+    name: str
+    dataset: str
+    method: str = "mtgc_dt"
+    variant: str = "goal_pel"
+    curve: bool = False
+    overrides: tuple = ()
+
+    @property
+    def backend(self) -> str:
+        return "robosuite" if self.dataset.startswith("robosuite") else "maniskill"
+
+
+SHORT = (("steps_scale", 1 / 3),)
+"""The tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
+
+
+def method_candidates() -> dict[str, list[RunSpec]]:
+    """The tuning grid of each method, its default first (every method gets two candidates)."""
+    grid = {v: [RunSpec(f"maniskill_{v}", "maniskill", variant=v, curve=True),
+                RunSpec(f"maniskill_{v}_short", "maniskill", variant=v, overrides=SHORT)] for v in VARIANT_ORDER}
+    grid["bc"] = [RunSpec("maniskill_bc", "maniskill", "bc"), RunSpec("maniskill_bc_short", "maniskill", "bc", overrides=SHORT)]
+    grid["filtered_bc"] = [RunSpec(f"maniskill_filtered_bc_{_pct(f)}", "maniskill", "bc", overrides=(("filter_fraction", f),))
+                           for f in (0.1, 0.25)]
+    relabel = (("relabel", True),)
+    grid["bc_relabel"] = [RunSpec("maniskill_bc_relabel", "maniskill", "bc", overrides=relabel),
+                          RunSpec("maniskill_bc_relabel_short", "maniskill", "bc", overrides=relabel + SHORT)]
+    grid["hac_offline"] = [RunSpec("maniskill_hac_offline", "maniskill", "hac_offline"),
+                           RunSpec("maniskill_hac_offline_lr3e-4", "maniskill", "hac_offline", overrides=(("lr", 3e-4),))]
+    return grid
+
+
+def hac_online_spec(offline_choice: RunSpec) -> RunSpec:
+    """HAC online with the learner settings tuned offline."""
+    return RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=offline_choice.overrides)
+
+
+def plan_runs(have_robosuite: bool) -> list[RunSpec]:
+    """The MTGC-DT runs of step 2, the method first (a run cut short has its headline figures)."""
+    dt = method_candidates()
+    runs = [dt["goal_pel"][0]]
+    if have_robosuite:
+        runs.append(RunSpec("robosuite_goal_pel", "robosuite"))
+    runs += [dt["goal"][0], dt["rtg"][0]]
+    return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", overrides=(("relabel", False),)),
+                   RunSpec("maniskill_goal_pel_no_task_embedding", "maniskill", overrides=(("task_embedding", False),))]
+
+
+def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
+    """(run name, evaluation backend): every run in its own simulator, goal_pel also in the other."""
+    evals = [(r.name, r.backend) for r in runs]
+    other = {"maniskill": "robosuite", "robosuite": "maniskill"}
+    return evals + [(r.name, other[r.backend]) for r in runs if r.method == "mtgc_dt" and not r.overrides
+                    and r.variant == "goal_pel"]
+
+
+def run_config(spec: RunSpec, plan: ResultsPlan):
+    """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
+    it (``plan.budget``), then the spec's overrides."""
+    method = get_method(spec.method)
+    over = dict(spec.overrides)
+    scale = over.pop("steps_scale", 1.0)
+    cfg = method.config(**{**plan.budget(spec, scale), **over})
+    if plan.embed_dim is not None:  # tiny networks for the tests
+        for name, value in (("embed_dim", plan.embed_dim), ("heads", 2), ("hidden", plan.embed_dim)):
+            if hasattr(cfg, name):
+                setattr(cfg, name, value)
+    return cfg
+
+
+def select_candidate(candidates: list[RunSpec], tune_reports: dict[str, list[dict]]) -> RunSpec:
+    """The candidate with the best mean tuning success over the tasks (ties: the first listed)."""
+    def score(spec: RunSpec) -> float:
+        return sum(r["success_rate_mean"] for r in tune_reports[spec.name]) / len(tune_reports[spec.name])
+
+    return max(candidates, key=lambda c: (score(c), -candidates.index(c)))
+
+
+# ---- reading the results back (the figures and the tables share these) ---------------------------
+
+def find_report(results: dict, run: str, task: str, setting: str, backend: str = "maniskill") -> Optional[dict]:
+    """The evaluation report of ``run`` on ``task`` in ``backend`` at ``setting`` ('final',
+    'compare', 'tune') from ``run_reproduce``'s results; None when it was not evaluated."""
+    return next((e["report"] for e in results["evaluations"]
+                 if (e["run"], e["backend"], e["task"], e["setting"]) == (run, backend, task, setting)), None)
+
+
+def robustness_points(results: dict) -> dict[str, list[tuple[float, str, str]]]:
+    """axis -> [(x, dataset name, run)] sorted by x: the expert-share and the noise sweeps (the
+    base dataset is on both)."""
+    axes: dict[str, list] = {"expert_fraction": [], "noise": []}
+    for name, run in results["robustness"].items():
+        d = results["datasets"][name]
+        if d["noise"] == 0.0:
+            axes["expert_fraction"].append((d["expert_fraction"], name, run))
+        if d["expert_fraction"] == BASE_EXPERT_FRACTION:
+            axes["noise"].append((d["noise"], name, run))
+    return {k: sorted(v) for k, v in axes.items()}
