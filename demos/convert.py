@@ -24,12 +24,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from policies.data.dataset import QUALITIES, write_dataset
-
 from demos.collect import CollectReport, record_jobs
 from demos.episodes import Behaviour, EpisodeJob
-from demos.summary import format_collect
 from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
+from demos.summary import format_collect
+from policies.data.dataset import QUALITIES, write_dataset
 
 
 @dataclass

@@ -6,9 +6,8 @@ from collections import Counter
 
 import numpy as np
 
-from policies.data.dataset import QUALITIES
-
 from demos.native import open_demo
+from policies.data.dataset import QUALITIES
 
 
 def inspect_file(path: str) -> dict:

@@ -22,9 +22,8 @@ from typing import Optional
 import h5py
 import numpy as np
 
-from policies.core import geometry as g
-
 from demos.native import MANISKILL, ROBOSUITE, DemoFileError, _episode_groups, json_path_of, open_demo
+from policies.core import geometry as g
 
 
 @dataclass

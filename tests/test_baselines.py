@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
 from policies.core.state import STATE_DIM
+from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
 
 
 @pytest.fixture
@@ -26,8 +26,8 @@ def test_filtered_bc_keeps_the_best_episodes_by_return_then_length(tiny):
 
 
 def test_bc_clones_the_data_and_plugs_into_the_evaluation(tiny, tmp_path):
-    from policies.methods.bc import BCConfig, train_bc
     from policies.evaluation.runner import load_macro_policy
+    from policies.methods.bc import BCConfig, train_bc
 
     r = train_bc(BCConfig(filter_fraction=0.25, hidden=32, steps=200, batch_size=16, dropout=0.0), str(tmp_path / "bc"),
                  tiny, progress=False)
@@ -58,9 +58,9 @@ def _stack_scene():
 
 
 def test_hac_hindsight_action_and_subgoal_testing_penalty():
-    from policies.methods.hac import HORIZON, HACConfig, episode_transitions, hindsight_action
     from policies.core.macro_actions import decode
     from policies.core.tasks import symbolic_state
+    from policies.methods.hac import HORIZON, HACConfig, episode_transitions, hindsight_action
 
     s0, red, moved, g = _stack_scene()
     pick_green, place_on_red, put_down = (decode(n).index for n in ("pick(green)", "place_on(red)", "put_down(table)"))
@@ -91,10 +91,10 @@ def test_hac_hindsight_action_and_subgoal_testing_penalty():
 
 
 def test_bc_with_relabelling_clones_a_failed_episode_towards_the_goal_it_achieved(tmp_path):
-    from policies.methods.bc import BCConfig, training_episodes
     from policies.core.macro_actions import decode
-    from policies.data.sequences import achieved_goal
     from policies.core.tasks import symbolic_state
+    from policies.data.sequences import achieved_goal
+    from policies.methods.bc import BCConfig, training_episodes
 
     s0, red, moved, g = _stack_scene()
     pick_green, place_on_red = (decode(n).index for n in ("pick(green)", "place_on(red)"))

@@ -6,7 +6,14 @@ import os
 import pytest
 import torch
 
-from policies.methods.checkpoint import FORMAT, FORMAT_VERSION, export_checkpoint, load_checkpoint, make_checkpoint, save_checkpoint
+from policies.methods.checkpoint import (
+    FORMAT,
+    FORMAT_VERSION,
+    export_checkpoint,
+    load_checkpoint,
+    make_checkpoint,
+    save_checkpoint,
+)
 
 
 class _CreatesFile:

@@ -4,13 +4,12 @@ optimal planner. No simulator is involved."""
 import numpy as np
 import pytest
 import torch
+from conftest import SPREAD_XY, in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
 from policies.core import geometry as g
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY, decode
 from policies.core.state import STATE_DIM, STATE_SLICES, decode_state, encode_state
 from policies.core.tasks import SORT, STACK, EpisodeConfig, get_task, symbolic_state
-
-from conftest import SPREAD_XY, in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
 
 def names(plan):

@@ -2,14 +2,18 @@
 
 import numpy as np
 import pytest
-
-from policies.primitives import approach as ap
-from policies.core import geometry as g
-from policies.primitives.perception import (
-    RGBDFrame, backproject, estimate_cube_position, intrinsic_from_fovy, look_at, perception_camera_poses,
-)
-
 from conftest import stack_config
+
+from policies.core import geometry as g
+from policies.primitives import approach as ap
+from policies.primitives.perception import (
+    RGBDFrame,
+    backproject,
+    estimate_cube_position,
+    intrinsic_from_fovy,
+    look_at,
+    perception_camera_poses,
+)
 
 
 # ---- the approach primitive's definitions --------------------------------------------------------
@@ -231,7 +235,6 @@ def test_export_reads_an_untrusted_zip_without_running_it(tmp_path):
 @pytest.mark.parametrize("kind", ["torch", "zip"])
 def test_cli_refuses_a_file_that_would_run_code_before_any_simulator(tmp_path, capsys, monkeypatch, kind):
     import maniskill_dthrl.controller as ms
-
     from policies.cli import main
 
     def no_simulator(*args, **kwargs):

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from policies.core import geometry as g
-from policies.models.mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
 from policies.core.state import STATE_DIM, STATE_SLICES
+from policies.models.mtgc_dt import MTGCDT, ModelConfig, path_efficiency_loss
 
 TINY = dict(embed_dim=32, layers=2, heads=2, max_steps=12, dropout=0.0)
 
@@ -89,8 +89,8 @@ def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
 
 
 def test_packed_rows_compute_what_the_episodes_compute_alone():
-    from policies.data.sequences import pack_rows
     from policies.data.batching import make_batch
+    from policies.data.sequences import pack_rows
     from policies.methods.mtgc_dt import TrainConfig, loss_terms
 
     assert pack_rows(np.array([20, 4, 12, 16, 9]), 32) == [[0, 2], [3, 4, 1]]
@@ -145,9 +145,9 @@ def test_pel_value_and_gradient_on_a_hand_made_case():
 
 
 def test_hindsight_relabelling_and_detours():
+    from policies.core.tasks import get_task
     from policies.data.dataset import MacroEpisode
     from policies.data.sequences import PlanLengths, detours, hindsight
-    from policies.core.tasks import get_task
     from tests.conftest import stack_config
     from tests.conftest import state_with as _with
 
@@ -251,8 +251,8 @@ def test_tiny_train_resume_and_eval_in_the_simulator(tmp_path, capsys):
 
 def test_the_shipped_checkpoint_loads_and_acts():
     from policies.core.tasks import get_task
-    from policies.models.policy import DTPolicy
     from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT, load_policy_model
+    from policies.models.policy import DTPolicy
     from tests.conftest import stack_config
 
     model, ckpt = load_policy_model(SHIPPED_CHECKPOINT)

@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz
 
 from policies.core import geometry as g
 from policies.core.tasks import symbolic_state
-
-from conftest import in_slot_xyz, sort_config, stack_config, table_xyz
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 

@@ -38,7 +38,8 @@ GROUPS = (simulate, demos, learn, primitives, experiments)
 
 def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParser:
     """The whole command line; ``argv`` lets ``dthrl train --method NAME`` offer that method's settings."""
-    parser = argparse.ArgumentParser(prog="dthrl", description="DT-HRL: hierarchical policies over action primitives in ManiSkill3 and robosuite.")
+    parser = argparse.ArgumentParser(
+        prog="dthrl", description="DT-HRL: hierarchical policies over action primitives in ManiSkill3 and robosuite.")
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         if group is learn:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from policies.cli.common import (backends, fraction, positive_int, print_report)
+from policies.cli.common import backends, fraction, positive_int, print_report
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:

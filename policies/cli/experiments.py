@@ -6,7 +6,7 @@ import argparse
 import json
 import os
 
-from policies.cli.common import (positive_int)
+from policies.cli.common import positive_int
 
 
 def _cmd_bench_model(args: argparse.Namespace) -> int:
@@ -61,7 +61,8 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=_cmd_bench_model)
 
     p = sub.add_parser("reproduce", aliases=["results"],
-                       help="the paper's experiments: data, every method tuned and evaluated, robustness; writes docs/RESULTS.md and figures")
+                       help="the paper's experiments: data, every method tuned and evaluated, robustness; "
+                            "writes docs/RESULTS.md and figures")
     p.add_argument("--quick", action="store_true",
                    help="smoke-run sizes (30 demos per task, 300 steps, 5 seeds x 1 episode), everything in runs/results_quick")
     p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite data, training or evaluation)")

@@ -11,8 +11,16 @@ import json
 import sys
 from typing import Optional, Sequence
 
-from policies.cli.common import (add_config_arguments, add_primitive_args, backends, config_from_args, positive_int,
-                                 primitive_kwargs, print_report, tasks_of)
+from policies.cli.common import (
+    add_config_arguments,
+    add_primitive_args,
+    backends,
+    config_from_args,
+    positive_int,
+    primitive_kwargs,
+    print_report,
+    tasks_of,
+)
 
 DEFAULT_METHOD = "mtgc_dt"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from policies.cli.common import (backends, positive_int, tasks_of)
+from policies.cli.common import backends, positive_int, tasks_of
 
 
 def _cmd_train_primitive(args: argparse.Namespace) -> int:

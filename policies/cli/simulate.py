@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from policies.cli.common import (add_episode_args, add_primitive_args, backends, fmt, positive_int, primitive_kwargs,
-                                 tasks_of)
+from policies.cli.common import add_episode_args, add_primitive_args, backends, fmt, positive_int, primitive_kwargs, tasks_of
 
 
 def _cmd_expert(args: argparse.Namespace) -> int:

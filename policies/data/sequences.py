@@ -20,9 +20,9 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 from policies.core.state import STATE_SLICES
-from policies.core.tasks import SymbolicState, TASK_NAMES, get_task, symbolic_goal_reached, symbolic_state
+from policies.core.tasks import TASK_NAMES, SymbolicState, get_task, symbolic_goal_reached, symbolic_state
+from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 
 UNREACHABLE_DISTANCE = 8
 """Plan length used for a state from which the goal cannot be reached (a cube fell off)."""

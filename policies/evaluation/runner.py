@@ -15,6 +15,7 @@ from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_ru
 from policies.methods import load_policy
 from policies.models.policy import MacroPolicy, greedy_policy
 
+
 def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
     obs, info = env.reset(seed=seed)
     policy.reset()

@@ -130,8 +130,8 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
     from tqdm import tqdm
 
     from policies.data.dataset import load_dataset
-    from policies.models.policy import DTPolicy
     from policies.data.sequences import build_sequences
+    from policies.models.policy import DTPolicy
 
     s = settings or BenchSettings()
     version = peer_version()

@@ -9,6 +9,7 @@ the two abstract states are compared after each one.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+
 import numpy as np
 
 from policies.core.controller import make_controller

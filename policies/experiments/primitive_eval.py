@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+
 import numpy as np
 
-from policies.primitives import approach as ap
+from policies.core import geometry as g
 from policies.core.controller import make_controller
 from policies.core.expert import SymbolicExpert
 from policies.core.state import decode_state
-from policies.core import geometry as g
 from policies.core.tasks import get_task, symbolic_state
+from policies.primitives import approach as ap
 
 
 @dataclass
@@ -173,8 +174,10 @@ def format_perception(r: PerceptionReport) -> str:
 def format_approach(r: ApproachReport) -> str:
     return "\n".join([
         f"approach over {r.targets} random targets ({r.backend}):",
-        f"  learned   success {r.learned_success:6.1%}   mean steps {r.learned_mean_steps:5.1f}   mean final error {r.learned_mean_error_mm:.2f} mm",
-        f"  scripted  success {r.scripted_success:6.1%}   mean steps {r.scripted_mean_steps:5.1f}   mean final error {r.scripted_mean_error_mm:.2f} mm",
+        f"  learned   success {r.learned_success:6.1%}   mean steps {r.learned_mean_steps:5.1f}   "
+        f"mean final error {r.learned_mean_error_mm:.2f} mm",
+        f"  scripted  success {r.scripted_success:6.1%}   mean steps {r.scripted_mean_steps:5.1f}   "
+        f"mean final error {r.scripted_mean_error_mm:.2f} mm",
         f"  ({r.seconds:.0f} s)",
     ])
 

@@ -43,14 +43,21 @@ from torch import nn
 from policies.core import geometry as g
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from policies.core.state import STATE_DIM, STATE_SLICES
+from policies.core.tasks import (
+    TASK_NAMES,
+    SymbolicState,
+    get_task,
+    inapplicable_reason,
+    symbolic_goal_reached,
+    symbolic_state,
+    symbolic_transition,
+)
 from policies.data.dataset import load_dataset
 from policies.data.sequences import achieved_goal, with_goal
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mlp import state_mlp
 from policies.models.policy import GreedyStatePolicy
-from policies.core.tasks import (TASK_NAMES, SymbolicState, get_task, inapplicable_reason, symbolic_goal_reached, symbolic_state,
-                    symbolic_transition)
 
 HORIZON = 20
 """H: the critic's bound and the subgoal-testing penalty (the longer task's macro-step limit)."""
@@ -252,7 +259,8 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
         curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
     seconds = time.perf_counter() - start - curve.seconds
     _save(out, learner, "offline", file_sha256(dataset_path), {"transitions": len(buffer)})
-    return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer), "final_loss": loss,
+    return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer),
+            "final_loss": loss,
             "seconds": seconds, "curve_seconds": curve.seconds,
             "history": curve.history}
 

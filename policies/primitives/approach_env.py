@@ -15,9 +15,9 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from policies.primitives import approach as ap
 from policies.core.controller import make_controller
 from policies.core.tasks import get_task
+from policies.primitives import approach as ap
 
 
 class ApproachEnv(gym.Env):

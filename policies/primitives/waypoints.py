@@ -25,13 +25,13 @@ from typing import Callable, Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.primitives import approach as ap
-from policies.primitives.approach import ApproachPolicy, load_approach
 from policies.core.controller import PrimitiveController, PrimitiveResult
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
-from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
 from policies.core.state import DecodedState, decode_state
 from policies.core.tasks import symbolic_state
+from policies.primitives import approach as ap
+from policies.primitives.approach import ApproachPolicy, load_approach
+from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
 
 OPEN, CLOSED, RELEASE = "open", "closed", "release"
 """Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
