@@ -22,10 +22,9 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from policies.core.tasks import get_task
-
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
+from policies.core.tasks import get_task
 
 MANIFEST = "manifest.json"
 
@@ -117,15 +116,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def file_metadata(env) -> dict:
-    """The native file's environment description for a hierarchical env's controller."""
-    controller = env.controller
-    if env.backend == "maniskill":
-        from maniskill_dthrl.recording import env_info
-
-        return {"env_info": env_info(controller.recorder, controller.env_kwargs)}
-    from robosuite_dthrl.recording import env_metadata
-
-    return env_metadata(env.task.robosuite_name, controller.env_kwargs)
+    """The native file's environment description, from the recorder of a hierarchical env made
+    with ``record=True`` (:class:`policies.core.recording.EpisodeRecorder`)."""
+    return env.controller.recorder.file_metadata()
 
 
 def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int]) -> None:

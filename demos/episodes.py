@@ -22,9 +22,9 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from policies.data.dataset import QUALITIES, MacroEpisode
 from policies.core.hier_env import HierarchicalEnv
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
+from policies.data.dataset import QUALITIES, MacroEpisode
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,8 @@ class RecordedEpisode:
 
 
 def run_episode(env: HierarchicalEnv, job: EpisodeJob, behaviour: Behaviour, rng_seed: Sequence[int]) -> RecordedEpisode:
-    """Run ``job`` in ``env`` (made with ``record=True``) and return its recording."""
+    """Run ``job`` in ``env`` (made with ``record=True``) and return its recording (through the
+    controller's :class:`~policies.core.recording.EpisodeRecorder`, whatever the backend)."""
     if job.quality not in QUALITIES:
         raise ValueError(f"unknown quality {job.quality!r}; one of {QUALITIES}")
     rng = np.random.default_rng(list(rng_seed))
@@ -115,10 +116,7 @@ def run_episode(env: HierarchicalEnv, job: EpisodeJob, behaviour: Behaviour, rng
         # Every macro-action was inapplicable (0 control steps). ManiSkill's and robomimic's
         # tools skip or break on empty trajectories: hold still for one step so there is one.
         env.controller.hold(1)
-    if env.backend == "maniskill":
-        native, meta = recorder.take(truncated_at_end=bool(truncated))
-    else:
-        native, meta = recorder.take()
+    native, meta = recorder.take(truncated_at_end=bool(truncated))
     config = env.controller.episode_config.to_dict()
     macro = MacroEpisode(
         task=env.task.name,

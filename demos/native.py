@@ -21,10 +21,9 @@ from typing import Any, Iterable, Iterator, Optional, Sequence
 import h5py
 import numpy as np
 
-from policies.data.dataset import MacroEpisode, is_dataset, load_dataset
-from policies.core.tasks import TASK_NAMES
-
 from demos.episodes import RecordedEpisode, read_macro_group, write_macro_group
+from policies.core.tasks import TASK_NAMES
+from policies.data.dataset import MacroEpisode, is_dataset, load_dataset
 
 MANISKILL, ROBOSUITE, DATASET = "maniskill", "robosuite", "dataset"
 NATIVE_SUFFIX = {MANISKILL: ".h5", ROBOSUITE: ".hdf5"}
@@ -212,7 +211,7 @@ def merge(paths: Sequence[str], out: str) -> int:
                 with open(json_path_of(d.path)) as fj:
                     episodes_json = json.load(fj)["episodes"]
             with _open(d.path) as f:
-                for k, grp in enumerate(_episode_groups(f, fmt)):
+                for k, grp in enumerate(episode_groups(f, fmt)):
                     if fmt == MANISKILL:
                         meta = episodes_json[k]
                     else:
@@ -255,13 +254,13 @@ class DemoFile:
             yield from load_dataset(self.path).episodes()
             return
         with _open(self.path) as f:
-            for grp in _episode_groups(f, self.format):
+            for grp in episode_groups(f, self.format):
                 yield read_macro_group(grp["macro"])
 
     def sources(self) -> Iterator[Optional[dict]]:
         """Per episode, the ``source`` of a converted episode (None if recorded directly)."""
         with _open(self.path) as f:
-            for grp in _episode_groups(f, self.format):
+            for grp in episode_groups(f, self.format):
                 src = grp["macro"].attrs.get("source")
                 yield json.loads(src) if src is not None else None
 
@@ -280,7 +279,7 @@ def _index_of(name: str) -> int:
     return int(name.rsplit("_", 1)[1])
 
 
-def _episode_groups(f: h5py.File, fmt: str) -> list[h5py.Group]:
+def episode_groups(f: h5py.File, fmt: str) -> list[h5py.Group]:
     if fmt == MANISKILL:
         return [f[k] for k in sorted((k for k in f.keys() if k.startswith("traj_")), key=_index_of)]
     data = f["data"]
@@ -307,7 +306,7 @@ def open_demo(path: str) -> DemoFile:
             if fmt == DATASET:
                 tasks = sorted({TASK_NAMES[int(t)] for t in f["episodes/task_id"][:]})
                 return DemoFile(path, fmt, tasks, int(f["episodes/length"].shape[0]), collection, {})
-            groups = _episode_groups(f, fmt)
+            groups = episode_groups(f, fmt)
             missing = [g.name for g in groups if "macro" not in g]
             if missing:
                 raise DemoFileError(

@@ -22,7 +22,7 @@ from typing import Optional
 import h5py
 import numpy as np
 
-from demos.native import MANISKILL, ROBOSUITE, DemoFileError, _episode_groups, json_path_of, open_demo
+from demos.native import MANISKILL, ROBOSUITE, DemoFileError, episode_groups, json_path_of, open_demo
 from policies.core import geometry as g
 
 
@@ -104,7 +104,7 @@ def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[in
             raise DemoFileError(f"ManiSkill's replay tool wrote no trajectory for {path}")
         with h5py.File(path, "r") as rec, h5py.File(outputs[0], "r") as rep:
             tally = _Tally()
-            groups = _episode_groups(rec, MANISKILL)[:count]
+            groups = episode_groups(rec, MANISKILL)[:count]
             if len(rep.keys()) != len(groups):
                 raise DemoFileError(f"the replay of {path} holds {len(rep.keys())} of its {len(groups)} episodes")
             for i, grp in enumerate(groups):
@@ -131,7 +131,7 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
     tally = _Tally()
     try:
         with h5py.File(path, "r") as f:
-            for i, grp in enumerate(_episode_groups(f, ROBOSUITE)[:count]):
+            for i, grp in enumerate(episode_groups(f, ROBOSUITE)[:count]):
                 env.set_episode_config(json.loads(grp.attrs["ep_meta"])["episode_config"])
                 env.reset()
                 recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in g.CUBE_NAMES], axis=1)

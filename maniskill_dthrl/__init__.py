@@ -5,7 +5,6 @@ with Gymnasium), and the hierarchical ids ``DTHRL-Stack-v0`` / ``DTHRL-Sort-v0``
 """
 
 import policies  # noqa: F401  (registers the hierarchical gym ids)
+from maniskill_dthrl.tasks import ManiSkillTabletopEnv, SpatialSortEnv, StackCubeSequenceEnv
 
-from maniskill_dthrl.tasks import SpatialSortEnv, StackCubeSequenceEnv
-
-__all__ = ["SpatialSortEnv", "StackCubeSequenceEnv"]
+__all__ = ["ManiSkillTabletopEnv", "SpatialSortEnv", "StackCubeSequenceEnv"]

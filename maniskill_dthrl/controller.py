@@ -13,17 +13,15 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 import torch
-
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
-from policies.core import geometry as g
-from policies.primitives.perception import RGBDFrame
-from policies.core.tasks import EpisodeConfig, TaskSpec
-from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
-
 from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
-from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from maniskill_dthrl.recording import ManiSkillRecorder
+from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
+from policies.core import geometry as g
+from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.primitives.perception import RGBDFrame
+from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 CONTROL_MODE = "pd_ee_pose"
 GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
@@ -51,7 +49,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             seed and macro-actions give bitwise the same episode in every command. With False,
             resets are ~100x faster and give the same initial state, but a grasp may come out a
             few millimetres differently after a different previous episode (PhysX keeps state
-            across resets; see ``DTHRLTabletopEnv._forget_contacts``).
+            across resets; see ``ManiSkillTabletopEnv._forget_contacts``).
         record: record every control step in ManiSkill's trajectory format
             (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
@@ -91,7 +89,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         self.env_kwargs = kwargs
         self.recorder: Optional[ManiSkillRecorder] = None
         if record:
-            self.env = self.recorder = ManiSkillRecorder(self.env)
+            self.env = self.recorder = ManiSkillRecorder(self.env, self.env_kwargs)
         self.sim = self.env.unwrapped
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
 

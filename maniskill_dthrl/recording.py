@@ -25,6 +25,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from policies.core.recording import EpisodeRecorder
+
 ENV_ID_PREFIX = "maniskill_dthrl:"
 
 
@@ -44,15 +46,21 @@ def _stack(frames: list):
     return np.stack(frames)
 
 
-class ManiSkillRecorder(gym.Wrapper):
+class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
     """Records every control step of a single-env ManiSkill task, one episode at a time.
 
-    ``reset`` starts a new recording (it keeps the reset's seed and options); ``take()`` returns
-    the episode so far as arrays in the layout of ``traj_<id>`` (see the module docstring).
+    A gym wrapper: ``reset`` starts a new recording (it keeps the reset's seed and options);
+    ``take()`` returns the episode so far as arrays in the layout of ``traj_<id>`` (see the module
+    docstring); ``file_metadata()`` the JSON's ``env_info``.
+
+    Args:
+        env: the ManiSkill task env (``gym.make``'s, with its time limit).
+        env_kwargs: the keyword arguments it was made with (recorded in ``env_info``).
     """
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, env_kwargs: Optional[dict] = None):
         super().__init__(env)
+        self.env_kwargs = dict(env_kwargs or {})
         self._reset_kwargs: dict[str, Any] = {}
         self._clear()
 
@@ -123,6 +131,10 @@ class ManiSkillRecorder(gym.Wrapper):
             "success": bool(self._success[-1]) if steps else False,
         }
         return arrays, episode
+
+    def file_metadata(self) -> dict[str, Any]:
+        """``{"env_info": ...}``: the trajectory JSON's ``env_info`` (see :func:`env_info`)."""
+        return {"env_info": env_info(self, self.env_kwargs)}
 
 
 def env_info(env: gym.Env, env_kwargs: dict) -> dict:

@@ -8,11 +8,10 @@ hierarchical ids (via ``policies``).
 import gymnasium as gym
 
 import policies  # noqa: F401  (registers the hierarchical gym ids; sets MUJOCO_GL to EGL by default)
-
-from robosuite_dthrl.tasks import DTHRLTabletopEnv, SpatialSort, StackCubeSequence
+from robosuite_dthrl.tasks import RobosuiteTabletopEnv, SpatialSort, StackCubeSequence
 
 for _name in ("StackCubeSequence", "SpatialSort"):
     if f"Robosuite{_name}-v0" not in gym.registry:
         gym.register(id=f"Robosuite{_name}-v0", entry_point="robosuite_dthrl.gym_env:RobosuiteGymEnv", kwargs={"env_name": _name})
 
-__all__ = ["DTHRLTabletopEnv", "SpatialSort", "StackCubeSequence"]
+__all__ = ["RobosuiteTabletopEnv", "SpatialSort", "StackCubeSequence"]

@@ -11,17 +11,15 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 import robosuite
 from robosuite.controllers import load_composite_controller_config
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
+from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
-from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
 from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
-
 from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
 from robosuite_dthrl.recording import RobosuiteRecorder
 from robosuite_dthrl.tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
@@ -128,7 +126,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._render = render
         self.env_kwargs = task_env_kwargs(render, **env_kwargs)
         self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
-        self.recorder: Optional[RobosuiteRecorder] = RobosuiteRecorder(self.env) if record else None
+        self.recorder: Optional[RobosuiteRecorder] = (
+            RobosuiteRecorder(self.env, task.robosuite_name, self.env_kwargs) if record else None
+        )
         self._site = self.env.robots[0].eef_site_id["right"]
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
 

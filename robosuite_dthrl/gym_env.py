@@ -17,7 +17,6 @@ from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
-
 import robosuite
 
 from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)

@@ -23,8 +23,9 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-
 import robosuite
+
+from policies.core.recording import EpisodeRecorder
 
 ROBOSUITE_ENV_TYPE = 1
 """robomimic's ``EnvType.ROBOSUITE_TYPE``."""
@@ -40,15 +41,23 @@ def _stack(frames: list[dict]) -> dict[str, np.ndarray]:
     return {k: np.stack([f[k] for f in frames]) for k in frames[0]} if frames else {}
 
 
-class RobosuiteRecorder:
+class RobosuiteRecorder(EpisodeRecorder):
     """Records every control step of a robosuite env, one episode at a time.
 
     The controller calls ``start(obs, ...)`` after each reset and steps through ``step(action)``;
-    ``take()`` returns the episode as arrays in the layout of ``data/demo_<i>``.
+    ``take()`` returns the episode as arrays in the layout of ``data/demo_<i>``;
+    ``file_metadata()`` the ``data`` attributes.
+
+    Args:
+        env: the robosuite task env.
+        env_name: its robosuite registry name (default: its class name, which robosuite registers).
+        env_kwargs: the ``robosuite.make`` keyword arguments it was made with.
     """
 
-    def __init__(self, env):
+    def __init__(self, env, env_name: Optional[str] = None, env_kwargs: Optional[dict] = None):
         self.env = env
+        self.env_name = env_name or type(env).__name__
+        self.env_kwargs = dict(env_kwargs or {})
         self._clear()
         self._meta: dict[str, Any] = {}
 
@@ -75,8 +84,11 @@ class RobosuiteRecorder:
     def num_steps(self) -> int:
         return len(self._actions)
 
-    def take(self) -> tuple[dict, dict]:
-        """(arrays, attrs): the datasets of ``data/demo_<i>`` and its attributes."""
+    def take(self, truncated_at_end: bool = False) -> tuple[dict, dict]:
+        """(arrays, attrs): the datasets of ``data/demo_<i>`` and its attributes.
+
+        ``truncated_at_end`` is ignored: the layout has no truncation flag (``dones`` marks the
+        last step of every demo)."""
         steps = self.num_steps
         dones = np.zeros(steps, dtype=np.int64)
         if steps:
@@ -98,6 +110,10 @@ class RobosuiteRecorder:
             "success": bool(self._rewards[-1] > 0) if steps else False,
         }
         return arrays, attrs
+
+    def file_metadata(self) -> dict[str, Any]:
+        """The ``data`` attributes (see :func:`env_metadata`)."""
+        return env_metadata(self.env_name, self.env_kwargs)
 
 
 def env_metadata(env_name: str, env_kwargs: dict) -> dict[str, Any]:

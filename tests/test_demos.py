@@ -14,9 +14,9 @@ from demos.convert import cross_simulator, to_dataset
 from demos.episodes import Behaviour
 from demos.native import DemoFileError, open_demo
 from policies.cli import main
-from policies.data.dataset import load_dataset
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.core.tasks import get_task
+from policies.data.dataset import load_dataset
 
 # 4 episodes: 1 expert, 1 suboptimal, 2 random (in a seeded order).
 MS_SPEC = CollectionSpec("stack", "maniskill", episodes=4, expert_fraction=0.25, suboptimal_fraction=0.25, seed=10)
@@ -76,6 +76,7 @@ def test_behaviours():
 # ---- ManiSkill trajectory format --------------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_maniskill_layout(ms_file):
     with open(native.json_path_of(ms_file)) as f:
         doc = json.load(f)
@@ -96,6 +97,7 @@ def test_maniskill_layout(ms_file):
             assert bool(traj["success"][-1]) == ep["success"] == bool(traj["macro"].attrs["success"])
 
 
+@pytest.mark.sim
 def test_macro_annotation_matches_the_recording(ms_file):
     demo = open_demo(ms_file)
     assert demo.format == "maniskill" and demo.tasks == ["stack"] and demo.num_episodes == 4
@@ -118,6 +120,7 @@ def test_macro_annotation_matches_the_recording(ms_file):
     assert expert.success and expert.length == expert.optimal_plan_length
 
 
+@pytest.mark.sim
 def test_maniskill_replay_tool_reproduces(ms_file):
     from demos.verify import verify_maniskill
 
@@ -127,6 +130,7 @@ def test_maniskill_replay_tool_reproduces(ms_file):
         assert report.max_position_error_m < 1e-3
 
 
+@pytest.mark.sim
 def test_maniskill_dataset_class_loads(ms_file):
     from mani_skill.trajectory.dataset import ManiSkillTrajectoryDataset
 
@@ -139,6 +143,7 @@ def test_maniskill_dataset_class_loads(ms_file):
 # ---- robosuite demo.hdf5 ----------------------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_robosuite_layout(rs_file):
     with h5py.File(rs_file, "r") as f:
         data = f["data"]
@@ -163,6 +168,7 @@ def test_robosuite_layout(rs_file):
             assert bool(demo["rewards"][-1] > 0) == bool(demo["macro"].attrs["success"])
 
 
+@pytest.mark.sim
 def test_robosuite_states_restore_the_episode(rs_file):
     from demos.verify import verify_robosuite
 
@@ -174,6 +180,7 @@ def test_robosuite_states_restore_the_episode(rs_file):
 # ---- conversion -------------------------------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_native_to_dataset_round_trip(ms_file, rs_file, tmp_path):
     out = str(tmp_path / "both.h5")
     report = to_dataset([ms_file, rs_file], out)
@@ -192,6 +199,7 @@ def test_native_to_dataset_round_trip(ms_file, rs_file, tmp_path):
     assert open_demo(again).tasks == ["sort", "stack"]
 
 
+@pytest.mark.sim
 def test_cross_simulator_conversion(ms_file, tmp_path):
     out = str(tmp_path / "stack_in_robosuite.hdf5")
     report = cross_simulator(ms_file, "robosuite", out, count=2, progress=False)
@@ -209,6 +217,7 @@ def test_cross_simulator_conversion(ms_file, tmp_path):
         cross_simulator(ms_file, "maniskill", str(tmp_path / "x.h5"))
 
 
+@pytest.mark.sim
 def test_merge_native(ms_file, tmp_path):
     out = str(tmp_path / "twice.h5")
     assert main(["convert", "merge", ms_file, ms_file, "--out", out]) == 0
@@ -225,6 +234,7 @@ class _Crash(Exception):
     pass
 
 
+@pytest.mark.sim
 def test_resume_after_a_crash_gives_the_same_file(ms_file, tmp_path):
     out = str(tmp_path / "stack.h5")
     settings = {"kind": "collect", **MS_SPEC.__dict__}
@@ -252,6 +262,7 @@ def test_resume_after_a_crash_gives_the_same_file(ms_file, tmp_path):
                 assert np.array_equal(a[f"traj_{i}/{key}"][:], b[f"traj_{i}/{key}"][:]), (i, key)
 
 
+@pytest.mark.sim
 def test_finalisation_is_atomic(ms_file, tmp_path, monkeypatch):
     parts = str(tmp_path / "parts")
     os.makedirs(parts)
@@ -298,6 +309,7 @@ def _bad_files(tmp_path, ms_file):
             "unannotated": str(plain), "no json": str(no_json)}
 
 
+@pytest.mark.sim
 def test_bad_input_is_one_line_and_writes_nothing(ms_file, tmp_path, capsys):
     for case, path in _bad_files(tmp_path, ms_file).items():
         for argv in (["inspect", path], ["convert", "dataset", path, "--out", str(tmp_path / "o.h5")]):
@@ -315,6 +327,7 @@ def test_bad_input_is_one_line_and_writes_nothing(ms_file, tmp_path, capsys):
         main(["collect", "--expert-fraction", "1.5"])
 
 
+@pytest.mark.sim
 def test_inspect_json(ms_file, capsys):
     assert main(["inspect", ms_file, "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -323,6 +336,7 @@ def test_inspect_json(ms_file, capsys):
     assert summary["success_by_quality"]["expert"] == 1.0 and summary["mean_macro_steps"] >= 4
 
 
+@pytest.mark.sim
 def test_two_workers_write_the_same_file(ms_file, tmp_path):
     spec = CollectionSpec("stack", "maniskill", episodes=2, expert_fraction=0.25, suboptimal_fraction=0.25, seed=10)
     one, two = str(tmp_path / "one.h5"), str(tmp_path / "two.h5")
@@ -334,6 +348,7 @@ def test_two_workers_write_the_same_file(ms_file, tmp_path):
             assert np.array_equal(a[f"traj_{i}/macro/states"][:], b[f"traj_{i}/macro/states"][:])
 
 
+@pytest.mark.sim
 def test_an_episode_of_only_inapplicable_actions_still_replays(tmp_path):
     from demos.episodes import EpisodeJob
     from demos.verify import verify_maniskill

@@ -5,11 +5,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 
 import maniskill_dthrl  # noqa: F401
 from policies.core import geometry as g
 
-from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 
 IDS = ["StackCubeSequence-v1", "SpatialSort-v1"]
 
@@ -110,6 +111,42 @@ def test_sort_success_detection_with_distractors():
     np.testing.assert_allclose(containers[2].pose.p[0, :2].numpy(), g.SLOT_XY[0], atol=1e-6)
     assert float(containers[1].pose.p[0, 2]) < -1.0
     env.close()
+
+
+def test_dense_reward_is_the_core_staged_reward():
+    from policies.core.reward import STAGED_REWARD_MAX, staged_reward
+
+    env = make("StackCubeSequence-v1", control_mode="pd_joint_delta_pos", reward_mode="dense")
+    env.reset(seed=0, options={"episode_config": stack_config(order=(2, 0, 1)).to_dict()})
+    _, reward, _, _, info = env.step(torch.zeros(env.action_space.shape))
+    sim = env.unwrapped
+    expected = staged_reward(info["cube_pos"].numpy(), sim.agent.tcp.pose.p.numpy(), sim.goal_supports.numpy(),
+                             info["cube_satisfied"].numpy(), info["cube_grasped"].numpy(), info["success"].numpy())
+    assert reward.dtype == torch.float32 and float(reward[0]) == pytest.approx(float(expected[0]), abs=1e-6)
+    assert 2.0 < float(reward[0]) < 3.0  # the bottom cube lies on the table: 2, plus reaching for the next
+    env.reset(seed=0, options={"episode_config": stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((2, 0, 1))).to_dict()})
+    _settle(env)
+    _, reward, *_ = env.step(torch.zeros(env.action_space.shape))
+    assert float(reward[0]) == STAGED_REWARD_MAX == sim.MAX_DENSE_REWARD
+    env.close()
+
+
+def test_recorder_interface():
+    from maniskill_dthrl.controller import ManiSkillPrimitiveController
+    from policies.core.recording import EpisodeRecorder
+    from policies.core.tasks import STACK
+
+    c = ManiSkillPrimitiveController(STACK, record=True, exact_resets=False)
+    assert isinstance(c.recorder, EpisodeRecorder)
+    meta = c.recorder.file_metadata()
+    assert meta["env_info"]["env_id"] == "maniskill_dthrl:StackCubeSequence-v1"
+    assert meta["env_info"]["env_kwargs"] == c.env_kwargs and meta["env_info"]["max_episode_steps"] == 4000
+    c.reset(seed=0)
+    c.hold(2)
+    arrays, episode = c.recorder.take(truncated_at_end=True)
+    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 7) and arrays["truncated"].tolist() == [False, True]
+    assert episode["episode_seed"] == 0 and episode["elapsed_steps"] == 2
+    c.close()
 
 
 def test_episode_config_for_the_wrong_task_is_rejected():

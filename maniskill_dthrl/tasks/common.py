@@ -1,6 +1,7 @@
 """What both DT-HRL ManiSkill tasks share: the table, the robot, the three cubes, the cameras,
 episode initialisation from a backend-agnostic :class:`~policies.core.tasks.EpisodeConfig`, the
-goal-relation evaluation and the dense reward.
+goal-relation evaluation and the dense reward (``policies.core.reward``), in one base env,
+:class:`ManiSkillTabletopEnv`.
 
 The geometry (cube size, slots, colours, spawn region) and the goal relations come from
 ``policies.core.geometry``; the sampling of scenes and goals from ``policies.core.tasks``. Each sub-scene
@@ -15,7 +16,6 @@ from typing import Any
 import numpy as np
 import sapien
 import torch
-
 from mani_skill.agents.robots import Panda
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
@@ -26,6 +26,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from policies.core import geometry as g
+from policies.core.reward import STAGED_REWARD_MAX, staged_reward
 from policies.core.state import encode_state
 from policies.core.tasks import EpisodeConfig, TaskSpec, goal_levels
 
@@ -50,8 +51,16 @@ def _quat_about_z(yaw: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], -1)
 
 
-class DTHRLTabletopEnv(BaseEnv):
-    """Base of the DT-HRL tabletop tasks; subclasses set ``task_spec``."""
+class ManiSkillTabletopEnv(BaseEnv):
+    """Base env of the DT-HRL ManiSkill tasks (a ManiSkill ``BaseEnv``); subclasses set
+    ``task_spec`` and register themselves (``stack_cube_sequence.py``, ``spatial_sort.py``).
+
+    Scene: ManiSkill's table with a Panda at ``geometry.ROBOT_BASE_XYZ``, three 4 cm cubes and,
+    for tasks with containers, one kinematic open-top bin per container type (those not in the
+    episode are parked below the floor). Episodes come from ``task_spec.sample_config`` with each
+    sub-scene's episode RNG, or from ``reset(options={"episode_config": ...})``. ``evaluate()``
+    checks the goal relations, grasps and rest; the dense reward is ``policies.core.reward``'s.
+    """
 
     SUPPORTED_ROBOTS = ["panda", "panda_wristcam"]
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
@@ -337,49 +346,22 @@ class DTHRLTabletopEnv(BaseEnv):
         return obs
 
     # ---- rewards -----------------------------------------------------------------------------
-    def _next_cube_and_target(self, satisfied: torch.Tensor, pos: torch.Tensor):
-        """The first cube (in goal order) whose goal is not met, and where it must go.
-
-        Args: satisfied (b, 3) bool; pos (b, 3, 3) cube centres (m).
-        Returns (b,) cube index and (b, 3) target centre (m); rows with every goal met get cube 0.
-        """
-        b = pos.shape[0]
-        goal = self.goal_supports
-        needs = (~satisfied) & (goal != g.SUPPORT_ANY)
-        # Stacking must proceed bottom-up: the lowest cube of the goal tower that is not in place.
-        rank = torch.where(needs, self._goal_level, torch.full_like(self._goal_level, 99))
-        cube = rank.argmin(-1)
-        cube_goal = goal[torch.arange(b), cube]
-        slot_xy = torch.tensor(g.SLOT_XY, device=self.device, dtype=pos.dtype)
-        target = pos[torch.arange(b), cube].clone()
-        target[:, 2] = g.CUBE_HALF_SIZE
-        on_cube = (cube_goal >= g.SUPPORT_ON_CUBE) & (cube_goal < g.SUPPORT_IN_SLOT)
-        below = (cube_goal - g.SUPPORT_ON_CUBE).clamp(0, g.NUM_CUBES - 1)
-        stacked_target = pos[torch.arange(b), below] + torch.tensor([0, 0, 2 * g.CUBE_HALF_SIZE], device=self.device)
-        target = torch.where(on_cube[:, None], stacked_target, target)
-        in_slot = (cube_goal >= g.SUPPORT_IN_SLOT) & (cube_goal < g.SUPPORT_ANY)
-        slot = (cube_goal - g.SUPPORT_IN_SLOT).clamp(0, g.NUM_SLOTS - 1)
-        slot_target = torch.cat(
-            [slot_xy[slot], torch.full((b, 1), g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE, device=self.device)], 1
-        )
-        target = torch.where(in_slot[:, None], slot_target, target)
-        return cube, target
-
-    MAX_DENSE_REWARD = 2.0 * g.NUM_CUBES + 3.0
+    MAX_DENSE_REWARD = STAGED_REWARD_MAX
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        """Staged: 2 per met goal relation, plus reaching (<=1), grasping (1) and carrying (<=1) for
-        the next cube in goal order; the maximum (``MAX_DENSE_REWARD``) on success."""
-        satisfied = info["cube_satisfied"]
-        b = satisfied.shape[0]
-        all_pos = info["cube_pos"]
-        cube, target = self._next_cube_and_target(satisfied, all_pos)
-        cube_pos = all_pos[torch.arange(b), cube]
-        reach = 1 - torch.tanh(5 * torch.linalg.norm(self.agent.tcp.pose.p - cube_pos, dim=-1))
-        grasped = info["cube_grasped"][torch.arange(b), cube].float()
-        carry = grasped * (1 - torch.tanh(5 * torch.linalg.norm(target - cube_pos, dim=-1)))
-        reward = 2.0 * satisfied.float().sum(-1) + reach + grasped + carry
-        return torch.where(info["success"], torch.full_like(reward, self.MAX_DENSE_REWARD), reward)
+        """(num_envs,) float32 staged reward of ``policies.core.reward``: 2 per met goal relation,
+        plus reaching (<=1), grasping (1) and carrying (<=1) for the next cube in goal order; the
+        maximum (``MAX_DENSE_REWARD``, 9) on success."""
+        reward = staged_reward(
+            cube_pos=info["cube_pos"].cpu().numpy(),
+            tcp_pos=self.agent.tcp.pose.p.cpu().numpy(),
+            goal_supports=self.goal_supports.cpu().numpy(),
+            satisfied=info["cube_satisfied"].cpu().numpy(),
+            grasped=info["cube_grasped"].cpu().numpy(),
+            success=info["success"].cpu().numpy(),
+            levels=self._goal_level.cpu().numpy(),
+        )
+        return torch.as_tensor(reward, dtype=torch.float32, device=self.device)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return self.compute_dense_reward(obs=obs, action=action, info=info) / self.MAX_DENSE_REWARD

@@ -18,6 +18,7 @@ from typing import Any, Optional
 import numpy as np
 
 from policies.core.macro_actions import MacroAction, decode
+from policies.core.recording import EpisodeRecorder
 from policies.core.tasks import TaskSpec, get_task
 
 
@@ -42,10 +43,13 @@ class PrimitiveController(ABC):
     Attributes:
         task: the :class:`~policies.core.tasks.TaskSpec` of this controller.
         backend: the backend's name, e.g. ``"maniskill"``.
+        recorder: the :class:`~policies.core.recording.EpisodeRecorder` of a controller made with
+            ``record=True`` (every control step in the simulator's native format), else None.
     """
 
     task: TaskSpec
     backend: str
+    recorder: Optional["EpisodeRecorder"] = None
 
     @abstractmethod
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:

@@ -69,7 +69,7 @@ class ApproachEnv(gym.Env):
             self.controller.reset(seed=int(self._rng.integers(2**31)))
             self._reaches_in_scene = 0
         self._reaches_in_scene += 1
-        rest_yaw = self.controller._rest_yaw
+        rest_yaw = self.controller.rest_yaw
         if self.random_start:
             self.controller.reach(ap.sample_target(self._rng), rest_yaw, steps=2 * self.max_steps)
         self.target = ap.sample_target(self._rng)

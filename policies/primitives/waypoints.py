@@ -100,14 +100,15 @@ class WaypointPrimitiveController(PrimitiveController):
         self.perception = perception
         self._budget_left = 0
         self._gripper = OPEN
-        self._rest_yaw = 0.0
+        self.rest_yaw = 0.0
+        """The gripper yaw (rad) at the start of the episode: wrist turns stay within ±90° of it."""
         self._target: Optional[tuple[np.ndarray, float]] = None  # last commanded TCP pose
         self.on_control_step: Optional[Callable[[], None]] = None
         """Called after every control step (e.g. to grab video frames)."""
 
     def _begin_episode(self) -> None:
         self._gripper = OPEN
-        self._rest_yaw = self._tcp_yaw()
+        self.rest_yaw = self._tcp_yaw()
         self._target = None
 
     # ---- backend hooks ---------------------------------------------------------------------------
@@ -185,12 +186,12 @@ class WaypointPrimitiveController(PrimitiveController):
         of the rest pose, the one that keeps the hand clear of other cubes (by ``HAND_MARGIN``);
         when both do (or neither), the one nearer the rest pose: big wrist turns are where arms
         get into awkward joint configurations."""
-        low = self._rest_yaw - np.pi / 2
+        low = self.rest_yaw - np.pi / 2
         first = low + (yaw - low) % (np.pi / 2)
 
         def score(candidate):
             gap = hand_clearance(s.cube_pos, ignore, tcp_target[:2], tcp_target[2], candidate)
-            return (min(gap, self.HAND_MARGIN), -abs(candidate - self._rest_yaw))
+            return (min(gap, self.HAND_MARGIN), -abs(candidate - self.rest_yaw))
 
         return max((first, first + np.pi / 2), key=score)
 

@@ -1,14 +1,11 @@
-"""The DT-HRL tasks as robosuite environments: ``StackCubeSequence`` and ``SpatialSort``.
+"""The shared base of the robosuite DT-HRL tasks: table, robot, cubes, bins, perception cameras,
+episode initialisation, state queries, success and the staged reward.
 
-Importing this module registers both in robosuite's registry (robosuite registers every
-``ManipulationEnv`` subclass by class name), so that
-
-    import robosuite, robosuite_dthrl
-    env = robosuite.make("SpatialSort", robots="Panda", has_renderer=False, use_camera_obs=False)
-
-works like any robosuite environment. Scene geometry, sampling and goal relations come from
-``policies`` (the same as the ManiSkill tasks); the table frame is robosuite's world translated up
-to the table top (``table_offset``).
+Each task is one file over :class:`RobosuiteTabletopEnv` (``stack_cube_sequence.py``,
+``spatial_sort.py``); robosuite registers every ``ManipulationEnv`` subclass by class name when
+it is defined. Scene geometry, sampling and goal relations come from ``policies.core`` (the same
+as the ManiSkill tasks), the staged reward from ``policies.core.reward``; the table frame is
+robosuite's world translated up to the table top (``table_offset``).
 """
 
 from __future__ import annotations
@@ -16,24 +13,24 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.objects import BoxObject, CompositeObject
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import add_to_dict
 from robosuite.utils.observables import Observable, sensor
+from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
-from policies.primitives.perception import perception_camera_poses
+from policies.core.reward import STAGED_REWARD_MAX, staged_reward
 from policies.core.state import encode_state
-from policies.core.tasks import SORT, STACK, EpisodeConfig, TaskSpec, goal_levels
+from policies.core.tasks import STACK, EpisodeConfig, TaskSpec
+from policies.primitives.perception import perception_camera_poses
 
 TABLE_TOP_Z = 0.8
+"""Height of the table top in robosuite's world (m): the table frame's origin is (0, 0, 0.8)."""
 PERCEPTION_CAMERA_NAMES = tuple(f"perception_camera_{k}" for k in range(len(g.PERCEPTION_CAMERA_EYES)))
 """The RGB-D cameras of perception mode, placed as ``geometry.PERCEPTION_CAMERA_*`` says."""
-"""Height of the table top in robosuite's world (m): the table frame's origin is (0, 0, 0.8)."""
 PANDA_MOUNT_HEIGHT = 0.912
 """Height (m) of the Panda's base above the point ``set_base_xpos`` places, on robosuite's
 default mount (checked by the tests)."""
@@ -62,8 +59,15 @@ class OpenTopBin(CompositeObject):
         )
 
 
-class DTHRLTabletopEnv(ManipulationEnv):
-    """Base of the robosuite DT-HRL tasks; subclasses set ``task_spec``.
+class RobosuiteTabletopEnv(ManipulationEnv):
+    """Base env of the robosuite DT-HRL tasks (a robosuite ``ManipulationEnv``); subclasses set
+    ``task_spec``.
+
+    Scene: robosuite's table arena with its top at ``TABLE_TOP_Z``, a Panda whose base stands at
+    ``geometry.ROBOT_BASE_XYZ`` of the table frame, three 4 cm cubes (free joints), for tasks with
+    containers one static open-top bin per container type (those not in the episode wait below
+    the floor), and the perception cameras. Episodes come from ``task_spec.sample_config(self.rng)``
+    at each reset, or from :meth:`set_episode_config` before it.
 
     Extra arguments beyond robosuite's usual ones:
         table_full_size: (x, y, z) of the table (m).
@@ -258,26 +262,17 @@ class DTHRLTabletopEnv(ManipulationEnv):
     def _check_success(self) -> bool:
         return self.evaluate()["success"]
 
-    MAX_STAGED_REWARD = 2.0 * g.NUM_CUBES + 3.0
+    MAX_STAGED_REWARD = STAGED_REWARD_MAX
 
     def staged_reward(self) -> float:
-        """2 per met goal relation, plus reaching (<=1), grasping (1) and carrying (<=1) for the
-        next cube in goal order (bottom-up for stacking); the maximum on success."""
+        """The staged reward of ``policies.core.reward``: 2 per met goal relation, plus reaching
+        (<=1), grasping (1) and carrying (<=1) for the next cube in goal order (bottom-up for
+        stacking); the maximum (``MAX_STAGED_REWARD``, 9) on success."""
         info = self.evaluate()
-        if info["success"]:
-            return self.MAX_STAGED_REWARD
-        satisfied = info["cube_satisfied"]
-        goal = self.goal_supports
-        pending = [i for i in np.argsort(goal_levels(goal), kind="stable") if not satisfied[i] and goal[i] != g.SUPPORT_ANY]
-        reward = 2.0 * satisfied.sum()
-        if pending:
-            cube = pending[0]
-            pos = self.cube_positions()
-            target = _goal_target(goal[cube], pos, cube)
-            reward += 1 - np.tanh(5 * np.linalg.norm(self.tcp_position() - pos[cube]))
-            if info["cube_grasped"][cube]:
-                reward += 1 + (1 - np.tanh(5 * np.linalg.norm(target - pos[cube])))
-        return float(reward)
+        return float(staged_reward(
+            cube_pos=self.cube_positions(), tcp_pos=self.tcp_position(), goal_supports=self.goal_supports,
+            satisfied=info["cube_satisfied"], grasped=info["cube_grasped"], success=info["success"],
+        ))
 
     def reward(self, action=None) -> float:
         if self.reward_shaping:
@@ -316,28 +311,3 @@ class DTHRLTabletopEnv(ManipulationEnv):
         for name, s in zip(names, sensors):
             observables[name] = Observable(name=name, sensor=s, sampling_rate=self.control_freq)
         return observables
-
-
-def _goal_target(code: int, pos: np.ndarray, cube: int) -> np.ndarray:
-    """Table-frame centre (m) where ``cube``, with goal support ``code``, must end up (on the
-    table: where it is, at resting height; as in the ManiSkill tasks' dense reward)."""
-    if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
-        return pos[code - g.SUPPORT_ON_CUBE] + [0, 0, 2 * g.CUBE_HALF_SIZE]
-    if g.SUPPORT_IN_SLOT <= code < g.SUPPORT_ANY:
-        x, y = g.SLOT_XY[code - g.SUPPORT_IN_SLOT]
-        return np.array([x, y, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE])
-    return np.array([pos[cube, 0], pos[cube, 1], g.CUBE_HALF_SIZE])
-
-
-class StackCubeSequence(DTHRLTabletopEnv):
-    """Stack the red, green and blue cubes in a sampled order (bottom to top); see
-    ``maniskill_dthrl.tasks.stack_cube_sequence`` for the task card (the same task)."""
-
-    task_spec = STACK
-
-
-class SpatialSort(DTHRLTabletopEnv):
-    """Sort each cube into the bin of its colour where present, ignoring distractor bins; see
-    ``maniskill_dthrl.tasks.spatial_sort`` for the task card (the same task)."""
-
-    task_spec = SORT

@@ -4,15 +4,16 @@ the primitives' success and failure paths, the gym views, and parity with ManiSk
 import gymnasium as gym
 import numpy as np
 import pytest
+import robosuite
+from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 from gymnasium.utils.env_checker import check_env
 
-import robosuite
 import robosuite_dthrl  # noqa: F401
 from policies import STATE_DIM
 from policies.core import geometry as g
 from policies.core.tasks import symbolic_state
 
-from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 
 HEADLESS = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
 
@@ -45,6 +46,39 @@ def test_camera_observations_render_offscreen():
     image = env.reset()["agentview_image"]
     assert image.shape == (64, 64, 3) and image.std() > 1.0
     env.close()
+
+
+def test_staged_reward_through_robosuites_reward():
+    from policies.core.reward import STAGED_REWARD_MAX
+
+    env = robosuite.make("StackCubeSequence", **HEADLESS, reward_shaping=True, reward_scale=2.0)
+    env.set_episode_config(stack_config(order=(2, 0, 1)))
+    env.reset()
+    assert 2.0 < env.staged_reward() < 3.0  # the bottom cube lies on the table: 2, plus reaching for the next
+    assert env.reward() == pytest.approx(2.0 * env.staged_reward() / STAGED_REWARD_MAX)
+    env.set_episode_config(stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((2, 0, 1))))
+    env.reset()
+    for _ in range(3):
+        env.step(np.zeros(env.action_dim))
+    assert env.staged_reward() == STAGED_REWARD_MAX == env.MAX_STAGED_REWARD and env.reward() == 2.0
+    env.close()
+
+
+def test_recorder_interface():
+    from policies.core.recording import EpisodeRecorder
+    from policies.core.tasks import SORT
+    from robosuite_dthrl.controller import RobosuitePrimitiveController
+
+    c = RobosuitePrimitiveController(SORT, record=True)
+    assert isinstance(c.recorder, EpisodeRecorder)
+    meta = c.recorder.file_metadata()
+    assert meta["env"] == "SpatialSort" and meta["env_args"]["env_kwargs"] == c.env_kwargs
+    c.reset(seed=0)
+    c.hold(2)
+    arrays, attrs = c.recorder.take(truncated_at_end=True)
+    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 7) and arrays["dones"].tolist() == [0, 1]
+    assert attrs["num_samples"] == 2 and attrs["ep_meta"]["seed"] == 0
+    c.close()
 
 
 def test_seeding_and_no_hard_reset(rs_sort):
