@@ -45,3 +45,11 @@ def test_bench_reports_every_figure():
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
     assert result["expert_maniskill"]["stack"]["episodes_per_second"] > 0
     assert result["min_native_ratio"] > 0
+
+
+@pytest.mark.sim
+def test_a_worker_that_cannot_start_fails_the_run_instead_of_hanging(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_text("x")
+    with pytest.raises(ValueError, match="weights-only"):
+        run_expert("stack", "maniskill", episodes=2, workers=2, progress=False, approach=str(bad))

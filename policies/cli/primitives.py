@@ -49,14 +49,16 @@ def _cmd_export_approach(args: argparse.Namespace) -> int:
 
 def add_parsers(sub) -> None:
     from policies.primitives.approach import SHIPPED_APPROACH
+    from policies.primitives.train_primitive import PrimitiveTrainConfig
 
+    ppo = PrimitiveTrainConfig()  # the defaults live there
     p = sub.add_parser("train-primitive", help="train the learned approach primitive with PPO (Stable-Baselines3) in ManiSkill")
     p.add_argument("--out", default="runs/primitives/approach",
                    help="output folder (checkpoints, approach.pt, approach_ppo.zip for resuming, train_log.json)")
-    p.add_argument("--timesteps", type=positive_int, default=100_000, help="control steps of experience")
-    p.add_argument("--workers", type=positive_int, default=2, help="simulator processes (one env each)")
-    p.add_argument("--backend", choices=backends(), default="maniskill")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", type=positive_int, default=ppo.timesteps, help="control steps of experience")
+    p.add_argument("--workers", type=positive_int, default=ppo.n_envs, help="simulator processes (one env each)")
+    p.add_argument("--backend", choices=backends(), default=ppo.backend)
+    p.add_argument("--seed", type=int, default=ppo.seed)
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out (a finished run is kept)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_primitive)

@@ -126,10 +126,15 @@ def _init_expert_worker(gym_id: str, backend: str, env_kwargs: dict) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
-    _WORKER["env"] = gym.make(gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
+    try:
+        _WORKER["env"] = gym.make(gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
+    except Exception as exc:  # raised by the first job: a pool whose initializer fails respawns workers forever
+        _WORKER["error"] = exc
 
 
 def _expert_episode(seed: int) -> EpisodeRecord:
+    if "error" in _WORKER:
+        raise _WORKER["error"]
     return run_expert_episode(_WORKER["env"], seed)
 
 

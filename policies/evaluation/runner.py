@@ -115,11 +115,16 @@ def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwarg
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
     torch.set_num_threads(1)
-    env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
-    _WORKER.update(policy=load_macro_policy(checkpoint), env=env)
+    try:
+        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
+        _WORKER.update(policy=load_macro_policy(checkpoint), env=env)
+    except Exception as exc:  # raised by the first job: a pool whose initializer fails respawns workers forever
+        _WORKER["error"] = exc
 
 
 def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
+    if "error" in _WORKER:
+        raise _WORKER["error"]
     run, seed = job
     return run, run_policy_episode(_WORKER["env"], _WORKER["policy"], seed)
 
