@@ -11,7 +11,7 @@
     dthrl eval [--checkpoint CKPT] --backend maniskill --task both --episodes 5 --seeds 40 [--workers 2] [--json]
     dthrl train-bc --dataset D.h5 --out runs/train/bc [--filter-fraction 0.1]
     dthrl train-hac --mode online|offline [--dataset D.h5] --out runs/train/hac
-    dthrl export CKPT --out SMALL.pt
+    dthrl export checkpoint CKPT --out SMALL.pt | minari DATASET --out DIR
     dthrl bench-model [--dataset D.h5] [--json]
     dthrl train-primitive [--timesteps 100000] [--out runs/primitives/approach] [--resume]
     dthrl eval-primitive [--policy P.pt] [--targets 200]
@@ -30,9 +30,9 @@ import argparse
 import sys
 from typing import Optional, Sequence
 
-from policies.cli import demos, experiments, learn, primitives, simulate
+from policies.cli import demos, experiments, export, learn, primitives, simulate
 
-GROUPS = (simulate, demos, learn, primitives, experiments)
+GROUPS = (simulate, demos, learn, export, primitives, experiments)
 """The command groups, one module each, in the order of ``dthrl --help``."""
 
 
@@ -50,7 +50,7 @@ def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParse
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    argv = export.legacy_argv(sys.argv[1:] if argv is None else list(argv))
     args = build_parser(argv).parse_args(argv)
     from policies.core.controller import BackendNotAvailableError
 

@@ -1,4 +1,4 @@
-"""``dthrl train`` (any registered method), ``train-bc``, ``train-hac``, ``export``, ``eval``.
+"""``dthrl train`` (any registered method), ``train-bc``, ``train-hac``, ``eval``.
 
 Every method's options come from its config dataclass (``add_config_arguments``): ``dthrl train
 --method NAME --help`` lists them.
@@ -83,14 +83,6 @@ def _cmd_train_hac(args: argparse.Namespace) -> int:
     return _train(f"hac_{args.mode}", args)
 
 
-def _cmd_export(args: argparse.Namespace) -> int:
-    from policies.methods.checkpoint import export_checkpoint
-
-    export_checkpoint(args.checkpoint, args.out)
-    print(f"wrote {args.out}")
-    return 0
-
-
 def _cmd_eval(args: argparse.Namespace) -> int:
     from policies.evaluation.runner import evaluate_checkpoint
 
@@ -155,11 +147,6 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     _add_training_args(p)
     add_config_arguments(p, HACConfig)
     p.set_defaults(func=_cmd_train_hac)
-
-    p = sub.add_parser("export", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
-    p.add_argument("checkpoint")
-    p.add_argument("--out", required=True)
-    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint (any method) in either simulator")
     p.add_argument("--checkpoint", default=SHIPPED_CHECKPOINT, help="default: the shipped goal_pel checkpoint")

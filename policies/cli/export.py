@@ -1,0 +1,53 @@
+"""``dthrl export checkpoint|minari``: files for other uses and other tools.
+
+    dthrl export checkpoint CKPT --out SMALL.pt          # without its training state (also: dthrl export CKPT --out F)
+    dthrl export minari DATASET.h5 --out DIR [--id ID]   # the macro-level dataset as a Minari dataset
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+KINDS = ("checkpoint", "minari")
+
+
+def legacy_argv(argv: list[str]) -> list[str]:
+    """``dthrl export CKPT --out F`` (before the kinds existed) as ``dthrl export checkpoint CKPT --out F``."""
+    if len(argv) >= 2 and argv[0] == "export" and argv[1] not in (*KINDS, "-h", "--help"):
+        return [argv[0], "checkpoint", *argv[1:]]
+    return argv
+
+
+def _cmd_export_checkpoint(args: argparse.Namespace) -> int:
+    from policies.methods.checkpoint import export_checkpoint
+
+    export_checkpoint(args.checkpoint, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_export_minari(args: argparse.Namespace) -> int:
+    from demos.minari_export import export_minari
+
+    summary = export_minari(args.dataset, args.out, dataset_id=args.id, overwrite=args.overwrite)
+    print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("export", help="a checkpoint without its training state, or a dataset for Minari")
+    kinds = p.add_subparsers(dest="kind", required=True)
+
+    k = kinds.add_parser("checkpoint", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
+    k.add_argument("checkpoint")
+    k.add_argument("--out", required=True)
+    k.set_defaults(func=_cmd_export_checkpoint)
+
+    k = kinds.add_parser("minari", help="a macro-level training dataset as a Minari dataset (needs the minari extra)")
+    k.add_argument("dataset", help="a training dataset (dthrl convert dataset)")
+    k.add_argument("--out", required=True, help="the Minari data folder (what MINARI_DATASETS_PATH names)")
+    k.add_argument("--id", default=None, help="the Minari dataset id (default: derived from the dataset)")
+    k.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
+    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.set_defaults(func=_cmd_export_minari)
