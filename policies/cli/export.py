@@ -31,7 +31,8 @@ def _cmd_export_minari(args: argparse.Namespace) -> int:
     from demos.minari_export import export_minari
 
     summary = export_minari(args.dataset, args.out, dataset_id=args.id, overwrite=args.overwrite)
-    print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
+    print(json.dumps(summary) if args.json else f"wrote {', '.join(summary['ids'])} under {summary['out_dir']}\n"
+                                                   f"load: {summary['load']}")
     return 0
 
 
@@ -44,10 +45,11 @@ def add_parsers(sub) -> None:
     k.add_argument("--out", required=True)
     k.set_defaults(func=_cmd_export_checkpoint)
 
-    k = kinds.add_parser("minari", help="a macro-level training dataset as a Minari dataset (needs the minari extra)")
+    k = kinds.add_parser("minari", help="a macro-level training dataset as Minari datasets, one per task (needs the minari extra)")
     k.add_argument("dataset", help="a training dataset (dthrl convert dataset)")
-    k.add_argument("--out", required=True, help="the Minari data folder (what MINARI_DATASETS_PATH names)")
-    k.add_argument("--id", default=None, help="the Minari dataset id (default: derived from the dataset)")
-    k.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
+    k.add_argument("--out", required=True, help="the Minari datasets root (what MINARI_DATASETS_PATH names when loading)")
+    k.add_argument("--id", default=None,
+                   help="(NAMESPACE/)NAME(-vN); each task's id is NAMESPACE/TASK/NAME-vN (default dthrl/<file stem>-v0)")
+    k.add_argument("--overwrite", action="store_true", help="replace existing Minari datasets of those ids")
     k.add_argument("--json", action="store_true", help="print one JSON object")
     k.set_defaults(func=_cmd_export_minari)
