@@ -16,7 +16,7 @@ import torch
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
 from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
-from maniskill_dthrl.recording import ManiSkillRecorder
+from maniskill_dthrl.recording import ManiSkillRecorder, replay_env_kwargs
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig, TaskSpec
@@ -86,7 +86,9 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         )
         kwargs.update(env_kwargs)
         self.env = gym.make(task.maniskill_id, disable_env_checker=True, **kwargs)
-        self.env_kwargs = kwargs
+        # What a replay makes the task with (and the recorder records): these kwargs less the
+        # rendering ones, so that ManiSkill's replay tool can render the recorded episodes.
+        self.env_kwargs = replay_env_kwargs(kwargs)
         self.recorder: Optional[ManiSkillRecorder] = None
         if record:
             self.env = self.recorder = ManiSkillRecorder(self.env, self.env_kwargs)

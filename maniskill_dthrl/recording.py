@@ -14,7 +14,10 @@ ManiSkill stores trajectories as ``NAME.h5`` plus ``NAME.json`` (what ``RecordEp
                 "success", "info"}, ...]}
 
 The recorded env id is ``maniskill_dthrl:<Id>`` so that Gymnasium imports this package before
-making the env: the unmodified replay tool resolves it with no extra import.
+making the env: the unmodified replay tool resolves it with no extra import. The recorded
+``env_kwargs`` leave out how the recording env rendered (``RENDER_ONLY_KWARGS``; collection runs
+with ``render_backend="none"``): they choose no physics, and a replay that writes images or videos
+(``-o rgb``, ``--save-video``) needs ManiSkill's default renderer, which a recorded "none" would turn off.
 """
 
 from __future__ import annotations
@@ -28,6 +31,13 @@ import torch
 from policies.core.recording import EpisodeRecorder
 
 ENV_ID_PREFIX = "maniskill_dthrl:"
+RENDER_ONLY_KWARGS = ("render_backend", "render_mode")
+"""``gym.make`` keyword arguments that only choose how the env renders, never what it simulates."""
+
+
+def replay_env_kwargs(env_kwargs: dict) -> dict:
+    """The ``env_kwargs`` to record for a replay: ``gym.make``'s, less ``RENDER_ONLY_KWARGS``."""
+    return {k: v for k, v in env_kwargs.items() if k not in RENDER_ONLY_KWARGS}
 
 
 def _to_numpy(tree):
@@ -55,12 +65,13 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
 
     Args:
         env: the ManiSkill task env (``gym.make``'s, with its time limit).
-        env_kwargs: the keyword arguments it was made with (recorded in ``env_info``).
+        env_kwargs: the keyword arguments it was made with (recorded in ``env_info`` less the
+            rendering ones, :func:`replay_env_kwargs`).
     """
 
     def __init__(self, env: gym.Env, env_kwargs: Optional[dict] = None):
         super().__init__(env)
-        self.env_kwargs = dict(env_kwargs or {})
+        self.env_kwargs = replay_env_kwargs(env_kwargs or {})
         self._reset_kwargs: dict[str, Any] = {}
         self._clear()
 
@@ -138,7 +149,8 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
 
 
 def env_info(env: gym.Env, env_kwargs: dict) -> dict:
-    """The ``env_info`` entry of the trajectory JSON for a controller's ManiSkill env."""
+    """The ``env_info`` entry of the trajectory JSON for a controller's ManiSkill env (made with
+    ``env_kwargs``; the rendering ones are left out, :func:`replay_env_kwargs`)."""
     spec_id = env.unwrapped.spec.id if env.unwrapped.spec is not None else type(env.unwrapped).__name__
     max_steps, layer = None, env
     while max_steps is None and isinstance(layer, gym.Wrapper):  # ManiSkill's TimeLimitWrapper holds it
@@ -146,6 +158,6 @@ def env_info(env: gym.Env, env_kwargs: dict) -> dict:
         layer = layer.env
     return {
         "env_id": spec_id if ":" in spec_id else ENV_ID_PREFIX + spec_id,
-        "env_kwargs": dict(env_kwargs),
+        "env_kwargs": replay_env_kwargs(env_kwargs),
         "max_episode_steps": max_steps,
     }
