@@ -3,9 +3,13 @@
 - ManiSkill: runs the unmodified ``python -m mani_skill.trajectory.replay_trajectory`` on the file
   (by actions, or with ``--use-env-states``), saving the replay, and compares each replayed
   episode's final success flag and cube positions with the recorded ones.
-- robosuite: restores ``states`` in order (``sim.set_state_from_flattened``), as robomimic's
-  playback does, and compares cube positions with the recorded observations and the success flag
-  of the restored final state with the recorded one.
+- robosuite: plays the file back as robosuite's ``playback_demonstrations_from_hdf5.py`` does,
+  with public conventions only: the env from ``env_args`` (``robosuite.make(env_name,
+  **env_kwargs)``), then per demo ``reset()``, ``reset_from_xml_string(edit_model_xml(model_file))``,
+  ``sim.reset()`` and ``sim.set_state_from_flattened`` for each of ``states`` (no ``ep_meta``: the
+  model file alone must restore the episode); compares cube positions with the recorded
+  observations, the restored ``goal`` and ``slot_containers`` observations with the recorded ones,
+  and the success flag of the restored final state with the recorded one.
 """
 
 from __future__ import annotations
@@ -41,6 +45,10 @@ class VerifyReport:
     max_position_error_m: float
     """Largest cube position difference over every step of every episode (m)."""
     mismatched_episodes: list[int]
+    """Episodes whose success flag (or, where checked, goal) was not reproduced."""
+    goals_equal: Optional[float] = None
+    """Fraction of episodes whose restored goal (``goal`` and ``slot_containers`` observations)
+    equals the recorded one (robosuite; None where not checked)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -51,20 +59,25 @@ class _Tally:
 
     def __init__(self):
         self.recorded, self.reproduced, self.worst, self.mismatched = [], [], 0.0, []
+        self.goals: list[bool] = []
 
     def position_error(self, a: np.ndarray, b: np.ndarray) -> None:
         self.worst = max(self.worst, float(np.abs(a - b).max()))
 
-    def success(self, episode: int, recorded: bool, reproduced: bool) -> None:
+    def success(self, episode: int, recorded: bool, reproduced: bool, goal_equal: Optional[bool] = None) -> None:
         self.recorded.append(recorded)
         self.reproduced.append(reproduced)
-        if recorded != reproduced:
+        if goal_equal is not None:
+            self.goals.append(goal_equal)
+        if recorded != reproduced or goal_equal is False:
             self.mismatched.append(episode)
 
     def report(self, path: str, fmt: str, mode: str) -> VerifyReport:
         n = max(1, len(self.recorded))
-        return VerifyReport(path, fmt, mode, len(self.recorded), 1 - len(self.mismatched) / n,
-                            sum(self.recorded) / n, sum(self.reproduced) / n, self.worst, self.mismatched)
+        flags_equal = sum(a == b for a, b in zip(self.recorded, self.reproduced)) / n
+        return VerifyReport(path, fmt, mode, len(self.recorded), flags_equal,
+                            sum(self.recorded) / n, sum(self.reproduced) / n, self.worst, self.mismatched,
+                            sum(self.goals) / n if self.goals else None)
 
 
 def _cube_positions_from_env_states(traj: h5py.Group) -> np.ndarray:
@@ -117,23 +130,23 @@ def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[in
 
 
 def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
-    """Restore the recorded ``states`` in order and compare with the recording."""
+    """Play ``path`` back robosuite's way (see the module docstring) and compare with the recording."""
     import robosuite
 
-    import robosuite_dthrl  # noqa: F401  (registers the task envs)
+    import robosuite_dthrl  # noqa: F401  (registers the task envs, as any user's script must)
 
     demo = open_demo(path)
     if demo.format != ROBOSUITE:
         raise DemoFileError(f"{path}: a {demo.format} file, not a robosuite demo.hdf5")
-    env_name = demo.env_info["env"]
-    env_kwargs = json.loads(demo.env_info["env_info"])
-    env = robosuite.make(env_name, **env_kwargs)
+    env_args = json.loads(demo.env_info["env_args"])
+    env = robosuite.make(env_args["env_name"], **env_args["env_kwargs"])
     tally = _Tally()
     try:
         with h5py.File(path, "r") as f:
             for i, grp in enumerate(episode_groups(f, ROBOSUITE)[:count]):
-                env.set_episode_config(json.loads(grp.attrs["ep_meta"])["episode_config"])
                 env.reset()
+                env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
+                env.sim.reset()
                 recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in g.CUBE_NAMES], axis=1)
                 for t, state in enumerate(grp["states"][:]):
                     env.sim.set_state_from_flattened(state)
@@ -141,8 +154,11 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                     tally.position_error(env.cube_positions(), recorded[t])
                 env.sim.set_state_from_flattened(grp["final_state"][:])
                 env.sim.forward()
-                tally.position_error(env.cube_positions(), np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in g.CUBE_NAMES]))
-                tally.success(i, bool(grp["macro"].attrs["success"]), bool(env.evaluate()["success"]))
+                obs = env._get_observations(force_update=True)  # as robomimic's EnvRobosuite.get_observation
+                tally.position_error(np.stack([obs[f"cube_{c}_pos"] for c in g.CUBE_NAMES]),
+                                     np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in g.CUBE_NAMES]))
+                goal_equal = all(np.array_equal(obs[k], grp[f"obs/{k}"][0]) for k in ("goal", "slot_containers"))
+                tally.success(i, bool(grp["macro"].attrs["success"]), bool(env._check_success()), goal_equal)
     finally:
         env.close()
     return tally.report(path, ROBOSUITE, "states")
@@ -155,6 +171,8 @@ def format_verify(r: VerifyReport) -> str:
         f"  success recorded/replayed  {r.recorded_success_rate:.1%} / {r.reproduced_success_rate:.1%}",
         f"  max cube position error    {r.max_position_error_m * 1000:.3f} mm",
     ]
+    if r.goals_equal is not None:
+        lines.append(f"  goal equal                 {r.goals_equal:.1%}")
     if r.mismatched_episodes:
         lines.append(f"  mismatched episodes        {r.mismatched_episodes[:20]}")
     return "\n".join(lines)

@@ -13,7 +13,6 @@ from typing import Any, Optional
 import numpy as np
 import robosuite
 from robosuite.controllers import load_composite_controller_config
-from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
@@ -26,7 +25,8 @@ from robosuite_dthrl.tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
 
 POSTURE_KP = 400.0
 """Extra null-space stiffness (1/s^2) pulling the arm towards its reset posture, on top of the
-OSC's own 10. With the hand pointing down the Panda's fifth and seventh joints turn it about
+OSC's own 10; passed as the task env's ``posture_kp``, so that it travels in a demo file's
+``env_args``. With the hand pointing down the Panda's fifth and seventh joints turn it about
 nearly the same axis, and with only the OSC's gain the fifth one drifted by up to 2.5 rad over an
 episode until the sixth hit its limit and far reaches failed (40 and 150 were not enough)."""
 
@@ -55,27 +55,13 @@ def _grasp_rotation(yaw: float) -> np.ndarray:
     return np.stack([closing, np.cross(approaching, closing), approaching], axis=1)
 
 
-def _add_posture_control(arm, joint_kp: float) -> None:
-    """Add null-space posture torques to one OSC arm controller instance (robosuite fixes the
-    gain of its own at 10)."""
-    osc_torques = arm.run_controller
-
-    def run_controller():
-        torques = osc_torques()
-        *_, nullspace = opspace_matrices(arm.mass_matrix, arm.J_full, arm.J_pos, arm.J_ori)
-        return torques + nullspace_torques(
-            arm.mass_matrix, nullspace, arm.initial_joint, arm.joint_pos, arm.joint_vel, joint_kp=joint_kp
-        )
-
-    arm.run_controller = run_controller
-
-
 def task_env_kwargs(render: bool = False, **kwargs: Any) -> dict[str, Any]:
     """The ``robosuite.make`` keyword arguments of a task env set up for the primitives (absolute
-    OSC, no hard resets); ``kwargs`` override them."""
+    OSC with the posture term, no hard resets); ``kwargs`` override them."""
     options = dict(
         robots="Panda",
         controller_configs=absolute_osc_config("Panda"),
+        posture_kp=POSTURE_KP,
         has_renderer=False,
         has_offscreen_renderer=render,
         use_camera_obs=False,
@@ -143,8 +129,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         obs = self.env.reset()
         if self.recorder is not None:
             self.recorder.start(obs, seed, self.env.episode_config.to_dict())
-        # robosuite builds new controllers at every reset: extend this episode's arm controller.
-        _add_posture_control(self.env.robots[0].part_controllers["right"], POSTURE_KP)
         self._begin_episode()
         return self.abstract_state()
 

@@ -1,7 +1,10 @@
 """Low-level recording in robosuite's ``demo.hdf5`` layout (the one robomimic reads).
 
-    demo.hdf5  data.attrs: env (robosuite env name), env_info (JSON of its kwargs),
-                           env_args (JSON {"env_name", "type": 1, "env_kwargs"} as robomimic expects),
+    demo.hdf5  data.attrs: env (robosuite env name),
+                           env_info (JSON {"env_name", **kwargs} as robosuite's scripts expect, less
+                               the kwargs its playback script passes itself: ``PLAYBACK_KWARGS``),
+                           env_args (JSON {"env_name", "type": 1, "env_kwargs"} as robomimic expects;
+                               env_kwargs: every kwarg the env was made with),
                            total (control steps in all demos), date, time, repository_version
                data/demo_<i>/states       (T, D) float64  sim.get_state().flatten() BEFORE action t
                data/demo_<i>/actions      (T, 7) float64  absolute OSC_POSE actions (world frame)
@@ -10,12 +13,16 @@
                data/demo_<i>/obs/<key>    (T, ...)        low-dimensional observations before action t
                data/demo_<i>/next_obs/<key>  (T, ...)     the same after action t
                data/demo_<i>/final_state  (D,) float64    the state after the last action (ours)
-               data/demo_<i>.attrs: model_file (MJCF XML), num_samples (T), ep_meta (JSON: seed,
-                           episode_config; robosuite 1.5's per-episode metadata key)
+               data/demo_<i>.attrs: model_file (MJCF XML, ``sim.model.get_xml()``), num_samples (T),
+                           ep_meta (JSON of ``env.get_ep_meta()`` after the reset, plus the
+                           collection's ``seed``; robosuite 1.5's per-episode metadata key)
                mask/train, mask/valid     demo names of a 90/10 split (robomimic's filter keys)
 
-A sort episode's bins are placed through ``model.body_pos``, which the XML does not record:
-``ep_meta["episode_config"]`` (set with ``env.set_episode_config`` before ``reset``) restores them.
+The episode travels twice: in ``ep_meta`` (``env.set_ep_meta(meta)`` before ``reset()``
+reproduces it) and inside ``model_file`` (the ``dthrl_episode`` record of
+``robosuite_dthrl.tasks.base``), so that robosuite's own playback (``reset()``,
+``reset_from_xml_string(model_file)``, ``sim.reset()``, then ``sim.set_state_from_flattened`` per
+state) restores the goal and the bins' slots along with the physical state.
 """
 
 from __future__ import annotations
@@ -29,6 +36,10 @@ from policies.core.recording import EpisodeRecorder
 
 ROBOSUITE_ENV_TYPE = 1
 """robomimic's ``EnvType.ROBOSUITE_TYPE``."""
+PLAYBACK_KWARGS = ("has_renderer", "has_offscreen_renderer", "ignore_done", "use_camera_obs", "reward_shaping",
+                   "control_freq")
+"""The ``robosuite.make`` kwargs that robosuite's ``playback_demonstrations_from_hdf5.py`` passes
+beside ``**env_info`` (so ``env_info`` must not hold them)."""
 
 
 def low_dim_obs(obs: dict) -> dict[str, np.ndarray]:
@@ -68,9 +79,11 @@ class RobosuiteRecorder(EpisodeRecorder):
         self._obs: list[dict] = []
 
     def start(self, obs: dict, seed: Optional[int], episode_config: dict) -> None:
+        """Begin an episode after ``env.reset()``; its ``ep_meta`` is ``env.get_ep_meta()`` (which
+        holds ``episode_config``) plus ``seed``."""
         self._clear()
         self._obs.append(low_dim_obs(obs))
-        self._meta = {"seed": seed, "episode_config": episode_config}
+        self._meta = {**self.env.get_ep_meta(), "seed": seed}
 
     def step(self, action: np.ndarray):
         self._states.append(np.array(self.env.sim.get_state().flatten()))
@@ -120,7 +133,7 @@ def env_metadata(env_name: str, env_kwargs: dict) -> dict[str, Any]:
     """The ``data`` attributes robosuite and robomimic read (JSON-encoded where they expect it)."""
     return {
         "env": env_name,
-        "env_info": env_kwargs,
+        "env_info": {"env_name": env_name, **{k: v for k, v in env_kwargs.items() if k not in PLAYBACK_KWARGS}},
         "env_args": {"env_name": env_name, "type": ROBOSUITE_ENV_TYPE, "env_kwargs": env_kwargs},
         "repository_version": robosuite.__version__,
     }

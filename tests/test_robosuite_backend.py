@@ -1,6 +1,8 @@
 """The robosuite backend: registration, the tasks as robosuite envs, seeding, success detection,
 the primitives' success and failure paths, the gym views, and parity with ManiSkill."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -77,8 +79,91 @@ def test_recorder_interface():
     c.hold(2)
     arrays, attrs = c.recorder.take(truncated_at_end=True)
     assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 7) and arrays["dones"].tolist() == [0, 1]
-    assert attrs["num_samples"] == 2 and attrs["ep_meta"]["seed"] == 0
+    assert attrs["num_samples"] == 2 and attrs["ep_meta"] == {**c.env.get_ep_meta(), "seed": 0}
+    assert attrs["ep_meta"]["episode_config"] == c.episode_config.to_dict()
     c.close()
+
+
+EP_META_KEYS = ("task", "episode_config", "goal_supports", "robot_init_qpos")
+
+
+def _episode(env):
+    """What identifies an episode: our ep_meta keys, and the scene the observations show."""
+    obs = env._get_observations(force_update=True)
+    meta = env.get_ep_meta()
+    return {k: meta[k] for k in EP_META_KEYS}, {k: obs[k].tolist() for k in ("goal", "slot_containers", "cube_red_pos", "robot0_joint_pos")}
+
+
+@pytest.mark.parametrize("hard_reset", [True, False])
+def test_ep_meta_reproduces_the_episode(hard_reset):
+    env = robosuite.make("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=1)
+    env.reset()
+    first = _episode(env)
+    meta = env.get_ep_meta()
+    assert meta["episode_config"]["task"] == "sort" and len(meta["robot_init_qpos"]) == 7
+    assert json.loads(json.dumps(meta)) == meta  # plain JSON data
+    env.reset()
+    assert _episode(env) != first  # a new episode is sampled
+    env.set_ep_meta(json.dumps(meta))  # as a demo file holds it
+    env.reset()
+    assert _episode(env) == first
+    env.reset()
+    assert _episode(env) == first  # until unset, like robosuite's own ep_meta
+    env.unset_ep_meta()
+    env.reset()
+    assert _episode(env) != first
+    with pytest.raises(ValueError, match="task"):
+        env.set_ep_meta({"episode_config": stack_config().to_dict()})
+    env.close()
+
+
+@pytest.mark.parametrize("hard_reset", [True, False])
+def test_model_xml_alone_restores_the_episode(hard_reset):
+    source = robosuite.make("SpatialSort", **HEADLESS, hard_reset=False, seed=2)
+    source.reset()
+    source.reset()  # a second episode on the same compiled model: its record must follow
+    recorded, xml = _episode(source), source.sim.model.get_xml()
+    source.close()
+    env = robosuite.make("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=3)
+    env.reset()
+    assert _episode(env) != recorded
+    env.reset_from_xml_string(env.edit_model_xml(xml))
+    assert _episode(env) == recorded
+    env.sim.reset()
+    assert env.get_ep_meta()["episode_config"] == recorded[0]["episode_config"]
+    env.reset()  # the next reset samples again (a rebuilt model, or the loaded one with hard_reset=False)
+    again = _episode(env)
+    assert again != recorded
+    env.reset_from_xml_string(env.sim.model.get_xml())  # the record follows the episode
+    assert _episode(env) == again
+    env.close()
+
+
+def test_robosuites_data_collection_wrapper_keeps_the_episode(tmp_path):
+    """robosuite's DataCollectionWrapper resets, reloads the model XML with the ep_meta it read and
+    restores the state: the episode (goal, bins, cubes) must survive, and the model.xml and
+    ep_meta.json it writes must restore it."""
+    import glob
+
+    from robosuite.wrappers import DataCollectionWrapper
+
+    env = DataCollectionWrapper(robosuite.make("SpatialSort", **HEADLESS, hard_reset=False), str(tmp_path))
+    env.reset()
+    meta = {k: env.env.get_ep_meta()[k] for k in EP_META_KEYS}
+    obs = env.env._get_observations(force_update=True)
+    np.testing.assert_allclose(obs["cube_red_pos"], meta["episode_config"]["cube_xyz"][0], atol=1e-12)  # the saved state
+    env.step(np.zeros(env.env.action_dim))  # the first step writes the episode folder
+    (folder,) = glob.glob(str(tmp_path / "ep_*"))
+    with open(f"{folder}/ep_meta.json") as f:
+        written = json.load(f)
+    assert {k: written[k] for k in EP_META_KEYS} == meta
+    with open(f"{folder}/model.xml") as f:
+        xml = f.read()
+    env.close()
+    other = robosuite.make("SpatialSort", **HEADLESS, hard_reset=False)
+    other.reset_from_xml_string(other.edit_model_xml(xml))
+    assert _episode(other)[0] == meta
+    other.close()
 
 
 def test_seeding_and_no_hard_reset(rs_sort):

@@ -6,17 +6,27 @@ Each task is one file over :class:`RobosuiteTabletopEnv` (``stack_cube_sequence.
 it is defined. Scene geometry, sampling and goal relations come from ``policies.core`` (the same
 as the ManiSkill tasks), the staged reward from ``policies.core.reward``; the table frame is
 robosuite's world translated up to the table top (``table_offset``).
+
+Episode metadata follows robosuite's conventions: ``get_ep_meta()`` returns the episode's
+configuration and goal, ``set_ep_meta(meta)`` makes the following resets reproduce that episode
+(until ``unset_ep_meta()``), and the compiled model carries the same record (the MuJoCo
+``<custom><numeric name="dthrl_episode">`` element, see :data:`EPISODE_RECORD`), so that a
+``model_file`` saved with ``sim.model.get_xml()`` and loaded with ``reset_from_xml_string``
+restores the episode on its own, as robosuite's ``playback_demonstrations_from_hdf5.py`` expects.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+import json
+import xml.etree.ElementTree as ET
+from typing import Any, Optional
 
 import numpy as np
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.objects import BoxObject, CompositeObject
 from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 from robosuite.utils.mjcf_utils import add_to_dict
 from robosuite.utils.observables import Observable, sensor
 from scipy.spatial.transform import Rotation
@@ -35,6 +45,49 @@ PANDA_MOUNT_HEIGHT = 0.912
 """Height (m) of the Panda's base above the point ``set_base_xpos`` places, on robosuite's
 default mount (checked by the tests)."""
 _PARKED_Z = -1.0  # unused bins wait below the floor
+EPISODE_RECORD = "dthrl_episode"
+"""Name of the MuJoCo ``<custom><numeric>`` element in which the model carries its episode: the
+UTF-8 bytes of the JSON of :meth:`RobosuiteTabletopEnv.episode_meta` (task, episode_config,
+goal_supports, robot_init_qpos), two bytes per number (big-endian, so each number is an integer
+below 65536, which MuJoCo's XML writer prints exactly), padded with zeros. A numeric element
+because the episode is drawn after the model is compiled (robosuite's reset order is
+``_load_model``, ``_initialize_sim``, ``_reset_internal``) and MuJoCo's ``mj_saveLastXML``, behind
+``sim.model.get_xml()``, writes back numeric data as it is at save time (text data it does not)."""
+EPISODE_RECORD_SIZE = 500
+"""Numbers in :data:`EPISODE_RECORD` (MuJoCo's maximum): room for 1000 bytes of JSON (an episode
+takes about 600)."""
+EPISODE_META_KEYS = ("task", "episode_config", "goal_supports", "robot_init_qpos")
+"""The keys this env adds to robosuite's ``get_ep_meta()``."""
+
+
+def encode_episode_record(meta: dict, size: int = EPISODE_RECORD_SIZE) -> np.ndarray:
+    """(size,) float64: ``meta`` as the numbers of an :data:`EPISODE_RECORD` element."""
+    raw = json.dumps(meta, separators=(",", ":")).encode()
+    if len(raw) > 2 * size:
+        raise ValueError(f"an episode record of {len(raw)} bytes exceeds {EPISODE_RECORD} ({2 * size})")
+    return np.frombuffer(raw + b"\0" * (2 * size - len(raw)), dtype=">u2").astype(np.float64)
+
+
+def decode_episode_record(data) -> Optional[dict]:
+    """The dict that :func:`encode_episode_record` encoded in ``data``; None for an empty record."""
+    raw = np.rint(np.asarray(data)).astype(">u2").tobytes().rstrip(b"\0")
+    return json.loads(raw.decode()) if raw else None
+
+
+def add_posture_control(arm, joint_kp: float) -> None:
+    """Add null-space posture torques, pulling the joints towards the controller's
+    ``initial_joint``, to one OSC arm controller instance (robosuite fixes the gain of its own
+    at 10)."""
+    osc_torques = arm.run_controller
+
+    def run_controller():
+        torques = osc_torques()
+        *_, nullspace = opspace_matrices(arm.mass_matrix, arm.J_full, arm.J_pos, arm.J_ori)
+        return torques + nullspace_torques(
+            arm.mass_matrix, nullspace, arm.initial_joint, arm.joint_pos, arm.joint_vel, joint_kp=joint_kp
+        )
+
+    arm.run_controller = run_controller
 
 
 class OpenTopBin(CompositeObject):
@@ -90,6 +143,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         use_object_obs=True,
         reward_scale=1.0,
         reward_shaping=False,
+        posture_kp=0.0,
         has_renderer=False,
         has_offscreen_renderer=True,
         render_camera="frontview",
@@ -116,8 +170,11 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         self.reward_scale = reward_scale
         self.reward_shaping = reward_shaping
         self.use_object_obs = use_object_obs
+        self.posture_kp = float(posture_kp)
         self.episode_config: Optional[EpisodeConfig] = None
+        self.robot_init_qpos: Optional[np.ndarray] = None
         self._next_episode_config: Optional[EpisodeConfig] = None
+        self._xml_episode: Optional[dict] = None
         super().__init__(
             robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
             base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
@@ -133,11 +190,58 @@ class RobosuiteTabletopEnv(ManipulationEnv):
     # ---- episodes ----------------------------------------------------------------------------
     def set_episode_config(self, config) -> None:
         """Make the next ``reset()`` set up ``config`` (an EpisodeConfig or its dict) instead of sampling."""
-        if config is not None and not isinstance(config, EpisodeConfig):
+        self._next_episode_config = None if config is None else self._checked_config(config)
+
+    def _checked_config(self, config) -> EpisodeConfig:
+        if not isinstance(config, EpisodeConfig):
             config = EpisodeConfig.from_dict(config)
-        if config is not None and config.task != self.task_spec.name:
+        if config.task != self.task_spec.name:
             raise ValueError(f"episode_config is for task {config.task!r}, this env is {self.task_spec.name!r}")
-        self._next_episode_config = config
+        return config
+
+    def episode_meta(self) -> dict[str, Any]:
+        """This episode as plain JSON data: ``task``, ``episode_config``
+        (``EpisodeConfig.to_dict()``: initial cube centres in the table frame (m) and yaws (rad),
+        the container type per slot, the stacking order), ``goal_supports`` (the target support
+        code per cube, ``policies.core.geometry.SUPPORT_*``) and ``robot_init_qpos`` (the arm's
+        joint positions after the reset, initialization noise included (rad))."""
+        config = self.episode_config
+        return {
+            "task": config.task,
+            "episode_config": config.to_dict(),
+            "goal_supports": [int(s) for s in self.goal_supports],
+            "robot_init_qpos": [float(q) for q in self.robot_init_qpos],
+        }
+
+    def get_ep_meta(self) -> dict:
+        """robosuite's episode metadata (whatever ``set_ep_meta`` stored) updated with this
+        episode's :meth:`episode_meta`."""
+        meta = super().get_ep_meta()
+        if self.episode_config is not None:
+            meta.update(self.episode_meta())
+        return meta
+
+    def set_ep_meta(self, meta) -> None:
+        """Store robosuite's episode metadata (a dict, or its JSON as demo files hold it): from the
+        next reset on, until ``unset_ep_meta()``, an ``episode_config`` in it is set up instead of
+        sampling, and a ``robot_init_qpos`` replaces the initialization noise."""
+        meta = json.loads(meta) if isinstance(meta, (str, bytes)) else dict(meta or {})
+        if meta.get("episode_config") is not None:
+            self._checked_config(meta["episode_config"])
+        super().set_ep_meta(meta)
+
+    def _take_episode(self) -> tuple[Optional[EpisodeConfig], Optional[np.ndarray]]:
+        """The (config, robot joint positions) the reset under way must reproduce, (None, None)
+        to sample; consumes the one-reset sources."""
+        explicit, from_xml = self._next_episode_config, self._xml_episode
+        self._next_episode_config = self._xml_episode = None
+        if explicit is not None:
+            return explicit, None
+        meta = from_xml if from_xml is not None else self._ep_meta
+        if meta.get("episode_config") is None:
+            return None, None
+        qpos = meta.get("robot_init_qpos")
+        return self._checked_config(meta["episode_config"]), None if qpos is None else np.asarray(qpos, float)
 
     # ---- model -------------------------------------------------------------------------------
     def _load_model(self):
@@ -169,6 +273,30 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         self.model = ManipulationTask(
             mujoco_arena=arena, mujoco_robots=[robot.robot_model for robot in self.robots], mujoco_objects=objects,
         )
+        custom = self.model.root.find("custom")
+        if custom is None:
+            custom = ET.SubElement(self.model.root, "custom")
+        ET.SubElement(custom, "numeric", name=EPISODE_RECORD, size=str(EPISODE_RECORD_SIZE))
+
+    def _initialize_sim(self, xml_string=None):
+        super()._initialize_sim(xml_string)
+        # A model loaded from XML (reset_from_xml_string) brings its episode: the reset that
+        # follows sets it up instead of sampling one.
+        self._xml_episode = self._read_episode_record() if xml_string else None
+
+    def _read_episode_record(self) -> Optional[dict]:
+        """The episode record of the compiled model, None if it has none (or an empty one)."""
+        try:
+            return decode_episode_record(self.sim.model._model.numeric(EPISODE_RECORD).data)
+        except KeyError:
+            return None
+
+    def _write_episode_record(self) -> None:
+        try:
+            data = self.sim.model._model.numeric(EPISODE_RECORD).data
+        except KeyError:  # a model loaded from an XML without one
+            return
+        data[:] = encode_episode_record(self.episode_meta(), len(data))
 
     def _setup_references(self):
         super()._setup_references()
@@ -181,9 +309,23 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         self.finger_qpos_ids = [self.sim.model.get_joint_qpos_addr(j) for j in gripper.joints]
 
     def _reset_internal(self):
-        super()._reset_internal()
-        config = self._next_episode_config or self.task_spec.sample_config(self.rng)
-        self._next_episode_config = None
+        config, robot_qpos = self._take_episode()
+        robot = self.robots[0]
+        if robot_qpos is not None:
+            # robosuite's robot reset, from the recorded joint positions without noise
+            init_qpos, noise = robot.init_qpos, robot.initialization_noise
+            robot.init_qpos, robot.initialization_noise = robot_qpos, {"type": "gaussian", "magnitude": 0.0}
+        try:
+            super()._reset_internal()
+        finally:
+            if robot_qpos is not None:
+                robot.init_qpos, robot.initialization_noise = init_qpos, noise
+        if self.posture_kp > 0:
+            # robosuite builds new controllers at every reset: extend this episode's arm controller.
+            add_posture_control(robot.part_controllers["right"], self.posture_kp)
+        self.robot_init_qpos = np.array(self.sim.data.qpos[robot._ref_joint_pos_indexes])
+        if config is None:
+            config = self.task_spec.sample_config(self.rng)
         self.episode_config = config
         for cube, xyz, yaw in zip(self.cubes, config.cube_xyz, config.cube_yaw):
             quat_wxyz = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
@@ -198,6 +340,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             self.sim.model.body_pos[body] = pos
         self.goal_supports = config.goal_supports()
         self._goal_onehot = np.eye(g.NUM_SUPPORT_CODES, dtype=np.float32)[self.goal_supports]
+        self._write_episode_record()
 
     # ---- state queries -------------------------------------------------------------------------
     def cube_positions(self) -> np.ndarray:

@@ -18,8 +18,11 @@ class SpatialSort(RobosuiteTabletopEnv):
     **Episode initialisation:** at each reset, from robosuite's ``env.rng``: which three bins are
     present and in which slot (placed through ``model.body_pos``), cube xy positions
     (non-overlapping, in ``geometry.CUBE_SPAWN_*``) and yaw; the robot's joints get robosuite's
-    ``initialization_noise``. ``set_episode_config`` before ``reset()`` sets a given scene instead
-    (``policies.core.tasks.EpisodeConfig``).
+    ``initialization_noise``. ``get_ep_meta()`` returns the episode (``episode_config``,
+    ``goal_supports``, ``robot_init_qpos``); ``set_ep_meta(meta)`` before ``reset()`` reproduces it,
+    and so does ``reset_from_xml_string`` with a model saved by ``sim.model.get_xml()`` (which
+    carries it); ``set_episode_config`` sets a given scene (``policies.core.tasks.EpisodeConfig``)
+    for the next reset.
 
     **Success conditions:** each cube whose bin is present rests inside it, every cube is
     static, and no cube is grasped. Cubes without a bin carry no requirement.

@@ -14,8 +14,11 @@ class StackCubeSequence(RobosuiteTabletopEnv):
 
     **Episode initialisation:** at each reset, from robosuite's ``env.rng``: cube xy positions
     (non-overlapping, at least 10 cm apart, in ``geometry.CUBE_SPAWN_*``) and yaw, and the target
-    order; the robot's joints get robosuite's ``initialization_noise``. ``set_episode_config``
-    before ``reset()`` sets a given scene instead (``policies.core.tasks.EpisodeConfig``).
+    order; the robot's joints get robosuite's ``initialization_noise``. ``get_ep_meta()`` returns
+    the episode (``episode_config``, ``goal_supports``, ``robot_init_qpos``); ``set_ep_meta(meta)``
+    before ``reset()`` reproduces it, and so does ``reset_from_xml_string`` with a model saved by
+    ``sim.model.get_xml()`` (which carries it); ``set_episode_config`` sets a given scene
+    (``policies.core.tasks.EpisodeConfig``) for the next reset.
 
     **Success conditions:** the middle cube rests on the bottom one and the top cube on the
     middle one (within ``policies.core.geometry`` tolerances), every cube is static, and no cube
