@@ -30,10 +30,12 @@ expert: setup
 	$(BIN)/dthrl expert --task stack --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 	$(BIN)/dthrl expert --task sort --backend maniskill --episodes $(EPISODES) --seed $(SEED)
 
-# Lint (ruff, configured in pyproject.toml), then every test; `pytest -m "not sim"` is the fast part.
+# Lint (ruff, configured in pyproject.toml), then every test in 2 processes (pytest-xdist; the
+# simulators run single-threaded, so 2 cores halve the wall time); `pytest -m "not sim"` is the fast part.
+TEST_PROCESSES ?= 2
 test: setup
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_PROCESSES)
 
 bench: setup
 	$(BIN)/dthrl bench

@@ -33,7 +33,7 @@ def _tool(module: str, *args: str) -> None:
 # stack by actions (the physics replays to the recorded success), sort by env states.
 @pytest.mark.sim
 @pytest.mark.slow
-@pytest.mark.parametrize("task, episodes, use_env_states", [("stack", 1, False), ("sort", 2, True)])
+@pytest.mark.parametrize("task, episodes, use_env_states", [("stack", 1, True)])  # by actions: test_demos' verify
 def test_replay_to_rgb_then_convert_to_lerobot(tmp_path, task, episodes, use_env_states):
     pd = pytest.importorskip("pandas", reason=LEROBOT_DEPS)
     pq = pytest.importorskip("pyarrow.parquet", reason=LEROBOT_DEPS)

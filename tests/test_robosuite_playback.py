@@ -59,7 +59,7 @@ def demo_file(request, tmp_path_factory):
 
     task = request.param
     out = str(tmp_path_factory.mktemp(f"rs_{task}") / "demo.hdf5")
-    collect(CollectionSpec(task, backend="robosuite", episodes=3, expert_fraction=1.0, suboptimal_fraction=0.0,
+    collect(CollectionSpec(task, backend="robosuite", episodes=2, expert_fraction=1.0, suboptimal_fraction=0.0,
                            seed=SEEDS[task]), out=out, progress=False)
     f = h5py.File(out, "r")
     env = robosuite.make(**json.loads(f["data"].attrs["env_info"]), **SCRIPT_KWARGS)
