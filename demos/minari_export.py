@@ -35,7 +35,6 @@ Minari is an optional extra (``pip install 'dthrl[minari]'``); it is imported on
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 import re
 import shutil
@@ -51,7 +50,7 @@ import policies
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from policies.core.state import STATE_BOUND, STATE_DIM, STATE_SLICES
 from policies.core.tasks import get_task
-from policies.data.dataset import FORMAT, VERSION, MacroEpisode, load_dataset
+from policies.data.dataset import FORMAT, VERSION, MacroEpisode, file_sha256, load_dataset
 
 INSTALL_HINT = "Minari export needs minari: pip install 'dthrl[minari]' (or pip install 'minari==0.5.3' 'numpy<2')"
 DEFAULT_NAMESPACE = "dthrl"
@@ -72,14 +71,6 @@ def minari_ids(dataset_path: str, tasks, dataset_id: Optional[str] = None) -> di
     namespace = match["namespace"] or DEFAULT_NAMESPACE
     version = int(match["version"] or 0)
     return {task: f"{namespace}/{task}/{match['name']}-v{version}" for task in tasks}
-
-
-def file_sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def code_version() -> str:

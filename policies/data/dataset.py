@@ -29,6 +29,7 @@ Training dataset schema (``FORMAT`` version ``VERSION``; E episodes, S macro ste
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -45,6 +46,15 @@ QUALITIES = ("expert", "suboptimal", "random")
 """Episode quality labels: the optimal plan; the expert with detours and wasted macro-actions;
 uniform random exploration over the macro-action vocabulary."""
 BACKEND_NAMES = ("maniskill", "robosuite")
+
+
+def file_sha256(path: str) -> str:
+    """The SHA-256 (hex) of a file's bytes: what checkpoints and exports record of their dataset."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 @dataclass

@@ -17,7 +17,6 @@ No machine paths are stored. Files written before this format (``train_config`` 
 
 from __future__ import annotations
 
-import hashlib
 import os
 import pickle
 import re
@@ -25,16 +24,10 @@ from typing import Any, Optional
 
 import torch
 
+from policies.data.dataset import file_sha256  # noqa: F401  (re-exported: methods record their dataset's hash)
+
 FORMAT = "dthrl-checkpoint"
 FORMAT_VERSION = 1
-
-
-def file_sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def make_checkpoint(kind: str, config: dict, model: dict, dataset_sha256: Optional[str], meta: Optional[dict] = None,
