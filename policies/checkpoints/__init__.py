@@ -6,9 +6,35 @@
   training (SB3 unpickles it: load such files only from a trusted source).
 """
 
+import pickle
+import re
 from importlib.resources import files
+from typing import Any, BinaryIO, Optional, Union
 
 
 def shipped(name: str) -> str:
     """The path of the shipped file ``name`` of this folder."""
     return str(files(__name__).joinpath(name))
+
+
+class NotWeightsOnlyError(ValueError):
+    """A file whose pickle asks for something other than tensors and plain data (and so could run
+    code); raised before anything in it has run. ``global_name``: what it asked for, if torch said."""
+
+    def __init__(self, path: str, global_name: Optional[str]):
+        super().__init__(f"{path}: not a weights-only file" + (f" (it asks for {global_name})" if global_name else ""))
+        self.path, self.global_name = path, global_name
+
+
+def load_weights_only(source: Union[str, BinaryIO], device: str = "cpu", name: Optional[str] = None) -> Any:
+    """``torch.load(source, weights_only=True)`` (a path or a binary file; ``name`` for messages):
+    the one load of every file we read weights from (checkpoints, approach policies, the policy
+    inside an SB3 zip). A file whose pickle would build anything else raises
+    :class:`NotWeightsOnlyError`; other failures (not a torch file at all) propagate."""
+    import torch
+
+    try:
+        return torch.load(source, map_location=device, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
+        raise NotWeightsOnlyError(name or str(source), found.group(1) if found else None) from None

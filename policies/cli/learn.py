@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict
 from typing import Optional, Sequence
 
 from policies.cli.common import (
@@ -16,6 +17,7 @@ from policies.cli.common import (
     add_primitive_args,
     backends,
     config_from_args,
+    fmt,
     positive_int,
     primitive_kwargs,
     print_report,
@@ -37,7 +39,6 @@ def method_in(argv: Optional[Sequence[str]]) -> str:
 
 
 def _format_eval(r) -> str:
-    fmt = lambda v, spec=".2f": "n/a" if v is None else format(v, spec)
     return "\n".join([
         f"{r.task} in {r.backend}: {r.seeds} seeds x {r.episodes // max(1, r.seeds)} episodes",
         f"  success rate        {r.success_rate_mean:.1%} ± {r.success_rate_std:.1%}",
@@ -66,8 +67,6 @@ def _train(method_name: str, args: argparse.Namespace) -> int:
     finally:
         if evaluate_fn is not None:
             evaluate_fn.close()
-    from dataclasses import asdict
-
     rate = f" ({summary['tokens_per_second']:,.0f} tokens/s)" if "tokens_per_second" in summary else ""
     text = (f"trained {method.label} ({method.describe(asdict(cfg))}) for {summary['steps']} steps in "
             f"{summary['seconds']:.0f} s{rate}; final loss {summary['final_loss']:.4f}; checkpoint {args.out}/ckpt.pt")

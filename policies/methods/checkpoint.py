@@ -18,12 +18,11 @@ No machine paths are stored. Files written before this format (``train_config`` 
 from __future__ import annotations
 
 import os
-import pickle
-import re
 from typing import Any, Optional
 
 import torch
 
+from policies.checkpoints import NotWeightsOnlyError, load_weights_only
 from policies.data.dataset import file_sha256  # noqa: F401  (re-exported: methods record their dataset's hash)
 
 FORMAT = "dthrl-checkpoint"
@@ -55,10 +54,9 @@ def read_weights_only(path: str, device: str = "cpu", what: str = "checkpoint") 
     if not os.path.exists(path):
         raise ValueError(f"{path}: no such {what}")
     try:
-        return torch.load(path, map_location=device, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
-        name = f" (it asks for {found.group(1)})" if found else " (unreadable as one)"
+        return load_weights_only(path, device)
+    except NotWeightsOnlyError as exc:
+        name = f" (it asks for {exc.global_name})" if exc.global_name else " (unreadable as one)"
         raise ValueError(f"{path}: refused: not a weights-only file{name}; "
                          f"only tensors and plain data are loaded") from None
     except (RuntimeError, EOFError, OSError, KeyError) as exc:

@@ -245,11 +245,10 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
 
     if dataset is None:
         raise ValueError("HAC offline trains on a dataset: pass --dataset")
-    dataset_path = dataset
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
-    dataset = load_dataset(dataset_path)
-    buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in dataset.episodes()
+    episodes = load_dataset(dataset).episodes()
+    buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in episodes
                                  if ep.length])
     learner = HACLearner(cfg)
     curve = _Curve(evaluate_fn, cfg.eval_every)
@@ -258,7 +257,7 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
         curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
     seconds = time.perf_counter() - start - curve.seconds
-    _save(out, learner, "offline", file_sha256(dataset_path), {"transitions": len(buffer)})
+    _save(out, learner, "offline", file_sha256(dataset), {"transitions": len(buffer)})
     return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer),
             "final_loss": loss,
             "seconds": seconds, "curve_seconds": curve.seconds,

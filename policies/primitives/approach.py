@@ -43,14 +43,13 @@ from __future__ import annotations
 import io
 import json
 import os
-import pickle
 import re
 import zipfile
 from typing import Any, Optional
 
 import numpy as np
 
-from policies.checkpoints import shipped
+from policies.checkpoints import NotWeightsOnlyError, load_weights_only, shipped
 
 OBS_SCALE = 0.25
 """Metres per unit of the observation: the workspace maps to about [-1, 1]."""
@@ -166,10 +165,9 @@ def read_approach_file(path: str) -> dict[str, Any]:
             f"loads by unpickling, which can run code); convert it with `dthrl export-approach ZIP --out POLICY.pt`"
         )
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
-        what = f" ({found.group(1)})" if found else ""
+        data = load_weights_only(path)
+    except NotWeightsOnlyError as exc:
+        what = f" ({exc.global_name})" if exc.global_name else ""
         raise ValueError(
             f"{path!r} refused: it is not weights-only, loading it would unpickle objects{what} that can run code"
         ) from None
@@ -293,7 +291,7 @@ def export_approach(zip_path: str, pt_path: str) -> dict[str, Any]:
             raise ValueError(f"{zip_path!r}: its `data` entry is not JSON ({_one_line(exc)})") from None
         version = zf.read("_stable_baselines3_version").decode().strip() if "_stable_baselines3_version" in zf.namelist() else None
         try:
-            state = torch.load(io.BytesIO(zf.read("policy.pth")), map_location="cpu", weights_only=True)
+            state = load_weights_only(io.BytesIO(zf.read("policy.pth")), name=f"{zip_path}:policy.pth")
         except Exception as exc:
             raise ValueError(f"{zip_path!r}: its policy.pth is not weights-only ({type(exc).__name__}); refused") from None
     if not isinstance(data, dict):
