@@ -25,6 +25,7 @@ import numpy as np
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.tasks import get_task
+from policies.primitives.waypoints import CONTROL_PATHS
 
 MANIFEST = "manifest.json"
 
@@ -40,6 +41,9 @@ class CollectionSpec:
             ones; the rest are ``random``.
         detour_prob, noise: see :class:`demos.episodes.Behaviour`.
         seed: first simulator seed.
+        control: how the primitives drive the robot (``policies.primitives.waypoints.CONTROL_PATHS``):
+            "joint" (joint-position targets, the default) or "ee_pose" (the old TCP-pose path);
+            the native file records the simulator's control mode it implies.
     """
 
     task: str
@@ -50,9 +54,12 @@ class CollectionSpec:
     detour_prob: float = 0.3
     noise: float = 0.0
     seed: int = 0
+    control: str = "joint"
 
     def __post_init__(self):
         get_task(self.task)
+        if self.control not in CONTROL_PATHS:
+            raise ValueError(f"control must be one of {', '.join(CONTROL_PATHS)}, got {self.control!r}")
         if self.backend not in NATIVE_SUFFIX:
             raise ValueError(f"unknown backend {self.backend!r}; choose one of {', '.join(NATIVE_SUFFIX)}")
         if self.episodes <= 0:
@@ -121,7 +128,8 @@ def file_metadata(env) -> dict:
     return env.controller.recorder.file_metadata()
 
 
-def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int]) -> None:
+def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int],
+                 control: str = "joint") -> None:
     if threads is not None:  # a pool worker: Ctrl-C is the main process's to handle (it terminates the pool)
         import signal
 
@@ -131,7 +139,7 @@ def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, t
         torch.set_num_threads(threads)
     from policies.core.hier_env import HierarchicalEnv
 
-    env = HierarchicalEnv(task, backend, record=True)
+    env = HierarchicalEnv(task, backend, record=True, control=control)
     _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
 
 
@@ -195,8 +203,10 @@ def record_jobs(
     progress: bool = True,
     description: str = "",
     on_episode: Optional[Callable[[RecordedEpisode], None]] = None,
+    control: str = "joint",
 ) -> CollectReport:
-    """Record ``jobs`` with ``workers`` processes into the native file ``out`` (resumable)."""
+    """Record ``jobs`` with ``workers`` processes into the native file ``out`` (resumable), the
+    primitives on the ``control`` path."""
     from tqdm import tqdm
 
     if workers <= 0:
@@ -226,7 +236,7 @@ def record_jobs(
 
     try:
         if pending and workers == 1:
-            _init_worker(task, backend, behaviour, rng_base, None)
+            _init_worker(task, backend, behaviour, rng_base, None, control)
             try:
                 for job in pending:
                     accept(*_run_job(job))
@@ -235,7 +245,7 @@ def record_jobs(
         elif pending:
             ctx = mp.get_context("spawn")  # SAPIEN and MuJoCo state must not be forked
             with ctx.Pool(min(workers, len(pending)), initializer=_init_worker,
-                          initargs=(task, backend, behaviour, rng_base, 1)) as pool:
+                          initargs=(task, backend, behaviour, rng_base, 1, control)) as pool:
                 for rec, meta in pool.imap_unordered(_run_job, pending, chunksize=1):
                     accept(rec, meta)
     except KeyboardInterrupt:
@@ -289,4 +299,4 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: int = 1, r
     settings = {"kind": "collect", **asdict(spec)}
     return record_jobs(spec.task, spec.backend, spec.jobs(), spec.behaviour, spec.seed, out, settings,
                        workers=workers, resume=resume, overwrite=overwrite, progress=progress,
-                       description=spec.describe())
+                       description=spec.describe(), control=spec.control)

@@ -12,6 +12,7 @@ from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
+import sapien
 import torch
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
@@ -23,9 +24,12 @@ from policies.core.tasks import EpisodeConfig, TaskSpec
 from policies.primitives.perception import RGBDFrame
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
-CONTROL_MODE = "pd_ee_pose"
+CONTROL_MODES = {"joint": "pd_joint_pos", "ee_pose": "pd_ee_pose"}
+"""ManiSkill control mode of each execution path (``policies.primitives.waypoints.CONTROL_PATHS``)."""
 GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
-"""pd_ee_pose gripper action per command (1 fully open, 0.5 about 3 cm per finger)."""
+"""Gripper action per command (1 fully open, 0.5 about 3 cm per finger), the same in both modes."""
+IK_MAX_ITERATIONS = 200
+IK_TOLERANCE = 1e-4  # SE(3) error norm (m, rad) below which an IK solution is accepted
 
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
@@ -56,6 +60,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             PPO policy) or the path of one (:mod:`policies.primitives.approach`).
         perception: "state" (default) or "camera": read the primitives' target cube from the
             RGB-D perception camera (:mod:`policies.primitives.perception`; builds a renderer).
+        control: "joint" (default: ``pd_joint_pos``, IK once per waypoint knot) or "ee_pose"
+            (the old path: ``pd_ee_pose``, IK at every control step).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 
@@ -71,14 +77,15 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         record: bool = False,
         approach: Optional[str] = None,
         perception: str = "state",
+        control: str = "joint",
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets, approach, perception)
+        self._init_waypoints(budgets, approach, perception, control)
         kwargs = dict(
             obs_mode="state",
-            control_mode=CONTROL_MODE,
+            control_mode=CONTROL_MODES[control],
             sim_backend=sim_backend,
             render_backend="cpu" if render or perception == "camera" else "none",
             render_mode="rgb_array" if render else None,
@@ -94,6 +101,19 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             self.env = self.recorder = ManiSkillRecorder(self.env, self.env_kwargs)
         self.sim = self.env.unwrapped
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
+        self._cpu = not self.sim.gpu_sim_enabled
+        self._tcp_link = None  # the PhysX TCP link of the current scene (a rebuild replaces it)
+        self._kinematics = None  # (Pinocchio model, TCP link index, active mask), made on first use
+
+    def _pinocchio(self):
+        if self._kinematics is None:
+            robot = self.sim.agent.robot
+            model = robot._objs[0].create_pinocchio_model()
+            tcp_index = [link.name for link in robot.get_links()].index(self.sim.agent.tcp.name)
+            arm = set(self.sim.agent.arm_joint_names)
+            mask = np.array([j.name in arm for j in robot.get_active_joints()], dtype=np.int32)
+            self._kinematics = (model, tcp_index, mask)
+        return self._kinematics
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
@@ -104,6 +124,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         if self.exact_resets:
             options["reconfigure"] = True
         self.env.reset(seed=seed, options=options)
+        self._tcp_link = self.sim.agent.tcp._objs[0]
         self._begin_episode()
         return self.abstract_state()
 
@@ -151,11 +172,37 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
 
     # ---- hooks of the shared waypoint logic ------------------------------------------------------
     def _tcp(self) -> np.ndarray:
+        if self._cpu:  # the PhysX link itself: no batched Pose built for one number
+            return np.asarray(self._tcp_link.entity_pose.p, dtype=np.float64)
         return self.sim.agent.tcp.pose.p[0].cpu().numpy().astype(np.float64)
 
     def _tcp_yaw(self) -> float:
-        rot = self.sim.agent.tcp.pose.to_transformation_matrix()[0, :3, :3].cpu().numpy()
+        if self._cpu:
+            rot = self._tcp_link.entity_pose.to_transformation_matrix()[:3, :3]
+        else:
+            rot = self.sim.agent.tcp.pose.to_transformation_matrix()[0, :3, :3].cpu().numpy()
         return float(np.arctan2(rot[1, 1], rot[0, 1]))
+
+    def _arm_qpos(self) -> np.ndarray:
+        qpos = self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+        return qpos[self._pinocchio()[2].astype(bool)]
+
+    def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
+        model, tcp_index, mask = self._pinocchio()
+        full = self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+        full[mask.astype(bool)] = seed
+        target = np.eye(4)
+        target[:3, :3] = _grasp_rotation(yaw)
+        target[:3, 3] = tcp_pos - self._base  # the robot's root frame: translated, not rotated
+        qpos, _, error = model.compute_inverse_kinematics(
+            tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=mask, max_iterations=IK_MAX_ITERATIONS,
+        )
+        if np.linalg.norm(error) > IK_TOLERANCE:
+            return None
+        return np.asarray(qpos)[mask.astype(bool)]
+
+    def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
+        self.env.step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)

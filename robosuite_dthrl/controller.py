@@ -2,8 +2,11 @@
 
 The waypoint logic is shared with the ManiSkill backend (``policies.primitives.waypoints``); this module
 supplies the robosuite side: the task env (``hard_reset=False``, so a reset does not recompile
-the model), reading the grip site, and executing a waypoint with robosuite's OSC_POSE controller
-in absolute mode (target pose in the world frame, 20 Hz).
+the model), reading the grip site, inverse kinematics (damped least squares on MuJoCo's site
+Jacobian, in a scratch ``MjData``) and executing waypoints with robosuite's JOINT_POSITION
+controller in absolute mode (joint targets, 20 Hz), or on the old path with its OSC_POSE
+controller in absolute mode (target pose in the world frame, the operational-space law at every
+one of the 25 physics substeps of a control step).
 """
 
 from __future__ import annotations
@@ -46,6 +49,30 @@ def absolute_osc_config(robot: str = "Panda") -> dict:
     return config
 
 
+JOINT_KP = 400.0
+"""Stiffness (1/s^2: robosuite's JOINT_POSITION controller multiplies by the mass matrix) of the
+joint path; critically damped, a waypoint is reached in ~0.2 s (4 control steps)."""
+IK_MAX_ITERATIONS = 100
+IK_TOLERANCE = (1e-4, 1e-3)  # m, rad: a solution this close to the target pose is accepted
+IK_DAMPING = 1e-3  # damped least squares regularisation (m, rad)
+IK_POSTURE_GAIN = 0.05  # share of the offset to the rest posture pulled in the Jacobian's null space per iteration
+
+
+def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
+    """robosuite's default composite controller for ``robot`` with its arm switched to the
+    JOINT_POSITION controller taking absolute joint targets (rad), critically damped at ``kp``."""
+    config = load_composite_controller_config(robot=robot)
+    arm = config["body_parts"]["right"] if "right" in config["body_parts"] else config["body_parts"]["arms"]["right"]
+    gripper = arm.get("gripper")
+    arm.clear()
+    arm.update(
+        type="JOINT_POSITION", input_type="absolute", impedance_mode="fixed", kp=kp, damping_ratio=1.0,
+        input_max=np.pi * 2, input_min=-np.pi * 2, output_max=np.pi * 2, output_min=-np.pi * 2,
+        qpos_limits=None, interpolation=None, gripper=gripper,
+    )
+    return config
+
+
 def _grasp_rotation(yaw: float) -> np.ndarray:
     """(3, 3) grip-site rotation pointing down, fingers closing along ``yaw`` (rad).
 
@@ -55,13 +82,15 @@ def _grasp_rotation(yaw: float) -> np.ndarray:
     return np.stack([closing, np.cross(approaching, closing), approaching], axis=1)
 
 
-def task_env_kwargs(render: bool = False, **kwargs: Any) -> dict[str, Any]:
+def task_env_kwargs(render: bool = False, control: str = "joint", **kwargs: Any) -> dict[str, Any]:
     """The ``robosuite.make`` keyword arguments of a task env set up for the primitives (absolute
-    OSC with the posture term, no hard resets); ``kwargs`` override them."""
+    joint targets, or for ``control="ee_pose"`` absolute OSC with the posture term; no hard
+    resets); ``kwargs`` override them."""
+    joint = control == "joint"
     options = dict(
         robots="Panda",
-        controller_configs=absolute_osc_config("Panda"),
-        posture_kp=POSTURE_KP,
+        controller_configs=joint_position_config("Panda") if joint else absolute_osc_config("Panda"),
+        posture_kp=0.0 if joint else POSTURE_KP,  # joint targets hold the posture themselves
         has_renderer=False,
         has_offscreen_renderer=render,
         use_camera_obs=False,
@@ -88,6 +117,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             PPO policy, trained in ManiSkill) or the path of one (:mod:`policies.primitives.approach`).
         perception: "state" (default) or "camera": read the primitives' target cube from the
             RGB-D perception cameras (:mod:`policies.primitives.perception`, rendered with MuJoCo's renderer).
+        control: "joint" (default: JOINT_POSITION, IK once per waypoint knot) or "ee_pose" (the
+            old path: absolute OSC_POSE).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -104,19 +135,22 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         record: bool = False,
         approach: Optional[str] = None,
         perception: str = "state",
+        control: str = "joint",
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets, approach, perception)
+        self._init_waypoints(budgets, approach, perception, control)
         self._camera_renderer = None
         self._render = render
-        self.env_kwargs = task_env_kwargs(render, **env_kwargs)
+        self.env_kwargs = task_env_kwargs(render, control, **env_kwargs)
         self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
         self.recorder: Optional[RobosuiteRecorder] = (
             RobosuiteRecorder(self.env, task.robosuite_name, self.env_kwargs) if record else None
         )
         self._site = self.env.robots[0].eef_site_id["right"]
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
+        self._ik_data = None  # a scratch MjData for inverse kinematics, made on first use
+        self._rest_qpos: Optional[np.ndarray] = None
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
@@ -129,6 +163,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         obs = self.env.reset()
         if self.recorder is not None:
             self.recorder.start(obs, seed, self.env.episode_config.to_dict())
+        self._rest_qpos = self._arm_qpos()
         self._begin_episode()
         return self.abstract_state()
 
@@ -199,14 +234,57 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         rot = self._site_rotation()
         return float(np.arctan2(rot[1, 0], rot[0, 0]))
 
-    def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
-        rotvec = Rotation.from_matrix(_grasp_rotation(yaw)).as_rotvec()
-        # The Panda gripper integrates the sign of its command, 0.2 per step, into its
-        # ``current_action`` (-c, +c) with c = +1 closed: steer c to the command's level.
+    def _gripper_command(self, gripper: str) -> float:
+        """The Panda gripper integrates the sign of its command, 0.2 per step, into its
+        ``current_action`` (-c, +c) with c = +1 closed: the command that steers c to ``gripper``'s level."""
         level = self.env.robots[0].gripper["right"].current_action
         error = GRIPPER_LEVEL[gripper] - (float(level[-1]) if level is not None else 0.0)
-        command = 0.0 if abs(error) < 0.1 else np.sign(error)
-        (self.recorder or self.env).step(np.concatenate([tcp_pos + self._table, rotvec, [command]]))
+        return 0.0 if abs(error) < 0.1 else float(np.sign(error))
+
+    def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
+        rotvec = Rotation.from_matrix(_grasp_rotation(yaw)).as_rotvec()
+        (self.recorder or self.env).step(np.concatenate([tcp_pos + self._table, rotvec, [self._gripper_command(gripper)]]))
+
+    def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
+        (self.recorder or self.env).step(np.r_[qpos, self._gripper_command(gripper)])
+
+    def _arm_qpos(self) -> np.ndarray:
+        return np.array(self.env.sim.data.qpos[self.env.robots[0]._ref_joint_pos_indexes])
+
+    def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
+        """Damped least squares on the grip site's Jacobian in a scratch copy of the state (the
+        simulation is not touched), with a pull towards the episode's rest posture in the
+        Jacobian's null space: the Panda's fifth and seventh joints turn a downward hand about
+        nearly the same axis, and without it they wind up against each other over an episode."""
+        import mujoco
+
+        model = self.env.sim.model._model
+        robot = self.env.robots[0]
+        if self._ik_data is None:
+            self._ik_data = mujoco.MjData(model)
+        data = self._ik_data
+        data.qpos[:] = self.env.sim.data.qpos
+        qpos_ids, dof_ids = robot._ref_joint_pos_indexes, robot._ref_joint_vel_indexes
+        low, high = model.jnt_range[robot._ref_joint_indexes].T
+        target_pos, target_rot = tcp_pos + self._table, _grasp_rotation(yaw)
+        q = np.array(seed, dtype=np.float64)
+        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        for _ in range(IK_MAX_ITERATIONS):
+            data.qpos[qpos_ids] = q
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            pos_error = target_pos - data.site_xpos[self._site]
+            rot = data.site_xmat[self._site].reshape(3, 3)
+            rot_error = Rotation.from_matrix(target_rot @ rot.T).as_rotvec()
+            if np.linalg.norm(pos_error) < IK_TOLERANCE[0] and np.linalg.norm(rot_error) < IK_TOLERANCE[1]:
+                return q
+            mujoco.mj_jacSite(model, data, jacp, jacr, self._site)
+            jac = np.vstack([jacp[:, dof_ids], jacr[:, dof_ids]])  # (6, 7)
+            inverse = jac.T @ np.linalg.inv(jac @ jac.T + IK_DAMPING**2 * np.eye(6))
+            step = inverse @ np.r_[pos_error, rot_error]
+            step += (np.eye(len(q)) - inverse @ jac) @ (IK_POSTURE_GAIN * (self._rest_qpos - q))
+            q = np.clip(q + step, low, high)
+        return None
 
     def _cubes_static(self) -> bool:
         return self.env.cubes_static()

@@ -81,15 +81,15 @@ def test_maniskill_layout(ms_file):
     with open(native.json_path_of(ms_file)) as f:
         doc = json.load(f)
     assert doc["env_info"]["env_id"] == "maniskill_dthrl:StackCubeSequence-v1"
-    assert doc["env_info"]["env_kwargs"]["control_mode"] == "pd_ee_pose"
+    assert doc["env_info"]["env_kwargs"]["control_mode"] == "pd_joint_pos"
     assert [e["episode_id"] for e in doc["episodes"]] == [0, 1, 2, 3]
     with h5py.File(ms_file, "r") as f:
         for ep in doc["episodes"]:
             traj = f[f"traj_{ep['episode_id']}"]
             steps = traj["actions"].shape[0]
             assert ep["elapsed_steps"] == steps and ep["episode_seed"] == ep["reset_kwargs"]["seed"]
-            assert ep["control_mode"] == "pd_ee_pose" and ep["reset_kwargs"]["options"]["reconfigure"] is True
-            assert traj["actions"].shape == (steps, 7) and traj["obs"].shape[0] == steps + 1
+            assert ep["control_mode"] == "pd_joint_pos" and ep["reset_kwargs"]["options"]["reconfigure"] is True
+            assert traj["actions"].shape == (steps, 8) and traj["obs"].shape[0] == steps + 1
             for key in ("terminated", "truncated", "success", "rewards"):
                 assert traj[key].shape == (steps,)
             assert traj["env_states/actors/cube_red"].shape == (steps + 1, 13)
@@ -137,7 +137,7 @@ def test_maniskill_dataset_class_loads(ms_file):
     data = ManiSkillTrajectoryDataset(ms_file)
     with h5py.File(ms_file, "r") as f:
         assert len(data) == sum(f[f"traj_{i}/actions"].shape[0] for i in range(4))
-    assert data[0]["obs"].shape == (97,) and data[0]["action"].shape == (7,)
+    assert data[0]["obs"].shape == (97,) and data[0]["action"].shape == (8,)
 
 
 # ---- robosuite demo.hdf5 ----------------------------------------------------------------------
@@ -160,7 +160,7 @@ def test_robosuite_layout(rs_file):
             demo = data[n]
             steps = demo.attrs["num_samples"]
             assert demo["states"].shape == (steps, demo["final_state"].shape[0])
-            assert demo["actions"].shape == (steps, 7) and demo["rewards"].shape == (steps,)
+            assert demo["actions"].shape == (steps, 8) and demo["rewards"].shape == (steps,)
             assert demo["dones"][-1] == 1 and demo["dones"][:-1].sum() == 0
             assert demo["obs/cube_red_pos"].shape == (steps, 3) and demo["next_obs/cube_red_pos"].shape == (steps, 3)
             assert demo.attrs["model_file"].startswith("<mujoco")

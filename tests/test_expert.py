@@ -37,14 +37,21 @@ def test_cli_bad_input(argv, capsys):
 
 @pytest.mark.sim
 def test_bench_reports_every_figure():
-    from policies.experiments.bench import run_bench
+    from policies.experiments.bench import format_bench, run_bench
 
     result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False)
-    for mode in ("pd_joint_delta_pos", "pd_ee_pose"):
+    for mode in ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"):
         table = result["maniskill"][mode]
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
-    assert result["expert_maniskill"]["stack"]["episodes_per_second"] > 0
-    assert result["min_native_ratio"] > 0
+    assert set(result["robosuite"]) == {"osc_pose_delta", "osc_pose_absolute", "joint_position_absolute"}
+    for backend in ("maniskill", "robosuite"):
+        for task in ("stack", "sort"):
+            entry = result["expert"][backend][task]
+            for path in ("ee_pose", "joint"):
+                assert entry[path]["episodes"] == 1 and 0 < entry[path]["raw_physics_share"] < 1
+            assert entry["speedup"] == entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
+        assert result["raw_physics"][backend]["stack"] > 0
+    assert result["min_native_ratio"] > 0 and "speedup" in format_bench(result)
 
 
 @pytest.mark.sim

@@ -54,7 +54,7 @@ def test_replay_to_rgb_then_convert_to_lerobot(tmp_path, task, episodes, use_env
     # replay ends in success: all of them must be there.
     _tool("replay_trajectory", "--traj-path", str(src), "-b", "physx_cpu", "-o", "rgb", "--save-traj",
           *(["--use-env-states"] if use_env_states else []))
-    rgb = tmp_path / f"{task}.rgb.pd_ee_pose.physx_cpu.h5"
+    rgb = tmp_path / f"{task}.rgb.pd_joint_pos.physx_cpu.h5"
     with h5py.File(rgb, "r") as f:
         assert sorted(f.keys()) == sorted(f"traj_{i}" for i in range(episodes))
         cameras = sorted(f["traj_0/obs/sensor_data"].keys())
@@ -100,3 +100,24 @@ def test_replay_to_rgb_then_convert_to_lerobot(tmp_path, task, episodes, use_env
                 assert ok and frame.shape == (height, width, 3)
             finally:
                 video.release()
+
+
+@pytest.mark.sim
+def test_old_path_files_still_replay_and_convert(tmp_path):
+    """A file recorded on the old control path (``pd_ee_pose`` actions) records that mode, replays
+    by actions and by env states with ManiSkill's replay tool, and converts to a training dataset."""
+    from demos.convert import to_dataset
+    from demos.verify import verify_maniskill
+
+    src = tmp_path / "old.h5"
+    collect(CollectionSpec("sort", episodes=1, expert_fraction=1.0, suboptimal_fraction=0.0, seed=3, control="ee_pose"),
+            out=str(src), progress=False)
+    with open(src.with_suffix(".json")) as f:
+        doc = json.load(f)
+    assert doc["env_info"]["env_kwargs"]["control_mode"] == doc["episodes"][0]["control_mode"] == "pd_ee_pose"
+    with h5py.File(src, "r") as f:
+        assert f["traj_0/actions"].shape[1] == 7 and bool(f["traj_0/success"][-1])
+    for use_env_states in (False, True):
+        report = verify_maniskill(str(src), use_env_states=use_env_states)
+        assert report.success_flags_equal == 1.0 and report.max_position_error_m < 1e-3, report
+    assert to_dataset([str(src)], str(tmp_path / "old_dataset.h5")).episodes == 1

@@ -144,7 +144,7 @@ def test_recorder_interface():
     c.reset(seed=0)
     c.hold(2)
     arrays, episode = c.recorder.take(truncated_at_end=True)
-    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 7) and arrays["truncated"].tolist() == [False, True]
+    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 8) and arrays["truncated"].tolist() == [False, True]
     assert episode["episode_seed"] == 0 and episode["elapsed_steps"] == 2
     c.close()
 

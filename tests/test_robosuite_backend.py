@@ -78,7 +78,7 @@ def test_recorder_interface():
     c.reset(seed=0)
     c.hold(2)
     arrays, attrs = c.recorder.take(truncated_at_end=True)
-    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 7) and arrays["dones"].tolist() == [0, 1]
+    assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 8) and arrays["dones"].tolist() == [0, 1]
     assert attrs["num_samples"] == 2 and attrs["ep_meta"] == {**c.env.get_ep_meta(), "seed": 0}
     assert attrs["ep_meta"]["episode_config"] == c.episode_config.to_dict()
     c.close()

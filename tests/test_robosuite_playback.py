@@ -31,7 +31,11 @@ def test_file_metadata_fits_robosuites_scripts():
     assert env_info["env_name"] == "SpatialSort" and not set(env_info) & set(SCRIPT_KWARGS)
     assert set(PLAYBACK_KWARGS) == set(SCRIPT_KWARGS)
     assert meta["env_args"] == {"env_name": "SpatialSort", "type": 1, "env_kwargs": kwargs}  # robomimic's
-    assert meta["env_args"]["env_kwargs"]["posture_kp"] > 0  # the controller that recorded the actions travels too
+    # the controller that recorded the actions travels too: joint targets by default, OSC on the old path
+    arm = meta["env_args"]["env_kwargs"]["controller_configs"]["body_parts"]["right"]
+    assert (arm["type"], arm["input_type"]) == ("JOINT_POSITION", "absolute") and kwargs["posture_kp"] == 0
+    old = task_env_kwargs(control="ee_pose")
+    assert old["controller_configs"]["body_parts"]["right"]["type"] == "OSC_POSE" and old["posture_kp"] > 0
 
 
 def test_episode_record_round_trip():
@@ -86,7 +90,10 @@ def test_env_args_make_the_same_env(demo_file):
     f, env = demo_file
     args = json.loads(f["data"].attrs["env_args"])  # robomimic's way to the env
     other = robosuite.make(args["env_name"], **args["env_kwargs"])
-    assert type(other) is type(env) and other.posture_kp == env.posture_kp > 0
+    assert type(other) is type(env) and other.posture_kp == env.posture_kp
+    for made in (other, env):
+        arm = made.robots[0].part_controllers["right"]
+        assert (type(arm).__name__, arm.input_type) == ("JointPositionController", "absolute")
     other.close()
 
 
@@ -152,3 +159,32 @@ def test_set_ep_meta_reproduces_the_recording_exactly(demo_file):
         assert env._check_success() == bool(grp["macro"].attrs["success"])
     finally:
         env.close()
+
+
+@pytest.mark.sim
+def test_old_path_files_still_play_back(tmp_path):
+    """A file recorded on the old control path (absolute OSC_POSE) plays back by actions with the
+    env its ``env_args`` make, as before the joint path existed."""
+    import robosuite
+
+    import robosuite_dthrl  # noqa: F401
+    from demos.collect import CollectionSpec, collect
+
+    out = str(tmp_path / "demo.hdf5")
+    collect(CollectionSpec("stack", backend="robosuite", episodes=1, expert_fraction=1.0, suboptimal_fraction=0.0,
+                           seed=SEEDS["stack"], control="ee_pose"), out=out, progress=False)
+    with h5py.File(out, "r") as f:
+        args = json.loads(f["data"].attrs["env_args"])
+        assert args["env_kwargs"]["controller_configs"]["body_parts"]["right"]["type"] == "OSC_POSE"
+        env = robosuite.make(args["env_name"], **args["env_kwargs"])
+        try:
+            grp = _demos(f)[0]
+            assert grp["actions"].shape[1] == 7 and bool(grp["macro"].attrs["success"])
+            env.set_ep_meta(json.loads(grp.attrs["ep_meta"]))
+            env.reset()
+            for action in grp["actions"][()]:
+                env.step(action)
+            np.testing.assert_allclose(env.sim.get_state().flatten(), grp["final_state"][()], atol=1e-9)
+            assert env._check_success()
+        finally:
+            env.close()

@@ -11,6 +11,7 @@ GPU simulation give the same episodes for the same seeds.
 
 from __future__ import annotations
 
+import gc
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.building import actors
+from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
@@ -38,6 +40,19 @@ PERCEPTION_CAMERA_UIDS = tuple(f"perception_camera_{k}" for k in range(len(g.PER
 """The RGB-D cameras of perception mode, placed as ``geometry.PERCEPTION_CAMERA_*`` says."""
 
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
+
+_gc_frozen = False
+
+
+def _freeze_long_lived_objects() -> None:
+    """Once per process: ``gc.freeze()``, so that the ``gc.collect()`` in each scene rebuild
+    (ManiSkill's ``_clear``) no longer scans the ~335,000 objects alive now (torch, SAPIEN,
+    ManiSkill; ~110 ms per rebuild on the CPU). Objects freed by reference counting are freed as
+    before; only garbage in reference cycles among the objects alive now is never collected."""
+    global _gc_frozen
+    if not _gc_frozen:
+        gc.freeze()
+        _gc_frozen = True
 
 
 def yaw_from_quat_wxyz(q: torch.Tensor) -> torch.Tensor:
@@ -69,7 +84,21 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     def __init__(self, *args, robot_uids="panda", robot_init_qpos_noise=0.02, **kwargs):
         self.robot_init_qpos_noise = robot_init_qpos_noise
+        _freeze_long_lived_objects()
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    def _reconfigure(self, options=dict()):
+        """ManiSkill's scene rebuild, ~5x cheaper without a renderer (``render_backend="none"``):
+        there, each visual's ``RenderMaterial`` is freed as soon as its actor is built, and SAPIEN
+        sets up its render-material state again (~24 ms) for the first material made after the
+        last one was freed, i.e. for every link, cube and bin. One material held for the rebuild
+        keeps that state for it. (With a renderer the scene's render system holds it anyway; a
+        material made before that system exists would tie SAPIEN to another device, so none is made.)"""
+        held = sapien.render.RenderMaterial() if self.backend.render_device is None else None
+        try:
+            super()._reconfigure(options)
+        finally:
+            del held
 
     @property
     def _default_sim_config(self):
@@ -216,13 +245,40 @@ class ManiSkillTabletopEnv(BaseEnv):
                 actor.set_pose(Pose.create_from_pq(p=torch.from_numpy(p), q=torch.from_numpy(q)))
 
     # ---- state queries (batched) -------------------------------------------------------------
+    def _raw_poses(self, bodies) -> torch.Tensor:
+        """(num_envs, len(bodies), 7) float32 poses (x, y, z, qw, qx, qy, qz) of ManiSkill actors or links.
+
+        On the CPU (one sub-scene) read from the PhysX bodies directly: the same numbers as
+        ``body.pose.raw_pose``, without building a batched ``Pose`` per body, which cost more
+        than the physics of a control step when evaluate, the observation and the reward each
+        asked for every cube's pose."""
+        if self.gpu_sim_enabled:
+            return torch.stack([b.pose.raw_pose for b in bodies], 1)
+        poses = [b._bodies[0].entity_pose for b in bodies]
+        return torch.from_numpy(np.array([[[*p.p, *p.q] for p in poses]], dtype=np.float32))
+
+    def cube_poses(self) -> torch.Tensor:
+        """(num_envs, 3, 7) cube poses (position m, quaternion wxyz)."""
+        return self._raw_poses(self.cubes)
+
+    def tcp_pose(self) -> torch.Tensor:
+        """(num_envs, 7) TCP pose (position m, quaternion wxyz)."""
+        return self._raw_poses([self.agent.tcp])[:, 0]
+
     def cube_positions(self) -> torch.Tensor:
         """(num_envs, 3, 3) cube centres (m)."""
-        return torch.stack([c.pose.p for c in self.cubes], 1)
+        return self.cube_poses()[..., :3]
 
     def cube_yaws(self) -> torch.Tensor:
         """(num_envs, 3) cube yaw (rad)."""
-        return torch.stack([yaw_from_quat_wxyz(c.pose.q) for c in self.cubes], 1)
+        return yaw_from_quat_wxyz(self.cube_poses()[..., 3:])
+
+    def _cube_angular_speeds(self) -> torch.Tensor:
+        """(num_envs, 3) cube angular speeds (rad/s)."""
+        if self.gpu_sim_enabled:
+            return torch.linalg.norm(torch.stack([c.angular_velocity for c in self.cubes], 1), dim=-1)
+        w = np.array([c._bodies[0].angular_velocity for c in self.cubes], dtype=np.float32)
+        return torch.from_numpy(np.linalg.norm(w, axis=-1))[None]
 
     GRASP_MIN_FORCE = 0.5  # N, as Panda.is_grasping
     GRASP_MAX_ANGLE = np.deg2rad(85)  # between a finger's opening direction and its contact force
@@ -237,32 +293,34 @@ class ManiSkillTabletopEnv(BaseEnv):
         after a reset they may still show the previous episode's grasp; fingers opened wider
         than a cube rule that out (and skip the query).
         """
-        closed_enough = self.gripper_opening() < 2 * g.CUBE_HALF_SIZE + 0.02
+        fingers = (self.agent.finger1_link, self.agent.finger2_link)
+        closed_limit = 2 * g.CUBE_HALF_SIZE + 0.02
+        min_cosine = float(np.cos(self.GRASP_MAX_ANGLE))
+        if not self.gpu_sim_enabled:
+            return torch.from_numpy(self._cube_grasped_cpu(fingers, closed_limit, min_cosine))
+        closed_enough = self.gripper_opening() < closed_limit
         if not bool(closed_enough.any()):
             return torch.zeros((self.num_envs, g.NUM_CUBES), dtype=torch.bool, device=self.device)
-        fingers = (self.agent.finger1_link, self.agent.finger2_link)
-        forces = self._finger_cube_contact_forces(fingers)  # (2, b, 3 cubes, 3)
-        if not bool(forces.any()):
-            return torch.zeros((self.num_envs, g.NUM_CUBES), dtype=torch.bool, device=self.device)
-        opening_dirs = torch.stack([
-            fingers[0].pose.to_transformation_matrix()[..., :3, 1],
-            -fingers[1].pose.to_transformation_matrix()[..., :3, 1],
-        ])[:, :, None, :]  # (2, b, 1, 3), unit vectors
+        forces = torch.stack([
+            torch.stack([self.scene.get_pairwise_contact_forces(f, c) for c in self.cubes], 1) for f in fingers
+        ])  # (2 fingers, b, 3 cubes, 3) N
+        finger_rot = quaternion_to_matrix(self._raw_poses(fingers)[..., 3:])  # (b, 2, 3, 3)
+        opening_dirs = torch.stack([finger_rot[:, 0, :, 1], -finger_rot[:, 1, :, 1]])[:, :, None, :]  # (2, b, 1, 3)
         magnitude = torch.linalg.norm(forces, dim=-1)
         cosine = (forces * opening_dirs).sum(-1) / magnitude.clamp_min(1e-9)
-        pushing = (magnitude >= self.GRASP_MIN_FORCE) & (cosine >= float(np.cos(self.GRASP_MAX_ANGLE)))
+        pushing = (magnitude >= self.GRASP_MIN_FORCE) & (cosine >= min_cosine)
         return pushing.all(0) & closed_enough[:, None]
 
-    def _finger_cube_contact_forces(self, fingers) -> torch.Tensor:
-        """(2 fingers, num_envs, 3 cubes, 3) contact forces (N) on each finger from each cube."""
-        if self.gpu_sim_enabled:
-            return torch.stack([
-                torch.stack([self.scene.get_pairwise_contact_forces(f, c) for c in self.cubes], 1) for f in fingers
-            ])
-        # CPU: a single pass over the contact list instead of one per (finger, cube) pair.
+    def _cube_grasped_cpu(self, fingers, closed_limit: float, min_cosine: float) -> np.ndarray:
+        """(1, 3) bool: :meth:`cube_grasped` for the CPU's single sub-scene, in NumPy and from a
+        single pass over the contact list (the per-pair query and torch's per-operation overhead
+        on these tiny arrays made it most of the cost of ``evaluate``)."""
+        grasped = np.zeros((1, g.NUM_CUBES), dtype=bool)
+        if float(self.agent.robot._objs[0].get_qpos()[-2:].sum()) >= closed_limit:
+            return grasped
         finger_ids = {f._bodies[0].entity: i for i, f in enumerate(fingers)}
         cube_ids = {c._bodies[0].entity: j for j, c in enumerate(self.cubes)}
-        impulses = np.zeros((2, 1, g.NUM_CUBES, 3))
+        impulses = np.zeros((2, g.NUM_CUBES, 3))
         for contact in self.scene.px.get_contacts():
             e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
             if e0 in finger_ids and e1 in cube_ids:
@@ -272,8 +330,16 @@ class ManiSkillTabletopEnv(BaseEnv):
             else:
                 continue
             for point in contact.points:
-                impulses[f, 0, c] += sign * np.asarray(point.impulse)
-        return torch.as_tensor(impulses / self.scene.px.timestep, dtype=torch.float32, device=self.device)
+                impulses[f, c] += sign * np.asarray(point.impulse)
+        if not impulses.any():
+            return grasped
+        forces = impulses / self.scene.px.timestep  # (2 fingers, 3 cubes, 3) N
+        opening_dirs = np.stack([f._bodies[0].entity_pose.to_transformation_matrix()[:3, 1] for f in fingers])
+        opening_dirs[1] *= -1
+        magnitude = np.linalg.norm(forces, axis=-1)
+        cosine = (forces * opening_dirs[:, None]).sum(-1) / np.maximum(magnitude, 1e-9)
+        grasped[0] = ((magnitude >= self.GRASP_MIN_FORCE) & (cosine >= min_cosine)).all(0)
+        return grasped
 
     def gripper_opening(self) -> torch.Tensor:
         """(num_envs,) distance between the two fingers (m)."""
@@ -296,7 +362,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         """(num_envs, STATE_DIM) float32 abstract states (see ``policies.core.state``)."""
         pos = self.cube_positions().cpu().numpy()
         yaw = self.cube_yaws().cpu().numpy()
-        tcp = self.agent.tcp.pose.p.cpu().numpy()
+        tcp = self.tcp_pose()[:, :3].cpu().numpy()
         opening = self.gripper_opening().cpu().numpy()
         grasped = self.cube_grasped().cpu().numpy()
         slots = self.slot_containers.cpu().numpy()
@@ -321,8 +387,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         # ~1.5 cm/s of velocity for the cubes of a tower that does not move at all (unless they
         # sleep, which we disable for determinism), so reported velocities cannot tell "static".
         speed = torch.linalg.norm(pos - self._cube_pos_before, dim=-1) * self.control_freq
-        ang = torch.stack([c.angular_velocity for c in self.cubes], 1)
-        static = (speed <= g.STATIC_LIN_SPEED) & (torch.linalg.norm(ang, dim=-1) <= g.STATIC_ANG_SPEED)
+        static = (speed <= g.STATIC_LIN_SPEED) & (self._cube_angular_speeds() <= g.STATIC_ANG_SPEED)
         success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
         return {
             "success": success,
@@ -334,15 +399,17 @@ class ManiSkillTabletopEnv(BaseEnv):
         }
 
     def _get_obs_extra(self, info: dict):
+        tcp = self.tcp_pose()
         obs = dict(
-            tcp_pose=self.agent.tcp.pose.raw_pose,
+            tcp_pose=tcp,
             goal=self._goal_onehot.flatten(1),
             slot_containers=self._slot_onehot,
         )
         if "state" in self.obs_mode:
-            for name, cube in zip(g.CUBE_NAMES, self.cubes):
-                obs[f"cube_{name}_pose"] = cube.pose.raw_pose
-                obs[f"tcp_to_cube_{name}_pos"] = cube.pose.p - self.agent.tcp.pose.p
+            cubes = self.cube_poses()
+            for j, name in enumerate(g.CUBE_NAMES):
+                obs[f"cube_{name}_pose"] = cubes[:, j]
+                obs[f"tcp_to_cube_{name}_pos"] = cubes[:, j, :3] - tcp[:, :3]
         return obs
 
     # ---- rewards -----------------------------------------------------------------------------
@@ -354,7 +421,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         maximum (``MAX_DENSE_REWARD``, 9) on success."""
         reward = staged_reward(
             cube_pos=info["cube_pos"].cpu().numpy(),
-            tcp_pos=self.agent.tcp.pose.p.cpu().numpy(),
+            tcp_pos=self.tcp_pose()[:, :3].cpu().numpy(),
             goal_supports=self.goal_supports.cpu().numpy(),
             satisfied=info["cube_satisfied"].cpu().numpy(),
             grasped=info["cube_grasped"].cpu().numpy(),

@@ -58,8 +58,17 @@ def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> No
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def add_control_argument(p: argparse.ArgumentParser) -> None:
+    """How the primitives drive the robot (``policies.primitives.waypoints.CONTROL_PATHS``)."""
+    p.add_argument("--control", choices=["joint", "ee_pose"], default="joint",
+                   help="joint-position targets from IK once per waypoint (default), or the old path: a TCP pose "
+                        "every control step (ManiSkill pd_ee_pose, robosuite OSC_POSE)")
+
+
 def add_primitive_args(p: argparse.ArgumentParser) -> None:
-    """How the primitives run: their approach phase and where they read their target object."""
+    """How the primitives run: their approach phase, where they read their target object, and
+    how they drive the robot."""
+    add_control_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
     p.add_argument("--perception", choices=["state", "camera"], default="state",
@@ -80,6 +89,8 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["approach"] = args.approach
     if args.perception != "state":
         kwargs["perception"] = args.perception
+    if args.control != "joint":
+        kwargs["control"] = args.control
     return kwargs
 
 

@@ -22,7 +22,7 @@ def _cmd_expert(args: argparse.Namespace) -> int:
         print(json.dumps(out))
         return 0
     for r in reports:
-        print(f"expert on {r.task} ({r.backend}; approach {args.approach}, perception {args.perception}), "
+        print(f"expert on {r.task} ({r.backend}; control {args.control}, approach {args.approach}, perception {args.perception}), "
               f"{r.episodes} episodes from seed {args.seed}:")
         print(f"  success rate           {r.success_rate:.1%}")
         print(f"  mean macro steps       {fmt(r.mean_macro_steps)} (on successes)")

@@ -1,12 +1,23 @@
 """``dthrl bench``: simulator throughput of our tasks against the native ManiSkill (``StackCube-v1``)
-and robosuite (``Stack``) tasks, and the expert's macro-level speed, measured in one run.
+and robosuite (``Stack``) tasks, the raw physics rate of our scenes, and the expert's macro-level
+speed on the old and the new control path side by side, measured in one run.
 
 Control steps/s are timed over ``steps`` calls to ``env.step`` (resets excluded, after a short
-warm-up), ``repeats`` times with the environments interleaved, and the median is reported; two
-control modes: ``pd_joint_delta_pos`` with uniform random actions (ManiSkill's usual benchmark), and
-``pd_ee_pose`` (the mode our primitives use) with targets jittered around the current TCP pose;
-robosuite likewise with its default delta OSC_POSE (random actions) and the absolute OSC_POSE of
-our primitives (targets jittered around the reset pose), Panda, 20 Hz, ``hard_reset=False``.
+warm-up), ``repeats`` times with the environments interleaved, and the median is reported; three
+ManiSkill control modes: ``pd_joint_delta_pos`` with uniform random actions (ManiSkill's usual
+benchmark), ``pd_ee_pose`` (the primitives' old path) with targets jittered around the reset TCP
+pose and ``pd_joint_pos`` (their joint path) with targets jittered around the reset joints;
+robosuite likewise with its default delta OSC_POSE (random actions), the absolute OSC_POSE of the
+old path (targets jittered around the reset pose) and the absolute JOINT_POSITION of the joint
+path, Panda, 20 Hz, ``hard_reset=False``.
+
+Raw physics: the scene's physics steps alone (``scene.step()`` / ``mj_step``, as many per control
+step as the env takes: 5 in ManiSkill, 25 in robosuite), in control-step equivalents per second.
+
+Expert: ``expert_episodes`` episodes per task, backend and control path in one warm env each (made
+and warmed up with one episode before timing), the two paths interleaved ``repeats`` times on the
+same seeds; episodes/s and control steps/s over all of them, and the share of the raw physics rate
+those control steps reach.
 """
 
 from __future__ import annotations
@@ -54,11 +65,14 @@ def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: 
     def reset(k):
         env.reset(seed=seed + k)
         home["p"] = sim.agent.tcp.pose.p[0].cpu().numpy() - sim.agent.robot.pose.p[0].cpu().numpy()
+        home["q"] = sim.agent.robot.get_qpos()[0, :7].cpu().numpy()
 
     def action():
         if control_mode == "pd_ee_pose":
             # Pointing down, within 5 cm of the reset pose: the kind of target a primitive sends.
             return np.r_[home["p"] + rng.uniform(-0.05, 0.05, 3), np.pi, 0.0, 0.0, rng.choice([-1.0, 1.0])]
+        if control_mode == "pd_joint_pos":
+            return np.r_[home["q"] + rng.uniform(-0.05, 0.05, 7), rng.choice([-1.0, 1.0])]
         return env.action_space.sample()
 
     try:
@@ -69,13 +83,14 @@ def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: 
 
 def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed: int) -> float:
     """robosuite control steps/s, Panda, 20 Hz, no cameras, ``hard_reset=False``; ``controller``:
-    "delta" (robosuite's default OSC_POSE, random actions) or "absolute" (our primitives' absolute
-    OSC_POSE, targets within 5 cm of the reset pose)."""
+    "delta" (robosuite's default OSC_POSE, random actions), "absolute" (the old path's absolute
+    OSC_POSE, targets within 5 cm of the reset pose) or "joint" (the joint path's absolute
+    JOINT_POSITION, targets within 0.05 rad of the reset joints)."""
     import robosuite
     from scipy.spatial.transform import Rotation
 
     import robosuite_dthrl  # noqa: F401  (registers our envs)
-    from robosuite_dthrl.controller import absolute_osc_config
+    from robosuite_dthrl.controller import absolute_osc_config, joint_position_config
 
     kwargs = dict(
         robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
@@ -83,6 +98,8 @@ def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed
     )
     if controller == "absolute":
         kwargs["controller_configs"] = absolute_osc_config("Panda")
+    elif controller == "joint":
+        kwargs["controller_configs"] = joint_position_config("Panda")
     env = robosuite.make(env_name, **kwargs)
     rng = np.random.default_rng(seed)
     low, high = env.action_spec
@@ -93,10 +110,13 @@ def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed
         site = env.robots[0].eef_site_id["right"]
         home["p"] = np.array(env.sim.data.site_xpos[site])
         home["rot"] = Rotation.from_matrix(env.sim.data.site_xmat[site].reshape(3, 3)).as_rotvec()
+        home["q"] = np.array(env.sim.data.qpos[env.robots[0]._ref_joint_pos_indexes])
 
     def action():
         if controller == "absolute":
             return np.r_[home["p"] + rng.uniform(-0.05, 0.05, 3), home["rot"], rng.choice([-1.0, 1.0])]
+        if controller == "joint":
+            return np.r_[home["q"] + rng.uniform(-0.05, 0.05, 7), rng.choice([-1.0, 1.0])]
         return rng.uniform(low, high)
 
     try:
@@ -125,37 +145,127 @@ def _interleaved_medians(measure, modes, names, steps: int, seed: int, repeats: 
     return tables
 
 
+def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
+    """Control-step equivalents/s of the scene's physics alone (``scene.step()`` x sim steps per control step)."""
+    import gymnasium as gym
+
+    import maniskill_dthrl  # noqa: F401
+
+    env = gym.make(env_id, obs_mode="state", control_mode="pd_joint_pos", sim_backend="physx_cpu",
+                   render_backend="none", disable_env_checker=True)
+    try:
+        env.reset(seed=seed)
+        sim = env.unwrapped
+        per_control = sim._sim_steps_per_control
+        for _ in range(WARMUP_STEPS * per_control):
+            sim.scene.step()
+        start = time.perf_counter()
+        for _ in range(steps * per_control):
+            sim.scene.step()
+        return steps / (time.perf_counter() - start)
+    finally:
+        env.close()
+
+
+def _raw_physics_robosuite(env_name: str, steps: int, seed: int) -> float:
+    """Control-step equivalents/s of MuJoCo alone (``mj_step`` x physics substeps per control step)."""
+    import robosuite
+
+    import robosuite_dthrl  # noqa: F401
+
+    env = robosuite.make(env_name, robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+                         use_camera_obs=False, hard_reset=False, control_freq=20, seed=seed)
+    try:
+        env.reset()
+        per_control = int(round(env.control_timestep / env.model_timestep))
+        for _ in range(WARMUP_STEPS * per_control):
+            env.sim.step()
+        start = time.perf_counter()
+        for _ in range(steps * per_control):
+            env.sim.step()
+        return steps / (time.perf_counter() - start)
+    finally:
+        env.close()
+
+
+CONTROL_PATHS_OLD_NEW = ("ee_pose", "joint")
+"""The expert's two control paths, old first (``policies.primitives.waypoints.CONTROL_PATHS``)."""
+
+
+def _expert_paths(task: str, backend: str, episodes: int, seed: int, repeats: int) -> dict:
+    """{path: {episodes, seconds, control_steps, successes}} of the expert on both control paths,
+    each in one warm env, interleaved ``repeats`` times on the seeds ``seed .. seed + episodes - 1``."""
+    import gymnasium as gym
+
+    from policies.core.expert import run_expert_episode
+    from policies.core.tasks import get_task
+
+    spec = get_task(task)
+    envs = {path: gym.make(spec.gym_id, backend=backend, disable_env_checker=True, control=path)
+            for path in CONTROL_PATHS_OLD_NEW}
+    totals = {path: dict(episodes=0, seconds=0.0, control_steps=0, successes=0) for path in CONTROL_PATHS_OLD_NEW}
+    try:
+        for env in envs.values():
+            run_expert_episode(env, seed + 10**6)  # warm-up, not timed
+        for _ in range(repeats):
+            for path, env in envs.items():
+                start = time.perf_counter()
+                records = [run_expert_episode(env, s) for s in range(seed, seed + episodes)]
+                t = totals[path]
+                t["seconds"] += time.perf_counter() - start
+                t["episodes"] += len(records)
+                t["control_steps"] += sum(r.low_level_steps for r in records)
+                t["successes"] += sum(r.success for r in records)
+    finally:
+        for env in envs.values():
+            env.close()
+    return totals
+
+
 def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True) -> dict:
     """All figures of ``dthrl bench`` as one dict (see the module docstring)."""
-    from policies.core.expert import run_expert
+    from tqdm import tqdm
+
     from policies.core.tasks import TASKS
 
     result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats}
     result["maniskill"] = _interleaved_medians(
-        _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose"),
+        _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"),
         [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()],
         steps, seed, repeats, "bench ManiSkill", progress,
     )
     robosuite_tables = _interleaved_medians(
-        _robosuite_steps_per_second, ("delta", "absolute"),
+        _robosuite_steps_per_second, ("delta", "absolute", "joint"),
         [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()],
         steps, seed, repeats, "bench robosuite", progress,
     )
-    result["robosuite"] = {f"osc_pose_{mode}": table for mode, table in robosuite_tables.items()}
-    for backend in ("maniskill", "robosuite"):
-        expert = {}
-        for name in TASKS:
-            report, _ = run_expert(name, backend, episodes=expert_episodes, seed=seed, progress=progress)
-            expert[name] = {
-                "episodes_per_second": report.episodes_per_second,
-                "macro_steps_per_second": report.episodes_per_second * (report.mean_macro_steps or 0.0),
-                "success_rate": report.success_rate,
-                "episodes": report.episodes,
+    names = {"delta": "osc_pose_delta", "absolute": "osc_pose_absolute", "joint": "joint_position_absolute"}
+    result["robosuite"] = {names[mode]: table for mode, table in robosuite_tables.items()}
+    raw = {"maniskill": {}, "robosuite": {}}
+    for spec in TASKS.values():
+        raw["maniskill"][spec.name] = float(np.median([_raw_physics_maniskill(spec.maniskill_id, steps, seed) for _ in range(repeats)]))
+        raw["robosuite"][spec.name] = float(np.median([_raw_physics_robosuite(spec.robosuite_name, steps, seed) for _ in range(repeats)]))
+    result["raw_physics"] = raw
+    jobs = [(backend, name) for backend in ("maniskill", "robosuite") for name in TASKS]
+    result["expert"] = {"maniskill": {}, "robosuite": {}}
+    for backend, name in tqdm(jobs, desc="bench expert", disable=not progress, leave=False):
+        entry = {}
+        for path, t in _expert_paths(name, backend, expert_episodes, seed, repeats).items():
+            rate = t["control_steps"] / t["seconds"]
+            entry[path] = {
+                "episodes_per_second": t["episodes"] / t["seconds"],
+                "control_steps_per_second": rate,
+                "raw_physics_share": rate / raw[backend][name],
+                "success_rate": t["successes"] / t["episodes"],
+                "episodes": t["episodes"],
             }
-        result[f"expert_{backend}"] = expert
+        entry["speedup"] = entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
+        result["expert"][backend][name] = entry
+    for backend in ("maniskill", "robosuite"):
         result[f"min_native_ratio_{backend}"] = min(
             v for table in result[backend].values() for k, v in table.items() if k.endswith("native_ratio")
         )
+        result[f"min_expert_speedup_{backend}"] = min(e["speedup"] for e in result["expert"][backend].values())
     result["min_native_ratio"] = min(result["min_native_ratio_maniskill"], result["min_native_ratio_robosuite"])
     return result
 
@@ -181,13 +291,20 @@ def format_bench(result: dict) -> str:
                     lines.append(f"    {key:<38} {value:6.2f}")
                 else:
                     lines.append(f"    {key:<38} {value:8.1f} steps/s")
+    lines.append("raw physics (control-step equivalents/s):")
+    for backend, table in result["raw_physics"].items():
+        lines.append("  " + backend + ": " + ", ".join(f"{name} {rate:.0f}" for name, rate in table.items()))
+    lines.append(f"expert, macro level, old (ee_pose) vs new (joint) control path, same seeds, warm envs, "
+                 f"{result['repeats']} rounds:")
+    lines.append(f"  {'backend':<10}{'task':<6}{'path':<9}{'episodes/s':>11}{'control steps/s':>17}{'of raw physics':>16}{'success':>9}")
+    for backend, tasks in result["expert"].items():
+        for name, entry in tasks.items():
+            for path in CONTROL_PATHS_OLD_NEW:
+                e = entry[path]
+                lines.append(f"  {backend:<10}{name:<6}{path:<9}{e['episodes_per_second']:>11.2f}{e['control_steps_per_second']:>17.0f}"
+                             f"{e['raw_physics_share']:>16.0%}{e['success_rate']:>9.0%}")
+            lines.append(f"  {'':<16}speedup {entry['speedup']:.2f}x")
     for backend in ("maniskill", "robosuite"):
-        lines.append(f"expert ({backend}, macro level):")
-        for name, e in result[f"expert_{backend}"].items():
-            lines.append(
-                f"  {name:<6} {e['episodes_per_second']:.2f} episodes/s, {e['macro_steps_per_second']:.2f} macro-steps/s "
-                f"(success {e['success_rate']:.0%} of {e['episodes']})"
-            )
-    for backend in ("maniskill", "robosuite"):
-        lines.append(f"lowest ratio of ours to native ({backend}): {result[f'min_native_ratio_{backend}']:.2f}")
+        lines.append(f"lowest ratio of ours to native ({backend}): {result[f'min_native_ratio_{backend}']:.2f}; "
+                     f"lowest expert speedup: {result[f'min_expert_speedup_{backend}']:.2f}x")
     return "\n".join(lines)

@@ -1,9 +1,10 @@
 """The primitives' waypoint logic, shared by every backend (it sees only the table frame).
 
-A backend subclasses :class:`WaypointPrimitiveController` and supplies five small hooks: read the
-TCP position and yaw, send one control step towards a TCP pose with a gripper command, tell
-whether the cubes are at rest, and the abstract state. Everything else — the three-step pipeline
-of each primitive — is here once:
+A backend subclasses :class:`WaypointPrimitiveController` and supplies small hooks: read the
+TCP position and yaw, the arm's joint positions, inverse kinematics of a top-down TCP pose, send
+one control step (joint-position targets, or for the old path a TCP pose), tell whether the cubes
+are at rest, and the abstract state. Everything else — the three-step pipeline of each primitive —
+is here once:
 
 1. **query** the live state (cube poses, TCP, the held cube);
 2. **compute waypoints** from it: a travel height above the tallest object, a top-down grasp
@@ -12,6 +13,15 @@ of each primitive — is here once:
    so the wrist never winds up), release poses that compensate for where the cube actually sits
    in the hand;
 3. **execute** them along straight Cartesian segments, waiting for the TCP to settle.
+
+Two execution paths (``control``): ``"joint"`` (the default) solves inverse kinematics once per
+``IK_KNOT_SPACING`` along each segment (at least at its end), interpolates the joint targets
+between those knots and sends joint-position targets (ManiSkill ``pd_joint_pos``, robosuite's
+``JOINT_POSITION``); ``"ee_pose"`` (the old path, kept for comparison and for old files) sends the
+interpolated TCP pose at every control step to the simulator's end-effector controller, which
+solves IK (ManiSkill ``pd_ee_pose``) or an operational-space law (robosuite ``OSC_POSE``) at every
+step or substep. Between knots 5 cm apart, joint interpolation leaves the straight line by well
+under a millimetre (measured by ``tests/test_maniskill_primitives.py``).
 
 A primitive stops at its step budget; preconditions come from ``policies.core.tasks`` (the planner's
 own), and the outcome is checked against the intended symbolic effect.
@@ -32,6 +42,9 @@ from policies.core.tasks import symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
 from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
+
+CONTROL_PATHS = ("joint", "ee_pose")
+"""How a waypoint is executed: joint targets from IK once per knot, or a TCP pose every step."""
 
 OPEN, CLOSED, RELEASE = "open", "closed", "release"
 """Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
@@ -66,8 +79,9 @@ def hand_clearance(cube_pos: np.ndarray, ignore: set, tcp_xy: np.ndarray, tcp_z:
 class WaypointPrimitiveController(PrimitiveController):
     """Primitives as Cartesian waypoints for a top-down parallel gripper.
 
-    Subclasses implement ``abstract_state``, ``_tcp``, ``_tcp_yaw``, ``_send`` and
-    ``_cubes_static``, and call ``_begin_episode()`` at the end of ``reset``.
+    Subclasses implement ``abstract_state``, ``_tcp``, ``_tcp_yaw``, ``_cubes_static``, for the
+    joint path ``_arm_qpos``, ``_solve_ik`` and ``_send_joints``, for the ee_pose path ``_send``,
+    and call ``_begin_episode()`` at the end of ``reset``.
     """
 
     STEP_BUDGETS = {PICK: 160, PLACE_ON: 160, PLACE_IN: 160, PUT_DOWN: 160}
@@ -85,15 +99,21 @@ class WaypointPrimitiveController(PrimitiveController):
     RELEASE_STEPS = 4
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
     PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
+    IK_KNOT_SPACING = 0.05  # m between inverse-kinematics solutions along a segment (joint path)
 
     def _init_waypoints(
-        self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state"
+        self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state",
+        control: str = "joint",
     ) -> None:
         """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
         ``perception``: where the primitives read their target object's position, "state"
-        (the simulator) or "camera" (:mod:`policies.primitives.perception`)."""
+        (the simulator) or "camera" (:mod:`policies.primitives.perception`); ``control``: one of
+        ``CONTROL_PATHS``."""
         if perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
+        if control not in CONTROL_PATHS:
+            raise ValueError(f"control must be one of {CONTROL_PATHS}, got {control!r}")
+        self.control = control
         self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}
         self.approach_policy: Optional[ApproachPolicy] = load_approach(approach)
         self.approach = "scripted" if self.approach_policy is None else "learned"
@@ -103,6 +123,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self.rest_yaw = 0.0
         """The gripper yaw (rad) at the start of the episode: wrist turns stay within ±90° of it."""
         self._target: Optional[tuple[np.ndarray, float]] = None  # last commanded TCP pose
+        self._target_qpos: Optional[np.ndarray] = None  # last commanded arm joint positions (joint path)
         self.on_control_step: Optional[Callable[[], None]] = None
         """Called after every control step (e.g. to grab video frames)."""
 
@@ -110,6 +131,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self._gripper = OPEN
         self.rest_yaw = self._tcp_yaw()
         self._target = None
+        self._target_qpos = None
 
     # ---- backend hooks ---------------------------------------------------------------------------
     @abstractmethod
@@ -120,9 +142,23 @@ class WaypointPrimitiveController(PrimitiveController):
     def _tcp_yaw(self) -> float:
         """Current finger-closing direction of the TCP in the table plane (rad)."""
 
-    @abstractmethod
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
-        """One control step towards a top-down TCP pose (table frame) with a gripper command."""
+        """ee_pose path: one control step towards a top-down TCP pose (table frame) with a gripper command."""
+        raise NotImplementedError(f"the {self.backend} backend has no ee_pose control path")
+
+    def _arm_qpos(self) -> np.ndarray:
+        """Joint path: (n_arm_joints,) measured arm joint positions (rad)."""
+        raise NotImplementedError(f"the {self.backend} backend has no joint control path")
+
+    def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
+        """Joint path: arm joint positions (rad) that put the TCP at ``tcp_pos`` (m, table frame)
+        pointing down with its fingers closing along ``yaw`` (rad), found from ``seed``; None if
+        the solver does not converge."""
+        raise NotImplementedError(f"the {self.backend} backend has no joint control path")
+
+    def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
+        """Joint path: one control step towards arm joint positions ``qpos`` (rad) with a gripper command."""
+        raise NotImplementedError(f"the {self.backend} backend has no joint control path")
 
     @abstractmethod
     def _cubes_static(self) -> bool:
@@ -163,9 +199,7 @@ class WaypointPrimitiveController(PrimitiveController):
         """Hold the TCP still (gripper unchanged) for ``steps`` control steps, e.g. to let a scene
         set up by ``reset(options={"episode_config": ...})`` settle."""
         self._budget_left = steps
-        here, yaw = self._hold_pose()
-        for _ in range(steps):
-            self._step(here, yaw)
+        self._hold(steps)
 
     # ---- step 1: query ---------------------------------------------------------------------------
     def _query(self) -> DecodedState:
@@ -271,14 +305,49 @@ class WaypointPrimitiveController(PrimitiveController):
         return candidates[np.argmin(np.linalg.norm(candidates - s.tcp_pos[:2], axis=1))]
 
     # ---- step 3: execution -------------------------------------------------------------------------
-    def _step(self, tcp_pos: np.ndarray, yaw: float) -> None:
+    def _step(self, tcp_pos: np.ndarray, yaw: float, qpos: Optional[np.ndarray] = None) -> None:
+        """One control step towards the TCP pose (``tcp_pos``, ``yaw``); on the joint path towards
+        ``qpos``, the pose's IK solution unless given."""
         if self._budget_left <= 0:
             raise _BudgetExhausted
-        self._send(tcp_pos, yaw, self._gripper)
+        if self.control == "joint":
+            if qpos is None:
+                qpos = self._ik(tcp_pos, yaw, self._qpos_seed())
+            self._send_joints(qpos, self._gripper)
+            self._target_qpos = qpos
+        else:
+            self._send(tcp_pos, yaw, self._gripper)
         self._target = (np.asarray(tcp_pos, dtype=np.float64), float(yaw))
         self._budget_left -= 1
         if self.on_control_step is not None:
             self.on_control_step()
+
+    def _qpos_seed(self) -> np.ndarray:
+        """Where IK starts: the last joint target (where the arm is heading), else the measured joints."""
+        return self._target_qpos if self._target_qpos is not None else self._arm_qpos()
+
+    def _ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> np.ndarray:
+        qpos = self._solve_ik(np.asarray(tcp_pos, dtype=np.float64), float(yaw), seed)
+        if qpos is None:
+            raise _PrimitiveFailure("no inverse-kinematics solution for a waypoint")
+        return qpos
+
+    def _segment_qpos(self, start: np.ndarray, goal: np.ndarray, yaw_start: float, yaw_goal: float, n: int) -> list:
+        """Joint path: the (n_arm_joints,) targets of the ``n`` control steps of a straight segment,
+        IK solved at knots ``IK_KNOT_SPACING`` apart (each seeded with the one before) and
+        interpolated linearly in joint space between them."""
+        knots = max(1, int(np.ceil(np.linalg.norm(goal - start) / self.IK_KNOT_SPACING)))
+        knots = min(knots, n)
+        qs = [self._qpos_seed()]
+        for k in range(1, knots + 1):
+            f = k / knots
+            qs.append(self._ik(start + (goal - start) * f, yaw_start + (yaw_goal - yaw_start) * f, qs[-1]))
+        targets = []
+        for i in range(1, n + 1):
+            x = i / n * knots  # position along the knots
+            k = min(int(np.floor(x)), knots - 1)
+            targets.append(qs[k] + (qs[k + 1] - qs[k]) * (x - k))
+        return targets
 
     def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None) -> None:
         """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle."""
@@ -289,8 +358,10 @@ class WaypointPrimitiveController(PrimitiveController):
         # Turn the wrist gradually too: a large orientation jump sends an operational-space
         # controller (robosuite's OSC) through wild joint configurations.
         n = max(1, int(np.ceil(max(np.linalg.norm(goal - start) / max_step, abs(yaw_goal - yaw_start) / self.MAX_YAW_STEP))))
+        qpos = self._segment_qpos(start, goal, yaw_start, yaw_goal, n) if self.control == "joint" else [None] * n
         for k in range(1, n + 1):
-            self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n)
+            self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n, qpos[k - 1])
+        goal_qpos = qpos[-1]
         tol = self.SETTLE_TOL if tol is None else tol
         previous = None
         for _ in range(self.SETTLE_STEPS):
@@ -300,7 +371,7 @@ class WaypointPrimitiveController(PrimitiveController):
             if slow and np.linalg.norm(here - goal) <= tol:
                 break
             previous = here
-            self._step(goal, yaw_goal)
+            self._step(goal, yaw_goal, goal_qpos)
 
     def _lift_to(self, z: float, yaw: float, carrying: bool = False) -> None:
         here = self._tcp()
@@ -357,24 +428,29 @@ class WaypointPrimitiveController(PrimitiveController):
         self._gripper = OPEN if gripper_open else CLOSED
         self._step(tcp_target, yaw)
 
-    def _hold_pose(self) -> tuple[np.ndarray, float]:
+    def _hold_pose(self) -> tuple[np.ndarray, float, Optional[np.ndarray]]:
         """The pose to hold still at: the last commanded one (where a lagging arm is still
-        heading), or where the TCP is at the start of an episode."""
-        return self._target if self._target is not None else (self._tcp(), self._tcp_yaw())
+        heading), or where the TCP is at the start of an episode; with its joint targets on the
+        joint path (the measured joints at the start of an episode)."""
+        if self._target is not None:
+            return (*self._target, self._target_qpos)
+        return self._tcp(), self._tcp_yaw(), (self._arm_qpos() if self.control == "joint" else None)
+
+    def _hold(self, steps: int, until: Optional[Callable[[], bool]] = None) -> None:
+        """Hold the last commanded pose for ``steps`` control steps, or until ``until()``."""
+        here, yaw, qpos = self._hold_pose()
+        for _ in range(steps):
+            if until is not None and until():
+                return
+            self._step(here, yaw, qpos)
 
     def _set_gripper(self, command: str, steps: int) -> None:
         """Hold the TCP still and drive the gripper for ``steps`` control steps."""
         self._gripper = command
-        here, yaw = self._hold_pose()
-        for _ in range(steps):
-            self._step(here, yaw)
+        self._hold(steps)
 
     def _wait_static(self, max_steps: int) -> None:
-        here, yaw = self._hold_pose()
-        for _ in range(max_steps):
-            if self._cubes_static():
-                return
-            self._step(here, yaw)
+        self._hold(max_steps, until=self._cubes_static)
 
 
 class _BudgetExhausted(Exception):

@@ -403,6 +403,10 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         }
 
     def _check_success(self) -> bool:
+        """``evaluate()["success"]``, with the contact queries of the grasp check skipped when a
+        goal relation does not hold (the reward asks at every control step)."""
+        if not g.goal_satisfied(self.relations(), self._goal_onehot).all():
+            return False
         return self.evaluate()["success"]
 
     MAX_STAGED_REWARD = STAGED_REWARD_MAX
