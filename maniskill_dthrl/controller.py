@@ -48,12 +48,13 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         render: build a renderer (needed for ``render()``); off by default for speed.
         sim_backend: ManiSkill simulation backend, "physx_cpu" by default.
         budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
-        exact_resets: rebuild the scene at every reset (~0.3 s, on by default), so that an
-            episode does not depend on what ran before it even in its contact dynamics: the same
-            seed and macro-actions give bitwise the same episode in every command. With False,
-            resets are ~100x faster and give the same initial state, but a grasp may come out a
-            few millimetres differently after a different previous episode (PhysX keeps state
-            across resets; see ``ManiSkillTabletopEnv._forget_contacts``).
+        exact_resets: rebuild the scene at every reset (on by default; ~60 ms without a renderer,
+            see ``ManiSkillTabletopEnv._reconfigure``), so that an episode does not depend on
+            what ran before it even in its contact dynamics: the same seed and macro-actions
+            give bitwise the same episode in every command. With False, resets take ~5 ms and
+            give the same initial state, but PhysX keeps contact state across resets, and the
+            episode diverges from the exact one at its first contact after a different previous
+            episode (see ``ManiSkillTabletopEnv._forget_contacts``).
         record: record every control step in ManiSkill's trajectory format
             (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped

@@ -22,7 +22,7 @@ def _simulators_only_in_sim_tests(request, monkeypatch):
     if request.node.get_closest_marker("sim") is None:
         from policies.core import controller
 
-        for name in list(controller.BACKENDS):
+        for name in controller.SIMULATORS:
             monkeypatch.setitem(controller.BACKENDS, name, "tests.conftest:_refuse_simulator")
 
 

@@ -195,9 +195,11 @@ class ManiSkillTabletopEnv(BaseEnv):
         could come out differently after a different previous episode, and the same seed would
         not give the same episode step for step. One physics step with the cubes and the robot
         parked far apart (and the robot's drives aimed at its reset pose) clears what it can:
-        repeating an episode then repeats it exactly. After a *different* previous episode a
-        grasp can still differ by a few millimetres (PhysX state we cannot reach); a reset with
-        ``options={"reconfigure": True}`` rebuilds the scene and is exact (~0.3 s).
+        repeating an episode then repeats it exactly. After a *different* previous episode the
+        episode still diverges at its first contact (PhysX state we cannot reach: measured with
+        the expert, identical states up to the first grasp, then centimetres apart; removing and
+        re-adding every entity does not help either); a reset with ``options={"reconfigure":
+        True}`` rebuilds the scene and is exact (~60 ms without a renderer, see ``_reconfigure``).
         """
         robot = self.agent.robot
         qpos, pose = robot.get_qpos().clone(), robot.pose

@@ -15,10 +15,12 @@ def tasks_of(args: argparse.Namespace) -> list[str]:
     return ["stack", "sort"] if args.task == "both" else [args.task]
 
 
-def backends() -> list[str]:
-    from policies.core.controller import BACKENDS
+def backends(symbolic: bool = True) -> list[str]:
+    """Backend names for ``--backend``; ``symbolic=False`` leaves out the symbolic model (for
+    commands that write a simulator's native files)."""
+    from policies.core.controller import BACKENDS, SIMULATORS
 
-    return sorted(BACKENDS)
+    return sorted(BACKENDS if symbolic else SIMULATORS)
 
 
 def fmt(value: Optional[float], spec: str = ".2f") -> str:

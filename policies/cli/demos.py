@@ -54,7 +54,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 def add_parsers(sub) -> None:
     p = sub.add_parser("collect", help="record mixed-quality demonstrations in the simulator's native HDF5 format")
     p.add_argument("--task", choices=["stack", "sort"], default="stack")
-    p.add_argument("--backend", choices=backends(), default="maniskill")
+    p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--expert-fraction", type=fraction, default=0.05, help="share of optimal-plan episodes")
     p.add_argument("--suboptimal-fraction", type=fraction, default=0.25,
@@ -74,7 +74,7 @@ def add_parsers(sub) -> None:
     from demos import convert
 
     p = sub.add_parser("convert", help="demo files -> training dataset (dataset), into the other simulator (cross), or merged (merge)")
-    convert.add_arguments(p, backends())
+    convert.add_arguments(p, backends(symbolic=False))
     p.set_defaults(func=_cmd_convert)
 
     p = sub.add_parser("inspect", help="summarise a demo file or training dataset")

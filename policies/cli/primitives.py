@@ -57,7 +57,7 @@ def add_parsers(sub) -> None:
                    help="output folder (checkpoints, approach.pt, approach_ppo.zip for resuming, train_log.json)")
     p.add_argument("--timesteps", type=positive_int, default=ppo.timesteps, help="control steps of experience")
     p.add_argument("--workers", type=positive_int, default=ppo.n_envs, help="simulator processes (one env each)")
-    p.add_argument("--backend", choices=backends(), default=ppo.backend)
+    p.add_argument("--backend", choices=backends(symbolic=False), default=ppo.backend)
     p.add_argument("--seed", type=int, default=ppo.seed)
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out (a finished run is kept)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -65,7 +65,7 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("eval-primitive", help="learned vs scripted approach: success and steps over random targets")
     p.add_argument("--policy", default=SHIPPED_APPROACH, help="a weights-only policy .pt (default: the shipped approach.pt)")
-    p.add_argument("--backend", choices=backends(), default="maniskill")
+    p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--targets", type=positive_int, default=200)
     p.add_argument("--seed", type=int, default=500_000, help="target k uses seed+k")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -74,7 +74,7 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("eval-perception", help="camera estimates of the cubes vs the simulator's positions")
     p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
-    p.add_argument("--backend", choices=backends(), default="maniskill")
+    p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--scenes", type=positive_int, default=200)
     p.add_argument("--seed", type=int, default=600_000, help="scene i uses seed+i")
     p.add_argument("--json", action="store_true", help="print one JSON object per task")

@@ -92,7 +92,10 @@ class BackendNotAvailableError(RuntimeError):
 BACKENDS: dict[str, Optional[str]] = {
     "maniskill": "maniskill_dthrl.controller:ManiSkillPrimitiveController",
     "robosuite": "robosuite_dthrl.controller:RobosuitePrimitiveController",
+    "symbolic": "policies.core.symbolic_backend:SymbolicPrimitiveController",
 }
+SIMULATORS = ("maniskill", "robosuite")
+"""The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 
 
 def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveController:

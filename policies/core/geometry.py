@@ -11,6 +11,8 @@ runs on NumPy arrays (symbolic success, planning) and on batched torch tensors (
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 # ---- robot ---------------------------------------------------------------------------------
@@ -57,6 +59,21 @@ CONTAINER_RGBA = {
     "black": (0.08, 0.08, 0.08, 1.0),
 }
 DISTRACTOR_CONTAINERS = ("brown", "black")
+
+
+def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray) -> Optional[np.ndarray]:
+    """(2,) the point of a 10 x 21 grid over the spawn region nearest ``near_xy`` that is at
+    least ``CUBE_MIN_SEPARATION`` from every cube of ``cube_pos`` (n, 3) but ``exclude``; None
+    if there is none. Where ``put_down`` sets a cube."""
+    (x_lo, x_hi), (y_lo, y_hi) = CUBE_SPAWN_X, CUBE_SPAWN_Y
+    xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, 10), np.linspace(y_lo, y_hi, 21))
+    grid = np.stack([xs.ravel(), ys.ravel()], 1)
+    others = np.delete(np.asarray(cube_pos)[:, :2], exclude, axis=0)
+    clear = np.all(np.linalg.norm(grid[:, None] - others[None], axis=-1) >= CUBE_MIN_SEPARATION, axis=1)
+    if not clear.any():
+        return None
+    candidates = grid[clear]
+    return candidates[np.argmin(np.linalg.norm(candidates - np.asarray(near_xy)[:2], axis=1))]
 
 
 def container_for_cube(cube: int) -> int:

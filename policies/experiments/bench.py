@@ -145,6 +145,16 @@ def _interleaved_medians(measure, modes, names, steps: int, seed: int, repeats: 
     return tables
 
 
+def _physics_rate(physics_step, per_control: int, steps: int) -> float:
+    """Control-step equivalents/s of ``physics_step()`` called ``per_control`` times per control step."""
+    for _ in range(WARMUP_STEPS * per_control):
+        physics_step()
+    start = time.perf_counter()
+    for _ in range(steps * per_control):
+        physics_step()
+    return steps / (time.perf_counter() - start)
+
+
 def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
     """Control-step equivalents/s of the scene's physics alone (``scene.step()`` x sim steps per control step)."""
     import gymnasium as gym
@@ -156,13 +166,7 @@ def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
     try:
         env.reset(seed=seed)
         sim = env.unwrapped
-        per_control = sim._sim_steps_per_control
-        for _ in range(WARMUP_STEPS * per_control):
-            sim.scene.step()
-        start = time.perf_counter()
-        for _ in range(steps * per_control):
-            sim.scene.step()
-        return steps / (time.perf_counter() - start)
+        return _physics_rate(sim.scene.step, sim._sim_steps_per_control, steps)
     finally:
         env.close()
 
@@ -177,13 +181,7 @@ def _raw_physics_robosuite(env_name: str, steps: int, seed: int) -> float:
                          use_camera_obs=False, hard_reset=False, control_freq=20, seed=seed)
     try:
         env.reset()
-        per_control = int(round(env.control_timestep / env.model_timestep))
-        for _ in range(WARMUP_STEPS * per_control):
-            env.sim.step()
-        start = time.perf_counter()
-        for _ in range(steps * per_control):
-            env.sim.step()
-        return steps / (time.perf_counter() - start)
+        return _physics_rate(env.sim.step, int(round(env.control_timestep / env.model_timestep)), steps)
     finally:
         env.close()
 

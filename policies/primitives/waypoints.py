@@ -20,8 +20,8 @@ between those knots and sends joint-position targets (ManiSkill ``pd_joint_pos``
 ``JOINT_POSITION``); ``"ee_pose"`` (the old path, kept for comparison and for old files) sends the
 interpolated TCP pose at every control step to the simulator's end-effector controller, which
 solves IK (ManiSkill ``pd_ee_pose``) or an operational-space law (robosuite ``OSC_POSE``) at every
-step or substep. Between knots 5 cm apart, joint interpolation leaves the straight line by well
-under a millimetre (measured by ``tests/test_maniskill_primitives.py``).
+step or substep. Between knots 5 cm apart, the commanded TCP leaves the straight line by under a
+millimetre (``tests/test_joint_path.py``).
 
 A primitive stops at its step budget; preconditions come from ``policies.core.tasks`` (the planner's
 own), and the outcome is checked against the intended symbolic effect.
@@ -270,7 +270,7 @@ class WaypointPrimitiveController(PrimitiveController):
             cube_yaw = 0.0  # square to the bin's walls
             expected = g.SUPPORT_IN_SLOT + action.target
         else:
-            spot = self._free_table_spot(s, held)
+            spot = g.free_table_spot(s.cube_pos, held, s.tcp_pos)
             if spot is None:
                 return "no free spot on the table"
             centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + self.RELEASE_GAP])
@@ -291,18 +291,6 @@ class WaypointPrimitiveController(PrimitiveController):
         if symbolic_state(self.abstract_state()).supports[held] != expected:
             return "placement missed"
         return None
-
-    def _free_table_spot(self, s: DecodedState, held: int) -> Optional[np.ndarray]:
-        """The spawn-region grid point nearest the TCP that is clear of every other cube."""
-        (x_lo, x_hi), (y_lo, y_hi) = g.CUBE_SPAWN_X, g.CUBE_SPAWN_Y
-        xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, 10), np.linspace(y_lo, y_hi, 21))
-        grid = np.stack([xs.ravel(), ys.ravel()], 1)
-        others = np.delete(s.cube_pos[:, :2], held, axis=0)
-        clear = np.all(np.linalg.norm(grid[:, None] - others[None], axis=-1) >= g.CUBE_MIN_SEPARATION, axis=1)
-        if not clear.any():
-            return None
-        candidates = grid[clear]
-        return candidates[np.argmin(np.linalg.norm(candidates - s.tcp_pos[:2], axis=1))]
 
     # ---- step 3: execution -------------------------------------------------------------------------
     def _step(self, tcp_pos: np.ndarray, yaw: float, qpos: Optional[np.ndarray] = None) -> None:
