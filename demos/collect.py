@@ -24,8 +24,8 @@ import numpy as np
 
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
+from policies.core.controller import CONTROL_PATHS
 from policies.core.tasks import get_task
-from policies.primitives.waypoints import CONTROL_PATHS
 
 MANIFEST = "manifest.json"
 
@@ -41,7 +41,7 @@ class CollectionSpec:
             ones; the rest are ``random``.
         detour_prob, noise: see :class:`demos.episodes.Behaviour`.
         seed: first simulator seed.
-        control: how the primitives drive the robot (``policies.primitives.waypoints.CONTROL_PATHS``):
+        control: how the primitives drive the robot (``policies.core.controller.CONTROL_PATHS``):
             "joint" (joint-position targets, the default) or "ee_pose" (the old TCP-pose path);
             the native file records the simulator's control mode it implies.
     """

@@ -25,7 +25,7 @@ from policies.primitives.perception import RGBDFrame
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 CONTROL_MODES = {"joint": "pd_joint_pos", "ee_pose": "pd_ee_pose"}
-"""ManiSkill control mode of each execution path (``policies.primitives.waypoints.CONTROL_PATHS``)."""
+"""ManiSkill control mode of each execution path (``policies.core.controller.CONTROL_PATHS``)."""
 GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
 """Gripper action per command (1 fully open, 0.5 about 3 cm per finger), the same in both modes."""
 IK_MAX_ITERATIONS = 200
@@ -102,18 +102,17 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             self.env = self.recorder = ManiSkillRecorder(self.env, self.env_kwargs)
         self.sim = self.env.unwrapped
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
-        self._cpu = not self.sim.gpu_sim_enabled
-        self._tcp_link = None  # the PhysX TCP link of the current scene (a rebuild replaces it)
-        self._kinematics = None  # (Pinocchio model, TCP link index, active mask), made on first use
+        self._kinematics = None  # (Pinocchio model, TCP link index, arm joint mask), made on first use
 
-    def _pinocchio(self):
+    def _pinocchio(self) -> tuple:
+        """(SAPIEN's Pinocchio model of the robot, the TCP's link index, (n_active_joints,) bool
+        mask of the arm joints)."""
         if self._kinematics is None:
             robot = self.sim.agent.robot
             model = robot._objs[0].create_pinocchio_model()
             tcp_index = [link.name for link in robot.get_links()].index(self.sim.agent.tcp.name)
             arm = set(self.sim.agent.arm_joint_names)
-            mask = np.array([j.name in arm for j in robot.get_active_joints()], dtype=np.int32)
-            self._kinematics = (model, tcp_index, mask)
+            self._kinematics = (model, tcp_index, np.array([j.name in arm for j in robot.get_active_joints()]))
         return self._kinematics
 
     # ---- interface -------------------------------------------------------------------------------
@@ -125,7 +124,6 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         if self.exact_resets:
             options["reconfigure"] = True
         self.env.reset(seed=seed, options=options)
-        self._tcp_link = self.sim.agent.tcp._objs[0]
         self._begin_episode()
         return self.abstract_state()
 
@@ -172,35 +170,39 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         return self.sim.episode_configs[0]
 
     # ---- hooks of the shared waypoint logic ------------------------------------------------------
+    def _tcp_pose(self) -> np.ndarray:
+        """(7,) TCP pose (position m, quaternion wxyz), from the task's fast pose read."""
+        return self.sim.tcp_pose()[0].cpu().numpy().astype(np.float64)
+
     def _tcp(self) -> np.ndarray:
-        if self._cpu:  # the PhysX link itself: no batched Pose built for one number
-            return np.asarray(self._tcp_link.entity_pose.p, dtype=np.float64)
-        return self.sim.agent.tcp.pose.p[0].cpu().numpy().astype(np.float64)
+        return self._tcp_pose()[:3]
 
     def _tcp_yaw(self) -> float:
-        if self._cpu:
-            rot = self._tcp_link.entity_pose.to_transformation_matrix()[:3, :3]
-        else:
-            rot = self.sim.agent.tcp.pose.to_transformation_matrix()[0, :3, :3].cpu().numpy()
+        pose = self._tcp_pose()
+        rot = sapien.Pose(pose[:3], pose[3:]).to_transformation_matrix()[:3, :3]
         return float(np.arctan2(rot[1, 1], rot[0, 1]))
 
+    def _joint_positions(self) -> np.ndarray:
+        """(n_active_joints,) the robot's joint positions (rad; the fingers' in m)."""
+        return self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+
     def _arm_qpos(self) -> np.ndarray:
-        qpos = self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
-        return qpos[self._pinocchio()[2].astype(bool)]
+        return self._joint_positions()[self._pinocchio()[2]]
 
     def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
-        model, tcp_index, mask = self._pinocchio()
-        full = self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
-        full[mask.astype(bool)] = seed
+        model, tcp_index, arm = self._pinocchio()
+        full = self._joint_positions()
+        full[arm] = seed
         target = np.eye(4)
         target[:3, :3] = _grasp_rotation(yaw)
         target[:3, 3] = tcp_pos - self._base  # the robot's root frame: translated, not rotated
         qpos, _, error = model.compute_inverse_kinematics(
-            tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=mask, max_iterations=IK_MAX_ITERATIONS,
+            tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=arm.astype(np.int32),
+            max_iterations=IK_MAX_ITERATIONS,
         )
         if np.linalg.norm(error) > IK_TOLERANCE:
             return None
-        return np.asarray(qpos)[mask.astype(bool)]
+        return np.asarray(qpos)[arm]
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
         self.env.step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))

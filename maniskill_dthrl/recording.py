@@ -3,7 +3,8 @@
 ManiSkill stores trajectories as ``NAME.h5`` plus ``NAME.json`` (what ``RecordEpisode`` writes and
 ``mani_skill.trajectory.replay_trajectory`` / ``ManiSkillTrajectoryDataset`` read):
 
-    NAME.h5  traj_<id>/actions     (T, 8) float32  pd_ee_pose actions
+    NAME.h5  traj_<id>/actions     (T, 8) float32  pd_joint_pos actions (7 arm joint targets, gripper);
+                                                   (T, 7) pd_ee_pose actions on the old path
              traj_<id>/terminated  (T,) bool, traj_<id>/truncated (T,) bool
              traj_<id>/success     (T,) bool       the task's evaluate() after each step
              traj_<id>/rewards     (T,) float32    sparse reward

@@ -7,7 +7,9 @@
                                env_kwargs: every kwarg the env was made with),
                            total (control steps in all demos), date, time, repository_version
                data/demo_<i>/states       (T, D) float64  sim.get_state().flatten() BEFORE action t
-               data/demo_<i>/actions      (T, 7) float64  absolute OSC_POSE actions (world frame)
+               data/demo_<i>/actions      (T, 8) float64  absolute JOINT_POSITION actions (7 joint
+                                                          targets, gripper); (T, 7) absolute OSC_POSE
+                                                          (world frame) on the old path
                data/demo_<i>/rewards      (T,) float64    sparse reward after action t
                data/demo_<i>/dones        (T,) int64      1 on the episode's last step
                data/demo_<i>/obs/<key>    (T, ...)        low-dimensional observations before action t

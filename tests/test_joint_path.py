@@ -53,11 +53,11 @@ def test_joint_targets_between_knots_stay_on_the_line():
         c._solve_ik = lambda *a: solved.append(a[0]) or solve(*a)
         targets = c._segment_qpos(start, goal, yaw, yaw + 0.4, n=12)
         assert len(targets) == 12 and len(solved) == int(np.ceil(np.linalg.norm(MOVE) / c.IK_KNOT_SPACING))
-        model, tcp_index, mask = c._pinocchio()
+        model, tcp_index, arm = c._pinocchio()
         full = c.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
         commanded = []
         for q in targets:
-            full[mask.astype(bool)] = q
+            full[arm] = q
             model.compute_forward_kinematics(full)
             commanded.append(np.asarray(model.get_link_pose(tcp_index).p) + np.asarray(g.ROBOT_BASE_XYZ))
         assert np.linalg.norm(commanded[-1] - goal) < 1e-3

@@ -183,10 +183,7 @@ class ManiSkillTabletopEnv(BaseEnv):
             return self.task_spec.sample_config(self._batched_episode_rng[env_index])
         if isinstance(given, (list, tuple)):
             given = given[env_index]
-        config = given if isinstance(given, EpisodeConfig) else EpisodeConfig.from_dict(given)
-        if config.task != self.task_spec.name:
-            raise ValueError(f"episode_config is for task {config.task!r}, this env is {self.task_spec.name!r}")
-        return config
+        return self.task_spec.checked_config(given)
 
     def _forget_contacts(self) -> None:
         """CPU only: make the episode independent of how the previous one ended.

@@ -61,8 +61,10 @@ def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> No
 
 
 def add_control_argument(p: argparse.ArgumentParser) -> None:
-    """How the primitives drive the robot (``policies.primitives.waypoints.CONTROL_PATHS``)."""
-    p.add_argument("--control", choices=["joint", "ee_pose"], default="joint",
+    """How the primitives drive the robot (``policies.core.controller.CONTROL_PATHS``)."""
+    from policies.core.controller import CONTROL_PATHS
+
+    p.add_argument("--control", choices=CONTROL_PATHS, default=CONTROL_PATHS[0],
                    help="joint-position targets from IK once per waypoint (default), or the old path: a TCP pose "
                         "every control step (ManiSkill pd_ee_pose, robosuite OSC_POSE)")
 
@@ -91,7 +93,7 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["approach"] = args.approach
     if args.perception != "state":
         kwargs["perception"] = args.perception
-    if args.control != "joint":
+    if args.control != "joint":  # CONTROL_PATHS[0], the controllers' default
         kwargs["control"] = args.control
     return kwargs
 

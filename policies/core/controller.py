@@ -84,6 +84,12 @@ class PrimitiveController(ABC):
         return None if reason is None else PrimitiveResult(False, 0, reason)
 
 
+CONTROL_PATHS = ("joint", "ee_pose")
+"""How a backend's primitives drive the robot: ``"joint"`` (the default) joint-position targets
+from inverse kinematics once per waypoint knot, ``"ee_pose"`` (the old path) a TCP pose at every
+control step for the simulator's end-effector controller (``policies.primitives.waypoints``)."""
+
+
 class BackendNotAvailableError(RuntimeError):
     """Raised when a backend is named that this installation cannot provide yet."""
 

@@ -61,6 +61,10 @@ CONTAINER_RGBA = {
 DISTRACTOR_CONTAINERS = ("brown", "black")
 
 
+TRAVEL_CLEARANCE = 0.05
+"""Height (m) above the tallest object at which the primitives carry the TCP between places."""
+
+
 def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray) -> Optional[np.ndarray]:
     """(2,) the point of a 10 x 21 grid over the spawn region nearest ``near_xy`` that is at
     least ``CUBE_MIN_SEPARATION`` from every cube of ``cube_pos`` (n, 3) but ``exclude``; None

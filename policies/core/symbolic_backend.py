@@ -41,7 +41,6 @@ REST_TCP = (0.0, 0.0, 0.18)
 both simulators."""
 OPEN_GRIPPER = 0.08  # m between the fingers, open
 CLOSED_ON_CUBE = 2 * g.CUBE_HALF_SIZE  # m between the fingers holding a cube
-TRAVEL_CLEARANCE = 0.05  # m above the tallest object, as the waypoint pipeline travels
 ROBOT_INIT_QPOS_DIM = 9
 """Numbers of the Panda's initial-joint noise that the ManiSkill task draws before the scene."""
 ROBOT_INIT_QPOS_NOISE = 0.02
@@ -85,12 +84,7 @@ class SymbolicPrimitiveController(PrimitiveController):
         scene_rng = np.random.RandomState(seed)
         scene_rng.normal(0.0, ROBOT_INIT_QPOS_NOISE, ROBOT_INIT_QPOS_DIM)  # what ManiSkill draws first
         config = (options or {}).get("episode_config")
-        if config is None:
-            config = self.task.sample_config(scene_rng)
-        elif not isinstance(config, EpisodeConfig):
-            config = EpisodeConfig.from_dict(config)
-        if config.task != self.task.name:
-            raise ValueError(f"episode_config is for task {config.task!r}, this controller is {self.task.name!r}")
+        config = self.task.sample_config(scene_rng) if config is None else self.task.checked_config(config)
         self._config = config
         self._rng = np.random.default_rng([seed, 1])  # primitive failures: a stream of their own
         self._state = self.task.initial_state(config, tcp_pos=REST_TCP, gripper_opening=OPEN_GRIPPER)
@@ -107,7 +101,7 @@ class SymbolicPrimitiveController(PrimitiveController):
         failed = self._rng.random() < self.failure_probs[action.primitive]
         if action.primitive == PICK:
             cube = action.target
-            travel_z = self._travel_height(pos, exclude=None)
+            travel_z = self._travel_height(pos)
             if failed:
                 self._set(pos, yaw, np.r_[pos[cube, :2], travel_z], -1)
                 return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed")
@@ -166,11 +160,12 @@ class SymbolicPrimitiveController(PrimitiveController):
         return self._config
 
     # ---- helpers ---------------------------------------------------------------------------------
-    def _travel_height(self, pos: np.ndarray, exclude: Optional[int]) -> float:
-        others = [p for i, p in enumerate(pos) if i != exclude]
-        top = max(float(p[2]) + g.CUBE_HALF_SIZE for p in others)
+    def _travel_height(self, pos: np.ndarray) -> float:
+        """Where a picked cube's centre rises to (m): travel height above the tallest object, plus
+        half a cube."""
+        top = float(np.max(pos[:, 2])) + g.CUBE_HALF_SIZE
         top = max(top, g.CONTAINER_HEIGHT if self.task.has_containers else 0.0)
-        return top + TRAVEL_CLEARANCE + g.CUBE_HALF_SIZE
+        return top + g.TRAVEL_CLEARANCE + g.CUBE_HALF_SIZE
 
     def _set(self, pos: np.ndarray, yaw: np.ndarray, tcp: np.ndarray, held: int) -> None:
         s = decode_state(self._state)

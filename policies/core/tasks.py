@@ -219,6 +219,15 @@ class TaskSpec:
         order = np.asarray(rng.permutation(g.NUM_CUBES), dtype=np.int64)
         return EpisodeConfig(self.name, xyz, yaw, np.zeros(g.NUM_SLOTS, np.int64), order)
 
+    def checked_config(self, config) -> EpisodeConfig:
+        """``config`` (an :class:`EpisodeConfig` or its dict) as an EpisodeConfig of this task;
+        ``ValueError`` if it is another task's. What every backend does with a given episode."""
+        if not isinstance(config, EpisodeConfig):
+            config = EpisodeConfig.from_dict(config)
+        if config.task != self.name:
+            raise ValueError(f"episode_config is for task {config.task!r}, this one is {self.name!r}")
+        return config
+
     def goal_supports(self, config: EpisodeConfig) -> np.ndarray:
         """(3,) target support code per cube."""
         goal = np.full(g.NUM_CUBES, g.SUPPORT_ANY, dtype=np.int64)

@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from policies.core.controller import CONTROL_PATHS
+
 NATIVE_MANISKILL = "StackCube-v1"
 NATIVE_ROBOSUITE = "Stack"
 RESET_EVERY = 100
@@ -146,13 +148,14 @@ def _interleaved_medians(measure, modes, names, steps: int, seed: int, repeats: 
 
 
 def _physics_rate(physics_step, per_control: int, steps: int) -> float:
-    """Control-step equivalents/s of ``physics_step()`` called ``per_control`` times per control step."""
-    for _ in range(WARMUP_STEPS * per_control):
-        physics_step()
-    start = time.perf_counter()
-    for _ in range(steps * per_control):
-        physics_step()
-    return steps / (time.perf_counter() - start)
+    """Control-step equivalents/s of ``physics_step()`` called ``per_control`` times per control
+    step (``_timed_steps`` with no resets and no actions)."""
+
+    def control_step(_):
+        for _ in range(per_control):
+            physics_step()
+
+    return _timed_steps(steps, reset=lambda k: None, action=lambda: None, step=control_step)
 
 
 def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
@@ -186,8 +189,8 @@ def _raw_physics_robosuite(env_name: str, steps: int, seed: int) -> float:
         env.close()
 
 
-CONTROL_PATHS_OLD_NEW = ("ee_pose", "joint")
-"""The expert's two control paths, old first (``policies.primitives.waypoints.CONTROL_PATHS``)."""
+CONTROL_PATHS_OLD_NEW = tuple(reversed(CONTROL_PATHS))
+"""The expert's two control paths, the old one (``ee_pose``) first."""
 
 
 def _expert_paths(task: str, backend: str, episodes: int, seed: int, repeats: int) -> dict:

@@ -35,16 +35,13 @@ from typing import Callable, Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.controller import PrimitiveController, PrimitiveResult
+from policies.core.controller import CONTROL_PATHS, PrimitiveController, PrimitiveResult
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
 from policies.core.state import DecodedState, decode_state
 from policies.core.tasks import symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
 from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
-
-CONTROL_PATHS = ("joint", "ee_pose")
-"""How a waypoint is executed: joint targets from IK once per knot, or a TCP pose every step."""
 
 OPEN, CLOSED, RELEASE = "open", "closed", "release"
 """Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
@@ -93,7 +90,7 @@ class WaypointPrimitiveController(PrimitiveController):
     GRASP_TOL = 0.003  # m, the same right before grasping or releasing
     SETTLE_STEPS = 12  # extra steps allowed for the TCP to settle on a waypoint
     SETTLE_SPEED = 0.0015  # m per control step below which the TCP counts as at rest
-    CLEARANCE = 0.05  # m above the tallest object for travel
+    CLEARANCE = g.TRAVEL_CLEARANCE  # m above the tallest object for travel
     HAND_MARGIN = 0.01  # m of gap between the hand and other cubes that counts as clear
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4

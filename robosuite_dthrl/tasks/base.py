@@ -190,14 +190,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
     # ---- episodes ----------------------------------------------------------------------------
     def set_episode_config(self, config) -> None:
         """Make the next ``reset()`` set up ``config`` (an EpisodeConfig or its dict) instead of sampling."""
-        self._next_episode_config = None if config is None else self._checked_config(config)
-
-    def _checked_config(self, config) -> EpisodeConfig:
-        if not isinstance(config, EpisodeConfig):
-            config = EpisodeConfig.from_dict(config)
-        if config.task != self.task_spec.name:
-            raise ValueError(f"episode_config is for task {config.task!r}, this env is {self.task_spec.name!r}")
-        return config
+        self._next_episode_config = None if config is None else self.task_spec.checked_config(config)
 
     def episode_meta(self) -> dict[str, Any]:
         """This episode as plain JSON data: ``task``, ``episode_config``
@@ -227,7 +220,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         sampling, and a ``robot_init_qpos`` replaces the initialization noise."""
         meta = json.loads(meta) if isinstance(meta, (str, bytes)) else dict(meta or {})
         if meta.get("episode_config") is not None:
-            self._checked_config(meta["episode_config"])
+            self.task_spec.checked_config(meta["episode_config"])
         super().set_ep_meta(meta)
 
     def _take_episode(self) -> tuple[Optional[EpisodeConfig], Optional[np.ndarray]]:
@@ -241,7 +234,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         if meta.get("episode_config") is None:
             return None, None
         qpos = meta.get("robot_init_qpos")
-        return self._checked_config(meta["episode_config"]), None if qpos is None else np.asarray(qpos, float)
+        return self.task_spec.checked_config(meta["episode_config"]), None if qpos is None else np.asarray(qpos, float)
 
     # ---- model -------------------------------------------------------------------------------
     def _load_model(self):
