@@ -129,6 +129,6 @@ def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
     for _ in range(300):
         learner.update(batch)
     q = learner.q(torch.as_tensor(s[:1]))[0]
-    assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0) and torch.all(q >= -HORIZON)
+    assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0)
     _save(str(tmp_path), learner, "offline", None, {})
     assert load_macro_policy(str(tmp_path / "ckpt.pt")).act(s[0]) == 3

@@ -62,7 +62,7 @@ def _train(method_name: str, args: argparse.Namespace) -> int:
 
         evaluate_fn = learning_curve_evaluator(args.eval_backend, args.eval_episodes, progress=False)
     try:
-        summary = method.train(cfg, args.out, args.dataset if method.needs_dataset else None, resume=args.resume,
+        summary = method.train(cfg, args.out, args.dataset, resume=args.resume,
                                progress=not args.no_progress, evaluate_fn=evaluate_fn, backend=args.backend)
     finally:
         if evaluate_fn is not None:

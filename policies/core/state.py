@@ -48,6 +48,18 @@ STATE_BOUND = 5.0
 from the table is lost either way); all other entries are within [-1, 1] or [0, 0.1]."""
 
 
+def length_scales(unit: float) -> np.ndarray:
+    """(STATE_DIM,) float32: 1 / ``unit`` (m) on every length (cube and TCP positions, the gripper
+    opening), 1 elsewhere. Multiplying a state by it expresses lengths in ``unit``s, so that a
+    network reading the raw vector sees a cube's height above the table (the only cue that it
+    rests on another cube) as 1 instead of 0.04."""
+    scale = np.ones(STATE_DIM, dtype=np.float32)
+    cubes = np.arange(STATE_SLICES["cubes"].start, STATE_SLICES["cubes"].stop).reshape(NUM_CUBES, CUBE_FEATURES)
+    scale[cubes[:, :3].reshape(-1)] = 1.0 / unit
+    scale[STATE_SLICES["robot"].start:STATE_SLICES["robot"].start + 4] = 1.0 / unit
+    return scale
+
+
 def one_hot(codes, size: int) -> np.ndarray:
     """(n,) integer codes -> (n, size) float32 one-hot."""
     codes = np.asarray(codes, dtype=np.int64)

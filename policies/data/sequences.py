@@ -6,14 +6,20 @@ reach where it ended. Its goal block is replaced by the configuration it achieve
 final support: table, on a cube or in a slot; "any" for a cube that is held or fell off), and it
 is cut at the first step where that goal holds. Episodes that succeeded keep their goal.
 
-Detour of step t (``detour[t]``): ``1 + d(s_{t+1}) - d(s_t)``, where ``d`` is the optimal plan
-length to the (possibly relabelled) goal. 0 for a step on a shortest path, 1 for a wasted step
+Detour of step t (``detour[t]``): ``1 + d(s_{t+1}) - d(s_t)``, where ``d`` is a distance to the
+(possibly relabelled) goal in macro steps. 0 for a step on a shortest path, 1 for a wasted step
 (an inapplicable or failed action), 2 for a step away from the goal (e.g. picking a cube that
-must stay where it is).
+must stay where it is). Two distances (``PEL_DISTANCES``):
+
+- ``oracle`` (:class:`PlanLengths`): the optimal plan length, from the BFS planner over the tasks'
+  symbolic model (the paper's "deviation from a direct path"; knows every transition).
+- ``data`` (:class:`DataDistances`): the fewest macro steps between the two in the graph of the
+  symbolic transitions the dataset's own episodes show; no planner, no model of the task.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Optional
 
@@ -90,6 +96,15 @@ def hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
     )
 
 
+PEL_DISTANCES = ("oracle", "data")
+"""Where the detour's distance comes from: the planner (``oracle``) or the dataset alone (``data``)."""
+
+
+def _task_and_goal(state: np.ndarray) -> tuple[str, tuple[int, ...]]:
+    return (TASK_NAMES[int(state[STATE_SLICES["task"]].argmax())],
+            tuple(int(c) for c in state[_GOAL].reshape(g.NUM_CUBES, -1).argmax(1)))
+
+
 class PlanLengths:
     """Optimal plan length per (symbolic state, goal), cached (the data revisit few of them)."""
 
@@ -98,8 +113,7 @@ class PlanLengths:
 
     def __call__(self, state: np.ndarray) -> int:
         sym = symbolic_state(state)
-        goal = tuple(int(c) for c in state[_GOAL].reshape(g.NUM_CUBES, -1).argmax(1))
-        task = TASK_NAMES[int(state[STATE_SLICES["task"]].argmax())]
+        task, goal = _task_and_goal(state)
         key = (task, sym, goal)
         if key not in self._cache:
             n = get_task(task).optimal_plan_length(state)
@@ -107,18 +121,79 @@ class PlanLengths:
         return self._cache[key]
 
 
-def detours(states: np.ndarray, plan_lengths: PlanLengths) -> np.ndarray:
-    """(M,) detour of each step of an episode with (M+1,) ``states``."""
+class DataDistances:
+    """The data-only distance d(s, g): the fewest macro steps from s's symbolic state to one where
+    goal g holds, along transitions some episode of ``episodes`` took (per task; a step that left
+    the symbolic state unchanged adds no edge). ``UNREACHABLE_DISTANCE`` (capped there) where the
+    data show no way. It never calls the planner: a state the data never left towards the goal
+    counts as far, however close it truly is, so it is at least the oracle's plan length.
+
+    Args:
+        episodes: the dataset's episodes (their states; any goal in them is ignored).
+    """
+
+    def __init__(self, episodes):
+        self._predecessors: dict[str, dict[SymbolicState, set[SymbolicState]]] = {name: {} for name in TASK_NAMES}
+        for ep in episodes:
+            syms = [symbolic_state(s) for s in ep.states]
+            preds = self._predecessors[ep.task]
+            for before, after in zip(syms[:-1], syms[1:]):
+                preds.setdefault(after, set())
+                preds.setdefault(before, set())
+                if after != before:
+                    preds[after].add(before)
+        self._tables: dict[tuple[str, tuple[int, ...]], dict[SymbolicState, int]] = {}
+
+    def _table(self, task: str, goal: tuple[int, ...]) -> dict[SymbolicState, int]:
+        """Distance to ``goal`` of every observed state that reaches it (breadth-first backwards
+        from the observed states where it holds)."""
+        key = (task, goal)
+        if key not in self._tables:
+            preds = self._predecessors[task]
+            frontier = deque(sym for sym in preds if symbolic_goal_reached(sym, goal))
+            dist = {sym: 0 for sym in frontier}
+            while frontier:
+                sym = frontier.popleft()
+                for prev in preds[sym]:
+                    if prev not in dist:
+                        dist[prev] = dist[sym] + 1
+                        frontier.append(prev)
+            self._tables[key] = dist
+        return self._tables[key]
+
+    def __call__(self, state: np.ndarray) -> int:
+        task, goal = _task_and_goal(state)
+        sym = symbolic_state(state)
+        if symbolic_goal_reached(sym, goal):
+            return 0
+        return min(self._table(task, goal).get(sym, UNREACHABLE_DISTANCE), UNREACHABLE_DISTANCE)
+
+
+def step_distances(kind: str, episodes) -> "PlanLengths | DataDistances":
+    """The distance ``kind`` (one of ``PEL_DISTANCES``) for ``episodes``' detours."""
+    if kind == "oracle":
+        return PlanLengths()
+    if kind == "data":
+        return DataDistances(episodes)
+    raise ValueError(f"unknown PEL distance {kind!r}; choose from {PEL_DISTANCES}")
+
+
+def detours(states: np.ndarray, plan_lengths) -> np.ndarray:
+    """(M,) detour of each step of an episode with (M+1,) ``states``; ``plan_lengths`` is a
+    distance (:class:`PlanLengths` or :class:`DataDistances`: state -> macro steps to its goal)."""
     d = np.array([plan_lengths(s) for s in states], dtype=np.float32)
     return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
 
 
-def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None) -> Sequences:
+def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
+                    distance: str = "oracle") -> Sequences:
     """The training sequences of ``dataset``: successful episodes as they are, failed ones
-    relabelled in hindsight (``relabel``) or kept with their goal and a return of 0."""
-    plan_lengths = PlanLengths()
+    relabelled in hindsight (``relabel``) or kept with their goal and a return of 0; detours
+    measured with ``distance`` (one of ``PEL_DISTANCES``)."""
+    all_episodes = dataset.episodes()
+    plan_lengths = step_distances(distance, all_episodes)
     episodes: list[tuple[MacroEpisode, bool]] = []
-    for ep in dataset.episodes():
+    for ep in all_episodes:
         if ep.length == 0:
             continue
         if ep.success:

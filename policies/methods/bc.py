@@ -1,12 +1,22 @@
 """Flat behaviour-cloning baselines: ``bc`` clones every (state, macro-action) pair of the
-dataset; ``filtered_bc`` only the episodes in the top ``filter_fraction`` by return, then by
-length (successful episodes first, the shortest of them first). With ``relabel`` the kept failed
-episodes are hindsight-relabelled with the goal they achieved, as MTGC-DT's goal variants do
-(goal-conditioned BC: what our relabelling gives a model without history or a Transformer).
+dataset; ``filtered_bc`` only the episodes in the top ``filter_fraction`` of each task by return,
+then by length (successful episodes first, the shortest of them first). With ``relabel`` the kept
+failed episodes are hindsight-relabelled with the goal they achieved, as MTGC-DT's goal variants
+do (goal-conditioned BC: what our relabelling gives a model without history or a Transformer).
+
+The oracle-equal variants get the per-step detour MTGC-DT's path-efficiency loss uses
+(``policies.data.sequences``; ``pel_distance`` oracle = the planner, data = the dataset's own
+transition graph):
+
+- ``step_filter``: clone only the steps with detour 0 (on a shortest path to their goal);
+- ``pel_coef`` > 0: MLP + relabelling + PEL, the same loss as ``goal_pel`` with an MLP in place of
+  the Transformer (``--relabel --pel-coef 10``).
 
     dthrl train-bc --dataset runs/datasets/maniskill.h5 --out runs/train/bc
     dthrl train-bc --dataset runs/datasets/maniskill.h5 --filter-fraction 0.1 --out runs/train/filtered_bc
     dthrl train-bc --dataset runs/datasets/maniskill.h5 --relabel --out runs/train/bc_relabel
+    dthrl train-bc --dataset runs/datasets/maniskill.h5 --step-filter --out runs/train/step_filtered_bc
+    dthrl train-bc --dataset runs/datasets/maniskill.h5 --relabel --pel-coef 10 --out runs/train/mlp_pel
 
 The network is an MLP from the whole abstract state (task and goal blocks included, so one model
 serves both tasks and every goal) to the macro-action logits; no history. Same data, same
@@ -28,10 +38,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
-from policies.data.sequences import hindsight
+from policies.data.sequences import PEL_DISTANCES, detours, hindsight, step_distances
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mlp import state_mlp
+from policies.models.mtgc_dt import path_efficiency_loss
 from policies.models.policy import GreedyStatePolicy
 
 KIND = "bc"
@@ -44,9 +55,15 @@ class BCConfig:
     filter_fraction: float = setting(1.0, "keep the best share of episodes (by return, then length); 1 = plain BC",
                                      check="fraction")
     relabel: bool = setting(False, "hindsight-relabel the kept failed episodes (goal-conditioned BC)")
+    step_filter: bool = setting(False, "clone only the steps with detour 0 (step-filtered BC)")
+    pel_coef: float = setting(0.0, "weight of the path-efficiency loss (MLP + PEL); 0: none")
+    pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
+    pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
+                                choices=PEL_DISTANCES)
     hidden: int = setting(256, check="positive")
     layers: int = setting(2, check="positive")
     dropout: float = setting(0.1, check="fraction")
+    normalized: bool = setting(True, "the MLP reads lengths in cube edges, LayerNorm in every layer")
     steps: int = setting(3000, "gradient steps", check="positive")
     batch_size: int = setting(256, check="positive")
     lr: float = 1e-3
@@ -56,6 +73,12 @@ class BCConfig:
     def __post_init__(self):
         if not 0.0 < self.filter_fraction <= 1.0:
             raise ValueError(f"filter_fraction must be in (0, 1], got {self.filter_fraction}")
+        if self.pel_coef < 0:
+            raise ValueError(f"pel_coef must be >= 0, got {self.pel_coef}")
+
+    @property
+    def uses_detours(self) -> bool:
+        return self.step_filter or self.pel_coef > 0
 
 
 class BCNet(nn.Module):
@@ -63,18 +86,22 @@ class BCNet(nn.Module):
 
     def __init__(self, cfg: BCConfig):
         super().__init__()
-        self.net = state_mlp(cfg.hidden, cfg.layers, cfg.dropout)
+        self.net = state_mlp(cfg.hidden, cfg.layers, cfg.dropout, cfg.normalized)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         return self.net(states)
 
 
 def top_episodes(dataset: MacroDataset, fraction: float) -> np.ndarray:
-    """Indices of the best ``ceil(fraction * E)`` episodes: by return (success) first, then by
-    length, ties by position (deterministic)."""
-    keep = max(1, math.ceil(fraction * len(dataset)))
-    order = sorted(range(len(dataset)), key=lambda i: (-float(dataset.success[i]), int(dataset.length[i]), i))
-    return np.array(sorted(order[:keep]), dtype=np.int64)
+    """Indices of the best ``ceil(fraction * E_task)`` episodes of each task: by return (success)
+    first, then by length, ties by position (deterministic). Ranked within each task, so the
+    shorter task's episodes do not crowd out the longer one's."""
+    kept: list[int] = []
+    for task_id in np.unique(dataset.task_id):
+        members = np.flatnonzero(dataset.task_id == task_id)
+        keep = max(1, math.ceil(fraction * len(members)))
+        kept += sorted(members.tolist(), key=lambda i: (-float(dataset.success[i]), int(dataset.length[i]), i))[:keep]
+    return np.array(sorted(kept), dtype=np.int64)
 
 
 def training_episodes(dataset: MacroDataset, cfg: BCConfig) -> list[MacroEpisode]:
@@ -95,6 +122,12 @@ def step_pairs(episodes: list[MacroEpisode]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.int64)
 
 
+def step_detours(episodes: list[MacroEpisode], distance) -> np.ndarray:
+    """(N,) float32 detour of every step of ``episodes`` (the order of :func:`step_pairs`),
+    each measured to its episode's (possibly relabelled) goal with ``distance``."""
+    return np.concatenate([detours(ep.states, distance) for ep in episodes]).astype(np.float32)
+
+
 def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
              evaluate_fn=None, backend: str = "maniskill") -> dict:
     """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
@@ -104,18 +137,32 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
     if dataset is None:
         raise ValueError("BC trains on a dataset: pass --dataset")
     os.makedirs(out, exist_ok=True)
-    episodes = training_episodes(load_dataset(dataset), cfg)
+    data = load_dataset(dataset)
+    episodes = training_episodes(data, cfg)
     states, actions = step_pairs(episodes)
+    detour = np.zeros(len(actions), np.float32)
+    if cfg.uses_detours:  # the distance sees the whole dataset, as MTGC-DT's does
+        detour = step_detours(episodes, step_distances(cfg.pel_distance, data.episodes()))
+    if cfg.step_filter:
+        keep = detour == 0
+        if not keep.any():
+            raise ValueError(f"{dataset}: no step with detour 0 to clone")
+        states, actions, detour = states[keep], actions[keep], detour[keep]
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     model = BCNet(cfg)
     optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    x, y = torch.as_tensor(states), torch.as_tensor(actions)
+    x, y, excess = torch.as_tensor(states), torch.as_tensor(actions), torch.as_tensor(detour)
     start, loss_value = time.perf_counter(), float("nan")
     model.train()
     for _ in tqdm(range(cfg.steps), desc="train bc", unit="step", disable=not progress):
         idx = torch.as_tensor(rng.integers(len(x), size=cfg.batch_size))
-        loss = F.cross_entropy(model(x[idx]), y[idx])
+        logits = model(x[idx])
+        loss = F.cross_entropy(logits, y[idx])
+        if cfg.pel_coef > 0:  # the same loss as goal_pel's, over single steps (a batch of length-1 "sequences")
+            ones = torch.ones(1, len(idx), dtype=torch.bool)
+            loss = loss + cfg.pel_coef * path_efficiency_loss(logits[None], y[idx][None], excess[idx][None], ones,
+                                                              cfg.pel_growth)
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
@@ -128,14 +175,17 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
 
 
 def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
-    model = BCNet(METHOD.config_from_dict(ckpt["config"]))
+    model = BCNet(METHOD.config_from_dict({"normalized": False, **ckpt["config"]}))  # older checkpoints: raw MLP
     model.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(model)
 
 
 def describe(cfg: dict) -> str:
+    oracle = f" ({cfg.get('pel_distance', 'oracle')} distance)"
     return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
-            + (", relabelled" if cfg["relabel"] else ""))
+            + (", relabelled" if cfg["relabel"] else "")
+            + (", detour-0 steps" + oracle if cfg.get("step_filter") else "")
+            + (f", PEL {cfg['pel_coef']:g}" + oracle if cfg.get("pel_coef", 0) > 0 else ""))
 
 
 METHOD = register(Method(KIND, "BC", BCConfig, train=train_bc, load_policy=bc_policy_from_checkpoint,

@@ -53,13 +53,14 @@ from policies.core.tasks import (
     symbolic_transition,
 )
 from policies.data.dataset import load_dataset
-from policies.data.sequences import achieved_goal, with_goal
+from policies.data.sequences import PEL_DISTANCES, achieved_goal, detours, step_distances, with_goal
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mlp import state_mlp
 from policies.models.policy import GreedyStatePolicy
 
 HORIZON = 20
+CRITICS = ("softplus", "sigmoid")
 """H: the critic's bound and the subgoal-testing penalty (the longer task's macro-step limit)."""
 
 
@@ -69,6 +70,7 @@ class HACConfig:
 
     hidden: int = setting(256, check="positive")
     layers: int = setting(2, check="positive")
+    normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
     lr: float = 1e-3
     gamma: float = setting(0.98, check="fraction")
     batch_size: int = 256
@@ -84,7 +86,19 @@ class HACConfig:
     learning_starts: int = 200
     updates_per_step: int = 2
     buffer_size: int = 200_000
+    reward: str = setting("sparse", "sparse: -1 per macro step (HAC's); detour: minus the step's detour, the signal "
+                          "MTGC-DT's PEL weighs (the oracle-equal variant)", choices=("sparse", "detour"))
+    pel_distance: str = setting("oracle", "reward detour: its distance, oracle (planner) or data (the --dataset's "
+                                "transitions)", choices=PEL_DISTANCES)
+    demos: bool = setting(False, "online: the --dataset's transitions in the replay buffer from the start")
+    critic: str = setting("softplus", "softplus: Q = -softplus(output) <= 0, targets clipped to [-H, 0]; sigmoid: "
+                          "Q = -H sigmoid(output), HAC's two-sided bound (its gradient vanishes at -H: the critic "
+                          "collapsed there; kept to read old checkpoints)", choices=CRITICS)
     seed: int = 0
+
+    @property
+    def needs_distance(self) -> bool:
+        return self.reward == "detour"
 
 
 @dataclass
@@ -117,6 +131,35 @@ class Transitions:
         return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in Transitions._FIELDS))
 
 
+class ReplayBuffer:
+    """The online replay buffer: a ring of at most ``capacity`` transitions (the oldest
+    overwritten), so adding an episode costs its own size, not the buffer's."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self._data: Optional[Transitions] = None
+        self._size = self._next = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    def add(self, new: Transitions) -> None:
+        if not len(new):
+            return
+        if self._data is None:
+            self._data = Transitions(*(np.zeros((self.capacity, *getattr(new, f).shape[1:]), getattr(new, f).dtype)
+                                       for f in Transitions._FIELDS))
+        new = new.take(slice(max(0, len(new) - self.capacity), None))
+        index = (self._next + np.arange(len(new))) % self.capacity
+        for f in Transitions._FIELDS:
+            getattr(self._data, f)[index] = getattr(new, f)
+        self._next = int(index[-1] + 1) % self.capacity
+        self._size = min(self.capacity, self._size + len(new))
+
+    def sample(self, rng: np.random.Generator, size: int) -> Transitions:
+        return self._data.take(rng.integers(self._size, size=size))
+
+
 def _goal_of(state: np.ndarray) -> tuple[int, ...]:
     return tuple(int(c) for c in state[STATE_SLICES["goal"]].reshape(g.NUM_CUBES, -1).argmax(1))
 
@@ -134,9 +177,13 @@ def hindsight_action(task_name: str, before: SymbolicState, action: int, after: 
     return None
 
 
-def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig, rng: np.random.Generator) -> Transitions:
+def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig, rng: np.random.Generator,
+                        distance=None) -> Transitions:
     """HAC's transitions of one episode: (M+1, STATE_DIM) ``states`` around (M,) ``actions``
-    (see the module docstring for the three kinds)."""
+    (see the module docstring for the three kinds). With ``cfg.reward == "detour"`` a step's
+    reward is minus its detour under ``distance`` (``policies.data.sequences``) instead of -1."""
+    if cfg.needs_distance and distance is None:
+        raise ValueError("the detour reward needs a distance (policies.data.sequences.step_distances)")
     task_name = TASK_NAMES[int(states[0, STATE_SLICES["task"]].argmax())]
     syms = [symbolic_state(s) for s in states]
     rows: list[tuple[np.ndarray, int, float, np.ndarray, float]] = []
@@ -144,7 +191,11 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
     def add(t: int, action: int, goal: Optional[tuple[int, ...]]):
         s, s2 = states[t:t + 2] if goal is None else with_goal(states[t:t + 2], goal)
         reached = symbolic_goal_reached(syms[t + 1], _goal_of(s2))
-        rows.append((s, action, 0.0 if reached else -1.0, s2, 0.0 if reached else cfg.gamma))
+        if cfg.reward == "detour":
+            reward = -float(detours(np.stack([s, s2]), distance)[0])
+        else:
+            reward = 0.0 if reached else -1.0
+        rows.append((s, action, reward, s2, 0.0 if reached else cfg.gamma))
 
     for t, a in enumerate(actions):
         a = int(a)
@@ -164,15 +215,37 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
                        np.stack(s2).astype(np.float32), np.array(d, np.float32))
 
 
+def dataset_transitions(episodes, cfg: HACConfig, rng: np.random.Generator, distance=None) -> Transitions:
+    """HAC's transitions of every episode of a dataset (its ``episodes()``)."""
+    return Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng, distance)
+                               for ep in episodes if ep.length])
+
+
+def _distance(cfg: HACConfig, episodes):
+    """The reward's distance (None for the sparse reward); ``data`` needs the dataset's ``episodes``."""
+    if not cfg.needs_distance:
+        return None
+    if cfg.pel_distance == "data" and episodes is None:
+        raise ValueError("the data distance is built from a dataset's transitions: pass --dataset")
+    return step_distances(cfg.pel_distance, episodes)
+
+
+BEFORE_OPTIONS = {"critic": "sigmoid", "normalized": False}
+"""What a checkpoint written before these settings existed was trained with."""
+
+
 class QNet(nn.Module):
-    """(B, STATE_DIM) goal-conditioned states -> (B, NUM_MACRO_ACTIONS) Q-values in [-H, 0]."""
+    """(B, STATE_DIM) goal-conditioned states -> (B, NUM_MACRO_ACTIONS) Q-values <= 0 (minus the
+    discounted macro steps to go; the targets lie in [-H, 0])."""
 
     def __init__(self, cfg: HACConfig):
         super().__init__()
-        self.net = state_mlp(cfg.hidden, cfg.layers)
+        self.net = state_mlp(cfg.hidden, cfg.layers, normalized=cfg.normalized)
+        self.bounded = cfg.critic == "sigmoid"
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return -HORIZON * torch.sigmoid(self.net(states))
+        z = self.net(states)
+        return -HORIZON * torch.sigmoid(z) if self.bounded else -F.softplus(z)
 
 
 class HACLearner:
@@ -248,8 +321,7 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     episodes = load_dataset(dataset).episodes()
-    buffer = Transitions.concat([episode_transitions(ep.states, ep.actions, cfg, rng) for ep in episodes
-                                 if ep.length])
+    buffer = dataset_transitions(episodes, cfg, rng, _distance(cfg, episodes))
     learner = HACLearner(cfg)
     curve = _Curve(evaluate_fn, cfg.eval_every)
     start, loss = time.perf_counter(), float("nan")
@@ -269,16 +341,23 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     """HAC trained by acting in ``backend``: ``cfg.env_steps`` macro steps in all, episodes
     alternating between the tasks, simulator seeds 500000 + episode; a learning curve after the
     episode that crosses each ``cfg.eval_every`` macro steps (its point at the steps taken by then).
-    ``dataset`` and ``resume`` are unused."""
+    ``dataset`` is read only with ``cfg.demos`` (its transitions fill the buffer first) or the data
+    distance; ``resume`` is unused."""
     import gymnasium as gym
     from tqdm import tqdm
 
+    if cfg.demos and dataset is None:
+        raise ValueError("demos in the replay buffer: pass --dataset")
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
+    data = load_dataset(dataset).episodes() if dataset is not None and (cfg.demos or cfg.needs_distance) else None
+    distance = _distance(cfg, data)
+    buffer = ReplayBuffer(cfg.buffer_size)
+    if cfg.demos:
+        buffer.add(dataset_transitions(data, cfg, rng, distance))
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
     learner = HACLearner(cfg)
     curve = _Curve(evaluate_fn, cfg.eval_every)
-    buffer = Transitions.concat([])
     steps = control = episodes = successes = 0
     loss = float("nan")
     start = time.perf_counter()
@@ -302,15 +381,12 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
                 bar.update()
                 if len(buffer) >= cfg.learning_starts:
                     for _ in range(cfg.updates_per_step):
-                        loss = learner.update(_sample(buffer, rng, cfg.batch_size))
+                        loss = learner.update(buffer.sample(rng, cfg.batch_size))
                 if terminated or truncated or steps >= cfg.env_steps:
                     break
             episodes += 1
             successes += int(terminated)
-            new = episode_transitions(np.stack(states), np.array(actions), cfg, rng)
-            buffer = Transitions.concat([buffer, new])
-            if len(buffer) > cfg.buffer_size:
-                buffer = buffer.take(slice(len(buffer) - cfg.buffer_size, None))
+            buffer.add(episode_transitions(np.stack(states), np.array(actions), cfg, rng, distance))
             curve.maybe(learner, steps, final=steps >= cfg.env_steps)
             bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
     finally:
@@ -320,14 +396,14 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     seconds = time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}
-    _save(out, learner, "online", None, summary)
+    _save(out, learner, "online", file_sha256(dataset) if data is not None else None, summary)
     return {"out": out, "mode": "online", "steps": learner.updates, "updates": learner.updates, "final_loss": loss, "seconds": seconds,
             "curve_seconds": curve.seconds, "history": curve.history, **summary}
 
 
 def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
     """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
-    q = QNet(OFFLINE.config_from_dict(ckpt["config"]))
+    q = QNet(OFFLINE.config_from_dict({**BEFORE_OPTIONS, **ckpt["config"]}))
     q.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(q)
 

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from policies.checkpoints import shipped
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
-from policies.data.sequences import build_sequences
+from policies.data.sequences import PEL_DISTANCES, build_sequences
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
@@ -49,6 +49,8 @@ class TrainConfig:
     relabel: bool = setting(True, "hindsight-relabel failed episodes (goal variants); off keeps them with their goal")
     pel_coef: float = setting(10.0, "weight of the path-efficiency loss (goal_pel)")
     pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
+    pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
+                                choices=PEL_DISTANCES)
     steps: int = setting(3000, "gradient steps", check="positive")
     batch_size: int = setting(64, "episodes per batch", check="positive")
     lr: float = 3e-4
@@ -62,7 +64,7 @@ class TrainConfig:
 
     def model_config(self, max_steps: int) -> ModelConfig:
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
-                           self.task_embedding, self.attention_dropout)
+                           self.task_embedding, self.attention_dropout, rtg_sees_goal=True)
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
@@ -117,7 +119,8 @@ def train(
     if os.path.exists(latest) and not resume:
         raise ValueError(f"{latest} exists; pass --resume to continue it or choose another --out")
     dataset_hash = file_sha256(dataset)
-    seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS)
+    seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
+                          distance=cfg.pel_distance)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -211,4 +214,5 @@ SHIPPED_CHECKPOINT = shipped("mtgc_dt_goal_pel.pt")
 
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,
                          load_policy=lambda ckpt: DTPolicy(model_from_checkpoint(ckpt)),
-                         describe_config=lambda cfg: f"{cfg['steps']} steps"))
+                         describe_config=lambda cfg: f"{cfg['steps']} steps" + (
+                             f", {cfg.get('pel_distance', 'oracle')} distance" if cfg.get("variant") == "goal_pel" else "")))

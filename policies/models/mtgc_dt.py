@@ -3,7 +3,9 @@
 A small causal Transformer of our own on ``F.scaled_dot_product_attention``. Per macro step t
 the sequence holds a previous-action token (``a_{t-1}``, a start token at t = 0), in the ``rtg``
 variant a return-to-go token, and a state token (the abstract state without its task and goal
-blocks); each token gets a learned timestep embedding, and a context bias — the task embedding
+blocks; in the ``rtg`` variant with ``rtg_sees_goal`` the goal block too, so that ablation differs
+from ``goal`` in how the goal enters, return-to-go vs goal embedding, not in whether it is seen);
+each token gets a learned timestep embedding, and a context bias — the task embedding
 (task id through a learned layer) plus, in the goal variants, the goal embedding (the desired
 objective state, ``state[42:66]``, through a learned layer) — is added to EVERY token. The
 action logits for step t are read at the state token of step t, which by the causal mask sees
@@ -56,6 +58,8 @@ class ModelConfig:
         attention_dropout: on the attention probabilities; 0 (the default) lets SDPA use its
             fused kernel, which has no dropout on the CPU (~30 % faster training there).
         task_embedding: add the task embedding (False only for the ablation).
+        rtg_sees_goal: the ``rtg`` variant's state token also reads the goal block (training
+            sets it; False only in checkpoints made before, whose ``rtg`` was goal-blind).
     """
 
     variant: str = "goal_pel"
@@ -66,6 +70,7 @@ class ModelConfig:
     dropout: float = 0.1
     task_embedding: bool = True
     attention_dropout: float = 0.0
+    rtg_sees_goal: bool = False
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -76,6 +81,11 @@ class ModelConfig:
     @property
     def uses_goal(self) -> bool:
         return self.variant != "rtg"
+
+    @property
+    def state_token_slice(self) -> slice:
+        """What of the abstract state the state token reads: cubes, robot, containers (+ goal)."""
+        return slice(OBSERVED.start, _GOAL.stop) if self.variant == "rtg" and self.rtg_sees_goal else OBSERVED
 
     @property
     def tokens_per_step(self) -> int:
@@ -127,7 +137,8 @@ class MTGCDT(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.embed_dim
-        self.state_embed = nn.Linear(OBSERVED_DIM, d)
+        self._state_token = cfg.state_token_slice
+        self.state_embed = nn.Linear(self._state_token.stop - self._state_token.start, d)
         self.action_embed = nn.Embedding(NUM_MACRO_ACTIONS + 1, d)  # + the start token
         self.rtg_embed = nn.Linear(1, d) if cfg.variant == "rtg" else None
         self.time_embed = nn.Embedding(cfg.max_steps, d)
@@ -177,7 +188,7 @@ class MTGCDT(nn.Module):
             if rtg is None:
                 raise ValueError("the rtg variant needs return-to-go values")
             parts.append(self.rtg_embed(rtg.unsqueeze(-1)))
-        parts.append(self.state_embed(states[..., OBSERVED]))
+        parts.append(self.state_embed(states[..., self._state_token]))
         k = len(parts)
         tokens = torch.stack(parts, dim=2) + self.token_type.weight  # (B, T, k, d)
         tokens = tokens + (time + self.context(states)).unsqueeze(2)

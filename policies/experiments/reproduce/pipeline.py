@@ -97,7 +97,7 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     evaluate_fn = learning_curve_evaluator("maniskill", plan.curve_episodes) if spec.curve else None
     start = time.perf_counter()
     try:
-        extra = method.train(cfg, folder, dataset if method.needs_dataset else None, resume=True, progress=progress,
+        extra = method.train(cfg, folder, dataset, resume=True, progress=progress,
                              evaluate_fn=evaluate_fn)
     finally:
         if evaluate_fn is not None:

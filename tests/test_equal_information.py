@@ -1,0 +1,181 @@
+"""The results issue's equal-information pieces, on hand-made scenes (no simulator): the data-only
+distance, the oracle-equal baselines (step-filtered BC, MLP + PEL, HAC with the detour reward),
+per-task filtering, the goal-seeing ``rtg`` and HAC's replay buffer and critic."""
+
+import numpy as np
+import pytest
+import torch
+
+from policies.core import geometry as g
+from policies.core.macro_actions import decode
+from policies.core.state import STATE_SLICES
+from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
+
+PICK_GREEN, PICK_BLUE, PLACE_ON_RED, PLACE_ON_GREEN, PUT_DOWN = (
+    decode(n).index for n in ("pick(green)", "pick(blue)", "place_on(red)", "place_on(green)", "put_down(table)"))
+
+
+def _episode(states, actions, success, quality="random"):
+    n = len(actions)
+    return MacroEpisode("stack", 0, np.stack(states).astype(np.float32), np.array(actions), np.full(n, 40, np.int32),
+                        np.zeros(n, np.float32), np.ones(n, bool), quality, success, 4, 0, "maniskill")
+
+
+@pytest.fixture
+def scene():
+    """Stacking, goal red-green-blue bottom to top: an expert episode and a wandering one."""
+    from policies.core.tasks import get_task
+    from tests.conftest import stack_config, state_with
+
+    s0 = get_task("stack").initial_state(stack_config(order=(0, 1, 2))).astype(np.float32)
+    red = s0[STATE_SLICES["cubes"]].reshape(3, 5)[0, :3]
+    up = red + [0.0, 0.1, 0.1]
+    green_held = state_with(s0, held=1, cube=1, xyz=up)
+    green_on_red = state_with(s0, cube=1, xyz=red + [0.0, 0.0, 2 * g.CUBE_HALF_SIZE])
+    blue_held = state_with(green_on_red, held=2, cube=2, xyz=up)
+    tower = state_with(green_on_red, cube=2, xyz=red + [0.0, 0.0, 4 * g.CUBE_HALF_SIZE])
+    green_moved = state_with(s0, cube=1, xyz=red + [0.0, 0.2, 0.0])
+    expert = _episode([s0, green_held, green_on_red, blue_held, tower],
+                      [PICK_GREEN, PLACE_ON_RED, PICK_BLUE, PLACE_ON_GREEN], True, "expert")
+    # pick(green); pick(green) again (inapplicable: a wasted step); put it back on the table
+    wander = _episode([s0, green_held, green_held, green_moved], [PICK_GREEN, PICK_GREEN, PUT_DOWN], False)
+    return {"s0": s0, "green_held": green_held, "green_on_red": green_on_red, "blue_held": blue_held,
+            "expert": expert, "wander": wander, "blue_from_table": state_with(s0, held=2, cube=2, xyz=up)}
+
+
+def test_data_distance_follows_observed_transitions_only(scene):
+    from policies.data.sequences import UNREACHABLE_DISTANCE, DataDistances, PlanLengths, detours, step_distances, with_goal
+
+    oracle, data = PlanLengths(), DataDistances([scene["expert"], scene["wander"]])
+    for state in scene["expert"].states:
+        assert data(state) == oracle(state)  # along the expert's path the data know the shortest way
+    assert [data(s) for s in scene["expert"].states] == [4, 3, 2, 1, 0]
+    assert detours(scene["wander"].states, data).tolist() == detours(scene["wander"].states, oracle).tolist() == [0, 1, 2]
+    # holding blue with green still on the table: 5 steps for the planner, but no episode went on from there
+    assert oracle(scene["blue_from_table"]) == 5 and data(scene["blue_from_table"]) == UNREACHABLE_DISTANCE
+    # another goal (green on red, the rest on the table): the same graph, searched from where that goal holds
+    goal = (g.SUPPORT_TABLE, g.SUPPORT_ON_CUBE + 0, g.SUPPORT_TABLE)
+    assert [data(s) for s in with_goal(scene["expert"].states[:3], goal)] == [2, 1, 0]
+    with pytest.raises(ValueError, match="unknown PEL distance"):
+        step_distances("planner", [])
+
+
+def _write(tmp_path, *episodes):
+    path = str(tmp_path / "data.h5")
+    write_dataset(path, list(episodes))
+    return path
+
+
+def test_step_filtered_bc_clones_only_detour_free_steps(scene, tmp_path):
+    from policies.methods.bc import BCConfig, train_bc
+
+    path = _write(tmp_path, scene["expert"], scene["wander"])
+    tiny = dict(hidden=16, steps=5, batch_size=4)
+    assert train_bc(BCConfig(**tiny), str(tmp_path / "bc"), path, progress=False)["pairs"] == 7
+    for distance in ("oracle", "data"):  # the expert's 4 steps and the wanderer's first pick
+        r = train_bc(BCConfig(step_filter=True, pel_distance=distance, **tiny), str(tmp_path / distance), path, progress=False)
+        assert r["pairs"] == 5
+
+
+def test_mlp_with_pel_prefers_the_step_on_the_shortest_path(scene, tmp_path):
+    from policies.methods.bc import METHOD, BCConfig, BCNet, train_bc
+    from policies.methods.checkpoint import load_checkpoint
+
+    # at "green held" the data show place_on(red) (detour 0), pick(green) (1) and put_down (2) once each
+    path = _write(tmp_path, scene["expert"], scene["wander"])
+    probs = {}
+    for name, pel in (("bc", 0.0), ("pel", 10.0)):
+        cfg = BCConfig(pel_coef=pel, hidden=32, steps=300, batch_size=8, dropout=0.0, lr=3e-3)
+        train_bc(cfg, str(tmp_path / name), path, progress=False)
+        net = BCNet(METHOD.config_from_dict(load_checkpoint(str(tmp_path / name / "ckpt.pt"))["config"]))
+        net.load_state_dict(load_checkpoint(str(tmp_path / name / "ckpt.pt"))["model"])
+        probs[name] = net.eval()(torch.as_tensor(scene["green_held"][None]))[0].softmax(-1)[PLACE_ON_RED].item()
+    assert probs["bc"] < 0.5 < 0.9 < probs["pel"]
+
+
+def test_filtered_bc_ranks_within_each_task(tmp_path):
+    from policies.methods.bc import top_episodes
+    from tests.conftest import macro_episode
+
+    def sort_episode(length, success):
+        ep = macro_episode(length, success, "random", 0)
+        ep.states[:, :2] = [0.0, 1.0]
+        return MacroEpisode("sort", 1, ep.states, ep.actions, ep.durations, ep.rewards, ep.primitive_success,
+                            ep.quality, success, 2, 0, "maniskill")
+
+    # stacking episodes are all longer than the sorting ones: ranked together, none would be kept
+    eps = [macro_episode(8, True, "expert", 0), macro_episode(6, True, "expert", 0), macro_episode(9, False, "random", 0),
+           sort_episode(2, True), sort_episode(3, True), sort_episode(4, False)]
+    d = load_dataset(_write(tmp_path, *eps))
+    assert top_episodes(d, 1 / 3).tolist() == [1, 3]  # the best of each task
+    assert top_episodes(d, 0.5).tolist() == [0, 1, 3, 4]
+
+
+def test_hac_detour_reward_and_its_distance(scene, tmp_path):
+    from policies.data.sequences import PlanLengths
+    from policies.methods.hac import HORIZON, HACConfig, _distance, episode_transitions, train_hac_online
+
+    rng = np.random.default_rng(0)
+    cfg = HACConfig(reward="detour", her_future=0)
+    expert = episode_transitions(scene["expert"].states, scene["expert"].actions, cfg, rng, PlanLengths())
+    assert expert.rewards.tolist() == [0.0] * 4  # every step on a shortest path costs nothing
+    wander = episode_transitions(scene["wander"].states, scene["wander"].actions, cfg, rng, PlanLengths())
+    assert wander.rewards.tolist() == [0.0, -HORIZON, -2.0]  # the failed test keeps HAC's penalty
+    sparse = episode_transitions(scene["wander"].states, scene["wander"].actions, HACConfig(her_future=0), rng)
+    assert sparse.rewards.tolist() == [-1.0, -HORIZON, -1.0]
+    with pytest.raises(ValueError, match="needs a distance"):
+        episode_transitions(scene["wander"].states, scene["wander"].actions, cfg, rng)
+    with pytest.raises(ValueError, match="pass --dataset"):
+        _distance(HACConfig(reward="detour", pel_distance="data"), None)
+    with pytest.raises(ValueError, match="pass --dataset"):
+        train_hac_online(HACConfig(demos=True), str(tmp_path / "online"), None, backend="symbolic", progress=False)
+
+
+def test_hac_replay_buffer_is_a_ring():
+    from policies.methods.hac import ReplayBuffer, Transitions
+
+    def batch(first, n):
+        ids = np.arange(first, first + n)
+        s = np.repeat(ids[:, None], 66, 1).astype(np.float32)
+        return Transitions(s, ids, -np.ones(n, np.float32), s, np.zeros(n, np.float32))
+
+    buffer = ReplayBuffer(5)
+    buffer.add(batch(0, 3))
+    assert len(buffer) == 3 and set(buffer.sample(np.random.default_rng(0), 50).actions) == {0, 1, 2}
+    buffer.add(batch(3, 4))  # 7 added: the oldest 2 overwritten
+    assert len(buffer) == 5 and set(buffer.sample(np.random.default_rng(0), 200).actions) == {2, 3, 4, 5, 6}
+    buffer.add(batch(10, 8))  # more than it holds at once: the newest 5
+    assert set(buffer.sample(np.random.default_rng(0), 200).actions) == {13, 14, 15, 16, 17}
+
+
+def test_hac_checkpoints_from_before_the_critic_options_load_as_they_were(tmp_path):
+    from policies.evaluation.runner import load_macro_policy
+    from policies.methods.checkpoint import make_checkpoint, save_checkpoint
+    from policies.methods.hac import HORIZON, HACConfig, QNet
+
+    old = QNet(HACConfig(hidden=16, critic="sigmoid", normalized=False))
+    config = {k: v for k, v in vars(HACConfig(hidden=16)).items() if k not in ("critic", "normalized", "reward",
+                                                                             "pel_distance", "demos")}
+    save_checkpoint(str(tmp_path / "ckpt.pt"), make_checkpoint("hac_offline", config, old.state_dict(), None))
+    state = torch.randn(4, 66)
+    policy = load_macro_policy(str(tmp_path / "ckpt.pt"))
+    q = policy.net(state)
+    assert torch.allclose(q, old(state)) and bool((q <= 0).all() and (q >= -HORIZON).all())
+    new = QNet(HACConfig(hidden=16))
+    assert not new.bounded and isinstance(new.net[0], torch.nn.Module) and type(new.net[0]).__name__ == "LengthScale"
+
+
+def test_rtg_variant_sees_the_goal_block():
+    from policies.methods.mtgc_dt import TrainConfig
+    from policies.models.mtgc_dt import MTGCDT, ModelConfig
+
+    torch.manual_seed(0)
+    states = torch.rand(1, 3, 66)
+    other_goal = states.clone()
+    other_goal[..., STATE_SLICES["goal"]] = torch.rand(1, 3, 24)
+    args = (torch.zeros(1, 3, dtype=torch.long), torch.arange(3)[None], torch.ones(1, 3, dtype=torch.bool),
+            torch.ones(1, 3))
+    assert TrainConfig(variant="rtg").model_config(8).rtg_sees_goal
+    for sees, differs in ((True, True), (False, False)):  # False: checkpoints made before (goal-blind)
+        model = MTGCDT(ModelConfig("rtg", embed_dim=16, layers=1, heads=2, max_steps=8, rtg_sees_goal=sees)).eval()
+        assert (not torch.allclose(model(states, *args), model(other_goal, *args))) == differs
