@@ -179,3 +179,59 @@ def test_rtg_variant_sees_the_goal_block():
     for sees, differs in ((True, True), (False, False)):  # False: checkpoints made before (goal-blind)
         model = MTGCDT(ModelConfig("rtg", embed_dim=16, layers=1, heads=2, max_steps=8, rtg_sees_goal=sees)).eval()
         assert (not torch.allclose(model(states, *args), model(other_goal, *args))) == differs
+
+
+def test_bootstrap_interval_over_training_seeds():
+    from policies.evaluation.stats import paired_difference, seed_interval
+
+    ci = seed_interval([0.9, 1.0, 0.8, 0.95, 0.85])
+    assert ci.mean == pytest.approx(0.9) and ci.low < 0.9 < ci.high and 0.8 <= ci.low and ci.high <= 1.0
+    assert ci == seed_interval([0.9, 1.0, 0.8, 0.95, 0.85])  # deterministic
+    same = seed_interval([0.7, 0.7, 0.7])
+    assert (same.low, same.mean, same.high, same.seeds) == (pytest.approx(0.7),) * 3 + (3,)
+    one = seed_interval([0.5])
+    assert (one.low, one.high, one.seeds) == (0.5, 0.5, 1)  # one seed: no spread to speak of
+    wide, narrow = seed_interval([0.2, 1.0, 0.6]), seed_interval([0.55, 0.65, 0.6])
+    assert wide.high - wide.low > narrow.high - narrow.low
+    assert ci.format() == f"90.0 [{100 * ci.low:.1f}, {100 * ci.high:.1f}]"
+    # paired: b is a's per-seed value minus 0.1 on four seeds, tied on one
+    d = paired_difference([0.9, 1.0, 0.8, 0.95, 0.85], [0.8, 0.9, 0.7, 0.85, 0.85])
+    assert d.difference.mean == pytest.approx(0.08) and (d.a_better, d.b_better, d.ties) == (4, 0, 1)
+    assert d.difference.low > 0
+    with pytest.raises(ValueError, match="same seeds"):
+        paired_difference([1.0, 0.5], [1.0])
+    with pytest.raises(ValueError, match="non-empty"):
+        seed_interval([])
+
+
+def test_every_policy_samples_at_a_temperature_reproducibly(scene):
+    from policies.models.policy import DTPolicy, GreedyStatePolicy, with_temperature
+
+    class Scores(torch.nn.Module):  # fixed scores: action 3 best, 5 close behind, the rest far
+        def forward(self, states):
+            out = torch.full((len(states), 10), -10.0)
+            out[:, 3], out[:, 5] = 1.0, 0.5
+            return out
+
+    greedy = GreedyStatePolicy(Scores())
+    assert {greedy.act(scene["s0"]) for _ in range(20)} == {3}
+    sampled = with_temperature(GreedyStatePolicy(Scores()), 1.0)
+    sampled.seed_episode(7)
+    first = [sampled.act(scene["s0"]) for _ in range(200)]
+    assert set(first) <= {3, 5} and 0.5 < first.count(3) / 200 < 0.8  # softmax(1, 0.5): 0.62 for action 3
+    sampled.seed_episode(7)
+    assert [sampled.act(scene["s0"]) for _ in range(200)] == first  # a function of the episode's seed
+    with pytest.raises(ValueError, match=">= 0"):
+        with_temperature(greedy, -1.0)
+
+    class Own:
+        def reset(self):
+            pass
+
+        def act(self, state):
+            return 0
+
+    with pytest.raises(ValueError, match="cannot sample"):
+        with_temperature(Own(), 1.0)
+    assert with_temperature(Own(), 0.0).act(None) == 0
+    assert issubclass(DTPolicy, type(sampled).__mro__[1])  # the MTGC-DT policy shares the rule

@@ -24,7 +24,8 @@ def _tiny_plan(tmp_path):
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
                                tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
                                demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
-                               data_dir=str(tmp_path / "data"), workers=1, embed_dim=8)
+                               data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
+                               seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2)
 
 
 @pytest.mark.sim
@@ -45,20 +46,33 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_noise50"]
     assert r["datasets"]["maniskill_expert50"]["expert_share"] == 0.5 and r["datasets"]["maniskill_noise50"]["noise"] == 0.5
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_noise50.h5").exists()
-    # every method's two candidates trained and scored on the tuning seeds; one chosen each
-    grid = results.method_candidates()
-    assert set(r["tuning"]) == set(grid) and all(len(t["candidates"]) == 2 for t in r["tuning"].values())
-    tuned = {(e["run"], e["task"]) for e in r["evaluations"] if e["setting"] == "tune"}
-    assert tuned == {(s.name, t) for cands in grid.values() for s in cands for t in ("stack", "sort")}
-    assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED for e in r["evaluations"] if e["setting"] == "tune")
-    assert set(r["comparison"]) == set(results.METHOD_LABEL)
-    assert r["runs"]["maniskill_bc_short"]["config"]["steps"] == 1  # a third of 4 steps, rounded
-    assert r["runs"]["maniskill_filtered_bc_25"]["config"]["filter_fraction"] == 0.25
-    assert r["runs"]["maniskill_bc_relabel"]["config"]["relabel"] is True
+    # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
+    # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
+    seeded = r["seeded"]
+    contenders = results.contenders()
+    assert list(seeded["summary"]) == [c.key for c in contenders]
+    tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
+    assert tuned == {(s.name, t, "symbolic") for c in contenders for s in c.candidates for t in ("stack", "sort")}
+    assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED and e["key"]["episodes"] == 2
+               for e in r["evaluations"] if e["setting"] == "seeded_tune")
+    for c in contenders:
+        chosen = seeded["chosen"][c.key]
+        assert chosen in [s.name for s in c.candidates] and seeded["runs"][c.key] == [chosen, f"{chosen}_s1"]
+        assert r["runs"][f"{chosen}_s1"]["config"]["seed"] == 1 and r["runs"][chosen]["config"]["seed"] == 0
+        for run in seeded["runs"][c.key]:
+            assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == run and e["setting"] == "seeded"} == {
+                results.FRESH_BASE_SEED}
+        assert seeded["summary"][c.key]["both"]["success"]["seeds"] == 2
+        assert seeded["sampled"][c.key]["both"]["success"]["seeds"] == 2
+    assert {e["key"].get("temperature") for e in r["evaluations"] if e["setting"] == "seeded_sampled"} == {1.0}
+    assert r["runs"]["seeded_bc_c1"]["config"]["steps"] == 1  # a third of 4 steps, rounded
+    assert r["runs"]["seeded_filtered_bc_c1"]["config"]["filter_fraction"] == 0.25
+    assert r["runs"]["seeded_mlp_pel_data_c0"]["config"]["pel_distance"] == "data"
+    assert r["runs"]["seeded_hac_offline_detour_c0"]["config"]["reward"] == "detour"
+    assert set(seeded["planner"]) == {"stack", "sort"} and seeded["planner"]["stack"]["episodes"] == 1
+    assert seeded["paired"]["against"] != "goal_pel"
     online = r["runs"]["maniskill_hac_online"]
     assert online["env_steps"] == 4 and online["control_steps"] > 0 and [h["step"] for h in online["history"]] == [4]
-    compared = {(e["run"], e["task"]) for e in r["evaluations"] if e["setting"] == "compare"}
-    assert {(run, t) for run in r["comparison"].values() for t in ("stack", "sort")} <= compared
     assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
                                "maniskill_noise50": "maniskill_noise50_goal_pel"}
     # the MTGC-DT ablation runs and the cross-simulator evaluation, as before
@@ -67,8 +81,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_goal_pel_no_task_embedding", "maniskill"),
         ("maniskill_rtg", "maniskill")}
     text = out.read_text()
-    for line in ("| MTGC-DT `goal_pel` (ours) |", "| HAC online |", "| HAC offline |", "| BC |", "| filtered BC |",
-                 "| BC + hindsight relabelling |", "| `maniskill_filtered_bc_25` |", "HAC online's budget: 4 macro steps",
+    for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | none |", "| BC | none |",
+                 "| MLP + relabelling + PEL, data distance | data distance", "| step-filtered BC | oracle",
+                 "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "HAC online (one training seed",
+                 "Paired by training seed", "sampled at temperature 1",
                  "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
                  "| ManiSkill | robosuite | stack |", "not installed"):
         assert line in text, line
@@ -76,7 +92,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         assert f"figures/{figure}.png" in text
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
-    assert saved["comparison"] == r["comparison"]
+    assert saved["seeded"] == json.loads(json.dumps(r["seeded"]))
 
     # a second run collects, trains and evaluates nothing again ...
     def refuse(*args, **kwargs):

@@ -46,6 +46,8 @@ def _format_eval(r) -> str:
         f"  mean macro steps    {fmt(r.mean_macro_steps)} on successes (optimal {fmt(r.mean_optimal_steps)}, "
         f"ratio {fmt(r.optimal_ratio, '.3f')})",
         f"  normalized score    {r.normalized_score:.1f} ± {r.normalized_score_std:.1f}",
+        f"  inapplicable steps  {r.inapplicable_share:.1%} of macro steps; {r.looping_failures} failed episodes ended "
+        "repeating one",
     ])
 
 
@@ -89,7 +91,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
                             base_seed=args.seed, workers=args.workers, progress=not args.no_progress,
-                            controller_kwargs=primitive_kwargs(args))
+                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature)
         for t in tasks
     ]
     if args.json:
@@ -155,6 +157,8 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.add_argument("--seeds", type=positive_int, default=40, help="evaluation runs (mean ± std across them)")
     p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    p.add_argument("--temperature", type=float, default=0.0,
+                   help="0: greedy actions (default); T > 0: sample from softmax(scores / T), the paper's T = 1")
     p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
     p.add_argument("--video-episodes", type=positive_int, default=2, help="episodes per task with --video")
     add_primitive_args(p)

@@ -9,6 +9,9 @@ episodes each, reported as mean ± std across runs:
   ratio to the episode's optimal plan length.
 - ``normalized_score`` = 100 * success_rate * min(1, optimal / steps) averaged over episodes
   (0 for failures): success weighted by path efficiency, in [0, 100].
+- ``looping_failures``: failed episodes that ended repeating an inapplicable macro-action (the
+  last two steps the same action, neither ran a control step): a memoryless policy in a state it
+  cannot leave. ``inapplicable_share``: share of all macro steps that were inapplicable.
 """
 
 from __future__ import annotations
@@ -28,6 +31,10 @@ class EpisodeOutcome:
     macro_steps: int
     optimal_steps: Optional[int]
     control_steps: int
+    inapplicable_steps: int = 0
+    """Macro steps that ran no control step (an inapplicable macro-action)."""
+    ended_looping: bool = False
+    """Failed, and the last two steps were the same inapplicable macro-action."""
 
 
 @dataclass
@@ -48,6 +55,8 @@ class TaskReport:
     normalized_score: float
     normalized_score_std: float
     episodes_per_second: float
+    looping_failures: int = 0
+    inapplicable_share: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -80,4 +89,7 @@ def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], se
         optimal_ratio=float(np.mean(ratio)) if ratio else None,
         normalized_score=float(score.mean()), normalized_score_std=float(score.std()),
         episodes_per_second=n / max(seconds, 1e-9),
+        looping_failures=sum(o.ended_looping for run in runs for o in run),
+        inapplicable_share=sum(o.inapplicable_steps for run in runs for o in run)
+        / max(1, sum(o.macro_steps for run in runs for o in run)),
     )

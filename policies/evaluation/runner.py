@@ -13,19 +13,28 @@ import torch
 
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
-from policies.models.policy import MacroPolicy, greedy_policy
+from policies.models.policy import MacroPolicy, greedy_policy, with_temperature
 
 
 def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
     obs, info = env.reset(seed=seed)
     policy.reset()
-    steps = control = 0
+    if hasattr(policy, "seed_episode"):
+        policy.seed_episode(seed)
+    steps = control = inapplicable = 0
+    last: tuple = ()
     while True:
-        obs, reward, terminated, truncated, step_info = env.step(policy.act(obs))
+        action = policy.act(obs)
+        obs, reward, terminated, truncated, step_info = env.step(action)
         steps += 1
         control += step_info["duration"]
+        wasted = step_info["duration"] == 0
+        inapplicable += wasted
+        looping = wasted and last == (action, True)
+        last = (action, wasted)
         if terminated or truncated:
-            return EpisodeOutcome(seed, bool(terminated), steps, info["optimal_plan_length"], control)
+            return EpisodeOutcome(seed, bool(terminated), steps, info["optimal_plan_length"], control, inapplicable,
+                                  looping and not terminated)
 
 
 def evaluate_policy(
@@ -96,9 +105,10 @@ class learning_curve_evaluator:
             env.close()
 
 
-def load_macro_policy(checkpoint: str) -> MacroPolicy:
-    """The greedy policy of any checkpoint ``dthrl eval`` takes (any registered method)."""
-    return load_policy(checkpoint)
+def load_macro_policy(checkpoint: str, temperature: float = 0.0) -> MacroPolicy:
+    """The policy of any checkpoint ``dthrl eval`` takes (any registered method), greedy or
+    sampling at ``temperature``."""
+    return with_temperature(load_policy(checkpoint), temperature)
 
 
 # ---- a checkpoint, in parallel worker processes ------------------------------------------------
@@ -106,7 +116,7 @@ def load_macro_policy(checkpoint: str) -> MacroPolicy:
 _WORKER: dict = {}
 
 
-def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict) -> None:
+def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict, temperature: float) -> None:
     import signal
 
     import gymnasium as gym
@@ -117,7 +127,7 @@ def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwarg
     torch.set_num_threads(1)
     try:
         env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
-        _WORKER.update(policy=load_macro_policy(checkpoint), env=env)
+        _WORKER.update(policy=load_macro_policy(checkpoint, temperature), env=env)
     except Exception as exc:  # raised by the first job: a pool whose initializer fails respawns workers forever
         _WORKER["error"] = exc
 
@@ -139,23 +149,25 @@ def evaluate_checkpoint(
     workers: int = 1,
     progress: bool = True,
     controller_kwargs: Optional[dict] = None,
+    temperature: float = 0.0,
 ) -> TaskReport:
     """:func:`evaluate_policy` for a checkpoint file, over ``workers`` processes (same seeds,
-    same result whatever the worker count: every episode is a function of its seed)."""
+    same result whatever the worker count: every episode is a function of its seed); actions
+    greedy, or sampled at ``temperature``."""
     controller_kwargs = dict(controller_kwargs or {})
     import multiprocessing as mp
 
     from tqdm import tqdm
 
     if workers <= 1:
-        return evaluate_policy(load_macro_policy(checkpoint), task, backend, episodes, seeds, base_seed, progress,
-                               controller_kwargs=controller_kwargs)
-    load_macro_policy(checkpoint)  # fail here, with a clear message, not in every worker
+        return evaluate_policy(load_macro_policy(checkpoint, temperature), task, backend, episodes, seeds, base_seed,
+                               progress, controller_kwargs=controller_kwargs)
+    load_macro_policy(checkpoint, temperature)  # fail here, with a clear message, not in every worker
     jobs = [(k, base_seed + 1000 * k + i) for k in range(seeds) for i in range(episodes)]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()
     with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker,
-                                        initargs=(checkpoint, task, backend, controller_kwargs)) as pool:
+                                        initargs=(checkpoint, task, backend, controller_kwargs, temperature)) as pool:
         bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
         for run, outcome in pool.imap_unordered(_eval_episode, jobs):
             runs[run].append(outcome)

@@ -2,6 +2,11 @@
 
 A policy sees one episode at a time: ``reset()`` at its start, then ``act(state)`` with each
 (STATE_DIM,) float32 abstract state returns the index of the next macro-action.
+
+Action selection is the same rule for every method: ``temperature`` 0 (the default) takes the
+highest-scoring macro-action (greedy); ``temperature`` T > 0 samples from softmax(scores / T) (the
+paper samples at T = 1), scores being the logits (MTGC-DT, BC) or the Q-values (HAC). The sampler
+is reseeded per episode (``seed_episode``), so a sampled evaluation is a function of its seeds.
 """
 
 from __future__ import annotations
@@ -19,13 +24,31 @@ class MacroPolicy(Protocol):
     def act(self, state: np.ndarray) -> int: ...
 
 
-class DTPolicy:
-    """Greedy MTGC-DT policy over the episode so far (the whole macro-level history is context)."""
+class _Selection:
+    """The action-selection rule shared by the policies (see the module docstring)."""
 
-    def __init__(self, model: MTGCDT, target_return: float = 1.0, device: str = "cpu"):
+    temperature: float = 0.0
+    _rng: np.random.Generator = np.random.default_rng(0)
+
+    def seed_episode(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def choose(self, scores: torch.Tensor) -> int:
+        """(A,) scores -> a macro-action index."""
+        if self.temperature <= 0:
+            return int(scores.argmax())
+        p = torch.softmax(scores.double() / self.temperature, -1).cpu().numpy()
+        return int(self._rng.choice(len(p), p=p / p.sum()))
+
+
+class DTPolicy(_Selection):
+    """MTGC-DT policy over the episode so far (the whole macro-level history is context)."""
+
+    def __init__(self, model: MTGCDT, target_return: float = 1.0, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
         self.device = torch.device(device)
         self.target_return = target_return
+        self.temperature = temperature
         self.reset()
 
     def reset(self) -> None:
@@ -45,24 +68,25 @@ class DTPolicy:
         mask = torch.ones(1, t, dtype=torch.bool, device=self.device)
         rtg = torch.full((1, t), self.target_return, device=self.device)
         logits = self.model(states, actions, timesteps, mask, rtg)[0, -1]
-        action = int(logits.argmax())
+        action = self.choose(logits)
         self.actions.append(action)
         return action
 
 
-class GreedyStatePolicy:
-    """Memoryless greedy policy over a network from (B, STATE_DIM) states to (B, A) scores
-    (BC logits, HAC Q-values): ``act(state)`` = the highest-scoring macro-action."""
+class GreedyStatePolicy(_Selection):
+    """Memoryless policy over a network from (B, STATE_DIM) states to (B, A) scores (BC logits,
+    HAC Q-values): ``act(state)`` = the highest-scoring macro-action (greedy at temperature 0)."""
 
-    def __init__(self, net: torch.nn.Module):
+    def __init__(self, net: torch.nn.Module, temperature: float = 0.0):
         self.net = net.eval()
+        self.temperature = temperature
 
     def reset(self) -> None:
         pass
 
     @torch.no_grad()
     def act(self, state: np.ndarray) -> int:
-        return int(self.net(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0].argmax())
+        return self.choose(self.net(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0])
 
 
 def greedy_policy(model: torch.nn.Module) -> MacroPolicy:
@@ -70,3 +94,15 @@ def greedy_policy(model: torch.nn.Module) -> MacroPolicy:
     if isinstance(model, MTGCDT):
         return DTPolicy(model, device=str(next(model.parameters()).device))
     return GreedyStatePolicy(model)
+
+
+def with_temperature(policy: MacroPolicy, temperature: float) -> MacroPolicy:
+    """``policy`` acting at ``temperature`` (0: greedy); ValueError for a policy that cannot sample."""
+    if temperature < 0:
+        raise ValueError(f"temperature must be >= 0, got {temperature}")
+    if temperature == 0:
+        return policy
+    if not isinstance(policy, _Selection):
+        raise ValueError(f"{type(policy).__name__} chooses its actions itself; it cannot sample at a temperature")
+    policy.temperature = temperature
+    return policy

@@ -16,22 +16,24 @@ dataset, an evaluation only for the same checkpoint bytes and settings):
    ``goal_pel`` on the robosuite dataset, and ``goal_pel`` without hindsight relabelling and without
    the task embedding (ablations of our additions); each evaluated ``seeds`` x ``episodes`` per task,
    ``goal_pel`` of each simulator in both.
-3. **Baselines** on the same ManiSkill dataset and the same primitives: flat BC, filtered BC, BC on
-   hindsight-relabelled data, HAC offline; HAC online in ManiSkill (its environment-step budget
-   ``hac_env_steps`` macro steps, with a learning curve).
-4. **Tuning**, the same for every method: a small grid per method (``method_candidates``), each
-   candidate scored by its success on ``tune_episodes`` tuning episodes per task (seeds 900000 + i,
-   disjoint from the evaluation seeds); the best mean success (ties: the first listed) is the
-   method's entry in the comparison, evaluated ``seeds`` x ``comparison_episodes`` per task.
-   HAC online takes the learner settings selected for HAC offline (one online run is the budget).
+3. **The main comparison** (``seeded``): every contender (MTGC-DT with the oracle and the data
+   distance, ``goal``, the goal-seeing ``rtg``, MLP + relabelling + PEL, step-filtered BC, BC,
+   filtered BC, BC + relabelling, HAC offline with and without the detour reward; the planner as the
+   upper bound) on the same ManiSkill dataset and primitives, two tuning candidates each scored on
+   ``seeded_tune_episodes`` tuning episodes per task, the chosen one trained with
+   ``training_seeds`` seeds, each evaluated on fresh seeds; means with 95 % bootstrap intervals over
+   training seeds, and ``goal_pel`` paired against the best other contender.
+4. **HAC online** in ManiSkill (its environment-step budget ``hac_env_steps`` macro steps, one
+   run with a learning curve), evaluated on the comparison's fresh seeds.
 5. **Robustness**: ``goal_pel`` trained on datasets with a lower or higher expert share
-   (``expert_fractions``) and with macro-action noise (``noises``), evaluated like the comparison.
+   (``expert_fractions``) and with macro-action noise (``noises``), evaluated ``seeds`` x ``comparison_episodes``.
 6. The peer benchmark (``policies.experiments.model_bench``) when ``transformers`` is installed.
 7. ``RESULTS.md`` and the figures ``learning_curves.png`` (MTGC-DT variants), ``dthrl_vs_hac.png``,
    ``comparison.png`` and ``robustness.png``.
 
-The package: ``plan`` (what runs: sizes, datasets, runs, tuning grids), ``pipeline`` (collecting,
-training, evaluating, all cached; ``run_reproduce``), ``figures`` (the PNGs) and ``report``
+The package: ``plan`` (what runs: sizes, datasets, runs), ``seeded`` (the main comparison's
+contenders and protocol), ``pipeline`` (collecting, training, evaluating, all cached;
+``run_reproduce``), ``figures`` (the PNGs) and ``report``
 (``RESULTS.md``).
 """
 
@@ -40,7 +42,7 @@ from policies.experiments.reproduce.pipeline import SMALL_EVALUATION, ensure_dat
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,
-    METHOD_LABEL,
+    FRESH_BASE_SEED,
     SHORT,
     TASK_ORDER,
     TUNE_BASE_SEED,
@@ -50,21 +52,19 @@ from policies.experiments.reproduce.plan import (
     RunSpec,
     demo_path,
     find_report,
-    hac_online_spec,
-    method_candidates,
     plan_datasets,
     plan_evaluations,
     plan_runs,
     robustness_points,
     run_config,
-    select_candidate,
 )
 from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
+from policies.experiments.reproduce.seeded import contenders, run_seeded_comparison
 
 __all__ = [
-    "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "METHOD_LABEL", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",
-    "VARIANT_ORDER", "DataSpec", "ResultsPlan", "RunSpec", "demo_path", "ensure_dataset", "find_report", "hac_online_spec",
-    "machine_description", "method_candidates", "plan_datasets", "plan_evaluations", "plan_runs",
+    "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "FRESH_BASE_SEED", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",
+    "VARIANT_ORDER", "DataSpec", "ResultsPlan", "RunSpec", "demo_path", "ensure_dataset", "find_report", "contenders",
+    "machine_description", "plan_datasets", "plan_evaluations", "plan_runs",
     "plot_comparison", "plot_dthrl_vs_hac", "plot_learning_curves", "plot_robustness", "robustness_points", "run_config",
-    "run_reproduce", "select_candidate", "software_description", "train_run", "write_markdown",
+    "run_reproduce", "run_seeded_comparison", "software_description", "train_run", "write_markdown",
 ]

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-from policies.experiments.reproduce.plan import METHOD_LABEL, TASK_ORDER, VARIANT_ORDER, find_report, robustness_points
+from policies.experiments.reproduce.plan import TASK_ORDER, VARIANT_ORDER, find_report, robustness_points
 
 CURVE_ROWS = (("success", "success (%)", 100.0), ("return", "normalized return", 1.0),
               ("macro_steps", "mean macro steps on successes", 1.0))
@@ -91,31 +91,38 @@ def _save_figure(fig, path: str) -> str:
 
 
 def plot_comparison(results: dict, path: str) -> Optional[str]:
-    """Success (mean ± std across seeds) of every method's chosen configuration, per task."""
+    """The main comparison: success per contender and task, mean over training seeds with the 95 %
+    bootstrap interval as the error bar, the planner's success as a line."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    methods = [m for m in METHOD_LABEL if m in results["comparison"]]
-    if not methods:
+    seeded = results.get("seeded") or {}
+    keys = list(seeded.get("summary", {}))
+    if not keys:
         return None
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     width = 0.8 / len(TASK_ORDER)
     for k, task in enumerate(TASK_ORDER):
-        reports = [find_report(results, results["comparison"][m], task, "compare") for m in methods]
-        means = [100 * r["success_rate_mean"] if r else np.nan for r in reports]
-        stds = [100 * r["success_rate_std"] if r else 0.0 for r in reports]
-        ax.bar(np.arange(len(methods)) + (k - 0.5 * (len(TASK_ORDER) - 1)) * width, means, width, yerr=stds, capsize=3,
+        cis = [seeded["summary"][m][task]["success"] for m in keys]
+        means = np.array([100 * c["mean"] for c in cis])
+        err = np.array([[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]])
+        ax.bar(np.arange(len(keys)) + (k - 0.5 * (len(TASK_ORDER) - 1)) * width, means, width, yerr=err, capsize=3,
                label=_task_title(task))
-    ax.set_xticks(np.arange(len(methods)))
-    ax.set_xticklabels([METHOD_LABEL[m].replace("MTGC-DT ", "").replace("`", "") for m in methods], rotation=20, ha="right")
+    planner = seeded.get("planner", {})
+    if planner:
+        ax.axhline(100 * min(p["success_rate"] for p in planner.values()), color="k", lw=0.8, ls=":", label="planner")
+    ax.set_xticks(np.arange(len(keys)))
+    ax.set_xticklabels([seeded["labels"][m].replace("MTGC-DT ", "").replace("`", "") for m in keys], rotation=30,
+                       ha="right", fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend()
-    ax.set_title("Every method on the same ManiSkill data and primitives (mean ± std across seeds)")
+    ax.legend(fontsize=8)
+    seeds = seeded["summary"][keys[0]]["both"]["success"]["seeds"]
+    ax.set_title(f"Same ManiSkill data and primitives: mean over {seeds} training seeds, 95 % bootstrap interval")
     return _save_figure(fig, path)
 
 

@@ -23,20 +23,20 @@ from policies.experiments.reproduce.plan import (
     ResultsPlan,
     RunSpec,
     demo_path,
-    hac_online_spec,
-    method_candidates,
     plan_datasets,
     plan_evaluations,
     plan_runs,
     run_config,
-    select_candidate,
 )
 from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
+from policies.experiments.reproduce.seeded import run_seeded_comparison
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
 
 SMALL_EVALUATION = 10
 """Evaluations of at most this many episodes run in this process (no worker pool)."""
+SAMPLED_SETTINGS = {"seeded_sampled": 1.0}
+"""Evaluation settings whose actions are sampled at this temperature (the others are greedy)."""
 
 
 # ---- data ----------------------------------------------------------------------------------------
@@ -116,6 +116,8 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
 def _eval_path(runs_dir: str, run: str, backend: str, task: str, plan: ResultsPlan, setting: str) -> str:
     seeds, episodes, base = plan.eval_size(setting)
     suffix = "" if plan.eval_size(setting) == plan.eval_size("final") else f"__{seeds}x{episodes}_{base}"
+    if setting in SAMPLED_SETTINGS:
+        suffix += f"__T{SAMPLED_SETTINGS[setting]:g}"
     return os.path.join(runs_dir, "eval", f"{run}__{backend}__{task}{suffix}.json")
 
 
@@ -124,8 +126,11 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
     from policies.evaluation.runner import evaluate_checkpoint
 
     seeds, episodes, base_seed = plan.eval_size(setting)
+    temperature = SAMPLED_SETTINGS.get(setting, 0.0)
     key = {"checkpoint_sha256": file_sha256(checkpoint), "backend": backend, "task": task,
            "episodes": episodes, "seeds": seeds, "base_seed": base_seed}
+    if temperature:
+        key["temperature"] = temperature
     if os.path.exists(path):
         with open(path) as f:
             cached = json.load(f)
@@ -135,13 +140,18 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
     # a worker pool costs more to start (a simulator per process) than it saves on a handful of episodes
     workers = plan.workers if seeds * episodes > SMALL_EVALUATION else 1
     report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
-                                 workers=workers, progress=progress)
+                                 workers=workers, progress=progress, temperature=temperature)
     entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
+    _write_json(path, entry)
+    return entry
+
+
+def _write_json(path: str, data) -> None:
+    """``data`` to ``path`` in one move (never half-written)."""
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        json.dump(entry, f, indent=1)
+        json.dump(data, f, indent=1)
     os.replace(tmp, path)
-    return entry
 
 
 def _cached_bench(dataset: str, path: str, progress: bool) -> Optional[dict]:
@@ -190,6 +200,22 @@ class _Collector:
             reports.append(done["report"])
         return reports
 
+    def planner(self, task: str, setting: str) -> dict:
+        """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes (run k,
+        episode i: seed base + 1000 k + i), its report as a dict (cached)."""
+        from policies.core.expert import run_expert
+
+        count, episodes, base = self.plan.eval_size(setting)
+        path = os.path.join(self.runs_dir, "eval", f"planner__maniskill__{task}__{count}x{episodes}_{base}.json")
+        if os.path.exists(path):
+            with open(path) as f:
+                return json.load(f)
+        seeds = [base + 1000 * k + i for k in range(count) for i in range(episodes)]
+        report, _ = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
+                               workers=self.plan.workers if len(seeds) > SMALL_EVALUATION else 1)
+        _write_json(path, report.to_dict())
+        return report.to_dict()
+
 
 # ---- the whole run -------------------------------------------------------------------------------
 
@@ -223,19 +249,11 @@ def run_reproduce(
         for name, backend in plan_evaluations(runs[: i + 1]):
             c.evaluate(name, backend, "final")
 
-    # 3-4. every method's candidates, tuned alike; the chosen one evaluated for the comparison
-    grid = method_candidates()
-    tune_reports, chosen = {}, {}
-    for method, candidates in grid.items():
-        for spec in candidates:
-            c.train(spec)
-            tune_reports[spec.name] = c.evaluate(spec.name, "maniskill", "tune")
-        chosen[method] = select_candidate(candidates, tune_reports)
-        c.evaluate(chosen[method].name, "maniskill", "compare")
-    online = hac_online_spec(chosen["hac_offline"])
+    # 3-4. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
+    seeded = run_seeded_comparison(c, plan, progress)
+    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True)  # one run, with its learning curve
     c.train(online)
-    chosen["hac_online"] = online
-    c.evaluate(online.name, "maniskill", "compare")
+    c.evaluate(online.name, "maniskill", "seeded")
 
     # 5. robustness to the data: goal_pel (default config) on each mix
     robustness = {"maniskill": "maniskill_goal_pel"}
@@ -259,8 +277,7 @@ def run_reproduce(
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
         "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
-        "tuning": {m: {"candidates": [s.name for s in cands], "chosen": chosen[m].name} for m, cands in grid.items()},
-        "comparison": {m: s.name for m, s in chosen.items()}, "robustness": robustness,
+        "seeded": seeded, "robustness": robustness,
         "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     with open(os.path.join(runs_dir, "results.json"), "w") as f:

@@ -1,5 +1,5 @@
 """What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), its datasets (``DataSpec``), its
-training runs (``RunSpec``) and every method's tuning grid, and how to read the collected results
+training runs (``RunSpec``), and how to read the collected results
 back by run, task and setting. Pure bookkeeping: nothing here trains, evaluates or starts a
 simulator."""
 
@@ -16,10 +16,8 @@ TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
 TUNE_BASE_SEED = 900_000
-METHOD_LABEL = {"goal_pel": "MTGC-DT `goal_pel` (ours)", "goal": "MTGC-DT `goal`", "rtg": "MTGC-DT `rtg`",
-                "hac_online": "HAC online", "hac_offline": "HAC offline", "bc": "BC", "filtered_bc": "filtered BC",
-                "bc_relabel": "BC + hindsight relabelling"}
-"""The comparison's methods, in table order."""
+FRESH_BASE_SEED = 3_000_000
+"""First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
 
 
 @dataclass
@@ -46,6 +44,13 @@ class ResultsPlan:
     noises: tuple = (0.0, 0.1, 0.3)
     data_dir: Optional[str] = "runs"
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
+    training_seeds: int = 5
+    """Main comparison: every contender trained with seeds 0 .. training_seeds - 1."""
+    seeded_eval_seeds: int = 10
+    seeded_eval_episodes: int = 5
+    """Main comparison: per training seed and task, seeded_eval_seeds x seeded_eval_episodes fresh episodes."""
+    seeded_tune_episodes: int = 50
+    """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: int = 2
     base_seed: int = 100_000
     embed_dim: Optional[int] = None
@@ -72,13 +77,17 @@ class ResultsPlan:
     def quick(cls) -> "ResultsPlan":
         return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
                    tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2,
-                   demo_episodes=30, data_dir=None)
+                   demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
+                   seeded_tune_episodes=10, data_dir=None)
 
     def eval_size(self, setting: str) -> tuple[int, int, int]:
         """(seeds, episodes per seed, first seed) of an evaluation setting."""
         return {"final": (self.seeds, self.episodes, self.base_seed),
                 "compare": (self.seeds, self.comparison_episodes, self.base_seed),
-                "tune": (1, self.tune_episodes, TUNE_BASE_SEED)}[setting]
+                "tune": (1, self.tune_episodes, TUNE_BASE_SEED),
+                "seeded": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
+                "seeded_sampled": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
+                "seeded_tune": (1, self.seeded_tune_episodes, TUNE_BASE_SEED)}[setting]
 
 
 # ---- data ----------------------------------------------------------------------------------------
@@ -139,36 +148,15 @@ class RunSpec:
 
 
 SHORT = (("steps_scale", 1 / 3),)
-"""The tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
-
-
-def method_candidates() -> dict[str, list[RunSpec]]:
-    """The tuning grid of each method, its default first (every method gets two candidates)."""
-    grid = {v: [RunSpec(f"maniskill_{v}", "maniskill", variant=v, curve=True),
-                RunSpec(f"maniskill_{v}_short", "maniskill", variant=v, overrides=SHORT)] for v in VARIANT_ORDER}
-    grid["bc"] = [RunSpec("maniskill_bc", "maniskill", "bc"), RunSpec("maniskill_bc_short", "maniskill", "bc", overrides=SHORT)]
-    grid["filtered_bc"] = [RunSpec(f"maniskill_filtered_bc_{_pct(f)}", "maniskill", "bc", overrides=(("filter_fraction", f),))
-                           for f in (0.1, 0.25)]
-    relabel = (("relabel", True),)
-    grid["bc_relabel"] = [RunSpec("maniskill_bc_relabel", "maniskill", "bc", overrides=relabel),
-                          RunSpec("maniskill_bc_relabel_short", "maniskill", "bc", overrides=relabel + SHORT)]
-    grid["hac_offline"] = [RunSpec("maniskill_hac_offline", "maniskill", "hac_offline"),
-                           RunSpec("maniskill_hac_offline_lr3e-4", "maniskill", "hac_offline", overrides=(("lr", 3e-4),))]
-    return grid
-
-
-def hac_online_spec(offline_choice: RunSpec) -> RunSpec:
-    """HAC online with the learner settings tuned offline."""
-    return RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=offline_choice.overrides)
+"""A tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
 
 
 def plan_runs(have_robosuite: bool) -> list[RunSpec]:
     """The MTGC-DT runs of step 2, the method first (a run cut short has its headline figures)."""
-    dt = method_candidates()
-    runs = [dt["goal_pel"][0]]
+    runs = [RunSpec("maniskill_goal_pel", "maniskill", curve=True)]
     if have_robosuite:
         runs.append(RunSpec("robosuite_goal_pel", "robosuite"))
-    runs += [dt["goal"][0], dt["rtg"][0]]
+    runs += [RunSpec(f"maniskill_{v}", "maniskill", variant=v, curve=True) for v in ("goal", "rtg")]
     return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", overrides=(("relabel", False),)),
                    RunSpec("maniskill_goal_pel_no_task_embedding", "maniskill", overrides=(("task_embedding", False),))]
 
@@ -193,14 +181,6 @@ def run_config(spec: RunSpec, plan: ResultsPlan):
             if hasattr(cfg, name):
                 setattr(cfg, name, value)
     return cfg
-
-
-def select_candidate(candidates: list[RunSpec], tune_reports: dict[str, list[dict]]) -> RunSpec:
-    """The candidate with the best mean tuning success over the tasks (ties: the first listed)."""
-    def score(spec: RunSpec) -> float:
-        return sum(r["success_rate_mean"] for r in tune_reports[spec.name]) / len(tune_reports[spec.name])
-
-    return max(candidates, key=lambda c: (score(c), -candidates.index(c)))
 
 
 # ---- reading the results back (the figures and the tables share these) ---------------------------

@@ -11,7 +11,7 @@ from typing import Optional
 
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
-    METHOD_LABEL,
+    FRESH_BASE_SEED,
     TASK_ORDER,
     TUNE_BASE_SEED,
     VARIANT_ORDER,
@@ -75,6 +75,84 @@ def _unique_evaluations(evals: list[dict]) -> dict[str, float]:
     return {json.dumps(e["key"], sort_keys=True): e["seconds"] for e in evals}
 
 
+def _ci(interval: dict, scale: float = 100.0) -> str:
+    return f"{scale * interval['mean']:.1f} [{scale * interval['low']:.1f}, {scale * interval['high']:.1f}]"
+
+
+def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
+    """The main comparison's tables (``policies.experiments.reproduce.seeded``)."""
+    plan, runs, seeded = results["plan"], results["runs"], results["seeded"]
+    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
+    lines = [
+        "",
+        f"## Main comparison (ManiSkill, {plan['training_seeds']} training seeds, {n_eval} fresh episodes per task "
+        "and seed)",
+        "",
+        f"Every contender trained on the same ManiSkill dataset (`maniskill`) and acting through the same primitives. "
+        f"Each configuration is the better of two candidates on {plan['seeded_tune_episodes']} tuning episodes per "
+        f"task (symbolic backend, seeds {TUNE_BASE_SEED} + i; table below), then trained with seeds 0..."
+        f"{plan['training_seeds'] - 1} and evaluated on seeds {FRESH_BASE_SEED} + 1000 k + i, which nothing was tuned "
+        "on. Figures: mean over training seeds [95 % percentile-bootstrap interval over training seeds]; each seed's "
+        "episodes pooled. The information column says what a method learns from besides states, actions, success "
+        "and length: the oracle distance is the BFS planner over the true symbolic model (the paper's PEL), the data "
+        "distance is shortest paths in the graph of the dataset's own symbolic transitions (docs/mtgc_dt.md). The "
+        "last column counts the failed episodes (all seeds, both tasks) that ended repeating an inapplicable "
+        "macro-action.",
+        "",
+        "| method | information | configuration | stack success % | sort success % | stack score | sort score "
+        "| macro-step ratio stack / sort | failures ending in a loop |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key, summary in seeded["summary"].items():
+        st, so = summary["stack"], summary["sort"]
+        ratio = " / ".join("n/a" if t["optimal_ratio"] is None else f"{t['optimal_ratio']:.2f}" for t in (st, so))
+        lines.append(f"| {seeded['labels'][key]} | {seeded['information'][key]} | "
+                     f"{_describe_config(runs[seeded['chosen'][key]])} | {_ci(st['success'])} | {_ci(so['success'])} | "
+                     f"{_ci(st['score'])} | {_ci(so['score'])} | {ratio} | "
+                     f"{summary['both']['looping_failures']} of {summary['both']['failures']} |")
+    planner = seeded.get("planner", {})
+    if planner:
+        p = [planner[t] for t in TASK_ORDER]
+        lines.append(f"| planner (upper bound) | symbolic model | BFS, no learning | {100 * p[0]['success_rate']:.1f} | "
+                     f"{100 * p[1]['success_rate']:.1f} | | | {p[0]['mean_macro_steps'] or 0:.2f} / "
+                     f"{p[1]['mean_macro_steps'] or 0:.2f} steps | |")
+    online = find_report(results, "maniskill_hac_online", "stack", "seeded")
+    if online:
+        so = find_report(results, "maniskill_hac_online", "sort", "seeded")
+        hac = runs["maniskill_hac_online"]
+        lines += ["", f"HAC online (one training seed, not yet at its plateau: {hac['env_steps']} macro steps in ManiSkill, "
+                      f"{hac['control_steps']:,} control steps, {hac['episodes']} episodes, success while training "
+                      f"{100 * hac['train_success_rate']:.1f} %, {hac.get('train_seconds', hac['seconds']):.0f} s) on the "
+                      f"same fresh episodes: stack {100 * online['success_rate_mean']:.1f} %, sort "
+                      f"{100 * so['success_rate_mean']:.1f} %."]
+    paired = seeded.get("paired")
+    if paired:
+        d = paired["difference"]
+        lines += ["", f"Paired by training seed (both tasks' success averaged per seed): `goal_pel` minus "
+                      f"{seeded['labels'][paired['against']]} = {_ci(d)} points; `goal_pel` better on {paired['a_better']} "
+                      f"seeds, worse on {paired['b_better']}, tied on {paired['ties']}."]
+    lines += _figure_link(figures.get("comparison"), out, "comparison")
+    if seeded.get("sampled"):
+        lines += ["", "The same checkpoints and episodes with actions sampled at temperature 1 (the paper's rule) "
+                      "instead of greedy:", "",
+                  "| method | stack success % | sort success % | failures ending in a loop |", "|---|---|---|---|"]
+        for key, summary in seeded["sampled"].items():
+            lines.append(f"| {seeded['labels'][key]} | {_ci(summary['stack']['success'])} | "
+                         f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
+                         f"{summary['both']['failures']} |")
+    lines += ["", "### Tuning of the main comparison (two candidates per contender, seed 0)", "",
+              "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",
+              "|---|---|---|---|---|---|"]
+    for key, t in seeded["tuning"].items():
+        for name in t["candidates"]:
+            rs = [find_report(results, name, task, "seeded_tune", "symbolic") for task in TASK_ORDER]
+            if all(rs):
+                lines.append(f"| {seeded['labels'][key]} | `{name}` | {_describe_config(runs[name])} | "
+                             f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
+                             f"{'yes' if name == t['chosen'] else ''} |")
+    return lines
+
+
 def write_markdown(results: dict, out: str, figures: dict) -> None:
     """Write ``out`` (RESULTS.md) from ``results`` (``run_reproduce``'s dict), linking ``figures``
     (name -> PNG path, or None where a figure was not drawn); replaced in one move, never half-written."""
@@ -103,66 +181,25 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
         lines.append(f"| `{d['path']}` | {BACKEND_LABEL[d['backend']]} | {100 * d['expert_share']:.1f} % | {d['noise']} | "
                      f"{d['episodes']} | {d['macro_steps']} | {100 * d['success_rate']:.1f} % |")
     cfg = runs["maniskill_goal_pel"]["config"]
-    bc, hac = runs["maniskill_bc"]["config"], runs["maniskill_hac_offline"]["config"]
+    seeded = results["seeded"]
+    bc, hac = runs[seeded["chosen"]["bc"]]["config"], runs[seeded["chosen"]["hac_offline"]]["config"]
     lines += [
         "",
         f"MTGC-DT: one model for both tasks per run: width {cfg['embed_dim']}, {cfg['layers']} layers, {cfg['heads']} heads, "
         f"{plan['steps']} steps of batch {cfg['batch_size']}, AdamW lr {cfg['lr']}, seed {cfg['seed']}; "
         f"`goal_pel` with PEL coefficient {cfg['pel_coef']} and growth {cfg['pel_growth']}; hindsight relabelling "
         f"in the goal variants. BC: an MLP on the 66-dimensional abstract state ({bc['layers']} x {bc['hidden']}, "
-        f"dropout {bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}. HAC: a bounded critic "
+        f"dropout {bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}. HAC: a critic "
         f"({hac['layers']} x {hac['hidden']}) over the macro-actions, {plan['hac_updates']} updates offline; online "
         f"{plan['hac_env_steps']} environment macro steps (epsilon-greedy {hac['epsilon']}, {hac['updates_per_step']} "
         "updates per step). See docs/baselines.md.",
         "",
         "Checkpoint selection: none, each run's final checkpoint is evaluated. Evaluation: run k, episode i uses "
-        f"simulator seed {plan['base_seed']} + 1000 k + i; greedy actions; mean ± std across the runs (seeds). "
-        "Normalized return = 0.9^(steps − optimal) on success, 0 otherwise; macro steps on successes with their "
-        "ratio to the optimal plan; normalized score = 100 · success · min(1, optimal/steps) (docs/mtgc_dt.md).",
-        "",
-        f"## Comparison (ManiSkill, {compare_seeds} seeds x {compare_episodes} episodes per task, every method alike)",
-        "",
-        "Every method trained on the same ManiSkill dataset (`maniskill`, above) and acting through the same "
-        "primitives; HAC online collects its own experience in ManiSkill instead. Each method's configuration "
-        "is the one its tuning chose (next section).",
-        "",
-        "| method | configuration | task | success | normalized return | macro steps (ratio to optimal) | normalized score |",
-        "|---|---|---|---|---|---|---|",
+        "simulator seed base + 1000 k + i; greedy actions. Normalized return = 0.9^(steps − optimal) on success, 0 "
+        "otherwise; macro steps on successes with their ratio to the optimal plan; normalized score = 100 · success · "
+        "min(1, optimal/steps) (docs/mtgc_dt.md).",
     ]
-    for method in METHOD_LABEL:
-        run = results["comparison"].get(method)
-        for task in TASK_ORDER:
-            r = run and find_report(results, run, task, "compare")
-            if r:
-                lines.append(f"| {METHOD_LABEL[method]} | {_describe_config(runs[run])} | {task} | {_row(r)} |")
-    lines += _figure_link(figures.get("comparison"), out, "comparison")
-    hac = runs.get("maniskill_hac_online")
-    if hac:
-        lines += ["", f"HAC online's budget: {hac['env_steps']} macro steps in ManiSkill ({hac['control_steps']:,} "
-                      f"control steps at 20 Hz, {hac['episodes']} episodes, success while training "
-                      f"{100 * hac['train_success_rate']:.1f} %), {hac.get('train_seconds', hac['seconds']):.0f} s of "
-                      "training on this machine (learning-curve episodes not counted). MTGC-DT and the offline "
-                      "methods used no simulator step beyond their dataset's."]
-    lines += [
-        "",
-        "## Tuning (the same for every method)",
-        "",
-        f"Two candidates per method (the default, and one alternative: a third of the training steps for the "
-        "imitation methods, the top 25 % instead of 10 % for filtered BC, a lower learning rate for HAC), each "
-        f"scored by its success on {plan['tune_episodes']} tuning episodes per task (simulator seeds {TUNE_BASE_SEED} + i, "
-        "none of them an evaluation seed). The better mean success is chosen (ties: the default). HAC online "
-        "reuses HAC offline's choice (one online run is the budget).",
-        "",
-        "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",
-        "|---|---|---|---|---|---|",
-    ]
-    for method, t in results["tuning"].items():
-        for name in t["candidates"]:
-            rs = [find_report(results, name, task, "tune") for task in TASK_ORDER]
-            if all(rs):
-                lines.append(f"| {METHOD_LABEL[method]} | `{name}` | {_describe_config(runs[name])} | "
-                             f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
-                             f"{'yes' if name == t['chosen'] else ''} |")
+    lines += seeded_section(results, out, figures)
     lines += [
         "",
         f"## Ablations (trained on ManiSkill data, evaluated in ManiSkill, {plan['seeds']} seeds x {plan['episodes']} "

@@ -1,0 +1,158 @@
+"""The main comparison of ``dthrl reproduce``: every method with equal information, tuned alike,
+trained with several seeds, evaluated on fresh seeds, with bootstrap intervals over training seeds.
+
+Protocol (``run_seeded_comparison``):
+
+1. **Tuning, the same for everyone**: each contender's two candidates (``contenders()``, its
+   default first) train with seed 0 and are scored on ``plan.seeded_tune_episodes`` episodes per
+   task of the tuning seeds (``plan.TUNE_BASE_SEED`` + i) in the symbolic backend (the issue's screening
+   tool: same episodes per seed as ManiSkill, no physics); the better mean success wins (ties: the
+   default).
+2. **Training seeds**: the chosen candidate is trained with seeds 0 .. ``plan.training_seeds`` - 1
+   (seed 0 is the tuning run itself).
+3. **Evaluation** of every training seed in ManiSkill, greedy and sampling at temperature 1 (the
+   paper's rule), on the fresh seeds ``plan.FRESH_BASE_SEED`` +
+   1000 k + i (``plan.seeded_eval_seeds`` x ``plan.seeded_eval_episodes`` per task), never used for
+   tuning nor by any earlier table; the planner (the BFS expert) on the same episodes is the upper bound.
+4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
+   mean over seeds with a 95 % percentile-bootstrap interval, and ``goal_pel`` paired seed by seed
+   against the best other contender.
+
+Each contender states what it is given: the oracle distance (the BFS planner over the symbolic
+model, as the paper's PEL), the data distance (the dataset's own transitions), or neither.
+Everything is cached like the rest of reproduce (runs by config and dataset, evaluations by
+checkpoint bytes and settings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from policies.evaluation.stats import paired_difference, seed_interval
+from policies.experiments.reproduce.plan import SHORT, TASK_ORDER, RunSpec
+
+TUNE_BACKEND = "symbolic"
+OURS = "goal_pel"
+
+
+@dataclass(frozen=True)
+class Contender:
+    """One row of the main table: a method with its tuning candidates (seed 0, default first)."""
+
+    key: str
+    label: str
+    information: str
+    """What it learns from beyond the data's states, actions, success and length."""
+    candidates: tuple[RunSpec, ...]
+
+
+def _runs(key: str, method: str, variant: str = "goal_pel", alternative: tuple = (), **fixed) -> tuple[RunSpec, ...]:
+    base = tuple(sorted(fixed.items()))
+    return (RunSpec(f"seeded_{key}_c0", "maniskill", method, variant=variant, overrides=base),
+            RunSpec(f"seeded_{key}_c1", "maniskill", method, variant=variant, overrides=base + alternative))
+
+
+PEL_ALTERNATIVE = (("pel_coef", 3.0), ("pel_growth", 0.5))
+"""goal_pel's and MLP + PEL's second candidate: a weaker penalty (the PEL settings are tuned too)."""
+ORACLE, DATA, NONE = "oracle distance (planner)", "data distance (dataset graph)", "none"
+
+
+def contenders() -> list[Contender]:
+    """Every row of the main table, in order."""
+    return [
+        Contender("goal_pel", "MTGC-DT `goal_pel` (ours)", ORACLE, _runs("goal_pel", "mtgc_dt", alternative=PEL_ALTERNATIVE)),
+        Contender("goal_pel_data", "MTGC-DT `goal_pel`, data distance", DATA,
+                  _runs("goal_pel_data", "mtgc_dt", alternative=PEL_ALTERNATIVE, pel_distance="data")),
+        Contender("goal", "MTGC-DT `goal`", NONE, _runs("goal", "mtgc_dt", "goal", SHORT)),
+        Contender("rtg", "MTGC-DT `rtg` (sees the goal)", NONE, _runs("rtg", "mtgc_dt", "rtg", SHORT)),
+        Contender("mlp_pel", "MLP + relabelling + PEL", ORACLE,
+                  _runs("mlp_pel", "bc", alternative=PEL_ALTERNATIVE, relabel=True, pel_coef=10.0)),
+        Contender("mlp_pel_data", "MLP + relabelling + PEL, data distance", DATA,
+                  _runs("mlp_pel_data", "bc", alternative=PEL_ALTERNATIVE, relabel=True, pel_coef=10.0, pel_distance="data")),
+        Contender("step_filtered_bc", "step-filtered BC", ORACLE, _runs("step_filtered_bc", "bc", alternative=SHORT, step_filter=True,
+                                                                            relabel=True)),
+        Contender("step_filtered_bc_data", "step-filtered BC, data distance", DATA,
+                  _runs("step_filtered_bc_data", "bc", alternative=SHORT, step_filter=True, relabel=True,
+                        pel_distance="data")),
+        Contender("bc", "BC", NONE, _runs("bc", "bc", alternative=SHORT)),
+        Contender("filtered_bc", "filtered BC (per task)", NONE,
+                  _runs("filtered_bc", "bc", alternative=(("filter_fraction", 0.25),), filter_fraction=0.1)),
+        Contender("bc_relabel", "BC + hindsight relabelling", NONE, _runs("bc_relabel", "bc", alternative=SHORT, relabel=True)),
+        Contender("hac_offline", "HAC offline", NONE, _runs("hac_offline", "hac_offline", alternative=(("lr", 3e-4),))),
+        Contender("hac_offline_detour", "HAC offline, reward -detour", ORACLE,
+                  _runs("hac_offline_detour", "hac_offline", alternative=(("lr", 3e-4),), reward="detour")),
+    ]
+
+
+def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:
+    """The chosen candidate trained with training seed ``seed`` (seed 0: the candidate itself)."""
+    if seed == 0:
+        return chosen
+    return RunSpec(f"{chosen.name}_s{seed}", chosen.dataset, chosen.method, chosen.variant, False,
+                   chosen.overrides + (("seed", seed),))
+
+
+def _per_seed(reports_by_seed: list[list[dict]], key: str) -> list[float]:
+    """One number per training seed: ``key`` averaged over the tasks' reports."""
+    return [sum(r[key] for r in reports) / len(reports) for reports in reports_by_seed]
+
+
+def summarize_contender(reports_by_seed: list[list[dict]]) -> dict:
+    """Per task and over both: success and normalized score intervals over training seeds, and
+    the mean macro-step ratio on successes. ``reports_by_seed``: per seed, the tasks' reports."""
+    out = {}
+    for t, task in enumerate(TASK_ORDER):
+        per_task = [[reports[t]] for reports in reports_by_seed]
+        ratios = [r[0]["optimal_ratio"] for r in per_task if r[0]["optimal_ratio"] is not None]
+        out[task] = {"success": seed_interval(_per_seed(per_task, "success_rate_mean")).to_dict(),
+                     "score": seed_interval([s / 100 for s in _per_seed(per_task, "normalized_score")]).to_dict(),
+                     "optimal_ratio": sum(ratios) / len(ratios) if ratios else None,
+                     "per_seed_success": _per_seed(per_task, "success_rate_mean")}
+    flat = [r for reports in reports_by_seed for r in reports]
+    out["both"] = {"success": seed_interval(_per_seed(reports_by_seed, "success_rate_mean")).to_dict(),
+                   "per_seed_success": _per_seed(reports_by_seed, "success_rate_mean"),
+                   "failures": round(sum(r["episodes"] * (1 - r["success_rate_mean"]) for r in flat)),
+                   "looping_failures": sum(r.get("looping_failures", 0) for r in flat)}
+    return out
+
+
+def run_seeded_comparison(collector, plan, progress: bool = True) -> dict:
+    """Steps 1-4 of the module docstring with ``collector`` (the pipeline's ``_Collector``: its
+    ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
+    Returns the ``results["seeded"]`` dict: tuning, chosen, per-seed runs, summaries, planner and
+    paired test."""
+    out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "labels": {}, "information": {}}
+    for c in contenders():
+        tune = {}
+        for spec in c.candidates:
+            collector.train(spec)
+            tune[spec.name] = collector.evaluate(spec.name, TUNE_BACKEND, "seeded_tune")
+        best = max(c.candidates, key=lambda s: (sum(r["success_rate_mean"] for r in tune[s.name]),
+                                                -c.candidates.index(s)))
+        runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
+        reports, sampled = [], []
+        for seed, name in enumerate(runs):
+            collector.train(seeded_spec(best, seed))
+            reports.append(collector.evaluate(name, "maniskill", "seeded"))
+            sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
+        out["tuning"][c.key] = {"candidates": [s.name for s in c.candidates], "chosen": best.name}
+        out["chosen"][c.key], out["runs"][c.key] = best.name, runs
+        out["summary"][c.key] = summarize_contender(reports)
+        out["sampled"][c.key] = summarize_contender(sampled)
+        out["labels"][c.key], out["information"][c.key] = c.label, c.information
+    out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
+    out["paired"] = paired_against_best(out["summary"])
+    return out
+
+
+def paired_against_best(summary: dict) -> Optional[dict]:
+    """``goal_pel`` minus the best other contender (by mean success over both tasks), seed by seed."""
+    others = [k for k in summary if k != OURS]
+    if OURS not in summary or not others:
+        return None
+    best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
+    a, b = summary[OURS]["both"]["per_seed_success"], summary[best]["both"]["per_seed_success"]
+    if len(a) != len(b):
+        return None
+    return {"against": best, **paired_difference(a, b).to_dict()}
