@@ -132,3 +132,22 @@ def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
     assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0)
     _save(str(tmp_path), learner, "offline", None, {})
     assert load_macro_policy(str(tmp_path / "ckpt.pt")).act(s[0]) == 3
+
+
+def test_hac_hindsight_goals_stay_in_the_tasks_goal_space():
+    """Sorting goals name only the cubes that go into a container: its hindsight goals do too
+    (``her_goals="task"``), and a state with no cube in a container is no sorting goal; ``full``
+    names every cube's support, as the first version did."""
+    from policies.core import geometry as g
+    from policies.core.tasks import SymbolicState
+    from policies.methods.hac import hindsight_goal
+
+    red_in_slot_1 = SymbolicState((g.SUPPORT_IN_SLOT + 1, g.SUPPORT_TABLE, g.SUPPORT_ON_CUBE + 1), -1)
+    any_ = g.SUPPORT_ANY
+    assert hindsight_goal("sort", red_in_slot_1) == (g.SUPPORT_IN_SLOT + 1, any_, any_)
+    assert hindsight_goal("sort", red_in_slot_1, "full") == (g.SUPPORT_IN_SLOT + 1, g.SUPPORT_TABLE, g.SUPPORT_ON_CUBE + 1)
+    on_table = SymbolicState((g.SUPPORT_TABLE,) * 3, -1)
+    assert hindsight_goal("sort", on_table) is None and hindsight_goal("sort", on_table, "full") == (g.SUPPORT_TABLE,) * 3
+    assert hindsight_goal("stack", on_table) == (g.SUPPORT_TABLE,) * 3  # stacking goals name every cube
+    holding = SymbolicState((g.SUPPORT_HELD, g.SUPPORT_TABLE, g.SUPPORT_TABLE), 0)
+    assert hindsight_goal("stack", holding) is None

@@ -30,6 +30,7 @@ Two ways to train it, reported separately:
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -77,6 +78,9 @@ class HACConfig:
     target_tau: float = 0.05
     her_future: int = 4
     """Hindsight goals per transition (achieved later in the same episode)."""
+    her_goals: str = setting("task", "hindsight goals: task (what was achieved, in the task's goal space: sorting "
+                             "names only the cubes in a container, the rest 'any', as its real goals do); full "
+                             "(every cube's support, the first version)", choices=("task", "full"))
     updates: int = setting(5000, "offline: gradient updates", check="positive")
     """Gradient updates (offline), or the cap on them (online: ``updates_per_step`` per macro step)."""
     eval_every: int = setting(0, "a learning-curve point every this many updates (offline) or macro steps (online); 0: none")
@@ -177,6 +181,21 @@ def hindsight_action(task_name: str, before: SymbolicState, action: int, after: 
     return None
 
 
+def hindsight_goal(task_name: str, sym: SymbolicState, kind: str = "task") -> Optional[tuple[int, ...]]:
+    """The goal that ``sym`` achieves, for HER; None where it is not a goal (a cube held; with
+    ``kind="task"``, a sorting state with no cube in a container, whose goal would be all 'any').
+    ``task`` keeps HER's goals in the task's goal space: a sorting goal names only cubes in a
+    container, so its hindsight goals do too (with ``full`` the critic saw the 'any' entries of
+    real sorting goals on 1 transition in 5 and reached 35 %)."""
+    if sym.held >= 0:
+        return None
+    goal = achieved_goal(sym)
+    if kind == "full" or not get_task(task_name).has_containers:
+        return goal
+    goal = tuple(c if g.SUPPORT_IN_SLOT <= c < g.SUPPORT_ANY else g.SUPPORT_ANY for c in goal)
+    return None if all(c == g.SUPPORT_ANY for c in goal) else goal
+
+
 def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig, rng: np.random.Generator,
                         distance=None) -> Transitions:
     """HAC's transitions of one episode: (M+1, STATE_DIM) ``states`` around (M,) ``actions``
@@ -205,9 +224,10 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
         if done is None:
             continue
         add(t, done, None)
-        future = [j for j in range(t + 1, len(states)) if syms[j].held < 0]
-        for j in rng.choice(future, size=min(cfg.her_future, len(future)), replace=False) if future else []:
-            add(t, done, achieved_goal(syms[int(j)]))
+        future = [goal for goal in (hindsight_goal(task_name, syms[j], cfg.her_goals) for j in range(t + 1, len(states)))
+                  if goal is not None]
+        for j in rng.choice(len(future), size=min(cfg.her_future, len(future)), replace=False) if future else []:
+            add(t, done, future[int(j)])
     if not rows:
         return Transitions.concat([])
     s, a, r, s2, d = zip(*rows)
@@ -291,8 +311,12 @@ class _Curve:
     """Learning-curve points every ``every`` units of progress (updates offline, macro steps online):
     ``evaluate_fn(critic, progress) -> dict``, as ``dthrl train``'s hook."""
 
-    def __init__(self, evaluate_fn, every: int):
+    def __init__(self, evaluate_fn, every: int, out: Optional[str] = None):
         self.evaluate_fn, self.every = evaluate_fn, every
+        self.path = os.path.join(out, "history.jsonl") if out else None
+        """Each point is also appended here as it comes (a long run's curve survives a crash)."""
+        if self.path and os.path.exists(self.path):  # HAC does not resume: a new run, a new curve
+            os.remove(self.path)
         self.next = every
         self.history: list[dict] = []
         self.seconds = 0.0
@@ -306,6 +330,9 @@ class _Curve:
         start = time.perf_counter()
         self.history.append({"step": progress, **self.evaluate_fn(learner.q, progress)})
         self.seconds += time.perf_counter() - start
+        if self.path:
+            with open(self.path, "a") as f:
+                f.write(json.dumps(self.history[-1]) + "\n")
         while self.next <= progress:
             self.next += self.every
 
@@ -323,7 +350,7 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
     episodes = load_dataset(dataset).episodes()
     buffer = dataset_transitions(episodes, cfg, rng, _distance(cfg, episodes))
     learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, cfg.eval_every)
+    curve = _Curve(evaluate_fn, cfg.eval_every, out)
     start, loss = time.perf_counter(), float("nan")
     for _ in tqdm(range(cfg.updates), desc="train hac (offline)", unit="update", disable=not progress):
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
@@ -357,7 +384,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
         buffer.add(dataset_transitions(data, cfg, rng, distance))
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
     learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, cfg.eval_every)
+    curve = _Curve(evaluate_fn, cfg.eval_every, out)
     steps = control = episodes = successes = 0
     loss = float("nan")
     start = time.perf_counter()
