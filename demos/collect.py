@@ -24,7 +24,7 @@ import numpy as np
 
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
-from policies.core.controller import CONTROL_PATHS
+from policies.core.controller import CONTROL_PATHS, injected_failures
 from policies.core.tasks import get_task
 
 MANIFEST = "manifest.json"
@@ -44,6 +44,9 @@ class CollectionSpec:
         control: how the primitives drive the robot (``policies.core.controller.CONTROL_PATHS``):
             "joint" (joint-position targets, the default) or "ee_pose" (the old TCP-pose path);
             the native file records the simulator's control mode it implies.
+        failure_rate: injected failures: each grasp and placement fails on purpose with this
+            probability (``policies.core.controller.injected_failures``; the stochastic-primitive
+            setting of the results), decided by the episode seed; 0 by default.
     """
 
     task: str
@@ -55,6 +58,7 @@ class CollectionSpec:
     noise: float = 0.0
     seed: int = 0
     control: str = "joint"
+    failure_rate: float = 0.0
 
     def __post_init__(self):
         get_task(self.task)
@@ -64,7 +68,7 @@ class CollectionSpec:
             raise ValueError(f"unknown backend {self.backend!r}; choose one of {', '.join(NATIVE_SUFFIX)}")
         if self.episodes <= 0:
             raise ValueError(f"episodes must be positive, got {self.episodes}")
-        for name in ("expert_fraction", "suboptimal_fraction"):
+        for name in ("expert_fraction", "suboptimal_fraction", "failure_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
         if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
@@ -91,6 +95,7 @@ class CollectionSpec:
             f"{self.episodes} {self.task} episodes: {self.expert_fraction:.0%} expert, "
             f"{self.suboptimal_fraction:.0%} suboptimal (detour probability {self.detour_prob}), rest random; "
             f"macro-action noise {self.noise}; seeds {self.seed}..{self.seed + self.episodes - 1}"
+            + (f"; grasps and placements fail at {self.failure_rate:.0%} (injected)" if self.failure_rate else "")
         )
 
 
@@ -129,7 +134,7 @@ def file_metadata(env) -> dict:
 
 
 def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int],
-                 control: str = "joint") -> None:
+                 control: str = "joint", failure_rate: float = 0.0) -> None:
     if threads is not None:  # a pool worker: Ctrl-C is the main process's to handle (it terminates the pool)
         import signal
 
@@ -139,7 +144,8 @@ def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, t
         torch.set_num_threads(threads)
     from policies.core.hier_env import HierarchicalEnv
 
-    env = HierarchicalEnv(task, backend, record=True, control=control)
+    failures = {"failure_probs": injected_failures(failure_rate)} if failure_rate else {}
+    env = HierarchicalEnv(task, backend, record=True, control=control, **failures)
     _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
 
 
@@ -204,9 +210,10 @@ def record_jobs(
     description: str = "",
     on_episode: Optional[Callable[[RecordedEpisode], None]] = None,
     control: str = "joint",
+    failure_rate: float = 0.0,
 ) -> CollectReport:
     """Record ``jobs`` with ``workers`` processes into the native file ``out`` (resumable), the
-    primitives on the ``control`` path."""
+    primitives on the ``control`` path, failing at ``failure_rate`` (``CollectionSpec``)."""
     from tqdm import tqdm
 
     if workers <= 0:
@@ -236,7 +243,7 @@ def record_jobs(
 
     try:
         if pending and workers == 1:
-            _init_worker(task, backend, behaviour, rng_base, None, control)
+            _init_worker(task, backend, behaviour, rng_base, None, control, failure_rate)
             try:
                 for job in pending:
                     accept(*_run_job(job))
@@ -245,7 +252,7 @@ def record_jobs(
         elif pending:
             ctx = mp.get_context("spawn")  # SAPIEN and MuJoCo state must not be forked
             with ctx.Pool(min(workers, len(pending)), initializer=_init_worker,
-                          initargs=(task, backend, behaviour, rng_base, 1, control)) as pool:
+                          initargs=(task, backend, behaviour, rng_base, 1, control, failure_rate)) as pool:
                 for rec, meta in pool.imap_unordered(_run_job, pending, chunksize=1):
                     accept(rec, meta)
     except KeyboardInterrupt:
@@ -299,4 +306,4 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: int = 1, r
     settings = {"kind": "collect", **asdict(spec)}
     return record_jobs(spec.task, spec.backend, spec.jobs(), spec.behaviour, spec.seed, out, settings,
                        workers=workers, resume=resume, overwrite=overwrite, progress=progress,
-                       description=spec.describe(), control=spec.control)
+                       description=spec.describe(), control=spec.control, failure_rate=spec.failure_rate)

@@ -63,6 +63,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             RGB-D perception camera (:mod:`policies.primitives.perception`; builds a renderer).
         control: "joint" (default: ``pd_joint_pos``, IK once per waypoint knot) or "ee_pose"
             (the old path: ``pd_ee_pose``, IK at every control step).
+        failure_probs: injected primitive failures (per primitive name, the probability; e.g.
+            ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
     """
 
@@ -79,11 +81,12 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         approach: Optional[str] = None,
         perception: str = "state",
         control: str = "joint",
+        failure_probs: Optional[dict[str, float]] = None,
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets, approach, perception, control)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs)
         kwargs = dict(
             obs_mode="state",
             control_mode=CONTROL_MODES[control],
@@ -124,7 +127,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         if self.exact_resets:
             options["reconfigure"] = True
         self.env.reset(seed=seed, options=options)
-        self._begin_episode()
+        self._begin_episode(seed)
         return self.abstract_state()
 
     def abstract_state(self) -> np.ndarray:

@@ -119,6 +119,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             RGB-D perception cameras (:mod:`policies.primitives.perception`, rendered with MuJoCo's renderer).
         control: "joint" (default: JOINT_POSITION, IK once per waypoint knot) or "ee_pose" (the
             old path: absolute OSC_POSE).
+        failure_probs: injected primitive failures (per primitive name, the probability; e.g.
+            ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -136,10 +138,11 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         approach: Optional[str] = None,
         perception: str = "state",
         control: str = "joint",
+        failure_probs: Optional[dict[str, float]] = None,
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets, approach, perception, control)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs)
         self._camera_renderer = None
         self._render = render
         self.env_kwargs = task_env_kwargs(render, control, **env_kwargs)
@@ -164,7 +167,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         if self.recorder is not None:
             self.recorder.start(obs, seed, self.env.episode_config.to_dict())
         self._rest_qpos = self._arm_qpos()
-        self._begin_episode()
+        self._begin_episode(seed)
         return self.abstract_state()
 
     def abstract_state(self) -> np.ndarray:

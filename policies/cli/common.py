@@ -69,10 +69,18 @@ def add_control_argument(p: argparse.ArgumentParser) -> None:
                         "every control step (ManiSkill pd_ee_pose, robosuite OSC_POSE)")
 
 
+def add_failure_argument(p: argparse.ArgumentParser) -> None:
+    """Injected primitive failures (``policies.core.controller.injected_failures``)."""
+    p.add_argument("--failure-rate", type=fraction, default=0.0,
+                   help="each grasp and placement fails on purpose with this probability (a missed grasp, a cube "
+                        "put down on the table), decided by the episode seed; the stochastic-primitive setting")
+
+
 def add_primitive_args(p: argparse.ArgumentParser) -> None:
-    """How the primitives run: their approach phase, where they read their target object, and
-    how they drive the robot."""
+    """How the primitives run: their approach phase, where they read their target object, how
+    they drive the robot, and whether they fail on purpose."""
     add_control_argument(p)
+    add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
     p.add_argument("--perception", choices=["state", "camera"], default="state",
@@ -95,6 +103,10 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["perception"] = args.perception
     if args.control != "joint":  # CONTROL_PATHS[0], the controllers' default
         kwargs["control"] = args.control
+    if args.failure_rate:
+        from policies.core.controller import injected_failures
+
+        kwargs["failure_probs"] = injected_failures(args.failure_rate)
     return kwargs
 
 

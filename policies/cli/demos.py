@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from policies.cli.common import add_control_argument, backends, fraction, positive_int, print_report
+from policies.cli.common import add_control_argument, add_failure_argument, backends, fraction, positive_int, print_report
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
@@ -14,7 +14,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     spec = CollectionSpec(
         task=args.task, backend=args.backend, episodes=args.episodes, expert_fraction=args.expert_fraction,
         suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
-        control=args.control,
+        control=args.control, failure_rate=args.failure_rate,
     )
     report = collect(spec, out=args.out, workers=args.workers, resume=args.resume, overwrite=args.overwrite,
                      progress=not args.no_progress)
@@ -64,6 +64,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
     add_control_argument(p)
+    add_failure_argument(p)
     p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")

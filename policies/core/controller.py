@@ -90,6 +90,39 @@ from inverse kinematics once per waypoint knot, ``"ee_pose"`` (the old path) a T
 control step for the simulator's end-effector controller (``policies.primitives.waypoints``)."""
 
 
+FAILURE_PRIMITIVES = ("pick", "place_on", "place_in", "put_down")
+"""The primitives whose failures can be injected (``failure_probs`` of every backend)."""
+INJECTED_FAILURES = ("pick", "place_on", "place_in")
+"""What a headroom failure rate applies to: grasps and placements. (A put-down that fails puts the
+cube down on the table all the same.)"""
+
+
+def checked_failure_probs(failure_probs: Optional[dict]) -> dict[str, float]:
+    """``failure_probs`` (primitive name -> probability that an applicable primitive fails, or
+    None) as a full dict over ``FAILURE_PRIMITIVES``; ``ValueError`` for an unknown name or a
+    probability outside [0, 1]."""
+    unknown = set(failure_probs or {}) - set(FAILURE_PRIMITIVES)
+    if unknown:
+        raise ValueError(f"failure_probs: unknown primitives {sorted(unknown)}; choose from {sorted(FAILURE_PRIMITIVES)}")
+    for name, p in (failure_probs or {}).items():
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"failure_probs[{name!r}] must lie in [0, 1], got {p}")
+    return {name: float((failure_probs or {}).get(name, 0.0)) for name in FAILURE_PRIMITIVES}
+
+
+def injected_failures(rate: float) -> dict[str, float]:
+    """``failure_probs`` of the stochastic-primitive setting: each grasp and placement fails
+    with probability ``rate``."""
+    return checked_failure_probs({name: rate for name in INJECTED_FAILURES})
+
+
+def failure_stream(seed: Optional[int]) -> np.random.Generator:
+    """The random stream that decides an episode's injected failures: a function of the episode
+    seed, separate from the scene's, the same in every backend (so a seed fails the same
+    primitives in the symbolic model and in a simulator, as long as the same actions run)."""
+    return np.random.default_rng([seed, 1]) if seed is not None else np.random.default_rng()
+
+
 class BackendNotAvailableError(RuntimeError):
     """Raised when a backend is named that this installation cannot provide yet."""
 

@@ -27,7 +27,7 @@ from typing import Any, Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.controller import PrimitiveController, PrimitiveResult
+from policies.core.controller import PrimitiveController, PrimitiveResult, checked_failure_probs, failure_stream
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, decode
 from policies.core.state import decode_state, encode_state
 from policies.core.tasks import EpisodeConfig, TaskSpec
@@ -65,14 +65,8 @@ class SymbolicPrimitiveController(PrimitiveController):
                  budgets: Optional[dict[str, int]] = None, record: bool = False):
         if record:
             raise ValueError("the symbolic backend records nothing (it has no native demo format)")
-        unknown = set(failure_probs or {}) - set(NOMINAL_STEPS)
-        if unknown:
-            raise ValueError(f"failure_probs: unknown primitives {sorted(unknown)}; choose from {sorted(NOMINAL_STEPS)}")
-        for name, p in (failure_probs or {}).items():
-            if not 0.0 <= p <= 1.0:
-                raise ValueError(f"failure_probs[{name!r}] must lie in [0, 1], got {p}")
         self.task = task
-        self.failure_probs = {name: float((failure_probs or {}).get(name, 0.0)) for name in NOMINAL_STEPS}
+        self.failure_probs = checked_failure_probs(failure_probs)
         self._rng = np.random.default_rng()
         self._config: Optional[EpisodeConfig] = None
         self._state: Optional[np.ndarray] = None
@@ -86,7 +80,7 @@ class SymbolicPrimitiveController(PrimitiveController):
         config = (options or {}).get("episode_config")
         config = self.task.sample_config(scene_rng) if config is None else self.task.checked_config(config)
         self._config = config
-        self._rng = np.random.default_rng([seed, 1])  # primitive failures: a stream of their own
+        self._rng = failure_stream(seed)
         self._state = self.task.initial_state(config, tcp_pos=REST_TCP, gripper_opening=OPEN_GRIPPER)
         return self.abstract_state()
 

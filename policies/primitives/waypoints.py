@@ -35,7 +35,13 @@ from typing import Callable, Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.controller import CONTROL_PATHS, PrimitiveController, PrimitiveResult
+from policies.core.controller import (
+    CONTROL_PATHS,
+    PrimitiveController,
+    PrimitiveResult,
+    checked_failure_probs,
+    failure_stream,
+)
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
 from policies.core.state import DecodedState, decode_state
 from policies.core.tasks import symbolic_state
@@ -100,17 +106,20 @@ class WaypointPrimitiveController(PrimitiveController):
 
     def _init_waypoints(
         self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state",
-        control: str = "joint",
+        control: str = "joint", failure_probs: Optional[dict[str, float]] = None,
     ) -> None:
         """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
         ``perception``: where the primitives read their target object's position, "state"
         (the simulator) or "camera" (:mod:`policies.primitives.perception`); ``control``: one of
-        ``CONTROL_PATHS``."""
+        ``CONTROL_PATHS``; ``failure_probs``: injected failures, per primitive name the
+        probability that an applicable one fails on purpose (none by default; see ``execute``)."""
         if perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
         if control not in CONTROL_PATHS:
             raise ValueError(f"control must be one of {CONTROL_PATHS}, got {control!r}")
         self.control = control
+        self.failure_probs = checked_failure_probs(failure_probs)
+        self._failures = failure_stream(None)
         self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}
         self.approach_policy: Optional[ApproachPolicy] = load_approach(approach)
         self.approach = "scripted" if self.approach_policy is None else "learned"
@@ -124,7 +133,9 @@ class WaypointPrimitiveController(PrimitiveController):
         self.on_control_step: Optional[Callable[[], None]] = None
         """Called after every control step (e.g. to grab video frames)."""
 
-    def _begin_episode(self) -> None:
+    def _begin_episode(self, seed: Optional[int] = None) -> None:
+        """``seed``: the episode's seed, which also decides its injected failures."""
+        self._failures = failure_stream(seed)
         self._gripper = OPEN
         self.rest_yaw = self._tcp_yaw()
         self._target = None
@@ -184,8 +195,12 @@ class WaypointPrimitiveController(PrimitiveController):
             return failure
         budget = self.budgets[action.primitive]
         self._budget_left = budget
+        # Injected failures (the stochastic-primitive setting), drawn as the symbolic backend
+        # draws them: a failed grasp closes nothing and lifts away empty ("grasp missed"), a
+        # failed placement puts the cube down on the table instead ("placement missed").
+        injected = bool(self._failures.random() < self.failure_probs[action.primitive])
         try:
-            reason = self._pick(action.target) if action.primitive == PICK else self._place(action)
+            reason = self._pick(action.target, injected) if action.primitive == PICK else self._place(action, injected)
         except _BudgetExhausted:
             reason = "step budget exhausted"
         except _PrimitiveFailure as failure:
@@ -226,7 +241,7 @@ class WaypointPrimitiveController(PrimitiveController):
 
         return max((first, first + np.pi / 2), key=score)
 
-    def _pick(self, cube: int) -> Optional[str]:
+    def _pick(self, cube: int, injected: bool = False) -> Optional[str]:
         s = self._query()
         target = self._object_position(cube, s)
         yaw = self._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})
@@ -239,7 +254,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self._approach_to(np.r_[target[:2], travel_z], yaw)
         self._approach_to(np.r_[target[:2], target[2] + self.PRE_GRASP_HEIGHT], yaw)
         self._move_to(target, yaw, tol=self.GRASP_TOL)
-        self._set_gripper(CLOSED, steps=self.CLOSE_STEPS)
+        self._set_gripper(OPEN if injected else CLOSED, steps=self.CLOSE_STEPS)
         if self._held() != cube:
             self._set_gripper(OPEN, steps=3)
             self._lift_to(travel_z, yaw)
@@ -249,19 +264,20 @@ class WaypointPrimitiveController(PrimitiveController):
             return "object dropped while lifting"
         return None
 
-    def _place(self, action: MacroAction) -> Optional[str]:
+    def _place(self, action: MacroAction, injected: bool = False) -> Optional[str]:
         s = self._query()
         held = s.held
         tcp_yaw = self._tcp_yaw()
         # Where the held cube sits relative to the TCP (it may have slipped while grasping).
         in_hand = s.cube_pos[held] - s.tcp_pos
         held_rel_yaw = float(s.cube_yaw[held]) - tcp_yaw  # modulo pi/2
-        if action.primitive == PLACE_ON:
+        primitive = PUT_DOWN if injected else action.primitive  # missed: down on the table, where put_down puts it
+        if primitive == PLACE_ON:
             support = self._object_position(action.target, s)
             centre = support + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = float(s.cube_yaw[action.target])
             expected = g.SUPPORT_ON_CUBE + action.target
-        elif action.primitive == PLACE_IN:
+        elif primitive == PLACE_IN:
             sx, sy = g.SLOT_XY[action.target]
             centre = np.array([sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = 0.0  # square to the bin's walls
@@ -274,7 +290,7 @@ class WaypointPrimitiveController(PrimitiveController):
             cube_yaw = float(s.cube_yaw[held])
             expected = g.SUPPORT_TABLE
         tcp_target = centre - in_hand
-        ignore = {held} | ({action.target} if action.primitive == PLACE_ON else set())
+        ignore = {held} | ({action.target} if primitive == PLACE_ON else set())
         yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
         travel_z = self._travel_height(s, holding=True)
         self._lift_to(travel_z, tcp_yaw, carrying=True)
@@ -285,7 +301,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
         self._wait_static(max_steps=10)
-        if symbolic_state(self.abstract_state()).supports[held] != expected:
+        if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
             return "placement missed"
         return None
 
