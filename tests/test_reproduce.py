@@ -25,13 +25,16 @@ def _tiny_plan(tmp_path):
                                tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
                                demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
-                               seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2)
+                               seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
+                               headroom=("held_out_goals", "failures30"))
 
 
 @pytest.mark.sim
 @pytest.mark.slow
 def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_path, monkeypatch):
     from dataclasses import replace
+
+    import h5py
 
     from demos import collect as collect_module
     from policies.evaluation import runner as evaluate
@@ -43,7 +46,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     r = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False)
     # the data: the base mix and one dataset per robustness point, demonstrations in the native format
-    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_noise50"]
+    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_failures30", "maniskill_noise50",
+                                     "maniskill_seen_goals"]
     assert r["datasets"]["maniskill_expert50"]["expert_share"] == 0.5 and r["datasets"]["maniskill_noise50"]["noise"] == 0.5
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_noise50.h5").exists()
     # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
@@ -64,6 +68,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                 results.FRESH_BASE_SEED}
         assert seeded["summary"][c.key]["both"]["success"]["seeds"] == 2
         assert seeded["sampled"][c.key]["both"]["success"]["seeds"] == 2
+        assert seeded["symbolic"][c.key]["both"]["success"]["seeds"] == 2  # the same checkpoints in the symbolic backend
     assert {e["key"].get("temperature") for e in r["evaluations"] if e["setting"] == "seeded_sampled"} == {1.0}
     assert r["runs"]["seeded_bc_c1"]["config"]["steps"] == 1  # a third of 4 steps, rounded
     assert r["runs"]["seeded_filtered_bc_c1"]["config"]["filter_fraction"] == 0.25
@@ -71,6 +76,22 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert r["runs"]["seeded_hac_offline_detour_c0"]["config"]["reward"] == "detour"
     assert set(seeded["planner"]) == {"stack", "sort"} and seeded["planner"]["stack"]["episodes"] == 1
     assert seeded["paired"]["against"] != "goal_pel"
+    # the settings with headroom: every contender's chosen candidate on the setting's data and evaluation
+    assert list(r["headroom"]) == ["held_out_goals", "failures30"]
+    held, failing = r["headroom"]["held_out_goals"], r["headroom"]["failures30"]
+    assert r["datasets"]["maniskill_seen_goals"]["goals"] == "seen" and r["datasets"]["maniskill_failures30"]["failure_rate"] == 0.3
+    assert json.loads(h5py.File(tmp_path / "data" / "demos" / "robustness" / "stack_maniskill_failures30.h5")
+                      .attrs["dthrl"])["failure_rate"] == 0.3
+    for key, h in (("held_out_goals", held), ("failures30", failing)):
+        assert list(h["summary"]) == [c.key for c in contenders]
+        for c in contenders:
+            chosen = seeded["chosen"][c.key]
+            assert h["runs"][c.key] == [f"{key}_{chosen}"]  # the main tuning's choice, not retuned
+            run = r["runs"][h["runs"][c.key][0]]
+            assert run["dataset"].endswith(f"{h['dataset']}.h5") and run["config"] == r["runs"][chosen]["config"]
+    held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
+    assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
+    assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
     online = r["runs"]["maniskill_hac_online"]
     assert online["env_steps"] == 4 and online["control_steps"] > 0 and [h["step"] for h in online["history"]] == [4]
     assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
@@ -86,9 +107,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "HAC online (one training seed",
                  "Paired by training seed", "sampled at temperature 1",
                  "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
-                 "| ManiSkill | robosuite | stack |", "not installed"):
+                 "| ManiSkill | robosuite | stack |", "not installed", "### Held-out goals",
+                 "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill"):
         assert line in text, line
-    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness"):
+    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom"):
         assert f"figures/{figure}.png" in text
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())

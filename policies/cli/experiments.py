@@ -42,6 +42,30 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import shlex
+    import sys
+
+    from policies.experiments.reproduce import ResultsPlan
+    from policies.experiments.reproduce.pipeline import run_comparison
+
+    plan = ResultsPlan.quick() if args.quick else ResultsPlan()
+    for name in ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers"):
+        if getattr(args, name) is not None:
+            setattr(plan, name, getattr(args, name))
+    if args.data_dir is not None:
+        plan.data_dir = args.data_dir
+    plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
+    runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
+    out = args.out or os.path.join(runs, "COMPARISON.md")
+    contenders = args.contenders.split(",") if args.contenders else None
+    r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
+                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
+          f"{r['seconds'] / 60:.1f} min)")
+    return 0
+
+
 def add_parsers(sub) -> None:
     from policies.methods.mtgc_dt import TrainConfig
 
@@ -79,3 +103,24 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)
 
+
+    from policies.experiments.reproduce.plan import ResultsPlan
+    from policies.experiments.reproduce.seeded import contenders
+
+    p = sub.add_parser("compare", help="only the fair comparison of reproduce: chosen contenders, tuned alike, "
+                                       "several training seeds, fresh ManiSkill seeds, and settings with headroom")
+    p.add_argument("--contenders", default=None,
+                   help=f"comma-separated, default all: {','.join(c.key for c in contenders())}")
+    p.add_argument("--headroom", default="", help="comma-separated settings with headroom (default none): "
+                                                  f"{','.join(ResultsPlan().headroom)}")
+    p.add_argument("--training-seeds", type=positive_int, default=None, help="main comparison (default 5)")
+    p.add_argument("--headroom-seeds", type=positive_int, default=None, help="settings with headroom (default 5)")
+    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (10)")
+    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (5)")
+    p.add_argument("--workers", type=positive_int, default=None, help="simulator processes (2)")
+    p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
+    p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")
+    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
+    p.add_argument("--out", default=None, help="the report (default RUNS/COMPARISON.md, with its figures and JSON beside it)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_compare)

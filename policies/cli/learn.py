@@ -91,7 +91,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
                             base_seed=args.seed, workers=args.workers, progress=not args.no_progress,
-                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature)
+                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature, goals=args.goals)
         for t in tasks
     ]
     if args.json:
@@ -159,6 +159,9 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
     p.add_argument("--temperature", type=float, default=0.0,
                    help="0: greedy actions (default); T > 0: sample from softmax(scores / T), the paper's T = 1")
+    p.add_argument("--goals", choices=["seen", "held_out"], default=None,
+                   help="only episodes whose goal is in this split (the held-out-goal setting, policies.data.subsets): "
+                        "run k takes the first seeds from seed+1000k on with such a goal")
     p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
     p.add_argument("--video-episodes", type=positive_int, default=2, help="episodes per task with --video")
     add_primitive_args(p)

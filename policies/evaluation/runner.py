@@ -1,6 +1,7 @@
 """Running a high-level policy in either simulator (``dthrl eval``): episodes, seeds, worker
-processes, learning-curve evaluations. Run k, episode i uses simulator seed ``base + 1000 k + i``;
-the metrics are ``policies.evaluation.metrics``'.
+processes, learning-curve evaluations. Run k, episode i uses simulator seed ``base + 1000 k + i``
+(with a goal split, the i-th seed from ``base + 1000 k`` on whose goal is in the split:
+``episode_seeds``); the metrics are ``policies.evaluation.metrics``'.
 """
 
 from __future__ import annotations
@@ -14,6 +15,32 @@ import torch
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
 from policies.models.policy import MacroPolicy, greedy_policy, with_temperature
+
+
+def episode_seeds(task: str, seeds: int, episodes: int, base_seed: int, goals: Optional[str] = None) -> list[list[int]]:
+    """Per run k, its ``episodes`` simulator seeds: ``base + 1000 k + i``, or with ``goals``
+    ("seen" | "held_out", ``policies.data.subsets``) the first ``episodes`` seeds from
+    ``base + 1000 k`` on whose sampled goal lies in that split (read in the symbolic backend,
+    which samples every seed's scene as the simulators do)."""
+    if goals is None:
+        return [[base_seed + 1000 * k + i for i in range(episodes)] for k in range(seeds)]
+    from policies.core.controller import make_controller
+    from policies.core.state import decode_state
+    from policies.data.subsets import check_split, goal_split
+
+    check_split(goals)
+    if episodes > 1000:
+        raise ValueError("at most 1000 episodes per run with a goal split")
+    model = make_controller("symbolic", task)
+    out = []
+    for k in range(seeds):
+        run, seed = [], base_seed + 1000 * k
+        while len(run) < episodes:
+            if goal_split(task, decode_state(model.reset(seed=seed)).goal_supports) == goals:
+                run.append(seed)
+            seed += 1
+        out.append(run)
+    return out
 
 
 def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
@@ -47,8 +74,10 @@ def evaluate_policy(
     progress: bool = True,
     env=None,
     controller_kwargs: Optional[dict] = None,
+    goals: Optional[str] = None,
 ) -> TaskReport:
-    """Evaluate ``policy`` on ``task`` in ``backend``: ``seeds`` runs of ``episodes`` episodes.
+    """Evaluate ``policy`` on ``task`` in ``backend``: ``seeds`` runs of ``episodes`` episodes
+    (``episode_seeds``; ``goals``: only goals of that split).
     ``controller_kwargs`` go to the primitive controller (e.g. ``approach``, ``perception``)."""
     import gymnasium as gym
     from tqdm import tqdm
@@ -62,10 +91,10 @@ def evaluate_policy(
     start = time.perf_counter()
     bar = tqdm(total=episodes * seeds, desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
     try:
-        for k in range(seeds):
+        for run_seeds in episode_seeds(task, seeds, episodes, base_seed, goals):
             run = []
-            for i in range(episodes):
-                run.append(run_policy_episode(env, policy, base_seed + 1000 * k + i))
+            for seed in run_seeds:
+                run.append(run_policy_episode(env, policy, seed))
                 bar.update()
             runs.append(run)
             bar.set_postfix(success=f"{np.mean([o.success for r in runs for o in r]):.0%}", refresh=False)
@@ -150,10 +179,11 @@ def evaluate_checkpoint(
     progress: bool = True,
     controller_kwargs: Optional[dict] = None,
     temperature: float = 0.0,
+    goals: Optional[str] = None,
 ) -> TaskReport:
     """:func:`evaluate_policy` for a checkpoint file, over ``workers`` processes (same seeds,
     same result whatever the worker count: every episode is a function of its seed); actions
-    greedy, or sampled at ``temperature``."""
+    greedy, or sampled at ``temperature``; ``goals``: only goals of that split."""
     controller_kwargs = dict(controller_kwargs or {})
     import multiprocessing as mp
 
@@ -161,9 +191,9 @@ def evaluate_checkpoint(
 
     if workers <= 1:
         return evaluate_policy(load_macro_policy(checkpoint, temperature), task, backend, episodes, seeds, base_seed,
-                               progress, controller_kwargs=controller_kwargs)
+                               progress, controller_kwargs=controller_kwargs, goals=goals)
     load_macro_policy(checkpoint, temperature)  # fail here, with a clear message, not in every worker
-    jobs = [(k, base_seed + 1000 * k + i) for k in range(seeds) for i in range(episodes)]
+    jobs = [(k, seed) for k, run in enumerate(episode_seeds(task, seeds, episodes, base_seed, goals)) for seed in run]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()
     with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker,

@@ -23,13 +23,17 @@ dataset, an evaluation only for the same checkpoint bytes and settings):
    ``seeded_tune_episodes`` tuning episodes per task, the chosen one trained with
    ``training_seeds`` seeds, each evaluated on fresh seeds; means with 95 % bootstrap intervals over
    training seeds, and ``goal_pel`` paired against the best other contender.
+3b. **Settings with headroom** (``plan.headroom_settings``): every contender's chosen candidate
+   retrained with ``headroom_seeds`` seeds on held-out goals (evaluated only on unseen goals),
+   with injected grasp/placement failures at 10 % and 30 % (data and evaluation), on 20 and 50
+   episodes per task, and with no expert episodes; the planner on the same episodes.
 4. **HAC online** in ManiSkill (its environment-step budget ``hac_env_steps`` macro steps, one
    run with a learning curve), evaluated on the comparison's fresh seeds.
 5. **Robustness**: ``goal_pel`` trained on datasets with a lower or higher expert share
    (``expert_fractions``) and with macro-action noise (``noises``), evaluated ``seeds`` x ``comparison_episodes``.
 6. The peer benchmark (``policies.experiments.model_bench``) when ``transformers`` is installed.
 7. ``RESULTS.md`` and the figures ``learning_curves.png`` (MTGC-DT variants), ``dthrl_vs_hac.png``,
-   ``comparison.png`` and ``robustness.png``.
+   ``comparison.png``, ``headroom.png`` (success per setting) and ``robustness.png``.
 
 The package: ``plan`` (what runs: sizes, datasets, runs), ``seeded`` (the main comparison's
 contenders and protocol), ``pipeline`` (collecting, training, evaluating, all cached;

@@ -126,6 +126,39 @@ def plot_comparison(results: dict, path: str) -> Optional[str]:
     return _save_figure(fig, path)
 
 
+def plot_headroom(results: dict, path: str) -> Optional[str]:
+    """Success per setting (main comparison, then each headroom setting) and contender, both
+    tasks averaged, mean over training seeds with the 95 % bootstrap interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    seeded, headroom = results.get("seeded") or {}, results.get("headroom") or {}
+    if not seeded.get("summary") or not headroom:
+        return None
+    settings = [("main", seeded["summary"])] + [(h["title"], h["summary"]) for h in headroom.values()]
+    keys = list(seeded["summary"])
+    fig, ax = plt.subplots(figsize=(13, 4.8))
+    width = 0.8 / len(keys)
+    cmap = plt.get_cmap("tab20")
+    for j, key in enumerate(keys):
+        cis = [summary[key]["both"]["success"] for _, summary in settings]
+        means = np.array([100 * c["mean"] for c in cis])
+        err = np.array([[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]])
+        ax.bar(np.arange(len(settings)) + (j - 0.5 * (len(keys) - 1)) * width, means, width, yerr=err, capsize=1.5,
+               color=cmap(j % 20), label=seeded["labels"][key].replace("MTGC-DT ", "").replace("`", ""))
+    ax.set_xticks(np.arange(len(settings)))
+    ax.set_xticklabels([t for t, _ in settings], fontsize=8)
+    ax.set_ylabel("success, both tasks (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=6, ncol=4, loc="lower left")
+    ax.set_title("Success per setting: mean over training seeds, 95 % bootstrap interval (ManiSkill)")
+    return _save_figure(fig, path)
+
+
 def plot_robustness(results: dict, path: str) -> Optional[str]:
     """goal_pel's success and mean macro steps as the expert share falls and the noise rises."""
     import matplotlib

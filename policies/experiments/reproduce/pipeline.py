@@ -16,20 +16,33 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Optional
 
-from policies.experiments.reproduce.figures import plot_comparison, plot_dthrl_vs_hac, plot_learning_curves, plot_robustness
+from policies.experiments.reproduce.figures import (
+    plot_comparison,
+    plot_dthrl_vs_hac,
+    plot_headroom,
+    plot_learning_curves,
+    plot_robustness,
+)
 from policies.experiments.reproduce.plan import (
+    EVAL_OPTIONS,
     TASK_ORDER,
     DataSpec,
     ResultsPlan,
     RunSpec,
     demo_path,
+    headroom_settings,
     plan_datasets,
     plan_evaluations,
     plan_runs,
     run_config,
 )
-from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
-from policies.experiments.reproduce.seeded import run_seeded_comparison
+from policies.experiments.reproduce.report import (
+    machine_description,
+    software_description,
+    write_comparison_markdown,
+    write_markdown,
+)
+from policies.experiments.reproduce.seeded import run_headroom_setting, run_seeded_comparison
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
 
@@ -45,7 +58,7 @@ def _collection(spec: DataSpec, task: str, plan: ResultsPlan):
     from demos.collect import CollectionSpec
 
     return CollectionSpec(task, spec.backend, episodes=plan.demo_episodes, expert_fraction=spec.expert_fraction,
-                          noise=spec.noise, seed=0)
+                          noise=spec.noise, seed=0, failure_rate=spec.failure_rate)
 
 
 def _check_demo_file(path: str, wanted) -> None:
@@ -53,17 +66,28 @@ def _check_demo_file(path: str, wanted) -> None:
 
     with h5py.File(path, "r") as f:
         recorded = json.loads(f.attrs["dthrl"]) if "dthrl" in f.attrs else {}
-    differ = sorted(k for k, v in asdict(wanted).items() if recorded.get(k) != v)
+    defaults = asdict(type(wanted)(wanted.task))  # a setting recorded before it existed had its default
+    differ = sorted(k for k, v in asdict(wanted).items() if recorded.get(k, defaults[k]) != v)
     if differ:
         raise ValueError(f"{path} was recorded with other settings ({', '.join(differ)}); move it away to collect "
                          "the demonstrations this run needs")
 
 
-def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool) -> str:
-    """The training dataset of ``spec`` (path), collecting and converting only what is missing."""
+def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool,
+                   sources: Optional[dict] = None) -> str:
+    """The training dataset of ``spec`` (path), collecting and converting only what is missing; a
+    subset (``spec.source``) is cut from the dataset ``sources[spec.source]``."""
     from demos.collect import collect
     from demos.convert import to_dataset
 
+    if spec.source:
+        from policies.data.subsets import write_subset
+
+        source = (sources or {})[spec.source]
+        out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
+        if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(source):
+            write_subset(source, out, per_task=spec.per_task, goals=spec.goals)
+        return out
     demos = []
     for task in TASK_ORDER:
         path, wanted = demo_path(spec, task, data_dir), _collection(spec, task, plan)
@@ -118,7 +142,21 @@ def _eval_path(runs_dir: str, run: str, backend: str, task: str, plan: ResultsPl
     suffix = "" if plan.eval_size(setting) == plan.eval_size("final") else f"__{seeds}x{episodes}_{base}"
     if setting in SAMPLED_SETTINGS:
         suffix += f"__T{SAMPLED_SETTINGS[setting]:g}"
+    suffix += _options_suffix(setting)
     return os.path.join(runs_dir, "eval", f"{run}__{backend}__{task}{suffix}.json")
+
+
+def _options_suffix(setting: str) -> str:
+    return "".join(f"__{k}_{v}" for k, v in sorted(EVAL_OPTIONS.get(setting, {}).items()))
+
+
+def _eval_options(setting: str) -> tuple[Optional[str], dict]:
+    """(goal split, controller kwargs) of an evaluation setting (``plan.EVAL_OPTIONS``)."""
+    from policies.core.controller import injected_failures
+
+    options = EVAL_OPTIONS.get(setting, {})
+    rate = options.get("failure_rate", 0.0)
+    return options.get("goals"), ({"failure_probs": injected_failures(rate)} if rate else {})
 
 
 def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, path: str, progress: bool,
@@ -131,6 +169,8 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
            "episodes": episodes, "seeds": seeds, "base_seed": base_seed}
     if temperature:
         key["temperature"] = temperature
+    key.update(EVAL_OPTIONS.get(setting, {}))
+    goals, controller_kwargs = _eval_options(setting)
     if os.path.exists(path):
         with open(path) as f:
             cached = json.load(f)
@@ -140,7 +180,8 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
     # a worker pool costs more to start (a simulator per process) than it saves on a handful of episodes
     workers = plan.workers if seeds * episodes > SMALL_EVALUATION else 1
     report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
-                                 workers=workers, progress=progress, temperature=temperature)
+                                 workers=workers, progress=progress, temperature=temperature, goals=goals,
+                                 controller_kwargs=controller_kwargs)
     entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
     _write_json(path, entry)
     return entry
@@ -204,15 +245,18 @@ class _Collector:
         """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes (run k,
         episode i: seed base + 1000 k + i), its report as a dict (cached)."""
         from policies.core.expert import run_expert
+        from policies.evaluation.runner import episode_seeds
 
         count, episodes, base = self.plan.eval_size(setting)
-        path = os.path.join(self.runs_dir, "eval", f"planner__maniskill__{task}__{count}x{episodes}_{base}.json")
+        path = os.path.join(self.runs_dir, "eval", f"planner__maniskill__{task}__{count}x{episodes}_{base}"
+                                                   f"{_options_suffix(setting)}.json")
         if os.path.exists(path):
             with open(path) as f:
                 return json.load(f)
-        seeds = [base + 1000 * k + i for k in range(count) for i in range(episodes)]
+        goals, controller_kwargs = _eval_options(setting)
+        seeds = [s for run in episode_seeds(task, count, episodes, base, goals) for s in run]
         report, _ = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
-                               workers=self.plan.workers if len(seeds) > SMALL_EVALUATION else 1)
+                               workers=self.plan.workers if len(seeds) > SMALL_EVALUATION else 1, **controller_kwargs)
         _write_json(path, report.to_dict())
         return report.to_dict()
 
@@ -251,6 +295,12 @@ def run_reproduce(
 
     # 3-4. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
     seeded = run_seeded_comparison(c, plan, progress)
+
+    # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
+    headroom = {}
+    for setting in headroom_settings(plan):
+        datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, progress, datasets)
+        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
     online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True)  # one run, with its learning curve
     c.train(online)
     c.evaluate(online.name, "maniskill", "seeded")
@@ -266,18 +316,19 @@ def run_reproduce(
 
     bench_result = _cached_bench(datasets["maniskill"], os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
     data_summary = {}
-    for spec in data_specs:
+    for spec in data_specs + [s.data for s in headroom_settings(plan)]:
         d = load_dataset(datasets[spec.name])
         data_summary[spec.name] = {
             "path": datasets[spec.name], "backend": spec.backend, "expert_fraction": spec.expert_fraction,
-            "noise": spec.noise, "episodes": len(d), "macro_steps": int(d.length.sum()),
+            "noise": spec.noise, "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
+            "goals": spec.goals, "episodes": len(d), "macro_steps": int(d.length.sum()),
             "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
         }
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
         "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
-        "seeded": seeded, "robustness": robustness,
+        "seeded": seeded, "headroom": headroom, "robustness": robustness,
         "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     with open(os.path.join(runs_dir, "results.json"), "w") as f:
@@ -287,7 +338,54 @@ def run_reproduce(
         "learning_curves": plot_learning_curves(c.trained, os.path.join(figures_dir, "learning_curves.png")),
         "dthrl_vs_hac": plot_dthrl_vs_hac(results, os.path.join(figures_dir, "dthrl_vs_hac.png")),
         "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
+        "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "robustness": plot_robustness(results, os.path.join(figures_dir, "robustness.png")),
     }
     write_markdown(results, out, figures)
+    return results
+
+
+def run_comparison(
+    out: str,
+    runs_dir: str = "runs/results",
+    plan: Optional[ResultsPlan] = None,
+    contenders: Optional[list[str]] = None,
+    progress: bool = True,
+    command: str = "dthrl compare",
+) -> dict:
+    """The main comparison (``seeded``) of ``contenders`` (None: all) and the settings with
+    headroom ``plan.headroom``, nothing else of reproduce: the same cached pieces in the same
+    ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` with
+    ``comparison.png`` and ``headroom.png`` beside it."""
+    from policies.data.dataset import load_dataset
+
+    plan = plan or ResultsPlan()
+    data_dir = plan.data_dir or runs_dir
+    started = time.perf_counter()
+    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
+    base = DataSpec("maniskill", "maniskill")
+    datasets = {base.name: ensure_dataset(base, plan, data_dir, progress)}
+    c = _Collector(plan, runs_dir, datasets, progress)
+    seeded = run_seeded_comparison(c, plan, progress, keys=contenders)
+    headroom, specs = {}, [base]
+    for setting in headroom_settings(plan):
+        datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, progress, datasets)
+        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
+        specs.append(setting.data)
+    data_summary = {}
+    for spec in specs:
+        d = load_dataset(datasets[spec.name])
+        data_summary[spec.name] = {"path": datasets[spec.name], "episodes": len(d), "macro_steps": int(d.length.sum()),
+                                   "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean())}
+    results = {
+        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
+        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
+        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "seeded": seeded,
+        "headroom": headroom, "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
+    }
+    _write_json(os.path.splitext(out)[0] + ".json", results)
+    folder = os.path.dirname(os.path.abspath(out))
+    figures = {"comparison": plot_comparison(results, os.path.join(folder, "comparison.png")),
+               "headroom": plot_headroom(results, os.path.join(folder, "headroom.png"))}
+    write_comparison_markdown(results, out, figures)
     return results

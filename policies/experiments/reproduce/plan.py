@@ -18,6 +18,17 @@ BASE_EXPERT_FRACTION = 0.05
 TUNE_BASE_SEED = 900_000
 FRESH_BASE_SEED = 3_000_000
 """First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
+FAILURE_RATES = (0.1, 0.3)
+"""The stochastic-primitive settings: grasps and placements fail at these rates (``dthrl collect
+--failure-rate``), in the data and in the evaluation alike."""
+LOW_DATA = (20, 50)
+"""The low-data settings: the first this many episodes per task of the base dataset."""
+EVAL_OPTIONS: dict[str, dict] = {
+    "seeded_held_out": {"goals": "held_out"},
+    **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
+}
+"""Evaluation settings of the headroom sections: the ``seeded`` sizes and fresh seeds, with
+only held-out goals (``policies.data.subsets``) or with injected primitive failures."""
 
 
 @dataclass
@@ -78,10 +89,17 @@ class ResultsPlan:
         return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
                    tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2,
                    demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
-                   seeded_tune_episodes=10, data_dir=None)
+                   seeded_tune_episodes=10, data_dir=None, headroom_seeds=1)
+
+    headroom_seeds: int = 5
+    """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
+    headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "data50", "no_expert")
+    """Which settings with headroom run (``headroom_settings``' keys)."""
 
     def eval_size(self, setting: str) -> tuple[int, int, int]:
         """(seeds, episodes per seed, first seed) of an evaluation setting."""
+        if setting in EVAL_OPTIONS:
+            setting = "seeded"
         return {"final": (self.seeds, self.episodes, self.base_seed),
                 "compare": (self.seeds, self.comparison_episodes, self.base_seed),
                 "tune": (1, self.tune_episodes, TUNE_BASE_SEED),
@@ -94,16 +112,22 @@ class ResultsPlan:
 
 @dataclass(frozen=True)
 class DataSpec:
-    """One training dataset: both tasks' demonstrations in ``backend`` with this mix."""
+    """One training dataset: both tasks' demonstrations in ``backend`` with this mix (and
+    ``failure_rate`` injected primitive failures), or with ``source`` the subset of that dataset
+    (``policies.data.subsets``: the first ``per_task`` episodes per task, the goals of split ``goals``)."""
 
     name: str
     backend: str
     expert_fraction: float = BASE_EXPERT_FRACTION
     noise: float = 0.0
+    failure_rate: float = 0.0
+    source: str = ""
+    per_task: Optional[int] = None
+    goals: Optional[str] = None
 
     @property
     def label(self) -> str:
-        """The robustness label ('expert20', 'noise10'), '' for the base mix."""
+        """The robustness label ('expert20', 'noise10', 'failures10', 'seen_goals'), '' for the base mix."""
         return self.name[len(self.backend) + 1:]
 
 
@@ -116,6 +140,40 @@ def plan_datasets(plan: ResultsPlan, have_robosuite: bool) -> list[DataSpec]:
     specs += [DataSpec(f"maniskill_expert{_pct(f)}", "maniskill", expert_fraction=f)
               for f in plan.expert_fractions if f != BASE_EXPERT_FRACTION]
     return specs + [DataSpec(f"maniskill_noise{_pct(n)}", "maniskill", noise=n) for n in plan.noises if n != 0.0]
+
+
+@dataclass(frozen=True)
+class Headroom:
+    """One setting with headroom: every contender trained on ``data``, evaluated at ``evaluation``."""
+
+    key: str
+    title: str
+    what: str
+    data: DataSpec
+    evaluation: str = "seeded"
+
+
+def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
+    """The four settings of the results issue, in order: held-out goals, stochastic primitives,
+    low data, no expert episodes."""
+    out = [Headroom("held_out_goals", "Held-out goals",
+                    "trained without 2 of the 6 stacking orders and a third of the sorting goals; evaluated only on those",
+                    DataSpec("maniskill_seen_goals", "maniskill", source="maniskill", goals="seen"), "seeded_held_out")]
+    for rate in FAILURE_RATES:
+        out.append(Headroom(f"failures{_pct(rate)}", f"Stochastic primitives ({rate:.0%})",
+                            f"every grasp and placement fails at {rate:.0%} (a missed grasp; the cube put down on the table), "
+                            "in the data and in the evaluation",
+                            DataSpec(f"maniskill_failures{_pct(rate)}", "maniskill", failure_rate=rate),
+                            f"seeded_failures{_pct(rate)}"))
+    for n in LOW_DATA:
+        if n < plan.demo_episodes:
+            out.append(Headroom(f"data{n}", f"Low data ({n} episodes per task)",
+                                f"the first {n} episodes per task of the base dataset",
+                                DataSpec(f"maniskill_data{n}", "maniskill", source="maniskill", per_task=n)))
+    out.append(Headroom("no_expert", "No expert episodes (0 %)", "the base mix without its expert share: 25 % "
+                        "expert with detours, 75 % random exploration",
+                        DataSpec("maniskill_expert00", "maniskill", expert_fraction=0.0)))
+    return [h for h in out if h.key in plan.headroom]
 
 
 def demo_path(spec: DataSpec, task: str, data_dir: str) -> str:

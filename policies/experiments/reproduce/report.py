@@ -140,6 +140,18 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
             lines.append(f"| {seeded['labels'][key]} | {_ci(summary['stack']['success'])} | "
                          f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
                          f"{summary['both']['failures']} |")
+    if seeded.get("symbolic"):
+        lines += ["", "### The symbolic backend against ManiSkill (same checkpoints, same episode seeds, greedy)", "",
+                  "The tuning above runs in the symbolic backend; this is how far it agrees with ManiSkill. An "
+                  "interval that does not contain the other backend's mean is marked *.", "",
+                  "| method | stack ManiSkill | stack symbolic | sort ManiSkill | sort symbolic |", "|---|---|---|---|---|"]
+        for key, summary in seeded["symbolic"].items():
+            cells = []
+            for task in TASK_ORDER:
+                real, sym = seeded["summary"][key][task]["success"], summary[task]["success"]
+                apart = not (sym["low"] <= real["mean"] <= sym["high"] or real["low"] <= sym["mean"] <= real["high"])
+                cells += [_ci(real), _ci(sym) + (" *" if apart else "")]
+            lines.append(f"| {seeded['labels'][key]} | " + " | ".join(cells) + " |")
     lines += ["", "### Tuning of the main comparison (two candidates per contender, seed 0)", "",
               "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",
               "|---|---|---|---|---|---|"]
@@ -151,6 +163,72 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
                              f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
                              f"{'yes' if name == t['chosen'] else ''} |")
     return lines
+
+
+def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
+    """One section per setting with headroom (``plan.headroom_settings``), every contender."""
+    headroom, seeded, plan = results.get("headroom") or {}, results["seeded"], results["plan"]
+    if not headroom:
+        return []
+    lines = ["", "## Settings with headroom", "",
+             f"Each contender keeps the configuration its main-comparison tuning chose (nothing retuned), trains on "
+             f"the setting's ManiSkill dataset with seeds 0...{plan['headroom_seeds'] - 1} and is evaluated greedy in "
+             f"ManiSkill on {plan['seeded_eval_seeds']} x {plan['seeded_eval_episodes']} fresh episodes per task and "
+             "seed (the main comparison's seeds, or with held-out goals the first such seeds from each run's base on). "
+             "Mean over training seeds [95 % bootstrap interval]."]
+    lines += _figure_link(figures.get("headroom"), out, "success per setting")
+    for key, h in headroom.items():
+        d = results["datasets"].get(h["dataset"], {})
+        lines += ["", f"### {h['title']}", "", f"{h['what'][0].upper()}{h['what'][1:]}. Dataset `{h['dataset']}`: "
+                  f"{d.get('episodes', '?')} episodes, {100 * d.get('success_rate', 0):.1f} % successful, "
+                  f"{100 * d.get('expert_share', 0):.1f} % expert.", "",
+                  "| method | information | stack success % | sort success % | failures ending in a loop |",
+                  "|---|---|---|---|---|"]
+        for c, summary in h["summary"].items():
+            lines.append(f"| {seeded['labels'][c]} | {seeded['information'][c]} | {_ci(summary['stack']['success'])} | "
+                         f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
+                         f"{summary['both']['failures']} |")
+        planner = h.get("planner") or {}
+        if planner:
+            lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
+                         f"{100 * planner['sort']['success_rate']:.1f} | |")
+        paired = h.get("paired")
+        if paired:
+            lines += ["", f"Paired by training seed: `goal_pel` minus {seeded['labels'][paired['against']]} = "
+                          f"{_ci(paired['difference'])} points."]
+    return lines
+
+
+def _write_lines(lines: list[str], out: str) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    tmp = out + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(tmp, out)
+
+
+def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
+    """``dthrl compare``'s report: the main comparison of the chosen contenders and the chosen
+    settings with headroom, with the machine, the data and the compute."""
+    runs, evals = results["runs"], results["evaluations"]
+    lines = [
+        "# The fair comparison (`dthrl compare`)",
+        "",
+        f"Generated {results['generated']} by `{results['command']}` on {results['machine']} ({results['software']}); "
+        f"{results['seconds'] / 60:.1f} min wall, training {sum(r['seconds'] for r in runs.values()) / 60:.1f} min, "
+        f"evaluation {sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they "
+        "took when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
+        "agrees statistically.",
+        "",
+        "| training dataset | episodes | macro steps | expert share | success in the data |",
+        "|---|---|---|---|---|",
+    ]
+    for d in results["datasets"].values():
+        lines.append(f"| `{d['path']}` | {d['episodes']} | {d['macro_steps']} | {100 * d['expert_share']:.1f} % | "
+                     f"{100 * d['success_rate']:.1f} % |")
+    lines += seeded_section(results, out, figures)
+    lines += headroom_section(results, out, figures)
+    _write_lines(lines, out)
 
 
 def write_markdown(results: dict, out: str, figures: dict) -> None:
@@ -200,6 +278,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
         "min(1, optimal/steps) (docs/mtgc_dt.md).",
     ]
     lines += seeded_section(results, out, figures)
+    lines += headroom_section(results, out, figures)
     lines += [
         "",
         f"## Ablations (trained on ManiSkill data, evaluated in ManiSkill, {plan['seeds']} seeds x {plan['episodes']} "
@@ -285,8 +364,4 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
                 f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
                 f"{m['train']['macro_steps_per_second']:,.0f} | {vs} | {m['latency']['median_ms']:.2f} "
                 f"({m['latency']['p95_ms']:.2f}) | {act} |")
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    tmp = out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(tmp, out)
+    _write_lines(lines, out)

@@ -11,7 +11,7 @@ Protocol (``run_seeded_comparison``):
 2. **Training seeds**: the chosen candidate is trained with seeds 0 .. ``plan.training_seeds`` - 1
    (seed 0 is the tuning run itself).
 3. **Evaluation** of every training seed in ManiSkill, greedy and sampling at temperature 1 (the
-   paper's rule), on the fresh seeds ``plan.FRESH_BASE_SEED`` +
+   paper's rule), and greedy in the symbolic backend (how far the screening tool agrees), on the fresh seeds ``plan.FRESH_BASE_SEED`` +
    1000 k + i (``plan.seeded_eval_seeds`` x ``plan.seeded_eval_episodes`` per task), never used for
    tuning nor by any earlier table; the planner (the BFS expert) on the same episodes is the upper bound.
 4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
@@ -117,13 +117,25 @@ def summarize_contender(reports_by_seed: list[list[dict]]) -> dict:
     return out
 
 
-def run_seeded_comparison(collector, plan, progress: bool = True) -> dict:
+def chosen_contenders(keys=None) -> list[Contender]:
+    """The contenders named by ``keys`` (None: all), in the table's order; ValueError for an unknown key."""
+    every = contenders()
+    if keys is None:
+        return every
+    unknown = sorted(set(keys) - {c.key for c in every})
+    if unknown:
+        raise ValueError(f"unknown contenders {unknown}; choose from {', '.join(c.key for c in every)}")
+    return [c for c in every if c.key in keys]
+
+
+def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> dict:
     """Steps 1-4 of the module docstring with ``collector`` (the pipeline's ``_Collector``: its
     ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
     Returns the ``results["seeded"]`` dict: tuning, chosen, per-seed runs, summaries, planner and
-    paired test."""
-    out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "labels": {}, "information": {}}
-    for c in contenders():
+    paired test; ``keys``: only these contenders (``chosen_contenders``)."""
+    out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "symbolic": {}, "labels": {},
+                 "information": {}}
+    for c in chosen_contenders(keys):
         tune = {}
         for spec in c.candidates:
             collector.train(spec)
@@ -131,15 +143,17 @@ def run_seeded_comparison(collector, plan, progress: bool = True) -> dict:
         best = max(c.candidates, key=lambda s: (sum(r["success_rate_mean"] for r in tune[s.name]),
                                                 -c.candidates.index(s)))
         runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
-        reports, sampled = [], []
+        reports, sampled, symbolic = [], [], []
         for seed, name in enumerate(runs):
             collector.train(seeded_spec(best, seed))
             reports.append(collector.evaluate(name, "maniskill", "seeded"))
             sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
+            symbolic.append(collector.evaluate(name, TUNE_BACKEND, "seeded"))  # the screening tool's agreement
         out["tuning"][c.key] = {"candidates": [s.name for s in c.candidates], "chosen": best.name}
         out["chosen"][c.key], out["runs"][c.key] = best.name, runs
         out["summary"][c.key] = summarize_contender(reports)
         out["sampled"][c.key] = summarize_contender(sampled)
+        out["symbolic"][c.key] = summarize_contender(symbolic)
         out["labels"][c.key], out["information"][c.key] = c.label, c.information
     out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
@@ -156,3 +170,27 @@ def paired_against_best(summary: dict) -> Optional[dict]:
     if len(a) != len(b):
         return None
     return {"against": best, **paired_difference(a, b).to_dict()}
+
+
+def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
+    """One setting with headroom (``plan.Headroom``): each contender's candidate chosen by the
+    main comparison's tuning (nothing is retuned per setting), trained on ``setting.data`` with
+    seeds 0 .. ``plan.headroom_seeds`` - 1 and evaluated greedy in ManiSkill at
+    ``setting.evaluation``; the planner on the same episodes. Returns the ``results["headroom"]``
+    entry: per contender its per-seed runs and summary."""
+    out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
+                 "evaluation": setting.evaluation, "runs": {}, "summary": {}}
+    for c in chosen_contenders(list(seeded["chosen"])):
+        chosen = next(s for s in c.candidates if s.name == seeded["chosen"][c.key])
+        base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
+                       chosen.overrides)
+        reports, names = [], []
+        for seed in range(plan.headroom_seeds):
+            spec = seeded_spec(base, seed)
+            collector.train(spec)
+            names.append(spec.name)
+            reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
+        out["runs"][c.key], out["summary"][c.key] = names, summarize_contender(reports)
+    out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
+    out["paired"] = paired_against_best(out["summary"])
+    return out
