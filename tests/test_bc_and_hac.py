@@ -151,3 +151,23 @@ def test_hac_hindsight_goals_stay_in_the_tasks_goal_space():
     assert hindsight_goal("stack", on_table) == (g.SUPPORT_TABLE,) * 3  # stacking goals name every cube
     holding = SymbolicState((g.SUPPORT_HELD, g.SUPPORT_TABLE, g.SUPPORT_TABLE), 0)
     assert hindsight_goal("stack", holding) is None
+
+
+def test_hac_n_step_returns_sum_the_rewards_then_bootstrap():
+    from policies.core.macro_actions import decode
+    from policies.methods.hac import HACConfig, episode_transitions
+
+    s0, red, moved, g = _stack_scene()
+    pick_green, place_on_red = (decode(n).index for n in ("pick(green)", "place_on(red)"))
+    green_held = moved(s0, held=1, cube=1, xyz=red + [0.0, 0.1, 0.1])
+    green_on_red = moved(s0, cube=1, xyz=red + [0.0, 0.0, 2 * g.CUBE_HALF_SIZE])
+    states, actions = np.stack([s0, green_held, green_on_red]), np.array([pick_green, place_on_red])
+    t = episode_transitions(states, actions, HACConfig(her_future=0, gamma=0.5, n_step=2), np.random.default_rng(0))
+    # the true goal (the whole tower) is not reached: step 0 sums two rewards and bootstraps from s2 with gamma^2;
+    # step 1 has one step left in the episode
+    assert t.rewards.tolist() == [-1.5, -1.0] and t.discounts.tolist() == [0.25, 0.5]
+    assert np.array_equal(t.next_states[0], green_on_red) and np.array_equal(t.states[0], s0)
+    # under the goal achieved at the end, the window stops where it holds: no bootstrapping
+    t = episode_transitions(states, actions, HACConfig(her_future=4, gamma=0.5, n_step=2), np.random.default_rng(0))
+    relabelled = [i for i in range(len(t)) if t.discounts[i] == 0.0]
+    assert sorted(t.rewards[relabelled].tolist()) == [-1.0, 0.0]  # step 0: -1 then 0 at the goal; step 1: 0

@@ -127,6 +127,19 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     again = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False,
                                   bench=False, progress=False)
     assert [e["report"] for e in again["evaluations"]] == [e["report"] for e in r["evaluations"]]
+    # dthrl compare: the same pieces from the same cache (nothing trained or evaluated), its own report
+    from policies.experiments.reproduce.pipeline import run_comparison
+
+    plan.headroom = ("held_out_goals",)
+    compared = run_comparison(str(tmp_path / "runs" / "COMPARISON.md"), str(tmp_path / "runs"), plan,
+                              contenders=["goal_pel", "bc"], progress=False)
+    assert list(compared["seeded"]["summary"]) == ["goal_pel", "bc"] and list(compared["headroom"]) == ["held_out_goals"]
+    assert compared["seeded"]["summary"]["bc"] == r["seeded"]["summary"]["bc"]
+    text = (tmp_path / "runs" / "COMPARISON.md").read_text()
+    assert "| BC | none |" in text and "### Held-out goals" in text and "HAC offline" not in text
+    assert (tmp_path / "runs" / "figures" / "comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
+    with pytest.raises(ValueError, match="unknown contenders"):
+        run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
     # ... but other evaluation settings are not served from the cache
     plan.seeds = 2
     with pytest.raises(AssertionError, match="cached"):

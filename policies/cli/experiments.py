@@ -121,6 +121,6 @@ def add_parsers(sub) -> None:
     p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
     p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")
     p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
-    p.add_argument("--out", default=None, help="the report (default RUNS/COMPARISON.md, with its figures and JSON beside it)")
+    p.add_argument("--out", default=None, help="the report (default RUNS/COMPARISON.md; its JSON beside it, its figures in figures/)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_compare)

@@ -78,6 +78,8 @@ class HACConfig:
     target_tau: float = 0.05
     her_future: int = 4
     """Hindsight goals per transition (achieved later in the same episode)."""
+    n_step: int = setting(1, "n-step returns: a transition's target sums the next n rewards under its goal, then "
+                          "bootstraps (1: HAC's one-step target)", check="positive")
     her_goals: str = setting("task", "hindsight goals: task (what was achieved, in the task's goal space: sorting "
                              "names only the cubes in a container, the rest 'any', as its real goals do); full "
                              "(every cube's support, the first version)", choices=("task", "full"))
@@ -208,13 +210,21 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
     rows: list[tuple[np.ndarray, int, float, np.ndarray, float]] = []
 
     def add(t: int, action: int, goal: Optional[tuple[int, ...]]):
-        s, s2 = states[t:t + 2] if goal is None else with_goal(states[t:t + 2], goal)
-        reached = symbolic_goal_reached(syms[t + 1], _goal_of(s2))
-        if cfg.reward == "detour":
-            reward = -float(detours(np.stack([s, s2]), distance)[0])
-        else:
-            reward = 0.0 if reached else -1.0
-        rows.append((s, action, reward, s2, 0.0 if reached else cfg.gamma))
+        # the n-step return from step t under ``goal`` (1 step: HAC's); it ends where the goal holds
+        ret, discount, k = 0.0, 1.0, t
+        while True:
+            s, s2 = states[k:k + 2] if goal is None else with_goal(states[k:k + 2], goal)
+            reached = symbolic_goal_reached(syms[k + 1], _goal_of(s2))
+            if cfg.reward == "detour":
+                ret -= discount * float(detours(np.stack([s, s2]), distance)[0])
+            elif not reached:
+                ret -= discount
+            discount = 0.0 if reached else discount * cfg.gamma
+            k += 1
+            if reached or k - t >= cfg.n_step or k >= len(states) - 1:
+                break
+        first = states[t] if goal is None else with_goal(states[t:t + 1], goal)[0]
+        rows.append((first, action, ret, s2, discount))
 
     for t, a in enumerate(actions):
         a = int(a)

@@ -355,8 +355,8 @@ def run_comparison(
 ) -> dict:
     """The main comparison (``seeded``) of ``contenders`` (None: all) and the settings with
     headroom ``plan.headroom``, nothing else of reproduce: the same cached pieces in the same
-    ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` with
-    ``comparison.png`` and ``headroom.png`` beside it."""
+    ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` (and
+    its JSON beside it) with ``comparison.png`` and ``headroom.png`` in ``figures/`` beside it."""
     from policies.data.dataset import load_dataset
 
     plan = plan or ResultsPlan()
@@ -384,7 +384,7 @@ def run_comparison(
         "headroom": headroom, "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     _write_json(os.path.splitext(out)[0] + ".json", results)
-    folder = os.path.dirname(os.path.abspath(out))
+    folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
     figures = {"comparison": plot_comparison(results, os.path.join(folder, "comparison.png")),
                "headroom": plot_headroom(results, os.path.join(folder, "headroom.png"))}
     write_comparison_markdown(results, out, figures)

@@ -9,6 +9,7 @@ import os
 import platform
 from typing import Optional
 
+from policies.evaluation.stats import Interval
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     FRESH_BASE_SEED,
@@ -76,7 +77,7 @@ def _unique_evaluations(evals: list[dict]) -> dict[str, float]:
 
 
 def _ci(interval: dict, scale: float = 100.0) -> str:
-    return f"{scale * interval['mean']:.1f} [{scale * interval['low']:.1f}, {scale * interval['high']:.1f}]"
+    return Interval(**interval).format(scale)
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
