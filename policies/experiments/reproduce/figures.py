@@ -143,10 +143,12 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
     fig, ax = plt.subplots(figsize=(13, 4.8))
     width = 0.8 / len(keys)
     cmap = plt.get_cmap("tab20")
+    missing = {"mean": np.nan, "low": np.nan, "high": np.nan}  # a contender a setting did not run
     for j, key in enumerate(keys):
-        cis = [summary[key]["both"]["success"] for _, summary in settings]
+        cis = [summary[key]["both"]["success"] if key in summary else missing for _, summary in settings]
         means = np.array([100 * c["mean"] for c in cis])
-        err = np.array([[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]])
+        err = np.nan_to_num(np.array([[100 * (c["mean"] - c["low"]) for c in cis],
+                                      [100 * (c["high"] - c["mean"]) for c in cis]]))
         ax.bar(np.arange(len(settings)) + (j - 0.5 * (len(keys) - 1)) * width, means, width, yerr=err, capsize=1.5,
                color=cmap(j % 20), label=seeded["labels"][key].replace("MTGC-DT ", "").replace("`", ""))
     ax.set_xticks(np.arange(len(settings)))

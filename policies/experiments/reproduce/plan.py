@@ -89,12 +89,16 @@ class ResultsPlan:
         return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
                    tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2,
                    demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
-                   seeded_tune_episodes=10, data_dir=None, headroom_seeds=1)
+                   seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
+                   headroom=("held_out_goals", "failures30", "data20", "no_expert"),
+                   headroom_contenders=("goal_pel", "mlp_pel", "bc_relabel", "hac_offline"))
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
     headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "data50", "no_expert")
     """Which settings with headroom run (``headroom_settings``' keys)."""
+    headroom_contenders: Optional[tuple] = None
+    """Which contenders run in them (None: every one of the main comparison)."""
 
     def eval_size(self, setting: str) -> tuple[int, int, int]:
         """(seeds, episodes per seed, first seed) of an evaluation setting."""

@@ -177,10 +177,11 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     main comparison's tuning (nothing is retuned per setting), trained on ``setting.data`` with
     seeds 0 .. ``plan.headroom_seeds`` - 1 and evaluated greedy in ManiSkill at
     ``setting.evaluation``; the planner on the same episodes. Returns the ``results["headroom"]``
-    entry: per contender its per-seed runs and summary."""
+    entry: per contender (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation, "runs": {}, "summary": {}}
-    for c in chosen_contenders(list(seeded["chosen"])):
+    keys = [k for k in seeded["chosen"] if plan.headroom_contenders is None or k in plan.headroom_contenders]
+    for c in chosen_contenders(keys):
         chosen = next(s for s in c.candidates if s.name == seeded["chosen"][c.key])
         base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
                        chosen.overrides)
