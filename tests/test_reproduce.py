@@ -56,7 +56,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     contenders = results.contenders()
     assert list(seeded["summary"]) == [c.key for c in contenders]
     tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
-    assert tuned == {(s.name, t, "symbolic") for c in contenders for s in c.candidates for t in ("stack", "sort")}
+    online_candidates = ["tune_hac_online_c0", "tune_hac_online_c1"]
+    assert tuned == {(name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
+                     for t in ("stack", "sort")}
     assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED and e["key"]["episodes"] == 2
                for e in r["evaluations"] if e["setting"] == "seeded_tune")
     for c in contenders:
@@ -92,6 +94,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
+    tuned_online = [r["runs"][f"tune_hac_online_c{i}"] for i in (0, 1)]  # HAC online's candidates, on the symbolic backend
+    assert [t["train_backend"] for t in tuned_online] == ["symbolic", "symbolic"]
+    assert [t["config"]["updates_per_step"] for t in tuned_online] == [2, 4]
     online = r["runs"]["maniskill_hac_online"]
     assert online["env_steps"] == 4 and online["control_steps"] > 0 and [h["step"] for h in online["history"]] == [4]
     assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",

@@ -451,4 +451,5 @@ OFFLINE = register(Method("hac_offline", "HAC offline", HACConfig, train=train_h
 ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_online,
                          load_policy=hac_policy_from_checkpoint, needs_dataset=False,
                          describe_config=lambda cfg: f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
-                                                     f"epsilon {cfg['epsilon']}"))
+                                                     f"epsilon {cfg['epsilon']}, "
+                                                     f"{cfg.get('updates_per_step', 2)} updates per step"))

@@ -25,6 +25,7 @@ from policies.experiments.reproduce.figures import (
 )
 from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
+    HAC_ONLINE_ALTERNATIVE,
     TASK_ORDER,
     DataSpec,
     ResultsPlan,
@@ -116,13 +117,15 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
         with open(summary_path) as f:
             summary = json.load(f)
-        if summary.get("config") == asdict(cfg) and summary["dataset"] == dataset:
+        if (summary.get("config") == asdict(cfg) and summary["dataset"] == dataset
+                and summary.get("train_backend", "") == spec.train_backend):
             return summary  # finished before: keep its figures (and its training time)
     evaluate_fn = learning_curve_evaluator("maniskill", plan.curve_episodes) if spec.curve else None
     start = time.perf_counter()
     try:
+        backend = {"backend": spec.train_backend} if spec.train_backend else {}
         extra = method.train(cfg, folder, dataset, resume=True, progress=progress,
-                             evaluate_fn=evaluate_fn)
+                             evaluate_fn=evaluate_fn, **backend)
     finally:
         if evaluate_fn is not None:
             evaluate_fn.close()
@@ -131,6 +134,7 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     if "seconds" in extra:  # the method's own training time (HAC: without its learning-curve episodes)
         extra["train_seconds"] = extra.pop("seconds")
     summary = {**extra, "name": spec.name, "method": spec.method, "variant": spec.variant, "dataset": dataset,
+               "train_backend": spec.train_backend,
                "dataset_backend": spec.backend, "seconds": time.perf_counter() - start, "config": asdict(cfg)}
     with open(summary_path, "w") as f:
         json.dump(summary, f, indent=1)
@@ -301,7 +305,15 @@ def run_reproduce(
     for setting in headroom_settings(plan):
         datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, progress, datasets)
         headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
-    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True)  # one run, with its learning curve
+    # HAC online: two candidates tuned on the symbolic backend (as every contender), the better one in ManiSkill
+    tune = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
+            for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
+    for spec in tune:
+        c.train(spec)
+        c.evaluate(spec.name, "symbolic", "seeded_tune")
+    best = max(tune, key=lambda s: (sum(r["success_rate_mean"] for r in c.evaluate(s.name, "symbolic", "seeded_tune")),
+                                    -tune.index(s)))
+    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=best.overrides)  # one run, with its curve
     c.train(online)
     c.evaluate(online.name, "maniskill", "seeded")
 

@@ -47,9 +47,10 @@ class ResultsPlan:
     tune_episodes: int = 10
     bc_steps: int = 3000
     hac_updates: int = 5000
-    hac_env_steps: int = 4000
-    """About 0.7 times the macro steps in the base dataset (5610); `dthrl reproduce --hac-env-steps N` gives it more."""
-    hac_curve_points: int = 4
+    hac_env_steps: int = 100_000
+    """HAC online's environment macro steps (its tuning on the symbolic backend and its ManiSkill run alike): on
+    the symbolic backend its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N` changes it."""
+    hac_curve_points: int = 10
     demo_episodes: int = 200
     expert_fractions: tuple = (0.20, 0.05, 0.01)
     noises: tuple = (0.0, 0.1, 0.3)
@@ -203,12 +204,16 @@ class RunSpec:
     variant: str = "goal_pel"
     curve: bool = False
     overrides: tuple = ()
+    train_backend: str = ""
+    """HAC online: where it acts while training ('' the method's default, ManiSkill)."""
 
     @property
     def backend(self) -> str:
         return "robosuite" if self.dataset.startswith("robosuite") else "maniskill"
 
 
+HAC_ONLINE_ALTERNATIVE = (("updates_per_step", 4),)
+"""HAC online's second tuning candidate: twice the update ratio."""
 SHORT = (("steps_scale", 1 / 3),)
 """A tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
 

@@ -80,6 +80,21 @@ def _ci(interval: dict, scale: float = 100.0) -> str:
     return Interval(**interval).format(scale)
 
 
+def _plateau(run: dict) -> str:
+    """Whether a learning curve (``run["history"]``, both tasks' success) is flat over the last
+    20 % of its budget: its points there, against the best before."""
+    history = [(h["step"], (h["stack_success"] + h["sort_success"]) / 2) for h in run.get("history", [])]
+    if len(history) < 3:
+        return "Too few learning-curve points to tell whether it reached its plateau."
+    budget = history[-1][0]
+    last = [v for step, v in history if step >= 0.8 * budget]
+    before = max((v for step, v in history if step < 0.8 * budget), default=0.0)
+    flat = max(last) - min(last) <= 0.05 and max(last) >= before - 0.05
+    return (f"Its learning curve (both tasks' success on {len(history)} points) over the last 20 % of the budget: "
+            f"{100 * min(last):.0f}-{100 * max(last):.0f} % (best before: {100 * before:.0f} %): "
+            f"{'flat, at its plateau' if flat else 'still moving, not at its plateau'}.")
+
+
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     """The main comparison's tables (``policies.experiments.reproduce.seeded``)."""
     plan, runs, seeded = results["plan"], results["runs"], results["seeded"]
@@ -121,11 +136,12 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     if online:
         so = find_report(results, "maniskill_hac_online", "sort", "seeded")
         hac = runs["maniskill_hac_online"]
-        lines += ["", f"HAC online (one training seed, not yet at its plateau: {hac['env_steps']} macro steps in ManiSkill, "
+        lines += ["", f"HAC online (one training seed; {_describe_config(hac)}, the better of two candidates trained "
+                      f"on the symbolic backend; {hac['env_steps']} macro steps in ManiSkill, "
                       f"{hac['control_steps']:,} control steps, {hac['episodes']} episodes, success while training "
                       f"{100 * hac['train_success_rate']:.1f} %, {hac.get('train_seconds', hac['seconds']):.0f} s) on the "
                       f"same fresh episodes: stack {100 * online['success_rate_mean']:.1f} %, sort "
-                      f"{100 * so['success_rate_mean']:.1f} %."]
+                      f"{100 * so['success_rate_mean']:.1f} %. {_plateau(hac)}"]
     paired = seeded.get("paired")
     if paired:
         d = paired["difference"]
