@@ -142,7 +142,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert compared["seeded"]["summary"]["bc"] == r["seeded"]["summary"]["bc"]
     text = (tmp_path / "runs" / "COMPARISON.md").read_text()
     assert "| BC | none |" in text and "### Held-out goals" in text and "HAC offline" not in text
-    assert (tmp_path / "runs" / "figures" / "comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
+    assert (tmp_path / "runs" / "figures" / "comparison_comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
     with pytest.raises(ValueError, match="unknown contenders"):
         run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
     # ... but other evaluation settings are not served from the cache

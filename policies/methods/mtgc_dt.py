@@ -212,7 +212,13 @@ def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
 SHIPPED_CHECKPOINT = shipped("mtgc_dt_goal_pel.pt")
 """The checkpoint shipped with the package (``dthrl eval``'s default)."""
 
+def _describe(cfg: dict) -> str:
+    if cfg.get("variant") != "goal_pel":
+        return f"{cfg['steps']} steps"
+    return (f"{cfg['steps']} steps, PEL {cfg.get('pel_coef', 10.0):g} growth {cfg.get('pel_growth', 1.0):g} "
+            f"({cfg.get('pel_distance', 'oracle')} distance)")
+
+
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,
                          load_policy=lambda ckpt: DTPolicy(model_from_checkpoint(ckpt)),
-                         describe_config=lambda cfg: f"{cfg['steps']} steps" + (
-                             f", {cfg.get('pel_distance', 'oracle')} distance" if cfg.get("variant") == "goal_pel" else "")))
+                         describe_config=_describe))

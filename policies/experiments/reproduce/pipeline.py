@@ -368,7 +368,8 @@ def run_comparison(
     """The main comparison (``seeded``) of ``contenders`` (None: all) and the settings with
     headroom ``plan.headroom``, nothing else of reproduce: the same cached pieces in the same
     ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` (and
-    its JSON beside it) with ``comparison.png`` and ``headroom.png`` in ``figures/`` beside it."""
+    its JSON beside it) with ``<name>_comparison.png`` and ``<name>_headroom.png`` in ``figures/``
+    beside it (``name``: the report's file name, lower case)."""
     from policies.data.dataset import load_dataset
 
     plan = plan or ResultsPlan()
@@ -395,9 +396,11 @@ def run_comparison(
         "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "seeded": seeded,
         "headroom": headroom, "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     _write_json(os.path.splitext(out)[0] + ".json", results)
     folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
-    figures = {"comparison": plot_comparison(results, os.path.join(folder, "comparison.png")),
-               "headroom": plot_headroom(results, os.path.join(folder, "headroom.png"))}
+    stem = os.path.splitext(os.path.basename(out))[0].lower()  # two reports in one folder keep their own figures
+    figures = {"comparison": plot_comparison(results, os.path.join(folder, f"{stem}_comparison.png")),
+               "headroom": plot_headroom(results, os.path.join(folder, f"{stem}_headroom.png"))}
     write_comparison_markdown(results, out, figures)
     return results
