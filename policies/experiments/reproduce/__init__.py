@@ -1,8 +1,8 @@
 """``dthrl reproduce``: the paper's experiments on this project's data and primitives, written to
 ``docs/RESULTS.md`` with PNG figures.
 
-    dthrl reproduce                 # full size (make results): about 3 h on 2 cores from nothing
-    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick): 18 min
+    dthrl reproduce                 # full size (make results): estimated 25 h on 2 cores from nothing
+    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick)
 
 What it runs, in this order (every piece is cached under ``--runs``, so a rerun or an interrupted
 run only does what is missing; a finished training run is reused only for the same config and
