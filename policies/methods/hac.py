@@ -211,21 +211,22 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
 
     def add(t: int, action: int, goal: Optional[tuple[int, ...]]):
         # the n-step return from step t under ``goal`` (1 step: HAC's); it ends where the goal holds
-        ret, discount, k = 0.0, 1.0, t
-        while True:
-            s, s2 = states[k:k + 2] if goal is None else with_goal(states[k:k + 2], goal)
-            reached = symbolic_goal_reached(syms[k + 1], _goal_of(s2))
+        window = states[t:min(t + cfg.n_step, len(states) - 1) + 1]
+        window = window if goal is None else with_goal(window, goal)
+        target = _goal_of(window[0])
+        ret, discount = 0.0, 1.0
+        for k in range(1, len(window)):
+            reached = symbolic_goal_reached(syms[t + k], target)
             if cfg.reward == "detour":
-                ret -= discount * float(detours(np.stack([s, s2]), distance)[0])
+                ret -= discount * float(detours(window[k - 1:k + 1], distance)[0])
             elif not reached:
                 ret -= discount
             discount = 0.0 if reached else discount * cfg.gamma
-            k += 1
-            if reached or k - t >= cfg.n_step or k >= len(states) - 1:
+            if reached:
                 break
-        first = states[t] if goal is None else with_goal(states[t:t + 1], goal)[0]
-        rows.append((first, action, ret, s2, discount))
+        rows.append((window[0], action, ret, window[k], discount))
 
+    goals = [hindsight_goal(task_name, sym, cfg.her_goals) for sym in syms]  # what each state achieves, for HER
     for t, a in enumerate(actions):
         a = int(a)
         done = hindsight_action(task_name, syms[t], a, syms[t + 1])
@@ -234,8 +235,7 @@ def episode_transitions(states: np.ndarray, actions: np.ndarray, cfg: HACConfig,
         if done is None:
             continue
         add(t, done, None)
-        future = [goal for goal in (hindsight_goal(task_name, syms[j], cfg.her_goals) for j in range(t + 1, len(states)))
-                  if goal is not None]
+        future = [goal for goal in goals[t + 1:] if goal is not None]
         for j in rng.choice(len(future), size=min(cfg.her_future, len(future)), replace=False) if future else []:
             add(t, done, future[int(j)])
     if not rows:
