@@ -22,18 +22,24 @@ def _cmd_bench_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from policies.experiments.reproduce import ResultsPlan, run_reproduce
+def _plan(args: argparse.Namespace, sizes: tuple):
+    """(the ResultsPlan of reproduce's or compare's options, the runs folder): --quick's or the
+    full sizes, then each of ``sizes`` (plan field names) given on the command line, --data-dir."""
+    from policies.experiments.reproduce import ResultsPlan
 
     plan = ResultsPlan.quick() if args.quick else ResultsPlan()
-    for name in ("steps", "episodes", "seeds", "workers"):
+    for name in sizes:
         if getattr(args, name) is not None:
             setattr(plan, name, getattr(args, name))
     if args.data_dir is not None:
         plan.data_dir = args.data_dir
-    if args.hac_env_steps is not None:
-        plan.hac_env_steps = args.hac_env_steps
-    runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
+    return plan, args.runs or ("runs/results_quick" if args.quick else "runs/results")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from policies.experiments.reproduce import run_reproduce
+
+    plan, runs = _plan(args, ("steps", "episodes", "seeds", "workers", "hac_env_steps"))
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
     r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
                       progress=not args.no_progress)
@@ -46,17 +52,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     import shlex
     import sys
 
-    from policies.experiments.reproduce import ResultsPlan
     from policies.experiments.reproduce.pipeline import run_comparison
 
-    plan = ResultsPlan.quick() if args.quick else ResultsPlan()
-    for name in ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers"):
-        if getattr(args, name) is not None:
-            setattr(plan, name, getattr(args, name))
-    if args.data_dir is not None:
-        plan.data_dir = args.data_dir
+    plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
-    runs = args.runs or ("runs/results_quick" if args.quick else "runs/results")
     out = args.out or os.path.join(runs, "COMPARISON.md")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
@@ -84,6 +83,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bench_model)
 
+    from policies.experiments.reproduce.plan import ResultsPlan
+    from policies.experiments.reproduce.seeded import contenders
+
     p = sub.add_parser("reproduce", aliases=["results"],
                        help="the paper's experiments: data, every method tuned and evaluated, robustness; "
                             "writes docs/RESULTS.md and figures")
@@ -93,7 +95,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--data-dir", default=None,
                    help="demonstrations in DIR/demos, datasets in DIR/datasets (default: runs, as make demos; --quick: the runs folder)")
     p.add_argument("--steps", type=positive_int, default=None, help="MTGC-DT training steps per run")
-    p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps (default 4000)")
+    p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps "
+                   f"(default {ResultsPlan().hac_env_steps}, --quick {ResultsPlan.quick().hac_env_steps})")
     p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
     p.add_argument("--workers", type=positive_int, default=None, help="parallel simulator processes")
@@ -102,10 +105,6 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)
-
-
-    from policies.experiments.reproduce.plan import ResultsPlan
-    from policies.experiments.reproduce.seeded import contenders
 
     p = sub.add_parser("compare", help="only the fair comparison of reproduce: chosen contenders, tuned alike, "
                                        "several training seeds, fresh ManiSkill seeds, and settings with headroom")

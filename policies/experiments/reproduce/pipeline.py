@@ -43,7 +43,7 @@ from policies.experiments.reproduce.report import (
     write_comparison_markdown,
     write_markdown,
 )
-from policies.experiments.reproduce.seeded import run_headroom_setting, run_seeded_comparison
+from policies.experiments.reproduce.seeded import choose_candidate, run_headroom_setting, run_seeded_comparison
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
 
@@ -265,6 +265,32 @@ class _Collector:
         return report.to_dict()
 
 
+def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str) -> dict:
+    """Every setting with headroom of ``plan`` (its dataset made where missing, added to
+    ``c.datasets``), keyed by setting."""
+    headroom = {}
+    for setting in headroom_settings(plan):
+        c.datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, c.progress, c.datasets)
+        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
+    return headroom
+
+
+def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
+    """Per dataset spec: what it was made with and what it holds (``datasets``: name -> path)."""
+    from policies.data.dataset import load_dataset
+
+    out = {}
+    for spec in specs:
+        d = load_dataset(datasets[spec.name])
+        out[spec.name] = {
+            "path": datasets[spec.name], "backend": spec.backend, "expert_fraction": spec.expert_fraction,
+            "noise": spec.noise, "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
+            "goals": spec.goals, "episodes": len(d), "macro_steps": int(d.length.sum()),
+            "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
+        }
+    return out
+
+
 # ---- the whole run -------------------------------------------------------------------------------
 
 def run_reproduce(
@@ -277,8 +303,6 @@ def run_reproduce(
 ) -> dict:
     """Every step of the package docstring (``policies.experiments.reproduce``); returns the
     collected figures (also in ``runs_dir/results.json``)."""
-    from policies.data.dataset import load_dataset
-
     plan = plan or ResultsPlan()
     data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
@@ -301,18 +325,10 @@ def run_reproduce(
     seeded = run_seeded_comparison(c, plan, progress)
 
     # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
-    headroom = {}
-    for setting in headroom_settings(plan):
-        datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, progress, datasets)
-        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
+    headroom = _run_headroom(c, plan, seeded, data_dir)
     # HAC online: two candidates tuned on the symbolic backend (as every contender), the better one in ManiSkill
-    tune = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
-            for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
-    for spec in tune:
-        c.train(spec)
-        c.evaluate(spec.name, "symbolic", "seeded_tune")
-    best = max(tune, key=lambda s: (sum(r["success_rate_mean"] for r in c.evaluate(s.name, "symbolic", "seeded_tune")),
-                                    -tune.index(s)))
+    best = choose_candidate(c, [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
+                                for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))])
     online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=best.overrides)  # one run, with its curve
     c.train(online)
     c.evaluate(online.name, "maniskill", "seeded")
@@ -327,15 +343,7 @@ def run_reproduce(
         c.evaluate(run, "maniskill", "compare")
 
     bench_result = _cached_bench(datasets["maniskill"], os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
-    data_summary = {}
-    for spec in data_specs + [s.data for s in headroom_settings(plan)]:
-        d = load_dataset(datasets[spec.name])
-        data_summary[spec.name] = {
-            "path": datasets[spec.name], "backend": spec.backend, "expert_fraction": spec.expert_fraction,
-            "noise": spec.noise, "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
-            "goals": spec.goals, "episodes": len(d), "macro_steps": int(d.length.sum()),
-            "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
-        }
+    data_summary = _dataset_summaries(data_specs + [s.data for s in headroom_settings(plan)], datasets)
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
@@ -370,26 +378,16 @@ def run_comparison(
     ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` (and
     its JSON beside it) with ``<name>_comparison.png`` and ``<name>_headroom.png`` in ``figures/``
     beside it (``name``: the report's file name, lower case)."""
-    from policies.data.dataset import load_dataset
-
     plan = plan or ResultsPlan()
     data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
     os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
-    base = DataSpec("maniskill", "maniskill")
+    base = plan_datasets(plan, have_robosuite=False)[0]  # the ManiSkill base mix
     datasets = {base.name: ensure_dataset(base, plan, data_dir, progress)}
     c = _Collector(plan, runs_dir, datasets, progress)
     seeded = run_seeded_comparison(c, plan, progress, keys=contenders)
-    headroom, specs = {}, [base]
-    for setting in headroom_settings(plan):
-        datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, progress, datasets)
-        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
-        specs.append(setting.data)
-    data_summary = {}
-    for spec in specs:
-        d = load_dataset(datasets[spec.name])
-        data_summary[spec.name] = {"path": datasets[spec.name], "episodes": len(d), "macro_steps": int(d.length.sum()),
-                                   "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean())}
+    headroom = _run_headroom(c, plan, seeded, data_dir)
+    data_summary = _dataset_summaries([base] + [s.data for s in headroom_settings(plan)], datasets)
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),

@@ -128,6 +128,17 @@ def chosen_contenders(keys=None) -> list[Contender]:
     return [c for c in every if c.key in keys]
 
 
+def choose_candidate(collector, candidates):
+    """Step 1 for one contender: train each of ``candidates`` (RunSpecs, the default first), score
+    it on the tuning episodes in the symbolic backend; the higher success summed over the tasks
+    wins, ties go to the earlier candidate."""
+    scores = []
+    for spec in candidates:
+        collector.train(spec)
+        scores.append(sum(r["success_rate_mean"] for r in collector.evaluate(spec.name, TUNE_BACKEND, "seeded_tune")))
+    return candidates[max(range(len(candidates)), key=lambda i: (scores[i], -i))]
+
+
 def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> dict:
     """Steps 1-4 of the module docstring with ``collector`` (the pipeline's ``_Collector``: its
     ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
@@ -136,12 +147,7 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
     out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "symbolic": {}, "labels": {},
                  "information": {}}
     for c in chosen_contenders(keys):
-        tune = {}
-        for spec in c.candidates:
-            collector.train(spec)
-            tune[spec.name] = collector.evaluate(spec.name, TUNE_BACKEND, "seeded_tune")
-        best = max(c.candidates, key=lambda s: (sum(r["success_rate_mean"] for r in tune[s.name]),
-                                                -c.candidates.index(s)))
+        best = choose_candidate(collector, c.candidates)
         runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
         reports, sampled, symbolic = [], [], []
         for seed, name in enumerate(runs):
