@@ -13,7 +13,6 @@ is assembled atomically at the end (``demos.native``).
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import shutil
 import time
@@ -25,6 +24,7 @@ import numpy as np
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.controller import CONTROL_PATHS, injected_failures
+from policies.core.executor import Executor, Workers, executor_of
 from policies.core.tasks import get_task
 
 MANIFEST = "manifest.json"
@@ -112,7 +112,10 @@ class CollectReport:
     success_rate: float
     qualities: dict[str, int]
     success_by_quality: dict[str, float]
-    workers: int
+    workers: Optional[int]
+    """The executor's worker count (None: Ray with every CPU of the cluster)."""
+    executor: str
+    """Where the episodes ran (``Executor.describe``)."""
     seconds: float
     episodes_per_second: float
     """Episodes recorded in this run per second of wall time."""
@@ -133,17 +136,11 @@ def file_metadata(env) -> dict:
     return env.controller.recorder.file_metadata()
 
 
-def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, threads: Optional[int],
-                 control: str = "joint", failure_rate: float = 0.0) -> None:
-    if threads is not None:  # a pool worker: Ctrl-C is the main process's to handle (it terminates the pool)
-        import signal
-
-        import torch
-
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        torch.set_num_threads(threads)
+def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, control: str = "joint",
+                 failure_rate: float = 0.0) -> None:
     from policies.core.hier_env import HierarchicalEnv
 
+    _close_worker()
     failures = {"failure_probs": injected_failures(failure_rate)} if failure_rate else {}
     env = HierarchicalEnv(task, backend, record=True, control=control, **failures)
     _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
@@ -203,7 +200,7 @@ def record_jobs(
     rng_base: int,
     out: str,
     settings: dict,
-    workers: int = 1,
+    workers: Workers = 1,
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
@@ -212,12 +209,14 @@ def record_jobs(
     control: str = "joint",
     failure_rate: float = 0.0,
 ) -> CollectReport:
-    """Record ``jobs`` with ``workers`` processes into the native file ``out`` (resumable), the
-    primitives on the ``control`` path, failing at ``failure_rate`` (``CollectionSpec``)."""
+    """Record ``jobs`` on ``workers`` (a process count or an :class:`~policies.core.executor.Executor`)
+    into the native file ``out`` (resumable), the primitives on the ``control`` path, failing at
+    ``failure_rate`` (``CollectionSpec``). Each episode's part file is written here, as its
+    result arrives, whichever machine ran it."""
     from tqdm import tqdm
 
-    if workers <= 0:
-        raise ValueError(f"workers must be positive, got {workers}")
+    executor = executor_of(workers)
+    executor.require()
     out_dir = os.path.dirname(os.path.abspath(out))
     os.makedirs(out_dir, exist_ok=True)
     parts_dir, manifest = _prepare(out, settings, resume, overwrite)
@@ -242,19 +241,9 @@ def record_jobs(
         bar.update()
 
     try:
-        if pending and workers == 1:
-            _init_worker(task, backend, behaviour, rng_base, None, control, failure_rate)
-            try:
-                for job in pending:
-                    accept(*_run_job(job))
-            finally:
-                _close_worker()
-        elif pending:
-            ctx = mp.get_context("spawn")  # SAPIEN and MuJoCo state must not be forked
-            with ctx.Pool(min(workers, len(pending)), initializer=_init_worker,
-                          initargs=(task, backend, behaviour, rng_base, 1, control, failure_rate)) as pool:
-                for rec, meta in pool.imap_unordered(_run_job, pending, chunksize=1):
-                    accept(rec, meta)
+        for rec, meta in executor.map(_init_worker, (task, backend, behaviour, rng_base, control, failure_rate),
+                                      _run_job, pending, close=_close_worker):
+            accept(rec, meta)
     except KeyboardInterrupt:
         bar.close()
         raise KeyboardInterrupt(
@@ -270,10 +259,10 @@ def record_jobs(
     collection = {**settings, "description": description}
     finalize(backend, out, ordered, manifest["file_meta"], collection)
     shutil.rmtree(parts_dir)
-    return summarize_file(out, recorded, workers, seconds)
+    return summarize_file(out, recorded, executor, seconds)
 
 
-def summarize_file(out: str, recorded: int, workers: int, seconds: float) -> CollectReport:
+def summarize_file(out: str, recorded: int, executor: Executor, seconds: float) -> CollectReport:
     from demos.summary import inspect_file
 
     summary = inspect_file(out)
@@ -286,7 +275,8 @@ def summarize_file(out: str, recorded: int, workers: int, seconds: float) -> Col
         success_rate=summary["success_rate"],
         qualities=summary["qualities"],
         success_by_quality=summary["success_by_quality"],
-        workers=workers,
+        workers=executor.workers,
+        executor=executor.describe(),
         seconds=seconds,
         episodes_per_second=recorded / max(seconds, 1e-9),
     )
@@ -296,7 +286,7 @@ def default_out(task: str, backend: str) -> str:
     return os.path.join("runs", "demos", f"{task}_{backend}{NATIVE_SUFFIX[backend]}")
 
 
-def collect(spec: CollectionSpec, out: Optional[str] = None, workers: int = 1, resume: bool = False,
+def collect(spec: CollectionSpec, out: Optional[str] = None, workers: Workers = 1, resume: bool = False,
             overwrite: bool = False, progress: bool = True) -> CollectReport:
     """Collect ``spec`` into ``out`` (default ``runs/demos/<task>_<backend>.h5|.hdf5``)."""
     out = out or default_out(spec.task, spec.backend)

@@ -28,6 +28,8 @@ from demos.collect import CollectReport, record_jobs
 from demos.episodes import Behaviour, EpisodeJob
 from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
 from demos.summary import format_collect
+from policies.core.arguments import positive_int
+from policies.core.executor import Workers, add_executor_arguments, executor_from_args
 from policies.data.dataset import QUALITIES, write_dataset
 
 
@@ -68,7 +70,7 @@ def cross_simulator(
     path: str,
     target: str,
     out: str,
-    workers: int = 1,
+    workers: Workers = 1,
     count: Optional[int] = None,
     resume: bool = False,
     overwrite: bool = False,
@@ -124,12 +126,6 @@ def merge_native(paths: Sequence[str], out: str, overwrite: bool = False) -> int
     return merge(paths, out)
 
 
-def _positive_int(text: str) -> int:
-    if not text.isdigit() or int(text) <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return int(text)
-
-
 def _print_report(report, text: str, as_json: bool) -> None:
     print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
 
@@ -141,8 +137,8 @@ def add_arguments(p: argparse.ArgumentParser, backend_names: Sequence[str] = ("m
     p.add_argument("--out", required=True, help="output file")
     p.add_argument("--task", choices=["stack", "sort"], default=None, help="dataset: require that every input holds this task")
     p.add_argument("--to", choices=backend_names, default="robosuite", help="cross: the target simulator")
-    p.add_argument("--count", type=_positive_int, default=None, help="cross: convert only the first COUNT episodes")
-    p.add_argument("--workers", type=_positive_int, default=1, help="cross: parallel simulator processes")
+    p.add_argument("--count", type=positive_int, default=None, help="cross: convert only the first COUNT episodes")
+    add_executor_arguments(p, what="cross: simulator processes")
     p.add_argument("--resume", action="store_true", help="cross: continue an interrupted conversion")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -160,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.mode == "cross":
         if len(args.inputs) != 1:
             raise ValueError("cross converts one file at a time")
-        r = cross_simulator(args.inputs[0], args.to, args.out, workers=args.workers, count=args.count,
+        r = cross_simulator(args.inputs[0], args.to, args.out, workers=executor_from_args(args), count=args.count,
                                     resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
         _print_report(r, format_collect(r), args.json)
     else:

@@ -63,7 +63,7 @@ def format_collect(r) -> str:
         f"wrote {r.out} ({r.backend}, {r.task}): {r.episodes} episodes, success {r.success_rate:.1%}",
         f"  quality mix      {mix}",
         f"  this run         {r.recorded_now} episodes in {r.seconds:.1f} s = {r.episodes_per_second:.2f} episodes/s "
-        f"with {r.workers} worker(s)",
+        f"on {r.executor}",
     ]
     if r.extra:
         by_q = ", ".join(f"{q} {v:.1%}" for q, v in r.extra["reproduced_by_quality"].items())

@@ -53,10 +53,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = export.legacy_argv(sys.argv[1:] if argv is None else list(argv))
     args = build_parser(argv).parse_args(argv)
     from policies.core.controller import BackendNotAvailableError
+    from policies.core.executor import ExecutorNotAvailableError
 
     try:
         return args.func(args)
-    except (BackendNotAvailableError, ValueError, FileNotFoundError) as exc:
+    except (BackendNotAvailableError, ExecutorNotAvailableError, ValueError, FileNotFoundError) as exc:
         print(f"dthrl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

@@ -9,6 +9,8 @@ import math
 import os
 from typing import Optional
 
+from policies.core.arguments import fraction, positive_int  # noqa: F401 (the commands import them from here)
+
 
 def tasks_of(args: argparse.Namespace) -> list[str]:
     """The tasks a ``--task stack|sort|both`` option names."""
@@ -29,26 +31,6 @@ def fmt(value: Optional[float], spec: str = ".2f") -> str:
 
 def print_report(report, text: str, as_json: bool) -> None:
     print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
-
-
-def fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from policies.cli.common import add_control_argument, add_failure_argument, backends, fraction, positive_int, print_report
+from policies.core.executor import add_executor_arguments, executor_from_args
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
@@ -16,7 +17,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
         control=args.control, failure_rate=args.failure_rate,
     )
-    report = collect(spec, out=args.out, workers=args.workers, resume=args.resume, overwrite=args.overwrite,
+    report = collect(spec, out=args.out, workers=executor_from_args(args), resume=args.resume, overwrite=args.overwrite,
                      progress=not args.no_progress)
     print_report(report, format_collect(report), args.json)
     return 0
@@ -62,7 +63,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--detour-prob", type=fraction, default=0.3, help="per-step detour probability of suboptimal episodes")
     p.add_argument("--noise", type=fraction, default=0.0, help="probability that any chosen macro-action is replaced by a random one")
     p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
-    p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    add_executor_arguments(p)
     add_control_argument(p)
     add_failure_argument(p)
     p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")

@@ -7,6 +7,17 @@ import json
 import os
 
 from policies.cli.common import positive_int
+from policies.core.executor import add_executor_arguments, executor_from_args
+
+
+def _cmd_bench_executor(args: argparse.Namespace) -> int:
+    from policies.experiments.executor_bench import format_executor_bench, plot_executor_bench, run_executor_bench
+
+    result = run_executor_bench(args.task, args.episodes, progress=not args.no_progress)
+    if args.figure:
+        plot_executor_bench(result, args.figure)
+    print(json.dumps(result) if args.json else format_executor_bench(result))
+    return 0
 
 
 def _cmd_bench_model(args: argparse.Namespace) -> int:
@@ -24,7 +35,8 @@ def _cmd_bench_model(args: argparse.Namespace) -> int:
 
 def _plan(args: argparse.Namespace, sizes: tuple):
     """(the ResultsPlan of reproduce's or compare's options, the runs folder): --quick's or the
-    full sizes, then each of ``sizes`` (plan field names) given on the command line, --data-dir."""
+    full sizes, then each of ``sizes`` (plan field names) given on the command line, --data-dir,
+    the executor."""
     from policies.experiments.reproduce import ResultsPlan
 
     plan = ResultsPlan.quick() if args.quick else ResultsPlan()
@@ -33,6 +45,10 @@ def _plan(args: argparse.Namespace, sizes: tuple):
             setattr(plan, name, getattr(args, name))
     if args.data_dir is not None:
         plan.data_dir = args.data_dir
+    executor = executor_from_args(args)  # checks --address against --executor
+    plan.executor, plan.address = executor.kind, executor.address
+    if executor.kind == "ray" and args.workers is None:
+        plan.workers = None  # every CPU of the cluster
     return plan, args.runs or ("runs/results_quick" if args.quick else "runs/results")
 
 
@@ -83,6 +99,15 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bench_model)
 
+    p = sub.add_parser("bench-executor", help="collection episodes/s in this process, a local pool and Ray (1 and 2 "
+                                              "workers), and Ray's cost per task (needs the ray extra)")
+    p.add_argument("--task", choices=["stack", "sort"], default="stack")
+    p.add_argument("--episodes", type=positive_int, default=40, help="episodes per timed collection")
+    p.add_argument("--figure", default=None, help="also write a bar chart here (PNG)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_bench_executor)
+
     from policies.experiments.reproduce.plan import ResultsPlan
     from policies.experiments.reproduce.seeded import contenders
 
@@ -99,7 +124,7 @@ def add_parsers(sub) -> None:
                    f"(default {ResultsPlan().hac_env_steps}, --quick {ResultsPlan.quick().hac_env_steps})")
     p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
-    p.add_argument("--workers", type=positive_int, default=None, help="parallel simulator processes")
+    add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--runs", default=None, help="cache folder (default runs/results)")
     p.add_argument("--out", default=None, help="the Markdown file (default docs/RESULTS.md; figures go beside it)")
     p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
@@ -116,7 +141,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--headroom-seeds", type=positive_int, default=None, help="settings with headroom (default 5)")
     p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (10)")
     p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (5)")
-    p.add_argument("--workers", type=positive_int, default=None, help="simulator processes (2)")
+    add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
     p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")
     p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")

@@ -23,6 +23,7 @@ from policies.cli.common import (
     print_report,
     tasks_of,
 )
+from policies.core.executor import add_executor_arguments, executor_from_args
 
 DEFAULT_METHOD = "mtgc_dt"
 
@@ -88,9 +89,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from policies.evaluation.runner import evaluate_checkpoint
 
     tasks = tasks_of(args)
+    executor = executor_from_args(args)
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
-                            base_seed=args.seed, workers=args.workers, progress=not args.no_progress,
+                            base_seed=args.seed, workers=executor, progress=not args.no_progress,
                             controller_kwargs=primitive_kwargs(args), temperature=args.temperature, goals=args.goals)
         for t in tasks
     ]
@@ -156,7 +158,7 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.add_argument("--episodes", type=positive_int, default=5, help="episodes per seed")
     p.add_argument("--seeds", type=positive_int, default=40, help="evaluation runs (mean ± std across them)")
     p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
-    p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    add_executor_arguments(p)
     p.add_argument("--temperature", type=float, default=0.0,
                    help="0: greedy actions (default); T > 0: sample from softmax(scores / T), the paper's T = 1")
     p.add_argument("--goals", choices=["seen", "held_out"], default=None,

@@ -6,16 +6,18 @@ import argparse
 import json
 
 from policies.cli.common import add_episode_args, add_primitive_args, backends, fmt, positive_int, primitive_kwargs, tasks_of
+from policies.core.executor import add_executor_arguments, executor_from_args
 
 
 def _cmd_expert(args: argparse.Namespace) -> int:
     from policies.core.expert import run_expert
 
     tasks = tasks_of(args)
+    executor = executor_from_args(args)
     reports = []
     for task in tasks:
         report, _ = run_expert(task, args.backend, episodes=args.episodes, seed=args.seed, progress=not args.no_progress,
-                               workers=args.workers, **primitive_kwargs(args))
+                               workers=executor, **primitive_kwargs(args))
         reports.append(report)
     if args.json:
         out = reports[0].to_dict() if len(reports) == 1 else {r.task: r.to_dict() for r in reports}
@@ -70,7 +72,7 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("expert", help="run the optimal symbolic expert through the primitives and report its success")
     add_episode_args(p, task="stack", episodes=20)
     p.add_argument("--backend", choices=backends(), default="maniskill")
-    p.add_argument("--workers", type=positive_int, default=1, help="parallel simulator processes")
+    add_executor_arguments(p)
     add_primitive_args(p)
     p.set_defaults(func=_cmd_expert)
 

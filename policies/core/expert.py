@@ -15,6 +15,7 @@ from typing import Iterable, Optional
 import gymnasium as gym
 import numpy as np
 
+from policies.core.executor import Workers, executor_of
 from policies.core.tasks import TaskSpec, get_task
 
 
@@ -123,19 +124,17 @@ _WORKER: dict = {}
 
 
 def _init_expert_worker(gym_id: str, backend: str, env_kwargs: dict) -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
-    try:
-        _WORKER["env"] = gym.make(gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
-    except Exception as exc:  # raised by the first job: a pool whose initializer fails respawns workers forever
-        _WORKER["error"] = exc
+    _close_expert_worker()
+    _WORKER["env"] = gym.make(gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
 
 
 def _expert_episode(seed: int) -> EpisodeRecord:
-    if "error" in _WORKER:
-        raise _WORKER["error"]
     return run_expert_episode(_WORKER["env"], seed)
+
+
+def _close_expert_worker() -> None:
+    if "env" in _WORKER:
+        _WORKER.pop("env").close()
 
 
 def run_expert(
@@ -145,41 +144,27 @@ def run_expert(
     seed: int = 0,
     progress: bool = True,
     seeds: Optional[Iterable[int]] = None,
-    workers: int = 1,
+    workers: Workers = 1,
     **env_kwargs,
 ) -> tuple[ExpertReport, list[EpisodeRecord]]:
-    """Run the expert on ``episodes`` consecutive seeds starting at ``seed``, in ``workers``
-    processes (the same records whatever the count: an episode is a function of its seed);
-    ``env_kwargs`` go to the env's controller (e.g. ``approach``, ``perception``)."""
-    import multiprocessing as mp
-
+    """Run the expert on ``episodes`` consecutive seeds starting at ``seed``, on ``workers`` (a
+    process count or an :class:`~policies.core.executor.Executor`; the same records whatever
+    runs them: an episode is a function of its seed); ``env_kwargs`` go to the env's controller
+    (e.g. ``approach``, ``perception``)."""
     from tqdm import tqdm
 
     spec = get_task(task)
     seeds = list(seeds) if seeds is not None else list(range(seed, seed + episodes))
     records = []
     bar = tqdm(total=len(seeds), desc=f"expert {task}/{backend}", unit="ep", disable=not progress, leave=False)
-
-    def record(r: EpisodeRecord) -> None:
-        records.append(r)
-        bar.update()
-        bar.set_postfix(success=f"{sum(x.success for x in records)}/{len(records)}")
-
     start = time.perf_counter()
     try:
-        if workers <= 1:
-            env = gym.make(spec.gym_id, backend=backend, disable_env_checker=True, **env_kwargs)
-            try:
-                for s in seeds:
-                    record(run_expert_episode(env, s))
-            finally:
-                env.close()
-        else:
-            with mp.get_context("spawn").Pool(workers, initializer=_init_expert_worker,
-                                              initargs=(spec.gym_id, backend, env_kwargs)) as pool:
-                for r in pool.imap_unordered(_expert_episode, seeds):
-                    record(r)
-            records.sort(key=lambda r: seeds.index(r.seed))
+        for r in executor_of(workers).map(_init_expert_worker, (spec.gym_id, backend, env_kwargs), _expert_episode,
+                                          seeds, close=_close_expert_worker):
+            records.append(r)
+            bar.update()
+            bar.set_postfix(success=f"{sum(x.success for x in records)}/{len(records)}")
     finally:
         bar.close()
+    records.sort(key=lambda r: seeds.index(r.seed))
     return summarize(task, backend, records, time.perf_counter() - start), records

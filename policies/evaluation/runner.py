@@ -6,12 +6,14 @@ processes, learning-curve evaluations. Run k, episode i uses simulator seed ``ba
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Optional
 
 import numpy as np
 import torch
 
+from policies.core.executor import Workers, executor_of
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
 from policies.models.policy import MacroPolicy, greedy_policy, with_temperature
@@ -146,26 +148,23 @@ _WORKER: dict = {}
 
 
 def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict, temperature: float) -> None:
-    import signal
-
     import gymnasium as gym
 
     from policies.core.tasks import get_task
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's
-    torch.set_num_threads(1)
-    try:
-        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
-        _WORKER.update(policy=load_macro_policy(checkpoint, temperature), env=env)
-    except Exception as exc:  # raised by the first job: a pool whose initializer fails respawns workers forever
-        _WORKER["error"] = exc
+    _close_eval_worker()
+    env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
+    _WORKER.update(policy=load_macro_policy(checkpoint, temperature), env=env)
 
 
 def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
-    if "error" in _WORKER:
-        raise _WORKER["error"]
     run, seed = job
     return run, run_policy_episode(_WORKER["env"], _WORKER["policy"], seed)
+
+
+def _close_eval_worker() -> None:
+    if "env" in _WORKER:
+        _WORKER.pop("env").close()
 
 
 def evaluate_checkpoint(
@@ -175,33 +174,35 @@ def evaluate_checkpoint(
     episodes: int = 5,
     seeds: int = 40,
     base_seed: int = 100_000,
-    workers: int = 1,
+    workers: Workers = 1,
     progress: bool = True,
     controller_kwargs: Optional[dict] = None,
     temperature: float = 0.0,
     goals: Optional[str] = None,
 ) -> TaskReport:
-    """:func:`evaluate_policy` for a checkpoint file, over ``workers`` processes (same seeds,
-    same result whatever the worker count: every episode is a function of its seed); actions
-    greedy, or sampled at ``temperature``; ``goals``: only goals of that split."""
+    """:func:`evaluate_policy` for a checkpoint file, on ``workers`` (a process count or an
+    :class:`~policies.core.executor.Executor`; the same result whatever runs it: every episode
+    is a function of its seed); actions greedy, or sampled at ``temperature``; ``goals``: only
+    goals of that split. Ray workers read the checkpoint from the same path: on a cluster it
+    must lie on storage every node sees."""
     controller_kwargs = dict(controller_kwargs or {})
-    import multiprocessing as mp
-
     from tqdm import tqdm
 
-    if workers <= 1:
+    executor = executor_of(workers)
+    if executor.in_process:
         return evaluate_policy(load_macro_policy(checkpoint, temperature), task, backend, episodes, seeds, base_seed,
                                progress, controller_kwargs=controller_kwargs, goals=goals)
     load_macro_policy(checkpoint, temperature)  # fail here, with a clear message, not in every worker
     jobs = [(k, seed) for k, run in enumerate(episode_seeds(task, seeds, episodes, base_seed, goals)) for seed in run]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()
-    with mp.get_context("spawn").Pool(workers, initializer=_init_eval_worker,
-                                        initargs=(checkpoint, task, backend, controller_kwargs, temperature)) as pool:
-        bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
-        for run, outcome in pool.imap_unordered(_eval_episode, jobs):
+    bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
+    try:
+        for run, outcome in executor.map(_init_eval_worker, (os.path.abspath(checkpoint), task, backend, controller_kwargs, temperature),
+                                         _eval_episode, jobs, close=_close_eval_worker):
             runs[run].append(outcome)
             bar.update()
+    finally:
         bar.close()
     for run in runs:
         run.sort(key=lambda o: o.seed)

@@ -42,12 +42,13 @@ contenders and protocol), ``pipeline`` (collecting, training, evaluating, all ca
 """
 
 from policies.experiments.reproduce.figures import plot_comparison, plot_dthrl_vs_hac, plot_learning_curves, plot_robustness
-from policies.experiments.reproduce.pipeline import SMALL_EVALUATION, ensure_dataset, run_reproduce, train_run
+from policies.experiments.reproduce.pipeline import ensure_dataset, run_reproduce, train_run
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,
     FRESH_BASE_SEED,
     SHORT,
+    SMALL_EVALUATION,
     TASK_ORDER,
     TUNE_BASE_SEED,
     VARIANT_ORDER,

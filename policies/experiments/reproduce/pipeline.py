@@ -47,8 +47,6 @@ from policies.experiments.reproduce.seeded import choose_candidate, run_headroom
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
 
-SMALL_EVALUATION = 10
-"""Evaluations of at most this many episodes run in this process (no worker pool)."""
 SAMPLED_SETTINGS = {"seeded_sampled": 1.0}
 """Evaluation settings whose actions are sampled at this temperature (the others are greedy)."""
 
@@ -96,7 +94,7 @@ def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: b
             _check_demo_file(path, wanted)
         else:
             os.makedirs(os.path.dirname(path), exist_ok=True)
-            collect(wanted, out=path, workers=plan.workers, resume=True, progress=progress)
+            collect(wanted, out=path, workers=plan.fan_out(), resume=True, progress=progress)
         demos.append(path)
     out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
     if not os.path.exists(out) or os.path.getmtime(out) < max(os.path.getmtime(d) for d in demos):
@@ -181,10 +179,8 @@ def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, pa
         if cached.get("key") == key:
             return cached
     start = time.perf_counter()
-    # a worker pool costs more to start (a simulator per process) than it saves on a handful of episodes
-    workers = plan.workers if seeds * episodes > SMALL_EVALUATION else 1
     report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
-                                 workers=workers, progress=progress, temperature=temperature, goals=goals,
+                                 workers=plan.fan_out(seeds * episodes), progress=progress, temperature=temperature, goals=goals,
                                  controller_kwargs=controller_kwargs)
     entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
     _write_json(path, entry)
@@ -260,7 +256,7 @@ class _Collector:
         goals, controller_kwargs = _eval_options(setting)
         seeds = [s for run in episode_seeds(task, count, episodes, base, goals) for s in run]
         report, _ = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
-                               workers=self.plan.workers if len(seeds) > SMALL_EVALUATION else 1, **controller_kwargs)
+                               workers=self.plan.fan_out(len(seeds)), **controller_kwargs)
         _write_json(path, report.to_dict())
         return report.to_dict()
 

@@ -9,6 +9,7 @@ import os
 from dataclasses import dataclass
 from typing import Optional
 
+from policies.core.executor import Executor
 from policies.methods import get_method
 
 VARIANT_ORDER = ("rtg", "goal", "goal_pel")
@@ -17,6 +18,8 @@ BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
 TUNE_BASE_SEED = 900_000
 FRESH_BASE_SEED = 3_000_000
+SMALL_EVALUATION = 10
+"""Evaluations of at most this many episodes run in the calling process (``ResultsPlan.fan_out``)."""
 """First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
 FAILURE_RATES = (0.1, 0.3)
 """The stochastic-primitive settings: grasps and placements fail at these rates (``dthrl collect
@@ -63,10 +66,22 @@ class ResultsPlan:
     """Main comparison: per training seed and task, seeded_eval_seeds x seeded_eval_episodes fresh episodes."""
     seeded_tune_episodes: int = 50
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
-    workers: int = 2
+    workers: Optional[int] = 2
+    """Simulator processes, or Ray tasks in flight (None with Ray: every CPU of the cluster)."""
+    executor: str = "local"
+    address: Optional[str] = None
+    """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,
+    or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
     base_seed: int = 100_000
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
+
+    def fan_out(self, jobs: Optional[int] = None) -> Executor:
+        """The executor for ``jobs`` episodes (None: a collection): this process for a handful
+        (a worker costs more to start, a simulator each, than it saves on them), else the plan's."""
+        if jobs is not None and jobs <= SMALL_EVALUATION:
+            return Executor()
+        return Executor(self.executor, self.workers, self.address)
 
     def budget(self, spec: "RunSpec", scale: float = 1.0) -> dict:
         """The config fields this plan sets for ``spec``'s method (training length, learning-curve
