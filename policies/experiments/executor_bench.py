@@ -97,11 +97,12 @@ def plot_executor_bench(result: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = ["this process" if r["executor"] == "local" and r["workers"] == 1 else f"{r['executor']}, {r['workers']} workers"
-              for r in result["runs"]]
+    labels = ["this process" if r["executor"] == "local" and r["workers"] == 1
+              else f"{r['executor']}, {r['workers']} worker{'s' if r['workers'] > 1 else ''}" for r in result["runs"]]
     fig, ax = plt.subplots(figsize=(6, 3.2))
     bars = ax.bar(labels, [r["episodes_per_second"] for r in result["runs"]], color=["0.6", "0.4", "C0", "C1"])
     ax.bar_label(bars, fmt="%.2f")
+    ax.set_ylim(0, 1.15 * max(r["episodes_per_second"] for r in result["runs"]))
     ax.set_ylabel("episodes / s")
     ax.set_title(f"collection, {result['episodes']} {result['task']} episodes, {result['cpus']} CPUs", fontsize=10)
     fig.tight_layout()
