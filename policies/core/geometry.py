@@ -15,20 +15,19 @@ from typing import Optional
 
 import numpy as np
 
+from policies.core.scene import CONTAINER_KINDS, CUBE_COLOUR_RGBA, CUBE_COLOURS, DISTRACTOR_KINDS, scene_of
+
 # ---- robot ---------------------------------------------------------------------------------
 ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)
 """Robot base position in the table frame (m)."""
 
 # ---- cubes ---------------------------------------------------------------------------------
 NUM_CUBES = 3
+"""The 3-cube scene's size (the default; other sizes: ``policies.core.scene``)."""
 CUBE_HALF_SIZE = 0.02
 """Half the edge length of every cube (m): 4 cm cubes."""
-CUBE_NAMES = ("red", "green", "blue")
-CUBE_RGBA = (
-    (0.85, 0.10, 0.10, 1.0),
-    (0.10, 0.70, 0.15, 1.0),
-    (0.10, 0.25, 0.85, 1.0),
-)
+CUBE_NAMES = CUBE_COLOURS[:NUM_CUBES]
+CUBE_RGBA = tuple(CUBE_COLOUR_RGBA[name] for name in CUBE_NAMES)
 CUBE_SPAWN_X = (-0.22, -0.04)
 CUBE_SPAWN_Y = (-0.20, 0.20)
 """Region (m) where cube centres are sampled at reset, and where ``put_down`` looks for room."""
@@ -49,7 +48,8 @@ CONTAINER_OUTER_HALF = CONTAINER_INNER_HALF + CONTAINER_WALL_THICKNESS
 
 # Container types. Code 0 means "no container in this slot" (the stacking task).
 CONTAINER_NONE = 0
-CONTAINER_TYPES = ("none", "red", "green", "blue", "brown", "black")
+CONTAINER_TYPES = CONTAINER_KINDS[:6]
+"""The 3-cube scene's container codes (a prefix of ``scene.CONTAINER_KINDS``)."""
 NUM_CONTAINER_TYPES = len(CONTAINER_TYPES)
 CONTAINER_RGBA = {
     "red": (0.80, 0.20, 0.20, 1.0),
@@ -58,7 +58,7 @@ CONTAINER_RGBA = {
     "brown": (0.45, 0.30, 0.15, 1.0),
     "black": (0.08, 0.08, 0.08, 1.0),
 }
-DISTRACTOR_CONTAINERS = ("brown", "black")
+DISTRACTOR_CONTAINERS = DISTRACTOR_KINDS
 
 
 TRAVEL_CLEARANCE = 0.05
@@ -82,7 +82,7 @@ def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray) -> 
 
 def container_for_cube(cube: int) -> int:
     """Container type code that matches cube ``cube`` (0 red, 1 green, 2 blue)."""
-    return CONTAINER_TYPES.index(CUBE_NAMES[cube])
+    return scene_of(NUM_CUBES).container_for_cube(cube)
 
 
 # ---- the perception camera (RGB-D + segmentation), the same in every backend ---------------
@@ -111,24 +111,17 @@ TABLE_EXTENT_XY = ((-0.35, 0.25), (-0.35, 0.35))
 """Part of the table (m) on which a cube counts as lying on the table (and not off its edge)."""
 
 # ---- support codes: one vocabulary for relations, goals and the symbolic state -------------
-SUPPORT_TABLE = 0
-SUPPORT_ON_CUBE = 1  # 1 + j: resting on cube j
-SUPPORT_IN_SLOT = 1 + NUM_CUBES  # 4 + k: inside the container in slot k
-SUPPORT_ANY = SUPPORT_IN_SLOT + NUM_SLOTS  # 7: goal only, "no requirement"
-NUM_SUPPORT_CODES = SUPPORT_ANY + 1  # 8: the size of a goal one-hot
-SUPPORT_HELD = NUM_SUPPORT_CODES  # symbolic state only
-SUPPORT_OFF = NUM_SUPPORT_CODES + 1  # symbolic state only: fallen, tilted or off the table
-
-
-def support_name(code: int) -> str:
-    """Readable name of a support code, e.g. ``on(green)`` or ``in(slot2)``."""
-    if code == SUPPORT_TABLE:
-        return "table"
-    if SUPPORT_ON_CUBE <= code < SUPPORT_IN_SLOT:
-        return f"on({CUBE_NAMES[code - SUPPORT_ON_CUBE]})"
-    if SUPPORT_IN_SLOT <= code < SUPPORT_ANY:
-        return f"in(slot{code - SUPPORT_IN_SLOT})"
-    return {SUPPORT_ANY: "any", SUPPORT_HELD: "held", SUPPORT_OFF: "off"}[code]
+# The 3-cube scene's codes (``policies.core.scene.Scene`` defines them for every size).
+_THREE = scene_of(NUM_CUBES)
+SUPPORT_TABLE = _THREE.table  # 0
+SUPPORT_ON_CUBE = _THREE.on_cube(0)  # 1 + j: resting on cube j
+SUPPORT_IN_SLOT = _THREE.in_slot(0)  # 4 + k: inside the container in slot k
+SUPPORT_ANY = _THREE.any  # 7: goal only, "no requirement"
+NUM_SUPPORT_CODES = _THREE.num_support_codes  # 8: the size of a goal one-hot
+SUPPORT_HELD = _THREE.held  # symbolic state only
+SUPPORT_OFF = _THREE.off  # symbolic state only: fallen, tilted or off the table
+support_name = _THREE.support_name
+"""Readable name of a support code, e.g. ``on(green)`` or ``in(slot2)``."""
 
 
 def _stack(xs, axis):

@@ -1,20 +1,26 @@
 """The macro-action vocabulary: discrete (primitive, target) pairs shared by both tasks.
 
+For the 3-cube scene (``VOCABULARY``, 10 macro-actions):
+
 Index  Macro-action
 0-2    pick(red|green|blue)          grasp a cube and lift it
 3-5    place_on(red|green|blue)      put the held cube on top of another cube
 6-8    place_in(slot0|slot1|slot2)   put the held cube into the container standing in a slot
 9      put_down(table)               put the held cube on a free spot of the table
 
-The high level only chooses an index; where exactly to go is computed by the primitive from the
-live simulator state.
+A scene of N cubes and N slots (``policies.core.scene``) has ``vocabulary(N)``, 3N + 1 actions in
+the same order: pick 0..N-1, place_on 0..N-1, place_in 0..N-1, put_down; ``vocabulary(3)`` is
+``VOCABULARY``. The high level only chooses an index; where exactly to go is computed by the
+primitive from the live simulator state.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
-from policies.core.geometry import CUBE_NAMES, NUM_CUBES, NUM_SLOTS
+from policies.core.geometry import NUM_CUBES
+from policies.core.scene import CUBE_COLOURS
 
 PICK, PLACE_ON, PLACE_IN, PUT_DOWN = "pick", "place_on", "place_in", "put_down"
 PRIMITIVES = (PICK, PLACE_ON, PLACE_IN, PUT_DOWN)
@@ -32,43 +38,52 @@ class MacroAction:
     @property
     def name(self) -> str:
         if self.primitive in (PICK, PLACE_ON):
-            return f"{self.primitive}({CUBE_NAMES[self.target]})"
+            return f"{self.primitive}({CUBE_COLOURS[self.target]})"
         if self.primitive == PLACE_IN:
             return f"{self.primitive}(slot{self.target})"
         return f"{self.primitive}(table)"
 
 
-def _build_vocabulary() -> tuple[MacroAction, ...]:
+@lru_cache(maxsize=None)
+def vocabulary(num_cubes: int = NUM_CUBES) -> tuple[MacroAction, ...]:
+    """The macro-actions of a scene of ``num_cubes`` cubes and as many slots, by index."""
     pairs = (
-        [(PICK, c) for c in range(NUM_CUBES)]
-        + [(PLACE_ON, c) for c in range(NUM_CUBES)]
-        + [(PLACE_IN, s) for s in range(NUM_SLOTS)]
+        [(PICK, c) for c in range(num_cubes)]
+        + [(PLACE_ON, c) for c in range(num_cubes)]
+        + [(PLACE_IN, s) for s in range(num_cubes)]
         + [(PUT_DOWN, 0)]
     )
     return tuple(MacroAction(i, p, t) for i, (p, t) in enumerate(pairs))
 
 
-VOCABULARY: tuple[MacroAction, ...] = _build_vocabulary()
+VOCABULARY: tuple[MacroAction, ...] = vocabulary()
 NUM_MACRO_ACTIONS = len(VOCABULARY)
-_BY_NAME = {a.name: a for a in VOCABULARY}
 
 
-def decode(action) -> MacroAction:
-    """Turn an index (int or 0-d array) or a name like ``"pick(red)"`` into a :class:`MacroAction`.
+@lru_cache(maxsize=None)
+def _by_name(num_cubes: int) -> dict[str, MacroAction]:
+    return {a.name: a for a in vocabulary(num_cubes)}
+
+
+def decode(action, num_cubes: int = NUM_CUBES) -> MacroAction:
+    """Turn an index (int or 0-d array) or a name like ``"pick(red)"`` into a :class:`MacroAction`
+    of the scene of ``num_cubes`` cubes.
 
     Raises:
-        ValueError: for an index outside ``[0, NUM_MACRO_ACTIONS)`` or an unknown name.
+        ValueError: for an index outside ``[0, len(vocabulary(num_cubes)))`` or an unknown name.
     """
     if isinstance(action, MacroAction):
         return action
+    by_name = _by_name(num_cubes)
     if isinstance(action, str):
-        if action not in _BY_NAME:
-            raise ValueError(f"unknown macro-action {action!r}; known: {', '.join(_BY_NAME)}")
-        return _BY_NAME[action]
+        if action not in by_name:
+            raise ValueError(f"unknown macro-action {action!r}; known: {', '.join(by_name)}")
+        return by_name[action]
     try:
         index = int(action)
     except (TypeError, ValueError):
         raise ValueError(f"a macro-action is an index or a name, got {action!r}") from None
-    if index != action or not 0 <= index < NUM_MACRO_ACTIONS:
-        raise ValueError(f"macro-action index must be an integer in [0, {NUM_MACRO_ACTIONS}), got {action!r}")
-    return VOCABULARY[index]
+    size = len(by_name)
+    if index != action or not 0 <= index < size:
+        raise ValueError(f"macro-action index must be an integer in [0, {size}), got {action!r}")
+    return vocabulary(num_cubes)[index]

@@ -6,23 +6,32 @@
   red, green, blue, brown, black; each cube whose colour-matching container is present must lie
   inside it; the others (and the distractor bins) carry no requirement.
 
-The symbolic layer reads an abstract state (``policies.core.state``) as "which cube rests on what",
-checks a macro-action's preconditions and finds the shortest macro-plan by breadth-first search
-over the (tiny) symbolic state space. The same precondition check is used by every backend's
-primitive controller, so planner and simulator agree on what is applicable.
+The symbolic layer reads an abstract state (``policies.core.state``) as "which cube rests on what"
+(the model itself, for any scene size, and its A* planner: ``policies.core.symbolic``). The same
+precondition check is used by every backend's primitive controller, so planner and simulator agree
+on what is applicable.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import asdict, dataclass, field
-from typing import Optional, Sequence
+from functools import lru_cache
+from typing import Optional
 
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, VOCABULARY, MacroAction, decode
+from policies.core.macro_actions import decode
 from policies.core.state import decode_state, encode_state
+from policies.core.symbolic import (  # noqa: F401 (the symbolic model's names, as this module always gave them)
+    GoalDistances,
+    SymbolicState,
+    goal_levels,
+    inapplicable_reason,
+    moves_needed,
+    symbolic_goal_reached,
+    symbolic_transition,
+)
 
 # ---- episode configurations ----------------------------------------------------------------
 
@@ -97,21 +106,6 @@ def _sample_cube_xy(rng, n: int = g.NUM_CUBES, max_tries: int = 1000) -> np.ndar
 # ---- symbolic state ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SymbolicState:
-    """Discrete view of a scene: what each cube rests on, and which cube the gripper holds."""
-
-    supports: tuple[int, ...]  # per cube: SUPPORT_TABLE, SUPPORT_ON_CUBE + j, SUPPORT_IN_SLOT + k, HELD or OFF
-    held: int  # -1 if the gripper is empty
-
-    def is_clear(self, cube: int) -> bool:
-        """Nothing rests on ``cube``."""
-        return all(s != g.SUPPORT_ON_CUBE + cube for s in self.supports)
-
-    def slot_free(self, slot: int) -> bool:
-        return all(s != g.SUPPORT_IN_SLOT + slot for s in self.supports)
-
-
 def symbolic_state(state: np.ndarray) -> SymbolicState:
     """Read an abstract state as a :class:`SymbolicState` (relation tolerances from ``geometry``)."""
     s = decode_state(state)
@@ -126,68 +120,6 @@ def symbolic_state(state: np.ndarray) -> SymbolicState:
         code = next((c for c in order if rel[i, c] and c != g.SUPPORT_ON_CUBE + i), g.SUPPORT_OFF)
         supports.append(code)
     return SymbolicState(tuple(supports), s.held)
-
-
-def inapplicable_reason(task: "TaskSpec", sym: SymbolicState, action: MacroAction) -> Optional[str]:
-    """Why ``action`` cannot run in ``sym``, or None if its preconditions hold.
-
-    The single definition of preconditions: the planner's transitions and every backend's
-    primitives use it.
-    """
-    if action.primitive == PICK:
-        if sym.held >= 0:
-            return "already holding a cube"
-        if sym.supports[action.target] == g.SUPPORT_OFF:
-            return "target cube is not graspable (fallen or off the table)"
-        if not sym.is_clear(action.target):
-            return "target cube is not clear (another cube rests on it)"
-        return None
-    if sym.held < 0:
-        return "not holding a cube"
-    if action.primitive == PLACE_ON:
-        if action.target == sym.held:
-            return "cannot place a cube on itself"
-        if sym.supports[action.target] in (g.SUPPORT_OFF,):
-            return "target cube is not a stable support"
-        if not sym.is_clear(action.target):
-            return "target cube is not clear"
-        return None
-    if action.primitive == PLACE_IN:
-        if not task.has_containers:
-            return "this task has no containers"
-        if not sym.slot_free(action.target):
-            return "slot is already occupied"
-        return None
-    return None  # put_down: always possible while holding
-
-
-def symbolic_transition(sym: SymbolicState, action: MacroAction) -> SymbolicState:
-    """The symbolic effect of an applicable action (what the primitive is meant to achieve)."""
-    supports = list(sym.supports)
-    if action.primitive == PICK:
-        supports[action.target] = g.SUPPORT_HELD
-        return SymbolicState(tuple(supports), action.target)
-    supports[sym.held] = {
-        PLACE_ON: g.SUPPORT_ON_CUBE + action.target,
-        PLACE_IN: g.SUPPORT_IN_SLOT + action.target,
-        PUT_DOWN: g.SUPPORT_TABLE,
-    }[action.primitive]
-    return SymbolicState(tuple(supports), -1)
-
-
-def goal_levels(goal_supports: Sequence[int]) -> np.ndarray:
-    """(3,) level of each cube in its goal tower (0 for a cube whose goal is not on a cube):
-    the order in which goals can be met bottom-up."""
-    levels = np.zeros(len(goal_supports), dtype=np.int64)
-    for _ in range(len(goal_supports)):
-        for i, code in enumerate(goal_supports):
-            if g.SUPPORT_ON_CUBE <= code < g.SUPPORT_IN_SLOT:
-                levels[i] = levels[code - g.SUPPORT_ON_CUBE] + 1
-    return levels
-
-
-def symbolic_goal_reached(sym: SymbolicState, goal_supports: Sequence[int]) -> bool:
-    return sym.held < 0 and all(gs == g.SUPPORT_ANY or s == gs for s, gs in zip(sym.supports, goal_supports))
 
 
 # ---- task specs ----------------------------------------------------------------------------
@@ -262,35 +194,13 @@ class TaskSpec:
     def optimal_plan(self, state: np.ndarray) -> Optional[list[int]]:
         """Shortest macro-action sequence (indices) from ``state`` to the goal; None if unreachable.
 
-        Breadth-first search over symbolic states; ties go to the lower action index.
+        The lexicographically first of the shortest plans (``policies.core.symbolic.GoalDistances``:
+        A*, ties to the lower action index, as breadth-first search gives them).
         """
-        start = symbolic_state(state)
-        goal = decode_state(state).goal_supports
-        if symbolic_goal_reached(start, goal):
-            return []
-        parents: dict[SymbolicState, tuple[SymbolicState, int]] = {start: (start, -1)}
-        frontier = deque([start])
-        while frontier:
-            sym = frontier.popleft()
-            for action in VOCABULARY:
-                if inapplicable_reason(self, sym, action) is not None:
-                    continue
-                nxt = symbolic_transition(sym, action)
-                if nxt in parents:
-                    continue
-                parents[nxt] = (sym, action.index)
-                if symbolic_goal_reached(nxt, goal):
-                    plan = []
-                    while nxt != start:
-                        nxt, a = parents[nxt]
-                        plan.append(a)
-                    return plan[::-1]
-                frontier.append(nxt)
-        return None
+        return goal_distances(self, decode_state(state).goal_supports).plan(symbolic_state(state))
 
     def optimal_plan_length(self, state: np.ndarray) -> Optional[int]:
-        plan = self.optimal_plan(state)
-        return None if plan is None else len(plan)
+        return goal_distances(self, decode_state(state).goal_supports).distance(symbolic_state(state))
 
     def inapplicable_reason(self, state: np.ndarray, action) -> Optional[str]:
         """Why ``action`` (index, name or MacroAction) cannot run from ``state``; None if it can."""
@@ -309,6 +219,17 @@ SORT = TaskSpec(
 )
 TASKS: dict[str, TaskSpec] = {STACK.name: STACK, SORT.name: SORT}
 TASK_NAMES = tuple(t.name for t in sorted(TASKS.values(), key=lambda t: t.task_id))
+
+
+@lru_cache(maxsize=1024)
+def _goal_distances(task: TaskSpec, goal: tuple[int, ...]) -> GoalDistances:
+    return GoalDistances(task, goal)
+
+
+def goal_distances(task: TaskSpec, goal_supports) -> GoalDistances:
+    """The planner of ``task`` for one goal ((N,) support codes), cached: an expert replanning
+    after every macro-action, or a dataset's detours, reuse every distance found before."""
+    return _goal_distances(task, tuple(int(c) for c in goal_supports))
 
 
 def get_task(name: str) -> TaskSpec:
