@@ -17,7 +17,7 @@ from policies.core.symbolic import (
     symbolic_goal_reached,
     symbolic_transition,
 )
-from policies.core.tasks import SORT, STACK
+from policies.core.tasks import SORT, STACK, symbolic_state
 
 
 def test_three_cube_scene_keeps_todays_codes_and_vocabulary():
@@ -156,3 +156,53 @@ def test_an_unreachable_goal_has_no_plan():
     scene = scene_of(4)
     fallen = SymbolicState((scene.off, 0, 0, 0), -1)
     assert GoalDistances(STACK, _tower_supports(4, [(0, 1, 2, 3)])).plan(fallen) is None
+
+
+# ---- the object-centric state ----------------------------------------------------------------------
+
+def test_object_state_is_the_fixed_vector_at_three_cubes():
+    from policies.core.objects import OBJECT_STATE_DIM, from_vector, split_objects, to_vector
+    from policies.core.state import decode_state, encode_state
+
+    for task in (STACK, SORT):
+        for seed in range(20):
+            config = task.sample_config(np.random.RandomState(seed))
+            vector = task.initial_state(config, tcp_pos=(0.01 * seed, -0.1, 0.2))
+            if seed % 2:  # a cube held up at the TCP, another stacked on a third
+                s = decode_state(vector)
+                pos = s.cube_pos.copy()
+                pos[0] = (0.01 * seed, -0.1, 0.2)
+                pos[2] = pos[1] + (0, 0, 2 * g.CUBE_HALF_SIZE)
+                vector = encode_state(s.task_id, pos, s.cube_yaw, (0.01 * seed, -0.1, 0.2), 0.04, 0,
+                                      s.slot_containers, s.goal_supports)
+            objects = from_vector(vector)
+            assert objects.shape == (OBJECT_STATE_DIM,)
+            np.testing.assert_allclose(to_vector(objects), vector, atol=1e-6)
+            split = split_objects(objects)
+            assert split.num_cubes == 3 and split.cube_mask.tolist() == [True] * 3 + [False] * 3
+            assert tuple(split.supports) == symbolic_state(vector).supports
+            assert split.held == (0 if seed % 2 else -1)
+
+
+def test_object_state_of_five_cubes_round_trips_and_pads():
+    from policies.core.objects import CUBE_FIELDS, encode_objects, split_objects, to_vector
+
+    n, scene = 5, scene_of(5)
+    xy = [(-0.2, -0.25), (-0.2, -0.1), (-0.2, 0.05), (-0.1, 0.2), (-0.1, -0.2)]
+    pos = np.array([[x, y, g.CUBE_HALF_SIZE] for x, y in xy])
+    pos[3] = pos[2] + (0, 0, 2 * g.CUBE_HALF_SIZE)  # cube 3 on cube 2
+    slots = np.array([scene.container_for_cube(4), 4, 0, scene.container_for_cube(1), 5])
+    sx, sy = g.slots_xy(n)[0]
+    pos[4] = (sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE)  # cube 4 in slot 0's bin
+    goal = [scene.any, scene.in_slot(3), scene.any, scene.any, scene.in_slot(0)]
+    state = encode_objects(1, pos, np.zeros(n), (0, 0, 0.3), 0.08, -1, slots, goal)
+    split = split_objects(state)
+    assert split.num_cubes == 5 and split.slot_mask.sum() == 5 and split.task_id == 1
+    assert split.goal_supports.tolist() == goal
+    assert split.supports.tolist() == [scene.table, scene.table, scene.table, scene.on_cube(2), scene.in_slot(0)]
+    assert split.slot_containers.tolist() == slots.tolist()
+    np.testing.assert_allclose(split.cube_pos, pos, atol=1e-6)
+    assert not split.cubes[5].any() and not split.slots[5].any()  # padding is zero
+    assert split.cubes[3, CUBE_FIELDS["colour"]].argmax() == 3  # identity = colour
+    with pytest.raises(ValueError, match="3 cubes"):
+        to_vector(state)

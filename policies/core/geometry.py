@@ -33,11 +33,24 @@ CUBE_SPAWN_Y = (-0.20, 0.20)
 """Region (m) where cube centres are sampled at reset, and where ``put_down`` looks for room."""
 CUBE_MIN_SEPARATION = 0.10
 """Minimum centre-to-centre xy distance between cubes at reset (m): room for open fingers."""
+WIDE_SPAWN_X = (-0.25, -0.04)
+WIDE_SPAWN_Y = (-0.28, 0.28)
+"""The spawn region (m) of scenes with more than 3 cubes: room for 6 cubes 10 cm apart and for
+``put_down`` beside them (3 x 6 spots on a 10 cm grid)."""
+
+
+def spawn_region(num_cubes: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((x_lo, x_hi), (y_lo, y_hi)) where a scene of ``num_cubes`` cubes samples them and where
+    ``put_down`` looks for room: ``CUBE_SPAWN_*`` for 3 cubes, the wide region beyond."""
+    return (CUBE_SPAWN_X, CUBE_SPAWN_Y) if num_cubes <= NUM_CUBES else (WIDE_SPAWN_X, WIDE_SPAWN_Y)
 
 # ---- slots and containers ------------------------------------------------------------------
 NUM_SLOTS = 3
-SLOT_XY = ((0.07, -0.16), (0.07, 0.0), (0.07, 0.16))
-"""Fixed slot centres (m) where the sorting task's containers stand."""
+SLOT_PITCH = 0.16
+"""Distance (m) between neighbouring slot centres: a bin's outer width (0.126 m) and a gap."""
+SLOT_X = 0.07
+SLOT_XY = ((SLOT_X, -SLOT_PITCH), (SLOT_X, 0.0), (SLOT_X, SLOT_PITCH))
+"""Fixed slot centres (m) where the 3-cube scene's containers stand."""
 CONTAINER_INNER_HALF = 0.055
 """Half the inner width of an open-top bin (m): an 11 cm square floor."""
 CONTAINER_WALL_THICKNESS = 0.008
@@ -45,6 +58,13 @@ CONTAINER_FLOOR_THICKNESS = 0.005
 CONTAINER_HEIGHT = 0.035
 """Height of the bin walls above the table, floor included (m)."""
 CONTAINER_OUTER_HALF = CONTAINER_INNER_HALF + CONTAINER_WALL_THICKNESS
+
+
+def slots_xy(num_slots: int) -> tuple[tuple[float, float], ...]:
+    """(S, 2) slot centres (m) of a scene with ``num_slots`` slots: one row at ``SLOT_X``,
+    ``SLOT_PITCH`` apart, centred on y = 0 (``SLOT_XY`` for 3; y up to +-0.32 m for 5)."""
+    offset = (num_slots - 1) / 2
+    return tuple((SLOT_X, round(SLOT_PITCH * (k - offset), 6) + 0.0) for k in range(num_slots))
 
 # Container types. Code 0 means "no container in this slot" (the stacking task).
 CONTAINER_NONE = 0
@@ -65,12 +85,17 @@ TRAVEL_CLEARANCE = 0.05
 """Height (m) above the tallest object at which the primitives carry the TCP between places."""
 
 
+PUT_DOWN_GRID_PITCH = 0.02
+"""Spacing (m) of the grid of candidate spots ``put_down`` searches."""
+
+
 def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray) -> Optional[np.ndarray]:
-    """(2,) the point of a 10 x 21 grid over the spawn region nearest ``near_xy`` that is at
-    least ``CUBE_MIN_SEPARATION`` from every cube of ``cube_pos`` (n, 3) but ``exclude``; None
-    if there is none. Where ``put_down`` sets a cube."""
-    (x_lo, x_hi), (y_lo, y_hi) = CUBE_SPAWN_X, CUBE_SPAWN_Y
-    xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, 10), np.linspace(y_lo, y_hi, 21))
+    """(2,) the point of a 2 cm grid over the spawn region of the scene (10 x 21 points for 3
+    cubes) nearest ``near_xy`` that is at least ``CUBE_MIN_SEPARATION`` from every cube of
+    ``cube_pos`` (n, 3) but ``exclude``; None if there is none. Where ``put_down`` sets a cube."""
+    (x_lo, x_hi), (y_lo, y_hi) = spawn_region(len(cube_pos))
+    nx, ny = (int(round((hi - lo) / PUT_DOWN_GRID_PITCH)) + 1 for lo, hi in ((x_lo, x_hi), (y_lo, y_hi)))
+    xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, nx), np.linspace(y_lo, y_hi, ny))
     grid = np.stack([xs.ravel(), ys.ravel()], 1)
     others = np.delete(np.asarray(cube_pos)[:, :2], exclude, axis=0)
     clear = np.all(np.linalg.norm(grid[:, None] - others[None], axis=-1) >= CUBE_MIN_SEPARATION, axis=1)
@@ -133,29 +158,32 @@ def _stack(xs, axis):
     return torch.stack(xs, axis)
 
 
-def relation_matrix(cube_pos, slot_has_container):
+def relation_matrix(cube_pos, slot_has_container, slot_xy=SLOT_XY):
     """Which support relations hold for each cube, in the goal one-hot's code order.
 
     Args:
-        cube_pos: (..., 3 cubes, 3) cube centre positions in the table frame (m).
-        slot_has_container: (..., 3 slots) bool, whether a bin stands in each slot.
+        cube_pos: (..., N cubes, 3) cube centre positions in the table frame (m).
+        slot_has_container: (..., S slots) bool, whether a bin stands in each slot.
+        slot_xy: (S, 2) the slot centres (m): ``SLOT_XY`` for the 3-cube scene, ``slots_xy(N)``.
 
     Returns:
-        (..., 3 cubes, 8) bool: [on table, on cube 0..2, in slot 0..2, any (always true)].
-        A cube never rests on itself.
+        (..., N cubes, 1 + N + S + 1) bool: [on table, on cube 0..N-1, in slot 0..S-1, any
+        (always true)], the support codes of ``policies.core.scene``. A cube never rests on itself.
     """
     half = CUBE_HALF_SIZE
     x, y, z = cube_pos[..., 0], cube_pos[..., 1], cube_pos[..., 2]
 
     in_slot = []
-    for k, (sx, sy) in enumerate(SLOT_XY):
+    for k, (sx, sy) in enumerate(slot_xy):
         inside = (
             (abs(x - sx) <= CONTAINER_INNER_HALF)
             & (abs(y - sy) <= CONTAINER_INNER_HALF)
             & (abs(z - (CONTAINER_FLOOR_THICKNESS + half)) <= REST_Z_TOL)
         )
         in_slot.append(inside & slot_has_container[..., k : k + 1])
-    in_any_slot = in_slot[0] | in_slot[1] | in_slot[2]
+    in_any_slot = in_slot[0]
+    for inside in in_slot[1:]:
+        in_any_slot = in_any_slot | inside
 
     (x_lo, x_hi), (y_lo, y_hi) = TABLE_EXTENT_XY
     on_table = (
@@ -165,7 +193,7 @@ def relation_matrix(cube_pos, slot_has_container):
     )
 
     on_cube = []
-    for j in range(NUM_CUBES):
+    for j in range(cube_pos.shape[-2]):
         d = cube_pos - cube_pos[..., j : j + 1, :]
         resting = (
             ((d[..., 0] ** 2 + d[..., 1] ** 2) ** 0.5 <= STACK_XY_TOL)
@@ -180,10 +208,10 @@ def goal_satisfied(relations, goal_onehot):
     """Per-cube goal satisfaction.
 
     Args:
-        relations: (..., 3, 8) bool from :func:`relation_matrix`.
-        goal_onehot: (..., 3, 8) 0/1 target support per cube (code ``SUPPORT_ANY`` = no requirement).
+        relations: (..., N, C) bool from :func:`relation_matrix`.
+        goal_onehot: (..., N, C) 0/1 target support per cube (the "any" code = no requirement).
 
     Returns:
-        (..., 3) bool.
+        (..., N) bool.
     """
     return (relations * goal_onehot).sum(-1) > 0

@@ -23,6 +23,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from policies.core import geometry as g
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, vocabulary
 from policies.core.scene import Scene, scene_of
 
@@ -47,6 +48,25 @@ class SymbolicState:
     def slot_free(self, slot: int) -> bool:
         code = self.scene.in_slot(slot)
         return all(s != code for s in self.supports)
+
+
+def read_symbolic_state(cube_pos: np.ndarray, held: int, slot_has_container, slot_xy=None) -> SymbolicState:
+    """The symbolic state of a scene from its cube centres ((N, 3), m), the held cube (-1: none)
+    and which of its N slots hold a bin ((N,) bool; ``slot_xy``: their centres, default
+    ``geometry.slots_xy(N)``). A cube's support, by priority: inside a bin, on a cube, on the
+    table, else off (relation tolerances from ``geometry``)."""
+    scene = scene_of(len(cube_pos))
+    rel = g.relation_matrix(np.asarray(cube_pos, np.float64), np.asarray(slot_has_container, bool),
+                            g.slots_xy(scene.num_slots) if slot_xy is None else slot_xy)
+    priority = ([scene.in_slot(k) for k in range(scene.num_slots)] + [scene.on_cube(j) for j in range(scene.num_cubes)]
+                + [scene.table])
+    supports = []
+    for i in range(scene.num_cubes):
+        if i == held:
+            supports.append(scene.held)
+            continue
+        supports.append(next((c for c in priority if rel[i, c] and c != scene.on_cube(i)), scene.off))
+    return SymbolicState(tuple(supports), held)
 
 
 def inapplicable_reason(task, sym: SymbolicState, action: MacroAction) -> Optional[str]:

@@ -29,6 +29,7 @@ from policies.core.symbolic import (  # noqa: F401 (the symbolic model's names, 
     goal_levels,
     inapplicable_reason,
     moves_needed,
+    read_symbolic_state,
     symbolic_goal_reached,
     symbolic_transition,
 )
@@ -109,17 +110,7 @@ def _sample_cube_xy(rng, n: int = g.NUM_CUBES, max_tries: int = 1000) -> np.ndar
 def symbolic_state(state: np.ndarray) -> SymbolicState:
     """Read an abstract state as a :class:`SymbolicState` (relation tolerances from ``geometry``)."""
     s = decode_state(state)
-    rel = g.relation_matrix(s.cube_pos, s.slot_has_container)  # (3, 8)
-    supports = []
-    for i in range(g.NUM_CUBES):
-        if i == s.held:
-            supports.append(g.SUPPORT_HELD)
-            continue
-        # Priority: inside a bin, then on a cube, then on the table.
-        order = list(range(g.SUPPORT_IN_SLOT, g.SUPPORT_ANY)) + list(range(g.SUPPORT_ON_CUBE, g.SUPPORT_IN_SLOT)) + [g.SUPPORT_TABLE]
-        code = next((c for c in order if rel[i, c] and c != g.SUPPORT_ON_CUBE + i), g.SUPPORT_OFF)
-        supports.append(code)
-    return SymbolicState(tuple(supports), s.held)
+    return read_symbolic_state(s.cube_pos, s.held, s.slot_has_container)
 
 
 # ---- task specs ----------------------------------------------------------------------------
