@@ -206,3 +206,85 @@ def test_object_state_of_five_cubes_round_trips_and_pads():
     assert split.cubes[3, CUBE_FIELDS["colour"]].argmax() == 3  # identity = colour
     with pytest.raises(ValueError, match="3 cubes"):
         to_vector(state)
+
+
+# ---- tasks of every size, in the symbolic backend -----------------------------------------------
+
+def test_task_sizes_and_their_refusals():
+    from policies.core.controller import make_controller
+    from policies.core.tasks import get_task
+
+    assert get_task("stack") is STACK and get_task("stack", 3, state_layout="vector") is STACK
+    big = get_task("stack", 6, initial_towers=True)
+    assert (big.num_actions, big.state_layout, big.max_macro_steps) == (19, "objects", 32)
+    with pytest.raises(ValueError, match="state_layout='objects' for 5"):
+        get_task("sort", 5, state_layout="vector")
+    with pytest.raises(ValueError, match="one of 3, 4, 5 for sort"):
+        get_task("sort", 6)
+    with pytest.raises(ValueError, match="initial_towers must be True or False"):
+        get_task("stack", 4, initial_towers="yes")
+    with pytest.raises(ValueError, match="backend='symbolic'"):  # refused before any simulator starts
+        make_controller("maniskill", get_task("stack", 5))
+
+
+@pytest.mark.parametrize("bad", [0, 2, 7, "5"])
+def test_gym_make_refuses_bad_sizes(bad):
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="num_cubes must be"):
+        gym.make("DTHRL-Stack-v0", backend="symbolic", num_cubes=bad)
+
+
+@pytest.mark.parametrize("gym_id, n", [("DTHRL-Stack-v0", n) for n in (3, 4, 5, 6)] + [("DTHRL-Sort-v0", n) for n in (3, 4, 5)])
+def test_every_size_passes_check_env(gym_id, n):
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    for towers in (False, True):
+        env = gym.make(gym_id, backend="symbolic", num_cubes=n, initial_towers=towers, disable_env_checker=True)
+        check_env(env.unwrapped, skip_render_check=True)
+        assert env.action_space.n == 3 * n + 1
+        env.close()
+
+
+def test_towers_start_stacked_and_seeds_repeat():
+    import gymnasium as gym
+
+    from policies.core.tasks import symbolic_state
+
+    env = gym.make("DTHRL-Stack-v0", backend="symbolic", num_cubes=5, initial_towers=True, disable_env_checker=True)
+    scene, lengths = scene_of(5), []
+    for seed in range(30):
+        obs, info = env.reset(seed=seed)
+        again, _ = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs, again)
+        supports = symbolic_state(obs).supports
+        assert any(scene.supporting_cube(c) >= 0 for c in supports)  # some cube starts on another
+        goal = info["goal"]  # (5,) support codes: one cube on the table, each other on a cube
+        assert goal.shape == (5,) and (goal == scene.table).sum() == 1
+        assert len(set(goal.tolist())) == 5 and all(scene.supporting_cube(c) >= 0 for c in goal if c != scene.table)
+        lengths.append(info["optimal_plan_length"])
+    assert min(lengths) >= 8 and max(lengths) <= 16 and np.mean(lengths) > 9  # longer than the 8 steps from the table
+    env.close()
+
+
+@pytest.mark.parametrize("task, n", [("stack", 6), ("sort", 5)])
+def test_symbolic_expert_is_optimal_at_the_largest_sizes(task, n):
+    from policies.core.expert import run_expert
+
+    report, _ = run_expert(task, "symbolic", episodes=10, progress=False, num_cubes=n, initial_towers=True)
+    assert report.success_rate == 1.0 and report.optimal_on_successes == 1.0
+
+
+def test_episode_config_of_five_cubes_round_trips():
+    from policies.core.tasks import EpisodeConfig, get_task
+
+    task = get_task("sort", 5, initial_towers=True)
+    config = task.sample_config(np.random.RandomState(3))
+    again = EpisodeConfig.from_dict(config.to_dict())
+    assert again.num_cubes == 5 and again.to_dict() == config.to_dict()
+    assert task.checked_config(config.to_dict()).to_dict() == config.to_dict()
+    assert EpisodeConfig.from_abstract_state(task.initial_state(config)).to_dict()["slot_containers"] == \
+           config.slot_containers.tolist()
+    with pytest.raises(ValueError, match="5 cubes, this task 3"):
+        get_task("sort").checked_config(config)

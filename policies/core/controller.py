@@ -80,7 +80,7 @@ class PrimitiveController(ABC):
     # Shared helper: the precondition check, so all backends agree with the planner.
     def precondition_failure(self, action) -> Optional[PrimitiveResult]:
         """A zero-step failure if ``action`` is inapplicable in the live state, else None."""
-        reason = self.task.inapplicable_reason(self.abstract_state(), decode(action))
+        reason = self.task.inapplicable_reason(self.abstract_state(), decode(action, self.task.num_cubes))
         return None if reason is None else PrimitiveResult(False, 0, reason)
 
 
@@ -147,6 +147,10 @@ def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveCo
         raise BackendNotAvailableError(
             f"the {backend!r} backend is not available yet; use backend='maniskill'"
         )
+    if backend in SIMULATORS and (spec.num_cubes, spec.initial_towers, spec.state_layout) != (3, False, "vector"):
+        raise ValueError(f"the {backend} scenes hold 3 cubes, on the table, observed as the 66-float state, so far; "
+                         f"num_cubes={spec.num_cubes}, initial_towers={spec.initial_towers} and "
+                         f"state_layout={spec.state_layout!r} run on backend='symbolic'")
     module_name, attr = target.split(":")
     factory = getattr(importlib.import_module(module_name), attr)
     return factory(spec, **kwargs)

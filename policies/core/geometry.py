@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from policies.core.scene import CONTAINER_KINDS, CUBE_COLOUR_RGBA, CUBE_COLOURS, DISTRACTOR_KINDS, scene_of
+from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOUR_RGBA, CUBE_COLOURS, DISTRACTOR_KINDS, scene_of
 
 # ---- robot ---------------------------------------------------------------------------------
 ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)
@@ -71,13 +71,7 @@ CONTAINER_NONE = 0
 CONTAINER_TYPES = CONTAINER_KINDS[:6]
 """The 3-cube scene's container codes (a prefix of ``scene.CONTAINER_KINDS``)."""
 NUM_CONTAINER_TYPES = len(CONTAINER_TYPES)
-CONTAINER_RGBA = {
-    "red": (0.80, 0.20, 0.20, 1.0),
-    "green": (0.20, 0.65, 0.25, 1.0),
-    "blue": (0.20, 0.35, 0.80, 1.0),
-    "brown": (0.45, 0.30, 0.15, 1.0),
-    "black": (0.08, 0.08, 0.08, 1.0),
-}
+CONTAINER_RGBA = {kind: CONTAINER_KIND_RGBA[kind] for kind in CONTAINER_TYPES[1:]}
 DISTRACTOR_CONTAINERS = DISTRACTOR_KINDS
 
 

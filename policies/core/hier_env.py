@@ -7,7 +7,13 @@
 
 Observation: the (STATE_DIM,) abstract state of ``policies.core.state`` (task id in ``[0:2]``, goal in
 ``[42:66]``; ``info["task_id"]`` and ``info["goal"]`` repeat them). Action: ``Discrete(10)`` over
-``policies.core.macro_actions.VOCABULARY``. Reward: sparse, 1.0 on the step the task succeeds, else 0.
+``policies.core.macro_actions.VOCABULARY``.
+
+Scenes of other sizes: ``gym.make("DTHRL-Stack-v0", num_cubes=5, initial_towers=True,
+backend="symbolic")`` (``policies.core.scene``; stacking 3-6 cubes, sorting 3-5): the observation is
+the (OBJECT_STATE_DIM,) object-centric state (``policies.core.objects``; also at 3 cubes with
+``state_layout="objects"``), ``info["goal"]`` the (N,) goal support codes, the action
+``Discrete(3 N + 1)`` over ``vocabulary(N)``. Reward: sparse, 1.0 on the step the task succeeds, else 0.
 The episode terminates on success and is truncated after the task's macro-step limit.
 
 ``info`` after a step: ``duration`` (low-level control steps the option took), ``success``,
@@ -23,9 +29,10 @@ import gymnasium as gym
 import numpy as np
 
 from policies.core.controller import PrimitiveController, make_controller
-from policies.core.macro_actions import NUM_MACRO_ACTIONS, decode
-from policies.core.state import STATE_BOUND, STATE_DIM, STATE_SLICES
-from policies.core.tasks import get_task
+from policies.core.geometry import NUM_CUBES
+from policies.core.macro_actions import decode
+from policies.core.state import STATE_BOUND, STATE_SLICES
+from policies.core.tasks import get_task, goal_of
 
 
 class HierarchicalEnv(gym.Env):
@@ -36,6 +43,8 @@ class HierarchicalEnv(gym.Env):
         backend: "maniskill" (default) or "robosuite".
         render_mode: None or "rgb_array".
         max_macro_steps: override the task's macro-step limit.
+        num_cubes, initial_towers, state_layout: the scene's size, towers at the start, and the
+            observation layout (``policies.core.tasks.get_task``).
         **backend_kwargs: passed to the backend's controller (e.g. ``sim_backend``).
     """
 
@@ -47,16 +56,20 @@ class HierarchicalEnv(gym.Env):
         backend: str = "maniskill",
         render_mode: Optional[str] = None,
         max_macro_steps: Optional[int] = None,
+        num_cubes: int = NUM_CUBES,
+        initial_towers: bool = False,
+        state_layout: Optional[str] = None,
         **backend_kwargs: Any,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.task = get_task(task)
+        self.task = get_task(task, num_cubes, initial_towers, state_layout)
         self.backend = backend
         self.render_mode = render_mode
         self.max_macro_steps = int(max_macro_steps or self.task.max_macro_steps)
-        self.observation_space = gym.spaces.Box(-STATE_BOUND, STATE_BOUND, shape=(STATE_DIM,), dtype=np.float32)
-        self.action_space = gym.spaces.Discrete(NUM_MACRO_ACTIONS)
+        self.observation_space = gym.spaces.Box(-STATE_BOUND, STATE_BOUND, shape=(self.task.observation_dim,),
+                                                dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(self.task.num_actions)
         self.controller: PrimitiveController = make_controller(
             backend, self.task, render=render_mode is not None, **backend_kwargs
         )
@@ -68,7 +81,7 @@ class HierarchicalEnv(gym.Env):
         return {
             "task": self.task.name,
             "task_id": self.task.task_id,
-            "goal": obs[STATE_SLICES["goal"]].copy(),
+            "goal": obs[STATE_SLICES["goal"]].copy() if self.task.state_layout == "vector" else goal_of(obs),
             "macro_steps": self._macro_steps,
             "low_level_steps": self._low_level_steps,
         }
@@ -89,7 +102,7 @@ class HierarchicalEnv(gym.Env):
     def step(self, action):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        macro = decode(action)  # ValueError for an index outside the vocabulary
+        macro = decode(action, self.task.num_cubes)  # ValueError for an index outside the vocabulary
         result = self.controller.execute(macro)
         self._macro_steps += 1
         self._low_level_steps += result.steps

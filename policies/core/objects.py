@@ -166,6 +166,14 @@ class ObjectState:
         return int(self.header[HEADER_FIELDS["task"]].argmax())
 
     @property
+    def tcp_pos(self) -> np.ndarray:
+        return self.header[HEADER_FIELDS["tcp"]].astype(np.float64)
+
+    @property
+    def gripper_opening(self) -> float:
+        return float(self.header[HEADER_FIELDS["gripper"]][0])
+
+    @property
     def held(self) -> int:
         supports = self.cubes[: self.num_cubes, CUBE_FIELDS["support"]].argmax(-1)
         held = np.flatnonzero(supports == SUPPORT_KINDS.index("held"))
@@ -226,6 +234,5 @@ def to_vector(state: np.ndarray) -> np.ndarray:
         raise ValueError(f"the fixed 66-float state holds 3 cubes; this scene has {s.num_cubes}")
     if s.slot_containers.max(initial=0) >= g.NUM_CONTAINER_TYPES:
         raise ValueError("a container colour of a larger scene has no code in the 66-float state")
-    tcp = s.header[HEADER_FIELDS["tcp"]].astype(np.float64)
-    opening = float(s.header[HEADER_FIELDS["gripper"]][0])
-    return encode_state(s.task_id, s.cube_pos, s.cube_yaw, tcp, opening, s.held, s.slot_containers, s.goal_supports)
+    return encode_state(s.task_id, s.cube_pos, s.cube_yaw, s.tcp_pos, s.gripper_opening, s.held, s.slot_containers,
+                        s.goal_supports)

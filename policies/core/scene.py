@@ -35,6 +35,17 @@ CUBE_COLOUR_RGBA = {
 CONTAINER_KINDS = ("none", "red", "green", "blue", "brown", "black", "yellow", "purple", "orange")
 """Container type codes by index. 0: no container (stacking). The first six are the 3-cube
 scene's codes (``geometry.CONTAINER_TYPES``); a cube colour beyond the third comes after them."""
+CONTAINER_KIND_RGBA = {
+    "red": (0.80, 0.20, 0.20, 1.0),
+    "green": (0.20, 0.65, 0.25, 1.0),
+    "blue": (0.20, 0.35, 0.80, 1.0),
+    "brown": (0.45, 0.30, 0.15, 1.0),
+    "black": (0.08, 0.08, 0.08, 1.0),
+    "yellow": (0.85, 0.75, 0.20, 1.0),
+    "purple": (0.50, 0.25, 0.65, 1.0),
+    "orange": (0.90, 0.55, 0.20, 1.0),
+}
+"""Bin colours (a little duller than the cubes')."""
 DISTRACTOR_KINDS = ("brown", "black")
 """Containers that match no cube: the sorting pool holds each cube colour plus these."""
 SCENE_SIZES = {"stack": (3, 4, 5, 6), "sort": (3, 4, 5)}

@@ -136,28 +136,37 @@ def symbolic_goal_reached(sym: SymbolicState, goal_supports: Sequence[int]) -> b
     return sym.held < 0 and all(gs == any_code or s == gs for s, gs in zip(sym.supports, goal_supports))
 
 
-def moves_needed(sym: SymbolicState, goal_supports: Sequence[int]) -> int:
-    """A lower bound on the macro-actions from ``sym`` to the goal: 2 per cube that must still
-    move (a pick and a place), 1 for a held cube (a place).
-
-    A cube must move if it is not held and its support differs from its goal, or if it rests on
-    a cube that must move (that cube cannot be picked from under it). Each such cube needs its own
-    pick and place, so the bound is admissible; one action changes it by at most 1, so it is
-    consistent, and A* with it expands every state at most once.
-    """
+def cubes_to_move(sym: SymbolicState, goal_supports: Sequence[int]) -> list[bool]:
+    """(N,) whether each cube must still move: it is held, or its support differs from its goal,
+    or it rests on a cube that must move (that cube cannot be picked from under it). A fallen
+    cube (off) cannot move and is never counted."""
     scene = sym.scene
     must_move: dict[int, bool] = {}
 
     def moves(cube: int) -> bool:
         if cube not in must_move:
             support, goal = sym.supports[cube], goal_supports[cube]
-            wrong = goal != scene.any and support != goal
-            below = scene.supporting_cube(support)
-            must_move[cube] = wrong or (below >= 0 and moves(below))
+            if support == scene.off:
+                must_move[cube] = False
+            elif cube == sym.held:
+                must_move[cube] = True
+            else:
+                below = scene.supporting_cube(support)
+                must_move[cube] = (goal != scene.any and support != goal) or (below >= 0 and moves(below))
         return must_move[cube]
 
-    on_table_or_stacked = [c for c in range(len(sym.supports)) if c != sym.held and sym.supports[c] != scene.off]
-    return 2 * sum(moves(c) for c in on_table_or_stacked) + (sym.held >= 0)
+    return [moves(c) for c in range(len(sym.supports))]
+
+
+def moves_needed(sym: SymbolicState, goal_supports: Sequence[int]) -> int:
+    """A lower bound on the macro-actions from ``sym`` to the goal: 2 per cube that must still
+    move (:func:`cubes_to_move`: a pick and a place), 1 for a held cube (a place).
+
+    Each such cube needs its own pick and place, so the bound is admissible; one action changes
+    it by at most 1, so it is consistent, and A* with it expands every state at most once.
+    """
+    to_move = cubes_to_move(sym, goal_supports)
+    return 2 * sum(m for c, m in enumerate(to_move) if c != sym.held) + (sym.held >= 0)
 
 
 class GoalDistances:

@@ -29,8 +29,8 @@ import numpy as np
 from policies.core import geometry as g
 from policies.core.controller import PrimitiveController, PrimitiveResult, checked_failure_probs, failure_stream
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, decode
-from policies.core.state import decode_state, encode_state
-from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOUR_RGBA, CUBE_COLOURS
+from policies.core.tasks import EpisodeConfig, TaskSpec, read_scene
 
 NOMINAL_STEPS = {PICK: 46, PLACE_ON: 50, PLACE_IN: 57, PUT_DOWN: 48}
 """Control steps of a successful primitive: the ManiSkill expert's means (20 episodes, pick 46.3,
@@ -85,11 +85,11 @@ class SymbolicPrimitiveController(PrimitiveController):
         return self.abstract_state()
 
     def execute(self, action) -> PrimitiveResult:
-        action = decode(action)
+        action = decode(action, self.task.num_cubes)
         failure = self.precondition_failure(action)
         if failure is not None:
             return failure
-        s = decode_state(self._state)
+        s = read_scene(self._state)
         pos, yaw, held = s.cube_pos.copy(), s.cube_yaw.copy(), s.held
         steps = NOMINAL_STEPS[action.primitive]
         failed = self._rng.random() < self.failure_probs[action.primitive]
@@ -111,7 +111,7 @@ class SymbolicPrimitiveController(PrimitiveController):
             pos[held] = pos[action.target] + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE])
             yaw[held] = yaw[action.target]
         elif action.primitive == PLACE_IN:
-            sx, sy = g.SLOT_XY[action.target]
+            sx, sy = g.slots_xy(self.task.num_cubes)[action.target]
             pos[held] = np.array([sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE])
             yaw[held] = 0.0
         tcp = pos[held] + np.array([0.0, 0.0, 0.06])  # lifted clear after the release
@@ -131,7 +131,8 @@ class SymbolicPrimitiveController(PrimitiveController):
         in their colours, lower cubes first (x up, y to the left, 1 px = 5 mm)."""
         n = self.IMAGE_SIZE
         image = np.full((n, n, 3), 235, dtype=np.uint8)
-        s = decode_state(self._state)
+        s = read_scene(self._state)
+        slot_xy = g.slots_xy(self.task.num_cubes)
 
         def square(xy, half, rgb):
             row, col = int(n / 2 - xy[0] / 0.005), int(n / 2 - xy[1] / 0.005)
@@ -140,10 +141,10 @@ class SymbolicPrimitiveController(PrimitiveController):
 
         for k, ctype in enumerate(self._config.slot_containers):
             if ctype != g.CONTAINER_NONE:
-                rgba = g.CONTAINER_RGBA[g.CONTAINER_TYPES[ctype]]
-                square(g.SLOT_XY[k], g.CONTAINER_OUTER_HALF, [int(255 * c) for c in rgba[:3]])
+                rgba = CONTAINER_KIND_RGBA[CONTAINER_KINDS[ctype]]
+                square(slot_xy[k], g.CONTAINER_OUTER_HALF, [int(255 * c) for c in rgba[:3]])
         for i in np.argsort(s.cube_pos[:, 2]):
-            square(s.cube_pos[i], g.CUBE_HALF_SIZE, [int(255 * c) for c in g.CUBE_RGBA[i][:3]])
+            square(s.cube_pos[i], g.CUBE_HALF_SIZE, [int(255 * c) for c in CUBE_COLOUR_RGBA[CUBE_COLOURS[i]][:3]])
         return image
 
     def close(self) -> None:
@@ -162,8 +163,6 @@ class SymbolicPrimitiveController(PrimitiveController):
         return top + g.TRAVEL_CLEARANCE + g.CUBE_HALF_SIZE
 
     def _set(self, pos: np.ndarray, yaw: np.ndarray, tcp: np.ndarray, held: int) -> None:
-        s = decode_state(self._state)
-        self._state = encode_state(
-            self.task.task_id, pos, yaw, tcp, CLOSED_ON_CUBE if held >= 0 else OPEN_GRIPPER, held,
-            s.slot_containers, s.goal_supports,
-        )
+        s = read_scene(self._state)
+        self._state = self.task.encode(pos, yaw, tcp, CLOSED_ON_CUBE if held >= 0 else OPEN_GRIPPER, held,
+                                       s.slot_containers, s.goal_supports)
