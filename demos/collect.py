@@ -25,9 +25,11 @@ from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.controller import CONTROL_PATHS, injected_failures
 from policies.core.executor import Executor, Workers, executor_of
-from policies.core.tasks import get_task
+from policies.core.tasks import get_task, task_size_kwargs
 
 MANIFEST = "manifest.json"
+SCENE_FIELDS = {"num_cubes": 3, "initial_towers": False}
+"""The scene fields of a :class:`CollectionSpec` and their defaults."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,7 @@ class CollectionSpec:
         failure_rate: injected failures: each grasp and placement fails on purpose with this
             probability (``policies.core.controller.injected_failures``; the stochastic-primitive
             setting of the results), decided by the episode seed; 0 by default.
+        num_cubes, initial_towers: the scene's size and start (``policies.core.tasks.get_task``).
     """
 
     task: str
@@ -59,9 +62,11 @@ class CollectionSpec:
     seed: int = 0
     control: str = "joint"
     failure_rate: float = 0.0
+    num_cubes: int = 3
+    initial_towers: bool = False
 
     def __post_init__(self):
-        get_task(self.task)
+        get_task(self.task, self.num_cubes, self.initial_towers)
         if self.control not in CONTROL_PATHS:
             raise ValueError(f"control must be one of {', '.join(CONTROL_PATHS)}, got {self.control!r}")
         if self.backend not in NATIVE_SUFFIX:
@@ -90,12 +95,23 @@ class CollectionSpec:
     def jobs(self) -> list[EpisodeJob]:
         return [EpisodeJob(i, self.seed + i, q) for i, q in enumerate(self.qualities())]
 
+    def settings(self) -> dict:
+        """What the file records of this spec: every field, the scene's only where it is not the
+        3-cube default (so 3-cube files are what they were before sizes existed)."""
+        return {k: v for k, v in asdict(self).items() if k not in SCENE_FIELDS or v != SCENE_FIELDS[k]}
+
+    def scene_kwargs(self) -> dict:
+        """The env kwargs of the scene (none for the 3-cube default)."""
+        return task_size_kwargs(get_task(self.task, self.num_cubes, self.initial_towers))
+
     def describe(self) -> str:
         return (
             f"{self.episodes} {self.task} episodes: {self.expert_fraction:.0%} expert, "
             f"{self.suboptimal_fraction:.0%} suboptimal (detour probability {self.detour_prob}), rest random; "
             f"macro-action noise {self.noise}; seeds {self.seed}..{self.seed + self.episodes - 1}"
             + (f"; grasps and placements fail at {self.failure_rate:.0%} (injected)" if self.failure_rate else "")
+            + (f"; {self.num_cubes} cubes" if self.num_cubes != 3 else "")
+            + ("; starting in towers" if self.initial_towers else "")
         )
 
 
@@ -137,12 +153,12 @@ def file_metadata(env) -> dict:
 
 
 def _init_worker(task: str, backend: str, behaviour: Behaviour, rng_base: int, control: str = "joint",
-                 failure_rate: float = 0.0) -> None:
+                 failure_rate: float = 0.0, scene: Optional[dict] = None) -> None:
     from policies.core.hier_env import HierarchicalEnv
 
     _close_worker()
     failures = {"failure_probs": injected_failures(failure_rate)} if failure_rate else {}
-    env = HierarchicalEnv(task, backend, record=True, control=control, **failures)
+    env = HierarchicalEnv(task, backend, record=True, control=control, **failures, **(scene or {}))
     _WORKER.update(env=env, behaviour=behaviour, rng_base=rng_base, meta=file_metadata(env))
 
 
@@ -208,10 +224,12 @@ def record_jobs(
     on_episode: Optional[Callable[[RecordedEpisode], None]] = None,
     control: str = "joint",
     failure_rate: float = 0.0,
+    scene: Optional[dict] = None,
 ) -> CollectReport:
     """Record ``jobs`` on ``workers`` (a process count or an :class:`~policies.core.executor.Executor`)
     into the native file ``out`` (resumable), the primitives on the ``control`` path, failing at
-    ``failure_rate`` (``CollectionSpec``). Each episode's part file is written here, as its
+    ``failure_rate``, in the ``scene`` (``num_cubes`` / ``initial_towers`` env kwargs; default
+    the 3-cube scene) (``CollectionSpec``). Each episode's part file is written here, as its
     result arrives, whichever machine ran it."""
     from tqdm import tqdm
 
@@ -241,7 +259,7 @@ def record_jobs(
         bar.update()
 
     try:
-        for rec, meta in executor.map(_init_worker, (task, backend, behaviour, rng_base, control, failure_rate),
+        for rec, meta in executor.map(_init_worker, (task, backend, behaviour, rng_base, control, failure_rate, scene),
                                       _run_job, pending, close=_close_worker):
             accept(rec, meta)
     except KeyboardInterrupt:
@@ -293,7 +311,8 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: Workers = 
     suffix = NATIVE_SUFFIX[spec.backend]
     if not out.endswith(suffix):
         raise ValueError(f"{spec.backend} demo files end in {suffix}: got {out}")
-    settings = {"kind": "collect", **asdict(spec)}
+    settings = {"kind": "collect", **spec.settings()}
     return record_jobs(spec.task, spec.backend, spec.jobs(), spec.behaviour, spec.seed, out, settings,
                        workers=workers, resume=resume, overwrite=overwrite, progress=progress,
-                       description=spec.describe(), control=spec.control, failure_rate=spec.failure_rate)
+                       description=spec.describe(), control=spec.control, failure_rate=spec.failure_rate,
+                       scene=spec.scene_kwargs())

@@ -23,7 +23,6 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from policies.core.hier_env import HierarchicalEnv
-from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.data.dataset import QUALITIES, MacroEpisode
 
 
@@ -40,7 +39,7 @@ class Behaviour:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
 
     def choose(self, quality: str, task, state: np.ndarray, rng: np.random.Generator) -> int:
-        random_action = int(rng.integers(NUM_MACRO_ACTIONS))
+        random_action = int(rng.integers(task.num_actions))
         if quality == "random":
             return random_action
         plan = task.optimal_plan(state)
@@ -48,7 +47,7 @@ class Behaviour:
         if quality == "suboptimal" and rng.random() < self.detour_prob:
             action = random_action
         if self.noise > 0 and rng.random() < self.noise:
-            action = int(rng.integers(NUM_MACRO_ACTIONS))
+            action = int(rng.integers(task.num_actions))
         return int(action)
 
 

@@ -33,7 +33,10 @@ def inspect_file(path: str) -> dict:
         "macro_steps_total": int(sum(e.length for e in episodes)),
         "control_steps_total": int(sum(int(e.durations.sum()) for e in episodes)),
         "description": demo.collection.get("description"),
+        "num_cubes": sorted({e.num_cubes for e in episodes}),
+        "initial_towers": bool(demo.collection.get("initial_towers", False)),
     }
+
 
 
 def format_inspect(s: dict) -> str:
@@ -43,6 +46,8 @@ def format_inspect(s: dict) -> str:
         f"{s['path']}",
         f"  format                {s['format']}" + (f" ({s['env']})" if s["env"] else ""),
         f"  task                  {', '.join(s['tasks'])}",
+        f"  scene                 {'/'.join(map(str, s['num_cubes']))} cubes"
+        + (", starting in towers" if s["initial_towers"] else ""),
         f"  recorded in           {', '.join(s['recorded_in'])}",
         f"  episodes              {s['episodes']}",
         f"  success rate          {fmt(s['success_rate'], '.1%')}",

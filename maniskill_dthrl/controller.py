@@ -20,7 +20,7 @@ from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSk
 from maniskill_dthrl.recording import ManiSkillRecorder, replay_env_kwargs
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from policies.core import geometry as g
-from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
 from policies.primitives.perception import RGBDFrame
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
@@ -94,6 +94,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             render_backend="cpu" if render or perception == "camera" else "none",
             render_mode="rgb_array" if render else None,
             reward_mode="sparse",
+            **task_size_kwargs(task),
         )
         kwargs.update(env_kwargs)
         self.env = gym.make(task.maniskill_id, disable_env_checker=True, **kwargs)

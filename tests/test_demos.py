@@ -237,7 +237,7 @@ class _Crash(Exception):
 @pytest.mark.sim
 def test_resume_after_a_crash_gives_the_same_file(ms_file, tmp_path):
     out = str(tmp_path / "stack.h5")
-    settings = {"kind": "collect", **MS_SPEC.__dict__}
+    settings = {"kind": "collect", **MS_SPEC.settings()}
     seen = []
 
     def crash_after_two(rec):

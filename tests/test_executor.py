@@ -1,7 +1,6 @@
 """The executor seam (policies.core.executor): the same results from this process, a local pool
 and a Ray cluster, a lost Ray node's episodes rerun (none lost, none twice), clear errors."""
 
-import dataclasses
 import math
 import sys
 
@@ -105,7 +104,7 @@ def test_two_node_ray_cluster_loses_nothing(tmp_path):
                 killed["done_before"] = sum(on_ray.jobs_per_node.values())
                 cluster.remove_node(second, allow_graceful=False)
 
-        settings = {"kind": "collect", **dataclasses.asdict(spec)}
+        settings = {"kind": "collect", **spec.settings()}
         out = str(tmp_path / "ray.h5")
         report = record_jobs(spec.task, spec.backend, spec.jobs(), spec.behaviour, spec.seed, out, settings,
                              workers=on_ray, progress=False, on_episode=kill_second_node_once_it_has_worked,

@@ -224,7 +224,7 @@ def test_task_sizes_and_their_refusals():
     with pytest.raises(ValueError, match="initial_towers must be True or False"):
         get_task("stack", 4, initial_towers="yes")
     with pytest.raises(ValueError, match="backend='symbolic'"):  # refused before any simulator starts
-        make_controller("maniskill", get_task("stack", 5))
+        make_controller("robosuite", get_task("stack", 5))
 
 
 @pytest.mark.parametrize("bad", [0, 2, 7, "5"])

@@ -28,9 +28,9 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from policies.core import geometry as g
-from policies.core.reward import STAGED_REWARD_MAX, staged_reward
-from policies.core.state import encode_state
-from policies.core.tasks import EpisodeConfig, TaskSpec, goal_levels
+from policies.core.reward import STAGED_REWARD_MAX, staged_reward, staged_reward_max
+from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOUR_RGBA
+from policies.core.tasks import EpisodeConfig, TaskSpec, get_task, goal_levels
 
 MAX_EPISODE_STEPS = 4000
 """Control-step limit of one episode: above the longest macro-level episode (20 macro-actions of at
@@ -82,8 +82,12 @@ class ManiSkillTabletopEnv(BaseEnv):
     agent: Panda
     task_spec: TaskSpec
 
-    def __init__(self, *args, robot_uids="panda", robot_init_qpos_noise=0.02, **kwargs):
+    def __init__(self, *args, robot_uids="panda", robot_init_qpos_noise=0.02, num_cubes=g.NUM_CUBES,
+                 initial_towers=False, state_layout=None, **kwargs):
         self.robot_init_qpos_noise = robot_init_qpos_noise
+        # This instance's task: the class's, at the scene size and start asked for.
+        self.task_spec = get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
+        self.MAX_DENSE_REWARD = staged_reward_max(self.task_spec.num_cubes)
         _freeze_long_lived_objects()
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
@@ -131,31 +135,33 @@ class ManiSkillTabletopEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(env=self, robot_init_qpos_noise=self.robot_init_qpos_noise)
         self.table_scene.build()
+        scene = self.task_spec.scene
         self.cubes = [
             actors.build_cube(
-                self.scene, half_size=g.CUBE_HALF_SIZE, color=list(g.CUBE_RGBA[i]), name=f"cube_{name}",
+                self.scene, half_size=g.CUBE_HALF_SIZE, color=list(CUBE_COLOUR_RGBA[name]), name=f"cube_{name}",
                 initial_pose=sapien.Pose(p=[0.0, 0.3 * (i - 1), g.CUBE_HALF_SIZE]),
             )
-            for i, name in enumerate(g.CUBE_NAMES)
+            for i, name in enumerate(scene.cube_names)
         ]
-        # One kinematic bin per container type; an episode moves three of them into the slots.
+        # One kinematic bin per container type of the pool; an episode moves N of them into the slots.
         self.containers = {}
         if self.task_spec.has_containers:
-            for i, name in enumerate(g.CONTAINER_TYPES[1:]):
-                self.containers[i + 1] = self._build_container(name, self._parked_pose(i + 1))
+            for code in scene.container_pool():
+                self.containers[code] = self._build_container(CONTAINER_KINDS[code], self._parked_pose(code))
         # Per-episode goal tensors, set at each reset and read at every step.
-        b = self.num_envs
-        self.goal_supports = torch.full((b, g.NUM_CUBES), g.SUPPORT_ANY, dtype=torch.long, device=self.device)
-        self.slot_containers = torch.zeros((b, g.NUM_SLOTS), dtype=torch.long, device=self.device)
-        self._goal_onehot = torch.zeros((b, g.NUM_CUBES, g.NUM_SUPPORT_CODES), device=self.device)
-        self._slot_onehot = torch.zeros((b, g.NUM_SLOTS * g.NUM_CONTAINER_TYPES), device=self.device)
-        self._goal_level = torch.zeros((b, g.NUM_CUBES), dtype=torch.long, device=self.device)
+        b, n = self.num_envs, scene.num_cubes
+        self.slot_xy = g.slots_xy(scene.num_slots)
+        self.goal_supports = torch.full((b, n), scene.any, dtype=torch.long, device=self.device)
+        self.slot_containers = torch.zeros((b, scene.num_slots), dtype=torch.long, device=self.device)
+        self._goal_onehot = torch.zeros((b, n, scene.num_support_codes), device=self.device)
+        self._slot_onehot = torch.zeros((b, scene.num_slots * scene.num_container_codes), device=self.device)
+        self._goal_level = torch.zeros((b, n), dtype=torch.long, device=self.device)
         self.episode_configs: list[EpisodeConfig] = [None] * self.num_envs
 
     def _build_container(self, colour: str, pose: sapien.Pose):
         """An open-top bin: a floor and four walls, origin at the floor's centre on the table."""
         builder = self.scene.create_actor_builder()
-        material = sapien.render.RenderMaterial(base_color=list(g.CONTAINER_RGBA[colour]))
+        material = sapien.render.RenderMaterial(base_color=list(CONTAINER_KIND_RGBA[colour]))
         t, h, inner = g.CONTAINER_WALL_THICKNESS, g.CONTAINER_HEIGHT, g.CONTAINER_INNER_HALF
         outer = g.CONTAINER_OUTER_HALF
         floor_half = g.CONTAINER_FLOOR_THICKNESS / 2
@@ -218,18 +224,19 @@ class ManiSkillTabletopEnv(BaseEnv):
             configs = [self._episode_config_for(int(i), options) for i in env_idx.tolist()]
             for i, config in zip(env_idx.tolist(), configs):
                 self.episode_configs[i] = config
-            cube_xyz = np.stack([c.cube_xyz for c in configs]).astype(np.float32)  # (b, 3, 3)
-            cube_q = np.stack([_quat_about_z(c.cube_yaw) for c in configs]).astype(np.float32)  # (b, 3, 4)
+            cube_xyz = np.stack([c.cube_xyz for c in configs]).astype(np.float32)  # (b, N, 3)
+            cube_q = np.stack([_quat_about_z(c.cube_yaw) for c in configs]).astype(np.float32)  # (b, N, 4)
             for j, cube in enumerate(self.cubes):
                 cube.set_pose(Pose.create_from_pq(p=torch.from_numpy(cube_xyz[:, j]), q=torch.from_numpy(cube_q[:, j])))
-            slots = np.stack([c.slot_containers for c in configs])  # (b, 3)
-            goals = np.stack([c.goal_supports() for c in configs])  # (b, 3)
+            slots = np.stack([c.slot_containers for c in configs])  # (b, N)
+            goals = np.stack([c.goal_supports() for c in configs])  # (b, N)
             self.slot_containers[env_idx] = torch.as_tensor(slots, dtype=torch.long, device=self.device)
             self.goal_supports[env_idx] = torch.as_tensor(goals, dtype=torch.long, device=self.device)
-            self._goal_onehot[env_idx] = torch.nn.functional.one_hot(self.goal_supports[env_idx], g.NUM_SUPPORT_CODES).float()
-            self._slot_onehot[env_idx] = (
-                torch.nn.functional.one_hot(self.slot_containers[env_idx], g.NUM_CONTAINER_TYPES).float().flatten(1)
-            )
+            scene = self.task_spec.scene
+            self._goal_onehot[env_idx] = torch.nn.functional.one_hot(
+                self.goal_supports[env_idx], scene.num_support_codes).float()
+            self._slot_onehot[env_idx] = torch.nn.functional.one_hot(
+                self.slot_containers[env_idx], scene.num_container_codes).float().flatten(1)
             levels = np.stack([goal_levels(goal) for goal in goals])
             self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
             self._cube_pos_before = self.cube_positions().clone()
@@ -238,7 +245,7 @@ class ManiSkillTabletopEnv(BaseEnv):
                 for row in range(b):
                     placed = np.flatnonzero(slots[row] == ctype)
                     if len(placed):
-                        p[row, :2] = g.SLOT_XY[int(placed[0])]
+                        p[row, :2] = self.slot_xy[int(placed[0])]
                         p[row, 2] = 0.0
                 q = np.tile(np.array([1, 0, 0, 0], np.float32), (b, 1))
                 actor.set_pose(Pose.create_from_pq(p=torch.from_numpy(p), q=torch.from_numpy(q)))
@@ -299,7 +306,7 @@ class ManiSkillTabletopEnv(BaseEnv):
             return torch.from_numpy(self._cube_grasped_cpu(fingers, closed_limit, min_cosine))
         closed_enough = self.gripper_opening() < closed_limit
         if not bool(closed_enough.any()):
-            return torch.zeros((self.num_envs, g.NUM_CUBES), dtype=torch.bool, device=self.device)
+            return torch.zeros((self.num_envs, len(self.cubes)), dtype=torch.bool, device=self.device)
         forces = torch.stack([
             torch.stack([self.scene.get_pairwise_contact_forces(f, c) for c in self.cubes], 1) for f in fingers
         ])  # (2 fingers, b, 3 cubes, 3) N
@@ -314,12 +321,12 @@ class ManiSkillTabletopEnv(BaseEnv):
         """(1, 3) bool: :meth:`cube_grasped` for the CPU's single sub-scene, in NumPy and from a
         single pass over the contact list (the per-pair query and torch's per-operation overhead
         on these tiny arrays made it most of the cost of ``evaluate``)."""
-        grasped = np.zeros((1, g.NUM_CUBES), dtype=bool)
+        grasped = np.zeros((1, len(self.cubes)), dtype=bool)
         if float(self.agent.robot._objs[0].get_qpos()[-2:].sum()) >= closed_limit:
             return grasped
         finger_ids = {f._bodies[0].entity: i for i, f in enumerate(fingers)}
         cube_ids = {c._bodies[0].entity: j for j, c in enumerate(self.cubes)}
-        impulses = np.zeros((2, g.NUM_CUBES, 3))
+        impulses = np.zeros((2, len(self.cubes), 3))
         for contact in self.scene.px.get_contacts():
             e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
             if e0 in finger_ids and e1 in cube_ids:
@@ -349,13 +356,13 @@ class ManiSkillTabletopEnv(BaseEnv):
         return self._goal_onehot
 
     def relations(self, cube_pos: torch.Tensor = None) -> torch.Tensor:
-        """(num_envs, 3, 8) bool support relations (see ``policies.core.geometry.relation_matrix``)."""
+        """(num_envs, N, 2N + 2) bool support relations (see ``policies.core.geometry.relation_matrix``)."""
         pos = self.cube_positions() if cube_pos is None else cube_pos
         has_container = self.slot_containers != g.CONTAINER_NONE
         if self.gpu_sim_enabled:
-            return g.relation_matrix(pos, has_container)
+            return g.relation_matrix(pos, has_container, self.slot_xy)
         # CPU: the same predicate on NumPy, several times faster on these tiny arrays.
-        return torch.from_numpy(g.relation_matrix(pos.numpy(), has_container.numpy()))
+        return torch.from_numpy(g.relation_matrix(pos.numpy(), has_container.numpy(), self.slot_xy))
 
     def abstract_states(self) -> np.ndarray:
         """(num_envs, STATE_DIM) float32 abstract states (see ``policies.core.state``)."""
@@ -367,8 +374,8 @@ class ManiSkillTabletopEnv(BaseEnv):
         slots = self.slot_containers.cpu().numpy()
         goals = self.goal_supports.cpu().numpy()
         return np.stack([
-            encode_state(
-                self.task_spec.task_id, pos[i], yaw[i], tcp[i], float(opening[i]),
+            self.task_spec.encode(
+                pos[i], yaw[i], tcp[i], float(opening[i]),
                 int(np.flatnonzero(grasped[i])[0]) if grasped[i].any() else -1, slots[i], goals[i],
             )
             for i in range(self.num_envs)
@@ -380,7 +387,7 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         pos = self.cube_positions()
-        satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, 3)
+        satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, N)
         grasped = self.cube_grasped()
         # Linear speed from the displacement over the last control step: PhysX's TGS solver reports
         # ~1.5 cm/s of velocity for the cubes of a tower that does not move at all (unless they
@@ -406,13 +413,14 @@ class ManiSkillTabletopEnv(BaseEnv):
         )
         if "state" in self.obs_mode:
             cubes = self.cube_poses()
-            for j, name in enumerate(g.CUBE_NAMES):
+            for j, name in enumerate(self.task_spec.scene.cube_names):
                 obs[f"cube_{name}_pose"] = cubes[:, j]
                 obs[f"tcp_to_cube_{name}_pos"] = cubes[:, j, :3] - tcp[:, :3]
         return obs
 
     # ---- rewards -----------------------------------------------------------------------------
     MAX_DENSE_REWARD = STAGED_REWARD_MAX
+    """The 3-cube scene's; each instance sets its own (``staged_reward_max(N)``)."""
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """(num_envs,) float32 staged reward of ``policies.core.reward``: 2 per met goal relation,

@@ -58,9 +58,28 @@ def add_failure_argument(p: argparse.ArgumentParser) -> None:
                         "put down on the table), decided by the episode seed; the stochastic-primitive setting")
 
 
+def add_scene_arguments(p: argparse.ArgumentParser) -> None:
+    """The scene's size and start (``policies.core.tasks.get_task``)."""
+    p.add_argument("--num-cubes", type=int, default=3,
+                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5 (default 3)")
+    p.add_argument("--initial-towers", action="store_true",
+                   help="start with some cubes stacked in towers the goal does not want")
+
+
+def scene_kwargs(args: argparse.Namespace) -> dict:
+    """Env keyword arguments of ``add_scene_arguments``'s options (none at their defaults)."""
+    kwargs = {}
+    if args.num_cubes != 3:
+        kwargs["num_cubes"] = args.num_cubes
+    if args.initial_towers:
+        kwargs["initial_towers"] = True
+    return kwargs
+
+
 def add_primitive_args(p: argparse.ArgumentParser) -> None:
     """How the primitives run: their approach phase, where they read their target object, how
-    they drive the robot, and whether they fail on purpose."""
+    they drive the robot, and whether they fail on purpose; and the scene they run in."""
+    add_scene_arguments(p)
     add_control_argument(p)
     add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
@@ -70,9 +89,9 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
 
 
 def primitive_kwargs(args: argparse.Namespace) -> dict:
-    """Controller keyword arguments of ``add_primitive_args``'s options (none at their defaults,
-    so that default runs make the same controllers as before these options existed)."""
-    kwargs = {}
+    """Env and controller keyword arguments of ``add_primitive_args``'s options (none at their
+    defaults, so that default runs make the same controllers as before these options existed)."""
+    kwargs = scene_kwargs(args)
     if args.approach != "scripted":
         if args.approach != "learned":
             if not os.path.isfile(args.approach):

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from policies.cli.common import add_control_argument, add_failure_argument, backends, fraction, positive_int, print_report
+from policies.cli.common import (
+    add_control_argument,
+    add_failure_argument,
+    add_scene_arguments,
+    backends,
+    fraction,
+    positive_int,
+    print_report,
+)
 from policies.core.executor import add_executor_arguments, executor_from_args
 
 
@@ -15,7 +23,8 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     spec = CollectionSpec(
         task=args.task, backend=args.backend, episodes=args.episodes, expert_fraction=args.expert_fraction,
         suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
-        control=args.control, failure_rate=args.failure_rate,
+        control=args.control, failure_rate=args.failure_rate, num_cubes=args.num_cubes,
+        initial_towers=args.initial_towers,
     )
     report = collect(spec, out=args.out, workers=executor_from_args(args), resume=args.resume, overwrite=args.overwrite,
                      progress=not args.no_progress)
@@ -66,6 +75,7 @@ def add_parsers(sub) -> None:
     add_executor_arguments(p)
     add_control_argument(p)
     add_failure_argument(p)
+    add_scene_arguments(p)
     p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")

@@ -134,6 +134,8 @@ BACKENDS: dict[str, Optional[str]] = {
     "symbolic": "policies.core.symbolic_backend:SymbolicPrimitiveController",
 }
 SIMULATORS = ("maniskill", "robosuite")
+SIMULATORS_AT_THREE_CUBES = ("robosuite",)
+"""Backends whose scenes have only the 3-cube default so far (robosuite's N-cube scenes: to do)."""
 """The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 
 
@@ -147,7 +149,7 @@ def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveCo
         raise BackendNotAvailableError(
             f"the {backend!r} backend is not available yet; use backend='maniskill'"
         )
-    if backend in SIMULATORS and (spec.num_cubes, spec.initial_towers, spec.state_layout) != (3, False, "vector"):
+    if backend in SIMULATORS_AT_THREE_CUBES and (spec.num_cubes, spec.initial_towers, spec.state_layout) != (3, False, "vector"):
         raise ValueError(f"the {backend} scenes hold 3 cubes, on the table, observed as the 66-float state, so far; "
                          f"num_cubes={spec.num_cubes}, initial_towers={spec.initial_towers} and "
                          f"state_layout={spec.state_layout!r} run on backend='symbolic'")

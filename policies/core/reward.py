@@ -6,7 +6,8 @@ backends also offer a staged reward: ManiSkill's ``dense`` / ``normalized_dense`
 (``robosuite_dthrl.tasks.base``). Both compute it here, from the state they read from their
 simulator, in the table frame of :mod:`policies.core.geometry`.
 
-Stages (the maximum, ``STAGED_REWARD_MAX`` = 2 * 3 + 3 = 9, is given on success and only then):
+Stages (the maximum, ``staged_reward_max(N)`` = 2 N + 3, 9 for 3 cubes, is given on success and
+only then):
 
 1. **relations**: 2 per cube whose goal relation holds (``SUPPORT_ANY`` goals always hold);
 2. for the **next cube**, the first cube in goal order whose goal does not hold yet (bottom-up
@@ -18,7 +19,7 @@ Stages (the maximum, ``STAGED_REWARD_MAX`` = 2 * 3 + 3 = 9, is given on success 
      where it must go: on the table where it lies, at resting height; on a cube: one cube height
      above that cube's centre; in a slot: the slot's centre, resting on the bin floor.
 
-So a reward in [0, 9) when the task is not solved, exactly 9 when it is. Everything is computed
+So a reward in [0, 2N + 3) when the task is not solved, exactly 2N + 3 when it is. Everything is computed
 in float64 with NumPy; a backend casts the result to its own type.
 """
 
@@ -29,10 +30,18 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.scene import scene_of
 from policies.core.tasks import goal_levels
 
-STAGED_REWARD_MAX = 2.0 * g.NUM_CUBES + 3.0
-"""The staged reward on success (9.0); ``staged_reward / STAGED_REWARD_MAX`` lies in [0, 1]."""
+
+def staged_reward_max(num_cubes: int = g.NUM_CUBES) -> float:
+    """The staged reward on success for ``num_cubes`` cubes (2 N + 3); ``staged_reward`` divided
+    by it lies in [0, 1]."""
+    return 2.0 * num_cubes + 3.0
+
+
+STAGED_REWARD_MAX = staged_reward_max()
+"""The 3-cube scene's (9.0)."""
 
 NO_CUBE = -1
 """What :func:`next_cube` returns for an episode whose every goal relation holds."""
@@ -42,9 +51,9 @@ def next_cube(goal_supports: np.ndarray, satisfied: np.ndarray, levels: Optional
     """The first cube in goal order whose goal relation does not hold.
 
     Args:
-        goal_supports: (..., 3) int target support code per cube (``policies.core.geometry``).
-        satisfied: (..., 3) bool, whether each cube's goal relation holds.
-        levels: (..., 3) int level of each cube in its goal tower (:func:`policies.core.tasks.goal_levels`);
+        goal_supports: (..., N) int target support code per cube (``policies.core.scene``).
+        satisfied: (..., N) bool, whether each cube's goal relation holds.
+        levels: (..., N) int level of each cube in its goal tower (:func:`policies.core.tasks.goal_levels`);
             computed from ``goal_supports`` when not given.
 
     Returns:
@@ -54,7 +63,7 @@ def next_cube(goal_supports: np.ndarray, satisfied: np.ndarray, levels: Optional
     goal = np.asarray(goal_supports, dtype=np.int64)
     if levels is None:
         levels = np.apply_along_axis(goal_levels, -1, goal) if goal.size else np.zeros_like(goal)
-    needs = ~np.asarray(satisfied, dtype=bool) & (goal != g.SUPPORT_ANY)
+    needs = ~np.asarray(satisfied, dtype=bool) & (goal != scene_of(goal.shape[-1]).any)
     rank = np.where(needs, np.asarray(levels, dtype=np.int64), np.iinfo(np.int64).max)
     cube = rank.argmin(-1)  # the first index among equal ranks
     return np.where(needs.any(-1), cube, NO_CUBE)
@@ -65,8 +74,8 @@ def goal_target(goal_code: np.ndarray, cube: np.ndarray, cube_pos: np.ndarray) -
 
     Args:
         goal_code: (B,) int goal support code of the cube.
-        cube: (B,) int index of the cube (0..2).
-        cube_pos: (B, 3, 3) cube centres in the table frame (m).
+        cube: (B,) int index of the cube (0..N-1).
+        cube_pos: (B, N, 3) cube centres in the table frame (m).
 
     Returns:
         (B, 3) float64 target centre (m): on a cube, one cube height above that cube's centre; in
@@ -76,12 +85,14 @@ def goal_target(goal_code: np.ndarray, cube: np.ndarray, cube_pos: np.ndarray) -
     rows = np.arange(len(cube))
     target = cube_pos[rows, cube].copy()
     target[:, 2] = g.CUBE_HALF_SIZE
-    on_cube = (g.SUPPORT_ON_CUBE <= goal_code) & (goal_code < g.SUPPORT_IN_SLOT)
-    below = np.clip(goal_code - g.SUPPORT_ON_CUBE, 0, g.NUM_CUBES - 1)
+    scene = scene_of(cube_pos.shape[1])
+    first_slot = scene.in_slot(0)
+    on_cube = (scene.on_cube(0) <= goal_code) & (goal_code < first_slot)
+    below = np.clip(goal_code - scene.on_cube(0), 0, scene.num_cubes - 1)
     target[on_cube] = cube_pos[rows, below][on_cube] + [0, 0, 2 * g.CUBE_HALF_SIZE]
-    in_slot = (g.SUPPORT_IN_SLOT <= goal_code) & (goal_code < g.SUPPORT_ANY)
-    slot = np.clip(goal_code - g.SUPPORT_IN_SLOT, 0, g.NUM_SLOTS - 1)
-    slot_xy = np.asarray(g.SLOT_XY, dtype=np.float64)[slot]
+    in_slot = (first_slot <= goal_code) & (goal_code < scene.any)
+    slot = np.clip(goal_code - first_slot, 0, scene.num_slots - 1)
+    slot_xy = np.asarray(g.slots_xy(scene.num_slots), dtype=np.float64)[slot]
     target[in_slot, :2] = slot_xy[in_slot]
     target[in_slot, 2] = g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE
     return target
@@ -99,27 +110,27 @@ def staged_reward(
     """The staged reward (see the module docstring), for one episode or a batch.
 
     Args:
-        cube_pos: (..., 3, 3) cube centres in the table frame (m).
+        cube_pos: (..., N, 3) cube centres in the table frame (m).
         tcp_pos: (..., 3) TCP (grip site) position in the table frame (m).
-        goal_supports: (..., 3) int target support code per cube.
-        satisfied: (..., 3) bool, whether each cube's goal relation holds
+        goal_supports: (..., N) int target support code per cube.
+        satisfied: (..., N) bool, whether each cube's goal relation holds
             (``geometry.goal_satisfied``).
-        grasped: (..., 3) bool, whether the robot grasps each cube.
+        grasped: (..., N) bool, whether the robot grasps each cube.
         success: (...) bool, the task's success (relations, nothing grasped, cubes static).
-        levels: (..., 3) goal-tower levels, if the caller has them (see :func:`next_cube`).
+        levels: (..., N) goal-tower levels, if the caller has them (see :func:`next_cube`).
 
     Returns:
-        (...) float64 reward in [0, ``STAGED_REWARD_MAX``].
+        (...) float64 reward in [0, ``staged_reward_max(N)``].
     """
     pos = np.asarray(cube_pos, dtype=np.float64)
-    batch = pos.shape[:-2]
-    pos = pos.reshape(-1, g.NUM_CUBES, 3)
+    batch, n = pos.shape[:-2], pos.shape[-2]
+    pos = pos.reshape(-1, n, 3)
     tcp = np.asarray(tcp_pos, dtype=np.float64).reshape(-1, 3)
-    goal = np.asarray(goal_supports, dtype=np.int64).reshape(-1, g.NUM_CUBES)
-    met = np.asarray(satisfied, dtype=bool).reshape(-1, g.NUM_CUBES)
-    held = np.asarray(grasped, dtype=bool).reshape(-1, g.NUM_CUBES)
+    goal = np.asarray(goal_supports, dtype=np.int64).reshape(-1, n)
+    met = np.asarray(satisfied, dtype=bool).reshape(-1, n)
+    held = np.asarray(grasped, dtype=bool).reshape(-1, n)
     done = np.asarray(success, dtype=bool).reshape(-1)
-    lv = None if levels is None else np.asarray(levels, dtype=np.int64).reshape(-1, g.NUM_CUBES)
+    lv = None if levels is None else np.asarray(levels, dtype=np.int64).reshape(-1, n)
 
     cube = next_cube(goal, met, lv)
     pending = cube != NO_CUBE
@@ -134,5 +145,5 @@ def staged_reward(
     reward = 2.0 * met.sum(-1)
     reward = np.where(pending, reward + reach, reward)
     reward = np.where(holding, reward + (1 + carry), reward)  # grasp + carry
-    reward = np.where(done, STAGED_REWARD_MAX, reward)
+    reward = np.where(done, staged_reward_max(n), reward)
     return reward.reshape(batch)

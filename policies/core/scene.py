@@ -120,6 +120,12 @@ class Scene:
         """The container type code that matches cube ``cube``."""
         return CONTAINER_KINDS.index(CUBE_COLOURS[cube])
 
+    @property
+    def num_container_codes(self) -> int:
+        """The size of a slot's container one-hot in this scene: the codes up to the largest in
+        its pool (6 for 3 cubes: none, red, green, blue, brown, black)."""
+        return max(self.container_pool()) + 1
+
     def container_pool(self) -> tuple[int, ...]:
         """The container type codes sorting draws its N containers from: each cube's colour and
         the distractors, in code order."""

@@ -358,6 +358,15 @@ def get_task(name: str, num_cubes=g.NUM_CUBES, initial_towers: bool = False, sta
 STATE_LAYOUTS = ("vector", "objects")
 
 
+def task_size_kwargs(task: TaskSpec) -> dict:
+    """The keyword arguments that make a simulator's task at ``task``'s size and start
+    (``num_cubes``, ``initial_towers``, ``state_layout``), only those that differ from the
+    defaults: a 3-cube task's recorded env kwargs stay what they always were."""
+    base = TASKS[task.name]
+    wanted = {"num_cubes": task.num_cubes, "initial_towers": task.initial_towers, "state_layout": task.state_layout}
+    return {k: v for k, v in wanted.items() if v != getattr(base, k)}
+
+
 @lru_cache(maxsize=None)
 def _sized_task(name: str, num_cubes: int, initial_towers: bool, layout: str) -> TaskSpec:
     base = TASKS[name]

@@ -9,9 +9,10 @@ Training dataset schema (``FORMAT`` version ``VERSION``; E episodes, S macro ste
 
     attrs   format, version, state_dim, num_actions, action_names (JSON list), qualities (JSON
             list: the codes of episodes/quality), backends (JSON list), sources (JSON list of
-            the files it was made from)
-    states                      (S + E, STATE_DIM) float32  per episode length+1 abstract states
-    steps/actions               (S,) int16    macro-action index (``policies.core.macro_actions``)
+            the files it was made from); version 2 also state_layout ("vector" | "objects")
+    states                      (S + E, state_dim) float32  per episode length+1 abstract states
+                                (66-float vector, or version 2's object-centric 349 floats)
+    steps/actions               (S,) int16    macro-action index in ``vocabulary(num_cubes)`` of the episode
     steps/durations             (S,) int32    control steps the macro-action took (0: inapplicable)
     steps/rewards               (S,) float32  1.0 on the step the task succeeds, else 0
     steps/primitive_success     (S,) bool
@@ -19,7 +20,9 @@ Training dataset schema (``FORMAT`` version ``VERSION``; E episodes, S macro ste
     episodes/step_offset        (E,) int64    first row in steps/*
     episodes/state_offset       (E,) int64    first row in states (= step_offset + episode index)
     episodes/task_id            (E,) int8     0 stack, 1 sort
-    episodes/goal               (E, 24) float32  the goal slice of the state
+    episodes/goal               (E, 24) float32  the goal slice of the state (objects: (E, 6) goal
+                                codes, -1 past the scene's cubes)
+    episodes/num_cubes          (E,) int8     version 2 only: the scene size (version 1: all 3)
     episodes/quality            (E,) int8     index into attrs["qualities"]
     episodes/success            (E,) bool
     episodes/optimal_plan_length (E,) int16   from the initial state; -1 if unreachable
@@ -37,11 +40,17 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
+from policies.core.geometry import NUM_CUBES
+from policies.core.macro_actions import vocabulary
+from policies.core.objects import MAX_CUBES, split_objects
 from policies.core.state import STATE_DIM, STATE_SLICES
 
 FORMAT = "dthrl-macro-dataset"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
+"""Version 1: 3-cube scenes, the 66-float state (still what such data is written as).
+Version 2 adds scene sizes: ``attrs["state_layout"]``, ``episodes/num_cubes``, the
+object-centric states and goals."""
 QUALITIES = ("expert", "suboptimal", "random")
 """Episode quality labels: the optimal plan; the expert with detours and wasted macro-actions;
 uniform random exploration over the macro-action vocabulary."""
@@ -63,7 +72,8 @@ class MacroEpisode:
 
     Attributes:
         task: "stack" or "sort"; ``task_id`` its index.
-        states: (M+1, STATE_DIM) float32 abstract states before each macro-action and at the end.
+        states: (M+1, state_dim) float32 abstract states before each macro-action and at the end
+            (the 66-float vector, or the object-centric state of any size).
         actions: (M,) macro-action indices.
         durations: (M,) control steps each took.
         rewards: (M,) sparse rewards.
@@ -99,8 +109,26 @@ class MacroEpisode:
         return len(self.actions)
 
     @property
+    def state_layout(self) -> str:
+        """"vector" (the 66-float state) or "objects" (``policies.core.objects``), from the states' width."""
+        return "vector" if self.states.shape[1] == STATE_DIM else "objects"
+
+    @property
+    def num_cubes(self) -> int:
+        if self.state_layout == "vector":
+            return NUM_CUBES
+        return split_objects(self.states[0]).num_cubes
+
+    @property
     def goal(self) -> np.ndarray:
-        return self.states[0, STATE_SLICES["goal"]]
+        """The goal: the 66-float state's goal slice (24,), or for the object-centric layout the
+        (MAX_CUBES,) goal support codes, -1 past the scene's cubes (float32 either way)."""
+        if self.state_layout == "vector":
+            return self.states[0, STATE_SLICES["goal"]]
+        codes = np.full(MAX_CUBES, -1.0, np.float32)
+        goal = split_objects(self.states[0]).goal_supports
+        codes[: len(goal)] = goal
+        return codes
 
 
 class DatasetError(ValueError):
@@ -125,15 +153,24 @@ def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence
     """Write ``episodes`` as a training dataset at ``path`` (atomically: a crash leaves no file)."""
     if not episodes:
         raise DatasetError("no episodes to write")
+    layouts = {e.state_layout for e in episodes}
+    if len(layouts) > 1:
+        raise DatasetError("episodes of both state layouts (66-float vector and object-centric): convert them apart")
+    sizes = sorted({e.num_cubes for e in episodes})
+    # 3-cube vector data keep version 1, byte for byte; other sizes or the object layout are version 2.
+    version = 1 if layouts == {"vector"} and sizes == [NUM_CUBES] else VERSION
+    largest = vocabulary(max(sizes))
     lengths = np.array([e.length for e in episodes], dtype=np.int32)
     step_offset = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     cat = lambda name, dtype: np.concatenate([np.asarray(getattr(e, name), dtype=dtype).reshape(-1) for e in episodes])
     handle, commit, tmp = _atomic_h5(path)
     try:
         a = handle.attrs
-        a["format"], a["version"] = FORMAT, VERSION
-        a["state_dim"], a["num_actions"] = STATE_DIM, NUM_MACRO_ACTIONS
-        a["action_names"] = json.dumps([m.name for m in VOCABULARY])
+        a["format"], a["version"] = FORMAT, version
+        a["state_dim"], a["num_actions"] = episodes[0].states.shape[1], len(largest)
+        a["action_names"] = json.dumps([m.name for m in largest])
+        if version > 1:
+            a["state_layout"] = layouts.pop()
         a["qualities"], a["backends"] = json.dumps(list(QUALITIES)), json.dumps(list(BACKEND_NAMES))
         a["sources"] = json.dumps(list(sources))
         handle.create_dataset("states", data=np.concatenate([e.states for e in episodes]).astype(np.float32), compression="gzip")
@@ -152,6 +189,8 @@ def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence
         ep["optimal_plan_length"] = np.array([e.optimal_plan_length for e in episodes], dtype=np.int16)
         ep["seed"] = np.array([e.seed for e in episodes], dtype=np.int64)
         ep["backend"] = np.array([BACKEND_NAMES.index(e.backend) for e in episodes], dtype=np.int8)
+        if version > 1:
+            ep["num_cubes"] = np.array([e.num_cubes for e in episodes], dtype=np.int8)
         commit()
     except BaseException:
         handle.close()
@@ -180,6 +219,13 @@ class MacroDataset:
     seed: np.ndarray
     backend: np.ndarray
     sources: list[str]
+    num_cubes: Optional[np.ndarray] = None
+    """(E,) each episode's scene size (all 3 in a version-1 file)."""
+    state_layout: str = "vector"
+
+    def __post_init__(self):
+        if self.num_cubes is None:
+            self.num_cubes = np.full(len(self.length), NUM_CUBES, np.int8)
 
     def __len__(self) -> int:
         return len(self.length)
@@ -224,12 +270,15 @@ def load_dataset(path: str) -> MacroDataset:
         with h5py.File(path, "r") as f:
             if not is_dataset(f):
                 raise DatasetError(f"{path}: not a DT-HRL training dataset (convert a demo file with `dthrl convert`)")
-            if int(f.attrs["version"]) != VERSION:
-                raise DatasetError(f"{path}: dataset version {f.attrs['version']}, this code reads {VERSION}")
+            if int(f.attrs["version"]) not in READABLE_VERSIONS:
+                raise DatasetError(f"{path}: dataset version {f.attrs['version']}, this code reads "
+                                   f"{', '.join(map(str, READABLE_VERSIONS))}")
             steps, ep = f["steps"], f["episodes"]
             return MacroDataset(
                 states=f["states"][:],
                 sources=json.loads(f.attrs["sources"]),
+                num_cubes=ep["num_cubes"][:] if "num_cubes" in ep else None,
+                state_layout=str(f.attrs.get("state_layout", "vector")),
                 **{k: steps[k][:] for k in ("actions", "durations", "rewards", "primitive_success")},
                 **{k: ep[k][:] for k in ("length", "step_offset", "state_offset", "task_id", "goal", "quality",
                                          "success", "optimal_plan_length", "seed", "backend")},

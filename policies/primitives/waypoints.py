@@ -43,8 +43,8 @@ from policies.core.controller import (
     failure_stream,
 )
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
-from policies.core.state import DecodedState, decode_state
-from policies.core.tasks import symbolic_state
+from policies.core.state import DecodedState
+from policies.core.tasks import read_scene, symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
 from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
@@ -100,6 +100,10 @@ class WaypointPrimitiveController(PrimitiveController):
     HAND_MARGIN = 0.01  # m of gap between the hand and other cubes that counts as clear
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4
+    SETTLE_STEPS = 10  # control steps at most to wait, after a release, for the cubes to be static
+    TALL_SETTLE_STEPS = 40
+    """... when the placed cube is the fourth or higher of its tower (only in scenes of more than
+    3 cubes): a tower of 5 or 6 sways for a second or two before PhysX lets it rest."""
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
     PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
     IK_KNOT_SPACING = 0.05  # m between inverse-kinematics solutions along a segment (joint path)
@@ -189,7 +193,7 @@ class WaypointPrimitiveController(PrimitiveController):
 
     # ---- interface -------------------------------------------------------------------------------
     def execute(self, action) -> PrimitiveResult:
-        action = decode(action)
+        action = decode(action, self.task.num_cubes)
         failure = self.precondition_failure(action)
         if failure is not None:
             return failure
@@ -215,7 +219,7 @@ class WaypointPrimitiveController(PrimitiveController):
 
     # ---- step 1: query ---------------------------------------------------------------------------
     def _query(self) -> DecodedState:
-        return decode_state(self.abstract_state())
+        return read_scene(self.abstract_state())
 
     def _held(self) -> int:
         return self._query().held
@@ -276,19 +280,19 @@ class WaypointPrimitiveController(PrimitiveController):
             support = self._object_position(action.target, s)
             centre = support + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = float(s.cube_yaw[action.target])
-            expected = g.SUPPORT_ON_CUBE + action.target
+            expected = self.task.scene.on_cube(action.target)
         elif primitive == PLACE_IN:
-            sx, sy = g.SLOT_XY[action.target]
+            sx, sy = g.slots_xy(self.task.num_cubes)[action.target]
             centre = np.array([sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = 0.0  # square to the bin's walls
-            expected = g.SUPPORT_IN_SLOT + action.target
+            expected = self.task.scene.in_slot(action.target)
         else:
             spot = g.free_table_spot(s.cube_pos, held, s.tcp_pos)
             if spot is None:
                 return "no free spot on the table"
             centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = float(s.cube_yaw[held])
-            expected = g.SUPPORT_TABLE
+            expected = self.task.scene.table
         tcp_target = centre - in_hand
         ignore = {held} | ({action.target} if primitive == PLACE_ON else set())
         yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
@@ -300,7 +304,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
-        self._wait_static(max_steps=10)
+        level = int(round((centre[2] - self.RELEASE_GAP - g.CUBE_HALF_SIZE) / (2 * g.CUBE_HALF_SIZE)))
+        self._wait_static(max_steps=self.TALL_SETTLE_STEPS if level >= 3 else self.SETTLE_STEPS)
         if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
             return "placement missed"
         return None

@@ -1,0 +1,87 @@
+"""ManiSkill scenes of more than three cubes: the native envs with num_cubes, the primitives'
+success and failure paths at five cubes, and a collection ManiSkill's own replay reproduces."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import policies  # noqa: F401  (registers the DT-HRL ids)
+from policies.core.scene import scene_of
+from policies.core.tasks import symbolic_state
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.mark.parametrize("env_id, n", [("StackCubeSequence-v1", 6), ("SpatialSort-v1", 5)])
+def test_native_env_builds_the_scene(env_id, n):
+    import maniskill_dthrl  # noqa: F401  (registers the ManiSkill ids)
+
+    env = gym.make(env_id, num_cubes=n, initial_towers=True, obs_mode="state", render_backend="none",
+                   disable_env_checker=True)
+    try:
+        env.reset(seed=1)
+        sim = env.unwrapped
+        assert len(sim.cubes) == n and sim.task_spec.num_cubes == n
+        info = sim.evaluate()
+        assert info["cube_pos"].shape == (1, n, 3) and not bool(info["success"][0])
+        state = sim.abstract_states()[0]
+        supports = symbolic_state(state).supports
+        assert any(scene_of(n).supporting_cube(c) >= 0 for c in supports)  # a tower stands at the start
+        if sim.task_spec.has_containers:
+            assert len(sim.containers) == n + 2  # every cube colour and the two distractors
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def five_cube_env():
+    env = gym.make("DTHRL-Stack-v0", num_cubes=5, initial_towers=True, disable_env_checker=True)
+    yield env
+    env.close()
+
+
+def test_primitives_at_five_cubes(five_cube_env):
+    env, scene = five_cube_env, scene_of(5)
+    obs, info = env.reset(seed=2)
+    sym = symbolic_state(obs)
+    covered = next(c for c in range(5) if not sym.is_clear(c))
+    clear = [c for c in range(5) if sym.is_clear(c) and c != covered]
+    # the failure path: a covered cube cannot be picked (0 steps, the reason, the scene unchanged)
+    obs2, _, _, _, step = env.step(covered)
+    assert not step["primitive_success"] and step["duration"] == 0 and "not clear" in step["failure_reason"]
+    np.testing.assert_array_equal(obs2, obs)
+    # the success path: pick a clear cube, set it on another clear one
+    _, _, _, _, step = env.step(clear[0])
+    assert step["primitive_success"] and symbolic_state(env.unwrapped.controller.abstract_state()).held == clear[0]
+    target = next(c for c in clear[1:])
+    obs3, _, _, _, step = env.step(5 + target)  # place_on(target)
+    assert step["primitive_success"], step["failure_reason"]
+    assert symbolic_state(obs3).supports[clear[0]] == scene.on_cube(target)
+
+
+def test_expert_at_five_cubes_in_towers(five_cube_env):
+    env = five_cube_env
+    obs, info = env.reset(seed=5)
+    task = env.unwrapped.task
+    steps = 0
+    while True:
+        obs, reward, terminated, truncated, step = env.step(task.optimal_plan(obs)[0])
+        steps += 1
+        if terminated or truncated:
+            break
+    assert terminated and step["success"] and steps == info["optimal_plan_length"] >= 8
+
+
+def test_a_five_cube_collection_replays_in_maniskill(tmp_path):
+    from demos.collect import CollectionSpec, collect
+    from demos.summary import inspect_file
+    from demos.verify import verify_maniskill
+
+    spec = CollectionSpec("sort", "maniskill", episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3,
+                          num_cubes=5, initial_towers=True)
+    out = str(tmp_path / "sort5.h5")
+    collect(spec, out=out, progress=False)
+    summary = inspect_file(out)
+    assert summary["num_cubes"] == [5] and summary["initial_towers"]
+    report = verify_maniskill(out)  # ManiSkill's replay_trajectory, by actions, from the recorded env kwargs
+    assert report.episodes == 2 and report.success_flags_equal == 1.0
