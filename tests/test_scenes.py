@@ -288,3 +288,51 @@ def test_episode_config_of_five_cubes_round_trips():
            config.slot_containers.tolist()
     with pytest.raises(ValueError, match="5 cubes, this task 3"):
         get_task("sort").checked_config(config)
+
+
+def _symbolic_episode(task: str, n: int, seed: int):
+    """A MacroEpisode of the symbolic expert at size ``n`` (no simulator)."""
+    import gymnasium as gym
+
+    from policies.data.dataset import MacroEpisode
+
+    env = gym.make(f"DTHRL-{task.title()}-v0", backend="symbolic", num_cubes=n, disable_env_checker=True,
+                   state_layout="objects" if n != 3 else None)
+    obs, info = env.reset(seed=seed)
+    spec, states, actions = env.unwrapped.task, [obs], []
+    done = False
+    while not done:
+        actions.append(spec.optimal_plan(obs)[0])
+        obs, _, terminated, truncated, _ = env.step(actions[-1])
+        states.append(obs)
+        done = terminated or truncated
+    env.close()
+    m = len(actions)
+    return MacroEpisode(task=task, task_id=spec.task_id, states=np.stack(states), actions=np.array(actions),
+                        durations=np.full(m, 40), rewards=np.r_[np.zeros(m - 1), 1.0].astype(np.float32),
+                        primitive_success=np.ones(m, bool), quality="expert", success=True,
+                        optimal_plan_length=info["optimal_plan_length"], seed=seed, backend="maniskill")
+
+
+def test_datasets_of_other_sizes_are_version_two(tmp_path):
+    import h5py
+
+    from policies.data.dataset import DatasetError, load_dataset, write_dataset
+
+    three = [_symbolic_episode("stack", 3, s) for s in range(2)]
+    write_dataset(str(tmp_path / "three.h5"), three)
+    with h5py.File(tmp_path / "three.h5", "r") as f:  # 3-cube data: version 1, as before sizes existed
+        assert f.attrs["version"] == 1 and "state_layout" not in f.attrs and "num_cubes" not in f["episodes"]
+    assert load_dataset(str(tmp_path / "three.h5")).num_cubes.tolist() == [3, 3]
+
+    mixed = [_symbolic_episode("stack", 5, 0), _symbolic_episode("sort", 4, 1)]
+    write_dataset(str(tmp_path / "mixed.h5"), mixed)
+    data = load_dataset(str(tmp_path / "mixed.h5"))
+    assert data.state_layout == "objects" and data.num_cubes.tolist() == [5, 4] and data.states.shape[1] == 349
+    with h5py.File(tmp_path / "mixed.h5", "r") as f:
+        assert f.attrs["version"] == 2 and f.attrs["num_actions"] == 16  # the largest vocabulary, 5 cubes
+    again = data.episode(1)
+    np.testing.assert_array_equal(again.actions, mixed[1].actions)
+    assert again.num_cubes == 4 and again.goal.tolist()[4:] == [-1, -1]
+    with pytest.raises(DatasetError, match="both state layouts"):
+        write_dataset(str(tmp_path / "bad.h5"), three + mixed)
