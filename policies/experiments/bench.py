@@ -1,4 +1,5 @@
-"""``dthrl bench``: simulator throughput of our tasks against the native ManiSkill (``StackCube-v1``)
+"""``dthrl bench``: simulator throughput of our tasks (at 3 cubes, and in ManiSkill at their largest
+scenes too: ``LARGEST_SCENES``) against the native ManiSkill (``StackCube-v1``)
 and robosuite (``Stack``) tasks, the raw physics rate of our scenes, and the expert's macro-level
 speed on the old and the new control path side by side, measured in one run.
 
@@ -27,11 +28,17 @@ import time
 import numpy as np
 
 from policies.core.controller import CONTROL_PATHS
+from policies.core.scene import SCENE_SIZES
+from policies.core.tasks import TASKS
 
 NATIVE_MANISKILL = "StackCube-v1"
 NATIVE_ROBOSUITE = "Stack"
 RESET_EVERY = 100
 WARMUP_STEPS = 20
+
+
+LARGEST_SCENES = tuple(f"{TASKS[name].maniskill_id}@{max(SCENE_SIZES[name])}" for name in ("stack", "sort"))
+"""Our ManiSkill tasks at their largest scenes (6 cubes stacking, 5 sorting), timed beside the rest."""
 
 
 def _timed_steps(steps: int, reset, action, step) -> float:
@@ -50,14 +57,16 @@ def _timed_steps(steps: int, reset, action, step) -> float:
 
 
 def _control_steps_per_second(env_id: str, control_mode: str, steps: int, seed: int) -> float:
+    """``env_id`` may name a scene size: ``StackCubeSequence-v1@6`` is that task with 6 cubes."""
     import gymnasium as gym
     import torch
 
     import maniskill_dthrl  # noqa: F401  (registers our ids)
 
+    env_id, _, size = env_id.partition("@")
     env = gym.make(
         env_id, obs_mode="state", control_mode=control_mode, sim_backend="physx_cpu",
-        render_backend="none", disable_env_checker=True,
+        render_backend="none", disable_env_checker=True, **({"num_cubes": int(size)} if size else {}),
     )
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
@@ -232,7 +241,7 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
     result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats}
     result["maniskill"] = _interleaved_medians(
         _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"),
-        [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()],
+        [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()] + list(LARGEST_SCENES),
         steps, seed, repeats, "bench ManiSkill", progress,
     )
     robosuite_tables = _interleaved_medians(
