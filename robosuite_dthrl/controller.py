@@ -19,7 +19,7 @@ from robosuite.controllers import load_composite_controller_config
 from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
-from policies.core.tasks import EpisodeConfig, TaskSpec
+from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
 from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
@@ -145,7 +145,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._init_waypoints(budgets, approach, perception, control, failure_probs)
         self._camera_renderer = None
         self._render = render
-        self.env_kwargs = task_env_kwargs(render, control, **env_kwargs)
+        self.env_kwargs = task_env_kwargs(render, control, **task_size_kwargs(task), **env_kwargs)
         self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
         self.recorder: Optional[RobosuiteRecorder] = (
             RobosuiteRecorder(self.env, task.robosuite_name, self.env_kwargs) if record else None

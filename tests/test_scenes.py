@@ -211,7 +211,6 @@ def test_object_state_of_five_cubes_round_trips_and_pads():
 # ---- tasks of every size, in the symbolic backend -----------------------------------------------
 
 def test_task_sizes_and_their_refusals():
-    from policies.core.controller import make_controller
     from policies.core.tasks import get_task
 
     assert get_task("stack") is STACK and get_task("stack", 3, state_layout="vector") is STACK
@@ -223,8 +222,6 @@ def test_task_sizes_and_their_refusals():
         get_task("sort", 6)
     with pytest.raises(ValueError, match="initial_towers must be True or False"):
         get_task("stack", 4, initial_towers="yes")
-    with pytest.raises(ValueError, match="backend='symbolic'"):  # refused before any simulator starts
-        make_controller("robosuite", get_task("stack", 5))
 
 
 @pytest.mark.parametrize("bad", [0, 2, 7, "5"])

@@ -5,7 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 
-from policies.cli.common import add_episode_args, add_primitive_args, backends, fmt, positive_int, primitive_kwargs, tasks_of
+from policies.cli.common import (
+    add_episode_args,
+    add_primitive_args,
+    add_scene_arguments,
+    backends,
+    fmt,
+    positive_int,
+    primitive_kwargs,
+    tasks_of,
+)
 from policies.core.executor import add_executor_arguments, executor_from_args
 
 
@@ -57,7 +66,8 @@ def _cmd_parity(args: argparse.Namespace) -> int:
 
     tasks = tasks_of(args)
     reports = [
-        run_parity(t, episodes=args.episodes, seed=args.seed, tolerance=args.tolerance, progress=not args.no_progress)[0]
+        run_parity(t, episodes=args.episodes, seed=args.seed, tolerance=args.tolerance, progress=not args.no_progress,
+                   num_cubes=args.num_cubes, initial_towers=args.initial_towers)[0]
         for t in tasks
     ]
     if args.json:
@@ -79,6 +89,7 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
     add_episode_args(p, task="both", episodes=50)
     p.add_argument("--tolerance", type=float, default=0.01, help="cube position agreement (m)")
+    add_scene_arguments(p)
     p.set_defaults(func=_cmd_parity)
 
     p = sub.add_parser("bench", help="control steps/s of our tasks vs native StackCube-v1, and expert episodes/s")

@@ -134,8 +134,12 @@ BACKENDS: dict[str, Optional[str]] = {
     "symbolic": "policies.core.symbolic_backend:SymbolicPrimitiveController",
 }
 SIMULATORS = ("maniskill", "robosuite")
-SIMULATORS_AT_THREE_CUBES = ("robosuite",)
-"""Backends whose scenes have only the 3-cube default so far (robosuite's N-cube scenes: to do)."""
+THREE_CUBES_ONLY = {
+    "robosuite": "scenes of more cubes or in towers are built, but MuJoCo 3.9's box-box collider stops about one "
+                 "episode in ten of them with a fatal error (9 contacts for a cube pair, at most 8 allowed), so the "
+                 "primitives refuse them until that is solved",
+}
+"""Backends whose primitives run only the 3-cube default scenes, and why."""
 """The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 
 
@@ -149,10 +153,9 @@ def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveCo
         raise BackendNotAvailableError(
             f"the {backend!r} backend is not available yet; use backend='maniskill'"
         )
-    if backend in SIMULATORS_AT_THREE_CUBES and (spec.num_cubes, spec.initial_towers, spec.state_layout) != (3, False, "vector"):
-        raise ValueError(f"the {backend} scenes hold 3 cubes, on the table, observed as the 66-float state, so far; "
-                         f"num_cubes={spec.num_cubes}, initial_towers={spec.initial_towers} and "
-                         f"state_layout={spec.state_layout!r} run on backend='symbolic'")
+    if backend in THREE_CUBES_ONLY and (spec.num_cubes, spec.initial_towers) != (3, False):
+        raise ValueError(f"{backend}: {THREE_CUBES_ONLY[backend]}; num_cubes={spec.num_cubes}, "
+                         f"initial_towers={spec.initial_towers} run on backend='maniskill' or 'symbolic'")
     module_name, attr = target.split(":")
     factory = getattr(importlib.import_module(module_name), attr)
     return factory(spec, **kwargs)

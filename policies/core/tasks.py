@@ -116,6 +116,8 @@ def _sample_cube_xy(rng, n: int = g.NUM_CUBES, region=None, max_tries: int = 100
 
 MAX_TOWER_HEIGHT = 3
 """Initial towers are at most this many cubes tall."""
+TOWER_GAP = 0.001
+"""Initial towers: each cube starts this far (m) above the one below it, and drops onto it."""
 
 
 def _sample_wrong_towers(rng, n: int, goal, scene: Scene, max_tries: int = 1000) -> list[list[int]]:
@@ -251,7 +253,9 @@ class TaskSpec:
         for (x, y), tower in zip(xy, towers):
             tower_yaw = rng.uniform(-np.pi, np.pi)
             for level, cube in enumerate(tower):
-                xyz[cube] = (x, y, g.CUBE_HALF_SIZE * (1 + 2 * level))
+                # Square on the cube below (a cube turned against it made MuJoCo's box-box collider
+                # return more contacts than it allows, a fatal error, in robosuite), 1 mm above it.
+                xyz[cube] = (x, y, g.CUBE_HALF_SIZE * (1 + 2 * level) + TOWER_GAP * level)
                 yaw[cube] = tower_yaw
         return EpisodeConfig(self.name, xyz, yaw, slots, order)
 

@@ -13,8 +13,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from policies.core.controller import make_controller
-from policies.core.state import decode_state
-from policies.core.tasks import EpisodeConfig, get_task
+from policies.core.tasks import EpisodeConfig, get_task, read_scene
 
 
 @dataclass
@@ -31,6 +30,7 @@ class ParityEpisode:
 class ParityReport:
     task: str
     episodes: int
+    num_cubes: int
     tolerance: float
     both_succeeded: float
     """Fraction of episodes in which the plan succeeded in both simulators."""
@@ -47,14 +47,16 @@ class ParityReport:
 
 
 def _cube_error(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.linalg.norm(decode_state(a).cube_pos - decode_state(b).cube_pos, axis=1)))
+    return float(np.max(np.linalg.norm(read_scene(a).cube_pos - read_scene(b).cube_pos, axis=1)))
 
 
-def run_parity(task: str, episodes: int = 50, seed: int = 0, tolerance: float = 0.01, progress: bool = True):
-    """Parity over seeds ``seed .. seed+episodes-1``; returns (ParityReport, [ParityEpisode])."""
+def run_parity(task: str, episodes: int = 50, seed: int = 0, tolerance: float = 0.01, progress: bool = True,
+               num_cubes: int = 3, initial_towers: bool = False):
+    """Parity over seeds ``seed .. seed+episodes-1`` in scenes of ``num_cubes`` cubes (starting
+    in towers if asked); returns (ParityReport, [ParityEpisode])."""
     from tqdm import tqdm
 
-    spec = get_task(task)
+    spec = get_task(task, num_cubes, initial_towers)
     sims = {name: make_controller(name, spec) for name in ("maniskill", "robosuite")}
     records: list[ParityEpisode] = []
     try:
@@ -80,6 +82,7 @@ def run_parity(task: str, episodes: int = 50, seed: int = 0, tolerance: float = 
     report = ParityReport(
         task=task,
         episodes=len(records),
+        num_cubes=num_cubes,
         tolerance=tolerance,
         both_succeeded=float(np.mean([all(r.success.values()) for r in records])),
         success_rate={name: float(np.mean([r.success[name] for r in records])) for name in sims},
@@ -93,7 +96,8 @@ def run_parity(task: str, episodes: int = 50, seed: int = 0, tolerance: float = 
 
 def format_parity(report: ParityReport) -> str:
     lines = [
-        f"parity on {report.task}, {report.episodes} episodes (ManiSkill scene and plan replayed in robosuite):",
+        f"parity on {report.task} ({report.num_cubes} cubes), {report.episodes} episodes (ManiSkill scene and plan "
+        "replayed in robosuite):",
         f"  plan succeeded in both       {report.both_succeeded:.1%}",
     ]
     lines += [f"  success in {name:<17} {rate:.1%}" for name, rate in report.success_rate.items()]

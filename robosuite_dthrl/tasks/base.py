@@ -32,9 +32,9 @@ from robosuite.utils.observables import Observable, sensor
 from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
-from policies.core.reward import STAGED_REWARD_MAX, staged_reward
-from policies.core.state import encode_state
-from policies.core.tasks import STACK, EpisodeConfig, TaskSpec
+from policies.core.reward import STAGED_REWARD_MAX, staged_reward, staged_reward_max
+from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOUR_RGBA
+from policies.core.tasks import STACK, EpisodeConfig, TaskSpec, get_task
 from policies.primitives.perception import perception_camera_poses
 
 TABLE_TOP_Z = 0.8
@@ -56,6 +56,10 @@ because the episode is drawn after the model is compiled (robosuite's reset orde
 EPISODE_RECORD_SIZE = 500
 """Numbers in :data:`EPISODE_RECORD` (MuJoCo's maximum): room for 1000 bytes of JSON (an episode
 takes about 600)."""
+EPISODE_RECORD_PARTS = {3: 1}
+"""How many numeric elements carry the record, by scene size (``dthrl_episode``, then
+``dthrl_episode_2``, ...): one for 3 cubes (as always), three beyond (a 6-cube episode takes about
+1,400 bytes)."""
 EPISODE_META_KEYS = ("task", "episode_config", "goal_supports", "robot_init_qpos")
 """The keys this env adds to robosuite's ``get_ep_meta()``."""
 
@@ -163,7 +167,13 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         renderer="mjviewer",
         renderer_config=None,
         seed=None,
+        num_cubes=g.NUM_CUBES,
+        initial_towers=False,
+        state_layout=None,
     ):
+        # This instance's task: the class's, at the scene size and start asked for.
+        self.task_spec = get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
+        self.MAX_STAGED_REWARD = staged_reward_max(self.task_spec.num_cubes)
         self.table_full_size = table_full_size
         self.table_friction = table_friction
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
@@ -254,14 +264,16 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             x, y, z, w = Rotation.from_matrix(rotation).as_quat()
             arena.set_camera(name, cam_to_table[:3, 3] + self.table_offset, [w, x, y, z],
                              camera_attribs={"fovy": f"{np.degrees(g.PERCEPTION_CAMERA_FOVY):.6f}"})
+        scene = self.task_spec.scene
         self.cubes = [
-            BoxObject(name=f"cube_{name}", size=[g.CUBE_HALF_SIZE] * 3, rgba=list(g.CUBE_RGBA[i]))
-            for i, name in enumerate(g.CUBE_NAMES)
+            BoxObject(name=f"cube_{name}", size=[g.CUBE_HALF_SIZE] * 3, rgba=list(CUBE_COLOUR_RGBA[name]))
+            for name in scene.cube_names
         ]
         self.containers = {}
         if self.task_spec.has_containers:
-            for ctype, colour in enumerate(g.CONTAINER_TYPES[1:], start=1):
-                self.containers[ctype] = OpenTopBin(f"container_{colour}", rgba=list(g.CONTAINER_RGBA[colour]))
+            for ctype in scene.container_pool():
+                colour = CONTAINER_KINDS[ctype]
+                self.containers[ctype] = OpenTopBin(f"container_{colour}", rgba=list(CONTAINER_KIND_RGBA[colour]))
         objects = self.cubes + list(self.containers.values())
         self.model = ManipulationTask(
             mujoco_arena=arena, mujoco_robots=[robot.robot_model for robot in self.robots], mujoco_objects=objects,
@@ -269,7 +281,12 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         custom = self.model.root.find("custom")
         if custom is None:
             custom = ET.SubElement(self.model.root, "custom")
-        ET.SubElement(custom, "numeric", name=EPISODE_RECORD, size=str(EPISODE_RECORD_SIZE))
+        for name in self._record_names():
+            ET.SubElement(custom, "numeric", name=name, size=str(EPISODE_RECORD_SIZE))
+
+    def _record_names(self) -> list[str]:
+        parts = EPISODE_RECORD_PARTS.get(self.task_spec.num_cubes, 3)
+        return [EPISODE_RECORD] + [f"{EPISODE_RECORD}_{k}" for k in range(2, parts + 1)]
 
     def _initialize_sim(self, xml_string=None):
         super()._initialize_sim(xml_string)
@@ -280,16 +297,19 @@ class RobosuiteTabletopEnv(ManipulationEnv):
     def _read_episode_record(self) -> Optional[dict]:
         """The episode record of the compiled model, None if it has none (or an empty one)."""
         try:
-            return decode_episode_record(self.sim.model._model.numeric(EPISODE_RECORD).data)
+            data = [self.sim.model._model.numeric(name).data for name in self._record_names()]
         except KeyError:
             return None
+        return decode_episode_record(np.concatenate(data))
 
     def _write_episode_record(self) -> None:
         try:
-            data = self.sim.model._model.numeric(EPISODE_RECORD).data
+            parts = [self.sim.model._model.numeric(name).data for name in self._record_names()]
         except KeyError:  # a model loaded from an XML without one
             return
-        data[:] = encode_episode_record(self.episode_meta(), len(data))
+        record = encode_episode_record(self.episode_meta(), sum(len(d) for d in parts))
+        for k, data in enumerate(parts):
+            data[:] = record[k * EPISODE_RECORD_SIZE:(k + 1) * EPISODE_RECORD_SIZE]
 
     def _setup_references(self):
         super()._setup_references()
@@ -326,26 +346,26 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         for ctype, body in self.container_body_ids.items():
             placed = np.flatnonzero(np.asarray(config.slot_containers) == ctype)
             if len(placed):
-                x, y = g.SLOT_XY[int(placed[0])]
+                x, y = g.slots_xy(self.task_spec.num_cubes)[int(placed[0])]
                 pos = [x, y, TABLE_TOP_Z + g.CONTAINER_HEIGHT / 2]
             else:
                 pos = [2.0 + ctype, 2.0, _PARKED_Z]
             self.sim.model.body_pos[body] = pos
         self.goal_supports = config.goal_supports()
-        self._goal_onehot = np.eye(g.NUM_SUPPORT_CODES, dtype=np.float32)[self.goal_supports]
+        self._goal_onehot = np.eye(self.task_spec.scene.num_support_codes, dtype=np.float32)[self.goal_supports]
         self._write_episode_record()
 
     # ---- state queries -------------------------------------------------------------------------
     def cube_positions(self) -> np.ndarray:
-        """(3, 3) cube centres in the table frame (m)."""
+        """(N, 3) cube centres in the table frame (m)."""
         return np.array([self.sim.data.qpos[a : a + 3] for a in self.cube_qpos_start]) - self.table_offset
 
     def cube_quats_wxyz(self) -> np.ndarray:
-        """(3, 4) cube orientations as (w, x, y, z) quaternions."""
+        """(N, 4) cube orientations as (w, x, y, z) quaternions."""
         return np.array([self.sim.data.qpos[a + 3 : a + 7] for a in self.cube_qpos_start])
 
     def cube_yaws(self) -> np.ndarray:
-        """(3,) cube yaw (rad)."""
+        """(N,) cube yaw (rad)."""
         w, x, y, z = self.cube_quats_wxyz().T
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
@@ -359,7 +379,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         return float(q[0] - q[1])
 
     def cube_grasped(self) -> np.ndarray:
-        """(3,) bool: robosuite's grasp check (both finger pads touch the cube) per cube."""
+        """(N,) bool: robosuite's grasp check (both finger pads touch the cube) per cube."""
         gripper = self.robots[0].gripper
         return np.array([self._check_grasp(gripper=gripper, object_geoms=c) for c in self.cubes])
 
@@ -369,13 +389,14 @@ class RobosuiteTabletopEnv(ManipulationEnv):
 
     def relations(self) -> np.ndarray:
         has = np.asarray(self.episode_config.slot_containers) != g.CONTAINER_NONE
-        return g.relation_matrix(self.cube_positions(), has)
+        return g.relation_matrix(self.cube_positions(), has, g.slots_xy(self.task_spec.num_cubes))
 
     def abstract_state(self) -> np.ndarray:
-        """(STATE_DIM,) float32 abstract state (see ``policies.core.state``)."""
+        """The abstract state in the task's layout (``policies.core.state``, or the object-centric
+        ``policies.core.objects`` for other sizes)."""
         grasped = self.cube_grasped()
-        return encode_state(
-            self.task_spec.task_id, self.cube_positions(), self.cube_yaws(), self.tcp_position(),
+        return self.task_spec.encode(
+            self.cube_positions(), self.cube_yaws(), self.tcp_position(),
             self.gripper_opening(), int(np.flatnonzero(grasped)[0]) if grasped.any() else -1,
             self.episode_config.slot_containers, self.goal_supports,
         )
@@ -403,6 +424,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         return self.evaluate()["success"]
 
     MAX_STAGED_REWARD = STAGED_REWARD_MAX
+    """The 3-cube scene's; each instance sets its own (``staged_reward_max(N)``)."""
 
     def staged_reward(self) -> float:
         """The staged reward of ``policies.core.reward``: 2 per met goal relation, plus reaching
@@ -428,7 +450,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             return observables
         modality = "object"
         sensors, names = [], []
-        for i, name in enumerate(g.CUBE_NAMES):
+        for i, name in enumerate(self.task_spec.scene.cube_names):
 
             def pos(obs_cache, i=i):
                 return self.cube_positions()[i]
@@ -444,7 +466,8 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             return self._goal_onehot.reshape(-1)
 
         def slot_containers(obs_cache):
-            return np.eye(g.NUM_CONTAINER_TYPES)[np.asarray(self.episode_config.slot_containers)].reshape(-1)
+            codes = self.task_spec.scene.num_container_codes
+            return np.eye(codes)[np.asarray(self.episode_config.slot_containers)].reshape(-1)
 
         sensors += [sensor(modality=modality)(goal), sensor(modality=modality)(slot_containers)]
         names += ["goal", "slot_containers"]
