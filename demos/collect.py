@@ -23,7 +23,7 @@ import numpy as np
 
 from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
-from policies.core.controller import CONTROL_PATHS, injected_failures
+from policies.core.controller import CONTROL_PATHS, check_scene, injected_failures
 from policies.core.executor import Executor, Workers, executor_of
 from policies.core.tasks import get_task, task_size_kwargs
 
@@ -66,7 +66,7 @@ class CollectionSpec:
     initial_towers: bool = False
 
     def __post_init__(self):
-        get_task(self.task, self.num_cubes, self.initial_towers)
+        check_scene(self.backend, get_task(self.task, self.num_cubes, self.initial_towers))
         if self.control not in CONTROL_PATHS:
             raise ValueError(f"control must be one of {', '.join(CONTROL_PATHS)}, got {self.control!r}")
         if self.backend not in NATIVE_SUFFIX:

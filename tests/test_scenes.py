@@ -333,3 +333,15 @@ def test_datasets_of_other_sizes_are_version_two(tmp_path):
     assert again.num_cubes == 4 and again.goal.tolist()[4:] == [-1, -1]
     with pytest.raises(DatasetError, match="both state layouts"):
         write_dataset(str(tmp_path / "bad.h5"), three + mixed)
+
+
+@pytest.mark.parametrize("command", [["collect", "--num-cubes", "7"], ["expert", "--task", "sort", "--num-cubes", "6"],
+                                     ["collect", "--backend", "robosuite", "--num-cubes", "4"]])
+def test_the_command_line_refuses_bad_scenes(command, capsys, tmp_path):
+    from policies.cli import main
+
+    out = str(tmp_path / ("x.hdf5" if "robosuite" in command else "x.h5"))
+    assert main([*command, "--episodes", "1", *(["--out", out] if command[0] == "collect" else [])]) == 2
+    err = capsys.readouterr().err
+    assert "num_cubes must be one of" in err or "robosuite" in err
+    assert list(tmp_path.iterdir()) == []

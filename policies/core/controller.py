@@ -143,6 +143,13 @@ THREE_CUBES_ONLY = {
 """The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 
 
+def check_scene(backend: str, spec: TaskSpec) -> None:
+    """``ValueError`` if ``backend``'s primitives do not run ``spec``'s scene (``THREE_CUBES_ONLY``)."""
+    if backend in THREE_CUBES_ONLY and (spec.num_cubes, spec.initial_towers) != (3, False):
+        raise ValueError(f"{backend}: {THREE_CUBES_ONLY[backend]}; num_cubes={spec.num_cubes}, "
+                         f"initial_towers={spec.initial_towers} run on backend='maniskill' or 'symbolic'")
+
+
 def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveController:
     """Create a primitive controller of ``backend`` for ``task`` (name or spec)."""
     spec = task if isinstance(task, TaskSpec) else get_task(task)
@@ -153,9 +160,7 @@ def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveCo
         raise BackendNotAvailableError(
             f"the {backend!r} backend is not available yet; use backend='maniskill'"
         )
-    if backend in THREE_CUBES_ONLY and (spec.num_cubes, spec.initial_towers) != (3, False):
-        raise ValueError(f"{backend}: {THREE_CUBES_ONLY[backend]}; num_cubes={spec.num_cubes}, "
-                         f"initial_towers={spec.initial_towers} run on backend='maniskill' or 'symbolic'")
+    check_scene(backend, spec)
     module_name, attr = target.split(":")
     factory = getattr(importlib.import_module(module_name), attr)
     return factory(spec, **kwargs)
