@@ -239,7 +239,7 @@ class ManiSkillTabletopEnv(BaseEnv):
                 self.slot_containers[env_idx], scene.num_container_codes).float().flatten(1)
             levels = np.stack([goal_levels(goal) for goal in goals])
             self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
-            self._cube_pos_before = self.cube_positions().clone()
+            self._cube_poses_before = self.cube_poses().clone()
             for ctype, actor in self.containers.items():
                 p = np.tile(np.asarray(self._parked_pose(ctype).p, np.float32), (b, 1))
                 for row in range(b):
@@ -279,12 +279,12 @@ class ManiSkillTabletopEnv(BaseEnv):
         """(num_envs, 3) cube yaw (rad)."""
         return yaw_from_quat_wxyz(self.cube_poses()[..., 3:])
 
-    def _cube_angular_speeds(self) -> torch.Tensor:
-        """(num_envs, 3) cube angular speeds (rad/s)."""
-        if self.gpu_sim_enabled:
-            return torch.linalg.norm(torch.stack([c.angular_velocity for c in self.cubes], 1), dim=-1)
-        w = np.array([c._bodies[0].angular_velocity for c in self.cubes], dtype=np.float32)
-        return torch.from_numpy(np.linalg.norm(w, axis=-1))[None]
+    def _cube_turn_speeds(self) -> torch.Tensor:
+        """(num_envs, N) how fast each cube turned over the last control step (rad/s): the angle
+        between its orientations before and after, times the control rate."""
+        before, now = self._cube_poses_before[..., 3:], self.cube_poses()[..., 3:]
+        cosine = (before * now).sum(-1).abs().clamp(max=1.0)
+        return 2 * torch.acos(cosine) * self.control_freq
 
     GRASP_MIN_FORCE = 0.5  # N, as Panda.is_grasping
     GRASP_MAX_ANGLE = np.deg2rad(85)  # between a finger's opening direction and its contact force
@@ -383,17 +383,22 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     # ---- evaluation --------------------------------------------------------------------------
     def _before_control_step(self):
-        self._cube_pos_before = self.cube_positions().clone()
+        self._cube_poses_before = self.cube_poses().clone()
+
+    @property
+    def _cube_pos_before(self) -> torch.Tensor:
+        return self._cube_poses_before[..., :3]
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         pos = self.cube_positions()
         satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, N)
         grasped = self.cube_grasped()
-        # Linear speed from the displacement over the last control step: PhysX's TGS solver reports
-        # ~1.5 cm/s of velocity for the cubes of a tower that does not move at all (unless they
-        # sleep, which we disable for determinism), so reported velocities cannot tell "static".
+        # Speeds from the motion over the last control step: PhysX's TGS solver reports ~1.5 cm/s of
+        # velocity for the cubes of a tower that does not move at all (unless they sleep, which we
+        # disable for determinism), and up to ~0.6 rad/s of turning for those of a 6-cube tower,
+        # so reported velocities cannot tell "static".
         speed = torch.linalg.norm(pos - self._cube_pos_before, dim=-1) * self.control_freq
-        static = (speed <= g.STATIC_LIN_SPEED) & (self._cube_angular_speeds() <= g.STATIC_ANG_SPEED)
+        static = (speed <= g.STATIC_LIN_SPEED) & (self._cube_turn_speeds() <= g.STATIC_ANG_SPEED)
         success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
         return {
             "success": success,

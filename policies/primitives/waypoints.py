@@ -100,8 +100,8 @@ class WaypointPrimitiveController(PrimitiveController):
     HAND_MARGIN = 0.01  # m of gap between the hand and other cubes that counts as clear
     CLOSE_STEPS = 6  # control steps to close the gripper on a cube
     RELEASE_STEPS = 4
-    SETTLE_STEPS = 10  # control steps at most to wait, after a release, for the cubes to be static
-    TALL_SETTLE_STEPS = 40
+    REST_STEPS = 10  # control steps at most to wait, after a release, for the cubes to be static
+    TALL_REST_STEPS = 40
     """... when the placed cube is the fourth or higher of its tower (only in scenes of more than
     3 cubes): a tower of 5 or 6 sways for a second or two before PhysX lets it rest."""
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
@@ -224,6 +224,13 @@ class WaypointPrimitiveController(PrimitiveController):
     def _held(self) -> int:
         return self._query().held
 
+    def _cubes_below(self, cube: int) -> int:
+        """How many cubes ``cube`` rests on, one on another (0 on the table or in a bin)."""
+        sym, scene, count = symbolic_state(self.abstract_state()), self.task.scene, 0
+        while (cube := scene.supporting_cube(sym.supports[cube])) >= 0 and count < len(sym.supports):
+            count += 1
+        return count
+
     def _travel_height(self, s: DecodedState, holding: bool) -> float:
         top = float(np.max(s.cube_pos[:, 2])) + g.CUBE_HALF_SIZE
         top = max(top, g.CONTAINER_HEIGHT if self.task.has_containers else 0.0)
@@ -304,8 +311,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
-        level = int(round((centre[2] - self.RELEASE_GAP - g.CUBE_HALF_SIZE) / (2 * g.CUBE_HALF_SIZE)))
-        self._wait_static(max_steps=self.TALL_SETTLE_STEPS if level >= 3 else self.SETTLE_STEPS)
+        tall = primitive == PLACE_ON and self._cubes_below(action.target) >= 2  # the placed cube is 4th or higher
+        self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
         if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
             return "placement missed"
         return None
