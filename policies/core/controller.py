@@ -134,13 +134,13 @@ BACKENDS: dict[str, Optional[str]] = {
     "symbolic": "policies.core.symbolic_backend:SymbolicPrimitiveController",
 }
 SIMULATORS = ("maniskill", "robosuite")
+"""The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 THREE_CUBES_ONLY = {
     "robosuite": "scenes of more cubes or in towers are built, but MuJoCo 3.9's box-box collider stops about one "
                  "episode in ten of them with a fatal error (9 contacts for a cube pair, at most 8 allowed; "
                  "docs/tasks_and_primitives.md), so the primitives refuse them until that is solved",
 }
 """Backends whose primitives run only the 3-cube default scenes, and why."""
-"""The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 
 
 def check_scene(backend: str, spec: TaskSpec) -> None:
