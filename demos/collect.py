@@ -16,7 +16,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
@@ -28,8 +28,8 @@ from policies.core.executor import Executor, Workers, executor_of
 from policies.core.tasks import get_task, task_size_kwargs
 
 MANIFEST = "manifest.json"
-SCENE_FIELDS = {"num_cubes": 3, "initial_towers": False}
-"""The scene fields of a :class:`CollectionSpec` and their defaults."""
+SCENE_FIELDS = ("num_cubes", "initial_towers")
+"""The scene fields of a :class:`CollectionSpec`."""
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,8 @@ class CollectionSpec:
     def settings(self) -> dict:
         """What the file records of this spec: every field, the scene's only where it is not the
         3-cube default (so 3-cube files are what they were before sizes existed)."""
-        return {k: v for k, v in asdict(self).items() if k not in SCENE_FIELDS or v != SCENE_FIELDS[k]}
+        default = {f.name: f.default for f in fields(self) if f.name in SCENE_FIELDS}
+        return {k: v for k, v in asdict(self).items() if k not in default or v != default[k]}
 
     def scene_kwargs(self) -> dict:
         """The env kwargs of the scene (none for the 3-cube default)."""

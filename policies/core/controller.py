@@ -17,7 +17,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
+from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PRIMITIVES, MacroAction, decode
 from policies.core.recording import EpisodeRecorder
 from policies.core.tasks import TaskSpec, get_task
 
@@ -90,7 +90,7 @@ from inverse kinematics once per waypoint knot, ``"ee_pose"`` (the old path) a T
 control step for the simulator's end-effector controller (``policies.primitives.waypoints``)."""
 
 
-FAILURE_PRIMITIVES = (PICK, PLACE_ON, PLACE_IN, PUT_DOWN)
+FAILURE_PRIMITIVES = PRIMITIVES
 """The primitives whose failures can be injected (``failure_probs`` of every backend)."""
 INJECTED_FAILURES = (PICK, PLACE_ON, PLACE_IN)
 """What a headroom failure rate applies to: grasps and placements. (A put-down that fails puts the

@@ -24,7 +24,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, vocabulary
+from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, MacroAction, vocabulary
 from policies.core.scene import Scene, scene_of
 
 
@@ -111,11 +111,12 @@ def symbolic_transition(sym: SymbolicState, action: MacroAction) -> SymbolicStat
     if action.primitive == PICK:
         supports[action.target] = scene.held
         return SymbolicState(tuple(supports), action.target)
-    supports[sym.held] = {
-        PLACE_ON: lambda: scene.on_cube(action.target),
-        PLACE_IN: lambda: scene.in_slot(action.target),
-        PUT_DOWN: lambda: scene.table,
-    }[action.primitive]()
+    if action.primitive == PLACE_ON:
+        supports[sym.held] = scene.on_cube(action.target)
+    elif action.primitive == PLACE_IN:
+        supports[sym.held] = scene.in_slot(action.target)
+    else:
+        supports[sym.held] = scene.table  # put_down
     return SymbolicState(tuple(supports), -1)
 
 

@@ -159,7 +159,7 @@ def symbolic_state(state: np.ndarray) -> SymbolicState:
 
 def goal_of(state: np.ndarray) -> np.ndarray:
     """(N,) the goal's support code per cube, from an abstract state of either layout."""
-    return (split_objects(state) if np.shape(state) == (OBJECT_STATE_DIM,) else decode_state(state)).goal_supports
+    return read_scene(state).goal_supports
 
 
 def read_scene(state: np.ndarray):

@@ -212,11 +212,14 @@ def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
 SHIPPED_CHECKPOINT = shipped("mtgc_dt_goal_pel.pt")
 """The checkpoint shipped with the package (``dthrl eval``'s default)."""
 
+
 def _describe(cfg: dict) -> str:
+    """A checkpoint's config in words (settings it predates read as TrainConfig's defaults)."""
     if cfg.get("variant") != "goal_pel":
         return f"{cfg['steps']} steps"
-    return (f"{cfg['steps']} steps, PEL {cfg.get('pel_coef', 10.0):g} growth {cfg.get('pel_growth', 1.0):g} "
-            f"({cfg.get('pel_distance', 'oracle')} distance)")
+    default = TrainConfig()
+    return (f"{cfg['steps']} steps, PEL {cfg.get('pel_coef', default.pel_coef):g} growth "
+            f"{cfg.get('pel_growth', default.pel_growth):g} ({cfg.get('pel_distance', default.pel_distance)} distance)")
 
 
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,
