@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sets up everything DT-HRL needs on a fresh Debian 12 machine, and nothing on a second run:
 #   1. a virtual environment in .venv with the pinned packages (torch 2.13.0 CPU, numpy < 2,
-#      ManiSkill 3.0.1, robosuite 1.5.2 with mujoco < 3.10, ...), reinstalled only when
+#      ManiSkill 3.0.1, robosuite 1.5.2 with mujoco 3.8.0, ...), reinstalled only when
 #      pyproject.toml changes;
 #   2. Mesa's software Vulkan driver from bookworm-backports, only if SAPIEN finds no render device.
 set -euo pipefail

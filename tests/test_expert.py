@@ -43,6 +43,8 @@ def test_bench_reports_every_figure():
     for mode in ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"):
         table = result["maniskill"][mode]
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
+        assert table["StackCubeSequence-v1@6/native_ratio"] > 0
+    assert result["robosuite"]["joint_position_absolute"]["StackCubeSequence@6/native_ratio"] > 0
     assert set(result["robosuite"]) == {"osc_pose_delta", "osc_pose_absolute", "joint_position_absolute"}
     for backend in ("maniskill", "robosuite"):
         for task in ("stack", "sort"):

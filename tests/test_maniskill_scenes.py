@@ -33,6 +33,19 @@ def test_native_env_builds_the_scene(env_id, n):
         env.close()
 
 
+@pytest.mark.parametrize("gym_id, n", [("DTHRL-Stack-v0", 6), ("DTHRL-Sort-v0", 5)])
+def test_the_largest_scenes_pass_check_env(gym_id, n):
+    from gymnasium.utils.env_checker import check_env
+
+    for towers in (False, True):
+        env = gym.make(gym_id, num_cubes=n, initial_towers=towers, disable_env_checker=True)
+        try:
+            check_env(env.unwrapped, skip_render_check=True)
+            assert env.observation_space.shape == (349,) and env.action_space.n == 3 * n + 1
+        finally:
+            env.close()
+
+
 @pytest.fixture(scope="module")
 def five_cube_env():
     env = gym.make("DTHRL-Stack-v0", num_cubes=5, initial_towers=True, disable_env_checker=True)

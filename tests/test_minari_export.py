@@ -101,6 +101,38 @@ def test_both_tasks_give_one_dataset_each(tmp_path, monkeypatch):
     assert list(sort[0].truncations) == [False, False, False, True] and not sort[0].terminations.any()
 
 
+def test_each_scene_size_gets_its_own_dataset_and_env(tmp_path, monkeypatch):
+    from demos.minari_export import export_minari
+    from policies.data.dataset import write_dataset
+    from tests.test_scenes import _symbolic_episode
+
+    eps = [_symbolic_episode("stack", 5, 0), _symbolic_episode("stack", 5, 1, initial_towers=True),
+           _symbolic_episode("sort", 4, 2), _symbolic_episode("stack", 5, 3)]
+    path = str(tmp_path / "sizes.h5")
+    write_dataset(path, eps)
+    summary = export_minari(path, str(tmp_path / "m"))
+    assert summary["ids"] == ["dthrl/sort4/sizes-v0", "dthrl/stack5/sizes-v0", "dthrl/stack5-towers/sizes-v0"]
+    stack5 = _load(monkeypatch, tmp_path / "m", "dthrl/stack5/sizes-v0")
+    towers = _load(monkeypatch, tmp_path / "m", "dthrl/stack5-towers/sizes-v0")
+    sort4 = _load(monkeypatch, tmp_path / "m", "dthrl/sort4/sizes-v0")
+    assert [m["source_index"] for m in stack5.storage.get_episode_metadata(stack5.episode_indices)] == [0, 3]
+    assert stack5.observation_space.shape == (349,) and stack5.action_space.n == 16 and sort4.action_space.n == 13
+    assert np.array_equal(towers[0].observations, eps[1].states) and np.array_equal(towers[0].actions, eps[1].actions)
+    assert towers.spec.env_spec.kwargs == {"task": "stack", "backend": "maniskill", "num_cubes": 5, "initial_towers": True,
+                                          "state_layout": "objects"}
+    md = sort4.storage.metadata
+    assert md["dthrl_num_cubes"] == 4 and not md["dthrl_initial_towers"] and md["dthrl_state_layout"] == "objects"
+    assert md["dthrl_action_names"][-1] == "put_down(table)" and len(md["dthrl_action_names"]) == 13
+    assert md["dthrl_state_slices"]["cube0/present"] == [7, 8] and md["dthrl_state_slices"]["cube_token_stride"] == 45
+    env = towers.recover_environment(backend="symbolic")  # Minari's own loader builds the scene it holds
+    try:
+        assert env.observation_space == towers.observation_space and env.action_space == towers.action_space
+        obs, info = env.reset(seed=1)
+        assert np.array_equal(obs, eps[1].states[0])  # the same start: a tower of 5 cubes seeded as recorded
+    finally:
+        env.close()
+
+
 def test_existing_dataset_refused_unless_overwrite(tiny_macro_dataset, tmp_path, monkeypatch):
     from demos.minari_export import export_minari
 

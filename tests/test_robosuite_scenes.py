@@ -1,6 +1,6 @@
 """robosuite scenes of more than three cubes: the env at num_cubes and its episode carried in the
-model XML (the record spans several numeric elements); the primitives refuse them for now (a MuJoCo
-collider error, policies.core.controller.THREE_CUBES_ONLY)."""
+model XML (the record spans several numeric elements); the primitives at five cubes; a MuJoCo whose
+box-box collider aborts on stacked cubes refused before anything starts."""
 
 import pytest
 
@@ -30,9 +30,14 @@ def test_a_five_cube_episode_travels_in_the_model_xml():
         other.close()
 
 
-def test_the_primitives_refuse_other_sizes_for_now():
+def test_a_broken_mujoco_is_refused_for_towers(monkeypatch):
+    import importlib.metadata
+
     from policies.core.controller import make_controller
     from policies.core.tasks import get_task
 
-    with pytest.raises(ValueError, match="MuJoCo 3.9's box-box collider"):  # refused before robosuite starts
+    monkeypatch.setattr(importlib.metadata, "version", lambda package: "3.9.0")
+    with pytest.raises(ValueError, match=r"mujoco 3.9.0's box-box collider.*mujoco==3.8.0"):  # before robosuite starts
         make_controller("robosuite", get_task("stack", 5))
+    with pytest.raises(ValueError, match="initial_towers=True"):
+        make_controller("robosuite", get_task("sort", 3, initial_towers=True))

@@ -287,14 +287,14 @@ def test_episode_config_of_five_cubes_round_trips():
         get_task("sort").checked_config(config)
 
 
-def _symbolic_episode(task: str, n: int, seed: int):
+def _symbolic_episode(task: str, n: int, seed: int, initial_towers: bool = False):
     """A MacroEpisode of the symbolic expert at size ``n`` (no simulator)."""
     import gymnasium as gym
 
     from policies.data.dataset import MacroEpisode
 
-    env = gym.make(f"DTHRL-{task.title()}-v0", backend="symbolic", num_cubes=n, disable_env_checker=True,
-                   state_layout="objects" if n != 3 else None)
+    env = gym.make(f"DTHRL-{task.title()}-v0", backend="symbolic", num_cubes=n, initial_towers=initial_towers,
+                   disable_env_checker=True, state_layout="objects" if n != 3 else None)
     obs, info = env.reset(seed=seed)
     spec, states, actions = env.unwrapped.task, [obs], []
     done = False
@@ -337,11 +337,14 @@ def test_datasets_of_other_sizes_are_version_two(tmp_path):
 
 @pytest.mark.parametrize("command", [["collect", "--num-cubes", "7"], ["expert", "--task", "sort", "--num-cubes", "6"],
                                      ["collect", "--backend", "robosuite", "--num-cubes", "4"]])
-def test_the_command_line_refuses_bad_scenes(command, capsys, tmp_path):
+def test_the_command_line_refuses_bad_scenes(command, capsys, tmp_path, monkeypatch):
+    import importlib.metadata
+
     from policies.cli import main
 
+    monkeypatch.setattr(importlib.metadata, "version", lambda package: "3.9.0")  # a MuJoCo that aborts on towers
     out = str(tmp_path / ("x.hdf5" if "robosuite" in command else "x.h5"))
     assert main([*command, "--episodes", "1", *(["--out", out] if command[0] == "collect" else [])]) == 2
     err = capsys.readouterr().err
-    assert "num_cubes must be one of" in err or "robosuite" in err
+    assert "num_cubes must be one of" in err or "mujoco 3.9.0's box-box collider" in err
     assert list(tmp_path.iterdir()) == []

@@ -135,19 +135,29 @@ BACKENDS: dict[str, Optional[str]] = {
 }
 SIMULATORS = ("maniskill", "robosuite")
 """The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
-THREE_CUBES_ONLY = {
-    "robosuite": "scenes of more cubes or in towers are built, but MuJoCo 3.9's box-box collider stops about one "
-                 "episode in ten of them with a fatal error (9 contacts for a cube pair, at most 8 allowed; "
-                 "docs/tasks_and_primitives.md), so the primitives refuse them until that is solved",
-}
-"""Backends whose primitives run only the 3-cube default scenes, and why."""
+BOX_STACKING_BROKEN = {"robosuite": ("mujoco", "3.9.")}
+"""Backend -> (package, version prefix) whose collider cannot run towers: MuJoCo 3.9's box-box
+collider returns 9 contacts for a cube resting square on another and aborts the process ("at
+most 8", or a double free; docs/tasks_and_primitives.md). pyproject pins mujoco 3.8.0."""
 
 
 def check_scene(backend: str, spec: TaskSpec) -> None:
-    """``ValueError`` if ``backend``'s primitives do not run ``spec``'s scene (``THREE_CUBES_ONLY``)."""
-    if backend in THREE_CUBES_ONLY and (spec.num_cubes, spec.initial_towers) != (3, False):
-        raise ValueError(f"{backend}: {THREE_CUBES_ONLY[backend]}; num_cubes={spec.num_cubes}, "
-                         f"initial_towers={spec.initial_towers} run on backend='maniskill' or 'symbolic'")
+    """``ValueError`` if ``backend`` cannot run ``spec``'s scene with the installed simulator
+    (``BOX_STACKING_BROKEN``: scenes beyond the 3-cube table start, where towers of 4 and more and
+    towers at the start are common); checked before any output is made."""
+    if backend not in BOX_STACKING_BROKEN or (spec.num_cubes, spec.initial_towers) == (3, False):
+        return
+    from importlib.metadata import PackageNotFoundError, version
+
+    package, broken = BOX_STACKING_BROKEN[backend]
+    try:
+        installed = version(package)
+    except PackageNotFoundError:
+        return  # the backend's own import error says what is missing
+    if installed.startswith(broken):
+        raise ValueError(f"{backend}: {package} {installed}'s box-box collider aborts on stacked cubes; scenes of "
+                         f"num_cubes={spec.num_cubes}, initial_towers={spec.initial_towers} need {package} 3.8.0 "
+                         f"(pip install '{package}==3.8.0', as pyproject.toml pins it)")
 
 
 def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveController:

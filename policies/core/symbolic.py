@@ -122,7 +122,8 @@ def symbolic_transition(sym: SymbolicState, action: MacroAction) -> SymbolicStat
 
 def goal_levels(goal_supports: Sequence[int]) -> np.ndarray:
     """(N,) level of each cube in its goal tower (0 for a cube whose goal is not on a cube):
-    the order in which goals can be met bottom-up."""
+    the order in which goals can be met bottom-up. Any support codes work: for a state's
+    ``supports``, each cube's count of cubes below it."""
     scene = scene_of(len(goal_supports))
     levels = np.zeros(len(goal_supports), dtype=np.int64)
     for _ in range(len(goal_supports)):

@@ -1,5 +1,5 @@
-"""``dthrl bench``: simulator throughput of our tasks (at 3 cubes, and in ManiSkill at their largest
-scenes too: ``LARGEST_SCENES``) against the native ManiSkill (``StackCube-v1``)
+"""``dthrl bench``: simulator throughput of our tasks (at 3 cubes, and at their largest scenes too:
+``LARGEST_SCENES``, ``LARGEST_ROBOSUITE_SCENES``) against the native ManiSkill (``StackCube-v1``)
 and robosuite (``Stack``) tasks, the raw physics rate of our scenes, and the expert's macro-level
 speed on the old and the new control path side by side, measured in one run.
 
@@ -39,6 +39,7 @@ WARMUP_STEPS = 20
 
 LARGEST_SCENES = tuple(f"{TASKS[name].maniskill_id}@{max(SCENE_SIZES[name])}" for name in ("stack", "sort"))
 """Our ManiSkill tasks at their largest scenes (6 cubes stacking, 5 sorting), timed beside the rest."""
+LARGEST_ROBOSUITE_SCENES = tuple(f"{TASKS[name].robosuite_name}@{max(SCENE_SIZES[name])}" for name in ("stack", "sort"))
 
 
 def _timed_steps(steps: int, reset, action, step) -> float:
@@ -96,7 +97,8 @@ def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed
     """robosuite control steps/s, Panda, 20 Hz, no cameras, ``hard_reset=False``; ``controller``:
     "delta" (robosuite's default OSC_POSE, random actions), "absolute" (the old path's absolute
     OSC_POSE, targets within 5 cm of the reset pose) or "joint" (the joint path's absolute
-    JOINT_POSITION, targets within 0.05 rad of the reset joints)."""
+    JOINT_POSITION, targets within 0.05 rad of the reset joints). ``env_name`` may name a scene
+    size: ``StackCubeSequence@6``."""
     import robosuite
     from scipy.spatial.transform import Rotation
 
@@ -107,6 +109,9 @@ def _robosuite_steps_per_second(env_name: str, controller: str, steps: int, seed
         robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
         hard_reset=False, control_freq=20, horizon=10**6, ignore_done=True, seed=seed,
     )
+    env_name, _, size = env_name.partition("@")
+    if size:
+        kwargs["num_cubes"] = int(size)
     if controller == "absolute":
         kwargs["controller_configs"] = absolute_osc_config("Panda")
     elif controller == "joint":
@@ -246,7 +251,7 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
     )
     robosuite_tables = _interleaved_medians(
         _robosuite_steps_per_second, ("delta", "absolute", "joint"),
-        [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()],
+        [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()] + list(LARGEST_ROBOSUITE_SCENES),
         steps, seed, repeats, "bench robosuite", progress,
     )
     names = {"delta": "osc_pose_delta", "absolute": "osc_pose_absolute", "joint": "joint_position_absolute"}

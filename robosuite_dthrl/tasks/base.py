@@ -44,6 +44,11 @@ PERCEPTION_CAMERA_NAMES = tuple(f"perception_camera_{k}" for k in range(len(g.PE
 PANDA_MOUNT_HEIGHT = 0.912
 """Height (m) of the Panda's base above the point ``set_base_xpos`` places, on robosuite's
 default mount (checked by the tests)."""
+TOWER_START_QPOS = (0.0, -0.036, 0.0, -2.536, 0.0, 2.5, np.pi / 4)
+"""The Panda's joint positions (rad) at reset in scenes that start in towers. robosuite's default
+pose holds the TCP ~9 cm above the table at x = -0.16 m, inside the spawn region, where the open
+fingers meet a 3-cube tower (12 cm) and knock its top cube off; this one holds it ~19 cm up, like
+ManiSkill's rest pose (18 cm). Table starts keep robosuite's default, so their episodes are unchanged."""
 _PARKED_Z = -1.0  # unused bins wait below the floor
 EPISODE_RECORD = "dthrl_episode"
 """Name of the MuJoCo ``<custom><numeric>`` element in which the model carries its episode: the
@@ -324,15 +329,16 @@ class RobosuiteTabletopEnv(ManipulationEnv):
     def _reset_internal(self):
         config, robot_qpos = self._take_episode()
         robot = self.robots[0]
+        init_qpos, noise = robot.init_qpos, robot.initialization_noise
         if robot_qpos is not None:
             # robosuite's robot reset, from the recorded joint positions without noise
-            init_qpos, noise = robot.init_qpos, robot.initialization_noise
             robot.init_qpos, robot.initialization_noise = robot_qpos, {"type": "gaussian", "magnitude": 0.0}
+        elif self.task_spec.initial_towers:
+            robot.init_qpos = np.array(TOWER_START_QPOS)  # with robosuite's noise, as the default pose
         try:
             super()._reset_internal()
         finally:
-            if robot_qpos is not None:
-                robot.init_qpos, robot.initialization_noise = init_qpos, noise
+            robot.init_qpos, robot.initialization_noise = init_qpos, noise
         if self.posture_kp > 0:
             # robosuite builds new controllers at every reset: extend this episode's arm controller.
             add_posture_control(robot.part_controllers["right"], self.posture_kp)
