@@ -24,12 +24,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from demos.collect import CollectReport, record_jobs
+from demos.collect import SCENE_FIELDS, CollectReport, record_jobs
 from demos.episodes import Behaviour, EpisodeJob
 from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo, refuse_existing, require_task
 from demos.summary import format_collect
 from policies.core.arguments import positive_int
 from policies.core.executor import Workers, add_executor_arguments, executor_from_args
+from policies.core.tasks import task_size_kwargs
 from policies.data.dataset import QUALITIES, write_dataset
 
 
@@ -91,6 +92,9 @@ def cross_simulator(
     if len(demo.tasks) != 1:
         raise DemoFileError(f"{path}: holds several tasks ({', '.join(demo.tasks)})")
     episodes = list(demo.episodes())[:count]
+    scenes = {e.scene_task() for e in episodes}  # the size and start the target must build
+    if len(scenes) > 1:
+        raise DemoFileError(f"{path}: episodes of several scenes ({'; '.join(sorted(str(task_size_kwargs(t)) for t in scenes))})")
     jobs = [
         EpisodeJob(
             index=i, seed=e.seed, quality=e.quality, actions=[int(a) for a in e.actions],
@@ -99,13 +103,16 @@ def cross_simulator(
         )
         for i, e in enumerate(episodes)
     ]
-    settings = {"kind": "cross", "source": os.path.abspath(path), "source_episodes": len(jobs), "target": target}
+    scene = task_size_kwargs(scenes.pop()) if scenes else {}
+    settings = {"kind": "cross", "source": os.path.abspath(path), "source_episodes": len(jobs), "target": target,
+                **{k: v for k, v in scene.items() if k in SCENE_FIELDS}}  # as a collection records its scene
     description = f"{len(jobs)} episodes of {os.path.basename(path)} ({demo.format}) re-executed in {target}"
     reproduced: dict[str, list[bool]] = {}
 
     report = record_jobs(
         demo.tasks[0], target, jobs, Behaviour(), 0, out, settings, workers=workers, resume=resume,
         overwrite=overwrite, progress=progress, description=description,
+        scene=scene or None,
     )
     out_demo = open_demo(out)
     for e, src in zip(out_demo.episodes(), out_demo.sources()):

@@ -10,9 +10,8 @@ environment (``recover_environment()``) and one pair of spaces: ``NAMESPACE/TASK
 ``DTHRL-Stack-v0`` and ``dthrl/sort/maniskill-v0`` the sorting ones with ``DTHRL-Sort-v0``; other
 scenes add their size and start to the task part (``dthrl/stack5-towers/maniskill-v0``: 5 cubes
 starting in towers, the env spec's kwargs ``num_cubes=5, initial_towers=True``). An episode
-started in towers when a cube rests on another in its first state (a table start never has one;
-a tower start always does). ``dataset_id`` gives ``(NAMESPACE/)NAME(-vN)``; the namespace defaults
-to ``dthrl``, the name to the file's stem, the version to 0.
+started in towers when a cube rests on another in its first state (``MacroEpisode.initial_towers``).
+``dataset_id`` gives ``(NAMESPACE/)NAME(-vN)``; the namespace defaults to ``dthrl``, the name to the file's stem, the version to 0.
 
 Per episode of T macro steps (Minari's own conventions, as its DataCollector writes them):
 
@@ -57,9 +56,8 @@ import policies
 from policies.core import objects
 from policies.core.geometry import NUM_CUBES
 from policies.core.macro_actions import vocabulary
-from policies.core.scene import scene_of
 from policies.core.state import STATE_BOUND, STATE_DIM, STATE_SLICES
-from policies.core.tasks import TaskSpec, get_task, symbolic_state, task_size_kwargs
+from policies.core.tasks import TaskSpec, task_size_kwargs
 from policies.data.dataset import FORMAT, VERSION, MacroEpisode, file_sha256, load_dataset
 
 INSTALL_HINT = "Minari export needs minari: pip install 'dthrl[minari]' (or pip install 'minari==0.5.3' 'numpy<2')"
@@ -133,14 +131,6 @@ def _episode_metadata(episode: MacroEpisode, source_index: int) -> dict:
         "quality": episode.quality, "success": bool(episode.success), "optimal_plan_length": int(episode.optimal_plan_length),
         "backend": episode.backend, "duration": int(np.sum(episode.durations)), "source_index": int(source_index),
     }
-
-
-def episode_scene(episode: MacroEpisode) -> TaskSpec:
-    """The task spec an episode was recorded in: its task, size and state layout, and towers at
-    the start when a cube rests on another in its first state."""
-    scene = scene_of(episode.num_cubes)
-    towers = any(scene.supporting_cube(code) >= 0 for code in symbolic_state(episode.states[0]).supports)
-    return get_task(episode.task, episode.num_cubes, towers, episode.state_layout)
 
 
 def scene_name(task: TaskSpec) -> str:
@@ -222,7 +212,7 @@ def export_minari(dataset_path: str, out_dir: str, dataset_id: Optional[str] = N
         if e.length == 0:
             skipped += 1  # Minari needs at least one step per episode
             continue
-        spec = episode_scene(e)
+        spec = e.scene_task()
         groups.setdefault(scene_name(spec), []).append(i)
         scenes[scene_name(spec)] = spec
     if not groups:

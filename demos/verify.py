@@ -27,7 +27,7 @@ import h5py
 import numpy as np
 
 from demos.native import MANISKILL, ROBOSUITE, DemoFileError, episode_groups, json_path_of, open_demo
-from policies.core import geometry as g
+from policies.core.scene import CUBE_COLOURS
 
 
 @dataclass
@@ -81,9 +81,9 @@ class _Tally:
 
 
 def _cube_positions_from_env_states(traj: h5py.Group) -> np.ndarray:
-    """(T+1, 3, 3) cube positions from a ManiSkill trajectory's env_states."""
+    """(T+1, N, 3) cube positions from a ManiSkill trajectory's env_states (the N cubes it holds)."""
     actors = traj["env_states/actors"]
-    return np.stack([actors[f"cube_{c}"][:, :3] for c in g.CUBE_NAMES], axis=1)
+    return np.stack([actors[f"cube_{c}"][:, :3] for c in CUBE_COLOURS if f"cube_{c}" in actors], axis=1)
 
 
 def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[int] = None, workers: int = 1,
@@ -140,6 +140,7 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
         raise DemoFileError(f"{path}: a {demo.format} file, not a robosuite demo.hdf5")
     env_args = json.loads(demo.env_info["env_args"])
     env = robosuite.make(env_args["env_name"], **env_args["env_kwargs"])
+    names = CUBE_COLOURS[: env.task_spec.num_cubes]  # the file's scene size, from its env kwargs
     tally = _Tally()
     try:
         with h5py.File(path, "r") as f:
@@ -147,7 +148,7 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                 env.reset()
                 env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
                 env.sim.reset()
-                recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in g.CUBE_NAMES], axis=1)
+                recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in names], axis=1)
                 for t, state in enumerate(grp["states"][:]):
                     env.sim.set_state_from_flattened(state)
                     env.sim.forward()
@@ -155,8 +156,8 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                 env.sim.set_state_from_flattened(grp["final_state"][:])
                 env.sim.forward()
                 obs = env._get_observations(force_update=True)  # as robomimic's EnvRobosuite.get_observation
-                tally.position_error(np.stack([obs[f"cube_{c}_pos"] for c in g.CUBE_NAMES]),
-                                     np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in g.CUBE_NAMES]))
+                tally.position_error(np.stack([obs[f"cube_{c}_pos"] for c in names]),
+                                     np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in names]))
                 goal_equal = all(np.array_equal(obs[k], grp[f"obs/{k}"][0]) for k in ("goal", "slot_containers"))
                 tally.success(i, bool(grp["macro"].attrs["success"]), bool(env._check_success()), goal_equal)
     finally:

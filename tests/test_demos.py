@@ -177,6 +177,29 @@ def test_robosuite_states_restore_the_episode(rs_file):
     assert report.max_position_error_m < 1e-3
 
 
+@pytest.mark.sim
+@pytest.mark.parametrize("backend, suffix", [("maniskill", "h5"), ("robosuite", "hdf5")])
+def test_a_five_cube_collection_replays_in_its_simulator(backend, suffix, tmp_path):
+    from demos.summary import inspect_file
+    from demos.verify import verify_maniskill, verify_robosuite
+
+    spec = CollectionSpec("sort", backend, episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3,
+                          num_cubes=5, initial_towers=True)
+    out = str(tmp_path / f"sort5.{suffix}")
+    collect(spec, out=out, progress=False)
+    summary = inspect_file(out)
+    assert summary["num_cubes"] == [5] and summary["initial_towers"]
+    # ManiSkill's replay_trajectory by actions from the recorded env kwargs; robosuite's way: the model XML, every state
+    report = verify_maniskill(out) if backend == "maniskill" else verify_robosuite(out)
+    assert report.episodes == 2 and report.success_flags_equal == 1.0
+    if backend == "robosuite":
+        assert report.max_position_error_m < 1e-3
+    else:  # into the other simulator: the same scene built there, the same macro-actions, the same outcomes
+        crossed = str(tmp_path / "sort5.hdf5")
+        assert cross_simulator(out, "robosuite", crossed, progress=False).extra["reproduced"] == 1.0
+        assert inspect_file(crossed)["num_cubes"] == [5] and inspect_file(crossed)["initial_towers"]
+
+
 # ---- conversion -------------------------------------------------------------------------------
 
 

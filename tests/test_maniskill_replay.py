@@ -33,15 +33,16 @@ def _tool(module: str, *args: str) -> None:
 # stack by actions (the physics replays to the recorded success), sort by env states.
 @pytest.mark.sim
 @pytest.mark.slow
-@pytest.mark.parametrize("task, episodes, use_env_states", [("stack", 1, True)])  # by actions: test_demos' verify
-def test_replay_to_rgb_then_convert_to_lerobot(tmp_path, task, episodes, use_env_states):
+# by actions: test_demos' verify; a 5-cube sorting scene that starts in towers replays as well
+@pytest.mark.parametrize("task, episodes, use_env_states, num_cubes", [("stack", 1, True, 3), ("sort", 1, True, 5)])
+def test_replay_to_rgb_then_convert_to_lerobot(tmp_path, task, episodes, use_env_states, num_cubes):
     pd = pytest.importorskip("pandas", reason=LEROBOT_DEPS)
     pq = pytest.importorskip("pyarrow.parquet", reason=LEROBOT_DEPS)
     cv2 = pytest.importorskip("cv2", reason=LEROBOT_DEPS)
 
     src = tmp_path / f"{task}.h5"
-    collect(CollectionSpec(task, episodes=episodes, expert_fraction=1.0, suboptimal_fraction=0.0, seed=0),
-            out=str(src), progress=False)
+    collect(CollectionSpec(task, episodes=episodes, expert_fraction=1.0, suboptimal_fraction=0.0, seed=0,
+                           num_cubes=num_cubes, initial_towers=num_cubes > 3), out=str(src), progress=False)
     with open(src.with_suffix(".json")) as f:
         recorded_kwargs = json.load(f)["env_info"]["env_kwargs"]
     assert not set(RENDER_ONLY_KWARGS) & set(recorded_kwargs), recorded_kwargs

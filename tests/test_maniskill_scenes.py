@@ -1,5 +1,5 @@
 """ManiSkill scenes of more than three cubes: the native envs with num_cubes, the primitives'
-success and failure paths at five cubes, and a collection ManiSkill's own replay reproduces."""
+success and failure paths at five cubes (test_demos: a collection ManiSkill's own replay reproduces)."""
 
 import gymnasium as gym
 import numpy as np
@@ -72,6 +72,39 @@ def test_primitives_at_five_cubes(five_cube_env):
     assert symbolic_state(obs3).supports[clear[0]] == scene.on_cube(target)
 
 
+def test_sorting_primitives_at_five_cubes():
+    env, scene = gym.make("DTHRL-Sort-v0", num_cubes=5, initial_towers=True, disable_env_checker=True), scene_of(5)
+    pick, place_on, place_in, put_down = 0, 5, 10, 15  # vocabulary(5): pick i, place_on i, place_in slot j, put_down
+
+    def step(action, succeeds, reason=None):
+        before = env.unwrapped.controller.abstract_state()
+        obs, _, _, _, info = env.step(action)
+        assert info["primitive_success"] == succeeds, (info["macro_action"], info["failure_reason"])
+        if reason is not None:  # a refused macro-action: 0 control steps, the reason, the scene unchanged
+            assert reason in info["failure_reason"] and info["duration"] == 0
+            np.testing.assert_array_equal(obs, before)
+        return symbolic_state(obs)
+
+    try:
+        obs, _ = env.reset(seed=4)
+        sym = symbolic_state(obs)
+        step(place_in + 0, False, "not holding a cube")
+        covered = next(c for c in range(5) if not sym.is_clear(c))
+        cube = next(c for c in range(5) if sym.is_clear(c) and c != covered)
+        sym = step(pick + cube, True)
+        assert sym.held == cube
+        step(place_on + covered, False, "not clear")
+        sym = step(place_in + 4, True)  # the last slot, 32 cm to the side
+        assert sym.supports[cube] == scene.in_slot(4) and sym.held == -1
+        other = next(c for c in range(5) if sym.is_clear(c) and sym.supports[c] != scene.in_slot(4))
+        step(pick + other, True)
+        step(place_in + 4, False, "already occupied")
+        sym = step(put_down, True)
+        assert sym.supports[other] == scene.table and sym.held == -1
+    finally:
+        env.close()
+
+
 def test_expert_at_five_cubes_in_towers(five_cube_env):
     env = five_cube_env
     obs, info = env.reset(seed=5)
@@ -83,18 +116,3 @@ def test_expert_at_five_cubes_in_towers(five_cube_env):
         if terminated or truncated:
             break
     assert terminated and step["success"] and steps == info["optimal_plan_length"] >= 8
-
-
-def test_a_five_cube_collection_replays_in_maniskill(tmp_path):
-    from demos.collect import CollectionSpec, collect
-    from demos.summary import inspect_file
-    from demos.verify import verify_maniskill
-
-    spec = CollectionSpec("sort", "maniskill", episodes=2, expert_fraction=0.5, suboptimal_fraction=0.5, seed=3,
-                          num_cubes=5, initial_towers=True)
-    out = str(tmp_path / "sort5.h5")
-    collect(spec, out=out, progress=False)
-    summary = inspect_file(out)
-    assert summary["num_cubes"] == [5] and summary["initial_towers"]
-    report = verify_maniskill(out)  # ManiSkill's replay_trajectory, by actions, from the recorded env kwargs
-    assert report.episodes == 2 and report.success_flags_equal == 1.0

@@ -41,3 +41,29 @@ def test_a_broken_mujoco_is_refused_for_towers(monkeypatch):
         make_controller("robosuite", get_task("stack", 5))
     with pytest.raises(ValueError, match="initial_towers=True"):
         make_controller("robosuite", get_task("sort", 3, initial_towers=True))
+
+
+def test_primitives_and_expert_at_five_cubes_in_towers():
+    import gymnasium as gym
+    import numpy as np
+
+    from policies.core.tasks import symbolic_state
+
+    env = gym.make("DTHRL-Stack-v0", backend="robosuite", num_cubes=5, initial_towers=True, disable_env_checker=True)
+    try:
+        obs, info = env.reset(seed=12)  # the top of a 3-cube tower stands where robosuite's default pose holds the fingers
+        sym = symbolic_state(obs)
+        covered = next(c for c in range(5) if not sym.is_clear(c))
+        obs2, _, _, _, step = env.step(covered)  # the failure path: 0 steps, the reason, the scene unchanged
+        assert not step["primitive_success"] and step["duration"] == 0 and "not clear" in step["failure_reason"]
+        np.testing.assert_array_equal(obs2, obs)
+        task, steps = env.unwrapped.task, 0
+        while True:  # the success path: every macro-action of the optimal plan succeeds
+            obs, _, terminated, truncated, step = env.step(task.optimal_plan(obs)[0])
+            steps += 1
+            assert step["primitive_success"], step["failure_reason"]
+            if terminated or truncated:
+                break
+        assert terminated and steps == info["optimal_plan_length"] >= 8
+    finally:
+        env.close()

@@ -43,7 +43,9 @@ import numpy as np
 from policies.core.geometry import NUM_CUBES
 from policies.core.macro_actions import vocabulary
 from policies.core.objects import MAX_CUBES, split_objects
+from policies.core.scene import scene_of
 from policies.core.state import STATE_DIM, STATE_SLICES
+from policies.core.tasks import get_task, symbolic_state
 
 FORMAT = "dthrl-macro-dataset"
 VERSION = 2
@@ -118,6 +120,18 @@ class MacroEpisode:
         if self.state_layout == "vector":
             return NUM_CUBES
         return split_objects(self.states[0]).num_cubes
+
+    @property
+    def initial_towers(self) -> bool:
+        """Whether the episode started in towers: a cube rests on another in its first state (a
+        table start never has one, a tower start always does: ``tasks._sample_wrong_towers``)."""
+        scene = scene_of(self.num_cubes)
+        return any(scene.supporting_cube(code) >= 0 for code in symbolic_state(self.states[0]).supports)
+
+    def scene_task(self):
+        """The :class:`~policies.core.tasks.TaskSpec` the episode was recorded in: its task, size,
+        start and state layout."""
+        return get_task(self.task, self.num_cubes, self.initial_towers, self.state_layout)
 
     @property
     def goal(self) -> np.ndarray:
