@@ -195,18 +195,26 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
 
     def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
         model, tcp_index, arm = self._pinocchio()
-        full = self._joint_positions()
-        full[arm] = seed
         target = np.eye(4)
         target[:3, :3] = _grasp_rotation(yaw)
         target[:3, 3] = tcp_pos - self._base  # the robot's root frame: translated, not rotated
-        qpos, _, error = model.compute_inverse_kinematics(
-            tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=arm.astype(np.int32),
-            max_iterations=IK_MAX_ITERATIONS,
-        )
-        if np.linalg.norm(error) > IK_TOLERANCE:
-            return None
-        return np.asarray(qpos)[arm]
+        seeds = [np.asarray(seed, dtype=np.float64)]
+        if self.tall_tower_stands:
+            # Search first from the base joint on the target's bearing: the solution found keeps the
+            # forearm above the line from the base to the hand, off a tall tower beside it.
+            turned = seeds[0].copy()
+            turned[0] = g.bearing_from_robot_base(tcp_pos)
+            seeds.insert(0, turned)
+        for start in seeds:
+            full = self._joint_positions()
+            full[arm] = start
+            qpos, _, error = model.compute_inverse_kinematics(
+                tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=arm.astype(np.int32),
+                max_iterations=IK_MAX_ITERATIONS,
+            )
+            if np.linalg.norm(error) <= IK_TOLERANCE:
+                return np.asarray(qpos)[arm]
+        return None
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
         self.env.step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))

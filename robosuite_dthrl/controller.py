@@ -19,9 +19,7 @@ from robosuite.controllers import load_composite_controller_config
 from scipy.spatial.transform import Rotation
 
 from policies.core import geometry as g
-from policies.core.controller import PrimitiveResult
-from policies.core.symbolic import goal_levels
-from policies.core.tasks import EpisodeConfig, TaskSpec, symbolic_state, task_size_kwargs
+from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
 from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
@@ -58,12 +56,6 @@ IK_MAX_ITERATIONS = 100
 IK_TOLERANCE = (1e-4, 1e-3)  # m, rad: a solution this close to the target pose is accepted
 IK_DAMPING = 1e-3  # damped least squares regularisation (m, rad)
 IK_POSTURE_GAIN = 0.05  # share of the offset to the rest posture pulled in the Jacobian's null space per iteration
-TALL_TOWER_CUBES = 4
-"""A tower this high (cubes) reaches the forearm: with the hand at a table cube 12-15 cm beside it,
-the fixed rest posture leaves the elbow turned towards the table's centre line and link 5 sweeps
-the tower's top (seen at 5 and 6 cubes). While one stands, the posture's base joint follows the
-target's bearing from the robot base, which keeps the forearm above the line from the base to the
-hand. Scenes of 3 cubes never build one, so their episodes are unchanged."""
 
 
 def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
@@ -162,7 +154,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
         self._ik_data = None  # a scratch MjData for inverse kinematics, made on first use
         self._rest_qpos: Optional[np.ndarray] = None
-        self._tall_tower = False  # whether a tower of TALL_TOWER_CUBES stands (decided per primitive)
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
@@ -181,11 +172,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
 
     def abstract_state(self) -> np.ndarray:
         return self.env.abstract_state()
-
-    def execute(self, action) -> PrimitiveResult:
-        levels = goal_levels(symbolic_state(self.abstract_state()).supports)  # cubes below each cube, now
-        self._tall_tower = int(levels.max()) + 1 >= TALL_TOWER_CUBES
-        return super().execute(action)
 
     def evaluate(self) -> dict[str, Any]:
         return self.env.evaluate()
@@ -286,9 +272,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         target_pos, target_rot = tcp_pos + self._table, _grasp_rotation(yaw)
         q = np.array(seed, dtype=np.float64)
         posture = self._rest_qpos
-        if self._tall_tower:
+        if self.tall_tower_stands:  # pull the base joint towards the target's bearing: the forearm stays off the tower
             posture = posture.copy()
-            posture[0] = np.arctan2(tcp_pos[1] - g.ROBOT_BASE_XYZ[1], tcp_pos[0] - g.ROBOT_BASE_XYZ[0])
+            posture[0] = g.bearing_from_robot_base(tcp_pos)
         jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
         for _ in range(IK_MAX_ITERATIONS):
             data.qpos[qpos_ids] = q

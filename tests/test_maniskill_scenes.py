@@ -116,3 +116,4 @@ def test_expert_at_five_cubes_in_towers(five_cube_env):
         if terminated or truncated:
             break
     assert terminated and step["success"] and steps == info["optimal_plan_length"] >= 8
+    assert env.unwrapped.controller.tall_tower_stands  # the last placement began on a tower of 4: IK kept the arm off it

@@ -21,6 +21,12 @@ from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOU
 ROBOT_BASE_XYZ = (-0.615, 0.0, 0.0)
 """Robot base position in the table frame (m)."""
 
+
+def bearing_from_robot_base(xy) -> float:
+    """Direction (rad, about z from the table's x axis) of the point ``xy`` (m) seen from the
+    robot base: the base joint angle that turns the arm towards it."""
+    return float(np.arctan2(xy[1] - ROBOT_BASE_XYZ[1], xy[0] - ROBOT_BASE_XYZ[0]))
+
 # ---- cubes ---------------------------------------------------------------------------------
 NUM_CUBES = 3
 """The 3-cube scene's size (the default; other sizes: ``policies.core.scene``)."""

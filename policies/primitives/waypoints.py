@@ -44,6 +44,7 @@ from policies.core.controller import (
 )
 from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
 from policies.core.state import DecodedState
+from policies.core.symbolic import goal_levels
 from policies.core.tasks import read_scene, symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
@@ -104,6 +105,11 @@ class WaypointPrimitiveController(PrimitiveController):
     TALL_REST_STEPS = 40
     """... when the placed cube is the fourth or higher of its tower (only in scenes of more than
     3 cubes): a tower of 5 or 6 sways for a second or two before PhysX lets it rest."""
+    TALL_TOWER_CUBES = 4
+    """A tower this high (cubes) reaches the forearm: with the hand at a table cube 12-15 cm beside
+    it, link 5 of the arm can sweep its top (seen at 5 and 6 cubes). While one stands
+    (``tall_tower_stands``), the backends' inverse kinematics keep the base joint on the target's
+    bearing (``geometry.bearing_from_robot_base``). 3-cube scenes never build one."""
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
     PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
     IK_KNOT_SPACING = 0.05  # m between inverse-kinematics solutions along a segment (joint path)
@@ -136,6 +142,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self._target_qpos: Optional[np.ndarray] = None  # last commanded arm joint positions (joint path)
         self.on_control_step: Optional[Callable[[], None]] = None
         """Called after every control step (e.g. to grab video frames)."""
+        self.tall_tower_stands = False
+        """Whether a tower of ``TALL_TOWER_CUBES`` stood when the current primitive began."""
 
     def _begin_episode(self, seed: Optional[int] = None) -> None:
         """``seed``: the episode's seed, which also decides its injected failures."""
@@ -197,6 +205,8 @@ class WaypointPrimitiveController(PrimitiveController):
         failure = self.precondition_failure(action)
         if failure is not None:
             return failure
+        levels = goal_levels(symbolic_state(self.abstract_state()).supports)  # cubes below each cube, now
+        self.tall_tower_stands = int(levels.max()) + 1 >= self.TALL_TOWER_CUBES
         budget = self.budgets[action.primitive]
         self._budget_left = budget
         # Injected failures (the stochastic-primitive setting), drawn as the symbolic backend
