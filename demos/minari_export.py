@@ -213,8 +213,9 @@ def export_minari(dataset_path: str, out_dir: str, dataset_id: Optional[str] = N
             skipped += 1  # Minari needs at least one step per episode
             continue
         spec = e.scene_task()
-        groups.setdefault(scene_name(spec), []).append(i)
-        scenes[scene_name(spec)] = spec
+        name = scene_name(spec)
+        groups.setdefault(name, []).append(i)
+        scenes[name] = spec
     if not groups:
         raise ValueError(f"{dataset_path}: no episode with a macro step to export")
     ids = minari_ids(dataset_path, sorted(groups), dataset_id)

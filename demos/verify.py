@@ -140,7 +140,7 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
         raise DemoFileError(f"{path}: a {demo.format} file, not a robosuite demo.hdf5")
     env_args = json.loads(demo.env_info["env_args"])
     env = robosuite.make(env_args["env_name"], **env_args["env_kwargs"])
-    names = CUBE_COLOURS[: env.task_spec.num_cubes]  # the file's scene size, from its env kwargs
+    names = env.task_spec.scene.cube_names  # the file's scene size, from its env kwargs
     tally = _Tally()
     try:
         with h5py.File(path, "r") as f:

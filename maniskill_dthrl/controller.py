@@ -205,8 +205,9 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             turned = seeds[0].copy()
             turned[0] = g.bearing_from_robot_base(tcp_pos)
             seeds.insert(0, turned)
+        current = self._joint_positions()
         for start in seeds:
-            full = self._joint_positions()
+            full = current.copy()
             full[arm] = start
             qpos, _, error = model.compute_inverse_kinematics(
                 tcp_index, sapien.Pose(target), initial_qpos=full, active_qmask=arm.astype(np.int32),

@@ -15,7 +15,8 @@ case "$backend" in
 esac
 out="runs/scenes/experts_${backend}.jsonl"
 mkdir -p "$(dirname "$out")"
-for cfg in "stack 6 1" "stack 5 1" "sort 5 1" "stack 4 1" "sort 4 1" "stack 6 0" "stack 5 0" "stack 4 0" "sort 5 0" "sort 4 0" "stack 3 1" "sort 3 1"; do
+mapfile -t rows < <(grep -v '^#' scripts/scene_rows.txt)  # the rows of the tables, in their order
+for cfg in "${rows[@]}"; do
   set -- $cfg
   key="$1 $2 $3"
   if [ -f "$out" ] && grep -q "\"key\": \"$key\"" "$out"; then continue; fi

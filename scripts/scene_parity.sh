@@ -11,7 +11,8 @@ parts="${2:-1}"
 out=runs/scenes/parity.jsonl
 mkdir -p "$(dirname "$out")"
 i=0
-for cfg in "stack 6 1" "stack 5 1" "sort 5 1" "stack 4 1" "sort 4 1" "stack 6 0" "stack 5 0" "sort 5 0" "stack 4 0" "sort 4 0" "stack 3 1" "sort 3 1"; do
+mapfile -t rows < <(grep -v '^#' scripts/scene_rows.txt)  # the rows of the tables, in their order
+for cfg in "${rows[@]}"; do
   i=$((i + 1))
   [ $(( (i - 1) % parts )) = "$part" ] || continue
   set -- $cfg

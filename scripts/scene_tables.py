@@ -13,9 +13,9 @@ import os
 import sys
 
 RUNS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "runs", "scenes")
-ORDER = ("stack 6 1", "stack 5 1", "sort 5 1", "stack 4 1", "sort 4 1", "stack 6 0", "stack 5 0", "stack 4 0", "sort 5 0",
-         "sort 4 0", "stack 3 1", "sort 3 1")
-"""The rows in the order of the tables (the scripts' own order)."""
+with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "scene_rows.txt")) as _rows_file:
+    ORDER = tuple(line.strip() for line in _rows_file if line.strip() and not line.startswith("#"))
+"""The rows in the order of the tables (``scene_rows.txt``, which the scripts run)."""
 
 
 def _rows(name: str) -> list[dict]:

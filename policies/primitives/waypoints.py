@@ -205,8 +205,7 @@ class WaypointPrimitiveController(PrimitiveController):
         failure = self.precondition_failure(action)
         if failure is not None:
             return failure
-        levels = goal_levels(symbolic_state(self.abstract_state()).supports)  # cubes below each cube, now
-        self.tall_tower_stands = int(levels.max()) + 1 >= self.TALL_TOWER_CUBES
+        self.tall_tower_stands = int(self._cubes_below().max()) + 1 >= self.TALL_TOWER_CUBES
         budget = self.budgets[action.primitive]
         self._budget_left = budget
         # Injected failures (the stochastic-primitive setting), drawn as the symbolic backend
@@ -234,12 +233,9 @@ class WaypointPrimitiveController(PrimitiveController):
     def _held(self) -> int:
         return self._query().held
 
-    def _cubes_below(self, cube: int) -> int:
-        """How many cubes ``cube`` rests on, one on another (0 on the table or in a bin)."""
-        sym, scene, count = symbolic_state(self.abstract_state()), self.task.scene, 0
-        while (cube := scene.supporting_cube(sym.supports[cube])) >= 0 and count < len(sym.supports):
-            count += 1
-        return count
+    def _cubes_below(self) -> np.ndarray:
+        """(N,) how many cubes each cube rests on now, one on another (0 on the table or in a bin)."""
+        return goal_levels(symbolic_state(self.abstract_state()).supports)
 
     def _travel_height(self, s: DecodedState, holding: bool) -> float:
         top = float(np.max(s.cube_pos[:, 2])) + g.CUBE_HALF_SIZE
@@ -321,7 +317,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
-        tall = primitive == PLACE_ON and self._cubes_below(action.target) >= 2  # the placed cube is 4th or higher
+        tall = primitive == PLACE_ON and self._cubes_below()[action.target] >= 2  # the placed cube is 4th or higher
         self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
         if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
             return "placement missed"
