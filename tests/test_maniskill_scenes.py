@@ -7,7 +7,7 @@ import pytest
 
 import policies  # noqa: F401  (registers the DT-HRL ids)
 from policies.core.scene import scene_of
-from policies.core.tasks import symbolic_state
+from policies.core.tasks import read_scene, symbolic_state
 
 pytestmark = pytest.mark.sim
 
@@ -117,3 +117,24 @@ def test_expert_at_five_cubes_in_towers(five_cube_env):
             break
     assert terminated and step["success"] and steps == info["optimal_plan_length"] >= 8
     assert env.unwrapped.controller.tall_tower_stands  # the last placement began on a tower of 4: IK kept the arm off it
+
+
+def test_a_tall_tower_is_built_plumb_over_its_base(five_cube_env):
+    # A 3-tower leaning 8 mm per level (+y): the fourth cube goes over the bottom cube, not 8 mm
+    # beyond the one below it, so levels' errors do not add up.
+    from policies.core.macro_actions import decode
+    from policies.core.tasks import EpisodeConfig
+
+    env = five_cube_env
+    base = np.array([-0.14, -0.06])
+    xyz = [[*base, 0.02], [base[0], base[1] + 0.008, 0.06], [base[0], base[1] + 0.016, 0.10],
+           [-0.14, 0.12, 0.02], [-0.22, 0.22, 0.02]]
+    config = EpisodeConfig("stack", np.array(xyz), np.zeros(5), np.zeros(5, dtype=np.int64), np.arange(5))
+    obs, _ = env.reset(seed=0, options={"episode_config": config})
+    for name in ("pick(yellow)", "place_on(blue)"):
+        obs, _, _, _, info = env.step(decode(name, 5).index)
+        assert info["primitive_success"], (name, info["failure_reason"])
+    state = env.unwrapped.controller.abstract_state()
+    sym, cube_pos = symbolic_state(state), read_scene(state).cube_pos
+    assert sym.supports[3] == scene_of(5).on_cube(2)
+    assert np.linalg.norm(cube_pos[3, :2] - cube_pos[0, :2]) < 0.006, cube_pos[:4]

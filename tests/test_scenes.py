@@ -17,7 +17,7 @@ from policies.core.symbolic import (
     symbolic_goal_reached,
     symbolic_transition,
 )
-from policies.core.tasks import SORT, STACK, symbolic_state
+from policies.core.tasks import SORT, STACK, get_task, symbolic_state
 
 
 def test_three_cube_scene_keeps_todays_codes_and_vocabulary():
@@ -348,3 +348,30 @@ def test_the_command_line_refuses_bad_scenes(command, capsys, tmp_path, monkeypa
     err = capsys.readouterr().err
     assert "num_cubes must be one of" in err or "mujoco 3.9.0's box-box collider" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_put_down_beside_a_tower_moves_with_the_hand_by_millimetres():
+    # Cube 1 held above a 2-tower (cubes 0 and 2); cube 3 farther off. Every free grid point lies on
+    # a ring around the tower, so the grid rule's choice hinges on the hand's millimetres.
+    cubes = np.array([[-0.15, 0.0, 0.02], [-0.15, 0.0, 0.14], [-0.15, 0.0, 0.06], [-0.10, -0.20, 0.02]])
+    hand = np.array([-0.15, 0.0, 0.16])
+    spot = g.free_table_spot(cubes, 1, hand)
+    np.testing.assert_allclose(spot, hand[:2] + [0.0, g.PUT_DOWN_BESIDE_RADII[0]])  # the first offset, +y
+    jumps = []
+    for dx, dy in [(0.003, 0.0), (-0.003, 0.002), (0.0, -0.003), (0.002, 0.003)]:
+        nudged = hand + [dx, dy, 0.0]
+        np.testing.assert_allclose(g.free_table_spot(cubes, 1, nudged), spot + [dx, dy], atol=1e-12)
+        old = g.free_table_spot(cubes, 1, nudged, beside_towers=False)
+        assert np.min(np.linalg.norm(np.delete(cubes, 1, 0)[:, :2] - old, axis=1)) >= g.CUBE_MIN_SEPARATION
+        jumps.append(np.linalg.norm(old - g.free_table_spot(cubes, 1, hand, beside_towers=False)))
+    assert max(jumps) > 0.05  # what the rule replaces: 3 mm of hand moved the grid rule's spot across the ring
+    # Where the first offsets are taken, the next free one; above free table, the grid rule.
+    blocked = np.vstack([cubes, [[-0.15, 0.12, 0.02]]])
+    np.testing.assert_allclose(g.free_table_spot(blocked, 1, hand), hand[:2] + [0.0, -g.PUT_DOWN_BESIDE_RADII[0]])
+    free = np.array([-0.12, 0.15, 0.16])
+    assert np.array_equal(g.free_table_spot(cubes, 1, free), g.free_table_spot(cubes, 1, free, beside_towers=False))
+
+
+def test_only_the_papers_scene_keeps_the_grid_rule():
+    assert get_task("stack").paper_scene and get_task("sort").paper_scene
+    assert not get_task("stack", num_cubes=4).paper_scene and not get_task("stack", initial_towers=True).paper_scene

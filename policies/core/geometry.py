@@ -89,20 +89,51 @@ PUT_DOWN_GRID_PITCH = 0.02
 """Spacing (m) of the grid of candidate spots ``put_down`` searches."""
 
 
-def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray) -> Optional[np.ndarray]:
-    """(2,) the point of a 2 cm grid over the spawn region of the scene (10 x 21 points for 3
-    cubes) nearest ``near_xy`` that is at least ``CUBE_MIN_SEPARATION`` from every cube of
-    ``cube_pos`` (n, 3) but ``exclude``; None if there is none. Where ``put_down`` sets a cube."""
-    (x_lo, x_hi), (y_lo, y_hi) = spawn_region(len(cube_pos))
+PUT_DOWN_BESIDE_RADII = (0.11, 0.15, 0.19, 0.23)
+PUT_DOWN_BESIDE_BEARINGS = (np.pi / 2, -np.pi / 2, np.pi / 4, -np.pi / 4, 3 * np.pi / 4, -3 * np.pi / 4, 0.0, np.pi)
+"""Where ``put_down`` sets a cube lifted off a tower: the first of these offsets from the TCP
+(radius in m, bearing in rad from +x; nearest first, +y before -y), moved into the spawn region,
+that lies ``CUBE_MIN_SEPARATION`` from every other cube."""
+
+
+def free_table_spot(cube_pos: np.ndarray, exclude: int, near_xy: np.ndarray,
+                    beside_towers: bool = True) -> Optional[np.ndarray]:
+    """(2,) where ``put_down`` sets cube ``exclude`` held above ``near_xy`` (the TCP), at least
+    ``CUBE_MIN_SEPARATION`` from every other cube of ``cube_pos`` (n, 3) and inside the scene's
+    spawn region; None if there is no such spot.
+
+    Above free table: the point of a 2 cm grid over the spawn region (10 x 21 points for 3
+    cubes) nearest ``near_xy``. Above a tower (another cube under the TCP) every free grid point
+    lies on a ring around the tower, near-equidistant from the TCP, so the nearest one would
+    hinge on millimetres (two simulators chose points 20 cm apart): the spot is instead the first
+    free one of the fixed offsets ``PUT_DOWN_BESIDE_*`` from the TCP, which moves with the TCP by
+    millimetres only; the grid rule if none is free. ``beside_towers=False``: the grid rule
+    everywhere (the paper's scene, ``TaskSpec.paper_scene``, whose recorded data predate this)."""
+    region = spawn_region(len(cube_pos))
+    others = np.delete(np.asarray(cube_pos)[:, :2], exclude, axis=0)
+    near_xy = np.asarray(near_xy, dtype=np.float64)[:2]
+
+    def free(points: np.ndarray) -> np.ndarray:  # (k, 2) -> (k,) bool
+        return np.all(np.linalg.norm(points[:, None] - others[None], axis=-1) >= CUBE_MIN_SEPARATION, axis=1)
+
+    if beside_towers and len(others) and np.min(np.linalg.norm(others - near_xy, axis=1)) <= STACK_XY_TOL:
+        radii, bearings = np.meshgrid(PUT_DOWN_BESIDE_RADII, PUT_DOWN_BESIDE_BEARINGS, indexing="ij")
+        beside = near_xy + np.stack([np.cos(bearings), np.sin(bearings)], -1).reshape(-1, 2) * radii.reshape(-1, 1)
+        # Into the region, not rejected outside it: towers stand at its edge, and a hand there a
+        # millimetre in or out would decide between offsets again.
+        beside = np.clip(beside, [lo for lo, _ in region], [hi for _, hi in region])
+        ok = free(beside)
+        if ok.any():
+            return beside[np.argmax(ok)]
+    (x_lo, x_hi), (y_lo, y_hi) = region
     nx, ny = (int(round((hi - lo) / PUT_DOWN_GRID_PITCH)) + 1 for lo, hi in ((x_lo, x_hi), (y_lo, y_hi)))
     xs, ys = np.meshgrid(np.linspace(x_lo, x_hi, nx), np.linspace(y_lo, y_hi, ny))
     grid = np.stack([xs.ravel(), ys.ravel()], 1)
-    others = np.delete(np.asarray(cube_pos)[:, :2], exclude, axis=0)
-    clear = np.all(np.linalg.norm(grid[:, None] - others[None], axis=-1) >= CUBE_MIN_SEPARATION, axis=1)
+    clear = free(grid)
     if not clear.any():
         return None
     candidates = grid[clear]
-    return candidates[np.argmin(np.linalg.norm(candidates - np.asarray(near_xy)[:2], axis=1))]
+    return candidates[np.argmin(np.linalg.norm(candidates - near_xy, axis=1))]
 
 
 def container_for_cube(cube: int) -> int:

@@ -103,7 +103,7 @@ class SymbolicPrimitiveController(PrimitiveController):
             self._set(pos, yaw, pos[cube], cube)
             return PrimitiveResult(True, steps)
         if failed or action.primitive == PUT_DOWN:
-            spot = g.free_table_spot(pos, held, s.tcp_pos)
+            spot = g.free_table_spot(pos, held, s.tcp_pos, beside_towers=not self.task.paper_scene)
             if spot is None:
                 return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "no free spot on the table")
             pos[held] = np.r_[spot, g.CUBE_HALF_SIZE]

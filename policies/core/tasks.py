@@ -199,6 +199,13 @@ class TaskSpec:
         return scene_of(self.num_cubes)
 
     @property
+    def paper_scene(self) -> bool:
+        """The paper's scene: 3 cubes starting on the table. Its recorded demonstrations and every
+        result measured on them predate the other scene sizes, so the rules added for those keep
+        their old form here (sampling; ``put_down`` above a tower, ``geometry.free_table_spot``)."""
+        return self.num_cubes == g.NUM_CUBES and not self.initial_towers
+
+    @property
     def num_actions(self) -> int:
         """The size of the macro-action vocabulary, 3 N + 1."""
         return len(vocabulary(self.num_cubes))
@@ -223,7 +230,7 @@ class TaskSpec:
 
         The 3-cube scene without towers draws exactly as it always has (same seed, same episode).
         """
-        if self.num_cubes != g.NUM_CUBES or self.initial_towers:
+        if not self.paper_scene:
             return self._sample_sized_config(rng)
         xy = _sample_cube_xy(rng)
         xyz = np.concatenate([xy, np.full((g.NUM_CUBES, 1), g.CUBE_HALF_SIZE)], 1)

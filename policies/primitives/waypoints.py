@@ -237,6 +237,13 @@ class WaypointPrimitiveController(PrimitiveController):
         """(N,) how many cubes each cube rests on now, one on another (0 on the table or in a bin)."""
         return goal_levels(symbolic_state(self.abstract_state()).supports)
 
+    def _tower_base(self, cube: int) -> int:
+        """The bottom cube of the tower that ``cube`` is part of (``cube`` itself on the table)."""
+        supports = symbolic_state(self.abstract_state()).supports
+        while (below := self.task.scene.supporting_cube(supports[cube])) >= 0:
+            cube = below
+        return cube
+
     def _travel_height(self, s: DecodedState, holding: bool) -> float:
         top = float(np.max(s.cube_pos[:, 2])) + g.CUBE_HALF_SIZE
         top = max(top, g.CONTAINER_HEIGHT if self.task.has_containers else 0.0)
@@ -289,9 +296,16 @@ class WaypointPrimitiveController(PrimitiveController):
         in_hand = s.cube_pos[held] - s.tcp_pos
         held_rel_yaw = float(s.cube_yaw[held]) - tcp_yaw  # modulo pi/2
         primitive = PUT_DOWN if injected else action.primitive  # missed: down on the table, where put_down puts it
+        levels = self._cubes_below()
+        tall = primitive == PLACE_ON and levels[action.target] + 2 >= self.TALL_TOWER_CUBES  # the placed cube is 4th or higher
         if primitive == PLACE_ON:
             support = self._object_position(action.target, s)
             centre = support + np.array([0.0, 0.0, 2 * g.CUBE_HALF_SIZE + self.RELEASE_GAP])
+            if levels[action.target] >= 1 and not self.task.paper_scene:
+                # Plumb over the tower's bottom cube, not centred on the cube below: centring level
+                # by level adds up each level's millimetres of error (two simulators' towers of 6
+                # leaned 14-17 mm apart), against the base each level's error stands alone.
+                centre[:2] = self._object_position(self._tower_base(action.target), s)[:2]
             cube_yaw = float(s.cube_yaw[action.target])
             expected = self.task.scene.on_cube(action.target)
         elif primitive == PLACE_IN:
@@ -300,7 +314,7 @@ class WaypointPrimitiveController(PrimitiveController):
             cube_yaw = 0.0  # square to the bin's walls
             expected = self.task.scene.in_slot(action.target)
         else:
-            spot = g.free_table_spot(s.cube_pos, held, s.tcp_pos)
+            spot = g.free_table_spot(s.cube_pos, held, s.tcp_pos, beside_towers=not self.task.paper_scene)
             if spot is None:
                 return "no free spot on the table"
             centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + self.RELEASE_GAP])
@@ -317,7 +331,6 @@ class WaypointPrimitiveController(PrimitiveController):
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
-        tall = primitive == PLACE_ON and self._cubes_below()[action.target] >= 2  # the placed cube is 4th or higher
         self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
         if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
             return "placement missed"
