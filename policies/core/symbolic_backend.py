@@ -9,8 +9,8 @@ What it does per macro-action: the precondition check every backend uses
 (``policies.core.tasks.inapplicable_reason``: a zero-step failure with its reason), then the
 intended symbolic effect, with the cubes moved to where the primitive would put them (a picked
 cube rises with the TCP to travel height, ``place_on`` sets it on the target cube, ``place_in``
-on the bin's floor in the slot, ``put_down`` on the free table spot nearest the TCP, as the
-waypoint pipeline chooses it). ``failure_probs`` makes primitives fail at random as a real one can:
+on the bin's floor in the slot, ``put_down`` on the table spot the waypoint pipeline chooses,
+``geometry.free_table_spot``). ``failure_probs`` makes primitives fail at random as a real one can:
 a failed pick leaves the cube where it was ("grasp missed"), a failed placement drops the cube on
 the table ("placement missed"). A successful primitive takes ``NOMINAL_STEPS`` control steps (the
 means of the ManiSkill expert's primitives), a failed one its share ``FAILED_STEP_SHARE`` of them.
