@@ -171,3 +171,45 @@ def test_hac_n_step_returns_sum_the_rewards_then_bootstrap():
     t = episode_transitions(states, actions, HACConfig(her_future=4, gamma=0.5, n_step=2), np.random.default_rng(0))
     relabelled = [i for i in range(len(t)) if t.discounts[i] == 0.0]
     assert sorted(t.rewards[relabelled].tolist()) == [-1.0, 0.0]  # step 0: -1 then 0 at the goal; step 1: 0
+
+
+def test_hac_online_interrupted_and_resumed_ends_as_if_never_stopped(tmp_path):
+    """A crash after a learning-curve point (the snapshot it wrote) and ``resume=True`` give the
+    same critic, counters and curve as one uninterrupted run (symbolic backend, bitwise)."""
+    import pytest
+    import torch
+
+    from policies.methods.checkpoint import load_checkpoint
+    from policies.methods.hac import SNAPSHOT_NAME, HACConfig, train_hac_online
+
+    cfg = HACConfig(hidden=16, env_steps=120, learning_starts=20, eval_every=40, batch_size=32, buffer_size=150)
+
+    def curve(q, step):
+        return {"q_mean": float(q(torch.zeros(1, 66)).mean().detach())}
+
+    whole = train_hac_online(cfg, str(tmp_path / "whole"), backend="symbolic", progress=False, evaluate_fn=curve)
+
+    class Crash(Exception):
+        pass
+
+    def crash_at_second_point(q, step):
+        if step >= 80:
+            raise Crash
+        return curve(q, step)
+
+    out = tmp_path / "cut"
+    with pytest.raises(Crash):
+        train_hac_online(cfg, str(out), backend="symbolic", progress=False, evaluate_fn=crash_at_second_point)
+    assert (out / SNAPSHOT_NAME).exists() and not (out / "ckpt.pt").exists()
+    resumed = train_hac_online(cfg, str(out), backend="symbolic", progress=False, evaluate_fn=curve, resume=True)
+    assert not (out / SNAPSHOT_NAME).exists()  # finished: only the checkpoint stays
+    for key in ("env_steps", "control_steps", "episodes", "train_success_rate", "updates", "history"):
+        assert resumed[key] == whole[key], key
+    a, b = load_checkpoint(str(tmp_path / "whole" / "ckpt.pt")), load_checkpoint(str(out / "ckpt.pt"))
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert len((out / "history.jsonl").read_text().splitlines()) == len(whole["history"]) == 3
+    # a snapshot of other settings is refused, not silently mixed in
+    with pytest.raises(Crash):
+        train_hac_online(cfg, str(out), backend="symbolic", progress=False, evaluate_fn=crash_at_second_point)
+    with pytest.raises(ValueError, match="another configuration"):
+        train_hac_online(HACConfig(**{**vars(cfg), "lr": 1e-4}), str(out), backend="symbolic", progress=False, resume=True)

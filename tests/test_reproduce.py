@@ -26,7 +26,8 @@ def _tiny_plan(tmp_path):
                                demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
-                               headroom=("held_out_goals", "failures30"))
+                               headroom=("held_out_goals", "failures30"),
+                               curve_contenders=("goal_pel", "bc_relabel", "hac_offline"))
 
 
 @pytest.mark.sim
@@ -94,6 +95,15 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
+    # the learning curves: one per training seed of each chosen candidate, its own run, a band over seeds
+    assert list(r["curves"]) == ["goal_pel", "bc_relabel", "hac_offline"]
+    for key, curve in r["curves"].items():
+        chosen = seeded["chosen"][key]
+        assert curve["runs"] == [f"{chosen}_curve", f"{chosen}_s1_curve"] and curve["seeds"] == 2
+        assert curve["steps"] and len(curve["stack"]) == len(curve["sort"]) == len(curve["both"]) == len(curve["steps"])
+        assert {k: v for k, v in r["runs"][curve["runs"][1]]["config"].items() if k != "eval_every"} == {
+            k: v for k, v in r["runs"][f"{chosen}_s1"]["config"].items() if k != "eval_every"}
+    assert r["curves"]["hac_offline"]["steps"][-1] == 4 and r["curves"]["bc_relabel"]["steps"] == [4]
     tuned_online = [r["runs"][f"tune_hac_online_c{i}"] for i in (0, 1)]  # HAC online's candidates, on the symbolic backend
     assert [t["train_backend"] for t in tuned_online] == ["symbolic", "symbolic"]
     assert [t["config"]["updates_per_step"] for t in tuned_online] == [2, 4]
@@ -113,9 +123,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "Paired by training seed", "sampled at temperature 1",
                  "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
                  "| ManiSkill | robosuite | stack |", "not installed", "### Held-out goals",
-                 "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill"):
+                 "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill",
+                 "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
-    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom"):
+    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom", "seeded_curves"):
         assert f"figures/{figure}.png" in text
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
@@ -179,6 +190,11 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
     monkeypatch.setitem(registry._METHODS, "mtgc_dt", replace(registry.get_method("mtgc_dt"),
                         train=lambda *a, **k: (_ for _ in ()).throw(AssertionError("retrained"))))
     assert results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False) == first
+    summary_path = tmp_path / "run" / "summary.json"  # a run recorded before a setting existed had its default
+    older = json.loads(summary_path.read_text())
+    del older["config"]["seed"]
+    summary_path.write_text(json.dumps(older))
+    assert results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)["steps"] == 2
     plan.steps = 3  # longer training continues the run
     with pytest.raises(AssertionError, match="retrained"):
         results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)

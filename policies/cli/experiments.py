@@ -70,12 +70,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     from policies.experiments.reproduce.pipeline import run_comparison
 
-    plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers"))
+    plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers",
+                              "hac_env_steps"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
+    plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
     out = args.out or os.path.join(runs, "COMPARISON.md")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
-                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]), hac_online=args.hac_online)
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
@@ -141,6 +143,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--headroom-seeds", type=positive_int, default=None, help="settings with headroom (default 5)")
     p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (10)")
     p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (5)")
+    p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
+                   "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
+    p.add_argument("--hac-online", action="store_true", help="also HAC online as reproduce runs it: two candidates "
+                   "tuned on the symbolic backend, the better one trained in ManiSkill (hours; resumable)")
+    p.add_argument("--hac-env-steps", type=positive_int, default=None, help="with --hac-online: its budget of macro "
+                   f"steps (default {ResultsPlan().hac_env_steps})")
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
     p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")

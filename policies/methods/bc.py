@@ -26,6 +26,7 @@ MTGC-DT. Checkpoints carry ``kind = "bc"`` (``policies.methods.checkpoint``).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -65,6 +66,7 @@ class BCConfig:
     dropout: float = setting(0.1, check="fraction")
     normalized: bool = setting(True, "the MLP reads lengths in cube edges, LayerNorm in every layer")
     steps: int = setting(3000, "gradient steps", check="positive")
+    eval_every: int = setting(0, "evaluate in the simulator every this many steps (0: never), for learning curves")
     batch_size: int = setting(256, check="positive")
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -131,7 +133,9 @@ def step_detours(episodes: list[MacroEpisode], distance) -> np.ndarray:
 def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
              evaluate_fn=None, backend: str = "maniskill") -> dict:
     """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
-    summary. A finished run is trained again (BC is short); ``evaluate_fn`` and ``backend`` are unused."""
+    summary. A finished run is trained again (BC is short). With ``cfg.eval_every``, a learning-curve
+    point ``evaluate_fn(model, step)`` every that many steps (the model in eval mode; it draws no
+    random numbers, so the weights are those of a run without the curve). ``backend`` is unused."""
     from tqdm import tqdm
 
     if dataset is None:
@@ -154,8 +158,9 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
     optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     x, y, excess = torch.as_tensor(states), torch.as_tensor(actions), torch.as_tensor(detour)
     start, loss_value = time.perf_counter(), float("nan")
+    history, curve_seconds = [], 0.0
     model.train()
-    for _ in tqdm(range(cfg.steps), desc="train bc", unit="step", disable=not progress):
+    for step in tqdm(range(1, cfg.steps + 1), desc="train bc", unit="step", disable=not progress):
         idx = torch.as_tensor(rng.integers(len(x), size=cfg.batch_size))
         logits = model(x[idx])
         loss = F.cross_entropy(logits, y[idx])
@@ -167,11 +172,20 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
         loss.backward()
         optim.step()
         loss_value = float(loss.detach())
-    seconds = time.perf_counter() - start
+        if cfg.eval_every and evaluate_fn is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
+            model.eval()
+            point_start = time.perf_counter()
+            history.append({"step": step, "loss": loss_value, **evaluate_fn(model, step)})
+            curve_seconds += time.perf_counter() - point_start
+            model.train()
+            with open(os.path.join(out, "history.jsonl"), "a" if len(history) > 1 else "w") as f:
+                f.write(json.dumps(history[-1]) + "\n")
+    seconds = time.perf_counter() - start - curve_seconds
     used = {"episodes_used": int(len(episodes)), "pairs": int(len(x))}
     save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
         KIND, asdict(cfg), model.state_dict(), file_sha256(dataset), meta={"step": cfg.steps, **used}))
-    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": [], **used}
+    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": history,
+            "curve_seconds": curve_seconds, **used}
 
 
 def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:

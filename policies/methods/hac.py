@@ -165,6 +165,21 @@ class ReplayBuffer:
     def sample(self, rng: np.random.Generator, size: int) -> Transitions:
         return self._data.take(rng.integers(self._size, size=size))
 
+    def state_dict(self) -> dict:
+        """Plain data and tensors (the filled part of the ring, its write position): a snapshot's."""
+        filled = {} if self._data is None else {f: torch.from_numpy(getattr(self._data, f)[: self._size].copy())
+                                                for f in Transitions._FIELDS}
+        return {"capacity": self.capacity, "size": self._size, "next": self._next, "data": filled}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.capacity:
+            raise ValueError(f"the snapshot's replay buffer holds {state['capacity']} transitions, this run's {self.capacity}")
+        self._data, self._size, self._next = None, 0, 0
+        if state["size"]:
+            filled = Transitions(*(state["data"][f].numpy() for f in Transitions._FIELDS))
+            self.add(filled)  # the ring's first `size` slots, as they were
+            self._next = int(state["next"])
+
 
 def _goal_of(state: np.ndarray) -> tuple[int, ...]:
     return tuple(int(c) for c in state[STATE_SLICES["goal"]].reshape(g.NUM_CUBES, -1).argmax(1))
@@ -321,22 +336,30 @@ class _Curve:
     """Learning-curve points every ``every`` units of progress (updates offline, macro steps online):
     ``evaluate_fn(critic, progress) -> dict``, as ``dthrl train``'s hook."""
 
-    def __init__(self, evaluate_fn, every: int, out: Optional[str] = None):
+    def __init__(self, evaluate_fn, every: int, out: Optional[str] = None, history: Optional[list[dict]] = None,
+                 progress: int = 0):
         self.evaluate_fn, self.every = evaluate_fn, every
         self.path = os.path.join(out, "history.jsonl") if out else None
         """Each point is also appended here as it comes (a long run's curve survives a crash)."""
-        if self.path and os.path.exists(self.path):  # HAC does not resume: a new run, a new curve
+        self.history: list[dict] = list(history or [])
+        """A resumed run's points so far (the file is rewritten to them: later ones are redone)."""
+        if self.path and os.path.exists(self.path):
             os.remove(self.path)
+        if self.path and self.history:
+            with open(self.path, "w") as f:
+                f.writelines(json.dumps(point) + "\n" for point in self.history)
         self.next = every
-        self.history: list[dict] = []
+        while every > 0 and self.next <= progress:
+            self.next += every
         self.seconds = 0.0
         """Time spent evaluating (not training)."""
 
-    def maybe(self, learner: "HACLearner", progress: int, final: bool = False) -> None:
+    def maybe(self, learner: "HACLearner", progress: int, final: bool = False) -> bool:
+        """Take a point if one is due; whether it did."""
         if self.evaluate_fn is None or self.every <= 0 or (progress < self.next and not final):
-            return
+            return False
         if self.history and self.history[-1]["step"] == progress:
-            return
+            return False
         start = time.perf_counter()
         self.history.append({"step": progress, **self.evaluate_fn(learner.q, progress)})
         self.seconds += time.perf_counter() - start
@@ -345,6 +368,7 @@ class _Curve:
                 f.write(json.dumps(self.history[-1]) + "\n")
         while self.next <= progress:
             self.next += self.every
+        return True
 
 
 def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
@@ -373,32 +397,73 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
             "history": curve.history}
 
 
+SNAPSHOT_NAME = "resume.pt"
+SNAPSHOT_SECONDS = 600.0
+"""HAC online writes its whole training state (critic, target, optimiser, replay buffer, random
+generators, counters, curve) to ``OUT/resume.pt`` at the first episode end after each this many
+seconds and after each learning-curve point, so an interrupted run continues exactly (``resume``)."""
+
+
+def _snapshot(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator, counters: dict,
+              history: list[dict]) -> None:
+    save_checkpoint(path, {"config": asdict(learner.cfg), "q": learner.q.state_dict(),
+                           "target": learner.target.state_dict(), "optimizer": learner.optim.state_dict(),
+                           "updates": learner.updates, "buffer": buffer.state_dict(),
+                           "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                           "counters": dict(counters), "history": list(history)})
+
+
+def _restore(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator) -> tuple[dict, list[dict]]:
+    """Load the snapshot at ``path`` into ``learner``, ``buffer`` and ``rng``; (counters, curve)."""
+    from policies.methods.checkpoint import read_weights_only
+
+    snap = read_weights_only(path, what="HAC training snapshot")
+    if {**snap["config"], "eval_every": 0} != {**asdict(learner.cfg), "eval_every": 0}:
+        raise ValueError(f"{path} was trained with another configuration; rerun with the same options "
+                         "(or without --resume to start over)")
+    learner.q.load_state_dict(snap["q"])
+    learner.target.load_state_dict(snap["target"])
+    learner.optim.load_state_dict(snap["optimizer"])
+    learner.updates = int(snap["updates"])
+    buffer.load_state_dict(snap["buffer"])
+    rng.bit_generator.state = snap["numpy_rng"]
+    torch.set_rng_state(snap["torch_rng"])
+    return snap["counters"], snap["history"]
+
+
 def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
                      progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
     """HAC trained by acting in ``backend``: ``cfg.env_steps`` macro steps in all, episodes
     alternating between the tasks, simulator seeds 500000 + episode; a learning curve after the
     episode that crosses each ``cfg.eval_every`` macro steps (its point at the steps taken by then).
     ``dataset`` is read only with ``cfg.demos`` (its transitions fill the buffer first) or the data
-    distance; ``resume`` is unused."""
+    distance. With ``resume`` an interrupted run continues from its snapshot (``SNAPSHOT_NAME``)
+    exactly as if it had not stopped (the episodes are seeded, the state is whole); without it, or
+    with no snapshot, the run starts over."""
     import gymnasium as gym
     from tqdm import tqdm
 
     if cfg.demos and dataset is None:
         raise ValueError("demos in the replay buffer: pass --dataset")
     os.makedirs(out, exist_ok=True)
+    snapshot_path = os.path.join(out, SNAPSHOT_NAME)
     rng = np.random.default_rng(cfg.seed)
     data = load_dataset(dataset).episodes() if dataset is not None and (cfg.demos or cfg.needs_distance) else None
     distance = _distance(cfg, data)
     buffer = ReplayBuffer(cfg.buffer_size)
-    if cfg.demos:
+    learner = HACLearner(cfg)
+    counters = {"steps": 0, "control": 0, "episodes": 0, "successes": 0, "loss": float("nan"), "seconds": 0.0,
+                "curve_seconds": 0.0}
+    history: list[dict] = []
+    if resume and os.path.exists(snapshot_path):
+        counters, history = _restore(snapshot_path, learner, buffer, rng)
+    elif cfg.demos:
         buffer.add(dataset_transitions(data, cfg, rng, distance))
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
-    learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, cfg.eval_every, out)
-    steps = control = episodes = successes = 0
-    loss = float("nan")
-    start = time.perf_counter()
-    bar = tqdm(total=cfg.env_steps, desc="train hac (online)", unit="step", disable=not progress)
+    curve = _Curve(evaluate_fn, cfg.eval_every, out, history, counters["steps"])
+    steps, control, episodes, successes, loss = (counters[k] for k in ("steps", "control", "episodes", "successes", "loss"))
+    start = last_snapshot = time.perf_counter()
+    bar = tqdm(total=cfg.env_steps, initial=steps, desc="train hac (online)", unit="step", disable=not progress)
     try:
         while steps < cfg.env_steps:
             env = envs[episodes % len(envs)]
@@ -424,18 +489,28 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
             episodes += 1
             successes += int(terminated)
             buffer.add(episode_transitions(np.stack(states), np.array(actions), cfg, rng, distance))
-            curve.maybe(learner, steps, final=steps >= cfg.env_steps)
+            took_point = curve.maybe(learner, steps, final=steps >= cfg.env_steps)
+            now = time.perf_counter()
+            if steps < cfg.env_steps and (took_point or now - last_snapshot >= SNAPSHOT_SECONDS):
+                seconds = counters["seconds"] + now - start - curve.seconds
+                _snapshot(snapshot_path, learner, buffer, rng,
+                          {"steps": steps, "control": control, "episodes": episodes, "successes": successes,
+                           "loss": loss, "seconds": seconds, "curve_seconds": counters["curve_seconds"] + curve.seconds},
+                          curve.history)
+                last_snapshot = time.perf_counter()
             bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
     finally:
         bar.close()
         for env in envs:
             env.close()
-    seconds = time.perf_counter() - start - curve.seconds
+    seconds = counters["seconds"] + time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}
     _save(out, learner, "online", file_sha256(dataset) if data is not None else None, summary)
+    if os.path.exists(snapshot_path):  # finished: the checkpoint is the result, the snapshot only bulk
+        os.remove(snapshot_path)
     return {"out": out, "mode": "online", "steps": learner.updates, "updates": learner.updates, "final_loss": loss, "seconds": seconds,
-            "curve_seconds": curve.seconds, "history": curve.history, **summary}
+            "curve_seconds": counters["curve_seconds"] + curve.seconds, "history": curve.history, **summary}
 
 
 def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:

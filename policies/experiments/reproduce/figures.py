@@ -199,3 +199,53 @@ def plot_robustness(results: dict, path: str) -> Optional[str]:
     axes[0, 0].legend()
     fig.suptitle("MTGC-DT goal_pel vs the quality of its training data (ManiSkill)")
     return _save_figure(fig, path)
+
+
+def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
+    """Success vs training (ManiSkill, tuning episodes) per task: each contender of
+    ``results["curves"]`` as its mean over training seeds with the 95 % bootstrap band, x in its own
+    training steps (gradient steps; HAC offline: updates); beside them HAC online's curve against
+    environment macro steps (one seed, no band), with the offline contenders' final success as
+    lines (they take no environment step beyond their dataset's). None when there are no curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = results.get("curves") or {}
+    hac = results["runs"].get("maniskill_hac_online")
+    online = hac["history"] if hac and hac.get("history") else []
+    if not curves and not online:
+        return None
+    labels = results["seeded"]["labels"]
+    columns = len(TASK_ORDER) + (1 if online else 0)
+    fig, axes = plt.subplots(1, columns, figsize=(5 * columns, 4.2), squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for col, task in enumerate(TASK_ORDER):
+        ax = axes[0, col]
+        for j, (key, curve) in enumerate(curves.items()):
+            mean = [100 * c["mean"] for c in curve[task]]
+            ax.plot(curve["steps"], mean, marker="o", markersize=3, color=cmap(j % 10),
+                    label=labels.get(key, key).replace("`", ""))
+            ax.fill_between(curve["steps"], [100 * c["low"] for c in curve[task]], [100 * c["high"] for c in curve[task]],
+                            color=cmap(j % 10), alpha=0.18, linewidth=0)
+        ax.set_title(f"{_task_title(task)}: success vs training step")
+        ax.set_xlabel("training step (HAC offline: update)")
+        ax.set_ylabel("success, tuning episodes (%)")
+        ax.set_ylim(-5, 105)
+        ax.grid(alpha=0.3)
+    if curves:
+        seeds = max(c["seeds"] for c in curves.values())
+        axes[0, 0].legend(fontsize=7, title=f"mean, 95 % band over {seeds} training seeds", title_fontsize=7)
+    if online:
+        ax = axes[0, -1]
+        for t, task in enumerate(TASK_ORDER):
+            ax.plot([h["step"] for h in online], [100 * h[f"{task}_success"] for h in online], marker="o",
+                    color=cmap(t), label=f"HAC online, {task} (1 seed)")
+        ax.set_title("HAC online: success vs environment macro steps")
+        ax.set_xlabel("environment macro steps (ManiSkill)")
+        ax.set_ylabel("success, tuning episodes (%)")
+        ax.set_ylim(-5, 105)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    return _save_figure(fig, path)

@@ -22,6 +22,7 @@ from policies.experiments.reproduce.figures import (
     plot_headroom,
     plot_learning_curves,
     plot_robustness,
+    plot_seeded_curves,
 )
 from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
@@ -43,7 +44,12 @@ from policies.experiments.reproduce.report import (
     write_comparison_markdown,
     write_markdown,
 )
-from policies.experiments.reproduce.seeded import choose_candidate, run_headroom_setting, run_seeded_comparison
+from policies.experiments.reproduce.seeded import (
+    choose_candidate,
+    run_headroom_setting,
+    run_seeded_comparison,
+    run_seeded_curves,
+)
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
 
@@ -115,7 +121,8 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
         with open(summary_path) as f:
             summary = json.load(f)
-        if (summary.get("config") == asdict(cfg) and summary["dataset"] == dataset
+        recorded = {**asdict(method.config()), **summary.get("config", {})}  # a field added since: its default
+        if (recorded == asdict(cfg) and summary["dataset"] == dataset
                 and summary.get("train_backend", "") == spec.train_backend):
             return summary  # finished before: keep its figures (and its training time)
     evaluate_fn = learning_curve_evaluator("maniskill", plan.curve_episodes) if spec.curve else None
@@ -271,6 +278,17 @@ def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str)
     return headroom
 
 
+def _run_hac_online(c: _Collector) -> None:
+    """HAC online: two candidates tuned on the symbolic backend (as every contender), the better
+    one trained in ManiSkill (one run, with its learning curve; resumable) and evaluated on the
+    main comparison's fresh episodes."""
+    best = choose_candidate(c, [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
+                                for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))])
+    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=best.overrides)
+    c.train(online)
+    c.evaluate(online.name, "maniskill", "seeded")
+
+
 def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
     """Per dataset spec: what it was made with and what it holds (``datasets``: name -> path)."""
     from policies.data.dataset import load_dataset
@@ -319,15 +337,11 @@ def run_reproduce(
 
     # 3-4. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
     seeded = run_seeded_comparison(c, plan, progress)
+    curves = run_seeded_curves(c, plan, seeded)
 
     # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
     headroom = _run_headroom(c, plan, seeded, data_dir)
-    # HAC online: two candidates tuned on the symbolic backend (as every contender), the better one in ManiSkill
-    best = choose_candidate(c, [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
-                                for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))])
-    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=best.overrides)  # one run, with its curve
-    c.train(online)
-    c.evaluate(online.name, "maniskill", "seeded")
+    _run_hac_online(c)
 
     # 5. robustness to the data: goal_pel (default config) on each mix
     robustness = {"maniskill": "maniskill_goal_pel"}
@@ -344,7 +358,7 @@ def run_reproduce(
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
         "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
-        "seeded": seeded, "headroom": headroom, "robustness": robustness,
+        "seeded": seeded, "curves": curves, "headroom": headroom, "robustness": robustness,
         "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     with open(os.path.join(runs_dir, "results.json"), "w") as f:
@@ -353,6 +367,7 @@ def run_reproduce(
     figures = {
         "learning_curves": plot_learning_curves(c.trained, os.path.join(figures_dir, "learning_curves.png")),
         "dthrl_vs_hac": plot_dthrl_vs_hac(results, os.path.join(figures_dir, "dthrl_vs_hac.png")),
+        "seeded_curves": plot_seeded_curves(results, os.path.join(figures_dir, "seeded_curves.png")),
         "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "robustness": plot_robustness(results, os.path.join(figures_dir, "robustness.png")),
@@ -368,12 +383,14 @@ def run_comparison(
     contenders: Optional[list[str]] = None,
     progress: bool = True,
     command: str = "dthrl compare",
+    hac_online: bool = False,
 ) -> dict:
     """The main comparison (``seeded``) of ``contenders`` (None: all) and the settings with
     headroom ``plan.headroom``, nothing else of reproduce: the same cached pieces in the same
     ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` (and
     its JSON beside it) with ``<name>_comparison.png`` and ``<name>_headroom.png`` in ``figures/``
-    beside it (``name``: the report's file name, lower case)."""
+    beside it (``name``: the report's file name, lower case). ``hac_online``: also HAC online, as
+    reproduce runs it (hours in ManiSkill; resumable)."""
     plan = plan or ResultsPlan()
     data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
@@ -382,12 +399,15 @@ def run_comparison(
     datasets = {base.name: ensure_dataset(base, plan, data_dir, progress)}
     c = _Collector(plan, runs_dir, datasets, progress)
     seeded = run_seeded_comparison(c, plan, progress, keys=contenders)
+    curves = run_seeded_curves(c, plan, seeded)
     headroom = _run_headroom(c, plan, seeded, data_dir)
+    if hac_online:
+        _run_hac_online(c)
     data_summary = _dataset_summaries([base] + [s.data for s in headroom_settings(plan)], datasets)
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
-        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "seeded": seeded,
+        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "seeded": seeded, "curves": curves,
         "headroom": headroom, "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
@@ -395,6 +415,7 @@ def run_comparison(
     folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
     stem = os.path.splitext(os.path.basename(out))[0].lower()  # two reports in one folder keep their own figures
     figures = {"comparison": plot_comparison(results, os.path.join(folder, f"{stem}_comparison.png")),
+               "seeded_curves": plot_seeded_curves(results, os.path.join(folder, f"{stem}_curves.png")),
                "headroom": plot_headroom(results, os.path.join(folder, f"{stem}_headroom.png"))}
     write_comparison_markdown(results, out, figures)
     return results

@@ -91,9 +91,10 @@ class ResultsPlan:
             return {"variant": spec.variant, "steps": steps, "eval_every": self.eval_every if spec.curve else 0,
                     "checkpoint_every": max(steps // 3, 1)}
         if spec.method == "bc":
-            return {"steps": max(1, round(self.bc_steps * scale))}
+            return {"steps": max(1, round(self.bc_steps * scale)), "eval_every": self.eval_every if spec.curve else 0}
         if spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
-            return {"updates": self.hac_updates}
+            return {"updates": self.hac_updates,
+                    "eval_every": max(1, self.hac_updates // 5) if spec.curve else 0}
         if spec.method == "hac_online":
             return {"updates": self.hac_updates, "env_steps": self.hac_env_steps,
                     "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, self.hac_env_steps // 4)),
@@ -107,7 +108,8 @@ class ResultsPlan:
                    demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
                    seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
                    headroom=("held_out_goals", "failures30", "data20", "no_expert"),
-                   headroom_contenders=("goal_pel", "mlp_pel", "bc_relabel", "hac_offline"))
+                   headroom_contenders=("goal_pel", "mlp_pel", "bc_relabel", "hac_offline"),
+                   curve_contenders=("goal_pel", "bc_relabel"))
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
@@ -115,6 +117,11 @@ class ResultsPlan:
     """Which settings with headroom run (``headroom_settings``' keys)."""
     headroom_contenders: Optional[tuple] = None
     """Which contenders run in them (None: every one of the main comparison)."""
+    curve_contenders: tuple = ("goal_pel", "goal", "mlp_pel", "step_filtered_bc", "bc_relabel", "filtered_bc",
+                               "hac_offline")
+    """Main comparison: these contenders' chosen candidates are trained again with every training
+    seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
+    every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
 
     def eval_size(self, setting: str) -> tuple[int, int, int]:
         """(seeds, episodes per seed, first seed) of an evaluation setting."""

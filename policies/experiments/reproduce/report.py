@@ -216,6 +216,28 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
     return lines
 
 
+def curves_section(results: dict, out: str, figures: dict) -> list[str]:
+    """The learning curves of the main comparison's contenders over training seeds (``seeded.run_seeded_curves``)."""
+    curves, plan, seeded = results.get("curves") or {}, results["plan"], results["seeded"]
+    if not curves:
+        return []
+    lines = ["", "### Learning curves over training seeds", "",
+             f"Each contender's chosen configuration trained again with seeds 0...{plan['training_seeds'] - 1} and a "
+             f"learning curve: success on {plan['curve_episodes']} tuning episodes per task (seeds {TUNE_BASE_SEED} + i, "
+             "ManiSkill, greedy) every few training steps; mean over training seeds [95 % bootstrap interval]. The curve "
+             "runs draw the same random numbers as the table's runs (the curve's episodes draw none), so their last "
+             "point is the table's checkpoint on other episodes.", "",
+             "| method | training steps (points) | stack at the end | sort at the end | best point, both tasks |",
+             "|---|---|---|---|---|"]
+    for key, curve in curves.items():
+        best = max(range(len(curve["steps"])), key=lambda i: curve["both"][i]["mean"])
+        lines.append(f"| {seeded['labels'][key]} | {curve['steps'][-1]} ({len(curve['steps'])}) | "
+                     f"{_ci(curve['stack'][-1])} | {_ci(curve['sort'][-1])} | "
+                     f"{_ci(curve['both'][best])} at {curve['steps'][best]} |")
+    lines += _figure_link(figures.get("seeded_curves"), out, "learning curves over training seeds")
+    return lines
+
+
 def _write_lines(lines: list[str], out: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     tmp = out + ".tmp"
@@ -244,6 +266,7 @@ def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
         lines.append(f"| `{d['path']}` | {d['episodes']} | {d['macro_steps']} | {100 * d['expert_share']:.1f} % | "
                      f"{100 * d['success_rate']:.1f} % |")
     lines += seeded_section(results, out, figures)
+    lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
     _write_lines(lines, out)
 
@@ -295,6 +318,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
         "min(1, optimal/steps) (docs/mtgc_dt.md).",
     ]
     lines += seeded_section(results, out, figures)
+    lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
     lines += [
         "",

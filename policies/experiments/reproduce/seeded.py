@@ -26,7 +26,7 @@ checkpoint bytes and settings).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 from policies.evaluation.stats import paired_difference, seed_interval
@@ -163,6 +163,41 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
         out["labels"][c.key], out["information"][c.key] = c.label, c.information
     out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
+    return out
+
+
+def curve_spec(chosen: RunSpec, seed: int) -> RunSpec:
+    """Training seed ``seed`` of ``chosen`` again, with its learning curve (its own folder: the
+    curve costs simulator episodes; the weights are those of ``seeded_spec``'s run)."""
+    spec = seeded_spec(chosen, seed)
+    return replace(spec, name=f"{spec.name}_curve", curve=True)
+
+
+def summarize_curves(histories: list[list[dict]]) -> dict:
+    """Per task and over both: the mean success over training seeds with its 95 % bootstrap
+    interval at every step all the seeds' curves have. ``histories``: per seed, its curve points
+    (``{"step", "<task>_success", ...}``). Returns {"steps": [...], task: [interval dict per step]}."""
+    steps = sorted(set.intersection(*({h["step"] for h in history} for history in histories)))
+    at = [{h["step"]: h for h in history} for history in histories]
+    out: dict = {"steps": steps, "seeds": len(histories)}
+    for task in TASK_ORDER:
+        out[task] = [seed_interval([a[step][f"{task}_success"] for a in at]).to_dict() for step in steps]
+    out["both"] = [seed_interval([sum(a[step][f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER) for a in at]).to_dict()
+                   for step in steps]
+    return out
+
+
+def run_seeded_curves(collector, plan, seeded: dict) -> dict:
+    """Learning curves of ``plan.curve_contenders`` (those of the main comparison): each chosen
+    candidate trained with every training seed and a curve (``curve_spec``); per contender its
+    runs and ``summarize_curves``."""
+    out: dict = {}
+    keys = [k for k in seeded["chosen"] if k in plan.curve_contenders]
+    for c in chosen_contenders(keys):
+        chosen = next(s for s in c.candidates if s.name == seeded["chosen"][c.key])
+        specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
+        histories = [collector.train(spec)["history"] for spec in specs]
+        out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories)}
     return out
 
 
