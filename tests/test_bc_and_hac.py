@@ -213,3 +213,27 @@ def test_hac_online_interrupted_and_resumed_ends_as_if_never_stopped(tmp_path):
         train_hac_online(cfg, str(out), backend="symbolic", progress=False, evaluate_fn=crash_at_second_point)
     with pytest.raises(ValueError, match="another configuration"):
         train_hac_online(HACConfig(**{**vars(cfg), "lr": 1e-4}), str(out), backend="symbolic", progress=False, resume=True)
+
+
+def test_hac_legal_steps_bootstrap_above_the_failed_test_penalty():
+    """A critic that believes the next state hopeless (every Q at -H) must still value a legal
+    step above an inapplicable one (the penalty -H): with the floor the target is
+    -1 + gamma * legal_floor; without it (the first version) both are -H and the greedy action is a
+    coin toss between a legal step and a loop."""
+    import numpy as np
+    import pytest
+    import torch
+
+    from policies.methods.hac import HORIZON, HACConfig, HACLearner, Transitions, legal_floor
+
+    assert legal_floor(0.98) == pytest.approx(-16.62, abs=0.01)
+    s = np.zeros((2, 66), np.float32)
+    batch = Transitions(s, np.array([0, 1]), np.array([-1.0, -HORIZON], np.float32), s, np.array([0.98, 0.0], np.float32))
+    targets = {}
+    for floor in ("legal", "horizon"):
+        learner = HACLearner(HACConfig(hidden=8, value_floor=floor))
+        with torch.no_grad():
+            learner.target.net[-1].bias.fill_(1e3)  # every Q of the next state far below the bound
+        targets[floor] = learner.targets(batch).tolist()
+    assert targets["legal"] == pytest.approx([-1 + 0.98 * legal_floor(0.98), -HORIZON])
+    assert targets["horizon"] == pytest.approx([-HORIZON, -HORIZON])

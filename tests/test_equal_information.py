@@ -204,6 +204,21 @@ def test_bootstrap_interval_over_training_seeds():
         seed_interval([])
 
 
+def test_learning_curves_over_seeds_keep_the_steps_every_seed_has():
+    from policies.experiments.reproduce.seeded import summarize_curves
+
+    def point(step, stack, sort):
+        return {"step": step, "stack_success": stack, "sort_success": sort}
+
+    seed0 = [point(500, 0.2, 0.4), point(1000, 0.6, 0.8), point(1500, 1.0, 1.0)]
+    seed1 = [point(500, 0.4, 0.6), point(1000, 0.8, 1.0)]  # cut short: its curve ends at 1000
+    curve = summarize_curves([seed0, seed1])
+    assert curve["steps"] == [500, 1000] and curve["seeds"] == 2
+    assert [c["mean"] for c in curve["stack"]] == pytest.approx([0.3, 0.7])
+    assert [c["mean"] for c in curve["both"]] == pytest.approx([0.4, 0.8])
+    assert curve["stack"][0]["low"] == pytest.approx(0.2) and curve["stack"][0]["high"] == pytest.approx(0.4)
+
+
 def test_every_policy_samples_at_a_temperature_reproducibly(scene):
     from policies.models.policy import DTPolicy, GreedyStatePolicy, with_temperature
 

@@ -54,8 +54,12 @@ def _plan(args: argparse.Namespace, sizes: tuple):
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce import run_reproduce
+    from policies.experiments.reproduce.seeded import chosen_contenders
 
     plan, runs = _plan(args, ("steps", "episodes", "seeds", "workers", "hac_env_steps"))
+    if args.headroom_contenders:
+        plan.headroom_contenders = tuple(args.headroom_contenders.split(","))
+        chosen_contenders(plan.headroom_contenders)  # unknown names: a one-line error now, not hours later
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
     r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
                       progress=not args.no_progress)
@@ -69,11 +73,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     import sys
 
     from policies.experiments.reproduce.pipeline import run_comparison
+    from policies.experiments.reproduce.seeded import chosen_contenders
 
     plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers",
                               "hac_env_steps"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
     plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
+    chosen_contenders(plan.curve_contenders)
     out = args.out or os.path.join(runs, "COMPARISON.md")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
@@ -124,6 +130,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="MTGC-DT training steps per run")
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps "
                    f"(default {ResultsPlan().hac_env_steps}, --quick {ResultsPlan.quick().hac_env_steps})")
+    p.add_argument("--headroom-contenders", default=None, help="comma-separated: only these contenders in the settings "
+                   "with headroom (default every one of the main comparison; those settings are the longest part)")
     p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
@@ -141,8 +149,8 @@ def add_parsers(sub) -> None:
                                                   f"{','.join(ResultsPlan().headroom)}")
     p.add_argument("--training-seeds", type=positive_int, default=None, help="main comparison (default 5)")
     p.add_argument("--headroom-seeds", type=positive_int, default=None, help="settings with headroom (default 5)")
-    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (10)")
-    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (5)")
+    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (5)")
+    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (4)")
     p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
                    "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
     p.add_argument("--hac-online", action="store_true", help="also HAC online as reproduce runs it: two candidates "

@@ -6,7 +6,9 @@ block. With a discrete action set the actor is greedy in the critic. What HAC co
 kept, adapted to primitives:
 
 - **Rewards and bounds**: -1 per macro step, 0 on the step that reaches the goal (which ends the
-  episode); the critic is bounded to [-H, 0], ``Q = -H * sigmoid(z)``, H = ``HORIZON``.
+  episode); the critic is bounded above by 0 (``Q = -softplus(z)``), its targets clipped to
+  [-H, 0], H = ``HORIZON``, and a bootstrapped value never below ``legal_floor`` (``value_floor``),
+  so a legal step is always worth more than the failed-test penalty -H.
 - **Hindsight action transitions**: HAC replaces a proposed subgoal by the one the lower level
   actually reached. A macro-action whose primitive did something other than intended (e.g.
   ``place_on(blue)`` that left the cube on the table) is relabelled as the macro-action whose
@@ -97,6 +99,11 @@ class HACConfig:
     pel_distance: str = setting("oracle", "reward detour: its distance, oracle (planner) or data (the --dataset's "
                                 "transitions)", choices=PEL_DISTANCES)
     demos: bool = setting(False, "online: the --dataset's transitions in the replay buffer from the start")
+    value_floor: str = setting("legal", "legal: bootstrapped values clipped below at -(1 - gamma^H) / (1 - gamma), "
+                               "the value of H more legal steps, so a legal action's target stays above the "
+                               "failed-test penalty -H; horizon: at -H (the first version: a state believed "
+                               "hopeless bootstraps to -H, the penalty's value, and stays there)",
+                               choices=("legal", "horizon"))
     critic: str = setting("softplus", "softplus: Q = -softplus(output) <= 0, targets clipped to [-H, 0]; sigmoid: "
                           "Q = -H sigmoid(output), HAC's two-sided bound (its gradient vanishes at -H: the critic "
                           "collapsed there; kept to read old checkpoints)", choices=CRITICS)
@@ -275,8 +282,14 @@ def _distance(cfg: HACConfig, episodes):
     return step_distances(cfg.pel_distance, episodes)
 
 
-BEFORE_OPTIONS = {"critic": "sigmoid", "normalized": False}
-"""What a checkpoint written before these settings existed was trained with."""
+BEFORE_OPTIONS = {"critic": "sigmoid", "normalized": False, "value_floor": "horizon"}
+"""What a checkpoint or run written before these settings existed was trained with."""
+
+
+def legal_floor(gamma: float) -> float:
+    """The least value of a state from which the episode goes on legally: -1 for each of the
+    ``HORIZON`` macro steps, discounted (-16.6 at gamma 0.98); below it lies only the penalty -H."""
+    return -(1.0 - gamma ** HORIZON) / (1.0 - gamma)
 
 
 class QNet(nn.Module):
@@ -305,11 +318,17 @@ class HACLearner:
         self.optim = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.updates = 0
 
+    @torch.no_grad()
+    def targets(self, batch: Transitions) -> torch.Tensor:
+        """(N,) one-step targets ``r + discount * max_a' Q_target(s', a')`` in [-H, 0]."""
+        bootstrap = self.target(torch.as_tensor(batch.next_states)).max(1).values
+        if self.cfg.value_floor == "legal":
+            bootstrap = bootstrap.clamp(min=legal_floor(self.cfg.gamma))
+        return (torch.as_tensor(batch.rewards) + torch.as_tensor(batch.discounts) * bootstrap).clamp(-HORIZON, 0.0)
+
     def update(self, batch: Transitions) -> float:
-        s, s2 = torch.as_tensor(batch.states), torch.as_tensor(batch.next_states)
-        a, r, d = torch.as_tensor(batch.actions), torch.as_tensor(batch.rewards), torch.as_tensor(batch.discounts)
-        with torch.no_grad():
-            y = (r + d * self.target(s2).max(1).values).clamp(-HORIZON, 0.0)
+        s, a = torch.as_tensor(batch.states), torch.as_tensor(batch.actions)
+        y = self.targets(batch)
         loss = F.mse_loss(self.q(s).gather(1, a[:, None]).squeeze(1), y)
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
@@ -515,16 +534,16 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
 
 def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
     """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
-    q = QNet(OFFLINE.config_from_dict({**BEFORE_OPTIONS, **ckpt["config"]}))
+    q = QNet(OFFLINE.recorded_config(ckpt["config"]))
     q.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(q)
 
 
 OFFLINE = register(Method("hac_offline", "HAC offline", HACConfig, train=train_hac_offline,
-                          load_policy=hac_policy_from_checkpoint,
+                          load_policy=hac_policy_from_checkpoint, legacy=BEFORE_OPTIONS,
                           describe_config=lambda cfg: f"{cfg['updates']} updates, lr {cfg['lr']:g}"))
 ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_online,
-                         load_policy=hac_policy_from_checkpoint, needs_dataset=False,
+                         load_policy=hac_policy_from_checkpoint, needs_dataset=False, legacy=BEFORE_OPTIONS,
                          describe_config=lambda cfg: f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
                                                      f"epsilon {cfg['epsilon']}, "
                                                      f"{cfg.get('updates_per_step', 2)} updates per step"))

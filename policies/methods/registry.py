@@ -37,6 +37,9 @@ class Method:
     describe_config: Optional[Callable[[dict], str]] = None
     """A short description of a stored config for result tables (default: the settings that
     differ from the defaults)."""
+    legacy: dict = field(default_factory=dict)
+    """What a record written before a setting existed (a checkpoint, a run summary) was trained
+    with, where that is not the setting's default now; a setting not named here: its default."""
 
     def describe(self, config: dict) -> str:
         if self.describe_config is not None:
@@ -56,6 +59,10 @@ class Method:
         """The config a checkpoint stored (names this version does not know are ignored)."""
         known = {f.name for f in fields(self.config_class)}
         return self.config_class(**{k: v for k, v in data.items() if k in known})
+
+    def recorded_config(self, data: dict):
+        """The config a record stored, settings it predates filled in with ``legacy``."""
+        return self.config_from_dict({**self.legacy, **data})
 
 
 _METHODS: dict[str, Method] = {}

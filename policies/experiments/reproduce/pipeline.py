@@ -121,7 +121,7 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
         with open(summary_path) as f:
             summary = json.load(f)
-        recorded = {**asdict(method.config()), **summary.get("config", {})}  # a field added since: its default
+        recorded = asdict(method.recorded_config(summary.get("config", {})))  # a setting added since: what it was
         if (recorded == asdict(cfg) and summary["dataset"] == dataset
                 and summary.get("train_backend", "") == spec.train_backend):
             return summary  # finished before: keep its figures (and its training time)

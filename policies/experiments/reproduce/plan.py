@@ -61,9 +61,11 @@ class ResultsPlan:
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
     training_seeds: int = 5
     """Main comparison: every contender trained with seeds 0 .. training_seeds - 1."""
-    seeded_eval_seeds: int = 10
-    seeded_eval_episodes: int = 5
-    """Main comparison: per training seed and task, seeded_eval_seeds x seeded_eval_episodes fresh episodes."""
+    seeded_eval_seeds: int = 5
+    seeded_eval_episodes: int = 4
+    """Main comparison and settings with headroom: per training seed and task, seeded_eval_seeds x
+    seeded_eval_episodes fresh episodes (20: 100 per task over 5 training seeds; the interval is over
+    training seeds, so more seeds narrow it more than more episodes per seed)."""
     seeded_tune_episodes: int = 50
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: Optional[int] = 2
