@@ -26,7 +26,6 @@ MTGC-DT. Checkpoints carry ``kind = "bc"`` (``policies.methods.checkpoint``).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -41,6 +40,7 @@ from torch import nn
 from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
 from policies.data.sequences import PEL_DISTANCES, detours, hindsight, step_distances
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
+from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
 from policies.models.mlp import state_mlp
 from policies.models.mtgc_dt import path_efficiency_loss
@@ -158,7 +158,7 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
     optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     x, y, excess = torch.as_tensor(states), torch.as_tensor(actions), torch.as_tensor(detour)
     start, loss_value = time.perf_counter(), float("nan")
-    history, curve_seconds = [], 0.0
+    curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     model.train()
     for step in tqdm(range(1, cfg.steps + 1), desc="train bc", unit="step", disable=not progress):
         idx = torch.as_tensor(rng.integers(len(x), size=cfg.batch_size))
@@ -172,20 +172,13 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
         loss.backward()
         optim.step()
         loss_value = float(loss.detach())
-        if cfg.eval_every and evaluate_fn is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
-            model.eval()
-            point_start = time.perf_counter()
-            history.append({"step": step, "loss": loss_value, **evaluate_fn(model, step)})
-            curve_seconds += time.perf_counter() - point_start
-            model.train()
-            with open(os.path.join(out, "history.jsonl"), "a" if len(history) > 1 else "w") as f:
-                f.write(json.dumps(history[-1]) + "\n")
-    seconds = time.perf_counter() - start - curve_seconds
+        curve.maybe(model, step, final=step == cfg.steps, loss=loss_value)
+    seconds = time.perf_counter() - start - curve.seconds
     used = {"episodes_used": int(len(episodes)), "pairs": int(len(x))}
     save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
         KIND, asdict(cfg), model.state_dict(), file_sha256(dataset), meta={"step": cfg.steps, **used}))
-    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": history,
-            "curve_seconds": curve_seconds, **used}
+    return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": curve.history,
+            "curve_seconds": curve.seconds, **used}
 
 
 def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:

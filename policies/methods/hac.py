@@ -32,7 +32,6 @@ Two ways to train it, reported separately:
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -58,6 +57,7 @@ from policies.core.tasks import (
 from policies.data.dataset import load_dataset
 from policies.data.sequences import PEL_DISTANCES, achieved_goal, detours, step_distances, with_goal
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
+from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
 from policies.models.mlp import state_mlp
 from policies.models.policy import GreedyStatePolicy
@@ -351,45 +351,6 @@ def _save(out: str, learner: HACLearner, mode: str, dataset_sha256: Optional[str
     return path
 
 
-class _Curve:
-    """Learning-curve points every ``every`` units of progress (updates offline, macro steps online):
-    ``evaluate_fn(critic, progress) -> dict``, as ``dthrl train``'s hook."""
-
-    def __init__(self, evaluate_fn, every: int, out: Optional[str] = None, history: Optional[list[dict]] = None,
-                 progress: int = 0):
-        self.evaluate_fn, self.every = evaluate_fn, every
-        self.path = os.path.join(out, "history.jsonl") if out else None
-        """Each point is also appended here as it comes (a long run's curve survives a crash)."""
-        self.history: list[dict] = list(history or [])
-        """A resumed run's points so far (the file is rewritten to them: later ones are redone)."""
-        if self.path and os.path.exists(self.path):
-            os.remove(self.path)
-        if self.path and self.history:
-            with open(self.path, "w") as f:
-                f.writelines(json.dumps(point) + "\n" for point in self.history)
-        self.next = every
-        while every > 0 and self.next <= progress:
-            self.next += every
-        self.seconds = 0.0
-        """Time spent evaluating (not training)."""
-
-    def maybe(self, learner: "HACLearner", progress: int, final: bool = False) -> bool:
-        """Take a point if one is due; whether it did."""
-        if self.evaluate_fn is None or self.every <= 0 or (progress < self.next and not final):
-            return False
-        if self.history and self.history[-1]["step"] == progress:
-            return False
-        start = time.perf_counter()
-        self.history.append({"step": progress, **self.evaluate_fn(learner.q, progress)})
-        self.seconds += time.perf_counter() - start
-        if self.path:
-            with open(self.path, "a") as f:
-                f.write(json.dumps(self.history[-1]) + "\n")
-        while self.next <= progress:
-            self.next += self.every
-        return True
-
-
 def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
                       progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
     """HAC from the dataset's episodes only (the offline variant); a learning curve every
@@ -403,11 +364,11 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
     episodes = load_dataset(dataset).episodes()
     buffer = dataset_transitions(episodes, cfg, rng, _distance(cfg, episodes))
     learner = HACLearner(cfg)
-    curve = _Curve(evaluate_fn, cfg.eval_every, out)
+    curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     start, loss = time.perf_counter(), float("nan")
     for _ in tqdm(range(cfg.updates), desc="train hac (offline)", unit="update", disable=not progress):
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
-        curve.maybe(learner, learner.updates, final=learner.updates == cfg.updates)
+        curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.updates)
     seconds = time.perf_counter() - start - curve.seconds
     _save(out, learner, "offline", file_sha256(dataset), {"transitions": len(buffer)})
     return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer),
@@ -479,7 +440,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     elif cfg.demos:
         buffer.add(dataset_transitions(data, cfg, rng, distance))
     envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
-    curve = _Curve(evaluate_fn, cfg.eval_every, out, history, counters["steps"])
+    curve = LearningCurve(evaluate_fn, cfg.eval_every, out, history, counters["steps"])
     steps, control, episodes, successes, loss = (counters[k] for k in ("steps", "control", "episodes", "successes", "loss"))
     start = last_snapshot = time.perf_counter()
     bar = tqdm(total=cfg.env_steps, initial=steps, desc="train hac (online)", unit="step", disable=not progress)
@@ -508,7 +469,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
             episodes += 1
             successes += int(terminated)
             buffer.add(episode_transitions(np.stack(states), np.array(actions), cfg, rng, distance))
-            took_point = curve.maybe(learner, steps, final=steps >= cfg.env_steps)
+            took_point = curve.maybe(learner.q, steps, final=steps >= cfg.env_steps)
             now = time.perf_counter()
             if steps < cfg.env_steps and (took_point or now - last_snapshot >= SNAPSHOT_SECONDS):
                 seconds = counters["seconds"] + now - start - curve.seconds
