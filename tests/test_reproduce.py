@@ -22,7 +22,7 @@ def _tiny_plan(tmp_path):
     from policies.experiments import reproduce as results
 
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
-                               tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1,
+                               tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1, hac_online_seeds=2,
                                demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
@@ -55,7 +55,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
     seeded = r["seeded"]
     contenders = results.contenders()
-    assert list(seeded["summary"]) == [c.key for c in contenders]
+    assert list(seeded["summary"]) == [c.key for c in contenders] + ["hac_online", "hac_online_demos"]  # the last rows
     tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
     online_candidates = ["tune_hac_online_c0", "tune_hac_online_c1"]
     assert tuned == {(name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
@@ -107,8 +107,21 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     tuned_online = [r["runs"][f"tune_hac_online_c{i}"] for i in (0, 1)]  # HAC online's candidates, on the symbolic backend
     assert [t["train_backend"] for t in tuned_online] == ["symbolic", "symbolic"]
     assert [t["config"]["updates_per_step"] for t in tuned_online] == [2, 4]
-    online = r["runs"]["maniskill_hac_online"]
-    assert online["env_steps"] == 4 and online["control_steps"] > 0 and [h["step"] for h in online["history"]] == [4]
+    assert seeded["runs"]["hac_online"] == ["maniskill_hac_online", "maniskill_hac_online_s1"]  # 2 seeds, each a curve
+    for seed, name in enumerate(seeded["runs"]["hac_online"]):
+        online = r["runs"][name]
+        assert online["env_steps"] == 4 and [h["step"] for h in online["history"]] == [4]
+        assert online["config"]["seed"] == seed and online["train_backend"] == ""  # ManiSkill
+        assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == name and e["setting"] == "seeded"} == {
+            results.FRESH_BASE_SEED}
+    assert r["runs"]["maniskill_hac_online"]["control_steps"] > 0  # in ManiSkill (4 steps: seed 1 may try only inapplicable ones)
+    for table in ("summary", "sampled", "symbolic"):
+        assert seeded[table]["hac_online"]["both"]["success"]["seeds"] == 2
+    assert seeded["online_curves"]["hac_online"]["seeds"] == 2 and seeded["online_curves"]["hac_online"]["steps"] == [4]
+    demos = r["runs"]["maniskill_hac_online_demos"]  # the same choice with the dataset in its buffer
+    assert demos["config"]["demos"] and demos["dataset"].endswith("maniskill.h5")
+    assert {k: v for k, v in demos["config"].items() if k != "demos"} == {
+        k: v for k, v in r["runs"]["maniskill_hac_online"]["config"].items() if k != "demos"}
     assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
                                "maniskill_noise50": "maniskill_noise50_goal_pel"}
     # the MTGC-DT ablation runs and the cross-simulator evaluation, as before
@@ -119,7 +132,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     text = out.read_text()
     for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | none |", "| BC | none |",
                  "| MLP + relabelling + PEL, data distance | data distance", "| step-filtered BC | oracle",
-                 "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "HAC online (one training seed",
+                 "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "| HAC online | none |",
+                 "| HAC online, demonstrations in its replay buffer | none |",
+                 "| `tune_hac_online_c1` |", "| HAC online | 1 |",
                  "Paired by training seed", "sampled at temperature 1",
                  "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
                  "| ManiSkill | robosuite | stack |", "not installed", "### Held-out goals",

@@ -56,7 +56,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce import run_reproduce
     from policies.experiments.reproduce.seeded import chosen_contenders
 
-    plan, runs = _plan(args, ("steps", "episodes", "seeds", "workers", "hac_env_steps"))
+    plan, runs = _plan(args, ("steps", "episodes", "seeds", "workers", "hac_env_steps", "hac_online_seeds"))
     if args.headroom_contenders:
         plan.headroom_contenders = tuple(args.headroom_contenders.split(","))
         chosen_contenders(plan.headroom_contenders)  # unknown names: a one-line error now, not hours later
@@ -76,7 +76,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce.seeded import chosen_contenders
 
     plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers",
-                              "hac_env_steps"))
+                              "hac_env_steps", "hac_online_seeds"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
     plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
     chosen_contenders(plan.curve_contenders)
@@ -87,6 +87,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
+
+
+def _add_hac_online_seeds(p: argparse.ArgumentParser) -> None:
+    from policies.experiments.reproduce import ResultsPlan
+
+    p.add_argument("--hac-online-seeds", type=positive_int, default=None, help="HAC online's training seeds in "
+                   f"ManiSkill (default {ResultsPlan().hac_online_seeds}, --quick {ResultsPlan.quick().hac_online_seeds}; "
+                   "each a run of hours, resumable)")
 
 
 def add_parsers(sub) -> None:
@@ -130,6 +138,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="MTGC-DT training steps per run")
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps "
                    f"(default {ResultsPlan().hac_env_steps}, --quick {ResultsPlan.quick().hac_env_steps})")
+    _add_hac_online_seeds(p)
     p.add_argument("--headroom-contenders", default=None, help="comma-separated: only these contenders in the settings "
                    "with headroom (default every one of the main comparison; those settings are the longest part)")
     p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
@@ -157,6 +166,7 @@ def add_parsers(sub) -> None:
                    "tuned on the symbolic backend, the better one trained in ManiSkill (hours; resumable)")
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="with --hac-online: its budget of macro "
                    f"steps (default {ResultsPlan().hac_env_steps})")
+    _add_hac_online_seeds(p)
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
     p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")

@@ -30,7 +30,9 @@ class Interval:
         return asdict(self)
 
     def format(self, scale: float = 100.0, spec: str = ".1f") -> str:
-        """e.g. ``"97.5 [95.0, 99.0]"``."""
+        """e.g. ``"97.5 [95.0, 99.0]"``; ``"97.5 (1 seed)"`` where one seed gives no interval."""
+        if self.seeds == 1:
+            return f"{scale * self.mean:{spec}} (1 seed)"
         return f"{scale * self.mean:{spec}} [{scale * self.low:{spec}}, {scale * self.high:{spec}}]"
 
 

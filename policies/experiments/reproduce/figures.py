@@ -205,16 +205,15 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
     """Success vs training (ManiSkill, tuning episodes) per task: each contender of
     ``results["curves"]`` as its mean over training seeds with the 95 % bootstrap band, x in its own
     training steps (gradient steps; HAC offline: updates); beside them HAC online's curve against
-    environment macro steps (one seed, no band), with the offline contenders' final success as
-    lines (they take no environment step beyond their dataset's). None when there are no curves."""
+    environment macro steps (its band over training seeds where it has several). None when there
+    are no curves."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     curves = results.get("curves") or {}
-    hac = results["runs"].get("maniskill_hac_online")
-    online = hac["history"] if hac and hac.get("history") else []
+    online = {row: band for row, band in (results["seeded"].get("online_curves") or {}).items() if band}
     if not curves and not online:
         return None
     labels = results["seeded"]["labels"]
@@ -239,9 +238,14 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
         axes[0, 0].legend(fontsize=7, title=f"mean, 95 % band over {seeds} training seeds", title_fontsize=7)
     if online:
         ax = axes[0, -1]
-        for t, task in enumerate(TASK_ORDER):
-            ax.plot([h["step"] for h in online], [100 * h[f"{task}_success"] for h in online], marker="o",
-                    color=cmap(t), label=f"HAC online, {task} (1 seed)")
+        for r, (row, band) in enumerate(online.items()):
+            seeds = f"{band['seeds']} seed{'s' if band['seeds'] > 1 else ''}"
+            for t, task in enumerate(TASK_ORDER):
+                ax.plot(band["steps"], [100 * c["mean"] for c in band[task]], marker="o", markersize=3, color=cmap(t),
+                        ls=("-", "--", ":")[r % 3], label=f"{labels.get(row, row)}, {task} ({seeds})")
+                if band["seeds"] > 1:
+                    ax.fill_between(band["steps"], [100 * c["low"] for c in band[task]],
+                                    [100 * c["high"] for c in band[task]], color=cmap(t), alpha=0.12, linewidth=0)
         ax.set_title("HAC online: success vs environment macro steps")
         ax.set_xlabel("environment macro steps (ManiSkill)")
         ax.set_ylabel("success, tuning episodes (%)")

@@ -26,7 +26,6 @@ from policies.experiments.reproduce.figures import (
 )
 from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
-    HAC_ONLINE_ALTERNATIVE,
     TASK_ORDER,
     DataSpec,
     ResultsPlan,
@@ -45,7 +44,7 @@ from policies.experiments.reproduce.report import (
     write_markdown,
 )
 from policies.experiments.reproduce.seeded import (
-    choose_candidate,
+    run_hac_online,
     run_headroom_setting,
     run_seeded_comparison,
     run_seeded_curves,
@@ -278,17 +277,6 @@ def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str)
     return headroom
 
 
-def _run_hac_online(c: _Collector) -> None:
-    """HAC online: two candidates tuned on the symbolic backend (as every contender), the better
-    one trained in ManiSkill (one run, with its learning curve; resumable) and evaluated on the
-    main comparison's fresh episodes."""
-    best = choose_candidate(c, [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
-                                for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))])
-    online = RunSpec("maniskill_hac_online", "", "hac_online", curve=True, overrides=best.overrides)
-    c.train(online)
-    c.evaluate(online.name, "maniskill", "seeded")
-
-
 def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
     """Per dataset spec: what it was made with and what it holds (``datasets``: name -> path)."""
     from policies.data.dataset import load_dataset
@@ -341,7 +329,7 @@ def run_reproduce(
 
     # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
     headroom = _run_headroom(c, plan, seeded, data_dir)
-    _run_hac_online(c)
+    run_hac_online(c, plan, seeded)  # last: hours in ManiSkill per seed
 
     # 5. robustness to the data: goal_pel (default config) on each mix
     robustness = {"maniskill": "maniskill_goal_pel"}
@@ -402,7 +390,7 @@ def run_comparison(
     curves = run_seeded_curves(c, plan, seeded)
     headroom = _run_headroom(c, plan, seeded, data_dir)
     if hac_online:
-        _run_hac_online(c)
+        run_hac_online(c, plan, seeded)
     data_summary = _dataset_summaries([base] + [s.data for s in headroom_settings(plan)], datasets)
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,

@@ -54,6 +54,10 @@ class ResultsPlan:
     """HAC online's environment macro steps (its tuning on the symbolic backend and its ManiSkill run alike): on
     the symbolic backend its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N` changes it."""
     hac_curve_points: int = 10
+    hac_online_seeds: int = 5
+    """HAC online's training seeds in ManiSkill (each a run of ``hac_env_steps``: about 2.5 h on one core here)."""
+    hac_online_rows: tuple = ("hac_online", "hac_online_demos")
+    """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is, and with the demonstrations in its replay buffer."""
     demo_episodes: int = 200
     expert_fractions: tuple = (0.20, 0.05, 0.01)
     noises: tuple = (0.0, 0.1, 0.3)
@@ -106,7 +110,7 @@ class ResultsPlan:
     @classmethod
     def quick(cls) -> "ResultsPlan":
         return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
-                   tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2,
+                   tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2, hac_online_seeds=1,
                    demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
                    seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
                    headroom=("held_out_goals", "failures30", "data20", "no_expert"),

@@ -19,6 +19,7 @@ from policies.experiments.reproduce.plan import (
     find_report,
     robustness_points,
 )
+from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS
 from policies.methods import get_method
 
 
@@ -85,14 +86,35 @@ def _plateau(run: dict) -> str:
     20 % of its budget: its points there, against the best before."""
     history = [(h["step"], (h["stack_success"] + h["sort_success"]) / 2) for h in run.get("history", [])]
     if len(history) < 3:
-        return "Too few learning-curve points to tell whether it reached its plateau."
+        return f"{len(history)} points: too few to tell whether it reached its plateau"
     budget = history[-1][0]
     last = [v for step, v in history if step >= 0.8 * budget]
     before = max((v for step, v in history if step < 0.8 * budget), default=0.0)
     flat = max(last) - min(last) <= 0.05 and max(last) >= before - 0.05
-    return (f"Its learning curve (both tasks' success on {len(history)} points) over the last 20 % of the budget: "
-            f"{100 * min(last):.0f}-{100 * max(last):.0f} % (best before: {100 * before:.0f} %): "
-            f"{'flat, at its plateau' if flat else 'still moving, not at its plateau'}.")
+    return (f"both tasks' success over the last 20 % of the budget {100 * min(last):.0f}-{100 * max(last):.0f} % "
+            f"(best before: {100 * before:.0f} %, {len(history)} points): "
+            f"{'flat, at its plateau' if flat else 'still moving, not at its plateau'}")
+
+
+def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
+    """How HAC online's rows were made: the budget of each training seed and whether its curve is flat."""
+    rows = [row for row in HAC_ONLINE_ROWS if row in seeded["runs"]]
+    if not rows:
+        return []
+    first = runs[seeded["runs"][rows[0]][0]]
+    lines = ["", f"HAC online is tuned like every row (two candidates trained online on the symbolic backend, scored on "
+                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online in ManiSkill, "
+                 f"{first['env_steps']} macro steps per training seed, as is and with the training dataset's "
+                 "transitions in its replay buffer from the start:",
+             "", "| row | training seed | control steps | episodes | success while training | hours | learning curve |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        for seed, name in enumerate(seeded["runs"][row]):
+            r = runs[name]
+            lines.append(f"| {seeded['labels'][row]} | {seed} | {r['control_steps']:,} | {r['episodes']} | "
+                         f"{100 * r['train_success_rate']:.1f} % | {r.get('train_seconds', r['seconds']) / 3600:.1f} | "
+                         f"{_plateau(r)} |")
+    return lines
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -132,16 +154,7 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
         lines.append(f"| planner (upper bound) | symbolic model | BFS, no learning | {100 * p[0]['success_rate']:.1f} | "
                      f"{100 * p[1]['success_rate']:.1f} | | | {p[0]['mean_macro_steps'] or 0:.2f} / "
                      f"{p[1]['mean_macro_steps'] or 0:.2f} steps | |")
-    online = find_report(results, "maniskill_hac_online", "stack", "seeded")
-    if online:
-        so = find_report(results, "maniskill_hac_online", "sort", "seeded")
-        hac = runs["maniskill_hac_online"]
-        lines += ["", f"HAC online (one training seed; {_describe_config(hac)}, the better of two candidates trained "
-                      f"on the symbolic backend; {hac['env_steps']} macro steps in ManiSkill, "
-                      f"{hac['control_steps']:,} control steps, {hac['episodes']} episodes, success while training "
-                      f"{100 * hac['train_success_rate']:.1f} %, {hac.get('train_seconds', hac['seconds']):.0f} s) on the "
-                      f"same fresh episodes: stack {100 * online['success_rate_mean']:.1f} %, sort "
-                      f"{100 * so['success_rate_mean']:.1f} %. {_plateau(hac)}"]
+    lines += _hac_online_paragraph(seeded, runs)
     paired = seeded.get("paired")
     if paired:
         d = paired["difference"]
@@ -301,6 +314,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     cfg = runs["maniskill_goal_pel"]["config"]
     seeded = results["seeded"]
     bc, hac = runs[seeded["chosen"]["bc"]]["config"], runs[seeded["chosen"]["hac_offline"]]["config"]
+    online = runs[seeded["chosen"][HAC_ONLINE]]["config"] if HAC_ONLINE in seeded["chosen"] else hac
     lines += [
         "",
         f"MTGC-DT: one model for both tasks per run: width {cfg['embed_dim']}, {cfg['layers']} layers, {cfg['heads']} heads, "
@@ -309,8 +323,8 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
         f"in the goal variants. BC: an MLP on the 66-dimensional abstract state ({bc['layers']} x {bc['hidden']}, "
         f"dropout {bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}. HAC: a critic "
         f"({hac['layers']} x {hac['hidden']}) over the macro-actions, {plan['hac_updates']} updates offline; online "
-        f"{plan['hac_env_steps']} environment macro steps (epsilon-greedy {hac['epsilon']}, {hac['updates_per_step']} "
-        "updates per step). See docs/baselines.md.",
+        f"{plan['hac_env_steps']} environment macro steps (epsilon-greedy {online['epsilon']}, "
+        f"{online['updates_per_step']} updates per step). See docs/baselines.md.",
         "",
         "Checkpoint selection: none, each run's final checkpoint is evaluated. Evaluation: run k, episode i uses "
         "simulator seed base + 1000 k + i; greedy actions. Normalized return = 0.9^(steps − optimal) on success, 0 "

@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 from policies.evaluation.stats import paired_difference, seed_interval
-from policies.experiments.reproduce.plan import SHORT, TASK_ORDER, RunSpec
+from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec
 
 TUNE_BACKEND = "symbolic"
 OURS = "goal_pel"
@@ -168,8 +168,9 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
 
 def _chosen_candidates(seeded: dict, keys=None) -> list[tuple[Contender, RunSpec]]:
     """(contender, the candidate its main-comparison tuning chose) for each contender of
-    ``seeded`` named in ``keys`` (None: all), in the table's order."""
-    wanted = [k for k in seeded["chosen"] if keys is None or k in keys]
+    ``seeded`` named in ``keys`` (None: all), in the table's order; HAC online (trained
+    online, no dataset to vary) is not one of them."""
+    wanted = [k for k in seeded["chosen"] if k not in HAC_ONLINE_ROWS and (keys is None or k in keys)]
     return [(c, next(s for s in c.candidates if s.name == seeded["chosen"][c.key])) for c in chosen_contenders(wanted)]
 
 
@@ -207,15 +208,16 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
 
 
 def paired_against_best(summary: dict) -> Optional[dict]:
-    """``goal_pel`` minus the best other contender (by mean success over both tasks), seed by seed."""
-    others = [k for k in summary if k != OURS]
-    if OURS not in summary or not others:
+    """``goal_pel`` minus the best other contender (by mean success over both tasks) trained with
+    as many seeds, seed by seed."""
+    if OURS not in summary:
+        return None
+    a = summary[OURS]["both"]["per_seed_success"]
+    others = [k for k in summary if k != OURS and len(summary[k]["both"]["per_seed_success"]) == len(a)]
+    if not others:
         return None
     best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
-    a, b = summary[OURS]["both"]["per_seed_success"], summary[best]["both"]["per_seed_success"]
-    if len(a) != len(b):
-        return None
-    return {"against": best, **paired_difference(a, b).to_dict()}
+    return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict()}
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
@@ -239,3 +241,46 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
     return out
+
+
+HAC_ONLINE = "hac_online"
+HAC_ONLINE_ROWS = {HAC_ONLINE: ("HAC online", "", ()),
+                   "hac_online_demos": ("HAC online, demonstrations in its replay buffer", "maniskill", (("demos", True),))}
+"""HAC online's rows of the main comparison (``run_hac_online``): label, dataset, overrides over
+the tuned candidate (the second starts with the training dataset's transitions in its buffer)."""
+
+
+def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpec:
+    """Training seed ``seed`` of HAC online's chosen candidate as ``row`` (``HAC_ONLINE_ROWS``), in
+    ManiSkill with its learning curve (seed 0: ``maniskill_<row>``, then ``maniskill_<row>_s<seed>``)."""
+    _, dataset, extra = HAC_ONLINE_ROWS[row]
+    base = RunSpec(f"maniskill_{row}", dataset, "hac_online", curve=True, overrides=chosen.overrides + extra)
+    return replace(seeded_spec(base, seed), curve=True)
+
+
+def run_hac_online(collector, plan, seeded: dict) -> dict:
+    """HAC online's rows of the main comparison ``seeded`` (updated in place and returned): two
+    candidates tuned on the symbolic backend (trained there online, scored on the same tuning
+    episodes as everyone); the better, as is and with the demonstrations in its replay buffer
+    (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill with seeds 0 ..
+    ``plan.hac_online_seeds`` - 1 (each its own run with its learning curve: hours each,
+    resumable) and evaluated like every contender. ``seeded["online_curves"]``: per row,
+    ``summarize_curves`` of its runs."""
+    candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
+                  for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
+    best = choose_candidate(collector, candidates)
+    seeded.setdefault("online_curves", {})
+    for row in plan.hac_online_rows:
+        specs = [hac_online_spec(best, seed, row) for seed in range(plan.hac_online_seeds)]
+        histories = [collector.train(spec)["history"] for spec in specs]
+        names = [spec.name for spec in specs]
+        for setting, backend, table in (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
+                                        ("seeded", TUNE_BACKEND, "symbolic")):
+            seeded[table][row] = summarize_contender([collector.evaluate(n, backend, setting) for n in names])
+        seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
+        seeded["tuning"][row] = {"candidates": [c.name for c in candidates], "chosen": best.name}
+        seeded["chosen"][row], seeded["runs"][row] = names[0], names
+        seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, NONE
+        seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
+    seeded["paired"] = paired_against_best(seeded["summary"])
+    return seeded
