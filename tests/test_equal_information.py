@@ -219,6 +219,24 @@ def test_learning_curves_over_seeds_keep_the_steps_every_seed_has():
     assert curve["stack"][0]["low"] == pytest.approx(0.2) and curve["stack"][0]["high"] == pytest.approx(0.4)
 
 
+def test_a_curve_still_rising_at_its_end_is_told_from_a_flat_one():
+    from policies.experiments.reproduce.report import _rise_verdict
+    from policies.experiments.reproduce.seeded import late_rise
+
+    def curve(values):  # a point every 10000 steps, both tasks alike
+        return [{"step": 10_000 * (i + 1), "stack_success": v, "sort_success": v} for i, v in enumerate(values)]
+
+    flat = [curve([0.2, 0.5, 0.8, 0.9, 0.95, 0.95, 0.96, 0.95, 0.96, 0.95]),
+            curve([0.3, 0.6, 0.7, 0.9, 0.9, 0.94, 0.95, 0.94, 0.95, 0.95])]
+    rising = [curve([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]),
+              curve([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9])]
+    r = late_rise(rising)  # last 20 % (80k-100k: 3 points) against 60k-80k (2 points)
+    assert r["difference"]["mean"] == pytest.approx((0.9 - 0.65 + 0.8 - 0.55) / 2) and r["a_better"] == 2
+    assert _rise_verdict(r["difference"]).startswith("still rising")
+    assert _rise_verdict(late_rise(flat)["difference"]).startswith("flat")
+    assert late_rise([curve([0.5])]) is None  # one point: no window before the last 20 %
+
+
 def test_every_policy_samples_at_a_temperature_reproducibly(scene):
     from policies.models.policy import DTPolicy, GreedyStatePolicy, with_temperature
 

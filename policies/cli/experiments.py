@@ -73,7 +73,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     import sys
 
     from policies.experiments.reproduce.pipeline import run_comparison
-    from policies.experiments.reproduce.seeded import chosen_contenders
+    from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, chosen_contenders
 
     plan, runs = _plan(args, ("training_seeds", "headroom_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers",
                               "hac_env_steps", "hac_online_seeds"))
@@ -81,9 +81,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
     chosen_contenders(plan.curve_contenders)
     out = args.out or os.path.join(runs, "COMPARISON.md")
+    if args.hac_online:
+        plan.hac_online_rows = tuple(args.hac_online.split(","))
+        unknown = sorted(set(plan.hac_online_rows) - set(HAC_ONLINE_ROWS))
+        if unknown:
+            raise ValueError(f"unknown HAC online rows {unknown}; choose from {', '.join(HAC_ONLINE_ROWS)}")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
-                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]), hac_online=args.hac_online)
+                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]), hac_online=bool(args.hac_online))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
@@ -162,8 +167,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (4)")
     p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
                    "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
-    p.add_argument("--hac-online", action="store_true", help="also HAC online as reproduce runs it: two candidates "
-                   "tuned on the symbolic backend, the better one trained in ManiSkill (hours; resumable)")
+    rows = ",".join(ResultsPlan().hac_online_rows)
+    p.add_argument("--hac-online", nargs="?", const=rows, default=None, metavar="ROWS",
+                   help="also HAC online as reproduce runs it: two candidates tuned on the symbolic backend, the better "
+                   f"one trained in ManiSkill (hours per seed; resumable); ROWS: comma-separated, of {rows} (default all)")
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="with --hac-online: its budget of macro "
                    f"steps (default {ResultsPlan().hac_env_steps})")
     _add_hac_online_seeds(p)

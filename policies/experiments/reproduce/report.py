@@ -114,7 +114,27 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
             lines.append(f"| {seeded['labels'][row]} | {seed} | {r['control_steps']:,} | {r['episodes']} | "
                          f"{100 * r['train_success_rate']:.1f} % | {r.get('train_seconds', r['seconds']) / 3600:.1f} | "
                          f"{_plateau(r)} |")
+    for row in rows:
+        rise = (seeded.get("online_rise") or {}).get(row)
+        if rise:
+            d = rise["difference"]
+            lines += ["", f"{seeded['labels'][row]}: over the last 20 % of the budget its success (both tasks, the "
+                          f"curve's points) moved by {_ci(d)} points against the 20 % before, over {d['seeds']} training "
+                          f"seed{'s' if d['seeds'] > 1 else ''} (higher on {rise['a_better']}, lower on "
+                          f"{rise['b_better']}): {_rise_verdict(d)}."]
     return lines
+
+
+def _rise_verdict(d: dict) -> str:
+    """What the rise's interval over seeds (one seed: the rise itself; fractions) says: flat when it
+    lies within 5 points of zero, rising or falling when it excludes zero, else undecided."""
+    if -0.05 <= d["low"] and d["high"] <= 0.05:
+        return "flat, at its plateau"
+    if d["low"] > 0:
+        return "still rising, not at its plateau"
+    if d["high"] < 0:
+        return "falling"
+    return "undecided: the interval contains zero but reaches past 5 points"
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -240,13 +260,16 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
              "ManiSkill, greedy) every few training steps; mean over training seeds [95 % bootstrap interval]. The curve "
              "runs draw the same random numbers as the table's runs (the curve's episodes draw none), so their last "
              "point is the table's checkpoint on other episodes.", "",
-             "| method | training steps (points) | stack at the end | sort at the end | best point, both tasks |",
-             "|---|---|---|---|---|"]
+             "| method | training steps (points) | stack at the end | sort at the end | best point, both tasks "
+             "| last 20 % against the 20 % before (points) |",
+             "|---|---|---|---|---|---|"]
     for key, curve in curves.items():
         best = max(range(len(curve["steps"])), key=lambda i: curve["both"][i]["mean"])
+        rise = curve.get("late_rise")
         lines.append(f"| {seeded['labels'][key]} | {curve['steps'][-1]} ({len(curve['steps'])}) | "
                      f"{_ci(curve['stack'][-1])} | {_ci(curve['sort'][-1])} | "
-                     f"{_ci(curve['both'][best])} at {curve['steps'][best]} |")
+                     f"{_ci(curve['both'][best])} at {curve['steps'][best]} | "
+                     f"{_ci(rise['difference']) + ': ' + _rise_verdict(rise['difference']) if rise else 'too few points'} |")
     lines += _figure_link(figures.get("seeded_curves"), out, "learning curves over training seeds")
     return lines
 

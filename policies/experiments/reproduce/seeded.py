@@ -195,6 +195,26 @@ def summarize_curves(histories: list[list[dict]]) -> dict:
     return out
 
 
+def late_rise(histories: list[list[dict]], window: float = 0.2) -> Optional[dict]:
+    """How much learning curves still rise at their end: per training seed, the mean success (both
+    tasks) of its points in the last ``window`` of its budget minus that of its points in the
+    ``window`` before, paired over seeds (``paired_difference``: "a_better" counts the seeds still
+    rising). None when a curve has no point in one of the windows."""
+    late, before = [], []
+    for history in histories:
+        if not history:
+            return None
+        budget = history[-1]["step"]
+        both = [(h["step"], sum(h[f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER)) for h in history]
+        last = [v for step, v in both if step >= (1 - window) * budget]
+        prior = [v for step, v in both if (1 - 2 * window) * budget <= step < (1 - window) * budget]
+        if not last or not prior:
+            return None
+        late.append(sum(last) / len(last))
+        before.append(sum(prior) / len(prior))
+    return paired_difference(late, before).to_dict()
+
+
 def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     """Learning curves of ``plan.curve_contenders`` (those of the main comparison): each chosen
     candidate trained with every training seed and a curve (``curve_spec``); per contender its
@@ -203,7 +223,8 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     for c, chosen in _chosen_candidates(seeded, plan.curve_contenders):
         specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
         histories = [collector.train(spec)["history"] for spec in specs]
-        out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories)}
+        out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories),
+                      "late_rise": late_rise(histories)}
     return out
 
 
@@ -282,5 +303,6 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
         seeded["chosen"][row], seeded["runs"][row] = names[0], names
         seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, NONE
         seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
+        seeded.setdefault("online_rise", {})[row] = late_rise(histories)
     seeded["paired"] = paired_against_best(seeded["summary"])
     return seeded
