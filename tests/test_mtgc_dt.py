@@ -83,7 +83,7 @@ def test_fused_causal_path_matches_the_explicit_padding_mask(monkeypatch):
     mask[0, 4:] = False
     mask[1, 2:] = False
     fused = model(states, actions, timesteps, mask, rtg)
-    monkeypatch.setattr(mtgc_dt, "_right_padded", lambda m: False)
+    monkeypatch.setattr(mtgc_dt, "right_padded", lambda m: False)
     explicit = model(states, actions, timesteps, mask, rtg)
     assert torch.allclose(fused[mask], explicit[mask], atol=1e-5)
 

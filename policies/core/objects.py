@@ -236,3 +236,24 @@ def to_vector(state: np.ndarray) -> np.ndarray:
         raise ValueError("a container colour of a larger scene has no code in the 66-float state")
     return encode_state(s.task_id, s.cube_pos, s.cube_yaw, s.tcp_pos, s.gripper_opening, s.held, s.slot_containers,
                         s.goal_supports)
+
+
+def permute_objects(state: np.ndarray, cube_order, slot_order=None) -> np.ndarray:
+    """The same scene with its tokens relisted: cube token i of the result is cube
+    ``cube_order[i]`` of ``state`` (slot token k: slot ``slot_order[k]``; default unchanged), every
+    pointer (``support_at``, ``goal_at``) renumbered to follow. Identity travels with the token
+    (its colour), so the result is the same physical scene described in another order: what a
+    set model must not care about. Orders cover all ``MAX_CUBES`` / ``MAX_SLOTS`` tokens; one that
+    moves padding before a scene's token gives a state for models only (``ObjectState``'s decoding
+    reads the scene's tokens first)."""
+    s = split_objects(state)
+    cube_order = np.asarray(cube_order, np.int64)
+    slot_order = np.arange(MAX_SLOTS) if slot_order is None else np.asarray(slot_order, np.int64)
+    if sorted(cube_order.tolist()) != list(range(MAX_CUBES)) or sorted(slot_order.tolist()) != list(range(MAX_SLOTS)):
+        raise ValueError(f"orders must be permutations of {MAX_CUBES} cube and {MAX_SLOTS} slot tokens")
+    pointer_order = np.concatenate([cube_order, MAX_CUBES + slot_order])  # new pointer j reads old pointer order[j]
+    cubes = s.cubes[cube_order].copy()
+    for field in ("support_at", "goal_at"):
+        cubes[:, CUBE_FIELDS[field]] = cubes[:, CUBE_FIELDS[field]][:, pointer_order]
+    slots = s.slots[slot_order]
+    return np.concatenate([s.header, cubes.reshape(-1), slots.reshape(-1)]).astype(np.float32)

@@ -194,9 +194,9 @@ class MTGCDT(nn.Module):
         tokens = tokens + (time + self.context(states)).unsqueeze(2)
         x = self.drop(tokens.reshape(b, t * k, -1))
         if segments is not None:
-            attn_mask = _packed_causal_mask(mask, segments, k)
+            attn_mask = packed_causal_mask(mask, segments, k)
         else:
-            attn_mask = None if _right_padded(mask) else _padded_causal_mask(mask, k)
+            attn_mask = None if right_padded(mask) else padded_causal_mask(mask, k)
         for block in self.blocks:
             x = block(x, attn_mask)
         x = self.ln_f(x).view(b, t, k, -1)[:, :, -1]  # the state token of every step
@@ -206,14 +206,14 @@ class MTGCDT(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-def _right_padded(mask: torch.Tensor) -> bool:
+def right_padded(mask: torch.Tensor) -> bool:
     """True when every row of ``mask`` (B, T) is real steps then padding: the causal mask alone
     then keeps every real token from seeing padding (which only follows it), and SDPA can use its
     fused causal kernel instead of a materialised (B, L, L) mask."""
     return bool((mask[:, 1:] <= mask[:, :-1]).all())
 
 
-def _padded_causal_mask(mask: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
+def padded_causal_mask(mask: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
     """(B, 1, L, L) bool: causal and not attending to padded tokens, for any padding pattern."""
     valid = mask.repeat_interleave(tokens_per_step, dim=1)  # (B, L)
     n = valid.shape[1]
@@ -221,7 +221,7 @@ def _padded_causal_mask(mask: torch.Tensor, tokens_per_step: int) -> torch.Tenso
     return (causal[None] & valid[:, None, :])[:, None]
 
 
-def _packed_causal_mask(mask: torch.Tensor, segments: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
+def packed_causal_mask(mask: torch.Tensor, segments: torch.Tensor, tokens_per_step: int) -> torch.Tensor:
     """(B, 1, L, L) bool: causal and within the same episode of the row (padding is a segment of
     its own, so real tokens never see it and no row of the mask is empty)."""
     seg = segments.masked_fill(~mask, -1).repeat_interleave(tokens_per_step, dim=1)  # (B, L)

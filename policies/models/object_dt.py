@@ -1,0 +1,241 @@
+"""The object-centric MTGC-DT: one network for scenes of any number of cubes (up to ``MAX_CUBES``).
+
+Per macro step the state is a set of tokens (``policies.core.objects``): a header (task, tool
+centre point, gripper, holding), one token per cube and one per slot, absent ones masked. Nothing
+in a token says where in the list it stands or which colour it has: a cube is its pose, its
+support and goal kinds, and *relations* — the token it rests on and the token its goal points at
+enter as those tokens' embeddings (``support_at`` / ``goal_at`` pointers times the object
+embeddings). The previous macro-action enters the same way: its primitive on the header, a marker
+on the object it targeted. So relisting the objects relists the outputs and nothing else
+(``policies.core.objects.permute_objects``; the tests check it).
+
+    step t:   [header, cube_0 .. cube_5, slot_0 .. slot_5] --set encoder (masked, no order)--> o_t
+    episode:  summary_t = o_t[header] + time_t + context   --causal Transformer over t--> z_t
+    logits:   pick(i), place_on(i) = MLP([z_t, o_t[cube i]]);  place_in(k) = MLP([z_t, o_t[slot k]]);
+              put_down = Linear(z_t);  absent objects -inf
+
+The context (task embedding plus a goal embedding: the masked mean over the scene's cubes of each
+cube's goal kind and goal target) is added to every token of both encoders, as the paper adds
+task and goal to every token. The action logits come in the *padded* layout (``POINTER_ACTIONS``
+= 3 ``MAX_CUBES`` + 1): pick 0..5, place_on 0..5, place_in 0..5, put_down;
+``to_padded`` / ``from_padded`` map a scene's own vocabulary (``macro_actions.vocabulary(N)``)
+to it and back. The weights do not depend on N: one checkpoint serves every scene size.
+
+Shapes: ``states`` (B, T, OBJECT_STATE_DIM) float32, ``actions`` (B, T) int64 in the padded
+layout (a_t; the model shifts them itself), ``timesteps`` (B, T) int64, ``mask`` (B, T) bool,
+``segments`` (B, T) int64 or None (packed episodes, as ``MTGCDT``). Output (B, T, POINTER_ACTIONS).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PRIMITIVES, PUT_DOWN, vocabulary
+from policies.core.objects import (
+    CUBE_FIELDS,
+    CUBE_TOKEN_DIM,
+    CUBES_START,
+    HEADER_DIM,
+    HEADER_FIELDS,
+    MAX_CUBES,
+    MAX_SLOTS,
+    POINTER_SIZE,
+    SLOT_FIELDS,
+    SLOT_TOKEN_DIM,
+    SLOTS_START,
+)
+from policies.models.mtgc_dt import Block, packed_causal_mask, padded_causal_mask, right_padded
+
+OBJECT_VARIANTS = ("goal", "goal_pel")
+POINTER_ACTIONS = 3 * MAX_CUBES + 1
+PUT_DOWN_INDEX = 3 * MAX_CUBES
+START = len(PRIMITIVES)
+"""The previous-action primitive before an episode's first step."""
+_BLOCK_OF = {PICK: 0, PLACE_ON: 1, PLACE_IN: 2}
+_TOKENS = 1 + MAX_CUBES + MAX_SLOTS  # header, cubes, slots
+_OWN_CUBE = (CUBE_FIELDS["pose"], CUBE_FIELDS["support"], CUBE_FIELDS["goal"])
+OWN_CUBE_DIM = sum(f.stop - f.start for f in _OWN_CUBE) + 3  # + the cube's position relative to the TCP
+OWN_SLOT_DIM = 2 + 2 + 1  # centre, centre relative to the TCP, has a container
+
+
+def to_padded(action: int, num_cubes: int) -> int:
+    """The padded index of macro-action ``action`` of a scene of ``num_cubes`` cubes."""
+    a = vocabulary(num_cubes)[action]
+    return PUT_DOWN_INDEX if a.primitive == PUT_DOWN else _BLOCK_OF[a.primitive] * MAX_CUBES + a.target
+
+
+def from_padded(index: int, num_cubes: int) -> int:
+    """The scene's own macro-action index of padded index ``index`` (ValueError for a padded
+    object the scene does not have)."""
+    if index == PUT_DOWN_INDEX:
+        return 3 * num_cubes
+    block, target = divmod(int(index), MAX_CUBES)
+    if not 0 <= index < PUT_DOWN_INDEX or target >= num_cubes:
+        raise ValueError(f"padded action {index} names no object of a scene of {num_cubes} cubes")
+    return block * num_cubes + target
+
+
+def padded_table(num_cubes: int) -> np.ndarray:
+    """(3N + 1,) int64: the padded index of each of the scene's macro-actions."""
+    return np.array([to_padded(a, num_cubes) for a in range(3 * num_cubes + 1)], np.int64)
+
+
+@dataclass
+class ObjectModelConfig:
+    """Architecture of the object-centric MTGC-DT (field names as ``ModelConfig`` where shared,
+    so the Transformer blocks are the fixed model's own).
+
+    Attributes:
+        variant: ``goal`` or ``goal_pel`` (the loss; the network is the same).
+        embed_dim, heads: width and attention heads of both encoders.
+        set_layers: depth of the per-step set encoder; layers: of the causal encoder over time.
+        max_steps: longest episode the timestep embedding covers.
+        dropout, attention_dropout: as ``ModelConfig``.
+        task_embedding: add the task embedding to every token (False only for an ablation).
+    """
+
+    variant: str = "goal_pel"
+    embed_dim: int = 64
+    set_layers: int = 2
+    layers: int = 2
+    heads: int = 4
+    max_steps: int = 64
+    dropout: float = 0.1
+    attention_dropout: float = 0.0
+    task_embedding: bool = True
+
+    def __post_init__(self):
+        if self.variant not in OBJECT_VARIANTS:
+            raise ValueError(f"variant must be one of {OBJECT_VARIANTS}, got {self.variant!r}")
+        if self.embed_dim % self.heads:
+            raise ValueError(f"embed_dim {self.embed_dim} is not divisible by heads {self.heads}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _mlp(inp: int, d: int, out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inp, d), nn.GELU(), nn.Linear(d, out))
+
+
+class ObjectDT(nn.Module):
+    """The object-centric high-level policy network (see the module docstring)."""
+
+    def __init__(self, cfg: ObjectModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.embed_dim
+        self.header_embed = nn.Linear(HEADER_DIM, d)
+        self.cube_embed = _mlp(OWN_CUBE_DIM, d, d)
+        self.slot_embed = _mlp(OWN_SLOT_DIM, d, d)
+        self.token_type = nn.Embedding(3, d)  # header, cube, slot
+        self.support_rel = nn.Linear(d, d, bias=False)  # the embedding of the token a cube rests on
+        self.goal_rel = nn.Linear(d, d, bias=False)  # ... of the token its goal points at
+        self.prev_primitive = nn.Embedding(len(PRIMITIVES) + 1, d)  # on the header; + the start
+        self.prev_target = nn.Embedding(len(PRIMITIVES), d)  # on the object the previous action targeted
+        self.task_embed = nn.Linear(2, d) if cfg.task_embedding else None
+        self.goal_kind = nn.Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
+        self.goal_target = nn.Linear(d, d, bias=False)
+        self.time_embed = nn.Embedding(cfg.max_steps, d)
+        self.drop = nn.Dropout(cfg.dropout)
+        self.set_blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.set_layers))
+        self.ln_set = nn.LayerNorm(d)
+        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers))
+        self.ln_f = nn.LayerNorm(d)
+        self.object_head = _mlp(2 * d, d, 3)  # pick, place_on (cube tokens); place_in (slot tokens)
+        self.put_down_head = nn.Linear(d, 1)
+        self.apply(self._init)
+
+    @staticmethod
+    def _init(m: nn.Module) -> None:
+        if isinstance(m, (nn.Linear, nn.Embedding)):
+            nn.init.normal_(m.weight, std=0.02)
+            if isinstance(m, nn.Linear) and m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+    def _tokens(self, states: torch.Tensor, prev: torch.Tensor):
+        """Per-step input tokens (B, T, _TOKENS, d), their mask (B, T, _TOKENS) bool and the context
+        (B, T, d); ``prev`` (B, T) the previous action, padded layout, -1 at an episode start."""
+        b, t, _ = states.shape
+        header = states[..., :HEADER_DIM]
+        cubes = states[..., CUBES_START:SLOTS_START].reshape(b, t, MAX_CUBES, CUBE_TOKEN_DIM)
+        slots = states[..., SLOTS_START:].reshape(b, t, MAX_SLOTS, SLOT_TOKEN_DIM)
+        tcp = header[..., HEADER_FIELDS["tcp"]]
+        cube_present, slot_present = cubes[..., 0] > 0.5, slots[..., 0] > 0.5
+        cube_xyz = cubes[..., CUBE_FIELDS["pose"]][..., :3]
+        own_cube = torch.cat([cubes[..., f] for f in _OWN_CUBE] + [cube_xyz - tcp.unsqueeze(-2)], -1)
+        slot_xy = slots[..., SLOT_FIELDS["xy"]]
+        has_container = 1.0 - slots[..., SLOT_FIELDS["container"]][..., :1]
+        own_slot = torch.cat([slot_xy, slot_xy - tcp[..., None, :2], has_container], -1)
+        cube_base = self.cube_embed(own_cube) * cube_present.unsqueeze(-1)
+        slot_base = self.slot_embed(own_slot) * slot_present.unsqueeze(-1)
+        objects = torch.cat([cube_base, slot_base], -2)  # (B, T, POINTER_SIZE, d): what pointers point at
+        support_at, goal_at = cubes[..., CUBE_FIELDS["support_at"]], cubes[..., CUBE_FIELDS["goal_at"]]
+        goal_of = goal_at @ objects  # (B, T, MAX_CUBES, d): the embedding of each cube's goal target
+        cube_tok = cube_base + self.support_rel(support_at @ objects) + self.goal_rel(goal_of)
+        # the previous action: its primitive on the header, a marker on the object it targeted
+        start = prev < 0
+        primitive = torch.where(start, torch.full_like(prev, START),
+                                torch.where(prev == PUT_DOWN_INDEX, torch.full_like(prev, PRIMITIVES.index(PUT_DOWN)),
+                                            prev.clamp(min=0) // MAX_CUBES))
+        head_tok = self.header_embed(header) + self.prev_primitive(primitive)
+        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype)
+        on_object = ~start & (prev != PUT_DOWN_INDEX)
+        block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES
+        pointer = torch.where(block == _BLOCK_OF[PLACE_IN], MAX_CUBES + index, index)
+        target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
+        marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
+        obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
+        tokens = torch.cat([head_tok.unsqueeze(-2), obj_tok], -2)
+        tokens = tokens + self.token_type(torch.tensor([0] + [1] * MAX_CUBES + [2] * MAX_SLOTS, device=states.device))
+        present = torch.cat([torch.ones_like(cube_present[..., :1]), cube_present, slot_present], -1)
+        # context: task + goal (each cube's goal kind and target, mean over the scene's cubes)
+        per_cube = self.goal_kind(cubes[..., CUBE_FIELDS["goal"]]) + self.goal_target(goal_of)
+        weight = cube_present.to(states.dtype).unsqueeze(-1)
+        context = (per_cube * weight).sum(-2) / weight.sum(-2).clamp(min=1)
+        if self.task_embed is not None:
+            context = context + self.task_embed(header[..., HEADER_FIELDS["task"]])
+        return tokens, present, context
+
+    def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
+                segments: torch.Tensor | None = None) -> torch.Tensor:
+        b, t, _ = states.shape
+        if t > self.cfg.max_steps and segments is None:
+            raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
+        prev = torch.full_like(actions, -1)
+        prev[:, 1:] = actions[:, :-1]
+        prev = prev.masked_fill(~mask | (timesteps == 0), -1)
+        tokens, present, context = self._tokens(states, prev)
+        x = self.drop(tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
+        set_mask = present.reshape(b * t, 1, 1, _TOKENS)  # attend to the scene's tokens only (header always)
+        for block in self.set_blocks:
+            x = block(x, set_mask)
+        objects = self.ln_set(x).view(b, t, _TOKENS, -1)
+        summary = objects[:, :, 0] + self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1)) + context
+        z = self.drop(summary)
+        if segments is not None:
+            attn_mask = packed_causal_mask(mask, segments, 1)
+        else:
+            attn_mask = None if right_padded(mask) else padded_causal_mask(mask, 1)
+        for block in self.blocks:
+            z = block(z, attn_mask)
+        z = self.ln_f(z)  # (B, T, d)
+        pair = torch.cat([z.unsqueeze(-2).expand(-1, -1, _TOKENS - 1, -1), objects[:, :, 1:]], -1)
+        scores = self.object_head(pair)  # (B, T, POINTER_SIZE, 3)
+        cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
+        logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
+        return logits.masked_fill(~available(present[..., 1:]), float("-inf"))
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def available(objects_present: torch.Tensor) -> torch.Tensor:
+    """(..., POINTER_ACTIONS) bool: the padded actions a scene has, from (..., POINTER_SIZE) the
+    presence of its cube tokens then slot tokens (put_down always)."""
+    cubes, slots = objects_present[..., :MAX_CUBES], objects_present[..., MAX_CUBES:]
+    return torch.cat([cubes, cubes, slots, torch.ones_like(cubes[..., :1])], -1)

@@ -1,0 +1,193 @@
+"""The object-centric MTGC-DT (``policies.models.object_dt``): order of the objects, padding, the
+causal mask over time, and one checkpoint for every scene size. No simulator."""
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from policies.core.objects import MAX_CUBES, MAX_SLOTS, permute_objects
+from policies.core.tasks import get_task
+from policies.models.object_dt import (
+    POINTER_ACTIONS,
+    PUT_DOWN_INDEX,
+    ObjectDT,
+    ObjectModelConfig,
+    from_padded,
+    padded_table,
+    to_padded,
+)
+
+
+def _episode(task: str, n: int, steps: int, seed: int = 0):
+    """(states (T, D), padded actions (T,)): a legal random walk in the symbolic model."""
+    from policies.core.symbolic_backend import SymbolicPrimitiveController
+
+    spec = get_task(task, num_cubes=n, state_layout="objects")
+    rng = np.random.default_rng(seed)
+    controller = SymbolicPrimitiveController(spec)
+    state = controller.reset(seed=seed)
+    states, actions = [], []
+    for _ in range(steps):
+        legal = [a for a in range(spec.num_actions) if spec.inapplicable_reason(state, a) is None]
+        a = int(rng.choice(legal))
+        states.append(state)
+        actions.append(to_padded(a, n))
+        controller.execute(a)
+        state = controller.abstract_state()
+    return np.stack(states).astype(np.float32), np.array(actions)
+
+
+def _model(seed: int = 0) -> ObjectDT:
+    torch.manual_seed(seed)
+    return ObjectDT(ObjectModelConfig(embed_dim=32, set_layers=1, layers=2, heads=2, dropout=0.0)).eval()
+
+
+def _logits(model, states, actions):
+    t = len(states)
+    return model(torch.tensor(states)[None], torch.tensor(actions)[None], torch.arange(t)[None],
+                 torch.ones(1, t, dtype=torch.bool))[0]
+
+
+def _relist_action(a: int, cube_order, slot_order) -> int:
+    """The padded action ``a`` after relisting the objects (new token i = old token order[i])."""
+    if a == PUT_DOWN_INDEX:
+        return a
+    block, target = divmod(a, MAX_CUBES)
+    order = slot_order if block == 2 else cube_order
+    return block * MAX_CUBES + int(np.flatnonzero(order == target)[0])
+
+
+def test_relisting_a_scene_keeps_its_relations():
+    from policies.core.objects import split_objects
+    from policies.core.scene import scene_of
+
+    states, _ = _episode("stack", 4, 3, seed=2)
+    scene, order = scene_of(4), np.array([2, 0, 3, 1, 4, 5])  # new cube i = old cube order[i]
+    old, new = split_objects(states[-1]), split_objects(permute_objects(states[-1], order))
+    rename = {int(o): i for i, o in enumerate(order)}
+
+    def renamed(code):  # an old support code in the new numbering
+        cube = scene.supporting_cube(code)
+        return scene.on_cube(rename[cube]) if cube >= 0 else code
+
+    assert new.goal_supports.tolist() == [renamed(old.goal_supports[o]) for o in order[:4]]
+    assert new.supports.tolist() == [renamed(old.supports[o]) for o in order[:4]]
+    np.testing.assert_allclose(new.cube_pos, old.cube_pos[order[:4]])
+    with pytest.raises(ValueError, match="permutations"):
+        permute_objects(states[-1], [0, 0, 1, 2, 3, 4])
+
+
+def test_padded_actions_round_trip_for_every_scene_size():
+    for n in (3, 4, 5, 6):
+        table = padded_table(n)
+        assert len(set(table.tolist())) == 3 * n + 1 and table.max() < POINTER_ACTIONS
+        assert [from_padded(p, n) for p in table] == list(range(3 * n + 1))
+    with pytest.raises(ValueError, match="no object"):
+        from_padded(4, 3)  # pick of a fifth cube in a 3-cube scene
+
+
+@pytest.mark.parametrize("task,n", [("stack", 4), ("sort", 4), ("stack", 5)])
+def test_relisting_the_objects_relists_the_logits_the_same_way(task, n):
+    states, actions = _episode(task, n, 6, seed=n)
+    rng = np.random.default_rng(1)
+    cube_order = np.concatenate([rng.permutation(n), np.arange(n, MAX_CUBES)])
+    slot_order = np.concatenate([rng.permutation(n), np.arange(n, MAX_SLOTS)])
+    relisted = np.stack([permute_objects(s, cube_order, slot_order) for s in states])
+    relisted_actions = np.array([_relist_action(a, cube_order, slot_order) for a in actions])
+    model = _model()
+    with torch.no_grad():
+        before, after = _logits(model, states, actions), _logits(model, relisted, relisted_actions)
+    # padded index p of the relisted scene is padded index relist^-1(p) of the original
+    source = [next(q for q in range(POINTER_ACTIONS) if _relist_action(q, cube_order, slot_order) == p)
+              for p in range(POINTER_ACTIONS)]
+    torch.testing.assert_close(after, before[:, source], atol=1e-5, rtol=1e-4)
+    assert not torch.allclose(before[:, :n], before[:, [*reversed(range(n))]], atol=1e-4)  # not constant over cubes
+
+
+def test_padding_objects_are_never_chosen_and_do_not_matter():
+    states, actions = _episode("stack", 3, 5)
+    model = _model()
+    with torch.no_grad():
+        logits = _logits(model, states, actions)
+    absent = [block * MAX_CUBES + i for block in range(3) for i in range(3, MAX_CUBES)]
+    assert torch.isinf(logits[:, absent]).all() and torch.isfinite(logits[:, padded_table(3)]).all()
+    probs = logits.softmax(-1)
+    assert (probs[:, absent] == 0).all() and torch.allclose(probs.sum(-1), torch.ones(len(states)))
+    # moving the padding tokens in front of the scene's tokens changes nothing the scene has
+    cube_order = np.array([3, 4, 0, 5, 1, 2])  # new token 2 is old cube 0, ...
+    moved = np.stack([permute_objects(s, cube_order, np.arange(MAX_SLOTS)) for s in states])
+    moved_actions = np.array([_relist_action(a, cube_order, np.arange(MAX_SLOTS)) for a in actions])
+    with torch.no_grad():
+        again = _logits(model, moved, moved_actions)
+    for a in padded_table(3):
+        torch.testing.assert_close(again[:, _relist_action(int(a), cube_order, np.arange(MAX_SLOTS))], logits[:, a],
+                                   atol=1e-5, rtol=1e-4)
+
+
+def test_a_scene_never_attends_to_its_padding_tokens():
+    states, actions = _episode("sort", 3, 4, seed=5)
+    model = _model()
+    with torch.no_grad():
+        clean = _logits(model, states, actions)
+    padding = [1 + i for i in range(3, MAX_CUBES)] + [1 + MAX_CUBES + k for k in range(3, MAX_SLOTS)]  # token positions
+
+    def scramble(module, args):  # whatever the padding tokens hold entering the set encoder
+        x, mask = args
+        x = x.clone()
+        x[:, padding] = 100 * torch.randn_like(x[:, padding])
+        return x, mask
+
+    handle = model.set_blocks[0].register_forward_pre_hook(scramble)
+    try:
+        with torch.no_grad():
+            scrambled = _logits(model, states, actions)
+    finally:
+        handle.remove()
+    torch.testing.assert_close(scrambled, clean)
+
+
+def test_the_future_never_changes_a_decision():
+    states, actions = _episode("sort", 4, 6, seed=3)
+    model = _model()
+    changed_states, changed_actions = states.copy(), actions.copy()
+    changed_states[4:] = _episode("sort", 4, 6, seed=9)[0][4:]
+    changed_actions[3:] = PUT_DOWN_INDEX  # a_3 is step 4's previous action: it may change step 4 on
+    with torch.no_grad():
+        a, b = _logits(model, states, actions), _logits(model, changed_states, changed_actions)
+    torch.testing.assert_close(a[:4], b[:4])
+    assert not torch.allclose(a[4:], b[4:])
+
+
+def test_packed_episodes_compute_what_they_compute_alone():
+    first, second = _episode("stack", 4, 4, seed=1), _episode("sort", 5, 3, seed=2)
+    model = _model()
+    with torch.no_grad():
+        alone = [_logits(model, *first), _logits(model, *second)]
+        states = torch.tensor(np.concatenate([first[0], second[0]]))[None]
+        actions = torch.tensor(np.concatenate([first[1], second[1]]))[None]
+        timesteps = torch.tensor([0, 1, 2, 3, 0, 1, 2])[None]
+        segments = torch.tensor([0, 0, 0, 0, 1, 1, 1])[None]
+        packed = model(states, actions, timesteps, torch.ones(1, 7, dtype=torch.bool), segments=segments)[0]
+    torch.testing.assert_close(packed[:4], alone[0], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(packed[4:], alone[1], atol=1e-5, rtol=1e-4)
+
+
+def test_one_checkpoint_acts_in_scenes_of_every_size():
+    model = _model()
+    buffer = io.BytesIO()
+    torch.save({"config": model.cfg.to_dict(), "model": model.state_dict()}, buffer)
+    buffer.seek(0)
+    saved = torch.load(buffer, weights_only=True)
+    loaded = ObjectDT(ObjectModelConfig(**saved["config"])).eval()
+    loaded.load_state_dict(saved["model"])
+    for task, sizes in (("stack", (3, 4, 5, 6)), ("sort", (3, 4, 5))):
+        for n in sizes:
+            states, actions = _episode(task, n, 3, seed=n)
+            with torch.no_grad():
+                a, b = _logits(model, states, actions), _logits(loaded, states, actions)
+            torch.testing.assert_close(a, b)
+            assert torch.isfinite(a[:, padded_table(n)]).all()
+            choice = int(a[-1].argmax())
+            assert 0 <= from_padded(choice, n) < 3 * n + 1  # always an action of this scene
