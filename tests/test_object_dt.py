@@ -191,3 +191,46 @@ def test_one_checkpoint_acts_in_scenes_of_every_size():
             assert torch.isfinite(a[:, padded_table(n)]).all()
             choice = int(a[-1].argmax())
             assert 0 <= from_padded(choice, n) < 3 * n + 1  # always an action of this scene
+
+
+def _macro_episode(task: str, n: int, actions, seed: int):
+    """A MacroEpisode of the symbolic model playing ``actions`` (the scene's own indices; None:
+    the optimal plan) from the scene of ``seed``, object layout."""
+    from policies.core.symbolic_backend import SymbolicPrimitiveController
+    from policies.data.dataset import MacroEpisode
+
+    spec = get_task(task, num_cubes=n, state_layout="objects")
+    controller = SymbolicPrimitiveController(spec)
+    states = [controller.reset(seed=seed)]
+    actions = spec.optimal_plan(states[0]) if actions is None else actions
+    for a in actions:
+        controller.execute(a)
+        states.append(controller.abstract_state())
+    m = len(actions)
+    success = spec.is_success(states[-1])
+    rewards = np.zeros(m, np.float32)
+    rewards[-1] = float(success)
+    return MacroEpisode(task, spec.task_id, np.stack(states).astype(np.float32), np.array(actions), np.full(m, 40),
+                        rewards, np.ones(m, bool), "expert" if success else "random", success,
+                        spec.optimal_plan_length(states[0]), seed, "symbolic")
+
+
+@pytest.mark.parametrize("task,n", [("stack", 4), ("sort", 5)])
+def test_relabelling_and_detours_in_the_object_layout(task, n):
+    from policies.core.tasks import goal_of, symbolic_goal_reached, symbolic_state
+    from policies.data.sequences import DataDistances, PlanLengths, detours, hindsight
+
+    expert = _macro_episode(task, n, None, seed=11)
+    assert expert.success and len(expert.actions) == expert.optimal_plan_length
+    np.testing.assert_array_equal(detours(expert.states, PlanLengths()), 0)  # every step on a shortest path
+    data = DataDistances([expert])
+    assert data(expert.states[0]) == expert.optimal_plan_length  # the data show the way it took
+    # a failed episode: cube 0 onto cube 1, then cube 2 picked and put down: relabelled with what it reached
+    failed = _macro_episode(task, n, [0, n + 1, 2, 3 * n], seed=11)
+    assert not failed.success
+    new = hindsight(failed)
+    assert new is not None and new.success and len(new.actions) == 2  # cut where cube 0 first lies on cube 1
+    goal = goal_of(new.states[-1])
+    assert symbolic_goal_reached(symbolic_state(new.states[-1]), goal)
+    assert all((goal_of(s) == goal).all() for s in new.states)  # the relabelled goal on every step
+    assert not all(symbolic_goal_reached(symbolic_state(s), goal) for s in new.states[:-1])  # cut where it first holds

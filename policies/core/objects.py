@@ -257,3 +257,20 @@ def permute_objects(state: np.ndarray, cube_order, slot_order=None) -> np.ndarra
         cubes[:, CUBE_FIELDS[field]] = cubes[:, CUBE_FIELDS[field]][:, pointer_order]
     slots = s.slots[slot_order]
     return np.concatenate([s.header, cubes.reshape(-1), slots.reshape(-1)]).astype(np.float32)
+
+
+def with_goal_supports(state: np.ndarray, goal_supports) -> np.ndarray:
+    """``state`` (OBJECT_STATE_DIM,) with each of its cubes' goal replaced by ``goal_supports``
+    ((N,) support codes of its scene; what hindsight relabelling writes)."""
+    out = np.array(state, np.float32)
+    s = split_objects(out)
+    scene = scene_of(s.num_cubes)
+    cubes = out[CUBES_START:SLOTS_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)
+    for i, code in enumerate(goal_supports):
+        kind, pointer = _split_code(scene, int(code), goal=True)
+        cubes[i, CUBE_FIELDS["goal"]] = 0.0
+        cubes[i, CUBE_FIELDS["goal_at"]] = 0.0
+        cubes[i, CUBE_FIELDS["goal"].start + kind] = 1.0
+        if pointer >= 0:
+            cubes[i, CUBE_FIELDS["goal_at"].start + pointer] = 1.0
+    return out

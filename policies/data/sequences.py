@@ -26,8 +26,9 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.objects import OBJECT_STATE_DIM, with_goal_supports
 from policies.core.state import STATE_SLICES
-from policies.core.tasks import TASK_NAMES, SymbolicState, get_task, symbolic_goal_reached, symbolic_state
+from policies.core.tasks import TASK_NAMES, SymbolicState, get_task, goal_of, read_scene, symbolic_goal_reached, symbolic_state
 from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 
 UNREACHABLE_DISTANCE = 8
@@ -35,7 +36,6 @@ UNREACHABLE_DISTANCE = 8
 MAX_DETOUR = 4.0
 
 _GOAL = STATE_SLICES["goal"]
-_RELABELLED = set(range(g.SUPPORT_TABLE, g.SUPPORT_ANY))  # table, on cube j, in slot k
 
 
 @dataclass
@@ -66,11 +66,16 @@ class Sequences:
 
 
 def achieved_goal(sym: SymbolicState) -> tuple[int, ...]:
-    """The goal an episode ending in ``sym`` achieved (support codes per cube)."""
-    return tuple(s if s in _RELABELLED else g.SUPPORT_ANY for s in sym.supports)
+    """The goal an episode ending in ``sym`` achieved (support codes per cube of its scene: the
+    table, on a cube or in a slot; "any" for a cube held or fallen off)."""
+    scene = sym.scene
+    return tuple(s if scene.table <= s < scene.any else scene.any for s in sym.supports)
 
 
 def with_goal(states: np.ndarray, goal: tuple[int, ...]) -> np.ndarray:
+    """(M, D) ``states`` of either layout with their goal replaced by ``goal`` (support codes)."""
+    if states.shape[1] == OBJECT_STATE_DIM:
+        return np.stack([with_goal_supports(s, goal) for s in states])
     out = states.copy()
     out[:, _GOAL] = np.eye(g.NUM_SUPPORT_CODES, dtype=np.float32)[list(goal)].reshape(-1)
     return out
@@ -101,8 +106,15 @@ PEL_DISTANCES = ("oracle", "data")
 
 
 def _task_and_goal(state: np.ndarray) -> tuple[str, tuple[int, ...]]:
-    return (TASK_NAMES[int(state[STATE_SLICES["task"]].argmax())],
-            tuple(int(c) for c in state[_GOAL].reshape(g.NUM_CUBES, -1).argmax(1)))
+    """(task name, goal support codes) of an abstract state of either layout."""
+    return TASK_NAMES[read_scene(state).task_id], tuple(int(c) for c in goal_of(state))
+
+
+def _task_of(state: np.ndarray):
+    """The task spec that reads ``state``: its task, scene size and layout."""
+    task, goal = _task_and_goal(state)
+    layout = "objects" if np.shape(state) == (OBJECT_STATE_DIM,) else "vector"
+    return get_task(task, num_cubes=len(goal), state_layout=layout)
 
 
 class PlanLengths:
@@ -116,7 +128,7 @@ class PlanLengths:
         task, goal = _task_and_goal(state)
         key = (task, sym, goal)
         if key not in self._cache:
-            n = get_task(task).optimal_plan_length(state)
+            n = _task_of(state).optimal_plan_length(state)
             self._cache[key] = UNREACHABLE_DISTANCE if n is None else n
         return self._cache[key]
 
