@@ -7,17 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from policies.core.macro_actions import POINTER_ACTIONS, PUT_DOWN_INDEX, from_padded, padded_table, to_padded
 from policies.core.objects import MAX_CUBES, MAX_SLOTS, permute_objects
 from policies.core.tasks import get_task
-from policies.models.object_dt import (
-    POINTER_ACTIONS,
-    PUT_DOWN_INDEX,
-    ObjectDT,
-    ObjectModelConfig,
-    from_padded,
-    padded_table,
-    to_padded,
-)
+from policies.models.object_dt import ObjectDT, ObjectModelConfig
 
 
 def _episode(task: str, n: int, steps: int, seed: int = 0):
@@ -212,7 +205,7 @@ def _macro_episode(task: str, n: int, actions, seed: int):
     rewards[-1] = float(success)
     return MacroEpisode(task, spec.task_id, np.stack(states).astype(np.float32), np.array(actions), np.full(m, 40),
                         rewards, np.ones(m, bool), "expert" if success else "random", success,
-                        spec.optimal_plan_length(states[0]), seed, "symbolic")
+                        spec.optimal_plan_length(states[0]), seed, "maniskill")  # (the file format names a simulator)
 
 
 @pytest.mark.parametrize("task,n", [("stack", 4), ("sort", 5)])
@@ -234,3 +227,34 @@ def test_relabelling_and_detours_in_the_object_layout(task, n):
     assert symbolic_goal_reached(symbolic_state(new.states[-1]), goal)
     assert all((goal_of(s) == goal).all() for s in new.states)  # the relabelled goal on every step
     assert not all(symbolic_goal_reached(symbolic_state(s), goal) for s in new.states[:-1])  # cut where it first holds
+
+
+def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path):
+    from policies.core.symbolic_backend import SymbolicPrimitiveController
+    from policies.data.dataset import write_dataset
+    from policies.methods import get_method
+    from policies.methods.checkpoint import load_checkpoint
+    from policies.methods.mtgc_dt import TrainConfig, train
+
+    episodes = [_macro_episode(task, n, None, seed=s) for task, n in (("stack", 3), ("sort", 3), ("stack", 4),
+                                                                       ("sort", 4)) for s in (1, 2)]
+    episodes.append(_macro_episode("stack", 4, [0, 4 + 1, 2, 3 * 4], seed=3))  # a failed one, relabelled
+    data = str(tmp_path / "mixed.h5")
+    write_dataset(data, episodes)
+    cfg = TrainConfig(architecture="objects", embed_dim=16, set_layers=1, layers=1, heads=2, steps=6, batch_size=4)
+    result = train(cfg, str(tmp_path / "run"), data, progress=False)
+    assert result["steps"] == 6 and np.isfinite(result["final_loss"])
+    ckpt = load_checkpoint(str(tmp_path / "run" / "ckpt.pt"))  # weights_only
+    policy = get_method("mtgc_dt").load_policy(ckpt)
+    for task, n in (("stack", 5), ("sort", 5), ("stack", 6), ("stack", 3)):
+        spec = get_task(task, num_cubes=n, state_layout="objects")
+        controller = SymbolicPrimitiveController(spec)
+        state = controller.reset(seed=7)
+        policy.reset()
+        for _ in range(5):  # whatever it chooses is an action of this scene
+            action = policy.act(state)
+            assert 0 <= action < spec.num_actions
+            controller.execute(action)
+            state = controller.abstract_state()
+    with pytest.raises(ValueError, match="variant"):
+        train(TrainConfig(architecture="objects", variant="rtg"), str(tmp_path / "rtg"), data, progress=False)

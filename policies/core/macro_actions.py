@@ -19,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
 from policies.core.geometry import NUM_CUBES
 from policies.core.scene import CUBE_COLOURS
 
@@ -87,3 +89,41 @@ def decode(action, num_cubes: int = NUM_CUBES) -> MacroAction:
     if index != action or not 0 <= index < size:
         raise ValueError(f"macro-action index must be an integer in [0, {size}), got {action!r}")
     return vocabulary(num_cubes)[index]
+
+
+# ---- the padded layout: one action space for scenes of every size --------------------------------
+
+MAX_SCENE_CUBES = 6
+"""The largest scene (``policies.core.objects.MAX_CUBES``)."""
+POINTER_ACTIONS = 3 * MAX_SCENE_CUBES + 1
+"""Actions in the padded layout: pick 0..5, place_on 0..5, place_in 0..5, put_down (what the
+object-centric model scores; a scene of N cubes uses 3N + 1 of them)."""
+PUT_DOWN_INDEX = 3 * MAX_SCENE_CUBES
+_BLOCK_OF = {PICK: 0, PLACE_ON: 1, PLACE_IN: 2}
+
+
+def to_padded(action: int, num_cubes: int) -> int:
+    """The padded index of macro-action ``action`` of a scene of ``num_cubes`` cubes."""
+    a = vocabulary(num_cubes)[action]
+    return PUT_DOWN_INDEX if a.primitive == PUT_DOWN else _BLOCK_OF[a.primitive] * MAX_SCENE_CUBES + a.target
+
+
+def from_padded(index: int, num_cubes: int) -> int:
+    """The scene's own macro-action index of padded index ``index`` (ValueError for an object the
+    scene does not have)."""
+    if index == PUT_DOWN_INDEX:
+        return 3 * num_cubes
+    block, target = divmod(int(index), MAX_SCENE_CUBES)
+    if not 0 <= index < PUT_DOWN_INDEX or target >= num_cubes:
+        raise ValueError(f"padded action {index} names no object of a scene of {num_cubes} cubes")
+    return block * num_cubes + target
+
+
+@lru_cache(maxsize=None)
+def _padded_table(num_cubes: int) -> tuple[int, ...]:
+    return tuple(to_padded(a, num_cubes) for a in range(len(vocabulary(num_cubes))))
+
+
+def padded_table(num_cubes: int) -> np.ndarray:
+    """(3N + 1,) int64: the padded index of each of the scene's macro-actions."""
+    return np.array(_padded_table(num_cubes), np.int64)

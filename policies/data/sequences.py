@@ -20,13 +20,14 @@ must stay where it is). Two distances (``PEL_DISTANCES``):
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.objects import OBJECT_STATE_DIM, with_goal_supports
+from policies.core.macro_actions import padded_table
+from policies.core.objects import OBJECT_STATE_DIM, from_vector, split_objects, with_goal_supports
 from policies.core.state import STATE_SLICES
 from policies.core.tasks import TASK_NAMES, SymbolicState, get_task, goal_of, read_scene, symbolic_goal_reached, symbolic_state
 from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
@@ -234,6 +235,21 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         out.detour[i, :m] = detours(ep.states, plan_lengths)
         out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
     return out
+
+
+def object_sequences(seq: Sequences) -> Sequences:
+    """``seq`` for the object-centric model: states in the object layout (a 66-float 3-cube state
+    converted, ``objects.from_vector``) and actions in the padded layout (``macro_actions.to_padded``,
+    each episode by its own scene size)."""
+    states = seq.states
+    if states.shape[2] != OBJECT_STATE_DIM:
+        states = np.zeros((*seq.states.shape[:2], OBJECT_STATE_DIM), np.float32)
+        states[seq.mask] = np.stack([from_vector(s) for s in seq.states[seq.mask]])
+    actions = np.zeros_like(seq.actions)
+    for i in range(len(seq)):
+        n = split_objects(states[i, 0]).num_cubes
+        actions[i, seq.mask[i]] = padded_table(n)[seq.actions[i, seq.mask[i]]]
+    return replace(seq, states=states, actions=actions)
 
 
 def pack_rows(lengths: np.ndarray, capacity: int) -> list[list[int]]:

@@ -26,13 +26,15 @@ import torch.nn.functional as F
 from policies.checkpoints import shipped
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
-from policies.data.sequences import PEL_DISTANCES, build_sequences
+from policies.data.sequences import PEL_DISTANCES, build_sequences, object_sequences
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
-from policies.models.policy import DTPolicy
+from policies.models.object_dt import ObjectDT, ObjectModelConfig
+from policies.models.policy import greedy_policy
 
 KIND = "mtgc_dt"
+ARCHITECTURES = ("fixed", "objects")
 
 
 @dataclass
@@ -40,6 +42,10 @@ class TrainConfig:
     """Hyperparameters of one MTGC-DT training run (stored in every checkpoint)."""
 
     variant: str = setting("goal_pel", "rtg | goal | goal_pel (the paper's ablations)", choices=VARIANTS)
+    architecture: str = setting("fixed", "fixed (the 66-float 3-cube state, 10 actions: the paper's) or objects "
+                                "(object tokens, a pointer head: scenes of any size; goal variants)",
+                                choices=ARCHITECTURES)
+    set_layers: int = setting(2, "objects: depth of the per-step set encoder", check="positive")
     embed_dim: int = setting(64, check="positive")
     layers: int = setting(3, check="positive")
     heads: int = setting(4, check="positive")
@@ -62,7 +68,10 @@ class TrainConfig:
     seed: int = 0
     device: str = setting("auto", "auto (CUDA when present), cpu or cuda")
 
-    def model_config(self, max_steps: int) -> ModelConfig:
+    def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
+        if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
+            return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
+                                     2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True)
 
@@ -83,8 +92,11 @@ _RESUMABLE = {"steps": 0, "checkpoint_every": 0, "eval_every": 0, "device": ""}
 
 def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> dict[str, torch.Tensor]:
     """{"loss", "bc", "pel"} for one batch."""
-    logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch["rtg"],
-                   batch.get("segments"))
+    if isinstance(model, ObjectDT):
+        logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch.get("segments"))
+    else:
+        logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch["rtg"],
+                       batch.get("segments"))
     mask = batch["mask"]
     bc = F.cross_entropy(logits[mask], batch["actions"][mask])
     pel = path_efficiency_loss(logits, batch["actions"], batch["detour"], mask, cfg.pel_growth)
@@ -119,12 +131,15 @@ def train(
     if os.path.exists(latest) and not resume:
         raise ValueError(f"{latest} exists; pass --resume to continue it or choose another --out")
     dataset_hash = file_sha256(dataset)
+    model_cfg = cfg.model_config(MAX_STEPS)  # an impossible combination fails before the data are read
     seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
                           distance=cfg.pel_distance)
+    if cfg.architecture == "objects":
+        seq = object_sequences(seq)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    model = MTGCDT(cfg.model_config(MAX_STEPS)).to(device)
+    model = (ObjectDT if cfg.architecture == "objects" else MTGCDT)(model_cfg).to(device)
     optim = make_optimizer(model, cfg)
     schedule = torch.optim.lr_scheduler.LambdaLR(optim, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)))
     step, history = 0, []
@@ -193,17 +208,19 @@ def train(
             "tokens_per_second": tokens / max(seconds - eval_seconds, 1e-9)}
 
 
-def model_from_checkpoint(ckpt: dict, path: str = "checkpoint", device: str = "cpu") -> MTGCDT:
-    """The MTGC-DT model (in eval mode) of a loaded checkpoint dict (``path`` for messages)."""
+def model_from_checkpoint(ckpt: dict, path: str = "checkpoint", device: str = "cpu") -> "MTGCDT | ObjectDT":
+    """The MTGC-DT model (in eval mode; fixed or object-centric) of a loaded checkpoint dict
+    (``path`` for messages)."""
     try:
-        model = MTGCDT(ModelConfig(**ckpt["meta"]["model_config"]))
+        saved = ckpt["meta"]["model_config"]
+        model = ObjectDT(ObjectModelConfig(**saved)) if "set_layers" in saved else MTGCDT(ModelConfig(**saved))
         model.load_state_dict(ckpt["model"])
     except (KeyError, RuntimeError, TypeError) as exc:
         raise ValueError(f"{path}: not an MTGC-DT checkpoint ({str(exc).splitlines()[0]})") from None
     return model.to(device).eval()
 
 
-def load_policy_model(path: str, device: str = "cpu") -> tuple[MTGCDT, dict]:
+def load_policy_model(path: str, device: str = "cpu") -> "tuple[MTGCDT | ObjectDT, dict]":
     """A trained model (in eval mode) and its checkpoint dict."""
     ckpt = load_checkpoint(path, device)
     return model_from_checkpoint(ckpt, path, device), ckpt
@@ -215,13 +232,14 @@ SHIPPED_CHECKPOINT = shipped("mtgc_dt_goal_pel.pt")
 
 def _describe(cfg: dict) -> str:
     """A checkpoint's config in words (settings it predates read as TrainConfig's defaults)."""
+    objects = "object tokens, " if cfg.get("architecture", "fixed") == "objects" else ""
     if cfg.get("variant") != "goal_pel":
-        return f"{cfg['steps']} steps"
+        return f"{objects}{cfg['steps']} steps"
     default = TrainConfig()
-    return (f"{cfg['steps']} steps, PEL {cfg.get('pel_coef', default.pel_coef):g} growth "
+    return (f"{objects}{cfg['steps']} steps, PEL {cfg.get('pel_coef', default.pel_coef):g} growth "
             f"{cfg.get('pel_growth', default.pel_growth):g} ({cfg.get('pel_distance', default.pel_distance)} distance)")
 
 
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,
-                         load_policy=lambda ckpt: DTPolicy(model_from_checkpoint(ckpt)),
+                         load_policy=lambda ckpt: greedy_policy(model_from_checkpoint(ckpt)),
                          describe_config=_describe))

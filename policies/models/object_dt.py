@@ -16,10 +16,10 @@ on the object it targeted. So relisting the objects relists the outputs and noth
 
 The context (task embedding plus a goal embedding: the masked mean over the scene's cubes of each
 cube's goal kind and goal target) is added to every token of both encoders, as the paper adds
-task and goal to every token. The action logits come in the *padded* layout (``POINTER_ACTIONS``
-= 3 ``MAX_CUBES`` + 1): pick 0..5, place_on 0..5, place_in 0..5, put_down;
-``to_padded`` / ``from_padded`` map a scene's own vocabulary (``macro_actions.vocabulary(N)``)
-to it and back. The weights do not depend on N: one checkpoint serves every scene size.
+task and goal to every token. The action logits come in the *padded* layout
+(``macro_actions.POINTER_ACTIONS`` = 3 ``MAX_CUBES`` + 1): pick 0..5, place_on 0..5, place_in
+0..5, put_down; ``macro_actions.to_padded`` / ``from_padded`` map a scene's own vocabulary to it
+and back. The weights do not depend on N: one checkpoint serves every scene size.
 
 Shapes: ``states`` (B, T, OBJECT_STATE_DIM) float32, ``actions`` (B, T) int64 in the padded
 layout (a_t; the model shifts them itself), ``timesteps`` (B, T) int64, ``mask`` (B, T) bool,
@@ -30,11 +30,16 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import torch
 from torch import nn
 
-from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PRIMITIVES, PUT_DOWN, vocabulary
+from policies.core.macro_actions import (
+    MAX_SCENE_CUBES,
+    PLACE_IN,
+    PRIMITIVES,
+    PUT_DOWN,
+    PUT_DOWN_INDEX,
+)
 from policies.core.objects import (
     CUBE_FIELDS,
     CUBE_TOKEN_DIM,
@@ -51,37 +56,14 @@ from policies.core.objects import (
 from policies.models.mtgc_dt import Block, packed_causal_mask, padded_causal_mask, right_padded
 
 OBJECT_VARIANTS = ("goal", "goal_pel")
-POINTER_ACTIONS = 3 * MAX_CUBES + 1
-PUT_DOWN_INDEX = 3 * MAX_CUBES
 START = len(PRIMITIVES)
 """The previous-action primitive before an episode's first step."""
-_BLOCK_OF = {PICK: 0, PLACE_ON: 1, PLACE_IN: 2}
+PLACE_IN_BLOCK = PRIMITIVES.index(PLACE_IN)
+assert MAX_SCENE_CUBES == MAX_CUBES == MAX_SLOTS  # the padded layout's blocks are the token lists
 _TOKENS = 1 + MAX_CUBES + MAX_SLOTS  # header, cubes, slots
 _OWN_CUBE = (CUBE_FIELDS["pose"], CUBE_FIELDS["support"], CUBE_FIELDS["goal"])
 OWN_CUBE_DIM = sum(f.stop - f.start for f in _OWN_CUBE) + 3  # + the cube's position relative to the TCP
 OWN_SLOT_DIM = 2 + 2 + 1  # centre, centre relative to the TCP, has a container
-
-
-def to_padded(action: int, num_cubes: int) -> int:
-    """The padded index of macro-action ``action`` of a scene of ``num_cubes`` cubes."""
-    a = vocabulary(num_cubes)[action]
-    return PUT_DOWN_INDEX if a.primitive == PUT_DOWN else _BLOCK_OF[a.primitive] * MAX_CUBES + a.target
-
-
-def from_padded(index: int, num_cubes: int) -> int:
-    """The scene's own macro-action index of padded index ``index`` (ValueError for a padded
-    object the scene does not have)."""
-    if index == PUT_DOWN_INDEX:
-        return 3 * num_cubes
-    block, target = divmod(int(index), MAX_CUBES)
-    if not 0 <= index < PUT_DOWN_INDEX or target >= num_cubes:
-        raise ValueError(f"padded action {index} names no object of a scene of {num_cubes} cubes")
-    return block * num_cubes + target
-
-
-def padded_table(num_cubes: int) -> np.ndarray:
-    """(3N + 1,) int64: the padded index of each of the scene's macro-actions."""
-    return np.array([to_padded(a, num_cubes) for a in range(3 * num_cubes + 1)], np.int64)
 
 
 @dataclass
@@ -113,6 +95,11 @@ class ObjectModelConfig:
             raise ValueError(f"variant must be one of {OBJECT_VARIANTS}, got {self.variant!r}")
         if self.embed_dim % self.heads:
             raise ValueError(f"embed_dim {self.embed_dim} is not divisible by heads {self.heads}")
+
+    @property
+    def tokens_per_step(self) -> int:
+        """Tokens per macro step the set encoder reads (header, cubes, slots: padding included)."""
+        return _TOKENS
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -186,7 +173,7 @@ class ObjectDT(nn.Module):
         target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype)
         on_object = ~start & (prev != PUT_DOWN_INDEX)
         block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES
-        pointer = torch.where(block == _BLOCK_OF[PLACE_IN], MAX_CUBES + index, index)
+        pointer = torch.where(block == PLACE_IN_BLOCK, MAX_CUBES + index, index)
         target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
         obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)

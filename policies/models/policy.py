@@ -16,7 +16,11 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from policies.core.macro_actions import padded_table
+from policies.core.objects import from_vector, split_objects
+from policies.core.state import STATE_DIM
 from policies.models.mtgc_dt import MTGCDT
+from policies.models.object_dt import ObjectDT
 
 
 class MacroPolicy(Protocol):
@@ -73,6 +77,43 @@ class DTPolicy(_Selection):
         return action
 
 
+class ObjectDTPolicy(_Selection):
+    """The object-centric MTGC-DT's policy over the episode so far, in a scene of any size: it
+    reads object-centric states (a 66-float 3-cube state is converted, so it also acts in the
+    fixed tasks), scores the padded actions and chooses among those the scene has; ``act``
+    returns the scene's own macro-action index."""
+
+    def __init__(self, model: ObjectDT, device: str = "cpu", temperature: float = 0.0):
+        self.model = model.eval()
+        self.device = torch.device(device)
+        self.temperature = temperature
+        self.reset()
+
+    def reset(self) -> None:
+        self.states: list[np.ndarray] = []
+        self.actions: list[int] = []  # padded layout
+
+    @torch.no_grad()
+    def act(self, state: np.ndarray) -> int:
+        state = np.asarray(state, dtype=np.float32)
+        if state.shape == (STATE_DIM,):
+            state = from_vector(state)
+        n = split_objects(state).num_cubes
+        self.states.append(state)
+        limit = self.model.cfg.max_steps
+        if len(self.states) > limit:
+            self.states, self.actions = self.states[-limit:], self.actions[-limit + 1:]
+        t = len(self.states)
+        states = torch.as_tensor(np.stack(self.states), device=self.device)[None]
+        actions = torch.as_tensor(self.actions + [0], dtype=torch.long, device=self.device)[None]
+        timesteps = torch.arange(t, device=self.device)[None]
+        logits = self.model(states, actions, timesteps, torch.ones(1, t, dtype=torch.bool, device=self.device))[0, -1]
+        table = padded_table(n)
+        action = self.choose(logits[torch.as_tensor(table, device=self.device)])  # the scene's own index
+        self.actions.append(int(table[action]))
+        return action
+
+
 class GreedyStatePolicy(_Selection):
     """Memoryless policy over a network from (B, STATE_DIM) states to (B, A) scores (BC logits,
     HAC Q-values): ``act(state)`` = the highest-scoring macro-action (greedy at temperature 0)."""
@@ -93,6 +134,8 @@ def greedy_policy(model: torch.nn.Module) -> MacroPolicy:
     """The greedy policy of a network: MTGC-DT over its history, anything else memoryless."""
     if isinstance(model, MTGCDT):
         return DTPolicy(model, device=str(next(model.parameters()).device))
+    if isinstance(model, ObjectDT):
+        return ObjectDTPolicy(model, device=str(next(model.parameters()).device))
     return GreedyStatePolicy(model)
 
 
