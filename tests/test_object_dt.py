@@ -153,6 +153,19 @@ def test_the_future_never_changes_a_decision():
     assert not torch.allclose(a[4:], b[4:])
 
 
+def test_without_history_a_decision_reads_its_own_state_only():
+    states, actions = _episode("stack", 4, 5, seed=3)
+    torch.manual_seed(0)
+    model = ObjectDT(ObjectModelConfig(embed_dim=32, set_layers=1, heads=2, dropout=0.0, history=False)).eval()
+    other_states, other_actions = _episode("stack", 4, 5, seed=8)
+    other_states[-1], other_actions[-1] = states[-1], actions[-1]  # another past, the same last state
+    with torch.no_grad():
+        a, b = _logits(model, states, actions), _logits(model, other_states, other_actions)
+    torch.testing.assert_close(a[-1], b[-1])
+    assert not torch.allclose(a[0], b[0])
+    assert not model.blocks  # no Transformer over time
+
+
 def test_packed_episodes_compute_what_they_compute_alone():
     first, second = _episode("stack", 4, 4, seed=1), _episode("sort", 5, 3, seed=2)
     model = _model()

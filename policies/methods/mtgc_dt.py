@@ -46,6 +46,8 @@ class TrainConfig:
                                 "(object tokens, a pointer head: scenes of any size; goal variants)",
                                 choices=ARCHITECTURES)
     set_layers: int = setting(2, "objects: depth of the per-step set encoder", check="positive")
+    history: bool = setting(True, "objects: the causal Transformer over the episode (off: each decision sees its "
+                            "own state only, the memoryless baseline)")
     embed_dim: int = setting(64, check="positive")
     layers: int = setting(3, check="positive")
     heads: int = setting(4, check="positive")
@@ -71,7 +73,8 @@ class TrainConfig:
     def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
-                                     2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding)
+                                     2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
+                                     self.history)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True)
 

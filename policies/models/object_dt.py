@@ -11,6 +11,7 @@ on the object it targeted. So relisting the objects relists the outputs and noth
 
     step t:   [header, cube_0 .. cube_5, slot_0 .. slot_5] --set encoder (masked, no order)--> o_t
     episode:  summary_t = o_t[header] + time_t + context   --causal Transformer over t--> z_t
+              (``history=False``: z_t = o_t[header] + context, each decision from its own state)
     logits:   pick(i), place_on(i) = MLP([z_t, o_t[cube i]]);  place_in(k) = MLP([z_t, o_t[slot k]]);
               put_down = Linear(z_t);  absent objects -inf
 
@@ -89,6 +90,9 @@ class ObjectModelConfig:
     dropout: float = 0.1
     attention_dropout: float = 0.0
     task_embedding: bool = True
+    history: bool = True
+    """False: no causal Transformer over time, no previous action, no timestep: each decision sees
+    its own state only (the memoryless baseline: is the Transformer over time needed?)."""
 
     def __post_init__(self):
         if self.variant not in OBJECT_VARIANTS:
@@ -131,7 +135,7 @@ class ObjectDT(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
         self.set_blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.set_layers))
         self.ln_set = nn.LayerNorm(d)
-        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers))
+        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers if cfg.history else 0))
         self.ln_f = nn.LayerNorm(d)
         self.object_head = _mlp(2 * d, d, 3)  # pick, place_on (cube tokens); place_in (slot tokens)
         self.put_down_head = nn.Linear(d, 1)
@@ -194,22 +198,26 @@ class ObjectDT(nn.Module):
         if t > self.cfg.max_steps and segments is None:
             raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
         prev = torch.full_like(actions, -1)
-        prev[:, 1:] = actions[:, :-1]
-        prev = prev.masked_fill(~mask | (timesteps == 0), -1)
+        if self.cfg.history:
+            prev[:, 1:] = actions[:, :-1]
+            prev = prev.masked_fill(~mask | (timesteps == 0), -1)
         tokens, present, context = self._tokens(states, prev)
         x = self.drop(tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
         set_mask = present.reshape(b * t, 1, 1, _TOKENS)  # attend to the scene's tokens only (header always)
         for block in self.set_blocks:
             x = block(x, set_mask)
         objects = self.ln_set(x).view(b, t, _TOKENS, -1)
-        summary = objects[:, :, 0] + self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1)) + context
-        z = self.drop(summary)
-        if segments is not None:
-            attn_mask = packed_causal_mask(mask, segments, 1)
+        if self.cfg.history:
+            summary = objects[:, :, 0] + self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1)) + context
+            z = self.drop(summary)
+            if segments is not None:
+                attn_mask = packed_causal_mask(mask, segments, 1)
+            else:
+                attn_mask = None if right_padded(mask) else padded_causal_mask(mask, 1)
+            for block in self.blocks:
+                z = block(z, attn_mask)
         else:
-            attn_mask = None if right_padded(mask) else padded_causal_mask(mask, 1)
-        for block in self.blocks:
-            z = block(z, attn_mask)
+            z = objects[:, :, 0] + context
         z = self.ln_f(z)  # (B, T, d)
         pair = torch.cat([z.unsqueeze(-2).expand(-1, -1, _TOKENS - 1, -1), objects[:, :, 1:]], -1)
         scores = self.object_head(pair)  # (B, T, POINTER_SIZE, 3)
