@@ -271,3 +271,28 @@ def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path)
             state = controller.abstract_state()
     with pytest.raises(ValueError, match="variant"):
         train(TrainConfig(architecture="objects", variant="rtg"), str(tmp_path / "rtg"), data, progress=False)
+
+
+def test_the_policy_step_by_step_decides_what_the_whole_history_decides():
+    from policies.core.symbolic_backend import SymbolicPrimitiveController
+    from policies.models.policy import ObjectDTPolicy
+
+    model = _model(seed=4)
+    spec = get_task("sort", num_cubes=4, state_layout="objects")
+    controller = SymbolicPrimitiveController(spec)
+    state = controller.reset(seed=2)
+    policy = ObjectDTPolicy(model)
+    policy.seed_episode(0)
+    policy.temperature = 1.0  # sampled: the walk visits several actions
+    states, chosen, scores = [], [], []
+    for _ in range(8):
+        states.append(state)
+        chosen.append(policy.act(state))
+        scores.append(policy.last_scores)
+        controller.execute(chosen[-1])
+        state = controller.abstract_state()
+    table = padded_table(4)
+    with torch.no_grad():
+        logits = _logits(model, np.stack(states), table[chosen])
+    torch.testing.assert_close(torch.stack(scores), logits[:, table], atol=1e-5, rtol=1e-4)  # the cache changes nothing
+    assert len(set(chosen)) > 1

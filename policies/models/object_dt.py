@@ -192,21 +192,24 @@ class ObjectDT(nn.Module):
             context = context + self.task_embed(header[..., HEADER_FIELDS["task"]])
         return tokens, present, context
 
-    def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
-                segments: torch.Tensor | None = None) -> torch.Tensor:
+    def encode_steps(self, states: torch.Tensor, prev: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The per-step half: every step's set encoding, independent of the other steps.
+        ``states`` (B, T, OBJECT_STATE_DIM), ``prev`` (B, T) the previous action (padded layout, -1
+        at an episode start). Returns {"objects" (B, T, 13, d), "present" (B, T, 13) bool,
+        "context" (B, T, d)}: what ``decide`` reads (a policy caches it step by step)."""
         b, t, _ = states.shape
-        if t > self.cfg.max_steps and segments is None:
-            raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
-        prev = torch.full_like(actions, -1)
-        if self.cfg.history:
-            prev[:, 1:] = actions[:, :-1]
-            prev = prev.masked_fill(~mask | (timesteps == 0), -1)
         tokens, present, context = self._tokens(states, prev)
         x = self.drop(tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
         set_mask = present.reshape(b * t, 1, 1, _TOKENS)  # attend to the scene's tokens only (header always)
         for block in self.set_blocks:
             x = block(x, set_mask)
-        objects = self.ln_set(x).view(b, t, _TOKENS, -1)
+        return {"objects": self.ln_set(x).view(b, t, _TOKENS, -1), "present": present, "context": context}
+
+    def decide(self, steps: dict[str, torch.Tensor], timesteps: torch.Tensor, mask: torch.Tensor,
+               segments: torch.Tensor | None = None, last_only: bool = False) -> torch.Tensor:
+        """The episode half: the causal Transformer over ``encode_steps``' summaries and the pointer
+        head; (B, T, POINTER_ACTIONS) logits, or (B, POINTER_ACTIONS) of the last step only."""
+        objects, present, context = steps["objects"], steps["present"], steps["context"]
         if self.cfg.history:
             summary = objects[:, :, 0] + self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1)) + context
             z = self.drop(summary)
@@ -218,12 +221,26 @@ class ObjectDT(nn.Module):
                 z = block(z, attn_mask)
         else:
             z = objects[:, :, 0] + context
+        if last_only:
+            z, objects, present = z[:, -1:], objects[:, -1:], present[:, -1:]
         z = self.ln_f(z)  # (B, T, d)
         pair = torch.cat([z.unsqueeze(-2).expand(-1, -1, _TOKENS - 1, -1), objects[:, :, 1:]], -1)
         scores = self.object_head(pair)  # (B, T, POINTER_SIZE, 3)
         cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
-        return logits.masked_fill(~available(present[..., 1:]), float("-inf"))
+        logits = logits.masked_fill(~available(present[..., 1:]), float("-inf"))
+        return logits[:, 0] if last_only else logits
+
+    def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
+                segments: torch.Tensor | None = None) -> torch.Tensor:
+        t = states.shape[1]
+        if t > self.cfg.max_steps and segments is None:
+            raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
+        prev = torch.full_like(actions, -1)
+        if self.cfg.history:
+            prev[:, 1:] = actions[:, :-1]
+            prev = prev.masked_fill(~mask | (timesteps == 0), -1)
+        return self.decide(self.encode_steps(states, prev), timesteps, mask, segments)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

@@ -81,7 +81,9 @@ class ObjectDTPolicy(_Selection):
     """The object-centric MTGC-DT's policy over the episode so far, in a scene of any size: it
     reads object-centric states (a 66-float 3-cube state is converted, so it also acts in the
     fixed tasks), scores the padded actions and chooses among those the scene has; ``act``
-    returns the scene's own macro-action index."""
+    returns the scene's own macro-action index. Each step's set encoding is computed once and
+    kept (``ObjectDT.encode_steps``), so a decision encodes one new step and runs the small
+    Transformer over time: what it would compute from the whole history at once."""
 
     def __init__(self, model: ObjectDT, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
@@ -90,8 +92,8 @@ class ObjectDTPolicy(_Selection):
         self.reset()
 
     def reset(self) -> None:
-        self.states: list[np.ndarray] = []
-        self.actions: list[int] = []  # padded layout
+        self.steps: list[dict[str, torch.Tensor]] = []  # per step: encode_steps' output for it
+        self.last_action = -1  # padded layout; -1: the episode's start
 
     @torch.no_grad()
     def act(self, state: np.ndarray) -> int:
@@ -99,18 +101,18 @@ class ObjectDTPolicy(_Selection):
         if state.shape == (STATE_DIM,):
             state = from_vector(state)
         n = split_objects(state).num_cubes
-        self.states.append(state)
-        limit = self.model.cfg.max_steps
-        if len(self.states) > limit:
-            self.states, self.actions = self.states[-limit:], self.actions[-limit + 1:]
-        t = len(self.states)
-        states = torch.as_tensor(np.stack(self.states), device=self.device)[None]
-        actions = torch.as_tensor(self.actions + [0], dtype=torch.long, device=self.device)[None]
+        prev = torch.tensor([[self.last_action]], device=self.device)
+        self.steps.append(self.model.encode_steps(torch.as_tensor(state, device=self.device)[None, None], prev))
+        self.steps = self.steps[-self.model.cfg.max_steps:]
+        t = len(self.steps)
+        steps = {k: torch.cat([s[k] for s in self.steps], 1) for k in self.steps[0]}
         timesteps = torch.arange(t, device=self.device)[None]
-        logits = self.model(states, actions, timesteps, torch.ones(1, t, dtype=torch.bool, device=self.device))[0, -1]
+        logits = self.model.decide(steps, timesteps, torch.ones(1, t, dtype=torch.bool, device=self.device),
+                                   last_only=True)[0]
         table = padded_table(n)
-        action = self.choose(logits[torch.as_tensor(table, device=self.device)])  # the scene's own index
-        self.actions.append(int(table[action]))
+        self.last_scores = logits[torch.as_tensor(table, device=self.device)]  # (3N + 1,) the scene's actions
+        action = self.choose(self.last_scores)  # the scene's own index
+        self.last_action = int(table[action])
         return action
 
 
