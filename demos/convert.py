@@ -19,7 +19,7 @@ import json
 import os
 import sys
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
@@ -30,6 +30,7 @@ from demos.native import DATASET, NATIVE_SUFFIX, DemoFileError, merge, open_demo
 from demos.summary import format_collect
 from policies.core.arguments import positive_int
 from policies.core.executor import Workers, add_executor_arguments, executor_from_args
+from policies.core.objects import from_vector
 from policies.core.tasks import task_size_kwargs
 from policies.data.dataset import QUALITIES, write_dataset
 
@@ -47,14 +48,22 @@ class DatasetReport:
         return asdict(self)
 
 
-def to_dataset(paths: Sequence[str], out: str, task: Optional[str] = None, overwrite: bool = False) -> DatasetReport:
+def to_dataset(paths: Sequence[str], out: str, task: Optional[str] = None, overwrite: bool = False,
+               layout: Optional[str] = None) -> DatasetReport:
     """(a) Write the macro-level episodes of ``paths`` (native files or datasets, any mix) as one
-    training dataset ``out``; with ``task``, every input must hold only that task."""
+    training dataset ``out``; with ``task``, every input must hold only that task. ``layout``
+    "objects": every state in the object-centric layout (3-cube vector states converted), so
+    scenes of several sizes go into one dataset; None: as recorded."""
     refuse_existing(out, overwrite)
     demos = [open_demo(p) for p in paths]  # all inputs are checked before anything is written
     for d in demos:
         require_task(d, task)
     episodes = [e for d in demos for e in d.episodes()]
+    if layout == "objects":
+        episodes = [replace(e, states=np.stack([from_vector(s) for s in e.states])) if e.state_layout == "vector" else e
+                    for e in episodes]
+    elif layout is not None:
+        raise ValueError(f"unknown layout {layout!r}; choose objects (or none: as recorded)")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     write_dataset(out, episodes, sources=[os.path.basename(p) for p in paths])
     return DatasetReport(
@@ -143,6 +152,8 @@ def add_arguments(p: argparse.ArgumentParser, backend_names: Sequence[str] = ("m
     p.add_argument("inputs", nargs="+", help="input files")
     p.add_argument("--out", required=True, help="output file")
     p.add_argument("--task", choices=["stack", "sort"], default=None, help="dataset: require that every input holds this task")
+    p.add_argument("--layout", choices=["objects"], default=None, help="dataset: every state in the object-centric "
+                   "layout (3-cube vector states converted), so scenes of several sizes share one dataset")
     p.add_argument("--to", choices=backend_names, default="robosuite", help="cross: the target simulator")
     p.add_argument("--count", type=positive_int, default=None, help="cross: convert only the first COUNT episodes")
     add_executor_arguments(p, what="cross: simulator processes")
@@ -156,7 +167,7 @@ def add_arguments(p: argparse.ArgumentParser, backend_names: Sequence[str] = ("m
 def run(args: argparse.Namespace) -> int:
     """Carry out the conversion ``args`` name (from :func:`add_arguments`) and print its report."""
     if args.mode == "dataset":
-        r = to_dataset(args.inputs, args.out, task=args.task, overwrite=args.overwrite)
+        r = to_dataset(args.inputs, args.out, task=args.task, overwrite=args.overwrite, layout=args.layout)
         text = (f"wrote {r.out}: {r.episodes} episodes, {r.steps} macro steps, tasks {r.tasks}, "
                 f"qualities {r.qualities}, success {r.success_rate:.1%}")
         _print_report(r, text, args.json)

@@ -199,13 +199,13 @@ def test_one_checkpoint_acts_in_scenes_of_every_size():
             assert 0 <= from_padded(choice, n) < 3 * n + 1  # always an action of this scene
 
 
-def _macro_episode(task: str, n: int, actions, seed: int):
+def _macro_episode(task: str, n: int, actions, seed: int, layout: str = "objects"):
     """A MacroEpisode of the symbolic model playing ``actions`` (the scene's own indices; None:
-    the optimal plan) from the scene of ``seed``, object layout."""
+    the optimal plan) from the scene of ``seed``, in ``layout``."""
     from policies.core.symbolic_backend import SymbolicPrimitiveController
     from policies.data.dataset import MacroEpisode
 
-    spec = get_task(task, num_cubes=n, state_layout="objects")
+    spec = get_task(task, num_cubes=n, state_layout=layout)
     controller = SymbolicPrimitiveController(spec)
     states = [controller.reset(seed=seed)]
     actions = spec.optimal_plan(states[0]) if actions is None else actions
@@ -296,3 +296,24 @@ def test_the_policy_step_by_step_decides_what_the_whole_history_decides():
         logits = _logits(model, np.stack(states), table[chosen])
     torch.testing.assert_close(torch.stack(scores), logits[:, table], atol=1e-5, rtol=1e-4)  # the cache changes nothing
     assert len(set(chosen)) > 1
+
+
+def test_datasets_of_both_layouts_and_several_sizes_convert_into_one(tmp_path):
+    from demos.convert import to_dataset
+    from policies.core.objects import from_vector
+    from policies.data.dataset import DatasetError, load_dataset, write_dataset
+
+    three = [_macro_episode("stack", 3, None, seed=s, layout="vector") for s in (1, 2)]
+    four = [_macro_episode("sort", 4, None, seed=3)]
+    write_dataset(str(tmp_path / "three.h5"), three)
+    write_dataset(str(tmp_path / "four.h5"), four)
+    inputs = [str(tmp_path / "three.h5"), str(tmp_path / "four.h5")]
+    with pytest.raises(DatasetError, match="layouts"):
+        to_dataset(inputs, str(tmp_path / "as_recorded.h5"))
+    report = to_dataset(inputs, str(tmp_path / "mixed.h5"), layout="objects")
+    assert report.episodes == 3 and report.tasks == {"stack": 2, "sort": 1}
+    mixed = load_dataset(str(tmp_path / "mixed.h5")).episodes()
+    assert [e.num_cubes for e in mixed] == [3, 3, 4] and {e.state_layout for e in mixed} == {"objects"}
+    np.testing.assert_array_equal(mixed[0].states, np.stack([from_vector(s) for s in three[0].states]))
+    np.testing.assert_array_equal(mixed[0].actions, three[0].actions)  # each scene keeps its own vocabulary
+    np.testing.assert_array_equal(mixed[2].states, four[0].states)
