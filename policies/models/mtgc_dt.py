@@ -73,10 +73,7 @@ class ModelConfig:
     rtg_sees_goal: bool = False
 
     def __post_init__(self):
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
-        if self.embed_dim % self.heads:
-            raise ValueError(f"embed_dim {self.embed_dim} is not divisible by heads {self.heads}")
+        check_architecture(self, VARIANTS)
 
     @property
     def uses_goal(self) -> bool:
@@ -93,6 +90,14 @@ class ModelConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def check_architecture(cfg, variants: tuple) -> None:
+    """ValueError unless ``cfg.variant`` is one of ``variants`` and the width splits into heads."""
+    if cfg.variant not in variants:
+        raise ValueError(f"variant must be one of {variants}, got {cfg.variant!r}")
+    if cfg.embed_dim % cfg.heads:
+        raise ValueError(f"embed_dim {cfg.embed_dim} is not divisible by heads {cfg.heads}")
 
 
 class CausalSelfAttention(nn.Module):

@@ -54,7 +54,7 @@ from policies.core.objects import (
     SLOT_TOKEN_DIM,
     SLOTS_START,
 )
-from policies.models.mtgc_dt import Block, packed_causal_mask, padded_causal_mask, right_padded
+from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
 OBJECT_VARIANTS = ("goal", "goal_pel")
 START = len(PRIMITIVES)
@@ -95,10 +95,7 @@ class ObjectModelConfig:
     its own state only (the memoryless baseline: is the Transformer over time needed?)."""
 
     def __post_init__(self):
-        if self.variant not in OBJECT_VARIANTS:
-            raise ValueError(f"variant must be one of {OBJECT_VARIANTS}, got {self.variant!r}")
-        if self.embed_dim % self.heads:
-            raise ValueError(f"embed_dim {self.embed_dim} is not divisible by heads {self.heads}")
+        check_architecture(self, OBJECT_VARIANTS)
 
     @property
     def tokens_per_step(self) -> int:
