@@ -296,6 +296,9 @@ def test_the_policy_step_by_step_decides_what_the_whole_history_decides():
         logits = _logits(model, np.stack(states), table[chosen])
     torch.testing.assert_close(torch.stack(scores), logits[:, table], atol=1e-5, rtol=1e-4)  # the cache changes nothing
     assert len(set(chosen)) > 1
+    torch.manual_seed(0)  # past its timestep embedding the policy goes on with the latest steps
+    short = ObjectDTPolicy(ObjectDT(ObjectModelConfig(embed_dim=16, set_layers=1, layers=1, heads=2, max_steps=3)))
+    assert all(0 <= short.act(s) < spec.num_actions for s in states)
 
 
 def test_datasets_of_both_layouts_and_several_sizes_convert_into_one(tmp_path):

@@ -117,6 +117,17 @@ class CausalSelfAttention(nn.Module):
                                            dropout_p=self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(y.transpose(1, 2).reshape(b, n, d)))
 
+    def step(self, x: torch.Tensor, cache: tuple | None) -> tuple[torch.Tensor, tuple]:
+        """One new token ``x`` (B, 1, d) after the ``cache``d keys and values of the tokens
+        before it ((B, H, L, d / H) each, or None): its output and the cache with it added
+        (inference: what ``forward`` gives the last token of the whole sequence)."""
+        b, _, d = x.shape
+        q, k, v = self.qkv(x).view(b, 1, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        if cache is not None:
+            k, v = torch.cat([cache[0], k], 2), torch.cat([cache[1], v], 2)
+        y = F.scaled_dot_product_attention(q, k, v)  # the new token sees every earlier one and itself
+        return self.proj(y.transpose(1, 2).reshape(b, 1, d)), (k, v)
+
 
 class Block(nn.Module):
     """Pre-norm Transformer block."""
@@ -133,6 +144,12 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
         x = x + self.attn(self.ln1(x), attn_mask)
         return x + self.mlp(self.ln2(x))
+
+    def step(self, x: torch.Tensor, cache: tuple | None) -> tuple[torch.Tensor, tuple]:
+        """``forward`` for one new token with the attention's key-value cache (``CausalSelfAttention.step``)."""
+        y, cache = self.attn.step(self.ln1(x), cache)
+        x = x + y
+        return x + self.mlp(self.ln2(x)), cache
 
 
 class MTGCDT(nn.Module):

@@ -219,14 +219,33 @@ class ObjectDT(nn.Module):
         else:
             z = objects[:, :, 0] + context
         if last_only:
-            z, objects, present = z[:, -1:], objects[:, -1:], present[:, -1:]
-        z = self.ln_f(z)  # (B, T, d)
+            return self._head(z[:, -1:], objects[:, -1:], present[:, -1:])[:, 0]
+        return self._head(z, objects, present)
+
+    def _head(self, z: torch.Tensor, objects: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        """The pointer head: (B, T, POINTER_ACTIONS) logits from the time encoder's ``z`` (B, T, d)
+        and the set encoder's ``objects`` (B, T, 13, d), absent objects -inf."""
+        z = self.ln_f(z)
         pair = torch.cat([z.unsqueeze(-2).expand(-1, -1, _TOKENS - 1, -1), objects[:, :, 1:]], -1)
         scores = self.object_head(pair)  # (B, T, POINTER_SIZE, 3)
         cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
-        logits = logits.masked_fill(~available(present[..., 1:]), float("-inf"))
-        return logits[:, 0] if last_only else logits
+        return logits.masked_fill(~available(present[..., 1:]), float("-inf"))
+
+    def decide_next(self, step: dict[str, torch.Tensor], timestep: int, caches: list | None) -> tuple[torch.Tensor, list]:
+        """``decide``'s last-step logits (B, POINTER_ACTIONS) for one new step (``encode_steps``
+        of it, T = 1) at ``timestep`` after the steps whose keys and values ``caches`` holds (one
+        entry per time layer; None at an episode's start); returns them with the updated caches.
+        Inference only (no dropout); the same logits as ``decide`` over the whole history."""
+        objects, present, context = step["objects"], step["present"], step["context"]
+        caches = caches or [None] * len(self.blocks)
+        if self.cfg.history:
+            z = objects[:, :, 0] + self.time_embed.weight[min(timestep, self.cfg.max_steps - 1)] + context
+            for i, block in enumerate(self.blocks):
+                z, caches[i] = block.step(z, caches[i])
+        else:
+            z = objects[:, :, 0] + context
+        return self._head(z, objects, present)[:, 0], caches
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
                 segments: torch.Tensor | None = None) -> torch.Tensor:

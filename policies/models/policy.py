@@ -81,9 +81,9 @@ class ObjectDTPolicy(_Selection):
     """The object-centric MTGC-DT's policy over the episode so far, in a scene of any size: it
     reads object-centric states (a 66-float 3-cube state is converted, so it also acts in the
     fixed tasks), scores the padded actions and chooses among those the scene has; ``act``
-    returns the scene's own macro-action index. Each step's set encoding is computed once and
-    kept (``ObjectDT.encode_steps``), so a decision encodes one new step and runs the small
-    Transformer over time: what it would compute from the whole history at once."""
+    returns the scene's own macro-action index. Each step is encoded once and the Transformer
+    over time keeps its keys and values (``ObjectDT.encode_steps``, ``decide_next``), so a
+    decision costs one step whatever the history's length: what the whole history at once gives."""
 
     def __init__(self, model: ObjectDT, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
@@ -93,6 +93,7 @@ class ObjectDTPolicy(_Selection):
 
     def reset(self) -> None:
         self.steps: list[dict[str, torch.Tensor]] = []  # per step: encode_steps' output for it
+        self.caches: list | None = None  # the time layers' keys and values so far (decide_next)
         self.last_action = -1  # padded layout; -1: the episode's start
 
     @torch.no_grad()
@@ -102,13 +103,17 @@ class ObjectDTPolicy(_Selection):
             state = from_vector(state)
         n = split_objects(state).num_cubes
         prev = torch.tensor([[self.last_action]], device=self.device)
-        self.steps.append(self.model.encode_steps(torch.as_tensor(state, device=self.device)[None, None], prev))
-        self.steps = self.steps[-self.model.cfg.max_steps:]
-        t = len(self.steps)
-        steps = {k: torch.cat([s[k] for s in self.steps], 1) for k in self.steps[0]}
-        timesteps = torch.arange(t, device=self.device)[None]
-        logits = self.model.decide(steps, timesteps, torch.ones(1, t, dtype=torch.bool, device=self.device),
-                                   last_only=True)[0]
+        step = self.model.encode_steps(torch.as_tensor(state, device=self.device)[None, None], prev)
+        self.steps.append(step)
+        if len(self.steps) <= self.model.cfg.max_steps:  # the new step after the cached ones
+            logits, self.caches = self.model.decide_next(step, len(self.steps) - 1, self.caches)
+            logits = logits[0]
+        else:  # past the timestep embedding: the last max_steps steps, renumbered, all again
+            self.steps = self.steps[-self.model.cfg.max_steps:]
+            t = len(self.steps)
+            steps = {k: torch.cat([s[k] for s in self.steps], 1) for k in self.steps[0]}
+            logits = self.model.decide(steps, torch.arange(t, device=self.device)[None],
+                                       torch.ones(1, t, dtype=torch.bool, device=self.device), last_only=True)[0]
         table = padded_table(n)
         self.last_scores = logits[torch.as_tensor(table, device=self.device)]  # (3N + 1,) the scene's actions
         action = self.choose(self.last_scores)  # the scene's own index
