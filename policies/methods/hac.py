@@ -507,4 +507,5 @@ ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_
                          load_policy=hac_policy_from_checkpoint, needs_dataset=False, legacy=BEFORE_OPTIONS,
                          describe_config=lambda cfg: f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
                                                      f"epsilon {cfg['epsilon']}, "
-                                                     f"{cfg.get('updates_per_step', 2)} updates per step"))
+                                                     f"{cfg.get('updates_per_step', 2)} updates per step"
+                                                     + (", the dataset in its buffer" if cfg.get("demos") else "")))
