@@ -22,7 +22,7 @@ from functools import lru_cache
 import numpy as np
 
 from policies.core.geometry import NUM_CUBES
-from policies.core.scene import CUBE_COLOURS
+from policies.core.scene import CUBE_COLOURS, SCENE_SIZES
 
 PICK, PLACE_ON, PLACE_IN, PUT_DOWN = "pick", "place_on", "place_in", "put_down"
 PRIMITIVES = (PICK, PLACE_ON, PLACE_IN, PUT_DOWN)
@@ -93,8 +93,8 @@ def decode(action, num_cubes: int = NUM_CUBES) -> MacroAction:
 
 # ---- the padded layout: one action space for scenes of every size --------------------------------
 
-MAX_SCENE_CUBES = 6
-"""The largest scene (``policies.core.objects.MAX_CUBES``)."""
+MAX_SCENE_CUBES = max(n for sizes in SCENE_SIZES.values() for n in sizes)
+"""The largest scene's cubes (and slots): the padded layout's block size, the object state's token count."""
 POINTER_ACTIONS = 3 * MAX_SCENE_CUBES + 1
 """Actions in the padded layout: pick 0..5, place_on 0..5, place_in 0..5, put_down (what the
 object-centric model scores; a scene of N cubes uses 3N + 1 of them)."""

@@ -34,12 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.macro_actions import MAX_SCENE_CUBES
 from policies.core.scene import CONTAINER_KINDS, CUBE_COLOURS, scene_of
 from policies.core.state import STATE_BOUND, decode_state, encode_state, one_hot
 from policies.core.symbolic import read_symbolic_state
 
-MAX_CUBES = 6
-MAX_SLOTS = 6
+MAX_CUBES = MAX_SLOTS = MAX_SCENE_CUBES  # a scene of N cubes has N slots
 SUPPORT_KINDS = ("table", "cube", "slot", "held", "off")
 GOAL_KINDS = ("table", "cube", "slot", "any")
 POINTER_SIZE = MAX_CUBES + MAX_SLOTS

@@ -35,7 +35,6 @@ import torch
 from torch import nn
 
 from policies.core.macro_actions import (
-    MAX_SCENE_CUBES,
     PLACE_IN,
     PRIMITIVES,
     PUT_DOWN,
@@ -60,7 +59,6 @@ OBJECT_VARIANTS = ("goal", "goal_pel")
 START = len(PRIMITIVES)
 """The previous-action primitive before an episode's first step."""
 PLACE_IN_BLOCK = PRIMITIVES.index(PLACE_IN)
-assert MAX_SCENE_CUBES == MAX_CUBES == MAX_SLOTS  # the padded layout's blocks are the token lists
 _TOKENS = 1 + MAX_CUBES + MAX_SLOTS  # header, cubes, slots
 _OWN_CUBE = (CUBE_FIELDS["pose"], CUBE_FIELDS["support"], CUBE_FIELDS["goal"])
 OWN_CUBE_DIM = sum(f.stop - f.start for f in _OWN_CUBE) + 3  # + the cube's position relative to the TCP
