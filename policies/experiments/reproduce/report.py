@@ -19,7 +19,7 @@ from policies.experiments.reproduce.plan import (
     find_report,
     robustness_points,
 )
-from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS
+from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS, late_rise
 from policies.methods import get_method
 
 
@@ -82,18 +82,14 @@ def _ci(interval: dict, scale: float = 100.0) -> str:
 
 
 def _plateau(run: dict) -> str:
-    """Whether a learning curve (``run["history"]``, both tasks' success) is flat over the last
-    20 % of its budget: its points there, against the best before."""
-    history = [(h["step"], (h["stack_success"] + h["sort_success"]) / 2) for h in run.get("history", [])]
-    if len(history) < 3:
+    """One run's learning curve by the rule every curve of the report is read with
+    (``seeded.late_rise``, ``_rise_verdict``): its last 20 % against the 20 % before."""
+    history = run.get("history", [])
+    rise = late_rise([history])
+    if rise is None:
         return f"{len(history)} points: too few to tell whether it reached its plateau"
-    budget = history[-1][0]
-    last = [v for step, v in history if step >= 0.8 * budget]
-    before = max((v for step, v in history if step < 0.8 * budget), default=0.0)
-    flat = max(last) - min(last) <= 0.05 and max(last) >= before - 0.05
-    return (f"both tasks' success over the last 20 % of the budget {100 * min(last):.0f}-{100 * max(last):.0f} % "
-            f"(best before: {100 * before:.0f} %, {len(history)} points): "
-            f"{'flat, at its plateau' if flat else 'still moving, not at its plateau'}")
+    d = rise["difference"]
+    return f"{100 * d['mean']:+.1f} points over the last 20 % ({len(history)} points): {_rise_verdict(d)}"
 
 
 def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:

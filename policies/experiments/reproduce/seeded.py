@@ -181,6 +181,11 @@ def curve_spec(chosen: RunSpec, seed: int) -> RunSpec:
     return replace(spec, name=f"{spec.name}_curve", curve=True)
 
 
+def both_success(point: dict) -> float:
+    """A learning-curve point's success averaged over the tasks."""
+    return sum(point[f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER)
+
+
 def summarize_curves(histories: list[list[dict]]) -> dict:
     """Per task and over both: the mean success over training seeds with its 95 % bootstrap
     interval at every step all the seeds' curves have. ``histories``: per seed, its curve points
@@ -190,7 +195,7 @@ def summarize_curves(histories: list[list[dict]]) -> dict:
     out: dict = {"steps": steps, "seeds": len(histories)}
     for task in TASK_ORDER:
         out[task] = [seed_interval([a[step][f"{task}_success"] for a in at]).to_dict() for step in steps]
-    out["both"] = [seed_interval([sum(a[step][f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER) for a in at]).to_dict()
+    out["both"] = [seed_interval([both_success(a[step]) for a in at]).to_dict()
                    for step in steps]
     return out
 
@@ -205,7 +210,7 @@ def late_rise(histories: list[list[dict]], window: float = 0.2) -> Optional[dict
         if not history:
             return None
         budget = history[-1]["step"]
-        both = [(h["step"], sum(h[f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER)) for h in history]
+        both = [(h["step"], both_success(h)) for h in history]
         last = [v for step, v in both if step >= (1 - window) * budget]
         prior = [v for step, v in both if (1 - 2 * window) * budget <= step < (1 - window) * budget]
         if not last or not prior:
@@ -290,6 +295,7 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
     best = choose_candidate(collector, candidates)
+    seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name}  # once for both rows
     seeded.setdefault("online_curves", {})
     for row in plan.hac_online_rows:
         specs = [hac_online_spec(best, seed, row) for seed in range(plan.hac_online_seeds)]
@@ -299,7 +305,6 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
                                         ("seeded", TUNE_BACKEND, "symbolic")):
             seeded[table][row] = summarize_contender([collector.evaluate(n, backend, setting) for n in names])
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
-        seeded["tuning"][row] = {"candidates": [c.name for c in candidates], "chosen": best.name}
         seeded["chosen"][row], seeded["runs"][row] = names[0], names
         seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, NONE
         seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
