@@ -27,7 +27,8 @@ def _tiny_plan(tmp_path):
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
                                headroom=("held_out_goals", "failures30"),
-                               curve_contenders=("goal_pel", "bc_relabel", "hac_offline"))
+                               curve_contenders=("goal_pel", "bc_relabel", "hac_offline"), generalization_seeds=1,
+                               generalization_rows=("objects",))
 
 
 @pytest.mark.sim
@@ -47,8 +48,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     r = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False)
     # the data: the base mix and one dataset per robustness point, demonstrations in the native format
-    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_failures30", "maniskill_noise50",
-                                     "maniskill_seen_goals"]
+    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_failures30", "maniskill_n34",
+                                     "maniskill_n34_seen_goals", "maniskill_noise50", "maniskill_seen_goals"]
     assert r["datasets"]["maniskill_expert50"]["expert_share"] == 0.5 and r["datasets"]["maniskill_noise50"]["noise"] == 0.5
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_noise50.h5").exists()
     # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
@@ -129,7 +130,26 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         ("maniskill_goal", "maniskill"), ("maniskill_goal_pel", "maniskill"), ("maniskill_goal_pel", "robosuite"),
         ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_goal_pel_no_task_embedding", "maniskill"),
         ("maniskill_rtg", "maniskill")}
+    # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
+    assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
+    assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size
+    g = r["generalization"]
+    assert list(g["rows"]) == ["objects", "fixed"] and g["rows"]["objects"]["runs"] == ["gen_objects"]
+    assert r["runs"]["gen_objects"]["config"]["architecture"] == "objects"
+    assert r["runs"]["gen_objects"]["dataset"].endswith("maniskill_n34.h5")
+    assert {task: list(cells) for task, cells in g["rows"]["objects"]["cells"].items()} == {
+        "stack": ["3", "4", "5", "6"], "sort": ["3", "4", "5"]}
+    assert g["rows"]["fixed"]["runs"] == seeded["runs"]["goal_pel"] and list(g["rows"]["fixed"]["cells"]["stack"]) == ["3"]
+    six = [e for e in r["evaluations"] if e["run"] == "gen_objects" and e["setting"] == "seeded_n6"]
+    assert [(e["task"], e["key"]["num_cubes"], e["report"]["episodes"]) for e in six] == [("stack", 6, 1)]
+    assert g["planner"]["stack"]["6"]["success_rate"] == 1.0 and g["planner"]["sort"]["5"]["episodes"] == 1
+    assert r["datasets"]["maniskill_n34_seen_goals"]["episodes"] < 8  # some 3-cube goals held out, every 4-cube one kept
+    assert g["held_out"]["runs"] == ["gen_objects_seen_goals"]
+    assert {e["key"]["goals"] for e in r["evaluations"] if e["run"] == "gen_objects_seen_goals"} == {"held_out"}
     text = out.read_text()
+    assert "## Zero-shot to more cubes (ManiSkill, trained on N = 3 and 4)" in text
+    assert "| object-centric MTGC-DT `goal_pel` (ours) | 1 |" in text and "| fixed-size MTGC-DT" in text
+    assert "Held-out goals (N = 3):" in text and "the fixed-size `goal_pel` in the held-out setting" in text
     for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | none |", "| BC | none |",
                  "| MLP + relabelling + PEL, data distance | data distance", "| step-filtered BC | oracle",
                  "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "| HAC online | none |",
@@ -141,7 +161,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
-    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom", "seeded_curves"):
+    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom", "seeded_curves",
+                   "generalization"):
         assert f"figures/{figure}.png" in text
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
@@ -169,6 +190,13 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     text = (tmp_path / "runs" / "COMPARISON.md").read_text()
     assert "| BC | none |" in text and "### Held-out goals" in text and "HAC offline" not in text
     assert (tmp_path / "runs" / "figures" / "comparison_comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
+    # dthrl generalize: the same from the cache as well
+    from policies.experiments.reproduce.pipeline import run_generalization_report
+
+    alone = run_generalization_report(str(tmp_path / "runs" / "GENERALIZATION.md"), str(tmp_path / "runs"), plan,
+                                      robosuite=False, progress=False)
+    assert alone["generalization"] == json.loads(json.dumps(r["generalization"]))
+    assert "| planner (upper bound) |" in (tmp_path / "runs" / "GENERALIZATION.md").read_text()
     with pytest.raises(ValueError, match="unknown contenders"):
         run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
     # ... but other evaluation settings are not served from the cache
@@ -255,3 +283,32 @@ def test_eval_writes_videos_of_the_evaluated_episodes(tmp_path, capsys):
     reader = imageio.get_reader(str(videos[0]))
     frames = reader.count_frames()
     assert frames > 20 and reader.get_data(0).shape == (512, 512, 3)
+
+
+def test_generalization_report_says_which_targets_are_met(tmp_path):
+    """The zero-shot targets are read from the first row: success and ratio must both hold; a
+    trained size is worse than the fixed model only when its interval lies below that mean."""
+    from policies.experiments.reproduce.report import generalization_section
+
+    def cell(success, ratio, low=None, high=None):
+        return {"success": {"mean": success, "low": success if low is None else low,
+                            "high": success if high is None else high, "seeds": 5}, "optimal_ratio": ratio}
+
+    stack = {"3": cell(1.0, 1.0), "4": cell(0.7, 1.0, 0.6, 0.8), "5": cell(0.95, 1.1), "6": cell(0.9, 1.2)}
+    sort = {"3": cell(1.0, 1.0), "4": cell(1.0, 1.0), "5": cell(0.85, 1.0)}
+    planner = {t: {str(n): {"success_rate": 1.0} for n in range(3, 7)} for t in ("stack", "sort")}
+    results = {"plan": {"seeded_eval_seeds": 5, "seeded_eval_episodes": 4}, "datasets": {},
+               "generalization": {"dataset": "maniskill_n34", "trained_sizes": [3, 4],
+                                  "sizes": {"stack": [3, 4, 5, 6], "sort": [3, 4, 5]}, "cross_simulator_size": 5,
+                                  "rows": {"objects": {"label": "ours", "runs": ["a"] * 5,
+                                                       "cells": {"stack": stack, "sort": sort}},
+                                           "fixed": {"label": "fixed", "runs": ["b"] * 5,
+                                                     "cells": {"stack": {"3": cell(0.99, 1.0)}, "sort": {"3": cell(0.9, 1.0)}}}},
+                                  "planner": planner, "training": {}}}
+    text = "\n".join(generalization_section(results, str(tmp_path / "R.md"), {}))
+    assert "stack N = 5: 95.0 [95.0, 95.0] % (target ≥ 90 %), macro-step ratio 1.10 (target ≤ 1.15): **met**" in text
+    assert "stack N = 6: 90.0 [90.0, 90.0] % (target ≥ 80 %), macro-step ratio 1.20 (target ≤ 1.15): **not met**" in text
+    assert "sort N = 5: 85.0 [85.0, 85.0] % (target ≥ 90 %), macro-step ratio 1.00 (target ≤ 1.15): **not met**" in text
+    assert "stack N = 4 (trained size): 70.0 [60.0, 80.0] % against the fixed model's 99.0 [99.0, 99.0] % at N = 3: **worse**" in text
+    assert "sort N = 4 (trained size): 100.0 [100.0, 100.0] % against the fixed model's 90.0 [90.0, 90.0] % at N = 3: **not worse**" in text
+    assert "| fixed | 5 | 99.0 [99.0, 99.0] | n/a | n/a | n/a | 90.0 [90.0, 90.0] | n/a | n/a |" in text

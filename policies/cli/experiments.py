@@ -94,6 +94,27 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generalize(args: argparse.Namespace) -> int:
+    import shlex
+    import sys
+
+    from policies.experiments.reproduce.generalization import check_rows
+    from policies.experiments.reproduce.pipeline import run_generalization_report
+
+    plan, runs = _plan(args, ("generalization_seeds", "seeded_eval_seeds", "seeded_eval_episodes", "workers"))
+    if args.rows:
+        plan.generalization_rows = tuple(args.rows.split(","))
+    check_rows(plan.generalization_rows)
+    if args.no_held_out:
+        plan.generalization_held_out = False
+    out = args.out or os.path.join(runs, "GENERALIZATION.md")
+    r = run_generalization_report(out, runs, plan, robosuite=not args.no_robosuite, progress=not args.no_progress,
+                                  command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
+          f"{r['seconds'] / 60:.1f} min)")
+    return 0
+
+
 def _add_hac_online_seeds(p: argparse.ArgumentParser) -> None:
     from policies.experiments.reproduce import ResultsPlan
 
@@ -181,3 +202,23 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", default=None, help="the report (default RUNS/COMPARISON.md; its JSON beside it, its figures in figures/)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_compare)
+
+    from policies.experiments.reproduce.generalization import ROWS
+
+    p = sub.add_parser("generalize", help="only the generalization section of reproduce: the object-centric MTGC-DT "
+                                          "trained on 3 and 4 cubes, evaluated zero-shot on up to 6, with 5 training seeds")
+    p.add_argument("--rows", default=None, help="comma-separated, of " + ",".join(ROWS)
+                   + f" (default {','.join(ResultsPlan().generalization_rows)}); the fixed model and the planner come along")
+    p.add_argument("--generalization-seeds", type=positive_int, default=None, help="training seeds per row (default 5)")
+    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per size, task and seed (5)")
+    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (4)")
+    p.add_argument("--no-robosuite", action="store_true", help="no cross-simulator row")
+    p.add_argument("--no-held-out", action="store_true", help="no held-out-goal row (the first row trained again "
+                   "without the held-out 3-cube goals)")
+    add_executor_arguments(p, local_workers=ResultsPlan().workers)
+    p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
+    p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the datasets of make demos)")
+    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
+    p.add_argument("--out", default=None, help="the report (default RUNS/GENERALIZATION.md; its JSON beside it)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_generalize)

@@ -19,8 +19,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.state import decode_state
-from policies.core.tasks import TASK_NAMES, EpisodeConfig, get_task
+from policies.core.tasks import TASK_NAMES, EpisodeConfig, get_task, goal_of
 from policies.data.dataset import MacroEpisode, load_dataset, write_dataset
 
 GOAL_SPLITS = ("seen", "held_out")
@@ -61,8 +60,11 @@ def goal_split(task: str, goal_supports: Sequence[int]) -> str:
 
 
 def episode_goal_split(ep: MacroEpisode) -> str:
-    """The split of the goal ``ep`` was commanded (its first state's goal block)."""
-    return goal_split(ep.task, decode_state(ep.states[0]).goal_supports)
+    """The split of the goal ``ep`` was commanded (its first state's goal, either layout). The
+    held-out goals are 3-cube scenes' goals: an episode of another size is "seen"."""
+    if ep.num_cubes != g.NUM_CUBES:
+        return "seen"
+    return goal_split(ep.task, goal_of(ep.states[0]))
 
 
 def check_split(goals: Optional[str]) -> None:

@@ -253,3 +253,41 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     return _save_figure(fig, path)
+
+
+def plot_generalization(results: dict, path: str) -> Optional[str]:
+    """Success vs number of cubes, one panel per task: each row of the generalization section
+    (mean over training seeds, the 95 % bootstrap interval as the error bar; the fixed model a
+    point at N = 3), the planner dashed, the trained sizes shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = results.get("generalization") or {}
+    if not g.get("rows"):
+        return None
+    fig, axes = plt.subplots(1, len(TASK_ORDER), figsize=(11, 4), sharey=True)
+    for ax, task in zip(axes, TASK_ORDER):
+        sizes = g["sizes"][task]
+        ax.axvspan(min(g["trained_sizes"]) - 0.5, max(g["trained_sizes"]) + 0.5, color="0.9", label="trained sizes")
+        for j, (key, row) in enumerate(g["rows"].items()):
+            cells = row["cells"][task]
+            xs = [n for n in sizes if str(n) in cells]
+            cis = [cells[str(n)]["success"] for n in xs]
+            ax.errorbar(xs, [100 * c["mean"] for c in cis], capsize=3, marker="os^vD"[j % 5], lw=1.2,
+                        yerr=[[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]],
+                        label=row["label"].replace("MTGC-DT ", "").replace("`", ""))
+        planner = g["planner"][task]
+        ax.plot(sizes, [100 * planner[str(n)]["success_rate"] for n in sizes], "k:", lw=1, label="planner")
+        ax.set_xticks(sizes)
+        ax.set_xlabel("cubes in the scene")
+        ax.set_title(_task_title(task))
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("success (%)")
+    axes[-1].legend(fontsize=7, loc="lower left")
+    seeds = max(len(row["runs"]) for row in g["rows"].values())
+    fig.suptitle(f"Zero-shot to more cubes (ManiSkill, fresh seeds, greedy): mean over {seeds} training seeds, 95 % interval",
+                 fontsize=10)
+    return _save_figure(fig, path)

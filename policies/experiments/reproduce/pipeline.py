@@ -13,17 +13,19 @@ import datetime
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
 from policies.experiments.reproduce.figures import (
     plot_comparison,
     plot_dthrl_vs_hac,
+    plot_generalization,
     plot_headroom,
     plot_learning_curves,
     plot_robustness,
     plot_seeded_curves,
 )
+from policies.experiments.reproduce.generalization import generalization_datasets, run_generalization
 from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
     TASK_ORDER,
@@ -41,9 +43,11 @@ from policies.experiments.reproduce.report import (
     machine_description,
     software_description,
     write_comparison_markdown,
+    write_generalization_markdown,
     write_markdown,
 )
 from policies.experiments.reproduce.seeded import (
+    OURS,
     run_hac_online,
     run_headroom_setting,
     run_seeded_comparison,
@@ -58,11 +62,11 @@ SAMPLED_SETTINGS = {"seeded_sampled": 1.0}
 
 # ---- data ----------------------------------------------------------------------------------------
 
-def _collection(spec: DataSpec, task: str, plan: ResultsPlan):
+def _collection(spec: DataSpec, task: str, plan: ResultsPlan, num_cubes: int = 3):
     from demos.collect import CollectionSpec
 
     return CollectionSpec(task, spec.backend, episodes=plan.demo_episodes, expert_fraction=spec.expert_fraction,
-                          noise=spec.noise, seed=0, failure_rate=spec.failure_rate)
+                          noise=spec.noise, seed=0, failure_rate=spec.failure_rate, num_cubes=num_cubes)
 
 
 def _check_demo_file(path: str, wanted) -> None:
@@ -93,17 +97,18 @@ def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: b
             write_subset(source, out, per_task=spec.per_task, goals=spec.goals)
         return out
     demos = []
-    for task in TASK_ORDER:
-        path, wanted = demo_path(spec, task, data_dir), _collection(spec, task, plan)
-        if os.path.exists(path):
-            _check_demo_file(path, wanted)
-        else:
-            os.makedirs(os.path.dirname(path), exist_ok=True)
-            collect(wanted, out=path, workers=plan.fan_out(), resume=True, progress=progress)
-        demos.append(path)
+    for num_cubes in spec.sizes:
+        for task in TASK_ORDER:
+            path, wanted = demo_path(spec, task, data_dir, num_cubes), _collection(spec, task, plan, num_cubes)
+            if os.path.exists(path):
+                _check_demo_file(path, wanted)
+            else:
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                collect(wanted, out=path, workers=plan.fan_out(), resume=True, progress=progress)
+            demos.append(path)
     out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
     if not os.path.exists(out) or os.path.getmtime(out) < max(os.path.getmtime(d) for d in demos):
-        to_dataset(demos, out, overwrite=True)
+        to_dataset(demos, out, overwrite=True, layout=spec.layout)
     return out
 
 
@@ -159,12 +164,15 @@ def _options_suffix(setting: str) -> str:
 
 
 def _eval_options(setting: str) -> tuple[Optional[str], dict]:
-    """(goal split, controller kwargs) of an evaluation setting (``plan.EVAL_OPTIONS``)."""
+    """(goal split, env kwargs) of an evaluation setting (``plan.EVAL_OPTIONS``)."""
     from policies.core.controller import injected_failures
 
     options = EVAL_OPTIONS.get(setting, {})
     rate = options.get("failure_rate", 0.0)
-    return options.get("goals"), ({"failure_probs": injected_failures(rate)} if rate else {})
+    kwargs = {"failure_probs": injected_failures(rate)} if rate else {}
+    if "num_cubes" in options:
+        kwargs["num_cubes"] = options["num_cubes"]
+    return options.get("goals"), kwargs
 
 
 def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, path: str, progress: bool,
@@ -232,10 +240,10 @@ class _Collector:
                                                 os.path.join(self.runs_dir, "train", spec.name), self.progress)
         return self.trained[spec.name]
 
-    def evaluate(self, run: str, backend: str, setting: str) -> list[dict]:
-        """Both tasks' reports of ``run`` in ``backend`` at ``setting`` (cached)."""
+    def evaluate(self, run: str, backend: str, setting: str, tasks: tuple = TASK_ORDER) -> list[dict]:
+        """The reports of ``run`` in ``backend`` at ``setting`` on ``tasks`` (default both; cached)."""
         reports = []
-        for task in TASK_ORDER:
+        for task in tasks:
             done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
                          (run, backend, task, setting)), None)
             if done is None:
@@ -275,6 +283,13 @@ def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str)
         c.datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, c.progress, c.datasets)
         headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
     return headroom
+
+
+def _run_generalization(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str, robosuite: bool) -> dict:
+    """The generalization section (its mixture made where missing, added to ``c.datasets``)."""
+    for spec in generalization_datasets(plan):
+        c.datasets[spec.name] = ensure_dataset(spec, plan, data_dir, c.progress, c.datasets)
+    return run_generalization(c, plan, seeded, robosuite)
 
 
 def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
@@ -329,6 +344,7 @@ def run_reproduce(
 
     # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
     headroom = _run_headroom(c, plan, seeded, data_dir)
+    generalization = _run_generalization(c, plan, seeded, data_dir, robosuite)
     run_hac_online(c, plan, seeded)  # last: hours in ManiSkill per seed
 
     # 5. robustness to the data: goal_pel (default config) on each mix
@@ -341,12 +357,14 @@ def run_reproduce(
         c.evaluate(run, "maniskill", "compare")
 
     bench_result = _cached_bench(datasets["maniskill"], os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
-    data_summary = _dataset_summaries(data_specs + [s.data for s in headroom_settings(plan)], datasets)
+    data_summary = _dataset_summaries(data_specs + [s.data for s in headroom_settings(plan)]
+                                      + generalization_datasets(plan), datasets)
     results = {
         "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
         "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
-        "seeded": seeded, "curves": curves, "headroom": headroom, "robustness": robustness,
+        "seeded": seeded, "curves": curves, "headroom": headroom, "generalization": generalization,
+        "robustness": robustness,
         "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
     }
     with open(os.path.join(runs_dir, "results.json"), "w") as f:
@@ -358,6 +376,7 @@ def run_reproduce(
         "seeded_curves": plot_seeded_curves(results, os.path.join(figures_dir, "seeded_curves.png")),
         "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
+        "generalization": plot_generalization(results, os.path.join(figures_dir, "generalization.png")),
         "robustness": plot_robustness(results, os.path.join(figures_dir, "robustness.png")),
     }
     write_markdown(results, out, figures)
@@ -406,4 +425,45 @@ def run_comparison(
                "seeded_curves": plot_seeded_curves(results, os.path.join(folder, f"{stem}_curves.png")),
                "headroom": plot_headroom(results, os.path.join(folder, f"{stem}_headroom.png"))}
     write_comparison_markdown(results, out, figures)
+    return results
+
+
+def run_generalization_report(
+    out: str,
+    runs_dir: str = "runs/results",
+    plan: Optional[ResultsPlan] = None,
+    robosuite: bool = True,
+    progress: bool = True,
+    command: str = "dthrl generalize",
+) -> dict:
+    """The generalization section of reproduce alone (``generalization``), with the main
+    comparison's ``goal_pel`` (its tuning and seeds: cached when reproduce or compare ran it) as
+    the fixed-size row: the same cached pieces in ``runs_dir``, its own report ``out`` (its JSON
+    beside it, ``<name>.png`` in ``figures/`` beside it)."""
+    plan = plan or ResultsPlan()
+    data_dir = plan.data_dir or runs_dir
+    started = time.perf_counter()
+    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
+    base = plan_datasets(plan, have_robosuite=False)[0]
+    c = _Collector(plan, runs_dir, {base.name: ensure_dataset(base, plan, data_dir, progress)}, progress)
+    seeded = run_seeded_comparison(c, plan, progress, keys=[OURS])
+    generalization = _run_generalization(c, plan, seeded, data_dir, robosuite)
+    # the fixed model on held-out goals: the setting with headroom's goal_pel (cached where compare ran it)
+    held_out = replace(plan, headroom=("held_out_goals",), headroom_contenders=(OURS,))
+    headroom = _run_headroom(c, held_out, seeded, data_dir) if plan.generalization_held_out else {}
+    results = {
+        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
+        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
+        "datasets": _dataset_summaries([base] + generalization_datasets(plan) + [s.data for s in headroom_settings(held_out)
+                                                                                   if s.key in headroom],
+                                       c.datasets), "runs": c.trained, "evaluations": c.evaluations,
+        "seeded": seeded, "headroom": headroom, "generalization": generalization, "seconds": time.perf_counter() - started,
+        "runs_dir": runs_dir,
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    _write_json(os.path.splitext(out)[0] + ".json", results)
+    folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
+    stem = os.path.splitext(os.path.basename(out))[0].lower()
+    figure = plot_generalization(results, os.path.join(folder, f"{stem}.png"))
+    write_generalization_markdown(results, out, figure)
     return results

@@ -26,12 +26,25 @@ FAILURE_RATES = (0.1, 0.3)
 --failure-rate``), in the data and in the evaluation alike."""
 LOW_DATA = (20, 50)
 """The low-data settings: the first this many episodes per task of the base dataset."""
+TRAINED_SIZES = (3, 4)
+"""The generalization section's training mixture: scenes of these many cubes, both tasks."""
+GENERALIZATION_SIZES = {"stack": (3, 4, 5, 6), "sort": (3, 4, 5)}
+"""Where the generalization section evaluates each task (every size its scenes allow)."""
+CROSS_SIMULATOR_SIZE = 5
+"""The generalization section's robosuite row: this size, zero-shot across simulators too."""
 EVAL_OPTIONS: dict[str, dict] = {
     "seeded_held_out": {"goals": "held_out"},
     **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
+    **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
-"""Evaluation settings of the headroom sections: the ``seeded`` sizes and fresh seeds, with
-only held-out goals (``policies.data.subsets``) or with injected primitive failures."""
+"""Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
+fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
+failures, or in scenes of ``num_cubes`` cubes (``size_setting``)."""
+
+
+def size_setting(num_cubes: int) -> str:
+    """The evaluation setting of ``num_cubes``-cube scenes (3: the main comparison's own)."""
+    return "seeded" if num_cubes == 3 else f"seeded_n{num_cubes}"
 
 
 @dataclass
@@ -79,6 +92,13 @@ class ResultsPlan:
     """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,
     or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
     base_seed: int = 100_000
+    generalization_seeds: int = 5
+    """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
+    generalization_rows: tuple = ("objects", "objects_no_history")
+    """Its rows (``generalization.ROWS``); the fixed model and the planner come along."""
+    generalization_held_out: bool = True
+    """Generalization section: its first row also trained without the held-out 3-cube goals
+    (``policies.data.subsets``) and evaluated on them."""
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
 
@@ -115,7 +135,8 @@ class ResultsPlan:
                    seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
                    headroom=("held_out_goals", "failures30", "data20", "no_expert"),
                    headroom_contenders=("goal_pel", "mlp_pel", "bc_relabel", "hac_offline"),
-                   curve_contenders=("goal_pel", "bc_relabel"))
+                   curve_contenders=("goal_pel", "bc_relabel"), generalization_seeds=1, generalization_rows=("objects",),
+                   generalization_held_out=False)
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
@@ -147,7 +168,9 @@ class ResultsPlan:
 class DataSpec:
     """One training dataset: both tasks' demonstrations in ``backend`` with this mix (and
     ``failure_rate`` injected primitive failures), or with ``source`` the subset of that dataset
-    (``policies.data.subsets``: the first ``per_task`` episodes per task, the goals of split ``goals``)."""
+    (``policies.data.subsets``: the first ``per_task`` episodes per task, the goals of split ``goals``).
+    ``sizes``: the scenes' cube counts; the base mix at several sizes is one dataset in the
+    object-centric layout (``demos.convert.to_dataset(layout="objects")``)."""
 
     name: str
     backend: str
@@ -157,6 +180,17 @@ class DataSpec:
     source: str = ""
     per_task: Optional[int] = None
     goals: Optional[str] = None
+    sizes: tuple = (3,)
+
+    def __post_init__(self):
+        mixed = (self.expert_fraction, self.noise, self.failure_rate, self.source) != (BASE_EXPERT_FRACTION, 0.0, 0.0, "")
+        if self.sizes != (3,) and mixed:
+            raise ValueError(f"{self.name}: scenes of other sizes come only in the base mix")
+
+    @property
+    def layout(self) -> Optional[str]:
+        """The dataset's state layout for ``demos.convert.to_dataset`` (None: as recorded)."""
+        return None if self.sizes == (3,) else "objects"
 
     @property
     def label(self) -> str:
@@ -209,11 +243,15 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
     return [h for h in out if h.key in plan.headroom]
 
 
-def demo_path(spec: DataSpec, task: str, data_dir: str) -> str:
+def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> str:
+    """Where ``spec``'s demonstrations of ``task`` in ``num_cubes``-cube scenes lie (the base mix
+    at another size: ``demos/n<N>/<task>_<backend>_n<N>``)."""
     from demos.native import NATIVE_SUFFIX
 
     suffix = NATIVE_SUFFIX[spec.backend]
-    if not spec.label:  # the files of make demos / make demos-robosuite
+    if num_cubes != 3:
+        return os.path.join(data_dir, "demos", f"n{num_cubes}", f"{task}_{spec.backend}_n{num_cubes}{suffix}")
+    if not spec.label or spec.sizes != (3,):  # the files of make demos / make demos-robosuite
         return os.path.join(data_dir, "demos", f"{task}_{spec.backend}{suffix}")
     return os.path.join(data_dir, "demos", "robustness", f"{task}_{spec.backend}_{spec.label}{suffix}")
 

@@ -353,6 +353,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
+    lines += generalization_section(results, out, figures)
     lines += [
         "",
         f"## Ablations (trained on ManiSkill data, evaluated in ManiSkill, {plan['seeds']} seeds x {plan['episodes']} "
@@ -438,4 +439,120 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
                 f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
                 f"{m['train']['macro_steps_per_second']:,.0f} | {vs} | {m['latency']['median_ms']:.2f} "
                 f"({m['latency']['p95_ms']:.2f}) | {act} |")
+    _write_lines(lines, out)
+
+
+ZERO_SHOT_TARGETS = (("stack", 5, 0.90), ("stack", 6, 0.80), ("sort", 5, 0.90))
+"""The generalization issue's zero-shot targets: (task, cubes, success), greedy, ManiSkill."""
+RATIO_TARGET = 1.15
+"""... with a macro-step ratio on successes at most this."""
+
+
+def _cell(cells: dict, n: int, key: str = "success") -> str:
+    c = cells.get(str(n))
+    if c is None:
+        return "n/a"
+    if key == "success":
+        return _ci(c["success"])
+    return "n/a" if c["optimal_ratio"] is None else f"{c['optimal_ratio']:.2f}"
+
+
+def _targets(g: dict) -> list[str]:
+    """One line per zero-shot target of the issue: reached or not, by the first row's mean."""
+    first = next(iter(g["rows"].values()))
+    lines = []
+    for task, n, target in ZERO_SHOT_TARGETS:
+        c = first["cells"][task].get(str(n))
+        if c is None:
+            continue
+        ratio = c["optimal_ratio"]
+        met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET
+        lines.append(f"- {task} N = {n}: {_ci(c['success'])} % (target ≥ {100 * target:.0f} %), macro-step ratio "
+                     f"{'n/a' if ratio is None else f'{ratio:.2f}'} (target ≤ {RATIO_TARGET}): "
+                     f"**{'met' if met else 'not met'}**")
+    fixed = g["rows"].get("fixed")
+    if fixed:
+        for task in TASK_ORDER:
+            base = fixed["cells"][task]["3"]["success"]
+            for n in g["trained_sizes"]:
+                c = first["cells"][task].get(str(n))
+                if c is not None:
+                    worse = c["success"]["high"] < base["mean"]
+                    lines.append(f"- {task} N = {n} (trained size): {_ci(c['success'])} % against the fixed model's "
+                                 f"{_ci(base)} % at N = 3: **{'worse' if worse else 'not worse'}**")
+    return lines
+
+
+def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
+    """The generalization section (``policies.experiments.reproduce.generalization``): success and
+    macro-step ratio per row and size, the robosuite row, the issue's targets, training speed."""
+    g, plan = results.get("generalization"), results["plan"]
+    if not g or not g.get("rows"):
+        return []
+    d = results["datasets"].get(g["dataset"], {})
+    trained = " and ".join(str(n) for n in g["trained_sizes"])
+    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
+    columns = [(task, n) for task in TASK_ORDER for n in g["sizes"][task]]
+    head = " | ".join(f"{task} N = {n}{' (trained)' if n in g['trained_sizes'] else ''}" for task, n in columns)
+    lines = ["", f"## Zero-shot to more cubes (ManiSkill, trained on N = {trained})", "",
+             f"One object-centric MTGC-DT per training seed, trained on both tasks' base mix at N = {trained} "
+             f"(dataset `{g['dataset']}`: {d.get('episodes', '?')} episodes, {100 * d.get('expert_share', 0):.1f} % "
+             f"expert), then evaluated greedy in ManiSkill at every size on {n_eval} fresh episodes per task, size and "
+             f"training seed (seeds {FRESH_BASE_SEED} + 1000 k + i). The rows keep the configuration the main "
+             "comparison's tuning chose for `goal_pel` (nothing retuned). The fixed-size model reads 3 cubes and "
+             "chooses among 10 actions: it has no input for a fourth cube (n/a); its N = 3 figures are the main "
+             "comparison's. Mean over training seeds [95 % bootstrap interval]; architecture in docs/mtgc_dt.md.",
+             "", "Success %:", "", f"| method | training seeds | {head} |", "|---|---|" + "---|" * len(columns)]
+    for row in g["rows"].values():
+        lines.append(f"| {row['label']} | {len(row['runs'])} | "
+                     + " | ".join(_cell(row["cells"][task], n) for task, n in columns) + " |")
+    planner = g["planner"]
+    lines.append("| planner (upper bound) | | " + " | ".join(f"{100 * planner[task][str(n)]['success_rate']:.1f}"
+                                                          for task, n in columns) + " |")
+    lines += ["", "Macro-step ratio on successes (macro steps / the optimal plan's):", "",
+              f"| method | {head} |", "|---|" + "---|" * len(columns)]
+    for row in g["rows"].values():
+        lines.append(f"| {row['label']} | " + " | ".join(_cell(row["cells"][task], n, "ratio") for task, n in columns) + " |")
+    cross = [(row["label"], row["robosuite"]) for row in g["rows"].values() if row.get("robosuite")]
+    for label, cells in cross:
+        n = g["cross_simulator_size"]
+        lines += ["", f"Across simulators: {label}, trained on ManiSkill data only, in robosuite at N = {n} (same "
+                      f"seeds): stack {_ci(cells['stack']['success'])} % (ratio "
+                      f"{_cell({str(n): cells['stack']}, n, 'ratio')}), sort {_ci(cells['sort']['success'])} % (ratio "
+                      f"{_cell({str(n): cells['sort']}, n, 'ratio')})."]
+    held = g.get("held_out")
+    if held:
+        fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
+        versus = (f"; the fixed-size `goal_pel` in the held-out setting above (trained on the 3-cube base mix without "
+                  f"them): stack {_ci(fixed['stack']['success'])} %, sort {_ci(fixed['sort']['success'])} %" if fixed else "")
+        lines += ["", f"Held-out goals (N = 3): {g['rows'][held['row']]['label']} trained on `{held['dataset']}` (the "
+                      "mixture without the held-out 3-cube goals, its 4-cube scenes all kept), evaluated only on those "
+                      f"goals: stack {_ci(held['cells']['stack']['success'])} %, sort "
+                      f"{_ci(held['cells']['sort']['success'])} % ({len(held['runs'])} training seeds){versus}. The object "
+                      "tokens carry no colour, so a goal order is another order's cubes relisted: the model meets a "
+                      "held-out order as a seen one."]
+    lines += ["", "The issue's targets, by the first row's means:", ""] + _targets(g)
+    speed = {k: v for k, v in g.get("training", {}).items() if v}
+    if speed:
+        lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
+                      "step: 13 per macro step for the object model, 3 for the fixed one):", "",
+                  "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
+        for key, v in speed.items():
+            lines.append(f"| {g['rows'][key]['label']} | {v['runs']} | {v['steps_per_second']:.2f} | "
+                         f"{v['tokens_per_second']:,.0f} |")
+    lines += _figure_link(figures.get("generalization"), out, "success vs number of cubes")
+    return lines
+
+
+def write_generalization_markdown(results: dict, out: str, figure: Optional[str]) -> None:
+    """``dthrl generalize``'s report: the generalization section with the machine and the compute."""
+    runs, evals = results["runs"], results["evaluations"]
+    lines = ["# Zero-shot to more cubes (`dthrl generalize`)", "",
+             f"Generated {results['generated']} by `{results['command']}` on {results['machine']} "
+             f"({results['software']}); {results['seconds'] / 60:.1f} min wall, training "
+             f"{sum(r['seconds'] for r in runs.values()) / 60:.1f} min, evaluation "
+             f"{sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they took "
+             "when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
+             "agrees statistically."]
+    lines += generalization_section(results, out, {"generalization": figure})
     _write_lines(lines, out)

@@ -98,17 +98,22 @@ def _per_seed(reports_by_seed: list[list[dict]], key: str) -> list[float]:
     return [sum(r[key] for r in reports) / len(reports) for reports in reports_by_seed]
 
 
+def summarize_task(reports: list[dict]) -> dict:
+    """One task's success and normalized score intervals over training seeds (``reports``: one
+    report per seed), the mean macro-step ratio on successes, and the seeds' looping failures."""
+    per_seed = [[r] for r in reports]
+    ratios = [r["optimal_ratio"] for r in reports if r["optimal_ratio"] is not None]
+    return {"success": seed_interval(_per_seed(per_seed, "success_rate_mean")).to_dict(),
+            "score": seed_interval([s / 100 for s in _per_seed(per_seed, "normalized_score")]).to_dict(),
+            "optimal_ratio": sum(ratios) / len(ratios) if ratios else None,
+            "per_seed_success": _per_seed(per_seed, "success_rate_mean"),
+            "looping_failures": sum(r.get("looping_failures", 0) for r in reports)}
+
+
 def summarize_contender(reports_by_seed: list[list[dict]]) -> dict:
     """Per task and over both: success and normalized score intervals over training seeds, and
     the mean macro-step ratio on successes. ``reports_by_seed``: per seed, the tasks' reports."""
-    out = {}
-    for t, task in enumerate(TASK_ORDER):
-        per_task = [[reports[t]] for reports in reports_by_seed]
-        ratios = [r[0]["optimal_ratio"] for r in per_task if r[0]["optimal_ratio"] is not None]
-        out[task] = {"success": seed_interval(_per_seed(per_task, "success_rate_mean")).to_dict(),
-                     "score": seed_interval([s / 100 for s in _per_seed(per_task, "normalized_score")]).to_dict(),
-                     "optimal_ratio": sum(ratios) / len(ratios) if ratios else None,
-                     "per_seed_success": _per_seed(per_task, "success_rate_mean")}
+    out = {task: summarize_task([reports[t] for reports in reports_by_seed]) for t, task in enumerate(TASK_ORDER)}
     flat = [r for reports in reports_by_seed for r in reports]
     out["both"] = {"success": seed_interval(_per_seed(reports_by_seed, "success_rate_mean")).to_dict(),
                    "per_seed_success": _per_seed(reports_by_seed, "success_rate_mean"),

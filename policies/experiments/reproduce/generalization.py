@@ -1,0 +1,158 @@
+"""The generalization section of ``dthrl reproduce``: one object-centric MTGC-DT trained on
+3- and 4-cube scenes of both tasks, evaluated zero-shot on larger ones.
+
+Protocol (``run_generalization``), the main comparison's wherever it applies:
+
+1. **Data**: the base mix (5 % expert, 25 % expert with detours, the rest random; seed 0) at
+   each of ``plan.TRAINED_SIZES``, both tasks, as one dataset in the object-centric layout
+   (``generalization_data``).
+2. **Rows** (``ROWS``, ``plan.generalization_rows``): the object-centric MTGC-DT with the
+   settings the main comparison's tuning chose for ``goal_pel`` (nothing is retuned here, as in
+   the settings with headroom), and its memoryless counterpart (the same set encoder and pointer
+   head, no Transformer over time: does the history matter?); each trained with seeds 0 ..
+   ``plan.generalization_seeds`` - 1.
+3. **Evaluation**: greedy in ManiSkill on the main comparison's fresh seeds at every size of
+   ``plan.GENERALIZATION_SIZES`` (``plan.size_setting``), and the first row in robosuite at
+   ``plan.CROSS_SIMULATOR_SIZE`` (a model that saw only ManiSkill data); the planner (the BFS
+   expert) on the same ManiSkill episodes is the upper bound.
+4. **Held-out goals** (``plan.generalization_held_out``): the first row trained again on the
+   mixture without the held-out 3-cube goals (``generalization_seen_data``), evaluated on those
+   goals only (the setting with headroom's episodes).
+5. **The fixed model** (the paper's 66-float state, 10 actions) is the main comparison's
+   ``goal_pel`` at N = 3 (trained on the 3-cube part of the data, the only part it can read);
+   it has no input for a fourth cube, so N > 3 is n/a.
+
+Means and 95 % bootstrap intervals are over training seeds (``seeded.summarize_task``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from policies.experiments.reproduce.plan import (
+    CROSS_SIMULATOR_SIZE,
+    GENERALIZATION_SIZES,
+    TASK_ORDER,
+    TRAINED_SIZES,
+    DataSpec,
+    RunSpec,
+    size_setting,
+)
+from policies.experiments.reproduce.seeded import ORACLE, OURS, seeded_spec, summarize_task
+
+FIXED = "fixed"
+
+
+@dataclass(frozen=True)
+class GeneralizationRow:
+    """One row of the generalization table: the object-centric MTGC-DT with ``overrides``."""
+
+    key: str
+    label: str
+    information: str
+    overrides: tuple
+
+
+ROWS = {row.key: row for row in (
+    GeneralizationRow("objects", "object-centric MTGC-DT `goal_pel` (ours)", ORACLE, (("architecture", "objects"),)),
+    GeneralizationRow("objects_no_history", "object-centric, no history (memoryless)", ORACLE,
+                      (("architecture", "objects"), ("history", False))),
+    GeneralizationRow("objects_data", "object-centric MTGC-DT `goal_pel`, data distance", "data distance (dataset graph)",
+                      (("architecture", "objects"), ("pel_distance", "data"))),
+)}
+FIXED_LABEL = "fixed-size MTGC-DT `goal_pel` (the paper's; main comparison)"
+
+
+def generalization_data() -> DataSpec:
+    """The training mixture: the base mix at every trained size, both tasks."""
+    return DataSpec("maniskill_n" + "".join(str(n) for n in TRAINED_SIZES), "maniskill", sizes=TRAINED_SIZES)
+
+
+def generalization_seen_data() -> DataSpec:
+    """The mixture without the held-out 3-cube goals (its larger scenes all kept)."""
+    data = generalization_data()
+    return DataSpec(f"{data.name}_seen_goals", "maniskill", source=data.name, goals="seen")
+
+
+def generalization_datasets(plan) -> list[DataSpec]:
+    """The section's datasets under ``plan``, each after its source."""
+    return [generalization_data()] + ([generalization_seen_data()] if plan.generalization_held_out else [])
+
+
+def check_rows(rows) -> None:
+    """ValueError naming the rows ``rows`` holds that ``ROWS`` does not."""
+    unknown = sorted(set(rows) - set(ROWS))
+    if unknown:
+        raise ValueError(f"unknown generalization rows {unknown}; choose from {', '.join(ROWS)}")
+
+
+def generalization_spec(row: str, seed: int, seeded: Optional[dict] = None, held_out: bool = False) -> RunSpec:
+    """Training seed ``seed`` of ``row`` on the mixture (``held_out``: without the held-out
+    goals): the candidate the main comparison chose for ``goal_pel`` (its overrides; the defaults
+    without one) with the row's overrides."""
+    chosen = (seeded or {}).get("chosen", {}).get(OURS, "")
+    tuned = next((dict(s.overrides) for s in _goal_pel_candidates() if s.name == chosen), {})
+    overrides = tuple(sorted({**tuned, **dict(ROWS[row].overrides)}.items()))
+    data = generalization_seen_data() if held_out else generalization_data()
+    name = f"gen_{row}_seen_goals" if held_out else f"gen_{row}"
+    return seeded_spec(RunSpec(name, data.name, "mtgc_dt", overrides=overrides), seed)
+
+
+def _goal_pel_candidates() -> tuple[RunSpec, ...]:
+    from policies.experiments.reproduce.seeded import chosen_contenders
+
+    return chosen_contenders([OURS])[0].candidates
+
+
+def _training_speed(summaries: list[dict]) -> Optional[dict]:
+    """Mean training steps/s and tokens/s of ``summaries`` (the runs' ``summary.json``)."""
+    timed = [s for s in summaries if s.get("train_seconds") and s.get("tokens_per_second")]
+    if not timed:
+        return None
+    return {"steps_per_second": sum(s["steps"] / s["train_seconds"] for s in timed) / len(timed),
+            "tokens_per_second": sum(s["tokens_per_second"] for s in timed) / len(timed), "runs": len(timed)}
+
+
+def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
+    """Steps 2-5 of the module docstring with ``collector`` (the pipeline's ``_Collector``, its
+    datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
+    its runs and, per task and size (a string key), ``summarize_task``; the planner's report per
+    task and size; training speed per row and of the fixed model."""
+    check_rows(plan.generalization_rows)
+    out: dict = {"dataset": generalization_data().name, "trained_sizes": list(TRAINED_SIZES),
+                 "sizes": {task: list(GENERALIZATION_SIZES[task]) for task in TASK_ORDER},
+                 "cross_simulator_size": CROSS_SIMULATOR_SIZE, "rows": {}, "training": {}}
+    for i, row in enumerate(plan.generalization_rows):
+        specs = [generalization_spec(row, seed, seeded) for seed in range(plan.generalization_seeds)]
+        summaries = [collector.train(spec) for spec in specs]  # every seed trained before the long evaluations
+        names = [spec.name for spec in specs]
+        cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
+                                                for name in names])
+                        for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
+        entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names, "cells": cells}
+        if robosuite and i == 0:
+            entry["robosuite"] = {task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE),
+                                                                           (task,))[0] for name in names])
+                                  for task in TASK_ORDER}
+        out["rows"][row] = entry
+        out["training"][row] = _training_speed(summaries)
+    if plan.generalization_held_out:  # the first row without the held-out goals, evaluated on them
+        row = plan.generalization_rows[0]
+        specs = [generalization_spec(row, seed, seeded, held_out=True) for seed in range(plan.generalization_seeds)]
+        for spec in specs:
+            collector.train(spec)
+        names = [spec.name for spec in specs]
+        out["held_out"] = {"row": row, "dataset": generalization_seen_data().name, "runs": names,
+                           "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out", (task,))[0]
+                                                           for name in names]) for task in TASK_ORDER}}
+    fixed = seeded.get("runs", {}).get(OURS)
+    if fixed:  # trained and evaluated at N = 3 by the main comparison: cached
+        out["rows"][FIXED] = {"label": FIXED_LABEL, "information": ORACLE, "runs": fixed,
+                              "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
+                                                                    for name in fixed])} for task in TASK_ORDER}}
+        out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed if name in collector.trained])
+    out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
+                      for task in TASK_ORDER}
+    return out
+
