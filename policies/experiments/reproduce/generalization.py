@@ -123,29 +123,29 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     out: dict = {"dataset": generalization_data().name, "trained_sizes": list(TRAINED_SIZES),
                  "sizes": {task: list(GENERALIZATION_SIZES[task]) for task in TASK_ORDER},
                  "cross_simulator_size": CROSS_SIMULATOR_SIZE, "rows": {}, "training": {}}
+    specs = {row: [generalization_spec(row, seed, seeded) for seed in range(plan.generalization_seeds)]
+             for row in plan.generalization_rows}
+    if plan.generalization_held_out:  # the first row without the held-out goals
+        specs["held_out"] = [generalization_spec(plan.generalization_rows[0], seed, seeded, held_out=True)
+                             for seed in range(plan.generalization_seeds)]
+    summaries = {key: [collector.train(spec) for spec in group] for key, group in specs.items()}  # all before evaluating
+    names = {key: [spec.name for spec in group] for key, group in specs.items()}
     for i, row in enumerate(plan.generalization_rows):
-        specs = [generalization_spec(row, seed, seeded) for seed in range(plan.generalization_seeds)]
-        summaries = [collector.train(spec) for spec in specs]  # every seed trained before the long evaluations
-        names = [spec.name for spec in specs]
         cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
-                                                for name in names])
+                                                for name in names[row]])
                         for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
-        entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names, "cells": cells}
+        entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row], "cells": cells}
         if robosuite and i == 0:
             entry["robosuite"] = {task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE),
-                                                                           (task,))[0] for name in names])
+                                                                           (task,))[0] for name in names[row]])
                                   for task in TASK_ORDER}
         out["rows"][row] = entry
-        out["training"][row] = _training_speed(summaries)
-    if plan.generalization_held_out:  # the first row without the held-out goals, evaluated on them
-        row = plan.generalization_rows[0]
-        specs = [generalization_spec(row, seed, seeded, held_out=True) for seed in range(plan.generalization_seeds)]
-        for spec in specs:
-            collector.train(spec)
-        names = [spec.name for spec in specs]
-        out["held_out"] = {"row": row, "dataset": generalization_seen_data().name, "runs": names,
+        out["training"][row] = _training_speed(summaries[row])
+    if "held_out" in names:  # evaluated only on the held-out goals
+        out["held_out"] = {"row": plan.generalization_rows[0], "dataset": generalization_seen_data().name,
+                           "runs": names["held_out"],
                            "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out", (task,))[0]
-                                                           for name in names]) for task in TASK_ORDER}}
+                                                           for name in names["held_out"]]) for task in TASK_ORDER}}
     fixed = seeded.get("runs", {}).get(OURS)
     if fixed:  # trained and evaluated at N = 3 by the main comparison: cached
         out["rows"][FIXED] = {"label": FIXED_LABEL, "information": ORACLE, "runs": fixed,
