@@ -123,6 +123,19 @@ def _add_hac_online_seeds(p: argparse.ArgumentParser) -> None:
                    "each a run of hours, resumable)")
 
 
+def _add_section_arguments(p: argparse.ArgumentParser, report: str) -> None:
+    """The options of a command that runs one section of reproduce (compare, generalize): where it
+    runs, its sizes, its cache and its report (default RUNS/``report``)."""
+    from policies.experiments.reproduce import ResultsPlan
+
+    add_executor_arguments(p, local_workers=ResultsPlan().workers)
+    p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
+    p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the datasets of make demos)")
+    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
+    p.add_argument("--out", default=None, help=f"the report (default RUNS/{report}; its JSON beside it, its figures in figures/)")
+    p.add_argument("--no-progress", action="store_true")
+
+
 def add_parsers(sub) -> None:
     from policies.methods.mtgc_dt import TrainConfig
 
@@ -195,12 +208,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="with --hac-online: its budget of macro "
                    f"steps (default {ResultsPlan().hac_env_steps})")
     _add_hac_online_seeds(p)
-    add_executor_arguments(p, local_workers=ResultsPlan().workers)
-    p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
-    p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the base dataset of make demos)")
-    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
-    p.add_argument("--out", default=None, help="the report (default RUNS/COMPARISON.md; its JSON beside it, its figures in figures/)")
-    p.add_argument("--no-progress", action="store_true")
+    _add_section_arguments(p, "COMPARISON.md")
     p.set_defaults(func=_cmd_compare)
 
     from policies.experiments.reproduce.generalization import ROWS
@@ -215,10 +223,5 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-robosuite", action="store_true", help="no cross-simulator row")
     p.add_argument("--no-held-out", action="store_true", help="no held-out-goal row (the first row trained again "
                    "without the held-out 3-cube goals)")
-    add_executor_arguments(p, local_workers=ResultsPlan().workers)
-    p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
-    p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the datasets of make demos)")
-    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
-    p.add_argument("--out", default=None, help="the report (default RUNS/GENERALIZATION.md; its JSON beside it)")
-    p.add_argument("--no-progress", action="store_true")
+    _add_section_arguments(p, "GENERALIZATION.md")
     p.set_defaults(func=_cmd_generalize)

@@ -27,16 +27,21 @@ dataset, an evaluation only for the same checkpoint bytes and settings):
    retrained with ``headroom_seeds`` seeds on held-out goals (evaluated only on unseen goals),
    with injected grasp/placement failures at 10 % and 30 % (data and evaluation), on 20 and 50
    episodes per task, and with no expert episodes; the planner on the same episodes.
+3c. **Zero-shot to more cubes** (``generalization``): the object-centric MTGC-DT trained on 3- and
+   4-cube scenes of both tasks with ``generalization_seeds`` seeds, with its memoryless
+   counterpart, evaluated in ManiSkill at 3-6 cubes (robosuite at 5), and on held-out 3-cube goals;
+   the fixed model at 3 cubes and the planner beside them.
 4. **HAC online** in ManiSkill (its environment-step budget ``hac_env_steps`` macro steps, one
    run with a learning curve), evaluated on the comparison's fresh seeds.
 5. **Robustness**: ``goal_pel`` trained on datasets with a lower or higher expert share
    (``expert_fractions``) and with macro-action noise (``noises``), evaluated ``seeds`` x ``comparison_episodes``.
 6. The peer benchmark (``policies.experiments.model_bench``) when ``transformers`` is installed.
 7. ``RESULTS.md`` and the figures ``learning_curves.png`` (MTGC-DT variants), ``dthrl_vs_hac.png``,
-   ``comparison.png``, ``headroom.png`` (success per setting) and ``robustness.png``.
+   ``comparison.png``, ``headroom.png`` (success per setting), ``generalization.png`` (success vs
+   number of cubes) and ``robustness.png``.
 
 The package: ``plan`` (what runs: sizes, datasets, runs), ``seeded`` (the main comparison's
-contenders and protocol), ``pipeline`` (collecting, training, evaluating, all cached;
+contenders and protocol), ``generalization`` (the zero-shot section), ``pipeline`` (collecting, training, evaluating, all cached;
 ``run_reproduce``), ``figures`` (the PNGs) and ``report``
 (``RESULTS.md``).
 """
