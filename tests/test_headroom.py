@@ -148,3 +148,29 @@ def test_injected_failures_in_robosuite_are_a_function_of_the_seed():
         assert {f.split(": ")[1] for f in first.primitive_failures} <= {"grasp missed", "placement missed"}
     finally:
         env.close()
+
+
+def test_the_goal_split_of_an_object_layout_episode():
+    """A 3-cube episode has the same split in either layout; a larger scene is never held out
+    (the held-out goals are 3-cube goals), so the mixture's subset keeps all of it."""
+    from dataclasses import replace
+
+    from policies.core.objects import from_vector
+
+    episodes = _episodes("stack", range(12)) + _episodes("sort", range(12))
+    as_objects = [replace(e, states=np.stack([from_vector(s) for s in e.states])) for e in episodes]
+    assert [episode_goal_split(e) for e in as_objects] == [episode_goal_split(e) for e in episodes]
+    assert "held_out" in [episode_goal_split(e) for e in as_objects]
+
+    import gymnasium as gym
+
+    from policies.core.tasks import get_task
+    from policies.data.dataset import MacroEpisode
+
+    env = gym.make(get_task("stack").gym_id, backend="symbolic", num_cubes=4, disable_env_checker=True)
+    first, _ = env.reset(seed=0)
+    env.close()
+    four = MacroEpisode("stack", 0, first[None], np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.float32),
+                        np.zeros(0, bool), "random", False, 6, 0, "maniskill")
+    assert four.num_cubes == 4 and episode_goal_split(four) == "seen"
+    assert subset_episodes(as_objects + [four], goals="seen")[-1] is four
