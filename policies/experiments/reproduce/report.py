@@ -535,7 +535,7 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     speed = {k: v for k, v in g.get("training", {}).items() if v}
     if speed:
         lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
-                      "step: 13 per macro step for the object model, 3 for the fixed one):", "",
+                      "step: 13 per macro step for the object model, 2 for the fixed `goal_pel`):", "",
                   "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
         for key, v in speed.items():
             lines.append(f"| {g['rows'][key]['label']} | {v['runs']} | {v['steps_per_second']:.2f} | "
