@@ -39,7 +39,7 @@ from policies.experiments.reproduce.plan import (
     RunSpec,
     size_setting,
 )
-from policies.experiments.reproduce.seeded import ORACLE, OURS, seeded_spec, summarize_task
+from policies.experiments.reproduce.seeded import ORACLE, OURS, chosen_candidates, seeded_spec, summarize_task
 
 FIXED = "fixed"
 
@@ -91,18 +91,12 @@ def generalization_spec(row: str, seed: int, seeded: Optional[dict] = None, held
     """Training seed ``seed`` of ``row`` on the mixture (``held_out``: without the held-out
     goals): the candidate the main comparison chose for ``goal_pel`` (its overrides; the defaults
     without one) with the row's overrides."""
-    chosen = (seeded or {}).get("chosen", {}).get(OURS, "")
-    tuned = next((dict(s.overrides) for s in _goal_pel_candidates() if s.name == chosen), {})
+    chosen = chosen_candidates(seeded, [OURS]) if seeded else []
+    tuned = dict(chosen[0][1].overrides) if chosen else {}
     overrides = tuple(sorted({**tuned, **dict(ROWS[row].overrides)}.items()))
     data = generalization_seen_data() if held_out else generalization_data()
     name = f"gen_{row}_seen_goals" if held_out else f"gen_{row}"
     return seeded_spec(RunSpec(name, data.name, "mtgc_dt", overrides=overrides), seed)
-
-
-def _goal_pel_candidates() -> tuple[RunSpec, ...]:
-    from policies.experiments.reproduce.seeded import chosen_contenders
-
-    return chosen_contenders([OURS])[0].candidates
 
 
 def _training_speed(summaries: list[dict]) -> Optional[dict]:
@@ -151,7 +145,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         out["rows"][FIXED] = {"label": FIXED_LABEL, "information": ORACLE, "runs": fixed,
                               "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
                                                                     for name in fixed])} for task in TASK_ORDER}}
-        out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed if name in collector.trained])
+        out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
     out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
                       for task in TASK_ORDER}
     return out

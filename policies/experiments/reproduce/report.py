@@ -10,6 +10,7 @@ import platform
 from typing import Optional
 
 from policies.evaluation.stats import Interval
+from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     FRESH_BASE_SEED,
@@ -159,7 +160,7 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     ]
     for key, summary in seeded["summary"].items():
         st, so = summary["stack"], summary["sort"]
-        ratio = " / ".join("n/a" if t["optimal_ratio"] is None else f"{t['optimal_ratio']:.2f}" for t in (st, so))
+        ratio = " / ".join(_ratio(t) for t in (st, so))
         lines.append(f"| {seeded['labels'][key]} | {seeded['information'][key]} | "
                      f"{_describe_config(runs[seeded['chosen'][key]])} | {_ci(st['success'])} | {_ci(so['success'])} | "
                      f"{_ci(st['score'])} | {_ci(so['score'])} | {ratio} | "
@@ -278,18 +279,23 @@ def _write_lines(lines: list[str], out: str) -> None:
     os.replace(tmp, out)
 
 
+def _provenance(results: dict) -> str:
+    """A section report's opening line: the command, the machine and software, the compute."""
+    runs, evals = results["runs"], results["evaluations"]
+    return (f"Generated {results['generated']} by `{results['command']}` on {results['machine']} ({results['software']}); "
+            f"{results['seconds'] / 60:.1f} min wall, training {sum(r['seconds'] for r in runs.values()) / 60:.1f} min, "
+            f"evaluation {sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they "
+            "took when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
+            "agrees statistically.")
+
+
 def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
     """``dthrl compare``'s report: the main comparison of the chosen contenders and the chosen
     settings with headroom, with the machine, the data and the compute."""
-    runs, evals = results["runs"], results["evaluations"]
     lines = [
         "# The fair comparison (`dthrl compare`)",
         "",
-        f"Generated {results['generated']} by `{results['command']}` on {results['machine']} ({results['software']}); "
-        f"{results['seconds'] / 60:.1f} min wall, training {sum(r['seconds'] for r in runs.values()) / 60:.1f} min, "
-        f"evaluation {sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they "
-        "took when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
-        "agrees statistically.",
+        _provenance(results),
         "",
         "| training dataset | episodes | macro steps | expert share | success in the data |",
         "|---|---|---|---|---|",
@@ -448,13 +454,16 @@ RATIO_TARGET = 1.15
 """... with a macro-step ratio on successes at most this."""
 
 
+def _ratio(summary: dict) -> str:
+    """A task summary's macro-step ratio on successes ("n/a" without a success)."""
+    return "n/a" if summary["optimal_ratio"] is None else f"{summary['optimal_ratio']:.2f}"
+
+
 def _cell(cells: dict, n: int, key: str = "success") -> str:
     c = cells.get(str(n))
     if c is None:
         return "n/a"
-    if key == "success":
-        return _ci(c["success"])
-    return "n/a" if c["optimal_ratio"] is None else f"{c['optimal_ratio']:.2f}"
+    return _ci(c["success"]) if key == "success" else _ratio(c)
 
 
 def _targets(g: dict) -> list[str]:
@@ -468,9 +477,9 @@ def _targets(g: dict) -> list[str]:
         ratio = c["optimal_ratio"]
         met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET
         lines.append(f"- {task} N = {n}: {_ci(c['success'])} % (target ≥ {100 * target:.0f} %), macro-step ratio "
-                     f"{'n/a' if ratio is None else f'{ratio:.2f}'} (target ≤ {RATIO_TARGET}): "
+                     f"{_ratio(c)} (target ≤ {RATIO_TARGET}): "
                      f"**{'met' if met else 'not met'}**")
-    fixed = g["rows"].get("fixed")
+    fixed = g["rows"].get(FIXED)
     if fixed:
         for task in TASK_ORDER:
             base = fixed["cells"][task]["3"]["success"]
@@ -517,9 +526,8 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     for label, cells in cross:
         n = g["cross_simulator_size"]
         lines += ["", f"Across simulators: {label}, trained on ManiSkill data only, in robosuite at N = {n} (same "
-                      f"seeds): stack {_ci(cells['stack']['success'])} % (ratio "
-                      f"{_cell({str(n): cells['stack']}, n, 'ratio')}), sort {_ci(cells['sort']['success'])} % (ratio "
-                      f"{_cell({str(n): cells['sort']}, n, 'ratio')})."]
+                      f"seeds): stack {_ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
+                      f"{_ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
     held = g.get("held_out")
     if held:
         fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
@@ -546,13 +554,6 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
 
 def write_generalization_markdown(results: dict, out: str, figure: Optional[str]) -> None:
     """``dthrl generalize``'s report: the generalization section with the machine and the compute."""
-    runs, evals = results["runs"], results["evaluations"]
-    lines = ["# Zero-shot to more cubes (`dthrl generalize`)", "",
-             f"Generated {results['generated']} by `{results['command']}` on {results['machine']} "
-             f"({results['software']}); {results['seconds'] / 60:.1f} min wall, training "
-             f"{sum(r['seconds'] for r in runs.values()) / 60:.1f} min, evaluation "
-             f"{sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they took "
-             "when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
-             "agrees statistically."]
+    lines = ["# Zero-shot to more cubes (`dthrl generalize`)", "", _provenance(results)]
     lines += generalization_section(results, out, {"generalization": figure})
     _write_lines(lines, out)

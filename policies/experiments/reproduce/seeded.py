@@ -171,7 +171,7 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
     return out
 
 
-def _chosen_candidates(seeded: dict, keys=None) -> list[tuple[Contender, RunSpec]]:
+def chosen_candidates(seeded: dict, keys=None) -> list[tuple[Contender, RunSpec]]:
     """(contender, the candidate its main-comparison tuning chose) for each contender of
     ``seeded`` named in ``keys`` (None: all), in the table's order; HAC online (trained
     online, no dataset to vary) is not one of them."""
@@ -230,7 +230,7 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     candidate trained with every training seed and a curve (``curve_spec``); per contender its
     runs and ``summarize_curves``."""
     out: dict = {}
-    for c, chosen in _chosen_candidates(seeded, plan.curve_contenders):
+    for c, chosen in chosen_candidates(seeded, plan.curve_contenders):
         specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
         histories = [collector.train(spec)["history"] for spec in specs]
         out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories),
@@ -259,7 +259,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     entry: per contender (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation, "runs": {}, "summary": {}}
-    for c, chosen in _chosen_candidates(seeded, plan.headroom_contenders):
+    for c, chosen in chosen_candidates(seeded, plan.headroom_contenders):
         base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
                        chosen.overrides)
         reports, names = [], []
