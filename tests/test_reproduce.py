@@ -312,3 +312,21 @@ def test_generalization_report_says_which_targets_are_met(tmp_path):
     assert "stack N = 4 (trained size): 70.0 [60.0, 80.0] % against the fixed model's 99.0 [99.0, 99.0] % at N = 3: **worse**" in text
     assert "sort N = 4 (trained size): 100.0 [100.0, 100.0] % against the fixed model's 90.0 [90.0, 90.0] % at N = 3: **not worse**" in text
     assert "| fixed | 5 | 99.0 [99.0, 99.0] | n/a | n/a | n/a | 90.0 [90.0, 90.0] | n/a | n/a |" in text
+
+
+def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
+    """HAC online's curve alone is one panel (no empty training-step panels beside it); with the
+    offline contenders' curves it is one per task plus HAC online's."""
+    from matplotlib.image import imread
+
+    from policies.experiments.reproduce.figures import plot_seeded_curves
+
+    point = {"mean": 0.5, "low": 0.4, "high": 0.6}
+    online = {"hac_online": {"seeds": 1, "steps": [10, 20], "stack": [point] * 2, "sort": [point] * 2}}
+    results = {"curves": {}, "seeded": {"labels": {"hac_online": "HAC online"}, "online_curves": online}}
+    alone = imread(plot_seeded_curves(results, str(tmp_path / "alone.png")))
+    results["curves"] = {"goal_pel": {"seeds": 1, "steps": [1, 2], "stack": [point] * 2, "sort": [point] * 2}}
+    both = imread(plot_seeded_curves(results, str(tmp_path / "both.png")))
+    assert alone.shape[0] == both.shape[0]
+    assert abs(both.shape[1] / alone.shape[1] - 3) < 0.05
+    assert plot_seeded_curves({"curves": {}, "seeded": {"online_curves": {}}}, str(tmp_path / "none.png")) is None

@@ -217,10 +217,11 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
     if not curves and not online:
         return None
     labels = results["seeded"]["labels"]
-    columns = len(TASK_ORDER) + (1 if online else 0)
+    task_panels = TASK_ORDER if curves else ()  # no empty panels when only HAC online has a curve
+    columns = len(task_panels) + (1 if online else 0)
     fig, axes = plt.subplots(1, columns, figsize=(5 * columns, 4.2), squeeze=False)
     cmap = plt.get_cmap("tab10")
-    for col, task in enumerate(TASK_ORDER):
+    for col, task in enumerate(task_panels):
         ax = axes[0, col]
         for j, (key, curve) in enumerate(curves.items()):
             mean = [100 * c["mean"] for c in curve[task]]
