@@ -330,3 +330,39 @@ def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
     assert alone.shape[0] == both.shape[0]
     assert abs(both.shape[1] / alone.shape[1] - 3) < 0.05
     assert plot_seeded_curves({"curves": {}, "seeded": {"online_curves": {}}}, str(tmp_path / "none.png")) is None
+
+
+def test_agreement_lines_up_shared_cells_and_marks_disjoint_intervals(tmp_path, capsys):
+    """Two result files (two machines, say): the cells both hold, side by side; a pair whose
+    intervals each exclude the other's mean is apart; the command refuses files with nothing shared."""
+    from policies.cli import main
+    from policies.experiments.reproduce.agreement import compare_results, intervals_apart
+
+    def interval(mean, low, high):
+        return {"mean": mean, "low": low, "high": high, "seeds": 5}
+
+    def results(stack6, sort5, main_stack):
+        task = {"stack": {"success": interval(*main_stack)}, "sort": {"success": interval(1.0, 1.0, 1.0)}}
+        return {"machine": "test", "seeded": {"summary": {"goal_pel": task}},
+                "generalization": {"cross_simulator_size": 5, "rows": {"objects": {"cells": {
+                    "stack": {"6": {"success": interval(*stack6)}}, "sort": {"5": {"success": interval(*sort5)}}}}}}}
+
+    a = results((0.75, 0.37, 0.95), (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    b = results((0.92, 0.88, 0.96), (0.5, 0.4, 0.6), (0.99, 0.97, 1.0))
+    rows = {r["key"]: r for r in compare_results(a, b)}
+    assert len(rows) == 4
+    assert not rows[("generalization", "objects", "stack", "N=6")]["apart"]  # 0.92 lies in [0.37, 0.95]
+    assert rows[("generalization", "objects", "sort", "N=5")]["apart"]
+    assert not rows[("main", "goal_pel", "stack", "")]["apart"]
+    assert abs(rows[("generalization", "objects", "stack", "N=6")]["difference"] - 0.17) < 1e-9
+    assert intervals_apart(interval(0.5, 0.4, 0.6), interval(0.8, 0.7, 0.9))
+    for name, r in (("a.json", a), ("b.json", b)):
+        (tmp_path / name).write_text(json.dumps(r))
+    out = tmp_path / "AGREE.md"
+    assert main(["agreement", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "Apart: 1 of 4." in text
+    assert "| generalization | objects | sort | N=5 | 100.0 [100.0, 100.0] | 50.0 [40.0, 60.0] * | -50.0 |" in text
+    (tmp_path / "empty.json").write_text("{}")
+    with pytest.raises(SystemExit, match="no success interval in common"):
+        main(["agreement", str(tmp_path / "a.json"), str(tmp_path / "empty.json")])

@@ -115,6 +115,35 @@ def _cmd_generalize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_agreement(args: argparse.Namespace) -> int:
+    import json
+    import shlex
+    import sys
+
+    from policies.experiments.reproduce.agreement import agreement_markdown, compare_results
+
+    results = []
+    for path in (args.a, args.b):
+        try:
+            with open(path) as f:
+                results.append(json.load(f))
+        except (OSError, json.JSONDecodeError) as e:
+            raise SystemExit(f"dthrl agreement: cannot read {path}: {e}") from None
+    if not compare_results(*results):
+        raise SystemExit(f"dthrl agreement: {args.a} and {args.b} hold no success interval in common")
+    lines = agreement_markdown(*results, names=(args.a, args.b),
+                               command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    text = "\n".join(lines) + "\n"
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
 def _add_hac_online_seeds(p: argparse.ArgumentParser) -> None:
     from policies.experiments.reproduce import ResultsPlan
 
@@ -225,3 +254,10 @@ def add_parsers(sub) -> None:
                    "without the held-out 3-cube goals)")
     _add_section_arguments(p, "GENERALIZATION.md")
     p.set_defaults(func=_cmd_generalize)
+
+    p = sub.add_parser("agreement", help="do two result JSONs (of reproduce, compare or generalize; two machines, "
+                                         "say) agree? every success interval both hold, side by side")
+    p.add_argument("a", help="a result JSON (e.g. docs/comparison/GENERALIZATION.json)")
+    p.add_argument("b", help="the other one")
+    p.add_argument("--out", default=None, help="write the Markdown table here (default: print it)")
+    p.set_defaults(func=_cmd_agreement)

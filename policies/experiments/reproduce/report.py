@@ -10,6 +10,7 @@ import platform
 from typing import Optional
 
 from policies.evaluation.stats import Interval
+from policies.experiments.reproduce.agreement import intervals_apart
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -196,8 +197,7 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
             cells = []
             for task in TASK_ORDER:
                 real, sym = seeded["summary"][key][task]["success"], summary[task]["success"]
-                apart = not (sym["low"] <= real["mean"] <= sym["high"] or real["low"] <= sym["mean"] <= real["high"])
-                cells += [_ci(real), _ci(sym) + (" *" if apart else "")]
+                cells += [_ci(real), _ci(sym) + (" *" if intervals_apart(real, sym) else "")]
             lines.append(f"| {seeded['labels'][key]} | " + " | ".join(cells) + " |")
     lines += ["", "### Tuning of the main comparison (two candidates per contender, seed 0)", "",
               "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",

@@ -1,0 +1,76 @@
+"""Do two result files agree statistically? (``dthrl agreement A.json B.json``)
+
+Physics differs across CPUs, so the same command on two machines builds other datasets and
+models; what can be claimed across machines is statistical agreement. This module lines up every
+success interval over training seeds that two result JSONs (of ``dthrl reproduce``, ``compare``
+or ``generalize``) both hold - the main comparison per contender and task, each setting with
+headroom, each generalization cell - and marks the pairs whose intervals exclude each other's
+mean (the rule the symbolic-vs-ManiSkill table uses, ``intervals_apart``).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from policies.evaluation.stats import Interval
+from policies.experiments.reproduce.plan import TASK_ORDER
+
+
+def intervals_apart(a: dict, b: dict) -> bool:
+    """True when neither interval (``Interval.to_dict()``) contains the other's mean."""
+    return not (b["low"] <= a["mean"] <= b["high"] or a["low"] <= b["mean"] <= a["high"])
+
+
+def success_cells(results: dict) -> dict[tuple, dict]:
+    """Every success interval over training seeds in ``results``, keyed by (section, row, task,
+    size or setting): ``("main", contender, task, "")``, ``("headroom", contender, task, setting)``,
+    ``("generalization", row, task, "N=n")``, ``("generalization robosuite", row, task, "N=n")``,
+    ``("generalization held-out goals", row, task, "")``."""
+    cells: dict[tuple, dict] = {}
+    for key, summary in (results.get("seeded") or {}).get("summary", {}).items():
+        for task in TASK_ORDER:
+            cells[("main", key, task, "")] = summary[task]["success"]
+    for setting, section in (results.get("headroom") or {}).items():
+        for key, summary in section.get("summary", {}).items():
+            for task in TASK_ORDER:
+                cells[("headroom", key, task, setting)] = summary[task]["success"]
+    g = results.get("generalization") or {}
+    for row, entry in g.get("rows", {}).items():
+        for task, by_size in entry["cells"].items():
+            for n, summary in by_size.items():
+                cells[("generalization", row, task, f"N={n}")] = summary["success"]
+        for task, summary in entry.get("robosuite", {}).items():
+            cells[("generalization robosuite", row, task, f"N={g['cross_simulator_size']}")] = summary["success"]
+    if g.get("held_out"):
+        for task, summary in g["held_out"]["cells"].items():
+            cells[("generalization held-out goals", g["held_out"]["row"], task, "")] = summary["success"]
+    return cells
+
+
+def compare_results(a: dict, b: dict) -> list[dict]:
+    """The cells both ``a`` and ``b`` hold, in ``a``'s order: key, both intervals, the
+    difference of means and whether the intervals are apart."""
+    left, right = success_cells(a), success_cells(b)
+    return [{"key": key, "a": left[key], "b": right[key], "difference": right[key]["mean"] - left[key]["mean"],
+             "apart": intervals_apart(left[key], right[key])} for key in left if key in right]
+
+
+def agreement_markdown(a: dict, b: dict, names: tuple[str, str], command: Optional[str] = None) -> list[str]:
+    """The report's lines: where each file comes from, then one table row per shared cell."""
+    rows = compare_results(a, b)
+    apart = [r for r in rows if r["apart"]]
+    lines = ["# Do two result files agree?", ""]
+    if command:
+        lines += [f"Written by `{command}`.", ""]
+    for label, name, r in (("A", names[0], a), ("B", names[1], b)):
+        lines.append(f"- **{label}** `{name}`: {r.get('command', 'dthrl reproduce')}, {r.get('generated', '?')}, "
+                     f"{r.get('machine', 'machine not recorded')}")
+    lines += ["", f"{len(rows)} success intervals in both (mean over training seeds [95 % bootstrap interval "
+              "over training seeds], %); a pair whose intervals each exclude the other's mean is marked *. "
+              f"Apart: {len(apart)} of {len(rows)}.", "",
+              "| section | row | task | size or setting | A | B | B - A (points) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        section, row, task, where = r["key"]
+        lines.append(f"| {section} | {row} | {task} | {where or '-'} | {Interval(**r['a']).format()} | "
+                     f"{Interval(**r['b']).format()}{' *' if r['apart'] else ''} | {100 * r['difference']:+.1f} |")
+    return lines
