@@ -197,6 +197,14 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                                       robosuite=False, progress=False)
     assert alone["generalization"] == json.loads(json.dumps(r["generalization"]))
     assert "| planner (upper bound) |" in (tmp_path / "runs" / "GENERALIZATION.md").read_text()
+    # ... and its held-out row alone (--held-out-only): no zero-shot rows, no sizes, nothing new to run
+    held = run_generalization_report(str(tmp_path / "runs" / "HELD.md"), str(tmp_path / "runs"),
+                                     replace(plan, generalization_zero_shot=False), robosuite=False, progress=False)
+    assert list(held["generalization"]["rows"]) == ["fixed"] and "planner" not in held["generalization"]
+    assert held["generalization"]["held_out"] == alone["generalization"]["held_out"]
+    text = (tmp_path / "runs" / "HELD.md").read_text()
+    assert "Held-out goals (N = 3): object-centric MTGC-DT `goal_pel` (ours) trained on" in text
+    assert "Zero-shot to more cubes (ManiSkill" not in text and "without the held-out goals |" in text
     with pytest.raises(ValueError, match="unknown contenders"):
         run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
     # ... but other evaluation settings are not served from the cache

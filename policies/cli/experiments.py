@@ -105,8 +105,12 @@ def _cmd_generalize(args: argparse.Namespace) -> int:
     if args.rows:
         plan.generalization_rows = tuple(args.rows.split(","))
     check_rows(plan.generalization_rows)
+    if args.no_held_out and args.held_out_only:
+        raise SystemExit("dthrl generalize: --no-held-out and --held-out-only exclude each other")
     if args.no_held_out:
         plan.generalization_held_out = False
+    if args.held_out_only:
+        plan.generalization_zero_shot = False
     out = args.out or os.path.join(runs, "GENERALIZATION.md")
     r = run_generalization_report(out, runs, plan, robosuite=not args.no_robosuite, progress=not args.no_progress,
                                   command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
@@ -252,6 +256,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-robosuite", action="store_true", help="no cross-simulator row")
     p.add_argument("--no-held-out", action="store_true", help="no held-out-goal row (the first row trained again "
                    "without the held-out 3-cube goals)")
+    p.add_argument("--held-out-only", action="store_true", help="only the held-out-goal row (and the fixed model in "
+                   "the same setting): no zero-shot rows")
     _add_section_arguments(p, "GENERALIZATION.md")
     p.set_defaults(func=_cmd_generalize)
 

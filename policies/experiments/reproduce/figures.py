@@ -266,7 +266,7 @@ def plot_generalization(results: dict, path: str) -> Optional[str]:
     import matplotlib.pyplot as plt
 
     g = results.get("generalization") or {}
-    if not g.get("rows"):
+    if not g.get("rows") or not g.get("planner"):  # the held-out row alone has no sizes to plot
         return None
     fig, axes = plt.subplots(1, len(TASK_ORDER), figsize=(11, 4), sharey=True)
     for ax, task in zip(axes, TASK_ORDER):

@@ -17,7 +17,8 @@ Protocol (``run_generalization``), the main comparison's wherever it applies:
    expert) on the same ManiSkill episodes is the upper bound.
 4. **Held-out goals** (``plan.generalization_held_out``): the first row trained again on the
    mixture without the held-out 3-cube goals (``generalization_seen_data``), evaluated on those
-   goals only (the setting with headroom's episodes).
+   goals only (the setting with headroom's episodes). ``plan.generalization_zero_shot`` False
+   runs this row alone (steps 2-3 skipped).
 5. **The fixed model** (the paper's 66-float state, 10 actions) is the main comparison's
    ``goal_pel`` at N = 3 (trained on the 3-cube part of the data, the only part it can read);
    it has no input for a fourth cube, so N > 3 is n/a.
@@ -117,14 +118,15 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     out: dict = {"dataset": generalization_data().name, "trained_sizes": list(TRAINED_SIZES),
                  "sizes": {task: list(GENERALIZATION_SIZES[task]) for task in TASK_ORDER},
                  "cross_simulator_size": CROSS_SIMULATOR_SIZE, "rows": {}, "training": {}}
+    zero_shot = plan.generalization_rows if plan.generalization_zero_shot else ()
     specs = {row: [generalization_spec(row, seed, seeded) for seed in range(plan.generalization_seeds)]
-             for row in plan.generalization_rows}
+             for row in zero_shot}
     if plan.generalization_held_out:  # the first row without the held-out goals
         specs["held_out"] = [generalization_spec(plan.generalization_rows[0], seed, seeded, held_out=True)
                              for seed in range(plan.generalization_seeds)]
     summaries = {key: [collector.train(spec) for spec in group] for key, group in specs.items()}  # all before evaluating
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
-    for i, row in enumerate(plan.generalization_rows):
+    for i, row in enumerate(zero_shot):
         cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
                                                 for name in names[row]])
                         for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
@@ -136,7 +138,8 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         out["rows"][row] = entry
         out["training"][row] = _training_speed(summaries[row])
     if "held_out" in names:  # evaluated only on the held-out goals
-        out["held_out"] = {"row": plan.generalization_rows[0], "dataset": generalization_seen_data().name,
+        row = plan.generalization_rows[0]
+        out["held_out"] = {"row": row, "label": ROWS[row].label, "dataset": generalization_seen_data().name,
                            "runs": names["held_out"],
                            "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out", (task,))[0]
                                                            for name in names["held_out"]]) for task in TASK_ORDER}}
@@ -146,7 +149,10 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
                               "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
                                                                     for name in fixed])} for task in TASK_ORDER}}
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
-    out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
-                      for task in TASK_ORDER}
+    if "held_out" in names:
+        out["training"]["held_out"] = _training_speed(summaries["held_out"])
+    if zero_shot:
+        out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
+                          for task in TASK_ORDER}
     return out
 

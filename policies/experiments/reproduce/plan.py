@@ -99,6 +99,9 @@ class ResultsPlan:
     generalization_held_out: bool = True
     """Generalization section: its first row also trained without the held-out 3-cube goals
     (``policies.data.subsets``) and evaluated on them."""
+    generalization_zero_shot: bool = True
+    """Generalization section: train and evaluate its rows at every size (False: only the
+    held-out-goal row, ``dthrl generalize --held-out-only``)."""
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
 

@@ -495,9 +495,40 @@ def _targets(g: dict) -> list[str]:
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     """The generalization section (``policies.experiments.reproduce.generalization``): success and
     macro-step ratio per row and size, the robosuite row, the issue's targets, training speed."""
-    g, plan = results.get("generalization"), results["plan"]
-    if not g or not g.get("rows"):
+    g = results.get("generalization")
+    if not g or not (g.get("planner") or g.get("held_out")):
         return []
+    lines = _zero_shot_lines(results) if g.get("planner") else []
+    held = g.get("held_out")
+    if held:
+        fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
+        versus = (f"; the fixed-size `goal_pel` in the held-out setting (trained on the 3-cube base mix without "
+                  f"them): stack {_ci(fixed['stack']['success'])} %, sort {_ci(fixed['sort']['success'])} %" if fixed else "")
+        lines += ["", f"Held-out goals (N = 3): {held.get('label') or g['rows'][held['row']]['label']} trained on "
+                      f"`{held['dataset']}` (the mixture without the held-out 3-cube goals, its 4-cube scenes all kept), "
+                      f"evaluated greedy in ManiSkill only on those goals: stack {_ci(held['cells']['stack']['success'])} % "
+                      f"(ratio {_ratio(held['cells']['stack'])}), sort {_ci(held['cells']['sort']['success'])} % (ratio "
+                      f"{_ratio(held['cells']['sort'])}); {len(held['runs'])} training seeds{versus}."]
+    if g.get("planner"):
+        lines += ["", "The issue's targets, by the first row's means:", ""] + _targets(g)
+    speed = {k: v for k, v in g.get("training", {}).items() if v}
+    if speed:
+        labels = {k: row["label"] for k, row in g["rows"].items()}
+        if held:
+            labels["held_out"] = f"{held.get('label') or labels.get(held['row'])}, without the held-out goals"
+        lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
+                      "step: 13 per macro step for the object model, 2 for the fixed `goal_pel`):", "",
+                  "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
+        for key, v in speed.items():
+            lines.append(f"| {labels[key]} | {v['runs']} | {v['steps_per_second']:.2f} | {v['tokens_per_second']:,.0f} |")
+    lines += _figure_link(figures.get("generalization"), out, "success vs number of cubes")
+    return lines
+
+
+def _zero_shot_lines(results: dict) -> list[str]:
+    """The generalization section's tables: success and macro-step ratio per row and size, and
+    the robosuite row."""
+    g, plan = results["generalization"], results["plan"]
     d = results["datasets"].get(g["dataset"], {})
     trained = " and ".join(str(n) for n in g["trained_sizes"])
     n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
@@ -528,27 +559,6 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
         lines += ["", f"Across simulators: {label}, trained on ManiSkill data only, in robosuite at N = {n} (same "
                       f"seeds): stack {_ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
                       f"{_ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
-    held = g.get("held_out")
-    if held:
-        fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
-        versus = (f"; the fixed-size `goal_pel` in the held-out setting above (trained on the 3-cube base mix without "
-                  f"them): stack {_ci(fixed['stack']['success'])} %, sort {_ci(fixed['sort']['success'])} %" if fixed else "")
-        lines += ["", f"Held-out goals (N = 3): {g['rows'][held['row']]['label']} trained on `{held['dataset']}` (the "
-                      "mixture without the held-out 3-cube goals, its 4-cube scenes all kept), evaluated only on those "
-                      f"goals: stack {_ci(held['cells']['stack']['success'])} %, sort "
-                      f"{_ci(held['cells']['sort']['success'])} % ({len(held['runs'])} training seeds){versus}. The object "
-                      "tokens carry no colour, so a goal order is another order's cubes relisted: the model meets a "
-                      "held-out order as a seen one."]
-    lines += ["", "The issue's targets, by the first row's means:", ""] + _targets(g)
-    speed = {k: v for k, v in g.get("training", {}).items() if v}
-    if speed:
-        lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
-                      "step: 13 per macro step for the object model, 2 for the fixed `goal_pel`):", "",
-                  "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
-        for key, v in speed.items():
-            lines.append(f"| {g['rows'][key]['label']} | {v['runs']} | {v['steps_per_second']:.2f} | "
-                         f"{v['tokens_per_second']:,.0f} |")
-    lines += _figure_link(figures.get("generalization"), out, "success vs number of cubes")
     return lines
 
 
