@@ -204,7 +204,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert held["generalization"]["held_out"] == alone["generalization"]["held_out"]
     text = (tmp_path / "runs" / "HELD.md").read_text()
     assert "Held-out goals (N = 3): object-centric MTGC-DT `goal_pel` (ours) trained on" in text
-    assert "Zero-shot to more cubes (ManiSkill" not in text and "without the held-out goals |" in text
+    assert "Zero-shot to more cubes" not in text and "without the held-out goals |" in text
+    assert text.startswith("# Held-out goals, object-centric MTGC-DT")
     with pytest.raises(ValueError, match="unknown contenders"):
         run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
     # ... but other evaluation settings are not served from the cache

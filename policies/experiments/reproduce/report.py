@@ -564,6 +564,9 @@ def _zero_shot_lines(results: dict) -> list[str]:
 
 def write_generalization_markdown(results: dict, out: str, figure: Optional[str]) -> None:
     """``dthrl generalize``'s report: the generalization section with the machine and the compute."""
-    lines = ["# Zero-shot to more cubes (`dthrl generalize`)", "", _provenance(results)]
+    zero_shot = bool((results.get("generalization") or {}).get("planner"))
+    title = "Zero-shot to more cubes (`dthrl generalize`)" if zero_shot else \
+        "Held-out goals, object-centric MTGC-DT (`dthrl generalize --held-out-only`)"
+    lines = [f"# {title}", "", _provenance(results)]
     lines += generalization_section(results, out, {"generalization": figure})
     _write_lines(lines, out)
