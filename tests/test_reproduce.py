@@ -133,6 +133,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
     assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size
+    assert len(r["datasets"]["maniskill_n34"]["sha256"]) == 64
     g = r["generalization"]
     assert list(g["rows"]) == ["objects", "fixed"] and g["rows"]["objects"]["runs"] == ["gen_objects"]
     assert r["runs"]["gen_objects"]["config"]["architecture"] == "objects"

@@ -304,6 +304,7 @@ def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
             "noise": spec.noise, "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
             "goals": spec.goals, "episodes": len(d), "macro_steps": int(d.length.sum()),
             "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
+            "sha256": file_sha256(datasets[spec.name]),  # another machine's physics builds another file
         }
     return out
 
