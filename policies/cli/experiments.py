@@ -68,10 +68,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_compare(args: argparse.Namespace) -> int:
+def _command_line() -> str:
+    """This invocation as a shell line (``dthrl ...``), for a report's provenance."""
     import shlex
     import sys
 
+    return "dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce.pipeline import run_comparison
     from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, chosen_contenders
 
@@ -88,16 +93,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             raise ValueError(f"unknown HAC online rows {unknown}; choose from {', '.join(HAC_ONLINE_ROWS)}")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
-                       command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]), hac_online=bool(args.hac_online))
+                       command=_command_line(), hac_online=bool(args.hac_online))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
 
 
 def _cmd_generalize(args: argparse.Namespace) -> int:
-    import shlex
-    import sys
-
     from policies.experiments.reproduce.generalization import check_rows
     from policies.experiments.reproduce.pipeline import run_generalization_report
 
@@ -113,18 +115,15 @@ def _cmd_generalize(args: argparse.Namespace) -> int:
         plan.generalization_zero_shot = False
     out = args.out or os.path.join(runs, "GENERALIZATION.md")
     r = run_generalization_report(out, runs, plan, robosuite=not args.no_robosuite, progress=not args.no_progress,
-                                  command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+                                  command=_command_line())
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
 
 
 def _cmd_agreement(args: argparse.Namespace) -> int:
-    import json
-    import shlex
-    import sys
-
     from policies.experiments.reproduce.agreement import agreement_markdown, compare_results
+    from policies.experiments.reproduce.report import write_lines
 
     results = []
     for path in (args.a, args.b):
@@ -136,15 +135,12 @@ def _cmd_agreement(args: argparse.Namespace) -> int:
     if not compare_results(*results):
         raise SystemExit(f"dthrl agreement: {args.a} and {args.b} hold no success interval in common")
     lines = agreement_markdown(*results, names=(args.a, args.b),
-                               command="dthrl " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
-    text = "\n".join(lines) + "\n"
+                               command=_command_line())
     if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            f.write(text)
+        write_lines(lines, args.out)
         print(f"wrote {args.out}")
     else:
-        print(text, end="")
+        print("\n".join(lines))
     return 0
 
 

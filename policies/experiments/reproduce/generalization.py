@@ -149,7 +149,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
                               "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
                                                                     for name in fixed])} for task in TASK_ORDER}}
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
-    if "held_out" in names:
+    if "held_out" in names:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])
     if zero_shot:
         out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}

@@ -271,7 +271,8 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
     return lines
 
 
-def _write_lines(lines: list[str], out: str) -> None:
+def write_lines(lines: list[str], out: str) -> None:
+    """``lines`` to the file ``out`` (its folder made), in one move: never half-written."""
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     tmp = out + ".tmp"
     with open(tmp, "w") as f:
@@ -306,7 +307,7 @@ def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
-    _write_lines(lines, out)
+    write_lines(lines, out)
 
 
 def write_markdown(results: dict, out: str, figures: dict) -> None:
@@ -445,7 +446,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
                 f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
                 f"{m['train']['macro_steps_per_second']:,.0f} | {vs} | {m['latency']['median_ms']:.2f} "
                 f"({m['latency']['p95_ms']:.2f}) | {act} |")
-    _write_lines(lines, out)
+    write_lines(lines, out)
 
 
 ZERO_SHOT_TARGETS = (("stack", 5, 0.90), ("stack", 6, 0.80), ("sort", 5, 0.90))
@@ -504,7 +505,7 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
         fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
         versus = (f"; the fixed-size `goal_pel` in the held-out setting (trained on the 3-cube base mix without "
                   f"them): stack {_ci(fixed['stack']['success'])} %, sort {_ci(fixed['sort']['success'])} %" if fixed else "")
-        lines += ["", f"Held-out goals (N = 3): {held.get('label') or g['rows'][held['row']]['label']} trained on "
+        lines += ["", f"Held-out goals (N = 3): {held['label']} trained on "
                       f"`{held['dataset']}` (the mixture without the held-out 3-cube goals, its 4-cube scenes all kept), "
                       f"evaluated greedy in ManiSkill only on those goals: stack {_ci(held['cells']['stack']['success'])} % "
                       f"(ratio {_ratio(held['cells']['stack'])}), sort {_ci(held['cells']['sort']['success'])} % (ratio "
@@ -515,7 +516,7 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     if speed:
         labels = {k: row["label"] for k, row in g["rows"].items()}
         if held:
-            labels["held_out"] = f"{held.get('label') or labels.get(held['row'])}, without the held-out goals"
+            labels["held_out"] = f"{held['label']}, without the held-out goals"
         lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
                       "step: 13 per macro step for the object model, 2 for the fixed `goal_pel`):", "",
                   "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
@@ -569,4 +570,4 @@ def write_generalization_markdown(results: dict, out: str, figure: Optional[str]
         "Held-out goals, object-centric MTGC-DT (`dthrl generalize --held-out-only`)"
     lines = [f"# {title}", "", _provenance(results)]
     lines += generalization_section(results, out, {"generalization": figure})
-    _write_lines(lines, out)
+    write_lines(lines, out)
