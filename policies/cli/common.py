@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
 import os
-from typing import Optional
+from typing import Iterator, Optional
 
 from policies.core.arguments import fraction, positive_int  # noqa: F401 (the commands import them from here)
 
@@ -31,6 +32,29 @@ def fmt(value: Optional[float], spec: str = ".2f") -> str:
 
 def print_report(report, text: str, as_json: bool) -> None:
     print(json.dumps(report.to_dict() if hasattr(report, "to_dict") else report) if as_json else text)
+
+
+@contextlib.contextmanager
+def no_empty_folder_left_on_failure(out: str) -> Iterator[None]:
+    """Run a command that writes into folder ``out``; if it fails, remove the folders of ``out``
+    that did not exist before and are still empty (a failed command leaves no empty run folder
+    behind; anything it wrote stays, for a look or ``--resume``)."""
+    missing, folder = [], os.path.abspath(out)
+    while not os.path.exists(folder):
+        missing.append(folder)  # deepest first
+        parent = os.path.dirname(folder)
+        if parent == folder:
+            break
+        folder = parent
+    try:
+        yield
+    except BaseException:
+        for created in missing:
+            try:
+                os.rmdir(created)  # removes only an empty folder
+            except OSError:
+                break
+        raise
 
 
 def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from dataclasses import asdict
 from typing import Optional, Sequence
@@ -18,6 +19,7 @@ from policies.cli.common import (
     backends,
     config_from_args,
     fmt,
+    no_empty_folder_left_on_failure,
     positive_int,
     primitive_kwargs,
     print_report,
@@ -59,14 +61,17 @@ def _train(method_name: str, args: argparse.Namespace) -> int:
     cfg = config_from_args(method.config_class, args)
     if method.needs_dataset and not args.dataset:
         raise ValueError(f"{method.name} trains on a dataset: pass --dataset")
+    if args.dataset and not os.path.isfile(args.dataset):  # before anything is created
+        raise FileNotFoundError(f"--dataset: no file {args.dataset!r} (dthrl convert dataset makes one)")
     evaluate_fn = None
     if getattr(cfg, "eval_every", 0):
         from policies.evaluation.runner import learning_curve_evaluator
 
         evaluate_fn = learning_curve_evaluator(args.eval_backend, args.eval_episodes, progress=False)
     try:
-        summary = method.train(cfg, args.out, args.dataset, resume=args.resume,
-                               progress=not args.no_progress, evaluate_fn=evaluate_fn, backend=args.backend)
+        with no_empty_folder_left_on_failure(args.out):
+            summary = method.train(cfg, args.out, args.dataset, resume=args.resume,
+                                   progress=not args.no_progress, evaluate_fn=evaluate_fn, backend=args.backend)
     finally:
         if evaluate_fn is not None:
             evaluate_fn.close()

@@ -30,10 +30,15 @@ EXECUTORS = ("local", "ray")
 RAY_RETRIES = 3
 """How often Ray reruns a job whose worker process or node died (its default for tasks)."""
 RAY_INSTALL_HINT = "--executor ray needs Ray: pip install -e '.[ray]' (or pip install 'ray==2.61.0')"
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""How long to wait for a TCP connection to a named Ray cluster before giving up: ``ray.init``
+itself retries an address where nothing listens for minutes, silently."""
+RAY_CLIENT_PORT = 10001
+"""The port of a ``ray://host`` address that names none (Ray Client's default)."""
 
 
 class ExecutorNotAvailableError(RuntimeError):
-    """The chosen executor's package is not installed."""
+    """The chosen executor cannot run: its package is not installed, or its cluster is out of reach."""
 
 
 @dataclass
@@ -68,10 +73,11 @@ class Executor:
         return self.kind == "local" and (self.workers or 1) == 1
 
     def require(self) -> None:
-        """Raise :class:`ExecutorNotAvailableError` now if this executor's package is missing
-        (before a command creates any output)."""
+        """Raise :class:`ExecutorNotAvailableError` now if this executor's package is missing or
+        the Ray cluster it names does not answer (before a command creates any output)."""
         if self.kind == "ray":
             _import_ray()
+            check_ray_address_reachable(self.address)
 
     def describe(self) -> str:
         if self.kind == "local":
@@ -217,8 +223,45 @@ def _import_ray():
 def _ray(address: Optional[str]):
     ray = _import_ray()
     if not ray.is_initialized():
+        check_ray_address_reachable(address)
         ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
     return ray
+
+
+def ray_host_and_port(address: str) -> Optional[tuple[str, int]]:
+    """(host, port) of a Ray address ``host:port``, ``[v6]:port`` or ``ray://host[:port]``; None
+    for what names no machine (``auto``, ``local``) or is no such address (Ray judges it)."""
+    client = address.startswith("ray://")
+    rest = address[len("ray://"):] if client else address
+    if rest in ("", "auto", "local") or "://" in rest:
+        return None
+    host, sep, port = rest.rpartition(":")
+    if not sep or host.endswith(":"):  # no port (or a bare IPv6 address)
+        host, port = rest, str(RAY_CLIENT_PORT) if client else ""
+    if not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
+
+
+def check_ray_address_reachable(address: Optional[str], timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """:class:`ExecutorNotAvailableError`, one line naming the address, if the Ray cluster that
+    ``address`` names (None or ``auto``: ``RAY_ADDRESS``, as ``ray.init`` reads it) accepts no TCP
+    connection within ``timeout_s``; nothing where none is named (Ray starts a local cluster or
+    looks for one on this machine)."""
+    import socket
+
+    if address in (None, "", "auto"):
+        address = os.environ.get("RAY_ADDRESS") or address
+    where = ray_host_and_port(address) if address else None
+    if where is None:
+        return
+    try:
+        socket.create_connection(where, timeout=timeout_s).close()
+    except OSError as exc:
+        reason = f"no answer in {timeout_s:.0f} s" if isinstance(exc, socket.timeout) else (exc.strerror or str(exc))
+        raise ExecutorNotAvailableError(
+            f"no Ray cluster answers at {address} ({reason.lower()}): start one there with `ray start --head`, "
+            "or name none (no --address, no RAY_ADDRESS) for a local cluster") from None
 
 
 def _ray_result(ray, ref) -> tuple[str, Any]:

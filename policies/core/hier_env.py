@@ -14,11 +14,20 @@ backend="symbolic")`` (``policies.core.scene``; stacking 3-6 cubes, sorting 3-5)
 the (OBJECT_STATE_DIM,) object-centric state (``policies.core.objects``; also at 3 cubes with
 ``state_layout="objects"``), ``info["goal"]`` the (N,) goal support codes, the action
 ``Discrete(3 N + 1)`` over ``vocabulary(N)``. Reward: sparse, 1.0 on the step the task succeeds, else 0.
-The episode terminates on success and is truncated after the task's macro-step limit.
+The episode terminates on success and is truncated after the scene's macro-step limit
+(``env.unwrapped.max_macro_steps``: 16 stacking, 20 sorting at 3 cubes, in proportion beyond). The
+registered ``max_episode_steps`` (the ``TimeLimit`` that ``gym.make`` adds) is the longest limit of
+any size (``policies.core.tasks.longest_macro_step_limit``), so it never truncates first.
+
+Action masks: ``env.unwrapped.action_masks()`` and ``info["action_mask"]`` (after reset and every
+step) are the (num_actions,) bool mask of the current state, True where the macro-action's
+preconditions hold (``TaskSpec.action_mask``, the symbolic model's ``inapplicable_reason``, which
+every backend's primitives check before they move): what ``sb3_contrib.MaskablePPO`` reads. A
+masked action may still be taken; it fails in zero control steps with its reason.
 
 ``info`` after a step: ``duration`` (low-level control steps the option took), ``success``,
 ``primitive_success``, ``failure_reason`` (None on success), ``macro_action`` (its name),
-``macro_steps`` (so far), ``low_level_steps`` (so far).
+``macro_steps`` (so far), ``low_level_steps`` (so far), ``action_mask``.
 """
 
 from __future__ import annotations
@@ -84,7 +93,15 @@ class HierarchicalEnv(gym.Env):
             "goal": obs[STATE_SLICES["goal"]].copy() if self.task.state_layout == "vector" else goal_of(obs),
             "macro_steps": self._macro_steps,
             "low_level_steps": self._low_level_steps,
+            "action_mask": self.task.action_mask(obs),
         }
+
+    def action_masks(self) -> np.ndarray:
+        """(num_actions,) bool: True where a macro-action is applicable in the current state (the
+        ``action_masks()`` method that ``sb3_contrib``'s maskable algorithms call)."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before action_masks()")
+        return self.task.action_mask(self._obs)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)

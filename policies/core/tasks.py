@@ -23,7 +23,7 @@ import numpy as np
 from policies.core import geometry as g
 from policies.core.macro_actions import decode, vocabulary
 from policies.core.objects import OBJECT_STATE_DIM, encode_objects, split_objects
-from policies.core.scene import Scene, checked_size, scene_of
+from policies.core.scene import SCENE_SIZES, Scene, checked_size, scene_of
 from policies.core.state import STATE_DIM, decode_state, encode_state
 from policies.core.symbolic import (  # noqa: F401 (the symbolic model's names, as this module always gave them)
     GoalDistances,
@@ -321,6 +321,12 @@ class TaskSpec:
         """Why ``action`` (index, name or MacroAction) cannot run from ``state``; None if it can."""
         return inapplicable_reason(self, symbolic_state(state), decode(action, self.num_cubes))
 
+    def action_mask(self, state: np.ndarray) -> np.ndarray:
+        """(num_actions,) bool by vocabulary index: True where the macro-action's preconditions
+        hold in ``state`` (:meth:`inapplicable_reason` is None), the mask of a masked policy."""
+        sym = symbolic_state(state)
+        return np.array([inapplicable_reason(self, sym, a) is None for a in vocabulary(self.num_cubes)], dtype=bool)
+
 
 STACK = TaskSpec(
     name="stack", task_id=0, gym_id="DTHRL-Stack-v0", maniskill_id="StackCubeSequence-v1",
@@ -367,6 +373,14 @@ def get_task(name: str, num_cubes=g.NUM_CUBES, initial_towers: bool = False, sta
 
 
 STATE_LAYOUTS = ("vector", "objects")
+
+
+def longest_macro_step_limit(name: str) -> int:
+    """The largest macro-step limit of task ``name`` over its scene sizes (stacking 6 cubes: 32,
+    sorting 5: 33): the registered gym spec's ``max_episode_steps``. gymnasium's ``make`` wraps
+    every env of an id, whatever its size, in a ``TimeLimit`` of that value, so it must be no
+    shorter than any scene's own limit, which stays the one that truncates."""
+    return max(get_task(name, n).max_macro_steps for n in SCENE_SIZES[name])
 
 
 def task_size_kwargs(task: TaskSpec) -> dict:

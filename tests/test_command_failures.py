@@ -1,0 +1,83 @@
+"""Commands that fail do so fast, in one line, and leave nothing behind: an unreachable Ray
+address, a missing or unreadable training dataset."""
+
+import contextlib
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from policies.cli import main
+from policies.cli.common import no_empty_folder_left_on_failure
+from policies.core.executor import Executor, ExecutorNotAvailableError, ray_host_and_port
+
+UNREACHABLE = "127.0.0.1:1"  # nothing listens on port 1
+
+
+def test_ray_addresses_are_read_as_ray_reads_them():
+    assert ray_host_and_port("10.0.0.5:6379") == ("10.0.0.5", 6379)
+    assert ray_host_and_port("ray://head") == ("head", 10001) and ray_host_and_port("ray://head:123") == ("head", 123)
+    assert ray_host_and_port("[::1]:6379") == ("::1", 6379)
+    assert all(ray_host_and_port(a) is None for a in ("auto", "local", "ray://", "head"))
+
+
+def test_unreachable_ray_address_fails_at_once():
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+    start = time.perf_counter()
+    with pytest.raises(ExecutorNotAvailableError, match=UNREACHABLE):
+        Executor("ray", address=UNREACHABLE).require()
+    assert time.perf_counter() - start < 30
+
+
+def test_eval_on_an_unreachable_ray_cluster_says_so_in_one_line():
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+    # Token authentication off, as on a cluster started that way: Ray then retries the address for
+    # minutes instead of failing on the missing token first.
+    env = dict(os.environ, RAY_AUTH_MODE="disabled")
+    env.pop("RAY_ADDRESS", None)
+    command = [sys.executable, "-c", "import sys; from policies.cli import main; sys.exit(main())",
+               "eval", "--executor", "ray", "--address", UNREACHABLE, "--backend", "symbolic", "--task", "stack",
+               "--episodes", "1", "--seeds", "1", "--no-progress"]
+    start = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True, timeout=60, env=env)
+    assert time.perf_counter() - start < 30
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and UNREACHABLE in lines[0], done.stderr
+    assert done.stdout == ""
+
+
+def test_train_with_a_missing_dataset_creates_nothing(tmp_path, capsys):
+    out = tmp_path / "runs" / "goal_pel"
+    assert main(["train", "--dataset", str(tmp_path / "missing.h5"), "--out", str(out), "--steps", "1",
+                 "--no-progress"]) == 2
+    assert "missing.h5" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_train_that_fails_after_making_its_folder_removes_it(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not HDF5")
+    out = tmp_path / "runs" / "goal_pel"
+    with contextlib.suppress(OSError):  # the reader's error: a one-line refusal (2) or an OSError
+        main(["train", "--dataset", str(bad), "--out", str(out), "--steps", "1", "--no-progress"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.h5"]
+
+
+def test_only_the_empty_folders_the_command_made_are_removed(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    out = runs / "a" / "b"
+    with pytest.raises(RuntimeError), no_empty_folder_left_on_failure(str(out)):
+        out.mkdir(parents=True)
+        raise RuntimeError
+    assert runs.is_dir() and list(runs.iterdir()) == []  # "runs" was there before
+    with pytest.raises(RuntimeError), no_empty_folder_left_on_failure(str(out)):
+        out.mkdir(parents=True)
+        (out / "history.jsonl").write_text("{}\n")
+        raise RuntimeError
+    assert (out / "history.jsonl").is_file()  # what a failed run wrote stays (for --resume)
+    with no_empty_folder_left_on_failure(str(runs / "c")):
+        (runs / "c").mkdir()
+    assert (runs / "c").is_dir()  # success keeps its folder, empty or not
