@@ -45,8 +45,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
     plan = _tiny_plan(tmp_path)
     out = tmp_path / "docs" / "RESULTS.md"
+    records = str(tmp_path / "records")
     r = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
-                              progress=False)
+                              progress=False, records=records)
     # the data: the base mix and one dataset per robustness point, demonstrations in the native format
     assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_failures30", "maniskill_n34",
                                      "maniskill_n34_seen_goals", "maniskill_noise50", "maniskill_seen_goals"]
@@ -67,9 +68,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         chosen = seeded["chosen"][c.key]
         assert chosen in [s.name for s in c.candidates] and seeded["runs"][c.key] == [chosen, f"{chosen}_s1"]
         assert r["runs"][f"{chosen}_s1"]["config"]["seed"] == 1 and r["runs"][chosen]["config"]["seed"] == 0
-        for run in seeded["runs"][c.key]:
+        for seed, run in enumerate(seeded["runs"][c.key]):  # each training seed on scenes of its own
             assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == run and e["setting"] == "seeded"} == {
-                results.FRESH_BASE_SEED}
+                results.FRESH_BASE_SEED + results.SCENE_OFFSET * seed}
         assert seeded["summary"][c.key]["both"]["success"]["seeds"] == 2
         assert seeded["sampled"][c.key]["both"]["success"]["seeds"] == 2
         assert seeded["symbolic"][c.key]["both"]["success"]["seeds"] == 2  # the same checkpoints in the symbolic backend
@@ -114,7 +115,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         assert online["env_steps"] == 4 and [h["step"] for h in online["history"]] == [4]
         assert online["config"]["seed"] == seed and online["train_backend"] == ""  # ManiSkill
         assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == name and e["setting"] == "seeded"} == {
-            results.FRESH_BASE_SEED}
+            results.FRESH_BASE_SEED + results.SCENE_OFFSET * seed}
     assert r["runs"]["maniskill_hac_online"]["control_steps"] > 0  # in ManiSkill (4 steps: seed 1 may try only inapplicable ones)
     for table in ("summary", "sampled", "symbolic"):
         assert seeded[table]["hac_online"]["both"]["success"]["seeds"] == 2
@@ -151,10 +152,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert "## Zero-shot to more cubes (ManiSkill, trained on N = 3 and 4)" in text
     assert "| object-centric MTGC-DT `goal_pel` (ours) | 1 |" in text and "| fixed-size MTGC-DT" in text
     assert "Held-out goals (N = 3):" in text and "the fixed-size `goal_pel` in the held-out setting" in text
-    for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | none |", "| BC | none |",
+    for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | symbolic model (preconditions and effects", "| BC | none |",
                  "| MLP + relabelling + PEL, data distance | data distance", "| step-filtered BC | oracle",
-                 "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "| HAC online | none |",
-                 "| HAC online, demonstrations in its replay buffer | none |",
+                 "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "| HAC online | symbolic model",
+                 "| HAC online, demonstrations in its replay buffer | symbolic model",
                  "| `tune_hac_online_c1` |", "| HAC online | 1 |",
                  "Paired by training seed", "sampled at temperature 1",
                  "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
@@ -168,8 +169,26 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
     assert saved["seeded"] == json.loads(json.dumps(r["seeded"]))
+    first_text = out.read_text()
 
-    # a second run collects, trains and evaluates nothing again ...
+    # every piece left a record: datasets, training runs, evaluations, the planner
+    from policies.experiments.records import RecordStore
+
+    store = RecordStore(records)
+    kinds = store.summary()["kinds"]
+    assert kinds["train"] == len(r["runs"]) and kinds["eval"] == len(r["evaluations"]) and kinds["dataset"] == 7
+    assert kinds["planner"] >= 2 and store.summary()["bytes"] < 2_000_000
+    record = store.records("eval")[0]
+    assert set(record["provenance"]) >= {"cpu", "cores", "software", "commit"}
+    assert len(record["data"]["episodes"]["success"]) == record["key"]["seeds"] * record["key"]["episodes"]
+    assert r["records"]["retrained"] == 0 and sum(r["records"]["machines"].values()) == len(r["runs"])
+
+    # a fresh machine (no runs folder, no datasets, no checkpoints) collects, trains and evaluates nothing again ...
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs")
+    shutil.rmtree(tmp_path / "data")
+
     def refuse(*args, **kwargs):
         raise AssertionError("should have been cached")
 
@@ -178,14 +197,18 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     for module, name in ((evaluate, "evaluate_checkpoint"), (collect_module, "collect")):
         monkeypatch.setattr(module, name, refuse)
     again = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False,
-                                  bench=False, progress=False)
+                                  bench=False, progress=False, records=records)
     assert [e["report"] for e in again["evaluations"]] == [e["report"] for e in r["evaluations"]]
+    assert json.loads(json.dumps(again["seeded"])) == json.loads(json.dumps(r["seeded"]))
+    assert again["datasets"]["maniskill"]["sha256"] == r["datasets"]["maniskill"]["sha256"]
+    same_lines = lambda text: [line for line in text.splitlines() if "generated" not in line.lower()]
+    assert same_lines(out.read_text()) == same_lines(first_text)  # RESULTS.md rebuilt from the store alone
     # dthrl compare: the same pieces from the same cache (nothing trained or evaluated), its own report
     from policies.experiments.reproduce.pipeline import run_comparison
 
     plan.headroom = ("held_out_goals",)
     compared = run_comparison(str(tmp_path / "runs" / "COMPARISON.md"), str(tmp_path / "runs"), plan,
-                              contenders=["goal_pel", "bc"], progress=False)
+                              contenders=["goal_pel", "bc"], progress=False, records=records)
     assert list(compared["seeded"]["summary"]) == ["goal_pel", "bc"] and list(compared["headroom"]) == ["held_out_goals"]
     assert compared["seeded"]["summary"]["bc"] == r["seeded"]["summary"]["bc"]
     text = (tmp_path / "runs" / "COMPARISON.md").read_text()
@@ -195,12 +218,12 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     from policies.experiments.reproduce.pipeline import run_generalization_report
 
     alone = run_generalization_report(str(tmp_path / "runs" / "GENERALIZATION.md"), str(tmp_path / "runs"), plan,
-                                      robosuite=False, progress=False)
+                                      robosuite=False, progress=False, records=records)
     assert alone["generalization"] == json.loads(json.dumps(r["generalization"]))
     assert "| planner (upper bound) |" in (tmp_path / "runs" / "GENERALIZATION.md").read_text()
     # ... and its held-out row alone (--held-out-only): no zero-shot rows, no sizes, nothing new to run
     held = run_generalization_report(str(tmp_path / "runs" / "HELD.md"), str(tmp_path / "runs"),
-                                     replace(plan, generalization_zero_shot=False), robosuite=False, progress=False)
+                                     replace(plan, generalization_zero_shot=False), robosuite=False, progress=False, records=records)
     assert list(held["generalization"]["rows"]) == ["fixed"] and "planner" not in held["generalization"]
     assert held["generalization"]["held_out"] == alone["generalization"]["held_out"]
     text = (tmp_path / "runs" / "HELD.md").read_text()
@@ -208,12 +231,17 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert "Zero-shot to more cubes" not in text and "without the held-out goals |" in text
     assert text.startswith("# Held-out goals, object-centric MTGC-DT")
     with pytest.raises(ValueError, match="unknown contenders"):
-        run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False)
-    # ... but other evaluation settings are not served from the cache
+        run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False, records=records)
+    # ... but other evaluation settings are not served from the store: --store-only names the first missing piece
     plan.seeds = 2
+    from policies.experiments.records import MissingRecord
+
+    with pytest.raises(MissingRecord, match=r"the eval record maniskill_goal_pel__maniskill__stack__final is not in"):
+        results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
+                              progress=False, records=records, store_only=True)
     with pytest.raises(AssertionError, match="cached"):
         results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
-                              progress=False)
+                              progress=False, records=records)
 
 
 @pytest.mark.sim

@@ -52,6 +52,26 @@ def _plan(args: argparse.Namespace, sizes: tuple):
     return plan, args.runs or ("runs/results_quick" if args.quick else "runs/results")
 
 
+def _store(args: argparse.Namespace, runs: str) -> dict:
+    """The record store options of reproduce, compare and generalize (``records``, ``rerun``):
+    --records, default the committed results/records (--quick: RUNS/records, a smoke run's
+    records are not science), and the --rerun patterns."""
+    from policies.experiments.records import DEFAULT_ROOT
+
+    records = args.records or (os.path.join(runs, "records") if args.quick else DEFAULT_ROOT)
+    return {"records": records, "rerun": tuple(args.rerun or ()), "store_only": args.store_only}
+
+
+def _add_store_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--records", default=None, help="the record store every finished piece is written to and served "
+                   "from (default results/records, committed; --quick: RUNS/records)")
+    p.add_argument("--rerun", action="append", default=None, metavar="PATTERN",
+                   help="run again the pieces whose record names match this glob (e.g. 'seeded_bc_c0*': the run and "
+                   "its evaluations) and replace their records; repeatable")
+    p.add_argument("--store-only", action="store_true", help="make nothing: rebuild the report from the record store "
+                   "alone (a missing piece is named in one line); no dataset, checkpoint or simulator is needed")
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce import run_reproduce
     from policies.experiments.reproduce.seeded import chosen_contenders
@@ -62,7 +82,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         chosen_contenders(plan.headroom_contenders)  # unknown names: a one-line error now, not hours later
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
     r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, **_store(args, runs))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); "
           f"every figure in {runs}/results.json")
     return 0
@@ -93,7 +113,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             raise ValueError(f"unknown HAC online rows {unknown}; choose from {', '.join(HAC_ONLINE_ROWS)}")
     contenders = args.contenders.split(",") if args.contenders else None
     r = run_comparison(out, runs, plan, contenders, progress=not args.no_progress,
-                       command=_command_line(), hac_online=bool(args.hac_online))
+                       command=_command_line(), hac_online=bool(args.hac_online), **_store(args, runs))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
@@ -115,7 +135,7 @@ def _cmd_generalize(args: argparse.Namespace) -> int:
         plan.generalization_zero_shot = False
     out = args.out or os.path.join(runs, "GENERALIZATION.md")
     r = run_generalization_report(out, runs, plan, robosuite=not args.no_robosuite, progress=not args.no_progress,
-                                  command=_command_line())
+                                  command=_command_line(), **_store(args, runs))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, "
           f"{r['seconds'] / 60:.1f} min)")
     return 0
@@ -160,7 +180,8 @@ def _add_section_arguments(p: argparse.ArgumentParser, report: str) -> None:
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--quick", action="store_true", help="reproduce --quick's sizes, in runs/results_quick")
     p.add_argument("--data-dir", default=None, help="as reproduce's (default runs: the datasets of make demos)")
-    p.add_argument("--runs", default=None, help="the cache (default runs/results, shared with reproduce)")
+    p.add_argument("--runs", default=None, help="checkpoints and datasets (default runs/results, shared with reproduce)")
+    _add_store_arguments(p)
     p.add_argument("--out", default=None, help=f"the report (default RUNS/{report}; its JSON beside it, its figures in figures/)")
     p.add_argument("--no-progress", action="store_true")
 
@@ -212,7 +233,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
     p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
-    p.add_argument("--runs", default=None, help="cache folder (default runs/results)")
+    p.add_argument("--runs", default=None, help="checkpoints and datasets (default runs/results)")
+    _add_store_arguments(p)
     p.add_argument("--out", default=None, help="the Markdown file (default docs/RESULTS.md; figures go beside it)")
     p.add_argument("--no-bench", action="store_true", help="skip the peer benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -16,7 +16,7 @@ episodes each, reported as mean ± std across runs:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 from typing import Optional
 
 import numpy as np
@@ -57,9 +57,12 @@ class TaskReport:
     episodes_per_second: float
     looping_failures: int = 0
     inapplicable_share: float = 0.0
+    runs: Optional[list] = field(default=None, repr=False, compare=False)
+    """The episodes behind the figures (per run, its ``EpisodeOutcome``s), for the record store;
+    not one of the JSON keys."""
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "runs"}
 
 
 def _episode_return(o: EpisodeOutcome) -> float:
@@ -92,4 +95,5 @@ def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], se
         looping_failures=sum(o.ended_looping for run in runs for o in run),
         inapplicable_share=sum(o.inapplicable_steps for run in runs for o in run)
         / max(1, sum(o.macro_steps for run in runs for o in run)),
+        runs=runs,
     )

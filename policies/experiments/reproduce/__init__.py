@@ -52,6 +52,7 @@ from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,
     FRESH_BASE_SEED,
+    SCENE_OFFSET,
     SHORT,
     SMALL_EVALUATION,
     TASK_ORDER,
@@ -72,7 +73,7 @@ from policies.experiments.reproduce.report import machine_description, software_
 from policies.experiments.reproduce.seeded import contenders, run_seeded_comparison
 
 __all__ = [
-    "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "FRESH_BASE_SEED", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",
+    "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "FRESH_BASE_SEED", "SCENE_OFFSET", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",
     "VARIANT_ORDER", "DataSpec", "ResultsPlan", "RunSpec", "demo_path", "ensure_dataset", "find_report", "contenders",
     "machine_description", "plan_datasets", "plan_evaluations", "plan_runs",
     "plot_comparison", "plot_dthrl_vs_hac", "plot_learning_curves", "plot_robustness", "robustness_points", "run_config",

@@ -1,9 +1,12 @@
 """The reproduce pipeline (``run_reproduce``; its steps: the package docstring): collect the data,
 train the runs, evaluate them, run the peer benchmark, then write the figures and RESULTS.md.
 
-Every piece is cached under the runs folder: a dataset is collected and converted only where
-missing, a training run is reused only for the same config and dataset (``train_run``), an
-evaluation only for the same checkpoint bytes and settings. The simulator-facing functions
+Every finished piece leaves a record in the committed store (``policies.experiments.records``,
+``results/records``) and is served from it next time, on this machine or a fresh one: a training
+run for the same config and dataset spec, an evaluation for the same training record and
+settings, the planner for the same episodes. What a missing piece needs is made on demand: a
+dataset collected and converted, a checkpoint retrained (files under the ignored runs folder,
+which also lets an interrupted run resume). The simulator-facing functions
 (``demos.collect.collect``, ``policies.evaluation.runner.evaluate_checkpoint``, each method's
 ``train``) are looked up at call time, so a test can replace them."""
 
@@ -12,10 +15,12 @@ from __future__ import annotations
 import datetime
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
+from policies.experiments.records import DEFAULT_ROOT, RecordStore, episode_columns, episode_runs, write_atomically
 from policies.experiments.reproduce.figures import (
     plot_comparison,
     plot_dthrl_vs_hac,
@@ -55,6 +60,11 @@ from policies.experiments.reproduce.seeded import (
 )
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
+
+
+def _write_json(path: str, data) -> None:
+    """``data`` to ``path`` in one move (never half-written)."""
+    write_atomically(path, json.dumps(data, indent=1))
 
 SAMPLED_SETTINGS = {"seeded_sampled": 1.0}
 """Evaluation settings whose actions are sampled at this temperature (the others are greedy)."""
@@ -150,19 +160,6 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     return summary
 
 
-def _eval_path(runs_dir: str, run: str, backend: str, task: str, plan: ResultsPlan, setting: str) -> str:
-    seeds, episodes, base = plan.eval_size(setting)
-    suffix = "" if plan.eval_size(setting) == plan.eval_size("final") else f"__{seeds}x{episodes}_{base}"
-    if setting in SAMPLED_SETTINGS:
-        suffix += f"__T{SAMPLED_SETTINGS[setting]:g}"
-    suffix += _options_suffix(setting)
-    return os.path.join(runs_dir, "eval", f"{run}__{backend}__{task}{suffix}.json")
-
-
-def _options_suffix(setting: str) -> str:
-    return "".join(f"__{k}_{v}" for k, v in sorted(EVAL_OPTIONS.get(setting, {}).items()))
-
-
 def _eval_options(setting: str) -> tuple[Optional[str], dict]:
     """(goal split, env kwargs) of an evaluation setting (``plan.EVAL_OPTIONS``)."""
     from policies.core.controller import injected_failures
@@ -175,137 +172,263 @@ def _eval_options(setting: str) -> tuple[Optional[str], dict]:
     return options.get("goals"), kwargs
 
 
-def _cached_eval(checkpoint: str, backend: str, task: str, plan: ResultsPlan, path: str, progress: bool,
-                 setting: str = "final") -> dict:
-    from policies.evaluation.runner import evaluate_checkpoint
-
-    seeds, episodes, base_seed = plan.eval_size(setting)
-    temperature = SAMPLED_SETTINGS.get(setting, 0.0)
-    key = {"checkpoint_sha256": file_sha256(checkpoint), "backend": backend, "task": task,
-           "episodes": episodes, "seeds": seeds, "base_seed": base_seed}
-    if temperature:
-        key["temperature"] = temperature
+def _eval_key(plan: ResultsPlan, setting: str, training_seed: int = 0) -> dict:
+    """What an evaluation at ``setting`` of a run of ``training_seed`` asks for: seeds, episodes,
+    first seed (its own scenes), temperature, options."""
+    seeds, episodes, base_seed = plan.eval_size(setting, training_seed)
+    key = {"episodes": episodes, "seeds": seeds, "base_seed": base_seed}
+    if SAMPLED_SETTINGS.get(setting, 0.0):
+        key["temperature"] = SAMPLED_SETTINGS[setting]
     key.update(EVAL_OPTIONS.get(setting, {}))
-    goals, controller_kwargs = _eval_options(setting)
-    if os.path.exists(path):
-        with open(path) as f:
-            cached = json.load(f)
-        if cached.get("key") == key:
-            return cached
-    start = time.perf_counter()
-    report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
-                                 workers=plan.fan_out(seeds * episodes), progress=progress, temperature=temperature, goals=goals,
-                                 controller_kwargs=controller_kwargs)
-    entry = {"key": key, "report": report.to_dict(), "seconds": time.perf_counter() - start}
-    _write_json(path, entry)
-    return entry
+    return key
 
 
-def _write_json(path: str, data) -> None:
-    """``data`` to ``path`` in one move (never half-written)."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1)
-    os.replace(tmp, path)
-
-
-def _cached_bench(dataset: str, path: str, progress: bool) -> Optional[dict]:
+def _cached_bench(c: "_Collector") -> Optional[dict]:
+    """The peer benchmark on the base dataset (a ``bench`` record); None without the peer."""
     from policies.experiments.model_bench import peer_version, run_model_bench
 
-    if os.path.exists(path):
-        with open(path) as f:
-            return json.load(f)
-    if peer_version() is None:
+    key = {"bench": "model", "data": c.dataset_key("maniskill")}
+    record = c.store.find("bench", "model_bench", key)
+    if record is not None:
+        return record["data"]["result"]
+    if peer_version() is None or c.store.store_only:  # a speed measurement: nothing to rebuild a report without
         return None
-    result = run_model_bench(dataset, progress=progress)
-    with open(path, "w") as f:
-        json.dump(result, f, indent=1)
-    return result
+    result = run_model_bench(c.dataset_path("maniskill"), progress=c.progress)
+    return c.store.write("bench", "model_bench", key, {"result": result})["data"]["result"]
 
 
 @dataclass
 class _Collector:
-    """Trains and evaluates runs for ``run_reproduce``, recording every piece."""
+    """Trains and evaluates runs for ``run_reproduce``, each piece served from its record in
+    ``store`` (``policies.experiments.records``) when there is one, else run and recorded. Datasets
+    are made only when a piece that needs one runs (``dataset_path``): a store that holds every
+    record rebuilds the reports with no dataset, checkpoint or simulator."""
 
     plan: ResultsPlan
     runs_dir: str
-    datasets: dict
+    data_dir: str
+    store: RecordStore
     progress: bool
+    data_specs: dict = field(default_factory=dict)
+    """Dataset name -> DataSpec of every dataset a piece may need (``add_data``)."""
+    datasets: dict = field(default_factory=dict)
+    """Dataset name -> its file on this machine, once made or found (``dataset_path``)."""
     trained: dict = field(default_factory=dict)
     evaluations: list = field(default_factory=list)
+    train_records: dict = field(default_factory=dict)
+    specs: dict = field(default_factory=dict)
+
+    def add_data(self, *specs: DataSpec) -> None:
+        for spec in specs:
+            self.data_specs[spec.name] = spec
+
+    # ---- datasets
+    def dataset_key(self, name: str) -> dict:
+        """What dataset ``name`` is made of: its spec and the plan's demonstrations per task (a
+        subset: its source's key too), not its bytes (another machine's physics gives other bytes:
+        the SHA-256 is in the record's data)."""
+        spec = self.data_specs[name]
+        key = {"spec": asdict(spec), "demo_episodes": self.plan.demo_episodes}
+        if spec.source:
+            key["source"] = self.dataset_key(spec.source)
+        return key
+
+    def dataset_path(self, name: str) -> str:
+        """The file of dataset ``name`` on this machine, collected and converted where missing;
+        its record written (or replaced when the file holds other bytes than the record says)."""
+        if name not in self.datasets:
+            if not os.path.exists(os.path.join(self.data_dir, "datasets", f"{name}.h5")):
+                self.store.require_missing("dataset", name)
+            spec = self.data_specs[name]
+            sources = {spec.source: self.dataset_path(spec.source)} if spec.source else None
+            path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources)
+            key, sha = self.dataset_key(name), file_sha256(path)
+            record = self.store.find("dataset", name, key)
+            if record is None or record["data"]["sha256"] != sha:
+                self.store.write("dataset", name, key, _dataset_contents(path, sha))
+            self.datasets[name] = path
+        return self.datasets[name]
+
+    def dataset_summary(self, name: str) -> dict:
+        """What dataset ``name`` was made with and what it holds, from its record (made if missing)."""
+        spec = self.data_specs[name]
+        record = self.store.find("dataset", name, self.dataset_key(name))
+        if record is None:
+            self.dataset_path(name)
+            record = self.store.find("dataset", name, self.dataset_key(name))
+        return {"path": self.datasets.get(name, os.path.join(self.data_dir, "datasets", f"{name}.h5")),
+                "backend": spec.backend, "expert_fraction": spec.expert_fraction, "noise": spec.noise,
+                "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
+                "goals": spec.goals, **record["data"]}
+
+    # ---- training
+    def _train_key(self, spec: RunSpec) -> dict:
+        return {"run": spec.name, "method": spec.method, "config": asdict(run_config(spec, self.plan)),
+                "train_backend": spec.train_backend, "data": self.dataset_key(spec.dataset) if spec.dataset else None}
+
+    def _folder(self, run: str) -> str:
+        return os.path.join(self.runs_dir, "train", run)
+
+    def _run_training(self, spec: RunSpec) -> tuple[dict, str]:
+        """Train ``spec`` (or take its finished run in the runs folder): (summary, checkpoint file)."""
+        dataset = self.dataset_path(spec.dataset) if spec.dataset else None
+        summary = train_run(spec, dataset, self.plan, self._folder(spec.name), self.progress)
+        return summary, os.path.join(self._folder(spec.name), "ckpt.pt")
 
     def train(self, spec: RunSpec) -> dict:
-        if spec.name not in self.trained:
-            self.trained[spec.name] = train_run(spec, self.datasets.get(spec.dataset), self.plan,
-                                                os.path.join(self.runs_dir, "train", spec.name), self.progress)
+        """The training summary of ``spec``: from its record, else trained and recorded."""
+        if spec.name in self.trained:
+            return self.trained[spec.name]
+        method, key = get_method(spec.method), self._train_key(spec)
+
+        def same(recorded: dict, wanted: dict) -> bool:  # a setting added since reads as its default
+            return {**recorded, "config": asdict(method.recorded_config(recorded["config"]))} == wanted
+
+        record = self.store.find("train", spec.name, key, same)
+        if record is None:
+            self.store.require_missing("train", spec.name)
+            if self.store.rerunning(spec.name):  # from scratch: a finished run would be resumed at its end
+                shutil.rmtree(self._folder(spec.name), ignore_errors=True)
+            summary, checkpoint = self._run_training(spec)
+            record = self.store.write("train", spec.name, key, {
+                "summary": summary, "checkpoint_sha256": file_sha256(checkpoint),
+                "dataset_sha256": self.dataset_summary(spec.dataset)["sha256"] if spec.dataset else None})
+        self.specs[spec.name], self.train_records[spec.name] = spec, record
+        self.trained[spec.name] = record["data"]["summary"]
         return self.trained[spec.name]
 
+    def checkpoint(self, run: str) -> str:
+        """The checkpoint file of trained run ``run`` on this machine, retrained (the same config,
+        dataset spec and seed: the same weights on this machine, statistically the same on
+        another) when the runs folder does not hold it."""
+        path = os.path.join(self._folder(run), "ckpt.pt")
+        if not os.path.exists(path):
+            self.store.require_missing("checkpoint of the train", run)
+            self._run_training(self.specs[run])
+        return path
+
+    # ---- evaluation
     def evaluate(self, run: str, backend: str, setting: str, tasks: tuple = TASK_ORDER) -> list[dict]:
-        """The reports of ``run`` in ``backend`` at ``setting`` on ``tasks`` (default both; cached)."""
+        """The reports of ``run`` in ``backend`` at ``setting`` on ``tasks`` (default both), each
+        rebuilt from its record's per-episode outcomes (evaluated and recorded where missing)."""
+        from policies.evaluation.metrics import summarize_runs
+
         reports = []
         for task in tasks:
             done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
                          (run, backend, task, setting)), None)
             if done is None:
-                entry = _cached_eval(os.path.join(self.runs_dir, "train", run, "ckpt.pt"), backend, task, self.plan,
-                                     _eval_path(self.runs_dir, run, backend, task, self.plan, setting), self.progress,
-                                     setting)
-                done = {"run": run, "backend": backend, "task": task, "setting": setting, **entry}
+                record = self._eval_record(run, backend, task, setting)
+                data = record["data"]
+                report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
+                done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
+                        "report": report, "seconds": data["seconds"],
+                        "retrained": data["checkpoint_sha256"] != self.train_records[run]["data"]["checkpoint_sha256"]}
                 self.evaluations.append(done)
             reports.append(done["report"])
         return reports
 
+    def _eval_record(self, run: str, backend: str, task: str, setting: str) -> dict:
+        from policies.evaluation.runner import evaluate_checkpoint
+
+        training_seed = self.trained[run]["config"].get("seed", 0)
+        key = {"run": run, "train": self.train_records[run]["key_sha256"], "backend": backend, "task": task,
+               **_eval_key(self.plan, setting, training_seed)}
+        name = f"{run}__{backend}__{task}__{setting}"
+        record = self.store.find("eval", name, key)
+        if record is not None:
+            return record
+        self.store.require_missing("eval", name)
+        seeds, episodes, base_seed = self.plan.eval_size(setting, training_seed)
+        goals, controller_kwargs = _eval_options(setting)
+        checkpoint = self.checkpoint(run)
+        start = time.perf_counter()
+        report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
+                                     workers=self.plan.fan_out(seeds * episodes), progress=self.progress,
+                                     temperature=SAMPLED_SETTINGS.get(setting, 0.0), goals=goals,
+                                     controller_kwargs=controller_kwargs)
+        return self.store.write("eval", name, key, {"episodes": episode_columns(report.runs),
+                                                    "seconds": time.perf_counter() - start,
+                                                    "checkpoint_sha256": file_sha256(checkpoint)})
+
     def planner(self, task: str, setting: str) -> dict:
-        """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes (run k,
-        episode i: seed base + 1000 k + i), its report as a dict (cached)."""
+        """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes of training
+        seed 0 (run k, episode i: seed base + 1000 k + i), its report as a dict (recorded)."""
         from policies.core.expert import run_expert
         from policies.evaluation.runner import episode_seeds
 
         count, episodes, base = self.plan.eval_size(setting)
-        path = os.path.join(self.runs_dir, "eval", f"planner__maniskill__{task}__{count}x{episodes}_{base}"
-                                                   f"{_options_suffix(setting)}.json")
-        if os.path.exists(path):
-            with open(path) as f:
-                return json.load(f)
-        goals, controller_kwargs = _eval_options(setting)
-        seeds = [s for run in episode_seeds(task, count, episodes, base, goals) for s in run]
-        report, _ = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
-                               workers=self.plan.fan_out(len(seeds)), **controller_kwargs)
-        _write_json(path, report.to_dict())
-        return report.to_dict()
+        key = {"task": task, "backend": "maniskill", "seeds": count, "episodes": episodes, "base_seed": base,
+               **EVAL_OPTIONS.get(setting, {})}
+        name = f"planner__maniskill__{task}__{setting}"
+        record = self.store.find("planner", name, key)
+        if record is None:
+            self.store.require_missing("planner", name)
+            goals, controller_kwargs = _eval_options(setting)
+            seeds = [s for run in episode_seeds(task, count, episodes, base, goals) for s in run]
+            report, episodes_run = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
+                                              workers=self.plan.fan_out(len(seeds)), **controller_kwargs)
+            columns = {c: [getattr(e, c) for e in episodes_run]
+                       for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
+            record = self.store.write("planner", name, key, {"report": report.to_dict(), "episodes": columns})
+        return record["data"]["report"]
 
 
-def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str) -> dict:
-    """Every setting with headroom of ``plan`` (its dataset made where missing, added to
-    ``c.datasets``), keyed by setting."""
+def _dataset_contents(path: str, sha: str) -> dict:
+    """A dataset record's data: what the file at ``path`` (SHA-256 ``sha``) holds."""
+    from policies.data.dataset import load_dataset
+
+    d = load_dataset(path)
+    return {"sha256": sha, "episodes": len(d), "macro_steps": int(d.length.sum()),
+            "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean())}
+
+
+def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
+    """Every setting with headroom of ``plan`` (its dataset added to ``c``), keyed by setting."""
     headroom = {}
     for setting in headroom_settings(plan):
-        c.datasets[setting.data.name] = ensure_dataset(setting.data, plan, data_dir, c.progress, c.datasets)
+        c.add_data(setting.data)
         headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
     return headroom
 
 
-def _run_generalization(c: _Collector, plan: ResultsPlan, seeded: dict, data_dir: str, robosuite: bool) -> dict:
-    """The generalization section (its mixture made where missing, added to ``c.datasets``)."""
-    for spec in generalization_datasets(plan):
-        c.datasets[spec.name] = ensure_dataset(spec, plan, data_dir, c.progress, c.datasets)
+def _run_generalization(c: _Collector, plan: ResultsPlan, seeded: dict, robosuite: bool) -> dict:
+    """The generalization section (its mixtures added to ``c``)."""
+    c.add_data(*generalization_datasets(plan))
     return run_generalization(c, plan, seeded, robosuite)
 
 
-def _dataset_summaries(specs: list[DataSpec], datasets: dict) -> dict:
-    """Per dataset spec: what it was made with and what it holds (``datasets``: name -> path)."""
-    from policies.data.dataset import load_dataset
+def _collector(plan: ResultsPlan, runs_dir: str, records: str, rerun: tuple, progress: bool,
+               robosuite: bool = False, store_only: bool = False) -> _Collector:
+    """A collector over the record store ``records`` with the plan's datasets (nothing made yet)."""
+    store = RecordStore(records, tuple(rerun), store_only)
+    c = _Collector(plan, runs_dir, plan.data_dir or runs_dir, store, progress)
+    c.add_data(*plan_datasets(plan, robosuite))
+    return c
 
-    out = {}
-    for spec in specs:
-        d = load_dataset(datasets[spec.name])
-        out[spec.name] = {
-            "path": datasets[spec.name], "backend": spec.backend, "expert_fraction": spec.expert_fraction,
-            "noise": spec.noise, "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
-            "goals": spec.goals, "episodes": len(d), "macro_steps": int(d.length.sum()),
-            "expert_share": float((d.quality == 0).mean()), "success_rate": float(d.success.mean()),
-            "sha256": file_sha256(datasets[spec.name]),  # another machine's physics builds another file
-        }
+
+def _header(plan: ResultsPlan, c: _Collector, names: list[str], started: float, command: str) -> dict:
+    """The keys every result JSON starts with: when, the command, this machine, the plan, the
+    datasets ``names`` (from their records), the runs and evaluations, the records behind them."""
+    return {"generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
+            "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
+            "datasets": {name: c.dataset_summary(name) for name in dict.fromkeys(names)}, "runs": c.trained,
+            "evaluations": c.evaluations, "records": _records_used(c), "seconds": time.perf_counter() - started,
+            "runs_dir": c.runs_dir}
+
+
+def _records_used(c: _Collector) -> dict:
+    """Which machines and commits made the training runs and evaluations these results read, the
+    compute they took, and how many evaluations ran a checkpoint retrained since its record."""
+    out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
+                 "retrained": sum(e.get("retrained", False) for e in c.evaluations)}
+    for record in c.train_records.values():
+        p = record["provenance"]
+        machine = f"{p['cores']} cores, {p['cpu']}"
+        out["machines"][machine] = out["machines"].get(machine, 0) + 1
+        out["commits"][p["commit"]] = out["commits"].get(p["commit"], 0) + 1
+        out["train_seconds"] += record["data"]["summary"].get("seconds", 0.0)
+    out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
     return out
 
 
@@ -318,19 +441,18 @@ def run_reproduce(
     robosuite: bool = True,
     bench: bool = True,
     progress: bool = True,
+    records: str = DEFAULT_ROOT,
+    rerun: tuple = (),
+    store_only: bool = False,
 ) -> dict:
-    """Every step of the package docstring (``policies.experiments.reproduce``); returns the
-    collected figures (also in ``runs_dir/results.json``)."""
+    """Every step of the package docstring (``policies.experiments.reproduce``), each piece served
+    from the record store ``records`` where it holds one (``rerun``: name patterns to run again);
+    returns the collected figures (also in ``runs_dir/results.json``)."""
     plan = plan or ResultsPlan()
-    data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
-    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
+    os.makedirs(runs_dir, exist_ok=True)
+    c = _collector(plan, runs_dir, records, rerun, progress, robosuite, store_only)
     data_specs = plan_datasets(plan, robosuite)
-    datasets: dict[str, str] = {}
-    for spec in data_specs:  # the main datasets now, the robustness ones when they are needed
-        if not spec.label:
-            datasets[spec.name] = ensure_dataset(spec, plan, data_dir, progress)
-    c = _Collector(plan, runs_dir, datasets, progress)
 
     # 2. MTGC-DT variants and ablations, each evaluated as soon as it is trained
     runs = plan_runs(robosuite)
@@ -344,32 +466,24 @@ def run_reproduce(
     curves = run_seeded_curves(c, plan, seeded)
 
     # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
-    headroom = _run_headroom(c, plan, seeded, data_dir)
-    generalization = _run_generalization(c, plan, seeded, data_dir, robosuite)
+    headroom = _run_headroom(c, plan, seeded)
+    generalization = _run_generalization(c, plan, seeded, robosuite)
     run_hac_online(c, plan, seeded)  # last: hours in ManiSkill per seed
 
     # 5. robustness to the data: goal_pel (default config) on each mix
     robustness = {"maniskill": "maniskill_goal_pel"}
     for spec in data_specs:
         if spec.label:
-            datasets[spec.name] = ensure_dataset(spec, plan, data_dir, progress)
             robustness[spec.name] = c.train(RunSpec(f"{spec.name}_goal_pel", spec.name))["name"]
     for run in robustness.values():
         c.evaluate(run, "maniskill", "compare")
 
-    bench_result = _cached_bench(datasets["maniskill"], os.path.join(runs_dir, "model_bench.json"), progress) if bench else None
-    data_summary = _dataset_summaries(data_specs + [s.data for s in headroom_settings(plan)]
-                                      + generalization_datasets(plan), datasets)
-    results = {
-        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
-        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "model_bench": bench_result,
-        "seeded": seeded, "curves": curves, "headroom": headroom, "generalization": generalization,
-        "robustness": robustness,
-        "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
-    }
-    with open(os.path.join(runs_dir, "results.json"), "w") as f:
-        json.dump(results, f, indent=1)
+    bench_result = _cached_bench(c) if bench else None
+    names = [s.name for s in data_specs + [h.data for h in headroom_settings(plan)] + generalization_datasets(plan)]
+    results = {**_header(plan, c, names, started, "dthrl reproduce"), "model_bench": bench_result,
+               "seeded": seeded, "curves": curves, "headroom": headroom, "generalization": generalization,
+               "robustness": robustness}
+    _write_json(os.path.join(runs_dir, "results.json"), results)
     figures_dir = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
     figures = {
         "learning_curves": plot_learning_curves(c.trained, os.path.join(figures_dir, "learning_curves.png")),
@@ -392,32 +506,26 @@ def run_comparison(
     progress: bool = True,
     command: str = "dthrl compare",
     hac_online: bool = False,
+    records: str = DEFAULT_ROOT,
+    rerun: tuple = (),
+    store_only: bool = False,
 ) -> dict:
     """The main comparison (``seeded``) of ``contenders`` (None: all) and the settings with
-    headroom ``plan.headroom``, nothing else of reproduce: the same cached pieces in the same
-    ``runs_dir`` (a later ``dthrl reproduce`` there reuses them), its own report ``out`` (and
-    its JSON beside it) with ``<name>_comparison.png`` and ``<name>_headroom.png`` in ``figures/``
-    beside it (``name``: the report's file name, lower case). ``hac_online``: also HAC online, as
-    reproduce runs it (hours in ManiSkill; resumable)."""
+    headroom ``plan.headroom``, nothing else of reproduce: the same recorded pieces (a later
+    ``dthrl reproduce`` reuses them), its own report ``out`` (and its JSON beside it) with
+    ``<name>_comparison.png`` and ``<name>_headroom.png`` in ``figures/`` beside it (``name``: the
+    report's file name, lower case). ``hac_online``: also HAC online, as reproduce runs it (hours
+    in ManiSkill; resumable)."""
     plan = plan or ResultsPlan()
-    data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
-    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
-    base = plan_datasets(plan, have_robosuite=False)[0]  # the ManiSkill base mix
-    datasets = {base.name: ensure_dataset(base, plan, data_dir, progress)}
-    c = _Collector(plan, runs_dir, datasets, progress)
+    c = _collector(plan, runs_dir, records, rerun, progress, store_only=store_only)
     seeded = run_seeded_comparison(c, plan, progress, keys=contenders)
     curves = run_seeded_curves(c, plan, seeded)
-    headroom = _run_headroom(c, plan, seeded, data_dir)
+    headroom = _run_headroom(c, plan, seeded)
     if hac_online:
         run_hac_online(c, plan, seeded)
-    data_summary = _dataset_summaries([base] + [s.data for s in headroom_settings(plan)], datasets)
-    results = {
-        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
-        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
-        "datasets": data_summary, "runs": c.trained, "evaluations": c.evaluations, "seeded": seeded, "curves": curves,
-        "headroom": headroom, "seconds": time.perf_counter() - started, "runs_dir": runs_dir,
-    }
+    names = ["maniskill"] + [s.data.name for s in headroom_settings(plan)]
+    results = {**_header(plan, c, names, started, command), "seeded": seeded, "curves": curves, "headroom": headroom}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     _write_json(os.path.splitext(out)[0] + ".json", results)
     folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
@@ -436,31 +544,26 @@ def run_generalization_report(
     robosuite: bool = True,
     progress: bool = True,
     command: str = "dthrl generalize",
+    records: str = DEFAULT_ROOT,
+    rerun: tuple = (),
+    store_only: bool = False,
 ) -> dict:
     """The generalization section of reproduce alone (``generalization``), with the main
-    comparison's ``goal_pel`` (its tuning and seeds: cached when reproduce or compare ran it) as
-    the fixed-size row: the same cached pieces in ``runs_dir``, its own report ``out`` (its JSON
-    beside it, ``<name>.png`` in ``figures/`` beside it)."""
+    comparison's ``goal_pel`` (its tuning and seeds: recorded when reproduce or compare ran it) as
+    the fixed-size row: the same recorded pieces, its own report ``out`` (its JSON beside it,
+    ``<name>.png`` in ``figures/`` beside it)."""
     plan = plan or ResultsPlan()
-    data_dir = plan.data_dir or runs_dir
     started = time.perf_counter()
-    os.makedirs(os.path.join(runs_dir, "eval"), exist_ok=True)
-    base = plan_datasets(plan, have_robosuite=False)[0]
-    c = _Collector(plan, runs_dir, {base.name: ensure_dataset(base, plan, data_dir, progress)}, progress)
+    c = _collector(plan, runs_dir, records, rerun, progress, store_only=store_only)
     seeded = run_seeded_comparison(c, plan, progress, keys=[OURS])
-    generalization = _run_generalization(c, plan, seeded, data_dir, robosuite)
-    # the fixed model on held-out goals: the setting with headroom's goal_pel (cached where compare ran it)
+    generalization = _run_generalization(c, plan, seeded, robosuite)
+    # the fixed model on held-out goals: the setting with headroom's goal_pel (recorded where compare ran it)
     held_out = replace(plan, headroom=("held_out_goals",), headroom_contenders=(OURS,))
-    headroom = _run_headroom(c, held_out, seeded, data_dir) if plan.generalization_held_out else {}
-    results = {
-        "generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
-        "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
-        "datasets": _dataset_summaries([base] + generalization_datasets(plan) + [s.data for s in headroom_settings(held_out)
-                                                                                   if s.key in headroom],
-                                       c.datasets), "runs": c.trained, "evaluations": c.evaluations,
-        "seeded": seeded, "headroom": headroom, "generalization": generalization, "seconds": time.perf_counter() - started,
-        "runs_dir": runs_dir,
-    }
+    headroom = _run_headroom(c, held_out, seeded) if plan.generalization_held_out else {}
+    names = (["maniskill"] + [s.name for s in generalization_datasets(plan)]
+             + [s.data.name for s in headroom_settings(held_out) if s.key in headroom])
+    results = {**_header(plan, c, names, started, command), "seeded": seeded, "headroom": headroom,
+               "generalization": generalization}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     _write_json(os.path.splitext(out)[0] + ".json", results)
     folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")

@@ -18,9 +18,13 @@ BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
 TUNE_BASE_SEED = 900_000
 FRESH_BASE_SEED = 3_000_000
+"""First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
+SCENE_OFFSET = 100_000
+"""Training seed s is evaluated on scenes of its own: the fresh seeds from ``FRESH_BASE_SEED +
+SCENE_OFFSET * s`` (``ResultsPlan.eval_size``), so an interval over training seeds holds the
+scene-to-scene variance too; seed s of every contender meets the same scenes (paired tests)."""
 SMALL_EVALUATION = 10
 """Evaluations of at most this many episodes run in the calling process (``ResultsPlan.fan_out``)."""
-"""First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
 FAILURE_RATES = (0.1, 0.3)
 """The stochastic-primitive settings: grasps and placements fail at these rates (``dthrl collect
 --failure-rate``), in the data and in the evaluation alike."""
@@ -78,11 +82,11 @@ class ResultsPlan:
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
     training_seeds: int = 5
     """Main comparison: every contender trained with seeds 0 .. training_seeds - 1."""
-    seeded_eval_seeds: int = 5
-    seeded_eval_episodes: int = 4
-    """Main comparison and settings with headroom: per training seed and task, seeded_eval_seeds x
-    seeded_eval_episodes fresh episodes (20: 100 per task over 5 training seeds; the interval is over
-    training seeds, so more seeds narrow it more than more episodes per seed)."""
+    seeded_eval_seeds: int = 10
+    seeded_eval_episodes: int = 5
+    """Main comparison, settings with headroom and generalization: per training seed and task,
+    seeded_eval_seeds x seeded_eval_episodes fresh episodes on scenes of its own (50: 250 distinct
+    scenes per task over 5 training seeds, ``SCENE_OFFSET``)."""
     seeded_tune_episodes: int = 50
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: Optional[int] = 2
@@ -153,10 +157,15 @@ class ResultsPlan:
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
     every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
 
-    def eval_size(self, setting: str) -> tuple[int, int, int]:
-        """(seeds, episodes per seed, first seed) of an evaluation setting."""
+    def eval_size(self, setting: str, training_seed: int = 0) -> tuple[int, int, int]:
+        """(seeds, episodes per seed, first seed) of an evaluation setting for a run of
+        ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
         if setting in EVAL_OPTIONS:
             setting = "seeded"
+        seeds, episodes, base = self._eval_sizes(setting)
+        return seeds, episodes, base + (SCENE_OFFSET * training_seed if base == FRESH_BASE_SEED else 0)
+
+    def _eval_sizes(self, setting: str) -> tuple[int, int, int]:
         return {"final": (self.seeds, self.episodes, self.base_seed),
                 "compare": (self.seeds, self.comparison_episodes, self.base_seed),
                 "tune": (1, self.tune_episodes, TUNE_BASE_SEED),

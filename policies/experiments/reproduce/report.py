@@ -10,11 +10,13 @@ import platform
 from typing import Optional
 
 from policies.evaluation.stats import Interval
+from policies.experiments.records import write_atomically
 from policies.experiments.reproduce.agreement import intervals_apart
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     FRESH_BASE_SEED,
+    SCENE_OFFSET,
     TASK_ORDER,
     TUNE_BASE_SEED,
     VARIANT_ORDER,
@@ -147,8 +149,9 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
         f"Every contender trained on the same ManiSkill dataset (`maniskill`) and acting through the same primitives. "
         f"Each configuration is the better of two candidates on {plan['seeded_tune_episodes']} tuning episodes per "
         f"task (symbolic backend, seeds {TUNE_BASE_SEED} + i; table below), then trained with seeds 0..."
-        f"{plan['training_seeds'] - 1} and evaluated on seeds {FRESH_BASE_SEED} + 1000 k + i, which nothing was tuned "
-        "on. Figures: mean over training seeds [95 % percentile-bootstrap interval over training seeds]; each seed's "
+        f"{plan['training_seeds'] - 1} and evaluated on seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i "
+        "(training seed s: scenes of its own, the same for every contender), which nothing was tuned on. "
+        "Figures: mean over training seeds [95 % percentile-bootstrap interval over training seeds]; each seed's "
         "episodes pooled. The information column says what a method learns from besides states, actions, success "
         "and length: the oracle distance is the BFS planner over the true symbolic model (the paper's PEL), the data "
         "distance is shortest paths in the graph of the dataset's own symbolic transitions (docs/mtgc_dt.md). The "
@@ -273,11 +276,28 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
 
 def write_lines(lines: list[str], out: str) -> None:
     """``lines`` to the file ``out`` (its folder made), in one move: never half-written."""
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    tmp = out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(tmp, out)
+    write_atomically(out, "\n".join(lines) + "\n")
+
+
+def records_section(results: dict) -> list[str]:
+    """Where the figures come from: the record store, the machines and commits that made the
+    training records, their compute, and evaluations of checkpoints retrained since their record."""
+    r = results.get("records")
+    if not r:
+        return []
+    lines = ["", "## Records", "",
+             f"Every figure above is rebuilt from the records in `{r['store']}` (`dthrl reproduce --store-only` "
+             "rebuilds this page from them alone). Compute of the pieces read here, as recorded when each was made: "
+             f"training {r['train_seconds'] / 3600:.2f} h, evaluation {r['eval_seconds'] / 3600:.2f} h.", "",
+             "| training runs made on | runs |", "|---|---|"]
+    lines += [f"| {machine} | {n} |" for machine, n in sorted(r["machines"].items())]
+    lines += ["", "| at commit | training runs |", "|---|---|"]
+    lines += [f"| `{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}` | {n} |"
+              for commit, n in sorted(r["commits"].items())]
+    if r["retrained"]:
+        lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
+                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine)."]
+    return lines
 
 
 def _provenance(results: dict) -> str:
@@ -307,6 +327,7 @@ def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
+    lines += records_section(results)
     write_lines(lines, out)
 
 
@@ -446,6 +467,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
                 f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
                 f"{m['train']['macro_steps_per_second']:,.0f} | {vs} | {m['latency']['median_ms']:.2f} "
                 f"({m['latency']['p95_ms']:.2f}) | {act} |")
+    lines += records_section(results)
     write_lines(lines, out)
 
 
@@ -539,7 +561,8 @@ def _zero_shot_lines(results: dict) -> list[str]:
              f"One object-centric MTGC-DT per training seed, trained on both tasks' base mix at N = {trained} "
              f"(dataset `{g['dataset']}`: {d.get('episodes', '?')} episodes, {100 * d.get('expert_share', 0):.1f} % "
              f"expert), then evaluated greedy in ManiSkill at every size on {n_eval} fresh episodes per task, size and "
-             f"training seed (seeds {FRESH_BASE_SEED} + 1000 k + i). The rows keep the configuration the main "
+             f"training seed (seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i for training seed s). "
+             "The rows keep the configuration the main "
              "comparison's tuning chose for `goal_pel` (nothing retuned). The fixed-size model reads 3 cubes and "
              "chooses among 10 actions: it has no input for a fourth cube (n/a); its N = 3 figures are the main "
              "comparison's. Mean over training seeds [95 % bootstrap interval]; architecture in docs/mtgc_dt.md.",
@@ -570,4 +593,5 @@ def write_generalization_markdown(results: dict, out: str, figure: Optional[str]
         "Held-out goals, object-centric MTGC-DT (`dthrl generalize --held-out-only`)"
     lines = [f"# {title}", "", _provenance(results)]
     lines += generalization_section(results, out, {"generalization": figure})
+    lines += records_section(results)
     write_lines(lines, out)

@@ -12,8 +12,10 @@ Protocol (``run_seeded_comparison``):
    (seed 0 is the tuning run itself).
 3. **Evaluation** of every training seed in ManiSkill, greedy and sampling at temperature 1 (the
    paper's rule), and greedy in the symbolic backend (how far the screening tool agrees), on the fresh seeds ``plan.FRESH_BASE_SEED`` +
-   1000 k + i (``plan.seeded_eval_seeds`` x ``plan.seeded_eval_episodes`` per task), never used for
-   tuning nor by any earlier table; the planner (the BFS expert) on the same episodes is the upper bound.
+   ``plan.SCENE_OFFSET`` s + 1000 k + i for training seed s (``plan.seeded_eval_seeds`` x
+   ``plan.seeded_eval_episodes`` per task: scenes of its own, the same for every contender), never used
+   for tuning nor by any earlier table; the planner (the BFS expert) on training seed 0's episodes is the
+   upper bound.
 4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
    mean over seeds with a 95 % percentile-bootstrap interval, and ``goal_pel`` paired seed by seed
    against the best other contender.
@@ -56,6 +58,10 @@ def _runs(key: str, method: str, variant: str = "goal_pel", alternative: tuple =
 PEL_ALTERNATIVE = (("pel_coef", 3.0), ("pel_growth", 0.5))
 """goal_pel's and MLP + PEL's second candidate: a weaker penalty (the PEL settings are tuned too)."""
 ORACLE, DATA, NONE = "oracle distance (planner)", "data distance (dataset graph)", "none"
+SYMBOLIC_MODEL = "symbolic model (preconditions and effects: its hindsight actions and -H penalty)"
+"""HAC's information (offline and online: ``hac.episode_transitions``) asks the symbolic model whether
+a macro-action applies (``inapplicable_reason``) and what it leads to (``symbolic_transition``), which the imitation
+rows without a distance are not given."""
 
 
 def contenders() -> list[Contender]:
@@ -79,8 +85,8 @@ def contenders() -> list[Contender]:
         Contender("filtered_bc", "filtered BC (per task)", NONE,
                   _runs("filtered_bc", "bc", alternative=(("filter_fraction", 0.25),), filter_fraction=0.1)),
         Contender("bc_relabel", "BC + hindsight relabelling", NONE, _runs("bc_relabel", "bc", alternative=SHORT, relabel=True)),
-        Contender("hac_offline", "HAC offline", NONE, _runs("hac_offline", "hac_offline", alternative=(("lr", 3e-4),))),
-        Contender("hac_offline_detour", "HAC offline, reward -detour", ORACLE,
+        Contender("hac_offline", "HAC offline", SYMBOLIC_MODEL, _runs("hac_offline", "hac_offline", alternative=(("lr", 3e-4),))),
+        Contender("hac_offline_detour", "HAC offline, reward -detour", f"{ORACLE}; {SYMBOLIC_MODEL}",
                   _runs("hac_offline_detour", "hac_offline", alternative=(("lr", 3e-4),), reward="detour")),
     ]
 
@@ -311,7 +317,7 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
             seeded[table][row] = summarize_contender([collector.evaluate(n, backend, setting) for n in names])
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
         seeded["chosen"][row], seeded["runs"][row] = names[0], names
-        seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, NONE
+        seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, SYMBOLIC_MODEL
         seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
         seeded.setdefault("online_rise", {})[row] = late_rise(histories)
     seeded["paired"] = paired_against_best(seeded["summary"])
