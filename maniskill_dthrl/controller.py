@@ -60,12 +60,19 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
             PPO policy) or the path of one (:mod:`policies.primitives.approach`).
         perception: "state" (default) or "camera": read the primitives' target cube from the
-            RGB-D perception camera (:mod:`policies.primitives.perception`; builds a renderer).
+            RGB-D perception cameras (:mod:`policies.primitives.perception`): the task is made
+            with ``perception_cameras=True`` and a renderer (``perception_cameras=False`` in
+            ``env_kwargs`` beside it is refused).
         control: "joint" (default: ``pd_joint_pos``, IK once per waypoint knot) or "ee_pose"
             (the old path: ``pd_ee_pose``, IK at every control step).
         failure_probs: injected primitive failures (per primitive name, the probability; e.g.
             ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
+
+    The task's low-level time limit is the ceiling of a macro-level episode at the task's
+    macro-step limit (``max_episode_steps``: macro steps x the largest step budget, 2560 control
+    steps for 3-cube stacking), above the task's registered limit, so a recorded episode is never
+    cut by it; it is recorded with the env's keyword arguments, so a replay makes the same limit.
     """
 
     backend = "maniskill"
@@ -94,8 +101,14 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             render_backend="cpu" if render or perception == "camera" else "none",
             render_mode="rgb_array" if render else None,
             reward_mode="sparse",
+            max_episode_steps=task.max_macro_steps * max(self.budgets.values()),
             **task_size_kwargs(task),
         )
+        if perception == "camera":
+            if not env_kwargs.get("perception_cameras", True):
+                raise ValueError("perception='camera' reads the task's perception cameras: "
+                                 "perception_cameras=False would leave them out")
+            kwargs["perception_cameras"] = True
         kwargs.update(env_kwargs)
         self.env = gym.make(task.maniskill_id, disable_env_checker=True, **kwargs)
         # What a replay makes the task with (and the recorder records): these kwargs less the

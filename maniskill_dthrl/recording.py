@@ -7,18 +7,21 @@ ManiSkill stores trajectories as ``NAME.h5`` plus ``NAME.json`` (what ``RecordEp
                                                    (T, 7) pd_ee_pose actions on the old path
              traj_<id>/terminated  (T,) bool, traj_<id>/truncated (T,) bool
              traj_<id>/success     (T,) bool       the task's evaluate() after each step
+             traj_<id>/fail        (T,) bool       ... and its fail (a cube lost: episode over)
              traj_<id>/rewards     (T,) float32    sparse reward
              traj_<id>/obs         (T+1, D) float32  "state" observations
              traj_<id>/env_states/{actors,articulations}/<name>  (T+1, d) float32
     NAME.json {"env_info": {"env_id", "env_kwargs", "max_episode_steps"}, "episodes": [
                {"episode_id", "episode_seed", "reset_kwargs", "control_mode", "elapsed_steps",
-                "success", "info"}, ...]}
+                "success", "fail", "info"}, ...]}
 
 The recorded env id is ``maniskill_dthrl:<Id>`` so that Gymnasium imports this package before
 making the env: the unmodified replay tool resolves it with no extra import. The recorded
 ``env_kwargs`` leave out how the recording env rendered (``RENDER_ONLY_KWARGS``; collection runs
 with ``render_backend="none"``): they choose no physics, and a replay that writes images or videos
 (``-o rgb``, ``--save-video``) needs ManiSkill's default renderer, which a recorded "none" would turn off.
+A replay renders the task's default camera (``base_camera``); add ``"perception_cameras": true`` to
+the JSON's ``env_kwargs`` for the perception cameras too.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import torch
 from policies.core.recording import EpisodeRecorder
 
 ENV_ID_PREFIX = "maniskill_dthrl:"
-RENDER_ONLY_KWARGS = ("render_backend", "render_mode")
+RENDER_ONLY_KWARGS = ("render_backend", "render_mode", "perception_cameras")
 """``gym.make`` keyword arguments that only choose how the env renders, never what it simulates."""
 
 
@@ -84,6 +87,7 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
         self._terminated: list[bool] = []
         self._truncated: list[bool] = []
         self._success: list[bool] = []
+        self._fail: list[bool] = []
 
     def _record_state(self, obs) -> None:
         self._obs.append(_to_numpy(obs).astype(np.float32))
@@ -103,6 +107,7 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
         self._terminated.append(bool(_to_numpy(terminated)))
         self._truncated.append(bool(_to_numpy(truncated)))
         self._success.append(bool(_to_numpy(info["success"])))
+        self._fail.append(bool(_to_numpy(info["fail"])))
         self._record_state(obs)
         return obs, reward, terminated, truncated, info
 
@@ -131,6 +136,7 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
             "terminated": np.array(self._terminated, dtype=bool).reshape(steps),
             "truncated": truncated,
             "success": np.array(self._success, dtype=bool).reshape(steps),
+            "fail": np.array(self._fail, dtype=bool).reshape(steps),
             "rewards": np.array(self._rewards, dtype=np.float32).reshape(steps),
             "obs": np.stack(self._obs),
             "env_states": _stack(self._states),
@@ -141,6 +147,7 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
             "control_mode": self.env.unwrapped.control_mode,
             "elapsed_steps": steps,
             "success": bool(self._success[-1]) if steps else False,
+            "fail": bool(self._fail[-1]) if steps else False,
         }
         return arrays, episode
 

@@ -1,5 +1,6 @@
-"""The ManiSkill3 tasks as ManiSkill tasks: registration, observation and reward modes, seeding,
-and success detection on real physics (scenes set up through ``episode_config``)."""
+"""The ManiSkill3 tasks as ManiSkill tasks: registration and time limits, observation and reward
+modes, cameras, GPU memory settings, seeding, and success and fail detection on real physics
+(scenes set up through ``episode_config``)."""
 
 import gymnasium as gym
 import numpy as np
@@ -54,12 +55,48 @@ def test_obs_and_reward_modes(env_id):
 def test_camera_observation_and_human_render():
     env = make("SpatialSort-v1", obs_mode="rgb", render_backend="cpu", render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
+    assert list(obs["sensor_data"]) == ["base_camera"]  # one camera, as ManiSkill's own tasks
     rgb = obs["sensor_data"]["base_camera"]["rgb"]
     assert rgb.shape == (1, 128, 128, 3) and rgb.dtype == torch.uint8
     frame = env.render()
     assert frame.shape == (1, 512, 512, 3)
     assert float(frame.float().std()) > 1.0  # a real image, not a blank
     env.close()
+
+
+def test_perception_cameras_only_on_request():
+    from maniskill_dthrl.controller import ManiSkillPrimitiveController
+    from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
+    from policies.core.tasks import STACK
+
+    env = make("StackCubeSequence-v1", obs_mode="rgbd", render_backend="cpu", perception_cameras=True)
+    obs, _ = env.reset(seed=0)
+    assert sorted(obs["sensor_data"]) == sorted(["base_camera", *PERCEPTION_CAMERA_UIDS])
+    assert obs["sensor_data"][PERCEPTION_CAMERA_UIDS[0]]["depth"].shape == (1, *g.PERCEPTION_CAMERA_SIZE[::-1], 1)
+    env.close()
+    with pytest.raises(ValueError, match="perception_cameras=False"):
+        ManiSkillPrimitiveController(STACK, perception="camera", perception_cameras=False)
+
+
+def test_gpu_memory_and_time_limits():
+    from mani_skill.utils.structs.types import GPUMemoryConfig
+
+    from maniskill_dthrl.controller import ManiSkillPrimitiveController
+    from maniskill_dthrl.recording import env_info
+    from policies.core.tasks import STACK
+
+    defaults = GPUMemoryConfig()
+    for env_id, limit in zip(IDS, (400, 600)):
+        env = make(env_id)
+        memory = env.unwrapped.sim_config.gpu_memory_config
+        assert memory.max_rigid_contact_count == 2**20 > defaults.max_rigid_contact_count
+        assert memory.max_rigid_patch_count == 2**19 > defaults.max_rigid_patch_count
+        assert env_info(env, {})["max_episode_steps"] == limit  # the registered low-level limit
+        env.close()
+    # The primitive controller's: a macro-level episode's ceiling, recorded so that a replay makes it too.
+    c = ManiSkillPrimitiveController(STACK, exact_resets=False)
+    assert env_info(c.env, {})["max_episode_steps"] == c.env_kwargs["max_episode_steps"] == 16 * 160
+    c.close()
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -113,6 +150,43 @@ def test_sort_success_detection_with_distractors():
     env.close()
 
 
+def test_fail_ends_the_episode():
+    """A cube off the table or out of the robot's reach is lost for good: ``fail``, which ends the
+    episode (terminated) with the sparse reward -1; a scene at rest fails nothing."""
+    env = make("StackCubeSequence-v1", control_mode="pd_joint_delta_pos", reward_mode="sparse")
+    xyz = table_xyz(*((-0.15, -0.15), (-0.15, 0.0), (-0.15, 0.15)))
+    env.reset(seed=0, options={"episode_config": stack_config(cube_xyz=xyz).to_dict()})
+    _, reward, terminated, _, info = env.step(torch.zeros(env.action_space.shape))
+    assert not info["fail"][0] and not terminated[0] and float(reward[0]) == 0.0
+    # out of reach on the table; within reach but past the table's back edge (x < -0.74 m), where it falls
+    for lost_xyz in ([0.30, 0.50, g.CUBE_HALF_SIZE], [-0.80, 0.30, g.CUBE_HALF_SIZE]):
+        xyz[1] = lost_xyz
+        env.reset(seed=0, options={"episode_config": stack_config(cube_xyz=xyz).to_dict()})
+        for _ in range(10):
+            _, reward, terminated, _, info = env.step(torch.zeros(env.action_space.shape))
+        assert info["cube_lost"][0].tolist() == [False, True, False], lost_xyz
+        assert info["fail"][0] and terminated[0] and float(reward[0]) == -1.0
+    env.close()
+
+
+def test_a_lost_cube_is_beyond_the_primitives_grasp():
+    """``geometry.ROBOT_REACH`` (what ``fail`` calls out of reach) lies beyond every top-down grasp
+    at cube height the primitives' inverse kinematics finds (they reach ~0.80 m)."""
+    from maniskill_dthrl.controller import ManiSkillPrimitiveController
+    from policies.core.tasks import STACK
+
+    c = ManiSkillPrimitiveController(STACK, exact_resets=False)
+    c.reset(seed=0)
+    base = np.asarray(g.ROBOT_BASE_XYZ)
+    for bearing in (0.0, 0.5, 1.0):
+        direction = np.array([np.cos(bearing), np.sin(bearing), 0.0])
+        near, far = base + 0.75 * direction, base + g.ROBOT_REACH * direction
+        near[2] = far[2] = g.CUBE_HALF_SIZE
+        assert c._solve_ik(near, bearing, c._arm_qpos()) is not None, bearing
+        assert c._solve_ik(far, bearing, c._arm_qpos()) is None, bearing
+    c.close()
+
+
 def test_dense_reward_is_the_core_staged_reward():
     from policies.core.reward import STAGED_REWARD_MAX, staged_reward
 
@@ -140,11 +214,12 @@ def test_recorder_interface():
     assert isinstance(c.recorder, EpisodeRecorder)
     meta = c.recorder.file_metadata()
     assert meta["env_info"]["env_id"] == "maniskill_dthrl:StackCubeSequence-v1"
-    assert meta["env_info"]["env_kwargs"] == c.env_kwargs and meta["env_info"]["max_episode_steps"] == 4000
+    assert meta["env_info"]["env_kwargs"] == c.env_kwargs and meta["env_info"]["max_episode_steps"] == 16 * 160
     c.reset(seed=0)
     c.hold(2)
     arrays, episode = c.recorder.take(truncated_at_end=True)
     assert c.recorder.num_steps == 2 and arrays["actions"].shape == (2, 8) and arrays["truncated"].tolist() == [False, True]
+    assert arrays["fail"].tolist() == [False, False] and episode["fail"] is False
     assert episode["episode_seed"] == 0 and episode["elapsed_steps"] == 2
     c.close()
 

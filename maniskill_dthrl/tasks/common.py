@@ -1,12 +1,21 @@
-"""What both DT-HRL ManiSkill tasks share: the table, the robot, the three cubes, the cameras,
-episode initialisation from a backend-agnostic :class:`~policies.core.tasks.EpisodeConfig`, the
-goal-relation evaluation and the dense reward (``policies.core.reward``), in one base env,
-:class:`ManiSkillTabletopEnv`.
+"""What both DT-HRL ManiSkill tasks share: the table, the robot, the cubes, the cameras, episode
+initialisation from a backend-agnostic :class:`~policies.core.tasks.EpisodeConfig`, the
+goal-relation evaluation and the dense reward, in one base env, :class:`ManiSkillTabletopEnv`.
 
-The geometry (cube size, slots, colours, spawn region) and the goal relations come from
-``policies.core.geometry``; the sampling of scenes and goals from ``policies.core.tasks``. Each sub-scene
-(``num_envs`` > 1) samples its own episode from ManiSkill's per-scene episode RNG, so CPU and
-GPU simulation give the same episodes for the same seeds.
+The geometry (cube size, slots, colours, spawn region, reach) and the goal relations come from
+``policies.core.geometry``; the sampling of scenes and goals from ``policies.core.tasks``; what
+evaluate, the reward and the initialisation compute from the scene's tensors from
+:mod:`maniskill_dthrl.tasks.batched`, one batched torch code path for the CPU and the GPU. Each
+sub-scene (``num_envs`` > 1) samples its own episode, robot noise included, from ManiSkill's
+per-scene episode RNG, so the GPU simulation's sub-scene i gets the CPU simulation's scene of
+seed i (``reset(seed=[...])``, one seed per sub-scene).
+
+CPU shortcuts: on the CPU simulation (one sub-scene) three reads take a NumPy shortcut, each
+several times cheaper there than its batched form and each checked against it at every control
+step of expert episodes (``tests/test_maniskill_batched.py``): the poses (read from the PhysX
+bodies), the grasp check (one pass over the contact list) and the relations (the same
+``geometry.relation_matrix`` on NumPy arrays). ``gym.make(..., cpu_shortcuts=False)`` runs the
+batched path on the CPU, as the GPU simulation always does.
 """
 
 from __future__ import annotations
@@ -22,22 +31,19 @@ from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.building import actors
-from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
-from mani_skill.utils.structs.types import SceneConfig, SimConfig
+from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
 
+from maniskill_dthrl.tasks import batched
 from policies.core import geometry as g
-from policies.core.reward import STAGED_REWARD_MAX, staged_reward, staged_reward_max
+from policies.core.reward import STAGED_REWARD_MAX, staged_reward_max
 from policies.core.scene import CONTAINER_KIND_RGBA, CONTAINER_KINDS, CUBE_COLOUR_RGBA
-from policies.core.tasks import EpisodeConfig, TaskSpec, get_task, goal_levels
-
-MAX_EPISODE_STEPS = 4000
-"""Control-step limit of one episode: above the longest macro-level episode (20 macro-actions of at
-most 160 steps each), so a recorded episode is never cut by the low-level time limit."""
+from policies.core.tasks import EpisodeConfig, TaskSpec, get_task
 
 PERCEPTION_CAMERA_UIDS = tuple(f"perception_camera_{k}" for k in range(len(g.PERCEPTION_CAMERA_EYES)))
-"""The RGB-D cameras of perception mode, placed as ``geometry.PERCEPTION_CAMERA_*`` says."""
+"""The RGB-D cameras of the perception primitive (``perception_cameras=True``), placed as
+``geometry.PERCEPTION_CAMERA_*`` says."""
 
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
 
@@ -61,20 +67,26 @@ def yaw_from_quat_wxyz(q: torch.Tensor) -> torch.Tensor:
     return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def _quat_about_z(yaw: np.ndarray) -> np.ndarray:
-    """(n,) yaw -> (n, 4) quaternions (w, x, y, z)."""
-    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], -1)
-
-
 class ManiSkillTabletopEnv(BaseEnv):
     """Base env of the DT-HRL ManiSkill tasks (a ManiSkill ``BaseEnv``); subclasses set
     ``task_spec`` and register themselves (``stack_cube_sequence.py``, ``spatial_sort.py``).
 
-    Scene: ManiSkill's table with a Panda at ``geometry.ROBOT_BASE_XYZ``, three 4 cm cubes and,
-    for tasks with containers, one kinematic open-top bin per container type (those not in the
+    Scene: ManiSkill's table with a Panda at ``geometry.ROBOT_BASE_XYZ``, N 4 cm cubes and, for
+    tasks with containers, one kinematic open-top bin per container type (those not in the
     episode are parked below the floor). Episodes come from ``task_spec.sample_config`` with each
     sub-scene's episode RNG, or from ``reset(options={"episode_config": ...})``. ``evaluate()``
-    checks the goal relations, grasps and rest; the dense reward is ``policies.core.reward``'s.
+    checks the goal relations, grasps, rest and lost cubes; the dense reward is
+    ``policies.core.reward``'s, in batched torch (:mod:`maniskill_dthrl.tasks.batched`).
+
+    Args (beyond ManiSkill's ``BaseEnv``'s):
+        robot_uids: "panda" (default) or "panda_wristcam" (adds ManiSkill's hand camera).
+        robot_init_qpos_noise: std of the robot's initial joint noise (rad), as ManiSkill's tasks.
+        num_cubes, initial_towers, state_layout: the scene size and start (``policies.core.tasks.get_task``).
+        perception_cameras: also build the two 256x256 RGB-D cameras of the perception primitive
+            (off by default: one 128x128 ``base_camera``, like ManiSkill's own tasks; the
+            primitive controller turns them on for ``perception="camera"``).
+        cpu_shortcuts: on the CPU simulation, take the NumPy shortcuts of the module docstring
+            (default); False runs the batched path there, as the GPU simulation does.
     """
 
     SUPPORTED_ROBOTS = ["panda", "panda_wristcam"]
@@ -83,13 +95,20 @@ class ManiSkillTabletopEnv(BaseEnv):
     task_spec: TaskSpec
 
     def __init__(self, *args, robot_uids="panda", robot_init_qpos_noise=0.02, num_cubes=g.NUM_CUBES,
-                 initial_towers=False, state_layout=None, **kwargs):
+                 initial_towers=False, state_layout=None, perception_cameras=False, cpu_shortcuts=True, **kwargs):
         self.robot_init_qpos_noise = robot_init_qpos_noise
+        self.perception_cameras = bool(perception_cameras)
+        self._cpu_shortcuts_asked = bool(cpu_shortcuts)
         # This instance's task: the class's, at the scene size and start asked for.
         self.task_spec = get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
         self.MAX_DENSE_REWARD = staged_reward_max(self.task_spec.num_cubes)
         _freeze_long_lived_objects()
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    @property
+    def cpu_shortcuts(self) -> bool:
+        """Whether the NumPy shortcuts are taken: CPU simulation and ``cpu_shortcuts=True``."""
+        return self._cpu_shortcuts_asked and not self.gpu_sim_enabled
 
     def _reconfigure(self, options=dict()):
         """ManiSkill's scene rebuild, ~5x cheaper without a renderer (``render_backend="none"``):
@@ -109,19 +128,31 @@ class ManiSkillTabletopEnv(BaseEnv):
         # A 5 mm contact offset (ManiSkill's default is 2 cm) keeps a three-cube tower at rest
         # instead of jittering at ~2 cm/s; 20 position iterations hold grasps firmly; bodies
         # never sleep, since whether one slept is state a reset does not restore.
-        return SimConfig(scene_config=SceneConfig(contact_offset=0.005, solver_position_iterations=20, sleep_threshold=0.0))
+        # GPU buffers, sized as ManiSkill's tasks size them for their object counts: StackCube-v1
+        # (2 cubes) keeps the defaults (2^19 contacts, 2^18 patches), TwoRobotStackCube-v1 and
+        # PickClutterYCB-v1 (tens of objects) take 2^21 / 2^19. A scene here has up to 6 cubes
+        # in towers, bins around some, and two fingers: ~20 touching pairs of up to 4 points
+        # each, ~100 contacts per sub-scene, ~10^5 at 1024 sub-scenes; 2^20 contacts and 2^19
+        # patches leave ten times that (``scripts/gpu_check.sh`` looks for PhysX's overflow warnings).
+        return SimConfig(
+            scene_config=SceneConfig(contact_offset=0.005, solver_position_iterations=20, sleep_threshold=0.0),
+            gpu_memory_config=GPUMemoryConfig(
+                max_rigid_contact_count=2**20, max_rigid_patch_count=2**19, found_lost_pairs_capacity=2**25),
+        )
 
     # ---- cameras -----------------------------------------------------------------------------
     @property
     def _default_sensor_configs(self):
         pose = sapien_utils.look_at(eye=[0.35, 0, 0.55], target=[-0.08, 0, 0.0])
+        base = [CameraConfig("base_camera", pose, 128, 128, np.pi / 2, 0.01, 100)]
+        if not self.perception_cameras:
+            return base
         width, height = g.PERCEPTION_CAMERA_SIZE
-        perception = [
+        return base + [
             CameraConfig(uid, sapien_utils.look_at(eye=list(eye), target=list(g.PERCEPTION_CAMERA_TARGET)),
                          width, height, g.PERCEPTION_CAMERA_FOVY, 0.01, 10)
             for uid, eye in zip(PERCEPTION_CAMERA_UIDS, g.PERCEPTION_CAMERA_EYES)
         ]
-        return [CameraConfig("base_camera", pose, 128, 128, np.pi / 2, 0.01, 100), *perception]
 
     @property
     def _default_human_render_camera_configs(self):
@@ -151,6 +182,11 @@ class ManiSkillTabletopEnv(BaseEnv):
         # Per-episode goal tensors, set at each reset and read at every step.
         b, n = self.num_envs, scene.num_cubes
         self.slot_xy = g.slots_xy(scene.num_slots)
+        self._slot_xy = torch.tensor(self.slot_xy, dtype=torch.float32, device=self.device)  # (S, 2)
+        self._container_codes = torch.tensor(list(self.containers), dtype=torch.long, device=self.device)  # (K,)
+        self._parked_xyz = torch.tensor([list(self._parked_pose(c).p) for c in self.containers],
+                                        dtype=torch.float32, device=self.device).reshape(-1, 3)  # (K, 3)
+        self._cube_poses_before = torch.zeros((b, n, 7), device=self.device)
         self.goal_supports = torch.full((b, n), scene.any, dtype=torch.long, device=self.device)
         self.slot_containers = torch.zeros((b, scene.num_slots), dtype=torch.long, device=self.device)
         self._goal_onehot = torch.zeros((b, n, scene.num_support_codes), device=self.device)
@@ -216,49 +252,56 @@ class ManiSkillTabletopEnv(BaseEnv):
         self._clear_sim_state()
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        """Set up the episodes of sub-scenes ``env_idx`` (all, or some in a partial reset).
+
+        Each sub-scene draws from its own episode RNG, in this order: the robot's initial joint
+        noise (ManiSkill's table scene), then the episode (``TaskSpec.sample_config``): that order
+        and those draws are the seeds -> scenes mapping, the same in every backend. The draws are
+        host-side NumPy, one sub-scene at a time; everything written to the simulation is batched."""
         with torch.device(self.device):
             b = len(env_idx)
-            self.table_scene.initialize(env_idx)  # the robot at its (seeded, noisy) reset pose
+            # Robot noise per sub-scene: ManiSkill's table scene draws it per sub-scene only with
+            # enhanced determinism; otherwise all b rows come from sub-scene 0's RNG, which would
+            # give sub-scene i of a batch another scene than seed i on its own. For one sub-scene
+            # both draw the very same numbers.
+            enhanced, self._enhanced_determinism = self._enhanced_determinism, True
+            try:
+                self.table_scene.initialize(env_idx)  # the robot at its (seeded, noisy) reset pose
+            finally:
+                self._enhanced_determinism = enhanced
             if not self.gpu_sim_enabled:
                 self._forget_contacts()
             configs = [self._episode_config_for(int(i), options) for i in env_idx.tolist()]
             for i, config in zip(env_idx.tolist(), configs):
                 self.episode_configs[i] = config
-            cube_xyz = np.stack([c.cube_xyz for c in configs]).astype(np.float32)  # (b, N, 3)
-            cube_q = np.stack([_quat_about_z(c.cube_yaw) for c in configs]).astype(np.float32)  # (b, N, 4)
+            episode = batched.episode_tensors(configs, self.device)
             for j, cube in enumerate(self.cubes):
-                cube.set_pose(Pose.create_from_pq(p=torch.from_numpy(cube_xyz[:, j]), q=torch.from_numpy(cube_q[:, j])))
-            slots = np.stack([c.slot_containers for c in configs])  # (b, N)
-            goals = np.stack([c.goal_supports() for c in configs])  # (b, N)
-            self.slot_containers[env_idx] = torch.as_tensor(slots, dtype=torch.long, device=self.device)
-            self.goal_supports[env_idx] = torch.as_tensor(goals, dtype=torch.long, device=self.device)
+                cube.set_pose(Pose.create_from_pq(p=episode["cube_xyz"][:, j], q=episode["cube_quat"][:, j]))
             scene = self.task_spec.scene
-            self._goal_onehot[env_idx] = torch.nn.functional.one_hot(
-                self.goal_supports[env_idx], scene.num_support_codes).float()
+            self.slot_containers[env_idx] = episode["slot_containers"]
+            self.goal_supports[env_idx] = episode["goal_supports"]
+            self._goal_level[env_idx] = episode["goal_levels"]
+            self._goal_onehot[env_idx] = torch.nn.functional.one_hot(episode["goal_supports"], scene.num_support_codes).float()
             self._slot_onehot[env_idx] = torch.nn.functional.one_hot(
-                self.slot_containers[env_idx], scene.num_container_codes).float().flatten(1)
-            levels = np.stack([goal_levels(goal) for goal in goals])
-            self._goal_level[env_idx] = torch.as_tensor(levels, dtype=torch.long, device=self.device)
-            self._cube_poses_before = self.cube_poses().clone()
-            for ctype, actor in self.containers.items():
-                p = np.tile(np.asarray(self._parked_pose(ctype).p, np.float32), (b, 1))
-                for row in range(b):
-                    placed = np.flatnonzero(slots[row] == ctype)
-                    if len(placed):
-                        p[row, :2] = self.slot_xy[int(placed[0])]
-                        p[row, 2] = 0.0
-                q = np.tile(np.array([1, 0, 0, 0], np.float32), (b, 1))
-                actor.set_pose(Pose.create_from_pq(p=torch.from_numpy(p), q=torch.from_numpy(q)))
+                episode["slot_containers"], scene.num_container_codes).float().flatten(1)
+            if self.containers:
+                where = batched.container_positions(episode["slot_containers"], self._container_codes, self._slot_xy,
+                                                    self._parked_xyz)  # (b, K, 3)
+                upright = torch.tensor([1.0, 0.0, 0.0, 0.0], device=self.device).expand(b, 4)
+                for k, actor in enumerate(self.containers.values()):
+                    actor.set_pose(Pose.create_from_pq(p=where[:, k], q=upright))
+            # Only the sub-scenes reset now: the others keep the poses of their last control step.
+            self._cube_poses_before[env_idx] = self.cube_poses()[env_idx]
 
     # ---- state queries (batched) -------------------------------------------------------------
     def _raw_poses(self, bodies) -> torch.Tensor:
         """(num_envs, len(bodies), 7) float32 poses (x, y, z, qw, qx, qy, qz) of ManiSkill actors or links.
 
-        On the CPU (one sub-scene) read from the PhysX bodies directly: the same numbers as
-        ``body.pose.raw_pose``, without building a batched ``Pose`` per body, which cost more
+        CPU shortcut: read from the PhysX bodies directly, the same numbers as
+        ``body.pose.raw_pose`` without building a batched ``Pose`` per body (which cost more
         than the physics of a control step when evaluate, the observation and the reward each
-        asked for every cube's pose."""
-        if self.gpu_sim_enabled:
+        asked for every cube's pose)."""
+        if not self.cpu_shortcuts:
             return torch.stack([b.pose.raw_pose for b in bodies], 1)
         poses = [b._bodies[0].entity_pose for b in bodies]
         return torch.from_numpy(np.array([[[*p.p, *p.q] for p in poses]], dtype=np.float32))
@@ -279,48 +322,27 @@ class ManiSkillTabletopEnv(BaseEnv):
         """(num_envs, 3) cube yaw (rad)."""
         return yaw_from_quat_wxyz(self.cube_poses()[..., 3:])
 
-    def _cube_turn_speeds(self) -> torch.Tensor:
-        """(num_envs, N) how fast each cube turned over the last control step (rad/s): the angle
-        between its orientations before and after, times the control rate."""
-        before, now = self._cube_poses_before[..., 3:], self.cube_poses()[..., 3:]
-        cosine = (before * now).sum(-1).abs().clamp(max=1.0)
-        return 2 * torch.acos(cosine) * self.control_freq
-
-    GRASP_MIN_FORCE = 0.5  # N, as Panda.is_grasping
-    GRASP_MAX_ANGLE = np.deg2rad(85)  # between a finger's opening direction and its contact force
-
     def cube_grasped(self) -> torch.Tensor:
-        """(num_envs, 3) bool, whether the robot grasps each cube.
-
-        The criterion of ManiSkill's ``Panda.is_grasping`` (both fingers push on the cube with at
-        least 0.5 N, within 85 degrees of their closing direction), evaluated for all three cubes
-        from one contact query: it runs at every control step, where the per-cube call was the
-        largest cost of a step. Contact forces are those of the last physics step, so right
-        after a reset they may still show the previous episode's grasp; fingers opened wider
-        than a cube rule that out (and skip the query).
-        """
+        """(num_envs, N) bool, whether the robot grasps each cube: ManiSkill's
+        ``Panda.is_grasping`` criterion for all cubes from one set of contact queries
+        (:func:`~maniskill_dthrl.tasks.batched.grasped_from_finger_forces`); the CPU shortcut
+        reads the contact list once instead (``_cube_grasped_cpu``)."""
         fingers = (self.agent.finger1_link, self.agent.finger2_link)
         closed_limit = 2 * g.CUBE_HALF_SIZE + 0.02
-        min_cosine = float(np.cos(self.GRASP_MAX_ANGLE))
-        if not self.gpu_sim_enabled:
-            return torch.from_numpy(self._cube_grasped_cpu(fingers, closed_limit, min_cosine))
-        closed_enough = self.gripper_opening() < closed_limit
-        if not bool(closed_enough.any()):
+        if self.cpu_shortcuts:
+            return torch.from_numpy(self._cube_grasped_cpu(fingers, closed_limit))
+        opening = self.gripper_opening()
+        if not bool((opening < closed_limit).any()):  # every hand open wider than a cube: skip the queries
             return torch.zeros((self.num_envs, len(self.cubes)), dtype=torch.bool, device=self.device)
         forces = torch.stack([
             torch.stack([self.scene.get_pairwise_contact_forces(f, c) for c in self.cubes], 1) for f in fingers
-        ])  # (2 fingers, b, 3 cubes, 3) N
-        finger_rot = quaternion_to_matrix(self._raw_poses(fingers)[..., 3:])  # (b, 2, 3, 3)
-        opening_dirs = torch.stack([finger_rot[:, 0, :, 1], -finger_rot[:, 1, :, 1]])[:, :, None, :]  # (2, b, 1, 3)
-        magnitude = torch.linalg.norm(forces, dim=-1)
-        cosine = (forces * opening_dirs).sum(-1) / magnitude.clamp_min(1e-9)
-        pushing = (magnitude >= self.GRASP_MIN_FORCE) & (cosine >= min_cosine)
-        return pushing.all(0) & closed_enough[:, None]
+        ])  # (2 fingers, b, N cubes, 3) N
+        return batched.grasped_from_finger_forces(forces, self._raw_poses(fingers)[..., 3:], opening, closed_limit)
 
-    def _cube_grasped_cpu(self, fingers, closed_limit: float, min_cosine: float) -> np.ndarray:
-        """(1, 3) bool: :meth:`cube_grasped` for the CPU's single sub-scene, in NumPy and from a
-        single pass over the contact list (the per-pair query and torch's per-operation overhead
-        on these tiny arrays made it most of the cost of ``evaluate``)."""
+    def _cube_grasped_cpu(self, fingers, closed_limit: float) -> np.ndarray:
+        """(1, N) bool: the CPU shortcut of :meth:`cube_grasped` for the single sub-scene, in NumPy
+        and from a single pass over the contact list (the per-pair query and torch's
+        per-operation overhead on these tiny arrays made it most of the cost of ``evaluate``)."""
         grasped = np.zeros((1, len(self.cubes)), dtype=bool)
         if float(self.agent.robot._objs[0].get_qpos()[-2:].sum()) >= closed_limit:
             return grasped
@@ -344,7 +366,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         opening_dirs[1] *= -1
         magnitude = np.linalg.norm(forces, axis=-1)
         cosine = (forces * opening_dirs[:, None]).sum(-1) / np.maximum(magnitude, 1e-9)
-        grasped[0] = ((magnitude >= self.GRASP_MIN_FORCE) & (cosine >= min_cosine)).all(0)
+        grasped[0] = ((magnitude >= batched.GRASP_MIN_FORCE) & (cosine >= batched.GRASP_MIN_COSINE)).all(0)
         return grasped
 
     def gripper_opening(self) -> torch.Tensor:
@@ -359,9 +381,9 @@ class ManiSkillTabletopEnv(BaseEnv):
         """(num_envs, N, 2N + 2) bool support relations (see ``policies.core.geometry.relation_matrix``)."""
         pos = self.cube_positions() if cube_pos is None else cube_pos
         has_container = self.slot_containers != g.CONTAINER_NONE
-        if self.gpu_sim_enabled:
+        if not self.cpu_shortcuts:
             return g.relation_matrix(pos, has_container, self.slot_xy)
-        # CPU: the same predicate on NumPy, several times faster on these tiny arrays.
+        # CPU shortcut: the same predicate on NumPy, several times faster on these tiny arrays.
         return torch.from_numpy(g.relation_matrix(pos.numpy(), has_container.numpy(), self.slot_xy))
 
     def abstract_states(self) -> np.ndarray:
@@ -385,29 +407,12 @@ class ManiSkillTabletopEnv(BaseEnv):
     def _before_control_step(self):
         self._cube_poses_before = self.cube_poses().clone()
 
-    @property
-    def _cube_pos_before(self) -> torch.Tensor:
-        return self._cube_poses_before[..., :3]
-
     def evaluate(self) -> dict[str, torch.Tensor]:
-        pos = self.cube_positions()
-        satisfied = g.goal_satisfied(self.relations(pos), self._goal_onehot)  # (b, N)
-        grasped = self.cube_grasped()
-        # Speeds from the motion over the last control step: PhysX's TGS solver reports ~1.5 cm/s of
-        # velocity for the cubes of a tower that does not move at all (unless they sleep, which we
-        # disable for determinism), and up to ~0.6 rad/s of turning for those of a 6-cube tower,
-        # so reported velocities cannot tell "static".
-        speed = torch.linalg.norm(pos - self._cube_pos_before, dim=-1) * self.control_freq
-        static = (speed <= g.STATIC_LIN_SPEED) & (self._cube_turn_speeds() <= g.STATIC_ANG_SPEED)
-        success = satisfied.all(-1) & ~grasped.any(-1) & static.all(-1)
-        return {
-            "success": success,
-            "cube_pos": pos,
-            "goals_satisfied": satisfied.sum(-1),
-            "cube_satisfied": satisfied,
-            "cube_grasped": grasped,
-            "cubes_static": static.all(-1),
-        }
+        """``success`` and ``fail`` (ManiSkill ends an episode on either) and what they are made
+        of, (num_envs, ...) tensors: see :func:`maniskill_dthrl.tasks.batched.evaluate`."""
+        poses = self.cube_poses()
+        return batched.evaluate(poses, self._cube_poses_before, self.relations(poses[..., :3]), self.cube_grasped(),
+                                self._goal_onehot, self.control_freq)
 
     def _get_obs_extra(self, info: dict):
         tcp = self.tcp_pose()
@@ -428,19 +433,12 @@ class ManiSkillTabletopEnv(BaseEnv):
     """The 3-cube scene's; each instance sets its own (``staged_reward_max(N)``)."""
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        """(num_envs,) float32 staged reward of ``policies.core.reward``: 2 per met goal relation,
-        plus reaching (<=1), grasping (1) and carrying (<=1) for the next cube in goal order; the
-        maximum (``MAX_DENSE_REWARD``, 9) on success."""
-        reward = staged_reward(
-            cube_pos=info["cube_pos"].cpu().numpy(),
-            tcp_pos=self.tcp_pose()[:, :3].cpu().numpy(),
-            goal_supports=self.goal_supports.cpu().numpy(),
-            satisfied=info["cube_satisfied"].cpu().numpy(),
-            grasped=info["cube_grasped"].cpu().numpy(),
-            success=info["success"].cpu().numpy(),
-            levels=self._goal_level.cpu().numpy(),
-        )
-        return torch.as_tensor(reward, dtype=torch.float32, device=self.device)
+        """(num_envs,) float32 staged reward of ``policies.core.reward`` (in batched torch,
+        :func:`maniskill_dthrl.tasks.batched.staged_reward`): 2 per met goal relation, plus
+        reaching (<=1), grasping (1) and carrying (<=1) for the next cube in goal order; the
+        maximum (``MAX_DENSE_REWARD``, 2 N + 3) on success."""
+        return batched.staged_reward(info["cube_pos"], self.tcp_pose()[:, :3], self.goal_supports, info["cube_satisfied"],
+                                     info["cube_grasped"], info["success"], self._goal_level)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return self.compute_dense_reward(obs=obs, action=action, info=info) / self.MAX_DENSE_REWARD

@@ -165,6 +165,11 @@ STATIC_ANG_SPEED = 0.5
 """... and turning slower than this (rad/s)."""
 TABLE_EXTENT_XY = ((-0.35, 0.25), (-0.35, 0.35))
 """Part of the table (m) on which a cube counts as lying on the table (and not off its edge)."""
+ROBOT_REACH = 0.855
+"""The Panda's maximum reach (m, Franka's datasheet), taken horizontally from the robot base: a
+cube farther away can never be picked again. The primitives' top-down grasp reaches about 0.80 m
+at cube height; every place of the tasks (spawn regions, the outer corners of 5 slots' bins) lies
+within 0.85 m."""
 
 # ---- support codes: one vocabulary for relations, goals and the symbolic state -------------
 # The 3-cube scene's codes (``policies.core.scene.Scene`` defines them for every size).
@@ -233,6 +238,21 @@ def relation_matrix(cube_pos, slot_has_container, slot_xy=SLOT_XY):
         on_cube.append(resting)
     always = abs(z) >= 0  # all true, with the right type and shape
     return _stack([on_table, *on_cube, *in_slot, always], -1)
+
+
+def cubes_lost(cube_pos):
+    """Which cubes are out of play for good: fallen off the table (centre below its top surface)
+    or lying beyond ``ROBOT_REACH`` from the robot base. Plain arithmetic, like
+    :func:`relation_matrix`: NumPy arrays or batched torch tensors.
+
+    Args:
+        cube_pos: (..., N, 3) cube centres in the table frame (m).
+
+    Returns:
+        (..., N) bool.
+    """
+    dx, dy = cube_pos[..., 0] - ROBOT_BASE_XYZ[0], cube_pos[..., 1] - ROBOT_BASE_XYZ[1]
+    return (cube_pos[..., 2] < 0) | ((dx**2 + dy**2) ** 0.5 > ROBOT_REACH)
 
 
 def goal_satisfied(relations, goal_onehot):
