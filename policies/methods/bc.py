@@ -42,6 +42,7 @@ from policies.data.sequences import PEL_DISTANCES, detours, hindsight, step_dist
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
+from policies.models.layers import DropoutMasks, seed_context
 from policies.models.mlp import state_mlp
 from policies.models.mtgc_dt import path_efficiency_loss
 from policies.models.policy import GreedyStatePolicy
@@ -130,17 +131,9 @@ def step_detours(episodes: list[MacroEpisode], distance) -> np.ndarray:
     return np.concatenate([detours(ep.states, distance) for ep in episodes]).astype(np.float32)
 
 
-def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
-             evaluate_fn=None, backend: str = "maniskill") -> dict:
-    """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
-    summary. A finished run is trained again (BC is short). With ``cfg.eval_every``, a learning-curve
-    point ``evaluate_fn(model, step)`` every that many steps (the model in eval mode; it draws no
-    random numbers, so the weights are those of a run without the curve). ``backend`` is unused."""
-    from tqdm import tqdm
-
-    if dataset is None:
-        raise ValueError("BC trains on a dataset: pass --dataset")
-    os.makedirs(out, exist_ok=True)
+def training_pairs(cfg: BCConfig, dataset: str) -> tuple[dict[str, torch.Tensor], dict]:
+    """The (state, macro-action, detour) pairs BC clones from the dataset file: {"states" (N,
+    STATE_DIM), "actions" (N,), "detour" (N,)}, and {"episodes_used", "pairs"}."""
     data = load_dataset(dataset)
     episodes = training_episodes(data, cfg)
     states, actions = step_pairs(episodes)
@@ -152,29 +145,56 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
         if not keep.any():
             raise ValueError(f"{dataset}: no step with detour 0 to clone")
         states, actions, detour = states[keep], actions[keep], detour[keep]
+    pairs = {"states": torch.as_tensor(states), "actions": torch.as_tensor(actions), "detour": torch.as_tensor(detour)}
+    return pairs, {"episodes_used": int(len(episodes)), "pairs": int(len(actions))}
+
+
+def bc_loss(model: nn.Module, batch: dict[str, torch.Tensor], cfg: BCConfig) -> torch.Tensor:
+    """The loss of one batch of pairs ({"states" (B, STATE_DIM), "actions" (B,), "detour" (B,)}):
+    cross-entropy, plus ``pel_coef`` x PEL."""
+    logits = model(batch["states"])
+    loss = F.cross_entropy(logits, batch["actions"])
+    if cfg.pel_coef > 0:  # the same loss as goal_pel's, over single steps (a batch of length-1 "sequences")
+        ones = torch.ones(1, logits.shape[0], dtype=torch.bool)
+        loss = loss + cfg.pel_coef * path_efficiency_loss(logits[None], batch["actions"][None], batch["detour"][None],
+                                                          ones, cfg.pel_growth)
+    return loss
+
+
+def make_bc_optimizer(params, cfg: BCConfig) -> torch.optim.AdamW:
+    return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
+             evaluate_fn=None, backend: str = "maniskill") -> dict:
+    """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
+    summary. A finished run is trained again (BC is short). With ``cfg.eval_every``, a learning-curve
+    point ``evaluate_fn(model, step)`` every that many steps (the model in eval mode; it draws no
+    random numbers, so the weights are those of a run without the curve). ``backend`` is unused."""
+    from tqdm import tqdm
+
+    if dataset is None:
+        raise ValueError("BC trains on a dataset: pass --dataset")
+    os.makedirs(out, exist_ok=True)
+    pairs, used = training_pairs(cfg, dataset)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     model = BCNet(cfg)
-    optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    x, y, excess = torch.as_tensor(states), torch.as_tensor(actions), torch.as_tensor(detour)
+    optim = make_bc_optimizer(model.parameters(), cfg)
+    masks = DropoutMasks([torch.default_generator])  # as a seed trained with others draws them
     start, loss_value = time.perf_counter(), float("nan")
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     model.train()
     for step in tqdm(range(1, cfg.steps + 1), desc="train bc", unit="step", disable=not progress):
-        idx = torch.as_tensor(rng.integers(len(x), size=cfg.batch_size))
-        logits = model(x[idx])
-        loss = F.cross_entropy(logits, y[idx])
-        if cfg.pel_coef > 0:  # the same loss as goal_pel's, over single steps (a batch of length-1 "sequences")
-            ones = torch.ones(1, len(idx), dtype=torch.bool)
-            loss = loss + cfg.pel_coef * path_efficiency_loss(logits[None], y[idx][None], excess[idx][None], ones,
-                                                              cfg.pel_growth)
+        idx = torch.as_tensor(rng.integers(used["pairs"], size=cfg.batch_size))
+        with seed_context(masks):
+            loss = bc_loss(model, {k: v[idx] for k, v in pairs.items()}, cfg)
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
         loss_value = float(loss.detach())
         curve.maybe(model, step, final=step == cfg.steps, loss=loss_value)
     seconds = time.perf_counter() - start - curve.seconds
-    used = {"episodes_used": int(len(episodes)), "pairs": int(len(x))}
     save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
         KIND, asdict(cfg), model.state_dict(), file_sha256(dataset), meta={"step": cfg.steps, **used}))
     return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": curve.history,

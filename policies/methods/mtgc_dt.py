@@ -7,7 +7,9 @@ path-efficiency loss ``pel_coef * PEL`` (``policies.models.mtgc_dt.path_efficien
 rate ``pel_growth``). Sequences come from ``policies.data.sequences`` (hindsight relabelling in the
 goal variants), batches from ``policies.data.batching``. Checkpoints (``ckpt.pt``, the latest;
 ``ckpt_<step>.pt`` every ``checkpoint_every``) hold the model, the config, the dataset's SHA-256 and
-the optimiser and random-generator states, so ``--resume`` continues exactly.
+the optimiser and random-generator states, so ``--resume`` continues exactly. Dropout masks come
+from torch's global generator, drawn the way a seed trained with others draws them
+(``policies.models.layers``, ``policies.methods.batched``: several seeds as one batched model).
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ import torch.nn.functional as F
 from policies.checkpoints import shipped
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
-from policies.data.sequences import PEL_DISTANCES, build_sequences, object_sequences
+from policies.data.sequences import PEL_DISTANCES, Sequences, build_sequences, object_sequences
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
+from policies.models.layers import DropoutMasks, seed_context
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
-from policies.models.object_dt import ObjectDT, ObjectModelConfig
+from policies.models.object_dt import ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import greedy_policy
 
 KIND = "mtgc_dt"
@@ -93,23 +96,81 @@ _RESUMABLE = {"steps": 0, "checkpoint_every": 0, "eval_every": 0, "device": ""}
 """Options a resumed run may change (train longer, checkpoint or evaluate at another rate, move device)."""
 
 
-def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> dict[str, torch.Tensor]:
-    """{"loss", "bc", "pel"} for one batch."""
+def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig,
+               set_tokens: Optional[int] = None) -> dict[str, torch.Tensor]:
+    """{"loss", "bc", "pel"} for one batch. Masked sums, no boolean indexing, so that ``vmap``
+    (seeds trained together, ``policies.methods.batched``) can run it. ``set_tokens``: the object
+    model's (``ObjectDT.encode_steps``; the data's ``training_set_tokens``)."""
     if isinstance(model, ObjectDT):
-        logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch.get("segments"))
+        logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch.get("segments"),
+                       set_tokens)
     else:
         logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch["rtg"],
                        batch.get("segments"))
     mask = batch["mask"]
-    bc = F.cross_entropy(logits[mask], batch["actions"][mask])
+    per_step = F.cross_entropy(logits.flatten(0, 1), batch["actions"].flatten(), reduction="none").view(mask.shape)
+    bc = torch.where(mask, per_step, 0.0).sum() / mask.sum().clamp(min=1)  # where: a padded step's inf stays out
     pel = path_efficiency_loss(logits, batch["actions"], batch["detour"], mask, cfg.pel_growth)
     loss = bc + (cfg.pel_coef * pel if cfg.variant == "goal_pel" else 0.0)
     return {"loss": loss, "bc": bc.detach(), "pel": pel.detach()}
 
 
-def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
-    """AdamW with its fused kernel (one pass over all parameters; ~15 % faster steps on the CPU)."""
-    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+def make_optimizer(model: "torch.nn.Module | list[torch.Tensor]", cfg: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with its fused kernel (one pass over all parameters; ~15 % faster steps on the CPU),
+    over a model's parameters or a list of tensors (the stacked ones of several seeds)."""
+    params = model.parameters() if isinstance(model, torch.nn.Module) else model
+    return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+
+
+def make_schedule(optim: torch.optim.Optimizer, cfg: TrainConfig) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up over ``cfg.warmup_steps``, then the constant learning rate."""
+    return torch.optim.lr_scheduler.LambdaLR(optim, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)))
+
+
+def training_sequences(cfg: TrainConfig, dataset: str) -> Sequences:
+    """The dataset file's training sequences for ``cfg`` (relabelled in the goal variants; the
+    object layout for ``architecture="objects"``)."""
+    seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
+                          distance=cfg.pel_distance)
+    return object_sequences(seq) if cfg.architecture == "objects" else seq
+
+
+def training_set_tokens(cfg: TrainConfig, seq: Sequences) -> Optional[int]:
+    """The object model's ``set_tokens`` for the training sequences ``seq`` (the fullest scene's
+    tokens: the set encoder skips the absent ones); None for the fixed model."""
+    return max_set_tokens(torch.as_tensor(seq.states)) if cfg.architecture == "objects" else None
+
+
+def build_model(cfg: TrainConfig) -> "MTGCDT | ObjectDT":
+    """A freshly initialised network of ``cfg`` (draws its initial weights from torch's global generator)."""
+    model_cfg = cfg.model_config(MAX_STEPS)
+    return ObjectDT(model_cfg) if cfg.architecture == "objects" else MTGCDT(model_cfg)
+
+
+def padded(t: torch.Tensor, dim: int, size: int) -> torch.Tensor:
+    """``t`` with zeros appended along ``dim`` up to ``size`` (False for bool: padding is no real step)."""
+    extra = size - t.shape[dim]
+    if extra <= 0:
+        return t
+    shape = list(t.shape)
+    shape[dim] = extra
+    return torch.cat([t, t.new_zeros(shape)], dim)
+
+
+def training_batch(seq: Sequences, idx: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
+    """The episodes ``idx`` packed into rows (``make_batch``), every row ``MAX_STEPS`` wide: a
+    fixed width lets a seed trained with others (their batches padded to the same rows) draw the
+    dropout masks it draws alone (``policies.models.dropout``); the padding is masked out."""
+    return {k: padded(v, 1, MAX_STEPS) for k, v in make_batch(seq, idx, device).items()}
+
+
+def training_checkpoint(cfg: TrainConfig, model: "MTGCDT | ObjectDT", dataset_hash: str, step: int, history: list,
+                        optimizer: dict, scheduler: dict, numpy_rng: dict, torch_rng: torch.Tensor) -> dict:
+    """The checkpoint of a training run at ``step`` (one format for a lone run and a seed trained with others)."""
+    return make_checkpoint(
+        KIND, asdict(cfg), model.state_dict(), dataset_hash,
+        meta={"model_config": model.cfg.to_dict(), "step": step, "history": history},
+        resume={"optimizer": optimizer, "scheduler": scheduler, "numpy_rng": numpy_rng, "torch_rng": torch_rng})
 
 
 def train(
@@ -134,17 +195,17 @@ def train(
     if os.path.exists(latest) and not resume:
         raise ValueError(f"{latest} exists; pass --resume to continue it or choose another --out")
     dataset_hash = file_sha256(dataset)
-    model_cfg = cfg.model_config(MAX_STEPS)  # an impossible combination fails before the data are read
-    seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
-                          distance=cfg.pel_distance)
-    if cfg.architecture == "objects":
-        seq = object_sequences(seq)
+    cfg.model_config(MAX_STEPS)  # an impossible combination fails before the data are read
+    seq = training_sequences(cfg, dataset)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    model = (ObjectDT if cfg.architecture == "objects" else MTGCDT)(model_cfg).to(device)
+    model = build_model(cfg).to(device)
     optim = make_optimizer(model, cfg)
-    schedule = torch.optim.lr_scheduler.LambdaLR(optim, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)))
+    schedule = make_schedule(optim, cfg)
+    # dropout masks from torch's global generator, drawn as a seed trained with others draws them
+    masks = DropoutMasks([torch.default_generator])
+    set_tokens = training_set_tokens(cfg, seq)
     step, history = 0, []
     if resume and os.path.exists(latest):
         ckpt = load_checkpoint(latest, str(device))
@@ -163,11 +224,8 @@ def train(
         torch.set_rng_state(ckpt["resume"]["torch_rng"].cpu())
 
     def checkpoint() -> dict:
-        return make_checkpoint(
-            KIND, asdict(cfg), model.state_dict(), dataset_hash,
-            meta={"model_config": model.cfg.to_dict(), "step": step, "history": history},
-            resume={"optimizer": optim.state_dict(), "scheduler": schedule.state_dict(),
-                    "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()})
+        return training_checkpoint(cfg, model, dataset_hash, step, history, optim.state_dict(), schedule.state_dict(),
+                                   rng.bit_generator.state, torch.get_rng_state())
 
     tokens_per_step = model.cfg.tokens_per_step
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.variant}", unit="step", disable=not progress)
@@ -176,8 +234,9 @@ def train(
     model.train()
     while step < cfg.steps:
         idx = rng.integers(len(seq), size=cfg.batch_size)
-        batch = make_batch(seq, idx, device)
-        terms = loss_terms(model, batch, cfg)
+        batch = training_batch(seq, idx, device)
+        with seed_context(masks):
+            terms = loss_terms(model, batch, cfg, set_tokens)
         optim.zero_grad(set_to_none=True)
         terms["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)

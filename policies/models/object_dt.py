@@ -53,6 +53,7 @@ from policies.core.objects import (
     SLOT_TOKEN_DIM,
     SLOTS_START,
 )
+from policies.models.layers import Linear, SeedDropout, linear
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
 OBJECT_VARIANTS = ("goal", "goal_pel")
@@ -105,7 +106,7 @@ class ObjectModelConfig:
 
 
 def _mlp(inp: int, d: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inp, d), nn.GELU(), nn.Linear(d, out))
+    return nn.Sequential(Linear(inp, d), nn.GELU(), Linear(d, out))
 
 
 class ObjectDT(nn.Module):
@@ -115,25 +116,25 @@ class ObjectDT(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.embed_dim
-        self.header_embed = nn.Linear(HEADER_DIM, d)
+        self.header_embed = Linear(HEADER_DIM, d)
         self.cube_embed = _mlp(OWN_CUBE_DIM, d, d)
         self.slot_embed = _mlp(OWN_SLOT_DIM, d, d)
         self.token_type = nn.Embedding(3, d)  # header, cube, slot
-        self.support_rel = nn.Linear(d, d, bias=False)  # the embedding of the token a cube rests on
-        self.goal_rel = nn.Linear(d, d, bias=False)  # ... of the token its goal points at
+        self.support_rel = Linear(d, d, bias=False)  # the embedding of the token a cube rests on
+        self.goal_rel = Linear(d, d, bias=False)  # ... of the token its goal points at
         self.prev_primitive = nn.Embedding(len(PRIMITIVES) + 1, d)  # on the header; + the start
         self.prev_target = nn.Embedding(len(PRIMITIVES), d)  # on the object the previous action targeted
-        self.task_embed = nn.Linear(2, d) if cfg.task_embedding else None
-        self.goal_kind = nn.Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
-        self.goal_target = nn.Linear(d, d, bias=False)
+        self.task_embed = Linear(2, d) if cfg.task_embedding else None
+        self.goal_kind = Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
+        self.goal_target = Linear(d, d, bias=False)
         self.time_embed = nn.Embedding(cfg.max_steps, d)
-        self.drop = nn.Dropout(cfg.dropout)
+        self.drop = SeedDropout(cfg.dropout)
         self.set_blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.set_layers))
         self.ln_set = nn.LayerNorm(d)
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers if cfg.history else 0))
         self.ln_f = nn.LayerNorm(d)
         self.object_head = _mlp(2 * d, d, 3)  # pick, place_on (cube tokens); place_in (slot tokens)
-        self.put_down_head = nn.Linear(d, 1)
+        self.put_down_head = Linear(d, 1)
         self.apply(self._init)
 
     @staticmethod
@@ -169,11 +170,12 @@ class ObjectDT(nn.Module):
                                 torch.where(prev == PUT_DOWN_INDEX, torch.full_like(prev, PRIMITIVES.index(PUT_DOWN)),
                                             prev.clamp(min=0) // MAX_CUBES))
         head_tok = self.header_embed(header) + self.prev_primitive(primitive)
-        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype)
         on_object = ~start & (prev != PUT_DOWN_INDEX)
         block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES
         pointer = torch.where(block == PLACE_IN_BLOCK, MAX_CUBES + index, index)
-        target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
+        # out of place: under vmap (seeds trained together) the zeros are shared, the marks per seed
+        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype).scatter(
+            -1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
         obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
         tokens = torch.cat([head_tok.unsqueeze(-2), obj_tok], -2)
@@ -187,18 +189,35 @@ class ObjectDT(nn.Module):
             context = context + self.task_embed(header[..., HEADER_FIELDS["task"]])
         return tokens, present, context
 
-    def encode_steps(self, states: torch.Tensor, prev: torch.Tensor) -> dict[str, torch.Tensor]:
+    def encode_steps(self, states: torch.Tensor, prev: torch.Tensor, set_tokens: int | None = None
+                     ) -> dict[str, torch.Tensor]:
         """The per-step half: every step's set encoding, independent of the other steps.
         ``states`` (B, T, OBJECT_STATE_DIM), ``prev`` (B, T) the previous action (padded layout, -1
         at an episode start). Returns {"objects" (B, T, 13, d), "present" (B, T, 13) bool,
-        "context" (B, T, d)}: what ``decide`` reads (a policy caches it step by step)."""
+        "context" (B, T, d)}: what ``decide`` reads (a policy caches it step by step).
+
+        ``set_tokens`` k < 13: encode each step's present tokens only, moved to the front of a
+        k-token set (training: a 3-cube scene has 7 of 13, so the set encoder, most of the
+        compute, costs about half); every step must have at most k (``max_set_tokens``). The
+        present tokens come out as with all 13 (no token sees an absent one); absent ones as 0,
+        which nothing reads (their actions are -inf)."""
         b, t, _ = states.shape
         tokens, present, context = self._tokens(states, prev)
-        x = self.drop(tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
-        set_mask = present.reshape(b * t, 1, 1, _TOKENS)  # attend to the scene's tokens only (header always)
+        x = (tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
+        keys = present.reshape(b * t, _TOKENS)
+        compact = set_tokens is not None and set_tokens < _TOKENS
+        if compact:  # (B T, k) positions of the present tokens, in list order (the header first)
+            order = torch.argsort((~keys).to(torch.uint8), dim=-1, stable=True)[:, :set_tokens]
+            x = x.gather(1, order.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
+            keys = keys.gather(1, order)
+        x = self.drop(x)
+        set_mask = keys.view(b * t, 1, 1, -1)  # attend to the scene's tokens only (header always)
         for block in self.set_blocks:
             x = block(x, set_mask)
-        return {"objects": self.ln_set(x).view(b, t, _TOKENS, -1), "present": present, "context": context}
+        x = self.ln_set(x)
+        if compact:
+            x = x.new_zeros(b * t, _TOKENS, x.shape[-1]).scatter(1, order.unsqueeze(-1).expand_as(x), x)
+        return {"objects": x.view(b, t, _TOKENS, -1), "present": present, "context": context}
 
     def decide(self, steps: dict[str, torch.Tensor], timesteps: torch.Tensor, mask: torch.Tensor,
                segments: torch.Tensor | None = None, last_only: bool = False) -> torch.Tensor:
@@ -224,8 +243,12 @@ class ObjectDT(nn.Module):
         """The pointer head: (B, T, POINTER_ACTIONS) logits from the time encoder's ``z`` (B, T, d)
         and the set encoder's ``objects`` (B, T, 13, d), absent objects -inf."""
         z = self.ln_f(z)
-        pair = torch.cat([z.unsqueeze(-2).expand(-1, -1, _TOKENS - 1, -1), objects[:, :, 1:]], -1)
-        scores = self.object_head(pair)  # (B, T, POINTER_SIZE, 3)
+        # object_head on [z, object] for every object, its first layer split in the z half
+        # (once per step) and the object half: no (B, T, 12, 2d) concatenation
+        first, activation, last = self.object_head
+        d = z.shape[-1]
+        hidden = linear(z, first.weight[:, :d], first.bias).unsqueeze(-2) + linear(objects[:, :, 1:], first.weight[:, d:])
+        scores = last(activation(hidden))  # (B, T, POINTER_SIZE, 3)
         cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
         return logits.masked_fill(~available(present[..., 1:]), float("-inf"))
@@ -246,7 +269,7 @@ class ObjectDT(nn.Module):
         return self._head(z, objects, present)[:, 0], caches
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
-                segments: torch.Tensor | None = None) -> torch.Tensor:
+                segments: torch.Tensor | None = None, set_tokens: int | None = None) -> torch.Tensor:
         t = states.shape[1]
         if t > self.cfg.max_steps and segments is None:
             raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
@@ -254,10 +277,19 @@ class ObjectDT(nn.Module):
         if self.cfg.history:
             prev[:, 1:] = actions[:, :-1]
             prev = prev.masked_fill(~mask | (timesteps == 0), -1)
-        return self.decide(self.encode_steps(states, prev), timesteps, mask, segments)
+        return self.decide(self.encode_steps(states, prev, set_tokens), timesteps, mask, segments)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def max_set_tokens(states: torch.Tensor) -> int:
+    """The most tokens (header, present cubes and slots) a step of ``states`` (..., OBJECT_STATE_DIM)
+    has: the smallest ``set_tokens`` those steps can be encoded with."""
+    cubes = states[..., CUBES_START:SLOTS_START].reshape(*states.shape[:-1], MAX_CUBES, CUBE_TOKEN_DIM)
+    slots = states[..., SLOTS_START:].reshape(*states.shape[:-1], MAX_SLOTS, SLOT_TOKEN_DIM)
+    present = (cubes[..., 0] > 0.5).sum(-1) + (slots[..., 0] > 0.5).sum(-1)
+    return 1 + int(present.max()) if present.numel() else 1
 
 
 def available(objects_present: torch.Tensor) -> torch.Tensor:
