@@ -19,8 +19,9 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$want" ]; then
     echo "[setup] installing the Python packages (first run: a few minutes)"
     # torch first and pinned: an unpinned resolution would fetch a multi-GB CUDA build.
     "$VENV/bin/pip" install --quiet --disable-pip-version-check torch==2.13.0
-    # the test extra, and the ecosystem extras whose tests run in CI (Minari, ManiSkill -> LeRobot, Ray)
-    "$VENV/bin/pip" install --quiet --disable-pip-version-check -e '.[test,minari,lerobot,ray]'
+    # the test extra, the results' statistics (rliable), and the ecosystem extras whose tests run in CI
+    # (Minari, ManiSkill -> LeRobot, Ray)
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check -e '.[test,results,minari,lerobot,ray]'
     echo "$want" > "$STAMP"
 else
     echo "[setup] Python packages are up to date"

@@ -173,6 +173,26 @@ def test_hac_n_step_returns_sum_the_rewards_then_bootstrap():
     assert sorted(t.rewards[relabelled].tolist()) == [-1.0, 0.0]  # step 0: -1 then 0 at the goal; step 1: 0
 
 
+class _Crash(Exception):
+    """Raised by ``_crashing_curve`` to cut a training run short."""
+
+
+def _q_mean_curve(q, step):
+    """A learning-curve point of HAC's critic that needs no simulator: its mean value at the zero state."""
+    import torch
+
+    return {"q_mean": float(q(torch.zeros(1, 66)).mean().detach())}
+
+
+def _crashing_curve(at_step: int):
+    """``_q_mean_curve`` that crashes the run at its first point at or after ``at_step``."""
+    def curve(q, step):
+        if step >= at_step:
+            raise _Crash
+        return _q_mean_curve(q, step)
+    return curve
+
+
 def test_hac_online_interrupted_and_resumed_ends_as_if_never_stopped(tmp_path):
     """A crash after a learning-curve point (the snapshot it wrote) and ``resume=True`` give the
     same critic, counters and curve as one uninterrupted run (symbolic backend, bitwise)."""
@@ -184,18 +204,8 @@ def test_hac_online_interrupted_and_resumed_ends_as_if_never_stopped(tmp_path):
 
     cfg = HACConfig(hidden=16, env_steps=120, learning_starts=20, eval_every=40, batch_size=32, buffer_size=150)
 
-    def curve(q, step):
-        return {"q_mean": float(q(torch.zeros(1, 66)).mean().detach())}
-
+    curve, crash_at_second_point, Crash = _q_mean_curve, _crashing_curve(80), _Crash
     whole = train_hac_online(cfg, str(tmp_path / "whole"), backend="symbolic", progress=False, evaluate_fn=curve)
-
-    class Crash(Exception):
-        pass
-
-    def crash_at_second_point(q, step):
-        if step >= 80:
-            raise Crash
-        return curve(q, step)
 
     out = tmp_path / "cut"
     with pytest.raises(Crash):
@@ -237,3 +247,32 @@ def test_hac_legal_steps_bootstrap_above_the_failed_test_penalty():
         targets[floor] = learner.targets(batch).tolist()
     assert targets["legal"] == pytest.approx([-1 + 0.98 * legal_floor(0.98), -HORIZON])
     assert targets["horizon"] == pytest.approx([-HORIZON, -HORIZON])
+
+
+def test_hac_online_with_two_actors_gives_the_same_records_for_the_same_seed(tmp_path):
+    """Two actor processes collecting in rounds (symbolic backend): the same seed and actor count give
+    the same critic bitwise, whichever process ran which episode; the budget is met exactly; a resumed
+    run ends as one that never stopped."""
+    import pytest
+    import torch
+
+    from policies.methods.checkpoint import load_checkpoint
+    from policies.methods.hac import HACConfig, train_hac_online
+
+    cfg = HACConfig(hidden=16, env_steps=150, learning_starts=20, eval_every=50, batch_size=32, buffer_size=300, actors=2)
+
+    curve, crash_at_second_point, Crash = _q_mean_curve, _crashing_curve(100), _Crash
+    runs = [train_hac_online(cfg, str(tmp_path / name), backend="symbolic", progress=False, evaluate_fn=curve)
+            for name in ("a", "b")]
+    assert runs[0]["env_steps"] == 150 and runs[0]["episodes"] >= 2 and runs[0]["updates"] > 0
+    assert runs[0]["history"] == runs[1]["history"] and runs[0]["control_steps"] == runs[1]["control_steps"]
+    a, b = (load_checkpoint(str(tmp_path / name / "ckpt.pt"))["model"] for name in ("a", "b"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+    with pytest.raises(Crash):
+        train_hac_online(cfg, str(tmp_path / "cut"), backend="symbolic", progress=False, evaluate_fn=crash_at_second_point)
+    resumed = train_hac_online(cfg, str(tmp_path / "cut"), backend="symbolic", progress=False, evaluate_fn=curve,
+                               resume=True)
+    assert resumed["history"] == runs[0]["history"]
+    d = load_checkpoint(str(tmp_path / "cut" / "ckpt.pt"))["model"]
+    assert all(torch.equal(a[k], d[k]) for k in a)

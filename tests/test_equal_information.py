@@ -268,3 +268,22 @@ def test_every_policy_samples_at_a_temperature_reproducibly(scene):
         with_temperature(Own(), 1.0)
     assert with_temperature(Own(), 0.0).act(None) == 0
     assert issubclass(DTPolicy, type(sampled).__mro__[1])  # the MTGC-DT policy shares the rule
+
+
+def test_seed_intervals_agree_with_rliable_and_its_aggregates_are_sane():
+    """``seed_interval`` is rliable's stratified bootstrap with one task (vectorised): the two agree
+    within Monte-Carlo error; rliable's IQM and probability of improvement behave as stated."""
+    import numpy as np
+    from rliable import library, metrics
+
+    from policies.evaluation.stats import improvement_probability, iqm_interval, seed_interval
+
+    per_seed = [0.62, 0.9, 0.78, 0.98, 0.7]
+    ours = seed_interval(per_seed)
+    _, ci = library.get_interval_estimates({"x": np.array(per_seed)[:, None]}, lambda s: np.array([metrics.aggregate_mean(s)]),
+                                           reps=10_000, random_state=np.random.RandomState(1))
+    assert abs(ours.low - ci["x"][0, 0]) < 0.02 and abs(ours.high - ci["x"][1, 0]) < 0.02
+    iqm = iqm_interval([[1.0, 0.9], [0.0, 0.95], [1.0, 1.0], [0.95, 0.9], [1.0, 0.85]])  # the 0.0 seed is trimmed
+    assert iqm.seeds == 5 and iqm.low <= iqm.mean <= iqm.high and iqm.mean > 0.9
+    better = improvement_probability([[0.9, 0.95]] * 4 + [[1.0, 1.0]], [[0.5, 0.6]] * 5)
+    assert better.mean == 1.0 and improvement_probability([[0.5, 0.5]] * 3, [[0.5, 0.5]] * 3).mean == 0.5

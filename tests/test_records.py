@@ -123,3 +123,17 @@ def test_two_writers_never_lose_each_others_records(tmp_path):
         assert w.wait(timeout=120) == 0
     names = sorted(r["name"] for r in RecordStore(str(tmp_path)).records("bench"))
     assert names == sorted(f"{w}_{i}" for w in ("a", "b") for i in range(40))
+
+
+def test_dthrl_records_counts_the_store_and_refuses_a_bad_record_in_one_line(tmp_path, capsys):
+    from policies.cli import main
+
+    store = RecordStore(str(tmp_path))
+    store.write("eval", "r", {"run": "r"}, _eval_data())
+    assert main(["records", "--records", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "1 records" in out and "kind     eval: 1" in out
+    (tmp_path / "eval" / "bad__0.json").write_text("{}")
+    assert main(["records", "--records", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "bad__0.json" in err

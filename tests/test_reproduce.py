@@ -23,7 +23,7 @@ def _tiny_plan(tmp_path):
 
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
                                tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1, hac_online_seeds=2,
-                               demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5),
+                               demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5), hac_actors=1,
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
                                headroom=("held_out_goals", "failures30"),
@@ -57,7 +57,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
     seeded = r["seeded"]
     contenders = results.contenders()
-    assert list(seeded["summary"]) == [c.key for c in contenders] + ["hac_online", "hac_online_demos"]  # the last rows
+    online_rows = ["hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos"]
+    assert list(seeded["summary"]) == [c.key for c in contenders] + online_rows  # the last rows
     tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
     online_candidates = ["tune_hac_online_c0", "tune_hac_online_c1"]
     assert tuned == {(name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
@@ -124,6 +125,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert demos["config"]["demos"] and demos["dataset"].endswith("maniskill.h5")
     assert {k: v for k, v in demos["config"].items() if k != "demos"} == {
         k: v for k, v in r["runs"]["maniskill_hac_online"]["config"].items() if k != "demos"}
+    symbolic = [r["runs"][name] for name in seeded["runs"]["hac_online_symbolic"]]  # its best case, training_seeds of it
+    assert [t["train_backend"] for t in symbolic] == ["symbolic"] * plan.training_seeds
+    assert seeded["summary"]["hac_online_symbolic"]["both"]["success"]["seeds"] == plan.training_seeds  # in ManiSkill
     assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
                                "maniskill_noise50": "maniskill_noise50_goal_pel"}
     # the MTGC-DT ablation runs and the cross-simulator evaluation, as before
@@ -152,7 +156,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert "## Zero-shot to more cubes (ManiSkill, trained on N = 3 and 4)" in text
     assert "| object-centric MTGC-DT `goal_pel` (ours) | 1 |" in text and "| fixed-size MTGC-DT" in text
     assert "Held-out goals (N = 3):" in text and "the fixed-size `goal_pel` in the held-out setting" in text
-    for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | symbolic model (preconditions and effects", "| BC | none |",
+    for line in ("| MTGC-DT `goal_pel` (ours) | oracle distance", "| HAC offline | symbolic model (preconditions",
+                 "| BC | none |",
                  "| MLP + relabelling + PEL, data distance | data distance", "| step-filtered BC | oracle",
                  "| planner (upper bound) |", "| `seeded_filtered_bc_c1` |", "| HAC online | symbolic model",
                  "| HAC online, demonstrations in its replay buffer | symbolic model",
@@ -370,37 +375,42 @@ def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
     assert plot_seeded_curves({"curves": {}, "seeded": {"online_curves": {}}}, str(tmp_path / "none.png")) is None
 
 
-def test_agreement_lines_up_shared_cells_and_marks_disjoint_intervals(tmp_path, capsys):
-    """Two result files (two machines, say): the cells both hold, side by side; a pair whose
-    intervals each exclude the other's mean is apart; the command refuses files with nothing shared."""
+def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, capsys):
+    """Two result files (two machines, say): the cells both hold, side by side; a pair that differs by
+    the stated test (two-sided bootstrap, level 0.05, independent seeds) is apart; the command refuses
+    files with nothing shared."""
     from policies.cli import main
-    from policies.experiments.reproduce.agreement import compare_results, intervals_apart
+    from policies.evaluation.stats import differ, seed_interval
+    from policies.experiments.reproduce.agreement import compare_results
 
-    def interval(mean, low, high):
-        return {"mean": mean, "low": low, "high": high, "seeds": 5}
+    def cell(per_seed):
+        return {"success": seed_interval(per_seed).to_dict(), "per_seed_success": per_seed}
 
     def results(stack6, sort5, main_stack):
-        task = {"stack": {"success": interval(*main_stack)}, "sort": {"success": interval(1.0, 1.0, 1.0)}}
+        task = {"stack": cell(main_stack), "sort": cell([1.0] * 5)}
         return {"machine": "test", "seeded": {"summary": {"goal_pel": task}},
                 "generalization": {"cross_simulator_size": 5, "rows": {"objects": {"cells": {
-                    "stack": {"6": {"success": interval(*stack6)}}, "sort": {"5": {"success": interval(*sort5)}}}}}}}
+                    "stack": {"6": cell(stack6)}, "sort": {"5": cell(sort5)}}}}}}
 
-    a = results((0.75, 0.37, 0.95), (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
-    b = results((0.92, 0.88, 0.96), (0.5, 0.4, 0.6), (0.99, 0.97, 1.0))
+    a = results([0.0, 0.95, 0.95, 0.9, 0.95], [1.0] * 5, [1.0] * 5)  # one failing seed: a wide interval
+    b = results([0.9, 0.95, 0.9, 0.95, 0.9], [0.5, 0.45, 0.55, 0.5, 0.5], [1.0, 0.95, 1.0, 1.0, 1.0])
     rows = {r["key"]: r for r in compare_results(a, b)}
     assert len(rows) == 4
-    assert not rows[("generalization", "objects", "stack", "N=6")]["apart"]  # 0.92 lies in [0.37, 0.95]
+    assert not rows[("generalization", "objects", "stack", "N=6")]["apart"]
     assert rows[("generalization", "objects", "sort", "N=5")]["apart"]
     assert not rows[("main", "goal_pel", "stack", "")]["apart"]
     assert abs(rows[("generalization", "objects", "stack", "N=6")]["difference"] - 0.17) < 1e-9
-    assert intervals_apart(interval(0.5, 0.4, 0.6), interval(0.8, 0.7, 0.9))
+    # the test itself: paired differences that all favour one side differ, a noisy one does not
+    assert differ([0.5, 0.6, 0.55], [0.8, 0.85, 0.9], paired=False) and differ([0.5, 0.6, 0.7], [0.6, 0.7, 0.8], paired=True)
+    assert not differ([0.5, 0.9, 0.1], [0.6, 0.4, 0.5], paired=True) and not differ([0.5], [0.9], paired=False)
     for name, r in (("a.json", a), ("b.json", b)):
         (tmp_path / name).write_text(json.dumps(r))
     out = tmp_path / "AGREE.md"
     assert main(["agreement", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out)]) == 0
     text = out.read_text()
     assert "Apart: 1 of 4." in text
-    assert "| generalization | objects | sort | N=5 | 100.0 [100.0, 100.0] | 50.0 [40.0, 60.0] * | -50.0 |" in text
+    line = next(x for x in text.splitlines() if x.startswith("| generalization | objects | sort | N=5 |"))
+    assert "| 100.0 [100.0, 100.0] | 50.0 [" in line and line.endswith("] * | -50.0 |")
     (tmp_path / "empty.json").write_text("{}")
     with pytest.raises(SystemExit, match="no success interval in common"):
         main(["agreement", str(tmp_path / "a.json"), str(tmp_path / "empty.json")])

@@ -18,7 +18,8 @@
     dthrl export-approach SB3.zip --out P.pt
     dthrl eval-perception [--task both] [--backend maniskill] [--scenes 200]
     dthrl expert|eval ... [--approach scripted|learned|P.pt] [--perception state|camera]
-    dthrl reproduce [--quick] [--no-robosuite]        (alias: dthrl results)
+    dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN]   (alias: dthrl results)
+    dthrl records [--json]                            (the committed record store: valid? what holds it?)
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
 error and exit status 2.
@@ -30,9 +31,9 @@ import argparse
 import sys
 from typing import Optional, Sequence
 
-from policies.cli import demos, experiments, export, learn, primitives, simulate
+from policies.cli import demos, experiments, export, learn, primitives, records, simulate
 
-GROUPS = (simulate, demos, learn, export, primitives, experiments)
+GROUPS = (simulate, demos, learn, export, primitives, experiments, records)
 """The command groups, one module each, in the order of ``dthrl --help``."""
 
 

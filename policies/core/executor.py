@@ -19,6 +19,7 @@ joins an existing cluster, otherwise ``ray.init()`` starts a local one.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import pickle
@@ -102,6 +103,27 @@ class Executor:
         if self.in_process:
             return self._in_process_map(init, init_args, work, jobs, close)
         return self._pool_map(init, init_args, work, jobs)
+
+    @contextlib.contextmanager
+    def rounds(self, init: Callable[..., None], init_args: tuple, close: Optional[Callable[[], None]] = None):
+        """Workers set up once by ``init(*init_args)`` for several rounds of jobs whose next round
+        depends on the last one's results (an online learner's episodes): yields
+        ``run(work, jobs) -> [work(job) for job in jobs]``, results in job order. Local only (one
+        process, or a ``spawn`` pool kept for the whole ``with`` block)."""
+        if self.kind != "local":
+            raise ValueError("rounds of jobs run on local processes only (not on Ray)")
+        if self.in_process:
+            init(*init_args)
+            try:
+                yield lambda work, jobs: [work(job) for job in jobs]
+            finally:
+                if close is not None:
+                    close()
+            return
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(self.workers, initializer=_pool_worker_init, initargs=(init, init_args)) as pool:
+            yield lambda work, jobs: pool.map(functools.partial(_pool_worker_job, work), list(jobs), chunksize=1)
 
     # ---- local ----
 

@@ -1,10 +1,14 @@
 """Statistics over training seeds: a method trained with S seeds is S samples, not one.
 
-Each training seed's episodes are pooled into one number per seed (its success rate, say); the
-method's figure is the mean over seeds with a percentile-bootstrap confidence interval that
-resamples seeds (``seed_interval``). Two methods trained with the same seeds and evaluated on the
-same episodes are compared pairwise: the per-seed differences, their mean and bootstrap interval,
-and how many seeds favour each (``paired_difference``).
+Each training seed's episodes (on scenes of its own: ``plan.SCENE_OFFSET``) are pooled into one
+number per seed (its success rate, say), so seed-to-seed differences hold both the training's and
+the scenes' variance. A cell's figure is the mean over seeds with a percentile-bootstrap interval
+that resamples seeds (``seed_interval``: rliable's stratified bootstrap with one task, vectorised;
+a test checks the two agree). Across tasks, rliable's interquartile mean (``iqm_interval``) and
+probability of improvement (``improvement_probability``) with its stratified bootstrap over seeds
+within each task. Two methods trained with the same seeds and evaluated on the same episodes are
+compared pairwise (``paired_difference``). The test behind every "apart" in the reports is
+``differ``: a two-sided bootstrap test at level 0.05.
 """
 
 from __future__ import annotations
@@ -75,3 +79,67 @@ def paired_difference(a, b, confidence: float = CONFIDENCE, samples: int = BOOTS
     d = a - b
     return PairedDifference(seed_interval(d, confidence, samples), int((d > 0).sum()), int((d < 0).sum()),
                             int((d == 0).sum()))
+
+
+LEVEL = 1 - CONFIDENCE
+"""The level of ``differ``'s two-sided test."""
+
+
+def differ(a, b, paired: bool, level: float = LEVEL, samples: int = BOOTSTRAP_SAMPLES) -> bool:
+    """The stated test behind every "apart": two-sided, at ``level``, by bootstrap over seeds.
+    ``paired`` (seed i of ``a`` and of ``b`` share their scenes or checkpoint): the (1 - ``level``)
+    percentile interval of the per-seed differences excludes 0; otherwise (independent samples,
+    e.g. two machines): the interval of the difference of means, each side resampled on its own,
+    excludes 0. One seed on a side gives no interval: never apart."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(a) < 2 or len(b) < 2:
+        return False
+    if paired:
+        d = paired_difference(a, b, 1 - level, samples).difference
+        return d.low > 0 or d.high < 0
+    rng = np.random.default_rng(0)
+    diff = (b[rng.integers(len(b), size=(samples, len(b)))].mean(1)
+            - a[rng.integers(len(a), size=(samples, len(a)))].mean(1))
+    low, high = np.percentile(diff, [100 * level / 2, 100 * (1 - level / 2)])
+    return bool(low > 0 or high < 0)
+
+
+def _rliable():
+    import warnings
+
+    try:
+        from rliable import library, metrics
+    except ImportError:
+        raise ImportError("the results' aggregate statistics need rliable: pip install 'dthrl[results]' "
+                          "(scripts/setup.sh installs it)") from None
+    # rliable 1.2 hands arch a RandomState, which arch 7 deprecates (same draws; nothing to act on)
+    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+    return library, metrics
+
+
+RLIABLE_REPS = 2000
+"""rliable's bootstrap replications (its interquartile mean and probability of improvement): enough
+for a 95 % interval to two digits, and a report rebuilt in seconds."""
+
+
+def iqm_interval(scores, reps: int = RLIABLE_REPS) -> Interval:
+    """rliable's interquartile mean of ``scores`` (S seeds x T tasks) with its 95 % stratified
+    bootstrap interval (seeds resampled within each task); ``Interval.seeds`` is S."""
+    library, metrics = _rliable()
+    x = np.asarray(scores, dtype=np.float64)
+    point, ci = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
+                                               confidence_interval_size=CONFIDENCE,
+                                               random_state=np.random.RandomState(0))
+    return Interval(float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0]), x.shape[0])
+
+
+def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
+    """rliable's probability that a run of ``x`` beats a run of ``y`` on a task, averaged over tasks
+    (``x``, ``y``: S x T scores), with its 95 % stratified bootstrap interval; 0.5 is a tie."""
+    library, metrics = _rliable()
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    point, ci = library.get_interval_estimates({"p": [x, y]},
+                                               lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+                                               reps=reps, confidence_interval_size=CONFIDENCE,
+                                               random_state=np.random.RandomState(0))
+    return Interval(float(point["p"][0]), float(ci["p"][0, 0]), float(ci["p"][1, 0]), x.shape[0])

@@ -99,6 +99,9 @@ class HACConfig:
     pel_distance: str = setting("oracle", "reward detour: its distance, oracle (planner) or data (the --dataset's "
                                 "transitions)", choices=PEL_DISTANCES)
     demos: bool = setting(False, "online: the --dataset's transitions in the replay buffer from the start")
+    actors: int = setting(1, "online: processes acting in the simulator; above 1, experience comes in rounds of one "
+                          "episode per actor with the critic of the round's start, then the round's updates (a change "
+                          "to HAC's interleaved loop, made to use the cores; 1: the original loop)", check="positive")
     value_floor: str = setting("legal", "legal: bootstrapped values clipped below at -(1 - gamma^H) / (1 - gamma), "
                                "the value of H more legal steps, so a legal action's target stays above the "
                                "failed-test penalty -H; horizon: at -H (the first version: a state believed "
@@ -411,6 +414,49 @@ def _restore(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.rando
     return snap["counters"], snap["history"]
 
 
+_ACTOR: dict = {}
+
+
+def _init_actor(backend: str, cfg: HACConfig) -> None:
+    """An actor process of ``train_hac_online`` (``cfg.actors`` > 1): both tasks' envs and a critic."""
+    import gymnasium as gym
+
+    _close_actor()
+    _ACTOR.update(envs=[gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES],
+                  q=QNet(cfg), cfg=cfg)
+
+
+def _actor_episode(job: tuple[dict, int]) -> tuple[np.ndarray, np.ndarray, list[int], bool]:
+    """Episode ``episode`` (its task and simulator seed as in the one-actor loop), acting
+    epsilon-greedy in the critic weights ``q_state``; exploration draws from a generator of its own
+    (training seed, episode), so the round's result does not depend on which actor ran it.
+    Returns (states (M+1, STATE_DIM), actions (M,), control steps per macro step, success)."""
+    q_state, episode = job
+    q, cfg, envs = _ACTOR["q"], _ACTOR["cfg"], _ACTOR["envs"]
+    q.load_state_dict(q_state)
+    rng = np.random.default_rng([cfg.seed, episode])
+    env = envs[episode % len(envs)]
+    obs, _ = env.reset(seed=500_000 + episode)
+    states, actions, control = [obs], [], []
+    while True:
+        if rng.random() < cfg.epsilon:
+            action = int(rng.integers(NUM_MACRO_ACTIONS))
+        else:
+            with torch.no_grad():
+                action = int(q(torch.as_tensor(obs[None], dtype=torch.float32))[0].argmax())
+        obs, _, terminated, truncated, info = env.step(action)
+        states.append(obs)
+        actions.append(action)
+        control.append(int(info["duration"]))
+        if terminated or truncated or len(actions) >= cfg.env_steps:
+            return np.stack(states), np.array(actions), control, bool(terminated)
+
+
+def _close_actor() -> None:
+    for env in _ACTOR.pop("envs", []):
+        env.close()
+
+
 def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
                      progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
     """HAC trained by acting in ``backend``: ``cfg.env_steps`` macro steps in all, episodes
@@ -419,7 +465,8 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     ``dataset`` is read only with ``cfg.demos`` (its transitions fill the buffer first) or the data
     distance. With ``resume`` an interrupted run continues from its snapshot (``SNAPSHOT_NAME``)
     exactly as if it had not stopped (the episodes are seeded, the state is whole); without it, or
-    with no snapshot, the run starts over."""
+    with no snapshot, the run starts over. ``cfg.actors`` > 1: episodes in rounds, one per actor
+    process (``_actor_episode``), the same records for the same seed and actor count."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -439,50 +486,81 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
         counters, history = _restore(snapshot_path, learner, buffer, rng)
     elif cfg.demos:
         buffer.add(dataset_transitions(data, cfg, rng, distance))
-    envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out, history, counters["steps"])
     steps, control, episodes, successes, loss = (counters[k] for k in ("steps", "control", "episodes", "successes", "loss"))
     start = last_snapshot = time.perf_counter()
     bar = tqdm(total=cfg.env_steps, initial=steps, desc="train hac (online)", unit="step", disable=not progress)
-    try:
-        while steps < cfg.env_steps:
-            env = envs[episodes % len(envs)]
-            obs, _ = env.reset(seed=500_000 + episodes)
-            states, actions = [obs], []
-            while True:
-                if rng.random() < cfg.epsilon:
-                    action = int(rng.integers(NUM_MACRO_ACTIONS))
-                else:
-                    with torch.no_grad():
-                        action = int(learner.q(torch.as_tensor(obs[None], dtype=torch.float32))[0].argmax())
-                obs, _, terminated, truncated, info = env.step(action)
-                states.append(obs)
-                actions.append(action)
-                steps += 1
-                control += info["duration"]
-                bar.update()
-                if len(buffer) >= cfg.learning_starts:
-                    for _ in range(cfg.updates_per_step):
-                        loss = learner.update(buffer.sample(rng, cfg.batch_size))
-                if terminated or truncated or steps >= cfg.env_steps:
-                    break
-            episodes += 1
-            successes += int(terminated)
-            buffer.add(episode_transitions(np.stack(states), np.array(actions), cfg, rng, distance))
-            took_point = curve.maybe(learner.q, steps, final=steps >= cfg.env_steps)
-            now = time.perf_counter()
-            if steps < cfg.env_steps and (took_point or now - last_snapshot >= SNAPSHOT_SECONDS):
-                seconds = counters["seconds"] + now - start - curve.seconds
-                _snapshot(snapshot_path, learner, buffer, rng,
-                          {"steps": steps, "control": control, "episodes": episodes, "successes": successes,
-                           "loss": loss, "seconds": seconds, "curve_seconds": counters["curve_seconds"] + curve.seconds},
-                          curve.history)
-                last_snapshot = time.perf_counter()
-            bar.set_postfix(episodes=episodes, success=f"{successes / episodes:.0%}", loss=f"{loss:.3f}", refresh=False)
-    finally:
-        bar.close()
-        for env in envs:
-            env.close()
+
+    def after_episodes() -> None:
+        """A curve point and a snapshot where due, once the buffer holds the last episodes."""
+        nonlocal last_snapshot
+        took_point = curve.maybe(learner.q, steps, final=steps >= cfg.env_steps)
+        now = time.perf_counter()
+        if steps < cfg.env_steps and (took_point or now - last_snapshot >= SNAPSHOT_SECONDS):
+            seconds = counters["seconds"] + now - start - curve.seconds
+            _snapshot(snapshot_path, learner, buffer, rng,
+                      {"steps": steps, "control": control, "episodes": episodes, "successes": successes,
+                       "loss": loss, "seconds": seconds, "curve_seconds": counters["curve_seconds"] + curve.seconds},
+                      curve.history)
+            last_snapshot = time.perf_counter()
+        bar.set_postfix(episodes=episodes, success=f"{successes / max(1, episodes):.0%}", loss=f"{loss:.3f}", refresh=False)
+
+    if cfg.actors > 1:
+        from policies.core.executor import Executor
+
+        with Executor("local", cfg.actors).rounds(_init_actor, (backend, cfg), _close_actor) as run:
+            try:
+                while steps < cfg.env_steps:
+                    jobs = [(learner.q.state_dict(), episodes + i) for i in range(cfg.actors)]
+                    round_steps = 0
+                    for ep_states, ep_actions, ep_control, ep_success in run(_actor_episode, jobs):
+                        if steps >= cfg.env_steps:
+                            break  # the budget ran out within this round: its later episodes are dropped
+                        keep = min(len(ep_actions), cfg.env_steps - steps)
+                        ep_success = ep_success and keep == len(ep_actions)
+                        steps, round_steps, control = steps + keep, round_steps + keep, control + sum(ep_control[:keep])
+                        episodes += 1
+                        successes += int(ep_success)
+                        buffer.add(episode_transitions(ep_states[: keep + 1], ep_actions[:keep], cfg, rng, distance))
+                        bar.update(keep)
+                    if len(buffer) >= cfg.learning_starts:
+                        for _ in range(cfg.updates_per_step * round_steps):
+                            loss = learner.update(buffer.sample(rng, cfg.batch_size))
+                    after_episodes()
+            finally:
+                bar.close()
+    else:
+        envs = [gym.make(get_task(name).gym_id, backend=backend, disable_env_checker=True) for name in TASK_NAMES]
+        try:
+            while steps < cfg.env_steps:
+                env = envs[episodes % len(envs)]
+                obs, _ = env.reset(seed=500_000 + episodes)
+                states, actions = [obs], []
+                while True:
+                    if rng.random() < cfg.epsilon:
+                        action = int(rng.integers(NUM_MACRO_ACTIONS))
+                    else:
+                        with torch.no_grad():
+                            action = int(learner.q(torch.as_tensor(obs[None], dtype=torch.float32))[0].argmax())
+                    obs, _, terminated, truncated, info = env.step(action)
+                    states.append(obs)
+                    actions.append(action)
+                    steps += 1
+                    control += info["duration"]
+                    bar.update()
+                    if len(buffer) >= cfg.learning_starts:
+                        for _ in range(cfg.updates_per_step):
+                            loss = learner.update(buffer.sample(rng, cfg.batch_size))
+                    if terminated or truncated or steps >= cfg.env_steps:
+                        break
+                episodes += 1
+                successes += int(terminated)
+                buffer.add(episode_transitions(np.stack(states), np.array(actions), cfg, rng, distance))
+                after_episodes()
+        finally:
+            bar.close()
+            for env in envs:
+                env.close()
     seconds = counters["seconds"] + time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}

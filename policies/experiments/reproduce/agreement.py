@@ -4,55 +4,53 @@ Physics differs across CPUs, so the same command on two machines builds other da
 models; what can be claimed across machines is statistical agreement. This module lines up every
 success interval over training seeds that two result JSONs (of ``dthrl reproduce``, ``compare``
 or ``generalize``) both hold - the main comparison per contender and task, each setting with
-headroom, each generalization cell - and marks the pairs whose intervals exclude each other's
-mean (the rule the symbolic-vs-ManiSkill table uses, ``intervals_apart``).
+headroom, each generalization cell - and marks the pairs that differ by ``stats.differ``'s
+two-sided bootstrap test at level 0.05 (independent samples: two machines' seeds are not paired).
 """
 
 from __future__ import annotations
 
 from typing import Optional
 
-from policies.evaluation.stats import Interval
+from policies.evaluation.stats import Interval, differ
 from policies.experiments.reproduce.plan import TASK_ORDER
 
 
-def intervals_apart(a: dict, b: dict) -> bool:
-    """True when neither interval (``Interval.to_dict()``) contains the other's mean."""
-    return not (b["low"] <= a["mean"] <= b["high"] or a["low"] <= b["mean"] <= a["high"])
-
-
 def success_cells(results: dict) -> dict[tuple, dict]:
-    """Every success interval over training seeds in ``results``, keyed by (section, row, task,
+    """Every task summary (``seeded.summarize_task``: its success interval and per-seed successes)
+    over training seeds in ``results``, keyed by (section, row, task,
     size or setting): ``("main", contender, task, "")``, ``("headroom", contender, task, setting)``,
     ``("generalization", row, task, "N=n")``, ``("generalization robosuite", row, task, "N=n")``,
     ``("generalization held-out goals", row, task, "")``."""
     cells: dict[tuple, dict] = {}
     for key, summary in (results.get("seeded") or {}).get("summary", {}).items():
         for task in TASK_ORDER:
-            cells[("main", key, task, "")] = summary[task]["success"]
+            cells[("main", key, task, "")] = summary[task]
     for setting, section in (results.get("headroom") or {}).items():
         for key, summary in section.get("summary", {}).items():
             for task in TASK_ORDER:
-                cells[("headroom", key, task, setting)] = summary[task]["success"]
+                cells[("headroom", key, task, setting)] = summary[task]
     g = results.get("generalization") or {}
     for row, entry in g.get("rows", {}).items():
         for task, by_size in entry["cells"].items():
             for n, summary in by_size.items():
-                cells[("generalization", row, task, f"N={n}")] = summary["success"]
+                cells[("generalization", row, task, f"N={n}")] = summary
         for task, summary in entry.get("robosuite", {}).items():
-            cells[("generalization robosuite", row, task, f"N={g['cross_simulator_size']}")] = summary["success"]
+            cells[("generalization robosuite", row, task, f"N={g['cross_simulator_size']}")] = summary
     if g.get("held_out"):
         for task, summary in g["held_out"]["cells"].items():
-            cells[("generalization held-out goals", g["held_out"]["row"], task, "")] = summary["success"]
+            cells[("generalization held-out goals", g["held_out"]["row"], task, "")] = summary
     return cells
 
 
 def compare_results(a: dict, b: dict) -> list[dict]:
     """The cells both ``a`` and ``b`` hold, in ``a``'s order: key, both intervals, the
-    difference of means and whether the intervals are apart."""
+    difference of means and whether they differ (``stats.differ``, independent samples)."""
     left, right = success_cells(a), success_cells(b)
-    return [{"key": key, "a": left[key], "b": right[key], "difference": right[key]["mean"] - left[key]["mean"],
-             "apart": intervals_apart(left[key], right[key])} for key in left if key in right]
+    return [{"key": key, "a": left[key]["success"], "b": right[key]["success"],
+             "difference": right[key]["success"]["mean"] - left[key]["success"]["mean"],
+             "apart": differ(left[key]["per_seed_success"], right[key]["per_seed_success"], paired=False)}
+            for key in left if key in right]
 
 
 def agreement_markdown(a: dict, b: dict, names: tuple[str, str], command: Optional[str] = None) -> list[str]:
@@ -66,7 +64,8 @@ def agreement_markdown(a: dict, b: dict, names: tuple[str, str], command: Option
         lines.append(f"- **{label}** `{name}`: {r.get('command', 'dthrl reproduce')}, {r.get('generated', '?')}, "
                      f"{r.get('machine', 'machine not recorded')}")
     lines += ["", f"{len(rows)} success intervals in both (mean over training seeds [95 % bootstrap interval "
-              "over training seeds], %); a pair whose intervals each exclude the other's mean is marked *. "
+              "over training seeds], %); a pair that differs by a two-sided bootstrap test at level 0.05 over "
+              "training seeds (independent samples: the 95 % interval of B - A excludes 0) is marked *. "
               f"Apart: {len(apart)} of {len(rows)}.", "",
               "| section | row | task | size or setting | A | B | B - A (points) |", "|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -124,7 +124,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     if plan.generalization_held_out:  # the first row without the held-out goals
         specs["held_out"] = [generalization_spec(plan.generalization_rows[0], seed, seeded, held_out=True)
                              for seed in range(plan.generalization_seeds)]
-    summaries = {key: [collector.train(spec) for spec in group] for key, group in specs.items()}  # all before evaluating
+    summaries = {key: collector.train_together(group) for key, group in specs.items()}  # all before evaluating
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
     for i, row in enumerate(zero_shot):
         cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]

@@ -148,15 +148,20 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
     finally:
         if evaluate_fn is not None:
             evaluate_fn.close()
+    return _write_summary(spec, cfg, dataset, extra, time.perf_counter() - start, folder)
+
+
+def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seconds: float, folder: str) -> dict:
+    """A finished run's ``summary.json`` in ``folder`` (what ``train_run`` reuses): the method's
+    returned figures ``extra``, the spec, the dataset, the config and the wall ``seconds``."""
     extra = dict(extra)
     extra.setdefault("history", [])
     if "seconds" in extra:  # the method's own training time (HAC: without its learning-curve episodes)
         extra["train_seconds"] = extra.pop("seconds")
     summary = {**extra, "name": spec.name, "method": spec.method, "variant": spec.variant, "dataset": dataset,
                "train_backend": spec.train_backend,
-               "dataset_backend": spec.backend, "seconds": time.perf_counter() - start, "config": asdict(cfg)}
-    with open(summary_path, "w") as f:
-        json.dump(summary, f, indent=1)
+               "dataset_backend": spec.backend, "seconds": seconds, "config": asdict(cfg)}
+    _write_json(os.path.join(folder, "summary.json"), summary)
     return summary
 
 
@@ -275,16 +280,20 @@ class _Collector:
         summary = train_run(spec, dataset, self.plan, self._folder(spec.name), self.progress)
         return summary, os.path.join(self._folder(spec.name), "ckpt.pt")
 
-    def train(self, spec: RunSpec) -> dict:
-        """The training summary of ``spec``: from its record, else trained and recorded."""
-        if spec.name in self.trained:
-            return self.trained[spec.name]
-        method, key = get_method(spec.method), self._train_key(spec)
+    def _find_train(self, spec: RunSpec) -> Optional[dict]:
+        """The train record of ``spec``, None when the store holds none (or ``--rerun`` names it)."""
+        method = get_method(spec.method)
 
         def same(recorded: dict, wanted: dict) -> bool:  # a setting added since reads as its default
             return {**recorded, "config": asdict(method.recorded_config(recorded["config"]))} == wanted
 
-        record = self.store.find("train", spec.name, key, same)
+        return self.store.find("train", spec.name, self._train_key(spec), same)
+
+    def train(self, spec: RunSpec) -> dict:
+        """The training summary of ``spec``: from its record, else trained and recorded."""
+        if spec.name in self.trained:
+            return self.trained[spec.name]
+        key, record = self._train_key(spec), self._find_train(spec)
         if record is None:
             self.store.require_missing("train", spec.name)
             if self.store.rerunning(spec.name):  # from scratch: a finished run would be resumed at its end
@@ -296,6 +305,30 @@ class _Collector:
         self.specs[spec.name], self.train_records[spec.name] = spec, record
         self.trained[spec.name] = record["data"]["summary"]
         return self.trained[spec.name]
+
+    def train_together(self, specs: list[RunSpec]) -> list[dict]:
+        """The training summaries of ``specs`` (training seeds of one configuration, in order), those
+        that have neither a record nor a finished run folder trained together as one batched model
+        (``policies.methods.batched``: each seed as if alone, in about the time of two) when two or
+        more are left and their method can; then each recorded as ``train`` records it."""
+        from policies.methods.batched import METHOD_KINDS, train_seeds
+
+        left = [s for s in specs if s.name not in self.trained and not s.curve and s.method in METHOD_KINDS
+                and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
+        configs = [run_config(s, self.plan) for s in left]
+        if len(left) >= 2 and len({s.dataset for s in left}) == 1 and all(
+                replace(c, seed=0) == replace(configs[0], seed=0) for c in configs):
+            self.store.require_missing("train", left[0].name)
+            dataset = self.dataset_path(left[0].dataset)
+            for s in left:  # from scratch, like train's rerun
+                shutil.rmtree(self._folder(s.name), ignore_errors=True)
+            start = time.perf_counter()
+            extras = train_seeds(left[0].method, configs[0], [c.seed for c in configs],
+                                 [self._folder(s.name) for s in left], dataset, progress=self.progress)
+            share = (time.perf_counter() - start) / len(left)  # each seed's part of the batched run's wall time
+            for spec, cfg, extra in zip(left, configs, extras):
+                _write_summary(spec, cfg, dataset, {**extra, "trained_with_seeds": len(left)}, share, self._folder(spec.name))
+        return [self.train(spec) for spec in specs]
 
     def checkpoint(self, run: str) -> str:
         """The checkpoint file of trained run ``run`` on this machine, retrained (the same config,

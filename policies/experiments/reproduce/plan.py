@@ -71,10 +71,14 @@ class ResultsPlan:
     """HAC online's environment macro steps (its tuning on the symbolic backend and its ManiSkill run alike): on
     the symbolic backend its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N` changes it."""
     hac_curve_points: int = 10
-    hac_online_seeds: int = 5
-    """HAC online's training seeds in ManiSkill (each a run of ``hac_env_steps``: about 2.5 h on one core here)."""
-    hac_online_rows: tuple = ("hac_online", "hac_online_demos")
-    """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is, and with the demonstrations in its replay buffer."""
+    hac_online_seeds: int = 2
+    """HAC online's training seeds in ManiSkill (each a run of ``hac_env_steps``: 5.0 h with one actor on
+    the 2-core Intel machine, docs/comparison/HAC_ONLINE.md); its symbolic-trained rows take ``training_seeds``."""
+    hac_online_rows: tuple = ("hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos")
+    """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is and with the demonstrations in its replay
+    buffer, trained in the symbolic backend (cheap, first) and in ManiSkill."""
+    hac_actors: int = 2
+    """HAC online's actor processes (``HACConfig.actors``), for every HAC online run alike (its tuning too)."""
     demo_episodes: int = 200
     expert_fractions: tuple = (0.20, 0.05, 0.01)
     noises: tuple = (0.0, 0.1, 0.3)
@@ -129,7 +133,7 @@ class ResultsPlan:
             return {"updates": self.hac_updates,
                     "eval_every": max(1, self.hac_updates // 5) if spec.curve else 0}
         if spec.method == "hac_online":
-            return {"updates": self.hac_updates, "env_steps": self.hac_env_steps,
+            return {"updates": self.hac_updates, "env_steps": self.hac_env_steps, "actors": self.hac_actors,
                     "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, self.hac_env_steps // 4)),
                     "eval_every": max(1, self.hac_env_steps // self.hac_curve_points) if spec.curve else 0}
         return {}

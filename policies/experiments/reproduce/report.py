@@ -9,9 +9,8 @@ import os
 import platform
 from typing import Optional
 
-from policies.evaluation.stats import Interval
+from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import write_atomically
-from policies.experiments.reproduce.agreement import intervals_apart
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -23,7 +22,7 @@ from policies.experiments.reproduce.plan import (
     find_report,
     robustness_points,
 )
-from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS, late_rise
+from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS, late_rise, macro_steps_to
 from policies.methods import get_method
 
 
@@ -102,18 +101,27 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
     if not rows:
         return []
     first = runs[seeded["runs"][rows[0]][0]]
+    actors = first["config"].get("actors", 1)
     lines = ["", f"HAC online is tuned like every row (two candidates trained online on the symbolic backend, scored on "
-                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online in ManiSkill, "
-                 f"{first['env_steps']} macro steps per training seed, as is and with the training dataset's "
-                 "transitions in its replay buffer from the start:",
-             "", "| row | training seed | control steps | episodes | success while training | hours | learning curve |",
-             "|---|---|---|---|---|---|---|"]
+                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online, "
+                 f"{first['env_steps']} macro steps per training seed, in the symbolic backend (its best case: "
+                 "noise-free, instant) and in ManiSkill, as is and with the training dataset's transitions in its "
+                 "replay buffer from the start; every row is evaluated in ManiSkill. "
+                 + (f"Experience comes from {actors} actor processes in rounds (one episode each with the critic of the "
+                    "round's start, then the round's updates): a change to HAC's interleaved loop, made to use the cores. "
+                    if actors > 1 else "")
+                 + "Macro steps to 90 %: the first learning-curve point (success over both tasks, ManiSkill) at 90 % or more; "
+                 "the offline rows learn from the dataset's 400 logged episodes.",
+             "", "| row | training seed | control steps | episodes | success while training | hours "
+                 "| macro steps to 90 % | learning curve |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in rows:
         for seed, name in enumerate(seeded["runs"][row]):
             r = runs[name]
+            reached = macro_steps_to(r.get("history") or [])
             lines.append(f"| {seeded['labels'][row]} | {seed} | {r['control_steps']:,} | {r['episodes']} | "
                          f"{100 * r['train_success_rate']:.1f} % | {r.get('train_seconds', r['seconds']) / 3600:.1f} | "
-                         f"{_plateau(r)} |")
+                         f"{'not reached' if reached is None else f'{reached:,}'} | {_plateau(r)} |")
     for row in rows:
         rise = (seeded.get("online_rise") or {}).get(row)
         if rise:
@@ -135,6 +143,30 @@ def _rise_verdict(d: dict) -> str:
     if d["high"] < 0:
         return "falling"
     return "undecided: the interval contains zero but reaches past 5 points"
+
+
+def _improvement_line(paired: dict, labels: dict) -> list[str]:
+    """rliable's probability of improvement of ``goal_pel`` over the best other contender."""
+    p = paired.get("improvement")
+    if not p:
+        return []
+    return [f"Probability of improvement (rliable: that a `goal_pel` training seed beats one of "
+            f"{labels.get(paired['against'], paired['against'])} on a task, averaged over tasks; 0.50 is a tie): "
+            f"{Interval(**p).format(1.0, '.2f')} "
+            f"(95 % stratified bootstrap interval over training seeds)."]
+
+
+def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
+    """rliable's interquartile mean of success over (training seed, task) per contender of
+    ``section`` (the main comparison, or a setting with headroom with the main one's ``labels``)."""
+    labels = labels or section.get("labels", {})
+    iqm = section.get("iqm")
+    if not iqm:
+        return []
+    lines = ["", "Success aggregated over both tasks with rliable: interquartile mean over (training seed, task) "
+             "[95 % stratified bootstrap interval, seeds resampled within each task].", "",
+             "| method | IQM success % |", "|---|---|"]
+    return lines + [f"| {labels.get(key, key)} | {_ci(interval)} |" for key, interval in iqm.items()]
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -182,6 +214,8 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
         lines += ["", f"Paired by training seed (both tasks' success averaged per seed): `goal_pel` minus "
                       f"{seeded['labels'][paired['against']]} = {_ci(d)} points; `goal_pel` better on {paired['a_better']} "
                       f"seeds, worse on {paired['b_better']}, tied on {paired['ties']}."]
+        lines += _improvement_line(paired, seeded["labels"])
+    lines += _iqm_table(seeded)
     lines += _figure_link(figures.get("comparison"), out, "comparison")
     if seeded.get("sampled"):
         lines += ["", "The same checkpoints and episodes with actions sampled at temperature 1 (the paper's rule) "
@@ -193,14 +227,17 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
                          f"{summary['both']['failures']} |")
     if seeded.get("symbolic"):
         lines += ["", "### The symbolic backend against ManiSkill (same checkpoints, same episode seeds, greedy)", "",
-                  "The tuning above runs in the symbolic backend; this is how far it agrees with ManiSkill. An "
-                  "interval that does not contain the other backend's mean is marked *.", "",
+                  "The tuning above runs in the symbolic backend; this is how far it agrees with ManiSkill. A "
+                  "symbolic cell that differs from ManiSkill's by a two-sided paired bootstrap test at level 0.05 "
+                  "(the same checkpoint per training seed: the 95 % interval of the per-seed differences excludes "
+                  "0) is marked *.", "",
                   "| method | stack ManiSkill | stack symbolic | sort ManiSkill | sort symbolic |", "|---|---|---|---|---|"]
         for key, summary in seeded["symbolic"].items():
             cells = []
             for task in TASK_ORDER:
-                real, sym = seeded["summary"][key][task]["success"], summary[task]["success"]
-                cells += [_ci(real), _ci(sym) + (" *" if intervals_apart(real, sym) else "")]
+                real, sym = seeded["summary"][key][task], summary[task]
+                apart = differ(real["per_seed_success"], sym["per_seed_success"], paired=True)
+                cells += [_ci(real["success"]), _ci(sym["success"]) + (" *" if apart else "")]
             lines.append(f"| {seeded['labels'][key]} | " + " | ".join(cells) + " |")
     lines += ["", "### Tuning of the main comparison (two candidates per contender, seed 0)", "",
               "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",
@@ -246,6 +283,8 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         if paired:
             lines += ["", f"Paired by training seed: `goal_pel` minus {seeded['labels'][paired['against']]} = "
                           f"{_ci(paired['difference'])} points."]
+            lines += _improvement_line(paired, seeded["labels"])
+        lines += _iqm_table(h, seeded["labels"])
     return lines
 
 

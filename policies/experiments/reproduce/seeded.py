@@ -17,8 +17,9 @@ Protocol (``run_seeded_comparison``):
    for tuning nor by any earlier table; the planner (the BFS expert) on training seed 0's episodes is the
    upper bound.
 4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
-   mean over seeds with a 95 % percentile-bootstrap interval, and ``goal_pel`` paired seed by seed
-   against the best other contender.
+   mean over seeds with a 95 % percentile-bootstrap interval; rliable's interquartile mean over
+   (seed, task) per contender; ``goal_pel`` paired seed by seed against the best other contender,
+   with rliable's probability of improvement.
 
 Each contender states what it is given: the oracle distance (the BFS planner over the symbolic
 model, as the paper's PEL), the data distance (the dataset's own transitions), or neither.
@@ -31,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
-from policies.evaluation.stats import paired_difference, seed_interval
+from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec
 
 TUNE_BACKEND = "symbolic"
@@ -95,8 +96,7 @@ def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:
     """The chosen candidate trained with training seed ``seed`` (seed 0: the candidate itself)."""
     if seed == 0:
         return chosen
-    return RunSpec(f"{chosen.name}_s{seed}", chosen.dataset, chosen.method, chosen.variant, False,
-                   chosen.overrides + (("seed", seed),))
+    return replace(chosen, name=f"{chosen.name}_s{seed}", curve=False, overrides=chosen.overrides + (("seed", seed),))
 
 
 def _per_seed(reports_by_seed: list[list[dict]], key: str) -> list[float]:
@@ -160,9 +160,9 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
     for c in chosen_contenders(keys):
         best = choose_candidate(collector, c.candidates)
         runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
+        collector.train_together([seeded_spec(best, seed) for seed in range(plan.training_seeds)])
         reports, sampled, symbolic = [], [], []
         for seed, name in enumerate(runs):
-            collector.train(seeded_spec(best, seed))
             reports.append(collector.evaluate(name, "maniskill", "seeded"))
             sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
             symbolic.append(collector.evaluate(name, TUNE_BACKEND, "seeded"))  # the screening tool's agreement
@@ -174,7 +174,19 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
         out["labels"][c.key], out["information"][c.key] = c.label, c.information
     out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
+    out["iqm"] = iqm_by_contender(out["summary"])
     return out
+
+
+def _task_scores(summary: dict) -> list[list[float]]:
+    """One contender's success per training seed and task (S x T), from ``summarize_contender``."""
+    return [list(row) for row in zip(*(summary[task]["per_seed_success"] for task in TASK_ORDER))]
+
+
+def iqm_by_contender(summaries: dict) -> dict:
+    """Per contender: rliable's interquartile mean of its success over (training seed, task), with
+    its stratified bootstrap interval."""
+    return {key: iqm_interval(_task_scores(summary)).to_dict() for key, summary in summaries.items()}
 
 
 def chosen_candidates(seeded: dict, keys=None) -> list[tuple[Contender, RunSpec]]:
@@ -254,7 +266,8 @@ def paired_against_best(summary: dict) -> Optional[dict]:
     if not others:
         return None
     best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
-    return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict()}
+    return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict(),
+            "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict()}
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
@@ -269,39 +282,61 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
         base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
                        chosen.overrides)
         reports, names = [], []
+        collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
         for seed in range(plan.headroom_seeds):
             spec = seeded_spec(base, seed)
-            collector.train(spec)
             names.append(spec.name)
             reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
         out["runs"][c.key], out["summary"][c.key] = names, summarize_contender(reports)
     out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
+    out["iqm"] = iqm_by_contender(out["summary"])
     return out
 
 
 HAC_ONLINE = "hac_online"
-HAC_ONLINE_ROWS = {HAC_ONLINE: ("HAC online", "", ()),
-                   "hac_online_demos": ("HAC online, demonstrations in its replay buffer", "maniskill", (("demos", True),))}
+DEMOS = (("demos", True),)
+HAC_ONLINE_ROWS = {
+    HAC_ONLINE: ("HAC online", "", (), ""),
+    "hac_online_demos": ("HAC online, demonstrations in its replay buffer", "maniskill", DEMOS, ""),
+    "hac_online_symbolic": ("HAC online, trained in the symbolic backend", "", (), "symbolic"),
+    "hac_online_demos_symbolic": ("HAC online, demonstrations in its buffer, trained in the symbolic backend",
+                                  "maniskill", DEMOS, "symbolic"),
+}
 """HAC online's rows of the main comparison (``run_hac_online``): label, dataset, overrides over
-the tuned candidate (the second starts with the training dataset's transitions in its buffer)."""
+the tuned candidate (the demos rows start with the training dataset's transitions in their
+buffer), where it acts while training ('': ManiSkill, hours per seed; symbolic: its best case,
+noise-free and instant, evaluated in ManiSkill like every row)."""
 
 
 def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpec:
-    """Training seed ``seed`` of HAC online's chosen candidate as ``row`` (``HAC_ONLINE_ROWS``), in
-    ManiSkill with its learning curve (seed 0: ``maniskill_<row>``, then ``maniskill_<row>_s<seed>``)."""
-    _, dataset, extra = HAC_ONLINE_ROWS[row]
-    base = RunSpec(f"maniskill_{row}", dataset, "hac_online", curve=True, overrides=chosen.overrides + extra)
+    """Training seed ``seed`` of HAC online's chosen candidate as ``row`` (``HAC_ONLINE_ROWS``), with
+    its learning curve in ManiSkill (seed 0: ``maniskill_<row>``, then ``maniskill_<row>_s<seed>``)."""
+    _, dataset, extra, backend = HAC_ONLINE_ROWS[row]
+    base = RunSpec(f"maniskill_{row}", dataset, "hac_online", curve=True, overrides=chosen.overrides + extra,
+                   train_backend=backend)
     return replace(seeded_spec(base, seed), curve=True)
+
+
+def hac_online_seeds(plan, row: str) -> int:
+    """Training seeds of HAC online's ``row``: the main comparison's where it trains in the symbolic
+    backend, ``plan.hac_online_seeds`` where it trains in ManiSkill (hours each)."""
+    return plan.training_seeds if HAC_ONLINE_ROWS[row][3] == "symbolic" else plan.hac_online_seeds
+
+
+def macro_steps_to(history: list[dict], level: float = 0.9) -> Optional[int]:
+    """The first learning-curve point (macro steps) whose success over both tasks reaches ``level``;
+    None when no point does."""
+    return next((h["step"] for h in history if both_success(h) >= level), None)
 
 
 def run_hac_online(collector, plan, seeded: dict) -> dict:
     """HAC online's rows of the main comparison ``seeded`` (updated in place and returned): two
     candidates tuned on the symbolic backend (trained there online, scored on the same tuning
     episodes as everyone); the better, as is and with the demonstrations in its replay buffer
-    (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill with seeds 0 ..
-    ``plan.hac_online_seeds`` - 1 (each its own run with its learning curve: hours each,
-    resumable) and evaluated like every contender. ``seeded["online_curves"]``: per row,
+    (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill or in the symbolic
+    backend (``hac_online_seeds`` each, each its own run with its learning curve: hours each in
+    ManiSkill, resumable) and evaluated like every contender. ``seeded["online_curves"]``: per row,
     ``summarize_curves`` of its runs."""
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
@@ -309,7 +344,7 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
     seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name}  # once for both rows
     seeded.setdefault("online_curves", {})
     for row in plan.hac_online_rows:
-        specs = [hac_online_spec(best, seed, row) for seed in range(plan.hac_online_seeds)]
+        specs = [hac_online_spec(best, seed, row) for seed in range(hac_online_seeds(plan, row))]
         histories = [collector.train(spec)["history"] for spec in specs]
         names = [spec.name for spec in specs]
         for setting, backend, table in (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
@@ -321,4 +356,5 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
         seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
         seeded.setdefault("online_rise", {})[row] = late_rise(histories)
     seeded["paired"] = paired_against_best(seeded["summary"])
+    seeded["iqm"] = iqm_by_contender(seeded["summary"])
     return seeded
