@@ -309,8 +309,10 @@ class _Collector:
     def train_together(self, specs: list[RunSpec]) -> list[dict]:
         """The training summaries of ``specs`` (training seeds of one configuration, in order), those
         that have neither a record nor a finished run folder trained together as one batched model
-        (``policies.methods.batched``: each seed as if alone, in about the time of two) when two or
-        more are left and their method can; then each recorded as ``train`` records it."""
+        (``policies.methods.batched``: each seed as if alone, within float tolerance over a few
+        steps; on this 2-core CPU about as fast as the seeds one after the other, faster only when
+        other jobs share the cores: docs/mtgc_dt.md) when two or more are left and their method
+        can; then each recorded as ``train`` records it."""
         from policies.methods.batched import METHOD_KINDS, train_seeds
 
         left = [s for s in specs if s.name not in self.trained and not s.curve and s.method in METHOD_KINDS
@@ -331,9 +333,10 @@ class _Collector:
         return [self.train(spec) for spec in specs]
 
     def checkpoint(self, run: str) -> str:
-        """The checkpoint file of trained run ``run`` on this machine, retrained (the same config,
-        dataset spec and seed: the same weights on this machine, statistically the same on
-        another) when the runs folder does not hold it."""
+        """The checkpoint file of trained run ``run`` on this machine, retrained alone (the same
+        config, dataset spec and seed: statistically the same weights; bitwise only for a lone run
+        retrained on the same machine, not for one first trained batched) when the runs folder
+        does not hold it."""
         path = os.path.join(self._folder(run), "ckpt.pt")
         if not os.path.exists(path):
             self.store.require_missing("checkpoint of the train", run)
