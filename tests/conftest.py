@@ -109,6 +109,21 @@ def macro_episode(length, success, quality, seed, action=0):
                         quality, success, 4, seed, "maniskill")
 
 
+def rollout_episode(task: str, spec, states: list, actions: list, seed: int, quality: str):
+    """The MacroEpisode of a symbolic rollout of ``spec`` (``states``: M + 1 abstract states,
+    ``actions``: M macro-actions) from the scene of ``seed``: reward 1 on a final success, 40 control
+    steps per macro step, the optimal plan length from its first state."""
+    from policies.data.dataset import MacroEpisode
+
+    m = len(actions)
+    success = spec.is_success(states[-1])
+    rewards = np.zeros(m, np.float32)
+    rewards[-1] = float(success)
+    return MacroEpisode(task, spec.task_id, np.stack(states).astype(np.float32), np.array(actions), np.full(m, 40),
+                        rewards, np.ones(m, bool), quality, success, spec.optimal_plan_length(states[0]), seed,
+                        "maniskill")  # (the file format names a simulator)
+
+
 @pytest.fixture
 def tiny_macro_dataset(tmp_path):
     """A training dataset of four hand-made episodes (no simulator): actions 1-4, one failure."""

@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from conftest import rollout_episode
 
 from policies.methods.batched import train_seeds
 from policies.methods.bc import BCConfig, train_bc
@@ -29,8 +30,6 @@ def _episode(task: str, seed: int, random_steps: int):
     """A 3-cube symbolic episode: ``random_steps`` legal random macro-actions, then the optimal plan."""
     from policies.core.symbolic_backend import SymbolicPrimitiveController
     from policies.core.tasks import get_task
-    from policies.data.dataset import MacroEpisode
-
     spec = get_task(task)
     controller = SymbolicPrimitiveController(spec)
     rng = np.random.default_rng(seed)
@@ -44,13 +43,7 @@ def _episode(task: str, seed: int, random_steps: int):
         actions.append(int(a))
         controller.execute(a)
         states.append(controller.abstract_state())
-    m = len(actions)
-    success = spec.is_success(states[-1])
-    rewards = np.zeros(m, np.float32)
-    rewards[-1] = float(success)
-    return MacroEpisode(task, spec.task_id, np.stack(states).astype(np.float32), np.array(actions), np.full(m, 40),
-                        rewards, np.ones(m, bool), "expert" if not random_steps else "random", success,
-                        spec.optimal_plan_length(states[0]), seed, "maniskill")
+    return rollout_episode(task, spec, states, actions, seed, "expert" if not random_steps else "random")
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ import io
 import numpy as np
 import pytest
 import torch
+from conftest import rollout_episode
 
 from policies.core.macro_actions import POINTER_ACTIONS, PUT_DOWN_INDEX, from_padded, padded_table, to_padded
 from policies.core.objects import MAX_CUBES, MAX_SLOTS, permute_objects
@@ -203,7 +204,6 @@ def _macro_episode(task: str, n: int, actions, seed: int, layout: str = "objects
     """A MacroEpisode of the symbolic model playing ``actions`` (the scene's own indices; None:
     the optimal plan) from the scene of ``seed``, in ``layout``."""
     from policies.core.symbolic_backend import SymbolicPrimitiveController
-    from policies.data.dataset import MacroEpisode
 
     spec = get_task(task, num_cubes=n, state_layout=layout)
     controller = SymbolicPrimitiveController(spec)
@@ -212,13 +212,7 @@ def _macro_episode(task: str, n: int, actions, seed: int, layout: str = "objects
     for a in actions:
         controller.execute(a)
         states.append(controller.abstract_state())
-    m = len(actions)
-    success = spec.is_success(states[-1])
-    rewards = np.zeros(m, np.float32)
-    rewards[-1] = float(success)
-    return MacroEpisode(task, spec.task_id, np.stack(states).astype(np.float32), np.array(actions), np.full(m, 40),
-                        rewards, np.ones(m, bool), "expert" if success else "random", success,
-                        spec.optimal_plan_length(states[0]), seed, "maniskill")  # (the file format names a simulator)
+    return rollout_episode(task, spec, states, actions, seed, "expert" if spec.is_success(states[-1]) else "random")
 
 
 @pytest.mark.parametrize("task,n", [("stack", 4), ("sort", 5)])
