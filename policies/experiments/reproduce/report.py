@@ -10,7 +10,7 @@ import platform
 from typing import Optional
 
 from policies.evaluation.stats import Interval, differ
-from policies.experiments.records import write_atomically
+from policies.experiments.records import cpu_model, write_atomically
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -41,12 +41,7 @@ def software_description() -> str:
 
 def machine_description() -> str:
     """CPU cores and model, GPU, OS and Python of this machine, for the report's header."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    cpu = cpu_model()
     import torch
 
     gpu = f"GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no GPU"
