@@ -61,10 +61,11 @@ runs/demos/%_robosuite.hdf5: | setup
 runs/datasets/robosuite.h5: runs/demos/stack_robosuite.hdf5 runs/demos/sort_robosuite.hdf5
 	$(BIN)/dthrl convert dataset $^ --out $@ --overwrite
 
-# docs/RESULTS.md and docs/figures/: `dthrl reproduce` collects what data is missing, trains and tunes
-# every method (MTGC-DT variants, HAC online/offline, BC, filtered BC), evaluates them, sweeps the data
-# quality, and runs the peer benchmark. Finished pieces are cached in runs/results and reused.
-results reproduce: demos demos-robosuite peer
+# docs/RESULTS.md and docs/figures/: `dthrl reproduce` runs every piece of the protocol that the record
+# store (results/records, committed) lacks: collects the data, trains and tunes every method, evaluates
+# them, runs the peer benchmark, records each piece as it finishes, and regenerates the page and the
+# result blocks quoted in README and docs (`dthrl reproduce --store-only`: from the records alone).
+results reproduce: demos peer
 	$(BIN)/dthrl reproduce --workers $(WORKERS)
 
 # The same pipeline at smoke-run sizes, with its own small datasets, into runs/results_quick.

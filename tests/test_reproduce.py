@@ -21,12 +21,12 @@ def tiny_dataset(tmp_path_factory):
 def _tiny_plan(tmp_path):
     from policies.experiments import reproduce as results
 
-    return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, episodes=1, seeds=1, comparison_episodes=1,
-                               tune_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4, hac_curve_points=1, hac_online_seeds=2,
-                               demo_episodes=2, expert_fractions=(0.05, 0.5), noises=(0.0, 0.5), hac_actors=1,
+    return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4,
+                               hac_maniskill_env_steps=None, hac_curve_points=1, hac_online_seeds=2, demo_episodes=2,
+                               hac_actors=1,
                                data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
-                               headroom=("held_out_goals", "failures30"),
+                               headroom=("held_out_goals", "failures30"), headroom_contenders=None,
                                curve_contenders=("goal_pel", "bc_relabel", "hac_offline"), generalization_seeds=1,
                                generalization_rows=("objects",))
 
@@ -48,11 +48,11 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     records = str(tmp_path / "records")
     r = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False, records=records)
-    # the data: the base mix and one dataset per robustness point, demonstrations in the native format
-    assert sorted(r["datasets"]) == ["maniskill", "maniskill_expert50", "maniskill_failures30", "maniskill_n34",
-                                     "maniskill_n34_seen_goals", "maniskill_noise50", "maniskill_seen_goals"]
-    assert r["datasets"]["maniskill_expert50"]["expert_share"] == 0.5 and r["datasets"]["maniskill_noise50"]["noise"] == 0.5
-    assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_noise50.h5").exists()
+    # the data: the base mix and one dataset per setting that needs its own, demonstrations in the native format
+    assert sorted(r["datasets"]) == ["maniskill", "maniskill_failures30", "maniskill_n34", "maniskill_n34_seen_goals",
+                                     "maniskill_seen_goals"]
+    assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_failures30.h5").exists()
+    assert r["pending"] == [] and r["cross_simulator"] == {}  # everything made; no robosuite here
     # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
     # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
     seeded = r["seeded"]
@@ -128,13 +128,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     symbolic = [r["runs"][name] for name in seeded["runs"]["hac_online_symbolic"]]  # its best case, training_seeds of it
     assert [t["train_backend"] for t in symbolic] == ["symbolic"] * plan.training_seeds
     assert seeded["summary"]["hac_online_symbolic"]["both"]["success"]["seeds"] == plan.training_seeds  # in ManiSkill
-    assert r["robustness"] == {"maniskill": "maniskill_goal_pel", "maniskill_expert50": "maniskill_expert50_goal_pel",
-                               "maniskill_noise50": "maniskill_noise50_goal_pel"}
-    # the MTGC-DT ablation runs and the cross-simulator evaluation, as before
-    assert {(e["run"], e["backend"]) for e in r["evaluations"] if e["setting"] == "final"} == {
-        ("maniskill_goal", "maniskill"), ("maniskill_goal_pel", "maniskill"), ("maniskill_goal_pel", "robosuite"),
-        ("maniskill_goal_pel_no_relabel", "maniskill"), ("maniskill_goal_pel_no_task_embedding", "maniskill"),
-        ("maniskill_rtg", "maniskill")}
+    assert {e["setting"] for e in r["evaluations"]} <= {"seeded", "seeded_sampled", "seeded_tune", "seeded_held_out",
+                                                        "seeded_failures30", "seeded_n4", "seeded_n5", "seeded_n6"}
     # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
     assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size
@@ -163,13 +158,12 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "| HAC online, demonstrations in its replay buffer | symbolic model",
                  "| `tune_hac_online_c1` |", "| HAC online | 1 |",
                  "Paired by training seed", "sampled at temperature 1",
-                 "| `maniskill_expert50` | 50 % |", "| `goal_pel` without the task embedding | stack |",
-                 "| ManiSkill | robosuite | stack |", "not installed", "### Held-out goals",
+                 "## Failure reasons", "| MTGC-DT `goal_pel` (ours) | 4 |", "not installed", "### Held-out goals",
                  "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
-    for figure in ("learning_curves", "dthrl_vs_hac", "comparison", "robustness", "headroom", "seeded_curves",
-                   "generalization"):
+    assert "Generated" in text and "UTC" not in text and "Not yet in the record store" not in text  # no clock: the store's page
+    for figure in ("comparison", "headroom", "seeded_curves", "generalization"):
         assert f"figures/{figure}.png" in text
         assert (tmp_path / "docs" / "figures" / f"{figure}.png").stat().st_size > 10_000
     saved = json.loads((tmp_path / "runs" / "results.json").read_text())
@@ -181,7 +175,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
     store = RecordStore(records)
     kinds = store.summary()["kinds"]
-    assert kinds["train"] == len(r["runs"]) and kinds["eval"] == len(r["evaluations"]) and kinds["dataset"] == 7
+    assert kinds["train"] == len(r["runs"]) and kinds["eval"] == len(r["evaluations"]) and kinds["dataset"] == 5
     assert kinds["planner"] >= 2 and store.summary()["bytes"] < 2_000_000
     record = store.records("eval")[0]
     assert set(record["provenance"]) >= {"cpu", "cores", "software", "commit"}
@@ -206,8 +200,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert [e["report"] for e in again["evaluations"]] == [e["report"] for e in r["evaluations"]]
     assert json.loads(json.dumps(again["seeded"])) == json.loads(json.dumps(r["seeded"]))
     assert again["datasets"]["maniskill"]["sha256"] == r["datasets"]["maniskill"]["sha256"]
-    same_lines = lambda text: [line for line in text.splitlines() if "generated" not in line.lower()]
-    assert same_lines(out.read_text()) == same_lines(first_text)  # RESULTS.md rebuilt from the store alone
+    assert out.read_text() == first_text  # RESULTS.md rebuilt from the store alone, to the byte
     # dthrl compare: the same pieces from the same cache (nothing trained or evaluated), its own report
     from policies.experiments.reproduce.pipeline import run_comparison
 
@@ -237,13 +230,15 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert text.startswith("# Held-out goals, object-centric MTGC-DT")
     with pytest.raises(ValueError, match="unknown contenders"):
         run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False, records=records)
-    # ... but other evaluation settings are not served from the store: --store-only names the first missing piece
-    plan.seeds = 2
-    from policies.experiments.records import MissingRecord
-
-    with pytest.raises(MissingRecord, match=r"the eval record maniskill_goal_pel__maniskill__stack__final is not in"):
-        results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
-                              progress=False, records=records, store_only=True)
+    # ... but other evaluation settings are not served from the store: --store-only leaves those rows out and
+    # lists each with its first missing piece
+    plan.seeded_eval_seeds = 2
+    partial = results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False,
+                                    bench=False, progress=False, records=records, store_only=True)
+    missing = f"the eval record {r['seeded']['chosen']['bc']}__maniskill__stack__seeded"
+    assert {"section": "main comparison", "item": "bc", "missing": missing} in partial["pending"]
+    assert partial["seeded"]["summary"] == {} and partial["seeded"]["chosen"] == r["seeded"]["chosen"]  # tuning is kept
+    assert f"| main comparison | bc | {missing} |" in out.read_text()
     with pytest.raises(AssertionError, match="cached"):
         results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False, records=records)

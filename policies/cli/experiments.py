@@ -79,22 +79,27 @@ def _add_store_arguments(p: argparse.ArgumentParser) -> None:
                    help="run again the pieces whose record names match this glob (e.g. 'seeded_bc_c0*': the run and "
                    "its evaluations) and replace their records; repeatable")
     p.add_argument("--store-only", action="store_true", help="make nothing: rebuild the report from the record store "
-                   "alone (a missing piece is named in one line); no dataset, checkpoint or simulator is needed")
+                   "alone; a row or setting it lacks records for is left out and listed as pending (no dataset, checkpoint "
+                   "or simulator is needed)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from policies.experiments.reproduce import run_reproduce
+    from policies.experiments.reproduce.blocks import quoting_pages
     from policies.experiments.reproduce.seeded import chosen_contenders
 
-    plan, runs = _plan(args, ("steps", "episodes", "seeds", "workers", "hac_env_steps", "hac_online_seeds"))
+    plan, runs = _plan(args, ("steps", "workers", "hac_env_steps", "hac_online_seeds"))
     if args.headroom_contenders:
         plan.headroom_contenders = tuple(args.headroom_contenders.split(","))
         chosen_contenders(plan.headroom_contenders)  # unknown names: a one-line error now, not hours later
     out = args.out or (os.path.join(runs, "RESULTS.md") if args.quick else "docs/RESULTS.md")
+    quote_in = tuple(quoting_pages(".")) if out == "docs/RESULTS.md" else ()  # the pages that quote the real page
     r = run_reproduce(out=out, runs_dir=runs, plan=plan, robosuite=not args.no_robosuite, bench=not args.no_bench,
-                      progress=not args.no_progress, **_store(args, runs))
+                      progress=not args.no_progress, quote_in=quote_in, **_store(args, runs))
     print(f"wrote {out} ({len(r['runs'])} training runs, {len(r['evaluations'])} evaluations, {r['seconds'] / 60:.1f} min); "
-          f"every figure in {runs}/results.json")
+          f"every figure in {runs}/results.json" + (f"; quoted blocks in {', '.join(quote_in)}" if quote_in else ""))
+    if r["pending"]:
+        print(f"{len(r['pending'])} rows or settings are not in the record store yet (listed at the end of {out})")
     return 0
 
 
@@ -243,7 +248,7 @@ def add_parsers(sub) -> None:
                        help="the paper's experiments: data, every method tuned and evaluated, robustness; "
                             "writes docs/RESULTS.md and figures")
     p.add_argument("--quick", action="store_true",
-                   help="smoke-run sizes (30 demos per task, 300 steps, 5 seeds x 1 episode), everything in runs/results_quick")
+                   help="smoke-run sizes (30 demos per task, 300 steps, 2 training seeds), everything in runs/results_quick")
     p.add_argument("--no-robosuite", action="store_true", help="ManiSkill only (no robosuite data, training or evaluation)")
     p.add_argument("--data-dir", default=None,
                    help="demonstrations in DIR/demos, datasets in DIR/datasets (default: runs, as make demos; --quick: the runs folder)")
@@ -251,10 +256,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--hac-env-steps", type=positive_int, default=None, help="HAC online's budget of macro steps "
                    f"(default {ResultsPlan().hac_env_steps}, --quick {ResultsPlan.quick().hac_env_steps})")
     _add_hac_online_seeds(p)
-    p.add_argument("--headroom-contenders", default=None, help="comma-separated: only these contenders in the settings "
-                   "with headroom (default every one of the main comparison; those settings are the longest part)")
-    p.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per seed (ablation tables)")
-    p.add_argument("--seeds", type=positive_int, default=None, help="evaluation runs per task")
+    p.add_argument("--headroom-contenders", default=None, help="comma-separated: these contenders in the settings "
+                   f"with headroom (default {','.join(ResultsPlan().headroom_contenders)}; those settings are the "
+                   "longest part)")
     add_executor_arguments(p, local_workers=ResultsPlan().workers)
     p.add_argument("--runs", default=None, help="checkpoints and datasets (default runs/results)")
     _add_store_arguments(p)
@@ -271,8 +275,8 @@ def add_parsers(sub) -> None:
                                                   f"{','.join(ResultsPlan().headroom)}")
     p.add_argument("--training-seeds", type=positive_int, default=None, help="main comparison (default 5)")
     p.add_argument("--headroom-seeds", type=positive_int, default=None, help="settings with headroom (default 5)")
-    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (5)")
-    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (4)")
+    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per task and seed (default 10)")
+    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (default 5)")
     p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
                    "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
     rows = ",".join(ResultsPlan().hac_online_rows)
@@ -292,8 +296,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--rows", default=None, help="comma-separated, of " + ",".join(ROWS)
                    + f" (default {','.join(ResultsPlan().generalization_rows)}); the fixed model and the planner come along")
     p.add_argument("--generalization-seeds", type=positive_int, default=None, help="training seeds per row (default 5)")
-    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per size, task and seed (5)")
-    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (4)")
+    p.add_argument("--seeded-eval-seeds", type=positive_int, default=None, help="evaluation runs per size, task and seed (default 10)")
+    p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (default 5)")
     p.add_argument("--no-robosuite", action="store_true", help="no cross-simulator row")
     p.add_argument("--no-held-out", action="store_true", help="no held-out-goal row (the first row trained again "
                    "without the held-out 3-cube goals)")
@@ -304,7 +308,7 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("agreement", help="do two result JSONs (of reproduce, compare or generalize; two machines, "
                                          "say) agree? every success interval both hold, side by side")
-    p.add_argument("a", help="a result JSON (e.g. docs/comparison/GENERALIZATION.json)")
+    p.add_argument("a", help="a result JSON (e.g. runs/results/GENERALIZATION.json)")
     p.add_argument("b", help="the other one")
     p.add_argument("--out", default=None, help="write the Markdown table here (default: print it)")
     p.set_defaults(func=_cmd_agreement)

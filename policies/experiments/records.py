@@ -64,7 +64,12 @@ class RecordError(ValueError):
 
 
 class MissingRecord(LookupError, ValueError):
-    """A piece the store does not hold, asked of a store that may not make it (``store_only``)."""
+    """A piece the store does not hold, asked of a store that may not make it (``store_only``);
+    ``piece``: which ("the eval record <name>")."""
+
+    def __init__(self, message: str, piece: str = ""):
+        super().__init__(message)
+        self.piece = piece
 
 
 def canonical(obj: Any) -> str:
@@ -255,8 +260,9 @@ class RecordStore:
     def require_missing(self, kind: str, name: str) -> None:
         """Call before making a missing piece: ``MissingRecord`` (one line) when the store may not make it."""
         if self.store_only:
-            raise MissingRecord(f"the {kind} record {name} is not in {self.root} (--store-only): run without "
-                                "--store-only to make it, or commit the record")
+            piece = f"the {kind} record {name}"
+            raise MissingRecord(f"{piece} is not in {self.root} (--store-only): run without --store-only to make it, "
+                                "or commit the record", piece)
 
     def write(self, kind: str, name: str, key: dict, data: dict, replaces: Optional[dict] = None) -> dict:
         """Write the record and return it; ``replaces``: a record (``find``'s) this one supersedes

@@ -1,6 +1,6 @@
-"""The figures of ``dthrl reproduce`` (PNG, from ``run_reproduce``'s results): the MTGC-DT
-learning curves, MTGC-DT vs HAC online over training progress, every method's comparison and
-goal_pel's robustness to its data. Each ``plot_*`` returns the file written, or None when the
+"""The figures of ``dthrl reproduce`` (PNG, from ``run_reproduce``'s results): the main
+comparison, the learning curves over training seeds (HAC online's against its interaction budget),
+the settings with headroom and the generalization to more cubes. Each ``plot_*`` returns the file written, or None when the
 results hold nothing to draw. matplotlib is imported only when a figure is drawn (Agg backend)."""
 
 from __future__ import annotations
@@ -8,76 +8,11 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-from policies.experiments.reproduce.plan import TASK_ORDER, VARIANT_ORDER, find_report, robustness_points
-
-CURVE_ROWS = (("success", "success (%)", 100.0), ("return", "normalized return", 1.0),
-              ("macro_steps", "mean macro steps on successes", 1.0))
-"""(history key, axis label, scale) of each row of a learning-curve figure."""
-
-
-def _plot_curve_grid(lines: list[tuple[str, list[float], list[dict], str]], xlabel: str, path: str,
-                     legend_size: Optional[int] = None) -> str:
-    """``CURVE_ROWS`` (rows) per task (columns) for ``lines`` = [(label, x per point, history,
-    line style)] (history: the ``{task}_{row key}`` dicts of ``dthrl train``'s curve hook)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(len(CURVE_ROWS), len(TASK_ORDER), figsize=(5 * len(TASK_ORDER), 9), sharex=True)
-    for col, task in enumerate(TASK_ORDER):
-        for label, xs, history, style in lines:
-            for row, (key, _, scale) in enumerate(CURVE_ROWS):
-                ys = [float("nan") if h[f"{task}_{key}"] is None else scale * h[f"{task}_{key}"] for h in history]
-                axes[row, col].plot(xs, ys, marker="o", label=label, linestyle=style)
-        axes[0, col].set_title(f"{_task_title(task)} (ManiSkill)")
-        axes[0, col].set_ylim(-5, 105)
-        axes[1, col].set_ylim(-0.05, 1.05)
-        axes[2, col].set_ylim(bottom=0)  # a detour or two should not look like a cliff
-        axes[-1, col].set_xlabel(xlabel)
-        for row, (_, label, _) in enumerate(CURVE_ROWS):
-            axes[row, col].set_ylabel(label)
-            axes[row, col].grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=legend_size)
-    return _save_figure(fig, path)
-
-
-def plot_learning_curves(trained: dict, path: str) -> Optional[str]:
-    """Success rate, normalized return and mean macro steps on successes vs training step, per
-    task (columns) and variant (lines); None when no run has a learning curve."""
-    curves = {r["variant"]: r["history"] for r in trained.values()
-              if r["history"] and r.get("method", "mtgc_dt") == "mtgc_dt" and r["dataset_backend"] == "maniskill"
-              and r["config"]["relabel"] and r["config"]["task_embedding"]}
-    if not curves:
-        return None
-    lines = [(v, [h["step"] for h in curves[v]], curves[v], "-") for v in VARIANT_ORDER if v in curves]
-    return _plot_curve_grid(lines, "training step", path)
+from policies.experiments.reproduce.plan import TASK_ORDER
 
 
 def _task_title(task: str) -> str:
     return "Sequential Stacking" if task == "stack" else "Spatial Sorting"
-
-
-def plot_dthrl_vs_hac(results: dict, path: str) -> Optional[str]:
-    """MTGC-DT's variants and HAC online on one axis of training progress (% of each run: gradient
-    steps for MTGC-DT, environment macro steps for HAC online); rows as ``CURVE_ROWS``."""
-    trained = results["runs"]
-    hac = trained.get("maniskill_hac_online")
-    if not hac or not hac["history"]:
-        return None
-
-    def progress(history: list[dict], total: int) -> list[float]:
-        return [100.0 * h["step"] / total for h in history]
-
-    lines = []
-    for variant in VARIANT_ORDER:
-        r = trained.get(f"maniskill_{variant}")
-        if r and r["history"]:
-            lines.append((f"MTGC-DT {variant} ({r['steps']} gradient steps)", progress(r["history"], r["steps"]),
-                          r["history"], "-"))
-    lines.append((f"HAC online ({hac['env_steps']} env macro steps)", progress(hac["history"], hac["env_steps"]),
-                  hac["history"], "--"))
-    return _plot_curve_grid(lines, "training progress (% of the run)", path, legend_size=8)
 
 
 def _save_figure(fig, path: str) -> str:
@@ -135,7 +70,8 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    seeded, headroom = results.get("seeded") or {}, results.get("headroom") or {}
+    seeded = results.get("seeded") or {}
+    headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not seeded.get("summary") or not headroom:
         return None
     settings = [("main", seeded["summary"])] + [(h["title"], h["summary"]) for h in headroom.values()]
@@ -158,46 +94,6 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=6, ncol=4, loc="lower left")
     ax.set_title("Success per setting: mean over training seeds, 95 % bootstrap interval (ManiSkill)")
-    return _save_figure(fig, path)
-
-
-def plot_robustness(results: dict, path: str) -> Optional[str]:
-    """goal_pel's success and mean macro steps as the expert share falls and the noise rises."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    points = robustness_points(results)
-    if len(points["expert_fraction"]) + len(points["noise"]) < 2:
-        return None
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex="col")
-    titles = {"expert_fraction": "expert share of the data (%)", "noise": "macro-action noise in the data"}
-    for col, (axis, pts) in enumerate(points.items()):
-        xs = [100 * x if axis == "expert_fraction" else x for x, _, _ in pts]
-        for task in TASK_ORDER:
-            reports = [find_report(results, run, task, "compare") for _, _, run in pts]
-            axes[0, col].errorbar(xs, [100 * r["success_rate_mean"] for r in reports],
-                                  yerr=[100 * r["success_rate_std"] for r in reports], marker="o", capsize=3,
-                                  label=_task_title(task))
-            axes[1, col].plot(xs, [float("nan") if r["mean_macro_steps"] is None else r["mean_macro_steps"] for r in reports],
-                              marker="o", label=_task_title(task))
-        if axis == "expert_fraction":
-            axes[0, col].set_xscale("log")
-            axes[0, col].invert_xaxis()  # data quality falls to the right (the column shares its x axis)
-        for ax in axes[:, col]:
-            ax.set_xticks(xs)
-            ax.set_xticklabels([f"{x:g}" for x in xs])
-            ax.minorticks_off()
-        axes[0, col].set_ylim(-5, 105)
-        axes[1, col].set_ylim(bottom=0)
-        axes[0, col].set_ylabel("success (%)")
-        axes[1, col].set_ylabel("mean macro steps on successes")
-        axes[1, col].set_xlabel(titles[axis])
-        for ax in axes[:, col]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend()
-    fig.suptitle("MTGC-DT goal_pel vs the quality of its training data (ManiSkill)")
     return _save_figure(fig, path)
 
 
@@ -247,6 +143,10 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
                 if band["seeds"] > 1:
                     ax.fill_between(band["steps"], [100 * c["low"] for c in band[task]],
                                     [100 * c["high"] for c in band[task]], color=cmap(t), alpha=0.12, linewidth=0)
+        logged = (results.get("datasets") or {}).get("maniskill")
+        if logged:  # what the offline rows learn from, on the same axis
+            ax.axvline(logged["macro_steps"], color="k", lw=0.8, ls=":",
+                       label=f"offline rows' data: {logged['episodes']} episodes, {logged['macro_steps']:,} macro steps")
         ax.set_title("HAC online: success vs environment macro steps")
         ax.set_xlabel("environment macro steps (ManiSkill)")
         ax.set_ylabel("success, tuning episodes (%)")

@@ -124,35 +124,42 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     if plan.generalization_held_out:  # the first row without the held-out goals
         specs["held_out"] = [generalization_spec(plan.generalization_rows[0], seed, seeded, held_out=True)
                              for seed in range(plan.generalization_seeds)]
-    summaries = {key: collector.train_together(group) for key, group in specs.items()}  # all before evaluating
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
-    for i, row in enumerate(zero_shot):
-        cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
-                                                for name in names[row]])
-                        for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
-        entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row], "cells": cells}
-        if robosuite and i == 0:
-            entry["robosuite"] = {task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE),
-                                                                           (task,))[0] for name in names[row]])
-                                  for task in TASK_ORDER}
-        out["rows"][row] = entry
-        out["training"][row] = _training_speed(summaries[row])
-    if "held_out" in names:  # evaluated only on the held-out goals
+    summaries = {}
+    for key, group in specs.items():  # every row trained before any is evaluated
+        with collector.unless_missing("generalization", key):
+            summaries[key] = collector.train_together(group)
+    for i, row in enumerate(r for r in zero_shot if r in summaries):
+        with collector.unless_missing("generalization", row):
+            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
+                                                    for name in names[row]])
+                            for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
+            entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row], "cells": cells}
+            if robosuite and i == 0:
+                entry["robosuite"] = {task: summarize_task([collector.evaluate(name, "robosuite",
+                                                                               size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
+                                                            for name in names[row]]) for task in TASK_ORDER}
+            out["rows"][row] = entry
+            out["training"][row] = _training_speed(summaries[row])
+    if "held_out" in summaries:  # evaluated only on the held-out goals
         row = plan.generalization_rows[0]
-        out["held_out"] = {"row": row, "label": ROWS[row].label, "dataset": generalization_seen_data().name,
-                           "runs": names["held_out"],
-                           "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out", (task,))[0]
-                                                           for name in names["held_out"]]) for task in TASK_ORDER}}
+        with collector.unless_missing("generalization", "held-out goals"):
+            out["held_out"] = {"row": row, "label": ROWS[row].label, "dataset": generalization_seen_data().name,
+                               "runs": names["held_out"],
+                               "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out",
+                                                                                  (task,))[0]
+                                                               for name in names["held_out"]]) for task in TASK_ORDER}}
     fixed = seeded.get("runs", {}).get(OURS)
-    if fixed:  # trained and evaluated at N = 3 by the main comparison: cached
+    if fixed and (out["rows"] or "held_out" in out):  # trained and evaluated at N = 3 by the main comparison: cached
         out["rows"][FIXED] = {"label": FIXED_LABEL, "information": ORACLE, "runs": fixed,
                               "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
                                                                     for name in fixed])} for task in TASK_ORDER}}
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
-    if "held_out" in names:  # after the fixed model's, as the report lists them
+    if "held_out" in out:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])
-    if zero_shot:
-        out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
-                          for task in TASK_ORDER}
+    if zero_shot and out["rows"]:
+        with collector.unless_missing("generalization", "planner"):
+            out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}
+                              for task in TASK_ORDER}
     return out
 

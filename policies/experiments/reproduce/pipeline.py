@@ -12,6 +12,7 @@ which also lets an interrupted run resume). The simulator-facing functions
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import os
@@ -20,14 +21,19 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
-from policies.experiments.records import DEFAULT_ROOT, RecordStore, episode_columns, episode_runs, write_atomically
+from policies.experiments.records import (
+    DEFAULT_ROOT,
+    MissingRecord,
+    RecordStore,
+    episode_columns,
+    episode_runs,
+    write_atomically,
+)
+from policies.experiments.reproduce.blocks import result_blocks, rewrite_quotes
 from policies.experiments.reproduce.figures import (
     plot_comparison,
-    plot_dthrl_vs_hac,
     plot_generalization,
     plot_headroom,
-    plot_learning_curves,
-    plot_robustness,
     plot_seeded_curves,
 )
 from policies.experiments.reproduce.generalization import generalization_datasets, run_generalization
@@ -39,9 +45,6 @@ from policies.experiments.reproduce.plan import (
     RunSpec,
     demo_path,
     headroom_settings,
-    plan_datasets,
-    plan_evaluations,
-    plan_runs,
     run_config,
 )
 from policies.experiments.reproduce.report import (
@@ -57,6 +60,7 @@ from policies.experiments.reproduce.seeded import (
     run_headroom_setting,
     run_seeded_comparison,
     run_seeded_curves,
+    summarize_contender,
 )
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256
@@ -222,6 +226,19 @@ class _Collector:
     evaluations: list = field(default_factory=list)
     train_records: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
+    pending: list = field(default_factory=list)
+    """What a store-only rebuild left out (``unless_missing``): {"section", "item", "missing"} each."""
+
+    @contextlib.contextmanager
+    def unless_missing(self, section: str, item: str):
+        """Run the block; in a store-only rebuild a piece it needs that the store lacks ends it, and
+        the item (a table row, a setting) is listed as pending instead of failing the whole report."""
+        try:
+            yield
+        except MissingRecord as e:
+            if not self.store.store_only:
+                raise
+            self.pending.append({"section": section, "item": item, "missing": e.piece or str(e)})
 
     def add_data(self, *specs: DataSpec) -> None:
         for spec in specs:
@@ -435,11 +452,11 @@ def _run_generalization(c: _Collector, plan: ResultsPlan, seeded: dict, robosuit
 
 
 def _collector(plan: ResultsPlan, runs_dir: str, records: str, rerun: tuple, progress: bool,
-               robosuite: bool = False, store_only: bool = False) -> _Collector:
+               store_only: bool = False) -> _Collector:
     """A collector over the record store ``records`` with the plan's datasets (nothing made yet)."""
     store = RecordStore(records, tuple(rerun), store_only)
     c = _Collector(plan, runs_dir, plan.data_dir or runs_dir, store, progress)
-    c.add_data(*plan_datasets(plan, robosuite))
+    c.add_data(DataSpec("maniskill", "maniskill"))
     return c
 
 
@@ -448,9 +465,19 @@ def _header(plan: ResultsPlan, c: _Collector, names: list[str], started: float, 
     datasets ``names`` (from their records), the runs and evaluations, the records behind them."""
     return {"generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
             "machine": machine_description(), "software": software_description(), "plan": asdict(plan),
-            "datasets": {name: c.dataset_summary(name) for name in dict.fromkeys(names)}, "runs": c.trained,
+            "datasets": _dataset_summaries(c, names), "runs": c.trained,
             "evaluations": c.evaluations, "records": _records_used(c), "seconds": time.perf_counter() - started,
             "runs_dir": c.runs_dir}
+
+
+def _dataset_summaries(c: _Collector, names: list[str]) -> dict:
+    """Dataset name -> ``dataset_summary`` for ``names`` (once each); a store-only rebuild leaves out
+    those it holds no record of."""
+    out = {}
+    for name in dict.fromkeys(names):
+        with c.unless_missing("datasets", name):
+            out[name] = c.dataset_summary(name)
+    return out
 
 
 def _records_used(c: _Collector) -> dict:
@@ -480,58 +507,58 @@ def run_reproduce(
     records: str = DEFAULT_ROOT,
     rerun: tuple = (),
     store_only: bool = False,
+    quote_in: tuple = (),
 ) -> dict:
     """Every step of the package docstring (``policies.experiments.reproduce``), each piece served
-    from the record store ``records`` where it holds one (``rerun``: name patterns to run again);
-    returns the collected figures (also in ``runs_dir/results.json``)."""
+    from the record store ``records`` where it holds one (``rerun``: name patterns to run again;
+    ``store_only``: make nothing, list what the store lacks as pending); returns the collected
+    figures (also in ``runs_dir/results.json``). ``quote_in``: Markdown files whose quoted result
+    blocks (``blocks``) are rewritten from this run's."""
     plan = plan or ResultsPlan()
     started = time.perf_counter()
     os.makedirs(runs_dir, exist_ok=True)
-    c = _collector(plan, runs_dir, records, rerun, progress, robosuite, store_only)
-    data_specs = plan_datasets(plan, robosuite)
+    c = _collector(plan, runs_dir, records, rerun, progress, store_only)
 
-    # 2. MTGC-DT variants and ablations, each evaluated as soon as it is trained
-    runs = plan_runs(robosuite)
-    for i, spec in enumerate(runs):
-        c.train(spec)
-        for name, backend in plan_evaluations(runs[: i + 1]):
-            c.evaluate(name, backend, "final")
-
-    # 3-4. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
+    # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
     seeded = run_seeded_comparison(c, plan, progress)
     curves = run_seeded_curves(c, plan, seeded)
-
-    # 3b. the settings with headroom: every contender's chosen candidate on each setting's data
+    cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
+    # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
     headroom = _run_headroom(c, plan, seeded)
     generalization = _run_generalization(c, plan, seeded, robosuite)
     run_hac_online(c, plan, seeded)  # last: hours in ManiSkill per seed
 
-    # 5. robustness to the data: goal_pel (default config) on each mix
-    robustness = {"maniskill": "maniskill_goal_pel"}
-    for spec in data_specs:
-        if spec.label:
-            robustness[spec.name] = c.train(RunSpec(f"{spec.name}_goal_pel", spec.name))["name"]
-    for run in robustness.values():
-        c.evaluate(run, "maniskill", "compare")
-
     bench_result = _cached_bench(c) if bench else None
-    names = [s.name for s in data_specs + [h.data for h in headroom_settings(plan)] + generalization_datasets(plan)]
+    names = ["maniskill"] + [h.data.name for h in headroom_settings(plan)] + [s.name for s in generalization_datasets(plan)]
     results = {**_header(plan, c, names, started, "dthrl reproduce"), "model_bench": bench_result,
-               "seeded": seeded, "curves": curves, "headroom": headroom, "generalization": generalization,
-               "robustness": robustness}
+               "seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
+               "generalization": generalization, "pending": c.pending}
     _write_json(os.path.join(runs_dir, "results.json"), results)
     figures_dir = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
     figures = {
-        "learning_curves": plot_learning_curves(c.trained, os.path.join(figures_dir, "learning_curves.png")),
-        "dthrl_vs_hac": plot_dthrl_vs_hac(results, os.path.join(figures_dir, "dthrl_vs_hac.png")),
         "seeded_curves": plot_seeded_curves(results, os.path.join(figures_dir, "seeded_curves.png")),
         "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "generalization": plot_generalization(results, os.path.join(figures_dir, "generalization.png")),
-        "robustness": plot_robustness(results, os.path.join(figures_dir, "robustness.png")),
     }
     write_markdown(results, out, figures)
+    for path in quote_in:
+        rewrite_quotes(path, result_blocks(results))
     return results
+
+
+def run_cross_simulator(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
+    """The main comparison's ``goal_pel`` training seeds (ManiSkill data) evaluated greedy in
+    robosuite on the same fresh scenes: per task ``summarize_task`` over training seeds, paired
+    with their ManiSkill evaluation (the same checkpoints)."""
+    names = seeded["runs"].get(OURS)
+    if not names:
+        return {}
+    out: dict = {}
+    with c.unless_missing("across simulators", OURS):
+        reports = [c.evaluate(name, "robosuite", "seeded") for name in names]
+        out = {"runs": names, "summary": summarize_contender(reports)}
+    return out
 
 
 def run_comparison(

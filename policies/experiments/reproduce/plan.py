@@ -12,7 +12,6 @@ from typing import Optional
 from policies.core.executor import Executor
 from policies.methods import get_method
 
-VARIANT_ORDER = ("rtg", "goal", "goal_pel")
 TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
@@ -59,29 +58,26 @@ class ResultsPlan:
     """MTGC-DT training steps."""
     eval_every: int = 500
     curve_episodes: int = 10
-    episodes: int = 5
-    seeds: int = 40
-    comparison_episodes: int = 5
-    """Episodes per seed of the comparison and robustness evaluations (every method alike; equal
-    to ``episodes``, the MTGC-DT rows are the ablation table's evaluations)."""
-    tune_episodes: int = 10
+    """Learning curves: ManiSkill episodes per task at each point (the tuning seeds)."""
     bc_steps: int = 3000
     hac_updates: int = 5000
     hac_env_steps: int = 100_000
-    """HAC online's environment macro steps (its tuning on the symbolic backend and its ManiSkill run alike): on
-    the symbolic backend its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N` changes it."""
+    """HAC online's environment macro steps where it trains in the symbolic backend (its tuning and its
+    symbolic-trained rows): there its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N`."""
+    hac_maniskill_env_steps: Optional[int] = 20_000
+    """HAC online's budget where it trains in ManiSkill (None: ``hac_env_steps``): about 0.18 s per macro step
+    there with one actor on 2 cores, so 100000 would take 5 h per seed; 20000 (about 36 times the 5,626 macro
+    steps of the offline rows' 400 logged episodes) keeps each seed's run under an hour with 2 actors."""
     hac_curve_points: int = 10
     hac_online_seeds: int = 2
-    """HAC online's training seeds in ManiSkill (each a run of ``hac_env_steps``: 5.0 h with one actor on
-    the 2-core Intel machine, docs/comparison/HAC_ONLINE.md); its symbolic-trained rows take ``training_seeds``."""
+    """HAC online's training seeds in ManiSkill (each a run of ``hac_maniskill_env_steps``); its
+    symbolic-trained rows take ``training_seeds``."""
     hac_online_rows: tuple = ("hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos")
     """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is and with the demonstrations in its replay
     buffer, trained in the symbolic backend (cheap, first) and in ManiSkill."""
     hac_actors: int = 2
     """HAC online's actor processes (``HACConfig.actors``), for every HAC online run alike (its tuning too)."""
     demo_episodes: int = 200
-    expert_fractions: tuple = (0.20, 0.05, 0.01)
-    noises: tuple = (0.0, 0.1, 0.3)
     data_dir: Optional[str] = "runs"
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
     training_seeds: int = 5
@@ -99,7 +95,6 @@ class ResultsPlan:
     address: Optional[str] = None
     """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,
     or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
-    base_seed: int = 100_000
     generalization_seeds: int = 5
     """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
     generalization_rows: tuple = ("objects", "objects_no_history")
@@ -133,15 +128,17 @@ class ResultsPlan:
             return {"updates": self.hac_updates,
                     "eval_every": max(1, self.hac_updates // 5) if spec.curve else 0}
         if spec.method == "hac_online":
-            return {"updates": self.hac_updates, "env_steps": self.hac_env_steps, "actors": self.hac_actors,
-                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, self.hac_env_steps // 4)),
-                    "eval_every": max(1, self.hac_env_steps // self.hac_curve_points) if spec.curve else 0}
+            env_steps = self.hac_env_steps if spec.train_backend == "symbolic" else (self.hac_maniskill_env_steps
+                                                                                   or self.hac_env_steps)
+            return {"updates": self.hac_updates, "env_steps": env_steps, "actors": self.hac_actors,
+                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, env_steps // 4)),
+                    "eval_every": max(1, env_steps // self.hac_curve_points) if spec.curve else 0}
         return {}
 
     @classmethod
     def quick(cls) -> "ResultsPlan":
-        return cls(steps=300, eval_every=100, curve_episodes=3, episodes=1, seeds=5, comparison_episodes=1,
-                   tune_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200, hac_curve_points=2, hac_online_seeds=1,
+        return cls(steps=300, eval_every=100, curve_episodes=3, bc_steps=300, hac_updates=500, hac_env_steps=200,
+                   hac_maniskill_env_steps=None, hac_curve_points=2, hac_online_seeds=1,
                    demo_episodes=30, training_seeds=2, seeded_eval_seeds=2, seeded_eval_episodes=1,
                    seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
                    headroom=("held_out_goals", "failures30", "data20", "no_expert"),
@@ -151,12 +148,14 @@ class ResultsPlan:
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
-    headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "data50", "no_expert")
-    """Which settings with headroom run (``headroom_settings``' keys)."""
-    headroom_contenders: Optional[tuple] = None
-    """Which contenders run in them (None: every one of the main comparison)."""
-    curve_contenders: tuple = ("goal_pel", "goal", "mlp_pel", "step_filtered_bc", "bc_relabel", "filtered_bc",
-                               "hac_offline")
+    headroom: tuple = ("held_out_goals", "failures30", "data20", "no_expert")
+    """Which settings with headroom run (``headroom_settings``' keys; failures10 and data50 exist too)."""
+    headroom_contenders: Optional[tuple] = ("goal_pel", "mlp_pel", "step_filtered_bc", "bc_relabel", "hac_offline")
+    """Which contenders run in them (None: every one of the main comparison). By default ours and
+    the strongest of each family (oracle-distance MLP, step filtering, relabelling, HAC), each with
+    the information it has in the main comparison: a setting costs about an hour per MTGC-DT
+    contender on 2 cores (5 training seeds), so not every row of the main table runs in all four."""
+    curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
     """Main comparison: these contenders' chosen candidates are trained again with every training
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
     every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
@@ -170,10 +169,7 @@ class ResultsPlan:
         return seeds, episodes, base + (SCENE_OFFSET * training_seed if base == FRESH_BASE_SEED else 0)
 
     def _eval_sizes(self, setting: str) -> tuple[int, int, int]:
-        return {"final": (self.seeds, self.episodes, self.base_seed),
-                "compare": (self.seeds, self.comparison_episodes, self.base_seed),
-                "tune": (1, self.tune_episodes, TUNE_BASE_SEED),
-                "seeded": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
+        return {"seeded": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
                 "seeded_sampled": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
                 "seeded_tune": (1, self.seeded_tune_episodes, TUNE_BASE_SEED)}[setting]
 
@@ -216,13 +212,6 @@ class DataSpec:
 
 def _pct(x: float) -> str:
     return f"{round(100 * x):02d}"
-
-
-def plan_datasets(plan: ResultsPlan, have_robosuite: bool) -> list[DataSpec]:
-    specs = [DataSpec("maniskill", "maniskill")] + ([DataSpec("robosuite", "robosuite")] if have_robosuite else [])
-    specs += [DataSpec(f"maniskill_expert{_pct(f)}", "maniskill", expert_fraction=f)
-              for f in plan.expert_fractions if f != BASE_EXPERT_FRACTION]
-    return specs + [DataSpec(f"maniskill_noise{_pct(n)}", "maniskill", noise=n) for n in plan.noises if n != 0.0]
 
 
 @dataclass(frozen=True)
@@ -300,24 +289,6 @@ SHORT = (("steps_scale", 1 / 3),)
 """A tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
 
 
-def plan_runs(have_robosuite: bool) -> list[RunSpec]:
-    """The MTGC-DT runs of step 2, the method first (a run cut short has its headline figures)."""
-    runs = [RunSpec("maniskill_goal_pel", "maniskill", curve=True)]
-    if have_robosuite:
-        runs.append(RunSpec("robosuite_goal_pel", "robosuite"))
-    runs += [RunSpec(f"maniskill_{v}", "maniskill", variant=v, curve=True) for v in ("goal", "rtg")]
-    return runs + [RunSpec("maniskill_goal_pel_no_relabel", "maniskill", overrides=(("relabel", False),)),
-                   RunSpec("maniskill_goal_pel_no_task_embedding", "maniskill", overrides=(("task_embedding", False),))]
-
-
-def plan_evaluations(runs: list[RunSpec]) -> list[tuple[str, str]]:
-    """(run name, evaluation backend): every run in its own simulator, goal_pel also in the other."""
-    evals = [(r.name, r.backend) for r in runs]
-    other = {"maniskill": "robosuite", "robosuite": "maniskill"}
-    return evals + [(r.name, other[r.backend]) for r in runs if r.method == "mtgc_dt" and not r.overrides
-                    and r.variant == "goal_pel"]
-
-
 def run_config(spec: RunSpec, plan: ResultsPlan):
     """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
     it (``plan.budget``), then the spec's overrides."""
@@ -335,20 +306,7 @@ def run_config(spec: RunSpec, plan: ResultsPlan):
 # ---- reading the results back (the figures and the tables share these) ---------------------------
 
 def find_report(results: dict, run: str, task: str, setting: str, backend: str = "maniskill") -> Optional[dict]:
-    """The evaluation report of ``run`` on ``task`` in ``backend`` at ``setting`` ('final',
-    'compare', 'tune') from ``run_reproduce``'s results; None when it was not evaluated."""
+    """The evaluation report of ``run`` on ``task`` in ``backend`` at ``setting`` (e.g.
+    'seeded_tune') from ``run_reproduce``'s results; None when it was not evaluated."""
     return next((e["report"] for e in results["evaluations"]
                  if (e["run"], e["backend"], e["task"], e["setting"]) == (run, backend, task, setting)), None)
-
-
-def robustness_points(results: dict) -> dict[str, list[tuple[float, str, str]]]:
-    """axis -> [(x, dataset name, run)] sorted by x: the expert-share and the noise sweeps (the
-    base dataset is on both)."""
-    axes: dict[str, list] = {"expert_fraction": [], "noise": []}
-    for name, run in results["robustness"].items():
-        d = results["datasets"][name]
-        if d["noise"] == 0.0:
-            axes["expert_fraction"].append((d["expert_fraction"], name, run))
-        if d["expert_fraction"] == BASE_EXPERT_FRACTION:
-            axes["noise"].append((d["noise"], name, run))
-    return {k: sorted(v) for k, v in axes.items()}

@@ -1,6 +1,8 @@
-"""``docs/RESULTS.md`` from ``run_reproduce``'s results: the setup, the comparison, the tuning, the
-ablations, across simulators, robustness, learning curves, training time and the peer benchmark
-(``write_markdown``), and the description of the machine and software that ran it."""
+"""``docs/RESULTS.md`` from ``run_reproduce``'s results (``write_markdown``): the setup, the main
+comparison with its tuning, sampled actions, symbolic agreement and HAC online, the learning
+curves, across simulators, the settings with headroom, generalization, failure reasons, the peer
+benchmark, the records behind them and what is still pending; and the section reports of
+``dthrl compare`` and ``dthrl generalize``."""
 
 from __future__ import annotations
 
@@ -18,11 +20,9 @@ from policies.experiments.reproduce.plan import (
     SCENE_OFFSET,
     TASK_ORDER,
     TUNE_BASE_SEED,
-    VARIANT_ORDER,
     find_report,
-    robustness_points,
 )
-from policies.experiments.reproduce.seeded import HAC_ONLINE, HAC_ONLINE_ROWS, late_rise, macro_steps_to
+from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
 from policies.methods import get_method
 
 
@@ -47,16 +47,6 @@ def machine_description() -> str:
     gpu = f"GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no GPU"
     return (f"{os.cpu_count()} CPU cores ({cpu}), {gpu}, {platform.system()} {platform.machine()}, "
             f"Python {platform.python_version()}")
-
-
-def _pm(mean: float, std: float, scale: float = 100.0, spec: str = ".1f") -> str:
-    return f"{scale * mean:{spec}} ± {scale * std:{spec}}"
-
-
-def _row(r: dict) -> str:
-    steps = "n/a" if r["mean_macro_steps"] is None else f"{r['mean_macro_steps']:.2f} ({r['optimal_ratio']:.2f})"
-    return (f"{_pm(r['success_rate_mean'], r['success_rate_std'])} % | {r['normalized_return']:.3f} | {steps} | "
-            f"{_pm(r['normalized_score'], r['normalized_score_std'], scale=1.0)}")
 
 
 def _describe_config(run: dict) -> str:
@@ -97,24 +87,27 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
         return []
     first = runs[seeded["runs"][rows[0]][0]]
     actors = first["config"].get("actors", 1)
+    budgets = " and ".join(sorted({f"{runs[n]['env_steps']:,} macro steps per training seed where it trains in "
+                                   f"{'the symbolic backend' if runs[n].get('train_backend') == 'symbolic' else 'ManiSkill'}"
+                                   for row in rows for n in seeded["runs"][row]}))
     lines = ["", f"HAC online is tuned like every row (two candidates trained online on the symbolic backend, scored on "
-                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online, "
-                 f"{first['env_steps']} macro steps per training seed, in the symbolic backend (its best case: "
-                 "noise-free, instant) and in ManiSkill, as is and with the training dataset's transitions in its "
-                 "replay buffer from the start; every row is evaluated in ManiSkill. "
+                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online, {budgets} (the "
+                 "symbolic backend is its best case: noise-free and instant; a ManiSkill macro step costs about 0.18 s), "
+                 "as is and with the training dataset's transitions in its replay buffer from the start; every row is "
+                 "evaluated in ManiSkill. "
                  + (f"Experience comes from {actors} actor processes in rounds (one episode each with the critic of the "
                     "round's start, then the round's updates): a change to HAC's interleaved loop, made to use the cores. "
                     if actors > 1 else "")
                  + "Macro steps to 90 %: the first learning-curve point (success over both tasks, ManiSkill) at 90 % or more; "
                  "the offline rows learn from the dataset's 400 logged episodes.",
-             "", "| row | training seed | control steps | episodes | success while training | hours "
+             "", "| row | training seed | budget (macro steps) | control steps | episodes | success while training | hours "
                  "| macro steps to 90 % | learning curve |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         for seed, name in enumerate(seeded["runs"][row]):
             r = runs[name]
             reached = macro_steps_to(r.get("history") or [])
-            lines.append(f"| {seeded['labels'][row]} | {seed} | {r['control_steps']:,} | {r['episodes']} | "
+            lines.append(f"| {seeded['labels'][row]} | {seed} | {r['env_steps']:,} | {r['control_steps']:,} | {r['episodes']} | "
                          f"{100 * r['train_success_rate']:.1f} % | {r.get('train_seconds', r['seconds']) / 3600:.1f} | "
                          f"{'not reached' if reached is None else f'{reached:,}'} | {_plateau(r)} |")
     for row in rows:
@@ -249,7 +242,8 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
 
 def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
     """One section per setting with headroom (``plan.headroom_settings``), every contender."""
-    headroom, seeded, plan = results.get("headroom") or {}, results["seeded"], results["plan"]
+    seeded, plan = results["seeded"], results["plan"]
+    headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not headroom:
         return []
     lines = ["", "## Settings with headroom", "",
@@ -365,143 +359,149 @@ def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
     write_lines(lines, out)
 
 
+def _config_of(results: dict, key: str) -> Optional[dict]:
+    """The config of contender ``key``'s chosen candidate, None when the store holds no run of it."""
+    run = results["runs"].get(results["seeded"]["chosen"].get(key, ""))
+    return run["config"] if run else None
+
+
+def setup_section(results: dict) -> list[str]:
+    """What every section shares: the datasets, the models' sizes, the evaluation protocol."""
+    plan = results["plan"]
+    lines = ["", "## Setup", "",
+             f"Demonstrations: {plan['demo_episodes']} episodes per task and dataset (simulator seeds 0..."
+             f"{plan['demo_episodes'] - 1}): 5 % expert (optimal plans), 25 % expert with detours (probability 0.3 per "
+             "step), the rest random macro-actions; a setting with headroom changes one thing about this mix. Every "
+             "dataset's file differs across CPUs (physics): the records keep its SHA-256 and the machine that built it.",
+             "", "| training dataset | simulator | episodes | macro steps | expert share | success in the data | SHA-256 |",
+             "|---|---|---|---|---|---|---|"]
+    for name, d in results["datasets"].items():
+        lines.append(f"| `{name}` | {BACKEND_LABEL[d['backend']]} | {d['episodes']} | {d['macro_steps']:,} | "
+                     f"{100 * d['expert_share']:.1f} % | {100 * d['success_rate']:.1f} % | `{d['sha256'][:12]}` |")
+    cfg, bc, hac = (_config_of(results, k) for k in ("goal_pel", "bc", "hac_offline"))
+    models = []
+    if cfg:
+        models.append(f"MTGC-DT: one model for both tasks, width {cfg['embed_dim']}, {cfg['layers']} layers, "
+                      f"{cfg['heads']} heads, {plan['steps']} steps of batch {cfg['batch_size']}, AdamW lr {cfg['lr']}.")
+    if bc:
+        models.append(f"BC: an MLP on the 66-float abstract state ({bc['layers']} x {bc['hidden']}, dropout "
+                      f"{bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}.")
+    if hac:
+        models.append(f"HAC: a critic ({hac['layers']} x {hac['hidden']}) over the macro-actions, {plan['hac_updates']} "
+                      f"updates offline; online {plan['hac_env_steps']:,} environment macro steps per training seed.")
+    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
+    lines += ["", " ".join(models + ["See docs/baselines.md and docs/mtgc_dt.md."]) if models else "See docs/baselines.md.",
+              "", f"Evaluation: no checkpoint selection (each run's final checkpoint). Training seed s is evaluated on "
+                  f"{n_eval} scenes of its own per task ({plan['seeded_eval_seeds']} runs x {plan['seeded_eval_episodes']} "
+                  f"episodes, simulator seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i), the same for every "
+                  "contender, so intervals over training seeds hold scene-to-scene variance and contenders pair by seed. "
+                  "Figures are means over training seeds with 95 % percentile-bootstrap intervals over training seeds "
+                  "(each seed's episodes pooled); rliable's interquartile mean and probability of improvement use its "
+                  "stratified bootstrap. Two cells are *apart* when a two-sided bootstrap test at level 0.05 over training "
+                  "seeds says so (`policies.evaluation.stats.differ`). Normalized score = 100 · success · min(1, optimal "
+                  "/ macro steps) (docs/mtgc_dt.md)."]
+    return lines
+
+
+def cross_simulator_section(results: dict) -> list[str]:
+    """``goal_pel``'s training seeds (ManiSkill data) in robosuite against the same seeds in ManiSkill."""
+    cross, seeded = results.get("cross_simulator") or {}, results["seeded"]
+    if not cross or "goal_pel" not in seeded["summary"]:
+        return []
+    real = seeded["summary"]["goal_pel"]
+    lines = ["", "## Across simulators", "",
+             f"The main comparison's `goal_pel` checkpoints ({len(cross['runs'])} training seeds, trained on ManiSkill data "
+             "only) evaluated greedy in robosuite (MuJoCo) on the same scene seeds as in ManiSkill; a robosuite cell "
+             "apart from ManiSkill's by the paired test at level 0.05 is marked *.", "",
+             "| task | ManiSkill success % | robosuite success % | robosuite macro-step ratio |", "|---|---|---|---|"]
+    for task in TASK_ORDER:
+        other = cross["summary"][task]
+        apart = differ(real[task]["per_seed_success"], other["per_seed_success"], paired=True)
+        lines.append(f"| {task} | {_ci(real[task]['success'])} | {_ci(other['success'])}{' *' if apart else ''} | "
+                     f"{_ratio(other)} |")
+    return lines
+
+
+def failures_section(results: dict) -> list[str]:
+    """How the main comparison's failed episodes ended (ManiSkill, greedy, every training seed)."""
+    summary = results["seeded"]["summary"]
+    if not summary:
+        return []
+    lines = ["", "## Failure reasons (main comparison, ManiSkill, greedy)", "",
+             "A failed episode either ends repeating a macro-action whose preconditions do not hold (a loop: the "
+             "controller stops it) or runs out of its macro-step limit.", "",
+             "| method | episodes | failed | ended in a loop | step limit |", "|---|---|---|---|---|"]
+    for key, s in summary.items():
+        episodes = sum(len(s[task]["per_seed_success"]) for task in TASK_ORDER)  # seeds x tasks
+        n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
+        both = s["both"]
+        lines.append(f"| {results['seeded']['labels'][key]} | {episodes * n_eval} | {both['failures']} | "
+                     f"{both['looping_failures']} | {both['failures'] - both['looping_failures']} |")
+    return lines
+
+
+def bench_section(results: dict) -> list[str]:
+    """The peer benchmark (``dthrl bench-model``), when it ran."""
+    bench = results.get("model_bench")
+    lines = ["", "## Against the peer: `transformers.DecisionTransformerModel`", ""]
+    if bench is None:
+        return lines + ["Not in the record store: the peer is not installed where the records were made "
+                        "(`make bench-model` installs and runs it)."]
+    s = bench["settings"]
+    lines += [f"`dthrl bench-model` ({bench['peer']}, torch {bench['torch']}, {bench['threads']} threads): width "
+              f"{s['embed_dim']}, {s['layers']} layers, {s['heads']} heads, the same {s['train_steps']} batches of "
+              f"{s['batch_size']} episodes from the ManiSkill dataset for every model; latency: batch 1, "
+              f"context {s['context']} macro steps, median (95th percentile) of {s['decisions']} calls.", "",
+              "| model | parameters | tokens/step | training tokens/s | macro steps/s | tokens/s vs peer | latency ms "
+              "| `DTPolicy.act` ms |", "|---|---|---|---|---|---|---|---|"]
+    for name, m in bench["models"].items():
+        act = f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "–"
+        lines.append(f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
+                     f"{m['train']['macro_steps_per_second']:,.0f} | {m['throughput_vs_peer']:.2f}x | "
+                     f"{m['latency']['median_ms']:.2f} ({m['latency']['p95_ms']:.2f}) | {act} |")
+    return lines
+
+
+def pending_section(results: dict) -> list[str]:
+    """What the record store does not hold yet (a store-only rebuild), by section."""
+    pending = results.get("pending") or []
+    if not pending:
+        return []
+    lines = ["", "## Not yet in the record store", "",
+             f"{len(pending)} rows or settings of the protocol have no records yet, so the tables above leave them "
+             "out. `dthrl reproduce` (without `--store-only`) runs exactly these and records each piece as it finishes.",
+             "", "| section | row | first missing piece |", "|---|---|---|"]
+    return lines + [f"| {p['section']} | {p['item']} | {p['missing']} |" for p in pending]
+
+
 def write_markdown(results: dict, out: str, figures: dict) -> None:
     """Write ``out`` (RESULTS.md) from ``results`` (``run_reproduce``'s dict), linking ``figures``
-    (name -> PNG path, or None where a figure was not drawn); replaced in one move, never half-written."""
-    plan, evals, runs = results["plan"], results["evaluations"], results["runs"]
-    compare_seeds, compare_episodes = plan["seeds"], plan["comparison_episodes"]
+    (name -> PNG path, or None where a figure was not drawn); replaced in one move, never
+    half-written. The page depends only on the records (no clock, no host): rebuilt from the same
+    store it is the same text, which the results-page test checks."""
+    r = results["records"]
     lines = [
         "# Results",
         "",
-        f"Generated by `dthrl reproduce` (`make results`) on {results['generated']}; do not edit by hand.",
-        f"Machine: {results['machine']}; {results['software']}. Compute time of all pieces: training "
-        f"{sum(r['seconds'] for r in runs.values()) / 60:.1f} min (learning curves included), "
-        f"evaluation {sum(_unique_evaluations(evals).values()) / 60:.1f} min; every figure is in "
-        f"`{results['runs_dir']}/results.json`.",
-        "",
-        "## Setup",
-        "",
-        f"Demonstrations: {plan['demo_episodes']} episodes per task and dataset "
-        f"(simulator seeds 0..{plan['demo_episodes'] - 1}), "
-        "the given share expert (optimal plans), 25 % expert with detours (probability 0.3 per step), the rest random "
-        "macro-actions; with noise p, any chosen macro-action is replaced by a random one with probability p.",
-        "",
-        "| training dataset | simulator | expert share | noise | episodes | macro steps | success in the data |",
-        "|---|---|---|---|---|---|---|",
+        f"Generated by `dthrl reproduce` from the record store `{r['store']}`: every figure below is recomputed from "
+        "per-episode records (which machine, commit and software made each is in them; summary at the end). Do not "
+        "edit by hand: `dthrl reproduce --store-only` rebuilds this page from the committed records alone, and the "
+        "tests fail when this page, or a result quoted in README or docs, differs from what the store gives. Physics "
+        "differs across CPUs: a figure holds for the machines named at the end; another machine agrees statistically.",
     ]
-    for name, d in results["datasets"].items():
-        lines.append(f"| `{d['path']}` | {BACKEND_LABEL[d['backend']]} | {100 * d['expert_share']:.1f} % | {d['noise']} | "
-                     f"{d['episodes']} | {d['macro_steps']} | {100 * d['success_rate']:.1f} % |")
-    cfg = runs["maniskill_goal_pel"]["config"]
-    seeded = results["seeded"]
-    bc, hac = runs[seeded["chosen"]["bc"]]["config"], runs[seeded["chosen"]["hac_offline"]]["config"]
-    online = runs[seeded["chosen"][HAC_ONLINE]]["config"] if HAC_ONLINE in seeded["chosen"] else hac
-    lines += [
-        "",
-        f"MTGC-DT: one model for both tasks per run: width {cfg['embed_dim']}, {cfg['layers']} layers, {cfg['heads']} heads, "
-        f"{plan['steps']} steps of batch {cfg['batch_size']}, AdamW lr {cfg['lr']}, seed {cfg['seed']}; "
-        f"`goal_pel` with PEL coefficient {cfg['pel_coef']} and growth {cfg['pel_growth']}; hindsight relabelling "
-        f"in the goal variants. BC: an MLP on the 66-dimensional abstract state ({bc['layers']} x {bc['hidden']}, "
-        f"dropout {bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}. HAC: a critic "
-        f"({hac['layers']} x {hac['hidden']}) over the macro-actions, {plan['hac_updates']} updates offline; online "
-        f"{plan['hac_env_steps']} environment macro steps (epsilon-greedy {online['epsilon']}, "
-        f"{online['updates_per_step']} updates per step). See docs/baselines.md.",
-        "",
-        "Checkpoint selection: none, each run's final checkpoint is evaluated. Evaluation: run k, episode i uses "
-        "simulator seed base + 1000 k + i; greedy actions. Normalized return = 0.9^(steps − optimal) on success, 0 "
-        "otherwise; macro steps on successes with their ratio to the optimal plan; normalized score = 100 · success · "
-        "min(1, optimal/steps) (docs/mtgc_dt.md).",
-    ]
+    if results.get("pending"):
+        lines += ["", f"**Incomplete:** {len(results['pending'])} rows or settings of the protocol are not recorded yet "
+                      "(listed at the end); the tables hold only what is."]
+    lines += setup_section(results)
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
+    lines += cross_simulator_section(results)
     lines += headroom_section(results, out, figures)
     lines += generalization_section(results, out, figures)
-    lines += [
-        "",
-        f"## Ablations (trained on ManiSkill data, evaluated in ManiSkill, {plan['seeds']} seeds x {plan['episodes']} "
-        "episodes per task)",
-        "",
-        "| variant | task | success | normalized return | macro steps (ratio to optimal) | normalized score |",
-        "|---|---|---|---|---|---|",
-    ]
-    rows = [(f"maniskill_{v}", f"`{v}`") for v in VARIANT_ORDER]
-    rows.append(("maniskill_goal_pel_no_relabel", "`goal_pel` without hindsight relabelling"))
-    rows.append(("maniskill_goal_pel_no_task_embedding", "`goal_pel` without the task embedding"))
-    for run, label in rows:
-        for task in TASK_ORDER:
-            r = find_report(results, run, task, "final")
-            if r:
-                lines.append(f"| {label} | {task} | {_row(r)} |")
-    lines += [
-        "",
-        f"## Across simulators (`goal_pel`, {plan['seeds']} seeds x {plan['episodes']} episodes per task)",
-        "",
-        "| trained on | evaluated in | task | success | normalized return | macro steps (ratio) | normalized score |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for e in evals:
-        if e["run"] in ("maniskill_goal_pel", "robosuite_goal_pel") and e["setting"] == "final":
-            lines.append(f"| {BACKEND_LABEL[runs[e['run']]['dataset_backend']]} | {BACKEND_LABEL[e['backend']]} | "
-                         f"{e['task']} | {_row(e['report'])} |")
-    points = robustness_points(results)
-    if any(len(p) > 1 for p in points.values()):
-        lines += [
-            "",
-            f"## Robustness to the data (`goal_pel`, ManiSkill, {compare_seeds} seeds x {compare_episodes} episodes per task)",
-            "",
-            "Sparse binary reward throughout. Each row trains `goal_pel` (default configuration) on another "
-            "mix of the same size; everything else as above.",
-            "",
-            "| training dataset | expert share | noise | task | success | normalized return | macro steps (ratio) "
-            "| normalized score |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for name, run in results["robustness"].items():
-            d = results["datasets"][name]
-            for task in TASK_ORDER:
-                r = find_report(results, run, task, "compare")
-                if r:
-                    lines.append(f"| `{name}` | {100 * d['expert_fraction']:.0f} % | {d['noise']} | {task} | {_row(r)} |")
-        lines += _figure_link(figures.get("robustness"), out, "robustness")
-    if figures.get("learning_curves") or figures.get("dthrl_vs_hac"):
-        lines += [
-            "",
-            "## Learning curves",
-            "",
-            f"Every {plan['eval_every']} training steps (MTGC-DT) or {plan['hac_env_steps'] // plan['hac_curve_points']} "
-            f"environment macro steps (HAC online), {plan['curve_episodes']} episodes per task in ManiSkill (the same "
-            f"seeds, {TUNE_BASE_SEED} + i, at every point; not the evaluation seeds).",
-        ]
-        lines += _figure_link(figures.get("learning_curves"), out, "learning curves")
-        lines += _figure_link(figures.get("dthrl_vs_hac"), out, "DT-HRL vs HAC")
-    lines += ["", "## Training time", "",
-              "| run | method | steps (updates for HAC) | seconds (this run, learning curve included) |", "|---|---|---|---|"]
-    for name, r in runs.items():
-        lines.append(f"| {name} | {r.get('method', 'mtgc_dt')} | {r['steps']} | {r['seconds']:.0f} |")
-    bench = results["model_bench"]
-    lines += ["", "## Against the peer: `transformers.DecisionTransformerModel`", ""]
-    if bench is None:
-        lines.append("Not measured in this run: the peer is not installed (`make bench-model` installs and runs it).")
-    else:
-        s = bench["settings"]
-        lines += [
-            f"`dthrl bench-model` ({bench['peer']}, torch {bench['torch']}, {bench['threads']} threads): width "
-            f"{s['embed_dim']}, {s['layers']} layers, {s['heads']} heads, the same {s['train_steps']} batches of "
-            f"{s['batch_size']} episodes from the ManiSkill dataset for every model; latency: batch 1, "
-            f"context {s['context']} macro steps, median (95th percentile) of {s['decisions']} calls.",
-            "",
-            "| model | parameters | tokens/step | training tokens/s | macro steps/s | tokens/s vs peer | latency ms "
-            "| `DTPolicy.act` ms |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for name, m in bench["models"].items():
-            vs = f"{m['throughput_vs_peer']:.2f}x"
-            act = f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "–"
-            lines.append(
-                f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
-                f"{m['train']['macro_steps_per_second']:,.0f} | {vs} | {m['latency']['median_ms']:.2f} "
-                f"({m['latency']['p95_ms']:.2f}) | {act} |")
+    lines += failures_section(results)
+    lines += bench_section(results)
     lines += records_section(results)
+    lines += pending_section(results)
     write_lines(lines, out)
 
 

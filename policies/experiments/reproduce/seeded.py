@@ -158,21 +158,27 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
     out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "symbolic": {}, "labels": {},
                  "information": {}}
     for c in chosen_contenders(keys):
-        best = choose_candidate(collector, c.candidates)
-        runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
-        collector.train_together([seeded_spec(best, seed) for seed in range(plan.training_seeds)])
-        reports, sampled, symbolic = [], [], []
-        for seed, name in enumerate(runs):
-            reports.append(collector.evaluate(name, "maniskill", "seeded"))
-            sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
-            symbolic.append(collector.evaluate(name, TUNE_BACKEND, "seeded"))  # the screening tool's agreement
-        out["tuning"][c.key] = {"candidates": [s.name for s in c.candidates], "chosen": best.name}
-        out["chosen"][c.key], out["runs"][c.key] = best.name, runs
-        out["summary"][c.key] = summarize_contender(reports)
-        out["sampled"][c.key] = summarize_contender(sampled)
-        out["symbolic"][c.key] = summarize_contender(symbolic)
         out["labels"][c.key], out["information"][c.key] = c.label, c.information
-    out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
+        with collector.unless_missing("main comparison: tuning", c.key):
+            best = choose_candidate(collector, c.candidates)
+            out["tuning"][c.key] = {"candidates": [s.name for s in c.candidates], "chosen": best.name}
+            out["chosen"][c.key] = best.name
+        if c.key not in out["chosen"]:
+            continue
+        with collector.unless_missing("main comparison", c.key):
+            runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
+            collector.train_together([seeded_spec(best, seed) for seed in range(plan.training_seeds)])
+            reports, sampled, symbolic = [], [], []
+            for seed, name in enumerate(runs):
+                reports.append(collector.evaluate(name, "maniskill", "seeded"))
+                sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
+                symbolic.append(collector.evaluate(name, TUNE_BACKEND, "seeded"))  # the screening tool's agreement
+            out["runs"][c.key] = runs
+            out["summary"][c.key] = summarize_contender(reports)
+            out["sampled"][c.key] = summarize_contender(sampled)
+            out["symbolic"][c.key] = summarize_contender(symbolic)
+    with collector.unless_missing("main comparison", "planner"):
+        out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
@@ -249,10 +255,11 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     runs and ``summarize_curves``."""
     out: dict = {}
     for c, chosen in chosen_candidates(seeded, plan.curve_contenders):
-        specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
-        histories = [collector.train(spec)["history"] for spec in specs]
-        out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories),
-                      "late_rise": late_rise(histories)}
+        with collector.unless_missing("learning curves", c.key):
+            specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
+            histories = [collector.train(spec)["history"] for spec in specs]
+            out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories),
+                          "late_rise": late_rise(histories)}
     return out
 
 
@@ -281,14 +288,16 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     for c, chosen in chosen_candidates(seeded, plan.headroom_contenders):
         base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
                        chosen.overrides)
-        reports, names = [], []
-        collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
-        for seed in range(plan.headroom_seeds):
-            spec = seeded_spec(base, seed)
-            names.append(spec.name)
-            reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
-        out["runs"][c.key], out["summary"][c.key] = names, summarize_contender(reports)
-    out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
+        with collector.unless_missing(f"headroom: {setting.key}", c.key):
+            reports, names = [], []
+            collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
+            for seed in range(plan.headroom_seeds):
+                spec = seeded_spec(base, seed)
+                names.append(spec.name)
+                reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
+            out["runs"][c.key], out["summary"][c.key] = names, summarize_contender(reports)
+    with collector.unless_missing(f"headroom: {setting.key}", "planner"):
+        out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     out["paired"] = paired_against_best(out["summary"])
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
@@ -340,21 +349,28 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
     ``summarize_curves`` of its runs."""
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
-    best = choose_candidate(collector, candidates)
-    seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name}  # once for both rows
+    with collector.unless_missing("HAC online: tuning", HAC_ONLINE):
+        best = choose_candidate(collector, candidates)
+        seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name}  # once for all rows
+    if HAC_ONLINE not in seeded["tuning"]:
+        return seeded
     seeded.setdefault("online_curves", {})
     for row in plan.hac_online_rows:
         specs = [hac_online_spec(best, seed, row) for seed in range(hac_online_seeds(plan, row))]
-        histories = [collector.train(spec)["history"] for spec in specs]
         names = [spec.name for spec in specs]
-        for setting, backend, table in (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
-                                        ("seeded", TUNE_BACKEND, "symbolic")):
-            seeded[table][row] = summarize_contender([collector.evaluate(n, backend, setting) for n in names])
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
-        seeded["chosen"][row], seeded["runs"][row] = names[0], names
         seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, SYMBOLIC_MODEL
-        seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
-        seeded.setdefault("online_rise", {})[row] = late_rise(histories)
+        with collector.unless_missing("HAC online", row):
+            histories = [collector.train(spec)["history"] for spec in specs]
+            tables = {table: summarize_contender([collector.evaluate(n, backend, setting) for n in names])
+                      for setting, backend, table in (("seeded", "maniskill", "summary"),
+                                                      ("seeded_sampled", "maniskill", "sampled"),
+                                                      ("seeded", TUNE_BACKEND, "symbolic"))}
+            for table, summary in tables.items():
+                seeded[table][row] = summary
+            seeded["chosen"][row], seeded["runs"][row] = names[0], names
+            seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
+            seeded.setdefault("online_rise", {})[row] = late_rise(histories)
     seeded["paired"] = paired_against_best(seeded["summary"])
     seeded["iqm"] = iqm_by_contender(seeded["summary"])
     return seeded

@@ -1,0 +1,60 @@
+"""docs/RESULTS.md and every result block README and docs quote are what the committed record
+store gives (``dthrl reproduce --store-only``): a number typed by hand, or a record committed
+without regenerating the page, fails here."""
+
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def rebuilt(tmp_path_factory):
+    """The results page and its blocks rebuilt from the committed store alone (nothing is made)."""
+    from policies.experiments.records import DEFAULT_ROOT
+    from policies.experiments.reproduce import run_reproduce
+
+    folder = tmp_path_factory.mktemp("rebuilt")
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # the page names the store as the command line does, relative to the checkout
+    try:
+        results = run_reproduce(out=str(folder / "RESULTS.md"), runs_dir=str(folder / "runs"), progress=False,
+                                records=DEFAULT_ROOT, store_only=True)
+    finally:
+        os.chdir(cwd)
+    return results, (folder / "RESULTS.md").read_text()
+
+
+def test_the_results_page_is_what_the_record_store_gives(rebuilt):
+    _, text = rebuilt
+    with open(os.path.join(ROOT, "docs", "RESULTS.md")) as f:
+        committed = f.read()
+    assert committed == text, "docs/RESULTS.md differs from what results/records gives: run `dthrl reproduce --store-only`"
+
+
+def test_every_quoted_result_block_is_what_the_record_store_gives(rebuilt):
+    from policies.experiments.reproduce.blocks import quoted_blocks, quoting_pages, result_blocks
+
+    blocks = result_blocks(rebuilt[0])
+    pages = quoting_pages(ROOT)
+    assert os.path.join(ROOT, "README.md") in pages  # the README's results are quoted, not typed
+    for page in pages:
+        with open(page) as f:
+            for name, body in quoted_blocks(f.read()).items():
+                assert name in blocks, f"{page}: unknown result block {name}"
+                assert body == blocks[name], f"{page}: block {name} differs from the store: run `dthrl reproduce --store-only`"
+
+
+def test_quoted_blocks_are_rewritten_and_unknown_ones_refused(tmp_path):
+    from policies.experiments.reproduce.blocks import quoted_blocks, rewrite_quotes
+
+    page = tmp_path / "page.md"
+    page.write_text("intro\n<!-- dthrl:results compute -->\ntyped: 99 %\n<!-- /dthrl:results compute -->\nafter\n")
+    assert quoted_blocks(page.read_text()) == {"compute": "typed: 99 %\n"}
+    assert rewrite_quotes(str(page), {"compute": "from the store\n"})
+    assert page.read_text() == "intro\n<!-- dthrl:results compute -->\nfrom the store\n<!-- /dthrl:results compute -->\nafter\n"
+    assert not rewrite_quotes(str(page), {"compute": "from the store\n"})  # already so: the file is left alone
+    page.write_text("<!-- dthrl:results typo -->\nx\n<!-- /dthrl:results typo -->\n")
+    with pytest.raises(ValueError, match=r"page.md: unknown result block 'typo'"):
+        rewrite_quotes(str(page), {"compute": "from the store\n"})
