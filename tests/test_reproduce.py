@@ -24,7 +24,7 @@ def _tiny_plan(tmp_path):
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4,
                                hac_maniskill_env_steps=None, hac_curve_points=1, hac_online_seeds=2, demo_episodes=2,
                                hac_actors=1,
-                               data_dir=str(tmp_path / "data"), workers=1, embed_dim=8, training_seeds=2,
+                               data_dir=str(tmp_path / "data"), workers=1, train_processes=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
                                headroom=("held_out_goals", "failures30"), headroom_contenders=None,
                                curve_contenders=("goal_pel", "bc_relabel", "hac_offline"), generalization_seeds=1,
@@ -279,6 +279,28 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
     plan.steps = 3  # longer training continues the run
     with pytest.raises(AssertionError, match="retrained"):
         results.train_run(spec, tiny_dataset, plan, str(tmp_path / "run"), progress=False)
+
+
+@pytest.mark.sim  # tiny_dataset is collected in ManiSkill
+def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path):
+    from policies.experiments.reproduce import pipeline
+    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from policies.methods.checkpoint import file_sha256
+
+    specs = [RunSpec(name, "maniskill", overrides=(("seed", seed),)) for seed, name in enumerate(("a", "b"))]
+    summaries = {}
+    for processes in (2, 1):  # two worker processes at 1 torch thread each, then one after the other here
+        plan = ResultsPlan(steps=3, embed_dim=8, train_processes=processes)
+        c = pipeline._collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
+        c.datasets["maniskill"] = tiny_dataset
+        c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
+                      pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+        summaries[processes] = c.train_together(specs)
+        assert c.store.summary()["kinds"]["train"] == 2 and [s["name"] for s in summaries[processes]] == ["a", "b"]
+    for side_by_side, alone in zip(summaries[2], summaries[1]):
+        assert side_by_side["config"] == alone["config"]
+        assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
+    assert summaries[2][0]["final_loss"] != summaries[2][1]["final_loss"]  # each its own seed
 
 
 @pytest.mark.sim  # tiny_dataset

@@ -12,9 +12,11 @@ which also lets an interrupted run resume). The simulator-facing functions
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import datetime
 import json
+import multiprocessing
 import os
 import shutil
 import time
@@ -153,6 +155,14 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
         if evaluate_fn is not None:
             evaluate_fn.close()
     return _write_summary(spec, cfg, dataset, extra, time.perf_counter() - start, folder)
+
+
+def _train_alone(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, threads: int) -> dict:
+    """``train_run`` in a worker process of ``_Collector.train_together`` with ``threads`` torch threads."""
+    import torch
+
+    torch.set_num_threads(threads)
+    return train_run(spec, dataset, plan, folder, progress=False)
 
 
 def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seconds: float, folder: str) -> dict:
@@ -324,29 +334,30 @@ class _Collector:
         return self.trained[spec.name]
 
     def train_together(self, specs: list[RunSpec]) -> list[dict]:
-        """The training summaries of ``specs`` (training seeds of one configuration, in order), those
-        that have neither a record nor a finished run folder trained together as one batched model
-        (``policies.methods.batched``: each seed as if alone, within float tolerance over a few
-        steps; on this 2-core CPU about as fast as the seeds one after the other, faster only when
-        other jobs share the cores: docs/mtgc_dt.md) when two or more are left and their method
-        can; then each recorded as ``train`` records it."""
-        from policies.methods.batched import METHOD_KINDS, train_seeds
-
-        left = [s for s in specs if s.name not in self.trained and not s.curve and s.method in METHOD_KINDS
+        """The training summaries of ``specs`` (in order): those with neither a record nor a finished
+        run folder trained side by side, each a lone run in a process of its own with an equal share
+        of the cores (``plan.train_processes`` at a time: 1.56x the throughput of one after the other
+        for the fixed MTGC-DT on 2 cores, where batching the seeds as one model gave 0.9-1.4x:
+        docs/mtgc_dt.md), then each recorded as ``train`` records it. HAC online runs alone (its
+        actors are processes already)."""
+        left = [s for s in specs if s.name not in self.trained and s.method != "hac_online"
                 and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
-        configs = [run_config(s, self.plan) for s in left]
-        if len(left) >= 2 and len({s.dataset for s in left}) == 1 and all(
-                replace(c, seed=0) == replace(configs[0], seed=0) for c in configs):
+        processes = min(self.plan.train_processes, len(left))
+        if processes >= 2:
             self.store.require_missing("train", left[0].name)
-            dataset = self.dataset_path(left[0].dataset)
-            for s in left:  # from scratch, like train's rerun
-                shutil.rmtree(self._folder(s.name), ignore_errors=True)
-            start = time.perf_counter()
-            extras = train_seeds(left[0].method, configs[0], [c.seed for c in configs],
-                                 [self._folder(s.name) for s in left], dataset, progress=self.progress)
-            share = (time.perf_counter() - start) / len(left)  # each seed's part of the batched run's wall time
-            for spec, cfg, extra in zip(left, configs, extras):
-                _write_summary(spec, cfg, dataset, {**extra, "trained_with_seeds": len(left)}, share, self._folder(spec.name))
+            datasets = {s.dataset: self.dataset_path(s.dataset) for s in left if s.dataset}
+            for s in left:
+                if self.store.rerunning(s.name):  # from scratch, like train's rerun
+                    shutil.rmtree(self._folder(s.name), ignore_errors=True)
+            threads = max(1, (os.cpu_count() or 1) // processes)
+            if self.progress:
+                print(f"[reproduce] training {len(left)} runs side by side, {processes} at a time, {threads} torch "
+                      f"thread{'s' if threads > 1 else ''} each: {', '.join(s.name for s in left)}", flush=True)
+            with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+                jobs = [pool.submit(_train_alone, s, datasets.get(s.dataset), self.plan, self._folder(s.name), threads)
+                        for s in left]
+                for job in jobs:
+                    job.result()  # a failed run raises here; the others' folders are kept for a resume
         return [self.train(spec) for spec in specs]
 
     def checkpoint(self, run: str) -> str:

@@ -91,6 +91,9 @@ class ResultsPlan:
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: Optional[int] = 2
     """Simulator processes, or Ray tasks in flight (None with Ray: every CPU of the cluster)."""
+    train_processes: int = 2
+    """Training runs side by side (``_Collector.train_together``), each with an equal share of the
+    cores' torch threads; 1: one after the other."""
     executor: str = "local"
     address: Optional[str] = None
     """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,

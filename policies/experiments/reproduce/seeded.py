@@ -144,8 +144,8 @@ def choose_candidate(collector, candidates):
     it on the tuning episodes in the symbolic backend; the higher success summed over the tasks
     wins, ties go to the earlier candidate."""
     scores = []
+    collector.train_together(list(candidates))
     for spec in candidates:
-        collector.train(spec)
         scores.append(sum(r["success_rate_mean"] for r in collector.evaluate(spec.name, TUNE_BACKEND, "seeded_tune")))
     return candidates[max(range(len(candidates)), key=lambda i: (scores[i], -i))]
 
@@ -257,7 +257,7 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     for c, chosen in chosen_candidates(seeded, plan.curve_contenders):
         with collector.unless_missing("learning curves", c.key):
             specs = [curve_spec(chosen, seed) for seed in range(plan.training_seeds)]
-            histories = [collector.train(spec)["history"] for spec in specs]
+            histories = [summary["history"] for summary in collector.train_together(specs)]
             out[c.key] = {"runs": [s.name for s in specs], "method": chosen.method, **summarize_curves(histories),
                           "late_rise": late_rise(histories)}
     return out
