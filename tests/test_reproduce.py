@@ -53,6 +53,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                                      "maniskill_seen_goals"]
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_failures30.h5").exists()
     assert r["pending"] == [] and r["cross_simulator"] == {}  # everything made; no robosuite here
+    assert r["estimate"]["groups"] == {} and r["estimate"]["seconds"] == 0  # nothing left to make
     # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
     # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
     seeded = r["seeded"]
@@ -239,6 +240,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert {"section": "main comparison", "item": "bc", "missing": missing} in partial["pending"]
     assert partial["seeded"]["summary"] == {} and partial["seeded"]["chosen"] == r["seeded"]["chosen"]  # tuning is kept
     assert f"| main comparison | bc | {missing} |" in out.read_text()
+    groups = partial["estimate"]["groups"]  # what is left: evaluations of 2 episodes each, priced at the recorded cost
+    assert not any(g.startswith("train") for g in groups) and groups["evaluate maniskill"]["units"] % 2 == 0
+    assert groups["evaluate maniskill"]["seconds"] > 0 and "### Compute still needed" in out.read_text()
     with pytest.raises(AssertionError, match="cached"):
         results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False, records=records)

@@ -4,6 +4,7 @@
     dthrl parity --task both --episodes 50 [--json]
     dthrl bench [--steps 500] [--json]
     dthrl collect --task stack --backend maniskill --episodes 1000 --expert-fraction 0.05 --workers 2 --out F.h5
+    dthrl collect --checkpoint CKPT [--temperature 1] --task stack --backend maniskill --episodes 100   (a policy's rollouts)
     dthrl convert dataset F.h5 G.hdf5 --out D.h5 | cross F.h5 --to robosuite --out G.hdf5 | merge A B --out C
     dthrl inspect FILE [--json]
     dthrl verify FILE [--use-env-states] [--json]
@@ -20,6 +21,7 @@
     dthrl expert|eval ... [--approach scripted|learned|P.pt] [--perception state|camera]
     dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN]   (alias: dthrl results)
     dthrl records [--json]                            (the committed record store: valid? what holds it?)
+    dthrl --import MODULE COMMAND ...                 (any command: a module that registers methods; also DTHRL_IMPORT)
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
 error and exit status 2.
@@ -41,6 +43,10 @@ def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParse
     """The whole command line; ``argv`` lets ``dthrl train --method NAME`` offer that method's settings."""
     parser = argparse.ArgumentParser(
         prog="dthrl", description="DT-HRL: hierarchical policies over action primitives in ManiSkill3 and robosuite.")
+    parser.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                        help="import MODULE first: a module that registers methods (docs/bring_your_own_policy.md); "
+                             "repeatable, before or after the command; also DTHRL_IMPORT=MOD1,MOD2 and the entry-point "
+                             "group dthrl.methods of installed packages")
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         if group is learn:
@@ -51,7 +57,16 @@ def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParse
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = export.legacy_argv(sys.argv[1:] if argv is None else list(argv))
+    from policies.methods.outside import import_modules, imports_in
+
+    try:  # before the parser: the modules decide which methods (and options) there are
+        argv, modules = imports_in(sys.argv[1:] if argv is None else list(argv))
+        if modules:
+            import_modules(modules)
+    except ValueError as exc:
+        print(f"dthrl: error: {exc}", file=sys.stderr)
+        return 2
+    argv = export.legacy_argv(argv)
     args = build_parser(argv).parse_args(argv)
     from policies.core.controller import BackendNotAvailableError
     from policies.core.executor import ExecutorNotAvailableError

@@ -15,9 +15,12 @@ from policies.cli.common import (
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
 
+MIX_DEFAULTS = {"expert_fraction": 0.05, "suboptimal_fraction": 0.25, "detour_prob": 0.3, "noise": 0.0}
+"""``dthrl collect``'s mix options and their defaults (the expert's collection; not with --checkpoint)."""
+
 
 def _cmd_collect(args: argparse.Namespace) -> int:
-    from demos.collect import CollectionSpec, collect
+    from demos.collect import CollectionSpec, collect, collect_policy
     from demos.summary import format_collect
 
     spec = CollectionSpec(
@@ -26,8 +29,18 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         control=args.control, failure_rate=args.failure_rate, num_cubes=args.num_cubes,
         initial_towers=args.initial_towers,
     )
-    report = collect(spec, out=args.out, workers=executor_from_args(args), resume=args.resume, overwrite=args.overwrite,
-                     progress=not args.no_progress)
+    options = dict(out=args.out, workers=executor_from_args(args), resume=args.resume, overwrite=args.overwrite,
+                   progress=not args.no_progress)
+    if args.checkpoint is None:
+        if args.temperature != 0:
+            raise ValueError("--temperature: with --checkpoint only (the expert's mix has its own options)")
+        report = collect(spec, **options)
+    else:
+        given = [k for k, v in MIX_DEFAULTS.items() if getattr(args, k) != v]
+        if given:
+            raise ValueError(f"--checkpoint records the policy's own episodes: "
+                             f"{', '.join('--' + k.replace('_', '-') for k in given)} do not apply")
+        report = collect_policy(args.checkpoint, spec, args.temperature, **options)
     print_report(report, format_collect(report), args.json)
     return 0
 
@@ -62,15 +75,24 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("collect", help="record mixed-quality demonstrations in the simulator's native HDF5 format")
+    p = sub.add_parser("collect", help="record mixed-quality demonstrations (or a checkpoint's rollouts: --checkpoint) "
+                                       "in the simulator's native HDF5 format")
     p.add_argument("--task", choices=["stack", "sort"], default="stack")
     p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--episodes", type=positive_int, default=100)
-    p.add_argument("--expert-fraction", type=fraction, default=0.05, help="share of optimal-plan episodes")
-    p.add_argument("--suboptimal-fraction", type=fraction, default=0.25,
+    p.add_argument("--checkpoint", default=None, metavar="CKPT",
+                   help="record this checkpoint's policy (any method, dthrl eval's) instead of the expert's mix: "
+                        "episodes labelled suboptimal; default out runs/demos/<task>_<backend>_<method>.h5|.hdf5")
+    p.add_argument("--temperature", type=float, default=0.0,
+                   help="with --checkpoint: 0 greedy (default); T > 0 sample from softmax(scores / T), reseeded per episode")
+    p.add_argument("--expert-fraction", type=fraction, default=MIX_DEFAULTS["expert_fraction"],
+                   help="share of optimal-plan episodes")
+    p.add_argument("--suboptimal-fraction", type=fraction, default=MIX_DEFAULTS["suboptimal_fraction"],
                    help="share of expert-with-detours episodes; the rest explore at random")
-    p.add_argument("--detour-prob", type=fraction, default=0.3, help="per-step detour probability of suboptimal episodes")
-    p.add_argument("--noise", type=fraction, default=0.0, help="probability that any chosen macro-action is replaced by a random one")
+    p.add_argument("--detour-prob", type=fraction, default=MIX_DEFAULTS["detour_prob"],
+                   help="per-step detour probability of suboptimal episodes")
+    p.add_argument("--noise", type=fraction, default=MIX_DEFAULTS["noise"],
+                   help="probability that any chosen macro-action is replaced by a random one")
     p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
     add_executor_arguments(p)
     add_control_argument(p)

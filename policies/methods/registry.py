@@ -12,6 +12,11 @@ a summary with at least ``steps``, ``final_loss``, ``seconds`` and ``history`` (
 points from ``evaluate_fn(network, progress) -> dict``). ``load_policy(checkpoint dict)`` returns
 the greedy :class:`~policies.models.policy.MacroPolicy`. ``dthrl train --method NAME``,
 ``dthrl eval`` and ``dthrl reproduce`` then work for it unchanged.
+
+A method of another package registers itself through the entry-point group ``dthrl.methods``,
+``DTHRL_IMPORT`` or ``dthrl --import MODULE`` (``policies.methods.outside``), read the first time
+the registry is asked for a method or the names; with a ``contender`` (:class:`ContenderSpec`) it
+is also a row of the main comparison (``dthrl compare --contenders NAME``).
 """
 
 from __future__ import annotations
@@ -20,6 +25,33 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable, Optional
 
 from policies.models.policy import MacroPolicy
+
+
+@dataclass(frozen=True)
+class ContenderSpec:
+    """A method's own row in the main comparison (``policies.experiments.reproduce.seeded.contenders``:
+    key the method's name, trained on the ManiSkill dataset, tuned like every row between its two
+    candidates, then trained with every training seed through the config's ``seed`` field)."""
+
+    label: str
+    """The row's name in the tables."""
+    information: str = "none"
+    """What it learns from beyond the data's states, actions, success and length (e.g. "none",
+    "oracle distance (planner)")."""
+    candidates: tuple = ((), ())
+    """The two tuning candidates, each ``(field, value)`` overrides (or a dict) over the config's
+    defaults, plain values only: the default first, the alternative second."""
+
+    def __post_init__(self):
+        try:
+            candidates = tuple(tuple((str(k), v) for k, v in (c.items() if isinstance(c, dict) else c))
+                               for c in self.candidates)
+        except (TypeError, ValueError):
+            candidates = None
+        if candidates is None or len(candidates) != 2:
+            raise ValueError("a contender has two tuning candidates, each a tuple of (field, value) pairs: "
+                             f"got {self.candidates!r}")
+        object.__setattr__(self, "candidates", candidates)
 
 
 @dataclass(frozen=True)
@@ -40,6 +72,19 @@ class Method:
     legacy: dict = field(default_factory=dict)
     """What a record written before a setting existed (a checkpoint, a run summary) was trained
     with, where that is not the setting's default now; a setting not named here: its default."""
+    contender: Optional[ContenderSpec] = None
+    """Its row in the main comparison, if it declares one (the built-in methods' rows are
+    ``seeded.contenders``' own)."""
+
+    def __post_init__(self):
+        if self.contender is None:
+            return
+        known = {f.name for f in fields(self.config_class)}
+        if "seed" not in known:
+            raise ValueError(f"{self.name}: a contender trains with several seeds: its config needs a seed field")
+        unknown = sorted({k for c in self.contender.candidates for k, _ in c} - known)
+        if unknown:
+            raise ValueError(f"{self.name}'s contender: its config has no setting {', '.join(unknown)}")
 
     def describe(self, config: dict) -> str:
         if self.describe_config is not None:
@@ -78,14 +123,29 @@ def unregister(name: str) -> None:
     _METHODS.pop(name, None)
 
 
+def _outside() -> None:
+    from policies.methods.outside import load_outside_methods
+
+    load_outside_methods()
+
+
 def get_method(name: str) -> Method:
+    _outside()
     if name not in _METHODS:
-        raise ValueError(f"unknown method {name!r}; registered: {', '.join(_METHODS)}")
+        raise ValueError(f"unknown method {name!r}; registered: {', '.join(_METHODS)} (a method of another "
+                         "package: install it, or name its module with --import MODULE or DTHRL_IMPORT)")
     return _METHODS[name]
 
 
 def method_names() -> list[str]:
+    _outside()
     return list(_METHODS)
+
+
+def registered_methods() -> list[Method]:
+    """Every registered method, in the order registered (the built-in ones first)."""
+    _outside()
+    return list(_METHODS.values())
 
 
 def config_dict(config) -> dict:

@@ -91,6 +91,11 @@ def _compute(results: dict) -> list[str]:
     if pending:
         sections = sorted({p["section"].split(":")[0] for p in pending})
         line += f" Not recorded yet: {len(pending)} rows or settings ({', '.join(sections)})."
+    estimate = results.get("estimate")
+    if estimate and estimate["groups"]:
+        line += (f" Estimated compute still needed at the recorded cost per kind of piece: {estimate['seconds'] / 3600:.1f} h"
+                 + (f" for the kinds priced so far ({len(estimate['unpriced'])} kinds have no record yet)."
+                    if estimate["unpriced"] else "."))
     return [line]
 
 

@@ -238,6 +238,11 @@ class _Collector:
     specs: dict = field(default_factory=dict)
     pending: list = field(default_factory=list)
     """What a store-only rebuild left out (``unless_missing``): {"section", "item", "missing"} each."""
+    dry: bool = False
+    """Plan only (``estimate_protocol``): each piece the store lacks is listed in ``planned`` and stood in
+    for by a placeholder (no success, no curve), nothing is made."""
+    planned: list = field(default_factory=list)
+    """The pieces a dry collector would make: {"kind", "name", "group", "units"} each (``cost_group``)."""
 
     @contextlib.contextmanager
     def unless_missing(self, section: str, item: str):
@@ -285,6 +290,10 @@ class _Collector:
         """What dataset ``name`` was made with and what it holds, from its record (made if missing)."""
         spec = self.data_specs[name]
         record = self.store.find("dataset", name, self.dataset_key(name))
+        if record is None and self.dry:  # collected in the simulator, both tasks (a subset: cut from its source)
+            units = 0 if spec.source else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
+            self.planned.append({"kind": "dataset", "name": name, "group": f"collect {spec.backend}", "units": units})
+            record = {"data": {"sha256": "", "episodes": 0, "macro_steps": 0, "expert_share": 0.0, "success_rate": 0.0}}
         if record is None:
             self.dataset_path(name)
             record = self.store.find("dataset", name, self.dataset_key(name))
@@ -321,6 +330,8 @@ class _Collector:
         if spec.name in self.trained:
             return self.trained[spec.name]
         key, record = self._train_key(spec), self._find_train(spec)
+        if record is None and self.dry:
+            record = self._placeholder_train(spec, key)
         if record is None:
             self.store.require_missing("train", spec.name)
             if self.store.rerunning(spec.name):  # from scratch: a finished run would be resumed at its end
@@ -333,6 +344,17 @@ class _Collector:
         self.trained[spec.name] = record["data"]["summary"]
         return self.trained[spec.name]
 
+    def _placeholder_train(self, spec: RunSpec, key: dict) -> dict:
+        """A dry collector's stand-in for the train record of ``spec`` (listed in ``planned``)."""
+        cfg = asdict(run_config(spec, self.plan))
+        self.planned.append({"kind": "train", "name": spec.name, "group": cost_group(spec.method, cfg, spec.train_backend),
+                             "units": work_units(spec.method, cfg)})
+        summary = {"name": spec.name, "method": spec.method, "variant": spec.variant, "config": cfg, "history": [],
+                   "steps": work_units(spec.method, cfg), "env_steps": cfg.get("env_steps", 0), "seconds": 0.0,
+                   "train_backend": spec.train_backend, "dataset_backend": spec.backend, "dataset": None,
+                   "control_steps": 0, "episodes": 0, "train_success_rate": 0.0}
+        return {"key": key, "key_sha256": PLANNED, "data": {"summary": summary, "checkpoint_sha256": None}}
+
     def train_together(self, specs: list[RunSpec]) -> list[dict]:
         """The training summaries of ``specs`` (in order): those with neither a record nor a finished
         run folder trained side by side, each a lone run in a process of its own with an equal share
@@ -343,7 +365,7 @@ class _Collector:
         left = [s for s in specs if s.name not in self.trained and s.method != "hac_online"
                 and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
         processes = min(self.plan.train_processes, len(left))
-        if processes >= 2:
+        if processes >= 2 and not self.dry:
             self.store.require_missing("train", left[0].name)
             datasets = {s.dataset: self.dataset_path(s.dataset) for s in left if s.dataset}
             for s in left:
@@ -358,6 +380,11 @@ class _Collector:
                         for s in left]
                 for job in jobs:
                     job.result()  # a failed run raises here; the others' folders are kept for a resume
+            for spec in left:  # what a run's wall time was shared with (the compute estimate divides by it)
+                path = os.path.join(self._folder(spec.name), "summary.json")
+                with open(path) as f:
+                    summary = json.load(f)
+                _write_json(path, {**summary, "side_by_side": processes})
         return [self.train(spec) for spec in specs]
 
     def checkpoint(self, run: str) -> str:
@@ -402,8 +429,12 @@ class _Collector:
         record = self.store.find("eval", name, key)
         if record is not None:
             return record
-        self.store.require_missing("eval", name)
         seeds, episodes, base_seed = self.plan.eval_size(setting, training_seed)
+        if self.dry:
+            self.planned.append({"kind": "eval", "name": name, "group": f"evaluate {backend}", "units": seeds * episodes})
+            return {"key": key, "data": {"episodes": _failed_episodes(seeds, episodes), "seconds": 0.0,
+                                         "checkpoint_sha256": None}}
+        self.store.require_missing("eval", name)
         goals, controller_kwargs = _eval_options(setting)
         checkpoint = self.checkpoint(run)
         start = time.perf_counter()
@@ -426,6 +457,9 @@ class _Collector:
                **EVAL_OPTIONS.get(setting, {})}
         name = f"planner__maniskill__{task}__{setting}"
         record = self.store.find("planner", name, key)
+        if record is None and self.dry:
+            self.planned.append({"kind": "planner", "name": name, "group": "evaluate maniskill", "units": count * episodes})
+            return {"success_rate": 0.0, "mean_macro_steps": None, "episodes": count * episodes}
         if record is None:
             self.store.require_missing("planner", name)
             goals, controller_kwargs = _eval_options(setting)
@@ -436,6 +470,34 @@ class _Collector:
                        for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
             record = self.store.write("planner", name, key, {"report": report.to_dict(), "episodes": columns})
         return record["data"]["report"]
+
+
+PLANNED = "planned"
+"""The key hash of a dry collector's placeholder train record."""
+
+
+def cost_group(method: str, config: dict, train_backend: str = "") -> str:
+    """Which kind of training run a config is, for the compute estimate: runs of one group cost about
+    the same per ``work_units`` (the object model's steps cost more; a learning curve adds its
+    simulator episodes; HAC online's macro steps cost what its simulator does)."""
+    if method == "hac_online":
+        return f"train hac_online in {train_backend or 'maniskill'}"
+    kind = "objects" if config.get("architecture") == "objects" else ""
+    curve = " with a learning curve" if config.get("eval_every") else ""
+    return f"train {method}{' ' + kind if kind else ''}{curve}"
+
+
+def work_units(method: str, config: dict) -> int:
+    """A training run's size: HAC online's environment macro steps, HAC offline's updates, else steps."""
+    return int(config.get("env_steps" if method == "hac_online" else "updates" if method == "hac_offline" else "steps", 0))
+
+
+def _failed_episodes(seeds: int, episodes: int) -> dict:
+    """A dry collector's stand-in for an evaluation's per-episode columns: every episode failed."""
+    n = seeds * episodes
+    return {"run": [k for k in range(seeds) for _ in range(episodes)], "seed": [0] * n, "success": [False] * n,
+            "macro_steps": [0] * n, "optimal_steps": [None] * n, "control_steps": [0] * n, "inapplicable_steps": [0] * n,
+            "failure": ["step_limit"] * n}
 
 
 def _dataset_contents(path: str, sha: str) -> dict:
@@ -497,11 +559,14 @@ def _records_used(c: _Collector) -> dict:
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
                  "retrained": sum(e.get("retrained", False) for e in c.evaluations)}
     for record in c.train_records.values():
+        if record["key_sha256"] == PLANNED:
+            continue
         p = record["provenance"]
         machine = f"{p['cores']} cores, {p['cpu']}"
         out["machines"][machine] = out["machines"].get(machine, 0) + 1
         out["commits"][p["commit"]] = out["commits"].get(p["commit"], 0) + 1
-        out["train_seconds"] += record["data"]["summary"].get("seconds", 0.0)
+        summary = record["data"]["summary"]
+        out["train_seconds"] += summary.get("seconds", 0.0) / summary.get("side_by_side", 1)  # its share of the cores
     out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
     return out
 
@@ -529,21 +594,11 @@ def run_reproduce(
     started = time.perf_counter()
     os.makedirs(runs_dir, exist_ok=True)
     c = _collector(plan, runs_dir, records, rerun, progress, store_only)
-
-    # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
-    seeded = run_seeded_comparison(c, plan, progress)
-    curves = run_seeded_curves(c, plan, seeded)
-    cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
-    # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
-    headroom = _run_headroom(c, plan, seeded)
-    generalization = _run_generalization(c, plan, seeded, robosuite)
-    run_hac_online(c, plan, seeded)  # last: hours in ManiSkill per seed
-
+    sections = _run_sections(c, plan, robosuite)
     bench_result = _cached_bench(c) if bench else None
-    names = ["maniskill"] + [h.data.name for h in headroom_settings(plan)] + [s.name for s in generalization_datasets(plan)]
-    results = {**_header(plan, c, names, started, "dthrl reproduce"), "model_bench": bench_result,
-               "seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
-               "generalization": generalization, "pending": c.pending}
+    results = {**_header(plan, c, _protocol_datasets(plan), started, "dthrl reproduce"), "model_bench": bench_result,
+               **sections, "pending": c.pending,
+               "estimate": estimate_protocol(plan, records, robosuite) if c.pending or not store_only else None}
     _write_json(os.path.join(runs_dir, "results.json"), results)
     figures_dir = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")
     figures = {
@@ -556,6 +611,70 @@ def run_reproduce(
     for path in quote_in:
         rewrite_quotes(path, result_blocks(results))
     return results
+
+
+def _run_sections(c: _Collector, plan: ResultsPlan, robosuite: bool) -> dict:
+    """Every section of the protocol with ``c``, in the order the package docstring gives."""
+    # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
+    seeded = run_seeded_comparison(c, plan, c.progress)
+    curves = run_seeded_curves(c, plan, seeded)
+    cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
+    # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
+    headroom = _run_headroom(c, plan, seeded)
+    generalization = _run_generalization(c, plan, seeded, robosuite)
+    run_hac_online(c, plan, seeded)  # last: an hour in ManiSkill per seed
+    return {"seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
+            "generalization": generalization}
+
+
+def _protocol_datasets(plan: ResultsPlan) -> list[str]:
+    return ["maniskill"] + [h.data.name for h in headroom_settings(plan)] + [s.name for s in generalization_datasets(plan)]
+
+
+def recorded_costs(store: RecordStore) -> dict[str, dict]:
+    """Per kind of piece (``cost_group``; evaluations: per backend): the seconds and work units its
+    records took (training: the run's own share of the cores, ``side_by_side``), and their ratio."""
+    totals: dict[str, list] = {}
+    for record in store.records("train"):
+        summary = record["data"]["summary"]
+        method, cfg = summary.get("method", "mtgc_dt"), summary["config"]
+        entry = totals.setdefault(cost_group(method, cfg, summary.get("train_backend", "")), [0.0, 0])
+        entry[0] += summary.get("seconds", 0.0) / summary.get("side_by_side", 1)
+        entry[1] += work_units(method, cfg)
+    for record in store.records("eval"):
+        entry = totals.setdefault(f"evaluate {record['key']['backend']}", [0.0, 0])
+        entry[0] += record["data"]["seconds"]
+        entry[1] += len(record["data"]["episodes"]["success"])
+    return {group: {"seconds": sec, "units": units, "seconds_per_unit": sec / units if units else None}
+            for group, (sec, units) in sorted(totals.items())}
+
+
+def estimate_protocol(plan: Optional[ResultsPlan] = None, records: str = DEFAULT_ROOT, robosuite: bool = True) -> dict:
+    """What the protocol still needs beyond the store ``records``: its control flow run with a dry
+    collector (each missing piece listed, nothing made), each piece priced at the recorded cost per
+    unit of its kind on the store's machines (a demonstration episode at an evaluation episode's
+    cost). Returns per kind its pieces, units and estimated seconds (None: no record of that kind
+    yet), the total of the priced ones and the kinds left unpriced."""
+    import tempfile
+
+    plan = plan or ResultsPlan()
+    with tempfile.TemporaryDirectory() as scratch:
+        c = _collector(plan, scratch, records, (), False)
+        c.dry = True
+        _run_sections(c, plan, robosuite)
+        _dataset_summaries(c, _protocol_datasets(plan))
+    costs = recorded_costs(c.store)
+    groups: dict[str, dict] = {}
+    for piece in c.planned:
+        g = groups.setdefault(piece["group"], {"pieces": 0, "units": 0})
+        g["pieces"] += 1
+        g["units"] += piece["units"]
+    for group, g in groups.items():
+        priced = costs.get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
+        g["seconds"] = None if priced is None else priced * g["units"]
+    return {"groups": groups, "seconds": sum(g["seconds"] or 0.0 for g in groups.values()),
+            "unpriced": sorted(group for group, g in groups.items() if g["seconds"] is None and g["units"]),
+            "recorded": costs}
 
 
 def run_cross_simulator(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:

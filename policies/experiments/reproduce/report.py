@@ -325,6 +325,27 @@ def records_section(results: dict) -> list[str]:
     if r["retrained"]:
         lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
                   "configuration, dataset spec and seed; bitwise the same weights only on the same machine)."]
+    return lines + estimate_lines(results.get("estimate"))
+
+
+def estimate_lines(estimate: Optional[dict]) -> list[str]:
+    """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
+    count, size and estimated hours at the recorded cost per unit."""
+    if not estimate or not estimate["groups"]:
+        return []
+    lines = ["", "### Compute still needed", "",
+             "Every piece the store lacks (the protocol's own control flow run without making anything), priced at "
+             "the cost per unit its kind took in the records (training: each run's share of the cores; a demonstration "
+             "episode at an evaluation episode's cost). Records made while other jobs shared the cores make these upper "
+             "bounds for a quiet machine; a kind with no record yet is not priced.", "",
+             "| kind of piece | pieces | units (steps, updates, macro steps or episodes) | recorded s per unit | "
+             "estimated hours |", "|---|---|---|---|---|"]
+    for group, g in sorted(estimate["groups"].items()):
+        cost = estimate["recorded"].get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
+        hours = "not priced yet" if g["seconds"] is None else f"{g['seconds'] / 3600:.1f}"
+        lines.append(f"| {group} | {g['pieces']} | {g['units']:,} | {'' if cost is None else f'{cost:.3f}'} | {hours} |")
+    lines += ["", f"Priced total: {estimate['seconds'] / 3600:.1f} h"
+                  + (f", plus {len(estimate['unpriced'])} kinds not priced yet." if estimate["unpriced"] else ".")]
     return lines
 
 

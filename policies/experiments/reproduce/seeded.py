@@ -66,8 +66,11 @@ rows without a distance are not given."""
 
 
 def contenders() -> list[Contender]:
-    """Every row of the main table, in order."""
-    return [
+    """Every row of the main table, in order; then one per registered method of another package
+    that declares its row (``Method.contender``: key its name, its two candidates on the ManiSkill data)."""
+    from policies.methods.registry import registered_methods
+
+    rows = [
         Contender("goal_pel", "MTGC-DT `goal_pel` (ours)", ORACLE, _runs("goal_pel", "mtgc_dt", alternative=PEL_ALTERNATIVE)),
         Contender("goal_pel_data", "MTGC-DT `goal_pel`, data distance", DATA,
                   _runs("goal_pel_data", "mtgc_dt", alternative=PEL_ALTERNATIVE, pel_distance="data")),
@@ -90,6 +93,11 @@ def contenders() -> list[Contender]:
         Contender("hac_offline_detour", "HAC offline, reward -detour", f"{ORACLE}; {SYMBOLIC_MODEL}",
                   _runs("hac_offline_detour", "hac_offline", alternative=(("lr", 3e-4),), reward="detour")),
     ]
+    taken = {c.key for c in rows}
+    return rows + [Contender(m.name, m.contender.label, m.contender.information,
+                             tuple(RunSpec(f"seeded_{m.name}_c{i}", "maniskill", m.name, overrides=over)
+                                   for i, over in enumerate(m.contender.candidates)))
+                   for m in registered_methods() if m.contender is not None and m.name not in taken]
 
 
 def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:

@@ -1,0 +1,300 @@
+"""Methods from outside the project (policies.methods.outside, docs/bring_your_own_policy.md): a
+package of its own, found through its ``dthrl.methods`` entry point (a ``*.dist-info`` folder on
+the path, as pip installs it), through ``--import MODULE`` or ``DTHRL_IMPORT``, trains, evaluates,
+is a contender of the main comparison and records demos, each through the ``dthrl`` command in a
+process of its own; a broken plugin warns and leaves the built-in methods working."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from policies.methods.outside import imports_in
+
+PLUGIN = '''
+"""A whole method from outside dthrl: the planner's next macro-action ("plan") or the first
+applicable one ("first"), as scores, so it samples at a temperature too."""
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from policies.core.state import decode_state
+from policies.core.tasks import TASKS
+from policies.methods.checkpoint import make_checkpoint, save_checkpoint
+from policies.methods.registry import ContenderSpec, Method, register, setting
+from policies.models.policy import GreedyStatePolicy
+
+TASK_BY_ID = {t.task_id: t for t in TASKS.values()}
+
+
+@dataclass
+class TinyConfig:
+    rule: str = setting("plan", "plan: the planner's next action; first: the first applicable one",
+                        choices=("plan", "first"))
+    seed: int = 0
+
+
+class RuleScores(torch.nn.Module):
+    def __init__(self, rule):
+        super().__init__()
+        self.rule = rule
+
+    def forward(self, states):
+        out = []
+        for state in states.numpy():
+            task = TASK_BY_ID[decode_state(state).task_id]
+            mask = task.action_mask(state)
+            scores = np.where(mask, 0.0, -1e9)
+            plan = task.optimal_plan(state) if self.rule == "plan" else None
+            scores[plan[0] if plan else np.flatnonzero(mask)[0]] = 5.0
+            out.append(scores)
+        return torch.as_tensor(np.array(out), dtype=torch.float32)
+
+
+def train(cfg, out, dataset=None, *, resume=False, progress=True, evaluate_fn=None, backend="maniskill"):
+    save_checkpoint(f"{out}/ckpt.pt", make_checkpoint("tinyplan", {"rule": cfg.rule, "seed": cfg.seed}, {}, None))
+    return {"steps": 0, "final_loss": 0.0, "seconds": 0.0, "history": []}
+
+
+def load_policy(ckpt):
+    return GreedyStatePolicy(RuleScores(ckpt["config"]["rule"]))
+
+
+register(Method("tinyplan", "Tiny planner", TinyConfig, train=train, load_policy=load_policy, needs_dataset=False,
+                contender=ContenderSpec("tiny planner (outside)", "oracle distance (planner)",
+                                        ((), (("rule", "first"),)))))
+'''
+
+SHADOW = '''
+"""A plugin that tries to replace the built-in bc."""
+from policies.methods import get_method, register
+from policies.methods.registry import Method
+
+bc = get_method("bc")
+register(Method("bc", "not BC", bc.config_class, train=bc.train, load_policy=bc.load_policy))
+'''
+
+
+def _distribution(site, name: str, entry_points: dict) -> None:
+    """What pip leaves in site-packages for an installed distribution: its dist-info folder."""
+    info = site / f"{name}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    lines = "".join(f"{k} = {v}\n" for k, v in entry_points.items())
+    (info / "entry_points.txt").write_text(f"[dthrl.methods]\n{lines}")
+
+
+@pytest.fixture
+def plugin_module(tmp_path):
+    """A folder holding the plugin's module only (no distribution: --import / DTHRL_IMPORT)."""
+    folder = tmp_path / "modules"
+    folder.mkdir()
+    (folder / "tinyplan_method.py").write_text(PLUGIN)
+    return folder
+
+
+@pytest.fixture
+def installed_plugin(tmp_path):
+    """A site folder with the plugin's module and its distribution's dthrl.methods entry point."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "tinyplan_method.py").write_text(PLUGIN)
+    _distribution(site, "tinyplan_dthrl", {"tinyplan": "tinyplan_method"})
+    return site
+
+
+def _dthrl() -> list[str]:
+    script = os.path.join(os.path.dirname(sys.executable), "dthrl")
+    return [script] if os.path.exists(script) else [sys.executable, "-c", "import sys; from policies.cli import main; "
+                                                                       "sys.exit(main())"]
+
+
+def run(args, path=None, cwd=None, python=False, env=None) -> subprocess.CompletedProcess:
+    """``dthrl ARGS`` (``python``: ``python -c ARGS[0]``) in a fresh process with ``path`` on its
+    PYTHONPATH and no DTHRL_IMPORT but ``env``'s."""
+    environ = {k: v for k, v in os.environ.items() if k not in ("DTHRL_IMPORT", "PYTHONPATH")}
+    environ.update(OMP_NUM_THREADS="1", **(env or {}))
+    if path is not None:
+        environ["PYTHONPATH"] = str(path)
+    command = [sys.executable, "-c", args[0]] if python else _dthrl() + [str(a) for a in args]
+    return subprocess.run(command, capture_output=True, text=True, env=environ, cwd=cwd, timeout=300)
+
+
+def ok(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
+def eval_args(checkpoint, *extra):
+    return ["eval", "--checkpoint", checkpoint, "--backend", "symbolic", "--task", "stack", "--episodes", "2",
+            "--seeds", "1", "--json", "--no-progress", *extra]
+
+
+# -------------------------------------------------------------------------------------------------
+
+
+def test_import_options_are_read_out_of_the_command_line_anywhere():
+    assert imports_in(["--import", "a", "train", "--method", "m", "--import=b,c", "--out", "x"]) == (
+        ["train", "--method", "m", "--out", "x"], ["a", "b", "c"])
+    assert imports_in(["eval", "--json"]) == (["eval", "--json"], [])
+    for bad in (["--import"], ["--import", "--json"], ["--import="]):
+        with pytest.raises(ValueError, match="--import needs a MODULE"):
+            imports_in(bad)
+
+
+def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugin, tmp_path):
+    run_dir = tmp_path / "run"
+    summary = json.loads(ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--json", "--no-progress"],
+                                installed_plugin)))
+    assert summary["steps"] == 0 and (run_dir / "ckpt.pt").exists()
+    assert "--rule {plan,first}" in ok(run(["train", "--method", "tinyplan", "--help"], installed_plugin))
+    # the planner's next action: every episode succeeds in the fewest macro steps
+    report = json.loads(ok(run(eval_args(run_dir / "ckpt.pt"), installed_plugin)))
+    assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
+    # the first applicable action instead (the config reaches the policy): it never stacks
+    first = tmp_path / "first"
+    ok(run(["train", "--method", "tinyplan", "--rule", "first", "--out", first, "--no-progress"], installed_plugin))
+    assert json.loads(ok(run(eval_args(first / "ckpt.pt"), installed_plugin)))["success_rate_mean"] == 0.0
+
+    assert "tinyplan" in ok(run(["compare", "--help"], installed_plugin)).replace("\n", "").replace(" ", "")
+    check = textwrap.dedent("""
+        import json
+        from policies.experiments.reproduce import ResultsPlan, run_config
+        from policies.experiments.reproduce.seeded import chosen_contenders, contenders, seeded_spec
+        rows = contenders()
+        out = {"keys": [c.key for c in rows]}
+        if "tinyplan" in out["keys"]:
+            (row,) = chosen_contenders(["tinyplan"])
+            out["row"] = [row.label, row.information, [s.name for s in row.candidates]]
+            out["configs"] = [vars(run_config(s, ResultsPlan())) for s in row.candidates]
+            out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
+        print(json.dumps(out))
+    """)
+    inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), json.loads(ok(run([check], python=True)))
+    assert "tinyplan" not in alone["keys"] and inside["keys"] == alone["keys"] + ["tinyplan"]  # built-ins as they were
+    assert inside["row"] == ["tiny planner (outside)", "oracle distance (planner)",
+                             ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
+    assert inside["configs"] == [{"rule": "plan", "seed": 0}, {"rule": "first", "seed": 0}]
+    assert inside["seed2"] == {"rule": "first", "seed": 2}
+
+
+def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path):
+    args = ["train", "--method", "tinyplan", "--no-progress", "--out"]
+    missing = run(args + [tmp_path / "r0"], plugin_module)
+    assert missing.returncode == 2 and "invalid choice: 'tinyplan'" in missing.stderr
+    ok(run(["--import", "tinyplan_method"] + args + [tmp_path / "r1"], plugin_module))  # before the command
+    ok(run(args + [tmp_path / "r2", "--import", "tinyplan_method"], cwd=plugin_module))  # after it; a file here
+    checkpoint = tmp_path / "r1" / "ckpt.pt"
+    unknown = run(eval_args(checkpoint), plugin_module)
+    assert unknown.returncode == 2 and "unknown method 'tinyplan'" in unknown.stderr
+    report = json.loads(ok(run(eval_args(checkpoint), plugin_module, env={"DTHRL_IMPORT": "json, tinyplan_method"})))
+    assert report["success_rate_mean"] == 1.0
+    # worker processes import it too (dthrl eval's pool: --import reaches them through DTHRL_IMPORT)
+    report = json.loads(ok(run(["--import", "tinyplan_method"] + eval_args(checkpoint, "--workers", "2"),
+                               plugin_module)))
+    assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
+    failed = run(["--import", "no_such_module_for_dthrl"] + eval_args(checkpoint), plugin_module)
+    assert failed.returncode == 2
+    assert failed.stderr.strip() == ("dthrl: error: --import no_such_module_for_dthrl failed to load "
+                                     "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl'); "
+                                     "its methods are not available")
+
+
+def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path, tiny_macro_dataset):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "shadow_bc.py").write_text(SHADOW)
+    (site / "tinyplan_method.py").write_text(PLUGIN)
+    _distribution(site, "broken_dthrl", {"broken": "no_such_module_for_dthrl", "shadow": "shadow_bc"})
+    _distribution(site, "tinyplan_dthrl", {"tinyplan": "tinyplan_method"})
+    listing = run(["from policies.methods import get_method, method_names; "
+                   "print(method_names(), get_method('bc').label, method_names() == method_names())"], site, python=True)
+    out, warnings = ok(listing), listing.stderr.strip().splitlines()
+    assert out.strip() == "['mtgc_dt', 'bc', 'hac_offline', 'hac_online', 'tinyplan'] BC True"
+    assert len(warnings) == 2, warnings  # once each, though the registry was asked three times
+    assert warnings[0].startswith("dthrl: warning: method plugin broken = no_such_module_for_dthrl "
+                                  "(entry point dthrl.methods of broken_dthrl) failed to load "
+                                  "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl')")
+    assert warnings[1].startswith("dthrl: warning: method plugin shadow = shadow_bc") and "bc, taken already" in warnings[1]
+    trained = run(["train", "--method", "bc", "--dataset", tiny_macro_dataset, "--out", tmp_path / "bc", "--steps", "2",
+                   "--json", "--no-progress"], site)
+    assert json.loads(ok(trained))["steps"] == 2 and "failed to load" in trained.stderr
+
+
+@pytest.mark.sim
+def test_collect_checkpoint_records_a_policy_as_native_demos(installed_plugin, tmp_path):
+    run_dir, policy_file, expert_file = tmp_path / "run", tmp_path / "policy.h5", tmp_path / "expert.h5"
+    ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--no-progress"], installed_plugin))
+    checkpoint = run_dir / "ckpt.pt"
+    common = ["collect", "--task", "stack", "--backend", "maniskill", "--episodes", "1", "--seed", "3", "--no-progress"]
+    for bad, message in ((["--expert-fraction", "1"], "--expert-fraction do not apply"),
+                         (["--temperature", "-1"], "temperature must be >= 0")):
+        refused = run(common + ["--checkpoint", checkpoint, "--out", tmp_path / "bad.h5"] + bad, installed_plugin)
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+    report = json.loads(ok(run(common + ["--checkpoint", checkpoint, "--out", policy_file, "--json"], installed_plugin)))
+    assert report["episodes"] == 1 and report["qualities"] == {"suboptimal": 1}
+    ok(run(common + ["--expert-fraction", "1", "--suboptimal-fraction", "0", "--out", expert_file], installed_plugin))
+    dataset = tmp_path / "d.h5"
+    ok(run(["convert", "dataset", policy_file, "--out", dataset], installed_plugin))
+    read = textwrap.dedent(f"""
+        import json, h5py
+        from demos.native import open_demo
+        from policies.data.dataset import load_dataset
+        (ep,) = load_dataset({str(dataset)!r}).episodes()
+        (expert,) = open_demo({str(expert_file)!r}).episodes()
+        with h5py.File({str(policy_file)!r}) as f:
+            collection = json.loads(f.attrs["collection"]) if "collection" in f.attrs else None
+        print(json.dumps({{"actions": ep.actions.tolist(), "expert": expert.actions.tolist(), "success": ep.success,
+                          "quality": ep.quality, "seed": ep.seed, "collection": collection}}))
+    """)
+    got = json.loads(ok(run([read], installed_plugin, python=True)))
+    # the plugin's planner acted (the expert's own plan, macro-action for macro-action) in ManiSkill
+    assert got["success"] and got["quality"] == "suboptimal" and got["seed"] == 3
+    assert got["actions"] == got["expert"] and len(got["actions"]) == 4
+
+
+def _data_dir_without_simulator(folder, dataset: str) -> str:
+    """A data folder compare takes as made: demo files that record what compare would collect
+    (nothing else in them: the outside method never reads them), older than the training dataset
+    (``dataset``, copied in), so nothing is collected or converted."""
+    import shutil
+    from dataclasses import asdict
+
+    import h5py
+
+    from policies.experiments.reproduce import DataSpec, ResultsPlan
+    from policies.experiments.reproduce.pipeline import _collection
+    from policies.experiments.reproduce.plan import demo_path
+
+    spec = DataSpec("maniskill", "maniskill")
+    for task in ("stack", "sort"):
+        path = demo_path(spec, task, str(folder))
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with h5py.File(path, "w") as f:
+            f.attrs["dthrl"] = json.dumps(asdict(_collection(spec, task, ResultsPlan())))
+        os.utime(path, (0, 0))
+    os.makedirs(folder / "datasets")
+    shutil.copy(dataset, folder / "datasets" / "maniskill.h5")
+    return str(folder)
+
+
+@pytest.mark.sim
+def test_dthrl_compare_tunes_trains_and_evaluates_an_outside_contender(installed_plugin, tmp_path, tiny_macro_dataset):
+    data = _data_dir_without_simulator(tmp_path / "data", tiny_macro_dataset)
+    runs = tmp_path / "runs"
+    ok(run(["compare", "--contenders", "tinyplan", "--training-seeds", "2", "--seeded-eval-seeds", "1",
+            "--seeded-eval-episodes", "1", "--data-dir", data, "--runs", runs, "--records", tmp_path / "records",
+            "--workers", "1", "--no-progress"], installed_plugin))
+    seeded = json.loads((runs / "COMPARISON.json").read_text())["seeded"]
+    # tuned between its two candidates (the planner's rule wins), trained with two seeds in
+    # processes of their own (which found the plugin themselves), evaluated in ManiSkill
+    assert seeded["tuning"]["tinyplan"] == {"candidates": ["seeded_tinyplan_c0", "seeded_tinyplan_c1"],
+                                            "chosen": "seeded_tinyplan_c0"}
+    assert seeded["runs"]["tinyplan"] == ["seeded_tinyplan_c0", "seeded_tinyplan_c0_s1"]
+    assert seeded["labels"]["tinyplan"] == "tiny planner (outside)"
+    assert seeded["summary"]["tinyplan"]["both"]["per_seed_success"] == [1.0, 1.0]
+    assert "tiny planner (outside)" in (runs / "COMPARISON.md").read_text()
