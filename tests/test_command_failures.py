@@ -81,3 +81,20 @@ def test_only_the_empty_folders_the_command_made_are_removed(tmp_path):
     with no_empty_folder_left_on_failure(str(runs / "c")):
         (runs / "c").mkdir()
     assert (runs / "c").is_dir()  # success keeps its folder, empty or not
+
+
+def test_a_fixed_size_checkpoint_at_another_size_is_refused_before_any_simulator(monkeypatch, capsys):
+    import gymnasium
+
+    from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT
+
+    def no_simulator(*args, **kwargs):
+        raise AssertionError("a simulator was started")
+
+    monkeypatch.setattr(gymnasium, "make", no_simulator)
+    for workers in ("1", "2"):  # in this process, and before any worker starts
+        assert main(["eval", "--checkpoint", SHIPPED_CHECKPOINT, "--task", "stack", "--backend", "symbolic",
+                     "--num-cubes", "6", "--episodes", "1", "--seeds", "1", "--workers", workers, "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "mtgc_dt_goal_pel.pt is a fixed-size model: it reads scenes of 3 cubes, not 6" in err
+        assert "--architecture objects" in err

@@ -14,9 +14,10 @@ import numpy as np
 import torch
 
 from policies.core.executor import Workers, executor_of
+from policies.core.geometry import NUM_CUBES
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
-from policies.models.policy import MacroPolicy, greedy_policy, with_temperature
+from policies.models.policy import MacroPolicy, greedy_policy, readable_cubes, with_temperature
 
 
 def episode_seeds(task: str, seeds: int, episodes: int, base_seed: int, goals: Optional[str] = None) -> list[list[int]]:
@@ -86,6 +87,7 @@ def evaluate_policy(
 
     from policies.core.tasks import get_task
 
+    check_readable(policy, (controller_kwargs or {}).get("num_cubes", NUM_CUBES))
     own_env = env is None
     if own_env:
         env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **(controller_kwargs or {}))
@@ -134,6 +136,18 @@ class learning_curve_evaluator:
     def close(self) -> None:
         for env in self.envs.values():
             env.close()
+
+
+def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") -> None:
+    """ValueError (one line) when ``policy`` cannot read scenes of ``num_cubes`` cubes (a fixed-size
+    model elsewhere than at its size), before any simulator starts: its scores over an unreadable
+    state would be evaluated as if they meant something."""
+    readable = readable_cubes(policy)
+    if readable is not None and readable != num_cubes:
+        what = f"{checkpoint} is a fixed-size model" if checkpoint else "this policy is fixed-size"
+        raise ValueError(f"{what}: it reads scenes of {readable} cubes, not {num_cubes}; for other sizes use an "
+                         "object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, "
+                         "docs/mtgc_dt.md)")
 
 
 def load_macro_policy(checkpoint: str, temperature: float = 0.0) -> MacroPolicy:
@@ -189,10 +203,11 @@ def evaluate_checkpoint(
     from tqdm import tqdm
 
     executor = executor_of(workers)
+    policy = load_macro_policy(checkpoint, temperature)
+    check_readable(policy, controller_kwargs.get("num_cubes", NUM_CUBES), checkpoint)  # here, not in every worker
     if executor.in_process:
-        return evaluate_policy(load_macro_policy(checkpoint, temperature), task, backend, episodes, seeds, base_seed,
-                               progress, controller_kwargs=controller_kwargs, goals=goals)
-    load_macro_policy(checkpoint, temperature)  # fail here, with a clear message, not in every worker
+        return evaluate_policy(policy, task, backend, episodes, seeds, base_seed, progress,
+                               controller_kwargs=controller_kwargs, goals=goals)
     jobs = [(k, seed) for k, run in enumerate(episode_seeds(task, seeds, episodes, base_seed, goals)) for seed in run]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()

@@ -11,11 +11,12 @@ is reseeded per episode (``seed_episode``), so a sampled evaluation is a functio
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Optional, Protocol
 
 import numpy as np
 import torch
 
+from policies.core.geometry import NUM_CUBES
 from policies.core.macro_actions import padded_table
 from policies.core.objects import from_vector, split_objects
 from policies.core.state import STATE_DIM
@@ -26,6 +27,13 @@ from policies.models.object_dt import ObjectDT
 class MacroPolicy(Protocol):
     def reset(self) -> None: ...
     def act(self, state: np.ndarray) -> int: ...
+
+
+def readable_cubes(policy) -> Optional[int]:
+    """How many cubes a scene must hold for ``policy`` to read it: a fixed-size policy's (its
+    ``readable_cubes`` attribute; the (STATE_DIM,) layout holds ``NUM_CUBES``), None for one that
+    reads any number (the object-centric MTGC-DT, a policy that does not say)."""
+    return getattr(policy, "readable_cubes", None)
 
 
 class _Selection:
@@ -47,6 +55,8 @@ class _Selection:
 
 class DTPolicy(_Selection):
     """MTGC-DT policy over the episode so far (the whole macro-level history is context)."""
+
+    readable_cubes = NUM_CUBES  # the fixed (STATE_DIM,) layout
 
     def __init__(self, model: MTGCDT, target_return: float = 1.0, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
@@ -124,6 +134,8 @@ class ObjectDTPolicy(_Selection):
 class GreedyStatePolicy(_Selection):
     """Memoryless policy over a network from (B, STATE_DIM) states to (B, A) scores (BC logits,
     HAC Q-values): ``act(state)`` = the highest-scoring macro-action (greedy at temperature 0)."""
+
+    readable_cubes = NUM_CUBES  # the fixed (STATE_DIM,) layout
 
     def __init__(self, net: torch.nn.Module, temperature: float = 0.0):
         self.net = net.eval()
