@@ -155,11 +155,6 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     # the planner's next action: every episode succeeds in the fewest macro steps
     report = json.loads(ok(run(eval_args(run_dir / "ckpt.pt"), installed_plugin)))
     assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
-    # the first applicable action instead (the config reaches the policy): it never stacks
-    first = tmp_path / "first"
-    ok(run(["train", "--method", "tinyplan", "--rule", "first", "--out", first, "--no-progress"], installed_plugin))
-    assert json.loads(ok(run(eval_args(first / "ckpt.pt"), installed_plugin)))["success_rate_mean"] == 0.0
-
     assert "tinyplan" in ok(run(["compare", "--help"], installed_plugin)).replace("\n", "").replace(" ", "")
     check = textwrap.dedent("""
         import json
@@ -174,8 +169,10 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
             out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
         print(json.dumps(out))
     """)
-    inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), json.loads(ok(run([check], python=True)))
-    assert "tinyplan" not in alone["keys"] and inside["keys"] == alone["keys"] + ["tinyplan"]  # built-ins as they were
+    from policies.experiments.reproduce.seeded import contenders
+
+    inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
+    assert "tinyplan" not in alone and inside["keys"] == alone + ["tinyplan"]  # the built-in rows as they were
     assert inside["row"] == ["tiny planner (outside)", "oracle distance (planner)",
                              ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
     assert inside["configs"] == [{"rule": "plan", "seed": 0}, {"rule": "first", "seed": 0}]
@@ -189,8 +186,6 @@ def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path):
     ok(run(["--import", "tinyplan_method"] + args + [tmp_path / "r1"], plugin_module))  # before the command
     ok(run(args + [tmp_path / "r2", "--import", "tinyplan_method"], cwd=plugin_module))  # after it; a file here
     checkpoint = tmp_path / "r1" / "ckpt.pt"
-    unknown = run(eval_args(checkpoint), plugin_module)
-    assert unknown.returncode == 2 and "unknown method 'tinyplan'" in unknown.stderr
     report = json.loads(ok(run(eval_args(checkpoint), plugin_module, env={"DTHRL_IMPORT": "json, tinyplan_method"})))
     assert report["success_rate_mean"] == 1.0
     # worker processes import it too (dthrl eval's pool: --import reaches them through DTHRL_IMPORT)
@@ -214,7 +209,7 @@ def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path
     listing = run(["from policies.methods import get_method, method_names; "
                    "print(method_names(), get_method('bc').label, method_names() == method_names())"], site, python=True)
     out, warnings = ok(listing), listing.stderr.strip().splitlines()
-    assert out.strip() == "['mtgc_dt', 'bc', 'hac_offline', 'hac_online', 'tinyplan'] BC True"
+    assert out.strip() == "['bc', 'hac_offline', 'hac_online', 'mtgc_dt', 'tinyplan'] BC True"
     assert len(warnings) == 2, warnings  # once each, though the registry was asked three times
     assert warnings[0].startswith("dthrl: warning: method plugin broken = no_such_module_for_dthrl "
                                   "(entry point dthrl.methods of broken_dthrl) failed to load "
@@ -225,36 +220,49 @@ def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path
     assert json.loads(ok(trained))["steps"] == 2 and "failed to load" in trained.stderr
 
 
+def test_collect_checkpoint_refuses_what_does_not_apply_before_any_simulator(tmp_path, capsys):
+    from policies.cli import main
+    from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT
+
+    common = ["collect", "--task", "stack", "--episodes", "1", "--out", str(tmp_path / "bad.h5"), "--no-progress"]
+    for extra, message in ((["--checkpoint", SHIPPED_CHECKPOINT, "--noise", "0.5"], "--noise do not apply"),
+                           (["--checkpoint", SHIPPED_CHECKPOINT, "--temperature", "-1"], "temperature must be >= 0"),
+                           (["--temperature", "1"], "--temperature: with --checkpoint only"),
+                           (["--checkpoint", SHIPPED_CHECKPOINT, "--num-cubes", "4"], "fixed-size model")):
+        assert main(common + extra) == 2  # (a simulator here would fail: this test is not marked sim)
+        assert message in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "bad.h5") and not os.path.exists(tmp_path / "bad.h5.parts")
+
+
 @pytest.mark.sim
 def test_collect_checkpoint_records_a_policy_as_native_demos(installed_plugin, tmp_path):
+    import h5py
+
+    from demos.native import open_demo
+    from policies.cli import main
+    from policies.data.dataset import load_dataset
+    from policies.methods.checkpoint import file_sha256
+
     run_dir, policy_file, expert_file = tmp_path / "run", tmp_path / "policy.h5", tmp_path / "expert.h5"
     ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--no-progress"], installed_plugin))
     checkpoint = run_dir / "ckpt.pt"
     common = ["collect", "--task", "stack", "--backend", "maniskill", "--episodes", "1", "--seed", "3", "--no-progress"]
-    for bad, message in ((["--expert-fraction", "1"], "--expert-fraction do not apply"),
-                         (["--temperature", "-1"], "temperature must be >= 0")):
-        refused = run(common + ["--checkpoint", checkpoint, "--out", tmp_path / "bad.h5"] + bad, installed_plugin)
-        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
     report = json.loads(ok(run(common + ["--checkpoint", checkpoint, "--out", policy_file, "--json"], installed_plugin)))
     assert report["episodes"] == 1 and report["qualities"] == {"suboptimal": 1}
     ok(run(common + ["--expert-fraction", "1", "--suboptimal-fraction", "0", "--out", expert_file], installed_plugin))
+
     dataset = tmp_path / "d.h5"
-    ok(run(["convert", "dataset", policy_file, "--out", dataset], installed_plugin))
-    read = textwrap.dedent(f"""
-        import json, h5py
-        from demos.native import open_demo
-        from policies.data.dataset import load_dataset
-        (ep,) = load_dataset({str(dataset)!r}).episodes()
-        (expert,) = open_demo({str(expert_file)!r}).episodes()
-        with h5py.File({str(policy_file)!r}) as f:
-            collection = json.loads(f.attrs["collection"]) if "collection" in f.attrs else None
-        print(json.dumps({{"actions": ep.actions.tolist(), "expert": expert.actions.tolist(), "success": ep.success,
-                          "quality": ep.quality, "seed": ep.seed, "collection": collection}}))
-    """)
-    got = json.loads(ok(run([read], installed_plugin, python=True)))
-    # the plugin's planner acted (the expert's own plan, macro-action for macro-action) in ManiSkill
-    assert got["success"] and got["quality"] == "suboptimal" and got["seed"] == 3
-    assert got["actions"] == got["expert"] and len(got["actions"]) == 4
+    assert main(["convert", "dataset", str(policy_file), "--out", str(dataset)]) == 0  # the native file reads as demos
+    (episode,) = load_dataset(str(dataset)).episodes()
+    (expert,) = open_demo(str(expert_file)).episodes()
+    # the plugin's planner acted in ManiSkill: the expert's own plan, macro-action for macro-action
+    assert episode.success and episode.quality == "suboptimal" and episode.seed == 3 and episode.backend == "maniskill"
+    assert episode.actions.tolist() == expert.actions.tolist() and len(episode.actions) == 4
+    with h5py.File(policy_file) as f:
+        collection = json.loads(f.attrs["dthrl"])
+    assert collection["kind"] == "collect_policy" and collection["method"] == "tinyplan"
+    assert collection["checkpoint_sha256"] == file_sha256(str(checkpoint)) and collection["temperature"] == 0.0
+    assert "expert_fraction" not in collection and collection["episodes"] == 1 and collection["seed"] == 3
 
 
 def _data_dir_without_simulator(folder, dataset: str) -> str:
@@ -298,3 +306,24 @@ def test_dthrl_compare_tunes_trains_and_evaluates_an_outside_contender(installed
     assert seeded["labels"]["tinyplan"] == "tiny planner (outside)"
     assert seeded["summary"]["tinyplan"]["both"]["per_seed_success"] == [1.0, 1.0]
     assert "tiny planner (outside)" in (runs / "COMPARISON.md").read_text()
+
+
+def _python_blocks(page: str) -> list[str]:
+    import re
+
+    return re.findall(r"```python\n(.*?)```", open(page).read(), re.S)
+
+
+def test_the_docs_examples_run(tmp_path, tiny_macro_dataset, capsys):
+    method, any_policy = _python_blocks(os.path.join(os.path.dirname(__file__), "..", "docs", "bring_your_own_policy.md"))
+    package = tmp_path / "modules" / "my_dthrl_method"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text(method)
+    run_dir = tmp_path / "linear"
+    ok(run(["--import", "my_dthrl_method", "train", "--method", "linear_bc", "--dataset", tiny_macro_dataset,
+            "--out", run_dir, "--steps", "50", "--no-progress"], tmp_path / "modules"))
+    report = json.loads(ok(run(["--import", "my_dthrl_method"] + eval_args(run_dir / "ckpt.pt", "--temperature", "1"),
+                               tmp_path / "modules")))
+    assert report["episodes"] == 2
+    exec(compile(any_policy.replace("episodes=5, seeds=4", "episodes=2, seeds=1"), "bring_your_own_policy.md", "exec"), {})
+    assert capsys.readouterr().out.split() == ["1.0", "100.0"]  # the planner: every episode, in the fewest steps

@@ -23,6 +23,12 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     from demos.collect import CollectionSpec, collect, collect_policy
     from demos.summary import format_collect
 
+    given = [k for k, v in MIX_DEFAULTS.items() if getattr(args, k) != v]
+    if args.checkpoint is not None and given:
+        raise ValueError(f"--checkpoint records the policy's own episodes: "
+                         f"{', '.join('--' + k.replace('_', '-') for k in given)} do not apply")
+    if args.checkpoint is None and args.temperature != 0:
+        raise ValueError("--temperature: with --checkpoint only (the expert's mix has its own options)")
     spec = CollectionSpec(
         task=args.task, backend=args.backend, episodes=args.episodes, expert_fraction=args.expert_fraction,
         suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
@@ -32,14 +38,8 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     options = dict(out=args.out, workers=executor_from_args(args), resume=args.resume, overwrite=args.overwrite,
                    progress=not args.no_progress)
     if args.checkpoint is None:
-        if args.temperature != 0:
-            raise ValueError("--temperature: with --checkpoint only (the expert's mix has its own options)")
         report = collect(spec, **options)
     else:
-        given = [k for k, v in MIX_DEFAULTS.items() if getattr(args, k) != v]
-        if given:
-            raise ValueError(f"--checkpoint records the policy's own episodes: "
-                             f"{', '.join('--' + k.replace('_', '-') for k in given)} do not apply")
         report = collect_policy(args.checkpoint, spec, args.temperature, **options)
     print_report(report, format_collect(report), args.json)
     return 0
