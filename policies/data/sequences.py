@@ -104,6 +104,11 @@ def hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
 
 PEL_DISTANCES = ("oracle", "data")
 """Where the detour's distance comes from: the planner (``oracle``) or the dataset alone (``data``)."""
+PEL_FAILURES = ("charge", "free")
+"""What a step whose primitive failed (the data's ``primitive_success``: a missed grasp, a cube put
+down on the table) is charged: its realised detour like any step (``charge``, the paper's PEL), or
+nothing (``free``): the macro-action was chosen before the primitive's luck, so its detour says
+nothing about the choice."""
 
 
 def _task_and_goal(state: np.ndarray) -> tuple[str, tuple[int, ...]]:
@@ -191,18 +196,30 @@ def step_distances(kind: str, episodes) -> "PlanLengths | DataDistances":
     raise ValueError(f"unknown PEL distance {kind!r}; choose from {PEL_DISTANCES}")
 
 
-def detours(states: np.ndarray, plan_lengths) -> np.ndarray:
+def detours(states: np.ndarray, plan_lengths, failed: Optional[np.ndarray] = None) -> np.ndarray:
     """(M,) detour of each step of an episode with (M+1,) ``states``; ``plan_lengths`` is a
-    distance (:class:`PlanLengths` or :class:`DataDistances`: state -> macro steps to its goal)."""
+    distance (:class:`PlanLengths` or :class:`DataDistances`: state -> macro steps to its goal);
+    ``failed``: (M,) bool, steps charged nothing (``PEL_FAILURES`` ``free``)."""
     d = np.array([plan_lengths(s) for s in states], dtype=np.float32)
-    return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
+    out = np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
+    if failed is not None:
+        out[np.asarray(failed, bool)] = 0.0
+    return out
+
+
+def failed_steps(ep: MacroEpisode, failures: str) -> Optional[np.ndarray]:
+    """(M,) bool, the steps of ``ep`` whose detour is not charged under ``failures`` (``PEL_FAILURES``)."""
+    if failures not in PEL_FAILURES:
+        raise ValueError(f"unknown failure rule {failures!r}; choose from {', '.join(PEL_FAILURES)}")
+    return ~np.asarray(ep.primitive_success, bool) if failures == "free" else None
 
 
 def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
-                    distance: str = "oracle") -> Sequences:
+                    distance: str = "oracle", failures: str = "charge") -> Sequences:
     """The training sequences of ``dataset``: successful episodes as they are, failed ones
     relabelled in hindsight (``relabel``) or kept with their goal and a return of 0; detours
-    measured with ``distance`` (one of ``PEL_DISTANCES``)."""
+    measured with ``distance`` (one of ``PEL_DISTANCES``), failed primitives' steps charged by
+    ``failures`` (one of ``PEL_FAILURES``)."""
     all_episodes = dataset.episodes()
     plan_lengths = step_distances(distance, all_episodes)
     episodes: list[tuple[MacroEpisode, bool]] = []
@@ -232,7 +249,7 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         out.actions[i, :m] = ep.actions
         out.mask[i, :m] = True
         out.rtg[i, :m] = float(ep.success)
-        out.detour[i, :m] = detours(ep.states, plan_lengths)
+        out.detour[i, :m] = detours(ep.states, plan_lengths, failed_steps(ep, failures))
         out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
     return out
 

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
-from policies.data.sequences import PEL_DISTANCES, detours, hindsight, step_distances
+from policies.data.sequences import PEL_DISTANCES, PEL_FAILURES, detours, failed_steps, hindsight, step_distances
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
@@ -62,6 +62,8 @@ class BCConfig:
     pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
+    pel_failures: str = setting("charge", "a step whose primitive failed: charged its realised detour (charge) or "
+                                "nothing (free)", choices=PEL_FAILURES)
     hidden: int = setting(256, check="positive")
     layers: int = setting(2, check="positive")
     dropout: float = setting(0.1, check="fraction")
@@ -125,10 +127,11 @@ def step_pairs(episodes: list[MacroEpisode]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.int64)
 
 
-def step_detours(episodes: list[MacroEpisode], distance) -> np.ndarray:
+def step_detours(episodes: list[MacroEpisode], distance, failures: str = "charge") -> np.ndarray:
     """(N,) float32 detour of every step of ``episodes`` (the order of :func:`step_pairs`),
-    each measured to its episode's (possibly relabelled) goal with ``distance``."""
-    return np.concatenate([detours(ep.states, distance) for ep in episodes]).astype(np.float32)
+    each measured to its episode's (possibly relabelled) goal with ``distance``, failed primitives'
+    steps charged by ``failures`` (``PEL_FAILURES``)."""
+    return np.concatenate([detours(ep.states, distance, failed_steps(ep, failures)) for ep in episodes]).astype(np.float32)
 
 
 def training_pairs(cfg: BCConfig, dataset: str) -> tuple[dict[str, torch.Tensor], dict]:
@@ -139,7 +142,7 @@ def training_pairs(cfg: BCConfig, dataset: str) -> tuple[dict[str, torch.Tensor]
     states, actions = step_pairs(episodes)
     detour = np.zeros(len(actions), np.float32)
     if cfg.uses_detours:  # the distance sees the whole dataset, as MTGC-DT's does
-        detour = step_detours(episodes, step_distances(cfg.pel_distance, data.episodes()))
+        detour = step_detours(episodes, step_distances(cfg.pel_distance, data.episodes()), cfg.pel_failures)
     if cfg.step_filter:
         keep = detour == 0
         if not keep.any():
@@ -208,7 +211,8 @@ def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
 
 
 def describe(cfg: dict) -> str:
-    oracle = f" ({cfg.get('pel_distance', 'oracle')} distance)"
+    oracle = f" ({cfg.get('pel_distance', 'oracle')} distance" + (
+        ", failed primitives free)" if cfg.get("pel_failures", "charge") == "free" else ")")
     return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
             + (", relabelled" if cfg["relabel"] else "")
             + (", detour-0 steps" + oracle if cfg.get("step_filter") else "")

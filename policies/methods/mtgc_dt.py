@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from policies.checkpoints import shipped
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
-from policies.data.sequences import PEL_DISTANCES, Sequences, build_sequences, object_sequences
+from policies.data.sequences import PEL_DISTANCES, PEL_FAILURES, Sequences, build_sequences, object_sequences
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.layers import DropoutMasks, seed_context
@@ -62,6 +62,8 @@ class TrainConfig:
     pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
+    pel_failures: str = setting("charge", "a step whose primitive failed: charged its realised detour (charge, the "
+                                "paper's) or nothing (free)", choices=PEL_FAILURES)
     steps: int = setting(3000, "gradient steps", check="positive")
     batch_size: int = setting(64, "episodes per batch", check="positive")
     lr: float = 3e-4
@@ -131,7 +133,7 @@ def training_sequences(cfg: TrainConfig, dataset: str) -> Sequences:
     """The dataset file's training sequences for ``cfg`` (relabelled in the goal variants; the
     object layout for ``architecture="objects"``)."""
     seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
-                          distance=cfg.pel_distance)
+                          distance=cfg.pel_distance, failures=cfg.pel_failures)
     return object_sequences(seq) if cfg.architecture == "objects" else seq
 
 
@@ -299,7 +301,8 @@ def _describe(cfg: dict) -> str:
         return f"{objects}{cfg['steps']} steps"
     default = TrainConfig()
     return (f"{objects}{cfg['steps']} steps, PEL {cfg.get('pel_coef', default.pel_coef):g} growth "
-            f"{cfg.get('pel_growth', default.pel_growth):g} ({cfg.get('pel_distance', default.pel_distance)} distance)")
+            f"{cfg.get('pel_growth', default.pel_growth):g} ({cfg.get('pel_distance', default.pel_distance)} distance)"
+            + (", failed primitives free" if cfg.get("pel_failures", "charge") == "free" else ""))
 
 
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,
