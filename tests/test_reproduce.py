@@ -90,12 +90,18 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "robustness" / "stack_maniskill_failures30.h5")
                       .attrs["dthrl"])["failure_rate"] == 0.3
     for key, h in (("held_out_goals", held), ("failures30", failing)):
-        assert list(h["summary"]) == [c.key for c in contenders]
+        free = [f"{k}_free" for k in plan.failure_aware] if key == "failures30" else []  # failing primitives only
+        assert list(h["summary"]) == [c.key for c in contenders] + free
         for c in contenders:
             chosen = seeded["chosen"][c.key]
             assert h["runs"][c.key] == [f"{key}_{chosen}"]  # the main tuning's choice, not retuned
             run = r["runs"][h["runs"][c.key][0]]
             assert run["dataset"].endswith(f"{h['dataset']}.h5") and run["config"] == r["runs"][chosen]["config"]
+        for row in free:  # the same choice, with the failure-aware detour
+            run = r["runs"][h["runs"][row][0]]
+            chosen = r["runs"][seeded["chosen"][row[:-len("_free")]]]["config"]
+            assert run["config"] == {**chosen, "pel_failures": "free"} and chosen["pel_failures"] == "charge"
+    assert failing["paired_free"]["against"] not in ("goal_pel", "goal_pel_free")
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
@@ -160,7 +166,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "| `tune_hac_online_c1` |", "| HAC online | 1 |",
                  "Paired by training seed", "sampled at temperature 1",
                  "## Failure reasons", "| MTGC-DT `goal_pel` (ours) | 4 |", "not installed", "### Held-out goals",
-                 "### Stochastic primitives (30%)", "### The symbolic backend against ManiSkill",
+                 "### Stochastic primitives (30%)", "Paired by training seed: `goal_pel`, failed primitives free, minus", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
     assert "Generated" in text and "UTC" not in text and "Not yet in the record store" not in text  # no clock: the store's page

@@ -54,16 +54,18 @@ def _main_table(results: dict) -> list[str]:
 
 def _headroom_table(results: dict) -> list[str]:
     headroom, labels = results.get("headroom") or {}, results["seeded"]["labels"]
-    rows = [(h, h["paired"]) for h in headroom.values() if h["summary"].get("goal_pel") and h.get("paired")]
+    rows = [(h, h[key], ours) for h in headroom.values() for key, ours in (("paired", "goal_pel"), ("paired_free", "goal_pel_free"))
+            if h["summary"].get(ours) and h.get(key)]
     if not rows:
         return ["No setting with headroom is recorded yet."]
     lines = ["Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds; "
              "`goal_pel` against the best other contender of the setting, paired by training seed.", "",
              "| setting | `goal_pel` stack | `goal_pel` sort | best other | its stack | its sort | difference, both tasks |",
              "|---|---|---|---|---|---|---|"]
-    for h, paired in rows:
-        ours, other = h["summary"]["goal_pel"], h["summary"][paired["against"]]
-        lines.append(f"| {h['title']} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
+    for h, paired, key in rows:
+        ours, other = h["summary"][key], h["summary"][paired["against"]]
+        title = h["title"] + (", `goal_pel` with failed primitives free" if key != "goal_pel" else "")
+        lines.append(f"| {title} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
                      f"{_ci(paired['difference'])} |")
     return lines

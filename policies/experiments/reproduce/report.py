@@ -260,20 +260,22 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
                   f"{100 * d.get('expert_share', 0):.1f} % expert.", "",
                   "| method | information | stack success % | sort success % | failures ending in a loop |",
                   "|---|---|---|---|---|"]
+        labels = {**seeded["labels"], **h.get("labels", {})}
         for c, summary in h["summary"].items():
-            lines.append(f"| {seeded['labels'][c]} | {seeded['information'][c]} | {_ci(summary['stack']['success'])} | "
+            lines.append(f"| {labels[c]} | {h.get('information', seeded['information'])[c]} | {_ci(summary['stack']['success'])} | "
                          f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
                          f"{summary['both']['failures']} |")
         planner = h.get("planner") or {}
         if planner:
             lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
                          f"{100 * planner['sort']['success_rate']:.1f} | |")
-        paired = h.get("paired")
-        if paired:
-            lines += ["", f"Paired by training seed: `goal_pel` minus {seeded['labels'][paired['against']]} = "
-                          f"{_ci(paired['difference'])} points."]
-            lines += _improvement_line(paired, seeded["labels"])
-        lines += _iqm_table(h, seeded["labels"])
+        for rule, paired in (("", h.get("paired")), (", failed primitives free,", h.get("paired_free"))):
+            if paired:
+                lines += ["", f"Paired by training seed: `goal_pel`{rule} minus {labels[paired['against']]} = "
+                              f"{_ci(paired['difference'])} points (both tasks; better on {paired['a_better']} seeds, "
+                              f"worse on {paired['b_better']})."]
+                lines += _improvement_line(paired, labels)
+        lines += _iqm_table(h, labels)
     return lines
 
 

@@ -292,25 +292,36 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     ``setting.evaluation``; the planner on the same episodes. Returns the ``results["headroom"]``
     entry: per contender (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
-                 "evaluation": setting.evaluation, "runs": {}, "summary": {}}
-    for c, chosen in chosen_candidates(seeded, plan.headroom_contenders):
-        base = RunSpec(f"{setting.key}_{chosen.name}", setting.data.name, chosen.method, chosen.variant, False,
-                       chosen.overrides)
-        with collector.unless_missing(f"headroom: {setting.key}", c.key):
+                 "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
+    rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
+    if setting.data.failure_rate:  # failing primitives: also the failure-aware PEL, charging a failed step nothing
+        rows += [(f"{c.key}{FREE}", f"{c.label}, failed primitives free", c.information, chosen, FREE)
+                 for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+    for key, label, information, chosen, suffix in rows:
+        extra = (("pel_failures", "free"),) if suffix else ()
+        base = RunSpec(f"{setting.key}_{chosen.name}{suffix}", setting.data.name, chosen.method, chosen.variant, False,
+                       chosen.overrides + extra)
+        out["labels"][key], out["information"][key] = label, information
+        with collector.unless_missing(f"headroom: {setting.key}", key):
             reports, names = [], []
             collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
             for seed in range(plan.headroom_seeds):
                 spec = seeded_spec(base, seed)
                 names.append(spec.name)
                 reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
-            out["runs"][c.key], out["summary"][c.key] = names, summarize_contender(reports)
+            out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
-    out["paired"] = paired_against_best(out["summary"])
+    theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
+    out["paired"] = paired_against_best({OURS: out["summary"][OURS], **theirs}) if OURS in out["summary"] else None
+    if OURS + FREE in out["summary"]:
+        out["paired_free"] = paired_against_best({OURS: out["summary"][OURS + FREE], **theirs})
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
 
 
+FREE = "_free"
+"""The key suffix of a failure-aware row (``pel_failures`` free) in the settings with failing primitives."""
 HAC_ONLINE = "hac_online"
 DEMOS = (("demos", True),)
 HAC_ONLINE_ROWS = {
