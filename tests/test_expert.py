@@ -39,7 +39,7 @@ def test_cli_bad_input(argv, capsys):
 def test_bench_reports_every_figure():
     from policies.experiments.bench import format_bench, run_bench
 
-    result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False)
+    result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False, full=True)
     for mode in ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"):
         table = result["maniskill"][mode]
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
@@ -54,6 +54,17 @@ def test_bench_reports_every_figure():
             assert entry["speedup"] == entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
         assert result["raw_physics"][backend]["stack"] > 0
     assert result["min_native_ratio"] > 0 and "speedup" in format_bench(result)
+
+
+@pytest.mark.sim
+def test_bench_by_default_measures_the_joint_path_at_three_cubes_only():
+    from policies.experiments.bench import format_bench, run_bench
+
+    result = run_bench(steps=10, expert_episodes=1, repeats=2, progress=False)
+    assert list(result["maniskill"]) == ["pd_joint_pos"] and list(result["robosuite"]) == ["joint_position_absolute"]
+    assert not any("@" in name for name in result["maniskill"]["pd_joint_pos"])  # no larger scenes
+    assert result["expert"]["maniskill"]["stack"]["joint"]["episodes"] == 1  # the expert once per path, not per repeat
+    assert "1 rounds" in format_bench(result) and result["min_expert_speedup_robosuite"] > 0
 
 
 @pytest.mark.sim

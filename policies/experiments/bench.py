@@ -237,21 +237,25 @@ def _expert_paths(task: str, backend: str, episodes: int, seed: int, repeats: in
     return totals
 
 
-def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True) -> dict:
-    """All figures of ``dthrl bench`` as one dict (see the module docstring)."""
+def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True,
+              full: bool = False) -> dict:
+    """All figures of ``dthrl bench`` as one dict (see the module docstring). Without ``full``: the
+    ratios a user needs in a few minutes, the primitives' joint control path only, scenes of 3 cubes,
+    the expert's two paths once each; ``full``: every control mode, the largest scenes too, the
+    expert ``repeats`` times."""
     from tqdm import tqdm
 
     from policies.core.tasks import TASKS
 
-    result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats}
+    result: dict = {"machine": _machine(), "steps_per_measure": steps, "repeats": repeats, "full": full}
     result["maniskill"] = _interleaved_medians(
-        _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"),
-        [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()] + list(LARGEST_SCENES),
+        _control_steps_per_second, ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos") if full else ("pd_joint_pos",),
+        [NATIVE_MANISKILL] + [t.maniskill_id for t in TASKS.values()] + (list(LARGEST_SCENES) if full else []),
         steps, seed, repeats, "bench ManiSkill", progress,
     )
     robosuite_tables = _interleaved_medians(
-        _robosuite_steps_per_second, ("delta", "absolute", "joint"),
-        [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()] + list(LARGEST_ROBOSUITE_SCENES),
+        _robosuite_steps_per_second, ("delta", "absolute", "joint") if full else ("joint",),
+        [NATIVE_ROBOSUITE] + [t.robosuite_name for t in TASKS.values()] + (list(LARGEST_ROBOSUITE_SCENES) if full else []),
         steps, seed, repeats, "bench robosuite", progress,
     )
     names = {"delta": "osc_pose_delta", "absolute": "osc_pose_absolute", "joint": "joint_position_absolute"}
@@ -265,7 +269,7 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
     result["expert"] = {"maniskill": {}, "robosuite": {}}
     for backend, name in tqdm(jobs, desc="bench expert", disable=not progress, leave=False):
         entry = {}
-        for path, t in _expert_paths(name, backend, expert_episodes, seed, repeats).items():
+        for path, t in _expert_paths(name, backend, expert_episodes, seed, repeats if full else 1).items():
             rate = t["control_steps"] / t["seconds"]
             entry[path] = {
                 "episodes_per_second": t["episodes"] / t["seconds"],
@@ -310,7 +314,7 @@ def format_bench(result: dict) -> str:
     for backend, table in result["raw_physics"].items():
         lines.append("  " + backend + ": " + ", ".join(f"{name} {rate:.0f}" for name, rate in table.items()))
     lines.append(f"expert, macro level, old (ee_pose) vs new (joint) control path, same seeds, warm envs, "
-                 f"{result['repeats']} rounds:")
+                 f"{result['repeats'] if result.get('full', True) else 1} rounds:")
     lines.append(f"  {'backend':<10}{'task':<6}{'path':<9}{'episodes/s':>11}{'control steps/s':>17}{'of raw physics':>16}{'success':>9}")
     for backend, tasks in result["expert"].items():
         for name, entry in tasks.items():
