@@ -21,7 +21,7 @@ from maniskill_dthrl.recording import ManiSkillRecorder, replay_env_kwargs
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
-from policies.primitives.perception import RGBDFrame
+from policies.primitives.perception import RGBDFrame, uses_camera
 from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
 
 CONTROL_MODES = {"joint": "pd_joint_pos", "ee_pose": "pd_ee_pose"}
@@ -59,7 +59,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
             PPO policy) or the path of one (:mod:`policies.primitives.approach`).
-        perception: "state" (default) or "camera": read the primitives' target cube from the
+        perception: "state" (default), "camera" or a noisy camera (``PERCEPTION_MODES``,
+            ``SENSOR_NOISE``): read the primitives' target cube from the
             RGB-D perception cameras (:mod:`policies.primitives.perception`): the task is made
             with ``perception_cameras=True`` and a renderer (``perception_cameras=False`` in
             ``env_kwargs`` beside it is refused).
@@ -98,13 +99,13 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             obs_mode="state",
             control_mode=CONTROL_MODES[control],
             sim_backend=sim_backend,
-            render_backend="cpu" if render or perception == "camera" else "none",
+            render_backend="cpu" if render or uses_camera(perception) else "none",
             render_mode="rgb_array" if render else None,
             reward_mode="sparse",
             max_episode_steps=task.max_macro_steps * max(self.budgets.values()),
             **task_size_kwargs(task),
         )
-        if perception == "camera":
+        if uses_camera(perception):
             if not env_kwargs.get("perception_cameras", True):
                 raise ValueError("perception='camera' reads the task's perception cameras: "
                                  "perception_cameras=False would leave them out")

@@ -115,7 +115,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             :class:`~robosuite_dthrl.recording.RobosuiteRecorder`).
         approach: the pick primitive's approach, "scripted" (default), "learned" (the shipped
             PPO policy, trained in ManiSkill) or the path of one (:mod:`policies.primitives.approach`).
-        perception: "state" (default) or "camera": read the primitives' target cube from the
+        perception: "state" (default), "camera" or a noisy camera (``PERCEPTION_MODES``,
+            ``SENSOR_NOISE``): read the primitives' target cube from the
             RGB-D perception cameras (:mod:`policies.primitives.perception`, rendered with MuJoCo's renderer).
         control: "joint" (default: JOINT_POSITION, IK once per waypoint knot) or "ee_pose" (the
             old path: absolute OSC_POSE).

@@ -17,25 +17,29 @@ import numpy as np
 
 def failure_detours(path: str, distance: str = "oracle") -> dict:
     """Counts and mean detours (oracle or data distance) of the dataset's training steps, by
-    whether their primitive failed."""
+    whether their primitive failed although its macro-action applied (``failed_steps``; an
+    inapplicable macro-action's failure is counted apart)."""
     from policies.data.dataset import load_dataset
-    from policies.data.sequences import detours, hindsight, step_distances
+    from policies.data.sequences import detours, failed_steps, hindsight, step_distances
 
     data = load_dataset(path)
     episodes = data.episodes()
     plan_lengths = step_distances(distance, episodes)
-    rows = []  # (failed, detour, expert)
+    rows = []  # (primitive failed though applicable, inapplicable, detour)
     for ep in episodes:
         ep = ep if ep.success else hindsight(ep)
         if ep is None or ep.length == 0:
             continue
-        for failed, detour in zip(~np.asarray(ep.primitive_success, bool), detours(ep.states, plan_lengths)):
-            rows.append((bool(failed), float(detour), ep.quality == "expert"))
+        unlucky = failed_steps(ep, "free")
+        inapplicable = ~np.asarray(ep.primitive_success, bool) & ~unlucky
+        for row in zip(unlucky, inapplicable, detours(ep.states, plan_lengths)):
+            rows.append((bool(row[0]), bool(row[1]), float(row[2])))
     failed = np.array([r[0] for r in rows])
-    detour = np.array([r[1] for r in rows])
+    detour = np.array([r[2] for r in rows])
     penalised = detour > 0
     return {
         "dataset": path, "distance": distance, "steps": len(rows), "failed_steps": int(failed.sum()),
+        "inapplicable_steps": int(sum(r[1] for r in rows)),
         "penalised_steps": int(penalised.sum()),
         "failed_share_of_penalised": float((failed & penalised).sum() / max(1, penalised.sum())),
         "penalised_share_of_failed": float((failed & penalised).sum() / max(1, failed.sum())),

@@ -303,6 +303,39 @@ def test_cube_centre_from_a_synthetic_top_face():
     assert estimate_cube_position([frame], 1) is None  # not in view
 
 
+def test_sensor_noise_moves_the_estimate_by_its_size_and_can_swap_the_cubes_labels():
+    from dataclasses import replace
+
+    from policies.primitives.perception import SENSOR_NOISE, SensorNoise, corrupt
+
+    pose = perception_camera_poses()[0]
+    size = (512, 512)
+    K = intrinsic_from_fovy(g.PERCEPTION_CAMERA_FOVY, *size)
+    centre = np.array([-0.1, 0.05, g.CUBE_HALF_SIZE])
+    s = np.linspace(-g.CUBE_HALF_SIZE, g.CUBE_HALF_SIZE, 200)
+    xs, ys = np.meshgrid(s, s)
+    top = np.stack([xs.ravel() + centre[0], ys.ravel() + centre[1], np.full(xs.size, 2 * g.CUBE_HALF_SIZE)], 1)
+    depth, mask, _ = _render_plane_points(top, K, pose, size)
+    frame = RGBDFrame(depth, np.where(mask, 7, 0), (7, 8, 9), K, pose)
+    kept = frame.depth.copy()
+    shifted = corrupt(frame, SensorNoise(0.0, 0.0, pose_std=0.01, wrong_segment=0.0), np.random.default_rng(1))
+    moved = shifted.cam_to_table[:3, 3] - pose[:3, 3]  # a calibration error moves every point, so the estimate
+    assert 0.001 < np.linalg.norm(moved) < 0.1
+    np.testing.assert_allclose(estimate_cube_position([shifted], 0) - estimate_cube_position([frame], 0), moved, atol=1e-9)
+    low = replace(SENSOR_NOISE["camera_noise_low"], pose_std=0.0)
+    estimates = [estimate_cube_position([corrupt(frame, low, np.random.default_rng(k))], 0) for k in range(30)]
+    seen = [e for e in estimates if e is not None]
+    # the top-face rule (points within 1 mm of the highest) misses the face in about half the noisy frames
+    assert 5 <= len(seen) < 30 and np.mean([np.abs(e - centre).max() for e in seen]) < 0.01
+    assert np.array_equal(frame.depth, kept)  # the frame itself is left as it was
+    one = corrupt(frame, SENSOR_NOISE["camera_noise_high"], np.random.default_rng(3))
+    again = corrupt(frame, SENSOR_NOISE["camera_noise_high"], np.random.default_rng(3))
+    assert np.array_equal(one.depth, again.depth) and np.array_equal(one.cam_to_table, again.cam_to_table)  # seeded
+    swapped = corrupt(frame, SensorNoise(0.0, 0.0, 0.0, wrong_segment=1.0), np.random.default_rng(0))
+    assert estimate_cube_position([swapped], 0) is None  # its pixels now carry another cube's label
+    assert any(estimate_cube_position([swapped], c) is not None for c in (1, 2))
+
+
 # ---- perception in the simulators: known scenes --------------------------------------------------
 @pytest.fixture(scope="module", params=["maniskill", "robosuite"])
 def camera_controller(request):

@@ -279,8 +279,9 @@ def test_hac_online_with_two_actors_gives_the_same_records_for_the_same_seed(tmp
 
 
 def _expert_stack_with_a_failed_grasp(seed: int = 5) -> MacroEpisode:
-    """A symbolic 3-cube stacking episode along the optimal plan whose first grasp fails once (the
-    state stays, the same macro-action is taken again), as the data records a missed grasp."""
+    """A symbolic 3-cube stacking episode: first a macro-action whose preconditions do not hold (it
+    fails: the choice's fault), then the optimal plan whose first grasp fails once (the state stays,
+    the same macro-action is taken again: the primitive's luck), as the data records both."""
     from conftest import rollout_episode
 
     from policies.core.symbolic_backend import SymbolicPrimitiveController
@@ -290,13 +291,14 @@ def _expert_stack_with_a_failed_grasp(seed: int = 5) -> MacroEpisode:
     controller = SymbolicPrimitiveController(spec)
     states, actions = [controller.reset(seed=seed)], []
     plan = [int(a) for a in spec.optimal_plan(states[0])]
-    for i, a in enumerate([plan[0]] + plan):  # the first macro-action twice: it failed the first time
+    wrong = next(a for a in range(spec.num_actions) if spec.inapplicable_reason(states[0], a) is not None)
+    for i, a in enumerate([wrong, plan[0]] + plan):  # the first plan step twice: it failed the first time
         actions.append(a)
-        if i > 0:
+        if i > 1:
             controller.execute(a)
         states.append(controller.abstract_state())
     ep = rollout_episode("stack", spec, states, actions, seed, "expert")
-    ep.primitive_success[0] = False
+    ep.primitive_success[:2] = False
     return ep
 
 
@@ -305,16 +307,18 @@ def test_a_failed_primitive_is_charged_its_detour_by_the_paper_pel_and_nothing_w
     from policies.methods.bc import BCConfig, training_pairs
 
     ep = _expert_stack_with_a_failed_grasp()
-    assert ep.success and not ep.primitive_success[0] and ep.primitive_success[1:].all()
+    assert ep.success and not ep.primitive_success[:2].any() and ep.primitive_success[2:].all()
     charged = detours(ep.states, PlanLengths())
-    assert charged[0] == 1.0 and (charged[1:] == 0).all()  # the right action, charged for the primitive's luck
-    assert (detours(ep.states, PlanLengths(), failed_steps(ep, "free")) == 0).all()
+    assert charged[:2].tolist() == [1.0, 1.0] and (charged[2:] == 0).all()  # step 1: the right action, unlucky
+    assert failed_steps(ep, "free").tolist() == [False, True] + [False] * (ep.length - 2)  # step 0 was the choice's fault
+    free = detours(ep.states, PlanLengths(), failed_steps(ep, "free"))
+    assert free[0] == 1.0 and (free[1:] == 0).all()
     with pytest.raises(ValueError, match="unknown failure rule 'sometimes'"):
         failed_steps(ep, "sometimes")
     path = str(tmp_path / "failed_grasp.h5")
     write_dataset(path, [ep])
-    for failures, expected in (("charge", charged), ("free", np.zeros_like(charged))):
+    for failures, expected in (("charge", charged), ("free", free)):
         seq = build_sequences(load_dataset(path), failures=failures)  # MTGC-DT's sequences
         assert np.array_equal(seq.detour[0, :ep.length], expected)
         pairs, info = training_pairs(BCConfig(step_filter=True, relabel=True, pel_failures=failures), path)  # step-filtered BC
-        assert info["pairs"] == ep.length - (1 if failures == "charge" else 0)  # the failed step is kept only when free
+        assert info["pairs"] == ep.length - (2 if failures == "charge" else 1)  # the unlucky step is kept only when free

@@ -108,8 +108,12 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
     add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
-    p.add_argument("--perception", choices=["state", "camera"], default="state",
-                   help="target object positions from the simulator state or the RGB-D perception camera")
+    from policies.primitives.perception import PERCEPTION_MODES
+
+    p.add_argument("--perception", choices=PERCEPTION_MODES, default="state",
+                   help="target object positions from the simulator state, the RGB-D perception cameras, or the "
+                   "cameras with a low or high level of sensor noise (depth noise, dropped pixels, calibration error, "
+                   "swapped cube labels: policies.primitives.perception.SENSOR_NOISE)")
 
 
 def primitive_kwargs(args: argparse.Namespace) -> dict:

@@ -208,10 +208,18 @@ def detours(states: np.ndarray, plan_lengths, failed: Optional[np.ndarray] = Non
 
 
 def failed_steps(ep: MacroEpisode, failures: str) -> Optional[np.ndarray]:
-    """(M,) bool, the steps of ``ep`` whose detour is not charged under ``failures`` (``PEL_FAILURES``)."""
+    """(M,) bool, the steps of ``ep`` whose detour is not charged under ``failures`` (``PEL_FAILURES``):
+    under ``free``, those whose primitive failed although its macro-action applied (a missed grasp,
+    a dropped cube: the primitive's luck); a macro-action whose preconditions did not hold also
+    fails, but that was the choice's fault and stays charged."""
     if failures not in PEL_FAILURES:
         raise ValueError(f"unknown failure rule {failures!r}; choose from {', '.join(PEL_FAILURES)}")
-    return ~np.asarray(ep.primitive_success, bool) if failures == "free" else None
+    if failures == "charge":
+        return None
+    failed = ~np.asarray(ep.primitive_success, bool)
+    for t in np.flatnonzero(failed):
+        failed[t] = _task_of(ep.states[t]).inapplicable_reason(ep.states[t], int(ep.actions[t])) is None
+    return failed
 
 
 def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,

@@ -20,14 +20,16 @@ coordinate of the surface point in that frame (m).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
 
 from policies.core import geometry as g
 
-PERCEPTION_MODES = ("state", "camera")
+PERCEPTION_MODES = ("state", "camera", "camera_noise_low", "camera_noise_high")
+"""Where the primitives read their target cube: the simulator's state, the RGB-D cameras, or the
+cameras through ``SENSOR_NOISE`` (the noisy-perception setting)."""
 TOP_FACE_BAND = 0.001
 """Points within this height (m) of a cube's highest visible point count as its top face: above
 the depth noise (~0.3 mm in height from 1 mm depth steps) and below most of the side faces."""
@@ -37,6 +39,35 @@ MIN_TOP_SPREAD = 0.004
 """Smallest standard deviation (m) of the top-face points along any horizontal direction: a face
 seen at least ~1.4 cm wide. When another cube covers the top face, the highest visible points are
 a thin strip along the top of a side face, which this rejects."""
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """What a real RGB-D sensor and its calibration get wrong, drawn afresh for every frame.
+
+    Attributes:
+        depth_std: (m) Gaussian noise on every depth pixel.
+        dropout: share of pixels that return no depth (0), as on edges and shiny faces.
+        pose_std: (m) error of the camera's position in the table frame (calibration, per axis).
+        wrong_segment: probability that a frame's segmentation swaps the labels of two cubes."""
+
+    depth_std: float
+    dropout: float
+    pose_std: float
+    wrong_segment: float
+
+
+SENSOR_NOISE = {
+    "camera_noise_low": SensorNoise(depth_std=0.002, dropout=0.02, pose_std=0.003, wrong_segment=0.0),
+    "camera_noise_high": SensorNoise(depth_std=0.005, dropout=0.10, pose_std=0.01, wrong_segment=0.03),
+}
+"""The noisy-perception setting's two levels: a good calibrated sensor (2 mm depth noise, 3 mm pose
+error) and a poor one (5 mm, 1 cm, 10 % dropped pixels, now and then two cubes' labels swapped)."""
+
+
+def uses_camera(perception: str) -> bool:
+    """Whether perception mode ``perception`` (``PERCEPTION_MODES``) renders the perception cameras."""
+    return perception != "state"
 
 
 @dataclass
@@ -109,6 +140,23 @@ def to_table(camera_points: np.ndarray, cam_to_table: np.ndarray) -> np.ndarray:
 def backproject(depth: np.ndarray, intrinsic: np.ndarray, cam_to_table: np.ndarray, mask: Optional[np.ndarray] = None) -> np.ndarray:
     """(N, 3) table-frame points (m) of the pixels in ``mask`` with a finite, positive depth."""
     return to_table(backproject_camera(depth, intrinsic, mask), cam_to_table)
+
+
+def corrupt(frame: RGBDFrame, noise: SensorNoise, rng: np.random.Generator) -> RGBDFrame:
+    """``frame`` as ``noise``'s sensor would have returned it (a new frame; ``frame`` is kept)."""
+    depth = np.asarray(frame.depth, dtype=np.float64)
+    seen = np.isfinite(depth) & (depth > 0)
+    depth = np.where(seen, depth + rng.normal(0.0, noise.depth_std, depth.shape), depth)
+    depth = np.where(rng.random(depth.shape) < noise.dropout, 0.0, depth)
+    segmentation = frame.segmentation
+    if noise.wrong_segment and rng.random() < noise.wrong_segment:
+        a, b = rng.choice(len(frame.cube_ids), size=2, replace=False)
+        ids_a, ids_b = frame.cube_ids[a], frame.cube_ids[b]
+        segmentation = np.where(frame.segmentation == ids_a, ids_b, np.where(frame.segmentation == ids_b, ids_a,
+                                                                                frame.segmentation))
+    cam_to_table = np.array(frame.cam_to_table, dtype=np.float64)
+    cam_to_table[:3, 3] += rng.normal(0.0, noise.pose_std, 3)
+    return replace(frame, depth=depth, segmentation=segmentation, cam_to_table=cam_to_table)
 
 
 def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int) -> Optional[np.ndarray]:

@@ -48,13 +48,15 @@ from policies.core.symbolic import goal_levels
 from policies.core.tasks import read_scene, symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
-from policies.primitives.perception import PERCEPTION_MODES, RGBDFrame, estimate_cube_position
+from policies.primitives.perception import PERCEPTION_MODES, SENSOR_NOISE, RGBDFrame, corrupt, estimate_cube_position
 
 OPEN, CLOSED, RELEASE = "open", "closed", "release"
 """Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
 
 # The Panda hand seen from above: a box ~22 cm long along the finger-closing axis and ~8 cm wide,
 # whose underside is ~4.5 cm above the TCP. Used to keep it off neighbouring towers.
+SENSOR_STREAM = 0x5E2
+"""The second word of the episode's sensor-noise generator seed (the injected failures draw from another)."""
 HAND_HALF_LENGTH = 0.11
 HAND_HALF_WIDTH = 0.04
 HAND_BOTTOM_ABOVE_TCP = 0.045
@@ -134,6 +136,8 @@ class WaypointPrimitiveController(PrimitiveController):
         self.approach_policy: Optional[ApproachPolicy] = load_approach(approach)
         self.approach = "scripted" if self.approach_policy is None else "learned"
         self.perception = perception
+        self.sensor_noise = SENSOR_NOISE.get(perception)
+        self._sensor_rng = np.random.default_rng(0)
         self._budget_left = 0
         self._gripper = OPEN
         self.rest_yaw = 0.0
@@ -148,6 +152,7 @@ class WaypointPrimitiveController(PrimitiveController):
     def _begin_episode(self, seed: Optional[int] = None) -> None:
         """``seed``: the episode's seed, which also decides its injected failures."""
         self._failures = failure_stream(seed)
+        self._sensor_rng = np.random.default_rng([0 if seed is None else seed, SENSOR_STREAM])  # its own stream
         self._gripper = OPEN
         self.rest_yaw = self._tcp_yaw()
         self._target = None
@@ -194,7 +199,10 @@ class WaypointPrimitiveController(PrimitiveController):
         """(3,) position (m, table frame) of cube ``cube`` as this controller perceives it."""
         if self.perception == "state":
             return s.cube_pos[cube]
-        estimate = estimate_cube_position(self.capture_rgbd(), cube)
+        frames = self.capture_rgbd()
+        if self.sensor_noise is not None:
+            frames = [corrupt(frame, self.sensor_noise, self._sensor_rng) for frame in frames]
+        estimate = estimate_cube_position(frames, cube)
         if estimate is None:
             raise _PrimitiveFailure("target not visible to the camera")
         return estimate
