@@ -166,7 +166,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "| `tune_hac_online_c1` |", "| HAC online | 1 |",
                  "Paired by training seed", "sampled at temperature 1",
                  "## Failure reasons", "| MTGC-DT `goal_pel` (ours) | 4 |", "not installed", "### Held-out goals",
-                 "### Stochastic primitives (30%)", "Paired by training seed: `goal_pel`, failed primitives free, minus", "### The symbolic backend against ManiSkill",
+                 "### Stochastic primitives (30%)",
+                 "Paired by training seed: `goal_pel`, failed primitives free, minus", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
     assert "Generated" in text and "UTC" not in text and "Not yet in the record store" not in text  # no clock: the store's page
@@ -244,7 +245,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                                     bench=False, progress=False, records=records, store_only=True)
     missing = f"the eval record {r['seeded']['chosen']['bc']}__maniskill__stack__seeded"
     assert {"section": "main comparison", "item": "bc", "missing": missing} in partial["pending"]
-    assert partial["seeded"]["summary"] == {} and partial["seeded"]["chosen"] == r["seeded"]["chosen"]  # tuning is kept
+    kept = {c.key: r["seeded"]["chosen"][c.key] for c in contenders}  # every tuning is kept; HAC online's rows are pending
+    assert partial["seeded"]["summary"] == {} and partial["seeded"]["chosen"] == kept
     assert f"| main comparison | bc | {missing} |" in out.read_text()
     groups = partial["estimate"]["groups"]  # what is left: evaluations of 2 episodes each, priced at the recorded cost
     assert not any(g.startswith("train") for g in groups) and groups["evaluate maniskill"]["units"] % 2 == 0
