@@ -97,7 +97,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--repeats", type=positive_int, default=3, help="measurements per figure (median reported)")
     p.add_argument("--expert-episodes", type=positive_int, default=5)
     p.add_argument("--full", action="store_true", help="the whole matrix: every control mode, the largest scenes, the "
-                   "expert --repeats times (about 11 minutes on 2 cores; default: the joint path at 3 cubes, minutes)")
+                   "expert --repeats times (679 s on 2 cores; default: the joint path at 3 cubes, 130 s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
