@@ -11,7 +11,7 @@ is assembled atomically at the end (``demos.native``).
 
     dthrl collect --checkpoint runs/train/mine/ckpt.pt --task stack --backend maniskill --episodes 100
 
-records a trained policy's rollouts instead (``collect_policy``): the same native file, its episodes
+records a trained policy's rollouts instead (``policies.evaluation.rollouts.collect_policy``): the same native file, its episodes
 labelled ``suboptimal`` (neither the planner nor random), the checkpoint named in its settings.
 """
 
@@ -26,7 +26,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from demos.episodes import Behaviour, EpisodeJob, PolicyBehaviour, RecordedEpisode, run_episode
+from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.controller import CONTROL_PATHS, check_scene, injected_failures
 from policies.core.executor import Executor, Workers, executor_of
@@ -36,7 +36,7 @@ MANIFEST = "manifest.json"
 SCENE_FIELDS = ("num_cubes", "initial_towers")
 """The scene fields of a :class:`CollectionSpec`."""
 MIX_FIELDS = ("expert_fraction", "suboptimal_fraction", "detour_prob", "noise")
-"""The fields of a :class:`CollectionSpec` that a policy's collection (``collect_policy``) does not use."""
+"""The fields of a :class:`CollectionSpec` that a policy's collection (``policies.evaluation.rollouts.collect_policy``) does not use."""
 POLICY_QUALITY = "suboptimal"
 """The quality label of a policy's episodes."""
 
@@ -326,38 +326,3 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: Workers = 
                        workers=workers, resume=resume, overwrite=overwrite, progress=progress,
                        description=spec.describe(), control=spec.control, failure_rate=spec.failure_rate,
                        scene=spec.scene_kwargs())
-
-
-def collect_policy(checkpoint: str, spec: CollectionSpec, temperature: float = 0.0, out: Optional[str] = None,
-                   workers: Workers = 1, resume: bool = False, overwrite: bool = False,
-                   progress: bool = True) -> CollectReport:
-    """Record ``spec.episodes`` rollouts of the policy of ``checkpoint`` (any registered method),
-    greedy or sampling at ``temperature``, with ``spec``'s task, backend, seeds, control, failures
-    and scene (its mix fields, ``MIX_FIELDS``, are not used) into the native file ``out`` (default
-    ``runs/demos/<task>_<backend>_<method>.h5|.hdf5``): what ``collect`` writes for the expert,
-    every episode labelled ``POLICY_QUALITY``."""
-    from policies.evaluation.runner import check_readable
-    from policies.methods import get_method, load_checkpoint
-    from policies.methods.checkpoint import file_sha256
-
-    ckpt = load_checkpoint(checkpoint)  # a clear error now, not in every worker
-    method = get_method(ckpt["kind"])
-    behaviour = PolicyBehaviour(os.path.abspath(checkpoint), float(temperature))
-    check_readable(behaviour.policy(), spec.num_cubes, checkpoint)  # (policy(): refuses a temperature it cannot sample at)
-    suffix = NATIVE_SUFFIX[spec.backend]
-    out = out or os.path.join("runs", "demos", f"{spec.task}_{spec.backend}_{method.name}{suffix}")
-    if not out.endswith(suffix):
-        raise ValueError(f"{spec.backend} demo files end in {suffix}: got {out}")
-    settings = {"kind": "collect_policy", **{k: v for k, v in spec.settings().items() if k not in MIX_FIELDS},
-                "method": method.name, "checkpoint": os.path.basename(checkpoint),
-                "checkpoint_sha256": file_sha256(checkpoint), "temperature": float(temperature)}
-    jobs = [EpisodeJob(i, spec.seed + i, POLICY_QUALITY) for i in range(spec.episodes)]
-    acting = "greedy" if temperature == 0 else f"sampling at temperature {temperature}"
-    description = (f"{spec.episodes} {spec.task} episodes of the {method.label} policy {os.path.basename(checkpoint)} "
-                   f"({acting}); seeds {spec.seed}..{spec.seed + spec.episodes - 1}"
-                   + (f"; grasps and placements fail at {spec.failure_rate:.0%} (injected)" if spec.failure_rate else "")
-                   + (f"; {spec.num_cubes} cubes" if spec.num_cubes != 3 else "")
-                   + ("; starting in towers" if spec.initial_towers else ""))
-    return record_jobs(spec.task, spec.backend, jobs, behaviour, spec.seed, out, settings, workers=workers,
-                       resume=resume, overwrite=overwrite, progress=progress, description=description,
-                       control=spec.control, failure_rate=spec.failure_rate, scene=spec.scene_kwargs())

@@ -7,7 +7,8 @@ Behaviours (``policies.data.dataset.QUALITIES``):
   cube and putting it down elsewhere, or a wasted inapplicable action).
 - ``random``: uniform random macro-actions until success or the task's macro-step limit.
 ``noise`` additionally replaces any chosen macro-action by a random one with that probability.
-A trained policy acts instead with :class:`PolicyBehaviour` (``dthrl collect --checkpoint``).
+A trained policy acts instead through any object with ``choose`` (and optionally ``start(seed)``):
+``policies.evaluation.rollouts.PolicyBehaviour`` (``dthrl collect --checkpoint``).
 
 The macro-level annotation (``MacroEpisode``) is stored in every native file as a group ``macro``
 (datasets ``states, actions, start_step, end_step, durations, rewards, primitive_success, goal``;
@@ -52,39 +53,6 @@ class Behaviour:
         return int(action)
 
 
-_POLICIES: dict = {}
-"""This process's loaded policies, by (checkpoint, temperature)."""
-
-
-@dataclass(frozen=True)
-class PolicyBehaviour:
-    """The policy of a checkpoint (any registered method: ``policies.methods``) as the actor of
-    every episode, greedy or sampling at ``temperature`` and reseeded with each episode's seed as
-    ``dthrl eval`` does, so an episode is a function of its seed. Loaded once per process (a
-    worker loads it from the path)."""
-
-    checkpoint: str
-    temperature: float = 0.0
-
-    def policy(self):
-        key = (self.checkpoint, self.temperature)
-        if key not in _POLICIES:
-            from policies.evaluation.runner import load_macro_policy
-
-            _POLICIES[key] = load_macro_policy(self.checkpoint, self.temperature)
-        return _POLICIES[key]
-
-    def start(self, seed: int) -> None:
-        """A new episode with simulator seed ``seed``."""
-        policy = self.policy()
-        policy.reset()
-        if hasattr(policy, "seed_episode"):
-            policy.seed_episode(seed)
-
-    def choose(self, quality: str, task, state: np.ndarray, rng: np.random.Generator) -> int:
-        return int(self.policy().act(state))
-
-
 @dataclass
 class EpisodeJob:
     """One episode to record.
@@ -120,7 +88,8 @@ class RecordedEpisode:
 def run_episode(env: HierarchicalEnv, job: EpisodeJob, behaviour, rng_seed: Sequence[int]) -> RecordedEpisode:
     """Run ``job`` in ``env`` (made with ``record=True``) and return its recording (through the
     controller's :class:`~policies.core.recording.EpisodeRecorder`, whatever the backend); the
-    macro-actions come from ``behaviour`` (a :class:`Behaviour` or :class:`PolicyBehaviour`)."""
+    macro-actions come from ``behaviour`` (a :class:`Behaviour`, or anything with its ``choose`` and an
+    optional ``start(seed)``, e.g. ``policies.evaluation.rollouts.PolicyBehaviour``)."""
     if job.quality not in QUALITIES:
         raise ValueError(f"unknown quality {job.quality!r}; one of {QUALITIES}")
     rng = np.random.default_rng(list(rng_seed))

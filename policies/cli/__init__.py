@@ -57,12 +57,13 @@ def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParse
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    from policies.methods import registry
     from policies.methods.outside import import_modules, imports_in
 
     try:  # before the parser: the modules decide which methods (and options) there are
         argv, modules = imports_in(sys.argv[1:] if argv is None else list(argv))
         if modules:
-            import_modules(modules)
+            import_modules(modules, registry)
     except ValueError as exc:
         print(f"dthrl: error: {exc}", file=sys.stderr)
         return 2

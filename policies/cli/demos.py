@@ -20,8 +20,9 @@ MIX_DEFAULTS = {"expert_fraction": 0.05, "suboptimal_fraction": 0.25, "detour_pr
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
-    from demos.collect import CollectionSpec, collect, collect_policy
+    from demos.collect import CollectionSpec, collect
     from demos.summary import format_collect
+    from policies.evaluation.rollouts import collect_policy
 
     given = [k for k, v in MIX_DEFAULTS.items() if getattr(args, k) != v]
     if args.checkpoint is not None and given:

@@ -13,6 +13,7 @@ compared pairwise (``paired_difference``). The test behind every "apart" in the 
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -117,6 +118,19 @@ def _rliable():
     return library, metrics
 
 
+@contextlib.contextmanager
+def _numpy_global_seed(seed: int = 0):
+    """The global numpy generator seeded for the block, and restored after it: rliable 1.2's
+    stratified bootstrap draws from ``np.random`` whatever ``random_state`` says, so without this
+    its intervals depend on what ran before in the process."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
 RLIABLE_REPS = 2000
 """rliable's bootstrap replications (its interquartile mean and probability of improvement): enough
 for a 95 % interval to two digits, and a report rebuilt in seconds."""
@@ -127,9 +141,10 @@ def iqm_interval(scores, reps: int = RLIABLE_REPS) -> Interval:
     bootstrap interval (seeds resampled within each task); ``Interval.seeds`` is S."""
     library, metrics = _rliable()
     x = np.asarray(scores, dtype=np.float64)
-    point, ci = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
-                                               confidence_interval_size=CONFIDENCE,
-                                               random_state=np.random.RandomState(0))
+    with _numpy_global_seed():
+        point, ci = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
+                                                   confidence_interval_size=CONFIDENCE,
+                                                   random_state=np.random.RandomState(0))
     return Interval(float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0]), x.shape[0])
 
 
@@ -138,8 +153,9 @@ def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
     (``x``, ``y``: S x T scores), with its 95 % stratified bootstrap interval; 0.5 is a tie."""
     library, metrics = _rliable()
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    point, ci = library.get_interval_estimates({"p": [x, y]},
-                                               lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
-                                               reps=reps, confidence_interval_size=CONFIDENCE,
-                                               random_state=np.random.RandomState(0))
+    with _numpy_global_seed():
+        point, ci = library.get_interval_estimates({"p": [x, y]},
+                                                   lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+                                                   reps=reps, confidence_interval_size=CONFIDENCE,
+                                                   random_state=np.random.RandomState(0))
     return Interval(float(point["p"][0]), float(ci["p"][0, 0]), float(ci["p"][1, 0]), x.shape[0])

@@ -67,12 +67,11 @@ def _importable_from_here() -> None:
         sys.path.append(os.getcwd())
 
 
-def import_modules(modules: Sequence[str]) -> None:
+def import_modules(modules: Sequence[str], registry) -> None:
     """``dthrl --import``: import ``modules`` now (ValueError, one line, for one that fails: the
-    user asked for it) and add them to ``DTHRL_IMPORT`` for worker processes."""
-    from policies.methods import registry
-
-    load_outside_methods()  # the entry points first: an --import module cannot replace their methods either
+    user asked for it) and add them to ``DTHRL_IMPORT`` for worker processes. ``registry``: the
+    ``policies.methods.registry`` module (handed in: it calls this module, not the other way)."""
+    load_outside_methods(registry)  # the entry points first: an --import module cannot replace their methods either
     _importable_from_here()
     for module in modules:
         error = _load(f"--import {module}", lambda module=module: importlib.import_module(module), registry, warn=False)
@@ -135,15 +134,14 @@ def _load(what: str, load: Callable[[], object], registry, warn: bool = True) ->
     return problem
 
 
-def load_outside_methods() -> None:
-    """Register the methods of the ``dthrl.methods`` entry points and of ``DTHRL_IMPORT`` (once;
-    the built-in methods first)."""
+def load_outside_methods(registry) -> None:
+    """Register into ``registry`` (the ``policies.methods.registry`` module) the methods of the
+    ``dthrl.methods`` entry points and of ``DTHRL_IMPORT`` (once; the built-in methods first)."""
     global _loaded
     if _loaded:
         return
     _loaded = True
     import policies.methods  # noqa: F401  (the built-in methods: registered before any plugin)
-    from policies.methods import registry
 
     for ep in _entry_points():
         dist = f" of {ep.dist.name}" if getattr(ep, "dist", None) is not None else ""

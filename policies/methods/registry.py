@@ -124,9 +124,11 @@ def unregister(name: str) -> None:
 
 
 def _outside() -> None:
+    import sys
+
     from policies.methods.outside import load_outside_methods
 
-    load_outside_methods()
+    load_outside_methods(sys.modules[__name__])
 
 
 def get_method(name: str) -> Method:

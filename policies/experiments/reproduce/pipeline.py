@@ -274,8 +274,8 @@ class _Collector:
         """The file of dataset ``name`` on this machine, collected and converted where missing;
         its record written (or replaced when the file holds other bytes than the record says)."""
         if name not in self.datasets:
-            if not os.path.exists(os.path.join(self.data_dir, "datasets", f"{name}.h5")):
-                self.store.require_missing("dataset", name)
+            if self.store.store_only or not os.path.exists(os.path.join(self.data_dir, "datasets", f"{name}.h5")):
+                self.store.require_missing("dataset", name)  # a store-only rebuild records nothing, not even a file here
             spec = self.data_specs[name]
             sources = {spec.source: self.dataset_path(spec.source)} if spec.source else None
             path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources)
