@@ -289,7 +289,9 @@ def test_backprojection_inverts_the_pinhole_projection_on_a_known_camera():
     np.testing.assert_allclose(np.linalg.inv(table_to_cam), pose)
 
 
-def test_cube_centre_from_a_synthetic_top_face():
+def _synthetic_top_face() -> tuple[RGBDFrame, np.ndarray]:
+    """One 512x512 view from the first perception camera of cube 0's top face alone (segmentation
+    id 7; cubes 1 and 2 out of view), and that cube's true centre (m, table frame)."""
     pose = perception_camera_poses()[0]
     size = (512, 512)
     K = intrinsic_from_fovy(g.PERCEPTION_CAMERA_FOVY, *size)
@@ -298,7 +300,11 @@ def test_cube_centre_from_a_synthetic_top_face():
     xs, ys = np.meshgrid(s, s)
     top = np.stack([xs.ravel() + centre[0], ys.ravel() + centre[1], np.full(xs.size, 2 * g.CUBE_HALF_SIZE)], 1)
     depth, mask, _ = _render_plane_points(top, K, pose, size)
-    frame = RGBDFrame(depth, np.where(mask, 7, 0), (7, 8, 9), K, pose)
+    return RGBDFrame(depth, np.where(mask, 7, 0), (7, 8, 9), K, pose), centre
+
+
+def test_cube_centre_from_a_synthetic_top_face():
+    frame, centre = _synthetic_top_face()
     np.testing.assert_allclose(estimate_cube_position([frame], 0), centre, atol=1.5e-3)
     assert estimate_cube_position([frame], 1) is None  # not in view
 
@@ -308,15 +314,8 @@ def test_sensor_noise_moves_the_estimate_by_its_size_and_can_swap_the_cubes_labe
 
     from policies.primitives.perception import SENSOR_NOISE, SensorNoise, corrupt
 
-    pose = perception_camera_poses()[0]
-    size = (512, 512)
-    K = intrinsic_from_fovy(g.PERCEPTION_CAMERA_FOVY, *size)
-    centre = np.array([-0.1, 0.05, g.CUBE_HALF_SIZE])
-    s = np.linspace(-g.CUBE_HALF_SIZE, g.CUBE_HALF_SIZE, 200)
-    xs, ys = np.meshgrid(s, s)
-    top = np.stack([xs.ravel() + centre[0], ys.ravel() + centre[1], np.full(xs.size, 2 * g.CUBE_HALF_SIZE)], 1)
-    depth, mask, _ = _render_plane_points(top, K, pose, size)
-    frame = RGBDFrame(depth, np.where(mask, 7, 0), (7, 8, 9), K, pose)
+    frame, centre = _synthetic_top_face()
+    pose = frame.cam_to_table
     kept = frame.depth.copy()
     shifted = corrupt(frame, SensorNoise(0.0, 0.0, pose_std=0.01, wrong_segment=0.0), np.random.default_rng(1))
     moved = shifted.cam_to_table[:3, 3] - pose[:3, 3]  # a calibration error moves every point, so the estimate

@@ -217,8 +217,10 @@ def failed_steps(ep: MacroEpisode, failures: str) -> Optional[np.ndarray]:
     if failures == "charge":
         return None
     failed = ~np.asarray(ep.primitive_success, bool)
-    for t in np.flatnonzero(failed):
-        failed[t] = _task_of(ep.states[t]).inapplicable_reason(ep.states[t], int(ep.actions[t])) is None
+    if failed.any():
+        spec = _task_of(ep.states[0])  # one task, size and goal for the whole episode
+        for t in np.flatnonzero(failed):
+            failed[t] = spec.inapplicable_reason(ep.states[t], int(ep.actions[t])) is None
     return failed
 
 

@@ -487,6 +487,12 @@ def cost_group(method: str, config: dict, train_backend: str = "") -> str:
     return f"train {method}{' ' + kind if kind else ''}{curve}"
 
 
+def own_seconds(summary: dict) -> float:
+    """A training run's wall seconds as its share of the cores: divided by the runs it trained side
+    by side with (``side_by_side``; a batched seed's ``seconds`` is its share already)."""
+    return summary.get("seconds", 0.0) / summary.get("side_by_side", 1)
+
+
 def work_units(method: str, config: dict) -> int:
     """A training run's size: HAC online's environment macro steps, HAC offline's updates, else steps."""
     return int(config.get("env_steps" if method == "hac_online" else "updates" if method == "hac_offline" else "steps", 0))
@@ -565,8 +571,7 @@ def _records_used(c: _Collector) -> dict:
         machine = f"{p['cores']} cores, {p['cpu']}"
         out["machines"][machine] = out["machines"].get(machine, 0) + 1
         out["commits"][p["commit"]] = out["commits"].get(p["commit"], 0) + 1
-        summary = record["data"]["summary"]
-        out["train_seconds"] += summary.get("seconds", 0.0) / summary.get("side_by_side", 1)  # its share of the cores
+        out["train_seconds"] += own_seconds(record["data"]["summary"])
     out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
     return out
 
@@ -639,7 +644,7 @@ def recorded_costs(store: RecordStore) -> dict[str, dict]:
         summary = record["data"]["summary"]
         method, cfg = summary.get("method", "mtgc_dt"), summary["config"]
         entry = totals.setdefault(cost_group(method, cfg, summary.get("train_backend", "")), [0.0, 0])
-        entry[0] += summary.get("seconds", 0.0) / summary.get("side_by_side", 1)
+        entry[0] += own_seconds(summary)
         entry[1] += work_units(method, cfg)
     for record in store.records("eval"):
         entry = totals.setdefault(f"evaluate {record['key']['backend']}", [0.0, 0])

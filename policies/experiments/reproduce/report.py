@@ -454,9 +454,9 @@ def failures_section(results: dict) -> list[str]:
              "A failed episode either ends repeating a macro-action whose preconditions do not hold (a loop: the "
              "controller stops it) or runs out of its macro-step limit.", "",
              "| method | episodes | failed | ended in a loop | step limit |", "|---|---|---|---|---|"]
+    n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
     for key, s in summary.items():
         episodes = sum(len(s[task]["per_seed_success"]) for task in TASK_ORDER)  # seeds x tasks
-        n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
         both = s["both"]
         lines.append(f"| {results['seeded']['labels'][key]} | {episodes * n_eval} | {both['failures']} | "
                      f"{both['looping_failures']} | {both['failures'] - both['looping_failures']} |")
