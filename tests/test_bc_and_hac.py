@@ -278,10 +278,12 @@ def test_hac_online_with_two_actors_gives_the_same_records_for_the_same_seed(tmp
     assert all(torch.equal(a[k], d[k]) for k in a)
 
 
-def _expert_stack_with_a_failed_grasp(seed: int = 5) -> MacroEpisode:
-    """A symbolic 3-cube stacking episode: first a macro-action whose preconditions do not hold (it
-    fails: the choice's fault), then the optimal plan whose first grasp fails once (the state stays,
-    the same macro-action is taken again: the primitive's luck), as the data records both."""
+def _expert_stack_with_failed_steps(seed: int = 5) -> MacroEpisode:
+    """A symbolic 3-cube stacking episode whose first three steps fail: a macro-action whose
+    preconditions do not hold (the choice's fault), an applicable grasp off every shortest plan
+    whose primitive fails (a wrong choice, unlucky too), the optimal plan's first grasp failing
+    once (the state stays, the same macro-action is taken again: the primitive's luck); then the
+    optimal plan, as the data records them."""
     from conftest import rollout_episode
 
     from policies.core.symbolic_backend import SymbolicPrimitiveController
@@ -292,33 +294,41 @@ def _expert_stack_with_a_failed_grasp(seed: int = 5) -> MacroEpisode:
     states, actions = [controller.reset(seed=seed)], []
     plan = [int(a) for a in spec.optimal_plan(states[0])]
     wrong = next(a for a in range(spec.num_actions) if spec.inapplicable_reason(states[0], a) is not None)
-    for i, a in enumerate([wrong, plan[0]] + plan):  # the first plan step twice: it failed the first time
+    astray = next(a for a in range(spec.num_actions) if a != plan[0] and spec.inapplicable_reason(states[0], a) is None)
+    for i, a in enumerate([wrong, astray, plan[0]] + plan):  # the first plan step twice: it failed the first time
         actions.append(a)
-        if i > 1:
+        if i > 2:
             controller.execute(a)
         states.append(controller.abstract_state())
     ep = rollout_episode("stack", spec, states, actions, seed, "expert")
-    ep.primitive_success[:2] = False
+    ep.primitive_success[:3] = False
     return ep
 
 
-def test_a_failed_primitive_is_charged_its_detour_by_the_paper_pel_and_nothing_when_free(tmp_path):
-    from policies.data.sequences import PlanLengths, build_sequences, detours, failed_steps
+def test_a_failed_primitive_is_charged_as_realised_nothing_or_as_intended_by_the_three_rules(tmp_path):
+    from policies.data.sequences import DataDistances, PlanLengths, build_sequences, detours, episode_detours, failed_steps
     from policies.methods.bc import BCConfig, training_pairs
 
-    ep = _expert_stack_with_a_failed_grasp()
-    assert ep.success and not ep.primitive_success[:2].any() and ep.primitive_success[2:].all()
-    charged = detours(ep.states, PlanLengths())
-    assert charged[:2].tolist() == [1.0, 1.0] and (charged[2:] == 0).all()  # step 1: the right action, unlucky
-    assert failed_steps(ep, "free").tolist() == [False, True] + [False] * (ep.length - 2)  # step 0 was the choice's fault
-    free = detours(ep.states, PlanLengths(), failed_steps(ep, "free"))
-    assert free[0] == 1.0 and (free[1:] == 0).all()
+    ep = _expert_stack_with_failed_steps()
+    assert ep.success and not ep.primitive_success[:3].any() and ep.primitive_success[3:].all()
+    charged = episode_detours(ep, PlanLengths(), "charge")
+    assert np.array_equal(charged, detours(ep.states, PlanLengths()))
+    assert charged[:3].tolist() == [1.0, 1.0, 1.0] and (charged[3:] == 0).all()  # every failed step wasted one
+    assert failed_steps(ep, "free").tolist() == [False, True, True] + [False] * (ep.length - 3)  # step 0: the choice's fault
+    free = episode_detours(ep, PlanLengths(), "free")
+    assert free[0] == 1.0 and (free[1:] == 0).all()  # the wrong grasp goes free too: the flaw of free
+    intended = episode_detours(ep, PlanLengths(), "intended")
+    assert intended[:3].tolist() == [1.0, 2.0, 0.0] and (intended[3:] == 0).all()  # astray: a cube held off the plan
+    # the data distance knows an effect only where the data show it: the right grasp worked later
+    # from the same state, the wrong one never did, so it is charged as it happened
+    assert episode_detours(ep, DataDistances([ep]), "intended")[:3].tolist() == [1.0, 1.0, 0.0]
     with pytest.raises(ValueError, match="unknown failure rule 'sometimes'"):
         failed_steps(ep, "sometimes")
     path = str(tmp_path / "failed_grasp.h5")
     write_dataset(path, [ep])
-    for failures, expected in (("charge", charged), ("free", free)):
+    for failures, expected, cloned in (("charge", charged, ep.length - 3), ("free", free, ep.length - 1),
+                                       ("intended", intended, ep.length - 2)):
         seq = build_sequences(load_dataset(path), failures=failures)  # MTGC-DT's sequences
         assert np.array_equal(seq.detour[0, :ep.length], expected)
         pairs, info = training_pairs(BCConfig(step_filter=True, relabel=True, pel_failures=failures), path)  # step-filtered BC
-        assert info["pairs"] == ep.length - (2 if failures == "charge" else 1)  # the unlucky step is kept only when free
+        assert info["pairs"] == cloned  # the unlucky right grasp is kept unless charged; the wrong one only when free

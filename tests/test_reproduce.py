@@ -90,7 +90,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "robustness" / "stack_maniskill_failures30.h5")
                       .attrs["dthrl"])["failure_rate"] == 0.3
     for key, h in (("held_out_goals", held), ("failures30", failing)):
-        free = [f"{k}_free" for k in plan.failure_aware] if key == "failures30" else []  # failing primitives only
+        free = [f"{k}_{rule}" for rule in plan.failure_rules for k in plan.failure_aware] if key == "failures30" else []
         assert list(h["summary"]) == [c.key for c in contenders] + free
         for c in contenders:
             chosen = seeded["chosen"][c.key]
@@ -99,9 +99,11 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
             assert run["dataset"].endswith(f"{h['dataset']}.h5") and run["config"] == r["runs"][chosen]["config"]
         for row in free:  # the same choice, with the failure-aware detour
             run = r["runs"][h["runs"][row][0]]
-            chosen = r["runs"][seeded["chosen"][row[:-len("_free")]]]["config"]
-            assert run["config"] == {**chosen, "pel_failures": "free"} and chosen["pel_failures"] == "charge"
-    assert failing["paired_free"]["against"] not in ("goal_pel", "goal_pel_free")
+            contender, rule = row.rsplit("_", 1)
+            chosen = r["runs"][seeded["chosen"][contender]]["config"]
+            assert run["config"] == {**chosen, "pel_failures": rule} and chosen["pel_failures"] == "charge"
+    for rule in plan.failure_rules:
+        assert failing[f"paired_{rule}"]["against"] not in [f"goal_pel{s}" for s in ["", *(f"_{r}" for r in plan.failure_rules)]]
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")

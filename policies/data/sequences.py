@@ -15,6 +15,11 @@ must stay where it is). Two distances (``PEL_DISTANCES``):
   symbolic model (the paper's "deviation from a direct path"; knows every transition).
 - ``data`` (:class:`DataDistances`): the fewest macro steps between the two in the graph of the
   symbolic transitions the dataset's own episodes show; no planner, no model of the task.
+
+A step whose primitive failed although its macro-action applied (a missed grasp: the primitive's
+luck, not the choice) is charged by one of three rules (``PEL_FAILURES``, :func:`episode_detours`):
+its realised detour (``charge``, the paper's), nothing (``free``), or the detour its macro-action
+would have had had the primitive succeeded (``intended``).
 """
 
 from __future__ import annotations
@@ -26,10 +31,20 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.macro_actions import padded_table
+from policies.core.macro_actions import decode, padded_table
 from policies.core.objects import OBJECT_STATE_DIM, from_vector, split_objects, with_goal_supports
 from policies.core.state import STATE_SLICES
-from policies.core.tasks import TASK_NAMES, SymbolicState, get_task, goal_of, read_scene, symbolic_goal_reached, symbolic_state
+from policies.core.symbolic import symbolic_transition
+from policies.core.tasks import (
+    TASK_NAMES,
+    SymbolicState,
+    get_task,
+    goal_distances,
+    goal_of,
+    read_scene,
+    symbolic_goal_reached,
+    symbolic_state,
+)
 from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 
 UNREACHABLE_DISTANCE = 8
@@ -104,11 +119,19 @@ def hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
 
 PEL_DISTANCES = ("oracle", "data")
 """Where the detour's distance comes from: the planner (``oracle``) or the dataset alone (``data``)."""
-PEL_FAILURES = ("charge", "free")
+PEL_FAILURES = ("charge", "free", "intended")
 """What a step whose primitive failed (the data's ``primitive_success``: a missed grasp, a cube put
-down on the table) is charged: its realised detour like any step (``charge``, the paper's PEL), or
-nothing (``free``): the macro-action was chosen before the primitive's luck, so its detour says
-nothing about the choice."""
+down on the table) is charged: its realised detour like any step (``charge``, the paper's PEL);
+nothing (``free``: the macro-action was chosen before the primitive's luck, but a wrong choice
+that also failed goes free too: 143 of the 417 such steps in the 30 %-failures data); or the
+detour of its intended effect (``intended``: what the macro-action would have reached had the
+primitive worked, so a right choice is free and a wrong one charged as if it had run; the
+symbolic model's effect with the oracle distance, the effect the data show for the same action
+from the same symbolic state with the data distance, and the realised detour where they show none)."""
+PEL_FAILURES_HELP = ("a step whose primitive failed although its macro-action applied: charged its realised detour "
+                     "(charge, the paper's), nothing (free) or the detour of its intended effect (intended)")
+PEL_FAILURES_LABELS = {"charge": "", "free": "failed primitives free", "intended": "failed primitives charged as intended"}
+"""How reports name each rule (the paper's needs no words)."""
 
 
 def _task_and_goal(state: np.ndarray) -> tuple[str, tuple[int, ...]]:
@@ -138,6 +161,14 @@ class PlanLengths:
             self._cache[key] = UNREACHABLE_DISTANCE if n is None else n
         return self._cache[key]
 
+    def intended(self, state: np.ndarray, action: int) -> Optional[int]:
+        """d of the symbolic state that the applicable macro-action ``action`` is meant to reach
+        from ``state`` (the symbolic model's effect: the planner's own transition)."""
+        spec = _task_of(state)
+        reached = symbolic_transition(symbolic_state(state), decode(action, spec.num_cubes))
+        n = goal_distances(spec, goal_of(state)).distance(reached)
+        return UNREACHABLE_DISTANCE if n is None else min(n, UNREACHABLE_DISTANCE)
+
 
 class DataDistances:
     """The data-only distance d(s, g): the fewest macro steps from s's symbolic state to one where
@@ -152,14 +183,17 @@ class DataDistances:
 
     def __init__(self, episodes):
         self._predecessors: dict[str, dict[SymbolicState, set[SymbolicState]]] = {name: {} for name in TASK_NAMES}
+        self._effects: dict[str, dict[tuple[SymbolicState, int], SymbolicState]] = {name: {} for name in TASK_NAMES}
         for ep in episodes:
             syms = [symbolic_state(s) for s in ep.states]
-            preds = self._predecessors[ep.task]
-            for before, after in zip(syms[:-1], syms[1:]):
+            preds, effects = self._predecessors[ep.task], self._effects[ep.task]
+            for before, after, action, worked in zip(syms[:-1], syms[1:], ep.actions, ep.primitive_success):
                 preds.setdefault(after, set())
                 preds.setdefault(before, set())
                 if after != before:
                     preds[after].add(before)
+                    if worked:
+                        effects[(before, int(action))] = after
         self._tables: dict[tuple[str, tuple[int, ...]], dict[SymbolicState, int]] = {}
 
     def _table(self, task: str, goal: tuple[int, ...]) -> dict[SymbolicState, int]:
@@ -181,10 +215,19 @@ class DataDistances:
 
     def __call__(self, state: np.ndarray) -> int:
         task, goal = _task_and_goal(state)
-        sym = symbolic_state(state)
+        return self._distance(task, goal, symbolic_state(state))
+
+    def _distance(self, task: str, goal: tuple[int, ...], sym: SymbolicState) -> int:
         if symbolic_goal_reached(sym, goal):
             return 0
         return min(self._table(task, goal).get(sym, UNREACHABLE_DISTANCE), UNREACHABLE_DISTANCE)
+
+    def intended(self, state: np.ndarray, action: int) -> Optional[int]:
+        """d of the symbolic state that ``action`` reached from ``state``'s symbolic state where its
+        primitive worked in the data; None where the data never show that."""
+        task, goal = _task_and_goal(state)
+        reached = self._effects[task].get((symbolic_state(state), int(action)))
+        return None if reached is None else self._distance(task, goal, reached)
 
 
 def step_distances(kind: str, episodes) -> "PlanLengths | DataDistances":
@@ -208,10 +251,11 @@ def detours(states: np.ndarray, plan_lengths, failed: Optional[np.ndarray] = Non
 
 
 def failed_steps(ep: MacroEpisode, failures: str) -> Optional[np.ndarray]:
-    """(M,) bool, the steps of ``ep`` whose detour is not charged under ``failures`` (``PEL_FAILURES``):
-    under ``free``, those whose primitive failed although its macro-action applied (a missed grasp,
-    a dropped cube: the primitive's luck); a macro-action whose preconditions did not hold also
-    fails, but that was the choice's fault and stays charged."""
+    """(M,) bool, the steps of ``ep`` that ``failures`` (``PEL_FAILURES``) does not charge their
+    realised detour: under ``free`` and ``intended``, those whose primitive failed although its
+    macro-action applied (a missed grasp, a dropped cube: the primitive's luck); a macro-action
+    whose preconditions did not hold also fails, but that was the choice's fault and stays charged.
+    None under ``charge``."""
     if failures not in PEL_FAILURES:
         raise ValueError(f"unknown failure rule {failures!r}; choose from {', '.join(PEL_FAILURES)}")
     if failures == "charge":
@@ -222,6 +266,21 @@ def failed_steps(ep: MacroEpisode, failures: str) -> Optional[np.ndarray]:
         for t in np.flatnonzero(failed):
             failed[t] = spec.inapplicable_reason(ep.states[t], int(ep.actions[t])) is None
     return failed
+
+
+def episode_detours(ep: MacroEpisode, distance, failures: str = "charge") -> np.ndarray:
+    """(M,) float32 detour of each step of ``ep`` to its (possibly relabelled) goal, measured with
+    ``distance`` (:class:`PlanLengths` or :class:`DataDistances`), failed primitives' steps charged
+    by ``failures`` (``PEL_FAILURES``)."""
+    unlucky = failed_steps(ep, failures)
+    if failures != "intended":
+        return detours(ep.states, distance, unlucky)
+    out = detours(ep.states, distance)
+    for t in np.flatnonzero(unlucky):
+        reached = distance.intended(ep.states[t], int(ep.actions[t]))
+        if reached is not None:
+            out[t] = np.clip(1.0 + reached - distance(ep.states[t]), 0.0, MAX_DETOUR)
+    return out
 
 
 def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
@@ -259,7 +318,7 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         out.actions[i, :m] = ep.actions
         out.mask[i, :m] = True
         out.rtg[i, :m] = float(ep.success)
-        out.detour[i, :m] = detours(ep.states, plan_lengths, failed_steps(ep, failures))
+        out.detour[i, :m] = episode_detours(ep, plan_lengths, failures)
         out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
     return out
 

@@ -38,7 +38,15 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
-from policies.data.sequences import PEL_DISTANCES, PEL_FAILURES, detours, failed_steps, hindsight, step_distances
+from policies.data.sequences import (
+    PEL_DISTANCES,
+    PEL_FAILURES,
+    PEL_FAILURES_HELP,
+    PEL_FAILURES_LABELS,
+    episode_detours,
+    hindsight,
+    step_distances,
+)
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
@@ -62,8 +70,7 @@ class BCConfig:
     pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
-    pel_failures: str = setting("charge", "a step whose primitive failed: charged its realised detour (charge) or "
-                                "nothing (free)", choices=PEL_FAILURES)
+    pel_failures: str = setting("charge", PEL_FAILURES_HELP, choices=PEL_FAILURES)
     hidden: int = setting(256, check="positive")
     layers: int = setting(2, check="positive")
     dropout: float = setting(0.1, check="fraction")
@@ -131,7 +138,7 @@ def step_detours(episodes: list[MacroEpisode], distance, failures: str = "charge
     """(N,) float32 detour of every step of ``episodes`` (the order of :func:`step_pairs`),
     each measured to its episode's (possibly relabelled) goal with ``distance``, failed primitives'
     steps charged by ``failures`` (``PEL_FAILURES``)."""
-    return np.concatenate([detours(ep.states, distance, failed_steps(ep, failures)) for ep in episodes]).astype(np.float32)
+    return np.concatenate([episode_detours(ep, distance, failures) for ep in episodes]).astype(np.float32)
 
 
 def training_pairs(cfg: BCConfig, dataset: str) -> tuple[dict[str, torch.Tensor], dict]:
@@ -212,7 +219,7 @@ def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
 
 def describe(cfg: dict) -> str:
     oracle = f" ({cfg.get('pel_distance', 'oracle')} distance" + (
-        ", failed primitives free)" if cfg.get("pel_failures", "charge") == "free" else ")")
+        f", {PEL_FAILURES_LABELS[rule]})" if (rule := cfg.get("pel_failures", "charge")) != "charge" else ")")
     return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
             + (", relabelled" if cfg["relabel"] else "")
             + (", detour-0 steps" + oracle if cfg.get("step_filter") else "")

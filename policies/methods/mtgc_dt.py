@@ -28,7 +28,15 @@ import torch.nn.functional as F
 from policies.checkpoints import shipped
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
-from policies.data.sequences import PEL_DISTANCES, PEL_FAILURES, Sequences, build_sequences, object_sequences
+from policies.data.sequences import (
+    PEL_DISTANCES,
+    PEL_FAILURES,
+    PEL_FAILURES_HELP,
+    PEL_FAILURES_LABELS,
+    Sequences,
+    build_sequences,
+    object_sequences,
+)
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.layers import DropoutMasks, seed_context
@@ -62,8 +70,7 @@ class TrainConfig:
     pel_growth: float = setting(1.0, "growth rate beta of the PEL penalty with the detour")
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
-    pel_failures: str = setting("charge", "a step whose primitive failed: charged its realised detour (charge, the "
-                                "paper's) or nothing (free)", choices=PEL_FAILURES)
+    pel_failures: str = setting("charge", PEL_FAILURES_HELP, choices=PEL_FAILURES)
     steps: int = setting(3000, "gradient steps", check="positive")
     batch_size: int = setting(64, "episodes per batch", check="positive")
     lr: float = 3e-4
@@ -302,7 +309,7 @@ def _describe(cfg: dict) -> str:
     default = TrainConfig()
     return (f"{objects}{cfg['steps']} steps, PEL {cfg.get('pel_coef', default.pel_coef):g} growth "
             f"{cfg.get('pel_growth', default.pel_growth):g} ({cfg.get('pel_distance', default.pel_distance)} distance)"
-            + (", failed primitives free" if cfg.get("pel_failures", "charge") == "free" else ""))
+            + (f", {PEL_FAILURES_LABELS[rule]}" if (rule := cfg.get("pel_failures", "charge")) != "charge" else ""))
 
 
 METHOD = register(Method(KIND, "MTGC-DT", TrainConfig, train=train,

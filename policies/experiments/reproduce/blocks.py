@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import re
 
+from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import Interval
 from policies.experiments.records import write_atomically
 from policies.experiments.reproduce.plan import TASK_ORDER
@@ -54,17 +55,18 @@ def _main_table(results: dict) -> list[str]:
 
 def _headroom_table(results: dict) -> list[str]:
     headroom, labels = results.get("headroom") or {}, results["seeded"]["labels"]
-    rows = [(h, h[key], ours) for h in headroom.values() for key, ours in (("paired", "goal_pel"), ("paired_free", "goal_pel_free"))
-            if h["summary"].get(ours) and h.get(key)]
+    rules = [("paired", "goal_pel", "")] + [(f"paired_{r}", f"goal_pel_{r}", f", `goal_pel` with {PEL_FAILURES_LABELS[r]}")
+                                             for r in results["plan"]["failure_rules"]]
+    rows = [(h, h[key], ours, rule) for h in headroom.values() for key, ours, rule in rules if h["summary"].get(ours) and h.get(key)]
     if not rows:
         return ["No setting with headroom is recorded yet."]
     lines = ["Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds; "
              "`goal_pel` against the best other contender of the setting, paired by training seed.", "",
              "| setting | `goal_pel` stack | `goal_pel` sort | best other | its stack | its sort | difference, both tasks |",
              "|---|---|---|---|---|---|---|"]
-    for h, paired, key in rows:
+    for h, paired, key, rule in rows:
         ours, other = h["summary"][key], h["summary"][paired["against"]]
-        title = h["title"] + (", `goal_pel` with failed primitives free" if key != "goal_pel" else "")
+        title = h["title"] + rule
         lines.append(f"| {title} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
                      f"{_ci(paired['difference'])} |")

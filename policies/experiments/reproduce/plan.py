@@ -159,9 +159,12 @@ class ResultsPlan:
     the information it has in the main comparison: a setting costs about an hour per MTGC-DT
     contender on 2 cores (5 training seeds), so not every row of the main table runs in all four."""
     failure_aware: tuple = ("goal_pel", "mlp_pel", "step_filtered_bc")
-    """In the settings with failing primitives, these contenders also run with the failure-aware
-    detour (``pel_failures`` free: a step whose primitive failed is charged nothing), beside the
-    paper's rule: does PEL lose there because it charges the right action for a missed grasp?"""
+    """In the settings with failing primitives, these contenders also run with each of
+    ``failure_rules``, beside the paper's rule: does PEL lose there because it charges the right
+    action for a missed grasp?"""
+    failure_rules: tuple = ("free", "intended")
+    """The failure-aware detours (``pel_failures``, ``policies.data.sequences.PEL_FAILURES``) the
+    ``failure_aware`` rows run with; row keys get the suffix ``_<rule>``."""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
     """Main comparison: these contenders' chosen candidates are trained again with every training
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill

@@ -11,6 +11,7 @@ import os
 import platform
 from typing import Optional
 
+from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import cpu_model, write_atomically
 from policies.experiments.reproduce.generalization import FIXED
@@ -269,7 +270,8 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         if planner:
             lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
                          f"{100 * planner['sort']['success_rate']:.1f} | |")
-        for rule, paired in (("", h.get("paired")), (", failed primitives free,", h.get("paired_free"))):
+        for rule, paired in [("", h.get("paired"))] + [(f", {PEL_FAILURES_LABELS[r]},", h.get(f"paired_{r}"))
+                                                        for r in plan["failure_rules"]]:
             if paired:
                 lines += ["", f"Paired by training seed: `goal_pel`{rule} minus {labels[paired['against']]} = "
                               f"{_ci(paired['difference'])} points (both tasks; better on {paired['a_better']} seeds, "

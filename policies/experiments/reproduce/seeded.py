@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
+from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec
 
@@ -294,11 +295,12 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
-    if setting.data.failure_rate:  # failing primitives: also the failure-aware PEL, charging a failed step nothing
-        rows += [(f"{c.key}{FREE}", f"{c.label}, failed primitives free", c.information, chosen, FREE)
-                 for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
-    for key, label, information, chosen, suffix in rows:
-        extra = (("pel_failures", "free"),) if suffix else ()
+    if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
+        rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
+                 for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+    for key, label, information, chosen, rule in rows:
+        suffix = f"_{rule}" if rule else ""
+        extra = (("pel_failures", rule),) if rule else ()
         base = RunSpec(f"{setting.key}_{chosen.name}{suffix}", setting.data.name, chosen.method, chosen.variant, False,
                        chosen.overrides + extra)
         out["labels"][key], out["information"][key] = label, information
@@ -314,14 +316,13 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
     out["paired"] = paired_against_best({OURS: out["summary"][OURS], **theirs}) if OURS in out["summary"] else None
-    if OURS + FREE in out["summary"]:
-        out["paired_free"] = paired_against_best({OURS: out["summary"][OURS + FREE], **theirs})
+    for rule in plan.failure_rules:
+        if f"{OURS}_{rule}" in out["summary"]:
+            out[f"paired_{rule}"] = paired_against_best({OURS: out["summary"][f"{OURS}_{rule}"], **theirs})
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
 
 
-FREE = "_free"
-"""The key suffix of a failure-aware row (``pel_failures`` free) in the settings with failing primitives."""
 HAC_ONLINE = "hac_online"
 DEMOS = (("demos", True),)
 HAC_ONLINE_ROWS = {
