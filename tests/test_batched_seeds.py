@@ -20,6 +20,7 @@ _TINY_DT = dict(embed_dim=16, layers=1, heads=2, set_layers=1, dropout=0.1, step
                 warmup_steps=1, lr=1e-3)
 CONFIGS = {
     "fixed": ("mtgc_dt", TrainConfig(**_TINY_DT)),
+    "fixed_normalized": ("mtgc_dt", TrainConfig(normalized=True, **_TINY_DT)),
     "objects": ("mtgc_dt", TrainConfig(architecture="objects", **_TINY_DT)),
     "bc": ("bc", BCConfig(hidden=16, layers=2, dropout=0.1, steps=STEPS, batch_size=16)),
 }

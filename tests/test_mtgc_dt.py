@@ -60,6 +60,22 @@ def test_rtg_variant_ignores_the_goal_and_goal_variant_ignores_rtg():
     assert torch.allclose(goal_model(states, actions, timesteps, mask, rtg), goal_model(states, actions, timesteps, mask, rtg * 0))
 
 
+def test_the_normalized_state_token_reads_lengths_in_cube_edges():
+    from policies.core.state import length_scales
+    from policies.models.mlp import LENGTH_UNIT
+
+    torch.manual_seed(0)
+    states, actions, timesteps, mask, rtg = _inputs()
+    normalized = MTGCDT(ModelConfig("goal_pel", normalized=True, **TINY)).eval()
+    raw = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()
+    raw.load_state_dict(normalized.state_dict())  # the scale is no weight: the same checkpoint keys
+    scaled = states * torch.as_tensor(length_scales(LENGTH_UNIT))
+    scaled[..., STATE_SLICES["goal"]] = states[..., STATE_SLICES["goal"]]  # the context bias reads the goal as it is
+    scaled[..., STATE_SLICES["task"]] = states[..., STATE_SLICES["task"]]
+    assert torch.allclose(normalized(states, actions, timesteps, mask), raw(scaled, actions, timesteps, mask), atol=1e-5)
+    assert not torch.allclose(normalized(states, actions, timesteps, mask), raw(states, actions, timesteps, mask), atol=1e-3)
+
+
 def test_padding_does_not_change_real_steps():
     torch.manual_seed(0)
     model = MTGCDT(ModelConfig("goal_pel", **TINY)).eval()

@@ -123,7 +123,7 @@ PEL_FAILURES = ("charge", "free", "intended")
 """What a step whose primitive failed (the data's ``primitive_success``: a missed grasp, a cube put
 down on the table) is charged: its realised detour like any step (``charge``, the paper's PEL);
 nothing (``free``: the macro-action was chosen before the primitive's luck, but a wrong choice
-that also failed goes free too: 143 of the 417 such steps in the 30 %-failures data); or the
+that also failed goes free too; ``scripts/failure_detours.py`` counts them); or the
 detour of its intended effect (``intended``: what the macro-action would have reached had the
 primitive worked, so a right choice is free and a wrong one charged as if it had run; the
 symbolic model's effect with the oracle distance, the effect the data show for the same action

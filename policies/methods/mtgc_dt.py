@@ -71,6 +71,8 @@ class TrainConfig:
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
     pel_failures: str = setting("charge", PEL_FAILURES_HELP, choices=PEL_FAILURES)
+    normalized: bool = setting(False, "fixed: the state token reads lengths in cube edges, not metres (as the "
+                               "normalized MLP reads them)")
     steps: int = setting(3000, "gradient steps", check="positive")
     batch_size: int = setting(64, "episodes per batch", check="positive")
     lr: float = 3e-4
@@ -83,12 +85,14 @@ class TrainConfig:
     device: str = setting("auto", "auto (CUDA when present), cpu or cuda")
 
     def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
+        if self.architecture == "objects" and self.normalized:
+            raise ValueError("normalized is an option of the fixed architecture (the object model's tokens have their own scales)")
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
                                      self.history)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
-                           self.task_embedding, self.attention_dropout, rtg_sees_goal=True)
+                           self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":

@@ -36,6 +36,7 @@ from torch import nn
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.core.state import NUM_TASKS, STATE_SLICES
 from policies.models.layers import Linear, SeedDropout, attention
+from policies.models.mlp import LengthScale
 
 VARIANTS = ("rtg", "goal", "goal_pel")
 """The paper's ablation: (1) task emb + return-to-go, (2) task + goal emb, (3) (2) + path-efficiency loss."""
@@ -61,6 +62,8 @@ class ModelConfig:
         task_embedding: add the task embedding (False only for the ablation).
         rtg_sees_goal: the ``rtg`` variant's state token also reads the goal block (training
             sets it; False only in checkpoints made before, whose ``rtg`` was goal-blind).
+        normalized: the state token reads lengths in cube edges (``policies.models.mlp.LengthScale``,
+            as the normalized MLP does) instead of metres, where resting on a cube is 0.04 in z.
     """
 
     variant: str = "goal_pel"
@@ -72,6 +75,7 @@ class ModelConfig:
     task_embedding: bool = True
     attention_dropout: float = 0.0
     rtg_sees_goal: bool = False
+    normalized: bool = False
 
     def __post_init__(self):
         check_architecture(self, VARIANTS)
@@ -161,6 +165,7 @@ class MTGCDT(nn.Module):
         d = cfg.embed_dim
         self._state_token = cfg.state_token_slice
         self.state_embed = Linear(self._state_token.stop - self._state_token.start, d)
+        self.length_scale = LengthScale() if cfg.normalized else None
         self.action_embed = nn.Embedding(NUM_MACRO_ACTIONS + 1, d)  # + the start token
         self.rtg_embed = Linear(1, d) if cfg.variant == "rtg" else None
         self.time_embed = nn.Embedding(cfg.max_steps, d)
@@ -210,7 +215,8 @@ class MTGCDT(nn.Module):
             if rtg is None:
                 raise ValueError("the rtg variant needs return-to-go values")
             parts.append(self.rtg_embed(rtg.unsqueeze(-1)))
-        parts.append(self.state_embed(states[..., self._state_token]))
+        read = states if self.length_scale is None else self.length_scale(states)
+        parts.append(self.state_embed(read[..., self._state_token]))
         k = len(parts)
         tokens = torch.stack(parts, dim=2) + self.token_type.weight  # (B, T, k, d)
         tokens = tokens + (time + self.context(states)).unsqueeze(2)

@@ -158,11 +158,11 @@ class ResultsPlan:
     the strongest of each family (oracle-distance MLP, step filtering, relabelling, HAC), each with
     the information it has in the main comparison: a setting costs about an hour per MTGC-DT
     contender on 2 cores (5 training seeds), so not every row of the main table runs in all four."""
-    failure_aware: tuple = ("goal_pel", "mlp_pel", "step_filtered_bc")
+    failure_aware: tuple = ("goal_pel", "goal_pel_norm", "mlp_pel", "step_filtered_bc")
     """In the settings with failing primitives, these contenders also run with each of
     ``failure_rules``, beside the paper's rule: does PEL lose there because it charges the right
     action for a missed grasp?"""
-    failure_rules: tuple = ("free", "intended")
+    failure_rules: tuple = ("intended", "free")
     """The failure-aware detours (``pel_failures``, ``policies.data.sequences.PEL_FAILURES``) the
     ``failure_aware`` rows run with; row keys get the suffix ``_<rule>``."""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")

@@ -75,6 +75,8 @@ def contenders() -> list[Contender]:
         Contender("goal_pel", "MTGC-DT `goal_pel` (ours)", ORACLE, _runs("goal_pel", "mtgc_dt", alternative=PEL_ALTERNATIVE)),
         Contender("goal_pel_data", "MTGC-DT `goal_pel`, data distance", DATA,
                   _runs("goal_pel_data", "mtgc_dt", alternative=PEL_ALTERNATIVE, pel_distance="data")),
+        Contender("goal_pel_norm", "MTGC-DT `goal_pel`, lengths in cube edges", ORACLE,
+                  _runs("goal_pel_norm", "mtgc_dt", alternative=PEL_ALTERNATIVE, normalized=True)),
         Contender("goal", "MTGC-DT `goal`", NONE, _runs("goal", "mtgc_dt", "goal", SHORT)),
         Contender("rtg", "MTGC-DT `rtg` (sees the goal)", NONE, _runs("rtg", "mtgc_dt", "rtg", SHORT)),
         Contender("mlp_pel", "MLP + relabelling + PEL", ORACLE,
