@@ -54,7 +54,7 @@ def _main_table(results: dict) -> list[str]:
 
 
 def _headroom_table(results: dict) -> list[str]:
-    headroom, labels = results.get("headroom") or {}, results["seeded"]["labels"]
+    headroom = results.get("headroom") or {}
     rules = [("paired", "goal_pel", "")] + [(f"paired_{r}", f"goal_pel_{r}", f", `goal_pel` with {PEL_FAILURES_LABELS[r]}")
                                              for r in results["plan"]["failure_rules"]]
     rows = [(h, h[key], ours, rule) for h in headroom.values() for key, ours, rule in rules if h["summary"].get(ours) and h.get(key)]
@@ -66,6 +66,7 @@ def _headroom_table(results: dict) -> list[str]:
              "|---|---|---|---|---|---|---|"]
     for h, paired, key, rule in rows:
         ours, other = h["summary"][key], h["summary"][paired["against"]]
+        labels = {**results["seeded"]["labels"], **h.get("labels", {})}  # the best other may be a failure-aware row
         title = h["title"] + rule
         lines.append(f"| {title} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
