@@ -153,21 +153,24 @@ class PlanLengths:
         self._cache: dict = {}
 
     def __call__(self, state: np.ndarray) -> int:
-        sym = symbolic_state(state)
-        task, goal = _task_and_goal(state)
-        key = (task, sym, goal)
+        return self._distance(_task_of(state), symbolic_state(state), goal_of(state))
+
+    def _distance(self, spec, sym: SymbolicState, goal) -> int:
+        """The plan length from ``sym`` to ``goal`` in ``spec``'s task, cached."""
+        goal = tuple(int(c) for c in goal)
+        key = (spec.name, sym, goal)
         if key not in self._cache:
-            n = _task_of(state).optimal_plan_length(state)
+            n = goal_distances(spec, goal).distance(sym)
             self._cache[key] = UNREACHABLE_DISTANCE if n is None else n
         return self._cache[key]
 
     def intended(self, state: np.ndarray, action: int) -> Optional[int]:
         """d of the symbolic state that the applicable macro-action ``action`` is meant to reach
-        from ``state`` (the symbolic model's effect: the planner's own transition)."""
+        from ``state`` (the symbolic model's effect: the planner's own transition), measured as
+        ``self(state)`` measures states."""
         spec = _task_of(state)
         reached = symbolic_transition(symbolic_state(state), decode(action, spec.num_cubes))
-        n = goal_distances(spec, goal_of(state)).distance(reached)
-        return UNREACHABLE_DISTANCE if n is None else min(n, UNREACHABLE_DISTANCE)
+        return self._distance(spec, reached, goal_of(state))
 
 
 class DataDistances:
