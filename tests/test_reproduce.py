@@ -27,7 +27,8 @@ def _tiny_plan(tmp_path):
                                data_dir=str(tmp_path / "data"), workers=1, train_processes=1, embed_dim=8, training_seeds=2,
                                seeded_eval_seeds=1, seeded_eval_episodes=1, seeded_tune_episodes=2, headroom_seeds=1,
                                headroom=("held_out_goals", "failures30"), headroom_contenders=None,
-                               curve_contenders=("goal_pel", "bc_relabel", "hac_offline"), generalization_seeds=1,
+                               curve_contenders=("goal_pel", "bc_relabel", "hac_offline"), deployment_contenders=("goal_pel",),
+                               generalization_seeds=1,
                                generalization_rows=("objects",))
 
 
@@ -102,8 +103,20 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
             contender, rule = row.rsplit("_", 1)
             chosen = r["runs"][seeded["chosen"][contender]]["config"]
             assert run["config"] == {**chosen, "pel_failures": rule} and chosen["pel_failures"] == "charge"
-    for rule in plan.failure_rules:
-        assert failing[f"paired_{rule}"]["against"] not in [f"goal_pel{s}" for s in ["", *(f"_{r}" for r in plan.failure_rules)]]
+    ours = [k for k in failing["summary"] if k.startswith("goal_pel") and k != "goal_pel"]
+    assert sorted(failing["paired_rows"]) == sorted(ours) and "goal_pel_norm_intended" in ours
+    for paired in failing["paired_rows"].values():  # each of our rows against the best of the others, never one of ours
+        assert not paired["against"].startswith("goal_pel")
+    # the deployment section: goal_pel trained without failures and on the failing data with the intended rule,
+    # both evaluated with and without failures; the rule picks among those not below goal_pel without failures
+    deployment = r["deployment"]
+    assert list(deployment["clean"]) == list(deployment["failing"]) == ["goal_pel", "failures30_goal_pel_intended"]
+    assert deployment["runs"]["failures30_goal_pel_intended"] == failing["runs"]["goal_pel_intended"]
+    assert deployment["runs"]["goal_pel"] == seeded["runs"]["goal_pel"]
+    assert deployment["paired"]["goal_pel"]["difference"]["mean"] == 0 and "goal_pel" in deployment["as_good"]
+    assert deployment["chosen"] in deployment["as_good"]
+    for run in deployment["runs"]["goal_pel"] + deployment["runs"]["failures30_goal_pel_intended"]:
+        assert {e["setting"] for e in r["evaluations"] if e["run"] == run} >= {"seeded", "seeded_failures30"}
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
@@ -169,7 +182,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "Paired by training seed", "sampled at temperature 1",
                  "## Failure reasons", "| MTGC-DT `goal_pel` (ours) | 4 |", "not installed", "### Held-out goals",
                  "### Stochastic primitives (30%)",
-                 "Paired by training seed: `goal_pel`, failed primitives free, minus", "### The symbolic backend against ManiSkill",
+                 "Paired by training seed: MTGC-DT `goal_pel` (ours), failed primitives free, minus",
+                 "Paired by training seed: MTGC-DT `goal_pel`, lengths in cube edges, failed primitives charged as intended, minus",
+                 "## The shipped default: with and without failing primitives",
+                 "| MTGC-DT `goal_pel` (ours), trained without failures", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
         assert line in text, line
     assert "Generated" in text and "UTC" not in text and "Not yet in the record store" not in text  # no clock: the store's page
@@ -445,3 +461,19 @@ def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, c
     (tmp_path / "empty.json").write_text("{}")
     with pytest.raises(SystemExit, match="no success interval in common"):
         main(["agreement", str(tmp_path / "a.json"), str(tmp_path / "empty.json")])
+
+
+def test_the_shipped_default_is_the_best_with_failures_among_rows_not_below_the_reference_without_them():
+    from policies.experiments.reproduce.seeded import choose_default
+
+    def summary(per_seed):
+        return {"both": {"per_seed_success": per_seed, "success": {"mean": sum(per_seed) / len(per_seed)}}}
+
+    reference = summary([1.0, 0.98, 1.0, 0.96, 1.0])
+    clean = {"goal_pel": reference, "level": summary([1.0, 0.96, 1.0, 0.98, 1.0]),
+             "worse": summary([0.80, 0.82, 0.78, 0.84, 0.80])}
+    failing = {"goal_pel": summary([0.4] * 5), "level": summary([0.9] * 5), "worse": summary([0.95] * 5)}
+    chosen = choose_default(reference, clean, failing)
+    assert chosen["as_good"] == ["goal_pel", "level"] and chosen["chosen"] == "level"  # "worse" is best with failures
+    assert chosen["paired"]["worse"]["difference"]["high"] < 0
+    assert choose_default(None, clean, failing)["chosen"] is None

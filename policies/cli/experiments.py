@@ -119,6 +119,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                               "hac_env_steps", "hac_online_seeds"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
     plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
+    plan.deployment = plan.deployment if args.deployment else None
+    if args.deployment:
+        plan.deployment_contenders = tuple(args.deployment.split(","))
+        chosen_contenders(plan.deployment_contenders)
     chosen_contenders(plan.curve_contenders)
     out = args.out or os.path.join(runs, "COMPARISON.md")
     if args.hac_online:
@@ -279,6 +283,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--seeded-eval-episodes", type=positive_int, default=None, help="episodes per run (default 5)")
     p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
                    "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
+    deploy = ResultsPlan()
+    p.add_argument("--deployment", nargs="?", const=",".join(deploy.deployment_contenders), default=None,
+                   metavar="CONTENDERS", help="also the deployment section of reproduce: these candidates for the shipped "
+                   f"default (comma-separated, default {','.join(deploy.deployment_contenders)}; each also in --contenders), "
+                   f"trained without failures and on the {deploy.deployment} data with the {deploy.deployment_rule} rule, "
+                   "each evaluated with and without failing primitives")
     rows = ",".join(ResultsPlan().hac_online_rows)
     p.add_argument("--hac-online", nargs="?", const=rows, default=None, metavar="ROWS",
                    help="also HAC online as reproduce runs it: two candidates tuned on the symbolic backend, the better "

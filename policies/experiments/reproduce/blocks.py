@@ -15,7 +15,6 @@ from __future__ import annotations
 import os
 import re
 
-from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import Interval
 from policies.experiments.records import write_atomically
 from policies.experiments.reproduce.plan import TASK_ORDER
@@ -55,22 +54,47 @@ def _main_table(results: dict) -> list[str]:
 
 def _headroom_table(results: dict) -> list[str]:
     headroom = results.get("headroom") or {}
-    rules = [("paired", "goal_pel", "")] + [(f"paired_{r}", f"goal_pel_{r}", f", `goal_pel` with {PEL_FAILURES_LABELS[r]}")
-                                             for r in results["plan"]["failure_rules"]]
-    rows = [(h, h[key], ours, rule) for h in headroom.values() for key, ours, rule in rules if h["summary"].get(ours) and h.get(key)]
+    rows = [(h, paired, key) for h in headroom.values()
+            for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if paired]
     if not rows:
         return ["No setting with headroom is recorded yet."]
-    lines = ["Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds; "
-             "`goal_pel` against the best other contender of the setting, paired by training seed.", "",
-             "| setting | `goal_pel` stack | `goal_pel` sort | best other | its stack | its sort | difference, both tasks |",
-             "|---|---|---|---|---|---|---|"]
-    for h, paired, key, rule in rows:
+    lines = ["Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds; each "
+             "MTGC-DT `goal_pel` row against the best other contender of the setting, paired by training seed.", "",
+             "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks |",
+             "|---|---|---|---|---|---|---|---|"]
+    for h, paired, key in rows:
         ours, other = h["summary"][key], h["summary"][paired["against"]]
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}  # the best other may be a failure-aware row
-        title = h["title"] + rule
-        lines.append(f"| {title} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
+        lines.append(f"| {h['title']} | {labels[key]} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
                      f"{_ci(paired['difference'])} |")
+    return lines
+
+
+def deployment_table(results: dict) -> list[str]:
+    """The deployment section's table (``seeded.run_deployment``): each candidate for the shipped
+    default, success without and with failing primitives, and the row the rule chooses."""
+    d = results.get("deployment") or {}
+    if not d.get("clean"):
+        return ["The deployment rows are not recorded yet."]
+    lines = [f"Candidates for the shipped default, ManiSkill, greedy: success % without failures and in the setting "
+             f"{d['title'].lower()}, "
+             "mean over training seeds [95 % bootstrap interval]; without failures paired with "
+             f"{d['labels'].get(d['reference'], d['reference'])} seed by seed.", "",
+             "| candidate | stack | sort | with failures: stack | sort | without failures, paired (both tasks) |",
+             "|---|---|---|---|---|---|"]
+    for key, clean in d["clean"].items():
+        failing, paired = d["failing"][key], (d.get("paired") or {}).get(key)
+        mark = " **(chosen)**" if key == d.get("chosen") else ""
+        lines.append(f"| {d['labels'][key]}{mark} | {_ci(clean['stack']['success'])} | {_ci(clean['sort']['success'])} | "
+                     f"{_ci(failing['stack']['success'])} | {_ci(failing['sort']['success'])} | "
+                     f"{_ci(paired['difference']) if paired else 'reference'} |")
+    chosen = d.get("chosen")
+    if chosen:
+        held = all(d["failing"][chosen][t]["success"]["mean"] >= d["level"] for t in TASK_ORDER)
+        lines += ["", f"Chosen (the best with failures among those not below the reference without them): "
+                      f"{d['labels'][chosen]}; {'at least' if held else 'below'} {100 * d['level']:.0f} % on both tasks "
+                      "with failures."]
     return lines
 
 
@@ -104,7 +128,8 @@ def _compute(results: dict) -> list[str]:
     return [line]
 
 
-BLOCKS = {"main-table": _main_table, "headroom-table": _headroom_table, "generalization-table": _generalization_table,
+BLOCKS = {"main-table": _main_table, "headroom-table": _headroom_table, "deployment-table": deployment_table,
+          "generalization-table": _generalization_table,
           "compute": _compute}
 """Every block a page may quote, by name."""
 

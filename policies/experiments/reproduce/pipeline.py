@@ -43,6 +43,7 @@ from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
     TASK_ORDER,
     DataSpec,
+    Headroom,
     ResultsPlan,
     RunSpec,
     demo_path,
@@ -58,6 +59,7 @@ from policies.experiments.reproduce.report import (
 )
 from policies.experiments.reproduce.seeded import (
     OURS,
+    run_deployment,
     run_hac_online,
     run_headroom_setting,
     run_seeded_comparison,
@@ -281,8 +283,9 @@ class _Collector:
             path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources)
             key, sha = self.dataset_key(name), file_sha256(path)
             record = self.store.find("dataset", name, key)
-            if record is None or record["data"]["sha256"] != sha:
-                self.store.write("dataset", name, key, _dataset_contents(path, sha))
+            if record is None or record["data"]["sha256"] != sha:  # another machine's physics: keep the earlier builds
+                earlier = [] if record is None else record["data"].get("earlier", []) + [_build_of(record)]
+                self.store.write("dataset", name, key, {**_dataset_contents(path, sha), "earlier": earlier})
             self.datasets[name] = path
         return self.datasets[name]
 
@@ -364,28 +367,47 @@ class _Collector:
         actors are processes already)."""
         left = [s for s in specs if s.name not in self.trained and s.method != "hac_online"
                 and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
-        processes = min(self.plan.train_processes, len(left))
-        if processes >= 2 and not self.dry:
+        if min(self.plan.train_processes, len(left)) >= 2 and not self.dry:
             self.store.require_missing("train", left[0].name)
-            datasets = {s.dataset: self.dataset_path(s.dataset) for s in left if s.dataset}
             for s in left:
                 if self.store.rerunning(s.name):  # from scratch, like train's rerun
                     shutil.rmtree(self._folder(s.name), ignore_errors=True)
-            threads = max(1, (os.cpu_count() or 1) // processes)
-            if self.progress:
-                print(f"[reproduce] training {len(left)} runs side by side, {processes} at a time, {threads} torch "
-                      f"thread{'s' if threads > 1 else ''} each: {', '.join(s.name for s in left)}", flush=True)
-            with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-                jobs = [pool.submit(_train_alone, s, datasets.get(s.dataset), self.plan, self._folder(s.name), threads)
-                        for s in left]
-                for job in jobs:
-                    job.result()  # a failed run raises here; the others' folders are kept for a resume
-            for spec in left:  # what a run's wall time was shared with (the compute estimate divides by it)
-                path = os.path.join(self._folder(spec.name), "summary.json")
-                with open(path) as f:
-                    summary = json.load(f)
-                _write_json(path, {**summary, "side_by_side": processes})
+        self._side_by_side(left)
         return [self.train(spec) for spec in specs]
+
+    def _side_by_side(self, specs: list[RunSpec]) -> None:
+        """Train ``specs`` into their folders, ``plan.train_processes`` lone runs at a time with an equal
+        share of the cores' torch threads (nothing with fewer than 2 processes or runs: ``train`` and
+        ``checkpoint`` train one then)."""
+        processes = min(self.plan.train_processes, len(specs))
+        if processes < 2 or self.dry:
+            return
+        datasets = {s.dataset: self.dataset_path(s.dataset) for s in specs if s.dataset}
+        threads = max(1, (os.cpu_count() or 1) // processes)
+        if self.progress:
+            print(f"[reproduce] training {len(specs)} runs side by side, {processes} at a time, {threads} torch "
+                  f"thread{'s' if threads > 1 else ''} each: {', '.join(s.name for s in specs)}", flush=True)
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+            jobs = [pool.submit(_train_alone, s, datasets.get(s.dataset), self.plan, self._folder(s.name), threads)
+                    for s in specs]
+            for job in jobs:
+                job.result()  # a failed run raises here; the others' folders are kept for a resume
+        for spec in specs:  # what a run's wall time was shared with (the compute estimate divides by it)
+            path = os.path.join(self._folder(spec.name), "summary.json")
+            with open(path) as f:
+                summary = json.load(f)
+            _write_json(path, {**summary, "side_by_side": processes})
+
+    def checkpoints_for(self, runs: list[str], settings: list[tuple[str, str]]) -> None:
+        """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
+        lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs) not recorded yet
+        needs; ``checkpoint`` would retrain them one at a time."""
+        missing = [run for run in runs if not os.path.exists(os.path.join(self._folder(run), "ckpt.pt"))
+                   and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
+                           for backend, setting in settings for task in TASK_ORDER)]
+        if missing and not self.dry:
+            self.store.require_missing("checkpoint of the train", missing[0])
+            self._side_by_side([self.specs[run] for run in missing])
 
     def checkpoint(self, run: str) -> str:
         """The checkpoint file of trained run ``run`` on this machine, retrained alone (the same
@@ -419,13 +441,18 @@ class _Collector:
             reports.append(done["report"])
         return reports
 
-    def _eval_record(self, run: str, backend: str, task: str, setting: str) -> dict:
-        from policies.evaluation.runner import evaluate_checkpoint
-
+    def _eval_name_key(self, run: str, backend: str, task: str, setting: str) -> tuple[str, dict]:
+        """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at ``setting``."""
         training_seed = self.trained[run]["config"].get("seed", 0)
         key = {"run": run, "train": self.train_records[run]["key_sha256"], "backend": backend, "task": task,
                **_eval_key(self.plan, setting, training_seed)}
-        name = f"{run}__{backend}__{task}__{setting}"
+        return f"{run}__{backend}__{task}__{setting}", key
+
+    def _eval_record(self, run: str, backend: str, task: str, setting: str) -> dict:
+        from policies.evaluation.runner import evaluate_checkpoint
+
+        name, key = self._eval_name_key(run, backend, task, setting)
+        training_seed = self.trained[run]["config"].get("seed", 0)
         record = self.store.find("eval", name, key)
         if record is not None:
             return record
@@ -506,6 +533,13 @@ def _failed_episodes(seeds: int, episodes: int) -> dict:
             "failure": ["step_limit"] * n}
 
 
+def _build_of(record: dict) -> dict:
+    """What a dataset record says of its build: the file's SHA-256, what it holds, and where it was made."""
+    data, made = record["data"], record["provenance"]
+    return {**{k: v for k, v in data.items() if k != "earlier"}, "cpu": made["cpu"], "cores": made["cores"],
+            "created": made["created"], "commit": made["commit"]}
+
+
 def _dataset_contents(path: str, sha: str) -> dict:
     """A dataset record's data: what the file at ``path`` (SHA-256 ``sha``) holds."""
     from policies.data.dataset import load_dataset
@@ -522,6 +556,20 @@ def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
         c.add_data(setting.data)
         headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
     return headroom
+
+
+def _deployment_setting(plan: ResultsPlan) -> Optional[Headroom]:
+    """The failing-primitives setting the shipped default is chosen for (None: no deployment section)."""
+    return next(iter(headroom_settings(replace(plan, headroom=(plan.deployment,)))), None) if plan.deployment else None
+
+
+def _run_deployment(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
+    """The deployment section (``seeded.run_deployment``), its dataset added to ``c``; {} without one."""
+    setting = _deployment_setting(plan)
+    if setting is None:
+        return {}
+    c.add_data(setting.data)
+    return run_deployment(c, plan, seeded, setting)
 
 
 def _run_generalization(c: _Collector, plan: ResultsPlan, seeded: dict, robosuite: bool) -> dict:
@@ -626,14 +674,21 @@ def _run_sections(c: _Collector, plan: ResultsPlan, robosuite: bool) -> dict:
     cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
     # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
     headroom = _run_headroom(c, plan, seeded)
+    deployment = _run_deployment(c, plan, seeded)  # which configuration to ship, with and without failures
     generalization = _run_generalization(c, plan, seeded, robosuite)
     run_hac_online(c, plan, seeded)  # last: an hour in ManiSkill per seed
     return {"seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
-            "generalization": generalization}
+            "deployment": deployment, "generalization": generalization}
+
+
+def _setting_datasets(plan: ResultsPlan) -> list[str]:
+    """The datasets of the settings with headroom and of the deployment section, each once."""
+    settings = headroom_settings(plan) + [s for s in [_deployment_setting(plan)] if s is not None]
+    return list(dict.fromkeys(h.data.name for h in settings))
 
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:
-    return ["maniskill"] + [h.data.name for h in headroom_settings(plan)] + [s.name for s in generalization_datasets(plan)]
+    return ["maniskill"] + _setting_datasets(plan) + [s.name for s in generalization_datasets(plan)]
 
 
 def recorded_costs(store: RecordStore) -> dict[str, dict]:
@@ -720,10 +775,12 @@ def run_comparison(
     seeded = run_seeded_comparison(c, plan, progress, keys=contenders)
     curves = run_seeded_curves(c, plan, seeded)
     headroom = _run_headroom(c, plan, seeded)
+    deployment = _run_deployment(c, plan, seeded)
     if hac_online:
         run_hac_online(c, plan, seeded)
-    names = ["maniskill"] + [s.data.name for s in headroom_settings(plan)]
-    results = {**_header(plan, c, names, started, command), "seeded": seeded, "curves": curves, "headroom": headroom}
+    names = ["maniskill"] + _setting_datasets(plan)
+    results = {**_header(plan, c, names, started, command), "seeded": seeded, "curves": curves, "headroom": headroom,
+               "deployment": deployment}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     _write_json(os.path.splitext(out)[0] + ".json", results)
     folder = os.path.join(os.path.dirname(os.path.abspath(out)), "figures")

@@ -146,7 +146,8 @@ class ResultsPlan:
                    seeded_tune_episodes=10, data_dir=None, headroom_seeds=1,
                    headroom=("held_out_goals", "failures30", "data20", "no_expert"),
                    headroom_contenders=("goal_pel", "mlp_pel", "bc_relabel", "hac_offline"),
-                   curve_contenders=("goal_pel", "bc_relabel"), generalization_seeds=1, generalization_rows=("objects",),
+                   curve_contenders=("goal_pel", "bc_relabel"), deployment_contenders=("goal_pel",),
+                   generalization_seeds=1, generalization_rows=("objects",),
                    generalization_held_out=False)
 
     headroom_seeds: int = 5
@@ -165,6 +166,13 @@ class ResultsPlan:
     failure_rules: tuple = ("intended", "free")
     """The failure-aware detours (``pel_failures``, ``policies.data.sequences.PEL_FAILURES``) the
     ``failure_aware`` rows run with; row keys get the suffix ``_<rule>``."""
+    deployment: Optional[str] = "failures30"
+    """The failing-primitives setting (a ``headroom_settings`` key) the shipped default is chosen for
+    (``seeded.run_deployment``; None: no deployment section): a user's real primitives fail sometimes."""
+    deployment_contenders: tuple = ("goal_pel", "goal_pel_norm")
+    """The candidates for the shipped default: these contenders trained on the base data and on the
+    ``deployment`` setting's data with ``deployment_rule``, each evaluated with and without failures."""
+    deployment_rule: str = "intended"
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
     """Main comparison: these contenders' chosen candidates are trained again with every training
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill

@@ -11,9 +11,9 @@ import os
 import platform
 from typing import Optional
 
-from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import cpu_model, write_atomically
+from policies.experiments.reproduce.blocks import deployment_table
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -134,12 +134,12 @@ def _rise_verdict(d: dict) -> str:
     return "undecided: the interval contains zero but reaches past 5 points"
 
 
-def _improvement_line(paired: dict, labels: dict) -> list[str]:
+def _improvement_line(paired: dict, labels: dict, ours: str = "`goal_pel`") -> list[str]:
     """rliable's probability of improvement of ``goal_pel`` over the best other contender."""
     p = paired.get("improvement")
     if not p:
         return []
-    return [f"Probability of improvement (rliable: that a `goal_pel` training seed beats one of "
+    return [f"Probability of improvement (rliable: that a training seed of {ours} beats one of "
             f"{labels.get(paired['against'], paired['against'])} on a task, averaged over tasks; 0.50 is a tie): "
             f"{Interval(**p).format(1.0, '.2f')} "
             f"(95 % stratified bootstrap interval over training seeds)."]
@@ -270,15 +270,28 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         if planner:
             lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
                          f"{100 * planner['sort']['success_rate']:.1f} | |")
-        for rule, paired in [("", h.get("paired"))] + [(f", {PEL_FAILURES_LABELS[r]},", h.get(f"paired_{r}"))
-                                                        for r in plan["failure_rules"]]:
+        for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
             if paired:
-                lines += ["", f"Paired by training seed: `goal_pel`{rule} minus {labels[paired['against']]} = "
+                lines += ["", f"Paired by training seed: {labels[key]} minus {labels[paired['against']]} = "
                               f"{_ci(paired['difference'])} points (both tasks; better on {paired['a_better']} seeds, "
                               f"worse on {paired['b_better']})."]
-                lines += _improvement_line(paired, labels)
+                lines += _improvement_line(paired, labels, labels[key])
         lines += _iqm_table(h, labels)
     return lines
+
+
+def deployment_section(results: dict) -> list[str]:
+    """Which configuration is shipped as the default, and why (``seeded.run_deployment``)."""
+    d = results.get("deployment") or {}
+    if not d.get("clean"):
+        return []
+    return ["", "## The shipped default: with and without failing primitives", "",
+            "A user's real primitives fail sometimes, so the default checkpoint is chosen for that: each candidate "
+            "configuration trained on the base data (its main-comparison seeds) and on the data of the failing-primitives "
+            f"setting `{d['setting']}`, every training seed evaluated on its own fresh scenes with and without failures. The "
+            "rule: the best with failures among those whose success without failures is not below the reference's "
+            "(paired interval's upper bound not below zero). `dthrl export checkpoint` ships its first training seed.",
+            "", *deployment_table(results)]
 
 
 def curves_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -380,6 +393,7 @@ def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
     lines += headroom_section(results, out, figures)
+    lines += deployment_section(results)
     lines += records_section(results)
     write_lines(lines, out)
 
@@ -397,12 +411,16 @@ def setup_section(results: dict) -> list[str]:
              f"Demonstrations: {plan['demo_episodes']} episodes per task and dataset (simulator seeds 0..."
              f"{plan['demo_episodes'] - 1}): 5 % expert (optimal plans), 25 % expert with detours (probability 0.3 per "
              "step), the rest random macro-actions; a setting with headroom changes one thing about this mix. Every "
-             "dataset's file differs across CPUs (physics): the records keep its SHA-256 and the machine that built it.",
+             "dataset's file differs across CPUs (physics): the records keep its SHA-256 and the machine that built it, "
+             "and each training record the SHA-256 of the file it was trained on; a dataset rebuilt with other bytes lists "
+             "its earlier builds.",
              "", "| training dataset | simulator | episodes | macro steps | expert share | success in the data | SHA-256 |",
              "|---|---|---|---|---|---|---|"]
     for name, d in results["datasets"].items():
         lines.append(f"| `{name}` | {BACKEND_LABEL[d['backend']]} | {d['episodes']} | {d['macro_steps']:,} | "
-                     f"{100 * d['expert_share']:.1f} % | {100 * d['success_rate']:.1f} % | `{d['sha256'][:12]}` |")
+                     f"{100 * d['expert_share']:.1f} % | {100 * d['success_rate']:.1f} % | `{d['sha256'][:12]}`"
+                     + "".join(f"; earlier `{e['sha256'][:12]}` ({e['cpu']}, {e['created'][:10]})" for e in d.get("earlier", []))
+                     + " |")
     cfg, bc, hac = (_config_of(results, k) for k in ("goal_pel", "bc", "hac_offline"))
     models = []
     if cfg:
@@ -522,6 +540,7 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     lines += curves_section(results, out, figures)
     lines += cross_simulator_section(results)
     lines += headroom_section(results, out, figures)
+    lines += deployment_section(results)
     lines += generalization_section(results, out, figures)
     lines += failures_section(results)
     lines += bench_section(results)

@@ -301,10 +301,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
     for key, label, information, chosen, rule in rows:
-        suffix = f"_{rule}" if rule else ""
-        extra = (("pel_failures", rule),) if rule else ()
-        base = RunSpec(f"{setting.key}_{chosen.name}{suffix}", setting.data.name, chosen.method, chosen.variant, False,
-                       chosen.overrides + extra)
+        base = setting_spec(setting, chosen, rule)
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
             reports, names = [], []
@@ -318,11 +315,77 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
     out["paired"] = paired_against_best({OURS: out["summary"][OURS], **theirs}) if OURS in out["summary"] else None
-    for rule in plan.failure_rules:
-        if f"{OURS}_{rule}" in out["summary"]:
-            out[f"paired_{rule}"] = paired_against_best({OURS: out["summary"][f"{OURS}_{rule}"], **theirs})
+    # every other MTGC-DT row of ours (goal_pel's variants, the failure rules' rows) against the best of the others
+    out["paired_rows"] = {k: paired_against_best({OURS: v, **theirs}) for k, v in out["summary"].items()
+                          if k.startswith(OURS) and k != OURS}
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
+
+
+SHIP_LEVEL = 0.85
+"""The shipped default's target with failing primitives: at least this success on each task."""
+
+
+def setting_spec(setting, chosen: RunSpec, rule: str = "") -> RunSpec:
+    """Training seed 0 of ``chosen`` (a main-comparison candidate) on the data of ``setting`` (a
+    ``plan.Headroom``), with the failure-aware detour ``rule`` where given."""
+    suffix, extra = (f"_{rule}", (("pel_failures", rule),)) if rule else ("", ())
+    return RunSpec(f"{setting.key}_{chosen.name}{suffix}", setting.data.name, chosen.method, chosen.variant, False,
+                   chosen.overrides + extra)
+
+
+def run_deployment(collector, plan, seeded: dict, setting) -> dict:
+    """Which configuration to ship as the default, since a user's real primitives fail sometimes:
+    each of ``plan.deployment_contenders`` trained on the base data (its main-comparison seeds) and
+    on the data of the failing-primitives setting ``setting`` (a ``plan.Headroom``) with
+    ``plan.deployment_rule`` (that setting's rows), every training seed evaluated greedy in ManiSkill
+    without failures ("seeded") and with them (``setting.evaluation``). The default is the row best
+    with failures (success over both tasks) among those as good without them as today's (``OURS``
+    on the base data; ``choose_default``). Returns the ``results["deployment"]`` dict."""
+    rows = []
+    for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
+        if c.key in seeded["runs"]:
+            rows.append((c.key, f"{c.label}, trained without failures", seeded["runs"][c.key], []))
+        base = setting_spec(setting, chosen, plan.deployment_rule)
+        specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+        rows.append((f"{setting.key}_{c.key}_{plan.deployment_rule}",
+                     f"{c.label}, trained on `{setting.data.name}`, {PEL_FAILURES_LABELS[plan.deployment_rule]}",
+                     [s.name for s in specs], specs))
+    out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation, "reference": OURS,
+                 "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
+    settings = [("maniskill", "seeded"), ("maniskill", setting.evaluation)]
+    trained = []
+    for key, _, runs, specs in rows:
+        with collector.unless_missing("deployment", key):
+            collector.train_together(specs)  # the setting's runs (recorded by its headroom rows where those ran)
+            trained.append(key)
+    if not collector.store.store_only:  # one batch side by side for every row (store-only: each row is pending alone)
+        collector.checkpoints_for([n for key, _, runs, _ in rows if key in trained for n in runs], settings)
+    for key, label, runs, _ in rows:
+        with collector.unless_missing("deployment", key):
+            if key in trained:
+                out["clean"][key] = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
+                out["failing"][key] = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation)
+                                                           for n in runs])
+                out["labels"][key], out["runs"][key] = label, runs
+    out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
+    out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
+    return out
+
+
+def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dict:
+    """``run_deployment``'s rule on ``summarize_contender`` summaries: each row's success without
+    failures (``clean``) paired seed by seed with ``reference``'s (``OURS`` in the main comparison;
+    "as_good": the difference's upper bound not below zero), and the chosen row: the best with failures
+    (``failing``) among those (None without a reference)."""
+    if reference is None:
+        return {"paired": {}, "as_good": [], "chosen": None}
+    ours = reference["both"]["per_seed_success"]
+    paired = {key: paired_difference(s["both"]["per_seed_success"], ours).to_dict()
+              for key, s in clean.items() if len(s["both"]["per_seed_success"]) == len(ours)}
+    as_good = [key for key, p in paired.items() if p["difference"]["high"] >= 0]
+    chosen = max(as_good, key=lambda k: failing[k]["both"]["success"]["mean"], default=None)
+    return {"paired": paired, "as_good": as_good, "chosen": chosen}
 
 
 HAC_ONLINE = "hac_online"
