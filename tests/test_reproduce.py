@@ -331,6 +331,13 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
         assert side_by_side["config"] == alone["config"]
         assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
     assert summaries[2][0]["final_loss"] != summaries[2][1]["final_loss"]  # each its own seed
+    # --rerun of a run trained side by side: trained once, there, not deleted and trained again alone after
+    c = pipeline._collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs_rerun"),
+                            str(tmp_path / "records_rerun"), ("a",), False)
+    c.datasets["maniskill"] = tiny_dataset
+    c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
+                  pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+    assert [s.get("side_by_side") for s in c.train_together(specs)] == [2, 2]
 
 
 @pytest.mark.sim  # tiny_dataset
@@ -477,3 +484,19 @@ def test_the_shipped_default_is_the_best_with_failures_among_rows_not_below_the_
     assert chosen["as_good"] == ["goal_pel", "level"] and chosen["chosen"] == "level"  # "worse" is best with failures
     assert chosen["paired"]["worse"]["difference"]["high"] < 0
     assert choose_default(None, clean, failing)["chosen"] is None
+
+
+def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_record(tmp_path):
+    from policies.experiments.records import RecordStore
+    from policies.experiments.reproduce.pipeline import _with_earlier_builds
+
+    store = RecordStore(str(tmp_path / "records"))
+    key = {"spec": {"name": "maniskill"}}
+    first = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "a" * 64, "episodes": 400}, None))
+    assert first["data"]["earlier"] == []
+    second = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "b" * 64, "episodes": 400}, first))
+    third = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "c" * 64, "episodes": 400}, second))
+    assert store.find("dataset", "maniskill", key)["data"]["sha256"] == "c" * 64  # the file here now
+    earlier = third["data"]["earlier"]
+    assert [e["sha256"] for e in earlier] == ["a" * 64, "b" * 64]  # oldest first, none lost
+    assert earlier[0]["cpu"] == first["provenance"]["cpu"] and earlier[0]["created"] == first["provenance"]["created"]

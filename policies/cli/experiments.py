@@ -112,6 +112,7 @@ def _command_line() -> str:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    from policies.data.sequences import PEL_FAILURES
     from policies.experiments.reproduce.pipeline import run_comparison
     from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, chosen_contenders
 
@@ -119,6 +120,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                               "hac_env_steps", "hac_online_seeds"))
     plan.headroom = tuple(args.headroom.split(",")) if args.headroom else ()
     plan.curve_contenders = tuple(args.curves.split(",")) if args.curves else ()
+    if args.failure_rules is not None:
+        plan.failure_rules = tuple(r for r in args.failure_rules.split(",") if r)
+        unknown = sorted(set(plan.failure_rules) - set(PEL_FAILURES) - {"charge"})
+        if unknown or "charge" in plan.failure_rules:
+            raise ValueError(f"unknown failure rules {unknown or ['charge']}; choose from "
+                             f"{', '.join(r for r in PEL_FAILURES if r != 'charge')} (the paper's rule always runs)")
     plan.deployment = plan.deployment if args.deployment else None
     if args.deployment:
         plan.deployment_contenders = tuple(args.deployment.split(","))
@@ -284,6 +291,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--curves", default="", help="comma-separated contenders (default none) trained again with every "
                    "training seed and a learning curve in ManiSkill, drawn with a band over seeds")
     deploy = ResultsPlan()
+    p.add_argument("--failure-rules", default=None, metavar="RULES",
+                   help="comma-separated failure-aware rules the failing-primitives settings also run (default "
+                   f"{','.join(deploy.failure_rules)}; empty: only the paper's rule)")
     p.add_argument("--deployment", nargs="?", const=",".join(deploy.deployment_contenders), default=None,
                    metavar="CONTENDERS", help="also the deployment section of reproduce: these candidates for the shipped "
                    f"default (comma-separated, default {','.join(deploy.deployment_contenders)}; each also in --contenders), "

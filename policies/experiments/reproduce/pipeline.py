@@ -238,6 +238,8 @@ class _Collector:
     evaluations: list = field(default_factory=list)
     train_records: dict = field(default_factory=dict)
     specs: dict = field(default_factory=dict)
+    side_by_side: set = field(default_factory=set)
+    """Runs trained side by side in this session (``_side_by_side``): fresh, whatever ``--rerun`` says."""
     pending: list = field(default_factory=list)
     """What a store-only rebuild left out (``unless_missing``): {"section", "item", "missing"} each."""
     dry: bool = False
@@ -284,8 +286,7 @@ class _Collector:
             key, sha = self.dataset_key(name), file_sha256(path)
             record = self.store.find("dataset", name, key)
             if record is None or record["data"]["sha256"] != sha:  # another machine's physics: keep the earlier builds
-                earlier = [] if record is None else record["data"].get("earlier", []) + [_build_of(record)]
-                self.store.write("dataset", name, key, {**_dataset_contents(path, sha), "earlier": earlier})
+                self.store.write("dataset", name, key, _with_earlier_builds(_dataset_contents(path, sha), record))
             self.datasets[name] = path
         return self.datasets[name]
 
@@ -337,7 +338,8 @@ class _Collector:
             record = self._placeholder_train(spec, key)
         if record is None:
             self.store.require_missing("train", spec.name)
-            if self.store.rerunning(spec.name):  # from scratch: a finished run would be resumed at its end
+            if self.store.rerunning(spec.name) and spec.name not in self.side_by_side:  # from scratch: a finished
+                # run would be resumed at its end (one just trained side by side for this rerun is kept)
                 shutil.rmtree(self._folder(spec.name), ignore_errors=True)
             summary, checkpoint = self._run_training(spec)
             record = self.store.write("train", spec.name, key, {
@@ -393,6 +395,7 @@ class _Collector:
             for job in jobs:
                 job.result()  # a failed run raises here; the others' folders are kept for a resume
         for spec in specs:  # what a run's wall time was shared with (the compute estimate divides by it)
+            self.side_by_side.add(spec.name)
             path = os.path.join(self._folder(spec.name), "summary.json")
             with open(path) as f:
                 summary = json.load(f)
@@ -533,11 +536,16 @@ def _failed_episodes(seeds: int, episodes: int) -> dict:
             "failure": ["step_limit"] * n}
 
 
-def _build_of(record: dict) -> dict:
-    """What a dataset record says of its build: the file's SHA-256, what it holds, and where it was made."""
+def _with_earlier_builds(contents: dict, record: Optional[dict]) -> dict:
+    """A dataset record's data for a new build (``contents``: ``_dataset_contents``), keeping in
+    ``earlier`` the builds of ``record`` (the record it replaces, whose file held other bytes; None:
+    the first build): each one's SHA-256, what it held, and the machine, date and commit that made it."""
+    if record is None:
+        return {**contents, "earlier": []}
     data, made = record["data"], record["provenance"]
-    return {**{k: v for k, v in data.items() if k != "earlier"}, "cpu": made["cpu"], "cores": made["cores"],
-            "created": made["created"], "commit": made["commit"]}
+    last = {**{k: v for k, v in data.items() if k != "earlier"},
+            **{k: made[k] for k in ("cpu", "cores", "created", "commit")}}
+    return {**contents, "earlier": data.get("earlier", []) + [last]}
 
 
 def _dataset_contents(path: str, sha: str) -> dict:

@@ -152,8 +152,8 @@ class ResultsPlan:
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
-    headroom: tuple = ("held_out_goals", "failures30", "data20", "no_expert")
-    """Which settings with headroom run (``headroom_settings``' keys; failures10 and data50 exist too)."""
+    headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "no_expert")
+    """Which settings with headroom run (``headroom_settings``' keys; data50 exists too)."""
     headroom_contenders: Optional[tuple] = ("goal_pel", "mlp_pel", "step_filtered_bc", "bc_relabel", "hac_offline")
     """Which contenders run in them (None: every one of the main comparison). By default ours and
     the strongest of each family (oracle-distance MLP, step filtering, relabelling, HAC), each with
