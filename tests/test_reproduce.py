@@ -51,7 +51,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                               progress=False, records=records)
     # the data: the base mix and one dataset per setting that needs its own, demonstrations in the native format
     assert sorted(r["datasets"]) == ["maniskill", "maniskill_failures30", "maniskill_n34", "maniskill_n34_seen_goals",
-                                     "maniskill_seen_goals"]
+                                     "maniskill_seen_goals", "maniskill_with_failures30"]
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_failures30.h5").exists()
     assert r["pending"] == [] and r["cross_simulator"] == {}  # everything made; no robosuite here
     assert r["estimate"]["groups"] == {} and r["estimate"]["seconds"] == 0  # nothing left to make
@@ -110,12 +110,17 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # the deployment section: goal_pel trained without failures and on the failing data with the intended rule,
     # both evaluated with and without failures; the rule picks among those not below goal_pel without failures
     deployment = r["deployment"]
-    assert list(deployment["clean"]) == list(deployment["failing"]) == ["goal_pel", "failures30_goal_pel_intended"]
+    rows = ["goal_pel", "failures30_goal_pel_intended", "with_failures30_goal_pel_intended"]
+    assert list(deployment["clean"]) == list(deployment["failing"]) == rows
     assert deployment["runs"]["failures30_goal_pel_intended"] == failing["runs"]["goal_pel_intended"]
     assert deployment["runs"]["goal_pel"] == seeded["runs"]["goal_pel"]
+    union = r["runs"][deployment["runs"]["with_failures30_goal_pel_intended"][0]]  # the base data and the failing data
+    assert union["dataset"].endswith("maniskill_with_failures30.h5") and union["config"]["pel_failures"] == "intended"
+    assert r["datasets"]["maniskill_with_failures30"]["episodes"] == (r["datasets"]["maniskill"]["episodes"]
+                                                                      + r["datasets"]["maniskill_failures30"]["episodes"])
     assert deployment["paired"]["goal_pel"]["difference"]["mean"] == 0 and "goal_pel" in deployment["as_good"]
     assert deployment["chosen"] in deployment["as_good"]
-    for run in deployment["runs"]["goal_pel"] + deployment["runs"]["failures30_goal_pel_intended"]:
+    for run in (run for row in rows for run in deployment["runs"][row]):
         assert {e["setting"] for e in r["evaluations"] if e["run"] == run} >= {"seeded", "seeded_failures30"}
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")

@@ -91,10 +91,11 @@ def deployment_table(results: dict) -> list[str]:
                      f"{_ci(paired['difference']) if paired else 'reference'} |")
     chosen = d.get("chosen")
     if chosen:
-        held = all(d["failing"][chosen][t]["success"]["mean"] >= d["level"] for t in TASK_ORDER)
+        below = [t for t in TASK_ORDER if d["failing"][chosen][t]["success"]["mean"] < d["level"]]
+        held = (f"at least {100 * d['level']:.0f} % on both tasks with failures" if not below else
+                f"below {100 * d['level']:.0f} % with failures on {' and '.join(below)}")
         lines += ["", f"Chosen (the best with failures among those not below the reference without them): "
-                      f"{d['labels'][chosen]}; {'at least' if held else 'below'} {100 * d['level']:.0f} % on both tasks "
-                      "with failures."]
+                      f"{d['labels'][chosen]}; {held}."]
     return lines
 
 

@@ -49,6 +49,7 @@ from policies.experiments.reproduce.plan import (
     demo_path,
     headroom_settings,
     run_config,
+    with_base,
 )
 from policies.experiments.reproduce.report import (
     machine_description,
@@ -100,10 +101,10 @@ def _check_demo_file(path: str, wanted) -> None:
 
 
 def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool,
-                   sources: Optional[dict] = None) -> str:
+                   sources: Optional[dict] = None, members: tuple = ()) -> str:
     """The training dataset of ``spec`` (path), collecting and converting only what is missing; a
-    subset (``spec.source``) is cut from the dataset ``sources[spec.source]``."""
-    from demos.collect import collect
+    subset (``spec.source``) is cut from the dataset ``sources[spec.source]``; a union
+    (``spec.union``) converts the demonstrations of its ``members`` (their DataSpecs) together."""
     from demos.convert import to_dataset
 
     if spec.source:
@@ -114,6 +115,17 @@ def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: b
         if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(source):
             write_subset(source, out, per_task=spec.per_task, goals=spec.goals)
         return out
+    demos = [d for member in (members or (spec,)) for d in _demo_files(member, plan, data_dir, progress)]
+    out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
+    if not os.path.exists(out) or os.path.getmtime(out) < max(os.path.getmtime(d) for d in demos):
+        to_dataset(demos, out, overwrite=True, layout=spec.layout)
+    return out
+
+
+def _demo_files(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool) -> list[str]:
+    """The demonstration files of ``spec`` (both tasks, each size), collecting those that are missing."""
+    from demos.collect import collect
+
     demos = []
     for num_cubes in spec.sizes:
         for task in TASK_ORDER:
@@ -124,10 +136,7 @@ def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: b
                 os.makedirs(os.path.dirname(path), exist_ok=True)
                 collect(wanted, out=path, workers=plan.fan_out(), resume=True, progress=progress)
             demos.append(path)
-    out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
-    if not os.path.exists(out) or os.path.getmtime(out) < max(os.path.getmtime(d) for d in demos):
-        to_dataset(demos, out, overwrite=True, layout=spec.layout)
-    return out
+    return demos
 
 
 # ---- training and evaluation ---------------------------------------------------------------------
@@ -269,9 +278,11 @@ class _Collector:
         subset: its source's key too), not its bytes (another machine's physics gives other bytes:
         the SHA-256 is in the record's data)."""
         spec = self.data_specs[name]
-        key = {"spec": asdict(spec), "demo_episodes": self.plan.demo_episodes}
+        key = {"spec": spec.key(), "demo_episodes": self.plan.demo_episodes}
         if spec.source:
             key["source"] = self.dataset_key(spec.source)
+        if spec.union:
+            key["union"] = [self.dataset_key(member) for member in spec.union]
         return key
 
     def dataset_path(self, name: str) -> str:
@@ -282,7 +293,8 @@ class _Collector:
                 self.store.require_missing("dataset", name)  # a store-only rebuild records nothing, not even a file here
             spec = self.data_specs[name]
             sources = {spec.source: self.dataset_path(spec.source)} if spec.source else None
-            path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources)
+            members = tuple(self.data_specs[member] for member in spec.union)
+            path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources, members)
             key, sha = self.dataset_key(name), file_sha256(path)
             record = self.store.find("dataset", name, key)
             if record is None or record["data"]["sha256"] != sha:  # another machine's physics: keep the earlier builds
@@ -295,7 +307,7 @@ class _Collector:
         spec = self.data_specs[name]
         record = self.store.find("dataset", name, self.dataset_key(name))
         if record is None and self.dry:  # collected in the simulator, both tasks (a subset: cut from its source)
-            units = 0 if spec.source else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
+            units = 0 if spec.source or spec.union else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
             self.planned.append({"kind": "dataset", "name": name, "group": f"collect {spec.backend}", "units": units})
             record = {"data": {"sha256": "", "episodes": 0, "macro_steps": 0, "expert_share": 0.0, "success_rate": 0.0}}
         if record is None:
@@ -576,7 +588,7 @@ def _run_deployment(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
     setting = _deployment_setting(plan)
     if setting is None:
         return {}
-    c.add_data(setting.data)
+    c.add_data(setting.data, with_base(setting))
     return run_deployment(c, plan, seeded, setting)
 
 
@@ -691,8 +703,10 @@ def _run_sections(c: _Collector, plan: ResultsPlan, robosuite: bool) -> dict:
 
 def _setting_datasets(plan: ResultsPlan) -> list[str]:
     """The datasets of the settings with headroom and of the deployment section, each once."""
-    settings = headroom_settings(plan) + [s for s in [_deployment_setting(plan)] if s is not None]
-    return list(dict.fromkeys(h.data.name for h in settings))
+    deployment = _deployment_setting(plan)
+    names = [h.data.name for h in headroom_settings(plan)]
+    names += [deployment.data.name, with_base(deployment).name] if deployment is not None else []
+    return list(dict.fromkeys(names))
 
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:

@@ -6,7 +6,7 @@ simulator."""
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Optional
 
 from policies.core.executor import Executor
@@ -211,11 +211,24 @@ class DataSpec:
     per_task: Optional[int] = None
     goals: Optional[str] = None
     sizes: tuple = (3,)
+    union: tuple = ()
+    """Names of datasets whose demonstrations this one joins in one training dataset (their own
+    mixes; nothing collected for this one itself)."""
 
     def __post_init__(self):
         mixed = (self.expert_fraction, self.noise, self.failure_rate, self.source) != (BASE_EXPERT_FRACTION, 0.0, 0.0, "")
         if self.sizes != (3,) and mixed:
             raise ValueError(f"{self.name}: scenes of other sizes come only in the base mix")
+        if self.union and (mixed or self.sizes != (3,)):
+            raise ValueError(f"{self.name}: a union takes its members' mixes, none of its own")
+
+    def key(self) -> dict:
+        """The spec as a record key: its fields, ``union`` only where set (a key written before the
+        field existed is the same key)."""
+        fields = asdict(self)
+        if not self.union:
+            del fields["union"]
+        return fields
 
     @property
     def layout(self) -> Optional[str]:
@@ -264,6 +277,11 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
                         "expert with detours, 75 % random exploration",
                         DataSpec("maniskill_expert00", "maniskill", expert_fraction=0.0)))
     return [h for h in out if h.key in plan.headroom]
+
+
+def with_base(setting: Headroom) -> DataSpec:
+    """The base dataset's demonstrations and those of ``setting``'s data in one training dataset."""
+    return DataSpec(f"maniskill_with_{setting.key}", "maniskill", union=("maniskill", setting.data.name))
 
 
 def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> str:

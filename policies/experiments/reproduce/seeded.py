@@ -34,7 +34,7 @@ from typing import Optional
 
 from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
-from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec
+from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec, with_base
 
 TUNE_BACKEND = "symbolic"
 OURS = "goal_pel"
@@ -346,11 +346,15 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
         if c.key in seeded["runs"]:
             rows.append((c.key, f"{c.label}, trained without failures", seeded["runs"][c.key], []))
-        base = setting_spec(setting, chosen, plan.deployment_rule)
-        specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
-        rows.append((f"{setting.key}_{c.key}_{plan.deployment_rule}",
-                     f"{c.label}, trained on `{setting.data.name}`, {PEL_FAILURES_LABELS[plan.deployment_rule]}",
-                     [s.name for s in specs], specs))
+        rule = PEL_FAILURES_LABELS[plan.deployment_rule]
+        for data in (setting.data, with_base(setting)):  # the setting's data; the base data with it
+            base = setting_spec(setting, chosen, plan.deployment_rule)
+            if data is not setting.data:
+                base = replace(base, name=f"with_{base.name}", dataset=data.name)
+            specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+            trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
+            rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
+                         f"{c.label}, trained on {trained_on}, {rule}", [s.name for s in specs], specs))
     out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation, "reference": OURS,
                  "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
     settings = [("maniskill", "seeded"), ("maniskill", setting.evaluation)]
