@@ -505,3 +505,24 @@ def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_reco
     earlier = third["data"]["earlier"]
     assert [e["sha256"] for e in earlier] == ["a" * 64, "b" * 64]  # oldest first, none lost
     assert earlier[0]["cpu"] == first["provenance"]["cpu"] and earlier[0]["created"] == first["provenance"]["created"]
+
+
+def test_a_dataset_spec_without_a_union_keeps_the_key_of_the_committed_records():
+    import glob
+
+    from policies.experiments.reproduce.plan import DataSpec, ResultsPlan, headroom_settings, with_base
+
+    committed = {}
+    for path in glob.glob("results/records/dataset/*.json"):
+        with open(path) as f:
+            record = json.load(f)
+        committed[record["name"]] = record["key"]["spec"]
+    specs = [DataSpec("maniskill", "maniskill")] + [h.data for h in headroom_settings(ResultsPlan())]
+    for spec in specs:
+        if spec.name in committed:
+            assert json.loads(json.dumps(spec.key())) == committed[spec.name], spec.name  # as a reader gets it
+    assert "maniskill" in committed and "union" not in DataSpec("maniskill", "maniskill").key()
+    failing = next(h for h in headroom_settings(ResultsPlan()) if h.key == "failures30")
+    assert with_base(failing).key()["union"] == ("maniskill", "maniskill_failures30")
+    with pytest.raises(ValueError, match="a union takes its members' mixes"):
+        DataSpec("bad", "maniskill", failure_rate=0.1, union=("maniskill",))
