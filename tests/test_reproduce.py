@@ -122,6 +122,12 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert deployment["chosen"] in deployment["as_good"]
     for run in (run for row in rows for run in deployment["runs"][row]):
         assert {e["setting"] for e in r["evaluations"] if e["run"] == run} >= {"seeded", "seeded_failures30"}
+    # the shipped seed: chosen on the tuning episodes in the symbolic backend, with and without failures
+    shipped = deployment["shipped"]
+    assert shipped["run"] == deployment["runs"][deployment["chosen"]][shipped["seed"]]
+    tuned = [e for e in r["evaluations"] if e["run"] == shipped["run"] and e["setting"] == "seeded_tune_failures30"]
+    assert {(e["backend"], e["key"]["base_seed"], e["key"]["failure_rate"]) for e in tuned} == {
+        ("symbolic", results.TUNE_BASE_SEED, 0.3)}
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
@@ -156,7 +162,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert [t["train_backend"] for t in symbolic] == ["symbolic"] * plan.training_seeds
     assert seeded["summary"]["hac_online_symbolic"]["both"]["success"]["seeds"] == plan.training_seeds  # in ManiSkill
     assert {e["setting"] for e in r["evaluations"]} <= {"seeded", "seeded_sampled", "seeded_tune", "seeded_held_out",
-                                                        "seeded_failures30", "seeded_n4", "seeded_n5", "seeded_n6"}
+                                                        "seeded_failures30", "seeded_n4", "seeded_n5", "seeded_n6",
+                                                        "seeded_tune_failures30"}
     # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
     assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size

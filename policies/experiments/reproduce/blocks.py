@@ -95,7 +95,18 @@ def deployment_table(results: dict) -> list[str]:
         held = (f"at least {100 * d['level']:.0f} % on both tasks with failures" if not below else
                 f"below {100 * d['level']:.0f} % with failures on {' and '.join(below)}")
         lines += ["", f"Chosen (the best with failures among those not below the reference without them): "
-                      f"{d['labels'][chosen]}; {held}."]
+                      f"{d['labels'][chosen]}; {held}. The rule was fixed before these evaluations, but it chooses on the "
+                      "scenes it reports, so the chosen row's figures are a selection among these candidates, not a "
+                      "held-out estimate."]
+        shipped = d.get("shipped")
+        if shipped:
+            own = {(table, t): d[table][chosen][t]["per_seed_success"][shipped["seed"]]
+                   for table in ("clean", "failing") for t in TASK_ORDER}
+            lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_goal_pel.pt`: its training seed {shipped['seed']} "
+                          f"(`{shipped['run']}`), the best of its seeds on the tuning episodes (symbolic backend, with and "
+                          f"without failures); on its own fresh scenes {100 * own['clean', 'stack']:.1f} / "
+                          f"{100 * own['clean', 'sort']:.1f} % without failures, {100 * own['failing', 'stack']:.1f} / "
+                          f"{100 * own['failing', 'sort']:.1f} % with them (stack / sort)."]
     return lines
 
 

@@ -38,11 +38,13 @@ CROSS_SIMULATOR_SIZE = 5
 EVAL_OPTIONS: dict[str, dict] = {
     "seeded_held_out": {"goals": "held_out"},
     **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
+    **{f"seeded_tune_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
     **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
 """Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
 fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
-failures, or in scenes of ``num_cubes`` cubes (``size_setting``)."""
+failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
+tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice)."""
 
 
 def size_setting(num_cubes: int) -> str:
@@ -182,7 +184,7 @@ class ResultsPlan:
         """(seeds, episodes per seed, first seed) of an evaluation setting for a run of
         ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
         if setting in EVAL_OPTIONS:
-            setting = "seeded"
+            setting = "seeded_tune" if setting.startswith("seeded_tune") else "seeded"
         seeds, episodes, base = self._eval_sizes(setting)
         return seeds, episodes, base + (SCENE_OFFSET * training_seed if base == FRESH_BASE_SEED else 0)
 

@@ -374,7 +374,21 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
                 out["labels"][key], out["runs"][key] = label, runs
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
+    if out["chosen"]:
+        with collector.unless_missing("deployment", "shipped seed"):
+            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], f"seeded_tune_{setting.key}")
     return out
+
+
+def shipped_seed(collector, runs: list[str], failing_tune: str) -> dict:
+    """Which training seed of the chosen row to ship: the one with the highest success on the tuning
+    episodes (symbolic backend, ``TUNE_BACKEND``) without failures and with them (``failing_tune``),
+    summed over tasks and both; ties to the earlier seed. Chosen on tuning seeds, so its fresh-scene
+    figures are not a selection among seeds."""
+    scores = [sum(r["success_rate_mean"] for setting in ("seeded_tune", failing_tune)
+                  for r in collector.evaluate(run, TUNE_BACKEND, setting)) for run in runs]
+    best = max(range(len(runs)), key=lambda i: (scores[i], -i))
+    return {"run": runs[best], "seed": best, "tuning_scores": scores}
 
 
 def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dict:
