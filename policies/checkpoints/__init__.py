@@ -1,6 +1,8 @@
 """The shipped weights, as package data (found with :func:`shipped`, also after a non-editable install).
 
-- ``mtgc_dt_goal_pel.pt``: the MTGC-DT ``goal_pel`` checkpoint (``dthrl eval``'s default).
+- ``mtgc_dt_goal_pel.pt``: the MTGC-DT ``goal_pel`` checkpoint (``dthrl eval``'s default), chosen for
+  primitives that fail sometimes (docs/RESULTS.md, the shipped default): lengths in cube edges,
+  trained on the base and the 30 %-failures data together with the ``intended`` failure rule.
 - ``approach.pt``: the PPO approach policy, weights only (``--approach learned``).
 - ``approach_ppo.zip``: the Stable-Baselines3 save it was exported from, kept only to resume
   training (SB3 unpickles it: load such files only from a trusted source).
