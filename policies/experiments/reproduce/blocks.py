@@ -95,9 +95,8 @@ def deployment_table(results: dict) -> list[str]:
         held = (f"at least {100 * d['level']:.0f} % on both tasks with failures" if not below else
                 f"below {100 * d['level']:.0f} % with failures on {' and '.join(below)}")
         lines += ["", f"Chosen (the best with failures among those not below the reference without them): "
-                      f"{d['labels'][chosen]}; {held}. The rule was fixed before these evaluations, but it chooses on the "
-                      "scenes it reports, so the chosen row's figures are a selection among these candidates, not a "
-                      "held-out estimate."]
+                      f"{d['labels'][chosen]}; {held}. The rule chooses on the scenes it reports, so the chosen row's "
+                      "figures are a selection among these candidates, not a held-out estimate."]
         shipped = d.get("shipped")
         if shipped:
             own = {(table, t): d[table][chosen][t]["per_seed_success"][shipped["seed"]]

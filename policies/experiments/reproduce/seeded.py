@@ -367,11 +367,10 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         collector.checkpoints_for([n for key, _, runs, _ in rows if key in trained for n in runs], settings)
     for key, label, runs, _ in rows:
         with collector.unless_missing("deployment", key):
-            if key in trained:
-                out["clean"][key] = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
-                out["failing"][key] = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation)
-                                                           for n in runs])
-                out["labels"][key], out["runs"][key] = label, runs
+            if key in trained:  # both tables or neither (a store-only rebuild may lack one)
+                clean = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
+                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation) for n in runs])
+                out["clean"][key], out["failing"][key], out["labels"][key], out["runs"][key] = clean, failing, label, runs
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     if out["chosen"]:
@@ -401,7 +400,7 @@ def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dic
     ours = reference["both"]["per_seed_success"]
     paired = {key: paired_difference(s["both"]["per_seed_success"], ours).to_dict()
               for key, s in clean.items() if len(s["both"]["per_seed_success"]) == len(ours)}
-    as_good = [key for key, p in paired.items() if p["difference"]["high"] >= 0]
+    as_good = [key for key, p in paired.items() if p["difference"]["high"] >= 0 and key in failing]
     chosen = max(as_good, key=lambda k: failing[k]["both"]["success"]["mean"], default=None)
     return {"paired": paired, "as_good": as_good, "chosen": chosen}
 
