@@ -63,8 +63,11 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert list(seeded["summary"]) == [c.key for c in contenders] + online_rows  # the last rows
     tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
     online_candidates = ["tune_hac_online_c0", "tune_hac_online_c1"]
-    assert tuned == {(name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
-                     for t in ("stack", "sort")}
+    shipped = set(r["deployment"]["runs"][r["deployment"]["chosen"]])  # the shipped seed is chosen on tuning episodes too
+    assert {x for x in tuned if x[0] not in shipped} == {
+        (name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
+        for t in ("stack", "sort") if name not in shipped}
+    assert {(run, t, "symbolic") for run in shipped for t in ("stack", "sort")} <= tuned
     assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED and e["key"]["episodes"] == 2
                for e in r["evaluations"] if e["setting"] == "seeded_tune")
     for c in contenders:
