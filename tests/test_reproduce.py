@@ -197,8 +197,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                  "Paired by training seed", "sampled at temperature 1",
                  "## Failure reasons", "| MTGC-DT `goal_pel` (ours) | 4 |", "not installed", "### Held-out goals",
                  "### Stochastic primitives (30%)",
-                 "Paired by training seed: MTGC-DT `goal_pel` (ours), failed primitives free, minus",
-                 "Paired by training seed: MTGC-DT `goal_pel`, lengths in cube edges, failed primitives charged as intended, minus",
+                 "Paired by training seed: MTGC-DT `goal_pel` (ours), failed primitives free minus",
+                 "Paired by training seed: MTGC-DT `goal_pel`, lengths in cube edges, failed primitives charged as intended minus",
                  "## The shipped default: with and without failing primitives",
                  "| MTGC-DT `goal_pel` (ours), trained without failures", "### The symbolic backend against ManiSkill",
                  "### Learning curves over training seeds", "| BC + hindsight relabelling | 4 (1) |"):
