@@ -216,7 +216,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
     store = RecordStore(records)
     kinds = store.summary()["kinds"]
-    assert kinds["train"] == len(r["runs"]) and kinds["eval"] == len(r["evaluations"]) and kinds["dataset"] == 5
+    assert kinds["train"] == len(r["runs"]) and kinds["eval"] == len(r["evaluations"]) and kinds["dataset"] == 6
     assert kinds["planner"] >= 2 and store.summary()["bytes"] < 2_000_000
     record = store.records("eval")[0]
     assert set(record["provenance"]) >= {"cpu", "cores", "software", "commit"}
