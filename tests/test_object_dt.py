@@ -9,7 +9,7 @@ import torch
 from conftest import rollout_episode
 
 from policies.core.macro_actions import POINTER_ACTIONS, PUT_DOWN_INDEX, from_padded, padded_table, to_padded
-from policies.core.objects import MAX_CUBES, MAX_SLOTS, permute_objects
+from policies.core.objects import CUBE_FIELDS, CUBES_START, HEADER_FIELDS, MAX_CUBES, MAX_SLOTS, SLOTS_START, permute_objects
 from policies.core.tasks import get_task
 from policies.models.object_dt import ObjectDT, ObjectModelConfig
 
@@ -33,9 +33,23 @@ def _episode(task: str, n: int, steps: int, seed: int = 0):
     return np.stack(states).astype(np.float32), np.array(actions)
 
 
-def _model(seed: int = 0) -> ObjectDT:
+def _model(seed: int = 0, **options) -> ObjectDT:
     torch.manual_seed(seed)
-    return ObjectDT(ObjectModelConfig(embed_dim=32, set_layers=1, layers=2, heads=2, dropout=0.0)).eval()
+    return ObjectDT(ObjectModelConfig(embed_dim=32, set_layers=1, layers=2, heads=2, dropout=0.0, **options)).eval()
+
+
+def _expert_episode(task: str, n: int, seed: int = 0) -> np.ndarray:
+    """(T + 1, D) states of the planner's episode from the scene of ``seed``, its goal state last."""
+    from policies.core.symbolic_backend import SymbolicPrimitiveController
+
+    spec = get_task(task, num_cubes=n, state_layout="objects")
+    controller = SymbolicPrimitiveController(spec)
+    states = [controller.reset(seed=seed)]
+    for a in spec.optimal_plan(states[0]):
+        controller.execute(a)
+        states.append(controller.abstract_state())
+    assert spec.is_success(states[-1])
+    return np.stack(states).astype(np.float32)
 
 
 def _logits(model, states, actions):
@@ -82,15 +96,17 @@ def test_padded_actions_round_trip_for_every_scene_size():
         from_padded(4, 3)  # pick of a fifth cube in a 3-cube scene
 
 
-@pytest.mark.parametrize("task,n", [("stack", 4), ("sort", 4), ("stack", 5)])
-def test_relisting_the_objects_relists_the_logits_the_same_way(task, n):
+@pytest.mark.parametrize("task,n,options", [("stack", 4, {}), ("sort", 4, {}), ("stack", 5, {}),
+                                            ("stack", 5, {"heights": "relative", "settled": True}),
+                                            ("sort", 4, {"heights": "relative", "settled": True})])
+def test_relisting_the_objects_relists_the_logits_the_same_way(task, n, options):
     states, actions = _episode(task, n, 6, seed=n)
     rng = np.random.default_rng(1)
     cube_order = np.concatenate([rng.permutation(n), np.arange(n, MAX_CUBES)])
     slot_order = np.concatenate([rng.permutation(n), np.arange(n, MAX_SLOTS)])
     relisted = np.stack([permute_objects(s, cube_order, slot_order) for s in states])
     relisted_actions = np.array([_relist_action(a, cube_order, slot_order) for a in actions])
-    model = _model()
+    model = _model(**options)
     with torch.no_grad():
         before, after = _logits(model, states, actions), _logits(model, relisted, relisted_actions)
     # padded index p of the relisted scene is padded index relist^-1(p) of the original
@@ -98,6 +114,47 @@ def test_relisting_the_objects_relists_the_logits_the_same_way(task, n):
               for p in range(POINTER_ACTIONS)]
     torch.testing.assert_close(after, before[:, source], atol=1e-5, rtol=1e-4)
     assert not torch.allclose(before[:, :n], before[:, [*reversed(range(n))]], atol=1e-4)  # not constant over cubes
+
+
+def test_relative_heights_read_a_six_cube_tower_as_a_two_cube_one():
+    from policies.core.geometry import CUBE_HALF_SIZE
+    edge = 2 * CUBE_HALF_SIZE
+    from policies.models.object_dt import cube_features
+
+    goal = torch.tensor(_expert_episode("stack", 6, seed=3)[-1])  # one tower of six
+    cubes = goal[CUBES_START:SLOTS_START].reshape(MAX_CUBES, -1)
+    tcp = goal[HEADER_FIELDS["tcp"]]
+    z = cubes[:, CUBE_FIELDS["pose"]][:, 2]
+    absolute, relative = cube_features(cubes, tcp), cube_features(cubes, tcp, "relative")
+    assert relative.shape[-1] == absolute.shape[-1] - 1
+    levels = torch.argsort(z)
+    # absolute: every level a new height; relative: each cube one edge over the cube below it
+    assert (torch.diff(absolute[levels, 2]) > 0.8 * edge).all()
+    torch.testing.assert_close(relative[levels[1:], 2], torch.full((5,), edge), atol=3e-3, rtol=0)
+    assert relative[:, 2].max() < 1.5 * edge < z.max()
+    torch.testing.assert_close(relative[:, -2:], absolute[:, -3:-1])  # the horizontal offsets to the TCP
+
+
+@pytest.mark.parametrize("task,n", [("stack", 6), ("sort", 5)])
+def test_settled_flags_follow_the_plan_level_by_level(task, n):
+    from policies.models.object_dt import settled_cubes
+
+    states = torch.tensor(_expert_episode(task, n, seed=4))
+    flags = settled_cubes(states[:, CUBES_START:SLOTS_START].reshape(len(states), MAX_CUBES, -1))
+    assert (flags[:, n:] == 0).all()  # padding
+    counts = flags[:, :n].sum(-1)
+    assert counts[-1] == n and counts[0] < n
+    assert (torch.diff(counts) >= 0).all()  # the planner never undoes a settled cube
+    if task == "stack":  # scattered cubes: only the tower's base can be in place yet
+        assert counts[0] <= 1
+        # the finished tower with its base's goal moved elsewhere: no cube over it is settled either
+        cubes = states[-1, CUBES_START:SLOTS_START].reshape(MAX_CUBES, -1).clone()
+        base = int(torch.argmin(cubes[:n, CUBE_FIELDS["pose"]][:, 2]))
+        goal, goal_at = CUBE_FIELDS["goal"], CUBE_FIELDS["goal_at"]
+        cubes[base, goal] = torch.tensor([0.0, 1.0, 0.0, 0.0])  # on a cube ...
+        cubes[base, goal_at] = 0.0
+        cubes[base, goal_at.start + (base + 1) % n] = 1.0  # ... that is not under it
+        assert settled_cubes(cubes)[:n].sum() == 0
 
 
 def test_padding_objects_are_never_chosen_and_do_not_matter():
@@ -236,7 +293,8 @@ def test_relabelling_and_detours_in_the_object_layout(task, n):
     assert not all(symbolic_goal_reached(symbolic_state(s), goal) for s in new.states[:-1])  # cut where it first holds
 
 
-def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path):
+@pytest.mark.parametrize("options", [{}, {"heights": "relative", "settled": True}])
+def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path, options):
     from policies.core.symbolic_backend import SymbolicPrimitiveController
     from policies.data.dataset import write_dataset
     from policies.methods import get_method
@@ -248,11 +306,13 @@ def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path)
     episodes.append(_macro_episode("stack", 4, [0, 4 + 1, 2, 3 * 4], seed=3))  # a failed one, relabelled
     data = str(tmp_path / "mixed.h5")
     write_dataset(data, episodes)
-    cfg = TrainConfig(architecture="objects", embed_dim=16, set_layers=1, layers=1, heads=2, steps=6, batch_size=4)
+    cfg = TrainConfig(architecture="objects", embed_dim=16, set_layers=1, layers=1, heads=2, steps=6, batch_size=4,
+                      **options)
     result = train(cfg, str(tmp_path / "run"), data, progress=False)
     assert result["steps"] == 6 and np.isfinite(result["final_loss"])
     ckpt = load_checkpoint(str(tmp_path / "run" / "ckpt.pt"))  # weights_only
     policy = get_method("mtgc_dt").load_policy(ckpt)
+    assert {k: ckpt["meta"]["model_config"][k] for k in options} == options  # the options come back
     for task, n in (("stack", 5), ("sort", 5), ("stack", 6), ("stack", 3)):
         spec = get_task(task, num_cubes=n, state_layout="objects")
         controller = SymbolicPrimitiveController(spec)

@@ -41,7 +41,7 @@ from policies.methods.checkpoint import file_sha256, load_checkpoint, make_check
 from policies.methods.registry import Method, register, setting
 from policies.models.layers import DropoutMasks, seed_context
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
-from policies.models.object_dt import ObjectDT, ObjectModelConfig, max_set_tokens
+from policies.models.object_dt import HEIGHTS, ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import greedy_policy
 
 KIND = "mtgc_dt"
@@ -59,6 +59,10 @@ class TrainConfig:
     set_layers: int = setting(2, "objects: depth of the per-step set encoder", check="positive")
     history: bool = setting(True, "objects: the causal Transformer over the episode (off: each decision sees its "
                             "own state only, the memoryless baseline)")
+    heights: str = setting("absolute", "objects: absolute (a cube's height over the table, the TCP's) or relative "
+                           "(a cube's over what it rests on; no TCP height): the same values at every tower height",
+                           choices=HEIGHTS)
+    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal says")
     embed_dim: int = setting(64, check="positive")
     layers: int = setting(3, check="positive")
     heads: int = setting(4, check="positive")
@@ -85,12 +89,14 @@ class TrainConfig:
     device: str = setting("auto", "auto (CUDA when present), cpu or cuda")
 
     def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
+        if self.architecture != "objects" and (self.heights != "absolute" or self.settled):
+            raise ValueError("heights and settled are options of the objects architecture")
         if self.architecture == "objects" and self.normalized:
             raise ValueError("normalized is an option of the fixed architecture (the object model's tokens have their own scales)")
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
-                                     self.history)
+                                     self.history, heights=self.heights, settled=self.settled)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 

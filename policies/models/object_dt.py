@@ -52,6 +52,7 @@ from policies.core.objects import (
     SLOT_FIELDS,
     SLOT_TOKEN_DIM,
     SLOTS_START,
+    SUPPORT_KINDS,
 )
 from policies.models.layers import Linear, SeedDropout, linear
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
@@ -61,8 +62,10 @@ START = len(PRIMITIVES)
 """The previous-action primitive before an episode's first step."""
 PLACE_IN_BLOCK = PRIMITIVES.index(PLACE_IN)
 _TOKENS = 1 + MAX_CUBES + MAX_SLOTS  # header, cubes, slots
-_OWN_CUBE = (CUBE_FIELDS["pose"], CUBE_FIELDS["support"], CUBE_FIELDS["goal"])
-OWN_CUBE_DIM = sum(f.stop - f.start for f in _OWN_CUBE) + 3  # + the cube's position relative to the TCP
+OWN_CUBE_DIM = sum(CUBE_FIELDS[f].stop - CUBE_FIELDS[f].start for f in ("pose", "support", "goal")) + 3
+"""``cube_features`` with absolute heights: pose, support and goal kinds, offset from the TCP."""
+HEIGHTS = ("absolute", "relative")
+_HELD = SUPPORT_KINDS.index("held")
 OWN_SLOT_DIM = 2 + 2 + 1  # centre, centre relative to the TCP, has a container
 
 
@@ -92,9 +95,24 @@ class ObjectModelConfig:
     history: bool = True
     """False: no causal Transformer over time, no previous action, no timestep: each decision sees
     its own state only (the memoryless baseline: is the Transformer over time needed?)."""
+    heights: str = "absolute"
+    """``absolute``: a cube token reads its height over the table and under the TCP, the header the
+    TCP's (a tower taller than any trained on gives heights never seen). ``relative``: a cube's
+    height over what it rests on (the cube below; the TCP when held; the table otherwise) and only
+    horizontal offsets to the TCP, no TCP height: the same values at every tower height."""
+    settled: bool = False
+    """Add a flag per cube: it and everything under it rest where their goals say (the stacking
+    order's progress, which otherwise takes one set layer per level to read off the pointers)."""
 
     def __post_init__(self):
         check_architecture(self, OBJECT_VARIANTS)
+        if self.heights not in HEIGHTS:
+            raise ValueError(f"heights must be one of {', '.join(HEIGHTS)}, not {self.heights!r}")
+
+    @property
+    def own_cube_dim(self) -> int:
+        """Features a cube token's own embedding reads (``cube_features``)."""
+        return OWN_CUBE_DIM - (self.heights == "relative") + self.settled
 
     @property
     def tokens_per_step(self) -> int:
@@ -103,6 +121,41 @@ class ObjectModelConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def settled_cubes(cubes: torch.Tensor) -> torch.Tensor:
+    """(..., MAX_CUBES) 1.0 where a cube and every cube under it rest where their goals say (a cube
+    without a requirement counts as settled), else 0.0; ``cubes`` (..., MAX_CUBES, CUBE_TOKEN_DIM)."""
+    support, goal = cubes[..., CUBE_FIELDS["support"]], cubes[..., CUBE_FIELDS["goal"]]
+    support_at, goal_at = cubes[..., CUBE_FIELDS["support_at"]], cubes[..., CUBE_FIELDS["goal_at"]]
+    same_kind = (support[..., :3] * goal[..., :3]).sum(-1)  # table, cube, slot
+    same_target = ((support_at * goal_at).sum(-1) + goal[..., 0]).clamp(max=1.0)  # the table has no pointer
+    in_place = goal[..., 3] + same_kind * same_target  # the 'any' goal holds anywhere
+    on_cube, below = goal[..., 1], goal_at[..., :MAX_CUBES]  # (..., MAX_CUBES, MAX_CUBES): the goal's cube
+    settled = in_place
+    for _ in range(MAX_CUBES - 1):  # one level of the tallest tower per pass
+        settled = in_place * (1.0 - on_cube + on_cube * (below @ settled.unsqueeze(-1)).squeeze(-1))
+    return settled
+
+
+def cube_features(cubes: torch.Tensor, tcp: torch.Tensor, heights: str = "absolute", settled: bool = False
+                  ) -> torch.Tensor:
+    """What a cube token's own embedding reads, (..., MAX_CUBES, F): its pose, support and goal kinds
+    and its offset from the TCP (``ObjectModelConfig.heights`` says which heights), with
+    ``settled_cubes`` last if ``settled``. ``cubes`` (..., MAX_CUBES, CUBE_TOKEN_DIM), ``tcp`` (..., 3)."""
+    pose = cubes[..., CUBE_FIELDS["pose"]]
+    if heights == "absolute":
+        parts = [pose, cubes[..., CUBE_FIELDS["support"]], cubes[..., CUBE_FIELDS["goal"]],
+                 pose[..., :3] - tcp.unsqueeze(-2)]
+    else:
+        z = pose[..., 2]
+        under = (cubes[..., CUBE_FIELDS["support_at"]][..., :MAX_CUBES] @ z.unsqueeze(-1)).squeeze(-1)
+        under = under + cubes[..., CUBE_FIELDS["support"]][..., _HELD] * tcp[..., 2:3]
+        parts = [pose[..., :2], (z - under).unsqueeze(-1), pose[..., 3:], cubes[..., CUBE_FIELDS["support"]],
+                 cubes[..., CUBE_FIELDS["goal"]], pose[..., :2] - tcp[..., None, :2]]
+    if settled:
+        parts.append(settled_cubes(cubes).unsqueeze(-1))
+    return torch.cat(parts, -1)
 
 
 def _mlp(inp: int, d: int, out: int) -> nn.Sequential:
@@ -117,7 +170,7 @@ class ObjectDT(nn.Module):
         self.cfg = cfg
         d = cfg.embed_dim
         self.header_embed = Linear(HEADER_DIM, d)
-        self.cube_embed = _mlp(OWN_CUBE_DIM, d, d)
+        self.cube_embed = _mlp(cfg.own_cube_dim, d, d)
         self.slot_embed = _mlp(OWN_SLOT_DIM, d, d)
         self.token_type = nn.Embedding(3, d)  # header, cube, slot
         self.support_rel = Linear(d, d, bias=False)  # the embedding of the token a cube rests on
@@ -153,8 +206,7 @@ class ObjectDT(nn.Module):
         slots = states[..., SLOTS_START:].reshape(b, t, MAX_SLOTS, SLOT_TOKEN_DIM)
         tcp = header[..., HEADER_FIELDS["tcp"]]
         cube_present, slot_present = cubes[..., 0] > 0.5, slots[..., 0] > 0.5
-        cube_xyz = cubes[..., CUBE_FIELDS["pose"]][..., :3]
-        own_cube = torch.cat([cubes[..., f] for f in _OWN_CUBE] + [cube_xyz - tcp.unsqueeze(-2)], -1)
+        own_cube = cube_features(cubes, tcp, self.cfg.heights, self.cfg.settled)
         slot_xy = slots[..., SLOT_FIELDS["xy"]]
         has_container = 1.0 - slots[..., SLOT_FIELDS["container"]][..., :1]
         own_slot = torch.cat([slot_xy, slot_xy - tcp[..., None, :2], has_container], -1)
@@ -169,6 +221,9 @@ class ObjectDT(nn.Module):
         primitive = torch.where(start, torch.full_like(prev, START),
                                 torch.where(prev == PUT_DOWN_INDEX, torch.full_like(prev, PRIMITIVES.index(PUT_DOWN)),
                                             prev.clamp(min=0) // MAX_CUBES))
+        if self.cfg.heights == "relative":  # no TCP height either
+            z = HEADER_FIELDS["tcp"].start + 2
+            header = torch.cat([header[..., :z], torch.zeros_like(header[..., z:z + 1]), header[..., z + 1:]], -1)
         head_tok = self.header_embed(header) + self.prev_primitive(primitive)
         on_object = ~start & (prev != PUT_DOWN_INDEX)
         block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES

@@ -8,8 +8,10 @@ Protocol (``run_generalization``), the main comparison's wherever it applies:
    (``generalization_data``).
 2. **Rows** (``ROWS``, ``plan.generalization_rows``): the object-centric MTGC-DT with the
    settings the main comparison's tuning chose for ``goal_pel`` (nothing is retuned here, as in
-   the settings with headroom), and its memoryless counterpart (the same set encoder and pointer
-   head, no Transformer over time: does the history matter?); each trained with seeds 0 ..
+   the settings with headroom), its memoryless counterpart (the same set encoder and pointer
+   head, no Transformer over time: does the history matter?) and the same model reading heights
+   relative to each cube's support, with a flag on each cube settled where its goal says
+   (``objects_relative``: the test of the six-cube height hypothesis); each trained with seeds 0 ..
    ``plan.generalization_seeds`` - 1.
 3. **Evaluation**: greedy in ManiSkill on the main comparison's fresh seeds at every size of
    ``plan.GENERALIZATION_SIZES`` (``plan.size_setting``), and the first row in robosuite at
@@ -59,6 +61,8 @@ ROWS = {row.key: row for row in (
     GeneralizationRow("objects", "object-centric MTGC-DT `goal_pel` (ours)", ORACLE, (("architecture", "objects"),)),
     GeneralizationRow("objects_no_history", "object-centric, no history (memoryless)", ORACLE,
                       (("architecture", "objects"), ("history", False))),
+    GeneralizationRow("objects_relative", "object-centric MTGC-DT `goal_pel`, relative heights, settled flags",
+                      ORACLE, (("architecture", "objects"), ("heights", "relative"), ("settled", True))),
     GeneralizationRow("objects_data", "object-centric MTGC-DT `goal_pel`, data distance", "data distance (dataset graph)",
                       (("architecture", "objects"), ("pel_distance", "data"))),
 )}
