@@ -2,6 +2,7 @@
 address, a missing or unreadable training dataset."""
 
 import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -97,4 +98,24 @@ def test_a_fixed_size_checkpoint_at_another_size_is_refused_before_any_simulator
                      "--num-cubes", "6", "--episodes", "1", "--seeds", "1", "--workers", workers, "--no-progress"]) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and "mtgc_dt_goal_pel.pt is a fixed-size model: it reads scenes of 3 cubes, not 6" in err
-        assert "--architecture objects" in err
+        assert "--checkpoint objects (the shipped object-centric MTGC-DT" in err  # the one that can
+
+
+def test_the_shipped_object_checkpoint_acts_by_name_in_scenes_of_three_to_six_cubes(capsys):
+    for task, sizes in (("stack", (3, 4, 5, 6)), ("sort", (3, 5))):
+        for n in sizes:
+            assert main(["eval", "--checkpoint", "objects", "--task", task, "--backend", "symbolic", "--num-cubes", str(n),
+                         "--episodes", "2", "--seeds", "1", "--seed", "900000", "--json", "--no-progress"]) == 0
+            report = json.loads(capsys.readouterr().out)
+            assert report["episodes"] == 2 and report["success_rate_mean"] > 0  # it reads the scene: it gets somewhere
+
+
+def test_a_shipped_name_whose_file_is_missing_is_refused_in_one_line(monkeypatch, capsys):
+    import policies.checkpoints as shipped
+
+    monkeypatch.setitem(shipped.SHIPPED_POLICIES, "objects", ("no_such_file.pt", "gone"))
+    assert main(["eval", "--checkpoint", "objects", "--task", "stack", "--backend", "symbolic", "--episodes", "1",
+                 "--seeds", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "the shipped checkpoint 'objects' (no_such_file.pt) is not in this install" in err
+    assert shipped.policy_checkpoint("runs/some/ckpt.pt") == "runs/some/ckpt.pt"  # a path stays a path

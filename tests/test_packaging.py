@@ -225,6 +225,10 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_dthrl_eval(wheel, tmp_path):
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     assert [r["task"] for r in rows] == ["stack", "sort"]
     assert all(r["episodes"] == 1 and 0.0 <= r["success_rate_mean"] <= 1.0 for r in rows)
+    for n in (3, 6):  # the shipped object-centric model by name, from the wheel's package data
+        out = _run([dthrl, "eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes",
+                    str(n), "--episodes", "1", "--seeds", "1", "--no-progress", "--json"], tmp_path, env)
+        assert json.loads(out.splitlines()[-1])["episodes"] == 1
 
 
 def test_the_shipped_weights_are_found_as_package_resources():
@@ -235,3 +239,7 @@ def test_the_shipped_weights_are_found_as_package_resources():
     folder = os.path.join(ROOT, "policies", "checkpoints")
     assert SHIPPED_CHECKPOINT == shipped("mtgc_dt_goal_pel.pt") and os.path.isfile(SHIPPED_CHECKPOINT)
     assert os.path.dirname(SHIPPED_CHECKPOINT) == folder and os.path.isfile(SHIPPED_APPROACH)
+    from policies.checkpoints import SHIPPED_POLICIES, policy_checkpoint
+
+    for name, (file, _) in SHIPPED_POLICIES.items():  # every shipped policy is in the package
+        assert policy_checkpoint(name) == os.path.join(folder, file) and os.path.isfile(os.path.join(folder, file))

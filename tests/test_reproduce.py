@@ -398,32 +398,50 @@ def test_eval_writes_videos_of_the_evaluated_episodes(tmp_path, capsys):
 
 
 def test_generalization_report_says_which_targets_are_met(tmp_path):
-    """The zero-shot targets are read from the first row: success and ratio must both hold; a
-    trained size is worse than the fixed model only when its interval lies below that mean."""
+    """The zero-shot targets per row of ours: success and ratio must both hold, at six cubes every
+    training seed too; a trained size is worse than the fixed model only when its interval lies below
+    that mean; the checkpoint to ship is named with its tuning scores."""
     from policies.experiments.reproduce.report import generalization_section
 
-    def cell(success, ratio, low=None, high=None):
+    def cell(success, ratio, low=None, high=None, worst=None):
         return {"success": {"mean": success, "low": success if low is None else low,
-                            "high": success if high is None else high, "seeds": 5}, "optimal_ratio": ratio}
+                            "high": success if high is None else high, "seeds": 5}, "optimal_ratio": ratio,
+                "per_seed_success": [success if worst is None else worst] + [success] * 4}
 
-    stack = {"3": cell(1.0, 1.0), "4": cell(0.7, 1.0, 0.6, 0.8), "5": cell(0.95, 1.1), "6": cell(0.9, 1.2)}
+    stack = {"3": cell(1.0, 1.0), "4": cell(0.7, 1.0, 0.6, 0.8), "5": cell(0.95, 1.1), "6": cell(0.92, 1.1, worst=0.7)}
     sort = {"3": cell(1.0, 1.0), "4": cell(1.0, 1.0), "5": cell(0.85, 1.0)}
+    relative = {"3": cell(1.0, 1.0), "4": cell(1.0, 1.0), "5": cell(0.96, 1.0), "6": cell(0.93, 1.2)}
     planner = {t: {str(n): {"success_rate": 1.0} for n in range(3, 7)} for t in ("stack", "sort")}
     results = {"plan": {"seeded_eval_seeds": 5, "seeded_eval_episodes": 4}, "datasets": {},
                "generalization": {"dataset": "maniskill_n34", "trained_sizes": [3, 4],
                                   "sizes": {"stack": [3, 4, 5, 6], "sort": [3, 4, 5]}, "cross_simulator_size": 5,
                                   "rows": {"objects": {"label": "ours", "runs": ["a"] * 5,
                                                        "cells": {"stack": stack, "sort": sort}},
+                                           "objects_relative": {"label": "relative", "runs": ["r"] * 5,
+                                                                "cells": {"stack": relative, "sort": sort}},
                                            "fixed": {"label": "fixed", "runs": ["b"] * 5,
                                                      "cells": {"stack": {"3": cell(0.99, 1.0)}, "sort": {"3": cell(0.9, 1.0)}}}},
+                                  "shipped": {"row": "objects_relative", "seed": 2, "run": "gen_objects_relative_s2",
+                                              "tuning_scores": {"objects": [5.0] * 5, "objects_relative": [6.5, 6.0, 6.9,
+                                                                                                           6.9, 6.0]},
+                                              "out_of": 7},
                                   "planner": planner, "training": {}}}
     text = "\n".join(generalization_section(results, str(tmp_path / "R.md"), {}))
-    assert "stack N = 5: 95.0 [95.0, 95.0] % (target ≥ 90 %), macro-step ratio 1.10 (target ≤ 1.15): **met**" in text
-    assert "stack N = 6: 90.0 [90.0, 90.0] % (target ≥ 80 %), macro-step ratio 1.20 (target ≤ 1.15): **not met**" in text
-    assert "sort N = 5: 85.0 [85.0, 85.0] % (target ≥ 90 %), macro-step ratio 1.00 (target ≤ 1.15): **not met**" in text
-    assert "stack N = 4 (trained size): 70.0 [60.0, 80.0] % against the fixed model's 99.0 [99.0, 99.0] % at N = 3: **worse**" in text
-    assert "sort N = 4 (trained size): 100.0 [100.0, 100.0] % against the fixed model's 90.0 [90.0, 90.0] % at N = 3: **not worse**" in text
+    ours = next(line for line in text.splitlines() if line.startswith("- ours: "))
+    relative_line = next(line for line in text.splitlines() if line.startswith("- relative: "))
+    assert "stack N = 5 95.0 [95.0, 95.0] % (target ≥ 95 %), ratio 1.10: **met**" in ours
+    assert ("stack N = 6 92.0 [92.0, 92.0] % (target ≥ 90 %), worst seed 70 % (target ≥ 80 %), ratio 1.10: "
+            "**not met**") in ours  # the mean is enough, one seed is not
+    assert "sort N = 5 85.0 [85.0, 85.0] % (target ≥ 90 %), ratio 1.00: **not met**" in ours
+    assert "stack N = 4 (trained) against the fixed model's 99.0 [99.0, 99.0] % at N = 3: **worse**" in ours
+    assert "sort N = 4 (trained) against the fixed model's 90.0 [90.0, 90.0] % at N = 3: **not worse**" in ours
+    assert "worst seed 93 % (target ≥ 80 %), ratio 1.20: **not met**" in relative_line  # the ratio fails it
+    assert "stack N = 5 96.0 [96.0, 96.0] % (target ≥ 95 %), ratio 1.00: **met**" in relative_line
+    assert not any(line.startswith("- fixed: ") for line in text.splitlines())
     assert "| fixed | 5 | 99.0 [99.0, 99.0] | n/a | n/a | n/a | 90.0 [90.0, 90.0] | n/a | n/a |" in text
+    assert ("training seed 2 of relative (`gen_objects_relative_s2`), the row with the best mean and then its best seed "
+            "on the tuning episodes (symbolic backend, every size, out of 7: ours: 5.00 / 5.00 / 5.00 / 5.00 / 5.00; "
+            "relative: 6.50 / 6.00 / 6.90 / 6.90 / 6.00)") in text
 
 
 def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
@@ -536,3 +554,22 @@ def test_a_dataset_spec_without_a_union_keeps_the_key_of_the_committed_records()
     assert with_base(failing).key()["union"] == ("maniskill", "maniskill_failures30")
     with pytest.raises(ValueError, match="a union takes its members' mixes"):
         DataSpec("bad", "maniskill", failure_rate=0.1, union=("maniskill",))
+
+
+def test_the_object_checkpoint_to_ship_is_chosen_on_tuning_episodes_row_first():
+    """The row with the best mean over its seeds wins even when another row holds the best single
+    seed; then that row's best seed, ties to the earlier one; only tuning settings are read."""
+    from policies.experiments.reproduce.generalization import shipped_choice
+
+    per_cell = {"a0": 0.9, "a1": 0.9, "b0": 1.0, "b1": 0.5, "c0": 0.9, "c1": 0.9}
+    asked = set()
+
+    class Collector:
+        def evaluate(self, run, backend, setting, tasks):
+            asked.add((backend, setting))
+            return [{"success_rate_mean": per_cell[run]} for _ in tasks]
+
+    choice = shipped_choice(Collector(), {"b": ["b0", "b1"], "a": ["a0", "a1"], "c": ["c0", "c1"]})
+    assert (choice["row"], choice["seed"], choice["run"]) == ("a", 0, "a0")  # b's mean 0.75 < a's 0.9; a before c
+    assert choice["tuning_scores"]["b"] == [7.0, 3.5] and choice["out_of"] == 7  # 4 stacking sizes + 3 sorting
+    assert asked == {("symbolic", "seeded_tune"), *{("symbolic", f"seeded_tune_n{n}") for n in (4, 5, 6)}}

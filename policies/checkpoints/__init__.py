@@ -3,11 +3,14 @@
 - ``mtgc_dt_goal_pel.pt``: the MTGC-DT ``goal_pel`` checkpoint (``dthrl eval``'s default), chosen for
   primitives that fail sometimes (docs/RESULTS.md, the shipped default): lengths in cube edges,
   trained on the base and the 30 %-failures data together with the ``intended`` failure rule.
+- ``mtgc_dt_objects.pt``: the object-centric MTGC-DT trained on 3- and 4-cube scenes (``dthrl eval
+  --checkpoint objects``): scenes of 3 to 6 cubes (docs/RESULTS.md, the generalization section).
 - ``approach.pt``: the PPO approach policy, weights only (``--approach learned``).
 - ``approach_ppo.zip``: the Stable-Baselines3 save it was exported from, kept only to resume
   training (SB3 unpickles it: load such files only from a trusted source).
 """
 
+import os
 import pickle
 import re
 from importlib.resources import files
@@ -17,6 +20,25 @@ from typing import Any, BinaryIO, Optional, Union
 def shipped(name: str) -> str:
     """The path of the shipped file ``name`` of this folder."""
     return str(files(__name__).joinpath(name))
+
+
+SHIPPED_POLICIES = {
+    "default": ("mtgc_dt_goal_pel.pt", "the fixed-size MTGC-DT goal_pel, 3-cube scenes, chosen for failing primitives"),
+    "objects": ("mtgc_dt_objects.pt", "the object-centric MTGC-DT trained on 3 and 4 cubes, scenes of 3 to 6 cubes"),
+}
+"""The shipped high-level policies by name (``dthrl eval --checkpoint NAME``): file, what it is."""
+
+
+def policy_checkpoint(name_or_path: str) -> str:
+    """The checkpoint file ``name_or_path`` means: a shipped policy's (a ``SHIPPED_POLICIES`` name),
+    else the path itself. ValueError (one line) for a name whose file this install lacks."""
+    if name_or_path not in SHIPPED_POLICIES:
+        return name_or_path
+    path = shipped(SHIPPED_POLICIES[name_or_path][0])
+    if not os.path.isfile(path):
+        raise ValueError(f"the shipped checkpoint {name_or_path!r} ({SHIPPED_POLICIES[name_or_path][0]}) is not in this "
+                         "install of policies")
+    return path
 
 
 class NotWeightsOnlyError(ValueError):

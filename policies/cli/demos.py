@@ -41,7 +41,9 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     if args.checkpoint is None:
         report = collect(spec, **options)
     else:
-        report = collect_policy(args.checkpoint, spec, args.temperature, **options)
+        from policies.checkpoints import policy_checkpoint
+
+        report = collect_policy(policy_checkpoint(args.checkpoint), spec, args.temperature, **options)
     print_report(report, format_collect(report), args.json)
     return 0
 
@@ -82,7 +84,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
-                   help="record this checkpoint's policy (any method, dthrl eval's) instead of the expert's mix: "
+                   help="record this checkpoint's policy (any method, dthrl eval's; a shipped one by name) instead of the expert's mix: "
                         "episodes labelled suboptimal; default out runs/demos/<task>_<backend>_<method>.h5|.hdf5")
     p.add_argument("--temperature", type=float, default=0.0,
                    help="with --checkpoint: 0 greedy (default); T > 0 sample from softmax(scores / T), reseeded per episode")

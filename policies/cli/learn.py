@@ -91,8 +91,10 @@ def _cmd_train_hac(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from policies.checkpoints import policy_checkpoint
     from policies.evaluation.runner import evaluate_checkpoint
 
+    args.checkpoint = policy_checkpoint(args.checkpoint)
     tasks = tasks_of(args)
     executor = executor_from_args(args)
     reports = [
@@ -132,7 +134,7 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     from policies.methods import get_method, method_names
     from policies.methods.bc import BCConfig
     from policies.methods.hac import HACConfig
-    from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT
+    from policies.checkpoints import SHIPPED_POLICIES
 
     names = method_names()
     chosen = method_in(argv)
@@ -157,7 +159,9 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.set_defaults(func=_cmd_train_hac)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint (any method) in either simulator")
-    p.add_argument("--checkpoint", default=SHIPPED_CHECKPOINT, help="default: the shipped goal_pel checkpoint")
+    p.add_argument("--checkpoint", default="default", metavar="NAME|PATH",
+                   help="a checkpoint file, or a shipped one by name: "
+                        + "; ".join(f"{name}: {what}" for name, (_, what) in SHIPPED_POLICIES.items()))
     p.add_argument("--backend", choices=backends(), default="maniskill")
     p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
     p.add_argument("--episodes", type=positive_int, default=5, help="episodes per seed")

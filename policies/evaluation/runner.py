@@ -138,6 +138,15 @@ class learning_curve_evaluator:
             env.close()
 
 
+def _other_sizes() -> str:
+    """What reads scenes of any size: the shipped object-centric checkpoint where installed."""
+    from policies.checkpoints import SHIPPED_POLICIES, shipped
+
+    if os.path.isfile(shipped(SHIPPED_POLICIES["objects"][0])):
+        return "--checkpoint objects (the shipped object-centric MTGC-DT, 3 to 6 cubes)"
+    return "an object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, docs/mtgc_dt.md)"
+
+
 def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") -> None:
     """ValueError (one line) when ``policy`` cannot read scenes of ``num_cubes`` cubes (a fixed-size
     model elsewhere than at its size), before any simulator starts: its scores over an unreadable
@@ -145,9 +154,8 @@ def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") ->
     readable = readable_cubes(policy)
     if readable is not None and readable != num_cubes:
         what = f"{checkpoint} is a fixed-size model" if checkpoint else "this policy is fixed-size"
-        raise ValueError(f"{what}: it reads scenes of {readable} cubes, not {num_cubes}; for other sizes use an "
-                         "object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, "
-                         "docs/mtgc_dt.md)")
+        raise ValueError(f"{what}: it reads scenes of {readable} cubes, not {num_cubes}; for other sizes use "
+                         f"{_other_sizes()}")
 
 
 def load_macro_policy(checkpoint: str, temperature: float = 0.0) -> MacroPolicy:

@@ -21,7 +21,9 @@ Protocol (``run_generalization``), the main comparison's wherever it applies:
    mixture without the held-out 3-cube goals (``generalization_seen_data``), evaluated on those
    goals only (the setting with headroom's episodes). ``plan.generalization_zero_shot`` False
    runs this row alone (steps 2-3 skipped).
-5. **The fixed model** (the paper's 66-float state, 10 actions) is the main comparison's
+5. **The checkpoint to ship** (``shipped_choice``): the row and then the seed with the highest
+   success on the tuning episodes at every size (symbolic backend), never on the reported scenes.
+6. **The fixed model** (the paper's 66-float state, 10 actions) is the main comparison's
    ``goal_pel`` at N = 3 (trained on the 3-cube part of the data, the only part it can read);
    it has no input for a fourth cube, so N > 3 is n/a.
 
@@ -42,7 +44,14 @@ from policies.experiments.reproduce.plan import (
     RunSpec,
     size_setting,
 )
-from policies.experiments.reproduce.seeded import ORACLE, OURS, chosen_candidates, seeded_spec, summarize_task
+from policies.experiments.reproduce.seeded import (
+    ORACLE,
+    OURS,
+    TUNE_BACKEND,
+    chosen_candidates,
+    seeded_spec,
+    summarize_task,
+)
 
 FIXED = "fixed"
 
@@ -113,8 +122,24 @@ def _training_speed(summaries: list[dict]) -> Optional[dict]:
             "tokens_per_second": sum(s["tokens_per_second"] for s in timed) / len(timed), "runs": len(timed)}
 
 
+def shipped_choice(collector, runs: dict[str, list[str]]) -> dict:
+    """Which object-centric checkpoint to ship (``policies/checkpoints/mtgc_dt_objects.pt``): the
+    row of ``runs`` (row -> its runs, one per training seed) with the highest mean success on the
+    tuning episodes (symbolic backend, ``seeded_tune`` at every size of ``GENERALIZATION_SIZES``,
+    summed over tasks and sizes), then that row's best seed; ties to the earlier row and seed.
+    Chosen on tuning seeds only, so the shipped seed's fresh-scene figures are no selection."""
+    scores = {row: [sum(r["success_rate_mean"] for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]
+                        for r in collector.evaluate(run, TUNE_BACKEND, size_setting(n, tuning=True), (task,)))
+                    for run in group] for row, group in runs.items()}
+    order = list(runs)
+    row = max(order, key=lambda r: (sum(scores[r]) / len(scores[r]), -order.index(r)))
+    seed = max(range(len(scores[row])), key=lambda i: (scores[row][i], -i))
+    return {"row": row, "seed": seed, "run": runs[row][seed], "tuning_scores": scores,
+            "out_of": sum(len(sizes) for sizes in GENERALIZATION_SIZES.values())}
+
+
 def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
-    """Steps 2-5 of the module docstring with ``collector`` (the pipeline's ``_Collector``, its
+    """Steps 2-6 of the module docstring with ``collector`` (the pipeline's ``_Collector``, its
     datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
     its runs and, per task and size (a string key), ``summarize_task``; the planner's report per
     task and size; training speed per row and of the fixed model."""
@@ -161,6 +186,10 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
     if "held_out" in out:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])
+    candidates = {row: names[row] for row in zero_shot if row in out["rows"]}
+    if candidates:
+        with collector.unless_missing("generalization", "shipped checkpoint"):
+            out["shipped"] = shipped_choice(collector, candidates)
     if zero_shot and out["rows"]:
         with collector.unless_missing("generalization", "planner"):
             out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}

@@ -40,16 +40,21 @@ EVAL_OPTIONS: dict[str, dict] = {
     **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
     **{f"seeded_tune_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
     **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
+    **{f"seeded_tune_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
 """Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
 fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
 failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
-tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice)."""
+tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice);
+``seeded_tune_n*``: the tuning episodes in larger scenes (the generalization section's choice of the
+checkpoint to ship)."""
 
 
-def size_setting(num_cubes: int) -> str:
-    """The evaluation setting of ``num_cubes``-cube scenes (3: the main comparison's own)."""
-    return "seeded" if num_cubes == 3 else f"seeded_n{num_cubes}"
+def size_setting(num_cubes: int, tuning: bool = False) -> str:
+    """The evaluation setting of ``num_cubes``-cube scenes (3: the main comparison's own; ``tuning``:
+    on the tuning episodes)."""
+    base = "seeded_tune" if tuning else "seeded"
+    return base if num_cubes == 3 else f"{base}_n{num_cubes}"
 
 
 @dataclass

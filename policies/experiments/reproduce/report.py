@@ -549,8 +549,9 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     write_lines(lines, out)
 
 
-ZERO_SHOT_TARGETS = (("stack", 5, 0.90), ("stack", 6, 0.80), ("sort", 5, 0.90))
-"""The generalization issue's zero-shot targets: (task, cubes, success), greedy, ManiSkill."""
+ZERO_SHOT_TARGETS = (("stack", 5, 0.95, None), ("stack", 6, 0.90, 0.80), ("sort", 5, 0.90, None))
+"""The zero-shot targets (issue 32; sorting's from the generalization issue): (task, cubes, mean
+success, every training seed's success or None), greedy, ManiSkill."""
 RATIO_TARGET = 1.15
 """... with a macro-step ratio on successes at most this."""
 
@@ -568,29 +569,48 @@ def _cell(cells: dict, n: int, key: str = "success") -> str:
 
 
 def _targets(g: dict) -> list[str]:
-    """One line per zero-shot target of the issue: reached or not, by the first row's mean."""
-    first = next(iter(g["rows"].values()))
+    """Per row of the object-centric model and zero-shot target: reached or not, by the row's mean
+    (and its worst training seed where the target names one); the trained sizes against the fixed
+    model at N = 3."""
     lines = []
-    for task, n, target in ZERO_SHOT_TARGETS:
-        c = first["cells"][task].get(str(n))
-        if c is None:
-            continue
-        ratio = c["optimal_ratio"]
-        met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET
-        lines.append(f"- {task} N = {n}: {_ci(c['success'])} % (target ≥ {100 * target:.0f} %), macro-step ratio "
-                     f"{_ratio(c)} (target ≤ {RATIO_TARGET}): "
-                     f"**{'met' if met else 'not met'}**")
     fixed = g["rows"].get(FIXED)
-    if fixed:
-        for task in TASK_ORDER:
-            base = fixed["cells"][task]["3"]["success"]
-            for n in g["trained_sizes"]:
-                c = first["cells"][task].get(str(n))
-                if c is not None:
-                    worse = c["success"]["high"] < base["mean"]
-                    lines.append(f"- {task} N = {n} (trained size): {_ci(c['success'])} % against the fixed model's "
-                                 f"{_ci(base)} % at N = 3: **{'worse' if worse else 'not worse'}**")
+    for row in (r for key, r in g["rows"].items() if key != FIXED):
+        parts = []
+        for task, n, target, each in ZERO_SHOT_TARGETS:
+            c = row["cells"][task].get(str(n))
+            if c is None:
+                continue
+            ratio, worst = c["optimal_ratio"], min(c["per_seed_success"])
+            met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET \
+                and (each is None or worst >= each)
+            seeds = f", worst seed {100 * worst:.0f} % (target ≥ {100 * each:.0f} %)" if each is not None else ""
+            parts.append(f"{task} N = {n} {_ci(c['success'])} % (target ≥ {100 * target:.0f} %){seeds}, ratio "
+                         f"{_ratio(c)}: **{'met' if met else 'not met'}**")
+        if fixed:
+            for task in TASK_ORDER:
+                base = fixed["cells"][task]["3"]["success"]
+                for n in g["trained_sizes"]:
+                    c = row["cells"][task].get(str(n))
+                    if c is not None:
+                        worse = c["success"]["high"] < base["mean"]
+                        parts.append(f"{task} N = {n} (trained) against the fixed model's {_ci(base)} % at N = 3: "
+                                     f"**{'worse' if worse else 'not worse'}**")
+        lines.append(f"- {row['label']}: " + "; ".join(parts))
     return lines
+
+
+def _shipped_lines(g: dict) -> list[str]:
+    """Which object-centric checkpoint the section chose to ship, and how."""
+    shipped = g.get("shipped")
+    if not shipped:
+        return []
+    scores = "; ".join(f"{g['rows'][row]['label'] if row in g['rows'] else row}: "
+                       + " / ".join(f"{s:.2f}" for s in group) for row, group in shipped["tuning_scores"].items())
+    return ["", f"The checkpoint to ship (`dthrl eval --checkpoint objects`): training seed {shipped['seed']} of "
+                f"{g['rows'][shipped['row']]['label']} (`{shipped['run']}`), the row with the best mean and then its "
+                f"best seed on the tuning episodes (symbolic backend, every size, out of {shipped['out_of']}: {scores}); "
+                f"never chosen on the scenes above. Exported with `dthrl export checkpoint "
+                f"runs/results/train/{shipped['run']}/ckpt.pt --out policies/checkpoints/mtgc_dt_objects.pt`."]
 
 
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -611,7 +631,7 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
                       f"(ratio {_ratio(held['cells']['stack'])}), sort {_ci(held['cells']['sort']['success'])} % (ratio "
                       f"{_ratio(held['cells']['sort'])}); {len(held['runs'])} training seeds{versus}."]
     if g.get("planner"):
-        lines += ["", "The issue's targets, by the first row's means:", ""] + _targets(g)
+        lines += ["", "The targets, per row:", ""] + _targets(g) + _shipped_lines(g)
     speed = {k: v for k, v in g.get("training", {}).items() if v}
     if speed:
         labels = {k: row["label"] for k, row in g["rows"].items()}
