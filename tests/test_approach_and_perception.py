@@ -1,5 +1,7 @@
 """The learned approach primitive (PPO) and perception mode (RGB-D cameras), in both simulators."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import stack_config
@@ -322,10 +324,13 @@ def test_sensor_noise_moves_the_estimate_by_its_size_and_can_swap_the_cubes_labe
     assert 0.001 < np.linalg.norm(moved) < 0.1
     np.testing.assert_allclose(estimate_cube_position([shifted], 0) - estimate_cube_position([frame], 0), moved, atol=1e-9)
     low = replace(SENSOR_NOISE["camera_noise_low"], pose_std=0.0)
-    estimates = [estimate_cube_position([corrupt(frame, low, np.random.default_rng(k))], 0) for k in range(30)]
-    seen = [e for e in estimates if e is not None]
-    # the top-face rule (points within 1 mm of the highest) misses the face in about half the noisy frames
-    assert 5 <= len(seen) < 30 and np.mean([np.abs(e - centre).max() for e in seen]) < 0.01
+    frames = [corrupt(frame, low, np.random.default_rng(k)) for k in range(30)]
+    # the noise-free rule (points within 1 mm of the highest) misses the face in about half the noisy frames ...
+    naive = [e for e in (estimate_cube_position([f], 0) for f in frames) if e is not None]
+    assert 5 <= len(naive) < 30
+    # ... the rule for a sensor of known depth noise sees it in every one, to about a millimetre
+    robust = [estimate_cube_position([f], 0, depth_std=low.depth_std) for f in frames]
+    assert all(e is not None for e in robust) and np.mean([np.abs(e - centre).max() for e in robust]) < 0.002
     assert np.array_equal(frame.depth, kept)  # the frame itself is left as it was
     one = corrupt(frame, SENSOR_NOISE["camera_noise_high"], np.random.default_rng(3))
     again = corrupt(frame, SENSOR_NOISE["camera_noise_high"], np.random.default_rng(3))
@@ -333,6 +338,41 @@ def test_sensor_noise_moves_the_estimate_by_its_size_and_can_swap_the_cubes_labe
     swapped = corrupt(frame, SensorNoise(0.0, 0.0, 0.0, wrong_segment=1.0), np.random.default_rng(0))
     assert estimate_cube_position([swapped], 0) is None  # its pixels now carry another cube's label
     assert any(estimate_cube_position([swapped], c) is not None for c in (1, 2))
+
+
+def _synthetic_cube(yaw: float) -> tuple[RGBDFrame, np.ndarray]:
+    """One 512x512 view from the first perception camera of cube 0 whole (top and side faces, the
+    nearest surface in each pixel), yawed by ``yaw`` (rad), and its true centre (m, table frame)."""
+    pose = perception_camera_poses()[0]
+    size = (512, 512)
+    K = intrinsic_from_fovy(g.PERCEPTION_CAMERA_FOVY, *size)
+    centre, h = np.array([0.05, -0.03, g.CUBE_HALF_SIZE]), g.CUBE_HALF_SIZE
+    a, b = (x.ravel() for x in np.meshgrid(np.linspace(-h, h, 150), np.linspace(-h, h, 150)))
+    faces = [np.stack([a, b, np.full_like(a, h)], 1)] + [
+        np.stack(f, 1) for sign in (-h, h) for f in ((np.full_like(a, sign), a, b), (a, np.full_like(a, sign), b))]
+    c, s = np.cos(yaw), np.sin(yaw)
+    points = np.concatenate(faces) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + centre
+    cam = points @ np.linalg.inv(pose)[:3, :3].T + np.linalg.inv(pose)[:3, 3]
+    uv = cam @ K.T
+    u, v = (np.round(uv[:, i] / uv[:, 2] - 0.5).astype(int) for i in (0, 1))
+    depth = np.zeros(size[::-1])
+    far_first = np.argsort(-cam[:, 2])  # nearer points overwrite farther ones: the visible faces
+    depth[v[far_first], u[far_first]] = cam[far_first, 2]
+    return RGBDFrame(depth, np.where(depth > 0, 7, 0), (7, 8, 9), K, pose), centre
+
+
+def test_a_noisy_sensor_still_finds_a_whole_cubes_top_face_among_its_sides():
+    from policies.primitives.perception import SENSOR_NOISE, corrupt
+
+    for level in ("camera_noise_low", "camera_noise_high"):
+        noise = replace(SENSOR_NOISE[level], pose_std=0.0, wrong_segment=0.0)  # the depth alone
+        errors = []
+        for k, yaw in enumerate((0.1, 0.5, 0.9)):
+            frame, centre = _synthetic_cube(yaw)
+            assert np.abs(estimate_cube_position([frame], 0) - centre).max() < 1.5e-3  # noise-free, sides and all
+            noisy = corrupt(frame, noise, np.random.default_rng(k))
+            errors.append(np.abs(estimate_cube_position([noisy], 0, depth_std=noise.depth_std) - centre).max())
+        assert max(errors) < 3e-3, (level, errors)  # 5 mm depth noise, 10 % dropped pixels: still ~1 mm
 
 
 # ---- perception in the simulators: known scenes --------------------------------------------------

@@ -33,7 +33,8 @@ def _cmd_eval_perception(args: argparse.Namespace) -> int:
 
     tasks = tasks_of(args)
     for task in tasks:
-        report = evaluate_perception(task, args.backend, scenes=args.scenes, seed=args.seed, progress=not args.no_progress)
+        report = evaluate_perception(task, args.backend, scenes=args.scenes, seed=args.seed, progress=not args.no_progress,
+                                     perception=args.perception)
         print(json.dumps(report.to_dict()) if args.json else format_perception(report))
     return 0
 
@@ -49,6 +50,7 @@ def _cmd_export_approach(args: argparse.Namespace) -> int:
 
 def add_parsers(sub) -> None:
     from policies.primitives.approach import SHIPPED_APPROACH
+    from policies.primitives.perception import PERCEPTION_MODES
     from policies.primitives.train_primitive import PrimitiveTrainConfig
 
     ppo = PrimitiveTrainConfig()  # the defaults live there
@@ -77,6 +79,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
     p.add_argument("--scenes", type=positive_int, default=200)
     p.add_argument("--seed", type=int, default=600_000, help="scene i uses seed+i")
+    p.add_argument("--perception", choices=[m for m in PERCEPTION_MODES if m != "state"], default="camera",
+                   help="the noise-free cameras or a noisy sensor (its frames corrupted as the primitives see them)")
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval_perception)

@@ -93,6 +93,7 @@ class PerceptionReport:
 
     task: str
     backend: str
+    perception: str
     scenes: int
     cubes: int
     covered_skipped: int  # cubes under another one: no primitive targets them
@@ -110,14 +111,20 @@ class PerceptionReport:
 
 def evaluate_perception(
     task: str, backend: str = "maniskill", scenes: int = 200, seed: int = 600_000, progress: bool = True,
-    controller=None,
+    controller=None, perception: str = "camera",
 ) -> PerceptionReport:
     """Camera estimates of the cubes in ``scenes`` scenes (seed ``seed + i``, after ``i % 4``
     expert macro-actions) vs the simulator's positions: every cube a primitive could target, i.e.
-    not held and with nothing on it (a covered cube's top face is not in view, by design)."""
+    not held and with nothing on it (a covered cube's top face is not in view, by design).
+    ``perception``: a camera mode of ``PERCEPTION_MODES``; a noisy one corrupts each scene's frames
+    (``SENSOR_NOISE``, drawn from ``seed``) before the estimate, as the primitives see them."""
     from tqdm import tqdm
 
-    from policies.primitives.perception import estimate_cube_position
+    from policies.primitives.perception import SENSOR_NOISE, corrupt, estimate_cube_position, uses_camera
+
+    if not uses_camera(perception):
+        raise ValueError(f"perception {perception!r} renders no camera")
+    noise, rng = SENSOR_NOISE.get(perception), np.random.default_rng(seed)
 
     spec = get_task(task)
     own = controller is None
@@ -137,13 +144,15 @@ def evaluate_perception(
             truth = decode_state(state)
             supports = symbolic_state(state).supports
             frames = controller.capture_rgbd()
+            if noise is not None:
+                frames = [corrupt(frame, noise, rng) for frame in frames]
             for cube in range(len(truth.cube_pos)):
                 if cube == truth.held:
                     continue
                 if any(s == g.SUPPORT_ON_CUBE + cube for s in supports):
                     covered += 1
                     continue
-                estimate = estimate_cube_position(frames, cube)
+                estimate = estimate_cube_position(frames, cube, noise.depth_std if noise else 0.0)
                 if estimate is None:
                     missing += 1
                 else:
@@ -155,7 +164,7 @@ def evaluate_perception(
     norms = np.linalg.norm(errors, axis=1)
     stat = (lambda f: float(f(norms))) if len(norms) else (lambda f: float("nan"))
     return PerceptionReport(
-        task, backend, scenes, len(norms) + missing, covered, missing, stat(np.mean), stat(np.median),
+        task, backend, perception, scenes, len(norms) + missing, covered, missing, stat(np.mean), stat(np.median),
         stat(lambda n: np.percentile(n, 95)), stat(np.max), np.round(errors.mean(0), 3).tolist() if len(norms) else [],
         time.perf_counter() - start,
     )
@@ -163,7 +172,7 @@ def evaluate_perception(
 
 def format_perception(r: PerceptionReport) -> str:
     return (
-        f"perception on {r.task} ({r.backend}), {r.scenes} scenes, {r.cubes} targetable cubes "
+        f"perception ({r.perception}) on {r.task} ({r.backend}), {r.scenes} scenes, {r.cubes} targetable cubes "
         f"({r.covered_skipped} covered ones skipped): "
         f"error mean {r.mean_error_mm:.2f} mm, median {r.median_error_mm:.2f}, p95 {r.p95_error_mm:.2f}, "
         f"max {r.max_error_mm:.2f}; not visible {r.not_visible}; mean offset (x, y, z) {r.mean_offset_mm} mm; "

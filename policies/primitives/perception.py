@@ -159,13 +159,15 @@ def corrupt(frame: RGBDFrame, noise: SensorNoise, rng: np.random.Generator) -> R
     return replace(frame, depth=depth, segmentation=segmentation, cam_to_table=cam_to_table)
 
 
-def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int) -> Optional[np.ndarray]:
+def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int, depth_std: float = 0.0) -> Optional[np.ndarray]:
     """(3,) estimated centre (m, table frame) of cube ``cube`` from one or more views, or None if
-    no view shows enough of its top face.
+    no view shows enough of its top face. ``depth_std`` (m): the sensor's depth noise, as its
+    datasheet gives it (0: a noise-free sensor); above 0 the top face is found by the robust rule of
+    ``_top_face_points``.
 
     Views that see at least half as many top-face pixels as the best one are averaged, weighted by
     their pixel count; a view with less sees the face partly hidden, and its estimate is skewed."""
-    views = [v for v in (_top_face_estimate(f, cube) for f in frames) if v is not None]
+    views = [v for v in (_top_face_estimate(f, cube, depth_std) for f in frames) if v is not None]
     if not views:
         return None
     best = max(count for _, count in views)
@@ -173,13 +175,64 @@ def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int) -> Optional[n
     return sum(centre * count for centre, count in kept) / sum(count for _, count in kept)
 
 
-def _top_face_estimate(frame: RGBDFrame, cube: int) -> Optional[tuple[np.ndarray, int]]:
+NOISY_FILTER = 7
+"""Side (pixels) of the median filter a noisy frame's depth gets over each cube's own pixels: the
+median of 49 readings has about 1/5.6 of one reading's noise."""
+NOISY_BAND = 4.0
+"""A noisy frame's top face: the points within this many filtered noise deviations of its height."""
+
+
+def masked_median(depth: np.ndarray, mask: np.ndarray, size: int) -> np.ndarray:
+    """(H, W) ``depth`` with each pixel of ``mask`` replaced by the median of the ``mask`` pixels in
+    its ``size`` x ``size`` window (a cube's readings only: no table or other object mixes in);
+    0 outside ``mask``."""
+    out = np.zeros_like(depth, dtype=np.float64)
+    v, u = np.nonzero(mask)
+    if len(v) == 0:
+        return out
+    r = size // 2
+    rows = slice(max(v.min() - r, 0), min(v.max() + r + 1, depth.shape[0]))
+    cols = slice(max(u.min() - r, 0), min(u.max() + r + 1, depth.shape[1]))
+    inside = mask[rows, cols]
+    padded = np.pad(np.where(inside, depth[rows, cols], np.nan), r, constant_values=np.nan)
+    h, w = inside.shape
+    windows = np.stack([padded[i:i + h, j:j + w] for i in range(size) for j in range(size)])
+    windows = np.where(np.isnan(windows), np.inf, windows)  # np.median without nanmedian's warnings:
+    count = (windows < np.inf).sum(0)  # the k-th smallest of each window's readings
+    ordered = np.sort(windows, axis=0)
+    low = np.take_along_axis(ordered, np.maximum((count - 1) // 2, 0)[None], 0)[0]
+    high = np.take_along_axis(ordered, np.maximum(count // 2, 0)[None], 0)[0]
+    out[rows, cols] = np.where(inside, (low + high) / 2, 0.0)
+    return out
+
+
+def _top_face_points(heights: np.ndarray, depth_std: float) -> np.ndarray:
+    """(N,) bool: which of a cube's points (``heights``, m) lie on its top face. Noise-free: within
+    ``TOP_FACE_BAND`` of the highest. Noisy: the densest horizontal band (the top face is a plane;
+    the side faces spread their points over the cube's height), ``NOISY_BAND`` filtered deviations
+    wide each side, recentred once on its median."""
+    if depth_std <= 0:
+        return heights >= heights.max() - TOP_FACE_BAND
+    band = max(TOP_FACE_BAND, NOISY_BAND * 1.2533 * depth_std / NOISY_FILTER)  # the median's deviation
+    ordered = np.sort(heights)
+    within = np.searchsorted(ordered, ordered + band, side="right") - np.searchsorted(ordered, ordered - band)
+    densest = ordered[len(ordered) - 1 - int(np.argmax(within[::-1]))]  # the highest of the densest
+    on_top = np.abs(heights - densest) <= band
+    return np.abs(heights - np.median(heights[on_top])) <= band
+
+
+def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> Optional[tuple[np.ndarray, int]]:
     """Cube ``cube``'s centre (3,) from one view, and how many top-face pixels it rests on."""
-    camera_points = backproject_camera(frame.depth, frame.intrinsic, frame.segmentation == frame.cube_ids[cube])
+    mask = frame.segmentation == frame.cube_ids[cube]
+    depth = frame.depth
+    if depth_std > 0:  # filtered over the cube's own valid readings (dropped pixels read 0)
+        mask = mask & np.isfinite(depth) & (depth > 0)
+        depth = masked_median(np.asarray(depth, dtype=np.float64), mask, NOISY_FILTER)
+    camera_points = backproject_camera(depth, frame.intrinsic, mask)
     if len(camera_points) == 0:
         return None
     points = to_table(camera_points, frame.cam_to_table)
-    on_top = points[:, 2] >= points[:, 2].max() - TOP_FACE_BAND
+    on_top = _top_face_points(points[:, 2], depth_std)
     if on_top.sum() < MIN_TOP_PIXELS:
         return None
     spread = max(float(np.linalg.eigvalsh(np.cov(points[on_top, :2].T)).min()), 0.0) ** 0.5

@@ -202,7 +202,7 @@ class WaypointPrimitiveController(PrimitiveController):
         frames = self.capture_rgbd()
         if self.sensor_noise is not None:
             frames = [corrupt(frame, self.sensor_noise, self._sensor_rng) for frame in frames]
-        estimate = estimate_cube_position(frames, cube)
+        estimate = estimate_cube_position(frames, cube, self.sensor_noise.depth_std if self.sensor_noise else 0.0)
         if estimate is None:
             raise _PrimitiveFailure("target not visible to the camera")
         return estimate
