@@ -573,3 +573,46 @@ def test_the_object_checkpoint_to_ship_is_chosen_on_tuning_episodes_row_first():
     assert (choice["row"], choice["seed"], choice["run"]) == ("a", 0, "a0")  # b's mean 0.75 < a's 0.9; a before c
     assert choice["tuning_scores"]["b"] == [7.0, 3.5] and choice["out_of"] == 7  # 4 stacking sizes + 3 sorting
     assert asked == {("symbolic", "seeded_tune"), *{("symbolic", f"seeded_tune_n{n}") for n in (4, 5, 6)}}
+
+
+def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
+    """The noisy-perception settings train nothing: each contender's main-comparison runs are
+    evaluated with the primitives reading targets through the sensor (controller kwarg
+    ``perception``), on each training seed's own fresh scenes, the planner alongside."""
+    import contextlib
+
+    from policies.experiments.reproduce.pipeline import _eval_key, _eval_options
+    from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings
+    from policies.experiments.reproduce.seeded import chosen_candidates, run_headroom_setting
+
+    plan = ResultsPlan(headroom=("perception_low", "perception_high"), headroom_contenders=("goal_pel",))
+    settings = {s.key: s for s in headroom_settings(plan)}
+    assert list(settings) == ["perception_low", "perception_high"] and not any(s.retrain for s in settings.values())
+    assert "5 mm depth noise, 10% dropped pixels, 10 mm calibration error" in settings["perception_high"].what
+    assert _eval_options("seeded_perception_high") == (None, {"perception": "camera_noise_high"})
+    fresh = _eval_key(plan, "seeded", training_seed=3)
+    assert _eval_key(plan, "seeded_perception_low", training_seed=3) == {**fresh, "perception": "camera_noise_low"}
+
+    seeded = {"chosen": {"goal_pel": "seeded_goal_pel_c0"}, "runs": {"goal_pel": ["run_s0", "run_s1"]}}
+    assert [c.key for c, _ in chosen_candidates(seeded, ("goal_pel",))] == ["goal_pel"]
+    asked = []
+
+    class Collector:
+        def unless_missing(self, section, item):
+            return contextlib.nullcontext()
+
+        def train_together(self, specs):
+            raise AssertionError("nothing is trained in an evaluation-only setting")
+
+        def evaluate(self, name, backend, setting):
+            asked.append((name, backend, setting))
+            return [{"success_rate_mean": 0.5, "normalized_score": 40.0, "optimal_ratio": 1.1, "episodes": 50}] * 2
+
+        def planner(self, task, setting):
+            asked.append(("planner", task, setting))
+            return {"success_rate": 1.0}
+
+    out = run_headroom_setting(Collector(), plan, seeded, settings["perception_high"])
+    assert out["runs"]["goal_pel"] == ["run_s0", "run_s1"]
+    assert asked == [("run_s0", "maniskill", "seeded_perception_high"), ("run_s1", "maniskill", "seeded_perception_high"),
+                     ("planner", "stack", "seeded_perception_high"), ("planner", "sort", "seeded_perception_high")]

@@ -197,8 +197,9 @@ def _eval_options(setting: str) -> tuple[Optional[str], dict]:
     options = EVAL_OPTIONS.get(setting, {})
     rate = options.get("failure_rate", 0.0)
     kwargs = {"failure_probs": injected_failures(rate)} if rate else {}
-    if "num_cubes" in options:
-        kwargs["num_cubes"] = options["num_cubes"]
+    for name in ("num_cubes", "perception"):
+        if name in options:
+            kwargs[name] = options[name]
     return options.get("goals"), kwargs
 
 

@@ -11,6 +11,7 @@ from typing import Optional
 
 from policies.core.executor import Executor
 from policies.methods import get_method
+from policies.primitives.perception import SENSOR_NOISE
 
 TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
@@ -27,6 +28,9 @@ SMALL_EVALUATION = 10
 FAILURE_RATES = (0.1, 0.3)
 """The stochastic-primitive settings: grasps and placements fail at these rates (``dthrl collect
 --failure-rate``), in the data and in the evaluation alike."""
+PERCEPTION_LEVELS = {"low": "camera_noise_low", "high": "camera_noise_high"}
+"""The noisy-perception settings: the primitives read their targets from the RGB-D cameras through
+these sensors (``policies.primitives.perception.SENSOR_NOISE``), at evaluation."""
 LOW_DATA = (20, 50)
 """The low-data settings: the first this many episodes per task of the base dataset."""
 TRAINED_SIZES = (3, 4)
@@ -39,6 +43,7 @@ EVAL_OPTIONS: dict[str, dict] = {
     "seeded_held_out": {"goals": "held_out"},
     **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
     **{f"seeded_tune_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
+    **{f"seeded_perception_{level}": {"perception": mode} for level, mode in PERCEPTION_LEVELS.items()},
     **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
     **{f"seeded_tune_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
@@ -159,7 +164,8 @@ class ResultsPlan:
 
     headroom_seeds: int = 5
     """Headroom settings: every contender's chosen candidate trained with seeds 0 .. headroom_seeds - 1."""
-    headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "no_expert")
+    headroom: tuple = ("held_out_goals", "failures10", "failures30", "data20", "no_expert", "perception_low",
+                       "perception_high")
     """Which settings with headroom run (``headroom_settings``' keys; data50 exists too)."""
     headroom_contenders: Optional[tuple] = ("goal_pel", "mlp_pel", "step_filtered_bc", "bc_relabel", "hac_offline")
     """Which contenders run in them (None: every one of the main comparison). By default ours and
@@ -261,6 +267,8 @@ class Headroom:
     what: str
     data: DataSpec
     evaluation: str = "seeded"
+    retrain: bool = True
+    """False: no training of its own; the main comparison's runs (the base data) are evaluated."""
 
 
 def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
@@ -280,6 +288,15 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
             out.append(Headroom(f"data{n}", f"Low data ({n} episodes per task)",
                                 f"the first {n} episodes per task of the base dataset",
                                 DataSpec(f"maniskill_data{n}", "maniskill", source="maniskill", per_task=n)))
+    for level, mode in PERCEPTION_LEVELS.items():
+        noise = SENSOR_NOISE[mode]
+        out.append(Headroom(f"perception_{level}", f"Noisy perception ({level})",
+                            f"the primitives find their targets with the RGB-D cameras through a {level}-grade sensor "
+                            f"({1000 * noise.depth_std:g} mm depth noise, {noise.dropout:.0%} dropped pixels, "
+                            f"{1000 * noise.pose_std:g} mm calibration error per axis"
+                            + (f", two cubes' labels swapped in {noise.wrong_segment:.0%} of frames" if noise.wrong_segment
+                               else "") + "); evaluation only: the main comparison's checkpoints, trained on the base data",
+                            DataSpec("maniskill", "maniskill"), f"seeded_perception_{level}", retrain=False))
     out.append(Headroom("no_expert", "No expert episodes (0 %)", "the base mix without its expert share: 25 % "
                         "expert with detours, 75 % random exploration",
                         DataSpec("maniskill_expert00", "maniskill", expert_fraction=0.0)))

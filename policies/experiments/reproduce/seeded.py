@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 from policies.data.sequences import PEL_FAILURES_LABELS
+from policies.experiments.records import MissingRecord
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec, with_base
 
@@ -301,15 +302,17 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
     for key, label, information, chosen, rule in rows:
-        base = setting_spec(setting, chosen, rule)
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
-            reports, names = [], []
-            collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
-            for seed in range(plan.headroom_seeds):
-                spec = seeded_spec(base, seed)
-                names.append(spec.name)
-                reports.append(collector.evaluate(spec.name, "maniskill", setting.evaluation))
+            if setting.retrain:
+                base = setting_spec(setting, chosen, rule)
+                names = [seeded_spec(base, seed).name for seed in range(plan.headroom_seeds)]
+                collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
+            else:  # the main comparison's runs of the contender (its training seeds), evaluated here
+                names = (seeded.get("runs") or {}).get(key)
+                if not names:
+                    raise MissingRecord(f"the main comparison's runs of {key}", piece=f"the main comparison's {key}")
+            reports = [collector.evaluate(name, "maniskill", setting.evaluation) for name in names]
             out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
