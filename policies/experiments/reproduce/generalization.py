@@ -155,6 +155,8 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
                              for seed in range(plan.generalization_seeds)]
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
     summaries = {}
+    if not collector.store.store_only:  # every row's missing runs side by side at once (no core idles between rows)
+        collector.train_together([spec for group in specs.values() for spec in group])
     for key, group in specs.items():  # every row trained before any is evaluated
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
