@@ -61,7 +61,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     contenders = results.contenders()
     online_rows = ["hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos"]
     assert list(seeded["summary"]) == [c.key for c in contenders] + online_rows  # the last rows
-    tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"] if e["setting"] == "seeded_tune"}
+    tuned = {(e["run"], e["task"], e["backend"]) for e in r["evaluations"]
+             if e["setting"] == "seeded_tune" and not e["run"].startswith("gen_")}  # the generalization's: below
     online_candidates = ["tune_hac_online_c0", "tune_hac_online_c1"]
     shipped = set(r["deployment"]["runs"][r["deployment"]["chosen"]])  # the shipped seed is chosen on tuning episodes too
     assert {x for x in tuned if x[0] not in shipped} == {
@@ -166,7 +167,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert seeded["summary"]["hac_online_symbolic"]["both"]["success"]["seeds"] == plan.training_seeds  # in ManiSkill
     assert {e["setting"] for e in r["evaluations"]} <= {"seeded", "seeded_sampled", "seeded_tune", "seeded_held_out",
                                                         "seeded_failures30", "seeded_n4", "seeded_n5", "seeded_n6",
-                                                        "seeded_tune_failures30"}
+                                                        "seeded_tune_failures30", "seeded_tune_n4", "seeded_tune_n5",
+                                                        "seeded_tune_n6"}
     # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
     assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size
@@ -178,6 +180,11 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert {task: list(cells) for task, cells in g["rows"]["objects"]["cells"].items()} == {
         "stack": ["3", "4", "5", "6"], "sort": ["3", "4", "5"]}
     assert g["rows"]["fixed"]["runs"] == seeded["runs"]["goal_pel"] and list(g["rows"]["fixed"]["cells"]["stack"]) == ["3"]
+    # the object checkpoint to ship: chosen on the tuning episodes (symbolic) at every size, never the reported scenes
+    assert g["shipped"]["row"] == "objects" and g["shipped"]["run"] == "gen_objects"
+    assert {(e["task"], e["setting"]) for e in r["evaluations"] if e["run"] == "gen_objects" and e["backend"] == "symbolic"} == {
+        ("stack", "seeded_tune"), ("stack", "seeded_tune_n4"), ("stack", "seeded_tune_n5"), ("stack", "seeded_tune_n6"),
+        ("sort", "seeded_tune"), ("sort", "seeded_tune_n4"), ("sort", "seeded_tune_n5")}
     six = [e for e in r["evaluations"] if e["run"] == "gen_objects" and e["setting"] == "seeded_n6"]
     assert [(e["task"], e["key"]["num_cubes"], e["report"]["episodes"]) for e in six] == [("stack", 6, 1)]
     assert g["planner"]["stack"]["6"]["success_rate"] == 1.0 and g["planner"]["sort"]["5"]["episodes"] == 1

@@ -161,9 +161,8 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
     if not collector.store.store_only:  # checkpoints a fresh machine lacks, for the cells not recorded yet: side by side
-        sizes = [n for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
-        settings = sorted({("maniskill", size_setting(n)) for n in sizes}
-                          | {(TUNE_BACKEND, size_setting(n, tuning=True)) for n in sizes})
+        settings = [(backend, size_setting(n, tuning=backend == TUNE_BACKEND), (task,))
+                    for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
         collector.checkpoints_for([name for row in zero_shot if row in summaries for name in names[row]], settings)
     for i, row in enumerate(r for r in zero_shot if r in summaries):
         with collector.unless_missing("generalization", row):

@@ -414,13 +414,16 @@ class _Collector:
                 summary = json.load(f)
             _write_json(path, {**summary, "side_by_side": processes})
 
-    def checkpoints_for(self, runs: list[str], settings: list[tuple[str, str]]) -> None:
+    def checkpoints_for(self, runs: list[str], settings: list[tuple]) -> None:
         """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
-        lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs) not recorded yet
-        needs; ``checkpoint`` would retrain them one at a time."""
+        lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs, both tasks, or
+        (backend, setting, tasks) triples) not recorded yet needs; ``checkpoint`` would retrain them one
+        at a time."""
+        cells = [(entry[0], entry[1], task) for entry in settings
+                 for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
         missing = [run for run in runs if not os.path.exists(os.path.join(self._folder(run), "ckpt.pt"))
                    and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
-                           for backend, setting in settings for task in TASK_ORDER)]
+                           for backend, setting, task in cells)]
         if missing and not self.dry:
             self.store.require_missing("checkpoint of the train", missing[0])
             self._side_by_side([self.specs[run] for run in missing])
