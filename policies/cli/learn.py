@@ -131,10 +131,10 @@ def _add_training_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
+    from policies.checkpoints import SHIPPED_POLICIES
     from policies.methods import get_method, method_names
     from policies.methods.bc import BCConfig
     from policies.methods.hac import HACConfig
-    from policies.checkpoints import SHIPPED_POLICIES
 
     names = method_names()
     chosen = method_in(argv)

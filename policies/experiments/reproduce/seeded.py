@@ -33,8 +33,8 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 from policies.data.sequences import PEL_FAILURES_LABELS
-from policies.experiments.records import MissingRecord
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
+from policies.experiments.records import MissingRecord
 from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec, with_base
 
 TUNE_BACKEND = "symbolic"
