@@ -587,6 +587,7 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
     import contextlib
+    import types
 
     from policies.experiments.reproduce.pipeline import _eval_key, _eval_options
     from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings
@@ -605,11 +606,16 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     asked = []
 
     class Collector:
+        store = types.SimpleNamespace(store_only=False)
+
         def unless_missing(self, section, item):
             return contextlib.nullcontext()
 
         def train_together(self, specs):
             raise AssertionError("nothing is trained in an evaluation-only setting")
+
+        def checkpoints_for(self, runs, settings):  # a fresh machine's missing checkpoints, side by side, once
+            asked.append(("checkpoints", tuple(runs), tuple(settings)))
 
         def evaluate(self, name, backend, setting):
             asked.append((name, backend, setting))
@@ -621,5 +627,6 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
 
     out = run_headroom_setting(Collector(), plan, seeded, settings["perception_high"])
     assert out["runs"]["goal_pel"] == ["run_s0", "run_s1"]
-    assert asked == [("run_s0", "maniskill", "seeded_perception_high"), ("run_s1", "maniskill", "seeded_perception_high"),
+    assert asked == [("checkpoints", ("run_s0", "run_s1"), (("maniskill", "seeded_perception_high"),)),
+                     ("run_s0", "maniskill", "seeded_perception_high"), ("run_s1", "maniskill", "seeded_perception_high"),
                      ("planner", "stack", "seeded_perception_high"), ("planner", "sort", "seeded_perception_high")]

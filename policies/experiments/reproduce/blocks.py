@@ -111,15 +111,27 @@ def deployment_table(results: dict) -> list[str]:
 
 def _generalization_table(results: dict) -> list[str]:
     g = results.get("generalization") or {}
-    first = next((row for key, row in (g.get("rows") or {}).items() if key != "fixed"), None)
-    if first is None:
+    rows = {key: row for key, row in (g.get("rows") or {}).items() if key != "fixed"}
+    if not rows:
         return ["The zero-shot rows are not recorded yet."]
     columns = [(task, n) for task in TASK_ORDER for n in g["sizes"][task]]
-    lines = [f"Zero-shot to more cubes: {first['label']}, trained on N = "
-             f"{' and '.join(str(n) for n in g['trained_sizes'])}, success % in ManiSkill "
-             f"({len(first['runs'])} training seeds).", "",
-             "| " + " | ".join(f"{task} N = {n}" for task, n in columns) + " |", "|" + "---|" * len(columns),
-             "| " + " | ".join(_ci(first["cells"][task][str(n)]["success"]) for task, n in columns) + " |"]
+    lines = [f"Zero-shot to more cubes: the object-centric MTGC-DT trained on N = "
+             f"{' and '.join(str(n) for n in g['trained_sizes'])}, success % in ManiSkill, greedy, mean over training "
+             "seeds [95 % bootstrap interval].", "",
+             "| model | training seeds | " + " | ".join(f"{task} N = {n}" for task, n in columns) + " |",
+             "|---|---|" + "---|" * len(columns)]
+    for row in rows.values():
+        lines.append(f"| {row['label']} | {len(row['runs'])} | "
+                     + " | ".join(_ci(row["cells"][task][str(n)]["success"]) for task, n in columns) + " |")
+    shipped = g.get("shipped")
+    if shipped and shipped["row"] in rows:
+        cells = rows[shipped["row"]]["cells"]
+        own = ", ".join(f"{task} N = {n} {100 * cells[task][str(n)]['per_seed_success'][shipped['seed']]:.0f}"
+                        for task, n in columns)
+        lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_objects.pt` (`dthrl eval --checkpoint objects`): "
+                      f"training seed {shipped['seed']} of {rows[shipped['row']]['label']} (`{shipped['run']}`), the "
+                      f"row with the best mean and then its best seed on the tuning episodes (symbolic backend, every "
+                      f"size); on its own fresh scenes (%): {own}."]
     return lines
 
 

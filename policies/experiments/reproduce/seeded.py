@@ -301,6 +301,9 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+    if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
+        collector.checkpoints_for([n for key, *_ in rows for n in (seeded.get("runs") or {}).get(key) or []],
+                                  [("maniskill", setting.evaluation)])
     for key, label, information, chosen, rule in rows:
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
