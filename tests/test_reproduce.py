@@ -630,3 +630,47 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     assert asked == [("checkpoints", ("run_s0", "run_s1"), (("maniskill", "seeded_perception_high"),)),
                      ("run_s0", "maniskill", "seeded_perception_high"), ("run_s1", "maniskill", "seeded_perception_high"),
                      ("planner", "stack", "seeded_perception_high"), ("planner", "sort", "seeded_perception_high")]
+
+
+def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_missing():
+    """The cross-simulator cells are pending on their own: a store-only rebuild that lacks them
+    still reports the row's ManiSkill cells and the checkpoint to ship."""
+    import contextlib
+    import types
+
+    from policies.experiments.records import MissingRecord
+    from policies.experiments.reproduce.generalization import run_generalization
+    from policies.experiments.reproduce.plan import ResultsPlan
+
+    plan = ResultsPlan(generalization_rows=("objects",), generalization_seeds=2, generalization_held_out=False)
+    report = {"success_rate_mean": 1.0, "normalized_score": 100.0, "optimal_ratio": 1.0, "episodes": 50,
+              "per_run_success": [1.0] * 10}
+
+    class Collector:
+        store = types.SimpleNamespace(store_only=True)
+        pending: list = []
+
+        @contextlib.contextmanager
+        def unless_missing(self, section, item):
+            try:
+                yield
+            except MissingRecord as e:
+                self.pending.append((section, item, e.piece))
+
+        def train_together(self, specs):
+            return [{"steps": 3000, "train_seconds": 600.0, "tokens_per_second": 4e4} for _ in specs]
+
+        def evaluate(self, name, backend, setting, tasks):
+            if backend == "robosuite":
+                raise MissingRecord("no record", piece=f"the eval record {name}__robosuite")
+            return [dict(report) for _ in tasks]
+
+        def planner(self, task, setting):
+            return {"success_rate": 1.0}
+
+    collector = Collector()
+    out = run_generalization(collector, plan, {}, robosuite=True)
+    assert list(out["rows"]) == ["objects"] and "robosuite" not in out["rows"]["objects"]
+    assert out["rows"]["objects"]["runs"] == ["gen_objects", "gen_objects_s1"]
+    assert collector.pending == [("generalization", "objects in robosuite", "the eval record gen_objects__robosuite")]
+    assert out["shipped"]["run"] == "gen_objects" and "planner" in out

@@ -169,13 +169,14 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
             cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
                                                     for name in names[row]])
                             for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
-            entry = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row], "cells": cells}
-            if robosuite and i == 0:
-                entry["robosuite"] = {task: summarize_task([collector.evaluate(name, "robosuite",
-                                                                               size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
-                                                            for name in names[row]]) for task in TASK_ORDER}
-            out["rows"][row] = entry
+            out["rows"][row] = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row],
+                                "cells": cells}
             out["training"][row] = _training_speed(summaries[row])
+        if robosuite and i == 0 and row in out["rows"]:  # pending on its own: the row stands without it
+            with collector.unless_missing("generalization", f"{row} in robosuite"):
+                out["rows"][row]["robosuite"] = {
+                    task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
+                                          for name in names[row]]) for task in TASK_ORDER}
     if "held_out" in summaries:  # evaluated only on the held-out goals
         row = plan.generalization_rows[0]
         with collector.unless_missing("generalization", "held-out goals"):
