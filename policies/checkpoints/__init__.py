@@ -3,8 +3,9 @@
 - ``mtgc_dt_goal_pel.pt``: the MTGC-DT ``goal_pel`` checkpoint (``dthrl eval``'s default), chosen for
   primitives that fail sometimes (docs/RESULTS.md, the shipped default): lengths in cube edges,
   trained on the base and the 30 %-failures data together with the ``intended`` failure rule.
-- ``mtgc_dt_objects.pt``: the object-centric MTGC-DT trained on 3- and 4-cube scenes (``dthrl eval
-  --checkpoint objects``): scenes of 3 to 6 cubes (docs/RESULTS.md, the generalization section).
+- ``mtgc_dt_objects.pt``: the object-centric model trained on 3- and 4-cube scenes (``dthrl eval
+  --checkpoint objects``): scenes of 3 to 6 cubes; the row and seed the generalization section
+  chose on tuning episodes (docs/RESULTS.md names them; exported with ``dthrl export checkpoint``).
 - ``approach.pt``: the PPO approach policy, weights only (``--approach learned``).
 - ``approach_ppo.zip``: the Stable-Baselines3 save it was exported from, kept only to resume
   training (SB3 unpickles it: load such files only from a trusted source).
@@ -24,7 +25,8 @@ def shipped(name: str) -> str:
 
 SHIPPED_POLICIES = {
     "default": ("mtgc_dt_goal_pel.pt", "the fixed-size MTGC-DT goal_pel, 3-cube scenes, chosen for failing primitives"),
-    "objects": ("mtgc_dt_objects.pt", "the object-centric MTGC-DT trained on 3 and 4 cubes, scenes of 3 to 6 cubes"),
+    "objects": ("mtgc_dt_objects.pt",
+                "the object-centric model trained on 3 and 4 cubes (the generalization section's choice), scenes of 3 to 6 cubes"),
 }
 """The shipped high-level policies by name (``dthrl eval --checkpoint NAME``): file, what it is."""
 
