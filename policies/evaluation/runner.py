@@ -140,11 +140,13 @@ class learning_curve_evaluator:
 
 def _other_sizes() -> str:
     """What reads scenes of any size: the shipped object-centric checkpoint where installed."""
-    from policies.checkpoints import SHIPPED_POLICIES, shipped
+    from policies.checkpoints import policy_checkpoint
 
-    if os.path.isfile(shipped(SHIPPED_POLICIES["objects"][0])):
+    try:
+        policy_checkpoint("objects")  # ValueError where this install lacks its file
         return "--checkpoint objects (the shipped object-centric MTGC-DT, 3 to 6 cubes)"
-    return "an object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, docs/mtgc_dt.md)"
+    except ValueError:
+        return "an object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, docs/mtgc_dt.md)"
 
 
 def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") -> None:

@@ -301,18 +301,20 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+    main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
-        collector.checkpoints_for([n for key, *_ in rows for n in (seeded.get("runs") or {}).get(key) or []],
+        collector.checkpoints_for([n for key, *_ in rows for n in main_runs.get(key) or []],
                                   [("maniskill", setting.evaluation)])
     for key, label, information, chosen, rule in rows:
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
             if setting.retrain:
                 base = setting_spec(setting, chosen, rule)
-                names = [seeded_spec(base, seed).name for seed in range(plan.headroom_seeds)]
-                collector.train_together([seeded_spec(base, seed) for seed in range(plan.headroom_seeds)])
+                specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+                collector.train_together(specs)
+                names = [spec.name for spec in specs]
             else:  # the main comparison's runs of the contender (its training seeds), evaluated here
-                names = (seeded.get("runs") or {}).get(key)
+                names = main_runs.get(key)
                 if not names:
                     raise MissingRecord(f"the main comparison's runs of {key}", piece=f"the main comparison's {key}")
             reports = [collector.evaluate(name, "maniskill", setting.evaluation) for name in names]
