@@ -293,7 +293,7 @@ def test_relabelling_and_detours_in_the_object_layout(task, n):
     assert not all(symbolic_goal_reached(symbolic_state(s), goal) for s in new.states[:-1])  # cut where it first holds
 
 
-@pytest.mark.parametrize("options", [{}, {"heights": "relative", "settled": True}])
+@pytest.mark.parametrize("options", [{}, {"heights": "relative", "settled": True}, {"previous_action": False}])
 def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path, options):
     from policies.core.symbolic_backend import SymbolicPrimitiveController
     from policies.data.dataset import write_dataset
@@ -327,11 +327,14 @@ def test_trained_on_three_and_four_cubes_one_checkpoint_acts_with_five(tmp_path,
         train(TrainConfig(architecture="objects", variant="rtg"), str(tmp_path / "rtg"), data, progress=False)
 
 
-def test_the_policy_step_by_step_decides_what_the_whole_history_decides():
+@pytest.mark.parametrize("options", [{}, {"history": False}, {"previous_action": False}], ids=str)
+def test_the_policy_step_by_step_decides_what_the_whole_history_decides(options):
+    """Also for the models without the previous action, whose training never shows them one: the
+    policy must not hand them its last action either."""
     from policies.core.symbolic_backend import SymbolicPrimitiveController
     from policies.models.policy import ObjectDTPolicy
 
-    model = _model(seed=4)
+    model = _model(seed=4, **options)
     spec = get_task("sort", num_cubes=4, state_layout="objects")
     controller = SymbolicPrimitiveController(spec)
     state = controller.reset(seed=2)

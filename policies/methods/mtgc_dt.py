@@ -59,6 +59,8 @@ class TrainConfig:
     set_layers: int = setting(2, "objects: depth of the per-step set encoder", check="positive")
     history: bool = setting(True, "objects: the causal Transformer over the episode (off: each decision sees its "
                             "own state only, the memoryless baseline)")
+    previous_action: bool = setting(True, "objects: the history reads each step's previous macro-action too (off: "
+                                    "the states only)")
     heights: str = setting("absolute", "objects: absolute (a cube's height over the table, the TCP's) or relative "
                            "(a cube's over what it rests on; no TCP height): the same values at every tower height",
                            choices=HEIGHTS)
@@ -89,14 +91,15 @@ class TrainConfig:
     device: str = setting("auto", "auto (CUDA when present), cpu or cuda")
 
     def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
-        if self.architecture != "objects" and (self.heights != "absolute" or self.settled):
-            raise ValueError("heights and settled are options of the objects architecture")
+        if self.architecture != "objects" and (self.heights != "absolute" or self.settled or not self.previous_action):
+            raise ValueError("heights, settled and previous_action are options of the objects architecture")
         if self.architecture == "objects" and self.normalized:
             raise ValueError("normalized is an option of the fixed architecture (the object model's tokens have their own scales)")
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
-                                     self.history, heights=self.heights, settled=self.settled)
+                                     self.history, self.previous_action, heights=self.heights,
+                                     settled=self.settled)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 

@@ -95,6 +95,9 @@ class ObjectModelConfig:
     history: bool = True
     """False: no causal Transformer over time, no previous action, no timestep: each decision sees
     its own state only (the memoryless baseline: is the Transformer over time needed?)."""
+    previous_action: bool = True
+    """False: the Transformer over time reads the states only, not the previous macro-action (the
+    six-cube test: the model with it repeats an inapplicable action aimed at its last target)."""
     heights: str = "absolute"
     """``absolute``: a cube token reads its height over the table and under the TCP, the header the
     TCP's (a tower taller than any trained on gives heights never seen). ``relative``: a cube's
@@ -113,6 +116,11 @@ class ObjectModelConfig:
     def own_cube_dim(self) -> int:
         """Features a cube token's own embedding reads (``cube_features``)."""
         return OWN_CUBE_DIM - (self.heights == "relative") + self.settled
+
+    @property
+    def reads_previous_action(self) -> bool:
+        """Whether a step's tokens carry the previous macro-action (only with the history)."""
+        return self.history and self.previous_action
 
     @property
     def tokens_per_step(self) -> int:
@@ -199,8 +207,11 @@ class ObjectDT(nn.Module):
 
     def _tokens(self, states: torch.Tensor, prev: torch.Tensor):
         """Per-step input tokens (B, T, _TOKENS, d), their mask (B, T, _TOKENS) bool and the context
-        (B, T, d); ``prev`` (B, T) the previous action, padded layout, -1 at an episode start."""
+        (B, T, d); ``prev`` (B, T) the previous action, padded layout, -1 at an episode start
+        (read as -1 everywhere by a model without it, whatever a caller passes)."""
         b, t, _ = states.shape
+        if not self.cfg.reads_previous_action:
+            prev = torch.full_like(prev, -1)
         header = states[..., :HEADER_DIM]
         cubes = states[..., CUBES_START:SLOTS_START].reshape(b, t, MAX_CUBES, CUBE_TOKEN_DIM)
         slots = states[..., SLOTS_START:].reshape(b, t, MAX_SLOTS, SLOT_TOKEN_DIM)
@@ -329,7 +340,7 @@ class ObjectDT(nn.Module):
         if t > self.cfg.max_steps and segments is None:
             raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
         prev = torch.full_like(actions, -1)
-        if self.cfg.history:
+        if self.cfg.reads_previous_action:
             prev[:, 1:] = actions[:, :-1]
             prev = prev.masked_fill(~mask | (timesteps == 0), -1)
         return self.decide(self.encode_steps(states, prev, set_tokens), timesteps, mask, segments)

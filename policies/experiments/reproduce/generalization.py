@@ -11,7 +11,9 @@ Protocol (``run_generalization``), the main comparison's wherever it applies:
    the settings with headroom), its memoryless counterpart (the same set encoder and pointer
    head, no Transformer over time: does the history matter?) and the same model reading heights
    relative to each cube's support, with a flag on each cube settled where its goal says
-   (``objects_relative``: the test of the six-cube height hypothesis); each trained with seeds 0 ..
+   (``objects_relative``: the test of the six-cube height hypothesis), and the model with the
+   history of states but not of its own actions (``objects_no_previous_action``: the test of the
+   six-cube failure, an inapplicable action repeated at the last target); each trained with seeds 0 ..
    ``plan.generalization_seeds`` - 1.
 3. **Evaluation**: greedy in ManiSkill on the main comparison's fresh seeds at every size of
    ``plan.GENERALIZATION_SIZES`` (``plan.size_setting``), and the first row in robosuite at
@@ -72,6 +74,8 @@ ROWS = {row.key: row for row in (
                       (("architecture", "objects"), ("history", False))),
     GeneralizationRow("objects_relative", "object-centric MTGC-DT `goal_pel`, relative heights, settled flags",
                       ORACLE, (("architecture", "objects"), ("heights", "relative"), ("settled", True))),
+    GeneralizationRow("objects_no_previous_action", "object-centric MTGC-DT `goal_pel`, history without the previous action",
+                      ORACLE, (("architecture", "objects"), ("previous_action", False))),
     GeneralizationRow("objects_data", "object-centric MTGC-DT `goal_pel`, data distance", "data distance (dataset graph)",
                       (("architecture", "objects"), ("pel_distance", "data"))),
 )}

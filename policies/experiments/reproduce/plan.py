@@ -112,7 +112,7 @@ class ResultsPlan:
     or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
     generalization_seeds: int = 5
     """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
-    generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative")
+    generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative", "objects_no_previous_action")
     """Its rows (``generalization.ROWS``); the fixed model and the planner come along."""
     generalization_held_out: bool = True
     """Generalization section: its first row also trained without the held-out 3-cube goals
