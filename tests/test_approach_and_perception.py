@@ -413,6 +413,18 @@ def test_camera_estimates_on_a_known_scene(camera_controller):
 
 
 @pytest.mark.sim
+def test_a_noisy_sensor_moves_the_simulators_estimates_by_its_size(camera_controller):
+    from policies.experiments.primitive_eval import evaluate_perception
+
+    clean, noisy = (evaluate_perception("stack", camera_controller.backend, scenes=3, progress=False,
+                                        controller=camera_controller, perception=mode)
+                    for mode in ("camera", "camera_noise_high"))
+    assert clean.cubes == noisy.cubes > 0 and clean.not_visible == 0
+    # 1 cm calibration error per axis, 5 mm depth noise: errors of about 1-2 cm against ~1 mm
+    assert clean.mean_error_mm < 3.0 and 5.0 < noisy.mean_error_mm < 60.0
+
+
+@pytest.mark.sim
 def test_expert_plan_succeeds_with_perception_and_the_learned_approach():
     from policies.core.expert import run_expert
 

@@ -120,7 +120,7 @@ def evaluate_perception(
     (``SENSOR_NOISE``, drawn from ``seed``) before the estimate, as the primitives see them."""
     from tqdm import tqdm
 
-    from policies.primitives.perception import SENSOR_NOISE, corrupt, estimate_cube_position, uses_camera
+    from policies.primitives.perception import SENSOR_NOISE, estimate_cube_position, sense, uses_camera
 
     if not uses_camera(perception):
         raise ValueError(f"perception {perception!r} renders no camera")
@@ -143,16 +143,14 @@ def evaluate_perception(
                 state = controller.abstract_state()
             truth = decode_state(state)
             supports = symbolic_state(state).supports
-            frames = controller.capture_rgbd()
-            if noise is not None:
-                frames = [corrupt(frame, noise, rng) for frame in frames]
+            frames, depth_std = sense(controller.capture_rgbd(), noise, rng)
             for cube in range(len(truth.cube_pos)):
                 if cube == truth.held:
                     continue
                 if any(s == g.SUPPORT_ON_CUBE + cube for s in supports):
                     covered += 1
                     continue
-                estimate = estimate_cube_position(frames, cube, noise.depth_std if noise else 0.0)
+                estimate = estimate_cube_position(frames, cube, depth_std)
                 if estimate is None:
                     missing += 1
                 else:

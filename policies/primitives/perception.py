@@ -159,6 +159,15 @@ def corrupt(frame: RGBDFrame, noise: SensorNoise, rng: np.random.Generator) -> R
     return replace(frame, depth=depth, segmentation=segmentation, cam_to_table=cam_to_table)
 
 
+def sense(frames: Sequence[RGBDFrame], noise: Optional[SensorNoise], rng: np.random.Generator
+          ) -> tuple[list[RGBDFrame], float]:
+    """``frames`` as ``noise``'s sensor returns them (unchanged for None: a noise-free sensor),
+    with the depth noise (m) that ``estimate_cube_position`` is to expect of them."""
+    if noise is None:
+        return list(frames), 0.0
+    return [corrupt(frame, noise, rng) for frame in frames], noise.depth_std
+
+
 def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int, depth_std: float = 0.0) -> Optional[np.ndarray]:
     """(3,) estimated centre (m, table frame) of cube ``cube`` from one or more views, or None if
     no view shows enough of its top face. ``depth_std`` (m): the sensor's depth noise, as its

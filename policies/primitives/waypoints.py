@@ -48,7 +48,7 @@ from policies.core.symbolic import goal_levels
 from policies.core.tasks import read_scene, symbolic_state
 from policies.primitives import approach as ap
 from policies.primitives.approach import ApproachPolicy, load_approach
-from policies.primitives.perception import PERCEPTION_MODES, SENSOR_NOISE, RGBDFrame, corrupt, estimate_cube_position
+from policies.primitives.perception import PERCEPTION_MODES, SENSOR_NOISE, RGBDFrame, estimate_cube_position, sense
 
 OPEN, CLOSED, RELEASE = "open", "closed", "release"
 """Gripper commands; ``RELEASE`` opens only part way (~3 cm per finger), clear of bin walls."""
@@ -199,10 +199,8 @@ class WaypointPrimitiveController(PrimitiveController):
         """(3,) position (m, table frame) of cube ``cube`` as this controller perceives it."""
         if self.perception == "state":
             return s.cube_pos[cube]
-        frames = self.capture_rgbd()
-        if self.sensor_noise is not None:
-            frames = [corrupt(frame, self.sensor_noise, self._sensor_rng) for frame in frames]
-        estimate = estimate_cube_position(frames, cube, self.sensor_noise.depth_std if self.sensor_noise else 0.0)
+        frames, depth_std = sense(self.capture_rgbd(), self.sensor_noise, self._sensor_rng)
+        estimate = estimate_cube_position(frames, cube, depth_std)
         if estimate is None:
             raise _PrimitiveFailure("target not visible to the camera")
         return estimate
