@@ -13,6 +13,7 @@ from policies.methods.checkpoint import (
     load_checkpoint,
     make_checkpoint,
     save_checkpoint,
+    weights_sha256,
 )
 
 
@@ -84,3 +85,22 @@ def test_training_checkpoints_hold_no_machine_paths(tiny_macro_dataset, tmp_path
     ckpt = load_checkpoint(str(tmp_path / "bc" / "ckpt.pt"))
     strings = [v for v in (*ckpt["config"].values(), *ckpt["meta"].values()) if isinstance(v, str)]
     assert ckpt["kind"] == "bc" and not any(str(tmp_path) in s or s.startswith("/") for s in strings)
+
+
+def test_the_weights_hash_reads_the_weights_and_nothing_else_of_the_file(tmp_path):
+    from policies.data.dataset import file_sha256
+    from policies.experiments.reproduce.pipeline import other_weights
+
+    weights = {"encoder": {"w": torch.arange(6.0).reshape(2, 3), "step": torch.tensor(3)}, "head.b": torch.zeros(2)}
+    paths = [str(tmp_path / f"{name}.pt") for name in ("first", "config_grew", "other_weights")]
+    save_checkpoint(paths[0], make_checkpoint("mtgc_dt", {"steps": 5}, weights, None, meta={"step": 5}))
+    save_checkpoint(paths[1], make_checkpoint("mtgc_dt", {"steps": 5, "heights": "absolute"}, weights, None))
+    nudged = {**weights, "head.b": torch.tensor([0.0, 1e-7])}
+    save_checkpoint(paths[2], make_checkpoint("mtgc_dt", {"steps": 5}, nudged, None, meta={"step": 5}))
+    files, hashes = [file_sha256(p) for p in paths], [weights_sha256(p) for p in paths]
+    assert files[0] != files[1] and hashes[0] == hashes[1]  # a config that gained a field: the same weights
+    assert hashes[0] != hashes[2]  # one weight moved by 1e-7
+    trained = {"checkpoint_sha256": files[0], "weights_sha256": hashes[0]}
+    assert not other_weights({"checkpoint_sha256": files[1], "weights_sha256": hashes[1]}, trained)
+    assert other_weights({"checkpoint_sha256": files[2], "weights_sha256": hashes[2]}, trained)
+    assert other_weights({"checkpoint_sha256": files[1]}, {"checkpoint_sha256": files[0]})  # older records: the files

@@ -17,8 +17,9 @@ No machine paths are stored. Files written before this format (``train_config`` 
 
 from __future__ import annotations
 
+import hashlib
 import os
-from typing import Any, Optional
+from typing import Any, Iterator, Optional
 
 import torch
 
@@ -74,6 +75,31 @@ def load_checkpoint(path: str, device: str = "cpu") -> dict:
                              f"installation reads ({FORMAT_VERSION}); upgrade dthrl")
         return ckpt
     return _upgrade(ckpt, path)
+
+
+def weights_sha256(path: str) -> str:
+    """SHA-256 of checkpoint ``path``'s network weights alone: every tensor of its ``model`` (name,
+    dtype, shape and bytes, in name order). Two files of the same weights give the same hash
+    whatever else they store (a config that gained fields, meta), unlike the file's own SHA-256."""
+    digest = hashlib.sha256()
+    for name, value in _leaves(load_checkpoint(path)["model"]):
+        digest.update(name.encode())
+        if isinstance(value, torch.Tensor):
+            value = value.detach().cpu().contiguous()
+            digest.update(f"{value.dtype}{tuple(value.shape)}".encode())
+            digest.update(value.reshape(-1).view(torch.uint8).numpy().tobytes())
+        else:
+            digest.update(repr(value).encode())
+    return digest.hexdigest()
+
+
+def _leaves(tree: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """(dotted name, value) of every leaf of nested dicts ``tree``, in name order."""
+    if isinstance(tree, dict):
+        for key in sorted(tree, key=str):
+            yield from _leaves(tree[key], f"{prefix}.{key}" if prefix else str(key))
+    else:
+        yield prefix, tree
 
 
 def _upgrade(old: dict, path: str) -> dict:

@@ -68,7 +68,7 @@ from policies.experiments.reproduce.seeded import (
     summarize_contender,
 )
 from policies.methods import get_method
-from policies.methods.checkpoint import file_sha256
+from policies.methods.checkpoint import file_sha256, weights_sha256
 
 
 def _write_json(path: str, data) -> None:
@@ -356,7 +356,7 @@ class _Collector:
                 shutil.rmtree(self._folder(spec.name), ignore_errors=True)
             summary, checkpoint = self._run_training(spec)
             record = self.store.write("train", spec.name, key, {
-                "summary": summary, "checkpoint_sha256": file_sha256(checkpoint),
+                "summary": summary, "checkpoint_sha256": file_sha256(checkpoint), "weights_sha256": weights_sha256(checkpoint),
                 "dataset_sha256": self.dataset_summary(spec.dataset)["sha256"] if spec.dataset else None})
         self.specs[spec.name], self.train_records[spec.name] = spec, record
         self.trained[spec.name] = record["data"]["summary"]
@@ -455,7 +455,7 @@ class _Collector:
                 report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
                 done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
                         "report": report, "seconds": data["seconds"],
-                        "retrained": data["checkpoint_sha256"] != self.train_records[run]["data"]["checkpoint_sha256"]}
+                        "retrained": other_weights(data, self.train_records[run]["data"])}
                 self.evaluations.append(done)
             reports.append(done["report"])
         return reports
@@ -490,7 +490,8 @@ class _Collector:
                                      controller_kwargs=controller_kwargs)
         return self.store.write("eval", name, key, {"episodes": episode_columns(report.runs),
                                                     "seconds": time.perf_counter() - start,
-                                                    "checkpoint_sha256": file_sha256(checkpoint)})
+                                                    "checkpoint_sha256": file_sha256(checkpoint),
+                                                    "weights_sha256": weights_sha256(checkpoint)})
 
     def planner(self, task: str, setting: str) -> dict:
         """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes of training
@@ -629,6 +630,16 @@ def _dataset_summaries(c: _Collector, names: list[str]) -> dict:
         with c.unless_missing("datasets", name):
             out[name] = c.dataset_summary(name)
     return out
+
+
+def other_weights(evaluated: dict, trained: dict) -> bool:
+    """Whether an evaluation record's data ``evaluated`` ran other weights than its training
+    record's ``trained`` holds: their weights' hashes differ, or (a record from before weights
+    were hashed) their checkpoint files' do, which a checkpoint of the same weights whose config
+    gained a field also does."""
+    if "weights_sha256" in evaluated and "weights_sha256" in trained:
+        return evaluated["weights_sha256"] != trained["weights_sha256"]
+    return evaluated["checkpoint_sha256"] != trained["checkpoint_sha256"]
 
 
 def _records_used(c: _Collector) -> dict:
