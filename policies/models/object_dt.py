@@ -339,10 +339,9 @@ class ObjectDT(nn.Module):
         t = states.shape[1]
         if t > self.cfg.max_steps and segments is None:
             raise ValueError(f"{t} steps exceed the model's max_steps {self.cfg.max_steps}")
-        prev = torch.full_like(actions, -1)
-        if self.cfg.reads_previous_action:
-            prev[:, 1:] = actions[:, :-1]
-            prev = prev.masked_fill(~mask | (timesteps == 0), -1)
+        prev = torch.full_like(actions, -1)  # a model without the previous action blanks it in _tokens
+        prev[:, 1:] = actions[:, :-1]
+        prev = prev.masked_fill(~mask | (timesteps == 0), -1)
         return self.decide(self.encode_steps(states, prev, set_tokens), timesteps, mask, segments)
 
     def num_parameters(self) -> int:
