@@ -632,6 +632,61 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
                      ("planner", "stack", "seeded_perception_high"), ("planner", "sort", "seeded_perception_high")]
 
 
+def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitives():
+    """Given the failing-primitives setting, an evaluation-only setting also trains the
+    failure-trained rows (the base data joined with the failing data, the deployment rule: the
+    shipped default's own runs for ``goal_pel_norm``) and evaluates them beside the main runs;
+    our rows are paired only against the others' rows."""
+    import contextlib
+    import types
+
+    from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings, setting_named
+    from policies.experiments.reproduce.seeded import chosen_candidates, failure_trained_spec, run_headroom_setting
+
+    plan = ResultsPlan(headroom=("perception_high",), headroom_contenders=("goal_pel", "mlp_pel"), headroom_seeds=2,
+                       failure_trained_contenders=("goal_pel_norm", "mlp_pel"))
+    setting, failing = headroom_settings(plan)[0], setting_named(plan, plan.failure_trained)
+    assert failing.key == "failures30" and failing.data.failure_rate == 0.3
+    keys = ("goal_pel", "goal_pel_norm", "mlp_pel")
+    seeded = {"chosen": {k: f"seeded_{k}_c0" for k in keys}, "runs": {k: [f"{k}_s0", f"{k}_s1"] for k in keys}}
+    trained, evaluated = [], []
+    success = {"goal_pel": 0.5, "mlp_pel": 0.6}
+
+    class Collector:
+        store = types.SimpleNamespace(store_only=False)
+
+        def unless_missing(self, section, item):
+            return contextlib.nullcontext()
+
+        def train_together(self, specs):
+            trained.append(specs)
+
+        def checkpoints_for(self, runs, settings):
+            pass
+
+        def evaluate(self, name, backend, setting):
+            evaluated.append(name)
+            rate = next((v for k, v in success.items() if name.startswith(k)), 0.9)
+            return [{"success_rate_mean": rate, "normalized_score": 40.0, "optimal_ratio": 1.1, "episodes": 50}] * 2
+
+        def planner(self, task, setting):
+            return {"success_rate": 1.0}
+
+    out = run_headroom_setting(Collector(), plan, seeded, setting, failing)
+    rows = ["goal_pel_norm_with_failures30_intended", "mlp_pel_with_failures30_intended"]
+    assert list(out["summary"]) == ["goal_pel", "mlp_pel"] + rows
+    deployment_run = failure_trained_spec(failing, chosen_candidates(seeded, ("goal_pel_norm",))[0][1], "intended")
+    assert deployment_run.name == "with_failures30_seeded_goal_pel_norm_c0_intended"  # the deployment section's runs
+    assert deployment_run.dataset == "maniskill_with_failures30" and ("pel_failures", "intended") in deployment_run.overrides
+    assert [[s.name for s in specs] for specs in trained] == [
+        ["with_failures30_seeded_goal_pel_norm_c0_intended", "with_failures30_seeded_goal_pel_norm_c0_intended_s1"],
+        ["with_failures30_seeded_mlp_pel_c0_intended", "with_failures30_seeded_mlp_pel_c0_intended_s1"]]
+    assert out["runs"][rows[0]] == [s.name for s in trained[0]]
+    assert "trained on `maniskill` + `maniskill_failures30`" in out["labels"][rows[0]]
+    assert out["paired"]["against"] == "mlp_pel_with_failures30_intended"  # the best of theirs, trained for failures too
+    assert out["paired_rows"][rows[0]]["against"] == "mlp_pel_with_failures30_intended"
+
+
 def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_missing():
     """The cross-simulator cells are pending on their own: a store-only rebuild that lacks them
     still reports the row's ManiSkill cells and the checkpoint to ship."""

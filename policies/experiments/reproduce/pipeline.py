@@ -49,6 +49,7 @@ from policies.experiments.reproduce.plan import (
     demo_path,
     headroom_settings,
     run_config,
+    setting_named,
     with_base,
 )
 from policies.experiments.reproduce.report import (
@@ -577,15 +578,18 @@ def _dataset_contents(path: str, sha: str) -> dict:
 def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
     """Every setting with headroom of ``plan`` (its dataset added to ``c``), keyed by setting."""
     headroom = {}
+    failing = setting_named(plan, plan.failure_trained)
     for setting in headroom_settings(plan):
         c.add_data(setting.data)
-        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting)
+        if not setting.retrain and failing is not None and plan.failure_trained_contenders:
+            c.add_data(failing.data, with_base(failing))
+        headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting, failing)
     return headroom
 
 
 def _deployment_setting(plan: ResultsPlan) -> Optional[Headroom]:
     """The failing-primitives setting the shipped default is chosen for (None: no deployment section)."""
-    return next(iter(headroom_settings(replace(plan, headroom=(plan.deployment,)))), None) if plan.deployment else None
+    return setting_named(plan, plan.deployment)
 
 
 def _run_deployment(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
@@ -721,6 +725,9 @@ def _setting_datasets(plan: ResultsPlan) -> list[str]:
     deployment = _deployment_setting(plan)
     names = [h.data.name for h in headroom_settings(plan)]
     names += [deployment.data.name, with_base(deployment).name] if deployment is not None else []
+    failing = setting_named(plan, plan.failure_trained)
+    if failing is not None and plan.failure_trained_contenders and any(not h.retrain for h in headroom_settings(plan)):
+        names += [failing.data.name, with_base(failing).name]
     return list(dict.fromkeys(names))
 
 

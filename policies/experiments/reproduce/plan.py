@@ -6,7 +6,7 @@ simulator."""
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Optional
 
 from policies.core.executor import Executor
@@ -186,6 +186,14 @@ class ResultsPlan:
     """The candidates for the shipped default: these contenders trained on the base data and on the
     ``deployment`` setting's data with ``deployment_rule``, each evaluated with and without failures."""
     deployment_rule: str = "intended"
+    failure_trained: Optional[str] = "failures30"
+    """The failing-primitives setting (a ``headroom_settings`` key) whose data, joined with the base
+    data, the evaluation-only settings' failure-trained rows learn from (None: no such rows)."""
+    failure_trained_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
+    """In the evaluation-only settings (noisy perception), these contenders also run trained on the
+    base data and ``failure_trained``'s with ``deployment_rule``: the shipped default's configuration
+    (``goal_pel_norm``) and the others on the same data. A cube a wrong reading puts down astray leaves
+    a state like a failed primitive's: does having learned to recover from those help?"""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
     """Main comparison: these contenders' chosen candidates are trained again with every training
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
@@ -301,6 +309,12 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
                         "expert with detours, 75 % random exploration",
                         DataSpec("maniskill_expert00", "maniskill", expert_fraction=0.0)))
     return [h for h in out if h.key in plan.headroom]
+
+
+def setting_named(plan: ResultsPlan, key: Optional[str]) -> Optional[Headroom]:
+    """The setting with headroom ``key`` under ``plan``'s sizes, whether or not ``plan.headroom``
+    runs it (None for None)."""
+    return next(iter(headroom_settings(replace(plan, headroom=(key,))))) if key else None
 
 
 def with_base(setting: Headroom) -> DataSpec:

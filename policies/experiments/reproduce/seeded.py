@@ -289,18 +289,31 @@ def paired_against_best(summary: dict) -> Optional[dict]:
             "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict()}
 
 
-def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
+def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
     """One setting with headroom (``plan.Headroom``): each contender's candidate chosen by the
     main comparison's tuning (nothing is retuned per setting), trained on ``setting.data`` with
     seeds 0 .. ``plan.headroom_seeds`` - 1 and evaluated greedy in ManiSkill at
-    ``setting.evaluation``; the planner on the same episodes. Returns the ``results["headroom"]``
-    entry: per contender (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
+    ``setting.evaluation``; the planner on the same episodes. An evaluation-only setting evaluates
+    the main comparison's runs instead and, given the failing-primitives setting ``failing``, also
+    ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s
+    (``failure_trained_spec``). Returns the ``results["headroom"]`` entry: per contender
+    (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
     if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+    trained_for_failures = {}  # row key -> its training specs, for the evaluation-only settings
+    if not setting.retrain and failing is not None:
+        rule = plan.deployment_rule
+        for c, chosen in chosen_candidates(seeded, plan.failure_trained_contenders):
+            key = f"{c.key}_with_{failing.key}_{rule}"
+            base = failure_trained_spec(failing, chosen, rule)
+            trained_for_failures[key] = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+            trained_on = " + ".join(f"`{d}`" for d in with_base(failing).union)
+            rows.append((key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
+                         chosen, rule))
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
         collector.checkpoints_for([n for key, *_ in rows for n in main_runs.get(key) or []],
@@ -308,11 +321,13 @@ def run_headroom_setting(collector, plan, seeded: dict, setting) -> dict:
     for key, label, information, chosen, rule in rows:
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
-            if setting.retrain:
-                base = setting_spec(setting, chosen, rule)
-                specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+            if setting.retrain or key in trained_for_failures:
+                specs = trained_for_failures.get(key) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
+                                                          for seed in range(plan.headroom_seeds)]
                 collector.train_together(specs)
                 names = [spec.name for spec in specs]
+                if not setting.retrain and not collector.store.store_only:  # recorded runs this machine lacks
+                    collector.checkpoints_for(names, [("maniskill", setting.evaluation)])
             else:  # the main comparison's runs of the contender (its training seeds), evaluated here
                 names = main_runs.get(key)
                 if not names:
@@ -342,6 +357,14 @@ def setting_spec(setting, chosen: RunSpec, rule: str = "") -> RunSpec:
                    chosen.overrides + extra)
 
 
+def failure_trained_spec(setting, chosen: RunSpec, rule: str) -> RunSpec:
+    """Training seed 0 of ``chosen`` on the base data joined with the data of ``setting`` (a
+    failing-primitives ``plan.Headroom``), with the failure-aware detour ``rule``: the shipped
+    default's kind of run (``run_deployment``)."""
+    spec = setting_spec(setting, chosen, rule)
+    return replace(spec, name=f"with_{spec.name}", dataset=with_base(setting).name)
+
+
 def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     """Which configuration to ship as the default, since a user's real primitives fail sometimes:
     each of ``plan.deployment_contenders`` trained on the base data (its main-comparison seeds) and
@@ -356,9 +379,8 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             rows.append((c.key, f"{c.label}, trained without failures", seeded["runs"][c.key], []))
         rule = PEL_FAILURES_LABELS[plan.deployment_rule]
         for data in (setting.data, with_base(setting)):  # the setting's data; the base data with it
-            base = setting_spec(setting, chosen, plan.deployment_rule)
-            if data is not setting.data:
-                base = replace(base, name=f"with_{base.name}", dataset=data.name)
+            base = (setting_spec(setting, chosen, plan.deployment_rule) if data is setting.data
+                    else failure_trained_spec(setting, chosen, plan.deployment_rule))
             specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
             trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
             rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
