@@ -729,3 +729,54 @@ def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_miss
     assert out["rows"]["objects"]["runs"] == ["gen_objects", "gen_objects_s1"]
     assert collector.pending == [("generalization", "objects in robosuite", "the eval record gen_objects__robosuite")]
     assert out["shipped"]["run"] == "gen_objects" and "planner" in out
+
+
+def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_actions_skipped():
+    """``objects_no_previous_action_skip_refused`` trains nothing of its own: the runs of
+    ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
+    settings (their own records); it is no candidate for the file to ship (a file holds weights,
+    not the rule)."""
+    import contextlib
+    import types
+
+    from policies.experiments.reproduce.generalization import run_generalization
+    from policies.experiments.reproduce.pipeline import _eval_key
+    from policies.experiments.reproduce.plan import EVAL_OPTIONS, ResultsPlan
+
+    rows = ("objects_no_previous_action", "objects_no_previous_action_skip_refused")
+    plan = ResultsPlan(generalization_rows=rows, generalization_seeds=2, generalization_held_out=False)
+    assert _eval_key(plan, "seeded_n6_skip_refused", 2) == {**_eval_key(plan, "seeded_n6", 2), "skip_refused": True}
+    assert EVAL_OPTIONS["seeded_tune_skip_refused"] == {"skip_refused": True}
+    trained, evaluated = [], []
+
+    class Collector:
+        store = types.SimpleNamespace(store_only=False)
+
+        def unless_missing(self, section, item):
+            return contextlib.nullcontext()
+
+        def train_together(self, specs):
+            trained.append([s.name for s in specs])
+            return [{"steps": 3000, "train_seconds": 600.0, "tokens_per_second": 4e4} for _ in specs]
+
+        def checkpoints_for(self, runs, settings):
+            assert runs == ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
+            assert ("maniskill", "seeded_n6_skip_refused", ("stack",)) in settings
+
+        def evaluate(self, name, backend, setting, tasks):
+            evaluated.append((name, backend, setting, tasks))
+            success = 1.0 if setting.endswith("skip_refused") else 0.5
+            return [{"success_rate_mean": success, "normalized_score": 100.0, "optimal_ratio": 1.0, "episodes": 50,
+                     "per_run_success": [success] * 10} for _ in tasks]
+
+        def planner(self, task, setting):
+            return {"success_rate": 1.0}
+
+    out = run_generalization(Collector(), plan, {}, robosuite=False)
+    runs = ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
+    assert trained[0] == runs  # once, though two rows read these runs
+    assert out["rows"][rows[1]]["runs"] == out["rows"][rows[0]]["runs"] == runs
+    assert out["rows"][rows[1]]["cells"]["stack"]["6"]["success"]["mean"] == 1.0
+    assert out["rows"][rows[0]]["cells"]["stack"]["6"]["success"]["mean"] == 0.5
+    assert ("gen_objects_no_previous_action_s1", "maniskill", "seeded_n6_skip_refused", ("stack",)) in evaluated
+    assert rows[1] not in out["training"] and set(out["shipped"]["tuning_scores"]) == {rows[0]}

@@ -100,7 +100,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
                             base_seed=args.seed, workers=executor, progress=not args.no_progress,
-                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature, goals=args.goals)
+                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature, goals=args.goals,
+                            skip_refused=args.skip_refused)
         for t in tasks
     ]
     if args.json:
@@ -173,6 +174,9 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.add_argument("--goals", choices=["seen", "held_out"], default=None,
                    help="only episodes whose goal is in this split (the held-out-goal setting, policies.data.subsets): "
                         "run k takes the first seeds from seed+1000k on with such a goal")
+    p.add_argument("--skip-refused", action="store_true",
+                   help="never choose again a macro-action the controller refused in the same state (it left the "
+                        "state unchanged): the next-best one instead")
     p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
     p.add_argument("--video-episodes", type=positive_int, default=2, help="episodes per task with --video")
     add_primitive_args(p)

@@ -17,7 +17,7 @@ from policies.core.executor import Workers, executor_of
 from policies.core.geometry import NUM_CUBES
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
-from policies.models.policy import MacroPolicy, greedy_policy, readable_cubes, with_temperature
+from policies.models.policy import MacroPolicy, SkipRefused, greedy_policy, readable_cubes, with_temperature
 
 
 def episode_seeds(task: str, seeds: int, episodes: int, base_seed: int, goals: Optional[str] = None) -> list[list[int]]:
@@ -160,10 +160,12 @@ def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") ->
                          f"{_other_sizes()}")
 
 
-def load_macro_policy(checkpoint: str, temperature: float = 0.0) -> MacroPolicy:
+def load_macro_policy(checkpoint: str, temperature: float = 0.0, skip_refused: bool = False) -> MacroPolicy:
     """The policy of any checkpoint ``dthrl eval`` takes (any registered method), greedy or
-    sampling at ``temperature``."""
-    return with_temperature(load_policy(checkpoint), temperature)
+    sampling at ``temperature``; ``skip_refused``: never choosing again an action refused in the
+    same state (``SkipRefused``)."""
+    policy = with_temperature(load_policy(checkpoint), temperature)
+    return SkipRefused(policy) if skip_refused else policy
 
 
 # ---- a checkpoint, in parallel worker processes ------------------------------------------------
@@ -171,14 +173,15 @@ def load_macro_policy(checkpoint: str, temperature: float = 0.0) -> MacroPolicy:
 _WORKER: dict = {}
 
 
-def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict, temperature: float) -> None:
+def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwargs: dict, temperature: float,
+                      skip_refused: bool = False) -> None:
     import gymnasium as gym
 
     from policies.core.tasks import get_task
 
     _close_eval_worker()
     env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
-    _WORKER.update(policy=load_macro_policy(checkpoint, temperature), env=env)
+    _WORKER.update(policy=load_macro_policy(checkpoint, temperature, skip_refused), env=env)
 
 
 def _eval_episode(job: tuple[int, int]) -> tuple[int, EpisodeOutcome]:
@@ -203,17 +206,18 @@ def evaluate_checkpoint(
     controller_kwargs: Optional[dict] = None,
     temperature: float = 0.0,
     goals: Optional[str] = None,
+    skip_refused: bool = False,
 ) -> TaskReport:
     """:func:`evaluate_policy` for a checkpoint file, on ``workers`` (a process count or an
     :class:`~policies.core.executor.Executor`; the same result whatever runs it: every episode
     is a function of its seed); actions greedy, or sampled at ``temperature``; ``goals``: only
-    goals of that split. Ray workers read the checkpoint from the same path: on a cluster it
+    goals of that split; ``skip_refused``: ``SkipRefused``'s rule. Ray workers read the checkpoint from the same path: on a cluster it
     must lie on storage every node sees."""
     controller_kwargs = dict(controller_kwargs or {})
     from tqdm import tqdm
 
     executor = executor_of(workers)
-    policy = load_macro_policy(checkpoint, temperature)
+    policy = load_macro_policy(checkpoint, temperature, skip_refused)
     check_readable(policy, controller_kwargs.get("num_cubes", NUM_CUBES), checkpoint)  # here, not in every worker
     if executor.in_process:
         return evaluate_policy(policy, task, backend, episodes, seeds, base_seed, progress,
@@ -223,7 +227,8 @@ def evaluate_checkpoint(
     start = time.perf_counter()
     bar = tqdm(total=len(jobs), desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
     try:
-        for run, outcome in executor.map(_init_eval_worker, (os.path.abspath(checkpoint), task, backend, controller_kwargs, temperature),
+        for run, outcome in executor.map(_init_eval_worker, (os.path.abspath(checkpoint), task, backend, controller_kwargs, temperature,
+                                                             skip_refused),
                                          _eval_episode, jobs, close=_close_eval_worker):
             runs[run].append(outcome)
             bar.update()

@@ -41,12 +41,17 @@ class _Selection:
 
     temperature: float = 0.0
     _rng: np.random.Generator = np.random.default_rng(0)
+    excluded: frozenset = frozenset()
+    """Macro-action indices not to choose at the next step (``SkipRefused``); all of them: no effect."""
 
     def seed_episode(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
 
     def choose(self, scores: torch.Tensor) -> int:
         """(A,) scores -> a macro-action index."""
+        if self.excluded and len(self.excluded) < len(scores):
+            scores = scores.clone()
+            scores[list(self.excluded)] = -torch.inf
         if self.temperature <= 0:
             return int(scores.argmax())
         p = torch.softmax(scores.double() / self.temperature, -1).cpu().numpy()
@@ -147,6 +152,46 @@ class GreedyStatePolicy(_Selection):
     @torch.no_grad()
     def act(self, state: np.ndarray) -> int:
         return self.choose(self.net(torch.as_tensor(np.asarray(state, dtype=np.float32))[None])[0])
+
+
+class SkipRefused:
+    """``policy`` that never chooses again a macro-action the controller refused in this state.
+
+    A refused (inapplicable) macro-action runs no control step, so the next state equals the one it
+    was chosen in, bit for bit; a greedy policy reading that state (and a history that has not
+    learnt what a refusal means) chooses it again until the step limit. This rule reads only the
+    policy's own observations: while the state stays the same, each action tried in it is left out
+    (``_Selection.excluded``); any change of state clears the list. A primitive that runs and fails
+    (a missed grasp) moves the arm and the cubes, so it is not a refusal here."""
+
+    def __init__(self, policy: "_Selection"):
+        if not isinstance(policy, _Selection):
+            raise ValueError(f"{type(policy).__name__} chooses its actions itself; it cannot skip refused ones")
+        self.policy = policy
+        self.reset()
+
+    def __getattr__(self, name: str):  # readable_cubes, temperature, last_scores ...: the policy's
+        if name == "policy":  # not set yet (unpickling)
+            raise AttributeError(name)
+        return getattr(self.policy, name)
+
+    def reset(self) -> None:
+        self.policy.reset()
+        self._last: Optional[tuple[np.ndarray, int]] = None
+        self.policy.excluded = frozenset()
+
+    def seed_episode(self, seed: int) -> None:
+        self.policy.seed_episode(seed)
+
+    def act(self, state: np.ndarray) -> int:
+        state = np.array(state, dtype=np.float32)
+        if self._last is not None and np.array_equal(state, self._last[0]):
+            self.policy.excluded = self.policy.excluded | {self._last[1]}
+        else:
+            self.policy.excluded = frozenset()
+        action = self.policy.act(state)
+        self._last = (state, action)
+        return action
 
 
 def greedy_policy(model: torch.nn.Module) -> MacroPolicy:

@@ -14,7 +14,9 @@ Protocol (``run_generalization``), the main comparison's wherever it applies:
    (``objects_relative``: the test of the six-cube height hypothesis), and the model with the
    history of states but not of its own actions (``objects_no_previous_action``: the test of the
    six-cube failure, an inapplicable action repeated at the last target); each trained with seeds 0 ..
-   ``plan.generalization_seeds`` - 1.
+   ``plan.generalization_seeds`` - 1. A row may evaluate another's runs in its own way
+   (``runs_of``): ``objects_no_previous_action_skip_refused`` acts with ``SkipRefused``'s rule,
+   never choosing again an action refused in the same state.
 3. **Evaluation**: greedy in ManiSkill on the main comparison's fresh seeds at every size of
    ``plan.GENERALIZATION_SIZES`` (``plan.size_setting``), and the first row in robosuite at
    ``plan.CROSS_SIMULATOR_SIZE`` (a model that saw only ManiSkill data); the planner (the BFS
@@ -66,6 +68,15 @@ class GeneralizationRow:
     label: str
     information: str
     overrides: tuple
+    runs_of: str = ""
+    """The row whose training runs this one evaluates in its own way ('': runs of its own)."""
+    skip_refused: bool = False
+    """Evaluated with ``SkipRefused``'s rule (an action refused in a state is not chosen again in it)."""
+
+    @property
+    def trains(self) -> str:
+        """The row whose runs these are."""
+        return self.runs_of or self.key
 
 
 ROWS = {row.key: row for row in (
@@ -76,6 +87,9 @@ ROWS = {row.key: row for row in (
                       ORACLE, (("architecture", "objects"), ("heights", "relative"), ("settled", True))),
     GeneralizationRow("objects_no_previous_action", "object-centric MTGC-DT `goal_pel`, history without the previous action",
                       ORACLE, (("architecture", "objects"), ("previous_action", False))),
+    GeneralizationRow("objects_no_previous_action_skip_refused",
+                      "object-centric MTGC-DT `goal_pel`, history without the previous action, refused actions skipped",
+                      ORACLE, (), runs_of="objects_no_previous_action", skip_refused=True),
     GeneralizationRow("objects_data", "object-centric MTGC-DT `goal_pel`, data distance", "data distance (dataset graph)",
                       (("architecture", "objects"), ("pel_distance", "data"))),
 )}
@@ -111,6 +125,7 @@ def generalization_spec(row: str, seed: int, seeded: Optional[dict] = None, held
     without one) with the row's overrides."""
     chosen = chosen_candidates(seeded, [OURS]) if seeded else []
     tuned = dict(chosen[0][1].overrides) if chosen else {}
+    row = ROWS[row].trains
     overrides = tuple(sorted({**tuned, **dict(ROWS[row].overrides)}.items()))
     data = generalization_seen_data() if held_out else generalization_data()
     name = f"gen_{row}_seen_goals" if held_out else f"gen_{row}"
@@ -160,22 +175,26 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
     summaries = {}
     if not collector.store.store_only:  # every row's missing runs side by side at once (no core idles between rows)
-        collector.train_together([spec for group in specs.values() for spec in group])
+        collector.train_together(list({spec.name: spec for group in specs.values() for spec in group}.values()))
     for key, group in specs.items():  # every row trained before any is evaluated
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
     if not collector.store.store_only:  # checkpoints a fresh machine lacks, for the cells not recorded yet: side by side
-        settings = [(backend, size_setting(n, tuning=backend == TUNE_BACKEND), (task,))
+        settings = [(backend, size_setting(n, backend == TUNE_BACKEND, skip), (task,))
+                    for skip in sorted({ROWS[row].skip_refused for row in zero_shot})
                     for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
-        collector.checkpoints_for([name for row in zero_shot if row in summaries for name in names[row]], settings)
+        collector.checkpoints_for(list(dict.fromkeys(name for row in zero_shot if row in summaries for name in names[row])),
+                                  settings)
     for i, row in enumerate(r for r in zero_shot if r in summaries):
         with collector.unless_missing("generalization", row):
-            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n), (task,))[0]
-                                                    for name in names[row]])
+            skip = ROWS[row].skip_refused
+            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n, False, skip),
+                                                                       (task,))[0] for name in names[row]])
                             for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
             out["rows"][row] = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row],
                                 "cells": cells}
-            out["training"][row] = _training_speed(summaries[row])
+            if not ROWS[row].runs_of:  # a row evaluating another's runs trained nothing of its own
+                out["training"][row] = _training_speed(summaries[row])
         if robosuite and i == 0 and row in out["rows"]:  # pending on its own: the row stands without it
             with collector.unless_missing("generalization", f"{row} in robosuite"):
                 out["rows"][row]["robosuite"] = {
@@ -197,7 +216,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
     if "held_out" in out:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])
-    candidates = {row: names[row] for row in zero_shot if row in out["rows"]}
+    candidates = {row: names[row] for row in zero_shot if row in out["rows"] and not ROWS[row].runs_of}  # files to ship
     if candidates:
         with collector.unless_missing("generalization", "shipped checkpoint"):
             out["shipped"] = shipped_choice(collector, candidates)

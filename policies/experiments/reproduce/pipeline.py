@@ -488,7 +488,8 @@ class _Collector:
         report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
                                      workers=self.plan.fan_out(seeds * episodes), progress=self.progress,
                                      temperature=SAMPLED_SETTINGS.get(setting, 0.0), goals=goals,
-                                     controller_kwargs=controller_kwargs)
+                                     controller_kwargs=controller_kwargs,
+                                     skip_refused=EVAL_OPTIONS.get(setting, {}).get("skip_refused", False))
         return self.store.write("eval", name, key, {"episodes": episode_columns(report.runs),
                                                     "seconds": time.perf_counter() - start,
                                                     "checkpoint_sha256": file_sha256(checkpoint),

@@ -47,19 +47,23 @@ EVAL_OPTIONS: dict[str, dict] = {
     **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
     **{f"seeded_tune_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
+EVAL_OPTIONS.update({f"{setting}_skip_refused": {**EVAL_OPTIONS.get(setting, {}), "skip_refused": True}
+                     for setting in ["seeded", "seeded_tune"] + [s for s in EVAL_OPTIONS if s.startswith(("seeded_n", "seeded_tune_n"))]})
 """Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
 fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
 failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
 tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice);
 ``seeded_tune_n*``: the tuning episodes in larger scenes (the generalization section's choice of the
-checkpoint to ship)."""
+checkpoint to ship); ``*_skip_refused``: those of every size with the policy never choosing again
+an action refused in the same state (``policies.models.policy.SkipRefused``)."""
 
 
-def size_setting(num_cubes: int, tuning: bool = False) -> str:
+def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
     """The evaluation setting of ``num_cubes``-cube scenes (3: the main comparison's own; ``tuning``:
-    on the tuning episodes)."""
+    on the tuning episodes; ``skip_refused``: with ``SkipRefused``'s rule)."""
     base = "seeded_tune" if tuning else "seeded"
-    return base if num_cubes == 3 else f"{base}_n{num_cubes}"
+    setting = base if num_cubes == 3 else f"{base}_n{num_cubes}"
+    return f"{setting}_skip_refused" if skip_refused else setting
 
 
 @dataclass
@@ -112,7 +116,8 @@ class ResultsPlan:
     or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
     generalization_seeds: int = 5
     """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
-    generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative", "objects_no_previous_action")
+    generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative", "objects_no_previous_action",
+                                  "objects_no_previous_action_skip_refused")
     """Its rows (``generalization.ROWS``); the fixed model and the planner come along."""
     generalization_held_out: bool = True
     """Generalization section: its first row also trained without the held-out 3-cube goals
