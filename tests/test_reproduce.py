@@ -734,8 +734,7 @@ def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_miss
 def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_actions_skipped():
     """``objects_no_previous_action_skip_refused`` trains nothing of its own: the runs of
     ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
-    settings (their own records); it is no candidate for the file to ship (a file holds weights,
-    not the rule)."""
+    settings (their own records); chosen to ship, its file carries the rule."""
     import contextlib
     import types
 
@@ -779,4 +778,6 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     assert out["rows"][rows[1]]["cells"]["stack"]["6"]["success"]["mean"] == 1.0
     assert out["rows"][rows[0]]["cells"]["stack"]["6"]["success"]["mean"] == 0.5
     assert ("gen_objects_no_previous_action_s1", "maniskill", "seeded_n6_skip_refused", ("stack",)) in evaluated
-    assert rows[1] not in out["training"] and set(out["shipped"]["tuning_scores"]) == {rows[0]}
+    assert rows[1] not in out["training"] and set(out["shipped"]["tuning_scores"]) == set(rows)
+    assert ("gen_objects_no_previous_action", "symbolic", "seeded_tune_n6_skip_refused", ("stack",)) in evaluated
+    assert out["shipped"]["row"] == rows[1] and out["shipped"]["skip_refused"]  # its file ships with the rule

@@ -59,3 +59,20 @@ def test_every_action_refused_leaves_the_scores_alone_and_a_policy_that_cannot_s
         SkipRefused(object())
     wrapped = SkipRefused(GreedyStatePolicy(FixedScores()))
     assert wrapped.readable_cubes == 3 and wrapped.temperature == 0.0  # the policy's own attributes
+
+
+def test_a_checkpoint_exported_with_the_rule_acts_with_it_wherever_it_is_loaded(tmp_path):
+    from policies.checkpoints import policy_checkpoint
+    from policies.evaluation.runner import load_macro_policy
+    from policies.methods import load_policy
+    from policies.methods.checkpoint import export_checkpoint, weights_sha256
+
+    shipped = policy_checkpoint("objects")
+    export_checkpoint(shipped, str(tmp_path / "plain.pt"))
+    export_checkpoint(shipped, str(tmp_path / "skip.pt"), skip_refused=True)
+    assert not isinstance(load_policy(str(tmp_path / "plain.pt")), SkipRefused)
+    assert isinstance(load_policy(str(tmp_path / "skip.pt")), SkipRefused)
+    assert weights_sha256(str(tmp_path / "skip.pt")) == weights_sha256(shipped)
+    sampled = load_macro_policy(str(tmp_path / "skip.pt"), temperature=1.0, skip_refused=True)
+    assert isinstance(sampled, SkipRefused) and not isinstance(sampled.policy, SkipRefused)
+    assert sampled.policy.temperature == 1.0

@@ -165,7 +165,7 @@ def load_macro_policy(checkpoint: str, temperature: float = 0.0, skip_refused: b
     sampling at ``temperature``; ``skip_refused``: never choosing again an action refused in the
     same state (``SkipRefused``)."""
     policy = with_temperature(load_policy(checkpoint), temperature)
-    return SkipRefused(policy) if skip_refused else policy
+    return SkipRefused(policy) if skip_refused and not isinstance(policy, SkipRefused) else policy
 
 
 # ---- a checkpoint, in parallel worker processes ------------------------------------------------

@@ -11,9 +11,13 @@ from policies.models.policy import MacroPolicy
 
 
 def load_policy(path: str) -> MacroPolicy:
-    """The greedy policy of the checkpoint file ``path``, whatever method wrote it."""
+    """The greedy policy of the checkpoint file ``path``, whatever method wrote it, acting with
+    the decoding rule the file names (``export_checkpoint``'s ``skip_refused``)."""
+    from policies.models.policy import SkipRefused
+
     ckpt = load_checkpoint(path)
-    return get_method(ckpt["kind"]).load_policy(ckpt)
+    policy = get_method(ckpt["kind"]).load_policy(ckpt)
+    return SkipRefused(policy) if (ckpt.get("decoding") or {}).get("skip_refused") else policy
 
 
 __all__ = ["ContenderSpec", "Method", "get_method", "load_checkpoint", "load_policy", "method_names", "register",

@@ -209,6 +209,9 @@ def with_temperature(policy: MacroPolicy, temperature: float) -> MacroPolicy:
         raise ValueError(f"temperature must be >= 0, got {temperature}")
     if temperature == 0:
         return policy
+    if isinstance(policy, SkipRefused):
+        with_temperature(policy.policy, temperature)
+        return policy
     if not isinstance(policy, _Selection):
         raise ValueError(f"{type(policy).__name__} chooses its actions itself; it cannot sample at a temperature")
     policy.temperature = temperature

@@ -141,19 +141,26 @@ def _training_speed(summaries: list[dict]) -> Optional[dict]:
             "tokens_per_second": sum(s["tokens_per_second"] for s in timed) / len(timed), "runs": len(timed)}
 
 
+def _skips(row: str) -> bool:
+    """Whether ``row`` acts with ``SkipRefused``'s rule (a key outside ``ROWS``: no)."""
+    return row in ROWS and ROWS[row].skip_refused
+
+
 def shipped_choice(collector, runs: dict[str, list[str]]) -> dict:
     """Which object-centric checkpoint to ship (``policies/checkpoints/mtgc_dt_objects.pt``): the
     row of ``runs`` (row -> its runs, one per training seed) with the highest mean success on the
     tuning episodes (symbolic backend, ``seeded_tune`` at every size of ``GENERALIZATION_SIZES``,
     summed over tasks and sizes), then that row's best seed; ties to the earlier row and seed.
-    Chosen on tuning seeds only, so the shipped seed's fresh-scene figures are no selection."""
+    Chosen on tuning seeds only, so the shipped seed's fresh-scene figures are no selection. A row
+    with ``SkipRefused``'s rule is scored with it, and its file ships with it
+    (``export_checkpoint(skip_refused=True)``)."""
     scores = {row: [sum(r["success_rate_mean"] for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]
-                        for r in collector.evaluate(run, TUNE_BACKEND, size_setting(n, tuning=True), (task,)))
+                        for r in collector.evaluate(run, TUNE_BACKEND, size_setting(n, True, _skips(row)), (task,)))
                     for run in group] for row, group in runs.items()}
     order = list(runs)
     row = max(order, key=lambda r: (sum(scores[r]) / len(scores[r]), -order.index(r)))
     seed = max(range(len(scores[row])), key=lambda i: (scores[row][i], -i))
-    return {"row": row, "seed": seed, "run": runs[row][seed], "tuning_scores": scores,
+    return {"row": row, "seed": seed, "run": runs[row][seed], "tuning_scores": scores, "skip_refused": _skips(row),
             "out_of": sum(len(sizes) for sizes in GENERALIZATION_SIZES.values())}
 
 
@@ -216,7 +223,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
     if "held_out" in out:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])
-    candidates = {row: names[row] for row in zero_shot if row in out["rows"] and not ROWS[row].runs_of}  # files to ship
+    candidates = {row: names[row] for row in zero_shot if row in out["rows"]}
     if candidates:
         with collector.unless_missing("generalization", "shipped checkpoint"):
             out["shipped"] = shipped_choice(collector, candidates)

@@ -308,7 +308,9 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
                             f"({1000 * noise.depth_std:g} mm depth noise, {noise.dropout:.0%} dropped pixels, "
                             f"{1000 * noise.pose_std:g} mm calibration error per axis"
                             + (f", two cubes' labels swapped in {noise.wrong_segment:.0%} of frames" if noise.wrong_segment
-                               else "") + "); evaluation only: the main comparison's checkpoints, trained on the base data",
+                               else "") + "); nothing trained for it: the main comparison's checkpoints (the base data) "
+                            "and, where named so, those trained for failing primitives (the shipped default's configuration and the others "
+                            "on the same data)",
                             DataSpec("maniskill", "maniskill"), f"seeded_perception_{level}", retrain=False))
     out.append(Headroom("no_expert", "No expert episodes (0 %)", "the base mix without its expert share: 25 % "
                         "expert with detours, 75 % random exploration",

@@ -612,7 +612,8 @@ def _shipped_lines(g: dict) -> list[str]:
                 f"{g['rows'][shipped['row']]['label']} (`{shipped['run']}`), the row with the best mean and then its "
                 f"best seed on the tuning episodes (symbolic backend, every size, out of {shipped['out_of']}: {scores}); "
                 f"never chosen on the scenes above. Exported with `dthrl export checkpoint "
-                f"runs/results/train/{shipped['run']}/ckpt.pt --out policies/checkpoints/mtgc_dt_objects.pt`."]
+                f"runs/results/train/{shipped['run']}/ckpt.pt --out policies/checkpoints/mtgc_dt_objects.pt"
+                f"{' --skip-refused' if shipped.get('skip_refused') else ''}`."]
 
 
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
