@@ -131,7 +131,8 @@ def _generalization_table(results: dict) -> list[str]:
         lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_objects.pt` (`dthrl eval --checkpoint objects`): "
                       f"training seed {shipped['seed']} of {rows[shipped['row']]['label']} (`{shipped['run']}`), the "
                       f"row with the best mean and then its best seed on the tuning episodes (symbolic backend, every "
-                      f"size); on its own fresh scenes (%): {own}."]
+                      f"size){', acting with its rule (the file carries it)' if shipped.get('skip_refused') else ''}; "
+                      f"on its own fresh scenes (%): {own}."]
     return lines
 
 
