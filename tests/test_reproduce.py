@@ -746,7 +746,7 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     plan = ResultsPlan(generalization_rows=rows, generalization_seeds=2, generalization_held_out=False)
     assert _eval_key(plan, "seeded_n6_skip_refused", 2) == {**_eval_key(plan, "seeded_n6", 2), "skip_refused": True}
     assert EVAL_OPTIONS["seeded_tune_skip_refused"] == {"skip_refused": True}
-    trained, evaluated = [], []
+    trained, evaluated, asked = [], [], []
 
     class Collector:
         store = types.SimpleNamespace(store_only=False)
@@ -758,9 +758,9 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
             trained.append([s.name for s in specs])
             return [{"steps": 3000, "train_seconds": 600.0, "tokens_per_second": 4e4} for _ in specs]
 
-        def checkpoints_for(self, runs, settings):
+        def checkpoints_for(self, runs, settings):  # each row's runs for its own cells only
             assert runs == ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
-            assert ("maniskill", "seeded_n6_skip_refused", ("stack",)) in settings
+            asked.append(settings)
 
         def evaluate(self, name, backend, setting, tasks):
             evaluated.append((name, backend, setting, tasks))
@@ -774,6 +774,9 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     out = run_generalization(Collector(), plan, {}, robosuite=False)
     runs = ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
     assert trained[0] == runs  # once, though two rows read these runs
+    plain, skipping = asked
+    assert ("maniskill", "seeded_n6", ("stack",)) in plain and not any(s[1].endswith("skip_refused") for s in plain)
+    assert ("maniskill", "seeded_n6_skip_refused", ("stack",)) in skipping
     assert out["rows"][rows[1]]["runs"] == out["rows"][rows[0]]["runs"] == runs
     assert out["rows"][rows[1]]["cells"]["stack"]["6"]["success"]["mean"] == 1.0
     assert out["rows"][rows[0]]["cells"]["stack"]["6"]["success"]["mean"] == 0.5

@@ -187,11 +187,11 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
     if not collector.store.store_only:  # checkpoints a fresh machine lacks, for the cells not recorded yet: side by side
-        settings = [(backend, size_setting(n, backend == TUNE_BACKEND, skip), (task,))
-                    for skip in sorted({ROWS[row].skip_refused for row in zero_shot})
-                    for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
-        collector.checkpoints_for(list(dict.fromkeys(name for row in zero_shot if row in summaries for name in names[row])),
-                                  settings)
+        for skip in sorted({ROWS[row].skip_refused for row in zero_shot}):  # each row's runs for its own cells
+            settings = [(backend, size_setting(n, backend == TUNE_BACKEND, skip), (task,))
+                        for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
+            collector.checkpoints_for(list(dict.fromkeys(name for row in zero_shot if row in summaries
+                                                         and ROWS[row].skip_refused == skip for name in names[row])), settings)
     for i, row in enumerate(r for r in zero_shot if r in summaries):
         with collector.unless_missing("generalization", row):
             skip = ROWS[row].skip_refused
