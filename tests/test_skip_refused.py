@@ -68,10 +68,14 @@ def test_a_checkpoint_exported_with_the_rule_acts_with_it_wherever_it_is_loaded(
     from policies.methods.checkpoint import export_checkpoint, weights_sha256
 
     shipped = policy_checkpoint("objects")
-    export_checkpoint(shipped, str(tmp_path / "plain.pt"))
-    export_checkpoint(shipped, str(tmp_path / "skip.pt"), skip_refused=True)
+    export_checkpoint(shipped, str(tmp_path / "plain.pt"), skip_refused=False)
+    export_checkpoint(str(tmp_path / "plain.pt"), str(tmp_path / "skip.pt"), skip_refused=True)
+    export_checkpoint(str(tmp_path / "skip.pt"), str(tmp_path / "kept.pt"))  # None: as the source
+    export_checkpoint(str(tmp_path / "plain.pt"), str(tmp_path / "still_plain.pt"))
     assert not isinstance(load_policy(str(tmp_path / "plain.pt")), SkipRefused)
+    assert not isinstance(load_policy(str(tmp_path / "still_plain.pt")), SkipRefused)
     assert isinstance(load_policy(str(tmp_path / "skip.pt")), SkipRefused)
+    assert isinstance(load_policy(str(tmp_path / "kept.pt")), SkipRefused)
     assert weights_sha256(str(tmp_path / "skip.pt")) == weights_sha256(shipped)
     sampled = load_macro_policy(str(tmp_path / "skip.pt"), temperature=1.0, skip_refused=True)
     assert isinstance(sampled, SkipRefused) and not isinstance(sampled.policy, SkipRefused)

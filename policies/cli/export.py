@@ -22,7 +22,7 @@ def legacy_argv(argv: list[str]) -> list[str]:
 def _cmd_export_checkpoint(args: argparse.Namespace) -> int:
     from policies.methods.checkpoint import export_checkpoint
 
-    export_checkpoint(args.checkpoint, args.out, skip_refused=args.skip_refused)
+    export_checkpoint(args.checkpoint, args.out, skip_refused=args.skip_refused)  # None: as the source
     print(f"wrote {args.out}")
     return 0
 
@@ -43,8 +43,9 @@ def add_parsers(sub) -> None:
     k = kinds.add_parser("checkpoint", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
     k.add_argument("checkpoint")
     k.add_argument("--out", required=True)
-    k.add_argument("--skip-refused", action="store_true", help="the copy's policy never chooses again a macro-action "
-                   "refused in the same state, wherever it is loaded (dthrl eval --skip-refused)")
+    k.add_argument("--skip-refused", action=argparse.BooleanOptionalAction, default=None,
+                   help="whether the copy's policy never chooses again a macro-action refused in the same state, "
+                   "wherever it is loaded (dthrl eval --skip-refused; default: as the source)")
     k.set_defaults(func=_cmd_export_checkpoint)
 
     k = kinds.add_parser("minari", help="a macro-level training dataset as Minari datasets, one per task (needs the minari extra)")

@@ -120,13 +120,15 @@ def _upgrade(old: dict, path: str) -> dict:
     return make_checkpoint(kind, config, old["model"], old.get("dataset_sha256"), meta, resume)
 
 
-def export_checkpoint(src: str, dst: str, skip_refused: bool = False) -> None:
+def export_checkpoint(src: str, dst: str, skip_refused: Optional[bool] = None) -> None:
     """Copy a checkpoint without its ``resume`` states (a third of the size of an MTGC-DT one):
-    enough to evaluate, not to resume. Writes the current format. ``skip_refused``: the copy's
-    policy acts with ``SkipRefused``'s rule wherever it is loaded (``decoding``; the weights, and
-    so ``weights_sha256``, unchanged)."""
+    enough to evaluate, not to resume. Writes the current format. ``skip_refused``: whether the
+    copy's policy acts with ``SkipRefused``'s rule wherever it is loaded (``decoding``; None: as
+    ``src`` does); the weights, and so ``weights_sha256``, are unchanged."""
     ckpt = load_checkpoint(src)
     ckpt.pop("resume", None)
-    if skip_refused:
-        ckpt["decoding"] = {"skip_refused": True}
+    if skip_refused is not None:
+        ckpt.pop("decoding", None)
+        if skip_refused:
+            ckpt["decoding"] = {"skip_refused": True}
     save_checkpoint(dst, ckpt)
