@@ -211,8 +211,8 @@ def evaluate_checkpoint(
     """:func:`evaluate_policy` for a checkpoint file, on ``workers`` (a process count or an
     :class:`~policies.core.executor.Executor`; the same result whatever runs it: every episode
     is a function of its seed); actions greedy, or sampled at ``temperature``; ``goals``: only
-    goals of that split; ``skip_refused``: ``SkipRefused``'s rule. Ray workers read the checkpoint from the same path: on a cluster it
-    must lie on storage every node sees."""
+    goals of that split; ``skip_refused``: ``SkipRefused``'s rule. Ray workers read the checkpoint
+    from the same path: on a cluster it must lie on storage every node sees."""
     controller_kwargs = dict(controller_kwargs or {})
     from tqdm import tqdm
 

@@ -47,6 +47,7 @@ from policies.experiments.reproduce.plan import (
     ResultsPlan,
     RunSpec,
     demo_path,
+    failure_trained_setting,
     headroom_settings,
     run_config,
     setting_named,
@@ -579,11 +580,11 @@ def _dataset_contents(path: str, sha: str) -> dict:
 def _run_headroom(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
     """Every setting with headroom of ``plan`` (its dataset added to ``c``), keyed by setting."""
     headroom = {}
-    failing = setting_named(plan, plan.failure_trained)
+    failing = failure_trained_setting(plan)
+    if failing is not None:
+        c.add_data(failing.data, with_base(failing))
     for setting in headroom_settings(plan):
         c.add_data(setting.data)
-        if not setting.retrain and failing is not None and plan.failure_trained_contenders:
-            c.add_data(failing.data, with_base(failing))
         headroom[setting.key] = run_headroom_setting(c, plan, seeded, setting, failing)
     return headroom
 
@@ -726,9 +727,8 @@ def _setting_datasets(plan: ResultsPlan) -> list[str]:
     deployment = _deployment_setting(plan)
     names = [h.data.name for h in headroom_settings(plan)]
     names += [deployment.data.name, with_base(deployment).name] if deployment is not None else []
-    failing = setting_named(plan, plan.failure_trained)
-    if failing is not None and plan.failure_trained_contenders and any(not h.retrain for h in headroom_settings(plan)):
-        names += [failing.data.name, with_base(failing).name]
+    failing = failure_trained_setting(plan)
+    names += [failing.data.name, with_base(failing).name] if failing is not None else []
     return list(dict.fromkeys(names))
 
 

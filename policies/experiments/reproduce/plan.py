@@ -47,8 +47,6 @@ EVAL_OPTIONS: dict[str, dict] = {
     **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
     **{f"seeded_tune_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
 }
-EVAL_OPTIONS.update({f"{setting}_skip_refused": {**EVAL_OPTIONS.get(setting, {}), "skip_refused": True}
-                     for setting in ["seeded", "seeded_tune"] + [s for s in EVAL_OPTIONS if s.startswith(("seeded_n", "seeded_tune_n"))]})
 """Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
 fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
 failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
@@ -56,6 +54,8 @@ tuning episodes (``seeded_tune``) with injected failures (the deployment section
 ``seeded_tune_n*``: the tuning episodes in larger scenes (the generalization section's choice of the
 checkpoint to ship); ``*_skip_refused``: those of every size with the policy never choosing again
 an action refused in the same state (``policies.models.policy.SkipRefused``)."""
+EVAL_OPTIONS.update({f"{setting}_skip_refused": {**EVAL_OPTIONS.get(setting, {}), "skip_refused": True}
+                     for setting in ["seeded", "seeded_tune"] + [s for s in EVAL_OPTIONS if s.startswith(("seeded_n", "seeded_tune_n"))]})
 
 
 def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
@@ -322,6 +322,15 @@ def setting_named(plan: ResultsPlan, key: Optional[str]) -> Optional[Headroom]:
     """The setting with headroom ``key`` under ``plan``'s sizes, whether or not ``plan.headroom``
     runs it (None for None)."""
     return next(iter(headroom_settings(replace(plan, headroom=(key,))))) if key else None
+
+
+def failure_trained_setting(plan: ResultsPlan) -> Optional[Headroom]:
+    """The failing-primitives setting whose data the evaluation-only settings' failure-trained rows
+    learn from (``plan.failure_trained``), None where no such row runs (none named, no contender,
+    or no evaluation-only setting in ``plan.headroom``)."""
+    if not plan.failure_trained_contenders or all(h.retrain for h in headroom_settings(plan)):
+        return None
+    return setting_named(plan, plan.failure_trained)
 
 
 def with_base(setting: Headroom) -> DataSpec:
