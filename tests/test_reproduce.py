@@ -526,6 +526,69 @@ def test_the_shipped_default_is_the_best_with_failures_among_rows_not_below_the_
     assert choose_default(None, clean, failing)["chosen"] is None
 
 
+def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_of_its_own():
+    """In a failing-primitives setting the ``skip_refused_contenders``' rows with the deployment rule
+    are evaluated again with ``SkipRefused``'s rule (their own runs, nothing retrained); the
+    deployment's chosen row with the rule is one more candidate, shipped with the rule when the same
+    test prefers it, its seed chosen on the tuning episodes with the rule."""
+    import contextlib
+    import types
+
+    from policies.experiments.reproduce.plan import ResultsPlan, setting_named
+    from policies.experiments.reproduce.seeded import run_deployment, run_headroom_setting, summarize_contender
+
+    plan = ResultsPlan(headroom=("failures30",), headroom_contenders=("goal_pel",), headroom_seeds=2,
+                       failure_aware=("goal_pel_norm",), failure_rules=("intended",),
+                       skip_refused_contenders=("goal_pel_norm",), deployment_contenders=("goal_pel_norm",))
+    setting = setting_named(plan, "failures30")
+    keys = ("goal_pel", "goal_pel_norm")
+    seeded = {"chosen": {k: f"seeded_{k}_c0" for k in keys}, "runs": {k: [f"seeded_{k}_c0", f"seeded_{k}_c0_s1"] for k in keys},
+              "labels": {"goal_pel": "ours"}}
+    trained, evaluated = [], []
+
+    def rate(name, setting):  # with failures: 60 %, 80 % trained for them too, 10 points more with the rule
+        if "failures30" not in setting:
+            return 0.99
+        return 0.6 + (0.2 if name.startswith("with_") else 0.0) + (0.1 if setting.endswith("_skip_refused") else 0.0)
+
+    class Collector:
+        store = types.SimpleNamespace(store_only=False)
+
+        def unless_missing(self, section, item):
+            return contextlib.nullcontext()
+
+        def train_together(self, specs):
+            trained.append([s.name for s in specs])
+
+        def checkpoints_for(self, runs, settings):
+            pass
+
+        def evaluate(self, name, backend, setting):
+            evaluated.append((name, backend, setting))
+            return [{"success_rate_mean": rate(name, setting), "normalized_score": 40.0, "optimal_ratio": 1.0,
+                     "episodes": 50}] * 2
+
+        def planner(self, task, setting):
+            return {"success_rate": 1.0}
+
+    out = run_headroom_setting(Collector(), plan, seeded, setting)
+    assert list(out["summary"]) == ["goal_pel", "goal_pel_norm_intended", "goal_pel_norm_intended_skip_refused"]
+    assert out["runs"]["goal_pel_norm_intended_skip_refused"] == out["runs"]["goal_pel_norm_intended"]
+    assert len(trained) == 2  # the rule's row trains nothing of its own
+    assert ("failures30_seeded_goal_pel_norm_c0_intended_s1", "maniskill", "seeded_failures30_skip_refused") in evaluated
+
+    seeded["summary"] = {"goal_pel": summarize_contender([[{"success_rate_mean": 0.99, "normalized_score": 40.0,
+                                                            "optimal_ratio": 1.0, "episodes": 50}] * 2] * 2)}
+    evaluated.clear()
+    d = run_deployment(Collector(), plan, seeded, setting)
+    with_rule = "with_failures30_goal_pel_norm_intended_skip_refused"
+    assert d["skip_refused"] == [with_rule] and d["chosen"] == with_rule  # as good without failures, better with them
+    assert d["runs"][with_rule] == d["runs"]["with_failures30_goal_pel_norm_intended"]
+    assert d["shipped"]["skip_refused"] and d["shipped"]["run"] == "with_failures30_seeded_goal_pel_norm_c0_intended"
+    tuned = {s for _, backend, s in evaluated if backend == "symbolic"}
+    assert tuned == {"seeded_tune_skip_refused", "seeded_tune_failures30_skip_refused"}
+
+
 def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_record(tmp_path):
     from policies.experiments.records import RecordStore
     from policies.experiments.reproduce.pipeline import _with_earlier_builds
@@ -644,13 +707,13 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
     from policies.experiments.reproduce.seeded import chosen_candidates, failure_trained_spec, run_headroom_setting
 
     plan = ResultsPlan(headroom=("perception_high",), headroom_contenders=("goal_pel", "mlp_pel"), headroom_seeds=2,
-                       failure_trained_contenders=("goal_pel_norm", "mlp_pel"))
+                       failure_trained_contenders=("goal_pel_norm", "mlp_pel"), skip_refused_contenders=("mlp_pel",))
     setting, failing = headroom_settings(plan)[0], setting_named(plan, plan.failure_trained)
     assert failing.key == "failures30" and failing.data.failure_rate == 0.3
     keys = ("goal_pel", "goal_pel_norm", "mlp_pel")
     seeded = {"chosen": {k: f"seeded_{k}_c0" for k in keys}, "runs": {k: [f"{k}_s0", f"{k}_s1"] for k in keys}}
     trained, evaluated = [], []
-    success = {"goal_pel": 0.5, "mlp_pel": 0.6}
+    success = {"goal_pel": 0.5, "mlp_pel": 0.6, "with_failures30_seeded_mlp_pel": 0.7}
 
     class Collector:
         store = types.SimpleNamespace(store_only=False)
@@ -665,8 +728,10 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
             pass
 
         def evaluate(self, name, backend, setting):
-            evaluated.append(name)
+            evaluated.append((name, setting))
             rate = next((v for k, v in success.items() if name.startswith(k)), 0.9)
+            if setting.endswith("_skip_refused"):
+                rate = 0.95
             return [{"success_rate_mean": rate, "normalized_score": 40.0, "optimal_ratio": 1.1, "episodes": 50}] * 2
 
         def planner(self, task, setting):
@@ -674,7 +739,11 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
 
     out = run_headroom_setting(Collector(), plan, seeded, setting, failing)
     rows = ["goal_pel_norm_with_failures30_intended", "mlp_pel_with_failures30_intended"]
-    assert list(out["summary"]) == ["goal_pel", "mlp_pel"] + rows
+    skip = "mlp_pel_with_failures30_intended_skip_refused"  # the same runs, acting with SkipRefused's rule
+    assert list(out["summary"]) == ["goal_pel", "mlp_pel"] + rows + [skip]
+    assert out["runs"][skip] == out["runs"][rows[1]] and out["labels"][skip].endswith(", refused actions skipped")
+    assert [s for name, s in evaluated if name in out["runs"][skip]] == (["seeded_perception_high"] * 2
+                                                                         + ["seeded_perception_high_skip_refused"] * 2)
     deployment_run = failure_trained_spec(failing, chosen_candidates(seeded, ("goal_pel_norm",))[0][1], "intended")
     assert deployment_run.name == "with_failures30_seeded_goal_pel_norm_c0_intended"  # the deployment section's runs
     assert deployment_run.dataset == "maniskill_with_failures30" and ("pel_failures", "intended") in deployment_run.overrides
@@ -683,8 +752,8 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
         ["with_failures30_seeded_mlp_pel_c0_intended", "with_failures30_seeded_mlp_pel_c0_intended_s1"]]
     assert out["runs"][rows[0]] == [s.name for s in trained[0]]
     assert "trained on `maniskill` + `maniskill_failures30`" in out["labels"][rows[0]]
-    assert out["paired"]["against"] == "mlp_pel_with_failures30_intended"  # the best of theirs, trained for failures too
-    assert out["paired_rows"][rows[0]]["against"] == "mlp_pel_with_failures30_intended"
+    assert out["paired"]["against"] == skip  # the best of theirs, trained for failures too, with the rule
+    assert out["paired_rows"][rows[0]]["against"] == skip
 
 
 def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_missing():

@@ -60,15 +60,16 @@ def test_quoted_blocks_are_rewritten_and_unknown_ones_refused(tmp_path):
         rewrite_quotes(str(page), {"compute": "from the store\n"})
 
 
-def test_the_shipped_object_checkpoint_acts_as_the_store_chose(rebuilt):
-    """The shipped object-centric file carries the decoding rule of the row the store's choice
-    names (``SkipRefused``), so ``dthrl eval --checkpoint objects`` acts as that row was evaluated."""
-    from policies.checkpoints import policy_checkpoint
+@pytest.mark.parametrize("name, section", [("objects", "generalization"), ("default", "deployment")])
+def test_each_shipped_checkpoint_acts_as_the_store_chose(rebuilt, name, section):
+    """Each shipped file carries the decoding rule of the row the store's choice names
+    (``SkipRefused``), so ``dthrl eval --checkpoint NAME`` acts as that row was evaluated."""
+    from policies.checkpoints import SHIPPED_POLICIES, policy_checkpoint
     from policies.methods.checkpoint import load_checkpoint
 
-    shipped = rebuilt[0]["generalization"].get("shipped")
+    shipped = (rebuilt[0].get(section) or {}).get("shipped")
     if shipped is None:
-        pytest.skip("the store holds no choice of the object checkpoint")
-    decoding = load_checkpoint(policy_checkpoint("objects")).get("decoding") or {}
+        pytest.skip(f"the store holds no choice of the {name} checkpoint")
+    decoding = load_checkpoint(policy_checkpoint(name)).get("decoding") or {}
     assert bool(decoding.get("skip_refused")) == bool(shipped.get("skip_refused")), (
-        "policies/checkpoints/mtgc_dt_objects.pt: re-export it with the command docs/RESULTS.md gives")
+        f"policies/checkpoints/{SHIPPED_POLICIES[name][0]}: re-export it with the command docs/RESULTS.md gives")

@@ -101,11 +101,15 @@ def deployment_table(results: dict) -> list[str]:
         if shipped:
             own = {(table, t): d[table][chosen][t]["per_seed_success"][shipped["seed"]]
                    for table in ("clean", "failing") for t in TASK_ORDER}
+            rule = " --skip-refused" if shipped.get("skip_refused") else ""
             lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_goal_pel.pt`: its training seed {shipped['seed']} "
                           f"(`{shipped['run']}`), the best of its seeds on the tuning episodes (symbolic backend, with and "
-                          f"without failures); on its own fresh scenes {100 * own['clean', 'stack']:.1f} / "
-                          f"{100 * own['clean', 'sort']:.1f} % without failures, {100 * own['failing', 'stack']:.1f} / "
-                          f"{100 * own['failing', 'sort']:.1f} % with them (stack / sort)."]
+                          f"without failures{', acting with the rule' if rule else ''}); on its own fresh scenes "
+                          f"{100 * own['clean', 'stack']:.1f} / {100 * own['clean', 'sort']:.1f} % without failures, "
+                          f"{100 * own['failing', 'stack']:.1f} / {100 * own['failing', 'sort']:.1f} % with them (stack / "
+                          f"sort). Made by `dthrl export checkpoint runs/results/train/{shipped['run']}/ckpt.pt --out "
+                          f"policies/checkpoints/mtgc_dt_goal_pel.pt{rule}`"
+                          + (" (the file carries the rule: `dthrl eval` acts with it)." if rule else ".")]
     return lines
 
 

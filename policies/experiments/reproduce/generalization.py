@@ -42,6 +42,7 @@ from typing import Optional
 from policies.experiments.reproduce.plan import (
     CROSS_SIMULATOR_SIZE,
     GENERALIZATION_SIZES,
+    SKIP_REFUSED_LABEL,
     TASK_ORDER,
     TRAINED_SIZES,
     DataSpec,
@@ -88,7 +89,7 @@ ROWS = {row.key: row for row in (
     GeneralizationRow("objects_no_previous_action", "object-centric MTGC-DT `goal_pel`, history without the previous action",
                       ORACLE, (("architecture", "objects"), ("previous_action", False))),
     GeneralizationRow("objects_no_previous_action_skip_refused",
-                      "object-centric MTGC-DT `goal_pel`, history without the previous action, refused actions skipped",
+                      f"object-centric MTGC-DT `goal_pel`, history without the previous action, {SKIP_REFUSED_LABEL}",
                       ORACLE, (), runs_of="objects_no_previous_action", skip_refused=True),
     GeneralizationRow("objects_data", "object-centric MTGC-DT `goal_pel`, data distance", "data distance (dataset graph)",
                       (("architecture", "objects"), ("pel_distance", "data"))),

@@ -52,10 +52,19 @@ fresh seeds, with only held-out goals (``policies.data.subsets``), with injected
 failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
 tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice);
 ``seeded_tune_n*``: the tuning episodes in larger scenes (the generalization section's choice of the
-checkpoint to ship); ``*_skip_refused``: those of every size with the policy never choosing again
-an action refused in the same state (``policies.models.policy.SkipRefused``)."""
+checkpoint to ship); ``*_skip_refused``: each of these (and ``seeded``, ``seeded_tune``) with the
+policy never choosing again an action refused in the same state (``policies.models.policy.SkipRefused``)."""
 EVAL_OPTIONS.update({f"{setting}_skip_refused": {**EVAL_OPTIONS.get(setting, {}), "skip_refused": True}
-                     for setting in ["seeded", "seeded_tune"] + [s for s in EVAL_OPTIONS if s.startswith(("seeded_n", "seeded_tune_n"))]})
+                     for setting in ["seeded", "seeded_tune", *EVAL_OPTIONS]})
+
+
+SKIP_REFUSED_LABEL = "refused actions skipped"
+"""How a row acting with ``SkipRefused``'s rule is labelled."""
+
+
+def skip_refused_setting(setting: str) -> str:
+    """``setting`` (an evaluation setting) with ``SkipRefused``'s rule."""
+    return setting if setting.endswith("_skip_refused") else f"{setting}_skip_refused"
 
 
 def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
@@ -63,7 +72,7 @@ def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = Fals
     on the tuning episodes; ``skip_refused``: with ``SkipRefused``'s rule)."""
     base = "seeded_tune" if tuning else "seeded"
     setting = base if num_cubes == 3 else f"{base}_n{num_cubes}"
-    return f"{setting}_skip_refused" if skip_refused else setting
+    return skip_refused_setting(setting) if skip_refused else setting
 
 
 @dataclass
@@ -199,6 +208,14 @@ class ResultsPlan:
     base data and ``failure_trained``'s with ``deployment_rule``: the shipped default's configuration
     (``goal_pel_norm``) and the others on the same data. A cube a wrong reading puts down astray leaves
     a state like a failed primitive's: does having learned to recover from those help?"""
+    skip_refused_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
+    """Every contender alike acting with ``SkipRefused``'s decoding rule (the object model's answer to
+    its six-cube loops): in the settings with failing primitives their rows with ``deployment_rule``,
+    in the evaluation-only settings their failure-trained rows, each also evaluated with the rule
+    (row key + ``_skip_refused``; the same runs). Is the rule's gain ours alone?"""
+    deployment_skip_refused: bool = True
+    """The deployment section: its chosen row also acts with ``SkipRefused``'s rule, a candidate under
+    the same test; chosen, the default is shipped with the rule (``export_checkpoint(skip_refused=True)``)."""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
     """Main comparison: these contenders' chosen candidates are trained again with every training
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill

@@ -290,7 +290,9 @@ def deployment_section(results: dict) -> list[str]:
             "configuration trained on the base data (its main-comparison seeds) and on the data of the failing-primitives "
             f"setting `{d['setting']}`, every training seed evaluated on its own fresh scenes with and without failures. The "
             "rule: the best with failures among those whose success without failures is not below the reference's "
-            "(paired interval's upper bound not below zero). `dthrl export checkpoint` ships its first training seed.",
+            "(paired interval's upper bound not below zero). The chosen row also acting with the skip-refused rule (an "
+            "action refused in a state is not chosen again in it, `policies.models.policy.SkipRefused`) is one more "
+            "candidate under the same test; the seed shipped is chosen on the tuning episodes.",
             "", *deployment_table(results)]
 
 

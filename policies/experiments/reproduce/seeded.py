@@ -35,7 +35,15 @@ from typing import Optional
 from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.records import MissingRecord
-from policies.experiments.reproduce.plan import HAC_ONLINE_ALTERNATIVE, SHORT, TASK_ORDER, RunSpec, with_base
+from policies.experiments.reproduce.plan import (
+    HAC_ONLINE_ALTERNATIVE,
+    SHORT,
+    SKIP_REFUSED_LABEL,
+    TASK_ORDER,
+    RunSpec,
+    skip_refused_setting,
+    with_base,
+)
 
 TUNE_BACKEND = "symbolic"
 OURS = "goal_pel"
@@ -296,14 +304,18 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     ``setting.evaluation``; the planner on the same episodes. An evaluation-only setting evaluates
     the main comparison's runs instead and, given the failing-primitives setting ``failing``, also
     ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s
-    (``failure_trained_spec``). Returns the ``results["headroom"]`` entry: per contender
+    (``failure_trained_spec``). The rows of ``plan.skip_refused_contenders`` trained for failing
+    primitives with ``plan.deployment_rule`` are evaluated with ``SkipRefused``'s rule too (their
+    runs again, key + ``_skip_refused``). Returns the ``results["headroom"]`` entry: per contender
     (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
+    skipping = []  # the keys of the rows also evaluated with the rule
     if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
         rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
                  for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+        skipping += [f"{c}_{plan.deployment_rule}" for c in plan.skip_refused_contenders]
     trained_for_failures = {}  # row key -> its training specs, for the evaluation-only settings
     if not setting.retrain and failing is not None:
         rule = plan.deployment_rule
@@ -314,25 +326,34 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
             trained_on = " + ".join(f"`{d}`" for d in with_base(failing).union)
             rows.append((key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
                          chosen, rule))
+        skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
+    rows = [(*row, row[0], setting.evaluation) for row in rows]  # + (the key whose runs it evaluates, where)
+    rows += [(f"{key}_skip_refused", f"{label}, {SKIP_REFUSED_LABEL}", information, chosen, rule, key,
+              skip_refused_setting(setting.evaluation))
+             for key, label, information, chosen, rule, *_ in list(rows) if key in skipping]
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
-        collector.checkpoints_for([n for key, *_ in rows for n in main_runs.get(key) or []],
-                                  [("maniskill", setting.evaluation)])
-    for key, label, information, chosen, rule in rows:
+        collector.checkpoints_for([n for _, *_, runs_of, evaluation in rows for n in main_runs.get(runs_of) or []],
+                                  sorted({("maniskill", evaluation) for *_, evaluation in rows}))
+    for key, label, information, chosen, rule, runs_of, evaluation in rows:
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
-            if setting.retrain or key in trained_for_failures:
-                specs = trained_for_failures.get(key) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
-                                                          for seed in range(plan.headroom_seeds)]
+            if runs_of in out["runs"]:  # another row's runs, evaluated with the rule
+                names = out["runs"][runs_of]
+                if not collector.store.store_only:
+                    collector.checkpoints_for(names, [("maniskill", evaluation)])
+            elif setting.retrain or runs_of in trained_for_failures:
+                specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
+                                                              for seed in range(plan.headroom_seeds)]
                 collector.train_together(specs)
                 names = [spec.name for spec in specs]
-                if not setting.retrain and not collector.store.store_only:  # recorded runs this machine lacks
-                    collector.checkpoints_for(names, [("maniskill", setting.evaluation)])
+                if not collector.store.store_only:  # recorded runs this machine lacks
+                    collector.checkpoints_for(names, [("maniskill", evaluation)])
             else:  # the main comparison's runs of the contender (its training seeds), evaluated here
-                names = main_runs.get(key)
+                names = main_runs.get(runs_of)
                 if not names:
-                    raise MissingRecord(f"the main comparison's runs of {key}", piece=f"the main comparison's {key}")
-            reports = [collector.evaluate(name, "maniskill", setting.evaluation) for name in names]
+                    raise MissingRecord(f"the main comparison's runs of {runs_of}", piece=f"the main comparison's {runs_of}")
+            reports = [collector.evaluate(name, "maniskill", evaluation) for name in names]
             out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
@@ -372,7 +393,9 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     ``plan.deployment_rule`` (that setting's rows), every training seed evaluated greedy in ManiSkill
     without failures ("seeded") and with them (``setting.evaluation``). The default is the row best
     with failures (success over both tasks) among those as good without them as today's (``OURS``
-    on the base data; ``choose_default``). Returns the ``results["deployment"]`` dict."""
+    on the base data; ``choose_default``). With ``plan.deployment_skip_refused`` the chosen row acting
+    with ``SkipRefused``'s rule is one more candidate (its runs again, key + ``_skip_refused``), put
+    to the same test. Returns the ``results["deployment"]`` dict."""
     rows = []
     for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
         if c.key in seeded["runs"]:
@@ -403,21 +426,37 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
                 out["clean"][key], out["failing"][key], out["labels"][key], out["runs"][key] = clean, failing, label, runs
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
+    out["skip_refused"] = []
+    chosen = out["chosen"]
+    if chosen and plan.deployment_skip_refused:  # the chosen row acting with the rule: one more candidate, the same test
+        key, runs = f"{chosen}_skip_refused", out["runs"][chosen]
+        with collector.unless_missing("deployment", key):
+            if not collector.store.store_only:
+                collector.checkpoints_for(runs, [(backend, skip_refused_setting(s)) for backend, s in settings])
+            clean = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting("seeded")) for n in runs])
+            failing = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting(setting.evaluation))
+                                           for n in runs])
+            out["clean"][key], out["failing"][key], out["runs"][key] = clean, failing, runs
+            out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
+            out["skip_refused"].append(key)
+            out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     if out["chosen"]:
         with collector.unless_missing("deployment", "shipped seed"):
-            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], f"seeded_tune_{setting.key}")
+            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], f"seeded_tune_{setting.key}",
+                                          out["chosen"] in out["skip_refused"])
     return out
 
 
-def shipped_seed(collector, runs: list[str], failing_tune: str) -> dict:
+def shipped_seed(collector, runs: list[str], failing_tune: str, skip_refused: bool = False) -> dict:
     """Which training seed of the chosen row to ship: the one with the highest success on the tuning
     episodes (symbolic backend, ``TUNE_BACKEND``) without failures and with them (``failing_tune``),
-    summed over tasks and both; ties to the earlier seed. Chosen on tuning seeds, so its fresh-scene
-    figures are not a selection among seeds."""
-    scores = [sum(r["success_rate_mean"] for setting in ("seeded_tune", failing_tune)
-                  for r in collector.evaluate(run, TUNE_BACKEND, setting)) for run in runs]
+    summed over tasks and both, acting with ``SkipRefused``'s rule where ``skip_refused``; ties to the
+    earlier seed. Chosen on tuning seeds, so its fresh-scene figures are not a selection among seeds."""
+    settings = [skip_refused_setting(s) if skip_refused else s for s in ("seeded_tune", failing_tune)]
+    scores = [sum(r["success_rate_mean"] for setting in settings for r in collector.evaluate(run, TUNE_BACKEND, setting))
+              for run in runs]
     best = max(range(len(runs)), key=lambda i: (scores[i], -i))
-    return {"run": runs[best], "seed": best, "tuning_scores": scores}
+    return {"run": runs[best], "seed": best, "tuning_scores": scores, "skip_refused": skip_refused}
 
 
 def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dict:
