@@ -724,8 +724,8 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
         def train_together(self, specs):
             trained.append(specs)
 
-        def checkpoints_for(self, runs, settings):
-            pass
+        def checkpoints_for(self, runs, settings):  # the main runs are asked for only where they are evaluated
+            assert not set(runs) & {n for k in keys for n in seeded["runs"][k]} or settings == [("maniskill", setting.evaluation)]
 
         def evaluate(self, name, backend, setting):
             evaluated.append((name, setting))

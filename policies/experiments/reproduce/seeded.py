@@ -333,8 +333,9 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
              for key, label, information, chosen, rule, *_ in list(rows) if key in skipping]
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
-        collector.checkpoints_for([n for _, *_, runs_of, evaluation in rows for n in main_runs.get(runs_of) or []],
-                                  sorted({("maniskill", evaluation) for *_, evaluation in rows}))
+        main_rows = [(main_runs[runs_of], evaluation) for *_, runs_of, evaluation in rows if main_runs.get(runs_of)]
+        collector.checkpoints_for([n for names, _ in main_rows for n in names],
+                                  sorted({("maniskill", evaluation) for _, evaluation in main_rows}))
     for key, label, information, chosen, rule, runs_of, evaluation in rows:
         out["labels"][key], out["information"][key] = label, information
         with collector.unless_missing(f"headroom: {setting.key}", key):
