@@ -96,7 +96,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
                       .attrs["dthrl"])["failure_rate"] == 0.3
     for key, h in (("held_out_goals", held), ("failures30", failing)):
         free = [f"{k}_{rule}" for rule in plan.failure_rules for k in plan.failure_aware] if key == "failures30" else []
-        assert list(h["summary"]) == [c.key for c in contenders] + free
+        skip = [f"{k}_{plan.deployment_rule}_skip_refused" for k in plan.skip_refused_contenders] if free else []
+        assert list(h["summary"]) == [c.key for c in contenders] + free + skip  # the rule's rows: the same runs
+        assert all(h["runs"][row] == h["runs"][row[:-len("_skip_refused")]] for row in skip)
         for c in contenders:
             chosen = seeded["chosen"][c.key]
             assert h["runs"][c.key] == [f"{key}_{chosen}"]  # the main tuning's choice, not retuned
@@ -115,7 +117,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # both evaluated with and without failures; the rule picks among those not below goal_pel without failures
     deployment = r["deployment"]
     rows = ["goal_pel", "failures30_goal_pel_intended", "with_failures30_goal_pel_intended"]
-    assert list(deployment["clean"]) == list(deployment["failing"]) == rows
+    assert list(deployment["clean"]) == list(deployment["failing"]) == rows + deployment["skip_refused"]
+    assert [key[:-len("_skip_refused")] for key in deployment["skip_refused"]] in ([r] for r in rows)  # the chosen, with the rule
     assert deployment["runs"]["failures30_goal_pel_intended"] == failing["runs"]["goal_pel_intended"]
     assert deployment["runs"]["goal_pel"] == seeded["runs"]["goal_pel"]
     union = r["runs"][deployment["runs"]["with_failures30_goal_pel_intended"][0]]  # the base data and the failing data
@@ -129,7 +132,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     # the shipped seed: chosen on the tuning episodes in the symbolic backend, with and without failures
     shipped = deployment["shipped"]
     assert shipped["run"] == deployment["runs"][deployment["chosen"]][shipped["seed"]]
-    tuned = [e for e in r["evaluations"] if e["run"] == shipped["run"] and e["setting"] == "seeded_tune_failures30"]
+    tuning = "seeded_tune_failures30" + ("_skip_refused" if shipped["skip_refused"] else "")
+    assert shipped["skip_refused"] == (deployment["chosen"] in deployment["skip_refused"])
+    tuned = [e for e in r["evaluations"] if e["run"] == shipped["run"] and e["setting"] == tuning]
     assert {(e["backend"], e["key"]["base_seed"], e["key"]["failure_rate"]) for e in tuned} == {
         ("symbolic", results.TUNE_BASE_SEED, 0.3)}
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
@@ -168,7 +173,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert {e["setting"] for e in r["evaluations"]} <= {"seeded", "seeded_sampled", "seeded_tune", "seeded_held_out",
                                                         "seeded_failures30", "seeded_n4", "seeded_n5", "seeded_n6",
                                                         "seeded_tune_failures30", "seeded_tune_n4", "seeded_tune_n5",
-                                                        "seeded_tune_n6"}
+                                                        "seeded_tune_n6", "seeded_skip_refused", "seeded_failures30_skip_refused",
+                                                        "seeded_tune_skip_refused", "seeded_tune_failures30_skip_refused"}
     # the generalization section: the object model on the 3- and 4-cube mix, evaluated at every size
     assert json.loads(h5py.File(tmp_path / "data" / "demos" / "n4" / "sort_maniskill_n4.h5").attrs["dthrl"])["num_cubes"] == 4
     assert r["datasets"]["maniskill_n34"]["episodes"] == 8  # 2 per task and size
