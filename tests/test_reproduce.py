@@ -1,8 +1,26 @@
 """The reproduce pipeline (``dthrl reproduce``) wired end to end at a tiny size, and the peer benchmark."""
 
+import contextlib
 import json
+import types
 
 import pytest
+
+
+class _FakeCollector:
+    """A reproduce collector that makes nothing, for the section tests: every piece present, every
+    checkpoint on this machine, the planner always successful; a test overrides what it watches."""
+
+    store = types.SimpleNamespace(store_only=False)
+
+    def unless_missing(self, section, item):
+        return contextlib.nullcontext()
+
+    def checkpoints_for(self, runs, settings):
+        pass
+
+    def planner(self, task, setting):
+        return {"success_rate": 1.0}
 
 
 @pytest.fixture(scope="module")
@@ -537,9 +555,6 @@ def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_
     are evaluated again with ``SkipRefused``'s rule (their own runs, nothing retrained); the
     deployment's chosen row with the rule is one more candidate, shipped with the rule when the same
     test prefers it, its seed chosen on the tuning episodes with the rule."""
-    import contextlib
-    import types
-
     from policies.experiments.reproduce.plan import ResultsPlan, setting_named
     from policies.experiments.reproduce.seeded import run_deployment, run_headroom_setting, summarize_contender
 
@@ -557,25 +572,14 @@ def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_
             return 0.99
         return 0.6 + (0.2 if name.startswith("with_") else 0.0) + (0.1 if setting.endswith("_skip_refused") else 0.0)
 
-    class Collector:
-        store = types.SimpleNamespace(store_only=False)
-
-        def unless_missing(self, section, item):
-            return contextlib.nullcontext()
-
+    class Collector(_FakeCollector):
         def train_together(self, specs):
             trained.append([s.name for s in specs])
-
-        def checkpoints_for(self, runs, settings):
-            pass
 
         def evaluate(self, name, backend, setting):
             evaluated.append((name, backend, setting))
             return [{"success_rate_mean": rate(name, setting), "normalized_score": 40.0, "optimal_ratio": 1.0,
                      "episodes": 50}] * 2
-
-        def planner(self, task, setting):
-            return {"success_rate": 1.0}
 
     out = run_headroom_setting(Collector(), plan, seeded, setting)
     assert list(out["summary"]) == ["goal_pel", "goal_pel_norm_intended", "goal_pel_norm_intended_skip_refused"]
@@ -655,9 +659,6 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     """The noisy-perception settings train nothing: each contender's main-comparison runs are
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
-    import contextlib
-    import types
-
     from policies.experiments.reproduce.pipeline import _eval_key, _eval_options
     from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings
     from policies.experiments.reproduce.seeded import chosen_candidates, run_headroom_setting
@@ -674,12 +675,7 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     assert [c.key for c, _ in chosen_candidates(seeded, ("goal_pel",))] == ["goal_pel"]
     asked = []
 
-    class Collector:
-        store = types.SimpleNamespace(store_only=False)
-
-        def unless_missing(self, section, item):
-            return contextlib.nullcontext()
-
+    class Collector(_FakeCollector):
         def train_together(self, specs):
             raise AssertionError("nothing is trained in an evaluation-only setting")
 
@@ -706,9 +702,6 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
     failure-trained rows (the base data joined with the failing data, the deployment rule: the
     shipped default's own runs for ``goal_pel_norm``) and evaluates them beside the main runs;
     our rows are paired only against the others' rows."""
-    import contextlib
-    import types
-
     from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings, setting_named
     from policies.experiments.reproduce.seeded import chosen_candidates, failure_trained_spec, run_headroom_setting
 
@@ -721,12 +714,7 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
     trained, evaluated = [], []
     success = {"goal_pel": 0.5, "mlp_pel": 0.6, "with_failures30_seeded_mlp_pel": 0.7}
 
-    class Collector:
-        store = types.SimpleNamespace(store_only=False)
-
-        def unless_missing(self, section, item):
-            return contextlib.nullcontext()
-
+    class Collector(_FakeCollector):
         def train_together(self, specs):
             trained.append(specs)
 
@@ -739,9 +727,6 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
             if setting.endswith("_skip_refused"):
                 rate = 0.95
             return [{"success_rate_mean": rate, "normalized_score": 40.0, "optimal_ratio": 1.1, "episodes": 50}] * 2
-
-        def planner(self, task, setting):
-            return {"success_rate": 1.0}
 
     out = run_headroom_setting(Collector(), plan, seeded, setting, failing)
     rows = ["goal_pel_norm_with_failures30_intended", "mlp_pel_with_failures30_intended"]
@@ -765,9 +750,6 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
 def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_missing():
     """The cross-simulator cells are pending on their own: a store-only rebuild that lacks them
     still reports the row's ManiSkill cells and the checkpoint to ship."""
-    import contextlib
-    import types
-
     from policies.experiments.records import MissingRecord
     from policies.experiments.reproduce.generalization import run_generalization
     from policies.experiments.reproduce.plan import ResultsPlan
@@ -776,7 +758,7 @@ def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_miss
     report = {"success_rate_mean": 1.0, "normalized_score": 100.0, "optimal_ratio": 1.0, "episodes": 50,
               "per_run_success": [1.0] * 10}
 
-    class Collector:
+    class Collector(_FakeCollector):
         store = types.SimpleNamespace(store_only=True)
         pending: list = []
 
@@ -795,9 +777,6 @@ def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_miss
                 raise MissingRecord("no record", piece=f"the eval record {name}__robosuite")
             return [dict(report) for _ in tasks]
 
-        def planner(self, task, setting):
-            return {"success_rate": 1.0}
-
     collector = Collector()
     out = run_generalization(collector, plan, {}, robosuite=True)
     assert list(out["rows"]) == ["objects"] and "robosuite" not in out["rows"]["objects"]
@@ -810,9 +789,6 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     """``objects_no_previous_action_skip_refused`` trains nothing of its own: the runs of
     ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
     settings (their own records); chosen to ship, its file carries the rule."""
-    import contextlib
-    import types
-
     from policies.experiments.reproduce.generalization import run_generalization
     from policies.experiments.reproduce.pipeline import _eval_key
     from policies.experiments.reproduce.plan import EVAL_OPTIONS, ResultsPlan
@@ -823,12 +799,7 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     assert EVAL_OPTIONS["seeded_tune_skip_refused"] == {"skip_refused": True}
     trained, evaluated, asked = [], [], []
 
-    class Collector:
-        store = types.SimpleNamespace(store_only=False)
-
-        def unless_missing(self, section, item):
-            return contextlib.nullcontext()
-
+    class Collector(_FakeCollector):
         def train_together(self, specs):
             trained.append([s.name for s in specs])
             return [{"steps": 3000, "train_seconds": 600.0, "tokens_per_second": 4e4} for _ in specs]
@@ -842,9 +813,6 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
             success = 1.0 if setting.endswith("skip_refused") else 0.5
             return [{"success_rate_mean": success, "normalized_score": 100.0, "optimal_ratio": 1.0, "episodes": 50,
                      "per_run_success": [success] * 10} for _ in tasks]
-
-        def planner(self, task, setting):
-            return {"success_rate": 1.0}
 
     out = run_generalization(Collector(), plan, {}, robosuite=False)
     runs = ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
