@@ -60,8 +60,12 @@ def test_staged_reward_through_robosuites_reward():
     assert env.reward() == pytest.approx(2.0 * env.staged_reward() / STAGED_REWARD_MAX)
     env.set_episode_config(stack_config(order=(2, 0, 1), cube_xyz=tower_xyz((2, 0, 1))))
     env.reset()
-    for _ in range(3):
+    # the tower settles in a few control steps; how many differs across CPUs (CI needed more than 3)
+    for _ in range(30):
         env.step(np.zeros(env.action_dim))
+        if env.cubes_static():
+            break
+    assert env.cubes_static(), "the placed tower did not come to rest in 30 control steps"
     assert env.staged_reward() == STAGED_REWARD_MAX == env.MAX_STAGED_REWARD and env.reward() == 2.0
     env.close()
 
