@@ -386,6 +386,30 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
     assert [s.get("side_by_side") for s in c.train_together(specs)] == [2, 2]
 
 
+def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
+    """Its actors are symbolic processes (next to free), so two runs share the cores like any
+    training; the same seed gives the same run either way. In a simulator it stays alone."""
+    from policies.experiments.reproduce import pipeline
+    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+
+    specs = [RunSpec(f"h{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
+             for seed in (0, 1)]
+    summaries = {}
+    for processes in (2, 1):
+        plan = ResultsPlan(hac_updates=50, hac_env_steps=40, hac_actors=2, train_processes=processes, embed_dim=8)
+        c = pipeline._collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
+        summaries[processes] = c.train_together(specs)
+        assert c.store.summary()["kinds"]["train"] == 2
+    assert [s.get("side_by_side") for s in summaries[2]] == [2, 2]
+    for side_by_side, alone in zip(summaries[2], summaries[1]):
+        assert side_by_side["config"] == alone["config"] and side_by_side["env_steps"] == alone["env_steps"] == 40
+        assert side_by_side["episodes"] == alone["episodes"] and side_by_side["control_steps"] == alone["control_steps"]
+        assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
+    assert summaries[2][0]["control_steps"] != summaries[2][1]["control_steps"]  # each its own seed
+    assert pipeline._acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
+    assert not pipeline._acts_in_a_simulator(specs[0])
+
+
 @pytest.mark.sim  # tiny_dataset
 def test_model_bench_needs_the_peer_and_says_how_to_install_it(tiny_dataset, monkeypatch):
     from policies.experiments import model_bench

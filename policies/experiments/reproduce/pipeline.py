@@ -178,6 +178,11 @@ def _train_alone(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folde
     return train_run(spec, dataset, plan, folder, progress=False)
 
 
+def _acts_in_a_simulator(spec: RunSpec) -> bool:
+    """Whether ``spec`` is HAC online trained in a simulator: its actors fill the cores by themselves."""
+    return spec.method == "hac_online" and spec.train_backend != "symbolic"
+
+
 def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seconds: float, folder: str) -> dict:
     """A finished run's ``summary.json`` in ``folder`` (what ``train_run`` reuses): the method's
     returned figures ``extra``, the spec, the dataset, the config and the wall ``seconds``."""
@@ -380,9 +385,10 @@ class _Collector:
         run folder trained side by side, each a lone run in a process of its own with an equal share
         of the cores (``plan.train_processes`` at a time: 1.56x the throughput of one after the other
         for the fixed MTGC-DT on 2 cores, where batching the seeds as one model gave 0.9-1.4x:
-        docs/mtgc_dt.md), then each recorded as ``train`` records it. HAC online runs alone (its
-        actors are processes already)."""
-        left = [s for s in specs if s.name not in self.trained and s.method != "hac_online"
+        docs/mtgc_dt.md), then each recorded as ``train`` records it. HAC online trained in a
+        simulator runs alone (its actors are simulator processes already); trained in the symbolic
+        backend its actors cost next to nothing and its learner is one more small torch run."""
+        left = [s for s in specs if s.name not in self.trained and not _acts_in_a_simulator(s)
                 and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
         if min(self.plan.train_processes, len(left)) >= 2 and not self.dry:
             self.store.require_missing("train", left[0].name)

@@ -533,7 +533,7 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
         seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, SYMBOLIC_MODEL
         with collector.unless_missing("HAC online", row):
-            histories = [collector.train(spec)["history"] for spec in specs]
+            histories = [summary["history"] for summary in collector.train_together(specs)]
             tables = {table: summarize_contender([collector.evaluate(n, backend, setting) for n in names])
                       for setting, backend, table in (("seeded", "maniskill", "summary"),
                                                       ("seeded_sampled", "maniskill", "sampled"),
