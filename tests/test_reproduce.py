@@ -315,6 +315,10 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     groups = partial["estimate"]["groups"]  # what is left: evaluations of 2 episodes each, priced at the recorded cost
     assert not any(g.startswith("train") for g in groups) and groups["evaluate maniskill"]["units"] % 2 == 0
     assert groups["evaluate maniskill"]["seconds"] > 0 and "### Compute still needed" in out.read_text()
+    recorded = (partial["records"]["train_seconds"] + partial["records"]["eval_seconds"]) / 3600
+    needed = partial["estimate"]["seconds"] / 3600
+    assert (f"The whole protocol, then: {recorded:.1f} h recorded + {needed:.1f} h still needed = "
+            f"{recorded + needed:.1f} h") in out.read_text()
     with pytest.raises(AssertionError, match="cached"):
         results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False, records=records)

@@ -346,7 +346,16 @@ def records_section(results: dict) -> list[str]:
                   "configuration, dataset spec and seed; bitwise the same weights only on the same machine) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
-    return lines + estimate_lines(results.get("estimate"))
+    estimate = results.get("estimate")
+    lines += estimate_lines(estimate)
+    if estimate and estimate["groups"]:
+        recorded = (r["train_seconds"] + r["eval_seconds"]) / 3600
+        priced = estimate["seconds"] / 3600
+        lines += ["", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
+                      f"{recorded + priced:.1f} h of compute on the machines above"
+                      + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
+                      + " (upper bounds where the records were made with the cores shared)."]
+    return lines
 
 
 def estimate_lines(estimate: Optional[dict]) -> list[str]:
