@@ -346,21 +346,13 @@ def records_section(results: dict) -> list[str]:
                   "configuration, dataset spec and seed; bitwise the same weights only on the same machine) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
-    estimate = results.get("estimate")
-    lines += estimate_lines(estimate)
-    if estimate and estimate["groups"]:
-        recorded = (r["train_seconds"] + r["eval_seconds"]) / 3600
-        priced = estimate["seconds"] / 3600
-        lines += ["", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
-                      f"{recorded + priced:.1f} h of compute on the machines above"
-                      + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
-                      + " (upper bounds where the records were made with the cores shared)."]
-    return lines
+    return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"])
 
 
-def estimate_lines(estimate: Optional[dict]) -> list[str]:
+def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[str]:
     """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
-    count, size and estimated hours at the recorded cost per unit."""
+    count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
+    the ``recorded_seconds`` of the pieces already made."""
     if not estimate or not estimate["groups"]:
         return []
     lines = ["", "### Compute still needed", "",
@@ -374,9 +366,13 @@ def estimate_lines(estimate: Optional[dict]) -> list[str]:
         cost = estimate["recorded"].get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
         hours = "not priced yet" if g["seconds"] is None else f"{g['seconds'] / 3600:.1f}"
         lines.append(f"| {group} | {g['pieces']} | {g['units']:,} | {'' if cost is None else f'{cost:.3f}'} | {hours} |")
-    lines += ["", f"Priced total: {estimate['seconds'] / 3600:.1f} h"
-                  + (f", plus {len(estimate['unpriced'])} kinds not priced yet." if estimate["unpriced"] else ".")]
-    return lines
+    recorded, priced = recorded_seconds / 3600, estimate["seconds"] / 3600
+    return lines + ["", f"Priced total: {priced:.1f} h"
+                        + (f", plus {len(estimate['unpriced'])} kinds not priced yet." if estimate["unpriced"] else "."),
+                    "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
+                        f"{recorded + priced:.1f} h of compute on the machines above"
+                        + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
+                        + " (upper bounds where the records were made with the cores shared)."]
 
 
 def _provenance(results: dict) -> str:
