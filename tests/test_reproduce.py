@@ -390,6 +390,24 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
     assert [s.get("side_by_side") for s in c.train_together(specs)] == [2, 2]
 
 
+def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, tiny_dataset):
+    """Each run is recorded as it finishes, and a failing neighbour (a negative learning rate: the
+    optimiser refuses it in its worker) is raised only after the others were recorded."""
+    from policies.experiments.reproduce import pipeline
+    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from policies.methods.checkpoint import file_sha256
+
+    specs = [RunSpec("fails", "maniskill", overrides=(("lr", -1.0),)), RunSpec("finishes", "maniskill")]
+    c = pipeline._collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs"),
+                            str(tmp_path / "records"), (), False)
+    c.datasets["maniskill"] = tiny_dataset
+    c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
+                  pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+    with pytest.raises(ValueError, match="learning rate"):
+        c.train_together(specs)
+    assert c.store.summary()["kinds"]["train"] == 1 and "finishes" in c.trained and "fails" not in c.trained
+
+
 def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
     """Its actors are symbolic processes (next to free), so two runs share the cores like any
     training; the same seed gives the same run either way. In a simulator it stays alone."""

@@ -21,7 +21,7 @@ import os
 import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Optional
+from typing import Callable, Optional
 
 from policies.experiments.records import (
     DEFAULT_ROOT,
@@ -395,13 +395,14 @@ class _Collector:
             for s in left:
                 if self.store.rerunning(s.name):  # from scratch, like train's rerun
                     shutil.rmtree(self._folder(s.name), ignore_errors=True)
-        self._side_by_side(left)
+        self._side_by_side(left, finished=self.train)  # each recorded as it finishes: a stop loses no finished run
         return [self.train(spec) for spec in specs]
 
-    def _side_by_side(self, specs: list[RunSpec]) -> None:
+    def _side_by_side(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> None:
         """Train ``specs`` into their folders, ``plan.train_processes`` lone runs at a time with an equal
         share of the cores' torch threads (nothing with fewer than 2 processes or runs: ``train`` and
-        ``checkpoint`` train one then)."""
+        ``checkpoint`` train one then), calling ``finished(spec)`` as each run ends, while the others
+        go on."""
         processes = min(self.plan.train_processes, len(specs))
         if processes < 2 or self.dry:
             return
@@ -411,16 +412,23 @@ class _Collector:
             print(f"[reproduce] training {len(specs)} runs side by side, {processes} at a time, {threads} torch "
                   f"thread{'s' if threads > 1 else ''} each: {', '.join(s.name for s in specs)}", flush=True)
         with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-            jobs = [pool.submit(_train_alone, s, datasets.get(s.dataset), self.plan, self._folder(s.name), threads)
-                    for s in specs]
-            for job in jobs:
-                job.result()  # a failed run raises here; the others' folders are kept for a resume
-        for spec in specs:  # what a run's wall time was shared with (the compute estimate divides by it)
-            self.side_by_side.add(spec.name)
-            path = os.path.join(self._folder(spec.name), "summary.json")
-            with open(path) as f:
-                summary = json.load(f)
-            _write_json(path, {**summary, "side_by_side": processes})
+            jobs = {pool.submit(_train_alone, s, datasets.get(s.dataset), self.plan, self._folder(s.name), threads): s
+                    for s in specs}
+            failures = []
+            for job in concurrent.futures.as_completed(jobs):
+                if job.exception() is not None:  # raised once the others have finished and been recorded
+                    failures.append(job.exception())
+                    continue
+                spec = jobs[job]  # what its wall time was shared with (the compute estimate divides by it)
+                self.side_by_side.add(spec.name)
+                path = os.path.join(self._folder(spec.name), "summary.json")
+                with open(path) as f:
+                    summary = json.load(f)
+                _write_json(path, {**summary, "side_by_side": processes})
+                if finished is not None:
+                    finished(spec)
+        if failures:
+            raise failures[0]
 
     def checkpoints_for(self, runs: list[str], settings: list[tuple]) -> None:
         """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
