@@ -232,14 +232,27 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         return None
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
-        self.env.step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))
+        self._control_step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))
+
+    def _control_step(self, action: np.ndarray) -> None:
+        """One control step of ``action`` (the control mode's). The primitives read the scene
+        themselves and discard what ``env.step`` returns, so without a recorder only the action
+        and the physics run (ManiSkill's ``_step_action``; its elapsed-step count kept): its
+        ``evaluate``, observation and reward were over half of a step's cost. The same physics,
+        bitwise (``tests/test_maniskill_backend.py``); a recorder gets the whole ``env.step``,
+        whose observations it records."""
+        if self.recorder is not None:
+            self.env.step(action)
+            return
+        self.sim._step_action(action)
+        self.sim._elapsed_steps += 1
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)
         euler = matrix_to_euler_angles(rot, "XYZ").numpy()
         # pd_ee_pose takes the target in the robot's root frame (translated, not rotated).
         action = np.concatenate([tcp_pos - self._base, euler, [GRIPPER_ACTION[gripper]]]).astype(np.float32)
-        self.env.step(action)
+        self._control_step(action)
 
     def _cubes_static(self) -> bool:
         return bool(self.sim.evaluate()["cubes_static"][0])

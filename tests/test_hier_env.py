@@ -88,3 +88,22 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.shape == (512, 512, 3) and frame.dtype == np.uint8
     env.close()
+
+
+def test_a_renderer_is_made_beside_a_renderer_less_env_that_holds_a_render_material():
+    """A renderer-less ManiSkill task holds one render material for its life (cheap rebuilds);
+    an env with a renderer made in the same process meanwhile frees it first (a live one would tie
+    SAPIEN to another device), and both go on working."""
+    from maniskill_dthrl.tasks import common
+
+    plain = gym.make("DTHRL-Stack-v0")
+    first = plain.reset(seed=3)[0]
+    assert plain.unwrapped.controller.sim in common._MATERIAL_HOLDERS
+    rendering = gym.make("DTHRL-Sort-v0", render_mode="rgb_array")
+    rendering.reset(seed=0)
+    assert rendering.render().shape == (512, 512, 3)
+    np.testing.assert_array_equal(plain.reset(seed=3)[0], first)
+    rendering.reset(seed=1)
+    assert rendering.render().shape == (512, 512, 3)
+    plain.close()
+    rendering.close()

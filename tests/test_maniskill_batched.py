@@ -135,6 +135,7 @@ def expert_steps():
         env = gym.make(get_task(task).gym_id, backend="maniskill", reward_mode="dense", disable_env_checker=True)
         controller = env.unwrapped.controller
         controller.env = both = BothPaths(controller.env)
+        controller._control_step = both.step  # the whole env.step at every control step, not the lean one
         record = run_expert_episode(env, seed)
         assert record.success, record
         steps[task] = both.steps

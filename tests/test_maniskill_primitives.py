@@ -137,3 +137,29 @@ def test_step_budget_is_enforced():
 def test_invalid_macro_action_raises_value_error(stack_controller, bad):
     with pytest.raises(ValueError):
         stack_controller.execute(bad)
+
+
+def test_control_steps_without_observations_give_bitwise_the_same_physics(stack_controller, monkeypatch):
+    """Without a recorder a control step runs only the action and the physics, not ManiSkill's
+    ``evaluate``, observation and reward (``_control_step``): what it reads is what the whole
+    ``env.step`` would have left, bit for bit, and the elapsed-step count is kept."""
+    c = stack_controller
+    plan = ("pick(green)", "place_on(red)", "pick(blue)", "place_on(green)")
+
+    def run():
+        reset(c, stack_config())
+        trace = []
+        for action in plan:
+            r = c.execute(action)
+            trace.append((r.success, r.steps, c.abstract_state(), c.sim.cube_poses().numpy().copy(),
+                          c.sim.agent.robot.get_qpos().numpy().copy(), int(c.sim.elapsed_steps[0])))
+        return trace
+
+    lean = run()
+    assert lean[-1][0] and lean[-1][5] == sum(step[1] for step in lean)  # every control step counted
+    monkeypatch.setattr(c, "_control_step", lambda action: c.env.step(action))
+    full = run()
+    for a, b in zip(lean, full):
+        assert a[:2] == b[:2] and a[5] == b[5]
+        for x, y in zip(a[2:5], b[2:5]):
+            np.testing.assert_array_equal(x, y)

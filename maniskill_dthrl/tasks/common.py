@@ -21,6 +21,7 @@ batched path on the CPU, as the GPU simulation always does.
 from __future__ import annotations
 
 import gc
+import weakref
 from typing import Any
 
 import numpy as np
@@ -48,6 +49,8 @@ PERCEPTION_CAMERA_UIDS = tuple(f"perception_camera_{k}" for k in range(len(g.PER
 _PARKED_Z = -5.0  # unused containers wait far below the floor, out of every camera's view
 
 _gc_frozen = False
+_MATERIAL_HOLDERS: "weakref.WeakSet[ManiSkillTabletopEnv]" = weakref.WeakSet()
+"""The renderer-less envs alive that hold a render material (``ManiSkillTabletopEnv._reconfigure``)."""
 
 
 def _freeze_long_lived_objects() -> None:
@@ -111,17 +114,26 @@ class ManiSkillTabletopEnv(BaseEnv):
         return self._cpu_shortcuts_asked and not self.gpu_sim_enabled
 
     def _reconfigure(self, options=dict()):
-        """ManiSkill's scene rebuild, ~5x cheaper without a renderer (``render_backend="none"``):
+        """ManiSkill's scene rebuild, ~10x cheaper without a renderer (``render_backend="none"``):
         there, each visual's ``RenderMaterial`` is freed as soon as its actor is built, and SAPIEN
-        sets up its render-material state again (~24 ms) for the first material made after the
-        last one was freed, i.e. for every link, cube and bin. One material held for the rebuild
-        keeps that state for it. (With a renderer the scene's render system holds it anyway; a
-        material made before that system exists would tie SAPIEN to another device, so none is made.)"""
-        held = sapien.render.RenderMaterial() if self.backend.render_device is None else None
-        try:
-            super()._reconfigure(options)
-        finally:
-            del held
+        sets up its render-material state again (~25-60 ms) for the first material made after the
+        last one was freed, i.e. for every link, cube and bin. One material held for the env's
+        life keeps that state for every rebuild (an exact reset rebuilds the scene each episode).
+        It is visual only: the physics is the same, bitwise. (With a renderer the scene's render
+        system holds that state anyway; a material alive when that system is made would tie SAPIEN
+        to another device, so an env with a renderer makes none and first frees every held one:
+        their envs make another at their next rebuild.)"""
+        if self.backend.render_device is not None:  # none may be alive while its render system is made
+            for env in list(_MATERIAL_HOLDERS):
+                env._held_material = None
+        elif getattr(self, "_held_material", None) is None:
+            self._held_material = sapien.render.RenderMaterial()
+            _MATERIAL_HOLDERS.add(self)
+        super()._reconfigure(options)
+
+    def close(self):
+        super().close()
+        self._held_material = None
 
     @property
     def _default_sim_config(self):

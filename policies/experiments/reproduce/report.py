@@ -235,7 +235,7 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
         for name in t["candidates"]:
             rs = [find_report(results, name, task, "seeded_tune", "symbolic") for task in TASK_ORDER]
             if all(rs):
-                lines.append(f"| {seeded['labels'][key]} | `{name}` | {_describe_config(runs[name])} | "
+                lines.append(f"| {t.get('label', seeded['labels'][key])} | `{name}` | {_describe_config(runs[name])} | "
                              f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
                              f"{'yes' if name == t['chosen'] else ''} |")
     return lines
@@ -343,7 +343,7 @@ def records_section(results: dict) -> list[str]:
               for commit, n in sorted(r["commits"].items())]
     if r["retrained"]:
         lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
-                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine) whose "
+                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine at the same torch thread count) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"])

@@ -523,7 +523,8 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
     with collector.unless_missing("HAC online: tuning", HAC_ONLINE):
         best = choose_candidate(collector, candidates)
-        seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name}  # once for all rows
+        seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name,  # once for all rows
+                                        "label": HAC_ONLINE_ROWS[HAC_ONLINE][0]}  # not a row's (its seed count)
     if HAC_ONLINE not in seeded["tuning"]:
         return seeded
     seeded.setdefault("online_curves", {})
