@@ -343,7 +343,8 @@ def records_section(results: dict) -> list[str]:
               for commit, n in sorted(r["commits"].items())]
     if r["retrained"]:
         lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
-                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine at the same torch thread count) whose "
+                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine at the same "
+                  "torch thread count) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"])
