@@ -287,3 +287,20 @@ def test_seed_intervals_agree_with_rliable_and_its_aggregates_are_sane():
     assert iqm.seeds == 5 and iqm.low <= iqm.mean <= iqm.high and iqm.mean > 0.9
     better = improvement_probability([[0.9, 0.95]] * 4 + [[1.0, 1.0]], [[0.5, 0.6]] * 5)
     assert better.mean == 1.0 and improvement_probability([[0.5, 0.5]] * 3, [[0.5, 0.5]] * 3).mean == 0.5
+
+
+def test_rliable_intervals_are_remembered_by_their_inputs():
+    """Asked again for the same scores (a rebuild asks for most twice), the interval is the one
+    computed, unchanged; other scores, even of the same shape, or the pair the other way round,
+    are computed afresh."""
+    import numpy as np
+
+    from policies.evaluation import stats
+
+    x, y = np.array([[1.0, 0.9], [0.4, 0.95], [1.0, 1.0]]), np.array([[0.5, 0.6], [0.9, 0.4], [0.7, 0.7]])
+    first = stats.iqm_interval(x, reps=200)
+    assert stats.iqm_interval(x.copy(), reps=200) is first and first == stats._iqm_interval(x, 200)
+    assert stats.iqm_interval(y, reps=200) != first
+    better = stats.improvement_probability(x, y, reps=200)
+    assert better == stats._improvement_probability(x, y, 200)
+    assert stats.improvement_probability(y, x, reps=200).mean == pytest.approx(1 - better.mean)

@@ -136,11 +136,29 @@ RLIABLE_REPS = 2000
 for a 95 % interval to two digits, and a report rebuilt in seconds."""
 
 
+_INTERVALS: dict = {}
+"""rliable's intervals computed in this process, by their inputs (each is a function of them: the
+bootstrap is seeded). ``dthrl reproduce`` asks for most of them twice, the second time when its
+compute estimate walks the protocol again without making anything; the bootstraps were nearly all
+of a rebuild's time."""
+
+
+def _remembered(kind: str, arrays: tuple, reps: int, compute) -> Interval:
+    key = (kind, reps) + tuple((a.shape, a.tobytes()) for a in arrays)
+    if key not in _INTERVALS:
+        _INTERVALS[key] = compute()
+    return _INTERVALS[key]
+
+
 def iqm_interval(scores, reps: int = RLIABLE_REPS) -> Interval:
     """rliable's interquartile mean of ``scores`` (S seeds x T tasks) with its 95 % stratified
     bootstrap interval (seeds resampled within each task); ``Interval.seeds`` is S."""
-    library, metrics = _rliable()
     x = np.asarray(scores, dtype=np.float64)
+    return _remembered("iqm", (x,), reps, lambda: _iqm_interval(x, reps))
+
+
+def _iqm_interval(x: np.ndarray, reps: int) -> Interval:
+    library, metrics = _rliable()
     with _numpy_global_seed():
         point, ci = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
                                                    confidence_interval_size=CONFIDENCE,
@@ -151,8 +169,12 @@ def iqm_interval(scores, reps: int = RLIABLE_REPS) -> Interval:
 def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
     """rliable's probability that a run of ``x`` beats a run of ``y`` on a task, averaged over tasks
     (``x``, ``y``: S x T scores), with its 95 % stratified bootstrap interval; 0.5 is a tie."""
-    library, metrics = _rliable()
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    return _remembered("improvement", (x, y), reps, lambda: _improvement_probability(x, y, reps))
+
+
+def _improvement_probability(x: np.ndarray, y: np.ndarray, reps: int) -> Interval:
+    library, metrics = _rliable()
     with _numpy_global_seed():
         point, ci = library.get_interval_estimates({"p": [x, y]},
                                                    lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
