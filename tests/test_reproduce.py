@@ -873,3 +873,15 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     assert rows[1] not in out["training"] and set(out["shipped"]["tuning_scores"]) == set(rows)
     assert ("gen_objects_no_previous_action", "symbolic", "seeded_tune_n6_skip_refused", ("stack",)) in evaluated
     assert out["shipped"]["row"] == rows[1] and out["shipped"]["skip_refused"]  # its file ships with the rule
+
+
+def test_evaluations_reading_cameras_are_priced_apart():
+    """A camera-perception episode costs about twice a state one in ManiSkill: the estimate keeps
+    them apart, so the state evaluations still needed are not priced at the cameras' cost."""
+    from policies.experiments.reproduce.pipeline import eval_cost_group
+
+    assert eval_cost_group({"backend": "maniskill", "task": "stack"}) == "evaluate maniskill"
+    assert eval_cost_group({"backend": "maniskill", "perception": "state"}) == "evaluate maniskill"
+    assert eval_cost_group({"backend": "maniskill", "perception": "camera_noise_high"}) == \
+        "evaluate maniskill with camera perception"
+    assert eval_cost_group({"backend": "robosuite"}) == "evaluate robosuite"

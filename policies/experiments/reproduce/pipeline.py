@@ -493,7 +493,7 @@ class _Collector:
             return record
         seeds, episodes, base_seed = self.plan.eval_size(setting, training_seed)
         if self.dry:
-            self.planned.append({"kind": "eval", "name": name, "group": f"evaluate {backend}", "units": seeds * episodes})
+            self.planned.append({"kind": "eval", "name": name, "group": eval_cost_group(key), "units": seeds * episodes})
             return {"key": key, "data": {"episodes": _failed_episodes(seeds, episodes), "seconds": 0.0,
                                          "checkpoint_sha256": None}}
         self.store.require_missing("eval", name)
@@ -750,6 +750,14 @@ def _protocol_datasets(plan: ResultsPlan) -> list[str]:
     return ["maniskill"] + _setting_datasets(plan) + [s.name for s in generalization_datasets(plan)]
 
 
+def eval_cost_group(key: dict) -> str:
+    """The kind of an evaluation with record key ``key``, as the compute estimate prices it: per
+    backend, and apart where the primitives read rendered cameras (about twice a state episode's
+    cost in ManiSkill)."""
+    cameras = key.get("perception", "state") != "state"
+    return f"evaluate {key['backend']}" + (" with camera perception" if cameras else "")
+
+
 def recorded_costs(store: RecordStore) -> dict[str, dict]:
     """Per kind of piece (``cost_group``; evaluations: per backend): the seconds and work units its
     records took (training: the run's own share of the cores, ``side_by_side``), and their ratio."""
@@ -761,7 +769,7 @@ def recorded_costs(store: RecordStore) -> dict[str, dict]:
         entry[0] += own_seconds(summary)
         entry[1] += work_units(method, cfg)
     for record in store.records("eval"):
-        entry = totals.setdefault(f"evaluate {record['key']['backend']}", [0.0, 0])
+        entry = totals.setdefault(eval_cost_group(record["key"]), [0.0, 0])
         entry[0] += record["data"]["seconds"]
         entry[1] += len(record["data"]["episodes"]["success"])
     return {group: {"seconds": sec, "units": units, "seconds_per_unit": sec / units if units else None}
@@ -771,8 +779,8 @@ def recorded_costs(store: RecordStore) -> dict[str, dict]:
 def estimate_protocol(plan: Optional[ResultsPlan] = None, records: str = DEFAULT_ROOT, robosuite: bool = True) -> dict:
     """What the protocol still needs beyond the store ``records``: its control flow run with a dry
     collector (each missing piece listed, nothing made), each piece priced at the recorded cost per
-    unit of its kind on the store's machines (a demonstration episode at an evaluation episode's
-    cost). Returns per kind its pieces, units and estimated seconds (None: no record of that kind
+    unit of its kind on the store's machines (``eval_cost_group``; a demonstration episode at an
+    evaluation episode's cost). Returns per kind its pieces, units and estimated seconds (None: no record of that kind
     yet), the total of the priced ones and the kinds left unpriced."""
     import tempfile
 

@@ -359,7 +359,8 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[st
     lines = ["", "### Compute still needed", "",
              "Every piece the store lacks (the protocol's own control flow run without making anything), priced at "
              "the cost per unit its kind took in the records (training: each run's share of the cores; a demonstration "
-             "episode at an evaluation episode's cost). Records made while other jobs shared the cores make these upper "
+             "episode at an evaluation episode's cost; evaluations whose primitives read rendered cameras apart from "
+             "the others). Records made while other jobs shared the cores make these upper "
              "bounds for a quiet machine; a kind with no record yet is not priced.", "",
              "| kind of piece | pieces | units (steps, updates, macro steps or episodes) | recorded s per unit | "
              "estimated hours |", "|---|---|---|---|---|"]
