@@ -813,6 +813,7 @@ def run_cross_simulator(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:
         return {}
     out: dict = {}
     with c.unless_missing("across simulators", OURS):
+        c.checkpoints_for(names, [("robosuite", "seeded")])  # those this machine lacks, side by side
         reports = [c.evaluate(name, "robosuite", "seeded") for name in names]
         out = {"runs": names, "summary": summarize_contender(reports)}
     return out
