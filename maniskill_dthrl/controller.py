@@ -239,7 +239,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         themselves and discard what ``env.step`` returns, so without a recorder only the action
         and the physics run (ManiSkill's ``_step_action``; its elapsed-step count kept): its
         ``evaluate``, observation and reward were over half of a step's cost. The same physics,
-        bitwise (``tests/test_maniskill_backend.py``); a recorder gets the whole ``env.step``,
+        bitwise (``tests/test_maniskill_primitives.py``); a recorder gets the whole ``env.step``,
         whose observations it records."""
         if self.recorder is not None:
             self.env.step(action)

@@ -114,7 +114,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         return self._cpu_shortcuts_asked and not self.gpu_sim_enabled
 
     def _reconfigure(self, options=dict()):
-        """ManiSkill's scene rebuild, ~10x cheaper without a renderer (``render_backend="none"``):
+        """ManiSkill's scene rebuild, over 5x cheaper without a renderer (``render_backend="none"``):
         there, each visual's ``RenderMaterial`` is freed as soon as its actor is built, and SAPIEN
         sets up its render-material state again (~25-60 ms) for the first material made after the
         last one was freed, i.e. for every link, cube and bin. One material held for the env's

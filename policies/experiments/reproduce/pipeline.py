@@ -759,7 +759,7 @@ def eval_cost_group(key: dict) -> str:
 
 
 def recorded_costs(store: RecordStore) -> dict[str, dict]:
-    """Per kind of piece (``cost_group``; evaluations: per backend): the seconds and work units its
+    """Per kind of piece (``cost_group``; evaluations: ``eval_cost_group``): the seconds and work units its
     records took (training: the run's own share of the cores, ``side_by_side``), and their ratio."""
     totals: dict[str, list] = {}
     for record in store.records("train"):
@@ -780,8 +780,8 @@ def estimate_protocol(plan: Optional[ResultsPlan] = None, records: str = DEFAULT
     """What the protocol still needs beyond the store ``records``: its control flow run with a dry
     collector (each missing piece listed, nothing made), each piece priced at the recorded cost per
     unit of its kind on the store's machines (``eval_cost_group``; a demonstration episode at an
-    evaluation episode's cost). Returns per kind its pieces, units and estimated seconds (None: no record of that kind
-    yet), the total of the priced ones and the kinds left unpriced."""
+    evaluation episode's cost). Returns per kind its pieces, units and estimated seconds (None: no
+    record of that kind yet), the total of the priced ones and the kinds left unpriced."""
     import tempfile
 
     plan = plan or ResultsPlan()
