@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import sapien
 import torch
+from mani_skill.agents.controllers import PDJointPosController
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
 from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
@@ -244,8 +245,25 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         if self.recorder is not None:
             self.env.step(action)
             return
-        self.sim._step_action(action)
+        self.sim._step_action(None if self._repeats_held_targets(action) else action)
         self.sim._elapsed_steps += 1
+        self._last_sent = (action.copy(), self.sim.elapsed_steps.clone())
+
+    def _repeats_held_targets(self, action: np.ndarray) -> bool:
+        """Whether ``action`` is the one our last control step sent and the drive targets it set
+        still stand, so that ManiSkill's ``set_action`` (a quarter of a lean step's cost) would set
+        them again to the same values: about half of the steps repeat one (holds, gripper waits,
+        a reached waypoint). Only for absolute joint targets (``pd_joint_pos``: no delta, no
+        interpolation); a reset, a rebuild or any step not ours changes the elapsed-step count."""
+        held = getattr(self, "_last_sent", None)
+        return (held is not None and self._absolute_joint_targets() and np.array_equal(held[0], action)
+                and bool(torch.equal(held[1], self.sim.elapsed_steps)))
+
+    def _absolute_joint_targets(self) -> bool:
+        controller = self.sim.agent.controller
+        parts = getattr(controller, "controllers", {"": controller}).values()
+        return all(isinstance(c, PDJointPosController) and not c.config.use_delta and not c.config.interpolate
+                   for c in parts)
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)
