@@ -140,6 +140,11 @@ def _generalization_table(results: dict) -> list[str]:
     return lines
 
 
+def count_of(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless one: "1 kind", "4 kinds"."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _compute(results: dict) -> list[str]:
     r, pending = results["records"], results.get("pending") or []
     machines = ", ".join(f"{machine} ({n} training runs)" for machine, n in sorted(r["machines"].items())) or "none yet"
@@ -151,7 +156,7 @@ def _compute(results: dict) -> list[str]:
     estimate = results.get("estimate")
     if estimate and estimate["groups"]:
         line += (f" Estimated compute still needed at the recorded cost per kind of piece: {estimate['seconds'] / 3600:.1f} h"
-                 + (f" for the kinds priced so far ({len(estimate['unpriced'])} kinds have no record yet)."
+                 + (f" for the kinds priced so far ({count_of(len(estimate['unpriced']), 'kind')} with no record yet)."
                     if estimate["unpriced"] else "."))
     return [line]
 

@@ -13,7 +13,7 @@ from typing import Optional
 
 from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import cpu_model, write_atomically
-from policies.experiments.reproduce.blocks import deployment_table
+from policies.experiments.reproduce.blocks import count_of, deployment_table
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -350,11 +350,6 @@ def records_section(results: dict) -> list[str]:
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"])
 
 
-def _count(n: int, noun: str) -> str:
-    """``n`` and ``noun``, plural unless one: "1 kind", "4 kinds"."""
-    return f"{n} {noun}{'' if n == 1 else 's'}"
-
-
 def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[str]:
     """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
     count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
@@ -375,7 +370,7 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[st
         lines.append(f"| {group} | {g['pieces']} | {g['units']:,} | {'' if cost is None else f'{cost:.3f}'} | {hours} |")
     recorded, priced = recorded_seconds / 3600, estimate["seconds"] / 3600
     return lines + ["", f"Priced total: {priced:.1f} h"
-                        + (f", plus {_count(len(estimate['unpriced']), 'kind')} not priced yet." if estimate["unpriced"] else "."),
+                        + (f", plus {count_of(len(estimate['unpriced']), 'kind')} not priced yet." if estimate["unpriced"] else "."),
                     "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
                         f"{recorded + priced:.1f} h of compute on the machines above"
                         + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
