@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import sapien
 import torch
-from mani_skill.agents.controllers import PDJointPosController
+from mani_skill.agents.controllers import PDJointPosController, PDJointPosMimicController
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
 
 from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
@@ -31,6 +31,16 @@ GRIPPER_ACTION = {OPEN: 1.0, CLOSED: -1.0, RELEASE: 0.5}
 """Gripper action per command (1 fully open, 0.5 about 3 cm per finger), the same in both modes."""
 IK_MAX_ITERATIONS = 200
 IK_TOLERANCE = 1e-4  # SE(3) error norm (m, rad) below which an IK solution is accepted
+
+
+def _absolute_joint_targets(controller) -> bool:
+    """Whether every part of a ManiSkill agent's ``controller`` sets absolute joint targets
+    (``pd_joint_pos``: no delta, no interpolation), so that the same action sets the same targets.
+    By exact type: ManiSkill's end-effector controllers subclass the joint one, and theirs solve IK
+    from the current joints, so the same action sets other targets."""
+    parts = getattr(controller, "controllers", {"": controller}).values()
+    return all(type(c) in (PDJointPosController, PDJointPosMimicController) and not c.config.use_delta
+               and not c.config.interpolate for c in parts)
 
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
@@ -120,6 +130,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         if record:
             self.env = self.recorder = ManiSkillRecorder(self.env, self.env_kwargs)
         self.sim = self.env.unwrapped
+        # Whether a repeated action may skip set_action (``_repeats_held_targets``): fixed by the
+        # control mode, which a rebuild keeps.
+        self._targets_stand = _absolute_joint_targets(self.sim.agent.controller)
+        self._last_sent: Optional[tuple[np.ndarray, torch.Tensor]] = None  # (action, elapsed steps after it)
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
         self._kinematics = None  # (Pinocchio model, TCP link index, arm joint mask), made on first use
 
@@ -251,19 +265,13 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
 
     def _repeats_held_targets(self, action: np.ndarray) -> bool:
         """Whether ``action`` is the one our last control step sent and the drive targets it set
-        still stand, so that ManiSkill's ``set_action`` (a quarter of a lean step's cost) would set
-        them again to the same values: about half of the steps repeat one (holds, gripper waits,
-        a reached waypoint). Only for absolute joint targets (``pd_joint_pos``: no delta, no
-        interpolation); a reset, a rebuild or any step not ours changes the elapsed-step count."""
-        held = getattr(self, "_last_sent", None)
-        return (held is not None and self._absolute_joint_targets() and np.array_equal(held[0], action)
+        still stand, so that ManiSkill's ``set_action`` (about a third of a lean step's cost) would
+        set them again to the same values: about half of the steps repeat one (holds, gripper
+        waits, a reached waypoint). Only for absolute joint targets (``_absolute_joint_targets``);
+        a reset, a rebuild or any step not ours changes the elapsed-step count."""
+        held = self._last_sent
+        return (self._targets_stand and held is not None and np.array_equal(held[0], action)
                 and bool(torch.equal(held[1], self.sim.elapsed_steps)))
-
-    def _absolute_joint_targets(self) -> bool:
-        controller = self.sim.agent.controller
-        parts = getattr(controller, "controllers", {"": controller}).values()
-        return all(isinstance(c, PDJointPosController) and not c.config.use_delta and not c.config.interpolate
-                   for c in parts)
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)

@@ -139,6 +139,20 @@ def test_invalid_macro_action_raises_value_error(stack_controller, bad):
         stack_controller.execute(bad)
 
 
+def test_only_absolute_joint_targets_let_a_repeated_action_skip_set_action(stack_controller):
+    """The joint path's ``pd_joint_pos`` sets the same targets for the same action; the old path's
+    ``pd_ee_pose`` (a subclass of ManiSkill's joint controller) solves IK from the current joints."""
+    from maniskill_dthrl.controller import ManiSkillPrimitiveController
+    from policies.core.tasks import get_task
+
+    assert stack_controller._targets_stand
+    ee = ManiSkillPrimitiveController(get_task("stack"), control="ee_pose")
+    try:
+        assert not ee._targets_stand
+    finally:
+        ee.close()
+
+
 def test_control_steps_without_observations_give_bitwise_the_same_physics(stack_controller, monkeypatch):
     """Without a recorder a control step runs only the action and the physics, not ManiSkill's
     ``evaluate``, observation and reward (``_control_step``), nor ``set_action`` for an action that
