@@ -116,8 +116,8 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
         if rise:
             d = rise["difference"]
             lines += ["", f"{seeded['labels'][row]}: over the last 20 % of the budget its success (both tasks, the "
-                          f"curve's points) moved by {_ci(d)} points against the 20 % before, over {d['seeds']} training "
-                          f"seed{'s' if d['seeds'] > 1 else ''} (higher on {rise['a_better']}, lower on "
+                          f"curve's points) moved by {_ci(d)} points against the 20 % before, over "
+                          f"{count_of(d['seeds'], 'training seed')} (higher on {rise['a_better']}, lower on "
                           f"{rise['b_better']}): {_rise_verdict(d)}."]
     return lines
 
@@ -201,8 +201,8 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     if paired:
         d = paired["difference"]
         lines += ["", f"Paired by training seed (both tasks' success averaged per seed): `goal_pel` minus "
-                      f"{seeded['labels'][paired['against']]} = {_ci(d)} points; `goal_pel` better on {paired['a_better']} "
-                      f"seeds, worse on {paired['b_better']}, tied on {paired['ties']}."]
+                      f"{seeded['labels'][paired['against']]} = {_ci(d)} points; `goal_pel` better on "
+                      f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']}, tied on {paired['ties']}."]
         lines += _improvement_line(paired, seeded["labels"])
     lines += _iqm_table(seeded)
     lines += _figure_link(figures.get("comparison"), out, "comparison")
@@ -273,8 +273,8 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
             if paired:
                 lines += ["", f"Paired by training seed: {labels[key]} minus {labels[paired['against']]} = "
-                              f"{_ci(paired['difference'])} points (both tasks; better on {paired['a_better']} seeds, "
-                              f"worse on {paired['b_better']})."]
+                              f"{_ci(paired['difference'])} points (both tasks; better on "
+                              f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']})."]
                 lines += _improvement_line(paired, labels, labels[key])
         lines += _iqm_table(h, labels)
     return lines
