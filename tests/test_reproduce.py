@@ -885,3 +885,23 @@ def test_evaluations_reading_cameras_are_priced_apart():
     assert eval_cost_group({"backend": "maniskill", "perception": "camera_noise_high"}) == \
         "evaluate maniskill with camera perception"
     assert eval_cost_group({"backend": "robosuite"}) == "evaluate robosuite"
+
+
+def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():
+    """Two jobs side by side each record their full wall time; the machine's wall time is the union of
+    the pieces' spans per machine, which ends when a record is written and lasts its seconds."""
+    from policies.experiments.reproduce.pipeline import record_span, wall_seconds
+
+    def made(created: str, cpu: str = "AMD EPYC") -> dict:
+        return {"provenance": {"created": created, "cores": 2, "cpu": cpu}}
+
+    first = record_span(made("2026-12-24T10:00:00Z"), 600.0)  # 09:50-10:00
+    beside = record_span(made("2026-12-24T10:05:00Z"), 600.0)  # 09:55-10:05, overlapping it
+    later = record_span(made("2026-12-24T11:00:00Z"), 60.0)  # 10:59-11:00, apart
+    inside = record_span(made("2026-12-24T10:01:00Z"), 120.0)  # 09:59-10:01, within the first two
+    other_machine = record_span(made("2026-12-24T10:00:00Z", cpu="Intel Xeon"), 600.0)
+    assert first[0] == "2 cores, AMD EPYC" and first[2] - first[1] == 600.0
+    assert wall_seconds([first, beside, later, inside]) == 900.0 + 60.0
+    assert wall_seconds([later, inside, beside, first, other_machine]) == 900.0 + 60.0 + 600.0
+    assert wall_seconds([]) == 0.0
+    assert record_span({"key": {}}, 10.0) is None

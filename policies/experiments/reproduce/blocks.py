@@ -48,7 +48,7 @@ def _main_table(results: dict) -> list[str]:
     missing = [seeded["labels"][p["item"]] for p in results.get("pending", [])
                if p["section"].startswith(("main comparison", "HAC online")) and p["item"] in seeded["labels"]]
     if missing:
-        lines += ["", f"Not recorded yet: {', '.join(missing)}."]
+        lines += ["", f"Not recorded yet: {'; '.join(missing)}."]
     return lines
 
 
@@ -149,7 +149,9 @@ def _compute(results: dict) -> list[str]:
     r, pending = results["records"], results.get("pending") or []
     machines = ", ".join(f"{machine} ({n} training runs)" for machine, n in sorted(r["machines"].items())) or "none yet"
     line = (f"Compute recorded so far: training {r['train_seconds'] / 3600:.1f} h, evaluation "
-            f"{r['eval_seconds'] / 3600:.1f} h, on {machines}.")
+            f"{r['eval_seconds'] / 3600:.1f} h, on {machines}"
+            + (f"; {r['wall_seconds'] / 3600:.1f} h of wall time, pieces that ran at the same time counted once."
+               if r.get("wall_seconds") else "."))
     if pending:
         sections = sorted({p["section"].split(":")[0] for p in pending})
         line += f" Not recorded yet: {len(pending)} rows or settings ({', '.join(sections)})."

@@ -470,7 +470,7 @@ class _Collector:
                 data = record["data"]
                 report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
                 done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
-                        "report": report, "seconds": data["seconds"],
+                        "report": report, "seconds": data["seconds"], "span": record_span(record, data["seconds"]),
                         "retrained": other_weights(data, self.train_records[run]["data"])}
                 self.evaluations.append(done)
             reports.append(done["report"])
@@ -662,11 +662,41 @@ def other_weights(evaluated: dict, trained: dict) -> bool:
     return evaluated["checkpoint_sha256"] != trained["checkpoint_sha256"]
 
 
+def record_span(record: dict, seconds: float) -> Optional[tuple[str, float, float]]:
+    """When a record's piece ran: (its machine, start, end in POSIX seconds), from the time the record
+    was written and the piece's ``seconds`` of wall time; None for a placeholder without provenance."""
+    p = record.get("provenance")
+    if not p:
+        return None
+    end = datetime.datetime.strptime(p["created"], "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=datetime.timezone.utc).timestamp()
+    return f"{p['cores']} cores, {p['cpu']}", end - seconds, end
+
+
+def wall_seconds(spans: list) -> float:
+    """The wall time the ``spans`` (``record_span``) cover on their machines: pieces that ran at the same
+    time (side by side, or in two jobs) counted once."""
+    total, by_machine = 0.0, {}
+    for machine, start, end in spans:
+        by_machine.setdefault(machine, []).append((start, end))
+    for intervals in by_machine.values():
+        covered_to = None
+        for start, end in sorted(intervals):
+            if covered_to is None or start > covered_to:
+                total += end - start
+                covered_to = end
+            elif end > covered_to:
+                total += end - covered_to
+                covered_to = end
+    return total
+
+
 def _records_used(c: _Collector) -> dict:
     """Which machines and commits made the training runs and evaluations these results read, the
-    compute they took, and how many evaluations ran a checkpoint retrained since its record."""
+    compute they took (summed over pieces, and as the machines' wall time), and how many evaluations
+    ran a checkpoint retrained since its record."""
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
                  "retrained": sum(e.get("retrained", False) for e in c.evaluations)}
+    spans = [e["span"] for e in c.evaluations if e.get("span")]
     for record in c.train_records.values():
         if record["key_sha256"] == PLANNED:
             continue
@@ -675,7 +705,9 @@ def _records_used(c: _Collector) -> dict:
         out["machines"][machine] = out["machines"].get(machine, 0) + 1
         out["commits"][p["commit"]] = out["commits"].get(p["commit"], 0) + 1
         out["train_seconds"] += own_seconds(record["data"]["summary"])
+        spans.append(record_span(record, record["data"]["summary"].get("seconds", 0.0)))
     out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
+    out["wall_seconds"] = wall_seconds(spans)
     return out
 
 

@@ -93,7 +93,7 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
                                    for row in rows for n in seeded["runs"][row]}))
     lines = ["", f"HAC online is tuned like every row (two candidates trained online on the symbolic backend, scored on "
                  f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online, {budgets} (the "
-                 "symbolic backend is its best case: noise-free and instant; a ManiSkill macro step costs about 0.18 s), "
+                 "symbolic backend is its best case: noise-free and instant; the hours column gives the cost of each), "
                  "as is and with the training dataset's transitions in its replay buffer from the start; every row is "
                  "evaluated in ManiSkill. "
                  + (f"Experience comes from {actors} actor processes in rounds (one episode each with the critic of the "
@@ -335,7 +335,8 @@ def records_section(results: dict) -> list[str]:
     lines = ["", "## Records", "",
              f"Every figure above is rebuilt from the records in `{r['store']}` (`dthrl reproduce --store-only` "
              "rebuilds this page from them alone). Compute of the pieces read here, as recorded when each was made: "
-             f"training {r['train_seconds'] / 3600:.2f} h, evaluation {r['eval_seconds'] / 3600:.2f} h.", "",
+             f"training {r['train_seconds'] / 3600:.2f} h, evaluation {r['eval_seconds'] / 3600:.2f} h. "
+             + _wall_sentence(r), "",
              "| training runs made on | runs |", "|---|---|"]
     lines += [f"| {machine} | {n} |" for machine, n in sorted(r["machines"].items())]
     lines += ["", "| at commit | training runs |", "|---|---|"]
@@ -347,13 +348,24 @@ def records_section(results: dict) -> list[str]:
                   "torch thread count) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
-    return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"])
+    return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
 
 
-def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[str]:
+def _wall_sentence(r: dict) -> str:
+    """How long the machines took, in wall time, to make the pieces of ``_records_used``'s ``r``."""
+    if not r.get("wall_seconds"):
+        return ""
+    return (f"In wall time the machines took {r['wall_seconds'] / 3600:.2f} h for them: the union of the pieces' "
+            "time spans (each ends when its record was written and lasts its recorded seconds), so that pieces "
+            "that ran at the same time, side by side or in two jobs, count once. A piece timed while another "
+            "job ran beside it counts its full wall time in the sums above.")
+
+
+def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_seconds: Optional[float] = None) -> list[str]:
     """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
     count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
-    the ``recorded_seconds`` of the pieces already made."""
+    the ``recorded_seconds`` of the pieces already made (and, given their ``wall_seconds``, in wall
+    time at the same overlap)."""
     if not estimate or not estimate["groups"]:
         return []
     lines = ["", "### Compute still needed", "",
@@ -374,7 +386,12 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float) -> list[st
                     "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
                         f"{recorded + priced:.1f} h of compute on the machines above"
                         + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
-                        + " (upper bounds where the records were made with the cores shared)."]
+                        + " (upper bounds where the records were made with the cores shared)."
+                        + (f" In wall time, at the overlap the records show ({wall_seconds / 3600:.1f} h for "
+                           f"{recorded:.1f} h of pieces): {wall_seconds / 3600:.1f} h + about "
+                           f"{priced * wall_seconds / 3600 / recorded:.1f} h = "
+                           f"{(wall_seconds / 3600) * (1 + priced / recorded):.1f} h."
+                           if wall_seconds and recorded else "")]
 
 
 def _provenance(results: dict) -> str:
