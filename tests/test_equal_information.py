@@ -219,6 +219,25 @@ def test_learning_curves_over_seeds_keep_the_steps_every_seed_has():
     assert curve["stack"][0]["low"] == pytest.approx(0.2) and curve["stack"][0]["high"] == pytest.approx(0.4)
 
 
+def test_hac_online_curves_whose_points_fall_at_other_steps_are_matched_by_order():
+    """HAC online's k-th point falls wherever an actors' round ends past k/points of the budget, so two
+    seeds share only the last step; matched by step they would give a one-point band."""
+    from policies.experiments.reproduce.seeded import summarize_curves
+
+    def point(step, stack, sort):
+        return {"step": step, "stack_success": stack, "sort_success": sort}
+
+    seed0 = [point(10016, 0.2, 0.4), point(20020, 0.6, 0.8), point(30000, 1.0, 1.0)]
+    seed1 = [point(10031, 0.4, 0.6), point(20000, 0.8, 1.0), point(30000, 1.0, 0.8)]
+    assert summarize_curves([seed0, seed1])["steps"] == [30000]
+    curve = summarize_curves([seed0, seed1], by_order=True)
+    assert curve["steps"] == [10024, 20010, 30000] and curve["seeds"] == 2
+    assert [c["mean"] for c in curve["stack"]] == pytest.approx([0.3, 0.7, 1.0])
+    assert [c["mean"] for c in curve["sort"]] == pytest.approx([0.5, 0.9, 0.9])
+    with pytest.raises(ValueError, match="one length"):
+        summarize_curves([seed0, seed1[:2]], by_order=True)
+
+
 def test_a_curve_still_rising_at_its_end_is_told_from_a_flat_one():
     from policies.experiments.reproduce.report import _rise_verdict
     from policies.experiments.reproduce.seeded import late_rise

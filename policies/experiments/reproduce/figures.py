@@ -101,7 +101,8 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
     """Success vs training (ManiSkill, tuning episodes) per task: each contender of
     ``results["curves"]`` as its mean over training seeds with the 95 % bootstrap band, x in its own
     training steps (gradient steps; HAC offline: updates); beside them HAC online's curve against
-    environment macro steps (its band over training seeds where it has several). None when there
+    environment macro steps, matched across seeds by order (``summarize_curves``; its band over
+    training seeds where it has several), and the offline rows' logged macro steps. None when there
     are no curves."""
     import matplotlib
 
@@ -148,7 +149,7 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
             ax.axvline(logged["macro_steps"], color="k", lw=0.8, ls=":",
                        label=f"offline rows' data: {logged['episodes']} episodes, {logged['macro_steps']:,} macro steps")
         ax.set_title("HAC online: success vs environment macro steps")
-        ax.set_xlabel("environment macro steps (ManiSkill)")
+        ax.set_xlabel("environment macro steps of training (each row's backend)")
         ax.set_ylabel("success, tuning episodes (%)")
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)

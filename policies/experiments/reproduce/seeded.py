@@ -235,12 +235,22 @@ def both_success(point: dict) -> float:
     return sum(point[f"{t}_success"] for t in TASK_ORDER) / len(TASK_ORDER)
 
 
-def summarize_curves(histories: list[list[dict]]) -> dict:
+def summarize_curves(histories: list[list[dict]], by_order: bool = False) -> dict:
     """Per task and over both: the mean success over training seeds with its 95 % bootstrap
     interval at every step all the seeds' curves have. ``histories``: per seed, its curve points
-    (``{"step", "<task>_success", ...}``). Returns {"steps": [...], task: [interval dict per step]}."""
-    steps = sorted(set.intersection(*({h["step"] for h in history} for history in histories)))
-    at = [{h["step"]: h for h in history} for history in histories]
+    (``{"step", "<task>_success", ...}``). ``by_order``: match the seeds' points by their order
+    instead, at the mean of their steps (HAC online's k-th point falls a few macro steps past k/points
+    of the budget, wherever an actors' round ends, so no two seeds share a step); only curves of one
+    length. Returns {"steps": [...], task: [interval dict per step]}."""
+    if by_order:
+        if len({len(history) for history in histories}) != 1:
+            raise ValueError(f"curves matched by order need one length, got {[len(h) for h in histories]}")
+        points = list(zip(*histories))
+        steps = [round(sum(p["step"] for p in point) / len(point)) for point in points]
+        at = [{step: history[i] for i, step in enumerate(steps)} for history in histories]
+    else:
+        steps = sorted(set.intersection(*({h["step"] for h in history} for history in histories)))
+        at = [{h["step"]: h for h in history} for history in histories]
     out: dict = {"steps": steps, "seeds": len(histories)}
     for task in TASK_ORDER:
         out[task] = [seed_interval([a[step][f"{task}_success"] for a in at]).to_dict() for step in steps]
@@ -542,7 +552,8 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
             for table, summary in tables.items():
                 seeded[table][row] = summary
             seeded["chosen"][row], seeded["runs"][row] = names[0], names
-            seeded["online_curves"][row] = summarize_curves(histories) if all(histories) else None
+            one_length = len({len(h) for h in histories}) == 1
+            seeded["online_curves"][row] = summarize_curves(histories, by_order=one_length) if all(histories) else None
             seeded.setdefault("online_rise", {})[row] = late_rise(histories)
     seeded["paired"] = paired_against_best(seeded["summary"])
     seeded["iqm"] = iqm_by_contender(seeded["summary"])
