@@ -323,3 +323,15 @@ def test_rliable_intervals_are_remembered_by_their_inputs():
     better = stats.improvement_probability(x, y, reps=200)
     assert better == stats._improvement_probability(x, y, 200)
     assert stats.improvement_probability(y, x, reps=200).mean == pytest.approx(1 - better.mean)
+
+
+def test_a_ceiling_cell_states_the_exact_interval_it_still_allows():
+    """[100, 100] from a bootstrap is not certainty: the page states the Clopper-Pearson lower end for
+    the pooled episodes, which is the Beta(n, 1) quantile at alpha / 2."""
+    from scipy.stats import beta
+
+    from policies.experiments.reproduce.report import all_success_lower_bound
+
+    for n in (1, 50, 250):
+        assert all_success_lower_bound(n) == pytest.approx(beta.ppf(0.025, n, 1))
+    assert 0.985 < all_success_lower_bound(250) < 0.986

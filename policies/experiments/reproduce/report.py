@@ -467,11 +467,21 @@ def setup_section(results: dict) -> list[str]:
                   f"episodes, simulator seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i), the same for every "
                   "contender, so intervals over training seeds hold scene-to-scene variance and contenders pair by seed. "
                   "Figures are means over training seeds with 95 % percentile-bootstrap intervals over training seeds "
-                  "(each seed's episodes pooled); rliable's interquartile mean and probability of improvement use its "
+                  "(each seed's episodes pooled). A bootstrap cannot reach past what it saw: [100.0, 100.0] means every "
+                  f"episode of every seed succeeded, and over {plan['training_seeds']} seeds x {n_eval} scenes the exact "
+                  "(Clopper-Pearson) 95 % interval of a success rate with no failure still starts at "
+                  f"{100 * all_success_lower_bound(plan['training_seeds'] * n_eval):.1f} %. "
+                  "rliable's interquartile mean and probability of improvement use its "
                   "stratified bootstrap. Two cells are *apart* when a two-sided bootstrap test at level 0.05 over training "
                   "seeds says so (`policies.evaluation.stats.differ`). Normalized score = 100 · success · min(1, optimal "
                   "/ macro steps) (docs/mtgc_dt.md)."]
     return lines
+
+
+def all_success_lower_bound(episodes: int, level: float = 0.95) -> float:
+    """The lower end of the exact two-sided (Clopper-Pearson) ``level`` interval of a success rate
+    when all ``episodes`` succeeded: (alpha / 2) ** (1 / n)."""
+    return ((1 - level) / 2) ** (1 / episodes)
 
 
 def cross_simulator_section(results: dict) -> list[str]:
