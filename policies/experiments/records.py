@@ -164,13 +164,17 @@ def git_commit(folder: Optional[str] = None) -> str:
 _PROVENANCE_CACHE: dict = {}
 
 
+CREATED_FORMAT = "%Y-%m-%dT%H:%M:%SZ"
+"""How a record's ``created`` time (UTC) is written."""
+
+
 def provenance() -> dict:
     """Who made a record: when, on which machine (CPU model, cores), with which packages and commit."""
     if not _PROVENANCE_CACHE:  # the same for every record of a process (git and importlib are slow)
         _PROVENANCE_CACHE.update(machine=f"{platform.system()} {platform.machine()}, Python {platform.python_version()}",
                                  cpu=cpu_model(), cores=os.cpu_count() or 1, software=package_versions(),
                                  commit=git_commit())
-    created = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    created = datetime.datetime.now(datetime.timezone.utc).strftime(CREATED_FORMAT)
     return {"created": created, **_PROVENANCE_CACHE}
 
 

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Optional
 
 from policies.experiments.records import (
+    CREATED_FORMAT,
     DEFAULT_ROOT,
     MissingRecord,
     RecordStore,
@@ -668,7 +669,7 @@ def record_span(record: dict, seconds: float) -> Optional[tuple[str, float, floa
     p = record.get("provenance")
     if not p:
         return None
-    end = datetime.datetime.strptime(p["created"], "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=datetime.timezone.utc).timestamp()
+    end = datetime.datetime.strptime(p["created"], CREATED_FORMAT).replace(tzinfo=datetime.timezone.utc).timestamp()
     return f"{p['cores']} cores, {p['cpu']}", end - seconds, end
 
 

@@ -381,17 +381,18 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_secon
         hours = "not priced yet" if g["seconds"] is None else f"{g['seconds'] / 3600:.1f}"
         lines.append(f"| {group} | {g['pieces']} | {g['units']:,} | {'' if cost is None else f'{cost:.3f}'} | {hours} |")
     recorded, priced = recorded_seconds / 3600, estimate["seconds"] / 3600
+    wall = ""
+    if wall_seconds and recorded:
+        wall_hours = wall_seconds / 3600
+        pending_wall = priced * wall_hours / recorded  # the pieces still needed, at the records' overlap
+        wall = (f" In wall time, at the overlap the records show ({wall_hours:.1f} h for {recorded:.1f} h of pieces): "
+                f"{wall_hours:.1f} h + about {pending_wall:.1f} h = {wall_hours + pending_wall:.1f} h.")
     return lines + ["", f"Priced total: {priced:.1f} h"
                         + (f", plus {count_of(len(estimate['unpriced']), 'kind')} not priced yet." if estimate["unpriced"] else "."),
                     "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
                         f"{recorded + priced:.1f} h of compute on the machines above"
                         + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
-                        + " (upper bounds where the records were made with the cores shared)."
-                        + (f" In wall time, at the overlap the records show ({wall_seconds / 3600:.1f} h for "
-                           f"{recorded:.1f} h of pieces): {wall_seconds / 3600:.1f} h + about "
-                           f"{priced * wall_seconds / 3600 / recorded:.1f} h = "
-                           f"{(wall_seconds / 3600) * (1 + priced / recorded):.1f} h."
-                           if wall_seconds and recorded else "")]
+                        + " (upper bounds where the records were made with the cores shared)." + wall]
 
 
 def _provenance(results: dict) -> str:
