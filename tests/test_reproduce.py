@@ -73,6 +73,13 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert (tmp_path / "data" / "demos" / "robustness" / "sort_maniskill_failures30.h5").exists()
     assert r["pending"] == [] and r["cross_simulator"] == {}  # everything made; no robosuite here
     assert r["estimate"]["groups"] == {} and r["estimate"]["seconds"] == 0  # nothing left to make
+    # compute per section: every piece in exactly one (the first that read it), in the page's sections
+    per_section = r["records"]["sections"]
+    assert set(per_section) <= set(results.plan.SECTIONS) and {"main comparison", "HAC online"} <= set(per_section)
+    assert sum(s["train_seconds"] for s in per_section.values()) == pytest.approx(r["records"]["train_seconds"])
+    assert sum(s["eval_seconds"] for s in per_section.values()) == pytest.approx(r["records"]["eval_seconds"])
+    assert all(0 < s["wall_seconds"] <= s["train_seconds"] + s["eval_seconds"] + 1e-6 for s in per_section.values())
+    assert "| main comparison |" in out.read_text()
     # the main comparison: every contender's two candidates scored on the tuning seeds (symbolic backend), the
     # chosen one trained with 2 seeds and evaluated in ManiSkill on the fresh seeds; the planner on the same episodes
     seeded = r["seeded"]
@@ -319,6 +326,14 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     needed = partial["estimate"]["seconds"] / 3600
     assert (f"The whole protocol, then: {recorded:.1f} h recorded + {needed:.1f} h still needed = "
             f"{recorded + needed:.1f} h") in out.read_text()
+    # a fresh clone lacks the runs folder: those evaluations' checkpoints retrained, their dataset collected first
+    remade = partial["estimate"]["remade"]
+    evaluated = {run for c in contenders for run in r["seeded"]["runs"][c.key]}
+    assert sum(g["pieces"] for kind, g in remade.items() if kind.startswith("train")) >= len(evaluated)
+    assert remade["collect maniskill"]["units"] >= remade["collect maniskill"]["pieces"] * plan.demo_episodes * 2
+    assert "maniskill" in remade["collect maniskill"]["names"] and not set(evaluated) - set(
+        name for kind, g in remade.items() if kind.startswith("train") for name in g["names"])
+    assert "A machine without it, a fresh clone, first makes" in out.read_text()
     with pytest.raises(AssertionError, match="cached"):
         results.run_reproduce(out=str(out), runs_dir=str(tmp_path / "runs"), plan=plan, robosuite=False, bench=False,
                               progress=False, records=records)
@@ -885,6 +900,51 @@ def test_evaluations_reading_cameras_are_priced_apart():
     assert eval_cost_group({"backend": "maniskill", "perception": "camera_noise_high"}) == \
         "evaluate maniskill with camera perception"
     assert eval_cost_group({"backend": "robosuite"}) == "evaluate robosuite"
+
+
+def test_a_dataset_cut_from_others_is_not_priced_as_a_collection():
+    """The held-out goals' datasets are subsets of recorded ones: the estimate lists them as derived
+    (no simulator time), the base datasets as collections in their simulator."""
+    from policies.experiments.reproduce.generalization import generalization_datasets
+    from policies.experiments.reproduce.pipeline import dataset_cost_group
+    from policies.experiments.reproduce.plan import ResultsPlan
+
+    specs = {spec.name: spec for spec in generalization_datasets(ResultsPlan())}
+    assert dataset_cost_group(specs["maniskill_n34"]) == "collect maniskill"
+    assert dataset_cost_group(specs["maniskill_n34_seen_goals"]) == "derive from recorded datasets"
+
+
+def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
+    """A row's seeds trained side by side are each evaluated when their run ends, before the next
+    run is trained, and a recorded seed whose checkpoint is missing likewise after its retraining:
+    a session that ends mid-row keeps every finished seed's evaluations."""
+    from policies.experiments.reproduce.pipeline import _collector
+    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+
+    c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
+    specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(3)]
+    log = []
+    c._find_train = lambda spec: {"recorded": True} if spec.name == "row_s0" else None  # s0: trained last session
+
+    def train(spec):
+        c.trained[spec.name], c.specs[spec.name] = {"history": []}, spec
+        return c.trained[spec.name]
+
+    def side_by_side(specs, finished=None):  # runs ending one after the other
+        for spec in specs:
+            log.append(("train", spec.name))
+            finished(spec)
+
+    def checkpoints_for(runs, settings, finished=None):
+        assert settings == [("maniskill", "seeded")]
+        log.append(("retrain", "row_s0"))
+        finished(c.specs["row_s0"])
+
+    c.train, c._side_by_side, c.checkpoints_for = train, side_by_side, checkpoints_for
+    c.evaluate = lambda run, backend, setting: log.append(("eval", run)) if ("eval", run) not in log else None
+    c.train_and_evaluate(specs, [("maniskill", "seeded")])
+    assert log == [("train", "row_s1"), ("eval", "row_s1"), ("train", "row_s2"), ("eval", "row_s2"),
+                   ("retrain", "row_s0"), ("eval", "row_s0")]
 
 
 def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():

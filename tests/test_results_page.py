@@ -46,6 +46,26 @@ def test_every_quoted_result_block_is_what_the_record_store_gives(rebuilt):
                 assert body == blocks[name], f"{page}: block {name} differs from the store: run `dthrl reproduce --store-only`"
 
 
+def test_headroom_summary_says_ahead_or_behind_exactly_where_the_paired_test_does(rebuilt):
+    """The README's verdicts per setting (``headroom_summary``) are the stated test's
+    (``stats.differ``, paired by training seed) on the rows' per-seed success."""
+    from policies.evaluation.stats import differ
+    from policies.experiments.reproduce.blocks import verdict
+
+    checked = 0
+    for h in (rebuilt[0].get("headroom") or {}).values():
+        rows = [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]
+        for key, paired in ((k, p) for k, p in rows if p):
+            ours = h["summary"][key]["both"]["per_seed_success"]
+            other = h["summary"][paired["against"]]["both"]["per_seed_success"]
+            apart = differ(ours, other, paired=True)
+            assert (verdict(paired) != "not apart") == apart, (h["title"], key)
+            assert verdict(paired) != ("ahead" if sum(ours) < sum(other) else "behind"), (h["title"], key)
+            checked += 1
+    if not checked:
+        pytest.skip("the store holds no setting with headroom")
+
+
 def test_quoted_blocks_are_rewritten_and_unknown_ones_refused(tmp_path):
     from policies.experiments.reproduce.blocks import quoted_blocks, rewrite_quotes
 

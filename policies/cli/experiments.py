@@ -195,7 +195,7 @@ def _add_hac_online_seeds(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--hac-online-seeds", type=positive_int, default=None, help="HAC online's training seeds in "
                    f"ManiSkill (default {ResultsPlan().hac_online_seeds}, --quick {ResultsPlan.quick().hac_online_seeds}; "
-                   "each a run of hours, resumable)")
+                   f"each a resumable run of {ResultsPlan().hac_maniskill_env_steps} macro steps)")
 
 
 def _add_section_arguments(p: argparse.ArgumentParser, report: str) -> None:

@@ -71,6 +71,48 @@ def _headroom_table(results: dict) -> list[str]:
     return lines
 
 
+VERDICTS = ("ahead", "not apart", "behind")
+
+
+def verdict(paired: dict) -> str:
+    """One of ``VERDICTS`` for a paired difference (``paired_difference``'s dict): ahead or behind where
+    its 95 % interval excludes 0 (the paired test ``stats.differ`` at level 0.05), else not apart."""
+    d = paired["difference"]
+    return VERDICTS[0] if d["low"] > 0 else VERDICTS[2] if d["high"] < 0 else VERDICTS[1]
+
+
+def _against_best(paired: dict) -> str:
+    """A paired difference in points with its verdict, in bold where the test sets the rows apart."""
+    said = verdict(paired)
+    return f"{_ci(paired['difference'])}, {said if said == VERDICTS[1] else f'**{said}**'}"
+
+
+def headroom_summary(results: dict) -> list[str]:
+    """Per setting with headroom: MTGC-DT ``goal_pel`` as in the main comparison, and the best of our
+    rows in that setting, each against the setting's best other contender, paired by training seed."""
+    settings = [h for h in (results.get("headroom") or {}).values() if h.get("paired")]
+    if not settings:
+        return ["No setting with headroom is recorded yet."]
+    lines = ["Where the benchmark separates methods: in each setting with headroom, MTGC-DT `goal_pel` (ours) and "
+             "the best of our rows in that setting against the best other contender, success over both tasks in "
+             "points, paired by training seed [95 % bootstrap interval]; *ahead* or *behind* where the interval "
+             "excludes 0 (the paired test at level 0.05), else not apart. Our best row (the highest mean difference, "
+             "then the highest lower end) is picked on the scenes it is scored on: a selection among our variants, "
+             "not a held-out estimate; the last column counts all of our rows in the setting.", "",
+             "| setting | best other contender | `goal_pel` minus it | our best row there | our best row minus it | "
+             "our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
+    for h in settings:
+        labels = {**results["seeded"]["labels"], **h.get("labels", {})}
+        plain = h["paired"]
+        ours = [("goal_pel", plain), *((k, p) for k, p in (h.get("paired_rows") or {}).items() if p)]
+        best_key, best = max(ours, key=lambda row: (row[1]["difference"]["mean"], row[1]["difference"]["low"]))
+        against = "" if best["against"] == plain["against"] else f" (against {labels[best['against']]})"
+        said = [verdict(p) for _, p in ours]
+        lines.append(f"| {h['title']} | {labels[plain['against']]} | {_against_best(plain)} | {labels[best_key]} | "
+                     f"{_against_best(best)}{against} | {' / '.join(str(said.count(v)) for v in VERDICTS)} |")
+    return lines
+
+
 def deployment_table(results: dict) -> list[str]:
     """The deployment section's table (``seeded.run_deployment``): each candidate for the shipped
     default, success without and with failing primitives, and the row the rule chooses."""
@@ -163,7 +205,8 @@ def _compute(results: dict) -> list[str]:
     return [line]
 
 
-BLOCKS = {"main-table": _main_table, "headroom-table": _headroom_table, "deployment-table": deployment_table,
+BLOCKS = {"main-table": _main_table, "headroom-table": _headroom_table, "headroom-summary": headroom_summary,
+          "deployment-table": deployment_table,
           "generalization-table": _generalization_table,
           "compute": _compute}
 """Every block a page may quote, by name."""

@@ -42,6 +42,7 @@ from policies.experiments.reproduce.figures import (
 from policies.experiments.reproduce.generalization import generalization_datasets, run_generalization
 from policies.experiments.reproduce.plan import (
     EVAL_OPTIONS,
+    SECTIONS,
     TASK_ORDER,
     DataSpec,
     Headroom,
@@ -264,7 +265,45 @@ class _Collector:
     """Plan only (``estimate_protocol``): each piece the store lacks is listed in ``planned`` and stood in
     for by a placeholder (no success, no curve), nothing is made."""
     planned: list = field(default_factory=list)
-    """The pieces a dry collector would make: {"kind", "name", "group", "units"} each (``cost_group``)."""
+    """The pieces a dry collector would make: {"kind", "name", "group", "units", "section"} each (``cost_group``)."""
+    section: str = ""
+    """The section of the page being collected (``_run_sections``): each record counts towards the first
+    section that reads it (``train_sections``, an evaluation's ``section``), each planned piece too."""
+    train_sections: dict = field(default_factory=dict)
+    """Run name -> the section that first read its train record."""
+    remade: list = field(default_factory=list)
+    """What a dry collector's planned pieces read that only a runs folder holds (a recorded dataset's
+    file, a recorded run's checkpoint): the pieces a machine without that folder makes first, as
+    ``planned`` lists them."""
+
+    def _plan(self, kind: str, name: str, group: str, units: int) -> None:
+        """A dry collector's note of a piece the store lacks, in the section being collected."""
+        self.planned.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
+
+    def _plan_remade_run(self, run: str) -> None:
+        """A dry collector's note that a planned evaluation of recorded run ``run`` needs its checkpoint:
+        retrained (and its dataset made) on a machine whose runs folder lacks it; once per run."""
+        if run in {piece["name"] for piece in self.remade if piece["kind"] == "train"}:
+            return
+        if self.train_records[run]["key_sha256"] != PLANNED:
+            summary, spec = self.trained[run], self.specs[run]
+            self.remade.append({"kind": "train", "name": run, "section": self.section, "units": work_units(spec.method, summary["config"]),
+                                "group": cost_group(spec.method, summary["config"], spec.train_backend)})
+        if self.specs[run].dataset:
+            self._plan_remade_dataset(self.specs[run].dataset)
+
+    def _plan_remade_dataset(self, name: str) -> None:
+        """A dry collector's note that a planned piece reads dataset ``name``: made again (its sources
+        too) on a machine without its file where the store records it; once per dataset."""
+        if name in {piece["name"] for piece in self.remade if piece["kind"] == "dataset"}:
+            return
+        spec = self.data_specs[name]
+        if self.store.find("dataset", name, self.dataset_key(name)) is not None:
+            units = 0 if spec.source or spec.union else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
+            self.remade.append({"kind": "dataset", "name": name, "group": dataset_cost_group(spec), "units": units,
+                                "section": self.section})
+        for member in ((spec.source,) if spec.source else ()) + tuple(spec.union):
+            self._plan_remade_dataset(member)
 
     @contextlib.contextmanager
     def unless_missing(self, section: str, item: str):
@@ -317,7 +356,7 @@ class _Collector:
         record = self.store.find("dataset", name, self.dataset_key(name))
         if record is None and self.dry:  # collected in the simulator, both tasks (a subset: cut from its source)
             units = 0 if spec.source or spec.union else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
-            self.planned.append({"kind": "dataset", "name": name, "group": f"collect {spec.backend}", "units": units})
+            self._plan("dataset", name, dataset_cost_group(spec), units)
             record = {"data": {"sha256": "", "episodes": 0, "macro_steps": 0, "expert_share": 0.0, "success_rate": 0.0}}
         if record is None:
             self.dataset_path(name)
@@ -367,28 +406,54 @@ class _Collector:
                 "summary": summary, "checkpoint_sha256": file_sha256(checkpoint), "weights_sha256": weights_sha256(checkpoint),
                 "dataset_sha256": self.dataset_summary(spec.dataset)["sha256"] if spec.dataset else None})
         self.specs[spec.name], self.train_records[spec.name] = spec, record
+        self.train_sections.setdefault(spec.name, self.section)
         self.trained[spec.name] = record["data"]["summary"]
         return self.trained[spec.name]
 
     def _placeholder_train(self, spec: RunSpec, key: dict) -> dict:
         """A dry collector's stand-in for the train record of ``spec`` (listed in ``planned``)."""
         cfg = asdict(run_config(spec, self.plan))
-        self.planned.append({"kind": "train", "name": spec.name, "group": cost_group(spec.method, cfg, spec.train_backend),
-                             "units": work_units(spec.method, cfg)})
+        self._plan("train", spec.name, cost_group(spec.method, cfg, spec.train_backend), work_units(spec.method, cfg))
+        if spec.dataset:
+            self._plan_remade_dataset(spec.dataset)
         summary = {"name": spec.name, "method": spec.method, "variant": spec.variant, "config": cfg, "history": [],
                    "steps": work_units(spec.method, cfg), "env_steps": cfg.get("env_steps", 0), "seconds": 0.0,
                    "train_backend": spec.train_backend, "dataset_backend": spec.backend, "dataset": None,
                    "control_steps": 0, "episodes": 0, "train_success_rate": 0.0}
         return {"key": key, "key_sha256": PLANNED, "data": {"summary": summary, "checkpoint_sha256": None}}
 
-    def train_together(self, specs: list[RunSpec]) -> list[dict]:
+    def train_and_evaluate(self, specs: list[RunSpec], cells: list[tuple]) -> list[dict]:
+        """``train_together(specs)``, each run evaluated at ``cells`` ((backend, setting) pairs, both
+        tasks) as soon as its checkpoint is ready, not after the last seed's: a session that ends
+        mid-row loses no finished run's evaluations (its checkpoint lives only in this machine's runs
+        folder). A recorded run whose checkpoint this machine lacks is retrained side by side first
+        (``checkpoints_for``), likewise evaluated as each retraining ends."""
+        def evaluate(spec: RunSpec) -> None:
+            for backend, setting in cells:
+                self.evaluate(spec.name, backend, setting)
+
+        recorded = {spec.name for spec in specs if spec.name in self.trained or self._find_train(spec) is not None}
+        summaries = self.train_together(specs, finished=lambda spec: spec.name in recorded or evaluate(spec))
+        self.checkpoints_for([spec.name for spec in specs], cells, finished=evaluate)
+        for spec in specs:
+            evaluate(spec)
+        return summaries
+
+    def train_together(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> list[dict]:
         """The training summaries of ``specs`` (in order): those with neither a record nor a finished
         run folder trained side by side, each a lone run in a process of its own with an equal share
         of the cores (``plan.train_processes`` at a time: 1.56x the throughput of one after the other
         for the fixed MTGC-DT on 2 cores, where batching the seeds as one model gave 0.9-1.4x:
         docs/mtgc_dt.md), then each recorded as ``train`` records it. HAC online trained in a
         simulator runs alone (its actors are simulator processes already); trained in the symbolic
-        backend its actors cost next to nothing and its learner is one more small torch run."""
+        backend its actors cost next to nothing and its learner is one more small torch run.
+        ``finished(spec)``: called as each run's record is read or written."""
+        def recorded(spec: RunSpec) -> dict:
+            summary = self.train(spec)
+            if finished is not None:
+                finished(spec)
+            return summary
+
         left = [s for s in specs if s.name not in self.trained and not _acts_in_a_simulator(s)
                 and self._find_train(s) is None and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
         if min(self.plan.train_processes, len(left)) >= 2 and not self.dry:
@@ -396,8 +461,8 @@ class _Collector:
             for s in left:
                 if self.store.rerunning(s.name):  # from scratch, like train's rerun
                     shutil.rmtree(self._folder(s.name), ignore_errors=True)
-        self._side_by_side(left, finished=self.train)  # each recorded as it finishes: a stop loses no finished run
-        return [self.train(spec) for spec in specs]
+        self._side_by_side(left, finished=recorded)  # each recorded as it finishes: a stop loses no finished run
+        return [recorded(spec) for spec in specs]
 
     def _side_by_side(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> None:
         """Train ``specs`` into their folders, ``plan.train_processes`` lone runs at a time with an equal
@@ -431,19 +496,21 @@ class _Collector:
         if failures:
             raise failures[0]
 
-    def checkpoints_for(self, runs: list[str], settings: list[tuple]) -> None:
+    def checkpoints_for(self, runs: list[str], settings: list[tuple],
+                        finished: Optional[Callable[[RunSpec], object]] = None) -> None:
         """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
         lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs, both tasks, or
         (backend, setting, tasks) triples) not recorded yet needs; ``checkpoint`` would retrain them one
-        at a time."""
+        at a time. ``finished(spec)``: called as each retraining ends."""
         cells = [(entry[0], entry[1], task) for entry in settings
                  for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
         missing = [run for run in runs if not os.path.exists(os.path.join(self._folder(run), "ckpt.pt"))
+                   and not _acts_in_a_simulator(self.specs[run])  # its actors fill the cores: retrained alone
                    and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
                            for backend, setting, task in cells)]
         if missing and not self.dry:
             self.store.require_missing("checkpoint of the train", missing[0])
-            self._side_by_side([self.specs[run] for run in missing])
+            self._side_by_side([self.specs[run] for run in missing], finished)
 
     def checkpoint(self, run: str) -> str:
         """The checkpoint file of trained run ``run`` on this machine, retrained alone (the same
@@ -472,7 +539,7 @@ class _Collector:
                 report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
                 done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
                         "report": report, "seconds": data["seconds"], "span": record_span(record, data["seconds"]),
-                        "retrained": other_weights(data, self.train_records[run]["data"])}
+                        "retrained": other_weights(data, self.train_records[run]["data"]), "section": self.section}
                 self.evaluations.append(done)
             reports.append(done["report"])
         return reports
@@ -494,7 +561,8 @@ class _Collector:
             return record
         seeds, episodes, base_seed = self.plan.eval_size(setting, training_seed)
         if self.dry:
-            self.planned.append({"kind": "eval", "name": name, "group": eval_cost_group(key), "units": seeds * episodes})
+            self._plan("eval", name, eval_cost_group(key), seeds * episodes)
+            self._plan_remade_run(run)
             return {"key": key, "data": {"episodes": _failed_episodes(seeds, episodes), "seconds": 0.0,
                                          "checkpoint_sha256": None}}
         self.store.require_missing("eval", name)
@@ -523,7 +591,7 @@ class _Collector:
         name = f"planner__maniskill__{task}__{setting}"
         record = self.store.find("planner", name, key)
         if record is None and self.dry:
-            self.planned.append({"kind": "planner", "name": name, "group": "evaluate maniskill", "units": count * episodes})
+            self._plan("planner", name, "evaluate maniskill", count * episodes)
             return {"success_rate": 0.0, "mean_macro_steps": None, "episodes": count * episodes}
         if record is None:
             self.store.require_missing("planner", name)
@@ -697,18 +765,29 @@ def _records_used(c: _Collector) -> dict:
     ran a checkpoint retrained since its record."""
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
                  "retrained": sum(e.get("retrained", False) for e in c.evaluations)}
-    spans = [e["span"] for e in c.evaluations if e.get("span")]
-    for record in c.train_records.values():
+    sections: dict = {}  # per section: its pieces' seconds and spans, each piece in the first section that read it
+
+    def of(section: str) -> dict:
+        return sections.setdefault(section or "other", {"train_seconds": 0.0, "eval_seconds": 0.0, "spans": []})
+
+    for e in c.evaluations:
+        of(e.get("section", ""))["eval_seconds"] += e["seconds"]
+        of(e.get("section", ""))["spans"] += [e["span"]] if e.get("span") else []
+    for name, record in c.train_records.items():
         if record["key_sha256"] == PLANNED:
             continue
         p = record["provenance"]
         machine = f"{p['cores']} cores, {p['cpu']}"
         out["machines"][machine] = out["machines"].get(machine, 0) + 1
         out["commits"][p["commit"]] = out["commits"].get(p["commit"], 0) + 1
-        out["train_seconds"] += own_seconds(record["data"]["summary"])
-        spans.append(record_span(record, record["data"]["summary"].get("seconds", 0.0)))
+        section = of(c.train_sections.get(name, ""))
+        section["train_seconds"] += own_seconds(record["data"]["summary"])
+        section["spans"].append(record_span(record, record["data"]["summary"].get("seconds", 0.0)))
+    out["train_seconds"] = sum(s["train_seconds"] for s in sections.values())
     out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
-    out["wall_seconds"] = wall_seconds(spans)
+    out["wall_seconds"] = wall_seconds([span for s in sections.values() for span in s["spans"]])
+    out["sections"] = {name: {"train_seconds": s["train_seconds"], "eval_seconds": s["eval_seconds"],
+                              "wall_seconds": wall_seconds(s.pop("spans"))} for name, s in sections.items()}
     return out
 
 
@@ -757,14 +836,22 @@ def run_reproduce(
 def _run_sections(c: _Collector, plan: ResultsPlan, robosuite: bool) -> dict:
     """Every section of the protocol with ``c``, in the order the package docstring gives."""
     # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
+    c.section = SECTIONS[0]
     seeded = run_seeded_comparison(c, plan, c.progress)
+    c.section = SECTIONS[1]
     curves = run_seeded_curves(c, plan, seeded)
+    c.section = SECTIONS[2]
     cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
     # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
+    c.section = SECTIONS[3]
     headroom = _run_headroom(c, plan, seeded)
+    c.section = SECTIONS[4]
     deployment = _run_deployment(c, plan, seeded)  # which configuration to ship, with and without failures
+    c.section = SECTIONS[5]
     generalization = _run_generalization(c, plan, seeded, robosuite)
+    c.section = SECTIONS[6]
     run_hac_online(c, plan, seeded)  # last: an hour in ManiSkill per seed
+    c.section = SECTIONS[7]  # the datasets' summaries, read after the sections
     return {"seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
             "deployment": deployment, "generalization": generalization}
 
@@ -781,6 +868,12 @@ def _setting_datasets(plan: ResultsPlan) -> list[str]:
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:
     return ["maniskill"] + _setting_datasets(plan) + [s.name for s in generalization_datasets(plan)]
+
+
+def dataset_cost_group(spec) -> str:
+    """The kind of piece that makes dataset ``spec`` (a ``DataSpec``), as the compute estimate prices it:
+    a subset or a union of other datasets is cut from their files and simulates nothing."""
+    return "derive from recorded datasets" if spec.source or spec.union else f"collect {spec.backend}"
 
 
 def eval_cost_group(key: dict) -> str:
@@ -824,17 +917,32 @@ def estimate_protocol(plan: Optional[ResultsPlan] = None, records: str = DEFAULT
         _run_sections(c, plan, robosuite)
         _dataset_summaries(c, _protocol_datasets(plan))
     costs = recorded_costs(c.store)
-    groups: dict[str, dict] = {}
-    for piece in c.planned:
-        g = groups.setdefault(piece["group"], {"pieces": 0, "units": 0})
-        g["pieces"] += 1
-        g["units"] += piece["units"]
-    for group, g in groups.items():
-        priced = costs.get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
-        g["seconds"] = None if priced is None else priced * g["units"]
-    return {"groups": groups, "seconds": sum(g["seconds"] or 0.0 for g in groups.values()),
+    groups, sections = _priced(c.planned, costs)
+    remade, _ = _priced(c.remade, costs)
+    return {"groups": groups, "sections": sections, "seconds": sum(g["seconds"] or 0.0 for g in groups.values()),
             "unpriced": sorted(group for group, g in groups.items() if g["seconds"] is None and g["units"]),
-            "recorded": costs}
+            "remade": remade, "recorded": costs}
+
+
+def _priced(pieces: list[dict], costs: dict) -> tuple[dict, dict]:
+    """``pieces`` (a dry collector's ``planned`` or ``remade``) priced at the recorded ``costs`` per
+    unit of their kind: per kind and per section, {"pieces", "units" and "names" (kinds only),
+    "seconds" (a kind: None when not priced yet), "unpriced" (sections only)}."""
+    groups: dict[str, dict] = {}
+    sections: dict[str, dict] = {}
+    for piece in pieces:
+        priced = costs.get(piece["group"].replace("collect ", "evaluate "), {}).get("seconds_per_unit")
+        seconds = 0.0 if not piece["units"] else None if priced is None else priced * piece["units"]
+        group = groups.setdefault(piece["group"], {"pieces": 0, "units": 0, "seconds": 0.0, "names": []})
+        group["pieces"] += 1
+        group["names"].append(piece["name"])
+        group["units"] += piece["units"]
+        group["seconds"] = None if seconds is None or group["seconds"] is None else group["seconds"] + seconds
+        section = sections.setdefault(piece["section"] or "other", {"pieces": 0, "seconds": 0.0, "unpriced": 0})
+        section["pieces"] += 1
+        section["seconds"] += seconds or 0.0
+        section["unpriced"] += seconds is None
+    return groups, sections
 
 
 def run_cross_simulator(c: _Collector, plan: ResultsPlan, seeded: dict) -> dict:

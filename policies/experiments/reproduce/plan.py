@@ -90,13 +90,16 @@ class ResultsPlan:
     """HAC online's environment macro steps where it trains in the symbolic backend (its tuning and its
     symbolic-trained rows): there its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N`."""
     hac_maniskill_env_steps: Optional[int] = 20_000
-    """HAC online's budget where it trains in ManiSkill (None: ``hac_env_steps``): about 0.18 s per macro step
-    there with one actor on 2 cores, so 100000 would take 5 h per seed; 20000 (about 36 times the 5,626 macro
-    steps of the offline rows' 400 logged episodes) keeps each seed's run under an hour with 2 actors."""
+    """HAC online's budget where it trains in ManiSkill (None: ``hac_env_steps``): 20000, about 36 times the
+    5,626 macro steps of the offline rows' 400 logged episodes. Sized when one actor measured about 0.18 s
+    per macro step on 2 cores (100000 would have been 5 h per seed). The first records took minutes per seed
+    with 2 actors, because a refused macro-action simulates nothing; the hours column of RESULTS.md's HAC
+    online table gives what each seed took, and its plateau verdict whether 20000 was enough."""
     hac_curve_points: int = 10
-    hac_online_seeds: int = 2
-    """HAC online's training seeds in ManiSkill (each a run of ``hac_maniskill_env_steps``); its
-    symbolic-trained rows take ``training_seeds``."""
+    hac_online_seeds: int = 5
+    """HAC online's training seeds in ManiSkill (each a run of ``hac_maniskill_env_steps``), as many as
+    every other row's: the first run's record put a seed at minutes, not hours (RESULTS.md's HAC online
+    table has the hours column); its symbolic-trained rows take ``training_seeds``."""
     hac_online_rows: tuple = ("hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos")
     """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is and with the demonstrations in its replay
     buffer, trained in the symbolic backend (cheap, first) and in ManiSkill."""
@@ -417,3 +420,8 @@ def find_report(results: dict, run: str, task: str, setting: str, backend: str =
     'seeded_tune') from ``run_reproduce``'s results; None when it was not evaluated."""
     return next((e["report"] for e in results["evaluations"]
                  if (e["run"], e["backend"], e["task"], e["setting"]) == (run, backend, task, setting)), None)
+
+
+SECTIONS = ("main comparison", "learning curves", "across simulators", "settings with headroom", "deployment",
+            "generalization", "HAC online", "datasets")
+"""The page's sections in the order ``pipeline._run_sections`` collects them (compute is counted per section)."""

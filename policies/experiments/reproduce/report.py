@@ -13,12 +13,13 @@ from typing import Optional
 
 from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import cpu_model, write_atomically
-from policies.experiments.reproduce.blocks import count_of, deployment_table
+from policies.experiments.reproduce.blocks import count_of, deployment_table, headroom_summary
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
     FRESH_BASE_SEED,
     SCENE_OFFSET,
+    SECTIONS,
     TASK_ORDER,
     TUNE_BASE_SEED,
     find_report,
@@ -254,6 +255,7 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
              "seed (the main comparison's seeds, or with held-out goals the first such seeds from each run's base on). "
              "Mean over training seeds [95 % bootstrap interval]."]
     lines += _figure_link(figures.get("headroom"), out, "success per setting")
+    lines += ["", *headroom_summary(results)]
     for key, h in headroom.items():
         d = results["datasets"].get(h["dataset"], {})
         lines += ["", f"### {h['title']}", "", f"{h['what'][0].upper()}{h['what'][1:]}. Dataset `{h['dataset']}`: "
@@ -342,6 +344,7 @@ def records_section(results: dict) -> list[str]:
     lines += ["", "| at commit | training runs |", "|---|---|"]
     lines += [f"| `{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}` | {n} |"
               for commit, n in sorted(r["commits"].items())]
+    lines += section_compute_lines(r.get("sections") or {}, (results.get("estimate") or {}).get("sections") or {})
     if r["retrained"]:
         lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
                   "configuration, dataset spec and seed; bitwise the same weights only on the same machine at the same "
@@ -349,6 +352,28 @@ def records_section(results: dict) -> list[str]:
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
+
+
+def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
+    """What each section of the page cost (``_records_used``'s ``sections``) and, given the estimate's
+    ``sections``, what it still needs: a re-check of one section costs about its row."""
+    if not recorded and not needed:
+        return []
+    lines = ["", "Per section, in the order the page collects them (a piece counts once, in the first section that "
+             "reads it; wall time: the union of the section's pieces' spans, so sections made at the same time by two "
+             "jobs add up to more than the total above; still needed: priced as below, per kind of piece).", "",
+             "| section | training h | evaluation h | wall h | still needed |", "|---|---|---|---|---|"]
+    for name in [*SECTIONS, *sorted((set(recorded) | set(needed)) - set(SECTIONS))]:
+        if name not in recorded and name not in needed:
+            continue
+        r, n = recorded.get(name, {}), needed.get(name)
+        left = ""
+        if n:
+            left = f"{n['seconds'] / 3600:.1f} h ({count_of(n['pieces'], 'piece')}"
+            left += f", {n['unpriced']} not priced yet)" if n["unpriced"] else ")"
+        lines.append(f"| {name} | {r.get('train_seconds', 0.0) / 3600:.2f} | {r.get('eval_seconds', 0.0) / 3600:.2f} | "
+                     f"{r.get('wall_seconds', 0.0) / 3600:.2f} | {left} |")
+    return lines
 
 
 def _wall_sentence(r: dict) -> str:
@@ -392,7 +417,25 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_secon
                     "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
                         f"{recorded + priced:.1f} h of compute on the machines above"
                         + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
-                        + " (upper bounds where the records were made with the cores shared)." + wall]
+                        + " (upper bounds where the records were made with the cores shared)." + wall] + _remade_lines(estimate)
+
+
+def _remade_lines(estimate: dict) -> list[str]:
+    """What a machine without the runs folder (a fresh clone) makes before the pieces still needed:
+    the recorded datasets and checkpoints they read (``estimate["remade"]``), priced the same way."""
+    remade = estimate.get("remade") or {}
+    if not remade:
+        return []
+    count = {kind: sum(g["pieces"] for group, g in remade.items() if group.startswith(kind))
+             for kind in ("collect", "derive", "train")}
+    unpriced = [group for group, g in remade.items() if g["seconds"] is None and g["units"]]
+    hours = sum(g["seconds"] or 0.0 for g in remade.values()) / 3600
+    return ["", "These figures assume the runs folder that made the records (its datasets and checkpoints). A machine "
+                f"without it, a fresh clone, first makes what the pieces still needed read: {count_of(count['collect'], 'dataset')} "
+                f"collected again and {count['derive']} derived from them, and {count_of(count['train'], 'recorded run')} "
+                f"retrained for {'its checkpoint' if count['train'] == 1 else 'their checkpoints'}: "
+                f"about {hours:.1f} h more, priced the same way"
+                + (f", plus {', '.join(unpriced)} (not priced yet)" if unpriced else "") + "."]
 
 
 def _provenance(results: dict) -> str:

@@ -526,9 +526,9 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
     candidates tuned on the symbolic backend (trained there online, scored on the same tuning
     episodes as everyone); the better, as is and with the demonstrations in its replay buffer
     (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill or in the symbolic
-    backend (``hac_online_seeds`` each, each its own run with its learning curve: hours each in
-    ManiSkill, resumable) and evaluated like every contender. ``seeded["online_curves"]``: per row,
-    ``summarize_curves`` of its runs."""
+    backend (``hac_online_seeds`` each, each its own run with its learning curve, resumable) and
+    evaluated like every contender, each seed as soon as it is trained. ``seeded["online_curves"]``:
+    per row, ``summarize_curves`` of its runs."""
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
     with collector.unless_missing("HAC online: tuning", HAC_ONLINE):
@@ -544,11 +544,12 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
         seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, SYMBOLIC_MODEL
         with collector.unless_missing("HAC online", row):
-            histories = [summary["history"] for summary in collector.train_together(specs)]
+            evaluations = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
+                           ("seeded", TUNE_BACKEND, "symbolic"))
+            trained = collector.train_and_evaluate(specs, [(backend, setting) for setting, backend, _ in evaluations])
+            histories = [summary["history"] for summary in trained]
             tables = {table: summarize_contender([collector.evaluate(n, backend, setting) for n in names])
-                      for setting, backend, table in (("seeded", "maniskill", "summary"),
-                                                      ("seeded_sampled", "maniskill", "sampled"),
-                                                      ("seeded", TUNE_BACKEND, "symbolic"))}
+                      for setting, backend, table in evaluations}
             for table, summary in tables.items():
                 seeded[table][row] = summary
             seeded["chosen"][row], seeded["runs"][row] = names[0], names
