@@ -922,9 +922,11 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
 
     c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
-    specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(3)]
+    specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(4)]
     log = []
-    c._find_train = lambda spec: {"recorded": True} if spec.name == "row_s0" else None  # s0: trained last session
+    c._find_train = lambda spec: {"recorded": True} if spec.name in ("row_s0", "row_s1") else None
+    (tmp_path / "runs" / "train" / "row_s1").mkdir(parents=True)  # s0 trained on another machine, s1 on this one
+    (tmp_path / "runs" / "train" / "row_s1" / "ckpt.pt").write_bytes(b"")
 
     def train(spec):
         c.trained[spec.name], c.specs[spec.name] = {"history": []}, spec
@@ -943,8 +945,8 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     c.train, c._side_by_side, c.checkpoints_for = train, side_by_side, checkpoints_for
     c.evaluate = lambda run, backend, setting: log.append(("eval", run)) if ("eval", run) not in log else None
     c.train_and_evaluate(specs, [("maniskill", "seeded")])
-    assert log == [("train", "row_s1"), ("eval", "row_s1"), ("train", "row_s2"), ("eval", "row_s2"),
-                   ("retrain", "row_s0"), ("eval", "row_s0")]
+    assert log == [("train", "row_s2"), ("eval", "row_s2"), ("train", "row_s3"), ("eval", "row_s3"),
+                   ("eval", "row_s1"), ("retrain", "row_s0"), ("eval", "row_s0")]
 
 
 def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():

@@ -426,14 +426,15 @@ class _Collector:
         """``train_together(specs)``, each run evaluated at ``cells`` ((backend, setting) pairs, both
         tasks) as soon as its checkpoint is ready, not after the last seed's: a session that ends
         mid-row loses no finished run's evaluations (its checkpoint lives only in this machine's runs
-        folder). A recorded run whose checkpoint this machine lacks is retrained side by side first
-        (``checkpoints_for``), likewise evaluated as each retraining ends."""
+        folder). A recorded run whose checkpoint this machine lacks is retrained after the others, side
+        by side (``checkpoints_for``), likewise evaluated as each retraining ends."""
         def evaluate(spec: RunSpec) -> None:
             for backend, setting in cells:
                 self.evaluate(spec.name, backend, setting)
 
-        recorded = {spec.name for spec in specs if spec.name in self.trained or self._find_train(spec) is not None}
-        summaries = self.train_together(specs, finished=lambda spec: spec.name in recorded or evaluate(spec))
+        retrained = {spec.name for spec in specs if not os.path.exists(os.path.join(self._folder(spec.name), "ckpt.pt"))
+                     and (spec.name in self.trained or self._find_train(spec) is not None)}  # by checkpoints_for
+        summaries = self.train_together(specs, finished=lambda spec: spec.name in retrained or evaluate(spec))
         self.checkpoints_for([spec.name for spec in specs], cells, finished=evaluate)
         for spec in specs:
             evaluate(spec)
