@@ -236,7 +236,8 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
         for name in t["candidates"]:
             rs = [find_report(results, name, task, "seeded_tune", "symbolic") for task in TASK_ORDER]
             if all(rs):
-                lines.append(f"| {t.get('label', seeded['labels'][key])} | `{name}` | {_describe_config(runs[name])} | "
+                label = t["label"] if "label" in t else seeded["labels"][key]  # HAC online's: whichever rows ran
+                lines.append(f"| {label} | `{name}` | {_describe_config(runs[name])} | "
                              f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
                              f"{'yes' if name == t['chosen'] else ''} |")
     return lines
