@@ -299,9 +299,8 @@ class _Collector:
             return
         spec = self.data_specs[name]
         if self.store.find("dataset", name, self.dataset_key(name)) is not None:
-            units = 0 if spec.source or spec.union else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
-            self.remade.append({"kind": "dataset", "name": name, "group": dataset_cost_group(spec), "units": units,
-                                "section": self.section})
+            self.remade.append({"kind": "dataset", "name": name, "group": dataset_cost_group(spec),
+                                "units": dataset_units(spec, self.plan), "section": self.section})
         for member in ((spec.source,) if spec.source else ()) + tuple(spec.union):
             self._plan_remade_dataset(member)
 
@@ -354,9 +353,8 @@ class _Collector:
         """What dataset ``name`` was made with and what it holds, from its record (made if missing)."""
         spec = self.data_specs[name]
         record = self.store.find("dataset", name, self.dataset_key(name))
-        if record is None and self.dry:  # collected in the simulator, both tasks (a subset: cut from its source)
-            units = 0 if spec.source or spec.union else self.plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
-            self._plan("dataset", name, dataset_cost_group(spec), units)
+        if record is None and self.dry:
+            self._plan("dataset", name, dataset_cost_group(spec), dataset_units(spec, self.plan))
             record = {"data": {"sha256": "", "episodes": 0, "macro_steps": 0, "expert_share": 0.0, "success_rate": 0.0}}
         if record is None:
             self.dataset_path(name)
@@ -374,11 +372,15 @@ class _Collector:
     def _folder(self, run: str) -> str:
         return os.path.join(self.runs_dir, "train", run)
 
+    def _checkpoint_file(self, run: str) -> str:
+        """Where trained run ``run``'s checkpoint lives on this machine (present or not)."""
+        return os.path.join(self._folder(run), "ckpt.pt")
+
     def _run_training(self, spec: RunSpec) -> tuple[dict, str]:
         """Train ``spec`` (or take its finished run in the runs folder): (summary, checkpoint file)."""
         dataset = self.dataset_path(spec.dataset) if spec.dataset else None
         summary = train_run(spec, dataset, self.plan, self._folder(spec.name), self.progress)
-        return summary, os.path.join(self._folder(spec.name), "ckpt.pt")
+        return summary, self._checkpoint_file(spec.name)
 
     def _find_train(self, spec: RunSpec) -> Optional[dict]:
         """The train record of ``spec``, None when the store holds none (or ``--rerun`` names it)."""
@@ -432,7 +434,7 @@ class _Collector:
             for backend, setting in cells:
                 self.evaluate(spec.name, backend, setting)
 
-        retrained = {spec.name for spec in specs if not os.path.exists(os.path.join(self._folder(spec.name), "ckpt.pt"))
+        retrained = {spec.name for spec in specs if not os.path.exists(self._checkpoint_file(spec.name))
                      and (spec.name in self.trained or self._find_train(spec) is not None)}  # by checkpoints_for
         summaries = self.train_together(specs, finished=lambda spec: spec.name in retrained or evaluate(spec))
         self.checkpoints_for([spec.name for spec in specs], cells, finished=evaluate)
@@ -505,7 +507,7 @@ class _Collector:
         at a time. ``finished(spec)``: called as each retraining ends."""
         cells = [(entry[0], entry[1], task) for entry in settings
                  for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
-        missing = [run for run in runs if not os.path.exists(os.path.join(self._folder(run), "ckpt.pt"))
+        missing = [run for run in runs if not os.path.exists(self._checkpoint_file(run))
                    and not _acts_in_a_simulator(self.specs[run])  # its actors fill the cores: retrained alone
                    and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
                            for backend, setting, task in cells)]
@@ -518,7 +520,7 @@ class _Collector:
         config, dataset spec and seed: statistically the same weights; bitwise only for a lone run
         retrained on the same machine, not for one first trained batched) when the runs folder
         does not hold it."""
-        path = os.path.join(self._folder(run), "ckpt.pt")
+        path = self._checkpoint_file(run)
         if not os.path.exists(path):
             self.store.require_missing("checkpoint of the train", run)
             self._run_training(self.specs[run])
@@ -869,6 +871,12 @@ def _setting_datasets(plan: ResultsPlan) -> list[str]:
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:
     return ["maniskill"] + _setting_datasets(plan) + [s.name for s in generalization_datasets(plan)]
+
+
+def dataset_units(spec, plan: ResultsPlan) -> int:
+    """The simulator episodes that make dataset ``spec`` (a ``DataSpec``): the plan's demonstrations
+    per task and size, collected for both tasks; none for a subset or union cut from others' files."""
+    return 0 if spec.source or spec.union else plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
 
 
 def dataset_cost_group(spec) -> str:
