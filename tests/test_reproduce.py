@@ -19,6 +19,9 @@ class _FakeCollector:
     def checkpoints_for(self, runs, settings):
         pass
 
+    def train_and_evaluate(self, specs, cells):  # its evaluations are served again from the collector's cache
+        return self.train_together(specs)
+
     def planner(self, task, setting):
         return {"success_rate": 1.0}
 
@@ -865,9 +868,9 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
             trained.append([s.name for s in specs])
             return [{"steps": 3000, "train_seconds": 600.0, "tokens_per_second": 4e4} for _ in specs]
 
-        def checkpoints_for(self, runs, settings):  # each row's runs for its own cells only
-            assert runs == ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
-            asked.append(settings)
+        def train_and_evaluate(self, specs, cells):  # every run at the cells of each row that reads it
+            asked.append(cells("gen_objects_no_previous_action"))
+            return super().train_and_evaluate(specs, cells)
 
         def evaluate(self, name, backend, setting, tasks):
             evaluated.append((name, backend, setting, tasks))
@@ -878,9 +881,11 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     out = run_generalization(Collector(), plan, {}, robosuite=False)
     runs = ["gen_objects_no_previous_action", "gen_objects_no_previous_action_s1"]
     assert trained[0] == runs  # once, though two rows read these runs
-    plain, skipping = asked
-    assert ("maniskill", "seeded_n6", ("stack",)) in plain and not any(s[1].endswith("skip_refused") for s in plain)
-    assert ("maniskill", "seeded_n6_skip_refused", ("stack",)) in skipping
+    [cells] = asked
+    assert ("maniskill", "seeded_n6", ("stack",)) in cells and ("maniskill", "seeded_n6_skip_refused", ("stack",)) in cells
+    assert ("symbolic", "seeded_tune_n6_skip_refused", ("stack",)) in cells  # the checkpoint to ship's scores
+    assert not any(backend == "robosuite" for backend, *_ in cells) and len(cells) == len(set(cells))
+    assert {("gen_objects_no_previous_action", *cell) for cell in cells} <= set(evaluated)  # the section reads them all
     assert out["rows"][rows[1]]["runs"] == out["rows"][rows[0]]["runs"] == runs
     assert out["rows"][rows[1]]["cells"]["stack"]["6"]["success"]["mean"] == 1.0
     assert out["rows"][rows[0]]["cells"]["stack"]["6"]["success"]["mean"] == 0.5
@@ -947,6 +952,26 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     c.train_and_evaluate(specs, [("maniskill", "seeded")])
     assert log == [("train", "row_s2"), ("eval", "row_s2"), ("train", "row_s3"), ("eval", "row_s3"),
                    ("eval", "row_s1"), ("retrain", "row_s0"), ("eval", "row_s0")]
+
+
+def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cells(tmp_path):
+    """Cells given per run (the generalization rows read the same runs at different settings): a
+    run whose checkpoint is missing is retrained when one of its own cells is unrecorded, not
+    another run's."""
+    from policies.experiments.reproduce.pipeline import _collector
+    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+
+    c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
+    for run in ("a", "b"):
+        c.specs[run], c.trained[run] = RunSpec(run, "maniskill", "mtgc_dt"), {"config": {"seed": 0}}
+        c.train_records[run] = {"key_sha256": run}
+    cells = {"a": [("maniskill", "seeded_n6", ("stack",))], "b": [("maniskill", "seeded_n4", ("sort",))]}
+    recorded = {"a__maniskill__stack__seeded_n6", "b__maniskill__stack__seeded_n4"}  # b's own cell is sort's
+    c.store.find = lambda kind, name, key: {} if name in recorded else None
+    retrained = []
+    c._side_by_side = lambda specs, finished=None: retrained.extend(s.name for s in specs)
+    c.checkpoints_for(["a", "b"], lambda run: cells[run])
+    assert retrained == ["b"]
 
 
 def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():

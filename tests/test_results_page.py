@@ -66,6 +66,26 @@ def test_headroom_summary_says_ahead_or_behind_exactly_where_the_paired_test_doe
         pytest.skip("the store holds no setting with headroom")
 
 
+def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuilt):
+    """HAC online's tuning is shared by its rows and labelled on its own: a comparison that ran
+    only the row with the demonstrations (``dthrl compare --hac-online hac_online_demos``) has no
+    label for the plain row, and its tuning table still lists the candidates."""
+    import copy
+
+    from policies.experiments.reproduce.report import seeded_section
+    from policies.experiments.reproduce.seeded import HAC_ONLINE
+
+    results = copy.deepcopy(rebuilt[0])
+    tuning = results["seeded"]["tuning"].get(HAC_ONLINE)
+    if tuning is None:
+        pytest.skip("the store holds no HAC online tuning")
+    for name, table in results["seeded"].items():  # the plain row never ran: no label, table row or run of its own
+        if name != "tuning" and isinstance(table, dict):
+            table.pop(HAC_ONLINE, None)
+    lines = seeded_section(results, "RESULTS.md", {})
+    assert sum(line.startswith(f"| {tuning['label']} | `{name}`") for line in lines for name in tuning["candidates"]) == 2
+
+
 def test_quoted_blocks_are_rewritten_and_unknown_ones_refused(tmp_path):
     from policies.experiments.reproduce.blocks import quoted_blocks, rewrite_quotes
 

@@ -165,6 +165,27 @@ def shipped_choice(collector, runs: dict[str, list[str]]) -> dict:
             "out_of": sum(len(sizes) for sizes in GENERALIZATION_SIZES.values())}
 
 
+def _cells(plan, names: dict[str, list[str]], robosuite: bool) -> dict[str, list[tuple]]:
+    """Run name -> the (backend, setting, tasks) cells ``run_generalization`` evaluates it at, over
+    every row of ``names`` (row or "held_out" -> its runs) that reads it: each zero-shot row greedy
+    in ManiSkill and on the tuning episodes (``shipped_choice``) at every size with its own rule, the
+    first also in robosuite; the held-out row on the held-out goals."""
+    cells: dict[str, list[tuple]] = {}
+    for key, runs in names.items():
+        if key == "held_out":
+            wanted = [("maniskill", "seeded_held_out", TASK_ORDER)]
+        else:
+            skip = ROWS[key].skip_refused
+            wanted = [(backend, size_setting(n, backend == TUNE_BACKEND, skip), (task,))
+                      for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
+            if robosuite and key == plan.generalization_rows[0]:
+                wanted += [("robosuite", size_setting(CROSS_SIMULATOR_SIZE), TASK_ORDER)]
+        for run in runs:
+            cells.setdefault(run, [])
+            cells[run] += [cell for cell in wanted if cell not in cells[run]]
+    return cells
+
+
 def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
     """Steps 2-6 of the module docstring with ``collector`` (the pipeline's ``_Collector``, its
     datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
@@ -182,17 +203,14 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
                              for seed in range(plan.generalization_seeds)]
     names = {key: [spec.name for spec in group] for key, group in specs.items()}
     summaries = {}
-    if not collector.store.store_only:  # every row's missing runs side by side at once (no core idles between rows)
-        collector.train_together(list({spec.name: spec for group in specs.values() for spec in group}.values()))
-    for key, group in specs.items():  # every row trained before any is evaluated
+    if not collector.store.store_only:  # every row's missing runs side by side at once (no core idles between
+        # rows), each evaluated at its rows' cells as it finishes: a session that ends mid-section keeps those
+        cells = _cells(plan, names, robosuite)
+        collector.train_and_evaluate(list({spec.name: spec for group in specs.values() for spec in group}.values()),
+                                     lambda run: cells[run])
+    for key, group in specs.items():
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
-    if not collector.store.store_only:  # checkpoints a fresh machine lacks, for the cells not recorded yet: side by side
-        for skip in sorted({ROWS[row].skip_refused for row in zero_shot}):  # each row's runs for its own cells
-            settings = [(backend, size_setting(n, backend == TUNE_BACKEND, skip), (task,))
-                        for backend in ("maniskill", TUNE_BACKEND) for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]]
-            collector.checkpoints_for(list(dict.fromkeys(name for row in zero_shot if row in summaries
-                                                         and ROWS[row].skip_refused == skip for name in names[row])), settings)
     for i, row in enumerate(r for r in zero_shot if r in summaries):
         with collector.unless_missing("generalization", row):
             skip = ROWS[row].skip_refused

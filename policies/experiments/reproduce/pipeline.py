@@ -424,15 +424,22 @@ class _Collector:
                    "control_steps": 0, "episodes": 0, "train_success_rate": 0.0}
         return {"key": key, "key_sha256": PLANNED, "data": {"summary": summary, "checkpoint_sha256": None}}
 
-    def train_and_evaluate(self, specs: list[RunSpec], cells: list[tuple]) -> list[dict]:
-        """``train_together(specs)``, each run evaluated at ``cells`` ((backend, setting) pairs, both
-        tasks) as soon as its checkpoint is ready, not after the last seed's: a session that ends
-        mid-row loses no finished run's evaluations (its checkpoint lives only in this machine's runs
-        folder). A recorded run whose checkpoint this machine lacks is retrained after the others, side
-        by side (``checkpoints_for``), likewise evaluated as each retraining ends."""
+    def train_and_evaluate(self, specs: list[RunSpec], cells) -> list[dict]:
+        """``train_together(specs)``, each run evaluated at ``cells`` as soon as its checkpoint is
+        ready, not after the last seed's: a session that ends mid-row loses no finished run's
+        evaluations (its checkpoint lives only in this machine's runs folder). ``cells``: (backend,
+        setting) pairs (both tasks) or (backend, setting, tasks) triples, the same for every run, or
+        a function of a run's name giving its own. A recorded run whose checkpoint this machine lacks
+        is retrained after the others, side by side (``checkpoints_for``), likewise evaluated as each
+        retraining ends. A store-only rebuild only reads the train records (the caller's evaluations
+        then say what is missing)."""
+        cells_of = cells if callable(cells) else (lambda run: cells)
+        if self.store.store_only:
+            return self.train_together(specs)
+
         def evaluate(spec: RunSpec) -> None:
-            for backend, setting in cells:
-                self.evaluate(spec.name, backend, setting)
+            for backend, setting, *tasks in cells_of(spec.name):
+                self.evaluate(spec.name, backend, setting, *tasks)
 
         retrained = {spec.name for spec in specs if not os.path.exists(self._checkpoint_file(spec.name))
                      and (spec.name in self.trained or self._find_train(spec) is not None)}  # by checkpoints_for
@@ -503,14 +510,19 @@ class _Collector:
                         finished: Optional[Callable[[RunSpec], object]] = None) -> None:
         """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
         lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs, both tasks, or
-        (backend, setting, tasks) triples) not recorded yet needs; ``checkpoint`` would retrain them one
-        at a time. ``finished(spec)``: called as each retraining ends."""
-        cells = [(entry[0], entry[1], task) for entry in settings
-                 for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
+        (backend, setting, tasks) triples; or a function of a run's name giving its own) not recorded
+        yet needs; ``checkpoint`` would retrain them one at a time. ``finished(spec)``: called as each
+        retraining ends."""
+        settings_of = settings if callable(settings) else (lambda run: settings)
+
+        def cells(run: str) -> list[tuple]:
+            return [(entry[0], entry[1], task) for entry in settings_of(run)
+                    for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
+
         missing = [run for run in runs if not os.path.exists(self._checkpoint_file(run))
                    and not _acts_in_a_simulator(self.specs[run])  # its actors fill the cores: retrained alone
                    and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
-                           for backend, setting, task in cells)]
+                           for backend, setting, task in cells(run))]
         if missing and not self.dry:
             self.store.require_missing("checkpoint of the train", missing[0])
             self._side_by_side([self.specs[run] for run in missing], finished)

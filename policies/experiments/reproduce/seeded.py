@@ -356,10 +356,8 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
             elif setting.retrain or runs_of in trained_for_failures:
                 specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
                                                               for seed in range(plan.headroom_seeds)]
-                collector.train_together(specs)
+                collector.train_and_evaluate(specs, [("maniskill", evaluation)])  # each seed as it finishes
                 names = [spec.name for spec in specs]
-                if not collector.store.store_only:  # recorded runs this machine lacks
-                    collector.checkpoints_for(names, [("maniskill", evaluation)])
             else:  # the main comparison's runs of the contender (its training seeds), evaluated here
                 names = main_runs.get(runs_of)
                 if not names:
