@@ -849,26 +849,27 @@ def run_reproduce(
 
 
 def _run_sections(c: _Collector, plan: ResultsPlan, robosuite: bool) -> dict:
-    """Every section of the protocol with ``c``, in the order the package docstring gives."""
-    # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
-    c.section = SECTIONS[0]
-    seeded = run_seeded_comparison(c, plan, c.progress)
-    c.section = SECTIONS[1]
-    curves = run_seeded_curves(c, plan, seeded)
-    c.section = SECTIONS[2]
-    cross = run_cross_simulator(c, plan, seeded) if robosuite else {}
-    # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
-    c.section = SECTIONS[3]
-    headroom = _run_headroom(c, plan, seeded)
-    c.section = SECTIONS[4]
-    deployment = _run_deployment(c, plan, seeded)  # which configuration to ship, with and without failures
-    c.section = SECTIONS[5]
-    generalization = _run_generalization(c, plan, seeded, robosuite)
-    c.section = SECTIONS[6]
-    run_hac_online(c, plan, seeded)  # last: an hour in ManiSkill per seed
-    c.section = SECTIONS[7]  # the datasets' summaries, read after the sections
-    return {"seeded": seeded, "curves": curves, "cross_simulator": cross, "headroom": headroom,
-            "deployment": deployment, "generalization": generalization}
+    """Every section of the protocol with ``c``, in the order of ``SECTIONS`` (the package
+    docstring's), each piece counted towards the section collecting it (``c.section``)."""
+    out: dict = {}
+    collect = {  # section -> (its key in the results, what collects it); each after those it reads
+        # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
+        "main comparison": ("seeded", lambda: run_seeded_comparison(c, plan, c.progress)),
+        "learning curves": ("curves", lambda: run_seeded_curves(c, plan, out["seeded"])),
+        "across simulators": ("cross_simulator", lambda: run_cross_simulator(c, plan, out["seeded"]) if robosuite else {}),
+        # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
+        "settings with headroom": ("headroom", lambda: _run_headroom(c, plan, out["seeded"])),
+        "deployment": ("deployment", lambda: _run_deployment(c, plan, out["seeded"])),  # which configuration to ship
+        "generalization": ("generalization", lambda: _run_generalization(c, plan, out["seeded"], robosuite)),
+        "HAC online": ("seeded", lambda: run_hac_online(c, plan, out["seeded"])),  # its rows join the main comparison's
+        "datasets": (None, None),  # the datasets' summaries, read after the sections
+    }
+    assert list(collect) == list(SECTIONS), "pipeline._run_sections and plan.SECTIONS name other sections"
+    for section, (key, run) in collect.items():
+        c.section = section
+        if run is not None:
+            out[key] = run()
+    return out
 
 
 def _setting_datasets(plan: ResultsPlan) -> list[str]:
