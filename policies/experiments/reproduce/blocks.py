@@ -187,6 +187,11 @@ def count_of(n: int, noun: str) -> str:
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
+def rows_or_settings(n: int) -> str:
+    """The pending pieces' count: "1 row or setting", "3 rows or settings"."""
+    return "1 row or setting" if n == 1 else f"{n} rows or settings"
+
+
 def _compute(results: dict) -> list[str]:
     r, pending = results["records"], results.get("pending") or []
     machines = ", ".join(f"{machine} ({n} training runs)" for machine, n in sorted(r["machines"].items())) or "none yet"
@@ -196,7 +201,7 @@ def _compute(results: dict) -> list[str]:
                if r.get("wall_seconds") else "."))
     if pending:
         sections = sorted({p["section"].split(":")[0] for p in pending})
-        line += f" Not recorded yet: {len(pending)} rows or settings ({', '.join(sections)})."
+        line += f" Not recorded yet: {rows_or_settings(len(pending))} ({', '.join(sections)})."
     estimate = results.get("estimate")
     if estimate and estimate["groups"]:
         line += (f" Estimated compute still needed at the recorded cost per kind of piece: {estimate['seconds'] / 3600:.1f} h"

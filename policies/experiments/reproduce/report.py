@@ -13,7 +13,7 @@ from typing import Optional
 
 from policies.evaluation.stats import Interval, differ
 from policies.experiments.records import cpu_model, write_atomically
-from policies.experiments.reproduce.blocks import count_of, deployment_table, headroom_summary
+from policies.experiments.reproduce.blocks import count_of, deployment_table, headroom_summary, rows_or_settings
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -594,7 +594,8 @@ def pending_section(results: dict) -> list[str]:
     if not pending:
         return []
     lines = ["", "## Not yet in the record store", "",
-             f"{len(pending)} rows or settings of the protocol have no records yet, so the tables above leave them "
+             f"{rows_or_settings(len(pending))} of the protocol {'have' if len(pending) > 1 else 'has'} no records yet, "
+             "so the tables above leave them "
              "out. `dthrl reproduce` (without `--store-only`) runs exactly these and records each piece as it finishes.",
              "", "| section | row | first missing piece |", "|---|---|---|"]
     return lines + [f"| {p['section']} | {p['item']} | {p['missing']} |" for p in pending]
@@ -616,7 +617,8 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
         "differs across CPUs: a figure holds for the machines named at the end; another machine agrees statistically.",
     ]
     if results.get("pending"):
-        lines += ["", f"**Incomplete:** {len(results['pending'])} rows or settings of the protocol are not recorded yet "
+        lines += ["", f"**Incomplete:** {rows_or_settings(len(results['pending']))} of the protocol "
+                      f"{'are' if len(results['pending']) > 1 else 'is'} not recorded yet "
                       "(listed at the end); the tables hold only what is."]
     lines += setup_section(results)
     lines += seeded_section(results, out, figures)
