@@ -45,6 +45,10 @@ def _main_table(results: dict) -> list[str]:
     if planner:
         lines.append(f"| planner (upper bound) | symbolic model | | {100 * planner['stack']['success_rate']:.1f} | "
                      f"{100 * planner['sort']['success_rate']:.1f} | |")
+    paired = seeded.get("paired")
+    if paired:  # where ours stands against the best other row, by the stated test (verdict)
+        lines += ["", f"`goal_pel` minus the best other row ({seeded['labels'][paired['against']]}), success over both "
+                      f"tasks in points, paired by training seed: {_against_best(paired)}."]
     missing = [seeded["labels"][p["item"]] for p in results.get("pending", [])
                if p["section"].startswith(("main comparison", "HAC online")) and p["item"] in seeded["labels"]]
     if missing:
