@@ -799,7 +799,7 @@ def _records_used(c: _Collector) -> dict:
         section["train_seconds"] += own_seconds(record["data"]["summary"])
         section["spans"].append(record_span(record, record["data"]["summary"].get("seconds", 0.0)))
     out["train_seconds"] = sum(s["train_seconds"] for s in sections.values())
-    out["eval_seconds"] = sum(e["seconds"] for e in c.evaluations)
+    out["eval_seconds"] = sum(s["eval_seconds"] for s in sections.values())
     out["wall_seconds"] = wall_seconds([span for s in sections.values() for span in s["spans"]])
     out["sections"] = {name: {"train_seconds": s["train_seconds"], "eval_seconds": s["eval_seconds"],
                               "wall_seconds": wall_seconds(s.pop("spans"))} for name, s in sections.items()}
