@@ -79,6 +79,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             (the old path: ``pd_ee_pose``, IK at every control step).
         failure_probs: injected primitive failures (per primitive name, the probability; e.g.
             ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
+        inner_loop: "lean" (default) or "legacy" (``policies.core.controller.INNER_LOOPS``; see
+            ``_control_step``).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
 
     The task's low-level time limit is the ceiling of a macro-level episode at the task's
@@ -101,11 +103,12 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         perception: str = "state",
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
+        inner_loop: str = "lean",
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets, approach, perception, control, failure_probs)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop)
         kwargs = dict(
             obs_mode="state",
             control_mode=CONTROL_MODES[control],
@@ -134,6 +137,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         # control mode, which a rebuild keeps.
         self._targets_stand = _absolute_joint_targets(self.sim.agent.controller)
         self._last_sent: Optional[tuple[np.ndarray, torch.Tensor]] = None  # (action, elapsed steps after it)
+        self._last_gripper: Optional[float] = None  # the gripper command whose drive targets stand (lean loop)
+        self._state_cache: Optional[tuple[tuple, np.ndarray]] = None  # (scene key, abstract state)
+        self._resets = 0
+        self._arm_joints: Optional[tuple] = None  # (scene, SAPIEN joints of the arm), lean loop
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
         self._kinematics = None  # (Pinocchio model, TCP link index, arm joint mask), made on first use
 
@@ -156,12 +163,18 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             options["episode_config"] = config.to_dict()
         if self.exact_resets:
             options["reconfigure"] = True
+        self._resets += 1
         self.env.reset(seed=seed, options=options)
         self._begin_episode(seed)
         return self.abstract_state()
 
     def abstract_state(self) -> np.ndarray:
-        return self.sim.abstract_states()[0]
+        # A primitive asks for the state several times between two control steps (preconditions,
+        # the held cube, tower levels): read the scene once per (scene, control step).
+        key = (self._resets, id(self.sim.scene), int(self.sim._elapsed_steps.sum()))
+        if self._state_cache is None or self._state_cache[0] != key:
+            self._state_cache = (key, self.sim.abstract_states()[0])
+        return self._state_cache[1].copy()
 
     def evaluate(self) -> dict[str, Any]:
         info = self.sim.evaluate()
@@ -252,16 +265,62 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
     def _control_step(self, action: np.ndarray) -> None:
         """One control step of ``action`` (the control mode's). The primitives read the scene
         themselves and discard what ``env.step`` returns, so without a recorder only the action
-        and the physics run (ManiSkill's ``_step_action``; its elapsed-step count kept): its
-        ``evaluate``, observation and reward were over half of a step's cost. The same physics,
-        bitwise (``tests/test_maniskill_primitives.py``); a recorder gets the whole ``env.step``,
+        and the physics run (the env's elapsed-step count kept): its ``evaluate``, observation and
+        reward were over half of a step's cost. The ``legacy`` inner loop runs ManiSkill's
+        ``_step_action`` (the controller's ``set_action``, then the agent's and the env's hooks
+        around each physics step); the ``lean`` one, for absolute joint targets, sets the arm's
+        drive targets itself (``_set_drive_targets``: ManiSkill's ``set_action`` cost half a
+        physics step) and steps the scene, calling only the task's control-step hooks. The same
+        physics, bitwise (``tests/test_inner_loop.py``); a recorder gets the whole ``env.step``,
         whose observations it records."""
         if self.recorder is not None:
             self.env.step(action)
             return
-        self.sim._step_action(None if self._repeats_held_targets(action) else action)
+        repeats = self._repeats_held_targets(action)
+        if self.inner_loop == "legacy" or not self._targets_stand:
+            self.sim._step_action(None if repeats else action)
+        else:
+            if not repeats:
+                self._set_drive_targets(action)
+            sim = self.sim
+            sim._before_control_step()
+            for _ in range(sim._sim_steps_per_control):
+                sim._before_simulation_step()
+                sim.scene.step()
+                sim._after_simulation_step()
+            sim._after_control_step()
         self.sim._elapsed_steps += 1
         self._last_sent = (action.copy(), self.sim.elapsed_steps.clone())
+
+    def _set_drive_targets(self, action: np.ndarray) -> None:
+        """The drive targets ManiSkill's ``pd_joint_pos`` controllers set for ``action`` (float32
+        arm joint positions, rad, then the gripper command): the arm's are the action itself
+        (absolute, not normalised), written to SAPIEN's joints as ManiSkill's
+        ``set_joint_drive_targets`` writes them on the CPU (one float32 per joint) without its
+        per-joint tensor conversions; the gripper's go through its mimic controller's own
+        ``set_action`` (normalised, scaled), and only when the command changes."""
+        for i, joint in enumerate(self._physx_arm_joints()):
+            joint.set_drive_target(action[i:i + 1])
+        gripper = float(action[-1])
+        if gripper != self._last_gripper or not self._gripper_targets_stand():
+            controllers = self.sim.agent.controller.controllers
+            controllers["gripper"].set_action(torch.from_numpy(action[None, -1:].copy()))
+            self._last_gripper = gripper
+
+    def _physx_arm_joints(self) -> list:
+        """SAPIEN's joints of the arm controller, in its action order, for the current scene (a
+        rebuild makes new ones)."""
+        scene = self.sim.scene
+        if self._arm_joints is None or self._arm_joints[0] is not scene:
+            joints = self.sim.agent.controller.controllers["arm"].joints
+            self._arm_joints = (scene, [joint._objs[0] for joint in joints])
+        return self._arm_joints[1]
+
+    def _gripper_targets_stand(self) -> bool:
+        """Whether the gripper's drive targets are still those of ``_last_gripper``: only after a
+        step of ours (a reset, a rebuild or a step not ours changes the elapsed-step count)."""
+        held = self._last_sent
+        return held is not None and bool(torch.equal(held[1], self.sim.elapsed_steps))
 
     def _repeats_held_targets(self, action: np.ndarray) -> bool:
         """Whether ``action`` is the one our last control step sent and the drive targets it set

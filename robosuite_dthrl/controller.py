@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
+import mujoco
 import numpy as np
 import robosuite
 from robosuite.controllers import load_composite_controller_config
@@ -73,6 +74,39 @@ def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
     return config
 
 
+def _mass_matrix_index(sim, dofs: np.ndarray) -> Optional[np.ndarray]:
+    """(d, d) positions in MuJoCo's sparse ``data.qM`` of the mass matrix's block over ``dofs``,
+    or None where the block has a structural zero. ``mj_fullM`` only copies ``qM``'s entries into
+    place, so ``qM[index]`` is the block of its output, bitwise, without the full (nv, nv) matrix:
+    the index is ``mj_fullM`` of the entries' own positions (plus one, so that a zero marks an
+    entry outside the tree)."""
+    nv, entries = sim.model.nv, sim.model.nM
+    positions = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
+    mujoco.mj_fullM(sim.model._model, positions, np.arange(1, entries + 1, dtype=np.float64))
+    block = positions[dofs, :][:, dofs]
+    return None if (block == 0).any() else block.astype(np.int64) - 1
+
+
+def _joint_position_torques(arm, data, mass_index: Optional[np.ndarray]) -> np.ndarray:
+    """(7,) arm torques (N m) of robosuite's JOINT_POSITION controller ``arm`` (absolute input,
+    fixed impedance, no interpolator) towards its goal, from MuJoCo's ``data`` after
+    ``mj_step1``: its law, operation for operation, so that the result is bitwise the same (PD on
+    the joint error, through the arm's block of the mass matrix, plus the bias forces).
+    ``mass_index``: from ``_mass_matrix_index`` (None: through ``mj_fullM``, as robosuite does)."""
+    joint_pos = data.qpos[arm.qpos_index]
+    joint_vel = data.qvel[arm.qvel_index]
+    if mass_index is not None:
+        # Fortran order, as robosuite's double fancy index leaves it: BLAS then sums in the same order.
+        mass_matrix = np.asfortranarray(data.qM[mass_index])
+    else:
+        nv = data.qvel.shape[0]
+        mass_matrix = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
+        mujoco.mj_fullM(arm.sim.model._model, mass_matrix, data.qM)
+        mass_matrix = mass_matrix[arm.qvel_index, :][:, arm.qvel_index]
+    desired = np.multiply(np.asarray(arm.goal_qpos) - joint_pos, arm.kp) + np.multiply(-joint_vel, arm.kd)
+    return np.dot(mass_matrix, desired) + data.qfrc_bias[arm.qvel_index]
+
+
 def _grasp_rotation(yaw: float) -> np.ndarray:
     """(3, 3) grip-site rotation pointing down, fingers closing along ``yaw`` (rad).
 
@@ -122,6 +156,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             old path: absolute OSC_POSE).
         failure_probs: injected primitive failures (per primitive name, the probability; e.g.
             ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
+        inner_loop: "lean" (default) or "legacy" (``policies.core.controller.INNER_LOOPS``; see
+            ``_lean_control_step``).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -140,10 +176,11 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         perception: str = "state",
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
+        inner_loop: str = "lean",
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets, approach, perception, control, failure_probs)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop)
         self._camera_renderer = None
         self._render = render
         self.env_kwargs = task_env_kwargs(render, control, **task_size_kwargs(task), **env_kwargs)
@@ -154,6 +191,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._site = self.env.robots[0].eef_site_id["right"]
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
         self._ik_data = None  # a scratch MjData for inverse kinematics, made on first use
+        self._mass_index: Optional[tuple] = None  # (MuJoCo model, arm's mass-matrix index in qM), lean loop
         self._rest_qpos: Optional[np.ndarray] = None
 
     # ---- interface -------------------------------------------------------------------------------
@@ -190,8 +228,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self.env.close()
 
     def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
-        import mujoco
-
         model, data = self.env.sim.model._model, self.env.sim.data._data
         width, height = g.PERCEPTION_CAMERA_SIZE
         if self._camera_renderer is None:
@@ -250,7 +286,59 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         (self.recorder or self.env).step(np.concatenate([tcp_pos + self._table, rotvec, [self._gripper_command(gripper)]]))
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
-        (self.recorder or self.env).step(np.r_[qpos, self._gripper_command(gripper)])
+        action = np.r_[qpos, self._gripper_command(gripper)]
+        if self.recorder is not None:
+            self.recorder.step(action)
+        elif self.inner_loop == "legacy":
+            self.env.step(action)
+        else:
+            self._lean_control_step(action)
+
+    def _lean_control_step(self, action: np.ndarray) -> None:
+        """One control step of joint targets ``action`` (rad, then the gripper command) with what
+        the physics needs only. robosuite's ``env.step`` runs, at each of its 25 physics
+        substeps, the robot's whole composite controller (reference frames, the full mass
+        matrix) and every observable, and at its end the reward and the observation; the
+        primitives read none of them (they read the scene). Here the first substep runs
+        robosuite's own controllers (the composite ``set_goal``: the arm's goal, the gripper's
+        integrated command; then each part's ``run_controller``), the gripper's command stays in
+        ``ctrl`` (it is constant within a control step), and at the other substeps the arm's
+        torques follow robosuite's JOINT_POSITION law on the fresh state
+        (``_joint_position_torques``), as its controller computes them there. The same physics,
+        bitwise (``tests/test_inner_loop.py``); the env's step count and clock advance as in
+        ``env.step``. Not updated: the robot's proprioceptive history (``recent_qpos``,
+        ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default)."""
+        env = self.env
+        if env.done:
+            raise ValueError("executing action in terminated episode")
+        if not env.lite_physics:
+            raise ValueError("the lean inner loop needs a robosuite env made with lite_physics=True")
+        sim, robot = env.sim, env.robots[0]
+        arm, gripper = robot.part_controllers["right"], robot.part_controllers["right_gripper"]
+        arm_actuators = robot._ref_actuators_indexes_dict["right"]
+        gripper_actuators = robot._ref_actuators_indexes_dict["right_gripper"]
+        ctrl_range = sim.model.actuator_ctrlrange
+        if self._mass_index is None or self._mass_index[0] is not sim.model:
+            self._mass_index = (sim.model, _mass_matrix_index(sim, np.asarray(arm.qvel_index)))
+        model, data = sim.model._model, sim.data._data  # MuJoCo's own: robosuite's bindings cost a lookup each
+        arm_low, arm_high = ctrl_range[arm_actuators, 0], ctrl_range[arm_actuators, 1]
+        env.timestep += 1
+        for substep in range(int(env.control_timestep / env.model_timestep)):
+            mujoco.mj_step1(model, data)
+            if substep == 0:
+                # robosuite's own controllers: the arm's reads the state only if it was stepped since
+                # it last read it (after a reset it was not), and the gripper's command is constant
+                # within a control step, so it goes into ctrl once.
+                robot.composite_controller.set_goal(action)
+                torques = arm.run_controller()
+                data.ctrl[gripper_actuators] = np.clip(
+                    gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
+            else:
+                torques = _joint_position_torques(arm, data, self._mass_index[1])
+            data.ctrl[arm_actuators] = np.clip(torques, arm_low, arm_high)
+            mujoco.mj_step2(model, data)
+        env.cur_time += env.control_timestep
+        env.done = (env.timestep >= env.horizon) and not env.ignore_done
 
     def _arm_qpos(self) -> np.ndarray:
         return np.array(self.env.sim.data.qpos[self.env.robots[0]._ref_joint_pos_indexes])
@@ -260,8 +348,6 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         simulation is not touched), with a pull towards the episode's rest posture in the
         Jacobian's null space: the Panda's fifth and seventh joints turn a downward hand about
         nearly the same axis, and without it they wind up against each other over an episode."""
-        import mujoco
-
         model = self.env.sim.model._model
         robot = self.env.robots[0]
         if self._ik_data is None:

@@ -152,35 +152,3 @@ def test_only_absolute_joint_targets_let_a_repeated_action_skip_set_action(stack
     finally:
         ee.close()
 
-
-def test_control_steps_without_observations_give_bitwise_the_same_physics(stack_controller, monkeypatch):
-    """Without a recorder a control step runs only the action and the physics, not ManiSkill's
-    ``evaluate``, observation and reward (``_control_step``), nor ``set_action`` for an action that
-    repeats the last one: what it reads is what the whole ``env.step`` would have left, bit for
-    bit (poses, joint positions, velocities, drive targets), and the elapsed-step count is kept."""
-    c = stack_controller
-    plan = ("pick(green)", "place_on(red)", "pick(blue)", "place_on(green)")
-
-    def run():
-        reset(c, stack_config())
-        trace = []
-        for action in plan:
-            r = c.execute(action)
-            trace.append((r.success, r.steps, c.abstract_state(), c.sim.cube_poses().numpy().copy(),
-                          c.sim.agent.robot.get_qpos().numpy().copy(), int(c.sim.elapsed_steps[0]),
-                          c.sim.agent.robot.get_qvel().numpy().copy(), c.sim.agent.robot.get_drive_targets().numpy().copy()))
-        return trace
-
-    sent = []
-    step_action = c.sim._step_action
-    monkeypatch.setattr(c.sim, "_step_action", lambda action: sent.append(action is not None) or step_action(action))
-    lean = run()
-    assert lean[-1][0] and lean[-1][5] == sum(step[1] for step in lean)  # every control step counted
-    # a repeated action keeps the drive targets it set, without ManiSkill's set_action again
-    assert 0 < sent.count(False) < sent.count(True) + sent.count(False) == lean[-1][5]
-    monkeypatch.setattr(c, "_control_step", lambda action: c.env.step(action))
-    full = run()
-    for a, b in zip(lean, full):
-        assert a[:2] == b[:2] and a[5] == b[5]
-        for x, y in zip(a[2:5] + a[6:], b[2:5] + b[6:]):
-            np.testing.assert_array_equal(x, y)

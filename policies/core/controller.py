@@ -90,6 +90,16 @@ from inverse kinematics once per waypoint knot, ``"ee_pose"`` (the old path) a T
 control step for the simulator's end-effector controller (``policies.primitives.waypoints``)."""
 
 
+INNER_LOOPS = ("lean", "legacy")
+"""How a backend runs the control steps inside a macro-action: ``"lean"`` (the default) sets the
+drive targets and steps the physics, nothing else (no observation, reward, info dict or
+per-substep observables between control steps); ``"legacy"`` (the previous loop, kept for the
+side-by-side figure of ``dthrl bench`` until the speed issue is closed) goes through the
+simulator's own step (ManiSkill's ``_step_action`` with the controller's ``set_action``,
+robosuite's ``env.step``). Both give bitwise the same physics (``tests/test_inner_loop.py``); a
+recording controller always takes the simulator's full step, whose observations it records."""
+
+
 FAILURE_PRIMITIVES = PRIMITIVES
 """The primitives whose failures can be injected (``failure_probs`` of every backend)."""
 INJECTED_FAILURES = (PICK, PLACE_ON, PLACE_IN)

@@ -37,6 +37,7 @@ import numpy as np
 from policies.core import geometry as g
 from policies.core.controller import (
     CONTROL_PATHS,
+    INNER_LOOPS,
     PrimitiveController,
     PrimitiveResult,
     checked_failure_probs,
@@ -118,18 +119,22 @@ class WaypointPrimitiveController(PrimitiveController):
 
     def _init_waypoints(
         self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state",
-        control: str = "joint", failure_probs: Optional[dict[str, float]] = None,
+        control: str = "joint", failure_probs: Optional[dict[str, float]] = None, inner_loop: str = "lean",
     ) -> None:
         """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
         ``perception``: where the primitives read their target object's position, "state"
         (the simulator) or "camera" (:mod:`policies.primitives.perception`); ``control``: one of
         ``CONTROL_PATHS``; ``failure_probs``: injected failures, per primitive name the
-        probability that an applicable one fails on purpose (none by default; see ``execute``)."""
+        probability that an applicable one fails on purpose (none by default; see ``execute``);
+        ``inner_loop``: one of ``INNER_LOOPS``."""
         if perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
         if control not in CONTROL_PATHS:
             raise ValueError(f"control must be one of {CONTROL_PATHS}, got {control!r}")
+        if inner_loop not in INNER_LOOPS:
+            raise ValueError(f"inner_loop must be one of {INNER_LOOPS}, got {inner_loop!r}")
         self.control = control
+        self.inner_loop = inner_loop
         self.failure_probs = checked_failure_probs(failure_probs)
         self._failures = failure_stream(None)
         self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}

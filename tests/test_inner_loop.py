@@ -1,0 +1,97 @@
+"""The lean inner loop of the primitives gives bitwise the physics of the simulator's own step.
+
+Each backend runs the same macro-actions three ways from the same episode: ``lean`` (the
+default: drive targets and physics only), ``legacy`` (the previous loop: ManiSkill's
+``_step_action``, robosuite's ``env.step``) and, for ManiSkill, the whole gym ``env.step``; every
+pose, joint position, velocity and drive target after each macro-action must be equal, bit for
+bit, and the simulator's own step count must be kept."""
+
+import numpy as np
+import pytest
+from conftest import sort_config, stack_config
+
+from policies.core.controller import INNER_LOOPS, make_controller
+
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
+
+STACK_PLAN = ("pick(green)", "place_on(red)", "pick(blue)", "place_on(green)")
+SORT_PLAN = ("pick(red)", "place_in(slot1)", "pick(green)", "place_in(slot2)")
+
+
+def _maniskill_trace(c, config, plan):
+    c.reset(seed=0, options={"episode_config": config})
+    robot, trace = c.sim.agent.robot, []
+    for action in plan:
+        r = c.execute(action)
+        trace.append(dict(
+            result=(r.success, r.steps, r.reason), elapsed=int(c.sim.elapsed_steps[0]), state=c.abstract_state(),
+            cubes=c.sim.cube_poses().numpy().copy(), qpos=robot.get_qpos().numpy().copy(),
+            qvel=robot.get_qvel().numpy().copy(), targets=robot.get_drive_targets().numpy().copy(),
+        ))
+    return trace
+
+
+def _assert_same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys()
+        for key in x:
+            if isinstance(x[key], np.ndarray):
+                np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+            else:
+                assert x[key] == y[key], key
+
+
+@pytest.mark.parametrize("task, config, plan", [("stack", stack_config(), STACK_PLAN), ("sort", sort_config(), SORT_PLAN)])
+def test_maniskill_lean_legacy_and_full_steps_agree_bitwise(stack_controller, sort_controller, monkeypatch, task, config, plan):
+    c = stack_controller if task == "stack" else sort_controller
+    assert c.inner_loop == "lean" and c._targets_stand
+    sent = []
+    step_action = c.sim._step_action
+    monkeypatch.setattr(c.sim, "_step_action", lambda action: sent.append(action is not None) or step_action(action))
+    lean = _maniskill_trace(c, config, plan)
+    assert not sent  # the lean loop never goes through ManiSkill's step
+    assert lean[-1]["result"][0] and lean[-1]["elapsed"] == sum(step["result"][1] for step in lean)
+    monkeypatch.setattr(c, "inner_loop", "legacy")
+    legacy = _maniskill_trace(c, config, plan)
+    # a repeated action keeps the drive targets it set, without ManiSkill's set_action again
+    assert 0 < sent.count(False) < len(sent) == lean[-1]["elapsed"]
+    monkeypatch.setattr(c, "_control_step", lambda action: c.env.step(action))
+    full = _maniskill_trace(c, config, plan)
+    _assert_same(lean, legacy)
+    _assert_same(lean, full)
+
+
+def _robosuite_trace(c, config, plan):
+    c.reset(seed=0, options={"episode_config": config})
+    env, trace = c.env, []
+    for action in plan:
+        r = c.execute(action)
+        trace.append(dict(
+            result=(r.success, r.steps, r.reason), timestep=env.timestep, time=env.cur_time, state=c.abstract_state(),
+            qpos=env.sim.data.qpos.copy(), qvel=env.sim.data.qvel.copy(), ctrl=env.sim.data.ctrl.copy(),
+            act=env.sim.data.act.copy(), gripper=np.array(env.robots[0].gripper["right"].current_action),
+        ))
+    return trace
+
+
+def test_robosuite_lean_and_legacy_steps_agree_bitwise(rs_stack, monkeypatch):
+    c = rs_stack
+    assert c.inner_loop == "lean"
+    steps = []
+    env_step = c.env.step
+    monkeypatch.setattr(c.env, "step", lambda action: steps.append(1) or env_step(action))
+    lean = _robosuite_trace(c, stack_config(), STACK_PLAN)
+    assert not steps  # the lean loop never goes through robosuite's env.step
+    assert lean[-1]["result"][0] and lean[-1]["timestep"] == sum(step["result"][1] for step in lean)
+    monkeypatch.setattr(c, "inner_loop", "legacy")
+    legacy = _robosuite_trace(c, stack_config(), STACK_PLAN)
+    assert len(steps) == legacy[-1]["timestep"]
+    _assert_same(lean, legacy)
+
+
+@pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
+def test_an_unknown_inner_loop_is_refused(backend):
+    with pytest.raises(ValueError, match="inner_loop must be one of"):
+        make_controller(backend, "stack", inner_loop="fast")
+    assert INNER_LOOPS[0] == "lean"
