@@ -39,7 +39,7 @@ def test_cli_bad_input(argv, capsys):
 def test_bench_reports_every_figure():
     from policies.experiments.bench import format_bench, run_bench
 
-    result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False, full=True)
+    result = run_bench(steps=20, expert_episodes=1, repeats=1, progress=False, full=True, eval_episodes=1)
     for mode in ("pd_joint_delta_pos", "pd_ee_pose", "pd_joint_pos"):
         table = result["maniskill"][mode]
         assert table["StackCube-v1"] > 0 and table["StackCubeSequence-v1/native_ratio"] > 0
@@ -53,14 +53,28 @@ def test_bench_reports_every_figure():
                 assert entry[path]["episodes"] == 1 and 0 < entry[path]["raw_physics_share"] < 1
             assert entry["speedup"] == entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
         assert result["raw_physics"][backend]["stack"] > 0
-    assert result["min_native_ratio"] > 0 and "speedup" in format_bench(result)
+        for scene in ("stack@3", "stack@6"):  # the expert on both inner loops, at 3 cubes and the largest
+            entry = result["inner_loop"][backend][scene]
+            for loop in ("lean", "legacy"):
+                e = entry[loop]
+                assert e["episodes"] == 1, entry
+                assert e["raw_physics_share"] == e["control_steps_per_second"] / entry["raw_physics"]
+                assert 0 < e["physics_time_share"] < 1
+            assert entry["lean"]["success_rate"] == entry["legacy"]["success_rate"], entry  # the same physics
+            assert entry["speedup"] == entry["lean"]["control_steps_per_second"] / entry["legacy"]["control_steps_per_second"]
+    for task in ("stack", "sort"):
+        entry = result["eval_inner_loop"][task]
+        assert entry["lean"]["episodes"] == entry["legacy"]["episodes"] == 1
+        assert entry["lean"]["success_rate"] == entry["legacy"]["success_rate"]  # the same physics, the same episodes
+    text = format_bench(result)
+    assert result["min_native_ratio"] > 0 and "speedup" in text and "lean vs legacy inner loop" in text
 
 
 @pytest.mark.sim
 def test_bench_by_default_measures_the_joint_path_at_three_cubes_only():
     from policies.experiments.bench import format_bench, run_bench
 
-    result = run_bench(steps=10, expert_episodes=1, repeats=2, progress=False)
+    result = run_bench(steps=10, expert_episodes=1, repeats=2, progress=False, eval_episodes=1)
     assert list(result["maniskill"]) == ["pd_joint_pos"] and list(result["robosuite"]) == ["joint_position_absolute"]
     assert not any("@" in name for name in result["maniskill"]["pd_joint_pos"])  # no larger scenes
     assert result["expert"]["maniskill"]["stack"]["joint"]["episodes"] == 1  # the expert once per path, not per repeat

@@ -105,6 +105,11 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
     they drive the robot, and whether they fail on purpose; and the scene they run in."""
     add_scene_arguments(p)
     add_control_argument(p)
+    from policies.core.controller import INNER_LOOPS
+
+    p.add_argument("--inner-loop", choices=INNER_LOOPS, default=INNER_LOOPS[0],
+                   help="how a primitive's control steps run: drive targets and physics only (default), or the previous "
+                        "loop through the simulator's own step (legacy, for side-by-side timing; the same physics, bitwise)")
     add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
@@ -132,6 +137,8 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["perception"] = args.perception
     if args.control != "joint":  # CONTROL_PATHS[0], the controllers' default
         kwargs["control"] = args.control
+    if args.inner_loop != "lean":  # INNER_LOOPS[0], the controllers' default
+        kwargs["inner_loop"] = args.inner_loop
     if args.failure_rate:
         from policies.core.controller import injected_failures
 

@@ -55,7 +55,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     result = run_bench(
         steps=args.steps, expert_episodes=args.expert_episodes, seed=args.seed, repeats=args.repeats,
-        progress=not args.no_progress, full=args.full,
+        progress=not args.no_progress, full=args.full, eval_episodes=args.eval_episodes,
     )
     print(json.dumps(result) if args.json else format_bench(result))
     return 0
@@ -96,6 +96,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--steps", type=positive_int, default=500, help="control steps per measurement")
     p.add_argument("--repeats", type=positive_int, default=3, help="measurements per figure (median reported)")
     p.add_argument("--expert-episodes", type=positive_int, default=5)
+    p.add_argument("--eval-episodes", type=positive_int, default=5,
+                   help="episodes per task of the shipped default's dthrl eval on each inner loop")
     p.add_argument("--full", action="store_true", help="the whole matrix: every control mode, the largest scenes, the "
                    "expert --repeats times (679 s on 2 cores; default: the joint path at 3 cubes, 130 s)")
     p.add_argument("--seed", type=int, default=0)

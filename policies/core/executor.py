@@ -113,12 +113,13 @@ class Executor:
         if self.kind != "local":
             raise ValueError("rounds of jobs run on local processes only (not on Ray)")
         if self.in_process:
-            init(*init_args)
-            try:
-                yield lambda work, jobs: [work(job) for job in jobs]
-            finally:
-                if close is not None:
-                    close()
+            with one_torch_thread():
+                init(*init_args)
+                try:
+                    yield lambda work, jobs: [work(job) for job in jobs]
+                finally:
+                    if close is not None:
+                        close()
             return
         import multiprocessing as mp
 
@@ -128,15 +129,16 @@ class Executor:
     # ---- local ----
 
     def _in_process_map(self, init, init_args, work, jobs, close) -> Iterator:
-        init(*init_args)
-        try:
-            for job in jobs:
-                result = work(job)
-                self.jobs_per_node["local"] += 1
-                yield result
-        finally:
-            if close is not None:
-                close()
+        with one_torch_thread():
+            init(*init_args)
+            try:
+                for job in jobs:
+                    result = work(job)
+                    self.jobs_per_node["local"] += 1
+                    yield result
+            finally:
+                if close is not None:
+                    close()
 
     def _pool_map(self, init, init_args, work, jobs) -> Iterator:
         import multiprocessing as mp
@@ -193,6 +195,23 @@ def executor_of(workers: Workers) -> Executor:
 
 _POOL_INIT_ERROR: list = []
 _RAY_WORKER: dict = {"key": None, "close": None}
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """Torch on one thread while episodes run in this process, as in every worker process: the
+    models are tiny, and a second intra-op thread only waits on a core that the simulator and
+    the other processes are using (on 2 cores, a tiny model's forward pass took milliseconds
+    per layer with two threads while other processes ran); one thread also makes an in-process
+    run's logits those of the pool's workers."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _worker_process_setup() -> None:

@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from policies.core.executor import Workers, executor_of
+from policies.core.executor import Workers, executor_of, one_torch_thread
 from policies.core.geometry import NUM_CUBES
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
@@ -220,8 +220,9 @@ def evaluate_checkpoint(
     policy = load_macro_policy(checkpoint, temperature, skip_refused)
     check_readable(policy, controller_kwargs.get("num_cubes", NUM_CUBES), checkpoint)  # here, not in every worker
     if executor.in_process:
-        return evaluate_policy(policy, task, backend, episodes, seeds, base_seed, progress,
-                               controller_kwargs=controller_kwargs, goals=goals)
+        with one_torch_thread():
+            return evaluate_policy(policy, task, backend, episodes, seeds, base_seed, progress,
+                                   controller_kwargs=controller_kwargs, goals=goals)
     jobs = [(k, seed) for k, run in enumerate(episode_seeds(task, seeds, episodes, base_seed, goals)) for seed in run]
     runs: list[list[EpisodeOutcome]] = [[] for _ in range(seeds)]
     start = time.perf_counter()

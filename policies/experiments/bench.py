@@ -173,13 +173,15 @@ def _physics_rate(physics_step, per_control: int, steps: int) -> float:
 
 
 def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
-    """Control-step equivalents/s of the scene's physics alone (``scene.step()`` x sim steps per control step)."""
+    """Control-step equivalents/s of the scene's physics alone (``scene.step()`` x sim steps per
+    control step), robot and cubes at rest after the reset; ``env_id`` may name a size (``...@6``)."""
     import gymnasium as gym
 
     import maniskill_dthrl  # noqa: F401
 
+    env_id, _, size = env_id.partition("@")
     env = gym.make(env_id, obs_mode="state", control_mode="pd_joint_pos", sim_backend="physx_cpu",
-                   render_backend="none", disable_env_checker=True)
+                   render_backend="none", disable_env_checker=True, **({"num_cubes": int(size)} if size else {}))
     try:
         env.reset(seed=seed)
         sim = env.unwrapped
@@ -189,18 +191,146 @@ def _raw_physics_maniskill(env_id: str, steps: int, seed: int) -> float:
 
 
 def _raw_physics_robosuite(env_name: str, steps: int, seed: int) -> float:
-    """Control-step equivalents/s of MuJoCo alone (``mj_step`` x physics substeps per control step)."""
+    """Control-step equivalents/s of MuJoCo alone (``mj_step`` x physics substeps per control
+    step); ``env_name`` may name a size (``...@6``)."""
     import robosuite
 
     import robosuite_dthrl  # noqa: F401
 
+    env_name, _, size = env_name.partition("@")
     env = robosuite.make(env_name, robots="Panda", has_renderer=False, has_offscreen_renderer=False,
-                         use_camera_obs=False, hard_reset=False, control_freq=20, seed=seed)
+                         use_camera_obs=False, hard_reset=False, control_freq=20, seed=seed,
+                         **({"num_cubes": int(size)} if size else {}))
     try:
         env.reset()
         return _physics_rate(env.sim.step, int(round(env.control_timestep / env.model_timestep)), steps)
     finally:
         env.close()
+
+
+EVAL_BASE_SEED = 100_000
+"""First seed of the bench's ``dthrl eval`` episodes (``dthrl eval``'s own default)."""
+INNER_LOOP_SIZES = (min(SCENE_SIZES["stack"]), max(SCENE_SIZES["stack"]))
+"""Stacking scenes whose expert runs on both inner loops side by side (3 cubes and the largest)."""
+
+
+class _PhysicsClock:
+    """Seconds spent in the physics steps of both simulators while it is entered (ManiSkill's
+    ``ManiSkillScene.step``, MuJoCo's ``mj_step1``/``mj_step2``/``mj_step``, wrapped for the
+    time), whichever loop calls them."""
+
+    def __init__(self):
+        self.seconds = 0.0
+        self._saved: list = []
+
+    def _timed(self, step):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return step(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - start
+        return timed
+
+    def __enter__(self):
+        import mujoco
+        from mani_skill.envs.scene import ManiSkillScene
+
+        for owner, name in ((ManiSkillScene, "step"), (mujoco, "mj_step1"), (mujoco, "mj_step2"), (mujoco, "mj_step")):
+            original = getattr(owner, name)
+            self._saved.append((owner, name, original))
+            setattr(owner, name, self._timed(original))
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+        self._saved.clear()
+
+
+def _expert_inner_loops(backend: str, num_cubes: int, episodes: int, seed: int, repeats: int) -> dict:
+    """{loop: {episodes, seconds, physics_seconds, control_steps, successes}} of the expert on
+    the joint path for stacking at ``num_cubes``, both inner loops (``INNER_LOOPS``) in one warm
+    env each, interleaved ``repeats`` times on the same seeds."""
+    import gymnasium as gym
+
+    from policies.core.controller import INNER_LOOPS
+    from policies.core.expert import run_expert_episode
+
+    size = {} if num_cubes == 3 else {"num_cubes": num_cubes}
+    envs = {loop: gym.make(TASKS["stack"].gym_id, backend=backend, disable_env_checker=True, inner_loop=loop, **size)
+            for loop in reversed(INNER_LOOPS)}
+    totals = {loop: dict(episodes=0, seconds=0.0, physics_seconds=0.0, control_steps=0, successes=0) for loop in envs}
+    try:
+        for env in envs.values():
+            run_expert_episode(env, seed + 10**6)  # warm-up, not timed
+        for _ in range(repeats):
+            for loop, env in envs.items():
+                with _PhysicsClock() as clock:
+                    start = time.perf_counter()
+                    records = [run_expert_episode(env, s) for s in range(seed, seed + episodes)]
+                    seconds = time.perf_counter() - start
+                t = totals[loop]
+                t["seconds"] += seconds
+                t["physics_seconds"] += clock.seconds
+                t["episodes"] += len(records)
+                t["control_steps"] += sum(r.low_level_steps for r in records)
+                t["successes"] += sum(r.success for r in records)
+    finally:
+        for env in envs.values():
+            env.close()
+    return totals
+
+
+def _inner_loop_rows(expert_episodes: int, seed: int, repeats: int, steps: int, progress: bool) -> dict:
+    """{backend: {"stack@N": {loop: figures, "speedup": lean over legacy}}}: the expert's control
+    steps/s on each inner loop, their share of the raw physics rate of the same scene (measured
+    here, robot and cubes at rest) and the share of their wall time spent in the physics."""
+    from tqdm import tqdm
+
+    rows: dict = {"maniskill": {}, "robosuite": {}}
+    jobs = [(backend, n) for backend in rows for n in INNER_LOOP_SIZES]
+    for backend, n in tqdm(jobs, desc="bench inner loop", disable=not progress, leave=False):
+        raw_of = _raw_physics_maniskill if backend == "maniskill" else _raw_physics_robosuite
+        name = TASKS["stack"].maniskill_id if backend == "maniskill" else TASKS["stack"].robosuite_name
+        raw = float(np.median([raw_of(f"{name}@{n}", steps, seed) for _ in range(repeats)]))
+        entry: dict = {"raw_physics": raw}
+        for loop, t in _expert_inner_loops(backend, n, expert_episodes, seed, repeats).items():
+            rate = t["control_steps"] / t["seconds"]
+            entry[loop] = {
+                "episodes_per_second": t["episodes"] / t["seconds"],
+                "control_steps_per_second": rate,
+                "raw_physics_share": rate / raw,
+                "physics_time_share": t["physics_seconds"] / t["seconds"],
+                "success_rate": t["successes"] / t["episodes"],
+                "episodes": t["episodes"],
+            }
+        entry["speedup"] = entry["lean"]["control_steps_per_second"] / entry["legacy"]["control_steps_per_second"]
+        rows[backend][f"stack@{n}"] = entry
+    return rows
+
+
+def _eval_inner_loops(episodes: int, seed: int, progress: bool) -> dict:
+    """``dthrl eval`` of the shipped default in ManiSkill, in this process, on both inner loops:
+    {task: {loop: {episodes_per_second, success_rate, episodes}, "speedup"}}, the same seeds."""
+    from policies.checkpoints import policy_checkpoint
+    from policies.core.controller import INNER_LOOPS
+    from policies.evaluation.runner import evaluate_checkpoint
+
+    checkpoint = policy_checkpoint("default")
+    table: dict = {}
+    for task in ("stack", "sort"):
+        entry: dict = {}
+        for loop in reversed(INNER_LOOPS):
+            start = time.perf_counter()
+            report = evaluate_checkpoint(checkpoint, task, "maniskill", episodes=episodes, seeds=1, base_seed=seed,
+                                         workers=1, progress=progress, controller_kwargs={"inner_loop": loop})
+            seconds = time.perf_counter() - start
+            entry[loop] = {"episodes_per_second": episodes / seconds, "success_rate": report.success_rate_mean,
+                           "episodes": episodes}
+        entry["speedup"] = entry["lean"]["episodes_per_second"] / entry["legacy"]["episodes_per_second"]
+        table[task] = entry
+    return table
 
 
 CONTROL_PATHS_OLD_NEW = tuple(reversed(CONTROL_PATHS))
@@ -238,7 +368,7 @@ def _expert_paths(task: str, backend: str, episodes: int, seed: int, repeats: in
 
 
 def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True,
-              full: bool = False) -> dict:
+              full: bool = False, eval_episodes: int = 5) -> dict:
     """All figures of ``dthrl bench`` as one dict (see the module docstring). Without ``full``: the
     ratios a user needs in a few minutes, the primitives' joint control path only, scenes of 3 cubes,
     the expert's two paths once each; ``full``: every control mode, the largest scenes too, the
@@ -280,6 +410,8 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
             }
         entry["speedup"] = entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
         result["expert"][backend][name] = entry
+    result["inner_loop"] = _inner_loop_rows(expert_episodes, seed, repeats if full else 1, steps, progress)
+    result["eval_inner_loop"] = _eval_inner_loops(eval_episodes, EVAL_BASE_SEED, progress)
     for backend in ("maniskill", "robosuite"):
         result[f"min_native_ratio_{backend}"] = min(
             v for table in result[backend].values() for k, v in table.items() if k.endswith("native_ratio")
@@ -323,6 +455,23 @@ def format_bench(result: dict) -> str:
                 lines.append(f"  {backend:<10}{name:<6}{path:<9}{e['episodes_per_second']:>11.2f}{e['control_steps_per_second']:>17.0f}"
                              f"{e['raw_physics_share']:>16.0%}{e['success_rate']:>9.0%}")
             lines.append(f"  {'':<16}speedup {entry['speedup']:.2f}x")
+    lines.append("expert, joint path, stacking, lean vs legacy inner loop, same seeds, warm envs "
+                 "(of raw physics: control steps/s over the scene's raw physics rate; in physics: share of wall time):")
+    lines.append(f"  {'backend':<10}{'scene':<9}{'loop':<8}{'episodes/s':>11}{'control steps/s':>17}{'of raw physics':>16}"
+                 f"{'in physics':>12}{'success':>9}")
+    for backend, scenes in result["inner_loop"].items():
+        for scene, entry in scenes.items():
+            for loop in ("legacy", "lean"):
+                e = entry[loop]
+                lines.append(f"  {backend:<10}{scene:<9}{loop:<8}{e['episodes_per_second']:>11.2f}{e['control_steps_per_second']:>17.0f}"
+                             f"{e['raw_physics_share']:>16.0%}{e['physics_time_share']:>12.0%}{e['success_rate']:>9.0%}")
+            lines.append(f"  {'':<19}speedup {entry['speedup']:.2f}x (raw physics {entry['raw_physics']:.0f}/s)")
+    lines.append("dthrl eval, shipped default, ManiSkill, one process, lean vs legacy inner loop, same seeds:")
+    for task, entry in result["eval_inner_loop"].items():
+        lean, legacy = entry["lean"], entry["legacy"]
+        lines.append(f"  {task:<6} {lean['episodes']} episodes: legacy {legacy['episodes_per_second']:.2f} episodes/s "
+                     f"(success {legacy['success_rate']:.0%}), lean {lean['episodes_per_second']:.2f} episodes/s "
+                     f"(success {lean['success_rate']:.0%}): {entry['speedup']:.2f}x")
     for backend in ("maniskill", "robosuite"):
         lines.append(f"lowest ratio of ours to native ({backend}): {result[f'min_native_ratio_{backend}']:.2f}; "
                      f"lowest expert speedup: {result[f'min_expert_speedup_{backend}']:.2f}x")
