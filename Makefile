@@ -7,7 +7,7 @@ SEED ?= 0
 DEMO_EPISODES ?= 200
 WORKERS ?= 2
 
-.PHONY: setup run expert test bench demos demos-robosuite results reproduce results-quick reproduce-quick peer bench-model primitive primitive-eval clean
+.PHONY: setup run expert test bench demos demos-robosuite reproduce reproduce-quick peer bench-model primitive primitive-eval clean
 
 setup:
 	@bash scripts/setup.sh
@@ -65,11 +65,11 @@ runs/datasets/robosuite.h5: runs/demos/stack_robosuite.hdf5 runs/demos/sort_robo
 # store (results/records, committed) lacks: collects the data, trains and tunes every method, evaluates
 # them, runs the peer benchmark, records each piece as it finishes, and regenerates the page and the
 # result blocks quoted in README and docs (`dthrl reproduce --store-only`: from the records alone).
-results reproduce: demos peer
+reproduce: demos peer
 	$(BIN)/dthrl reproduce --workers $(WORKERS)
 
 # The same pipeline at smoke-run sizes, with its own small datasets, into runs/results_quick.
-results-quick reproduce-quick: setup
+reproduce-quick: setup
 	$(BIN)/dthrl reproduce --quick --no-bench --workers $(WORKERS)
 
 # The peer of the model benchmark (transformers), installed only for it.

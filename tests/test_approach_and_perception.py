@@ -218,12 +218,12 @@ def test_a_file_that_would_run_code_is_refused_in_one_line(tmp_path, kind):
         with pytest.raises(ValueError) as caught:
             load(path)
         assert "\n" not in str(caught.value)
-        assert ("export-approach" if kind == "zip" else "not weights-only") in str(caught.value)
+        assert ("export approach" if kind == "zip" else "not weights-only") in str(caught.value)
     assert not marker.exists(), "the file's code ran"
 
 
 def test_the_shipped_zip_is_refused_for_inference_with_the_way_out():
-    with pytest.raises(ValueError, match="export-approach"):
+    with pytest.raises(ValueError, match="export approach"):
         ap.load_approach(ap.SHIPPED_APPROACH_ZIP)
 
 
@@ -248,7 +248,7 @@ def test_cli_refuses_a_file_that_would_run_code_before_any_simulator(tmp_path, c
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("dthrl expert: error:")
-    assert ("export-approach" if kind == "zip" else "not weights-only") in err
+    assert ("export approach" if kind == "zip" else "not weights-only") in err
     assert not marker.exists(), "the file's code ran"
 
 

@@ -42,7 +42,7 @@ def test_a_crafted_checkpoint_is_refused_and_runs_nothing(crafted, capsys):
     with pytest.raises(ValueError, match=r"refused: not a weights-only file \(it asks for io.open\)"):
         load_checkpoint(path)
     for argv in (["eval", "--checkpoint", path, "--task", "stack", "--episodes", "1", "--seeds", "1", "--no-progress"],
-                 ["export", path, "--out", path + ".small"]):
+                 ["export", "checkpoint", path, "--out", path + ".small"]):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "refused" in err, err

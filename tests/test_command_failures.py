@@ -119,3 +119,21 @@ def test_a_shipped_name_whose_file_is_missing_is_refused_in_one_line(monkeypatch
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "the shipped checkpoint 'objects' (no_such_file.pt) is not in this install" in err
     assert shipped.policy_checkpoint("runs/some/ckpt.pt") == "runs/some/ckpt.pt"  # a path stays a path
+
+
+@pytest.mark.parametrize("old, new", [(["train-bc", "--dataset", "d.h5"], "dthrl train --method bc"),
+                                      (["train-hac", "--mode", "offline"], "dthrl train --method hac_online|hac_offline"),
+                                      (["--import", "json", "results", "--store-only"], "dthrl reproduce"),
+                                      (["export-approach", "a.zip", "--out", "a.pt"], "dthrl export approach")])
+def test_an_old_command_name_says_which_command_replaced_it(capsys, old, new):
+    assert main(old) == 2
+    out = capsys.readouterr()
+    assert out.err == f"dthrl: error: there is no command {old[2 if old[0] == '--import' else 0]!r}; did you mean `{new}`?\n"
+    assert out.out == ""
+
+
+def test_export_names_its_kind():
+    """``dthrl export CKPT`` (before the kinds) is no longer read as ``export checkpoint CKPT``."""
+    with pytest.raises(SystemExit) as caught:
+        main(["export", "ckpt.pt", "--out", "small.pt"])
+    assert caught.value.code == 2

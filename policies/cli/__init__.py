@@ -10,21 +10,18 @@
     dthrl verify FILE [--use-env-states] [--json]
     dthrl train [--method mtgc_dt|bc|hac_offline|hac_online|...] --dataset D.h5 --out runs/train/goal_pel [--eval-every 500] [--resume]
     dthrl eval [--checkpoint CKPT] --backend maniskill --task both --episodes 5 --seeds 40 [--workers 2] [--json]
-    dthrl train-bc --dataset D.h5 --out runs/train/bc [--filter-fraction 0.1]
-    dthrl train-hac --mode online|offline [--dataset D.h5] --out runs/train/hac
-    dthrl export checkpoint CKPT --out SMALL.pt | minari DATASET --out DIR
+    dthrl export checkpoint CKPT --out SMALL.pt | minari DATASET --out DIR | approach SB3.zip --out P.pt
     dthrl bench-model [--dataset D.h5] [--json]
     dthrl train-primitive [--timesteps 100000] [--out runs/primitives/approach] [--resume]
     dthrl eval-primitive [--policy P.pt] [--targets 200]
-    dthrl export-approach SB3.zip --out P.pt
     dthrl eval-perception [--task both] [--backend maniskill] [--scenes 200]
     dthrl expert|eval ... [--approach scripted|learned|P.pt] [--perception state|camera]
-    dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN]   (alias: dthrl results)
+    dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN]
     dthrl records [--json]                            (the committed record store: valid? what holds it?)
     dthrl --import MODULE COMMAND ...                 (any command: a module that registers methods; also DTHRL_IMPORT)
 
 Progress bars go to stderr; results (text or ``--json``) to stdout. Bad input ends with a one-line
-error and exit status 2.
+error and exit status 2; so does a command's old name (``RENAMED``), with the command that replaced it.
 """
 
 from __future__ import annotations
@@ -37,6 +34,23 @@ from policies.cli import demos, experiments, export, learn, primitives, records,
 
 GROUPS = (simulate, demos, learn, export, primitives, experiments, records)
 """The command groups, one module each, in the order of ``dthrl --help``."""
+
+RENAMED = {
+    "train-bc": "dthrl train --method bc",
+    "train-hac": "dthrl train --method hac_online|hac_offline",
+    "results": "dthrl reproduce",
+    "export-approach": "dthrl export approach",
+}
+"""Old command names, each removed for the one command that does its job: the name gives a
+one-line error that names the new command, instead of argparse's list of every choice."""
+
+
+def renamed_command(argv: Sequence[str]) -> Optional[str]:
+    """The one-line error for an old command name in ``argv`` (after ``--import``), else None."""
+    command = next((arg for arg in argv if not arg.startswith("-")), None)
+    if command not in RENAMED:
+        return None
+    return f"dthrl: error: there is no command {command!r}; did you mean `{RENAMED[command]}`?"
 
 
 def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParser:
@@ -67,7 +81,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ValueError as exc:
         print(f"dthrl: error: {exc}", file=sys.stderr)
         return 2
-    argv = export.legacy_argv(argv)
+    renamed = renamed_command(argv)
+    if renamed:
+        print(renamed, file=sys.stderr)
+        return 2
     args = build_parser(argv).parse_args(argv)
     from policies.core.controller import BackendNotAvailableError
     from policies.core.executor import ExecutorNotAvailableError

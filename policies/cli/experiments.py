@@ -255,7 +255,7 @@ def add_parsers(sub) -> None:
     from policies.experiments.reproduce.plan import ResultsPlan
     from policies.experiments.reproduce.seeded import contenders
 
-    p = sub.add_parser("reproduce", aliases=["results"],
+    p = sub.add_parser("reproduce",
                        help="the paper's experiments: data, every method tuned and evaluated, robustness; "
                             "writes docs/RESULTS.md and figures")
     p.add_argument("--quick", action="store_true",

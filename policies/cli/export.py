@@ -1,22 +1,14 @@
-"""``dthrl export checkpoint|minari``: files for other uses and other tools.
+"""``dthrl export checkpoint|minari|approach``: files for other uses and other tools.
 
-    dthrl export checkpoint CKPT --out SMALL.pt          # without its training state (also: dthrl export CKPT --out F)
+    dthrl export checkpoint CKPT --out SMALL.pt          # without its training state
     dthrl export minari DATASET.h5 --out DIR [--id ID]   # the macro-level dataset as a Minari dataset
+    dthrl export approach SB3.zip --out POLICY.pt        # a Stable-Baselines3 approach zip as a weights-only policy
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-
-KINDS = ("checkpoint", "minari")
-
-
-def legacy_argv(argv: list[str]) -> list[str]:
-    """``dthrl export CKPT --out F`` (before the kinds existed) as ``dthrl export checkpoint CKPT --out F``."""
-    if len(argv) >= 2 and argv[0] == "export" and argv[1] not in (*KINDS, "-h", "--help"):
-        return [argv[0], "checkpoint", *argv[1:]]
-    return argv
 
 
 def _cmd_export_checkpoint(args: argparse.Namespace) -> int:
@@ -36,8 +28,18 @@ def _cmd_export_minari(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_approach(args: argparse.Namespace) -> int:
+    from policies.primitives.approach import export_approach
+
+    h = export_approach(args.zip, args.out)
+    print(f"wrote {args.out} (weights only: MLP {h['net_arch']} {h['activation']}, "
+          f"{h['source']['num_timesteps']} steps, from {args.zip})")
+    return 0
+
+
 def add_parsers(sub) -> None:
-    p = sub.add_parser("export", help="a checkpoint without its training state, or a dataset for Minari")
+    p = sub.add_parser("export", help="a checkpoint without its training state, a dataset for Minari, or an approach "
+                                      "policy as weights only")
     kinds = p.add_subparsers(dest="kind", required=True)
 
     k = kinds.add_parser("checkpoint", help="copy a checkpoint without its optimiser state (for evaluation and shipping)")
@@ -56,3 +58,8 @@ def add_parsers(sub) -> None:
     k.add_argument("--overwrite", action="store_true", help="replace existing Minari datasets of those ids")
     k.add_argument("--json", action="store_true", help="print one JSON object")
     k.set_defaults(func=_cmd_export_minari)
+
+    k = kinds.add_parser("approach", help="a Stable-Baselines3 approach .zip as a weights-only .pt (read without unpickling)")
+    k.add_argument("zip")
+    k.add_argument("--out", required=True)
+    k.set_defaults(func=_cmd_export_approach)

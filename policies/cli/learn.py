@@ -1,4 +1,4 @@
-"""``dthrl train`` (any registered method), ``train-bc``, ``train-hac``, ``eval``.
+"""``dthrl train`` (any registered method) and ``dthrl eval`` (any checkpoint).
 
 Every method's options come from its config dataclass (``add_config_arguments``): ``dthrl train
 --method NAME --help`` lists them.
@@ -86,10 +86,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return _train(args.method, args)
 
 
-def _cmd_train_hac(args: argparse.Namespace) -> int:
-    return _train(f"hac_{args.mode}", args)
-
-
 def _cmd_eval(args: argparse.Namespace) -> int:
     from policies.checkpoints import policy_checkpoint
     from policies.evaluation.runner import evaluate_checkpoint
@@ -134,8 +130,6 @@ def _add_training_args(p: argparse.ArgumentParser) -> None:
 def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     from policies.checkpoints import SHIPPED_POLICIES
     from policies.methods import get_method, method_names
-    from policies.methods.bc import BCConfig
-    from policies.methods.hac import HACConfig
 
     names = method_names()
     chosen = method_in(argv)
@@ -147,17 +141,6 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     if chosen in names:
         add_config_arguments(p, get_method(chosen).config_class)
     p.set_defaults(func=_cmd_train)
-
-    p = sub.add_parser("train-bc", help="baseline: flat behaviour cloning (--filter-fraction < 1: filtered BC); = train --method bc")
-    _add_training_args(p)
-    add_config_arguments(p, BCConfig)
-    p.set_defaults(func=_cmd_train, method="bc")
-
-    p = sub.add_parser("train-hac", help="baseline: Hierarchical Actor-Critic over the macro-actions; = train --method hac_MODE")
-    p.add_argument("--mode", choices=["online", "offline"], default="online")
-    _add_training_args(p)
-    add_config_arguments(p, HACConfig)
-    p.set_defaults(func=_cmd_train_hac)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint (any method) in either simulator")
     p.add_argument("--checkpoint", default="default", metavar="NAME|PATH",

@@ -39,15 +39,6 @@ def _cmd_eval_perception(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_export_approach(args: argparse.Namespace) -> int:
-    from policies.primitives.approach import export_approach
-
-    h = export_approach(args.zip, args.out)
-    print(f"wrote {args.out} (weights only: MLP {h['net_arch']} {h['activation']}, "
-          f"{h['source']['num_timesteps']} steps, from {args.zip})")
-    return 0
-
-
 def add_parsers(sub) -> None:
     from policies.primitives.approach import SHIPPED_APPROACH
     from policies.primitives.perception import PERCEPTION_MODES
@@ -84,8 +75,3 @@ def add_parsers(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval_perception)
-
-    p = sub.add_parser("export-approach", help="convert a Stable-Baselines3 approach .zip to a weights-only .pt (read without unpickling)")
-    p.add_argument("zip")
-    p.add_argument("--out", required=True)
-    p.set_defaults(func=_cmd_export_approach)

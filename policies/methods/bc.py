@@ -12,11 +12,11 @@ transition graph):
 - ``pel_coef`` > 0: MLP + relabelling + PEL, the same loss as ``goal_pel`` with an MLP in place of
   the Transformer (``--relabel --pel-coef 10``).
 
-    dthrl train-bc --dataset runs/datasets/maniskill.h5 --out runs/train/bc
-    dthrl train-bc --dataset runs/datasets/maniskill.h5 --filter-fraction 0.1 --out runs/train/filtered_bc
-    dthrl train-bc --dataset runs/datasets/maniskill.h5 --relabel --out runs/train/bc_relabel
-    dthrl train-bc --dataset runs/datasets/maniskill.h5 --step-filter --out runs/train/step_filtered_bc
-    dthrl train-bc --dataset runs/datasets/maniskill.h5 --relabel --pel-coef 10 --out runs/train/mlp_pel
+    dthrl train --method bc --dataset runs/datasets/maniskill.h5 --out runs/train/bc
+    dthrl train --method bc --dataset runs/datasets/maniskill.h5 --filter-fraction 0.1 --out runs/train/filtered_bc
+    dthrl train --method bc --dataset runs/datasets/maniskill.h5 --relabel --out runs/train/bc_relabel
+    dthrl train --method bc --dataset runs/datasets/maniskill.h5 --step-filter --out runs/train/step_filtered_bc
+    dthrl train --method bc --dataset runs/datasets/maniskill.h5 --relabel --pel-coef 10 --out runs/train/mlp_pel
 
 The network is an MLP from the whole abstract state (task and goal blocks included, so one model
 serves both tasks and every goal) to the macro-action logits; no history. Same data, same

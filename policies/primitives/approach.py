@@ -162,7 +162,7 @@ def read_approach_file(path: str) -> dict[str, Any]:
     if _is_sb3_zip(path) or path.lower().endswith(".zip"):
         raise ValueError(
             f"{path!r} is a .zip: approach policies load from weights-only .pt files only (a Stable-Baselines3 zip "
-            f"loads by unpickling, which can run code); convert it with `dthrl export-approach ZIP --out POLICY.pt`"
+            f"loads by unpickling, which can run code); convert it with `dthrl export approach ZIP --out POLICY.pt`"
         )
     try:
         data = load_weights_only(path)

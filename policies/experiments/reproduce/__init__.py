@@ -1,9 +1,9 @@
 """``dthrl reproduce``: the paper's experiments and ours on this project's data and primitives,
 written to ``docs/RESULTS.md`` (one page, regenerated as a whole) with PNG figures.
 
-    dthrl reproduce                 # full size (make results): every piece not yet in results/records
+    dthrl reproduce                 # full size (make reproduce): every piece not yet in results/records
     dthrl reproduce --store-only    # the page from the committed records alone; what they lack is listed as pending
-    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make results-quick)
+    dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make reproduce-quick)
 
 What it runs, in this order (every piece is a record in ``results/records``, so a rerun, an
 interrupted run or a fresh clone only does what is missing; a training run is reused for the same
