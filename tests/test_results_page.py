@@ -113,3 +113,123 @@ def test_each_shipped_checkpoint_acts_as_the_store_chose(rebuilt, name, section)
     decoding = load_checkpoint(policy_checkpoint(name)).get("decoding") or {}
     assert bool(decoding.get("skip_refused")) == bool(shipped.get("skip_refused")), (
         f"policies/checkpoints/{SHIPPED_POLICIES[name][0]}: re-export it with the command docs/RESULTS.md gives")
+
+
+# ---- prose about the page: a doc does not place on it figures the page says are pending --------
+PAGE_SECTIONS = {
+    "Main comparison": ("main comparison",),
+    "Tuning of the main comparison": ("tuning table",),
+    "Learning curves over training seeds": ("learning curves",),
+    "Across simulators": ("across simulators",),
+    "Settings with headroom": ("settings with headroom",),
+    "The shipped default": ("shipped default", "deployment section"),
+    "Zero-shot to more cubes": ("generalization section", "zero-shot"),
+    "Failure reasons": ("failure reasons",),
+    "Against the peer": ("peer benchmark", "benchmark against the peer", "the benchmark's"),
+}
+"""The start of each heading of docs/RESULTS.md -> the words by which a doc sentence names that
+section (besides a link to its anchor)."""
+PENDING_WORDS = ("pending", "not in the record store", "no record", "not recorded", "no run of it")
+"""What a sentence says when it names a section whose figures the store does not hold yet."""
+
+
+def heading_slug(heading: str) -> str:
+    """The anchor GitHub gives a Markdown heading (without the suffix of a repeated one)."""
+    import re
+
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _sections(page: str) -> list[tuple[str, str]]:
+    """(heading, body up to the next heading) for every heading of a Markdown page."""
+    out, heading, body = [], None, []
+    for line in page.splitlines():
+        if line.startswith("#"):
+            if heading is not None:
+                out.append((heading, "\n".join(body)))
+            heading, body = line.lstrip("#").strip(), []
+        else:
+            body.append(line)
+    if heading is not None:
+        out.append((heading, "\n".join(body)))
+    return out
+
+
+def pending_sections(page: str) -> dict[str, str]:
+    """The sections of ``PAGE_SECTIONS`` whose figures the page does not give -> their anchor:
+    its heading is missing, or its body says the store does not hold them."""
+    sections = _sections(page)
+    pending = {}
+    for start in PAGE_SECTIONS:
+        found = [(h, body) for h, body in sections if h.startswith(start)]
+        if not found or all("not in the record store" in body.lower() for _, body in found):
+            pending[start] = heading_slug(found[0][0]) if found else heading_slug(start)
+    return pending
+
+
+def doc_sentences(text: str) -> list[str]:
+    """The sentences of a Markdown page's prose: code blocks and quoted result blocks left out,
+    every paragraph, list item and table row on one line, then split after . ! or ?."""
+    import re
+
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"<!-- dthrl:results ([\w-]+) -->.*?<!-- /dthrl:results \1 -->", "", text, flags=re.S)
+    units = []
+    for block in re.split(r"\n\s*\n", text):
+        for unit in re.split(r"\n(?=\s*(?:[-*] |\d+\. |\|))", block):
+            units.append(" ".join(unit.split()))
+    return [s for u in units for s in re.split(r"(?<=[.!?])\s+(?=[A-Z`*(\[])", u) if s]
+
+
+def stale_pending_claims(docs: dict, page: str) -> list[str]:
+    """``path: sentence`` for each sentence of ``docs`` (path -> text) that names a section of the
+    results page whose figures are pending and does not say that they are."""
+    stale = []
+    for start, anchor in pending_sections(page).items():
+        for path, text in docs.items():
+            for sentence in doc_sentences(text):
+                lower = sentence.lower()
+                named = f"results.md#{anchor}" in lower or (
+                    "results.md" in lower and any(word in lower for word in PAGE_SECTIONS[start]))
+                if named and not any(word in lower for word in PENDING_WORDS):
+                    stale.append(f"{path}: {sentence}")
+    return stale
+
+
+def _prose_pages() -> dict:
+    import glob
+
+    paths = [os.path.join(ROOT, "README.md"), *sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))]
+    out = {}
+    for path in paths:
+        if os.path.basename(path) != "RESULTS.md":
+            with open(path) as f:
+                out[os.path.relpath(path, ROOT)] = f.read()
+    return out
+
+
+def test_no_doc_says_pending_figures_are_on_the_page(rebuilt):
+    """A sentence of README or docs that names a section of RESULTS.md whose figures the store
+    does not hold yet (the page says so, or has no such section) says they are pending."""
+    stale = stale_pending_claims(_prose_pages(), rebuilt[1])
+    assert not stale, "these sentences place on the page figures it does not have yet:\n" + "\n".join(stale)
+
+
+def test_a_sentence_placing_pending_figures_on_the_page_is_caught():
+    """The check above can fail: the sentence docs/mtgc_dt.md had while the peer benchmark had no
+    record is caught, by name and by anchor, and its rewrite is not."""
+    page = ("# Results\n\n## Main comparison\n\n| a | b |\n\n## Against the peer: `transformers.DecisionTransformerModel`\n\n"
+            "Not in the record store: the peer is not installed where the records were made.\n")
+    old = ("same dropout, same optimiser; the machine's model was not recorded). The\n"
+           "benchmark's figures (tokens/s, latency, machine) are in [RESULTS.md](RESULTS.md).\n")
+    pending = pending_sections(page)  # the peer's section says so; the others it lacks have no figures either
+    assert pending["Against the peer"] == "against-the-peer-transformersdecisiontransformermodel"
+    assert "Main comparison" not in pending and "Settings with headroom" in pending
+    assert stale_pending_claims({"docs/mtgc_dt.md": old}, page) == [
+        "docs/mtgc_dt.md: The benchmark's figures (tokens/s, latency, machine) are in [RESULTS.md](RESULTS.md)."]
+    by_anchor = "Its figures: [the page](RESULTS.md#against-the-peer-transformersdecisiontransformermodel)."
+    assert len(stale_pending_claims({"x.md": by_anchor}, page)) == 1
+    new = "The benchmark's figures are pending: its section of [RESULTS.md](RESULTS.md) says so."
+    assert stale_pending_claims({"docs/mtgc_dt.md": new}, page) == []
+    main = "The main comparison is in [RESULTS.md](RESULTS.md)."  # a section with figures: nothing to say
+    assert stale_pending_claims({"x.md": main}, page) == []
