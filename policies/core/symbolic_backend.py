@@ -1,9 +1,11 @@
 """The ``symbolic`` backend: macro-actions applied with the tasks' symbolic model, no physics.
 
-A tool, not a result: it has the spaces, the episode sampling and the failure contract of the
-simulator backends (``make_controller("symbolic", task)``, ``gym.make("DTHRL-Stack-v0",
+A tool for tests, tuning and screening: it has the spaces, the episode sampling and the failure
+contract of the simulator backends (``make_controller("symbolic", task)``, ``gym.make("DTHRL-Stack-v0",
 backend="symbolic")``), so a policy, a training loop or a test runs on it unchanged, thousands of
-episodes a second; numbers worth reporting come from ManiSkill or robosuite.
+episodes a second. The headline results are evaluations in ManiSkill or robosuite, but they use
+it too: tuning scores candidates in it, two HAC online rows train in it, the shipped seeds are
+chosen on it (docs/tasks_and_primitives.md, the symbolic backend).
 
 What it does per macro-action: the precondition check every backend uses
 (``policies.core.tasks.inapplicable_reason``: a zero-step failure with its reason), then the
