@@ -19,6 +19,7 @@ from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angle
 
 from maniskill_dthrl import tasks as _tasks  # noqa: F401  (registers the ManiSkill ids)
 from maniskill_dthrl.recording import ManiSkillRecorder, replay_env_kwargs
+from maniskill_dthrl.tasks.batched import cubes_static
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
@@ -260,7 +261,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         return None
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
-        self._control_step(np.r_[qpos, GRIPPER_ACTION[gripper]].astype(np.float32))
+        self._control_step(np.append(qpos, GRIPPER_ACTION[gripper]).astype(np.float32))
 
     def _control_step(self, action: np.ndarray) -> None:
         """One control step of ``action`` (the control mode's). The primitives read the scene
@@ -340,4 +341,6 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         self._control_step(action)
 
     def _cubes_static(self) -> bool:
-        return bool(self.sim.evaluate()["cubes_static"][0])
+        # The figure of the task's evaluate(), without the relations and grasp checks it also computes.
+        sim = self.sim
+        return bool(cubes_static(sim._cube_poses_before, sim.cube_poses(), sim.control_freq).all(-1)[0])

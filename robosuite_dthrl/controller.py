@@ -286,7 +286,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         (self.recorder or self.env).step(np.concatenate([tcp_pos + self._table, rotvec, [self._gripper_command(gripper)]]))
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
-        action = np.r_[qpos, self._gripper_command(gripper)]
+        action = np.append(qpos, self._gripper_command(gripper))
         if self.recorder is not None:
             self.recorder.step(action)
         elif self.inner_loop == "legacy":
