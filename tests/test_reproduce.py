@@ -559,7 +559,7 @@ def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
 
 def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, capsys):
     """Two result files (two machines, say): the cells both hold, side by side; a pair that differs by
-    the stated test (two-sided bootstrap, level 0.05, independent seeds) is apart; the command refuses
+    the stated test (the exact two-sample permutation test, level 0.05, independent seeds) is apart; the command refuses
     files with nothing shared."""
     from policies.cli import main
     from policies.evaluation.stats import differ, seed_interval
@@ -582,8 +582,12 @@ def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, c
     assert rows[("generalization", "objects", "sort", "N=5")]["apart"]
     assert not rows[("main", "goal_pel", "stack", "")]["apart"]
     assert abs(rows[("generalization", "objects", "stack", "N=6")]["difference"] - 0.17) < 1e-9
-    # the test itself: paired differences that all favour one side differ, a noisy one does not
-    assert differ([0.5, 0.6, 0.55], [0.8, 0.85, 0.9], paired=False) and differ([0.5, 0.6, 0.7], [0.6, 0.7, 0.8], paired=True)
+    # the test itself: 4 runs a side fully apart differ (p = 2 / 70), 3 cannot (2 / 20); paired differences that all
+    # favour one side differ from 6 seeds on (2 / 64), never at 5 (2 / 32), and a noisy one does not
+    assert differ([0.5, 0.6, 0.55, 0.5], [0.8, 0.85, 0.9, 0.8], paired=False)
+    assert not differ([0.5, 0.6, 0.55], [0.8, 0.85, 0.9], paired=False)
+    assert differ([0.5, 0.6, 0.7, 0.5, 0.6, 0.7], [0.6, 0.7, 0.8, 0.6, 0.7, 0.8], paired=True)
+    assert not differ([0.5, 0.6, 0.7, 0.5, 0.6], [0.6, 0.7, 0.8, 0.6, 0.7], paired=True)
     assert not differ([0.5, 0.9, 0.1], [0.6, 0.4, 0.5], paired=True) and not differ([0.5], [0.9], paired=False)
     for name, r in (("a.json", a), ("b.json", b)):
         (tmp_path / name).write_text(json.dumps(r))

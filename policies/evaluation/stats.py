@@ -4,17 +4,29 @@ Each training seed's episodes (on scenes of its own: ``plan.SCENE_OFFSET``) are 
 number per seed (its success rate, say), so seed-to-seed differences hold both the training's and
 the scenes' variance. A cell's figure is the mean over seeds with a percentile-bootstrap interval
 that resamples seeds (``seed_interval``: rliable's stratified bootstrap with one task, vectorised;
-a test checks the two agree). Across tasks, rliable's interquartile mean (``iqm_interval``) and
-probability of improvement (``improvement_probability``) with its stratified bootstrap over seeds
-within each task. Two methods trained with the same seeds and evaluated on the same episodes are
-compared pairwise (``paired_difference``). The test behind every "apart" in the reports is
-``differ``: a two-sided bootstrap test at level 0.05.
+a test checks the two agree). That interval is descriptive only: at 5 seeds it covers about 83 %,
+not 95 % (a test measures it), so no verdict rests on it. Across tasks, rliable's interquartile
+mean (``iqm_interval``) and probability of improvement (``improvement_probability``) with its
+stratified bootstrap over seeds within each task.
+
+Two methods trained with the same seeds and evaluated on the same episodes are compared pairwise
+(``paired_difference``): the difference with its Student-t interval over seeds (``t_interval``,
+whose coverage a test checks by simulation at 5 seeds) and the p of the exact paired sign-flip
+test (``sign_flip_p``: every one of the 2^S sign patterns; its size holds at any S, but its
+smallest p is 2 / 2^S, 0.0625 at 5 seeds, so 5 seeds can never set two methods apart at 0.05).
+Unpaired samples (two machines) use the exact two-sample permutation test (``permutation_p``).
+A summary that makes several comparisons corrects them with Holm's step-down (``holm``). The test
+behind every "apart" is ``differ``; every "ahead" and "behind" is ``blocks.verdict`` on the
+sign-flip p, Holm-corrected across the comparisons its summary makes.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
+import math
 from dataclasses import asdict, dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -24,7 +36,7 @@ BOOTSTRAP_SAMPLES = 10_000
 
 @dataclass(frozen=True)
 class Interval:
-    """A mean over training seeds with its bootstrap interval (same units as the samples)."""
+    """A mean over training seeds with an interval (same units as the samples)."""
 
     mean: float
     low: float
@@ -58,18 +70,102 @@ def seed_interval(per_seed, confidence: float = CONFIDENCE, samples: int = BOOTS
     return Interval(float(x.mean()), float(low), float(high), len(x))
 
 
+def t_interval(per_seed, confidence: float = CONFIDENCE) -> Interval:
+    """Mean of ``per_seed`` (S,) with the Student-t interval over seeds: mean +- t_{S-1} * sd / sqrt(S).
+    Unlike the percentile bootstrap it widens for few seeds (at 5 seeds t_4 = 2.78 against 1.96);
+    a test checks its coverage by simulation on a hierarchical seed x episode model. One seed: no
+    interval (the value)."""
+    from scipy import stats as scipy_stats
+
+    x = np.asarray(per_seed, dtype=np.float64)
+    if x.ndim != 1 or len(x) == 0:
+        raise ValueError(f"per_seed must be a non-empty 1-D sequence, got shape {x.shape}")
+    if len(x) == 1:
+        return Interval(float(x[0]), float(x[0]), float(x[0]), 1)
+    half = float(scipy_stats.t.ppf((1 + confidence) / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
+    return Interval(float(x.mean()), float(x.mean() - half), float(x.mean() + half), len(x))
+
+
+def sign_flip_p(differences) -> float:
+    """The exact two-sided p of the paired sign-flip (permutation) test that the per-seed
+    ``differences`` (S,) are symmetric about 0: the share of the 2^S sign patterns whose mean is at
+    least as far from 0 as the observed one (the observed pattern counts). Its size holds at every
+    S; its smallest value is ``smallest_sign_flip_p(S)``. All differences 0: p = 1."""
+    d = np.asarray(differences, dtype=np.float64)
+    if d.ndim != 1 or len(d) == 0:
+        raise ValueError(f"differences must be a non-empty 1-D sequence, got shape {d.shape}")
+    if len(d) > 20:
+        raise ValueError(f"sign_flip_p enumerates 2^S patterns; S = {len(d)} is too many")
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(d))))
+    observed = abs(d.mean())
+    flipped = np.abs(signs @ d) / len(d)
+    return float(np.mean(flipped >= observed - 1e-12 * max(1.0, observed)))
+
+
+def smallest_sign_flip_p(seeds: int) -> float:
+    """The smallest p ``sign_flip_p`` can give over ``seeds`` paired seeds: 2 / 2^S (the observed
+    pattern and its mirror), 0.0625 at 5 seeds, 0.002 at 10."""
+    return 2.0 / 2 ** seeds
+
+
+def seeds_to_detect(comparisons: int = 1, level: float = 0.05) -> int:
+    """The fewest paired seeds at which ``sign_flip_p`` can set one of ``comparisons`` Holm-corrected
+    comparisons apart at ``level`` (every seed's difference of one sign: its smallest p, 2 / 2^S,
+    below ``level`` / ``comparisons``, Holm's first step): 6 for one comparison at 0.05, 10 for 20."""
+    seeds = 1
+    while smallest_sign_flip_p(seeds) * comparisons >= level:
+        seeds += 1
+    return seeds
+
+
+def permutation_p(a, b) -> float:
+    """The exact two-sided p of the two-sample permutation test of equal means (``a``, ``b``
+    independent samples, e.g. the same runs on two machines): the share of the ways to split the
+    pooled values into groups of their sizes whose difference of means is at least the observed one."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    pooled, n = np.concatenate([a, b]), len(a)
+    if math.comb(len(pooled), n) > 200_000:
+        raise ValueError(f"permutation_p enumerates every split; {len(a)} + {len(b)} values are too many")
+    observed = abs(a.mean() - b.mean())
+    total = pooled.sum()
+    diffs = []
+    for group in itertools.combinations(range(len(pooled)), n):
+        in_a = pooled[list(group)].sum()
+        diffs.append(abs(in_a / n - (total - in_a) / len(b)))
+    return float(np.mean(np.asarray(diffs) >= observed - 1e-12 * max(1.0, observed)))
+
+
+def holm(p_values) -> list[float]:
+    """Holm's step-down adjusted p-values of ``p_values`` (same order): the k-th smallest times
+    (m - k + 1), made monotone, at most 1. Rejecting where an adjusted p is below the level holds the
+    family-wise error at that level across the m comparisons."""
+    p = np.asarray(p_values, dtype=np.float64)
+    m = len(p)
+    order = np.argsort(p, kind="stable")
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        adjusted[i] = running
+    return [float(x) for x in adjusted]
+
+
 @dataclass(frozen=True)
 class PairedDifference:
-    """Method A minus method B over the same training seeds and evaluation episodes."""
+    """Method A minus method B over the same training seeds and evaluation episodes: the difference
+    with its percentile bootstrap (``difference``, descriptive) and Student-t (``t``) intervals, the
+    exact sign-flip test's ``p``, and the seeds each way."""
 
     difference: Interval
     a_better: int
     b_better: int
     ties: int
+    t: Optional[Interval] = None
+    p: float = 1.0
 
     def to_dict(self) -> dict:
         return {"difference": self.difference.to_dict(), "a_better": self.a_better, "b_better": self.b_better,
-                "ties": self.ties}
+                "ties": self.ties, "t_interval": self.t.to_dict() if self.t else None, "p": self.p}
 
 
 def paired_difference(a, b, confidence: float = CONFIDENCE, samples: int = BOOTSTRAP_SAMPLES) -> PairedDifference:
@@ -79,30 +175,24 @@ def paired_difference(a, b, confidence: float = CONFIDENCE, samples: int = BOOTS
         raise ValueError(f"paired samples need the same seeds: {a.shape} vs {b.shape}")
     d = a - b
     return PairedDifference(seed_interval(d, confidence, samples), int((d > 0).sum()), int((d < 0).sum()),
-                            int((d == 0).sum()))
+                            int((d == 0).sum()), t_interval(d, confidence), sign_flip_p(d))
 
 
 LEVEL = 1 - CONFIDENCE
-"""The level of ``differ``'s two-sided test."""
+"""The level of every test behind a verdict (``differ``, ``holm``-corrected ``sign_flip_p``), two-sided."""
 
 
-def differ(a, b, paired: bool, level: float = LEVEL, samples: int = BOOTSTRAP_SAMPLES) -> bool:
-    """The stated test behind every "apart": two-sided, at ``level``, by bootstrap over seeds.
-    ``paired`` (seed i of ``a`` and of ``b`` share their scenes or checkpoint): the (1 - ``level``)
-    percentile interval of the per-seed differences excludes 0; otherwise (independent samples,
-    e.g. two machines): the interval of the difference of means, each side resampled on its own,
-    excludes 0. One seed on a side gives no interval: never apart."""
+def differ(a, b, paired: bool, level: float = LEVEL) -> bool:
+    """The stated test behind every "apart": two-sided, exact, at ``level``. ``paired`` (seed i of
+    ``a`` and of ``b`` share their scenes or checkpoint): the sign-flip test of the per-seed
+    differences (``sign_flip_p``; at 5 seeds its smallest p is 0.0625, so never apart at 0.05);
+    otherwise (independent samples, e.g. two machines) the two-sample permutation test
+    (``permutation_p``). One seed on a side: never apart."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if len(a) < 2 or len(b) < 2:
         return False
-    if paired:
-        d = paired_difference(a, b, 1 - level, samples).difference
-        return d.low > 0 or d.high < 0
-    rng = np.random.default_rng(0)
-    diff = (b[rng.integers(len(b), size=(samples, len(b)))].mean(1)
-            - a[rng.integers(len(a), size=(samples, len(a)))].mean(1))
-    low, high = np.percentile(diff, [100 * level / 2, 100 * (1 - level / 2)])
-    return bool(low > 0 or high < 0)
+    p = sign_flip_p(a - b) if paired else permutation_p(a, b)
+    return p < level
 
 
 def _rliable():

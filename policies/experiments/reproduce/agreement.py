@@ -4,8 +4,9 @@ Physics differs across CPUs, so the same command on two machines builds other da
 models; what can be claimed across machines is statistical agreement. This module lines up every
 success interval over training seeds that two result JSONs (of ``dthrl reproduce``, ``compare``
 or ``generalize``) both hold - the main comparison per contender and task, each setting with
-headroom, each generalization cell - and marks the pairs that differ by ``stats.differ``'s
-two-sided bootstrap test at level 0.05 (independent samples: two machines' seeds are not paired).
+headroom, each generalization cell - and marks the pairs that differ by ``stats.differ``'s exact
+two-sided permutation test at level 0.05 (independent samples: two machines' seeds are not paired;
+5 seeds a side can reach p = 2 / 252).
 """
 
 from __future__ import annotations
@@ -64,8 +65,9 @@ def agreement_markdown(a: dict, b: dict, names: tuple[str, str], command: Option
         lines.append(f"- **{label}** `{name}`: {r.get('command', 'dthrl reproduce')}, {r.get('generated', '?')}, "
                      f"{r.get('machine', 'machine not recorded')}")
     lines += ["", f"{len(rows)} success intervals in both (mean over training seeds [95 % bootstrap interval "
-              "over training seeds], %); a pair that differs by a two-sided bootstrap test at level 0.05 over "
-              "training seeds (independent samples: the 95 % interval of B - A excludes 0) is marked *. "
+              "over training seeds], %); a pair that differs by the exact two-sided permutation test at level 0.05 "
+              "over training seeds (independent samples: every split of the pooled seeds into groups of their "
+              "sizes) is marked *, uncorrected for the number of cells. "
               f"Apart: {len(apart)} of {len(rows)}.", "",
               "| section | row | task | size or setting | A | B | B - A (points) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
