@@ -199,7 +199,7 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
             out["symbolic"][c.key] = summarize_contender(symbolic)
     with collector.unless_missing("main comparison", "planner"):
         out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
-    out["paired"] = paired_against_best(out["summary"])
+    out.update(paired_both_ways(out))
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
 
@@ -293,18 +293,43 @@ def run_seeded_curves(collector, plan, seeded: dict) -> dict:
     return out
 
 
-def paired_against_best(summary: dict) -> Optional[dict]:
-    """``goal_pel`` minus the best other contender (by mean success over both tasks) trained with
-    as many seeds, seed by seed."""
+def information_class(key: str, information: str) -> tuple[str, str]:
+    """A row's information class: its distance signal ("oracle", "data" or "none", from its
+    information column) and whether it learns offline from the dataset or online (HAC online's
+    rows). "Best other" is taken within the class; across classes it is a comparison of its own."""
+    signal = "oracle" if ORACLE in information else "data" if DATA in information else "none"
+    return signal, "online" if key in HAC_ONLINE_ROWS else "offline"
+
+
+def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
+    """``goal_pel`` minus the best other method's row (by mean success over both tasks; rows of
+    ``goal_pel``'s own variants, keys starting with it, are not others) trained with as many seeds,
+    seed by seed. Given ``information`` (key -> information column), only rows of ``goal_pel``'s
+    information class (``information_class``) compete; "class" in the result says which."""
     if OURS not in summary:
         return None
     a = summary[OURS]["both"]["per_seed_success"]
-    others = [k for k in summary if k != OURS and len(summary[k]["both"]["per_seed_success"]) == len(a)]
+    others = [k for k in summary if not k.startswith(OURS) and len(summary[k]["both"]["per_seed_success"]) == len(a)]
+    within = None
+    if information is not None:
+        within = information_class(OURS, information[OURS])
+        others = [k for k in others if information_class(k, information[k]) == within]
     if not others:
         return None
     best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
     return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict(),
-            "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict()}
+            "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict(),
+            "class": list(within) if within else None}
+
+
+def paired_both_ways(seeded: dict) -> dict:
+    """The main comparison's ``paired`` (``goal_pel`` against the best other method of its information
+    class) and ``paired_any`` (against the best other method of any class, where that is another row)."""
+    within = paired_against_best(seeded["summary"], seeded["information"])
+    anywhere = paired_against_best(seeded["summary"])
+    if anywhere and within and anywhere["against"] == within["against"]:
+        anywhere = None
+    return {"paired": within, "paired_any": anywhere}
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
@@ -367,10 +392,13 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
         out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
-    out["paired"] = paired_against_best({OURS: out["summary"][OURS], **theirs}) if OURS in out["summary"] else None
-    # every other MTGC-DT row of ours (goal_pel's variants, the failure rules' rows) against the best of the others
-    out["paired_rows"] = {k: paired_against_best({OURS: v, **theirs}) for k, v in out["summary"].items()
-                          if k.startswith(OURS) and k != OURS}
+    info = out["information"]
+    out["paired"] = (paired_against_best({OURS: out["summary"][OURS], **theirs}, {**info, OURS: info[OURS]})
+                     if OURS in out["summary"] else None)
+    # every other MTGC-DT row of ours (goal_pel's variants, the failure rules' rows) against the best of the
+    # others of its information class
+    out["paired_rows"] = {k: paired_against_best({OURS: v, **theirs}, {**info, OURS: info[k]})
+                          for k, v in out["summary"].items() if k.startswith(OURS) and k != OURS}
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
 
@@ -488,14 +516,26 @@ DEMOS = (("demos", True),)
 HAC_ONLINE_ROWS = {
     HAC_ONLINE: ("HAC online", "", (), ""),
     "hac_online_demos": ("HAC online, demonstrations in its replay buffer", "maniskill", DEMOS, ""),
-    "hac_online_symbolic": ("HAC online, trained in the symbolic backend", "", (), "symbolic"),
-    "hac_online_demos_symbolic": ("HAC online, demonstrations in its buffer, trained in the symbolic backend",
-                                  "maniskill", DEMOS, "symbolic"),
+    "hac_online_symbolic": ("HAC online", "", (), "symbolic"),
+    "hac_online_demos_symbolic": ("HAC online, demonstrations in its buffer", "maniskill", DEMOS, "symbolic"),
 }
-"""HAC online's rows of the main comparison (``run_hac_online``): label, dataset, overrides over
+"""HAC online's rows of the main comparison (``run_hac_online``): label (``hac_online_label`` adds
+where a symbolic row learned), dataset, overrides over
 the tuned candidate (the demos rows start with the training dataset's transitions in their
 buffer), where it acts while training ('': ManiSkill, hours per seed; symbolic: its best case,
 noise-free and instant, evaluated in ManiSkill like every row)."""
+
+
+def hac_online_label(row: str, env_steps) -> str:
+    """``row``'s label (``HAC_ONLINE_ROWS``); a row trained in the symbolic backend says where it
+    learned and for how long: "HAC online, in the noise-free symbolic model, N macro steps", N from
+    ``env_steps`` (its runs' recorded budgets, or the plan's while none is recorded; a range where
+    they differ)."""
+    label = HAC_ONLINE_ROWS[row][0]
+    if HAC_ONLINE_ROWS[row][3] == "symbolic":
+        low, high = min(env_steps), max(env_steps)
+        label += f", in the noise-free symbolic model, {low:,}{'' if low == high else f'-{high:,}'} macro steps"
+    return label
 
 
 def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpec:
@@ -540,11 +580,12 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
         specs = [hac_online_spec(best, seed, row) for seed in range(hac_online_seeds(plan, row))]
         names = [spec.name for spec in specs]
         seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
-        seeded["labels"][row], seeded["information"][row] = HAC_ONLINE_ROWS[row][0] + seeds, SYMBOLIC_MODEL
+        seeded["labels"][row], seeded["information"][row] = hac_online_label(row, [plan.hac_env_steps]) + seeds, SYMBOLIC_MODEL
         with collector.unless_missing("HAC online", row):
             evaluations = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
                            ("seeded", TUNE_BACKEND, "symbolic"))
             trained = collector.train_and_evaluate(specs, [(backend, setting) for setting, backend, _ in evaluations])
+            seeded["labels"][row] = hac_online_label(row, [summary["env_steps"] for summary in trained]) + seeds
             histories = [summary["history"] for summary in trained]
             tables = {table: summarize_contender([collector.evaluate(n, backend, setting) for n in names])
                       for setting, backend, table in evaluations}
@@ -554,6 +595,6 @@ def run_hac_online(collector, plan, seeded: dict) -> dict:
             one_length = len({len(h) for h in histories}) == 1
             seeded["online_curves"][row] = summarize_curves(histories, by_order=one_length) if all(histories) else None
             seeded.setdefault("online_rise", {})[row] = late_rise(histories)
-    seeded["paired"] = paired_against_best(seeded["summary"])
+    seeded.update(paired_both_ways(seeded))
     seeded["iqm"] = iqm_by_contender(seeded["summary"])
     return seeded
