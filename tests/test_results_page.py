@@ -46,24 +46,53 @@ def test_every_quoted_result_block_is_what_the_record_store_gives(rebuilt):
                 assert body == blocks[name], f"{page}: block {name} differs from the store: run `dthrl reproduce --store-only`"
 
 
-def test_headroom_summary_says_ahead_or_behind_exactly_where_the_paired_test_does(rebuilt):
-    """The README's verdicts per setting (``headroom_summary``) are the stated test's
-    (``stats.differ``, paired by training seed) on the rows' per-seed success."""
-    from policies.evaluation.stats import differ
-    from policies.experiments.reproduce.blocks import verdict
+def test_headroom_summary_says_ahead_or_behind_exactly_where_the_corrected_exact_test_does(rebuilt):
+    """The README's verdicts per setting (``headroom_summary``) are the exact paired sign-flip test's
+    on the rows' per-seed success, Holm-adjusted across every comparison the summary makes, each
+    against the best other row of the same information class."""
+    from policies.evaluation.stats import LEVEL, holm, sign_flip_p
+    from policies.experiments.reproduce.blocks import headroom_adjusted, headroom_comparisons, verdict
+    from policies.experiments.reproduce.seeded import information_class
 
-    checked = 0
-    for h in (rebuilt[0].get("headroom") or {}).values():
-        rows = [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]
-        for key, paired in ((k, p) for k, p in rows if p):
-            ours = h["summary"][key]["both"]["per_seed_success"]
-            other = h["summary"][paired["against"]]["both"]["per_seed_success"]
-            apart = differ(ours, other, paired=True)
-            assert (verdict(paired) != "not apart") == apart, (h["title"], key)
-            assert verdict(paired) != ("ahead" if sum(ours) < sum(other) else "behind"), (h["title"], key)
-            checked += 1
-    if not checked:
+    results = rebuilt[0]
+    comparisons = headroom_comparisons(results)
+    if not comparisons:
         pytest.skip("the store holds no setting with headroom")
+    p = []
+    for setting, key, paired in comparisons:
+        h = results["headroom"][setting]
+        ours = h["summary"][key]["both"]["per_seed_success"]
+        other = h["summary"][paired["against"]]["both"]["per_seed_success"]
+        p.append(sign_flip_p([a - b for a, b in zip(ours, other)]))
+        assert paired["p"] == pytest.approx(p[-1]), (setting, key)
+        assert information_class(key, h["information"][key]) == information_class(
+            paired["against"], h["information"][paired["against"]]), (setting, key)
+    adjusted = headroom_adjusted(results)
+    for (setting, key, paired), q in zip(comparisons, holm(p)):
+        assert adjusted[setting, key] == pytest.approx(q)
+        said = verdict(paired, q)
+        assert (said != "not apart") == (q < LEVEL), (setting, key)
+        assert said != ("ahead" if paired["t_interval"]["mean"] < 0 else "behind"), (setting, key)
+
+
+def test_the_main_comparison_takes_best_other_within_the_information_class(rebuilt):
+    """``goal_pel``'s "best other" is the best row of its own information class (distance signal,
+    offline or online); the best row of any class, when another, is a comparison of its own."""
+    from policies.experiments.reproduce.seeded import OURS, information_class
+
+    seeded = rebuilt[0]["seeded"]
+    if not seeded.get("paired"):
+        pytest.skip("the store holds no main comparison")
+    info, summary = seeded["information"], seeded["summary"]
+    own = information_class(OURS, info[OURS])
+    same = [k for k in summary if not k.startswith(OURS) and information_class(k, info[k]) == own]
+    mean = {k: summary[k]["both"]["success"]["mean"] for k in summary}
+    assert seeded["paired"]["against"] == max(same, key=mean.get) and tuple(seeded["paired"]["class"]) == own
+    anywhere = max((k for k in summary if not k.startswith(OURS)), key=mean.get)
+    if anywhere == seeded["paired"]["against"]:
+        assert seeded.get("paired_any") is None
+    else:
+        assert seeded["paired_any"]["against"] == anywhere and information_class(anywhere, info[anywhere]) != own
 
 
 def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuilt):

@@ -15,9 +15,10 @@ from __future__ import annotations
 import os
 import re
 
-from policies.evaluation.stats import Interval
+from policies.evaluation.stats import LEVEL, Interval, holm, seeds_to_detect, smallest_sign_flip_p
 from policies.experiments.records import write_atomically
 from policies.experiments.reproduce.plan import TASK_ORDER
+from policies.experiments.reproduce.seeded import information_class
 
 QUOTE = re.compile(r"<!-- dthrl:results (?P<name>[a-z0-9-]+) -->\n(?P<body>.*?)<!-- /dthrl:results (?P=name) -->",
                    re.S)
@@ -34,8 +35,8 @@ def _main_table(results: dict) -> list[str]:
     if not seeded["summary"]:
         return ["No row of the main comparison is recorded yet."]
     n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
-    lines = [f"Main comparison, ManiSkill, greedy: success % per task, mean over training seeds [95 % bootstrap "
-             f"interval], {n_eval} scenes per task and training seed; IQM over (seed, task) from rliable.", "",
+    lines = [f"Main comparison, ManiSkill, greedy: success % per task, mean over training seeds [{BOOTSTRAP}], "
+             f"{n_eval} scenes per task and training seed; IQM over (seed, task) from rliable.", "",
              "| method | information | training seeds | stack | sort | IQM |", "|---|---|---|---|---|---|"]
     for key, s in seeded["summary"].items():
         iqm = seeded.get("iqm", {}).get(key)
@@ -45,10 +46,7 @@ def _main_table(results: dict) -> list[str]:
     if planner:
         lines.append(f"| planner (upper bound) | symbolic model | | {100 * planner['stack']['success_rate']:.1f} | "
                      f"{100 * planner['sort']['success_rate']:.1f} | |")
-    paired = seeded.get("paired")
-    if paired:  # where ours stands against the best other row, by the stated test (verdict)
-        lines += ["", f"`goal_pel` minus the best other row ({seeded['labels'][paired['against']]}), success over both "
-                      f"tasks in points, paired by training seed: {_against_best(paired)}."]
+    lines += main_verdict_lines(seeded)
     missing = [seeded["labels"][p["item"]] for p in results.get("pending", [])
                if p["section"].startswith(("main comparison", "HAC online")) and p["item"] in seeded["labels"]]
     if missing:
@@ -58,63 +56,149 @@ def _main_table(results: dict) -> list[str]:
 
 def _headroom_table(results: dict) -> list[str]:
     headroom = results.get("headroom") or {}
-    rows = [(h, paired, key) for h in headroom.values()
+    rows = [(setting, h, paired, key) for setting, h in headroom.items()
             for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if paired]
     if not rows:
         return ["No setting with headroom is recorded yet."]
-    lines = ["Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds; each "
-             "MTGC-DT `goal_pel` row against the best other contender of the setting, paired by training seed.", "",
-             "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks |",
+    adjusted = headroom_adjusted(results)
+    lines = [f"Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds [{BOOTSTRAP}]; "
+             "each MTGC-DT `goal_pel` row against the best other contender of the setting in its information class, "
+             f"paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)}", "",
+             "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks: verdict |",
              "|---|---|---|---|---|---|---|---|"]
-    for h, paired, key in rows:
+    for setting, h, paired, key in rows:
         ours, other = h["summary"][key], h["summary"][paired["against"]]
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}  # the best other may be a failure-aware row
         lines.append(f"| {h['title']} | {labels[key]} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
-                     f"{_ci(paired['difference'])} |")
-    return lines
+                     f"{_against_best(paired, adjusted[setting, key])} |")
+    return lines + ["", detectable(results["plan"]["headroom_seeds"], len(adjusted))]
 
 
+BOOTSTRAP = "95 % percentile-bootstrap interval over training seeds, descriptive: at 5 seeds it covers about 83 %"
+"""What a cell's interval is (``stats.seed_interval``; tests/test_verdicts.py measures its coverage)."""
+PAIRED_WORDS = ("the mean difference in points [95 % Student-t interval over training seeds, its coverage checked by "
+                "simulation at 5 seeds]; p: the exact two-sided sign-flip test over the seeds;")
+"""What a paired comparison's figures are (``_against_best``)."""
 VERDICTS = ("ahead", "not apart", "behind")
 
 
-def verdict(paired: dict) -> str:
+def verdict(paired: dict, adjusted: float) -> str:
     """One of ``VERDICTS`` for a paired difference (``paired_difference``'s dict): ahead or behind where
-    its 95 % interval excludes 0 (the paired test ``stats.differ`` at level 0.05), else not apart."""
-    d = paired["difference"]
-    return VERDICTS[0] if d["low"] > 0 else VERDICTS[2] if d["high"] < 0 else VERDICTS[1]
+    ``adjusted``, its exact sign-flip p (``paired["p"]``) Holm-adjusted across the comparisons of its
+    summary (``holm``), is below ``stats.LEVEL``, else not apart."""
+    if adjusted >= LEVEL:
+        return VERDICTS[1]
+    return VERDICTS[0] if paired["t_interval"]["mean"] > 0 else VERDICTS[2]
 
 
-def _against_best(paired: dict) -> str:
-    """A paired difference in points with its verdict, in bold where the test sets the rows apart."""
-    said = verdict(paired)
-    return f"{_ci(paired['difference'])}, {said if said == VERDICTS[1] else f'**{said}**'}"
+def _p(p: float) -> str:
+    return f"{p:.3g}"
+
+
+def _against_best(paired: dict, adjusted: float) -> str:
+    """A paired difference in points [t interval] with its p, its Holm-adjusted p and its verdict, in
+    bold where the test sets the rows apart."""
+    said = verdict(paired, adjusted)
+    return (f"{_ci(paired['t_interval'])}, p {_p(paired['p'])}, Holm {_p(adjusted)}: "
+            f"{said if said == VERDICTS[1] else f'**{said}**'}")
+
+
+HEADROOM_FAMILY = "the headroom summary (every row of ours in every setting)"
+
+
+def holm_words(comparisons: int, family: str) -> str:
+    """How the verdicts of ``comparisons`` paired comparisons, corrected together as ``family``, are reached."""
+    across = "one comparison, nothing to correct" if comparisons == 1 else \
+        f"Holm-adjusted across the {comparisons} comparisons of {family}"
+    return f"Holm: that p {across}; *ahead* or *behind* where the adjusted p is below {LEVEL:.2f}, else not apart."
+
+
+def detectable(seeds: int, comparisons: int) -> str:
+    """The smallest difference the design could set apart: with ``seeds`` paired training seeds the
+    sign-flip test's smallest p is 2 / 2^seeds, whatever the size of the difference."""
+    smallest, one, family = smallest_sign_flip_p(seeds), seeds_to_detect(1, LEVEL), seeds_to_detect(comparisons, LEVEL)
+    reach = (f"so no difference, however large, can be set apart at {LEVEL:.2f}: *not apart* is what {seeds} seeds "
+             "allow, not a finding of no difference" if smallest >= LEVEL else
+             "so a difference is set apart only where nearly every seed agrees in sign")
+    return (f"What this design can detect: over {seeds} paired training seeds the sign-flip test's smallest p is "
+            f"2 / 2^{seeds} = {_p(smallest)} (every seed's difference of one sign, whatever its size), {reach}. One "
+            f"comparison needs {one} seeds all one way; the {comparisons} here, Holm-corrected, need {family}.")
+
+
+def class_words(information_class) -> str:
+    """An information class (``seeded.information_class``) in words: "oracle distance, offline"."""
+    signal, how = information_class
+    return {"oracle": "oracle distance", "data": "data distance", "none": "no distance signal"}[signal] + f", {how}"
+
+
+def main_verdict_lines(seeded: dict) -> list[str]:
+    """The main comparison's verdicts: ``goal_pel`` against the best other row of its information class
+    (``paired``), then, as a comparison of its own, against the best other row of any class
+    (``paired_any``, where that is another row), Holm-adjusted across the two."""
+    within, anywhere = seeded.get("paired"), seeded.get("paired_any")
+    family = [p for p in (within, anywhere) if p]
+    if not family:
+        return []
+    adjusted, said = holm([p["p"] for p in family]), []
+    if within:
+        said.append(f"`goal_pel` minus the best other row of its information class ({class_words(within['class'])}: "
+                    f"{seeded['labels'][within['against']]}): {_against_best(within, adjusted[0])}")
+    if anywhere:
+        other = information_class(anywhere["against"], seeded["information"][anywhere["against"]])
+        said.append(f"across information classes, `goal_pel` minus the best other row of any class "
+                    f"({class_words(other)}: {seeded['labels'][anywhere['against']]}): "
+                    f"{_against_best(anywhere, adjusted[-1])}")
+    return ["", f"Paired by training seed, success over both tasks, {PAIRED_WORDS} "
+                f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ".",
+            "", detectable(family[0]["t_interval"]["seeds"], len(family))]
+
+
+def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
+    """Every paired comparison the headroom summary makes, in its order: (setting key, our row's key,
+    its ``paired`` dict) for ``goal_pel`` and every other row of ours in every setting with headroom."""
+    out = []
+    for key, h in (results.get("headroom") or {}).items():
+        if h.get("paired"):
+            out += [(key, row, p) for row, p in [("goal_pel", h["paired"]), *(h.get("paired_rows") or {}).items()] if p]
+    return out
+
+
+def headroom_adjusted(results: dict) -> dict[tuple[str, str], float]:
+    """(setting key, row key) -> the sign-flip p of that comparison Holm-adjusted across every one
+    the headroom summary makes (``headroom_comparisons``): one family, so that its verdicts, our
+    best row's (picked among them) included, hold 0.05 together."""
+    comparisons = headroom_comparisons(results)
+    adjusted = holm([p["p"] for _, _, p in comparisons])
+    return {(setting, row): q for (setting, row, _), q in zip(comparisons, adjusted)}
 
 
 def headroom_summary(results: dict) -> list[str]:
     """Per setting with headroom: MTGC-DT ``goal_pel`` as in the main comparison, and the best of our
     rows in that setting, each against the setting's best other contender, paired by training seed."""
-    settings = [h for h in (results.get("headroom") or {}).values() if h.get("paired")]
+    settings = [(key, h) for key, h in (results.get("headroom") or {}).items() if h.get("paired")]
     if not settings:
         return ["No setting with headroom is recorded yet."]
+    adjusted = headroom_adjusted(results)
     lines = ["Where the benchmark separates methods: in each setting with headroom, MTGC-DT `goal_pel` (ours) and "
-             "the best of our rows in that setting against the best other contender, success over both tasks in "
-             "points, paired by training seed [95 % bootstrap interval]; *ahead* or *behind* where the interval "
-             "excludes 0 (the paired test at level 0.05), else not apart. Our best row (the highest mean difference, "
-             "then the highest lower end) is picked on the scenes it is scored on: a selection among our variants, "
-             "not a held-out estimate; the last column counts all of our rows in the setting.", "",
-             "| setting | best other contender | `goal_pel` minus it | our best row there | our best row minus it | "
-             "our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
-    for h in settings:
+             "the best of our rows in that setting against the setting's best other contender of the same information "
+             f"class, success over both tasks, paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
+             "Our best row (the highest mean difference, then the highest lower end of its t interval) is a selection: picked on the "
+             "scenes it is scored on, not a held-out estimate; its verdict is one of the corrected family, which holds "
+             "every row it was picked from. The last column counts all of our rows in the setting.", "",
+             "| setting | best other contender | `goal_pel` minus it | our best row there (selected on these scenes) | "
+             "our best row minus it | our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
+    for key, h in settings:
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}
         plain = h["paired"]
         ours = [("goal_pel", plain), *((k, p) for k, p in (h.get("paired_rows") or {}).items() if p)]
-        best_key, best = max(ours, key=lambda row: (row[1]["difference"]["mean"], row[1]["difference"]["low"]))
+        best_key, best = max(ours, key=lambda row: (row[1]["t_interval"]["mean"], row[1]["t_interval"]["low"]))
         against = "" if best["against"] == plain["against"] else f" (against {labels[best['against']]})"
-        said = [verdict(p) for _, p in ours]
-        lines.append(f"| {h['title']} | {labels[plain['against']]} | {_against_best(plain)} | {labels[best_key]} | "
-                     f"{_against_best(best)}{against} | {' / '.join(str(said.count(v)) for v in VERDICTS)} |")
-    return lines
+        said = [verdict(p, adjusted[key, row]) for row, p in ours]
+        lines.append(f"| {h['title']} | {labels[plain['against']]} | {_against_best(plain, adjusted[key, 'goal_pel'])} | "
+                     f"{labels[best_key]} | {_against_best(best, adjusted[key, best_key])}{against} | "
+                     f"{' / '.join(str(said.count(v)) for v in VERDICTS)} |")
+    return lines + ["", detectable(results["plan"]["headroom_seeds"], len(adjusted))]
 
 
 def deployment_table(results: dict) -> list[str]:
@@ -125,8 +209,9 @@ def deployment_table(results: dict) -> list[str]:
         return ["The deployment rows are not recorded yet."]
     lines = [f"Candidates for the shipped default, ManiSkill, greedy: success % without failures and in the setting "
              f"{d['title'].lower()}, "
-             "mean over training seeds [95 % bootstrap interval]; without failures paired with "
-             f"{d['labels'].get(d['reference'], d['reference'])} seed by seed.", "",
+             f"mean over training seeds [{BOOTSTRAP}]; without failures paired with "
+             f"{d['labels'].get(d['reference'], d['reference'])} seed by seed (the difference's percentile-bootstrap "
+             "interval, which the rule reads).", "",
              "| candidate | stack | sort | with failures: stack | sort | without failures, paired (both tasks) |",
              "|---|---|---|---|---|---|"]
     for key, clean in d["clean"].items():
@@ -167,7 +252,7 @@ def _generalization_table(results: dict) -> list[str]:
     columns = [(task, n) for task in TASK_ORDER for n in g["sizes"][task]]
     lines = [f"Zero-shot to more cubes: the object-centric MTGC-DT trained on N = "
              f"{' and '.join(str(n) for n in g['trained_sizes'])}, success % in ManiSkill, greedy, mean over training "
-             "seeds [95 % bootstrap interval].", "",
+             f"seeds [{BOOTSTRAP}].", "",
              "| model | training seeds | " + " | ".join(f"{task} N = {n}" for task, n in columns) + " |",
              "|---|---|" + "---|" * len(columns)]
     for row in rows.values():

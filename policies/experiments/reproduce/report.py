@@ -11,9 +11,18 @@ import os
 import platform
 from typing import Optional
 
-from policies.evaluation.stats import Interval, differ
+from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
 from policies.experiments.records import cpu_model, write_atomically
-from policies.experiments.reproduce.blocks import count_of, deployment_table, headroom_summary, rows_or_settings
+from policies.experiments.reproduce.blocks import (
+    BOOTSTRAP,
+    _against_best,
+    count_of,
+    deployment_table,
+    headroom_adjusted,
+    headroom_summary,
+    main_verdict_lines,
+    rows_or_settings,
+)
 from policies.experiments.reproduce.generalization import FIXED
 from policies.experiments.reproduce.plan import (
     BACKEND_LABEL,
@@ -198,12 +207,12 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
                      f"{100 * p[1]['success_rate']:.1f} | | | {p[0]['mean_macro_steps'] or 0:.2f} / "
                      f"{p[1]['mean_macro_steps'] or 0:.2f} steps | |")
     lines += _hac_online_paragraph(seeded, runs)
-    paired = seeded.get("paired")
-    if paired:
-        d = paired["difference"]
-        lines += ["", f"Paired by training seed (both tasks' success averaged per seed): `goal_pel` minus "
-                      f"{seeded['labels'][paired['against']]} = {_ci(d)} points; `goal_pel` better on "
-                      f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']}, tied on {paired['ties']}."]
+    lines += main_verdict_lines(seeded)
+    for paired in (p for p in (seeded.get("paired"), seeded.get("paired_any")) if p):
+        lines += ["", f"`goal_pel` against {seeded['labels'][paired['against']]}, seed by seed (both tasks' success "
+                      f"averaged per seed): better on {count_of(paired['a_better'], 'seed')}, worse on "
+                      f"{paired['b_better']}, tied on {paired['ties']}; the difference's {BOOTSTRAP}: "
+                      f"{_ci(paired['difference'])} points."]
         lines += _improvement_line(paired, seeded["labels"])
     lines += _iqm_table(seeded)
     lines += _figure_link(figures.get("comparison"), out, "comparison")
@@ -218,9 +227,9 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     if seeded.get("symbolic"):
         lines += ["", "### The symbolic backend against ManiSkill (same checkpoints, same episode seeds, greedy)", "",
                   "The tuning above runs in the symbolic backend; this is how far it agrees with ManiSkill. A "
-                  "symbolic cell that differs from ManiSkill's by a two-sided paired bootstrap test at level 0.05 "
-                  "(the same checkpoint per training seed: the 95 % interval of the per-seed differences excludes "
-                  "0) is marked *.", "",
+                  "symbolic cell that differs from ManiSkill's by the exact two-sided paired sign-flip test at level "
+                  "0.05 (the same checkpoint per training seed; each cell on its own, uncorrected) is marked *; at "
+                  f"{plan['training_seeds']} seeds its smallest p is {smallest_sign_flip_p(plan['training_seeds']):.3g}.", "",
                   "| method | stack ManiSkill | stack symbolic | sort ManiSkill | sort symbolic |", "|---|---|---|---|---|"]
         for key, summary in seeded["symbolic"].items():
             cells = []
@@ -257,6 +266,7 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
              "Mean over training seeds [95 % bootstrap interval]."]
     lines += _figure_link(figures.get("headroom"), out, "success per setting")
     lines += ["", *headroom_summary(results)]
+    adjusted = headroom_adjusted(results)
     for key, h in headroom.items():
         d = results["datasets"].get(h["dataset"], {})
         lines += ["", f"### {h['title']}", "", f"{h['what'][0].upper()}{h['what'][1:]}. Dataset `{h['dataset']}`: "
@@ -273,12 +283,13 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         if planner:
             lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
                          f"{100 * planner['sort']['success_rate']:.1f} | |")
-        for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
+        for row, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
             if paired:
-                lines += ["", f"Paired by training seed: {labels[key]} minus {labels[paired['against']]} = "
-                              f"{_ci(paired['difference'])} points (both tasks; better on "
-                              f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']})."]
-                lines += _improvement_line(paired, labels, labels[key])
+                lines += ["", f"Paired by training seed: {labels[row]} minus {labels[paired['against']]} = "
+                              f"{_against_best(paired, adjusted[key, row])} (both tasks; better on "
+                              f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']}; the "
+                              f"difference's percentile bootstrap: {_ci(paired['difference'])})."]
+                lines += _improvement_line(paired, labels, labels[row])
         lines += _iqm_table(h, labels)
     return lines
 
@@ -512,14 +523,25 @@ def setup_section(results: dict) -> list[str]:
                   f"episodes, simulator seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i), the same for every "
                   "contender, so intervals over training seeds hold scene-to-scene variance and contenders pair by seed. "
                   "Figures are means over training seeds with 95 % percentile-bootstrap intervals over training seeds "
-                  "(each seed's episodes pooled). A bootstrap cannot reach past what it saw: [100.0, 100.0] means every "
+                  "(each seed's episodes pooled): descriptive, since at 5 seeds such an interval covers about 83 %, not "
+                  "95 % (tests/test_verdicts.py measures it on a seed x scene model). A bootstrap cannot reach past what "
+                  "it saw: [100.0, 100.0] means every "
                   f"episode of every seed succeeded, and over {plan['training_seeds']} seeds x {n_eval} scenes the exact "
                   "(Clopper-Pearson) 95 % interval of a success rate with no failure still starts at "
                   f"{100 * all_success_lower_bound(plan['training_seeds'] * n_eval):.1f} %. "
                   "rliable's interquartile mean and probability of improvement use its "
-                  "stratified bootstrap. Two cells are *apart* when a two-sided bootstrap test at level 0.05 over training "
-                  "seeds says so (`policies.evaluation.stats.differ`). Normalized score = 100 · success · min(1, optimal "
-                  "/ macro steps) (docs/mtgc_dt.md)."]
+                  "stratified bootstrap. Verdicts rest on exact tests whose size holds at any number of seeds "
+                  "(`policies.evaluation.stats`): two rows paired by training seed are *ahead* or *behind* when the "
+                  "two-sided sign-flip test over the per-seed differences (all 2^S sign patterns) gives p below 0.05, "
+                  "Holm-adjusted across the comparisons a summary makes; two cells are *apart* by the same test "
+                  "(`stats.differ`; unpaired: the two-sample permutation test). Its smallest p over S seeds is 2 / 2^S: "
+                  f"{smallest_sign_flip_p(plan['training_seeds']):.3g} at {plan['training_seeds']} seeds, "
+                  + ("so no difference can be set apart and the verdicts read not apart; a claim needs more seeds. "
+                     if smallest_sign_flip_p(plan["training_seeds"]) >= 0.05 else
+                     "so a difference is set apart only where nearly every seed agrees in sign. ")
+                  + "A paired difference is given with its 95 % Student-t interval over seeds, "
+                  "whose coverage a test checks by simulation (at least 93 % at 5 seeds). Normalized score = 100 · "
+                  "success · min(1, optimal / macro steps) (docs/mtgc_dt.md)."]
     return lines
 
 
@@ -538,7 +560,8 @@ def cross_simulator_section(results: dict) -> list[str]:
     lines = ["", "## Across simulators", "",
              f"The main comparison's `goal_pel` checkpoints ({len(cross['runs'])} training seeds, trained on ManiSkill data "
              "only) evaluated greedy in robosuite (MuJoCo) on the same scene seeds as in ManiSkill; a robosuite cell "
-             "apart from ManiSkill's by the paired test at level 0.05 is marked *.", "",
+             "apart from ManiSkill's by the exact paired sign-flip test at level 0.05 is marked * (its smallest p at "
+             f"{len(cross['runs'])} seeds: {smallest_sign_flip_p(len(cross['runs'])):.3g}).", "",
              "| task | ManiSkill success % | robosuite success % | robosuite macro-step ratio |", "|---|---|---|---|"]
     for task in TASK_ORDER:
         other = cross["summary"][task]
