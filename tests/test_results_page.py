@@ -95,6 +95,25 @@ def test_the_main_comparison_takes_best_other_within_the_information_class(rebui
         assert seeded["paired_any"]["against"] == anywhere and information_class(anywhere, info[anywhere]) != own
 
 
+def test_hac_online_rows_trained_in_the_symbolic_model_say_so_with_their_recorded_budget(rebuilt):
+    """A HAC online row trained in the symbolic backend reads "in the noise-free symbolic model, N
+    macro steps", N its runs' recorded budget (a range where the seeds' differ)."""
+    from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, hac_online_label
+
+    assert hac_online_label("hac_online_symbolic", [100, 100]) == "HAC online, in the noise-free symbolic model, 100 macro steps"
+    assert hac_online_label("hac_online_demos_symbolic", [2000, 1000]).endswith("model, 1,000-2,000 macro steps")
+    assert hac_online_label("hac_online", [5]) == "HAC online"  # trained in ManiSkill: as it was
+    results = rebuilt[0]
+    symbolic = [row for row, (*_, backend) in HAC_ONLINE_ROWS.items()
+                if backend == "symbolic" and row in results["seeded"]["runs"]]
+    if not symbolic:
+        pytest.skip("the store holds no HAC online row trained in the symbolic backend")
+    for row in symbolic:
+        steps = {results["runs"][name]["env_steps"] for name in results["seeded"]["runs"][row]}
+        label = results["seeded"]["labels"][row]
+        assert len(steps) == 1 and f"in the noise-free symbolic model, {steps.pop():,} macro steps" in label
+
+
 def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuilt):
     """HAC online's tuning is shared by its rows and labelled on its own: a comparison that ran
     only the row with the demonstrations (``dthrl compare --hac-online hac_online_demos``) has no

@@ -63,7 +63,8 @@ def _headroom_table(results: dict) -> list[str]:
     adjusted = headroom_adjusted(results)
     lines = [f"Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds [{BOOTSTRAP}]; "
              "each MTGC-DT `goal_pel` row against the best other contender of the setting in its information class, "
-             f"paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)}", "",
+             f"paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
+             + detectable(results["plan"]["headroom_seeds"], len(adjusted)), "",
              "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks: verdict |",
              "|---|---|---|---|---|---|---|---|"]
     for setting, h, paired, key in rows:
@@ -72,7 +73,7 @@ def _headroom_table(results: dict) -> list[str]:
         lines.append(f"| {h['title']} | {labels[key]} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
                      f"{_against_best(paired, adjusted[setting, key])} |")
-    return lines + ["", detectable(results["plan"]["headroom_seeds"], len(adjusted))]
+    return lines
 
 
 BOOTSTRAP = "95 % percentile-bootstrap interval over training seeds, descriptive: at 5 seeds it covers about 83 %"
@@ -150,8 +151,8 @@ def main_verdict_lines(seeded: dict) -> list[str]:
                     f"({class_words(other)}: {seeded['labels'][anywhere['against']]}): "
                     f"{_against_best(anywhere, adjusted[-1])}")
     return ["", f"Paired by training seed, success over both tasks, {PAIRED_WORDS} "
-                f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ".",
-            "", detectable(family[0]["t_interval"]["seeds"], len(family))]
+                f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ". "
+                + detectable(family[0]["t_interval"]["seeds"], len(family))]
 
 
 def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
@@ -159,8 +160,7 @@ def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
     its ``paired`` dict) for ``goal_pel`` and every other row of ours in every setting with headroom."""
     out = []
     for key, h in (results.get("headroom") or {}).items():
-        if h.get("paired"):
-            out += [(key, row, p) for row, p in [("goal_pel", h["paired"]), *(h.get("paired_rows") or {}).items()] if p]
+        out += [(key, row, p) for row, p in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if p]
     return out
 
 
@@ -185,7 +185,8 @@ def headroom_summary(results: dict) -> list[str]:
              f"class, success over both tasks, paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
              "Our best row (the highest mean difference, then the highest lower end of its t interval) is a selection: picked on the "
              "scenes it is scored on, not a held-out estimate; its verdict is one of the corrected family, which holds "
-             "every row it was picked from. The last column counts all of our rows in the setting.", "",
+             "every row it was picked from. The last column counts all of our rows in the setting. "
+             + detectable(results["plan"]["headroom_seeds"], len(adjusted)), "",
              "| setting | best other contender | `goal_pel` minus it | our best row there (selected on these scenes) | "
              "our best row minus it | our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
     for key, h in settings:
@@ -198,7 +199,7 @@ def headroom_summary(results: dict) -> list[str]:
         lines.append(f"| {h['title']} | {labels[plain['against']]} | {_against_best(plain, adjusted[key, 'goal_pel'])} | "
                      f"{labels[best_key]} | {_against_best(best, adjusted[key, best_key])}{against} | "
                      f"{' / '.join(str(said.count(v)) for v in VERDICTS)} |")
-    return lines + ["", detectable(results["plan"]["headroom_seeds"], len(adjusted))]
+    return lines
 
 
 def deployment_table(results: dict) -> list[str]:

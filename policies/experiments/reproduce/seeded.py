@@ -18,8 +18,9 @@ Protocol (``run_seeded_comparison``):
    upper bound.
 4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
    mean over seeds with a 95 % percentile-bootstrap interval; rliable's interquartile mean over
-   (seed, task) per contender; ``goal_pel`` paired seed by seed against the best other contender,
-   with rliable's probability of improvement.
+   (seed, task) per contender; ``goal_pel`` paired seed by seed against the best other contender
+   of its information class (``information_class``) and, on its own, against the best of any class,
+   with rliable's probability of improvement (the verdicts: ``blocks``, the exact sign-flip test).
 
 Each contender states what it is given: the oracle distance (the BFS planner over the symbolic
 model, as the paper's PEL), the data distance (the dataset's own transitions), or neither.
