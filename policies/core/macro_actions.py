@@ -12,6 +12,11 @@ A scene of N cubes and N slots (``policies.core.scene``) has ``vocabulary(N)``, 
 the same order: pick 0..N-1, place_on 0..N-1, place_in 0..N-1, put_down; ``vocabulary(3)`` is
 ``VOCABULARY``. The high level only chooses an index; where exactly to go is computed by the
 primitive from the live simulator state.
+
+The rearrangement family (``policies.core.rearrange``) has table *places* instead of slots:
+``vocabulary(N, num_places=P)`` is pick 0..N-1, place_on 0..N-1, place_at 0..P-1 (put the held cube
+on the free marked place k), put_down (a free spot of the table outside the places), 2N + P + 1
+actions.
 """
 
 from __future__ import annotations
@@ -22,10 +27,15 @@ from functools import lru_cache
 import numpy as np
 
 from policies.core.geometry import NUM_CUBES
-from policies.core.scene import CUBE_COLOURS, SCENE_SIZES
+from typing import Optional
+
+from policies.core.scene import ALL_CUBE_COLOURS, SCENE_SIZES
 
 PICK, PLACE_ON, PLACE_IN, PUT_DOWN = "pick", "place_on", "place_in", "put_down"
+PLACE_AT = "place_at"
 PRIMITIVES = (PICK, PLACE_ON, PLACE_IN, PUT_DOWN)
+REARRANGE_PRIMITIVES = (PICK, PLACE_ON, PLACE_AT, PUT_DOWN)
+"""The primitives of the rearrangement family (``place_at`` instead of ``place_in``)."""
 
 
 @dataclass(frozen=True)
@@ -40,19 +50,23 @@ class MacroAction:
     @property
     def name(self) -> str:
         if self.primitive in (PICK, PLACE_ON):
-            return f"{self.primitive}({CUBE_COLOURS[self.target]})"
+            return f"{self.primitive}({ALL_CUBE_COLOURS[self.target]})"
         if self.primitive == PLACE_IN:
             return f"{self.primitive}(slot{self.target})"
+        if self.primitive == PLACE_AT:
+            return f"{self.primitive}(place{self.target})"
         return f"{self.primitive}(table)"
 
 
 @lru_cache(maxsize=None)
-def vocabulary(num_cubes: int = NUM_CUBES) -> tuple[MacroAction, ...]:
-    """The macro-actions of a scene of ``num_cubes`` cubes and as many slots, by index."""
+def vocabulary(num_cubes: int = NUM_CUBES, num_places: Optional[int] = None) -> tuple[MacroAction, ...]:
+    """The macro-actions of a scene of ``num_cubes`` cubes and as many slots, by index; with
+    ``num_places``, of a rearrangement scene with that many table places (``place_at``)."""
+    third = [(PLACE_IN, s) for s in range(num_cubes)] if num_places is None else [(PLACE_AT, k) for k in range(num_places)]
     pairs = (
         [(PICK, c) for c in range(num_cubes)]
         + [(PLACE_ON, c) for c in range(num_cubes)]
-        + [(PLACE_IN, s) for s in range(num_cubes)]
+        + third
         + [(PUT_DOWN, 0)]
     )
     return tuple(MacroAction(i, p, t) for i, (p, t) in enumerate(pairs))
@@ -63,20 +77,20 @@ NUM_MACRO_ACTIONS = len(VOCABULARY)
 
 
 @lru_cache(maxsize=None)
-def _by_name(num_cubes: int) -> dict[str, MacroAction]:
-    return {a.name: a for a in vocabulary(num_cubes)}
+def _by_name(num_cubes: int, num_places: Optional[int] = None) -> dict[str, MacroAction]:
+    return {a.name: a for a in vocabulary(num_cubes, num_places)}
 
 
-def decode(action, num_cubes: int = NUM_CUBES) -> MacroAction:
+def decode(action, num_cubes: int = NUM_CUBES, num_places: Optional[int] = None) -> MacroAction:
     """Turn an index (int or 0-d array) or a name like ``"pick(red)"`` into a :class:`MacroAction`
-    of the scene of ``num_cubes`` cubes.
+    of the scene of ``num_cubes`` cubes (``num_places``: of a rearrangement scene).
 
     Raises:
         ValueError: for an index outside ``[0, len(vocabulary(num_cubes)))`` or an unknown name.
     """
     if isinstance(action, MacroAction):
         return action
-    by_name = _by_name(num_cubes)
+    by_name = _by_name(num_cubes, num_places)
     if isinstance(action, str):
         if action not in by_name:
             raise ValueError(f"unknown macro-action {action!r}; known: {', '.join(by_name)}")
@@ -88,7 +102,7 @@ def decode(action, num_cubes: int = NUM_CUBES) -> MacroAction:
     size = len(by_name)
     if index != action or not 0 <= index < size:
         raise ValueError(f"macro-action index must be an integer in [0, {size}), got {action!r}")
-    return vocabulary(num_cubes)[index]
+    return vocabulary(num_cubes, num_places)[index]
 
 
 # ---- the padded layout: one action space for scenes of every size --------------------------------

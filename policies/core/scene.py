@@ -24,6 +24,11 @@ from functools import lru_cache
 
 CUBE_COLOURS = ("red", "green", "blue", "yellow", "purple", "orange")
 """Cube colours by index; a scene of size N uses the first N (the first three: today's cubes)."""
+MORE_CUBE_COLOURS = ("cyan", "magenta", "white", "grey")
+"""The colours of cubes 6-9, which only the rearrangement family (``policies.core.rearrange``, up to
+10 cubes) has. Kept out of ``CUBE_COLOURS``: its length sizes the object-centric state's colour
+one-hot (``policies.core.objects``), which existing checkpoints read."""
+ALL_CUBE_COLOURS = CUBE_COLOURS + MORE_CUBE_COLOURS
 CUBE_COLOUR_RGBA = {
     "red": (0.85, 0.10, 0.10, 1.0),
     "green": (0.10, 0.70, 0.15, 1.0),
@@ -31,6 +36,10 @@ CUBE_COLOUR_RGBA = {
     "yellow": (0.90, 0.80, 0.10, 1.0),
     "purple": (0.55, 0.20, 0.70, 1.0),
     "orange": (0.95, 0.50, 0.10, 1.0),
+    "cyan": (0.10, 0.80, 0.85, 1.0),
+    "magenta": (0.85, 0.10, 0.60, 1.0),
+    "white": (0.92, 0.92, 0.92, 1.0),
+    "grey": (0.45, 0.45, 0.45, 1.0),
 }
 CONTAINER_KINDS = ("none", "red", "green", "blue", "brown", "black", "yellow", "purple", "orange")
 """Container type codes by index. 0: no container (stacking). The first six are the 3-cube

@@ -26,6 +26,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.sensor_noise import SENSOR_NOISE, SensorNoise  # noqa: F401 (this module gave them first)
 
 PERCEPTION_MODES = ("state", "camera", "camera_noise_low", "camera_noise_high")
 """Where the primitives read their target cube: the simulator's state, the RGB-D cameras, or the
@@ -39,30 +40,6 @@ MIN_TOP_SPREAD = 0.004
 """Smallest standard deviation (m) of the top-face points along any horizontal direction: a face
 seen at least ~1.4 cm wide. When another cube covers the top face, the highest visible points are
 a thin strip along the top of a side face, which this rejects."""
-
-
-@dataclass(frozen=True)
-class SensorNoise:
-    """What a real RGB-D sensor and its calibration get wrong, drawn afresh for every frame.
-
-    Attributes:
-        depth_std: (m) Gaussian noise on every depth pixel.
-        dropout: share of pixels that return no depth (0), as on edges and shiny faces.
-        pose_std: (m) error of the camera's position in the table frame (calibration, per axis).
-        wrong_segment: probability that a frame's segmentation swaps the labels of two cubes."""
-
-    depth_std: float
-    dropout: float
-    pose_std: float
-    wrong_segment: float
-
-
-SENSOR_NOISE = {
-    "camera_noise_low": SensorNoise(depth_std=0.002, dropout=0.02, pose_std=0.003, wrong_segment=0.0),
-    "camera_noise_high": SensorNoise(depth_std=0.005, dropout=0.10, pose_std=0.01, wrong_segment=0.03),
-}
-"""The noisy-perception setting's two levels: a good calibrated sensor (2 mm depth noise, 3 mm pose
-error) and a poor one (5 mm, 1 cm, 10 % dropped pixels, now and then two cubes' labels swapped)."""
 
 
 def uses_camera(perception: str) -> bool:
