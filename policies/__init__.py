@@ -1,6 +1,6 @@
 """DT-HRL's backend-agnostic core: tasks, macro-actions, abstract state, the primitive-controller
 interface and the hierarchical Gymnasium environment. Importing it registers the gym ids
-``DTHRL-Stack-v0``, ``DTHRL-Sort-v0`` and
+``DTHRL-Stack-v0``, ``DTHRL-Sort-v0``, ``DTHRL-Rearrange-v0`` and
 ``DTHRL-Approach-v0`` (the approach primitive's training env); no simulator is imported until an env is made."""
 
 import os
@@ -29,6 +29,11 @@ for _spec in TASKS.values():
             kwargs={"task": _spec.name},
             max_episode_steps=longest_macro_step_limit(_spec.name),
         )
+if "DTHRL-Rearrange-v0" not in gym.registry:  # the rearrangement family (policies.core.rearrange_env)
+    from policies.core.rearrange import LONGEST_MACRO_STEP_LIMIT  # noqa: E402
+
+    gym.register(id="DTHRL-Rearrange-v0", entry_point="policies.core.rearrange_env:RearrangeEnv",
+                 max_episode_steps=LONGEST_MACRO_STEP_LIMIT)
 if "DTHRL-Approach-v0" not in gym.registry:  # the learned approach primitive's training env
     gym.register(id="DTHRL-Approach-v0", entry_point="policies.primitives.approach_env:ApproachEnv")
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
+from functools import lru_cache
 from typing import Optional, Sequence
 
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_ON, PUT_DOWN
@@ -47,24 +48,32 @@ def final_flags(supports: Sequence[int], goal: Sequence[int], codes: Codes) -> l
     """(N,) whether each cube is in its final position: not held; on its goal support (a free cube:
     anywhere that no goal tower needs: not on a place a goal tower stands on, not on a cube another
     cube must rest on); and everything below it final."""
-    n = codes.n
-    wanted = set(goal) - {codes.any, codes.table}  # bases and cubes some cube must end on (the table has room)
-    out: list[Optional[bool]] = [None] * n
-
-    def final(c: int) -> bool:
-        if out[c] is None:
-            s, gs = supports[c], goal[c]
-            if s == codes.held or s == codes.off:
+    n, any_code, held, off = codes.n, codes.any, codes.held, codes.off
+    wanted = set(goal)
+    wanted.discard(any_code)
+    wanted.discard(codes.table)  # bases and cubes some cube must end on (the table has room)
+    out: list = [None] * n
+    for c in range(n):
+        if out[c] is not None:
+            continue
+        chain = [c]  # c and the cubes below it whose answer is still open
+        while True:
+            s = supports[chain[-1]]
+            below = s - 1 if 1 <= s <= n else -1
+            if below < 0 or out[below] is not None:
+                break
+            chain.append(below)
+        ok_below = True if below < 0 else out[below]
+        for cube in reversed(chain):
+            s, gs = supports[cube], goal[cube]
+            if s == held or s == off:
                 ok = False
-            elif gs != codes.any:
+            elif gs != any_code:
                 ok = s == gs
             else:
                 ok = s not in wanted
-            below = codes.cube_of(s)
-            out[c] = ok and (below < 0 or final(below))
-        return out[c]
-
-    return [final(c) for c in range(n)]
+            ok_below = out[cube] = ok and ok_below
+    return out
 
 
 def lower_bound(sym: RState, goal: Sequence[int], codes: Codes) -> int:
@@ -239,6 +248,17 @@ class MovePlanner:
             return place_step(self.place_held(sym), self.codes)
         move = self.next_move(sym.supports)
         return None if move is None else (PICK, move[0])
+
+
+@lru_cache(maxsize=512)
+def _planner(codes: Codes, goal: tuple[int, ...]) -> MovePlanner:
+    return MovePlanner(codes, goal)
+
+
+def planner_for(codes: Codes, goal: Sequence[int]) -> MovePlanner:
+    """The :class:`MovePlanner` of one goal, shared (the env's optimal lengths and the expert's
+    replanning reuse every distance found before)."""
+    return _planner(codes, tuple(int(c) for c in goal))
 
 
 def place_step(code: int, codes: Codes) -> tuple[str, int]:
