@@ -57,9 +57,10 @@ def no_empty_folder_left_on_failure(out: str) -> Iterator[None]:
         raise
 
 
-def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int) -> None:
-    """The options every episode-running command shares."""
-    p.add_argument("--task", choices=["stack", "sort", "both"], default=task)
+def add_episode_args(p: argparse.ArgumentParser, task: str, episodes: int, more_tasks: tuple = ()) -> None:
+    """The options every episode-running command shares (``more_tasks``: task names beyond
+    stack, sort and both that the command runs, e.g. ``rearrange``)."""
+    p.add_argument("--task", choices=["stack", "sort", "both", *more_tasks], default=task)
     p.add_argument("--episodes", type=positive_int, default=episodes)
     p.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -85,7 +86,7 @@ def add_failure_argument(p: argparse.ArgumentParser) -> None:
 def add_scene_arguments(p: argparse.ArgumentParser) -> None:
     """The scene's size and start (``policies.core.tasks.get_task``)."""
     p.add_argument("--num-cubes", type=int, default=3,
-                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5 (default 3)")
+                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5, rearrange 3-10 (default 3)")
     p.add_argument("--initial-towers", action="store_true",
                    help="start with some cubes stacked in towers the goal does not want")
 

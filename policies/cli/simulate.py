@@ -17,10 +17,75 @@ from policies.cli.common import (
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
 
+REARRANGE_ONLY = ("num_places", "structure", "state")
+"""``dthrl expert`` options that only the rearrangement family reads."""
+
+
+def _rearrange_kwargs(args: argparse.Namespace) -> dict:
+    """Env keyword arguments of ``dthrl expert --task rearrange``; bad input (sizes, the structure
+    file, the backend) is refused here, in one line, before any episode runs."""
+    from policies.core.rearrange import get_rearrange_task, load_structure
+
+    task = get_rearrange_task(args.num_cubes, args.num_places)
+    kwargs = {k: v for k, v in primitive_kwargs(args).items() if k not in ("num_cubes", "initial_towers")}
+    kwargs["num_places"] = task.num_places
+    if args.structure:
+        task.checked_episode(load_structure(args.structure))
+        kwargs["structure"] = args.structure
+    if args.state != "camera":
+        kwargs["state"] = args.state
+    return kwargs
+
+
+def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
+    from collections import Counter
+
+    from policies.core.rearrange import get_rearrange_task
+    from policies.core.rearrange_expert import failures_by_primitive, run_rearrange_expert
+
+    kwargs = _rearrange_kwargs(args)
+    report, records = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
+                                           progress=not args.no_progress, workers=executor_from_args(args), **kwargs)
+    vocab = get_rearrange_task(args.num_cubes, kwargs["num_places"]).vocabulary
+    attempts = Counter(vocab[a].primitive for r in records for a in r.actions)
+    by_primitive = failures_by_primitive(records)
+    wins = [r for r in records if r.success and r.optimal_steps]
+    ratio = sum(r.macro_steps / r.optimal_steps for r in wins) / len(wins) if wins else None
+    if args.json:
+        out = report.to_dict()
+        out.update(num_cubes=args.num_cubes, num_places=kwargs["num_places"], state=args.state,
+                   perception=kwargs.get("perception", "camera"), mean_step_ratio=ratio,
+                   primitive_attempts=dict(attempts),
+                   primitive_failures={p: dict(c) for p, c in by_primitive.items()})
+        print(json.dumps(out))
+        return 0
+    print(f"expert on rearrange ({report.backend}; {args.num_cubes} cubes, {kwargs['num_places']} places; state "
+          f"{args.state}, perception {kwargs.get('perception', 'camera')}), {report.episodes} episodes from seed {args.seed}:")
+    print(f"  success rate           {report.success_rate:.1%}")
+    print(f"  mean macro steps       {fmt(report.mean_macro_steps)} (on successes)")
+    print(f"  mean optimal steps     {fmt(report.mean_optimal_steps)} (exact, from the true start)")
+    print(f"  steps / optimal        {fmt(ratio, '.3f')} (mean over successes)")
+    print(f"  optimal on successes   {fmt(report.optimal_on_successes, '.1%')}")
+    print(f"  speed                  {report.episodes_per_second:.2f} episodes/s")
+    print("  primitive failures (failed / attempts):")
+    for primitive in sorted(attempts):
+        failed = by_primitive.get(primitive, Counter())
+        reasons = ", ".join(f"{n} {reason}" for reason, n in failed.most_common()) or "none"
+        print(f"    {primitive:9s} {sum(failed.values()):5d} / {attempts[primitive]:<6d} {reasons}")
+    episode_failures = {k: v for k, v in report.failures.items() if k.startswith("episode: ")}
+    for reason, count in episode_failures.items():
+        print(f"  {count:4d} x {reason}")
+    return 0
+
 
 def _cmd_expert(args: argparse.Namespace) -> int:
     from policies.core.expert import run_expert
 
+    if args.task == "rearrange":
+        return _cmd_expert_rearrange(args)
+    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY if getattr(args, name) not in (None, "camera")]
+    if given:
+        raise ValueError(f"{', '.join(given)}: only for --task rearrange")
     tasks = tasks_of(args)
     executor = executor_from_args(args)
     reports = []
@@ -80,10 +145,20 @@ def _cmd_parity(args: argparse.Namespace) -> int:
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("expert", help="run the optimal symbolic expert through the primitives and report its success")
-    add_episode_args(p, task="stack", episodes=20)
+    add_episode_args(p, task="stack", episodes=20, more_tasks=("rearrange",))
     p.add_argument("--backend", choices=backends(), default="maniskill")
     add_executor_arguments(p)
     add_primitive_args(p)
+    from policies.core.rearrange import PLACE_COUNTS
+    from policies.core.rearrange_observation import STATE_SETTINGS
+
+    p.add_argument("--num-places", type=int, default=None,
+                   help=f"rearrange: marked table places, {PLACE_COUNTS[0]}-{PLACE_COUNTS[-1]} (default by size)")
+    p.add_argument("--structure", default=None, metavar="FILE",
+                   help="rearrange: start and goal from a structure file (JSON; docs/rearrange.md)")
+    p.add_argument("--state", choices=STATE_SETTINGS, default="camera",
+                   help="rearrange: what the expert reads: the camera's estimate (cubes inside towers hidden; "
+                        "--perception adds a noise grade) or the true state, a reference")
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")

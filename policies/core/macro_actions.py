@@ -23,12 +23,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Optional
 
 import numpy as np
 
 from policies.core.geometry import NUM_CUBES
-from typing import Optional
-
 from policies.core.scene import ALL_CUBE_COLOURS, SCENE_SIZES
 
 PICK, PLACE_ON, PLACE_IN, PUT_DOWN = "pick", "place_on", "place_in", "put_down"

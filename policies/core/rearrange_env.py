@@ -41,7 +41,7 @@ from policies.core.controller import (
     checked_failure_probs,
     failure_stream,
 )
-from policies.core.macro_actions import PICK, PLACE_AT, PLACE_IN, PLACE_ON, PUT_DOWN, REARRANGE_PRIMITIVES
+from policies.core.macro_actions import PICK, PLACE_AT, PLACE_IN, PUT_DOWN, REARRANGE_PRIMITIVES
 from policies.core.rearrange import (
     LONGEST_MACRO_STEP_LIMIT,  # noqa: F401 (the registration reads it from here too)
     PLACES_XY,
@@ -127,6 +127,7 @@ class SymbolicRearrangeController(PrimitiveController):
         self._spot: dict[int, int] = {}
         self._tcp = np.array(REST_TCP)
         self._obs: Optional[np.ndarray] = None
+        self._pos: Optional[np.ndarray] = None
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
@@ -148,6 +149,7 @@ class SymbolicRearrangeController(PrimitiveController):
         self.camera = Camera(self.task.num_cubes, self.task.num_places, self.state_setting, self.noise,
                              np.random.default_rng([seed, 2]))
         self._tcp = np.array(REST_TCP)
+        self._pos = None
         self._observe()
         return self._obs.copy()
 
@@ -163,11 +165,13 @@ class SymbolicRearrangeController(PrimitiveController):
         if action.primitive == PICK:
             cube = action.target
             self._tcp = np.r_[self.positions()[cube, :2], self._travel_z()]
+            self._pos = None
             if failed:
                 self._observe()
                 return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed")
             self._spot.pop(cube, None)
             self.truth = transition(self.truth, action, codes)
+            self._pos = None
         else:
             held = self.truth.held
             if failed or action.primitive == PUT_DOWN:
@@ -177,7 +181,9 @@ class SymbolicRearrangeController(PrimitiveController):
                 self._spot[held] = self._free_spot()
             else:
                 self.truth = transition(self.truth, action, codes)
+            self._pos = None
             self._tcp = self.positions()[held] + np.array([0.0, 0.0, 0.06])
+            self._pos = None
             if failed:
                 self._observe()
                 return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "placement missed")
@@ -215,10 +221,9 @@ class SymbolicRearrangeController(PrimitiveController):
     def positions(self) -> np.ndarray:
         """(N, 3) the cubes' true centres (m): bases at their place or table spot, each cube on the
         one below, a held cube at the TCP."""
-        key = (self.truth, tuple(self._tcp), tuple(sorted(self._spot.items())))
-        if getattr(self, "_positions_key", None) != key:
-            self._positions_key, self._positions = key, self._compute_positions()
-        return self._positions.copy()
+        if self._pos is None:  # set to None by every change of the truth, the TCP or the spots
+            self._pos = self._compute_positions()
+        return self._pos.copy()
 
     def _compute_positions(self) -> np.ndarray:
         codes, s = self.task.codes, self.truth.supports

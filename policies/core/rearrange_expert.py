@@ -16,7 +16,9 @@ observation alone (``policies.core.rearrange_observation``), never from the simu
    goal does not want there, so the plan digs the tower open; it stays pessimistic for the rest of
    the episode (an optimistic belief would rebuild the refuted tower).
 
-Then the exact move planner (``rearrange_planner.MovePlanner``) gives the next macro-action. With
+Then the exact move planner (``rearrange_planner.MovePlanner``) gives the next macro-action. If even
+the pessimistic belief is the goal (the episode would have ended were it right), the expert grasps
+a believed tower top the camera does not see now, to find out what it is. With
 ``state="true"`` nothing is hidden and every episode without failures is optimal; from the camera
 the excess over the (true-start) optimum is what hidden cubes cost.
 """
@@ -35,7 +37,7 @@ from policies.core.executor import Workers, executor_of
 from policies.core.expert import EpisodeRecord, ExpertReport, summarize
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_ON
 from policies.core.rearrange import MAX_TOWER_HEIGHT, PLACES_XY, Codes, RState
-from policies.core.rearrange_observation import level_of, place_at_xy, read_observation
+from policies.core.rearrange_observation import level_of, places_at_xy, read_observation
 from policies.core.rearrange_planner import action_index, planner_for
 
 
@@ -68,7 +70,13 @@ class RearrangeExpert:
                 break
             self.refuted = True
         if step is None:
-            return None
+            # The belief says done, yet the episode goes on, so it is wrong somewhere: grasp a tower
+            # top the camera does not see now (a dropped-out frame left its memory unconfirmed).
+            tops = [max(col["levels"].items())[1] for col in columns]
+            suspect = next((c for c in tops if not o.seen[c]), None)
+            if suspect is None or o.holding:
+                return None
+            step = (PICK, suspect)
         if step[0] != PICK and o.held >= 0:
             xyz = self._target_xyz(step, o, columns)
             self._pending = None if xyz is None else (o.held, xyz)
@@ -92,10 +100,11 @@ class RearrangeExpert:
 
     def _belief(self, o, codes: Codes, optimistic: bool) -> tuple[RState, list]:
         pos = self._positions(o)
+        cubes = sorted(pos, key=lambda c: pos[c][2])
+        at = places_at_xy(np.array([pos[c] for c in cubes]).reshape(-1, 3), o.num_places)
         columns: list[dict] = []  # {"place": k or -1, "xy": (2,), "levels": {level: cube}}
-        for c in sorted(pos, key=lambda c: pos[c][2]):
+        for c, k in zip(cubes, at.tolist()):
             xyz = pos[c]
-            k = place_at_xy(xyz, o.num_places)
             col = next((col for col in columns if (k >= 0 and col["place"] == k) or
                         (k < 0 and col["place"] < 0 and np.hypot(*(xyz[:2] - col["xy"])) <= g.STACK_XY_TOL)), None)
             if col is None:

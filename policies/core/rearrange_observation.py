@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Optional
 
 import numpy as np
@@ -144,9 +145,8 @@ class Camera:
         pose = np.concatenate([pos, np.sin(yaw4)[:, None], np.cos(yaw4)[:, None]], 1)
         true = self.state == "true"
         covered = np.zeros(n, bool)
-        for s in supports:
-            if (c := codes.cube_of(s)) >= 0:
-                covered[c] = True
+        below = np.asarray(supports) - 1
+        covered[below[(below >= 0) & (below < n)]] = True
         seen = ~covered if not true else np.ones(n, bool)
         if self.noise is not None and not true:
             seen &= self.rng.random(n) >= self.noise.dropout
@@ -162,43 +162,43 @@ class Camera:
         lost = g.cubes_lost(self.last_pose[:, :3])
         at_place = places_at_xy(self.last_pose[:, :2], self.p)
 
+        idx = np.arange(n)
+        if true:
+            kind_ptr = [_true_support(int(c), codes) for c in supports]
+            kind = np.array([k for k, _ in kind_ptr])
+            pointer = np.array([q for _, q in kind_ptr])
+        else:
+            level = np.rint((self.last_pose[:, 2] - g.CUBE_HALF_SIZE) / (2 * g.CUBE_HALF_SIZE))
+            kind = np.where(level >= 1, _CUBE, np.where(at_place >= 0, _PLACE, _TABLE))
+            kind = np.where(lost, _OFF, kind)
+            kind = np.where(seen, kind, _UNKNOWN)
+            if held >= 0:  # the robot's own sense: it holds the cube its grasp took
+                kind[held] = _HELD
+            pointer = np.where(kind == _PLACE, MAX_CUBES + at_place, -1)
+        goal_kind, goal_ptr = _goal_table(codes, tuple(int(c) for c in goal))
+
         out = np.zeros(REARRANGE_STATE_DIM, np.float32)
         out[HEADER_FIELDS["tcp"]] = tcp
         out[HEADER_FIELDS["gripper"]] = gripper
         out[HEADER_FIELDS["holding"]] = float(held >= 0)
         cubes = out[CUBES_START:PLACES_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)
         f = CUBE_FIELDS
+        cubes[idx, f["present"].start] = 1.0
+        cubes[idx, f["colour"].start + idx] = 1.0
+        cubes[idx, f["seen"].start] = seen
+        cubes[idx, f["known"].start] = self.known
+        cubes[:n, f["pose"]] = self.last_pose
+        cubes[idx, f["support"].start + kind] = 1.0
+        has = pointer >= 0
+        cubes[idx[has], f["support_at"].start + pointer[has]] = 1.0
+        cubes[idx, f["goal"].start + goal_kind] = 1.0
+        has = goal_ptr >= 0
+        cubes[idx[has], f["goal_at"].start + goal_ptr[has]] = 1.0
         occupied = np.zeros(MAX_PLACES, bool)
-        for i in range(n):
-            t = cubes[i]
-            t[f["present"]] = 1.0
-            t[f["colour"].start + i] = 1.0
-            t[f["seen"]] = float(seen[i])
-            t[f["known"]] = float(self.known[i])
-            t[f["pose"]] = self.last_pose[i]
-            if true:
-                kind, pointer = _true_support(supports[i], codes)
-            elif i == held:  # the robot's own sense: it holds the cube its grasp took
-                kind, pointer = SUPPORT_KINDS.index("held"), -1
-            elif not seen[i]:
-                kind, pointer = SUPPORT_KINDS.index("unknown"), -1
-            elif lost[i]:
-                kind, pointer = SUPPORT_KINDS.index("off"), -1
-            elif level_of(self.last_pose[i, 2]) >= 1:
-                kind, pointer = SUPPORT_KINDS.index("cube"), -1
-            elif at_place[i] >= 0:
-                kind, pointer = SUPPORT_KINDS.index("place"), MAX_CUBES + int(at_place[i])
-            else:
-                kind, pointer = SUPPORT_KINDS.index("table"), -1
-            t[f["support"].start + kind] = 1.0
-            if pointer >= 0:
-                t[f["support_at"].start + pointer] = 1.0
-            gk, gp = _goal_kind(int(goal[i]), codes)
-            t[f["goal"].start + gk] = 1.0
-            if gp >= 0:
-                t[f["goal_at"].start + gp] = 1.0
-            if self.known[i] and i != held and at_place[i] >= 0:
-                occupied[at_place[i]] = True
+        standing = self.known & (at_place >= 0)
+        if held >= 0:
+            standing[held] = False
+        occupied[at_place[standing]] = True
         places = out[PLACES_START:].reshape(MAX_PLACES, PLACE_TOKEN_DIM)
         for k in range(self.p):
             places[k, PLACE_FIELDS["present"]] = 1.0
@@ -221,6 +221,15 @@ def _goal_kind(code: int, codes: Codes) -> tuple[int, int]:
     if code == codes.any:
         return 3, -1
     return _true_support(code, codes)
+
+
+@lru_cache(maxsize=256)
+def _goal_table(codes: Codes, goal: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    pairs = [_goal_kind(c, codes) for c in goal]
+    return np.array([k for k, _ in pairs]), np.array([q for _, q in pairs])
+
+
+_TABLE, _CUBE, _PLACE, _HELD, _OFF, _UNKNOWN = range(len(SUPPORT_KINDS))
 
 
 # ---- reading an observation ------------------------------------------------------------------
@@ -259,10 +268,9 @@ def read_observation(obs: np.ndarray) -> RearrangeObservation:
 
     kinds = c[:, f["support"]].argmax(-1)
     held = np.flatnonzero(kinds == SUPPORT_KINDS.index("held"))
-    goal = []
-    for kind, ptr in zip(c[:, f["goal"]].argmax(-1), pointer(c[:, f["goal_at"]])):
-        goal.append(codes.any if kind == 3 else codes.table if kind == 0 else
-                    codes.on_cube(int(ptr)) if kind == 1 else codes.at_place(int(ptr) - MAX_CUBES))
+    gk, gp = c[:, f["goal"]].argmax(-1), pointer(c[:, f["goal_at"]])
+    goal = np.where(gk == 3, codes.any, np.where(gk == 1, 1 + gp, np.where(gk == 2, 1 + n + gp - MAX_CUBES, codes.table)))
+    goal = tuple(int(x) for x in goal)
     return RearrangeObservation(
         n, p, bool(obs[HEADER_FIELDS["holding"].start] > 0.5), c[:, f["seen"].start] > 0.5,
         c[:, f["known"].start] > 0.5, c[:, f["pose"]][:, :3].astype(np.float64), kinds,

@@ -31,7 +31,6 @@ from typing import Optional, Sequence
 
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_ON, PUT_DOWN
 from policies.core.rearrange import (
-    MAX_TOWER_HEIGHT,
     Codes,
     RState,
     get_rearrange_task,
