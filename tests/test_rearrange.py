@@ -183,6 +183,25 @@ def test_true_state_sees_everything_with_pointers():
     assert observed_action_mask(obs).tolist() == env.unwrapped.task.action_mask_of(truth).tolist()
 
 
+@pytest.mark.parametrize("state,perception", [("camera", "camera"), ("camera", "camera_noise_high"), ("true", "camera")])
+def test_the_env_mask_is_the_mask_of_its_observation(state, perception):
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=7, state=state, perception=perception)
+    expert = RearrangeExpert()
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        for _ in range(12):
+            assert info["action_mask"].tolist() == observed_action_mask(obs).tolist()
+            if state == "true":
+                assert info["action_mask"].tolist() == env.unwrapped.task.action_mask_of(env.unwrapped.controller.truth).tolist()
+            action = expert.act(obs)
+            if action is None:
+                break
+            obs, _, terminated, _, info = env.step(action)
+            if terminated:
+                break
+
+
 def test_noise_grades_perturb_estimates_and_keep_the_seed():
     def first(perception):
         env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=6, perception=perception)

@@ -56,7 +56,7 @@ from policies.core.rearrange import (
     load_structure,
     transition,
 )
-from policies.core.rearrange_observation import REARRANGE_STATE_DIM, Camera, checked_setting, observed_action_mask
+from policies.core.rearrange_observation import REARRANGE_STATE_DIM, Camera, checked_setting, mask_of, observed_action_mask
 from policies.core.rearrange_planner import planner_for
 from policies.core.scene import CUBE_COLOUR_RGBA
 from policies.core.state import STATE_BOUND
@@ -247,6 +247,10 @@ class SymbolicRearrangeController(PrimitiveController):
             place(c)
         return pos
 
+    def action_mask(self) -> np.ndarray:
+        """``observed_action_mask`` of the current observation, from the camera's split frame."""
+        return mask_of(self.camera.last)
+
     def true_state(self) -> np.ndarray:
         """The observation of the ``true`` setting (for recording beside the estimate)."""
         cam = Camera(self.task.num_cubes, self.task.num_places, "true")
@@ -302,7 +306,7 @@ class RearrangeEnv(gym.Env):
     def _info(self, obs: np.ndarray) -> dict[str, Any]:
         return {"task": self.task.name, "task_id": self.task.task_id, "goal": np.array(self.controller.goal),
                 "macro_steps": self._macro_steps, "low_level_steps": self._low_level_steps,
-                "action_mask": observed_action_mask(obs)}
+                "action_mask": self.controller.action_mask()}
 
     def action_masks(self) -> np.ndarray:
         if self._obs is None:

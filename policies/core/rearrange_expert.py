@@ -37,7 +37,7 @@ from policies.core.executor import Workers, executor_of
 from policies.core.expert import EpisodeRecord, ExpertReport, summarize
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_ON
 from policies.core.rearrange import MAX_TOWER_HEIGHT, PLACES_XY, Codes, RState
-from policies.core.rearrange_observation import level_of, places_at_xy, read_observation
+from policies.core.rearrange_observation import places_at_xy, read_observation
 from policies.core.rearrange_planner import action_index, planner_for
 
 
@@ -101,16 +101,18 @@ class RearrangeExpert:
     def _belief(self, o, codes: Codes, optimistic: bool) -> tuple[RState, list]:
         pos = self._positions(o)
         cubes = sorted(pos, key=lambda c: pos[c][2])
-        at = places_at_xy(np.array([pos[c] for c in cubes]).reshape(-1, 3), o.num_places)
-        columns: list[dict] = []  # {"place": k or -1, "xy": (2,), "levels": {level: cube}}
-        for c, k in zip(cubes, at.tolist()):
-            xyz = pos[c]
+        xyz_all = np.array([pos[c] for c in cubes]).reshape(-1, 3)
+        at = places_at_xy(xyz_all, o.num_places).tolist()
+        levels = np.clip(np.rint((xyz_all[:, 2] - g.CUBE_HALF_SIZE) / (2 * g.CUBE_HALF_SIZE)), 0,
+                         MAX_TOWER_HEIGHT - 1).astype(int).tolist()
+        tol2 = g.STACK_XY_TOL ** 2
+        columns: list[dict] = []  # {"place": k or -1, "xy": (x, y), "levels": {level: cube}}
+        for c, k, (x, y, _), level in zip(cubes, at, xyz_all.tolist(), levels):
             col = next((col for col in columns if (k >= 0 and col["place"] == k) or
-                        (k < 0 and col["place"] < 0 and np.hypot(*(xyz[:2] - col["xy"])) <= g.STACK_XY_TOL)), None)
+                        (k < 0 and col["place"] < 0 and (x - col["xy"][0]) ** 2 + (y - col["xy"][1]) ** 2 <= tol2)), None)
             if col is None:
-                col = {"place": k, "xy": np.asarray(xyz[:2]), "levels": {}}
+                col = {"place": k, "xy": (x, y), "levels": {}}
                 columns.append(col)
-            level = min(max(level_of(xyz[2]), 0), MAX_TOWER_HEIGHT - 1)
             while level in col["levels"]:
                 level += 1
             col["levels"][level] = c
@@ -155,7 +157,7 @@ class RearrangeExpert:
             for col in columns:
                 for level, c in col["levels"].items():
                     if c == target:
-                        base = np.array([*PLACES_XY[col["place"]]]) if col["place"] >= 0 else col["xy"]
+                        base = PLACES_XY[col["place"]] if col["place"] >= 0 else col["xy"]
                         return np.array([base[0], base[1], g.CUBE_HALF_SIZE * (3 + 2 * level)])
         return None  # put_down: the spot is the primitive's choice; the camera sees it there
 

@@ -175,36 +175,49 @@ class Camera:
             if held >= 0:  # the robot's own sense: it holds the cube its grasp took
                 kind[held] = _HELD
             pointer = np.where(kind == _PLACE, MAX_CUBES + at_place, -1)
-        goal_kind, goal_ptr = _goal_table(codes, tuple(int(c) for c in goal))
-
-        out = np.zeros(REARRANGE_STATE_DIM, np.float32)
+        goal = tuple(int(c) for c in goal)
+        out = self._template(goal).copy()
         out[HEADER_FIELDS["tcp"]] = tcp
         out[HEADER_FIELDS["gripper"]] = gripper
         out[HEADER_FIELDS["holding"]] = float(held >= 0)
-        cubes = out[CUBES_START:PLACES_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)
+        base = CUBES_START + idx * CUBE_TOKEN_DIM
         f = CUBE_FIELDS
-        cubes[idx, f["present"].start] = 1.0
-        cubes[idx, f["colour"].start + idx] = 1.0
-        cubes[idx, f["seen"].start] = seen
-        cubes[idx, f["known"].start] = self.known
-        cubes[:n, f["pose"]] = self.last_pose
-        cubes[idx, f["support"].start + kind] = 1.0
+        out[base + f["seen"].start] = seen
+        out[base + f["known"].start] = self.known
+        out[CUBES_START:PLACES_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)[:n, f["pose"]] = self.last_pose
+        out[base + f["support"].start + kind] = 1.0
         has = pointer >= 0
-        cubes[idx[has], f["support_at"].start + pointer[has]] = 1.0
-        cubes[idx, f["goal"].start + goal_kind] = 1.0
-        has = goal_ptr >= 0
-        cubes[idx[has], f["goal_at"].start + goal_ptr[has]] = 1.0
+        out[base[has] + f["support_at"].start + pointer[has]] = 1.0
         occupied = np.zeros(MAX_PLACES, bool)
         standing = self.known & (at_place >= 0)
         if held >= 0:
             standing[held] = False
         occupied[at_place[standing]] = True
-        places = out[PLACES_START:].reshape(MAX_PLACES, PLACE_TOKEN_DIM)
-        for k in range(self.p):
-            places[k, PLACE_FIELDS["present"]] = 1.0
-            places[k, PLACE_FIELDS["xy"]] = PLACES_XY[k]
-            places[k, PLACE_FIELDS["occupied"]] = float(occupied[k])
-        return np.clip(out, -STATE_BOUND, STATE_BOUND)
+        out[PLACES_START + np.arange(self.p) * PLACE_TOKEN_DIM + PLACE_FIELDS["occupied"].start] = occupied[: self.p]
+        self.last = RearrangeObservation(n, self.p, held >= 0, seen.copy(), self.known.copy(), self.last_pose[:, :3].copy(),
+                                         kind, pointer, goal, occupied[: self.p].copy(), held)
+        """The frame just made, split (what :func:`read_observation` of it returns)."""
+        return np.clip(out, -STATE_BOUND, STATE_BOUND, out=out)
+
+    def _template(self, goal: tuple[int, ...]) -> np.ndarray:
+        """The parts of every frame of an episode that do not change: presence, colours, the goal,
+        the places."""
+        if getattr(self, "_template_goal", None) != goal:
+            out = np.zeros(REARRANGE_STATE_DIM, np.float32)
+            cubes = out[CUBES_START:PLACES_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)
+            idx, f = np.arange(self.n), CUBE_FIELDS
+            goal_kind, goal_ptr = _goal_table(self.codes, goal)
+            cubes[idx, f["present"].start] = 1.0
+            cubes[idx, f["colour"].start + idx] = 1.0
+            cubes[idx, f["goal"].start + goal_kind] = 1.0
+            has = goal_ptr >= 0
+            cubes[idx[has], f["goal_at"].start + goal_ptr[has]] = 1.0
+            places = out[PLACES_START:].reshape(MAX_PLACES, PLACE_TOKEN_DIM)
+            for k in range(self.p):
+                places[k, PLACE_FIELDS["present"]] = 1.0
+                places[k, PLACE_FIELDS["xy"]] = PLACES_XY[k]
+            self._template_goal, self._template_out = goal, out
+        return self._template_out
 
 
 def _true_support(code: int, codes: Codes) -> tuple[int, int]:
@@ -283,17 +296,23 @@ def observed_action_mask(obs: np.ndarray) -> np.ndarray:
     them* (what a policy's mask may use; in the ``true`` setting the preconditions themselves):
     pick a seen cube with the hand empty; with a cube held, place it on another seen cube whose
     tower is below the height cap, at a place no known cube stands at, or down on the table."""
-    o = read_observation(obs)
+    return mask_of(read_observation(obs))
+
+
+def mask_of(o: RearrangeObservation) -> np.ndarray:
+    """:func:`observed_action_mask` of a split observation (the one definition of the rule)."""
     n, p = o.num_cubes, o.num_places
     mask = np.zeros(2 * n + p + 1, bool)
-    held = o.held
-    clear = o.seen & (o.support_kind != SUPPORT_KINDS.index("off"))
-    clear[[int(j) for j in o.support_at if 0 <= j < n]] = False  # the true setting points at the cube below
+    clear = o.seen & (o.support_kind != _OFF)
+    below = o.support_at[(o.support_at >= 0) & (o.support_at < n)]
+    clear[below] = False  # the true setting points at the cube below
     if not o.holding:
         mask[:n] = clear
         return mask
-    for j in range(n):
-        mask[n + j] = clear[j] and j != held and level_of(o.pos[j, 2]) + 1 < MAX_TOWER_HEIGHT
+    level = np.rint((o.pos[:, 2] - g.CUBE_HALF_SIZE) / (2 * g.CUBE_HALF_SIZE))
+    mask[n:2 * n] = clear & (level + 1 < MAX_TOWER_HEIGHT)
+    if o.held >= 0:
+        mask[n + o.held] = False
     mask[2 * n:2 * n + p] = ~o.occupied
     mask[-1] = True
     return mask
