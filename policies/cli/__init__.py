@@ -1,6 +1,7 @@
 """The ``dthrl`` command line.
 
     dthrl expert --task stack --backend maniskill --episodes 20 --seed 0 [--json]
+    dthrl expert --task rearrange --num-cubes 10 --backend symbolic [--state camera|true] [--structure F.json]
     dthrl parity --task both --episodes 50 [--json]
     dthrl bench [--steps 500] [--json]
     dthrl collect --task stack --backend maniskill --episodes 1000 --expert-fraction 0.05 --workers 2 --out F.h5

@@ -11,8 +11,9 @@ Three, all in macro-steps (a pick and a place are two):
   final position goes there at once (a constructive move; any one of them starts an optimal plan),
   and a cube moved otherwise goes to the free table. With no constructive move the search branches
   over which tower top to put on the table. Measured equal to :func:`astar_plan` on every instance
-  checked (N = 3-6, ``python -m policies.core.rearrange_planner --check``); it plans N = 10 in
-  milliseconds, distances cached per goal.
+  checked (100 random episodes each at N = 3-6, 30 at N = 7: ``python -m
+  policies.core.rearrange_planner --check``); it plans N = 10 in milliseconds, distances cached
+  per goal.
 - :func:`greedy_moves`: the same constructive-first rule with a fixed choice where it would branch
   (the tower top whose tower hides the soonest-needed cube); its excess over the optimum is printed by
   ``python -m policies.core.rearrange_planner --excess``.
@@ -363,13 +364,15 @@ def main(argv=None) -> int:
     import time
 
     p = argparse.ArgumentParser(description="the rearrangement planners' optimality and the heuristic's excess")
-    p.add_argument("--check", action="store_true", help="move planner vs full A* at N = 3-6")
+    p.add_argument("--check", action="store_true", help="move planner vs full A* (default N = 3-6)")
     p.add_argument("--excess", action="store_true", help="greedy heuristic vs the move planner at N = 3-10")
-    p.add_argument("--instances", type=int, default=None)
+    p.add_argument("--instances", type=int, default=None, help="random episodes per N (30 for --check, 200 for --excess)")
+    p.add_argument("--sizes", default="3,4,5,6", help="--check: the N to check, comma-separated (full A* slows past 7)")
     args = p.parse_args(argv)
     if args.check:
         t = time.perf_counter()
-        for n, (hit, total) in check_optimal(per_size=args.instances or 30).items():
+        sizes = tuple(int(x) for x in args.sizes.split(","))
+        for n, (hit, total) in check_optimal(sizes, per_size=args.instances or 30).items():
             print(f"N={n:2d}  move planner = full A* on {hit}/{total} random episodes")
         print(f"({time.perf_counter() - t:.1f} s)")
     if args.excess:
