@@ -43,7 +43,6 @@ from policies.core.controller import (
 )
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_IN, PUT_DOWN, REARRANGE_PRIMITIVES
 from policies.core.rearrange import (
-    LONGEST_MACRO_STEP_LIMIT,  # noqa: F401 (the registration reads it from here too)
     PLACES_XY,
     TABLE_BASE,
     TABLE_SPOTS_XY,
@@ -287,10 +286,7 @@ class RearrangeEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, backend: str = "maniskill", num_cubes: int = 8, num_places: Optional[int] = None,
-                 render_mode: Optional[str] = None, max_macro_steps: Optional[int] = None, task: str = "rearrange",
-                 initial_towers: bool = True, **backend_kwargs: Any):
-        if task != "rearrange":
-            raise ValueError(f"RearrangeEnv runs task 'rearrange', got {task!r}")
+                 render_mode: Optional[str] = None, max_macro_steps: Optional[int] = None, **backend_kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.task = get_rearrange_task(num_cubes, num_places)
