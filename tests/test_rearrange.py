@@ -139,6 +139,41 @@ def test_stacking_from_towers_is_a_special_case_with_the_same_optimum(n):
         assert ours == stack.optimal_plan_length(stack.initial_state(config))
 
 
+def test_success_from_positions_is_the_symbolic_success_along_rollouts():
+    import torch
+
+    from policies.core.rearrange import geometric_success, support_relations
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=8, state="true",
+                   failure_probs={"pick": 0.2, "place_on": 0.2, "place_in": 0.2})
+    expert, checked = RearrangeExpert(), 0
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed)
+        expert.reset()
+        c = env.unwrapped.controller
+        while True:
+            pos, truth = c.positions(), c.truth
+            grasped = np.arange(8) == truth.held
+            rel = support_relations(pos, c.task.num_places)
+            for cube, code in enumerate(truth.supports):
+                if cube != truth.held:
+                    assert rel[cube, code] and rel[cube, :-1].sum() == 1, (cube, code)
+            ours = bool(geometric_success(pos, grasped, c.goal, c.task.num_places))
+            assert ours == goal_reached(truth, c.goal, c.task.codes)
+            assert bool(geometric_success(torch.tensor(pos)[None], torch.tensor(grasped)[None], c.goal,
+                                          c.task.num_places)[0]) == ours  # the same code on batched tensors
+            checked += 1
+            action = expert.act(obs)
+            if action is None:
+                break
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                assert env.unwrapped.controller.evaluate()["success"] == bool(
+                    geometric_success(c.positions(), np.arange(8) == c.truth.held, c.goal, c.task.num_places))
+                break
+    assert checked > 60
+
+
 # ---- the camera: occlusion ---------------------------------------------------------------------------
 TOWER = {"num_cubes": 4, "num_places": 4,
          "start": {"towers": [{"place": 0, "cubes": ["red", "green", "blue"]}, {"place": None, "cubes": [3]}]},
