@@ -195,7 +195,7 @@ def test_cubes_inside_a_tower_are_hidden_and_remembered_where_last_seen():
     assert [SUPPORT_KINDS[k] for k in o.support_kind] == ["unknown", "unknown", "cube", "table"]
     assert (o.support_at[:3] == -1).all()  # the camera cannot say which cube is under blue
     assert np.allclose(o.pos[0], 0) and np.isclose(o.pos[2, 2], 0.1, atol=1e-6)  # never seen; blue 2 levels up
-    obs, *_ = env.step("pick(blue)" and env.unwrapped.task.decode("pick(blue)").index)
+    obs, *_ = env.step(env.unwrapped.task.decode("pick(blue)").index)
     obs, *_ = env.step(env.unwrapped.task.decode("put_down(table)").index)
     o = read_observation(obs)
     assert o.seen.tolist() == [False, True, True, True] and SUPPORT_KINDS[o.support_kind[1]] == "cube"
@@ -244,9 +244,10 @@ def test_noise_grades_perturb_estimates_and_keep_the_seed():
 
     clean, low, high = first("camera"), first("camera_noise_low"), first("camera_noise_high")
     assert not np.array_equal(clean, high) and np.array_equal(high, first("camera_noise_high"))
-    pose = CUBE_FIELDS["pose"]
-    assert np.abs(read_observation(low).pos - read_observation(clean).pos).max() < 0.03
-    assert pose.stop > pose.start
+    seen = read_observation(clean).seen & read_observation(low).seen & read_observation(high).seen
+    err_low = np.abs(read_observation(low).pos - read_observation(clean).pos)[seen]
+    err_high = np.abs(read_observation(high).pos - read_observation(clean).pos)[seen]
+    assert 0 < err_low.max() < 0.02 and err_low.mean() < err_high.mean()
 
 
 # ---- bad input ---------------------------------------------------------------------------------------
