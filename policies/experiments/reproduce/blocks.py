@@ -72,7 +72,7 @@ def _headroom_table(results: dict) -> list[str]:
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}  # the best other may be a failure-aware row
         lines.append(f"| {h['title']} | {labels[key]} | {_ci(ours['stack']['success'])} | {_ci(ours['sort']['success'])} | "
                      f"{labels[paired['against']]} | {_ci(other['stack']['success'])} | {_ci(other['sort']['success'])} | "
-                     f"{_against_best(paired, adjusted[setting, key])} |")
+                     f"{against_best_text(paired, adjusted[setting, key])} |")
     return lines
 
 
@@ -80,7 +80,7 @@ BOOTSTRAP = "95 % percentile-bootstrap interval over training seeds, descriptive
 """What a cell's interval is (``stats.seed_interval``; tests/test_verdicts.py measures its coverage)."""
 PAIRED_WORDS = ("the mean difference in points [95 % Student-t interval over training seeds, its coverage checked by "
                 "simulation at 5 seeds]; p: the exact two-sided sign-flip test over the seeds;")
-"""What a paired comparison's figures are (``_against_best``)."""
+"""What a paired comparison's figures are (``against_best_text``)."""
 VERDICTS = ("ahead", "not apart", "behind")
 
 
@@ -97,7 +97,7 @@ def _p(p: float) -> str:
     return f"{p:.3g}"
 
 
-def _against_best(paired: dict, adjusted: float) -> str:
+def against_best_text(paired: dict, adjusted: float) -> str:
     """A paired difference in points [t interval] with its p, its Holm-adjusted p and its verdict, in
     bold where the test sets the rows apart."""
     said = verdict(paired, adjusted)
@@ -144,12 +144,12 @@ def main_verdict_lines(seeded: dict) -> list[str]:
     adjusted, said = holm([p["p"] for p in family]), []
     if within:
         said.append(f"`goal_pel` minus the best other row of its information class ({class_words(within['class'])}: "
-                    f"{seeded['labels'][within['against']]}): {_against_best(within, adjusted[0])}")
+                    f"{seeded['labels'][within['against']]}): {against_best_text(within, adjusted[0])}")
     if anywhere:
         other = information_class(anywhere["against"], seeded["information"][anywhere["against"]])
         said.append(f"across information classes, `goal_pel` minus the best other row of any class "
                     f"({class_words(other)}: {seeded['labels'][anywhere['against']]}): "
-                    f"{_against_best(anywhere, adjusted[-1])}")
+                    f"{against_best_text(anywhere, adjusted[-1])}")
     return ["", f"Paired by training seed, success over both tasks, {PAIRED_WORDS} "
                 f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ". "
                 + detectable(family[0]["t_interval"]["seeds"], len(family))]
@@ -196,8 +196,8 @@ def headroom_summary(results: dict) -> list[str]:
         best_key, best = max(ours, key=lambda row: (row[1]["t_interval"]["mean"], row[1]["t_interval"]["low"]))
         against = "" if best["against"] == plain["against"] else f" (against {labels[best['against']]})"
         said = [verdict(p, adjusted[key, row]) for row, p in ours]
-        lines.append(f"| {h['title']} | {labels[plain['against']]} | {_against_best(plain, adjusted[key, 'goal_pel'])} | "
-                     f"{labels[best_key]} | {_against_best(best, adjusted[key, best_key])}{against} | "
+        lines.append(f"| {h['title']} | {labels[plain['against']]} | {against_best_text(plain, adjusted[key, 'goal_pel'])} | "
+                     f"{labels[best_key]} | {against_best_text(best, adjusted[key, best_key])}{against} | "
                      f"{' / '.join(str(said.count(v)) for v in VERDICTS)} |")
     return lines
 

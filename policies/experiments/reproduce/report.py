@@ -15,7 +15,7 @@ from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
 from policies.experiments.records import cpu_model, write_atomically
 from policies.experiments.reproduce.blocks import (
     BOOTSTRAP,
-    _against_best,
+    against_best_text,
     count_of,
     deployment_table,
     headroom_adjusted,
@@ -286,7 +286,7 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
         for row, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
             if paired:
                 lines += ["", f"Paired by training seed: {labels[row]} minus {labels[paired['against']]} = "
-                              f"{_against_best(paired, adjusted[key, row])} (both tasks; better on "
+                              f"{against_best_text(paired, adjusted[key, row])} (both tasks; better on "
                               f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']}; the "
                               f"difference's percentile bootstrap: {_ci(paired['difference'])})."]
                 lines += _improvement_line(paired, labels, labels[row])
