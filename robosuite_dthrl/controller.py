@@ -74,37 +74,38 @@ def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
     return config
 
 
-def _mass_matrix_index(sim, dofs: np.ndarray) -> Optional[np.ndarray]:
-    """(d, d) positions in MuJoCo's sparse ``data.qM`` of the mass matrix's block over ``dofs``,
-    or None where the block has a structural zero. ``mj_fullM`` only copies ``qM``'s entries into
-    place, so ``qM[index]`` is the block of its output, bitwise, without the full (nv, nv) matrix:
-    the index is ``mj_fullM`` of the entries' own positions (plus one, so that a zero marks an
-    entry outside the tree)."""
-    nv, entries = sim.model.nv, sim.model.nM
-    positions = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
-    mujoco.mj_fullM(sim.model._model, positions, np.arange(1, entries + 1, dtype=np.float64))
-    block = positions[dofs, :][:, dofs]
-    return None if (block == 0).any() else block.astype(np.int64) - 1
+class _JointPositionLaw:
+    """robosuite's JOINT_POSITION control law (absolute input, fixed impedance, no interpolator)
+    for one arm controller and MuJoCo model, operation for operation, so that its torques are
+    bitwise those of the controller's ``run_controller`` on the same state: PD on the joint error
+    through the arm's block of the mass matrix, plus the bias forces, clipped to the actuators'
+    range. The block is read from MuJoCo's sparse ``qM`` (``mj_fullM`` only copies its entries
+    into place) instead of building the full (nv, nv) matrix at every substep."""
 
+    def __init__(self, arm, sim, actuators):
+        self.arm, self.model = arm, sim.model
+        self.qpos_index = np.asarray(arm.qpos_index)
+        self.qvel_index = np.asarray(arm.qvel_index)
+        self.kp, self.kd = np.array(arm.kp), arm.kd
+        self.low, self.high = sim.model.actuator_ctrlrange[actuators].T.copy()
+        nv = sim.model.nv
+        positions = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
+        # mj_fullM of the entries' own positions (plus one: a zero marks an entry outside the tree).
+        mujoco.mj_fullM(sim.model._model, positions, np.arange(1, sim.model.nM + 1, dtype=np.float64))
+        block = positions[self.qvel_index, :][:, self.qvel_index]
+        if (block == 0).any():
+            raise ValueError("the arm's mass-matrix block has a structural zero: not a serial chain")
+        self.mass_index = block.astype(np.int64) - 1
 
-def _joint_position_torques(arm, data, mass_index: Optional[np.ndarray]) -> np.ndarray:
-    """(7,) arm torques (N m) of robosuite's JOINT_POSITION controller ``arm`` (absolute input,
-    fixed impedance, no interpolator) towards its goal, from MuJoCo's ``data`` after
-    ``mj_step1``: its law, operation for operation, so that the result is bitwise the same (PD on
-    the joint error, through the arm's block of the mass matrix, plus the bias forces).
-    ``mass_index``: from ``_mass_matrix_index`` (None: through ``mj_fullM``, as robosuite does)."""
-    joint_pos = data.qpos[arm.qpos_index]
-    joint_vel = data.qvel[arm.qvel_index]
-    if mass_index is not None:
+    def torques(self, data, goal: np.ndarray) -> np.ndarray:
+        """(7,) clipped torques (N m) towards joint goal ``goal`` (rad) from ``data`` after ``mj_step1``."""
+        joint_pos = data.qpos[self.qpos_index]
+        joint_vel = data.qvel[self.qvel_index]
         # Fortran order, as robosuite's double fancy index leaves it: BLAS then sums in the same order.
-        mass_matrix = np.asfortranarray(data.qM[mass_index])
-    else:
-        nv = data.qvel.shape[0]
-        mass_matrix = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
-        mujoco.mj_fullM(arm.sim.model._model, mass_matrix, data.qM)
-        mass_matrix = mass_matrix[arm.qvel_index, :][:, arm.qvel_index]
-    desired = np.multiply(np.asarray(arm.goal_qpos) - joint_pos, arm.kp) + np.multiply(-joint_vel, arm.kd)
-    return np.dot(mass_matrix, desired) + data.qfrc_bias[arm.qvel_index]
+        mass_matrix = np.asfortranarray(data.qM[self.mass_index])
+        desired = np.multiply(goal - joint_pos, self.kp) + np.multiply(-joint_vel, self.kd)
+        torques = np.dot(mass_matrix, desired) + data.qfrc_bias[self.qvel_index]
+        return np.minimum(np.maximum(torques, self.low), self.high)  # np.clip's result, without its wrapper
 
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
@@ -191,7 +192,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._site = self.env.robots[0].eef_site_id["right"]
         self._table = np.array([0.0, 0.0, TABLE_TOP_Z])
         self._ik_data = None  # a scratch MjData for inverse kinematics, made on first use
-        self._mass_index: Optional[tuple] = None  # (MuJoCo model, arm's mass-matrix index in qM), lean loop
+        self._joint_law: Optional[_JointPositionLaw] = None  # the arm's control law for the lean loop
         self._rest_qpos: Optional[np.ndarray] = None
 
     # ---- interface -------------------------------------------------------------------------------
@@ -304,7 +305,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         integrated command; then each part's ``run_controller``), the gripper's command stays in
         ``ctrl`` (it is constant within a control step), and at the other substeps the arm's
         torques follow robosuite's JOINT_POSITION law on the fresh state
-        (``_joint_position_torques``), as its controller computes them there. The same physics,
+        (``_JointPositionLaw``), as its controller computes them there. The same physics,
         bitwise (``tests/test_inner_loop.py``); the env's step count and clock advance as in
         ``env.step``. Not updated: the robot's proprioceptive history (``recent_qpos``,
         ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default)."""
@@ -317,11 +318,10 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         arm, gripper = robot.part_controllers["right"], robot.part_controllers["right_gripper"]
         arm_actuators = robot._ref_actuators_indexes_dict["right"]
         gripper_actuators = robot._ref_actuators_indexes_dict["right_gripper"]
-        ctrl_range = sim.model.actuator_ctrlrange
-        if self._mass_index is None or self._mass_index[0] is not sim.model:
-            self._mass_index = (sim.model, _mass_matrix_index(sim, np.asarray(arm.qvel_index)))
+        law = self._joint_law
+        if law is None or law.model is not sim.model or law.arm is not arm:
+            law = self._joint_law = _JointPositionLaw(arm, sim, arm_actuators)
         model, data = sim.model._model, sim.data._data  # MuJoCo's own: robosuite's bindings cost a lookup each
-        arm_low, arm_high = ctrl_range[arm_actuators, 0], ctrl_range[arm_actuators, 1]
         env.timestep += 1
         for substep in range(int(env.control_timestep / env.model_timestep)):
             mujoco.mj_step1(model, data)
@@ -330,12 +330,13 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
                 # it last read it (after a reset it was not), and the gripper's command is constant
                 # within a control step, so it goes into ctrl once.
                 robot.composite_controller.set_goal(action)
-                torques = arm.run_controller()
+                ctrl_range = sim.model.actuator_ctrlrange
+                data.ctrl[arm_actuators] = np.clip(arm.run_controller(), law.low, law.high)
                 data.ctrl[gripper_actuators] = np.clip(
                     gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
+                goal = np.array(arm.goal_qpos)
             else:
-                torques = _joint_position_torques(arm, data, self._mass_index[1])
-            data.ctrl[arm_actuators] = np.clip(torques, arm_low, arm_high)
+                data.ctrl[arm_actuators] = law.torques(data, goal)
             mujoco.mj_step2(model, data)
         env.cur_time += env.control_timestep
         env.done = (env.timestep >= env.horizon) and not env.ignore_done
