@@ -249,28 +249,37 @@ class _PhysicsClock:
 
 
 def _expert_inner_loops(backend: str, num_cubes: int, episodes: int, seed: int, repeats: int) -> dict:
-    """{loop: {episodes, seconds, physics_seconds, control_steps, successes}} of the expert on
-    the joint path for stacking at ``num_cubes``, both inner loops (``INNER_LOOPS``) in one warm
-    env each, interleaved ``repeats`` times on the same seeds."""
+    """``_interleaved_expert`` of the expert on the joint path for stacking at ``num_cubes``, one
+    warm env per inner loop (``INNER_LOOPS``, the legacy one first)."""
     import gymnasium as gym
 
     from policies.core.controller import INNER_LOOPS
-    from policies.core.expert import run_expert_episode
 
     size = {} if num_cubes == 3 else {"num_cubes": num_cubes}
-    envs = {loop: gym.make(TASKS["stack"].gym_id, backend=backend, disable_env_checker=True, inner_loop=loop, **size)
-            for loop in reversed(INNER_LOOPS)}
-    totals = {loop: dict(episodes=0, seconds=0.0, physics_seconds=0.0, control_steps=0, successes=0) for loop in envs}
+    return _interleaved_expert(
+        lambda loop: gym.make(TASKS["stack"].gym_id, backend=backend, disable_env_checker=True, inner_loop=loop, **size),
+        tuple(reversed(INNER_LOOPS)), episodes, seed, repeats)
+
+
+def _interleaved_expert(make_env, names: tuple, episodes: int, seed: int, repeats: int) -> dict:
+    """{name: {episodes, seconds, physics_seconds, control_steps, successes}} of the expert in one
+    warm env per name (``make_env(name)``, warmed up with one untimed episode), the envs
+    interleaved ``repeats`` times on the seeds ``seed .. seed + episodes - 1``; the physics timed
+    by ``_PhysicsClock``."""
+    from policies.core.expert import run_expert_episode
+
+    envs = {name: make_env(name) for name in names}
+    totals = {name: dict(episodes=0, seconds=0.0, physics_seconds=0.0, control_steps=0, successes=0) for name in names}
     try:
         for env in envs.values():
             run_expert_episode(env, seed + 10**6)  # warm-up, not timed
         for _ in range(repeats):
-            for loop, env in envs.items():
+            for name, env in envs.items():
                 with _PhysicsClock() as clock:
                     start = time.perf_counter()
                     records = [run_expert_episode(env, s) for s in range(seed, seed + episodes)]
                     seconds = time.perf_counter() - start
-                t = totals[loop]
+                t = totals[name]
                 t["seconds"] += seconds
                 t["physics_seconds"] += clock.seconds
                 t["episodes"] += len(records)
@@ -338,33 +347,15 @@ CONTROL_PATHS_OLD_NEW = tuple(reversed(CONTROL_PATHS))
 
 
 def _expert_paths(task: str, backend: str, episodes: int, seed: int, repeats: int) -> dict:
-    """{path: {episodes, seconds, control_steps, successes}} of the expert on both control paths,
-    each in one warm env, interleaved ``repeats`` times on the seeds ``seed .. seed + episodes - 1``."""
+    """``_interleaved_expert`` of the expert on both control paths, one warm env each."""
     import gymnasium as gym
 
-    from policies.core.expert import run_expert_episode
     from policies.core.tasks import get_task
 
     spec = get_task(task)
-    envs = {path: gym.make(spec.gym_id, backend=backend, disable_env_checker=True, control=path)
-            for path in CONTROL_PATHS_OLD_NEW}
-    totals = {path: dict(episodes=0, seconds=0.0, control_steps=0, successes=0) for path in CONTROL_PATHS_OLD_NEW}
-    try:
-        for env in envs.values():
-            run_expert_episode(env, seed + 10**6)  # warm-up, not timed
-        for _ in range(repeats):
-            for path, env in envs.items():
-                start = time.perf_counter()
-                records = [run_expert_episode(env, s) for s in range(seed, seed + episodes)]
-                t = totals[path]
-                t["seconds"] += time.perf_counter() - start
-                t["episodes"] += len(records)
-                t["control_steps"] += sum(r.low_level_steps for r in records)
-                t["successes"] += sum(r.success for r in records)
-    finally:
-        for env in envs.values():
-            env.close()
-    return totals
+    return _interleaved_expert(
+        lambda path: gym.make(spec.gym_id, backend=backend, disable_env_checker=True, control=path),
+        CONTROL_PATHS_OLD_NEW, episodes, seed, repeats)
 
 
 def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats: int = 3, progress: bool = True,
