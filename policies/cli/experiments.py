@@ -33,16 +33,6 @@ def _cmd_bench_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_bench_train(args: argparse.Namespace) -> int:
-    from policies.experiments.train_bench import TrainBenchSettings, format_train_bench, run_train_bench
-
-    settings = TrainBenchSettings(steps=args.steps, seeds=args.seeds, kinds=tuple(args.kinds.split(",")),
-                                  threads=args.threads, rounds=args.rounds)
-    result = run_train_bench(args.dataset, settings, progress=not args.no_progress)
-    print(json.dumps(result) if args.json else format_train_bench(result))
-    return 0
-
-
 def _plan(args: argparse.Namespace, sizes: tuple):
     """(the ResultsPlan of reproduce's or compare's options, the runs folder): --quick's or the
     full sizes, then each of ``sizes`` (plan field names) given on the command line, --data-dir,
@@ -229,19 +219,6 @@ def add_parsers(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_bench_model)
-
-    p = sub.add_parser("bench-train", help="training seeds together as one batched model vs one after the other: "
-                                           "fixed and object-centric MTGC-DT, BC")
-    p.add_argument("--dataset", default="runs/datasets/maniskill.h5", help="the training dataset (make demos)")
-    p.add_argument("--steps", type=positive_int, default=100, help="training steps per run")
-    p.add_argument("--seeds", type=positive_int, default=5, help="seeds per kind")
-    p.add_argument("--kinds", default="fixed,objects,bc", help="comma-separated, of fixed, objects, bc")
-    p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's)")
-    p.add_argument("--rounds", type=positive_int, default=1, help="repeat the comparison, alternating which goes "
-                   "first (a shared machine's load drifts); times are summed")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_bench_train)
 
     p = sub.add_parser("bench-executor", help="collection episodes/s in this process, a local pool and Ray (1 and 2 "
                                               "workers), and Ray's cost per task (needs the ray extra)")

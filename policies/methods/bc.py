@@ -50,7 +50,6 @@ from policies.data.sequences import (
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
-from policies.models.layers import DropoutMasks, seed_context
 from policies.models.mlp import state_mlp
 from policies.models.mtgc_dt import path_efficiency_loss
 from policies.models.policy import GreedyStatePolicy
@@ -171,10 +170,6 @@ def bc_loss(model: nn.Module, batch: dict[str, torch.Tensor], cfg: BCConfig) -> 
     return loss
 
 
-def make_bc_optimizer(params, cfg: BCConfig) -> torch.optim.AdamW:
-    return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-
-
 def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
              evaluate_fn=None, backend: str = "maniskill") -> dict:
     """Train a BC policy on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a
@@ -190,15 +185,13 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     model = BCNet(cfg)
-    optim = make_bc_optimizer(model.parameters(), cfg)
-    masks = DropoutMasks([torch.default_generator])  # as a seed trained with others draws them
+    optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start, loss_value = time.perf_counter(), float("nan")
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     model.train()
     for step in tqdm(range(1, cfg.steps + 1), desc="train bc", unit="step", disable=not progress):
         idx = torch.as_tensor(rng.integers(used["pairs"], size=cfg.batch_size))
-        with seed_context(masks):
-            loss = bc_loss(model, {k: v[idx] for k, v in pairs.items()}, cfg)
+        loss = bc_loss(model, {k: v[idx] for k, v in pairs.items()}, cfg)
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()

@@ -7,9 +7,7 @@ path-efficiency loss ``pel_coef * PEL`` (``policies.models.mtgc_dt.path_efficien
 rate ``pel_growth``). Sequences come from ``policies.data.sequences`` (hindsight relabelling in the
 goal variants), batches from ``policies.data.batching``. Checkpoints (``ckpt.pt``, the latest;
 ``ckpt_<step>.pt`` every ``checkpoint_every``) hold the model, the config, the dataset's SHA-256 and
-the optimiser and random-generator states, so ``--resume`` continues exactly. Dropout masks come
-from torch's global generator, drawn the way a seed trained with others draws them
-(``policies.models.layers``, ``policies.methods.batched``: several seeds as one batched model).
+the optimiser and random-generator states, so ``--resume`` continues exactly.
 """
 
 from __future__ import annotations
@@ -39,7 +37,6 @@ from policies.data.sequences import (
 )
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
-from policies.models.layers import DropoutMasks, seed_context
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
 from policies.models.object_dt import HEIGHTS, ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import greedy_policy
@@ -120,9 +117,9 @@ _RESUMABLE = {"steps": 0, "checkpoint_every": 0, "eval_every": 0, "device": ""}
 
 def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig,
                set_tokens: Optional[int] = None) -> dict[str, torch.Tensor]:
-    """{"loss", "bc", "pel"} for one batch. Masked sums, no boolean indexing, so that ``vmap``
-    (seeds trained together, ``policies.methods.batched``) can run it. ``set_tokens``: the object
-    model's (``ObjectDT.encode_steps``; the data's ``training_set_tokens``)."""
+    """{"loss", "bc", "pel"} (scalars) for one batch of ``make_batch`` (B rows of W steps; the
+    cross-entropy is a masked mean over the real steps). ``set_tokens``: the object model's
+    (``ObjectDT.encode_steps``; the data's ``training_set_tokens``)."""
     if isinstance(model, ObjectDT):
         logits = model(batch["states"], batch["actions"], batch["timesteps"], batch["mask"], batch.get("segments"),
                        set_tokens)
@@ -137,11 +134,9 @@ def loss_terms(model: MTGCDT, batch: dict[str, torch.Tensor], cfg: TrainConfig,
     return {"loss": loss, "bc": bc.detach(), "pel": pel.detach()}
 
 
-def make_optimizer(model: "torch.nn.Module | list[torch.Tensor]", cfg: TrainConfig) -> torch.optim.AdamW:
-    """AdamW with its fused kernel (one pass over all parameters; ~15 % faster steps on the CPU),
-    over a model's parameters or a list of tensors (the stacked ones of several seeds)."""
-    params = model.parameters() if isinstance(model, torch.nn.Module) else model
-    return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with its fused kernel (one pass over all parameters; ~15 % faster steps on the CPU)."""
+    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
 
 
 def make_schedule(optim: torch.optim.Optimizer, cfg: TrainConfig) -> torch.optim.lr_scheduler.LambdaLR:
@@ -169,26 +164,10 @@ def build_model(cfg: TrainConfig) -> "MTGCDT | ObjectDT":
     return ObjectDT(model_cfg) if cfg.architecture == "objects" else MTGCDT(model_cfg)
 
 
-def padded(t: torch.Tensor, dim: int, size: int) -> torch.Tensor:
-    """``t`` with zeros appended along ``dim`` up to ``size`` (False for bool: padding is no real step)."""
-    extra = size - t.shape[dim]
-    if extra <= 0:
-        return t
-    shape = list(t.shape)
-    shape[dim] = extra
-    return torch.cat([t, t.new_zeros(shape)], dim)
-
-
-def training_batch(seq: Sequences, idx: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
-    """The episodes ``idx`` packed into rows (``make_batch``), every row ``MAX_STEPS`` wide: a
-    fixed width lets a seed trained with others (their batches padded to the same rows) draw the
-    dropout masks it draws alone (``policies.models.dropout``); the padding is masked out."""
-    return {k: padded(v, 1, MAX_STEPS) for k, v in make_batch(seq, idx, device).items()}
-
-
 def training_checkpoint(cfg: TrainConfig, model: "MTGCDT | ObjectDT", dataset_hash: str, step: int, history: list,
                         optimizer: dict, scheduler: dict, numpy_rng: dict, torch_rng: torch.Tensor) -> dict:
-    """The checkpoint of a training run at ``step`` (one format for a lone run and a seed trained with others)."""
+    """The checkpoint of a training run at ``step``: the model, ``cfg``, the dataset's SHA-256 and
+    the training state ``--resume`` continues from."""
     return make_checkpoint(
         KIND, asdict(cfg), model.state_dict(), dataset_hash,
         meta={"model_config": model.cfg.to_dict(), "step": step, "history": history},
@@ -225,8 +204,6 @@ def train(
     model = build_model(cfg).to(device)
     optim = make_optimizer(model, cfg)
     schedule = make_schedule(optim, cfg)
-    # dropout masks from torch's global generator, drawn as a seed trained with others draws them
-    masks = DropoutMasks([torch.default_generator])
     set_tokens = training_set_tokens(cfg, seq)
     step, history = 0, []
     if resume and os.path.exists(latest):
@@ -256,9 +233,8 @@ def train(
     model.train()
     while step < cfg.steps:
         idx = rng.integers(len(seq), size=cfg.batch_size)
-        batch = training_batch(seq, idx, device)
-        with seed_context(masks):
-            terms = loss_terms(model, batch, cfg, set_tokens)
+        batch = make_batch(seq, idx, device)
+        terms = loss_terms(model, batch, cfg, set_tokens)
         optim.zero_grad(set_to_none=True)
         terms["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)

@@ -8,7 +8,6 @@ from torch import nn
 from policies.core import geometry as g
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.core.state import STATE_DIM, length_scales
-from policies.models.layers import Linear, SeedDropout
 
 LENGTH_UNIT = 2 * g.CUBE_HALF_SIZE
 """m: the unit a normalized MLP reads lengths in (one cube edge, so resting on a cube is +1 in z)."""
@@ -34,8 +33,8 @@ def state_mlp(hidden: int, layers: int, dropout: float = 0.0, normalized: bool =
     modules: list[nn.Module] = [LengthScale()] if normalized else []
     width = STATE_DIM
     for _ in range(layers):
-        modules += [Linear(width, hidden)] + ([nn.LayerNorm(hidden)] if normalized else []) + [nn.ReLU()]
-        modules += [SeedDropout(dropout)] if dropout > 0 else []
+        modules += [nn.Linear(width, hidden)] + ([nn.LayerNorm(hidden)] if normalized else []) + [nn.ReLU()]
+        modules += [nn.Dropout(dropout)] if dropout > 0 else []
         width = hidden
-    modules.append(Linear(width, NUM_MACRO_ACTIONS))
+    modules.append(nn.Linear(width, NUM_MACRO_ACTIONS))
     return nn.Sequential(*modules)

@@ -35,7 +35,6 @@ from torch import nn
 
 from policies.core.macro_actions import NUM_MACRO_ACTIONS
 from policies.core.state import NUM_TASKS, STATE_SLICES
-from policies.models.layers import Linear, SeedDropout, attention
 from policies.models.mlp import LengthScale
 
 VARIANTS = ("rtg", "goal", "goal_pel")
@@ -109,16 +108,17 @@ class CausalSelfAttention(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.heads = cfg.heads
-        self.qkv = Linear(cfg.embed_dim, 3 * cfg.embed_dim)
-        self.proj = Linear(cfg.embed_dim, cfg.embed_dim)
+        self.qkv = nn.Linear(cfg.embed_dim, 3 * cfg.embed_dim)
+        self.proj = nn.Linear(cfg.embed_dim, cfg.embed_dim)
         self.dropout = cfg.attention_dropout
-        self.resid_drop = SeedDropout(cfg.dropout)
+        self.resid_drop = nn.Dropout(cfg.dropout)
 
     def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
         """``attn_mask`` (B, 1, L, L) bool, or None for the plain causal mask."""
         b, n, d = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = attention(q, k, v, attn_mask, attn_mask is None, self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask, is_causal=attn_mask is None,
+                                           dropout_p=self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(y.transpose(1, 2).reshape(b, n, d)))
 
     def step(self, x: torch.Tensor, cache: tuple | None) -> tuple[torch.Tensor, tuple]:
@@ -141,8 +141,8 @@ class Block(nn.Module):
         self.ln1, self.ln2 = nn.LayerNorm(cfg.embed_dim), nn.LayerNorm(cfg.embed_dim)
         self.attn = CausalSelfAttention(cfg)
         self.mlp = nn.Sequential(
-            Linear(cfg.embed_dim, 4 * cfg.embed_dim), nn.GELU(), Linear(4 * cfg.embed_dim, cfg.embed_dim),
-            SeedDropout(cfg.dropout),
+            nn.Linear(cfg.embed_dim, 4 * cfg.embed_dim), nn.GELU(), nn.Linear(4 * cfg.embed_dim, cfg.embed_dim),
+            nn.Dropout(cfg.dropout),
         )
 
     def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None) -> torch.Tensor:
@@ -164,18 +164,18 @@ class MTGCDT(nn.Module):
         self.cfg = cfg
         d = cfg.embed_dim
         self._state_token = cfg.state_token_slice
-        self.state_embed = Linear(self._state_token.stop - self._state_token.start, d)
+        self.state_embed = nn.Linear(self._state_token.stop - self._state_token.start, d)
         self.length_scale = LengthScale() if cfg.normalized else None
         self.action_embed = nn.Embedding(NUM_MACRO_ACTIONS + 1, d)  # + the start token
-        self.rtg_embed = Linear(1, d) if cfg.variant == "rtg" else None
+        self.rtg_embed = nn.Linear(1, d) if cfg.variant == "rtg" else None
         self.time_embed = nn.Embedding(cfg.max_steps, d)
-        self.task_embed = Linear(NUM_TASKS, d) if cfg.task_embedding else None
-        self.goal_embed = Linear(GOAL_DIM, d) if cfg.uses_goal else None
+        self.task_embed = nn.Linear(NUM_TASKS, d) if cfg.task_embedding else None
+        self.goal_embed = nn.Linear(GOAL_DIM, d) if cfg.uses_goal else None
         self.token_type = nn.Embedding(cfg.tokens_per_step, d)
-        self.drop = SeedDropout(cfg.dropout)
+        self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers))
         self.ln_f = nn.LayerNorm(d)
-        self.head = Linear(d, NUM_MACRO_ACTIONS)
+        self.head = nn.Linear(d, NUM_MACRO_ACTIONS)
         self.apply(self._init)
 
     @staticmethod

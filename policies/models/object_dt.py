@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from policies.core.macro_actions import (
@@ -54,7 +55,6 @@ from policies.core.objects import (
     SLOTS_START,
     SUPPORT_KINDS,
 )
-from policies.models.layers import Linear, SeedDropout, linear
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
 OBJECT_VARIANTS = ("goal", "goal_pel")
@@ -167,7 +167,7 @@ def cube_features(cubes: torch.Tensor, tcp: torch.Tensor, heights: str = "absolu
 
 
 def _mlp(inp: int, d: int, out: int) -> nn.Sequential:
-    return nn.Sequential(Linear(inp, d), nn.GELU(), Linear(d, out))
+    return nn.Sequential(nn.Linear(inp, d), nn.GELU(), nn.Linear(d, out))
 
 
 class ObjectDT(nn.Module):
@@ -177,25 +177,25 @@ class ObjectDT(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.embed_dim
-        self.header_embed = Linear(HEADER_DIM, d)
+        self.header_embed = nn.Linear(HEADER_DIM, d)
         self.cube_embed = _mlp(cfg.own_cube_dim, d, d)
         self.slot_embed = _mlp(OWN_SLOT_DIM, d, d)
         self.token_type = nn.Embedding(3, d)  # header, cube, slot
-        self.support_rel = Linear(d, d, bias=False)  # the embedding of the token a cube rests on
-        self.goal_rel = Linear(d, d, bias=False)  # ... of the token its goal points at
+        self.support_rel = nn.Linear(d, d, bias=False)  # the embedding of the token a cube rests on
+        self.goal_rel = nn.Linear(d, d, bias=False)  # ... of the token its goal points at
         self.prev_primitive = nn.Embedding(len(PRIMITIVES) + 1, d)  # on the header; + the start
         self.prev_target = nn.Embedding(len(PRIMITIVES), d)  # on the object the previous action targeted
-        self.task_embed = Linear(2, d) if cfg.task_embedding else None
-        self.goal_kind = Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
-        self.goal_target = Linear(d, d, bias=False)
+        self.task_embed = nn.Linear(2, d) if cfg.task_embedding else None
+        self.goal_kind = nn.Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
+        self.goal_target = nn.Linear(d, d, bias=False)
         self.time_embed = nn.Embedding(cfg.max_steps, d)
-        self.drop = SeedDropout(cfg.dropout)
+        self.drop = nn.Dropout(cfg.dropout)
         self.set_blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.set_layers))
         self.ln_set = nn.LayerNorm(d)
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.layers if cfg.history else 0))
         self.ln_f = nn.LayerNorm(d)
         self.object_head = _mlp(2 * d, d, 3)  # pick, place_on (cube tokens); place_in (slot tokens)
-        self.put_down_head = Linear(d, 1)
+        self.put_down_head = nn.Linear(d, 1)
         self.apply(self._init)
 
     @staticmethod
@@ -239,9 +239,8 @@ class ObjectDT(nn.Module):
         on_object = ~start & (prev != PUT_DOWN_INDEX)
         block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES
         pointer = torch.where(block == PLACE_IN_BLOCK, MAX_CUBES + index, index)
-        # out of place: under vmap (seeds trained together) the zeros are shared, the marks per seed
-        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype).scatter(
-            -1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
+        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype)
+        target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
         obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
         tokens = torch.cat([head_tok.unsqueeze(-2), obj_tok], -2)
@@ -313,7 +312,7 @@ class ObjectDT(nn.Module):
         # (once per step) and the object half: no (B, T, 12, 2d) concatenation
         first, activation, last = self.object_head
         d = z.shape[-1]
-        hidden = linear(z, first.weight[:, :d], first.bias).unsqueeze(-2) + linear(objects[:, :, 1:], first.weight[:, d:])
+        hidden = F.linear(z, first.weight[:, :d], first.bias).unsqueeze(-2) + F.linear(objects[:, :, 1:], first.weight[:, d:])
         scores = last(activation(hidden))  # (B, T, POINTER_SIZE, 3)
         cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
