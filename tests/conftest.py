@@ -4,13 +4,26 @@ cheap to reset but take about a second to build.
 Markers: ``sim`` for a test that starts a simulator (``pytest -m "not sim"`` is the fast suite),
 ``slow`` for one that takes more than about 30 s. A test without ``sim`` that makes a primitive
 controller fails, naming the marker it lacks.
+
+Torch runs one intra-op thread in every test process (and in the processes the tests start, which
+inherit ``OMP_NUM_THREADS``) unless the environment sets another count: the tests' networks are tiny,
+and a second thread mostly waits for its share of each small operation. On the shared 2-core machine
+a BC step of the 32-wide MLP took 26 ms at 2 threads against 0.6 ms at 1. ``make test`` runs two
+such processes on the two cores.
 """
 
-import numpy as np
-import pytest
+import os
+import sys
 
-from policies.core import geometry as g
-from policies.core.tasks import EpisodeConfig
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before anything here imports torch
+if "torch" in sys.modules:  # imported before this file (by a plugin): the variable came too late for it
+    sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from policies.core import geometry as g  # noqa: E402
+from policies.core.tasks import EpisodeConfig  # noqa: E402
 
 
 def _refuse_simulator(*args, **kwargs):
