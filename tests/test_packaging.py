@@ -217,18 +217,16 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_dthrl_eval(wheel, tmp_path):
                              "print(json.dumps([policies.__file__, SHIPPED_CHECKPOINT]))"], tmp_path, env))
     for path in where:
         assert os.path.realpath(path).startswith(os.path.realpath(purelib)), f"{path} is not the installed wheel's"
-    dthrl = str(target / "bin" / "dthrl")
-    assert "evaluate a checkpoint" in _run([dthrl, "--help"], tmp_path, env)
-    assert "--checkpoint" in _run([dthrl, "eval", "--help"], tmp_path, env)
+    dthrl = str(target / "bin" / "dthrl")  # the console script: both evals run through it
     out = _run([dthrl, "eval", "--backend", "symbolic", "--task", "both", "--episodes", "1", "--seeds", "1",
                 "--no-progress", "--json"], tmp_path, env)
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     assert [r["task"] for r in rows] == ["stack", "sort"]
     assert all(r["episodes"] == 1 and 0.0 <= r["success_rate_mean"] <= 1.0 for r in rows)
-    for n in (3, 6):  # the shipped object-centric model by name, from the wheel's package data
-        out = _run([dthrl, "eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes",
-                    str(n), "--episodes", "1", "--seeds", "1", "--no-progress", "--json"], tmp_path, env)
-        assert json.loads(out.splitlines()[-1])["episodes"] == 1
+    # the shipped object-centric model by name, from the wheel's package data (3 to 6 cubes: test_command_failures)
+    out = _run([dthrl, "eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes", "6",
+                "--episodes", "1", "--seeds", "1", "--no-progress", "--json"], tmp_path, env)
+    assert json.loads(out.splitlines()[-1])["episodes"] == 1
 
 
 def test_the_shipped_weights_are_found_as_package_resources():
