@@ -151,17 +151,24 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     summary = json.loads(ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--json", "--no-progress"],
                                 installed_plugin)))
     assert summary["steps"] == 0 and (run_dir / "ckpt.pt").exists()
-    assert "--rule {plan,first}" in ok(run(["train", "--method", "tinyplan", "--help"], installed_plugin))
     # the planner's next action: every episode succeeds in the fewest macro steps
     report = json.loads(ok(run(eval_args(run_dir / "ckpt.pt"), installed_plugin)))
     assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
-    assert "tinyplan" in ok(run(["compare", "--help"], installed_plugin)).replace("\n", "").replace(" ", "")
     check = textwrap.dedent("""
-        import json
+        import contextlib, io, json
+        from policies.cli import main
         from policies.experiments.reproduce import ResultsPlan, run_config
         from policies.experiments.reproduce.seeded import chosen_contenders, contenders, seeded_spec
+
+        def help_of(*command):  # what `dthrl COMMAND --help` prints, in this process
+            text = io.StringIO()
+            with contextlib.redirect_stdout(text), contextlib.suppress(SystemExit):
+                main([*command, "--help"])
+            return text.getvalue()
+
         rows = contenders()
-        out = {"keys": [c.key for c in rows]}
+        out = {"keys": [c.key for c in rows], "train_help": help_of("train", "--method", "tinyplan"),
+               "compare_help": help_of("compare")}
         if "tinyplan" in out["keys"]:
             (row,) = chosen_contenders(["tinyplan"])
             out["row"] = [row.label, row.information, [s.name for s in row.candidates]]
@@ -172,6 +179,8 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     from policies.experiments.reproduce.seeded import contenders
 
     inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
+    assert "--rule {plan,first}" in inside["train_help"]  # its settings are the command's options
+    assert "tinyplan" in inside["compare_help"].replace("\n", "").replace(" ", "")
     assert "tinyplan" not in alone and inside["keys"] == alone + ["tinyplan"]  # the built-in rows as they were
     assert inside["row"] == ["tiny planner (outside)", "oracle distance (planner)",
                              ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
@@ -183,12 +192,12 @@ def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path):
     args = ["train", "--method", "tinyplan", "--no-progress", "--out"]
     missing = run(args + [tmp_path / "r0"], plugin_module)
     assert missing.returncode == 2 and "invalid choice: 'tinyplan'" in missing.stderr
-    ok(run(["--import", "tinyplan_method"] + args + [tmp_path / "r1"], plugin_module))  # before the command
-    ok(run(args + [tmp_path / "r2", "--import", "tinyplan_method"], cwd=plugin_module))  # after it; a file here
+    ok(run(args + [tmp_path / "r1", "--import", "tinyplan_method"], cwd=plugin_module))  # after the command; a file here
     checkpoint = tmp_path / "r1" / "ckpt.pt"
     report = json.loads(ok(run(eval_args(checkpoint), plugin_module, env={"DTHRL_IMPORT": "json, tinyplan_method"})))
     assert report["success_rate_mean"] == 1.0
-    # worker processes import it too (dthrl eval's pool: --import reaches them through DTHRL_IMPORT)
+    # before the command, from the path; worker processes import it too (dthrl eval's pool: --import reaches
+    # them through DTHRL_IMPORT)
     report = json.loads(ok(run(["--import", "tinyplan_method"] + eval_args(checkpoint, "--workers", "2"),
                                plugin_module)))
     assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
