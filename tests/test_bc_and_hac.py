@@ -252,7 +252,9 @@ def test_hac_legal_steps_bootstrap_above_the_failed_test_penalty():
 def test_hac_online_with_two_actors_gives_the_same_records_for_the_same_seed(tmp_path):
     """Two actor processes collecting in rounds (symbolic backend): the same seed and actor count give
     the same critic bitwise, whichever process ran which episode; the budget is met exactly; a resumed
-    run ends as one that never stopped."""
+    run ends as one that never stopped. One comparison shows both: the interrupted run is a second run
+    of the seed (its rounds in two pools of their own, one before the crash and one after), and it
+    ends bitwise where the whole run ends."""
     import pytest
     import torch
 
@@ -262,19 +264,17 @@ def test_hac_online_with_two_actors_gives_the_same_records_for_the_same_seed(tmp
     cfg = HACConfig(hidden=16, env_steps=150, learning_starts=20, eval_every=50, batch_size=32, buffer_size=300, actors=2)
 
     curve, crash_at_second_point, Crash = _q_mean_curve, _crashing_curve(100), _Crash
-    runs = [train_hac_online(cfg, str(tmp_path / name), backend="symbolic", progress=False, evaluate_fn=curve)
-            for name in ("a", "b")]
-    assert runs[0]["env_steps"] == 150 and runs[0]["episodes"] >= 2 and runs[0]["updates"] > 0
-    assert runs[0]["history"] == runs[1]["history"] and runs[0]["control_steps"] == runs[1]["control_steps"]
-    a, b = (load_checkpoint(str(tmp_path / name / "ckpt.pt"))["model"] for name in ("a", "b"))
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    whole = train_hac_online(cfg, str(tmp_path / "whole"), backend="symbolic", progress=False, evaluate_fn=curve)
+    assert whole["env_steps"] == 150 and whole["episodes"] >= 2 and whole["updates"] > 0
+    assert len(whole["history"]) == 3
 
     with pytest.raises(Crash):
         train_hac_online(cfg, str(tmp_path / "cut"), backend="symbolic", progress=False, evaluate_fn=crash_at_second_point)
     resumed = train_hac_online(cfg, str(tmp_path / "cut"), backend="symbolic", progress=False, evaluate_fn=curve,
                                resume=True)
-    assert resumed["history"] == runs[0]["history"]
-    d = load_checkpoint(str(tmp_path / "cut" / "ckpt.pt"))["model"]
+    for key in ("env_steps", "control_steps", "episodes", "updates", "history"):
+        assert resumed[key] == whole[key], key
+    a, d = (load_checkpoint(str(tmp_path / name / "ckpt.pt"))["model"] for name in ("whole", "cut"))
     assert all(torch.equal(a[k], d[k]) for k in a)
 
 
