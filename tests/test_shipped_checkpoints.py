@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import numpy as np
 import pytest
@@ -27,7 +27,10 @@ REFERENCE = os.path.join(os.path.dirname(__file__), "data", "shipped_actions.jso
 DECIMALS = 5
 """Logits and approach actions are stored rounded to this many decimals."""
 LOGIT_TOLERANCE = 1e-5
-"""Largest |recomputed - stored| allowed for a logit or an approach action (rounding included)."""
+"""Largest |recomputed - stored| allowed for a logit or an approach action, the recomputed value
+unrounded: the stored value's rounding (at most 0.5e-5) plus float reordering across torch thread
+counts and CPUs (the shipped models' logits move by up to 2e-6 between 1 and 2 threads). Rounding
+the recomputed value too would fail a logit that moved by 1e-7 across a rounding boundary."""
 
 FAILING = 0.3
 """Probability that an applicable primitive fails, in the episodes that have failures."""
@@ -45,15 +48,17 @@ APPROACH_INPUTS = 8
 """Fixed (TCP, target) pairs the shipped approach policy is run on."""
 
 
-def _rounded(values: torch.Tensor) -> list:
-    """(A,) scores -> their values rounded to ``DECIMALS`` (None for a score of -inf: a left-out action)."""
-    return [round(float(v), DECIMALS) if np.isfinite(float(v)) else None for v in values]
+def _rounded(values: "torch.Tensor | np.ndarray", decimals: Optional[int]) -> list:
+    """(A,) scores -> their values rounded to ``decimals`` (None: as they are; None for a score of
+    -inf: a left-out action)."""
+    return [(float(v) if decimals is None else round(float(v), decimals)) if np.isfinite(float(v)) else None
+            for v in values]
 
 
-def policy_episodes(name: str) -> list[dict[str, Any]]:
+def policy_episodes(name: str, decimals: Optional[int] = DECIMALS) -> list[dict[str, Any]]:
     """Per episode of ``EPISODES[name]``: its task, cubes and seed, the macro-actions the shipped
-    policy chose (the scene's own indices), the scores it chose each from ((A,) per step, rounded)
-    and whether the episode succeeded. The policy is the one ``dthrl eval --backend symbolic
+    policy chose (the scene's own indices), the scores it chose each from ((A,) per step, rounded
+    to ``decimals``) and whether the episode succeeded. The policy is the one ``dthrl eval --backend symbolic
     --checkpoint NAME`` runs (``load_macro_policy``, ``run_policy_episode``)."""
     import gymnasium as gym
 
@@ -69,7 +74,7 @@ def policy_episodes(name: str) -> list[dict[str, Any]]:
 
     def recording_choose(scores: torch.Tensor) -> int:
         action = choose(scores)
-        steps.append((action, _rounded(scores)))
+        steps.append((action, _rounded(scores, decimals)))
         return action
 
     chooser.choose = recording_choose
@@ -89,15 +94,15 @@ def policy_episodes(name: str) -> list[dict[str, Any]]:
     return out
 
 
-def approach_actions() -> list[list[float]]:
+def approach_actions(decimals: Optional[int] = DECIMALS) -> list[list[float]]:
     """(APPROACH_INPUTS, 4) actions of the shipped approach policy for fixed (TCP, target) pairs
-    (drawn from ``np.random.default_rng(0)``), rounded."""
+    (drawn from ``np.random.default_rng(0)``), rounded to ``decimals`` (None: as they are)."""
     from policies.primitives.approach import ApproachPolicy, approach_observation, sample_target
 
     rng = np.random.default_rng(0)
     policy = ApproachPolicy()
     obs = np.stack([approach_observation(sample_target(rng), sample_target(rng)) for _ in range(APPROACH_INPUTS)])
-    return [[round(float(v), DECIMALS) for v in row] for row in policy.predict(obs)]
+    return [_rounded(row, decimals) for row in policy.predict(obs)]
 
 
 def _models() -> dict[str, Callable[[], torch.nn.Module]]:
@@ -141,7 +146,7 @@ def reference() -> dict[str, Any]:
 
 
 def _largest_difference(new: list, old: list) -> float:
-    """max |new - old| over two equally long lists of rounded scores (None for -inf on both sides)."""
+    """max |new - old| over two equally long lists of scores (None for -inf on both sides)."""
     assert [v is None for v in new] == [v is None for v in old], "a different set of left-out actions"
     return max((abs(a - b) for a, b in zip(new, old) if a is not None), default=0.0)
 
@@ -152,7 +157,7 @@ def test_a_shipped_policy_acts_as_recorded(name, reference):
 
     assert name in SHIPPED_POLICIES
     load_weights_only(policy_checkpoint(name))  # plain data: the file itself loads weights-only
-    episodes, recorded = policy_episodes(name), reference["policies"][name]
+    episodes, recorded = policy_episodes(name, decimals=None), reference["policies"][name]
     def key(e: dict) -> tuple:
         return e["task"], e["cubes"], e["failing"], e["seed"]
 
@@ -180,7 +185,7 @@ def test_the_reference_episodes_are_not_trivial(reference):
 
 
 def test_the_shipped_approach_policy_acts_as_recorded(reference):
-    new, old = np.array(approach_actions()), np.array(reference["approach"])
+    new, old = np.array(approach_actions(decimals=None)), np.array(reference["approach"])
     assert new.shape == old.shape == (APPROACH_INPUTS, 4)
     assert np.abs(new - old).max() <= LOGIT_TOLERANCE
 
