@@ -196,14 +196,17 @@ _RAY_WORKER: dict = {"key": None, "close": None}
 
 
 def _worker_process_setup() -> None:
-    """What every worker process needs: one thread (the workers are the parallelism) and
-    Ctrl-C left to the driver, which stops the pool."""
+    """What every worker process needs: one torch thread (the workers are the parallelism) and
+    Ctrl-C left to the driver, which stops the pool. Torch is not imported for it (about 1.5 s of
+    a worker's start): a torch already imported gets one thread, one imported later by a job
+    reads ``OMP_NUM_THREADS``."""
     import signal
-
-    import torch
+    import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    torch.set_num_threads(1)
+    os.environ["OMP_NUM_THREADS"] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _pool_worker_init(init, init_args) -> None:
