@@ -199,13 +199,26 @@ _RAY_WORKER: dict = {"key": None, "close": None}
 
 @contextlib.contextmanager
 def one_torch_thread():
-    """Torch on one thread while episodes run in this process, as in every worker process: the
-    models are tiny, and a second intra-op thread only waits on a core that the simulator and
-    the other processes are using (on 2 cores, a tiny model's forward pass took milliseconds
-    per layer with two threads while other processes ran); one thread also makes an in-process
-    run's logits those of the pool's workers."""
-    import torch
+    """Torch on one thread while episodes run in this process, as in every worker process
+    (``_worker_process_setup``): the models are tiny, and a second intra-op thread only waits on
+    a core that the simulator and the other processes are using (on 2 cores, a tiny model's
+    forward pass took milliseconds per layer with two threads while other processes ran); one
+    thread also makes an in-process run's logits those of the pool's workers. Torch is not
+    imported for it: one imported inside the block reads ``OMP_NUM_THREADS``."""
+    import sys
 
+    torch = sys.modules.get("torch")
+    if torch is None:
+        saved = os.environ.get("OMP_NUM_THREADS")
+        os.environ["OMP_NUM_THREADS"] = "1"
+        try:
+            yield
+        finally:
+            if saved is None:
+                os.environ.pop("OMP_NUM_THREADS", None)
+            else:
+                os.environ["OMP_NUM_THREADS"] = saved
+        return
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
