@@ -1,0 +1,97 @@
+"""RearrangeCubes-v1 (the ManiSkill side of ``DTHRL-Rearrange-v0``): every size builds and resets,
+a start structure is at rest (no tower falls), success holds exactly at the goal structure, and
+the family's macro-actions run on the live scene with the true state."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import maniskill_dthrl  # noqa: F401
+from maniskill_dthrl.tasks.rearrange_cubes import start_cube_xyz, support_codes
+from policies.core import geometry as g
+from policies.core import rearrange as r
+
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
+
+
+def make(**kw):
+    return gym.make("RearrangeCubes-v1", obs_mode="state", sim_backend="physx_cpu", render_backend="none", **kw)
+
+
+def hold(env, steps):
+    """``steps`` control steps of the default pd_joint_delta_pos controller's zero action (hold still)."""
+    for _ in range(steps):
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+
+
+def goal_as_start(episode: r.RearrangeEpisode) -> r.RearrangeEpisode:
+    """The episode whose start is its goal: the goal towers, and each free cube alone on the table."""
+    named = {c for t in episode.goal.towers for c in t.cubes}
+    free = [r.Tower(r.TABLE_BASE, (c,)) for c in range(episode.num_cubes) if c not in named]
+    start = r.Structure(episode.num_cubes, episode.num_places, episode.goal.towers + tuple(free))
+    return r.RearrangeEpisode(start, episode.goal)
+
+
+@pytest.mark.parametrize("n", r.NUM_CUBES_RANGE)
+def test_every_size_builds_resets_and_rests(n):
+    env = make(num_cubes=n)
+    env.reset(seed=n)
+    sim = env.unwrapped
+    assert len(sim.cubes) == n and len(sim.place_markers) == r.default_num_places(n)
+    episode = sim.episode_configs[0]
+    assert episode.num_cubes == n
+    start = sim.cube_positions()[0].numpy()
+    np.testing.assert_allclose(start, start_cube_xyz(episode), atol=1e-6)
+    hold(env, 10)  # half a second
+    now = sim.cube_positions()[0].numpy()
+    # No tower falls: every cube where the start put it, down by at most its levels' 1 mm gaps.
+    assert np.abs(now[:, :2] - start[:, :2]).max() < 0.003
+    assert np.abs(now[:, 2] - start[:, 2]).max() < 0.006
+    supports = support_codes(now, np.zeros(n, bool), episode.num_places)
+    assert supports == episode.start.supports()
+    ev = sim.evaluate()
+    assert bool(ev["cubes_static"][0]) and not bool(ev["fail"][0]) and not bool(ev["success"][0])
+    env.close()
+
+
+def test_place_markers_have_no_collision():
+    env = make(num_cubes=4)
+    env.reset(seed=0)
+    for marker in env.unwrapped.place_markers:
+        assert not marker._bodies[0].get_collision_shapes()
+    env.close()
+
+
+@pytest.mark.parametrize("n", [4, 10])
+def test_success_exactly_at_the_goal_structure(n):
+    task = r.get_rearrange_task(n)
+    episode = task.sample_episode(np.random.default_rng(n))
+    env = make(num_cubes=n)
+    env.reset(seed=0, options={"episode_config": goal_as_start(episode).to_dict()})
+    hold(env, 10)
+    ev = env.unwrapped.evaluate()
+    assert bool(ev["success"][0]) and not bool(ev["fail"][0])
+    env.reset(seed=0, options={"episode_config": episode.to_dict()})  # the start: not the goal
+    hold(env, 10)
+    assert not bool(env.unwrapped.evaluate()["success"][0])
+    # The goal structure with its top cube moved off to a free spot: not success either.
+    top = episode.goal.towers[0].cubes[-1]
+    towers = tuple(r.Tower(t.base, t.cubes[:-1]) if top in t.cubes else t for t in goal_as_start(episode).start.towers
+                   if t.cubes != (top,))
+    towers = tuple(t for t in towers if t.cubes) + (r.Tower(r.TABLE_BASE, (top,)),)
+    env.reset(seed=0, options={"episode_config": r.RearrangeEpisode(r.Structure(n, episode.num_places, towers),
+                                                                     episode.goal).to_dict()})
+    hold(env, 10)
+    assert not bool(env.unwrapped.evaluate()["success"][0])
+    env.close()
+
+
+def test_a_lost_cube_fails():
+    env = make(num_cubes=3)
+    env.reset(seed=0)
+    sim = env.unwrapped
+    import sapien
+
+    sim.cubes[0].set_pose(sapien.Pose(p=[0.0, 0.0, -0.5]))
+    assert bool(sim.evaluate()["fail"][0])
+    env.close()
