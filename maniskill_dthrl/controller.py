@@ -118,7 +118,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             render_mode="rgb_array" if render else None,
             reward_mode="sparse",
             max_episode_steps=task.max_macro_steps * max(self.budgets.values()),
-            **task_size_kwargs(task),
+            **self._task_kwargs(task),
         )
         if uses_camera(perception):
             if not env_kwargs.get("perception_cameras", True):
@@ -144,6 +144,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         self._arm_joints: Optional[tuple] = None  # (scene, SAPIEN joints of the arm), lean loop
         self._base = np.asarray(g.ROBOT_BASE_XYZ)
         self._kinematics = None  # (Pinocchio model, TCP link index, arm joint mask), made on first use
+
+    def _task_kwargs(self, task) -> dict:
+        """The task's size keyword arguments for ``gym.make`` (a subclass's task family may differ)."""
+        return task_size_kwargs(task)
 
     def _pinocchio(self) -> tuple:
         """(SAPIEN's Pinocchio model of the robot, the TCP's link index, (n_active_joints,) bool

@@ -95,3 +95,54 @@ def test_a_lost_cube_fails():
     sim.cubes[0].set_pose(sapien.Pose(p=[0.0, 0.0, -0.5]))
     assert bool(sim.evaluate()["fail"][0])
     env.close()
+
+
+# ---- the family's primitive controller (true state) ----------------------------------------------
+def test_expert_solves_an_episode_at_4_cubes():
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=4, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=0)
+    assert record.success and not record.primitive_failures
+    assert record.macro_steps == record.optimal_steps == 10
+    env.close()
+
+
+def test_make_controller_and_place_at():
+    from policies.core.controller import make_controller
+    from policies.core.rearrange_observation import REARRANGE_STATE_DIM
+
+    task = r.get_rearrange_task(4)
+    controller = make_controller("maniskill", task, state="true")
+    # One cube alone on the free table, three in a tower at place 0: pick the lone cube, set it at place 2.
+    start = r.Structure(4, 4, (r.Tower(0, (1, 2, 3)), r.Tower(r.TABLE_BASE, (0,))))
+    goal = r.Structure(4, 4, (r.Tower(2, (0,)),))
+    obs = controller.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)})
+    assert obs.shape == (REARRANGE_STATE_DIM,)
+    assert controller.symbolic().supports == start.supports()
+    assert controller.optimal_plan_length() == 2
+    assert controller.execute("place_at(place2)").reason == "not holding a cube"
+    assert controller.execute("pick(green)").reason == "target cube is not clear (another cube rests on it)"
+    assert controller.execute("pick(red)").success
+    assert controller.symbolic().held == 0
+    result = controller.execute("place_at(place2)")
+    assert result.success and 0 < result.steps <= controller.budgets["place_at"]
+    assert controller.symbolic() == r.RState(r.Structure(4, 4, (r.Tower(0, (1, 2, 3)), r.Tower(2, (0,)))).supports(), -1)
+    assert controller.evaluate()["success"]
+    controller.close()
+
+
+def test_put_down_sets_a_cube_on_a_free_reachable_table_spot():
+    from policies.core.controller import make_controller
+
+    controller = make_controller("maniskill", r.get_rearrange_task(4), state="true")
+    start = r.Structure(4, 4, (r.Tower(3, (0, 1, 2, 3)),))
+    goal = r.Structure(4, 4, (r.Tower(0, (3, 2, 1, 0)),))
+    controller.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)})
+    assert controller.execute("pick(yellow)").success
+    assert controller.execute("put_down(table)").success
+    pos = controller._scene()["pos"][3]
+    spots = np.asarray(r.TABLE_SPOTS_XY)
+    assert np.linalg.norm(spots - pos[:2], axis=1).min() < r.PLACE_XY_TOL
+    assert controller.symbolic().supports[3] == r.Codes(4, 4).table
+    controller.close()

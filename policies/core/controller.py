@@ -171,7 +171,13 @@ def check_scene(backend: str, spec: TaskSpec) -> None:
 
 
 def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveController:
-    """Create a primitive controller of ``backend`` for ``task`` (name or spec)."""
+    """Create a primitive controller of ``backend`` for ``task`` (name or spec; ``"rearrange"`` or a
+    ``rearrange.RearrangeTask`` goes to the family's controllers, ``rearrange_env.REARRANGE_BACKENDS``)."""
+    if task == "rearrange" or getattr(task, "name", None) == "rearrange":
+        from policies.core.rearrange import get_rearrange_task
+        from policies.core.rearrange_env import make_rearrange_controller
+
+        return make_rearrange_controller(backend, get_rearrange_task() if task == "rearrange" else task, **kwargs)
     spec = task if isinstance(task, TaskSpec) else get_task(task)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")

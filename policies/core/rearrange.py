@@ -514,9 +514,19 @@ class RearrangeTask:
     description: str = field(default="Rearrange up to 10 cubes from one structure of ordered towers on table places "
                              "into another, seen through the camera.", compare=False)
 
+    has_containers = False
+    """No bins (read by the shared waypoint primitives, as ``TaskSpec.has_containers``)."""
+    paper_scene = False
+    """Not the paper's 3-cube scene (read by the shared waypoint primitives, as ``TaskSpec.paper_scene``)."""
+
     @property
     def codes(self) -> Codes:
         return Codes(self.num_cubes, self.num_places)
+
+    @property
+    def places_xy(self) -> tuple[tuple[float, float], ...]:
+        """(P,) the scene's place centres (m): ``PLACES_XY[:P]`` (where ``place_at`` sets a cube)."""
+        return PLACES_XY[: self.num_places]
 
     @property
     def max_macro_steps(self) -> int:

@@ -21,8 +21,9 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 ``primitive_success``, ``failure_reason``, ``macro_action``, ``macro_steps``, ``low_level_steps``,
 ``goal`` ((N,) support codes) and, after a reset, ``optimal_plan_length`` (from the true start).
 
-Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill`` and ``robosuite``
-raise ``BackendNotAvailableError`` until their task files exist (``docs/rearrange.md``).
+Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
+(``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``; ``state="true"`` only so far);
+``robosuite`` raises ``BackendNotAvailableError`` until its task file exists (``docs/rearrange.md``).
 """
 
 from __future__ import annotations
@@ -63,10 +64,17 @@ from policies.core.symbolic_backend import CLOSED_ON_CUBE, FAILED_STEP_SHARE, NO
 
 REARRANGE_BACKENDS: dict[str, Optional[str]] = {
     "symbolic": "policies.core.rearrange_env:SymbolicRearrangeController",
-    "maniskill": None,
+    "maniskill": "maniskill_dthrl.rearrange_controller:ManiSkillRearrangeController",
     "robosuite": None,
 }
 """Backend name -> "module:class" of the family's primitive controller (None: not written yet)."""
+
+
+class NotWrittenYetError(BackendNotAvailableError, NotImplementedError):
+    """A setting that a backend of the family does not have yet (e.g. ManiSkill's camera estimate);
+    a ``BackendNotAvailableError``, so ``dthrl`` reports it in one line, and a ``NotImplementedError``."""
+
+
 STEPS = {**NOMINAL_STEPS, PLACE_AT: NOMINAL_STEPS[PUT_DOWN]}
 """Control steps of a successful symbolic primitive (``place_at`` counted as a put-down)."""
 

@@ -43,7 +43,7 @@ from policies.core.controller import (
     checked_failure_probs,
     failure_stream,
 )
-from policies.core.macro_actions import PICK, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
+from policies.core.macro_actions import PICK, PLACE_AT, PLACE_IN, PLACE_ON, PUT_DOWN, MacroAction, decode
 from policies.core.state import DecodedState
 from policies.core.symbolic import goal_levels
 from policies.core.tasks import read_scene, symbolic_state
@@ -212,7 +212,7 @@ class WaypointPrimitiveController(PrimitiveController):
 
     # ---- interface -------------------------------------------------------------------------------
     def execute(self, action) -> PrimitiveResult:
-        action = decode(action, self.task.num_cubes)
+        action = self._decode(action)
         failure = self.precondition_failure(action)
         if failure is not None:
             return failure
@@ -244,14 +244,39 @@ class WaypointPrimitiveController(PrimitiveController):
     def _held(self) -> int:
         return self._query().held
 
+    def _decode(self, action) -> MacroAction:
+        """``action`` (index, name or :class:`MacroAction`) in the task's vocabulary."""
+        return decode(action, self.task.num_cubes)
+
+    def _supports(self) -> tuple:
+        """(N,) each cube's support code now, in the task's code order."""
+        return symbolic_state(self.abstract_state()).supports
+
+    def _supporting_cube(self, code: int) -> int:
+        """The cube a support code rests on, or -1."""
+        return self.task.scene.supporting_cube(code)
+
+    def _expected_support(self, primitive: str, target: int) -> int:
+        """The support code a placement ``primitive`` at ``target`` should leave the held cube on."""
+        scene = self.task.scene
+        if primitive == PLACE_ON:
+            return scene.on_cube(target)
+        if primitive == PLACE_IN:
+            return scene.in_slot(target)
+        return scene.table
+
+    def _put_down_xy(self, s: DecodedState, held: int) -> Optional[np.ndarray]:
+        """(2,) where ``put_down`` sets the held cube (``geometry.free_table_spot``), or None."""
+        return g.free_table_spot(s.cube_pos, held, s.tcp_pos, beside_towers=not self.task.paper_scene)
+
     def _cubes_below(self) -> np.ndarray:
         """(N,) how many cubes each cube rests on now, one on another (0 on the table or in a bin)."""
-        return goal_levels(symbolic_state(self.abstract_state()).supports)
+        return goal_levels(self._supports())
 
     def _tower_base(self, cube: int) -> int:
         """The bottom cube of the tower that ``cube`` is part of (``cube`` itself on the table)."""
-        supports = symbolic_state(self.abstract_state()).supports
-        while (below := self.task.scene.supporting_cube(supports[cube])) >= 0:
+        supports = self._supports()
+        while (below := self._supporting_cube(supports[cube])) >= 0:
             cube = below
         return cube
 
@@ -318,19 +343,21 @@ class WaypointPrimitiveController(PrimitiveController):
                 # leaned 14-17 mm apart), against the base each level's error stands alone.
                 centre[:2] = self._object_position(self._tower_base(action.target), s)[:2]
             cube_yaw = float(s.cube_yaw[action.target])
-            expected = self.task.scene.on_cube(action.target)
         elif primitive == PLACE_IN:
             sx, sy = g.slots_xy(self.task.num_cubes)[action.target]
             centre = np.array([sx, sy, g.CONTAINER_FLOOR_THICKNESS + g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = 0.0  # square to the bin's walls
-            expected = self.task.scene.in_slot(action.target)
+        elif primitive == PLACE_AT:  # a marked place on the table (``task.places_xy``), as put_down sets a cube
+            px, py = self.task.places_xy[action.target]
+            centre = np.array([px, py, g.CUBE_HALF_SIZE + self.RELEASE_GAP])
+            cube_yaw = 0.0  # square to the place's marker
         else:
-            spot = g.free_table_spot(s.cube_pos, held, s.tcp_pos, beside_towers=not self.task.paper_scene)
+            spot = self._put_down_xy(s, held)
             if spot is None:
                 return "no free spot on the table"
             centre = np.array([spot[0], spot[1], g.CUBE_HALF_SIZE + self.RELEASE_GAP])
             cube_yaw = float(s.cube_yaw[held])
-            expected = self.task.scene.table
+        expected = self._expected_support(primitive, action.target)
         tcp_target = centre - in_hand
         ignore = {held} | ({action.target} if primitive == PLACE_ON else set())
         yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
@@ -343,7 +370,7 @@ class WaypointPrimitiveController(PrimitiveController):
         self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
         self._lift_to(tcp_target[2] + 0.06, yaw)
         self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
-        if symbolic_state(self.abstract_state()).supports[held] != expected or injected:
+        if self._supports()[held] != expected or injected:
             return "placement missed"
         return None
 
