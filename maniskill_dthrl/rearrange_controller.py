@@ -27,7 +27,15 @@ from maniskill_dthrl.tasks.rearrange_cubes import support_codes
 from policies.core import geometry as g
 from policies.core.controller import PrimitiveResult
 from policies.core.macro_actions import PLACE_AT, PLACE_ON, PUT_DOWN, MacroAction
-from policies.core.rearrange import TABLE_SPOTS_XY, RearrangeEpisode, RearrangeTask, RState, load_structure, tower_level
+from policies.core.rearrange import (
+    MAX_TOWER_HEIGHT,
+    TABLE_SPOTS_XY,
+    RearrangeEpisode,
+    RearrangeTask,
+    RState,
+    load_structure,
+    tower_level,
+)
 from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_probs
 from policies.core.rearrange_observation import Camera, checked_setting, mask_of
 from policies.core.rearrange_planner import planner_for
@@ -37,6 +45,10 @@ from policies.primitives.waypoints import WaypointPrimitiveController
 PUT_DOWN_FREE_RADIUS = 0.05
 """m: a table spot is free for ``put_down`` when no other cube's centre lies this close to it in
 xy (the spots are 10 cm apart)."""
+
+MAX_TRAVEL_Z = 2 * g.CUBE_HALF_SIZE * MAX_TOWER_HEIGHT + WaypointPrimitiveController.CLEARANCE + 2 * g.CUBE_HALF_SIZE
+"""m: the highest travel height of a placement (``_travel_height`` over a tower at the height cap,
+holding a cube): 0.29 m."""
 
 
 class ManiSkillRearrangeController(ManiSkillPrimitiveController):
@@ -91,6 +103,7 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
         self.episode, self.goal = episode, episode.goal_supports
         self.camera = Camera(self.task.num_cubes, self.task.num_places, "true")
         self._scene_cache = None
+        self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
         return super().reset(seed=seed, options=options)
 
     def _scene(self) -> dict:
@@ -170,22 +183,26 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
 
     def _put_down_xy(self, s: DecodedState, held: int) -> Optional[np.ndarray]:
         """The free ``TABLE_SPOTS_XY`` spot nearest the TCP (the symbolic backend's rule) that the
-        arm reaches: inverse kinematics at the spot's travel height and at its release height,
-        for both hand yaws the placement may choose (the far row's corners, about 0.79 m from the
-        base, are out of reach at the travel height over a tall tower). None if no spot is free
-        and reachable."""
+        arm reaches, now and later: inverse kinematics at the release height and at the highest
+        travel height a placement can need (``MAX_TRAVEL_Z``: over a 5-cube tower, holding a
+        cube), for both hand yaws the placement may choose. The far row's corners, (0.15, ±0.2),
+        about 0.79 m from the base, fail it: a cube set there could not be lifted over a 5-cube
+        tower later. None if no spot is free and reachable."""
         others = np.delete(s.cube_pos[:, :2], held, axis=0)
         spots = np.asarray(TABLE_SPOTS_XY)
         free = np.all(np.linalg.norm(spots[:, None] - others[None], axis=-1) > PUT_DOWN_FREE_RADIUS, axis=1)
         candidates = spots[free]
-        travel_z = self._travel_height(s, holding=True)
+        travel_z = max(self._travel_height(s, holding=True), MAX_TRAVEL_Z)
         release_z = s.tcp_pos[2] - s.cube_pos[held, 2] + g.CUBE_HALF_SIZE + self.RELEASE_GAP
         low = self.rest_yaw - np.pi / 2
         first = low + (self._tcp_yaw() - low) % (np.pi / 2)
         seed = self._qpos_seed()
         for xy in candidates[np.argsort(np.linalg.norm(candidates - s.tcp_pos[:2], axis=1), kind="stable")]:
-            if all(self._solve_ik(np.r_[xy, z], yaw, seed) is not None
-                   for z in (travel_z, release_z) for yaw in (first, first + np.pi / 2)):
+            key = tuple(np.round(xy, 3))
+            if key not in self._reachable:  # once per spot and episode (the yaws and heights change by mm)
+                self._reachable[key] = all(self._solve_ik(np.r_[xy, z], yaw, seed) is not None
+                                           for z in (travel_z, release_z) for yaw in (first, first + np.pi / 2))
+            if self._reachable[key]:
                 return xy
         return None
 

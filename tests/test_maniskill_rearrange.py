@@ -8,7 +8,6 @@ import pytest
 
 import maniskill_dthrl  # noqa: F401
 from maniskill_dthrl.tasks.rearrange_cubes import start_cube_xyz, support_codes
-from policies.core import geometry as g
 from policies.core import rearrange as r
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
@@ -146,3 +145,16 @@ def test_put_down_sets_a_cube_on_a_free_reachable_table_spot():
     assert np.linalg.norm(spots - pos[:2], axis=1).min() < r.PLACE_XY_TOL
     assert controller.symbolic().supports[3] == r.Codes(4, 4).table
     controller.close()
+
+
+def test_put_down_keeps_off_spots_out_of_reach_over_a_full_tower():
+    """Seed 1011 at 10 cubes: the expert puts a cube down, later builds a 5-cube tower, then
+    carries that cube over it. Setting it on the far row's corner (0.15, -0.2), the nearest free
+    spot, left it where the arm cannot lift it to that travel height (0.29 m): every later
+    place_on failed with no inverse-kinematics solution."""
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1011)
+    assert record.success and not record.primitive_failures and record.macro_steps == record.optimal_steps
+    env.close()
