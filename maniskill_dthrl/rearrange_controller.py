@@ -206,6 +206,19 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
                 return xy
         return None
 
+    def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
+        """The ManiSkill controller's IK, always searching first from the base joint on the
+        target's bearing (the shared rule does so only while a tall tower stands). Seeded only
+        from the last target, a grasp at the near row's corner (-0.27, -0.3) once converged to a
+        configuration with the base joint turned the other way (-2.55 rad); the arm could not
+        follow it down, closed 10 cm off the cube, and missed that grasp 28 times in a row
+        (seed 1017, 8 cubes, ``--failure-rate 0.1``)."""
+        stands, self.tall_tower_stands = self.tall_tower_stands, True
+        try:
+            return super()._solve_ik(tcp_pos, yaw, seed)
+        finally:
+            self.tall_tower_stands = stands
+
     def _travel_height(self, s: DecodedState, holding: bool) -> float:
         """Above the tallest cube other than the held one (which hangs from the TCP: counting it
         would raise the height again at every retry of a placement), as the shared rule."""

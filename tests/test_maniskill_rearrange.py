@@ -158,3 +158,17 @@ def test_put_down_keeps_off_spots_out_of_reach_over_a_full_tower():
     record = run_rearrange_episode(env, seed=1011)
     assert record.success and not record.primitive_failures and record.macro_steps == record.optimal_steps
     env.close()
+
+
+def test_no_grasp_misses_from_a_flipped_arm_with_injected_failures():
+    """Seed 1017 at 8 cubes with 10 % injected failures: seeded only from its last target, the IK
+    once turned the base joint the other way (-2.55 rad) for a grasp at (-0.27, -0.3) and the
+    grasp missed 28 times in a row (macro-step limit). Every miss now is an injected one."""
+    from policies.core.controller import injected_failures
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=8, state="true",
+                   failure_probs=injected_failures(0.1), disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1017)
+    assert record.success and record.macro_steps <= record.optimal_steps + 2 * len(record.primitive_failures)
+    env.close()
