@@ -40,7 +40,7 @@ from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_pr
 from policies.core.rearrange_observation import Camera, checked_setting, mask_of
 from policies.core.rearrange_planner import planner_for
 from policies.core.state import DecodedState
-from policies.primitives.waypoints import WaypointPrimitiveController
+from policies.primitives.waypoints import OPEN, WaypointPrimitiveController
 
 PUT_DOWN_FREE_RADIUS = 0.05
 """m: a table spot is free for ``put_down`` when no other cube's centre lies this close to it in
@@ -205,6 +205,14 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
             if self._reachable[key]:
                 return xy
         return None
+
+    def _release(self, held: int) -> None:
+        """The shared release (part way open), then, if the cube still hangs between the fingers,
+        the gripper fully open before the hand lifts. Seed 1125 at 10 cubes: a cube stayed wedged
+        in the part-opened hand and rose with it, 9 placements in a row "missed"."""
+        super()._release(held)
+        if self._held() == held:
+            self._set_gripper(OPEN, steps=self.RELEASE_STEPS)
 
     def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
         """The ManiSkill controller's IK, always searching first from the base joint on the

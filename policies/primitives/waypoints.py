@@ -269,6 +269,10 @@ class WaypointPrimitiveController(PrimitiveController):
         """(2,) where ``put_down`` sets the held cube (``geometry.free_table_spot``), or None."""
         return g.free_table_spot(s.cube_pos, held, s.tcp_pos, beside_towers=not self.task.paper_scene)
 
+    def _release(self, held: int) -> None:
+        """Let go of the placed cube ``held``: open the gripper part way (``RELEASE``)."""
+        self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
+
     def _cubes_below(self) -> np.ndarray:
         """(N,) how many cubes each cube rests on now, one on another (0 on the table or in a bin)."""
         return goal_levels(self._supports())
@@ -367,7 +371,7 @@ class WaypointPrimitiveController(PrimitiveController):
         if self._held() != held:
             return "object dropped while carrying"
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
-        self._set_gripper(RELEASE, steps=self.RELEASE_STEPS)
+        self._release(held)
         self._lift_to(tcp_target[2] + 0.06, yaw)
         self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
         if self._supports()[held] != expected or injected:
