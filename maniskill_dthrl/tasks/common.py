@@ -53,7 +53,7 @@ _MATERIAL_HOLDERS: "weakref.WeakSet[ManiSkillTabletopEnv]" = weakref.WeakSet()
 """The renderer-less envs alive that hold a render material (``ManiSkillTabletopEnv._reconfigure``)."""
 
 
-def _freeze_long_lived_objects() -> None:
+def freeze_long_lived_objects() -> None:
     """Once per process: ``gc.freeze()``, so that the ``gc.collect()`` in each scene rebuild
     (ManiSkill's ``_clear``) no longer scans the ~335,000 objects alive now (torch, SAPIEN,
     ManiSkill; ~110 ms per rebuild on the CPU). Objects freed by reference counting are freed as
@@ -105,7 +105,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         # This instance's task: the class's, at the scene size and start asked for.
         self.task_spec = get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
         self.MAX_DENSE_REWARD = staged_reward_max(self.task_spec.num_cubes)
-        _freeze_long_lived_objects()
+        freeze_long_lived_objects()
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
     @property

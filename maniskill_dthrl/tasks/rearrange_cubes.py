@@ -15,7 +15,7 @@ from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_dthrl.tasks.batched import cubes_static, quat_about_z
-from maniskill_dthrl.tasks.common import ManiSkillTabletopEnv, _freeze_long_lived_objects
+from maniskill_dthrl.tasks.common import ManiSkillTabletopEnv, freeze_long_lived_objects
 from policies.core import geometry as g
 from policies.core import rearrange as r
 from policies.core.scene import CUBE_COLOUR_RGBA
@@ -101,7 +101,7 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
         self.perception_cameras = bool(perception_cameras)
         self._cpu_shortcuts_asked = bool(cpu_shortcuts)
         self.task_spec = r.get_rearrange_task(num_cubes, num_places)
-        _freeze_long_lived_objects()
+        freeze_long_lived_objects()
         BaseEnv.__init__(self, *args, robot_uids=robot_uids, **kwargs)
 
     # ---- scene -------------------------------------------------------------------------------

@@ -143,6 +143,9 @@ BACKENDS: dict[str, Optional[str]] = {
     "robosuite": "robosuite_dthrl.controller:RobosuitePrimitiveController",
     "symbolic": "policies.core.symbolic_backend:SymbolicPrimitiveController",
 }
+FAMILY_FACTORIES: dict[str, str] = {"rearrange": "policies.core.rearrange_env:make_rearrange_controller"}
+"""Task family -> "module:factory(backend, task, **kwargs)" of its own controllers, imported by name
+only when used, as ``BACKENDS`` (the family's env module builds on this one)."""
 SIMULATORS = ("maniskill", "robosuite")
 """The backends with physics; ``symbolic`` is the tasks' symbolic model (a tool for tests and screening)."""
 BOX_STACKING_BROKEN = {"robosuite": ("mujoco", "3.9.")}
@@ -175,9 +178,10 @@ def make_controller(backend: str, task: str | TaskSpec, **kwargs) -> PrimitiveCo
     ``rearrange.RearrangeTask`` goes to the family's controllers, ``rearrange_env.REARRANGE_BACKENDS``)."""
     if task == "rearrange" or getattr(task, "name", None) == "rearrange":
         from policies.core.rearrange import get_rearrange_task
-        from policies.core.rearrange_env import make_rearrange_controller
 
-        return make_rearrange_controller(backend, get_rearrange_task() if task == "rearrange" else task, **kwargs)
+        module_name, attr = FAMILY_FACTORIES["rearrange"].split(":")
+        factory = getattr(importlib.import_module(module_name), attr)
+        return factory(backend, get_rearrange_task() if task == "rearrange" else task, **kwargs)
     spec = task if isinstance(task, TaskSpec) else get_task(task)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
