@@ -1,0 +1,186 @@
+"""RearrangeCubes-v1 (the ManiSkill side of ``DTHRL-Rearrange-v0``): every size builds and resets,
+a start structure is at rest (no tower falls), success holds exactly at the goal structure, and
+the family's macro-actions run on the live scene with the true state."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import maniskill_dthrl  # noqa: F401
+from maniskill_dthrl.tasks.rearrange_cubes import start_cube_xyz, support_codes
+from policies.core import rearrange as r
+
+pytestmark = pytest.mark.sim  # every test here runs on a live simulator
+
+
+def make(**kw):
+    return gym.make("RearrangeCubes-v1", obs_mode="state", sim_backend="physx_cpu", render_backend="none", **kw)
+
+
+def hold(env, steps):
+    """``steps`` control steps of the default pd_joint_delta_pos controller's zero action (hold still)."""
+    for _ in range(steps):
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+
+
+def goal_as_start(episode: r.RearrangeEpisode) -> r.RearrangeEpisode:
+    """The episode whose start is its goal: the goal towers, and each free cube alone on the table."""
+    named = {c for t in episode.goal.towers for c in t.cubes}
+    free = [r.Tower(r.TABLE_BASE, (c,)) for c in range(episode.num_cubes) if c not in named]
+    start = r.Structure(episode.num_cubes, episode.num_places, episode.goal.towers + tuple(free))
+    return r.RearrangeEpisode(start, episode.goal)
+
+
+@pytest.mark.parametrize("n", r.NUM_CUBES_RANGE)
+def test_every_size_builds_resets_and_rests(n):
+    env = make(num_cubes=n)
+    env.reset(seed=n)
+    sim = env.unwrapped
+    assert len(sim.cubes) == n and len(sim.place_markers) == r.default_num_places(n)
+    episode = sim.episode_configs[0]
+    assert episode.num_cubes == n
+    start = sim.cube_positions()[0].numpy()
+    np.testing.assert_allclose(start, start_cube_xyz(episode), atol=1e-6)
+    hold(env, 10)  # half a second
+    now = sim.cube_positions()[0].numpy()
+    # No tower falls: every cube where the start put it, down by at most its levels' 1 mm gaps.
+    assert np.abs(now[:, :2] - start[:, :2]).max() < 0.003
+    assert np.abs(now[:, 2] - start[:, 2]).max() < 0.006
+    supports = support_codes(now, np.zeros(n, bool), episode.num_places)
+    assert supports == episode.start.supports()
+    ev = sim.evaluate()
+    assert bool(ev["cubes_static"][0]) and not bool(ev["fail"][0]) and not bool(ev["success"][0])
+    env.close()
+
+
+def test_place_markers_have_no_collision():
+    env = make(num_cubes=4)
+    env.reset(seed=0)
+    for marker in env.unwrapped.place_markers:
+        assert not marker._bodies[0].get_collision_shapes()
+    env.close()
+
+
+@pytest.mark.parametrize("n", [4, 10])
+def test_success_exactly_at_the_goal_structure(n):
+    task = r.get_rearrange_task(n)
+    episode = task.sample_episode(np.random.default_rng(n))
+    env = make(num_cubes=n)
+    env.reset(seed=0, options={"episode_config": goal_as_start(episode).to_dict()})
+    hold(env, 10)
+    ev = env.unwrapped.evaluate()
+    assert bool(ev["success"][0]) and not bool(ev["fail"][0])
+    env.reset(seed=0, options={"episode_config": episode.to_dict()})  # the start: not the goal
+    hold(env, 10)
+    assert not bool(env.unwrapped.evaluate()["success"][0])
+    # The goal structure with its top cube moved off to a free spot: not success either.
+    top = episode.goal.towers[0].cubes[-1]
+    towers = tuple(r.Tower(t.base, t.cubes[:-1]) if top in t.cubes else t for t in goal_as_start(episode).start.towers
+                   if t.cubes != (top,))
+    towers = tuple(t for t in towers if t.cubes) + (r.Tower(r.TABLE_BASE, (top,)),)
+    env.reset(seed=0, options={"episode_config": r.RearrangeEpisode(r.Structure(n, episode.num_places, towers),
+                                                                     episode.goal).to_dict()})
+    hold(env, 10)
+    assert not bool(env.unwrapped.evaluate()["success"][0])
+    env.close()
+
+
+def test_a_lost_cube_fails():
+    env = make(num_cubes=3)
+    env.reset(seed=0)
+    sim = env.unwrapped
+    import sapien
+
+    sim.cubes[0].set_pose(sapien.Pose(p=[0.0, 0.0, -0.5]))
+    assert bool(sim.evaluate()["fail"][0])
+    env.close()
+
+
+# ---- the family's primitive controller (true state) ----------------------------------------------
+def test_expert_solves_an_episode_at_4_cubes():
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=4, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=0)
+    assert record.success and not record.primitive_failures
+    assert record.macro_steps == record.optimal_steps == 10
+    env.close()
+
+
+def test_make_controller_and_place_at():
+    from policies.core.controller import make_controller
+    from policies.core.rearrange_observation import REARRANGE_STATE_DIM
+
+    task = r.get_rearrange_task(4)
+    controller = make_controller("maniskill", task, state="true")
+    # One cube alone on the free table, three in a tower at place 0: pick the lone cube, set it at place 2.
+    start = r.Structure(4, 4, (r.Tower(0, (1, 2, 3)), r.Tower(r.TABLE_BASE, (0,))))
+    goal = r.Structure(4, 4, (r.Tower(2, (0,)),))
+    obs = controller.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)})
+    assert obs.shape == (REARRANGE_STATE_DIM,)
+    assert controller.symbolic().supports == start.supports()
+    assert controller.optimal_plan_length() == 2
+    assert controller.execute("place_at(place2)").reason == "not holding a cube"
+    assert controller.execute("pick(green)").reason == "target cube is not clear (another cube rests on it)"
+    assert controller.execute("pick(red)").success
+    assert controller.symbolic().held == 0
+    result = controller.execute("place_at(place2)")
+    assert result.success and 0 < result.steps <= controller.budgets["place_at"]
+    assert controller.symbolic() == r.RState(r.Structure(4, 4, (r.Tower(0, (1, 2, 3)), r.Tower(2, (0,)))).supports(), -1)
+    assert controller.evaluate()["success"]
+    controller.close()
+
+
+def test_put_down_sets_a_cube_on_a_free_reachable_table_spot():
+    from policies.core.controller import make_controller
+
+    controller = make_controller("maniskill", r.get_rearrange_task(4), state="true")
+    start = r.Structure(4, 4, (r.Tower(3, (0, 1, 2, 3)),))
+    goal = r.Structure(4, 4, (r.Tower(0, (3, 2, 1, 0)),))
+    controller.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)})
+    assert controller.execute("pick(yellow)").success
+    assert controller.execute("put_down(table)").success
+    pos = controller._scene()["pos"][3]
+    spots = np.asarray(r.TABLE_SPOTS_XY)
+    assert np.linalg.norm(spots - pos[:2], axis=1).min() < r.PLACE_XY_TOL
+    assert controller.symbolic().supports[3] == r.Codes(4, 4).table
+    controller.close()
+
+
+def test_put_down_keeps_off_spots_out_of_reach_over_a_full_tower():
+    """Seed 1011 at 10 cubes: the expert puts a cube down, later builds a 5-cube tower, then
+    carries that cube over it. Setting it on the far row's corner (0.15, -0.2), the nearest free
+    spot, left it where the arm cannot lift it to that travel height (0.29 m): every later
+    place_on failed with no inverse-kinematics solution."""
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1011)
+    assert record.success and not record.primitive_failures and record.macro_steps == record.optimal_steps
+    env.close()
+
+
+def test_no_grasp_misses_from_a_flipped_arm_with_injected_failures():
+    """Seed 1017 at 8 cubes with 10 % injected failures: seeded only from its last target, the IK
+    once turned the base joint the other way (-2.55 rad) for a grasp at (-0.27, -0.3) and the
+    grasp missed 28 times in a row (macro-step limit). Every miss now is an injected one."""
+    from policies.core.controller import injected_failures
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=8, state="true",
+                   failure_probs=injected_failures(0.1), disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1017)
+    assert record.success and record.macro_steps <= record.optimal_steps + 2 * len(record.primitive_failures)
+    env.close()
+
+
+def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
+    """Seed 1125 at 10 cubes: a placed cube stayed between the part-opened fingers and rose with
+    the hand, 9 placements in a row (and one drop). The release now opens fully when it must.
+    (The episode still takes more than the optimum: a pick there brushes a tower over.)"""
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1125)
+    assert record.success and not record.primitive_failures
+    env.close()
