@@ -50,7 +50,10 @@ def test_bench_reports_every_figure():
         for task in ("stack", "sort"):
             entry = result["expert"][backend][task]
             for path in ("ee_pose", "joint"):
-                assert entry[path]["episodes"] == 1 and 0 < entry[path]["raw_physics_share"] < 1
+                e = entry[path]
+                # the share is the rates' ratio; not bounded by 1: the raw rate here is 20 noisy steps
+                raw = result["raw_physics"][backend][task]
+                assert e["episodes"] == 1 and e["raw_physics_share"] == e["control_steps_per_second"] / raw > 0
             assert entry["speedup"] == entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
         assert result["raw_physics"][backend]["stack"] > 0
         for scene in ("stack@3", "stack@6"):  # the expert on both inner loops, at 3 cubes and the largest
