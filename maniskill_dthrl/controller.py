@@ -307,7 +307,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         for i, joint in enumerate(self._physx_arm_joints()):
             joint.set_drive_target(action[i:i + 1])
         gripper = float(action[-1])
-        if gripper != self._last_gripper or not self._gripper_targets_stand():
+        if gripper != self._last_gripper or not self._no_step_since_ours():
             controllers = self.sim.agent.controller.controllers
             controllers["gripper"].set_action(torch.from_numpy(action[None, -1:].copy()))
             self._last_gripper = gripper
@@ -321,11 +321,11 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             self._arm_joints = (scene, [joint._objs[0] for joint in joints])
         return self._arm_joints[1]
 
-    def _gripper_targets_stand(self) -> bool:
-        """Whether the gripper's drive targets are still those of ``_last_gripper``: only after a
-        step of ours (a reset, a rebuild or a step not ours changes the elapsed-step count)."""
-        held = self._last_sent
-        return held is not None and bool(torch.equal(held[1], self.sim.elapsed_steps))
+    def _no_step_since_ours(self) -> bool:
+        """Whether the drive targets our last control step set still stand (those of
+        ``_last_sent``'s action and ``_last_gripper``): a reset, a rebuild or a step not ours
+        changes the elapsed-step count."""
+        return self._last_sent is not None and bool(torch.equal(self._last_sent[1], self.sim.elapsed_steps))
 
     def _repeats_held_targets(self, action: np.ndarray) -> bool:
         """Whether ``action`` is the one our last control step sent and the drive targets it set
@@ -333,9 +333,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         set them again to the same values: about half of the steps repeat one (holds, gripper
         waits, a reached waypoint). Only for absolute joint targets (``_absolute_joint_targets``);
         a reset, a rebuild or any step not ours changes the elapsed-step count."""
-        held = self._last_sent
-        return (self._targets_stand and held is not None and np.array_equal(held[0], action)
-                and bool(torch.equal(held[1], self.sim.elapsed_steps)))
+        return self._targets_stand and self._no_step_since_ours() and np.array_equal(self._last_sent[0], action)
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)

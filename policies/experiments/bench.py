@@ -291,10 +291,26 @@ def _interleaved_expert(make_env, names: tuple, episodes: int, seed: int, repeat
     return totals
 
 
-def _inner_loop_rows(expert_episodes: int, seed: int, repeats: int, steps: int, progress: bool) -> dict:
+def _expert_figures(t: dict, raw: float) -> dict:
+    """The figures of one ``_interleaved_expert`` total ``t`` against the raw physics rate ``raw``
+    (control-step equivalents/s) of its scene."""
+    rate = t["control_steps"] / t["seconds"]
+    return {
+        "episodes_per_second": t["episodes"] / t["seconds"],
+        "control_steps_per_second": rate,
+        "raw_physics_share": rate / raw,
+        "physics_time_share": t["physics_seconds"] / t["seconds"],
+        "success_rate": t["successes"] / t["episodes"],
+        "episodes": t["episodes"],
+    }
+
+
+def _inner_loop_rows(expert_episodes: int, seed: int, repeats: int, steps: int, progress: bool,
+                     raw_at_three: dict) -> dict:
     """{backend: {"stack@N": {loop: figures, "speedup": lean over legacy}}}: the expert's control
     steps/s on each inner loop, their share of the raw physics rate of the same scene (measured
-    here, robot and cubes at rest) and the share of their wall time spent in the physics."""
+    here, robot and cubes at rest; at 3 cubes ``raw_at_three``'s, {backend: rate}, measured before)
+    and the share of their wall time spent in the physics."""
     from tqdm import tqdm
 
     rows: dict = {"maniskill": {}, "robosuite": {}}
@@ -302,18 +318,13 @@ def _inner_loop_rows(expert_episodes: int, seed: int, repeats: int, steps: int, 
     for backend, n in tqdm(jobs, desc="bench inner loop", disable=not progress, leave=False):
         raw_of = _raw_physics_maniskill if backend == "maniskill" else _raw_physics_robosuite
         name = TASKS["stack"].maniskill_id if backend == "maniskill" else TASKS["stack"].robosuite_name
-        raw = float(np.median([raw_of(f"{name}@{n}", steps, seed) for _ in range(repeats)]))
+        if n == 3:  # the default scene's, measured already
+            raw = raw_at_three[backend]
+        else:
+            raw = float(np.median([raw_of(f"{name}@{n}", steps, seed) for _ in range(repeats)]))
         entry: dict = {"raw_physics": raw}
         for loop, t in _expert_inner_loops(backend, n, expert_episodes, seed, repeats).items():
-            rate = t["control_steps"] / t["seconds"]
-            entry[loop] = {
-                "episodes_per_second": t["episodes"] / t["seconds"],
-                "control_steps_per_second": rate,
-                "raw_physics_share": rate / raw,
-                "physics_time_share": t["physics_seconds"] / t["seconds"],
-                "success_rate": t["successes"] / t["episodes"],
-                "episodes": t["episodes"],
-            }
+            entry[loop] = _expert_figures(t, raw)
         entry["speedup"] = entry["lean"]["control_steps_per_second"] / entry["legacy"]["control_steps_per_second"]
         rows[backend][f"stack@{n}"] = entry
     return rows
@@ -391,17 +402,11 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
     for backend, name in tqdm(jobs, desc="bench expert", disable=not progress, leave=False):
         entry = {}
         for path, t in _expert_paths(name, backend, expert_episodes, seed, repeats if full else 1).items():
-            rate = t["control_steps"] / t["seconds"]
-            entry[path] = {
-                "episodes_per_second": t["episodes"] / t["seconds"],
-                "control_steps_per_second": rate,
-                "raw_physics_share": rate / raw[backend][name],
-                "success_rate": t["successes"] / t["episodes"],
-                "episodes": t["episodes"],
-            }
+            entry[path] = _expert_figures(t, raw[backend][name])
         entry["speedup"] = entry["joint"]["episodes_per_second"] / entry["ee_pose"]["episodes_per_second"]
         result["expert"][backend][name] = entry
-    result["inner_loop"] = _inner_loop_rows(expert_episodes, seed, repeats if full else 1, steps, progress)
+    result["inner_loop"] = _inner_loop_rows(expert_episodes, seed, repeats if full else 1, steps, progress,
+                                            {backend: raw[backend]["stack"] for backend in raw})
     result["eval_inner_loop"] = _eval_inner_loops(eval_episodes, EVAL_BASE_SEED, progress)
     for backend in ("maniskill", "robosuite"):
         result[f"min_native_ratio_{backend}"] = min(
