@@ -45,7 +45,8 @@ GOAL_KINDS = ("table", "cube", "slot", "any")
 POINTER_SIZE = MAX_CUBES + MAX_SLOTS
 
 
-def _fields(sizes: dict[str, int]) -> dict[str, slice]:
+def layout_fields(sizes: dict[str, int]) -> dict[str, slice]:
+    """{name: slice} of consecutive fields of the given sizes, in order (a token's layout)."""
     out, start = {}, 0
     for name, size in sizes.items():
         out[name] = slice(start, start + size)
@@ -53,10 +54,10 @@ def _fields(sizes: dict[str, int]) -> dict[str, slice]:
     return out
 
 
-HEADER_FIELDS = _fields({"task": 2, "tcp": 3, "gripper": 1, "holding": 1})
-CUBE_FIELDS = _fields({"present": 1, "colour": len(CUBE_COLOURS), "pose": 5, "support": len(SUPPORT_KINDS),
+HEADER_FIELDS = layout_fields({"task": 2, "tcp": 3, "gripper": 1, "holding": 1})
+CUBE_FIELDS = layout_fields({"present": 1, "colour": len(CUBE_COLOURS), "pose": 5, "support": len(SUPPORT_KINDS),
                        "support_at": POINTER_SIZE, "goal": len(GOAL_KINDS), "goal_at": POINTER_SIZE})
-SLOT_FIELDS = _fields({"present": 1, "xy": 2, "container": len(CONTAINER_KINDS)})
+SLOT_FIELDS = layout_fields({"present": 1, "xy": 2, "container": len(CONTAINER_KINDS)})
 HEADER_DIM = HEADER_FIELDS["holding"].stop
 CUBE_TOKEN_DIM = CUBE_FIELDS["goal_at"].stop
 SLOT_TOKEN_DIM = SLOT_FIELDS["container"].stop

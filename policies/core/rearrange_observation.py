@@ -52,6 +52,7 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.objects import layout_fields
 from policies.core.rearrange import MAX_TOWER_HEIGHT, NUM_CUBES_RANGE, PLACE_COUNTS, PLACE_XY_TOL, PLACES_XY, Codes
 from policies.core.scene import ALL_CUBE_COLOURS
 from policies.core.sensor_noise import SENSOR_NOISE, SensorNoise
@@ -66,19 +67,11 @@ STATE_SETTINGS = ("camera", "true")
 PERCEPTION_GRADES = ("camera", *SENSOR_NOISE)
 
 
-def _fields(sizes: dict[str, int]) -> dict[str, slice]:
-    out, start = {}, 0
-    for name, size in sizes.items():
-        out[name] = slice(start, start + size)
-        start += size
-    return out
-
-
-HEADER_FIELDS = _fields({"tcp": 3, "gripper": 1, "holding": 1})
-CUBE_FIELDS = _fields({"present": 1, "colour": len(ALL_CUBE_COLOURS), "seen": 1, "known": 1, "pose": 5,
+HEADER_FIELDS = layout_fields({"tcp": 3, "gripper": 1, "holding": 1})
+CUBE_FIELDS = layout_fields({"present": 1, "colour": len(ALL_CUBE_COLOURS), "seen": 1, "known": 1, "pose": 5,
                        "support": len(SUPPORT_KINDS), "support_at": POINTER_SIZE, "goal": len(GOAL_KINDS),
                        "goal_at": POINTER_SIZE})
-PLACE_FIELDS = _fields({"present": 1, "xy": 2, "occupied": 1})
+PLACE_FIELDS = layout_fields({"present": 1, "xy": 2, "occupied": 1})
 HEADER_DIM = HEADER_FIELDS["holding"].stop
 CUBE_TOKEN_DIM = CUBE_FIELDS["goal_at"].stop
 PLACE_TOKEN_DIM = PLACE_FIELDS["occupied"].stop
