@@ -44,7 +44,25 @@ from policies.core.state import STATE_BOUND, STATE_SLICES
 from policies.core.tasks import get_task, goal_of
 
 
-class HierarchicalEnv(gym.Env):
+class ControllerEnv(gym.Env):
+    """What every macro-action env over a primitive controller (``self.controller``) shares:
+    rendering through it and closing it."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        return self.controller.render()
+
+    def close(self):
+        if getattr(self, "controller", None) is not None:
+            self.controller.close()
+            self.controller = None
+
+
+class HierarchicalEnv(ControllerEnv):
     """Macro-action environment over any backend's primitive controller.
 
     Args:
@@ -56,8 +74,6 @@ class HierarchicalEnv(gym.Env):
             observation layout (``policies.core.tasks.get_task``).
         **backend_kwargs: passed to the backend's controller (e.g. ``sim_backend``).
     """
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(
         self,
@@ -137,14 +153,3 @@ class HierarchicalEnv(gym.Env):
             macro_action=macro.name,
         )
         return obs, float(success), terminated, truncated, info
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
-            return None
-        return self.controller.render()
-
-    def close(self):
-        if getattr(self, "controller", None) is not None:
-            self.controller.close()
-            self.controller = None

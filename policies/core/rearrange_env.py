@@ -42,6 +42,7 @@ from policies.core.controller import (
     checked_failure_probs,
     failure_stream,
 )
+from policies.core.hier_env import ControllerEnv
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_IN, PUT_DOWN, REARRANGE_PRIMITIVES
 from policies.core.rearrange import (
     PLACES_XY,
@@ -288,10 +289,8 @@ class SymbolicRearrangeController(PrimitiveController):
         return free[int(np.argmin(d))]
 
 
-class RearrangeEnv(gym.Env):
+class RearrangeEnv(ControllerEnv):
     """The family's macro-action env over a backend's controller (module docstring)."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, backend: str = "maniskill", num_cubes: int = 8, num_places: Optional[int] = None,
                  render_mode: Optional[str] = None, max_macro_steps: Optional[int] = None, **backend_kwargs: Any):
@@ -343,14 +342,3 @@ class RearrangeEnv(gym.Env):
         info.update(duration=int(result.steps), success=success, fail=fail, primitive_success=bool(result.success),
                     failure_reason=result.reason, macro_action=macro.name)
         return self._obs, float(success), terminated, truncated, info
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
-            return None
-        return self.controller.render()
-
-    def close(self):
-        if getattr(self, "controller", None) is not None:
-            self.controller.close()
-            self.controller = None
