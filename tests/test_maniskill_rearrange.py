@@ -177,10 +177,13 @@ def test_no_grasp_misses_from_a_flipped_arm_with_injected_failures():
 def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
     """Seed 1125 at 10 cubes: a placed cube stayed between the part-opened fingers and rose with
     the hand, 9 placements in a row (and one drop). The release now opens fully when it must.
-    (The episode still takes more than the optimum: a pick there brushes a tower over.)"""
+    The episode still takes more than the optimum: a pick there brushes a tower over, which the
+    env reports as cubes the pick moved (``info["disturbed"]``), not as a failure of the pick."""
     from policies.core.rearrange_expert import run_rearrange_episode
 
     env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
     record = run_rearrange_episode(env, seed=1125)
     assert record.success and not record.primitive_failures
+    assert [entry.split("(")[0] for entry in record.disturbances] == ["pick"]
+    assert record.macro_steps > record.optimal_steps
     env.close()

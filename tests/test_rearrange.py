@@ -19,6 +19,7 @@ from policies.core.rearrange import (
     RState,
     StructureError,
     default_num_places,
+    disturbed_cubes,
     episode_from_dict,
     from_stacking_config,
     get_rearrange_task,
@@ -322,6 +323,36 @@ def test_expert_is_optimal_from_the_true_state_and_succeeds_from_the_camera():
     report, _ = run_rearrange_expert(8, "symbolic", episodes=15, progress=False, perception="camera_noise_high",
                                      failure_probs={"pick": 0.1, "place_on": 0.1, "place_in": 0.1})
     assert report.success_rate >= 0.9
+
+
+def test_disturbed_cubes_are_those_a_primitive_moved_but_should_not_have():
+    task = get_rearrange_task(4)
+    codes, pick_blue, put_down = task.codes, task.decode("pick(blue)"), task.decode("put_down(table)")
+    tower = RState((codes.table, codes.on_cube(0), codes.on_cube(1), codes.table))  # blue on green on red
+    picked_cleanly = RState(tower.supports[:2] + (codes.held, codes.table), 2)
+    assert disturbed_cubes(tower, picked_cleanly, pick_blue) == ()
+    brushed = RState((codes.table, codes.table, codes.held, codes.off), 2)  # knocked green down, yellow off the table
+    assert disturbed_cubes(tower, brushed, pick_blue) == (1, 3)
+    held = RState((codes.held, codes.table, codes.table, codes.on_cube(2)), 0)
+    assert disturbed_cubes(held, RState((codes.table,) * 4), put_down) == (3,)  # yellow fell; red was the one put
+    assert disturbed_cubes(held, RState((codes.table,) * 3 + (codes.on_cube(2),)), put_down) == ()
+
+
+def test_injected_failures_are_flagged_and_move_nothing_else():
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=8, disable_env_checker=True,
+                   failure_probs={"pick": 0.5, "place_on": 0.5, "place_in": 0.5})
+    expert = RearrangeExpert()
+    expert.reset()
+    obs, _ = env.reset(seed=3)
+    flags = []
+    for _ in range(30):
+        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        flags.append((info["primitive_success"], info["injected"]))
+        assert info["disturbed"] == ()
+        if terminated or truncated:
+            break
+    assert (False, True) in flags and all(ok != injected for ok, injected in flags)
+    env.close()
 
 
 def test_expert_digs_when_a_hidden_tower_is_not_what_it_hoped():

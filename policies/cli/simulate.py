@@ -41,7 +41,7 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     from collections import Counter
 
     from policies.core.rearrange import get_rearrange_task
-    from policies.core.rearrange_expert import failures_by_primitive, run_rearrange_expert
+    from policies.core.rearrange_expert import disturbances_by_primitive, failures_by_primitive, run_rearrange_expert
 
     kwargs = _rearrange_kwargs(args)
     report, records = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
@@ -49,6 +49,7 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     vocab = get_rearrange_task(args.num_cubes, kwargs["num_places"]).vocabulary
     attempts = Counter(vocab[a].primitive for r in records for a in r.actions)
     by_primitive = failures_by_primitive(records)
+    disturbed = disturbances_by_primitive(records)
     wins = [r for r in records if r.success and r.optimal_steps]
     ratio = sum(r.macro_steps / r.optimal_steps for r in wins) / len(wins) if wins else None
     if args.json:
@@ -56,7 +57,8 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
         out.update(num_cubes=args.num_cubes, num_places=kwargs["num_places"], state=args.state,
                    perception=kwargs.get("perception", "camera"), mean_step_ratio=ratio,
                    primitive_attempts=dict(attempts),
-                   primitive_failures={p: dict(c) for p, c in by_primitive.items()})
+                   primitive_failures={p: dict(c) for p, c in by_primitive.items()},
+                   primitive_disturbances={p: dict(c) for p, c in disturbed.items()})
         print(json.dumps(out))
         return 0
     print(f"expert on rearrange ({report.backend}; {args.num_cubes} cubes, {kwargs['num_places']} places; state "
@@ -67,11 +69,16 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     print(f"  steps / optimal        {fmt(ratio, '.3f')} (mean over successes)")
     print(f"  optimal on successes   {fmt(report.optimal_on_successes, '.1%')}")
     print(f"  speed                  {report.episodes_per_second:.2f} episodes/s")
-    print("  primitive failures (failed / attempts):")
+    print("  primitive failures (failed / attempts; injected ones are the --failure-rate stress):")
     for primitive in sorted(attempts):
         failed = by_primitive.get(primitive, Counter())
         reasons = ", ".join(f"{n} {reason}" for reason, n in failed.most_common()) or "none"
         print(f"    {primitive:9s} {sum(failed.values()):5d} / {attempts[primitive]:<6d} {reasons}")
+    print("  other cubes moved (executions that changed another cube's support / attempts, cubes moved):")
+    for primitive in sorted(attempts):
+        moved = disturbed.get(primitive, Counter())
+        cubes = sum(int(n) * k for n, k in moved.items())
+        print(f"    {primitive:9s} {sum(moved.values()):5d} / {attempts[primitive]:<6d} {cubes} cubes")
     episode_failures = {k: v for k, v in report.failures.items() if k.startswith("episode: ")}
     for reason, count in episode_failures.items():
         print(f"  {count:4d} x {reason}")

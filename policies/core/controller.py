@@ -30,11 +30,14 @@ class PrimitiveResult:
         success: whether the primitive achieved its effect (e.g. the cube is now held).
         steps: low-level control steps it took (the SMDP duration); 0 when inapplicable.
         reason: why it failed, None on success.
+        injected: whether the failure was injected (``failure_probs``, the stochastic-primitive
+            stress) rather than one the physics or a bad precondition made.
     """
 
     success: bool
     steps: int
     reason: Optional[str] = None
+    injected: bool = False
 
 
 class PrimitiveController(ABC):

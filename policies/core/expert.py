@@ -43,6 +43,9 @@ class EpisodeRecord:
     failure: Optional[str] = None
     """Why the episode failed (None on success)."""
     primitive_failures: list[str] = field(default_factory=list)
+    """``"macro_action: reason"`` per failed primitive; ``" (injected)"`` ends the reason of an injected one."""
+    disturbances: list[str] = field(default_factory=list)
+    """``"macro_action: n"`` per primitive that moved ``n`` cubes it should not have (rearrangement only)."""
 
 
 def run_expert_episode(env: gym.Env, seed: int) -> EpisodeRecord:

@@ -439,6 +439,14 @@ def transition(sym: RState, action: MacroAction, codes: Codes) -> RState:
     return RState(tuple(s), -1)
 
 
+def disturbed_cubes(before: RState, after: RState, action: MacroAction) -> tuple[int, ...]:
+    """Cubes whose support changed across one primitive although it does not move them: all but
+    the picked cube (``pick``) or the held one (a placement). In a simulator this is collateral
+    damage, e.g. a tower brushed over by the arm; the symbolic model never has any."""
+    moved = action.target if action.primitive == PICK else before.held
+    return tuple(c for c, (was, now) in enumerate(zip(before.supports, after.supports)) if c != moved and was != now)
+
+
 def goal_reached(sym: RState, goal: Sequence[int], codes: Codes) -> bool:
     return sym.held < 0 and all(gs == codes.any or s == gs for s, gs in zip(sym.supports, goal))
 

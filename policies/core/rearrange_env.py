@@ -18,7 +18,9 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 ``6 N`` macro-steps (the registered ``max_episode_steps`` is the largest size's, 60).
 ``action_masks()`` and ``info["action_mask"]``: the observed preconditions
 (``rearrange_observation.observed_action_mask``). ``info`` also holds ``duration``, ``success``,
-``primitive_success``, ``failure_reason``, ``macro_action``, ``macro_steps``, ``low_level_steps``,
+``primitive_success``, ``failure_reason``, ``injected`` (the failure was injected by
+``failure_probs``), ``disturbed`` (cubes the primitive moved although it should not have:
+``rearrange.disturbed_cubes``, from the true state), ``macro_action``, ``macro_steps``, ``low_level_steps``,
 ``goal`` ((N,) support codes) and, after a reset, ``optimal_plan_length`` (from the true start).
 
 Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
@@ -52,6 +54,7 @@ from policies.core.rearrange import (
     RearrangeTask,
     RState,
     cube_name,
+    disturbed_cubes,
     get_rearrange_task,
     goal_reached,
     load_structure,
@@ -176,7 +179,7 @@ class SymbolicRearrangeController(PrimitiveController):
             self._pos = None
             if failed:
                 self._observe()
-                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed")
+                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed", injected=True)
             self._spot.pop(cube, None)
             self.truth = transition(self.truth, action, codes)
             self._pos = None
@@ -194,12 +197,16 @@ class SymbolicRearrangeController(PrimitiveController):
             self._pos = None
             if failed:
                 self._observe()
-                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "placement missed")
+                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "placement missed", injected=True)
         self._observe()
         return PrimitiveResult(True, steps)
 
     def abstract_state(self) -> np.ndarray:
         return self._obs.copy()
+
+    def symbolic(self) -> RState:
+        """The true symbolic state (what the simulators' controllers read from their poses)."""
+        return self.truth
 
     def evaluate(self) -> dict[str, Any]:
         lost = bool(g.cubes_lost(self.positions()).any())
@@ -330,7 +337,9 @@ class RearrangeEnv(ControllerEnv):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         macro = self.task.decode(action)
+        before = self.controller.symbolic()
         result = self.controller.execute(macro)
+        disturbed = disturbed_cubes(before, self.controller.symbolic(), macro)
         self._macro_steps += 1
         self._low_level_steps += result.steps
         self._obs = self.controller.abstract_state()
@@ -340,5 +349,6 @@ class RearrangeEnv(ControllerEnv):
         truncated = not terminated and self._macro_steps >= self.max_macro_steps
         info = self._info(self._obs)
         info.update(duration=int(result.steps), success=success, fail=fail, primitive_success=bool(result.success),
-                    failure_reason=result.reason, macro_action=macro.name)
+                    failure_reason=result.reason, macro_action=macro.name, injected=bool(result.injected),
+                    disturbed=disturbed)
         return self._obs, float(success), terminated, truncated, info

@@ -180,7 +180,10 @@ def run_rearrange_episode(env: gym.Env, seed: int, expert: Optional[RearrangeExp
         record.macro_steps += 1
         record.low_level_steps += info["duration"]
         if not info["primitive_success"]:
-            record.primitive_failures.append(f"{info['macro_action']}: {info['failure_reason']}")
+            injected = " (injected)" if info["injected"] else ""
+            record.primitive_failures.append(f"{info['macro_action']}: {info['failure_reason']}{injected}")
+        if info["disturbed"]:
+            record.disturbances.append(f"{info['macro_action']}: {len(info['disturbed'])}")
         if info["success"]:
             record.success = True
             break
@@ -213,11 +216,20 @@ def _close_worker() -> None:
 
 def failures_by_primitive(records: Iterable[EpisodeRecord]) -> dict[str, Counter]:
     """Primitive name -> Counter of its failure reasons over ``records``."""
+    return _by_primitive(entry for r in records for entry in r.primitive_failures)
+
+
+def disturbances_by_primitive(records: Iterable[EpisodeRecord]) -> dict[str, Counter]:
+    """Primitive name -> Counter of how many cubes each of its disturbing executions moved
+    (``EpisodeRecord.disturbances``): {"pick": {"1": 3, "5": 1}} is 4 picks that moved others."""
+    return _by_primitive(entry for r in records for entry in r.disturbances)
+
+
+def _by_primitive(entries: Iterable[str]) -> dict[str, Counter]:
     out: dict[str, Counter] = {}
-    for r in records:
-        for entry in r.primitive_failures:
-            macro, reason = entry.split(": ", 1)
-            out.setdefault(macro.split("(")[0], Counter())[reason] += 1
+    for entry in entries:
+        macro, what = entry.split(": ", 1)
+        out.setdefault(macro.split("(")[0], Counter())[what] += 1
     return out
 
 

@@ -100,7 +100,7 @@ class SymbolicPrimitiveController(PrimitiveController):
             travel_z = self._travel_height(pos)
             if failed:
                 self._set(pos, yaw, np.r_[pos[cube, :2], travel_z], -1)
-                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed")
+                return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "grasp missed", injected=True)
             pos[cube] = np.r_[pos[cube, :2], travel_z]
             self._set(pos, yaw, pos[cube], cube)
             return PrimitiveResult(True, steps)
@@ -119,7 +119,7 @@ class SymbolicPrimitiveController(PrimitiveController):
         tcp = pos[held] + np.array([0.0, 0.0, 0.06])  # lifted clear after the release
         self._set(pos, yaw, tcp, -1)
         if failed:
-            return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "placement missed")
+            return PrimitiveResult(False, int(steps * FAILED_STEP_SHARE), "placement missed", injected=True)
         return PrimitiveResult(True, steps)
 
     def abstract_state(self) -> np.ndarray:

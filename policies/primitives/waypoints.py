@@ -229,7 +229,7 @@ class WaypointPrimitiveController(PrimitiveController):
             reason = "step budget exhausted"
         except _PrimitiveFailure as failure:
             reason = str(failure)
-        return PrimitiveResult(reason is None, budget - self._budget_left, reason)
+        return PrimitiveResult(reason is None, budget - self._budget_left, reason, injected and reason is not None)
 
     def hold(self, steps: int) -> None:
         """Hold the TCP still (gripper unchanged) for ``steps`` control steps, e.g. to let a scene
