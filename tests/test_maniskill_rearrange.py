@@ -187,3 +187,18 @@ def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
     assert [entry.split("(")[0] for entry in record.disturbances] == ["pick"]
     assert record.macro_steps > record.optimal_steps
     env.close()
+
+
+def test_expert_command_writes_a_video_of_its_first_episode(tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    from policies.cli import main
+
+    assert main(["expert", "--task", "rearrange", "--backend", "maniskill", "--state", "true", "--num-cubes", "3",
+                 "--episodes", "1", "--no-progress", "--video", str(tmp_path), "--video-speed", "5"]) == 0
+    (video,) = tmp_path.glob("rearrange_n3_maniskill_seed0_success.mp4")
+    assert f"video: {video}" in capsys.readouterr().out
+    reader = imageio.get_reader(video)
+    frames = reader.count_frames()
+    assert reader.get_meta_data()["fps"] == 10 and frames > 10  # a frame every 10 control steps, not one still
+

@@ -388,3 +388,5 @@ def test_expert_command_prints_success_and_refuses_bad_input(tmp_path, capsys):
         assert len(lines) == 1 and words in lines[0] and out.out == "", out.err
     assert main(["expert", "--task", "stack", "--backend", "symbolic", "--state", "true"]) == 2
     assert "only for --task rearrange" in capsys.readouterr().err
+    assert main(run + ["--num-cubes", "4", "--video", str(tmp_path / "v")]) == 2
+    assert "the symbolic backend has no control steps" in capsys.readouterr().err and not (tmp_path / "v").exists()

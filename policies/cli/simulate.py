@@ -17,7 +17,7 @@ from policies.cli.common import (
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
 
-REARRANGE_ONLY = ("num_places", "structure", "state")
+REARRANGE_ONLY = ("num_places", "structure", "state", "video")
 """``dthrl expert`` options that only the rearrangement family reads."""
 
 
@@ -43,6 +43,8 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     from policies.core.rearrange import get_rearrange_task
     from policies.core.rearrange_expert import disturbances_by_primitive, failures_by_primitive, run_rearrange_expert
 
+    if args.video and args.backend == "symbolic":
+        raise ValueError("--video: the symbolic backend has no control steps to film; use --backend maniskill or robosuite")
     kwargs = _rearrange_kwargs(args)
     report, records = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
                                            progress=not args.no_progress, workers=executor_from_args(args), **kwargs)
@@ -82,7 +84,32 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     episode_failures = {k: v for k, v in report.failures.items() if k.startswith("episode: ")}
     for reason, count in episode_failures.items():
         print(f"  {count:4d} x {reason}")
+    if args.video:
+        for path in _rearrange_videos(args, kwargs):
+            print(f"  video: {path}")
     return 0
+
+
+def _rearrange_videos(args: argparse.Namespace, env_kwargs: dict) -> list[str]:
+    """MP4s of the expert's first ``--video-episodes`` episodes (the report's own seeds and physics)
+    at ``--video-speed`` times real time."""
+    import os
+
+    import gymnasium as gym
+
+    from policies.core.rearrange_expert import RearrangeExpert, run_rearrange_episode
+    from policies.evaluation.videos import write_episode_video
+
+    env = gym.make("DTHRL-Rearrange-v0", backend=args.backend, num_cubes=args.num_cubes, render_mode="rgb_array",
+                   disable_env_checker=True, **env_kwargs)
+    expert = RearrangeExpert()
+    try:
+        return [write_episode_video(env, lambda s: run_rearrange_episode(env, s, expert).success, seed,
+                                    os.path.join(args.video, f"rearrange_n{args.num_cubes}_{args.backend}_seed{seed}"),
+                                    speed=args.video_speed)
+                for seed in range(args.seed, args.seed + min(args.video_episodes, args.episodes))]
+    finally:
+        env.close()
 
 
 def _cmd_expert(args: argparse.Namespace) -> int:
@@ -166,6 +193,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--state", choices=STATE_SETTINGS, default="camera",
                    help="rearrange: what the expert reads: the camera's estimate (cubes inside towers hidden; "
                         "--perception adds a noise grade) or the true state, a reference")
+    p.add_argument("--video", default=None, metavar="DIR",
+                   help="rearrange: also write MP4s of the first episodes here (a simulator backend)")
+    p.add_argument("--video-episodes", type=positive_int, default=1, help="episodes with --video")
+    p.add_argument("--video-speed", type=positive_int, default=1, help="times real time of the --video MP4s")
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")

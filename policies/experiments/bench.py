@@ -1,7 +1,8 @@
 """``dthrl bench``: simulator throughput of our tasks (at 3 cubes, and at their largest scenes too:
 ``LARGEST_SCENES``, ``LARGEST_ROBOSUITE_SCENES``) against the native ManiSkill (``StackCube-v1``)
 and robosuite (``Stack``) tasks, the raw physics rate of our scenes, and the expert's macro-level
-speed on the old and the new control path side by side, measured in one run.
+speed on the old and the new control path side by side, measured in one run; and the
+rearrangement family's expert in ManiSkill at its smallest and largest scene (``REARRANGE_SIZES``).
 
 Control steps/s are timed over ``steps`` calls to ``env.step`` (resets excluded, after a short
 warm-up), ``repeats`` times with the environments interleaved, and the median is reported; three
@@ -261,13 +262,15 @@ def _expert_inner_loops(backend: str, num_cubes: int, episodes: int, seed: int, 
         tuple(reversed(INNER_LOOPS)), episodes, seed, repeats)
 
 
-def _interleaved_expert(make_env, names: tuple, episodes: int, seed: int, repeats: int) -> dict:
+def _interleaved_expert(make_env, names: tuple, episodes: int, seed: int, repeats: int, run_episode=None) -> dict:
     """{name: {episodes, seconds, physics_seconds, control_steps, successes}} of the expert in one
     warm env per name (``make_env(name)``, warmed up with one untimed episode), the envs
     interleaved ``repeats`` times on the seeds ``seed .. seed + episodes - 1``; the physics timed
-    by ``_PhysicsClock``."""
+    by ``_PhysicsClock``. ``run_episode(env, seed)``: the expert's episode, by default
+    ``expert.run_expert_episode`` (the stacking and sorting expert)."""
     from policies.core.expert import run_expert_episode
 
+    run_expert_episode = run_episode or run_expert_episode
     envs = {name: make_env(name) for name in names}
     totals = {name: dict(episodes=0, seconds=0.0, physics_seconds=0.0, control_steps=0, successes=0) for name in names}
     try:
@@ -353,6 +356,31 @@ def _eval_inner_loops(episodes: int, seed: int, progress: bool) -> dict:
     return table
 
 
+REARRANGE_SIZES = (3, 10)
+"""Rearrangement scenes whose expert episodes ``dthrl bench`` times in ManiSkill (the smallest and
+the largest of the family)."""
+REARRANGE_ID = "RearrangeCubes-v1"
+
+
+def _rearrange_rows(episodes: int, seed: int, repeats: int, steps: int, progress: bool) -> dict:
+    """{"N=n": figures} of the rearrangement expert in ManiSkill (true state) at ``REARRANGE_SIZES``:
+    episodes/s, control steps/s and their share of the scene's raw physics rate, measured here."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    rows = {}
+    for n in tqdm(REARRANGE_SIZES, desc="bench rearrange", disable=not progress, leave=False):
+        raw = float(np.median([_raw_physics_maniskill(f"{REARRANGE_ID}@{n}", steps, seed) for _ in range(repeats)]))
+        totals = _interleaved_expert(
+            lambda state: gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=n, state=state,
+                                   disable_env_checker=True),
+            ("true",), episodes, seed, repeats, run_episode=run_rearrange_episode)
+        rows[f"N={n}"] = {state: _expert_figures(t, raw) for state, t in totals.items()} | {"raw_physics": raw}
+    return rows
+
+
 CONTROL_PATHS_OLD_NEW = tuple(reversed(CONTROL_PATHS))
 """The expert's two control paths, the old one (``ee_pose``) first."""
 
@@ -408,6 +436,7 @@ def run_bench(steps: int = 500, expert_episodes: int = 5, seed: int = 0, repeats
     result["inner_loop"] = _inner_loop_rows(expert_episodes, seed, repeats if full else 1, steps, progress,
                                             {backend: raw[backend]["stack"] for backend in raw})
     result["eval_inner_loop"] = _eval_inner_loops(eval_episodes, EVAL_BASE_SEED, progress)
+    result["rearrange"] = _rearrange_rows(expert_episodes, seed, repeats if full else 1, steps, progress)
     for backend in ("maniskill", "robosuite"):
         result[f"min_native_ratio_{backend}"] = min(
             v for table in result[backend].values() for k, v in table.items() if k.endswith("native_ratio")
@@ -468,6 +497,15 @@ def format_bench(result: dict) -> str:
         lines.append(f"  {task:<6} {lean['episodes']} episodes: legacy {legacy['episodes_per_second']:.2f} episodes/s "
                      f"(success {legacy['success_rate']:.0%}), lean {lean['episodes_per_second']:.2f} episodes/s "
                      f"(success {lean['success_rate']:.0%}): {entry['speedup']:.2f}x")
+    lines.append("expert, rearrangement (DTHRL-Rearrange-v0), ManiSkill, joint path, lean inner loop, warm env:")
+    lines.append(f"  {'scene':<7}{'state':<8}{'episodes/s':>11}{'control steps/s':>17}{'of raw physics':>16}"
+                 f"{'in physics':>12}{'success':>9}")
+    for scene, entry in result["rearrange"].items():
+        for state, e in entry.items():
+            if state != "raw_physics":
+                lines.append(f"  {scene:<7}{state:<8}{e['episodes_per_second']:>11.2f}{e['control_steps_per_second']:>17.0f}"
+                             f"{e['raw_physics_share']:>16.0%}{e['physics_time_share']:>12.0%}{e['success_rate']:>9.0%}")
+        lines.append(f"  {'':<15}raw physics {entry['raw_physics']:.0f}/s")
     for backend in ("maniskill", "robosuite"):
         lines.append(f"lowest ratio of ours to native ({backend}): {result[f'min_native_ratio_{backend}']:.2f}; "
                      f"lowest expert speedup: {result[f'min_expert_speedup_{backend}']:.2f}x")
