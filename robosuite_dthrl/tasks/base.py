@@ -176,8 +176,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         initial_towers=False,
         state_layout=None,
     ):
-        # This instance's task: the class's, at the scene size and start asked for.
-        self.task_spec = get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
+        self.task_spec = self._sized_task_spec(num_cubes, initial_towers, state_layout)
         self.MAX_STAGED_REWARD = staged_reward_max(self.task_spec.num_cubes)
         self.table_full_size = table_full_size
         self.table_friction = table_friction
@@ -202,10 +201,22 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             renderer=renderer, renderer_config=renderer_config, seed=seed,
         )
 
+    def _sized_task_spec(self, num_cubes: int, initial_towers: bool, state_layout) -> TaskSpec:
+        """This instance's task: the class's, at the scene size and start asked for."""
+        return get_task(self.task_spec.name, num_cubes, initial_towers, state_layout)
+
     # ---- episodes ----------------------------------------------------------------------------
+    def _checked_episode(self, config):
+        """``config`` (an episode or its dict) checked against this task: an ``EpisodeConfig``."""
+        return self.task_spec.checked_config(config)
+
+    def _sample_episode(self):
+        """A new episode from robosuite's ``self.rng``."""
+        return self.task_spec.sample_config(self.rng)
+
     def set_episode_config(self, config) -> None:
         """Make the next ``reset()`` set up ``config`` (an EpisodeConfig or its dict) instead of sampling."""
-        self._next_episode_config = None if config is None else self.task_spec.checked_config(config)
+        self._next_episode_config = None if config is None else self._checked_episode(config)
 
     def episode_meta(self) -> dict[str, Any]:
         """This episode as plain JSON data: ``task``, ``episode_config``
@@ -235,7 +246,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         sampling, and a ``robot_init_qpos`` replaces the initialization noise."""
         meta = json.loads(meta) if isinstance(meta, (str, bytes)) else dict(meta or {})
         if meta.get("episode_config") is not None:
-            self.task_spec.checked_config(meta["episode_config"])
+            self._checked_episode(meta["episode_config"])
         super().set_ep_meta(meta)
 
     def _take_episode(self) -> tuple[Optional[EpisodeConfig], Optional[np.ndarray]]:
@@ -249,7 +260,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         if meta.get("episode_config") is None:
             return None, None
         qpos = meta.get("robot_init_qpos")
-        return self.task_spec.checked_config(meta["episode_config"]), None if qpos is None else np.asarray(qpos, float)
+        return self._checked_episode(meta["episode_config"]), None if qpos is None else np.asarray(qpos, float)
 
     # ---- model -------------------------------------------------------------------------------
     def _load_model(self):
@@ -269,6 +280,18 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             x, y, z, w = Rotation.from_matrix(rotation).as_quat()
             arena.set_camera(name, cam_to_table[:3, 3] + self.table_offset, [w, x, y, z],
                              camera_attribs={"fovy": f"{np.degrees(g.PERCEPTION_CAMERA_FOVY):.6f}"})
+        objects = self._task_objects()
+        self.model = ManipulationTask(
+            mujoco_arena=arena, mujoco_robots=[robot.robot_model for robot in self.robots], mujoco_objects=objects,
+        )
+        custom = self.model.root.find("custom")
+        if custom is None:
+            custom = ET.SubElement(self.model.root, "custom")
+        for name in self._record_names():
+            ET.SubElement(custom, "numeric", name=name, size=str(EPISODE_RECORD_SIZE))
+
+    def _task_objects(self) -> list:
+        """Build the task's objects (``self.cubes``, ``self.containers``) and return all of them."""
         scene = self.task_spec.scene
         self.cubes = [
             BoxObject(name=f"cube_{name}", size=[g.CUBE_HALF_SIZE] * 3, rgba=list(CUBE_COLOUR_RGBA[name]))
@@ -279,15 +302,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             for ctype in scene.container_pool():
                 colour = CONTAINER_KINDS[ctype]
                 self.containers[ctype] = OpenTopBin(f"container_{colour}", rgba=list(CONTAINER_KIND_RGBA[colour]))
-        objects = self.cubes + list(self.containers.values())
-        self.model = ManipulationTask(
-            mujoco_arena=arena, mujoco_robots=[robot.robot_model for robot in self.robots], mujoco_objects=objects,
-        )
-        custom = self.model.root.find("custom")
-        if custom is None:
-            custom = ET.SubElement(self.model.root, "custom")
-        for name in self._record_names():
-            ET.SubElement(custom, "numeric", name=name, size=str(EPISODE_RECORD_SIZE))
+        return self.cubes + list(self.containers.values())
 
     def _record_names(self) -> list[str]:
         parts = EPISODE_RECORD_PARTS.get(self.task_spec.num_cubes, 3)
@@ -333,7 +348,7 @@ class RobosuiteTabletopEnv(ManipulationEnv):
         if robot_qpos is not None:
             # robosuite's robot reset, from the recorded joint positions without noise
             robot.init_qpos, robot.initialization_noise = robot_qpos, {"type": "gaussian", "magnitude": 0.0}
-        elif self.task_spec.initial_towers:
+        elif self._starts_in_towers():
             robot.init_qpos = np.array(TOWER_START_QPOS)  # with robosuite's noise, as the default pose
         try:
             super()._reset_internal()
@@ -344,8 +359,17 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             add_posture_control(robot.part_controllers["right"], self.posture_kp)
         self.robot_init_qpos = np.array(self.sim.data.qpos[robot._ref_joint_pos_indexes])
         if config is None:
-            config = self.task_spec.sample_config(self.rng)
+            config = self._sample_episode()
         self.episode_config = config
+        self._set_up_episode(config)
+        self._write_episode_record()
+
+    def _starts_in_towers(self) -> bool:
+        """Whether the episodes start with cubes in towers (the robot then resets to ``TOWER_START_QPOS``)."""
+        return self.task_spec.initial_towers
+
+    def _set_up_episode(self, config) -> None:
+        """Put the objects where episode ``config`` says and set its goal (``goal_supports``)."""
         for cube, xyz, yaw in zip(self.cubes, config.cube_xyz, config.cube_yaw):
             quat_wxyz = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
             self.sim.data.set_joint_qpos(cube.joints[0], np.r_[np.asarray(xyz) + self.table_offset, quat_wxyz])
@@ -359,7 +383,6 @@ class RobosuiteTabletopEnv(ManipulationEnv):
             self.sim.model.body_pos[body] = pos
         self.goal_supports = config.goal_supports()
         self._goal_onehot = np.eye(self.task_spec.scene.num_support_codes, dtype=np.float32)[self.goal_supports]
-        self._write_episode_record()
 
     # ---- state queries -------------------------------------------------------------------------
     def cube_positions(self) -> np.ndarray:
