@@ -184,7 +184,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop)
         self._camera_renderer = None
         self._render = render
-        self.env_kwargs = task_env_kwargs(render, control, **task_size_kwargs(task), **env_kwargs)
+        self.env_kwargs = task_env_kwargs(render, control, **self._task_kwargs(task), **env_kwargs)
         self.env = robosuite.make(task.robosuite_name, **self.env_kwargs)
         self.recorder: Optional[RobosuiteRecorder] = (
             RobosuiteRecorder(self.env, task.robosuite_name, self.env_kwargs) if record else None
@@ -194,6 +194,10 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         self._ik_data = None  # a scratch MjData for inverse kinematics, made on first use
         self._joint_law: Optional[_JointPositionLaw] = None  # the arm's control law for the lean loop
         self._rest_qpos: Optional[np.ndarray] = None
+
+    def _task_kwargs(self, task) -> dict:
+        """The task's size keyword arguments for ``robosuite.make`` (a subclass's task family may differ)."""
+        return task_size_kwargs(task)
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:

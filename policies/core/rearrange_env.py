@@ -23,7 +23,7 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 
 Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
 (``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``; ``state="true"`` only so far);
-``robosuite`` raises ``BackendNotAvailableError`` until its task file exists (``docs/rearrange.md``).
+``robosuite`` (``robosuite_dthrl.rearrange_controller``, over ``RearrangeCubes``; ``state="true"`` only so far).
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ from policies.core.symbolic_backend import CLOSED_ON_CUBE, FAILED_STEP_SHARE, NO
 REARRANGE_BACKENDS: dict[str, Optional[str]] = {
     "symbolic": "policies.core.rearrange_env:SymbolicRearrangeController",
     "maniskill": "maniskill_dthrl.rearrange_controller:ManiSkillRearrangeController",
-    "robosuite": None,
+    "robosuite": "robosuite_dthrl.rearrange_controller:RobosuiteRearrangeController",
 }
 """Backend name -> "module:class" of the family's primitive controller (None: not written yet)."""
 

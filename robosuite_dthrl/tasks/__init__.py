@@ -1,7 +1,8 @@
-"""The DT-HRL tasks as robosuite environments: ``StackCubeSequence`` and ``SpatialSort``, one file
-per task over the shared base env :class:`~robosuite_dthrl.tasks.base.RobosuiteTabletopEnv`.
+"""The DT-HRL tasks as robosuite environments: ``StackCubeSequence``, ``SpatialSort`` and the
+rearrangement family's ``RearrangeCubes``, one file per task over the shared base env
+:class:`~robosuite_dthrl.tasks.base.RobosuiteTabletopEnv`.
 
-Importing this package registers both in robosuite's registry (robosuite registers every
+Importing this package registers them in robosuite's registry (robosuite registers every
 ``ManipulationEnv`` subclass by class name), so that
 
     import robosuite, robosuite_dthrl
@@ -17,6 +18,7 @@ from robosuite_dthrl.tasks.base import (
     OpenTopBin,
     RobosuiteTabletopEnv,
 )
+from robosuite_dthrl.tasks.rearrange_cubes import RearrangeCubes
 from robosuite_dthrl.tasks.spatial_sort import SpatialSort
 from robosuite_dthrl.tasks.stack_cube_sequence import StackCubeSequence
 
@@ -25,6 +27,7 @@ __all__ = [
     "PERCEPTION_CAMERA_NAMES",
     "TABLE_TOP_Z",
     "OpenTopBin",
+    "RearrangeCubes",
     "RobosuiteTabletopEnv",
     "SpatialSort",
     "StackCubeSequence",
