@@ -114,3 +114,6 @@ def test_gym_make_and_check_env():
     assert env.observation_space.contains(obs) and info["optimal_plan_length"] > 0
     assert info["action_mask"].tolist() == env.unwrapped.action_masks().tolist()
     env.close()
+    low = gym.make("RobosuiteRearrangeCubes-v0", num_cubes=3)  # the low-level view, as the other robosuite tasks
+    check_env(low.unwrapped, skip_render_check=True)
+    low.close()
