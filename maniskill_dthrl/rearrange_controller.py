@@ -13,6 +13,13 @@ Observation: ``state="true"`` only, for now: the (REARRANGE_STATE_DIM,) observat
 camera estimate (occlusion in towers, the RGB-D perception) is not written for ManiSkill yet;
 ``state="camera"`` (the family's default) raises ``rearrange_env.NotWrittenYetError`` (a
 ``NotImplementedError`` and a ``BackendNotAvailableError``) saying so.
+
+Recording: ``record=True`` records every control step in ManiSkill's own trajectory format, as the
+stack/sort controller does (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`):
+the recorded ``reset_kwargs`` carry ``options["episode_config"]`` (the episode's structure dict) and
+``reconfigure``, so ``mani_skill.trajectory.replay_trajectory`` rebuilds the same start. The
+macro-level annotation of a rearrangement demo is ``demos.rearrange``'s; :meth:`camera_metadata`
+is what it records of the cameras.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
+from mani_skill.sensors.camera import parse_camera_configs
 
 from maniskill_dthrl.controller import ManiSkillPrimitiveController
 from maniskill_dthrl.tasks.common import yaw_from_quat_wxyz
@@ -47,7 +55,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
     raises ``NotWrittenYetError``), perception (checked, and unused while the state is true);
     failure_probs (per primitive; ``place_in``'s rate is read as ``place_at``'s); structure (a
     structure file or episode: every reset starts there); render, budgets (``place_at`` defaults
-    to ``put_down``'s), approach, control, and ManiSkill keyword arguments as
+    to ``put_down``'s), record (ManiSkill's trajectory format, module docstring), approach,
+    control, and ManiSkill keyword arguments as
     :class:`~maniskill_dthrl.controller.ManiSkillPrimitiveController`.
     """
 
@@ -59,10 +68,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
             raise NotWrittenYetError(
                 "DTHRL-Rearrange-v0 on maniskill has no camera estimate yet (issue 49: the occluding camera model "
                 "is the next layer); pass state='true' (the true state, a reference setting) or use backend='symbolic'")
-        if record:
-            raise NotWrittenYetError("recording rearrangement episodes in ManiSkill's format is not written yet")
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
-        super().__init__(task, render=render, budgets=budgets, **kwargs)
+        super().__init__(task, render=render, budgets=budgets, record=record, **kwargs)
         self.failure_probs = rearrange_failure_probs(failure_probs)
         self.state_setting, self.observation_perception = state, perception
         if isinstance(structure, str):
@@ -94,6 +101,22 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         self._scene_cache = None
         self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
         return super().reset(seed=seed, options=options)
+
+    def camera_metadata(self) -> dict:
+        """What a demonstration records of the cameras: the observation setting (``state``,
+        ``perception``) and every ManiSkill sensor camera of the task (``uid``, ``width``,
+        ``height`` px, ``fov`` rad, ``near``/``far`` m, ``pose``: position m and quaternion wxyz in
+        the table frame). The cameras are fixed, so this holds for every frame of an episode."""
+        cameras = []
+        # A task made without a renderer sets up no sensors: read the task's configurations instead.
+        configs = getattr(self.sim, "_sensor_configs", None) or parse_camera_configs(self.sim._default_sensor_configs)
+        for uid, config in configs.items():
+            pose = config.pose.raw_pose.reshape(-1, 7)[0].cpu().numpy()
+            cameras.append({"uid": uid, "width": int(config.width), "height": int(config.height),
+                            "fov": None if config.fov is None else float(np.asarray(config.fov).reshape(-1)[0]),
+                            "near": float(config.near), "far": float(config.far),
+                            "pose": [float(v) for v in pose]})
+        return {"state": self.state_setting, "perception": self.observation_perception, "cameras": cameras}
 
     def _scene(self) -> dict:
         """The live scene, read once per (scene, control step): ``pos`` (N, 3), ``yaw`` (N,) modulo
