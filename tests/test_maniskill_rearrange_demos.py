@@ -157,3 +157,30 @@ def test_bad_specs_are_refused_in_one_line():
         RearrangeDemoSpec(backend="robosuite")
     with pytest.raises(ValueError, match="exceed 1"):
         RearrangeDemoSpec(expert_fraction=0.8, suboptimal_fraction=0.5)
+
+
+def test_the_quality_mix_is_exact_and_seeded():
+    spec = RearrangeDemoSpec(episodes=10, expert_fraction=0.3, suboptimal_fraction=0.3, seed=4)
+    labels = spec.qualities()
+    assert sorted(labels) == ["expert"] * 3 + ["random"] * 4 + ["suboptimal"] * 3
+    assert labels == RearrangeDemoSpec(episodes=10, expert_fraction=0.3, suboptimal_fraction=0.3, seed=4).qualities()
+    assert [j.seed for j in spec.jobs()] == list(range(4, 14))
+
+
+def test_random_and_detour_steps_do_not_ask_the_expert():
+    from demos.rearrange import RearrangeBehaviour
+
+    class Expert:
+        asked = 0
+
+        def act(self, obs):
+            Expert.asked += 1
+            return 7
+
+    rng = np.random.default_rng(0)
+    picks = [RearrangeBehaviour(0.3).choose("random", Expert(), None, 11, rng) for _ in range(200)]
+    assert Expert.asked == 0 and set(picks) == set(range(11))
+    assert {RearrangeBehaviour(0.0).choose("expert", Expert(), None, 11, rng) for _ in range(20)} == {7}
+    detoured = [RearrangeBehaviour(0.3).choose("suboptimal", Expert(), None, 11, rng) for _ in range(1000)]
+    asked = Expert.asked - 20
+    assert 600 < asked < 800 and detoured.count(7) >= asked  # about 70 % ask the expert; the rest are random
