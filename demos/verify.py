@@ -27,7 +27,7 @@ import h5py
 import numpy as np
 
 from demos.native import MANISKILL, ROBOSUITE, DemoFileError, episode_groups, json_path_of, open_demo
-from policies.core.scene import CUBE_COLOURS
+from policies.core.scene import ALL_CUBE_COLOURS
 
 
 @dataclass
@@ -83,7 +83,7 @@ class _Tally:
 def _cube_positions_from_env_states(traj: h5py.Group) -> np.ndarray:
     """(T+1, N, 3) cube positions from a ManiSkill trajectory's env_states (the N cubes it holds)."""
     actors = traj["env_states/actors"]
-    return np.stack([actors[f"cube_{c}"][:, :3] for c in CUBE_COLOURS if f"cube_{c}" in actors], axis=1)
+    return np.stack([actors[f"cube_{c}"][:, :3] for c in ALL_CUBE_COLOURS if f"cube_{c}" in actors], axis=1)
 
 
 def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[int] = None, workers: int = 1,
