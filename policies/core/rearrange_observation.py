@@ -131,8 +131,9 @@ class Camera:
 
     def observe(self, supports, cube_pos, cube_yaw, tcp, gripper: float, held: int, goal) -> np.ndarray:
         """The (REARRANGE_STATE_DIM,) float32 observation of the true scene (``supports`` (N,) codes,
-        ``cube_pos`` (N, 3), ``cube_yaw`` (N,), ``goal`` (N,) codes)."""
-        n, codes = self.n, self.codes
+        ``cube_pos`` (N, 3), ``cube_yaw`` (N,), ``goal`` (N,) codes) through the symbolic sensor:
+        covered cubes hidden, then the noise grade."""
+        n = self.n
         pos = np.asarray(cube_pos, np.float64)
         yaw4 = 4.0 * np.asarray(cube_yaw, np.float64)
         pose = np.concatenate([pos, np.sin(yaw4)[:, None], np.cos(yaw4)[:, None]], 1)
@@ -150,6 +151,27 @@ class Camera:
             if len(visible) >= 2 and self.rng.random() < self.noise.wrong_segment:
                 a, b = self.rng.choice(visible, size=2, replace=False)
                 pose[[a, b]] = pose[[b, a]]
+        return self._fill(pose, seen, tcp, gripper, held, goal, supports if true else None)
+
+    def observe_estimates(self, cube_pos, cube_yaw, seen, tcp, gripper: float, held: int, goal) -> np.ndarray:
+        """The (REARRANGE_STATE_DIM,) float32 observation of a real camera's frame: ``cube_pos``
+        (N, 3) m and ``cube_yaw`` (N,) rad, the per-cube estimates (e.g.
+        ``policies.primitives.perception.estimate_cube_poses`` of rendered RGB-D frames), valid
+        where ``seen`` (N,) bool (the camera saw the cube's top face); the rest as :meth:`observe`.
+        Only the ``camera`` setting reads a frame."""
+        if self.state != "camera":
+            raise ValueError("observe_estimates is the camera setting's; the true setting reads the truth (observe)")
+        yaw4 = 4.0 * np.asarray(cube_yaw, np.float64)
+        pose = np.concatenate([np.asarray(cube_pos, np.float64), np.sin(yaw4)[:, None], np.cos(yaw4)[:, None]], 1)
+        return self._fill(pose, np.asarray(seen, bool), tcp, gripper, held, goal, None)
+
+    def _fill(self, pose: np.ndarray, seen: np.ndarray, tcp, gripper: float, held: int, goal,
+              true_supports=None) -> np.ndarray:
+        """The observation of one frame: ``pose`` (N, 5) the frame's estimates, valid where
+        ``seen``; the last-seen poses and ``known`` flags updated; supports from the truth
+        (``true_supports``, the true setting) or read from the estimates."""
+        n, codes = self.n, self.codes
+        true = true_supports is not None
         self.last_pose[seen] = pose[seen]
         self.known |= seen
         lost = g.cubes_lost(self.last_pose[:, :3])
@@ -157,7 +179,7 @@ class Camera:
 
         idx = np.arange(n)
         if true:
-            kind_ptr = [_true_support(int(c), codes) for c in supports]
+            kind_ptr = [_true_support(int(c), codes) for c in true_supports]
             kind = np.array([k for k, _ in kind_ptr])
             pointer = np.array([q for _, q in kind_ptr])
         else:

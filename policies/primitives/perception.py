@@ -153,12 +153,35 @@ def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int, depth_std: fl
 
     Views that see at least half as many top-face pixels as the best one are averaged, weighted by
     their pixel count; a view with less sees the face partly hidden, and its estimate is skewed."""
+    pose = estimate_cube_pose(frames, cube, depth_std)
+    return None if pose is None else pose[0]
+
+
+def estimate_cube_pose(frames: Sequence[RGBDFrame], cube: int, depth_std: float = 0.0
+                       ) -> Optional[tuple[np.ndarray, float]]:
+    """(3,) estimated centre (m, table frame) and yaw (rad, modulo pi/2) of cube ``cube``, or None:
+    :func:`estimate_cube_position`, with the yaw of the same top faces. The yaw is read from the
+    top face's fourth angular moment about its centre, sum (dx + i dy)^4, which for a square
+    points along its diagonals (its arg is 4 yaw + pi); the kept views' moments are added."""
     views = [v for v in (_top_face_estimate(f, cube, depth_std) for f in frames) if v is not None]
     if not views:
         return None
-    best = max(count for _, count in views)
-    kept = [(centre, count) for centre, count in views if count >= best / 2]
-    return sum(centre * count for centre, count in kept) / sum(count for _, count in kept)
+    best = max(count for _, count, _ in views)
+    kept = [(centre, count, moment) for centre, count, moment in views if count >= best / 2]
+    centre = sum(centre * count for centre, count, _ in kept) / sum(count for _, count, _ in kept)
+    return centre, float(np.angle(-sum(moment for _, _, moment in kept))) / 4.0
+
+
+def estimate_cube_poses(frames: Sequence[RGBDFrame], num_cubes: int, depth_std: float = 0.0
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every cube's :func:`estimate_cube_pose` from one set of frames: ``pos`` (N, 3) m, ``yaw``
+    (N,) rad, ``seen`` (N,) bool (the top face seen; the rows of a cube not seen are zeros)."""
+    pos, yaw, seen = np.zeros((num_cubes, 3)), np.zeros(num_cubes), np.zeros(num_cubes, bool)
+    for cube in range(num_cubes):
+        pose = estimate_cube_pose(frames, cube, depth_std)
+        if pose is not None:
+            pos[cube], yaw[cube], seen[cube] = pose[0], pose[1], True
+    return pos, yaw, seen
 
 
 NOISY_FILTER = 7
@@ -207,8 +230,9 @@ def _top_face_points(heights: np.ndarray, depth_std: float) -> np.ndarray:
     return np.abs(heights - np.median(heights[on_top])) <= band
 
 
-def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> Optional[tuple[np.ndarray, int]]:
-    """Cube ``cube``'s centre (3,) from one view, and how many top-face pixels it rests on."""
+def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> Optional[tuple[np.ndarray, int, complex]]:
+    """Cube ``cube``'s centre (3,) from one view, how many top-face pixels it rests on, and the
+    top face's weighted fourth angular moment about the centre (``estimate_cube_pose``)."""
     mask = frame.segmentation == frame.cube_ids[cube]
     depth = frame.depth
     if depth_std > 0:  # filtered over the cube's own valid readings (dropped pixels read 0)
@@ -232,4 +256,5 @@ def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> O
     weight = top_camera[:, 2] ** 3 / (distance * incidence)
     centre = (points[on_top] * weight[:, None]).sum(0) / weight.sum()
     centre[2] = float(np.median(points[on_top, 2])) - g.CUBE_HALF_SIZE
-    return centre, int(on_top.sum())
+    offset = points[on_top, 0] - centre[0] + 1j * (points[on_top, 1] - centre[1])
+    return centre, int(on_top.sum()), complex((weight * offset**4).sum())
