@@ -8,11 +8,17 @@ targets, the lean inner loop); this subclass supplies the family's side: its voc
 (``tasks.rearrange_cubes.support_codes``), its preconditions (``rearrange.inapplicable_reason``),
 ``put_down`` at the nearest free ``TABLE_SPOTS_XY`` spot, and the family's observation.
 
-Observation: ``state="true"`` only, for now: the (REARRANGE_STATE_DIM,) observation of
-``rearrange_observation.Camera`` in its ``true`` setting, built from the simulator's poses. The
-camera estimate (occlusion in towers, the RGB-D perception) is not written for ManiSkill yet;
-``state="camera"`` (the family's default) raises ``rearrange_env.NotWrittenYetError`` (a
-``NotImplementedError`` and a ``BackendNotAvailableError``) saying so.
+Observation (``state``): ``"camera"`` (the family's default) reads the two RGB-D perception
+cameras (``geometry.PERCEPTION_CAMERA_*``): one frame at the reset and one at the end of every
+macro step, refused ones included (as the symbolic model). Each cube's pose is estimated from its
+visible top face (``policies.primitives.perception.estimate_cube_poses``; a cube whose top face
+is covered is not seen), and ``rearrange_observation.Camera.observe_estimates`` fills the tokens
+(seen / known flags, last-seen poses, supports read from the estimates) exactly as the symbolic
+camera model does. A noise grade (``perception``) corrupts the rendered frames as in the stacking
+tasks' perception (``perception.sense``: depth noise, pixel dropout, a swapped segment label, a
+camera pose offset), from the episode seed's sensor stream. ``"true"``: the ``true`` setting of
+``Camera`` built from the simulator's poses (a reference), also available as ``true_state()``
+beside the camera's. The primitives themselves read the simulator's poses in both settings.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from policies.core.rearrange import (
 )
 from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_probs
 from policies.core.rearrange_observation import Camera, checked_setting, mask_of
+from policies.primitives.perception import estimate_cube_poses, sense
 from policies.core.rearrange_planner import planner_for
 from policies.core.state import DecodedState
 from policies.primitives.waypoints import OPEN, WaypointPrimitiveController
@@ -54,8 +61,9 @@ holding a cube): 0.29 m."""
 class ManiSkillRearrangeController(ManiSkillPrimitiveController):
     """Primitive controller of the rearrangement family over ``RearrangeCubes-v1``.
 
-    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("true"; "camera"
-    raises ``NotWrittenYetError``), perception (checked, and unused while the state is true);
+    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("camera": the
+    perception cameras' estimate, or "true"), perception (the camera's noise grade: "camera"
+    noise-free or a ``SENSOR_NOISE`` grade; unused with the true state);
     failure_probs (per primitive; ``place_in``'s rate is read as ``place_at``'s); structure (a
     structure file or episode: every reset starts there); render, budgets (``place_at`` defaults
     to ``put_down``'s), approach, control, and ManiSkill keyword arguments as
@@ -65,23 +73,26 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
-        checked_setting(state, perception)
-        if state != "true":
-            raise NotWrittenYetError(
-                "DTHRL-Rearrange-v0 on maniskill has no camera estimate yet (issue 49: the occluding camera model "
-                "is the next layer); pass state='true' (the true state, a reference setting) or use backend='symbolic'")
+        noise = checked_setting(state, perception)
         if record:
             raise NotWrittenYetError("recording rearrangement episodes in ManiSkill's format is not written yet")
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
+        if state == "camera":  # the perception cameras, and a renderer for them
+            if not kwargs.get("perception_cameras", True):
+                raise ValueError("state='camera' reads the task's perception cameras: perception_cameras=False "
+                                 "would leave them out")
+            kwargs.update(perception_cameras=True, render_backend="cpu")
         super().__init__(task, render=render, budgets=budgets, **kwargs)
         self.failure_probs = rearrange_failure_probs(failure_probs)
-        self.state_setting, self.observation_perception = state, perception
+        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
         if isinstance(structure, str):
             structure = load_structure(structure)
         self.structure = None if structure is None else task.checked_episode(structure)
         self.episode: Optional[RearrangeEpisode] = None
         self.goal: tuple[int, ...] = ()
-        self.camera = Camera(task.num_cubes, task.num_places, "true")
+        self.truth = Camera(task.num_cubes, task.num_places, "true")
+        self.camera = Camera(task.num_cubes, task.num_places, state)
+        self._obs: Optional[np.ndarray] = None  # the camera's last frame (state="camera")
         self._scene_cache: Optional[tuple[tuple, dict]] = None
 
     def _task_kwargs(self, task) -> dict:
@@ -101,10 +112,28 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
             episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
         options["episode_config"] = episode.to_dict()
         self.episode, self.goal = episode, episode.goal_supports
-        self.camera = Camera(self.task.num_cubes, self.task.num_places, "true")
+        self.camera = Camera(self.task.num_cubes, self.task.num_places, self.state_setting)
         self._scene_cache = None
         self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
+        self._obs = None  # the reset's frame: taken when the base class's reset asks for the state
         return super().reset(seed=seed, options=options)
+
+    def execute(self, action) -> PrimitiveResult:
+        """The macro-action, then a camera frame (a refused one too: a frame per macro step)."""
+        result = super().execute(action)
+        self._frame()
+        return result
+
+    def _frame(self) -> None:
+        """The camera setting's observation now: one frame of the perception cameras, through the
+        noise grade (``perception.sense``, the episode seed's sensor stream), each cube's pose
+        from its visible top face, the tokens filled by ``Camera.observe_estimates``."""
+        if self.state_setting != "camera":
+            return
+        s = self._scene()
+        frames, depth_std = sense(self.capture_rgbd(), self.observation_noise, self._sensor_rng)
+        pos, yaw, seen = estimate_cube_poses(frames, self.task.num_cubes, depth_std)
+        self._obs = self.camera.observe_estimates(pos, yaw, seen, s["tcp"], s["opening"], s["held"], self.goal)
 
     def _scene(self) -> dict:
         """The live scene, read once per (scene, control step): ``pos`` (N, 3), ``yaw`` (N,) modulo
@@ -121,20 +150,28 @@ class ManiSkillRearrangeController(ManiSkillPrimitiveController):
             supports = support_codes(pos, grasped, self.task.num_places)
             tcp = sim.tcp_pose()[0, :3].numpy().astype(np.float64)
             opening = float(sim.gripper_opening()[0])
-            obs = self.camera.observe(supports, pos, yaw, tcp, opening, held, self.goal)
+            true = self.truth.observe(supports, pos, yaw, tcp, opening, held, self.goal)
             self._scene_cache = (key, dict(pos=pos, yaw=yaw, tcp=tcp, opening=opening, held=held,
-                                           supports=supports, obs=obs, frame=self.camera.last))
+                                           supports=supports, true=true, true_frame=self.truth.last))
         return self._scene_cache[1]
 
     def abstract_state(self) -> np.ndarray:
-        return self._scene()["obs"].copy()
+        """The observation of the state setting: the camera's last frame (taken at the reset and
+        at the end of each macro step), or the truth now."""
+        if self.state_setting == "camera":
+            if self._obs is None:
+                self._frame()
+            return self._obs.copy()
+        return self.true_state()
 
     def true_state(self) -> np.ndarray:
-        """The observation of the ``true`` setting (here the same as ``abstract_state``)."""
-        return self.abstract_state()
+        """The observation of the ``true`` setting now, from the simulator's poses (a reference
+        beside the camera's estimate)."""
+        return self._scene()["true"].copy()
 
     def action_mask(self) -> np.ndarray:
-        return mask_of(self._scene()["frame"])
+        """The preconditions as the observation shows them (``mask_of`` its split frame)."""
+        return mask_of(self.camera.last if self.state_setting == "camera" else self._scene()["true_frame"])
 
     def symbolic(self) -> RState:
         """The live scene's symbolic state (support codes read from the poses, the grasped cube)."""

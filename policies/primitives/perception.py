@@ -40,6 +40,12 @@ MIN_TOP_SPREAD = 0.004
 """Smallest standard deviation (m) of the top-face points along any horizontal direction: a face
 seen at least ~1.4 cm wide. When another cube covers the top face, the highest visible points are
 a thin strip along the top of a side face, which this rejects."""
+MIN_TOP_AREA = 0.4 * (2 * g.CUBE_HALF_SIZE) ** 2
+"""m^2 (6.4 cm^2, 40 % of the face): the least top-face area a view must see for the rearrangement
+observation (``estimate_cube_poses``) to count the cube as seen. A covered cube seen from a corner
+shows its top edges on two side faces, an L-shaped strip whose spread ``MIN_TOP_SPREAD`` accepts;
+measured in RearrangeCubes-v1 (10 cubes, seeds 0-5, both cameras, at rest), such strips covered at
+most 3.8 cm^2, the top faces of clear cubes 8.9 cm^2 or more in 95 % of views (median 16.3)."""
 
 
 def uses_camera(perception: str) -> bool:
@@ -157,13 +163,16 @@ def estimate_cube_position(frames: Sequence[RGBDFrame], cube: int, depth_std: fl
     return None if pose is None else pose[0]
 
 
-def estimate_cube_pose(frames: Sequence[RGBDFrame], cube: int, depth_std: float = 0.0
+def estimate_cube_pose(frames: Sequence[RGBDFrame], cube: int, depth_std: float = 0.0, min_area: float = 0.0
                        ) -> Optional[tuple[np.ndarray, float]]:
     """(3,) estimated centre (m, table frame) and yaw (rad, modulo pi/2) of cube ``cube``, or None:
     :func:`estimate_cube_position`, with the yaw of the same top faces. The yaw is read from the
     top face's fourth angular moment about its centre, sum (dx + i dy)^4, which for a square
-    points along its diagonals (its arg is 4 yaw + pi); the kept views' moments are added."""
-    views = [v for v in (_top_face_estimate(f, cube, depth_std) for f in frames) if v is not None]
+    points along its diagonals (its arg is 4 yaw + pi); the kept views' moments are added.
+    ``min_area`` (m^2): a view that sees less of the top face than this does not count (0: the
+    stacking tasks' rule, pixel count and spread only; ``MIN_TOP_AREA`` for the rearrangement
+    observation)."""
+    views = [v for v in (_top_face_estimate(f, cube, depth_std, min_area) for f in frames) if v is not None]
     if not views:
         return None
     best = max(count for _, count, _ in views)
@@ -172,13 +181,14 @@ def estimate_cube_pose(frames: Sequence[RGBDFrame], cube: int, depth_std: float 
     return centre, float(np.angle(-sum(moment for _, _, moment in kept))) / 4.0
 
 
-def estimate_cube_poses(frames: Sequence[RGBDFrame], num_cubes: int, depth_std: float = 0.0
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def estimate_cube_poses(frames: Sequence[RGBDFrame], num_cubes: int, depth_std: float = 0.0,
+                        min_area: float = MIN_TOP_AREA) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every cube's :func:`estimate_cube_pose` from one set of frames: ``pos`` (N, 3) m, ``yaw``
-    (N,) rad, ``seen`` (N,) bool (the top face seen; the rows of a cube not seen are zeros)."""
+    (N,) rad, ``seen`` (N,) bool (a view saw at least ``min_area`` of its top face; the rows of a
+    cube not seen are zeros)."""
     pos, yaw, seen = np.zeros((num_cubes, 3)), np.zeros(num_cubes), np.zeros(num_cubes, bool)
     for cube in range(num_cubes):
-        pose = estimate_cube_pose(frames, cube, depth_std)
+        pose = estimate_cube_pose(frames, cube, depth_std, min_area)
         if pose is not None:
             pos[cube], yaw[cube], seen[cube] = pose[0], pose[1], True
     return pos, yaw, seen
@@ -230,9 +240,11 @@ def _top_face_points(heights: np.ndarray, depth_std: float) -> np.ndarray:
     return np.abs(heights - np.median(heights[on_top])) <= band
 
 
-def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> Optional[tuple[np.ndarray, int, complex]]:
+def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0, min_area: float = 0.0
+                       ) -> Optional[tuple[np.ndarray, int, complex]]:
     """Cube ``cube``'s centre (3,) from one view, how many top-face pixels it rests on, and the
-    top face's weighted fourth angular moment about the centre (``estimate_cube_pose``)."""
+    top face's weighted fourth angular moment about the centre (``estimate_cube_pose``); None if
+    the view sees too little of the top face (``MIN_TOP_PIXELS``, ``MIN_TOP_SPREAD``, ``min_area``)."""
     mask = frame.segmentation == frame.cube_ids[cube]
     depth = frame.depth
     if depth_std > 0:  # filtered over the cube's own valid readings (dropped pixels read 0)
@@ -254,6 +266,8 @@ def _top_face_estimate(frame: RGBDFrame, cube: int, depth_std: float = 0.0) -> O
     distance = np.linalg.norm(top_camera, axis=1)
     incidence = np.abs(top_camera @ frame.cam_to_table[2, :3]) / distance
     weight = top_camera[:, 2] ** 3 / (distance * incidence)
+    if min_area > 0 and weight.sum() / (frame.intrinsic[0, 0] * frame.intrinsic[1, 1]) < min_area:
+        return None  # the weights / (fx fy): each pixel's area on the face (m^2)
     centre = (points[on_top] * weight[:, None]).sum(0) / weight.sum()
     centre[2] = float(np.median(points[on_top, 2])) - g.CUBE_HALF_SIZE
     offset = points[on_top, 0] - centre[0] + 1j * (points[on_top, 1] - centre[1])
