@@ -1,6 +1,7 @@
 """RearrangeCubes-v1 (the ManiSkill side of ``DTHRL-Rearrange-v0``): every size builds and resets,
-a start structure is at rest (no tower falls), success holds exactly at the goal structure, and
-the family's macro-actions run on the live scene with the true state."""
+a start structure is at rest (no tower falls), success holds exactly at the goal structure, the
+family's macro-actions run on the live scene with the true state, and the camera state comes from
+the rendered frames (a covered cube unseen, as in the symbolic model)."""
 
 import gymnasium as gym
 import numpy as np
@@ -184,3 +185,83 @@ def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
     record = run_rearrange_episode(env, seed=1125)
     assert record.success and not record.primitive_failures
     env.close()
+
+
+# ---- the camera state: the perception cameras' estimate ------------------------------------------
+@pytest.fixture(scope="module")
+def camera_env():
+    """One 8-cube env in the family's default, ``state="camera"`` (a renderer and the two
+    perception cameras), shared: the first frame of a process costs seconds."""
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=8, disable_env_checker=True)
+    yield env
+    env.close()
+
+
+def symbolic_seen(supports, n):
+    """The symbolic model's occlusion: every cube that no other cube rests on."""
+    below = np.asarray(supports) - 1
+    seen = np.ones(n, bool)
+    seen[below[(below >= 0) & (below < n)]] = False
+    return seen
+
+
+@pytest.mark.parametrize("base", [r.TABLE_BASE, 1])
+def test_a_cube_inside_a_tower_is_unseen_in_the_rendered_frames(base):
+    """A 3-cube tower, on the free table's first spot (-0.27, -0.3), which both cameras see from a
+    corner, and on place 1: only the top cube's top face is seen. From the corner, the covered
+    cubes show their top edges on two side faces (an L-shaped strip that ``MIN_TOP_SPREAD`` alone
+    accepted); ``MIN_TOP_AREA`` rejects it."""
+    from policies.core.controller import make_controller
+    from policies.core.rearrange_observation import read_observation
+    from policies.primitives.perception import estimate_cube_poses
+
+    controller = make_controller("maniskill", r.get_rearrange_task(3, 4))
+    start = r.Structure(3, 4, (r.Tower(base, (0, 1, 2)),))
+    goal = r.Structure(3, 4, (r.Tower(2, (2, 1, 0)),))
+    obs = read_observation(controller.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)}))
+    _, _, seen = estimate_cube_poses(controller.capture_rgbd(), 3)
+    assert seen.tolist() == obs.seen.tolist() == obs.known.tolist() == [False, False, True]
+    truth = read_observation(controller.true_state())
+    assert truth.seen.all()
+    assert np.abs(obs.pos[2] - truth.pos[2]).max() < 0.003 and not obs.pos[:2].any()
+    controller.close()
+
+
+def test_camera_agrees_with_the_symbolic_occlusion_and_is_deterministic(camera_env):
+    """At the start of seeds 0-4 (8 cubes, tuning seeds), the cubes the cameras see are exactly
+    those no cube rests on, and seen cubes' estimates lie within 1 cm of the truth. The same seed
+    gives the same observation, bitwise."""
+    from policies.core.rearrange_observation import read_observation
+
+    controller = camera_env.unwrapped.controller
+    for seed in range(5):
+        obs, _ = camera_env.reset(seed=seed)
+        o, truth = read_observation(obs), read_observation(controller.true_state())
+        assert o.seen.tolist() == symbolic_seen(controller.symbolic().supports, 8).tolist(), seed
+        assert np.abs(o.pos - truth.pos)[o.seen].max() < 0.01  # seed 0: 5.5 mm (docs/rearrange.md)
+    again, _ = camera_env.reset(seed=4)
+    assert np.array_equal(again, obs)
+
+
+def test_expert_solves_an_episode_from_the_camera_with_a_frame_per_macro_step(camera_env):
+    from policies.core.rearrange_expert import run_rearrange_episode
+    from policies.core.rearrange_observation import read_observation
+
+    controller = camera_env.unwrapped.controller
+    frames = []
+    capture = controller.capture_rgbd
+    controller.capture_rgbd = lambda *a, **k: frames.append(1) or capture(*a, **k)
+    try:
+        record = run_rearrange_episode(camera_env, seed=0)
+        assert record.success and not record.primitive_failures
+        assert len(frames) == record.macro_steps + 1  # the reset's, then one per macro step
+        frames.clear()
+        put_down = camera_env.action_space.n - 1
+        assert camera_env.unwrapped.task.decode(put_down).primitive == "put_down"
+        _, _, _, _, info = camera_env.step(put_down)
+        assert not info["primitive_success"] and info["duration"] == 0
+        assert len(frames) == 1  # a refused step (nothing held) takes a frame too
+    finally:
+        del controller.capture_rgbd
+    o = read_observation(controller.abstract_state())
+    assert o.seen.sum() >= 1 and o.held == -1

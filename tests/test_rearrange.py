@@ -300,12 +300,10 @@ def test_gym_make_and_check_env(n):
     assert {"duration", "success", "fail", "primitive_success", "failure_reason", "macro_action"} <= set(info)
 
 
-def test_simulator_backends_say_they_are_not_there_yet():
+def test_robosuite_says_it_is_not_there_yet():
+    # ManiSkill has both settings (tests/test_maniskill_rearrange.py); robosuite has no task yet.
     with pytest.raises(BackendNotAvailableError, match="use backend='symbolic'"):
         gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=8)
-    # ManiSkill has the true state only (tests/test_maniskill_rearrange.py): its camera default says so.
-    with pytest.raises(NotImplementedError, match="no camera estimate yet.*state='true'"):
-        gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=8)
 
 
 def test_existing_ids_still_work():
@@ -349,8 +347,7 @@ def test_expert_command_prints_success_and_refuses_bad_input(tmp_path, capsys):
     bad = tmp_path / "s.json"
     bad.write_text(json.dumps({**TOWER, "goal": {"towers": [{"place": 9, "cubes": [0]}]}}))
     for extra, words in ((["--num-cubes", "11"], "from 3 to 10"), (["--num-cubes", "4", "--structure", str(bad)], "place 9"),
-                         (["--num-cubes", "8", "--backend", "robosuite"], "no robosuite task yet"),
-                         (["--num-cubes", "8", "--backend", "maniskill"], "no camera estimate yet")):
+                         (["--num-cubes", "8", "--backend", "robosuite"], "no robosuite task yet")):
         assert main(run + extra) == 2
         out = capsys.readouterr()
         lines = out.err.strip().splitlines()

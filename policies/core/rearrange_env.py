@@ -22,7 +22,8 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 ``goal`` ((N,) support codes) and, after a reset, ``optimal_plan_length`` (from the true start).
 
 Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
-(``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``; ``state="true"`` only so far);
+(``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``: the camera state from its
+RGB-D perception cameras, or the true state);
 ``robosuite`` raises ``BackendNotAvailableError`` until its task file exists (``docs/rearrange.md``).
 """
 
@@ -72,7 +73,7 @@ REARRANGE_BACKENDS: dict[str, Optional[str]] = {
 
 
 class NotWrittenYetError(BackendNotAvailableError, NotImplementedError):
-    """A setting that a backend of the family does not have yet (e.g. ManiSkill's camera estimate);
+    """A setting that a backend of the family does not have yet (e.g. recording ManiSkill's episodes);
     a ``BackendNotAvailableError``, so ``dthrl`` reports it in one line, and a ``NotImplementedError``."""
 
 
