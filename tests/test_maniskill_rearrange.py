@@ -178,13 +178,30 @@ def test_no_grasp_misses_from_a_flipped_arm_with_injected_failures():
 def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
     """Seed 1125 at 10 cubes: a placed cube stayed between the part-opened fingers and rose with
     the hand, 9 placements in a row (and one drop). The release now opens fully when it must.
-    (The episode still takes more than the optimum: a pick there brushes a tower over.)"""
+    The episode still takes more than the optimum: a pick there brushes a tower over, which the
+    env reports as cubes the pick moved (``info["disturbed"]``), not as a failure of the pick."""
     from policies.core.rearrange_expert import run_rearrange_episode
 
     env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
     record = run_rearrange_episode(env, seed=1125)
     assert record.success and not record.primitive_failures
+    assert [entry.split("(")[0] for entry in record.disturbances] == ["pick"]
+    assert record.macro_steps > record.optimal_steps
     env.close()
+
+
+def test_expert_command_writes_a_video_of_its_first_episode(tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    from policies.cli import main
+
+    assert main(["expert", "--task", "rearrange", "--backend", "maniskill", "--state", "true", "--num-cubes", "3",
+                 "--episodes", "1", "--no-progress", "--video", str(tmp_path), "--video-speed", "5"]) == 0
+    (video,) = tmp_path.glob("rearrange_n3_maniskill_seed0_success.mp4")
+    assert f"video: {video}" in capsys.readouterr().out
+    reader = imageio.get_reader(video)
+    frames = reader.count_frames()
+    assert reader.get_meta_data()["fps"] == 10 and frames > 10  # a frame every 10 control steps, not one still
 
 
 # ---- the camera state: the perception cameras' estimate ------------------------------------------
