@@ -71,8 +71,9 @@ def test_bench_reports_every_figure():
         assert entry["lean"]["success_rate"] == entry["legacy"]["success_rate"]  # the same physics, the same episodes
     for scene in ("N=3", "N=10"):  # the rearrangement expert at the family's smallest and largest scene
         entry = result["rearrange"][scene]
-        e = entry["true"]
-        assert e["episodes"] == 1 and e["raw_physics_share"] == e["control_steps_per_second"] / entry["raw_physics"] > 0
+        assert list(entry) == ["camera", "true", "raw_physics"]  # the default state as a user gets it, the reference
+        for e in (entry["camera"], entry["true"]):
+            assert e["episodes"] == 1 and e["raw_physics_share"] == e["control_steps_per_second"] / entry["raw_physics"] > 0
     text = format_bench(result)
     assert result["min_native_ratio"] > 0 and "speedup" in text and "lean vs legacy inner loop" in text
     assert "rearrangement (DTHRL-Rearrange-v0)" in text

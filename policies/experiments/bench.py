@@ -2,7 +2,8 @@
 ``LARGEST_SCENES``, ``LARGEST_ROBOSUITE_SCENES``) against the native ManiSkill (``StackCube-v1``)
 and robosuite (``Stack``) tasks, the raw physics rate of our scenes, and the expert's macro-level
 speed on the old and the new control path side by side, measured in one run; and the
-rearrangement family's expert in ManiSkill at its smallest and largest scene (``REARRANGE_SIZES``).
+rearrangement family's expert in ManiSkill at its smallest and largest scene (``REARRANGE_SIZES``),
+from the camera (the default state) and from the true state.
 
 Control steps/s are timed over ``steps`` calls to ``env.step`` (resets excluded, after a short
 warm-up), ``repeats`` times with the environments interleaved, and the median is reported; three
@@ -363,8 +364,11 @@ REARRANGE_ID = "RearrangeCubes-v1"
 
 
 def _rearrange_rows(episodes: int, seed: int, repeats: int, steps: int, progress: bool) -> dict:
-    """{"N=n": figures} of the rearrangement expert in ManiSkill (true state) at ``REARRANGE_SIZES``:
-    episodes/s, control steps/s and their share of the scene's raw physics rate, measured here."""
+    """{"N=n": {state: figures, "raw_physics": rate}} of the rearrangement expert in ManiSkill at
+    ``REARRANGE_SIZES``: episodes/s, control steps/s and their share of the scene's raw physics
+    rate, measured here. States: ``camera`` (the id's default, as a user gets it: the perception
+    cameras rendered and read at every macro step) and ``true`` (the reference setting, no
+    rendering), interleaved, so the camera's cost reads off beside it."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -376,7 +380,7 @@ def _rearrange_rows(episodes: int, seed: int, repeats: int, steps: int, progress
         totals = _interleaved_expert(
             lambda state: gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=n, state=state,
                                    disable_env_checker=True),
-            ("true",), episodes, seed, repeats, run_episode=run_rearrange_episode)
+            ("camera", "true"), episodes, seed, repeats, run_episode=run_rearrange_episode)
         rows[f"N={n}"] = {state: _expert_figures(t, raw) for state, t in totals.items()} | {"raw_physics": raw}
     return rows
 
