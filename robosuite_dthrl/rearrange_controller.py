@@ -8,11 +8,12 @@ the same as in ManiSkill (vocabulary, support codes from the live poses, precond
 ``rearrange.inapplicable_reason``, ``put_down``'s reachable spot, the full release, the travel
 height). This module reads the live scene for it (``_scene``) and picks the episode of a seed.
 
-Observation: ``state="true"``: ``rearrange_observation.Camera`` in its ``true`` setting, built from
-MuJoCo's poses. ``state="camera"`` (the family's default) raises
-``rearrange_env.NotWrittenYetError``: the camera estimate is not written for robosuite yet. Its
-input is there: ``capture_rgbd()`` renders the perception cameras' RGB-D frames
-(``policies.primitives.perception.RGBDFrame``) of this scene, as for the stacking tasks.
+Observation (``state``): ``"camera"`` (the family's default), the mixin's camera state, as in
+ManiSkill: ``capture_rgbd()`` renders the two perception cameras' RGB-D and segmentation frames
+(``policies.primitives.perception.RGBDFrame``, MuJoCo's renderer, as for the stacking tasks) at
+the reset and after every macro step, and each cube's pose is estimated from its visible top
+face. ``"true"``: ``rearrange_observation.Camera`` in its ``true`` setting, built from MuJoCo's
+poses (also ``true_state()`` beside the camera's).
 """
 
 from __future__ import annotations
@@ -34,22 +35,18 @@ from robosuite_dthrl.controller import RobosuitePrimitiveController
 class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveController):
     """Primitive controller of the rearrangement family over robosuite's ``RearrangeCubes``.
 
-    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("true"; "camera"
-    raises ``NotWrittenYetError``), perception (the observation's noise grade: checked, and
-    unused while the state is true); failure_probs (per primitive; ``place_in``'s rate is read as
-    ``place_at``'s); structure (a structure file or episode: every reset starts there); render,
-    budgets (``place_at`` defaults to ``put_down``'s), approach, control, and robosuite keyword
-    arguments as :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
+    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("camera": the
+    perception cameras' estimate, or "true"), perception (the camera's noise grade: "camera"
+    noise-free or a ``SENSOR_NOISE`` grade; unused with the true state); failure_probs (per
+    primitive; ``place_in``'s rate is read as ``place_at``'s); structure (a structure file or
+    episode: every reset starts there); render, budgets (``place_at`` defaults to ``put_down``'s),
+    approach, control, and robosuite keyword arguments as :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
     """
 
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
         noise = checked_setting(state, perception)
-        if state != "true":
-            raise NotWrittenYetError(
-                "DTHRL-Rearrange-v0 on robosuite has no camera estimate yet (issue 49: it is being written); "
-                "pass state='true' (the true state, a reference setting) or use backend='symbolic'")
         if record:
             raise NotWrittenYetError("recording rearrangement episodes in robosuite's format is not written yet")
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}

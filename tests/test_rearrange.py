@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import policies  # noqa: F401 (registers the ids)
-from policies.core.controller import BackendNotAvailableError
 from policies.core.macro_actions import vocabulary
 from policies.core.rearrange import (
     MAX_TOWER_HEIGHT,
@@ -301,13 +300,14 @@ def test_gym_make_and_check_env(n):
     assert {"duration", "success", "fail", "primitive_success", "failure_reason", "macro_action"} <= set(info)
 
 
-def test_robosuite_says_its_camera_state_is_not_there_yet():
-    # ManiSkill has both settings (tests/test_maniskill_rearrange.py); robosuite has the true state
-    # only (tests/test_robosuite_rearrange.py): its camera default says so, before a simulator starts.
-    with pytest.raises(NotImplementedError, match="on robosuite has no camera estimate yet.*state='true'"):
-        gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=8)
-    with pytest.raises(BackendNotAvailableError, match="use backend='symbolic'"):
-        gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=8)
+def test_simulator_backends_refuse_recording_before_a_simulator_starts():
+    # Both simulators have the camera and the true state (tests/test_maniskill_rearrange.py,
+    # tests/test_robosuite_rearrange.py); recording in their formats is not written yet.
+    from policies.core.rearrange_env import NotWrittenYetError, make_rearrange_controller
+
+    for backend, name in (("maniskill", "ManiSkill"), ("robosuite", "robosuite")):
+        with pytest.raises(NotWrittenYetError, match=f"recording rearrangement episodes in {name}'s format"):
+            make_rearrange_controller(backend, get_rearrange_task(8), record=True)
 
 
 def test_existing_ids_still_work():
@@ -380,8 +380,7 @@ def test_expert_command_prints_success_and_refuses_bad_input(tmp_path, capsys):
     assert "success rate           100.0%" in text and "steps / optimal" in text and "place_on" in text
     bad = tmp_path / "s.json"
     bad.write_text(json.dumps({**TOWER, "goal": {"towers": [{"place": 9, "cubes": [0]}]}}))
-    for extra, words in ((["--num-cubes", "11"], "from 3 to 10"), (["--num-cubes", "4", "--structure", str(bad)], "place 9"),
-                         (["--num-cubes", "8", "--backend", "robosuite"], "no camera estimate yet")):
+    for extra, words in ((["--num-cubes", "11"], "from 3 to 10"), (["--num-cubes", "4", "--structure", str(bad)], "place 9")):
         assert main(run + extra) == 2
         out = capsys.readouterr()
         lines = out.err.strip().splitlines()

@@ -1,7 +1,8 @@
 """robosuite's ``RearrangeCubes`` (the robosuite side of ``DTHRL-Rearrange-v0``): it builds and
 resets to the start structure at N = 3 and 10 and stays at rest, the place markers have no
 collision, success holds at the goal structure and not at the start, the family's controller
-runs the expert and renders the perception frames, and the gym id passes gymnasium's check."""
+runs the expert and renders the perception frames, the camera state hides covered cubes and the
+expert solves from it, and the gym id passes gymnasium's check."""
 
 import gymnasium as gym
 import numpy as np
@@ -97,7 +98,7 @@ def test_expert_solves_a_small_episode_and_the_controller_renders_perception_fra
     assert record.macro_steps == record.optimal_steps == 10  # the same episode as ManiSkill's and the symbolic one
     controller = env.unwrapped.controller
     assert controller.execute("place_at(place0)").reason == "not holding a cube"
-    frames = controller.capture_rgbd()  # the RGB-D perception's input, for the camera estimate to come
+    frames = controller.capture_rgbd()  # the RGB-D perception's input, which the camera state reads
     assert len(frames) >= 1 and all(f.depth.shape == f.segmentation.shape for f in frames)
     assert len(frames[0].cube_ids) == 4
     seen = set(np.unique(np.concatenate([f.segmentation.ravel() for f in frames])))
@@ -117,3 +118,34 @@ def test_gym_make_and_check_env():
     low = gym.make("RobosuiteRearrangeCubes-v0", num_cubes=3)  # the low-level view, as the other robosuite tasks
     check_env(low.unwrapped, skip_render_check=True)
     low.close()
+
+
+def test_camera_state_hides_a_cube_inside_a_tower_and_the_expert_solves_from_it():
+    """The family's default, ``state="camera"``, from MuJoCo's rendered perception frames (the
+    mixin's code, as in ManiSkill): in a 3-cube tower on the free table's first spot and on
+    place 1 only the top cube is seen, and
+    its estimate lies within 3 mm of the truth; the expert then solves seed 0 at N = 4 from the
+    camera, with one frame at the reset and one per macro step."""
+    from policies.core.rearrange_expert import run_rearrange_episode
+    from policies.core.rearrange_observation import read_observation
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=3, disable_env_checker=True)
+    controller = env.unwrapped.controller
+    for base in (r.TABLE_BASE, 1):  # the free table's first spot, seen from a corner, and place 1
+        start = r.Structure(3, 4, (r.Tower(base, (0, 1, 2)),))
+        goal = r.Structure(3, 4, (r.Tower(2, (2, 1, 0)),))
+        obs, _ = env.reset(seed=0, options={"episode_config": r.RearrangeEpisode(start, goal)})
+        o, truth = read_observation(obs), read_observation(controller.true_state())
+        assert o.seen.tolist() == o.known.tolist() == [False, False, True] and truth.seen.all(), base
+        assert np.abs(o.pos[2] - truth.pos[2]).max() < 0.003 and not o.pos[:2].any()
+    env.close()
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=4, disable_env_checker=True)
+    controller = env.unwrapped.controller
+    frames = []
+    capture = controller.capture_rgbd
+    controller.capture_rgbd = lambda *a, **k: frames.append(1) or capture(*a, **k)
+    record = run_rearrange_episode(env, seed=0)
+    assert record.success and not record.primitive_failures
+    assert len(frames) == record.macro_steps + 1  # the reset's, then one per macro step
+    env.close()

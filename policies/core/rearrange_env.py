@@ -26,7 +26,7 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
 (``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``: the camera state from its
 RGB-D perception cameras, or the true state);
-``robosuite`` (``robosuite_dthrl.rearrange_controller``, over ``RearrangeCubes``; ``state="true"`` only so far).
+``robosuite`` (``robosuite_dthrl.rearrange_controller``, over ``RearrangeCubes``: the same camera state, or the true state).
 """
 
 from __future__ import annotations
