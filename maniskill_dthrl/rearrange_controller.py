@@ -8,11 +8,17 @@ targets, the lean inner loop); this subclass supplies the family's side: its voc
 (``tasks.rearrange_cubes.support_codes``), its preconditions (``rearrange.inapplicable_reason``),
 ``put_down`` at the nearest free ``TABLE_SPOTS_XY`` spot, and the family's observation.
 
-Observation: ``state="true"`` only, for now: the (REARRANGE_STATE_DIM,) observation of
-``rearrange_observation.Camera`` in its ``true`` setting, built from the simulator's poses. The
-camera estimate (occlusion in towers, the RGB-D perception) is not written for ManiSkill yet;
-``state="camera"`` (the family's default) raises ``rearrange_env.NotWrittenYetError`` (a
-``NotImplementedError`` and a ``BackendNotAvailableError``) saying so.
+Observation (``state``): ``"camera"`` (the family's default) reads the two RGB-D perception
+cameras (``geometry.PERCEPTION_CAMERA_*``): one frame at the reset and one at the end of every
+macro step, refused ones included (as the symbolic model). Each cube's pose is estimated from its
+visible top face (``policies.primitives.perception.estimate_cube_poses``; a cube whose top face
+is covered is not seen), and ``rearrange_observation.Camera.observe_estimates`` fills the tokens
+(seen / known flags, last-seen poses, supports read from the estimates) exactly as the symbolic
+camera model does. A noise grade (``perception``) corrupts the rendered frames as in the stacking
+tasks' perception (``perception.sense``: depth noise, pixel dropout, a swapped segment label, a
+camera pose offset), from the episode seed's sensor stream. ``"true"``: the ``true`` setting of
+``Camera`` built from the simulator's poses (a reference), also available as ``true_state()``
+beside the camera's. The primitives themselves read the simulator's poses in both settings.
 
 Recording: ``record=True`` records every control step in ManiSkill's own trajectory format, as the
 stack/sort controller does (``self.recorder``, a :class:`~maniskill_dthrl.recording.ManiSkillRecorder`):
@@ -38,8 +44,8 @@ from policies.core.rearrange import (
     RearrangeTask,
     load_structure,
 )
-from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_probs
-from policies.core.rearrange_observation import Camera, checked_setting
+from policies.core.rearrange_env import rearrange_failure_probs
+from policies.core.rearrange_observation import checked_setting
 from policies.primitives.rearrange_waypoints import (  # noqa: F401 (the constants: this module's names before)
     MAX_TRAVEL_Z,
     PUT_DOWN_FREE_RADIUS,
@@ -51,8 +57,9 @@ from policies.primitives.waypoints import WaypointPrimitiveController
 class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveController):
     """Primitive controller of the rearrangement family over ``RearrangeCubes-v1``.
 
-    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("true"; "camera"
-    raises ``NotWrittenYetError``), perception (checked, and unused while the state is true);
+    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("camera": the
+    perception cameras' estimate, or "true"), perception (the camera's noise grade: "camera"
+    noise-free or a ``SENSOR_NOISE`` grade; unused with the true state);
     failure_probs (per primitive; ``place_in``'s rate is read as ``place_at``'s); structure (a
     structure file or episode: every reset starts there); render, budgets (``place_at`` defaults
     to ``put_down``'s), record (ManiSkill's trajectory format, module docstring), approach,
@@ -63,21 +70,22 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
-        checked_setting(state, perception)
-        if state != "true":
-            raise NotWrittenYetError(
-                "DTHRL-Rearrange-v0 on maniskill has no camera estimate yet (issue 49: the occluding camera model "
-                "is the next layer); pass state='true' (the true state, a reference setting) or use backend='symbolic'")
+        noise = checked_setting(state, perception)
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
+        if state == "camera":  # the perception cameras, and a renderer for them
+            if not kwargs.get("perception_cameras", True):
+                raise ValueError("state='camera' reads the task's perception cameras: perception_cameras=False "
+                                 "would leave them out")
+            kwargs.update(perception_cameras=True, render_backend="cpu")
         super().__init__(task, render=render, budgets=budgets, record=record, **kwargs)
         self.failure_probs = rearrange_failure_probs(failure_probs)
-        self.state_setting, self.observation_perception = state, perception
+        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
         if isinstance(structure, str):
             structure = load_structure(structure)
         self.structure = None if structure is None else task.checked_episode(structure)
         self.episode: Optional[RearrangeEpisode] = None
         self.goal: tuple[int, ...] = ()
-        self.camera = Camera(task.num_cubes, task.num_places, "true")
+        self._new_observation()
         self._scene_cache: Optional[tuple[tuple, dict]] = None
 
     def _task_kwargs(self, task) -> dict:
@@ -97,7 +105,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
             episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
         options["episode_config"] = episode.to_dict()
         self.episode, self.goal = episode, episode.goal_supports
-        self.camera = Camera(self.task.num_cubes, self.task.num_places, "true")
+        self._new_observation()
         self._scene_cache = None
         self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
         return super().reset(seed=seed, options=options)
@@ -120,7 +128,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
 
     def _scene(self) -> dict:
         """The live scene, read once per (scene, control step): ``pos`` (N, 3), ``yaw`` (N,) modulo
-        pi/2, ``tcp`` (3,), ``opening``, ``held``, ``supports`` (N,) codes, ``obs`` (the observation)."""
+        pi/2, ``tcp`` (3,), ``opening``, ``held``, ``supports`` (N,) codes, ``obs`` (the true setting's
+        observation) and ``frame`` (its split frame): the mixin's dict."""
         key = (self._resets, id(self.sim.scene), int(self.sim._elapsed_steps.sum()))
         if self._scene_cache is None or self._scene_cache[0] != key:
             sim = self.sim
@@ -133,7 +142,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
             supports = support_codes(pos, grasped, self.task.num_places)
             tcp = sim.tcp_pose()[0, :3].numpy().astype(np.float64)
             opening = float(sim.gripper_opening()[0])
-            obs = self.camera.observe(supports, pos, yaw, tcp, opening, held, self.goal)
+            obs = self.truth.observe(supports, pos, yaw, tcp, opening, held, self.goal)
             self._scene_cache = (key, dict(pos=pos, yaw=yaw, tcp=tcp, opening=opening, held=held,
-                                           supports=supports, obs=obs, frame=self.camera.last))
+                                           supports=supports, obs=obs, frame=self.truth.last))
         return self._scene_cache[1]

@@ -8,11 +8,12 @@ the same as in ManiSkill (vocabulary, support codes from the live poses, precond
 ``rearrange.inapplicable_reason``, ``put_down``'s reachable spot, the full release, the travel
 height). This module reads the live scene for it (``_scene``) and picks the episode of a seed.
 
-Observation: ``state="true"``: ``rearrange_observation.Camera`` in its ``true`` setting, built from
-MuJoCo's poses. ``state="camera"`` (the family's default) raises
-``rearrange_env.NotWrittenYetError``: the camera estimate is not written for robosuite yet. Its
-input is there: ``capture_rgbd()`` renders the perception cameras' RGB-D frames
-(``policies.primitives.perception.RGBDFrame``) of this scene, as for the stacking tasks.
+Observation (``state``): ``"camera"`` (the family's default), the mixin's camera state, as in
+ManiSkill: ``capture_rgbd()`` renders the two perception cameras' RGB-D and segmentation frames
+(``policies.primitives.perception.RGBDFrame``, MuJoCo's renderer, as for the stacking tasks) at
+the reset and after every macro step, and each cube's pose is estimated from its visible top
+face. ``"true"``: ``rearrange_observation.Camera`` in its ``true`` setting, built from MuJoCo's
+poses (also ``true_state()`` beside the camera's).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from policies.core.macro_actions import PLACE_AT, PUT_DOWN
 from policies.core.rearrange import RearrangeEpisode, RearrangeTask, load_structure
 from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_probs
-from policies.core.rearrange_observation import Camera, checked_setting
+from policies.core.rearrange_observation import checked_setting
 from policies.core.rearrange_scene import support_codes
 from policies.primitives.rearrange_waypoints import RearrangeWaypointsMixin
 from policies.primitives.waypoints import WaypointPrimitiveController
@@ -34,34 +35,30 @@ from robosuite_dthrl.controller import RobosuitePrimitiveController
 class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveController):
     """Primitive controller of the rearrangement family over robosuite's ``RearrangeCubes``.
 
-    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("true"; "camera"
-    raises ``NotWrittenYetError``), perception (the observation's noise grade: checked, and
-    unused while the state is true); failure_probs (per primitive; ``place_in``'s rate is read as
-    ``place_at``'s); structure (a structure file or episode: every reset starts there); render,
-    budgets (``place_at`` defaults to ``put_down``'s), approach, control, and robosuite keyword
-    arguments as :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
+    Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("camera": the
+    perception cameras' estimate, or "true"), perception (the camera's noise grade: "camera"
+    noise-free or a ``SENSOR_NOISE`` grade; unused with the true state); failure_probs (per
+    primitive; ``place_in``'s rate is read as ``place_at``'s); structure (a structure file or
+    episode: every reset starts there); render, budgets (``place_at`` defaults to ``put_down``'s),
+    approach, control, and robosuite keyword arguments as :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
     """
 
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
-        checked_setting(state, perception)
-        if state != "true":
-            raise NotWrittenYetError(
-                "DTHRL-Rearrange-v0 on robosuite has no camera estimate yet (issue 49: it is being written); "
-                "pass state='true' (the true state, a reference setting) or use backend='symbolic'")
+        noise = checked_setting(state, perception)
         if record:
             raise NotWrittenYetError("recording rearrangement episodes in robosuite's format is not written yet")
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
         super().__init__(task, render=render, budgets=budgets, **kwargs)
         self.failure_probs = rearrange_failure_probs(failure_probs)
-        self.state_setting, self.observation_perception = state, perception
+        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
         if isinstance(structure, str):
             structure = load_structure(structure)
         self.structure = None if structure is None else task.checked_episode(structure)
         self.episode: Optional[RearrangeEpisode] = None
         self.goal: tuple[int, ...] = ()
-        self.camera = Camera(task.num_cubes, task.num_places, "true")
+        self._new_observation()
         self._scene_cache: Optional[tuple[tuple, dict]] = None
         self._resets = 0
         self._reachable: dict[tuple, bool] = {}
@@ -83,7 +80,7 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
             episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
         options["episode_config"] = episode.to_dict()
         self.episode, self.goal = episode, episode.goal_supports
-        self.camera = Camera(self.task.num_cubes, self.task.num_places, "true")
+        self._new_observation()
         self._scene_cache = None
         self._resets += 1
         self._reachable = {}  # put-down spot -> reachable (``_put_down_xy``)
@@ -103,7 +100,7 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
             supports = support_codes(pos, grasped, self.task.num_places)
             tcp = env.tcp_position()
             opening = env.gripper_opening()
-            obs = self.camera.observe(supports, pos, yaw, tcp, opening, held, self.goal)
+            obs = self.truth.observe(supports, pos, yaw, tcp, opening, held, self.goal)
             self._scene_cache = (key, dict(pos=pos, yaw=yaw, tcp=tcp, opening=opening, held=held,
-                                           supports=supports, obs=obs, frame=self.camera.last))
+                                           supports=supports, obs=obs, frame=self.truth.last))
         return self._scene_cache[1]

@@ -14,10 +14,19 @@ rest is here once):
 
     pos (N, 3) cube centres (m, table frame), yaw (N,) modulo pi/2, tcp (3,), opening (m),
     held (cube index or -1), supports (N,) codes (``rearrange_scene.support_codes``),
-    obs (REARRANGE_STATE_DIM,) the observation, frame (the camera's split frame, for the mask).
+    obs (REARRANGE_STATE_DIM,) the true setting's observation (``self.truth.observe`` of the
+    poses), frame (its split frame, for the mask).
 
-The backend also sets ``self.task``, ``self.goal`` and ``self.episode`` and, at each reset,
-``self._reachable = {}`` (``_put_down_xy``'s memory).
+The observation (``self.state_setting``): ``"true"`` is ``obs``. ``"camera"`` is a real camera's:
+one frame of the backend's perception cameras (``capture_rgbd()``, the ``RGBDFrame``s of the
+stacking tasks' perception) at the reset and at the end of every macro step, refused ones too,
+through the noise grade (``perception.sense``, the episode seed's sensor stream); each cube's pose
+from its visible top face (``perception.estimate_cube_poses``, ``MIN_TOP_AREA``), the tokens filled
+by ``rearrange_observation.Camera.observe_estimates``.
+
+The backend also sets ``self.task``, ``self.goal``, ``self.episode``, ``self.state_setting`` and
+``self.observation_noise`` (``checked_setting``'s grade) and, at each reset, calls
+``self._new_observation()`` and sets ``self._reachable = {}`` (``_put_down_xy``'s memory).
 """
 
 from __future__ import annotations
@@ -30,9 +39,10 @@ from policies.core import geometry as g
 from policies.core.controller import PrimitiveResult
 from policies.core.macro_actions import PLACE_AT, PLACE_ON, MacroAction
 from policies.core.rearrange import MAX_TOWER_HEIGHT, TABLE_SPOTS_XY, RearrangeEpisode, RState, tower_level
-from policies.core.rearrange_observation import mask_of
+from policies.core.rearrange_observation import Camera, mask_of
 from policies.core.rearrange_planner import planner_for
 from policies.core.state import DecodedState
+from policies.primitives.perception import estimate_cube_poses, sense
 from policies.primitives.waypoints import OPEN, WaypointPrimitiveController
 
 PUT_DOWN_FREE_RADIUS = 0.05
@@ -52,14 +62,33 @@ class RearrangeWaypointsMixin:
 
     # ---- interface -------------------------------------------------------------------------------
     def abstract_state(self) -> np.ndarray:
-        return self._scene()["obs"].copy()
+        """The observation of the state setting: the camera's last frame (taken at the reset and
+        at the end of each macro step), or the truth now."""
+        if self.state_setting == "camera":
+            if self._camera_obs is None:
+                self._frame()
+            return self._camera_obs.copy()
+        return self.true_state()
 
     def true_state(self) -> np.ndarray:
-        """The observation of the ``true`` setting (here the same as ``abstract_state``)."""
-        return self.abstract_state()
+        """The observation of the ``true`` setting now, from the simulator's poses (a reference
+        beside the camera's estimate)."""
+        return self._scene()["obs"].copy()
 
     def action_mask(self) -> np.ndarray:
+        """The preconditions as the observation shows them (``mask_of`` its split frame)."""
+        if self.state_setting == "camera":
+            if self._camera_obs is None:
+                self._frame()
+            return mask_of(self.camera.last)
         return mask_of(self._scene()["frame"])
+
+    def execute(self, action) -> PrimitiveResult:
+        """The macro-action, then a camera frame (a refused one too: a frame per macro step)."""
+        result = super().execute(action)
+        if self.state_setting == "camera":
+            self._frame()
+        return result
 
     def symbolic(self) -> RState:
         """The live scene's symbolic state (support codes read from the poses, the grasped cube)."""
@@ -77,6 +106,21 @@ class RearrangeWaypointsMixin:
     def precondition_failure(self, action) -> Optional[PrimitiveResult]:
         reason = self.task.inapplicable_reason(self.symbolic(), self._decode(action))
         return None if reason is None else PrimitiveResult(False, 0, reason)
+
+    # ---- the observation -------------------------------------------------------------------------
+    def _new_observation(self) -> None:
+        """At a reset: the observation models afresh (the state setting's and the true one), no
+        camera frame yet (the first is taken when the reset asks for the state)."""
+        self.camera = Camera(self.task.num_cubes, self.task.num_places, self.state_setting)
+        self.truth = Camera(self.task.num_cubes, self.task.num_places, "true")
+        self._camera_obs: Optional[np.ndarray] = None
+
+    def _frame(self) -> None:
+        """The camera setting's observation now, from one frame of the perception cameras."""
+        s = self._scene()
+        frames, depth_std = sense(self.capture_rgbd(), self.observation_noise, self._sensor_rng)
+        pos, yaw, seen = estimate_cube_poses(frames, self.task.num_cubes, depth_std)
+        self._camera_obs = self.camera.observe_estimates(pos, yaw, seen, s["tcp"], s["opening"], s["held"], self.goal)
 
     # ---- the family's hooks of the shared waypoint primitives ------------------------------------
     def _decode(self, action) -> MacroAction:
