@@ -242,7 +242,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         cube_ids = tuple(int(model.body(cube.root_body).id) for cube in self.env.cubes)
         frames = []
         for name in PERCEPTION_CAMERA_NAMES:
-            camera = model.camera(name)
+            intrinsic, cam_to_table = self._perception_camera_geometry(name)
             renderer.update_scene(data, camera=name)
             colour = renderer.render().copy() if rgb else None
             renderer.enable_depth_rendering()
@@ -253,16 +253,32 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             renderer.disable_segmentation_rendering()
             is_geom = objects[..., 1] == mujoco.mjtObj.mjOBJ_GEOM
             segmentation = np.where(is_geom, model.geom_bodyid[np.clip(objects[..., 0], 0, None)], -1)
-            cam_to_table = np.eye(4)
-            # MuJoCo's camera axes (y up, looking along -z) -> OpenCV's (y down, looking along z).
-            cam_to_table[:3, :3] = data.cam_xmat[camera.id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
-            cam_to_table[:3, 3] = data.cam_xpos[camera.id] - self._table
             frames.append(RGBDFrame(
                 depth=depth, segmentation=segmentation, cube_ids=cube_ids,
-                intrinsic=intrinsic_from_fovy(np.radians(model.cam_fovy[camera.id]), width, height),
-                cam_to_table=cam_to_table, rgb=colour,
+                intrinsic=intrinsic, cam_to_table=cam_to_table, rgb=colour,
             ))
         return frames
+
+    def _perception_camera_geometry(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(intrinsic (3, 3) in pixels at ``geometry.PERCEPTION_CAMERA_SIZE``, cam_to_table (4, 4)
+        in OpenCV's camera axes, m) of perception camera ``name``, as the live model has it."""
+        model, data = self.env.sim.model._model, self.env.sim.data._data
+        width, height = g.PERCEPTION_CAMERA_SIZE
+        camera = model.camera(name)
+        cam_to_table = np.eye(4)
+        # MuJoCo's camera axes (y up, looking along -z) -> OpenCV's (y down, looking along z).
+        cam_to_table[:3, :3] = data.cam_xmat[camera.id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        cam_to_table[:3, 3] = data.cam_xpos[camera.id] - self._table
+        return intrinsic_from_fovy(np.radians(model.cam_fovy[camera.id]), width, height), cam_to_table
+
+    def perception_camera_metadata(self) -> dict[str, np.ndarray]:
+        """What a recorded RGB-D frame of the perception cameras would need to be read (the
+        cameras are fixed in the world): ``names`` (C,) bytes, ``size`` (2,) (width, height) pixels,
+        ``intrinsic`` (C, 3, 3) pixels, ``cam_to_table`` (C, 4, 4) m (OpenCV's camera axes)."""
+        geometry = [self._perception_camera_geometry(name) for name in PERCEPTION_CAMERA_NAMES]
+        return {"names": np.array([n.encode() for n in PERCEPTION_CAMERA_NAMES], dtype="S"),
+                "size": np.array(g.PERCEPTION_CAMERA_SIZE, dtype=np.int64),
+                "intrinsic": np.stack([k for k, _ in geometry]), "cam_to_table": np.stack([t for _, t in geometry])}
 
     @property
     def episode_config(self) -> EpisodeConfig:

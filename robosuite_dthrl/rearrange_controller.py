@@ -13,6 +13,12 @@ MuJoCo's poses. ``state="camera"`` (the family's default) raises
 ``rearrange_env.NotWrittenYetError``: the camera estimate is not written for robosuite yet. Its
 input is there: ``capture_rgbd()`` renders the perception cameras' RGB-D frames
 (``policies.primitives.perception.RGBDFrame``) of this scene, as for the stacking tasks.
+
+Recording: ``record=True`` records every control step in robosuite's ``demo.hdf5`` layout, as the
+other robosuite tasks do, and each macro step's record beside it (the action, its control-step
+range, success, injected, the cubes it disturbed, the observation given and the true one after it,
+the supports, the perception cameras): :class:`~robosuite_dthrl.recording.RearrangeRecorder`;
+``robosuite_dthrl.recording.write_demo_file`` writes the episodes taken from it.
 """
 
 from __future__ import annotations
@@ -22,13 +28,15 @@ from typing import Any, Optional
 import numpy as np
 
 from policies.core.macro_actions import PLACE_AT, PUT_DOWN
-from policies.core.rearrange import RearrangeEpisode, RearrangeTask, load_structure
+from policies.core.controller import PrimitiveResult
+from policies.core.rearrange import RearrangeEpisode, RearrangeTask, disturbed_cubes, load_structure
 from policies.core.rearrange_env import NotWrittenYetError, rearrange_failure_probs
 from policies.core.rearrange_observation import Camera, checked_setting
 from policies.core.rearrange_scene import support_codes
 from policies.primitives.rearrange_waypoints import RearrangeWaypointsMixin
 from policies.primitives.waypoints import WaypointPrimitiveController
 from robosuite_dthrl.controller import RobosuitePrimitiveController
+from robosuite_dthrl.recording import RearrangeRecorder
 
 
 class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveController):
@@ -37,9 +45,10 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
     Args: task (a :class:`~policies.core.rearrange.RearrangeTask`); state ("true"; "camera"
     raises ``NotWrittenYetError``), perception (the observation's noise grade: checked, and
     unused while the state is true); failure_probs (per primitive; ``place_in``'s rate is read as
-    ``place_at``'s); structure (a structure file or episode: every reset starts there); render,
-    budgets (``place_at`` defaults to ``put_down``'s), approach, control, and robosuite keyword
-    arguments as :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
+    ``place_at``'s); structure (a structure file or episode: every reset starts there); record
+    (module docstring); render, budgets (``place_at`` defaults to ``put_down``'s), approach,
+    control, and robosuite keyword arguments as
+    :class:`~robosuite_dthrl.controller.RobosuitePrimitiveController`.
     """
 
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
@@ -50,10 +59,12 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
             raise NotWrittenYetError(
                 "DTHRL-Rearrange-v0 on robosuite has no camera estimate yet (issue 49: it is being written); "
                 "pass state='true' (the true state, a reference setting) or use backend='symbolic'")
-        if record:
-            raise NotWrittenYetError("recording rearrangement episodes in robosuite's format is not written yet")
         budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
         super().__init__(task, render=render, budgets=budgets, **kwargs)
+        if record:  # the family's recorder: robosuite's demo layout plus each macro step's record
+            self.recorder = RearrangeRecorder(self.env, task.robosuite_name, self.env_kwargs, setting={
+                "state": state, "perception": perception, "num_cubes": task.num_cubes, "num_places": task.num_places,
+                "vocabulary": [a.name for a in task.vocabulary], "camera": self.perception_camera_metadata()})
         self.failure_probs = rearrange_failure_probs(failure_probs)
         self.state_setting, self.observation_perception = state, perception
         if isinstance(structure, str):
@@ -87,7 +98,24 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
         self._scene_cache = None
         self._resets += 1
         self._reachable = {}  # put-down spot -> reachable (``_put_down_xy``)
-        return super().reset(seed=seed, options=options)
+        obs = super().reset(seed=seed, options=options)
+        if self.recorder is not None:
+            self.recorder.observe(obs, self.true_state(), self.symbolic().supports)
+        return obs
+
+    def execute(self, action) -> PrimitiveResult:
+        """The shared primitive; when recording, its macro step goes into the recorder's record
+        (``RearrangeRecorder``) with the observation after it."""
+        if self.recorder is None:
+            return super().execute(action)
+        macro = self._decode(action)
+        before, start = self.symbolic(), self.recorder.num_steps
+        result = super().execute(macro)
+        after = self.symbolic()
+        self.recorder.macro_step(macro.index, start, result.success, result.injected, result.reason,
+                                 disturbed_cubes(before, after, macro))
+        self.recorder.observe(self.abstract_state(), self.true_state(), after.supports)
+        return result
 
     def _scene(self) -> dict:
         """The live scene, read once per (reset, control step): the mixin's dict

@@ -139,3 +139,112 @@ def env_metadata(env_name: str, env_kwargs: dict) -> dict[str, Any]:
         "env_args": {"env_name": env_name, "type": ROBOSUITE_ENV_TYPE, "env_kwargs": env_kwargs},
         "repository_version": robosuite.__version__,
     }
+
+
+class RearrangeRecorder(RobosuiteRecorder):
+    """:class:`RobosuiteRecorder` plus the rearrangement family's record of each macro step, taken
+    as the group ``data/demo_<i>/rearrange`` (robosuite's playback and robomimic read the other
+    datasets and leave it alone). With M macro steps, N cubes and C perception cameras:
+
+        action            (M,) int64     macro-action index (``attrs["vocabulary"]`` names them)
+        start_step        (M,) int64     the control step the macro step began at (an index into
+        end_step          (M,) int64     ``states``: the state before its first action), and its end
+        primitive_success (M,) bool
+        injected          (M,) bool      the failure was injected (``failure_probs``), not physical
+        disturbed         (M, N) bool    other cubes whose support the step changed
+                                         (``rearrange.disturbed_cubes``, read from the poses)
+        frame_step        (M+1,) int64   the control step each observation below was taken at
+                                         (``states[k]``; ``final_state`` for k = T): the reset, then
+                                         the end of each macro step
+        observed_state    (M+1, D) float32  what the policy was given (``abstract_state()``: the
+                                         camera estimate, or the truth where ``state`` is "true")
+        true_state        (M+1, D) float32  the same observation in its ``true`` setting
+        true_supports     (M+1, N) int64 each cube's support code read from the poses
+        camera/names (C,), size (2,), intrinsic (C, 3, 3), cam_to_table (C, 4, 4)
+                                         the perception cameras (fixed in the world): with the
+                                         state at ``frame_step`` they re-render each frame exactly
+        attrs: vocabulary (JSON list of names), failure_reasons (JSON list, "" on success),
+               state ("true" or "camera"), perception (the noise grade), num_cubes, num_places
+    """
+
+    def __init__(self, env, env_name: Optional[str] = None, env_kwargs: Optional[dict] = None,
+                 setting: Optional[dict] = None):
+        super().__init__(env, env_name, env_kwargs)
+        self.setting = dict(setting or {})
+        self._frames: list[tuple[int, np.ndarray, np.ndarray, tuple]] = []
+        self._steps: list[tuple] = []
+
+    def start(self, obs: dict, seed: Optional[int], episode_config: dict) -> None:
+        super().start(obs, seed, episode_config)
+        self._frames, self._steps = [], []
+
+    def observe(self, observed: np.ndarray, true: np.ndarray, supports) -> None:
+        """The observation now (after the reset, then after each macro step)."""
+        self._frames.append((self.num_steps, np.asarray(observed, np.float32).copy(),
+                             np.asarray(true, np.float32).copy(), tuple(int(s) for s in supports)))
+
+    def macro_step(self, action: int, start_step: int, success: bool, injected: bool, reason: Optional[str],
+                   disturbed) -> None:
+        """One macro step just executed (call :meth:`observe` after it)."""
+        self._steps.append((int(action), int(start_step), self.num_steps, bool(success), bool(injected), reason or "",
+                            tuple(int(c) for c in disturbed)))
+
+    def take(self, truncated_at_end: bool = False) -> tuple[dict, dict]:
+        arrays, attrs = super().take(truncated_at_end)
+        n = len(self._frames[0][3]) if self._frames else 0
+        disturbed = np.zeros((len(self._steps), n), dtype=bool)
+        for m, step in enumerate(self._steps):
+            disturbed[m, list(step[6])] = True
+        column = lambda k, dtype: np.array([s[k] for s in self._steps], dtype=dtype)  # noqa: E731
+        record = {
+            "action": column(0, np.int64), "start_step": column(1, np.int64), "end_step": column(2, np.int64),
+            "primitive_success": column(3, bool), "injected": column(4, bool), "disturbed": disturbed,
+            "frame_step": np.array([f[0] for f in self._frames], dtype=np.int64),
+            "observed_state": np.stack([f[1] for f in self._frames]),
+            "true_state": np.stack([f[2] for f in self._frames]),
+            "true_supports": np.array([f[3] for f in self._frames], dtype=np.int64).reshape(len(self._frames), n),
+            "camera": dict(self.setting.get("camera", {})),
+        }
+        arrays["rearrange"] = record
+        attrs["rearrange"] = {"failure_reasons": [s[5] for s in self._steps],
+                              **{k: v for k, v in self.setting.items() if k != "camera"}}
+        return arrays, attrs
+
+
+def write_demo_file(path: str, file_meta: dict[str, Any], demos: list[tuple[dict, dict]]) -> None:
+    """Write recorded episodes (``take()``'s ``(arrays, attrs)``, in order) as a robosuite
+    ``demo.hdf5`` at ``path`` (layout in the module docstring; nested dicts become groups; an attrs
+    entry that is a dict or list is stored as the JSON attribute of the group of the same name, or
+    of the demo). The collection pipeline (``demos.native``) writes the same layout from part files."""
+    import datetime
+    import json
+
+    import h5py
+
+    def write_tree(group, tree: dict) -> None:
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                write_tree(group.create_group(key), value)
+            else:
+                group.create_dataset(key, data=np.asarray(value))
+
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        total = 0
+        for i, (arrays, attrs) in enumerate(demos):
+            grp = data.create_group(f"demo_{i}")
+            write_tree(grp, arrays)
+            for key, value in attrs.items():
+                if isinstance(value, dict) and key in grp:
+                    for k, v in value.items():
+                        grp[key].attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
+                else:
+                    grp.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
+            total += int(attrs["num_samples"])
+        for key, value in file_meta.items():
+            data.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
+        now = datetime.datetime.now()
+        data.attrs["total"] = total
+        data.attrs["date"], data.attrs["time"] = now.strftime("%m-%d-%Y"), now.strftime("%H:%M:%S")
+        names = np.array([f"demo_{i}".encode() for i in range(len(demos))], dtype="S")
+        f.create_group("mask")["train"] = names

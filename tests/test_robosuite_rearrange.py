@@ -10,6 +10,7 @@ import robosuite
 
 import robosuite_dthrl  # noqa: F401
 from policies.core import rearrange as r
+from policies.core.geometry import CUBE_HALF_SIZE
 from policies.core.rearrange_scene import start_cube_xyz, support_codes
 from robosuite_dthrl.controller import task_env_kwargs
 
@@ -117,3 +118,49 @@ def test_gym_make_and_check_env():
     low = gym.make("RobosuiteRearrangeCubes-v0", num_cubes=3)  # the low-level view, as the other robosuite tasks
     check_env(low.unwrapped, skip_render_check=True)
     low.close()
+
+
+def test_injected_and_physical_failures_and_disturbed_cubes_are_told_apart():
+    """``info["injected"]`` only for a failure ``failure_probs`` caused; a failure of the physics
+    (here a pick out of control steps) is not injected; a cube that another primitive moves (here
+    pushed off its tower by hand during a pick) is in ``info["disturbed"]`` and fails nothing.
+    Seed 4 at N = 3 starts with cube 1 on cube 0 (at place 3) and cube 2 alone at place 1."""
+    from policies.core.rearrange_env import rearrange_failure_probs
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="robosuite", num_cubes=3, state="true",
+                   failure_probs={"pick": 1.0}, disable_env_checker=True)
+    controller = env.unwrapped.controller
+    codes = r.get_rearrange_task(3).codes
+    env.reset(seed=4)
+    assert controller.symbolic().supports == (codes.at_place(3), codes.on_cube(0), codes.at_place(1))
+    pick = {a.name: a.index for a in env.unwrapped.task.vocabulary}
+    _, _, _, _, info = env.step(pick["pick(" + r.cube_name(2) + ")"])
+    assert (info["primitive_success"], info["injected"], info["failure_reason"]) == (False, True, "grasp missed")
+    assert info["disturbed"] == () and controller.symbolic().supports[2] == codes.at_place(1)
+
+    controller.failure_probs = rearrange_failure_probs(None)
+    budgets = dict(controller.budgets)
+    controller.budgets = {**budgets, "pick": 3}
+    _, _, _, _, info = env.step(pick["pick(" + r.cube_name(2) + ")"])
+    assert (info["primitive_success"], info["injected"], info["failure_reason"]) == (False, False, "step budget exhausted")
+
+    controller.budgets = budgets
+    sim, rs_env = controller.env.sim, controller.env
+    spots = np.array(r.TABLE_SPOTS_XY)
+    spot = spots[np.argmax(np.linalg.norm(spots[:, None] - rs_env.cube_positions()[None, :, :2], axis=-1).min(1))]
+    pushed = []
+
+    def push_cube_1_off_its_tower():
+        if not pushed:
+            joint = rs_env.cubes[1].joints[0]
+            sim.data.set_joint_qpos(joint, np.r_[np.r_[spot, CUBE_HALF_SIZE] + rs_env.table_offset, 1.0, 0.0, 0.0, 0.0])
+            sim.data.set_joint_qvel(joint, np.zeros(6))
+            sim.forward()
+            pushed.append(True)
+
+    controller.on_control_step = push_cube_1_off_its_tower
+    _, _, _, _, info = env.step(pick["pick(" + r.cube_name(2) + ")"])
+    controller.on_control_step = None
+    assert pushed and info["primitive_success"] and not info["injected"]
+    assert info["disturbed"] == (1,) and controller.symbolic().supports[1] == codes.table
+    env.close()
