@@ -226,7 +226,8 @@ def write_demo_file(path: str, file_meta: dict[str, Any], demos: list[tuple[dict
             if isinstance(value, dict):
                 write_tree(group.create_group(key), value)
             else:
-                group.create_dataset(key, data=np.asarray(value))
+                value = np.asarray(value)  # big per-step arrays gzipped, as demos.native does (transparent to h5py)
+                group.create_dataset(key, data=value, compression="gzip" if value.size > 4096 else None)
 
     with h5py.File(path, "w") as f:
         data = f.create_group("data")

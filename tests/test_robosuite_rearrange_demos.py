@@ -12,6 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
+from policies.core.geometry import PERCEPTION_CAMERA_EYES, PERCEPTION_CAMERA_SIZE
 from policies.core.rearrange_observation import REARRANGE_STATE_DIM
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
@@ -78,7 +79,8 @@ def test_the_record_holds_each_macro_step(demo):
     cam = rec["camera"]
     c = cam["names"].shape[0]
     assert c >= 1 and cam["intrinsic"].shape == (c, 3, 3) and cam["cam_to_table"].shape == (c, 4, 4)
-    assert cam["size"][()].tolist() == [256, 256]
+    assert cam["size"][()].tolist() == list(PERCEPTION_CAMERA_SIZE)
+    np.testing.assert_allclose(cam["cam_to_table"][:, :3, 3], PERCEPTION_CAMERA_EYES, atol=1e-6)  # where they stand
 
 
 def test_playback_by_states(demo):
