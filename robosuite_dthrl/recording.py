@@ -29,6 +29,7 @@ state) restores the goal and the bins' slots along with the physical state.
 
 from __future__ import annotations
 
+import json
 from typing import Any, Optional
 
 import numpy as np
@@ -160,11 +161,16 @@ class RearrangeRecorder(RobosuiteRecorder):
                                          camera estimate, or the truth where ``state`` is "true")
         true_state        (M+1, D) float32  the same observation in its ``true`` setting
         true_supports     (M+1, N) int64 each cube's support code read from the poses
+        failure_reason    (M,) bytes     "" on success
+        vocabulary        (2N + P + 1,) bytes  the macro-actions' names, by index
+        setting           () bytes       JSON {"state" ("true" or "camera"), "perception" (the
+                                         noise grade), "num_cubes", "num_places"}
         camera/names (C,), size (2,), intrinsic (C, 3, 3), cam_to_table (C, 4, 4)
                                          the perception cameras (fixed in the world): with the
                                          state at ``frame_step`` they re-render each frame exactly
-        attrs: vocabulary (JSON list of names), failure_reasons (JSON list, "" on success),
-               state ("true" or "camera"), perception (the noise grade), num_cubes, num_places
+
+    Everything is a dataset of the episode's arrays (no attributes), so it travels wherever the
+    arrays go (``demos.native``'s part files and assembly copy them whole).
     """
 
     def __init__(self, env, env_name: Optional[str] = None, env_kwargs: Optional[dict] = None,
@@ -203,21 +209,21 @@ class RearrangeRecorder(RobosuiteRecorder):
             "observed_state": np.stack([f[1] for f in self._frames]),
             "true_state": np.stack([f[2] for f in self._frames]),
             "true_supports": np.array([f[3] for f in self._frames], dtype=np.int64).reshape(len(self._frames), n),
+            "failure_reason": np.array([s[5].encode() for s in self._steps], dtype="S"),
+            "vocabulary": np.array([name.encode() for name in self.setting.get("vocabulary", ())], dtype="S"),
+            "setting": np.bytes_(json.dumps({k: v for k, v in self.setting.items() if k not in ("camera", "vocabulary")})),
             "camera": dict(self.setting.get("camera", {})),
         }
         arrays["rearrange"] = record
-        attrs["rearrange"] = {"failure_reasons": [s[5] for s in self._steps],
-                              **{k: v for k, v in self.setting.items() if k != "camera"}}
         return arrays, attrs
 
 
 def write_demo_file(path: str, file_meta: dict[str, Any], demos: list[tuple[dict, dict]]) -> None:
     """Write recorded episodes (``take()``'s ``(arrays, attrs)``, in order) as a robosuite
-    ``demo.hdf5`` at ``path`` (layout in the module docstring; nested dicts become groups; an attrs
-    entry that is a dict or list is stored as the JSON attribute of the group of the same name, or
-    of the demo). The collection pipeline (``demos.native``) writes the same layout from part files."""
+    ``demo.hdf5`` at ``path`` (layout in the module docstring; nested dicts become groups; attrs
+    that are dicts or lists are stored as JSON). The collection pipeline (``demos.native``)
+    writes the same layout from part files."""
     import datetime
-    import json
 
     import h5py
 
@@ -236,11 +242,7 @@ def write_demo_file(path: str, file_meta: dict[str, Any], demos: list[tuple[dict
             grp = data.create_group(f"demo_{i}")
             write_tree(grp, arrays)
             for key, value in attrs.items():
-                if isinstance(value, dict) and key in grp:
-                    for k, v in value.items():
-                        grp[key].attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
-                else:
-                    grp.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
+                grp.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value
             total += int(attrs["num_samples"])
         for key, value in file_meta.items():
             data.attrs[key] = json.dumps(value) if isinstance(value, dict) else value

@@ -73,9 +73,11 @@ def test_the_record_holds_each_macro_step(demo):
     np.testing.assert_array_equal(rec["observed_state"][()], rec["true_state"][()])  # state="true": no estimate
     assert rec["true_supports"].shape == (m + 1, 3) and rec["disturbed"].shape == (m, 3)
     assert rec["primitive_success"][()].all() and not rec["injected"][()].any()
-    vocabulary = json.loads(rec.attrs["vocabulary"])
-    assert len(vocabulary) == 2 * 3 + int(rec.attrs["num_places"]) + 1 and rec.attrs["state"] == "true"
-    assert json.loads(rec.attrs["failure_reasons"]) == [""] * m
+    setting = json.loads(rec["setting"][()])
+    assert setting["state"] == "true" and setting["num_cubes"] == 3
+    assert len(rec["vocabulary"]) == 2 * 3 + setting["num_places"] + 1
+    assert rec["vocabulary"][record.actions[0]].decode().startswith("pick(")  # an expert starts with a pick
+    assert rec["failure_reason"][()].tolist() == [b""] * m
     cam = rec["camera"]
     c = cam["names"].shape[0]
     assert c >= 1 and cam["intrinsic"].shape == (c, 3, 3) and cam["cam_to_table"].shape == (c, 4, 4)
