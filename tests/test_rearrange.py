@@ -300,16 +300,6 @@ def test_gym_make_and_check_env(n):
     assert {"duration", "success", "fail", "primitive_success", "failure_reason", "macro_action"} <= set(info)
 
 
-def test_robosuite_refuses_recording_before_a_simulator_starts():
-    # Both simulators have the camera and the true state (tests/test_maniskill_rearrange.py,
-    # tests/test_robosuite_rearrange.py); ManiSkill records (tests/test_maniskill_rearrange_demos.py),
-    # robosuite's format is not written yet.
-    from policies.core.rearrange_env import NotWrittenYetError, make_rearrange_controller
-
-    with pytest.raises(NotWrittenYetError, match="recording rearrangement episodes in robosuite's format"):
-        make_rearrange_controller("robosuite", get_rearrange_task(8), record=True)
-
-
 def test_existing_ids_still_work():
     env = gym.make("DTHRL-Stack-v0", backend="symbolic", num_cubes=5, initial_towers=True)
     obs, info = env.reset(seed=0)

@@ -75,11 +75,6 @@ REARRANGE_BACKENDS: dict[str, Optional[str]] = {
 """Backend name -> "module:class" of the family's primitive controller (None: not written yet)."""
 
 
-class NotWrittenYetError(BackendNotAvailableError, NotImplementedError):
-    """A setting that a backend of the family does not have yet (e.g. recording ManiSkill's episodes);
-    a ``BackendNotAvailableError``, so ``dthrl`` reports it in one line, and a ``NotImplementedError``."""
-
-
 STEPS = {**NOMINAL_STEPS, PLACE_AT: NOMINAL_STEPS[PUT_DOWN]}
 """Control steps of a successful symbolic primitive (``place_at`` counted as a put-down)."""
 
