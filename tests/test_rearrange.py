@@ -142,7 +142,7 @@ def test_stacking_from_towers_is_a_special_case_with_the_same_optimum(n):
 def test_success_from_positions_is_the_symbolic_success_along_rollouts():
     import torch
 
-    from policies.core.rearrange import geometric_success, support_relations
+    from policies.core.rearrange import geometric_success, shaped_reward, support_relations
 
     env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=8, state="true",
                    failure_probs={"pick": 0.2, "place_on": 0.2, "place_in": 0.2})
@@ -160,6 +160,10 @@ def test_success_from_positions_is_the_symbolic_success_along_rollouts():
                     assert rel[cube, code] and rel[cube, :-1].sum() == 1, (cube, code)
             ours = bool(geometric_success(pos, grasped, c.goal, c.task.num_places))
             assert ours == goal_reached(truth, c.goal, c.task.codes)
+            # the shaped reward: cubes whose goal relation holds (held ones: none) plus success, over N + 1
+            met = sum(cube != truth.held and (g == c.task.codes.any or s == g)
+                      for cube, (s, g) in enumerate(zip(truth.supports, c.goal)))
+            assert float(shaped_reward(pos, grasped, c.goal, c.task.num_places, ours)) == pytest.approx((met + ours) / 9)
             assert bool(geometric_success(torch.tensor(pos)[None], torch.tensor(grasped)[None], c.goal,
                                           c.task.num_places)[0]) == ours  # the same code on batched tensors
             checked += 1

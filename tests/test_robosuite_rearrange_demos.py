@@ -18,9 +18,9 @@ from policies.core.rearrange_observation import REARRANGE_STATE_DIM
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 
 SCRIPT_KWARGS = dict(has_renderer=False, has_offscreen_renderer=False, ignore_done=True, use_camera_obs=False,
-                     reward_shaping=False, control_freq=20)
-"""What the playback script passes beside ``**env_info`` (it has has_renderer=True, and
-reward_shaping=True, which ``RearrangeCubes`` refuses: it has no shaped reward)."""
+                     reward_shaping=True, control_freq=20)
+"""What the playback script passes beside ``**env_info`` (it has has_renderer=True; there is no
+screen here)."""
 SEED = 2
 EP_META_KEYS = ("task", "episode_config", "goal_supports", "robot_init_qpos")
 

@@ -54,10 +54,11 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
     within ``STACK_XY_TOL`` / ``REST_Z_TOL`` / ``PLACE_XY_TOL``; nothing grasped) and every cube
     static. **Fail conditions:** a cube lost (``geometry.cubes_lost``). Either ends the episode.
 
-    **Reward:** ``sparse`` (1 on success, -1 on fail) or ``none``.
+    **Reward:** ``sparse`` (1 on success, -1 on fail), ``dense``/``normalized_dense`` (the family's
+    ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]) or ``none``.
     """
 
-    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
 
     def __init__(self, *args, robot_uids="panda", robot_init_qpos_noise=0.02, num_cubes=8, num_places=None,
                  perception_cameras=False, cpu_shortcuts=True, **kwargs):
@@ -157,7 +158,11 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
         return obs
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        raise NotImplementedError("RearrangeCubes-v1 has no dense reward; use reward_mode='sparse'")
+        return self.compute_normalized_dense_reward(obs, action, info)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        raise NotImplementedError("RearrangeCubes-v1 has no dense reward; use reward_mode='sparse'")
+        """(b,) ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]."""
+        goals = self.goal_supports.cpu().numpy()
+        return torch.stack([
+            r.shaped_reward(info["cube_pos"][i], info["cube_grasped"][i], goals[i], self.task_spec.num_places, info["success"][i].float())
+            for i in range(self.num_envs)]).float()

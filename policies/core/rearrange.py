@@ -489,22 +489,33 @@ def _stack_last(xs):
     return torch.stack(xs, -1)
 
 
-def geometric_success(cube_pos, grasped, goal_supports, num_places: int):
-    """The card's success from positions: every goal relation holds (``support_relations``) and
-    no cube is grasped (``grasped``: (..., N) bool). ``goal_supports``: (N,) codes. A simulator
-    adds "every cube static". Returns (...,) bool."""
+def goal_relations_met(cube_pos, goal_supports, num_places: int):
+    """(..., N) bool: cube c's goal relation holds (``support_relations``); True where its goal is
+    ``any``. ``cube_pos``: (..., N, 3) m, table frame; ``goal_supports``: (N,) codes."""
     codes = Codes(cube_pos.shape[-2], num_places)
     rel = support_relations(cube_pos, num_places)
-    satisfied = None
-    for c, gs in enumerate(goal_supports):
-        if gs == codes.any:
-            continue
-        ok = rel[..., c, int(gs)]
-        satisfied = ok if satisfied is None else satisfied & ok
-    none_grasped = ~grasped[..., 0]
+    return _stack_last([rel[..., c, codes.any if gs == codes.any else int(gs)] for c, gs in enumerate(goal_supports)])
+
+
+def geometric_success(cube_pos, grasped, goal_supports, num_places: int):
+    """The card's success from positions: every goal relation holds (``goal_relations_met``) and
+    no cube is grasped (``grasped``: (..., N) bool). ``goal_supports``: (N,) codes. A simulator
+    adds "every cube static". Returns (...,) bool."""
+    met = goal_relations_met(cube_pos, goal_supports, num_places)
+    ok = ~grasped[..., 0] & met[..., 0]
     for c in range(1, grasped.shape[-1]):
-        none_grasped = none_grasped & ~grasped[..., c]
-    return none_grasped if satisfied is None else satisfied & none_grasped
+        ok = ok & ~grasped[..., c] & met[..., c]
+    return ok
+
+
+def shaped_reward(cube_pos, grasped, goal_supports, num_places: int, success):
+    """The family's shaped reward in [0, 1]: (ungrasped cubes whose goal relation holds + success) /
+    (N + 1), so 1 exactly on success. For tools that ask for a dense reward (robosuite's playback
+    passes ``reward_shaping=True``); the learners use the sparse one. ``grasped``: (..., N) bool;
+    ``success``: (...,) bool."""
+    met = goal_relations_met(cube_pos, goal_supports, num_places) & ~grasped
+    n = met.shape[-1]
+    return (met.sum(-1) + success) / (n + 1)
 
 
 # ---- the task spec ------------------------------------------------------------------------------

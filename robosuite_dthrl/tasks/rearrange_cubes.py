@@ -47,14 +47,14 @@ class RearrangeCubes(RobosuiteTabletopEnv):
     base; nothing grasped, robosuite's grasp check) and every cube static. **Fail:** a cube lost
     (``geometry.cubes_lost``), in ``evaluate()["fail"]``.
 
-    **Reward:** sparse: 1 on success, else 0 (times ``reward_scale``); no shaped reward.
+    **Reward:** sparse: 1 on success, else 0 (times ``reward_scale``); with ``reward_shaping=True``
+    ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), 1
+    exactly on success.
     """
 
     task_spec = r.get_rearrange_task(8)
 
     def __init__(self, *args: Any, num_cubes: int = 8, num_places: Optional[int] = None, **kwargs: Any):
-        if kwargs.get("reward_shaping"):
-            raise NotImplementedError("RearrangeCubes has no shaped reward; use reward_shaping=False")
         self._num_places = num_places
         super().__init__(*args, num_cubes=num_cubes, **kwargs)
 
@@ -134,10 +134,15 @@ class RearrangeCubes(RobosuiteTabletopEnv):
         return self.evaluate()["success"]
 
     def reward(self, action=None) -> float:
-        return (1.0 if self._check_success() else 0.0) * (self.reward_scale if self.reward_scale is not None else 1.0)
+        success = self._check_success()
+        if self.reward_shaping:
+            reward = float(r.shaped_reward(self.cube_positions(), self.cube_grasped(), self.goal_supports, self.task_spec.num_places, success))
+        else:
+            reward = 1.0 if success else 0.0
+        return reward * (self.reward_scale if self.reward_scale is not None else 1.0)
 
     def staged_reward(self) -> float:
-        raise NotImplementedError("RearrangeCubes has no staged reward")
+        raise NotImplementedError("RearrangeCubes has no staged reward; reward_shaping=True gives rearrange.shaped_reward")
 
     # ---- observables ----------------------------------------------------------------------------
     def _setup_observables(self):
