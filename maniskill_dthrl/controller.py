@@ -82,6 +82,9 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
         inner_loop: "lean" (default) or "legacy" (``policies.core.controller.INNER_LOOPS``; see
             ``_control_step``).
+        early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
+            within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
+            off by default.
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
 
     The task's low-level time limit is the ceiling of a macro-level episode at the task's
@@ -105,11 +108,12 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
         inner_loop: str = "lean",
+        early_stop: bool = False,
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop, early_stop)
         kwargs = dict(
             obs_mode="state",
             control_mode=CONTROL_MODES[control],

@@ -159,6 +159,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             ``policies.core.controller.injected_failures(0.1)``), decided by the episode seed.
         inner_loop: "lean" (default) or "legacy" (``policies.core.controller.INNER_LOOPS``; see
             ``_lean_control_step``).
+        early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
+            within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
+            off by default.
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -178,10 +181,11 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
         inner_loop: str = "lean",
+        early_stop: bool = False,
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop, early_stop)
         self._camera_renderer = None
         self._render = render
         self.env_kwargs = task_env_kwargs(render, control, **self._task_kwargs(task), **env_kwargs)

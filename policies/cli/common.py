@@ -111,6 +111,9 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--inner-loop", choices=INNER_LOOPS, default=INNER_LOOPS[0],
                    help="how a primitive's control steps run: drive targets and physics only (default), or the previous "
                         "loop through the simulator's own step (legacy, for side-by-side timing; the same physics, bitwise)")
+    p.add_argument("--early-stop", action="store_true",
+                   help="end a primitive's waits as soon as what they wait for holds: via waypoints once the TCP is within "
+                        "1 cm, a grasp once the cube is held (fewer control steps; off by default)")
     add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")
@@ -140,6 +143,8 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["control"] = args.control
     if args.inner_loop != "lean":  # INNER_LOOPS[0], the controllers' default
         kwargs["inner_loop"] = args.inner_loop
+    if args.early_stop:
+        kwargs["early_stop"] = True
     if args.failure_rate:
         from policies.core.controller import injected_failures
 

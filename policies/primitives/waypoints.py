@@ -116,17 +116,26 @@ class WaypointPrimitiveController(PrimitiveController):
     RELEASE_GAP = 0.004  # m, a placed cube is let go this far above its resting height
     PRE_GRASP_HEIGHT = 0.04  # m above the cube's centre where the approach ends and the grasp begins
     IK_KNOT_SPACING = 0.05  # m between inverse-kinematics solutions along a segment (joint path)
+    VIA_TOL = 0.01
+    """With ``early_stop``: m, TCP distance to a via waypoint (one that only leads to the next
+    segment: travel height, above the target, the pre-grasp, the lifts) that counts as reached,
+    still moving or not; the next segment starts from where the TCP is."""
+    MIN_CLOSE_STEPS = 2
+    """With ``early_stop``: control steps the gripper closes at least before a grasp may end on the
+    cube being held (``CLOSE_STEPS`` at most)."""
 
     def _init_waypoints(
         self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state",
         control: str = "joint", failure_probs: Optional[dict[str, float]] = None, inner_loop: str = "lean",
+        early_stop: bool = False,
     ) -> None:
         """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
         ``perception``: where the primitives read their target object's position, "state"
         (the simulator) or "camera" (:mod:`policies.primitives.perception`); ``control``: one of
         ``CONTROL_PATHS``; ``failure_probs``: injected failures, per primitive name the
         probability that an applicable one fails on purpose (none by default; see ``execute``);
-        ``inner_loop``: one of ``INNER_LOOPS``."""
+        ``inner_loop``: one of ``INNER_LOOPS``; ``early_stop``: end waits as soon as what they wait
+        for holds (``VIA_TOL``, ``MIN_CLOSE_STEPS``), off by default."""
         if perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
         if control not in CONTROL_PATHS:
@@ -135,6 +144,7 @@ class WaypointPrimitiveController(PrimitiveController):
             raise ValueError(f"inner_loop must be one of {INNER_LOOPS}, got {inner_loop!r}")
         self.control = control
         self.inner_loop = inner_loop
+        self.early_stop = bool(early_stop)
         self.failure_probs = checked_failure_probs(failure_probs)
         self._failures = failure_stream(None)
         self.budgets = {**self.STEP_BUDGETS, **(budgets or {})}
@@ -314,16 +324,19 @@ class WaypointPrimitiveController(PrimitiveController):
         # The approach phase (scripted or learned), then the scripted grasp.
         here = self._tcp()
         if here[2] < travel_z - self.SETTLE_TOL:
-            self._approach_to(np.r_[here[:2], travel_z], yaw)
-        self._approach_to(np.r_[target[:2], travel_z], yaw)
-        self._approach_to(np.r_[target[:2], target[2] + self.PRE_GRASP_HEIGHT], yaw)
+            self._approach_to(np.r_[here[:2], travel_z], yaw, via=True)
+        self._approach_to(np.r_[target[:2], travel_z], yaw, via=True)
+        self._approach_to(np.r_[target[:2], target[2] + self.PRE_GRASP_HEIGHT], yaw, via=True)
         self._move_to(target, yaw, tol=self.GRASP_TOL)
-        self._set_gripper(OPEN if injected else CLOSED, steps=self.CLOSE_STEPS)
+        if injected or not self.early_stop:
+            self._set_gripper(OPEN if injected else CLOSED, steps=self.CLOSE_STEPS)
+        else:
+            self._close_on(cube)
         if self._held() != cube:
             self._set_gripper(OPEN, steps=3)
-            self._lift_to(travel_z, yaw)
+            self._lift_to(travel_z, yaw, via=True)
             return "grasp missed"
-        self._lift_to(travel_z, yaw, carrying=True)
+        self._lift_to(travel_z, yaw, carrying=True, via=True)
         if self._held() != cube:
             return "object dropped while lifting"
         return None
@@ -366,13 +379,13 @@ class WaypointPrimitiveController(PrimitiveController):
         ignore = {held} | ({action.target} if primitive == PLACE_ON else set())
         yaw = self._choose_yaw(cube_yaw - held_rel_yaw, s, tcp_target, ignore)
         travel_z = self._travel_height(s, holding=True)
-        self._lift_to(travel_z, tcp_yaw, carrying=True)
-        self._move_to(np.r_[tcp_target[:2], travel_z], yaw, carrying=True)
+        self._lift_to(travel_z, tcp_yaw, carrying=True, via=True)
+        self._move_to(np.r_[tcp_target[:2], travel_z], yaw, carrying=True, via=True)
         if self._held() != held:
             return "object dropped while carrying"
         self._move_to(tcp_target, yaw, carrying=True, tol=self.GRASP_TOL)
         self._release(held)
-        self._lift_to(tcp_target[2] + 0.06, yaw)
+        self._lift_to(tcp_target[2] + 0.06, yaw, via=True)
         self._wait_static(max_steps=self.TALL_REST_STEPS if tall else self.REST_STEPS)
         if self._supports()[held] != expected or injected:
             return "placement missed"
@@ -423,8 +436,11 @@ class WaypointPrimitiveController(PrimitiveController):
             targets.append(qs[k] + (qs[k + 1] - qs[k]) * (x - k))
         return targets
 
-    def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None) -> None:
-        """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle."""
+    def _move_to(self, goal: np.ndarray, yaw: float, carrying: bool = False, tol: Optional[float] = None,
+                 via: bool = False) -> None:
+        """Straight Cartesian segment to ``goal`` (m), then wait for the TCP to settle; with
+        ``early_stop``, a ``via`` waypoint is left as soon as the TCP is within ``VIA_TOL``, and
+        the settle test may pass right after the segment (its speed over the segment's last step)."""
         start = self._tcp()
         max_step = self.MAX_CARRY_STEP if carrying else self.MAX_SEGMENT_STEP
         yaw_start = self._tcp_yaw()
@@ -433,13 +449,18 @@ class WaypointPrimitiveController(PrimitiveController):
         # controller (robosuite's OSC) through wild joint configurations.
         n = max(1, int(np.ceil(max(np.linalg.norm(goal - start) / max_step, abs(yaw_goal - yaw_start) / self.MAX_YAW_STEP))))
         qpos = self._segment_qpos(start, goal, yaw_start, yaw_goal, n) if self.control == "joint" else [None] * n
+        previous = None
         for k in range(1, n + 1):
+            if k == n and self.early_stop:
+                previous = self._tcp()  # where the TCP was one step before the first settle test
             self._step(start + (goal - start) * k / n, yaw_start + (yaw_goal - yaw_start) * k / n, qpos[k - 1])
         goal_qpos = qpos[-1]
         tol = self.SETTLE_TOL if tol is None else tol
-        previous = None
+        via = via and self.early_stop
         for _ in range(self.SETTLE_STEPS):
             here = self._tcp()
+            if via and np.linalg.norm(here - goal) <= self.VIA_TOL:
+                break
             # Settled: close to the goal and no longer moving (a lagging arm may pass through).
             slow = previous is not None and np.linalg.norm(here - previous) <= self.SETTLE_SPEED
             if slow and np.linalg.norm(here - goal) <= tol:
@@ -447,16 +468,17 @@ class WaypointPrimitiveController(PrimitiveController):
             previous = here
             self._step(goal, yaw_goal, goal_qpos)
 
-    def _lift_to(self, z: float, yaw: float, carrying: bool = False) -> None:
+    def _lift_to(self, z: float, yaw: float, carrying: bool = False, via: bool = False) -> None:
         here = self._tcp()
         if here[2] < z - self.SETTLE_TOL:
-            self._move_to(np.r_[here[:2], z], yaw, carrying=carrying)
+            self._move_to(np.r_[here[:2], z], yaw, carrying=carrying, via=via)
 
-    def _approach_to(self, goal: np.ndarray, yaw: float) -> None:
-        """Bring the TCP to ``goal`` (m) turning the wrist to ``yaw``: a scripted segment, or the
-        learned approach policy (which moves the TCP; the wrist turns at ``MAX_YAW_STEP``)."""
+    def _approach_to(self, goal: np.ndarray, yaw: float, via: bool = False) -> None:
+        """Bring the TCP to ``goal`` (m) turning the wrist to ``yaw``: a scripted segment (a
+        ``via`` waypoint of ``_move_to``), or the learned approach policy (which moves the TCP;
+        the wrist turns at ``MAX_YAW_STEP``)."""
         if self.approach_policy is None:
-            self._move_to(goal, yaw)
+            self._move_to(goal, yaw, via=via)
             return
         yaw_now = self._tcp_yaw()
         yaw_goal = nearest_equivalent(yaw, yaw_now, 2 * np.pi)
@@ -522,6 +544,14 @@ class WaypointPrimitiveController(PrimitiveController):
         """Hold the TCP still and drive the gripper for ``steps`` control steps."""
         self._gripper = command
         self._hold(steps)
+
+    def _close_on(self, cube: int) -> None:
+        """Close the gripper on ``cube`` (``early_stop``): at least ``MIN_CLOSE_STEPS`` control
+        steps, then until the cube is held, ``CLOSE_STEPS`` at most. The command stays closed
+        afterwards, so the fingers go on squeezing while the arm lifts."""
+        self._gripper = CLOSED
+        self._hold(self.MIN_CLOSE_STEPS)
+        self._hold(self.CLOSE_STEPS - self.MIN_CLOSE_STEPS, until=lambda: self._held() == cube)
 
     def _wait_static(self, max_steps: int) -> None:
         self._hold(max_steps, until=self._cubes_static)
