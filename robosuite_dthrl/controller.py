@@ -161,7 +161,7 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             ``_lean_control_step``).
         early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
             within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
-            off by default.
+            off by default (not measured in robosuite yet).
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 

@@ -4,13 +4,15 @@ Each backend runs the same macro-actions three ways from the same episode: ``lea
 default: drive targets and physics only), ``legacy`` (the previous loop: ManiSkill's
 ``_step_action``, robosuite's ``env.step``) and, for ManiSkill, the whole gym ``env.step``; every
 pose, joint position, velocity and drive target after each macro-action must be equal, bit for
-bit, and the simulator's own step count must be kept."""
+bit, and the simulator's own step count must be kept, with ``early_stop`` off and on. With it on the
+same plans take fewer control steps and reach the same symbolic outcome (off by default)."""
 
 import numpy as np
 import pytest
 from conftest import sort_config, stack_config
 
 from policies.core.controller import INNER_LOOPS, make_controller
+from policies.core.tasks import symbolic_state
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 
@@ -42,10 +44,13 @@ def _assert_same(a, b):
                 assert x[key] == y[key], key
 
 
+@pytest.mark.parametrize("early_stop", [False, True])
 @pytest.mark.parametrize("task, config, plan", [("stack", stack_config(), STACK_PLAN), ("sort", sort_config(), SORT_PLAN)])
-def test_maniskill_lean_legacy_and_full_steps_agree_bitwise(stack_controller, sort_controller, monkeypatch, task, config, plan):
+def test_maniskill_lean_legacy_and_full_steps_agree_bitwise(stack_controller, sort_controller, monkeypatch, task, config, plan,
+                                                            early_stop):
     c = stack_controller if task == "stack" else sort_controller
     assert c.inner_loop == "lean" and c._targets_stand
+    monkeypatch.setattr(c, "early_stop", early_stop)
     sent = []
     step_action = c.sim._step_action
     monkeypatch.setattr(c.sim, "_step_action", lambda action: sent.append(action is not None) or step_action(action))
@@ -77,7 +82,7 @@ def _robosuite_trace(c, config, plan):
 
 def test_robosuite_lean_and_legacy_steps_agree_bitwise(rs_stack, monkeypatch):
     c = rs_stack
-    assert c.inner_loop == "lean"
+    assert c.inner_loop == "lean" and c.early_stop is False
     steps = []
     env_step = c.env.step
     monkeypatch.setattr(c.env, "step", lambda action: steps.append(1) or env_step(action))
@@ -95,3 +100,28 @@ def test_an_unknown_inner_loop_is_refused(backend):
     with pytest.raises(ValueError, match="inner_loop must be one of"):
         make_controller(backend, "stack", inner_loop="fast")
     assert INNER_LOOPS[0] == "lean"
+
+
+def _macro_outcomes(c, config, plan):
+    """Per macro-action of ``plan`` from ``config`` (seed 0): ((success, reason, support codes), control steps)."""
+    c.reset(seed=0, options={"episode_config": config})
+    outcomes = []
+    for action in plan:
+        r = c.execute(action)
+        outcomes.append(((r.success, r.reason, symbolic_state(c.abstract_state()).supports), r.steps))
+    return outcomes
+
+
+@pytest.mark.parametrize("task, config, plan", [("stack", stack_config(), STACK_PLAN), ("sort", sort_config(), SORT_PLAN)])
+def test_maniskill_early_stop_cuts_control_steps_keeping_the_macro_outcome(stack_controller, sort_controller, monkeypatch,
+                                                                          task, config, plan):
+    c = stack_controller if task == "stack" else sort_controller
+    assert c.early_stop is False  # off by default: the episodes of before it, bitwise
+    off = _macro_outcomes(c, config, plan)
+    monkeypatch.setattr(c, "early_stop", True)
+    on = _macro_outcomes(c, config, plan)
+    assert [outcome for outcome, _ in on] == [outcome for outcome, _ in off]
+    assert all(outcome[0] for outcome, _ in on)
+    steps_off, steps_on = sum(s for _, s in off), sum(s for _, s in on)
+    assert steps_on <= 0.85 * steps_off, (steps_on, steps_off)  # measured: about 0.77 (docs/tasks_and_primitives.md)
+    assert all(s_on < s_off for (_, s_on), (_, s_off) in zip(on, off))  # every primitive waits less

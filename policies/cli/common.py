@@ -111,7 +111,7 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--inner-loop", choices=INNER_LOOPS, default=INNER_LOOPS[0],
                    help="how a primitive's control steps run: drive targets and physics only (default), or the previous "
                         "loop through the simulator's own step (legacy, for side-by-side timing; the same physics, bitwise)")
-    p.add_argument("--early-stop", action="store_true",
+    p.add_argument("--early-stop", action=argparse.BooleanOptionalAction, default=None,
                    help="end a primitive's waits as soon as what they wait for holds: via waypoints once the TCP is within "
                         "1 cm, a grasp once the cube is held (fewer control steps; off by default)")
     add_failure_argument(p)
@@ -143,8 +143,8 @@ def primitive_kwargs(args: argparse.Namespace) -> dict:
         kwargs["control"] = args.control
     if args.inner_loop != "lean":  # INNER_LOOPS[0], the controllers' default
         kwargs["inner_loop"] = args.inner_loop
-    if args.early_stop:
-        kwargs["early_stop"] = True
+    if args.early_stop is not None:  # None: the controller's own default
+        kwargs["early_stop"] = args.early_stop
     if args.failure_rate:
         from policies.core.controller import injected_failures
 
