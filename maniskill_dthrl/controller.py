@@ -85,7 +85,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
             within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
             off by default (measured: a fifth fewer control steps, the same success; but the
-            five-cube cross-simulator check of ``tests/test_demos.py`` fails with it on:
+            five-cube cross-simulator check of ``tests/test_demos.py`` fails with it on, on an
+            episode whose simulators part ways with it off too:
             docs/tasks_and_primitives.md).
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
 
