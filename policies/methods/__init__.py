@@ -1,10 +1,10 @@
 """High-level learners behind one registry (``policies.methods.registry``): MTGC-DT (``mtgc_dt``),
-BC and filtered BC (``bc``), HAC offline and online (``hac_offline``, ``hac_online``); one
-checkpoint format for all (``policies.methods.checkpoint``); methods of other packages come in
-through the entry-point group ``dthrl.methods``, ``DTHRL_IMPORT`` or ``dthrl --import``
-(``policies.methods.outside``)."""
+BC and filtered BC (``bc``), HAC offline and online (``hac_offline``, ``hac_online``), discrete CQL
+(``cql``); one checkpoint format for all (``policies.methods.checkpoint``); methods of other
+packages come in through the entry-point group ``dthrl.methods``, ``DTHRL_IMPORT`` or ``dthrl
+--import`` (``policies.methods.outside``)."""
 
-from policies.methods import bc, hac, mtgc_dt  # noqa: F401  (register the built-in methods)
+from policies.methods import bc, cql, hac, mtgc_dt  # noqa: F401  (register the built-in methods)
 from policies.methods.checkpoint import load_checkpoint
 from policies.methods.registry import ContenderSpec, Method, get_method, method_names, register, registered_methods
 from policies.models.policy import MacroPolicy

@@ -1,0 +1,249 @@
+"""Discrete conservative Q-learning (CQL; Kumar et al., 2020) over the macro-action vocabulary, offline.
+
+The macro-level offline-RL baseline: a goal-conditioned critic over the 10 macro-actions, learnt
+from the dataset alone, acting greedily in it. What it learns from is exactly what ``hac_offline``
+learns from: the same transitions, built by the same code (``policies.methods.hac.dataset_transitions``:
+-1 per macro step, 0 on the step that reaches the goal, hindsight actions, HER goals, the failed-test
+penalty -H without bootstrapping), the same bounded critic (``hac.QNet``: ``Q = -softplus(z)`` <= 0 on
+the normalized state MLP, ``policies.models.mlp.state_mlp``, the input BC and HAC read) and the same
+target bounds ([-H, 0], bootstrapped values no lower than ``hac.legal_floor``). Two things differ:
+
+- **double DQN targets**: the next action is the online critic's argmax, valued by the target
+  network, ``y = r + discount * Q_target(s', argmax_a' Q(s', a'))``; the target network follows the
+  critic by Polyak averaging (``target_tau``) or is copied every ``target_every`` updates;
+- **the CQL regulariser** (CQL(H), the discrete form of the paper's eq. 4):
+  ``alpha * mean_batch(logsumexp_a Q(s, a) - Q(s, a_data))``, which pushes down every action's value
+  in proportion to its softmax weight and pushes up the action the data took, so an action never
+  tried in a state (under a goal) is not valued above the ones that were. This is the
+  extrapolation error that stops ``hac_offline`` (docs/baselines.md: its max picks the optimistic
+  values the network extrapolates to untried (state, goal, action) triples).
+
+Which actions the logsumexp runs over: the dataset format records no action masks, so by default
+(``regularise_over="all"``) it runs over the whole vocabulary, as in the paper. With
+``regularise_over="legal"`` it runs over the actions whose preconditions hold in ``s``
+(``TaskSpec.action_mask``: the symbolic model's preconditions, the model HAC's transitions already
+ask for their penalties), always with the data's own action included (a penalty transition's
+inapplicable action is in its own term, so the term stays >= 0).
+
+The network is pluggable: ``NETWORKS`` maps ``network`` names to builders ``cfg -> nn.Module``
+((B, STATE_DIM) states -> (B, NUM_MACRO_ACTIONS) Q-values). The object-centric set encoder
+(``policies.models.object_dt``) goes in there as a second entry, with a Q head bounded like ``QNet``'s
+and an object-centric transition builder; nothing else in this module reads the state's layout.
+
+    dthrl train --method cql --dataset runs/datasets/maniskill.h5 --out runs/train/cql
+    dthrl eval --checkpoint runs/train/cql/ckpt.pt --backend symbolic
+
+Written here rather than taken from d3rlpy (``DiscreteCQL``): d3rlpy 2.8.1 pins gymnasium 1.0.0 and
+does not install beside our pins, and our own keeps one environment and the same data, transitions,
+primitives and decoding as the other contenders. Checkpoints carry ``kind = "cql"``.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from policies.core.state import STATE_SLICES
+from policies.core.tasks import TASK_NAMES, get_task
+from policies.data.dataset import load_dataset
+from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
+from policies.methods.curve import LearningCurve
+from policies.methods.hac import HORIZON, HACConfig, QNet, Transitions, dataset_transitions, legal_floor
+from policies.methods.registry import Method, register, setting
+from policies.models.policy import GreedyStatePolicy
+
+KIND = "cql"
+REGULARISE_OVER = ("all", "legal")
+
+
+def _mlp_critic(cfg: "CQLConfig") -> nn.Module:
+    """HAC's critic: the normalized state MLP with a ``-softplus`` head (Q <= 0)."""
+    return QNet(hac_settings(cfg))
+
+
+NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic}
+"""Critic builders by ``CQLConfig.network`` (see the module docstring)."""
+
+
+@dataclass
+class CQLConfig:
+    """Hyperparameters of a CQL run (stored in its checkpoint)."""
+
+    alpha: float = setting(1.0, "weight of the CQL regulariser logsumexp_a Q(s,a) - Q(s,a_data); 0: plain double DQN "
+                           "on the same transitions")
+    regularise_over: str = setting("all", "the regulariser's logsumexp over: all (every macro-action; the dataset "
+                                   "records no masks) or legal (the actions whose preconditions hold in s, from the "
+                                   "symbolic model, plus the data's own)", choices=REGULARISE_OVER)
+    gamma: float = setting(0.98, check="fraction")
+    lr: float = setting(1e-3, "Adam learning rate")
+    steps: int = setting(5000, "gradient updates", check="positive")
+    batch_size: int = setting(256, check="positive")
+    target_tau: float = setting(0.05, "Polyak rate of the target network per update (with target_every 0)",
+                                check="fraction")
+    target_every: int = setting(0, "copy the critic into the target network every this many updates; 0: Polyak "
+                                "averaging with target_tau")
+    network: str = setting("mlp", "the critic: mlp (the state MLP BC and HAC read)", choices=tuple(NETWORKS))
+    hidden: int = setting(256, check="positive")
+    layers: int = setting(2, check="positive")
+    normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
+    her_future: int = setting(4, "hindsight goals per transition (achieved later in its episode); 0: no hindsight "
+                              "goal relabelling")
+    her_goals: str = setting("task", "hindsight goals in the task's goal space (task) or every cube's support (full), "
+                             "as hac_offline's", choices=("task", "full"))
+    n_step: int = setting(1, "n-step returns under the transition's goal (1: one-step targets)", check="positive")
+    value_floor: str = setting("legal", "bootstrapped values clipped below at hac.legal_floor (legal) or at -H "
+                               "(horizon), as hac_offline's", choices=("legal", "horizon"))
+    eval_every: int = setting(0, "a learning-curve point every this many updates; 0: none")
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.alpha < 0:
+            raise ValueError(f"alpha must be >= 0, got {self.alpha}")
+        if self.target_every < 0:
+            raise ValueError(f"target_every must be >= 0, got {self.target_every}")
+        if self.her_future < 0:
+            raise ValueError(f"her_future must be >= 0, got {self.her_future}")
+
+
+def hac_settings(cfg: CQLConfig) -> HACConfig:
+    """The HAC config whose transitions and critic are this run's (the settings the two share;
+    the sparse reward, HAC offline's default)."""
+    return HACConfig(hidden=cfg.hidden, layers=cfg.layers, normalized=cfg.normalized, gamma=cfg.gamma,
+                     her_future=cfg.her_future, her_goals=cfg.her_goals, n_step=cfg.n_step, value_floor=cfg.value_floor,
+                     seed=cfg.seed)
+
+
+def legal_masks(states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """(N, NUM_MACRO_ACTIONS) bool: the macro-actions whose preconditions hold in each of the (N,
+    STATE_DIM) ``states`` (``TaskSpec.action_mask``, the task read from the state's task block),
+    and each row's data action ``actions`` (N,) too."""
+    masks = np.stack([get_task(TASK_NAMES[int(s[STATE_SLICES["task"]].argmax())]).action_mask(s) for s in states])
+    masks[np.arange(len(actions)), actions] = True
+    return masks
+
+
+def cql_regulariser(q: torch.Tensor, actions: torch.Tensor, mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """(B,) ``logsumexp_a Q(s, a) - Q(s, a_data)`` of (B, A) Q-values ``q`` and (B,) data ``actions``,
+    the logsumexp over the actions where the (B, A) bool ``mask`` is True (all of them without one;
+    the data action must be among them). Each term is >= 0, and 0 only where every other action's
+    value is -inf."""
+    scores = q if mask is None else q.masked_fill(~mask, -torch.inf)
+    return torch.logsumexp(scores, dim=1) - q.gather(1, actions[:, None]).squeeze(1)
+
+
+class CQLLearner:
+    """The critic, its target network and one update: double-DQN TD error + alpha x the regulariser."""
+
+    def __init__(self, cfg: CQLConfig):
+        self.cfg = cfg
+        torch.manual_seed(cfg.seed)
+        self.q = NETWORKS[cfg.network](cfg)
+        self.target = copy.deepcopy(self.q)
+        self.target.requires_grad_(False)
+        self.optim = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        self.updates = 0
+
+    @torch.no_grad()
+    def targets(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(B,) double-DQN targets ``r + discount * Q_target(s', argmax_a' Q(s', a'))`` in [-H, 0]."""
+        best = self.q(batch["next_states"]).argmax(1, keepdim=True)
+        bootstrap = self.target(batch["next_states"]).gather(1, best).squeeze(1)
+        if self.cfg.value_floor == "legal":
+            bootstrap = bootstrap.clamp(min=legal_floor(self.cfg.gamma))
+        return (batch["rewards"] + batch["discounts"] * bootstrap).clamp(-HORIZON, 0.0)
+
+    def losses(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(TD loss, mean regulariser) of one batch (``batch_tensors``' fields)."""
+        y = self.targets(batch)
+        q = self.q(batch["states"])
+        td = F.mse_loss(q.gather(1, batch["actions"][:, None]).squeeze(1), y)
+        return td, cql_regulariser(q, batch["actions"], batch.get("masks")).mean()
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        td, reg = self.losses(batch)
+        loss = td + self.cfg.alpha * reg
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        self.updates += 1
+        with torch.no_grad():
+            if self.cfg.target_every > 0:
+                if self.updates % self.cfg.target_every == 0:
+                    self.target.load_state_dict(self.q.state_dict())
+            else:
+                for p, tp in zip(self.q.parameters(), self.target.parameters()):
+                    tp.lerp_(p, self.cfg.target_tau)
+        return {"loss": float(loss.detach()), "td": float(td.detach()), "cql": float(reg.detach())}
+
+
+def batch_tensors(transitions: Transitions, cfg: CQLConfig) -> dict[str, torch.Tensor]:
+    """The transitions as tensors: states, actions, rewards, next_states, discounts, and with
+    ``regularise_over="legal"`` the (N, A) masks of :func:`legal_masks`."""
+    out = {f: torch.as_tensor(getattr(transitions, f)) for f in Transitions._FIELDS}
+    if cfg.regularise_over == "legal":
+        out["masks"] = torch.as_tensor(legal_masks(transitions.states, transitions.actions))
+    return out
+
+
+def training_transitions(cfg: CQLConfig, dataset: str, rng: np.random.Generator) -> Transitions:
+    """``hac_offline``'s transitions of the dataset file (the same for the same seed and settings)."""
+    return dataset_transitions(load_dataset(dataset).episodes(), hac_settings(cfg), rng)
+
+
+def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
+              evaluate_fn=None, backend: str = "maniskill") -> dict:
+    """Train the critic on the dataset file ``dataset``; writes ``out/ckpt.pt`` and returns a summary.
+    A learning-curve point ``evaluate_fn(critic, updates)`` every ``cfg.eval_every`` updates.
+    ``resume`` and ``backend`` are unused (a run is short and starts over)."""
+    from tqdm import tqdm
+
+    if dataset is None:
+        raise ValueError("CQL trains on a dataset: pass --dataset")
+    os.makedirs(out, exist_ok=True)
+    rng = np.random.default_rng(cfg.seed)
+    transitions = training_transitions(cfg, dataset, rng)
+    if not len(transitions):
+        raise ValueError(f"{dataset}: no transitions to learn from")
+    data = batch_tensors(transitions, cfg)
+    learner = CQLLearner(cfg)
+    curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
+    start, last = time.perf_counter(), {"loss": float("nan"), "td": float("nan"), "cql": float("nan")}
+    for _ in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
+        idx = torch.as_tensor(rng.integers(len(transitions), size=cfg.batch_size))
+        last = learner.update({k: v[idx] for k, v in data.items()})
+        curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.steps, **last)
+    seconds = time.perf_counter() - start - curve.seconds
+    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
+        KIND, asdict(cfg), learner.q.state_dict(), file_sha256(dataset),
+        meta={"updates": learner.updates, "transitions": len(transitions)}))
+    return {"out": out, "steps": learner.updates, "updates": learner.updates, "transitions": len(transitions),
+            "final_loss": last["loss"], "final_td": last["td"], "final_cql": last["cql"], "seconds": seconds,
+            "curve_seconds": curve.seconds, "history": curve.history}
+
+
+def cql_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
+    """Greedy in the critic: ``act(state) = argmax_a Q(state, a)`` (the shared selection rule, so
+    ``--temperature`` and ``--skip-refused`` apply as to every method)."""
+    cfg = METHOD.config_from_dict(ckpt["config"])
+    q = NETWORKS[cfg.network](cfg)
+    q.load_state_dict(ckpt["model"])
+    return GreedyStatePolicy(q)
+
+
+def describe(cfg: dict) -> str:
+    return (f"{cfg['steps']} updates, alpha {cfg['alpha']:g}"
+            + (", logsumexp over legal actions" if cfg.get("regularise_over") == "legal" else "")
+            + (", no hindsight goals" if cfg.get("her_future", 4) == 0 else "")
+            + (f", target copied every {cfg['target_every']}" if cfg.get("target_every", 0) > 0 else ""))
+
+
+METHOD = register(Method(KIND, "discrete CQL (Kumar et al. 2020), offline", CQLConfig, train=train_cql,
+                         load_policy=cql_policy_from_checkpoint, describe_config=describe))
