@@ -58,7 +58,7 @@ def majority():
 
 
 def test_the_built_in_methods_are_registered():
-    assert set(method_names()) >= {"mtgc_dt", "bc", "hac_offline", "hac_online"}
+    assert set(method_names()) >= {"mtgc_dt", "bc", "hac_offline", "hac_online", "cql"}
     assert not get_method("hac_online").needs_dataset
     with pytest.raises(ValueError, match="unknown method 'nope'"):
         get_method("nope")
