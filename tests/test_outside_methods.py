@@ -218,7 +218,7 @@ def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path
     listing = run(["from policies.methods import get_method, method_names; "
                    "print(method_names(), get_method('bc').label, method_names() == method_names())"], site, python=True)
     out, warnings = ok(listing), listing.stderr.strip().splitlines()
-    assert out.strip() == "['bc', 'hac_offline', 'hac_online', 'mtgc_dt', 'tinyplan'] BC True"
+    assert out.strip() == "['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan'] BC True"
     assert len(warnings) == 2, warnings  # once each, though the registry was asked three times
     assert warnings[0].startswith("dthrl: warning: method plugin broken = no_such_module_for_dthrl "
                                   "(entry point dthrl.methods of broken_dthrl) failed to load "
