@@ -25,6 +25,12 @@ Which actions the logsumexp runs over: the dataset format records no action mask
 ask for their penalties), always with the data's own action included (a penalty transition's
 inapplicable action is in its own term, so the term stays >= 0).
 
+The data term counts every transition's action, the failed tests' too (the behaviour did take
+them): at the fixed point of a penalty transition's own two terms the failed action's value sits
+above its target -H by at most ``alpha / 2`` (the TD loss is a plain MSE, where the paper writes
+1/2 MSE, so alpha here is twice the paper's), still far below a legal action's bootstrapped value
+(>= ``hac.legal_floor``, -16.6 at gamma 0.98).
+
 The network is pluggable: ``NETWORKS`` maps ``network`` names to builders ``cfg -> nn.Module``
 ((B, STATE_DIM) states -> (B, NUM_MACRO_ACTIONS) Q-values). The object-centric set encoder
 (``policies.models.object_dt``) goes in there as a second entry, with a Q head bounded like ``QNet``'s
