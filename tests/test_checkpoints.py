@@ -88,8 +88,8 @@ def test_training_checkpoints_hold_no_machine_paths(tiny_macro_dataset, tmp_path
 
 
 def test_the_weights_hash_reads_the_weights_and_nothing_else_of_the_file(tmp_path):
+    from experiments.pipeline import other_weights
     from policies.data.dataset import file_sha256
-    from policies.experiments.reproduce.pipeline import other_weights
 
     weights = {"encoder": {"w": torch.arange(6.0).reshape(2, 3), "step": torch.tensor(3)}, "head.b": torch.zeros(2)}
     paths = [str(tmp_path / f"{name}.pt") for name in ("first", "config_grew", "other_weights")]

@@ -205,7 +205,7 @@ def test_bootstrap_interval_over_training_seeds():
 
 
 def test_learning_curves_over_seeds_keep_the_steps_every_seed_has():
-    from policies.experiments.reproduce.seeded import summarize_curves
+    from experiments.seeded import summarize_curves
 
     def point(step, stack, sort):
         return {"step": step, "stack_success": stack, "sort_success": sort}
@@ -222,7 +222,7 @@ def test_learning_curves_over_seeds_keep_the_steps_every_seed_has():
 def test_hac_online_curves_whose_points_fall_at_other_steps_are_matched_by_order():
     """HAC online's k-th point falls wherever an actors' round ends past k/points of the budget, so two
     seeds share only the last step; matched by step they would give a one-point band."""
-    from policies.experiments.reproduce.seeded import summarize_curves
+    from experiments.seeded import summarize_curves
 
     def point(step, stack, sort):
         return {"step": step, "stack_success": stack, "sort_success": sort}
@@ -239,8 +239,8 @@ def test_hac_online_curves_whose_points_fall_at_other_steps_are_matched_by_order
 
 
 def test_a_curve_still_rising_at_its_end_is_told_from_a_flat_one():
-    from policies.experiments.reproduce.report import _rise_verdict
-    from policies.experiments.reproduce.seeded import late_rise
+    from experiments.report import _rise_verdict
+    from experiments.seeded import late_rise
 
     def curve(values):  # a point every 10000 steps, both tasks alike
         return [{"step": 10_000 * (i + 1), "stack_success": v, "sort_success": v} for i, v in enumerate(values)]
@@ -330,7 +330,7 @@ def test_a_ceiling_cell_states_the_exact_interval_it_still_allows():
     the pooled episodes, which is the Beta(n, 1) quantile at alpha / 2."""
     from scipy.stats import beta
 
-    from policies.experiments.reproduce.report import all_success_lower_bound
+    from experiments.report import all_success_lower_bound
 
     for n in (1, 50, 250):
         assert all_success_lower_bound(n) == pytest.approx(beta.ppf(0.025, n, 1))

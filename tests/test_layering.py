@@ -10,7 +10,7 @@ import sys
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGES = ("policies", "maniskill_dthrl", "robosuite_dthrl", "demos")
+PACKAGES = ("policies", "maniskill_dthrl", "robosuite_dthrl", "demos", "experiments")
 LAYERS = (
     ("policies", "policies.core", "policies.checkpoints"),
     ("policies.primitives",),
@@ -22,8 +22,11 @@ LAYERS = (
     ("policies.evaluation",),
     ("policies.experiments",),
     ("policies.cli",),
+    ("experiments",),
 )
-"""Lowest first. ``policies`` alone is the package's face (it registers the gym ids by name)."""
+"""Lowest first. ``policies`` alone is the package's face (it registers the gym ids by name).
+``experiments`` (the results protocol) sits beside the installed library, above it: nothing in the
+library imports it (``policies.cli`` finds it by name in a checkout, ``experiments_group``)."""
 SIMULATORS = ("mani_skill", "sapien", "robosuite", "mujoco")
 
 

@@ -80,8 +80,8 @@ def test_cli_options_and_defaults_come_from_the_config_dataclass(capsys):
 
 
 def test_a_registered_method_trains_saves_loads_and_plugs_into_reproduce(majority, tiny_macro_dataset, tmp_path, capsys):
+    from experiments import ResultsPlan, RunSpec, run_config
     from policies.cli import main
-    from policies.experiments.reproduce import ResultsPlan, RunSpec, run_config
 
     assert "majority" in method_names()
     out = tmp_path / "run"

@@ -157,8 +157,8 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     check = textwrap.dedent("""
         import contextlib, io, json
         from policies.cli import main
-        from policies.experiments.reproduce import ResultsPlan, run_config
-        from policies.experiments.reproduce.seeded import chosen_contenders, contenders, seeded_spec
+        from experiments import ResultsPlan, run_config
+        from experiments.seeded import chosen_contenders, contenders, seeded_spec
 
         def help_of(*command):  # what `dthrl COMMAND --help` prints, in this process
             text = io.StringIO()
@@ -176,7 +176,7 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
             out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
         print(json.dumps(out))
     """)
-    from policies.experiments.reproduce.seeded import contenders
+    from experiments.seeded import contenders
 
     inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
     assert "--rule {plan,first}" in inside["train_help"]  # its settings are the command's options
@@ -283,9 +283,9 @@ def _data_dir_without_simulator(folder, dataset: str) -> str:
 
     import h5py
 
-    from policies.experiments.reproduce import DataSpec, ResultsPlan
-    from policies.experiments.reproduce.pipeline import _collection
-    from policies.experiments.reproduce.plan import demo_path
+    from experiments import DataSpec, ResultsPlan
+    from experiments.pipeline import _collection
+    from experiments.plan import demo_path
 
     spec = DataSpec("maniskill", "maniskill")
     for task in ("stack", "sort"):

@@ -179,10 +179,10 @@ def test_the_wheel_holds_every_package_and_the_shipped_weights(wheel):
     for shipped in ("mtgc_dt_goal_pel.pt", "approach.pt", "approach_ppo.zip"):
         assert f"policies/checkpoints/{shipped}" in names
     for package in ("policies/core", "policies/primitives", "policies/data", "policies/models", "policies/methods",
-                    "policies/evaluation", "policies/experiments/reproduce", "policies/cli", "maniskill_dthrl/tasks",
+                    "policies/evaluation", "policies/experiments", "policies/cli", "maniskill_dthrl/tasks",
                     "robosuite_dthrl/tasks", "demos"):
         assert f"{package}/__init__.py" in names, package
-    assert not any(n.startswith("tests/") for n in names)
+    assert not any(n.startswith(("tests/", "experiments/")) for n in names)  # the results protocol stays in the checkout
 
 
 def _run(args, cwd, env, timeout=120):

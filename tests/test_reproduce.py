@@ -40,7 +40,7 @@ def tiny_dataset(tmp_path_factory):
 
 
 def _tiny_plan(tmp_path):
-    from policies.experiments import reproduce as results
+    import experiments as results
 
     return results.ResultsPlan(steps=4, eval_every=4, curve_episodes=1, bc_steps=4, hac_updates=4, hac_env_steps=4,
                                hac_maniskill_env_steps=None, hac_curve_points=1, hac_online_seeds=2, demo_episodes=2,
@@ -60,9 +60,9 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
     import h5py
 
+    import experiments as results
     from demos import collect as collect_module
     from policies.evaluation import runner as evaluate
-    from policies.experiments import reproduce as results
     from policies.methods import registry
 
     plan = _tiny_plan(tmp_path)
@@ -284,7 +284,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert again["datasets"]["maniskill"]["sha256"] == r["datasets"]["maniskill"]["sha256"]
     assert out.read_text() == first_text  # RESULTS.md rebuilt from the store alone, to the byte
     # dthrl compare: the same pieces from the same cache (nothing trained or evaluated), its own report
-    from policies.experiments.reproduce.pipeline import run_comparison
+    from experiments.pipeline import run_comparison
 
     plan.headroom = ("held_out_goals",)
     compared = run_comparison(str(tmp_path / "runs" / "COMPARISON.md"), str(tmp_path / "runs"), plan,
@@ -295,7 +295,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert "| BC | none |" in text and "### Held-out goals" in text and "HAC offline" not in text
     assert (tmp_path / "runs" / "figures" / "comparison_comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
     # dthrl generalize: the same from the cache as well
-    from policies.experiments.reproduce.pipeline import run_generalization_report
+    from experiments.pipeline import run_generalization_report
 
     alone = run_generalization_report(str(tmp_path / "runs" / "GENERALIZATION.md"), str(tmp_path / "runs"), plan,
                                       robosuite=False, progress=False, records=records)
@@ -344,8 +344,8 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
 @pytest.mark.sim
 def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path):
+    import experiments as results
     from demos.collect import CollectionSpec, collect
-    from policies.experiments import reproduce as results
 
     plan = _tiny_plan(tmp_path)
     spec = results.DataSpec("maniskill", "maniskill")
@@ -359,7 +359,7 @@ def test_reproduce_refuses_demonstrations_recorded_with_other_settings(tmp_path)
 def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeypatch):
     from dataclasses import replace
 
-    from policies.experiments import reproduce as results
+    import experiments as results
     from policies.methods import registry
 
     plan = results.ResultsPlan(steps=2, eval_every=2, curve_episodes=1, embed_dim=8)
@@ -381,8 +381,8 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
 
 @pytest.mark.sim  # tiny_dataset is collected in ManiSkill
 def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path):
-    from policies.experiments.reproduce import pipeline
-    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from experiments import pipeline
+    from experiments.plan import ResultsPlan, RunSpec
     from policies.methods.checkpoint import file_sha256
 
     specs = [RunSpec(name, "maniskill", overrides=(("seed", seed),)) for seed, name in enumerate(("a", "b"))]
@@ -411,8 +411,8 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
 def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, tiny_dataset):
     """Each run is recorded as it finishes, and a failing neighbour (a negative learning rate: the
     optimiser refuses it in its worker) is raised only after the others were recorded."""
-    from policies.experiments.reproduce import pipeline
-    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from experiments import pipeline
+    from experiments.plan import ResultsPlan, RunSpec
     from policies.methods.checkpoint import file_sha256
 
     specs = [RunSpec("fails", "maniskill", overrides=(("lr", -1.0),)), RunSpec("finishes", "maniskill")]
@@ -429,8 +429,8 @@ def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, t
 def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
     """Its actors are symbolic processes (next to free), so two runs share the cores like any
     training; the same seed gives the same run either way. In a simulator it stays alone."""
-    from policies.experiments.reproduce import pipeline
-    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from experiments import pipeline
+    from experiments.plan import ResultsPlan, RunSpec
 
     specs = [RunSpec(f"h{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
              for seed in (0, 1)]
@@ -496,7 +496,7 @@ def test_generalization_report_says_which_targets_are_met(tmp_path):
     """The zero-shot targets per row of ours: success and ratio must both hold, at six cubes every
     training seed too; a trained size is worse than the fixed model only when its interval lies below
     that mean; the checkpoint to ship is named with its tuning scores."""
-    from policies.experiments.reproduce.report import generalization_section
+    from experiments.report import generalization_section
 
     def cell(success, ratio, low=None, high=None, worst=None):
         return {"success": {"mean": success, "low": success if low is None else low,
@@ -544,7 +544,7 @@ def test_seeded_curves_figure_has_panels_only_for_curves_it_holds(tmp_path):
     offline contenders' curves it is one per task plus HAC online's."""
     from matplotlib.image import imread
 
-    from policies.experiments.reproduce.figures import plot_seeded_curves
+    from experiments.figures import plot_seeded_curves
 
     point = {"mean": 0.5, "low": 0.4, "high": 0.6}
     online = {"hac_online": {"seeds": 1, "steps": [10, 20], "stack": [point] * 2, "sort": [point] * 2}}
@@ -561,9 +561,9 @@ def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, c
     """Two result files (two machines, say): the cells both hold, side by side; a pair that differs by
     the stated test (the exact two-sample permutation test, level 0.05, independent seeds) is apart; the command refuses
     files with nothing shared."""
+    from experiments.agreement import compare_results
     from policies.cli import main
     from policies.evaluation.stats import differ, seed_interval
-    from policies.experiments.reproduce.agreement import compare_results
 
     def cell(per_seed):
         return {"success": seed_interval(per_seed).to_dict(), "per_seed_success": per_seed}
@@ -603,7 +603,7 @@ def test_agreement_lines_up_shared_cells_and_marks_those_that_differ(tmp_path, c
 
 
 def test_the_shipped_default_is_the_best_with_failures_among_rows_not_below_the_reference_without_them():
-    from policies.experiments.reproduce.seeded import choose_default
+    from experiments.seeded import choose_default
 
     def summary(per_seed):
         return {"both": {"per_seed_success": per_seed, "success": {"mean": sum(per_seed) / len(per_seed)}}}
@@ -623,8 +623,8 @@ def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_
     are evaluated again with ``SkipRefused``'s rule (their own runs, nothing retrained); the
     deployment's chosen row with the rule is one more candidate, shipped with the rule when the same
     test prefers it, its seed chosen on the tuning episodes with the rule."""
-    from policies.experiments.reproduce.plan import ResultsPlan, setting_named
-    from policies.experiments.reproduce.seeded import run_deployment, run_headroom_setting, summarize_contender
+    from experiments.plan import ResultsPlan, setting_named
+    from experiments.seeded import run_deployment, run_headroom_setting, summarize_contender
 
     plan = ResultsPlan(headroom=("failures30",), headroom_contenders=("goal_pel",), headroom_seeds=2,
                        failure_aware=("goal_pel_norm",), failure_rules=("intended",),
@@ -668,8 +668,8 @@ def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_
 
 
 def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_record(tmp_path):
+    from experiments.pipeline import _with_earlier_builds
     from policies.experiments.records import RecordStore
-    from policies.experiments.reproduce.pipeline import _with_earlier_builds
 
     store = RecordStore(str(tmp_path / "records"))
     key = {"spec": {"name": "maniskill"}}
@@ -686,7 +686,7 @@ def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_reco
 def test_a_dataset_spec_without_a_union_keeps_the_key_of_the_committed_records():
     import glob
 
-    from policies.experiments.reproduce.plan import DataSpec, ResultsPlan, headroom_settings, with_base
+    from experiments.plan import DataSpec, ResultsPlan, headroom_settings, with_base
 
     committed = {}
     for path in glob.glob("results/records/dataset/*.json"):
@@ -707,7 +707,7 @@ def test_a_dataset_spec_without_a_union_keeps_the_key_of_the_committed_records()
 def test_the_object_checkpoint_to_ship_is_chosen_on_tuning_episodes_row_first():
     """The row with the best mean over its seeds wins even when another row holds the best single
     seed; then that row's best seed, ties to the earlier one; only tuning settings are read."""
-    from policies.experiments.reproduce.generalization import shipped_choice
+    from experiments.generalization import shipped_choice
 
     per_cell = {"a0": 0.9, "a1": 0.9, "b0": 1.0, "b1": 0.5, "c0": 0.9, "c1": 0.9}
     asked = set()
@@ -727,9 +727,9 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     """The noisy-perception settings train nothing: each contender's main-comparison runs are
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
-    from policies.experiments.reproduce.pipeline import _eval_key, _eval_options
-    from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings
-    from policies.experiments.reproduce.seeded import chosen_candidates, run_headroom_setting
+    from experiments.pipeline import _eval_key, _eval_options
+    from experiments.plan import ResultsPlan, headroom_settings
+    from experiments.seeded import chosen_candidates, run_headroom_setting
 
     plan = ResultsPlan(headroom=("perception_low", "perception_high"), headroom_contenders=("goal_pel",))
     settings = {s.key: s for s in headroom_settings(plan)}
@@ -770,8 +770,8 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
     failure-trained rows (the base data joined with the failing data, the deployment rule: the
     shipped default's own runs for ``goal_pel_norm``) and evaluates them beside the main runs;
     our rows are paired only against the others' rows."""
-    from policies.experiments.reproduce.plan import ResultsPlan, headroom_settings, setting_named
-    from policies.experiments.reproduce.seeded import chosen_candidates, failure_trained_spec, run_headroom_setting
+    from experiments.plan import ResultsPlan, headroom_settings, setting_named
+    from experiments.seeded import chosen_candidates, failure_trained_spec, run_headroom_setting
 
     plan = ResultsPlan(headroom=("perception_high",), headroom_contenders=("goal_pel", "mlp_pel"), headroom_seeds=2,
                        failure_trained_contenders=("goal_pel_norm", "mlp_pel"), skip_refused_contenders=("mlp_pel",))
@@ -818,9 +818,9 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
 def test_a_generalization_row_stands_in_a_rebuild_whose_robosuite_cells_are_missing():
     """The cross-simulator cells are pending on their own: a store-only rebuild that lacks them
     still reports the row's ManiSkill cells and the checkpoint to ship."""
+    from experiments.generalization import run_generalization
+    from experiments.plan import ResultsPlan
     from policies.experiments.records import MissingRecord
-    from policies.experiments.reproduce.generalization import run_generalization
-    from policies.experiments.reproduce.plan import ResultsPlan
 
     plan = ResultsPlan(generalization_rows=("objects",), generalization_seeds=2, generalization_held_out=False)
     report = {"success_rate_mean": 1.0, "normalized_score": 100.0, "optimal_ratio": 1.0, "episodes": 50,
@@ -857,9 +857,9 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     """``objects_no_previous_action_skip_refused`` trains nothing of its own: the runs of
     ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
     settings (their own records); chosen to ship, its file carries the rule."""
-    from policies.experiments.reproduce.generalization import run_generalization
-    from policies.experiments.reproduce.pipeline import _eval_key
-    from policies.experiments.reproduce.plan import EVAL_OPTIONS, ResultsPlan
+    from experiments.generalization import run_generalization
+    from experiments.pipeline import _eval_key
+    from experiments.plan import EVAL_OPTIONS, ResultsPlan
 
     rows = ("objects_no_previous_action", "objects_no_previous_action_skip_refused")
     plan = ResultsPlan(generalization_rows=rows, generalization_seeds=2, generalization_held_out=False)
@@ -902,7 +902,7 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
 def test_evaluations_reading_cameras_are_priced_apart():
     """A camera-perception episode costs about twice a state one in ManiSkill: the estimate keeps
     them apart, so the state evaluations still needed are not priced at the cameras' cost."""
-    from policies.experiments.reproduce.pipeline import eval_cost_group
+    from experiments.pipeline import eval_cost_group
 
     assert eval_cost_group({"backend": "maniskill", "task": "stack"}) == "evaluate maniskill"
     assert eval_cost_group({"backend": "maniskill", "perception": "state"}) == "evaluate maniskill"
@@ -914,9 +914,9 @@ def test_evaluations_reading_cameras_are_priced_apart():
 def test_a_dataset_cut_from_others_is_not_priced_as_a_collection():
     """The held-out goals' datasets are subsets of recorded ones: the estimate lists them as derived
     (no simulator time), the base datasets as collections in their simulator."""
-    from policies.experiments.reproduce.generalization import generalization_datasets
-    from policies.experiments.reproduce.pipeline import dataset_cost_group
-    from policies.experiments.reproduce.plan import ResultsPlan
+    from experiments.generalization import generalization_datasets
+    from experiments.pipeline import dataset_cost_group
+    from experiments.plan import ResultsPlan
 
     specs = {spec.name: spec for spec in generalization_datasets(ResultsPlan())}
     assert dataset_cost_group(specs["maniskill_n34"]) == "collect maniskill"
@@ -927,8 +927,8 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     """A row's seeds trained side by side are each evaluated when their run ends, before the next
     run is trained, and a recorded seed whose checkpoint is missing likewise after its retraining:
     a session that ends mid-row keeps every finished seed's evaluations."""
-    from policies.experiments.reproduce.pipeline import _collector
-    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from experiments.pipeline import _collector
+    from experiments.plan import ResultsPlan, RunSpec
 
     c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(4)]
@@ -962,8 +962,8 @@ def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cel
     """Cells given per run (the generalization rows read the same runs at different settings): a
     run whose checkpoint is missing is retrained when one of its own cells is unrecorded, not
     another run's."""
-    from policies.experiments.reproduce.pipeline import _collector
-    from policies.experiments.reproduce.plan import ResultsPlan, RunSpec
+    from experiments.pipeline import _collector
+    from experiments.plan import ResultsPlan, RunSpec
 
     c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     for run in ("a", "b"):
@@ -981,7 +981,7 @@ def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cel
 def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():
     """Two jobs side by side each record their full wall time; the machine's wall time is the union of
     the pieces' spans per machine, which ends when a record is written and lasts its seconds."""
-    from policies.experiments.reproduce.pipeline import record_span, wall_seconds
+    from experiments.pipeline import record_span, wall_seconds
 
     def made(created: str, cpu: str = "AMD EPYC") -> dict:
         return {"provenance": {"created": created, "cores": 2, "cpu": cpu}}

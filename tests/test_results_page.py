@@ -12,8 +12,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.fixture(scope="module")
 def rebuilt(tmp_path_factory):
     """The results page and its blocks rebuilt from the committed store alone (nothing is made)."""
+    from experiments import run_reproduce
     from policies.experiments.records import DEFAULT_ROOT
-    from policies.experiments.reproduce import run_reproduce
 
     folder = tmp_path_factory.mktemp("rebuilt")
     cwd = os.getcwd()
@@ -34,7 +34,7 @@ def test_the_results_page_is_what_the_record_store_gives(rebuilt):
 
 
 def test_every_quoted_result_block_is_what_the_record_store_gives(rebuilt):
-    from policies.experiments.reproduce.blocks import quoted_blocks, quoting_pages, result_blocks
+    from experiments.blocks import quoted_blocks, quoting_pages, result_blocks
 
     blocks = result_blocks(rebuilt[0])
     pages = quoting_pages(ROOT)
@@ -50,9 +50,9 @@ def test_headroom_summary_says_ahead_or_behind_exactly_where_the_corrected_exact
     """The README's verdicts per setting (``headroom_summary``) are the exact paired sign-flip test's
     on the rows' per-seed success, Holm-adjusted across every comparison the summary makes, each
     against the best other row of the same information class."""
+    from experiments.blocks import headroom_adjusted, headroom_comparisons, verdict
+    from experiments.seeded import information_class
     from policies.evaluation.stats import LEVEL, holm, sign_flip_p
-    from policies.experiments.reproduce.blocks import headroom_adjusted, headroom_comparisons, verdict
-    from policies.experiments.reproduce.seeded import information_class
 
     results = rebuilt[0]
     comparisons = headroom_comparisons(results)
@@ -78,7 +78,7 @@ def test_headroom_summary_says_ahead_or_behind_exactly_where_the_corrected_exact
 def test_the_main_comparison_takes_best_other_within_the_information_class(rebuilt):
     """``goal_pel``'s "best other" is the best row of its own information class (distance signal,
     offline or online); the best row of any class, when another, is a comparison of its own."""
-    from policies.experiments.reproduce.seeded import OURS, information_class
+    from experiments.seeded import OURS, information_class
 
     seeded = rebuilt[0]["seeded"]
     if not seeded.get("paired"):
@@ -98,7 +98,7 @@ def test_the_main_comparison_takes_best_other_within_the_information_class(rebui
 def test_hac_online_rows_trained_in_the_symbolic_model_say_so_with_their_recorded_budget(rebuilt):
     """A HAC online row trained in the symbolic backend reads "in the noise-free symbolic model, N
     macro steps", N its runs' recorded budget (a range where the seeds' differ)."""
-    from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, hac_online_label
+    from experiments.seeded import HAC_ONLINE_ROWS, hac_online_label
 
     assert hac_online_label("hac_online_symbolic", [100, 100]) == "HAC online, in the noise-free symbolic model, 100 macro steps"
     assert hac_online_label("hac_online_demos_symbolic", [2000, 1000]).endswith("model, 1,000-2,000 macro steps")
@@ -120,8 +120,8 @@ def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuil
     label for the plain row, and its tuning table still lists the candidates."""
     import copy
 
-    from policies.experiments.reproduce.report import seeded_section
-    from policies.experiments.reproduce.seeded import HAC_ONLINE
+    from experiments.report import seeded_section
+    from experiments.seeded import HAC_ONLINE
 
     results = copy.deepcopy(rebuilt[0])
     tuning = results["seeded"]["tuning"].get(HAC_ONLINE)
@@ -135,7 +135,7 @@ def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuil
 
 
 def test_quoted_blocks_are_rewritten_and_unknown_ones_refused(tmp_path):
-    from policies.experiments.reproduce.blocks import quoted_blocks, rewrite_quotes
+    from experiments.blocks import quoted_blocks, rewrite_quotes
 
     page = tmp_path / "page.md"
     page.write_text("intro\n<!-- dthrl:results compute -->\ntyped: 99 %\n<!-- /dthrl:results compute -->\nafter\n")

@@ -28,6 +28,8 @@ error and exit status 2; so does a command's old name (``RENAMED``), with the co
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
 import sys
 from typing import Optional, Sequence
 
@@ -35,6 +37,30 @@ from policies.cli import demos, experiments, export, learn, primitives, records,
 
 GROUPS = (simulate, demos, learn, export, primitives, experiments, records)
 """The command groups, one module each, in the order of ``dthrl --help``."""
+
+EXPERIMENT_COMMANDS = ("reproduce", "compare", "generalize", "agreement")
+"""The commands of the results protocol: ``experiments/`` beside the library in a source checkout
+(``python -m experiments``), never installed with it. ``dthrl`` adds them when that package is
+importable (from the checkout's root), else each says where it lives."""
+
+
+def experiments_group():
+    """``experiments.cli`` of the checkout in the current folder (or on the path), None when there is
+    none: the library itself never imports it (tests/test_layering.py)."""
+    if os.path.isfile(os.path.join("experiments", "cli.py")) and os.path.abspath(os.curdir) not in map(os.path.abspath, sys.path):
+        sys.path.insert(0, os.path.abspath(os.curdir))
+    try:
+        return importlib.import_module("experiments.cli")
+    except ModuleNotFoundError as exc:
+        if exc.name != "experiments":
+            raise
+        return None
+
+
+def _outside_a_checkout(args: argparse.Namespace) -> int:
+    print(f"dthrl {args.command}: error: the results protocol lives in experiments/ of a source checkout, not in "
+          "the installed library: run it from the repository's root (`python -m experiments` works too)", file=sys.stderr)
+    return 2
 
 RENAMED = {
     "train-bc": "dthrl train --method bc",
@@ -68,6 +94,16 @@ def build_parser(argv: Optional[Sequence[str]] = None) -> argparse.ArgumentParse
             group.add_parsers(sub, argv)
         else:
             group.add_parsers(sub)
+    command = next((arg for arg in argv or () if not arg.startswith("-")), None)
+    group = experiments_group() if command in EXPERIMENT_COMMANDS or "-h" in (argv or ()) or "--help" in (argv or ()) else None
+    if group is not None:
+        group.add_parsers(sub)
+    else:
+        for name in EXPERIMENT_COMMANDS:
+            stub = sub.add_parser(name, help="the results protocol (a source checkout's experiments/)", add_help=False,
+                                  prefix_chars="\0")
+            stub.add_argument("rest", nargs=argparse.REMAINDER)
+            stub.set_defaults(func=_outside_a_checkout)
     return parser
 
 
@@ -86,17 +122,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if renamed:
         print(renamed, file=sys.stderr)
         return 2
-    args = build_parser(argv).parse_args(argv)
+    return dispatch(build_parser(argv).parse_args(argv), "dthrl")
+
+
+def dispatch(args: argparse.Namespace, prog: str) -> int:
+    """Run a parsed command: a bad input, a missing backend or executor ends in one line, exit 2."""
     from policies.core.controller import BackendNotAvailableError
     from policies.core.executor import ExecutorNotAvailableError
 
     try:
         return args.func(args)
     except (BackendNotAvailableError, ExecutorNotAvailableError, ValueError, FileNotFoundError) as exc:
-        print(f"dthrl {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        print(f"dthrl {args.command}: interrupted" + (f": {exc}" if str(exc) else ""), file=sys.stderr)
+        print(f"{prog} {args.command}: interrupted" + (f": {exc}" if str(exc) else ""), file=sys.stderr)
         return 130
 
 

@@ -36,7 +36,7 @@ def run_executor_bench(task: str = "stack", episodes: int = 40, empty_jobs: int 
     import ray
 
     from demos.collect import CollectionSpec, collect
-    from policies.experiments.reproduce.report import machine_description
+    from policies.experiments.records import machine_description
 
     spec = CollectionSpec(task, "maniskill", episodes=episodes)
     runs, hashes, ray_starts = [], set(), []

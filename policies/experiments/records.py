@@ -133,6 +133,29 @@ def cpu_model() -> str:
         return platform.processor() or platform.machine()
 
 
+def software_description() -> str:
+    """The versions of the simulators and torch, for the report's header."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    parts = []
+    for package in ("mani-skill", "robosuite", "mujoco", "torch"):
+        try:
+            parts.append(f"{package} {version(package)}")
+        except PackageNotFoundError:
+            parts.append(f"{package} (not installed)")
+    return ", ".join(parts) + " (ManiSkill on physx_cpu)"
+
+
+def machine_description() -> str:
+    """CPU cores and model, GPU, OS and Python of this machine, for the report's header."""
+    cpu = cpu_model()
+    import torch
+
+    gpu = f"GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no GPU"
+    return (f"{os.cpu_count()} CPU cores ({cpu}), {gpu}, {platform.system()} {platform.machine()}, "
+            f"Python {platform.python_version()}")
+
+
 def package_versions(packages: tuple = ("mani-skill", "sapien", "robosuite", "mujoco", "torch", "numpy",
                                         "gymnasium")) -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version

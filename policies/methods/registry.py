@@ -29,7 +29,7 @@ from policies.models.policy import MacroPolicy
 
 @dataclass(frozen=True)
 class ContenderSpec:
-    """A method's own row in the main comparison (``policies.experiments.reproduce.seeded.contenders``:
+    """A method's own row in the main comparison (``experiments.seeded.contenders``:
     key the method's name, trained on the ManiSkill dataset, tuned like every row between its two
     candidates, then trained with every training seed through the config's ``seed`` field)."""
 

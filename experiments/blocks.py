@@ -15,10 +15,10 @@ from __future__ import annotations
 import os
 import re
 
+from experiments.plan import TASK_ORDER
+from experiments.seeded import information_class
 from policies.evaluation.stats import LEVEL, Interval, holm, seeds_to_detect, smallest_sign_flip_p
 from policies.experiments.records import write_atomically
-from policies.experiments.reproduce.plan import TASK_ORDER
-from policies.experiments.reproduce.seeded import information_class
 
 QUOTE = re.compile(r"<!-- dthrl:results (?P<name>[a-z0-9-]+) -->\n(?P<body>.*?)<!-- /dthrl:results (?P=name) -->",
                    re.S)

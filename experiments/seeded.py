@@ -33,10 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
-from policies.data.sequences import PEL_FAILURES_LABELS
-from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
-from policies.experiments.records import MissingRecord
-from policies.experiments.reproduce.plan import (
+from experiments.plan import (
     HAC_ONLINE_ALTERNATIVE,
     SHORT,
     SKIP_REFUSED_LABEL,
@@ -45,6 +42,9 @@ from policies.experiments.reproduce.plan import (
     skip_refused_setting,
     with_base,
 )
+from policies.data.sequences import PEL_FAILURES_LABELS
+from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
+from policies.experiments.records import MissingRecord
 
 TUNE_BACKEND = "symbolic"
 OURS = "goal_pel"

@@ -36,9 +36,9 @@ contenders and protocol), ``generalization`` (the zero-shot section), ``pipeline
 (``RESULTS.md``).
 """
 
-from policies.experiments.reproduce.figures import plot_comparison
-from policies.experiments.reproduce.pipeline import ensure_dataset, run_reproduce, train_run
-from policies.experiments.reproduce.plan import (
+from experiments.figures import plot_comparison
+from experiments.pipeline import ensure_dataset, run_reproduce, train_run
+from experiments.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,
     FRESH_BASE_SEED,
@@ -54,8 +54,9 @@ from policies.experiments.reproduce.plan import (
     find_report,
     run_config,
 )
-from policies.experiments.reproduce.report import machine_description, software_description, write_markdown
-from policies.experiments.reproduce.seeded import contenders, run_seeded_comparison
+from experiments.report import write_markdown
+from experiments.seeded import contenders, run_seeded_comparison
+from policies.experiments.records import machine_description, software_description
 
 __all__ = [
     "BACKEND_LABEL", "BASE_EXPERT_FRACTION", "FRESH_BASE_SEED", "SCENE_OFFSET", "SHORT", "SMALL_EVALUATION", "TASK_ORDER", "TUNE_BASE_SEED",

@@ -8,12 +8,9 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 from typing import Optional
 
-from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
-from policies.experiments.records import cpu_model, write_atomically
-from policies.experiments.reproduce.blocks import (
+from experiments.blocks import (
     BOOTSTRAP,
     against_best_text,
     count_of,
@@ -23,8 +20,8 @@ from policies.experiments.reproduce.blocks import (
     main_verdict_lines,
     rows_or_settings,
 )
-from policies.experiments.reproduce.generalization import FIXED
-from policies.experiments.reproduce.plan import (
+from experiments.generalization import FIXED
+from experiments.plan import (
     BACKEND_LABEL,
     FRESH_BASE_SEED,
     SCENE_OFFSET,
@@ -33,31 +30,10 @@ from policies.experiments.reproduce.plan import (
     TUNE_BASE_SEED,
     find_report,
 )
-from policies.experiments.reproduce.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
+from experiments.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
+from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
+from policies.experiments.records import write_atomically
 from policies.methods import get_method
-
-
-def software_description() -> str:
-    """The versions of the simulators and torch, for the report's header."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    parts = []
-    for package in ("mani-skill", "robosuite", "mujoco", "torch"):
-        try:
-            parts.append(f"{package} {version(package)}")
-        except PackageNotFoundError:
-            parts.append(f"{package} (not installed)")
-    return ", ".join(parts) + " (ManiSkill on physx_cpu)"
-
-
-def machine_description() -> str:
-    """CPU cores and model, GPU, OS and Python of this machine, for the report's header."""
-    cpu = cpu_model()
-    import torch
-
-    gpu = f"GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no GPU"
-    return (f"{os.cpu_count()} CPU cores ({cpu}), {gpu}, {platform.system()} {platform.machine()}, "
-            f"Python {platform.python_version()}")
 
 
 def _describe_config(run: dict) -> str:
@@ -169,7 +145,7 @@ def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The main comparison's tables (``policies.experiments.reproduce.seeded``)."""
+    """The main comparison's tables (``experiments.seeded``)."""
     plan, runs, seeded = results["plan"], results["runs"], results["seeded"]
     n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
     lines = [
@@ -723,7 +699,7 @@ def _shipped_lines(g: dict) -> list[str]:
 
 
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The generalization section (``policies.experiments.reproduce.generalization``): success and
+    """The generalization section (``experiments.generalization``): success and
     macro-step ratio per row and size, the robosuite row, the issue's targets, training speed."""
     g = results.get("generalization")
     if not g or not (g.get("planner") or g.get("held_out")):

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from typing import Optional
 
+from experiments.plan import TASK_ORDER
 from policies.evaluation.stats import Interval, differ
-from policies.experiments.reproduce.plan import TASK_ORDER
 
 
 def success_cells(results: dict) -> dict[tuple, dict]:

@@ -39,7 +39,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from policies.experiments.reproduce.plan import (
+from experiments.plan import (
     CROSS_SIMULATOR_SIZE,
     GENERALIZATION_SIZES,
     SKIP_REFUSED_LABEL,
@@ -49,7 +49,7 @@ from policies.experiments.reproduce.plan import (
     RunSpec,
     size_setting,
 )
-from policies.experiments.reproduce.seeded import (
+from experiments.seeded import (
     ORACLE,
     OURS,
     TUNE_BACKEND,

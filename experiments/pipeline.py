@@ -23,24 +23,15 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Optional
 
-from policies.experiments.records import (
-    CREATED_FORMAT,
-    DEFAULT_ROOT,
-    MissingRecord,
-    RecordStore,
-    episode_columns,
-    episode_runs,
-    write_atomically,
-)
-from policies.experiments.reproduce.blocks import result_blocks, rewrite_quotes
-from policies.experiments.reproduce.figures import (
+from experiments.blocks import result_blocks, rewrite_quotes
+from experiments.figures import (
     plot_comparison,
     plot_generalization,
     plot_headroom,
     plot_seeded_curves,
 )
-from policies.experiments.reproduce.generalization import generalization_datasets, run_generalization
-from policies.experiments.reproduce.plan import (
+from experiments.generalization import generalization_datasets, run_generalization
+from experiments.plan import (
     EVAL_OPTIONS,
     SECTIONS,
     TASK_ORDER,
@@ -55,14 +46,12 @@ from policies.experiments.reproduce.plan import (
     setting_named,
     with_base,
 )
-from policies.experiments.reproduce.report import (
-    machine_description,
-    software_description,
+from experiments.report import (
     write_comparison_markdown,
     write_generalization_markdown,
     write_markdown,
 )
-from policies.experiments.reproduce.seeded import (
+from experiments.seeded import (
     OURS,
     run_deployment,
     run_hac_online,
@@ -70,6 +59,17 @@ from policies.experiments.reproduce.seeded import (
     run_seeded_comparison,
     run_seeded_curves,
     summarize_contender,
+)
+from policies.experiments.records import (
+    CREATED_FORMAT,
+    DEFAULT_ROOT,
+    MissingRecord,
+    RecordStore,
+    episode_columns,
+    episode_runs,
+    machine_description,
+    software_description,
+    write_atomically,
 )
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256, weights_sha256
@@ -820,7 +820,7 @@ def run_reproduce(
     store_only: bool = False,
     quote_in: tuple = (),
 ) -> dict:
-    """Every step of the package docstring (``policies.experiments.reproduce``), each piece served
+    """Every step of the package docstring (``experiments``), each piece served
     from the record store ``records`` where it holds one (``rerun``: name patterns to run again;
     ``store_only``: make nothing, list what the store lacks as pending); returns the collected
     figures (also in ``runs_dir/results.json``). ``quote_in``: Markdown files whose quoted result

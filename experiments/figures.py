@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-from policies.experiments.reproduce.plan import TASK_ORDER
+from experiments.plan import TASK_ORDER
 
 
 def _task_title(task: str) -> str:
