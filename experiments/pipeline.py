@@ -32,7 +32,6 @@ from experiments.figures import (
 )
 from experiments.generalization import generalization_datasets, run_generalization
 from experiments.plan import (
-    EVAL_OPTIONS,
     SECTIONS,
     TASK_ORDER,
     DataSpec,
@@ -51,6 +50,7 @@ from experiments.report import (
     write_generalization_markdown,
     write_markdown,
 )
+from experiments.settings import EvalSetting
 from experiments.seeded import (
     OURS,
     run_deployment,
@@ -78,9 +78,6 @@ from policies.methods.checkpoint import file_sha256, weights_sha256
 def _write_json(path: str, data) -> None:
     """``data`` to ``path`` in one move (never half-written)."""
     write_atomically(path, json.dumps(data, indent=1))
-
-SAMPLED_SETTINGS = {"seeded_sampled": 1.0}
-"""Evaluation settings whose actions are sampled at this temperature (the others are greedy)."""
 
 
 # ---- data ----------------------------------------------------------------------------------------
@@ -199,27 +196,14 @@ def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seco
     return summary
 
 
-def _eval_options(setting: str) -> tuple[Optional[str], dict]:
-    """(goal split, env kwargs) of an evaluation setting (``plan.EVAL_OPTIONS``)."""
-    from policies.core.controller import injected_failures
-
-    options = EVAL_OPTIONS.get(setting, {})
-    rate = options.get("failure_rate", 0.0)
-    kwargs = {"failure_probs": injected_failures(rate)} if rate else {}
-    for name in ("num_cubes", "perception"):
-        if name in options:
-            kwargs[name] = options[name]
-    return options.get("goals"), kwargs
-
-
-def _eval_key(plan: ResultsPlan, setting: str, training_seed: int = 0) -> dict:
-    """What an evaluation at ``setting`` of a run of ``training_seed`` asks for: seeds, episodes,
-    first seed (its own scenes), temperature, options."""
+def _eval_key(plan: ResultsPlan, setting, training_seed: int = 0) -> dict:
+    """What an evaluation at ``setting`` (an ``EvalSetting`` or its name) of a run of
+    ``training_seed`` asks for: seeds, episodes, first seed (its own scenes), temperature, options."""
+    setting = EvalSetting.parse(setting)
     seeds, episodes, base_seed = plan.eval_size(setting, training_seed)
     key = {"episodes": episodes, "seeds": seeds, "base_seed": base_seed}
-    if SAMPLED_SETTINGS.get(setting, 0.0):
-        key["temperature"] = SAMPLED_SETTINGS[setting]
-    key.update(EVAL_OPTIONS.get(setting, {}))
+    key.update({"temperature": setting.temperature} if setting.temperature else {})
+    key.update(setting.options())
     return key
 
 
@@ -539,11 +523,13 @@ class _Collector:
         return path
 
     # ---- evaluation
-    def evaluate(self, run: str, backend: str, setting: str, tasks: tuple = TASK_ORDER) -> list[dict]:
-        """The reports of ``run`` in ``backend`` at ``setting`` on ``tasks`` (default both), each
-        rebuilt from its record's per-episode outcomes (evaluated and recorded where missing)."""
+    def evaluate(self, run: str, backend: str, setting, tasks: tuple = TASK_ORDER) -> list[dict]:
+        """The reports of ``run`` in ``backend`` at ``setting`` (an ``EvalSetting`` or its name) on
+        ``tasks`` (default both), each rebuilt from its record's per-episode outcomes (evaluated and
+        recorded where missing)."""
         from policies.evaluation.metrics import summarize_runs
 
+        setting = EvalSetting.parse(setting).name  # results and record names hold the name
         reports = []
         for task in tasks:
             done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
@@ -562,6 +548,7 @@ class _Collector:
     def _eval_name_key(self, run: str, backend: str, task: str, setting: str) -> tuple[str, dict]:
         """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at ``setting``."""
         training_seed = self.trained[run]["config"].get("seed", 0)
+        setting = EvalSetting.parse(setting).name
         key = {"run": run, "train": self.train_records[run]["key_sha256"], "backend": backend, "task": task,
                **_eval_key(self.plan, setting, training_seed)}
         return f"{run}__{backend}__{task}__{setting}", key
@@ -581,28 +568,30 @@ class _Collector:
             return {"key": key, "data": {"episodes": _failed_episodes(seeds, episodes), "seconds": 0.0,
                                          "checkpoint_sha256": None}}
         self.store.require_missing("eval", name)
-        goals, controller_kwargs = _eval_options(setting)
+        typed = EvalSetting.parse(setting)
         checkpoint = self.checkpoint(run)
         start = time.perf_counter()
         report = evaluate_checkpoint(checkpoint, task, backend, episodes=episodes, seeds=seeds, base_seed=base_seed,
                                      workers=self.plan.fan_out(seeds * episodes), progress=self.progress,
-                                     temperature=SAMPLED_SETTINGS.get(setting, 0.0), goals=goals,
-                                     controller_kwargs=controller_kwargs,
-                                     skip_refused=EVAL_OPTIONS.get(setting, {}).get("skip_refused", False))
+                                     temperature=typed.temperature, goals=typed.goals,
+                                     controller_kwargs=typed.controller_kwargs(),
+                                     skip_refused=typed.decoding == "skip_refused")
         return self.store.write("eval", name, key, {"episodes": episode_columns(report.runs),
                                                     "seconds": time.perf_counter() - start,
                                                     "checkpoint_sha256": file_sha256(checkpoint),
                                                     "weights_sha256": weights_sha256(checkpoint)})
 
-    def planner(self, task: str, setting: str) -> dict:
+    def planner(self, task: str, setting) -> dict:
         """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes of training
         seed 0 (run k, episode i: seed base + 1000 k + i), its report as a dict (recorded)."""
         from policies.core.expert import run_expert
         from policies.evaluation.runner import episode_seeds
 
-        count, episodes, base = self.plan.eval_size(setting)
+        typed = EvalSetting.parse(setting)
+        setting = typed.name
+        count, episodes, base = self.plan.eval_size(typed)
         key = {"task": task, "backend": "maniskill", "seeds": count, "episodes": episodes, "base_seed": base,
-               **EVAL_OPTIONS.get(setting, {})}
+               **typed.options()}
         name = f"planner__maniskill__{task}__{setting}"
         record = self.store.find("planner", name, key)
         if record is None and self.dry:
@@ -610,10 +599,9 @@ class _Collector:
             return {"success_rate": 0.0, "mean_macro_steps": None, "episodes": count * episodes}
         if record is None:
             self.store.require_missing("planner", name)
-            goals, controller_kwargs = _eval_options(setting)
-            seeds = [s for run in episode_seeds(task, count, episodes, base, goals) for s in run]
+            seeds = [s for run in episode_seeds(task, count, episodes, base, typed.goals) for s in run]
             report, episodes_run = run_expert(task, "maniskill", seeds=seeds, progress=self.progress,
-                                              workers=self.plan.fan_out(len(seeds)), **controller_kwargs)
+                                              workers=self.plan.fan_out(len(seeds)), **typed.controller_kwargs())
             columns = {c: [getattr(e, c) for e in episodes_run]
                        for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
             record = self.store.write("planner", name, key, {"report": report.to_dict(), "episodes": columns})

@@ -9,6 +9,15 @@ import os
 from dataclasses import asdict, dataclass, replace
 from typing import Optional
 
+from experiments.settings import (
+    FRESH,
+    FRESH_BASE_SEED,
+    HELD_OUT,
+    PERCEPTION_LEVELS,
+    SCENE_OFFSET,
+    TUNE_BASE_SEED,
+    EvalSetting,
+)
 from policies.core.executor import Executor
 from policies.methods import get_method
 from policies.primitives.perception import SENSOR_NOISE
@@ -16,21 +25,11 @@ from policies.primitives.perception import SENSOR_NOISE
 TASK_ORDER = ("stack", "sort")
 BACKEND_LABEL = {"maniskill": "ManiSkill", "robosuite": "robosuite"}
 BASE_EXPERT_FRACTION = 0.05
-TUNE_BASE_SEED = 900_000
-FRESH_BASE_SEED = 3_000_000
-"""First evaluation seed of the main comparison (``seeded``): nothing was tuned or reported on these."""
-SCENE_OFFSET = 100_000
-"""Training seed s is evaluated on scenes of its own: the fresh seeds from ``FRESH_BASE_SEED +
-SCENE_OFFSET * s`` (``ResultsPlan.eval_size``), so an interval over training seeds holds the
-scene-to-scene variance too; seed s of every contender meets the same scenes (paired tests)."""
 SMALL_EVALUATION = 10
 """Evaluations of at most this many episodes run in the calling process (``ResultsPlan.fan_out``)."""
 FAILURE_RATES = (0.1, 0.3)
 """The stochastic-primitive settings: grasps and placements fail at these rates (``dthrl collect
 --failure-rate``), in the data and in the evaluation alike."""
-PERCEPTION_LEVELS = {"low": "camera_noise_low", "high": "camera_noise_high"}
-"""The noisy-perception settings: the primitives read their targets from the RGB-D cameras through
-these sensors (``policies.primitives.perception.SENSOR_NOISE``), at evaluation."""
 LOW_DATA = (20, 50)
 """The low-data settings: the first this many episodes per task of the base dataset."""
 TRAINED_SIZES = (3, 4)
@@ -39,40 +38,14 @@ GENERALIZATION_SIZES = {"stack": (3, 4, 5, 6), "sort": (3, 4, 5)}
 """Where the generalization section evaluates each task (every size its scenes allow)."""
 CROSS_SIMULATOR_SIZE = 5
 """The generalization section's robosuite row: this size, zero-shot across simulators too."""
-EVAL_OPTIONS: dict[str, dict] = {
-    "seeded_held_out": {"goals": "held_out"},
-    **{f"seeded_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
-    **{f"seeded_tune_failures{round(100 * r):02d}": {"failure_rate": r} for r in FAILURE_RATES},
-    **{f"seeded_perception_{level}": {"perception": mode} for level, mode in PERCEPTION_LEVELS.items()},
-    **{f"seeded_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
-    **{f"seeded_tune_n{n}": {"num_cubes": n} for n in sorted({n for s in GENERALIZATION_SIZES.values() for n in s} - {3})},
-}
-"""Evaluation settings of the headroom and generalization sections: the ``seeded`` sizes and
-fresh seeds, with only held-out goals (``policies.data.subsets``), with injected primitive
-failures, or in scenes of ``num_cubes`` cubes (``size_setting``); ``seeded_tune_failures*``: the
-tuning episodes (``seeded_tune``) with injected failures (the deployment section's seed choice);
-``seeded_tune_n*``: the tuning episodes in larger scenes (the generalization section's choice of the
-checkpoint to ship); ``*_skip_refused``: each of these (and ``seeded``, ``seeded_tune``) with the
-policy never choosing again an action refused in the same state (``policies.models.policy.SkipRefused``)."""
-EVAL_OPTIONS.update({f"{setting}_skip_refused": {**EVAL_OPTIONS.get(setting, {}), "skip_refused": True}
-                     for setting in ["seeded", "seeded_tune", *EVAL_OPTIONS]})
-
-
 SKIP_REFUSED_LABEL = "refused actions skipped"
 """How a row acting with ``SkipRefused``'s rule is labelled."""
 
 
-def skip_refused_setting(setting: str) -> str:
-    """``setting`` (an evaluation setting) with ``SkipRefused``'s rule."""
-    return setting if setting.endswith("_skip_refused") else f"{setting}_skip_refused"
-
-
 def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
-    """The evaluation setting of ``num_cubes``-cube scenes (3: the main comparison's own; ``tuning``:
-    on the tuning episodes; ``skip_refused``: with ``SkipRefused``'s rule)."""
-    base = "seeded_tune" if tuning else "seeded"
-    setting = base if num_cubes == 3 else f"{base}_n{num_cubes}"
-    return skip_refused_setting(setting) if skip_refused else setting
+    """The name of the evaluation setting of ``num_cubes``-cube scenes (``tuning``: on the tuning
+    episodes; ``skip_refused``: with ``SkipRefused``'s rule); a collector takes settings by name."""
+    return EvalSetting("tune" if tuning else "fresh", num_cubes, decoding="skip_refused" if skip_refused else "greedy").name
 
 
 @dataclass
@@ -224,18 +197,11 @@ class ResultsPlan:
     seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
     every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
 
-    def eval_size(self, setting: str, training_seed: int = 0) -> tuple[int, int, int]:
-        """(seeds, episodes per seed, first seed) of an evaluation setting for a run of
-        ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
-        if setting in EVAL_OPTIONS:
-            setting = "seeded_tune" if setting.startswith("seeded_tune") else "seeded"
-        seeds, episodes, base = self._eval_sizes(setting)
-        return seeds, episodes, base + (SCENE_OFFSET * training_seed if base == FRESH_BASE_SEED else 0)
-
-    def _eval_sizes(self, setting: str) -> tuple[int, int, int]:
-        return {"seeded": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
-                "seeded_sampled": (self.seeded_eval_seeds, self.seeded_eval_episodes, FRESH_BASE_SEED),
-                "seeded_tune": (1, self.seeded_tune_episodes, TUNE_BASE_SEED)}[setting]
+    def eval_size(self, setting, training_seed: int = 0) -> tuple[int, int, int]:
+        """(seeds, episodes per seed, first seed) of an evaluation setting (an ``EvalSetting`` or its
+        name) for a run of ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
+        return EvalSetting.parse(setting).size(self.seeded_eval_seeds, self.seeded_eval_episodes, self.seeded_tune_episodes,
+                                               training_seed)
 
 
 # ---- data ----------------------------------------------------------------------------------------
@@ -299,7 +265,7 @@ class Headroom:
     title: str
     what: str
     data: DataSpec
-    evaluation: str = "seeded"
+    evaluation: EvalSetting = FRESH
     retrain: bool = True
     """False: no training of its own; the main comparison's runs (the base data) are evaluated."""
 
@@ -309,13 +275,13 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
     low data, no expert episodes."""
     out = [Headroom("held_out_goals", "Held-out goals",
                     "trained without 2 of the 6 stacking orders and a third of the sorting goals; evaluated only on those",
-                    DataSpec("maniskill_seen_goals", "maniskill", source="maniskill", goals="seen"), "seeded_held_out")]
+                    DataSpec("maniskill_seen_goals", "maniskill", source="maniskill", goals="seen"), HELD_OUT)]
     for rate in FAILURE_RATES:
         out.append(Headroom(f"failures{_pct(rate)}", f"Stochastic primitives ({rate:.0%})",
                             f"every grasp and placement fails at {rate:.0%} (a missed grasp; the cube put down on the table), "
                             "in the data and in the evaluation",
                             DataSpec(f"maniskill_failures{_pct(rate)}", "maniskill", failure_rate=rate),
-                            f"seeded_failures{_pct(rate)}"))
+                            EvalSetting(failure_rate=rate)))
     for n in LOW_DATA:
         if n < plan.demo_episodes:
             out.append(Headroom(f"data{n}", f"Low data ({n} episodes per task)",
@@ -331,7 +297,7 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
                                else "") + "); nothing trained for it: the main comparison's checkpoints (the base data) "
                             "and, where named so, those trained for failing primitives (the shipped default's configuration and the others "
                             "on the same data)",
-                            DataSpec("maniskill", "maniskill"), f"seeded_perception_{level}", retrain=False))
+                            DataSpec("maniskill", "maniskill"), EvalSetting(perception=level), retrain=False))
     out.append(Headroom("no_expert", "No expert episodes (0 %)", "the base mix without its expert share: 25 % "
                         "expert with detours, 75 % random exploration",
                         DataSpec("maniskill_expert00", "maniskill", expert_fraction=0.0)))

@@ -39,9 +39,9 @@ from experiments.plan import (
     SKIP_REFUSED_LABEL,
     TASK_ORDER,
     RunSpec,
-    skip_refused_setting,
     with_base,
 )
+from experiments.settings import FRESH, TUNE, EvalSetting
 from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.records import MissingRecord
@@ -345,7 +345,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     runs again, key + ``_skip_refused``). Returns the ``results["headroom"]`` entry: per contender
     (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
-                 "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
+                 "evaluation": setting.evaluation.name, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
     skipping = []  # the keys of the rows also evaluated with the rule
     if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
@@ -363,9 +363,9 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
             rows.append((key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
                          chosen, rule))
         skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
-    rows = [(*row, row[0], setting.evaluation) for row in rows]  # + (the key whose runs it evaluates, where)
+    rows = [(*row, row[0], setting.evaluation.name) for row in rows]  # + (the key whose runs it evaluates, where)
     rows += [(f"{key}_skip_refused", f"{label}, {SKIP_REFUSED_LABEL}", information, chosen, rule, key,
-              skip_refused_setting(setting.evaluation))
+              setting.evaluation.skip_refused().name)
              for key, label, information, chosen, rule, *_ in list(rows) if key in skipping]
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
@@ -391,7 +391,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
             reports = [collector.evaluate(name, "maniskill", evaluation) for name in names]
             out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
-        out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
+        out["planner"] = {task: collector.planner(task, setting.evaluation.name) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
     info = out["information"]
     out["paired"] = (paired_against_best({OURS: out["summary"][OURS], **theirs}, {**info, OURS: info[OURS]})
@@ -446,9 +446,9 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
             rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
                          f"{c.label}, trained on {trained_on}, {rule}", [s.name for s in specs], specs))
-    out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation, "reference": OURS,
+    out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation.name, "reference": OURS,
                  "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
-    settings = [("maniskill", "seeded"), ("maniskill", setting.evaluation)]
+    settings = [("maniskill", FRESH.name), ("maniskill", setting.evaluation.name)]
     trained = []
     for key, _, runs, specs in rows:
         with collector.unless_missing("deployment", key):
@@ -460,7 +460,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         with collector.unless_missing("deployment", key):
             if key in trained:  # both tables or neither (a store-only rebuild may lack one)
                 clean = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
-                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation) for n in runs])
+                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.name) for n in runs])
                 out["clean"][key], out["failing"][key], out["labels"][key], out["runs"][key] = clean, failing, label, runs
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
@@ -470,9 +470,9 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         key, runs = f"{chosen}_skip_refused", out["runs"][chosen]
         with collector.unless_missing("deployment", key):
             if not collector.store.store_only:
-                collector.checkpoints_for(runs, [(backend, skip_refused_setting(s)) for backend, s in settings])
-            clean = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting("seeded")) for n in runs])
-            failing = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting(setting.evaluation))
+                collector.checkpoints_for(runs, [(backend, EvalSetting.parse(s).skip_refused().name) for backend, s in settings])
+            clean = summarize_contender([collector.evaluate(n, "maniskill", FRESH.skip_refused().name) for n in runs])
+            failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.skip_refused().name)
                                            for n in runs])
             out["clean"][key], out["failing"][key], out["runs"][key] = clean, failing, runs
             out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
@@ -480,17 +480,17 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     if out["chosen"]:
         with collector.unless_missing("deployment", "shipped seed"):
-            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], f"seeded_tune_{setting.key}",
+            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], replace(setting.evaluation, split="tune"),
                                           out["chosen"] in out["skip_refused"])
     return out
 
 
-def shipped_seed(collector, runs: list[str], failing_tune: str, skip_refused: bool = False) -> dict:
+def shipped_seed(collector, runs: list[str], failing_tune: EvalSetting, skip_refused: bool = False) -> dict:
     """Which training seed of the chosen row to ship: the one with the highest success on the tuning
     episodes (symbolic backend, ``TUNE_BACKEND``) without failures and with them (``failing_tune``),
     summed over tasks and both, acting with ``SkipRefused``'s rule where ``skip_refused``; ties to the
     earlier seed. Chosen on tuning seeds, so its fresh-scene figures are not a selection among seeds."""
-    settings = [skip_refused_setting(s) if skip_refused else s for s in ("seeded_tune", failing_tune)]
+    settings = [(s.skip_refused() if skip_refused else s).name for s in (TUNE, failing_tune)]
     scores = [sum(r["success_rate_mean"] for setting in settings for r in collector.evaluate(run, TUNE_BACKEND, setting))
               for run in runs]
     best = max(range(len(runs)), key=lambda i: (scores[i], -i))

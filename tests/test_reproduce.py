@@ -727,15 +727,17 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     """The noisy-perception settings train nothing: each contender's main-comparison runs are
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
-    from experiments.pipeline import _eval_key, _eval_options
+    from experiments.pipeline import _eval_key
     from experiments.plan import ResultsPlan, headroom_settings
+    from experiments.settings import EvalSetting
     from experiments.seeded import chosen_candidates, run_headroom_setting
 
     plan = ResultsPlan(headroom=("perception_low", "perception_high"), headroom_contenders=("goal_pel",))
     settings = {s.key: s for s in headroom_settings(plan)}
     assert list(settings) == ["perception_low", "perception_high"] and not any(s.retrain for s in settings.values())
     assert "5 mm depth noise, 10% dropped pixels, 10 mm calibration error" in settings["perception_high"].what
-    assert _eval_options("seeded_perception_high") == (None, {"perception": "camera_noise_high"})
+    high = EvalSetting.parse("seeded_perception_high")
+    assert (high.goals, high.controller_kwargs()) == (None, {"perception": "camera_noise_high"})
     fresh = _eval_key(plan, "seeded", training_seed=3)
     assert _eval_key(plan, "seeded_perception_low", training_seed=3) == {**fresh, "perception": "camera_noise_low"}
 
@@ -787,7 +789,7 @@ def test_noisy_perception_also_runs_the_contenders_trained_for_failing_primitive
             trained.append(specs)
 
         def checkpoints_for(self, runs, settings):  # the main runs are asked for only where they are evaluated
-            assert not set(runs) & {n for k in keys for n in seeded["runs"][k]} or settings == [("maniskill", setting.evaluation)]
+            assert not set(runs) & {n for k in keys for n in seeded["runs"][k]} or settings == [("maniskill", setting.evaluation.name)]
 
         def evaluate(self, name, backend, setting):
             evaluated.append((name, setting))
@@ -859,12 +861,13 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     settings (their own records); chosen to ship, its file carries the rule."""
     from experiments.generalization import run_generalization
     from experiments.pipeline import _eval_key
-    from experiments.plan import EVAL_OPTIONS, ResultsPlan
+    from experiments.plan import ResultsPlan
+    from experiments.settings import EvalSetting
 
     rows = ("objects_no_previous_action", "objects_no_previous_action_skip_refused")
     plan = ResultsPlan(generalization_rows=rows, generalization_seeds=2, generalization_held_out=False)
     assert _eval_key(plan, "seeded_n6_skip_refused", 2) == {**_eval_key(plan, "seeded_n6", 2), "skip_refused": True}
-    assert EVAL_OPTIONS["seeded_tune_skip_refused"] == {"skip_refused": True}
+    assert EvalSetting.parse("seeded_tune_skip_refused").options() == {"skip_refused": True}
     trained, evaluated, asked = [], [], []
 
     class Collector(_FakeCollector):
