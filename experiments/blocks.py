@@ -64,7 +64,8 @@ def _headroom_table(results: dict) -> list[str]:
     lines = [f"Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds [{BOOTSTRAP}]; "
              "each MTGC-DT `goal_pel` row against the best other contender of the setting in its information class, "
              f"paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
-             + detectable(results["plan"]["headroom_seeds"], len(adjusted)), "",
+             + detectable(results["plan"]["headroom_seeds"], len(adjusted),
+                          min(p.get("picked_from", 1) for _, _, p in headroom_comparisons(results))), "",
              "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks: verdict |",
              "|---|---|---|---|---|---|---|---|"]
     for setting, h, paired, key in rows:
@@ -79,14 +80,24 @@ def _headroom_table(results: dict) -> list[str]:
 BOOTSTRAP = "95 % percentile-bootstrap interval over training seeds, descriptive: at 5 seeds it covers about 83 %"
 """What a cell's interval is (``stats.seed_interval``; tests/test_verdicts.py measures its coverage)."""
 PAIRED_WORDS = ("the mean difference in points [95 % Student-t interval over training seeds, its coverage checked by "
-                "simulation at 5 seeds]; p: the exact two-sided sign-flip test over the seeds;")
+                "simulation at 5 seeds]; p: the exact two-sided sign-flip test over the seeds, times the number of rows the best "
+                "other was picked from on the same scenes;")
 """What a paired comparison's figures are (``against_best_text``)."""
 VERDICTS = ("ahead", "not apart", "behind")
 
 
+def verdict_p(paired: dict) -> float:
+    """The p a verdict on ``paired`` (``seeded.paired_against_best``) is reached with, before the
+    summary's Holm correction: its exact sign-flip p times the number of rows the best other was
+    picked from on the same scenes (Bonferroni over that pick: the best of K is apart only where one
+    of the K comparisons would be at level / K). Uncorrected, the best of 6 equal rows is "behind"
+    about 9 % of the time at 10 seeds (tests/test_verdicts.py)."""
+    return min(1.0, paired["p"] * paired.get("picked_from", 1))
+
+
 def verdict(paired: dict, adjusted: float) -> str:
     """One of ``VERDICTS`` for a paired difference (``paired_difference``'s dict): ahead or behind where
-    ``adjusted``, its exact sign-flip p (``paired["p"]``) Holm-adjusted across the comparisons of its
+    ``adjusted``, its ``verdict_p`` Holm-adjusted across the comparisons of its
     summary (``holm``), is below ``stats.LEVEL``, else not apart."""
     if adjusted >= LEVEL:
         return VERDICTS[1]
@@ -101,7 +112,9 @@ def against_best_text(paired: dict, adjusted: float) -> str:
     """A paired difference in points [t interval] with its p, its Holm-adjusted p and its verdict, in
     bold where the test sets the rows apart."""
     said = verdict(paired, adjusted)
-    return (f"{_ci(paired['t_interval'])}, p {_p(paired['p'])}, Holm {_p(adjusted)}: "
+    picked = paired.get("picked_from", 1)
+    pick = f" (x {picked}: the best of {picked} rows)" if picked > 1 else ""
+    return (f"{_ci(paired['t_interval'])}, p {_p(paired['p'])}{pick}, Holm {_p(adjusted)}: "
             f"{said if said == VERDICTS[1] else f'**{said}**'}")
 
 
@@ -115,16 +128,19 @@ def holm_words(comparisons: int, family: str) -> str:
     return f"Holm: that p {across}; *ahead* or *behind* where the adjusted p is below {LEVEL:.2f}, else not apart."
 
 
-def detectable(seeds: int, comparisons: int) -> str:
+def detectable(seeds: int, comparisons: int, picked_from: int = 1) -> str:
     """The smallest difference the design could set apart: with ``seeds`` paired training seeds the
-    sign-flip test's smallest p is 2 / 2^seeds, whatever the size of the difference."""
-    smallest, one, family = smallest_sign_flip_p(seeds), seeds_to_detect(1, LEVEL), seeds_to_detect(comparisons, LEVEL)
+    sign-flip test's smallest p is 2 / 2^seeds, whatever the size of the difference; ``picked_from``:
+    the fewest rows a best other row of these comparisons was picked from (``verdict_p``)."""
+    smallest, one = smallest_sign_flip_p(seeds), seeds_to_detect(1, LEVEL)
+    family = seeds_to_detect(comparisons * picked_from, LEVEL)
     reach = (f"so no difference, however large, can be set apart at {LEVEL:.2f}: *not apart* is what {seeds} seeds "
              "allow, not a finding of no difference" if smallest >= LEVEL else
              "so a difference is set apart only where nearly every seed agrees in sign")
     return (f"What this design can detect: over {seeds} paired training seeds the sign-flip test's smallest p is "
             f"2 / 2^{seeds} = {_p(smallest)} (every seed's difference of one sign, whatever its size), {reach}. One "
-            f"comparison needs {one} seeds all one way; the {comparisons} here, Holm-corrected, need {family}.")
+            f"comparison needs {one} seeds all one way; the {comparisons} here, Holm-corrected"
+            + (f" and each against the best of at least {picked_from} rows" if picked_from > 1 else "") + f", need {family}.")
 
 
 def class_words(information_class) -> str:
@@ -141,7 +157,7 @@ def main_verdict_lines(seeded: dict) -> list[str]:
     family = [p for p in (within, anywhere) if p]
     if not family:
         return []
-    adjusted, said = holm([p["p"] for p in family]), []
+    adjusted, said = holm([verdict_p(p) for p in family]), []
     if within:
         said.append(f"`goal_pel` minus the best other row of its information class ({class_words(within['class'])}: "
                     f"{seeded['labels'][within['against']]}): {against_best_text(within, adjusted[0])}")
@@ -152,7 +168,7 @@ def main_verdict_lines(seeded: dict) -> list[str]:
                     f"{against_best_text(anywhere, adjusted[-1])}")
     return ["", f"Paired by training seed, success over both tasks, {PAIRED_WORDS} "
                 f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ". "
-                + detectable(family[0]["t_interval"]["seeds"], len(family))]
+                + detectable(family[0]["t_interval"]["seeds"], len(family), min(p.get("picked_from", 1) for p in family))]
 
 
 def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
@@ -169,7 +185,7 @@ def headroom_adjusted(results: dict) -> dict[tuple[str, str], float]:
     the headroom summary makes (``headroom_comparisons``): one family, so that its verdicts, our
     best row's (picked among them) included, hold 0.05 together."""
     comparisons = headroom_comparisons(results)
-    adjusted = holm([p["p"] for _, _, p in comparisons])
+    adjusted = holm([verdict_p(p) for _, _, p in comparisons])
     return {(setting, row): q for (setting, row, _), q in zip(comparisons, adjusted)}
 
 
@@ -186,7 +202,8 @@ def headroom_summary(results: dict) -> list[str]:
              "Our best row (the highest mean difference, then the highest lower end of its t interval) is a selection: picked on the "
              "scenes it is scored on, not a held-out estimate; its verdict is one of the corrected family, which holds "
              "every row it was picked from. The last column counts all of our rows in the setting. "
-             + detectable(results["plan"]["headroom_seeds"], len(adjusted)), "",
+             + detectable(results["plan"]["headroom_seeds"], len(adjusted),
+                          min(p.get("picked_from", 1) for _, _, p in headroom_comparisons(results))), "",
              "| setting | best other contender | `goal_pel` minus it | our best row there (selected on these scenes) | "
              "our best row minus it | our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
     for key, h in settings:

@@ -302,25 +302,36 @@ def information_class(key: str, information: str) -> tuple[str, str]:
     return signal, "online" if key in HAC_ONLINE_ROWS else "offline"
 
 
-def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
-    """``goal_pel`` minus the best other method's row (by mean success over both tasks; rows of
-    ``goal_pel``'s own variants, keys starting with it, are not others) trained with as many seeds,
-    seed by seed. Given ``information`` (key -> information column), only rows of ``goal_pel``'s
-    information class (``information_class``) compete; "class" in the result says which."""
-    if OURS not in summary:
-        return None
+def best_other(summary: dict, information: Optional[dict] = None) -> tuple[Optional[str], int]:
+    """(the row ``goal_pel`` is compared with, how many rows it was picked from): the other method's
+    row with the highest mean success over both tasks (rows of ``goal_pel``'s own variants, keys
+    starting with it, are not others) trained with as many seeds; given ``information`` (key ->
+    information column), only among rows of ``goal_pel``'s information class (``information_class``).
+    (None, 0) where there is none. The pick is made on the scenes the comparison is scored on, so its
+    verdict corrects for it (``blocks.verdict_p``)."""
     a = summary[OURS]["both"]["per_seed_success"]
     others = [k for k in summary if not k.startswith(OURS) and len(summary[k]["both"]["per_seed_success"]) == len(a)]
-    within = None
     if information is not None:
         within = information_class(OURS, information[OURS])
         others = [k for k in others if information_class(k, information[k]) == within]
     if not others:
+        return None, 0
+    return max(others, key=lambda k: summary[k]["both"]["success"]["mean"]), len(others)
+
+
+def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
+    """``goal_pel`` minus the best other row (``best_other``), seed by seed, with how many rows that
+    one was picked from (``picked_from``); "class" says which information class competed (None: any)."""
+    if OURS not in summary:
         return None
-    best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
+    best, picked_from = best_other(summary, information)
+    if best is None:
+        return None
+    within = information_class(OURS, information[OURS]) if information is not None else None
+    a = summary[OURS]["both"]["per_seed_success"]
     return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict(),
             "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict(),
-            "class": list(within) if within else None}
+            "class": list(within) if within else None, "picked_from": picked_from}
 
 
 def paired_both_ways(seeded: dict) -> dict:

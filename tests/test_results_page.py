@@ -48,8 +48,8 @@ def test_every_quoted_result_block_is_what_the_record_store_gives(rebuilt):
 
 def test_headroom_summary_says_ahead_or_behind_exactly_where_the_corrected_exact_test_does(rebuilt):
     """The README's verdicts per setting (``headroom_summary``) are the exact paired sign-flip test's
-    on the rows' per-seed success, Holm-adjusted across every comparison the summary makes, each
-    against the best other row of the same information class."""
+    on the rows' per-seed success, times the number of rows the best other row of the same
+    information class was picked from, Holm-adjusted across every comparison the summary makes."""
     from experiments.blocks import headroom_adjusted, headroom_comparisons, verdict
     from experiments.seeded import information_class
     from policies.evaluation.stats import LEVEL, holm, sign_flip_p
@@ -65,8 +65,12 @@ def test_headroom_summary_says_ahead_or_behind_exactly_where_the_corrected_exact
         other = h["summary"][paired["against"]]["both"]["per_seed_success"]
         p.append(sign_flip_p([a - b for a, b in zip(ours, other)]))
         assert paired["p"] == pytest.approx(p[-1]), (setting, key)
-        assert information_class(key, h["information"][key]) == information_class(
-            paired["against"], h["information"][paired["against"]]), (setting, key)
+        own = information_class(key, h["information"][key])
+        assert own == information_class(paired["against"], h["information"][paired["against"]]), (setting, key)
+        rivals = [k for k in h["summary"] if not k.startswith("goal_pel") and information_class(k, h["information"][k]) == own
+                  and len(h["summary"][k]["both"]["per_seed_success"]) == len(ours)]
+        assert paired["picked_from"] == len(rivals), (setting, key)  # the pick's Bonferroni factor
+        p[-1] = min(1.0, p[-1] * len(rivals))
     adjusted = headroom_adjusted(results)
     for (setting, key, paired), q in zip(comparisons, holm(p)):
         assert adjusted[setting, key] == pytest.approx(q)

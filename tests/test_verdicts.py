@@ -96,3 +96,42 @@ def test_the_paired_difference_carries_its_t_interval_and_exact_p():
     assert d.to_dict()["p"] == d.p and d.to_dict()["t_interval"]["seeds"] == 5
     one = stats.t_interval([0.4])
     assert (one.low, one.mean, one.high) == (0.4, 0.4, 0.4)
+
+
+def _null_main_comparison(rng, others: int, seeds: int) -> dict:
+    """A main comparison's ``summary`` (``seeded.best_other``'s input) under the global null: ours
+    and ``others`` other rows of one information class, every row's training seed succeeding with
+    p ~ Beta(16, 4) on each of ``SCENES`` scenes (one uniform per scene, shared by the rows)."""
+    p = rng.beta(16, 4, size=(others + 1, seeds, 1))
+    success = (rng.random((1, seeds, SCENES)) < p).mean(-1)  # (rows, seeds)
+    keys = ["goal_pel", *(f"other{i}" for i in range(others))]
+    return {k: {"both": {"per_seed_success": list(s), "success": {"mean": float(s.mean())}}} for k, s in zip(keys, success)}
+
+
+@pytest.mark.parametrize("others", [1, 6])
+def test_the_pages_verdict_against_the_best_other_row_holds_its_level_under_the_null(others):
+    """The page's own rule (``seeded.best_other`` picks the other row with the highest mean on the
+    same scenes, ``blocks.verdict_p`` corrects the sign-flip p for that pick, ``blocks.verdict``
+    decides) says "ahead" or "behind" at most 5 % of the time when every row is the same model, at 10
+    seeds, where the test can reject. Without the pick's correction the best of 6 is "behind" about
+    10 % of the time: the check can fail."""
+    from experiments.blocks import verdict, verdict_p
+    from experiments.seeded import best_other
+
+    rng = np.random.default_rng(3)
+    reps, seeds = 1000, 10
+    said, uncorrected = [], []
+    for _ in range(reps):
+        summary = _null_main_comparison(rng, others, seeds)
+        best, picked_from = best_other(summary, None)
+        assert picked_from == others
+        d = np.subtract(summary["goal_pel"]["both"]["per_seed_success"], summary[best]["both"]["per_seed_success"])
+        paired = {**stats.paired_difference(d, np.zeros(seeds)).to_dict(), "picked_from": picked_from}
+        said.append(verdict(paired, verdict_p(paired)) != "not apart")
+        uncorrected.append(paired["p"] < stats.LEVEL)
+    error = 2 * np.sqrt(0.05 * 0.95 / reps)  # two Monte-Carlo standard errors
+    assert np.mean(said) <= stats.LEVEL + error, f"the page's rule rejects {np.mean(said):.3f} under the null"
+    if others == 6:
+        assert np.mean(uncorrected) > stats.LEVEL + error, "the pick's correction would not be needed"
+    else:
+        assert np.mean(said) > 0.02  # one other: no pick, the exact test's own size (about 0.04 at 10 seeds)
