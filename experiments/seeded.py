@@ -344,6 +344,53 @@ def paired_both_ways(seeded: dict) -> dict:
     return {"paired": within, "paired_any": anywhere}
 
 
+@dataclass(frozen=True)
+class HeadroomRow:
+    """One row of a setting with headroom: its ``key`` and ``label`` in the tables, its
+    ``information`` column, the main comparison's candidate it repeats (``chosen``) with the
+    failure rule ``rule`` ('' none), the row whose runs it evaluates (``runs_of``: its own key, or
+    another row's, evaluated again with ``SkipRefused``'s rule) and the setting's name it is
+    evaluated at (``evaluation``); ``specs``: its own training runs where they are not the setting's
+    data (the failure-trained rows of an evaluation-only setting)."""
+
+    key: str
+    label: str
+    information: str
+    chosen: RunSpec
+    rule: str
+    runs_of: str
+    evaluation: str
+    specs: tuple = ()
+
+
+def headroom_rows(plan, seeded: dict, setting, failing=None) -> list[HeadroomRow]:
+    """The rows of ``setting`` (a ``plan.Headroom``), declared: every contender's chosen candidate;
+    with failing primitives, the failure-aware detours of ``plan.failure_aware`` per rule of
+    ``plan.failure_rules``; in an evaluation-only setting given ``failing``, the contenders of
+    ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s; and each row of
+    ``plan.skip_refused_contenders`` trained for failures again with ``SkipRefused``'s rule."""
+    evaluation = setting.evaluation.name
+    rows = [HeadroomRow(c.key, c.label, c.information, chosen, "", c.key, evaluation)
+            for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
+    skipping = []  # the keys of the rows also evaluated with the rule
+    if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
+        rows += [HeadroomRow(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule,
+                             f"{c.key}_{rule}", evaluation)
+                 for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+        skipping += [f"{c}_{plan.deployment_rule}" for c in plan.skip_refused_contenders]
+    if not setting.retrain and failing is not None:
+        rule, trained_on = plan.deployment_rule, " + ".join(f"`{d}`" for d in with_base(failing).union)
+        for c, chosen in chosen_candidates(seeded, plan.failure_trained_contenders):
+            key, base = f"{c.key}_with_{failing.key}_{rule}", failure_trained_spec(failing, chosen, rule)
+            rows.append(HeadroomRow(key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
+                                    chosen, rule, key, evaluation,
+                                    tuple(seeded_spec(base, seed) for seed in range(plan.headroom_seeds))))
+        skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
+    skip_refused = setting.evaluation.skip_refused().name
+    return rows + [replace(row, key=f"{row.key}_skip_refused", label=f"{row.label}, {SKIP_REFUSED_LABEL}",
+                           evaluation=skip_refused, specs=()) for row in rows if row.key in skipping]
+
+
 def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
     """One setting with headroom (``plan.Headroom``): each contender's candidate chosen by the
     main comparison's tuning (nothing is retuned per setting), trained on ``setting.data`` with
@@ -357,41 +404,23 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation.name, "runs": {}, "summary": {}, "labels": {}, "information": {}}
-    rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
-    skipping = []  # the keys of the rows also evaluated with the rule
-    if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
-        rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
-                 for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
-        skipping += [f"{c}_{plan.deployment_rule}" for c in plan.skip_refused_contenders]
-    trained_for_failures = {}  # row key -> its training specs, for the evaluation-only settings
-    if not setting.retrain and failing is not None:
-        rule = plan.deployment_rule
-        for c, chosen in chosen_candidates(seeded, plan.failure_trained_contenders):
-            key = f"{c.key}_with_{failing.key}_{rule}"
-            base = failure_trained_spec(failing, chosen, rule)
-            trained_for_failures[key] = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
-            trained_on = " + ".join(f"`{d}`" for d in with_base(failing).union)
-            rows.append((key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
-                         chosen, rule))
-        skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
-    rows = [(*row, row[0], setting.evaluation.name) for row in rows]  # + (the key whose runs it evaluates, where)
-    rows += [(f"{key}_skip_refused", f"{label}, {SKIP_REFUSED_LABEL}", information, chosen, rule, key,
-              setting.evaluation.skip_refused().name)
-             for key, label, information, chosen, rule, *_ in list(rows) if key in skipping]
+    rows = headroom_rows(plan, seeded, setting, failing)
+    trained_for_failures = {row.key: list(row.specs) for row in rows if row.specs}
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
-        main_rows = [(main_runs[runs_of], evaluation) for *_, runs_of, evaluation in rows if main_runs.get(runs_of)]
+        main_rows = [(main_runs[row.runs_of], row.evaluation) for row in rows if main_runs.get(row.runs_of)]
         collector.checkpoints_for([n for names, _ in main_rows for n in names],
                                   sorted({("maniskill", evaluation) for _, evaluation in main_rows}))
-    for key, label, information, chosen, rule, runs_of, evaluation in rows:
-        out["labels"][key], out["information"][key] = label, information
+    for row in rows:
+        key, runs_of, evaluation = row.key, row.runs_of, row.evaluation
+        out["labels"][key], out["information"][key] = row.label, row.information
         with collector.unless_missing(f"headroom: {setting.key}", key):
             if runs_of in out["runs"]:  # another row's runs, evaluated with the rule
                 names = out["runs"][runs_of]
                 if not collector.store.store_only:
                     collector.checkpoints_for(names, [("maniskill", evaluation)])
             elif setting.retrain or runs_of in trained_for_failures:
-                specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
+                specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, row.chosen, row.rule), seed)
                                                               for seed in range(plan.headroom_seeds)]
                 collector.train_and_evaluate(specs, [("maniskill", evaluation)])  # each seed as it finishes
                 names = [spec.name for spec in specs]
