@@ -16,8 +16,9 @@ test (``sign_flip_p``: every one of the 2^S sign patterns; its size holds at any
 smallest p is 2 / 2^S, 0.0625 at 5 seeds, so 5 seeds can never set two methods apart at 0.05).
 Unpaired samples (two machines) use the exact two-sample permutation test (``permutation_p``).
 A summary that makes several comparisons corrects them with Holm's step-down (``holm``). The test
-behind every "apart" is ``differ``; every "ahead" and "behind" is ``blocks.verdict`` on the
-sign-flip p, Holm-corrected across the comparisons its summary makes.
+behind every "apart" is ``differ``; every "ahead" and "behind" is ``experiments.blocks.verdict``
+on the sign-flip p times the rows a best other row was picked from (``blocks.verdict_p``),
+Holm-corrected across the comparisons its summary makes.
 """
 
 from __future__ import annotations
