@@ -33,18 +33,18 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
-from policies.data.sequences import PEL_FAILURES_LABELS
-from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
-from policies.experiments.records import MissingRecord
-from policies.experiments.reproduce.plan import (
+from experiments.plan import (
     HAC_ONLINE_ALTERNATIVE,
     SHORT,
     SKIP_REFUSED_LABEL,
     TASK_ORDER,
     RunSpec,
-    skip_refused_setting,
     with_base,
 )
+from experiments.settings import FRESH, TUNE, EvalSetting
+from policies.data.sequences import PEL_FAILURES_LABELS
+from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
+from policies.experiments.records import MissingRecord
 
 TUNE_BACKEND = "symbolic"
 OURS = "goal_pel"
@@ -302,25 +302,36 @@ def information_class(key: str, information: str) -> tuple[str, str]:
     return signal, "online" if key in HAC_ONLINE_ROWS else "offline"
 
 
-def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
-    """``goal_pel`` minus the best other method's row (by mean success over both tasks; rows of
-    ``goal_pel``'s own variants, keys starting with it, are not others) trained with as many seeds,
-    seed by seed. Given ``information`` (key -> information column), only rows of ``goal_pel``'s
-    information class (``information_class``) compete; "class" in the result says which."""
-    if OURS not in summary:
-        return None
+def best_other(summary: dict, information: Optional[dict] = None) -> tuple[Optional[str], int]:
+    """(the row ``goal_pel`` is compared with, how many rows it was picked from): the other method's
+    row with the highest mean success over both tasks (rows of ``goal_pel``'s own variants, keys
+    starting with it, are not others) trained with as many seeds; given ``information`` (key ->
+    information column), only among rows of ``goal_pel``'s information class (``information_class``).
+    (None, 0) where there is none. The pick is made on the scenes the comparison is scored on, so its
+    verdict corrects for it (``blocks.verdict_p``)."""
     a = summary[OURS]["both"]["per_seed_success"]
     others = [k for k in summary if not k.startswith(OURS) and len(summary[k]["both"]["per_seed_success"]) == len(a)]
-    within = None
     if information is not None:
         within = information_class(OURS, information[OURS])
         others = [k for k in others if information_class(k, information[k]) == within]
     if not others:
+        return None, 0
+    return max(others, key=lambda k: summary[k]["both"]["success"]["mean"]), len(others)
+
+
+def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
+    """``goal_pel`` minus the best other row (``best_other``), seed by seed, with how many rows that
+    one was picked from (``picked_from``); "class" says which information class competed (None: any)."""
+    if OURS not in summary:
         return None
-    best = max(others, key=lambda k: summary[k]["both"]["success"]["mean"])
+    best, picked_from = best_other(summary, information)
+    if best is None:
+        return None
+    within = information_class(OURS, information[OURS]) if information is not None else None
+    a = summary[OURS]["both"]["per_seed_success"]
     return {"against": best, **paired_difference(a, summary[best]["both"]["per_seed_success"]).to_dict(),
             "improvement": improvement_probability(_task_scores(summary[OURS]), _task_scores(summary[best])).to_dict(),
-            "class": list(within) if within else None}
+            "class": list(within) if within else None, "picked_from": picked_from}
 
 
 def paired_both_ways(seeded: dict) -> dict:
@@ -331,6 +342,53 @@ def paired_both_ways(seeded: dict) -> dict:
     if anywhere and within and anywhere["against"] == within["against"]:
         anywhere = None
     return {"paired": within, "paired_any": anywhere}
+
+
+@dataclass(frozen=True)
+class HeadroomRow:
+    """One row of a setting with headroom: its ``key`` and ``label`` in the tables, its
+    ``information`` column, the main comparison's candidate it repeats (``chosen``) with the
+    failure rule ``rule`` ('' none), the row whose runs it evaluates (``runs_of``: its own key, or
+    another row's, evaluated again with ``SkipRefused``'s rule) and the setting's name it is
+    evaluated at (``evaluation``); ``specs``: its own training runs where they are not the setting's
+    data (the failure-trained rows of an evaluation-only setting)."""
+
+    key: str
+    label: str
+    information: str
+    chosen: RunSpec
+    rule: str
+    runs_of: str
+    evaluation: str
+    specs: tuple = ()
+
+
+def headroom_rows(plan, seeded: dict, setting, failing=None) -> list[HeadroomRow]:
+    """The rows of ``setting`` (a ``plan.Headroom``), declared: every contender's chosen candidate;
+    with failing primitives, the failure-aware detours of ``plan.failure_aware`` per rule of
+    ``plan.failure_rules``; in an evaluation-only setting given ``failing``, the contenders of
+    ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s; and each row of
+    ``plan.skip_refused_contenders`` trained for failures again with ``SkipRefused``'s rule."""
+    evaluation = setting.evaluation.name
+    rows = [HeadroomRow(c.key, c.label, c.information, chosen, "", c.key, evaluation)
+            for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
+    skipping = []  # the keys of the rows also evaluated with the rule
+    if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
+        rows += [HeadroomRow(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule,
+                             f"{c.key}_{rule}", evaluation)
+                 for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
+        skipping += [f"{c}_{plan.deployment_rule}" for c in plan.skip_refused_contenders]
+    if not setting.retrain and failing is not None:
+        rule, trained_on = plan.deployment_rule, " + ".join(f"`{d}`" for d in with_base(failing).union)
+        for c, chosen in chosen_candidates(seeded, plan.failure_trained_contenders):
+            key, base = f"{c.key}_with_{failing.key}_{rule}", failure_trained_spec(failing, chosen, rule)
+            rows.append(HeadroomRow(key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
+                                    chosen, rule, key, evaluation,
+                                    tuple(seeded_spec(base, seed) for seed in range(plan.headroom_seeds))))
+        skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
+    skip_refused = setting.evaluation.skip_refused().name
+    return rows + [replace(row, key=f"{row.key}_skip_refused", label=f"{row.label}, {SKIP_REFUSED_LABEL}",
+                           evaluation=skip_refused, specs=()) for row in rows if row.key in skipping]
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
@@ -345,42 +403,24 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     runs again, key + ``_skip_refused``). Returns the ``results["headroom"]`` entry: per contender
     (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
-                 "evaluation": setting.evaluation, "runs": {}, "summary": {}, "labels": {}, "information": {}}
-    rows = [(c.key, c.label, c.information, chosen, "") for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
-    skipping = []  # the keys of the rows also evaluated with the rule
-    if setting.data.failure_rate:  # failing primitives: also the failure-aware detours
-        rows += [(f"{c.key}_{rule}", f"{c.label}, {PEL_FAILURES_LABELS[rule]}", c.information, chosen, rule)
-                 for rule in plan.failure_rules for c, chosen in chosen_candidates(seeded, plan.failure_aware)]
-        skipping += [f"{c}_{plan.deployment_rule}" for c in plan.skip_refused_contenders]
-    trained_for_failures = {}  # row key -> its training specs, for the evaluation-only settings
-    if not setting.retrain and failing is not None:
-        rule = plan.deployment_rule
-        for c, chosen in chosen_candidates(seeded, plan.failure_trained_contenders):
-            key = f"{c.key}_with_{failing.key}_{rule}"
-            base = failure_trained_spec(failing, chosen, rule)
-            trained_for_failures[key] = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
-            trained_on = " + ".join(f"`{d}`" for d in with_base(failing).union)
-            rows.append((key, f"{c.label}, trained on {trained_on}, {PEL_FAILURES_LABELS[rule]}", c.information,
-                         chosen, rule))
-        skipping += [f"{c}_with_{failing.key}_{rule}" for c in plan.skip_refused_contenders]
-    rows = [(*row, row[0], setting.evaluation) for row in rows]  # + (the key whose runs it evaluates, where)
-    rows += [(f"{key}_skip_refused", f"{label}, {SKIP_REFUSED_LABEL}", information, chosen, rule, key,
-              skip_refused_setting(setting.evaluation))
-             for key, label, information, chosen, rule, *_ in list(rows) if key in skipping]
+                 "evaluation": setting.evaluation.name, "runs": {}, "summary": {}, "labels": {}, "information": {}}
+    rows = headroom_rows(plan, seeded, setting, failing)
+    trained_for_failures = {row.key: list(row.specs) for row in rows if row.specs}
     main_runs = seeded.get("runs") or {}
     if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
-        main_rows = [(main_runs[runs_of], evaluation) for *_, runs_of, evaluation in rows if main_runs.get(runs_of)]
+        main_rows = [(main_runs[row.runs_of], row.evaluation) for row in rows if main_runs.get(row.runs_of)]
         collector.checkpoints_for([n for names, _ in main_rows for n in names],
                                   sorted({("maniskill", evaluation) for _, evaluation in main_rows}))
-    for key, label, information, chosen, rule, runs_of, evaluation in rows:
-        out["labels"][key], out["information"][key] = label, information
+    for row in rows:
+        key, runs_of, evaluation = row.key, row.runs_of, row.evaluation
+        out["labels"][key], out["information"][key] = row.label, row.information
         with collector.unless_missing(f"headroom: {setting.key}", key):
             if runs_of in out["runs"]:  # another row's runs, evaluated with the rule
                 names = out["runs"][runs_of]
                 if not collector.store.store_only:
                     collector.checkpoints_for(names, [("maniskill", evaluation)])
             elif setting.retrain or runs_of in trained_for_failures:
-                specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, chosen, rule), seed)
+                specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, row.chosen, row.rule), seed)
                                                               for seed in range(plan.headroom_seeds)]
                 collector.train_and_evaluate(specs, [("maniskill", evaluation)])  # each seed as it finishes
                 names = [spec.name for spec in specs]
@@ -391,7 +431,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
             reports = [collector.evaluate(name, "maniskill", evaluation) for name in names]
             out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
-        out["planner"] = {task: collector.planner(task, setting.evaluation) for task in TASK_ORDER}
+        out["planner"] = {task: collector.planner(task, setting.evaluation.name) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
     info = out["information"]
     out["paired"] = (paired_against_best({OURS: out["summary"][OURS], **theirs}, {**info, OURS: info[OURS]})
@@ -446,9 +486,9 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
             rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
                          f"{c.label}, trained on {trained_on}, {rule}", [s.name for s in specs], specs))
-    out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation, "reference": OURS,
+    out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation.name, "reference": OURS,
                  "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
-    settings = [("maniskill", "seeded"), ("maniskill", setting.evaluation)]
+    settings = [("maniskill", FRESH.name), ("maniskill", setting.evaluation.name)]
     trained = []
     for key, _, runs, specs in rows:
         with collector.unless_missing("deployment", key):
@@ -460,7 +500,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         with collector.unless_missing("deployment", key):
             if key in trained:  # both tables or neither (a store-only rebuild may lack one)
                 clean = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
-                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation) for n in runs])
+                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.name) for n in runs])
                 out["clean"][key], out["failing"][key], out["labels"][key], out["runs"][key] = clean, failing, label, runs
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
@@ -470,9 +510,9 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         key, runs = f"{chosen}_skip_refused", out["runs"][chosen]
         with collector.unless_missing("deployment", key):
             if not collector.store.store_only:
-                collector.checkpoints_for(runs, [(backend, skip_refused_setting(s)) for backend, s in settings])
-            clean = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting("seeded")) for n in runs])
-            failing = summarize_contender([collector.evaluate(n, "maniskill", skip_refused_setting(setting.evaluation))
+                collector.checkpoints_for(runs, [(backend, EvalSetting.parse(s).skip_refused().name) for backend, s in settings])
+            clean = summarize_contender([collector.evaluate(n, "maniskill", FRESH.skip_refused().name) for n in runs])
+            failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.skip_refused().name)
                                            for n in runs])
             out["clean"][key], out["failing"][key], out["runs"][key] = clean, failing, runs
             out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
@@ -480,17 +520,17 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     if out["chosen"]:
         with collector.unless_missing("deployment", "shipped seed"):
-            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], f"seeded_tune_{setting.key}",
+            out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], replace(setting.evaluation, split="tune"),
                                           out["chosen"] in out["skip_refused"])
     return out
 
 
-def shipped_seed(collector, runs: list[str], failing_tune: str, skip_refused: bool = False) -> dict:
+def shipped_seed(collector, runs: list[str], failing_tune: EvalSetting, skip_refused: bool = False) -> dict:
     """Which training seed of the chosen row to ship: the one with the highest success on the tuning
     episodes (symbolic backend, ``TUNE_BACKEND``) without failures and with them (``failing_tune``),
     summed over tasks and both, acting with ``SkipRefused``'s rule where ``skip_refused``; ties to the
     earlier seed. Chosen on tuning seeds, so its fresh-scene figures are not a selection among seeds."""
-    settings = [skip_refused_setting(s) if skip_refused else s for s in ("seeded_tune", failing_tune)]
+    settings = [(s.skip_refused() if skip_refused else s).name for s in (TUNE, failing_tune)]
     scores = [sum(r["success_rate_mean"] for setting in settings for r in collector.evaluate(run, TUNE_BACKEND, setting))
               for run in runs]
     best = max(range(len(runs)), key=lambda i: (scores[i], -i))
