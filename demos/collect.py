@@ -24,9 +24,7 @@ import time
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable, Optional, Sequence
 
-import numpy as np
-
-from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, run_episode
+from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, quality_jobs, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.controller import CONTROL_PATHS, check_scene, injected_failures
 from policies.core.executor import Executor, Workers, executor_of
@@ -95,14 +93,10 @@ class CollectionSpec:
 
     def qualities(self) -> list[str]:
         """The quality label of each episode: the requested mix in a seeded random order."""
-        n_expert = int(round(self.expert_fraction * self.episodes))
-        n_sub = min(int(round(self.suboptimal_fraction * self.episodes)), self.episodes - n_expert)
-        labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (self.episodes - n_expert - n_sub)
-        order = np.random.default_rng(self.seed).permutation(self.episodes)
-        return [labels[i] for i in order]
+        return [job.quality for job in self.jobs()]
 
     def jobs(self) -> list[EpisodeJob]:
-        return [EpisodeJob(i, self.seed + i, q) for i, q in enumerate(self.qualities())]
+        return quality_jobs(self.episodes, self.expert_fraction, self.suboptimal_fraction, self.seed)
 
     def settings(self) -> dict:
         """What the file records of this spec: every field, the scene's only where it is not the

@@ -74,6 +74,17 @@ class EpisodeJob:
     source: dict[str, Any] = field(default_factory=dict)
 
 
+def quality_jobs(episodes: int, expert_fraction: float, suboptimal_fraction: float, seed: int) -> list[EpisodeJob]:
+    """The jobs of a mixed-quality collection: round(fraction x episodes) ``expert`` and
+    ``suboptimal`` episodes, the rest ``random``, in a random order seeded by ``seed``; job ``i``
+    has simulator seed ``seed + i``. One rule for every collection (stack/sort and rearrangement)."""
+    n_expert = int(round(expert_fraction * episodes))
+    n_sub = min(int(round(suboptimal_fraction * episodes)), episodes - n_expert)
+    labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (episodes - n_expert - n_sub)
+    order = np.random.default_rng(seed).permutation(episodes)
+    return [EpisodeJob(i, seed + i, labels[j]) for i, j in enumerate(order)]
+
+
 @dataclass
 class RecordedEpisode:
     """A finished episode: native arrays and metadata, and its macro-level annotation."""

@@ -48,7 +48,7 @@ import gymnasium as gym
 import h5py
 import numpy as np
 
-from demos.episodes import EpisodeJob, RecordedEpisode
+from demos.episodes import EpisodeJob, RecordedEpisode, quality_jobs
 from demos.native import DemoFileError, _write_tree, finalize, refuse_existing
 from policies.core.controller import injected_failures
 from policies.core.rearrange import get_rearrange_task
@@ -103,14 +103,10 @@ class RearrangeDemoSpec:
 
     def qualities(self) -> list[str]:
         """The quality label of each episode: the mix in a seeded random order (``CollectionSpec``'s rule)."""
-        n_expert = int(round(self.expert_fraction * self.episodes))
-        n_sub = min(int(round(self.suboptimal_fraction * self.episodes)), self.episodes - n_expert)
-        labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (self.episodes - n_expert - n_sub)
-        order = np.random.default_rng(self.seed).permutation(self.episodes)
-        return [labels[i] for i in order]
+        return [job.quality for job in self.jobs()]
 
     def jobs(self) -> list[EpisodeJob]:
-        return [EpisodeJob(i, self.seed + i, q) for i, q in enumerate(self.qualities())]
+        return quality_jobs(self.episodes, self.expert_fraction, self.suboptimal_fraction, self.seed)
 
     def env_kwargs(self) -> dict:
         """``gym.make("DTHRL-Rearrange-v0", **env_kwargs)`` of the recording env."""
