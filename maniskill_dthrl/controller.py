@@ -243,7 +243,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
     def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
         model, tcp_index, arm = self._pinocchio()
         target = np.eye(4)
-        target[:3, :3] = _grasp_rotation(yaw)
+        target[:3, :3] = self._tcp_rotation(yaw)
         target[:3, 3] = tcp_pos - self._base  # the robot's root frame: translated, not rotated
         seeds = [np.asarray(seed, dtype=np.float64)]
         if self.tall_tower_stands:
@@ -263,6 +263,11 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             if np.linalg.norm(error) <= IK_TOLERANCE:
                 return np.asarray(qpos)[arm]
         return None
+
+    def _tcp_rotation(self, yaw: float) -> np.ndarray:
+        """(3, 3) the TCP rotation that ``_solve_ik`` solves for: pointing straight down, fingers
+        closing along ``yaw`` (rad); a subclass may tilt it."""
+        return _grasp_rotation(yaw)
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
         self._control_step(np.append(qpos, GRIPPER_ACTION[gripper]).astype(np.float32))

@@ -13,18 +13,33 @@ Observation: ``state="true"`` only, for now: the (REARRANGE_STATE_DIM,) observat
 camera estimate (occlusion in towers, the RGB-D perception) is not written for ManiSkill yet;
 ``state="camera"`` (the family's default) raises ``rearrange_env.NotWrittenYetError`` (a
 ``NotImplementedError`` and a ``BackendNotAvailableError``) saying so.
+
+Collision-aware picks near tall towers (``arm_clearance``, on by default; the environment variable
+``DTHRL_ARM_CLEARANCE=0`` or ``arm_clearance=False`` switches it off): when a tower of
+``NEAR_TOWER_CUBES`` or more stands within ``NEAR_TOWER_RADIUS`` of the cube to pick (a test on
+positions), the arm configurations of the grasp, the pre-grasp and the travel height above the
+cube are checked against the other cubes with mplib (:class:`~maniskill_dthrl.arm_clearance.ArmClearance`).
+If a link touches one, the pick tilts the hand about the fingers' closing axis by the smallest of
+``GRASP_TILTS`` whose configurations are clear (the descent, grasp and lift all tilted), and the
+placement that follows keeps that tilt, so the cube, held level, is set down level. If no tilt is
+clear, the pick goes on upright, as without the check. Elsewhere (no tall tower near, 3-cube
+scenes always) nothing changes: the same joint targets, bitwise.
 """
 
 from __future__ import annotations
 
+import os
+import time
+from collections import Counter
 from typing import Any, Optional
 
 import numpy as np
 
+from maniskill_dthrl.arm_clearance import ArmClearance
 from maniskill_dthrl.controller import ManiSkillPrimitiveController
 from maniskill_dthrl.tasks.common import yaw_from_quat_wxyz
 from maniskill_dthrl.tasks.rearrange_cubes import support_codes
-from policies.core.macro_actions import PLACE_AT, PUT_DOWN
+from policies.core.macro_actions import PLACE_AT, PLACE_ON, PUT_DOWN, MacroAction
 from policies.core.rearrange import (
     RearrangeEpisode,
     RearrangeTask,
@@ -37,7 +52,37 @@ from policies.primitives.rearrange_waypoints import (  # noqa: F401 (the constan
     PUT_DOWN_FREE_RADIUS,
     RearrangeWaypointsMixin,
 )
+from policies.core import geometry as g
 from policies.primitives.waypoints import WaypointPrimitiveController
+
+ARM_CLEARANCE_ENV = "DTHRL_ARM_CLEARANCE"
+"""Environment variable: "0" switches the collision-aware picks off (the default of ``arm_clearance``)."""
+NEAR_TOWER_CUBES = WaypointPrimitiveController.TALL_TOWER_CUBES
+"""A tower this high (cubes; its top 16 cm up) near the target makes a pick check its arm."""
+NEAR_TOWER_RADIUS = 0.3
+"""m, xy distance from the target cube within which such a tower counts as near (the forearm
+reaches about this far back from the hand)."""
+GRASP_TILTS = (0.3, -0.3, 0.5, -0.5, 0.7, -0.7)
+"""rad about the fingers' closing axis, in the order a blocked pick tries them (smallest first)."""
+
+
+ARM_LINK_PREFIX = "panda_link"
+"""mplib's names of the arm's links (``panda_link0``-``panda_link8``; the hand and fingers are others)."""
+
+
+def tilt_at(z: float, tilt: float, full_tilt_z: float, upright_z: float) -> float:
+    """The hand's tilt (rad) at TCP height ``z`` (m) under a tilt plan: ``tilt`` at and below
+    ``full_tilt_z``, none at and above ``upright_z``, linear between."""
+    if upright_z <= full_tilt_z:
+        return tilt
+    return tilt * float(np.clip((upright_z - z) / (upright_z - full_tilt_z), 0.0, 1.0))
+
+
+def tilted(rotation: np.ndarray, tilt: float) -> np.ndarray:
+    """(3, 3) ``rotation`` (a TCP frame whose y axis is the fingers' closing axis) turned by
+    ``tilt`` (rad) about that axis: the approach axis leans, the closing axis stays level."""
+    c, s = np.cos(tilt), np.sin(tilt)
+    return rotation @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveController):
@@ -53,7 +98,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
 
     def __init__(self, task: RearrangeTask, state: str = "camera", perception: str = "camera",
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
-                 budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
+                 budgets: Optional[dict] = None, record: bool = False, arm_clearance: Optional[bool] = None,
+                 **kwargs: Any):
         checked_setting(state, perception)
         if state != "true":
             raise NotWrittenYetError(
@@ -72,6 +118,17 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         self.goal: tuple[int, ...] = ()
         self.camera = Camera(task.num_cubes, task.num_places, "true")
         self._scene_cache: Optional[tuple[tuple, dict]] = None
+        if arm_clearance is None:
+            arm_clearance = os.environ.get(ARM_CLEARANCE_ENV, "1") != "0"
+        self.arm_clearance = bool(arm_clearance)
+        self._clearance: Optional[ArmClearance] = None  # made on the first check
+        self._tilt = 0.0  # rad, the hand's tilt about the closing axis now (``_tcp_rotation``)
+        self._tilt_plan: Optional[tuple] = None  # ``tilt_at``'s (tilt, full_tilt_z, upright_z), or None: upright
+        self._pick_yaw: Optional[float] = None  # the next pick's yaw when ``_clear_grasp`` chose it
+        self._held_tilt = (-1, 0.0)  # (cube, tilt): the cube the last pick grasped, and its tilt (rad)
+        self.clearance_stats: Counter = Counter()
+        """Over the controller's life: ``checked`` picks (a tall tower near), ``upright clear``,
+        ``tilted`` (and ``tilt <rad>``), ``no clear tilt``, ``configurations`` checked, ``seconds`` spent."""
 
     def _task_kwargs(self, task) -> dict:
         return {"num_cubes": task.num_cubes, "num_places": task.num_places}
@@ -93,6 +150,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         self.camera = Camera(self.task.num_cubes, self.task.num_places, "true")
         self._scene_cache = None
         self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
+        self._tilt, self._tilt_plan, self._pick_yaw, self._held_tilt = 0.0, None, None, (-1, 0.0)
         return super().reset(seed=seed, options=options)
 
     def _scene(self) -> dict:
@@ -114,3 +172,125 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
             self._scene_cache = (key, dict(pos=pos, yaw=yaw, tcp=tcp, opening=opening, held=held,
                                            supports=supports, obs=obs, frame=self.camera.last))
         return self._scene_cache[1]
+
+    # ---- collision-aware picks near tall towers ----------------------------------------------------
+    def _tcp_rotation(self, yaw: float) -> np.ndarray:
+        rotation = super()._tcp_rotation(yaw)
+        return rotation if self._tilt == 0.0 else tilted(rotation, self._tilt)
+
+    def _solve_ik(self, tcp_pos: np.ndarray, yaw: float, seed: np.ndarray) -> Optional[np.ndarray]:
+        """The family's IK, with the hand tilted as the tilt plan says at the height ``tcp_pos[2]``
+        (``tilt_at``; upright without a plan)."""
+        self._tilt = 0.0 if self._tilt_plan is None else tilt_at(tcp_pos[2], *self._tilt_plan)
+        try:
+            return super()._solve_ik(tcp_pos, yaw, seed)
+        finally:
+            self._tilt = 0.0
+
+    def _choose_yaw(self, yaw: float, s, tcp_target: np.ndarray, ignore: set) -> float:
+        if self._pick_yaw is not None:  # the pick's yaw, chosen with its tilt (``_clear_grasp``)
+            chosen, self._pick_yaw = self._pick_yaw, None
+            return chosen
+        return super()._choose_yaw(yaw, s, tcp_target, ignore)
+
+    def _pick(self, cube: int, injected: bool = False) -> Optional[str]:
+        """The shared pick; near a tall tower (``_tall_tower_near``) with the yaw and tilt that
+        keep the arm off the other cubes (``_clear_grasp``)."""
+        self._tilt_plan, self._pick_yaw, self._held_tilt = None, None, (-1, 0.0)
+        if self.arm_clearance:
+            grasp = self._clear_grasp(cube)
+            if grasp is not None:
+                self._pick_yaw, tilt, self._tilt_plan = grasp
+                self._held_tilt = (cube, tilt)
+        return super()._pick(cube, injected)
+
+    def _place(self, action, injected: bool = False) -> Optional[str]:
+        """The shared placement; a cube picked tilted is set down with the same tilt (so level),
+        upright at the travel height and tilted fully from the release height down."""
+        self._tilt_plan = None
+        cube, tilt = self._held_tilt
+        s = self._query()
+        if tilt != 0.0 and s.held == cube:
+            self._tilt_plan = (tilt, self._release_tcp_z(self._decode(action), s, injected),
+                               self._travel_height(s, holding=True))
+        return super()._place(action, injected)
+
+    def _release_tcp_z(self, action: MacroAction, s, injected: bool) -> float:
+        """m, the TCP height at which the shared placement ``action`` releases the held cube."""
+        in_hand_z = s.cube_pos[s.held, 2] - s.tcp_pos[2]
+        base_z = 0.0
+        if action.primitive == PLACE_ON and not injected:
+            base_z = float(s.cube_pos[action.target, 2]) + g.CUBE_HALF_SIZE
+        return base_z + g.CUBE_HALF_SIZE + self.RELEASE_GAP - in_hand_z
+
+    def _tall_tower_near(self, cube: int, pos: np.ndarray) -> bool:
+        """Whether a cube other than ``cube`` tops a tower of ``NEAR_TOWER_CUBES`` or more within
+        ``NEAR_TOWER_RADIUS`` (xy) of it; ``pos`` (N, 3) cube centres (m)."""
+        top_z = (2 * NEAR_TOWER_CUBES - 1) * g.CUBE_HALF_SIZE - 0.005  # such a tower's top cube's centre, less slack
+        tall = pos[:, 2] >= top_z
+        tall[cube] = False
+        return bool(np.any(np.linalg.norm(pos[tall, :2] - pos[cube, :2], axis=1) < NEAR_TOWER_RADIUS))
+
+    def _clear_grasp(self, cube: int) -> Optional[tuple[float, float, tuple]]:
+        """(yaw, tilt, tilt plan) of the pick of ``cube`` when a tall tower is near and the upright
+        grasp's arm touches a cube: the first of ``GRASP_TILTS`` (at the shared pick's yaw, then
+        at the other hand orientation) whose pick configurations are clear
+        (``_configurations_clear``); None to pick as the shared pick does (no tower near, the
+        upright arm clear, or no tilt clear: counted in ``clearance_stats``)."""
+        s = self._query()
+        if not self._tall_tower_near(cube, s.cube_pos):
+            return None
+        started = time.perf_counter()
+        stats = self.clearance_stats
+        stats["checked"] += 1
+        if self._clearance is None:
+            self._clearance = ArmClearance(self.sim.agent.urdf_path, self._base)
+        clearance = self._clearance
+        checks_before = clearance.checks
+        clearance.set_cubes(self.sim.cube_poses()[0].numpy(), ignore={cube})
+        target = self._object_position(cube, s)
+        yaw = super()._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})  # as the shared pick chooses it
+        other_yaw = yaw + np.pi / 2 if yaw + np.pi / 2 < self.rest_yaw + np.pi / 2 else yaw - np.pi / 2
+        travel_z = self._travel_height(s, holding=False)
+        full_tilt_z = target[2] + self.PRE_GRASP_HEIGHT
+        chosen = None
+        candidates = [(yaw, 0.0)] + [(y, t) for t in GRASP_TILTS for y in (yaw, other_yaw)]
+        for candidate_yaw, tilt in candidates:
+            plan = (tilt, full_tilt_z, travel_z)
+            if self._configurations_clear(target, candidate_yaw, plan, arm_only=tilt == 0.0):
+                if tilt != 0.0:
+                    chosen = (candidate_yaw, tilt, plan)
+                    stats["tilted"] += 1
+                    stats[f"tilt {tilt:+.1f}{' other yaw' if candidate_yaw != yaw else ''}"] += 1
+                else:
+                    stats["upright clear"] += 1
+                break
+        else:
+            stats["no clear tilt"] += 1
+        stats["configurations"] += clearance.checks - checks_before
+        stats["seconds"] += time.perf_counter() - started
+        return chosen
+
+    def _configurations_clear(self, target: np.ndarray, yaw: float, plan: tuple, arm_only: bool) -> bool:
+        """Whether the arm at the pick's waypoints over ``target`` (m) with fingers along ``yaw``
+        (rad) and the tilt ``plan`` (``tilt_at``'s arguments) touches no cube: the travel height,
+        half way down, the pre-grasp and the grasp, each solved by the controller's IK from the one
+        before (as the segments' knots are). ``arm_only``: count only the arm's links (the upright
+        hand's clearance is the shared yaw choice's business: its open fingers pass within the
+        check's margin of a neighbour at a table spot and touch nothing)."""
+        saved, self._tilt_plan = self._tilt_plan, plan
+        try:
+            seed = self._qpos_seed()
+            fingers = self._joint_positions()[~self._pinocchio()[2]]
+            _, full_tilt_z, travel_z = plan
+            for z in (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z, target[2]):
+                qpos = self._solve_ik(np.r_[target[:2], z], yaw, seed)
+                if qpos is None:
+                    return False
+                touching = self._clearance.collisions(np.r_[qpos, fingers])
+                if any(not arm_only or link.startswith(ARM_LINK_PREFIX) for link, _ in touching):
+                    return False
+                seed = qpos
+            return True
+        finally:
+            self._tilt_plan = saved

@@ -174,19 +174,62 @@ def test_no_grasp_misses_from_a_flipped_arm_with_injected_failures():
     env.close()
 
 
-def test_a_cube_wedged_in_the_part_opened_hand_is_let_go():
+@pytest.mark.parametrize("arm_clearance", [False, True])
+def test_a_cube_wedged_in_the_part_opened_hand_is_let_go_and_no_pick_knocks_a_tower_over(arm_clearance):
     """Seed 1125 at 10 cubes: a placed cube stayed between the part-opened fingers and rose with
     the hand, 9 placements in a row (and one drop). The release now opens fully when it must.
-    The episode still takes more than the optimum: a pick there brushes a tower over, which the
-    env reports as cubes the pick moved (``info["disturbed"]``), not as a failure of the pick."""
+    At macro step 18, pick(grey) at (0.149, -0.1) behind a 5-cube tower at (0.037, 0) put the
+    forearm (panda_link5) through the tower's top cube, upright: the tower fell, 5 cubes moved
+    (``info["disturbed"]``), 10 macro steps over the optimum. The collision-aware pick
+    (``arm_clearance``, mplib) tilts that grasp and knocks nothing over; without it the tower
+    still falls (so this test sees the difference)."""
     from policies.core.rearrange_expert import run_rearrange_episode
 
-    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True,
+                   arm_clearance=arm_clearance)
     record = run_rearrange_episode(env, seed=1125)
     assert record.success and not record.primitive_failures
-    assert [entry.split("(")[0] for entry in record.disturbances] == ["pick"]
-    assert record.macro_steps > record.optimal_steps
+    if arm_clearance:
+        assert not record.disturbances and record.macro_steps == record.optimal_steps
+        stats = env.unwrapped.controller.clearance_stats
+        assert stats["tilted"] >= 1 and not stats["no clear tilt"]
+    else:
+        assert [entry.split("(")[0] for entry in record.disturbances] == ["pick"]
+        assert record.macro_steps > record.optimal_steps
     env.close()
+
+
+def test_arm_clearance_sees_the_forearm_in_a_tower():
+    """mplib's check of a joint configuration against cubes as boxes: the Panda's rest
+    configuration with a cube where its forearm is touches it, with the cube 20 cm off it does not."""
+    from maniskill_dthrl.arm_clearance import ArmClearance
+
+    env = make(num_cubes=3)
+    env.reset(seed=0)
+    sim = env.unwrapped
+    clearance = ArmClearance(sim.agent.urdf_path)
+    qpos = sim.agent.robot.get_qpos()[0].numpy()
+    forearm = sim.agent.robot.links_map["panda_link5"].pose.p[0].numpy()
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    clearance.set_cubes(np.array([np.r_[forearm, quat], np.r_[forearm + [0.0, 0.2, 0.0], quat]]))
+    touching = clearance.collisions(qpos)
+    assert "panda_link5" in {link for link, _ in touching} and {cube for _, cube in touching} == {"cube0"}
+    clearance.set_cubes(np.array([np.r_[forearm, quat]]), ignore={0})
+    assert clearance.collisions(qpos) == [] and clearance.checks == 2
+    env.close()
+
+
+def test_a_tilted_grasp_keeps_the_closing_axis_level():
+    from maniskill_dthrl.controller import _grasp_rotation
+    from maniskill_dthrl.rearrange_controller import tilt_at, tilted
+
+    upright = _grasp_rotation(0.3)
+    leaning = tilted(upright, 0.5)
+    np.testing.assert_allclose(leaning[:, 1], upright[:, 1])  # the fingers still close along 0.3 rad, level
+    assert np.isclose(leaning[2, 2], -np.cos(0.5))  # the approach axis leans 0.5 rad from straight down
+    np.testing.assert_allclose(leaning.T @ leaning, np.eye(3), atol=1e-12)
+    assert tilted(upright, 0.0) is not upright and np.array_equal(tilted(upright, 0.0), upright)
+    assert [tilt_at(z, 0.4, 0.1, 0.3) for z in (0.05, 0.1, 0.2, 0.3, 0.4)] == pytest.approx([0.4, 0.4, 0.2, 0.0, 0.0])
 
 
 def test_expert_command_writes_a_video_of_its_first_episode(tmp_path, capsys):
