@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from typing import Iterable
 
-import numpy as np
 import mplib
+import numpy as np
 from mplib.pymp.collision_detection import fcl
 
 from policies.core import geometry as g

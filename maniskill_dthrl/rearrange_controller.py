@@ -35,10 +35,10 @@ from typing import Any, Optional
 
 import numpy as np
 
-from maniskill_dthrl.arm_clearance import ArmClearance
 from maniskill_dthrl.controller import ManiSkillPrimitiveController
 from maniskill_dthrl.tasks.common import yaw_from_quat_wxyz
 from maniskill_dthrl.tasks.rearrange_cubes import support_codes
+from policies.core import geometry as g
 from policies.core.macro_actions import PLACE_AT, PLACE_ON, PUT_DOWN, MacroAction
 from policies.core.rearrange import (
     RearrangeEpisode,
@@ -52,7 +52,6 @@ from policies.primitives.rearrange_waypoints import (  # noqa: F401 (the constan
     PUT_DOWN_FREE_RADIUS,
     RearrangeWaypointsMixin,
 )
-from policies.core import geometry as g
 from policies.primitives.waypoints import WaypointPrimitiveController
 
 ARM_CLEARANCE_ENV = "DTHRL_ARM_CLEARANCE"
@@ -121,7 +120,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         if arm_clearance is None:
             arm_clearance = os.environ.get(ARM_CLEARANCE_ENV, "1") != "0"
         self.arm_clearance = bool(arm_clearance)
-        self._clearance: Optional[ArmClearance] = None  # made on the first check
+        self._clearance = None  # the ``arm_clearance.ArmClearance``, made on the first check
         self._tilt = 0.0  # rad, the hand's tilt about the closing axis now (``_tcp_rotation``)
         self._tilt_plan: Optional[tuple] = None  # ``tilt_at``'s (tilt, full_tilt_z, upright_z), or None: upright
         self._pick_yaw: Optional[float] = None  # the next pick's yaw when ``_clear_grasp`` chose it
@@ -244,6 +243,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         stats = self.clearance_stats
         stats["checked"] += 1
         if self._clearance is None:
+            from maniskill_dthrl.arm_clearance import ArmClearance  # mplib: imported (seconds) only when needed
+
             self._clearance = ArmClearance(self.sim.agent.urdf_path, self._base)
         clearance = self._clearance
         checks_before = clearance.checks
