@@ -235,9 +235,67 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         cube, tilt = self._held_tilt
         s = self._query()
         if tilt != 0.0 and s.held == cube:
-            self._tilt_plan = (tilt, self._release_tcp_z(self._decode(action), s, injected),
-                               self._travel_height(s, holding=True))
-        return super()._place(action, injected)
+            action = self._decode(action)
+            self._tilt_plan = (tilt, self._release_tcp_z(action, s, injected), self._travel_height(s, holding=True))
+            self._pick_yaw = self._clear_placement_yaw(action, s, injected)
+        try:
+            return super()._place(action, injected)
+        finally:
+            self._pick_yaw = None
+
+    def _clear_placement_yaw(self, action: MacroAction, s, injected: bool) -> Optional[float]:
+        """For a tilted placement: the hand yaw (the shared choice, else the other orientation)
+        whose descent configurations under the tilt plan keep the arm and hand (not the fingers)
+        off the cubes other than the held one and the target tower; None to let the shared
+        placement choose (its choice is clear, neither is, or the release spot is its own:
+        put_down, or an injected miss)."""
+        if injected or action.primitive not in (PLACE_ON, PLACE_AT):
+            return None
+        held = s.held
+        in_hand = s.cube_pos[held] - s.tcp_pos
+        ignore = {held}
+        if action.primitive == PLACE_ON:
+            base = self._tower_base(action.target)
+            xy = s.cube_pos[base, :2]
+            supports = self._supports()
+            ignore |= {c for c in range(len(supports)) if self._tower_base(c) == base and c != held}
+            cube_yaw = float(s.cube_yaw[action.target])
+        else:
+            xy = np.asarray(self.task.places_xy[action.target], dtype=np.float64)
+            cube_yaw = 0.0
+        tcp_xy = xy - in_hand[:2]
+        stats = self.clearance_stats
+        started = time.perf_counter()
+        self._clearance.set_cubes(self.sim.cube_poses()[0].numpy(), ignore=ignore)
+        held_rel_yaw = float(s.cube_yaw[held]) - self._tcp_yaw()
+        target = np.r_[tcp_xy, self._tilt_plan[1]]
+        yaw = super()._choose_yaw(cube_yaw - held_rel_yaw, s, target, ignore | {action.target})
+        other_yaw = yaw + np.pi / 2 if yaw + np.pi / 2 < self.rest_yaw + np.pi / 2 else yaw - np.pi / 2
+        chosen = None
+        for candidate in (yaw, other_yaw):
+            if self._placement_clear(target, candidate):
+                chosen = None if candidate == yaw else candidate
+                stats["tilted placement clear" if candidate == yaw else "tilted placement other yaw"] += 1
+                break
+        else:
+            stats["tilted placement no clear yaw"] += 1
+        stats["seconds"] += time.perf_counter() - started
+        return chosen
+
+    def _placement_clear(self, release: np.ndarray, yaw: float) -> bool:
+        """Whether the arm and hand (not the fingers) touch no cube at a tilted placement's
+        travel height, half way down and release over ``release`` (m) at ``yaw`` (rad)."""
+        seed = self._qpos_seed()
+        fingers = self._joint_positions()[~self._pinocchio()[2]]
+        _, full_tilt_z, travel_z = self._tilt_plan
+        for z in (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z):
+            qpos = self._solve_ik(np.r_[release[:2], z], yaw, seed)
+            if qpos is None:
+                return False
+            if any("finger" not in link for link, _ in self._clearance.collisions(np.r_[qpos, fingers])):
+                return False
+            seed = qpos
+        return True
 
     def _release_tcp_z(self, action: MacroAction, s, injected: bool) -> float:
         """m, the TCP height at which the shared placement ``action`` releases the held cube."""
