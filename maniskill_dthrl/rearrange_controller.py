@@ -30,7 +30,9 @@ If a link touches one, the pick tilts the hand about the fingers' closing axis b
 ``GRASP_TILTS`` (at the shared pick's yaw, then at the other hand orientation) whose
 configurations are clear: upright at the travel height, leaning gradually to the full tilt at the
 pre-grasp (``tilt_at``). The placement that follows leans the same way from its release height
-down, so the cube, grasped level, is set down level. If no tilt is
+down, so the cube, grasped level, is set down level; a tilted ``place_on`` / ``place_at`` checks
+its descent the same way and takes the other hand orientation if the shared one touches a cube
+(``_clear_placement_yaw``). If no tilt is
 clear, the pick goes on upright, as without the check. Elsewhere (no tall tower near, 3-cube
 scenes always) nothing changes: the same joint targets, bitwise.
 """

@@ -199,6 +199,21 @@ def test_a_cube_wedged_in_the_part_opened_hand_is_let_go_and_no_pick_knocks_a_to
     env.close()
 
 
+def test_a_tilted_placement_keeps_off_a_tall_tower():
+    """Seed 1098 at 10 cubes: a pick beside a 5-cube tower is tilted (+0.3 rad); the tilted
+    place_at that followed, at the shared hand orientation, knocked a 5-cube tower over, and the
+    episode hit the macro-step limit. The tilted placement now checks its descent and takes the
+    other orientation."""
+    from policies.core.rearrange_expert import run_rearrange_episode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=10, state="true", disable_env_checker=True)
+    record = run_rearrange_episode(env, seed=1098)
+    assert record.success and not record.primitive_failures and not record.disturbances
+    assert record.macro_steps == record.optimal_steps
+    assert env.unwrapped.controller.clearance_stats["tilted placement other yaw"] >= 1
+    env.close()
+
+
 def test_arm_clearance_sees_the_forearm_in_a_tower():
     """mplib's check of a joint configuration against cubes as boxes: the Panda's rest
     configuration with a cube where its forearm is touches it, with the cube 20 cm off it does not."""
