@@ -50,7 +50,6 @@ from experiments.report import (
     write_generalization_markdown,
     write_markdown,
 )
-from experiments.settings import EvalSetting
 from experiments.seeded import (
     OURS,
     run_deployment,
@@ -60,6 +59,7 @@ from experiments.seeded import (
     run_seeded_curves,
     summarize_contender,
 )
+from experiments.settings import EvalSetting
 from policies.experiments.records import (
     CREATED_FORMAT,
     DEFAULT_ROOT,

@@ -11,11 +11,8 @@ from typing import Optional
 
 from experiments.settings import (
     FRESH,
-    FRESH_BASE_SEED,
     HELD_OUT,
     PERCEPTION_LEVELS,
-    SCENE_OFFSET,
-    TUNE_BASE_SEED,
     EvalSetting,
 )
 from policies.core.executor import Executor

@@ -28,8 +28,8 @@ from typing import Any, Optional
 
 import numpy as np
 
-from policies.core.macro_actions import PLACE_AT, PUT_DOWN
 from policies.core.controller import PrimitiveResult
+from policies.core.macro_actions import PLACE_AT, PUT_DOWN
 from policies.core.rearrange import RearrangeEpisode, RearrangeTask, disturbed_cubes, load_structure
 from policies.core.rearrange_env import rearrange_failure_probs
 from policies.core.rearrange_observation import checked_setting

@@ -729,8 +729,8 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
     from experiments.pipeline import _eval_key
     from experiments.plan import ResultsPlan, headroom_settings
-    from experiments.settings import EvalSetting
     from experiments.seeded import chosen_candidates, run_headroom_setting
+    from experiments.settings import EvalSetting
 
     plan = ResultsPlan(headroom=("perception_low", "perception_high"), headroom_contenders=("goal_pel",))
     settings = {s.key: s for s in headroom_settings(plan)}

@@ -136,7 +136,8 @@ class RearrangeCubes(RobosuiteTabletopEnv):
     def reward(self, action=None) -> float:
         success = self._check_success()
         if self.reward_shaping:
-            reward = float(r.shaped_reward(self.cube_positions(), self.cube_grasped(), self.goal_supports, self.task_spec.num_places, success))
+            reward = float(r.shaped_reward(self.cube_positions(), self.cube_grasped(), self.goal_supports,
+                                           self.task_spec.num_places, success))
         else:
             reward = 1.0 if success else 0.0
         return reward * (self.reward_scale if self.reward_scale is not None else 1.0)
