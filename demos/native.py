@@ -61,10 +61,10 @@ def completed_parts(parts_dir: str) -> dict[int, str]:
     return done
 
 
-def _write_tree(group: h5py.Group, tree: dict) -> None:
+def write_tree(group: h5py.Group, tree: dict) -> None:
     for key, value in tree.items():
         if isinstance(value, dict):
-            _write_tree(group.create_group(key), value)
+            write_tree(group.create_group(key), value)
         else:
             value = np.asarray(value)
             compress = "gzip" if value.size > _COMPRESS_ABOVE else None
@@ -75,7 +75,7 @@ def write_part(parts_dir: str, rec: RecordedEpisode) -> None:
     """Store one finished episode as ``parts_dir/ep_<index>.h5`` (atomically)."""
     path = part_path(parts_dir, rec.index)
     with h5py.File(path + ".tmp", "w") as f:
-        _write_tree(f.create_group("native"), rec.native)
+        write_tree(f.create_group("native"), rec.native)
         f.attrs["native_meta"] = json.dumps(rec.native_meta)
         f.attrs["source"] = json.dumps(rec.source)
         write_macro_group(f, rec.macro)

@@ -49,7 +49,7 @@ import h5py
 import numpy as np
 
 from demos.episodes import EpisodeJob, RecordedEpisode, quality_jobs
-from demos.native import DemoFileError, _write_tree, finalize, refuse_existing
+from demos.native import DemoFileError, finalize, refuse_existing, write_tree
 from policies.core.controller import injected_failures
 from policies.core.rearrange import get_rearrange_task
 from policies.core.rearrange_expert import RearrangeExpert
@@ -229,11 +229,11 @@ def write_rearrange_part(parts_dir: str, rec: RearrangeDemoEpisode) -> str:
     metadata, ``macro``), atomically; return its path."""
     path = os.path.join(parts_dir, f"ep_{rec.index:06d}.h5")
     with h5py.File(path + ".tmp", "w") as f:
-        _write_tree(f.create_group("native"), rec.native)
+        write_tree(f.create_group("native"), rec.native)
         f.attrs["native_meta"] = json.dumps(rec.native_meta)
         f.attrs["source"] = json.dumps(rec.source)
         macro = f.create_group("macro")
-        _write_tree(macro, rec.macro_group)
+        write_tree(macro, rec.macro_group)
         for key, value in rec.macro_attrs.items():
             macro.attrs[key] = value
     os.replace(path + ".tmp", path)

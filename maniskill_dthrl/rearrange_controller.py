@@ -57,13 +57,10 @@ from maniskill_dthrl.controller import ManiSkillPrimitiveController
 from maniskill_dthrl.tasks.common import yaw_from_quat_wxyz
 from maniskill_dthrl.tasks.rearrange_cubes import support_codes
 from policies.core import geometry as g
-from policies.core.macro_actions import PLACE_AT, PLACE_ON, PUT_DOWN, MacroAction
+from policies.core.macro_actions import PLACE_AT, PLACE_ON, MacroAction
 from policies.core.rearrange import (
-    RearrangeEpisode,
     RearrangeTask,
-    load_structure,
 )
-from policies.core.rearrange_env import rearrange_failure_probs
 from policies.core.rearrange_observation import checked_setting
 from policies.primitives.rearrange_waypoints import (  # noqa: F401 (the constants: this module's names before)
     MAX_TRAVEL_Z,
@@ -120,22 +117,13 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
                  budgets: Optional[dict] = None, record: bool = False, arm_clearance: Optional[bool] = None,
                  **kwargs: Any):
         noise = checked_setting(state, perception)
-        budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
         if state == "camera":  # the perception cameras, and a renderer for them
             if not kwargs.get("perception_cameras", True):
                 raise ValueError("state='camera' reads the task's perception cameras: perception_cameras=False "
                                  "would leave them out")
             kwargs.update(perception_cameras=True, render_backend="cpu")
-        super().__init__(task, render=render, budgets=budgets, record=record, **kwargs)
-        self.failure_probs = rearrange_failure_probs(failure_probs)
-        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
-        if isinstance(structure, str):
-            structure = load_structure(structure)
-        self.structure = None if structure is None else task.checked_episode(structure)
-        self.episode: Optional[RearrangeEpisode] = None
-        self.goal: tuple[int, ...] = ()
-        self._new_observation()
-        self._scene_cache: Optional[tuple[tuple, dict]] = None
+        super().__init__(task, render=render, budgets=self.family_budgets(budgets), record=record, **kwargs)
+        self._init_family(task, state, perception, noise, failure_probs, structure)
         if arm_clearance is None:
             arm_clearance = os.environ.get(ARM_CLEARANCE_ENV, "1") != "0"
         self.arm_clearance = bool(arm_clearance)
@@ -148,26 +136,11 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         """Over the controller's life: ``checked`` picks (a tall tower near), ``upright clear``,
         ``tilted`` (and ``tilt <rad>``), ``no clear tilt``, ``configurations`` checked, ``seconds`` spent."""
 
-    def _task_kwargs(self, task) -> dict:
-        return {"num_cubes": task.num_cubes, "num_places": task.num_places}
-
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
-        """The episode of ``seed`` (the symbolic backend's: ``task.sample_episode`` from
-        ``default_rng([seed, 0])``), ``options["episode_config"]`` or the structure given."""
-        if seed is None:
-            seed = int(np.random.default_rng().integers(2**31))
-        options = dict(options or {})
-        episode = options.get("episode_config")
-        if episode is not None:
-            episode = self.task.checked_episode(episode)
-        else:
-            episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
-        options["episode_config"] = episode.to_dict()
-        self.episode, self.goal = episode, episode.goal_supports
-        self._new_observation()
-        self._scene_cache = None
-        self._reachable: dict[tuple, bool] = {}  # put-down spot -> reachable (``_put_down_xy``)
+        """The episode of ``seed``, ``options["episode_config"]`` or the structure given
+        (``_start_episode``), upright (no tilt planned)."""
+        seed, options = self._start_episode(seed, options)
         self._tilt, self._tilt_plan, self._pick_yaw, self._held_tilt = 0.0, None, None, (-1, 0.0)
         return super().reset(seed=seed, options=options)
 

@@ -29,13 +29,10 @@ from typing import Any, Optional
 import numpy as np
 
 from policies.core.controller import PrimitiveResult
-from policies.core.macro_actions import PLACE_AT, PUT_DOWN
-from policies.core.rearrange import RearrangeEpisode, RearrangeTask, disturbed_cubes, load_structure
-from policies.core.rearrange_env import rearrange_failure_probs
+from policies.core.rearrange import RearrangeTask, disturbed_cubes
 from policies.core.rearrange_observation import checked_setting
 from policies.core.rearrange_scene import support_codes
 from policies.primitives.rearrange_waypoints import RearrangeWaypointsMixin
-from policies.primitives.waypoints import WaypointPrimitiveController
 from robosuite_dthrl.controller import RobosuitePrimitiveController
 from robosuite_dthrl.recording import RearrangeRecorder
 
@@ -55,45 +52,20 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
         noise = checked_setting(state, perception)
-        budgets = {PLACE_AT: {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}[PUT_DOWN], **(budgets or {})}
-        super().__init__(task, render=render, budgets=budgets, **kwargs)
+        super().__init__(task, render=render, budgets=self.family_budgets(budgets), **kwargs)
         if record:  # the family's recorder: robosuite's demo layout plus each macro step's record
             self.recorder = RearrangeRecorder(self.env, task.robosuite_name, self.env_kwargs, setting={
                 "state": state, "perception": perception, "num_cubes": task.num_cubes, "num_places": task.num_places,
                 "vocabulary": [a.name for a in task.vocabulary], "camera": self.perception_camera_metadata()})
-        self.failure_probs = rearrange_failure_probs(failure_probs)
-        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
-        if isinstance(structure, str):
-            structure = load_structure(structure)
-        self.structure = None if structure is None else task.checked_episode(structure)
-        self.episode: Optional[RearrangeEpisode] = None
-        self.goal: tuple[int, ...] = ()
-        self._new_observation()
-        self._scene_cache: Optional[tuple[tuple, dict]] = None
+        self._init_family(task, state, perception, noise, failure_probs, structure)
         self._resets = 0
-        self._reachable: dict[tuple, bool] = {}
-
-    def _task_kwargs(self, task) -> dict:
-        return {"num_cubes": task.num_cubes, "num_places": task.num_places}
 
     # ---- interface -------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None) -> np.ndarray:
-        """The episode of ``seed`` (the symbolic backend's: ``task.sample_episode`` from
-        ``default_rng([seed, 0])``), ``options["episode_config"]`` or the structure given."""
-        if seed is None:
-            seed = int(np.random.default_rng().integers(2**31))
-        options = dict(options or {})
-        episode = options.get("episode_config")
-        if episode is not None:
-            episode = self.task.checked_episode(episode)
-        else:
-            episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
-        options["episode_config"] = episode.to_dict()
-        self.episode, self.goal = episode, episode.goal_supports
-        self._new_observation()
-        self._scene_cache = None
+        """The episode of ``seed``, ``options["episode_config"]`` or the structure given
+        (``_start_episode``); when recording, the first observation goes into the record."""
+        seed, options = self._start_episode(seed, options)
         self._resets += 1
-        self._reachable = {}  # put-down spot -> reachable (``_put_down_xy``)
         obs = super().reset(seed=seed, options=options)
         if self.recorder is not None:
             self.recorder.observe(obs, self.true_state(), self.symbolic().supports)

@@ -24,21 +24,22 @@ through the noise grade (``perception.sense``, the episode seed's sensor stream)
 from its visible top face (``perception.estimate_cube_poses``, ``MIN_TOP_AREA``), the tokens filled
 by ``rearrange_observation.Camera.observe_estimates``.
 
-The backend also sets ``self.task``, ``self.goal``, ``self.episode``, ``self.state_setting`` and
-``self.observation_noise`` (``checked_setting``'s grade) and, at each reset, calls
-``self._new_observation()`` and sets ``self._reachable = {}`` (``_put_down_xy``'s memory).
+The backend's ``__init__`` passes its budgets through ``family_budgets`` to its base and then
+calls ``_init_family`` (the setting, the injected failures, the fixed structure); its ``reset``
+calls ``_start_episode`` (the episode of the seed, a fresh observation) before its base's reset.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from policies.core import geometry as g
 from policies.core.controller import PrimitiveResult
-from policies.core.macro_actions import PLACE_AT, PLACE_ON, MacroAction
-from policies.core.rearrange import MAX_TOWER_HEIGHT, TABLE_SPOTS_XY, RearrangeEpisode, RState, tower_level
+from policies.core.macro_actions import PLACE_AT, PLACE_ON, PUT_DOWN, MacroAction
+from policies.core.rearrange import MAX_TOWER_HEIGHT, TABLE_SPOTS_XY, RearrangeEpisode, RearrangeTask, RState, load_structure, tower_level
+from policies.core.rearrange_env import rearrange_failure_probs
 from policies.core.rearrange_observation import Camera, mask_of
 from policies.core.rearrange_planner import planner_for
 from policies.core.state import DecodedState
@@ -59,6 +60,52 @@ class RearrangeWaypointsMixin:
 
     def _scene(self) -> dict:
         raise NotImplementedError
+
+    # ---- set-up shared by the backends ------------------------------------------------------------
+    @staticmethod
+    def family_budgets(budgets: Optional[dict]) -> dict:
+        """Control-step budgets per primitive: ``place_at``'s defaults to ``put_down``'s."""
+        merged = {**WaypointPrimitiveController.STEP_BUDGETS, **(budgets or {})}
+        return {PLACE_AT: merged[PUT_DOWN], **(budgets or {})}
+
+    def _init_family(self, task: RearrangeTask, state: str, perception: str, noise: Any,
+                     failure_probs: Optional[dict], structure) -> None:
+        """The family's attributes, after the backend's base ``__init__``: the observation setting
+        (``noise``: ``checked_setting``'s grade), injected failure rates, the structure every reset
+        starts from (a file, an episode or its dict; None: one sampled per seed)."""
+        self.failure_probs = rearrange_failure_probs(failure_probs)
+        self.state_setting, self.observation_perception, self.observation_noise = state, perception, noise
+        if isinstance(structure, str):
+            structure = load_structure(structure)
+        self.structure = None if structure is None else task.checked_episode(structure)
+        self.episode: Optional[RearrangeEpisode] = None
+        self.goal: tuple[int, ...] = ()
+        self._new_observation()
+        self._scene_cache: Optional[tuple[tuple, dict]] = None
+        self._reachable: dict[tuple, bool] = {}
+
+    def _task_kwargs(self, task) -> dict:
+        return {"num_cubes": task.num_cubes, "num_places": task.num_places}
+
+    def _start_episode(self, seed: Optional[int], options: Optional[dict]) -> tuple[int, dict]:
+        """Before the backend's reset: the episode of ``seed`` (the symbolic backend's:
+        ``task.sample_episode`` from ``default_rng([seed, 0])``), ``options["episode_config"]`` or
+        the structure given; a fresh observation. Returns the seed (drawn when None) and the
+        options with the episode's dict under ``episode_config`` (what the task builds)."""
+        if seed is None:
+            seed = int(np.random.default_rng().integers(2**31))
+        options = dict(options or {})
+        episode = options.get("episode_config")
+        if episode is not None:
+            episode = self.task.checked_episode(episode)
+        else:
+            episode = self.structure or self.task.sample_episode(np.random.default_rng([seed, 0]))
+        options["episode_config"] = episode.to_dict()
+        self.episode, self.goal = episode, episode.goal_supports
+        self._new_observation()
+        self._scene_cache = None
+        self._reachable = {}  # put-down spot -> reachable (``_put_down_xy``)
+        return seed, options
 
     # ---- interface -------------------------------------------------------------------------------
     def abstract_state(self) -> np.ndarray:
