@@ -66,6 +66,116 @@ SLOTS_START = CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM
 OBJECT_STATE_DIM = SLOTS_START + MAX_SLOTS * SLOT_TOKEN_DIM
 
 
+@dataclass(frozen=True)
+class TokenLayout:
+    """A token layout as a set model reads it: where the header, the cube tokens and the slot (or
+    place) tokens lie in a flat state, their fields, and the padded action layout over them (pick
+    0..C-1, place_on 0..C-1, one action per slot token 0..S-1, put_down). The field slices are the
+    layout module's own (``HEADER_FIELDS``, ``CUBE_FIELDS``, ``SLOT_FIELDS`` here; the rearrangement
+    family's in ``rearrange_observation``): this only names them (:func:`token_layout`).
+
+    Attributes:
+        name: ``"objects"`` (this module: stacking and sorting, up to 6 cubes) or ``"rearrange"``.
+        header_fields, cube_fields, slot_fields: {name: slice} within the header and one token.
+        max_cubes, max_slots: token counts. support_kinds: the ``support`` one-hot's kinds.
+        cube_flags: 1-float cube fields a model reads besides pose, support and goal (the camera's
+            ``seen`` / ``known``).
+        slot_flag, slot_flag_inverted: the slot token's 1-float flag: the first float of that field
+            (``1 - it`` if inverted: "has a container" from the container one-hot's "none").
+    """
+
+    name: str
+    header_fields: dict
+    cube_fields: dict
+    slot_fields: dict
+    max_cubes: int
+    max_slots: int
+    support_kinds: tuple
+    cube_flags: tuple = ()
+    slot_flag: str = "container"
+    slot_flag_inverted: bool = True
+
+    @property
+    def header_dim(self) -> int:
+        return max(s.stop for s in self.header_fields.values())
+
+    @property
+    def cube_token_dim(self) -> int:
+        return max(s.stop for s in self.cube_fields.values())
+
+    @property
+    def slot_token_dim(self) -> int:
+        return max(s.stop for s in self.slot_fields.values())
+
+    @property
+    def cubes_start(self) -> int:
+        return self.header_dim
+
+    @property
+    def slots_start(self) -> int:
+        return self.cubes_start + self.max_cubes * self.cube_token_dim
+
+    @property
+    def state_dim(self) -> int:
+        return self.slots_start + self.max_slots * self.slot_token_dim
+
+    @property
+    def pointer_size(self) -> int:
+        return self.max_cubes + self.max_slots
+
+    @property
+    def num_tokens(self) -> int:
+        """Header, cubes, slots."""
+        return 1 + self.pointer_size
+
+    @property
+    def num_actions(self) -> int:
+        """Actions of the padded layout (what a pointer head scores)."""
+        return 2 * self.max_cubes + self.max_slots + 1
+
+    @property
+    def put_down_index(self) -> int:
+        return self.num_actions - 1
+
+    def padded_table(self, num_cubes: int, num_slots: int) -> np.ndarray:
+        """(2 N + S + 1,) int64: the padded index of each macro-action of a scene of ``num_cubes``
+        cubes and ``num_slots`` slots or places, in the vocabulary's order (pick, place_on, the
+        slot action, put_down)."""
+        c = self.max_cubes
+        return np.concatenate([np.arange(num_cubes), c + np.arange(num_cubes), 2 * c + np.arange(num_slots),
+                               [self.put_down_index]]).astype(np.int64)
+
+    def scene_size(self, state: np.ndarray) -> tuple[int, int]:
+        """(cubes, slots) present in a (state_dim,) state."""
+        state = np.asarray(state)
+        cubes = state[self.cubes_start:self.slots_start].reshape(self.max_cubes, self.cube_token_dim)
+        slots = state[self.slots_start:].reshape(self.max_slots, self.slot_token_dim)
+        return (int((cubes[:, self.cube_fields["present"].start] > 0.5).sum()),
+                int((slots[:, self.slot_fields["present"].start] > 0.5).sum()))
+
+
+OBJECT_LAYOUT = TokenLayout("objects", HEADER_FIELDS, CUBE_FIELDS, SLOT_FIELDS, MAX_CUBES, MAX_SLOTS, SUPPORT_KINDS)
+"""This module's layout (what existing object-centric checkpoints read)."""
+LAYOUT_NAMES = ("objects", "rearrange")
+
+
+def token_layout(name: str) -> TokenLayout:
+    """The :class:`TokenLayout` called ``name`` (one of ``LAYOUT_NAMES``)."""
+    if name == "objects":
+        return OBJECT_LAYOUT
+    if name == "rearrange":
+        from policies.core.rearrange_observation import REARRANGE_LAYOUT
+
+        return REARRANGE_LAYOUT
+    raise ValueError(f"unknown token layout {name!r}; one of {', '.join(LAYOUT_NAMES)}")
+
+
+def layout_of_width(width: int) -> "TokenLayout | None":
+    """The token layout whose states have ``width`` floats (None: another width, e.g. the
+    66-float vector)."""
+    return next((lay for lay in map(token_layout, LAYOUT_NAMES) if lay.state_dim == width), None)
+
+
 def _split_code(scene, code: int, goal: bool) -> tuple[int, int]:
     """(kind index, pointer index or -1) of a support code (``goal``: in ``GOAL_KINDS``)."""
     if code == scene.table:

@@ -52,7 +52,7 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.objects import layout_fields
+from policies.core.objects import TokenLayout, layout_fields
 from policies.core.rearrange import MAX_TOWER_HEIGHT, NUM_CUBES_RANGE, PLACE_COUNTS, PLACE_XY_TOL, PLACES_XY, Codes
 from policies.core.scene import ALL_CUBE_COLOURS
 from policies.core.sensor_noise import SENSOR_NOISE, SensorNoise
@@ -78,6 +78,11 @@ PLACE_TOKEN_DIM = PLACE_FIELDS["occupied"].stop
 CUBES_START = HEADER_DIM
 PLACES_START = CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM
 REARRANGE_STATE_DIM = PLACES_START + MAX_PLACES * PLACE_TOKEN_DIM
+REARRANGE_LAYOUT = TokenLayout("rearrange", HEADER_FIELDS, CUBE_FIELDS, PLACE_FIELDS, MAX_CUBES, MAX_PLACES,
+                               SUPPORT_KINDS, cube_flags=("seen", "known"), slot_flag="occupied",
+                               slot_flag_inverted=False)
+"""This layout as a set model reads it (``policies.core.objects.TokenLayout``): place tokens in the
+slot tokens' role; pick / place_on per cube token, place_at per place token, put_down."""
 
 
 def checked_setting(state: str, perception: str) -> Optional[SensorNoise]:

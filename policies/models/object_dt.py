@@ -22,6 +22,15 @@ task and goal to every token. The action logits come in the *padded* layout
 0..5, put_down; ``macro_actions.to_padded`` / ``from_padded`` map a scene's own vocabulary to it
 and back. The weights do not depend on N: one checkpoint serves every scene size.
 
+**Layouts.** ``ObjectModelConfig.layout`` names the token layout it reads
+(``policies.core.objects.TokenLayout``, one per layout module): ``objects`` above (every checkpoint
+made before layouts existed reads it, bitwise as before), or ``rearrange``
+(``rearrange_observation.REARRANGE_LAYOUT``): 10 cube tokens that also carry the camera's
+``seen`` / ``known`` flags (their pose is the last-seen estimate, their support ``unknown`` when
+hidden), 6 place tokens (centre, occupied) in the slot tokens' role, a header without a task id
+(one task: no task embedding). Its padded actions are pick 0..9, place_on 0..9, place_at 0..5,
+put_down (27), scored the same way: pick / place_on per cube token, place_at per place token.
+
 Shapes: ``states`` (B, T, OBJECT_STATE_DIM) float32, ``actions`` (B, T) int64 in the padded
 layout (a_t; the model shifts them itself), ``timesteps`` (B, T) int64, ``mask`` (B, T) bool,
 ``segments`` (B, T) int64 or None (packed episodes, as ``MTGCDT``). Output (B, T, POINTER_ACTIONS).
@@ -39,21 +48,16 @@ from policies.core.macro_actions import (
     PLACE_IN,
     PRIMITIVES,
     PUT_DOWN,
-    PUT_DOWN_INDEX,
 )
 from policies.core.objects import (
     CUBE_FIELDS,
-    CUBE_TOKEN_DIM,
-    CUBES_START,
-    HEADER_DIM,
-    HEADER_FIELDS,
+    LAYOUT_NAMES,
     MAX_CUBES,
     MAX_SLOTS,
-    POINTER_SIZE,
-    SLOT_FIELDS,
-    SLOT_TOKEN_DIM,
-    SLOTS_START,
+    OBJECT_LAYOUT,
     SUPPORT_KINDS,
+    TokenLayout,
+    token_layout,
 )
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
@@ -106,16 +110,29 @@ class ObjectModelConfig:
     settled: bool = False
     """Add a flag per cube: it and everything under it rest where their goals say (the stacking
     order's progress, which otherwise takes one set layer per level to read off the pointers)."""
+    layout: str = "objects"
+    """The token layout it reads (``policies.core.objects.token_layout``): ``objects`` (6 cube and
+    6 slot tokens: stacking and sorting; every checkpoint made before layouts existed) or
+    ``rearrange`` (``rearrange_observation``: 10 cube tokens with the camera's seen / known flags,
+    6 place tokens; the rearrangement family)."""
 
     def __post_init__(self):
         check_architecture(self, OBJECT_VARIANTS)
         if self.heights not in HEIGHTS:
             raise ValueError(f"heights must be one of {', '.join(HEIGHTS)}, not {self.heights!r}")
+        if self.layout not in LAYOUT_NAMES:
+            raise ValueError(f"layout must be one of {', '.join(LAYOUT_NAMES)}, not {self.layout!r}")
+
+    @property
+    def token_layout(self) -> TokenLayout:
+        return token_layout(self.layout)
 
     @property
     def own_cube_dim(self) -> int:
         """Features a cube token's own embedding reads (``cube_features``)."""
-        return OWN_CUBE_DIM - (self.heights == "relative") + self.settled
+        lay = self.token_layout
+        extra = _field_size(lay, "support") - _field_size(OBJECT_LAYOUT, "support") + len(lay.cube_flags)
+        return OWN_CUBE_DIM + extra - (self.heights == "relative") + self.settled
 
     @property
     def reads_previous_action(self) -> bool:
@@ -125,44 +142,54 @@ class ObjectModelConfig:
     @property
     def tokens_per_step(self) -> int:
         """Tokens per macro step the set encoder reads (header, cubes, slots: padding included)."""
-        return _TOKENS
+        return self.token_layout.num_tokens
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def settled_cubes(cubes: torch.Tensor) -> torch.Tensor:
-    """(..., MAX_CUBES) 1.0 where a cube and every cube under it rest where their goals say (a cube
-    without a requirement counts as settled), else 0.0; ``cubes`` (..., MAX_CUBES, CUBE_TOKEN_DIM)."""
-    support, goal = cubes[..., CUBE_FIELDS["support"]], cubes[..., CUBE_FIELDS["goal"]]
-    support_at, goal_at = cubes[..., CUBE_FIELDS["support_at"]], cubes[..., CUBE_FIELDS["goal_at"]]
+def _field_size(layout: TokenLayout, name: str) -> int:
+    field = layout.cube_fields[name]
+    return field.stop - field.start
+
+
+def settled_cubes(cubes: torch.Tensor, layout: TokenLayout = OBJECT_LAYOUT) -> torch.Tensor:
+    """(..., C) 1.0 where a cube and every cube under it rest where their goals say (a cube
+    without a requirement counts as settled), else 0.0; ``cubes`` (..., C, cube token) of ``layout``
+    (C its cube tokens)."""
+    fields, c = layout.cube_fields, layout.max_cubes
+    support, goal = cubes[..., fields["support"]], cubes[..., fields["goal"]]
+    support_at, goal_at = cubes[..., fields["support_at"]], cubes[..., fields["goal_at"]]
     same_kind = (support[..., :3] * goal[..., :3]).sum(-1)  # table, cube, slot
     same_target = ((support_at * goal_at).sum(-1) + goal[..., 0]).clamp(max=1.0)  # the table has no pointer
     in_place = goal[..., 3] + same_kind * same_target  # the 'any' goal holds anywhere
-    on_cube, below = goal[..., 1], goal_at[..., :MAX_CUBES]  # (..., MAX_CUBES, MAX_CUBES): the goal's cube
+    on_cube, below = goal[..., 1], goal_at[..., :c]  # (..., C, C): the goal's cube
     settled = in_place
-    for _ in range(MAX_CUBES - 1):  # one level of the tallest tower per pass
+    for _ in range(c - 1):  # one level of the tallest tower per pass
         settled = in_place * (1.0 - on_cube + on_cube * (below @ settled.unsqueeze(-1)).squeeze(-1))
     return settled
 
 
-def cube_features(cubes: torch.Tensor, tcp: torch.Tensor, heights: str = "absolute", settled: bool = False
-                  ) -> torch.Tensor:
-    """What a cube token's own embedding reads, (..., MAX_CUBES, F): its pose, support and goal kinds
-    and its offset from the TCP (``ObjectModelConfig.heights`` says which heights), with
-    ``settled_cubes`` last if ``settled``. ``cubes`` (..., MAX_CUBES, CUBE_TOKEN_DIM), ``tcp`` (..., 3)."""
-    pose = cubes[..., CUBE_FIELDS["pose"]]
+def cube_features(cubes: torch.Tensor, tcp: torch.Tensor, heights: str = "absolute", settled: bool = False,
+                  layout: TokenLayout = OBJECT_LAYOUT) -> torch.Tensor:
+    """What a cube token's own embedding reads, (..., C, F): its pose, support and goal kinds
+    and its offset from the TCP (``ObjectModelConfig.heights`` says which heights), then the
+    layout's ``cube_flags`` (the camera's seen / known), with ``settled_cubes`` last if ``settled``.
+    ``cubes`` (..., C, cube token) of ``layout``, ``tcp`` (..., 3)."""
+    fields = layout.cube_fields
+    pose = cubes[..., fields["pose"]]
     if heights == "absolute":
-        parts = [pose, cubes[..., CUBE_FIELDS["support"]], cubes[..., CUBE_FIELDS["goal"]],
+        parts = [pose, cubes[..., fields["support"]], cubes[..., fields["goal"]],
                  pose[..., :3] - tcp.unsqueeze(-2)]
     else:
         z = pose[..., 2]
-        under = (cubes[..., CUBE_FIELDS["support_at"]][..., :MAX_CUBES] @ z.unsqueeze(-1)).squeeze(-1)
-        under = under + cubes[..., CUBE_FIELDS["support"]][..., _HELD] * tcp[..., 2:3]
-        parts = [pose[..., :2], (z - under).unsqueeze(-1), pose[..., 3:], cubes[..., CUBE_FIELDS["support"]],
-                 cubes[..., CUBE_FIELDS["goal"]], pose[..., :2] - tcp[..., None, :2]]
+        under = (cubes[..., fields["support_at"]][..., :layout.max_cubes] @ z.unsqueeze(-1)).squeeze(-1)
+        under = under + cubes[..., fields["support"]][..., _HELD] * tcp[..., 2:3]
+        parts = [pose[..., :2], (z - under).unsqueeze(-1), pose[..., 3:], cubes[..., fields["support"]],
+                 cubes[..., fields["goal"]], pose[..., :2] - tcp[..., None, :2]]
+    parts += [cubes[..., fields[flag]] for flag in layout.cube_flags]
     if settled:
-        parts.append(settled_cubes(cubes).unsqueeze(-1))
+        parts.append(settled_cubes(cubes, layout).unsqueeze(-1))
     return torch.cat(parts, -1)
 
 
@@ -176,8 +203,9 @@ class ObjectDT(nn.Module):
     def __init__(self, cfg: ObjectModelConfig):
         super().__init__()
         self.cfg = cfg
+        self.layout = lay = cfg.token_layout
         d = cfg.embed_dim
-        self.header_embed = nn.Linear(HEADER_DIM, d)
+        self.header_embed = nn.Linear(lay.header_dim, d)
         self.cube_embed = _mlp(cfg.own_cube_dim, d, d)
         self.slot_embed = _mlp(OWN_SLOT_DIM, d, d)
         self.token_type = nn.Embedding(3, d)  # header, cube, slot
@@ -185,8 +213,9 @@ class ObjectDT(nn.Module):
         self.goal_rel = nn.Linear(d, d, bias=False)  # ... of the token its goal points at
         self.prev_primitive = nn.Embedding(len(PRIMITIVES) + 1, d)  # on the header; + the start
         self.prev_target = nn.Embedding(len(PRIMITIVES), d)  # on the object the previous action targeted
-        self.task_embed = nn.Linear(2, d) if cfg.task_embedding else None
-        self.goal_kind = nn.Linear(CUBE_FIELDS["goal"].stop - CUBE_FIELDS["goal"].start, d)
+        # one task per layout without a task field (rearrange): its task embedding would be a constant
+        self.task_embed = nn.Linear(2, d) if cfg.task_embedding and "task" in lay.header_fields else None
+        self.goal_kind = nn.Linear(_field_size(lay, "goal"), d)
         self.goal_target = nn.Linear(d, d, bias=False)
         self.time_embed = nn.Embedding(cfg.max_steps, d)
         self.drop = nn.Dropout(cfg.dropout)
@@ -210,48 +239,53 @@ class ObjectDT(nn.Module):
         (B, T, d); ``prev`` (B, T) the previous action, padded layout, -1 at an episode start
         (read as -1 everywhere by a model without it, whatever a caller passes)."""
         b, t, _ = states.shape
+        lay = self.layout
+        c = lay.max_cubes
         if not self.cfg.reads_previous_action:
             prev = torch.full_like(prev, -1)
-        header = states[..., :HEADER_DIM]
-        cubes = states[..., CUBES_START:SLOTS_START].reshape(b, t, MAX_CUBES, CUBE_TOKEN_DIM)
-        slots = states[..., SLOTS_START:].reshape(b, t, MAX_SLOTS, SLOT_TOKEN_DIM)
-        tcp = header[..., HEADER_FIELDS["tcp"]]
+        header = states[..., :lay.header_dim]
+        cubes = states[..., lay.cubes_start:lay.slots_start].reshape(b, t, c, lay.cube_token_dim)
+        slots = states[..., lay.slots_start:].reshape(b, t, lay.max_slots, lay.slot_token_dim)
+        tcp = header[..., lay.header_fields["tcp"]]
         cube_present, slot_present = cubes[..., 0] > 0.5, slots[..., 0] > 0.5
-        own_cube = cube_features(cubes, tcp, self.cfg.heights, self.cfg.settled)
-        slot_xy = slots[..., SLOT_FIELDS["xy"]]
-        has_container = 1.0 - slots[..., SLOT_FIELDS["container"]][..., :1]
-        own_slot = torch.cat([slot_xy, slot_xy - tcp[..., None, :2], has_container], -1)
+        own_cube = cube_features(cubes, tcp, self.cfg.heights, self.cfg.settled, lay)
+        slot_xy = slots[..., lay.slot_fields["xy"]]
+        flag = slots[..., lay.slot_fields[lay.slot_flag]][..., :1]  # has a container; or the place is occupied
+        if lay.slot_flag_inverted:
+            flag = 1.0 - flag
+        own_slot = torch.cat([slot_xy, slot_xy - tcp[..., None, :2], flag], -1)
         cube_base = self.cube_embed(own_cube) * cube_present.unsqueeze(-1)
         slot_base = self.slot_embed(own_slot) * slot_present.unsqueeze(-1)
-        objects = torch.cat([cube_base, slot_base], -2)  # (B, T, POINTER_SIZE, d): what pointers point at
-        support_at, goal_at = cubes[..., CUBE_FIELDS["support_at"]], cubes[..., CUBE_FIELDS["goal_at"]]
-        goal_of = goal_at @ objects  # (B, T, MAX_CUBES, d): the embedding of each cube's goal target
+        objects = torch.cat([cube_base, slot_base], -2)  # (B, T, pointer size, d): what pointers point at
+        support_at, goal_at = cubes[..., lay.cube_fields["support_at"]], cubes[..., lay.cube_fields["goal_at"]]
+        goal_of = goal_at @ objects  # (B, T, C, d): the embedding of each cube's goal target
         cube_tok = cube_base + self.support_rel(support_at @ objects) + self.goal_rel(goal_of)
         # the previous action: its primitive on the header, a marker on the object it targeted
         start = prev < 0
+        put_down = lay.put_down_index
         primitive = torch.where(start, torch.full_like(prev, START),
-                                torch.where(prev == PUT_DOWN_INDEX, torch.full_like(prev, PRIMITIVES.index(PUT_DOWN)),
-                                            prev.clamp(min=0) // MAX_CUBES))
+                                torch.where(prev == put_down, torch.full_like(prev, PRIMITIVES.index(PUT_DOWN)),
+                                            prev.clamp(min=0) // c))
         if self.cfg.heights == "relative":  # no TCP height either
-            z = HEADER_FIELDS["tcp"].start + 2
+            z = lay.header_fields["tcp"].start + 2
             header = torch.cat([header[..., :z], torch.zeros_like(header[..., z:z + 1]), header[..., z + 1:]], -1)
         head_tok = self.header_embed(header) + self.prev_primitive(primitive)
-        on_object = ~start & (prev != PUT_DOWN_INDEX)
-        block, index = prev.clamp(min=0) // MAX_CUBES, prev.clamp(min=0) % MAX_CUBES
-        pointer = torch.where(block == PLACE_IN_BLOCK, MAX_CUBES + index, index)
-        target = torch.zeros(b, t, POINTER_SIZE, device=states.device, dtype=states.dtype)
+        on_object = ~start & (prev != put_down)
+        block, index = prev.clamp(min=0) // c, prev.clamp(min=0) % c
+        pointer = torch.where(block == PLACE_IN_BLOCK, c + index, index)
+        target = torch.zeros(b, t, lay.pointer_size, device=states.device, dtype=states.dtype)
         target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
         obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
         tokens = torch.cat([head_tok.unsqueeze(-2), obj_tok], -2)
-        tokens = tokens + self.token_type(torch.tensor([0] + [1] * MAX_CUBES + [2] * MAX_SLOTS, device=states.device))
+        tokens = tokens + self.token_type(torch.tensor([0] + [1] * c + [2] * lay.max_slots, device=states.device))
         present = torch.cat([torch.ones_like(cube_present[..., :1]), cube_present, slot_present], -1)
         # context: task + goal (each cube's goal kind and target, mean over the scene's cubes)
-        per_cube = self.goal_kind(cubes[..., CUBE_FIELDS["goal"]]) + self.goal_target(goal_of)
+        per_cube = self.goal_kind(cubes[..., lay.cube_fields["goal"]]) + self.goal_target(goal_of)
         weight = cube_present.to(states.dtype).unsqueeze(-1)
         context = (per_cube * weight).sum(-2) / weight.sum(-2).clamp(min=1)
         if self.task_embed is not None:
-            context = context + self.task_embed(header[..., HEADER_FIELDS["task"]])
+            context = context + self.task_embed(header[..., lay.header_fields["task"]])
         return tokens, present, context
 
     def encode_steps(self, states: torch.Tensor, prev: torch.Tensor, set_tokens: int | None = None
@@ -267,10 +301,11 @@ class ObjectDT(nn.Module):
         present tokens come out as with all 13 (no token sees an absent one); absent ones as 0,
         which nothing reads (their actions are -inf)."""
         b, t, _ = states.shape
+        n_tokens = self.layout.num_tokens
         tokens, present, context = self._tokens(states, prev)
-        x = (tokens + context.unsqueeze(-2)).reshape(b * t, _TOKENS, -1)
-        keys = present.reshape(b * t, _TOKENS)
-        compact = set_tokens is not None and set_tokens < _TOKENS
+        x = (tokens + context.unsqueeze(-2)).reshape(b * t, n_tokens, -1)
+        keys = present.reshape(b * t, n_tokens)
+        compact = set_tokens is not None and set_tokens < n_tokens
         if compact:  # (B T, k) positions of the present tokens, in list order (the header first)
             order = torch.argsort((~keys).to(torch.uint8), dim=-1, stable=True)[:, :set_tokens]
             x = x.gather(1, order.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
@@ -281,8 +316,8 @@ class ObjectDT(nn.Module):
             x = block(x, set_mask)
         x = self.ln_set(x)
         if compact:
-            x = x.new_zeros(b * t, _TOKENS, x.shape[-1]).scatter(1, order.unsqueeze(-1).expand_as(x), x)
-        return {"objects": x.view(b, t, _TOKENS, -1), "present": present, "context": context}
+            x = x.new_zeros(b * t, n_tokens, x.shape[-1]).scatter(1, order.unsqueeze(-1).expand_as(x), x)
+        return {"objects": x.view(b, t, n_tokens, -1), "present": present, "context": context}
 
     def decide(self, steps: dict[str, torch.Tensor], timesteps: torch.Tensor, mask: torch.Tensor,
                segments: torch.Tensor | None = None, last_only: bool = False) -> torch.Tensor:
@@ -313,10 +348,11 @@ class ObjectDT(nn.Module):
         first, activation, last = self.object_head
         d = z.shape[-1]
         hidden = F.linear(z, first.weight[:, :d], first.bias).unsqueeze(-2) + F.linear(objects[:, :, 1:], first.weight[:, d:])
-        scores = last(activation(hidden))  # (B, T, POINTER_SIZE, 3)
-        cube_scores, slot_scores = scores[:, :, :MAX_CUBES], scores[:, :, MAX_CUBES:]
+        scores = last(activation(hidden))  # (B, T, pointer size, 3)
+        c = self.layout.max_cubes
+        cube_scores, slot_scores = scores[:, :, :c], scores[:, :, c:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
-        return logits.masked_fill(~available(present[..., 1:]), float("-inf"))
+        return logits.masked_fill(~available(present[..., 1:], self.layout), float("-inf"))
 
     def decide_next(self, step: dict[str, torch.Tensor], timestep: int, caches: list | None) -> tuple[torch.Tensor, list]:
         """``decide``'s last-step logits (B, POINTER_ACTIONS) for one new step (``encode_steps``
@@ -347,17 +383,19 @@ class ObjectDT(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-def max_set_tokens(states: torch.Tensor) -> int:
-    """The most tokens (header, present cubes and slots) a step of ``states`` (..., OBJECT_STATE_DIM)
-    has: the smallest ``set_tokens`` those steps can be encoded with."""
-    cubes = states[..., CUBES_START:SLOTS_START].reshape(*states.shape[:-1], MAX_CUBES, CUBE_TOKEN_DIM)
-    slots = states[..., SLOTS_START:].reshape(*states.shape[:-1], MAX_SLOTS, SLOT_TOKEN_DIM)
+def max_set_tokens(states: torch.Tensor, layout: TokenLayout = OBJECT_LAYOUT) -> int:
+    """The most tokens (header, present cubes and slots) a step of ``states`` (..., state width of
+    ``layout``) has: the smallest ``set_tokens`` those steps can be encoded with."""
+    lay = layout
+    cubes = states[..., lay.cubes_start:lay.slots_start].reshape(*states.shape[:-1], lay.max_cubes, lay.cube_token_dim)
+    slots = states[..., lay.slots_start:].reshape(*states.shape[:-1], lay.max_slots, lay.slot_token_dim)
     present = (cubes[..., 0] > 0.5).sum(-1) + (slots[..., 0] > 0.5).sum(-1)
     return 1 + int(present.max()) if present.numel() else 1
 
 
-def available(objects_present: torch.Tensor) -> torch.Tensor:
-    """(..., POINTER_ACTIONS) bool: the padded actions a scene has, from (..., POINTER_SIZE) the
+def available(objects_present: torch.Tensor, layout: TokenLayout = OBJECT_LAYOUT) -> torch.Tensor:
+    """(..., padded actions) bool: the padded actions a scene has, from (..., pointer size) the
     presence of its cube tokens then slot tokens (put_down always)."""
-    cubes, slots = objects_present[..., :MAX_CUBES], objects_present[..., MAX_CUBES:]
+    c = layout.max_cubes
+    cubes, slots = objects_present[..., :c], objects_present[..., c:]
     return torch.cat([cubes, cubes, slots, torch.ones_like(cubes[..., :1])], -1)
