@@ -101,6 +101,48 @@ def scene_kwargs(args: argparse.Namespace) -> dict:
     return kwargs
 
 
+REARRANGE_ONLY = ("num_places", "structure", "state")
+"""Options that only the rearrangement family reads (``add_rearrange_arguments``)."""
+
+
+def add_rearrange_arguments(p: argparse.ArgumentParser, reader: str = "the policy") -> None:
+    """``--num-places``, ``--structure``, ``--state``: the rearrangement family's scene and observation."""
+    from policies.core.rearrange import PLACE_COUNTS
+    from policies.core.rearrange_observation import STATE_SETTINGS
+
+    p.add_argument("--num-places", type=int, default=None,
+                   help=f"rearrange: marked table places, {PLACE_COUNTS[0]}-{PLACE_COUNTS[-1]} (default by size)")
+    p.add_argument("--structure", default=None, metavar="FILE",
+                   help="rearrange: start and goal from a structure file (JSON; docs/rearrange.md)")
+    p.add_argument("--state", choices=STATE_SETTINGS, default="camera",
+                   help=f"rearrange: what {reader} reads: the camera's estimate (cubes inside towers hidden; "
+                        "--perception adds a noise grade) or the true state, a reference")
+
+
+def refuse_rearrange_only(args: argparse.Namespace) -> None:
+    """ValueError (one line) for a rearrange-only option given with another task."""
+    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY if getattr(args, name) not in (None, "camera")]
+    if given:
+        raise ValueError(f"{', '.join(given)}: only for --task rearrange")
+
+
+def rearrange_kwargs(args: argparse.Namespace) -> dict:
+    """Env keyword arguments of a ``--task rearrange`` command (``add_primitive_args``' and
+    ``add_rearrange_arguments``' options; without ``num_cubes``); bad input (sizes, the structure
+    file, the backend) is refused here, in one line, before any episode runs."""
+    from policies.core.rearrange import get_rearrange_task, load_structure
+
+    task = get_rearrange_task(args.num_cubes, args.num_places)
+    kwargs = {k: v for k, v in primitive_kwargs(args).items() if k not in ("num_cubes", "initial_towers")}
+    kwargs["num_places"] = task.num_places
+    if args.structure:
+        task.checked_episode(load_structure(args.structure))
+        kwargs["structure"] = args.structure
+    if args.state != "camera":
+        kwargs["state"] = args.state
+    return kwargs
+
+
 def add_primitive_args(p: argparse.ArgumentParser) -> None:
     """How the primitives run: their approach phase, where they read their target object, how
     they drive the robot, and whether they fail on purpose; and the scene they run in."""

@@ -16,6 +16,7 @@ from typing import Optional, Sequence
 from policies.cli.common import (
     add_config_arguments,
     add_primitive_args,
+    add_rearrange_arguments,
     backends,
     config_from_args,
     fmt,
@@ -23,6 +24,8 @@ from policies.cli.common import (
     positive_int,
     primitive_kwargs,
     print_report,
+    rearrange_kwargs,
+    refuse_rearrange_only,
     tasks_of,
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
@@ -92,11 +95,18 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     args.checkpoint = policy_checkpoint(args.checkpoint)
     tasks = tasks_of(args)
+    if args.task == "rearrange":
+        if args.video:
+            raise ValueError("--video: not for --task rearrange yet")
+        controller_kwargs = {"num_cubes": args.num_cubes, **rearrange_kwargs(args)}
+    else:
+        refuse_rearrange_only(args)
+        controller_kwargs = primitive_kwargs(args)
     executor = executor_from_args(args)
     reports = [
         evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
                             base_seed=args.seed, workers=executor, progress=not args.no_progress,
-                            controller_kwargs=primitive_kwargs(args), temperature=args.temperature, goals=args.goals,
+                            controller_kwargs=controller_kwargs, temperature=args.temperature, goals=args.goals,
                             skip_refused=args.skip_refused)
         for t in tasks
     ]
@@ -147,7 +157,9 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
                    help="a checkpoint file, or a shipped one by name: "
                         + "; ".join(f"{name}: {what}" for name, (_, what) in SHIPPED_POLICIES.items()))
     p.add_argument("--backend", choices=backends(), default="maniskill")
-    p.add_argument("--task", choices=["stack", "sort", "both"], default="both")
+    p.add_argument("--task", choices=["stack", "sort", "both", "rearrange"], default="both",
+                   help="rearrange: DTHRL-Rearrange-v0 (an object-centric MTGC-DT trained on rearrange data; "
+                        "--num-cubes 3-10, --num-places, --state)")
     p.add_argument("--episodes", type=positive_int, default=5, help="episodes per seed")
     p.add_argument("--seeds", type=positive_int, default=40, help="evaluation runs (mean ± std across them)")
     p.add_argument("--seed", type=int, default=100_000, help="first simulator seed; run k, episode i uses seed+1000k+i")
@@ -163,6 +175,7 @@ def add_parsers(sub, argv: Optional[Sequence[str]] = None) -> None:
     p.add_argument("--video", default=None, metavar="DIR", help="also write MP4s of the first evaluation episodes here")
     p.add_argument("--video-episodes", type=positive_int, default=2, help="episodes per task with --video")
     add_primitive_args(p)
+    add_rearrange_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object per task")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)

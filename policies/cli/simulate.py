@@ -8,34 +8,17 @@ import json
 from policies.cli.common import (
     add_episode_args,
     add_primitive_args,
+    add_rearrange_arguments,
     add_scene_arguments,
     backends,
     fmt,
     positive_int,
     primitive_kwargs,
+    rearrange_kwargs,
+    refuse_rearrange_only,
     tasks_of,
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
-
-REARRANGE_ONLY = ("num_places", "structure", "state")
-"""``dthrl expert`` options that only the rearrangement family reads."""
-
-
-def _rearrange_kwargs(args: argparse.Namespace) -> dict:
-    """Env keyword arguments of ``dthrl expert --task rearrange``; bad input (sizes, the structure
-    file, the backend) is refused here, in one line, before any episode runs."""
-    from policies.core.rearrange import get_rearrange_task, load_structure
-
-    task = get_rearrange_task(args.num_cubes, args.num_places)
-    kwargs = {k: v for k, v in primitive_kwargs(args).items() if k not in ("num_cubes", "initial_towers")}
-    kwargs["num_places"] = task.num_places
-    if args.structure:
-        task.checked_episode(load_structure(args.structure))
-        kwargs["structure"] = args.structure
-    if args.state != "camera":
-        kwargs["state"] = args.state
-    return kwargs
-
 
 def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     from collections import Counter
@@ -43,7 +26,7 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     from policies.core.rearrange import get_rearrange_task
     from policies.core.rearrange_expert import failures_by_primitive, run_rearrange_expert
 
-    kwargs = _rearrange_kwargs(args)
+    kwargs = rearrange_kwargs(args)
     report, records = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
                                            progress=not args.no_progress, workers=executor_from_args(args), **kwargs)
     vocab = get_rearrange_task(args.num_cubes, kwargs["num_places"]).vocabulary
@@ -83,9 +66,7 @@ def _cmd_expert(args: argparse.Namespace) -> int:
 
     if args.task == "rearrange":
         return _cmd_expert_rearrange(args)
-    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY if getattr(args, name) not in (None, "camera")]
-    if given:
-        raise ValueError(f"{', '.join(given)}: only for --task rearrange")
+    refuse_rearrange_only(args)
     tasks = tasks_of(args)
     executor = executor_from_args(args)
     reports = []
@@ -149,16 +130,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--backend", choices=backends(), default="maniskill")
     add_executor_arguments(p)
     add_primitive_args(p)
-    from policies.core.rearrange import PLACE_COUNTS
-    from policies.core.rearrange_observation import STATE_SETTINGS
-
-    p.add_argument("--num-places", type=int, default=None,
-                   help=f"rearrange: marked table places, {PLACE_COUNTS[0]}-{PLACE_COUNTS[-1]} (default by size)")
-    p.add_argument("--structure", default=None, metavar="FILE",
-                   help="rearrange: start and goal from a structure file (JSON; docs/rearrange.md)")
-    p.add_argument("--state", choices=STATE_SETTINGS, default="camera",
-                   help="rearrange: what the expert reads: the camera's estimate (cubes inside towers hidden; "
-                        "--perception adds a noise grade) or the true state, a reference")
+    add_rearrange_arguments(p, "the expert")
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")

@@ -17,7 +17,29 @@ from policies.core.executor import Workers, executor_of, one_torch_thread
 from policies.core.geometry import NUM_CUBES
 from policies.evaluation.metrics import EpisodeOutcome, TaskReport, summarize_runs
 from policies.methods import load_policy
-from policies.models.policy import MacroPolicy, SkipRefused, greedy_policy, readable_cubes, with_temperature
+from policies.models.policy import (
+    MacroPolicy,
+    SkipRefused,
+    greedy_policy,
+    readable_cubes,
+    readable_layout,
+    with_temperature,
+)
+
+REARRANGE = "rearrange"
+"""The rearrangement family's task name (``DTHRL-Rearrange-v0``; its own scene kwargs:
+``num_cubes``, ``num_places``, ``state``, ``perception``)."""
+
+
+def gym_id_of(task: str) -> str:
+    """The registered id of ``task`` (stack, sort or rearrange)."""
+    if task == REARRANGE:
+        from policies.core.rearrange import RearrangeTask
+
+        return RearrangeTask.gym_id
+    from policies.core.tasks import get_task
+
+    return get_task(task).gym_id
 
 
 def episode_seeds(task: str, seeds: int, episodes: int, base_seed: int, goals: Optional[str] = None) -> list[list[int]]:
@@ -27,6 +49,8 @@ def episode_seeds(task: str, seeds: int, episodes: int, base_seed: int, goals: O
     which samples every seed's scene as the simulators do)."""
     if goals is None:
         return [[base_seed + 1000 * k + i for i in range(episodes)] for k in range(seeds)]
+    if task == REARRANGE:
+        raise ValueError("goal splits (--goals) are defined for stack and sort, not rearrange")
     from policies.core.controller import make_controller
     from policies.core.state import decode_state
     from policies.data.subsets import check_split, goal_split
@@ -85,12 +109,10 @@ def evaluate_policy(
     import gymnasium as gym
     from tqdm import tqdm
 
-    from policies.core.tasks import get_task
-
-    check_readable(policy, (controller_kwargs or {}).get("num_cubes", NUM_CUBES))
+    check_readable(policy, (controller_kwargs or {}).get("num_cubes", NUM_CUBES), task=task)
     own_env = env is None
     if own_env:
-        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **(controller_kwargs or {}))
+        env = gym.make(gym_id_of(task), backend=backend, disable_env_checker=True, **(controller_kwargs or {}))
     runs: list[list[EpisodeOutcome]] = []
     start = time.perf_counter()
     bar = tqdm(total=episodes * seeds, desc=f"eval {task}/{backend}", unit="ep", disable=not progress, leave=False)
@@ -149,10 +171,23 @@ def _other_sizes() -> str:
         return "an object-centric MTGC-DT (dthrl train --architecture objects on scenes of several sizes, docs/mtgc_dt.md)"
 
 
-def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "") -> None:
-    """ValueError (one line) when ``policy`` cannot read scenes of ``num_cubes`` cubes (a fixed-size
-    model elsewhere than at its size), before any simulator starts: its scores over an unreadable
-    state would be evaluated as if they meant something."""
+def check_readable(policy: MacroPolicy, num_cubes: int, checkpoint: str = "", task: str = "stack") -> None:
+    """ValueError (one line) when ``policy`` cannot read scenes of ``num_cubes`` cubes of ``task``
+    (a fixed-size model elsewhere than at its size; a model of another state layout than the
+    task's: the rearrangement family's observation is its own), before any simulator starts: its
+    scores over an unreadable state would be evaluated as if they meant something."""
+    layout = readable_layout(policy)
+    if (task == REARRANGE) != (layout == REARRANGE):
+        what = checkpoint or "this policy"
+        if task == REARRANGE:
+            reads = ("the 6-token object layout (stacking and sorting, up to 6 cubes)" if layout == "objects"
+                     else "the fixed 66-float 3-cube state")
+            raise ValueError(f"{what} reads {reads}, not DTHRL-Rearrange-v0's observation (10 cube and 6 place tokens); "
+                             "a fixed-size checkpoint cannot act in this task: use an object-centric MTGC-DT trained on "
+                             "rearrange data (docs/rearrange.md, 'Learning in the family')")
+        raise ValueError(f"{what} reads the rearrangement family's observation; it acts in --task rearrange only, not {task}")
+    if task == REARRANGE:
+        return
     readable = readable_cubes(policy)
     if readable is not None and readable != num_cubes:
         what = f"{checkpoint} is a fixed-size model" if checkpoint else "this policy is fixed-size"
@@ -177,10 +212,8 @@ def _init_eval_worker(checkpoint: str, task: str, backend: str, controller_kwarg
                       skip_refused: bool = False) -> None:
     import gymnasium as gym
 
-    from policies.core.tasks import get_task
-
     _close_eval_worker()
-    env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **controller_kwargs)
+    env = gym.make(gym_id_of(task), backend=backend, disable_env_checker=True, **controller_kwargs)
     _WORKER.update(policy=load_macro_policy(checkpoint, temperature, skip_refused), env=env)
 
 
@@ -218,7 +251,7 @@ def evaluate_checkpoint(
 
     executor = executor_of(workers)
     policy = load_macro_policy(checkpoint, temperature, skip_refused)
-    check_readable(policy, controller_kwargs.get("num_cubes", NUM_CUBES), checkpoint)  # here, not in every worker
+    check_readable(policy, controller_kwargs.get("num_cubes", NUM_CUBES), checkpoint, task)  # here, not in every worker
     if executor.in_process:
         with one_torch_thread():
             return evaluate_policy(policy, task, backend, episodes, seeds, base_seed, progress,

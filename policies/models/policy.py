@@ -17,8 +17,7 @@ import numpy as np
 import torch
 
 from policies.core.geometry import NUM_CUBES
-from policies.core.macro_actions import padded_table
-from policies.core.objects import from_vector, split_objects
+from policies.core.objects import OBJECT_LAYOUT, from_vector
 from policies.core.state import STATE_DIM
 from policies.models.mtgc_dt import MTGCDT
 from policies.models.object_dt import ObjectDT
@@ -27,6 +26,14 @@ from policies.models.object_dt import ObjectDT
 class MacroPolicy(Protocol):
     def reset(self) -> None: ...
     def act(self, state: np.ndarray) -> int: ...
+
+
+def readable_layout(policy) -> str:
+    """The state layout ``policy`` reads: ``"vector"`` (the 66-float 3-cube state; fixed-size
+    policies and any policy that does not say), or an object-centric MTGC-DT's token layout
+    (``"objects"``: stacking and sorting, which also converts the vector; ``"rearrange"``: the
+    rearrangement family's observation)."""
+    return getattr(policy, "reads_layout", "vector")
 
 
 def readable_cubes(policy) -> Optional[int]:
@@ -62,6 +69,7 @@ class DTPolicy(_Selection):
     """MTGC-DT policy over the episode so far (the whole macro-level history is context)."""
 
     readable_cubes = NUM_CUBES  # the fixed (STATE_DIM,) layout
+    reads_layout = "vector"
 
     def __init__(self, model: MTGCDT, target_return: float = 1.0, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
@@ -102,6 +110,7 @@ class ObjectDTPolicy(_Selection):
 
     def __init__(self, model: ObjectDT, device: str = "cpu", temperature: float = 0.0):
         self.model = model.eval()
+        self.reads_layout = model.cfg.layout
         self.device = torch.device(device)
         self.temperature = temperature
         self.reset()
@@ -114,9 +123,13 @@ class ObjectDTPolicy(_Selection):
     @torch.no_grad()
     def act(self, state: np.ndarray) -> int:
         state = np.asarray(state, dtype=np.float32)
-        if state.shape == (STATE_DIM,):
+        layout = self.model.layout
+        if state.shape == (STATE_DIM,) and layout is OBJECT_LAYOUT:
             state = from_vector(state)
-        n = split_objects(state).num_cubes
+        if state.shape != (layout.state_dim,):
+            raise ValueError(f"this object-centric MTGC-DT reads the {layout.name} layout ({layout.state_dim} floats); "
+                             f"got a state of shape {state.shape}")
+        n, slots = layout.scene_size(state)
         prev = torch.tensor([[self.last_action]], device=self.device)
         step = self.model.encode_steps(torch.as_tensor(state, device=self.device)[None, None], prev)
         self.steps.append(step)
@@ -129,7 +142,7 @@ class ObjectDTPolicy(_Selection):
             steps = {k: torch.cat([s[k] for s in self.steps], 1) for k in self.steps[0]}
             logits = self.model.decide(steps, torch.arange(t, device=self.device)[None],
                                        torch.ones(1, t, dtype=torch.bool, device=self.device), last_only=True)[0]
-        table = padded_table(n)
+        table = layout.padded_table(n, slots)
         self.last_scores = logits[torch.as_tensor(table, device=self.device)]  # (3N + 1,) the scene's actions
         action = self.choose(self.last_scores)  # the scene's own index
         self.last_action = int(table[action])
@@ -141,6 +154,7 @@ class GreedyStatePolicy(_Selection):
     HAC Q-values): ``act(state)`` = the highest-scoring macro-action (greedy at temperature 0)."""
 
     readable_cubes = NUM_CUBES  # the fixed (STATE_DIM,) layout
+    reads_layout = "vector"
 
     def __init__(self, net: torch.nn.Module, temperature: float = 0.0):
         self.net = net.eval()
