@@ -41,6 +41,15 @@ POLICY_QUALITY = "suboptimal"
 """The quality label of a policy's episodes."""
 
 
+def mixed_qualities(episodes: int, expert_fraction: float, suboptimal_fraction: float, seed: int) -> list[str]:
+    """The quality label of each of ``episodes`` episodes: the mix in a random order seeded by ``seed``."""
+    n_expert = int(round(expert_fraction * episodes))
+    n_sub = min(int(round(suboptimal_fraction * episodes)), episodes - n_expert)
+    labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (episodes - n_expert - n_sub)
+    order = np.random.default_rng(seed).permutation(episodes)
+    return [labels[i] for i in order]
+
+
 @dataclass(frozen=True)
 class CollectionSpec:
     """What to collect (everything the file's content depends on).
@@ -95,11 +104,7 @@ class CollectionSpec:
 
     def qualities(self) -> list[str]:
         """The quality label of each episode: the requested mix in a seeded random order."""
-        n_expert = int(round(self.expert_fraction * self.episodes))
-        n_sub = min(int(round(self.suboptimal_fraction * self.episodes)), self.episodes - n_expert)
-        labels = ["expert"] * n_expert + ["suboptimal"] * n_sub + ["random"] * (self.episodes - n_expert - n_sub)
-        order = np.random.default_rng(self.seed).permutation(self.episodes)
-        return [labels[i] for i in order]
+        return mixed_qualities(self.episodes, self.expert_fraction, self.suboptimal_fraction, self.seed)
 
     def jobs(self) -> list[EpisodeJob]:
         return [EpisodeJob(i, self.seed + i, q) for i, q in enumerate(self.qualities())]
@@ -326,3 +331,177 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: Workers = 
                        workers=workers, resume=resume, overwrite=overwrite, progress=progress,
                        description=spec.describe(), control=spec.control, failure_rate=spec.failure_rate,
                        scene=spec.scene_kwargs())
+
+
+# ---- the rearrangement family: macro-level datasets from the symbolic backend ------------------
+
+REARRANGE_BACKENDS = ("symbolic",)
+"""Where ``dthrl collect --task rearrange`` records (the simulators' camera estimate is not written
+yet, and the symbolic backend has no native format: its episodes go straight to a training dataset)."""
+
+
+@dataclass(frozen=True)
+class RearrangeCollectionSpec:
+    """A mixed-quality collection of ``DTHRL-Rearrange-v0`` episodes (everything the file depends on).
+
+    Attributes:
+        episodes: how many; episode ``i`` has ``sizes[i % len(sizes)]`` cubes, seed ``seed + i``,
+            its random choices from ``default_rng([seed, i])``.
+        sizes: cube counts (3-10). num_places: table places (None: the family's default per size).
+        expert_fraction, suboptimal_fraction, detour_prob, noise: the mix of :class:`CollectionSpec`:
+            ``expert`` is the family's expert (``RearrangeExpert``, reading the observation);
+            ``suboptimal`` the expert with, at each step with probability ``detour_prob``, a random
+            macro-action instead; ``random`` random macro-actions until success or the step limit.
+            Every random action is drawn uniformly from the actions legal *as observed*
+            (``info["action_mask"]``), so the data hold no refused steps.
+        state, perception: what the episodes' ``states`` are (``rearrange_observation``; the true
+            state is stored beside them as ``true_states`` whatever the setting).
+        failure_rate: injected failures of each grasp and placement.
+    """
+
+    episodes: int = 100
+    sizes: tuple = (3, 4, 5, 6)
+    num_places: Optional[int] = None
+    expert_fraction: float = 0.05
+    suboptimal_fraction: float = 0.25
+    detour_prob: float = 0.3
+    noise: float = 0.0
+    seed: int = 0
+    state: str = "camera"
+    perception: str = "camera"
+    failure_rate: float = 0.0
+    backend: str = "symbolic"
+
+    def __post_init__(self):
+        from policies.core.rearrange import get_rearrange_task
+        from policies.core.rearrange_observation import checked_setting
+
+        if self.backend not in REARRANGE_BACKENDS:
+            raise ValueError(f"dthrl collect --task rearrange records in the symbolic backend only (the simulators' "
+                             f"camera estimate is not written yet); got --backend {self.backend}")
+        if self.episodes <= 0:
+            raise ValueError(f"episodes must be positive, got {self.episodes}")
+        if not self.sizes:
+            raise ValueError("no cube counts")
+        for n in self.sizes:
+            get_rearrange_task(n, self.num_places)  # one-line StructureError for a bad size
+        for name in ("expert_fraction", "suboptimal_fraction", "failure_rate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
+        if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
+            raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
+        Behaviour(self.detour_prob, self.noise)  # validates
+        checked_setting(self.state, self.perception)
+
+    def qualities(self) -> list[str]:
+        return mixed_qualities(self.episodes, self.expert_fraction, self.suboptimal_fraction, self.seed)
+
+    def describe(self) -> str:
+        return (f"{self.episodes} rearrange episodes (symbolic; {', '.join(map(str, self.sizes))} cubes in turn; state "
+                f"{self.state}, perception {self.perception}): {self.expert_fraction:.0%} expert, "
+                f"{self.suboptimal_fraction:.0%} suboptimal (detour probability {self.detour_prob}), rest random, random "
+                f"actions legal as observed; macro-action noise {self.noise}; seeds {self.seed}..{self.seed + self.episodes - 1}"
+                + (f"; grasps and placements fail at {self.failure_rate:.0%} (injected)" if self.failure_rate else ""))
+
+
+def rearrange_episode(env, quality: str, seed: int, rng: np.random.Generator, spec: RearrangeCollectionSpec,
+                      expert=None):
+    """One episode of ``quality`` in a symbolic ``DTHRL-Rearrange-v0`` env, as a
+    :class:`~policies.data.dataset.MacroEpisode` with its true states and observed action masks."""
+    from policies.core.rearrange_expert import RearrangeExpert
+    from policies.data.dataset import MacroEpisode
+
+    expert = expert or RearrangeExpert()
+    expert.reset()
+    controller = env.unwrapped.controller
+    obs, info = env.reset(seed=seed)
+    optimal = info["optimal_plan_length"]
+    states, trues, masks, actions, durations, rewards, ok, reasons = [obs], [controller.true_state()], [], [], [], [], [], []
+    terminated = truncated = False
+
+    def random_legal(mask: np.ndarray) -> int:
+        legal = np.flatnonzero(mask)
+        return int(rng.choice(legal)) if len(legal) else int(rng.integers(len(mask)))
+
+    while not (terminated or truncated):
+        mask = np.asarray(info["action_mask"], bool)
+        if quality == "random":
+            action = random_legal(mask)
+        else:
+            action = expert.act(obs)
+            detour = quality == "suboptimal" and rng.random() < spec.detour_prob
+            if action is None or detour:  # the expert believes it done (a misread frame), or a detour
+                expert.not_taken()
+                action = random_legal(mask)
+        if spec.noise > 0 and rng.random() < spec.noise:
+            expert.not_taken()
+            action = random_legal(mask)
+        masks.append(mask)
+        obs, reward, terminated, truncated, info = env.step(action)
+        states.append(obs)
+        trues.append(controller.true_state())
+        actions.append(action)
+        durations.append(info["duration"])
+        rewards.append(reward)
+        ok.append(info["primitive_success"])
+        reasons.append(info["failure_reason"] or "")
+    task = env.unwrapped.task
+    return MacroEpisode(
+        task=task.name, task_id=task.task_id, states=np.stack(states).astype(np.float32),
+        actions=np.array(actions, np.int64), durations=np.array(durations, np.int64),
+        rewards=np.array(rewards, np.float32), primitive_success=np.array(ok, bool), quality=quality,
+        success=bool(info.get("success", False)), optimal_plan_length=-1 if optimal is None else int(optimal),
+        seed=int(seed), backend="symbolic", episode_config=controller.episode_config.to_dict(), failure_reasons=reasons,
+        true_states=np.stack(trues).astype(np.float32), action_masks=np.stack(masks) if masks else np.zeros((0, task.num_actions), bool),
+    )
+
+
+def collect_rearrange(spec: RearrangeCollectionSpec, out: Optional[str] = None, overwrite: bool = False,
+                      progress: bool = True) -> CollectReport:
+    """Collect ``spec`` into the training dataset ``out`` (default
+    ``runs/datasets/rearrange_symbolic.h5``; written atomically: an interrupted run leaves nothing,
+    and reruns in seconds)."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import policies  # noqa: F401 (registers the ids)
+    from policies.core.controller import injected_failures
+    from policies.core.rearrange_expert import RearrangeExpert
+    from policies.data.dataset import write_dataset
+
+    out = out or os.path.join("runs", "datasets", "rearrange_symbolic.h5")
+    if not out.endswith(".h5"):
+        raise ValueError(f"a training dataset ends in .h5: got {out}")
+    refuse_existing(out, overwrite)
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    kwargs = {"state": spec.state, "perception": spec.perception}
+    if spec.failure_rate:
+        kwargs["failure_probs"] = injected_failures(spec.failure_rate)
+    envs = {n: gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=n, num_places=spec.num_places,
+                        disable_env_checker=True, **kwargs) for n in spec.sizes}
+    expert = RearrangeExpert()
+    episodes = []
+    start = time.perf_counter()
+    bar = tqdm(total=spec.episodes, desc="collect rearrange/symbolic", unit="ep", disable=not progress)
+    try:
+        for i, quality in enumerate(spec.qualities()):
+            n = spec.sizes[i % len(spec.sizes)]
+            episodes.append(rearrange_episode(envs[n], quality, spec.seed + i, np.random.default_rng([spec.seed, i]),
+                                              spec, expert))
+            bar.update()
+    finally:
+        bar.close()
+        for env in envs.values():
+            env.close()
+    write_dataset(out, episodes, sources=[json.dumps({"kind": "collect", "task": "rearrange", **asdict(spec),
+                                                      "description": spec.describe()})])
+    seconds = time.perf_counter() - start
+    counts = {q: sum(e.quality == q for e in episodes) for q in ("expert", "suboptimal", "random")}
+    return CollectReport(
+        out=out, task="rearrange", backend="symbolic", episodes=len(episodes), recorded_now=len(episodes),
+        success_rate=float(np.mean([e.success for e in episodes])), qualities=counts,
+        success_by_quality={q: float(np.mean([e.success for e in episodes if e.quality == q])) for q in counts if counts[q]},
+        workers=1, executor="in process", seconds=seconds, episodes_per_second=len(episodes) / max(seconds, 1e-9),
+        extra={"sizes": list(spec.sizes), "state": spec.state, "perception": spec.perception,
+               "macro_steps": int(sum(e.length for e in episodes))},
+    )

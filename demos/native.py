@@ -22,8 +22,7 @@ import h5py
 import numpy as np
 
 from demos.episodes import RecordedEpisode, read_macro_group, write_macro_group
-from policies.core.tasks import TASK_NAMES
-from policies.data.dataset import MacroEpisode, is_dataset, load_dataset
+from policies.data.dataset import MacroEpisode, is_dataset, load_dataset, task_name
 
 MANISKILL, ROBOSUITE, DATASET = "maniskill", "robosuite", "dataset"
 NATIVE_SUFFIX = {MANISKILL: ".h5", ROBOSUITE: ".hdf5"}
@@ -304,7 +303,7 @@ def open_demo(path: str) -> DemoFile:
                 )
             collection = json.loads(f.attrs["dthrl"]) if "dthrl" in f.attrs else {}
             if fmt == DATASET:
-                tasks = sorted({TASK_NAMES[int(t)] for t in f["episodes/task_id"][:]})
+                tasks = sorted({task_name(int(t)) for t in f["episodes/task_id"][:]})
                 return DemoFile(path, fmt, tasks, int(f["episodes/length"].shape[0]), collection, {})
             groups = episode_groups(f, fmt)
             missing = [g.name for g in groups if "macro" not in g]

@@ -70,7 +70,11 @@ def format_collect(r) -> str:
         f"  this run         {r.recorded_now} episodes in {r.seconds:.1f} s = {r.episodes_per_second:.2f} episodes/s "
         f"on {r.executor}",
     ]
-    if r.extra:
+    if "sizes" in r.extra:  # the rearrangement family's training dataset
+        lines.append(f"  scenes           {', '.join(map(str, r.extra['sizes']))} cubes in turn; states: {r.extra['state']} "
+                     f"(perception {r.extra['perception']}), true states beside them; {r.extra['macro_steps']} macro "
+                     "steps with their observed action masks")
+    if "reproduced" in r.extra:
         by_q = ", ".join(f"{q} {v:.1%}" for q, v in r.extra["reproduced_by_quality"].items())
         lines.append(f"  reproduced       {r.extra['reproduced']:.1%} of source outcomes ({by_q})")
     return "\n".join(lines)

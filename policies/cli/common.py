@@ -83,10 +83,30 @@ def add_failure_argument(p: argparse.ArgumentParser) -> None:
                         "put down on the table), decided by the episode seed; the stochastic-primitive setting")
 
 
-def add_scene_arguments(p: argparse.ArgumentParser) -> None:
-    """The scene's size and start (``policies.core.tasks.get_task``)."""
-    p.add_argument("--num-cubes", type=int, default=3,
-                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5, rearrange 3-10 (default 3)")
+def cube_counts(text: str):
+    """``--num-cubes`` of a command that takes several sizes: ``N`` (an int), ``A-B`` or ``A,B,..``
+    (a tuple of ints)."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            sizes = tuple(range(lo, hi + 1))
+        elif "," in text:
+            sizes = tuple(int(x) for x in text.split(","))
+        else:
+            return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N, A-B or A,B,...; got {text!r}") from None
+    if not sizes:
+        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
+    return sizes
+
+
+def add_scene_arguments(p: argparse.ArgumentParser, several: bool = False) -> None:
+    """The scene's size and start (``policies.core.tasks.get_task``); ``several``: ``--num-cubes``
+    also takes a range of sizes (``cube_counts``)."""
+    p.add_argument("--num-cubes", type=cube_counts if several else int, default=3,
+                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5, rearrange 3-10 (default 3)"
+                   + ("; rearrange also a range, e.g. 3-6 (episode i has the i-th size in turn)" if several else ""))
     p.add_argument("--initial-towers", action="store_true",
                    help="start with some cubes stacked in towers the goal does not want")
 

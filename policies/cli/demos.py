@@ -7,11 +7,13 @@ import argparse
 from policies.cli.common import (
     add_control_argument,
     add_failure_argument,
+    add_rearrange_arguments,
     add_scene_arguments,
     backends,
     fraction,
     positive_int,
     print_report,
+    refuse_rearrange_only,
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
 
@@ -23,6 +25,17 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     from demos.collect import CollectionSpec, collect
     from demos.summary import format_collect
     from policies.evaluation.rollouts import collect_policy
+
+    if args.task == "rearrange":
+        return _collect_rearrange(args)
+    refuse_rearrange_only(args)
+    if args.perception != "camera":
+        raise ValueError("--perception: only for --task rearrange (collect records the simulator state)")
+    if isinstance(args.num_cubes, tuple):
+        raise ValueError("--num-cubes: one size for stack and sort (a range only for --task rearrange)")
+    if args.backend == "symbolic":
+        raise ValueError("the symbolic backend has no native demo format; collect stack and sort in maniskill or "
+                         "robosuite (--task rearrange records symbolic training datasets)")
 
     given = [k for k, v in MIX_DEFAULTS.items() if getattr(args, k) != v]
     if args.checkpoint is not None and given:
@@ -44,6 +57,27 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         from policies.checkpoints import policy_checkpoint
 
         report = collect_policy(policy_checkpoint(args.checkpoint), spec, args.temperature, **options)
+    print_report(report, format_collect(report), args.json)
+    return 0
+
+
+def _collect_rearrange(args: argparse.Namespace) -> int:
+    """``dthrl collect --task rearrange``: a mixed-quality training dataset of the family, from the
+    symbolic backend (``demos.collect.collect_rearrange``)."""
+    from demos.collect import RearrangeCollectionSpec, collect_rearrange
+    from demos.summary import format_collect
+
+    refused = [name for name, given in (("--checkpoint", args.checkpoint is not None), ("--resume", args.resume),
+                                        ("--structure", bool(args.structure)), ("--initial-towers", args.initial_towers),
+                                        ("--control", args.control != "joint")) if given]
+    if refused:
+        raise ValueError(f"{', '.join(refused)}: not for --task rearrange (its collection is the expert's mix, seconds long)")
+    sizes = args.num_cubes if isinstance(args.num_cubes, tuple) else (args.num_cubes,)
+    spec = RearrangeCollectionSpec(
+        episodes=args.episodes, sizes=sizes, num_places=args.num_places, expert_fraction=args.expert_fraction,
+        suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob, noise=args.noise, seed=args.seed,
+        state=args.state, perception=args.perception, failure_rate=args.failure_rate, backend=args.backend)
+    report = collect_rearrange(spec, args.out, overwrite=args.overwrite, progress=not args.no_progress)
     print_report(report, format_collect(report), args.json)
     return 0
 
@@ -80,8 +114,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 def add_parsers(sub) -> None:
     p = sub.add_parser("collect", help="record mixed-quality demonstrations (or a checkpoint's rollouts: --checkpoint) "
                                        "in the simulator's native HDF5 format")
-    p.add_argument("--task", choices=["stack", "sort"], default="stack")
-    p.add_argument("--backend", choices=backends(symbolic=False), default="maniskill")
+    p.add_argument("--task", choices=["stack", "sort", "rearrange"], default="stack",
+                   help="rearrange: a training dataset (.h5) of DTHRL-Rearrange-v0 from the symbolic backend "
+                        "(--backend symbolic; camera states with the true states beside them; docs/rearrange.md)")
+    p.add_argument("--backend", choices=backends(), default="maniskill")
     p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
                    help="record this checkpoint's policy (any method, dthrl eval's; a shipped one by name) instead of the expert's mix: "
@@ -100,8 +136,14 @@ def add_parsers(sub) -> None:
     add_executor_arguments(p)
     add_control_argument(p)
     add_failure_argument(p)
-    add_scene_arguments(p)
-    p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5)")
+    add_scene_arguments(p, several=True)
+    add_rearrange_arguments(p, "the episodes' states")
+    from policies.core.rearrange_observation import PERCEPTION_GRADES
+
+    p.add_argument("--perception", choices=PERCEPTION_GRADES, default="camera",
+                   help="rearrange: the camera's noise grade (camera: noise-free)")
+    p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5; rearrange: "
+                                               "runs/datasets/rearrange_symbolic.h5)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -53,6 +53,11 @@ class RearrangeExpert:
         self.refuted = False
         """Whether an optimistic belief proved wrong this episode (then every fill is pessimistic)."""
 
+    def not_taken(self) -> None:
+        """The action :meth:`act` just chose was not taken (a detour replaced it): forget the
+        placement it expected, so its memory holds only what it did."""
+        self._pending = None
+
     def act(self, obs: np.ndarray) -> Optional[int]:
         """The next macro-action index; None when the expert believes the goal reached."""
         o = read_observation(obs)

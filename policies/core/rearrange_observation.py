@@ -53,7 +53,7 @@ import numpy as np
 
 from policies.core import geometry as g
 from policies.core.objects import TokenLayout, layout_fields
-from policies.core.rearrange import MAX_TOWER_HEIGHT, NUM_CUBES_RANGE, PLACE_COUNTS, PLACE_XY_TOL, PLACES_XY, Codes
+from policies.core.rearrange import MAX_TOWER_HEIGHT, NUM_CUBES_RANGE, PLACE_COUNTS, PLACE_XY_TOL, PLACES_XY, Codes, RState
 from policies.core.scene import ALL_CUBE_COLOURS
 from policies.core.sensor_noise import SENSOR_NOISE, SensorNoise
 from policies.core.state import STATE_BOUND
@@ -314,3 +314,38 @@ def mask_of(o: RearrangeObservation) -> np.ndarray:
     mask[2 * n:2 * n + p] = ~o.occupied
     mask[-1] = True
     return mask
+
+
+def true_symbolic_state(obs: np.ndarray) -> RState:
+    """The symbolic state an observation of the ``true`` setting states (its exact supports and
+    pointers; ``Camera.observe`` with ``state="true"``, e.g. ``SymbolicRearrangeController.true_state``).
+    ``ValueError`` for a camera frame that hides a support (``unknown``) or leaves out a pointer."""
+    o = read_observation(obs)
+    codes = Codes(o.num_cubes, o.num_places)
+    supports = []
+    for c, (kind, at) in enumerate(zip(o.support_kind.tolist(), o.support_at.tolist())):
+        if kind == _TABLE:
+            supports.append(codes.table)
+        elif kind in (_CUBE, _PLACE) and at >= 0:
+            supports.append(codes.on_cube(at) if kind == _CUBE else codes.at_place(at - MAX_CUBES))
+        elif kind in (_HELD, _OFF):
+            supports.append(codes.held if kind == _HELD else codes.off)
+        else:
+            raise ValueError(f"cube {c}'s support is not stated exactly (a camera frame, not the true state)")
+    return RState(tuple(supports), o.held)
+
+
+def with_goal_supports(obs: np.ndarray, goal) -> np.ndarray:
+    """``obs`` (REARRANGE_STATE_DIM,) with its goal replaced by ``goal`` ((N,) support codes of its
+    scene: what hindsight relabelling writes); everything the camera saw is unchanged."""
+    out = np.array(obs, np.float32)
+    o = read_observation(out)
+    kind, pointer = _goal_table(Codes(o.num_cubes, o.num_places), tuple(int(c) for c in goal))
+    cubes = out[CUBES_START:PLACES_START].reshape(MAX_CUBES, CUBE_TOKEN_DIM)
+    idx, f = np.arange(o.num_cubes), CUBE_FIELDS
+    cubes[idx, f["goal"]] = 0.0
+    cubes[idx, f["goal_at"]] = 0.0
+    cubes[idx, f["goal"].start + kind] = 1.0
+    has = pointer >= 0
+    cubes[idx[has], f["goal_at"].start + pointer[has]] = 1.0
+    return out

@@ -9,20 +9,33 @@ Training dataset schema (``FORMAT`` version ``VERSION``; E episodes, S macro ste
 
     attrs   format, version, state_dim, num_actions, action_names (JSON list), qualities (JSON
             list: the codes of episodes/quality), backends (JSON list), sources (JSON list of
-            the files it was made from); version 2 also state_layout ("vector" | "objects")
+            the files it was made from); version 2 also state_layout ("vector" | "objects"),
+            version 3 "rearrange"
     states                      (S + E, state_dim) float32  per episode length+1 abstract states
-                                (66-float vector, or version 2's object-centric 349 floats)
+                                (66-float vector, or version 2's object-centric 349 floats, or
+                                version 3's rearrangement observation, 629 floats: the camera's
+                                estimate by default, ``rearrange_observation``)
+    true_states                 (S + E, state_dim) float32  version 3, where recorded: the true
+                                state beside each of ``states`` (the rearrangement family's
+                                ``state="true"`` observation: a reference, e.g. for a true-state
+                                contender on the same episodes, and what relabelling and the
+                                path-efficiency distance read)
     steps/actions               (S,) int16    macro-action index in ``vocabulary(num_cubes)`` of the episode
     steps/durations             (S,) int32    control steps the macro-action took (0: inapplicable)
     steps/rewards               (S,) float32  1.0 on the step the task succeeds, else 0
     steps/primitive_success     (S,) bool
+    steps/action_mask           (S, num_actions) bool  version 3, where recorded: the macro-actions
+                                legal in the state before the step as its observation shows them
+                                (``info["action_mask"]``), in the episode's own vocabulary, False
+                                past its size
     episodes/length             (E,) int32    macro steps
     episodes/step_offset        (E,) int64    first row in steps/*
     episodes/state_offset       (E,) int64    first row in states (= step_offset + episode index)
-    episodes/task_id            (E,) int8     0 stack, 1 sort
+    episodes/task_id            (E,) int8     0 stack, 1 sort, 2 rearrange
     episodes/goal               (E, 24) float32  the goal slice of the state (objects: (E, 6) goal
-                                codes, -1 past the scene's cubes)
+                                codes, -1 past the scene's cubes; rearrange: (E, 10))
     episodes/num_cubes          (E,) int8     version 2 only: the scene size (version 1: all 3)
+    episodes/num_places         (E,) int8     version 3, rearrange: the scene's table places
     episodes/quality            (E,) int8     index into attrs["qualities"]
     episodes/success            (E,) bool
     episodes/optimal_plan_length (E,) int16   from the initial state; -1 if unreachable
@@ -42,21 +55,33 @@ import numpy as np
 
 from policies.core.geometry import NUM_CUBES
 from policies.core.macro_actions import vocabulary
-from policies.core.objects import MAX_CUBES, split_objects
+from policies.core.objects import MAX_CUBES, layout_of_width, split_objects, token_layout
 from policies.core.scene import scene_of
 from policies.core.state import STATE_DIM, STATE_SLICES
 from policies.core.tasks import get_task, symbolic_state
 
 FORMAT = "dthrl-macro-dataset"
 VERSION = 2
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
 """Version 1: 3-cube scenes, the 66-float state (still what such data is written as).
 Version 2 adds scene sizes: ``attrs["state_layout"]``, ``episodes/num_cubes``, the
-object-centric states and goals."""
+object-centric states and goals. Version 3 (what a file with the rearrangement layout, true
+states or action masks is written as; others stay version 1 or 2) adds those."""
+REARRANGE_VERSION = 3
 QUALITIES = ("expert", "suboptimal", "random")
 """Episode quality labels: the optimal plan; the expert with detours and wasted macro-actions;
 uniform random exploration over the macro-action vocabulary."""
-BACKEND_NAMES = ("maniskill", "robosuite")
+BACKEND_NAMES = ("maniskill", "robosuite", "symbolic")
+"""Where an episode was recorded (a file without symbolic episodes lists the first two, as before)."""
+REARRANGE_TASK_ID = 2
+"""``episodes/task_id`` of the rearrangement family (``rearrange.RearrangeTask.task_id``)."""
+
+
+def task_name(task_id: int) -> str:
+    """The task name of an ``episodes/task_id``."""
+    from policies.core.tasks import TASK_NAMES
+
+    return "rearrange" if task_id == REARRANGE_TASK_ID else TASK_NAMES[task_id]
 
 
 def file_sha256(path: str) -> str:
@@ -88,6 +113,10 @@ class MacroEpisode:
         start_step: (M,) first control step of each macro-action in the native recording.
         episode_config: the scene (``EpisodeConfig.to_dict()``), enough to set it up again.
         failure_reasons: (M,) why each primitive failed ("" on success).
+        true_states: (M+1, state_dim) the true state beside each of ``states`` (rearrange; None:
+            not recorded).
+        action_masks: (M, 2N + P + 1) bool, the observed legal macro-actions before each step
+            (rearrange; None: not recorded).
     """
 
     task: str
@@ -105,6 +134,8 @@ class MacroEpisode:
     start_step: Optional[np.ndarray] = None
     episode_config: Optional[dict] = None
     failure_reasons: list[str] = field(default_factory=list)
+    true_states: Optional[np.ndarray] = None
+    action_masks: Optional[np.ndarray] = None
 
     @property
     def length(self) -> int:
@@ -112,14 +143,25 @@ class MacroEpisode:
 
     @property
     def state_layout(self) -> str:
-        """"vector" (the 66-float state) or "objects" (``policies.core.objects``), from the states' width."""
-        return "vector" if self.states.shape[1] == STATE_DIM else "objects"
+        """"vector" (the 66-float state), "objects" (``policies.core.objects``) or "rearrange"
+        (``policies.core.rearrange_observation``), from the states' width."""
+        if self.states.shape[1] == STATE_DIM:
+            return "vector"
+        layout = layout_of_width(self.states.shape[1])
+        if layout is None:
+            raise DatasetError(f"states of {self.states.shape[1]} floats are no known layout")
+        return layout.name
 
     @property
     def num_cubes(self) -> int:
         if self.state_layout == "vector":
             return NUM_CUBES
-        return split_objects(self.states[0]).num_cubes
+        return token_layout(self.state_layout).scene_size(self.states[0])[0]
+
+    @property
+    def num_places(self) -> int:
+        """The rearrangement scene's table places (0 for the other layouts)."""
+        return token_layout("rearrange").scene_size(self.states[0])[1] if self.state_layout == "rearrange" else 0
 
     @property
     def initial_towers(self) -> bool:
@@ -139,6 +181,13 @@ class MacroEpisode:
         (MAX_CUBES,) goal support codes, -1 past the scene's cubes (float32 either way)."""
         if self.state_layout == "vector":
             return self.states[0, STATE_SLICES["goal"]]
+        if self.state_layout == "rearrange":
+            from policies.core.rearrange_observation import MAX_CUBES as REARRANGE_CUBES, read_observation
+
+            codes = np.full(REARRANGE_CUBES, -1.0, np.float32)
+            goal = read_observation(self.states[0]).goal
+            codes[: len(goal)] = goal
+            return codes
         codes = np.full(MAX_CUBES, -1.0, np.float32)
         goal = split_objects(self.states[0]).goal_supports
         codes[: len(goal)] = goal
@@ -171,9 +220,19 @@ def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence
     if len(layouts) > 1:
         raise DatasetError("episodes of both state layouts (66-float vector and object-centric): convert them apart")
     sizes = sorted({e.num_cubes for e in episodes})
-    # 3-cube vector data keep version 1, byte for byte; other sizes or the object layout are version 2.
-    version = 1 if layouts == {"vector"} and sizes == [NUM_CUBES] else VERSION
-    largest = vocabulary(max(sizes))
+    extras = {name: [getattr(e, name) is not None for e in episodes] for name in ("true_states", "action_masks")}
+    for name, has in extras.items():
+        if any(has) and not all(has):
+            raise DatasetError(f"some episodes have {name} and some not: write them apart")
+    rearrange = layouts == {"rearrange"}
+    # 3-cube vector data keep version 1, byte for byte; other sizes or the object layout are version 2;
+    # the rearrangement layout, true states or masks version 3.
+    if rearrange or any(all(has) for has in extras.values()):
+        version = REARRANGE_VERSION
+    else:
+        version = 1 if layouts == {"vector"} and sizes == [NUM_CUBES] else VERSION
+    largest = vocabulary(max(sizes), max(e.num_places for e in episodes)) if rearrange else vocabulary(max(sizes))
+    backends = BACKEND_NAMES if any(e.backend == "symbolic" for e in episodes) else BACKEND_NAMES[:2]
     lengths = np.array([e.length for e in episodes], dtype=np.int32)
     step_offset = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     cat = lambda name, dtype: np.concatenate([np.asarray(getattr(e, name), dtype=dtype).reshape(-1) for e in episodes])
@@ -185,14 +244,23 @@ def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence
         a["action_names"] = json.dumps([m.name for m in largest])
         if version > 1:
             a["state_layout"] = layouts.pop()
-        a["qualities"], a["backends"] = json.dumps(list(QUALITIES)), json.dumps(list(BACKEND_NAMES))
+        a["qualities"], a["backends"] = json.dumps(list(QUALITIES)), json.dumps(list(backends))
         a["sources"] = json.dumps(list(sources))
         handle.create_dataset("states", data=np.concatenate([e.states for e in episodes]).astype(np.float32), compression="gzip")
+        if all(extras["true_states"]):
+            handle.create_dataset("true_states", data=np.concatenate([e.true_states for e in episodes]).astype(np.float32),
+                                  compression="gzip")
         steps = handle.create_group("steps")
         steps["actions"] = cat("actions", np.int16)
         steps["durations"] = cat("durations", np.int32)
         steps["rewards"] = cat("rewards", np.float32)
         steps["primitive_success"] = cat("primitive_success", bool)
+        if all(extras["action_masks"]):
+            masks = np.zeros((int(lengths.sum()), len(largest)), bool)
+            for e, at in zip(episodes, step_offset):
+                m = np.asarray(e.action_masks, bool).reshape(e.length, -1)
+                masks[at:at + e.length, :m.shape[1]] = m
+            steps.create_dataset("action_mask", data=masks, compression="gzip")
         ep = handle.create_group("episodes")
         ep["length"], ep["step_offset"] = lengths, step_offset
         ep["state_offset"] = step_offset + np.arange(len(episodes))
@@ -205,6 +273,8 @@ def write_dataset(path: str, episodes: Sequence[MacroEpisode], sources: Sequence
         ep["backend"] = np.array([BACKEND_NAMES.index(e.backend) for e in episodes], dtype=np.int8)
         if version > 1:
             ep["num_cubes"] = np.array([e.num_cubes for e in episodes], dtype=np.int8)
+        if rearrange:
+            ep["num_places"] = np.array([e.num_places for e in episodes], dtype=np.int8)
         commit()
     except BaseException:
         handle.close()
@@ -236,6 +306,12 @@ class MacroDataset:
     num_cubes: Optional[np.ndarray] = None
     """(E,) each episode's scene size (all 3 in a version-1 file)."""
     state_layout: str = "vector"
+    true_states: Optional[np.ndarray] = None
+    """(S + E, state_dim) the true state beside each of ``states`` (version 3, where recorded)."""
+    action_mask: Optional[np.ndarray] = None
+    """(S, num_actions) bool, the observed legal macro-actions before each step (version 3, where recorded)."""
+    num_places: Optional[np.ndarray] = None
+    """(E,) the rearrangement scenes' table places."""
 
     def __post_init__(self):
         if self.num_cubes is None:
@@ -246,12 +322,15 @@ class MacroDataset:
 
     def episode(self, i: int) -> MacroEpisode:
         """Episode ``i`` as a :class:`MacroEpisode`."""
-        from policies.core.tasks import TASK_NAMES
-
         s0, n = int(self.step_offset[i]), int(self.length[i])
         z0 = int(self.state_offset[i])
+        masks = None
+        if self.action_mask is not None:
+            width = (2 * int(self.num_cubes[i]) + (int(self.num_places[i]) if self.num_places is not None
+                                                    else int(self.num_cubes[i])) + 1)
+            masks = self.action_mask[s0 : s0 + n, :width]
         return MacroEpisode(
-            task=TASK_NAMES[int(self.task_id[i])],
+            task=task_name(int(self.task_id[i])),
             task_id=int(self.task_id[i]),
             states=self.states[z0 : z0 + n + 1],
             actions=self.actions[s0 : s0 + n].astype(np.int64),
@@ -263,6 +342,8 @@ class MacroDataset:
             optimal_plan_length=int(self.optimal_plan_length[i]),
             seed=int(self.seed[i]),
             backend=BACKEND_NAMES[int(self.backend[i])],
+            true_states=None if self.true_states is None else self.true_states[z0 : z0 + n + 1],
+            action_masks=masks,
         )
 
     def episodes(self) -> list[MacroEpisode]:
@@ -293,6 +374,9 @@ def load_dataset(path: str) -> MacroDataset:
                 sources=json.loads(f.attrs["sources"]),
                 num_cubes=ep["num_cubes"][:] if "num_cubes" in ep else None,
                 state_layout=str(f.attrs.get("state_layout", "vector")),
+                true_states=f["true_states"][:] if "true_states" in f else None,
+                action_mask=steps["action_mask"][:] if "action_mask" in steps else None,
+                num_places=ep["num_places"][:] if "num_places" in ep else None,
                 **{k: steps[k][:] for k in ("actions", "durations", "rewards", "primitive_success")},
                 **{k: ep[k][:] for k in ("length", "step_offset", "state_offset", "task_id", "goal", "quality",
                                          "success", "optimal_plan_length", "seed", "backend")},
