@@ -18,12 +18,13 @@ MAX_STEPS = 32
 
 
 
-def make_batch(seq: Sequences, idx: np.ndarray, device: torch.device, pack: bool = True) -> dict[str, torch.Tensor]:
-    """The episodes ``idx`` as model inputs: packed into rows of ``MAX_STEPS`` steps
+def make_batch(seq: Sequences, idx: np.ndarray, device: torch.device, pack: bool = True,
+               capacity: int = MAX_STEPS) -> dict[str, torch.Tensor]:
+    """The episodes ``idx`` as model inputs: packed into rows of ``capacity`` (``MAX_STEPS``) steps
     (``segments`` says which episode of its row a step belongs to), or one right-padded
     episode per row (``pack=False``)."""
     lengths = seq.mask[idx].sum(1)
-    rows = pack_rows(lengths, MAX_STEPS) if pack else [[i] for i in range(len(idx))]
+    rows = pack_rows(lengths, capacity) if pack else [[i] for i in range(len(idx))]
     width = max(sum(int(lengths[i]) for i in row) for row in rows)
     out = {
         "states": np.zeros((len(rows), width, seq.states.shape[2]), np.float32),

@@ -31,8 +31,8 @@ from typing import Optional
 import numpy as np
 
 from policies.core import geometry as g
-from policies.core.macro_actions import decode, padded_table
-from policies.core.objects import OBJECT_STATE_DIM, from_vector, split_objects, with_goal_supports
+from policies.core.macro_actions import decode
+from policies.core.objects import OBJECT_LAYOUT, OBJECT_STATE_DIM, from_vector, layout_of_width, with_goal_supports
 from policies.core.state import STATE_SLICES
 from policies.core.symbolic import symbolic_transition
 from policies.core.tasks import (
@@ -291,7 +291,9 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
     """The training sequences of ``dataset``: successful episodes as they are, failed ones
     relabelled in hindsight (``relabel``) or kept with their goal and a return of 0; detours
     measured with ``distance`` (one of ``PEL_DISTANCES``), failed primitives' steps charged by
-    ``failures`` (one of ``PEL_FAILURES``)."""
+    ``failures`` (one of ``PEL_FAILURES``). A rearrangement dataset: :func:`rearrange_sequences`."""
+    if dataset.state_layout == "rearrange":
+        return rearrange_sequences(dataset, relabel, max_steps, distance, failures)
     all_episodes = dataset.episodes()
     plan_lengths = step_distances(distance, all_episodes)
     episodes: list[tuple[MacroEpisode, bool]] = []
@@ -308,6 +310,12 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
             episodes.append((ep, False))
     if max_steps is not None:
         episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    return _padded_sequences(episodes, lambda ep: episode_detours(ep, plan_lengths, failures))
+
+
+def _padded_sequences(episodes: list, detour_of) -> Sequences:
+    """``Sequences`` of ``episodes`` ((episode, relabelled) pairs), each episode's (M,) detours from
+    ``detour_of(episode)``."""
     n, t = len(episodes), max(e.length for e, _ in episodes)
     out = Sequences(
         states=np.zeros((n, t, episodes[0][0].states.shape[1]), np.float32),
@@ -321,24 +329,112 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         out.actions[i, :m] = ep.actions
         out.mask[i, :m] = True
         out.rtg[i, :m] = float(ep.success)
-        out.detour[i, :m] = episode_detours(ep, plan_lengths, failures)
+        out.detour[i, :m] = detour_of(ep)
         out.task_id[i], out.quality[i], out.relabelled[i] = ep.task_id, QUALITIES.index(ep.quality), relabelled
     return out
 
 
 def object_sequences(seq: Sequences) -> Sequences:
-    """``seq`` for the object-centric model: states in the object layout (a 66-float 3-cube state
-    converted, ``objects.from_vector``) and actions in the padded layout (``macro_actions.to_padded``,
-    each episode by its own scene size)."""
+    """``seq`` for the object-centric model: states in a token layout (a 66-float 3-cube state
+    converted to the object layout, ``objects.from_vector``; the rearrangement layout as it is) and
+    actions in that layout's padded actions (``TokenLayout.padded_table``, each episode by its own
+    scene size)."""
     states = seq.states
-    if states.shape[2] != OBJECT_STATE_DIM:
+    layout = layout_of_width(states.shape[2])
+    if layout is None:
         states = np.zeros((*seq.states.shape[:2], OBJECT_STATE_DIM), np.float32)
         states[seq.mask] = np.stack([from_vector(s) for s in seq.states[seq.mask]])
+        layout = OBJECT_LAYOUT
     actions = np.zeros_like(seq.actions)
     for i in range(len(seq)):
-        n = split_objects(states[i, 0]).num_cubes
-        actions[i, seq.mask[i]] = padded_table(n)[seq.actions[i, seq.mask[i]]]
+        table = layout.padded_table(*layout.scene_size(states[i, 0]))
+        actions[i, seq.mask[i]] = table[seq.actions[i, seq.mask[i]]]
     return replace(seq, states=states, actions=actions)
+
+
+# ---- the rearrangement family ---------------------------------------------------------------------
+def achieved_structure(supports, codes) -> tuple[int, ...]:
+    """The rearrangement goal that a final true state with ``supports`` (no cube held) achieved:
+    every tower standing on a place, cube by cube (the family's goals are towers on places); every
+    other cube ``any``."""
+    def base(c: int) -> int:
+        while (below := codes.cube_of(supports[c])) >= 0:
+            c = below
+        return supports[c]
+
+    return tuple(s if codes.place_of(base(c)) >= 0 else codes.any for c, s in enumerate(supports))
+
+
+def rearrange_hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
+    """A rearrangement episode (with ``true_states``) relabelled with the structure it achieved
+    (``achieved_structure`` of its last true state with nothing held), cut where that goal first
+    holds; None if it holds from the start or names no tower. The camera's states keep what the
+    camera saw; only their goal changes (``rearrange_observation.with_goal_supports``)."""
+    from policies.core.rearrange import Codes, goal_reached
+    from policies.core.rearrange_observation import true_symbolic_state, with_goal_supports
+
+    syms = [true_symbolic_state(s) for s in ep.true_states]
+    codes = Codes(ep.num_cubes, ep.num_places)
+    last = next((k for k in range(len(syms) - 1, 0, -1) if syms[k].held < 0), None)
+    if last is None:
+        return None
+    goal = achieved_structure(syms[last].supports, codes)
+    if all(c == codes.any for c in goal):
+        return None
+    first = next(k for k, sym in enumerate(syms) if goal_reached(sym, goal, codes))
+    if first == 0:
+        return None
+    rewards = np.zeros(first, np.float32)
+    rewards[-1] = 1.0
+    relabel = lambda states: np.stack([with_goal_supports(s, goal) for s in states[: first + 1]])
+    return replace(ep, states=relabel(ep.states), true_states=relabel(ep.true_states), actions=ep.actions[:first],
+                   durations=ep.durations[:first], rewards=rewards, primitive_success=ep.primitive_success[:first],
+                   success=True, optimal_plan_length=-1, failure_reasons=list(ep.failure_reasons[:first]),
+                   action_masks=None if ep.action_masks is None else ep.action_masks[:first])
+
+
+def rearrange_detours(ep: MacroEpisode) -> np.ndarray:
+    """(M,) detours of a rearrangement episode to its (possibly relabelled) goal: ``1 + d(s') - d(s)``
+    with d the exact move planner's plan length from the *true* state (``true_states``; the
+    ``oracle`` distance), clipped to [0, MAX_DETOUR]."""
+    from policies.core.rearrange import Codes
+    from policies.core.rearrange_observation import read_observation, true_symbolic_state
+    from policies.core.rearrange_planner import planner_for
+
+    planner = planner_for(Codes(ep.num_cubes, ep.num_places), read_observation(ep.true_states[0]).goal)
+    d = np.array([planner.plan_length(true_symbolic_state(s)) for s in ep.true_states], np.float32)
+    return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
+
+
+def rearrange_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
+                        distance: str = "oracle", failures: str = "charge") -> Sequences:
+    """``build_sequences`` of a rearrangement dataset: its states are what the policy reads (the
+    camera's estimate by default), its ``true_states`` what relabelling (:func:`rearrange_hindsight`)
+    and the detours (:func:`rearrange_detours`, the planner's distance) read. Only the ``oracle``
+    distance and the ``charge`` rule so far (one-line ``ValueError`` otherwise)."""
+    if distance != "oracle" or failures != "charge":
+        raise ValueError("rearrangement datasets train with the oracle distance and the charge rule only so far "
+                         f"(got pel_distance={distance}, pel_failures={failures})")
+    if dataset.true_states is None:
+        raise ValueError("this rearrangement dataset has no true_states (relabelling and the detours read them); "
+                         "collect it again with dthrl collect --task rearrange")
+    episodes: list[tuple[MacroEpisode, bool]] = []
+    for ep in dataset.episodes():
+        if ep.length == 0:
+            continue
+        if ep.success:
+            episodes.append((ep, False))
+        elif relabel:
+            new = rearrange_hindsight(ep)
+            if new is not None:
+                episodes.append((new, True))
+        else:
+            episodes.append((ep, False))
+    if max_steps is not None:
+        episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    if not episodes:
+        raise ValueError("no training sequences in this rearrangement dataset (no success, nothing to relabel)")
+    return _padded_sequences(episodes, rearrange_detours)
 
 
 def pack_rows(lengths: np.ndarray, capacity: int) -> list[list[int]]:

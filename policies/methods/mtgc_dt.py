@@ -38,6 +38,7 @@ from policies.data.sequences import (
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
+from policies.core.objects import layout_of_width, token_layout
 from policies.models.object_dt import HEIGHTS, ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import greedy_policy
 
@@ -87,7 +88,8 @@ class TrainConfig:
     seed: int = 0
     device: str = setting("auto", "auto (CUDA when present), cpu or cuda")
 
-    def model_config(self, max_steps: int) -> "ModelConfig | ObjectModelConfig":
+    def model_config(self, max_steps: int, layout: str = "objects") -> "ModelConfig | ObjectModelConfig":
+        """The network's config; ``layout``: the object model's token layout (the data's)."""
         if self.architecture != "objects" and (self.heights != "absolute" or self.settled or not self.previous_action):
             raise ValueError("heights, settled and previous_action are options of the objects architecture")
         if self.architecture == "objects" and self.normalized:
@@ -96,7 +98,7 @@ class TrainConfig:
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
                                      self.history, self.previous_action, heights=self.heights,
-                                     settled=self.settled)
+                                     settled=self.settled, layout=layout)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 
@@ -146,21 +148,44 @@ def make_schedule(optim: torch.optim.Optimizer, cfg: TrainConfig) -> torch.optim
 
 def training_sequences(cfg: TrainConfig, dataset: str) -> Sequences:
     """The dataset file's training sequences for ``cfg`` (relabelled in the goal variants; the
-    object layout for ``architecture="objects"``)."""
-    seq = build_sequences(load_dataset(dataset), relabel=cfg.relabel and cfg.variant != "rtg", max_steps=MAX_STEPS,
+    object layout for ``architecture="objects"``). A rearrangement dataset (its own token layout,
+    ``objects`` only) keeps episodes up to the object model's timestep range (``2 MAX_STEPS``: the
+    family's step limits are 18-60 macro-steps)."""
+    data = load_dataset(dataset)
+    rearrange = data.state_layout == "rearrange"
+    if rearrange and cfg.architecture != "objects":
+        raise ValueError(f"{dataset} holds rearrangement episodes (10 cube and 6 place tokens): train them with "
+                         "--architecture objects")
+    seq = build_sequences(data, relabel=cfg.relabel and cfg.variant != "rtg",
+                          max_steps=cfg.model_config(MAX_STEPS).max_steps if rearrange else MAX_STEPS,
                           distance=cfg.pel_distance, failures=cfg.pel_failures)
     return object_sequences(seq) if cfg.architecture == "objects" else seq
+
+
+def sequences_layout(seq: Sequences) -> str:
+    """The token layout of object sequences (``object_sequences``): the object model's ``layout``."""
+    layout = layout_of_width(seq.states.shape[2])
+    return "objects" if layout is None else layout.name
 
 
 def training_set_tokens(cfg: TrainConfig, seq: Sequences) -> Optional[int]:
     """The object model's ``set_tokens`` for the training sequences ``seq`` (the fullest scene's
     tokens: the set encoder skips the absent ones); None for the fixed model."""
-    return max_set_tokens(torch.as_tensor(seq.states)) if cfg.architecture == "objects" else None
+    if cfg.architecture != "objects":
+        return None
+    return max_set_tokens(torch.as_tensor(seq.states), token_layout(sequences_layout(seq)))
 
 
-def build_model(cfg: TrainConfig) -> "MTGCDT | ObjectDT":
-    """A freshly initialised network of ``cfg`` (draws its initial weights from torch's global generator)."""
-    model_cfg = cfg.model_config(MAX_STEPS)
+def batch_capacity(seq: Sequences) -> int:
+    """Steps per packed training row: ``MAX_STEPS``, or the longest episode where one is longer
+    (the rearrangement family's)."""
+    return max(MAX_STEPS, int(seq.mask.sum(1).max()))
+
+
+def build_model(cfg: TrainConfig, layout: str = "objects") -> "MTGCDT | ObjectDT":
+    """A freshly initialised network of ``cfg`` (draws its initial weights from torch's global
+    generator); ``layout``: the object model's token layout."""
+    model_cfg = cfg.model_config(MAX_STEPS, layout)
     return ObjectDT(model_cfg) if cfg.architecture == "objects" else MTGCDT(model_cfg)
 
 
@@ -201,10 +226,11 @@ def train(
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    model = build_model(cfg).to(device)
+    model = build_model(cfg, sequences_layout(seq)).to(device)
     optim = make_optimizer(model, cfg)
     schedule = make_schedule(optim, cfg)
     set_tokens = training_set_tokens(cfg, seq)
+    capacity = batch_capacity(seq)
     step, history = 0, []
     if resume and os.path.exists(latest):
         ckpt = load_checkpoint(latest, str(device))
@@ -233,7 +259,7 @@ def train(
     model.train()
     while step < cfg.steps:
         idx = rng.integers(len(seq), size=cfg.batch_size)
-        batch = make_batch(seq, idx, device)
+        batch = make_batch(seq, idx, device, capacity=capacity)
         terms = loss_terms(model, batch, cfg, set_tokens)
         optim.zero_grad(set_to_none=True)
         terms["loss"].backward()

@@ -273,6 +273,7 @@ class ObjectDT(nn.Module):
         on_object = ~start & (prev != put_down)
         block, index = prev.clamp(min=0) // c, prev.clamp(min=0) % c
         pointer = torch.where(block == PLACE_IN_BLOCK, c + index, index)
+        pointer = torch.where(on_object, pointer, 0)  # put_down's index is no object's (it is 26 // 10 = 2 in rearrange)
         target = torch.zeros(b, t, lay.pointer_size, device=states.device, dtype=states.dtype)
         target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
