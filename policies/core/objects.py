@@ -370,6 +370,27 @@ def permute_objects(state: np.ndarray, cube_order, slot_order=None) -> np.ndarra
     return np.concatenate([s.header, cubes.reshape(-1), slots.reshape(-1)]).astype(np.float32)
 
 
+def permute_tokens(state: np.ndarray, layout: TokenLayout, cube_order, slot_order=None) -> np.ndarray:
+    """:func:`permute_objects` for any :class:`TokenLayout` (e.g. the rearrangement family's): cube
+    token i of the result is cube ``cube_order[i]`` of ``state``, slot (place) token k is
+    ``slot_order[k]``, every pointer (``support_at``, ``goal_at``) renumbered to follow. A state for
+    models only (the layout's own readers read the scene's tokens first)."""
+    state = np.asarray(state, np.float32)
+    if state.shape != (layout.state_dim,):
+        raise ValueError(f"a {layout.name} state has shape ({layout.state_dim},), got {state.shape}")
+    cube_order = np.asarray(cube_order, np.int64)
+    slot_order = np.arange(layout.max_slots) if slot_order is None else np.asarray(slot_order, np.int64)
+    if (sorted(cube_order.tolist()) != list(range(layout.max_cubes))
+            or sorted(slot_order.tolist()) != list(range(layout.max_slots))):
+        raise ValueError(f"orders must be permutations of {layout.max_cubes} cube and {layout.max_slots} slot tokens")
+    cubes = state[layout.cubes_start:layout.slots_start].reshape(layout.max_cubes, layout.cube_token_dim)[cube_order].copy()
+    pointer_order = np.concatenate([cube_order, layout.max_cubes + slot_order])
+    for field in ("support_at", "goal_at"):
+        cubes[:, layout.cube_fields[field]] = cubes[:, layout.cube_fields[field]][:, pointer_order]
+    slots = state[layout.slots_start:].reshape(layout.max_slots, layout.slot_token_dim)[slot_order]
+    return np.concatenate([state[:layout.header_dim], cubes.reshape(-1), slots.reshape(-1)]).astype(np.float32)
+
+
 def with_goal_supports(state: np.ndarray, goal_supports) -> np.ndarray:
     """``state`` (OBJECT_STATE_DIM,) with each of its cubes' goal replaced by ``goal_supports``
     ((N,) support codes of its scene; what hindsight relabelling writes)."""

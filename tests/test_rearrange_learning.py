@@ -1,0 +1,155 @@
+"""Learning in the rearrangement family (symbolic backend): its mixed-quality training datasets
+(``dthrl collect --task rearrange``), the object-centric MTGC-DT reading its token layout (output
+size by N and P, equivariance to relisting the cubes), a tiny model trained and evaluated end to
+end, and the one-line refusal of a checkpoint of another layout. Tiny models, seconds."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import policies  # noqa: F401 (registers the ids)
+from policies.cli import main
+from policies.core.objects import permute_tokens
+from policies.core.rearrange_observation import (
+    CUBE_FIELDS,
+    CUBES_START,
+    CUBE_TOKEN_DIM,
+    MAX_CUBES,
+    MAX_PLACES,
+    REARRANGE_LAYOUT,
+    REARRANGE_STATE_DIM,
+    observed_action_mask,
+    true_symbolic_state,
+)
+from policies.data.dataset import load_dataset
+from policies.data.sequences import build_sequences
+from policies.models.object_dt import ObjectDT, ObjectModelConfig
+from policies.models.policy import ObjectDTPolicy
+
+TINY = dict(embed_dim=16, set_layers=1, layers=1, heads=2, dropout=0.0)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """24 episodes at N = 3 and 4 with a detour-heavy mix, through the command."""
+    out = str(tmp_path_factory.mktemp("rearrange") / "data.h5")
+    assert main(["collect", "--task", "rearrange", "--backend", "symbolic", "--num-cubes", "3-4", "--episodes", "24",
+                 "--expert-fraction", "0.25", "--suboptimal-fraction", "0.5", "--out", out, "--no-progress"]) == 0
+    return out
+
+
+def test_the_dataset_round_trip_keeps_camera_states_true_states_and_legal_masks(dataset):
+    data = load_dataset(dataset)
+    assert data.state_layout == "rearrange" and data.states.shape[1] == REARRANGE_STATE_DIM
+    assert data.true_states is not None and data.true_states.shape == data.states.shape
+    assert sorted(set(data.num_cubes.tolist())) == [3, 4] and set(data.num_places.tolist()) == {4}
+    qualities = {e.quality for e in data.episodes()}
+    assert qualities == {"expert", "suboptimal", "random"}
+    hidden = 0
+    for ep in data.episodes():
+        assert ep.task == "rearrange" and ep.backend == "symbolic" and ep.true_states.shape == ep.states.shape
+        assert ep.action_masks.shape == (ep.length, 2 * ep.num_cubes + ep.num_places + 1)
+        for t in range(ep.length):  # the recorded mask is the observed one, and the action taken obeys it
+            np.testing.assert_array_equal(ep.action_masks[t], observed_action_mask(ep.states[t]))
+            assert ep.action_masks[t, ep.actions[t]]
+        for true in ep.true_states:
+            true_symbolic_state(true)  # every support stated exactly
+        cubes = ep.states[:, CUBES_START:CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM].reshape(len(ep.states), MAX_CUBES, -1)
+        seen = cubes[:, : ep.num_cubes, CUBE_FIELDS["seen"].start]
+        hidden += int((seen < 0.5).sum())
+    assert hidden > 0  # the states are the camera's: cubes inside towers are hidden
+    assert data.episode(0).success == bool(data.success[0])
+
+
+def test_sequences_relabel_failed_episodes_and_keep_their_camera_states(dataset):
+    data = load_dataset(dataset)
+    seq = build_sequences(data)
+    assert seq.relabelled.any() and (~seq.relabelled).any()
+    assert seq.states.shape[2] == REARRANGE_STATE_DIM
+    assert (seq.detour[seq.mask] >= 0).all() and seq.detour[seq.mask].max() > 0
+
+
+def _observation(num_cubes: int, num_places: int, seed: int = 0, steps: int = 3) -> np.ndarray:
+    """A camera frame a few expert steps into an episode (something held or moved)."""
+    from policies.core.rearrange_expert import RearrangeExpert
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=num_cubes, num_places=num_places)
+    expert = RearrangeExpert()
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, *_ = env.step(expert.act(obs))
+    return obs
+
+
+@pytest.mark.parametrize("num_cubes,num_places", [(3, 4), (6, 5), (8, 6), (10, 6)])
+def test_the_action_head_tracks_the_scene_size(num_cubes, num_places):
+    torch.manual_seed(0)
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    obs = torch.as_tensor(_observation(num_cubes, num_places))[None, None]
+    zeros = torch.zeros(1, 1, dtype=torch.long)
+    logits = model(obs, zeros, zeros, torch.ones(1, 1, dtype=torch.bool))[0, 0]
+    assert logits.shape == (REARRANGE_LAYOUT.num_actions,) == (2 * MAX_CUBES + MAX_PLACES + 1,)
+    assert int(torch.isfinite(logits).sum()) == 2 * num_cubes + num_places + 1
+    policy = ObjectDTPolicy(model)
+    action = policy.act(obs[0, 0].numpy())
+    assert 0 <= action < 2 * num_cubes + num_places + 1 and len(policy.last_scores) == 2 * num_cubes + num_places + 1
+
+
+def test_relisting_the_cubes_relists_the_pick_and_place_on_logits():
+    torch.manual_seed(1)
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    n, p = 7, 5
+    frames = [_observation(n, p, seed=2, steps=k) for k in (1, 2, 3)]
+    order = np.random.default_rng(0).permutation(MAX_CUBES)  # new token i is old token order[i]
+    moved = [permute_tokens(f, REARRANGE_LAYOUT, order) for f in frames]
+    actions = torch.tensor([[0, MAX_CUBES + 1, 2]])  # pick 0, place_on 1, pick 2 (padded layout)
+    inverse = np.argsort(order)  # old token j is new token inverse[j]
+    moved_actions = torch.tensor([[int(inverse[0]), MAX_CUBES + int(inverse[1]), int(inverse[2])]])
+    timesteps, mask = torch.arange(3)[None], torch.ones(1, 3, dtype=torch.bool)
+    with torch.no_grad():
+        before = model(torch.as_tensor(np.stack(frames))[None], actions, timesteps, mask)[0]
+        after = model(torch.as_tensor(np.stack(moved))[None], moved_actions, timesteps, mask)[0]
+    c = MAX_CUBES
+    for block in (0, 1):  # pick, place_on: per cube token
+        torch.testing.assert_close(after[:, block * c:(block + 1) * c], before[:, block * c + order], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(after[:, 2 * c:], before[:, 2 * c:], rtol=1e-5, atol=1e-5)  # place_at, put_down
+
+
+def test_a_tiny_model_trains_and_acts_at_sizes_it_never_saw(dataset, tmp_path):
+    from policies.evaluation.runner import evaluate_checkpoint
+    from policies.methods.checkpoint import load_checkpoint
+    from policies.methods.mtgc_dt import TrainConfig, train
+
+    cfg = TrainConfig(architecture="objects", embed_dim=16, set_layers=1, layers=1, heads=2, steps=3, batch_size=4,
+                      warmup_steps=1)
+    summary = train(cfg, str(tmp_path / "run"), dataset, progress=False)
+    assert summary["steps"] == 3 and np.isfinite(summary["final_loss"])
+    ckpt = str(tmp_path / "run" / "ckpt.pt")
+    assert load_checkpoint(ckpt)["meta"]["model_config"]["layout"] == "rearrange"
+    for n in (4, 10):  # trained on 3 and 4 cubes; 10 is zero-shot
+        report = evaluate_checkpoint(ckpt, "rearrange", "symbolic", episodes=2, seeds=1, base_seed=0, progress=False,
+                                     controller_kwargs={"num_cubes": n})
+        assert report.episodes == 2 and report.seeds == 1
+    assert main(["eval", "--checkpoint", ckpt, "--task", "rearrange", "--backend", "symbolic", "--num-cubes", "6",
+                 "--seeds", "1", "--episodes", "1", "--no-progress", "--json"]) == 0
+
+
+@pytest.mark.parametrize("checkpoint", ["objects", "default"])
+def test_a_checkpoint_of_another_layout_is_refused_in_one_line(checkpoint, capsys):
+    status = main(["eval", "--checkpoint", checkpoint, "--task", "rearrange", "--backend", "symbolic", "--num-cubes",
+                   "6", "--seeds", "1", "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1
+    assert err.startswith("dthrl eval: error: ") and "cannot act in this task" in err
+
+
+def test_a_rearrange_checkpoint_is_refused_in_the_stacking_task(dataset, tmp_path, capsys):
+    from policies.methods.mtgc_dt import TrainConfig, train
+
+    train(TrainConfig(architecture="objects", steps=1, batch_size=2, warmup_steps=1, **TINY),
+          str(tmp_path / "run"), dataset, progress=False)
+    status = main(["eval", "--checkpoint", str(tmp_path / "run" / "ckpt.pt"), "--task", "stack", "--backend",
+                   "symbolic", "--seeds", "1", "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and "--task rearrange only" in err
