@@ -93,7 +93,9 @@ def test_the_action_head_tracks_the_scene_size(num_cubes, num_places):
     assert int(torch.isfinite(logits).sum()) == 2 * num_cubes + num_places + 1
     policy = ObjectDTPolicy(model)
     action = policy.act(obs[0, 0].numpy())
-    assert 0 <= action < 2 * num_cubes + num_places + 1 and len(policy.last_scores) == 2 * num_cubes + num_places + 1
+    assert 0 <= action < 2 * num_cubes + num_places + 1
+    # the policy scores the scene's own vocabulary: pick 0..N-1, place_on 0..N-1, place_at 0..P-1, put_down
+    torch.testing.assert_close(policy.last_scores, logits[torch.isfinite(logits)])
 
 
 def test_relisting_the_cubes_relists_the_pick_and_place_on_logits():
@@ -153,3 +155,14 @@ def test_a_rearrange_checkpoint_is_refused_in_the_stacking_task(dataset, tmp_pat
                    "symbolic", "--seeds", "1", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert status == 2 and len(err.splitlines()) == 1 and "--task rearrange only" in err
+
+
+@pytest.mark.parametrize("option", [["--workers", "2"], ["--executor", "ray"], ["--initial-towers"]])
+def test_collect_refuses_the_options_rearrange_does_not_use_in_one_line(option, tmp_path, capsys):
+    out = tmp_path / "data.h5"
+    status = main(["collect", "--task", "rearrange", "--backend", "symbolic", "--num-cubes", "3", "--episodes", "2",
+                   "--out", str(out), "--no-progress", *option])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1
+    assert option[0] in err and "not for --task rearrange" in err
+    assert not out.exists()  # nothing written

@@ -69,7 +69,9 @@ def _collect_rearrange(args: argparse.Namespace) -> int:
 
     refused = [name for name, given in (("--checkpoint", args.checkpoint is not None), ("--resume", args.resume),
                                         ("--structure", bool(args.structure)), ("--initial-towers", args.initial_towers),
-                                        ("--control", args.control != "joint")) if given]
+                                        ("--control", args.control != "joint"),
+                                        ("--workers", args.workers not in (None, 1)),
+                                        ("--executor", args.executor != "local")) if given]
     if refused:
         raise ValueError(f"{', '.join(refused)}: not for --task rearrange (its collection is the expert's mix, seconds long)")
     sizes = args.num_cubes if isinstance(args.num_cubes, tuple) else (args.num_cubes,)
