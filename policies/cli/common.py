@@ -139,9 +139,10 @@ def add_rearrange_arguments(p: argparse.ArgumentParser, reader: str = "the polic
                         "--perception adds a noise grade) or the true state, a reference")
 
 
-def refuse_rearrange_only(args: argparse.Namespace) -> None:
-    """ValueError (one line) for a rearrange-only option given with another task."""
-    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY if getattr(args, name) not in (None, "camera")]
+def refuse_rearrange_only(args: argparse.Namespace, also: tuple[str, ...] = ()) -> None:
+    """ValueError (one line) for a rearrange-only option given with another task (``also``: the
+    command's own rearrange-only options besides ``REARRANGE_ONLY``, e.g. ``dthrl expert``'s video)."""
+    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY + also if getattr(args, name) not in (None, "camera")]
     if given:
         raise ValueError(f"{', '.join(given)}: only for --task rearrange")
 

@@ -20,18 +20,22 @@ from policies.cli.common import (
 )
 from policies.core.executor import add_executor_arguments, executor_from_args
 
+
 def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     from collections import Counter
 
     from policies.core.rearrange import get_rearrange_task
-    from policies.core.rearrange_expert import failures_by_primitive, run_rearrange_expert
+    from policies.core.rearrange_expert import disturbances_by_primitive, failures_by_primitive, run_rearrange_expert
 
+    if args.video and args.backend == "symbolic":
+        raise ValueError("--video: the symbolic backend has no control steps to film; use --backend maniskill or robosuite")
     kwargs = rearrange_kwargs(args)
     report, records = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
                                            progress=not args.no_progress, workers=executor_from_args(args), **kwargs)
     vocab = get_rearrange_task(args.num_cubes, kwargs["num_places"]).vocabulary
     attempts = Counter(vocab[a].primitive for r in records for a in r.actions)
     by_primitive = failures_by_primitive(records)
+    disturbed = disturbances_by_primitive(records)
     wins = [r for r in records if r.success and r.optimal_steps]
     ratio = sum(r.macro_steps / r.optimal_steps for r in wins) / len(wins) if wins else None
     if args.json:
@@ -39,7 +43,8 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
         out.update(num_cubes=args.num_cubes, num_places=kwargs["num_places"], state=args.state,
                    perception=kwargs.get("perception", "camera"), mean_step_ratio=ratio,
                    primitive_attempts=dict(attempts),
-                   primitive_failures={p: dict(c) for p, c in by_primitive.items()})
+                   primitive_failures={p: dict(c) for p, c in by_primitive.items()},
+                   primitive_disturbances={p: dict(c) for p, c in disturbed.items()})
         print(json.dumps(out))
         return 0
     print(f"expert on rearrange ({report.backend}; {args.num_cubes} cubes, {kwargs['num_places']} places; state "
@@ -50,15 +55,45 @@ def _cmd_expert_rearrange(args: argparse.Namespace) -> int:
     print(f"  steps / optimal        {fmt(ratio, '.3f')} (mean over successes)")
     print(f"  optimal on successes   {fmt(report.optimal_on_successes, '.1%')}")
     print(f"  speed                  {report.episodes_per_second:.2f} episodes/s")
-    print("  primitive failures (failed / attempts):")
+    print("  primitive failures (failed / attempts; injected ones are the --failure-rate stress):")
     for primitive in sorted(attempts):
         failed = by_primitive.get(primitive, Counter())
         reasons = ", ".join(f"{n} {reason}" for reason, n in failed.most_common()) or "none"
         print(f"    {primitive:9s} {sum(failed.values()):5d} / {attempts[primitive]:<6d} {reasons}")
+    print("  other cubes moved (executions that changed another cube's support / attempts, cubes moved):")
+    for primitive in sorted(attempts):
+        moved = disturbed.get(primitive, Counter())
+        cubes = sum(int(n) * k for n, k in moved.items())
+        print(f"    {primitive:9s} {sum(moved.values()):5d} / {attempts[primitive]:<6d} {cubes} cubes")
     episode_failures = {k: v for k, v in report.failures.items() if k.startswith("episode: ")}
     for reason, count in episode_failures.items():
         print(f"  {count:4d} x {reason}")
+    if args.video:
+        for path in _rearrange_videos(args, kwargs):
+            print(f"  video: {path}")
     return 0
+
+
+def _rearrange_videos(args: argparse.Namespace, env_kwargs: dict) -> list[str]:
+    """MP4s of the expert's first ``--video-episodes`` episodes (the report's own seeds and physics)
+    at ``--video-speed`` times real time."""
+    import os
+
+    import gymnasium as gym
+
+    from policies.core.rearrange_expert import RearrangeExpert, run_rearrange_episode
+    from policies.evaluation.videos import write_episode_video
+
+    env = gym.make("DTHRL-Rearrange-v0", backend=args.backend, num_cubes=args.num_cubes, render_mode="rgb_array",
+                   disable_env_checker=True, **env_kwargs)
+    expert = RearrangeExpert()
+    try:
+        return [write_episode_video(env, lambda s: run_rearrange_episode(env, s, expert).success, seed,
+                                    os.path.join(args.video, f"rearrange_n{args.num_cubes}_{args.backend}_seed{seed}"),
+                                    speed=args.video_speed)
+                for seed in range(args.seed, args.seed + min(args.video_episodes, args.episodes))]
+    finally:
+        env.close()
 
 
 def _cmd_expert(args: argparse.Namespace) -> int:
@@ -66,7 +101,7 @@ def _cmd_expert(args: argparse.Namespace) -> int:
 
     if args.task == "rearrange":
         return _cmd_expert_rearrange(args)
-    refuse_rearrange_only(args)
+    refuse_rearrange_only(args, also=("video",))  # --video films the rearrangement expert only
     tasks = tasks_of(args)
     executor = executor_from_args(args)
     reports = []
@@ -131,6 +166,10 @@ def add_parsers(sub) -> None:
     add_executor_arguments(p)
     add_primitive_args(p)
     add_rearrange_arguments(p, "the expert")
+    p.add_argument("--video", default=None, metavar="DIR",
+                   help="rearrange: also write MP4s of the first episodes here (a simulator backend)")
+    p.add_argument("--video-episodes", type=positive_int, default=1, help="episodes with --video")
+    p.add_argument("--video-speed", type=positive_int, default=1, help="times real time of the --video MP4s")
     p.set_defaults(func=_cmd_expert)
 
     p = sub.add_parser("parity", help="set up ManiSkill episodes in robosuite, run the same macro-actions in both, compare")
