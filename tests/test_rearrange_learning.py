@@ -166,3 +166,36 @@ def test_collect_refuses_the_options_rearrange_does_not_use_in_one_line(option, 
     assert status == 2 and len(err.splitlines()) == 1
     assert option[0] in err and "not for --task rearrange" in err
     assert not out.exists()  # nothing written
+
+
+@pytest.mark.parametrize("history", [True, False], ids=["history", "memoryless"])
+def test_the_memoryless_twin_decides_from_the_current_camera_frame_only(history):
+    """``history=False``: the same set encoder and head, no Transformer over time, no previous
+    action, no timestep: another past before the same last frame gives the same last logits
+    (the model with history reads that past, so its logits move)."""
+    torch.manual_seed(2)
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", history=history, **TINY)).eval()
+    past = [_observation(6, 5, seed=4, steps=k) for k in (1, 2)]
+    other_past = [_observation(6, 5, seed=5, steps=k) for k in (2, 4)]
+    last = _observation(6, 5, seed=4, steps=3)
+    timesteps, mask = torch.arange(3)[None], torch.ones(1, 3, dtype=torch.bool)
+    with torch.no_grad():
+        a = model(torch.as_tensor(np.stack(past + [last]))[None], torch.tensor([[0, MAX_CUBES + 1, 2]]), timesteps, mask)
+        b = model(torch.as_tensor(np.stack(other_past + [last]))[None], torch.tensor([[3, 2 * MAX_CUBES, 1]]), timesteps,
+                  mask)
+    finite = torch.isfinite(a[0, -1])
+    assert history == (not torch.allclose(a[0, -1, finite], b[0, -1, finite]))
+    assert bool(model.blocks) == history
+
+
+def test_the_memoryless_twin_trains_on_the_same_data_through_the_command(dataset, tmp_path):
+    from policies.methods.checkpoint import load_checkpoint
+
+    out = tmp_path / "memoryless"
+    assert main(["train", "--method", "mtgc_dt", "--architecture", "objects", "--no-history", "--dataset", dataset,
+                 "--out", str(out), "--embed-dim", "16", "--set-layers", "1", "--heads", "2", "--steps", "2",
+                 "--batch-size", "4", "--warmup-steps", "1", "--no-progress", "--json"]) == 0
+    config = load_checkpoint(str(out / "ckpt.pt"))["meta"]["model_config"]
+    assert config["layout"] == "rearrange" and config["history"] is False
+    assert main(["eval", "--checkpoint", str(out / "ckpt.pt"), "--task", "rearrange", "--backend", "symbolic",
+                 "--num-cubes", "8", "--seeds", "1", "--episodes", "1", "--no-progress", "--json"]) == 0
