@@ -16,6 +16,7 @@ COLUMNS = (  # (header, record file)
     ("expert, true state (the optimum)", "expert_true"),
     ("MTGC-DT greedy", "mtgc_dt_camera"),
     ("MTGC-DT skip-refused", "mtgc_dt_camera_skip"),
+    ("MTGC-DT skip-refused, fed the true state", "mtgc_dt_true_skip"),
     ("memoryless twin greedy", "memoryless_camera"),
     ("memoryless twin skip-refused", "memoryless_camera_skip"),
 )
