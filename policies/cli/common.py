@@ -83,10 +83,30 @@ def add_failure_argument(p: argparse.ArgumentParser) -> None:
                         "put down on the table), decided by the episode seed; the stochastic-primitive setting")
 
 
-def add_scene_arguments(p: argparse.ArgumentParser) -> None:
-    """The scene's size and start (``policies.core.tasks.get_task``)."""
-    p.add_argument("--num-cubes", type=int, default=3,
-                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5, rearrange 3-10 (default 3)")
+def cube_counts(text: str):
+    """``--num-cubes`` of a command that takes several sizes: ``N`` (an int), ``A-B`` or ``A,B,..``
+    (a tuple of ints)."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            sizes = tuple(range(lo, hi + 1))
+        elif "," in text:
+            sizes = tuple(int(x) for x in text.split(","))
+        else:
+            return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N, A-B or A,B,...; got {text!r}") from None
+    if not sizes:
+        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
+    return sizes
+
+
+def add_scene_arguments(p: argparse.ArgumentParser, several: bool = False) -> None:
+    """The scene's size and start (``policies.core.tasks.get_task``); ``several``: ``--num-cubes``
+    also takes a range of sizes (``cube_counts``)."""
+    p.add_argument("--num-cubes", type=cube_counts if several else int, default=3,
+                   help="cubes (and slots) in the scene: stacking 3-6, sorting 3-5, rearrange 3-10 (default 3)"
+                   + ("; rearrange also a range, e.g. 3-6 (episode i has the i-th size in turn)" if several else ""))
     p.add_argument("--initial-towers", action="store_true",
                    help="start with some cubes stacked in towers the goal does not want")
 
@@ -98,6 +118,49 @@ def scene_kwargs(args: argparse.Namespace) -> dict:
         kwargs["num_cubes"] = args.num_cubes
     if args.initial_towers:
         kwargs["initial_towers"] = True
+    return kwargs
+
+
+REARRANGE_ONLY = ("num_places", "structure", "state")
+"""Options that only the rearrangement family reads (``add_rearrange_arguments``)."""
+
+
+def add_rearrange_arguments(p: argparse.ArgumentParser, reader: str = "the policy") -> None:
+    """``--num-places``, ``--structure``, ``--state``: the rearrangement family's scene and observation."""
+    from policies.core.rearrange import PLACE_COUNTS
+    from policies.core.rearrange_observation import STATE_SETTINGS
+
+    p.add_argument("--num-places", type=int, default=None,
+                   help=f"rearrange: marked table places, {PLACE_COUNTS[0]}-{PLACE_COUNTS[-1]} (default by size)")
+    p.add_argument("--structure", default=None, metavar="FILE",
+                   help="rearrange: start and goal from a structure file (JSON; docs/rearrange.md)")
+    p.add_argument("--state", choices=STATE_SETTINGS, default="camera",
+                   help=f"rearrange: what {reader} reads: the camera's estimate (cubes inside towers hidden; "
+                        "--perception adds a noise grade) or the true state, a reference")
+
+
+def refuse_rearrange_only(args: argparse.Namespace, also: tuple[str, ...] = ()) -> None:
+    """ValueError (one line) for a rearrange-only option given with another task (``also``: the
+    command's own rearrange-only options besides ``REARRANGE_ONLY``, e.g. ``dthrl expert``'s video)."""
+    given = [f"--{name.replace('_', '-')}" for name in REARRANGE_ONLY + also if getattr(args, name) not in (None, "camera")]
+    if given:
+        raise ValueError(f"{', '.join(given)}: only for --task rearrange")
+
+
+def rearrange_kwargs(args: argparse.Namespace) -> dict:
+    """Env keyword arguments of a ``--task rearrange`` command (``add_primitive_args``' and
+    ``add_rearrange_arguments``' options; without ``num_cubes``); bad input (sizes, the structure
+    file, the backend) is refused here, in one line, before any episode runs."""
+    from policies.core.rearrange import get_rearrange_task, load_structure
+
+    task = get_rearrange_task(args.num_cubes, args.num_places)
+    kwargs = {k: v for k, v in primitive_kwargs(args).items() if k not in ("num_cubes", "initial_towers")}
+    kwargs["num_places"] = task.num_places
+    if args.structure:
+        task.checked_episode(load_structure(args.structure))
+        kwargs["structure"] = args.structure
+    if args.state != "camera":
+        kwargs["state"] = args.state
     return kwargs
 
 
