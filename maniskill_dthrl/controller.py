@@ -200,28 +200,73 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         self.env.close()
 
     def capture_rgbd(self, rgb: bool = False) -> list[RGBDFrame]:
+        """One frame of each perception camera (``PERCEPTION_CAMERA_UIDS`` order).
+
+        On the CPU renderer the frames are read as SAPIEN's NumPy pictures (``_cpu_pictures``),
+        the same integers ManiSkill's ``Camera.get_obs`` gives through torch at about a third of
+        the cost; the camera parameters are read once per reset (the cameras are fixed)."""
         cameras = [self.sim._sensors.get(uid) for uid in PERCEPTION_CAMERA_UIDS]
         if None in cameras:
             raise RuntimeError("this controller has no perception cameras; pass perception='camera'")
         self.sim.scene.update_render(update_sensors=True, update_human_render_cameras=False)
         cube_ids = tuple(int(cube.per_scene_id[0]) for cube in self.sim.cubes)
-        frames = []
-        for camera in cameras:
+        for camera in cameras:  # every picture asked for before any is read: the renderer's queue stays full
             camera.capture()
-            images = camera.get_obs(rgb=rgb, depth=True, position=False, segmentation=True)
-            params = camera.get_params()
-            world_to_camera = np.eye(4)
-            world_to_camera[:3] = params["extrinsic_cv"][0].cpu().numpy()
+        read = self._cpu_pictures if self._reads_cpu_pictures(cameras) else self._torch_pictures
+        frames = []
+        for camera, (intrinsic, cam_to_table) in zip(cameras, self._perception_camera_params(cameras)):
+            depth_mm, segmentation, colour = read(camera, rgb)
             frames.append(RGBDFrame(
                 # int16 millimetres, truncated: +0.5 mm puts each pixel at the middle of its interval
-                depth=(images["depth"][0, ..., 0].cpu().numpy().astype(np.float64) + 0.5) / 1000.0,
-                segmentation=images["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64),
+                depth=(depth_mm.astype(np.float64) + 0.5) / 1000.0,
+                segmentation=segmentation.astype(np.int64),
                 cube_ids=cube_ids,
-                intrinsic=params["intrinsic_cv"][0].cpu().numpy().astype(np.float64),
-                cam_to_table=np.linalg.inv(world_to_camera),  # ManiSkill's world frame is the table frame
-                rgb=images["rgb"][0].cpu().numpy() if rgb else None,
+                intrinsic=intrinsic.copy(),
+                cam_to_table=cam_to_table.copy(),
+                rgb=colour,
             ))
         return frames
+
+    def _reads_cpu_pictures(self, cameras) -> bool:
+        """Whether the cameras' pictures can be read as NumPy arrays: one CPU scene rendered by
+        SAPIEN's own (non-CUDA) renderer with ManiSkill's "minimal" shader, whose
+        ``PositionSegmentation`` texture holds (x, y, z) mm and the segment id as int16."""
+        scene = self.sim.scene
+        return (not scene.gpu_sim_enabled and scene.backend.render_backend != "sapien_cuda"
+                and all(c.config.shader_config.shader_pack == "minimal" for c in cameras))
+
+    @staticmethod
+    def _cpu_pictures(camera, rgb: bool) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """(depth (H, W) int16 mm, segmentation (H, W) int16, colour (H, W, 3) uint8 or None), as
+        ``_torch_pictures`` gives them (the "minimal" shader's transforms: depth is -z), without
+        the torch copies and fancy indexing that cost ~40 ms per camera on 2 busy cores."""
+        picture = camera.camera._render_cameras[0].get_picture  # the scene's only sub-scene
+        position_segmentation = picture("PositionSegmentation")  # (H, W, 4) int16
+        colour = picture("Color")[..., :3] if rgb else None
+        return -position_segmentation[..., 2], position_segmentation[..., 3], colour
+
+    @staticmethod
+    def _torch_pictures(camera, rgb: bool) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """``_cpu_pictures`` through ManiSkill's own ``Camera.get_obs`` (any renderer or shader)."""
+        images = camera.get_obs(rgb=rgb, depth=True, position=False, segmentation=True)
+        return (images["depth"][0, ..., 0].cpu().numpy(), images["segmentation"][0, ..., 0].cpu().numpy(),
+                images["rgb"][0].cpu().numpy() if rgb else None)
+
+    def _perception_camera_params(self, cameras) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per camera: (intrinsic (3, 3) px, cam_to_table (4, 4)), read at the first frame after
+        each reset (a reset may rebuild the scene; the cameras do not move within an episode)."""
+        key = (self._resets, id(self.sim.scene))
+        cached = getattr(self, "_camera_params_cache", None)
+        if cached is None or cached[0] != key:
+            params = []
+            for camera in cameras:
+                raw = camera.get_params()
+                world_to_camera = np.eye(4)
+                world_to_camera[:3] = raw["extrinsic_cv"][0].cpu().numpy()
+                params.append((raw["intrinsic_cv"][0].cpu().numpy().astype(np.float64),
+                               np.linalg.inv(world_to_camera)))  # ManiSkill's world frame is the table frame
+            cached = self._camera_params_cache = (key, params)
+        return cached[1]
 
     @property
     def episode_config(self) -> EpisodeConfig:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import maniskill_dthrl  # noqa: F401
+from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from maniskill_dthrl.tasks.rearrange_cubes import start_cube_xyz, support_codes
 from policies.core import rearrange as r
 
@@ -282,3 +283,36 @@ def test_expert_solves_an_episode_from_the_camera_with_a_frame_per_macro_step(ca
         del controller.capture_rgbd
     o = read_observation(controller.abstract_state())
     assert o.seen.sum() >= 1 and o.held == -1
+
+
+def test_fast_capture_gives_the_frames_of_maniskills_camera_api_bitwise(camera_env):
+    """``capture_rgbd`` reads SAPIEN's NumPy pictures and camera parameters cached per reset (its
+    cheap path); ManiSkill's ``Camera.get_obs`` / ``get_params`` give the same frames, bitwise,
+    colour included. After a second reset the cache is read afresh."""
+    controller = camera_env.unwrapped.controller
+    for seed in (3, 4):
+        camera_env.reset(seed=seed)  # may rebuild the scene, sensors included
+        cameras = [controller.sim._sensors[uid] for uid in PERCEPTION_CAMERA_UIDS]
+        assert controller._reads_cpu_pictures(cameras)  # the cheap path is the one under test
+        frames = controller.capture_rgbd(rgb=True)
+        for frame, camera in zip(frames, cameras):
+            images = camera.get_obs(rgb=True, depth=True, position=False, segmentation=True)
+            params = camera.get_params()
+            world_to_camera = np.eye(4)
+            world_to_camera[:3] = params["extrinsic_cv"][0].cpu().numpy()
+            depth = (images["depth"][0, ..., 0].cpu().numpy().astype(np.float64) + 0.5) / 1000.0
+            for ours, theirs in ((frame.depth, depth),
+                                 (frame.segmentation, images["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64)),
+                                 (frame.rgb, images["rgb"][0].cpu().numpy()),
+                                 (frame.intrinsic, params["intrinsic_cv"][0].cpu().numpy().astype(np.float64)),
+                                 (frame.cam_to_table, np.linalg.inv(world_to_camera))):
+                assert ours.dtype == theirs.dtype and ours.shape == theirs.shape
+                assert ours.tobytes() == theirs.tobytes()
+            assert set(np.unique(frame.segmentation)) & set(frame.cube_ids)  # some cube is in view
+        assert controller._camera_params_cache[0][0] == controller._resets
+    # the torch path (any renderer) gives the same frames too
+    slow = [controller._torch_pictures(c, True) for c in cameras]
+    fast = [controller._cpu_pictures(c, True) for c in cameras]
+    for a, b in zip(slow, fast):
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
