@@ -1,0 +1,90 @@
+"""The cost of one frame of the rearrangement camera state in ManiSkill (both perception cameras):
+the controller's ``capture_rgbd`` against the same frame read through ManiSkill's camera API alone
+(``Camera.get_obs`` / ``get_params`` per camera, as ``capture_rgbd`` read it up to commit 28588cb),
+and the estimate from it. Both reads are checked to give the same frames, bitwise.
+
+    python scripts/rearrange_camera_cost.py [--num-cubes 10] [--seed 1200] [--scenes 3] [--repeats 10]
+
+Prints (as JSON) per part the median wall time (ms) over scenes x repeats frames, and the process
+CPU time per frame of each read. docs/rearrange.md, section "ManiSkill from the camera", paragraph
+"Camera cost", quotes its figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import policies  # noqa: F401 (registers the ids)
+from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
+from policies.primitives.perception import RGBDFrame, estimate_cube_poses, sense
+
+
+def camera_api_frames(controller) -> list[RGBDFrame]:
+    """Both perception cameras' frames through ManiSkill's camera API, one camera after the other."""
+    sim = controller.sim
+    sim.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+    cube_ids = tuple(int(cube.per_scene_id[0]) for cube in sim.cubes)
+    frames = []
+    for camera in (sim._sensors[uid] for uid in PERCEPTION_CAMERA_UIDS):
+        camera.capture()
+        images = camera.get_obs(rgb=False, depth=True, position=False, segmentation=True)
+        params = camera.get_params()
+        world_to_camera = np.eye(4)
+        world_to_camera[:3] = params["extrinsic_cv"][0].cpu().numpy()
+        frames.append(RGBDFrame(
+            depth=(images["depth"][0, ..., 0].cpu().numpy().astype(np.float64) + 0.5) / 1000.0,
+            segmentation=images["segmentation"][0, ..., 0].cpu().numpy().astype(np.int64),
+            cube_ids=cube_ids, intrinsic=params["intrinsic_cv"][0].cpu().numpy().astype(np.float64),
+            cam_to_table=np.linalg.inv(world_to_camera)))
+    return frames
+
+
+def same_frames(a: list[RGBDFrame], b: list[RGBDFrame]) -> bool:
+    fields = ("depth", "segmentation", "intrinsic", "cam_to_table")
+    return all(x.cube_ids == y.cube_ids and all(getattr(x, f).tobytes() == getattr(y, f).tobytes() for f in fields)
+               for x, y in zip(a, b))
+
+
+def timed(times: dict, name: str, call):
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = call()
+    times.setdefault(name, []).append((time.perf_counter() - wall, time.process_time() - cpu))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-cubes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=1200)
+    parser.add_argument("--scenes", type=int, default=3, help="start scenes of seeds seed, seed + 1, ...")
+    parser.add_argument("--repeats", type=int, default=10, help="frames of each read per scene")
+    args = parser.parse_args()
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=args.num_cubes, disable_env_checker=True)
+    controller = env.unwrapped.controller
+    times: dict[str, list] = {}
+    identical = True
+    for seed in range(args.seed, args.seed + args.scenes):
+        env.reset(seed=seed)  # the reset's own frame is the first after a reset: not timed
+        for _ in range(args.repeats):  # alternated, so that both reads see the same load
+            before = timed(times, "camera_api_frames", lambda: camera_api_frames(controller))
+            after = timed(times, "capture_rgbd", controller.capture_rgbd)
+            identical &= same_frames(before, after)
+            frames, depth_std = sense(after, controller.observation_noise, controller._sensor_rng)
+            timed(times, "estimate_cube_poses", lambda: estimate_cube_poses(frames, args.num_cubes, depth_std))
+            timed(times, "whole _frame (capture_rgbd, sense, estimate, observe)", controller._frame)
+    env.close()
+    print(json.dumps({
+        "num_cubes": args.num_cubes, "frames_per_part": args.scenes * args.repeats, "identical_frames": bool(identical),
+        "median_wall_ms": {k: round(1000 * float(np.median([w for w, _ in v])), 1) for k, v in times.items()},
+        "mean_cpu_ms": {k: round(1000 * float(np.mean([c for _, c in v])), 1) for k, v in times.items()},
+    }, indent=1))
+
+
+if __name__ == "__main__":
+    main()
