@@ -4,6 +4,7 @@ the controller's ``capture_rgbd`` against the same frame read through ManiSkill'
 and the estimate from it. Both reads are checked to give the same frames, bitwise.
 
     python scripts/rearrange_camera_cost.py [--num-cubes 10] [--seed 1200] [--scenes 3] [--repeats 10]
+        [--camera-size W H]
 
 Prints (as JSON) per part the median wall time (ms) over scenes x repeats frames, and the process
 CPU time per frame of each read. docs/rearrange.md, section "ManiSkill from the camera", paragraph
@@ -21,6 +22,7 @@ import numpy as np
 
 import policies  # noqa: F401 (registers the ids)
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
+from policies.core import geometry as g
 from policies.primitives.perception import RGBDFrame, estimate_cube_poses, sense
 
 
@@ -63,7 +65,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1200)
     parser.add_argument("--scenes", type=int, default=3, help="start scenes of seeds seed, seed + 1, ...")
     parser.add_argument("--repeats", type=int, default=10, help="frames of each read per scene")
+    parser.add_argument("--camera-size", type=int, nargs=2, metavar=("W", "H"),
+                        help="a diagnostic: render the perception cameras at this size instead of "
+                             "geometry.PERCEPTION_CAMERA_SIZE (the estimates change; not a setting of the env)")
     args = parser.parse_args()
+    if args.camera_size:
+        g.PERCEPTION_CAMERA_SIZE = tuple(args.camera_size)  # read when the task builds its cameras
 
     env = gym.make("DTHRL-Rearrange-v0", backend="maniskill", num_cubes=args.num_cubes, disable_env_checker=True)
     controller = env.unwrapped.controller
@@ -80,7 +87,7 @@ def main() -> None:
             timed(times, "whole _frame (capture_rgbd, sense, estimate, observe)", controller._frame)
     env.close()
     print(json.dumps({
-        "num_cubes": args.num_cubes, "frames_per_part": args.scenes * args.repeats, "identical_frames": bool(identical),
+        "num_cubes": args.num_cubes, "camera_size": list(g.PERCEPTION_CAMERA_SIZE), "frames_per_part": args.scenes * args.repeats, "identical_frames": bool(identical),
         "median_wall_ms": {k: round(1000 * float(np.median([w for w, _ in v])), 1) for k, v in times.items()},
         "mean_cpu_ms": {k: round(1000 * float(np.mean([c for _, c in v])), 1) for k, v in times.items()},
     }, indent=1))
