@@ -4,7 +4,7 @@ the controller's ``capture_rgbd`` against the same frame read through ManiSkill'
 and the estimate from it. Both reads are checked to give the same frames, bitwise.
 
     python scripts/rearrange_camera_cost.py [--num-cubes 10] [--seed 1200] [--scenes 3] [--repeats 10]
-        [--camera-size W H]
+        [--camera-size W H] [--hide-robot]
 
 Prints (as JSON) per part the median wall time (ms) over scenes x repeats frames, and the process
 CPU time per frame of each read. docs/rearrange.md, section "ManiSkill from the camera", paragraph
@@ -19,6 +19,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+import sapien
 
 import policies  # noqa: F401 (registers the ids)
 from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
@@ -52,6 +53,15 @@ def same_frames(a: list[RGBDFrame], b: list[RGBDFrame]) -> bool:
                for x, y in zip(a, b))
 
 
+def hide_robot(controller) -> None:
+    """Turn off the render bodies of the robot's links (one sub-scene: the CPU simulation's)."""
+    links = {link.name for link in controller.sim.agent.robot.get_links()}
+    for entity in controller.sim.scene.sub_scenes[0].entities:
+        body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+        if body is not None and entity.name in links:
+            body.disable()
+
+
 def timed(times: dict, name: str, call):
     wall, cpu = time.perf_counter(), time.process_time()
     out = call()
@@ -68,6 +78,9 @@ def main() -> None:
     parser.add_argument("--camera-size", type=int, nargs=2, metavar=("W", "H"),
                         help="a diagnostic: render the perception cameras at this size instead of "
                              "geometry.PERCEPTION_CAMERA_SIZE (the estimates change; not a setting of the env)")
+    parser.add_argument("--hide-robot", action="store_true",
+                        help="a diagnostic: the robot's render bodies off after each reset, to see its "
+                             "share of the render (the frames change; not a setting of the env)")
     args = parser.parse_args()
     if args.camera_size:
         g.PERCEPTION_CAMERA_SIZE = tuple(args.camera_size)  # read when the task builds its cameras
@@ -78,6 +91,8 @@ def main() -> None:
     identical = True
     for seed in range(args.seed, args.seed + args.scenes):
         env.reset(seed=seed)  # the reset's own frame is the first after a reset: not timed
+        if args.hide_robot:
+            hide_robot(controller)
         for _ in range(args.repeats):  # alternated, so that both reads see the same load
             before = timed(times, "camera_api_frames", lambda: camera_api_frames(controller))
             after = timed(times, "capture_rgbd", controller.capture_rgbd)
@@ -87,7 +102,8 @@ def main() -> None:
             timed(times, "whole _frame (capture_rgbd, sense, estimate, observe)", controller._frame)
     env.close()
     print(json.dumps({
-        "num_cubes": args.num_cubes, "camera_size": list(g.PERCEPTION_CAMERA_SIZE), "frames_per_part": args.scenes * args.repeats, "identical_frames": bool(identical),
+        "num_cubes": args.num_cubes, "camera_size": list(g.PERCEPTION_CAMERA_SIZE), "robot_hidden": args.hide_robot,
+        "frames_per_part": args.scenes * args.repeats, "identical_frames": bool(identical),
         "median_wall_ms": {k: round(1000 * float(np.median([w for w, _ in v])), 1) for k, v in times.items()},
         "mean_cpu_ms": {k: round(1000 * float(np.mean([c for _, c in v])), 1) for k, v in times.items()},
     }, indent=1))
