@@ -13,8 +13,8 @@ from policies.cli import main
 from policies.core.objects import permute_tokens
 from policies.core.rearrange_observation import (
     CUBE_FIELDS,
-    CUBES_START,
     CUBE_TOKEN_DIM,
+    CUBES_START,
     MAX_CUBES,
     MAX_PLACES,
     REARRANGE_LAYOUT,

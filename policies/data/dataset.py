@@ -182,7 +182,8 @@ class MacroEpisode:
         if self.state_layout == "vector":
             return self.states[0, STATE_SLICES["goal"]]
         if self.state_layout == "rearrange":
-            from policies.core.rearrange_observation import MAX_CUBES as REARRANGE_CUBES, read_observation
+            from policies.core.rearrange_observation import MAX_CUBES as REARRANGE_CUBES
+            from policies.core.rearrange_observation import read_observation
 
             codes = np.full(REARRANGE_CUBES, -1.0, np.float32)
             goal = read_observation(self.states[0]).goal

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from policies.checkpoints import shipped
+from policies.core.objects import layout_of_width, token_layout
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
 from policies.data.sequences import (
@@ -38,7 +39,6 @@ from policies.data.sequences import (
 from policies.methods.checkpoint import file_sha256, load_checkpoint, make_checkpoint, save_checkpoint
 from policies.methods.registry import Method, register, setting
 from policies.models.mtgc_dt import MTGCDT, VARIANTS, ModelConfig, path_efficiency_loss
-from policies.core.objects import layout_of_width, token_layout
 from policies.models.object_dt import HEIGHTS, ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import greedy_policy
 
