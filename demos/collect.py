@@ -327,8 +327,9 @@ def collect(spec: CollectionSpec, out: Optional[str] = None, workers: Workers = 
 # ---- the rearrangement family: macro-level datasets from the symbolic backend ------------------
 
 REARRANGE_BACKENDS = ("symbolic",)
-"""Where ``dthrl collect --task rearrange`` records (the simulators' camera estimate is not written
-yet, and the symbolic backend has no native format: its episodes go straight to a training dataset)."""
+"""Where :class:`RearrangeCollectionSpec` records: the symbolic backend has no native format, so its
+episodes go straight to a training dataset. ``dthrl collect --task rearrange --backend
+maniskill|robosuite`` records the simulators' native files instead (``demos.rearrange``)."""
 
 
 @dataclass(frozen=True)
@@ -368,8 +369,8 @@ class RearrangeCollectionSpec:
         from policies.core.rearrange_observation import checked_setting
 
         if self.backend not in REARRANGE_BACKENDS:
-            raise ValueError(f"dthrl collect --task rearrange records in the symbolic backend only (the simulators' "
-                             f"camera estimate is not written yet); got --backend {self.backend}")
+            raise ValueError(f"a rearrangement training dataset records in the symbolic backend only (the simulators' "
+                             f"native demo files: demos.rearrange); got --backend {self.backend}")
         if self.episodes <= 0:
             raise ValueError(f"episodes must be positive, got {self.episodes}")
         if not self.sizes:

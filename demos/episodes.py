@@ -199,4 +199,7 @@ def read_macro_group(grp) -> MacroEpisode:
         start_step=grp["start_step"][:],
         episode_config=json.loads(a["episode_config"]),
         failure_reasons=json.loads(a["failure_reasons"]),
+        # the rearrangement demos' true observation beside the estimate (demos.rearrange), so a
+        # dataset converted from them keeps it
+        true_states=grp["true_states"][:] if "true_states" in grp else None,
     )

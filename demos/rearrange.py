@@ -1,8 +1,11 @@
-"""Rearrangement demonstrations (``DTHRL-Rearrange-v0``) in ManiSkill's native trajectory format.
+"""Rearrangement demonstrations (``DTHRL-Rearrange-v0``) in the simulators' native formats.
 
     from demos.rearrange import RearrangeDemoSpec, collect_rearrange
     collect_rearrange(RearrangeDemoSpec(num_cubes=4, episodes=20, state="true"), "runs/demos/rearrange4.h5")
+    collect_rearrange(RearrangeDemoSpec(num_cubes=4, episodes=20, backend="robosuite"), "runs/demos/rearrange4.hdf5")
+    dthrl collect --task rearrange --backend maniskill|robosuite --num-cubes 4 --episodes 20 --out ...
 
+ManiSkill:
 The file is the one the stack/sort collection writes (``demos.native``, ``maniskill_dthrl.recording``):
 ``NAME.h5`` + ``NAME.json``, every control step of every episode under ``traj_<i>``, replayable by
 ManiSkill's own ``python -m mani_skill.trajectory.replay_trajectory`` unmodified (by actions, or by
@@ -33,6 +36,13 @@ Qualities as the other tasks' (``demos.episodes``): ``expert`` (``RearrangeExper
 observation it is given), ``suboptimal`` (the expert, but before each macro step with probability
 ``detour_prob`` a uniformly random macro-action instead) and ``random`` (uniform macro-actions,
 inapplicable ones included, until success or the limit).
+
+robosuite (``backend="robosuite"``): the same episodes, behaviours and ``macro`` group (its
+``camera`` attribute then holds the setting and the perception cameras' names, image size,
+intrinsics and ``cam_to_table``), in robosuite's ``demo.hdf5`` (``NAME.hdf5``), recorded by the
+controller's ``record=True`` path (``robosuite_dthrl.recording.RearrangeRecorder``): each
+``data/demo_<i>`` also holds that recorder's ``rearrange`` group (docs/rearrange.md,
+"Demonstrations (robosuite)"), and robosuite's own playback replays it.
 """
 
 from __future__ import annotations
@@ -49,13 +59,15 @@ import h5py
 import numpy as np
 
 from demos.episodes import EpisodeJob, RecordedEpisode, quality_jobs
-from demos.native import DemoFileError, finalize, refuse_existing, write_tree
+from demos.native import NATIVE_SUFFIX, DemoFileError, finalize, refuse_existing, write_tree
 from policies.core.controller import injected_failures
 from policies.core.rearrange import get_rearrange_task
 from policies.core.rearrange_expert import RearrangeExpert
 from policies.core.rearrange_observation import MAX_CUBES, read_observation
 from policies.data.dataset import QUALITIES
 
+DEMO_BACKENDS = ("maniskill", "robosuite")
+"""The simulators whose native formats a rearrangement demo is written in (``demos.native.NATIVE_SUFFIX``)."""
 TRAINING_SIZES = (3, 4, 5, 6)
 """N of the training demonstrations (issue 49 item 5); any size of the family records."""
 
@@ -70,10 +82,12 @@ class RearrangeDemoSpec:
             ``default_rng([seed, i])``; its quality comes from a seeded shuffle of the mix.
         expert_fraction, suboptimal_fraction: shares of ``expert`` and ``suboptimal`` episodes,
             the rest ``random``; ``detour_prob``: the suboptimal episodes' detour probability.
-        state, perception: the observation setting (``rearrange_observation``); ManiSkill has
-            ``state="true"`` only so far.
+        state, perception: the observation setting (``rearrange_observation``): "camera" (the
+            family's default, and ``dthrl collect``'s) or "true" (this spec's default, a reference);
+            the true state is recorded beside the observation either way.
         failure_rate: injected grasp and placement failures (``controller.injected_failures``).
         structure: a structure file or dict every episode starts from (None: sampled per seed).
+        backend: "maniskill" (a ``.h5`` trajectory file) or "robosuite" (a ``demo.hdf5``-layout ``.hdf5``).
     """
 
     num_cubes: int = 3
@@ -91,8 +105,9 @@ class RearrangeDemoSpec:
 
     def __post_init__(self):
         get_rearrange_task(self.num_cubes, self.num_places)  # validates the sizes (one-line errors)
-        if self.backend != "maniskill":
-            raise ValueError(f"rearrangement demos record in ManiSkill's format only so far, got backend {self.backend!r}")
+        if self.backend not in DEMO_BACKENDS:
+            raise ValueError(f"rearrangement demos record in a simulator's native format ({', '.join(DEMO_BACKENDS)}), "
+                             f"got backend {self.backend!r}")
         if self.episodes <= 0:
             raise ValueError(f"episodes must be positive, got {self.episodes}")
         for name in ("expert_fraction", "suboptimal_fraction", "detour_prob", "failure_rate"):
@@ -213,7 +228,7 @@ def run_rearrange_demo_episode(env: gym.Env, job: EpisodeJob, behaviour: Rearran
         "disturbed": np.array(steps["disturbed"], dtype=np.int64),
         "goal": goal,
     }
-    camera = controller.camera_metadata() if hasattr(controller, "camera_metadata") else {}
+    camera = camera_metadata(controller)
     attrs = {
         "task": task.name, "task_id": task.task_id, "quality": job.quality, "success": success, "fail": fail,
         "optimal_plan_length": -1 if optimal is None else int(optimal), "seed": int(job.seed),
@@ -222,6 +237,17 @@ def run_rearrange_demo_episode(env: gym.Env, job: EpisodeJob, behaviour: Rearran
         "state": camera.get("state", ""), "perception": camera.get("perception", ""), "camera": json.dumps(camera),
     }
     return RearrangeDemoEpisode(job.index, native, meta, None, dict(job.source), group, attrs)
+
+
+def camera_metadata(controller) -> dict:
+    """The ``camera`` attribute's content (JSON-ready): ManiSkill's ``camera_metadata()``, or for
+    robosuite the setting and its perception cameras (``names``, ``size`` px, ``intrinsic`` (C, 3, 3),
+    ``cam_to_table`` (C, 4, 4); the same as the ``rearrange/camera`` group)."""
+    if hasattr(controller, "camera_metadata"):
+        return controller.camera_metadata()
+    cameras = {k: np.asarray(v).tolist() for k, v in controller.perception_camera_metadata().items()}
+    cameras["names"] = [n.decode() if isinstance(n, bytes) else str(n) for n in cameras.get("names", [])]
+    return {"state": controller.state_setting, "perception": controller.observation_perception, "cameras": cameras}
 
 
 def write_rearrange_part(parts_dir: str, rec: RearrangeDemoEpisode) -> str:
@@ -258,18 +284,25 @@ class RearrangeCollectReport:
 
 def collect_rearrange(spec: RearrangeDemoSpec, out: str, overwrite: bool = False,
                       progress: bool = False) -> RearrangeCollectReport:
-    """Record ``spec`` in one process into the ManiSkill trajectory file ``out`` (``.h5``, with its
-    ``.json``), through per-episode part files in ``OUT.parts/`` assembled atomically at the end."""
+    """Record ``spec`` in one process into the native file ``out`` of ``spec.backend`` (ManiSkill:
+    ``.h5`` with its ``.json``; robosuite: ``.hdf5``), through per-episode part files in
+    ``OUT.parts/`` assembled atomically at the end."""
     from tqdm import tqdm
 
-    if not out.endswith(".h5"):
-        raise ValueError(f"maniskill demo files end in .h5: got {out}")
+    suffix = NATIVE_SUFFIX[spec.backend]
+    if not out.endswith(suffix):
+        raise ValueError(f"{spec.backend} demo files end in {suffix}: got {out}")
     refuse_existing(out, overwrite)
     parts_dir = out + ".parts"
     if os.path.exists(parts_dir):
         raise DemoFileError(f"{parts_dir} holds an interrupted run; delete the folder and start again")
-    os.makedirs(parts_dir)
+    # the env first: a bad structure file or size is refused before anything is written
     env = gym.make("DTHRL-Rearrange-v0", disable_env_checker=True, **spec.env_kwargs())
+    try:
+        os.makedirs(parts_dir)
+    except BaseException:
+        env.close()
+        raise
     behaviour = RearrangeBehaviour(spec.detour_prob)
     start = time.perf_counter()
     parts, outcomes = [], []
@@ -281,7 +314,7 @@ def collect_rearrange(spec: RearrangeDemoSpec, out: str, overwrite: bool = False
             outcomes.append((job.quality, bool(rec.macro_attrs["success"])))
         collection = {"kind": "collect-rearrange", **{k: v for k, v in asdict(spec).items() if k != "structure"},
                       "description": spec.describe()}
-        finalize("maniskill", out, parts, file_meta, collection)
+        finalize(spec.backend, out, parts, file_meta, collection)
     finally:
         env.close()
     shutil.rmtree(parts_dir)

@@ -63,10 +63,13 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 def _collect_rearrange(args: argparse.Namespace) -> int:
     """``dthrl collect --task rearrange``: a mixed-quality training dataset of the family, from the
-    symbolic backend (``demos.collect.collect_rearrange``)."""
+    symbolic backend (``demos.collect.collect_rearrange``), or with ``--backend maniskill|robosuite``
+    the simulator's native demo file (``demos.rearrange.collect_rearrange``)."""
     from demos.collect import RearrangeCollectionSpec, collect_rearrange
     from demos.summary import format_collect
 
+    if args.backend != "symbolic":
+        return _collect_rearrange_native(args)
     refused = [name for name, given in (("--checkpoint", args.checkpoint is not None), ("--resume", args.resume),
                                         ("--structure", bool(args.structure)), ("--initial-towers", args.initial_towers),
                                         ("--control", args.control != "joint"),
@@ -81,6 +84,45 @@ def _collect_rearrange(args: argparse.Namespace) -> int:
         state=args.state, perception=args.perception, failure_rate=args.failure_rate, backend=args.backend)
     report = collect_rearrange(spec, args.out, overwrite=args.overwrite, progress=not args.no_progress)
     print_report(report, format_collect(report), args.json)
+    return 0
+
+
+def _collect_rearrange_native(args: argparse.Namespace) -> int:
+    """``dthrl collect --task rearrange --backend maniskill|robosuite``: one scene size, in one
+    process, into the simulator's native file (``demos.rearrange``; default
+    ``runs/demos/rearrange<N>_<backend>.h5|.hdf5``)."""
+    import os
+
+    from demos.native import NATIVE_SUFFIX
+    from demos.rearrange import RearrangeDemoSpec, collect_rearrange
+
+    refused = [name for name, given in (("--checkpoint", args.checkpoint is not None), ("--resume", args.resume),
+                                        ("--initial-towers", args.initial_towers),
+                                        ("--control", args.control != "joint"), ("--noise", args.noise != 0),
+                                        ("--workers", args.workers not in (None, 1)),
+                                        ("--executor", args.executor != "local")) if given]
+    if refused:
+        raise ValueError(f"{', '.join(refused)}: not for --task rearrange --backend {args.backend} (one process, "
+                         "the expert's mix, no resume)")
+    if isinstance(args.num_cubes, tuple):
+        raise ValueError(f"--num-cubes: one size per {args.backend} demo file (a range only with --backend symbolic); "
+                         "collect each size and merge them with dthrl convert merge")
+    spec = RearrangeDemoSpec(
+        num_cubes=args.num_cubes, num_places=args.num_places, episodes=args.episodes,
+        expert_fraction=args.expert_fraction, suboptimal_fraction=args.suboptimal_fraction, detour_prob=args.detour_prob,
+        seed=args.seed, state=args.state, perception=args.perception, failure_rate=args.failure_rate,
+        structure=args.structure, backend=args.backend)
+    out = args.out or os.path.join("runs", "demos", f"rearrange{args.num_cubes}_{args.backend}{NATIVE_SUFFIX[args.backend]}")
+    report = collect_rearrange(spec, out, overwrite=args.overwrite, progress=not args.no_progress)
+    mix = ", ".join(f"{q} {n} ({report.success_by_quality[q]:.0%} success)" for q, n in report.qualities.items())
+    text = "\n".join([
+        f"wrote {report.out} ({args.backend}, rearrange): {report.episodes} episodes, success {report.success_rate:.1%}",
+        f"  quality mix      {mix}",
+        f"  this run         {report.episodes} episodes in {report.seconds:.1f} s = {report.episodes_per_second:.2f} "
+        "episodes/s in one process",
+        f"  made as          {spec.describe()}",
+    ])
+    print_report(report, text, args.json)
     return 0
 
 
@@ -117,8 +159,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("collect", help="record mixed-quality demonstrations (or a checkpoint's rollouts: --checkpoint) "
                                        "in the simulator's native HDF5 format")
     p.add_argument("--task", choices=["stack", "sort", "rearrange"], default="stack",
-                   help="rearrange: a training dataset (.h5) of DTHRL-Rearrange-v0 from the symbolic backend "
-                        "(--backend symbolic; camera states with the true states beside them; docs/rearrange.md)")
+                   help="rearrange: DTHRL-Rearrange-v0 episodes with the true states beside the observed ones: with "
+                        "--backend symbolic a training dataset (.h5, sizes in turn); with maniskill or robosuite "
+                        "the simulator's native demo file (one size, one process; docs/rearrange.md)")
     p.add_argument("--backend", choices=backends(), default="maniskill")
     p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
@@ -145,7 +188,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--perception", choices=PERCEPTION_GRADES, default="camera",
                    help="rearrange: the camera's noise grade (camera: noise-free)")
     p.add_argument("--out", default=None, help="output file (default runs/demos/<task>_<backend>.h5|.hdf5; rearrange: "
-                                               "runs/datasets/rearrange_symbolic.h5)")
+                                               "runs/datasets/rearrange_symbolic.h5, or "
+                                               "runs/demos/rearrange<N>_<backend>.h5|.hdf5)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run (OUT.parts/)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
