@@ -140,7 +140,15 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
         raise DemoFileError(f"{path}: a {demo.format} file, not a robosuite demo.hdf5")
     env_args = json.loads(demo.env_info["env_args"])
     env = robosuite.make(env_args["env_name"], **env_args["env_kwargs"])
-    names = env.task_spec.scene.cube_names  # the file's scene size, from its env kwargs
+    spec = env.task_spec
+    rearrange = not hasattr(spec, "scene")  # the rearrangement family (RearrangeCubes): cubes by index, no slots
+    if rearrange:
+        from policies.core.rearrange import cube_name
+
+        names = [cube_name(i) for i in range(spec.num_cubes)]
+    else:
+        names = spec.scene.cube_names  # the file's scene size, from its env kwargs
+    goal_keys = ("goal",) if rearrange else ("goal", "slot_containers")
     tally = _Tally()
     try:
         with h5py.File(path, "r") as f:
@@ -158,7 +166,9 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                 obs = env._get_observations(force_update=True)  # as robomimic's EnvRobosuite.get_observation
                 tally.position_error(np.stack([obs[f"cube_{c}_pos"] for c in names]),
                                      np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in names]))
-                goal_equal = all(np.array_equal(obs[k], grp[f"obs/{k}"][0]) for k in ("goal", "slot_containers"))
+                goal_equal = all(np.array_equal(obs[k], grp[f"obs/{k}"][0]) for k in goal_keys)
+                if rearrange:  # and the final structure: the supports read from the restored poses
+                    goal_equal = goal_equal and list(env.supports()) == grp["rearrange/true_supports"][-1].tolist()
                 tally.success(i, bool(grp["macro"].attrs["success"]), bool(env._check_success()), goal_equal)
     finally:
         env.close()
