@@ -147,3 +147,33 @@ def tiny_macro_dataset(tmp_path):
     path = str(tmp_path / "tiny.h5")
     write_dataset(path, eps)
     return path
+
+
+# ---- the rearrangement family's camera state against the truth (both simulators' demo tests) ----
+
+SEEN_POSITION_TOL_M = 7.5e-3
+"""A cube the camera sees: its estimated position against the truth. Measured at N = 3, seed 0,
+state "camera": at most 5.0 mm in ManiSkill (4.9 mm in robosuite) over the episode's 9 frames."""
+HIDDEN_OFFSET_M = 0.02
+"""A cube the camera does not see (inside a tower, or held) is at least this far from the truth in
+the estimate at some frame of that episode (its last-seen or unknown position)."""
+
+
+def check_estimate_against_truth(observed: np.ndarray, true: np.ndarray, num_cubes: int) -> None:
+    """The camera's observation against the true one, frame by frame ((M+1, 629) each): seen cubes
+    agree within ``SEEN_POSITION_TOL_M``; some cube is hidden at some frame, and there the two
+    observations differ (the estimate marks it unseen and has it elsewhere, or unknown)."""
+    from policies.core.rearrange_observation import read_observation
+
+    hidden_frames = 0
+    for k, (o, t) in enumerate(zip(observed, true)):
+        est, truth = read_observation(o), read_observation(t)
+        assert est.num_cubes == truth.num_cubes == num_cubes and est.goal == truth.goal, f"frame {k}"
+        assert truth.seen.all() and truth.known.all(), f"frame {k}: the true setting sees every cube"
+        error = np.linalg.norm(est.pos - truth.pos, axis=1)
+        assert (error[est.seen] <= SEEN_POSITION_TOL_M).all(), f"frame {k}: seen cubes off by {error[est.seen]} m"
+        hidden = ~est.seen
+        if hidden.any():
+            assert not np.array_equal(o, t), f"frame {k}: a hidden cube, yet the observations are equal"
+            hidden_frames += bool(((error > HIDDEN_OFFSET_M) | ~est.known)[hidden].any())
+    assert hidden_frames > 0, "no frame where the camera's estimate of a hidden cube differs from the truth"

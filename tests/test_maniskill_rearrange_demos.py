@@ -39,6 +39,31 @@ def demo(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def camera_demo(tmp_path_factory):
+    """The same short expert episode recorded from the camera state (the family's default)."""
+    from demos.rearrange import collect_rearrange
+
+    out = str(tmp_path_factory.mktemp("rearrange_camera_demo") / "rearrange3_camera.h5")
+    report = collect_rearrange(RearrangeDemoSpec(num_cubes=NUM_CUBES, episodes=1, expert_fraction=1.0,
+                                                 suboptimal_fraction=0.0, seed=SEED, state="camera"), out)
+    assert report.episodes == 1 and report.success_rate == 1.0
+    return out
+
+
+@pytest.mark.sim
+def test_the_camera_state_is_recorded_beside_the_true_state(camera_demo):
+    with h5py.File(camera_demo, "r") as f:
+        macro = f["traj_0/macro"]
+        assert (macro.attrs["state"], macro.attrs["perception"]) == ("camera", "camera")
+        observed, true = macro["states"][:], macro["true_states"][:]
+        seen = macro["seen"][:]
+    from tests.conftest import check_estimate_against_truth
+
+    check_estimate_against_truth(observed, true, NUM_CUBES)
+    assert not seen.all()  # the file's camera frame says which cubes were hidden
+
+
 def _final_cube_poses(traj: h5py.Group) -> dict[str, np.ndarray]:
     actors = traj["env_states/actors"]
     return {name: actors[name][-1, :7] for name in actors if name.startswith("cube_")}
@@ -137,7 +162,9 @@ def test_the_recorded_reset_rebuilds_the_start(demo):
 @pytest.mark.sim
 @pytest.mark.slow
 @pytest.mark.parametrize("use_env_states", [False, True], ids=["by_actions", "by_env_states"])
-def test_replay_trajectory_reproduces_the_final_cube_poses(demo, tmp_path, use_env_states):
+@pytest.mark.parametrize("state", ["true", "camera"])
+def test_replay_trajectory_reproduces_the_final_cube_poses(state, use_env_states, tmp_path, request):
+    demo = request.getfixturevalue("demo" if state == "true" else "camera_demo")
     replayed = _replay(demo, tmp_path, use_env_states)
     with h5py.File(demo, "r") as rec, h5py.File(replayed, "r") as rep:
         assert list(rep.keys()) == ["traj_0"]
@@ -153,8 +180,8 @@ def test_replay_trajectory_reproduces_the_final_cube_poses(demo, tmp_path, use_e
 def test_bad_specs_are_refused_in_one_line():
     with pytest.raises(ValueError, match="num_cubes"):
         RearrangeDemoSpec(num_cubes=11)
-    with pytest.raises(ValueError, match="ManiSkill's format only"):
-        RearrangeDemoSpec(backend="robosuite")
+    with pytest.raises(ValueError, match="native format"):
+        RearrangeDemoSpec(backend="symbolic")
     with pytest.raises(ValueError, match="exceed 1"):
         RearrangeDemoSpec(expert_fraction=0.8, suboptimal_fraction=0.5)
 

@@ -199,3 +199,33 @@ def test_the_memoryless_twin_trains_on_the_same_data_through_the_command(dataset
     assert config["layout"] == "rearrange" and config["history"] is False
     assert main(["eval", "--checkpoint", str(out / "ckpt.pt"), "--task", "rearrange", "--backend", "symbolic",
                  "--num-cubes", "8", "--seeds", "1", "--episodes", "1", "--no-progress", "--json"]) == 0
+
+
+@pytest.mark.parametrize("backend,suffix", [("maniskill", ".h5"), ("robosuite", ".hdf5")])
+@pytest.mark.parametrize("option,message", [(["--workers", "2"], "--workers: not for --task rearrange"),
+                                            (["--resume"], "--resume: not for --task rearrange"),
+                                            (["--num-cubes", "3-4"], "one size per"),
+                                            (["--num-cubes", "11"], "num_cubes"),
+                                            (["--wrong-suffix"], "demo files end in")],
+                         ids=["workers", "resume", "range", "size", "suffix"])
+def test_collect_in_a_simulator_refuses_bad_options_in_one_line_and_writes_nothing(backend, suffix, option, message,
+                                                                                 tmp_path, capsys):
+    """The simulators' native collection (``demos.rearrange``) refuses before any simulator starts."""
+    out = tmp_path / ("data.json" if option == ["--wrong-suffix"] else f"data{suffix}")
+    option = [] if option == ["--wrong-suffix"] else option
+    status = main(["collect", "--task", "rearrange", "--backend", backend, "--episodes", "2", "--out", str(out),
+                   "--no-progress", *option])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and message in err, err
+    assert list(tmp_path.iterdir()) == []  # nothing written, no parts folder
+
+
+@pytest.mark.parametrize("backend,suffix", [("maniskill", ".h5"), ("robosuite", ".hdf5")])
+def test_collect_in_a_simulator_refuses_an_existing_file_unless_overwrite(backend, suffix, tmp_path, capsys):
+    out = tmp_path / f"data{suffix}"
+    out.write_bytes(b"kept")
+    status = main(["collect", "--task", "rearrange", "--backend", backend, "--episodes", "2", "--out", str(out),
+                   "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and "--overwrite" in err
+    assert out.read_bytes() == b"kept" and sorted(p.name for p in tmp_path.iterdir()) == [out.name]

@@ -133,3 +133,66 @@ def test_playback_by_actions(demo):
         assert env._check_success() and list(env.supports()) == grp["rearrange/true_supports"][-1].tolist()
     finally:
         env.close()
+
+
+# ---- the camera state (the family's default), recorded by the collection (demos.rearrange) --------
+
+@pytest.fixture(scope="module")
+def camera_demo(tmp_path_factory):
+    """(h5py demo group, file, path): one expert episode at N = 3 from the camera state, collected
+    as ``dthrl collect --task rearrange --backend robosuite`` does (``demos.rearrange``)."""
+    from demos.rearrange import RearrangeDemoSpec, collect_rearrange
+
+    out = str(tmp_path_factory.mktemp("rs_rearrange_camera") / "rearrange3.hdf5")
+    report = collect_rearrange(RearrangeDemoSpec(num_cubes=3, episodes=1, expert_fraction=1.0, suboptimal_fraction=0.0,
+                                                 seed=0, state="camera", backend="robosuite"), out)
+    assert report.episodes == 1 and report.success_rate == 1.0
+    f = h5py.File(out, "r")
+    yield f["data/demo_0"], f, out
+    f.close()
+
+
+def test_the_camera_state_is_recorded_beside_the_true_state(camera_demo):
+    from tests.conftest import check_estimate_against_truth
+
+    grp, f, _ = camera_demo
+    rec, macro = grp["rearrange"], grp["macro"]
+    assert json.loads(rec["setting"][()])["state"] == "camera" and macro.attrs["state"] == "camera"
+    observed, true = rec["observed_state"][()], rec["true_state"][()]
+    check_estimate_against_truth(observed, true, 3)
+    # the macro annotation (what dthrl inspect and convert read) holds the same two observations
+    np.testing.assert_array_equal(macro["states"][()], observed)
+    np.testing.assert_array_equal(macro["true_states"][()], true)
+    assert macro["start_step"][()].tolist() == rec["start_step"][()].tolist()
+    camera = json.loads(macro.attrs["camera"])
+    assert camera["cameras"]["names"] == [n.decode() for n in rec["camera/names"][()]]
+
+
+def test_playback_of_the_camera_demo(camera_demo):
+    """robosuite's playback, by states (the project's ``dthrl verify``, which does it the script's
+    way) and by actions: the recorded cube positions, supports and success come back. By actions the
+    full state is not held to 1e-4 as at seed 2 above: at seed 0 (true state or camera alike) the
+    replayed state departs from the recording by up to 0.2 in some coordinate from control step 32
+    on (measured), while the cubes end within 0.1 mm of the recording; so the cubes are compared,
+    to 1 mm as in ManiSkill's test."""
+    from demos.verify import verify_robosuite
+    from policies.core.rearrange import cube_name
+
+    grp, f, path = camera_demo
+    report = verify_robosuite(path)
+    assert report.episodes == 1 and report.success_flags_equal == 1.0 and report.goals_equal == 1.0
+    assert report.max_position_error_m < 1e-4
+    env = _script_env(f)
+    try:
+        _load(env, grp)
+        states = grp["states"][()]
+        env.sim.set_state_from_flattened(states[0])
+        env.sim.forward()
+        for action in grp["actions"][()]:
+            env.step(action)
+        recorded = np.stack([grp[f"next_obs/cube_{cube_name(i)}_pos"][-1] for i in range(3)])
+        error = float(np.abs(env.cube_positions() - recorded).max())
+        assert error < 1e-3, f"the replayed cubes ended {error * 1e3:.2f} mm from the recording"
+        assert env._check_success() and list(env.supports()) == grp["rearrange/true_supports"][-1].tolist()
+    finally:
+        env.close()
