@@ -47,8 +47,9 @@ class VerifyReport:
     mismatched_episodes: list[int]
     """Episodes whose success flag (or, where checked, goal) was not reproduced."""
     goals_equal: Optional[float] = None
-    """Fraction of episodes whose restored goal (``goal`` and ``slot_containers`` observations)
-    equals the recorded one (robosuite; None where not checked)."""
+    """Fraction of episodes whose restored goal (``goal`` and ``slot_containers`` observations;
+    rearrangement: ``goal`` and the final supports against ``rearrange/true_supports``) equals the
+    recorded one (robosuite; None where not checked)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
