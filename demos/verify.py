@@ -9,7 +9,9 @@
   ``sim.reset()`` and ``sim.set_state_from_flattened`` for each of ``states`` (no ``ep_meta``: the
   model file alone must restore the episode); compares cube positions with the recorded
   observations, the restored ``goal`` and ``slot_containers`` observations with the recorded ones,
-  and the success flag of the restored final state with the recorded one.
+  and the success flag of the restored final state with the recorded one. With ``use_actions``
+  (the script's ``--use-actions``): from the first recorded state, the recorded actions through
+  ``env.step``, each step's cube positions against the recorded ``next_obs``.
 """
 
 from __future__ import annotations
@@ -130,8 +132,9 @@ def verify_maniskill(path: str, use_env_states: bool = False, count: Optional[in
     return tally.report(path, MANISKILL, "env states" if use_env_states else "actions")
 
 
-def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
-    """Play ``path`` back robosuite's way (see the module docstring) and compare with the recording."""
+def verify_robosuite(path: str, count: Optional[int] = None, use_actions: bool = False) -> VerifyReport:
+    """Play ``path`` back robosuite's way (see the module docstring), by states or with
+    ``use_actions`` by actions, and compare with the recording."""
     import robosuite
 
     import robosuite_dthrl  # noqa: F401  (registers the task envs, as any user's script must)
@@ -158,12 +161,20 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                 env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
                 env.sim.reset()
                 recorded = np.stack([grp[f"obs/cube_{c}_pos"][:] for c in names], axis=1)
-                for t, state in enumerate(grp["states"][:]):
-                    env.sim.set_state_from_flattened(state)
+                if use_actions:
+                    after = np.stack([grp[f"next_obs/cube_{c}_pos"][:] for c in names], axis=1)
+                    env.sim.set_state_from_flattened(grp["states"][0])
                     env.sim.forward()
-                    tally.position_error(env.cube_positions(), recorded[t])
-                env.sim.set_state_from_flattened(grp["final_state"][:])
-                env.sim.forward()
+                    for t, action in enumerate(grp["actions"][:]):
+                        env.step(action)
+                        tally.position_error(env.cube_positions(), after[t])
+                else:
+                    for t, state in enumerate(grp["states"][:]):
+                        env.sim.set_state_from_flattened(state)
+                        env.sim.forward()
+                        tally.position_error(env.cube_positions(), recorded[t])
+                    env.sim.set_state_from_flattened(grp["final_state"][:])
+                    env.sim.forward()
                 obs = env._get_observations(force_update=True)  # as robomimic's EnvRobosuite.get_observation
                 tally.position_error(np.stack([obs[f"cube_{c}_pos"] for c in names]),
                                      np.stack([grp[f"next_obs/cube_{c}_pos"][-1] for c in names]))
@@ -173,7 +184,7 @@ def verify_robosuite(path: str, count: Optional[int] = None) -> VerifyReport:
                 tally.success(i, bool(grp["macro"].attrs["success"]), bool(env._check_success()), goal_equal)
     finally:
         env.close()
-    return tally.report(path, ROBOSUITE, "states")
+    return tally.report(path, ROBOSUITE, "actions" if use_actions else "states")
 
 
 def format_verify(r: VerifyReport) -> str:

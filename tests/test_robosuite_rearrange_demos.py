@@ -182,6 +182,9 @@ def test_playback_of_the_camera_demo(camera_demo):
     report = verify_robosuite(path)
     assert report.episodes == 1 and report.success_flags_equal == 1.0 and report.goals_equal == 1.0
     assert report.max_position_error_m < 1e-4
+    by_actions = verify_robosuite(path, use_actions=True)  # dthrl verify --use-actions: every step's cubes
+    assert (by_actions.mode, by_actions.success_flags_equal, by_actions.goals_equal) == ("actions", 1.0, 1.0)
+    assert by_actions.max_position_error_m < 1e-3
     env = _script_env(f)
     try:
         _load(env, grp)

@@ -145,10 +145,12 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from demos.verify import format_verify, verify_maniskill, verify_robosuite
 
     fmt = open_demo(args.file).format
+    if fmt == MANISKILL and args.use_actions:
+        raise ValueError("--use-actions: robosuite only (ManiSkill's replay is by actions unless --use-env-states)")
     if fmt == MANISKILL:
         r = verify_maniskill(args.file, use_env_states=args.use_env_states, count=args.count, workers=args.workers)
     elif fmt == "robosuite":
-        r = verify_robosuite(args.file, count=args.count)
+        r = verify_robosuite(args.file, count=args.count, use_actions=args.use_actions)
     else:
         raise ValueError(f"{args.file}: a training dataset has no low-level data to verify")
     print_report(r, format_verify(r), args.json)
@@ -210,6 +212,8 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("verify", help="replay a native demo file with the simulator's own means and compare")
     p.add_argument("file")
     p.add_argument("--use-env-states", action="store_true", help="ManiSkill: replay with --use-env-states")
+    p.add_argument("--use-actions", action="store_true",
+                   help="robosuite: play the actions back from the first state (the playback script's --use-actions)")
     p.add_argument("--count", type=positive_int, default=None, help="only the first COUNT episodes")
     p.add_argument("--workers", type=positive_int, default=1, help="ManiSkill: replay processes (the tool's -n)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
