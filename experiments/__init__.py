@@ -41,12 +41,9 @@ from experiments.pipeline import ensure_dataset, run_reproduce, train_run
 from experiments.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,
-    FRESH_BASE_SEED,
-    SCENE_OFFSET,
     SHORT,
     SMALL_EVALUATION,
     TASK_ORDER,
-    TUNE_BASE_SEED,
     DataSpec,
     ResultsPlan,
     RunSpec,
@@ -56,6 +53,7 @@ from experiments.plan import (
 )
 from experiments.report import write_markdown
 from experiments.seeded import contenders, run_seeded_comparison
+from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.experiments.records import machine_description, software_description
 
 __all__ = [

@@ -23,14 +23,12 @@ from experiments.blocks import (
 from experiments.generalization import FIXED
 from experiments.plan import (
     BACKEND_LABEL,
-    FRESH_BASE_SEED,
-    SCENE_OFFSET,
     SECTIONS,
     TASK_ORDER,
-    TUNE_BASE_SEED,
     find_report,
 )
 from experiments.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
+from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
 from policies.experiments.records import write_atomically
 from policies.methods import get_method

@@ -72,7 +72,7 @@ class TokenLayout:
     place) tokens lie in a flat state, their fields, and the padded action layout over them (pick
     0..C-1, place_on 0..C-1, one action per slot token 0..S-1, put_down). The field slices are the
     layout module's own (``HEADER_FIELDS``, ``CUBE_FIELDS``, ``SLOT_FIELDS`` here; the rearrangement
-    family's in ``rearrange_observation``): this only names them (:func:`token_layout`).
+    family's in ``rearrange_observation``): this only names them (``token_layouts.token_layout``).
 
     Attributes:
         name: ``"objects"`` (this module: stacking and sorting, up to 6 cubes) or ``"rearrange"``.
@@ -156,26 +156,6 @@ class TokenLayout:
 
 OBJECT_LAYOUT = TokenLayout("objects", HEADER_FIELDS, CUBE_FIELDS, SLOT_FIELDS, MAX_CUBES, MAX_SLOTS, SUPPORT_KINDS)
 """This module's layout (what existing object-centric checkpoints read)."""
-LAYOUT_NAMES = ("objects", "rearrange")
-
-
-def token_layout(name: str) -> TokenLayout:
-    """The :class:`TokenLayout` called ``name`` (one of ``LAYOUT_NAMES``)."""
-    if name == "objects":
-        return OBJECT_LAYOUT
-    if name == "rearrange":
-        from policies.core.rearrange_observation import REARRANGE_LAYOUT
-
-        return REARRANGE_LAYOUT
-    raise ValueError(f"unknown token layout {name!r}; one of {', '.join(LAYOUT_NAMES)}")
-
-
-def layout_of_width(width: int) -> "TokenLayout | None":
-    """The token layout whose states have ``width`` floats (None: another width, e.g. the
-    66-float vector)."""
-    return next((lay for lay in map(token_layout, LAYOUT_NAMES) if lay.state_dim == width), None)
-
-
 def _split_code(scene, code: int, goal: bool) -> tuple[int, int]:
     """(kind index, pointer index or -1) of a support code (``goal``: in ``GOAL_KINDS``)."""
     if code == scene.table:

@@ -55,10 +55,11 @@ import numpy as np
 
 from policies.core.geometry import NUM_CUBES
 from policies.core.macro_actions import vocabulary
-from policies.core.objects import MAX_CUBES, layout_of_width, split_objects, token_layout
+from policies.core.objects import MAX_CUBES, split_objects
 from policies.core.scene import scene_of
 from policies.core.state import STATE_DIM, STATE_SLICES
 from policies.core.tasks import get_task, symbolic_state
+from policies.core.token_layouts import layout_of_width, token_layout
 
 FORMAT = "dthrl-macro-dataset"
 VERSION = 2

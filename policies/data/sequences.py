@@ -32,7 +32,7 @@ import numpy as np
 
 from policies.core import geometry as g
 from policies.core.macro_actions import decode
-from policies.core.objects import OBJECT_LAYOUT, OBJECT_STATE_DIM, from_vector, layout_of_width, with_goal_supports
+from policies.core.objects import OBJECT_LAYOUT, OBJECT_STATE_DIM, from_vector, with_goal_supports
 from policies.core.state import STATE_SLICES
 from policies.core.symbolic import symbolic_transition
 from policies.core.tasks import (
@@ -45,6 +45,7 @@ from policies.core.tasks import (
     symbolic_goal_reached,
     symbolic_state,
 )
+from policies.core.token_layouts import layout_of_width
 from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 
 UNREACHABLE_DISTANCE = 8

@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from policies.checkpoints import shipped
-from policies.core.objects import layout_of_width, token_layout
+from policies.core.token_layouts import layout_of_width, token_layout
 from policies.data.batching import MAX_STEPS, make_batch
 from policies.data.dataset import load_dataset
 from policies.data.sequences import (

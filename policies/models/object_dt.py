@@ -51,14 +51,13 @@ from policies.core.macro_actions import (
 )
 from policies.core.objects import (
     CUBE_FIELDS,
-    LAYOUT_NAMES,
     MAX_CUBES,
     MAX_SLOTS,
     OBJECT_LAYOUT,
     SUPPORT_KINDS,
     TokenLayout,
-    token_layout,
 )
+from policies.core.token_layouts import LAYOUT_NAMES, token_layout
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
 OBJECT_VARIANTS = ("goal", "goal_pel")
@@ -111,7 +110,7 @@ class ObjectModelConfig:
     """Add a flag per cube: it and everything under it rest where their goals say (the stacking
     order's progress, which otherwise takes one set layer per level to read off the pointers)."""
     layout: str = "objects"
-    """The token layout it reads (``policies.core.objects.token_layout``): ``objects`` (6 cube and
+    """The token layout it reads (``policies.core.token_layouts.token_layout``): ``objects`` (6 cube and
     6 slot tokens: stacking and sorting; every checkpoint made before layouts existed) or
     ``rearrange`` (``rearrange_observation``: 10 cube tokens with the camera's seen / known flags,
     6 place tokens; the rearrangement family)."""
