@@ -63,7 +63,8 @@ def format_inspect(s: dict) -> str:
 
 def format_collect(r) -> str:
     """The text report of a collection or cross-simulator conversion (a ``CollectReport``)."""
-    mix = ", ".join(f"{q} {n} ({r.success_by_quality[q]:.0%} success)" for q, n in r.qualities.items())
+    mix = ", ".join(f"{q} {n}" + (f" ({r.success_by_quality[q]:.0%} success)" if n else "")  # none: no rate
+                    for q, n in r.qualities.items())
     lines = [
         f"wrote {r.out} ({r.backend}, {r.task}): {r.episodes} episodes, success {r.success_rate:.1%}",
         f"  quality mix      {mix}",
