@@ -199,3 +199,108 @@ def test_the_memoryless_twin_trains_on_the_same_data_through_the_command(dataset
     assert config["layout"] == "rearrange" and config["history"] is False
     assert main(["eval", "--checkpoint", str(out / "ckpt.pt"), "--task", "rearrange", "--backend", "symbolic",
                  "--num-cubes", "8", "--seeds", "1", "--episodes", "1", "--no-progress", "--json"]) == 0
+
+
+# ---- the data distance (issue 51's equal information) ----------------------------------------------
+def _true_setting_episode(actions_or_expert, num_cubes: int = 3, seed: int = 0):
+    """A MacroEpisode played in the true setting (its states are its true states): the expert's
+    moves to the goal (``"expert"``) or the given macro-actions."""
+    from policies.core.rearrange_expert import RearrangeExpert
+    from policies.data.dataset import MacroEpisode
+
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=num_cubes, state="true", disable_env_checker=True)
+    obs, info = env.reset(seed=seed)
+    expert, states, actions, ok = RearrangeExpert(), [obs], [], []
+    done = False
+    while not done:
+        action = expert.act(obs) if actions_or_expert == "expert" else actions_or_expert[len(actions)]
+        obs, _, terminated, truncated, info = env.step(action)
+        states.append(obs)
+        actions.append(action)
+        ok.append(info["primitive_success"])
+        done = terminated or truncated or (actions_or_expert != "expert" and len(actions) == len(actions_or_expert))
+    m, task = len(actions), env.unwrapped.task
+    env.close()
+    states = np.stack(states).astype(np.float32)
+    return MacroEpisode(task.name, task.task_id, states, np.array(actions), np.ones(m, np.int64), np.zeros(m, np.float32),
+                        np.array(ok, bool), "random", bool(info.get("success", False)), -1, seed, "symbolic",
+                        true_states=states.copy())
+
+
+def test_the_data_distance_equals_the_planners_along_the_experts_paths(tmp_path):
+    """Expert episodes from the true state follow optimal plans: along them the data know the
+    shortest way, so the data distance is the plan length, counting down to 0 at the goal."""
+    from policies.data.sequences import RearrangeDataDistances, RearrangePlanLengths
+
+    out = str(tmp_path / "expert.h5")
+    assert main(["collect", "--task", "rearrange", "--backend", "symbolic", "--num-cubes", "3-4", "--episodes", "6",
+                 "--expert-fraction", "1", "--suboptimal-fraction", "0", "--state", "true", "--out", out,
+                 "--no-progress"]) == 0
+    episodes = load_dataset(out).episodes()
+    data, oracle = RearrangeDataDistances(episodes), RearrangePlanLengths()
+    for ep in episodes:
+        assert ep.success and ep.length > 0
+        distances = [data(s) for s in ep.true_states]
+        assert distances == [oracle(s) for s in ep.true_states] == list(range(ep.length, -1, -1))
+
+
+def test_the_data_distance_is_unreachable_where_the_data_never_go_on_towards_the_goal():
+    from policies.data.sequences import (
+        REARRANGE_UNREACHABLE_DISTANCE,
+        RearrangeDataDistances,
+        RearrangePlanLengths,
+        rearrange_detours,
+    )
+
+    expert = _true_setting_episode("expert", seed=2)  # 3 cubes, a 6-step plan, two cubes clear at the start
+    clear = np.flatnonzero(observed_action_mask(expert.true_states[0])[:3])
+    other = int(next(c for c in clear if c != int(expert.actions[0])))  # pick another: a state the expert never saw
+    wander = _true_setting_episode([other], seed=2)
+    assert true_symbolic_state(wander.true_states[1]) not in {true_symbolic_state(s) for s in expert.true_states}
+    data, oracle = RearrangeDataDistances([expert, wander]), RearrangePlanLengths()
+    assert data(wander.true_states[0]) == oracle(wander.true_states[0]) == expert.length
+    assert oracle(wander.true_states[1]) < REARRANGE_UNREACHABLE_DISTANCE
+    assert data(wander.true_states[1]) == REARRANGE_UNREACHABLE_DISTANCE  # no episode went on from there
+    assert rearrange_detours(wander, data).tolist() == [4.0]  # the largest detour (MAX_DETOUR)
+    assert rearrange_detours(wander, oracle).tolist() == [2.0]  # one step away from the goal
+    # another goal (where the expert stood two steps in, every support as it was there): the same
+    # graph, searched backwards from where that goal holds
+    from policies.core.rearrange_observation import with_goal_supports
+
+    goal = true_symbolic_state(expert.true_states[2]).supports
+    assert [data(with_goal_supports(s, goal)) for s in expert.true_states[:3]] == [2, 1, 0]
+
+
+@pytest.mark.parametrize("failure_rate", ["0", "0.3"])
+def test_the_data_distance_is_never_below_the_planners(tmp_path, failure_rate):
+    """Every true state of a mixed-quality dataset, with its own goal and relabelled: the data
+    distance is at least the plan length (the data hold only transitions of the model, failed
+    placements included), and strictly more somewhere (the data miss shorter ways)."""
+    from policies.data.sequences import RearrangeDataDistances, RearrangePlanLengths, rearrange_hindsight
+
+    out = str(tmp_path / "mix.h5")
+    assert main(["collect", "--task", "rearrange", "--backend", "symbolic", "--num-cubes", "3-4", "--episodes", "16",
+                 "--failure-rate", failure_rate, "--seed", "3", "--out", out, "--no-progress"]) == 0
+    episodes = load_dataset(out).episodes()
+    data, oracle = RearrangeDataDistances(episodes), RearrangePlanLengths()
+    pairs = [(data(s), oracle(s)) for ep in episodes for e in (ep, rearrange_hindsight(ep)) if e is not None
+             for s in e.true_states]
+    assert all(d >= o for d, o in pairs)
+    assert any(d > o for d, o in pairs) and any(d == o > 0 for d, o in pairs)
+
+
+def test_the_training_command_runs_with_the_data_distance(dataset, tmp_path):
+    from policies.methods.checkpoint import load_checkpoint
+
+    data = load_dataset(dataset)
+    oracle, own = build_sequences(data), build_sequences(data, distance="data")
+    for name in ("states", "actions", "mask", "rtg", "relabelled"):  # the same sequences, other detours
+        np.testing.assert_array_equal(getattr(own, name), getattr(oracle, name))
+    assert (own.detour[own.mask] != oracle.detour[oracle.mask]).any()
+    out = tmp_path / "data_distance"
+    assert main(["train", "--method", "mtgc_dt", "--architecture", "objects", "--dataset", dataset, "--pel-distance",
+                 "data", "--out", str(out), "--embed-dim", "16", "--set-layers", "1", "--layers", "1", "--heads", "2",
+                 "--steps", "2", "--batch-size", "4", "--warmup-steps", "1", "--no-progress", "--json"]) == 0
+    assert load_checkpoint(str(out / "ckpt.pt"))["config"]["pel_distance"] == "data"
+    with pytest.raises(ValueError, match="charge rule only"):
+        build_sequences(data, distance="data", failures="free")

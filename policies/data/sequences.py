@@ -16,6 +16,10 @@ must stay where it is). Two distances (``PEL_DISTANCES``):
 - ``data`` (:class:`DataDistances`): the fewest macro steps between the two in the graph of the
   symbolic transitions the dataset's own episodes show; no planner, no model of the task.
 
+The rearrangement family has both, over its own symbolic states read from the stored true states
+(:class:`RearrangePlanLengths`, the move planner; :class:`RearrangeDataDistances`, the same graph
+definition as :class:`DataDistances`).
+
 A step whose primitive failed although its macro-action applied (a missed grasp: the primitive's
 luck, not the choice) is charged by one of three rules (``PEL_FAILURES``, :func:`episode_detours`):
 its realised detour (``charge``, the paper's), nothing (``free``), or the detour its macro-action
@@ -33,6 +37,7 @@ import numpy as np
 from policies.core import geometry as g
 from policies.core.macro_actions import decode
 from policies.core.objects import OBJECT_LAYOUT, OBJECT_STATE_DIM, from_vector, layout_of_width, with_goal_supports
+from policies.core.rearrange import NUM_CUBES_RANGE, Codes, RState, goal_reached
 from policies.core.state import STATE_SLICES
 from policies.core.symbolic import symbolic_transition
 from policies.core.tasks import (
@@ -49,6 +54,10 @@ from policies.data.dataset import QUALITIES, MacroDataset, MacroEpisode
 
 UNREACHABLE_DISTANCE = 8
 """Plan length used for a state from which the goal cannot be reached (a cube fell off)."""
+REARRANGE_UNREACHABLE_DISTANCE = 4 * NUM_CUBES_RANGE[-1] + 1
+"""The rearrangement family's: 41, above every optimal plan of the family (each cube moves at most
+twice, to the free table and to its goal: 4 macro steps; plus 1 to place a held cube), so a state
+the data show no way from counts as at least as far as the planner says."""
 MAX_DETOUR = 4.0
 
 _GOAL = STATE_SLICES["goal"]
@@ -393,33 +402,120 @@ def rearrange_hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
                    action_masks=None if ep.action_masks is None else ep.action_masks[:first])
 
 
-def rearrange_detours(ep: MacroEpisode) -> np.ndarray:
-    """(M,) detours of a rearrangement episode to its (possibly relabelled) goal: ``1 + d(s') - d(s)``
-    with d the exact move planner's plan length from the *true* state (``true_states``; the
-    ``oracle`` distance), clipped to [0, MAX_DETOUR]."""
-    from policies.core.rearrange import Codes
-    from policies.core.rearrange_observation import read_observation, true_symbolic_state
-    from policies.core.rearrange_planner import planner_for
+class RearrangePlanLengths:
+    """The family's ``oracle`` distance: the exact move planner's plan length (macro steps) from a
+    *true* state (REARRANGE_STATE_DIM,) to the goal it states (``rearrange_planner.planner_for``,
+    distances cached per goal)."""
 
-    planner = planner_for(Codes(ep.num_cubes, ep.num_places), read_observation(ep.true_states[0]).goal)
-    d = np.array([planner.plan_length(true_symbolic_state(s)) for s in ep.true_states], np.float32)
-    return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
+    def __call__(self, true_state: np.ndarray) -> int:
+        from policies.core.rearrange_observation import read_observation, true_symbolic_state
+        from policies.core.rearrange_planner import planner_for
+
+        o = read_observation(true_state)
+        return planner_for(Codes(o.num_cubes, o.num_places), o.goal).plan_length(true_symbolic_state(true_state))
+
+
+class RearrangeDataDistances:
+    """The family's ``data`` distance: :class:`DataDistances`'s definition over the family's symbolic
+    states. A node is the support codes and held cube of a stored true state (``true_symbolic_state``
+    of ``true_states``), one graph per scene size (N cubes, P places); every recorded step that
+    changed it is an edge of length 1. d(s, g) is the fewest edges from s to a recorded node where
+    g holds (``rearrange.goal_reached``: nothing held, every cube on its goal support, those the
+    goal leaves ``any`` anywhere), breadth-first backwards from those nodes, cached per (scene,
+    goal), capped at ``REARRANGE_UNREACHABLE_DISTANCE`` and that where the data show no way. It never
+    calls the planner. In the symbolic backend every recorded step is a transition of the model
+    (a failed placement lands on the table, as ``put_down`` does), so d >= the planner's plan
+    length; a simulator's collateral moves (a tower brushed over) are edges the model lacks.
+
+    Args:
+        episodes: the dataset's episodes (their ``true_states``; the goal in them is ignored).
+    """
+
+    def __init__(self, episodes):
+        from policies.core.rearrange_observation import read_observation, true_symbolic_state
+
+        self._predecessors: dict[Codes, dict[RState, set[RState]]] = {}
+        for ep in episodes:
+            if ep.true_states is None:
+                raise ValueError("the data distance reads the episodes' true_states; this episode has none")
+            o = read_observation(ep.true_states[0])
+            preds = self._predecessors.setdefault(Codes(o.num_cubes, o.num_places), {})
+            syms = [true_symbolic_state(s) for s in ep.true_states]
+            for before, after in zip(syms[:-1], syms[1:]):
+                preds.setdefault(before, set())
+                preds.setdefault(after, set())
+                if after != before:
+                    preds[after].add(before)
+        self._nodes = {codes: (list(preds), np.array([sym.supports for sym in preds], np.int64).reshape(len(preds), codes.n),
+                               np.array([sym.held for sym in preds], np.int64))
+                       for codes, preds in self._predecessors.items()}
+        self._tables: dict[tuple[Codes, tuple[int, ...]], dict[RState, int]] = {}
+
+    def _table(self, codes: Codes, goal: tuple[int, ...]) -> dict[RState, int]:
+        """Distance to ``goal`` of every recorded node of ``codes``' scene that reaches it."""
+        key = (codes, goal)
+        if key not in self._tables:
+            preds = self._predecessors.get(codes, {})
+            dist: dict[RState, int] = {}
+            if preds:
+                nodes, supports, held = self._nodes[codes]
+                wanted = np.array(goal, np.int64)
+                holds = (held < 0) & ((supports == wanted) | (wanted == codes.any)).all(axis=1)  # goal_reached, batched
+                frontier = deque(nodes[i] for i in np.flatnonzero(holds))
+                dist = {sym: 0 for sym in frontier}
+                while frontier:
+                    sym = frontier.popleft()
+                    for prev in preds[sym]:
+                        if prev not in dist:
+                            dist[prev] = dist[sym] + 1
+                            frontier.append(prev)
+            self._tables[key] = dist
+        return self._tables[key]
+
+    def __call__(self, true_state: np.ndarray) -> int:
+        """d of a true state (REARRANGE_STATE_DIM,) to the goal it states, in macro steps."""
+        from policies.core.rearrange_observation import read_observation, true_symbolic_state
+
+        o = read_observation(true_state)
+        codes, sym = Codes(o.num_cubes, o.num_places), true_symbolic_state(true_state)
+        if goal_reached(sym, o.goal, codes):
+            return 0
+        return min(self._table(codes, o.goal).get(sym, REARRANGE_UNREACHABLE_DISTANCE), REARRANGE_UNREACHABLE_DISTANCE)
+
+
+def rearrange_distances(kind: str, episodes) -> "RearrangePlanLengths | RearrangeDataDistances":
+    """The distance ``kind`` (one of ``PEL_DISTANCES``) for a rearrangement dataset's ``episodes``."""
+    if kind == "oracle":
+        return RearrangePlanLengths()
+    if kind == "data":
+        return RearrangeDataDistances(episodes)
+    raise ValueError(f"unknown PEL distance {kind!r}; choose from {PEL_DISTANCES}")
+
+
+def rearrange_detours(ep: MacroEpisode, distance) -> np.ndarray:
+    """(M,) detours of a rearrangement episode to its (possibly relabelled) goal: ``1 + d(s') - d(s)``
+    with d measured on the *true* states (``true_states``) by ``distance``
+    (:func:`rearrange_distances`), clipped to [0, MAX_DETOUR]."""
+    return detours(ep.true_states, distance)
 
 
 def rearrange_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
                         distance: str = "oracle", failures: str = "charge") -> Sequences:
     """``build_sequences`` of a rearrangement dataset: its states are what the policy reads (the
     camera's estimate by default), its ``true_states`` what relabelling (:func:`rearrange_hindsight`)
-    and the detours (:func:`rearrange_detours`, the planner's distance) read. Only the ``oracle``
-    distance and the ``charge`` rule so far (one-line ``ValueError`` otherwise)."""
-    if distance != "oracle" or failures != "charge":
-        raise ValueError("rearrangement datasets train with the oracle distance and the charge rule only so far "
-                         f"(got pel_distance={distance}, pel_failures={failures})")
+    and the detours (:func:`rearrange_detours`) read, with the ``oracle`` (planner) or ``data``
+    (the whole dataset's graph) distance. Only the ``charge`` rule so far (one-line ``ValueError``
+    otherwise)."""
+    if failures != "charge":
+        raise ValueError(f"rearrangement datasets train with the charge rule only so far (got pel_failures={failures})")
+    if distance not in PEL_DISTANCES:
+        raise ValueError(f"unknown PEL distance {distance!r}; choose from {PEL_DISTANCES}")
     if dataset.true_states is None:
         raise ValueError("this rearrangement dataset has no true_states (relabelling and the detours read them); "
                          "collect it again with dthrl collect --task rearrange")
+    all_episodes = dataset.episodes()
     episodes: list[tuple[MacroEpisode, bool]] = []
-    for ep in dataset.episodes():
+    for ep in all_episodes:
         if ep.length == 0:
             continue
         if ep.success:
@@ -434,7 +530,8 @@ def rearrange_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: 
         episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
     if not episodes:
         raise ValueError("no training sequences in this rearrangement dataset (no success, nothing to relabel)")
-    return _padded_sequences(episodes, rearrange_detours)
+    steps = rearrange_distances(distance, all_episodes)  # the data distance sees every episode, as build_sequences's
+    return _padded_sequences(episodes, lambda ep: rearrange_detours(ep, steps))
 
 
 def pack_rows(lengths: np.ndarray, capacity: int) -> list[list[int]]:
