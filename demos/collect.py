@@ -26,7 +26,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, quality_jobs, run_episode
+from demos.episodes import Behaviour, EpisodeJob, RecordedEpisode, check_quality_mix, quality_jobs, run_episode
 from demos.native import NATIVE_SUFFIX, DemoFileError, completed_parts, finalize, refuse_existing, write_part
 from policies.core.controller import CONTROL_PATHS, check_scene, injected_failures
 from policies.core.executor import Executor, Workers, executor_of
@@ -80,13 +80,7 @@ class CollectionSpec:
             raise ValueError(f"control must be one of {', '.join(CONTROL_PATHS)}, got {self.control!r}")
         if self.backend not in NATIVE_SUFFIX:
             raise ValueError(f"unknown backend {self.backend!r}; choose one of {', '.join(NATIVE_SUFFIX)}")
-        if self.episodes <= 0:
-            raise ValueError(f"episodes must be positive, got {self.episodes}")
-        for name in ("expert_fraction", "suboptimal_fraction", "failure_rate"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
-        if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
-            raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
+        check_quality_mix(self.episodes, self.expert_fraction, self.suboptimal_fraction, failure_rate=self.failure_rate)
         Behaviour(self.detour_prob, self.noise)  # validates
 
     @property
@@ -371,17 +365,11 @@ class RearrangeCollectionSpec:
         if self.backend not in REARRANGE_BACKENDS:
             raise ValueError(f"a rearrangement training dataset records in the symbolic backend only (the simulators' "
                              f"native demo files: demos.rearrange); got --backend {self.backend}")
-        if self.episodes <= 0:
-            raise ValueError(f"episodes must be positive, got {self.episodes}")
+        check_quality_mix(self.episodes, self.expert_fraction, self.suboptimal_fraction, failure_rate=self.failure_rate)
         if not self.sizes:
             raise ValueError("no cube counts")
         for n in self.sizes:
             get_rearrange_task(n, self.num_places)  # one-line StructureError for a bad size
-        for name in ("expert_fraction", "suboptimal_fraction", "failure_rate"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
-        if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
-            raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
         Behaviour(self.detour_prob, self.noise)  # validates
         checked_setting(self.state, self.perception)
 

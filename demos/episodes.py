@@ -74,6 +74,19 @@ class EpisodeJob:
     source: dict[str, Any] = field(default_factory=dict)
 
 
+def check_quality_mix(episodes: int, expert_fraction: float, suboptimal_fraction: float, **rates: float) -> None:
+    """One-line ``ValueError``s for a collection's mix: a positive episode count, the fractions and
+    every other named rate (``rates``, e.g. ``failure_rate``) in [0, 1], the fractions summing to
+    at most 1."""
+    if episodes <= 0:
+        raise ValueError(f"episodes must be positive, got {episodes}")
+    for name, value in {"expert_fraction": expert_fraction, "suboptimal_fraction": suboptimal_fraction, **rates}.items():
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {value}")
+    if expert_fraction + suboptimal_fraction > 1.0 + 1e-9:
+        raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
+
+
 def quality_jobs(episodes: int, expert_fraction: float, suboptimal_fraction: float, seed: int) -> list[EpisodeJob]:
     """The jobs of a mixed-quality collection: round(fraction x episodes) ``expert`` and
     ``suboptimal`` episodes, the rest ``random``, in a random order seeded by ``seed``; job ``i``

@@ -58,7 +58,7 @@ import gymnasium as gym
 import h5py
 import numpy as np
 
-from demos.episodes import EpisodeJob, RecordedEpisode, quality_jobs
+from demos.episodes import EpisodeJob, RecordedEpisode, check_quality_mix, quality_jobs
 from demos.native import NATIVE_SUFFIX, DemoFileError, finalize, refuse_existing, write_tree
 from policies.core.controller import injected_failures
 from policies.core.rearrange import get_rearrange_task
@@ -108,13 +108,8 @@ class RearrangeDemoSpec:
         if self.backend not in DEMO_BACKENDS:
             raise ValueError(f"rearrangement demos record in a simulator's native format ({', '.join(DEMO_BACKENDS)}), "
                              f"got backend {self.backend!r}")
-        if self.episodes <= 0:
-            raise ValueError(f"episodes must be positive, got {self.episodes}")
-        for name in ("expert_fraction", "suboptimal_fraction", "detour_prob", "failure_rate"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
-        if self.expert_fraction + self.suboptimal_fraction > 1.0 + 1e-9:
-            raise ValueError("expert-fraction + suboptimal-fraction exceed 1")
+        check_quality_mix(self.episodes, self.expert_fraction, self.suboptimal_fraction,
+                          detour_prob=self.detour_prob, failure_rate=self.failure_rate)
 
     def qualities(self) -> list[str]:
         """The quality label of each episode: the mix in a seeded random order (``CollectionSpec``'s rule)."""

@@ -177,3 +177,26 @@ def check_estimate_against_truth(observed: np.ndarray, true: np.ndarray, num_cub
             assert not np.array_equal(o, t), f"frame {k}: a hidden cube, yet the observations are equal"
             hidden_frames += bool(((error > HIDDEN_OFFSET_M) | ~est.known)[hidden].any())
     assert hidden_frames > 0, "no frame where the camera's estimate of a hidden cube differs from the truth"
+
+
+def load_robosuite_playback_episode(env, grp) -> None:
+    """robosuite's playback script's episode set-up for demo group ``grp`` of a ``demo.hdf5``:
+    reset, rebuild from its ``model_file``, reset the sim."""
+    env.reset()
+    env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
+    env.sim.reset()
+
+
+def replay_robosuite_actions(env, grp) -> float:
+    """robosuite's playback by actions: from ``grp``'s first state, every recorded action; returns
+    the largest deviation of the flattened sim state from the recorded one after each step."""
+    states = grp["states"][()]
+    following = np.vstack([states[1:], grp["final_state"][()][None]])
+    load_robosuite_playback_episode(env, grp)
+    env.sim.set_state_from_flattened(states[0])
+    env.sim.forward()
+    error = 0.0
+    for action, expected in zip(grp["actions"][()], following):
+        env.step(action)
+        error = max(error, float(np.abs(env.sim.get_state().flatten() - expected).max()))
+    return error

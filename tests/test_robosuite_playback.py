@@ -10,6 +10,7 @@ import json
 import h5py
 import numpy as np
 import pytest
+from conftest import load_robosuite_playback_episode, replay_robosuite_actions
 
 SCRIPT_KWARGS = dict(has_renderer=False, has_offscreen_renderer=False, ignore_done=True, use_camera_obs=False,
                      reward_shaping=True, control_freq=20)
@@ -76,13 +77,6 @@ def _demos(f):
     return [f["data"][n] for n in sorted(f["data"].keys(), key=lambda n: int(n.split("_")[1]))]
 
 
-def _load(env, grp):
-    """The playback script's episode set-up."""
-    env.reset()
-    env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
-    env.sim.reset()
-
-
 @pytest.mark.sim
 def test_env_args_make_the_same_env(demo_file):
     import robosuite
@@ -102,7 +96,7 @@ def test_playback_by_states(demo_file):
     f, env = demo_file
     for grp in _demos(f):
         recorded = json.loads(grp.attrs["ep_meta"])
-        _load(env, grp)
+        load_robosuite_playback_episode(env, grp)
         restored = env.get_ep_meta()
         assert {k: restored[k] for k in EP_META_KEYS} == {k: recorded[k] for k in EP_META_KEYS}, grp.name
         for state in grp["states"][()]:
@@ -122,15 +116,7 @@ def test_playback_by_actions(demo_file):
     model loaded from ``model_file`` differs from the recording's in the last digits)."""
     f, env = demo_file
     for grp in _demos(f):
-        states = grp["states"][()]
-        following = np.vstack([states[1:], grp["final_state"][()][None]])
-        _load(env, grp)
-        env.sim.set_state_from_flattened(states[0])
-        env.sim.forward()
-        error = 0.0
-        for action, expected in zip(grp["actions"][()], following):
-            env.step(action)
-            error = max(error, float(np.abs(env.sim.get_state().flatten() - expected).max()))
+        error = replay_robosuite_actions(env, grp)
         assert error < 1e-4, f"{grp.name}: the replay drifted by {error:.2e}"
         assert env._check_success() == bool(grp["macro"].attrs["success"]), grp.name
 

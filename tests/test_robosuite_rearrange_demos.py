@@ -11,6 +11,7 @@ import json
 import h5py
 import numpy as np
 import pytest
+from conftest import load_robosuite_playback_episode, replay_robosuite_actions
 
 from policies.core.geometry import PERCEPTION_CAMERA_EYES, PERCEPTION_CAMERA_SIZE
 from policies.core.rearrange_observation import REARRANGE_STATE_DIM
@@ -53,13 +54,6 @@ def _script_env(f):
     return robosuite.make(**json.loads(f["data"].attrs["env_info"]), **SCRIPT_KWARGS)
 
 
-def _load(env, grp):
-    """The playback script's episode set-up."""
-    env.reset()
-    env.reset_from_xml_string(env.edit_model_xml(grp.attrs["model_file"]))
-    env.sim.reset()
-
-
 def test_the_record_holds_each_macro_step(demo):
     grp, f, record = demo
     rec = grp["rearrange"]
@@ -93,7 +87,7 @@ def test_playback_by_states(demo):
     grp, f, _ = demo
     env = _script_env(f)
     try:
-        _load(env, grp)
+        load_robosuite_playback_episode(env, grp)
         restored, recorded = env.get_ep_meta(), json.loads(grp.attrs["ep_meta"])
         assert {k: restored[k] for k in EP_META_KEYS} == {k: recorded[k] for k in EP_META_KEYS}
         rec = grp["rearrange"]
@@ -120,15 +114,7 @@ def test_playback_by_actions(demo):
     grp, f, _ = demo
     env = _script_env(f)
     try:
-        _load(env, grp)
-        states = grp["states"][()]
-        following = np.vstack([states[1:], grp["final_state"][()][None]])
-        env.sim.set_state_from_flattened(states[0])
-        env.sim.forward()
-        error = 0.0
-        for action, expected in zip(grp["actions"][()], following):
-            env.step(action)
-            error = max(error, float(np.abs(env.sim.get_state().flatten() - expected).max()))
+        error = replay_robosuite_actions(env, grp)
         assert error < 1e-4, f"the replay drifted by {error:.2e}"
         assert env._check_success() and list(env.supports()) == grp["rearrange/true_supports"][-1].tolist()
     finally:
@@ -187,7 +173,7 @@ def test_playback_of_the_camera_demo(camera_demo):
     assert by_actions.max_position_error_m < 1e-3
     env = _script_env(f)
     try:
-        _load(env, grp)
+        load_robosuite_playback_episode(env, grp)
         states = grp["states"][()]
         env.sim.set_state_from_flattened(states[0])
         env.sim.forward()

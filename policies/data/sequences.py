@@ -296,6 +296,24 @@ def episode_detours(ep: MacroEpisode, distance, failures: str = "charge") -> np.
     return out
 
 
+def _training_episodes(all_episodes, relabel: bool, max_steps: Optional[int],
+                       relabelled) -> list[tuple[MacroEpisode, bool]]:
+    """(episode, relabelled?) of each non-empty episode that trains: successes as they are, failures
+    through ``relabelled`` (the family's hindsight relabelling; None drops the episode) when
+    ``relabel``, else as they are; none longer than ``max_steps``."""
+    episodes: list[tuple[MacroEpisode, bool]] = []
+    for ep in all_episodes:
+        if ep.length == 0:
+            continue
+        if ep.success or not relabel:
+            episodes.append((ep, False))
+        elif (new := relabelled(ep)) is not None:
+            episodes.append((new, True))
+    if max_steps is not None:
+        episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    return episodes
+
+
 def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
                     distance: str = "oracle", failures: str = "charge") -> Sequences:
     """The training sequences of ``dataset``: successful episodes as they are, failed ones
@@ -306,20 +324,7 @@ def build_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Opti
         return rearrange_sequences(dataset, relabel, max_steps, distance, failures)
     all_episodes = dataset.episodes()
     plan_lengths = step_distances(distance, all_episodes)
-    episodes: list[tuple[MacroEpisode, bool]] = []
-    for ep in all_episodes:
-        if ep.length == 0:
-            continue
-        if ep.success:
-            episodes.append((ep, False))
-        elif relabel:
-            new = hindsight(ep)
-            if new is not None:
-                episodes.append((new, True))
-        else:
-            episodes.append((ep, False))
-    if max_steps is not None:
-        episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    episodes = _training_episodes(all_episodes, relabel, max_steps, hindsight)
     return _padded_sequences(episodes, lambda ep: episode_detours(ep, plan_lengths, failures))
 
 
@@ -515,20 +520,7 @@ def rearrange_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: 
         raise ValueError("this rearrangement dataset has no true_states (relabelling and the detours read them); "
                          "collect it again with dthrl collect --task rearrange")
     all_episodes = dataset.episodes()
-    episodes: list[tuple[MacroEpisode, bool]] = []
-    for ep in all_episodes:
-        if ep.length == 0:
-            continue
-        if ep.success:
-            episodes.append((ep, False))
-        elif relabel:
-            new = rearrange_hindsight(ep)
-            if new is not None:
-                episodes.append((new, True))
-        else:
-            episodes.append((ep, False))
-    if max_steps is not None:
-        episodes = [(e, r) for e, r in episodes if e.length <= max_steps]
+    episodes = _training_episodes(all_episodes, relabel, max_steps, rearrange_hindsight)
     if not episodes:
         raise ValueError("no training sequences in this rearrangement dataset (no success, nothing to relabel)")
     steps = rearrange_distances(distance, all_episodes)  # the data distance sees every episode, as build_sequences's
