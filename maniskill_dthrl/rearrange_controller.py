@@ -254,7 +254,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         held_rel_yaw = float(s.cube_yaw[held]) - self._tcp_yaw()
         target = np.r_[tcp_xy, self._tilt_plan[1]]
         yaw = super()._choose_yaw(cube_yaw - held_rel_yaw, s, target, ignore | {action.target})
-        other_yaw = yaw + np.pi / 2 if yaw + np.pi / 2 < self.rest_yaw + np.pi / 2 else yaw - np.pi / 2
+        other_yaw = self._other_hand_yaw(yaw)
         chosen = None
         for candidate in (yaw, other_yaw):
             if self._placement_clear(target, candidate):
@@ -269,14 +269,21 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
     def _placement_clear(self, release: np.ndarray, yaw: float) -> bool:
         """Whether the arm and hand (not the fingers) touch no cube at a tilted placement's
         travel height, half way down and release over ``release`` (m) at ``yaw`` (rad)."""
+        _, full_tilt_z, travel_z = self._tilt_plan
+        return self._poses_clear(release, yaw, (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z),
+                                 lambda link: "finger" not in link)
+
+    def _poses_clear(self, xy: np.ndarray, yaw: float, heights: tuple, counts) -> bool:
+        """Whether the arm, solved by the controller's IK at each of ``heights`` (m) over ``xy``
+        with the hand along ``yaw`` (rad), each from the one before (as a segment's knots are),
+        touches no cube with a link that ``counts(link name)``; the fingers stay as they are."""
         seed = self._qpos_seed()
         fingers = self._joint_positions()[~self._pinocchio()[2]]
-        _, full_tilt_z, travel_z = self._tilt_plan
-        for z in (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z):
-            qpos = self._solve_ik(np.r_[release[:2], z], yaw, seed)
+        for z in heights:
+            qpos = self._solve_ik(np.r_[xy[:2], z], yaw, seed)
             if qpos is None:
                 return False
-            if any("finger" not in link for link, _ in self._clearance.collisions(np.r_[qpos, fingers])):
+            if any(counts(link) for link, _ in self._clearance.collisions(np.r_[qpos, fingers])):
                 return False
             seed = qpos
         return True
@@ -288,6 +295,11 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         if action.primitive == PLACE_ON and not injected:
             base_z = float(s.cube_pos[action.target, 2]) + g.CUBE_HALF_SIZE
         return base_z + g.CUBE_HALF_SIZE + self.RELEASE_GAP - in_hand_z
+
+    def _other_hand_yaw(self, yaw: float) -> float:
+        """rad, the other of the two hand orientations ``_choose_yaw`` picks ``yaw`` from (90 degrees
+        apart, within 90 degrees of the rest pose)."""
+        return yaw + np.pi / 2 if yaw + np.pi / 2 < self.rest_yaw + np.pi / 2 else yaw - np.pi / 2
 
     def _tall_tower_near(self, cube: int, pos: np.ndarray) -> bool:
         """Whether a cube other than ``cube`` tops a tower of ``NEAR_TOWER_CUBES`` or more within
@@ -318,7 +330,7 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         clearance.set_cubes(self.sim.cube_poses()[0].numpy(), ignore={cube})
         target = self._object_position(cube, s)
         yaw = super()._choose_yaw(float(s.cube_yaw[cube]), s, target, ignore={cube})  # as the shared pick chooses it
-        other_yaw = yaw + np.pi / 2 if yaw + np.pi / 2 < self.rest_yaw + np.pi / 2 else yaw - np.pi / 2
+        other_yaw = self._other_hand_yaw(yaw)
         travel_z = self._travel_height(s, holding=False)
         full_tilt_z = target[2] + self.PRE_GRASP_HEIGHT
         chosen = None
@@ -348,17 +360,8 @@ class ManiSkillRearrangeController(RearrangeWaypointsMixin, ManiSkillPrimitiveCo
         check's margin of a neighbour at a table spot and touch nothing)."""
         saved, self._tilt_plan = self._tilt_plan, plan
         try:
-            seed = self._qpos_seed()
-            fingers = self._joint_positions()[~self._pinocchio()[2]]
             _, full_tilt_z, travel_z = plan
-            for z in (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z, target[2]):
-                qpos = self._solve_ik(np.r_[target[:2], z], yaw, seed)
-                if qpos is None:
-                    return False
-                touching = self._clearance.collisions(np.r_[qpos, fingers])
-                if any(not arm_only or link.startswith(ARM_LINK_PREFIX) for link, _ in touching):
-                    return False
-                seed = qpos
-            return True
+            return self._poses_clear(target, yaw, (travel_z, (travel_z + full_tilt_z) / 2, full_tilt_z, target[2]),
+                                     lambda link: not arm_only or link.startswith(ARM_LINK_PREFIX))
         finally:
             self._tilt_plan = saved
