@@ -45,6 +45,8 @@ from experiments.plan import (
     setting_named,
     with_base,
 )
+from experiments.provenance import check as check_provenance
+from experiments.provenance import label_rows
 from experiments.report import (
     write_comparison_markdown,
     write_generalization_markdown,
@@ -255,6 +257,10 @@ class _Collector:
     section that reads it (``train_sections``, an evaluation's ``section``), each planned piece too."""
     train_sections: dict = field(default_factory=dict)
     """Run name -> the section that first read its train record."""
+    reads: set = field(default_factory=set)
+    """(section, run, backend, setting) of every evaluation a section read (``evaluate``)."""
+    provenance: list = field(default_factory=list)
+    """The rows whose labels gained provenance tags (``provenance.label_rows``), for the Records section."""
     remade: list = field(default_factory=list)
     """What a dry collector's planned pieces read that only a runs folder holds (a recorded dataset's
     file, a recorded run's checkpoint): the pieces a machine without that folder makes first, as
@@ -530,6 +536,7 @@ class _Collector:
         from policies.evaluation.metrics import summarize_runs
 
         setting = EvalSetting.parse(setting).name  # results and record names hold the name
+        self.reads.add((self.section, run, backend, setting))  # which section reads which cell: provenance.label_rows
         reports = []
         for task in tasks:
             done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
@@ -540,7 +547,8 @@ class _Collector:
                 report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
                 done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
                         "report": report, "seconds": data["seconds"], "span": record_span(record, data["seconds"]),
-                        "retrained": other_weights(data, self.train_records[run]["data"]), "section": self.section}
+                        "retrained": other_weights(data, self.train_records[run]["data"]), "section": self.section,
+                        **{k: data[k] for k in ("checkpoint_sha256", "weights_sha256") if k in data}}  # provenance.check
                 self.evaluations.append(done)
             reports.append(done["report"])
         return reports
@@ -767,7 +775,7 @@ def _records_used(c: _Collector) -> dict:
     compute they took (summed over pieces, and as the machines' wall time), and how many evaluations
     ran a checkpoint retrained since its record."""
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
-                 "retrained": sum(e.get("retrained", False) for e in c.evaluations)}
+                 "retrained": sum(e.get("retrained", False) for e in c.evaluations), "provenance": c.provenance}
     sections: dict = {}  # per section: its pieces' seconds and spans, each piece in the first section that read it
 
     def of(section: str) -> dict:
@@ -818,6 +826,8 @@ def run_reproduce(
     os.makedirs(runs_dir, exist_ok=True)
     c = _collector(plan, runs_dir, records, rerun, progress, store_only)
     sections = _run_sections(c, plan, robosuite)
+    tags = check_provenance(c.evaluations, c.train_records, c.store.root)  # fails in one line where they do not match
+    c.provenance = label_rows(sections, tags, c.reads)
     bench_result = _cached_bench(c) if bench else None
     results = {**_header(plan, c, _protocol_datasets(plan), started, "dthrl reproduce"), "model_bench": bench_result,
                **sections, "pending": c.pending,

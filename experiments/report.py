@@ -27,6 +27,7 @@ from experiments.plan import (
     TASK_ORDER,
     find_report,
 )
+from experiments.provenance import provenance_lines
 from experiments.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
 from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
@@ -337,6 +338,7 @@ def records_section(results: dict) -> list[str]:
                   "torch thread count) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
+    lines += provenance_lines(r.get("provenance") or [])
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
 
 
