@@ -46,6 +46,7 @@ from experiments.plan import (
     with_base,
 )
 from experiments.provenance import check as check_provenance
+from experiments.provenance import counts as provenance_counts
 from experiments.provenance import label_rows
 from experiments.report import (
     write_comparison_markdown,
@@ -259,8 +260,9 @@ class _Collector:
     """Run name -> the section that first read its train record."""
     reads: set = field(default_factory=set)
     """(section, run, backend, setting) of every evaluation a section read (``evaluate``)."""
-    provenance: list = field(default_factory=list)
-    """The rows whose labels gained provenance tags (``provenance.label_rows``), for the Records section."""
+    provenance: dict = field(default_factory=dict)
+    """The evaluations per provenance class and the rows whose labels gained tags (``provenance.counts``,
+    ``label_rows``), for the Records section."""
     remade: list = field(default_factory=list)
     """What a dry collector's planned pieces read that only a runs folder holds (a recorded dataset's
     file, a recorded run's checkpoint): the pieces a machine without that folder makes first, as
@@ -827,7 +829,7 @@ def run_reproduce(
     c = _collector(plan, runs_dir, records, rerun, progress, store_only)
     sections = _run_sections(c, plan, robosuite)
     tags = check_provenance(c.evaluations, c.train_records, c.store.root)  # fails in one line where they do not match
-    c.provenance = label_rows(sections, tags, c.reads)
+    c.provenance = {"counts": provenance_counts(c.evaluations, c.train_records), "rows": label_rows(sections, tags, c.reads)}
     bench_result = _cached_bench(c) if bench else None
     results = {**_header(plan, c, _protocol_datasets(plan), started, "dthrl reproduce"), "model_bench": bench_result,
                **sections, "pending": c.pending,

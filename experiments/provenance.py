@@ -42,10 +42,11 @@ HAC_ONLINE_SYMBOLIC_RETRAINED = tuple(f"maniskill_hac_online_demos_symbolic{suff
 NO_EXPERT_RETRAINED = tuple(f"no_expert_seeded_hac_offline_c0_s{seed}" for seed in (2, 3, 4))
 
 RETRAINED: dict[str, str] = {
-    **{run: "HAC online with demonstrations, trained in the symbolic model: the evaluations (6 each) ran a "
-            "retraining, the training record holds the first run's curve" for run in HAC_ONLINE_SYMBOLIC_RETRAINED},
-    **{run: "HAC offline on the no-expert data: re-evaluated after a retraining (seed 2: its sort cell only)"
-       for run in NO_EXPERT_RETRAINED},
+    **{run: "HAC online with demonstrations, trained in the symbolic model: trained and recorded at 06:09-07:13 on "
+            "2026-12-24 (commit 7b16b46e); all 6 evaluations ran a retraining at 12:42-12:58 (ad461279)"
+       for run in HAC_ONLINE_SYMBOLIC_RETRAINED},
+    **{run: "HAC offline on the no-expert data: recorded at 08:31 on 2026-12-24 (68389aa4); evaluated after a "
+            "retraining at 08:50-08:51 (3a6c10d4), seed 2 its sort cell only" for run in NO_EXPERT_RETRAINED},
 }
 """Run name -> why its evaluations ran other weights than its training record's. The honest fix is
 to retrain, re-record and re-evaluate together (``REMAKE_COMMAND``), then delete the entry."""
@@ -143,6 +144,16 @@ def check(evaluations: list[dict], train_records: dict, root: str, retrained: Op
     return dict(tags)
 
 
+def counts(evaluations: list[dict], train_records: dict) -> dict[str, int]:
+    """How many of ``evaluations`` (``check``'s) fall in each class of ``classify``, in its order."""
+    out = {SAME_FILE: 0, SAME_WEIGHTS: 0, OTHER_WEIGHTS: 0, NOT_RECORDED: 0}
+    for e in evaluations:
+        record = train_records.get(e["run"])
+        if record is not None and record.get("key_sha256") != "planned":
+            out[classify(e, record["data"])] += 1
+    return out
+
+
 def tagged(label: str, found: set[str]) -> str:
     """``label`` with the provenance tags ``found`` appended in brackets, in ``TAG_MEANINGS``' order."""
     ordered = [tag for tag in TAG_MEANINGS if tag in found]
@@ -205,13 +216,19 @@ def label_rows(sections: dict, cell_tags: dict[tuple, set[str]], reads: set[tupl
     return out
 
 
-def provenance_lines(rows: list[dict]) -> list[str]:
-    """The Records section's account of the tagged rows (``label_rows``' return): what each tag
-    means, then per tag the rows that carry it, by section, with the training runs behind it."""
-    if not rows:
+def provenance_lines(provenance: dict) -> list[str]:
+    """The Records section's account of provenance (``{"counts": counts(...), "rows": label_rows(...)}``):
+    the evaluations per class, what each tag means, and per tag the rows that carry it, by section,
+    with the training runs behind it."""
+    if not provenance:
         return []
-    lines = ["", "Rows whose label ends in a bracket: a provenance tag, from comparing each evaluation record's "
-             "checkpoint (file and weights' SHA-256) with its training record's (`experiments.provenance`):", ""]
+    n = provenance["counts"]
+    lines = ["", f"Of the {sum(n.values())} evaluations read here, against their training records' checkpoints "
+             f"(`experiments.provenance`): {n[SAME_FILE]} ran the same file, {n[SAME_WEIGHTS]} another file of the same "
+             f"weights, {n[OTHER_WEIGHTS]} other weights, {n[NOT_RECORDED]} another file whose weights are not recorded."]
+    rows = provenance["rows"]
+    if rows:
+        lines += ["", "Rows whose label ends in a bracket carry a provenance tag:", ""]
     for tag, meaning in TAG_MEANINGS.items():
         carrying = [r for r in rows if tag in r["tags"]]
         if carrying:

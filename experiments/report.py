@@ -338,7 +338,7 @@ def records_section(results: dict) -> list[str]:
                   "torch thread count) whose "
                   "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
                   "file does (a file of the same weights differs too when its stored config has gained a field)."]
-    lines += provenance_lines(r.get("provenance") or [])
+    lines += provenance_lines(r.get("provenance") or {})
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
 
 

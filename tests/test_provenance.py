@@ -74,7 +74,10 @@ def _rebuild(tmp_path, plan, records):
 def test_a_store_whose_checkpoints_match_builds_the_page_without_tags(tmp_path):
     plan, records, _ = _ours_store(tmp_path)
     page = _rebuild(tmp_path, plan, records)
-    assert "| MTGC-DT `goal_pel` (ours) |" in page and "[retrained" not in page and "provenance tag" not in page
+    assert "| MTGC-DT `goal_pel` (ours) |" in page and "[retrained" not in page and "carry a provenance tag" not in page
+    assert ("Of the 10 evaluations read here, against their training records' checkpoints (`experiments.provenance`): "
+            "10 ran the same file, 0 another file of the same weights, 0 other weights, 0 another file whose weights "
+            "are not recorded.") in page
 
 
 def test_an_evaluation_of_other_weights_fails_the_build_in_one_line_naming_the_records(tmp_path):
