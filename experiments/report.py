@@ -13,14 +13,26 @@ from typing import Optional
 from experiments.blocks import (
     BOOTSTRAP,
     against_best_text,
-    count_of,
     deployment_table,
     headroom_adjusted,
     headroom_summary,
+    main_table,
     main_verdict_lines,
     rows_or_settings,
 )
 from experiments.generalization import FIXED
+from experiments.markdown import (
+    LOOPS,
+    ci,
+    count_of,
+    information_column,
+    label_column,
+    prose,
+    ratio,
+    success_column,
+    summary_table,
+    table,
+)
 from experiments.plan import (
     BACKEND_LABEL,
     SECTIONS,
@@ -50,10 +62,6 @@ def _unique_evaluations(evals: list[dict]) -> dict[str, float]:
     return {json.dumps(e["key"], sort_keys=True): e["seconds"] for e in evals}
 
 
-def _ci(interval: dict, scale: float = 100.0) -> str:
-    return Interval(**interval).format(scale)
-
-
 def _plateau(run: dict) -> str:
     """One run's learning curve by the rule every curve of the report is read with
     (``seeded.late_rise``, ``_rise_verdict``): its last 20 % against the 20 % before."""
@@ -75,34 +83,27 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
     budgets = " and ".join(sorted({f"{runs[n]['env_steps']:,} macro steps per training seed where it trains in "
                                    f"{'the symbolic backend' if runs[n].get('train_backend') == 'symbolic' else 'ManiSkill'}"
                                    for row in rows for n in seeded["runs"][row]}))
-    lines = ["", f"HAC online is tuned like every row (two candidates trained online on the symbolic backend, scored on "
-                 f"the same tuning episodes); its choice ({_describe_config(first)}) is trained online, {budgets} (the "
-                 "symbolic backend is its best case: noise-free and instant; the hours column gives the cost of each), "
-                 "as is and with the training dataset's transitions in its replay buffer from the start; every row is "
-                 "evaluated in ManiSkill. "
-                 + (f"Experience comes from {actors} actor processes in rounds (one episode each with the critic of the "
-                    "round's start, then the round's updates): a change to HAC's interleaved loop, made to use the cores. "
-                    if actors > 1 else "")
-                 + "Macro steps to 90 %: the first learning-curve point (success over both tasks, ManiSkill) at 90 % or more; "
-                 "the offline rows learn from the dataset's 400 logged episodes.",
-             "", "| row | training seed | budget (macro steps) | control steps | episodes | success while training | hours "
-                 "| macro steps to 90 % | learning curve |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    said = [prose("main", "hac-online", configuration=_describe_config(first), budgets=budgets)]
+    said += [prose("main", "hac-online-actors", actors=actors)] if actors > 1 else []
+    lines = ["", " ".join(said + [prose("main", "hac-online-90")]), ""]
+    table_rows = []
     for row in rows:
         for seed, name in enumerate(seeded["runs"][row]):
             r = runs[name]
             reached = macro_steps_to(r.get("history") or [])
-            lines.append(f"| {seeded['labels'][row]} | {seed} | {r['env_steps']:,} | {r['control_steps']:,} | {r['episodes']} | "
-                         f"{100 * r['train_success_rate']:.1f} % | {r.get('train_seconds', r['seconds']) / 3600:.1f} | "
-                         f"{'not reached' if reached is None else f'{reached:,}'} | {_plateau(r)} |")
+            table_rows.append([seeded["labels"][row], str(seed), f"{r['env_steps']:,}", f"{r['control_steps']:,}",
+                               str(r["episodes"]), f"{100 * r['train_success_rate']:.1f} %",
+                               f"{r.get('train_seconds', r['seconds']) / 3600:.1f}",
+                               "not reached" if reached is None else f"{reached:,}", _plateau(r)])
+    lines += table(["row", "training seed", "budget (macro steps)", "control steps", "episodes", "success while training",
+                    "hours", "macro steps to 90 %", "learning curve"], table_rows)
     for row in rows:
         rise = (seeded.get("online_rise") or {}).get(row)
         if rise:
             d = rise["difference"]
-            lines += ["", f"{seeded['labels'][row]}: over the last 20 % of the budget its success (both tasks, the "
-                          f"curve's points) moved by {_ci(d)} points against the 20 % before, over "
-                          f"{count_of(d['seeds'], 'training seed')} (higher on {rise['a_better']}, lower on "
-                          f"{rise['b_better']}): {_rise_verdict(d)}."]
+            lines += ["", prose("main", "hac-online-rise", row=seeded["labels"][row], difference=ci(d),
+                                seeds=count_of(d["seeds"], "training seed"), higher=rise["a_better"],
+                                lower=rise["b_better"], verdict=_rise_verdict(d))]
     return lines
 
 
@@ -123,10 +124,8 @@ def _improvement_line(paired: dict, labels: dict, ours: str = "`goal_pel`") -> l
     p = paired.get("improvement")
     if not p:
         return []
-    return [f"Probability of improvement (rliable: that a training seed of {ours} beats one of "
-            f"{labels.get(paired['against'], paired['against'])} on a task, averaged over tasks; 0.50 is a tie): "
-            f"{Interval(**p).format(1.0, '.2f')} "
-            f"(95 % stratified bootstrap interval over training seeds)."]
+    return [prose("main", "improvement", ours=ours, against=labels.get(paired["against"], paired["against"]),
+                  improvement=Interval(**p).format(1.0, ".2f"))]
 
 
 def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
@@ -136,135 +135,116 @@ def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
     iqm = section.get("iqm")
     if not iqm:
         return []
-    lines = ["", "Success aggregated over both tasks with rliable: interquartile mean over (training seed, task) "
-             "[95 % stratified bootstrap interval, seeds resampled within each task].", "",
-             "| method | IQM success % |", "|---|---|"]
-    return lines + [f"| {labels.get(key, key)} | {_ci(interval)} |" for key, interval in iqm.items()]
+    return ["", prose("main", "iqm"), "", *table(["method", "IQM success %"],
+                                                 ([labels.get(key, key), ci(interval)] for key, interval in iqm.items()))]
 
 
-def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The main comparison's tables (``experiments.seeded``)."""
-    plan, runs, seeded = results["plan"], results["runs"], results["seeded"]
-    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
-    lines = [
-        "",
-        f"## Main comparison (ManiSkill, {plan['training_seeds']} training seeds, {n_eval} fresh episodes per task "
-        "and seed)",
-        "",
-        f"Every contender trained on the same ManiSkill dataset (`maniskill`) and acting through the same primitives. "
-        f"Each configuration is the better of two candidates on {plan['seeded_tune_episodes']} tuning episodes per "
-        f"task (symbolic backend, seeds {TUNE_BASE_SEED} + i; table below), then trained with seeds 0..."
-        f"{plan['training_seeds'] - 1} and evaluated on seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i "
-        "(training seed s: scenes of its own, the same for every contender), which nothing was tuned on. "
-        "Figures: mean over training seeds [95 % percentile-bootstrap interval over training seeds]; each seed's "
-        "episodes pooled. The information column says what a method learns from besides states, actions, success "
-        "and length: the oracle distance is the BFS planner over the true symbolic model (the paper's PEL), the data "
-        "distance is shortest paths in the graph of the dataset's own symbolic transitions (docs/mtgc_dt.md). The "
-        "last column counts the failed episodes (all seeds, both tasks) that ended repeating an inapplicable "
-        "macro-action.",
-        "",
-        "| method | information | configuration | stack success % | sort success % | stack score | sort score "
-        "| macro-step ratio stack / sort | failures ending in a loop |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for key, summary in seeded["summary"].items():
-        st, so = summary["stack"], summary["sort"]
-        ratio = " / ".join(_ratio(t) for t in (st, so))
-        lines.append(f"| {seeded['labels'][key]} | {seeded['information'][key]} | "
-                     f"{_describe_config(runs[seeded['chosen'][key]])} | {_ci(st['success'])} | {_ci(so['success'])} | "
-                     f"{_ci(st['score'])} | {_ci(so['score'])} | {ratio} | "
-                     f"{summary['both']['looping_failures']} of {summary['both']['failures']} |")
-    planner = seeded.get("planner", {})
-    if planner:
-        p = [planner[t] for t in TASK_ORDER]
-        lines.append(f"| planner (upper bound) | symbolic model | BFS, no learning | {100 * p[0]['success_rate']:.1f} | "
-                     f"{100 * p[1]['success_rate']:.1f} | | | {p[0]['mean_macro_steps'] or 0:.2f} / "
-                     f"{p[1]['mean_macro_steps'] or 0:.2f} steps | |")
-    lines += _hac_online_paragraph(seeded, runs)
-    lines += main_verdict_lines(seeded)
+def _main_table(results: dict) -> list[str]:
+    """The main comparison's table as the page gives it: ``blocks.main_table`` with every column."""
+    seeded, runs = results["seeded"], results["runs"]
+    steps = lambda planner: " / ".join(f"{planner[t]['mean_macro_steps'] or 0:.2f}" for t in TASK_ORDER) + " steps"
+    return main_table(results, [
+        ("configuration", lambda key, _: _describe_config(runs[seeded["chosen"][key]]), lambda _: "BFS, no learning"),
+        success_column("stack", "stack success %"), success_column("sort", "sort success %"),
+        ("stack score", lambda _, s: ci(s["stack"]["score"]), lambda _: None),
+        ("sort score", lambda _, s: ci(s["sort"]["score"]), lambda _: None),
+        ("macro-step ratio stack / sort", lambda _, s: " / ".join(ratio(s[t]) for t in TASK_ORDER), steps), LOOPS])
+
+
+def _paired_lines(seeded: dict) -> list[str]:
+    """``goal_pel`` against the best other row (of its class; of any class), seed by seed."""
+    lines = []
     for paired in (p for p in (seeded.get("paired"), seeded.get("paired_any")) if p):
-        lines += ["", f"`goal_pel` against {seeded['labels'][paired['against']]}, seed by seed (both tasks' success "
-                      f"averaged per seed): better on {count_of(paired['a_better'], 'seed')}, worse on "
-                      f"{paired['b_better']}, tied on {paired['ties']}; the difference's {BOOTSTRAP}: "
-                      f"{_ci(paired['difference'])} points."]
+        lines += ["", prose("main", "paired", against=seeded["labels"][paired["against"]],
+                            better=count_of(paired["a_better"], "seed"), worse=paired["b_better"], ties=paired["ties"],
+                            bootstrap=BOOTSTRAP, difference=ci(paired["difference"]))]
         lines += _improvement_line(paired, seeded["labels"])
-    lines += _iqm_table(seeded)
-    lines += _figure_link(figures.get("comparison"), out, "comparison")
-    if seeded.get("sampled"):
-        lines += ["", "The same checkpoints and episodes with actions sampled at temperature 1 (the paper's rule) "
-                      "instead of greedy:", "",
-                  "| method | stack success % | sort success % | failures ending in a loop |", "|---|---|---|---|"]
-        for key, summary in seeded["sampled"].items():
-            lines.append(f"| {seeded['labels'][key]} | {_ci(summary['stack']['success'])} | "
-                         f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
-                         f"{summary['both']['failures']} |")
-    if seeded.get("symbolic"):
-        lines += ["", "### The symbolic backend against ManiSkill (same checkpoints, same episode seeds, greedy)", "",
-                  "The tuning above runs in the symbolic backend; this is how far it agrees with ManiSkill. A "
-                  "symbolic cell that differs from ManiSkill's by the exact two-sided paired sign-flip test at level "
-                  "0.05 (the same checkpoint per training seed; each cell on its own, uncorrected) is marked *; at "
-                  f"{plan['training_seeds']} seeds its smallest p is {smallest_sign_flip_p(plan['training_seeds']):.3g}.", "",
-                  "| method | stack ManiSkill | stack symbolic | sort ManiSkill | sort symbolic |", "|---|---|---|---|---|"]
-        for key, summary in seeded["symbolic"].items():
-            cells = []
-            for task in TASK_ORDER:
-                real, sym = seeded["summary"][key][task], summary[task]
-                apart = differ(real["per_seed_success"], sym["per_seed_success"], paired=True)
-                cells += [_ci(real["success"]), _ci(sym["success"]) + (" *" if apart else "")]
-            lines.append(f"| {seeded['labels'][key]} | " + " | ".join(cells) + " |")
-    lines += ["", "### Tuning of the main comparison (two candidates per contender, seed 0)", "",
-              "| method | candidate | configuration | tuning success stack | tuning success sort | chosen |",
-              "|---|---|---|---|---|---|"]
+    return lines
+
+
+def _symbolic_lines(seeded: dict, plan: dict) -> list[str]:
+    """The same checkpoints in the symbolic backend against ManiSkill, a cell apart marked *."""
+    if not seeded.get("symbolic"):
+        return []
+    rows = []
+    for key, summary in seeded["symbolic"].items():
+        cells = [seeded["labels"][key]]
+        for task in TASK_ORDER:
+            real, sym = seeded["summary"][key][task], summary[task]
+            apart = differ(real["per_seed_success"], sym["per_seed_success"], paired=True)
+            cells += [ci(real["success"]), ci(sym["success"]) + (" *" if apart else "")]
+        rows.append(cells)
+    seeds = plan["training_seeds"]
+    return ["", prose("main", "symbolic-heading"), "",
+            prose("main", "symbolic", training_seeds=seeds, smallest_p=smallest_sign_flip_p(seeds)), "",
+            *table(["method", "stack ManiSkill", "stack symbolic", "sort ManiSkill", "sort symbolic"], rows)]
+
+
+def _tuning_lines(results: dict) -> list[str]:
+    """Each contender's two candidates on the tuning episodes (symbolic backend), and the chosen one."""
+    seeded, rows = results["seeded"], []
     for key, t in seeded["tuning"].items():
         for name in t["candidates"]:
             rs = [find_report(results, name, task, "seeded_tune", "symbolic") for task in TASK_ORDER]
             if all(rs):
                 label = t["label"] if "label" in t else seeded["labels"][key]  # HAC online's: whichever rows ran
-                lines.append(f"| {label} | `{name}` | {_describe_config(runs[name])} | "
-                             f"{100 * rs[0]['success_rate_mean']:.0f} % | {100 * rs[1]['success_rate_mean']:.0f} % | "
-                             f"{'yes' if name == t['chosen'] else ''} |")
-    return lines
+                rows.append([label, f"`{name}`", _describe_config(results["runs"][name]),
+                             *(f"{100 * r['success_rate_mean']:.0f} %" for r in rs), "yes" if name == t["chosen"] else ""])
+    return ["", prose("main", "tuning-heading"), "",
+            *table(["method", "candidate", "configuration", "tuning success stack", "tuning success sort", "chosen"], rows)]
+
+
+def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
+    """The main comparison's tables (``experiments.seeded``)."""
+    plan, seeded = results["plan"], results["seeded"]
+    fields = dict(plan, n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], last_seed=plan["training_seeds"] - 1,
+                  tune_base_seed=TUNE_BASE_SEED, fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET)
+    lines = ["", prose("main", "heading", **fields), "", prose("main", "intro", **fields), "", *_main_table(results)]
+    lines += _hac_online_paragraph(seeded, results["runs"])
+    lines += main_verdict_lines(seeded)
+    lines += _paired_lines(seeded)
+    lines += _iqm_table(seeded)
+    lines += _figure_link(figures.get("comparison"), out, "comparison")
+    if seeded.get("sampled"):
+        lines += ["", prose("main", "sampled"), "",
+                  *summary_table(seeded["sampled"], [label_column(seeded["labels"]), success_column("stack", "stack success %"),
+                                                     success_column("sort", "sort success %"), LOOPS])]
+    return lines + _symbolic_lines(seeded, plan) + _tuning_lines(results)
+
+
+def _setting_lines(results: dict, key: str, h: dict, adjusted: dict) -> list[str]:
+    """One setting with headroom: what it changes, its dataset, its table and its paired comparisons."""
+    d, seeded = results["datasets"].get(h["dataset"], {}), results["seeded"]
+    labels = {**seeded["labels"], **h.get("labels", {})}
+    lines = ["", f"### {h['title']}", "",
+             prose("headroom", "setting", what=h["what"][0].upper() + h["what"][1:], dataset=h["dataset"],
+                   episodes=d.get("episodes", "?"), success=100 * d.get("success_rate", 0),
+                   expert=100 * d.get("expert_share", 0)), "",
+             *summary_table(h["summary"], [label_column(labels), information_column(h.get("information", seeded["information"])),
+                                           success_column("stack", "stack success %"),
+                                           success_column("sort", "sort success %"), LOOPS], h.get("planner"))]
+    for row, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
+        if paired:
+            lines += ["", prose("headroom", "paired", ours=labels[row], against=labels[paired["against"]],
+                                verdict=against_best_text(paired, adjusted[key, row]),
+                                better=count_of(paired["a_better"], "seed"), worse=paired["b_better"],
+                                difference=ci(paired["difference"]))]
+            lines += _improvement_line(paired, labels, labels[row])
+    return lines + _iqm_table(h, labels)
 
 
 def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
     """One section per setting with headroom (``plan.headroom_settings``), every contender."""
-    seeded, plan = results["seeded"], results["plan"]
+    plan = results["plan"]
     headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not headroom:
         return []
-    lines = ["", "## Settings with headroom", "",
-             f"Each contender keeps the configuration its main-comparison tuning chose (nothing retuned), trains on "
-             f"the setting's ManiSkill dataset with seeds 0...{plan['headroom_seeds'] - 1} and is evaluated greedy in "
-             f"ManiSkill on {plan['seeded_eval_seeds']} x {plan['seeded_eval_episodes']} fresh episodes per task and "
-             "seed (the main comparison's seeds, or with held-out goals the first such seeds from each run's base on). "
-             "Mean over training seeds [95 % bootstrap interval]."]
+    lines = ["", prose("headroom", "heading"), "", prose("headroom", "intro", **plan, last_seed=plan["headroom_seeds"] - 1)]
     lines += _figure_link(figures.get("headroom"), out, "success per setting")
     lines += ["", *headroom_summary(results)]
     adjusted = headroom_adjusted(results)
     for key, h in headroom.items():
-        d = results["datasets"].get(h["dataset"], {})
-        lines += ["", f"### {h['title']}", "", f"{h['what'][0].upper()}{h['what'][1:]}. Dataset `{h['dataset']}`: "
-                  f"{d.get('episodes', '?')} episodes, {100 * d.get('success_rate', 0):.1f} % successful, "
-                  f"{100 * d.get('expert_share', 0):.1f} % expert.", "",
-                  "| method | information | stack success % | sort success % | failures ending in a loop |",
-                  "|---|---|---|---|---|"]
-        labels = {**seeded["labels"], **h.get("labels", {})}
-        for c, summary in h["summary"].items():
-            lines.append(f"| {labels[c]} | {h.get('information', seeded['information'])[c]} | {_ci(summary['stack']['success'])} | "
-                         f"{_ci(summary['sort']['success'])} | {summary['both']['looping_failures']} of "
-                         f"{summary['both']['failures']} |")
-        planner = h.get("planner") or {}
-        if planner:
-            lines.append(f"| planner (upper bound) | symbolic model | {100 * planner['stack']['success_rate']:.1f} | "
-                         f"{100 * planner['sort']['success_rate']:.1f} | |")
-        for row, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
-            if paired:
-                lines += ["", f"Paired by training seed: {labels[row]} minus {labels[paired['against']]} = "
-                              f"{against_best_text(paired, adjusted[key, row])} (both tasks; better on "
-                              f"{count_of(paired['a_better'], 'seed')}, worse on {paired['b_better']}; the "
-                              f"difference's percentile bootstrap: {_ci(paired['difference'])})."]
-                lines += _improvement_line(paired, labels, labels[row])
-        lines += _iqm_table(h, labels)
+        lines += _setting_lines(results, key, h, adjusted)
     return lines
 
 
@@ -273,14 +253,7 @@ def deployment_section(results: dict) -> list[str]:
     d = results.get("deployment") or {}
     if not d.get("clean"):
         return []
-    return ["", "## The shipped default: with and without failing primitives", "",
-            "A user's real primitives fail sometimes, so the default checkpoint is chosen for that: each candidate "
-            "configuration trained on the base data (its main-comparison seeds) and on the data of the failing-primitives "
-            f"setting `{d['setting']}`, every training seed evaluated on its own fresh scenes with and without failures. The "
-            "rule: the best with failures among those whose success without failures is not below the reference's "
-            "(paired interval's upper bound not below zero). The chosen row also acting with the skip-refused rule (an "
-            "action refused in a state is not chosen again in it, `policies.models.policy.SkipRefused`) is one more "
-            "candidate under the same test; the seed shipped is chosen on the tuning episodes.",
+    return ["", prose("headroom", "deployment-heading"), "", prose("headroom", "deployment", setting=d["setting"]),
             "", *deployment_table(results)]
 
 
@@ -289,24 +262,19 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
     curves, plan, seeded = results.get("curves") or {}, results["plan"], results["seeded"]
     if not curves:
         return []
-    lines = ["", "### Learning curves over training seeds", "",
-             f"Each contender's chosen configuration trained again with seeds 0...{plan['training_seeds'] - 1} and a "
-             f"learning curve: success on {plan['curve_episodes']} tuning episodes per task (seeds {TUNE_BASE_SEED} + i, "
-             "ManiSkill, greedy) every few training steps; mean over training seeds [95 % bootstrap interval]. The curve "
-             "runs draw the same random numbers as the table's runs (the curve's episodes draw none), so their last "
-             "point is the table's checkpoint on other episodes.", "",
-             "| method | training steps (points) | stack at the end | sort at the end | best point, both tasks "
-             "| last 20 % against the 20 % before (points) |",
-             "|---|---|---|---|---|---|"]
+    rows = []
     for key, curve in curves.items():
         best = max(range(len(curve["steps"])), key=lambda i: curve["both"][i]["mean"])
         rise = curve.get("late_rise")
-        lines.append(f"| {seeded['labels'][key]} | {curve['steps'][-1]} ({len(curve['steps'])}) | "
-                     f"{_ci(curve['stack'][-1])} | {_ci(curve['sort'][-1])} | "
-                     f"{_ci(curve['both'][best])} at {curve['steps'][best]} | "
-                     f"{_ci(rise['difference']) + ': ' + _rise_verdict(rise['difference']) if rise else 'too few points'} |")
-    lines += _figure_link(figures.get("seeded_curves"), out, "learning curves over training seeds")
-    return lines
+        rows.append([seeded["labels"][key], f"{curve['steps'][-1]} ({len(curve['steps'])})", ci(curve["stack"][-1]),
+                     ci(curve["sort"][-1]), f"{ci(curve['both'][best])} at {curve['steps'][best]}",
+                     ci(rise["difference"]) + ": " + _rise_verdict(rise["difference"]) if rise else "too few points"])
+    lines = ["", prose("main", "curves-heading"), "",
+             prose("main", "curves", last_seed=plan["training_seeds"] - 1, curve_episodes=plan["curve_episodes"],
+                   tune_base_seed=TUNE_BASE_SEED), "",
+             *table(["method", "training steps (points)", "stack at the end", "sort at the end", "best point, both tasks",
+                     "last 20 % against the 20 % before (points)"], rows)]
+    return lines + _figure_link(figures.get("seeded_curves"), out, "learning curves over training seeds")
 
 
 def write_lines(lines: list[str], out: str) -> None:
@@ -320,23 +288,17 @@ def records_section(results: dict) -> list[str]:
     r = results.get("records")
     if not r:
         return []
-    lines = ["", "## Records", "",
-             f"Every figure above is rebuilt from the records in `{r['store']}` (`dthrl reproduce --store-only` "
-             "rebuilds this page from them alone). Compute of the pieces read here, as recorded when each was made: "
-             f"training {r['train_seconds'] / 3600:.2f} h, evaluation {r['eval_seconds'] / 3600:.2f} h. "
-             + _wall_sentence(r), "",
-             "| training runs made on | runs |", "|---|---|"]
-    lines += [f"| {machine} | {n} |" for machine, n in sorted(r["machines"].items())]
-    lines += ["", "| at commit | training runs |", "|---|---|"]
-    lines += [f"| `{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}` | {n} |"
-              for commit, n in sorted(r["commits"].items())]
+    wall = prose("records", "wall", wall_hours=r["wall_seconds"] / 3600) if r.get("wall_seconds") else ""
+    lines = ["", prose("records", "heading"), "",
+             prose("records", "intro", store=r["store"], train_hours=r["train_seconds"] / 3600,
+                   eval_hours=r["eval_seconds"] / 3600) + " " + wall, "",
+             *table(["training runs made on", "runs"], ([machine, str(n)] for machine, n in sorted(r["machines"].items()))),
+             "", *table(["at commit", "training runs"],
+                        ([f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}`", str(n)]
+                         for commit, n in sorted(r["commits"].items())))]
     lines += section_compute_lines(r.get("sections") or {}, (results.get("estimate") or {}).get("sections") or {})
     if r["retrained"]:
-        lines += ["", f"{r['retrained']} evaluations ran a checkpoint retrained since its training record (the same "
-                  "configuration, dataset spec and seed; bitwise the same weights only on the same machine at the same "
-                  "torch thread count) whose "
-                  "weights differ from the recorded ones, or, for records made before weights were hashed, whose "
-                  "file does (a file of the same weights differs too when its stored config has gained a field)."]
+        lines += ["", prose("records", "retrained", retrained=r["retrained"])]
     return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
 
 
@@ -345,10 +307,7 @@ def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
     ``sections``, what it still needs: a re-check of one section costs about its row."""
     if not recorded and not needed:
         return []
-    lines = ["", "Per section, in the order the page collects them (a piece counts once, in the first section that "
-             "reads it; wall time: the union of the section's pieces' spans, so sections made at the same time by two "
-             "jobs add up to more than the total above; still needed: priced as below, per kind of piece).", "",
-             "| section | training h | evaluation h | wall h | still needed |", "|---|---|---|---|---|"]
+    rows = []
     for name in [*SECTIONS, *sorted((set(recorded) | set(needed)) - set(SECTIONS))]:
         if name not in recorded and name not in needed:
             continue
@@ -357,19 +316,9 @@ def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
         if n:
             left = f"{n['seconds'] / 3600:.1f} h ({count_of(n['pieces'], 'piece')}"
             left += f", {n['unpriced']} not priced yet)" if n["unpriced"] else ")"
-        lines.append(f"| {name} | {r.get('train_seconds', 0.0) / 3600:.2f} | {r.get('eval_seconds', 0.0) / 3600:.2f} | "
-                     f"{r.get('wall_seconds', 0.0) / 3600:.2f} | {left} |")
-    return lines
-
-
-def _wall_sentence(r: dict) -> str:
-    """How long the machines took, in wall time, to make the pieces of ``_records_used``'s ``r``."""
-    if not r.get("wall_seconds"):
-        return ""
-    return (f"In wall time the machines took {r['wall_seconds'] / 3600:.2f} h for them: the union of the pieces' "
-            "time spans (each ends when its record was written and lasts its recorded seconds), so that pieces "
-            "that ran at the same time, side by side or in two jobs, count once. A piece timed while another "
-            "job ran beside it counts its full wall time in the sums above.")
+        rows.append([name, *(f"{r.get(f'{kind}_seconds', 0.0) / 3600:.2f}" for kind in ("train", "eval", "wall")), left])
+    return ["", prose("records", "sections"), "",
+            *table(["section", "training h", "evaluation h", "wall h", "still needed"], rows)]
 
 
 def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_seconds: Optional[float] = None) -> list[str]:
@@ -379,31 +328,25 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_secon
     time at the same overlap)."""
     if not estimate or not estimate["groups"]:
         return []
-    lines = ["", "### Compute still needed", "",
-             "Every piece the store lacks (the protocol's own control flow run without making anything), priced at "
-             "the cost per unit its kind took in the records (training: each run's share of the cores; a demonstration "
-             "episode at an evaluation episode's cost; evaluations whose primitives read rendered cameras apart from "
-             "the others). Records made while other jobs shared the cores make these upper "
-             "bounds for a quiet machine; a kind with no record yet is not priced.", "",
-             "| kind of piece | pieces | units (steps, updates, macro steps or episodes) | recorded s per unit | "
-             "estimated hours |", "|---|---|---|---|---|"]
+    rows = []
     for group, g in sorted(estimate["groups"].items()):
         cost = estimate["recorded"].get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
         hours = "not priced yet" if g["seconds"] is None else f"{g['seconds'] / 3600:.1f}"
-        lines.append(f"| {group} | {g['pieces']} | {g['units']:,} | {'' if cost is None else f'{cost:.3f}'} | {hours} |")
+        rows.append([group, str(g["pieces"]), f"{g['units']:,}", "" if cost is None else f"{cost:.3f}", hours])
     recorded, priced = recorded_seconds / 3600, estimate["seconds"] / 3600
     wall = ""
     if wall_seconds and recorded:
         wall_hours = wall_seconds / 3600
         pending_wall = priced * wall_hours / recorded  # the pieces still needed, at the records' overlap
-        wall = (f" In wall time, at the overlap the records show ({wall_hours:.1f} h for {recorded:.1f} h of pieces): "
-                f"{wall_hours:.1f} h + about {pending_wall:.1f} h = {wall_hours + pending_wall:.1f} h.")
-    return lines + ["", f"Priced total: {priced:.1f} h"
-                        + (f", plus {count_of(len(estimate['unpriced']), 'kind')} not priced yet." if estimate["unpriced"] else "."),
-                    "", f"The whole protocol, then: {recorded:.1f} h recorded + {priced:.1f} h still needed = "
-                        f"{recorded + priced:.1f} h of compute on the machines above"
-                        + (" and more for the kinds not priced yet" if estimate["unpriced"] else "")
-                        + " (upper bounds where the records were made with the cores shared)." + wall] + _remade_lines(estimate)
+        wall = " " + prose("records", "whole-wall", wall_hours=wall_hours, recorded=recorded, pending_wall=pending_wall,
+                           total=wall_hours + pending_wall)
+    unpriced = estimate["unpriced"]
+    return ["", prose("records", "estimate-heading"), "", prose("records", "estimate"), "",
+            *table(["kind of piece", "pieces", "units (steps, updates, macro steps or episodes)", "recorded s per unit",
+                    "estimated hours"], rows),
+            "", f"Priced total: {priced:.1f} h" + (f", plus {count_of(len(unpriced), 'kind')} not priced yet." if unpriced else "."),
+            "", prose("records", "whole", recorded=recorded, priced=priced, total=recorded + priced, wall=wall,
+                      unpriced=" and more for the kinds not priced yet" if unpriced else "")] + _remade_lines(estimate)
 
 
 def _remade_lines(estimate: dict) -> list[str]:
@@ -415,13 +358,11 @@ def _remade_lines(estimate: dict) -> list[str]:
     count = {kind: sum(g["pieces"] for group, g in remade.items() if group.startswith(kind))
              for kind in ("collect", "derive", "train")}
     unpriced = [group for group, g in remade.items() if g["seconds"] is None and g["units"]]
-    hours = sum(g["seconds"] or 0.0 for g in remade.values()) / 3600
-    return ["", "These figures assume the runs folder that made the records (its datasets and checkpoints). A machine "
-                f"without it, a fresh clone, first makes what the pieces still needed read: {count_of(count['collect'], 'dataset')} "
-                f"collected again and {count['derive']} derived from them, and {count_of(count['train'], 'recorded run')} "
-                f"retrained for {'its checkpoint' if count['train'] == 1 else 'their checkpoints'}: "
-                f"about {hours:.1f} h more, priced the same way"
-                + (f", plus {', '.join(unpriced)} (not priced yet)" if unpriced else "") + "."]
+    return ["", prose("records", "remade", collected=count_of(count["collect"], "dataset"), derived=count["derive"],
+                      retrained=count_of(count["train"], "recorded run"),
+                      their="its checkpoint" if count["train"] == 1 else "their checkpoints",
+                      hours=sum(g["seconds"] or 0.0 for g in remade.values()) / 3600,
+                      unpriced=f", plus {', '.join(unpriced)} (not priced yet)" if unpriced else "")]
 
 
 def _provenance(results: dict) -> str:
@@ -542,7 +483,7 @@ def cross_simulator_section(results: dict) -> list[str]:
     for task in TASK_ORDER:
         other = cross["summary"][task]
         apart = differ(real[task]["per_seed_success"], other["per_seed_success"], paired=True)
-        lines.append(f"| {task} | {_ci(real[task]['success'])} | {_ci(other['success'])}{' *' if apart else ''} | "
+        lines.append(f"| {task} | {ci(real[task]['success'])} | {ci(other['success'])}{' *' if apart else ''} | "
                      f"{_ratio(other)} |")
     return lines
 
@@ -649,7 +590,7 @@ def _cell(cells: dict, n: int, key: str = "success") -> str:
     c = cells.get(str(n))
     if c is None:
         return "n/a"
-    return _ci(c["success"]) if key == "success" else _ratio(c)
+    return ci(c["success"]) if key == "success" else _ratio(c)
 
 
 def _targets(g: dict) -> list[str]:
@@ -668,7 +609,7 @@ def _targets(g: dict) -> list[str]:
             met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET \
                 and (each is None or worst >= each)
             seeds = f", worst seed {100 * worst:.0f} % (target ≥ {100 * each:.0f} %)" if each is not None else ""
-            parts.append(f"{task} N = {n} {_ci(c['success'])} % (target ≥ {100 * target:.0f} %){seeds}, ratio "
+            parts.append(f"{task} N = {n} {ci(c['success'])} % (target ≥ {100 * target:.0f} %){seeds}, ratio "
                          f"{_ratio(c)}: **{'met' if met else 'not met'}**")
         if fixed:
             for task in TASK_ORDER:
@@ -677,7 +618,7 @@ def _targets(g: dict) -> list[str]:
                     c = row["cells"][task].get(str(n))
                     if c is not None:
                         worse = c["success"]["high"] < base["mean"]
-                        parts.append(f"{task} N = {n} (trained) against the fixed model's {_ci(base)} % at N = 3: "
+                        parts.append(f"{task} N = {n} (trained) against the fixed model's {ci(base)} % at N = 3: "
                                      f"**{'worse' if worse else 'not worse'}**")
         lines.append(f"- {row['label']}: " + "; ".join(parts))
     return lines
@@ -709,11 +650,11 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     if held:
         fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
         versus = (f"; the fixed-size `goal_pel` in the held-out setting (trained on the 3-cube base mix without "
-                  f"them): stack {_ci(fixed['stack']['success'])} %, sort {_ci(fixed['sort']['success'])} %" if fixed else "")
+                  f"them): stack {ci(fixed['stack']['success'])} %, sort {ci(fixed['sort']['success'])} %" if fixed else "")
         lines += ["", f"Held-out goals (N = 3): {held['label']} trained on "
                       f"`{held['dataset']}` (the mixture without the held-out 3-cube goals, its 4-cube scenes all kept), "
-                      f"evaluated greedy in ManiSkill only on those goals: stack {_ci(held['cells']['stack']['success'])} % "
-                      f"(ratio {_ratio(held['cells']['stack'])}), sort {_ci(held['cells']['sort']['success'])} % (ratio "
+                      f"evaluated greedy in ManiSkill only on those goals: stack {ci(held['cells']['stack']['success'])} % "
+                      f"(ratio {_ratio(held['cells']['stack'])}), sort {ci(held['cells']['sort']['success'])} % (ratio "
                       f"{_ratio(held['cells']['sort'])}); {len(held['runs'])} training seeds{versus}."]
     if g.get("planner"):
         lines += ["", "The targets, per row:", ""] + _targets(g) + _shipped_lines(g)
@@ -764,8 +705,8 @@ def _zero_shot_lines(results: dict) -> list[str]:
     for label, cells in cross:
         n = g["cross_simulator_size"]
         lines += ["", f"Across simulators: {label}, trained on ManiSkill data only, in robosuite at N = {n} (same "
-                      f"seeds): stack {_ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
-                      f"{_ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
+                      f"seeds): stack {ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
+                      f"{ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
     return lines
 
 
