@@ -89,6 +89,10 @@ def _paragraphs(page: str) -> dict[str, str]:
     return {name: " ".join(body.split("\n")).strip() for name, body in zip(parts[1::2], parts[2::2])}
 
 
-def prose(page: str, name: str, **fields) -> str:
-    """The paragraph ``name`` of ``templates/<page>.md`` with its ``{fields}`` filled."""
-    return _paragraphs(page)[name].format_map(fields)
+def prose(page: str, name: str, *sources: dict, **fields) -> str:
+    """The paragraph ``name`` of ``templates/<page>.md`` with its ``{fields}`` filled from
+    ``sources`` (dicts such as the plan, merged in order) and then ``fields``."""
+    merged: dict = {}
+    for source in sources:
+        merged.update(source)
+    return _paragraphs(page)[name].format_map({**merged, **fields})

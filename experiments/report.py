@@ -199,7 +199,7 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     plan, seeded = results["plan"], results["seeded"]
     fields = dict(plan, n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], last_seed=plan["training_seeds"] - 1,
                   tune_base_seed=TUNE_BASE_SEED, fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET)
-    lines = ["", prose("main", "heading", **fields), "", prose("main", "intro", **fields), "", *_main_table(results)]
+    lines = ["", prose("main", "heading", fields), "", prose("main", "intro", fields), "", *_main_table(results)]
     lines += _hac_online_paragraph(seeded, results["runs"])
     lines += main_verdict_lines(seeded)
     lines += _paired_lines(seeded)
@@ -239,7 +239,7 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
     headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not headroom:
         return []
-    lines = ["", prose("headroom", "heading"), "", prose("headroom", "intro", **plan, last_seed=plan["headroom_seeds"] - 1)]
+    lines = ["", prose("headroom", "heading"), "", prose("headroom", "intro", plan, last_seed=plan["headroom_seeds"] - 1)]
     lines += _figure_link(figures.get("headroom"), out, "success per setting")
     lines += ["", *headroom_summary(results)]
     adjusted = headroom_adjusted(results)
@@ -406,60 +406,25 @@ def _config_of(results: dict, key: str) -> Optional[dict]:
 def setup_section(results: dict) -> list[str]:
     """What every section shares: the datasets, the models' sizes, the evaluation protocol."""
     plan = results["plan"]
-    lines = ["", "## Setup", "",
-             f"Demonstrations: {plan['demo_episodes']} episodes per task and dataset (simulator seeds 0..."
-             f"{plan['demo_episodes'] - 1}): 5 % expert (optimal plans), 25 % expert with detours (probability 0.3 per "
-             "step), the rest random macro-actions; a setting with headroom changes one thing about this mix. Every "
-             "dataset's file differs across CPUs (physics): the records keep its SHA-256 and the machine that built it, "
-             "and each training record the SHA-256 of the file it was trained on; a dataset rebuilt with other bytes lists "
-             "its earlier builds.",
-             "", "| training dataset | simulator | episodes | macro steps | expert share | success in the data | SHA-256 |",
-             "|---|---|---|---|---|---|---|"]
-    for name, d in results["datasets"].items():
-        lines.append(f"| `{name}` | {BACKEND_LABEL[d['backend']]} | {d['episodes']} | {d['macro_steps']:,} | "
-                     f"{100 * d['expert_share']:.1f} % | {100 * d['success_rate']:.1f} % | `{d['sha256'][:12]}`"
-                     + "".join(f"; earlier `{e['sha256'][:12]}` ({e['cpu']}, {e['created'][:10]})" for e in d.get("earlier", []))
-                     + " |")
+    rows = [[f"`{name}`", BACKEND_LABEL[d["backend"]], str(d["episodes"]), f"{d['macro_steps']:,}",
+             f"{100 * d['expert_share']:.1f} %", f"{100 * d['success_rate']:.1f} %",
+             f"`{d['sha256'][:12]}`" + "".join(f"; earlier `{e['sha256'][:12]}` ({e['cpu']}, {e['created'][:10]})"
+                                               for e in d.get("earlier", []))]
+            for name, d in results["datasets"].items()]
     cfg, bc, hac = (_config_of(results, k) for k in ("goal_pel", "bc", "hac_offline"))
-    models = []
-    if cfg:
-        models.append(f"MTGC-DT: one model for both tasks, width {cfg['embed_dim']}, {cfg['layers']} layers, "
-                      f"{cfg['heads']} heads, {plan['steps']} steps of batch {cfg['batch_size']}, AdamW lr {cfg['lr']}.")
-    if bc:
-        models.append(f"BC: an MLP on the 66-float abstract state ({bc['layers']} x {bc['hidden']}, dropout "
-                      f"{bc['dropout']}), {plan['bc_steps']} steps of batch {bc['batch_size']}.")
-    if hac:
-        models.append(f"HAC: a critic ({hac['layers']} x {hac['hidden']}) over the macro-actions, {plan['hac_updates']} "
-                      f"updates offline; online {plan['hac_env_steps']:,} environment macro steps per training seed.")
-    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
-    lines += ["", " ".join(models + ["See docs/baselines.md and docs/mtgc_dt.md."]) if models else "See docs/baselines.md.",
-              "", f"Evaluation: no checkpoint selection (each run's final checkpoint). Training seed s is evaluated on "
-                  f"{n_eval} scenes of its own per task ({plan['seeded_eval_seeds']} runs x {plan['seeded_eval_episodes']} "
-                  f"episodes, simulator seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i), the same for every "
-                  "contender, so intervals over training seeds hold scene-to-scene variance and contenders pair by seed. "
-                  "Figures are means over training seeds with 95 % percentile-bootstrap intervals over training seeds "
-                  "(each seed's episodes pooled): descriptive, since at 5 seeds such an interval covers about 83 %, not "
-                  "95 % (tests/test_verdicts.py measures it on a seed x scene model). A bootstrap cannot reach past what "
-                  "it saw: [100.0, 100.0] means every "
-                  f"episode of every seed succeeded, and over {plan['training_seeds']} seeds x {n_eval} scenes the exact "
-                  "(Clopper-Pearson) 95 % interval of a success rate with no failure still starts at "
-                  f"{100 * all_success_lower_bound(plan['training_seeds'] * n_eval):.1f} %. "
-                  "rliable's interquartile mean and probability of improvement use its "
-                  "stratified bootstrap. Verdicts rest on exact tests whose size holds at any number of seeds "
-                  "(`policies.evaluation.stats`): two rows paired by training seed are *ahead* or *behind* when the "
-                  "two-sided sign-flip test over the per-seed differences (all 2^S sign patterns) gives p below 0.05, "
-                  "times the number of rows a best other row was picked from on the same scenes (Bonferroni over that "
-                  "pick) and Holm-adjusted across the comparisons a summary makes; a test checks the whole rule's size "
-                  "under the null by simulation (tests/test_verdicts.py); two cells are *apart* by the same test "
-                  "(`stats.differ`; unpaired: the two-sample permutation test). Its smallest p over S seeds is 2 / 2^S: "
-                  f"{smallest_sign_flip_p(plan['training_seeds']):.3g} at {plan['training_seeds']} seeds, "
-                  + ("so no difference can be set apart and the verdicts read not apart; a claim needs more seeds. "
-                     if smallest_sign_flip_p(plan["training_seeds"]) >= 0.05 else
-                     "so a difference is set apart only where nearly every seed agrees in sign. ")
-                  + "A paired difference is given with its 95 % Student-t interval over seeds, "
-                  "whose coverage a test checks by simulation (at least 93 % at 5 seeds). Normalized score = 100 · "
-                  "success · min(1, optimal / macro steps) (docs/mtgc_dt.md)."]
-    return lines
+    models = [prose("setup", "mtgc-dt", cfg, steps=plan["steps"])] if cfg else []
+    models += [prose("setup", "bc", bc, steps=plan["bc_steps"])] if bc else []
+    models += [prose("setup", "hac", hac, updates=plan["hac_updates"], env_steps=plan["hac_env_steps"])] if hac else []
+    n_eval, seeds = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], plan["training_seeds"]
+    reach = "reach-none" if smallest_sign_flip_p(seeds) >= 0.05 else "reach-sign"
+    evaluation = prose("setup", "evaluation", plan, n_eval=n_eval, fresh_base_seed=FRESH_BASE_SEED,
+                       scene_offset=SCENE_OFFSET, all_success_low=100 * all_success_lower_bound(seeds * n_eval),
+                       smallest_p=smallest_sign_flip_p(seeds), reach=prose("setup", reach))
+    return ["", prose("setup", "heading"), "", prose("setup", "demonstrations", plan, last_demo_seed=plan["demo_episodes"] - 1),
+            "", *table(["training dataset", "simulator", "episodes", "macro steps", "expert share", "success in the data",
+                        "SHA-256"], rows),
+            "", " ".join(models + ["See docs/baselines.md and docs/mtgc_dt.md."]) if models else "See docs/baselines.md.",
+            "", evaluation]
 
 
 def all_success_lower_bound(episodes: int, level: float = 0.95) -> float:
@@ -473,19 +438,15 @@ def cross_simulator_section(results: dict) -> list[str]:
     cross, seeded = results.get("cross_simulator") or {}, results["seeded"]
     if not cross or "goal_pel" not in seeded["summary"]:
         return []
-    real = seeded["summary"]["goal_pel"]
-    lines = ["", "## Across simulators", "",
-             f"The main comparison's `goal_pel` checkpoints ({len(cross['runs'])} training seeds, trained on ManiSkill data "
-             "only) evaluated greedy in robosuite (MuJoCo) on the same scene seeds as in ManiSkill; a robosuite cell "
-             "apart from ManiSkill's by the exact paired sign-flip test at level 0.05 is marked * (its smallest p at "
-             f"{len(cross['runs'])} seeds: {smallest_sign_flip_p(len(cross['runs'])):.3g}).", "",
-             "| task | ManiSkill success % | robosuite success % | robosuite macro-step ratio |", "|---|---|---|---|"]
+    real, rows = seeded["summary"]["goal_pel"], []
     for task in TASK_ORDER:
         other = cross["summary"][task]
         apart = differ(real[task]["per_seed_success"], other["per_seed_success"], paired=True)
-        lines.append(f"| {task} | {ci(real[task]['success'])} | {ci(other['success'])}{' *' if apart else ''} | "
-                     f"{_ratio(other)} |")
-    return lines
+        rows.append([task, ci(real[task]["success"]), ci(other["success"]) + (" *" if apart else ""), ratio(other)])
+    seeds = len(cross["runs"])
+    return ["", prose("main", "cross-simulator-heading"), "",
+            prose("main", "cross-simulator", seeds=seeds, smallest_p=smallest_sign_flip_p(seeds)), "",
+            *table(["task", "ManiSkill success %", "robosuite success %", "robosuite macro-step ratio"], rows)]
 
 
 def failures_section(results: dict) -> list[str]:
@@ -493,39 +454,31 @@ def failures_section(results: dict) -> list[str]:
     summary = results["seeded"]["summary"]
     if not summary:
         return []
-    lines = ["", "## Failure reasons (main comparison, ManiSkill, greedy)", "",
-             "A failed episode either ends repeating a macro-action whose preconditions do not hold (a loop: the "
-             "controller stops it) or runs out of its macro-step limit.", "",
-             "| method | episodes | failed | ended in a loop | step limit |", "|---|---|---|---|---|"]
     n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
+    rows = []
     for key, s in summary.items():
         episodes = sum(len(s[task]["per_seed_success"]) for task in TASK_ORDER)  # seeds x tasks
         both = s["both"]
-        lines.append(f"| {results['seeded']['labels'][key]} | {episodes * n_eval} | {both['failures']} | "
-                     f"{both['looping_failures']} | {both['failures'] - both['looping_failures']} |")
-    return lines
+        rows.append([results["seeded"]["labels"][key], str(episodes * n_eval), str(both["failures"]),
+                     str(both["looping_failures"]), str(both["failures"] - both["looping_failures"])])
+    return ["", prose("page", "failures-heading"), "", prose("page", "failures"), "",
+            *table(["method", "episodes", "failed", "ended in a loop", "step limit"], rows)]
 
 
 def bench_section(results: dict) -> list[str]:
     """The peer benchmark (``dthrl bench-model``), when it ran."""
     bench = results.get("model_bench")
-    lines = ["", "## Against the peer: `transformers.DecisionTransformerModel`", ""]
+    lines = ["", prose("page", "bench-heading"), ""]
     if bench is None:
-        return lines + ["Not in the record store: the peer is not installed where the records were made "
-                        "(`make bench-model` installs and runs it)."]
-    s = bench["settings"]
-    lines += [f"`dthrl bench-model` ({bench['peer']}, torch {bench['torch']}, {bench['threads']} threads): width "
-              f"{s['embed_dim']}, {s['layers']} layers, {s['heads']} heads, the same {s['train_steps']} batches of "
-              f"{s['batch_size']} episodes from the ManiSkill dataset for every model; latency: batch 1, "
-              f"context {s['context']} macro steps, median (95th percentile) of {s['decisions']} calls.", "",
-              "| model | parameters | tokens/step | training tokens/s | macro steps/s | tokens/s vs peer | latency ms "
-              "| `DTPolicy.act` ms |", "|---|---|---|---|---|---|---|---|"]
-    for name, m in bench["models"].items():
-        act = f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "–"
-        lines.append(f"| {name} | {m['parameters']:,} | {m['tokens_per_step']} | {m['train']['tokens_per_second']:,.0f} | "
-                     f"{m['train']['macro_steps_per_second']:,.0f} | {m['throughput_vs_peer']:.2f}x | "
-                     f"{m['latency']['median_ms']:.2f} ({m['latency']['p95_ms']:.2f}) | {act} |")
-    return lines
+        return lines + [prose("page", "bench-missing")]
+    rows = [[name, f"{m['parameters']:,}", str(m["tokens_per_step"]), f"{m['train']['tokens_per_second']:,.0f}",
+             f"{m['train']['macro_steps_per_second']:,.0f}", f"{m['throughput_vs_peer']:.2f}x",
+             f"{m['latency']['median_ms']:.2f} ({m['latency']['p95_ms']:.2f})",
+             f"{m['policy_latency']['median_ms']:.2f}" if "policy_latency" in m else "–"]
+            for name, m in bench["models"].items()]
+    return lines + [prose("page", "bench", bench, bench["settings"]), "",
+                    *table(["model", "parameters", "tokens/step", "training tokens/s", "macro steps/s", "tokens/s vs peer",
+                            "latency ms", "`DTPolicy.act` ms"], rows)]
 
 
 def pending_section(results: dict) -> list[str]:
@@ -533,12 +486,9 @@ def pending_section(results: dict) -> list[str]:
     pending = results.get("pending") or []
     if not pending:
         return []
-    lines = ["", "## Not yet in the record store", "",
-             f"{rows_or_settings(len(pending))} of the protocol {'have' if len(pending) > 1 else 'has'} no records yet, "
-             "so the tables above leave them "
-             "out. `dthrl reproduce` (without `--store-only`) runs exactly these and records each piece as it finishes.",
-             "", "| section | row | first missing piece |", "|---|---|---|"]
-    return lines + [f"| {p['section']} | {p['item']} | {p['missing']} |" for p in pending]
+    return ["", prose("page", "pending-heading"), "",
+            prose("page", "pending", pending=rows_or_settings(len(pending)), have="have" if len(pending) > 1 else "has"),
+            "", *table(["section", "row", "first missing piece"], ([p["section"], p["item"], p["missing"]] for p in pending))]
 
 
 def write_markdown(results: dict, out: str, figures: dict) -> None:
@@ -546,20 +496,10 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     (name -> PNG path, or None where a figure was not drawn); replaced in one move, never
     half-written. The page depends only on the records (no clock, no host): rebuilt from the same
     store it is the same text, which the results-page test checks."""
-    r = results["records"]
-    lines = [
-        "# Results",
-        "",
-        f"Generated by `dthrl reproduce` from the record store `{r['store']}`: every figure below is recomputed from "
-        "per-episode records (which machine, commit and software made each is in them; summary at the end). Do not "
-        "edit by hand: `dthrl reproduce --store-only` rebuilds this page from the committed records alone, and the "
-        "tests fail when this page, or a result quoted in README or docs, differs from what the store gives. Physics "
-        "differs across CPUs: a figure holds for the machines named at the end; another machine agrees statistically.",
-    ]
-    if results.get("pending"):
-        lines += ["", f"**Incomplete:** {rows_or_settings(len(results['pending']))} of the protocol "
-                      f"{'are' if len(results['pending']) > 1 else 'is'} not recorded yet "
-                      "(listed at the end); the tables hold only what is."]
+    pending = results.get("pending")
+    lines = ["# Results", "", prose("page", "intro", store=results["records"]["store"])]
+    if pending:
+        lines += ["", prose("page", "incomplete", pending=rows_or_settings(len(pending)), are="are" if len(pending) > 1 else "is")]
     lines += setup_section(results)
     lines += seeded_section(results, out, figures)
     lines += curves_section(results, out, figures)
@@ -581,16 +521,11 @@ RATIO_TARGET = 1.15
 """... with a macro-step ratio on successes at most this."""
 
 
-def _ratio(summary: dict) -> str:
-    """A task summary's macro-step ratio on successes ("n/a" without a success)."""
-    return "n/a" if summary["optimal_ratio"] is None else f"{summary['optimal_ratio']:.2f}"
-
-
 def _cell(cells: dict, n: int, key: str = "success") -> str:
     c = cells.get(str(n))
     if c is None:
         return "n/a"
-    return ci(c["success"]) if key == "success" else _ratio(c)
+    return ci(c["success"]) if key == "success" else ratio(c)
 
 
 def _targets(g: dict) -> list[str]:
@@ -605,12 +540,12 @@ def _targets(g: dict) -> list[str]:
             c = row["cells"][task].get(str(n))
             if c is None:
                 continue
-            ratio, worst = c["optimal_ratio"], min(c["per_seed_success"])
-            met = c["success"]["mean"] >= target and ratio is not None and ratio <= RATIO_TARGET \
+            steps, worst = c["optimal_ratio"], min(c["per_seed_success"])
+            met = c["success"]["mean"] >= target and steps is not None and steps <= RATIO_TARGET \
                 and (each is None or worst >= each)
             seeds = f", worst seed {100 * worst:.0f} % (target ≥ {100 * each:.0f} %)" if each is not None else ""
             parts.append(f"{task} N = {n} {ci(c['success'])} % (target ≥ {100 * target:.0f} %){seeds}, ratio "
-                         f"{_ratio(c)}: **{'met' if met else 'not met'}**")
+                         f"{ratio(c)}: **{'met' if met else 'not met'}**")
         if fixed:
             for task in TASK_ORDER:
                 base = fixed["cells"][task]["3"]["success"]
@@ -631,12 +566,36 @@ def _shipped_lines(g: dict) -> list[str]:
         return []
     scores = "; ".join(f"{g['rows'][row]['label'] if row in g['rows'] else row}: "
                        + " / ".join(f"{s:.2f}" for s in group) for row, group in shipped["tuning_scores"].items())
-    return ["", f"The checkpoint to ship (`dthrl eval --checkpoint objects`): training seed {shipped['seed']} of "
-                f"{g['rows'][shipped['row']]['label']} (`{shipped['run']}`), the row with the best mean and then its "
-                f"best seed on the tuning episodes (symbolic backend, every size, out of {shipped['out_of']}: {scores}); "
-                f"never chosen on the scenes above. Exported with `dthrl export checkpoint "
-                f"runs/results/train/{shipped['run']}/ckpt.pt --out policies/checkpoints/mtgc_dt_objects.pt"
-                f"{' --skip-refused' if shipped.get('skip_refused') else ''}`."]
+    return ["", prose("generalization", "shipped", shipped, label=g["rows"][shipped["row"]]["label"], scores=scores,
+                      rule=" --skip-refused" if shipped.get("skip_refused") else "")]
+
+
+def _task_cells(cells: dict) -> dict:
+    """The fields ``stack``, ``sort``, ``stack_ratio`` and ``sort_ratio`` of a row's task summaries."""
+    return {**{task: ci(cells[task]["success"]) for task in TASK_ORDER},
+            **{f"{task}_ratio": ratio(cells[task]) for task in TASK_ORDER}}
+
+
+def _held_out_lines(results: dict, held: dict) -> list[str]:
+    """The object-centric model on goals its training data left out, against the fixed-size ``goal_pel``."""
+    fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
+    versus = prose("generalization", "held-out-versus", _task_cells(fixed)) if fixed else ""
+    return ["", prose("generalization", "held-out", _task_cells(held["cells"]), label=held["label"],
+                      dataset=held["dataset"], seeds=len(held["runs"]), versus=versus)]
+
+
+def _speed_lines(g: dict, held: Optional[dict]) -> list[str]:
+    """Training speed per row of the generalization section (and the held-out row)."""
+    speed = {k: v for k, v in g.get("training", {}).items() if v}
+    if not speed:
+        return []
+    labels = {k: row["label"] for k, row in g["rows"].items()}
+    if held:
+        labels["held_out"] = f"{held['label']}, without the held-out goals"
+    return ["", prose("generalization", "speed"), "",
+            *table(["model", "runs", "steps/s", "tokens/s"],
+                   ([labels[key], str(v["runs"]), f"{v['steps_per_second']:.2f}", f"{v['tokens_per_second']:,.0f}"]
+                    for key, v in speed.items()))]
 
 
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
@@ -648,28 +607,11 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
     lines = _zero_shot_lines(results) if g.get("planner") else []
     held = g.get("held_out")
     if held:
-        fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
-        versus = (f"; the fixed-size `goal_pel` in the held-out setting (trained on the 3-cube base mix without "
-                  f"them): stack {ci(fixed['stack']['success'])} %, sort {ci(fixed['sort']['success'])} %" if fixed else "")
-        lines += ["", f"Held-out goals (N = 3): {held['label']} trained on "
-                      f"`{held['dataset']}` (the mixture without the held-out 3-cube goals, its 4-cube scenes all kept), "
-                      f"evaluated greedy in ManiSkill only on those goals: stack {ci(held['cells']['stack']['success'])} % "
-                      f"(ratio {_ratio(held['cells']['stack'])}), sort {ci(held['cells']['sort']['success'])} % (ratio "
-                      f"{_ratio(held['cells']['sort'])}); {len(held['runs'])} training seeds{versus}."]
+        lines += _held_out_lines(results, held)
     if g.get("planner"):
         lines += ["", "The targets, per row:", ""] + _targets(g) + _shipped_lines(g)
-    speed = {k: v for k, v in g.get("training", {}).items() if v}
-    if speed:
-        labels = {k: row["label"] for k, row in g["rows"].items()}
-        if held:
-            labels["held_out"] = f"{held['label']}, without the held-out goals"
-        lines += ["", "Training speed on this machine (mean over the runs; the cost of a step grows with the tokens per "
-                      "step: 13 per macro step for the object model, 2 for the fixed `goal_pel`):", "",
-                  "| model | runs | steps/s | tokens/s |", "|---|---|---|---|"]
-        for key, v in speed.items():
-            lines.append(f"| {labels[key]} | {v['runs']} | {v['steps_per_second']:.2f} | {v['tokens_per_second']:,.0f} |")
-    lines += _figure_link(figures.get("generalization"), out, "success vs number of cubes")
-    return lines
+    lines += _speed_lines(g, held)
+    return lines + _figure_link(figures.get("generalization"), out, "success vs number of cubes")
 
 
 def _zero_shot_lines(results: dict) -> list[str]:
@@ -678,35 +620,23 @@ def _zero_shot_lines(results: dict) -> list[str]:
     g, plan = results["generalization"], results["plan"]
     d = results["datasets"].get(g["dataset"], {})
     trained = " and ".join(str(n) for n in g["trained_sizes"])
-    n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
     columns = [(task, n) for task in TASK_ORDER for n in g["sizes"][task]]
-    head = " | ".join(f"{task} N = {n}{' (trained)' if n in g['trained_sizes'] else ''}" for task, n in columns)
-    lines = ["", f"## Zero-shot to more cubes (ManiSkill, trained on N = {trained})", "",
-             f"One object-centric MTGC-DT per training seed, trained on both tasks' base mix at N = {trained} "
-             f"(dataset `{g['dataset']}`: {d.get('episodes', '?')} episodes, {100 * d.get('expert_share', 0):.1f} % "
-             f"expert), then evaluated greedy in ManiSkill at every size on {n_eval} fresh episodes per task, size and "
-             f"training seed (seeds {FRESH_BASE_SEED} + {SCENE_OFFSET} s + 1000 k + i for training seed s). "
-             "The rows keep the configuration the main "
-             "comparison's tuning chose for `goal_pel` (nothing retuned). The fixed-size model reads 3 cubes and "
-             "chooses among 10 actions: it has no input for a fourth cube (n/a); its N = 3 figures are the main "
-             "comparison's. Mean over training seeds [95 % bootstrap interval]; architecture in docs/mtgc_dt.md.",
-             "", "Success %:", "", f"| method | training seeds | {head} |", "|---|---|" + "---|" * len(columns)]
-    for row in g["rows"].values():
-        lines.append(f"| {row['label']} | {len(row['runs'])} | "
-                     + " | ".join(_cell(row["cells"][task], n) for task, n in columns) + " |")
+    head = [f"{task} N = {n}{' (trained)' if n in g['trained_sizes'] else ''}" for task, n in columns]
     planner = g["planner"]
-    lines.append("| planner (upper bound) | | " + " | ".join(f"{100 * planner[task][str(n)]['success_rate']:.1f}"
-                                                          for task, n in columns) + " |")
-    lines += ["", "Macro-step ratio on successes (macro steps / the optimal plan's):", "",
-              f"| method | {head} |", "|---|" + "---|" * len(columns)]
-    for row in g["rows"].values():
-        lines.append(f"| {row['label']} | " + " | ".join(_cell(row["cells"][task], n, "ratio") for task, n in columns) + " |")
-    cross = [(row["label"], row["robosuite"]) for row in g["rows"].values() if row.get("robosuite")]
-    for label, cells in cross:
-        n = g["cross_simulator_size"]
-        lines += ["", f"Across simulators: {label}, trained on ManiSkill data only, in robosuite at N = {n} (same "
-                      f"seeds): stack {ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
-                      f"{ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
+    success = [[row["label"], str(len(row["runs"])), *(_cell(row["cells"][task], n) for task, n in columns)]
+               for row in g["rows"].values()]
+    success.append(["planner (upper bound)", None, *(f"{100 * planner[task][str(n)]['success_rate']:.1f}" for task, n in columns)])
+    lines = ["", prose("generalization", "heading", trained=trained), "",
+             prose("generalization", "intro", trained=trained, dataset=g["dataset"], episodes=d.get("episodes", "?"),
+                   expert=100 * d.get("expert_share", 0), n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"],
+                   fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET),
+             "", "Success %:", "", *table(["method", "training seeds", *head], success),
+             "", prose("generalization", "ratio"), "",
+             *table(["method", *head], ([row["label"], *(_cell(row["cells"][task], n, "ratio") for task, n in columns)]
+                                        for row in g["rows"].values()))]
+    for row in (row for row in g["rows"].values() if row.get("robosuite")):
+        lines += ["", prose("generalization", "cross-simulator", _task_cells(row["robosuite"]), label=row["label"],
+                            n=g["cross_simulator_size"])]
     return lines
 
 
