@@ -16,9 +16,10 @@ import os
 import re
 from typing import Sequence
 
+from experiments.compute import compute_block
+from experiments.markdown import Column, ci, information_column, label_column, prose, success_column, summary_table, table
 from experiments.plan import TASK_ORDER
 from experiments.seeded import information_class
-from experiments.markdown import Column, ci, count_of, information_column, label_column, success_column, summary_table, table
 from policies.evaluation.stats import LEVEL, holm, seeds_to_detect, smallest_sign_flip_p
 from policies.experiments.records import write_atomically
 
@@ -41,8 +42,7 @@ def _main_table(results: dict) -> list[str]:
     if not seeded["summary"]:
         return ["No row of the main comparison is recorded yet."]
     n_eval = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"]
-    lines = [f"Main comparison, ManiSkill, greedy: success % per task, mean over training seeds [{BOOTSTRAP}], "
-             f"{n_eval} scenes per task and training seed; IQM over (seed, task) from rliable.", ""]
+    lines = [prose("blocks", "main-table", bootstrap=BOOTSTRAP, n_eval=n_eval), ""]
     iqm = seeded.get("iqm", {})
     lines += main_table(results, [("training seeds", lambda _, s: str(s["both"]["success"]["seeds"]), lambda _: None),
                                   success_column("stack", "stack"), success_column("sort", "sort"),
@@ -56,26 +56,20 @@ def _main_table(results: dict) -> list[str]:
 
 
 def _headroom_table(results: dict) -> list[str]:
-    headroom = results.get("headroom") or {}
-    rows = [(setting, h, paired, key) for setting, h in headroom.items()
-            for key, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if paired]
-    if not rows:
+    comparisons = headroom_comparisons(results)
+    if not comparisons:
         return ["No setting with headroom is recorded yet."]
-    adjusted = headroom_adjusted(results)
-    lines = [f"Settings with headroom, ManiSkill, greedy: success % (stack / sort), mean over training seeds [{BOOTSTRAP}]; "
-             "each MTGC-DT `goal_pel` row against the best other contender of the setting in its information class, "
-             f"paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
-             + detectable(results["plan"]["headroom_seeds"], len(adjusted),
-                          min(p.get("picked_from", 1) for _, _, p in headroom_comparisons(results))), "",
-             "| setting | our row | stack | sort | best other | its stack | its sort | difference, both tasks: verdict |",
-             "|---|---|---|---|---|---|---|---|"]
-    for setting, h, paired, key in rows:
+    adjusted, rows = headroom_adjusted(results), []
+    for setting, key, paired in comparisons:
+        h = results["headroom"][setting]
         ours, other = h["summary"][key], h["summary"][paired["against"]]
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}  # the best other may be a failure-aware row
-        lines.append(f"| {h['title']} | {labels[key]} | {ci(ours['stack']['success'])} | {ci(ours['sort']['success'])} | "
-                     f"{labels[paired['against']]} | {ci(other['stack']['success'])} | {ci(other['sort']['success'])} | "
-                     f"{against_best_text(paired, adjusted[setting, key])} |")
-    return lines
+        rows.append([h["title"], labels[key], ci(ours["stack"]["success"]), ci(ours["sort"]["success"]),
+                     labels[paired["against"]], ci(other["stack"]["success"]), ci(other["sort"]["success"]),
+                     against_best_text(paired, adjusted[setting, key])])
+    return [prose("blocks", "headroom-table", _headroom_words(results)), "",
+            *table(["setting", "our row", "stack", "sort", "best other", "its stack", "its sort",
+                    "difference, both tasks: verdict"], rows)]
 
 
 BOOTSTRAP = "95 % percentile-bootstrap interval over training seeds, descriptive: at 5 seeds it covers about 83 %"
@@ -190,23 +184,22 @@ def headroom_adjusted(results: dict) -> dict[tuple[str, str], float]:
     return {(setting, row): q for (setting, row, _), q in zip(comparisons, adjusted)}
 
 
+def _headroom_words(results: dict) -> dict:
+    """The fields the headroom block and summary share: what a paired figure is, how the verdicts
+    are corrected together, and what the design could detect."""
+    comparisons = headroom_comparisons(results)
+    return {"bootstrap": BOOTSTRAP, "paired_words": PAIRED_WORDS, "holm": holm_words(len(comparisons), HEADROOM_FAMILY),
+            "detectable": detectable(results["plan"]["headroom_seeds"], len(comparisons),
+                                     min(p.get("picked_from", 1) for _, _, p in comparisons))}
+
+
 def headroom_summary(results: dict) -> list[str]:
     """Per setting with headroom: MTGC-DT ``goal_pel`` as in the main comparison, and the best of our
     rows in that setting, each against the setting's best other contender, paired by training seed."""
     settings = [(key, h) for key, h in (results.get("headroom") or {}).items() if h.get("paired")]
     if not settings:
         return ["No setting with headroom is recorded yet."]
-    adjusted = headroom_adjusted(results)
-    lines = ["Where the benchmark separates methods: in each setting with headroom, MTGC-DT `goal_pel` (ours) and "
-             "the best of our rows in that setting against the setting's best other contender of the same information "
-             f"class, success over both tasks, paired by training seed: {PAIRED_WORDS} {holm_words(len(adjusted), HEADROOM_FAMILY)} "
-             "Our best row (the highest mean difference, then the highest lower end of its t interval) is a selection: picked on the "
-             "scenes it is scored on, not a held-out estimate; its verdict is one of the corrected family, which holds "
-             "every row it was picked from. The last column counts all of our rows in the setting. "
-             + detectable(results["plan"]["headroom_seeds"], len(adjusted),
-                          min(p.get("picked_from", 1) for _, _, p in headroom_comparisons(results))), "",
-             "| setting | best other contender | `goal_pel` minus it | our best row there (selected on these scenes) | "
-             "our best row minus it | our rows ahead / not apart / behind |", "|---|---|---|---|---|---|"]
+    adjusted, rows = headroom_adjusted(results), []
     for key, h in settings:
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}
         plain = h["paired"]
@@ -214,9 +207,27 @@ def headroom_summary(results: dict) -> list[str]:
         best_key, best = max(ours, key=lambda row: (row[1]["t_interval"]["mean"], row[1]["t_interval"]["low"]))
         against = "" if best["against"] == plain["against"] else f" (against {labels[best['against']]})"
         said = [verdict(p, adjusted[key, row]) for row, p in ours]
-        lines.append(f"| {h['title']} | {labels[plain['against']]} | {against_best_text(plain, adjusted[key, 'goal_pel'])} | "
-                     f"{labels[best_key]} | {against_best_text(best, adjusted[key, best_key])}{against} | "
-                     f"{' / '.join(str(said.count(v)) for v in VERDICTS)} |")
+        rows.append([h["title"], labels[plain["against"]], against_best_text(plain, adjusted[key, "goal_pel"]),
+                     labels[best_key], against_best_text(best, adjusted[key, best_key]) + against,
+                     " / ".join(str(said.count(v)) for v in VERDICTS)])
+    return [prose("blocks", "headroom-summary", _headroom_words(results)), "",
+            *table(["setting", "best other contender", "`goal_pel` minus it", "our best row there (selected on these scenes)",
+                    "our best row minus it", "our rows ahead / not apart / behind"], rows)]
+
+
+def _shipped_default(d: dict, chosen: str) -> list[str]:
+    """The chosen row of the deployment section (``d``), and the seed of it that is shipped."""
+    below = [t for t in TASK_ORDER if d["failing"][chosen][t]["success"]["mean"] < d["level"]]
+    held = (f"at least {100 * d['level']:.0f} % on both tasks with failures" if not below else
+            f"below {100 * d['level']:.0f} % with failures on {' and '.join(below)}")
+    lines = ["", prose("blocks", "deployment-chosen", label=d["labels"][chosen], held=held)]
+    shipped = d.get("shipped")
+    if shipped:
+        own = {f"{kind}_{t}": 100 * d[kind][chosen][t]["per_seed_success"][shipped["seed"]]
+               for kind in ("clean", "failing") for t in TASK_ORDER}
+        rule = " --skip-refused" if shipped.get("skip_refused") else ""
+        lines += ["", prose("blocks", "deployment-shipped", shipped, own, rule=rule, acting=", acting with the rule" if rule else "",
+                            carries=" (the file carries the rule: `dthrl eval` acts with it)." if rule else ".")]
     return lines
 
 
@@ -226,41 +237,16 @@ def deployment_table(results: dict) -> list[str]:
     d = results.get("deployment") or {}
     if not d.get("clean"):
         return ["The deployment rows are not recorded yet."]
-    lines = [f"Candidates for the shipped default, ManiSkill, greedy: success % without failures and in the setting "
-             f"{d['title'].lower()}, "
-             f"mean over training seeds [{BOOTSTRAP}]; without failures paired with "
-             f"{d['labels'].get(d['reference'], d['reference'])} seed by seed (the difference's percentile-bootstrap "
-             "interval, which the rule reads).", "",
-             "| candidate | stack | sort | with failures: stack | sort | without failures, paired (both tasks) |",
-             "|---|---|---|---|---|---|"]
+    rows = []
     for key, clean in d["clean"].items():
         failing, paired = d["failing"][key], (d.get("paired") or {}).get(key)
-        mark = " **(chosen)**" if key == d.get("chosen") else ""
-        lines.append(f"| {d['labels'][key]}{mark} | {ci(clean['stack']['success'])} | {ci(clean['sort']['success'])} | "
-                     f"{ci(failing['stack']['success'])} | {ci(failing['sort']['success'])} | "
-                     f"{ci(paired['difference']) if paired else 'reference'} |")
-    chosen = d.get("chosen")
-    if chosen:
-        below = [t for t in TASK_ORDER if d["failing"][chosen][t]["success"]["mean"] < d["level"]]
-        held = (f"at least {100 * d['level']:.0f} % on both tasks with failures" if not below else
-                f"below {100 * d['level']:.0f} % with failures on {' and '.join(below)}")
-        lines += ["", f"Chosen (the best with failures among those not below the reference without them): "
-                      f"{d['labels'][chosen]}; {held}. The rule chooses on the scenes it reports, so the chosen row's "
-                      "figures are a selection among these candidates, not a held-out estimate."]
-        shipped = d.get("shipped")
-        if shipped:
-            own = {(table, t): d[table][chosen][t]["per_seed_success"][shipped["seed"]]
-                   for table in ("clean", "failing") for t in TASK_ORDER}
-            rule = " --skip-refused" if shipped.get("skip_refused") else ""
-            lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_goal_pel.pt`: its training seed {shipped['seed']} "
-                          f"(`{shipped['run']}`), the best of its seeds on the tuning episodes (symbolic backend, with and "
-                          f"without failures{', acting with the rule' if rule else ''}); on its own fresh scenes "
-                          f"{100 * own['clean', 'stack']:.1f} / {100 * own['clean', 'sort']:.1f} % without failures, "
-                          f"{100 * own['failing', 'stack']:.1f} / {100 * own['failing', 'sort']:.1f} % with them (stack / "
-                          f"sort). Made by `dthrl export checkpoint runs/results/train/{shipped['run']}/ckpt.pt --out "
-                          f"policies/checkpoints/mtgc_dt_goal_pel.pt{rule}`"
-                          + (" (the file carries the rule: `dthrl eval` acts with it)." if rule else ".")]
-    return lines
+        rows.append([d["labels"][key] + (" **(chosen)**" if key == d.get("chosen") else ""),
+                     *(ci(summary[t]["success"]) for summary in (clean, failing) for t in TASK_ORDER),
+                     ci(paired["difference"]) if paired else "reference"])
+    lines = [prose("blocks", "deployment-table", setting=d["title"].lower(), bootstrap=BOOTSTRAP,
+                   reference=d["labels"].get(d["reference"], d["reference"])), "",
+             *table(["candidate", "stack", "sort", "with failures: stack", "sort", "without failures, paired (both tasks)"], rows)]
+    return lines + (_shipped_default(d, d["chosen"]) if d.get("chosen") else [])
 
 
 def _generalization_table(results: dict) -> list[str]:
@@ -269,54 +255,25 @@ def _generalization_table(results: dict) -> list[str]:
     if not rows:
         return ["The zero-shot rows are not recorded yet."]
     columns = [(task, n) for task in TASK_ORDER for n in g["sizes"][task]]
-    lines = [f"Zero-shot to more cubes: the object-centric MTGC-DT trained on N = "
-             f"{' and '.join(str(n) for n in g['trained_sizes'])}, success % in ManiSkill, greedy, mean over training "
-             f"seeds [{BOOTSTRAP}].", "",
-             "| model | training seeds | " + " | ".join(f"{task} N = {n}" for task, n in columns) + " |",
-             "|---|---|" + "---|" * len(columns)]
-    for row in rows.values():
-        lines.append(f"| {row['label']} | {len(row['runs'])} | "
-                     + " | ".join(ci(row["cells"][task][str(n)]["success"]) for task, n in columns) + " |")
+    lines = [prose("blocks", "generalization-table", trained=" and ".join(str(n) for n in g["trained_sizes"]),
+                   bootstrap=BOOTSTRAP), "",
+             *table(["model", "training seeds", *(f"{task} N = {n}" for task, n in columns)],
+                    ([row["label"], str(len(row["runs"])), *(ci(row["cells"][task][str(n)]["success"]) for task, n in columns)]
+                     for row in rows.values()))]
     shipped = g.get("shipped")
     if shipped and shipped["row"] in rows:
         cells = rows[shipped["row"]]["cells"]
         own = ", ".join(f"{task} N = {n} {100 * cells[task][str(n)]['per_seed_success'][shipped['seed']]:.0f}"
                         for task, n in columns)
-        lines += ["", f"Shipped as `policies/checkpoints/mtgc_dt_objects.pt` (`dthrl eval --checkpoint objects`): "
-                      f"training seed {shipped['seed']} of {rows[shipped['row']]['label']} (`{shipped['run']}`), the "
-                      f"row with the best mean and then its best seed on the tuning episodes (symbolic backend, every "
-                      f"size){', acting with its rule (the file carries it)' if shipped.get('skip_refused') else ''}; "
-                      f"on its own fresh scenes (%): {own}."]
+        lines += ["", prose("blocks", "generalization-shipped", shipped, label=rows[shipped["row"]]["label"], own=own,
+                            acting=", acting with its rule (the file carries it)" if shipped.get("skip_refused") else "")]
     return lines
-
-
-def rows_or_settings(n: int) -> str:
-    """The pending pieces' count: "1 row or setting", "3 rows or settings"."""
-    return "1 row or setting" if n == 1 else f"{n} rows or settings"
-
-
-def _compute(results: dict) -> list[str]:
-    r, pending = results["records"], results.get("pending") or []
-    machines = ", ".join(f"{machine} ({n} training runs)" for machine, n in sorted(r["machines"].items())) or "none yet"
-    line = (f"Compute recorded so far: training {r['train_seconds'] / 3600:.1f} h, evaluation "
-            f"{r['eval_seconds'] / 3600:.1f} h, on {machines}"
-            + (f"; {r['wall_seconds'] / 3600:.1f} h of wall time, pieces that ran at the same time counted once."
-               if r.get("wall_seconds") else "."))
-    if pending:
-        sections = sorted({p["section"].split(":")[0] for p in pending})
-        line += f" Not recorded yet: {rows_or_settings(len(pending))} ({', '.join(sections)})."
-    estimate = results.get("estimate")
-    if estimate and estimate["groups"]:
-        line += (f" Estimated compute still needed at the recorded cost per kind of piece: {estimate['seconds'] / 3600:.1f} h"
-                 + (f" for the kinds priced so far ({count_of(len(estimate['unpriced']), 'kind')} with no record yet)."
-                    if estimate["unpriced"] else "."))
-    return [line]
 
 
 BLOCKS = {"main-table": _main_table, "headroom-table": _headroom_table, "headroom-summary": headroom_summary,
           "deployment-table": deployment_table,
           "generalization-table": _generalization_table,
-          "compute": _compute}
+          "compute": compute_block}
 """Every block a page may quote, by name."""
 
 

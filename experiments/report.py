@@ -18,8 +18,8 @@ from experiments.blocks import (
     headroom_summary,
     main_table,
     main_verdict_lines,
-    rows_or_settings,
 )
+from experiments.compute import records_section, rows_or_settings
 from experiments.generalization import FIXED
 from experiments.markdown import (
     LOOPS,
@@ -35,7 +35,6 @@ from experiments.markdown import (
 )
 from experiments.plan import (
     BACKEND_LABEL,
-    SECTIONS,
     TASK_ORDER,
     find_report,
 )
@@ -280,89 +279,6 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
 def write_lines(lines: list[str], out: str) -> None:
     """``lines`` to the file ``out`` (its folder made), in one move: never half-written."""
     write_atomically(out, "\n".join(lines) + "\n")
-
-
-def records_section(results: dict) -> list[str]:
-    """Where the figures come from: the record store, the machines and commits that made the
-    training records, their compute, and evaluations of checkpoints retrained since their record."""
-    r = results.get("records")
-    if not r:
-        return []
-    wall = prose("records", "wall", wall_hours=r["wall_seconds"] / 3600) if r.get("wall_seconds") else ""
-    lines = ["", prose("records", "heading"), "",
-             prose("records", "intro", store=r["store"], train_hours=r["train_seconds"] / 3600,
-                   eval_hours=r["eval_seconds"] / 3600) + " " + wall, "",
-             *table(["training runs made on", "runs"], ([machine, str(n)] for machine, n in sorted(r["machines"].items()))),
-             "", *table(["at commit", "training runs"],
-                        ([f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}`", str(n)]
-                         for commit, n in sorted(r["commits"].items())))]
-    lines += section_compute_lines(r.get("sections") or {}, (results.get("estimate") or {}).get("sections") or {})
-    if r["retrained"]:
-        lines += ["", prose("records", "retrained", retrained=r["retrained"])]
-    return lines + estimate_lines(results.get("estimate"), r["train_seconds"] + r["eval_seconds"], r.get("wall_seconds"))
-
-
-def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
-    """What each section of the page cost (``_records_used``'s ``sections``) and, given the estimate's
-    ``sections``, what it still needs: a re-check of one section costs about its row."""
-    if not recorded and not needed:
-        return []
-    rows = []
-    for name in [*SECTIONS, *sorted((set(recorded) | set(needed)) - set(SECTIONS))]:
-        if name not in recorded and name not in needed:
-            continue
-        r, n = recorded.get(name, {}), needed.get(name)
-        left = ""
-        if n:
-            left = f"{n['seconds'] / 3600:.1f} h ({count_of(n['pieces'], 'piece')}"
-            left += f", {n['unpriced']} not priced yet)" if n["unpriced"] else ")"
-        rows.append([name, *(f"{r.get(f'{kind}_seconds', 0.0) / 3600:.2f}" for kind in ("train", "eval", "wall")), left])
-    return ["", prose("records", "sections"), "",
-            *table(["section", "training h", "evaluation h", "wall h", "still needed"], rows)]
-
-
-def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_seconds: Optional[float] = None) -> list[str]:
-    """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
-    count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
-    the ``recorded_seconds`` of the pieces already made (and, given their ``wall_seconds``, in wall
-    time at the same overlap)."""
-    if not estimate or not estimate["groups"]:
-        return []
-    rows = []
-    for group, g in sorted(estimate["groups"].items()):
-        cost = estimate["recorded"].get(group.replace("collect ", "evaluate "), {}).get("seconds_per_unit")
-        hours = "not priced yet" if g["seconds"] is None else f"{g['seconds'] / 3600:.1f}"
-        rows.append([group, str(g["pieces"]), f"{g['units']:,}", "" if cost is None else f"{cost:.3f}", hours])
-    recorded, priced = recorded_seconds / 3600, estimate["seconds"] / 3600
-    wall = ""
-    if wall_seconds and recorded:
-        wall_hours = wall_seconds / 3600
-        pending_wall = priced * wall_hours / recorded  # the pieces still needed, at the records' overlap
-        wall = " " + prose("records", "whole-wall", wall_hours=wall_hours, recorded=recorded, pending_wall=pending_wall,
-                           total=wall_hours + pending_wall)
-    unpriced = estimate["unpriced"]
-    return ["", prose("records", "estimate-heading"), "", prose("records", "estimate"), "",
-            *table(["kind of piece", "pieces", "units (steps, updates, macro steps or episodes)", "recorded s per unit",
-                    "estimated hours"], rows),
-            "", f"Priced total: {priced:.1f} h" + (f", plus {count_of(len(unpriced), 'kind')} not priced yet." if unpriced else "."),
-            "", prose("records", "whole", recorded=recorded, priced=priced, total=recorded + priced, wall=wall,
-                      unpriced=" and more for the kinds not priced yet" if unpriced else "")] + _remade_lines(estimate)
-
-
-def _remade_lines(estimate: dict) -> list[str]:
-    """What a machine without the runs folder (a fresh clone) makes before the pieces still needed:
-    the recorded datasets and checkpoints they read (``estimate["remade"]``), priced the same way."""
-    remade = estimate.get("remade") or {}
-    if not remade:
-        return []
-    count = {kind: sum(g["pieces"] for group, g in remade.items() if group.startswith(kind))
-             for kind in ("collect", "derive", "train")}
-    unpriced = [group for group, g in remade.items() if g["seconds"] is None and g["units"]]
-    return ["", prose("records", "remade", collected=count_of(count["collect"], "dataset"), derived=count["derive"],
-                      retrained=count_of(count["train"], "recorded run"),
-                      their="its checkpoint" if count["train"] == 1 else "their checkpoints",
-                      hours=sum(g["seconds"] or 0.0 for g in remade.values()) / 3600,
-                      unpriced=f", plus {', '.join(unpriced)} (not priced yet)" if unpriced else "")]
 
 
 def _provenance(results: dict) -> str:
