@@ -15,9 +15,28 @@ def _task_title(task: str) -> str:
     return "Sequential Stacking" if task == "stack" else "Spatial Sorting"
 
 
-def _save_figure(fig, path: str) -> str:
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend (no display), imported only when a figure is drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _short(label: str) -> str:
+    """A row's label as a legend or tick reads it: without "MTGC-DT " and the code quotes."""
+    return label.replace("MTGC-DT ", "").replace("`", "")
+
+
+def _error_bars(cis: list[dict]) -> list[list[float]]:
+    """The lower and upper error bars (points) of interval dicts, for ``yerr``."""
+    return [[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]]
+
+
+def _save_figure(fig, path: str) -> str:
+    plt = _pyplot()
     fig.tight_layout()
     os.makedirs(os.path.dirname(path), exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -28,30 +47,25 @@ def _save_figure(fig, path: str) -> str:
 def plot_comparison(results: dict, path: str) -> Optional[str]:
     """The main comparison: success per contender and task, mean over training seeds with the 95 %
     bootstrap interval as the error bar, the planner's success as a line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
     seeded = results.get("seeded") or {}
     keys = list(seeded.get("summary", {}))
     if not keys:
         return None
+    import numpy as np
+
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(12, 4.5))
     width = 0.8 / len(TASK_ORDER)
     for k, task in enumerate(TASK_ORDER):
         cis = [seeded["summary"][m][task]["success"] for m in keys]
         means = np.array([100 * c["mean"] for c in cis])
-        err = np.array([[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]])
-        ax.bar(np.arange(len(keys)) + (k - 0.5 * (len(TASK_ORDER) - 1)) * width, means, width, yerr=err, capsize=3,
-               label=_task_title(task))
+        ax.bar(np.arange(len(keys)) + (k - 0.5 * (len(TASK_ORDER) - 1)) * width, means, width, yerr=np.array(_error_bars(cis)),
+               capsize=3, label=_task_title(task))
     planner = seeded.get("planner", {})
     if planner:
         ax.axhline(100 * min(p["success_rate"] for p in planner.values()), color="k", lw=0.8, ls=":", label="planner")
     ax.set_xticks(np.arange(len(keys)))
-    ax.set_xticklabels([seeded["labels"][m].replace("MTGC-DT ", "").replace("`", "") for m in keys], rotation=30,
-                       ha="right", fontsize=8)
+    ax.set_xticklabels([_short(seeded["labels"][m]) for m in keys], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
     ax.grid(axis="y", alpha=0.3)
@@ -64,16 +78,13 @@ def plot_comparison(results: dict, path: str) -> Optional[str]:
 def plot_headroom(results: dict, path: str) -> Optional[str]:
     """Success per setting (main comparison, then each headroom setting) and contender, both
     tasks averaged, mean over training seeds with the 95 % bootstrap interval."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
     seeded = results.get("seeded") or {}
     headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not seeded.get("summary") or not headroom:
         return None
+    import numpy as np
+
+    plt = _pyplot()
     settings = [("main", seeded["summary"])] + [(h["title"], h["summary"]) for h in headroom.values()]
     keys = list(seeded["summary"])
     fig, ax = plt.subplots(figsize=(13, 4.8))
@@ -83,10 +94,9 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
     for j, key in enumerate(keys):
         cis = [summary[key]["both"]["success"] if key in summary else missing for _, summary in settings]
         means = np.array([100 * c["mean"] for c in cis])
-        err = np.nan_to_num(np.array([[100 * (c["mean"] - c["low"]) for c in cis],
-                                      [100 * (c["high"] - c["mean"]) for c in cis]]))
+        err = np.nan_to_num(np.array(_error_bars(cis)))
         ax.bar(np.arange(len(settings)) + (j - 0.5 * (len(keys) - 1)) * width, means, width, yerr=err, capsize=1.5,
-               color=cmap(j % 20), label=seeded["labels"][key].replace("MTGC-DT ", "").replace("`", ""))
+               color=cmap(j % 20), label=_short(seeded["labels"][key]))
     ax.set_xticks(np.arange(len(settings)))
     ax.set_xticklabels([t for t, _ in settings], fontsize=8)
     ax.set_ylabel("success, both tasks (%)")
@@ -104,16 +114,11 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
     environment macro steps, matched across seeds by order (``summarize_curves``; its band over
     training seeds where it has several), and the offline rows' logged macro steps. None when there
     are no curves."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     curves = results.get("curves") or {}
     online = {row: band for row, band in (results["seeded"].get("online_curves") or {}).items() if band}
     if not curves and not online:
         return None
-    labels = results["seeded"]["labels"]
+    plt, labels = _pyplot(), results["seeded"]["labels"]
     task_panels = TASK_ORDER if curves else ()  # no empty panels when only HAC online has a curve
     columns = len(task_panels) + (1 if online else 0)
     fig, axes = plt.subplots(1, columns, figsize=(5 * columns, 4.2), squeeze=False)
@@ -161,15 +166,10 @@ def plot_generalization(results: dict, path: str) -> Optional[str]:
     """Success vs number of cubes, one panel per task: each row of the generalization section
     (mean over training seeds, the 95 % bootstrap interval as the error bar; the fixed model a
     point at N = 3), the planner dashed, the trained sizes shaded."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     g = results.get("generalization") or {}
     if not g.get("rows") or not g.get("planner"):  # the held-out row alone has no sizes to plot
         return None
-    fig, axes = plt.subplots(1, len(TASK_ORDER), figsize=(11, 4), sharey=True)
+    fig, axes = _pyplot().subplots(1, len(TASK_ORDER), figsize=(11, 4), sharey=True)
     for ax, task in zip(axes, TASK_ORDER):
         sizes = g["sizes"][task]
         ax.axvspan(min(g["trained_sizes"]) - 0.5, max(g["trained_sizes"]) + 0.5, color="0.9", label="trained sizes")
@@ -178,8 +178,7 @@ def plot_generalization(results: dict, path: str) -> Optional[str]:
             xs = [n for n in sizes if str(n) in cells]
             cis = [cells[str(n)]["success"] for n in xs]
             ax.errorbar(xs, [100 * c["mean"] for c in cis], capsize=3, marker="os^vD"[j % 5], lw=1.2,
-                        yerr=[[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]],
-                        label=row["label"].replace("MTGC-DT ", "").replace("`", ""))
+                        yerr=_error_bars(cis), label=_short(row["label"]))
         planner = g["planner"][task]
         ax.plot(sizes, [100 * planner[str(n)]["success_rate"] for n in sizes], "k:", lw=1, label="planner")
         ax.set_xticks(sizes)

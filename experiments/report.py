@@ -21,6 +21,7 @@ from experiments.blocks import (
 )
 from experiments.compute import records_section, rows_or_settings
 from experiments.generalization import FIXED
+from experiments.hac_online import macro_steps_to
 from experiments.markdown import (
     LOOPS,
     ci,
@@ -38,7 +39,7 @@ from experiments.plan import (
     TASK_ORDER,
     find_report,
 )
-from experiments.seeded import HAC_ONLINE_ROWS, late_rise, macro_steps_to
+from experiments.seeded import HAC_ONLINE_ROWS, late_rise
 from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
 from policies.experiments.records import write_atomically

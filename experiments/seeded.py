@@ -34,7 +34,6 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 from experiments.plan import (
-    HAC_ONLINE_ALTERNATIVE,
     SHORT,
     SKIP_REFUSED_LABEL,
     TASK_ORDER,
@@ -120,20 +119,15 @@ def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:
     return replace(chosen, name=f"{chosen.name}_s{seed}", curve=False, overrides=chosen.overrides + (("seed", seed),))
 
 
-def _per_seed(reports_by_seed: list[list[dict]], key: str) -> list[float]:
-    """One number per training seed: ``key`` averaged over the tasks' reports."""
-    return [sum(r[key] for r in reports) / len(reports) for reports in reports_by_seed]
-
-
 def summarize_task(reports: list[dict]) -> dict:
     """One task's success and normalized score intervals over training seeds (``reports``: one
     report per seed), the mean macro-step ratio on successes, and the seeds' looping failures."""
-    per_seed = [[r] for r in reports]
+    success = [r["success_rate_mean"] for r in reports]
     ratios = [r["optimal_ratio"] for r in reports if r["optimal_ratio"] is not None]
-    return {"success": seed_interval(_per_seed(per_seed, "success_rate_mean")).to_dict(),
-            "score": seed_interval([s / 100 for s in _per_seed(per_seed, "normalized_score")]).to_dict(),
+    return {"success": seed_interval(success).to_dict(),
+            "score": seed_interval([r["normalized_score"] / 100 for r in reports]).to_dict(),
             "optimal_ratio": sum(ratios) / len(ratios) if ratios else None,
-            "per_seed_success": _per_seed(per_seed, "success_rate_mean"),
+            "per_seed_success": success,
             "looping_failures": sum(r.get("looping_failures", 0) for r in reports)}
 
 
@@ -142,8 +136,8 @@ def summarize_contender(reports_by_seed: list[list[dict]]) -> dict:
     the mean macro-step ratio on successes. ``reports_by_seed``: per seed, the tasks' reports."""
     out = {task: summarize_task([reports[t] for reports in reports_by_seed]) for t, task in enumerate(TASK_ORDER)}
     flat = [r for reports in reports_by_seed for r in reports]
-    out["both"] = {"success": seed_interval(_per_seed(reports_by_seed, "success_rate_mean")).to_dict(),
-                   "per_seed_success": _per_seed(reports_by_seed, "success_rate_mean"),
+    both = [sum(r["success_rate_mean"] for r in reports) / len(reports) for reports in reports_by_seed]  # per seed
+    out["both"] = {"success": seed_interval(both).to_dict(), "per_seed_success": both,
                    "failures": round(sum(r["episodes"] * (1 - r["success_rate_mean"]) for r in flat)),
                    "looping_failures": sum(r.get("looping_failures", 0) for r in flat)}
     return out
@@ -171,6 +165,12 @@ def choose_candidate(collector, candidates):
     return candidates[max(range(len(candidates)), key=lambda i: (scores[i], -i))]
 
 
+MAIN_TABLES = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
+               ("seeded", TUNE_BACKEND, "symbolic"))
+"""The main comparison's tables of every row: (setting, backend, key in ``results["seeded"]``):
+greedy and sampled in ManiSkill, and greedy in the symbolic backend (the screening tool's agreement)."""
+
+
 def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> dict:
     """Steps 1-4 of the module docstring with ``collector`` (the pipeline's ``_Collector``: its
     ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
@@ -187,17 +187,15 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
         if c.key not in out["chosen"]:
             continue
         with collector.unless_missing("main comparison", c.key):
-            runs = [seeded_spec(best, seed).name for seed in range(plan.training_seeds)]
-            collector.train_together([seeded_spec(best, seed) for seed in range(plan.training_seeds)])
-            reports, sampled, symbolic = [], [], []
-            for seed, name in enumerate(runs):
-                reports.append(collector.evaluate(name, "maniskill", "seeded"))
-                sampled.append(collector.evaluate(name, "maniskill", "seeded_sampled"))
-                symbolic.append(collector.evaluate(name, TUNE_BACKEND, "seeded"))  # the screening tool's agreement
-            out["runs"][c.key] = runs
-            out["summary"][c.key] = summarize_contender(reports)
-            out["sampled"][c.key] = summarize_contender(sampled)
-            out["symbolic"][c.key] = summarize_contender(symbolic)
+            specs = [seeded_spec(best, seed) for seed in range(plan.training_seeds)]
+            collector.train_together(specs)
+            reports = {table: [] for _, _, table in MAIN_TABLES}
+            for spec in specs:  # seed by seed, each in every table
+                for setting, backend, table in MAIN_TABLES:
+                    reports[table].append(collector.evaluate(spec.name, backend, setting))
+            out["runs"][c.key] = [spec.name for spec in specs]
+            for table, by_seed in reports.items():
+                out[table][c.key] = summarize_contender(by_seed)
     with collector.unless_missing("main comparison", "planner"):
         out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
     out.update(paired_both_ways(out))
@@ -428,8 +426,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
                 names = main_runs.get(runs_of)
                 if not names:
                     raise MissingRecord(f"the main comparison's runs of {runs_of}", piece=f"the main comparison's {runs_of}")
-            reports = [collector.evaluate(name, "maniskill", evaluation) for name in names]
-            out["runs"][key], out["summary"][key] = names, summarize_contender(reports)
+            out["runs"][key], out["summary"][key] = names, evaluated_summary(collector, names, evaluation)
     with collector.unless_missing(f"headroom: {setting.key}", "planner"):
         out["planner"] = {task: collector.planner(task, setting.evaluation.name) for task in TASK_ORDER}
     theirs = {k: v for k, v in out["summary"].items() if not k.startswith(OURS)}  # ours against the others only
@@ -464,6 +461,37 @@ def failure_trained_spec(setting, chosen: RunSpec, rule: str) -> RunSpec:
     return replace(spec, name=f"with_{spec.name}", dataset=with_base(setting).name)
 
 
+def _deployment_rows(plan, seeded: dict, setting) -> list[tuple[str, str, list[str], list[RunSpec]]]:
+    """``run_deployment``'s candidates, (key, label, run names, specs to train): each of
+    ``plan.deployment_contenders`` as the main comparison trained it (nothing to train), on the data
+    of ``setting`` and on the base data joined with it (both with ``plan.deployment_rule``)."""
+    rows, rule = [], PEL_FAILURES_LABELS[plan.deployment_rule]
+    for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
+        if c.key in seeded["runs"]:
+            rows.append((c.key, f"{c.label}, trained without failures", seeded["runs"][c.key], []))
+        for data in (setting.data, with_base(setting)):  # the setting's data; the base data with it
+            base = (setting_spec(setting, chosen, plan.deployment_rule) if data is setting.data
+                    else failure_trained_spec(setting, chosen, plan.deployment_rule))
+            specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
+            trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
+            rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
+                         f"{c.label}, trained on {trained_on}, {rule}", [s.name for s in specs], specs))
+    return rows
+
+
+def evaluated_summary(collector, runs: list[str], setting, backend: str = "maniskill") -> dict:
+    """``summarize_contender`` of ``runs`` evaluated at ``setting`` (an ``EvalSetting`` or its name) in ``backend``."""
+    return summarize_contender([collector.evaluate(n, backend, setting) for n in runs])
+
+
+def _deployment_cells(collector, out: dict, key: str, runs: list[str], failing: EvalSetting, skip_refused: bool = False):
+    """Row ``key`` of ``run_deployment``'s tables: ``runs`` without failures and at ``failing``,
+    acting with ``SkipRefused``'s rule where ``skip_refused``; nothing is set unless both are recorded."""
+    at = [s.skip_refused() if skip_refused else s for s in (FRESH, failing)]
+    out["clean"][key], out["failing"][key] = [evaluated_summary(collector, runs, s) for s in at]
+    out["runs"][key] = runs
+
+
 def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     """Which configuration to ship as the default, since a user's real primitives fail sometimes:
     each of ``plan.deployment_contenders`` trained on the base data (its main-comparison seeds) and
@@ -474,18 +502,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     on the base data; ``choose_default``). With ``plan.deployment_skip_refused`` the chosen row acting
     with ``SkipRefused``'s rule is one more candidate (its runs again, key + ``_skip_refused``), put
     to the same test. Returns the ``results["deployment"]`` dict."""
-    rows = []
-    for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
-        if c.key in seeded["runs"]:
-            rows.append((c.key, f"{c.label}, trained without failures", seeded["runs"][c.key], []))
-        rule = PEL_FAILURES_LABELS[plan.deployment_rule]
-        for data in (setting.data, with_base(setting)):  # the setting's data; the base data with it
-            base = (setting_spec(setting, chosen, plan.deployment_rule) if data is setting.data
-                    else failure_trained_spec(setting, chosen, plan.deployment_rule))
-            specs = [seeded_spec(base, seed) for seed in range(plan.headroom_seeds)]
-            trained_on = " + ".join(f"`{d}`" for d in (data.union or (data.name,)))
-            rows.append((f"{'with_' if data.union else ''}{setting.key}_{c.key}_{plan.deployment_rule}",
-                         f"{c.label}, trained on {trained_on}, {rule}", [s.name for s in specs], specs))
+    rows = _deployment_rows(plan, seeded, setting)
     out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation.name, "reference": OURS,
                  "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
     settings = [("maniskill", FRESH.name), ("maniskill", setting.evaluation.name)]
@@ -499,9 +516,8 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     for key, label, runs, _ in rows:
         with collector.unless_missing("deployment", key):
             if key in trained:  # both tables or neither (a store-only rebuild may lack one)
-                clean = summarize_contender([collector.evaluate(n, "maniskill", "seeded") for n in runs])
-                failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.name) for n in runs])
-                out["clean"][key], out["failing"][key], out["labels"][key], out["runs"][key] = clean, failing, label, runs
+                _deployment_cells(collector, out, key, runs, setting.evaluation)
+                out["labels"][key] = label
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
     out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     out["skip_refused"] = []
@@ -511,10 +527,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
         with collector.unless_missing("deployment", key):
             if not collector.store.store_only:
                 collector.checkpoints_for(runs, [(backend, EvalSetting.parse(s).skip_refused().name) for backend, s in settings])
-            clean = summarize_contender([collector.evaluate(n, "maniskill", FRESH.skip_refused().name) for n in runs])
-            failing = summarize_contender([collector.evaluate(n, "maniskill", setting.evaluation.skip_refused().name)
-                                           for n in runs])
-            out["clean"][key], out["failing"][key], out["runs"][key] = clean, failing, runs
+            _deployment_cells(collector, out, key, runs, setting.evaluation, skip_refused=True)
             out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
             out["skip_refused"].append(key)
             out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
@@ -579,63 +592,9 @@ def hac_online_label(row: str, env_steps) -> str:
     return label
 
 
-def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpec:
-    """Training seed ``seed`` of HAC online's chosen candidate as ``row`` (``HAC_ONLINE_ROWS``), with
-    its learning curve in ManiSkill (seed 0: ``maniskill_<row>``, then ``maniskill_<row>_s<seed>``)."""
-    _, dataset, extra, backend = HAC_ONLINE_ROWS[row]
-    base = RunSpec(f"maniskill_{row}", dataset, "hac_online", curve=True, overrides=chosen.overrides + extra,
-                   train_backend=backend)
-    return replace(seeded_spec(base, seed), curve=True)
-
-
-def hac_online_seeds(plan, row: str) -> int:
-    """Training seeds of HAC online's ``row``: the main comparison's where it trains in the symbolic
-    backend, ``plan.hac_online_seeds`` where it trains in ManiSkill (hours each)."""
-    return plan.training_seeds if HAC_ONLINE_ROWS[row][3] == "symbolic" else plan.hac_online_seeds
-
-
-def macro_steps_to(history: list[dict], level: float = 0.9) -> Optional[int]:
-    """The first learning-curve point (macro steps) whose success over both tasks reaches ``level``;
-    None when no point does."""
-    return next((h["step"] for h in history if both_success(h) >= level), None)
-
-
 def run_hac_online(collector, plan, seeded: dict) -> dict:
-    """HAC online's rows of the main comparison ``seeded`` (updated in place and returned): two
-    candidates tuned on the symbolic backend (trained there online, scored on the same tuning
-    episodes as everyone); the better, as is and with the demonstrations in its replay buffer
-    (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill or in the symbolic
-    backend (``hac_online_seeds`` each, each its own run with its learning curve, resumable) and
-    evaluated like every contender, each seed as soon as it is trained. ``seeded["online_curves"]``:
-    per row, ``summarize_curves`` of its runs."""
-    candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
-                  for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
-    with collector.unless_missing("HAC online: tuning", HAC_ONLINE):
-        best = choose_candidate(collector, candidates)
-        seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name,  # once for all rows
-                                        "label": HAC_ONLINE_ROWS[HAC_ONLINE][0]}  # not a row's (its seed count)
-    if HAC_ONLINE not in seeded["tuning"]:
-        return seeded
-    seeded.setdefault("online_curves", {})
-    for row in plan.hac_online_rows:
-        specs = [hac_online_spec(best, seed, row) for seed in range(hac_online_seeds(plan, row))]
-        names = [spec.name for spec in specs]
-        seeds = f" ({len(names)} training seed{'s' if len(names) > 1 else ''})" if len(names) != plan.training_seeds else ""
-        seeded["labels"][row], seeded["information"][row] = hac_online_label(row, [plan.hac_env_steps]) + seeds, SYMBOLIC_MODEL
-        with collector.unless_missing("HAC online", row):
-            evaluations = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
-                           ("seeded", TUNE_BACKEND, "symbolic"))
-            trained = collector.train_and_evaluate(specs, [(backend, setting) for setting, backend, _ in evaluations])
-            seeded["labels"][row] = hac_online_label(row, [summary["env_steps"] for summary in trained]) + seeds
-            histories = [summary["history"] for summary in trained]
-            tables = {table: summarize_contender([collector.evaluate(n, backend, setting) for n in names])
-                      for setting, backend, table in evaluations}
-            for table, summary in tables.items():
-                seeded[table][row] = summary
-            seeded["chosen"][row], seeded["runs"][row] = names[0], names
-            one_length = len({len(h) for h in histories}) == 1
-            seeded["online_curves"][row] = summarize_curves(histories, by_order=one_length) if all(histories) else None
-            seeded.setdefault("online_rise", {})[row] = late_rise(histories)
-    seeded.update(paired_both_ways(seeded))
-    seeded["iqm"] = iqm_by_contender(seeded["summary"])
-    return seeded
+    """HAC online's rows of the main comparison ``seeded``, updated in place and returned
+    (``experiments.hac_online``: tuned, trained online and evaluated like every contender)."""
+    from experiments.hac_online import run_online_rows
+
+    return run_online_rows(collector, plan, seeded)
