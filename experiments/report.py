@@ -22,23 +22,8 @@ from experiments.blocks import (
 from experiments.compute import records_section, rows_or_settings
 from experiments.generalization import FIXED
 from experiments.hac_online import macro_steps_to
-from experiments.markdown import (
-    LOOPS,
-    ci,
-    count_of,
-    information_column,
-    label_column,
-    prose,
-    ratio,
-    success_column,
-    summary_table,
-    table,
-)
-from experiments.plan import (
-    BACKEND_LABEL,
-    TASK_ORDER,
-    find_report,
-)
+from experiments.markdown import LOOPS, ci, count_of, information_column, label_column, prose, ratio, success_column, summary_table, table
+from experiments.plan import BACKEND_LABEL, TASK_ORDER, find_report
 from experiments.seeded import HAC_ONLINE_ROWS, late_rise
 from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p

@@ -33,13 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
-from experiments.plan import (
-    SHORT,
-    SKIP_REFUSED_LABEL,
-    TASK_ORDER,
-    RunSpec,
-    with_base,
-)
+from experiments.plan import SHORT, SKIP_REFUSED_LABEL, TASK_ORDER, RunSpec, with_base
 from experiments.settings import FRESH, TUNE, EvalSetting
 from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
@@ -479,15 +473,15 @@ def _deployment_rows(plan, seeded: dict, setting) -> list[tuple[str, str, list[s
     return rows
 
 
-def evaluated_summary(collector, runs: list[str], setting, backend: str = "maniskill") -> dict:
-    """``summarize_contender`` of ``runs`` evaluated at ``setting`` (an ``EvalSetting`` or its name) in ``backend``."""
+def evaluated_summary(collector, runs: list[str], setting: str, backend: str = "maniskill") -> dict:
+    """``summarize_contender`` of ``runs`` evaluated at the setting named ``setting`` in ``backend``."""
     return summarize_contender([collector.evaluate(n, backend, setting) for n in runs])
 
 
 def _deployment_cells(collector, out: dict, key: str, runs: list[str], failing: EvalSetting, skip_refused: bool = False):
     """Row ``key`` of ``run_deployment``'s tables: ``runs`` without failures and at ``failing``,
     acting with ``SkipRefused``'s rule where ``skip_refused``; nothing is set unless both are recorded."""
-    at = [s.skip_refused() if skip_refused else s for s in (FRESH, failing)]
+    at = [(s.skip_refused() if skip_refused else s).name for s in (FRESH, failing)]  # records name settings
     out["clean"][key], out["failing"][key] = [evaluated_summary(collector, runs, s) for s in at]
     out["runs"][key] = runs
 
