@@ -120,22 +120,18 @@ def holm_words(comparisons: int, family: str) -> str:
     """How the verdicts of ``comparisons`` paired comparisons, corrected together as ``family``, are reached."""
     across = "one comparison, nothing to correct" if comparisons == 1 else \
         f"Holm-adjusted across the {comparisons} comparisons of {family}"
-    return f"Holm: that p {across}; *ahead* or *behind* where the adjusted p is below {LEVEL:.2f}, else not apart."
+    return prose("blocks", "holm", across=across, level=LEVEL)
 
 
 def detectable(seeds: int, comparisons: int, picked_from: int = 1) -> str:
     """The smallest difference the design could set apart: with ``seeds`` paired training seeds the
     sign-flip test's smallest p is 2 / 2^seeds, whatever the size of the difference; ``picked_from``:
     the fewest rows a best other row of these comparisons was picked from (``verdict_p``)."""
-    smallest, one = smallest_sign_flip_p(seeds), seeds_to_detect(1, LEVEL)
-    family = seeds_to_detect(comparisons * picked_from, LEVEL)
-    reach = (f"so no difference, however large, can be set apart at {LEVEL:.2f}: *not apart* is what {seeds} seeds "
-             "allow, not a finding of no difference" if smallest >= LEVEL else
-             "so a difference is set apart only where nearly every seed agrees in sign")
-    return (f"What this design can detect: over {seeds} paired training seeds the sign-flip test's smallest p is "
-            f"2 / 2^{seeds} = {_p(smallest)} (every seed's difference of one sign, whatever its size), {reach}. One "
-            f"comparison needs {one} seeds all one way; the {comparisons} here, Holm-corrected"
-            + (f" and each against the best of at least {picked_from} rows" if picked_from > 1 else "") + f", need {family}.")
+    smallest = smallest_sign_flip_p(seeds)
+    reach = prose("blocks", "detectable-none" if smallest >= LEVEL else "detectable-sign", level=LEVEL, seeds=seeds)
+    return prose("blocks", "detectable", seeds=seeds, smallest=_p(smallest), reach=reach, one=seeds_to_detect(1, LEVEL),
+                 comparisons=comparisons, family=seeds_to_detect(comparisons * picked_from, LEVEL),
+                 picked=f" and each against the best of at least {picked_from} rows" if picked_from > 1 else "")
 
 
 def class_words(information_class) -> str:
@@ -154,16 +150,21 @@ def main_verdict_lines(seeded: dict) -> list[str]:
         return []
     adjusted, said = holm([verdict_p(p) for p in family]), []
     if within:
-        said.append(f"`goal_pel` minus the best other row of its information class ({class_words(within['class'])}: "
-                    f"{seeded['labels'][within['against']]}): {against_best_text(within, adjusted[0])}")
+        said.append(prose("blocks", "main-within", information=class_words(within["class"]),
+                          against=seeded["labels"][within["against"]], verdict=against_best_text(within, adjusted[0])))
     if anywhere:
         other = information_class(anywhere["against"], seeded["information"][anywhere["against"]])
-        said.append(f"across information classes, `goal_pel` minus the best other row of any class "
-                    f"({class_words(other)}: {seeded['labels'][anywhere['against']]}): "
-                    f"{against_best_text(anywhere, adjusted[-1])}")
-    return ["", f"Paired by training seed, success over both tasks, {PAIRED_WORDS} "
-                f"{holm_words(len(family), 'this paragraph')} " + "; ".join(said) + ". "
-                + detectable(family[0]["t_interval"]["seeds"], len(family), min(p.get("picked_from", 1) for p in family))]
+        said.append(prose("blocks", "main-anywhere", information=class_words(other),
+                          against=seeded["labels"][anywhere["against"]], verdict=against_best_text(anywhere, adjusted[-1])))
+    return ["", prose("blocks", "main-verdicts", paired_words=PAIRED_WORDS, holm=holm_words(len(family), "this paragraph"),
+                      said="; ".join(said), detectable=detectable(family[0]["t_interval"]["seeds"], len(family),
+                                                                  min(p.get("picked_from", 1) for p in family)))]
+
+
+def our_rows(h: dict) -> list[tuple[str, dict]]:
+    """(row key, its ``paired`` dict) for ``goal_pel`` and every other row of ours in the setting
+    with headroom ``h`` that has a comparison, ``goal_pel`` first."""
+    return [(row, p) for row, p in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if p]
 
 
 def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
@@ -171,7 +172,7 @@ def headroom_comparisons(results: dict) -> list[tuple[str, str, dict]]:
     its ``paired`` dict) for ``goal_pel`` and every other row of ours in every setting with headroom."""
     out = []
     for key, h in (results.get("headroom") or {}).items():
-        out += [(key, row, p) for row, p in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()] if p]
+        out += [(key, row, p) for row, p in our_rows(h)]
     return out
 
 
@@ -203,7 +204,7 @@ def headroom_summary(results: dict) -> list[str]:
     for key, h in settings:
         labels = {**results["seeded"]["labels"], **h.get("labels", {})}
         plain = h["paired"]
-        ours = [("goal_pel", plain), *((k, p) for k, p in (h.get("paired_rows") or {}).items() if p)]
+        ours = our_rows(h)  # goal_pel's first
         best_key, best = max(ours, key=lambda row: (row[1]["t_interval"]["mean"], row[1]["t_interval"]["low"]))
         against = "" if best["against"] == plain["against"] else f" (against {labels[best['against']]})"
         said = [verdict(p, adjusted[key, row]) for row, p in ours]

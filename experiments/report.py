@@ -18,6 +18,7 @@ from experiments.blocks import (
     headroom_summary,
     main_table,
     main_verdict_lines,
+    our_rows,
 )
 from experiments.compute import records_section, rows_or_settings
 from experiments.generalization import FIXED
@@ -208,13 +209,12 @@ def _setting_lines(results: dict, key: str, h: dict, adjusted: dict) -> list[str
              *summary_table(h["summary"], [label_column(labels), information_column(h.get("information", seeded["information"])),
                                            success_column("stack", "stack success %"),
                                            success_column("sort", "sort success %"), LOOPS], h.get("planner"))]
-    for row, paired in [("goal_pel", h.get("paired")), *(h.get("paired_rows") or {}).items()]:
-        if paired:
-            lines += ["", prose("headroom", "paired", ours=labels[row], against=labels[paired["against"]],
-                                verdict=against_best_text(paired, adjusted[key, row]),
-                                better=count_of(paired["a_better"], "seed"), worse=paired["b_better"],
-                                difference=ci(paired["difference"]))]
-            lines += _improvement_line(paired, labels, labels[row])
+    for row, paired in our_rows(h):
+        lines += ["", prose("headroom", "paired", ours=labels[row], against=labels[paired["against"]],
+                            verdict=against_best_text(paired, adjusted[key, row]),
+                            better=count_of(paired["a_better"], "seed"), worse=paired["b_better"],
+                            difference=ci(paired["difference"]))]
+        lines += _improvement_line(paired, labels, labels[row])
     return lines + _iqm_table(h, labels)
 
 
