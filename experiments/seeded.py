@@ -384,16 +384,12 @@ def headroom_rows(plan, seeded: dict, setting, failing=None) -> list[HeadroomRow
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
-    """One setting with headroom (``plan.Headroom``): each contender's candidate chosen by the
-    main comparison's tuning (nothing is retuned per setting), trained on ``setting.data`` with
-    seeds 0 .. ``plan.headroom_seeds`` - 1 and evaluated greedy in ManiSkill at
-    ``setting.evaluation``; the planner on the same episodes. An evaluation-only setting evaluates
-    the main comparison's runs instead and, given the failing-primitives setting ``failing``, also
-    ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s
-    (``failure_trained_spec``). The rows of ``plan.skip_refused_contenders`` trained for failing
-    primitives with ``plan.deployment_rule`` are evaluated with ``SkipRefused``'s rule too (their
-    runs again, key + ``_skip_refused``). Returns the ``results["headroom"]`` entry: per contender
-    (``plan.headroom_contenders``, default all) its per-seed runs and summary."""
+    """One setting with headroom (``plan.Headroom``), its rows declared by ``headroom_rows`` (nothing
+    is retuned per setting): each trained on ``setting.data`` with seeds 0 .. ``plan.headroom_seeds``
+    - 1, or, in an evaluation-only setting, the main comparison's runs (or its own failure-trained
+    ones), evaluated greedy in ManiSkill at ``setting.evaluation``; the planner on the same episodes.
+    Returns the ``results["headroom"]`` entry: per row its per-seed runs and summary, and ``goal_pel``'s
+    rows paired against the best other row of their information class."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation.name, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = headroom_rows(plan, seeded, setting, failing)
