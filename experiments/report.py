@@ -1,8 +1,10 @@
 """``docs/RESULTS.md`` from ``run_reproduce``'s results (``write_markdown``): the setup, the main
 comparison with its tuning, sampled actions, symbolic agreement and HAC online, the learning
 curves, across simulators, the settings with headroom, generalization, failure reasons, the peer
-benchmark, the records behind them and what is still pending; and the section reports of
-``dthrl compare`` and ``dthrl generalize``."""
+benchmark, the records behind them (``compute``) and what is still pending; and the section
+reports of ``dthrl compare`` and ``dthrl generalize``. The fixed prose is in
+``experiments/templates`` (``markdown.prose``), the tables go through ``markdown.table``, and the
+tables a page quotes are ``blocks``' (the main table's rows: ``blocks.main_table``)."""
 
 from __future__ import annotations
 
@@ -30,6 +32,13 @@ from experiments.settings import FRESH_BASE_SEED, SCENE_OFFSET, TUNE_BASE_SEED
 from policies.evaluation.stats import Interval, differ, smallest_sign_flip_p
 from policies.experiments.records import write_atomically
 from policies.methods import get_method
+
+
+def _plan_fields(plan: dict) -> dict:
+    """The fields every template of the page may name: the plan's (``ResultsPlan`` as a dict), the
+    scenes per task and training seed (``n_eval``), the last training seed and the seed bases."""
+    return dict(plan, n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], last_seed=plan["training_seeds"] - 1,
+                tune_base_seed=TUNE_BASE_SEED, fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET)
 
 
 def _describe_config(run: dict) -> str:
@@ -183,8 +192,7 @@ def _tuning_lines(results: dict) -> list[str]:
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
     """The main comparison's tables (``experiments.seeded``)."""
     plan, seeded = results["plan"], results["seeded"]
-    fields = dict(plan, n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], last_seed=plan["training_seeds"] - 1,
-                  tune_base_seed=TUNE_BASE_SEED, fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET)
+    fields = _plan_fields(plan)
     lines = ["", prose("main", "heading", fields), "", prose("main", "intro", fields), "", *_main_table(results)]
     lines += _hac_online_paragraph(seeded, results["runs"])
     lines += main_verdict_lines(seeded)
@@ -255,8 +263,7 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
                      ci(curve["sort"][-1]), f"{ci(curve['both'][best])} at {curve['steps'][best]}",
                      ci(rise["difference"]) + ": " + _rise_verdict(rise["difference"]) if rise else "too few points"])
     lines = ["", prose("main", "curves-heading"), "",
-             prose("main", "curves", last_seed=plan["training_seeds"] - 1, curve_episodes=plan["curve_episodes"],
-                   tune_base_seed=TUNE_BASE_SEED), "",
+             prose("main", "curves", _plan_fields(plan)), "",
              *table(["method", "training steps (points)", "stack at the end", "sort at the end", "best point, both tasks",
                      "last 20 % against the 20 % before (points)"], rows)]
     return lines + _figure_link(figures.get("seeded_curves"), out, "learning curves over training seeds")
@@ -317,10 +324,10 @@ def setup_section(results: dict) -> list[str]:
     models = [prose("setup", "mtgc-dt", cfg, steps=plan["steps"])] if cfg else []
     models += [prose("setup", "bc", bc, steps=plan["bc_steps"])] if bc else []
     models += [prose("setup", "hac", hac, updates=plan["hac_updates"], env_steps=plan["hac_env_steps"])] if hac else []
-    n_eval, seeds = plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], plan["training_seeds"]
+    fields = _plan_fields(plan)
+    n_eval, seeds = fields["n_eval"], plan["training_seeds"]
     reach = "reach-none" if smallest_sign_flip_p(seeds) >= 0.05 else "reach-sign"
-    evaluation = prose("setup", "evaluation", plan, n_eval=n_eval, fresh_base_seed=FRESH_BASE_SEED,
-                       scene_offset=SCENE_OFFSET, all_success_low=100 * all_success_lower_bound(seeds * n_eval),
+    evaluation = prose("setup", "evaluation", fields, all_success_low=100 * all_success_lower_bound(seeds * n_eval),
                        smallest_p=smallest_sign_flip_p(seeds), reach=prose("setup", reach))
     return ["", prose("setup", "heading"), "", prose("setup", "demonstrations", plan, last_demo_seed=plan["demo_episodes"] - 1),
             "", *table(["training dataset", "simulator", "episodes", "macro steps", "expert share", "success in the data",
@@ -356,7 +363,7 @@ def failures_section(results: dict) -> list[str]:
     summary = results["seeded"]["summary"]
     if not summary:
         return []
-    n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
+    n_eval = _plan_fields(results["plan"])["n_eval"]
     rows = []
     for key, s in summary.items():
         episodes = sum(len(s[task]["per_seed_success"]) for task in TASK_ORDER)  # seeds x tasks
@@ -529,9 +536,8 @@ def _zero_shot_lines(results: dict) -> list[str]:
                for row in g["rows"].values()]
     success.append(["planner (upper bound)", None, *(f"{100 * planner[task][str(n)]['success_rate']:.1f}" for task, n in columns)])
     lines = ["", prose("generalization", "heading", trained=trained), "",
-             prose("generalization", "intro", trained=trained, dataset=g["dataset"], episodes=d.get("episodes", "?"),
-                   expert=100 * d.get("expert_share", 0), n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"],
-                   fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET),
+             prose("generalization", "intro", _plan_fields(plan), trained=trained, dataset=g["dataset"],
+                   episodes=d.get("episodes", "?"), expert=100 * d.get("expert_share", 0)),
              "", "Success %:", "", *table(["method", "training seeds", *head], success),
              "", prose("generalization", "ratio"), "",
              *table(["method", *head], ([row["label"], *(_cell(row["cells"][task], n, "ratio") for task, n in columns)]
