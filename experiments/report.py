@@ -363,7 +363,7 @@ def failures_section(results: dict) -> list[str]:
     summary = results["seeded"]["summary"]
     if not summary:
         return []
-    n_eval = _plan_fields(results["plan"])["n_eval"]
+    n_eval = results["plan"]["seeded_eval_seeds"] * results["plan"]["seeded_eval_episodes"]
     rows = []
     for key, s in summary.items():
         episodes = sum(len(s[task]["per_seed_success"]) for task in TASK_ORDER)  # seeds x tasks
@@ -536,8 +536,9 @@ def _zero_shot_lines(results: dict) -> list[str]:
                for row in g["rows"].values()]
     success.append(["planner (upper bound)", None, *(f"{100 * planner[task][str(n)]['success_rate']:.1f}" for task, n in columns)])
     lines = ["", prose("generalization", "heading", trained=trained), "",
-             prose("generalization", "intro", _plan_fields(plan), trained=trained, dataset=g["dataset"],
-                   episodes=d.get("episodes", "?"), expert=100 * d.get("expert_share", 0)),
+             prose("generalization", "intro", trained=trained, dataset=g["dataset"], episodes=d.get("episodes", "?"),
+                   expert=100 * d.get("expert_share", 0), n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"],
+                   fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET),
              "", "Success %:", "", *table(["method", "training seeds", *head], success),
              "", prose("generalization", "ratio"), "",
              *table(["method", *head], ([row["label"], *(_cell(row["cells"][task], n, "ratio") for task, n in columns)]
