@@ -22,6 +22,15 @@ The network is an MLP from the whole abstract state (task and goal blocks includ
 serves both tasks and every goal) to the macro-action logits; no history. Same data, same
 macro-action vocabulary and the same evaluation (``dthrl eval --checkpoint OUT/ckpt.pt``) as
 MTGC-DT. Checkpoints carry ``kind = "bc"`` (``policies.methods.checkpoint``).
+
+On the rearrangement family's datasets (``--network objects``): the object model's set encoder and
+pointer head, memoryless (``policies.methods.set_steps``: MTGC-DT's ``--no-history`` twin's
+network), over the same token layout and the same sequences (relabelling, the detour), cloned step
+by step; its policy acts at any N = 3..10 (``dthrl eval --task rearrange --num-cubes N``).
+Step-filtered BC on the data distance, the long-horizon study's contender::
+
+    dthrl train --method bc --network objects --step-filter --relabel --pel-distance data \
+        --dataset runs/datasets/rearrange.h5 --out runs/train/step_filtered_bc_objects
 """
 
 from __future__ import annotations
@@ -50,11 +59,22 @@ from policies.data.sequences import (
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
+from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
+from policies.methods.set_steps import (
+    PerStepScores,
+    build_network,
+    check_layout,
+    policy_from_weights,
+    rearrange_steps,
+    set_encoder_config,
+    training_set_tokens,
+)
 from policies.models.mlp import state_mlp
 from policies.models.mtgc_dt import path_efficiency_loss
-from policies.models.policy import GreedyStatePolicy
+from policies.models.policy import GreedyStatePolicy, ObjectDTPolicy
 
 KIND = "bc"
+NETWORKS = ("mlp", OBJECT_NETWORK)
 
 
 @dataclass
@@ -70,8 +90,13 @@ class BCConfig:
     pel_distance: str = setting("oracle", "the detour's distance: oracle (planner) or data (the dataset's transitions)",
                                 choices=PEL_DISTANCES)
     pel_failures: str = setting("charge", PEL_FAILURES_HELP, choices=PEL_FAILURES)
-    hidden: int = setting(256, check="positive")
-    layers: int = setting(2, check="positive")
+    network: str = setting("mlp", "mlp (the 66-float 3-cube state) or objects (the object model's set encoder and "
+                           "pointer head, memoryless: rearrangement datasets, any N)", choices=NETWORKS)
+    hidden: int = setting(256, "mlp: width", check="positive")
+    layers: int = setting(2, "mlp: depth", check="positive")
+    embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
+    set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
+    heads: int = setting(4, "objects: attention heads", check="positive")
     dropout: float = setting(0.1, check="fraction")
     normalized: bool = setting(True, "the MLP reads lengths in cube edges, LayerNorm in every layer")
     steps: int = setting(3000, "gradient steps", check="positive")
@@ -86,6 +111,8 @@ class BCConfig:
             raise ValueError(f"filter_fraction must be in (0, 1], got {self.filter_fraction}")
         if self.pel_coef < 0:
             raise ValueError(f"pel_coef must be >= 0, got {self.pel_coef}")
+        if self.network == OBJECT_NETWORK and self.filter_fraction < 1:
+            raise ValueError("--filter-fraction: not with --network objects (step-filtered or plain BC there)")
 
     @property
     def uses_detours(self) -> bool:
@@ -142,20 +169,37 @@ def step_detours(episodes: list[MacroEpisode], distance, failures: str = "charge
 
 def training_pairs(cfg: BCConfig, dataset: str) -> tuple[dict[str, torch.Tensor], dict]:
     """The (state, macro-action, detour) pairs BC clones from the dataset file: {"states" (N,
-    STATE_DIM), "actions" (N,), "detour" (N,)}, and {"episodes_used", "pairs"}."""
+    state width), "actions" (N,), "detour" (N,)}, and {"episodes_used", "pairs"}. With
+    ``network="objects"`` the rearrangement family's steps (``set_steps.rearrange_steps``), actions
+    in the padded layout."""
     data = load_dataset(dataset)
-    episodes = training_episodes(data, cfg)
-    states, actions = step_pairs(episodes)
-    detour = np.zeros(len(actions), np.float32)
-    if cfg.uses_detours:  # the distance sees the whole dataset, as MTGC-DT's does
-        detour = step_detours(episodes, step_distances(cfg.pel_distance, data.episodes()), cfg.pel_failures)
+    check_layout(data, dataset, cfg.network)
+    if cfg.network == OBJECT_NETWORK:
+        steps = rearrange_steps(data, cfg.relabel, cfg.pel_distance, cfg.pel_failures)
+        states, actions, detour, episodes_used = steps.states, steps.actions, steps.detour, steps.episodes
+    else:
+        episodes = training_episodes(data, cfg)
+        states, actions = step_pairs(episodes)
+        detour = np.zeros(len(actions), np.float32)
+        if cfg.uses_detours:  # the distance sees the whole dataset, as MTGC-DT's does
+            detour = step_detours(episodes, step_distances(cfg.pel_distance, data.episodes()), cfg.pel_failures)
+        episodes_used = len(episodes)
     if cfg.step_filter:
         keep = detour == 0
         if not keep.any():
             raise ValueError(f"{dataset}: no step with detour 0 to clone")
         states, actions, detour = states[keep], actions[keep], detour[keep]
     pairs = {"states": torch.as_tensor(states), "actions": torch.as_tensor(actions), "detour": torch.as_tensor(detour)}
-    return pairs, {"episodes_used": int(len(episodes)), "pairs": int(len(actions))}
+    return pairs, {"episodes_used": int(episodes_used), "pairs": int(len(actions))}
+
+
+def build_bc_network(cfg: BCConfig, states: Optional[np.ndarray] = None) -> nn.Module:
+    """The network of ``cfg``: (B, state width) -> (B, actions) logits. ``objects``: the memoryless
+    object model (``set_steps.PerStepScores``), its set encoder sized for the training ``states``."""
+    if cfg.network != OBJECT_NETWORK:
+        return BCNet(cfg)
+    model = build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, cfg.dropout))
+    return PerStepScores(model, None if states is None else training_set_tokens(states))
 
 
 def bc_loss(model: nn.Module, batch: dict[str, torch.Tensor], cfg: BCConfig) -> torch.Tensor:
@@ -184,7 +228,7 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
     pairs, used = training_pairs(cfg, dataset)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    model = BCNet(cfg)
+    model = build_bc_network(cfg, pairs["states"].numpy())
     optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start, loss_value = time.perf_counter(), float("nan")
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
@@ -198,13 +242,18 @@ def train_bc(cfg: BCConfig, out: str, dataset: Optional[str] = None, *, resume: 
         loss_value = float(loss.detach())
         curve.maybe(model, step, final=step == cfg.steps, loss=loss_value)
     seconds = time.perf_counter() - start - curve.seconds
-    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
-        KIND, asdict(cfg), model.state_dict(), file_sha256(dataset), meta={"step": cfg.steps, **used}))
+    weights, meta = model.state_dict(), {"step": cfg.steps, **used}
+    if isinstance(model, PerStepScores):  # the object model's own weights and config, as MTGC-DT stores them
+        weights, meta = model.model.state_dict(), {**meta, "model_config": model.model.cfg.to_dict()}
+    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(KIND, asdict(cfg), weights, file_sha256(dataset),
+                                                                  meta=meta))
     return {"out": out, "steps": cfg.steps, "final_loss": loss_value, "seconds": seconds, "history": curve.history,
             "curve_seconds": curve.seconds, **used}
 
 
-def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
+def bc_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolicy":
+    if ckpt["config"].get("network") == OBJECT_NETWORK:
+        return policy_from_weights(ckpt["meta"]["model_config"], ckpt["model"])
     model = BCNet(METHOD.config_from_dict({"normalized": False, **ckpt["config"]}))  # older checkpoints: raw MLP
     model.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(model)
@@ -213,7 +262,8 @@ def bc_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
 def describe(cfg: dict) -> str:
     oracle = f" ({cfg.get('pel_distance', 'oracle')} distance" + (
         f", {PEL_FAILURES_LABELS[rule]})" if (rule := cfg.get("pel_failures", "charge")) != "charge" else ")")
-    return (f"{cfg['steps']} steps" + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
+    return (f"{cfg['steps']} steps" + (", set encoder" if cfg.get("network") == OBJECT_NETWORK else "")
+            + (f", top {100 * cfg['filter_fraction']:.0f} %" if cfg["filter_fraction"] < 1 else "")
             + (", relabelled" if cfg["relabel"] else "")
             + (", detour-0 steps" + oracle if cfg.get("step_filter") else "")
             + (f", PEL {cfg['pel_coef']:g}" + oracle if cfg.get("pel_coef", 0) > 0 else ""))

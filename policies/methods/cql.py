@@ -32,12 +32,27 @@ above its target -H by at most ``alpha / 2`` (the TD loss is a plain MSE, where 
 (>= ``hac.legal_floor``, -16.6 at gamma 0.98).
 
 The network is pluggable: ``NETWORKS`` maps ``network`` names to builders ``cfg -> nn.Module``
-((B, STATE_DIM) states -> (B, NUM_MACRO_ACTIONS) Q-values). The object-centric set encoder
-(``policies.models.object_dt``) goes in there as a second entry, with a Q head bounded like ``QNet``'s
-and an object-centric transition builder; nothing else in this module reads the state's layout.
+((B, state width) states -> (B, actions) Q-values).
+
+**The rearrangement family** (``--network objects``, its datasets only). The critic is the object
+model's set encoder and pointer head, memoryless (``policies.methods.set_steps``, the network of
+MTGC-DT's ``--no-history`` twin and of ``bc --network objects``), ``Q = -softplus(logit)`` <= 0 on
+the scene's 2 N + P + 1 macro-actions (per-cube scores for pick and place_on, per-place scores for
+place_at, one for put_down; in the padded layout, absent objects -inf, so every max, argmax and
+logsumexp runs over the scene's own actions). Its transitions (:func:`rearrange_transitions`) are
+the dataset's own steps, camera states in and out, with a reward from success alone: -1 per macro
+step, 0 on the step that reaches the goal (which ends the episode, discount 0); a failed episode's
+last step bootstraps (the step limit cut it, not the task). No planner, no distance, no symbolic
+model: with ``relabel`` each failed episode is also learnt relabelled with the structure it
+achieved, cut where that first holds (``sequences.rearrange_hindsight``, the relabelling MTGC-DT and
+BC get); the HER settings (``her_future``, ``her_goals``, ``n_step``, ``value_floor``) are HAC's and do
+not apply. Targets lie in [-1 / (1 - gamma), 0]. ``regularise_over="legal"`` reads the legal masks
+the dataset records beside each step (the camera's ``observed_action_mask``).
 
     dthrl train --method cql --dataset runs/datasets/maniskill.h5 --out runs/train/cql
     dthrl eval --checkpoint runs/train/cql/ckpt.pt --backend symbolic
+    dthrl train --method cql --network objects --dataset runs/datasets/rearrange.h5 --out runs/train/cql_objects
+    dthrl eval --checkpoint runs/train/cql_objects/ckpt.pt --task rearrange --backend symbolic --num-cubes 8
 
 Written here rather than taken from d3rlpy (``DiscreteCQL``): d3rlpy 2.8.1 pins gymnasium 1.0.0 and
 does not install beside our pins, and our own keeps one environment and the same data, transitions,
@@ -59,12 +74,24 @@ from torch import nn
 
 from policies.core.state import STATE_SLICES
 from policies.core.tasks import TASK_NAMES, get_task
-from policies.data.dataset import load_dataset
+from policies.core.token_layouts import token_layout
+from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
+from policies.data.sequences import rearrange_hindsight
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.hac import HORIZON, HACConfig, QNet, Transitions, dataset_transitions, legal_floor
 from policies.methods.registry import Method, register, setting
-from policies.models.policy import GreedyStatePolicy
+from policies.methods.set_steps import LAYOUT as OBJECT_LAYOUT
+from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
+from policies.methods.set_steps import (
+    PerStepScores,
+    build_network,
+    check_layout,
+    policy_from_weights,
+    set_encoder_config,
+    training_set_tokens,
+)
+from policies.models.policy import GreedyStatePolicy, ObjectDTPolicy
 
 KIND = "cql"
 REGULARISE_OVER = ("all", "legal")
@@ -75,7 +102,13 @@ def _mlp_critic(cfg: "CQLConfig") -> nn.Module:
     return QNet(hac_settings(cfg))
 
 
-NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic}
+def _object_critic(cfg: "CQLConfig") -> PerStepScores:
+    """The object model's set encoder and pointer head, memoryless, bounded (``set_steps``); no
+    dropout (the targets read the same network)."""
+    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0), critic=True))
+
+
+NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic, OBJECT_NETWORK: _object_critic}
 """Critic builders by ``CQLConfig.network`` (see the module docstring)."""
 
 
@@ -96,9 +129,14 @@ class CQLConfig:
                                 check="fraction")
     target_every: int = setting(0, "copy the critic into the target network every this many updates; 0: Polyak "
                                 "averaging with target_tau")
-    network: str = setting("mlp", "the critic: mlp (the state MLP BC and HAC read)", choices=tuple(NETWORKS))
-    hidden: int = setting(256, check="positive")
-    layers: int = setting(2, check="positive")
+    network: str = setting("mlp", "the critic: mlp (the state MLP BC and HAC read) or objects (the object model's "
+                           "set encoder, memoryless: rearrangement datasets, any N)", choices=tuple(NETWORKS))
+    hidden: int = setting(256, "mlp: width", check="positive")
+    layers: int = setting(2, "mlp: depth", check="positive")
+    embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
+    set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
+    heads: int = setting(4, "objects: attention heads", check="positive")
+    relabel: bool = setting(True, "objects: also learn each failed episode relabelled with the structure it achieved")
     normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
     her_future: int = setting(4, "hindsight goals per transition (achieved later in its episode); 0: no hindsight "
                               "goal relabelling")
@@ -157,14 +195,21 @@ class CQLLearner:
         self.optim = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.updates = 0
 
+    @property
+    def lowest_value(self) -> float:
+        """The targets' lower bound: -H (HAC's transitions), or -1 / (1 - gamma) (the rearrangement
+        family's: -1 for ever)."""
+        return -1.0 / (1.0 - self.cfg.gamma) if self.cfg.network == OBJECT_NETWORK else -float(HORIZON)
+
     @torch.no_grad()
     def targets(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """(B,) double-DQN targets ``r + discount * Q_target(s', argmax_a' Q(s', a'))`` in [-H, 0]."""
+        """(B,) double-DQN targets ``r + discount * Q_target(s', argmax_a' Q(s', a'))`` in
+        [``lowest_value``, 0]."""
         best = self.q(batch["next_states"]).argmax(1, keepdim=True)
         bootstrap = self.target(batch["next_states"]).gather(1, best).squeeze(1)
-        if self.cfg.value_floor == "legal":
+        if self.cfg.value_floor == "legal" and self.cfg.network != OBJECT_NETWORK:
             bootstrap = bootstrap.clamp(min=legal_floor(self.cfg.gamma))
-        return (batch["rewards"] + batch["discounts"] * bootstrap).clamp(-HORIZON, 0.0)
+        return (batch["rewards"] + batch["discounts"] * bootstrap).clamp(self.lowest_value, 0.0)
 
     def losses(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """(TD loss, mean regulariser) of one batch (``batch_tensors``' fields)."""
@@ -201,7 +246,81 @@ def batch_tensors(transitions: Transitions, cfg: CQLConfig) -> dict[str, torch.T
 
 def training_transitions(cfg: CQLConfig, dataset: str, rng: np.random.Generator) -> Transitions:
     """``hac_offline``'s transitions of the dataset file (the same for the same seed and settings)."""
-    return dataset_transitions(load_dataset(dataset).episodes(), hac_settings(cfg), rng)
+    data = load_dataset(dataset)
+    check_layout(data, dataset, cfg.network)
+    return dataset_transitions(data.episodes(), hac_settings(cfg), rng)
+
+
+@dataclass
+class TableTransitions:
+    """The rearrangement family's transitions, each state stored once: ``table`` (S, state width)
+    float32 the episodes' camera states (relabelled copies have their own rows); ``rows`` /
+    ``next_rows`` (N,) int64 the rows of each transition's s and s'; ``actions`` (N,) int64 in the
+    padded layout; ``rewards``, ``discounts`` (N,) float32; ``masks`` (N, padded actions) bool the
+    recorded legal actions (and the data's own), or None."""
+
+    table: np.ndarray
+    rows: np.ndarray
+    next_rows: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    discounts: np.ndarray
+    masks: Optional[np.ndarray] = None
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def rearrange_transitions(data: MacroDataset, cfg: CQLConfig) -> TableTransitions:
+    """The transitions of the rearrangement dataset ``data`` (the module docstring: -1 per step, 0
+    and the end on reaching the goal, failed episodes bootstrapped at their cut; with
+    ``cfg.relabel`` each failed one also relabelled in hindsight)."""
+    layout = token_layout(OBJECT_LAYOUT)
+    legal = cfg.regularise_over == "legal"
+    episodes: list[MacroEpisode] = [ep for ep in data.episodes() if ep.length]
+    if cfg.relabel:
+        episodes += [new for ep in episodes if not ep.success and (new := rearrange_hindsight(ep)) is not None]
+    if legal and any(ep.action_masks is None for ep in episodes):
+        raise ValueError("regularise_over=legal reads the legal masks the dataset records; this one has none")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("table", "rows", "next_rows", "actions", "rewards",
+                                                          "discounts", "masks")}
+    start = 0
+    for ep in episodes:
+        m = ep.length
+        table = layout.padded_table(*layout.scene_size(ep.states[0]))
+        rewards, discounts = np.full(m, -1.0, np.float32), np.full(m, cfg.gamma, np.float32)
+        if ep.success:  # its last step reached the goal: the episode ends there
+            rewards[-1], discounts[-1] = 0.0, 0.0
+        actions = table[ep.actions]
+        parts["table"].append(ep.states.astype(np.float32))
+        parts["rows"].append(start + np.arange(m))
+        parts["next_rows"].append(start + 1 + np.arange(m))
+        parts["actions"].append(actions)
+        parts["rewards"].append(rewards)
+        parts["discounts"].append(discounts)
+        if legal:
+            masks = np.zeros((m, layout.num_actions), bool)
+            masks[:, table] = np.asarray(ep.action_masks, bool)
+            masks[np.arange(m), actions] = True
+            parts["masks"].append(masks)
+        start += m + 1
+    if not episodes:
+        return TableTransitions(np.zeros((0, layout.state_dim), np.float32), *(np.zeros(0, np.int64),) * 3,
+                                np.zeros(0, np.float32), np.zeros(0, np.float32))
+    joined = {k: np.concatenate(v) for k, v in parts.items() if v}
+    return TableTransitions(**joined)
+
+
+def table_tensors(transitions: TableTransitions) -> dict[str, torch.Tensor]:
+    """:class:`TableTransitions` as tensors (what :func:`table_batch` samples from)."""
+    return {k: torch.as_tensor(v) for k, v in vars(transitions).items() if v is not None}
+
+
+def table_batch(data: dict[str, torch.Tensor], index: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The learner's batch (``batch_tensors``' fields) of the transitions at ``index`` (B,)."""
+    batch = {"states": data["table"][data["rows"][index]], "next_states": data["table"][data["next_rows"][index]]}
+    batch.update({k: data[k][index] for k in ("actions", "rewards", "discounts", "masks") if k in data})
+    return batch
 
 
 def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False, progress: bool = True,
@@ -215,30 +334,46 @@ def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume
         raise ValueError("CQL trains on a dataset: pass --dataset")
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
-    transitions = training_transitions(cfg, dataset, rng)
+    if cfg.network == OBJECT_NETWORK:
+        data_file = load_dataset(dataset)
+        check_layout(data_file, dataset, cfg.network)
+        transitions = rearrange_transitions(data_file, cfg)
+        data = table_tensors(transitions)
+    else:
+        transitions = training_transitions(cfg, dataset, rng)
+        data = batch_tensors(transitions, cfg)
+
+    def batch_at(index: torch.Tensor) -> dict[str, torch.Tensor]:
+        return table_batch(data, index) if "table" in data else {k: v[index] for k, v in data.items()}
+
     if not len(transitions):
         raise ValueError(f"{dataset}: no transitions to learn from")
-    data = batch_tensors(transitions, cfg)
     learner = CQLLearner(cfg)
+    if cfg.network == OBJECT_NETWORK:  # the set encoder skips the token slots no training state fills
+        learner.q.set_tokens = learner.target.set_tokens = training_set_tokens(transitions.table)
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     start, last = time.perf_counter(), {"loss": float("nan"), "td": float("nan"), "cql": float("nan")}
     for _ in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
-        idx = torch.as_tensor(rng.integers(len(transitions), size=cfg.batch_size))
-        last = learner.update({k: v[idx] for k, v in data.items()})
+        last = learner.update(batch_at(torch.as_tensor(rng.integers(len(transitions), size=cfg.batch_size))))
         curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.steps, **last)
     seconds = time.perf_counter() - start - curve.seconds
-    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(
-        KIND, asdict(cfg), learner.q.state_dict(), file_sha256(dataset),
-        meta={"updates": learner.updates, "transitions": len(transitions)}))
+    weights, meta = learner.q.state_dict(), {"updates": learner.updates, "transitions": len(transitions)}
+    if isinstance(learner.q, PerStepScores):  # the object model's own weights and config, as MTGC-DT stores them
+        weights, meta = learner.q.model.state_dict(), {**meta, "model_config": learner.q.model.cfg.to_dict()}
+    save_checkpoint(os.path.join(out, "ckpt.pt"), make_checkpoint(KIND, asdict(cfg), weights, file_sha256(dataset),
+                                                                  meta=meta))
     return {"out": out, "steps": learner.updates, "updates": learner.updates, "transitions": len(transitions),
             "final_loss": last["loss"], "final_td": last["td"], "final_cql": last["cql"], "seconds": seconds,
             "curve_seconds": curve.seconds, "history": curve.history}
 
 
-def cql_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
+def cql_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolicy":
     """Greedy in the critic: ``act(state) = argmax_a Q(state, a)`` (the shared selection rule, so
-    ``--temperature`` and ``--skip-refused`` apply as to every method)."""
+    ``--temperature`` and ``--skip-refused`` apply as to every method); the set-encoder critic's
+    through the object model's policy (the scene's own vocabulary, any N)."""
     cfg = METHOD.config_from_dict(ckpt["config"])
+    if cfg.network == OBJECT_NETWORK:
+        return policy_from_weights(ckpt["meta"]["model_config"], ckpt["model"], critic=True)
     q = NETWORKS[cfg.network](cfg)
     q.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(q)
@@ -246,6 +381,7 @@ def cql_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
 
 def describe(cfg: dict) -> str:
     return (f"{cfg['steps']} updates, alpha {cfg['alpha']:g}"
+            + (", set encoder" if cfg.get("network") == OBJECT_NETWORK else "")
             + (", logsumexp over legal actions" if cfg.get("regularise_over") == "legal" else "")
             + (", no hindsight goals" if cfg.get("her_future", 4) == 0 else "")
             + (f", target copied every {cfg['target_every']}" if cfg.get("target_every", 0) > 0 else ""))
