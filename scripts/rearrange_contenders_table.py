@@ -13,7 +13,7 @@ import os
 import re
 
 RECORDS = os.path.join(os.path.dirname(__file__), "..", "docs", "records", "rearrange_contenders_symbolic")
-EVAL = re.compile(r"([a-z_]+)_s(\d+)_n(\d+)_(greedy|skip_refused)\.json$")
+EVAL = re.compile(r"(\w+?)_s(\d+)_n(\d+)_(greedy|skip_refused)\.json$")
 LABELS = {"bc_step_data": "step-filtered BC, data distance (set encoder), 1500 steps",
           "bc_step_data_750": "step-filtered BC, data distance (set encoder), 750 steps",
           "cql": "discrete CQL (set encoder), alpha 1", "cql_a4": "discrete CQL (set encoder), alpha 4"}
