@@ -78,14 +78,19 @@ def test_the_wrong_network_for_a_dataset_is_refused_in_one_line(dataset, tmp_pat
 
     stack = str(tmp_path / "stack.h5")
     write_dataset(stack, [_symbolic_episode("stack", 1, 0)])
-    for method, network, data, says in (("bc", "mlp", dataset, "--network objects"),
-                                        ("cql", "mlp", dataset, "--network objects"),
-                                        ("bc", "objects", stack, "--network mlp"),
-                                        ("cql", "objects", stack, "--network mlp")):
-        status = main(["train", "--method", method, "--network", network, "--steps", "1", "--dataset", data,
-                       "--out", str(tmp_path / f"{method}_{network}"), "--no-progress"])
+    for method, options, data, says in (("bc", ["--network", "mlp"], dataset, "--network objects"),
+                                        ("cql", ["--network", "mlp"], dataset, "--network objects"),
+                                        ("bc", ["--network", "objects"], stack, "--network mlp"),
+                                        ("cql", ["--network", "objects"], stack, "--network mlp"),
+                                        ("bc", ["--network", "objects", "--filter-fraction", "0.5"], dataset,
+                                         "--filter-fraction"),
+                                        ("cql", ["--network", "objects", "--eval-every", "5"], dataset, "--eval-every")):
+        out = tmp_path / f"{method}_{len(options)}_{options[1]}"
+        status = main(["train", "--method", method, *options, "--steps", "1", "--dataset", data, "--out", str(out),
+                       "--no-progress"])
         err = capsys.readouterr().err.strip()
-        assert status == 2 and len(err.splitlines()) == 1 and says in err, (method, network, err)
+        assert not out.exists()
+        assert status == 2 and len(err.splitlines()) == 1 and says in err, (method, options, err)
 
 
 # ---- CQL on the family: its transitions and what the regulariser does ---------------------------

@@ -113,6 +113,8 @@ class BCConfig:
             raise ValueError(f"pel_coef must be >= 0, got {self.pel_coef}")
         if self.network == OBJECT_NETWORK and self.filter_fraction < 1:
             raise ValueError("--filter-fraction: not with --network objects (step-filtered or plain BC there)")
+        if self.network == OBJECT_NETWORK and self.eval_every:
+            raise ValueError("--eval-every: learning curves evaluate stacking and sorting, not with --network objects")
 
     @property
     def uses_detours(self) -> bool:

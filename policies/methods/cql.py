@@ -155,6 +155,8 @@ class CQLConfig:
             raise ValueError(f"target_every must be >= 0, got {self.target_every}")
         if self.her_future < 0:
             raise ValueError(f"her_future must be >= 0, got {self.her_future}")
+        if self.network == "objects" and self.eval_every:
+            raise ValueError("--eval-every: learning curves evaluate stacking and sorting, not with --network objects")
 
 
 def hac_settings(cfg: CQLConfig) -> HACConfig:
