@@ -308,6 +308,43 @@ def test_seed_intervals_agree_with_rliable_and_its_aggregates_are_sane():
     assert better.mean == 1.0 and improvement_probability([[0.5, 0.5]] * 3, [[0.5, 0.5]] * 3).mean == 0.5
 
 
+def test_iqm_and_improvement_intervals_are_rliables_numbers():
+    """``iqm_interval`` and ``improvement_probability`` repeat rliable's draws and vectorise its
+    statistic: the same point and interval as rliable's ``get_interval_estimates`` (seeded as ours
+    is) to 1e-12, on scores with ties, equal task columns, unequal run counts and up to 9 tasks."""
+    import warnings
+
+    import numpy as np
+    from rliable import library, metrics
+
+    from policies.evaluation import stats
+
+    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+
+    def rliables(scores, func, reps):
+        with stats._numpy_global_seed():
+            point, ci = library.get_interval_estimates({"k": scores}, func, reps=reps, confidence_interval_size=stats.CONFIDENCE,
+                                                       random_state=np.random.RandomState(0))
+        return np.array([point["k"][0], ci["k"][0, 0], ci["k"][1, 0]])
+
+    def ours(interval):
+        return np.array([interval.mean, interval.low, interval.high])
+
+    rng = np.random.default_rng(3)
+    shapes = [(5, 2, 5), (3, 1, 4), (6, 9, 6), (2, 3, 7), (10, 2, 10)]  # runs of x, tasks, runs of y
+    for i, (runs_x, tasks, runs_y) in enumerate(shapes):
+        levels = 4 if i % 2 else 50  # few levels: many ties
+        x, y = rng.integers(0, levels + 1, (runs_x, tasks)) / levels, rng.integers(0, levels + 1, (runs_y, tasks)) / levels
+        if runs_x == runs_y:
+            y[:, 0] = x[:, 0]  # a task on which the two are equal: rliable's 0.5
+        iqm = rliables(x, lambda s: np.array([metrics.aggregate_iqm(s)]), 40)
+        np.testing.assert_allclose(ours(stats._iqm_interval(x, 40)), iqm, rtol=0, atol=1e-12)
+        better = rliables([x, y], lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), 40)
+        np.testing.assert_allclose(ours(stats._improvement_probability(x, y, 40)), better, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="without NaN"):
+        stats._improvement_probability(np.array([[np.nan, 1.0]]), np.ones((1, 2)), 10)
+
+
 def test_rliable_intervals_are_remembered_by_their_inputs():
     """Asked again for the same scores (a rebuild asks for most twice), the interval is the one
     computed, unchanged; other scores, even of the same shape, or the pair the other way round,

@@ -7,7 +7,8 @@ that resamples seeds (``seed_interval``: rliable's stratified bootstrap with one
 a test checks the two agree). That interval is descriptive only: at 5 seeds it covers about 83 %,
 not 95 % (a test measures it), so no verdict rests on it. Across tasks, rliable's interquartile
 mean (``iqm_interval``) and probability of improvement (``improvement_probability``) with its
-stratified bootstrap over seeds within each task.
+stratified bootstrap over seeds within each task: rliable's draws and numbers (a test checks them
+to 1e-12), computed here for all replicates at once, without rliable's per-replicate scipy calls.
 
 Two methods trained with the same seeds and evaluated on the same episodes are compared pairwise
 (``paired_difference``): the difference with its Student-t interval over seeds (``t_interval``,
@@ -196,24 +197,11 @@ def differ(a, b, paired: bool, level: float = LEVEL) -> bool:
     return p < level
 
 
-def _rliable():
-    import warnings
-
-    try:
-        from rliable import library, metrics
-    except ImportError:
-        raise ImportError("the results' aggregate statistics need rliable: pip install 'dthrl[results]' "
-                          "(scripts/setup.sh installs it)") from None
-    # rliable 1.2 hands arch a RandomState, which arch 7 deprecates (same draws; nothing to act on)
-    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-    return library, metrics
-
-
 @contextlib.contextmanager
 def _numpy_global_seed(seed: int = 0):
     """The global numpy generator seeded for the block, and restored after it: rliable 1.2's
-    stratified bootstrap draws from ``np.random`` whatever ``random_state`` says, so without this
-    its intervals depend on what ran before in the process."""
+    stratified bootstrap draws from ``np.random`` whatever ``random_state`` says, and ours repeats
+    its draws; without this the intervals would depend on what ran before in the process."""
     state = np.random.get_state()
     np.random.seed(seed)
     try:
@@ -249,12 +237,39 @@ def iqm_interval(scores, reps: int = RLIABLE_REPS) -> Interval:
 
 
 def _iqm_interval(x: np.ndarray, reps: int) -> Interval:
-    library, metrics = _rliable()
+    """rliable 1.2's ``get_interval_estimates({"x": x}, aggregate_iqm, reps)``, the same numbers (a
+    test checks them against rliable to 1e-12) without importing rliable and arch (seconds on 2
+    cores) or calling scipy once per replicate: rliable's ``StratifiedBootstrap`` draws, in its
+    order (per replicate, S x T run indices from ``np.random.choice`` on the global generator),
+    and scipy's ``trim_mean`` (a quarter cut off each end of the S * T scores) for all at once."""
+    _check_scores("scores", x)
+    runs = np.empty((reps,) + x.shape, dtype=np.intp)
     with _numpy_global_seed():
-        point, ci = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
-                                                   confidence_interval_size=CONFIDENCE,
-                                                   random_state=np.random.RandomState(0))
-    return Interval(float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0]), x.shape[0])
+        for rep in range(reps):
+            runs[rep] = np.random.choice(len(x), x.shape, replace=True)
+    replicates = _interquartile_mean(x[runs, np.arange(x.shape[1])])
+    return Interval(float(_interquartile_mean(x[None])[0]), *_percentile_interval(replicates), x.shape[0])
+
+
+def _interquartile_mean(scores: np.ndarray) -> np.ndarray:
+    """scipy's ``trim_mean(s, 0.25, axis=None)`` for a batch: ``scores`` (B, S, T) -> (B,). The same
+    partition and the same slice per row as scipy's, so the same sum order and the same bits."""
+    flat = scores.reshape(len(scores), -1)
+    cut = int(0.25 * flat.shape[1])
+    kept = np.partition(flat, (cut, flat.shape[1] - cut - 1), axis=1)[:, cut:flat.shape[1] - cut]
+    return kept.mean(axis=1)
+
+
+def _percentile_interval(replicates: np.ndarray) -> tuple[float, float]:
+    """arch's percentile interval at ``CONFIDENCE`` (its arithmetic kept, for the same bits)."""
+    alpha = (1.0 - CONFIDENCE) / 2
+    low, high = np.percentile(replicates, [100 * alpha, 100 * (1.0 - alpha)])
+    return float(low), float(high)
+
+
+def _check_scores(name: str, scores: np.ndarray) -> None:
+    if scores.ndim != 2 or 0 in scores.shape or np.isnan(scores).any():
+        raise ValueError(f"{name} must be non-empty runs x tasks scores without NaN, got shape {scores.shape}")
 
 
 def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
@@ -265,10 +280,34 @@ def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
 
 
 def _improvement_probability(x: np.ndarray, y: np.ndarray, reps: int) -> Interval:
-    library, metrics = _rliable()
+    """rliable 1.2's ``get_interval_estimates({"p": [x, y]}, probability_of_improvement, reps)``,
+    the same numbers (a test checks them against rliable to 1e-12) in about a hundredth of the
+    time: rliable calls scipy's Mann-Whitney U once per task and replicate, and its per-call
+    overhead was nearly all of a page rebuild. The draws are rliable's own, in its order (its
+    ``StratifiedIndependentBootstrap``: per replicate, x's then y's run indices, S x T each, from
+    ``np.random.choice`` on the global generator); only the statistic is vectorised."""
+    _check_scores("x", x)
+    _check_scores("y", y)
+    x_runs = np.empty((reps,) + x.shape, dtype=np.intp)
+    y_runs = np.empty((reps,) + y.shape, dtype=np.intp)
     with _numpy_global_seed():
-        point, ci = library.get_interval_estimates({"p": [x, y]},
-                                                   lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
-                                                   reps=reps, confidence_interval_size=CONFIDENCE,
-                                                   random_state=np.random.RandomState(0))
-    return Interval(float(point["p"][0]), float(ci["p"][0, 0]), float(ci["p"][1, 0]), x.shape[0])
+        for rep in range(reps):
+            x_runs[rep] = np.random.choice(len(x), x.shape, replace=True)
+            y_runs[rep] = np.random.choice(len(y), y.shape, replace=True)
+    tasks = np.arange(x.shape[1])
+    replicates = _probability_of_improvement(x[x_runs, tasks], y[y_runs, tasks])
+    point = _probability_of_improvement(x[None], y[None])[0]
+    return Interval(float(point), *_percentile_interval(replicates), x.shape[0])
+
+
+def _probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """rliable's ``probability_of_improvement`` for a batch: ``x`` (B, Sx, T), ``y`` (B, Sy, T) ->
+    (B,), per task P(X > Y) + P(X = Y) / 2 over all run pairs (the Mann-Whitney U over Sx * Sy,
+    exact in floats: U is a count of halves), 0.5 where the two columns are equal, averaged over
+    tasks as rliable's ``np.mean`` does (the same pairwise sum along a row)."""
+    greater = (x[:, :, None, :] > y[:, None, :, :]).sum(axis=(1, 2))
+    ties = (x[:, :, None, :] == y[:, None, :, :]).sum(axis=(1, 2))
+    per_task = (greater + 0.5 * ties) / (x.shape[1] * y.shape[1])
+    if x.shape == y.shape:
+        per_task[(x == y).all(axis=1)] = 0.5
+    return np.ascontiguousarray(per_task).mean(axis=1)
