@@ -151,12 +151,18 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     summary = json.loads(ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--json", "--no-progress"],
                                 installed_plugin)))
     assert summary["steps"] == 0 and (run_dir / "ckpt.pt").exists()
-    # the planner's next action: every episode succeeds in the fewest macro steps
-    report = json.loads(ok(run(eval_args(run_dir / "ckpt.pt"), installed_plugin)))
-    assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
+    # a fresh process (one fewer than a dthrl eval of its own: each loads torch) evaluates first,
+    # through the command's main, so the method comes from the entry point as for `dthrl eval`
     check = textwrap.dedent("""
         import contextlib, io, json
         from policies.cli import main
+
+        evaluated = io.StringIO()
+        with contextlib.redirect_stdout(evaluated):
+            status = main(EVAL_ARGS)
+        assert status == 0, status
+        report = json.loads(evaluated.getvalue())
+
         from experiments import ResultsPlan, run_config
         from experiments.seeded import chosen_contenders, contenders, seeded_spec
 
@@ -167,7 +173,7 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
             return text.getvalue()
 
         rows = contenders()
-        out = {"keys": [c.key for c in rows], "train_help": help_of("train", "--method", "tinyplan"),
+        out = {"report": report, "keys": [c.key for c in rows], "train_help": help_of("train", "--method", "tinyplan"),
                "compare_help": help_of("compare")}
         if "tinyplan" in out["keys"]:
             (row,) = chosen_contenders(["tinyplan"])
@@ -175,10 +181,13 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
             out["configs"] = [vars(run_config(s, ResultsPlan())) for s in row.candidates]
             out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
         print(json.dumps(out))
-    """)
+    """).replace("EVAL_ARGS", json.dumps([str(a) for a in eval_args(run_dir / "ckpt.pt")]))
     from experiments.seeded import contenders
 
     inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
+    # the planner's next action: every episode succeeds in the fewest macro steps
+    report = inside["report"]
+    assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
     assert "--rule {plan,first}" in inside["train_help"]  # its settings are the command's options
     assert "tinyplan" in inside["compare_help"].replace("\n", "").replace(" ", "")
     assert "tinyplan" not in alone and inside["keys"] == alone + ["tinyplan"]  # the built-in rows as they were
@@ -188,10 +197,16 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     assert inside["seed2"] == {"rule": "first", "seed": 2}
 
 
-def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path):
+def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path, monkeypatch, capsys):
+    from policies.cli import main
+
+    # the two refusals run here (each dthrl process loads torch, seconds each): neither registers anything
     args = ["train", "--method", "tinyplan", "--no-progress", "--out"]
-    missing = run(args + [tmp_path / "r0"], plugin_module)
-    assert missing.returncode == 2 and "invalid choice: 'tinyplan'" in missing.stderr
+    monkeypatch.delenv("DTHRL_IMPORT", raising=False)
+    monkeypatch.syspath_prepend(str(plugin_module))  # on the path, not imported: not a method
+    with pytest.raises(SystemExit) as missing:
+        main(args + [str(tmp_path / "r0")])
+    assert missing.value.code == 2 and "invalid choice: 'tinyplan'" in capsys.readouterr().err
     ok(run(args + [tmp_path / "r1", "--import", "tinyplan_method"], cwd=plugin_module))  # after the command; a file here
     checkpoint = tmp_path / "r1" / "ckpt.pt"
     report = json.loads(ok(run(eval_args(checkpoint), plugin_module, env={"DTHRL_IMPORT": "json, tinyplan_method"})))
@@ -201,11 +216,10 @@ def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path):
     report = json.loads(ok(run(["--import", "tinyplan_method"] + eval_args(checkpoint, "--workers", "2"),
                                plugin_module)))
     assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
-    failed = run(["--import", "no_such_module_for_dthrl"] + eval_args(checkpoint), plugin_module)
-    assert failed.returncode == 2
-    assert failed.stderr.strip() == ("dthrl: error: --import no_such_module_for_dthrl failed to load "
-                                     "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl'); "
-                                     "its methods are not available")
+    assert main(["--import", "no_such_module_for_dthrl"] + [str(a) for a in eval_args(checkpoint)]) == 2
+    assert capsys.readouterr().err.strip() == ("dthrl: error: --import no_such_module_for_dthrl failed to load "
+                                               "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl'); "
+                                               "its methods are not available")
 
 
 def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path, tiny_macro_dataset):
@@ -215,18 +229,27 @@ def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path
     (site / "tinyplan_method.py").write_text(PLUGIN)
     _distribution(site, "broken_dthrl", {"broken": "no_such_module_for_dthrl", "shadow": "shadow_bc"})
     _distribution(site, "tinyplan_dthrl", {"tinyplan": "tinyplan_method"})
-    listing = run(["from policies.methods import get_method, method_names; "
-                   "print(method_names(), get_method('bc').label, method_names() == method_names())"], site, python=True)
-    out, warnings = ok(listing), listing.stderr.strip().splitlines()
-    assert out.strip() == "['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan'] BC True"
-    assert len(warnings) == 2, warnings  # once each, though the registry was asked three times
+    train = ["train", "--method", "bc", "--dataset", str(tiny_macro_dataset), "--out", str(tmp_path / "bc"), "--steps", "2",
+             "--json", "--no-progress"]
+    # one process (each loads torch, seconds each): the registry listed, then `dthrl train` through main
+    listing = run([textwrap.dedent(f"""
+        import contextlib, io, json
+        from policies.cli import main
+        from policies.methods import get_method, method_names
+        print(method_names(), get_method('bc').label, method_names() == method_names())
+        trained = io.StringIO()
+        with contextlib.redirect_stdout(trained):
+            status = main({train!r})
+        print(status, json.loads(trained.getvalue())["steps"])
+    """)], site, python=True)
+    out, warnings = ok(listing).splitlines(), listing.stderr.strip().splitlines()
+    assert out[0] == "['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan'] BC True"
+    assert out[1] == "0 2"  # the built-in bc trains
+    assert len(warnings) == 2, warnings  # once each, though the registry was asked four times
     assert warnings[0].startswith("dthrl: warning: method plugin broken = no_such_module_for_dthrl "
                                   "(entry point dthrl.methods of broken_dthrl) failed to load "
                                   "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl')")
     assert warnings[1].startswith("dthrl: warning: method plugin shadow = shadow_bc") and "bc, taken already" in warnings[1]
-    trained = run(["train", "--method", "bc", "--dataset", tiny_macro_dataset, "--out", tmp_path / "bc", "--steps", "2",
-                   "--json", "--no-progress"], site)
-    assert json.loads(ok(trained))["steps"] == 2 and "failed to load" in trained.stderr
 
 
 def test_collect_checkpoint_refuses_what_does_not_apply_before_any_simulator(tmp_path, capsys):
@@ -329,10 +352,17 @@ def test_the_docs_examples_run(tmp_path, tiny_macro_dataset, capsys):
     package.mkdir(parents=True)
     (package / "__init__.py").write_text(method)
     run_dir = tmp_path / "linear"
-    ok(run(["--import", "my_dthrl_method", "train", "--method", "linear_bc", "--dataset", tiny_macro_dataset,
-            "--out", run_dir, "--steps", "50", "--no-progress"], tmp_path / "modules"))
-    report = json.loads(ok(run(["--import", "my_dthrl_method"] + eval_args(run_dir / "ckpt.pt", "--temperature", "1"),
-                               tmp_path / "modules")))
-    assert report["episodes"] == 2
+    train = ["--import", "my_dthrl_method", "train", "--method", "linear_bc", "--dataset", str(tiny_macro_dataset),
+             "--out", str(run_dir), "--steps", "50", "--no-progress"]
+    evaluate = ["--import", "my_dthrl_method"] + [str(a) for a in eval_args(run_dir / "ckpt.pt", "--temperature", "1")]
+    # the two commands as the page types them, in one process (each loads torch, seconds each)
+    out = ok(run([textwrap.dedent(f"""
+        import contextlib, io, sys
+        from policies.cli import main
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert main({train!r}) == 0
+        sys.exit(main({evaluate!r}))
+    """)], tmp_path / "modules", python=True))
+    assert json.loads(out)["episodes"] == 2
     exec(compile(any_policy.replace("episodes=5, seeds=4", "episodes=2, seeds=1"), "bring_your_own_policy.md", "exec"), {})
     assert capsys.readouterr().out.split() == ["1.0", "100.0"]  # the planner: every episode, in the fewest steps
