@@ -213,19 +213,21 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_dthrl_eval(wheel, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
     _run([sys.executable, "-m", "pip", "--python", python, "install", "--quiet", "--no-deps", "--no-index",
           "--disable-pip-version-check", str(wheel)], tmp_path, env)
-    where = json.loads(_run([python, "-c", "import json, policies; from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT; "
-                             "print(json.dumps([policies.__file__, SHIPPED_CHECKPOINT]))"], tmp_path, env))
-    for path in where:
-        assert os.path.realpath(path).startswith(os.path.realpath(purelib)), f"{path} is not the installed wheel's"
-    dthrl = str(target / "bin" / "dthrl")  # the console script: both evals run through it
+    dthrl = str(target / "bin" / "dthrl")  # the console script
     out = _run([dthrl, "eval", "--backend", "symbolic", "--task", "both", "--episodes", "1", "--seeds", "1",
                 "--no-progress", "--json"], tmp_path, env)
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     assert [r["task"] for r in rows] == ["stack", "sort"]
     assert all(r["episodes"] == 1 and 0.0 <= r["success_rate_mean"] <= 1.0 for r in rows)
-    # the shipped object-centric model by name, from the wheel's package data (3 to 6 cubes: test_command_failures)
-    out = _run([dthrl, "eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes", "6",
-                "--episodes", "1", "--seeds", "1", "--no-progress", "--json"], tmp_path, env)
+    # where the package and its default checkpoint load from, then the shipped object-centric model by name, from
+    # the wheel's package data (3 to 6 cubes: test_command_failures), in one process (each loads torch, seconds)
+    objects = ["eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes", "6",
+               "--episodes", "1", "--seeds", "1", "--no-progress", "--json"]
+    out = _run([python, "-c", "import json, policies; from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT; "
+                "print(json.dumps([policies.__file__, SHIPPED_CHECKPOINT])); from policies.cli import main; "
+                f"raise SystemExit(main({objects!r}))"], tmp_path, env)
+    for path in json.loads(out.splitlines()[0]):
+        assert os.path.realpath(path).startswith(os.path.realpath(purelib)), f"{path} is not the installed wheel's"
     assert json.loads(out.splitlines()[-1])["episodes"] == 1
 
 
