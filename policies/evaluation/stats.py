@@ -243,10 +243,8 @@ def _iqm_interval(x: np.ndarray, reps: int) -> Interval:
     order (per replicate, S x T run indices from ``np.random.choice`` on the global generator),
     and scipy's ``trim_mean`` (a quarter cut off each end of the S * T scores) for all at once."""
     _check_scores("scores", x)
-    runs = np.empty((reps,) + x.shape, dtype=np.intp)
-    with _numpy_global_seed():
-        for rep in range(reps):
-            runs[rep] = np.random.choice(len(x), x.shape, replace=True)
+    with _numpy_global_seed():  # one call draws what rliable's one call per replicate does (_run_draws)
+        runs = np.random.choice(len(x), (reps,) + x.shape, replace=True)
     replicates = _interquartile_mean(x[runs, np.arange(x.shape[1])])
     return Interval(float(_interquartile_mean(x[None])[0]), *_percentile_interval(replicates), x.shape[0])
 
@@ -288,16 +286,28 @@ def _improvement_probability(x: np.ndarray, y: np.ndarray, reps: int) -> Interva
     ``np.random.choice`` on the global generator); only the statistic is vectorised."""
     _check_scores("x", x)
     _check_scores("y", y)
-    x_runs = np.empty((reps,) + x.shape, dtype=np.intp)
-    y_runs = np.empty((reps,) + y.shape, dtype=np.intp)
     with _numpy_global_seed():
-        for rep in range(reps):
-            x_runs[rep] = np.random.choice(len(x), x.shape, replace=True)
-            y_runs[rep] = np.random.choice(len(y), y.shape, replace=True)
+        x_runs, y_runs = _run_draws(x, y, reps)
     tasks = np.arange(x.shape[1])
     replicates = _probability_of_improvement(x[x_runs, tasks], y[y_runs, tasks])
     point = _probability_of_improvement(x[None], y[None])[0]
     return Interval(float(point), *_percentile_interval(replicates), x.shape[0])
+
+
+def _run_draws(x: np.ndarray, y: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray]:
+    """rliable's run indices, (reps, Sx, T) and (reps, Sy, T): per replicate ``np.random.choice(Sx,
+    (Sx, T))`` then ``choice(Sy, (Sy, T))``. The legacy generator's ``choice`` with replacement draws
+    bounded integers one after another from one stream, so where Sx = Sy a single call of the
+    whole size gives the same draws in the same order (262,000 calls were most of a page rebuild)."""
+    if len(x) == len(y) and x.shape[1:] == y.shape[1:]:
+        both = np.random.choice(len(x), (reps, 2) + x.shape, replace=True)
+        return both[:, 0], both[:, 1]
+    x_runs = np.empty((reps,) + x.shape, dtype=np.intp)
+    y_runs = np.empty((reps,) + y.shape, dtype=np.intp)
+    for rep in range(reps):
+        x_runs[rep] = np.random.choice(len(x), x.shape, replace=True)
+        y_runs[rep] = np.random.choice(len(y), y.shape, replace=True)
+    return x_runs, y_runs
 
 
 def _probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
