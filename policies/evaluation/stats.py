@@ -218,8 +218,7 @@ for a 95 % interval to two digits, and a report rebuilt in seconds."""
 _INTERVALS: dict = {}
 """rliable's intervals computed in this process, by their inputs (each is a function of them: the
 bootstrap is seeded). ``dthrl reproduce`` asks for most of them twice, the second time when its
-compute estimate walks the protocol again without making anything; the bootstraps were nearly all
-of a rebuild's time."""
+compute estimate walks the protocol again without making anything."""
 
 
 def _remembered(kind: str, arrays: tuple, reps: int, compute) -> Interval:
@@ -279,13 +278,13 @@ def improvement_probability(x, y, reps: int = RLIABLE_REPS) -> Interval:
 
 def _improvement_probability(x: np.ndarray, y: np.ndarray, reps: int) -> Interval:
     """rliable 1.2's ``get_interval_estimates({"p": [x, y]}, probability_of_improvement, reps)``,
-    the same numbers (a test checks them against rliable to 1e-12) in about a hundredth of the
-    time: rliable calls scipy's Mann-Whitney U once per task and replicate, and its per-call
-    overhead was nearly all of a page rebuild. The draws are rliable's own, in its order (its
-    ``StratifiedIndependentBootstrap``: per replicate, x's then y's run indices, S x T each, from
-    ``np.random.choice`` on the global generator); only the statistic is vectorised."""
+    the same numbers (a test checks them against rliable to 1e-12) without rliable's call of
+    scipy's Mann-Whitney U per task and replicate, whose overhead was nearly all of a page rebuild.
+    The draws are rliable's own, in its order (``_run_draws``); the statistic is vectorised."""
     _check_scores("x", x)
     _check_scores("y", y)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"x and y need the same tasks: {x.shape} vs {y.shape}")
     with _numpy_global_seed():
         x_runs, y_runs = _run_draws(x, y, reps)
     tasks = np.arange(x.shape[1])
@@ -295,11 +294,12 @@ def _improvement_probability(x: np.ndarray, y: np.ndarray, reps: int) -> Interva
 
 
 def _run_draws(x: np.ndarray, y: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray]:
-    """rliable's run indices, (reps, Sx, T) and (reps, Sy, T): per replicate ``np.random.choice(Sx,
-    (Sx, T))`` then ``choice(Sy, (Sy, T))``. The legacy generator's ``choice`` with replacement draws
+    """rliable's run indices, (reps, Sx, T) and (reps, Sy, T), as its ``StratifiedIndependentBootstrap``
+    draws them from the global generator: per replicate ``np.random.choice(Sx, (Sx, T))`` then
+    ``choice(Sy, (Sy, T))``. The legacy generator's ``choice`` with replacement draws
     bounded integers one after another from one stream, so where Sx = Sy a single call of the
     whole size gives the same draws in the same order (262,000 calls were most of a page rebuild)."""
-    if len(x) == len(y) and x.shape[1:] == y.shape[1:]:
+    if x.shape == y.shape:
         both = np.random.choice(len(x), (reps, 2) + x.shape, replace=True)
         return both[:, 0], both[:, 1]
     x_runs = np.empty((reps,) + x.shape, dtype=np.intp)
