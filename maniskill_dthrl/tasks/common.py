@@ -64,6 +64,16 @@ def freeze_long_lived_objects() -> None:
         _gc_frozen = True
 
 
+def _pose_array(poses: list) -> np.ndarray:
+    """(1, len(poses), 7) float32 (x, y, z, qw, qx, qy, qz) of ``sapien.Pose`` objects (their
+    float32 ``p`` and ``q`` copied as they are)."""
+    out = np.empty((1, len(poses), 7), dtype=np.float32)
+    for j, pose in enumerate(poses):
+        out[0, j, :3] = pose.p
+        out[0, j, 3:] = pose.q
+    return out
+
+
 def yaw_from_quat_wxyz(q: torch.Tensor) -> torch.Tensor:
     """(..., 4) quaternions (w, x, y, z) -> (...,) yaw about world z (rad)."""
     w, x, y, z = q.unbind(-1)
@@ -315,8 +325,12 @@ class ManiSkillTabletopEnv(BaseEnv):
         asked for every cube's pose)."""
         if not self.cpu_shortcuts:
             return torch.stack([b.pose.raw_pose for b in bodies], 1)
-        poses = [b._bodies[0].entity_pose for b in bodies]
-        return torch.from_numpy(np.array([[[*p.p, *p.q] for p in poses]], dtype=np.float32))
+        return torch.from_numpy(_pose_array([b._bodies[0].entity_pose for b in bodies]))
+
+    def raw_pose_array(self, bodies) -> np.ndarray:
+        """(1, len(bodies), 7) float32: ``_raw_poses`` as a NumPy array, CPU shortcut only (the
+        primitives' own reads, without the torch round trip)."""
+        return _pose_array([b._bodies[0].entity_pose for b in bodies])
 
     def cube_poses(self) -> torch.Tensor:
         """(num_envs, 3, 7) cube poses (position m, quaternion wxyz)."""
@@ -400,8 +414,9 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     def abstract_states(self) -> np.ndarray:
         """(num_envs, STATE_DIM) float32 abstract states (see ``policies.core.state``)."""
-        pos = self.cube_positions().cpu().numpy()
-        yaw = self.cube_yaws().cpu().numpy()
+        poses = self.cube_poses()  # one read for the positions and the yaws
+        pos = poses[..., :3].cpu().numpy()
+        yaw = yaw_from_quat_wxyz(poses[..., 3:]).cpu().numpy()
         tcp = self.tcp_pose()[:, :3].cpu().numpy()
         opening = self.gripper_opening().cpu().numpy()
         grasped = self.cube_grasped().cpu().numpy()
@@ -417,7 +432,25 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     # ---- evaluation --------------------------------------------------------------------------
     def _before_control_step(self):
-        self._cube_poses_before = self.cube_poses().clone()
+        if self.cpu_shortcuts:
+            # Only the rest test reads these (evaluate(), the primitives' static check), a few
+            # times an episode: keep SAPIEN's pose copies and make the tensor when it is read.
+            self._cube_poses_before = [cube._bodies[0].entity_pose for cube in self.cubes]
+        else:
+            self._cube_poses_before = self.cube_poses().clone()
+
+    @property
+    def _cube_poses_before(self) -> torch.Tensor:
+        """(num_envs, N, 7) the cube poses at the start of the current control step (the rest
+        test's velocity), made from the kept SAPIEN poses at the first read after a control step."""
+        if isinstance(self._poses_before, list):
+            self._poses_before = torch.from_numpy(_pose_array(self._poses_before))
+        return self._poses_before
+
+    @_cube_poses_before.setter
+    def _cube_poses_before(self, poses) -> None:
+        """A (num_envs, N, 7) tensor, or (CPU) the list of N ``sapien.Pose`` it is made from."""
+        self._poses_before = poses
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         """``success`` and ``fail`` (ManiSkill ends an episode on either) and what they are made
