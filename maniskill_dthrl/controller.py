@@ -46,10 +46,12 @@ def _absolute_joint_targets(controller) -> bool:
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
     """(3, 3) TCP rotation pointing straight down, fingers closing along ``yaw`` (rad)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    closing = np.array([c, s, 0.0])
-    approaching = np.array([0.0, 0.0, -1.0])
-    return np.stack([np.cross(closing, approaching), closing, approaching], axis=1)
+    c, s = float(np.cos(yaw)), float(np.sin(yaw))
+    # The columns: closing x approaching (the sums np.cross takes for closing = (c, s, 0),
+    # approaching = (0, 0, -1), term by term, so the same bits; np.cross cost ~10x this), closing,
+    # approaching.
+    cross = (s * -1.0 - 0.0 * 0.0, 0.0 * 0.0 - c * -1.0, c * 0.0 - s * 0.0)
+    return np.array([[cross[0], c, 0.0], [cross[1], s, 0.0], [cross[2], 0.0, -1.0]])
 
 
 class ManiSkillPrimitiveController(WaypointPrimitiveController):
@@ -275,6 +277,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
     # ---- hooks of the shared waypoint logic ------------------------------------------------------
     def _tcp_pose(self) -> np.ndarray:
         """(7,) TCP pose (position m, quaternion wxyz), from the task's fast pose read."""
+        if self.sim.cpu_shortcuts:
+            return self.sim.raw_pose_array([self.sim.agent.tcp])[0, 0].astype(np.float64)
         return self.sim.tcp_pose()[0].cpu().numpy().astype(np.float64)
 
     def _tcp(self) -> np.ndarray:
@@ -287,7 +291,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
 
     def _joint_positions(self) -> np.ndarray:
         """(n_active_joints,) the robot's joint positions (rad; the fingers' in m)."""
-        return self.sim.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+        robot = self.sim.agent.robot
+        if not self.sim.gpu_sim_enabled:  # the float32 array ManiSkill's get_qpos wraps, without the tensor
+            return robot._objs[0].qpos.astype(np.float64)
+        return robot.get_qpos()[0].cpu().numpy().astype(np.float64)
 
     def _arm_qpos(self) -> np.ndarray:
         return self._joint_positions()[self._pinocchio()[2]]
@@ -322,7 +329,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         return _grasp_rotation(yaw)
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
-        self._control_step(np.append(qpos, GRIPPER_ACTION[gripper]).astype(np.float32))
+        action = np.empty(len(qpos) + 1, dtype=np.float32)  # np.append's cast, without its overhead
+        action[:-1] = qpos
+        action[-1] = GRIPPER_ACTION[gripper]
+        self._control_step(action)
 
     def _control_step(self, action: np.ndarray) -> None:
         """One control step of ``action`` (the control mode's). The primitives read the scene
@@ -333,13 +343,16 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         around each physics step); the ``lean`` one, for absolute joint targets, sets the arm's
         drive targets itself (``_set_drive_targets``: ManiSkill's ``set_action`` cost half a
         physics step) and steps the scene, calling only the task's control-step hooks. The same
-        physics, bitwise (``tests/test_inner_loop.py``); a recorder gets the whole ``env.step``,
-        whose observations it records."""
-        if self.recorder is not None:
+        physics, bitwise (``tests/test_inner_loop.py``). A recorder on the lean loop records
+        the step afterwards (``ManiSkillRecorder.record_stepped``: evaluate, observation and
+        reward as ``env.step`` computes them, so the same file); on the legacy loop it gets the
+        whole ``env.step``."""
+        lean = self.inner_loop == "lean" and self._targets_stand
+        if self.recorder is not None and not lean:
             self.env.step(action)
             return
         repeats = self._repeats_held_targets(action)
-        if self.inner_loop == "legacy" or not self._targets_stand:
+        if not lean:
             self.sim._step_action(None if repeats else action)
         else:
             if not repeats:
@@ -353,6 +366,8 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             sim._after_control_step()
         self.sim._elapsed_steps += 1
         self._last_sent = (action.copy(), self.sim.elapsed_steps.clone())
+        if self.recorder is not None:
+            self.recorder.record_stepped(action)
 
     def _set_drive_targets(self, action: np.ndarray) -> None:
         """The drive targets ManiSkill's ``pd_joint_pos`` controllers set for ``action`` (float32
@@ -390,7 +405,10 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         set them again to the same values: about half of the steps repeat one (holds, gripper
         waits, a reached waypoint). Only for absolute joint targets (``_absolute_joint_targets``);
         a reset, a rebuild or any step not ours changes the elapsed-step count."""
-        return self._targets_stand and self._no_step_since_ours() and np.array_equal(self._last_sent[0], action)
+        # Equal bytes, not np.array_equal (several times dearer per step): stricter only for
+        # signed zeros, where the targets are then set again, as env.step sets them.
+        return (self._targets_stand and self._no_step_since_ours()
+                and self._last_sent[0].tobytes() == np.asarray(action, dtype=self._last_sent[0].dtype).tobytes())
 
     def _send(self, tcp_pos: np.ndarray, yaw: float, gripper: str) -> None:
         rot = torch.as_tensor(_grasp_rotation(yaw), dtype=torch.float32)

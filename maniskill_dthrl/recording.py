@@ -31,6 +31,7 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 import torch
+from mani_skill.utils import common
 
 from policies.core.recording import EpisodeRecorder
 
@@ -102,6 +103,29 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self._record_step(action, obs, reward, terminated, truncated, info)
+        return obs, reward, terminated, truncated, info
+
+    def record_stepped(self, action: np.ndarray) -> None:
+        """Record a control step of ``action`` that the caller has just run itself, physics and
+        elapsed-step count (the primitive controller's lean inner loop): what ``env.step`` would
+        have returned after it, computed here as ManiSkill's ``BaseEnv.step`` and its
+        ``TimeLimitWrapper`` compute it (info, observation, reward, terminated, truncated), so
+        that the file is the one ``env.step`` would have recorded, byte for byte."""
+        base = self.env.unwrapped
+        info = base.get_info()
+        obs = base.get_obs(info, unflattened=True)
+        batched = common.batch(common.to_tensor(action, device=base.device))  # as _step_action passes it on
+        reward = base.get_reward(obs=obs, action=batched, info=info)
+        obs = base._flatten_raw_obs(obs)
+        terminated = torch.logical_or(info["success"], info["fail"])
+        base._last_obs = obs
+        max_steps = _max_episode_steps(self.env)
+        truncated = (base.elapsed_steps >= max_steps if max_steps is not None
+                     else torch.zeros(base.num_envs, dtype=torch.bool, device=base.device))
+        self._record_step(action, obs, reward, terminated, truncated, info)
+
+    def _record_step(self, action, obs, reward, terminated, truncated, info) -> None:
         self._actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
         self._rewards.append(float(_to_numpy(reward)))
         self._terminated.append(bool(_to_numpy(terminated)))
@@ -109,7 +133,6 @@ class ManiSkillRecorder(gym.Wrapper, EpisodeRecorder):
         self._success.append(bool(_to_numpy(info["success"])))
         self._fail.append(bool(_to_numpy(info["fail"])))
         self._record_state(obs)
-        return obs, reward, terminated, truncated, info
 
     @property
     def num_steps(self) -> int:
@@ -160,12 +183,17 @@ def env_info(env: gym.Env, env_kwargs: dict) -> dict:
     """The ``env_info`` entry of the trajectory JSON for a controller's ManiSkill env (made with
     ``env_kwargs``; the rendering ones are left out, :func:`replay_env_kwargs`)."""
     spec_id = env.unwrapped.spec.id if env.unwrapped.spec is not None else type(env.unwrapped).__name__
-    max_steps, layer = None, env
-    while max_steps is None and isinstance(layer, gym.Wrapper):  # ManiSkill's TimeLimitWrapper holds it
-        max_steps = getattr(layer, "_max_episode_steps", None)
-        layer = layer.env
     return {
         "env_id": spec_id if ":" in spec_id else ENV_ID_PREFIX + spec_id,
         "env_kwargs": replay_env_kwargs(env_kwargs),
-        "max_episode_steps": max_steps,
+        "max_episode_steps": _max_episode_steps(env),
     }
+
+
+def _max_episode_steps(env: gym.Env) -> Optional[int]:
+    """The time limit of the wrapper stack ``env`` (ManiSkill's ``TimeLimitWrapper`` holds it), or None."""
+    max_steps, layer = None, env
+    while max_steps is None and isinstance(layer, gym.Wrapper):
+        max_steps = getattr(layer, "_max_episode_steps", None)
+        layer = layer.env
+    return max_steps
