@@ -64,6 +64,47 @@ def freeze_long_lived_objects() -> None:
         _gc_frozen = True
 
 
+class _ParseOnce:
+    """ManiSkill's ``URDFLoader`` for one scene, whose ``parse`` parses each robot file (with the
+    loader's settings) once per process and hands the same builders to every later scene.
+
+    Only for scenes without a renderer (``ManiSkillTabletopEnv._load_agent``). Exact: the
+    builders are data (link, joint, shape and material records); an articulation ``build()``
+    reads them into new PhysX components of its scene and writes back only what it sets the same
+    way each time (the link body type, the scene indices, the initial pose that the agent sets
+    before each build). The parse itself is not repeatable on one parsed URDF (SAPIEN
+    normalises the joint axes in place), hence builders, not parsed URDFs, are kept. Checked
+    bitwise against parsing at every rebuild: ``scripts/final_pose_digests.py`` and a
+    collection's SHA-256 (per-step states of whole episodes), docs/tasks_and_primitives.md."""
+
+    _parsed: dict = {}  # (file, loader settings) -> URDFLoader.parse's result
+
+    def __init__(self, loader):
+        object.__setattr__(self, "_loader", loader)
+
+    def __getattr__(self, name):
+        return getattr(self._loader, name)
+
+    def __setattr__(self, name, value):
+        setattr(self._loader, name, value)
+
+    @classmethod
+    def forget(cls) -> None:
+        """Drop every kept parse (and the render materials its builders hold)."""
+        cls._parsed.clear()
+
+    def parse(self, urdf_file, srdf_file=None, package_dir=None) -> dict:
+        loader = self._loader
+        key = (urdf_file, srdf_file, package_dir, loader.name, loader.fix_root_link, loader.scale,
+               loader.load_multiple_collisions_from_file, loader.disable_self_collisions)
+        if key not in self._parsed:
+            self._parsed[key] = loader.parse(urdf_file, srdf_file, package_dir)
+        parsed = self._parsed[key]
+        for builder in (*parsed["articulation_builders"], *parsed["actor_builders"]):
+            builder.set_scene(loader.scene)
+        return parsed
+
+
 def _pose_array(poses: list) -> np.ndarray:
     """(1, len(poses), 7) float32 (x, y, z, qw, qx, qy, qz) of ``sapien.Pose`` objects (their
     float32 ``p`` and ``q`` copied as they are)."""
@@ -136,6 +177,7 @@ class ManiSkillTabletopEnv(BaseEnv):
         if self.backend.render_device is not None:  # none may be alive while its render system is made
             for env in list(_MATERIAL_HOLDERS):
                 env._held_material = None
+            _ParseOnce.forget()  # the parsed robots' builders hold some too
         elif getattr(self, "_held_material", None) is None:
             self._held_material = sapien.render.RenderMaterial()
             _MATERIAL_HOLDERS.add(self)
@@ -183,7 +225,18 @@ class ManiSkillTabletopEnv(BaseEnv):
 
     # ---- scene -------------------------------------------------------------------------------
     def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=list(g.ROBOT_BASE_XYZ)))
+        # Without a renderer, the robot's URDF parsed once per process (``_ParseOnce``): over a
+        # third of a rebuild. (Its builders hold render materials, which must not be alive when a
+        # render system is made: see ``_reconfigure``.)
+        scene = self.scene
+        if self.backend.render_device is not None:
+            super()._load_agent(options, sapien.Pose(p=list(g.ROBOT_BASE_XYZ)))
+            return
+        scene.create_urdf_loader = lambda: _ParseOnce(type(scene).create_urdf_loader(scene))
+        try:
+            super()._load_agent(options, sapien.Pose(p=list(g.ROBOT_BASE_XYZ)))
+        finally:
+            del scene.create_urdf_loader
 
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(env=self, robot_init_qpos_noise=self.robot_init_qpos_noise)
