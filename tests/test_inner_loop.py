@@ -125,3 +125,35 @@ def test_maniskill_early_stop_cuts_control_steps_keeping_the_macro_outcome(stack
     steps_off, steps_on = sum(s for _, s in off), sum(s for _, s in on)
     assert steps_on <= 0.85 * steps_off, (steps_on, steps_off)  # measured: about 0.77 (docs/tasks_and_primitives.md)
     assert all(s_on < s_off for (_, s_on), (_, s_off) in zip(on, off))  # every primitive waits less
+
+
+def _recorded(c, config, plan) -> dict:
+    """The arrays ``ManiSkillRecorder.take()`` gives for ``plan`` from ``config`` (seed 0), flattened."""
+    c.reset(seed=0, options={"episode_config": config})
+    for action in plan:
+        assert c.execute(action).success
+    arrays, episode = c.recorder.take()
+    flat = {f"env_states/{kind}/{name}": a for kind, named in arrays.pop("env_states").items() for name, a in named.items()}
+    return {**arrays, **flat, "episode": episode}
+
+
+def test_maniskill_recording_on_the_lean_loop_records_what_env_step_returns(monkeypatch):
+    c = make_controller("maniskill", "stack", record=True)
+    try:
+        assert c.inner_loop == "lean" and c.recorder is not None
+        full_steps = []
+        recorder_step = c.recorder.step
+        monkeypatch.setattr(c.recorder, "step", lambda action: full_steps.append(1) or recorder_step(action))
+        lean = _recorded(c, stack_config(), STACK_PLAN[:2])
+        assert not full_steps and len(lean["actions"]) == lean["episode"]["elapsed_steps"] > 0
+        monkeypatch.setattr(c, "inner_loop", "legacy")  # the legacy loop records through env.step
+        legacy = _recorded(c, stack_config(), STACK_PLAN[:2])
+        assert len(full_steps) == len(legacy["actions"])
+        assert lean.keys() == legacy.keys()
+        for key in lean:
+            if key == "episode":
+                assert lean[key] == legacy[key]
+            else:  # byte for byte: obs, rewards, success, fail, terminated, truncated, every env state
+                assert lean[key].dtype == legacy[key].dtype and lean[key].tobytes() == legacy[key].tobytes(), key
+    finally:
+        c.close()
