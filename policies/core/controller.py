@@ -99,8 +99,9 @@ drive targets and steps the physics, nothing else (no observation, reward, info 
 per-substep observables between control steps); ``"legacy"`` (the previous loop, kept for the
 side-by-side figure of ``dthrl bench`` until the speed issue is closed) goes through the
 simulator's own step (ManiSkill's ``_step_action`` with the controller's ``set_action``,
-robosuite's ``env.step``). Both give bitwise the same physics (``tests/test_inner_loop.py``); a
-recording controller always takes the simulator's full step, whose observations it records."""
+robosuite's ``env.step``). Both give bitwise the same physics (``tests/test_inner_loop.py``). A
+recording controller records every control step: ManiSkill's on the lean loop computes after each
+what ``env.step`` returns (the same file, byte for byte), robosuite's takes the full step."""
 
 
 FAILURE_PRIMITIVES = PRIMITIVES
