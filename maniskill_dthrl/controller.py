@@ -62,7 +62,7 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         render: build a renderer (needed for ``render()``); off by default for speed.
         sim_backend: ManiSkill simulation backend, "physx_cpu" by default.
         budgets: per-primitive control-step budgets, overriding ``STEP_BUDGETS``.
-        exact_resets: rebuild the scene at every reset (on by default; ~60 ms without a renderer,
+        exact_resets: rebuild the scene at every reset (on by default; ~17 ms of CPU without a renderer at 3 cubes, 2-core AMD EPYC,
             see ``ManiSkillTabletopEnv._reconfigure``), so that an episode does not depend on
             what ran before it even in its contact dynamics: the same seed and macro-actions
             give bitwise the same episode in every command. With False, resets take ~5 ms and
