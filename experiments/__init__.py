@@ -4,6 +4,7 @@ written to ``docs/RESULTS.md`` (one page, regenerated as a whole) with PNG figur
     dthrl reproduce                 # full size (make reproduce): every piece not yet in results/records
     dthrl reproduce --store-only    # the page from the committed records alone; what they lack is listed as pending
     dthrl reproduce --quick         # smoke-run sizes, into runs/results_quick (make reproduce-quick)
+    dthrl reproduce --sections generalization --out runs/results/GEN.md   # some sections, one page of its own
 
 What it runs, in this order (every piece is a record in ``results/records``, so a rerun, an
 interrupted run or a fresh clone only does what is missing; a training run is reused for the same
@@ -31,13 +32,15 @@ config and dataset spec, an evaluation for the same training record and settings
 7. ``RESULTS.md``, its figures, and the quoted result blocks of README and docs (``blocks``).
 
 The package: ``plan`` (what runs: sizes, datasets, runs), ``seeded`` (the main comparison's
-contenders and protocol), ``generalization`` (the zero-shot section), ``pipeline`` (collecting, training, evaluating, all cached;
-``run_reproduce``), ``figures`` (the PNGs) and ``report``
-(``RESULTS.md``).
+contenders and protocol), ``generalization`` (the zero-shot section), ``pipeline`` (the sections in
+order; ``run_reproduce``), ``scheduler`` (each piece served from the record store or made),
+``making`` (how a missing piece is made), ``costs`` (what pieces cost; the estimate of what is
+missing), ``figures`` (the PNGs) and ``report`` (``RESULTS.md``).
 """
 
 from experiments.figures import plot_comparison
-from experiments.pipeline import ensure_dataset, run_reproduce, train_run
+from experiments.making import ensure_dataset, train_run
+from experiments.pipeline import run_reproduce
 from experiments.plan import (
     BACKEND_LABEL,
     BASE_EXPERT_FRACTION,

@@ -186,8 +186,28 @@ def _cells(plan, names: dict[str, list[str]], robosuite: bool) -> dict[str, list
     return cells
 
 
+def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, robosuite: bool, out: dict) -> None:
+    """Into ``out`` (``run_generalization``'s): each of ``rows`` (its runs ``names[row]``, their training
+    ``summaries[row]``) evaluated at every size, the first also in robosuite; each pending on its own."""
+    for i, row in enumerate(rows):
+        with collector.unless_missing("generalization", row):
+            skip = ROWS[row].skip_refused
+            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n, False, skip),
+                                                                       (task,))[0] for name in names[row]])
+                            for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
+            out["rows"][row] = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row],
+                                "cells": cells}
+            if not ROWS[row].runs_of:  # a row evaluating another's runs trained nothing of its own
+                out["training"][row] = _training_speed(summaries[row])
+        if robosuite and i == 0 and row in out["rows"]:  # pending on its own: the row stands without it
+            with collector.unless_missing("generalization", f"{row} in robosuite"):
+                out["rows"][row]["robosuite"] = {
+                    task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
+                                          for name in names[row]]) for task in TASK_ORDER}
+
+
 def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
-    """Steps 2-6 of the module docstring with ``collector`` (the pipeline's ``_Collector``, its
+    """Steps 2-6 of the module docstring with ``collector`` (``scheduler.Collector``, its
     datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
     its runs and, per task and size (a string key), ``summarize_task``; the planner's report per
     task and size; training speed per row and of the fixed model."""
@@ -211,21 +231,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     for key, group in specs.items():
         with collector.unless_missing("generalization", key):
             summaries[key] = collector.train_together(group)
-    for i, row in enumerate(r for r in zero_shot if r in summaries):
-        with collector.unless_missing("generalization", row):
-            skip = ROWS[row].skip_refused
-            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n, False, skip),
-                                                                       (task,))[0] for name in names[row]])
-                            for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
-            out["rows"][row] = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row],
-                                "cells": cells}
-            if not ROWS[row].runs_of:  # a row evaluating another's runs trained nothing of its own
-                out["training"][row] = _training_speed(summaries[row])
-        if robosuite and i == 0 and row in out["rows"]:  # pending on its own: the row stands without it
-            with collector.unless_missing("generalization", f"{row} in robosuite"):
-                out["rows"][row]["robosuite"] = {
-                    task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
-                                          for name in names[row]]) for task in TASK_ORDER}
+    _zero_shot_rows(collector, [r for r in zero_shot if r in summaries], names, summaries, robosuite, out)
     if "held_out" in summaries:  # evaluated only on the held-out goals
         row = plan.generalization_rows[0]
         with collector.unless_missing("generalization", "held-out goals"):

@@ -90,7 +90,7 @@ class ResultsPlan:
     workers: Optional[int] = 2
     """Simulator processes, or Ray tasks in flight (None with Ray: every CPU of the cluster)."""
     train_processes: int = 2
-    """Training runs side by side (``_Collector.train_together``), each with an equal share of the
+    """Training runs side by side (``scheduler.Collector.train_together``), each with an equal share of the
     cores' torch threads; 1: one after the other."""
     executor: str = "local"
     address: Optional[str] = None
@@ -106,7 +106,7 @@ class ResultsPlan:
     (``policies.data.subsets``) and evaluated on them."""
     generalization_zero_shot: bool = True
     """Generalization section: train and evaluate its rows at every size (False: only the
-    held-out-goal row, ``dthrl generalize --held-out-only``)."""
+    held-out-goal row)."""
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
 

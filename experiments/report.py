@@ -1,8 +1,8 @@
 """``docs/RESULTS.md`` from ``run_reproduce``'s results (``write_markdown``): the setup, the main
 comparison with its tuning, sampled actions, symbolic agreement and HAC online, the learning
 curves, across simulators, the settings with headroom, generalization, failure reasons, the peer
-benchmark, the records behind them and what is still pending; and the section reports of
-``dthrl compare`` and ``dthrl generalize``."""
+benchmark, the records behind them and what is still pending (``dthrl reproduce --sections``:
+those of the sections it ran)."""
 
 from __future__ import annotations
 
@@ -424,38 +424,6 @@ def _remade_lines(estimate: dict) -> list[str]:
                 + (f", plus {', '.join(unpriced)} (not priced yet)" if unpriced else "") + "."]
 
 
-def _provenance(results: dict) -> str:
-    """A section report's opening line: the command, the machine and software, the compute."""
-    runs, evals = results["runs"], results["evaluations"]
-    return (f"Generated {results['generated']} by `{results['command']}` on {results['machine']} ({results['software']}); "
-            f"{results['seconds'] / 60:.1f} min wall, training {sum(r['seconds'] for r in runs.values()) / 60:.1f} min, "
-            f"evaluation {sum(_unique_evaluations(evals).values()) / 60:.1f} min (cached pieces count with the time they "
-            "took when they were made). Physics differs across CPUs: these figures hold for this machine; another one "
-            "agrees statistically.")
-
-
-def write_comparison_markdown(results: dict, out: str, figures: dict) -> None:
-    """``dthrl compare``'s report: the main comparison of the chosen contenders and the chosen
-    settings with headroom, with the machine, the data and the compute."""
-    lines = [
-        "# The fair comparison (`dthrl compare`)",
-        "",
-        _provenance(results),
-        "",
-        "| training dataset | episodes | macro steps | expert share | success in the data |",
-        "|---|---|---|---|---|",
-    ]
-    for d in results["datasets"].values():
-        lines.append(f"| `{d['path']}` | {d['episodes']} | {d['macro_steps']} | {100 * d['expert_share']:.1f} % | "
-                     f"{100 * d['success_rate']:.1f} % |")
-    lines += seeded_section(results, out, figures)
-    lines += curves_section(results, out, figures)
-    lines += headroom_section(results, out, figures)
-    lines += deployment_section(results)
-    lines += records_section(results)
-    write_lines(lines, out)
-
-
 def _config_of(results: dict, key: str) -> Optional[dict]:
     """The config of contender ``key``'s chosen candidate, None when the store holds no run of it."""
     run = results["runs"].get(results["seeded"]["chosen"].get(key, ""))
@@ -767,14 +735,3 @@ def _zero_shot_lines(results: dict) -> list[str]:
                       f"seeds): stack {_ci(cells['stack']['success'])} % (ratio {_ratio(cells['stack'])}), sort "
                       f"{_ci(cells['sort']['success'])} % (ratio {_ratio(cells['sort'])})."]
     return lines
-
-
-def write_generalization_markdown(results: dict, out: str, figure: Optional[str]) -> None:
-    """``dthrl generalize``'s report: the generalization section with the machine and the compute."""
-    zero_shot = bool((results.get("generalization") or {}).get("planner"))
-    title = "Zero-shot to more cubes (`dthrl generalize`)" if zero_shot else \
-        "Held-out goals, object-centric MTGC-DT (`dthrl generalize --held-out-only`)"
-    lines = [f"# {title}", "", _provenance(results)]
-    lines += generalization_section(results, out, {"generalization": figure})
-    lines += records_section(results)
-    write_lines(lines, out)

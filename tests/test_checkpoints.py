@@ -88,7 +88,7 @@ def test_training_checkpoints_hold_no_machine_paths(tiny_macro_dataset, tmp_path
 
 
 def test_the_weights_hash_reads_the_weights_and_nothing_else_of_the_file(tmp_path):
-    from experiments.pipeline import other_weights
+    from experiments.scheduler import other_weights
     from policies.data.dataset import file_sha256
 
     weights = {"encoder": {"w": torch.arange(6.0).reshape(2, 3), "step": torch.tensor(3)}, "head.b": torch.zeros(2)}

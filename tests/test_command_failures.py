@@ -124,7 +124,10 @@ def test_a_shipped_name_whose_file_is_missing_is_refused_in_one_line(monkeypatch
 @pytest.mark.parametrize("old, new", [(["train-bc", "--dataset", "d.h5"], "dthrl train --method bc"),
                                       (["train-hac", "--mode", "offline"], "dthrl train --method hac_online|hac_offline"),
                                       (["--import", "json", "results", "--store-only"], "dthrl reproduce"),
-                                      (["export-approach", "a.zip", "--out", "a.pt"], "dthrl export approach")])
+                                      (["export-approach", "a.zip", "--out", "a.pt"], "dthrl export approach"),
+                                      (["compare", "--contenders", "bc"],
+                                       "dthrl reproduce --sections main-comparison,settings-with-headroom"),
+                                      (["generalize", "--no-robosuite"], "dthrl reproduce --sections generalization")])
 def test_an_old_command_name_says_which_command_replaced_it(capsys, old, new):
     assert main(old) == 2
     out = capsys.readouterr()

@@ -284,7 +284,7 @@ def _data_dir_without_simulator(folder, dataset: str) -> str:
     import h5py
 
     from experiments import DataSpec, ResultsPlan
-    from experiments.pipeline import _collection
+    from experiments.making import collection_spec
     from experiments.plan import demo_path
 
     spec = DataSpec("maniskill", "maniskill")
@@ -292,7 +292,7 @@ def _data_dir_without_simulator(folder, dataset: str) -> str:
         path = demo_path(spec, task, str(folder))
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with h5py.File(path, "w") as f:
-            f.attrs["dthrl"] = json.dumps(asdict(_collection(spec, task, ResultsPlan())))
+            f.attrs["dthrl"] = json.dumps(asdict(collection_spec(spec, task, ResultsPlan())))
         os.utime(path, (0, 0))
     os.makedirs(folder / "datasets")
     shutil.copy(dataset, folder / "datasets" / "maniskill.h5")
@@ -300,13 +300,14 @@ def _data_dir_without_simulator(folder, dataset: str) -> str:
 
 
 @pytest.mark.sim
-def test_dthrl_compare_tunes_trains_and_evaluates_an_outside_contender(installed_plugin, tmp_path, tiny_macro_dataset):
+def test_dthrl_reproduce_tunes_trains_and_evaluates_an_outside_contender(installed_plugin, tmp_path, tiny_macro_dataset):
     data = _data_dir_without_simulator(tmp_path / "data", tiny_macro_dataset)
     runs = tmp_path / "runs"
-    ok(run(["compare", "--contenders", "tinyplan", "--training-seeds", "2", "--seeded-eval-seeds", "1",
-            "--seeded-eval-episodes", "1", "--data-dir", data, "--runs", runs, "--records", tmp_path / "records",
+    ok(run(["reproduce", "--sections", "main-comparison", "--contenders", "tinyplan", "--headroom", "",
+            "--training-seeds", "2", "--seeded-eval-seeds", "1", "--seeded-eval-episodes", "1", "--no-robosuite",
+            "--no-bench", "--data-dir", data, "--runs", runs, "--records", tmp_path / "records",
             "--workers", "1", "--no-progress"], installed_plugin))
-    seeded = json.loads((runs / "COMPARISON.json").read_text())["seeded"]
+    seeded = json.loads((runs / "results.json").read_text())["seeded"]
     # tuned between its two candidates (the planner's rule wins), trained with two seeds in
     # processes of their own (which found the plugin themselves), evaluated in ManiSkill
     assert seeded["tuning"]["tinyplan"] == {"candidates": ["seeded_tinyplan_c0", "seeded_tinyplan_c1"],
@@ -314,7 +315,7 @@ def test_dthrl_compare_tunes_trains_and_evaluates_an_outside_contender(installed
     assert seeded["runs"]["tinyplan"] == ["seeded_tinyplan_c0", "seeded_tinyplan_c0_s1"]
     assert seeded["labels"]["tinyplan"] == "tiny planner (outside)"
     assert seeded["summary"]["tinyplan"]["both"]["per_seed_success"] == [1.0, 1.0]
-    assert "tiny planner (outside)" in (runs / "COMPARISON.md").read_text()
+    assert "tiny planner (outside)" in (runs / "RESULTS.md").read_text()
 
 
 def _python_blocks(page: str) -> list[str]:

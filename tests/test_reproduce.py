@@ -283,35 +283,28 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert json.loads(json.dumps(again["seeded"])) == json.loads(json.dumps(r["seeded"]))
     assert again["datasets"]["maniskill"]["sha256"] == r["datasets"]["maniskill"]["sha256"]
     assert out.read_text() == first_text  # RESULTS.md rebuilt from the store alone, to the byte
-    # dthrl compare: the same pieces from the same cache (nothing trained or evaluated), its own report
-    from experiments.pipeline import run_comparison
-
+    # --sections and --contenders: the same pieces from the same cache (nothing trained or evaluated), a page of its own
     plan.headroom = ("held_out_goals",)
-    compared = run_comparison(str(tmp_path / "runs" / "COMPARISON.md"), str(tmp_path / "runs"), plan,
-                              contenders=["goal_pel", "bc"], progress=False, records=records)
+    part = tmp_path / "runs" / "PART.md"
+    some = {"out": str(part), "runs_dir": str(tmp_path / "runs"), "robosuite": False, "bench": False, "progress": False,
+            "records": records}
+    compared = results.run_reproduce(plan=plan, sections=("settings with headroom",), contenders=["goal_pel", "bc"], **some)
     assert list(compared["seeded"]["summary"]) == ["goal_pel", "bc"] and list(compared["headroom"]) == ["held_out_goals"]
     assert compared["seeded"]["summary"]["bc"] == r["seeded"]["summary"]["bc"]
-    text = (tmp_path / "runs" / "COMPARISON.md").read_text()
-    assert "| BC | none |" in text and "### Held-out goals" in text and "HAC offline" not in text
-    assert (tmp_path / "runs" / "figures" / "comparison_comparison.png").exists() and (tmp_path / "runs" / "COMPARISON.json").exists()
-    # dthrl generalize: the same from the cache as well
-    from experiments.pipeline import run_generalization_report
-
-    alone = run_generalization_report(str(tmp_path / "runs" / "GENERALIZATION.md"), str(tmp_path / "runs"), plan,
-                                      robosuite=False, progress=False, records=records)
-    assert alone["generalization"] == json.loads(json.dumps(r["generalization"]))
-    assert "| planner (upper bound) |" in (tmp_path / "runs" / "GENERALIZATION.md").read_text()
-    # ... and its held-out row alone (--held-out-only): no zero-shot rows, no sizes, nothing new to run
-    held = run_generalization_report(str(tmp_path / "runs" / "HELD.md"), str(tmp_path / "runs"),
-                                     replace(plan, generalization_zero_shot=False), robosuite=False, progress=False, records=records)
+    assert compared["generalization"] == {} and compared["deployment"] == {}  # the sections left out
+    text = part.read_text()
+    assert "| BC | none |" in text and "### Held-out goals" in text
+    alone = results.run_reproduce(plan=plan, sections=("generalization",), contenders=["goal_pel"], **some)
+    assert alone["generalization"] == json.loads(json.dumps(r["generalization"])) and alone["headroom"] == {}
+    assert "| planner (upper bound) |" in part.read_text()
+    # ... and its held-out row alone: no zero-shot rows, no sizes, nothing new to run
+    held = results.run_reproduce(plan=replace(plan, generalization_zero_shot=False), sections=("generalization",),
+                                 contenders=["goal_pel"], **some)
     assert list(held["generalization"]["rows"]) == ["fixed"] and "planner" not in held["generalization"]
     assert held["generalization"]["held_out"] == alone["generalization"]["held_out"]
-    text = (tmp_path / "runs" / "HELD.md").read_text()
-    assert "Held-out goals (N = 3): object-centric MTGC-DT `goal_pel` (ours) trained on" in text
-    assert "Zero-shot to more cubes" not in text and "without the held-out goals |" in text
-    assert text.startswith("# Held-out goals, object-centric MTGC-DT")
+    assert "Held-out goals (N = 3): object-centric MTGC-DT `goal_pel` (ours) trained on" in part.read_text()
     with pytest.raises(ValueError, match="unknown contenders"):
-        run_comparison(str(tmp_path / "x.md"), str(tmp_path / "runs"), plan, contenders=["gpt"], progress=False, records=records)
+        results.run_reproduce(plan=plan, contenders=["gpt"], **some)
     # ... but other evaluation settings are not served from the store: --store-only leaves those rows out and
     # lists each with its first missing piece
     plan.seeded_eval_seeds = 2
@@ -381,7 +374,7 @@ def test_a_finished_training_run_is_not_repeated(tiny_dataset, tmp_path, monkeyp
 
 @pytest.mark.sim  # tiny_dataset is collected in ManiSkill
 def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path):
-    from experiments import pipeline
+    from experiments import making, scheduler
     from experiments.plan import ResultsPlan, RunSpec
     from policies.methods.checkpoint import file_sha256
 
@@ -389,10 +382,10 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
     summaries = {}
     for processes in (2, 1):  # two worker processes at 1 torch thread each, then one after the other here
         plan = ResultsPlan(steps=3, embed_dim=8, train_processes=processes)
-        c = pipeline._collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
+        c = scheduler.collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
         c.datasets["maniskill"] = tiny_dataset
         c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
-                      pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+                      making.dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
         summaries[processes] = c.train_together(specs)
         assert c.store.summary()["kinds"]["train"] == 2 and [s["name"] for s in summaries[processes]] == ["a", "b"]
     for side_by_side, alone in zip(summaries[2], summaries[1]):
@@ -400,27 +393,27 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
         assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
     assert summaries[2][0]["final_loss"] != summaries[2][1]["final_loss"]  # each its own seed
     # --rerun of a run trained side by side: trained once, there, not deleted and trained again alone after
-    c = pipeline._collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs_rerun"),
+    c = scheduler.collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs_rerun"),
                             str(tmp_path / "records_rerun"), ("a",), False)
     c.datasets["maniskill"] = tiny_dataset
     c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
-                  pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+                  making.dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
     assert [s.get("side_by_side") for s in c.train_together(specs)] == [2, 2]
 
 
 def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, tiny_dataset):
     """Each run is recorded as it finishes, and a failing neighbour (a negative learning rate: the
     optimiser refuses it in its worker) is raised only after the others were recorded."""
-    from experiments import pipeline
+    from experiments import making, scheduler
     from experiments.plan import ResultsPlan, RunSpec
     from policies.methods.checkpoint import file_sha256
 
     specs = [RunSpec("fails", "maniskill", overrides=(("lr", -1.0),)), RunSpec("finishes", "maniskill")]
-    c = pipeline._collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs"),
+    c = scheduler.collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs"),
                             str(tmp_path / "records"), (), False)
     c.datasets["maniskill"] = tiny_dataset
     c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
-                  pipeline._dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
+                  making.dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
     with pytest.raises(ValueError, match="learning rate"):
         c.train_together(specs)
     assert c.store.summary()["kinds"]["train"] == 1 and "finishes" in c.trained and "fails" not in c.trained
@@ -429,7 +422,7 @@ def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, t
 def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
     """Its actors are symbolic processes (next to free), so two runs share the cores like any
     training; the same seed gives the same run either way. In a simulator it stays alone."""
-    from experiments import pipeline
+    from experiments import making, scheduler
     from experiments.plan import ResultsPlan, RunSpec
 
     specs = [RunSpec(f"h{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
@@ -437,7 +430,7 @@ def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone
     summaries = {}
     for processes in (2, 1):
         plan = ResultsPlan(hac_updates=50, hac_env_steps=40, hac_actors=2, train_processes=processes, embed_dim=8)
-        c = pipeline._collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
+        c = scheduler.collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
         summaries[processes] = c.train_together(specs)
         assert c.store.summary()["kinds"]["train"] == 2
     assert [s.get("side_by_side") for s in summaries[2]] == [2, 2]
@@ -446,8 +439,8 @@ def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone
         assert side_by_side["episodes"] == alone["episodes"] and side_by_side["control_steps"] == alone["control_steps"]
         assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
     assert summaries[2][0]["control_steps"] != summaries[2][1]["control_steps"]  # each its own seed
-    assert pipeline._acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
-    assert not pipeline._acts_in_a_simulator(specs[0])
+    assert making.acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
+    assert not making.acts_in_a_simulator(specs[0])
 
 
 @pytest.mark.sim  # tiny_dataset
@@ -668,15 +661,15 @@ def test_failing_primitives_and_the_deployment_give_the_skip_refused_rule_a_row_
 
 
 def test_a_dataset_rebuilt_with_other_bytes_keeps_its_earlier_builds_in_its_record(tmp_path):
-    from experiments.pipeline import _with_earlier_builds
+    from experiments.making import with_earlier_builds
     from policies.experiments.records import RecordStore
 
     store = RecordStore(str(tmp_path / "records"))
     key = {"spec": {"name": "maniskill"}}
-    first = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "a" * 64, "episodes": 400}, None))
+    first = store.write("dataset", "maniskill", key, with_earlier_builds({"sha256": "a" * 64, "episodes": 400}, None))
     assert first["data"]["earlier"] == []
-    second = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "b" * 64, "episodes": 400}, first))
-    third = store.write("dataset", "maniskill", key, _with_earlier_builds({"sha256": "c" * 64, "episodes": 400}, second))
+    second = store.write("dataset", "maniskill", key, with_earlier_builds({"sha256": "b" * 64, "episodes": 400}, first))
+    third = store.write("dataset", "maniskill", key, with_earlier_builds({"sha256": "c" * 64, "episodes": 400}, second))
     assert store.find("dataset", "maniskill", key)["data"]["sha256"] == "c" * 64  # the file here now
     earlier = third["data"]["earlier"]
     assert [e["sha256"] for e in earlier] == ["a" * 64, "b" * 64]  # oldest first, none lost
@@ -727,7 +720,7 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     """The noisy-perception settings train nothing: each contender's main-comparison runs are
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
-    from experiments.pipeline import _eval_key
+    from experiments.scheduler import eval_key
     from experiments.plan import ResultsPlan, headroom_settings
     from experiments.seeded import chosen_candidates, run_headroom_setting
     from experiments.settings import EvalSetting
@@ -738,8 +731,8 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     assert "5 mm depth noise, 10% dropped pixels, 10 mm calibration error" in settings["perception_high"].what
     high = EvalSetting.parse("seeded_perception_high")
     assert (high.goals, high.controller_kwargs()) == (None, {"perception": "camera_noise_high"})
-    fresh = _eval_key(plan, "seeded", training_seed=3)
-    assert _eval_key(plan, "seeded_perception_low", training_seed=3) == {**fresh, "perception": "camera_noise_low"}
+    fresh = eval_key(plan, "seeded", training_seed=3)
+    assert eval_key(plan, "seeded_perception_low", training_seed=3) == {**fresh, "perception": "camera_noise_low"}
 
     seeded = {"chosen": {"goal_pel": "seeded_goal_pel_c0"}, "runs": {"goal_pel": ["run_s0", "run_s1"]}}
     assert [c.key for c, _ in chosen_candidates(seeded, ("goal_pel",))] == ["goal_pel"]
@@ -860,13 +853,13 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
     settings (their own records); chosen to ship, its file carries the rule."""
     from experiments.generalization import run_generalization
-    from experiments.pipeline import _eval_key
+    from experiments.scheduler import eval_key
     from experiments.plan import ResultsPlan
     from experiments.settings import EvalSetting
 
     rows = ("objects_no_previous_action", "objects_no_previous_action_skip_refused")
     plan = ResultsPlan(generalization_rows=rows, generalization_seeds=2, generalization_held_out=False)
-    assert _eval_key(plan, "seeded_n6_skip_refused", 2) == {**_eval_key(plan, "seeded_n6", 2), "skip_refused": True}
+    assert eval_key(plan, "seeded_n6_skip_refused", 2) == {**eval_key(plan, "seeded_n6", 2), "skip_refused": True}
     assert EvalSetting.parse("seeded_tune_skip_refused").options() == {"skip_refused": True}
     trained, evaluated, asked = [], [], []
 
@@ -905,7 +898,7 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
 def test_evaluations_reading_cameras_are_priced_apart():
     """A camera-perception episode costs about twice a state one in ManiSkill: the estimate keeps
     them apart, so the state evaluations still needed are not priced at the cameras' cost."""
-    from experiments.pipeline import eval_cost_group
+    from experiments.costs import eval_cost_group
 
     assert eval_cost_group({"backend": "maniskill", "task": "stack"}) == "evaluate maniskill"
     assert eval_cost_group({"backend": "maniskill", "perception": "state"}) == "evaluate maniskill"
@@ -918,7 +911,7 @@ def test_a_dataset_cut_from_others_is_not_priced_as_a_collection():
     """The held-out goals' datasets are subsets of recorded ones: the estimate lists them as derived
     (no simulator time), the base datasets as collections in their simulator."""
     from experiments.generalization import generalization_datasets
-    from experiments.pipeline import dataset_cost_group
+    from experiments.costs import dataset_cost_group
     from experiments.plan import ResultsPlan
 
     specs = {spec.name: spec for spec in generalization_datasets(ResultsPlan())}
@@ -930,10 +923,10 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     """A row's seeds trained side by side are each evaluated when their run ends, before the next
     run is trained, and a recorded seed whose checkpoint is missing likewise after its retraining:
     a session that ends mid-row keeps every finished seed's evaluations."""
-    from experiments.pipeline import _collector
+    from experiments.scheduler import collector
     from experiments.plan import ResultsPlan, RunSpec
 
-    c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
+    c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(4)]
     log = []
     c._find_train = lambda spec: {"recorded": True} if spec.name in ("row_s0", "row_s1") else None
@@ -965,10 +958,10 @@ def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cel
     """Cells given per run (the generalization rows read the same runs at different settings): a
     run whose checkpoint is missing is retrained when one of its own cells is unrecorded, not
     another run's."""
-    from experiments.pipeline import _collector
+    from experiments.scheduler import collector
     from experiments.plan import ResultsPlan, RunSpec
 
-    c = _collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
+    c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     for run in ("a", "b"):
         c.specs[run], c.trained[run] = RunSpec(run, "maniskill", "mtgc_dt"), {"config": {"seed": 0}}
         c.train_records[run] = {"key_sha256": run}
@@ -984,7 +977,7 @@ def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cel
 def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():
     """Two jobs side by side each record their full wall time; the machine's wall time is the union of
     the pieces' spans per machine, which ends when a record is written and lasts its seconds."""
-    from experiments.pipeline import record_span, wall_seconds
+    from experiments.costs import record_span, wall_seconds
 
     def made(created: str, cpu: str = "AMD EPYC") -> dict:
         return {"provenance": {"created": created, "cores": 2, "cpu": cpu}}
@@ -999,3 +992,21 @@ def test_wall_time_counts_pieces_that_ran_at_the_same_time_once():
     assert wall_seconds([later, inside, beside, first, other_machine]) == 900.0 + 60.0 + 600.0
     assert wall_seconds([]) == 0.0
     assert record_span({"key": {}}, 10.0) is None
+
+
+def test_the_old_section_commands_say_which_reproduce_options_replaced_them(capsys):
+    """``python -m experiments compare|generalize`` answer like ``dthrl``: one line, exit status 2."""
+    from experiments.__main__ import main
+
+    assert main(["generalize", "--rows", "objects"]) == 2
+    assert capsys.readouterr().err == ("dthrl: error: there is no command 'generalize'; did you mean "
+                                       "`dthrl reproduce --sections generalization`?\n")
+
+
+def test_a_section_is_named_as_the_page_names_it_or_with_dashes():
+    from experiments.pipeline import section_named
+
+    assert section_named("settings-with-headroom") == section_named("Settings with headroom") == "settings with headroom"
+    assert section_named("hac_online") == "HAC online"
+    with pytest.raises(ValueError, match="unknown section 'datasets'; choose from main-comparison, learning-curves"):
+        section_named("datasets")

@@ -120,7 +120,7 @@ def test_hac_online_rows_trained_in_the_symbolic_model_say_so_with_their_recorde
 
 def test_the_tuning_table_names_hac_online_when_only_some_of_its_rows_ran(rebuilt):
     """HAC online's tuning is shared by its rows and labelled on its own: a comparison that ran
-    only the row with the demonstrations (``dthrl compare --hac-online hac_online_demos``) has no
+    only the row with the demonstrations (``plan.hac_online_rows = ("hac_online_demos",)``) has no
     label for the plain row, and its tuning table still lists the candidates."""
     import copy
 

@@ -17,7 +17,7 @@
     dthrl eval-primitive [--policy P.pt] [--targets 200]
     dthrl eval-perception [--task both] [--backend maniskill] [--scenes 200]
     dthrl expert|eval ... [--approach scripted|learned|P.pt] [--perception state|camera]
-    dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN]
+    dthrl reproduce [--quick] [--no-robosuite] [--store-only] [--rerun PATTERN] [--sections NAMES]
     dthrl records [--json]                            (the committed record store: valid? what holds it?)
     dthrl --import MODULE COMMAND ...                 (any command: a module that registers methods; also DTHRL_IMPORT)
 
@@ -38,7 +38,7 @@ from policies.cli import demos, experiments, export, learn, primitives, records,
 GROUPS = (simulate, demos, learn, export, primitives, experiments, records)
 """The command groups, one module each, in the order of ``dthrl --help``."""
 
-EXPERIMENT_COMMANDS = ("reproduce", "compare", "generalize", "agreement")
+EXPERIMENT_COMMANDS = ("reproduce", "agreement")
 """The commands of the results protocol: ``experiments/`` beside the library in a source checkout
 (``python -m experiments``), never installed with it. ``dthrl`` adds them when that package is
 importable (from the checkout's root), else each says where it lives."""
@@ -67,6 +67,8 @@ RENAMED = {
     "train-hac": "dthrl train --method hac_online|hac_offline",
     "results": "dthrl reproduce",
     "export-approach": "dthrl export approach",
+    "compare": "dthrl reproduce --sections main-comparison,settings-with-headroom",
+    "generalize": "dthrl reproduce --sections generalization",
 }
 """Old command names, each removed for the one command that does its job: the name gives a
 one-line error that names the new command, instead of argparse's list of every choice."""

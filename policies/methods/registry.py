@@ -16,7 +16,7 @@ the greedy :class:`~policies.models.policy.MacroPolicy`. ``dthrl train --method 
 A method of another package registers itself through the entry-point group ``dthrl.methods``,
 ``DTHRL_IMPORT`` or ``dthrl --import MODULE`` (``policies.methods.outside``), read the first time
 the registry is asked for a method or the names; with a ``contender`` (:class:`ContenderSpec`) it
-is also a row of the main comparison (``dthrl compare --contenders NAME``).
+is also a row of the main comparison (``dthrl reproduce --contenders NAME``).
 """
 
 from __future__ import annotations

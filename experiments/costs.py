@@ -1,0 +1,135 @@
+"""What the protocol's pieces cost: each kind of piece (``cost_group`` and its siblings) priced at
+the seconds per work unit its records took, the wall time records covered (``wall_seconds``), and
+the compute a store-only rebuild found still missing (``estimate``)."""
+
+from __future__ import annotations
+
+import datetime
+from typing import Optional
+
+from experiments.plan import TASK_ORDER, ResultsPlan
+from policies.experiments.records import CREATED_FORMAT, RecordStore
+
+
+def cost_group(method: str, config: dict, train_backend: str = "") -> str:
+    """Which kind of training run a config is, for the compute estimate: runs of one group cost about
+    the same per ``work_units`` (the object model's steps cost more; a learning curve adds its
+    simulator episodes; HAC online's macro steps cost what its simulator does)."""
+    if method == "hac_online":
+        return f"train hac_online in {train_backend or 'maniskill'}"
+    kind = "objects" if config.get("architecture") == "objects" else ""
+    curve = " with a learning curve" if config.get("eval_every") else ""
+    return f"train {method}{' ' + kind if kind else ''}{curve}"
+
+
+def work_units(method: str, config: dict) -> int:
+    """A training run's size: HAC online's environment macro steps, HAC offline's updates, else steps."""
+    return int(config.get("env_steps" if method == "hac_online" else "updates" if method == "hac_offline" else "steps", 0))
+
+
+def own_seconds(summary: dict) -> float:
+    """A training run's wall seconds as its share of the cores: divided by the runs it trained side
+    by side with (``side_by_side``; a batched seed's ``seconds`` is its share already)."""
+    return summary.get("seconds", 0.0) / summary.get("side_by_side", 1)
+
+
+def dataset_units(spec, plan: ResultsPlan) -> int:
+    """The simulator episodes that make dataset ``spec`` (a ``DataSpec``): the plan's demonstrations
+    per task and size, collected for both tasks; none for a subset or union cut from others' files."""
+    return 0 if spec.source or spec.union else plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
+
+
+def dataset_cost_group(spec) -> str:
+    """The kind of piece that makes dataset ``spec`` (a ``DataSpec``), as the compute estimate prices it:
+    a subset or a union of other datasets is cut from their files and simulates nothing."""
+    return "derive from recorded datasets" if spec.source or spec.union else f"collect {spec.backend}"
+
+
+def eval_cost_group(key: dict) -> str:
+    """The kind of an evaluation with record key ``key``, as the compute estimate prices it: per
+    backend, and apart where the primitives read rendered cameras (about twice a state episode's
+    cost in ManiSkill)."""
+    cameras = key.get("perception", "state") != "state"
+    return f"evaluate {key['backend']}" + (" with camera perception" if cameras else "")
+
+
+def recorded_costs(store: RecordStore) -> dict[str, dict]:
+    """Per kind of piece (``cost_group``; evaluations: ``eval_cost_group``): the seconds and work units its
+    records took (training: the run's own share of the cores, ``side_by_side``), and their ratio."""
+    totals: dict[str, list] = {}
+    for record in store.records("train"):
+        summary = record["data"]["summary"]
+        method, cfg = summary.get("method", "mtgc_dt"), summary["config"]
+        entry = totals.setdefault(cost_group(method, cfg, summary.get("train_backend", "")), [0.0, 0])
+        entry[0] += own_seconds(summary)
+        entry[1] += work_units(method, cfg)
+    for record in store.records("eval"):
+        entry = totals.setdefault(eval_cost_group(record["key"]), [0.0, 0])
+        entry[0] += record["data"]["seconds"]
+        entry[1] += len(record["data"]["episodes"]["success"])
+    return {group: {"seconds": sec, "units": units, "seconds_per_unit": sec / units if units else None}
+            for group, (sec, units) in sorted(totals.items())}
+
+
+def estimate(missing: list[dict], remade: list[dict], store: RecordStore) -> dict:
+    """The compute still needed for the pieces ``missing`` (the scheduler's: {"kind", "name",
+    "group", "units", "section"} each, the store lacks them), each priced at the recorded cost per
+    unit of its kind on the store's machines (a demonstration episode at an evaluation episode's
+    cost); ``remade``: the recorded datasets and checkpoints they read, which a machine without the
+    runs folder makes first. Returns per kind its pieces, units and estimated seconds (None: no
+    record of that kind yet), per section, the total of the priced ones and the kinds left unpriced."""
+    costs = recorded_costs(store)
+    groups, sections = _priced(missing, costs)
+    remade_groups, _ = _priced(remade, costs)
+    return {"groups": groups, "sections": sections, "seconds": sum(g["seconds"] or 0.0 for g in groups.values()),
+            "unpriced": sorted(group for group, g in groups.items() if g["seconds"] is None and g["units"]),
+            "remade": remade_groups, "recorded": costs}
+
+
+def _priced(pieces: list[dict], costs: dict) -> tuple[dict, dict]:
+    """``pieces`` priced at the recorded ``costs`` per unit of their kind: per kind and per section,
+    {"pieces", "units" and "names" (kinds only), "seconds" (a kind: None when not priced yet),
+    "unpriced" (sections only)}."""
+    groups: dict[str, dict] = {}
+    sections: dict[str, dict] = {}
+    for piece in pieces:
+        priced = costs.get(piece["group"].replace("collect ", "evaluate "), {}).get("seconds_per_unit")
+        seconds = 0.0 if not piece["units"] else None if priced is None else priced * piece["units"]
+        group = groups.setdefault(piece["group"], {"pieces": 0, "units": 0, "seconds": 0.0, "names": []})
+        group["pieces"] += 1
+        group["names"].append(piece["name"])
+        group["units"] += piece["units"]
+        group["seconds"] = None if seconds is None or group["seconds"] is None else group["seconds"] + seconds
+        section = sections.setdefault(piece["section"] or "other", {"pieces": 0, "seconds": 0.0, "unpriced": 0})
+        section["pieces"] += 1
+        section["seconds"] += seconds or 0.0
+        section["unpriced"] += seconds is None
+    return groups, sections
+
+
+def record_span(record: dict, seconds: float) -> Optional[tuple[str, float, float]]:
+    """When a record's piece ran: (its machine, start, end in POSIX seconds), from the time the record
+    was written and the piece's ``seconds`` of wall time; None for a record without provenance."""
+    p = record.get("provenance")
+    if not p:
+        return None
+    end = datetime.datetime.strptime(p["created"], CREATED_FORMAT).replace(tzinfo=datetime.timezone.utc).timestamp()
+    return f"{p['cores']} cores, {p['cpu']}", end - seconds, end
+
+
+def wall_seconds(spans: list) -> float:
+    """The wall time the ``spans`` (``record_span``) cover on their machines: pieces that ran at the same
+    time (side by side, or in two jobs) counted once."""
+    total, by_machine = 0.0, {}
+    for machine, start, end in spans:
+        by_machine.setdefault(machine, []).append((start, end))
+    for intervals in by_machine.values():
+        covered_to = None
+        for start, end in sorted(intervals):
+            if covered_to is None or start > covered_to:
+                total += end - start
+                covered_to = end
+            elif end > covered_to:
+                total += end - covered_to
+                covered_to = end
+    return total

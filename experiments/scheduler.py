@@ -1,0 +1,423 @@
+"""The one scheduler of ``dthrl reproduce``: every piece a section asks for (a dataset, a training
+run, an evaluation, the planner) is served from its record in the committed store
+(``policies.experiments.records``, ``results/records``) or made (``experiments.making``) and
+recorded. A store-only rebuild makes nothing: a piece the store lacks is listed in ``missing`` and
+ends the row or setting that asked for it, which the page lists as pending; the compute still
+needed is those same pieces priced at the recorded costs (``experiments.costs.estimate``)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
+
+from experiments.costs import cost_group, dataset_cost_group, dataset_units, eval_cost_group, record_span, work_units
+from experiments.making import (
+    acts_in_a_simulator,
+    dataset_contents,
+    ensure_dataset,
+    evaluate_cell,
+    run_planner,
+    train_run,
+    train_side_by_side,
+    trained_record_data,
+    with_earlier_builds,
+)
+from experiments.plan import TASK_ORDER, DataSpec, ResultsPlan, RunSpec, run_config
+from experiments.settings import EvalSetting
+from policies.experiments.records import MissingRecord, RecordStore, episode_runs
+from policies.methods import get_method
+from policies.methods.checkpoint import file_sha256
+
+
+@dataclass
+class ReadingStore(RecordStore):
+    """A record store that remembers which records it served (``served``: (kind, name, key hash)
+    each), so a rebuild can say which records of the store it never read."""
+
+    served: set = field(default_factory=set)
+
+    def find(self, kind: str, name: str, key: dict, same=None) -> Optional[dict]:
+        record = super().find(kind, name, key, same)
+        if record is not None:
+            self.served.add((kind, record["name"], record["key_sha256"]))
+        return record
+
+
+def eval_key(plan: ResultsPlan, setting, training_seed: int = 0) -> dict:
+    """What an evaluation at ``setting`` (an ``EvalSetting`` or its name) of a run of
+    ``training_seed`` asks for: seeds, episodes, first seed (its own scenes), temperature, options."""
+    setting = EvalSetting.parse(setting)
+    seeds, episodes, base_seed = plan.eval_size(setting, training_seed)
+    key = {"episodes": episodes, "seeds": seeds, "base_seed": base_seed}
+    key.update({"temperature": setting.temperature} if setting.temperature else {})
+    key.update(setting.options())
+    return key
+
+
+def other_weights(evaluated: dict, trained: dict) -> bool:
+    """Whether an evaluation record's data ``evaluated`` ran other weights than its training
+    record's ``trained`` holds: their weights' hashes differ, or (a record from before weights
+    were hashed) their checkpoint files' do, which a checkpoint of the same weights whose config
+    gained a field also does."""
+    if "weights_sha256" in evaluated and "weights_sha256" in trained:
+        return evaluated["weights_sha256"] != trained["weights_sha256"]
+    return evaluated["checkpoint_sha256"] != trained["checkpoint_sha256"]
+
+
+def _cells(settings) -> Callable[[str], list[tuple]]:
+    """A run's name -> its (backend, setting, task) cells, from ``settings``: (backend, setting)
+    pairs (both tasks) or (backend, setting, tasks) triples, or a function of a run's name giving its own."""
+    settings_of = settings if callable(settings) else (lambda run: settings)
+    return lambda run: [(entry[0], entry[1], task) for entry in settings_of(run)
+                        for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
+
+
+@dataclass
+class Collector:
+    """Trains and evaluates runs for ``run_reproduce``, each piece served from its record in
+    ``store`` when there is one, else made and recorded (store-only: listed in ``missing`` instead).
+    Datasets are made only when a piece that needs one is made (``dataset_path``): a store that
+    holds every record rebuilds the page with no dataset, checkpoint or simulator."""
+
+    plan: ResultsPlan
+    runs_dir: str
+    data_dir: str
+    store: ReadingStore
+    progress: bool
+    data_specs: dict = field(default_factory=dict)
+    """Dataset name -> DataSpec of every dataset a piece may need (``add_data``)."""
+    datasets: dict = field(default_factory=dict)
+    """Dataset name -> its file on this machine, once made or found (``dataset_path``)."""
+    trained: dict = field(default_factory=dict)
+    evaluations: list = field(default_factory=list)
+    train_records: dict = field(default_factory=dict)
+    specs: dict = field(default_factory=dict)
+    side_by_side: set = field(default_factory=set)
+    """Runs trained side by side in this session (``_side_by_side``): fresh, whatever ``--rerun`` says."""
+    pending: list = field(default_factory=list)
+    """The rows and settings a store-only rebuild left out (``unless_missing``): {"section", "item", "missing"} each."""
+    missing: list = field(default_factory=list)
+    """The pieces the store lacked, once each: {"kind", "name", "group", "units", "section"} (``costs``'
+    kinds); store-only: those still needed, else those made in this session."""
+    remade: list = field(default_factory=list)
+    """What the missing pieces read that only a runs folder holds (a recorded dataset's file, a recorded
+    run's checkpoint): the pieces a machine without that folder makes first, as ``missing`` lists them."""
+    section: str = ""
+    """The section of the page being collected (``pipeline._run_sections``): each record counts towards
+    the first section that reads it (``train_sections``, an evaluation's ``section``), each missing piece too."""
+    train_sections: dict = field(default_factory=dict)
+    """Run name -> the section that first read its train record."""
+
+    def _lacks(self, kind: str, name: str, group: str, units: int, stop: bool = True) -> None:
+        """The store lacks piece ``name`` of ``kind`` (priced as ``group`` per ``units``): listed once in
+        ``missing``; with ``stop``, a store-only rebuild ends here (``MissingRecord``), else it is made."""
+        if not any(p["kind"] == kind and p["name"] == name for p in self.missing):
+            self.missing.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
+        if stop:
+            self.store.require_missing(kind, name)
+
+    def _note_remade(self, kind: str, name: str, group: str, units: int) -> None:
+        if not any(p["kind"] == kind and p["name"] == name for p in self.remade):
+            self.remade.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
+
+    def _note_remade_dataset(self, name: str) -> None:
+        """A missing piece reads dataset ``name``: made again (its sources too) on a machine without its
+        file, where the store records it."""
+        spec = self.data_specs[name]
+        if self.store.find("dataset", name, self.dataset_key(name)) is not None:
+            self._note_remade("dataset", name, dataset_cost_group(spec), dataset_units(spec, self.plan))
+        for member in ((spec.source,) if spec.source else ()) + tuple(spec.union):
+            self._note_remade_dataset(member)
+
+    def _note_remade_run(self, run: str) -> None:
+        """A missing evaluation of recorded run ``run`` needs its checkpoint: retrained (and its dataset
+        made) on a machine whose runs folder lacks it."""
+        summary, spec = self.trained[run], self.specs[run]
+        self._note_remade("train", run, cost_group(spec.method, summary["config"], spec.train_backend),
+                          work_units(spec.method, summary["config"]))
+        if spec.dataset:
+            self._note_remade_dataset(spec.dataset)
+
+    @contextlib.contextmanager
+    def unless_missing(self, section: str, item: str):
+        """Run the block; in a store-only rebuild a piece it needs that the store lacks ends it, and
+        the item (a table row, a setting) is listed as pending instead of failing the whole report."""
+        try:
+            yield
+        except MissingRecord as e:
+            if not self.store.store_only:
+                raise
+            self.pending.append({"section": section, "item": item, "missing": e.piece or str(e)})
+
+    def add_data(self, *specs: DataSpec) -> None:
+        for spec in specs:
+            self.data_specs[spec.name] = spec
+
+    # ---- datasets
+    def dataset_key(self, name: str) -> dict:
+        """What dataset ``name`` is made of: its spec and the plan's demonstrations per task (a
+        subset: its source's key too), not its bytes (another machine's physics gives other bytes:
+        the SHA-256 is in the record's data)."""
+        spec = self.data_specs[name]
+        key = {"spec": spec.key(), "demo_episodes": self.plan.demo_episodes}
+        if spec.source:
+            key["source"] = self.dataset_key(spec.source)
+        if spec.union:
+            key["union"] = [self.dataset_key(member) for member in spec.union]
+        return key
+
+    def dataset_path(self, name: str) -> str:
+        """The file of dataset ``name`` on this machine, collected and converted where missing;
+        its record written (or replaced when the file holds other bytes than the record says)."""
+        if name not in self.datasets:
+            spec = self.data_specs[name]
+            if self.store.store_only or not os.path.exists(os.path.join(self.data_dir, "datasets", f"{name}.h5")):
+                self._lacks("dataset", name, dataset_cost_group(spec), dataset_units(spec, self.plan))
+            sources = {spec.source: self.dataset_path(spec.source)} if spec.source else None
+            members = tuple(self.data_specs[member] for member in spec.union)
+            path = ensure_dataset(spec, self.plan, self.data_dir, self.progress, sources, members)
+            key, sha = self.dataset_key(name), file_sha256(path)
+            record = self.store.find("dataset", name, key)
+            if record is None or record["data"]["sha256"] != sha:  # another machine's physics: keep the earlier builds
+                self.store.write("dataset", name, key, with_earlier_builds(dataset_contents(path, sha), record))
+            self.datasets[name] = path
+        return self.datasets[name]
+
+    def dataset_summary(self, name: str) -> dict:
+        """What dataset ``name`` was made with and what it holds, from its record (made if missing)."""
+        spec = self.data_specs[name]
+        record = self.store.find("dataset", name, self.dataset_key(name))
+        if record is None:
+            self.dataset_path(name)
+            record = self.store.find("dataset", name, self.dataset_key(name))
+        return {"path": self.datasets.get(name, os.path.join(self.data_dir, "datasets", f"{name}.h5")),
+                "backend": spec.backend, "expert_fraction": spec.expert_fraction, "noise": spec.noise,
+                "failure_rate": spec.failure_rate, "source": spec.source, "per_task": spec.per_task,
+                "goals": spec.goals, **record["data"]}
+
+    # ---- training
+    def _train_key(self, spec: RunSpec) -> dict:
+        return {"run": spec.name, "method": spec.method, "config": asdict(run_config(spec, self.plan)),
+                "train_backend": spec.train_backend, "data": self.dataset_key(spec.dataset) if spec.dataset else None}
+
+    def _folder(self, run: str) -> str:
+        return os.path.join(self.runs_dir, "train", run)
+
+    def _checkpoint_file(self, run: str) -> str:
+        """Where trained run ``run``'s checkpoint lives on this machine (present or not)."""
+        return os.path.join(self._folder(run), "ckpt.pt")
+
+    def _run_training(self, spec: RunSpec) -> tuple[dict, str]:
+        """Train ``spec`` (or take its finished run in the runs folder): (summary, checkpoint file)."""
+        dataset = self.dataset_path(spec.dataset) if spec.dataset else None
+        summary = train_run(spec, dataset, self.plan, self._folder(spec.name), self.progress)
+        return summary, self._checkpoint_file(spec.name)
+
+    def _find_train(self, spec: RunSpec) -> Optional[dict]:
+        """The train record of ``spec``, None when the store holds none (or ``--rerun`` names it)."""
+        method = get_method(spec.method)
+
+        def same(recorded: dict, wanted: dict) -> bool:  # a setting added since reads as its default
+            return {**recorded, "config": asdict(method.recorded_config(recorded["config"]))} == wanted
+
+        return self.store.find("train", spec.name, self._train_key(spec), same)
+
+    def _lacks_train(self, spec: RunSpec, stop: bool = True) -> None:
+        cfg = asdict(run_config(spec, self.plan))
+        if self.store.store_only and spec.dataset:
+            self._note_remade_dataset(spec.dataset)
+        self._lacks("train", spec.name, cost_group(spec.method, cfg, spec.train_backend), work_units(spec.method, cfg), stop)
+
+    def train(self, spec: RunSpec) -> dict:
+        """The training summary of ``spec``: from its record, else trained and recorded."""
+        if spec.name in self.trained:
+            return self.trained[spec.name]
+        key, record = self._train_key(spec), self._find_train(spec)
+        if record is None:
+            self._lacks_train(spec)
+            if self.store.rerunning(spec.name) and spec.name not in self.side_by_side:  # from scratch: a finished
+                # run would be resumed at its end (one just trained side by side for this rerun is kept)
+                shutil.rmtree(self._folder(spec.name), ignore_errors=True)
+            summary, checkpoint = self._run_training(spec)
+            dataset_sha = self.dataset_summary(spec.dataset)["sha256"] if spec.dataset else None
+            record = self.store.write("train", spec.name, key, trained_record_data(summary, checkpoint, dataset_sha))
+        self.specs[spec.name], self.train_records[spec.name] = spec, record
+        self.train_sections.setdefault(spec.name, self.section)
+        self.trained[spec.name] = record["data"]["summary"]
+        return self.trained[spec.name]
+
+    def train_and_evaluate(self, specs: list[RunSpec], cells) -> list[dict]:
+        """``train_together(specs)``, each run evaluated at ``cells`` as soon as its checkpoint is
+        ready, not after the last seed's: a session that ends mid-row loses no finished run's
+        evaluations (its checkpoint lives only in this machine's runs folder). ``cells``: (backend,
+        setting) pairs (both tasks) or (backend, setting, tasks) triples, the same for every run, or
+        a function of a run's name giving its own. A recorded run whose checkpoint this machine lacks
+        is retrained after the others, side by side (``checkpoints_for``), likewise evaluated as each
+        retraining ends. A store-only rebuild lists every missing piece of the request and ends at
+        the first (the caller's evaluations say which evaluation is missing)."""
+        cells_of = cells if callable(cells) else (lambda run: cells)
+        if self.store.store_only:
+            summaries = self.train_together(specs)
+            for spec in specs:
+                self._list_missing_evaluations(spec.name, _cells(cells)(spec.name))
+            return summaries
+
+        def evaluate(spec: RunSpec) -> None:
+            for backend, setting, *tasks in cells_of(spec.name):
+                self.evaluate(spec.name, backend, setting, *tasks)
+
+        retrained = {spec.name for spec in specs if not os.path.exists(self._checkpoint_file(spec.name))
+                     and (spec.name in self.trained or self._find_train(spec) is not None)}  # by checkpoints_for
+        summaries = self.train_together(specs, finished=lambda spec: spec.name in retrained or evaluate(spec))
+        self.checkpoints_for([spec.name for spec in specs], cells, finished=evaluate)
+        for spec in specs:
+            evaluate(spec)
+        return summaries
+
+    def train_together(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> list[dict]:
+        """The training summaries of ``specs`` (in order): those with neither a record nor a finished
+        run folder trained side by side (``making.train_side_by_side``), each recorded as ``train``
+        records it. HAC online trained in a simulator runs alone (its actors are simulator processes
+        already); trained in the symbolic backend its actors cost next to nothing and its learner is
+        one more small torch run. ``finished(spec)``: called as each run's record is read or written.
+        Store-only: every missing run is listed, the first ends the request."""
+        def recorded(spec: RunSpec) -> dict:
+            summary = self.train(spec)
+            if finished is not None:
+                finished(spec)
+            return summary
+
+        lacking = [s for s in specs if s.name not in self.trained and self._find_train(s) is None]
+        if self.store.store_only:
+            for spec in lacking:
+                self._lacks_train(spec, stop=False)
+            return [recorded(spec) for spec in specs]
+        left = [s for s in lacking if not acts_in_a_simulator(s)
+                and not os.path.exists(os.path.join(self._folder(s.name), "summary.json"))]
+        if min(self.plan.train_processes, len(left)) >= 2:
+            for s in left:
+                if self.store.rerunning(s.name):  # from scratch, like train's rerun
+                    shutil.rmtree(self._folder(s.name), ignore_errors=True)
+        self._side_by_side(left, finished=recorded)  # each recorded as it finishes: a stop loses no finished run
+        return [recorded(spec) for spec in specs]
+
+    def _side_by_side(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> None:
+        """Train ``specs`` into their folders side by side (nothing with fewer than 2 processes or runs:
+        ``train`` and ``checkpoint`` train one then), calling ``finished(spec)`` as each run ends."""
+        if min(self.plan.train_processes, len(specs)) < 2:
+            return
+        datasets = {s.dataset: self.dataset_path(s.dataset) for s in specs if s.dataset}
+
+        def done(spec: RunSpec) -> None:
+            self.side_by_side.add(spec.name)
+            if finished is not None:
+                finished(spec)
+
+        train_side_by_side(specs, datasets, self.plan, self._folder, self.progress, done)
+
+    def checkpoints_for(self, runs: list[str], settings: list[tuple],
+                        finished: Optional[Callable[[RunSpec], object]] = None) -> None:
+        """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
+        lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs, both tasks, or
+        (backend, setting, tasks) triples; or a function of a run's name giving its own) not recorded
+        yet needs; ``checkpoint`` would retrain them one at a time. ``finished(spec)``: called as each
+        retraining ends. Store-only: nothing (the evaluations say what is missing)."""
+        if self.store.store_only:
+            return
+        cells = _cells(settings)
+        missing = [run for run in runs if not os.path.exists(self._checkpoint_file(run))
+                   and not acts_in_a_simulator(self.specs[run])  # its actors fill the cores: retrained alone
+                   and any(self.store.find("eval", *self._eval_name_key(run, backend, task, setting)) is None
+                           for backend, setting, task in cells(run))]
+        if missing:
+            self._side_by_side([self.specs[run] for run in missing], finished)
+
+    def checkpoint(self, run: str) -> str:
+        """The checkpoint file of trained run ``run`` on this machine, retrained alone (the same
+        config, dataset spec and seed: statistically the same weights; bitwise only for a lone run
+        retrained on the same machine) when the runs folder does not hold it."""
+        path = self._checkpoint_file(run)
+        if not os.path.exists(path):
+            self.store.require_missing("checkpoint of the train", run)
+            self._run_training(self.specs[run])
+        return path
+
+    # ---- evaluation
+    def evaluate(self, run: str, backend: str, setting, tasks: tuple = TASK_ORDER) -> list[dict]:
+        """The reports of ``run`` in ``backend`` at ``setting`` (an ``EvalSetting`` or its name) on
+        ``tasks`` (default both), each rebuilt from its record's per-episode outcomes (evaluated and
+        recorded where missing)."""
+        from policies.evaluation.metrics import summarize_runs
+
+        setting = EvalSetting.parse(setting).name  # results and record names hold the name
+        reports = []
+        for task in tasks:
+            done = next((e for e in self.evaluations if (e["run"], e["backend"], e["task"], e["setting"]) ==
+                         (run, backend, task, setting)), None)
+            if done is None:
+                record = self._eval_record(run, backend, task, setting)
+                data = record["data"]
+                report = summarize_runs(task, backend, episode_runs(data["episodes"]), data["seconds"]).to_dict()
+                done = {"run": run, "backend": backend, "task": task, "setting": setting, "key": record["key"],
+                        "report": report, "seconds": data["seconds"], "span": record_span(record, data["seconds"]),
+                        "retrained": other_weights(data, self.train_records[run]["data"]), "section": self.section}
+                self.evaluations.append(done)
+            reports.append(done["report"])
+        return reports
+
+    def _eval_name_key(self, run: str, backend: str, task: str, setting: str) -> tuple[str, dict]:
+        """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at ``setting``."""
+        training_seed = self.trained[run]["config"].get("seed", 0)
+        setting = EvalSetting.parse(setting).name
+        key = {"run": run, "train": self.train_records[run]["key_sha256"], "backend": backend, "task": task,
+               **eval_key(self.plan, setting, training_seed)}
+        return f"{run}__{backend}__{task}__{setting}", key
+
+    def _lacks_evaluation(self, run: str, name: str, key: dict, stop: bool = True) -> None:
+        if self.store.store_only:
+            self._note_remade_run(run)
+        self._lacks("eval", name, eval_cost_group(key), key["seeds"] * key["episodes"], stop)
+
+    def _list_missing_evaluations(self, run: str, cells: list[tuple]) -> None:
+        """List in ``missing`` the evaluations of recorded run ``run`` at ``cells`` the store lacks."""
+        for backend, setting, task in cells:
+            name, key = self._eval_name_key(run, backend, task, setting)
+            if self.store.find("eval", name, key) is None:
+                self._lacks_evaluation(run, name, key, stop=False)
+
+    def _eval_record(self, run: str, backend: str, task: str, setting: str) -> dict:
+        name, key = self._eval_name_key(run, backend, task, setting)
+        record = self.store.find("eval", name, key)
+        if record is not None:
+            return record
+        self._lacks_evaluation(run, name, key)
+        training_seed = self.trained[run]["config"].get("seed", 0)
+        data = evaluate_cell(self.checkpoint(run), task, backend, EvalSetting.parse(setting), self.plan,
+                             self.plan.eval_size(setting, training_seed), self.progress)
+        return self.store.write("eval", name, key, data)
+
+    def planner(self, task: str, setting) -> dict:
+        """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes of training
+        seed 0 (run k, episode i: seed base + 1000 k + i), its report as a dict (recorded)."""
+        typed = EvalSetting.parse(setting)
+        count, episodes, base = size = self.plan.eval_size(typed)
+        key = {"task": task, "backend": "maniskill", "seeds": count, "episodes": episodes, "base_seed": base,
+               **typed.options()}
+        name = f"planner__maniskill__{task}__{typed.name}"
+        record = self.store.find("planner", name, key)
+        if record is None:
+            self._lacks("planner", name, "evaluate maniskill", count * episodes)
+            record = self.store.write("planner", name, key, run_planner(task, typed, self.plan, size, self.progress))
+        return record["data"]["report"]
+
+
+def collector(plan: ResultsPlan, runs_dir: str, records: str, rerun: tuple, progress: bool,
+              store_only: bool = False) -> Collector:
+    """A collector over the record store ``records`` with the plan's base dataset (nothing made yet)."""
+    store = ReadingStore(records, tuple(rerun), store_only)
+    c = Collector(plan, runs_dir, plan.data_dir or runs_dir, store, progress)
+    c.add_data(DataSpec("maniskill", "maniskill"))
+    return c
