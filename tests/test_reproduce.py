@@ -720,8 +720,8 @@ def test_noisy_perception_settings_evaluate_the_main_runs_without_training():
     """The noisy-perception settings train nothing: each contender's main-comparison runs are
     evaluated with the primitives reading targets through the sensor (controller kwarg
     ``perception``), on each training seed's own fresh scenes, the planner alongside."""
-    from experiments.scheduler import eval_key
     from experiments.plan import ResultsPlan, headroom_settings
+    from experiments.scheduler import eval_key
     from experiments.seeded import chosen_candidates, run_headroom_setting
     from experiments.settings import EvalSetting
 
@@ -853,8 +853,8 @@ def test_a_generalization_row_can_evaluate_another_rows_runs_with_refused_action
     ``objects_no_previous_action``, trained once, evaluated at every size with the skip rule's
     settings (their own records); chosen to ship, its file carries the rule."""
     from experiments.generalization import run_generalization
-    from experiments.scheduler import eval_key
     from experiments.plan import ResultsPlan
+    from experiments.scheduler import eval_key
     from experiments.settings import EvalSetting
 
     rows = ("objects_no_previous_action", "objects_no_previous_action_skip_refused")
@@ -910,8 +910,8 @@ def test_evaluations_reading_cameras_are_priced_apart():
 def test_a_dataset_cut_from_others_is_not_priced_as_a_collection():
     """The held-out goals' datasets are subsets of recorded ones: the estimate lists them as derived
     (no simulator time), the base datasets as collections in their simulator."""
-    from experiments.generalization import generalization_datasets
     from experiments.costs import dataset_cost_group
+    from experiments.generalization import generalization_datasets
     from experiments.plan import ResultsPlan
 
     specs = {spec.name: spec for spec in generalization_datasets(ResultsPlan())}
@@ -923,8 +923,8 @@ def test_each_seed_is_evaluated_as_soon_as_it_is_trained(tmp_path):
     """A row's seeds trained side by side are each evaluated when their run ends, before the next
     run is trained, and a recorded seed whose checkpoint is missing likewise after its retraining:
     a session that ends mid-row keeps every finished seed's evaluations."""
-    from experiments.scheduler import collector
     from experiments.plan import ResultsPlan, RunSpec
+    from experiments.scheduler import collector
 
     c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     specs = [RunSpec(f"row_s{seed}", "maniskill", "hac_online", train_backend="symbolic") for seed in range(4)]
@@ -958,8 +958,8 @@ def test_a_missing_checkpoint_is_retrained_only_for_an_evaluation_of_its_own_cel
     """Cells given per run (the generalization rows read the same runs at different settings): a
     run whose checkpoint is missing is retrained when one of its own cells is unrecorded, not
     another run's."""
-    from experiments.scheduler import collector
     from experiments.plan import ResultsPlan, RunSpec
+    from experiments.scheduler import collector
 
     c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False)
     for run in ("a", "b"):
