@@ -1,6 +1,6 @@
 #!/bin/bash
 # Rebuild docs/RESULTS.md (and the blocks README and docs quote) from a frozen copy of the record
-# store, while `dthrl reproduce` / `compare` jobs go on writing records into results/records.
+# store, while `dthrl reproduce` jobs go on writing records into results/records.
 #
 #     scripts/page_from_frozen_store.sh [WORKTREE]      # default WORKTREE: ../dthrl-frozen-page
 #
