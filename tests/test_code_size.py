@@ -1,0 +1,44 @@
+"""The experiments code stays within issue 48's sizes: no module over 600 lines, no function over
+60 (``scripts/code_size.py``; the total is checked there, with ``--total``)."""
+
+import glob
+import importlib.util
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BEING_SPLIT = {"experiments/report.py", "experiments/seeded.py"}
+"""Modules another change of issue 48 is making smaller: expected over a limit until it lands (strict:
+once one is within every limit, this test says to drop it from the set)."""
+
+
+def _code_size():
+    spec = importlib.util.spec_from_file_location("code_size", os.path.join(ROOT, "scripts", "code_size.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _modules() -> list:
+    paths = sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "experiments", "*.py")))
+    return [pytest.param(p, marks=pytest.mark.xfail(strict=True, reason="being split (issue 48)"))
+            if p in BEING_SPLIT else p for p in paths]
+
+
+@pytest.mark.parametrize("path", _modules())
+def test_an_experiments_module_is_within_the_module_and_function_limits(path):
+    assert _code_size().check([os.path.join(ROOT, path)], module=600, function=60) == []
+
+
+def test_the_size_check_finds_a_long_module_and_a_long_function(tmp_path):
+    code_size = _code_size()
+    body = "\n".join(f"    x{i} = {i}" for i in range(61))
+    long = tmp_path / "long.py"
+    long.write_text(f"class A:\n    def method(self):\n{body.replace('    ', '        ')}\n\n\ndef short():\n    pass\n")
+    problems = code_size.check([str(long)], module=50, function=60)
+    assert problems == [f"{long}: 67 lines > 50", f"{long}: A.method has 62 lines > 60"]
+    assert code_size.check([str(long)], module=100, function=62) == []
+    assert code_size.check([str(long)], module=100, function=62, total=66) == ["total: 67 lines > 66"]
+    assert code_size.main([str(long), "--module", "100", "--function", "62"]) == 0
+    assert code_size.main([str(long)]) == 1
