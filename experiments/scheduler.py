@@ -132,11 +132,11 @@ class Collector:
         for member in ((spec.source,) if spec.source else ()) + tuple(spec.union):
             self._note_remade_dataset(member)
 
-    def _note_remade_run(self, run: str) -> None:
-        """A missing evaluation of recorded run ``run`` needs its checkpoint: retrained (and its dataset
-        made) on a machine whose runs folder lacks it."""
-        summary, spec = self.trained[run], self.specs[run]
-        self._note_remade("train", run, cost_group(spec.method, summary["config"], spec.train_backend),
+    def _note_remade_run(self, spec: RunSpec, record: dict) -> None:
+        """A missing evaluation of recorded run ``spec`` (its train ``record``) needs its checkpoint:
+        retrained (and its dataset made) on a machine whose runs folder lacks it."""
+        summary = record["data"]["summary"]
+        self._note_remade("train", spec.name, cost_group(spec.method, summary["config"], spec.train_backend),
                           work_units(spec.method, summary["config"]))
         if spec.dataset:
             self._note_remade_dataset(spec.dataset)
@@ -260,10 +260,11 @@ class Collector:
         the first (the caller's evaluations say which evaluation is missing)."""
         cells_of = cells if callable(cells) else (lambda run: cells)
         if self.store.store_only:
-            summaries = self.train_together(specs)
             for spec in specs:
-                self._list_missing_evaluations(spec.name, _cells(cells)(spec.name))
-            return summaries
+                record = self.train_records.get(spec.name) or self._find_train(spec)
+                if record is not None:
+                    self._list_missing_evaluations(spec, record, _cells(cells)(spec.name))
+            return self.train_together(specs)
 
         def evaluate(spec: RunSpec) -> None:
             for backend, setting, *tasks in cells_of(spec.name):
@@ -368,32 +369,37 @@ class Collector:
             reports.append(done["report"])
         return reports
 
-    def _eval_name_key(self, run: str, backend: str, task: str, setting: str) -> tuple[str, dict]:
-        """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at ``setting``."""
-        training_seed = self.trained[run]["config"].get("seed", 0)
+    def _eval_name_key(self, run: str, backend: str, task: str, setting: str,
+                       trained: Optional[dict] = None) -> tuple[str, dict]:
+        """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at
+        ``setting`` (``trained``: its train record, default the one read)."""
+        summary = trained["data"]["summary"] if trained is not None else self.trained[run]
+        trained = trained or self.train_records[run]
+        training_seed = summary["config"].get("seed", 0)
         setting = EvalSetting.parse(setting).name
-        key = {"run": run, "train": self.train_records[run]["key_sha256"], "backend": backend, "task": task,
+        key = {"run": run, "train": trained["key_sha256"], "backend": backend, "task": task,
                **eval_key(self.plan, setting, training_seed)}
         return f"{run}__{backend}__{task}__{setting}", key
 
-    def _lacks_evaluation(self, run: str, name: str, key: dict, stop: bool = True) -> None:
+    def _lacks_evaluation(self, spec: RunSpec, trained: dict, name: str, key: dict, stop: bool = True) -> None:
         if self.store.store_only:
-            self._note_remade_run(run)
+            self._note_remade_run(spec, trained)
         self._lacks("eval", name, eval_cost_group(key), key["seeds"] * key["episodes"], stop)
 
-    def _list_missing_evaluations(self, run: str, cells: list[tuple]) -> None:
-        """List in ``missing`` the evaluations of recorded run ``run`` at ``cells`` the store lacks."""
+    def _list_missing_evaluations(self, spec: RunSpec, trained: dict, cells: list[tuple]) -> None:
+        """List in ``missing`` the evaluations at ``cells`` of recorded run ``spec`` (its train record
+        ``trained``) that the store lacks."""
         for backend, setting, task in cells:
-            name, key = self._eval_name_key(run, backend, task, setting)
+            name, key = self._eval_name_key(spec.name, backend, task, setting, trained)
             if self.store.find("eval", name, key) is None:
-                self._lacks_evaluation(run, name, key, stop=False)
+                self._lacks_evaluation(spec, trained, name, key, stop=False)
 
     def _eval_record(self, run: str, backend: str, task: str, setting: str) -> dict:
         name, key = self._eval_name_key(run, backend, task, setting)
         record = self.store.find("eval", name, key)
         if record is not None:
             return record
-        self._lacks_evaluation(run, name, key)
+        self._lacks_evaluation(self.specs[run], self.train_records[run], name, key)
         training_seed = self.trained[run]["config"].get("seed", 0)
         data = evaluate_cell(self.checkpoint(run), task, backend, EvalSetting.parse(setting), self.plan,
                              self.plan.eval_size(setting, training_seed), self.progress)

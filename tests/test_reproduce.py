@@ -1010,3 +1010,52 @@ def test_a_section_is_named_as_the_page_names_it_or_with_dashes():
     assert section_named("hac_online") == "HAC online"
     with pytest.raises(ValueError, match="unknown section 'datasets'; choose from main-comparison, learning-curves"):
         section_named("datasets")
+
+
+def test_a_store_only_rebuild_makes_nothing_and_prices_each_missing_piece_of_a_request(tmp_path):
+    """Store-only: a row whose seeds the store holds only in part is pending at its first missing
+    run; every missing run of the request is listed (and the evaluations of the recorded one, whose
+    checkpoint a fresh machine retrains), nothing is trained, and the estimate prices exactly those
+    pieces at the store's recorded cost per unit of their kind."""
+    from dataclasses import asdict
+
+    from experiments.costs import estimate
+    from experiments.plan import ResultsPlan, RunSpec, run_config
+    from experiments.scheduler import collector
+
+    plan = ResultsPlan(hac_env_steps=40)
+    records = str(tmp_path / "records")
+    specs = [RunSpec(f"row_s{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
+             for seed in range(3)]
+    c = collector(plan, str(tmp_path / "runs"), records, (), False, store_only=True)
+    summary = {"name": "row_s0", "method": "hac_online", "train_backend": "symbolic", "seconds": 80.0,
+               "config": asdict(run_config(specs[0], plan))}
+    c.store.write("train", "row_s0", c._train_key(specs[0]), {"summary": summary, "checkpoint_sha256": "abc"})
+    with c.unless_missing("main comparison", "row"):
+        c.train_and_evaluate(specs, [("maniskill", "seeded", ("stack",))])
+    assert c.pending == [{"section": "main comparison", "item": "row", "missing": "the train record row_s1"}]
+    assert [(p["kind"], p["name"]) for p in c.missing] == [("eval", "row_s0__maniskill__stack__seeded"),
+                                                           ("train", "row_s1"), ("train", "row_s2")]
+    assert [(p["kind"], p["name"]) for p in c.remade] == [("train", "row_s0")]
+    assert not (tmp_path / "runs").exists() and c.store.summary()["kinds"] == {"train": 1}  # nothing made
+    needed = estimate(c.missing, c.remade, c.store)
+    trains = needed["groups"]["train hac_online in symbolic"]
+    assert trains["pieces"] == 2 and trains["units"] == 80 and trains["seconds"] == pytest.approx(160.0)  # 2 s a step
+    assert needed["groups"]["evaluate maniskill"]["seconds"] is None and needed["unpriced"] == ["evaluate maniskill"]
+    assert needed["sections"] == {"other": {"pieces": 3, "seconds": pytest.approx(160.0), "unpriced": 1}}
+    assert needed["remade"]["train hac_online in symbolic"]["seconds"] == pytest.approx(80.0)
+
+
+def test_the_records_a_rebuild_did_not_read_are_named(tmp_path):
+    """``records_read``: the store's records a rebuild was served, per kind, and the others by file."""
+    from experiments.pipeline import records_read
+    from experiments.plan import ResultsPlan
+    from experiments.scheduler import collector
+
+    c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / "records"), (), False, store_only=True)
+    for name in ("a", "b"):
+        c.store.write("planner", name, {"task": name}, {"report": {}})
+    assert c.store.find("planner", "a", {"task": "a"}) is not None and c.store.find("planner", "c", {}) is None
+    read = records_read(c)
+    assert read["read"] == 1 and read["in_store"] == 2 and read["read_per_kind"] == {"planner": [1, 2]}
+    assert len(read["unread"]) == 1 and read["unread"][0].startswith("planner/b__")

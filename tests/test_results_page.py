@@ -3,6 +3,7 @@ store gives (``dthrl reproduce --store-only``): a number typed by hand, or a rec
 without regenerating the page, fails here."""
 
 import os
+import re
 
 import pytest
 
@@ -285,3 +286,17 @@ def test_a_sentence_placing_pending_figures_on_the_page_is_caught():
     assert stale_pending_claims({"docs/mtgc_dt.md": new}, page) == []
     main = "The main comparison is in [RESULTS.md](RESULTS.md)."  # a section with figures: nothing to say
     assert stale_pending_claims({"x.md": main}, page) == []
+
+
+STALE_UNREAD = re.compile(r"eval/with_failures30_seeded_goal_pel_norm_c0_intended(_s\d)?__symbolic__(stack|sort)__"
+                          r"seeded_tune(_failures30)?__[0-9a-f]{16}\.json")
+"""The store's records the page does not read: the shipped-seed choice's tuning evaluations of the
+deployment row acting greedy, made before the row with refused actions skipped was the chosen one
+(the choice now reads that row's ``..._skip_refused`` evaluations). Kept, not deleted: named here."""
+
+
+def test_every_record_of_the_store_is_read_but_the_named_stale_ones(rebuilt):
+    records = rebuilt[0]["records"]
+    assert records["read"] == records["in_store"] - len(records["unread"]) and records["read"] > 2000
+    assert [name for name in records["unread"] if not STALE_UNREAD.fullmatch(name)] == []
+    assert len(records["unread"]) == 20  # 5 seeds x 2 tasks x with and without failures
