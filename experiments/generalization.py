@@ -186,14 +186,18 @@ def _cells(plan, names: dict[str, list[str]], robosuite: bool) -> dict[str, list
     return cells
 
 
+def _over_seeds(collector, runs: list[str], backend: str, setting: str, task: str) -> dict:
+    """``summarize_task`` over the training seeds ``runs``, each evaluated on ``task`` in ``backend`` at ``setting``."""
+    return summarize_task([collector.evaluate(run, backend, setting, (task,))[0] for run in runs])
+
+
 def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, robosuite: bool, out: dict) -> None:
     """Into ``out`` (``run_generalization``'s): each of ``rows`` (its runs ``names[row]``, their training
     ``summaries[row]``) evaluated at every size, the first also in robosuite; each pending on its own."""
     for i, row in enumerate(rows):
         with collector.unless_missing("generalization", row):
             skip = ROWS[row].skip_refused
-            cells = {task: {str(n): summarize_task([collector.evaluate(name, "maniskill", size_setting(n, False, skip),
-                                                                       (task,))[0] for name in names[row]])
+            cells = {task: {str(n): _over_seeds(collector, names[row], "maniskill", size_setting(n, False, skip), task)
                             for n in GENERALIZATION_SIZES[task]} for task in TASK_ORDER}
             out["rows"][row] = {"label": ROWS[row].label, "information": ROWS[row].information, "runs": names[row],
                                 "cells": cells}
@@ -202,8 +206,8 @@ def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, ro
         if robosuite and i == 0 and row in out["rows"]:  # pending on its own: the row stands without it
             with collector.unless_missing("generalization", f"{row} in robosuite"):
                 out["rows"][row]["robosuite"] = {
-                    task: summarize_task([collector.evaluate(name, "robosuite", size_setting(CROSS_SIMULATOR_SIZE), (task,))[0]
-                                          for name in names[row]]) for task in TASK_ORDER}
+                    task: _over_seeds(collector, names[row], "robosuite", size_setting(CROSS_SIMULATOR_SIZE), task)
+                    for task in TASK_ORDER}
 
 
 def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
@@ -237,14 +241,13 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
         with collector.unless_missing("generalization", "held-out goals"):
             out["held_out"] = {"row": row, "label": ROWS[row].label, "dataset": generalization_seen_data().name,
                                "runs": names["held_out"],
-                               "cells": {task: summarize_task([collector.evaluate(name, "maniskill", "seeded_held_out",
-                                                                                  (task,))[0]
-                                                               for name in names["held_out"]]) for task in TASK_ORDER}}
+                               "cells": {task: _over_seeds(collector, names["held_out"], "maniskill", "seeded_held_out", task)
+                                         for task in TASK_ORDER}}
     fixed = seeded.get("runs", {}).get(OURS)
     if fixed and (out["rows"] or "held_out" in out):  # trained and evaluated at N = 3 by the main comparison: cached
         out["rows"][FIXED] = {"label": FIXED_LABEL, "information": ORACLE, "runs": fixed,
-                              "cells": {task: {"3": summarize_task([collector.evaluate(name, "maniskill", "seeded", (task,))[0]
-                                                                    for name in fixed])} for task in TASK_ORDER}}
+                              "cells": {task: {"3": _over_seeds(collector, fixed, "maniskill", "seeded", task)}
+                                        for task in TASK_ORDER}}
         out["training"][FIXED] = _training_speed([collector.trained[name] for name in fixed])
     if "held_out" in out:  # after the fixed model's, as the report lists them
         out["training"]["held_out"] = _training_speed(summaries["held_out"])

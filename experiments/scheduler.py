@@ -114,21 +114,23 @@ class Collector:
     def _lacks(self, kind: str, name: str, group: str, units: int, stop: bool = True) -> None:
         """The store lacks piece ``name`` of ``kind`` (priced as ``group`` per ``units``): listed once in
         ``missing``; with ``stop``, a store-only rebuild ends here (``MissingRecord``), else it is made."""
-        if not any(p["kind"] == kind and p["name"] == name for p in self.missing):
-            self.missing.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
+        self._note(self.missing, kind, name, group, units)
         if stop:
             self.store.require_missing(kind, name)
 
-    def _note_remade(self, kind: str, name: str, group: str, units: int) -> None:
-        if not any(p["kind"] == kind and p["name"] == name for p in self.remade):
-            self.remade.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
+    def _note(self, pieces: list, kind: str, name: str, group: str, units: int) -> None:
+        """Piece ``name`` of ``kind`` in ``pieces`` (``missing`` or ``remade``), once, in the section being collected."""
+        if not any(p["kind"] == kind and p["name"] == name for p in pieces):
+            pieces.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
 
     def _note_remade_dataset(self, name: str) -> None:
         """A missing piece reads dataset ``name``: made again (its sources too) on a machine without its
         file, where the store records it."""
+        if any(p["kind"] == "dataset" and p["name"] == name for p in self.remade):
+            return
         spec = self.data_specs[name]
         if self.store.find("dataset", name, self.dataset_key(name)) is not None:
-            self._note_remade("dataset", name, dataset_cost_group(spec), dataset_units(spec, self.plan))
+            self._note(self.remade, "dataset", name, dataset_cost_group(spec), dataset_units(spec, self.plan))
         for member in ((spec.source,) if spec.source else ()) + tuple(spec.union):
             self._note_remade_dataset(member)
 
@@ -136,7 +138,7 @@ class Collector:
         """A missing evaluation of recorded run ``spec`` (its train ``record``) needs its checkpoint:
         retrained (and its dataset made) on a machine whose runs folder lacks it."""
         summary = record["data"]["summary"]
-        self._note_remade("train", spec.name, cost_group(spec.method, summary["config"], spec.train_backend),
+        self._note(self.remade, "train", spec.name, cost_group(spec.method, summary["config"], spec.train_backend),
                           work_units(spec.method, summary["config"]))
         if spec.dataset:
             self._note_remade_dataset(spec.dataset)
