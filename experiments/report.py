@@ -373,7 +373,7 @@ def _wall_sentence(r: dict) -> str:
 
 
 def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_seconds: Optional[float] = None) -> list[str]:
-    """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
+    """The compute the protocol still needs (``costs.estimate``): per kind of piece, its
     count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
     the ``recorded_seconds`` of the pieces already made (and, given their ``wall_seconds``, in wall
     time at the same overlap)."""
