@@ -139,7 +139,7 @@ class Collector:
         retrained (and its dataset made) on a machine whose runs folder lacks it."""
         summary = record["data"]["summary"]
         self._note(self.remade, "train", spec.name, cost_group(spec.method, summary["config"], spec.train_backend),
-                          work_units(spec.method, summary["config"]))
+                   work_units(spec.method, summary["config"]))
         if spec.dataset:
             self._note_remade_dataset(spec.dataset)
 
