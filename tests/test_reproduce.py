@@ -322,12 +322,14 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     needed = partial["estimate"]["seconds"] / 3600
     assert (f"The whole protocol, then: {recorded:.1f} h recorded + {needed:.1f} h still needed = "
             f"{recorded + needed:.1f} h") in out.read_text()
-    # a fresh clone lacks the runs folder: those evaluations' checkpoints retrained, their dataset collected first
+    # a fresh clone lacks the runs folder: the checkpoints of the evaluations listed as missing retrained (a row
+    # stops at its first missing evaluation: at least its first seed's), their dataset collected first
     remade = partial["estimate"]["remade"]
-    evaluated = {run for c in contenders for run in r["seeded"]["runs"][c.key]}
-    assert sum(g["pieces"] for kind, g in remade.items() if kind.startswith("train")) >= len(evaluated)
+    first_missing = {p["missing"].split()[-1].split("__")[0] for p in partial["pending"]
+                     if p["section"] == "main comparison" and p["missing"].startswith("the eval record")}
+    assert set(kept.values()) <= first_missing  # each contender's row, pending at its first seed
     assert remade["collect maniskill"]["units"] >= remade["collect maniskill"]["pieces"] * plan.demo_episodes * 2
-    assert "maniskill" in remade["collect maniskill"]["names"] and not set(evaluated) - set(
+    assert "maniskill" in remade["collect maniskill"]["names"] and not first_missing - set(
         name for kind, g in remade.items() if kind.startswith("train") for name in g["names"])
     assert "A machine without it, a fresh clone, first makes" in out.read_text()
     with pytest.raises(AssertionError, match="cached"):
