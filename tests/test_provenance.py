@@ -34,15 +34,23 @@ def _ours_run() -> str:
     return seeded_spec(chosen_contenders([OURS])[0].candidates[0], 0).name
 
 
+def _failed_episodes(seeds: int, episodes: int) -> dict:
+    """An evaluation record's per-episode columns where every episode failed."""
+    n = seeds * episodes
+    return {"run": [k for k in range(seeds) for _ in range(episodes)], "seed": [0] * n, "success": [False] * n,
+            "macro_steps": [0] * n, "optimal_steps": [None] * n, "control_steps": [0] * n, "inapplicable_steps": [0] * n,
+            "failure": ["step_limit"] * n}
+
+
 def _ours_store(root, evaluated=lambda name: dict(RECORDED)):
     """A record store holding the main comparison's ``goal_pel`` row alone, at ``_plan``'s size
     (both tuning candidates, seed 0's run and its evaluations), every training record holding
     ``RECORDED``; ``evaluated(record name)``: the checkpoint hashes an evaluation record holds."""
-    from experiments.pipeline import _collector, _failed_episodes
+    from experiments.scheduler import collector
     from experiments.seeded import OURS, TUNE_BACKEND, chosen_contenders, seeded_spec
 
     plan = _plan()
-    c = _collector(plan, str(root / "runs"), str(root / "records"), (), False)
+    c = collector(plan, str(root / "runs"), str(root / "records"), (), False)
     candidates = chosen_contenders([OURS])[0].candidates
     summary = {"history": [], "seconds": 1.0, "steps": 1, "train_seconds": 1.0, "tokens_per_second": 1.0}
     for spec in candidates:
