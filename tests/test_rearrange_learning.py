@@ -334,3 +334,69 @@ def test_the_training_command_runs_with_the_data_distance(dataset, tmp_path):
     assert load_checkpoint(str(out / "ckpt.pt"))["config"]["pel_distance"] == "data"
     with pytest.raises(ValueError, match="charge rule only"):
         build_sequences(data, distance="data", failures="free")
+
+
+def _padded_mask(obs: np.ndarray) -> np.ndarray:
+    """``observed_action_mask`` of ``obs`` in the padded layout (absent objects' actions False)."""
+    mask = observed_action_mask(obs)
+    n, p = REARRANGE_LAYOUT.scene_size(obs)
+    out = np.zeros(REARRANGE_LAYOUT.num_actions, bool)
+    out[REARRANGE_LAYOUT.padded_table(n, p)] = mask
+    return out
+
+
+def test_the_models_observed_mask_is_the_cameras_rule_on_every_recorded_state(dataset):
+    """``observed_available`` (batched torch) against ``observed_action_mask`` (the one definition),
+    on every camera and true state of the dataset and on frames of larger scenes, holding and not."""
+    from policies.models.object_dt import observed_available
+
+    data = load_dataset(dataset)
+    frames = [*data.states, *data.true_states]
+    frames += [_observation(n, p, seed=s, steps=k) for n, p in ((8, 6), (10, 6)) for s in (0, 1) for k in (1, 2, 5, 8)]
+    frames = np.stack(frames).astype(np.float32)
+    lifted = frames.copy()  # every cube at the top level of the tallest tower allowed: nothing to place on
+    cubes = lifted[:, CUBES_START:CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM].reshape(len(lifted), MAX_CUBES, -1)
+    cubes[:, :, CUBE_FIELDS["pose"].start + 2] = 0.02 + 4 * 0.04
+    frames = np.concatenate([frames, lifted])
+    ours = observed_available(torch.as_tensor(frames), REARRANGE_LAYOUT).numpy()
+    expected = np.stack([_padded_mask(f) for f in frames])
+    holding = frames[:, REARRANGE_LAYOUT.header_fields["holding"].start] > 0.5
+    assert holding.any() and (~holding).any() and (~expected[:, : 2 * MAX_CUBES]).any()
+    np.testing.assert_array_equal(ours, expected)
+
+
+def test_with_the_action_mask_the_model_never_scores_what_the_camera_rules_out(dataset, tmp_path):
+    """``--action-mask``: trained through the command; its logits are finite exactly where the
+    observed preconditions hold (training and decoding read the same rule), and the policy chooses
+    only those; the default model scores every action of the scene."""
+    from policies.methods.mtgc_dt import load_policy_model
+
+    out = tmp_path / "masked"
+    assert main(["train", "--method", "mtgc_dt", "--architecture", "objects", "--action-mask", "--dataset", dataset,
+                 "--out", str(out), "--embed-dim", "16", "--set-layers", "1", "--layers", "1", "--heads", "2",
+                 "--steps", "2", "--batch-size", "4", "--warmup-steps", "1", "--no-progress", "--json"]) == 0
+    model, ckpt = load_policy_model(str(out / "ckpt.pt"))
+    assert ckpt["meta"]["model_config"]["action_mask"] is True
+    episode = load_dataset(dataset).episode(0)
+    states = torch.as_tensor(episode.states[: episode.length])[None]
+    steps = torch.arange(episode.length)[None]
+    with torch.no_grad():
+        logits = model(states, torch.zeros_like(steps), steps, torch.ones_like(steps, dtype=torch.bool))[0]
+    expected = np.stack([_padded_mask(s) for s in episode.states[: episode.length]])
+    np.testing.assert_array_equal(torch.isfinite(logits).numpy(), expected)
+    policy = ObjectDTPolicy(model)
+    for state in episode.states[: episode.length]:
+        assert observed_action_mask(state)[policy.act(state)]
+    unmasked = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    with torch.no_grad():
+        finite = torch.isfinite(unmasked(states, torch.zeros_like(steps), steps, torch.ones_like(steps, dtype=torch.bool))[0])
+    assert (finite.numpy() & ~expected).any()
+
+
+def test_the_action_mask_is_refused_for_the_stacking_layout_in_one_line(tmp_path, capsys):
+    with pytest.raises(ValueError, match="rearrange layout"):
+        ObjectModelConfig(layout="objects", action_mask=True)
+    with pytest.raises(ValueError, match="objects architecture"):
+        from policies.methods.mtgc_dt import TrainConfig
+
+        TrainConfig(action_mask=True).model_config(32)

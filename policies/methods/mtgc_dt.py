@@ -63,6 +63,9 @@ class TrainConfig:
                            "(a cube's over what it rests on; no TCP height): the same values at every tower height",
                            choices=HEIGHTS)
     settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal says")
+    action_mask: bool = setting(False, "objects, rearrange data: -inf on the macro-actions the observation rules out "
+                                "(the camera's observed preconditions), in training and decoding; equal information "
+                                "only where every contender gets the same mask")
     embed_dim: int = setting(64, check="positive")
     layers: int = setting(3, check="positive")
     heads: int = setting(4, check="positive")
@@ -90,15 +93,16 @@ class TrainConfig:
 
     def model_config(self, max_steps: int, layout: str = "objects") -> "ModelConfig | ObjectModelConfig":
         """The network's config; ``layout``: the object model's token layout (the data's)."""
-        if self.architecture != "objects" and (self.heights != "absolute" or self.settled or not self.previous_action):
-            raise ValueError("heights, settled and previous_action are options of the objects architecture")
+        if self.architecture != "objects" and (self.heights != "absolute" or self.settled or not self.previous_action
+                                               or self.action_mask):
+            raise ValueError("heights, settled, previous_action and action_mask are options of the objects architecture")
         if self.architecture == "objects" and self.normalized:
             raise ValueError("normalized is an option of the fixed architecture (the object model's tokens have their own scales)")
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
                                      self.history, self.previous_action, heights=self.heights,
-                                     settled=self.settled, layout=layout)
+                                     settled=self.settled, layout=layout, action_mask=self.action_mask)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 
@@ -157,7 +161,7 @@ def training_sequences(cfg: TrainConfig, dataset: str) -> Sequences:
         raise ValueError(f"{dataset} holds rearrangement episodes (10 cube and 6 place tokens): train them with "
                          "--architecture objects")
     seq = build_sequences(data, relabel=cfg.relabel and cfg.variant != "rtg",
-                          max_steps=cfg.model_config(MAX_STEPS).max_steps if rearrange else MAX_STEPS,
+                          max_steps=cfg.model_config(MAX_STEPS, "rearrange").max_steps if rearrange else MAX_STEPS,
                           distance=cfg.pel_distance, failures=cfg.pel_failures)
     return object_sequences(seq) if cfg.architecture == "objects" else seq
 
@@ -221,7 +225,7 @@ def train(
     if os.path.exists(latest) and not resume:
         raise ValueError(f"{latest} exists; pass --resume to continue it or choose another --out")
     dataset_hash = file_sha256(dataset)
-    cfg.model_config(MAX_STEPS)  # an impossible combination fails before the data are read
+    cfg.model_config(MAX_STEPS, "rearrange" if cfg.action_mask else "objects")  # an impossible combination fails before the data are read
     seq = training_sequences(cfg, dataset)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)

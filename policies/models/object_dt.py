@@ -44,6 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from policies.core.geometry import CUBE_HALF_SIZE
 from policies.core.macro_actions import (
     PLACE_IN,
     PRIMITIVES,
@@ -57,6 +58,7 @@ from policies.core.objects import (
     SUPPORT_KINDS,
     TokenLayout,
 )
+from policies.core.rearrange import MAX_TOWER_HEIGHT
 from policies.core.token_layouts import LAYOUT_NAMES, token_layout
 from policies.models.mtgc_dt import Block, check_architecture, packed_causal_mask, padded_causal_mask, right_padded
 
@@ -115,12 +117,21 @@ class ObjectModelConfig:
     ``rearrange`` (``rearrange_observation``: 10 cube tokens with the camera's seen / known flags,
     6 place tokens; the rearrangement family)."""
 
+    action_mask: bool = False
+    """``rearrange`` layout only: the logits of the macro-actions whose preconditions the observation
+    itself rules out (``observed_available``: the camera's ``observed_action_mask``) are -inf, in
+    training and in decoding alike. The mask is a function of the policy's own input, so it is
+    equal information only if every contender it is compared with gets the same mask."""
+
     def __post_init__(self):
         check_architecture(self, OBJECT_VARIANTS)
         if self.heights not in HEIGHTS:
             raise ValueError(f"heights must be one of {', '.join(HEIGHTS)}, not {self.heights!r}")
         if self.layout not in LAYOUT_NAMES:
             raise ValueError(f"layout must be one of {', '.join(LAYOUT_NAMES)}, not {self.layout!r}")
+        if self.action_mask and self.layout != "rearrange":
+            raise ValueError("action_mask reads the rearrange layout's observation (the camera's preconditions); "
+                             f"the {self.layout} layout has none")
 
     @property
     def token_layout(self) -> TokenLayout:
@@ -293,7 +304,9 @@ class ObjectDT(nn.Module):
         """The per-step half: every step's set encoding, independent of the other steps.
         ``states`` (B, T, OBJECT_STATE_DIM), ``prev`` (B, T) the previous action (padded layout, -1
         at an episode start). Returns {"objects" (B, T, 13, d), "present" (B, T, 13) bool,
-        "context" (B, T, d)}: what ``decide`` reads (a policy caches it step by step).
+        "context" (B, T, d), "allowed" (B, T, POINTER_ACTIONS) bool: the actions the head may
+        score, ``available`` and, with ``action_mask``, ``observed_available``}: what ``decide``
+        reads (a policy caches it step by step).
 
         ``set_tokens`` k < 13: encode each step's present tokens only, moved to the front of a
         k-token set (training: a 3-cube scene has 7 of 13, so the set encoder, most of the
@@ -317,13 +330,17 @@ class ObjectDT(nn.Module):
         x = self.ln_set(x)
         if compact:
             x = x.new_zeros(b * t, n_tokens, x.shape[-1]).scatter(1, order.unsqueeze(-1).expand_as(x), x)
-        return {"objects": x.view(b, t, n_tokens, -1), "present": present, "context": context}
+        allowed = available(present[..., 1:], self.layout)
+        if self.cfg.action_mask:
+            observed = observed_available(states, self.layout)
+            allowed = torch.where(observed.any(-1, keepdim=True), allowed & observed, allowed)  # never all -inf
+        return {"objects": x.view(b, t, n_tokens, -1), "present": present, "context": context, "allowed": allowed}
 
     def decide(self, steps: dict[str, torch.Tensor], timesteps: torch.Tensor, mask: torch.Tensor,
                segments: torch.Tensor | None = None, last_only: bool = False) -> torch.Tensor:
         """The episode half: the causal Transformer over ``encode_steps``' summaries and the pointer
         head; (B, T, POINTER_ACTIONS) logits, or (B, POINTER_ACTIONS) of the last step only."""
-        objects, present, context = steps["objects"], steps["present"], steps["context"]
+        objects, allowed, context = steps["objects"], steps["allowed"], steps["context"]
         if self.cfg.history:
             summary = objects[:, :, 0] + self.time_embed(timesteps.clamp(0, self.cfg.max_steps - 1)) + context
             z = self.drop(summary)
@@ -336,12 +353,13 @@ class ObjectDT(nn.Module):
         else:
             z = objects[:, :, 0] + context
         if last_only:
-            return self._head(z[:, -1:], objects[:, -1:], present[:, -1:])[:, 0]
-        return self._head(z, objects, present)
+            return self._head(z[:, -1:], objects[:, -1:], allowed[:, -1:])[:, 0]
+        return self._head(z, objects, allowed)
 
-    def _head(self, z: torch.Tensor, objects: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+    def _head(self, z: torch.Tensor, objects: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
         """The pointer head: (B, T, POINTER_ACTIONS) logits from the time encoder's ``z`` (B, T, d)
-        and the set encoder's ``objects`` (B, T, 13, d), absent objects -inf."""
+        and the set encoder's ``objects`` (B, T, 13, d); -inf where ``allowed`` (B, T,
+        POINTER_ACTIONS) bool is False (absent objects; with ``action_mask`` the observed preconditions)."""
         z = self.ln_f(z)
         # object_head on [z, object] for every object, its first layer split in the z half
         # (once per step) and the object half: no (B, T, 12, 2d) concatenation
@@ -352,14 +370,14 @@ class ObjectDT(nn.Module):
         c = self.layout.max_cubes
         cube_scores, slot_scores = scores[:, :, :c], scores[:, :, c:]
         logits = torch.cat([cube_scores[..., 0], cube_scores[..., 1], slot_scores[..., 2], self.put_down_head(z)], -1)
-        return logits.masked_fill(~available(present[..., 1:], self.layout), float("-inf"))
+        return logits.masked_fill(~allowed, float("-inf"))
 
     def decide_next(self, step: dict[str, torch.Tensor], timestep: int, caches: list | None) -> tuple[torch.Tensor, list]:
         """``decide``'s last-step logits (B, POINTER_ACTIONS) for one new step (``encode_steps``
         of it, T = 1) at ``timestep`` after the steps whose keys and values ``caches`` holds (one
         entry per time layer; None at an episode's start); returns them with the updated caches.
         Inference only (no dropout); the same logits as ``decide`` over the whole history."""
-        objects, present, context = step["objects"], step["present"], step["context"]
+        objects, allowed, context = step["objects"], step["allowed"], step["context"]
         caches = caches or [None] * len(self.blocks)
         if self.cfg.history:
             z = objects[:, :, 0] + self.time_embed.weight[min(timestep, self.cfg.max_steps - 1)] + context
@@ -367,7 +385,7 @@ class ObjectDT(nn.Module):
                 z, caches[i] = block.step(z, caches[i])
         else:
             z = objects[:, :, 0] + context
-        return self._head(z, objects, present)[:, 0], caches
+        return self._head(z, objects, allowed)[:, 0], caches
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor, timesteps: torch.Tensor, mask: torch.Tensor,
                 segments: torch.Tensor | None = None, set_tokens: int | None = None) -> torch.Tensor:
@@ -399,3 +417,31 @@ def available(objects_present: torch.Tensor, layout: TokenLayout = OBJECT_LAYOUT
     c = layout.max_cubes
     cubes, slots = objects_present[..., :c], objects_present[..., c:]
     return torch.cat([cubes, cubes, slots, torch.ones_like(cubes[..., :1])], -1)
+
+
+def observed_available(states: torch.Tensor, layout: TokenLayout) -> torch.Tensor:
+    """(..., padded actions) bool: the macro-actions whose preconditions hold as the observation
+    shows them, from ``states`` (..., state width) of the ``rearrange`` layout: batched torch of
+    ``rearrange_observation.observed_action_mask`` (``mask_of``, the one definition of the rule;
+    ``tests/test_object_dt.py`` checks the two agree on recorded camera and true states). With the
+    hand empty: pick a seen cube that is on the board and has nothing on it; holding: place it on
+    another such cube whose level is below the height cap, at a place no known cube stands at, or
+    down on the table (put_down)."""
+    c, p = layout.max_cubes, layout.max_slots
+    f, sf = layout.cube_fields, layout.slot_fields
+    cubes = states[..., layout.cubes_start:layout.slots_start].reshape(*states.shape[:-1], c, layout.cube_token_dim)
+    places = states[..., layout.slots_start:].reshape(*states.shape[:-1], p, layout.slot_token_dim)
+    present = cubes[..., f["present"].start] > 0.5
+    support = cubes[..., f["support"]]
+    clear = present & (cubes[..., f["seen"].start] > 0.5) & (support[..., layout.support_kinds.index("off")] <= 0.5)
+    on_cube = (cubes[..., f["support_at"]][..., :c] > 0.5) & present.unsqueeze(-1)  # (..., i, j): i rests on j
+    clear = clear & ~on_cube.any(-2)
+    holding = (states[..., layout.header_fields["holding"].start] > 0.5).unsqueeze(-1)
+    held = present & (support[..., layout.support_kinds.index("held")] > 0.5)
+    held = held & (held.cumsum(-1) == 1)  # the first cube seen in the hand, as read_observation's
+    z = cubes[..., f["pose"].start + 2].double()
+    level = torch.round((z - CUBE_HALF_SIZE) / (2 * CUBE_HALF_SIZE))
+    place_on = clear & (level + 1 < MAX_TOWER_HEIGHT) & ~held
+    place_at = (places[..., sf["present"].start] > 0.5) & (places[..., sf["occupied"].start] <= 0.5)
+    pick = clear & ~holding
+    return torch.cat([pick, place_on & holding, place_at & holding, holding], -1)
