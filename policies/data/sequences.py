@@ -401,11 +401,26 @@ def rearrange_hindsight(ep: MacroEpisode) -> Optional[MacroEpisode]:
         return None
     rewards = np.zeros(first, np.float32)
     rewards[-1] = 1.0
-    relabel = lambda states: np.stack([with_goal_supports(s, goal) for s in states[: first + 1]])
+    relabel = lambda states: _with_goal_block(states[: first + 1], with_goal_supports(states[0], goal), ep.num_cubes)
     return replace(ep, states=relabel(ep.states), true_states=relabel(ep.true_states), actions=ep.actions[:first],
                    durations=ep.durations[:first], rewards=rewards, primitive_success=ep.primitive_success[:first],
                    success=True, optimal_plan_length=-1, failure_reasons=list(ep.failure_reasons[:first]),
                    action_masks=None if ep.action_masks is None else ep.action_masks[:first])
+
+
+def _with_goal_block(states: np.ndarray, relabelled: np.ndarray, num_cubes: int) -> np.ndarray:
+    """(M, REARRANGE_STATE_DIM) copy of one episode's ``states`` with the goal fields (``goal``,
+    ``goal_at``) of its ``num_cubes`` cubes taken from ``relabelled``, one of its states that
+    ``with_goal_supports`` relabelled: what ``with_goal_supports`` writes into each state (the
+    goal is the same in every state of an episode), without reading each one again."""
+    from policies.core.rearrange_observation import CUBE_FIELDS, CUBE_TOKEN_DIM, CUBES_START
+
+    out = np.array(states, np.float32)
+    goal = slice(CUBE_FIELDS["goal"].start, CUBE_FIELDS["goal_at"].stop)
+    cubes = out[:, CUBES_START:CUBES_START + num_cubes * CUBE_TOKEN_DIM].reshape(len(out), num_cubes, CUBE_TOKEN_DIM)
+    block = relabelled[CUBES_START:CUBES_START + num_cubes * CUBE_TOKEN_DIM].reshape(num_cubes, CUBE_TOKEN_DIM)
+    cubes[:, :, goal] = block[:, goal]
+    return out
 
 
 class RearrangePlanLengths:
@@ -415,10 +430,16 @@ class RearrangePlanLengths:
 
     def __call__(self, true_state: np.ndarray) -> int:
         from policies.core.rearrange_observation import read_observation, true_symbolic_state
-        from policies.core.rearrange_planner import planner_for
 
         o = read_observation(true_state)
-        return planner_for(Codes(o.num_cubes, o.num_places), o.goal).plan_length(true_symbolic_state(true_state))
+        return self.of(Codes(o.num_cubes, o.num_places), o.goal, true_symbolic_state(true_state))
+
+    @staticmethod
+    def of(codes: Codes, goal: tuple[int, ...], sym: RState) -> int:
+        """The plan length from the symbolic state ``sym`` of ``codes``' scene to ``goal``."""
+        from policies.core.rearrange_planner import planner_for
+
+        return planner_for(codes, goal).plan_length(sym)
 
 
 class RearrangeDataDistances:
@@ -483,10 +504,13 @@ class RearrangeDataDistances:
         from policies.core.rearrange_observation import read_observation, true_symbolic_state
 
         o = read_observation(true_state)
-        codes, sym = Codes(o.num_cubes, o.num_places), true_symbolic_state(true_state)
-        if goal_reached(sym, o.goal, codes):
+        return self.of(Codes(o.num_cubes, o.num_places), o.goal, true_symbolic_state(true_state))
+
+    def of(self, codes: Codes, goal: tuple[int, ...], sym: RState) -> int:
+        """d of the symbolic state ``sym`` of ``codes``' scene to ``goal``, in macro steps."""
+        if goal_reached(sym, goal, codes):
             return 0
-        return min(self._table(codes, o.goal).get(sym, REARRANGE_UNREACHABLE_DISTANCE), REARRANGE_UNREACHABLE_DISTANCE)
+        return min(self._table(codes, goal).get(sym, REARRANGE_UNREACHABLE_DISTANCE), REARRANGE_UNREACHABLE_DISTANCE)
 
 
 def rearrange_distances(kind: str, episodes) -> "RearrangePlanLengths | RearrangeDataDistances":
@@ -501,8 +525,14 @@ def rearrange_distances(kind: str, episodes) -> "RearrangePlanLengths | Rearrang
 def rearrange_detours(ep: MacroEpisode, distance) -> np.ndarray:
     """(M,) detours of a rearrangement episode to its (possibly relabelled) goal: ``1 + d(s') - d(s)``
     with d measured on the *true* states (``true_states``) by ``distance``
-    (:func:`rearrange_distances`), clipped to [0, MAX_DETOUR]."""
-    return detours(ep.true_states, distance)
+    (:func:`rearrange_distances`), clipped to [0, MAX_DETOUR] (``detours``' formula; the scene and
+    goal read once per episode, each state's symbolic state once)."""
+    from policies.core.rearrange_observation import read_observation, true_symbolic_state
+
+    o = read_observation(ep.true_states[0])  # one scene and one goal per episode
+    codes = Codes(o.num_cubes, o.num_places)
+    d = np.array([distance.of(codes, o.goal, true_symbolic_state(s)) for s in ep.true_states], dtype=np.float32)
+    return np.clip(1.0 + d[1:] - d[:-1], 0.0, MAX_DETOUR)
 
 
 def rearrange_sequences(dataset: MacroDataset, relabel: bool = True, max_steps: Optional[int] = None,
