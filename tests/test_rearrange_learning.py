@@ -98,9 +98,10 @@ def test_the_action_head_tracks_the_scene_size(num_cubes, num_places):
     torch.testing.assert_close(policy.last_scores, logits[torch.isfinite(logits)])
 
 
-def test_relisting_the_cubes_relists_the_pick_and_place_on_logits():
+@pytest.mark.parametrize("options", [{}, {"reverse_relations": True, "action_mask": True}], ids=["default", "reverse"])
+def test_relisting_the_cubes_relists_the_pick_and_place_on_logits(options):
     torch.manual_seed(1)
-    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY, **options)).eval()
     n, p = 7, 5
     frames = [_observation(n, p, seed=2, steps=k) for k in (1, 2, 3)]
     order = np.random.default_rng(0).permutation(MAX_CUBES)  # new token i is old token order[i]
@@ -400,3 +401,35 @@ def test_the_action_mask_is_refused_for_the_stacking_layout_in_one_line(tmp_path
         from policies.methods.mtgc_dt import TrainConfig
 
         TrainConfig(action_mask=True).model_config(32)
+
+
+@pytest.mark.parametrize("reverse", [False, True], ids=["default", "reverse_relations"])
+def test_with_reverse_relations_a_place_reads_the_cubes_whose_goal_it_is(reverse):
+    """``reverse_relations``: a place token's input changes when a cube's goal moves onto it (and
+    only that place's and the old one's); without the option no place token reads any goal."""
+    from policies.core.rearrange_observation import with_goal_supports
+
+    torch.manual_seed(3)
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", reverse_relations=reverse, **TINY)).eval()
+    n, p = 5, 5
+    frame = _observation(n, p, seed=6, steps=0)
+    goal = list(read_goal(frame))
+    at = [1 + n + k for k in range(p)]  # the place codes
+    free = next(k for k in range(p) if at[k] not in goal)
+    moved = next(c for c, code in enumerate(goal) if code in at)  # a cube whose goal is a place
+    old_place = at.index(goal[moved])
+    goal[moved] = at[free]
+    other = with_goal_supports(frame, tuple(goal))
+    prev = torch.full((1, 1), -1)
+    with torch.no_grad():
+        a = model._tokens(torch.as_tensor(frame)[None, None], prev)[0][0, 0, 1 + MAX_CUBES:]
+        b = model._tokens(torch.as_tensor(other)[None, None], prev)[0][0, 0, 1 + MAX_CUBES:]
+    changed = [k for k in range(MAX_PLACES) if not torch.allclose(a[k], b[k])]
+    assert changed == (sorted([old_place, free]) if reverse else [])
+    assert hasattr(model, "goal_rev") == reverse
+
+
+def read_goal(frame: np.ndarray) -> tuple:
+    from policies.core.rearrange_observation import read_observation
+
+    return read_observation(frame).goal

@@ -63,6 +63,8 @@ class TrainConfig:
                            "(a cube's over what it rests on; no TCP height): the same values at every tower height",
                            choices=HEIGHTS)
     settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal says")
+    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
+                                      "cubes whose goal it is (the pointers read backwards)")
     action_mask: bool = setting(False, "objects, rearrange data: -inf on the macro-actions the observation rules out "
                                 "(the camera's observed preconditions), in training and decoding; equal information "
                                 "only where every contender gets the same mask")
@@ -94,15 +96,17 @@ class TrainConfig:
     def model_config(self, max_steps: int, layout: str = "objects") -> "ModelConfig | ObjectModelConfig":
         """The network's config; ``layout``: the object model's token layout (the data's)."""
         if self.architecture != "objects" and (self.heights != "absolute" or self.settled or not self.previous_action
-                                               or self.action_mask):
-            raise ValueError("heights, settled, previous_action and action_mask are options of the objects architecture")
+                                               or self.action_mask or self.reverse_relations):
+            raise ValueError("heights, settled, previous_action, reverse_relations and action_mask are options of the "
+                             "objects architecture")
         if self.architecture == "objects" and self.normalized:
             raise ValueError("normalized is an option of the fixed architecture (the object model's tokens have their own scales)")
         if self.architecture == "objects":  # room for the largest scene's step limit at evaluation
             return ObjectModelConfig(self.variant, self.embed_dim, self.set_layers, self.layers, self.heads,
                                      2 * max_steps, self.dropout, self.attention_dropout, self.task_embedding,
                                      self.history, self.previous_action, heights=self.heights,
-                                     settled=self.settled, layout=layout, action_mask=self.action_mask)
+                                     settled=self.settled, layout=layout, action_mask=self.action_mask,
+                                     reverse_relations=self.reverse_relations)
         return ModelConfig(self.variant, self.embed_dim, self.layers, self.heads, max_steps, self.dropout,
                            self.task_embedding, self.attention_dropout, rtg_sees_goal=True, normalized=self.normalized)
 

@@ -117,6 +117,10 @@ class ObjectModelConfig:
     ``rearrange`` (``rearrange_observation``: 10 cube tokens with the camera's seen / known flags,
     6 place tokens; the rearrangement family)."""
 
+    reverse_relations: bool = False
+    """Every object token (cube, slot or place) also reads the embeddings of the cubes that rest on
+    it and of the cubes whose goal points at it (the pointers read backwards): a place or cube
+    knows which cubes must go there (the held one among them) without a set layer to find out."""
     action_mask: bool = False
     """``rearrange`` layout only: the logits of the macro-actions whose preconditions the observation
     itself rules out (``observed_available``: the camera's ``observed_action_mask``) are -inf, in
@@ -221,6 +225,9 @@ class ObjectDT(nn.Module):
         self.token_type = nn.Embedding(3, d)  # header, cube, slot
         self.support_rel = nn.Linear(d, d, bias=False)  # the embedding of the token a cube rests on
         self.goal_rel = nn.Linear(d, d, bias=False)  # ... of the token its goal points at
+        if cfg.reverse_relations:  # only then: the keys of every checkpoint without them stay as they were
+            self.support_rev = nn.Linear(d, d, bias=False)  # the cubes resting on a token
+            self.goal_rev = nn.Linear(d, d, bias=False)  # the cubes whose goal is a token
         self.prev_primitive = nn.Embedding(len(PRIMITIVES) + 1, d)  # on the header; + the start
         self.prev_target = nn.Embedding(len(PRIMITIVES), d)  # on the object the previous action targeted
         # one task per layout without a task field (rearrange): its task embedding would be a constant
@@ -270,6 +277,11 @@ class ObjectDT(nn.Module):
         support_at, goal_at = cubes[..., lay.cube_fields["support_at"]], cubes[..., lay.cube_fields["goal_at"]]
         goal_of = goal_at @ objects  # (B, T, C, d): the embedding of each cube's goal target
         cube_tok = cube_base + self.support_rel(support_at @ objects) + self.goal_rel(goal_of)
+        slot_tok = slot_base
+        if self.cfg.reverse_relations:  # (B, T, pointer size, d): per object, the cubes pointing at it
+            back = (self.support_rev(support_at.transpose(-1, -2) @ cube_base)
+                    + self.goal_rev(goal_at.transpose(-1, -2) @ cube_base))
+            cube_tok, slot_tok = cube_tok + back[..., :c, :], slot_base + back[..., c:, :]
         # the previous action: its primitive on the header, a marker on the object it targeted
         start = prev < 0
         put_down = lay.put_down_index
@@ -287,7 +299,7 @@ class ObjectDT(nn.Module):
         target = torch.zeros(b, t, lay.pointer_size, device=states.device, dtype=states.dtype)
         target.scatter_(-1, pointer.unsqueeze(-1), on_object.unsqueeze(-1).to(states.dtype))
         marker = self.prev_target(primitive.clamp(max=len(PRIMITIVES) - 1))  # (B, T, d)
-        obj_tok = torch.cat([cube_tok, slot_base], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
+        obj_tok = torch.cat([cube_tok, slot_tok], -2) + target.unsqueeze(-1) * marker.unsqueeze(-2)
         tokens = torch.cat([head_tok.unsqueeze(-2), obj_tok], -2)
         tokens = tokens + self.token_type(torch.tensor([0] + [1] * c + [2] * lay.max_slots, device=states.device))
         present = torch.cat([torch.ones_like(cube_present[..., :1]), cube_present, slot_present], -1)
