@@ -433,3 +433,35 @@ def read_goal(frame: np.ndarray) -> tuple:
     from policies.core.rearrange_observation import read_observation
 
     return read_observation(frame).goal
+
+
+def test_settled_flags_read_the_rearrangement_layout_as_the_symbolic_state_says(dataset):
+    """``settled_cubes`` on the ``rearrange`` layout (``--settled``): a cube is settled where its goal
+    is ``any``, or it rests on its goal support and, if that is a cube, that cube is settled; on
+    every recorded true state, against the symbolic state."""
+    from policies.core.rearrange import Codes
+    from policies.core.rearrange_observation import read_observation
+    from policies.models.object_dt import settled_cubes
+
+    data = load_dataset(dataset)
+    states = data.true_states
+    cubes = states[:, CUBES_START:CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM].reshape(len(states), MAX_CUBES, -1)
+    flags = settled_cubes(torch.as_tensor(cubes), REARRANGE_LAYOUT).numpy()
+    counts = [0, 0]
+    for state, row in zip(states, flags):
+        o, sym = read_observation(state), true_symbolic_state(state)
+        codes = Codes(o.num_cubes, o.num_places)
+
+        def settled(c: int) -> bool:
+            if o.goal[c] == codes.any:
+                return True
+            if sym.supports[c] != o.goal[c]:
+                return False
+            below = codes.cube_of(o.goal[c])
+            return below < 0 or settled(below)
+
+        expected = [settled(c) for c in range(o.num_cubes)]
+        np.testing.assert_array_equal(row[: o.num_cubes] > 0.5, expected)
+        counts[0] += sum(expected)
+        counts[1] += len(expected) - sum(expected)
+    assert min(counts) > 0  # both kinds occur
