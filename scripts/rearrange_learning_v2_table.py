@@ -3,7 +3,8 @@
 Each record (docs/records/rearrange_learning_symbolic_v2/RUN_nN_DECODING.json) is the ``--json``
 output of one ``dthrl eval`` (100 tuning episodes, seeds 500000-500099) of the checkpoint of the
 training run RUN (``RUNS`` below says what each one is) at N cubes, decoded greedy or
-skip-refused. Each cell: success / share of the policy's choices the controller refused. A run
+skip-refused. Each cell: success / mean macro steps on successes / share of the policy's choices
+the controller refused. A run
 whose greedy choices were never refused has no skip-refused records: that rule would decode the
 very same actions (it only acts after a refusal), and its row says so. RUN_train.json is the
 ``dthrl train --json`` summary of the run (seconds of the training loop, final loss).
@@ -23,7 +24,20 @@ DECODING = {"greedy": "greedy", "skip": "skip-refused", "same": "greedy = skip-r
 RUNS = {  # run -> what it is (the commands are in docs/rearrange.md)
     "base600": "before: 600 steps of 16 episodes, no mask",
     "mask600": "+ action mask (observed preconditions)",
+    "rev600": "+ reverse relations, no mask",
+    "maskrev600": "+ reverse relations + action mask",
+    "revsettled600": "+ reverse relations + settled flags, no mask",
+    "maskrevsettled600": "+ reverse relations + action mask + settled flags (the recipe)",
+    "twin_maskrevsettled600": "the recipe, memoryless twin (--no-history)",
+    "maskrevsettled600_data": "the recipe, data distance",
+    "maskrevsettled2400": "the recipe, 2400 steps",
 }
+
+
+def cell(record: dict) -> str:
+    """Success, mean macro steps on successes (none without a success), refused share."""
+    steps = f" / {record['mean_macro_steps']:.1f}" if record.get("mean_macro_steps") else ""
+    return f"{record['success_rate_mean']:.0%}{steps} / {record['inapplicable_share']:.0%}"
 
 
 def main() -> None:
@@ -44,8 +58,7 @@ def main() -> None:
     order = {run: i for i, run in enumerate(RUNS)}
     for (run, decoding), runs in sorted(cells.items(), key=lambda kv: (order.get(kv[0][0], len(order)), kv[0][0],
                                                                        kv[0][1] != "greedy")):
-        row = [f"{runs[n]['success_rate_mean']:.0%} / {runs[n]['inapplicable_share']:.0%}" if n in runs else "-"
-               for n in sizes]
+        row = [cell(runs[n]) if n in runs else "-" for n in sizes]
         print(f"| {RUNS.get(run, run)} | {DECODING[decoding]} | " + " | ".join(row) + " |")
 
 
