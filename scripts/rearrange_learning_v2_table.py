@@ -31,6 +31,8 @@ RUNS = {  # run -> what it is (the commands are in docs/rearrange.md)
     "twin_maskrevsettled600": "the recipe, memoryless twin (--no-history)",
     "maskrevsettled600_data": "the recipe, data distance",
     "maskrevsettled2400": "the recipe, 2400 steps",
+    "maskrevsettled600_s1": "the recipe, training seed 1",
+    "twin_maskrevsettled600_s1": "the recipe, memoryless twin, training seed 1",
 }
 
 
