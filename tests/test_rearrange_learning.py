@@ -98,9 +98,10 @@ def test_the_action_head_tracks_the_scene_size(num_cubes, num_places):
     torch.testing.assert_close(policy.last_scores, logits[torch.isfinite(logits)])
 
 
-def test_relisting_the_cubes_relists_the_pick_and_place_on_logits():
+@pytest.mark.parametrize("options", [{}, {"reverse_relations": True, "action_mask": True}], ids=["default", "reverse"])
+def test_relisting_the_cubes_relists_the_pick_and_place_on_logits(options):
     torch.manual_seed(1)
-    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY, **options)).eval()
     n, p = 7, 5
     frames = [_observation(n, p, seed=2, steps=k) for k in (1, 2, 3)]
     order = np.random.default_rng(0).permutation(MAX_CUBES)  # new token i is old token order[i]
@@ -334,3 +335,133 @@ def test_the_training_command_runs_with_the_data_distance(dataset, tmp_path):
     assert load_checkpoint(str(out / "ckpt.pt"))["config"]["pel_distance"] == "data"
     with pytest.raises(ValueError, match="charge rule only"):
         build_sequences(data, distance="data", failures="free")
+
+
+def _padded_mask(obs: np.ndarray) -> np.ndarray:
+    """``observed_action_mask`` of ``obs`` in the padded layout (absent objects' actions False)."""
+    mask = observed_action_mask(obs)
+    n, p = REARRANGE_LAYOUT.scene_size(obs)
+    out = np.zeros(REARRANGE_LAYOUT.num_actions, bool)
+    out[REARRANGE_LAYOUT.padded_table(n, p)] = mask
+    return out
+
+
+def test_the_models_observed_mask_is_the_cameras_rule_on_every_recorded_state(dataset):
+    """``observed_available`` (batched torch) against ``observed_action_mask`` (the one definition),
+    on every camera and true state of the dataset and on frames of larger scenes, holding and not."""
+    from policies.models.object_dt import observed_available
+
+    data = load_dataset(dataset)
+    frames = [*data.states, *data.true_states]
+    frames += [_observation(n, p, seed=s, steps=k) for n, p in ((8, 6), (10, 6)) for s in (0, 1) for k in (1, 2, 5, 8)]
+    frames = np.stack(frames).astype(np.float32)
+    lifted = frames.copy()  # every cube at the top level of the tallest tower allowed: nothing to place on
+    cubes = lifted[:, CUBES_START:CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM].reshape(len(lifted), MAX_CUBES, -1)
+    cubes[:, :, CUBE_FIELDS["pose"].start + 2] = 0.02 + 4 * 0.04
+    frames = np.concatenate([frames, lifted])
+    ours = observed_available(torch.as_tensor(frames), REARRANGE_LAYOUT).numpy()
+    expected = np.stack([_padded_mask(f) for f in frames])
+    holding = frames[:, REARRANGE_LAYOUT.header_fields["holding"].start] > 0.5
+    assert holding.any() and (~holding).any() and (~expected[:, : 2 * MAX_CUBES]).any()
+    np.testing.assert_array_equal(ours, expected)
+
+
+def test_with_the_action_mask_the_model_never_scores_what_the_camera_rules_out(dataset, tmp_path):
+    """``--action-mask``: trained through the command; its logits are finite exactly where the
+    observed preconditions hold (training and decoding read the same rule), and the policy chooses
+    only those; the default model scores every action of the scene."""
+    from policies.methods.mtgc_dt import load_policy_model
+
+    out = tmp_path / "masked"
+    assert main(["train", "--method", "mtgc_dt", "--architecture", "objects", "--action-mask", "--dataset", dataset,
+                 "--out", str(out), "--embed-dim", "16", "--set-layers", "1", "--layers", "1", "--heads", "2",
+                 "--steps", "2", "--batch-size", "4", "--warmup-steps", "1", "--no-progress", "--json"]) == 0
+    model, ckpt = load_policy_model(str(out / "ckpt.pt"))
+    assert ckpt["meta"]["model_config"]["action_mask"] is True
+    episode = load_dataset(dataset).episode(0)
+    states = torch.as_tensor(episode.states[: episode.length])[None]
+    steps = torch.arange(episode.length)[None]
+    with torch.no_grad():
+        logits = model(states, torch.zeros_like(steps), steps, torch.ones_like(steps, dtype=torch.bool))[0]
+    expected = np.stack([_padded_mask(s) for s in episode.states[: episode.length]])
+    np.testing.assert_array_equal(torch.isfinite(logits).numpy(), expected)
+    policy = ObjectDTPolicy(model)
+    for state in episode.states[: episode.length]:
+        assert observed_action_mask(state)[policy.act(state)]
+    unmasked = ObjectDT(ObjectModelConfig(layout="rearrange", **TINY)).eval()
+    with torch.no_grad():
+        finite = torch.isfinite(unmasked(states, torch.zeros_like(steps), steps, torch.ones_like(steps, dtype=torch.bool))[0])
+    assert (finite.numpy() & ~expected).any()
+
+
+def test_the_action_mask_is_refused_for_the_stacking_layout_in_one_line(tmp_path, capsys):
+    with pytest.raises(ValueError, match="rearrange layout"):
+        ObjectModelConfig(layout="objects", action_mask=True)
+    with pytest.raises(ValueError, match="objects architecture"):
+        from policies.methods.mtgc_dt import TrainConfig
+
+        TrainConfig(action_mask=True).model_config(32)
+
+
+@pytest.mark.parametrize("reverse", [False, True], ids=["default", "reverse_relations"])
+def test_with_reverse_relations_a_place_reads_the_cubes_whose_goal_it_is(reverse):
+    """``reverse_relations``: a place token's input changes when a cube's goal moves onto it (and
+    only that place's and the old one's); without the option no place token reads any goal."""
+    from policies.core.rearrange_observation import with_goal_supports
+
+    torch.manual_seed(3)
+    model = ObjectDT(ObjectModelConfig(layout="rearrange", reverse_relations=reverse, **TINY)).eval()
+    n, p = 5, 5
+    frame = _observation(n, p, seed=6, steps=0)
+    goal = list(read_goal(frame))
+    at = [1 + n + k for k in range(p)]  # the place codes
+    free = next(k for k in range(p) if at[k] not in goal)
+    moved = next(c for c, code in enumerate(goal) if code in at)  # a cube whose goal is a place
+    old_place = at.index(goal[moved])
+    goal[moved] = at[free]
+    other = with_goal_supports(frame, tuple(goal))
+    prev = torch.full((1, 1), -1)
+    with torch.no_grad():
+        a = model._tokens(torch.as_tensor(frame)[None, None], prev)[0][0, 0, 1 + MAX_CUBES:]
+        b = model._tokens(torch.as_tensor(other)[None, None], prev)[0][0, 0, 1 + MAX_CUBES:]
+    changed = [k for k in range(MAX_PLACES) if not torch.allclose(a[k], b[k])]
+    assert changed == (sorted([old_place, free]) if reverse else [])
+    assert hasattr(model, "goal_rev") == reverse
+
+
+def read_goal(frame: np.ndarray) -> tuple:
+    from policies.core.rearrange_observation import read_observation
+
+    return read_observation(frame).goal
+
+
+def test_settled_flags_read_the_rearrangement_layout_as_the_symbolic_state_says(dataset):
+    """``settled_cubes`` on the ``rearrange`` layout (``--settled``): a cube is settled where its goal
+    is ``any``, or it rests on its goal support and, if that is a cube, that cube is settled; on
+    every recorded true state, against the symbolic state."""
+    from policies.core.rearrange import Codes
+    from policies.core.rearrange_observation import read_observation
+    from policies.models.object_dt import settled_cubes
+
+    data = load_dataset(dataset)
+    states = data.true_states
+    cubes = states[:, CUBES_START:CUBES_START + MAX_CUBES * CUBE_TOKEN_DIM].reshape(len(states), MAX_CUBES, -1)
+    flags = settled_cubes(torch.as_tensor(cubes), REARRANGE_LAYOUT).numpy()
+    counts = [0, 0]
+    for state, row in zip(states, flags):
+        o, sym = read_observation(state), true_symbolic_state(state)
+        codes = Codes(o.num_cubes, o.num_places)
+
+        def settled(c: int) -> bool:
+            if o.goal[c] == codes.any:
+                return True
+            if sym.supports[c] != o.goal[c]:
+                return False
+            below = codes.cube_of(o.goal[c])
+            return below < 0 or settled(below)
+
+        expected = [settled(c) for c in range(o.num_cubes)]
+        np.testing.assert_array_equal(row[: o.num_cubes] > 0.5, expected)
+        counts[0] += sum(expected)
+        counts[1] += len(expected) - sum(expected)
+    assert min(counts) > 0  # both kinds occur
