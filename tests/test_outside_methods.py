@@ -174,7 +174,7 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
 
         rows = contenders()
         out = {"report": report, "keys": [c.key for c in rows], "train_help": help_of("train", "--method", "tinyplan"),
-               "compare_help": help_of("compare")}
+               "reproduce_help": help_of("reproduce")}
         if "tinyplan" in out["keys"]:
             (row,) = chosen_contenders(["tinyplan"])
             out["row"] = [row.label, row.information, [s.name for s in row.candidates]]
@@ -189,7 +189,7 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
     report = inside["report"]
     assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
     assert "--rule {plan,first}" in inside["train_help"]  # its settings are the command's options
-    assert "tinyplan" in inside["compare_help"].replace("\n", "").replace(" ", "")
+    assert "tinyplan" in inside["reproduce_help"].replace("\n", "").replace(" ", "")
     assert "tinyplan" not in alone and inside["keys"] == alone + ["tinyplan"]  # the built-in rows as they were
     assert inside["row"] == ["tiny planner (outside)", "oracle distance (planner)",
                              ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
