@@ -13,8 +13,8 @@ below as data. Every cost comes from a committed record, never a typed number:
   (docs/records/rearrange_learning_symbolic/expert_camera.jsonl); a learner's from the recipe's
   symbolic tuning records (success x its mean steps + failures at the macro-step limit), or, for
   contenders without such records (step-filtered BC, CQL, HAC online), every episode at the limit.
-- Training: the probe's `/usr/bin/time` of the recipe (sequences included) for MTGC-DT and its
-  twin; the `seconds` of the contenders' symbolic training summaries for BC and CQL (wall at one
+- Training: the probe's `/usr/bin/time` of the recipe (sequences included; the larger of its
+  oracle-distance and data-distance runs) for MTGC-DT and its twin; the `seconds` of the contenders' symbolic training summaries for BC and CQL (wall at one
   thread, so at least their CPU); HAC online: its ManiSkill budget (``ResultsPlan``) of macro
   steps, each a ManiSkill step plus ``HACConfig.updates_per_step`` updates priced at CQL's update.
 - Demonstrations: the symbolic collection's macro steps per episode (the probe's collect record)
@@ -164,13 +164,16 @@ def read_costs(records: str) -> Costs:
     for n in FIGURE_SIZES:  # no record between the measured sizes: the larger neighbour's, per cube
         learner[n] = learner[n + 1] * n / (n + 1)
     probe = os.path.join(records, "rearrange_maniskill_probe")
-    _, user, sys_ = _time_line(open(os.path.join(probe, "train_load.txt")).read())
+    recipe_cpu = []  # the oracle PEL distance and the study's data distance: the larger
+    for name in ("train_load.txt", "train_data_load.txt"):
+        _, user, sys_ = _time_line(open(os.path.join(probe, name)).read())
+        recipe_cpu.append(user + sys_)
     contenders = os.path.join(records, "rearrange_contenders_symbolic")
     bc = json.load(open(os.path.join(contenders, "bc_step_data_s0_train.json")))
     cql = json.load(open(os.path.join(contenders, "cql_s0_train.json")))
     collect = open(os.path.join(probe, "collect_symbolic.txt")).read()
     episodes, steps = re.search(r"(\d+) episodes, success.*?(\d+) macro steps", collect, re.S).groups()
-    return Costs((float(slope), float(intercept)), [p[2] for p in points], startup, planner, learner, user + sys_,
+    return Costs((float(slope), float(intercept)), [p[2] for p in points], startup, planner, learner, max(recipe_cpu),
                  bc["seconds"], cql["seconds"], cql["seconds"] / cql["updates"], int(steps) / int(episodes))
 
 
