@@ -14,8 +14,9 @@ below as data. Every cost comes from a committed record, never a typed number:
   symbolic tuning records (success x its mean steps + failures at the macro-step limit), or, for
   contenders without such records (step-filtered BC, CQL, HAC online), every episode at the limit.
 - Training: the probe's `/usr/bin/time` of the recipe (sequences included; the larger of its
-  oracle-distance and data-distance runs) for MTGC-DT and its twin; the `seconds` of the contenders' symbolic training summaries for BC and CQL (wall at one
-  thread, so at least their CPU); HAC online: its ManiSkill budget (``ResultsPlan``) of macro
+  oracle-distance and data-distance runs) for MTGC-DT and its twin; the `seconds` of the
+  contenders' symbolic training summaries for BC and CQL (wall at one thread, so at least their
+  CPU); HAC online: its ManiSkill budget (``ResultsPlan``) of macro
   steps, each a ManiSkill step plus ``HACConfig.updates_per_step`` updates priced at CQL's update.
 - Demonstrations: the symbolic collection's macro steps per episode (the probe's collect record)
   at the ManiSkill step cost of the largest training size.
@@ -284,7 +285,8 @@ def report(records: str) -> dict:
     lines = price_lines(STUDY, costs)
     cuts, plan_lines = cut_plan(STUDY, costs, capacity)
     return {"target_hours": TARGET_HOURS, "cores": CORES, "capacity_cpu_hours": capacity,
-            "step_cpu_s": {n: costs.step_cpu(n) for n in TEST_SIZES + FIGURE_SIZES}, "step_sources": costs.step_sources,
+            "step_cpu_s": {n: costs.step_cpu(n) for n in sorted(TEST_SIZES + FIGURE_SIZES)}, "step_sources": costs.step_sources,
+            "eval_startup_s": costs.eval_startup_s,
             "lines": lines, "total_cpu_hours": total(lines), "cuts": cuts, "plan_lines": plan_lines,
             "plan_cpu_hours": total(plan_lines), "fits": total(plan_lines) <= capacity}
 
@@ -298,8 +300,11 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
-    print("CPU s per ManiSkill macro step (camera state), fit through: " + "; ".join(r["step_sources"]))
-    print("  " + ", ".join(f"N={n}: {s:.3f}" for n, s in r["step_cpu_s"].items()))
+    print("CPU s per ManiSkill macro step (camera state), a line in N through:")
+    for source in r["step_sources"]:
+        print(f"  {source}")
+    print("  the line: " + ", ".join(f"N={n} {s:.3f}" for n, s in r["step_cpu_s"].items()))
+    print(f"  start-up of one evaluation command: {r['eval_startup_s']:.1f} s")
     print(f"{'setting':<24} {'piece':<78} {'CPU h':>7}")
     for line in r["lines"]:
         print(f"{line['setting']:<24} {line['piece']:<78} {line['cpu_hours']:7.2f}")
