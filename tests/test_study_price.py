@@ -86,3 +86,12 @@ def test_the_command_line_prints_json(price, capsys):
     assert price.main(["--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["total_cpu_hours"] == pytest.approx(price.report(RECORDS)["total_cpu_hours"])
+
+
+def test_the_page_quotes_the_current_output(price, capsys):
+    """docs/rearrange.md's "Pricing the study" pastes the script's output: it must be today's."""
+    assert price.main([]) == 0
+    printed = [line.strip() for line in capsys.readouterr().out.splitlines() if line.strip()]
+    page = [line.strip() for line in open(os.path.join(ROOT, "docs", "rearrange.md")).read().splitlines()]
+    missing = [line for line in printed if line not in page]
+    assert not missing, f"not on the page: {missing[:3]}"
