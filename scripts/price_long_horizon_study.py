@@ -117,14 +117,17 @@ def _probe_run(folder: str, name: str) -> tuple:
 def probe_step_points(records: str) -> tuple:
     """The recipe's probe: (start-up CPU s of one `dthrl eval` command, [(N, CPU s per macro step,
     'source')]). The same N = 4 command for 10 episodes and for 1 (its first) tells the start-up
-    from the steps; N = 8 is priced net of that start-up."""
+    from the steps; every other size's run (nN_time.txt) is priced net of that start-up."""
     folder = os.path.join(records, "rearrange_maniskill_probe")
     (cpu10, steps10), (cpu1, steps1) = _probe_run(folder, "n4"), _probe_run(folder, "n4_1ep")
     per_step4 = (cpu10 - cpu1) / (steps10 - steps1)
     startup = cpu1 - steps1 * per_step4
-    cpu8, steps8 = _probe_run(folder, "n8")
-    return startup, [(4, per_step4, f"probe N=4: ({cpu10:.1f} - {cpu1:.1f}) s / ({steps10} - {steps1}) macro steps"),
-                     (8, (cpu8 - startup) / steps8, f"probe N=8: ({cpu8:.1f} - {startup:.1f} start-up) s / {steps8} macro steps")]
+    points = [(4, per_step4, f"probe N=4: ({cpu10:.1f} - {cpu1:.1f}) s / ({steps10} - {steps1}) macro steps")]
+    sizes = sorted(int(m.group(1)) for name in os.listdir(folder) if (m := re.fullmatch(r"n(\d+)_time\.txt", name)))
+    for n in (n for n in sizes if n != 4):
+        cpu, steps = _probe_run(folder, f"n{n}")
+        points.append((n, (cpu - startup) / steps, f"probe N={n}: ({cpu:.1f} - {startup:.1f} start-up) s / {steps} macro steps"))
+    return startup, points
 
 
 @dataclass
