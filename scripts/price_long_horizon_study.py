@@ -73,6 +73,10 @@ class Setting:
     narrow_learners: tuple = ()
     """Learners tested only at the zero-shot sizes of the primary comparisons (``ZERO_SHOT``)."""
 
+    def runs_of(self, contender: str) -> int:
+        """Trained models to evaluate (a planner is one)."""
+        return 1 if contender in PLANNERS else self.hac_seeds if contender == "hac_online" else self.seeds
+
     def sizes_of(self, contender: str) -> tuple:
         return tuple(n for n in self.sizes if n in ZERO_SHOT) if contender in self.narrow_learners else self.sizes
 
@@ -201,19 +205,15 @@ def price_lines(study: tuple, costs: Costs) -> list:
                       "cpu_hours": count * unit_s / 3600})
 
     largest = max(TRAINING_SIZES)
+    train_s = {"mtgc_dt": costs.train_recipe_s, "memoryless_twin": costs.train_recipe_s,
+               "bc_step_filtered": costs.train_bc_s, "cql": costs.train_cql_s}
     for s in study:
         if s.own_data:
             add(s, f"ManiSkill demonstrations, N = 3..6, {DEMO_EPISODES} episodes",
                 DEMO_EPISODES, costs.demo_steps_per_episode * costs.step_cpu(largest))
-            offline = [c for c in s.learners if c != "hac_online"]
-            unit = {"mtgc_dt": costs.train_recipe_s, "memoryless_twin": costs.train_recipe_s,
-                    "bc_step_filtered": costs.train_bc_s, "cql": costs.train_cql_s}
-            for c in offline:
-                add(s, f"train {c} x {s.seeds} seeds", s.seeds, unit[c])
-        elif s.learners:
-            add(s, f"train {len(s.learners) - ('hac_online' in s.learners)} offline learners on the stored "
-                   f"true states x {s.seeds} seeds", s.seeds,
-                sum((costs.train_recipe_s, costs.train_recipe_s, costs.train_bc_s, costs.train_cql_s)))
+        data = "" if s.own_data else " on the primary data's true states"
+        for c in (c for c in s.learners if c in train_s):
+            add(s, f"train {c}{data} x {s.seeds} seeds", s.seeds, train_s[c])
         if "hac_online" in s.learners:
             env_steps = plan.hac_maniskill_env_steps
             per_step = costs.step_cpu(largest) + hac.updates_per_step * costs.cql_update_s
@@ -221,12 +221,11 @@ def price_lines(study: tuple, costs: Costs) -> list:
             add(s, f"HAC online in ManiSkill, {env_steps} macro steps + curve x {s.hac_seeds} seeds",
                 s.hac_seeds, env_steps * per_step + curve)
         for c in s.learners + PLANNERS:
-            runs = 1 if c in PLANNERS else s.hac_seeds if c == "hac_online" else s.seeds
+            runs = s.runs_of(c)
             sizes = sorted(s.sizes_of(c))
             unit = sum(episode_steps(costs, c, n) * costs.step_cpu(n) for n in sizes)
             add(s, f"evaluate {c}: {runs} x {SCENES} scenes x N = {','.join(map(str, sizes))}", runs * SCENES, unit)
-        commands = sum((1 if c in PLANNERS else s.hac_seeds if c == "hac_online" else s.seeds) * len(s.sizes_of(c))
-                       for c in s.learners + PLANNERS)
+        commands = sum(s.runs_of(c) * len(s.sizes_of(c)) for c in s.learners + PLANNERS)
         add(s, f"start-up of {commands} evaluation commands", commands, costs.eval_startup_s)
     return lines
 
