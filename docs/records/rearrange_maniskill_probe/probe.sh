@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Issue 51's ManiSkill probe of the recipe (tuning seeds 500000+): the recipe trained on the symbolic
-# dataset, evaluated in ManiSkill on the camera state at N = 4 and 8, 10 episodes each, one after the
+# dataset, evaluated in ManiSkill on the camera state at each N given (4 8 10), 10 episodes each, one after the
 # other. Run from the worktree root after training runs/learn/recipe600 (the commands in
 # docs/rearrange.md, "A recipe that learns", with --reverse-relations --action-mask --settled, seed 0).
 # Writes beside this script: nN.json (the `dthrl eval --json` line), nN_steps.jsonl (every macro
