@@ -11,7 +11,7 @@ one of the 25 physics substeps of a control step).
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import mujoco
 import numpy as np
@@ -312,14 +312,14 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
         action = np.append(qpos, self._gripper_command(gripper))
-        if self.recorder is not None:
-            self.recorder.step(action)
-        elif self.inner_loop == "legacy":
-            self.env.step(action)
+        if self.inner_loop == "legacy" or (self.recorder is not None and self.env.has_renderer):
+            (self.recorder or self.env).step(action)  # an on-screen viewer is updated inside env.step
+        elif self.recorder is not None:
+            self.recorder.record_stepped(action, self._lean_control_step)
         else:
             self._lean_control_step(action)
 
-    def _lean_control_step(self, action: np.ndarray) -> None:
+    def _lean_control_step(self, action: np.ndarray, after_substep: Optional[Callable[[], None]] = None) -> None:
         """One control step of joint targets ``action`` (rad, then the gripper command) with what
         the physics needs only. robosuite's ``env.step`` runs, at each of its 25 physics
         substeps, the robot's whole composite controller (reference frames, the full mass
@@ -332,7 +332,10 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         (``_JointPositionLaw``), as its controller computes them there. The same physics,
         bitwise (``tests/test_inner_loop.py``); the env's step count and clock advance as in
         ``env.step``. Not updated: the robot's proprioceptive history (``recent_qpos``,
-        ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default)."""
+        ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default).
+
+        ``after_substep`` runs after each physics substep, where ``env.step`` updates its
+        observables (the recorder passes ``env._update_observables``)."""
         env = self.env
         if env.done:
             raise ValueError("executing action in terminated episode")
@@ -362,6 +365,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             else:
                 data.ctrl[arm_actuators] = law.torques(data, goal)
             mujoco.mj_step2(model, data)
+            if after_substep is not None:
+                after_substep()
         env.cur_time += env.control_timestep
         env.done = (env.timestep >= env.horizon) and not env.ignore_done
 

@@ -30,7 +30,7 @@ state) restores the goal and the bins' slots along with the physical state.
 from __future__ import annotations
 
 import json
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import robosuite
@@ -95,6 +95,22 @@ class RobosuiteRecorder(EpisodeRecorder):
         self._rewards.append(float(out[1]))
         self._obs.append(low_dim_obs(out[0]))
         return out
+
+    def record_stepped(self, action: np.ndarray, lean_step: Callable[..., None]) -> None:
+        """Record a control step of ``action`` run by the primitive controller's lean inner loop
+        (``lean_step(action, after_substep)``, the physics and the step count): the state before it,
+        then what ``env.step`` would have returned, computed as robosuite's ``MujocoEnv.step``
+        computes it (the observables updated after every physics substep, since each samples on its
+        own clock, then ``_post_action``'s reward and the observations), so that the file is the one
+        ``env.step`` would have recorded, byte for byte. Every sensor reads the simulation, not the
+        robot's proprioceptive history the lean loop leaves alone."""
+        env = self.env
+        self._states.append(np.array(env.sim.get_state().flatten()))
+        lean_step(action, env._update_observables)
+        reward, _, _ = env._post_action(action)
+        self._actions.append(np.asarray(action, dtype=np.float64))
+        self._rewards.append(float(reward))
+        self._obs.append(low_dim_obs(env._get_observations()))
 
     @property
     def num_steps(self) -> int:

@@ -157,3 +157,46 @@ def test_maniskill_recording_on_the_lean_loop_records_what_env_step_returns(monk
                 assert lean[key].dtype == legacy[key].dtype and lean[key].tobytes() == legacy[key].tobytes(), key
     finally:
         c.close()
+
+
+def _robosuite_recorded(c, config, plan) -> dict:
+    """The datasets and attributes ``RobosuiteRecorder.take()`` gives for ``plan`` from ``config`` (seed 0), flattened."""
+    c.reset(seed=0, options={"episode_config": config})
+    for action in plan:
+        assert c.execute(action).success
+    arrays, attrs = c.recorder.take()
+    flat = {f"{group}/{key}": a for group in ("obs", "next_obs") for key, a in arrays.pop(group).items()}
+    return {**arrays, **flat, "attrs": attrs}
+
+
+def _differing(lean: dict, full: dict) -> list:
+    """The keys whose values differ (arrays: dtype, shape or bytes)."""
+    assert lean.keys() == full.keys()
+    return [key for key in lean if (lean[key] != full[key] if key == "attrs" else
+            (lean[key].dtype, lean[key].shape, lean[key].tobytes()) != (full[key].dtype, full[key].shape, full[key].tobytes()))]
+
+
+def test_robosuite_recording_on_the_lean_loop_records_what_env_step_returns(monkeypatch):
+    c = make_controller("robosuite", "stack", record=True)
+    try:
+        assert c.inner_loop == "lean" and c.recorder is not None
+        full_steps = []
+        env_step = c.env.step
+        monkeypatch.setattr(c.env, "step", lambda action: full_steps.append(1) or env_step(action))
+        lean = _robosuite_recorded(c, stack_config(), STACK_PLAN[:2])
+        assert not full_steps and len(lean["actions"]) == lean["attrs"]["num_samples"] == c.env.timestep > 0
+        assert lean["rewards"][-1] == 0 and len(lean) > 10  # obs and next_obs: one entry per observable
+        monkeypatch.setattr(c, "inner_loop", "legacy")  # the legacy loop records through env.step
+        full = _robosuite_recorded(c, stack_config(), STACK_PLAN[:2])
+        assert len(full_steps) == len(full["actions"])
+        # byte for byte: states, actions, rewards, dones, every observation before and after, the final
+        # state, the model XML and the episode's metadata
+        assert _differing(lean, full) == []
+        # the comparison sees one flipped bit in any one field
+        for key in ("states", "rewards", "next_obs/robot0_eef_pos", "final_state"):
+            broken = lean[key].copy()
+            broken.view(np.uint8)[-1] ^= 1
+            assert _differing({**lean, key: broken}, full) == [key]
+        assert _differing({**lean, "attrs": {**lean["attrs"], "success": True}}, full) == ["attrs"]
+    finally:
+        c.close()
