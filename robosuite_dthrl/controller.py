@@ -74,18 +74,32 @@ def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
     return config
 
 
+def _contiguous(index) -> slice:
+    """``index`` (ascending consecutive integers) as the slice that selects the same entries."""
+    index = np.asarray(index)
+    if len(index) == 0 or not np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        raise ValueError(f"the lean inner loop needs the arm's joints and actuators in one block, not {index}")
+    return slice(int(index[0]), int(index[0]) + len(index))
+
+
 class _JointPositionLaw:
     """robosuite's JOINT_POSITION control law (absolute input, fixed impedance, no interpolator)
     for one arm controller and MuJoCo model, operation for operation, so that its torques are
     bitwise those of the controller's ``run_controller`` on the same state: PD on the joint error
     through the arm's block of the mass matrix, plus the bias forces, clipped to the actuators'
     range. The block is read from MuJoCo's sparse ``qM`` (``mj_fullM`` only copies its entries
-    into place) instead of building the full (nv, nv) matrix at every substep."""
+    into place) instead of building the full (nv, nv) matrix at every substep.
+
+    It runs at 24 of the 25 substeps of every control step, so it reads and writes through views
+    of one ``MjData``'s buffers (``bind``) and computes in buffers of its own: the same
+    operations on the same values as the controller's copies, without allocating."""
 
     def __init__(self, arm, sim, actuators):
         self.arm, self.model = arm, sim.model
         self.qpos_index = np.asarray(arm.qpos_index)
         self.qvel_index = np.asarray(arm.qvel_index)
+        self._qpos_slice, self._qvel_slice = _contiguous(self.qpos_index), _contiguous(self.qvel_index)
+        self._ctrl_slice = _contiguous(actuators)
         self.kp, self.kd = np.array(arm.kp), arm.kd
         self.low, self.high = sim.model.actuator_ctrlrange[actuators].T.copy()
         nv = sim.model.nv
@@ -96,16 +110,32 @@ class _JointPositionLaw:
         if (block == 0).any():
             raise ValueError("the arm's mass-matrix block has a structural zero: not a serial chain")
         self.mass_index = block.astype(np.int64) - 1
-
-    def torques(self, data, goal: np.ndarray) -> np.ndarray:
-        """(7,) clipped torques (N m) towards joint goal ``goal`` (rad) from ``data`` after ``mj_step1``."""
-        joint_pos = data.qpos[self.qpos_index]
-        joint_vel = data.qvel[self.qvel_index]
+        dof = len(self.qvel_index)
         # Fortran order, as robosuite's double fancy index leaves it: BLAS then sums in the same order.
-        mass_matrix = np.asfortranarray(data.qM[self.mass_index])
-        desired = np.multiply(goal - joint_pos, self.kp) + np.multiply(-joint_vel, self.kd)
-        torques = np.dot(mass_matrix, desired) + data.qfrc_bias[self.qvel_index]
-        return np.minimum(np.maximum(torques, self.low), self.high)  # np.clip's result, without its wrapper
+        self._mass = np.empty((dof, dof), dtype=np.float64, order="F")
+        self._error, self._damping, self._torques = (np.empty(dof) for _ in range(3))
+        self.data = None
+
+    def bind(self, data) -> None:
+        """Read and write ``data`` (a ``mujoco.MjData``; its buffers never move) from now on."""
+        self.data = data
+        self._qpos, self._qvel = data.qpos[self._qpos_slice], data.qvel[self._qvel_slice]
+        self._bias, self._ctrl, self._qM = data.qfrc_bias[self._qvel_slice], data.ctrl[self._ctrl_slice], data.qM
+
+    def write_torques(self, goal: np.ndarray) -> None:
+        """The (7,) clipped torques (N m) towards joint goal ``goal`` (rad) from the bound data after
+        ``mj_step1``, written into its ``ctrl`` (the arm's actuators)."""
+        error, damping, torques = self._error, self._damping, self._torques
+        np.subtract(goal, self._qpos, out=error)
+        np.multiply(error, self.kp, out=error)
+        np.negative(self._qvel, out=damping)
+        np.multiply(damping, self.kd, out=damping)
+        np.add(error, damping, out=error)
+        np.take(self._qM, self.mass_index, out=self._mass)
+        np.dot(self._mass, error, out=torques)
+        np.add(torques, self._bias, out=torques)
+        np.maximum(torques, self.low, out=torques)
+        np.minimum(torques, self.high, out=self._ctrl)
 
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
@@ -349,9 +379,12 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         if law is None or law.model is not sim.model or law.arm is not arm:
             law = self._joint_law = _JointPositionLaw(arm, sim, arm_actuators)
         model, data = sim.model._model, sim.data._data  # MuJoCo's own: robosuite's bindings cost a lookup each
+        if law.data is not data:
+            law.bind(data)
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         env.timestep += 1
         for substep in range(int(env.control_timestep / env.model_timestep)):
-            mujoco.mj_step1(model, data)
+            step1(model, data)
             if substep == 0:
                 # robosuite's own controllers: the arm's reads the state only if it was stepped since
                 # it last read it (after a reset it was not), and the gripper's command is constant
@@ -363,8 +396,8 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
                     gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
                 goal = np.array(arm.goal_qpos)
             else:
-                data.ctrl[arm_actuators] = law.torques(data, goal)
-            mujoco.mj_step2(model, data)
+                law.write_torques(goal)
+            step2(model, data)
             if after_substep is not None:
                 after_substep()
         env.cur_time += env.control_timestep
