@@ -95,12 +95,18 @@ class _JointPositionLaw:
     operations on the same values as the controller's copies, without allocating."""
 
     def __init__(self, arm, sim, actuators):
+        if (arm.input_type, arm.impedance_mode, arm.interpolator, arm.use_torque_compensation) != (
+                "absolute", "fixed", None, True):
+            raise ValueError("the lean inner loop reproduces JOINT_POSITION with absolute input, fixed impedance, "
+                             "no interpolator and torque compensation only")
         self.arm, self.model = arm, sim.model
         self.qpos_index = np.asarray(arm.qpos_index)
         self.qvel_index = np.asarray(arm.qvel_index)
         self._qpos_slice, self._qvel_slice = _contiguous(self.qpos_index), _contiguous(self.qvel_index)
         self._ctrl_slice = _contiguous(actuators)
         self.kp, self.kd = np.array(arm.kp), arm.kd
+        # (-v) kd and v (-kd) are the same IEEE product (only the sign is flipped): one operation less.
+        self._negative_kd = -np.asarray(self.kd, dtype=np.float64)
         self.low, self.high = sim.model.actuator_ctrlrange[actuators].T.copy()
         nv = sim.model.nv
         positions = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
@@ -112,7 +118,11 @@ class _JointPositionLaw:
         self.mass_index = block.astype(np.int64) - 1
         dof = len(self.qvel_index)
         # Fortran order, as robosuite's double fancy index leaves it: BLAS then sums in the same order.
+        # It is filled through its flat view in memory order, from the entries' indexes in that order.
         self._mass = np.empty((dof, dof), dtype=np.float64, order="F")
+        self._mass_memory = self._mass.reshape(-1, order="F")
+        self._mass_memory_index = self.mass_index.ravel(order="F")
+        assert np.shares_memory(self._mass_memory, self._mass)
         self._error, self._damping, self._torques = (np.empty(dof) for _ in range(3))
         self.data = None
 
@@ -128,10 +138,9 @@ class _JointPositionLaw:
         error, damping, torques = self._error, self._damping, self._torques
         np.subtract(goal, self._qpos, out=error)
         np.multiply(error, self.kp, out=error)
-        np.negative(self._qvel, out=damping)
-        np.multiply(damping, self.kd, out=damping)
+        np.multiply(self._qvel, self._negative_kd, out=damping)
         np.add(error, damping, out=error)
-        np.take(self._qM, self.mass_index, out=self._mass)
+        self._qM.take(self._mass_memory_index, out=self._mass_memory)
         np.dot(self._mass, error, out=torques)
         np.add(torques, self._bias, out=torques)
         np.maximum(torques, self.low, out=torques)
@@ -381,22 +390,38 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         model, data = sim.model._model, sim.data._data  # MuJoCo's own: robosuite's bindings cost a lookup each
         if law.data is not data:
             law.bind(data)
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        composite = robot.composite_controller
+        arm_start, arm_end = composite._action_split_indexes["right"]
+        gripper_start, gripper_end = composite._action_split_indexes["right_gripper"]
+        step1, step2, write_torques = mujoco.mj_step1, mujoco.mj_step2, law.write_torques
         env.timestep += 1
-        for substep in range(int(env.control_timestep / env.model_timestep)):
+        step1(model, data)
+        ctrl_range = sim.model.actuator_ctrlrange
+        if arm.new_update:
+            # The first substep sets the goals as robosuite's composite set_goal does: the arm's,
+            # absolute, is the action itself (a view of it, as set_goal keeps it); the gripper's goes
+            # through its own controller, which integrates it, and stays in ctrl for the control step.
+            # The arm's controller would read the state afresh (it was stepped since it last read it),
+            # so the law's torques are its own.
+            arm.goal_qpos = action[arm_start:arm_end]
+            gripper.set_goal(composite.grippers["right_gripper"].format_action(action[gripper_start:gripper_end]))
+            goal = np.array(arm.goal_qpos)
+            write_torques(goal)
+        else:
+            # The first control step after a reset: the arm's controller runs on the state it read
+            # when it was made, which robosuite's own controllers reproduce.
+            composite.set_goal(action)
+            data.ctrl[arm_actuators] = np.clip(arm.run_controller(), law.low, law.high)
+            goal = np.array(arm.goal_qpos)
+        data.ctrl[gripper_actuators] = np.clip(
+            gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
+        arm.new_update = True  # as its run_controller leaves it: robosuite's next update reads the state afresh
+        step2(model, data)
+        if after_substep is not None:
+            after_substep()
+        for _ in range(int(env.control_timestep / env.model_timestep) - 1):
             step1(model, data)
-            if substep == 0:
-                # robosuite's own controllers: the arm's reads the state only if it was stepped since
-                # it last read it (after a reset it was not), and the gripper's command is constant
-                # within a control step, so it goes into ctrl once.
-                robot.composite_controller.set_goal(action)
-                ctrl_range = sim.model.actuator_ctrlrange
-                data.ctrl[arm_actuators] = np.clip(arm.run_controller(), law.low, law.high)
-                data.ctrl[gripper_actuators] = np.clip(
-                    gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
-                goal = np.array(arm.goal_qpos)
-            else:
-                law.write_torques(goal)
+            write_torques(goal)
             step2(model, data)
             if after_substep is not None:
                 after_substep()
