@@ -363,12 +363,14 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         the physics needs only. robosuite's ``env.step`` runs, at each of its 25 physics
         substeps, the robot's whole composite controller (reference frames, the full mass
         matrix) and every observable, and at its end the reward and the observation; the
-        primitives read none of them (they read the scene). Here the first substep runs
-        robosuite's own controllers (the composite ``set_goal``: the arm's goal, the gripper's
-        integrated command; then each part's ``run_controller``), the gripper's command stays in
-        ``ctrl`` (it is constant within a control step), and at the other substeps the arm's
-        torques follow robosuite's JOINT_POSITION law on the fresh state
-        (``_JointPositionLaw``), as its controller computes them there. The same physics,
+        primitives read none of them (they read the scene). Here the first substep sets the goals
+        (the arm's absolute joint goal, as JOINT_POSITION's ``set_goal`` keeps it; the gripper's
+        integrated command through robosuite's gripper controller, which then stays in ``ctrl``:
+        it is constant within a control step), and at every substep the arm's torques follow
+        robosuite's JOINT_POSITION law on the fresh state (``_JointPositionLaw``), as its
+        controller computes them there. The exception is the first control step after a reset,
+        where robosuite's arm controller computes from the state it read when it was made, not
+        the fresh one (docs/tasks_and_primitives.md): there robosuite's own controllers run. The same physics,
         bitwise (``tests/test_inner_loop.py``); the env's step count and clock advance as in
         ``env.step``. Not updated: the robot's proprioceptive history (``recent_qpos``,
         ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default).

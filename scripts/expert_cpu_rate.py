@@ -1,6 +1,7 @@
-"""The expert's ManiSkill control steps per CPU second of this process, lean and legacy inner
-loops, stacking at 3 and 6 cubes, with the physics' share of that CPU time; the shipped default's
-in-process ``dthrl eval`` episodes per CPU second; and a reset's CPU time. One JSON line.
+"""The expert's control steps per CPU second of this process, lean and legacy inner loops,
+stacking at 3 and 6 cubes, with the physics' share of that CPU time; in ManiSkill (the default) also
+the shipped default's in-process ``dthrl eval`` episodes per CPU second and a reset's CPU time;
+``--backend robosuite`` for robosuite's expert. One JSON line.
 
 CPU time (``time.process_time``), not wall time: on a machine whose cores other jobs share, a
 process waits for a core a varying part of the time, and wall-time rates from two runs are not
@@ -8,6 +9,7 @@ comparable; CPU time moves much less with the load (the contention of caches rem
 an older checkout for the figure before a change, as ``scripts/profile_expert.py``:
 
     PYTHONPATH=<checkout> OMP_NUM_THREADS=1 .venv/bin/python scripts/expert_cpu_rate.py --label L
+    PYTHONPATH=<checkout> OMP_NUM_THREADS=1 .venv/bin/python scripts/expert_cpu_rate.py --backend robosuite --loops lean
 
 Even CPU time moved by a quarter between runs at a load average of 6-9 on 2 cores; for a
 before/after figure alternate the two checkouts many times with ``--loops lean --no-eval`` and
@@ -19,6 +21,7 @@ import os
 import time
 
 import gymnasium as gym
+import mujoco
 from mani_skill.envs.scene import ManiSkillScene
 
 from policies.core.expert import run_expert_episode
@@ -32,29 +35,38 @@ RESETS = 20
 
 
 class _PhysicsCpuClock:
-    """CPU seconds spent in ManiSkill's ``scene.step`` while entered."""
+    """CPU seconds spent in the physics while entered: ManiSkill's ``scene.step``, or for
+    robosuite MuJoCo's ``mj_step1`` and ``mj_step2`` (both inner loops call them from the ``mujoco``
+    module: the lean loop directly, robosuite's ``MjSim.step1``/``step2`` through it)."""
+
+    def __init__(self, backend: str = "maniskill"):
+        self.targets = [(ManiSkillScene, "step")] if backend == "maniskill" else [(mujoco, "mj_step1"), (mujoco, "mj_step2")]
 
     def __enter__(self):
-        self.seconds, self._original, clock = 0.0, ManiSkillScene.step, self
+        self.seconds, self._originals, clock = 0.0, [getattr(owner, name) for owner, name in self.targets], self
 
-        def step(scene):
-            start = time.process_time()
-            try:
-                return clock._original(scene)
-            finally:
-                clock.seconds += time.process_time() - start
+        def clocked(original):
+            def step(*args):
+                start = time.process_time()
+                try:
+                    return original(*args)
+                finally:
+                    clock.seconds += time.process_time() - start
+            return step
 
-        ManiSkillScene.step = step
+        for (owner, name), original in zip(self.targets, self._originals):
+            setattr(owner, name, clocked(original))
         return self
 
     def __exit__(self, *exc):
-        ManiSkillScene.step = self._original
+        for (owner, name), original in zip(self.targets, self._originals):
+            setattr(owner, name, original)
 
 
-def expert_rates(num_cubes: int, episodes: int, loops: tuple) -> dict:
+def expert_rates(num_cubes: int, episodes: int, loops: tuple, backend: str = "maniskill") -> dict:
     """{"stack@N/loop": figures} of the expert on seeds 0..episodes-1, the loops interleaved."""
     size = {} if num_cubes == 3 else {"num_cubes": num_cubes}
-    envs = {loop: gym.make(get_task("stack").gym_id, backend="maniskill", disable_env_checker=True, inner_loop=loop, **size)
+    envs = {loop: gym.make(get_task("stack").gym_id, backend=backend, disable_env_checker=True, inner_loop=loop, **size)
             for loop in loops}
     totals = {loop: dict(cpu=0.0, physics=0.0, steps=0) for loop in envs}
     try:
@@ -62,7 +74,7 @@ def expert_rates(num_cubes: int, episodes: int, loops: tuple) -> dict:
             run_expert_episode(env, 10**6)  # warm-up
         for _ in range(REPEATS):
             for loop, env in envs.items():
-                with _PhysicsCpuClock() as clock:
+                with _PhysicsCpuClock(backend) as clock:
                     start = time.process_time()
                     steps = sum(run_expert_episode(env, seed).low_level_steps for seed in range(episodes))
                     totals[loop]["cpu"] += time.process_time() - start
@@ -107,13 +119,15 @@ def reset_cpu_ms() -> float:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--label", default="")
+    parser.add_argument("--backend", choices=["maniskill", "robosuite"], default="maniskill")
     parser.add_argument("--loops", nargs="+", default=["legacy", "lean"], choices=["legacy", "lean"])
     parser.add_argument("--no-eval", action="store_true", help="leave out the shipped default's evaluation")
     args = parser.parse_args()
-    result = {"label": args.label, "load": round(os.getloadavg()[0], 2)}
+    result = {"label": args.label, "backend": args.backend, "load": round(os.getloadavg()[0], 2)}
     for n, episodes in SCENES:
-        result.update(expert_rates(n, episodes, tuple(args.loops)))
-    if not args.no_eval:
-        result.update(eval_rates())
-    result["reset_cpu_ms"] = reset_cpu_ms()
+        result.update(expert_rates(n, episodes, tuple(args.loops), args.backend))
+    if args.backend == "maniskill":  # the evaluation and reset figures are ManiSkill's
+        if not args.no_eval:
+            result.update(eval_rates())
+        result["reset_cpu_ms"] = reset_cpu_ms()
     print(json.dumps(result))
