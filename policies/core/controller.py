@@ -100,8 +100,8 @@ per-substep observables between control steps); ``"legacy"`` (the previous loop,
 side-by-side figure of ``dthrl bench`` until the speed issue is closed) goes through the
 simulator's own step (ManiSkill's ``_step_action`` with the controller's ``set_action``,
 robosuite's ``env.step``). Both give bitwise the same physics (``tests/test_inner_loop.py``). A
-recording controller records every control step: ManiSkill's on the lean loop computes after each
-what ``env.step`` returns (the same file, byte for byte), robosuite's takes the full step."""
+recording controller records every control step: on the lean loop, ManiSkill's and robosuite's
+compute after each what ``env.step`` returns (the same file, byte for byte)."""
 
 
 FAILURE_PRIMITIVES = PRIMITIVES
