@@ -11,7 +11,7 @@ one of the 25 physics substeps of a control step).
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import mujoco
 import numpy as np
@@ -74,19 +74,39 @@ def joint_position_config(robot: str = "Panda", kp: float = JOINT_KP) -> dict:
     return config
 
 
+def _contiguous(index) -> slice:
+    """``index`` (ascending consecutive integers) as the slice that selects the same entries."""
+    index = np.asarray(index)
+    if len(index) == 0 or not np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        raise ValueError(f"the lean inner loop needs the arm's joints and actuators in one block, not {index}")
+    return slice(int(index[0]), int(index[0]) + len(index))
+
+
 class _JointPositionLaw:
     """robosuite's JOINT_POSITION control law (absolute input, fixed impedance, no interpolator)
     for one arm controller and MuJoCo model, operation for operation, so that its torques are
     bitwise those of the controller's ``run_controller`` on the same state: PD on the joint error
     through the arm's block of the mass matrix, plus the bias forces, clipped to the actuators'
     range. The block is read from MuJoCo's sparse ``qM`` (``mj_fullM`` only copies its entries
-    into place) instead of building the full (nv, nv) matrix at every substep."""
+    into place) instead of building the full (nv, nv) matrix at every substep.
+
+    It runs at 24 of the 25 substeps of every control step, so it reads and writes through views
+    of one ``MjData``'s buffers (``bind``) and computes in buffers of its own: the same
+    operations on the same values as the controller's copies, without allocating."""
 
     def __init__(self, arm, sim, actuators):
+        if (arm.input_type, arm.impedance_mode, arm.interpolator, arm.use_torque_compensation) != (
+                "absolute", "fixed", None, True):
+            raise ValueError("the lean inner loop reproduces JOINT_POSITION with absolute input, fixed impedance, "
+                             "no interpolator and torque compensation only")
         self.arm, self.model = arm, sim.model
         self.qpos_index = np.asarray(arm.qpos_index)
         self.qvel_index = np.asarray(arm.qvel_index)
+        self._qpos_slice, self._qvel_slice = _contiguous(self.qpos_index), _contiguous(self.qvel_index)
+        self._ctrl_slice = _contiguous(actuators)
         self.kp, self.kd = np.array(arm.kp), arm.kd
+        # (-v) kd and v (-kd) are the same IEEE product (only the sign is flipped): one operation less.
+        self._negative_kd = -np.asarray(self.kd, dtype=np.float64)
         self.low, self.high = sim.model.actuator_ctrlrange[actuators].T.copy()
         nv = sim.model.nv
         positions = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
@@ -96,16 +116,35 @@ class _JointPositionLaw:
         if (block == 0).any():
             raise ValueError("the arm's mass-matrix block has a structural zero: not a serial chain")
         self.mass_index = block.astype(np.int64) - 1
-
-    def torques(self, data, goal: np.ndarray) -> np.ndarray:
-        """(7,) clipped torques (N m) towards joint goal ``goal`` (rad) from ``data`` after ``mj_step1``."""
-        joint_pos = data.qpos[self.qpos_index]
-        joint_vel = data.qvel[self.qvel_index]
+        dof = len(self.qvel_index)
         # Fortran order, as robosuite's double fancy index leaves it: BLAS then sums in the same order.
-        mass_matrix = np.asfortranarray(data.qM[self.mass_index])
-        desired = np.multiply(goal - joint_pos, self.kp) + np.multiply(-joint_vel, self.kd)
-        torques = np.dot(mass_matrix, desired) + data.qfrc_bias[self.qvel_index]
-        return np.minimum(np.maximum(torques, self.low), self.high)  # np.clip's result, without its wrapper
+        # It is filled through its flat view in memory order, from the entries' indexes in that order.
+        self._mass = np.empty((dof, dof), dtype=np.float64, order="F")
+        self._mass_memory = self._mass.reshape(-1, order="F")
+        self._mass_memory_index = self.mass_index.ravel(order="F")
+        assert np.shares_memory(self._mass_memory, self._mass)
+        self._error, self._damping, self._torques = (np.empty(dof) for _ in range(3))
+        self.data = None
+
+    def bind(self, data) -> None:
+        """Read and write ``data`` (a ``mujoco.MjData``; its buffers never move) from now on."""
+        self.data = data
+        self._qpos, self._qvel = data.qpos[self._qpos_slice], data.qvel[self._qvel_slice]
+        self._bias, self._ctrl, self._qM = data.qfrc_bias[self._qvel_slice], data.ctrl[self._ctrl_slice], data.qM
+
+    def write_torques(self, goal: np.ndarray) -> None:
+        """The (7,) clipped torques (N m) towards joint goal ``goal`` (rad) from the bound data after
+        ``mj_step1``, written into its ``ctrl`` (the arm's actuators)."""
+        error, damping, torques = self._error, self._damping, self._torques
+        np.subtract(goal, self._qpos, out=error)
+        np.multiply(error, self.kp, out=error)
+        np.multiply(self._qvel, self._negative_kd, out=damping)
+        np.add(error, damping, out=error)
+        self._qM.take(self._mass_memory_index, out=self._mass_memory)
+        np.dot(self._mass, error, out=torques)
+        np.add(torques, self._bias, out=torques)
+        np.maximum(torques, self.low, out=torques)
+        np.minimum(torques, self.high, out=self._ctrl)
 
 
 def _grasp_rotation(yaw: float) -> np.ndarray:
@@ -312,27 +351,32 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
 
     def _send_joints(self, qpos: np.ndarray, gripper: str) -> None:
         action = np.append(qpos, self._gripper_command(gripper))
-        if self.recorder is not None:
-            self.recorder.step(action)
-        elif self.inner_loop == "legacy":
-            self.env.step(action)
+        if self.inner_loop == "legacy" or (self.recorder is not None and self.env.has_renderer):
+            (self.recorder or self.env).step(action)  # an on-screen viewer is updated inside env.step
+        elif self.recorder is not None:
+            self.recorder.record_stepped(action, self._lean_control_step)
         else:
             self._lean_control_step(action)
 
-    def _lean_control_step(self, action: np.ndarray) -> None:
+    def _lean_control_step(self, action: np.ndarray, after_substep: Optional[Callable[[], None]] = None) -> None:
         """One control step of joint targets ``action`` (rad, then the gripper command) with what
         the physics needs only. robosuite's ``env.step`` runs, at each of its 25 physics
         substeps, the robot's whole composite controller (reference frames, the full mass
         matrix) and every observable, and at its end the reward and the observation; the
-        primitives read none of them (they read the scene). Here the first substep runs
-        robosuite's own controllers (the composite ``set_goal``: the arm's goal, the gripper's
-        integrated command; then each part's ``run_controller``), the gripper's command stays in
-        ``ctrl`` (it is constant within a control step), and at the other substeps the arm's
-        torques follow robosuite's JOINT_POSITION law on the fresh state
-        (``_JointPositionLaw``), as its controller computes them there. The same physics,
+        primitives read none of them (they read the scene). Here the first substep sets the goals
+        (the arm's absolute joint goal, as JOINT_POSITION's ``set_goal`` keeps it; the gripper's
+        integrated command through robosuite's gripper controller, which then stays in ``ctrl``:
+        it is constant within a control step), and at every substep the arm's torques follow
+        robosuite's JOINT_POSITION law on the fresh state (``_JointPositionLaw``), as its
+        controller computes them there. The exception is the first control step after a reset,
+        where robosuite's arm controller computes from the state it read when it was made, not
+        the fresh one (docs/tasks_and_primitives.md): there robosuite's own controllers run. The same physics,
         bitwise (``tests/test_inner_loop.py``); the env's step count and clock advance as in
         ``env.step``. Not updated: the robot's proprioceptive history (``recent_qpos``,
-        ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default)."""
+        ``recent_torques``, ...), which only observations read. Needs ``lite_physics`` (our tasks' default).
+
+        ``after_substep`` runs after each physics substep, where ``env.step`` updates its
+        observables (the recorder passes ``env._update_observables``)."""
         env = self.env
         if env.done:
             raise ValueError("executing action in terminated episode")
@@ -346,22 +390,43 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         if law is None or law.model is not sim.model or law.arm is not arm:
             law = self._joint_law = _JointPositionLaw(arm, sim, arm_actuators)
         model, data = sim.model._model, sim.data._data  # MuJoCo's own: robosuite's bindings cost a lookup each
+        if law.data is not data:
+            law.bind(data)
+        composite = robot.composite_controller
+        arm_start, arm_end = composite._action_split_indexes["right"]
+        gripper_start, gripper_end = composite._action_split_indexes["right_gripper"]
+        step1, step2, write_torques = mujoco.mj_step1, mujoco.mj_step2, law.write_torques
         env.timestep += 1
-        for substep in range(int(env.control_timestep / env.model_timestep)):
-            mujoco.mj_step1(model, data)
-            if substep == 0:
-                # robosuite's own controllers: the arm's reads the state only if it was stepped since
-                # it last read it (after a reset it was not), and the gripper's command is constant
-                # within a control step, so it goes into ctrl once.
-                robot.composite_controller.set_goal(action)
-                ctrl_range = sim.model.actuator_ctrlrange
-                data.ctrl[arm_actuators] = np.clip(arm.run_controller(), law.low, law.high)
-                data.ctrl[gripper_actuators] = np.clip(
-                    gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
-                goal = np.array(arm.goal_qpos)
-            else:
-                data.ctrl[arm_actuators] = law.torques(data, goal)
-            mujoco.mj_step2(model, data)
+        step1(model, data)
+        ctrl_range = sim.model.actuator_ctrlrange
+        if arm.new_update:
+            # The first substep sets the goals as robosuite's composite set_goal does: the arm's,
+            # absolute, is the action itself (a view of it, as set_goal keeps it); the gripper's goes
+            # through its own controller, which integrates it, and stays in ctrl for the control step.
+            # The arm's controller would read the state afresh (it was stepped since it last read it),
+            # so the law's torques are its own.
+            arm.goal_qpos = action[arm_start:arm_end]
+            gripper.set_goal(composite.grippers["right_gripper"].format_action(action[gripper_start:gripper_end]))
+            goal = np.array(arm.goal_qpos)
+            write_torques(goal)
+        else:
+            # The first control step after a reset: the arm's controller runs on the state it read
+            # when it was made, which robosuite's own controllers reproduce.
+            composite.set_goal(action)
+            data.ctrl[arm_actuators] = np.clip(arm.run_controller(), law.low, law.high)
+            goal = np.array(arm.goal_qpos)
+        data.ctrl[gripper_actuators] = np.clip(
+            gripper.run_controller(), ctrl_range[gripper_actuators, 0], ctrl_range[gripper_actuators, 1])
+        arm.new_update = True  # as its run_controller leaves it: robosuite's next update reads the state afresh
+        step2(model, data)
+        if after_substep is not None:
+            after_substep()
+        for _ in range(int(env.control_timestep / env.model_timestep) - 1):
+            step1(model, data)
+            write_torques(goal)
+            step2(model, data)
+            if after_substep is not None:
+                after_substep()
         env.cur_time += env.control_timestep
         env.done = (env.timestep >= env.horizon) and not env.ignore_done
 
