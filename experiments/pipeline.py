@@ -17,6 +17,7 @@ from experiments.blocks import result_blocks, rewrite_quotes
 from experiments.costs import estimate, own_seconds, record_span, wall_seconds
 from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
 from experiments.generalization import generalization_datasets, run_generalization
+from experiments.hac_online import run_online_rows
 from experiments.making import write_json
 from experiments.plan import (
     SECTIONS,
@@ -35,7 +36,6 @@ from experiments.scheduler import Collector, collector
 from experiments.seeded import (
     OURS,
     run_deployment,
-    run_hac_online,
     run_headroom_setting,
     run_seeded_comparison,
     run_seeded_curves,
@@ -119,7 +119,7 @@ def _run_sections(c: Collector, plan: ResultsPlan, robosuite: bool, sections: Op
         "settings with headroom": ("headroom", lambda: _run_headroom(c, plan, out["seeded"])),
         "deployment": ("deployment", lambda: _run_deployment(c, plan, out["seeded"])),  # which configuration to ship
         "generalization": ("generalization", lambda: _run_generalization(c, plan, out["seeded"], robosuite)),
-        "HAC online": ("seeded", lambda: run_hac_online(c, plan, out["seeded"])),  # its rows join the main comparison's
+        "HAC online": ("seeded", lambda: run_online_rows(c, plan, out["seeded"])),  # its rows join the main comparison's
         "datasets": (None, None),  # the datasets' summaries, read after the sections
     }
     assert list(collect) == list(SECTIONS), "pipeline._run_sections and plan.SECTIONS name other sections"

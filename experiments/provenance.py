@@ -17,8 +17,11 @@ cannot prove the weights equal or not: the row is labelled ``NOT_RECORDED`` (no 
 
 from __future__ import annotations
 
+import os
 from collections import defaultdict
 from typing import Optional
+
+from policies.experiments.records import DEFAULT_ROOT
 
 SAME_FILE = "same file"
 SAME_WEIGHTS = "same weights"
@@ -66,6 +69,11 @@ REMAKE_COMMAND = ("dthrl reproduce --no-bench --rerun 'maniskill_hac_online_demo
 each training record and the evaluations named after it), on a machine with the protocol's data."""
 
 
+DECLARED_STORE = DEFAULT_ROOT
+"""The store whose records ``RETRAINED`` and ``FILES_MIXED`` describe: in any other (a test's, a
+protocol made afresh) every evaluation must match its training record with no declaration."""
+
+
 class ProvenanceError(ValueError):
     """The evaluations a page reads do not match their training records (one line)."""
 
@@ -102,10 +110,12 @@ def check(evaluations: list[dict], train_records: dict, root: str, retrained: Op
     run, backend, task, setting, key and ``checkpoint_sha256``/``weights_sha256`` as its record
     holds them; ``train_records``: run name -> its training record; ``root``: the store, for the
     names in the error; ``retrained``, ``files_mixed``: the declarations (default ``RETRAINED``,
-    ``FILES_MIXED``). Raises ``ProvenanceError`` (one line naming the records) for an undeclared
-    evaluation of other weights or cell of two files, or for a declaration the records no longer need."""
-    retrained = RETRAINED if retrained is None else retrained
-    files_mixed = FILES_MIXED if files_mixed is None else files_mixed
+    ``FILES_MIXED`` where ``root`` is ``DECLARED_STORE``, else none). Raises ``ProvenanceError`` (one
+    line naming the records) for an undeclared evaluation of other weights or cell of two files, or for
+    a declaration the records no longer need."""
+    declared = os.path.realpath(root) == os.path.realpath(DECLARED_STORE)
+    retrained = (RETRAINED if declared else {}) if retrained is None else retrained
+    files_mixed = (FILES_MIXED if declared else {}) if files_mixed is None else files_mixed
     tags: dict[tuple, set[str]] = defaultdict(set)
     other: dict[str, list[str]] = defaultdict(list)
     files: dict[tuple, set] = defaultdict(set)

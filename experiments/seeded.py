@@ -563,7 +563,7 @@ HAC_ONLINE_ROWS = {
     "hac_online_symbolic": ("HAC online", "", (), "symbolic"),
     "hac_online_demos_symbolic": ("HAC online, demonstrations in its buffer", "maniskill", DEMOS, "symbolic"),
 }
-"""HAC online's rows of the main comparison (``run_hac_online``): label (``hac_online_label`` adds
+"""HAC online's rows of the main comparison (``hac_online.run_online_rows``): label (``hac_online_label`` adds
 where a symbolic row learned), dataset, overrides over
 the tuned candidate (the demos rows start with the training dataset's transitions in their
 buffer), where it acts while training ('': ManiSkill, hours per seed; symbolic: its best case,
@@ -581,10 +581,3 @@ def hac_online_label(row: str, env_steps) -> str:
         label += f", in the noise-free symbolic model, {low:,}{'' if low == high else f'-{high:,}'} macro steps"
     return label
 
-
-def run_hac_online(collector, plan, seeded: dict) -> dict:
-    """HAC online's rows of the main comparison ``seeded``, updated in place and returned
-    (``experiments.hac_online``: tuned, trained online and evaluated like every contender)."""
-    from experiments.hac_online import run_online_rows
-
-    return run_online_rows(collector, plan, seeded)

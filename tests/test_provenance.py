@@ -88,6 +88,12 @@ def test_a_store_whose_checkpoints_match_builds_the_page_without_tags(tmp_path):
             "are not recorded.") in page
 
 
+def test_the_declarations_hold_only_in_the_store_they_describe(tmp_path, monkeypatch):
+    plan, records, run = _ours_store(tmp_path)
+    monkeypatch.setattr(provenance, "RETRAINED", {run: "retrained once"})  # a stale label, but of another store
+    assert "| MTGC-DT `goal_pel` (ours) |" in _rebuild(tmp_path, plan, records)
+
+
 def test_an_evaluation_of_other_weights_fails_the_build_in_one_line_naming_the_records(tmp_path):
     retrained = {"checkpoint_sha256": "a" * 64, "weights_sha256": "b" * 64}
     plan, records, run = _ours_store(tmp_path, lambda name: retrained if name.endswith("sort__seeded") else dict(RECORDED))
@@ -102,6 +108,7 @@ def test_an_evaluation_of_other_weights_fails_the_build_in_one_line_naming_the_r
 def test_a_row_labelled_retrained_builds_with_its_tag_on_the_page(tmp_path, monkeypatch):
     retrained = {"checkpoint_sha256": "a" * 64, "weights_sha256": "b" * 64}
     plan, records, run = _ours_store(tmp_path, lambda name: retrained if name.startswith(f"{_ours_run()}__") else dict(RECORDED))
+    monkeypatch.setattr(provenance, "DECLARED_STORE", records)  # the declarations describe this store
     monkeypatch.setattr(provenance, "RETRAINED", {run: "retrained for the test"})
     page = _rebuild(tmp_path, plan, records)
     assert "| MTGC-DT `goal_pel` (ours) [retrained] |" in page
@@ -110,6 +117,7 @@ def test_a_row_labelled_retrained_builds_with_its_tag_on_the_page(tmp_path, monk
 
 def test_a_label_the_records_no_longer_need_fails_the_build(tmp_path, monkeypatch):
     plan, records, run = _ours_store(tmp_path)
+    monkeypatch.setattr(provenance, "DECLARED_STORE", records)  # the declarations describe this store
     monkeypatch.setattr(provenance, "RETRAINED", {run: "retrained once"})
     with pytest.raises(ProvenanceError, match=f"labels the records no longer need .*: {run}$"):
         _rebuild(tmp_path, plan, records)
@@ -118,6 +126,7 @@ def test_a_label_the_records_no_longer_need_fails_the_build(tmp_path, monkeypatc
 def test_a_cell_mixing_two_checkpoint_files_fails_the_build(tmp_path, monkeypatch):
     later = {"checkpoint_sha256": "c" * 64}  # a later file, from before weights were hashed: weights not recorded
     plan, records, run = _ours_store(tmp_path, lambda name: later if name.endswith("__sort__seeded_sampled") else dict(RECORDED))
+    monkeypatch.setattr(provenance, "DECLARED_STORE", records)  # the declarations describe this store
     with pytest.raises(ProvenanceError) as failure:
         _rebuild(tmp_path, plan, records)
     assert str(failure.value) == (f"provenance: cells mixing two checkpoint files: {run} maniskill seeded_sampled "
