@@ -34,13 +34,15 @@ import argparse
 import json
 import os
 import re
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from experiments.plan import ResultsPlan
-from policies.core.rearrange import macro_step_limit
-from policies.methods.hac import HACConfig
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))  # experiments/ is not installed
+from experiments.plan import ResultsPlan  # noqa: E402
+from policies.core.rearrange import macro_step_limit  # noqa: E402
+from policies.methods.hac import HACConfig  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 TARGET_HOURS, CORES = 30.0, 2
