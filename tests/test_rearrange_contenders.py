@@ -155,3 +155,76 @@ def test_the_conservative_term_lowers_the_actions_the_data_never_took(dataset):
     plain, conservative = _out_of_data_gap(0.0, transitions), _out_of_data_gap(2.0, transitions)
     # the same seed, batches and updates: only alpha differs; with it the untried actions sit lower
     assert conservative < plain - 1.0, (plain, conservative)
+
+
+# ---- the recipe's three options, passed to the shared object model --------------------------------
+
+RECIPE = ["--reverse-relations", "--action-mask", "--settled"]
+
+
+@pytest.mark.parametrize("method", ["bc", "cql"])
+def test_the_recipes_options_reach_the_object_model_in_training_and_decoding(method, dataset, tmp_path, capsys):
+    """``--reverse-relations --action-mask --settled`` on ``bc`` / ``cql --network objects`` set the
+    shared ``ObjectModelConfig`` fields (MTGC-DT's, not a copy): the reverse-relation weights and the
+    settled flag's input exist in the stored model, the training loss stays finite under the mask
+    (no data action is masked), and in decoding every action the camera rules out has probability
+    0 while the others keep some, the policy choosing only allowed ones, at N = 3 and N = 8."""
+    import json
+
+    import gymnasium as gym
+
+    from policies.core.rearrange_observation import observed_action_mask
+    from policies.methods import load_policy
+    from policies.methods.set_steps import set_encoder_config
+
+    out = tmp_path / method
+    extra = ["--step-filter", "--relabel", "--pel-distance", "data"] if method == "bc" else []
+    assert main(["train", "--method", method, "--network", "objects", *extra, *RECIPE, "--steps", "5",
+                 "--dataset", dataset, "--out", str(out), *TINY]) == 0
+    assert np.isfinite(json.loads(capsys.readouterr().out)["final_loss"])
+    policy = load_policy(str(out / "ckpt.pt"))
+    model = policy.model
+    assert (model.cfg.reverse_relations, model.cfg.action_mask, model.cfg.settled) == (True, True, True)
+    keys = model.state_dict().keys()
+    assert {"support_rev.weight", "goal_rev.weight"} <= set(keys)
+    plain_dim = set_encoder_config(16, 1, 2, 0.0).own_cube_dim
+    assert model.cube_embed[0].in_features == plain_dim + 1  # the settled flag is read
+    masked_somewhere = False
+    for n in (3, 8):
+        env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=n)
+        obs, _ = env.reset(seed=5)
+        policy.reset()
+        for _ in range(6):
+            allowed = observed_action_mask(obs)
+            action = policy.act(obs)
+            probs = torch.softmax(policy.last_scores.double(), -1).numpy()
+            assert (probs[~allowed] == 0).all() and (probs[allowed] > 0).all()
+            assert allowed[action]
+            masked_somewhere |= bool((~allowed).any())
+            obs, _, done, truncated, _ = env.step(action)
+            if done or truncated:
+                break
+        env.close()
+    assert masked_somewhere  # the check above had something to rule out
+
+
+@pytest.mark.parametrize("method", ["bc", "cql"])
+def test_without_the_options_the_contenders_model_is_the_plain_one_and_mlp_refuses_them(method, dataset, tmp_path,
+                                                                                         capsys):
+    """The defaults keep the plain memoryless model (no reverse weights, every scene action scored),
+    and the options on the MLP network are refused in one line."""
+    from policies.methods import load_policy
+
+    out = tmp_path / f"{method}_plain"
+    assert main(["train", "--method", method, "--network", "objects", "--steps", "2", "--dataset", dataset,
+                 "--out", str(out), *TINY]) == 0
+    model = load_policy(str(out / "ckpt.pt")).model
+    assert not (model.cfg.reverse_relations or model.cfg.action_mask or model.cfg.settled)
+    assert "support_rev.weight" not in model.state_dict()
+    capsys.readouterr()
+    refused = tmp_path / f"{method}_mlp"
+    assert main(["train", "--method", method, "--network", "mlp", "--action-mask", "--steps", "1", "--dataset",
+                 dataset, "--out", str(refused), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--action-mask" in err and "--network objects" in err, err
+    assert not refused.exists()

@@ -64,6 +64,8 @@ from policies.methods.set_steps import (
     PerStepScores,
     build_network,
     check_layout,
+    check_object_options,
+    object_options,
     policy_from_weights,
     rearrange_steps,
     set_encoder_config,
@@ -97,6 +99,12 @@ class BCConfig:
     embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
     set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
     heads: int = setting(4, "objects: attention heads", check="positive")
+    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
+                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
+    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
+                                "observed preconditions), in training and decoding (as mtgc_dt's)")
+    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
+                            "says (as mtgc_dt's)")
     dropout: float = setting(0.1, check="fraction")
     normalized: bool = setting(True, "the MLP reads lengths in cube edges, LayerNorm in every layer")
     steps: int = setting(3000, "gradient steps", check="positive")
@@ -107,6 +115,7 @@ class BCConfig:
     seed: int = 0
 
     def __post_init__(self):
+        check_object_options(self)
         if not 0.0 < self.filter_fraction <= 1.0:
             raise ValueError(f"filter_fraction must be in (0, 1], got {self.filter_fraction}")
         if self.pel_coef < 0:
@@ -200,7 +209,8 @@ def build_bc_network(cfg: BCConfig, states: Optional[np.ndarray] = None) -> nn.M
     object model (``set_steps.PerStepScores``), its set encoder sized for the training ``states``."""
     if cfg.network != OBJECT_NETWORK:
         return BCNet(cfg)
-    model = build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, cfg.dropout))
+    model = build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, cfg.dropout,
+                                             **object_options(cfg)))
     return PerStepScores(model, None if states is None else training_set_tokens(states))
 
 

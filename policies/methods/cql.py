@@ -87,6 +87,8 @@ from policies.methods.set_steps import (
     PerStepScores,
     build_network,
     check_layout,
+    check_object_options,
+    object_options,
     policy_from_weights,
     set_encoder_config,
     training_set_tokens,
@@ -105,7 +107,8 @@ def _mlp_critic(cfg: "CQLConfig") -> nn.Module:
 def _object_critic(cfg: "CQLConfig") -> PerStepScores:
     """The object model's set encoder and pointer head, memoryless, bounded (``set_steps``); no
     dropout (the targets read the same network)."""
-    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0), critic=True))
+    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0,
+                                                       **object_options(cfg)), critic=True))
 
 
 NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic, OBJECT_NETWORK: _object_critic}
@@ -136,6 +139,12 @@ class CQLConfig:
     embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
     set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
     heads: int = setting(4, "objects: attention heads", check="positive")
+    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
+                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
+    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
+                                "observed preconditions), in training and decoding (as mtgc_dt's)")
+    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
+                            "says (as mtgc_dt's)")
     relabel: bool = setting(True, "objects: also learn each failed episode relabelled with the structure it achieved")
     normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
     her_future: int = setting(4, "hindsight goals per transition (achieved later in its episode); 0: no hindsight "
@@ -149,6 +158,7 @@ class CQLConfig:
     seed: int = 0
 
     def __post_init__(self):
+        check_object_options(self)
         if self.alpha < 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
         if self.target_every < 0:

@@ -41,12 +41,35 @@ LAYOUT = "rearrange"
 """The one token layout this network is trained on so far (the rearrangement family's)."""
 
 
-def set_encoder_config(embed_dim: int, set_layers: int, heads: int, dropout: float) -> ObjectModelConfig:
+OBJECT_OPTIONS = ("reverse_relations", "action_mask", "settled")
+"""The object model's options BC and CQL pass on unchanged (``ObjectModelConfig``'s fields, the
+``mtgc_dt --architecture objects`` settings of the same names): the same meaning for every contender."""
+
+
+def set_encoder_config(embed_dim: int, set_layers: int, heads: int, dropout: float, *,
+                       reverse_relations: bool = False, action_mask: bool = False,
+                       settled: bool = False) -> ObjectModelConfig:
     """The memoryless object model over the ``rearrange`` token layout (``history=False``; the
-    timestep range as MTGC-DT's, unused without history)."""
+    timestep range as MTGC-DT's, unused without history), with the ``OBJECT_OPTIONS`` as given
+    (``action_mask``: -inf on the actions the observation rules out, in training and decoding alike,
+    since the model applies it to its own logits)."""
     return ObjectModelConfig(variant="goal", embed_dim=embed_dim, set_layers=set_layers, layers=1, heads=heads,
                              max_steps=2 * MAX_STEPS, dropout=dropout, history=False, previous_action=False,
-                             layout=LAYOUT)
+                             layout=LAYOUT, reverse_relations=reverse_relations, action_mask=action_mask,
+                             settled=settled)
+
+
+def object_options(cfg) -> dict:
+    """The ``OBJECT_OPTIONS`` of a BC or CQL config (keyword arguments of :func:`set_encoder_config`)."""
+    return {name: getattr(cfg, name) for name in OBJECT_OPTIONS}
+
+
+def check_object_options(cfg) -> None:
+    """ValueError where a BC or CQL config sets an ``OBJECT_OPTIONS`` entry without ``--network objects``."""
+    used = [name for name in OBJECT_OPTIONS if getattr(cfg, name)]
+    if used and cfg.network != NETWORK:
+        flags = ", ".join("--" + name.replace("_", "-") for name in used)
+        raise ValueError(f"{flags}: options of the object model, only with --network {NETWORK}")
 
 
 def check_layout(data: MacroDataset, path: str, network: str) -> None:
