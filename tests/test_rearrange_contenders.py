@@ -228,3 +228,15 @@ def test_without_the_options_the_contenders_model_is_the_plain_one_and_mlp_refus
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--action-mask" in err and "--network objects" in err, err
     assert not refused.exists()
+
+
+def test_cql_reports_its_td_loss_by_tenth_of_the_run():
+    """The summary's ``loss_by_tenth``: the mean TD loss and regulariser of each tenth of the updates,
+    in order (how a budget shows its TD loss flat)."""
+    from policies.methods.cql import loss_by_tenth
+
+    losses = np.stack([np.arange(20.0), 100 + np.arange(20.0)], 1)
+    tenths = loss_by_tenth(losses)
+    assert [t["updates"] for t in tenths] == list(range(2, 21, 2))
+    assert tenths[0] == {"updates": 2, "td": 0.5, "cql": 100.5} and tenths[-1]["td"] == 18.5
+    assert [t["updates"] for t in loss_by_tenth(losses[:3])] == [1, 2, 3]

@@ -365,8 +365,10 @@ def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume
         learner.q.set_tokens = learner.target.set_tokens = training_set_tokens(transitions.table)
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     start, last = time.perf_counter(), {"loss": float("nan"), "td": float("nan"), "cql": float("nan")}
-    for _ in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
+    losses = np.zeros((cfg.steps, 2))  # (updates, [td, regulariser]): whether the TD loss has flattened
+    for i in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
         last = learner.update(batch_at(torch.as_tensor(rng.integers(len(transitions), size=cfg.batch_size))))
+        losses[i] = last["td"], last["cql"]
         curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.steps, **last)
     seconds = time.perf_counter() - start - curve.seconds
     weights, meta = learner.q.state_dict(), {"updates": learner.updates, "transitions": len(transitions)}
@@ -376,7 +378,16 @@ def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume
                                                                   meta=meta))
     return {"out": out, "steps": learner.updates, "updates": learner.updates, "transitions": len(transitions),
             "final_loss": last["loss"], "final_td": last["td"], "final_cql": last["cql"], "seconds": seconds,
-            "curve_seconds": curve.seconds, "history": curve.history}
+            "curve_seconds": curve.seconds, "history": curve.history, "loss_by_tenth": loss_by_tenth(losses)}
+
+
+def loss_by_tenth(losses: np.ndarray) -> list[dict]:
+    """The mean TD loss and regulariser over each tenth of the run's updates (``losses`` (U, 2)):
+    {"updates": the tenth's last update, "td", "cql"}; a flat TD loss over the last tenths is the
+    budget's stopping rule."""
+    parts = np.array_split(np.arange(len(losses)), min(10, len(losses)))
+    return [{"updates": int(p[-1]) + 1, "td": float(losses[p, 0].mean()), "cql": float(losses[p, 1].mean())}
+            for p in parts if len(p)]
 
 
 def cql_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolicy":
