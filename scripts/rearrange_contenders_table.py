@@ -1,8 +1,10 @@
 """The table of docs/baselines.md's "The rearrangement contenders (issue 51)" from its records.
 
 Each record in docs/records/rearrange_contenders_symbolic/ is the ``--json`` output of one command
-of ``screen.sh`` there: ``NAME_sSEED_train.json`` of ``dthrl train``, ``NAME_sSEED_nN_DECODING.json``
-of ``dthrl eval`` (100 tuning episodes, seeds 500000-500099) at N cubes, greedy or skip-refused.
+of ``screen.sh`` or ``screen_equal.sh`` there: ``NAME_sSEED_train.json`` of ``dthrl train``,
+``NAME_sSEED_nN_DECODING.json`` of ``dthrl eval`` (100 tuning episodes, seeds 500000-500099) at N
+cubes, greedy or skip-refused. A CQL summary's ``loss_by_tenth`` is printed as its mean TD loss per
+tenth of the updates.
 
     python scripts/rearrange_contenders_table.py
 """
@@ -16,7 +18,11 @@ RECORDS = os.path.join(os.path.dirname(__file__), "..", "docs", "records", "rear
 EVAL = re.compile(r"(\w+?)_s(\d+)_n(\d+)_(greedy|skip_refused)\.json$")
 LABELS = {"bc_step_data": "step-filtered BC, data distance (set encoder), 1500 steps",
           "bc_step_data_750": "step-filtered BC, data distance (set encoder), 750 steps",
-          "cql": "discrete CQL (set encoder), alpha 1", "cql_a4": "discrete CQL (set encoder), alpha 4"}
+          "cql": "discrete CQL (set encoder), alpha 1", "cql_a4": "discrete CQL (set encoder), alpha 4",
+          # screen_equal.sh: the recipe's options (--reverse-relations --action-mask --settled)
+          "bc_step_data_recipe": "step-filtered BC, data distance, + the recipe's options, 1500 steps",
+          "cql_recipe": "discrete CQL, alpha 1, + the recipe's options, 1500 updates",
+          "cql_recipe_3000": "discrete CQL, alpha 1, + the recipe's options, 3000 updates"}
 
 
 def _cell(record: dict) -> str:
@@ -48,6 +54,8 @@ def main() -> None:
         size = f"{summary['pairs']} pairs" if "pairs" in summary else f"{summary['transitions']} transitions"
         print(f"\n{os.path.basename(path)}: {summary['steps']} steps, {summary['seconds']:.0f} s of training, "
               f"final loss {summary['final_loss']:.3f}, {size}", end="")
+        if "loss_by_tenth" in summary:  # CQL: whether its TD loss flattened
+            print("; TD loss by tenth " + " ".join(f"{t['td']:.3f}" for t in summary["loss_by_tenth"]), end="")
     print()
 
 
