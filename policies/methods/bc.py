@@ -31,6 +31,10 @@ Step-filtered BC on the data distance, the long-horizon study's contender::
 
     dthrl train --method bc --network objects --step-filter --relabel --pel-distance data \
         --dataset runs/datasets/rearrange.h5 --out runs/train/step_filtered_bc_objects
+
+``--reverse-relations``, ``--action-mask`` and ``--settled`` there are the object model's own options
+(``set_steps.OBJECT_OPTIONS``), with the meaning they have for MTGC-DT; the mask holds in training
+and decoding alike.
 """
 
 from __future__ import annotations

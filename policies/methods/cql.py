@@ -47,7 +47,9 @@ model: with ``relabel`` each failed episode is also learnt relabelled with the s
 achieved, cut where that first holds (``sequences.rearrange_hindsight``, the relabelling MTGC-DT and
 BC get); the HER settings (``her_future``, ``her_goals``, ``n_step``, ``value_floor``) are HAC's and do
 not apply. Targets lie in [-1 / (1 - gamma), 0]. ``regularise_over="legal"`` reads the legal masks
-the dataset records beside each step (the camera's ``observed_action_mask``).
+the dataset records beside each step (the camera's ``observed_action_mask``). ``reverse_relations``,
+``action_mask`` and ``settled`` are the object model's own options (``set_steps.OBJECT_OPTIONS``, as
+MTGC-DT's); with ``action_mask`` every max, argmax and logsumexp runs over the observed legal actions.
 
     dthrl train --method cql --dataset runs/datasets/maniskill.h5 --out runs/train/cql
     dthrl eval --checkpoint runs/train/cql/ckpt.pt --backend symbolic
