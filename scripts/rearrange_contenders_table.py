@@ -22,7 +22,8 @@ LABELS = {"bc_step_data": "step-filtered BC, data distance (set encoder), 1500 s
           # screen_equal.sh: the recipe's options (--reverse-relations --action-mask --settled)
           "bc_step_data_recipe": "step-filtered BC, data distance, + the recipe's options, 1500 steps",
           "cql_recipe_2500": "discrete CQL, alpha 1, + the recipe's options, 2500 updates",
-          "cql_recipe_2500_a4": "discrete CQL, alpha 4, + the recipe's options, 2500 updates"}
+          "cql_recipe_2500_a4": "discrete CQL, alpha 4, + the recipe's options, 2500 updates",
+          "cql_recipe_3500_a4": "discrete CQL, alpha 4, + the recipe's options, 3500 updates"}
 
 
 def _cell(record: dict) -> str:
