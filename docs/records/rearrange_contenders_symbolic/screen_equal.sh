@@ -26,8 +26,9 @@ train() {  # NAME ARGS...
 for name in "$@"; do
   case $name in
     bc_step_data_recipe) train $name --method bc --network objects --step-filter --relabel --pel-distance data --steps 1500 $RECIPE ;;
-    cql_recipe) train $name --method cql --network objects --steps 1500 --batch-size 128 $RECIPE ;;
     cql_recipe_2500) train $name --method cql --network objects --steps 2500 --batch-size 128 $RECIPE ;;
+    cql_recipe_2500_a4) train $name --method cql --network objects --steps 2500 --batch-size 128 --alpha 4.0 $RECIPE ;;
+    cql_recipe_3500_a4) train $name --method cql --network objects --steps 3500 --batch-size 128 --alpha 4.0 $RECIPE ;;
     *) echo "unknown contender $name" >&2; exit 2 ;;
   esac
 done
