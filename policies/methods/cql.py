@@ -47,7 +47,9 @@ model: with ``relabel`` each failed episode is also learnt relabelled with the s
 achieved, cut where that first holds (``sequences.rearrange_hindsight``, the relabelling MTGC-DT and
 BC get); the HER settings (``her_future``, ``her_goals``, ``n_step``, ``value_floor``) are HAC's and do
 not apply. Targets lie in [-1 / (1 - gamma), 0]. ``regularise_over="legal"`` reads the legal masks
-the dataset records beside each step (the camera's ``observed_action_mask``).
+the dataset records beside each step (the camera's ``observed_action_mask``). ``reverse_relations``,
+``action_mask`` and ``settled`` are the object model's own options (``set_steps.OBJECT_OPTIONS``, as
+MTGC-DT's); with ``action_mask`` every max, argmax and logsumexp runs over the observed legal actions.
 
     dthrl train --method cql --dataset runs/datasets/maniskill.h5 --out runs/train/cql
     dthrl eval --checkpoint runs/train/cql/ckpt.pt --backend symbolic
@@ -87,6 +89,8 @@ from policies.methods.set_steps import (
     PerStepScores,
     build_network,
     check_layout,
+    check_object_options,
+    object_options,
     policy_from_weights,
     set_encoder_config,
     training_set_tokens,
@@ -105,7 +109,8 @@ def _mlp_critic(cfg: "CQLConfig") -> nn.Module:
 def _object_critic(cfg: "CQLConfig") -> PerStepScores:
     """The object model's set encoder and pointer head, memoryless, bounded (``set_steps``); no
     dropout (the targets read the same network)."""
-    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0), critic=True))
+    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0,
+                                                       **object_options(cfg)), critic=True))
 
 
 NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic, OBJECT_NETWORK: _object_critic}
@@ -136,6 +141,12 @@ class CQLConfig:
     embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
     set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
     heads: int = setting(4, "objects: attention heads", check="positive")
+    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
+                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
+    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
+                                "observed preconditions), in training and decoding (as mtgc_dt's)")
+    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
+                            "says (as mtgc_dt's)")
     relabel: bool = setting(True, "objects: also learn each failed episode relabelled with the structure it achieved")
     normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
     her_future: int = setting(4, "hindsight goals per transition (achieved later in its episode); 0: no hindsight "
@@ -149,6 +160,7 @@ class CQLConfig:
     seed: int = 0
 
     def __post_init__(self):
+        check_object_options(self)
         if self.alpha < 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
         if self.target_every < 0:
@@ -355,8 +367,10 @@ def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume
         learner.q.set_tokens = learner.target.set_tokens = training_set_tokens(transitions.table)
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out)
     start, last = time.perf_counter(), {"loss": float("nan"), "td": float("nan"), "cql": float("nan")}
-    for _ in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
+    losses = np.zeros((cfg.steps, 2))  # (updates, [td, regulariser]): whether the TD loss has flattened
+    for i in tqdm(range(cfg.steps), desc="train cql", unit="update", disable=not progress):
         last = learner.update(batch_at(torch.as_tensor(rng.integers(len(transitions), size=cfg.batch_size))))
+        losses[i] = last["td"], last["cql"]
         curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.steps, **last)
     seconds = time.perf_counter() - start - curve.seconds
     weights, meta = learner.q.state_dict(), {"updates": learner.updates, "transitions": len(transitions)}
@@ -366,7 +380,16 @@ def train_cql(cfg: CQLConfig, out: str, dataset: Optional[str] = None, *, resume
                                                                   meta=meta))
     return {"out": out, "steps": learner.updates, "updates": learner.updates, "transitions": len(transitions),
             "final_loss": last["loss"], "final_td": last["td"], "final_cql": last["cql"], "seconds": seconds,
-            "curve_seconds": curve.seconds, "history": curve.history}
+            "curve_seconds": curve.seconds, "history": curve.history, "loss_by_tenth": loss_by_tenth(losses)}
+
+
+def loss_by_tenth(losses: np.ndarray) -> list[dict]:
+    """The mean TD loss and regulariser over each tenth of the run's updates (``losses`` (U, 2)):
+    {"updates": the tenth's last update, "td", "cql"}; a flat TD loss over the last tenths is the
+    budget's stopping rule."""
+    parts = np.array_split(np.arange(len(losses)), min(10, len(losses)))
+    return [{"updates": int(p[-1]) + 1, "td": float(losses[p, 0].mean()), "cql": float(losses[p, 1].mean())}
+            for p in parts if len(p)]
 
 
 def cql_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolicy":
