@@ -166,7 +166,7 @@ greedy and sampled in ManiSkill, and greedy in the symbolic backend (the screeni
 
 
 def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> dict:
-    """Steps 1-4 of the module docstring with ``collector`` (the pipeline's ``_Collector``: its
+    """Steps 1-4 of the module docstring with ``collector`` (``scheduler.Collector``: its
     ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
     Returns the ``results["seeded"]`` dict: tuning, chosen, per-seed runs, summaries, planner and
     paired test; ``keys``: only these contenders (``chosen_contenders``)."""

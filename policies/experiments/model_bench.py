@@ -125,13 +125,34 @@ def _latency(call: Callable[[], object], decisions: int) -> dict:
     return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95))}
 
 
+def _decision_latencies(name: str, model, decision: dict, s: "BenchSettings") -> dict:
+    """One decision's latency of ``model`` on the ``decision`` batch (1 x context); ours also through
+    the evaluation's policy call (``policy_latency``). ``name``: a peer's starts with "peer"."""
+    from policies.models.policy import DTPolicy
+
+    model.eval()
+    if name.startswith("peer"):
+        inputs = _peer_inputs(decision)
+        return {"latency": _latency(lambda: model(**inputs), s.decisions)}
+    args = (decision["states"], decision["actions"], decision["timesteps"], decision["mask"], decision["rtg"])
+    states = decision["states"][0].numpy()
+    actions = decision["actions"][0].tolist()
+
+    def policy_call(policy=DTPolicy(model)):
+        # The evaluation's call: s.context - 1 decisions already made, this is the next one.
+        policy.states = list(states[:-1])
+        policy.actions = actions[:-1]
+        policy.act(states[-1])
+
+    return {"latency": _latency(lambda: model(*args), s.decisions), "policy_latency": _latency(policy_call, s.decisions)}
+
+
 def run_model_bench(dataset: str, settings: BenchSettings | None = None, progress: bool = True) -> dict:
     """Throughput and latency of ours (rtg, goal_pel) and the peer on batches from ``dataset``."""
     from tqdm import tqdm
 
     from policies.data.dataset import load_dataset
     from policies.data.sequences import build_sequences
-    from policies.models.policy import DTPolicy
 
     s = settings or BenchSettings()
     version = peer_version()
@@ -170,23 +191,7 @@ def run_model_bench(dataset: str, settings: BenchSettings | None = None, progres
         entry = {"parameters": sum(p.numel() for p in model.parameters()), "tokens_per_step": per_step,
                  "positions_per_batch": float(np.mean([b["mask"].numel() for b in batches]))}
         entry["train"] = _train_rate(model, loss_fn, batches, per_step, s.warmup)
-        model.eval()
-        if name.startswith("peer"):
-            inputs = _peer_inputs(decision)
-            entry["latency"] = _latency(lambda: model(**inputs), s.decisions)
-        else:
-            args = (decision["states"], decision["actions"], decision["timesteps"], decision["mask"], decision["rtg"])
-            entry["latency"] = _latency(lambda: model(*args), s.decisions)
-            states = decision["states"][0].numpy()
-            actions = decision["actions"][0].tolist()
-
-            def policy_call(policy=DTPolicy(model)):
-                # The evaluation's call: s.context - 1 decisions already made, this is the next one.
-                policy.states = list(states[:-1])
-                policy.actions = actions[:-1]
-                policy.act(states[-1])
-
-            entry["policy_latency"] = _latency(policy_call, s.decisions)
+        entry.update(_decision_latencies(name, model, decision, s))
         result["models"][name] = entry
     peer = result["models"]["peer"]["train"]
     for m in result["models"].values():
