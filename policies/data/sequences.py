@@ -183,6 +183,21 @@ class PlanLengths:
         return self._distance(spec, reached, goal_of(state))
 
 
+def _distances_back(predecessors: dict, goals: list) -> dict:
+    """Fewest recorded steps from each node to one of ``goals`` (0 at a goal): breadth-first
+    backwards along ``predecessors`` (node -> the nodes a recorded step left to reach it); nodes
+    that reach no goal are left out."""
+    frontier = deque(goals)
+    dist = {node: 0 for node in frontier}
+    while frontier:
+        node = frontier.popleft()
+        for prev in predecessors[node]:
+            if prev not in dist:
+                dist[prev] = dist[node] + 1
+                frontier.append(prev)
+    return dist
+
+
 class DataDistances:
     """The data-only distance d(s, g): the fewest macro steps from s's symbolic state to one where
     goal g holds, along transitions some episode of ``episodes`` took (per task; a step that left
@@ -215,15 +230,7 @@ class DataDistances:
         key = (task, goal)
         if key not in self._tables:
             preds = self._predecessors[task]
-            frontier = deque(sym for sym in preds if symbolic_goal_reached(sym, goal))
-            dist = {sym: 0 for sym in frontier}
-            while frontier:
-                sym = frontier.popleft()
-                for prev in preds[sym]:
-                    if prev not in dist:
-                        dist[prev] = dist[sym] + 1
-                        frontier.append(prev)
-            self._tables[key] = dist
+            self._tables[key] = _distances_back(preds, [sym for sym in preds if symbolic_goal_reached(sym, goal)])
         return self._tables[key]
 
     def __call__(self, state: np.ndarray) -> int:
@@ -488,14 +495,7 @@ class RearrangeDataDistances:
                 nodes, supports, held = self._nodes[codes]
                 wanted = np.array(goal, np.int64)
                 holds = (held < 0) & ((supports == wanted) | (wanted == codes.any)).all(axis=1)  # goal_reached, batched
-                frontier = deque(nodes[i] for i in np.flatnonzero(holds))
-                dist = {sym: 0 for sym in frontier}
-                while frontier:
-                    sym = frontier.popleft()
-                    for prev in preds[sym]:
-                        if prev not in dist:
-                            dist[prev] = dist[sym] + 1
-                            frontier.append(prev)
+                dist = _distances_back(preds, [nodes[i] for i in np.flatnonzero(holds)])
             self._tables[key] = dist
         return self._tables[key]
 
