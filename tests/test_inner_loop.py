@@ -127,11 +127,24 @@ def test_maniskill_early_stop_cuts_control_steps_keeping_the_macro_outcome(stack
     assert all(s_on < s_off for (_, s_on), (_, s_off) in zip(on, off))  # every primitive waits less
 
 
-def _recorded(c, config, plan) -> dict:
-    """The arrays ``ManiSkillRecorder.take()`` gives for ``plan`` from ``config`` (seed 0), flattened."""
+def _play(c, config, plan) -> None:
+    """``plan``'s macro-actions from ``config`` (seed 0), each succeeding."""
     c.reset(seed=0, options={"episode_config": config})
     for action in plan:
         assert c.execute(action).success
+
+
+def _differing(lean: dict, full: dict) -> list:
+    """The keys whose values differ (arrays: dtype, shape or bytes; anything else: by ``!=``)."""
+    assert lean.keys() == full.keys()
+    return [key for key in lean if (
+        (lean[key].dtype, lean[key].shape, lean[key].tobytes()) != (full[key].dtype, full[key].shape, full[key].tobytes())
+        if isinstance(lean[key], np.ndarray) else lean[key] != full[key])]
+
+
+def _recorded(c, config, plan) -> dict:
+    """The arrays ``ManiSkillRecorder.take()`` gives for ``plan`` from ``config`` (seed 0), flattened."""
+    _play(c, config, plan)
     arrays, episode = c.recorder.take()
     flat = {f"env_states/{kind}/{name}": a for kind, named in arrays.pop("env_states").items() for name, a in named.items()}
     return {**arrays, **flat, "episode": episode}
@@ -149,31 +162,18 @@ def test_maniskill_recording_on_the_lean_loop_records_what_env_step_returns(monk
         monkeypatch.setattr(c, "inner_loop", "legacy")  # the legacy loop records through env.step
         legacy = _recorded(c, stack_config(), STACK_PLAN[:2])
         assert len(full_steps) == len(legacy["actions"])
-        assert lean.keys() == legacy.keys()
-        for key in lean:
-            if key == "episode":
-                assert lean[key] == legacy[key]
-            else:  # byte for byte: obs, rewards, success, fail, terminated, truncated, every env state
-                assert lean[key].dtype == legacy[key].dtype and lean[key].tobytes() == legacy[key].tobytes(), key
+        # byte for byte: obs, rewards, success, fail, terminated, truncated, every env state, the episode
+        assert _differing(lean, legacy) == []
     finally:
         c.close()
 
 
 def _robosuite_recorded(c, config, plan) -> dict:
     """The datasets and attributes ``RobosuiteRecorder.take()`` gives for ``plan`` from ``config`` (seed 0), flattened."""
-    c.reset(seed=0, options={"episode_config": config})
-    for action in plan:
-        assert c.execute(action).success
+    _play(c, config, plan)
     arrays, attrs = c.recorder.take()
     flat = {f"{group}/{key}": a for group in ("obs", "next_obs") for key, a in arrays.pop(group).items()}
     return {**arrays, **flat, "attrs": attrs}
-
-
-def _differing(lean: dict, full: dict) -> list:
-    """The keys whose values differ (arrays: dtype, shape or bytes)."""
-    assert lean.keys() == full.keys()
-    return [key for key in lean if (lean[key] != full[key] if key == "attrs" else
-            (lean[key].dtype, lean[key].shape, lean[key].tobytes()) != (full[key].dtype, full[key].shape, full[key].tobytes()))]
 
 
 def test_robosuite_recording_on_the_lean_loop_records_what_env_step_returns(monkeypatch):
