@@ -1,7 +1,7 @@
 """The table of docs/baselines.md's "The rearrangement contenders (issue 51)" from its records.
 
 Each record in docs/records/rearrange_contenders_symbolic/ is the ``--json`` output of one command
-of ``screen.sh`` or ``screen_equal.sh`` there: ``NAME_sSEED_train.json`` of ``dthrl train``,
+of ``screen.sh`` there: ``NAME_sSEED_train.json`` of ``dthrl train``,
 ``NAME_sSEED_nN_DECODING.json`` of ``dthrl eval`` (100 tuning episodes, seeds 500000-500099) at N
 cubes, greedy or skip-refused. A CQL summary's ``loss_by_tenth`` is printed as its mean TD loss per
 tenth of the updates.
@@ -19,7 +19,7 @@ EVAL = re.compile(r"(\w+?)_s(\d+)_n(\d+)_(greedy|skip_refused)\.json$")
 LABELS = {"bc_step_data": "step-filtered BC, data distance (set encoder), 1500 steps",
           "bc_step_data_750": "step-filtered BC, data distance (set encoder), 750 steps",
           "cql": "discrete CQL (set encoder), alpha 1", "cql_a4": "discrete CQL (set encoder), alpha 4",
-          # screen_equal.sh: the recipe's options (--reverse-relations --action-mask --settled)
+          # the second round: the recipe's options (--reverse-relations --action-mask --settled)
           "bc_step_data_recipe": "step-filtered BC, data distance, + the recipe's options, 1500 steps",
           "cql_recipe_2500": "discrete CQL, alpha 1, + the recipe's options, 2500 updates",
           "cql_recipe_2500_a4": "discrete CQL, alpha 4, + the recipe's options, 2500 updates",
