@@ -142,7 +142,7 @@ def test_stacking_from_towers_is_a_special_case_with_the_same_optimum(n):
 def test_success_from_positions_is_the_symbolic_success_along_rollouts():
     import torch
 
-    from policies.core.rearrange import geometric_success, shaped_reward, support_relations
+    from policies.core.rearrange_success import geometric_success, shaped_reward, support_relations
 
     env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=8, state="true",
                    failure_probs={"pick": 0.2, "place_on": 0.2, "place_in": 0.2})

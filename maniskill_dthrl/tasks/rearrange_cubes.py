@@ -18,6 +18,7 @@ from maniskill_dthrl.tasks.batched import cubes_static, quat_about_z
 from maniskill_dthrl.tasks.common import ManiSkillTabletopEnv, freeze_long_lived_objects
 from policies.core import geometry as g
 from policies.core import rearrange as r
+from policies.core import rearrange_success as rs
 from policies.core.rearrange_scene import (  # noqa: F401 (start_cube_xyz, support_codes: this module's names before)
     PLACE_MARKER_HALF,
     PLACE_MARKER_RGBA,
@@ -50,12 +51,12 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
     (or its dict) instead. The start's towers stand exactly on their bases, cubes square to the
     table axes, 1 mm apart to drop through (``start_cube_xyz``).
 
-    **Success conditions:** ``rearrange.geometric_success`` (every goal tower complete on its base
+    **Success conditions:** ``rearrange_success.geometric_success`` (every goal tower complete on its base
     within ``STACK_XY_TOL`` / ``REST_Z_TOL`` / ``PLACE_XY_TOL``; nothing grasped) and every cube
     static. **Fail conditions:** a cube lost (``geometry.cubes_lost``). Either ends the episode.
 
     **Reward:** ``sparse`` (1 on success, -1 on fail), ``dense``/``normalized_dense`` (the family's
-    ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]) or ``none``.
+    ``rearrange_success.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]) or ``none``.
     """
 
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
@@ -132,7 +133,7 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
 
     # ---- evaluation --------------------------------------------------------------------------
     def evaluate(self) -> dict[str, torch.Tensor]:
-        """``success`` (b,): ``rearrange.geometric_success`` of each sub-scene's goal and every cube
+        """``success`` (b,): ``rearrange_success.geometric_success`` of each sub-scene's goal and every cube
         static; ``fail`` (b,): a cube lost; with ``cube_pos`` (b, N, 3), ``cube_grasped``,
         ``cube_lost`` (b, N) and ``cubes_static`` (b,)."""
         poses = self.cube_poses()
@@ -142,7 +143,7 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
         p = self.task_spec.num_places
         goals = self.goal_supports.cpu().numpy()
         geometric = torch.stack([
-            torch.as_tensor(r.geometric_success(pos[i], grasped[i], goals[i], p)) for i in range(self.num_envs)
+            torch.as_tensor(rs.geometric_success(pos[i], grasped[i], goals[i], p)) for i in range(self.num_envs)
         ]).to(pos.device)
         lost = g.cubes_lost(pos)
         return {"success": geometric & static, "fail": lost.any(-1), "cube_pos": pos, "cube_grasped": grasped,
@@ -161,8 +162,8 @@ class RearrangeCubesEnv(ManiSkillTabletopEnv):
         return self.compute_normalized_dense_reward(obs, action, info)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        """(b,) ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]."""
+        """(b,) ``rearrange_success.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), in [0, 1]."""
         goals = self.goal_supports.cpu().numpy()
         return torch.stack([
-            r.shaped_reward(info["cube_pos"][i], info["cube_grasped"][i], goals[i], self.task_spec.num_places, info["success"][i].float())
+            rs.shaped_reward(info["cube_pos"][i], info["cube_grasped"][i], goals[i], self.task_spec.num_places, info["success"][i].float())
             for i in range(self.num_envs)]).float()

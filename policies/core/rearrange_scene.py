@@ -9,6 +9,7 @@ import numpy as np
 
 from policies.core import geometry as g
 from policies.core import rearrange as r
+from policies.core import rearrange_success as rs
 from policies.core.tasks import TOWER_GAP
 
 PLACE_MARKER_HALF = 1.6 * g.CUBE_HALF_SIZE
@@ -38,11 +39,11 @@ def start_cube_xyz(episode: r.RearrangeEpisode) -> np.ndarray:
 
 def support_codes(cube_pos: np.ndarray, grasped: np.ndarray, num_places: int) -> tuple[int, ...]:
     """(N,) the symbolic support code of each cube read from the scene (NumPy): ``held`` if
-    grasped, else the first relation of ``rearrange.support_relations`` that holds (the free
+    grasped, else the first relation of ``rearrange_success.support_relations`` that holds (the free
     table, a cube, a place), else ``off`` (tilted, or resting on no one thing)."""
     n = len(cube_pos)
     codes = r.Codes(n, num_places)
-    rel = r.support_relations(np.asarray(cube_pos, dtype=np.float64), num_places)[:, :-1]  # drop "any"
+    rel = rs.support_relations(np.asarray(cube_pos, dtype=np.float64), num_places)[:, :-1]  # drop "any"
     lost = g.cubes_lost(np.asarray(cube_pos, dtype=np.float64))
     out = []
     for c in range(n):

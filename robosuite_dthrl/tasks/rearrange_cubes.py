@@ -14,6 +14,7 @@ from robosuite.utils.observables import Observable, sensor
 
 from policies.core import geometry as g
 from policies.core import rearrange as r
+from policies.core import rearrange_success as rs
 from policies.core.rearrange_observation import Camera
 from policies.core.rearrange_scene import (
     PLACE_MARKER_HALF,
@@ -43,12 +44,12 @@ class RearrangeCubes(RobosuiteTabletopEnv):
     axes, 1 mm apart to drop through (``rearrange_scene.start_cube_xyz``, as in ManiSkill).
     ``get_ep_meta()``, ``set_ep_meta()`` and the model's episode record work as in the base env.
 
-    **Success conditions:** ``rearrange.geometric_success`` (every goal tower complete on its
+    **Success conditions:** ``rearrange_success.geometric_success`` (every goal tower complete on its
     base; nothing grasped, robosuite's grasp check) and every cube static. **Fail:** a cube lost
     (``geometry.cubes_lost``), in ``evaluate()["fail"]``.
 
     **Reward:** sparse: 1 on success, else 0 (times ``reward_scale``); with ``reward_shaping=True``
-    ``rearrange.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), 1
+    ``rearrange_success.shaped_reward``: (ungrasped cubes on their goal support + success) / (N + 1), 1
     exactly on success.
     """
 
@@ -120,12 +121,12 @@ class RearrangeCubes(RobosuiteTabletopEnv):
 
     # ---- success and reward ---------------------------------------------------------------------
     def evaluate(self) -> dict:
-        """``success``: ``rearrange.geometric_success`` and every cube static; ``fail``: a cube
+        """``success``: ``rearrange_success.geometric_success`` and every cube static; ``fail``: a cube
         lost; with ``cube_grasped``, ``cube_lost`` (N,) and ``cubes_static``."""
         pos = self.cube_positions()
         grasped = self.cube_grasped()
         static = self.cubes_static()
-        geometric = bool(r.geometric_success(pos, grasped, self.goal_supports, self.task_spec.num_places))
+        geometric = bool(rs.geometric_success(pos, grasped, self.goal_supports, self.task_spec.num_places))
         lost = g.cubes_lost(pos)
         return {"success": geometric and static, "fail": bool(lost.any()), "cube_grasped": grasped,
                 "cube_lost": lost, "cubes_static": static}
@@ -136,14 +137,14 @@ class RearrangeCubes(RobosuiteTabletopEnv):
     def reward(self, action=None) -> float:
         success = self._check_success()
         if self.reward_shaping:
-            reward = float(r.shaped_reward(self.cube_positions(), self.cube_grasped(), self.goal_supports,
+            reward = float(rs.shaped_reward(self.cube_positions(), self.cube_grasped(), self.goal_supports,
                                            self.task_spec.num_places, success))
         else:
             reward = 1.0 if success else 0.0
         return reward * (self.reward_scale if self.reward_scale is not None else 1.0)
 
     def staged_reward(self) -> float:
-        raise NotImplementedError("RearrangeCubes has no staged reward; reward_shaping=True gives rearrange.shaped_reward")
+        raise NotImplementedError("RearrangeCubes has no staged reward; reward_shaping=True gives rearrange_success.shaped_reward")
 
     # ---- observables ----------------------------------------------------------------------------
     def _setup_observables(self):
