@@ -54,7 +54,9 @@ def _format_eval(r) -> str:
         f"  normalized score    {r.normalized_score:.1f} ± {r.normalized_score_std:.1f}",
         f"  inapplicable steps  {r.inapplicable_share:.1%} of macro steps; {r.looping_failures} failed episodes ended "
         "repeating one",
-    ])
+    ] + ([f"  failed primitives   {r.failed_primitives} ({r.injected_failures} injected); "
+          f"{fmt(r.recovery_rate, '.1%')} of the episodes with one still succeeded; "
+          f"{r.disturbed_steps} steps moved a cube they should not have"] if r.failed_primitives or r.disturbed_steps else []))
 
 
 def _train(method_name: str, args: argparse.Namespace) -> int:

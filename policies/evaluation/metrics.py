@@ -12,6 +12,11 @@ episodes each, reported as mean ± std across runs:
 - ``looping_failures``: failed episodes that ended repeating an inapplicable macro-action (the
   last two steps the same action, neither ran a control step): a memoryless policy in a state it
   cannot leave. ``inapplicable_share``: share of all macro steps that were inapplicable.
+- ``failed_primitives``: executed macro-actions whose primitive failed (physically or injected;
+  an inapplicable one is not executed), ``injected_failures`` the injected ones among them;
+  ``recovery_rate``: of the episodes with at least one failed primitive, the share that still
+  succeeded (None without such episodes); ``disturbed_steps``: macro steps that moved a cube they
+  should not have (the rearrangement family's ``info["disturbed"]``; 0 elsewhere).
 """
 
 from __future__ import annotations
@@ -35,6 +40,11 @@ class EpisodeOutcome:
     """Macro steps that ran no control step (an inapplicable macro-action)."""
     ended_looping: bool = False
     """Failed, and the last two steps were the same inapplicable macro-action."""
+    failed_primitives: int = 0
+    """Executed macro-actions whose primitive failed, physically or injected."""
+    injected_failures: int = 0
+    disturbed_steps: int = 0
+    """Macro steps that moved a cube they should not have (rearrangement family)."""
 
 
 @dataclass
@@ -57,6 +67,10 @@ class TaskReport:
     episodes_per_second: float
     looping_failures: int = 0
     inapplicable_share: float = 0.0
+    failed_primitives: int = 0
+    injected_failures: int = 0
+    recovery_rate: Optional[float] = None
+    disturbed_steps: int = 0
     runs: Optional[list] = field(default=None, repr=False, compare=False)
     """The episodes behind the figures (per run, its ``EpisodeOutcome``s), for the record store;
     not one of the JSON keys."""
@@ -83,6 +97,8 @@ def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], se
     success, ret, score = per_run(lambda o: float(o.success)), per_run(_episode_return), per_run(_episode_score)
     ratio = [o.macro_steps / o.optimal_steps for o in wins if o.optimal_steps]
     n = sum(len(r) for r in runs)
+    episodes = [o for run in runs for o in run]
+    hit = [o for o in episodes if o.failed_primitives]
     return TaskReport(
         task=task, backend=backend, episodes=n, seeds=len(runs),
         success_rate_mean=float(success.mean()), success_rate_std=float(success.std()),
@@ -92,8 +108,11 @@ def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], se
         optimal_ratio=float(np.mean(ratio)) if ratio else None,
         normalized_score=float(score.mean()), normalized_score_std=float(score.std()),
         episodes_per_second=n / max(seconds, 1e-9),
-        looping_failures=sum(o.ended_looping for run in runs for o in run),
-        inapplicable_share=sum(o.inapplicable_steps for run in runs for o in run)
-        / max(1, sum(o.macro_steps for run in runs for o in run)),
+        looping_failures=sum(o.ended_looping for o in episodes),
+        inapplicable_share=sum(o.inapplicable_steps for o in episodes) / max(1, sum(o.macro_steps for o in episodes)),
+        failed_primitives=sum(o.failed_primitives for o in episodes),
+        injected_failures=sum(o.injected_failures for o in episodes),
+        recovery_rate=float(np.mean([o.success for o in hit])) if hit else None,
+        disturbed_steps=sum(o.disturbed_steps for o in episodes),
         runs=runs,
     )

@@ -75,7 +75,7 @@ def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
     policy.reset()
     if hasattr(policy, "seed_episode"):
         policy.seed_episode(seed)
-    steps = control = inapplicable = 0
+    steps = control = inapplicable = failed = injected = disturbed = 0
     last: tuple = ()
     while True:
         action = policy.act(obs)
@@ -86,9 +86,13 @@ def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
         inapplicable += wasted
         looping = wasted and last == (action, True)
         last = (action, wasted)
+        was_injected = bool(step_info.get("injected", False))  # only the rearrangement family says
+        failed += (not step_info["primitive_success"]) and (not wasted or was_injected)
+        injected += was_injected
+        disturbed += bool(step_info.get("disturbed"))
         if terminated or truncated:
-            return EpisodeOutcome(seed, bool(terminated), steps, info["optimal_plan_length"], control, inapplicable,
-                                  looping and not terminated)
+            return EpisodeOutcome(seed, bool(terminated and step_info["success"]), steps, info["optimal_plan_length"],
+                                  control, inapplicable, looping and not terminated, failed, injected, disturbed)
 
 
 def evaluate_policy(
