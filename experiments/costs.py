@@ -7,24 +7,24 @@ from __future__ import annotations
 import datetime
 from typing import Optional
 
-from experiments.plan import TASK_ORDER, ResultsPlan
+from experiments.plan import TASK_ORDER, ResultsPlan, training
 from policies.experiments.records import CREATED_FORMAT, RecordStore
 
 
 def cost_group(method: str, config: dict, train_backend: str = "") -> str:
     """Which kind of training run a config is, for the compute estimate: runs of one group cost about
     the same per ``work_units`` (the object model's steps cost more; a learning curve adds its
-    simulator episodes; HAC online's macro steps cost what its simulator does)."""
-    if method == "hac_online":
-        return f"train hac_online in {train_backend or 'maniskill'}"
-    kind = "objects" if config.get("architecture") == "objects" else ""
+    simulator episodes; an online method's macro steps cost what its simulator does)."""
+    if training(method).online:
+        return f"train {method} in {train_backend or 'maniskill'}"
+    kind = " objects" if config.get("architecture") == "objects" else ""
     curve = " with a learning curve" if config.get("eval_every") else ""
-    return f"train {method}{' ' + kind if kind else ''}{curve}"
+    return f"train {method}{kind}{curve}"
 
 
 def work_units(method: str, config: dict) -> int:
-    """A training run's size: HAC online's environment macro steps, HAC offline's updates, else steps."""
-    return int(config.get("env_steps" if method == "hac_online" else "updates" if method == "hac_offline" else "steps", 0))
+    """A training run's size in its method's units (``plan.TRAINING``: steps, updates, macro steps)."""
+    return int(config.get(training(method).units, 0))
 
 
 def own_seconds(summary: dict) -> float:

@@ -210,7 +210,7 @@ def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, ro
                     for task in TASK_ORDER}
 
 
-def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) -> dict:
+def run_generalization(collector, plan, seeded: dict, robosuite: bool = True, choose=None) -> dict:
     """Steps 2-6 of the module docstring with ``collector`` (``scheduler.Collector``, its
     datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
     its runs and, per task and size (a string key), ``summarize_task``; the planner's report per
@@ -254,7 +254,7 @@ def run_generalization(collector, plan, seeded: dict, robosuite: bool = True) ->
     candidates = {row: names[row] for row in zero_shot if row in out["rows"]}
     if candidates:
         with collector.unless_missing("generalization", "shipped checkpoint"):
-            out["shipped"] = shipped_choice(collector, candidates)
+            out["shipped"] = (choose or shipped_choice)(collector, candidates)
     if zero_shot and out["rows"]:
         with collector.unless_missing("generalization", "planner"):
             out["planner"] = {task: {str(n): collector.planner(task, size_setting(n)) for n in GENERALIZATION_SIZES[task]}

@@ -38,7 +38,7 @@ def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpe
 def hac_online_seeds(plan, row: str) -> int:
     """Training seeds of HAC online's ``row``: the main comparison's where it trains in the symbolic
     backend, ``plan.hac_online_seeds`` where it trains in ManiSkill (hours each)."""
-    return plan.training_seeds if HAC_ONLINE_ROWS[row][3] == "symbolic" else plan.hac_online_seeds
+    return plan.training_seeds if HAC_ONLINE_ROWS[row].train_backend == "symbolic" else plan.hac_online_seeds
 
 
 def macro_steps_to(history: list[dict], level: float = 0.9) -> Optional[int]:
@@ -47,7 +47,7 @@ def macro_steps_to(history: list[dict], level: float = 0.9) -> Optional[int]:
     return next((h["step"] for h in history if both_success(h) >= level), None)
 
 
-def run_online_rows(collector, plan, seeded: dict) -> dict:
+def run_online_rows(collector, plan, seeded: dict, choose=choose_candidate) -> dict:
     """HAC online's rows of the main comparison ``seeded`` (updated in place and returned): two
     candidates tuned on the symbolic backend (trained there online, scored on the same tuning
     episodes as everyone); the better, as is and with the demonstrations in its replay buffer
@@ -58,9 +58,9 @@ def run_online_rows(collector, plan, seeded: dict) -> dict:
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
     with collector.unless_missing("HAC online: tuning", HAC_ONLINE):
-        best = choose_candidate(collector, candidates)
+        best = choose(collector, candidates)
         seeded["tuning"][HAC_ONLINE] = {"candidates": [c.name for c in candidates], "chosen": best.name,  # once for all rows
-                                        "label": HAC_ONLINE_ROWS[HAC_ONLINE][0]}  # not a row's (its seed count)
+                                        "label": HAC_ONLINE_ROWS[HAC_ONLINE].label}  # not a row's (its seed count)
     if HAC_ONLINE not in seeded["tuning"]:
         return seeded
     seeded.setdefault("online_curves", {})

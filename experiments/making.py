@@ -150,11 +150,6 @@ def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seco
     return summary
 
 
-def acts_in_a_simulator(spec: RunSpec) -> bool:
-    """Whether ``spec`` is HAC online trained in a simulator: its actors fill the cores by themselves."""
-    return spec.method == "hac_online" and spec.train_backend != "symbolic"
-
-
 def _train_alone(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, threads: int) -> dict:
     """``train_run`` in a worker process of ``train_side_by_side`` with ``threads`` torch threads."""
     import torch

@@ -10,13 +10,13 @@ from __future__ import annotations
 import datetime
 import os
 import time
-from dataclasses import asdict
-from typing import Optional
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
 
 from experiments.blocks import result_blocks, rewrite_quotes
 from experiments.costs import estimate, own_seconds, record_span, wall_seconds
 from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
-from experiments.generalization import generalization_datasets, run_generalization
+from experiments.generalization import generalization_datasets, run_generalization, shipped_choice
 from experiments.hac_online import run_online_rows
 from experiments.making import write_json
 from experiments.plan import (
@@ -31,10 +31,20 @@ from experiments.plan import (
 from experiments.provenance import check as check_provenance
 from experiments.provenance import counts as provenance_counts
 from experiments.provenance import label_rows
-from experiments.report import write_markdown
+from experiments.report import (
+    cross_simulator_section,
+    curves_section,
+    deployment_section,
+    generalization_section,
+    headroom_section,
+    seeded_section,
+    write_markdown,
+)
 from experiments.scheduler import Collector, collector
 from experiments.seeded import (
     OURS,
+    choose_candidate,
+    choose_default,
     run_deployment,
     run_headroom_setting,
     run_seeded_comparison,
@@ -98,39 +108,73 @@ def run_reproduce(
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "generalization": plot_generalization(results, os.path.join(figures_dir, "generalization.png")),
     }
-    write_markdown(results, out, figures)
+    write_markdown(results, out, figures, [s.render for s in SECTION_DECLARATIONS if s.render])
     for path in quote_in:
         rewrite_quotes(path, result_blocks(results))
     return results
 
 
+@dataclass(frozen=True)
+class Section:
+    """One section of the page, declared: ``rows(run, choose)`` collects its entry ``key`` of the
+    results from the plan and the sections before it (``run``: a ``SectionRun``), ``choose`` is the
+    rule that picks among its rows (a tuned candidate, the shipped default; None: nothing is chosen
+    here), ``render(results, out, figures)`` its lines of RESULTS.md (None: another section's
+    renderer gives them)."""
+
+    name: str
+    key: Optional[str]
+    rows: Optional[Callable[["SectionRun", Optional[Callable]], dict]]
+    choose: Optional[Callable] = None
+    render: Optional[Callable[[dict, str, dict], list[str]]] = None
+
+
+@dataclass
+class SectionRun:
+    """What a section's rows are collected with: the scheduler, the plan, the options of this run and
+    the results of the sections collected before it (``out``)."""
+
+    c: Collector
+    plan: ResultsPlan
+    robosuite: bool
+    contenders: Optional[list[str]]
+    out: dict = field(default_factory=dict)
+
+
+SECTION_DECLARATIONS = (  # each after those it reads
+    Section("main comparison", "seeded", lambda r, choose: run_seeded_comparison(r.c, r.plan, r.c.progress, r.contenders,
+                                                                                 choose), choose_candidate, seeded_section),
+    Section("learning curves", "curves", lambda r, _: run_seeded_curves(r.c, r.plan, r.out["seeded"]), None, curves_section),
+    Section("across simulators", "cross_simulator",
+            lambda r, _: run_cross_simulator(r.c, r.out["seeded"]) if r.robosuite else {}, None, cross_simulator_section),
+    Section("settings with headroom", "headroom", lambda r, _: _run_headroom(r.c, r.plan, r.out["seeded"]), None,
+            headroom_section),
+    Section("deployment", "deployment", lambda r, choose: _run_deployment(r.c, r.plan, r.out["seeded"], choose),
+            choose_default, deployment_section),
+    Section("generalization", "generalization",
+            lambda r, choose: _run_generalization(r.c, r.plan, r.out["seeded"], r.robosuite, choose), shipped_choice,
+            generalization_section),
+    Section("HAC online", "seeded", lambda r, choose: run_online_rows(r.c, r.plan, r.out["seeded"], choose),
+            choose_candidate),  # its rows join the main comparison's, rendered there
+    Section("datasets", None, None),  # the datasets' summaries, read after the sections (rendered in the setup)
+)
+assert tuple(s.name for s in SECTION_DECLARATIONS) == SECTIONS, "pipeline and plan.SECTIONS name other sections"
+
+
 def _run_sections(c: Collector, plan: ResultsPlan, robosuite: bool, sections: Optional[tuple] = None,
                   contenders: Optional[list[str]] = None) -> dict:
-    """The sections of the protocol with ``c`` (``sections``: only these, None: all), in the order of
-    ``SECTIONS`` (the package docstring's), each piece counted towards the section collecting it
-    (``c.section``); a section left out gives its key an empty dict."""
-    out: dict = {}
-    collect = {  # section -> (its key in the results, what collects it); each after those it reads
-        # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
-        "main comparison": ("seeded", lambda: run_seeded_comparison(c, plan, c.progress, keys=contenders)),
-        "learning curves": ("curves", lambda: run_seeded_curves(c, plan, out["seeded"])),
-        "across simulators": ("cross_simulator", lambda: run_cross_simulator(c, out["seeded"]) if robosuite else {}),
-        # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
-        "settings with headroom": ("headroom", lambda: _run_headroom(c, plan, out["seeded"])),
-        "deployment": ("deployment", lambda: _run_deployment(c, plan, out["seeded"])),  # which configuration to ship
-        "generalization": ("generalization", lambda: _run_generalization(c, plan, out["seeded"], robosuite)),
-        "HAC online": ("seeded", lambda: run_online_rows(c, plan, out["seeded"])),  # its rows join the main comparison's
-        "datasets": (None, None),  # the datasets' summaries, read after the sections
-    }
-    assert list(collect) == list(SECTIONS), "pipeline._run_sections and plan.SECTIONS name other sections"
+    """The declared sections with ``c`` (``sections``: only these, None: all; the main comparison
+    always), in order, each piece counted towards the section collecting it (``c.section``); a
+    section left out gives its key an empty dict."""
+    run = SectionRun(c, plan, robosuite, contenders)
     chosen = set(SECTIONS if sections is None else (CHOSEN_FIRST, *sections))
-    for section, (key, run) in collect.items():
-        c.section = section
-        if run is not None and section in chosen:
-            out[key] = run()
-        elif key is not None:
-            out.setdefault(key, {})
-    return out
+    for section in SECTION_DECLARATIONS:
+        c.section = section.name
+        if section.rows is not None and section.name in chosen:
+            run.out[section.key] = section.rows(run, section.choose)
+        elif section.key is not None:
+            run.out.setdefault(section.key, {})
+    return run.out
 
 
 def _cached_bench(c: Collector) -> Optional[dict]:
@@ -181,19 +225,19 @@ def _deployment_setting(plan: ResultsPlan) -> Optional[Headroom]:
     return setting_named(plan, plan.deployment)
 
 
-def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
+def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict, choose: Callable) -> dict:
     """The deployment section (``seeded.run_deployment``), its dataset added to ``c``; {} without one."""
     setting = _deployment_setting(plan)
     if setting is None:
         return {}
     c.add_data(setting.data, with_base(setting))
-    return run_deployment(c, plan, seeded, setting)
+    return run_deployment(c, plan, seeded, setting, choose)
 
 
-def _run_generalization(c: Collector, plan: ResultsPlan, seeded: dict, robosuite: bool) -> dict:
+def _run_generalization(c: Collector, plan: ResultsPlan, seeded: dict, robosuite: bool, choose: Callable) -> dict:
     """The generalization section (its mixtures added to ``c``)."""
     c.add_data(*generalization_datasets(plan))
-    return run_generalization(c, plan, seeded, robosuite)
+    return run_generalization(c, plan, seeded, robosuite, choose)
 
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:

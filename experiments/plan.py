@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, replace
-from typing import Optional
+from typing import Callable, Optional
 
 from experiments.settings import (
     FRESH,
@@ -116,26 +116,6 @@ class ResultsPlan:
         if jobs is not None and jobs <= SMALL_EVALUATION:
             return Executor()
         return Executor(self.executor, self.workers, self.address)
-
-    def budget(self, spec: "RunSpec", scale: float = 1.0) -> dict:
-        """The config fields this plan sets for ``spec``'s method (training length, learning-curve
-        rate); a method it does not list trains with its defaults."""
-        if spec.method == "mtgc_dt":
-            steps = max(1, round(self.steps * scale))
-            return {"variant": spec.variant, "steps": steps, "eval_every": self.eval_every if spec.curve else 0,
-                    "checkpoint_every": max(steps // 3, 1)}
-        if spec.method == "bc":
-            return {"steps": max(1, round(self.bc_steps * scale)), "eval_every": self.eval_every if spec.curve else 0}
-        if spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
-            return {"updates": self.hac_updates,
-                    "eval_every": max(1, self.hac_updates // 5) if spec.curve else 0}
-        if spec.method == "hac_online":
-            env_steps = self.hac_env_steps if spec.train_backend == "symbolic" else (self.hac_maniskill_env_steps
-                                                                                   or self.hac_env_steps)
-            return {"updates": self.hac_updates, "env_steps": env_steps, "actors": self.hac_actors,
-                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, env_steps // 4)),
-                    "eval_every": max(1, env_steps // self.hac_curve_points) if spec.curve else 0}
-        return {}
 
     @classmethod
     def quick(cls) -> "ResultsPlan":
@@ -362,13 +342,60 @@ SHORT = (("steps_scale", 1 / 3),)
 """A tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
 
 
+@dataclass(frozen=True)
+class Training:
+    """How a plan sizes one method's runs: ``budget(plan, spec, scale)`` gives the config fields it
+    sets (training length, learning-curve rate); ``units`` names the config field that measures a
+    run (the compute estimate prices runs per unit); ``online``: it acts while it trains, so its cost
+    is its simulator's and, outside the symbolic backend, its actors fill the cores alone."""
+
+    units: str = "steps"
+    budget: Callable[[ResultsPlan, RunSpec, float], dict] = lambda plan, spec, scale: {}
+    online: bool = False
+
+
+def _curve(spec: RunSpec, every: int) -> int:
+    return every if spec.curve else 0
+
+
+def _hac_online_budget(plan: ResultsPlan, spec: RunSpec, scale: float) -> dict:
+    env_steps = plan.hac_env_steps if spec.train_backend == "symbolic" else plan.hac_maniskill_env_steps or plan.hac_env_steps
+    return {"updates": plan.hac_updates, "env_steps": env_steps, "actors": plan.hac_actors,
+            "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, env_steps // 4)),
+            "eval_every": _curve(spec, max(1, env_steps // plan.hac_curve_points))}
+
+
+TRAINING = {
+    "mtgc_dt": Training("steps", lambda plan, spec, scale: {
+        "variant": spec.variant, "steps": max(1, round(plan.steps * scale)), "eval_every": _curve(spec, plan.eval_every),
+        "checkpoint_every": max(round(plan.steps * scale) // 3, 1)}),
+    "bc": Training("steps", lambda plan, spec, scale: {"steps": max(1, round(plan.bc_steps * scale)),
+                                                        "eval_every": _curve(spec, plan.eval_every)}),
+    # the online-only fields keep their defaults (a budget change retrains nothing offline)
+    "hac_offline": Training("updates", lambda plan, spec, scale: {
+        "updates": plan.hac_updates, "eval_every": _curve(spec, max(1, plan.hac_updates // 5))}),
+    "hac_online": Training("env_steps", _hac_online_budget, online=True),
+}
+"""Each method's training declaration; a method not listed (another package's) trains with its
+defaults and is measured in steps."""
+
+
+def training(method: str) -> Training:
+    return TRAINING.get(method, Training())
+
+
+def acts_in_a_simulator(spec: RunSpec) -> bool:
+    """Whether ``spec`` acts in a simulator while it trains: its actors fill the cores by themselves."""
+    return training(spec.method).online and spec.train_backend != "symbolic"
+
+
 def run_config(spec: RunSpec, plan: ResultsPlan):
     """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
-    it (``plan.budget``), then the spec's overrides."""
+    it (``TRAINING``), then the spec's overrides."""
     method = get_method(spec.method)
     over = dict(spec.overrides)
     scale = over.pop("steps_scale", 1.0)
-    cfg = method.config(**{**plan.budget(spec, scale), **over})
+    cfg = method.config(**{**training(spec.method).budget(plan, spec, scale), **over})
     if plan.embed_dim is not None:  # tiny networks for the tests
         for name, value in (("embed_dim", plan.embed_dim), ("heads", 2), ("hidden", plan.embed_dim)):
             if hasattr(cfg, name):
@@ -387,4 +414,4 @@ def find_report(results: dict, run: str, task: str, setting: str, backend: str =
 
 SECTIONS = ("main comparison", "learning curves", "across simulators", "settings with headroom", "deployment",
             "generalization", "HAC online", "datasets")
-"""The page's sections in the order ``pipeline._run_sections`` collects them (compute is counted per section)."""
+"""The page's sections in the order they are collected (``pipeline.SECTION_DECLARATIONS``; compute is counted per section)."""

@@ -235,7 +235,7 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
     return lines
 
 
-def deployment_section(results: dict) -> list[str]:
+def deployment_section(results: dict, out: str = "", figures: Optional[dict] = None) -> list[str]:
     """Which configuration is shipped as the default, and why (``seeded.run_deployment``)."""
     d = results.get("deployment") or {}
     if not d.get("clean"):
@@ -306,7 +306,7 @@ def all_success_lower_bound(episodes: int, level: float = 0.95) -> float:
     return ((1 - level) / 2) ** (1 / episodes)
 
 
-def cross_simulator_section(results: dict) -> list[str]:
+def cross_simulator_section(results: dict, out: str = "", figures: Optional[dict] = None) -> list[str]:
     """``goal_pel``'s training seeds (ManiSkill data) in robosuite against the same seeds in ManiSkill."""
     cross, seeded = results.get("cross_simulator") or {}, results["seeded"]
     if not cross or "goal_pel" not in seeded["summary"]:
@@ -364,9 +364,10 @@ def pending_section(results: dict) -> list[str]:
             "", *table(["section", "row", "first missing piece"], ([p["section"], p["item"], p["missing"]] for p in pending))]
 
 
-def write_markdown(results: dict, out: str, figures: dict) -> None:
+def write_markdown(results: dict, out: str, figures: dict, sections: list) -> None:
     """Write ``out`` (RESULTS.md) from ``results`` (``run_reproduce``'s dict), linking ``figures``
-    (name -> PNG path, or None where a figure was not drawn); replaced in one move, never
+    (name -> PNG path, or None where a figure was not drawn), the declared ``sections``' renderers
+    (``pipeline.SECTION_DECLARATIONS``) between the setup and the failures; replaced in one move, never
     half-written. The page depends only on the records (no clock, no host): rebuilt from the same
     store it is the same text, which the results-page test checks."""
     pending = results.get("pending")
@@ -374,12 +375,8 @@ def write_markdown(results: dict, out: str, figures: dict) -> None:
     if pending:
         lines += ["", prose("page", "incomplete", pending=rows_or_settings(len(pending)), are="are" if len(pending) > 1 else "is")]
     lines += setup_section(results)
-    lines += seeded_section(results, out, figures)
-    lines += curves_section(results, out, figures)
-    lines += cross_simulator_section(results)
-    lines += headroom_section(results, out, figures)
-    lines += deployment_section(results)
-    lines += generalization_section(results, out, figures)
+    for render in sections:
+        lines += render(results, out, figures)
     lines += failures_section(results)
     lines += bench_section(results)
     lines += records_section(results)

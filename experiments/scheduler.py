@@ -15,7 +15,6 @@ from typing import Callable, Optional
 
 from experiments.costs import cost_group, dataset_cost_group, dataset_units, eval_cost_group, record_span, work_units
 from experiments.making import (
-    acts_in_a_simulator,
     dataset_contents,
     ensure_dataset,
     evaluate_cell,
@@ -25,7 +24,7 @@ from experiments.making import (
     trained_record_data,
     with_earlier_builds,
 )
-from experiments.plan import TASK_ORDER, DataSpec, ResultsPlan, RunSpec, run_config
+from experiments.plan import TASK_ORDER, DataSpec, ResultsPlan, RunSpec, acts_in_a_simulator, run_config
 from experiments.settings import EvalSetting
 from policies.experiments.records import MissingRecord, RecordStore, episode_runs
 from policies.methods import get_method

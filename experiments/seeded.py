@@ -31,7 +31,7 @@ checkpoint bytes and settings).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import NamedTuple, Optional
 
 from experiments.plan import SHORT, SKIP_REFUSED_LABEL, TASK_ORDER, RunSpec, with_base
 from experiments.settings import FRESH, TUNE, EvalSetting
@@ -54,10 +54,14 @@ class Contender:
     candidates: tuple[RunSpec, ...]
 
 
-def _runs(key: str, method: str, variant: str = "goal_pel", alternative: tuple = (), **fixed) -> tuple[RunSpec, ...]:
+def _contender(key: str, label: str, information: str, method: str, variant: str = "goal_pel", alternative: tuple = (),
+               **fixed) -> Contender:
+    """A contender's declaration: its two candidates on the ManiSkill data, ``fixed`` overrides in both
+    and ``alternative`` in the second."""
     base = tuple(sorted(fixed.items()))
-    return (RunSpec(f"seeded_{key}_c0", "maniskill", method, variant=variant, overrides=base),
-            RunSpec(f"seeded_{key}_c1", "maniskill", method, variant=variant, overrides=base + alternative))
+    return Contender(key, label, information, tuple(
+        RunSpec(f"seeded_{key}_c{i}", "maniskill", method, variant=variant, overrides=base + extra)
+        for i, extra in enumerate(((), alternative))))
 
 
 PEL_ALTERNATIVE = (("pel_coef", 3.0), ("pel_growth", 0.5))
@@ -67,43 +71,42 @@ SYMBOLIC_MODEL = "symbolic model (preconditions and effects: its hindsight actio
 """HAC's information (offline and online: ``hac.episode_transitions``) asks the symbolic model whether
 a macro-action applies (``inapplicable_reason``) and what it leads to (``symbolic_transition``), which the imitation
 rows without a distance are not given."""
+LR = (("lr", 3e-4),)
+
+CONTENDERS = (  # the rows of the main table, in order: a new contender is one line here
+    _contender("goal_pel", "MTGC-DT `goal_pel` (ours)", ORACLE, "mtgc_dt", alternative=PEL_ALTERNATIVE),
+    _contender("goal_pel_data", "MTGC-DT `goal_pel`, data distance", DATA, "mtgc_dt", alternative=PEL_ALTERNATIVE,
+               pel_distance="data"),
+    _contender("goal_pel_norm", "MTGC-DT `goal_pel`, lengths in cube edges", ORACLE, "mtgc_dt",
+               alternative=PEL_ALTERNATIVE, normalized=True),
+    _contender("goal", "MTGC-DT `goal`", NONE, "mtgc_dt", "goal", SHORT),
+    _contender("rtg", "MTGC-DT `rtg` (sees the goal)", NONE, "mtgc_dt", "rtg", SHORT),
+    _contender("mlp_pel", "MLP + relabelling + PEL", ORACLE, "bc", alternative=PEL_ALTERNATIVE, relabel=True, pel_coef=10.0),
+    _contender("mlp_pel_data", "MLP + relabelling + PEL, data distance", DATA, "bc", alternative=PEL_ALTERNATIVE,
+               relabel=True, pel_coef=10.0, pel_distance="data"),
+    _contender("step_filtered_bc", "step-filtered BC", ORACLE, "bc", alternative=SHORT, step_filter=True, relabel=True),
+    _contender("step_filtered_bc_data", "step-filtered BC, data distance", DATA, "bc", alternative=SHORT,
+               step_filter=True, relabel=True, pel_distance="data"),
+    _contender("bc", "BC", NONE, "bc", alternative=SHORT),
+    _contender("filtered_bc", "filtered BC (per task)", NONE, "bc", alternative=(("filter_fraction", 0.25),),
+               filter_fraction=0.1),
+    _contender("bc_relabel", "BC + hindsight relabelling", NONE, "bc", alternative=SHORT, relabel=True),
+    _contender("hac_offline", "HAC offline", SYMBOLIC_MODEL, "hac_offline", alternative=LR),
+    _contender("hac_offline_detour", "HAC offline, reward -detour", f"{ORACLE}; {SYMBOLIC_MODEL}", "hac_offline",
+               alternative=LR, reward="detour"),
+)
 
 
 def contenders() -> list[Contender]:
-    """Every row of the main table, in order; then one per registered method of another package
-    that declares its row (``Method.contender``: key its name, its two candidates on the ManiSkill data)."""
+    """``CONTENDERS``, then one per registered method of another package that declares its row
+    (``Method.contender``: key its name, its candidates on the ManiSkill data)."""
     from policies.methods.registry import registered_methods
 
-    rows = [
-        Contender("goal_pel", "MTGC-DT `goal_pel` (ours)", ORACLE, _runs("goal_pel", "mtgc_dt", alternative=PEL_ALTERNATIVE)),
-        Contender("goal_pel_data", "MTGC-DT `goal_pel`, data distance", DATA,
-                  _runs("goal_pel_data", "mtgc_dt", alternative=PEL_ALTERNATIVE, pel_distance="data")),
-        Contender("goal_pel_norm", "MTGC-DT `goal_pel`, lengths in cube edges", ORACLE,
-                  _runs("goal_pel_norm", "mtgc_dt", alternative=PEL_ALTERNATIVE, normalized=True)),
-        Contender("goal", "MTGC-DT `goal`", NONE, _runs("goal", "mtgc_dt", "goal", SHORT)),
-        Contender("rtg", "MTGC-DT `rtg` (sees the goal)", NONE, _runs("rtg", "mtgc_dt", "rtg", SHORT)),
-        Contender("mlp_pel", "MLP + relabelling + PEL", ORACLE,
-                  _runs("mlp_pel", "bc", alternative=PEL_ALTERNATIVE, relabel=True, pel_coef=10.0)),
-        Contender("mlp_pel_data", "MLP + relabelling + PEL, data distance", DATA,
-                  _runs("mlp_pel_data", "bc", alternative=PEL_ALTERNATIVE, relabel=True, pel_coef=10.0, pel_distance="data")),
-        Contender("step_filtered_bc", "step-filtered BC", ORACLE, _runs("step_filtered_bc", "bc", alternative=SHORT, step_filter=True,
-                                                                            relabel=True)),
-        Contender("step_filtered_bc_data", "step-filtered BC, data distance", DATA,
-                  _runs("step_filtered_bc_data", "bc", alternative=SHORT, step_filter=True, relabel=True,
-                        pel_distance="data")),
-        Contender("bc", "BC", NONE, _runs("bc", "bc", alternative=SHORT)),
-        Contender("filtered_bc", "filtered BC (per task)", NONE,
-                  _runs("filtered_bc", "bc", alternative=(("filter_fraction", 0.25),), filter_fraction=0.1)),
-        Contender("bc_relabel", "BC + hindsight relabelling", NONE, _runs("bc_relabel", "bc", alternative=SHORT, relabel=True)),
-        Contender("hac_offline", "HAC offline", SYMBOLIC_MODEL, _runs("hac_offline", "hac_offline", alternative=(("lr", 3e-4),))),
-        Contender("hac_offline_detour", "HAC offline, reward -detour", f"{ORACLE}; {SYMBOLIC_MODEL}",
-                  _runs("hac_offline_detour", "hac_offline", alternative=(("lr", 3e-4),), reward="detour")),
-    ]
-    taken = {c.key for c in rows}
-    return rows + [Contender(m.name, m.contender.label, m.contender.information,
-                             tuple(RunSpec(f"seeded_{m.name}_c{i}", "maniskill", m.name, overrides=over)
-                                   for i, over in enumerate(m.contender.candidates)))
-                   for m in registered_methods() if m.contender is not None and m.name not in taken]
+    taken = {c.key for c in CONTENDERS}
+    return list(CONTENDERS) + [Contender(m.name, m.contender.label, m.contender.information,
+                                         tuple(RunSpec(f"seeded_{m.name}_c{i}", "maniskill", m.name, overrides=over)
+                                               for i, over in enumerate(m.contender.candidates)))
+                               for m in registered_methods() if m.contender is not None and m.name not in taken]
 
 
 def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:
@@ -165,7 +168,7 @@ MAIN_TABLES = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill
 greedy and sampled in ManiSkill, and greedy in the symbolic backend (the screening tool's agreement)."""
 
 
-def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> dict:
+def run_seeded_comparison(collector, plan, progress: bool = True, keys=None, choose=choose_candidate) -> dict:
     """Steps 1-4 of the module docstring with ``collector`` (``scheduler.Collector``: its
     ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
     Returns the ``results["seeded"]`` dict: tuning, chosen, per-seed runs, summaries, planner and
@@ -175,7 +178,7 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None) -> 
     for c in chosen_contenders(keys):
         out["labels"][c.key], out["information"][c.key] = c.label, c.information
         with collector.unless_missing("main comparison: tuning", c.key):
-            best = choose_candidate(collector, c.candidates)
+            best = choose(collector, c.candidates)
             out["tuning"][c.key] = {"candidates": [s.name for s in c.candidates], "chosen": best.name}
             out["chosen"][c.key] = best.name
         if c.key not in out["chosen"]:
@@ -482,7 +485,7 @@ def _deployment_cells(collector, out: dict, key: str, runs: list[str], failing: 
     out["runs"][key] = runs
 
 
-def run_deployment(collector, plan, seeded: dict, setting) -> dict:
+def run_deployment(collector, plan, seeded: dict, setting, choose=None) -> dict:
     """Which configuration to ship as the default, since a user's real primitives fail sometimes:
     each of ``plan.deployment_contenders`` trained on the base data (its main-comparison seeds) and
     on the data of the failing-primitives setting ``setting`` (a ``plan.Headroom``) with
@@ -492,6 +495,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
     on the base data; ``choose_default``). With ``plan.deployment_skip_refused`` the chosen row acting
     with ``SkipRefused``'s rule is one more candidate (its runs again, key + ``_skip_refused``), put
     to the same test. Returns the ``results["deployment"]`` dict."""
+    choose = choose or choose_default
     rows = _deployment_rows(plan, seeded, setting)
     out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation.name, "reference": OURS,
                  "level": SHIP_LEVEL, "labels": {}, "runs": {}, "clean": {}, "failing": {}}
@@ -509,7 +513,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
                 _deployment_cells(collector, out, key, runs, setting.evaluation)
                 out["labels"][key] = label
     out["labels"].setdefault(OURS, seeded["labels"].get(OURS, OURS))
-    out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
+    out.update(choose(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     out["skip_refused"] = []
     chosen = out["chosen"]
     if chosen and plan.deployment_skip_refused:  # the chosen row acting with the rule: one more candidate, the same test
@@ -520,7 +524,7 @@ def run_deployment(collector, plan, seeded: dict, setting) -> dict:
             _deployment_cells(collector, out, key, runs, setting.evaluation, skip_refused=True)
             out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
             out["skip_refused"].append(key)
-            out.update(choose_default(seeded["summary"].get(OURS), out["clean"], out["failing"]))
+            out.update(choose(seeded["summary"].get(OURS), out["clean"], out["failing"]))
     if out["chosen"]:
         with collector.unless_missing("deployment", "shipped seed"):
             out["shipped"] = shipped_seed(collector, out["runs"][out["chosen"]], replace(setting.evaluation, split="tune"),
@@ -557,11 +561,23 @@ def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dic
 
 HAC_ONLINE = "hac_online"
 DEMOS = (("demos", True),)
+
+
+class OnlineRow(NamedTuple):
+    """One of HAC online's rows: its label, the dataset whose transitions start its replay buffer
+    ('' none), its overrides over the tuned candidate, where it acts while training ('': ManiSkill)."""
+
+    label: str
+    dataset: str
+    overrides: tuple
+    train_backend: str
+
+
 HAC_ONLINE_ROWS = {
-    HAC_ONLINE: ("HAC online", "", (), ""),
-    "hac_online_demos": ("HAC online, demonstrations in its replay buffer", "maniskill", DEMOS, ""),
-    "hac_online_symbolic": ("HAC online", "", (), "symbolic"),
-    "hac_online_demos_symbolic": ("HAC online, demonstrations in its buffer", "maniskill", DEMOS, "symbolic"),
+    HAC_ONLINE: OnlineRow("HAC online", "", (), ""),
+    "hac_online_demos": OnlineRow("HAC online, demonstrations in its replay buffer", "maniskill", DEMOS, ""),
+    "hac_online_symbolic": OnlineRow("HAC online", "", (), "symbolic"),
+    "hac_online_demos_symbolic": OnlineRow("HAC online, demonstrations in its buffer", "maniskill", DEMOS, "symbolic"),
 }
 """HAC online's rows of the main comparison (``hac_online.run_online_rows``): label (``hac_online_label`` adds
 where a symbolic row learned), dataset, overrides over
@@ -575,8 +591,8 @@ def hac_online_label(row: str, env_steps) -> str:
     learned and for how long: "HAC online, in the noise-free symbolic model, N macro steps", N from
     ``env_steps`` (its runs' recorded budgets, or the plan's while none is recorded; a range where
     they differ)."""
-    label = HAC_ONLINE_ROWS[row][0]
-    if HAC_ONLINE_ROWS[row][3] == "symbolic":
+    label = HAC_ONLINE_ROWS[row].label
+    if HAC_ONLINE_ROWS[row].train_backend == "symbolic":
         low, high = min(env_steps), max(env_steps)
         label += f", in the noise-free symbolic model, {low:,}{'' if low == high else f'-{high:,}'} macro steps"
     return label

@@ -424,8 +424,8 @@ def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, t
 def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
     """Its actors are symbolic processes (next to free), so two runs share the cores like any
     training; the same seed gives the same run either way. In a simulator it stays alone."""
-    from experiments import making, scheduler
-    from experiments.plan import ResultsPlan, RunSpec
+    from experiments import scheduler
+    from experiments.plan import ResultsPlan, RunSpec, acts_in_a_simulator
 
     specs = [RunSpec(f"h{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
              for seed in (0, 1)]
@@ -441,8 +441,8 @@ def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone
         assert side_by_side["episodes"] == alone["episodes"] and side_by_side["control_steps"] == alone["control_steps"]
         assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
     assert summaries[2][0]["control_steps"] != summaries[2][1]["control_steps"]  # each its own seed
-    assert making.acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
-    assert not making.acts_in_a_simulator(specs[0])
+    assert acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
+    assert not acts_in_a_simulator(specs[0])
 
 
 @pytest.mark.sim  # tiny_dataset
