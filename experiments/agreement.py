@@ -1,13 +1,9 @@
 """Do two result files agree statistically? (``dthrl agreement A.json B.json``)
 
-Physics differs across CPUs, so the same command on two machines builds other datasets and
-models; what can be claimed across machines is statistical agreement. This module lines up every
-success interval over training seeds that two result JSONs (of ``dthrl reproduce``, ``compare``
-or ``generalize``) both hold - the main comparison per contender and task, each setting with
-headroom, each generalization cell - and marks the pairs that differ by ``stats.differ``'s exact
-two-sided permutation test at level 0.05 (independent samples: two machines' seeds are not paired;
-5 seeds a side can reach p = 2 / 252).
-"""
+Physics differs across CPUs, so the same command on two machines builds other datasets and models;
+what can be claimed across machines is statistical agreement: every success interval over training
+seeds both files hold, the pairs apart by ``stats.differ``'s exact two-sided permutation test
+(independent samples: two machines' seeds are not paired) marked."""
 
 from __future__ import annotations
 
@@ -18,11 +14,7 @@ from policies.evaluation.stats import Interval, differ
 
 
 def success_cells(results: dict) -> dict[tuple, dict]:
-    """Every task summary (``seeded.summarize_task``: its success interval and per-seed successes)
-    over training seeds in ``results``, keyed by (section, row, task,
-    size or setting): ``("main", contender, task, "")``, ``("headroom", contender, task, setting)``,
-    ``("generalization", row, task, "N=n")``, ``("generalization robosuite", row, task, "N=n")``,
-    ``("generalization held-out goals", row, task, "")``."""
+    """Every task summary over training seeds in ``results``, keyed by (section, row, task, size or setting)."""
     cells: dict[tuple, dict] = {}
     for key, summary in (results.get("seeded") or {}).get("summary", {}).items():
         for task in TASK_ORDER:
@@ -45,8 +37,7 @@ def success_cells(results: dict) -> dict[tuple, dict]:
 
 
 def compare_results(a: dict, b: dict) -> list[dict]:
-    """The cells both ``a`` and ``b`` hold, in ``a``'s order: key, both intervals, the
-    difference of means and whether they differ (``stats.differ``, independent samples)."""
+    """The cells both ``a`` and ``b`` hold, in ``a``'s order, with the difference and whether they differ."""
     left, right = success_cells(a), success_cells(b)
     return [{"key": key, "a": left[key]["success"], "b": right[key]["success"],
              "difference": right[key]["success"]["mean"] - left[key]["success"]["mean"],
@@ -55,7 +46,6 @@ def compare_results(a: dict, b: dict) -> list[dict]:
 
 
 def agreement_markdown(a: dict, b: dict, names: tuple[str, str], command: Optional[str] = None) -> list[str]:
-    """The report's lines: where each file comes from, then one table row per shared cell."""
     rows = compare_results(a, b)
     apart = [r for r in rows if r["apart"]]
     lines = ["# Do two result files agree?", ""]

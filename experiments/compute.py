@@ -1,6 +1,5 @@
-"""What the records cost: the page's Records section (the record store, the machines and commits
-that made the training records, their compute, per section) with the compute the protocol still
-needs (``pipeline.estimate_protocol``), and the quoted block ``compute`` that sums them up."""
+"""What the records cost: the page's Records section (store, machines, commits, compute per section)
+with the compute the protocol still needs, and the quoted block ``compute``."""
 
 from __future__ import annotations
 
@@ -12,13 +11,10 @@ from experiments.provenance import provenance_lines
 
 
 def rows_or_settings(n: int) -> str:
-    """The pending pieces' count: "1 row or setting", "3 rows or settings"."""
     return "1 row or setting" if n == 1 else f"{n} rows or settings"
 
 
 def records_section(results: dict) -> list[str]:
-    """Where the figures come from: the record store, the machines and commits that made the
-    training records, their compute, and evaluations of checkpoints retrained since their record."""
     r = results.get("records")
     if not r:
         return []
@@ -38,8 +34,7 @@ def records_section(results: dict) -> list[str]:
 
 
 def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
-    """What each section of the page cost (``_records_used``'s ``sections``) and, given the estimate's
-    ``sections``, what it still needs: a re-check of one section costs about its row."""
+    """What each section cost and, given the estimate's ``needed``, still needs."""
     if not recorded and not needed:
         return []
     rows = []
@@ -57,10 +52,8 @@ def section_compute_lines(recorded: dict, needed: dict) -> list[str]:
 
 
 def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_seconds: Optional[float] = None) -> list[str]:
-    """The compute the protocol still needs (``pipeline.estimate_protocol``): per kind of piece, its
-    count, size and estimated hours at the recorded cost per unit; then the whole protocol's, with
-    the ``recorded_seconds`` of the pieces already made (and, given their ``wall_seconds``, in wall
-    time at the same overlap)."""
+    """The compute still needed per kind of piece, then the whole protocol's (in wall time too, at the
+    records' overlap)."""
     if not estimate or not estimate["groups"]:
         return []
     rows = []
@@ -85,8 +78,7 @@ def estimate_lines(estimate: Optional[dict], recorded_seconds: float, wall_secon
 
 
 def _remade_lines(estimate: dict) -> list[str]:
-    """What a machine without the runs folder (a fresh clone) makes before the pieces still needed:
-    the recorded datasets and checkpoints they read (``estimate["remade"]``), priced the same way."""
+    """What a machine without the runs folder makes first: the datasets and checkpoints the pieces read."""
     remade = estimate.get("remade") or {}
     if not remade:
         return []
@@ -101,7 +93,6 @@ def _remade_lines(estimate: dict) -> list[str]:
 
 
 def compute_block(results: dict) -> list[str]:
-    """The quoted block ``compute``: what the records cost, on which machines, and what is still needed."""
     r, pending = results["records"], results.get("pending") or []
     machines = ", ".join(f"{machine} ({n} training runs)" for machine, n in sorted(r["machines"].items())) or "none yet"
     line = (f"Compute recorded so far: training {r['train_seconds'] / 3600:.1f} h, evaluation "

@@ -1,6 +1,5 @@
-"""What the protocol's pieces cost: each kind of piece (``cost_group`` and its siblings) priced at
-the seconds per work unit its records took, the wall time records covered (``wall_seconds``), and
-the compute a store-only rebuild found still missing (``estimate``)."""
+"""What the protocol's pieces cost: each kind of piece priced at the seconds per work unit its records
+took, the wall time records covered, and the compute a store-only rebuild found missing (``estimate``)."""
 
 from __future__ import annotations
 
@@ -28,34 +27,27 @@ def work_units(method: str, config: dict) -> int:
 
 
 def own_seconds(summary: dict) -> float:
-    """A training run's wall seconds as its share of the cores: divided by the runs it trained side
-    by side with (``side_by_side``; a batched seed's ``seconds`` is its share already)."""
+    """A training run's wall seconds as its share of the cores (divided by the runs beside it)."""
     return summary.get("seconds", 0.0) / summary.get("side_by_side", 1)
 
 
 def dataset_units(spec, plan: ResultsPlan) -> int:
-    """The simulator episodes that make dataset ``spec`` (a ``DataSpec``): the plan's demonstrations
-    per task and size, collected for both tasks; none for a subset or union cut from others' files."""
+    """The simulator episodes that make dataset ``spec`` (none for a subset or union of others' files)."""
     return 0 if spec.source or spec.union else plan.demo_episodes * len(TASK_ORDER) * len(spec.sizes)
 
 
 def dataset_cost_group(spec) -> str:
-    """The kind of piece that makes dataset ``spec`` (a ``DataSpec``), as the compute estimate prices it:
-    a subset or a union of other datasets is cut from their files and simulates nothing."""
     return "derive from recorded datasets" if spec.source or spec.union else f"collect {spec.backend}"
 
 
 def eval_cost_group(key: dict) -> str:
-    """The kind of an evaluation with record key ``key``, as the compute estimate prices it: per
-    backend, and apart where the primitives read rendered cameras (about twice a state episode's
-    cost in ManiSkill)."""
+    """The kind of an evaluation: per backend, apart where the primitives read rendered cameras."""
     cameras = key.get("perception", "state") != "state"
     return f"evaluate {key['backend']}" + (" with camera perception" if cameras else "")
 
 
 def recorded_costs(store: RecordStore) -> dict[str, dict]:
-    """Per kind of piece (``cost_group``; evaluations: ``eval_cost_group``): the seconds and work units its
-    records took (training: the run's own share of the cores, ``side_by_side``), and their ratio."""
+    """Per kind of piece: the seconds and work units its records took, and their ratio."""
     totals: dict[str, list] = {}
     for record in store.records("train"):
         summary = record["data"]["summary"]
@@ -72,12 +64,9 @@ def recorded_costs(store: RecordStore) -> dict[str, dict]:
 
 
 def estimate(missing: list[dict], remade: list[dict], store: RecordStore) -> dict:
-    """The compute still needed for the pieces ``missing`` (the scheduler's: {"kind", "name",
-    "group", "units", "section"} each, the store lacks them), each priced at the recorded cost per
-    unit of its kind on the store's machines (a demonstration episode at an evaluation episode's
-    cost); ``remade``: the recorded datasets and checkpoints they read, which a machine without the
-    runs folder makes first. Returns per kind its pieces, units and estimated seconds (None: no
-    record of that kind yet), per section, the total of the priced ones and the kinds left unpriced."""
+    """The compute still needed for the ``missing`` pieces, each at the recorded cost per unit of its
+    kind (a demonstration episode at an evaluation episode's); ``remade``: what a machine without the runs
+    folder makes first. Per kind and section; a kind with no record yet is unpriced."""
     costs = recorded_costs(store)
     groups, sections = _priced(missing, costs)
     remade_groups, _ = _priced(remade, costs)
@@ -87,9 +76,6 @@ def estimate(missing: list[dict], remade: list[dict], store: RecordStore) -> dic
 
 
 def _priced(pieces: list[dict], costs: dict) -> tuple[dict, dict]:
-    """``pieces`` priced at the recorded ``costs`` per unit of their kind: per kind and per section,
-    {"pieces", "units" and "names" (kinds only), "seconds" (a kind: None when not priced yet),
-    "unpriced" (sections only)}."""
     groups: dict[str, dict] = {}
     sections: dict[str, dict] = {}
     for piece in pieces:
@@ -108,8 +94,7 @@ def _priced(pieces: list[dict], costs: dict) -> tuple[dict, dict]:
 
 
 def record_span(record: dict, seconds: float) -> Optional[tuple[str, float, float]]:
-    """When a record's piece ran: (its machine, start, end in POSIX seconds), from the time the record
-    was written and the piece's ``seconds`` of wall time; None for a record without provenance."""
+    """When a record's piece ran: (machine, start, end), from its write time and ``seconds``."""
     p = record.get("provenance")
     if not p:
         return None
@@ -118,8 +103,7 @@ def record_span(record: dict, seconds: float) -> Optional[tuple[str, float, floa
 
 
 def wall_seconds(spans: list) -> float:
-    """The wall time the ``spans`` (``record_span``) cover on their machines: pieces that ran at the same
-    time (side by side, or in two jobs) counted once."""
+    """The wall time ``spans`` cover per machine, pieces that ran at once counted once."""
     total, by_machine = 0.0, {}
     for machine, start, end in spans:
         by_machine.setdefault(machine, []).append((start, end))

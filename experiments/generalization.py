@@ -1,38 +1,21 @@
-"""The generalization section of ``dthrl reproduce``: one object-centric MTGC-DT trained on
-3- and 4-cube scenes of both tasks, evaluated zero-shot on larger ones.
+"""The generalization section of ``dthrl reproduce``: one object-centric MTGC-DT trained on 3- and
+4-cube scenes of both tasks, evaluated zero-shot on larger ones (``run_generalization``), the main
+comparison's protocol wherever it applies:
 
-Protocol (``run_generalization``), the main comparison's wherever it applies:
-
-1. **Data**: the base mix (5 % expert, 25 % expert with detours, the rest random; seed 0) at
-   each of ``plan.TRAINED_SIZES``, both tasks, as one dataset in the object-centric layout
-   (``generalization_data``).
-2. **Rows** (``ROWS``, ``plan.generalization_rows``): the object-centric MTGC-DT with the
-   settings the main comparison's tuning chose for ``goal_pel`` (nothing is retuned here, as in
-   the settings with headroom), its memoryless counterpart (the same set encoder and pointer
-   head, no Transformer over time: does the history matter?) and the same model reading heights
-   relative to each cube's support, with a flag on each cube settled where its goal says
-   (``objects_relative``: the test of the six-cube height hypothesis), and the model with the
-   history of states but not of its own actions (``objects_no_previous_action``: the test of the
-   six-cube failure, an inapplicable action repeated at the last target); each trained with seeds 0 ..
-   ``plan.generalization_seeds`` - 1. A row may evaluate another's runs in its own way
-   (``runs_of``): ``objects_no_previous_action_skip_refused`` acts with ``SkipRefused``'s rule,
-   never choosing again an action refused in the same state.
+1. **Data**: the base mix at each of ``plan.TRAINED_SIZES``, both tasks, one dataset in the
+   object-centric layout (``generalization_data``).
+2. **Rows** (``ROWS``): the object-centric MTGC-DT with the settings the main comparison's tuning
+   chose for ``goal_pel`` (nothing is retuned here) and its variants, each a test of one hypothesis
+   (memoryless: does the history matter?; relative heights and settled flags: the six-cube height
+   hypothesis; no previous action: the six-cube loop at the last target; ``SkipRefused``'s rule on
+   that row's runs, ``runs_of``); each trained with ``plan.generalization_seeds`` seeds.
 3. **Evaluation**: greedy in ManiSkill on the main comparison's fresh seeds at every size of
-   ``plan.GENERALIZATION_SIZES`` (``plan.size_setting``), and the first row in robosuite at
-   ``plan.CROSS_SIMULATOR_SIZE`` (a model that saw only ManiSkill data); the planner (the BFS
-   expert) on the same ManiSkill episodes is the upper bound.
-4. **Held-out goals** (``plan.generalization_held_out``): the first row trained again on the
-   mixture without the held-out 3-cube goals (``generalization_seen_data``), evaluated on those
-   goals only (the setting with headroom's episodes). ``plan.generalization_zero_shot`` False
-   runs this row alone (steps 2-3 skipped).
-5. **The checkpoint to ship** (``shipped_choice``): the row and then the seed with the highest
-   success on the tuning episodes at every size (symbolic backend), never on the reported scenes.
-6. **The fixed model** (the paper's 66-float state, 10 actions) is the main comparison's
-   ``goal_pel`` at N = 3 (trained on the 3-cube part of the data, the only part it can read);
-   it has no input for a fourth cube, so N > 3 is n/a.
-
-Means and 95 % bootstrap intervals are over training seeds (``seeded.summarize_task``).
-"""
+   ``plan.GENERALIZATION_SIZES``, the first row in robosuite at ``plan.CROSS_SIMULATOR_SIZE`` (it saw
+   only ManiSkill data); the planner on the same episodes is the upper bound.
+4. **Held-out goals**: the first row trained again without the held-out 3-cube goals, evaluated on them.
+5. **The checkpoint to ship** (``shipped_choice``): chosen on the tuning episodes, never on the reported scenes.
+6. **The fixed model** (the paper's 66-float state) is the main comparison's ``goal_pel`` at N = 3:
+   it has no input for a fourth cube, so N > 3 is n/a."""
 
 from __future__ import annotations
 
@@ -63,20 +46,18 @@ FIXED = "fixed"
 
 @dataclass(frozen=True)
 class GeneralizationRow:
-    """One row of the generalization table: the object-centric MTGC-DT with ``overrides``."""
+    """One row of the generalization table: the object-centric MTGC-DT with ``overrides``;
+    ``runs_of``: the row whose runs it evaluates its own way (``skip_refused``: with ``SkipRefused``'s rule)."""
 
     key: str
     label: str
     information: str
     overrides: tuple
     runs_of: str = ""
-    """The row whose training runs this one evaluates in its own way ('': runs of its own)."""
     skip_refused: bool = False
-    """Evaluated with ``SkipRefused``'s rule (an action refused in a state is not chosen again in it)."""
 
     @property
     def trains(self) -> str:
-        """The row whose runs these are."""
         return self.runs_of or self.key
 
 
@@ -103,13 +84,11 @@ def generalization_data() -> DataSpec:
 
 
 def generalization_seen_data() -> DataSpec:
-    """The mixture without the held-out 3-cube goals (its larger scenes all kept)."""
     data = generalization_data()
     return DataSpec(f"{data.name}_seen_goals", "maniskill", source=data.name, goals="seen")
 
 
 def generalization_datasets(plan) -> list[DataSpec]:
-    """The section's datasets under ``plan``, each after its source."""
     return [generalization_data()] + ([generalization_seen_data()] if plan.generalization_held_out else [])
 
 
@@ -121,9 +100,8 @@ def check_rows(rows) -> None:
 
 
 def generalization_spec(row: str, seed: int, seeded: Optional[dict] = None, held_out: bool = False) -> RunSpec:
-    """Training seed ``seed`` of ``row`` on the mixture (``held_out``: without the held-out
-    goals): the candidate the main comparison chose for ``goal_pel`` (its overrides; the defaults
-    without one) with the row's overrides."""
+    """Training seed ``seed`` of ``row`` on the mixture (``held_out``: without the held-out goals):
+    the main comparison's tuned ``goal_pel`` overrides (the defaults without one) with the row's."""
     chosen = chosen_candidates(seeded, [OURS]) if seeded else []
     tuned = dict(chosen[0][1].overrides) if chosen else {}
     row = ROWS[row].trains
@@ -143,18 +121,13 @@ def _training_speed(summaries: list[dict]) -> Optional[dict]:
 
 
 def _skips(row: str) -> bool:
-    """Whether ``row`` acts with ``SkipRefused``'s rule (a key outside ``ROWS``: no)."""
     return row in ROWS and ROWS[row].skip_refused
 
 
 def shipped_choice(collector, runs: dict[str, list[str]]) -> dict:
-    """Which object-centric checkpoint to ship (``policies/checkpoints/mtgc_dt_objects.pt``): the
-    row of ``runs`` (row -> its runs, one per training seed) with the highest mean success on the
-    tuning episodes (symbolic backend, ``seeded_tune`` at every size of ``GENERALIZATION_SIZES``,
-    summed over tasks and sizes), then that row's best seed; ties to the earlier row and seed.
-    Chosen on tuning seeds only, so the shipped seed's fresh-scene figures are no selection. A row
-    with ``SkipRefused``'s rule is scored with it, and its file ships with it
-    (``export_checkpoint(skip_refused=True)``)."""
+    """The generalization choice rule, which object-centric checkpoint to ship: the row with the
+    highest mean success on the tuning episodes at every size (symbolic backend), then its best seed;
+    ties to the earlier. A row with ``SkipRefused``'s rule is scored with it and ships with it."""
     scores = {row: [sum(r["success_rate_mean"] for task in TASK_ORDER for n in GENERALIZATION_SIZES[task]
                         for r in collector.evaluate(run, TUNE_BACKEND, size_setting(n, True, _skips(row)), (task,)))
                     for run in group] for row, group in runs.items()}
@@ -166,10 +139,9 @@ def shipped_choice(collector, runs: dict[str, list[str]]) -> dict:
 
 
 def _cells(plan, names: dict[str, list[str]], robosuite: bool) -> dict[str, list[tuple]]:
-    """Run name -> the (backend, setting, tasks) cells ``run_generalization`` evaluates it at, over
-    every row of ``names`` (row or "held_out" -> its runs) that reads it: each zero-shot row greedy
-    in ManiSkill and on the tuning episodes (``shipped_choice``) at every size with its own rule, the
-    first also in robosuite; the held-out row on the held-out goals."""
+    """Run name -> the (backend, setting, tasks) cells ``run_generalization`` evaluates it at: every
+    size greedy in ManiSkill and on the tuning episodes with its row's rule, the first row in robosuite
+    too, the held-out row on the held-out goals."""
     cells: dict[str, list[tuple]] = {}
     for key, runs in names.items():
         if key == "held_out":
@@ -187,13 +159,12 @@ def _cells(plan, names: dict[str, list[str]], robosuite: bool) -> dict[str, list
 
 
 def _over_seeds(collector, runs: list[str], backend: str, setting: str, task: str) -> dict:
-    """``summarize_task`` over the training seeds ``runs``, each evaluated on ``task`` in ``backend`` at ``setting``."""
     return summarize_task([collector.evaluate(run, backend, setting, (task,))[0] for run in runs])
 
 
 def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, robosuite: bool, out: dict) -> None:
-    """Into ``out`` (``run_generalization``'s): each of ``rows`` (its runs ``names[row]``, their training
-    ``summaries[row]``) evaluated at every size, the first also in robosuite; each pending on its own."""
+    """Into ``out``: each of ``rows`` evaluated at every size, the first also in robosuite; each
+    pending on its own."""
     for i, row in enumerate(rows):
         with collector.unless_missing("generalization", row):
             skip = ROWS[row].skip_refused
@@ -211,10 +182,7 @@ def _zero_shot_rows(collector, rows: list[str], names: dict, summaries: dict, ro
 
 
 def run_generalization(collector, plan, seeded: dict, robosuite: bool = True, choose=None) -> dict:
-    """Steps 2-6 of the module docstring with ``collector`` (``scheduler.Collector``, its
-    datasets holding ``generalization_data()``'s). Returns ``results["generalization"]``: per row
-    its runs and, per task and size (a string key), ``summarize_task``; the planner's report per
-    task and size; training speed per row and of the fixed model."""
+    """Steps 2-6 of the module docstring; ``results["generalization"]``."""
     check_rows(plan.generalization_rows)
     out: dict = {"dataset": generalization_data().name, "trained_sizes": list(TRAINED_SIZES),
                  "sizes": {task: list(GENERALIZATION_SIZES[task]) for task in TASK_ORDER},

@@ -1,7 +1,6 @@
-"""HAC online's rows of the main comparison (``seeded.HAC_ONLINE_ROWS``): HAC tuned on the symbolic
-backend like every contender, then trained online, as is and with the demonstrations in its replay
-buffer, in ManiSkill or in the symbolic backend, each training seed its own resumable run with its
-learning curve, and evaluated in every table of the main comparison (``seeded.MAIN_TABLES``)."""
+"""HAC online's rows of the main comparison (``seeded.HAC_ONLINE_ROWS``): tuned on the symbolic backend
+like every contender, then trained online, as is and with the demonstrations in its replay buffer, each
+seed a resumable run with its learning curve, evaluated in every table of the main comparison."""
 
 from __future__ import annotations
 
@@ -27,8 +26,7 @@ from experiments.seeded import (
 
 
 def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpec:
-    """Training seed ``seed`` of HAC online's chosen candidate as ``row`` (``HAC_ONLINE_ROWS``), with
-    its learning curve in ManiSkill (seed 0: ``maniskill_<row>``, then ``maniskill_<row>_s<seed>``)."""
+    """Training seed ``seed`` of HAC online's chosen candidate as ``row``, with its learning curve."""
     _, dataset, extra, backend = HAC_ONLINE_ROWS[row]
     base = RunSpec(f"maniskill_{row}", dataset, "hac_online", curve=True, overrides=chosen.overrides + extra,
                    train_backend=backend)
@@ -36,25 +34,17 @@ def hac_online_spec(chosen: RunSpec, seed: int, row: str = HAC_ONLINE) -> RunSpe
 
 
 def hac_online_seeds(plan, row: str) -> int:
-    """Training seeds of HAC online's ``row``: the main comparison's where it trains in the symbolic
-    backend, ``plan.hac_online_seeds`` where it trains in ManiSkill (hours each)."""
     return plan.training_seeds if HAC_ONLINE_ROWS[row].train_backend == "symbolic" else plan.hac_online_seeds
 
 
 def macro_steps_to(history: list[dict], level: float = 0.9) -> Optional[int]:
-    """The first learning-curve point (macro steps) whose success over both tasks reaches ``level``;
-    None when no point does."""
     return next((h["step"] for h in history if both_success(h) >= level), None)
 
 
 def run_online_rows(collector, plan, seeded: dict, choose=choose_candidate) -> dict:
-    """HAC online's rows of the main comparison ``seeded`` (updated in place and returned): two
-    candidates tuned on the symbolic backend (trained there online, scored on the same tuning
-    episodes as everyone); the better, as is and with the demonstrations in its replay buffer
-    (``HAC_ONLINE_ROWS``, ``plan.hac_online_rows``), trained online in ManiSkill or in the symbolic
-    backend (``hac_online_seeds`` each, each its own run with its learning curve, resumable) and
-    evaluated like every contender, each seed as soon as it is trained. ``seeded["online_curves"]``:
-    per row, ``summarize_curves`` of its runs."""
+    """HAC online's rows joined to the main comparison ``seeded`` (in place): two candidates tuned with
+    ``choose`` in the symbolic backend, the better trained as each of ``plan.hac_online_rows``, each seed
+    evaluated as soon as it is trained; ``seeded["online_curves"]``: per row its curves."""
     candidates = [RunSpec(f"tune_hac_online_c{i}", "", "hac_online", overrides=over, train_backend="symbolic")
                   for i, over in enumerate(((), HAC_ONLINE_ALTERNATIVE))]
     with collector.unless_missing("HAC online: tuning", HAC_ONLINE):

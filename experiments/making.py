@@ -1,8 +1,6 @@
-"""How a missing piece is made on this machine: a dataset collected and converted (or cut from
-others), a run trained alone or several side by side, a checkpoint evaluated, the planner run.
-The scheduler (``experiments.scheduler``) calls these only for pieces the record store lacks. The
-simulator-facing functions (``demos.collect.collect``, ``policies.evaluation.runner.evaluate_checkpoint``,
-each method's ``train``) are looked up at call time, so a test can replace them."""
+"""How a missing piece is made here: a dataset collected and converted (or cut from others), a run
+trained alone or side by side, a checkpoint evaluated, the planner run. The simulator-facing functions
+are looked up at call time, so a test can replace them."""
 
 from __future__ import annotations
 
@@ -22,14 +20,12 @@ from policies.methods.checkpoint import file_sha256, weights_sha256
 
 
 def write_json(path: str, data) -> None:
-    """``data`` to ``path`` in one move (never half-written)."""
     write_atomically(path, json.dumps(data, indent=1))
 
 
 # ---- datasets ------------------------------------------------------------------------------------
 
 def collection_spec(spec: DataSpec, task: str, plan: ResultsPlan, num_cubes: int = 3):
-    """The ``demos.collect.CollectionSpec`` of dataset ``spec``'s demonstrations of ``task``."""
     from demos.collect import CollectionSpec
 
     return CollectionSpec(task, spec.backend, episodes=plan.demo_episodes, expert_fraction=spec.expert_fraction,
@@ -51,8 +47,7 @@ def _check_demo_file(path: str, wanted) -> None:
 def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool,
                    sources: Optional[dict] = None, members: tuple = ()) -> str:
     """The training dataset of ``spec`` (path), collecting and converting only what is missing; a
-    subset (``spec.source``) is cut from the dataset ``sources[spec.source]``; a union
-    (``spec.union``) converts the demonstrations of its ``members`` (their DataSpecs) together."""
+    subset is cut from ``sources[spec.source]``, a union converts its ``members``' demonstrations together."""
     from demos.convert import to_dataset
 
     out = os.path.join(data_dir, "datasets", f"{spec.name}.h5")
@@ -70,7 +65,6 @@ def ensure_dataset(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: b
 
 
 def _demo_files(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool) -> list[str]:
-    """The demonstration files of ``spec`` (both tasks, each size), collecting those that are missing."""
     from demos.collect import collect
 
     demos = []
@@ -87,7 +81,6 @@ def _demo_files(spec: DataSpec, plan: ResultsPlan, data_dir: str, progress: bool
 
 
 def dataset_contents(path: str, sha: str) -> dict:
-    """A dataset record's data: what the file at ``path`` (SHA-256 ``sha``) holds."""
     from policies.data.dataset import load_dataset
 
     d = load_dataset(path)
@@ -96,9 +89,8 @@ def dataset_contents(path: str, sha: str) -> dict:
 
 
 def with_earlier_builds(contents: dict, record: Optional[dict]) -> dict:
-    """A dataset record's data for a new build (``contents``: ``dataset_contents``), keeping in
-    ``earlier`` the builds of ``record`` (the record it replaces, whose file held other bytes; None:
-    the first build): each one's SHA-256, what it held, and the machine, date and commit that made it."""
+    """A dataset record's data for a new build, keeping in ``earlier`` the builds of ``record`` (the
+    one it replaces, whose file held other bytes): each one's SHA-256, contents and where and when made."""
     if record is None:
         return {**contents, "earlier": []}
     data, made = record["data"], record["provenance"]
@@ -110,8 +102,7 @@ def with_earlier_builds(contents: dict, record: Optional[dict]) -> dict:
 # ---- training ------------------------------------------------------------------------------------
 
 def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, progress: bool) -> dict:
-    """Train ``spec`` into ``folder`` (``ckpt.pt``, ``summary.json``), or return the summary of the
-    same run finished before."""
+    """Train ``spec`` into ``folder``, or return the summary of the same run finished before."""
     from policies.evaluation.runner import learning_curve_evaluator
 
     method = get_method(spec.method)
@@ -137,8 +128,6 @@ def train_run(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: 
 
 
 def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seconds: float, folder: str) -> dict:
-    """A finished run's ``summary.json`` in ``folder`` (what ``train_run`` reuses): the method's
-    returned figures ``extra``, the spec, the dataset, the config and the wall ``seconds``."""
     extra = dict(extra)
     extra.setdefault("history", [])
     if "seconds" in extra:  # the method's own training time (HAC: without its learning-curve episodes)
@@ -151,7 +140,6 @@ def _write_summary(spec: RunSpec, cfg, dataset: Optional[str], extra: dict, seco
 
 
 def _train_alone(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folder: str, threads: int) -> dict:
-    """``train_run`` in a worker process of ``train_side_by_side`` with ``threads`` torch threads."""
     import torch
 
     torch.set_num_threads(threads)
@@ -160,12 +148,10 @@ def _train_alone(spec: RunSpec, dataset: Optional[str], plan: ResultsPlan, folde
 
 def train_side_by_side(specs: list[RunSpec], datasets: dict, plan: ResultsPlan, folder_of: Callable[[str], str],
                        progress: bool, finished: Callable[[RunSpec], object]) -> None:
-    """Train ``specs`` (``datasets``: dataset name -> file) into ``folder_of(name)``, ``plan.train_processes``
-    lone runs at a time, each process with an equal share of the cores' torch threads (1.56x the
-    throughput of one after the other for the fixed MTGC-DT on 2 cores, where batching the seeds as one
-    model gave 0.9-1.4x: docs/mtgc_dt.md); ``finished(spec)`` as each run ends, while the others go on.
-    Each summary notes the processes its wall time was shared with (``side_by_side``: the compute
-    estimate divides by it). A failure is raised once the others have finished."""
+    """Train ``specs`` into ``folder_of(name)``, ``plan.train_processes`` at a time, each process an
+    equal share of the cores' torch threads (1.56x one after the other for the fixed MTGC-DT on 2 cores:
+    docs/mtgc_dt.md); ``finished(spec)`` as each ends. Each summary notes ``side_by_side`` (the compute
+    estimate divides by it); a failure is raised once the others finished."""
     processes = min(plan.train_processes, len(specs))
     threads = max(1, (os.cpu_count() or 1) // processes)
     if progress:
@@ -189,7 +175,6 @@ def train_side_by_side(specs: list[RunSpec], datasets: dict, plan: ResultsPlan, 
 
 
 def trained_record_data(summary: dict, checkpoint: str, dataset_sha256: Optional[str]) -> dict:
-    """A train record's data: the run's summary and the hashes of its checkpoint, weights and dataset."""
     return {"summary": summary, "checkpoint_sha256": file_sha256(checkpoint), "weights_sha256": weights_sha256(checkpoint),
             "dataset_sha256": dataset_sha256}
 
@@ -198,8 +183,7 @@ def trained_record_data(summary: dict, checkpoint: str, dataset_sha256: Optional
 
 def evaluate_cell(checkpoint: str, task: str, backend: str, setting: EvalSetting, plan: ResultsPlan,
                   size: tuple[int, int, int], progress: bool) -> dict:
-    """An eval record's data: ``checkpoint`` run on ``task`` in ``backend`` at ``setting`` on ``size``
-    (seeds, episodes per seed, first seed): per-episode outcomes, wall seconds, the hashes run."""
+    """An eval record's data: ``checkpoint`` on ``task`` in ``backend`` at ``setting`` on ``size``."""
     from policies.evaluation.runner import evaluate_checkpoint
 
     seeds, episodes, base_seed = size
@@ -214,8 +198,7 @@ def evaluate_cell(checkpoint: str, task: str, backend: str, setting: EvalSetting
 
 
 def run_planner(task: str, setting: EvalSetting, plan: ResultsPlan, size: tuple[int, int, int], progress: bool) -> dict:
-    """A planner record's data: the BFS expert in ManiSkill on ``setting``'s episodes of ``size``
-    (run k, episode i: seed base + 1000 k + i): its report and per-episode columns."""
+    """A planner record's data: the BFS expert in ManiSkill on ``setting``'s episodes of ``size``."""
     from policies.core.expert import run_expert
     from policies.evaluation.runner import episode_seeds
 

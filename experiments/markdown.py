@@ -1,9 +1,7 @@
-"""The pieces every page of the results protocol is made of: Markdown tables (``table``), the
-tables of contenders' summaries with their planner row (``summary_table`` and its columns), the
-cells (``ci``, ``ratio``, ``count_of``), and the fixed prose, read from ``experiments/templates``
-(``prose``). A template file holds named paragraphs, each after a ``<!-- name -->`` line, with
-``{field}`` places that ``str.format_map`` fills; its line breaks are spaces (one page paragraph
-per name), so the templates read as wrapped Markdown."""
+"""The pieces every page of the results protocol is made of: Markdown tables, the tables of
+contenders' summaries with their planner row (``summary_table`` and its columns), the cells, and the
+fixed prose of ``experiments/templates`` (``prose``): named paragraphs, each after a ``<!-- name -->``
+line, whose ``{field}`` places ``str.format_map`` fills; a paragraph's line breaks are spaces."""
 
 from __future__ import annotations
 
@@ -24,23 +22,19 @@ def ci(interval: dict, scale: float = 100.0) -> str:
 
 
 def ratio(summary: dict) -> str:
-    """A task summary's macro-step ratio on successes ("n/a" without a success)."""
     return "n/a" if summary["optimal_ratio"] is None else f"{summary['optimal_ratio']:.2f}"
 
 
 def count_of(n: int, noun: str) -> str:
-    """``n`` and ``noun``, plural unless one: "1 kind", "4 kinds"."""
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def table_row(cells: Sequence[Optional[str]]) -> str:
-    """One Markdown table row; a None cell is written bare ("| |"), an empty string with the two
-    spaces of any other cell ("|  |")."""
+    """One Markdown table row; a None cell is written bare ("| |"), an empty string as "|  |"."""
     return "|" + "".join(" |" if cell is None else f" {cell} |" for cell in cells)
 
 
 def table(header: Sequence[str], rows: Iterable[Sequence[Optional[str]]]) -> list[str]:
-    """A Markdown table's lines: ``header``, its rule, then one line per row of cells."""
     return [table_row(header), "|" + "---|" * len(header)] + [table_row(row) for row in rows]
 
 
@@ -63,7 +57,6 @@ def information_column(information: dict) -> Column:
 
 
 def success_column(task: str, header: str) -> Column:
-    """``task``'s success interval over training seeds; the planner's success rate."""
     return header, lambda _, s: ci(s[task]["success"]), lambda planner: f"{100 * planner[task]['success_rate']:.1f}"
 
 
@@ -73,8 +66,7 @@ LOOPS: Column = ("failures ending in a loop",
 
 
 def summary_table(summaries: dict, columns: Sequence[Column], planner: Optional[dict] = None) -> list[str]:
-    """One row per contender of ``summaries`` (key -> summary, in order), then the planner's row
-    where ``planner`` is given: the main comparison's tables, and each setting's."""
+    """One row per contender of ``summaries``, then the planner's row where ``planner`` is given."""
     rows = [[cell(key, summary) for _, cell, _ in columns] for key, summary in summaries.items()]
     if planner:
         rows.append([planner_cell(planner) for _, _, planner_cell in columns])
@@ -83,15 +75,13 @@ def summary_table(summaries: dict, columns: Sequence[Column], planner: Optional[
 
 @functools.lru_cache(maxsize=None)
 def _paragraphs(page: str) -> dict[str, str]:
-    """Name -> paragraph of the template file ``templates/<page>.md`` (its lines joined by spaces)."""
     with open(os.path.join(TEMPLATES, f"{page}.md")) as f:
         parts = _NAMED.split(f.read())
     return {name: " ".join(body.split("\n")).strip() for name, body in zip(parts[1::2], parts[2::2])}
 
 
 def prose(page: str, name: str, *sources: dict, **fields) -> str:
-    """The paragraph ``name`` of ``templates/<page>.md`` with its ``{fields}`` filled from
-    ``sources`` (dicts such as the plan, merged in order) and then ``fields``."""
+    """Paragraph ``name`` of ``templates/<page>.md``, filled from ``sources`` (merged in order), then ``fields``."""
     merged: dict = {}
     for source in sources:
         merged.update(source)

@@ -1,9 +1,7 @@
-"""The reproduce pipeline (``run_reproduce``; its steps: the package docstring): the sections of
-the page, each asking the scheduler (``experiments.scheduler``) for its pieces, then the peer
-benchmark, the figures, RESULTS.md and the quoted blocks. Every piece is served from the committed
-record store (``results/records``) or made (``experiments.making``); a store-only rebuild makes
-nothing and lists what the store lacks as pending, with the compute it still needs
-(``experiments.costs.estimate``)."""
+"""The reproduce pipeline (``run_reproduce``): the declared sections of the page
+(``SECTION_DECLARATIONS``), each asking the scheduler for its pieces, then the peer benchmark, the
+figures, RESULTS.md and the quoted blocks. A store-only rebuild makes nothing and lists what the store
+lacks as pending, with the compute it still needs (``experiments.costs.estimate``)."""
 
 from __future__ import annotations
 
@@ -58,8 +56,7 @@ CHOSEN_FIRST = "main comparison"
 
 
 def section_named(text: str) -> str:
-    """The section of ``SECTIONS`` that ``text`` names: its name, any case, spaces as '-' or '_'
-    (``settings-with-headroom``); a ``ValueError`` listing them otherwise."""
+    """The section ``text`` names (any case, spaces as '-' or '_'); ValueError listing them otherwise."""
     choices = {name.lower().replace(" ", "-"): name for name in SECTIONS if name != "datasets"}
     wanted = text.strip().lower().replace(" ", "-").replace("_", "-")
     if wanted not in choices:
@@ -81,13 +78,10 @@ def run_reproduce(
     sections: Optional[tuple] = None,
     contenders: Optional[list[str]] = None,
 ) -> dict:
-    """Every step of the package docstring (``experiments``), each piece served
-    from the record store ``records`` where it holds one (``rerun``: name patterns to run again;
-    ``store_only``: make nothing, list what the store lacks as pending); returns the collected
-    figures (also in ``runs_dir/results.json``). ``quote_in``: Markdown files whose quoted result
-    blocks (``blocks``) are rewritten from this run's. ``sections``: only these of ``SECTIONS``
-    (None: all; the main comparison always runs, every other section reads it); ``contenders``:
-    only these rows in the main comparison (None: all)."""
+    """Every step of the package docstring, each piece served from the record store ``records`` where
+    it holds one (``rerun``: name patterns to run again; ``store_only``: make nothing); returns the
+    results (also in ``runs_dir/results.json``). ``quote_in``: pages whose quoted blocks are rewritten;
+    ``sections``: only these (the main comparison always runs); ``contenders``: only these main rows."""
     plan = plan or ResultsPlan()
     started = time.perf_counter()
     os.makedirs(runs_dir, exist_ok=True)
@@ -194,9 +188,7 @@ def _cached_bench(c: Collector) -> Optional[dict]:
 # ---- the sections beyond the main comparison's module (experiments.seeded) -----------------------
 
 def run_cross_simulator(c: Collector, seeded: dict) -> dict:
-    """The main comparison's ``goal_pel`` training seeds (ManiSkill data) evaluated greedy in
-    robosuite on the same fresh scenes: per task ``summarize_task`` over training seeds, paired
-    with their ManiSkill evaluation (the same checkpoints)."""
+    """``goal_pel``'s training seeds (ManiSkill data) evaluated greedy in robosuite on the same scenes."""
     names = seeded["runs"].get(OURS)
     if not names:
         return {}
@@ -209,7 +201,6 @@ def run_cross_simulator(c: Collector, seeded: dict) -> dict:
 
 
 def _run_headroom(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
-    """Every setting with headroom of ``plan`` (its dataset added to ``c``), keyed by setting."""
     headroom = {}
     failing = failure_trained_setting(plan)
     if failing is not None:
@@ -221,12 +212,10 @@ def _run_headroom(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
 
 
 def _deployment_setting(plan: ResultsPlan) -> Optional[Headroom]:
-    """The failing-primitives setting the shipped default is chosen for (None: no deployment section)."""
     return setting_named(plan, plan.deployment)
 
 
 def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict, choose: Callable) -> dict:
-    """The deployment section (``seeded.run_deployment``), its dataset added to ``c``; {} without one."""
     setting = _deployment_setting(plan)
     if setting is None:
         return {}
@@ -235,14 +224,12 @@ def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict, choose: Calla
 
 
 def _run_generalization(c: Collector, plan: ResultsPlan, seeded: dict, robosuite: bool, choose: Callable) -> dict:
-    """The generalization section (its mixtures added to ``c``)."""
     c.add_data(*generalization_datasets(plan))
     return run_generalization(c, plan, seeded, robosuite, choose)
 
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:
-    """Every dataset of the protocol, in the page's order, each once: the base mix, those of the
-    settings with headroom and the deployment section, the generalization mixtures."""
+    """Every dataset of the protocol, in the page's order, each once."""
     names = ["maniskill"] + [h.data.name for h in headroom_settings(plan)]
     for setting in (_deployment_setting(plan), failure_trained_setting(plan)):
         names += [setting.data.name, with_base(setting).name] if setting is not None else []
@@ -252,8 +239,8 @@ def _protocol_datasets(plan: ResultsPlan) -> list[str]:
 # ---- what the results say about themselves -------------------------------------------------------
 
 def _header(plan: ResultsPlan, c: Collector, started: float) -> dict:
-    """The keys the result JSON starts with: when, the command, this machine, the plan, the datasets
-    of the sections collected (from their records), the runs and evaluations, the records behind them."""
+    """The keys the result JSON starts with: when, the command, the machine, the plan, the datasets,
+    the runs and evaluations, the records behind them."""
     names = [name for name in _protocol_datasets(plan) if name in c.data_specs]
     return {"generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "command": "dthrl reproduce", "machine": machine_description(), "software": software_description(),
@@ -263,8 +250,6 @@ def _header(plan: ResultsPlan, c: Collector, started: float) -> dict:
 
 
 def _dataset_summaries(c: Collector, names: list[str]) -> dict:
-    """Dataset name -> ``dataset_summary`` for ``names`` (once each); a store-only rebuild leaves out
-    those it holds no record of."""
     out = {}
     c.section = "datasets"
     for name in dict.fromkeys(names):
@@ -274,10 +259,8 @@ def _dataset_summaries(c: Collector, names: list[str]) -> dict:
 
 
 def _records_used(c: Collector) -> dict:
-    """Which machines and commits made the training runs and evaluations these results read, the
-    compute they took (summed over pieces, and as the machines' wall time, per section: each piece
-    in the first section that read it), and how many evaluations ran a checkpoint retrained since
-    its record."""
+    """Which machines and commits made the records read, their compute (summed, and as wall time per
+    section: each piece in the first section that read it), and the evaluations of retrained checkpoints."""
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
                  "retrained": sum(e.get("retrained", False) for e in c.evaluations), "provenance": c.provenance}
     sections: dict = {}
@@ -305,8 +288,8 @@ def _records_used(c: Collector) -> dict:
 
 
 def records_read(c: Collector) -> dict:
-    """How many of the store's records these results read (``read``, of ``in_store``), per kind,
-    and the ones they did not (``unread``: "kind/file name" each): no record is kept unread unnoticed."""
+    """How many of the store's records these results read, per kind, and which they did not: no record
+    is kept unread unnoticed."""
     stored = {(r["kind"], r["name"], r["key_sha256"]): os.path.basename(r["path"]) for r in c.store.records()}
     unread = sorted(f"{kind}/{stored[(kind, name, sha)]}" for kind, name, sha in set(stored) - c.store.served)
     kinds = sorted({kind for kind, _, _ in stored})

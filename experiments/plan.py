@@ -60,21 +60,15 @@ class ResultsPlan:
     """HAC online's environment macro steps where it trains in the symbolic backend (its tuning and its
     symbolic-trained rows): there its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N`."""
     hac_maniskill_env_steps: Optional[int] = 20_000
-    """HAC online's budget where it trains in ManiSkill (None: ``hac_env_steps``): 20000, about 36 times the
-    5,626 macro steps of the offline rows' 400 logged episodes. Sized when one actor measured about 0.18 s
-    per macro step on 2 cores (100000 would have been 5 h per seed). The first records took minutes per seed
-    with 2 actors, because a refused macro-action simulates nothing; the hours column of RESULTS.md's HAC
-    online table gives what each seed took, and its plateau verdict whether 20000 was enough."""
+    """HAC online's budget in ManiSkill (None: ``hac_env_steps``): about 36 times the 5,626 macro steps of
+    the offline rows' 400 logged episodes; RESULTS.md's HAC online table says what each seed took and
+    whether its curve reached its plateau."""
     hac_curve_points: int = 10
     hac_online_seeds: int = 5
-    """HAC online's training seeds in ManiSkill (each a run of ``hac_maniskill_env_steps``), as many as
-    every other row's: the first run's record put a seed at minutes, not hours (RESULTS.md's HAC online
-    table has the hours column); its symbolic-trained rows take ``training_seeds``."""
+    """HAC online's training seeds in ManiSkill; its symbolic-trained rows take ``training_seeds``."""
     hac_online_rows: tuple = ("hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos")
-    """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is and with the demonstrations in its replay
-    buffer, trained in the symbolic backend (cheap, first) and in ManiSkill."""
+    """``seeded.HAC_ONLINE_ROWS`` that run, the cheap symbolic-trained ones first."""
     hac_actors: int = 2
-    """HAC online's actor processes (``HACConfig.actors``), for every HAC online run alike (its tuning too)."""
     demo_episodes: int = 200
     data_dir: Optional[str] = "runs"
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
@@ -82,37 +76,31 @@ class ResultsPlan:
     """Main comparison: every contender trained with seeds 0 .. training_seeds - 1."""
     seeded_eval_seeds: int = 10
     seeded_eval_episodes: int = 5
-    """Main comparison, settings with headroom and generalization: per training seed and task,
-    seeded_eval_seeds x seeded_eval_episodes fresh episodes on scenes of its own (50: 250 distinct
-    scenes per task over 5 training seeds, ``SCENE_OFFSET``)."""
+    """Per training seed and task, seeded_eval_seeds x seeded_eval_episodes fresh episodes on scenes of
+    its own (``SCENE_OFFSET``), in every section."""
     seeded_tune_episodes: int = 50
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: Optional[int] = 2
     """Simulator processes, or Ray tasks in flight (None with Ray: every CPU of the cluster)."""
     train_processes: int = 2
-    """Training runs side by side (``scheduler.Collector.train_together``), each with an equal share of the
-    cores' torch threads; 1: one after the other."""
+    """Training runs side by side, each with an equal share of the cores' torch threads."""
     executor: str = "local"
     address: Optional[str] = None
-    """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,
-    or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
+    """Where collections and evaluations run (``policies.core.executor.Executor``)."""
     generalization_seeds: int = 5
-    """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
     generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative", "objects_no_previous_action",
                                   "objects_no_previous_action_skip_refused")
-    """Its rows (``generalization.ROWS``); the fixed model and the planner come along."""
+    """``generalization.ROWS`` that run; the fixed model and the planner come along."""
     generalization_held_out: bool = True
-    """Generalization section: its first row also trained without the held-out 3-cube goals
-    (``policies.data.subsets``) and evaluated on them."""
+    """The first row also trained without the held-out 3-cube goals and evaluated on them."""
     generalization_zero_shot: bool = True
-    """Generalization section: train and evaluate its rows at every size (False: only the
-    held-out-goal row)."""
+    """False: only the held-out-goal row."""
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
 
     def fan_out(self, jobs: Optional[int] = None) -> Executor:
-        """The executor for ``jobs`` episodes (None: a collection): this process for a handful
-        (a worker costs more to start, a simulator each, than it saves on them), else the plan's."""
+        """The executor for ``jobs`` episodes (None: a collection): this process for a handful (a
+        worker's simulator costs more to start than it saves), else the plan's."""
         if jobs is not None and jobs <= SMALL_EVALUATION:
             return Executor()
         return Executor(self.executor, self.workers, self.address)
@@ -135,48 +123,38 @@ class ResultsPlan:
                        "perception_high")
     """Which settings with headroom run (``headroom_settings``' keys; data50 exists too)."""
     headroom_contenders: Optional[tuple] = ("goal_pel", "mlp_pel", "step_filtered_bc", "bc_relabel", "hac_offline")
-    """Which contenders run in them (None: every one of the main comparison). By default ours and
-    the strongest of each family (oracle-distance MLP, step filtering, relabelling, HAC), each with
-    the information it has in the main comparison: a setting costs about an hour per MTGC-DT
-    contender on 2 cores (5 training seeds), so not every row of the main table runs in all four."""
+    """Which contenders run in them (None: all): ours and the strongest of each family, since a setting
+    costs about an hour per MTGC-DT contender on 2 cores."""
     failure_aware: tuple = ("goal_pel", "goal_pel_norm", "mlp_pel", "step_filtered_bc")
     """In the settings with failing primitives, these contenders also run with each of
     ``failure_rules``, beside the paper's rule: does PEL lose there because it charges the right
     action for a missed grasp?"""
     failure_rules: tuple = ("intended", "free")
-    """The failure-aware detours (``pel_failures``, ``policies.data.sequences.PEL_FAILURES``) the
-    ``failure_aware`` rows run with; row keys get the suffix ``_<rule>``."""
+    """The failure-aware detours (``policies.data.sequences.PEL_FAILURES``); row keys get ``_<rule>``."""
     deployment: Optional[str] = "failures30"
     """The failing-primitives setting (a ``headroom_settings`` key) the shipped default is chosen for
     (``seeded.run_deployment``; None: no deployment section): a user's real primitives fail sometimes."""
     deployment_contenders: tuple = ("goal_pel", "goal_pel_norm")
-    """The candidates for the shipped default: these contenders trained on the base data and on the
-    ``deployment`` setting's data with ``deployment_rule``, each evaluated with and without failures."""
+    """The candidates for the shipped default (``seeded.run_deployment``)."""
     deployment_rule: str = "intended"
     failure_trained: Optional[str] = "failures30"
     """The failing-primitives setting (a ``headroom_settings`` key) whose data, joined with the base
     data, the evaluation-only settings' failure-trained rows learn from (None: no such rows)."""
     failure_trained_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
-    """In the evaluation-only settings (noisy perception), these contenders also run trained on the
-    base data and ``failure_trained``'s with ``deployment_rule``: the shipped default's configuration
-    (``goal_pel_norm``) and the others on the same data. A cube a wrong reading puts down astray leaves
-    a state like a failed primitive's: does having learned to recover from those help?"""
+    """In the evaluation-only settings (noisy perception), these also run trained on the base data and
+    ``failure_trained``'s: a cube a wrong reading puts down astray leaves a state like a failed
+    primitive's; does having learned to recover from those help?"""
     skip_refused_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
-    """Every contender alike acting with ``SkipRefused``'s decoding rule (the object model's answer to
-    its six-cube loops): in the settings with failing primitives their rows with ``deployment_rule``,
-    in the evaluation-only settings their failure-trained rows, each also evaluated with the rule
-    (row key + ``_skip_refused``; the same runs). Is the rule's gain ours alone?"""
+    """Every contender alike acting with ``SkipRefused``'s decoding rule too (row key +
+    ``_skip_refused``; the same runs): is the rule's gain ours alone?"""
     deployment_skip_refused: bool = True
-    """The deployment section: its chosen row also acts with ``SkipRefused``'s rule, a candidate under
-    the same test; chosen, the default is shipped with the rule (``export_checkpoint(skip_refused=True)``)."""
+    """The deployment section's chosen row also acts with the rule, a candidate under the same test."""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
-    """Main comparison: these contenders' chosen candidates are trained again with every training
-    seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
-    every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
+    """Contenders trained again with every training seed and a learning curve (``curve_episodes``
+    tuning episodes per task in ManiSkill every ``eval_every`` steps)."""
 
     def eval_size(self, setting, training_seed: int = 0) -> tuple[int, int, int]:
-        """(seeds, episodes per seed, first seed) of an evaluation setting (an ``EvalSetting`` or its
-        name) for a run of ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
+        """(seeds, episodes per seed, first seed) of an evaluation setting for a run of ``training_seed``."""
         return EvalSetting.parse(setting).size(self.seeded_eval_seeds, self.seeded_eval_episodes, self.seeded_tune_episodes,
                                                training_seed)
 

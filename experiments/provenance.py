@@ -65,9 +65,7 @@ FILES_MIXED: dict[str, str] = {
 REMAKE_COMMAND = ("dthrl reproduce --no-bench --rerun 'maniskill_hac_online_demos_symbolic' "
                   "--rerun 'maniskill_hac_online_demos_symbolic__*' --rerun 'maniskill_hac_online_demos_symbolic_s[123]*' "
                   "--rerun 'no_expert_seeded_hac_offline_c0_s[234]*'")
-"""Retrain, re-record and re-evaluate the runs of ``RETRAINED`` together (``--rerun`` patterns:
-each training record and the evaluations named after it), on a machine with the protocol's data."""
-
+"""Retrain, re-record and re-evaluate the runs of ``RETRAINED`` together."""
 
 DECLARED_STORE = DEFAULT_ROOT
 """The store whose records ``RETRAINED`` and ``FILES_MIXED`` describe: in any other (a test's, a
@@ -79,8 +77,6 @@ class ProvenanceError(ValueError):
 
 
 def classify(evaluated: dict, trained: dict) -> str:
-    """How an evaluation record's data ``evaluated`` relates to its training record's ``trained``:
-    ``SAME_FILE``, ``SAME_WEIGHTS``, ``OTHER_WEIGHTS`` or ``NOT_RECORDED``."""
     if evaluated.get("checkpoint_sha256") == trained.get("checkpoint_sha256"):
         return SAME_FILE
     if evaluated.get("weights_sha256") and trained.get("weights_sha256"):
@@ -105,14 +101,10 @@ def _named(files: list[str], most: int = 4) -> str:
 
 def check(evaluations: list[dict], train_records: dict, root: str, retrained: Optional[dict] = None,
           files_mixed: Optional[dict] = None) -> dict[tuple, set[str]]:
-    """The provenance tags of each cell the page reads ((run, backend, setting) -> a set of
-    ``TAG_MEANINGS``' keys; cells with none left out). ``evaluations``: the collector's, each with
-    run, backend, task, setting, key and ``checkpoint_sha256``/``weights_sha256`` as its record
-    holds them; ``train_records``: run name -> its training record; ``root``: the store, for the
-    names in the error; ``retrained``, ``files_mixed``: the declarations (default ``RETRAINED``,
-    ``FILES_MIXED`` where ``root`` is ``DECLARED_STORE``, else none). Raises ``ProvenanceError`` (one
-    line naming the records) for an undeclared evaluation of other weights or cell of two files, or for
-    a declaration the records no longer need."""
+    """The provenance tags of each cell the page reads ((run, backend, setting) -> ``TAG_MEANINGS``'
+    keys); ``retrained``, ``files_mixed``: the declarations (default ``RETRAINED``, ``FILES_MIXED`` in
+    ``DECLARED_STORE``, else none). ``ProvenanceError`` (one line naming the records) for an undeclared
+    evaluation of other weights or cell of two files, or a declaration the records no longer need."""
     declared = os.path.realpath(root) == os.path.realpath(DECLARED_STORE)
     retrained = (RETRAINED if declared else {}) if retrained is None else retrained
     files_mixed = (FILES_MIXED if declared else {}) if files_mixed is None else files_mixed
@@ -121,7 +113,7 @@ def check(evaluations: list[dict], train_records: dict, root: str, retrained: Op
     files: dict[tuple, set] = defaultdict(set)
     for e in evaluations:
         record = train_records.get(e["run"])
-        if record is None or record.get("key_sha256") == "planned":  # a dry collector's placeholder
+        if record is None:
             continue
         cell = (e["run"], e["backend"], e["setting"])
         verdict = classify(e, record["data"])
@@ -155,23 +147,21 @@ def check(evaluations: list[dict], train_records: dict, root: str, retrained: Op
 
 
 def counts(evaluations: list[dict], train_records: dict) -> dict[str, int]:
-    """How many of ``evaluations`` (``check``'s) fall in each class of ``classify``, in its order."""
+    """How many of ``evaluations`` fall in each class of ``classify``."""
     out = {SAME_FILE: 0, SAME_WEIGHTS: 0, OTHER_WEIGHTS: 0, NOT_RECORDED: 0}
     for e in evaluations:
         record = train_records.get(e["run"])
-        if record is not None and record.get("key_sha256") != "planned":
+        if record is not None:
             out[classify(e, record["data"])] += 1
     return out
 
 
 def tagged(label: str, found: set[str]) -> str:
-    """``label`` with the provenance tags ``found`` appended in brackets, in ``TAG_MEANINGS``' order."""
     ordered = [tag for tag in TAG_MEANINGS if tag in found]
     return f"{label} [{', '.join(ordered)}]" if ordered else label
 
 
 def _same_scenes(setting: str, evaluation: str) -> bool:
-    """Whether ``setting`` evaluates on ``evaluation``'s episodes, whatever the decoding rule."""
     from dataclasses import replace
 
     from experiments.settings import EvalSetting
@@ -181,12 +171,9 @@ def _same_scenes(setting: str, evaluation: str) -> bool:
 
 
 def label_rows(sections: dict, cell_tags: dict[tuple, set[str]], reads: set[tuple]) -> list[dict]:
-    """Append to each row's label, in place, the provenance tags of the cells its section read of
-    its runs (``reads``: (collector section, run, backend, setting) of every evaluation read), in
-    every section of the results: ``seeded``, each ``headroom`` setting (its episodes only),
-    ``deployment`` (``runs``/``labels`` by row key), ``generalization`` (its ``rows`` and
-    ``held_out``); ``cross_simulator`` has no label of its own and is only listed. Returns the
-    tagged rows, {"section", "row", "tags": tag -> its runs}, for the page's Records section."""
+    """Append to each row's label, in place, the provenance tags of the cells its section read of its
+    runs (``reads``: (section, run, backend, setting)), in every section of the results; returns the
+    tagged rows, {"section", "row", "tags": tag -> its runs}, for the Records section."""
     out = []
 
     def found(collected: tuple, runs: list[str], evaluation: str = "") -> dict[str, list[str]]:
@@ -227,9 +214,7 @@ def label_rows(sections: dict, cell_tags: dict[tuple, set[str]], reads: set[tupl
 
 
 def provenance_lines(provenance: dict) -> list[str]:
-    """The Records section's account of provenance (``{"counts": counts(...), "rows": label_rows(...)}``):
-    the evaluations per class, what each tag means, and per tag the rows that carry it, by section,
-    with the training runs behind it."""
+    """The Records section's account of provenance: evaluations per class, what each tag means, the rows carrying it."""
     if not provenance:
         return []
     n = provenance["counts"]
@@ -248,5 +233,4 @@ def provenance_lines(provenance: dict) -> list[str]:
 
 
 def _runs(runs: list[str]) -> str:
-    """Training runs, named shortly: one name, else the first and how many more."""
     return f"`{runs[0]}`" + (f" and {len(runs) - 1} more" if len(runs) > 1 else "")

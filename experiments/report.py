@@ -1,10 +1,7 @@
-"""``docs/RESULTS.md`` from ``run_reproduce``'s results (``write_markdown``): the setup, the main
-comparison with its tuning, sampled actions, symbolic agreement and HAC online, the learning
-curves, across simulators, the settings with headroom, generalization, failure reasons, the peer
-benchmark, the records behind them (``compute``) and what is still pending (``dthrl reproduce
---sections``: those of the sections it ran). The fixed prose is in ``experiments/templates``
-(``markdown.prose``), the tables go through ``markdown.table``, and the tables a page quotes are
-``blocks``' (the main table's rows: ``blocks.main_table``)."""
+"""``docs/RESULTS.md`` from ``run_reproduce``'s results (``write_markdown``): the setup, the declared
+sections' renderers (``pipeline.SECTION_DECLARATIONS``), failure reasons, the peer benchmark, the
+records behind them (``compute``) and what is pending. The fixed prose is in ``experiments/templates``
+(``markdown.prose``); the tables a page quotes are ``blocks``'."""
 
 from __future__ import annotations
 
@@ -34,14 +31,12 @@ from policies.methods import get_method
 
 
 def _plan_fields(plan: dict) -> dict:
-    """The fields every template of the page may name: the plan's (``ResultsPlan`` as a dict), the
-    scenes per task and training seed (``n_eval``), the last training seed and the seed bases."""
+    """The fields every template of the page may name: the plan's, ``n_eval``, ``last_seed``, the seed bases."""
     return dict(plan, n_eval=plan["seeded_eval_seeds"] * plan["seeded_eval_episodes"], last_seed=plan["training_seeds"] - 1,
                 tune_base_seed=TUNE_BASE_SEED, fresh_base_seed=FRESH_BASE_SEED, scene_offset=SCENE_OFFSET)
 
 
 def _describe_config(run: dict) -> str:
-    """The settings that tell a run's candidates apart (the method's own description)."""
     return get_method(run.get("method", "mtgc_dt")).describe(run["config"])
 
 
@@ -52,8 +47,7 @@ def _figure_link(figure: Optional[str], out: str, alt: str) -> list[str]:
 
 
 def _plateau(run: dict) -> str:
-    """One run's learning curve by the rule every curve of the report is read with
-    (``seeded.late_rise``, ``_rise_verdict``): its last 20 % against the 20 % before."""
+    """One run's learning curve by the rule every curve is read with (``seeded.late_rise``)."""
     history = run.get("history", [])
     rise = late_rise([history])
     if rise is None:
@@ -63,7 +57,7 @@ def _plateau(run: dict) -> str:
 
 
 def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
-    """How HAC online's rows were made: the budget of each training seed and whether its curve is flat."""
+    """How HAC online's rows were made: each seed's budget and whether its curve is flat."""
     rows = [row for row in HAC_ONLINE_ROWS if row in seeded["runs"]]
     if not rows:
         return []
@@ -97,8 +91,8 @@ def _hac_online_paragraph(seeded: dict, runs: dict) -> list[str]:
 
 
 def _rise_verdict(d: dict) -> str:
-    """What the rise's interval over seeds (one seed: the rise itself; fractions) says: flat when it
-    lies within 5 points of zero, rising or falling when it excludes zero, else undecided."""
+    """What a rise's interval over seeds says: flat within 5 points of zero, rising or falling when
+    it excludes zero, else undecided."""
     if -0.05 <= d["low"] and d["high"] <= 0.05:
         return "flat, at its plateau"
     if d["low"] > 0:
@@ -109,7 +103,6 @@ def _rise_verdict(d: dict) -> str:
 
 
 def _improvement_line(paired: dict, labels: dict, ours: str = "`goal_pel`") -> list[str]:
-    """rliable's probability of improvement of ``goal_pel`` over the best other contender."""
     p = paired.get("improvement")
     if not p:
         return []
@@ -118,8 +111,7 @@ def _improvement_line(paired: dict, labels: dict, ours: str = "`goal_pel`") -> l
 
 
 def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
-    """rliable's interquartile mean of success over (training seed, task) per contender of
-    ``section`` (the main comparison, or a setting with headroom with the main one's ``labels``)."""
+    """rliable's IQM per contender of ``section`` (a setting with headroom: with the main ``labels``)."""
     labels = labels or section.get("labels", {})
     iqm = section.get("iqm")
     if not iqm:
@@ -129,7 +121,6 @@ def _iqm_table(section: dict, labels: Optional[dict] = None) -> list[str]:
 
 
 def _main_table(results: dict) -> list[str]:
-    """The main comparison's table as the page gives it: ``blocks.main_table`` with every column."""
     seeded, runs = results["seeded"], results["runs"]
     steps = lambda planner: " / ".join(f"{planner[t]['mean_macro_steps'] or 0:.2f}" for t in TASK_ORDER) + " steps"
     return main_table(results, [
@@ -141,7 +132,6 @@ def _main_table(results: dict) -> list[str]:
 
 
 def _paired_lines(seeded: dict) -> list[str]:
-    """``goal_pel`` against the best other row (of its class; of any class), seed by seed."""
     lines = []
     for paired in (p for p in (seeded.get("paired"), seeded.get("paired_any")) if p):
         lines += ["", prose("main", "paired", against=seeded["labels"][paired["against"]],
@@ -170,7 +160,6 @@ def _symbolic_lines(seeded: dict, plan: dict) -> list[str]:
 
 
 def _tuning_lines(results: dict) -> list[str]:
-    """Each contender's two candidates on the tuning episodes (symbolic backend), and the chosen one."""
     seeded, rows = results["seeded"], []
     for key, t in seeded["tuning"].items():
         for name in t["candidates"]:
@@ -184,7 +173,6 @@ def _tuning_lines(results: dict) -> list[str]:
 
 
 def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The main comparison's tables (``experiments.seeded``)."""
     plan, seeded = results["plan"], results["seeded"]
     fields = _plan_fields(plan)
     lines = ["", prose("main", "heading", fields), "", prose("main", "intro", fields), "", *_main_table(results)]
@@ -201,7 +189,6 @@ def seeded_section(results: dict, out: str, figures: dict) -> list[str]:
 
 
 def _setting_lines(results: dict, key: str, h: dict, adjusted: dict) -> list[str]:
-    """One setting with headroom: what it changes, its dataset, its table and its paired comparisons."""
     d, seeded = results["datasets"].get(h["dataset"], {}), results["seeded"]
     labels = {**seeded["labels"], **h.get("labels", {})}
     lines = ["", f"### {h['title']}", "",
@@ -221,7 +208,6 @@ def _setting_lines(results: dict, key: str, h: dict, adjusted: dict) -> list[str
 
 
 def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
-    """One section per setting with headroom (``plan.headroom_settings``), every contender."""
     plan = results["plan"]
     headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not headroom:
@@ -236,7 +222,6 @@ def headroom_section(results: dict, out: str, figures: dict) -> list[str]:
 
 
 def deployment_section(results: dict, out: str = "", figures: Optional[dict] = None) -> list[str]:
-    """Which configuration is shipped as the default, and why (``seeded.run_deployment``)."""
     d = results.get("deployment") or {}
     if not d.get("clean"):
         return []
@@ -245,7 +230,6 @@ def deployment_section(results: dict, out: str = "", figures: Optional[dict] = N
 
 
 def curves_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The learning curves of the main comparison's contenders over training seeds (``seeded.run_seeded_curves``)."""
     curves, plan, seeded = results.get("curves") or {}, results["plan"], results["seeded"]
     if not curves:
         return []
@@ -264,20 +248,16 @@ def curves_section(results: dict, out: str, figures: dict) -> list[str]:
 
 
 def write_lines(lines: list[str], out: str) -> None:
-    """``lines`` to the file ``out`` (its folder made), in one move: never half-written."""
+    """``lines`` to ``out`` in one move: never half-written."""
     write_atomically(out, "\n".join(lines) + "\n")
 
 
-
-
 def _config_of(results: dict, key: str) -> Optional[dict]:
-    """The config of contender ``key``'s chosen candidate, None when the store holds no run of it."""
     run = results["runs"].get(results["seeded"]["chosen"].get(key, ""))
     return run["config"] if run else None
 
 
 def setup_section(results: dict) -> list[str]:
-    """What every section shares: the datasets, the models' sizes, the evaluation protocol."""
     plan = results["plan"]
     rows = [[f"`{name}`", BACKEND_LABEL[d["backend"]], str(d["episodes"]), f"{d['macro_steps']:,}",
              f"{100 * d['expert_share']:.1f} %", f"{100 * d['success_rate']:.1f} %",
@@ -301,13 +281,11 @@ def setup_section(results: dict) -> list[str]:
 
 
 def all_success_lower_bound(episodes: int, level: float = 0.95) -> float:
-    """The lower end of the exact two-sided (Clopper-Pearson) ``level`` interval of a success rate
-    when all ``episodes`` succeeded: (alpha / 2) ** (1 / n)."""
+    """The lower end of the exact (Clopper-Pearson) ``level`` interval when all ``episodes`` succeeded."""
     return ((1 - level) / 2) ** (1 / episodes)
 
 
 def cross_simulator_section(results: dict, out: str = "", figures: Optional[dict] = None) -> list[str]:
-    """``goal_pel``'s training seeds (ManiSkill data) in robosuite against the same seeds in ManiSkill."""
     cross, seeded = results.get("cross_simulator") or {}, results["seeded"]
     if not cross or "goal_pel" not in seeded["summary"]:
         return []
@@ -323,7 +301,6 @@ def cross_simulator_section(results: dict, out: str = "", figures: Optional[dict
 
 
 def failures_section(results: dict) -> list[str]:
-    """How the main comparison's failed episodes ended (ManiSkill, greedy, every training seed)."""
     summary = results["seeded"]["summary"]
     if not summary:
         return []
@@ -339,7 +316,6 @@ def failures_section(results: dict) -> list[str]:
 
 
 def bench_section(results: dict) -> list[str]:
-    """The peer benchmark (``dthrl bench-model``), when it ran."""
     bench = results.get("model_bench")
     lines = ["", prose("page", "bench-heading"), ""]
     if bench is None:
@@ -355,7 +331,6 @@ def bench_section(results: dict) -> list[str]:
 
 
 def pending_section(results: dict) -> list[str]:
-    """What the record store does not hold yet (a store-only rebuild), by section."""
     pending = results.get("pending") or []
     if not pending:
         return []
@@ -365,11 +340,9 @@ def pending_section(results: dict) -> list[str]:
 
 
 def write_markdown(results: dict, out: str, figures: dict, sections: list) -> None:
-    """Write ``out`` (RESULTS.md) from ``results`` (``run_reproduce``'s dict), linking ``figures``
-    (name -> PNG path, or None where a figure was not drawn), the declared ``sections``' renderers
-    (``pipeline.SECTION_DECLARATIONS``) between the setup and the failures; replaced in one move, never
-    half-written. The page depends only on the records (no clock, no host): rebuilt from the same
-    store it is the same text, which the results-page test checks."""
+    """Write ``out`` (RESULTS.md) from ``results``, linking ``figures`` (name -> PNG or None), the
+    declared ``sections``' renderers between the setup and the failures. The page depends only on the
+    records (no clock, no host): the same store gives the same text."""
     pending = results.get("pending")
     lines = ["# Results", "", prose("page", "intro", store=results["records"]["store"])]
     if pending:
@@ -385,8 +358,7 @@ def write_markdown(results: dict, out: str, figures: dict, sections: list) -> No
 
 
 ZERO_SHOT_TARGETS = (("stack", 5, 0.95, None), ("stack", 6, 0.90, 0.80), ("sort", 5, 0.90, None))
-"""The zero-shot targets (issue 32; sorting's from the generalization issue): (task, cubes, mean
-success, every training seed's success or None), greedy, ManiSkill."""
+"""The zero-shot targets of issue 32: (task, cubes, mean success, every seed's success or None)."""
 RATIO_TARGET = 1.15
 """... with a macro-step ratio on successes at most this."""
 
@@ -399,9 +371,8 @@ def _cell(cells: dict, n: int, key: str = "success") -> str:
 
 
 def _targets(g: dict) -> list[str]:
-    """Per row of the object-centric model and zero-shot target: reached or not, by the row's mean
-    (and its worst training seed where the target names one); the trained sizes against the fixed
-    model at N = 3."""
+    """Per object-centric row and zero-shot target: met or not by the row's mean (and worst seed where
+    the target names one); the trained sizes against the fixed model at N = 3."""
     lines = []
     fixed = g["rows"].get(FIXED)
     for row in (r for key, r in g["rows"].items() if key != FIXED):
@@ -430,7 +401,6 @@ def _targets(g: dict) -> list[str]:
 
 
 def _shipped_lines(g: dict) -> list[str]:
-    """Which object-centric checkpoint the section chose to ship, and how."""
     shipped = g.get("shipped")
     if not shipped:
         return []
@@ -441,13 +411,11 @@ def _shipped_lines(g: dict) -> list[str]:
 
 
 def _task_cells(cells: dict) -> dict:
-    """The fields ``stack``, ``sort``, ``stack_ratio`` and ``sort_ratio`` of a row's task summaries."""
     return {**{task: ci(cells[task]["success"]) for task in TASK_ORDER},
             **{f"{task}_ratio": ratio(cells[task]) for task in TASK_ORDER}}
 
 
 def _held_out_lines(results: dict, held: dict) -> list[str]:
-    """The object-centric model on goals its training data left out, against the fixed-size ``goal_pel``."""
     fixed = (results.get("headroom") or {}).get("held_out_goals", {}).get("summary", {}).get("goal_pel")
     versus = prose("generalization", "held-out-versus", _task_cells(fixed)) if fixed else ""
     return ["", prose("generalization", "held-out", _task_cells(held["cells"]), label=held["label"],
@@ -455,7 +423,6 @@ def _held_out_lines(results: dict, held: dict) -> list[str]:
 
 
 def _speed_lines(g: dict, held: Optional[dict]) -> list[str]:
-    """Training speed per row of the generalization section (and the held-out row)."""
     speed = {k: v for k, v in g.get("training", {}).items() if v}
     if not speed:
         return []
@@ -469,8 +436,6 @@ def _speed_lines(g: dict, held: Optional[dict]) -> list[str]:
 
 
 def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
-    """The generalization section (``experiments.generalization``): success and
-    macro-step ratio per row and size, the robosuite row, the issue's targets, training speed."""
     g = results.get("generalization")
     if not g or not (g.get("planner") or g.get("held_out")):
         return []
@@ -485,8 +450,6 @@ def generalization_section(results: dict, out: str, figures: dict) -> list[str]:
 
 
 def _zero_shot_lines(results: dict) -> list[str]:
-    """The generalization section's tables: success and macro-step ratio per row and size, and
-    the robosuite row."""
     g, plan = results["generalization"], results["plan"]
     d = results["datasets"].get(g["dataset"], {})
     trained = " and ".join(str(n) for n in g["trained_sizes"])

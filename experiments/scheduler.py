@@ -33,8 +33,8 @@ from policies.methods.checkpoint import file_sha256
 
 @dataclass
 class ReadingStore(RecordStore):
-    """A record store that remembers which records it served (``served``: (kind, name, key hash)
-    each), so a rebuild can say which records of the store it never read."""
+    """A record store that remembers which records it served (``served``), so a rebuild can say
+    which records of the store it never read."""
 
     served: set = field(default_factory=set)
 
@@ -46,8 +46,7 @@ class ReadingStore(RecordStore):
 
 
 def eval_key(plan: ResultsPlan, setting, training_seed: int = 0) -> dict:
-    """What an evaluation at ``setting`` (an ``EvalSetting`` or its name) of a run of
-    ``training_seed`` asks for: seeds, episodes, first seed (its own scenes), temperature, options."""
+    """What an evaluation at ``setting`` of a run of ``training_seed`` asks for (its record key's tail)."""
     setting = EvalSetting.parse(setting)
     seeds, episodes, base_seed = plan.eval_size(setting, training_seed)
     key = {"episodes": episodes, "seeds": seeds, "base_seed": base_seed}
@@ -57,18 +56,16 @@ def eval_key(plan: ResultsPlan, setting, training_seed: int = 0) -> dict:
 
 
 def other_weights(evaluated: dict, trained: dict) -> bool:
-    """Whether an evaluation record's data ``evaluated`` ran other weights than its training
-    record's ``trained`` holds: their weights' hashes differ, or (a record from before weights
-    were hashed) their checkpoint files' do, which a checkpoint of the same weights whose config
-    gained a field also does."""
+    """Whether an evaluation record ran other weights than its training record holds (by the weights'
+    hashes, or for records from before weights were hashed, the checkpoint files')."""
     if "weights_sha256" in evaluated and "weights_sha256" in trained:
         return evaluated["weights_sha256"] != trained["weights_sha256"]
     return evaluated["checkpoint_sha256"] != trained["checkpoint_sha256"]
 
 
 def _cells(settings) -> Callable[[str], list[tuple]]:
-    """A run's name -> its (backend, setting, task) cells, from ``settings``: (backend, setting)
-    pairs (both tasks) or (backend, setting, tasks) triples, or a function of a run's name giving its own."""
+    """A run's name -> its (backend, setting, task) cells, from (backend, setting[, tasks]) entries or a
+    function of a run's name giving them."""
     settings_of = settings if callable(settings) else (lambda run: settings)
     return lambda run: [(entry[0], entry[1], task) for entry in settings_of(run)
                         for task in (entry[2] if len(entry) > 2 else TASK_ORDER)]
@@ -77,9 +74,8 @@ def _cells(settings) -> Callable[[str], list[tuple]]:
 @dataclass
 class Collector:
     """Trains and evaluates runs for ``run_reproduce``, each piece served from its record in
-    ``store`` when there is one, else made and recorded (store-only: listed in ``missing`` instead).
-    Datasets are made only when a piece that needs one is made (``dataset_path``): a store that
-    holds every record rebuilds the page with no dataset, checkpoint or simulator."""
+    ``store``, else made and recorded (store-only: listed in ``missing``). A dataset is made only when a
+    piece that needs one is made, so a full store rebuilds the page with no simulator."""
 
     plan: ResultsPlan
     runs_dir: str
@@ -89,7 +85,7 @@ class Collector:
     data_specs: dict = field(default_factory=dict)
     """Dataset name -> DataSpec of every dataset a piece may need (``add_data``)."""
     datasets: dict = field(default_factory=dict)
-    """Dataset name -> its file on this machine, once made or found (``dataset_path``)."""
+    """Dataset name -> its file here, once made or found."""
     trained: dict = field(default_factory=dict)
     evaluations: list = field(default_factory=list)
     train_records: dict = field(default_factory=dict)
@@ -97,39 +93,31 @@ class Collector:
     side_by_side: set = field(default_factory=set)
     """Runs trained side by side in this session (``_side_by_side``): fresh, whatever ``--rerun`` says."""
     pending: list = field(default_factory=list)
-    """The rows and settings a store-only rebuild left out (``unless_missing``): {"section", "item", "missing"} each."""
+    """The rows and settings a store-only rebuild left out: {"section", "item", "missing"} each."""
     missing: list = field(default_factory=list)
-    """The pieces the store lacked, once each: {"kind", "name", "group", "units", "section"} (``costs``'
-    kinds); store-only: those still needed, else those made in this session."""
+    """The pieces the store lacked, once each: {"kind", "name", "group", "units", "section"}."""
     remade: list = field(default_factory=list)
-    """What the missing pieces read that only a runs folder holds (a recorded dataset's file, a recorded
-    run's checkpoint): the pieces a machine without that folder makes first, as ``missing`` lists them."""
+    """What the missing pieces read that only a runs folder holds (a dataset file, a checkpoint)."""
     section: str = ""
-    """The section of the page being collected (``pipeline._run_sections``): each record counts towards
-    the first section that reads it (``train_sections``, an evaluation's ``section``), each missing piece too."""
+    """The section being collected: each record counts towards the first section that reads it."""
     train_sections: dict = field(default_factory=dict)
-    """Run name -> the section that first read its train record."""
     reads: set = field(default_factory=set)
-    """(section, run, backend, setting) of every evaluation a section read (``evaluate``)."""
+    """(section, run, backend, setting) of every evaluation a section read (``provenance.label_rows``)."""
     provenance: dict = field(default_factory=dict)
-    """The evaluations per provenance class and the rows whose labels gained tags (``provenance.counts``,
-    ``label_rows``), for the Records section."""
 
     def _lacks(self, kind: str, name: str, group: str, units: int, stop: bool = True) -> None:
-        """The store lacks piece ``name`` of ``kind`` (priced as ``group`` per ``units``): listed once in
-        ``missing``; with ``stop``, a store-only rebuild ends here (``MissingRecord``), else it is made."""
+        """The store lacks piece ``name``: listed once in ``missing``; with ``stop`` a store-only
+        rebuild ends here (``MissingRecord``)."""
         self._note(self.missing, kind, name, group, units)
         if stop:
             self.store.require_missing(kind, name)
 
     def _note(self, pieces: list, kind: str, name: str, group: str, units: int) -> None:
-        """Piece ``name`` of ``kind`` in ``pieces`` (``missing`` or ``remade``), once, in the section being collected."""
         if not any(p["kind"] == kind and p["name"] == name for p in pieces):
             pieces.append({"kind": kind, "name": name, "group": group, "units": units, "section": self.section})
 
     def _note_remade_dataset(self, name: str) -> None:
-        """A missing piece reads dataset ``name``: made again (its sources too) on a machine without its
-        file, where the store records it."""
+        """A missing piece reads dataset ``name``: a machine without its file makes it (and its sources) first."""
         if any(p["kind"] == "dataset" and p["name"] == name for p in self.remade):
             return
         spec = self.data_specs[name]
@@ -139,8 +127,7 @@ class Collector:
             self._note_remade_dataset(member)
 
     def _note_remade_run(self, spec: RunSpec, record: dict) -> None:
-        """A missing evaluation of recorded run ``spec`` (its train ``record``) needs its checkpoint:
-        retrained (and its dataset made) on a machine whose runs folder lacks it."""
+        """A missing evaluation needs recorded run ``spec``'s checkpoint: retrained where the runs folder lacks it."""
         summary = record["data"]["summary"]
         self._note(self.remade, "train", spec.name, cost_group(spec.method, summary["config"], spec.train_backend),
                    work_units(spec.method, summary["config"]))
@@ -149,8 +136,8 @@ class Collector:
 
     @contextlib.contextmanager
     def unless_missing(self, section: str, item: str):
-        """Run the block; in a store-only rebuild a piece it needs that the store lacks ends it, and
-        the item (a table row, a setting) is listed as pending instead of failing the whole report."""
+        """Run the block; in a store-only rebuild a piece the store lacks ends it and ``item`` is listed
+        as pending instead of failing the whole report."""
         try:
             yield
         except MissingRecord as e:
@@ -164,9 +151,8 @@ class Collector:
 
     # ---- datasets
     def dataset_key(self, name: str) -> dict:
-        """What dataset ``name`` is made of: its spec and the plan's demonstrations per task (a
-        subset: its source's key too), not its bytes (another machine's physics gives other bytes:
-        the SHA-256 is in the record's data)."""
+        """What dataset ``name`` is made of (spec, demonstrations per task, its sources'), not its bytes:
+        another machine's physics gives other bytes (the SHA-256 is in the record's data)."""
         spec = self.data_specs[name]
         key = {"spec": spec.key(), "demo_episodes": self.plan.demo_episodes}
         if spec.source:
@@ -176,8 +162,8 @@ class Collector:
         return key
 
     def dataset_path(self, name: str) -> str:
-        """The file of dataset ``name`` on this machine, collected and converted where missing;
-        its record written (or replaced when the file holds other bytes than the record says)."""
+        """The file of dataset ``name`` here, made where missing; its record written, or replaced (the
+        earlier builds kept) when the file holds other bytes."""
         if name not in self.datasets:
             spec = self.data_specs[name]
             if self.store.store_only or not os.path.exists(os.path.join(self.data_dir, "datasets", f"{name}.h5")):
@@ -193,7 +179,7 @@ class Collector:
         return self.datasets[name]
 
     def dataset_summary(self, name: str) -> dict:
-        """What dataset ``name`` was made with and what it holds, from its record (made if missing)."""
+        """What dataset ``name`` was made with and holds, from its record (made if missing)."""
         spec = self.data_specs[name]
         record = self.store.find("dataset", name, self.dataset_key(name))
         if record is None:
@@ -213,17 +199,15 @@ class Collector:
         return os.path.join(self.runs_dir, "train", run)
 
     def _checkpoint_file(self, run: str) -> str:
-        """Where trained run ``run``'s checkpoint lives on this machine (present or not)."""
         return os.path.join(self._folder(run), "ckpt.pt")
 
     def _run_training(self, spec: RunSpec) -> tuple[dict, str]:
-        """Train ``spec`` (or take its finished run in the runs folder): (summary, checkpoint file)."""
         dataset = self.dataset_path(spec.dataset) if spec.dataset else None
         summary = train_run(spec, dataset, self.plan, self._folder(spec.name), self.progress)
         return summary, self._checkpoint_file(spec.name)
 
     def _find_train(self, spec: RunSpec) -> Optional[dict]:
-        """The train record of ``spec``, None when the store holds none (or ``--rerun`` names it)."""
+        """The train record of ``spec``; None when the store holds none (or ``--rerun`` names it)."""
         method = get_method(spec.method)
 
         def same(recorded: dict, wanted: dict) -> bool:  # a setting added since reads as its default
@@ -256,14 +240,10 @@ class Collector:
         return self.trained[spec.name]
 
     def train_and_evaluate(self, specs: list[RunSpec], cells) -> list[dict]:
-        """``train_together(specs)``, each run evaluated at ``cells`` as soon as its checkpoint is
-        ready, not after the last seed's: a session that ends mid-row loses no finished run's
-        evaluations (its checkpoint lives only in this machine's runs folder). ``cells``: (backend,
-        setting) pairs (both tasks) or (backend, setting, tasks) triples, the same for every run, or
-        a function of a run's name giving its own. A recorded run whose checkpoint this machine lacks
-        is retrained after the others, side by side (``checkpoints_for``), likewise evaluated as each
-        retraining ends. A store-only rebuild lists every missing piece of the request and ends at
-        the first (the caller's evaluations say which evaluation is missing)."""
+        """``train_together(specs)``, each run evaluated at ``cells`` (see ``_cells``) as soon as its
+        checkpoint is ready, so a session that ends mid-row loses no finished run's evaluations; a recorded
+        run whose checkpoint this machine lacks is retrained side by side after the others. Store-only: every
+        missing piece is listed, the first ends the request."""
         cells_of = cells if callable(cells) else (lambda run: cells)
         if self.store.store_only:
             for spec in specs:
@@ -285,12 +265,9 @@ class Collector:
         return summaries
 
     def train_together(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> list[dict]:
-        """The training summaries of ``specs`` (in order): those with neither a record nor a finished
-        run folder trained side by side (``making.train_side_by_side``), each recorded as ``train``
-        records it. HAC online trained in a simulator runs alone (its actors are simulator processes
-        already); trained in the symbolic backend its actors cost next to nothing and its learner is
-        one more small torch run. ``finished(spec)``: called as each run's record is read or written.
-        Store-only: every missing run is listed, the first ends the request."""
+        """The training summaries of ``specs``: those neither recorded nor finished in their folder are
+        trained side by side, each recorded as it ends (``finished(spec)`` then). HAC online in a simulator
+        trains alone (its actors fill the cores). Store-only: every missing run listed, the first ends it."""
         def recorded(spec: RunSpec) -> dict:
             summary = self.train(spec)
             if finished is not None:
@@ -312,8 +289,7 @@ class Collector:
         return [recorded(spec) for spec in specs]
 
     def _side_by_side(self, specs: list[RunSpec], finished: Optional[Callable[[RunSpec], object]] = None) -> None:
-        """Train ``specs`` into their folders side by side (nothing with fewer than 2 processes or runs:
-        ``train`` and ``checkpoint`` train one then), calling ``finished(spec)`` as each run ends."""
+        """Train ``specs`` side by side (nothing with fewer than 2 processes or runs: ``train`` trains one then)."""
         if min(self.plan.train_processes, len(specs)) < 2:
             return
         datasets = {s.dataset: self.dataset_path(s.dataset) for s in specs if s.dataset}
@@ -327,11 +303,8 @@ class Collector:
 
     def checkpoints_for(self, runs: list[str], settings: list[tuple],
                         finished: Optional[Callable[[RunSpec], object]] = None) -> None:
-        """Retrain, side by side, the checkpoints of ``runs`` (recorded trained runs) that this machine
-        lacks and that an evaluation at one of ``settings`` ((backend, setting) pairs, both tasks, or
-        (backend, setting, tasks) triples; or a function of a run's name giving its own) not recorded
-        yet needs; ``checkpoint`` would retrain them one at a time. ``finished(spec)``: called as each
-        retraining ends. Store-only: nothing (the evaluations say what is missing)."""
+        """Retrain side by side the checkpoints of recorded ``runs`` this machine lacks that an unrecorded
+        evaluation at ``settings`` (see ``_cells``) needs; store-only: nothing."""
         if self.store.store_only:
             return
         cells = _cells(settings)
@@ -343,9 +316,8 @@ class Collector:
             self._side_by_side([self.specs[run] for run in missing], finished)
 
     def checkpoint(self, run: str) -> str:
-        """The checkpoint file of trained run ``run`` on this machine, retrained alone (the same
-        config, dataset spec and seed: statistically the same weights; bitwise only for a lone run
-        retrained on the same machine) when the runs folder does not hold it."""
+        """The checkpoint of trained run ``run`` here, retrained alone where missing (the same config,
+        data and seed: statistically the same weights, bitwise only on the same machine)."""
         path = self._checkpoint_file(run)
         if not os.path.exists(path):
             self.store.require_missing("checkpoint of the train", run)
@@ -354,9 +326,8 @@ class Collector:
 
     # ---- evaluation
     def evaluate(self, run: str, backend: str, setting, tasks: tuple = TASK_ORDER) -> list[dict]:
-        """The reports of ``run`` in ``backend`` at ``setting`` (an ``EvalSetting`` or its name) on
-        ``tasks`` (default both), each rebuilt from its record's per-episode outcomes (evaluated and
-        recorded where missing)."""
+        """The reports of ``run`` in ``backend`` at ``setting`` on ``tasks``, each rebuilt from its record's
+        per-episode outcomes (evaluated and recorded where missing)."""
         from policies.evaluation.metrics import summarize_runs
 
         setting = EvalSetting.parse(setting).name  # results and record names hold the name
@@ -379,8 +350,7 @@ class Collector:
 
     def _eval_name_key(self, run: str, backend: str, task: str, setting: str,
                        trained: Optional[dict] = None) -> tuple[str, dict]:
-        """The record name and key of trained run ``run``'s evaluation on ``task`` in ``backend`` at
-        ``setting`` (``trained``: its train record, default the one read)."""
+        """The record name and key of ``run``'s evaluation (``trained``: its train record, default the one read)."""
         summary = trained["data"]["summary"] if trained is not None else self.trained[run]
         trained = trained or self.train_records[run]
         training_seed = summary["config"].get("seed", 0)
@@ -395,8 +365,7 @@ class Collector:
         self._lacks("eval", name, eval_cost_group(key), key["seeds"] * key["episodes"], stop)
 
     def _list_missing_evaluations(self, spec: RunSpec, trained: dict, cells: list[tuple]) -> None:
-        """List in ``missing`` the evaluations at ``cells`` of recorded run ``spec`` (its train record
-        ``trained``) that the store lacks."""
+        """List in ``missing`` the evaluations at ``cells`` of recorded run ``spec`` the store lacks."""
         for backend, setting, task in cells:
             name, key = self._eval_name_key(spec.name, backend, task, setting, trained)
             if self.store.find("eval", name, key) is None:
@@ -414,8 +383,7 @@ class Collector:
         return self.store.write("eval", name, key, data)
 
     def planner(self, task: str, setting) -> dict:
-        """The planner (BFS expert) in ManiSkill on ``setting``'s evaluation episodes of training
-        seed 0 (run k, episode i: seed base + 1000 k + i), its report as a dict (recorded)."""
+        """The planner (BFS expert) in ManiSkill on ``setting``'s episodes of training seed 0 (recorded)."""
         typed = EvalSetting.parse(setting)
         count, episodes, base = size = self.plan.eval_size(typed)
         key = {"task": task, "backend": "maniskill", "seeds": count, "episodes": episodes, "base_seed": base,
@@ -430,7 +398,7 @@ class Collector:
 
 def collector(plan: ResultsPlan, runs_dir: str, records: str, rerun: tuple, progress: bool,
               store_only: bool = False) -> Collector:
-    """A collector over the record store ``records`` with the plan's base dataset (nothing made yet)."""
+    """A collector over the record store ``records`` with the plan's base dataset."""
     store = ReadingStore(records, tuple(rerun), store_only)
     c = Collector(plan, runs_dir, plan.data_dir or runs_dir, store, progress)
     c.add_data(DataSpec("maniskill", "maniskill"))

@@ -117,8 +117,8 @@ def seeded_spec(chosen: RunSpec, seed: int) -> RunSpec:
 
 
 def summarize_task(reports: list[dict]) -> dict:
-    """One task's success and normalized score intervals over training seeds (``reports``: one
-    report per seed), the mean macro-step ratio on successes, and the seeds' looping failures."""
+    """One task's success and normalized score intervals over training seeds (one report per seed),
+    the mean macro-step ratio on successes and the looping failures."""
     success = [r["success_rate_mean"] for r in reports]
     ratios = [r["optimal_ratio"] for r in reports if r["optimal_ratio"] is not None]
     return {"success": seed_interval(success).to_dict(),
@@ -129,8 +129,7 @@ def summarize_task(reports: list[dict]) -> dict:
 
 
 def summarize_contender(reports_by_seed: list[list[dict]]) -> dict:
-    """Per task and over both: success and normalized score intervals over training seeds, and
-    the mean macro-step ratio on successes. ``reports_by_seed``: per seed, the tasks' reports."""
+    """``summarize_task`` per task and over both, from per seed the tasks' reports."""
     out = {task: summarize_task([reports[t] for reports in reports_by_seed]) for t, task in enumerate(TASK_ORDER)}
     flat = [r for reports in reports_by_seed for r in reports]
     both = [sum(r["success_rate_mean"] for r in reports) / len(reports) for reports in reports_by_seed]  # per seed
@@ -152,9 +151,9 @@ def chosen_contenders(keys=None) -> list[Contender]:
 
 
 def choose_candidate(collector, candidates):
-    """Step 1 for one contender: train each of ``candidates`` (RunSpecs, the default first), score
-    it on the tuning episodes in the symbolic backend; the higher success summed over the tasks
-    wins, ties go to the earlier candidate."""
+    """The main comparison's choice rule: each candidate (the default first) trained and scored on the
+    tuning episodes in the symbolic backend; the higher success summed over the tasks wins, ties to the
+    earlier."""
     scores = []
     collector.train_together(list(candidates))
     for spec in candidates:
@@ -164,15 +163,12 @@ def choose_candidate(collector, candidates):
 
 MAIN_TABLES = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
                ("seeded", TUNE_BACKEND, "symbolic"))
-"""The main comparison's tables of every row: (setting, backend, key in ``results["seeded"]``):
-greedy and sampled in ManiSkill, and greedy in the symbolic backend (the screening tool's agreement)."""
+"""(setting, backend, key in ``results["seeded"]``) of every row: greedy and sampled in ManiSkill,
+greedy in the symbolic backend (the screening tool's agreement)."""
 
 
 def run_seeded_comparison(collector, plan, progress: bool = True, keys=None, choose=choose_candidate) -> dict:
-    """Steps 1-4 of the module docstring with ``collector`` (``scheduler.Collector``: its
-    ``train(spec)``, ``evaluate(run, backend, setting)`` and ``planner(task, setting)`` are cached).
-    Returns the ``results["seeded"]`` dict: tuning, chosen, per-seed runs, summaries, planner and
-    paired test; ``keys``: only these contenders (``chosen_contenders``)."""
+    """Steps 1-4 of the module docstring; the ``results["seeded"]`` dict (``keys``: only these contenders)."""
     out: dict = {"tuning": {}, "chosen": {}, "runs": {}, "summary": {}, "sampled": {}, "symbolic": {}, "labels": {},
                  "information": {}}
     for c in chosen_contenders(keys):
@@ -206,22 +202,20 @@ def _task_scores(summary: dict) -> list[list[float]]:
 
 
 def iqm_by_contender(summaries: dict) -> dict:
-    """Per contender: rliable's interquartile mean of its success over (training seed, task), with
-    its stratified bootstrap interval."""
+    """Per contender: rliable's IQM of success over (training seed, task), stratified bootstrap interval."""
     return {key: iqm_interval(_task_scores(summary)).to_dict() for key, summary in summaries.items()}
 
 
 def chosen_candidates(seeded: dict, keys=None) -> list[tuple[Contender, RunSpec]]:
-    """(contender, the candidate its main-comparison tuning chose) for each contender of
-    ``seeded`` named in ``keys`` (None: all), in the table's order; HAC online (trained
-    online, no dataset to vary) is not one of them."""
+    """(contender, its tuned candidate) for each contender of ``seeded`` in ``keys`` (None: all); not
+    HAC online (trained online, no dataset to vary)."""
     wanted = [k for k in seeded["chosen"] if k not in HAC_ONLINE_ROWS and (keys is None or k in keys)]
     return [(c, next(s for s in c.candidates if s.name == seeded["chosen"][c.key])) for c in chosen_contenders(wanted)]
 
 
 def curve_spec(chosen: RunSpec, seed: int) -> RunSpec:
-    """Training seed ``seed`` of ``chosen`` again, with its learning curve (its own folder: the
-    curve costs simulator episodes; the weights are those of ``seeded_spec``'s run)."""
+    """Training seed ``seed`` of ``chosen`` again with its learning curve, in a folder of its own (the
+    curve costs simulator episodes)."""
     spec = seeded_spec(chosen, seed)
     return replace(spec, name=f"{spec.name}_curve", curve=True)
 
@@ -232,12 +226,9 @@ def both_success(point: dict) -> float:
 
 
 def summarize_curves(histories: list[list[dict]], by_order: bool = False) -> dict:
-    """Per task and over both: the mean success over training seeds with its 95 % bootstrap
-    interval at every step all the seeds' curves have. ``histories``: per seed, its curve points
-    (``{"step", "<task>_success", ...}``). ``by_order``: match the seeds' points by their order
-    instead, at the mean of their steps (HAC online's k-th point falls a few macro steps past k/points
-    of the budget, wherever an actors' round ends, so no two seeds share a step); only curves of one
-    length. Returns {"steps": [...], task: [interval dict per step]}."""
+    """Per task and over both: the mean success over training seeds with its 95 % bootstrap interval
+    at every step all the seeds' curves have. ``by_order``: match the seeds' points by order, at the mean
+    of their steps (HAC online's points fall wherever an actors' round ends, so no two seeds share a step)."""
     if by_order:
         if len({len(history) for history in histories}) != 1:
             raise ValueError(f"curves matched by order need one length, got {[len(h) for h in histories]}")
@@ -256,10 +247,9 @@ def summarize_curves(histories: list[list[dict]], by_order: bool = False) -> dic
 
 
 def late_rise(histories: list[list[dict]], window: float = 0.2) -> Optional[dict]:
-    """How much learning curves still rise at their end: per training seed, the mean success (both
-    tasks) of its points in the last ``window`` of its budget minus that of its points in the
-    ``window`` before, paired over seeds (``paired_difference``: "a_better" counts the seeds still
-    rising). None when a curve has no point in one of the windows."""
+    """How much learning curves still rise at their end: per seed, the mean success of its points in
+    the last ``window`` of its budget minus that of the ``window`` before, paired over seeds; None when
+    a window is empty."""
     late, before = [], []
     for history in histories:
         if not history:
@@ -276,9 +266,7 @@ def late_rise(histories: list[list[dict]], window: float = 0.2) -> Optional[dict
 
 
 def run_seeded_curves(collector, plan, seeded: dict) -> dict:
-    """Learning curves of ``plan.curve_contenders`` (those of the main comparison): each chosen
-    candidate trained with every training seed and a curve (``curve_spec``); per contender its
-    runs and ``summarize_curves``."""
+    """Learning curves of ``plan.curve_contenders``: per contender its runs and ``summarize_curves``."""
     out: dict = {}
     for c, chosen in chosen_candidates(seeded, plan.curve_contenders):
         with collector.unless_missing("learning curves", c.key):
@@ -299,11 +287,9 @@ def information_class(key: str, information: str) -> tuple[str, str]:
 
 def best_other(summary: dict, information: Optional[dict] = None) -> tuple[Optional[str], int]:
     """(the row ``goal_pel`` is compared with, how many rows it was picked from): the other method's
-    row with the highest mean success over both tasks (rows of ``goal_pel``'s own variants, keys
-    starting with it, are not others) trained with as many seeds; given ``information`` (key ->
-    information column), only among rows of ``goal_pel``'s information class (``information_class``).
-    (None, 0) where there is none. The pick is made on the scenes the comparison is scored on, so its
-    verdict corrects for it (``blocks.verdict_p``)."""
+    row (not ``goal_pel``'s variants) with the highest mean success trained with as many seeds, given
+    ``information`` only within ``goal_pel``'s information class. The pick is made on the scenes the
+    comparison is scored on, so its verdict corrects for it (``blocks.verdict_p``)."""
     a = summary[OURS]["both"]["per_seed_success"]
     others = [k for k in summary if not k.startswith(OURS) and len(summary[k]["both"]["per_seed_success"]) == len(a)]
     if information is not None:
@@ -315,8 +301,7 @@ def best_other(summary: dict, information: Optional[dict] = None) -> tuple[Optio
 
 
 def paired_against_best(summary: dict, information: Optional[dict] = None) -> Optional[dict]:
-    """``goal_pel`` minus the best other row (``best_other``), seed by seed, with how many rows that
-    one was picked from (``picked_from``); "class" says which information class competed (None: any)."""
+    """``goal_pel`` minus the best other row, seed by seed (None without one)."""
     if OURS not in summary:
         return None
     best, picked_from = best_other(summary, information)
@@ -330,8 +315,8 @@ def paired_against_best(summary: dict, information: Optional[dict] = None) -> Op
 
 
 def paired_both_ways(seeded: dict) -> dict:
-    """The main comparison's ``paired`` (``goal_pel`` against the best other method of its information
-    class) and ``paired_any`` (against the best other method of any class, where that is another row)."""
+    """``paired``: against the best other row of ``goal_pel``'s information class; ``paired_any``:
+    against the best of any class, where that is another row."""
     within = paired_against_best(seeded["summary"], seeded["information"])
     anywhere = paired_against_best(seeded["summary"])
     if anywhere and within and anywhere["against"] == within["against"]:
@@ -341,12 +326,9 @@ def paired_both_ways(seeded: dict) -> dict:
 
 @dataclass(frozen=True)
 class HeadroomRow:
-    """One row of a setting with headroom: its ``key`` and ``label`` in the tables, its
-    ``information`` column, the main comparison's candidate it repeats (``chosen``) with the
-    failure rule ``rule`` ('' none), the row whose runs it evaluates (``runs_of``: its own key, or
-    another row's, evaluated again with ``SkipRefused``'s rule) and the setting's name it is
-    evaluated at (``evaluation``); ``specs``: its own training runs where they are not the setting's
-    data (the failure-trained rows of an evaluation-only setting)."""
+    """One row of a setting with headroom: the main comparison's candidate it repeats (``chosen``)
+    with failure rule ``rule``, the row whose runs it evaluates (``runs_of``), the setting it is
+    evaluated at; ``specs``: its own runs where they are not the setting's data."""
 
     key: str
     label: str
@@ -359,11 +341,9 @@ class HeadroomRow:
 
 
 def headroom_rows(plan, seeded: dict, setting, failing=None) -> list[HeadroomRow]:
-    """The rows of ``setting`` (a ``plan.Headroom``), declared: every contender's chosen candidate;
-    with failing primitives, the failure-aware detours of ``plan.failure_aware`` per rule of
-    ``plan.failure_rules``; in an evaluation-only setting given ``failing``, the contenders of
-    ``plan.failure_trained_contenders`` trained on the base data and ``failing``'s; and each row of
-    ``plan.skip_refused_contenders`` trained for failures again with ``SkipRefused``'s rule."""
+    """The rows of ``setting``, declared: every contender's chosen candidate; with failing primitives
+    the failure-aware detours; in an evaluation-only setting the failure-trained rows (given
+    ``failing``); and the ``plan.skip_refused_contenders`` rows again with ``SkipRefused``'s rule."""
     evaluation = setting.evaluation.name
     rows = [HeadroomRow(c.key, c.label, c.information, chosen, "", c.key, evaluation)
             for c, chosen in chosen_candidates(seeded, plan.headroom_contenders)]
@@ -387,12 +367,9 @@ def headroom_rows(plan, seeded: dict, setting, failing=None) -> list[HeadroomRow
 
 
 def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -> dict:
-    """One setting with headroom (``plan.Headroom``), its rows declared by ``headroom_rows`` (nothing
-    is retuned per setting): each trained on ``setting.data`` with seeds 0 .. ``plan.headroom_seeds``
-    - 1, or, in an evaluation-only setting, the main comparison's runs (or its own failure-trained
-    ones), evaluated greedy in ManiSkill at ``setting.evaluation``; the planner on the same episodes.
-    Returns the ``results["headroom"]`` entry: per row its per-seed runs and summary, and ``goal_pel``'s
-    rows paired against the best other row of their information class."""
+    """One setting with headroom: each row of ``headroom_rows`` trained on the setting's data (or,
+    evaluation-only, the main comparison's runs), evaluated greedy in ManiSkill; the planner on the same
+    episodes; our rows paired against the best other row of their class."""
     out: dict = {"title": setting.title, "what": setting.what, "dataset": setting.data.name,
                  "evaluation": setting.evaluation.name, "runs": {}, "summary": {}, "labels": {}, "information": {}}
     rows = headroom_rows(plan, seeded, setting, failing)
@@ -439,25 +416,21 @@ SHIP_LEVEL = 0.85
 
 
 def setting_spec(setting, chosen: RunSpec, rule: str = "") -> RunSpec:
-    """Training seed 0 of ``chosen`` (a main-comparison candidate) on the data of ``setting`` (a
-    ``plan.Headroom``), with the failure-aware detour ``rule`` where given."""
+    """Training seed 0 of ``chosen`` on the data of ``setting``, with the failure-aware detour ``rule``."""
     suffix, extra = (f"_{rule}", (("pel_failures", rule),)) if rule else ("", ())
     return RunSpec(f"{setting.key}_{chosen.name}{suffix}", setting.data.name, chosen.method, chosen.variant, False,
                    chosen.overrides + extra)
 
 
 def failure_trained_spec(setting, chosen: RunSpec, rule: str) -> RunSpec:
-    """Training seed 0 of ``chosen`` on the base data joined with the data of ``setting`` (a
-    failing-primitives ``plan.Headroom``), with the failure-aware detour ``rule``: the shipped
-    default's kind of run (``run_deployment``)."""
+    """``setting_spec`` on the base data joined with ``setting``'s: the shipped default's kind of run."""
     spec = setting_spec(setting, chosen, rule)
     return replace(spec, name=f"with_{spec.name}", dataset=with_base(setting).name)
 
 
 def _deployment_rows(plan, seeded: dict, setting) -> list[tuple[str, str, list[str], list[RunSpec]]]:
-    """``run_deployment``'s candidates, (key, label, run names, specs to train): each of
-    ``plan.deployment_contenders`` as the main comparison trained it (nothing to train), on the data
-    of ``setting`` and on the base data joined with it (both with ``plan.deployment_rule``)."""
+    """``run_deployment``'s candidates, (key, label, run names, specs to train): each deployment
+    contender as the main comparison trained it, on the setting's data, and on the base data with it."""
     rows, rule = [], PEL_FAILURES_LABELS[plan.deployment_rule]
     for c, chosen in chosen_candidates(seeded, plan.deployment_contenders):
         if c.key in seeded["runs"]:
@@ -473,28 +446,22 @@ def _deployment_rows(plan, seeded: dict, setting) -> list[tuple[str, str, list[s
 
 
 def evaluated_summary(collector, runs: list[str], setting: str, backend: str = "maniskill") -> dict:
-    """``summarize_contender`` of ``runs`` evaluated at the setting named ``setting`` in ``backend``."""
     return summarize_contender([collector.evaluate(n, backend, setting) for n in runs])
 
 
 def _deployment_cells(collector, out: dict, key: str, runs: list[str], failing: EvalSetting, skip_refused: bool = False):
-    """Row ``key`` of ``run_deployment``'s tables: ``runs`` without failures and at ``failing``,
-    acting with ``SkipRefused``'s rule where ``skip_refused``; nothing is set unless both are recorded."""
+    """Row ``key`` of ``run_deployment``'s tables: ``runs`` without failures and at ``failing``."""
     at = [(s.skip_refused() if skip_refused else s).name for s in (FRESH, failing)]  # records name settings
     out["clean"][key], out["failing"][key] = [evaluated_summary(collector, runs, s) for s in at]
     out["runs"][key] = runs
 
 
 def run_deployment(collector, plan, seeded: dict, setting, choose=None) -> dict:
-    """Which configuration to ship as the default, since a user's real primitives fail sometimes:
-    each of ``plan.deployment_contenders`` trained on the base data (its main-comparison seeds) and
-    on the data of the failing-primitives setting ``setting`` (a ``plan.Headroom``) with
-    ``plan.deployment_rule`` (that setting's rows), every training seed evaluated greedy in ManiSkill
-    without failures ("seeded") and with them (``setting.evaluation``). The default is the row best
-    with failures (success over both tasks) among those as good without them as today's (``OURS``
-    on the base data; ``choose_default``). With ``plan.deployment_skip_refused`` the chosen row acting
-    with ``SkipRefused``'s rule is one more candidate (its runs again, key + ``_skip_refused``), put
-    to the same test. Returns the ``results["deployment"]`` dict."""
+    """Which configuration to ship as the default, since a user's real primitives fail sometimes: the
+    candidates of ``_deployment_rows`` evaluated greedy in ManiSkill without failures and at
+    ``setting.evaluation``; ``choose`` (default ``choose_default``) picks the row; with
+    ``plan.deployment_skip_refused`` the chosen row acting with ``SkipRefused``'s rule is one more
+    candidate under the same test."""
     choose = choose or choose_default
     rows = _deployment_rows(plan, seeded, setting)
     out: dict = {"setting": setting.key, "title": setting.title, "evaluation": setting.evaluation.name, "reference": OURS,
@@ -533,10 +500,9 @@ def run_deployment(collector, plan, seeded: dict, setting, choose=None) -> dict:
 
 
 def shipped_seed(collector, runs: list[str], failing_tune: EvalSetting, skip_refused: bool = False) -> dict:
-    """Which training seed of the chosen row to ship: the one with the highest success on the tuning
-    episodes (symbolic backend, ``TUNE_BACKEND``) without failures and with them (``failing_tune``),
-    summed over tasks and both, acting with ``SkipRefused``'s rule where ``skip_refused``; ties to the
-    earlier seed. Chosen on tuning seeds, so its fresh-scene figures are not a selection among seeds."""
+    """The training seed of the chosen row to ship: the highest success on the tuning episodes
+    (symbolic backend) without failures and with them, ties to the earlier; chosen on tuning seeds, so
+    its fresh-scene figures are no selection among seeds."""
     settings = [(s.skip_refused() if skip_refused else s).name for s in (TUNE, failing_tune)]
     scores = [sum(r["success_rate_mean"] for setting in settings for r in collector.evaluate(run, TUNE_BACKEND, setting))
               for run in runs]
@@ -545,10 +511,9 @@ def shipped_seed(collector, runs: list[str], failing_tune: EvalSetting, skip_ref
 
 
 def choose_default(reference: Optional[dict], clean: dict, failing: dict) -> dict:
-    """``run_deployment``'s rule on ``summarize_contender`` summaries: each row's success without
-    failures (``clean``) paired seed by seed with ``reference``'s (``OURS`` in the main comparison;
-    "as_good": the difference's upper bound not below zero), and the chosen row: the best with failures
-    (``failing``) among those (None without a reference)."""
+    """The deployment choice rule: each row's success without failures paired with ``reference``'s
+    (``goal_pel`` on the base data; "as good": the difference's upper bound not below zero), and among
+    those the best with failures (None without a reference)."""
     if reference is None:
         return {"paired": {}, "as_good": [], "chosen": None}
     ours = reference["both"]["per_seed_success"]
@@ -564,8 +529,8 @@ DEMOS = (("demos", True),)
 
 
 class OnlineRow(NamedTuple):
-    """One of HAC online's rows: its label, the dataset whose transitions start its replay buffer
-    ('' none), its overrides over the tuned candidate, where it acts while training ('': ManiSkill)."""
+    """One of HAC online's rows: its label, the dataset whose transitions start its replay buffer,
+    its overrides over the tuned candidate, where it acts while training ('': ManiSkill)."""
 
     label: str
     dataset: str
@@ -579,18 +544,13 @@ HAC_ONLINE_ROWS = {
     "hac_online_symbolic": OnlineRow("HAC online", "", (), "symbolic"),
     "hac_online_demos_symbolic": OnlineRow("HAC online, demonstrations in its buffer", "maniskill", DEMOS, "symbolic"),
 }
-"""HAC online's rows of the main comparison (``hac_online.run_online_rows``): label (``hac_online_label`` adds
-where a symbolic row learned), dataset, overrides over
-the tuned candidate (the demos rows start with the training dataset's transitions in their
-buffer), where it acts while training ('': ManiSkill, hours per seed; symbolic: its best case,
-noise-free and instant, evaluated in ManiSkill like every row)."""
+"""HAC online's rows of the main comparison (``hac_online.run_online_rows``); symbolic-trained: its best
+case, noise-free and instant, evaluated in ManiSkill like every row."""
 
 
 def hac_online_label(row: str, env_steps) -> str:
-    """``row``'s label (``HAC_ONLINE_ROWS``); a row trained in the symbolic backend says where it
-    learned and for how long: "HAC online, in the noise-free symbolic model, N macro steps", N from
-    ``env_steps`` (its runs' recorded budgets, or the plan's while none is recorded; a range where
-    they differ)."""
+    """``row``'s label; a symbolic-trained row says where it learned and for how long ("HAC online, in
+    the noise-free symbolic model, N macro steps", a range where ``env_steps`` differ)."""
     label = HAC_ONLINE_ROWS[row].label
     if HAC_ONLINE_ROWS[row].train_backend == "symbolic":
         low, high = min(env_steps), max(env_steps)
