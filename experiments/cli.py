@@ -1,7 +1,6 @@
-"""``dthrl reproduce`` and ``agreement`` (also ``python -m experiments ...``): the protocol behind
-docs/RESULTS.md, from a source checkout (the installed library never imports this package;
-``policies.cli`` adds these commands when ``experiments/`` is importable). ``reproduce --sections``
-runs some sections of the page (the old ``compare`` and ``generalize``)."""
+"""``dthrl reproduce`` and ``agreement`` (also ``python -m experiments ...``), from a source checkout:
+the installed library never imports this package; ``policies.cli`` adds these commands when
+``experiments/`` is importable."""
 
 from __future__ import annotations
 
@@ -18,8 +17,7 @@ SIZES = ("steps", "workers", "hac_env_steps", "hac_online_seeds", "training_seed
 
 
 def _plan(args: argparse.Namespace):
-    """(the ResultsPlan of reproduce's options, the runs folder): --quick's or the full sizes, then
-    each of ``SIZES`` given on the command line, the settings and contenders, --data-dir, the executor."""
+    """(the ResultsPlan of reproduce's options, the runs folder)."""
     from experiments import ResultsPlan
     from experiments.seeded import chosen_contenders
 
@@ -42,9 +40,8 @@ def _plan(args: argparse.Namespace):
 
 
 def _store(args: argparse.Namespace, runs: str) -> dict:
-    """The record store options (``records``, ``rerun``, ``store_only``): --records, default the
-    committed results/records (--quick: RUNS/records, a smoke run's records are not science), the
-    --rerun patterns and --store-only."""
+    """The record store options: --records (default results/records; --quick: RUNS/records, a smoke
+    run's records are not science), --rerun, --store-only."""
     from policies.experiments.records import DEFAULT_ROOT
 
     records = args.records or (os.path.join(runs, "records") if args.quick else DEFAULT_ROOT)
@@ -52,7 +49,6 @@ def _store(args: argparse.Namespace, runs: str) -> dict:
 
 
 def _sections(args: argparse.Namespace) -> tuple:
-    """(the sections --sections names, None: all; the contenders --contenders names, None: all)."""
     from experiments.pipeline import section_named
     from experiments.seeded import chosen_contenders
 
@@ -83,7 +79,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def records_line(records: dict, where: str, shown: int = 10) -> str:
-    """"records read: X of Y in the store", per kind, then the unread ones (the first ``shown``; all in ``where``)."""
+    """"records read: X of Y in the store", per kind, then the unread ones (the first ``shown``)."""
     kinds = ", ".join(f"{kind} {read}/{stored}" for kind, (read, stored) in records["read_per_kind"].items())
     line = f"records read: {records['read']} of {records['in_store']} in the store ({kinds})"
     unread = records["unread"]
@@ -94,7 +90,6 @@ def records_line(records: dict, where: str, shown: int = 10) -> str:
 
 
 def _command_line() -> str:
-    """This invocation as a shell line (``dthrl ...``), for a report's provenance."""
     import shlex
     import sys
 
@@ -136,7 +131,6 @@ def _add_store_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _add_selection_arguments(p: argparse.ArgumentParser) -> None:
-    """--sections and --contenders: a part of the page, on a page of its own (default RUNS/RESULTS.md)."""
     from experiments.plan import SECTIONS, ResultsPlan
     from experiments.seeded import contenders
 

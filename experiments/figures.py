@@ -1,7 +1,6 @@
-"""The figures of ``dthrl reproduce`` (PNG, from ``run_reproduce``'s results): the main
-comparison, the learning curves over training seeds (HAC online's against its interaction budget),
-the settings with headroom and the generalization to more cubes. Each ``plot_*`` returns the file written, or None when the
-results hold nothing to draw. matplotlib is imported only when a figure is drawn (Agg backend)."""
+"""The figures of ``dthrl reproduce`` (PNG): the main comparison, the learning curves, the settings with
+headroom, the generalization to more cubes. Each ``plot_*`` returns the file written, or None with
+nothing to draw; matplotlib is imported only when a figure is drawn (Agg backend)."""
 
 from __future__ import annotations
 
@@ -16,7 +15,6 @@ def _task_title(task: str) -> str:
 
 
 def _pyplot():
-    """matplotlib's pyplot on the Agg backend (no display), imported only when a figure is drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,12 +24,10 @@ def _pyplot():
 
 
 def _short(label: str) -> str:
-    """A row's label as a legend or tick reads it: without "MTGC-DT " and the code quotes."""
     return label.replace("MTGC-DT ", "").replace("`", "")
 
 
 def _error_bars(cis: list[dict]) -> list[list[float]]:
-    """The lower and upper error bars (points) of interval dicts, for ``yerr``."""
     return [[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]]
 
 
@@ -45,8 +41,7 @@ def _save_figure(fig, path: str) -> str:
 
 
 def plot_comparison(results: dict, path: str) -> Optional[str]:
-    """The main comparison: success per contender and task, mean over training seeds with the 95 %
-    bootstrap interval as the error bar, the planner's success as a line."""
+    """Success per contender and task, mean over training seeds with its bootstrap interval, the planner a line."""
     seeded = results.get("seeded") or {}
     keys = list(seeded.get("summary", {}))
     if not keys:
@@ -76,8 +71,7 @@ def plot_comparison(results: dict, path: str) -> Optional[str]:
 
 
 def plot_headroom(results: dict, path: str) -> Optional[str]:
-    """Success per setting (main comparison, then each headroom setting) and contender, both
-    tasks averaged, mean over training seeds with the 95 % bootstrap interval."""
+    """Success (both tasks) per setting and contender, mean over training seeds with its interval."""
     seeded = results.get("seeded") or {}
     headroom = {key: h for key, h in (results.get("headroom") or {}).items() if h["summary"]}  # recorded rows only
     if not seeded.get("summary") or not headroom:
@@ -108,12 +102,9 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
 
 
 def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
-    """Success vs training (ManiSkill, tuning episodes) per task: each contender of
-    ``results["curves"]`` as its mean over training seeds with the 95 % bootstrap band, x in its own
-    training steps (gradient steps; HAC offline: updates); beside them HAC online's curve against
-    environment macro steps, matched across seeds by order (``summarize_curves``; its band over
-    training seeds where it has several), and the offline rows' logged macro steps. None when there
-    are no curves."""
+    """Success vs training per task, each curve contender's mean over seeds with its band; beside them
+    HAC online's against environment macro steps (seeds matched by order), with the offline rows' logged
+    macro steps."""
     curves = results.get("curves") or {}
     online = {row: band for row, band in (results["seeded"].get("online_curves") or {}).items() if band}
     if not curves and not online:
@@ -163,9 +154,8 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
 
 
 def plot_generalization(results: dict, path: str) -> Optional[str]:
-    """Success vs number of cubes, one panel per task: each row of the generalization section
-    (mean over training seeds, the 95 % bootstrap interval as the error bar; the fixed model a
-    point at N = 3), the planner dashed, the trained sizes shaded."""
+    """Success vs number of cubes per task: each generalization row, the planner dashed, the trained
+    sizes shaded."""
     g = results.get("generalization") or {}
     if not g.get("rows") or not g.get("planner"):  # the held-out row alone has no sizes to plot
         return None

@@ -1,7 +1,6 @@
-"""What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), its datasets (``DataSpec``), its
-training runs (``RunSpec``), and how to read the collected results
-back by run, task and setting. Pure bookkeeping: nothing here trains, evaluates or starts a
-simulator."""
+"""What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), datasets (``DataSpec``), training runs
+(``RunSpec``) and each method's budget (``TRAINING``). Pure bookkeeping: nothing here trains,
+evaluates or starts a simulator."""
 
 from __future__ import annotations
 
@@ -40,8 +39,7 @@ SKIP_REFUSED_LABEL = "refused actions skipped"
 
 
 def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
-    """The name of the evaluation setting of ``num_cubes``-cube scenes (``tuning``: on the tuning
-    episodes; ``skip_refused``: with ``SkipRefused``'s rule); a collector takes settings by name."""
+    """The name of the evaluation setting of ``num_cubes``-cube scenes (tuning episodes, ``SkipRefused``)."""
     return EvalSetting("tune" if tuning else "fresh", num_cubes, decoding="skip_refused" if skip_refused else "greedy").name
 
 
@@ -163,11 +161,9 @@ class ResultsPlan:
 
 @dataclass(frozen=True)
 class DataSpec:
-    """One training dataset: both tasks' demonstrations in ``backend`` with this mix (and
-    ``failure_rate`` injected primitive failures), or with ``source`` the subset of that dataset
-    (``policies.data.subsets``: the first ``per_task`` episodes per task, the goals of split ``goals``).
-    ``sizes``: the scenes' cube counts; the base mix at several sizes is one dataset in the
-    object-centric layout (``demos.convert.to_dataset(layout="objects")``)."""
+    """One training dataset: both tasks' demonstrations in ``backend`` with this mix, or the subset of
+    dataset ``source`` (the first ``per_task`` episodes per task, the goals of split ``goals``), or the
+    ``union`` of other datasets; ``sizes``: scenes' cube counts (several: the object-centric layout)."""
 
     name: str
     backend: str
@@ -179,8 +175,6 @@ class DataSpec:
     goals: Optional[str] = None
     sizes: tuple = (3,)
     union: tuple = ()
-    """Names of datasets whose demonstrations this one joins in one training dataset (their own
-    mixes; nothing collected for this one itself)."""
 
     def __post_init__(self):
         mixed = (self.expert_fraction, self.noise, self.failure_rate, self.source) != (BASE_EXPERT_FRACTION, 0.0, 0.0, "")
@@ -190,8 +184,7 @@ class DataSpec:
             raise ValueError(f"{self.name}: a union takes its members' mixes, none of its own")
 
     def key(self) -> dict:
-        """The spec as a record key: its fields, ``union`` only where set (a key written before the
-        field existed is the same key)."""
+        """The spec as a record key, ``union`` only where set (a key written before the field existed is the same)."""
         fields = asdict(self)
         if not self.union:
             del fields["union"]
@@ -199,12 +192,10 @@ class DataSpec:
 
     @property
     def layout(self) -> Optional[str]:
-        """The dataset's state layout for ``demos.convert.to_dataset`` (None: as recorded)."""
         return None if self.sizes == (3,) else "objects"
 
     @property
     def label(self) -> str:
-        """The robustness label ('expert20', 'noise10', 'failures10', 'seen_goals'), '' for the base mix."""
         return self.name[len(self.backend) + 1:]
 
 
@@ -214,7 +205,8 @@ def _pct(x: float) -> str:
 
 @dataclass(frozen=True)
 class Headroom:
-    """One setting with headroom: every contender trained on ``data``, evaluated at ``evaluation``."""
+    """One setting with headroom: every contender trained on ``data`` (``retrain`` False: the main
+    comparison's runs), evaluated at ``evaluation``."""
 
     key: str
     title: str
@@ -222,12 +214,10 @@ class Headroom:
     data: DataSpec
     evaluation: EvalSetting = FRESH
     retrain: bool = True
-    """False: no training of its own; the main comparison's runs (the base data) are evaluated."""
 
 
 def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
-    """The four settings of the results issue, in order: held-out goals, stochastic primitives,
-    low data, no expert episodes."""
+    """The settings with headroom ``plan.headroom`` names, in the page's order."""
     out = [Headroom("held_out_goals", "Held-out goals",
                     "trained without 2 of the 6 stacking orders and a third of the sorting goals; evaluated only on those",
                     DataSpec("maniskill_seen_goals", "maniskill", source="maniskill", goals="seen"), HELD_OUT)]
@@ -260,28 +250,24 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
 
 
 def setting_named(plan: ResultsPlan, key: Optional[str]) -> Optional[Headroom]:
-    """The setting with headroom ``key`` under ``plan``'s sizes, whether or not ``plan.headroom``
-    runs it (None for None)."""
+    """The setting with headroom ``key`` under ``plan``'s sizes, whether or not the plan runs it."""
     return next(iter(headroom_settings(replace(plan, headroom=(key,))))) if key else None
 
 
 def failure_trained_setting(plan: ResultsPlan) -> Optional[Headroom]:
     """The failing-primitives setting whose data the evaluation-only settings' failure-trained rows
-    learn from (``plan.failure_trained``), None where no such row runs (none named, no contender,
-    or no evaluation-only setting in ``plan.headroom``)."""
+    learn from; None where no such row runs."""
     if not plan.failure_trained_contenders or all(h.retrain for h in headroom_settings(plan)):
         return None
     return setting_named(plan, plan.failure_trained)
 
 
 def with_base(setting: Headroom) -> DataSpec:
-    """The base dataset's demonstrations and those of ``setting``'s data in one training dataset."""
     return DataSpec(f"maniskill_with_{setting.key}", "maniskill", union=("maniskill", setting.data.name))
 
 
 def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> str:
-    """Where ``spec``'s demonstrations of ``task`` in ``num_cubes``-cube scenes lie (the base mix
-    at another size: ``demos/n<N>/<task>_<backend>_n<N>``)."""
+    """Where ``spec``'s demonstrations of ``task`` at ``num_cubes`` lie."""
     from demos.native import NATIVE_SUFFIX
 
     suffix = NATIVE_SUFFIX[spec.backend]
@@ -296,9 +282,9 @@ def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> s
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training run: ``method`` (mtgc_dt | bc | hac_offline | hac_online) on dataset ``dataset``
-    (a DataSpec name; '' for HAC online), ``overrides`` over the method's default config
-    ((field, value) pairs; ``steps_scale`` scales the plan's training steps)."""
+    """One training run: ``method`` on dataset ``dataset`` ('' for HAC online), ``overrides`` over the
+    method's config ((field, value) pairs; ``steps_scale`` scales the plan's steps); ``train_backend``:
+    where an online method acts while training ('' its default, ManiSkill)."""
 
     name: str
     dataset: str
@@ -307,7 +293,6 @@ class RunSpec:
     curve: bool = False
     overrides: tuple = ()
     train_backend: str = ""
-    """HAC online: where it acts while training ('' the method's default, ManiSkill)."""
 
     @property
     def backend(self) -> str:
@@ -368,8 +353,7 @@ def acts_in_a_simulator(spec: RunSpec) -> bool:
 
 
 def run_config(spec: RunSpec, plan: ResultsPlan):
-    """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
-    it (``TRAINING``), then the spec's overrides."""
+    """The method's config for ``spec``: its defaults, the plan's budget (``TRAINING``), the overrides."""
     method = get_method(spec.method)
     over = dict(spec.overrides)
     scale = over.pop("steps_scale", 1.0)
@@ -384,8 +368,7 @@ def run_config(spec: RunSpec, plan: ResultsPlan):
 # ---- reading the results back (the figures and the tables share these) ---------------------------
 
 def find_report(results: dict, run: str, task: str, setting: str, backend: str = "maniskill") -> Optional[dict]:
-    """The evaluation report of ``run`` on ``task`` in ``backend`` at ``setting`` (e.g.
-    'seeded_tune') from ``run_reproduce``'s results; None when it was not evaluated."""
+    """The report of ``run`` on ``task`` in ``backend`` at ``setting``; None when not evaluated."""
     return next((e["report"] for e in results["evaluations"]
                  if (e["run"], e["backend"], e["task"], e["setting"]) == (run, backend, task, setting)), None)
 

@@ -1,9 +1,8 @@
-"""The one scheduler of ``dthrl reproduce``: every piece a section asks for (a dataset, a training
-run, an evaluation, the planner) is served from its record in the committed store
-(``policies.experiments.records``, ``results/records``) or made (``experiments.making``) and
-recorded. A store-only rebuild makes nothing: a piece the store lacks is listed in ``missing`` and
-ends the row or setting that asked for it, which the page lists as pending; the compute still
-needed is those same pieces priced at the recorded costs (``experiments.costs.estimate``)."""
+"""The one scheduler of ``dthrl reproduce``: every piece a section asks for (a dataset, a training run,
+an evaluation, the planner) is served from its record in the store or made (``experiments.making``)
+and recorded. A store-only rebuild makes nothing: a missing piece is listed in ``missing`` and ends
+the row that asked for it (pending on the page); the compute still needed is those pieces priced at
+the recorded costs (``experiments.costs.estimate``)."""
 
 from __future__ import annotations
 

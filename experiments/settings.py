@@ -34,12 +34,10 @@ _NAME = re.compile(r"^seeded(?P<split>_tune|_held_out)?(?:_failures(?P<failures>
 
 @dataclass(frozen=True)
 class EvalSetting:
-    """One evaluation setting: ``split`` (``fresh``: scenes of each training seed's own; ``tune``: the
-    tuning episodes; ``held_out``: fresh scenes with only held-out goals, ``policies.data.subsets``),
-    scenes of ``num_cubes`` cubes, grasps and placements failing at ``failure_rate``, the primitives
-    reading the cameras at ``perception`` ('' the simulator's state; ``low`` or ``high``), actions
-    chosen by ``decoding`` (``skip_refused``: ``policies.models.policy.SkipRefused``) and sampled at
-    ``temperature`` (0: argmax)."""
+    """One evaluation setting: ``split`` (``fresh``: each training seed's own scenes; ``tune``: the tuning
+    episodes; ``held_out``: fresh scenes, held-out goals only), cubes, injected failure rate, camera
+    ``perception`` ('' the simulator's state), ``decoding`` (``skip_refused``: ``SkipRefused``) and
+    sampling ``temperature`` (0: argmax)."""
 
     split: str = "fresh"
     num_cubes: int = 3
@@ -54,7 +52,6 @@ class EvalSetting:
 
     @property
     def name(self) -> str:
-        """The setting's string in record names and results (``parse`` reads it back)."""
         parts = ["seeded", {"fresh": "", "tune": "_tune", "held_out": "_held_out"}[self.split]]
         parts += [f"_failures{round(100 * self.failure_rate):02d}"] if self.failure_rate else []
         parts += [f"_perception_{self.perception}"] if self.perception else []
@@ -88,8 +85,7 @@ class EvalSetting:
         return replace(self, num_cubes=num_cubes)
 
     def options(self) -> dict:
-        """What the setting adds to an evaluation record's key (the fields a greedy fresh 3-cube
-        evaluation leaves out): goals, failure rate, perception sensor, cubes, the decoding rule."""
+        """What the setting adds to an evaluation record's key (the fields a greedy fresh 3-cube one leaves out)."""
         out: dict = {"goals": "held_out"} if self.split == "held_out" else {}
         out.update({"failure_rate": self.failure_rate} if self.failure_rate else {})
         out.update({"perception": PERCEPTION_LEVELS[self.perception]} if self.perception else {})
@@ -98,15 +94,12 @@ class EvalSetting:
         return out
 
     def size(self, seeds: int, episodes: int, tune_episodes: int, training_seed: int = 0) -> tuple[int, int, int]:
-        """(seeds, episodes per seed, first seed) of this setting for a run of ``training_seed``:
-        ``seeds`` x ``episodes`` fresh episodes on that seed's own scenes, or ``tune_episodes``
-        tuning episodes."""
+        """(seeds, episodes per seed, first seed) for a run of ``training_seed``."""
         if self.split == "tune":
             return 1, tune_episodes, TUNE_BASE_SEED
         return seeds, episodes, FRESH_BASE_SEED + SCENE_OFFSET * training_seed
 
     def controller_kwargs(self) -> dict:
-        """The env's keyword arguments for this setting's scenes and primitives."""
         from policies.core.controller import injected_failures
 
         out: dict = {"failure_probs": injected_failures(self.failure_rate)} if self.failure_rate else {}

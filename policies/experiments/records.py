@@ -12,16 +12,12 @@ Every file is one object::
      "data": {...what came out: per-episode outcomes, learning curve, SHA-256s, seconds...},
      "provenance": {"created", "machine", "cpu", "cores", "software": {package: version}, "commit"}}
 
-A record is found by (kind, name) and its key; a kind may compare keys with its own rule (a
-training config recorded before a setting existed reads as that setting's default). Records are
-data: every file is validated on read (``validate``) and a malformed or foreign one is refused
-with one line naming it (``RecordError``), never silently used.
-
-Writes are atomic and safe with several writers (evaluation workers, Ray tasks, two shells): a
-record is written to a temporary file in the same folder, flushed to disk, then moved over its
-name in one ``os.replace``, so a reader (or a ``kill -9`` mid-write) sees the old record or the
-new one, never a torn file; distinct records are distinct files, so two writers never lose each
-other's records. Checkpoints and datasets stay out of the store: their SHA-256 is in the record.
+A record is found by (kind, name) and its key (a kind may compare keys with its own rule: a config
+recorded before a setting existed reads as its default). Every file is validated on read and a
+malformed one is refused with one line naming it (``RecordError``). Writes are atomic (a temporary
+file moved over the name), so a reader or a ``kill -9`` mid-write sees the old record or the new one;
+distinct records are distinct files, so several writers never lose each other's. Checkpoints and
+datasets stay out of the store: their SHA-256 is in the record.
 """
 
 from __future__ import annotations
@@ -64,8 +60,7 @@ class RecordError(ValueError):
 
 
 class MissingRecord(LookupError, ValueError):
-    """A piece the store does not hold, asked of a store that may not make it (``store_only``);
-    ``piece``: which ("the eval record <name>")."""
+    """A piece a store-only store does not hold; ``piece``: which ("the eval record <name>")."""
 
     def __init__(self, message: str, piece: str = ""):
         super().__init__(message)
@@ -73,7 +68,6 @@ class MissingRecord(LookupError, ValueError):
 
 
 def canonical(obj: Any) -> str:
-    """``obj`` as canonical JSON (sorted keys, no spaces): the text its hash is taken of."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"))
 
 
@@ -93,9 +87,8 @@ def _check_types(where: str, obj: dict, fields: dict) -> None:
 
 
 def validate(record: Any, path: str = "record") -> dict:
-    """``record`` if it is a valid record, else ``RecordError`` naming ``path``: the schema and
-    kind known, every field present with its type, the key hash matching the key, an
-    evaluation's episode columns of one length with the column types."""
+    """``record`` if valid, else ``RecordError`` naming ``path``: schema, kind, every field and type, the
+    key hash, an evaluation's episode columns of one length and their types."""
     if not isinstance(record, dict):
         raise RecordError(f"{path}: not a record (a JSON object expected)")
     if record.get("schema") != SCHEMA:
@@ -135,15 +128,9 @@ def cpu_model() -> str:
 
 def software_description() -> str:
     """The versions of the simulators and torch, for the report's header."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    parts = []
-    for package in ("mani-skill", "robosuite", "mujoco", "torch"):
-        try:
-            parts.append(f"{package} {version(package)}")
-        except PackageNotFoundError:
-            parts.append(f"{package} (not installed)")
-    return ", ".join(parts) + " (ManiSkill on physx_cpu)"
+    versions = package_versions(("mani-skill", "robosuite", "mujoco", "torch"))
+    return ", ".join(f"{package} {v}" if v != "not installed" else f"{package} (not installed)"
+                     for package, v in versions.items()) + " (ManiSkill on physx_cpu)"
 
 
 def machine_description() -> str:
@@ -170,8 +157,8 @@ def package_versions(packages: tuple = ("mani-skill", "sapien", "robosuite", "mu
 
 
 def git_commit(folder: Optional[str] = None) -> str:
-    """HEAD of the checkout holding ``folder`` (default: this package), ``+dirty`` with uncommitted
-    changes to tracked files; 'unknown' outside a checkout (a wheel install)."""
+    """HEAD of the checkout holding ``folder``, ``+dirty`` with uncommitted changes to tracked files;
+    'unknown' outside a checkout."""
     folder = folder or os.path.dirname(os.path.abspath(__file__))
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=folder, capture_output=True, text=True, timeout=10)
@@ -204,8 +191,7 @@ def provenance() -> dict:
 # ---- the store ---------------------------------------------------------------------------------------
 
 def write_atomically(path: str, text: str) -> None:
-    """``text`` to ``path`` so that no reader ever sees half of it: a uniquely named temporary file in
-    the same folder (two writers never share one), flushed to disk, then moved over ``path``."""
+    """``text`` to ``path`` through a uniquely named temporary file in the same folder, flushed, then moved."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
@@ -223,13 +209,12 @@ def write_atomically(path: str, text: str) -> None:
 
 @dataclass
 class RecordStore:
-    """The records under ``root``; ``rerun``: name patterns (``fnmatch``) whose records are not
-    served (``--rerun``): the piece runs again and its record is replaced."""
+    """The records under ``root``; ``rerun``: name patterns whose records are not served (made again
+    and replaced); ``store_only``: a missing piece raises ``MissingRecord`` instead of being made."""
 
     root: str = DEFAULT_ROOT
     rerun: tuple = ()
     store_only: bool = False
-    """Serve records only: a missing piece raises ``MissingRecord`` instead of being made."""
 
     def path(self, kind: str, name: str, key: dict) -> str:
         if kind not in KINDS:
@@ -239,7 +224,6 @@ class RecordStore:
         return os.path.join(self.root, kind, f"{name}__{key_sha256(key)[:16]}.json")
 
     def read(self, path: str) -> dict:
-        """The record in ``path``, validated (``RecordError`` naming the file otherwise)."""
         try:
             with open(path) as f:
                 record = json.load(f)
@@ -266,8 +250,8 @@ class RecordStore:
 
     def find(self, kind: str, name: str, key: dict,
              same: Optional[Callable[[dict, dict], bool]] = None) -> Optional[dict]:
-        """The record of ``kind`` named ``name`` whose key equals ``key`` (or ``same(recorded key,
-        key)``), None when there is none or ``--rerun`` names it."""
+        """The record of ``kind`` named ``name`` whose key equals ``key`` (or ``same(recorded, key)``);
+        None when there is none or ``--rerun`` names it."""
         if self.rerunning(name):
             return None
         key = json.loads(json.dumps(key))  # as a reader gets it back: tuples as lists
@@ -291,25 +275,19 @@ class RecordStore:
             raise MissingRecord(f"{piece} is not in {self.root} (--store-only): run without --store-only to make it, "
                                 "or commit the record", piece)
 
-    def write(self, kind: str, name: str, key: dict, data: dict, replaces: Optional[dict] = None) -> dict:
-        """Write the record and return it; ``replaces``: a record (``find``'s) this one supersedes
-        under another key hash (its file is removed once the new one is in place)."""
+    def write(self, kind: str, name: str, key: dict, data: dict) -> dict:
+        """Write the record and return it."""
         record = {"schema": SCHEMA, "kind": kind, "name": name, "key": key, "key_sha256": key_sha256(key),
                   "data": data, "provenance": provenance()}
         record = json.loads(json.dumps(record))  # what a reader will get (tuples as lists, float keys as str)
         validate(record, f"{kind} record {name}")
         path = self.path(kind, name, key)
         write_atomically(path, json.dumps(record, indent=1, sort_keys=True) + "\n")
-        if replaces is not None and replaces.get("path") not in (None, path) and os.path.exists(replaces["path"]):
-            os.unlink(replaces["path"])
         return {**record, "path": path}
 
-    def size_bytes(self) -> int:
-        return sum(os.path.getsize(p) for p in glob.glob(os.path.join(self.root, "*", "*.json")))
-
     def summary(self) -> dict:
-        """How many records each kind, machine (CPU model, cores) and commit made, and the store's size."""
-        counts: dict = {"kinds": {}, "machines": {}, "commits": {}, "bytes": self.size_bytes()}
+        counts: dict = {"kinds": {}, "machines": {}, "commits": {},
+                        "bytes": sum(os.path.getsize(p) for p in glob.glob(os.path.join(self.root, "*", "*.json")))}
         for record in self.records():
             p = record["provenance"]
             for table, value in (("kinds", record["kind"]), ("machines", f"{p['cores']} cores, {p['cpu']}"),
@@ -321,8 +299,7 @@ class RecordStore:
 # ---- per-episode outcomes ---------------------------------------------------------------------------
 
 def episode_columns(runs) -> dict:
-    """An evaluation's outcomes (``runs``: per run, its ``EpisodeOutcome``s) as the columns of
-    ``EPISODE_COLUMNS``."""
+    """An evaluation's outcomes (per run, its ``EpisodeOutcome``s) as ``EPISODE_COLUMNS``."""
     columns: dict = {c: [] for c in EPISODE_COLUMNS}
     for k, run in enumerate(runs):
         for o in run:
