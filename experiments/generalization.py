@@ -29,6 +29,7 @@ from experiments.plan import (
     TASK_ORDER,
     TRAINED_SIZES,
     DataSpec,
+    Row,
     RunSpec,
     size_setting,
 )
@@ -45,13 +46,10 @@ FIXED = "fixed"
 
 
 @dataclass(frozen=True)
-class GeneralizationRow:
+class GeneralizationRow(Row):
     """One row of the generalization table: the object-centric MTGC-DT with ``overrides``;
     ``runs_of``: the row whose runs it evaluates its own way (``skip_refused``: with ``SkipRefused``'s rule)."""
 
-    key: str
-    label: str
-    information: str
     overrides: tuple
     runs_of: str = ""
     skip_refused: bool = False

@@ -278,6 +278,17 @@ def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> s
     return os.path.join(data_dir, "demos", "robustness", f"{task}_{spec.backend}_{spec.label}{suffix}")
 
 
+@dataclass(frozen=True)
+class Row:
+    """A row of a table of the page: its key in the results, its label, its information column (what it
+    learns from beyond the data's states, actions, success and length). ``seeded.Contender``,
+    ``seeded.HeadroomRow`` and ``generalization.GeneralizationRow`` add how the row is made."""
+
+    key: str
+    label: str
+    information: str
+
+
 # ---- runs ----------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)

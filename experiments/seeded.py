@@ -1,40 +1,28 @@
 """The main comparison of ``dthrl reproduce``: every method with equal information, tuned alike,
-trained with several seeds, evaluated on fresh seeds, with bootstrap intervals over training seeds.
+trained with several seeds, evaluated on fresh seeds (``run_seeded_comparison``):
 
-Protocol (``run_seeded_comparison``):
-
-1. **Tuning, the same for everyone**: each contender's two candidates (``contenders()``, its
-   default first) train with seed 0 and are scored on ``plan.seeded_tune_episodes`` episodes per
-   task of the tuning seeds (``plan.TUNE_BASE_SEED`` + i) in the symbolic backend (the issue's screening
-   tool: same episodes per seed as ManiSkill, no physics); the better mean success wins (ties: the
-   default).
-2. **Training seeds**: the chosen candidate is trained with seeds 0 .. ``plan.training_seeds`` - 1
-   (seed 0 is the tuning run itself).
-3. **Evaluation** of every training seed in ManiSkill, greedy and sampling at temperature 1 (the
-   paper's rule), and greedy in the symbolic backend (how far the screening tool agrees), on the fresh seeds ``plan.FRESH_BASE_SEED`` +
-   ``plan.SCENE_OFFSET`` s + 1000 k + i for training seed s (``plan.seeded_eval_seeds`` x
-   ``plan.seeded_eval_episodes`` per task: scenes of its own, the same for every contender), never used
-   for tuning nor by any earlier table; the planner (the BFS expert) on training seed 0's episodes is the
-   upper bound.
-4. **Statistics** (``policies.evaluation.stats``): per training seed the episodes are pooled; the
-   mean over seeds with a 95 % percentile-bootstrap interval; rliable's interquartile mean over
-   (seed, task) per contender; ``goal_pel`` paired seed by seed against the best other contender
-   of its information class (``information_class``) and, on its own, against the best of any class,
-   with rliable's probability of improvement (the verdicts: ``blocks``, the exact sign-flip test).
+1. **Tuning, the same for everyone** (``choose_candidate``): each contender's two candidates train
+   with seed 0 and are scored on ``plan.seeded_tune_episodes`` tuning episodes per task in the
+   symbolic backend (the screening tool: the same episodes, no physics).
+2. **Training seeds**: the chosen candidate trained with seeds 0 .. ``plan.training_seeds`` - 1.
+3. **Evaluation** of every seed in ManiSkill, greedy and at temperature 1 (the paper's rule), and
+   greedy in the symbolic backend (how far the screening tool agrees), on scenes of each training
+   seed's own (``settings.SCENE_OFFSET``), the same for every contender, never used for tuning; the
+   planner on seed 0's episodes is the upper bound.
+4. **Statistics** (``policies.evaluation.stats``): per seed the episodes pooled; intervals over
+   seeds; rliable's IQM; ``goal_pel`` paired seed by seed against the best other row of its
+   information class (``information_class``) and, on its own, of any class (verdicts: ``blocks``).
 
 Each contender states what it is given: the oracle distance (the BFS planner over the symbolic
-model, as the paper's PEL), the data distance (the dataset's own transitions), or neither.
-Everything is cached like the rest of reproduce (runs by config and dataset, evaluations by
-checkpoint bytes and settings).
-"""
+model, as the paper's PEL), the data distance (the dataset's own transitions), or neither."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from typing import NamedTuple, Optional
 
-from experiments.plan import SHORT, SKIP_REFUSED_LABEL, TASK_ORDER, RunSpec, with_base
-from experiments.settings import FRESH, TUNE, EvalSetting
+from experiments.plan import SHORT, SKIP_REFUSED_LABEL, TASK_ORDER, Row, RunSpec, with_base
+from experiments.settings import FRESH, SAMPLED, TUNE, EvalSetting
 from policies.data.sequences import PEL_FAILURES_LABELS
 from policies.evaluation.stats import improvement_probability, iqm_interval, paired_difference, seed_interval
 from policies.experiments.records import MissingRecord
@@ -44,13 +32,9 @@ OURS = "goal_pel"
 
 
 @dataclass(frozen=True)
-class Contender:
+class Contender(Row):
     """One row of the main table: a method with its tuning candidates (seed 0, default first)."""
 
-    key: str
-    label: str
-    information: str
-    """What it learns from beyond the data's states, actions, success and length."""
     candidates: tuple[RunSpec, ...]
 
 
@@ -157,12 +141,11 @@ def choose_candidate(collector, candidates):
     scores = []
     collector.train_together(list(candidates))
     for spec in candidates:
-        scores.append(sum(r["success_rate_mean"] for r in collector.evaluate(spec.name, TUNE_BACKEND, "seeded_tune")))
+        scores.append(sum(r["success_rate_mean"] for r in collector.evaluate(spec.name, TUNE_BACKEND, TUNE.name)))
     return candidates[max(range(len(candidates)), key=lambda i: (scores[i], -i))]
 
 
-MAIN_TABLES = (("seeded", "maniskill", "summary"), ("seeded_sampled", "maniskill", "sampled"),
-               ("seeded", TUNE_BACKEND, "symbolic"))
+MAIN_TABLES = ((FRESH.name, "maniskill", "summary"), (SAMPLED.name, "maniskill", "sampled"), (FRESH.name, TUNE_BACKEND, "symbolic"))
 """(setting, backend, key in ``results["seeded"]``) of every row: greedy and sampled in ManiSkill,
 greedy in the symbolic backend (the screening tool's agreement)."""
 
@@ -190,7 +173,7 @@ def run_seeded_comparison(collector, plan, progress: bool = True, keys=None, cho
             for table, by_seed in reports.items():
                 out[table][c.key] = summarize_contender(by_seed)
     with collector.unless_missing("main comparison", "planner"):
-        out["planner"] = {task: collector.planner(task, "seeded") for task in TASK_ORDER}
+        out["planner"] = {task: collector.planner(task, FRESH.name) for task in TASK_ORDER}
     out.update(paired_both_ways(out))
     out["iqm"] = iqm_by_contender(out["summary"])
     return out
@@ -325,14 +308,11 @@ def paired_both_ways(seeded: dict) -> dict:
 
 
 @dataclass(frozen=True)
-class HeadroomRow:
+class HeadroomRow(Row):
     """One row of a setting with headroom: the main comparison's candidate it repeats (``chosen``)
     with failure rule ``rule``, the row whose runs it evaluates (``runs_of``), the setting it is
     evaluated at; ``specs``: its own runs where they are not the setting's data."""
 
-    key: str
-    label: str
-    information: str
     chosen: RunSpec
     rule: str
     runs_of: str
@@ -375,7 +355,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
     rows = headroom_rows(plan, seeded, setting, failing)
     trained_for_failures = {row.key: list(row.specs) for row in rows if row.specs}
     main_runs = seeded.get("runs") or {}
-    if not setting.retrain and not collector.store.store_only:  # the main comparison's checkpoints a fresh machine lacks
+    if not setting.retrain:  # the main comparison's checkpoints a fresh machine lacks (store-only: none made)
         main_rows = [(main_runs[row.runs_of], row.evaluation) for row in rows if main_runs.get(row.runs_of)]
         collector.checkpoints_for([n for names, _ in main_rows for n in names],
                                   sorted({("maniskill", evaluation) for _, evaluation in main_rows}))
@@ -385,8 +365,7 @@ def run_headroom_setting(collector, plan, seeded: dict, setting, failing=None) -
         with collector.unless_missing(f"headroom: {setting.key}", key):
             if runs_of in out["runs"]:  # another row's runs, evaluated with the rule
                 names = out["runs"][runs_of]
-                if not collector.store.store_only:
-                    collector.checkpoints_for(names, [("maniskill", evaluation)])
+                collector.checkpoints_for(names, [("maniskill", evaluation)])
             elif setting.retrain or runs_of in trained_for_failures:
                 specs = trained_for_failures.get(runs_of) or [seeded_spec(setting_spec(setting, row.chosen, row.rule), seed)
                                                               for seed in range(plan.headroom_seeds)]
@@ -472,8 +451,7 @@ def run_deployment(collector, plan, seeded: dict, setting, choose=None) -> dict:
         with collector.unless_missing("deployment", key):
             collector.train_together(specs)  # the setting's runs (recorded by its headroom rows where those ran)
             trained.append(key)
-    if not collector.store.store_only:  # one batch side by side for every row (store-only: each row is pending alone)
-        collector.checkpoints_for([n for key, _, runs, _ in rows if key in trained for n in runs], settings)
+    collector.checkpoints_for([n for key, _, runs, _ in rows if key in trained for n in runs], settings)  # one batch
     for key, label, runs, _ in rows:
         with collector.unless_missing("deployment", key):
             if key in trained:  # both tables or neither (a store-only rebuild may lack one)
@@ -486,8 +464,7 @@ def run_deployment(collector, plan, seeded: dict, setting, choose=None) -> dict:
     if chosen and plan.deployment_skip_refused:  # the chosen row acting with the rule: one more candidate, the same test
         key, runs = f"{chosen}_skip_refused", out["runs"][chosen]
         with collector.unless_missing("deployment", key):
-            if not collector.store.store_only:
-                collector.checkpoints_for(runs, [(backend, EvalSetting.parse(s).skip_refused().name) for backend, s in settings])
+            collector.checkpoints_for(runs, [(backend, EvalSetting.parse(s).skip_refused().name) for backend, s in settings])
             _deployment_cells(collector, out, key, runs, setting.evaluation, skip_refused=True)
             out["labels"][key] = f"{out['labels'][chosen]}, {SKIP_REFUSED_LABEL}"
             out["skip_refused"].append(key)

@@ -1,4 +1,4 @@
-"""``dthrl bench-model``, ``dthrl reproduce``: the experiments behind docs/RESULTS.md."""
+"""``dthrl bench-model`` and ``dthrl bench-executor``: the peer benchmark and the executors' throughput."""
 
 from __future__ import annotations
 

@@ -14,20 +14,15 @@ apart, on jobs that do nothing (``abs`` of a number), with 2 in flight.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 import time
 
 from policies.core.executor import Executor
+from policies.data.dataset import file_sha256
 
 EXECUTOR_RUNS = (("local", 1), ("local", 2), ("ray", 1), ("ray", 2))
 """(executor, workers) of the timed collections, in this order."""
-
-
-def _sha256(path: str) -> str:
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
 
 
 def run_executor_bench(task: str = "stack", episodes: int = 40, empty_jobs: int = 500, progress: bool = True) -> dict:
@@ -58,7 +53,7 @@ def run_executor_bench(task: str = "stack", episodes: int = 40, empty_jobs: int 
             finally:
                 if kind == "ray":
                     ray.shutdown()
-            hashes.add(_sha256(out))
+            hashes.add(file_sha256(out))
             runs.append({"executor": kind, "workers": workers, "seconds": seconds,
                          "episodes_per_second": report.episodes / seconds})
     start_ray()
