@@ -909,6 +909,65 @@ def test_evaluations_reading_cameras_are_priced_apart():
     assert eval_cost_group({"backend": "robosuite"}) == "evaluate robosuite"
 
 
+def test_a_methods_training_is_one_declaration_that_sizes_and_prices_its_runs():
+    """Each method's budget, unit and cost group come from its ``plan.TRAINING`` entry (no branch per
+    method elsewhere); a method of another package that declares none trains with its defaults and
+    is priced per step."""
+    from dataclasses import asdict
+
+    from experiments.costs import cost_group, work_units
+    from experiments.plan import TRAINING, ResultsPlan, RunSpec, acts_in_a_simulator, run_config
+
+    plan = ResultsPlan()
+    sizes = {}
+    for method, training in TRAINING.items():
+        cfg = asdict(run_config(RunSpec("r", "maniskill", method), plan))
+        sizes[method] = work_units(method, cfg)
+        assert sizes[method] == cfg[training.units]
+    assert sizes == {"mtgc_dt": plan.steps, "bc": plan.bc_steps, "hac_offline": plan.hac_updates,
+                     "hac_online": plan.hac_maniskill_env_steps}
+    symbolic = asdict(run_config(RunSpec("r", "", "hac_online", train_backend="symbolic"), plan))
+    assert symbolic["env_steps"] == plan.hac_env_steps
+    assert cost_group("hac_online", symbolic, "symbolic") == "train hac_online in symbolic"
+    assert cost_group("bc", {"eval_every": 500}) == "train bc with a learning curve"
+    assert cost_group("mtgc_dt", {"architecture": "objects", "eval_every": 0}) == "train mtgc_dt objects"
+    assert work_units("another_packages_method", {"steps": 7, "updates": 9}) == 7
+    assert acts_in_a_simulator(RunSpec("h", "", "hac_online"))
+    assert not acts_in_a_simulator(RunSpec("h", "", "hac_online", train_backend="symbolic"))
+    assert not acts_in_a_simulator(RunSpec("b", "maniskill", "bc"))
+
+
+def test_a_section_is_declared_and_collected_with_its_own_choice_rule():
+    """The page's sections are ``pipeline.SECTION_DECLARATIONS`` in ``plan.SECTIONS``' order, each
+    renderer once; the main comparison picks its candidates by the choice rule its declaration
+    names (``choose_candidate``: on the tuning episodes), and a section collected with another
+    rule picks by that one."""
+    from experiments.pipeline import SECTION_DECLARATIONS, SectionRun
+    from experiments.plan import SECTIONS, ResultsPlan
+    from experiments.seeded import choose_candidate
+
+    assert tuple(s.name for s in SECTION_DECLARATIONS) == SECTIONS
+    renderers = [s.render for s in SECTION_DECLARATIONS if s.render]
+    assert len(set(renderers)) == len(renderers) == 6
+    main = SECTION_DECLARATIONS[0]
+    assert (main.name, main.key, main.choose) == ("main comparison", "seeded", choose_candidate)
+
+    class Collector(_FakeCollector):
+        progress = False
+
+        def train_together(self, specs):
+            return [{"history": []} for _ in specs]
+
+        def evaluate(self, name, backend, setting):  # the second candidate scores higher on the tuning episodes
+            rate = 0.9 if name.startswith("seeded_bc_c1") and setting == "seeded_tune" else 0.5
+            return [{"success_rate_mean": rate, "normalized_score": 40.0, "optimal_ratio": 1.0, "episodes": 5}] * 2
+
+    plan = ResultsPlan(training_seeds=2)
+    run = SectionRun(Collector(), plan, robosuite=False, contenders=["bc"])
+    assert main.rows(run, main.choose)["chosen"] == {"bc": "seeded_bc_c1"}
+    assert main.rows(run, lambda collector, candidates: candidates[0])["chosen"] == {"bc": "seeded_bc_c0"}
+
+
 def test_a_dataset_cut_from_others_is_not_priced_as_a_collection():
     """The held-out goals' datasets are subsets of recorded ones: the estimate lists them as derived
     (no simulator time), the base datasets as collections in their simulator."""
