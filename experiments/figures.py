@@ -31,6 +31,12 @@ def _error_bars(cis: list[dict]) -> list[list[float]]:
     return [[100 * (c["mean"] - c["low"]) for c in cis], [100 * (c["high"] - c["mean"]) for c in cis]]
 
 
+def _axes(ax, ylabel: str, ylim: tuple, grid: str = "both") -> None:
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(*ylim)
+    ax.grid(axis=grid, alpha=0.3)
+
+
 def _save_figure(fig, path: str) -> str:
     plt = _pyplot()
     fig.tight_layout()
@@ -61,9 +67,7 @@ def plot_comparison(results: dict, path: str) -> Optional[str]:
         ax.axhline(100 * min(p["success_rate"] for p in planner.values()), color="k", lw=0.8, ls=":", label="planner")
     ax.set_xticks(np.arange(len(keys)))
     ax.set_xticklabels([_short(seeded["labels"][m]) for m in keys], rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(0, 105)
-    ax.grid(axis="y", alpha=0.3)
+    _axes(ax, "success (%)", (0, 105), "y")
     ax.legend(fontsize=8)
     seeds = seeded["summary"][keys[0]]["both"]["success"]["seeds"]
     ax.set_title(f"Same ManiSkill data and primitives: mean over {seeds} training seeds, 95 % bootstrap interval")
@@ -93,9 +97,7 @@ def plot_headroom(results: dict, path: str) -> Optional[str]:
                color=cmap(j % 20), label=_short(seeded["labels"][key]))
     ax.set_xticks(np.arange(len(settings)))
     ax.set_xticklabels([t for t, _ in settings], fontsize=8)
-    ax.set_ylabel("success, both tasks (%)")
-    ax.set_ylim(0, 105)
-    ax.grid(axis="y", alpha=0.3)
+    _axes(ax, "success, both tasks (%)", (0, 105), "y")
     ax.legend(fontsize=6, ncol=4, loc="lower left")
     ax.set_title("Success per setting: mean over training seeds, 95 % bootstrap interval (ManiSkill)")
     return _save_figure(fig, path)
@@ -124,9 +126,7 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
                             color=cmap(j % 10), alpha=0.18, linewidth=0)
         ax.set_title(f"{_task_title(task)}: success vs training step")
         ax.set_xlabel("training step (HAC offline: update)")
-        ax.set_ylabel("success, tuning episodes (%)")
-        ax.set_ylim(-5, 105)
-        ax.grid(alpha=0.3)
+        _axes(ax, "success, tuning episodes (%)", (-5, 105))
     if curves:
         seeds = max(c["seeds"] for c in curves.values())
         axes[0, 0].legend(fontsize=7, title=f"mean, 95 % band over {seeds} training seeds", title_fontsize=7)
@@ -146,9 +146,7 @@ def plot_seeded_curves(results: dict, path: str) -> Optional[str]:
                        label=f"offline rows' data: {logged['episodes']} episodes, {logged['macro_steps']:,} macro steps")
         ax.set_title("HAC online: success vs environment macro steps")
         ax.set_xlabel("environment macro steps of training (each row's backend)")
-        ax.set_ylabel("success, tuning episodes (%)")
-        ax.set_ylim(-5, 105)
-        ax.grid(alpha=0.3)
+        _axes(ax, "success, tuning episodes (%)", (-5, 105))
         ax.legend(fontsize=7)
     return _save_figure(fig, path)
 
