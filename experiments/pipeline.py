@@ -1,22 +1,20 @@
-"""The reproduce pipeline (``run_reproduce``; its steps: the package docstring): the sections of
-the page, each asking the scheduler (``experiments.scheduler``) for its pieces, then the peer
-benchmark, the figures, RESULTS.md and the quoted blocks. Every piece is served from the committed
-record store (``results/records``) or made (``experiments.making``); a store-only rebuild makes
-nothing and lists what the store lacks as pending, with the compute it still needs
-(``experiments.costs.estimate``)."""
+"""The reproduce pipeline (``run_reproduce``): the declared sections of the page
+(``SECTION_DECLARATIONS``), each asking the scheduler for its pieces, then the peer benchmark, the
+figures, RESULTS.md and the quoted blocks. A store-only rebuild makes nothing and lists what the store
+lacks as pending, with the compute it still needs (``experiments.costs.estimate``)."""
 
 from __future__ import annotations
 
 import datetime
 import os
 import time
-from dataclasses import asdict
-from typing import Optional
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
 
 from experiments.blocks import result_blocks, rewrite_quotes
 from experiments.costs import estimate, own_seconds, record_span, wall_seconds
 from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
-from experiments.generalization import generalization_datasets, run_generalization
+from experiments.generalization import generalization_datasets, run_generalization, shipped_choice
 from experiments.hac_online import run_online_rows
 from experiments.making import write_json
 from experiments.plan import (
@@ -31,10 +29,20 @@ from experiments.plan import (
 from experiments.provenance import check as check_provenance
 from experiments.provenance import counts as provenance_counts
 from experiments.provenance import label_rows
-from experiments.report import write_markdown
+from experiments.report import (
+    cross_simulator_section,
+    curves_section,
+    deployment_section,
+    generalization_section,
+    headroom_section,
+    seeded_section,
+    write_markdown,
+)
 from experiments.scheduler import Collector, collector
 from experiments.seeded import (
     OURS,
+    choose_candidate,
+    choose_default,
     run_deployment,
     run_headroom_setting,
     run_seeded_comparison,
@@ -48,8 +56,7 @@ CHOSEN_FIRST = "main comparison"
 
 
 def section_named(text: str) -> str:
-    """The section of ``SECTIONS`` that ``text`` names: its name, any case, spaces as '-' or '_'
-    (``settings-with-headroom``); a ``ValueError`` listing them otherwise."""
+    """The section ``text`` names (any case, spaces as '-' or '_'); ValueError listing them otherwise."""
     choices = {name.lower().replace(" ", "-"): name for name in SECTIONS if name != "datasets"}
     wanted = text.strip().lower().replace(" ", "-").replace("_", "-")
     if wanted not in choices:
@@ -71,13 +78,10 @@ def run_reproduce(
     sections: Optional[tuple] = None,
     contenders: Optional[list[str]] = None,
 ) -> dict:
-    """Every step of the package docstring (``experiments``), each piece served
-    from the record store ``records`` where it holds one (``rerun``: name patterns to run again;
-    ``store_only``: make nothing, list what the store lacks as pending); returns the collected
-    figures (also in ``runs_dir/results.json``). ``quote_in``: Markdown files whose quoted result
-    blocks (``blocks``) are rewritten from this run's. ``sections``: only these of ``SECTIONS``
-    (None: all; the main comparison always runs, every other section reads it); ``contenders``:
-    only these rows in the main comparison (None: all)."""
+    """Every step of the package docstring, each piece served from the record store ``records`` where
+    it holds one (``rerun``: name patterns to run again; ``store_only``: make nothing); returns the
+    results (also in ``runs_dir/results.json``). ``quote_in``: pages whose quoted blocks are rewritten;
+    ``sections``: only these (the main comparison always runs); ``contenders``: only these main rows."""
     plan = plan or ResultsPlan()
     started = time.perf_counter()
     os.makedirs(runs_dir, exist_ok=True)
@@ -98,39 +102,73 @@ def run_reproduce(
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "generalization": plot_generalization(results, os.path.join(figures_dir, "generalization.png")),
     }
-    write_markdown(results, out, figures)
+    write_markdown(results, out, figures, [s.render for s in SECTION_DECLARATIONS if s.render])
     for path in quote_in:
         rewrite_quotes(path, result_blocks(results))
     return results
 
 
+@dataclass(frozen=True)
+class Section:
+    """One section of the page, declared: ``rows(run, choose)`` collects its entry ``key`` of the
+    results from the plan and the sections before it (``run``: a ``SectionRun``), ``choose`` is the
+    rule that picks among its rows (a tuned candidate, the shipped default; None: nothing is chosen
+    here), ``render(results, out, figures)`` its lines of RESULTS.md (None: another section's
+    renderer gives them)."""
+
+    name: str
+    key: Optional[str]
+    rows: Optional[Callable[["SectionRun", Optional[Callable]], dict]]
+    choose: Optional[Callable] = None
+    render: Optional[Callable[[dict, str, dict], list[str]]] = None
+
+
+@dataclass
+class SectionRun:
+    """What a section's rows are collected with: the scheduler, the plan, the options of this run and
+    the results of the sections collected before it (``out``)."""
+
+    c: Collector
+    plan: ResultsPlan
+    robosuite: bool
+    contenders: Optional[list[str]]
+    out: dict = field(default_factory=dict)
+
+
+SECTION_DECLARATIONS = (  # each after those it reads
+    Section("main comparison", "seeded", lambda r, choose: run_seeded_comparison(r.c, r.plan, r.c.progress, r.contenders,
+                                                                                 choose), choose_candidate, seeded_section),
+    Section("learning curves", "curves", lambda r, _: run_seeded_curves(r.c, r.plan, r.out["seeded"]), None, curves_section),
+    Section("across simulators", "cross_simulator",
+            lambda r, _: run_cross_simulator(r.c, r.out["seeded"]) if r.robosuite else {}, None, cross_simulator_section),
+    Section("settings with headroom", "headroom", lambda r, _: _run_headroom(r.c, r.plan, r.out["seeded"]), None,
+            headroom_section),
+    Section("deployment", "deployment", lambda r, choose: _run_deployment(r.c, r.plan, r.out["seeded"], choose),
+            choose_default, deployment_section),
+    Section("generalization", "generalization",
+            lambda r, choose: _run_generalization(r.c, r.plan, r.out["seeded"], r.robosuite, choose), shipped_choice,
+            generalization_section),
+    Section("HAC online", "seeded", lambda r, choose: run_online_rows(r.c, r.plan, r.out["seeded"], choose),
+            choose_candidate),  # its rows join the main comparison's, rendered there
+    Section("datasets", None, None),  # the datasets' summaries, read after the sections (rendered in the setup)
+)
+assert tuple(s.name for s in SECTION_DECLARATIONS) == SECTIONS, "pipeline and plan.SECTIONS name other sections"
+
+
 def _run_sections(c: Collector, plan: ResultsPlan, robosuite: bool, sections: Optional[tuple] = None,
                   contenders: Optional[list[str]] = None) -> dict:
-    """The sections of the protocol with ``c`` (``sections``: only these, None: all), in the order of
-    ``SECTIONS`` (the package docstring's), each piece counted towards the section collecting it
-    (``c.section``); a section left out gives its key an empty dict."""
-    out: dict = {}
-    collect = {  # section -> (its key in the results, what collects it); each after those it reads
-        # 1-2. the main comparison: every contender tuned alike, trained with several seeds, fresh evaluation seeds
-        "main comparison": ("seeded", lambda: run_seeded_comparison(c, plan, c.progress, keys=contenders)),
-        "learning curves": ("curves", lambda: run_seeded_curves(c, plan, out["seeded"])),
-        "across simulators": ("cross_simulator", lambda: run_cross_simulator(c, out["seeded"]) if robosuite else {}),
-        # 3. the settings with headroom: the chosen candidates on each setting's data; 4. generalization
-        "settings with headroom": ("headroom", lambda: _run_headroom(c, plan, out["seeded"])),
-        "deployment": ("deployment", lambda: _run_deployment(c, plan, out["seeded"])),  # which configuration to ship
-        "generalization": ("generalization", lambda: _run_generalization(c, plan, out["seeded"], robosuite)),
-        "HAC online": ("seeded", lambda: run_online_rows(c, plan, out["seeded"])),  # its rows join the main comparison's
-        "datasets": (None, None),  # the datasets' summaries, read after the sections
-    }
-    assert list(collect) == list(SECTIONS), "pipeline._run_sections and plan.SECTIONS name other sections"
+    """The declared sections with ``c`` (``sections``: only these, None: all; the main comparison
+    always), in order, each piece counted towards the section collecting it (``c.section``); a
+    section left out gives its key an empty dict."""
+    run = SectionRun(c, plan, robosuite, contenders)
     chosen = set(SECTIONS if sections is None else (CHOSEN_FIRST, *sections))
-    for section, (key, run) in collect.items():
-        c.section = section
-        if run is not None and section in chosen:
-            out[key] = run()
-        elif key is not None:
-            out.setdefault(key, {})
-    return out
+    for section in SECTION_DECLARATIONS:
+        c.section = section.name
+        if section.rows is not None and section.name in chosen:
+            run.out[section.key] = section.rows(run, section.choose)
+        elif section.key is not None:
+            run.out.setdefault(section.key, {})
+    return run.out
 
 
 def _cached_bench(c: Collector) -> Optional[dict]:
@@ -150,9 +188,7 @@ def _cached_bench(c: Collector) -> Optional[dict]:
 # ---- the sections beyond the main comparison's module (experiments.seeded) -----------------------
 
 def run_cross_simulator(c: Collector, seeded: dict) -> dict:
-    """The main comparison's ``goal_pel`` training seeds (ManiSkill data) evaluated greedy in
-    robosuite on the same fresh scenes: per task ``summarize_task`` over training seeds, paired
-    with their ManiSkill evaluation (the same checkpoints)."""
+    """``goal_pel``'s training seeds (ManiSkill data) evaluated greedy in robosuite on the same scenes."""
     names = seeded["runs"].get(OURS)
     if not names:
         return {}
@@ -165,7 +201,6 @@ def run_cross_simulator(c: Collector, seeded: dict) -> dict:
 
 
 def _run_headroom(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
-    """Every setting with headroom of ``plan`` (its dataset added to ``c``), keyed by setting."""
     headroom = {}
     failing = failure_trained_setting(plan)
     if failing is not None:
@@ -177,28 +212,24 @@ def _run_headroom(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
 
 
 def _deployment_setting(plan: ResultsPlan) -> Optional[Headroom]:
-    """The failing-primitives setting the shipped default is chosen for (None: no deployment section)."""
     return setting_named(plan, plan.deployment)
 
 
-def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict) -> dict:
-    """The deployment section (``seeded.run_deployment``), its dataset added to ``c``; {} without one."""
+def _run_deployment(c: Collector, plan: ResultsPlan, seeded: dict, choose: Callable) -> dict:
     setting = _deployment_setting(plan)
     if setting is None:
         return {}
     c.add_data(setting.data, with_base(setting))
-    return run_deployment(c, plan, seeded, setting)
+    return run_deployment(c, plan, seeded, setting, choose)
 
 
-def _run_generalization(c: Collector, plan: ResultsPlan, seeded: dict, robosuite: bool) -> dict:
-    """The generalization section (its mixtures added to ``c``)."""
+def _run_generalization(c: Collector, plan: ResultsPlan, seeded: dict, robosuite: bool, choose: Callable) -> dict:
     c.add_data(*generalization_datasets(plan))
-    return run_generalization(c, plan, seeded, robosuite)
+    return run_generalization(c, plan, seeded, robosuite, choose)
 
 
 def _protocol_datasets(plan: ResultsPlan) -> list[str]:
-    """Every dataset of the protocol, in the page's order, each once: the base mix, those of the
-    settings with headroom and the deployment section, the generalization mixtures."""
+    """Every dataset of the protocol, in the page's order, each once."""
     names = ["maniskill"] + [h.data.name for h in headroom_settings(plan)]
     for setting in (_deployment_setting(plan), failure_trained_setting(plan)):
         names += [setting.data.name, with_base(setting).name] if setting is not None else []
@@ -208,8 +239,8 @@ def _protocol_datasets(plan: ResultsPlan) -> list[str]:
 # ---- what the results say about themselves -------------------------------------------------------
 
 def _header(plan: ResultsPlan, c: Collector, started: float) -> dict:
-    """The keys the result JSON starts with: when, the command, this machine, the plan, the datasets
-    of the sections collected (from their records), the runs and evaluations, the records behind them."""
+    """The keys the result JSON starts with: when, the command, the machine, the plan, the datasets,
+    the runs and evaluations, the records behind them."""
     names = [name for name in _protocol_datasets(plan) if name in c.data_specs]
     return {"generated": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "command": "dthrl reproduce", "machine": machine_description(), "software": software_description(),
@@ -219,8 +250,6 @@ def _header(plan: ResultsPlan, c: Collector, started: float) -> dict:
 
 
 def _dataset_summaries(c: Collector, names: list[str]) -> dict:
-    """Dataset name -> ``dataset_summary`` for ``names`` (once each); a store-only rebuild leaves out
-    those it holds no record of."""
     out = {}
     c.section = "datasets"
     for name in dict.fromkeys(names):
@@ -230,10 +259,8 @@ def _dataset_summaries(c: Collector, names: list[str]) -> dict:
 
 
 def _records_used(c: Collector) -> dict:
-    """Which machines and commits made the training runs and evaluations these results read, the
-    compute they took (summed over pieces, and as the machines' wall time, per section: each piece
-    in the first section that read it), and how many evaluations ran a checkpoint retrained since
-    its record."""
+    """Which machines and commits made the records read, their compute (summed, and as wall time per
+    section: each piece in the first section that read it), and the evaluations of retrained checkpoints."""
     out: dict = {"store": c.store.root, "machines": {}, "commits": {}, "train_seconds": 0.0, "eval_seconds": 0.0,
                  "retrained": sum(e.get("retrained", False) for e in c.evaluations), "provenance": c.provenance}
     sections: dict = {}
@@ -261,8 +288,8 @@ def _records_used(c: Collector) -> dict:
 
 
 def records_read(c: Collector) -> dict:
-    """How many of the store's records these results read (``read``, of ``in_store``), per kind,
-    and the ones they did not (``unread``: "kind/file name" each): no record is kept unread unnoticed."""
+    """How many of the store's records these results read, per kind, and which they did not: no record
+    is kept unread unnoticed."""
     stored = {(r["kind"], r["name"], r["key_sha256"]): os.path.basename(r["path"]) for r in c.store.records()}
     unread = sorted(f"{kind}/{stored[(kind, name, sha)]}" for kind, name, sha in set(stored) - c.store.served)
     kinds = sorted({kind for kind, _, _ in stored})

@@ -1,13 +1,12 @@
-"""What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), its datasets (``DataSpec``), its
-training runs (``RunSpec``), and how to read the collected results
-back by run, task and setting. Pure bookkeeping: nothing here trains, evaluates or starts a
-simulator."""
+"""What ``dthrl reproduce`` runs: its sizes (``ResultsPlan``), datasets (``DataSpec``), training runs
+(``RunSpec``) and each method's budget (``TRAINING``). Pure bookkeeping: nothing here trains,
+evaluates or starts a simulator."""
 
 from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, replace
-from typing import Optional
+from typing import Callable, Optional
 
 from experiments.settings import (
     FRESH,
@@ -40,8 +39,7 @@ SKIP_REFUSED_LABEL = "refused actions skipped"
 
 
 def size_setting(num_cubes: int, tuning: bool = False, skip_refused: bool = False) -> str:
-    """The name of the evaluation setting of ``num_cubes``-cube scenes (``tuning``: on the tuning
-    episodes; ``skip_refused``: with ``SkipRefused``'s rule); a collector takes settings by name."""
+    """The name of the evaluation setting of ``num_cubes``-cube scenes (tuning episodes, ``SkipRefused``)."""
     return EvalSetting("tune" if tuning else "fresh", num_cubes, decoding="skip_refused" if skip_refused else "greedy").name
 
 
@@ -60,21 +58,15 @@ class ResultsPlan:
     """HAC online's environment macro steps where it trains in the symbolic backend (its tuning and its
     symbolic-trained rows): there its curve was still rising at 60000 (docs/baselines.md); `--hac-env-steps N`."""
     hac_maniskill_env_steps: Optional[int] = 20_000
-    """HAC online's budget where it trains in ManiSkill (None: ``hac_env_steps``): 20000, about 36 times the
-    5,626 macro steps of the offline rows' 400 logged episodes. Sized when one actor measured about 0.18 s
-    per macro step on 2 cores (100000 would have been 5 h per seed). The first records took minutes per seed
-    with 2 actors, because a refused macro-action simulates nothing; the hours column of RESULTS.md's HAC
-    online table gives what each seed took, and its plateau verdict whether 20000 was enough."""
+    """HAC online's budget in ManiSkill (None: ``hac_env_steps``): about 36 times the 5,626 macro steps of
+    the offline rows' 400 logged episodes; RESULTS.md's HAC online table says what each seed took and
+    whether its curve reached its plateau."""
     hac_curve_points: int = 10
     hac_online_seeds: int = 5
-    """HAC online's training seeds in ManiSkill (each a run of ``hac_maniskill_env_steps``), as many as
-    every other row's: the first run's record put a seed at minutes, not hours (RESULTS.md's HAC online
-    table has the hours column); its symbolic-trained rows take ``training_seeds``."""
+    """HAC online's training seeds in ManiSkill; its symbolic-trained rows take ``training_seeds``."""
     hac_online_rows: tuple = ("hac_online_symbolic", "hac_online_demos_symbolic", "hac_online", "hac_online_demos")
-    """HAC online's rows (``seeded.HAC_ONLINE_ROWS``): as is and with the demonstrations in its replay
-    buffer, trained in the symbolic backend (cheap, first) and in ManiSkill."""
+    """``seeded.HAC_ONLINE_ROWS`` that run, the cheap symbolic-trained ones first."""
     hac_actors: int = 2
-    """HAC online's actor processes (``HACConfig.actors``), for every HAC online run alike (its tuning too)."""
     demo_episodes: int = 200
     data_dir: Optional[str] = "runs"
     """Demonstrations in DATA_DIR/demos, datasets in DATA_DIR/datasets (None: inside the runs folder)."""
@@ -82,60 +74,34 @@ class ResultsPlan:
     """Main comparison: every contender trained with seeds 0 .. training_seeds - 1."""
     seeded_eval_seeds: int = 10
     seeded_eval_episodes: int = 5
-    """Main comparison, settings with headroom and generalization: per training seed and task,
-    seeded_eval_seeds x seeded_eval_episodes fresh episodes on scenes of its own (50: 250 distinct
-    scenes per task over 5 training seeds, ``SCENE_OFFSET``)."""
+    """Per training seed and task, seeded_eval_seeds x seeded_eval_episodes fresh episodes on scenes of
+    its own (``SCENE_OFFSET``), in every section."""
     seeded_tune_episodes: int = 50
     """Main comparison: tuning episodes per task and candidate (symbolic backend, tuning seeds)."""
     workers: Optional[int] = 2
     """Simulator processes, or Ray tasks in flight (None with Ray: every CPU of the cluster)."""
     train_processes: int = 2
-    """Training runs side by side (``scheduler.Collector.train_together``), each with an equal share of the
-    cores' torch threads; 1: one after the other."""
+    """Training runs side by side, each with an equal share of the cores' torch threads."""
     executor: str = "local"
     address: Optional[str] = None
-    """Where collections and evaluations run (``policies.core.executor.Executor``): a local pool,
-    or Ray (``address``: the cluster; None: ``RAY_ADDRESS`` or a new local one)."""
+    """Where collections and evaluations run (``policies.core.executor.Executor``)."""
     generalization_seeds: int = 5
-    """Generalization section: every row trained with seeds 0 .. generalization_seeds - 1."""
     generalization_rows: tuple = ("objects", "objects_no_history", "objects_relative", "objects_no_previous_action",
                                   "objects_no_previous_action_skip_refused")
-    """Its rows (``generalization.ROWS``); the fixed model and the planner come along."""
+    """``generalization.ROWS`` that run; the fixed model and the planner come along."""
     generalization_held_out: bool = True
-    """Generalization section: its first row also trained without the held-out 3-cube goals
-    (``policies.data.subsets``) and evaluated on them."""
+    """The first row also trained without the held-out 3-cube goals and evaluated on them."""
     generalization_zero_shot: bool = True
-    """Generalization section: train and evaluate its rows at every size (False: only the
-    held-out-goal row)."""
+    """False: only the held-out-goal row."""
     embed_dim: Optional[int] = None
     """None: the default widths (the tests set a tiny one for every network)."""
 
     def fan_out(self, jobs: Optional[int] = None) -> Executor:
-        """The executor for ``jobs`` episodes (None: a collection): this process for a handful
-        (a worker costs more to start, a simulator each, than it saves on them), else the plan's."""
+        """The executor for ``jobs`` episodes (None: a collection): this process for a handful (a
+        worker's simulator costs more to start than it saves), else the plan's."""
         if jobs is not None and jobs <= SMALL_EVALUATION:
             return Executor()
         return Executor(self.executor, self.workers, self.address)
-
-    def budget(self, spec: "RunSpec", scale: float = 1.0) -> dict:
-        """The config fields this plan sets for ``spec``'s method (training length, learning-curve
-        rate); a method it does not list trains with its defaults."""
-        if spec.method == "mtgc_dt":
-            steps = max(1, round(self.steps * scale))
-            return {"variant": spec.variant, "steps": steps, "eval_every": self.eval_every if spec.curve else 0,
-                    "checkpoint_every": max(steps // 3, 1)}
-        if spec.method == "bc":
-            return {"steps": max(1, round(self.bc_steps * scale)), "eval_every": self.eval_every if spec.curve else 0}
-        if spec.method == "hac_offline":  # the online-only fields keep their defaults (a budget change retrains nothing offline)
-            return {"updates": self.hac_updates,
-                    "eval_every": max(1, self.hac_updates // 5) if spec.curve else 0}
-        if spec.method == "hac_online":
-            env_steps = self.hac_env_steps if spec.train_backend == "symbolic" else (self.hac_maniskill_env_steps
-                                                                                   or self.hac_env_steps)
-            return {"updates": self.hac_updates, "env_steps": env_steps, "actors": self.hac_actors,
-                    "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, env_steps // 4)),
-                    "eval_every": max(1, env_steps // self.hac_curve_points) if spec.curve else 0}
-        return {}
 
     @classmethod
     def quick(cls) -> "ResultsPlan":
@@ -155,48 +121,38 @@ class ResultsPlan:
                        "perception_high")
     """Which settings with headroom run (``headroom_settings``' keys; data50 exists too)."""
     headroom_contenders: Optional[tuple] = ("goal_pel", "mlp_pel", "step_filtered_bc", "bc_relabel", "hac_offline")
-    """Which contenders run in them (None: every one of the main comparison). By default ours and
-    the strongest of each family (oracle-distance MLP, step filtering, relabelling, HAC), each with
-    the information it has in the main comparison: a setting costs about an hour per MTGC-DT
-    contender on 2 cores (5 training seeds), so not every row of the main table runs in all four."""
+    """Which contenders run in them (None: all): ours and the strongest of each family, since a setting
+    costs about an hour per MTGC-DT contender on 2 cores."""
     failure_aware: tuple = ("goal_pel", "goal_pel_norm", "mlp_pel", "step_filtered_bc")
     """In the settings with failing primitives, these contenders also run with each of
     ``failure_rules``, beside the paper's rule: does PEL lose there because it charges the right
     action for a missed grasp?"""
     failure_rules: tuple = ("intended", "free")
-    """The failure-aware detours (``pel_failures``, ``policies.data.sequences.PEL_FAILURES``) the
-    ``failure_aware`` rows run with; row keys get the suffix ``_<rule>``."""
+    """The failure-aware detours (``policies.data.sequences.PEL_FAILURES``); row keys get ``_<rule>``."""
     deployment: Optional[str] = "failures30"
     """The failing-primitives setting (a ``headroom_settings`` key) the shipped default is chosen for
     (``seeded.run_deployment``; None: no deployment section): a user's real primitives fail sometimes."""
     deployment_contenders: tuple = ("goal_pel", "goal_pel_norm")
-    """The candidates for the shipped default: these contenders trained on the base data and on the
-    ``deployment`` setting's data with ``deployment_rule``, each evaluated with and without failures."""
+    """The candidates for the shipped default (``seeded.run_deployment``)."""
     deployment_rule: str = "intended"
     failure_trained: Optional[str] = "failures30"
     """The failing-primitives setting (a ``headroom_settings`` key) whose data, joined with the base
     data, the evaluation-only settings' failure-trained rows learn from (None: no such rows)."""
     failure_trained_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
-    """In the evaluation-only settings (noisy perception), these contenders also run trained on the
-    base data and ``failure_trained``'s with ``deployment_rule``: the shipped default's configuration
-    (``goal_pel_norm``) and the others on the same data. A cube a wrong reading puts down astray leaves
-    a state like a failed primitive's: does having learned to recover from those help?"""
+    """In the evaluation-only settings (noisy perception), these also run trained on the base data and
+    ``failure_trained``'s: a cube a wrong reading puts down astray leaves a state like a failed
+    primitive's; does having learned to recover from those help?"""
     skip_refused_contenders: tuple = ("goal_pel_norm", "mlp_pel", "step_filtered_bc")
-    """Every contender alike acting with ``SkipRefused``'s decoding rule (the object model's answer to
-    its six-cube loops): in the settings with failing primitives their rows with ``deployment_rule``,
-    in the evaluation-only settings their failure-trained rows, each also evaluated with the rule
-    (row key + ``_skip_refused``; the same runs). Is the rule's gain ours alone?"""
+    """Every contender alike acting with ``SkipRefused``'s decoding rule too (row key +
+    ``_skip_refused``; the same runs): is the rule's gain ours alone?"""
     deployment_skip_refused: bool = True
-    """The deployment section: its chosen row also acts with ``SkipRefused``'s rule, a candidate under
-    the same test; chosen, the default is shipped with the rule (``export_checkpoint(skip_refused=True)``)."""
+    """The deployment section's chosen row also acts with the rule, a candidate under the same test."""
     curve_contenders: tuple = ("goal_pel", "mlp_pel", "bc_relabel", "hac_offline")
-    """Main comparison: these contenders' chosen candidates are trained again with every training
-    seed and a learning curve (success on ``curve_episodes`` tuning episodes per task in ManiSkill
-    every ``eval_every`` steps; HAC offline at 5 points), drawn with a band over training seeds."""
+    """Contenders trained again with every training seed and a learning curve (``curve_episodes``
+    tuning episodes per task in ManiSkill every ``eval_every`` steps)."""
 
     def eval_size(self, setting, training_seed: int = 0) -> tuple[int, int, int]:
-        """(seeds, episodes per seed, first seed) of an evaluation setting (an ``EvalSetting`` or its
-        name) for a run of ``training_seed`` (the fresh settings: its own scenes, ``SCENE_OFFSET``)."""
+        """(seeds, episodes per seed, first seed) of an evaluation setting for a run of ``training_seed``."""
         return EvalSetting.parse(setting).size(self.seeded_eval_seeds, self.seeded_eval_episodes, self.seeded_tune_episodes,
                                                training_seed)
 
@@ -205,11 +161,9 @@ class ResultsPlan:
 
 @dataclass(frozen=True)
 class DataSpec:
-    """One training dataset: both tasks' demonstrations in ``backend`` with this mix (and
-    ``failure_rate`` injected primitive failures), or with ``source`` the subset of that dataset
-    (``policies.data.subsets``: the first ``per_task`` episodes per task, the goals of split ``goals``).
-    ``sizes``: the scenes' cube counts; the base mix at several sizes is one dataset in the
-    object-centric layout (``demos.convert.to_dataset(layout="objects")``)."""
+    """One training dataset: both tasks' demonstrations in ``backend`` with this mix, or the subset of
+    dataset ``source`` (the first ``per_task`` episodes per task, the goals of split ``goals``), or the
+    ``union`` of other datasets; ``sizes``: scenes' cube counts (several: the object-centric layout)."""
 
     name: str
     backend: str
@@ -221,8 +175,6 @@ class DataSpec:
     goals: Optional[str] = None
     sizes: tuple = (3,)
     union: tuple = ()
-    """Names of datasets whose demonstrations this one joins in one training dataset (their own
-    mixes; nothing collected for this one itself)."""
 
     def __post_init__(self):
         mixed = (self.expert_fraction, self.noise, self.failure_rate, self.source) != (BASE_EXPERT_FRACTION, 0.0, 0.0, "")
@@ -232,8 +184,7 @@ class DataSpec:
             raise ValueError(f"{self.name}: a union takes its members' mixes, none of its own")
 
     def key(self) -> dict:
-        """The spec as a record key: its fields, ``union`` only where set (a key written before the
-        field existed is the same key)."""
+        """The spec as a record key, ``union`` only where set (a key written before the field existed is the same)."""
         fields = asdict(self)
         if not self.union:
             del fields["union"]
@@ -241,12 +192,10 @@ class DataSpec:
 
     @property
     def layout(self) -> Optional[str]:
-        """The dataset's state layout for ``demos.convert.to_dataset`` (None: as recorded)."""
         return None if self.sizes == (3,) else "objects"
 
     @property
     def label(self) -> str:
-        """The robustness label ('expert20', 'noise10', 'failures10', 'seen_goals'), '' for the base mix."""
         return self.name[len(self.backend) + 1:]
 
 
@@ -256,7 +205,8 @@ def _pct(x: float) -> str:
 
 @dataclass(frozen=True)
 class Headroom:
-    """One setting with headroom: every contender trained on ``data``, evaluated at ``evaluation``."""
+    """One setting with headroom: every contender trained on ``data`` (``retrain`` False: the main
+    comparison's runs), evaluated at ``evaluation``."""
 
     key: str
     title: str
@@ -264,12 +214,10 @@ class Headroom:
     data: DataSpec
     evaluation: EvalSetting = FRESH
     retrain: bool = True
-    """False: no training of its own; the main comparison's runs (the base data) are evaluated."""
 
 
 def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
-    """The four settings of the results issue, in order: held-out goals, stochastic primitives,
-    low data, no expert episodes."""
+    """The settings with headroom ``plan.headroom`` names, in the page's order."""
     out = [Headroom("held_out_goals", "Held-out goals",
                     "trained without 2 of the 6 stacking orders and a third of the sorting goals; evaluated only on those",
                     DataSpec("maniskill_seen_goals", "maniskill", source="maniskill", goals="seen"), HELD_OUT)]
@@ -302,28 +250,24 @@ def headroom_settings(plan: ResultsPlan) -> list[Headroom]:
 
 
 def setting_named(plan: ResultsPlan, key: Optional[str]) -> Optional[Headroom]:
-    """The setting with headroom ``key`` under ``plan``'s sizes, whether or not ``plan.headroom``
-    runs it (None for None)."""
+    """The setting with headroom ``key`` under ``plan``'s sizes, whether or not the plan runs it."""
     return next(iter(headroom_settings(replace(plan, headroom=(key,))))) if key else None
 
 
 def failure_trained_setting(plan: ResultsPlan) -> Optional[Headroom]:
     """The failing-primitives setting whose data the evaluation-only settings' failure-trained rows
-    learn from (``plan.failure_trained``), None where no such row runs (none named, no contender,
-    or no evaluation-only setting in ``plan.headroom``)."""
+    learn from; None where no such row runs."""
     if not plan.failure_trained_contenders or all(h.retrain for h in headroom_settings(plan)):
         return None
     return setting_named(plan, plan.failure_trained)
 
 
 def with_base(setting: Headroom) -> DataSpec:
-    """The base dataset's demonstrations and those of ``setting``'s data in one training dataset."""
     return DataSpec(f"maniskill_with_{setting.key}", "maniskill", union=("maniskill", setting.data.name))
 
 
 def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> str:
-    """Where ``spec``'s demonstrations of ``task`` in ``num_cubes``-cube scenes lie (the base mix
-    at another size: ``demos/n<N>/<task>_<backend>_n<N>``)."""
+    """Where ``spec``'s demonstrations of ``task`` at ``num_cubes`` lie."""
     from demos.native import NATIVE_SUFFIX
 
     suffix = NATIVE_SUFFIX[spec.backend]
@@ -334,13 +278,24 @@ def demo_path(spec: DataSpec, task: str, data_dir: str, num_cubes: int = 3) -> s
     return os.path.join(data_dir, "demos", "robustness", f"{task}_{spec.backend}_{spec.label}{suffix}")
 
 
+@dataclass(frozen=True)
+class Row:
+    """A row of a table of the page: its key in the results, its label, its information column (what it
+    learns from beyond the data's states, actions, success and length). ``seeded.Contender``,
+    ``seeded.HeadroomRow`` and ``generalization.GeneralizationRow`` add how the row is made."""
+
+    key: str
+    label: str
+    information: str
+
+
 # ---- runs ----------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training run: ``method`` (mtgc_dt | bc | hac_offline | hac_online) on dataset ``dataset``
-    (a DataSpec name; '' for HAC online), ``overrides`` over the method's default config
-    ((field, value) pairs; ``steps_scale`` scales the plan's training steps)."""
+    """One training run: ``method`` on dataset ``dataset`` ('' for HAC online), ``overrides`` over the
+    method's config ((field, value) pairs; ``steps_scale`` scales the plan's steps); ``train_backend``:
+    where an online method acts while training ('' its default, ManiSkill)."""
 
     name: str
     dataset: str
@@ -349,7 +304,6 @@ class RunSpec:
     curve: bool = False
     overrides: tuple = ()
     train_backend: str = ""
-    """HAC online: where it acts while training ('' the method's default, ManiSkill)."""
 
     @property
     def backend(self) -> str:
@@ -362,13 +316,59 @@ SHORT = (("steps_scale", 1 / 3),)
 """A tuning alternative of the imitation methods: a third of the training steps (early stopping)."""
 
 
+@dataclass(frozen=True)
+class Training:
+    """How a plan sizes one method's runs: ``budget(plan, spec, scale)`` gives the config fields it
+    sets (training length, learning-curve rate); ``units`` names the config field that measures a
+    run (the compute estimate prices runs per unit); ``online``: it acts while it trains, so its cost
+    is its simulator's and, outside the symbolic backend, its actors fill the cores alone."""
+
+    units: str = "steps"
+    budget: Callable[[ResultsPlan, RunSpec, float], dict] = lambda plan, spec, scale: {}
+    online: bool = False
+
+
+def _curve(spec: RunSpec, every: int) -> int:
+    return every if spec.curve else 0
+
+
+def _hac_online_budget(plan: ResultsPlan, spec: RunSpec, scale: float) -> dict:
+    env_steps = plan.hac_env_steps if spec.train_backend == "symbolic" else plan.hac_maniskill_env_steps or plan.hac_env_steps
+    return {"updates": plan.hac_updates, "env_steps": env_steps, "actors": plan.hac_actors,
+            "learning_starts": min(get_method("hac_online").config().learning_starts, max(1, env_steps // 4)),
+            "eval_every": _curve(spec, max(1, env_steps // plan.hac_curve_points))}
+
+
+TRAINING = {
+    "mtgc_dt": Training("steps", lambda plan, spec, scale: {
+        "variant": spec.variant, "steps": max(1, round(plan.steps * scale)), "eval_every": _curve(spec, plan.eval_every),
+        "checkpoint_every": max(round(plan.steps * scale) // 3, 1)}),
+    "bc": Training("steps", lambda plan, spec, scale: {"steps": max(1, round(plan.bc_steps * scale)),
+                                                        "eval_every": _curve(spec, plan.eval_every)}),
+    # the online-only fields keep their defaults (a budget change retrains nothing offline)
+    "hac_offline": Training("updates", lambda plan, spec, scale: {
+        "updates": plan.hac_updates, "eval_every": _curve(spec, max(1, plan.hac_updates // 5))}),
+    "hac_online": Training("env_steps", _hac_online_budget, online=True),
+}
+"""Each method's training declaration; a method not listed (another package's) trains with its
+defaults and is measured in steps."""
+
+
+def training(method: str) -> Training:
+    return TRAINING.get(method, Training())
+
+
+def acts_in_a_simulator(spec: RunSpec) -> bool:
+    """Whether ``spec`` acts in a simulator while it trains: its actors fill the cores by themselves."""
+    return training(spec.method).online and spec.train_backend != "symbolic"
+
+
 def run_config(spec: RunSpec, plan: ResultsPlan):
-    """The method's config for ``spec`` under ``plan``: the method's defaults, the plan's budget for
-    it (``plan.budget``), then the spec's overrides."""
+    """The method's config for ``spec``: its defaults, the plan's budget (``TRAINING``), the overrides."""
     method = get_method(spec.method)
     over = dict(spec.overrides)
     scale = over.pop("steps_scale", 1.0)
-    cfg = method.config(**{**plan.budget(spec, scale), **over})
+    cfg = method.config(**{**training(spec.method).budget(plan, spec, scale), **over})
     if plan.embed_dim is not None:  # tiny networks for the tests
         for name, value in (("embed_dim", plan.embed_dim), ("heads", 2), ("hidden", plan.embed_dim)):
             if hasattr(cfg, name):
@@ -379,12 +379,11 @@ def run_config(spec: RunSpec, plan: ResultsPlan):
 # ---- reading the results back (the figures and the tables share these) ---------------------------
 
 def find_report(results: dict, run: str, task: str, setting: str, backend: str = "maniskill") -> Optional[dict]:
-    """The evaluation report of ``run`` on ``task`` in ``backend`` at ``setting`` (e.g.
-    'seeded_tune') from ``run_reproduce``'s results; None when it was not evaluated."""
+    """The report of ``run`` on ``task`` in ``backend`` at ``setting``; None when not evaluated."""
     return next((e["report"] for e in results["evaluations"]
                  if (e["run"], e["backend"], e["task"], e["setting"]) == (run, backend, task, setting)), None)
 
 
 SECTIONS = ("main comparison", "learning curves", "across simulators", "settings with headroom", "deployment",
             "generalization", "HAC online", "datasets")
-"""The page's sections in the order ``pipeline._run_sections`` collects them (compute is counted per section)."""
+"""The page's sections in the order they are collected (``pipeline.SECTION_DECLARATIONS``; compute is counted per section)."""
