@@ -10,12 +10,19 @@ inherit ``OMP_NUM_THREADS``) unless the environment sets another count: the test
 and a second thread mostly waits for its share of each small operation. On the shared 2-core machine
 a BC step of the 32-wide MLP took 26 ms at 2 threads against 0.6 ms at 1. ``make test`` runs two
 such processes on the two cores.
+
+Local worker pools start by ``forkserver`` here (``policies.core.executor.WORKER_START_ENV``), not by
+``spawn`` as in the commands: ``pytest tests/test_bc_and_hac.py -k two_actors`` took 11.2 s of CPU
+against 18.6 s with spawn (whole process tree; 2-core AMD EPYC at load 6.8).
 """
 
 import os
 import sys
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before anything here imports torch
+# local worker pools fork from one server that imported torch once, instead of a fresh interpreter
+# each (about 2 s of CPU apiece); test_executor checks both ways
+os.environ.setdefault("DTHRL_WORKER_START", "forkserver")
 if "torch" in sys.modules:  # imported before this file (by a plugin): the variable came too late for it
     sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 

@@ -2,6 +2,7 @@
 and a Ray cluster, a lost Ray node's episodes rerun (none lost, none twice), clear errors."""
 
 import math
+import os
 import sys
 
 import h5py
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from policies.cli import main
-from policies.core.executor import Executor, ExecutorNotAvailableError, executor_of
+from policies.core.executor import WORKER_START_ENV, WORKER_STARTS, Executor, ExecutorNotAvailableError, executor_of
 
 
 def test_executor_settings_are_checked():
@@ -46,6 +47,24 @@ def test_local_results_and_errors(workers):
     assert ex.jobs_per_node == {"local": 3}
     with pytest.raises(ValueError, match="math domain error"):  # the job's own exception
         list(ex.map(int, (), math.sqrt, [1.0, -1.0]))
+
+
+@pytest.mark.parametrize("start", WORKER_STARTS)
+def test_workers_start_either_way_with_the_drivers_environment_of_the_moment(start, monkeypatch):
+    """spawn (the commands') and forkserver (this suite's, conftest.py): the same results, and each
+    map's workers read the environment as it is when the map starts, though a fork server started
+    by the first map holds the environment of then."""
+    monkeypatch.setenv(WORKER_START_ENV, start)
+    ex = Executor("local", 2)
+    for value in ("first", "second", None):
+        if value is None:
+            monkeypatch.delenv("DTHRL_TEST_MARK")
+        else:
+            monkeypatch.setenv("DTHRL_TEST_MARK", value)
+        assert list(ex.map(int, (), os.getenv, ["DTHRL_TEST_MARK"] * 2)) == [value, value]
+    monkeypatch.setenv(WORKER_START_ENV, "fork")  # SAPIEN and MuJoCo state must not be forked
+    with pytest.raises(ValueError, match="spawn, forkserver"):
+        list(ex.map(int, (), math.sqrt, [4.0]))
 
 
 def _same_episodes(path_a: str, path_b: str) -> None:

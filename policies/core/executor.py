@@ -36,6 +36,15 @@ RAY_CONNECT_TIMEOUT_S = 10.0
 itself retries an address where nothing listens for minutes, silently."""
 RAY_CLIENT_PORT = 10001
 """The port of a ``ray://host`` address that names none (Ray Client's default)."""
+WORKER_START_ENV = "DTHRL_WORKER_START"
+"""How local worker processes start, a hook for the test suite (tests/conftest.py sets it). Unset or
+``spawn``, what every command uses: each worker a fresh interpreter that imports what its jobs need
+(torch alone is about 2 s of CPU). ``forkserver``: workers forked from one server process per driver
+that has imported ``FORKSERVER_PRELOAD`` and never a simulator (SAPIEN and MuJoCo must not be forked
+once started, a fresh server holds neither). Each worker takes the driver's environment of the moment
+(``_pool_worker_init``), as a spawned one does, not the server's of when it started."""
+FORKSERVER_PRELOAD = ("torch", "policies")
+WORKER_STARTS = ("spawn", "forkserver")
 
 
 class ExecutorNotAvailableError(RuntimeError):
@@ -121,9 +130,8 @@ class Executor:
                     if close is not None:
                         close()
             return
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(self.workers, initializer=_pool_worker_init, initargs=(init, init_args)) as pool:
+        with worker_context().Pool(self.workers, initializer=_pool_worker_init,
+                                   initargs=(init, init_args, dict(os.environ))) as pool:
             yield lambda work, jobs: pool.map(functools.partial(_pool_worker_job, work), list(jobs), chunksize=1)
 
     # ---- local ----
@@ -141,10 +149,8 @@ class Executor:
                     close()
 
     def _pool_map(self, init, init_args, work, jobs) -> Iterator:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(min(self.workers, len(jobs)), initializer=_pool_worker_init,
-                                          initargs=(init, init_args)) as pool:
+        with worker_context().Pool(min(self.workers, len(jobs)), initializer=_pool_worker_init,
+                                   initargs=(init, init_args, dict(os.environ))) as pool:
             for result in pool.imap_unordered(functools.partial(_pool_worker_job, work), jobs, chunksize=1):
                 self.jobs_per_node["local"] += 1
                 yield result
@@ -241,7 +247,22 @@ def _worker_process_setup() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _pool_worker_init(init, init_args) -> None:
+def worker_context():
+    """The multiprocessing context of local worker processes (``WORKER_START_ENV``; default spawn)."""
+    import multiprocessing as mp
+
+    method = os.environ.get(WORKER_START_ENV) or "spawn"
+    if method not in WORKER_STARTS:
+        raise ValueError(f"{WORKER_START_ENV} must be one of {', '.join(WORKER_STARTS)}, got {method!r}")
+    context = mp.get_context(method)
+    if method == "forkserver":
+        context.set_forkserver_preload(list(FORKSERVER_PRELOAD))  # read when the server starts, once per driver
+    return context
+
+
+def _pool_worker_init(init, init_args, environ: dict) -> None:
+    os.environ.clear()  # the driver's environment now (a forked worker holds its server's, from its start)
+    os.environ.update(environ)
     _worker_process_setup()
     try:
         init(*init_args)
