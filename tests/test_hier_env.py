@@ -6,7 +6,6 @@ import pytest
 from conftest import sort_config, stack_config
 from gymnasium.utils.env_checker import check_env
 
-import maniskill_dthrl  # noqa: F401
 from policies import STATE_DIM, STATE_SLICES
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator

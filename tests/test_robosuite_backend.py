@@ -6,11 +6,9 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
-import robosuite
 from conftest import in_slot_xyz, sort_config, stack_config, table_xyz, tower_xyz
 from gymnasium.utils.env_checker import check_env
 
-import robosuite_dthrl  # noqa: F401
 from policies import STATE_DIM
 from policies.core import geometry as g
 from policies.core.tasks import symbolic_state
@@ -20,6 +18,16 @@ pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 HEADLESS = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
 
 
+def make_robosuite(*args, **kwargs):
+    """``robosuite.make`` with this project's tasks registered, imported by the first test that makes
+    an env and not when ``pytest -m "not sim"`` collects this file (about 1 s of CPU)."""
+    import robosuite
+
+    import robosuite_dthrl  # noqa: F401
+
+    return robosuite.make(*args, **kwargs)
+
+
 def supports(c):
     return symbolic_state(c.abstract_state()).supports
 
@@ -27,8 +35,8 @@ def supports(c):
 def test_registered_in_robosuites_registry():
     from robosuite.environments.base import REGISTERED_ENVS
 
+    env = make_robosuite("SpatialSort", **HEADLESS, seed=3)
     assert {"StackCubeSequence", "SpatialSort"} <= set(REGISTERED_ENVS)
-    env = robosuite.make("SpatialSort", **HEADLESS, seed=3)
     obs = env.reset()
     for key in ("cube_red_pos", "cube_blue_quat", "goal", "slot_containers", "object-state", "robot0_proprio-state"):
         assert key in obs
@@ -41,7 +49,7 @@ def test_registered_in_robosuites_registry():
 
 
 def test_camera_observations_render_offscreen():
-    env = robosuite.make(
+    env = make_robosuite(
         "StackCubeSequence", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
         use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
     )
@@ -53,7 +61,7 @@ def test_camera_observations_render_offscreen():
 def test_staged_reward_through_robosuites_reward():
     from policies.core.reward import STAGED_REWARD_MAX
 
-    env = robosuite.make("StackCubeSequence", **HEADLESS, reward_shaping=True, reward_scale=2.0)
+    env = make_robosuite("StackCubeSequence", **HEADLESS, reward_shaping=True, reward_scale=2.0)
     env.set_episode_config(stack_config(order=(2, 0, 1)))
     env.reset()
     assert 2.0 < env.staged_reward() < 3.0  # the bottom cube lies on the table: 2, plus reaching for the next
@@ -100,7 +108,7 @@ def _episode(env):
 
 @pytest.mark.parametrize("hard_reset", [True, False])
 def test_ep_meta_reproduces_the_episode(hard_reset):
-    env = robosuite.make("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=1)
+    env = make_robosuite("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=1)
     env.reset()
     first = _episode(env)
     meta = env.get_ep_meta()
@@ -123,12 +131,12 @@ def test_ep_meta_reproduces_the_episode(hard_reset):
 
 @pytest.mark.parametrize("hard_reset", [True, False])
 def test_model_xml_alone_restores_the_episode(hard_reset):
-    source = robosuite.make("SpatialSort", **HEADLESS, hard_reset=False, seed=2)
+    source = make_robosuite("SpatialSort", **HEADLESS, hard_reset=False, seed=2)
     source.reset()
     source.reset()  # a second episode on the same compiled model: its record must follow
     recorded, xml = _episode(source), source.sim.model.get_xml()
     source.close()
-    env = robosuite.make("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=3)
+    env = make_robosuite("SpatialSort", **HEADLESS, hard_reset=hard_reset, seed=3)
     env.reset()
     assert _episode(env) != recorded
     env.reset_from_xml_string(env.edit_model_xml(xml))
@@ -151,7 +159,7 @@ def test_robosuites_data_collection_wrapper_keeps_the_episode(tmp_path):
 
     from robosuite.wrappers import DataCollectionWrapper
 
-    env = DataCollectionWrapper(robosuite.make("SpatialSort", **HEADLESS, hard_reset=False), str(tmp_path))
+    env = DataCollectionWrapper(make_robosuite("SpatialSort", **HEADLESS, hard_reset=False), str(tmp_path))
     env.reset()
     meta = {k: env.env.get_ep_meta()[k] for k in EP_META_KEYS}
     obs = env.env._get_observations(force_update=True)
@@ -164,7 +172,7 @@ def test_robosuites_data_collection_wrapper_keeps_the_episode(tmp_path):
     with open(f"{folder}/model.xml") as f:
         xml = f.read()
     env.close()
-    other = robosuite.make("SpatialSort", **HEADLESS, hard_reset=False)
+    other = make_robosuite("SpatialSort", **HEADLESS, hard_reset=False)
     other.reset_from_xml_string(other.edit_model_xml(xml))
     assert _episode(other)[0] == meta
     other.close()
@@ -265,6 +273,8 @@ def test_hierarchical_env_over_robosuite(gym_id):
 
 
 def test_low_level_gym_env():
+    import robosuite_dthrl  # noqa: F401  registers the low-level ids
+
     env = gym.make("RobosuiteSpatialSort-v0")
     check_env(env.unwrapped, skip_render_check=True)
     a, _ = env.reset(seed=2)

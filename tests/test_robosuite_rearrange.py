@@ -7,18 +7,21 @@ expert solves from it, and the gym id passes gymnasium's check."""
 import gymnasium as gym
 import numpy as np
 import pytest
-import robosuite
 
-import robosuite_dthrl  # noqa: F401
 from policies.core import rearrange as r
 from policies.core.geometry import CUBE_HALF_SIZE
 from policies.core.rearrange_scene import start_cube_xyz, support_codes
-from robosuite_dthrl.controller import task_env_kwargs
 
 pytestmark = pytest.mark.sim  # every test here runs on a live simulator
 
 
 def make(n):
+    """robosuite's ``RearrangeCubes`` of ``n`` cubes; robosuite is imported by the first test that makes one,
+    not when ``pytest -m "not sim"`` collects this file."""
+    import robosuite
+
+    from robosuite_dthrl.controller import task_env_kwargs
+
     return robosuite.make("RearrangeCubes", **task_env_kwargs(num_cubes=n))
 
 
@@ -41,8 +44,8 @@ def goal_as_start(episode: r.RearrangeEpisode) -> r.RearrangeEpisode:
 def test_builds_resets_and_rests(n):
     from robosuite.environments.base import REGISTERED_ENVS
 
-    assert "RearrangeCubes" in REGISTERED_ENVS
     env = make(n)
+    assert "RearrangeCubes" in REGISTERED_ENVS
     env.rng = np.random.default_rng(n)
     env.reset()
     assert len(env.cubes) == n and len(env.place_markers) == r.default_num_places(n)
@@ -116,6 +119,8 @@ def test_gym_make_and_check_env():
     assert env.observation_space.contains(obs) and info["optimal_plan_length"] > 0
     assert info["action_mask"].tolist() == env.unwrapped.action_masks().tolist()
     env.close()
+    import robosuite_dthrl  # noqa: F401  registers the low-level ids (the backend above has loaded it too)
+
     low = gym.make("RobosuiteRearrangeCubes-v0", num_cubes=3)  # the low-level view, as the other robosuite tasks
     check_env(low.unwrapped, skip_render_check=True)
     low.close()
