@@ -148,20 +148,21 @@ def test_import_options_are_read_out_of_the_command_line_anywhere():
 
 def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugin, tmp_path):
     run_dir = tmp_path / "run"
-    summary = json.loads(ok(run(["train", "--method", "tinyplan", "--out", run_dir, "--json", "--no-progress"],
-                                installed_plugin)))
-    assert summary["steps"] == 0 and (run_dir / "ckpt.pt").exists()
-    # a fresh process (one fewer than a dthrl eval of its own: each loads torch) evaluates first,
-    # through the command's main, so the method comes from the entry point as for `dthrl eval`
+    # a fresh process (one, not a dthrl train and a dthrl eval of their own: each loads torch) trains and
+    # evaluates first, through the command's main, so the method comes from the entry point as for `dthrl`
     check = textwrap.dedent("""
         import contextlib, io, json
         from policies.cli import main
 
-        evaluated = io.StringIO()
-        with contextlib.redirect_stdout(evaluated):
-            status = main(EVAL_ARGS)
-        assert status == 0, status
-        report = json.loads(evaluated.getvalue())
+        def printed(args):  # what `dthrl ARGS --json` prints, in this process
+            text = io.StringIO()
+            with contextlib.redirect_stdout(text):
+                status = main(args)
+            assert status == 0, (args, status)
+            return json.loads(text.getvalue())
+
+        summary = printed(TRAIN_ARGS)
+        report = printed(EVAL_ARGS)
 
         from experiments import ResultsPlan, run_config
         from experiments.seeded import chosen_contenders, contenders, seeded_spec
@@ -173,18 +174,20 @@ def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugi
             return text.getvalue()
 
         rows = contenders()
-        out = {"report": report, "keys": [c.key for c in rows], "train_help": help_of("train", "--method", "tinyplan"),
-               "reproduce_help": help_of("reproduce")}
+        out = {"summary": summary, "report": report, "keys": [c.key for c in rows],
+               "train_help": help_of("train", "--method", "tinyplan"), "reproduce_help": help_of("reproduce")}
         if "tinyplan" in out["keys"]:
             (row,) = chosen_contenders(["tinyplan"])
             out["row"] = [row.label, row.information, [s.name for s in row.candidates]]
             out["configs"] = [vars(run_config(s, ResultsPlan())) for s in row.candidates]
             out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
         print(json.dumps(out))
-    """).replace("EVAL_ARGS", json.dumps([str(a) for a in eval_args(run_dir / "ckpt.pt")]))
+    """).replace("EVAL_ARGS", json.dumps([str(a) for a in eval_args(run_dir / "ckpt.pt")])).replace(
+        "TRAIN_ARGS", json.dumps(["train", "--method", "tinyplan", "--out", str(run_dir), "--json", "--no-progress"]))
     from experiments.seeded import contenders
 
     inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
+    assert inside["summary"]["steps"] == 0 and (run_dir / "ckpt.pt").exists()
     # the planner's next action: every episode succeeds in the fewest macro steps
     report = inside["report"]
     assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
@@ -209,13 +212,26 @@ def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path, mo
     assert missing.value.code == 2 and "invalid choice: 'tinyplan'" in capsys.readouterr().err
     ok(run(args + [tmp_path / "r1", "--import", "tinyplan_method"], cwd=plugin_module))  # after the command; a file here
     checkpoint = tmp_path / "r1" / "ckpt.pt"
-    report = json.loads(ok(run(eval_args(checkpoint), plugin_module, env={"DTHRL_IMPORT": "json, tinyplan_method"})))
-    assert report["success_rate_mean"] == 1.0
-    # before the command, from the path; worker processes import it too (dthrl eval's pool: --import reaches
-    # them through DTHRL_IMPORT)
-    report = json.loads(ok(run(["--import", "tinyplan_method"] + eval_args(checkpoint, "--workers", "2"),
-                               plugin_module)))
-    assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
+    # one process: DTHRL_IMPORT names it; then, that variable gone, --import before the command, from the
+    # path, and dthrl eval's worker processes import it too (--import reaches them through DTHRL_IMPORT)
+    from_env = [str(a) for a in eval_args(checkpoint)]
+    from_option = ["--import", "tinyplan_method"] + [str(a) for a in eval_args(checkpoint, "--workers", "2")]
+    both = textwrap.dedent(f"""
+        import contextlib, io, os
+        from policies.cli import main
+
+        for args, env in (({from_env!r}, "json, tinyplan_method"), ({from_option!r}, None)):
+            os.environ.pop("DTHRL_IMPORT", None)
+            if env:
+                os.environ["DTHRL_IMPORT"] = env
+            report = io.StringIO()
+            with contextlib.redirect_stdout(report):
+                assert main(args) == 0, args
+            print(report.getvalue().strip())
+    """)
+    for line in ok(run([both], plugin_module, python=True)).splitlines():
+        report = json.loads(line)
+        assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
     assert main(["--import", "no_such_module_for_dthrl"] + [str(a) for a in eval_args(checkpoint)]) == 2
     assert capsys.readouterr().err.strip() == ("dthrl: error: --import no_such_module_for_dthrl failed to load "
                                                "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl'); "

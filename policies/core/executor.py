@@ -260,9 +260,10 @@ def worker_context():
     return context
 
 
-def _pool_worker_init(init, init_args, environ: dict) -> None:
-    os.environ.clear()  # the driver's environment now (a forked worker holds its server's, from its start)
-    os.environ.update(environ)
+def _pool_worker_init(init, init_args, environ: Optional[dict] = None) -> None:
+    if environ is not None:  # the driver's environment now (a forked worker holds its server's, from its start)
+        os.environ.clear()
+        os.environ.update(environ)
     _worker_process_setup()
     try:
         init(*init_args)
