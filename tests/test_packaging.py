@@ -213,22 +213,26 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_dthrl_eval(wheel, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
     _run([sys.executable, "-m", "pip", "--python", python, "install", "--quiet", "--no-deps", "--no-index",
           "--disable-pip-version-check", str(wheel)], tmp_path, env)
-    dthrl = str(target / "bin" / "dthrl")  # the console script
-    out = _run([dthrl, "eval", "--backend", "symbolic", "--task", "both", "--episodes", "1", "--seeds", "1",
-                "--no-progress", "--json"], tmp_path, env)
-    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    assert [r["task"] for r in rows] == ["stack", "sort"]
-    assert all(r["episodes"] == 1 and 0.0 <= r["success_rate_mean"] <= 1.0 for r in rows)
-    # where the package and its default checkpoint load from, then the shipped object-centric model by name, from
-    # the wheel's package data (3 to 6 cubes: test_command_failures), in one process (each loads torch, seconds)
+    dthrl = target / "bin" / "dthrl"  # the console script, run by the venv's interpreter
+    assert dthrl.read_text().splitlines()[0] == f"#!{python}"
+    both = ["eval", "--backend", "symbolic", "--task", "both", "--episodes", "1", "--seeds", "1", "--no-progress", "--json"]
     objects = ["eval", "--checkpoint", "objects", "--backend", "symbolic", "--task", "stack", "--num-cubes", "6",
                "--episodes", "1", "--seeds", "1", "--no-progress", "--json"]
-    out = _run([python, "-c", "import json, policies; from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT; "
-                "print(json.dumps([policies.__file__, SHIPPED_CHECKPOINT])); from policies.cli import main; "
-                f"raise SystemExit(main({objects!r}))"], tmp_path, env)
+    # in one process (each loads torch, seconds each): where the package and its default checkpoint load
+    # from; `dthrl eval` through the console script with the shipped checkpoint; then the shipped
+    # object-centric model by name, from the wheel's package data (3 to 6 cubes: test_command_failures)
+    out = _run([python, "-c", "import json, runpy, sys, policies; from policies.methods.mtgc_dt import SHIPPED_CHECKPOINT; "
+                "print(json.dumps([policies.__file__, SHIPPED_CHECKPOINT])); "
+                f"sys.argv = [{str(dthrl)!r}, *{both!r}]\n"
+                f"try: runpy.run_path({str(dthrl)!r}, run_name='__main__')\n"
+                "except SystemExit as done: assert done.code in (0, None), done.code\n"
+                f"from policies.cli import main; raise SystemExit(main({objects!r}))"], tmp_path, env)
     for path in json.loads(out.splitlines()[0]):
         assert os.path.realpath(path).startswith(os.path.realpath(purelib)), f"{path} is not the installed wheel's"
-    assert json.loads(out.splitlines()[-1])["episodes"] == 1
+    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    assert [r["task"] for r in rows[:2]] == ["stack", "sort"] and len(rows) == 3
+    assert all(r["episodes"] == 1 and 0.0 <= r["success_rate_mean"] <= 1.0 for r in rows[:2])
+    assert rows[2]["episodes"] == 1 and rows[2]["task"] == "stack"
 
 
 def test_the_shipped_weights_are_found_as_package_resources():
