@@ -3,6 +3,7 @@ layers below it, there are no import cycles, no module imports another module's 
 and ``policies.core`` starts no simulator when imported. Every failure names the import."""
 
 import ast
+import functools
 import os
 import subprocess
 import sys
@@ -59,7 +60,12 @@ def layer_of(module: str) -> int:
 def imports_of(module: str) -> list[tuple[str, list[str], int]]:
     """(imported module, imported names, line) for every import of ``module``, at any depth,
     resolved to this checkout's modules."""
-    path = MODULES[module]
+    return _imports_in(module, MODULES[module])
+
+
+@functools.lru_cache(maxsize=None)
+def _imports_in(module: str, path: str) -> list[tuple[str, list[str], int]]:
+    """``imports_of`` for ``module`` at ``path``, each file parsed once for the four checks that read it."""
     tree = ast.parse(open(path).read(), path)
     package = module if path.endswith("__init__.py") else module.rpartition(".")[0]
     out = []
@@ -154,10 +160,11 @@ def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
         test_no_module_imports_from_a_higher_layer()
 
 
-@pytest.mark.parametrize("package", ["policies", "policies.core"])
-def test_the_core_imports_no_simulator(package):
-    core = sorted(m for m in MODULES if m == package or m.startswith("policies.core."))
+def test_the_core_imports_no_simulator():
+    """``policies`` and every ``policies.core`` module, imported in a fresh process (one: importing
+    any module of ``policies.core`` imports ``policies`` first)."""
+    core = sorted(m for m in MODULES if m == "policies" or m.startswith("policies.core."))
     code = (f"import importlib, sys\nfor m in {core!r}: importlib.import_module(m)\n"
             f"print(sorted(m for m in sys.modules if m.split('.')[0] in {SIMULATORS!r}))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]", f"importing {package} loaded simulators: {out.strip()}"
+    assert out.strip() == "[]", f"importing policies and policies.core loaded simulators: {out.strip()}"
