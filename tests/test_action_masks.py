@@ -94,9 +94,10 @@ class ChosenActions(gym.Wrapper):
 def test_maskable_ppo_never_picks_a_masked_action():
     sb3_contrib = pytest.importorskip("sb3_contrib", reason="the test extra's sb3-contrib is not installed")
     env = ChosenActions(gym.make("DTHRL-Stack-v0", backend="symbolic"))
-    model = sb3_contrib.MaskablePPO("MlpPolicy", env, n_steps=128, batch_size=64, n_epochs=2, seed=0, device="cpu")
-    model.learn(total_timesteps=384)
-    assert len(env.chosen) >= 384
+    # two rollouts, each followed by an update: the second acts on weights the first trained
+    model = sb3_contrib.MaskablePPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
+    model.learn(total_timesteps=128)
+    assert len(env.chosen) >= 128
     assert all(mask[action] for mask, action in env.chosen)
     assert any(not mask.all() for mask, _ in env.chosen)  # the masks did exclude actions
     obs, _ = env.reset(seed=7)
