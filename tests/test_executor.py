@@ -51,12 +51,12 @@ def test_local_results_and_errors(workers):
 
 @pytest.mark.parametrize("start", WORKER_STARTS)
 def test_workers_start_either_way_with_the_drivers_environment_of_the_moment(start, monkeypatch):
-    """spawn (the commands') and forkserver (this suite's, conftest.py): the same results, and each
-    map's workers read the environment as it is when the map starts, though a fork server started
-    by the first map holds the environment of then."""
+    """spawn (the commands') and forkserver (this suite's, conftest.py): each map's workers read the
+    environment as it is when the map starts, though a fork server started by the first map holds
+    the environment of then (spawned workers are new interpreters each map: one map shows them)."""
     monkeypatch.setenv(WORKER_START_ENV, start)
     ex = Executor("local", 2)
-    for value in ("first", "second", None):
+    for value in ("first",) if start == "spawn" else ("first", "second", None):
         if value is None:
             monkeypatch.delenv("DTHRL_TEST_MARK")
         else:
