@@ -28,7 +28,9 @@ run() {  # CONTENDER TRAINING(mask|nomask) UPDATES DECODINGS(greedy and/or skip_
   local contender=$1 training=$2 updates=$3 decodings=$4
   local name=${contender}_${training}_u${updates}_s0 mask=--no-action-mask
   [ $training = mask ] && mask=--action-mask
-  local log=$REC/${name}_train_load.txt
+  local log=$REC/${name}_train_load.txt todo=no
+  for n in $SIZES; do for decoding in $decodings; do [ -s $REC/${name}_n${n}_${decoding}.json ] || todo=yes; done; done
+  [ -s $REC/${name}_train.json ] && [ $todo = no ] && return  # finished: its records (and load log) stay as they are
   if [ ! -s $REC/${name}_train.json ]; then
     rm -rf $RUNS/$name
     echo "train from $(date -u +%T): $(uptime)" > $log
