@@ -65,14 +65,13 @@ from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
 from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
 from policies.methods.set_steps import (
+    ObjectNetworkConfig,
     PerStepScores,
     build_network,
     check_layout,
     check_object_options,
-    object_options,
     policy_from_weights,
     rearrange_steps,
-    set_encoder_config,
     training_set_tokens,
 )
 from policies.models.mlp import state_mlp
@@ -84,7 +83,7 @@ NETWORKS = ("mlp", OBJECT_NETWORK)
 
 
 @dataclass
-class BCConfig:
+class BCConfig(ObjectNetworkConfig):
     """Hyperparameters of a BC run (stored in its checkpoint)."""
 
     filter_fraction: float = setting(1.0, "keep the best share of episodes (by return, then length); 1 = plain BC",
@@ -100,15 +99,6 @@ class BCConfig:
                            "pointer head, memoryless: rearrangement datasets, any N)", choices=NETWORKS)
     hidden: int = setting(256, "mlp: width", check="positive")
     layers: int = setting(2, "mlp: depth", check="positive")
-    embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
-    set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
-    heads: int = setting(4, "objects: attention heads", check="positive")
-    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
-                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
-    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
-                                "observed preconditions), in training and decoding (as mtgc_dt's)")
-    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
-                            "says (as mtgc_dt's)")
     dropout: float = setting(0.1, check="fraction")
     normalized: bool = setting(True, "the MLP reads lengths in cube edges, LayerNorm in every layer")
     steps: int = setting(3000, "gradient steps", check="positive")
@@ -213,8 +203,7 @@ def build_bc_network(cfg: BCConfig, states: Optional[np.ndarray] = None) -> nn.M
     object model (``set_steps.PerStepScores``), its set encoder sized for the training ``states``."""
     if cfg.network != OBJECT_NETWORK:
         return BCNet(cfg)
-    model = build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, cfg.dropout,
-                                             **object_options(cfg)))
+    model = build_network(cfg.object_model_config(cfg.dropout))
     return PerStepScores(model, None if states is None else training_set_tokens(states))
 
 

@@ -86,13 +86,12 @@ from policies.methods.registry import Method, register, setting
 from policies.methods.set_steps import LAYOUT as OBJECT_LAYOUT
 from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
 from policies.methods.set_steps import (
+    ObjectNetworkConfig,
     PerStepScores,
     build_network,
     check_layout,
     check_object_options,
-    object_options,
     policy_from_weights,
-    set_encoder_config,
     training_set_tokens,
 )
 from policies.models.policy import GreedyStatePolicy, ObjectDTPolicy
@@ -109,8 +108,7 @@ def _mlp_critic(cfg: "CQLConfig") -> nn.Module:
 def _object_critic(cfg: "CQLConfig") -> PerStepScores:
     """The object model's set encoder and pointer head, memoryless, bounded (``set_steps``); no
     dropout (the targets read the same network)."""
-    return PerStepScores(build_network(set_encoder_config(cfg.embed_dim, cfg.set_layers, cfg.heads, 0.0,
-                                                       **object_options(cfg)), critic=True))
+    return PerStepScores(build_network(cfg.object_model_config(0.0), critic=True))
 
 
 NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic, OBJECT_NETWORK: _object_critic}
@@ -118,7 +116,7 @@ NETWORKS: dict[str, Callable[["CQLConfig"], nn.Module]] = {"mlp": _mlp_critic, O
 
 
 @dataclass
-class CQLConfig:
+class CQLConfig(ObjectNetworkConfig):
     """Hyperparameters of a CQL run (stored in its checkpoint)."""
 
     alpha: float = setting(1.0, "weight of the CQL regulariser logsumexp_a Q(s,a) - Q(s,a_data); 0: plain double DQN "
@@ -138,15 +136,6 @@ class CQLConfig:
                            "set encoder, memoryless: rearrangement datasets, any N)", choices=tuple(NETWORKS))
     hidden: int = setting(256, "mlp: width", check="positive")
     layers: int = setting(2, "mlp: depth", check="positive")
-    embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
-    set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
-    heads: int = setting(4, "objects: attention heads", check="positive")
-    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
-                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
-    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
-                                "observed preconditions), in training and decoding (as mtgc_dt's)")
-    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
-                            "says (as mtgc_dt's)")
     relabel: bool = setting(True, "objects: also learn each failed episode relabelled with the structure it achieved")
     normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
     her_future: int = setting(4, "hindsight goals per transition (achieved later in its episode); 0: no hindsight "

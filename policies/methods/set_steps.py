@@ -32,6 +32,7 @@ from policies.core.token_layouts import token_layout
 from policies.data.batching import MAX_STEPS
 from policies.data.dataset import MacroDataset
 from policies.data.sequences import object_sequences, rearrange_sequences
+from policies.methods.registry import setting
 from policies.models.object_dt import ObjectDT, ObjectModelConfig, max_set_tokens
 from policies.models.policy import ObjectDTPolicy
 
@@ -42,8 +43,30 @@ LAYOUT = "rearrange"
 
 
 OBJECT_OPTIONS = ("reverse_relations", "action_mask", "settled")
-"""The object model's options BC and CQL pass on unchanged (``ObjectModelConfig``'s fields, the
+"""The object model's options BC, CQL and HAC pass on unchanged (``ObjectModelConfig``'s fields, the
 ``mtgc_dt --architecture objects`` settings of the same names): the same meaning for every contender."""
+
+
+@dataclass
+class ObjectNetworkConfig:
+    """The set-encoder network's settings, one definition for every method that offers
+    ``--network objects`` (BC, CQL, HAC online): each config inherits these fields, so their flags,
+    defaults and help are the same everywhere. They apply only with ``network == "objects"``
+    (:func:`check_object_options` refuses the options otherwise; the sizes are then unused)."""
+
+    embed_dim: int = setting(64, "objects: width of the set encoder", check="positive")
+    set_layers: int = setting(2, "objects: depth of the set encoder", check="positive")
+    heads: int = setting(4, "objects: attention heads", check="positive")
+    reverse_relations: bool = setting(False, "objects: each object token also reads the cubes resting on it and the "
+                                      "cubes whose goal it is (the pointers read backwards; as mtgc_dt's)")
+    action_mask: bool = setting(False, "objects: -inf on the macro-actions the observation rules out (the camera's "
+                                "observed preconditions), in training and decoding (as mtgc_dt's)")
+    settled: bool = setting(False, "objects: flag each cube that rests, with everything under it, where the goal "
+                            "says (as mtgc_dt's)")
+
+    def object_model_config(self, dropout: float) -> ObjectModelConfig:
+        """:func:`set_encoder_config` of these settings with ``dropout``."""
+        return set_encoder_config(self.embed_dim, self.set_layers, self.heads, dropout, **object_options(self))
 
 
 def set_encoder_config(embed_dim: int, set_layers: int, heads: int, dropout: float, *,
@@ -60,12 +83,12 @@ def set_encoder_config(embed_dim: int, set_layers: int, heads: int, dropout: flo
 
 
 def object_options(cfg) -> dict:
-    """The ``OBJECT_OPTIONS`` of a BC or CQL config (keyword arguments of :func:`set_encoder_config`)."""
+    """The ``OBJECT_OPTIONS`` of a BC, CQL or HAC config (keyword arguments of :func:`set_encoder_config`)."""
     return {name: getattr(cfg, name) for name in OBJECT_OPTIONS}
 
 
 def check_object_options(cfg) -> None:
-    """ValueError where a BC or CQL config sets an ``OBJECT_OPTIONS`` entry without ``--network objects``."""
+    """ValueError where a BC, CQL or HAC config sets an ``OBJECT_OPTIONS`` entry without ``--network objects``."""
     used = [name for name in OBJECT_OPTIONS if getattr(cfg, name)]
     if used and cfg.network != NETWORK:
         flags = ", ".join("--" + name.replace("_", "-") for name in used)
