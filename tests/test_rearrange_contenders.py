@@ -242,26 +242,27 @@ def test_cql_reports_its_td_loss_by_tenth_of_the_run():
     assert [t["updates"] for t in loss_by_tenth(losses[:3])] == [1, 2, 3]
 
 
-def test_bc_and_cql_offer_the_object_network_settings_with_one_definition():
+def test_bc_cql_and_hac_offer_the_object_network_settings_with_one_definition():
     """``--embed-dim``, ``--set-layers``, ``--heads``, ``--reverse-relations``, ``--action-mask`` and
-    ``--settled``: the same flags, defaults and help under ``dthrl train --method bc`` and ``cql``
-    (``set_steps.ObjectNetworkConfig``), and neither method redeclares one of them."""
+    ``--settled``: the same flags, defaults and help under ``dthrl train --method bc``, ``cql`` and
+    ``hac_online`` (``set_steps.ObjectNetworkConfig``), and no method redeclares one of them."""
     import argparse
     from dataclasses import fields
 
     from policies.cli.common import add_config_arguments
     from policies.methods.bc import BCConfig
     from policies.methods.cql import CQLConfig
+    from policies.methods.hac import HACConfig
     from policies.methods.set_steps import ObjectNetworkConfig
 
     shared = [f.name for f in fields(ObjectNetworkConfig)]
     assert shared == ["embed_dim", "set_layers", "heads", "reverse_relations", "action_mask", "settled"]
     options = {}
-    for config_class in (BCConfig, CQLConfig):
+    for config_class in (BCConfig, CQLConfig, HACConfig):
         assert all(name not in vars(config_class).get("__annotations__", {}) for name in shared)
         parser = argparse.ArgumentParser()
         add_config_arguments(parser, config_class)
         options[config_class] = {a.dest: (a.option_strings, a.default, a.help) for a in parser._actions
                                  if a.dest in shared}
-    assert options[BCConfig] == options[CQLConfig] and len(options[BCConfig]) == len(shared)
+    assert options[BCConfig] == options[CQLConfig] == options[HACConfig] and len(options[BCConfig]) == len(shared)
     assert options[BCConfig]["embed_dim"] == (["--embed-dim"], 64, "objects: width of the set encoder (default 64)")

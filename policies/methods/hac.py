@@ -28,6 +28,11 @@ Two ways to train it, reported separately:
   report, with the control steps it took);
 - **offline** (``train_hac_offline``): the same transitions built from the very dataset MTGC-DT
   trains on, no simulator.
+
+``network="objects"`` (online only): the rearrangement family, any N, with the object model's set
+encoder as the critic (``set_steps.ObjectNetworkConfig``'s settings, as BC's and CQL's); its loop
+and transitions are ``policies.methods.hac_rearrange``'s. The learner, the replay buffer, the
+snapshot and the checkpoint are the ones here.
 """
 
 from __future__ import annotations
@@ -59,18 +64,33 @@ from policies.data.sequences import PEL_DISTANCES, achieved_goal, detours, step_
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
 from policies.methods.registry import Method, register, setting
+from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
+from policies.methods.set_steps import (
+    ObjectNetworkConfig,
+    PerStepScores,
+    build_network,
+    check_object_options,
+    policy_from_weights,
+)
 from policies.models.mlp import state_mlp
-from policies.models.policy import GreedyStatePolicy
+from policies.models.policy import GreedyStatePolicy, ObjectDTPolicy
 
 HORIZON = 20
 CRITICS = ("softplus", "sigmoid")
 """H: the critic's bound and the subgoal-testing penalty (the longer task's macro-step limit)."""
 
 
+NETWORKS = ("mlp", OBJECT_NETWORK)
+
+
 @dataclass
-class HACConfig:
+class HACConfig(ObjectNetworkConfig):
     """Hyperparameters of a HAC run (stored in its checkpoint)."""
 
+    network: str = setting("mlp", "the critic: mlp (the 66-float state of stacking and sorting) or objects (the "
+                           "object model's set encoder, memoryless, bounded: online in the rearrangement family, "
+                           "any N; policies.methods.hac_rearrange)", choices=NETWORKS)
+    scene_sizes: str = setting("3-6", "objects: the cube counts the training episodes cycle through (A-B or A,B,..)")
     hidden: int = setting(256, check="positive")
     layers: int = setting(2, check="positive")
     normalized: bool = setting(True, "the critic reads lengths in cube edges, LayerNorm in every layer")
@@ -111,6 +131,13 @@ class HACConfig:
                           "Q = -H sigmoid(output), HAC's two-sided bound (its gradient vanishes at -H: the critic "
                           "collapsed there; kept to read old checkpoints)", choices=CRITICS)
     seed: int = 0
+
+    def __post_init__(self):
+        check_object_options(self)
+        if self.network == OBJECT_NETWORK:
+            from policies.methods.hac_rearrange import check_object_config
+
+            check_object_config(self)
 
     @property
     def needs_distance(self) -> bool:
@@ -162,15 +189,27 @@ class ReplayBuffer:
     def add(self, new: Transitions) -> None:
         if not len(new):
             return
-        if self._data is None:
-            self._data = Transitions(*(np.zeros((self.capacity, *getattr(new, f).shape[1:]), getattr(new, f).dtype)
-                                       for f in Transitions._FIELDS))
         new = new.take(slice(max(0, len(new) - self.capacity), None))
+        self._grow(self._size + len(new), new)
         index = (self._next + np.arange(len(new))) % self.capacity
         for f in Transitions._FIELDS:
             getattr(self._data, f)[index] = getattr(new, f)
         self._next = int(index[-1] + 1) % self.capacity
         self._size = min(self.capacity, self._size + len(new))
+
+    def _grow(self, needed: int, like: Transitions) -> None:
+        """Room for ``needed`` transitions (at most ``capacity``), doubling: the ring's memory follows
+        what it holds (a rearrangement state is 629 floats; 200 000 of them, twice, would be 1 GB at
+        once). Before the ring is full it has not wrapped, so its first ``size`` rows are its data."""
+        room = 0 if self._data is None else len(self._data)
+        if room >= min(needed, self.capacity):
+            return
+        room = min(self.capacity, max(needed, 2 * room, 1024))
+        grown = Transitions(*(np.zeros((room, *getattr(like, f).shape[1:]), getattr(like, f).dtype)
+                              for f in Transitions._FIELDS))
+        for f in Transitions._FIELDS:
+            getattr(grown, f)[: self._size] = getattr(self._data, f)[: self._size] if self._size else 0
+        self._data = grown
 
     def sample(self, rng: np.random.Generator, size: int) -> Transitions:
         return self._data.take(rng.integers(self._size, size=size))
@@ -309,30 +348,58 @@ class QNet(nn.Module):
         return -HORIZON * torch.sigmoid(z) if self.bounded else -F.softplus(z)
 
 
+def build_critic(cfg: HACConfig) -> nn.Module:
+    """(B, state width) -> (B, actions) Q-values <= 0: ``QNet`` (mlp), or the object model's set
+    encoder and pointer head, memoryless, ``Q = -softplus(logit)`` (objects: ``set_steps``, the
+    padded actions, absent and, with ``action_mask``, observed-illegal ones -inf); no dropout (the
+    targets read the same network)."""
+    if cfg.network == OBJECT_NETWORK:
+        return PerStepScores(build_network(cfg.object_model_config(0.0), critic=True))
+    return QNet(cfg)
+
+
 class HACLearner:
     """The critic, its target network and one update rule, for both training modes."""
 
     def __init__(self, cfg: HACConfig):
         self.cfg = cfg
         torch.manual_seed(cfg.seed)
-        self.q = QNet(cfg)
-        self.target = QNet(cfg)
+        self.q = build_critic(cfg)
+        self.target = build_critic(cfg)
         self.target.load_state_dict(self.q.state_dict())
         self.optim = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.updates = 0
 
+    @property
+    def objects(self) -> bool:
+        return self.cfg.network == OBJECT_NETWORK
+
+    @property
+    def lowest_value(self) -> float:
+        """The targets' lower bound: -H, or -1 / (1 - gamma) on the set encoder (the rearrangement
+        family's scenes have limits of 6 N macro steps, up to 60, beyond H)."""
+        return -1.0 / (1.0 - self.cfg.gamma) if self.objects else -float(HORIZON)
+
     @torch.no_grad()
     def targets(self, batch: Transitions) -> torch.Tensor:
-        """(N,) one-step targets ``r + discount * max_a' Q_target(s', a')`` in [-H, 0]."""
+        """(N,) one-step targets ``r + discount * max_a' Q_target(s', a')`` in [``lowest_value``, 0]
+        (the max over the scene's actions, with ``action_mask`` its observed-legal ones)."""
         bootstrap = self.target(torch.as_tensor(batch.next_states)).max(1).values
-        if self.cfg.value_floor == "legal":
+        if self.objects:  # a state with no action left (all -inf) bootstraps to the bound, not to -inf
+            bootstrap = bootstrap.clamp(min=self.lowest_value)
+        elif self.cfg.value_floor == "legal":
             bootstrap = bootstrap.clamp(min=legal_floor(self.cfg.gamma))
-        return (torch.as_tensor(batch.rewards) + torch.as_tensor(batch.discounts) * bootstrap).clamp(-HORIZON, 0.0)
+        return (torch.as_tensor(batch.rewards) + torch.as_tensor(batch.discounts) * bootstrap).clamp(self.lowest_value,
+                                                                                                    0.0)
 
     def update(self, batch: Transitions) -> float:
         s, a = torch.as_tensor(batch.states), torch.as_tensor(batch.actions)
         y = self.targets(batch)
-        loss = F.mse_loss(self.q(s).gather(1, a[:, None]).squeeze(1), y)
+        q = self.q(s).gather(1, a[:, None]).squeeze(1)
+        if self.objects:  # an action the model masks in s (none are stored; a hindsight goal could) has no value
+            keep = torch.isfinite(q)
+            q, y = q[keep], y[keep]
+        loss = F.mse_loss(q, y)
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         self.optim.step()
@@ -349,8 +416,10 @@ def _sample(buffer: Transitions, rng: np.random.Generator, size: int) -> Transit
 
 def _save(out: str, learner: HACLearner, mode: str, dataset_sha256: Optional[str], meta: dict) -> str:
     path = os.path.join(out, "ckpt.pt")
-    save_checkpoint(path, make_checkpoint(f"hac_{mode}", asdict(learner.cfg), learner.q.state_dict(), dataset_sha256,
-                                          meta={"updates": learner.updates, **meta}))
+    weights, meta = learner.q.state_dict(), {"updates": learner.updates, **meta}
+    if isinstance(learner.q, PerStepScores):  # the object model's own weights and config, as BC and CQL store them
+        weights, meta = learner.q.model.state_dict(), {**meta, "model_config": learner.q.model.cfg.to_dict()}
+    save_checkpoint(path, make_checkpoint(f"hac_{mode}", asdict(learner.cfg), weights, dataset_sha256, meta=meta))
     return path
 
 
@@ -362,6 +431,9 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
 
     if dataset is None:
         raise ValueError("HAC offline trains on a dataset: pass --dataset")
+    if cfg.network == OBJECT_NETWORK:
+        raise ValueError(f"--network {OBJECT_NETWORK}: HAC online only (hac_online; offline on the rearrangement "
+                         "family's data: cql --network objects)")
     os.makedirs(out, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     episodes = load_dataset(dataset).episodes()
@@ -470,6 +542,10 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     import gymnasium as gym
     from tqdm import tqdm
 
+    if cfg.network == OBJECT_NETWORK:
+        from policies.methods.hac_rearrange import train_rearrange_online
+
+        return train_rearrange_online(cfg, out, resume=resume, progress=progress, backend=backend)
     if cfg.demos and dataset is None:
         raise ValueError("demos in the replay buffer: pass --dataset")
     os.makedirs(out, exist_ok=True)
@@ -571,8 +647,11 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
             "curve_seconds": counters["curve_seconds"] + curve.seconds, "history": curve.history, **summary}
 
 
-def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
-    """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``."""
+def hac_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolicy":
+    """Greedy in the critic: ``act(state) = argmax_a Q(state, a)``; the set-encoder critic's through
+    the object model's policy (the scene's own vocabulary, any N), as CQL's."""
+    if ckpt["config"].get("network") == OBJECT_NETWORK:
+        return policy_from_weights(ckpt["meta"]["model_config"], ckpt["model"], critic=True)
     q = QNet(OFFLINE.recorded_config(ckpt["config"]))
     q.load_state_dict(ckpt["model"])
     return GreedyStatePolicy(q)
@@ -581,9 +660,15 @@ def hac_policy_from_checkpoint(ckpt: dict) -> GreedyStatePolicy:
 OFFLINE = register(Method("hac_offline", "HAC offline", HACConfig, train=train_hac_offline,
                           load_policy=hac_policy_from_checkpoint, legacy=BEFORE_OPTIONS,
                           describe_config=lambda cfg: f"{cfg['updates']} updates, lr {cfg['lr']:g}"))
+
+
+def describe_online(cfg: dict) -> str:
+    return (f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
+            + (f"set encoder, {cfg['scene_sizes']} cubes, " if cfg.get("network") == OBJECT_NETWORK else "")
+            + f"epsilon {cfg['epsilon']}, {cfg.get('updates_per_step', 2)} updates per step"
+            + (", the dataset in its buffer" if cfg.get("demos") else ""))
+
+
 ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_online,
                          load_policy=hac_policy_from_checkpoint, needs_dataset=False, legacy=BEFORE_OPTIONS,
-                         describe_config=lambda cfg: f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
-                                                     f"epsilon {cfg['epsilon']}, "
-                                                     f"{cfg.get('updates_per_step', 2)} updates per step"
-                                                     + (", the dataset in its buffer" if cfg.get("demos") else "")))
+                         describe_config=describe_online))
