@@ -29,10 +29,11 @@ What HAC contributes, in this family (transitions: :func:`scene_transitions`):
 
 Not here, because they need a model of the task the other contenders do not get: HAC's hindsight
 *action* transitions (which macro-action did what happened: the symbolic transition model) and the
-detour reward (a distance). ``n_step`` > 1, ``demos``, ``actors`` > 1 and the learning-curve hook
-(``eval_every``) are refused with ``--network objects``; instead every run records its training curve
-(:data:`CURVE_POINTS` windows of its macro steps: episodes ended, their success rate and length,
-the loss), the curve the budget's stopping rule reads.
+detour reward (a distance). ``n_step`` > 1, ``demos``, ``actors`` > 1, the learning-curve hook
+(``eval_every``) and the settings of the MLP critic's variants (``critic``, ``her_goals``,
+``value_floor``: the penalty at the bound needs no floor) are refused with ``--network objects``.
+Instead of a curve hook every run records its training curve (:data:`CURVE_POINTS` windows of its
+macro steps: episodes ended, their success rate and length, the loss).
 
 ``action_mask`` (``set_steps.OBJECT_OPTIONS``): the model sets -inf on the actions the observation
 rules out, so greedy acting, exploration (uniform over the actions left finite) and the target's
@@ -88,7 +89,9 @@ def check_object_config(cfg) -> None:
     """ValueError for the HAC settings that do not apply with ``--network objects`` (module docstring)."""
     parse_scene_sizes(cfg.scene_sizes)
     refused = {"--n-step": cfg.n_step != 1, "--demos": cfg.demos, "--actors": cfg.actors != 1,
-               "--eval-every": cfg.eval_every != 0, "--reward detour": cfg.reward != "sparse"}
+               "--eval-every": cfg.eval_every != 0, "--reward detour": cfg.reward != "sparse",
+               "--critic sigmoid": cfg.critic != "softplus", "--her-goals full": cfg.her_goals != "task",
+               "--value-floor horizon": cfg.value_floor != "legal"}
     used = [flag for flag, on in refused.items() if on]
     if used:
         raise ValueError(f"{', '.join(used)}: not with --network objects (HAC online in the rearrangement family: "
