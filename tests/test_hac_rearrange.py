@@ -246,3 +246,29 @@ def test_an_interrupted_run_resumed_ends_as_if_never_stopped(tmp_path, monkeypat
         assert resumed[key] == whole[key], key
     a, b = load_checkpoint(str(tmp_path / "whole" / "ckpt.pt")), load_checkpoint(str(tmp_path / "cut" / "ckpt.pt"))
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_the_replay_ring_holds_memory_for_what_it_holds_and_old_snapshots_still_resume(tmp_path):
+    """A 200 000-transition ring with 10 rearrangement transitions in it holds at most 1024 rows
+    (629 floats each, twice); and a snapshot written before the set-encoder settings existed
+    resumes into a default (MLP) run instead of being refused as another configuration."""
+    from dataclasses import asdict
+
+    from policies.methods.checkpoint import read_weights_only, save_checkpoint
+    from policies.methods.hac import NEWER_SETTINGS, ReplayBuffer, _restore, _snapshot
+
+    ring = ReplayBuffer(200_000)
+    states = np.zeros((10, REARRANGE_LAYOUT.state_dim), np.float32)
+    ring.add(Transitions(states, np.arange(10), -np.ones(10, np.float32), states, np.zeros(10, np.float32)))
+    assert len(ring) == 10 and len(ring._data) <= 1024 and ring.sample(np.random.default_rng(0), 5).states.shape[1] == 629
+    learner = HACLearner(HACConfig(hidden=16))
+    path = str(tmp_path / "resume.pt")
+    _snapshot(path, learner, ring, np.random.default_rng(0), {"steps": 3}, [])
+    snap = read_weights_only(path)
+    snap["config"] = {k: v for k, v in snap["config"].items() if k not in NEWER_SETTINGS}  # as written before them
+    save_checkpoint(path, snap)
+    counters, _ = _restore(path, HACLearner(HACConfig(hidden=16)), ReplayBuffer(200_000), np.random.default_rng(1))
+    assert counters == {"steps": 3}
+    with pytest.raises(ValueError, match="another configuration"):
+        _restore(path, HACLearner(HACConfig(**{**asdict(HACConfig(hidden=16)), "lr": 0.1})), ReplayBuffer(200_000),
+                 np.random.default_rng(1))

@@ -207,8 +207,9 @@ class ReplayBuffer:
         room = min(self.capacity, max(needed, 2 * room, 1024))
         grown = Transitions(*(np.zeros((room, *getattr(like, f).shape[1:]), getattr(like, f).dtype)
                               for f in Transitions._FIELDS))
-        for f in Transitions._FIELDS:
-            getattr(grown, f)[: self._size] = getattr(self._data, f)[: self._size] if self._size else 0
+        if self._data is not None:
+            for f in Transitions._FIELDS:
+                getattr(grown, f)[: self._size] = getattr(self._data, f)[: self._size]
         self._data = grown
 
     def sample(self, rng: np.random.Generator, size: int) -> Transitions:
@@ -326,6 +327,10 @@ def _distance(cfg: HACConfig, episodes):
 
 BEFORE_OPTIONS = {"critic": "sigmoid", "normalized": False, "value_floor": "horizon"}
 """What a checkpoint or run written before these settings existed was trained with."""
+NEWER_SETTINGS = ("network", "scene_sizes", "embed_dim", "set_layers", "heads", "reverse_relations", "action_mask",
+                  "settled")
+"""Settings added with ``--network objects``: a snapshot written before them was trained with their
+defaults (the MLP critic), so it still resumes."""
 
 
 def legal_floor(gamma: float) -> float:
@@ -473,7 +478,8 @@ def _restore(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.rando
     from policies.methods.checkpoint import read_weights_only
 
     snap = read_weights_only(path, what="HAC training snapshot")
-    if {**snap["config"], "eval_every": 0} != {**asdict(learner.cfg), "eval_every": 0}:
+    newer = {k: v for k, v in asdict(HACConfig()).items() if k in NEWER_SETTINGS}  # a snapshot from before them
+    if {**newer, **snap["config"], "eval_every": 0} != {**asdict(learner.cfg), "eval_every": 0}:
         raise ValueError(f"{path} was trained with another configuration; rerun with the same options "
                          "(or without --resume to start over)")
     learner.q.load_state_dict(snap["q"])
