@@ -147,6 +147,10 @@ def test_object_only_settings_are_refused_where_they_do_not_apply():
         HACConfig(network="objects", scene_sizes="three")
     with pytest.raises(ValueError, match="--action-mask"):
         HACConfig(action_mask=True)  # an option of the object model, not of the MLP
+    from policies.methods.hac import train_hac_online
+
+    with pytest.raises(ValueError, match="reads no dataset"):
+        train_hac_online(HACConfig(network="objects"), "unused", "some.h5", backend="symbolic", progress=False)
 
 
 def _random_success(n: int, episodes: int) -> float:

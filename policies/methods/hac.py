@@ -551,6 +551,9 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     if cfg.network == OBJECT_NETWORK:
         from policies.methods.hac_rearrange import train_rearrange_online
 
+        if dataset is not None:
+            raise ValueError(f"--dataset: HAC online with --network {OBJECT_NETWORK} reads no dataset (no demos, no "
+                             "data distance there)")
         return train_rearrange_online(cfg, out, resume=resume, progress=progress, backend=backend)
     if cfg.demos and dataset is None:
         raise ValueError("demos in the replay buffer: pass --dataset")
