@@ -385,5 +385,5 @@ def find_report(results: dict, run: str, task: str, setting: str, backend: str =
 
 
 SECTIONS = ("main comparison", "learning curves", "across simulators", "settings with headroom", "deployment",
-            "generalization", "HAC online", "datasets")
+            "generalization", "HAC online", "long horizon", "datasets")
 """The page's sections in the order they are collected (``pipeline.SECTION_DECLARATIONS``; compute is counted per section)."""

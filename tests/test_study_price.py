@@ -1,5 +1,6 @@
 """scripts/price_long_horizon_study.py on the committed records: its total is the sum of its lines,
-its costs are the records' numbers, and the cut plan fits issue 51's target."""
+its costs are the records' numbers, and the cut plan fits issue 51's target. The script prints
+``experiments.long_horizon``'s declaration and price (tests/test_long_horizon.py: the section's side)."""
 
 import importlib.util
 import json
@@ -54,8 +55,11 @@ def test_the_cut_plan_fits_the_target(result):
 def test_the_primary_comparisons_keep_their_seeds_and_scenes(price, result):
     primary = [line for line in result["plan_lines"] if line["setting"] == price.STUDY[0].name]
     evaluations = {line["piece"].split(":")[0]: line for line in primary if line["piece"].startswith("evaluate")}
-    for learner in ("mtgc_dt", "memoryless_twin", "bc_step_filtered", "cql"):
-        assert evaluations[f"evaluate {learner}"]["count"] == price.SEEDS * price.SCENES
+    for learner in ("mtgc_dt", "memoryless_twin", "bc_step_filtered", "cql"):  # a record per seed and N, of SCENES scenes
+        line = evaluations[f"evaluate {learner}"]
+        sizes = line["piece"].split("N = ")[1].split(",")
+        assert f"{price.SEEDS} x {price.SCENES} scenes" in line["piece"]
+        assert line["count"] == price.SEEDS * len(sizes)
     assert "8" in evaluations["evaluate mtgc_dt"]["piece"] and "10" in evaluations["evaluate mtgc_dt"]["piece"]
 
 
