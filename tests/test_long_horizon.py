@@ -1,0 +1,146 @@
+"""experiments/long_horizon.py: issue 51's study as one declaration. Its contenders are the ones
+frozen on tuning scenes, its rows give every contender the same seeds and scenes, its test scenes are
+not the tuning scenes, a store holding one of its records serves it, its pending estimate is the
+price scripts/price_long_horizon_study.py prints, and the page's section is what the store gives."""
+
+import importlib.util
+import json
+import os
+import re
+import sys
+from collections import defaultdict
+
+import pytest
+
+from experiments import long_horizon as lh
+from policies.experiments.records import RecordStore
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+FREEZE = os.path.join(ROOT, "docs", "records", "long_horizon_freeze")
+
+
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "scripts", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def plan():
+    """The plan that fits (the section's), and its price lines with their pieces."""
+    costs = lh.read_costs(lh.RECORDS)
+    _, study = lh.cut_plan(lh.STUDY, costs, lh.TARGET_HOURS * lh.CORES)
+    return study, lh.priced_lines(study, costs)
+
+
+@pytest.fixture(scope="module")
+def empty(tmp_path_factory):
+    return lh.study_rows(RecordStore(str(tmp_path_factory.mktemp("store")), store_only=True))
+
+
+def test_the_contenders_are_the_frozen_ones():
+    """Each declared contender trains with freeze.sh's flags for its key, the rule and the budget the
+    freeze chose from its records (scripts/long_horizon_freeze_table.py's rule), the set encoder of
+    design.json."""
+    design = json.load(open(os.path.join(FREEZE, "design.json")))
+    script = open(os.path.join(FREEZE, "freeze.sh")).read()
+    shared = re.search(r'^SHARED="([^"]+)"', script, re.M).group(1)
+    flags = dict(re.findall(r'^\s+\[(\w+)\]="([^"]+)"', script, re.M))
+    table = load_script("long_horizon_freeze_table")
+    cells, sizes = table.load_cells(), [4, 6, 8, 10]
+    rule, _ = table.decoding_decision(cells, sizes)
+    assert rule == "mask"
+    assert set(lh.FROZEN) == {"mtgc_dt", "memoryless_twin", "bc_step_filtered", "cql"}
+    for contender, (key, declared) in lh.FROZEN.items():
+        assert key in design["contenders"]
+        budget = table.pick({b: table.score(cells, (key, rule, b), sizes) for b in table.BUDGETS}, table.BUDGETS)
+        expected = f"{flags[key]} {shared} --action-mask --steps {budget[1:]}"
+        assert sorted(declared.split()) == sorted(expected.split()), contender
+        encoder = design["shared_architecture"]["set_encoder"]
+        assert f"--embed-dim {encoder['embed_dim']}" in declared and f"--set-layers {encoder['set_layers']}" in declared
+
+
+def test_every_contender_gets_the_same_seeds_and_scenes(plan):
+    study, lines = plan
+    evaluations = defaultdict(dict)  # (setting, N) -> contender -> {training seeds}
+    scenes = defaultdict(set)
+    for s in study:
+        for c in s.learners + lh.PLANNERS:
+            for seed in range(s.runs_of(c)):
+                for n in s.sizes_of(c):
+                    piece = lh.eval_piece(s, c, seed, n)
+                    evaluations[s.name, n].setdefault(c, set()).add(seed)
+                    scenes[s.name, n].add(tuple(lh.scene_seeds(piece)))
+    assert all(len(found) == 1 for found in scenes.values())  # one set of scenes per (N, setting)
+    assert {len(next(iter(found))) for found in scenes.values()} == {lh.SCENES}
+    primary = study[0]
+    assert primary.primary and primary.options == (("state", "camera"),)
+    for n in lh.ZERO_SHOT:  # the primary comparisons: the frozen four on seeds 0-9 at N = 8 and 10
+        for c in lh.FROZEN:
+            assert evaluations[primary.name, n][c] == set(range(lh.SEEDS))
+    for n in lh.TEST_SIZES:  # in distribution and zero-shot: ours and its twin at every test size
+        assert evaluations[primary.name, n]["mtgc_dt"] == evaluations[primary.name, n]["memoryless_twin"]
+    trained = {p.name for line in lines for p in line["pieces"] if p.kind == "train"}
+    assert {f"long_horizon_camera_{c}_s{seed}" for c in lh.FROZEN for seed in range(lh.SEEDS)} <= trained
+
+
+def test_the_rows_count_what_the_price_counts(plan, empty):
+    study, lines = plan
+    expected = set()
+    for s in study:
+        expected |= {("dataset", lh.dataset_piece(s).name)} if s.own_data else set()
+        expected |= {("train", lh.train_piece(s, c, seed).name) for c in s.learners for seed in range(s.runs_of(c))}
+        expected |= {(lh.eval_piece(s, c, seed, n).kind, lh.eval_piece(s, c, seed, n).name)
+                     for c in s.learners + lh.PLANNERS for seed in range(s.runs_of(c)) for n in s.sizes_of(c)}
+    assert {tuple(name.split("/")) for name in empty["pending"]} == expected
+    assert not empty["recorded"]
+    price = load_script("price_long_horizon_study").report()
+    assert empty["pending_cpu_hours"] == pytest.approx(price["plan_cpu_hours"])
+    assert [(line["setting"], line["piece"]) for line in empty["lines"]] == [
+        (line["setting"], line["piece"]) for line in price["plan_lines"]]
+    assert [line["pending_cpu_hours"] for line in empty["lines"]] == pytest.approx(
+        [line["cpu_hours"] for line in price["plan_lines"]])
+
+
+def test_test_scenes_are_not_tuning_scenes(plan):
+    design = json.load(open(os.path.join(FREEZE, "design.json")))
+    first, episodes = re.search(r"--seed (\d+) --seeds 1 --episodes (\d+)", design["evaluation"]["seeds"]).groups()
+    assert lh.TUNING_SEEDS == range(int(first), int(first) + int(episodes))
+    study, lines = plan
+    tested = {seed for line in lines for p in line["pieces"] if p.kind in ("eval", "planner") for seed in lh.scene_seeds(p)}
+    assert len(tested) == lh.SCENES
+    assert not tested & set(lh.TUNING_SEEDS)
+    assert not tested & set(range(lh.DEMO_SEED, lh.DEMO_SEED + lh.DEMO_EPISODES))
+
+
+def test_a_store_holding_one_piece_serves_it(tmp_path, empty):
+    """One dataset record in the store: the section serves it (1 of 1 on its line), the pending list
+    and estimate lose exactly it; a record of the same name under another key is not it."""
+    store = RecordStore(str(tmp_path), store_only=True)
+    piece = lh.dataset_piece(lh.STUDY[0])
+    store.write("dataset", piece.name, {**piece.key, "episodes": 10}, {"sha256": "0" * 64, "episodes": 10})
+    assert lh.study_rows(store)["recorded"] == []
+    store.write("dataset", piece.name, piece.key, {"sha256": "0" * 64, "episodes": lh.DEMO_EPISODES})
+    served = lh.study_rows(store)
+    assert served["recorded"] == [f"dataset/{piece.name}"]
+    assert set(empty["pending"]) - set(served["pending"]) == {f"dataset/{piece.name}"}
+    line = next(line for line in served["lines"] if line["setting"] == lh.STUDY[0].name and "demonstrations" in line["piece"])
+    assert (line["recorded"], line["records"], line["pending_cpu_hours"]) == (1, 1, 0.0)
+    before = next(line for line in empty["lines"] if line["setting"] == lh.STUDY[0].name and "demonstrations" in line["piece"])
+    assert served["pending_cpu_hours"] == pytest.approx(empty["pending_cpu_hours"] - before["pending_cpu_hours"])
+
+
+def test_the_section_is_declared_and_on_the_page():
+    """``--sections long-horizon`` names it; RESULTS.md's section is what the committed store gives."""
+    from experiments.pipeline import SECTION_DECLARATIONS, section_named
+    from policies.experiments.records import DEFAULT_ROOT
+
+    assert section_named("long-horizon") == "long horizon"
+    section = next(s for s in SECTION_DECLARATIONS if s.name == "long horizon")
+    assert (section.key, section.render) == ("long_horizon", lh.long_horizon_section)
+    rendered = lh.long_horizon_section({"long_horizon": lh.study_rows(RecordStore(os.path.join(ROOT, DEFAULT_ROOT)))})
+    page = open(os.path.join(ROOT, "docs", "RESULTS.md")).read()
+    assert rendered[1] == "## Long-horizon study (issue 51)"
+    assert "\n".join(rendered[1:]) in page
