@@ -8,8 +8,9 @@ generated page, ``docs/RESULTS.md``, with PNG figures.
 
 The page is a list of declared sections (``pipeline.SECTION_DECLARATIONS``: the main comparison and
 its contenders, ``seeded.CONTENDERS``; learning curves; across simulators; the settings with headroom,
-``plan.headroom_settings``; deployment; generalization; HAC online), each a function from the plan
-(``plan.ResultsPlan``) to rows, a choice rule and a renderer. Every piece a row needs (a dataset, a
+``plan.headroom_settings``; deployment; generalization; HAC online; issue 51's long-horizon study,
+``long_horizon``), each a function from the plan (``plan.ResultsPlan``) to rows, a choice rule and a
+renderer. Every piece a row needs (a dataset, a
 training run, an evaluation, the planner) is a record in ``results/records``, served from there by the
 one scheduler (``scheduler``) or made (``making``), so a rerun, an interrupted run or a fresh clone only
 does what is missing; then the peer benchmark, ``RESULTS.md`` (``report``), its figures and the quoted
