@@ -126,7 +126,9 @@ def test_the_pages_verdict_against_the_best_other_row_holds_its_level_under_the_
         best, picked_from = best_other(summary, None)
         assert picked_from == others
         d = np.subtract(summary["goal_pel"]["both"]["per_seed_success"], summary[best]["both"]["per_seed_success"])
-        paired = {**stats.paired_difference(d, np.zeros(seeds)).to_dict(), "picked_from": picked_from}
+        # the verdict reads the exact p and the t interval; the bootstrap interval beside them is
+        # drawn from 10 resamples, not 10,000 (2.3 s of CPU a case at 1000 repetitions)
+        paired = {**stats.paired_difference(d, np.zeros(seeds), samples=10).to_dict(), "picked_from": picked_from}
         said.append(verdict(paired, verdict_p(paired)) != "not apart")
         uncorrected.append(paired["p"] < stats.LEVEL)
     error = 2 * np.sqrt(0.05 * 0.95 / reps)  # two Monte-Carlo standard errors
