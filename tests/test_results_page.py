@@ -13,15 +13,24 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.fixture(scope="module")
 def rebuilt(tmp_path_factory):
     """The results page and its blocks rebuilt from the committed store alone (nothing is made)."""
-    from experiments import run_reproduce
+    from experiments import figures, run_reproduce
     from policies.experiments.records import DEFAULT_ROOT
+
+    def link_only(fig, path: str) -> str:
+        """The path the page links a figure by, the figure not drawn: drawing the page's four took
+        about 0.9 s of this fixture's 7.5 s of CPU; the tests read the page's text only, and
+        tests/test_reproduce.py draws a figure of its own."""
+        figures._pyplot().close(fig)
+        return path
 
     folder = tmp_path_factory.mktemp("rebuilt")
     cwd = os.getcwd()
     os.chdir(ROOT)  # the page names the store as the command line does, relative to the checkout
     try:
-        results = run_reproduce(out=str(folder / "RESULTS.md"), runs_dir=str(folder / "runs"), progress=False,
-                                records=DEFAULT_ROOT, store_only=True)
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(figures, "_save_figure", link_only)
+            results = run_reproduce(out=str(folder / "RESULTS.md"), runs_dir=str(folder / "runs"), progress=False,
+                                    records=DEFAULT_ROOT, store_only=True)
     finally:
         os.chdir(cwd)
     return results, (folder / "RESULTS.md").read_text()
