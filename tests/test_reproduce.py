@@ -403,37 +403,32 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
     assert [s.get("side_by_side") for s in c.train_together(specs)] == [2, 2]
 
 
-def test_a_run_trained_side_by_side_is_recorded_though_another_fails(tmp_path, tiny_dataset):
-    """Each run is recorded as it finishes, and a failing neighbour (a negative learning rate: the
-    optimiser refuses it in its worker) is raised only after the others were recorded."""
-    from experiments import making, scheduler
-    from experiments.plan import ResultsPlan, RunSpec
-    from policies.methods.checkpoint import file_sha256
-
-    specs = [RunSpec("fails", "maniskill", overrides=(("lr", -1.0),)), RunSpec("finishes", "maniskill")]
-    c = scheduler.collector(ResultsPlan(steps=3, embed_dim=8, train_processes=2), str(tmp_path / "runs"),
-                            str(tmp_path / "records"), (), False)
-    c.datasets["maniskill"] = tiny_dataset
-    c.store.write("dataset", "maniskill", c.dataset_key("maniskill"),
-                  making.dataset_contents(tiny_dataset, file_sha256(tiny_dataset)))
-    with pytest.raises(ValueError, match="learning rate"):
-        c.train_together(specs)
-    assert c.store.summary()["kinds"]["train"] == 1 and "finishes" in c.trained and "fails" not in c.trained
-
-
-def test_hac_online_in_the_symbolic_backend_trains_side_by_side_each_as_its_lone_run(tmp_path):
-    """Its actors are symbolic processes (next to free), so two runs share the cores like any
-    training; the same seed gives the same run either way. In a simulator it stays alone."""
+def test_runs_side_by_side_are_each_their_lone_run_and_one_failing_stops_none_of_them(tmp_path):
+    """HAC online in the symbolic backend: its actors are symbolic processes (next to free), so two
+    runs share the cores like any training, each in a worker process with actor processes of its
+    own; the same seed gives the same run side by side as alone. Each run is recorded as it
+    finishes, and a failing neighbour (a negative learning rate: the optimiser refuses it in its
+    worker) is raised only after the others were recorded. In a simulator HAC online stays alone.
+    The one test here that starts a pool of training workers (and actor processes inside them, as
+    the pipeline's symbolic tuning does): the others train in this process."""
     from experiments import scheduler
     from experiments.plan import ResultsPlan, RunSpec, acts_in_a_simulator
 
-    specs = [RunSpec(f"h{seed}", "", "hac_online", overrides=(("seed", seed),), train_backend="symbolic")
-             for seed in (0, 1)]
+    def hac(name, **overrides):
+        return RunSpec(name, "", "hac_online", overrides=tuple(overrides.items()), train_backend="symbolic")
+
+    specs = [hac(f"h{seed}", seed=seed) for seed in (0, 1)]
     summaries = {}
     for processes in (2, 1):
-        plan = ResultsPlan(hac_updates=50, hac_env_steps=40, hac_actors=2, train_processes=processes, embed_dim=8)
+        plan = ResultsPlan(hac_env_steps=40, hac_actors=2, train_processes=processes, embed_dim=8)
         c = scheduler.collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
-        summaries[processes] = c.train_together(specs)
+        if processes == 2:
+            with pytest.raises(ValueError, match="learning rate"):
+                c.train_together([hac("fails", lr=-1.0), *specs])
+            assert "fails" not in c.trained
+            summaries[processes] = [c.trained[s.name] for s in specs]
+        else:
+            summaries[processes] = c.train_together(specs)
         assert c.store.summary()["kinds"]["train"] == 2
     assert [s.get("side_by_side") for s in summaries[2]] == [2, 2]
     for side_by_side, alone in zip(summaries[2], summaries[1]):
