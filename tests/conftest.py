@@ -3,7 +3,8 @@ cheap to reset but take about a second to build.
 
 Markers: ``sim`` for a test that starts a simulator (``pytest -m "not sim"`` is the fast suite),
 ``slow`` for one that takes more than about 30 s. A test without ``sim`` that makes a primitive
-controller fails, naming the marker it lacks.
+controller fails, naming the marker it lacks, as does one that is the first to need a module- or
+session-scoped fixture that makes one.
 
 Torch runs one intra-op thread in every test process (and in the processes the tests start, which
 inherit ``OMP_NUM_THREADS``) unless the environment sets another count: the tests' networks are tiny,
@@ -37,13 +38,30 @@ def _refuse_simulator(*args, **kwargs):
     raise AssertionError("this test starts a simulator: mark it @pytest.mark.sim")
 
 
+def _refuse_simulators(patch: pytest.MonkeyPatch) -> None:
+    from policies.core import controller
+
+    for name in controller.SIMULATORS:
+        patch.setitem(controller.BACKENDS, name, "tests.conftest:_refuse_simulator")
+
+
 @pytest.fixture(autouse=True)
 def _simulators_only_in_sim_tests(request, monkeypatch):
     if request.node.get_closest_marker("sim") is None:
-        from policies.core import controller
+        _refuse_simulators(monkeypatch)
 
-        for name in controller.SIMULATORS:
-            monkeypatch.setitem(controller.BACKENDS, name, "tests.conftest:_refuse_simulator")
+
+@pytest.hookimpl(wrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    """A module- or session-scoped fixture is set up before the autouse one above: one that a test
+    without ``sim`` is the first to need is refused a simulator too (test_reproduce's ``tiny_dataset``,
+    collected in ManiSkill, was made so in a not-sim test)."""
+    item = getattr(request, "_pyfuncitem", None)
+    if fixturedef.scope == "function" or item is None or item.get_closest_marker("sim") is not None:
+        return (yield)
+    with pytest.MonkeyPatch.context() as patch:
+        _refuse_simulators(patch)
+        return (yield)
 
 
 def controller_fixture(backend: str, task: str):
