@@ -62,6 +62,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
 
     import experiments as results
     from demos import collect as collect_module
+    from experiments import settings
     from policies.evaluation import runner as evaluate
     from policies.methods import registry
 
@@ -97,7 +98,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         (name, t, "symbolic") for name in [s.name for c in contenders for s in c.candidates] + online_candidates
         for t in ("stack", "sort") if name not in shipped}
     assert {(run, t, "symbolic") for run in shipped for t in ("stack", "sort")} <= tuned
-    assert all(e["key"]["base_seed"] == results.TUNE_BASE_SEED and e["key"]["episodes"] == 2
+    assert all(e["key"]["base_seed"] == settings.TUNE_BASE_SEED and e["key"]["episodes"] == 2
                for e in r["evaluations"] if e["setting"] == "seeded_tune")
     for c in contenders:
         chosen = seeded["chosen"][c.key]
@@ -105,7 +106,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         assert r["runs"][f"{chosen}_s1"]["config"]["seed"] == 1 and r["runs"][chosen]["config"]["seed"] == 0
         for seed, run in enumerate(seeded["runs"][c.key]):  # each training seed on scenes of its own
             assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == run and e["setting"] == "seeded"} == {
-                results.FRESH_BASE_SEED + results.SCENE_OFFSET * seed}
+                settings.FRESH_BASE_SEED + settings.SCENE_OFFSET * seed}
         assert seeded["summary"][c.key]["both"]["success"]["seeds"] == 2
         assert seeded["sampled"][c.key]["both"]["success"]["seeds"] == 2
         assert seeded["symbolic"][c.key]["both"]["success"]["seeds"] == 2  # the same checkpoints in the symbolic backend
@@ -164,7 +165,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
     assert shipped["skip_refused"] == (deployment["chosen"] in deployment["skip_refused"])
     tuned = [e for e in r["evaluations"] if e["run"] == shipped["run"] and e["setting"] == tuning]
     assert {(e["backend"], e["key"]["base_seed"], e["key"]["failure_rate"]) for e in tuned} == {
-        ("symbolic", results.TUNE_BASE_SEED, 0.3)}
+        ("symbolic", settings.TUNE_BASE_SEED, 0.3)}
     held_seeds = [e["report"] for e in r["evaluations"] if e["setting"] == "seeded_held_out"]
     assert held_seeds and all(e["key"]["goals"] == "held_out" for e in r["evaluations"] if e["setting"] == "seeded_held_out")
     assert all(e["key"]["failure_rate"] == 0.3 for e in r["evaluations"] if e["setting"] == "seeded_failures30")
@@ -186,7 +187,7 @@ def test_reproduce_collects_trains_tunes_and_writes_every_table_and_figure(tmp_p
         assert online["env_steps"] == 4 and [h["step"] for h in online["history"]] == [4]
         assert online["config"]["seed"] == seed and online["train_backend"] == ""  # ManiSkill
         assert {e["key"]["base_seed"] for e in r["evaluations"] if e["run"] == name and e["setting"] == "seeded"} == {
-            results.FRESH_BASE_SEED + results.SCENE_OFFSET * seed}
+            settings.FRESH_BASE_SEED + settings.SCENE_OFFSET * seed}
     assert r["runs"]["maniskill_hac_online"]["control_steps"] > 0  # in ManiSkill (4 steps: seed 1 may try only inapplicable ones)
     for table in ("summary", "sampled", "symbolic"):
         assert seeded[table]["hac_online"]["both"]["success"]["seeds"] == 2
@@ -943,7 +944,7 @@ def test_a_section_is_declared_and_collected_with_its_own_choice_rule():
 
     assert tuple(s.name for s in SECTION_DECLARATIONS) == SECTIONS
     renderers = [s.render for s in SECTION_DECLARATIONS if s.render]
-    assert len(set(renderers)) == len(renderers) == 6
+    assert len(set(renderers)) == len(renderers) == 7
     main = SECTION_DECLARATIONS[0]
     assert (main.name, main.key, main.choose) == ("main comparison", "seeded", choose_candidate)
 
