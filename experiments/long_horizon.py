@@ -19,11 +19,11 @@ Every cost comes from a committed record, never a typed number:
   (docs/records/rearrange_learning_symbolic/expert_camera.jsonl); a learner's from the recipe's
   symbolic tuning records (success x its mean steps + failures at the macro-step limit), or, for
   contenders without such records (step-filtered BC, CQL, HAC online), every episode at the limit.
-- Training: the probe's `/usr/bin/time` of the recipe (sequences included; the larger of its
-  oracle-distance and data-distance runs) for MTGC-DT and its twin; the `seconds` of the
-  contenders' symbolic training summaries for BC and CQL (wall at one thread, so at least their
-  CPU); HAC online: its ManiSkill budget (``ResultsPlan``) of macro
-  steps, each a ManiSkill step plus ``HACConfig.updates_per_step`` updates priced at CQL's update.
+- Training: the user CPU seconds of each frozen contender's own training command at its frozen
+  budget (sequences and distances included; ``FROZEN``'s run in docs/records/long_horizon_freeze,
+  ``*_train_load.txt``); HAC online: its ManiSkill budget (``ResultsPlan``) of macro steps, each a
+  ManiSkill step plus ``HACConfig.updates_per_step`` updates at the CPU seconds per update that
+  its ManiSkill camera-state probe measured (docs/records/hac_objects_probe/maniskill_price.json).
 - Demonstrations: the symbolic collection's macro steps per episode (the probe's collect record)
   at the ManiSkill step cost of the largest training size.
 
@@ -229,10 +229,9 @@ class Costs:
     """N -> the planner's mean macro steps per episode (camera state)."""
     learner_steps: dict
     """N -> the recipe's expected macro steps per episode (failures at the limit)."""
-    train_recipe_s: float
-    train_bc_s: float
-    train_cql_s: float
-    cql_update_s: float
+    train_s: dict
+    """Contender -> CPU s of one training run at its frozen budget."""
+    hac_update_s: float
     demo_steps_per_episode: float
 
     def step_cpu(self, n: int) -> float:
@@ -256,17 +255,21 @@ def read_costs(records: str) -> Costs:
     for n in FIGURE_SIZES:  # no record between the measured sizes: the larger neighbour's, per cube
         learner[n] = learner[n + 1] * n / (n + 1)
     probe = os.path.join(records, "rearrange_maniskill_probe")
-    recipe_cpu = []  # the oracle PEL distance and the study's data distance: the larger
-    for name in ("train_load.txt", "train_data_load.txt"):
-        _, user, sys_ = _time_line(open(os.path.join(probe, name)).read())
-        recipe_cpu.append(user + sys_)
-    contenders = os.path.join(records, "rearrange_contenders_symbolic")
-    bc = json.load(open(os.path.join(contenders, "bc_step_data_s0_train.json")))
-    cql = json.load(open(os.path.join(contenders, "cql_s0_train.json")))
+    train_s = {c: frozen_training_cpu(records, c) for c in FROZEN}
+    hac = json.load(open(os.path.join(records, "hac_objects_probe", "maniskill_price.json")))
     collect = open(os.path.join(probe, "collect_symbolic.txt")).read()
     episodes, steps = re.search(r"(\d+) episodes, success.*?(\d+) macro steps", collect, re.S).groups()
-    return Costs((float(slope), float(intercept)), [p[2] for p in points], startup, planner, learner, max(recipe_cpu),
-                 bc["seconds"], cql["seconds"], cql["seconds"] / cql["updates"], int(steps) / int(episodes))
+    return Costs((float(slope), float(intercept)), [p[2] for p in points], startup, planner, learner, train_s,
+                 hac["cpu_s_per_update"], int(steps) / int(episodes))
+
+
+def frozen_training_cpu(records: str, contender: str) -> float:
+    """User CPU s of ``contender``'s training command at its frozen budget and with the chosen rule
+    (the action mask): the "N s wall, M s user" line of its freeze run's load record."""
+    key, flags = FROZEN[contender]
+    updates = re.search(r"--steps (\d+)", flags).group(1)
+    text = open(os.path.join(records, "long_horizon_freeze", f"{key}_mask_u{updates}_s0_train_load.txt")).read()
+    return float(re.search(r"([\d.]+) s wall, ([\d.]+) s user", text).group(2))
 
 
 # ---- the price ----------------------------------------------------------------------------------
@@ -303,8 +306,7 @@ def priced_lines(study: tuple, costs: Costs) -> list:
                       "unit_cpu_s": seconds / len(pieces), "cpu_hours": seconds / 3600, "pieces": pieces})
 
     largest = max(TRAINING_SIZES)
-    train_s = {"mtgc_dt": costs.train_recipe_s, "memoryless_twin": costs.train_recipe_s,
-               "bc_step_filtered": costs.train_bc_s, "cql": costs.train_cql_s}
+    train_s = costs.train_s
     for s in study:
         if s.own_data:
             add(s, f"ManiSkill demonstrations, N = 3..6, {DEMO_EPISODES} episodes",
@@ -315,7 +317,7 @@ def priced_lines(study: tuple, costs: Costs) -> list:
                 [replace(train_piece(s, c, seed), cpu_s=train_s[c]) for seed in range(s.seeds)])
         if "hac_online" in s.learners:
             env_steps = plan.hac_maniskill_env_steps
-            per_step = costs.step_cpu(largest) + hac.updates_per_step * costs.cql_update_s
+            per_step = costs.step_cpu(largest) + hac.updates_per_step * costs.hac_update_s
             curve = plan.hac_curve_points * plan.curve_episodes * macro_step_limit(largest) * costs.step_cpu(largest)
             add(s, f"HAC online in ManiSkill, {env_steps} macro steps + curve x {s.hac_seeds} seeds",
                 [replace(train_piece(s, "hac_online", seed), cpu_s=env_steps * per_step + curve)

@@ -74,7 +74,8 @@ def test_a_costlier_record_raises_the_price(price, tmp_path):
     """The price moves with the records: doubling the probe's CPU seconds raises the total."""
     records = tmp_path / "records"
     for folder in ("rearrange_expert_heldout", "rearrange_maniskill_probe", "rearrange_learning_symbolic",
-                   "rearrange_learning_symbolic_v2", "rearrange_contenders_symbolic"):
+                   "rearrange_learning_symbolic_v2", "rearrange_contenders_symbolic", "long_horizon_freeze",
+                   "hac_objects_probe"):
         shutil.copytree(os.path.join(RECORDS, folder), records / folder)
     before = price.report(str(records))["total_cpu_hours"]
     for n in (4, 8):
