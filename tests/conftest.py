@@ -34,6 +34,18 @@ from policies.core import geometry as g  # noqa: E402
 from policies.core.tasks import EpisodeConfig  # noqa: E402
 
 
+def load_script(name: str):
+    """``scripts/<name>.py`` as a module (the scripts are not a package), registered in
+    ``sys.modules`` so that its dataclasses find their module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, os.path.join(os.path.dirname(__file__), "..", "scripts", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 def _refuse_simulator(*args, **kwargs):
     raise AssertionError("this test starts a simulator: mark it @pytest.mark.sim")
 

@@ -2,19 +2,16 @@
 60 (``scripts/code_size.py``; the total is checked there, with ``--total``)."""
 
 import glob
-import importlib.util
 import os
 
 import pytest
+from conftest import load_script
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _code_size():
-    spec = importlib.util.spec_from_file_location("code_size", os.path.join(ROOT, "scripts", "code_size.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("code_size")
 
 
 def _modules() -> list:

@@ -3,28 +3,19 @@ frozen on tuning scenes, its rows give every contender the same seeds and scenes
 not the tuning scenes, a store holding one of its records serves it, its pending estimate is the
 price scripts/price_long_horizon_study.py prints, and the page's section is what the store gives."""
 
-import importlib.util
 import json
 import os
 import re
-import sys
 from collections import defaultdict
 
 import pytest
+from conftest import load_script
 
 from experiments import long_horizon as lh
 from policies.experiments.records import RecordStore
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 FREEZE = os.path.join(ROOT, "docs", "records", "long_horizon_freeze")
-
-
-def load_script(name: str):
-    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "scripts", f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")

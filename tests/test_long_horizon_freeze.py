@@ -1,22 +1,19 @@
 """Issue 51's freeze on tuning scenes: the table script decides by the rule design.json declares."""
 
-import importlib.util
 import json
 import os
 import re
 import shutil
 
 import pytest
+from conftest import load_script
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 FREEZE = os.path.join(ROOT, "docs", "records", "long_horizon_freeze")
 
 
 def _table():
-    spec = importlib.util.spec_from_file_location("freeze_table", os.path.join(ROOT, "scripts", "long_horizon_freeze_table.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("long_horizon_freeze_table")
 
 
 def _design() -> dict:

@@ -2,31 +2,21 @@
 its costs are the records' numbers, and the cut plan fits issue 51's target. The script prints
 ``experiments.long_horizon``'s declaration and price (tests/test_long_horizon.py: the section's side)."""
 
-import importlib.util
 import json
 import os
 import re
 import shutil
-import sys
 
 import pytest
+from conftest import load_script
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 RECORDS = os.path.join(ROOT, "docs", "records")
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("price_long_horizon_study",
-                                                  os.path.join(ROOT, "scripts", "price_long_horizon_study.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def price():
-    return load_script()
+    return load_script("price_long_horizon_study")
 
 
 @pytest.fixture(scope="module")
