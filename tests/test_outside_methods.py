@@ -1,14 +1,16 @@
 """Methods from outside the project (policies.methods.outside, docs/bring_your_own_policy.md): a
 package of its own, found through its ``dthrl.methods`` entry point (a ``*.dist-info`` folder on
 the path, as pip installs it), through ``--import MODULE`` or ``DTHRL_IMPORT``, trains, evaluates,
-is a contender of the main comparison and records demos, each through the ``dthrl`` command in a
-process of its own; a broken plugin warns and leaves the built-in methods working."""
+is a contender of the main comparison and records demos, each through the ``dthrl`` command's main
+with the registry as a fresh process finds it (``fresh_registry``: the entry points and
+``DTHRL_IMPORT`` not read yet; a fresh process each would load torch again, seconds each); a broken
+plugin warns and leaves the built-in methods working. The sim tests run ``dthrl`` in processes of
+their own."""
 
 import json
 import os
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
@@ -107,6 +109,48 @@ def installed_plugin(tmp_path):
     return site
 
 
+PLUGIN_MODULES = ("tinyplan_method", "shadow_bc", "my_dthrl_method")
+
+
+@pytest.fixture
+def fresh_registry(monkeypatch):
+    """This process's method registry as a fresh ``dthrl`` process finds it: the methods registered
+    so far, the entry points and ``DTHRL_IMPORT`` not read yet (they are read on the next question
+    to the registry, from the ``sys.path`` and environment of then). Yields ``forget``, which puts
+    it back in that state again. Everything is restored afterwards: the registry, ``sys.path``, the
+    working directory, ``DTHRL_IMPORT`` (unset by ``forget``) and the plugin modules (imported or not)."""
+    from policies.methods import outside, registry
+
+    registry.method_names()  # the built-in methods registered (and the environment's plugins, if any)
+    methods = dict(registry._METHODS)
+    monkeypatch.setenv("DTHRL_IMPORT", "")  # recorded, so that what --import adds is undone too
+    monkeypatch.setattr(sys, "path", list(sys.path))  # put back afterwards: --import may append the cwd
+    monkeypatch.chdir(os.getcwd())
+
+    def forget():
+        os.environ.pop("DTHRL_IMPORT", None)  # as --import left it
+        monkeypatch.setattr(registry, "_METHODS", dict(methods))
+        monkeypatch.setattr(outside, "_loaded", False)
+        for name in PLUGIN_MODULES:
+            sys.modules.pop(name, None)
+
+    forget()
+    yield forget
+    for name in PLUGIN_MODULES:
+        sys.modules.pop(name, None)
+
+
+def printed(args, capsys) -> str:
+    """What ``dthrl ARGS`` prints, through the command's main in this process (it must succeed)."""
+    from policies.cli import main
+
+    capsys.readouterr()
+    status = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    assert status == 0, (args, status, err[-3000:])
+    return out
+
+
 def _dthrl() -> list[str]:
     script = os.path.join(os.path.dirname(sys.executable), "dthrl")
     return [script] if os.path.exists(script) else [sys.executable, "-c", "import sys; from policies.cli import main; "
@@ -146,91 +190,65 @@ def test_import_options_are_read_out_of_the_command_line_anywhere():
             imports_in(bad)
 
 
-def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugin, tmp_path):
-    run_dir = tmp_path / "run"
-    # a fresh process (one, not a dthrl train and a dthrl eval of their own: each loads torch) trains and
-    # evaluates first, through the command's main, so the method comes from the entry point as for `dthrl`
-    check = textwrap.dedent("""
-        import contextlib, io, json
-        from policies.cli import main
+def test_an_installed_method_trains_evaluates_and_is_a_contender(installed_plugin, tmp_path, fresh_registry,
+                                                                 monkeypatch, capsys):
+    import contextlib
 
-        def printed(args):  # what `dthrl ARGS --json` prints, in this process
-            text = io.StringIO()
-            with contextlib.redirect_stdout(text):
-                status = main(args)
-            assert status == 0, (args, status)
-            return json.loads(text.getvalue())
-
-        summary = printed(TRAIN_ARGS)
-        report = printed(EVAL_ARGS)
-
-        from experiments import ResultsPlan, run_config
-        from experiments.seeded import chosen_contenders, contenders, seeded_spec
-
-        def help_of(*command):  # what `dthrl COMMAND --help` prints, in this process
-            text = io.StringIO()
-            with contextlib.redirect_stdout(text), contextlib.suppress(SystemExit):
-                main([*command, "--help"])
-            return text.getvalue()
-
-        rows = contenders()
-        out = {"summary": summary, "report": report, "keys": [c.key for c in rows],
-               "train_help": help_of("train", "--method", "tinyplan"), "reproduce_help": help_of("reproduce")}
-        if "tinyplan" in out["keys"]:
-            (row,) = chosen_contenders(["tinyplan"])
-            out["row"] = [row.label, row.information, [s.name for s in row.candidates]]
-            out["configs"] = [vars(run_config(s, ResultsPlan())) for s in row.candidates]
-            out["seed2"] = vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan()))
-        print(json.dumps(out))
-    """).replace("EVAL_ARGS", json.dumps([str(a) for a in eval_args(run_dir / "ckpt.pt")])).replace(
-        "TRAIN_ARGS", json.dumps(["train", "--method", "tinyplan", "--out", str(run_dir), "--json", "--no-progress"]))
-    from experiments.seeded import contenders
-
-    inside, alone = json.loads(ok(run([check], installed_plugin, python=True))), [c.key for c in contenders()]
-    assert inside["summary"]["steps"] == 0 and (run_dir / "ckpt.pt").exists()
-    # the planner's next action: every episode succeeds in the fewest macro steps
-    report = inside["report"]
-    assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
-    assert "--rule {plan,first}" in inside["train_help"]  # its settings are the command's options
-    assert "tinyplan" in inside["reproduce_help"].replace("\n", "").replace(" ", "")
-    assert "tinyplan" not in alone and inside["keys"] == alone + ["tinyplan"]  # the built-in rows as they were
-    assert inside["row"] == ["tiny planner (outside)", "oracle distance (planner)",
-                             ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
-    assert inside["configs"] == [{"rule": "plan", "seed": 0}, {"rule": "first", "seed": 0}]
-    assert inside["seed2"] == {"rule": "first", "seed": 2}
-
-
-def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path, monkeypatch, capsys):
+    from experiments import ResultsPlan, run_config
+    from experiments.seeded import chosen_contenders, contenders, seeded_spec
     from policies.cli import main
 
-    # the two refusals run here (each dthrl process loads torch, seconds each): neither registers anything
+    alone = [c.key for c in contenders()]  # the built-in rows, the plugin's distribution not on the path
+    fresh_registry()
+    monkeypatch.syspath_prepend(str(installed_plugin))  # as pip leaves it: the method comes from the entry point
+    run_dir = tmp_path / "run"
+    summary = json.loads(printed(["train", "--method", "tinyplan", "--out", run_dir, "--json", "--no-progress"], capsys))
+    assert summary["steps"] == 0 and (run_dir / "ckpt.pt").exists()
+    # the planner's next action: every episode succeeds in the fewest macro steps
+    report = json.loads(printed(eval_args(run_dir / "ckpt.pt"), capsys))
+    assert report["episodes"] == 2 and report["success_rate_mean"] == 1.0 and report["optimal_ratio"] == 1.0
+
+    def help_of(*command):  # what `dthrl COMMAND --help` prints
+        with contextlib.suppress(SystemExit):
+            main([*command, "--help"])
+        return capsys.readouterr().out
+
+    assert "--rule {plan,first}" in help_of("train", "--method", "tinyplan")  # its settings are the command's options
+    assert "tinyplan" in help_of("reproduce").replace("\n", "").replace(" ", "")
+    keys = [c.key for c in contenders()]
+    assert "tinyplan" not in alone and keys == alone + ["tinyplan"]  # the built-in rows as they were
+    (row,) = chosen_contenders(["tinyplan"])
+    assert [row.label, row.information, [s.name for s in row.candidates]] == [
+        "tiny planner (outside)", "oracle distance (planner)", ["seeded_tinyplan_c0", "seeded_tinyplan_c1"]]
+    assert [vars(run_config(s, ResultsPlan())) for s in row.candidates] == [{"rule": "plan", "seed": 0},
+                                                                           {"rule": "first", "seed": 0}]
+    assert vars(run_config(seeded_spec(row.candidates[1], 2), ResultsPlan())) == {"rule": "first", "seed": 2}
+
+
+def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path, fresh_registry, monkeypatch, capsys):
+    from policies.cli import main
+
     args = ["train", "--method", "tinyplan", "--no-progress", "--out"]
-    monkeypatch.delenv("DTHRL_IMPORT", raising=False)
+    # --import after the command names a file in the working directory, not on the path
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(plugin_module))])
+    monkeypatch.chdir(plugin_module)
+    printed(args + [tmp_path / "r1", "--import", "tinyplan_method"], capsys)
+    checkpoint = tmp_path / "r1" / "ckpt.pt"
+    assert checkpoint.exists()
+    fresh_registry()
+    monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(plugin_module))  # on the path, not imported: not a method
     with pytest.raises(SystemExit) as missing:
         main(args + [str(tmp_path / "r0")])
     assert missing.value.code == 2 and "invalid choice: 'tinyplan'" in capsys.readouterr().err
-    ok(run(args + [tmp_path / "r1", "--import", "tinyplan_method"], cwd=plugin_module))  # after the command; a file here
-    checkpoint = tmp_path / "r1" / "ckpt.pt"
-    # one process: DTHRL_IMPORT names it; then, that variable gone, --import before the command, from the
-    # path, and dthrl eval's worker processes import it too (--import reaches them through DTHRL_IMPORT)
-    from_env = [str(a) for a in eval_args(checkpoint)]
-    from_option = ["--import", "tinyplan_method"] + [str(a) for a in eval_args(checkpoint, "--workers", "2")]
-    both = textwrap.dedent(f"""
-        import contextlib, io, os
-        from policies.cli import main
-
-        for args, env in (({from_env!r}, "json, tinyplan_method"), ({from_option!r}, None)):
-            os.environ.pop("DTHRL_IMPORT", None)
-            if env:
-                os.environ["DTHRL_IMPORT"] = env
-            report = io.StringIO()
-            with contextlib.redirect_stdout(report):
-                assert main(args) == 0, args
-            print(report.getvalue().strip())
-    """)
-    for line in ok(run([both], plugin_module, python=True)).splitlines():
-        report = json.loads(line)
+    # DTHRL_IMPORT names it; then, that variable gone, --import before the command, from the path, and
+    # dthrl eval's worker processes import it too (--import reaches them through DTHRL_IMPORT)
+    for args, env in ((eval_args(checkpoint), "json, tinyplan_method"),
+                      (["--import", "tinyplan_method", *eval_args(checkpoint, "--workers", "2")], None)):
+        fresh_registry()
+        if env:
+            monkeypatch.setenv("DTHRL_IMPORT", env)
+        report = json.loads(printed(args, capsys))
         assert report["success_rate_mean"] == 1.0 and report["episodes"] == 2
     assert main(["--import", "no_such_module_for_dthrl"] + [str(a) for a in eval_args(checkpoint)]) == 2
     assert capsys.readouterr().err.strip() == ("dthrl: error: --import no_such_module_for_dthrl failed to load "
@@ -238,30 +256,25 @@ def test_import_option_and_env_var_register_a_module(plugin_module, tmp_path, mo
                                                "its methods are not available")
 
 
-def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path, tiny_macro_dataset):
+def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path, tiny_macro_dataset, fresh_registry,
+                                                                        monkeypatch, capsys):
+    from policies.methods import get_method, method_names
+
     site = tmp_path / "site"
     site.mkdir()
     (site / "shadow_bc.py").write_text(SHADOW)
     (site / "tinyplan_method.py").write_text(PLUGIN)
     _distribution(site, "broken_dthrl", {"broken": "no_such_module_for_dthrl", "shadow": "shadow_bc"})
     _distribution(site, "tinyplan_dthrl", {"tinyplan": "tinyplan_method"})
-    train = ["train", "--method", "bc", "--dataset", str(tiny_macro_dataset), "--out", str(tmp_path / "bc"), "--steps", "2",
+    monkeypatch.syspath_prepend(str(site))
+    capsys.readouterr()
+    assert method_names() == ['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan']
+    assert get_method("bc").label == "BC" and method_names() == method_names()
+    warnings = capsys.readouterr().err.strip().splitlines()
+    train = ["train", "--method", "bc", "--dataset", tiny_macro_dataset, "--out", tmp_path / "bc", "--steps", "2",
              "--json", "--no-progress"]
-    # one process (each loads torch, seconds each): the registry listed, then `dthrl train` through main
-    listing = run([textwrap.dedent(f"""
-        import contextlib, io, json
-        from policies.cli import main
-        from policies.methods import get_method, method_names
-        print(method_names(), get_method('bc').label, method_names() == method_names())
-        trained = io.StringIO()
-        with contextlib.redirect_stdout(trained):
-            status = main({train!r})
-        print(status, json.loads(trained.getvalue())["steps"])
-    """)], site, python=True)
-    out, warnings = ok(listing).splitlines(), listing.stderr.strip().splitlines()
-    assert out[0] == "['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan'] BC True"
-    assert out[1] == "0 2"  # the built-in bc trains
-    assert len(warnings) == 2, warnings  # once each, though the registry was asked four times
+    assert json.loads(printed(train, capsys))["steps"] == 2  # the built-in bc trains
+    assert len(warnings) == 2, warnings  # once each, though the registry was asked five times
     assert warnings[0].startswith("dthrl: warning: method plugin broken = no_such_module_for_dthrl "
                                   "(entry point dthrl.methods of broken_dthrl) failed to load "
                                   "(ModuleNotFoundError: No module named 'no_such_module_for_dthrl')")
@@ -363,23 +376,17 @@ def _python_blocks(page: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", open(page).read(), re.S)
 
 
-def test_the_docs_examples_run(tmp_path, tiny_macro_dataset, capsys):
+def test_the_docs_examples_run(tmp_path, tiny_macro_dataset, fresh_registry, monkeypatch, capsys):
     method, any_policy = _python_blocks(os.path.join(os.path.dirname(__file__), "..", "docs", "bring_your_own_policy.md"))
     package = tmp_path / "modules" / "my_dthrl_method"
     package.mkdir(parents=True)
     (package / "__init__.py").write_text(method)
+    monkeypatch.syspath_prepend(str(tmp_path / "modules"))
     run_dir = tmp_path / "linear"
-    train = ["--import", "my_dthrl_method", "train", "--method", "linear_bc", "--dataset", str(tiny_macro_dataset),
-             "--out", str(run_dir), "--steps", "50", "--no-progress"]
-    evaluate = ["--import", "my_dthrl_method"] + [str(a) for a in eval_args(run_dir / "ckpt.pt", "--temperature", "1")]
-    # the two commands as the page types them, in one process (each loads torch, seconds each)
-    out = ok(run([textwrap.dedent(f"""
-        import contextlib, io, sys
-        from policies.cli import main
-        with contextlib.redirect_stdout(io.StringIO()):
-            assert main({train!r}) == 0
-        sys.exit(main({evaluate!r}))
-    """)], tmp_path / "modules", python=True))
-    assert json.loads(out)["episodes"] == 2
+    # the two commands as the page types them
+    printed(["--import", "my_dthrl_method", "train", "--method", "linear_bc", "--dataset", tiny_macro_dataset,
+             "--out", run_dir, "--steps", "50", "--no-progress"], capsys)
+    evaluate = ["--import", "my_dthrl_method", *eval_args(run_dir / "ckpt.pt", "--temperature", "1")]
+    assert json.loads(printed(evaluate, capsys))["episodes"] == 2
     exec(compile(any_policy.replace("episodes=5, seeds=4", "episodes=2, seeds=1"), "bring_your_own_policy.md", "exec"), {})
     assert capsys.readouterr().out.split() == ["1.0", "100.0"]  # the planner: every episode, in the fewest steps
