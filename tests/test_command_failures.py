@@ -3,9 +3,6 @@ address, a missing or unreadable training dataset."""
 
 import contextlib
 import json
-import os
-import subprocess
-import sys
 import time
 
 import pytest
@@ -32,21 +29,22 @@ def test_unreachable_ray_address_fails_at_once():
     assert time.perf_counter() - start < 30
 
 
-def test_eval_on_an_unreachable_ray_cluster_says_so_in_one_line():
+def test_eval_on_an_unreachable_ray_cluster_says_so_in_one_line(monkeypatch, capfd):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
     # Token authentication off, as on a cluster started that way: Ray then retries the address for
-    # minutes instead of failing on the missing token first.
-    env = dict(os.environ, RAY_AUTH_MODE="disabled")
-    env.pop("RAY_ADDRESS", None)
-    command = [sys.executable, "-c", "import sys; from policies.cli import main; sys.exit(main())",
-               "eval", "--executor", "ray", "--address", UNREACHABLE, "--backend", "symbolic", "--task", "stack",
-               "--episodes", "1", "--seeds", "1", "--no-progress"]
+    # minutes instead of failing on the missing token first. In this process (a fresh one loads torch
+    # again, seconds); capfd: what Ray itself might write to the file descriptors counts too.
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    capfd.readouterr()
     start = time.perf_counter()
-    done = subprocess.run(command, capture_output=True, text=True, timeout=60, env=env)
+    status = main(["eval", "--executor", "ray", "--address", UNREACHABLE, "--backend", "symbolic", "--task", "stack",
+                   "--episodes", "1", "--seeds", "1", "--no-progress"])
     assert time.perf_counter() - start < 30
-    lines = done.stderr.strip().splitlines()
-    assert done.returncode == 2 and len(lines) == 1 and UNREACHABLE in lines[0], done.stderr
-    assert done.stdout == ""
+    out, err = capfd.readouterr()
+    lines = err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and UNREACHABLE in lines[0], err
+    assert out == ""
 
 
 def test_train_with_a_missing_dataset_creates_nothing(tmp_path, capsys):
