@@ -405,38 +405,45 @@ def test_training_runs_side_by_side_are_each_the_lone_run(tiny_dataset, tmp_path
 
 
 def test_runs_side_by_side_are_each_their_lone_run_and_one_failing_stops_none_of_them(tmp_path):
-    """HAC online in the symbolic backend: its actors are symbolic processes (next to free), so two
-    runs share the cores like any training, each in a worker process with actor processes of its
-    own; the same seed gives the same run side by side as alone. Each run is recorded as it
-    finishes, and a failing neighbour (a negative learning rate: the optimiser refuses it in its
-    worker) is raised only after the others were recorded. In a simulator HAC online stays alone.
-    The one test here that starts a pool of training workers (and actor processes inside them, as
-    the pipeline's symbolic tuning does): the others train in this process."""
+    """HAC online in the symbolic backend: its actors are symbolic processes (next to free), so
+    runs share the cores like any training, each in a worker process (with actor processes of its
+    own where it has several actors); the same seed gives the same run side by side as alone. Each
+    run is recorded as it finishes, and a failing neighbour (a negative learning rate: the optimiser
+    refuses it in its worker) is raised only after the others were recorded. In a simulator HAC
+    online stays alone. The one test here that starts a pool of training workers (and actor
+    processes inside one of them, as the pipeline's symbolic tuning does): the others train in this
+    process. Two seeds with one actor each (no actor processes: each start loads torch, seconds)
+    show that each run keeps its seed and is its lone run; a third run, with two actors, that actor
+    processes start inside a worker (that two actors give the same run each time: test_bc_and_hac)."""
     from experiments import scheduler
     from experiments.plan import ResultsPlan, RunSpec, acts_in_a_simulator
 
     def hac(name, **overrides):
         return RunSpec(name, "", "hac_online", overrides=tuple(overrides.items()), train_backend="symbolic")
 
-    specs = [hac(f"h{seed}", seed=seed) for seed in (0, 1)]
+    specs = [hac("h0", seed=0), hac("h1", seed=1), hac("two_actors", seed=0, actors=2)]
     summaries = {}
     for processes in (2, 1):
-        plan = ResultsPlan(hac_env_steps=40, hac_actors=2, train_processes=processes, embed_dim=8)
+        plan = ResultsPlan(hac_env_steps=40, hac_actors=1, train_processes=processes, embed_dim=8)
         c = scheduler.collector(plan, str(tmp_path / f"runs{processes}"), str(tmp_path / f"records{processes}"), (), False)
         if processes == 2:
             with pytest.raises(ValueError, match="learning rate"):
                 c.train_together([hac("fails", lr=-1.0), *specs])
             assert "fails" not in c.trained
             summaries[processes] = [c.trained[s.name] for s in specs]
+            assert c.store.summary()["kinds"]["train"] == 3
         else:
-            summaries[processes] = c.train_together(specs)
-        assert c.store.summary()["kinds"]["train"] == 2
-    assert [s.get("side_by_side") for s in summaries[2]] == [2, 2]
+            summaries[processes] = c.train_together(specs[:2])
+            assert c.store.summary()["kinds"]["train"] == 2
+    assert [s.get("side_by_side") for s in summaries[2]] == [2, 2, 2]
+    two_actors = summaries[2][2]
+    assert two_actors["config"]["actors"] == 2 and two_actors["env_steps"] == 40 and two_actors["updates"] > 0
     for side_by_side, alone in zip(summaries[2], summaries[1]):
         assert side_by_side["config"] == alone["config"] and side_by_side["env_steps"] == alone["env_steps"] == 40
         assert side_by_side["episodes"] == alone["episodes"] and side_by_side["control_steps"] == alone["control_steps"]
         assert side_by_side["final_loss"] == pytest.approx(alone["final_loss"], rel=1e-4)
-    assert summaries[2][0]["control_steps"] != summaries[2][1]["control_steps"]  # each its own seed
+    # each its own seed (one actor: both seeds take the same control steps here, not the same losses)
+    assert summaries[2][0]["final_loss"] != pytest.approx(summaries[2][1]["final_loss"], rel=1e-3)
     assert acts_in_a_simulator(RunSpec("m", "", "hac_online"))  # ManiSkill-trained: alone
     assert not acts_in_a_simulator(specs[0])
 
