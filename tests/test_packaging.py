@@ -160,16 +160,21 @@ def test_the_constraints_are_the_installed_set():
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
-    if importlib.util.find_spec("pip") is None:
-        pytest.skip("pip is not installed in this interpreter")
+    """The wheel, built as ``pip wheel --no-build-isolation`` builds it (pyproject.toml's build
+    backend, called in a process of its own, with the installed setuptools; offline), without pip's
+    own process around it (a second interpreter start, half a second)."""
+    with open(PYPROJECT, "rb") as f:
+        backend = tomllib.load(f)["build-system"]["build-backend"]
+    if importlib.util.find_spec(backend.split(".")[0]) is None:
+        pytest.skip(f"the build backend {backend} is not installed in this interpreter")
     tmp = tmp_path_factory.mktemp("wheel")
-    # built from a copy: setuptools leaves build/ behind, which would also leak into later wheels
+    # built from a copy: setuptools leaves build/ behind, which would also leak into later wheels;
+    # results/ and docs/ are no package (17 MB of records and figures)
     source = tmp / "src"
     shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv", "runs", "build", "*.egg-info",
-                                                                "__pycache__", ".pytest_cache"))
-    # offline: no build isolation (the installed setuptools builds it), no dependencies fetched
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "--no-index",
-                    "--disable-pip-version-check", "-w", str(tmp), str(source)], check=True, capture_output=True)
+                                                                "__pycache__", ".pytest_cache", "results", "docs"))
+    subprocess.run([sys.executable, "-c", f"import {backend} as backend; backend.build_wheel({str(tmp)!r})"],
+                   cwd=source, check=True, capture_output=True)
     (built,) = tmp.glob("dthrl-*.whl")
     return built
 
