@@ -120,7 +120,7 @@ def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
     import torch
 
     from policies.evaluation.runner import load_macro_policy
-    from policies.methods.hac import HORIZON, HACConfig, HACLearner, Transitions, _save
+    from policies.methods.hac import HORIZON, HACConfig, HACLearner, Transitions, save_hac_checkpoint
 
     # one state, two actions: action 3 reaches the goal (0), action 5 is a failed test (-H)
     s = np.zeros((2, STATE_DIM), np.float32)
@@ -130,7 +130,7 @@ def test_hac_learns_from_transitions_and_plugs_into_the_evaluation(tmp_path):
         learner.update(batch)
     q = learner.q(torch.as_tensor(s[:1]))[0]
     assert q[3] > -0.5 and q[5] < -HORIZON + 0.5 and torch.all(q <= 0)
-    _save(str(tmp_path), learner, "offline", None, {})
+    save_hac_checkpoint(str(tmp_path), learner, "offline", None, {})
     assert load_macro_policy(str(tmp_path / "ckpt.pt")).act(s[0]) == 3
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from policies.core.rearrange_observation import REARRANGE_LAYOUT, observed_action_mask
-from policies.methods.hac import HACConfig, HACLearner, Transitions, _save
+from policies.methods.hac import HACConfig, HACLearner, Transitions, save_hac_checkpoint
 from policies.methods.hac_rearrange import (
     choose,
     play_episode,
@@ -115,7 +115,7 @@ def test_a_saved_checkpoint_acts_as_the_trained_critic_did(tmp_path):
         for _ in range(5):
             learner.update(scene_transitions(ep, cfg.gamma, cfg.her_future, rng))
         env.close()
-    _save(str(tmp_path), learner, "online", None, {})
+    save_hac_checkpoint(str(tmp_path), learner, "online", None, {})
     assert read_weights_only(str(tmp_path / "ckpt.pt"))["kind"] == "hac_online"
     policy = load_policy(str(tmp_path / "ckpt.pt"))
     for n in (3, 6):
@@ -147,10 +147,10 @@ def test_object_only_settings_are_refused_where_they_do_not_apply():
         HACConfig(network="objects", scene_sizes="three")
     with pytest.raises(ValueError, match="--action-mask"):
         HACConfig(action_mask=True)  # an option of the object model, not of the MLP
-    from policies.methods.hac import train_hac_online
+    from policies.methods.hac_rearrange import train_online
 
     with pytest.raises(ValueError, match="reads no dataset"):
-        train_hac_online(HACConfig(network="objects"), "unused", "some.h5", backend="symbolic", progress=False)
+        train_online(HACConfig(network="objects"), "unused", "some.h5", backend="symbolic", progress=False)
 
 
 def _random_success(n: int, episodes: int) -> float:
@@ -209,7 +209,7 @@ def test_a_short_symbolic_run_learns_to_finish_n3_scenes_better_than_random(tmp_
     assert summary["env_steps"] == 300 and summary["updates"] > 200 and len(summary["train_curve"]) == 20
     trained = load_policy(str(out / "ckpt.pt"))
     untrained = HACLearner(HACConfig(**TINY, action_mask=True, scene_sizes="3"))
-    _save(str(tmp_path / "untrained"), untrained, "online", None, {})
+    save_hac_checkpoint(str(tmp_path / "untrained"), untrained, "online", None, {})
     untrained = load_policy(str(tmp_path / "untrained" / "ckpt.pt"))
     rng = np.random.default_rng(0)
     wins = {"trained": _near_goal_wins(trained.act), "untrained": _near_goal_wins(untrained.act),
@@ -227,7 +227,7 @@ def test_an_interrupted_run_resumed_ends_as_if_never_stopped(tmp_path, monkeypat
     import policies.methods.hac_rearrange as hr
     from policies.methods.checkpoint import load_checkpoint
 
-    monkeypatch.setattr(hac, "SNAPSHOT_SECONDS", 0.0)
+    monkeypatch.setattr(hr, "SNAPSHOT_SECONDS", 0.0)
     cfg = HACConfig(**TINY, action_mask=True, scene_sizes="3,4", env_steps=70, learning_starts=20,
                     updates_per_step=1)
     whole = hr.train_rearrange_online(cfg, str(tmp_path / "whole"), backend="symbolic", progress=False)
@@ -259,7 +259,7 @@ def test_the_replay_ring_holds_memory_for_what_it_holds_and_old_snapshots_still_
     from dataclasses import asdict
 
     from policies.methods.checkpoint import read_weights_only, save_checkpoint
-    from policies.methods.hac import NEWER_SETTINGS, ReplayBuffer, _restore, _snapshot
+    from policies.methods.hac import NEWER_SETTINGS, ReplayBuffer, restore_snapshot, save_snapshot
 
     ring = ReplayBuffer(200_000)
     states = np.zeros((10, REARRANGE_LAYOUT.state_dim), np.float32)
@@ -267,12 +267,12 @@ def test_the_replay_ring_holds_memory_for_what_it_holds_and_old_snapshots_still_
     assert len(ring) == 10 and len(ring._data) <= 1024 and ring.sample(np.random.default_rng(0), 5).states.shape[1] == 629
     learner = HACLearner(HACConfig(hidden=16))
     path = str(tmp_path / "resume.pt")
-    _snapshot(path, learner, ring, np.random.default_rng(0), {"steps": 3}, [])
+    save_snapshot(path, learner, ring, np.random.default_rng(0), {"steps": 3}, [])
     snap = read_weights_only(path)
     snap["config"] = {k: v for k, v in snap["config"].items() if k not in NEWER_SETTINGS}  # as written before them
     save_checkpoint(path, snap)
-    counters, _ = _restore(path, HACLearner(HACConfig(hidden=16)), ReplayBuffer(200_000), np.random.default_rng(1))
+    counters, _ = restore_snapshot(path, HACLearner(HACConfig(hidden=16)), ReplayBuffer(200_000), np.random.default_rng(1))
     assert counters == {"steps": 3}
     with pytest.raises(ValueError, match="another configuration"):
-        _restore(path, HACLearner(HACConfig(**{**asdict(HACConfig(hidden=16)), "lr": 0.1})), ReplayBuffer(200_000),
+        restore_snapshot(path, HACLearner(HACConfig(**{**asdict(HACConfig(hidden=16)), "lr": 0.1})), ReplayBuffer(200_000),
                  np.random.default_rng(1))

@@ -4,7 +4,7 @@ BC and filtered BC (``bc``), HAC offline and online (``hac_offline``, ``hac_onli
 packages come in through the entry-point group ``dthrl.methods``, ``DTHRL_IMPORT`` or ``dthrl
 --import`` (``policies.methods.outside``)."""
 
-from policies.methods import bc, cql, hac, mtgc_dt  # noqa: F401  (register the built-in methods)
+from policies.methods import bc, cql, hac, hac_rearrange, mtgc_dt  # noqa: F401  (register the built-in methods)
 from policies.methods.checkpoint import load_checkpoint
 from policies.methods.registry import ContenderSpec, Method, get_method, method_names, register, registered_methods
 from policies.models.policy import MacroPolicy

@@ -49,6 +49,7 @@ from torch import nn
 
 from policies.core import geometry as g
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
+from policies.core.rearrange import get_rearrange_task
 from policies.core.state import STATE_DIM, STATE_SLICES
 from policies.core.tasks import (
     TASK_NAMES,
@@ -81,6 +82,37 @@ CRITICS = ("softplus", "sigmoid")
 
 
 NETWORKS = ("mlp", OBJECT_NETWORK)
+
+
+def parse_scene_sizes(text: str) -> tuple[int, ...]:
+    """``"3-6"`` -> (3, 4, 5, 6); ``"3,5"`` -> (3, 5); ``"4"`` -> (4,). ValueError otherwise or for
+    a size the family does not have (``get_rearrange_task``)."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            sizes = tuple(range(lo, hi + 1))
+        else:
+            sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"scene_sizes: expected A-B, A,B,.. or N; got {text!r}") from None
+    if not sizes:
+        raise ValueError(f"scene_sizes: no sizes in {text!r}")
+    for n in sizes:
+        get_rearrange_task(n)  # its own error for a size out of the family's range
+    return sizes
+
+
+def check_object_config(cfg) -> None:
+    """ValueError for the HAC settings that do not apply with ``--network objects`` (module docstring)."""
+    parse_scene_sizes(cfg.scene_sizes)
+    refused = {"--n-step": cfg.n_step != 1, "--demos": cfg.demos, "--actors": cfg.actors != 1,
+               "--eval-every": cfg.eval_every != 0, "--reward detour": cfg.reward != "sparse",
+               "--critic sigmoid": cfg.critic != "softplus", "--her-goals full": cfg.her_goals != "task",
+               "--value-floor horizon": cfg.value_floor != "legal"}
+    used = [flag for flag, on in refused.items() if on]
+    if used:
+        raise ValueError(f"{', '.join(used)}: not with --network objects (HAC online in the rearrangement family: "
+                         "one-step targets, one actor, its own training curve, the sparse reward)")
 
 
 @dataclass
@@ -135,8 +167,6 @@ class HACConfig(ObjectNetworkConfig):
     def __post_init__(self):
         check_object_options(self)
         if self.network == OBJECT_NETWORK:
-            from policies.methods.hac_rearrange import check_object_config
-
             check_object_config(self)
 
     @property
@@ -419,7 +449,7 @@ def _sample(buffer: Transitions, rng: np.random.Generator, size: int) -> Transit
     return buffer.take(rng.integers(len(buffer), size=size))
 
 
-def _save(out: str, learner: HACLearner, mode: str, dataset_sha256: Optional[str], meta: dict) -> str:
+def save_hac_checkpoint(out: str, learner: HACLearner, mode: str, dataset_sha256: Optional[str], meta: dict) -> str:
     path = os.path.join(out, "ckpt.pt")
     weights, meta = learner.q.state_dict(), {"updates": learner.updates, **meta}
     if isinstance(learner.q, PerStepScores):  # the object model's own weights and config, as BC and CQL store them
@@ -450,7 +480,7 @@ def train_hac_offline(cfg: HACConfig, out: str, dataset: Optional[str] = None, *
         loss = learner.update(_sample(buffer, rng, cfg.batch_size))
         curve.maybe(learner.q, learner.updates, final=learner.updates == cfg.updates)
     seconds = time.perf_counter() - start - curve.seconds
-    _save(out, learner, "offline", file_sha256(dataset), {"transitions": len(buffer)})
+    save_hac_checkpoint(out, learner, "offline", file_sha256(dataset), {"transitions": len(buffer)})
     return {"out": out, "mode": "offline", "steps": learner.updates, "updates": learner.updates, "transitions": len(buffer),
             "final_loss": loss,
             "seconds": seconds, "curve_seconds": curve.seconds,
@@ -464,7 +494,7 @@ generators, counters, curve) to ``OUT/resume.pt`` at the first episode end after
 seconds and after each learning-curve point, so an interrupted run continues exactly (``resume``)."""
 
 
-def _snapshot(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator, counters: dict,
+def save_snapshot(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator, counters: dict,
               history: list[dict]) -> None:
     save_checkpoint(path, {"config": asdict(learner.cfg), "q": learner.q.state_dict(),
                            "target": learner.target.state_dict(), "optimizer": learner.optim.state_dict(),
@@ -473,7 +503,7 @@ def _snapshot(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.rand
                            "counters": dict(counters), "history": list(history)})
 
 
-def _restore(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator) -> tuple[dict, list[dict]]:
+def restore_snapshot(path: str, learner: HACLearner, buffer: ReplayBuffer, rng: np.random.Generator) -> tuple[dict, list[dict]]:
     """Load the snapshot at ``path`` into ``learner``, ``buffer`` and ``rng``; (counters, curve)."""
     from policies.methods.checkpoint import read_weights_only
 
@@ -549,12 +579,8 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     from tqdm import tqdm
 
     if cfg.network == OBJECT_NETWORK:
-        from policies.methods.hac_rearrange import train_rearrange_online
-
-        if dataset is not None:
-            raise ValueError(f"--dataset: HAC online with --network {OBJECT_NETWORK} reads no dataset (no demos, no "
-                             "data distance there)")
-        return train_rearrange_online(cfg, out, resume=resume, progress=progress, backend=backend)
+        raise ValueError(f"--network {OBJECT_NETWORK}: HAC online in the rearrangement family is "
+                         "policies.methods.hac_rearrange.train_online")
     if cfg.demos and dataset is None:
         raise ValueError("demos in the replay buffer: pass --dataset")
     os.makedirs(out, exist_ok=True)
@@ -568,7 +594,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
                 "curve_seconds": 0.0}
     history: list[dict] = []
     if resume and os.path.exists(snapshot_path):
-        counters, history = _restore(snapshot_path, learner, buffer, rng)
+        counters, history = restore_snapshot(snapshot_path, learner, buffer, rng)
     elif cfg.demos:
         buffer.add(dataset_transitions(data, cfg, rng, distance))
     curve = LearningCurve(evaluate_fn, cfg.eval_every, out, history, counters["steps"])
@@ -583,7 +609,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
         now = time.perf_counter()
         if steps < cfg.env_steps and (took_point or now - last_snapshot >= SNAPSHOT_SECONDS):
             seconds = counters["seconds"] + now - start - curve.seconds
-            _snapshot(snapshot_path, learner, buffer, rng,
+            save_snapshot(snapshot_path, learner, buffer, rng,
                       {"steps": steps, "control": control, "episodes": episodes, "successes": successes,
                        "loss": loss, "seconds": seconds, "curve_seconds": counters["curve_seconds"] + curve.seconds},
                       curve.history)
@@ -649,7 +675,7 @@ def train_hac_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *,
     seconds = counters["seconds"] + time.perf_counter() - start - curve.seconds
     summary = {"env_steps": steps, "control_steps": control, "episodes": episodes, "train_success_rate": successes / max(1, episodes),
                "backend": backend}
-    _save(out, learner, "online", file_sha256(dataset) if data is not None else None, summary)
+    save_hac_checkpoint(out, learner, "online", file_sha256(dataset) if data is not None else None, summary)
     if os.path.exists(snapshot_path):  # finished: the checkpoint is the result, the snapshot only bulk
         os.remove(snapshot_path)
     return {"out": out, "mode": "online", "steps": learner.updates, "updates": learner.updates, "final_loss": loss, "seconds": seconds,
@@ -669,15 +695,3 @@ def hac_policy_from_checkpoint(ckpt: dict) -> "GreedyStatePolicy | ObjectDTPolic
 OFFLINE = register(Method("hac_offline", "HAC offline", HACConfig, train=train_hac_offline,
                           load_policy=hac_policy_from_checkpoint, legacy=BEFORE_OPTIONS,
                           describe_config=lambda cfg: f"{cfg['updates']} updates, lr {cfg['lr']:g}"))
-
-
-def describe_online(cfg: dict) -> str:
-    return (f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
-            + (f"set encoder, {cfg['scene_sizes']} cubes, " if cfg.get("network") == OBJECT_NETWORK else "")
-            + f"epsilon {cfg['epsilon']}, {cfg.get('updates_per_step', 2)} updates per step"
-            + (", the dataset in its buffer" if cfg.get("demos") else ""))
-
-
-ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_hac_online,
-                         load_policy=hac_policy_from_checkpoint, needs_dataset=False, legacy=BEFORE_OPTIONS,
-                         describe_config=describe_online))

@@ -48,6 +48,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -56,6 +57,23 @@ from policies.core.rearrange import Codes, get_rearrange_task, goal_reached
 from policies.core.rearrange_observation import with_goal_supports
 from policies.core.token_layouts import token_layout
 from policies.data.sequences import achieved_structure
+from policies.methods.hac import (
+    BEFORE_OPTIONS,
+    OBJECT_NETWORK,
+    SNAPSHOT_NAME,
+    SNAPSHOT_SECONDS,
+    HACConfig,
+    HACLearner,
+    ReplayBuffer,
+    Transitions,
+    hac_policy_from_checkpoint,
+    parse_scene_sizes,
+    restore_snapshot,
+    save_hac_checkpoint,
+    save_snapshot,
+    train_hac_online,
+)
+from policies.methods.registry import Method, register
 from policies.methods.set_steps import LAYOUT
 
 CURVE_POINTS = 20
@@ -65,37 +83,6 @@ SEED_BASE = 5_000_000
 (the screenings' tuning seeds 500000-500099, where HAC's other online loop starts its training
 episodes, ``experiments.settings``' tuning 900000.. and fresh 3000000.. scenes), so no training scene
 is a scene it is tuned or tested on."""
-
-
-def parse_scene_sizes(text: str) -> tuple[int, ...]:
-    """``"3-6"`` -> (3, 4, 5, 6); ``"3,5"`` -> (3, 5); ``"4"`` -> (4,). ValueError otherwise or for
-    a size the family does not have (``get_rearrange_task``)."""
-    try:
-        if "-" in text:
-            lo, hi = (int(x) for x in text.split("-"))
-            sizes = tuple(range(lo, hi + 1))
-        else:
-            sizes = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"scene_sizes: expected A-B, A,B,.. or N; got {text!r}") from None
-    if not sizes:
-        raise ValueError(f"scene_sizes: no sizes in {text!r}")
-    for n in sizes:
-        get_rearrange_task(n)  # its own error for a size out of the family's range
-    return sizes
-
-
-def check_object_config(cfg) -> None:
-    """ValueError for the HAC settings that do not apply with ``--network objects`` (module docstring)."""
-    parse_scene_sizes(cfg.scene_sizes)
-    refused = {"--n-step": cfg.n_step != 1, "--demos": cfg.demos, "--actors": cfg.actors != 1,
-               "--eval-every": cfg.eval_every != 0, "--reward detour": cfg.reward != "sparse",
-               "--critic sigmoid": cfg.critic != "softplus", "--her-goals full": cfg.her_goals != "task",
-               "--value-floor horizon": cfg.value_floor != "legal"}
-    used = [flag for flag, on in refused.items() if on]
-    if used:
-        raise ValueError(f"{', '.join(used)}: not with --network objects (HAC online in the rearrangement family: "
-                         "one-step targets, one actor, its own training curve, the sparse reward)")
 
 
 @dataclass
@@ -117,7 +104,6 @@ class SceneEpisode:
 def scene_transitions(ep: SceneEpisode, gamma: float, her_future: int, rng: np.random.Generator):
     """HAC's transitions of one played episode (module docstring), as ``hac.Transitions`` (states
     (K, 629), padded actions)."""
-    from policies.methods.hac import Transitions
 
     m, penalty = len(ep.actions), -1.0 / (1.0 - gamma)
     codes = Codes(ep.num_cubes, ep.num_places)
@@ -218,7 +204,6 @@ def train_rearrange_online(cfg, out: str, *, resume: bool = False, progress: boo
     import gymnasium as gym
     from tqdm import tqdm
 
-    from policies.methods.hac import SNAPSHOT_NAME, SNAPSHOT_SECONDS, HACLearner, ReplayBuffer, _restore, _save, _snapshot
 
     sizes = parse_scene_sizes(cfg.scene_sizes)
     os.makedirs(out, exist_ok=True)
@@ -231,7 +216,7 @@ def train_rearrange_online(cfg, out: str, *, resume: bool = False, progress: boo
                 "act_seconds": 0.0, "update_seconds": 0.0, "act_cpu_seconds": 0.0, "update_cpu_seconds": 0.0,
                 "ends": [], "losses": []}
     if resume and os.path.exists(snapshot_path):
-        restored, _ = _restore(snapshot_path, learner, buffer, rng)
+        restored, _ = restore_snapshot(snapshot_path, learner, buffer, rng)
         counters.update(restored)
     envs = [gym.make("DTHRL-Rearrange-v0", backend=backend, num_cubes=n, disable_env_checker=True) for n in sizes]
     start = last_snapshot = time.perf_counter()
@@ -267,7 +252,7 @@ def train_rearrange_online(cfg, out: str, *, resume: bool = False, progress: boo
                 buffer.add(scene_transitions(ep, cfg.gamma, cfg.her_future, rng))
             now = time.perf_counter()
             if c["steps"] < cfg.env_steps and now - last_snapshot >= SNAPSHOT_SECONDS:
-                _snapshot(snapshot_path, learner, buffer, rng, {**c, "seconds": c["seconds"] + now - start}, [])
+                save_snapshot(snapshot_path, learner, buffer, rng, {**c, "seconds": c["seconds"] + now - start}, [])
                 last_snapshot = time.perf_counter()
             bar.set_postfix(episodes=c["episodes"], success=f"{c['successes'] / c['episodes']:.0%}",
                             loss=f"{c['loss']:.3f}", refresh=False)
@@ -282,8 +267,33 @@ def train_rearrange_online(cfg, out: str, *, resume: bool = False, progress: boo
                "act_seconds": c["act_seconds"], "update_seconds": c["update_seconds"],
                "act_cpu_seconds": c["act_cpu_seconds"], "update_cpu_seconds": c["update_cpu_seconds"],
                "train_curve": training_curve(c["ends"], cfg.env_steps, c["losses"])}
-    _save(out, learner, "online", None, summary)
+    save_hac_checkpoint(out, learner, "online", None, summary)
     if os.path.exists(snapshot_path):  # finished: the checkpoint is the result
         os.remove(snapshot_path)
     return {"out": out, "mode": "online", "steps": learner.updates, "updates": learner.updates, "final_loss": c["loss"],
             "seconds": seconds, "curve_seconds": 0.0, "history": [], **summary}
+
+
+def train_online(cfg: HACConfig, out: str, dataset: Optional[str] = None, *, resume: bool = False,
+                 progress: bool = True, evaluate_fn=None, backend: str = "maniskill") -> dict:
+    """``hac_online``'s training: with ``--network objects`` this module's loop
+    (:func:`train_rearrange_online`), else ``hac.train_hac_online`` (the stacking tasks' MLP critic)."""
+    if cfg.network != OBJECT_NETWORK:
+        return train_hac_online(cfg, out, dataset, resume=resume, progress=progress, evaluate_fn=evaluate_fn,
+                                backend=backend)
+    if dataset is not None:
+        raise ValueError(f"--dataset: HAC online with --network {OBJECT_NETWORK} reads no dataset (no demos, no "
+                         "data distance there)")
+    return train_rearrange_online(cfg, out, resume=resume, progress=progress, backend=backend)
+
+
+def describe_online(cfg: dict) -> str:
+    return (f"{cfg['env_steps']} env macro steps, lr {cfg['lr']:g}, "
+            + (f"set encoder, {cfg['scene_sizes']} cubes, " if cfg.get("network") == OBJECT_NETWORK else "")
+            + f"epsilon {cfg['epsilon']}, {cfg.get('updates_per_step', 2)} updates per step"
+            + (", the dataset in its buffer" if cfg.get("demos") else ""))
+
+
+ONLINE = register(Method("hac_online", "HAC online", HACConfig, train=train_online,
+                         load_policy=hac_policy_from_checkpoint, needs_dataset=False, legacy=BEFORE_OPTIONS,
+                         describe_config=describe_online))
