@@ -109,6 +109,12 @@ class Setting:
     """Its part of every record name of the setting."""
     options: tuple = ()
     """(field, value) pairs of its record keys: the policy's state, the noise grade, the failure rate."""
+    backend: str = "maniskill"
+    """Where its demonstrations are collected and its evaluations run (the tests' tiny study: symbolic)."""
+    scenes: int = SCENES
+    demo_episodes: int = DEMO_EPISODES
+    train_flags: str = ""
+    """Appended to each frozen contender's flags (the tests' tiny budgets; the study: none)."""
 
     def runs_of(self, contender: str) -> int:
         """Trained models to evaluate (a planner is one)."""
@@ -146,14 +152,15 @@ class Piece:
 def dataset_piece(setting: Setting) -> Piece:
     """The ManiSkill demonstrations a setting with data of its own trains on (the primary's otherwise)."""
     source = setting if setting.own_data else STUDY[0]
-    key = {"task": "rearrange", "backend": "maniskill", "num_cubes": list(TRAINING_SIZES), "episodes": DEMO_EPISODES,
+    key = {"task": "rearrange", "backend": source.backend, "num_cubes": list(TRAINING_SIZES), "episodes": source.demo_episodes,
            "seed": DEMO_SEED, **dict(o for o in source.options if o[0] != "state")}
     return Piece("dataset", f"long_horizon_{source.slug}_rearrange_n3-6", key)
 
 
 def train_piece(setting: Setting, contender: str, seed: int) -> Piece:
     name = f"long_horizon_{setting.slug}_{contender}_s{seed}"
-    flags = FROZEN[contender][1] if contender in FROZEN else "dthrl train --method hac_online (ResultsPlan's ManiSkill budget)"
+    flags = (" ".join((FROZEN[contender][1], setting.train_flags)).strip() if contender in FROZEN
+             else "dthrl train --method hac_online (ResultsPlan's ManiSkill budget)")
     return Piece("train", name, {"run": name, "flags": flags, "seed": seed, "data": dataset_piece(setting).name,
                                  **dict(setting.options)})
 
@@ -161,11 +168,11 @@ def train_piece(setting: Setting, contender: str, seed: int) -> Piece:
 def eval_piece(setting: Setting, contender: str, seed: int, n: int) -> Piece:
     """An evaluation of a training run (or a planner: kind ``planner``, ``seed`` unused) at N = ``n``."""
     run = f"long_horizon_{setting.slug}_{contender}" + ("" if contender in PLANNERS else f"_s{seed}")
-    key = {"run": run, "backend": "maniskill", "task": "rearrange", "num_cubes": n, "episodes": SCENES,
+    key = {"run": run, "backend": setting.backend, "task": "rearrange", "num_cubes": n, "episodes": setting.scenes,
            "base_seed": TEST_BASE_SEED, **dict(setting.options)}
     if contender in PLANNERS:  # a planner reads the state its name says, whatever the setting's learners read
         key["state"] = contender.removeprefix("planner_")
-    return Piece("planner" if contender in PLANNERS else "eval", f"{run}__maniskill__rearrange__n{n}", key)
+    return Piece("planner" if contender in PLANNERS else "eval", f"{run}__{setting.backend}__rearrange__n{n}", key)
 
 
 def scene_seeds(piece: Piece) -> range:
@@ -395,6 +402,84 @@ def report(records: str = RECORDS) -> dict:
             "plan_cpu_hours": total(plan_lines), "fits": total(plan_lines) <= capacity}
 
 
+# ---- making the pieces (``dthrl reproduce --sections long-horizon``, not store-only) --------------
+
+@dataclass
+class StudyMaker:
+    """Makes the pieces of a study the ``store`` lacks (``experiments.making``'s study functions), each
+    recorded as it ends, so a stopped run loses at most the piece in progress: datasets in
+    DATA_DIR/datasets, runs (resumed from their last checkpoint) in RUNS/train/<name>."""
+
+    store: object
+    plan: ResultsPlan
+    data_dir: str
+    runs_dir: str
+    progress: bool = False
+
+    def dataset(self, setting: Setting) -> str:
+        """The file of the setting's dataset piece, collected where missing (recorded once)."""
+        from experiments.making import collect_study_dataset, dataset_contents
+        from policies.methods.checkpoint import file_sha256
+
+        piece = dataset_piece(setting)
+        path = os.path.join(self.data_dir, "datasets", f"{piece.name}.h5")
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None or not os.path.exists(path):  # no record: a file left here may be half written
+            self.store.require_missing(piece.kind, piece.name)
+            collect_study_dataset(piece.key, path, self.progress)
+            if record is None:
+                self.store.write(piece.kind, piece.name, piece.key, dataset_contents(path, file_sha256(path)))
+        return path
+
+    def checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
+        """The checkpoint of a training piece, trained where the store or this machine lacks it."""
+        import shutil
+
+        from experiments.making import train_study_piece, trained_record_data
+        from policies.methods.checkpoint import file_sha256
+
+        piece = train_piece(setting, contender, seed)
+        folder = os.path.join(self.runs_dir, "train", piece.name)
+        checkpoint = os.path.join(folder, "ckpt.pt")
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None or not os.path.exists(checkpoint):
+            self.store.require_missing(piece.kind, piece.name)
+            if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
+                shutil.rmtree(folder, ignore_errors=True)
+            dataset = self.dataset(setting)
+            summary = train_study_piece(piece.key["flags"], dataset, folder, seed, self.progress)
+            if record is None:
+                self.store.write(piece.kind, piece.name, piece.key,
+                                 trained_record_data(summary, checkpoint, file_sha256(dataset)))
+        return checkpoint
+
+    def evaluation(self, setting: Setting, contender: str, seed: int, n: int) -> dict:
+        """An eval piece's record, evaluated where missing."""
+        from experiments.making import evaluate_study_piece
+
+        piece = eval_piece(setting, contender, seed, n)
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None:
+            self.store.require_missing(piece.kind, piece.name)
+            data = evaluate_study_piece(self.checkpoint(setting, contender, seed), piece.key, self.plan, self.progress)
+            record = self.store.write(piece.kind, piece.name, piece.key, data)
+        return record
+
+    def make(self, study: tuple) -> None:
+        """Every piece of ``study`` this code makes, setting by setting: its dataset, then per frozen
+        contender and training seed the run and its evaluations at every size (``MAKING_MISSING``: the rest)."""
+        for s in (s for s in study if s.own_data):
+            data = dataset_piece(s)
+            if self.store.find(data.kind, data.name, data.key) is None:  # a recorded one's file: only when a run needs it
+                self.dataset(s)
+            for c in (c for c in s.learners if c in FROZEN):
+                for seed in range(s.runs_of(c)):
+                    if self.store.find("train", train_piece(s, c, seed).name, train_piece(s, c, seed).key) is None:
+                        self.checkpoint(s, c, seed)
+                    for n in s.sizes_of(c):
+                        self.evaluation(s, c, seed, n)
+
+
 # ---- the page's section ---------------------------------------------------------------------------
 
 def _found(store, piece: Piece, cache: dict) -> bool:
@@ -404,14 +489,16 @@ def _found(store, piece: Piece, cache: dict) -> bool:
     return cache[piece.kind, piece.name]
 
 
-def study_rows(store, records: str = RECORDS) -> dict:
+def study_rows(store, records: str = RECORDS, maker: StudyMaker = None) -> dict:
     """The section's entry of the results: the plan that fits (``cut_plan``), each of its records
     served from ``store`` or pending with its share of the price; per price line, its records, those
-    in the store and the CPU hours still needed. Prints the pending lines (nothing is made here:
-    ``MAKING_MISSING``)."""
+    in the store and the CPU hours still needed. With a ``maker`` (not store-only) the pieces it can
+    make are made first (``StudyMaker.make``; not the rest: ``MAKING_MISSING``). Prints the pending lines."""
     costs = read_costs(records)
     capacity = TARGET_HOURS * CORES
     cuts, plan = cut_plan(STUDY, costs, capacity)
+    if maker is not None and not store.store_only:
+        maker.make(plan)
     found: dict = {}
     lines = []
     for line in priced_lines(plan, costs):

@@ -209,3 +209,118 @@ def run_planner(task: str, setting: EvalSetting, plan: ResultsPlan, size: tuple[
     columns = {c: [getattr(e, c) for e in episodes_run]
                for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
     return {"report": report.to_dict(), "episodes": columns}
+
+
+# ---- the long-horizon study (issue 51): each piece through `dthrl`'s own parser and calls ---------
+
+def dthrl_args(argv: list[str]):
+    """``argv`` parsed by `dthrl`'s own parser: the options, defaults and checks a user's command gets."""
+    from policies.cli import build_parser
+
+    return build_parser(argv).parse_args(argv)
+
+
+def study_eval_argv(checkpoint: str, key: dict) -> list[str]:
+    """The `dthrl eval --task rearrange` command of a long-horizon eval key (``long_horizon.eval_piece``):
+    one run of ``episodes`` scenes from ``base_seed``; a noise grade reads the camera through that
+    sensor, a failure rate injects failures of each grasp and placement."""
+    argv = ["eval", "--checkpoint", checkpoint, "--task", key["task"], "--backend", key["backend"],
+            "--num-cubes", str(key["num_cubes"]), "--seeds", "1", "--episodes", str(key["episodes"]),
+            "--seed", str(key["base_seed"]), "--state", key.get("state", "camera")]
+    if key.get("noise"):
+        argv += ["--perception", f"camera_noise_{key['noise']}"]
+    if key.get("failure_rate"):
+        argv += ["--failure-rate", str(key["failure_rate"])]
+    return argv
+
+
+STUDY_EPISODE_COLUMNS = ("failed_primitives", "injected_failures", "disturbed_steps")
+"""Per-episode outcomes a study eval record keeps beside ``records.EPISODE_COLUMNS``."""
+
+
+def evaluate_study_piece(checkpoint: str, key: dict, plan: ResultsPlan, progress: bool) -> dict:
+    """An eval record's data for a long-horizon eval ``key``: the call `dthrl eval` makes for
+    ``study_eval_argv`` (its report, failure keys included), the per-episode outcomes, the weights."""
+    from policies.cli.common import rearrange_kwargs
+    from policies.evaluation.runner import evaluate_checkpoint
+
+    argv = study_eval_argv(checkpoint, key)
+    args = dthrl_args(argv)
+    start = time.perf_counter()
+    report = evaluate_checkpoint(args.checkpoint, args.task, args.backend, episodes=args.episodes, seeds=args.seeds,
+                                 base_seed=args.seed, workers=plan.fan_out(args.seeds * args.episodes),
+                                 progress=progress, controller_kwargs={"num_cubes": args.num_cubes, **rearrange_kwargs(args)},
+                                 temperature=args.temperature, goals=args.goals, skip_refused=args.skip_refused)
+    columns = episode_columns(report.runs)
+    for column in STUDY_EPISODE_COLUMNS:
+        columns[column] = [getattr(o, column) for run in report.runs for o in run]
+    return {"report": report.to_dict(), "episodes": columns, "seconds": time.perf_counter() - start,
+            "command": ["dthrl", *argv[:2], "CHECKPOINT", *argv[3:]],
+            "checkpoint_sha256": file_sha256(checkpoint), "weights_sha256": weights_sha256(checkpoint)}
+
+
+def study_train_argv(flags: str, dataset: str, folder: str, seed: int) -> list[str]:
+    """The `dthrl train` command of a long-horizon contender's ``flags`` (``long_horizon.FROZEN``)."""
+    return ["train", *flags.split(), "--seed", str(seed), "--dataset", dataset, "--out", folder]
+
+
+def train_study_piece(flags: str, dataset: str, folder: str, seed: int, progress: bool) -> dict:
+    """Train a contender into ``folder`` the way `dthrl train` does for ``study_train_argv`` (resumed
+    from its last checkpoint there); its ``summary.json`` (with the command and the config) returned,
+    or that of the same command finished before."""
+    argv = study_train_argv(flags, dataset, folder, seed)
+    command = ["dthrl", *argv]
+    summary_path = os.path.join(folder, "summary.json")
+    if os.path.exists(summary_path) and os.path.exists(os.path.join(folder, "ckpt.pt")):
+        with open(summary_path) as f:
+            summary = json.load(f)
+        if summary.get("command") == command:
+            return summary
+    from policies.cli.common import config_from_args
+
+    args = dthrl_args(argv)
+    method = get_method(args.method)
+    cfg = config_from_args(method.config_class, args)
+    start = time.perf_counter()
+    extra = method.train(cfg, folder, dataset, resume=True, progress=progress, evaluate_fn=None, backend=args.backend)
+    summary = {**{k: v for k, v in extra.items() if k != "history"}, "method": method.name, "dataset": dataset,
+               "command": command, "wall_seconds": time.perf_counter() - start, "config": asdict(cfg)}
+    write_json(summary_path, summary)
+    return summary
+
+
+def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
+    """The training dataset ``out`` of a long-horizon dataset ``key`` (``long_horizon.dataset_piece``),
+    the camera's estimate as its states (the true state beside them). Symbolic: one collection over
+    the sizes in turn (`dthrl collect --task rearrange --backend symbolic`). A simulator: one native
+    file per size in DATA_DIR/demos/long_horizon (`dthrl collect --task rearrange --backend maniskill`;
+    size k of K takes episodes
+    ``episodes // K`` from seed ``seed + k * (episodes // K)``), each kept once whole, then converted
+    together (`dthrl convert dataset`); an interrupted size is collected again."""
+    import shutil
+
+    sizes, perception = tuple(key["num_cubes"]), f"camera_noise_{key['noise']}" if key.get("noise") else "camera"
+    mix = {"state": "camera", "perception": perception, "failure_rate": key.get("failure_rate", 0.0)}
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    if key["backend"] == "symbolic":
+        from demos.collect import RearrangeCollectionSpec, collect_rearrange
+
+        collect_rearrange(RearrangeCollectionSpec(episodes=key["episodes"], sizes=sizes, seed=key["seed"], **mix), out,
+                          overwrite=True, progress=progress)
+        return out
+    from demos.convert import to_dataset
+    from demos.native import NATIVE_SUFFIX
+    from demos.rearrange import RearrangeDemoSpec, collect_rearrange
+
+    per_size, demos = key["episodes"] // len(sizes), []
+    for k, n in enumerate(sizes):
+        demo = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "demos", "long_horizon",
+                            f"{os.path.basename(out)[:-3]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
+        if not os.path.exists(demo):
+            shutil.rmtree(demo + ".parts", ignore_errors=True)  # an interrupted collection of this size
+            os.makedirs(os.path.dirname(demo), exist_ok=True)
+            collect_rearrange(RearrangeDemoSpec(num_cubes=n, episodes=per_size, seed=key["seed"] + k * per_size,
+                                                backend=key["backend"], **mix), demo, progress=progress)
+        demos.append(demo)
+    to_dataset(demos, out, overwrite=True)
+    return out

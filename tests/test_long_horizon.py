@@ -7,6 +7,7 @@ import json
 import os
 import re
 from collections import defaultdict
+from dataclasses import replace
 
 import pytest
 from conftest import load_script
@@ -135,3 +136,118 @@ def test_the_section_is_declared_and_on_the_page():
     page = open(os.path.join(ROOT, "docs", "RESULTS.md")).read()
     assert rendered[1] == "## Long-horizon study (issue 51)"
     assert "\n".join(rendered[1:]) in page
+
+
+# ---- making the pieces (tiny symbolic studies; the real one runs in ManiSkill) --------------------
+
+TINY = replace(lh.STUDY[0], sizes=(3, 4), seeds=1, hac_seeds=0, learners=tuple(lh.FROZEN), backend="symbolic",
+               scenes=3, demo_episodes=8, train_flags="--steps 2")
+"""The primary setting shrunk: 8 symbolic demonstrations, 2 updates per contender, 3 test scenes at N = 3, 4."""
+FAILING = replace(TINY, learners=("mtgc_dt",), sizes=(3,), slug="failing", scenes=4,
+                  options=(("state", "camera"), ("failure_rate", 0.5)))
+
+
+def _maker(tmp_path, store_only=False):
+    from experiments.plan import ResultsPlan
+
+    store = RecordStore(str(tmp_path / "store"), store_only=store_only)
+    return lh.StudyMaker(store, ResultsPlan(), str(tmp_path / "data"), str(tmp_path / "runs"))
+
+
+def _refuse(*_, **__):
+    raise AssertionError("made again: the store's record was not served")
+
+
+def test_an_eval_piece_is_what_dthrl_eval_reports_and_is_served(tmp_path, monkeypatch, capsys):
+    """The eval piece of a checkpoint at N, the setting and the declared scenes: recorded under its
+    declared name and key, its report the `dthrl eval --task rearrange --json` of the same command
+    (the failure keys included), its episodes summing to it; the second call serves the record."""
+    from experiments import making
+    from policies.cli import main
+
+    maker = _maker(tmp_path)
+    record = maker.evaluation(FAILING, "mtgc_dt", 0, 3)
+    piece = lh.eval_piece(FAILING, "mtgc_dt", 0, 3)
+    assert (record["kind"], record["name"], record["key"]) == (piece.kind, piece.name, piece.key)
+    data = record["data"]
+    checkpoint = os.path.join(maker.runs_dir, "train", lh.train_piece(FAILING, "mtgc_dt", 0).name, "ckpt.pt")
+    assert data["command"][:4] == ["dthrl", "eval", "--checkpoint", "CHECKPOINT"]
+    assert "--failure-rate" in data["command"] and "--seed" in data["command"]
+    capsys.readouterr()
+    assert main([*data["command"][1:3], checkpoint, *data["command"][4:], "--json", "--no-progress"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    timing = "episodes_per_second"
+    assert {k: v for k, v in printed.items() if k != timing} == {k: v for k, v in data["report"].items() if k != timing}
+    assert data["report"]["injected_failures"] > 0  # a failure rate of 0.5 over every grasp and placement
+    for column in ("failed_primitives", "injected_failures", "disturbed_steps"):
+        assert sum(data["episodes"][column]) == data["report"][column]
+    assert data["episodes"]["seed"] == list(lh.scene_seeds(piece))
+    monkeypatch.setattr(making, "evaluate_study_piece", _refuse)
+    served = maker.evaluation(FAILING, "mtgc_dt", 0, 3)
+    assert (served["key_sha256"], served["data"]) == (record["key_sha256"], data)
+
+
+def _flag_values(flags: str) -> dict:
+    """`--name value` / `--name` / `--no-name` tokens -> {field: value as typed, or True / False}."""
+    tokens, values = flags.split(), {}
+    for i, token in enumerate(tokens):
+        if not token.startswith("--"):
+            continue
+        given = tokens[i + 1] if i + 1 < len(tokens) and not tokens[i + 1].startswith("--") else None
+        name = token[2:].replace("-", "_")
+        if given is None and name.startswith("no_"):
+            values[name[3:]] = False
+        else:
+            values[name] = True if given is None else given
+    return values
+
+
+def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, monkeypatch):
+    """Each frozen contender's training piece runs FROZEN's flags (the tiny budget appended, the
+    declared seed), recorded under its declared key; its config is what those flags parse to; the
+    second call serves the record and the checkpoint."""
+    from experiments import making
+
+    maker = _maker(tmp_path)
+    for contender, (_, flags) in lh.FROZEN.items():
+        checkpoint = maker.checkpoint(TINY, contender, 0)
+        piece = lh.train_piece(TINY, contender, 0)
+        record = maker.store.find("train", piece.name, piece.key)
+        assert record is not None and os.path.exists(checkpoint)
+        summary = record["data"]["summary"]
+        assert " ".join(summary["command"]).startswith(f"dthrl train {flags} --steps 2 --seed 0 --dataset ")
+        expected = {**_flag_values(flags), "steps": "2", "seed": "0"}
+        expected.pop("method")
+        for name, value in expected.items():
+            got = summary["config"][name]
+            assert got == (value if isinstance(value, bool) else type(got)(value)), (contender, name)
+        assert summary["method"] == _flag_values(flags)["method"]
+        assert record["data"]["weights_sha256"]
+    monkeypatch.setattr(making, "train_study_piece", _refuse)
+    for contender in lh.FROZEN:
+        maker.checkpoint(TINY, contender, 0)
+
+
+def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, monkeypatch):
+    """Symbolic: one collection over N = 3..6, recorded under the declared key and served after. A
+    simulator: one native file per size, seeds in blocks, the setting's noise and failures, then one
+    conversion of the four files."""
+    from demos import convert, rearrange
+    from experiments.making import collect_study_dataset
+    from policies.data.dataset import load_dataset
+
+    maker = _maker(tmp_path)
+    path = maker.dataset(TINY)
+    piece = lh.dataset_piece(TINY)
+    record = maker.store.find("dataset", piece.name, piece.key)
+    dataset = load_dataset(path)
+    assert record["data"]["episodes"] == len(dataset) == TINY.demo_episodes
+    assert sorted({int(n) for n in dataset.num_cubes}) == list(lh.TRAINING_SIZES)
+    collected, converted = [], []
+    monkeypatch.setattr(rearrange, "collect_rearrange", lambda spec, out, **_: collected.append((spec, out)))
+    monkeypatch.setattr(convert, "to_dataset", lambda demos, out, **_: converted.append((demos, out)))
+    noisy = replace(lh.STUDY[1], demo_episodes=8)
+    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False)
+    assert [(s.num_cubes, s.seed, s.episodes, s.backend, s.state, s.perception) for s, _ in collected] == [
+        (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in enumerate(lh.TRAINING_SIZES)]
+    assert converted == [([out for _, out in collected], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
