@@ -4,9 +4,10 @@ ManiSkill demonstrations at N = 3..6, each training run, each evaluation) as a r
 its price from committed records; and the page's section (``rows``, ``render``).
 
 One declaration serves two readers: ``scripts/price_long_horizon_study.py`` prints the price
-(``report``), and ``dthrl reproduce --sections long-horizon`` serves each piece from the record store
-or lists it as pending with its share of the same price (``study_rows``). Nothing here makes a piece:
-the rearrangement family has no making side in ``experiments.making`` yet (``MAKING_MISSING``).
+(``report``), and ``dthrl reproduce`` serves each piece from the record store or lists it as pending
+with its share of the same price (``study_rows``). Asked for by name (``--sections long-horizon``, not
+store-only) it first makes what the store lacks (``StudyMaker``: the demonstrations, the frozen
+contenders' runs and evaluations, the planners; not ``MAKING_MISSING``), each piece recorded as it ends.
 
 Every cost comes from a committed record, never a typed number:
 
@@ -86,11 +87,10 @@ FROZEN = {  # contender -> (its key in docs/records/long_horizon_freeze, its `dt
 """The frozen contenders (docs/baselines.md "Frozen on tuning scenes (issue 51)"): the shared 32-wide
 set encoder, the action mask for all, 600 updates of 335 macro steps (1800 for CQL). HAC online and
 the planners were not part of the freeze: HAC online trains to ``ResultsPlan``'s ManiSkill budget."""
-MAKING_MISSING = ("the rearrangement family has no making side in experiments.making: no DataSpec for a "
-                  "`--task rearrange` ManiSkill collection at N = 3..6, no RunSpec/TRAINING entry for the "
-                  "frozen contenders' flags (--action-mask, --reverse-relations, --settled, --pel-distance data), "
-                  "no evaluation at --state camera, and no HAC online on rearrange")
-"""What ``dthrl reproduce`` would need to make this study's pieces (until then they are pending)."""
+MAKING_MISSING = ("HAC online (the method exists, `hac_online --network objects`, but it was not part of the "
+                  "freeze: the study declares no `dthrl train` flags for it) and learners trained on a dataset's "
+                  "true states (the true-state reference; the plan that fits trains none there)")
+"""What ``StudyMaker`` does not make (those pieces stay pending)."""
 
 
 @dataclass(frozen=True)
@@ -465,19 +465,34 @@ class StudyMaker:
             record = self.store.write(piece.kind, piece.name, piece.key, data)
         return record
 
+    def planner(self, setting: Setting, contender: str, n: int) -> dict:
+        """A planner piece's record, run where missing."""
+        from experiments.making import run_study_planner
+
+        piece = eval_piece(setting, contender, 0, n)
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None:
+            self.store.require_missing(piece.kind, piece.name)
+            record = self.store.write(piece.kind, piece.name, piece.key, run_study_planner(piece.key, self.plan, self.progress))
+        return record
+
     def make(self, study: tuple) -> None:
         """Every piece of ``study`` this code makes, setting by setting: its dataset, then per frozen
-        contender and training seed the run and its evaluations at every size (``MAKING_MISSING``: the rest)."""
-        for s in (s for s in study if s.own_data):
+        contender and training seed the run and its evaluations at every size, then the planners at
+        every size (``MAKING_MISSING``: the rest)."""
+        for s in study:
             data = dataset_piece(s)
-            if self.store.find(data.kind, data.name, data.key) is None:  # a recorded one's file: only when a run needs it
-                self.dataset(s)
-            for c in (c for c in s.learners if c in FROZEN):
+            if s.own_data and self.store.find(data.kind, data.name, data.key) is None:  # a recorded one's file: only
+                self.dataset(s)  # when a run needs it
+            for c in (c for c in s.learners if c in FROZEN and s.own_data):
                 for seed in range(s.runs_of(c)):
                     if self.store.find("train", train_piece(s, c, seed).name, train_piece(s, c, seed).key) is None:
                         self.checkpoint(s, c, seed)
                     for n in s.sizes_of(c):
                         self.evaluation(s, c, seed, n)
+            for c in PLANNERS:
+                for n in s.sizes_of(c):
+                    self.planner(s, c, n)
 
 
 # ---- the page's section ---------------------------------------------------------------------------
@@ -518,6 +533,15 @@ def study_rows(store, records: str = RECORDS, maker: StudyMaker = None) -> dict:
     return out
 
 
+def section_rows(run) -> dict:
+    """The section's rows in ``dthrl reproduce`` (``run``: a ``pipeline.SectionRun``): its pieces made
+    only when the section is asked for by name (``--sections long-horizon``, not store-only), since
+    the study costs tens of CPU hours; a full rebuild lists them."""
+    c = run.c
+    maker = StudyMaker(c.store, c.plan, c.data_dir, c.runs_dir, c.progress) if "long horizon" in run.named else None
+    return study_rows(c.store, maker=maker)
+
+
 def _print_pending(study: dict) -> None:
     print(f"long-horizon study: {len(study['recorded'])} of {len(study['recorded']) + len(study['pending'])} records "
           f"in the store; pending, priced at {study['pending_cpu_hours']:.1f} CPU h of {study['plan_cpu_hours']:.1f}:")
@@ -525,7 +549,7 @@ def _print_pending(study: dict) -> None:
         if line["recorded"] < line["records"]:
             print(f"  {line['setting']:<24} {line['piece']:<78} {line['records'] - line['recorded']:>5} records "
                   f"{line['pending_cpu_hours']:7.2f} CPU h")
-    print(f"  not made by dthrl reproduce: {study['making']}")
+    print(f"  not made by dthrl reproduce --sections long-horizon: {study['making']}")
 
 
 def long_horizon_section(results: dict, out: str = "", figures: dict = None) -> list[str]:

@@ -220,18 +220,22 @@ def dthrl_args(argv: list[str]):
     return build_parser(argv).parse_args(argv)
 
 
-def study_eval_argv(checkpoint: str, key: dict) -> list[str]:
-    """The `dthrl eval --task rearrange` command of a long-horizon eval key (``long_horizon.eval_piece``):
-    one run of ``episodes`` scenes from ``base_seed``; a noise grade reads the camera through that
-    sensor, a failure rate injects failures of each grasp and placement."""
-    argv = ["eval", "--checkpoint", checkpoint, "--task", key["task"], "--backend", key["backend"],
-            "--num-cubes", str(key["num_cubes"]), "--seeds", "1", "--episodes", str(key["episodes"]),
-            "--seed", str(key["base_seed"]), "--state", key.get("state", "camera")]
+def _study_scene_argv(key: dict) -> list[str]:
+    """A long-horizon evaluation key's scenes as `dthrl eval` / `dthrl expert` options: ``episodes``
+    scenes from ``base_seed``; a noise grade reads the camera through that sensor, a failure rate
+    injects failures of each grasp and placement."""
+    argv = ["--task", key["task"], "--backend", key["backend"], "--num-cubes", str(key["num_cubes"]),
+            "--episodes", str(key["episodes"]), "--seed", str(key["base_seed"]), "--state", key.get("state", "camera")]
     if key.get("noise"):
         argv += ["--perception", f"camera_noise_{key['noise']}"]
     if key.get("failure_rate"):
         argv += ["--failure-rate", str(key["failure_rate"])]
     return argv
+
+
+def study_eval_argv(checkpoint: str, key: dict) -> list[str]:
+    """The `dthrl eval --task rearrange` command of a long-horizon eval key (``long_horizon.eval_piece``): one run."""
+    return ["eval", "--checkpoint", checkpoint, *_study_scene_argv(key), "--seeds", "1"]
 
 
 STUDY_EPISODE_COLUMNS = ("failed_primitives", "injected_failures", "disturbed_steps")
@@ -324,3 +328,20 @@ def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
         demos.append(demo)
     to_dataset(demos, out, overwrite=True)
     return out
+
+
+def run_study_planner(key: dict, plan: ResultsPlan, progress: bool) -> dict:
+    """A planner record's data for a long-horizon planner ``key``: the call `dthrl expert --task
+    rearrange` makes (the expert reading the key's state) on its scenes, its report and per-episode outcomes."""
+    from policies.cli.common import rearrange_kwargs
+    from policies.core.rearrange_expert import run_rearrange_expert
+
+    argv = ["expert", *_study_scene_argv(key)]
+    args = dthrl_args(argv)
+    report, episodes = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
+                                            progress=progress, workers=plan.fan_out(args.episodes), **rearrange_kwargs(args))
+    columns = {c: [getattr(e, c) for e in episodes]
+               for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
+    columns.update(failed_primitives=[len(e.primitive_failures) for e in episodes],
+                   injected_failures=[sum(f.endswith(" (injected)") for f in e.primitive_failures) for e in episodes])
+    return {"report": report.to_dict(), "episodes": columns, "command": ["dthrl", *argv]}

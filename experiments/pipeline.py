@@ -16,7 +16,7 @@ from experiments.costs import estimate, own_seconds, record_span, wall_seconds
 from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
 from experiments.generalization import generalization_datasets, run_generalization, shipped_choice
 from experiments.hac_online import run_online_rows
-from experiments.long_horizon import long_horizon_section, study_rows
+from experiments.long_horizon import long_horizon_section, section_rows
 from experiments.making import write_json
 from experiments.plan import (
     SECTIONS,
@@ -134,6 +134,8 @@ class SectionRun:
     robosuite: bool
     contenders: Optional[list[str]]
     out: dict = field(default_factory=dict)
+    named: tuple = ()
+    """The sections this run was asked for by name (``--sections``; none: every section)."""
 
 
 SECTION_DECLARATIONS = (  # each after those it reads
@@ -151,7 +153,7 @@ SECTION_DECLARATIONS = (  # each after those it reads
             generalization_section),
     Section("HAC online", "seeded", lambda r, choose: run_online_rows(r.c, r.plan, r.out["seeded"], choose),
             choose_candidate),  # its rows join the main comparison's, rendered there
-    Section("long horizon", "long_horizon", lambda r, _: study_rows(r.c.store), None, long_horizon_section),
+    Section("long horizon", "long_horizon", lambda r, _: section_rows(r), None, long_horizon_section),
     Section("datasets", None, None),  # the datasets' summaries, read after the sections (rendered in the setup)
 )
 assert tuple(s.name for s in SECTION_DECLARATIONS) == SECTIONS, "pipeline and plan.SECTIONS name other sections"
@@ -162,7 +164,7 @@ def _run_sections(c: Collector, plan: ResultsPlan, robosuite: bool, sections: Op
     """The declared sections with ``c`` (``sections``: only these, None: all; the main comparison
     always), in order, each piece counted towards the section collecting it (``c.section``); a
     section left out gives its key an empty dict."""
-    run = SectionRun(c, plan, robosuite, contenders)
+    run = SectionRun(c, plan, robosuite, contenders, named=tuple(sections or ()))
     chosen = set(SECTIONS if sections is None else (CHOSEN_FIRST, *sections))
     for section in SECTION_DECLARATIONS:
         c.section = section.name

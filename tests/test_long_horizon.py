@@ -251,3 +251,81 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
     assert [(s.num_cubes, s.seed, s.episodes, s.backend, s.state, s.perception) for s, _ in collected] == [
         (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in enumerate(lh.TRAINING_SIZES)]
     assert converted == [([out for _, out in collected], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
+
+
+def test_a_planner_piece_is_what_dthrl_expert_reports(tmp_path, monkeypatch, capsys):
+    """The planner reading the camera with injected failures: its record is `dthrl expert --task
+    rearrange --json` of its command on the declared scenes; served on the second call."""
+    from experiments import making
+    from policies.cli import main
+
+    maker = _maker(tmp_path)
+    record = maker.planner(FAILING, "planner_camera", 3)
+    piece = lh.eval_piece(FAILING, "planner_camera", 0, 3)
+    assert (record["kind"], record["name"], record["key"]) == ("planner", piece.name, piece.key)
+    data = record["data"]
+    capsys.readouterr()
+    assert main([*data["command"][1:], "--json", "--no-progress"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert {k: printed[k] for k in data["report"] if k != "episodes_per_second"} == {
+        k: v for k, v in data["report"].items() if k != "episodes_per_second"}
+    assert data["episodes"]["seed"] == list(lh.scene_seeds(piece))
+    assert sum(data["episodes"]["injected_failures"]) > 0
+    monkeypatch.setattr(making, "run_study_planner", _refuse)
+    assert maker.planner(FAILING, "planner_camera", 3)["data"] == data
+
+
+def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeypatch):
+    """`--sections long-horizon` (not store-only) makes the plan that fits; a full or store-only
+    rebuild makes nothing. A run stopped mid-study keeps every piece finished before, and the next
+    run makes only the rest (no finished run trained again)."""
+    from experiments import making
+    from experiments.pipeline import SectionRun
+    from experiments.plan import ResultsPlan
+    from experiments.scheduler import collector
+
+    asked = []
+    monkeypatch.setattr(lh.StudyMaker, "make", lambda self, study: asked.append(study))
+    for store_only, named in ((False, ()), (True, ("long horizon",)), (False, ("long horizon",))):
+        c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / f"store{store_only}"), (), False, store_only)
+        lh.section_rows(SectionRun(c, c.plan, False, None, named=named))
+    _, fits = lh.cut_plan(lh.STUDY, lh.read_costs(lh.RECORDS), lh.TARGET_HOURS * lh.CORES)
+    assert asked == [fits]
+    from experiments import pipeline
+
+    named = []
+    monkeypatch.setattr(pipeline, "run_seeded_comparison", lambda *a: {})
+    monkeypatch.setattr(pipeline, "section_rows", lambda r: named.append(r.named) or {})
+    pipeline._run_sections(c, c.plan, False, ("long horizon",))
+    assert named == [("long horizon",)]  # what `dthrl reproduce --sections long-horizon` passes
+    monkeypatch.undo()
+
+    evaluate, trained = making.evaluate_study_piece, []
+    train = making.train_study_piece
+
+    def stops_at_the_second(*args):
+        if len(trained) > 1:
+            raise KeyboardInterrupt
+        return evaluate(*args)
+
+    monkeypatch.setattr(making, "train_study_piece", lambda *a: trained.append(a[2]) or train(*a))
+    monkeypatch.setattr(making, "evaluate_study_piece", stops_at_the_second)
+    study = (replace(TINY, sizes=(3,)),)
+    maker = _maker(tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        maker.make(study)
+    kept = {(r["kind"], r["name"]) for r in maker.store.records()}
+    first, second = (lh.train_piece(study[0], c, 0).name for c in list(lh.FROZEN)[:2])
+    assert {("dataset", lh.dataset_piece(study[0]).name), ("train", first), ("train", second),
+            ("eval", lh.eval_piece(study[0], "mtgc_dt", 0, 3).name)} == kept
+    monkeypatch.setattr(making, "evaluate_study_piece", evaluate)
+    monkeypatch.setattr(making, "collect_study_dataset", _refuse)
+    trained.clear()
+    maker.make(study)
+    assert [os.path.basename(folder) for folder in trained] == [lh.train_piece(study[0], c, 0).name
+                                                                for c in list(lh.FROZEN)[2:]]
+    made = {(r["kind"], r["name"]) for r in maker.store.records()}
+    expected = {(p.kind, p.name) for p in [lh.dataset_piece(study[0])] + [
+        lh.train_piece(study[0], c, 0) for c in lh.FROZEN] + [
+        lh.eval_piece(study[0], c, 0, 3) for c in (*lh.FROZEN, *lh.PLANNERS)]}
+    assert made == expected
