@@ -14,7 +14,7 @@ from typing import Callable, Optional
 
 from experiments.plan import TASK_ORDER, DataSpec, ResultsPlan, RunSpec, demo_path, run_config
 from experiments.settings import EvalSetting
-from policies.experiments.records import episode_columns, write_atomically
+from policies.experiments.records import episode_columns, key_sha256, write_atomically
 from policies.methods import get_method
 from policies.methods.checkpoint import file_sha256, weights_sha256
 
@@ -297,10 +297,10 @@ def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
     """The training dataset ``out`` of a long-horizon dataset ``key`` (``long_horizon.dataset_piece``),
     the camera's estimate as its states (the true state beside them). Symbolic: one collection over
     the sizes in turn (`dthrl collect --task rearrange --backend symbolic`). A simulator: one native
-    file per size in DATA_DIR/demos/long_horizon (`dthrl collect --task rearrange --backend maniskill`;
-    size k of K takes episodes
-    ``episodes // K`` from seed ``seed + k * (episodes // K)``), each kept once whole, then converted
-    together (`dthrl convert dataset`); an interrupted size is collected again."""
+    file per size in DATA_DIR/demos/long_horizon, named by the key's hash (`dthrl collect --task
+    rearrange --backend maniskill`; size k of K takes ``episodes // K`` episodes from seed
+    ``seed + k * (episodes // K)``), each kept once whole, then converted together (`dthrl convert
+    dataset`); an interrupted size is collected again."""
     import shutil
 
     sizes, perception = tuple(key["num_cubes"]), f"camera_noise_{key['noise']}" if key.get("noise") else "camera"
@@ -319,7 +319,7 @@ def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
     per_size, demos = key["episodes"] // len(sizes), []
     for k, n in enumerate(sizes):
         demo = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "demos", "long_horizon",
-                            f"{os.path.basename(out)[:-3]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
+                            f"{os.path.basename(out)[:-3]}_{key_sha256(key)[:12]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
         if not os.path.exists(demo):
             shutil.rmtree(demo + ".parts", ignore_errors=True)  # an interrupted collection of this size
             os.makedirs(os.path.dirname(demo), exist_ok=True)
