@@ -223,6 +223,7 @@ def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, mon
             assert got == (value if isinstance(value, bool) else type(got)(value)), (contender, name)
         assert summary["method"] == _flag_values(flags)["method"]
         assert record["data"]["weights_sha256"]
+        assert lh.train_piece(lh.STUDY[0], contender, 0).key["flags"] == flags  # the study itself: FROZEN's alone
     monkeypatch.setattr(making, "train_study_piece", _refuse)
     for contender in lh.FROZEN:
         maker.checkpoint(TINY, contender, 0)
@@ -244,13 +245,20 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
     assert record["data"]["episodes"] == len(dataset) == TINY.demo_episodes
     assert sorted({int(n) for n in dataset.num_cubes}) == list(lh.TRAINING_SIZES)
     collected, converted = [], []
-    monkeypatch.setattr(rearrange, "collect_rearrange", lambda spec, out, **_: collected.append((spec, out)))
+    def collect(spec, out, **_):
+        collected.append((spec, out))
+        open(out, "w").close()
+
+    monkeypatch.setattr(rearrange, "collect_rearrange", collect)
     monkeypatch.setattr(convert, "to_dataset", lambda demos, out, **_: converted.append((demos, out)))
     noisy = replace(lh.STUDY[1], demo_episodes=8)
     collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False)
     assert [(s.num_cubes, s.seed, s.episodes, s.backend, s.state, s.perception) for s, _ in collected] == [
         (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in enumerate(lh.TRAINING_SIZES)]
     assert converted == [([out for _, out in collected], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
+    os.remove(collected[1][1])  # a size that did not finish: collected again, the others kept
+    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False)
+    assert [s.num_cubes for s, _ in collected[4:]] == [lh.TRAINING_SIZES[1]] and len(converted) == 2
 
 
 def test_a_planner_piece_is_what_dthrl_expert_reports(tmp_path, monkeypatch, capsys):
