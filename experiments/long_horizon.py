@@ -480,13 +480,15 @@ class StudyMaker:
         """Every piece of ``study`` this code makes, setting by setting: its dataset, then per frozen
         contender and training seed the run and its evaluations at every size, then the planners at
         every size (``MAKING_MISSING``: the rest)."""
+        def lacks(piece: Piece) -> bool:
+            return self.store.find(piece.kind, piece.name, piece.key) is None
+
         for s in study:
-            data = dataset_piece(s)
-            if s.own_data and self.store.find(data.kind, data.name, data.key) is None:  # a recorded one's file: only
-                self.dataset(s)  # when a run needs it
+            if s.own_data and lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
+                self.dataset(s)
             for c in (c for c in s.learners if c in FROZEN and s.own_data):
                 for seed in range(s.runs_of(c)):
-                    if self.store.find("train", train_piece(s, c, seed).name, train_piece(s, c, seed).key) is None:
+                    if lacks(train_piece(s, c, seed)):
                         self.checkpoint(s, c, seed)
                     for n in s.sizes_of(c):
                         self.evaluation(s, c, seed, n)
