@@ -4,9 +4,10 @@ ManiSkill demonstrations at N = 3..6, each training run, each evaluation) as a r
 its price from committed records; and the page's section (``rows``, ``render``).
 
 One declaration serves two readers: ``scripts/price_long_horizon_study.py`` prints the price
-(``report``), and ``dthrl reproduce --sections long-horizon`` serves each piece from the record store
-or lists it as pending with its share of the same price (``study_rows``). Nothing here makes a piece:
-the rearrangement family has no making side in ``experiments.making`` yet (``MAKING_MISSING``).
+(``report``), and ``dthrl reproduce`` serves each piece from the record store or lists it as pending
+with its share of the same price (``study_rows``). Asked for by name (``--sections long-horizon``, not
+store-only) it first makes what the store lacks (``StudyMaker``: the demonstrations, the frozen
+contenders' runs and evaluations, the planners; not ``MAKING_MISSING``), each piece recorded as it ends.
 
 Every cost comes from a committed record, never a typed number:
 
@@ -86,11 +87,10 @@ FROZEN = {  # contender -> (its key in docs/records/long_horizon_freeze, its `dt
 """The frozen contenders (docs/baselines.md "Frozen on tuning scenes (issue 51)"): the shared 32-wide
 set encoder, the action mask for all, 600 updates of 335 macro steps (1800 for CQL). HAC online and
 the planners were not part of the freeze: HAC online trains to ``ResultsPlan``'s ManiSkill budget."""
-MAKING_MISSING = ("the rearrangement family has no making side in experiments.making: no DataSpec for a "
-                  "`--task rearrange` ManiSkill collection at N = 3..6, no RunSpec/TRAINING entry for the "
-                  "frozen contenders' flags (--action-mask, --reverse-relations, --settled, --pel-distance data), "
-                  "no evaluation at --state camera, and no HAC online on rearrange")
-"""What ``dthrl reproduce`` would need to make this study's pieces (until then they are pending)."""
+MAKING_MISSING = ("HAC online (the method exists, `hac_online --network objects`, but it was not part of the "
+                  "freeze: the study declares no `dthrl train` flags for it) and learners trained on a dataset's "
+                  "true states (the true-state reference; the plan that fits trains none there)")
+"""What ``StudyMaker`` does not make (those pieces stay pending)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,12 @@ class Setting:
     """Its part of every record name of the setting."""
     options: tuple = ()
     """(field, value) pairs of its record keys: the policy's state, the noise grade, the failure rate."""
+    backend: str = "maniskill"
+    """Where its demonstrations are collected and its evaluations run (the tests' tiny study: symbolic)."""
+    scenes: int = SCENES
+    demo_episodes: int = DEMO_EPISODES
+    train_flags: str = ""
+    """Appended to each frozen contender's flags (the tests' tiny budgets; the study: none)."""
 
     def runs_of(self, contender: str) -> int:
         """Trained models to evaluate (a planner is one)."""
@@ -146,14 +152,15 @@ class Piece:
 def dataset_piece(setting: Setting) -> Piece:
     """The ManiSkill demonstrations a setting with data of its own trains on (the primary's otherwise)."""
     source = setting if setting.own_data else STUDY[0]
-    key = {"task": "rearrange", "backend": "maniskill", "num_cubes": list(TRAINING_SIZES), "episodes": DEMO_EPISODES,
+    key = {"task": "rearrange", "backend": source.backend, "num_cubes": list(TRAINING_SIZES), "episodes": source.demo_episodes,
            "seed": DEMO_SEED, **dict(o for o in source.options if o[0] != "state")}
     return Piece("dataset", f"long_horizon_{source.slug}_rearrange_n3-6", key)
 
 
 def train_piece(setting: Setting, contender: str, seed: int) -> Piece:
     name = f"long_horizon_{setting.slug}_{contender}_s{seed}"
-    flags = FROZEN[contender][1] if contender in FROZEN else "dthrl train --method hac_online (ResultsPlan's ManiSkill budget)"
+    flags = (" ".join((FROZEN[contender][1], setting.train_flags)).strip() if contender in FROZEN
+             else "dthrl train --method hac_online (ResultsPlan's ManiSkill budget)")
     return Piece("train", name, {"run": name, "flags": flags, "seed": seed, "data": dataset_piece(setting).name,
                                  **dict(setting.options)})
 
@@ -161,11 +168,11 @@ def train_piece(setting: Setting, contender: str, seed: int) -> Piece:
 def eval_piece(setting: Setting, contender: str, seed: int, n: int) -> Piece:
     """An evaluation of a training run (or a planner: kind ``planner``, ``seed`` unused) at N = ``n``."""
     run = f"long_horizon_{setting.slug}_{contender}" + ("" if contender in PLANNERS else f"_s{seed}")
-    key = {"run": run, "backend": "maniskill", "task": "rearrange", "num_cubes": n, "episodes": SCENES,
+    key = {"run": run, "backend": setting.backend, "task": "rearrange", "num_cubes": n, "episodes": setting.scenes,
            "base_seed": TEST_BASE_SEED, **dict(setting.options)}
     if contender in PLANNERS:  # a planner reads the state its name says, whatever the setting's learners read
         key["state"] = contender.removeprefix("planner_")
-    return Piece("planner" if contender in PLANNERS else "eval", f"{run}__maniskill__rearrange__n{n}", key)
+    return Piece("planner" if contender in PLANNERS else "eval", f"{run}__{setting.backend}__rearrange__n{n}", key)
 
 
 def scene_seeds(piece: Piece) -> range:
@@ -395,6 +402,101 @@ def report(records: str = RECORDS) -> dict:
             "plan_cpu_hours": total(plan_lines), "fits": total(plan_lines) <= capacity}
 
 
+# ---- making the pieces (``dthrl reproduce --sections long-horizon``, not store-only) --------------
+
+@dataclass
+class StudyMaker:
+    """Makes the pieces of a study the ``store`` lacks (``experiments.making``'s study functions), each
+    recorded as it ends, so a stopped run loses at most the piece in progress: datasets in
+    DATA_DIR/datasets, runs (resumed from their last checkpoint) in RUNS/train/<name>."""
+
+    store: object
+    plan: ResultsPlan
+    data_dir: str
+    runs_dir: str
+    progress: bool = False
+
+    def dataset(self, setting: Setting) -> str:
+        """The file of the setting's dataset piece, collected where missing (recorded once)."""
+        from experiments.making import collect_study_dataset, dataset_contents
+        from policies.methods.checkpoint import file_sha256
+
+        piece = dataset_piece(setting)
+        path = os.path.join(self.data_dir, "datasets", f"{piece.name}.h5")
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None or not os.path.exists(path):  # no record: a file left here may be half written
+            self.store.require_missing(piece.kind, piece.name)
+            collect_study_dataset(piece.key, path, self.progress)
+            if record is None:
+                self.store.write(piece.kind, piece.name, piece.key, dataset_contents(path, file_sha256(path)))
+        return path
+
+    def checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
+        """The checkpoint of a training piece, trained where the store or this machine lacks it."""
+        import shutil
+
+        from experiments.making import train_study_piece, trained_record_data
+        from policies.methods.checkpoint import file_sha256
+
+        piece = train_piece(setting, contender, seed)
+        folder = os.path.join(self.runs_dir, "train", piece.name)
+        checkpoint = os.path.join(folder, "ckpt.pt")
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None or not os.path.exists(checkpoint):
+            self.store.require_missing(piece.kind, piece.name)
+            if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
+                shutil.rmtree(folder, ignore_errors=True)
+            dataset = self.dataset(setting)
+            summary = train_study_piece(piece.key["flags"], dataset, folder, seed, self.progress)
+            if record is None:
+                self.store.write(piece.kind, piece.name, piece.key,
+                                 trained_record_data(summary, checkpoint, file_sha256(dataset)))
+        return checkpoint
+
+    def evaluation(self, setting: Setting, contender: str, seed: int, n: int) -> dict:
+        """An eval piece's record, evaluated where missing."""
+        from experiments.making import evaluate_study_piece
+
+        piece = eval_piece(setting, contender, seed, n)
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None:
+            self.store.require_missing(piece.kind, piece.name)
+            data = evaluate_study_piece(self.checkpoint(setting, contender, seed), piece.key, self.plan, self.progress)
+            record = self.store.write(piece.kind, piece.name, piece.key, data)
+        return record
+
+    def planner(self, setting: Setting, contender: str, n: int) -> dict:
+        """A planner piece's record, run where missing."""
+        from experiments.making import run_study_planner
+
+        piece = eval_piece(setting, contender, 0, n)
+        record = self.store.find(piece.kind, piece.name, piece.key)
+        if record is None:
+            self.store.require_missing(piece.kind, piece.name)
+            record = self.store.write(piece.kind, piece.name, piece.key, run_study_planner(piece.key, self.plan, self.progress))
+        return record
+
+    def make(self, study: tuple) -> None:
+        """Every piece of ``study`` this code makes, setting by setting: its dataset, then per frozen
+        contender and training seed the run and its evaluations at every size, then the planners at
+        every size (``MAKING_MISSING``: the rest)."""
+        def lacks(piece: Piece) -> bool:
+            return self.store.find(piece.kind, piece.name, piece.key) is None
+
+        for s in study:
+            if s.own_data and lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
+                self.dataset(s)
+            for c in (c for c in s.learners if c in FROZEN and s.own_data):
+                for seed in range(s.runs_of(c)):
+                    if lacks(train_piece(s, c, seed)):
+                        self.checkpoint(s, c, seed)
+                    for n in s.sizes_of(c):
+                        self.evaluation(s, c, seed, n)
+            for c in PLANNERS:
+                for n in s.sizes_of(c):
+                    self.planner(s, c, n)
+
+
 # ---- the page's section ---------------------------------------------------------------------------
 
 def _found(store, piece: Piece, cache: dict) -> bool:
@@ -404,14 +506,16 @@ def _found(store, piece: Piece, cache: dict) -> bool:
     return cache[piece.kind, piece.name]
 
 
-def study_rows(store, records: str = RECORDS) -> dict:
+def study_rows(store, records: str = RECORDS, maker: StudyMaker = None) -> dict:
     """The section's entry of the results: the plan that fits (``cut_plan``), each of its records
     served from ``store`` or pending with its share of the price; per price line, its records, those
-    in the store and the CPU hours still needed. Prints the pending lines (nothing is made here:
-    ``MAKING_MISSING``)."""
+    in the store and the CPU hours still needed. With a ``maker`` (not store-only) the pieces it can
+    make are made first (``StudyMaker.make``; not the rest: ``MAKING_MISSING``). Prints the pending lines."""
     costs = read_costs(records)
     capacity = TARGET_HOURS * CORES
     cuts, plan = cut_plan(STUDY, costs, capacity)
+    if maker is not None and not store.store_only:
+        maker.make(plan)
     found: dict = {}
     lines = []
     for line in priced_lines(plan, costs):
@@ -431,6 +535,15 @@ def study_rows(store, records: str = RECORDS) -> dict:
     return out
 
 
+def section_rows(run) -> dict:
+    """The section's rows in ``dthrl reproduce`` (``run``: a ``pipeline.SectionRun``): its pieces made
+    only when the section is asked for by name (``--sections long-horizon``, not store-only), since
+    the study costs tens of CPU hours; a full rebuild lists them."""
+    c = run.c
+    maker = StudyMaker(c.store, c.plan, c.data_dir, c.runs_dir, c.progress) if "long horizon" in run.named else None
+    return study_rows(c.store, maker=maker)
+
+
 def _print_pending(study: dict) -> None:
     print(f"long-horizon study: {len(study['recorded'])} of {len(study['recorded']) + len(study['pending'])} records "
           f"in the store; pending, priced at {study['pending_cpu_hours']:.1f} CPU h of {study['plan_cpu_hours']:.1f}:")
@@ -438,7 +551,7 @@ def _print_pending(study: dict) -> None:
         if line["recorded"] < line["records"]:
             print(f"  {line['setting']:<24} {line['piece']:<78} {line['records'] - line['recorded']:>5} records "
                   f"{line['pending_cpu_hours']:7.2f} CPU h")
-    print(f"  not made by dthrl reproduce: {study['making']}")
+    print(f"  not made by dthrl reproduce --sections long-horizon: {study['making']}")
 
 
 def long_horizon_section(results: dict, out: str = "", figures: dict = None) -> list[str]:
