@@ -16,7 +16,8 @@ import json
 import re
 import time
 
-OPTIONS = {"off": {}, "on": {"early_stop": True}}
+OPTIONS = {"off": {"early_stop": False}, "on": {"early_stop": True}}
+"""Env keyword arguments per option, both explicit (whatever the controllers' default is)."""
 
 
 def measure(backend: str, task: str, num_cubes: int, episodes: int, seed: int, checkpoint=None) -> dict:
