@@ -65,7 +65,9 @@ def _sections(args: argparse.Namespace) -> tuple:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from experiments import run_reproduce
     from experiments.blocks import quoting_pages
+    from policies.primitives.waypoints import EARLY_STOP_ENV
 
+    os.environ.setdefault(EARLY_STOP_ENV, "0")  # the store's records: the primitives' full waits (docs/records.md)
     plan, runs = _plan(args)
     sections, contenders = _sections(args)
     whole = sections is None and contenders is None and not args.quick

@@ -24,7 +24,7 @@ from maniskill_dthrl.tasks.common import PERCEPTION_CAMERA_UIDS
 from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
 from policies.primitives.perception import RGBDFrame, uses_camera
-from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
+from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController, early_stop_or_default
 
 CONTROL_MODES = {"joint": "pd_joint_pos", "ee_pose": "pd_ee_pose"}
 """ManiSkill control mode of each execution path (``policies.core.controller.CONTROL_PATHS``)."""
@@ -86,10 +86,9 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
             ``_control_step``).
         early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
             within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
-            off by default (measured: a fifth fewer control steps, the same success; but the
-            five-cube cross-simulator check of ``tests/test_demos.py`` fails with it on, on an
-            episode whose simulators part ways with it off too:
-            docs/tasks_and_primitives.md).
+            None (default): on, except with ``record`` (``waypoints.early_stop_or_default``: a
+            collection keeps the full waits of the store's demonstrations); measured: a fifth
+            fewer control steps, the same success (docs/tasks_and_primitives.md, "Fewer control steps").
         env_kwargs: extra keyword arguments for ``gym.make`` of the ManiSkill task.
 
     The task's low-level time limit is the ceiling of a macro-level episode at the task's
@@ -113,12 +112,13 @@ class ManiSkillPrimitiveController(WaypointPrimitiveController):
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
         inner_loop: str = "lean",
-        early_stop: bool = False,
+        early_stop: Optional[bool] = None,
         **env_kwargs: Any,
     ):
         self.task = task
         self.exact_resets = exact_resets
-        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop, early_stop)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop,
+                             early_stop_or_default(early_stop, record))
         kwargs = dict(
             obs_mode="state",
             control_mode=CONTROL_MODES[control],

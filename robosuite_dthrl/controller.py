@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from policies.core import geometry as g
 from policies.core.tasks import EpisodeConfig, TaskSpec, task_size_kwargs
 from policies.primitives.perception import RGBDFrame, intrinsic_from_fovy
-from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController
+from policies.primitives.waypoints import CLOSED, OPEN, RELEASE, WaypointPrimitiveController, early_stop_or_default
 from robosuite_dthrl import tasks as _tasks  # noqa: F401  (registers the robosuite envs)
 from robosuite_dthrl.recording import RobosuiteRecorder
 from robosuite_dthrl.tasks import PERCEPTION_CAMERA_NAMES, TABLE_TOP_Z
@@ -200,7 +200,9 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
             ``_lean_control_step``).
         early_stop: end a primitive's waits as soon as what they wait for holds (via waypoints
             within ``VIA_TOL``, a grasp once the cube is held; ``policies.primitives.waypoints``);
-            off by default (not measured in robosuite yet).
+            None (default): on, except with ``record`` (``waypoints.early_stop_or_default``: a
+            collection keeps the full waits of the store's demonstrations); measured: a fifth
+            fewer control steps, the same success (docs/tasks_and_primitives.md, "Fewer control steps").
         env_kwargs: extra keyword arguments for ``robosuite.make``.
     """
 
@@ -220,11 +222,12 @@ class RobosuitePrimitiveController(WaypointPrimitiveController):
         control: str = "joint",
         failure_probs: Optional[dict[str, float]] = None,
         inner_loop: str = "lean",
-        early_stop: bool = False,
+        early_stop: Optional[bool] = None,
         **env_kwargs: Any,
     ):
         self.task = task
-        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop, early_stop)
+        self._init_waypoints(budgets, approach, perception, control, failure_probs, inner_loop,
+                             early_stop_or_default(early_stop, record))
         self._camera_renderer = None
         self._render = render
         self.env_kwargs = task_env_kwargs(render, control, **self._task_kwargs(task), **env_kwargs)

@@ -14,11 +14,17 @@ an older checkout for the figure before a change, as ``scripts/profile_expert.py
 Even CPU time moved by a quarter between runs at a load average of 6-9 on 2 cores; for a
 before/after figure alternate the two checkouts many times with ``--loops lean --no-eval`` and
 compare the medians.
+
+The expert's primitives run with the full waits (``early_stop`` off, through ``DTHRL_EARLY_STOP=0``,
+which a checkout from before the option ignores), so that the figures of any two checkouts count
+the same control steps; set ``DTHRL_EARLY_STOP=1`` for the default's.
 """
 import argparse
 import json
 import os
 import time
+
+os.environ.setdefault("DTHRL_EARLY_STOP", "0")  # policies.primitives.waypoints.EARLY_STOP_ENV (module docstring)
 
 import gymnasium as gym
 import mujoco

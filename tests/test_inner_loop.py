@@ -5,7 +5,8 @@ default: drive targets and physics only), ``legacy`` (the previous loop: ManiSki
 ``_step_action``, robosuite's ``env.step``) and, for ManiSkill, the whole gym ``env.step``; every
 pose, joint position, velocity and drive target after each macro-action must be equal, bit for
 bit, and the simulator's own step count must be kept, with ``early_stop`` off and on. With it on the
-same plans take fewer control steps and reach the same symbolic outcome (off by default)."""
+same plans take fewer control steps and reach the same symbolic outcome (on by default, off in a
+recording controller or under ``DTHRL_EARLY_STOP=0``)."""
 
 import numpy as np
 import pytest
@@ -80,9 +81,11 @@ def _robosuite_trace(c, config, plan):
     return trace
 
 
-def test_robosuite_lean_and_legacy_steps_agree_bitwise(rs_stack, monkeypatch):
+@pytest.mark.parametrize("early_stop", [False, True])
+def test_robosuite_lean_and_legacy_steps_agree_bitwise(rs_stack, monkeypatch, early_stop):
     c = rs_stack
-    assert c.inner_loop == "lean" and c.early_stop is False
+    assert c.inner_loop == "lean" and c.early_stop is True  # the default
+    monkeypatch.setattr(c, "early_stop", early_stop)
     steps = []
     env_step = c.env.step
     monkeypatch.setattr(c.env, "step", lambda action: steps.append(1) or env_step(action))
@@ -116,7 +119,8 @@ def _macro_outcomes(c, config, plan):
 def test_maniskill_early_stop_cuts_control_steps_keeping_the_macro_outcome(stack_controller, sort_controller, monkeypatch,
                                                                           task, config, plan):
     c = stack_controller if task == "stack" else sort_controller
-    assert c.early_stop is False  # off by default: the episodes of before it, bitwise
+    assert c.early_stop is True  # on by default
+    monkeypatch.setattr(c, "early_stop", False)  # the full waits: the episodes of before it, bitwise
     off = _macro_outcomes(c, config, plan)
     monkeypatch.setattr(c, "early_stop", True)
     on = _macro_outcomes(c, config, plan)
@@ -125,6 +129,26 @@ def test_maniskill_early_stop_cuts_control_steps_keeping_the_macro_outcome(stack
     steps_off, steps_on = sum(s for _, s in off), sum(s for _, s in on)
     assert steps_on <= 0.85 * steps_off, (steps_on, steps_off)  # measured: about 0.77 (docs/tasks_and_primitives.md)
     assert all(s_on < s_off for (_, s_on), (_, s_off) in zip(on, off))  # every primitive waits less
+
+
+@pytest.mark.parametrize("backend", ["maniskill", "robosuite"])
+def test_early_stop_is_on_by_default_but_not_in_a_recording_controller(backend, monkeypatch):
+    from policies.primitives.waypoints import EARLY_STOP_ENV, early_stop_or_default
+
+    monkeypatch.delenv(EARLY_STOP_ENV, raising=False)
+    assert [early_stop_or_default(None, record) for record in (False, True)] == [True, False]
+    assert [early_stop_or_default(given, True) for given in (False, True)] == [False, True]  # a caller's choice wins
+    monkeypatch.setenv(EARLY_STOP_ENV, "0")  # what ``dthrl reproduce`` sets: the store's records' full waits
+    assert [early_stop_or_default(None, record) for record in (False, True)] == [False, False]
+    assert early_stop_or_default(True, False) is True
+    monkeypatch.setenv(EARLY_STOP_ENV, "1")
+    assert early_stop_or_default(None, True) is True
+    monkeypatch.delenv(EARLY_STOP_ENV)
+    c = make_controller(backend, "stack", record=True)
+    try:
+        assert c.early_stop is False  # a collection keeps the full waits of the store's demonstrations
+    finally:
+        c.close()
 
 
 def _play(c, config, plan) -> None:

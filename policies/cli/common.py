@@ -176,7 +176,8 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
                         "loop through the simulator's own step (legacy, for side-by-side timing; the same physics, bitwise)")
     p.add_argument("--early-stop", action=argparse.BooleanOptionalAction, default=None,
                    help="end a primitive's waits as soon as what they wait for holds: via waypoints once the TCP is within "
-                        "1 cm, a grasp once the cube is held (fewer control steps; off by default)")
+                        "1 cm, a grasp once the cube is held (a fifth fewer control steps; on by default, except when "
+                        "recording demonstrations; --no-early-stop: the full waits the record store's records were made with)")
     add_failure_argument(p)
     p.add_argument("--approach", default="scripted", metavar="{scripted,learned,PATH}",
                    help="the pick primitive's approach: scripted waypoints, the shipped PPO policy, or a weights-only policy .pt")

@@ -29,6 +29,7 @@ own), and the outcome is checked against the intended symbolic effect.
 
 from __future__ import annotations
 
+import os
 from abc import abstractmethod
 from typing import Callable, Optional
 
@@ -83,6 +84,24 @@ def hand_clearance(cube_pos: np.ndarray, ignore: set, tcp_xy: np.ndarray, tcp_z:
     return min(gaps, default=np.inf)
 
 
+EARLY_STOP_ENV = "DTHRL_EARLY_STOP"
+"""Environment variable: "0" (or "1") makes ``early_stop`` default to off (on) in this process and
+the workers it starts. ``dthrl reproduce`` sets "0": the record store's records were made with the
+full waits (docs/records.md)."""
+
+
+def early_stop_or_default(early_stop: Optional[bool], record: bool) -> bool:
+    """``early_stop`` as a controller was given it, or its default (None): ``EARLY_STOP_ENV`` if
+    set, else on, except in a recording controller (``record=True``), which keeps the full waits so
+    that a collection makes the demonstrations (and the datasets' SHA-256) of the record store
+    again; pass True to record with it (docs/tasks_and_primitives.md, "Fewer control steps")."""
+    if early_stop is not None:
+        return bool(early_stop)
+    if EARLY_STOP_ENV in os.environ:
+        return os.environ[EARLY_STOP_ENV] != "0"
+    return not record
+
+
 class WaypointPrimitiveController(PrimitiveController):
     """Primitives as Cartesian waypoints for a top-down parallel gripper.
 
@@ -127,7 +146,7 @@ class WaypointPrimitiveController(PrimitiveController):
     def _init_waypoints(
         self, budgets: Optional[dict[str, int]], approach: Optional[str] = None, perception: str = "state",
         control: str = "joint", failure_probs: Optional[dict[str, float]] = None, inner_loop: str = "lean",
-        early_stop: bool = False,
+        early_stop: bool = True,
     ) -> None:
         """``approach``: "scripted" (None) or "learned" / a policy path (:mod:`policies.primitives.approach`);
         ``perception``: where the primitives read their target object's position, "state"
@@ -135,7 +154,7 @@ class WaypointPrimitiveController(PrimitiveController):
         ``CONTROL_PATHS``; ``failure_probs``: injected failures, per primitive name the
         probability that an applicable one fails on purpose (none by default; see ``execute``);
         ``inner_loop``: one of ``INNER_LOOPS``; ``early_stop``: end waits as soon as what they wait
-        for holds (``VIA_TOL``, ``MIN_CLOSE_STEPS``), off by default."""
+        for holds (``VIA_TOL``, ``MIN_CLOSE_STEPS``; the backends pass ``early_stop_or_default``'s)."""
         if perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {perception!r}")
         if control not in CONTROL_PATHS:
