@@ -63,11 +63,20 @@ def _sections(args: argparse.Namespace) -> tuple:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from experiments import run_reproduce
-    from experiments.blocks import quoting_pages
+    from unittest import mock
+
     from policies.primitives.waypoints import EARLY_STOP_ENV
 
-    os.environ.setdefault(EARLY_STOP_ENV, "0")  # the store's records: the primitives' full waits (docs/records.md)
+    # The store's records were made with the primitives' full waits (docs/records.md): so is every
+    # record this command makes, here and in its workers; the environment is restored after it.
+    with mock.patch.dict(os.environ, {EARLY_STOP_ENV: os.environ.get(EARLY_STOP_ENV, "0")}):
+        return _reproduce(args)
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from experiments import run_reproduce
+    from experiments.blocks import quoting_pages
+
     plan, runs = _plan(args)
     sections, contenders = _sections(args)
     whole = sections is None and contenders is None and not args.quick

@@ -151,6 +151,23 @@ def test_early_stop_is_on_by_default_but_not_in_a_recording_controller(backend, 
         c.close()
 
 
+def test_reproduce_runs_with_the_full_waits_and_restores_the_environment(monkeypatch):
+    import argparse
+    import os
+
+    import experiments.cli
+    from policies.primitives.waypoints import EARLY_STOP_ENV
+
+    seen = []
+    monkeypatch.setattr(experiments.cli, "_reproduce", lambda args: seen.append(os.environ.get(EARLY_STOP_ENV)) or 0)
+    monkeypatch.delenv(EARLY_STOP_ENV, raising=False)
+    assert experiments.cli._cmd_reproduce(argparse.Namespace()) == 0
+    assert seen == ["0"] and EARLY_STOP_ENV not in os.environ  # the store's records' setting, for that command only
+    monkeypatch.setenv(EARLY_STOP_ENV, "1")  # a user's explicit choice stands
+    experiments.cli._cmd_reproduce(argparse.Namespace())
+    assert seen == ["0", "1"] and os.environ[EARLY_STOP_ENV] == "1"
+
+
 def _play(c, config, plan) -> None:
     """``plan``'s macro-actions from ``config`` (seed 0), each succeeding."""
     c.reset(seed=0, options={"episode_config": config})
