@@ -59,14 +59,17 @@ def _sections(args: argparse.Namespace) -> tuple:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from unittest import mock
-
     from policies.primitives.waypoints import EARLY_STOP_ENV
 
     # The store's records were made with the primitives' full waits (docs/records.md): so is every
     # record this command makes, here and in its workers; the environment is restored after it.
-    with mock.patch.dict(os.environ, {EARLY_STOP_ENV: os.environ.get(EARLY_STOP_ENV, "0")}):
+    given = os.environ.get(EARLY_STOP_ENV)
+    os.environ[EARLY_STOP_ENV] = "0" if given is None else given
+    try:
         return _reproduce(args)
+    finally:
+        if given is None:
+            os.environ.pop(EARLY_STOP_ENV, None)
 
 
 def _reproduce(args: argparse.Namespace) -> int:

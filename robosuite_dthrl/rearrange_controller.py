@@ -33,6 +33,7 @@ from policies.core.rearrange import RearrangeTask, disturbed_cubes
 from policies.core.rearrange_observation import checked_setting
 from policies.core.rearrange_scene import support_codes
 from policies.primitives.rearrange_waypoints import RearrangeWaypointsMixin
+from policies.primitives.waypoints import early_stop_or_default
 from robosuite_dthrl.controller import RobosuitePrimitiveController
 from robosuite_dthrl.recording import RearrangeRecorder
 
@@ -52,6 +53,9 @@ class RobosuiteRearrangeController(RearrangeWaypointsMixin, RobosuitePrimitiveCo
                  failure_probs: Optional[dict] = None, structure=None, render: bool = False,
                  budgets: Optional[dict] = None, record: bool = False, **kwargs: Any):
         noise = checked_setting(state, perception)
+        # The family records with its own recorder, not the base's: the base is told of the recording
+        # only through early_stop, whose default keeps the full waits when recording.
+        kwargs["early_stop"] = early_stop_or_default(kwargs.get("early_stop"), record)
         super().__init__(task, render=render, budgets=self.family_budgets(budgets), **kwargs)
         if record:  # the family's recorder: robosuite's demo layout plus each macro step's record
             self.recorder = RearrangeRecorder(self.env, task.robosuite_name, self.env_kwargs, setting={

@@ -268,7 +268,7 @@ def test_a_broken_plugin_warns_once_and_the_built_in_methods_still_work(tmp_path
     _distribution(site, "tinyplan_dthrl", {"tinyplan": "tinyplan_method"})
     monkeypatch.syspath_prepend(str(site))
     capsys.readouterr()
-    assert method_names() == ['bc', 'hac_offline', 'hac_online', 'cql', 'mtgc_dt', 'tinyplan']
+    assert method_names() == ['bc', 'hac_offline', 'cql', 'hac_online', 'mtgc_dt', 'tinyplan']  # in the order the built-in modules register
     assert get_method("bc").label == "BC" and method_names() == method_names()
     warnings = capsys.readouterr().err.strip().splitlines()
     train = ["train", "--method", "bc", "--dataset", tiny_macro_dataset, "--out", tmp_path / "bc", "--steps", "2",
