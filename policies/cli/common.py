@@ -190,8 +190,10 @@ def add_primitive_args(p: argparse.ArgumentParser) -> None:
 
 
 def primitive_kwargs(args: argparse.Namespace) -> dict:
-    """Env and controller keyword arguments of ``add_primitive_args``'s options (none at their
-    defaults, so that default runs make the same controllers as before these options existed)."""
+    """Env and controller keyword arguments of ``add_primitive_args``'s options; an option left at
+    its default passes nothing, so the controller's own default holds (``early_stop``: on, except
+    when recording or under ``DTHRL_EARLY_STOP``) and the symbolic backend, which takes none of the
+    simulators' options, still accepts a default run."""
     kwargs = scene_kwargs(args)
     if args.approach != "scripted":
         if args.approach != "learned":
