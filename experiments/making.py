@@ -245,16 +245,12 @@ STUDY_EPISODE_COLUMNS = ("failed_primitives", "injected_failures", "disturbed_st
 def evaluate_study_piece(checkpoint: str, key: dict, plan: ResultsPlan, progress: bool) -> dict:
     """An eval record's data for a long-horizon eval ``key``: the call `dthrl eval` makes for
     ``study_eval_argv`` (its report, failure keys included), the per-episode outcomes, the weights."""
-    from policies.cli.common import rearrange_kwargs
-    from policies.evaluation.runner import evaluate_checkpoint
+    from policies.cli.learn import evaluation_reports
 
     argv = study_eval_argv(checkpoint, key)
     args = dthrl_args(argv)
     start = time.perf_counter()
-    report = evaluate_checkpoint(args.checkpoint, args.task, args.backend, episodes=args.episodes, seeds=args.seeds,
-                                 base_seed=args.seed, workers=plan.fan_out(args.seeds * args.episodes),
-                                 progress=progress, controller_kwargs={"num_cubes": args.num_cubes, **rearrange_kwargs(args)},
-                                 temperature=args.temperature, goals=args.goals, skip_refused=args.skip_refused)
+    (report,) = evaluation_reports(args, lambda: plan.fan_out(args.seeds * args.episodes), progress)
     columns = episode_columns(report.runs)
     for column in STUDY_EPISODE_COLUMNS:
         columns[column] = [getattr(o, column) for run in report.runs for o in run]

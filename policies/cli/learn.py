@@ -11,7 +11,7 @@ import json
 import os
 import sys
 from dataclasses import asdict
-from typing import Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from policies.cli.common import (
     add_config_arguments,
@@ -91,27 +91,33 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return _train(args.method, args)
 
 
-def _cmd_eval(args: argparse.Namespace) -> int:
-    from policies.checkpoints import policy_checkpoint
+def evaluation_reports(args: argparse.Namespace, make_workers: Callable[[], Any], progress: bool) -> list:
+    """The ``TaskReport`` of each task `dthrl eval`'s parsed ``args`` name (their checkpoint, scenes
+    and controller options), its episodes run on ``make_workers()`` (an executor or a worker count;
+    made once the options are checked, so a bad option starts no cluster)."""
     from policies.evaluation.runner import evaluate_checkpoint
 
-    args.checkpoint = policy_checkpoint(args.checkpoint)
-    tasks = tasks_of(args)
     if args.task == "rearrange":
-        if args.video:
-            raise ValueError("--video: not for --task rearrange yet")
         controller_kwargs = {"num_cubes": args.num_cubes, **rearrange_kwargs(args)}
     else:
         refuse_rearrange_only(args)
         controller_kwargs = primitive_kwargs(args)
-    executor = executor_from_args(args)
-    reports = [
-        evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
-                            base_seed=args.seed, workers=executor, progress=not args.no_progress,
-                            controller_kwargs=controller_kwargs, temperature=args.temperature, goals=args.goals,
-                            skip_refused=args.skip_refused)
-        for t in tasks
-    ]
+    workers = make_workers()
+    return [evaluate_checkpoint(args.checkpoint, t, args.backend, episodes=args.episodes, seeds=args.seeds,
+                                base_seed=args.seed, workers=workers, progress=progress,
+                                controller_kwargs=controller_kwargs, temperature=args.temperature, goals=args.goals,
+                                skip_refused=args.skip_refused)
+            for t in tasks_of(args)]
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from policies.checkpoints import policy_checkpoint
+
+    args.checkpoint = policy_checkpoint(args.checkpoint)
+    tasks = tasks_of(args)
+    if args.task == "rearrange" and args.video:
+        raise ValueError("--video: not for --task rearrange yet")
+    reports = evaluation_reports(args, lambda: executor_from_args(args), progress=not args.no_progress)
     if args.json:
         for r in reports:
             print(json.dumps(r.to_dict()))
