@@ -130,8 +130,7 @@ class Executor:
                     if close is not None:
                         close()
             return
-        with worker_context().Pool(self.workers, initializer=_pool_worker_init,
-                                   initargs=(init, init_args, dict(os.environ))) as pool:
+        with _worker_pool(self.workers, init, init_args) as pool:
             yield lambda work, jobs: pool.map(functools.partial(_pool_worker_job, work), list(jobs), chunksize=1)
 
     # ---- local ----
@@ -149,8 +148,7 @@ class Executor:
                     close()
 
     def _pool_map(self, init, init_args, work, jobs) -> Iterator:
-        with worker_context().Pool(min(self.workers, len(jobs)), initializer=_pool_worker_init,
-                                   initargs=(init, init_args, dict(os.environ))) as pool:
+        with _worker_pool(min(self.workers, len(jobs)), init, init_args) as pool:
             for result in pool.imap_unordered(functools.partial(_pool_worker_job, work), jobs, chunksize=1):
                 self.jobs_per_node["local"] += 1
                 yield result
@@ -258,6 +256,12 @@ def worker_context():
     if method == "forkserver":
         context.set_forkserver_preload(list(FORKSERVER_PRELOAD))  # read when the server starts, once per driver
     return context
+
+
+def _worker_pool(processes: int, init, init_args):
+    """A pool of ``processes`` local workers, each set up by ``init(*init_args)`` in the driver's
+    environment of now."""
+    return worker_context().Pool(processes, initializer=_pool_worker_init, initargs=(init, init_args, dict(os.environ)))
 
 
 def _pool_worker_init(init, init_args, environ: Optional[dict] = None) -> None:
