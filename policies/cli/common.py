@@ -10,7 +10,7 @@ import math
 import os
 from typing import Iterator, Optional
 
-from policies.core.arguments import fraction, positive_int  # noqa: F401 (the commands import them from here)
+from policies.core.arguments import fraction, positive_int, size_list  # noqa: F401 (the commands import them from here)
 
 
 def tasks_of(args: argparse.Namespace) -> list[str]:
@@ -87,18 +87,10 @@ def cube_counts(text: str):
     """``--num-cubes`` of a command that takes several sizes: ``N`` (an int), ``A-B`` or ``A,B,..``
     (a tuple of ints)."""
     try:
-        if "-" in text:
-            lo, hi = (int(x) for x in text.split("-"))
-            sizes = tuple(range(lo, hi + 1))
-        elif "," in text:
-            sizes = tuple(int(x) for x in text.split(","))
-        else:
-            return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected N, A-B or A,B,...; got {text!r}") from None
-    if not sizes:
-        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
-    return sizes
+        sizes = size_list(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return sizes if "-" in text or "," in text else sizes[0]
 
 
 def add_scene_arguments(p: argparse.ArgumentParser, several: bool = False) -> None:

@@ -23,3 +23,18 @@ def positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def size_list(text: str) -> tuple[int, ...]:
+    """``"3-6"`` -> (3, 4, 5, 6); ``"3,5"`` -> (3, 5); ``"4"`` -> (4,). ValueError for anything else."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            sizes = tuple(range(lo, hi + 1))
+        else:
+            sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected N, A-B or A,B,...; got {text!r}") from None
+    if not sizes:
+        raise ValueError(f"no sizes in {text!r}")
+    return sizes

@@ -48,6 +48,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from policies.core import geometry as g
+from policies.core.arguments import size_list
 from policies.core.macro_actions import NUM_MACRO_ACTIONS, VOCABULARY
 from policies.core.rearrange import get_rearrange_task
 from policies.core.state import STATE_DIM, STATE_SLICES
@@ -85,18 +86,12 @@ NETWORKS = ("mlp", OBJECT_NETWORK)
 
 
 def parse_scene_sizes(text: str) -> tuple[int, ...]:
-    """``"3-6"`` -> (3, 4, 5, 6); ``"3,5"`` -> (3, 5); ``"4"`` -> (4,). ValueError otherwise or for
-    a size the family does not have (``get_rearrange_task``)."""
+    """``arguments.size_list``'s sizes of ``text``, each one the family has (``get_rearrange_task``);
+    ValueError otherwise."""
     try:
-        if "-" in text:
-            lo, hi = (int(x) for x in text.split("-"))
-            sizes = tuple(range(lo, hi + 1))
-        else:
-            sizes = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"scene_sizes: expected A-B, A,B,.. or N; got {text!r}") from None
-    if not sizes:
-        raise ValueError(f"scene_sizes: no sizes in {text!r}")
+        sizes = size_list(text)
+    except ValueError as exc:
+        raise ValueError(f"scene_sizes: {exc}") from None
     for n in sizes:
         get_rearrange_task(n)  # its own error for a size out of the family's range
     return sizes
