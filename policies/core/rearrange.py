@@ -50,6 +50,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from policies.core import geometry as g
+from policies.core.arguments import size_list
 from policies.core.macro_actions import PICK, PLACE_AT, PLACE_ON, MacroAction, decode, vocabulary
 from policies.core.scene import ALL_CUBE_COLOURS
 
@@ -529,6 +530,18 @@ def get_rearrange_task(num_cubes: int = 8, num_places: Optional[int] = None) -> 
     default :func:`default_num_places`) places; :class:`StructureError` (a ``ValueError``) outside."""
     n = checked_num_cubes(num_cubes)
     return _task(n, checked_num_places(default_num_places(n) if num_places is None else num_places))
+
+
+def parse_scene_sizes(text: str) -> tuple[int, ...]:
+    """``arguments.size_list``'s sizes of ``text``, each one the family has (``get_rearrange_task``);
+    ValueError otherwise."""
+    try:
+        sizes = size_list(text)
+    except ValueError as exc:
+        raise ValueError(f"scene_sizes: {exc}") from None
+    for n in sizes:
+        get_rearrange_task(n)  # its own error for a size out of the family's range
+    return sizes
 
 
 LONGEST_MACRO_STEP_LIMIT = macro_step_limit(NUM_CUBES_RANGE[-1])

@@ -81,8 +81,9 @@ from policies.data.dataset import MacroDataset, MacroEpisode, load_dataset
 from policies.data.sequences import rearrange_hindsight
 from policies.methods.checkpoint import file_sha256, make_checkpoint, save_checkpoint
 from policies.methods.curve import LearningCurve
-from policies.methods.hac import HORIZON, HACConfig, QNet, Transitions, dataset_transitions, legal_floor
+from policies.methods.hac import HORIZON, HACConfig, QNet, dataset_transitions, legal_floor
 from policies.methods.registry import Method, register, setting
+from policies.methods.replay import Transitions
 from policies.methods.set_steps import LAYOUT as OBJECT_LAYOUT
 from policies.methods.set_steps import NETWORK as OBJECT_NETWORK
 from policies.methods.set_steps import (

@@ -53,7 +53,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from policies.core.rearrange import Codes, get_rearrange_task, goal_reached
+from policies.core.rearrange import Codes, get_rearrange_task, goal_reached, parse_scene_sizes
 from policies.core.rearrange_observation import with_goal_supports
 from policies.core.token_layouts import token_layout
 from policies.data.sequences import achieved_structure
@@ -64,16 +64,14 @@ from policies.methods.hac import (
     SNAPSHOT_SECONDS,
     HACConfig,
     HACLearner,
-    ReplayBuffer,
-    Transitions,
     hac_policy_from_checkpoint,
-    parse_scene_sizes,
     restore_snapshot,
     save_hac_checkpoint,
     save_snapshot,
     train_hac_online,
 )
 from policies.methods.registry import Method, register
+from policies.methods.replay import ReplayBuffer, Transitions
 from policies.methods.set_steps import LAYOUT
 
 CURVE_POINTS = 20
