@@ -431,27 +431,71 @@ class StudyMaker:
                 self.store.write(piece.kind, piece.name, piece.key, dataset_contents(path, file_sha256(path)))
         return path
 
+    def kept_checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
+        """Where a training piece's weights are kept beside the record store (``export_checkpoint``: no
+        resume states, the same weights): committed with its record, so evaluations on another machine
+        run the recorded weights, not a retrained copy."""
+        name = train_piece(setting, contender, seed).name
+        return os.path.join(os.path.dirname(os.path.abspath(self.store.root)), "checkpoints", f"{name}.pt")
+
     def checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
-        """The checkpoint of a training piece, trained where the store or this machine lacks it."""
+        """The kept checkpoint of a training piece, trained where the store or its kept file lacks it."""
+        kept = self.kept_checkpoint(setting, contender, seed)
+        piece = train_piece(setting, contender, seed)
+        if self.store.find(piece.kind, piece.name, piece.key) is None or not os.path.exists(kept):
+            self.train([(setting, contender, seed)])
+        return kept
+
+    def train(self, runs: list) -> None:
+        """Train the (setting, contender, seed) ``runs`` side by side (``plan.train_processes`` at a
+        time, the cores' torch threads shared), each resumed from its last checkpoint in
+        RUNS/train/<name>, recorded (if new) and kept as it ends; a failure is raised once the rest end."""
+        import concurrent.futures
+        import multiprocessing
         import shutil
 
-        from experiments.making import train_study_piece, trained_record_data
-        from policies.methods.checkpoint import file_sha256
+        from experiments import making
+        from experiments.making import train_study_alone, trained_record_data
+        from policies.methods.checkpoint import export_checkpoint, file_sha256
 
-        piece = train_piece(setting, contender, seed)
-        folder = os.path.join(self.runs_dir, "train", piece.name)
-        checkpoint = os.path.join(folder, "ckpt.pt")
-        record = self.store.find(piece.kind, piece.name, piece.key)
-        if record is None or not os.path.exists(checkpoint):
+        jobs = []
+        for setting, contender, seed in runs:
+            piece = train_piece(setting, contender, seed)
             self.store.require_missing(piece.kind, piece.name)
+            folder = os.path.join(self.runs_dir, "train", piece.name)
+            record = self.store.find(piece.kind, piece.name, piece.key)
             if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
                 shutil.rmtree(folder, ignore_errors=True)
-            dataset = self.dataset(setting)
-            summary = train_study_piece(piece.key["flags"], dataset, folder, seed, self.progress)
+            jobs.append((setting, contender, seed, piece, folder, record, self.dataset(setting)))
+        processes = max(1, min(self.plan.train_processes, len(jobs)))
+        threads = max(1, (os.cpu_count() or 1) // processes)
+
+        def finished(job, summary: dict) -> None:
+            setting, contender, seed, piece, folder, record, dataset = job
+            kept = self.kept_checkpoint(setting, contender, seed)
+            os.makedirs(os.path.dirname(kept), exist_ok=True)
+            export_checkpoint(os.path.join(folder, "ckpt.pt"), kept)
             if record is None:
                 self.store.write(piece.kind, piece.name, piece.key,
-                                 trained_record_data(summary, checkpoint, file_sha256(dataset)))
-        return checkpoint
+                                 trained_record_data({**summary, "side_by_side": processes}, kept, file_sha256(dataset)))
+            if self.progress:
+                print(f"[long horizon] trained {piece.name}", flush=True)
+
+        if processes == 1:  # one run (or one at a time): in this process
+            for job in jobs:
+                finished(job, making.train_study_piece(job[3].key["flags"], job[6], job[4], job[2], self.progress))
+            return
+        failures = []
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(train_study_alone, job[3].key["flags"], job[6], job[4], job[2], threads): job
+                       for job in jobs}  # (flags, dataset, folder, seed)
+            for future in concurrent.futures.as_completed(futures):
+                if future.exception() is not None:
+                    failures.append(future.exception())
+                else:
+                    finished(futures[future], future.result())
+        if failures:
+            raise failures[0]
 
     def evaluation(self, setting: Setting, contender: str, seed: int, n: int) -> dict:
         """An eval piece's record, evaluated where missing."""
@@ -477,21 +521,30 @@ class StudyMaker:
         return record
 
     def make(self, study: tuple) -> None:
-        """Every piece of ``study`` this code makes, setting by setting: its dataset, then per frozen
-        contender and training seed the run and its evaluations at every size, then the planners at
-        every size (``MAKING_MISSING``: the rest)."""
+        """Every piece of ``study`` this code makes, setting by setting: its dataset, its frozen
+        contenders' runs side by side, their evaluations with the primary comparisons' sizes
+        (``ZERO_SHOT``) first, seed by seed across the contenders (a stopped study holds whole pairs),
+        then the planners (``MAKING_MISSING``: the rest)."""
         def lacks(piece: Piece) -> bool:
             return self.store.find(piece.kind, piece.name, piece.key) is None
 
         for s in study:
             if s.own_data and lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
                 self.dataset(s)
-            for c in (c for c in s.learners if c in FROZEN and s.own_data):
-                for seed in range(s.runs_of(c)):
-                    if lacks(train_piece(s, c, seed)):
-                        self.checkpoint(s, c, seed)
-                    for n in s.sizes_of(c):
-                        self.evaluation(s, c, seed, n)
+            learners = [c for c in s.learners if c in FROZEN and s.own_data]
+            evaluations = sorted(((n, seed, c) for c in learners for seed in range(s.runs_of(c)) for n in s.sizes_of(c)),
+                                 key=lambda e: (e[0] not in ZERO_SHOT, e[0] not in TRAINING_SIZES, e[1], e[0],
+                                                learners.index(e[2])))
+            evaluations = [e for e in evaluations if lacks(eval_piece(s, e[2], e[1], e[0]))]
+            needed = sorted({(c, seed) for _, seed, c in evaluations} | {
+                (c, seed) for c in learners for seed in range(s.runs_of(c)) if lacks(train_piece(s, c, seed))},
+                key=lambda r: (r[1], learners.index(r[0])))
+            untrained = [(s, c, seed) for c, seed in needed if lacks(train_piece(s, c, seed))
+                         or not os.path.exists(self.kept_checkpoint(s, c, seed))]
+            if untrained:
+                self.train(untrained)
+            for n, seed, c in evaluations:
+                self.evaluation(s, c, seed, n)
             for c in PLANNERS:
                 for n in s.sizes_of(c):
                     self.planner(s, c, n)

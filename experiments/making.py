@@ -289,14 +289,23 @@ def train_study_piece(flags: str, dataset: str, folder: str, seed: int, progress
     return summary
 
 
-def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
+def train_study_alone(flags: str, dataset: str, folder: str, seed: int, threads: int) -> dict:
+    """``train_study_piece`` in a process of its own with ``threads`` torch threads (side by side)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    return train_study_piece(flags, dataset, folder, seed, progress=False)
+
+
+def collect_study_dataset(key: dict, out: str, progress: bool, processes: Optional[int] = None) -> str:
     """The training dataset ``out`` of a long-horizon dataset ``key`` (``long_horizon.dataset_piece``),
     the camera's estimate as its states (the true state beside them). Symbolic: one collection over
     the sizes in turn (`dthrl collect --task rearrange --backend symbolic`). A simulator: one native
     file per size in DATA_DIR/demos/long_horizon, named by the key's hash (`dthrl collect --task
     rearrange --backend maniskill`; size k of K takes ``episodes // K`` episodes from seed
     ``seed + k * (episodes // K)``), each kept once whole, then converted together (`dthrl convert
-    dataset`); an interrupted size is collected again."""
+    dataset`); an interrupted size is collected again. The missing sizes are collected ``processes``
+    at a time (None: one per core), the largest first."""
     import shutil
 
     sizes, perception = tuple(key["num_cubes"]), f"camera_noise_{key['noise']}" if key.get("noise") else "camera"
@@ -312,16 +321,27 @@ def collect_study_dataset(key: dict, out: str, progress: bool) -> str:
     from demos.native import NATIVE_SUFFIX
     from demos.rearrange import RearrangeDemoSpec, collect_rearrange
 
-    per_size, demos = key["episodes"] // len(sizes), []
+    per_size, demos, missing = key["episodes"] // len(sizes), [], []
     for k, n in enumerate(sizes):
         demo = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "demos", "long_horizon",
                             f"{os.path.basename(out)[:-3]}_{key_sha256(key)[:12]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
         if not os.path.exists(demo):
             shutil.rmtree(demo + ".parts", ignore_errors=True)  # an interrupted collection of this size
             os.makedirs(os.path.dirname(demo), exist_ok=True)
-            collect_rearrange(RearrangeDemoSpec(num_cubes=n, episodes=per_size, seed=key["seed"] + k * per_size,
-                                                backend=key["backend"], **mix), demo, progress=progress)
+            missing.append((RearrangeDemoSpec(num_cubes=n, episodes=per_size, seed=key["seed"] + k * per_size,
+                                              backend=key["backend"], **mix), demo))
         demos.append(demo)
+    # One process records one size (a collection runs in one process): the sizes side by side, the
+    # largest first so the last to start is the shortest; each file is whole once its process ends.
+    missing.sort(key=lambda job: -job[0].num_cubes)
+    processes = min(len(missing), processes or os.cpu_count() or 1)
+    if processes > 1:
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for job in [pool.submit(collect_rearrange, spec, demo) for spec, demo in missing]:  # in the order sent
+                job.result()
+    else:
+        for spec, demo in missing:
+            collect_rearrange(spec, demo, progress=progress)
     to_dataset(demos, out, overwrite=True)
     return out
 

@@ -6,6 +6,7 @@ price scripts/price_long_horizon_study.py prints, and the page's section is what
 import json
 import os
 import re
+import shutil
 from collections import defaultdict
 from dataclasses import replace
 
@@ -14,6 +15,7 @@ from conftest import load_script
 
 from experiments import long_horizon as lh
 from policies.experiments.records import RecordStore
+from policies.methods.checkpoint import load_checkpoint, weights_sha256
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 FREEZE = os.path.join(ROOT, "docs", "records", "long_horizon_freeze")
@@ -170,7 +172,7 @@ def test_an_eval_piece_is_what_dthrl_eval_reports_and_is_served(tmp_path, monkey
     piece = lh.eval_piece(FAILING, "mtgc_dt", 0, 3)
     assert (record["kind"], record["name"], record["key"]) == (piece.kind, piece.name, piece.key)
     data = record["data"]
-    checkpoint = os.path.join(maker.runs_dir, "train", lh.train_piece(FAILING, "mtgc_dt", 0).name, "ckpt.pt")
+    checkpoint = maker.kept_checkpoint(FAILING, "mtgc_dt", 0)
     assert data["command"][:4] == ["dthrl", "eval", "--checkpoint", "CHECKPOINT"]
     assert "--failure-rate" in data["command"] and "--seed" in data["command"]
     capsys.readouterr()
@@ -224,9 +226,24 @@ def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, mon
         assert summary["method"] == _flag_values(flags)["method"]
         assert record["data"]["weights_sha256"]
         assert lh.train_piece(lh.STUDY[0], contender, 0).key["flags"] == flags  # the study itself: FROZEN's alone
+        kept = load_checkpoint(checkpoint)  # the weights the record names, without the resume states
+        assert "resume" not in kept and weights_sha256(checkpoint) == record["data"]["weights_sha256"]
+    shutil.rmtree(maker.runs_dir)  # a fresh machine: the record and the kept weights are what is committed
     monkeypatch.setattr(making, "train_study_piece", _refuse)
     for contender in lh.FROZEN:
         maker.checkpoint(TINY, contender, 0)
+
+
+def test_runs_train_side_by_side_in_processes_of_their_own(tmp_path):
+    """Two runs in two spawned processes: each recorded as trained side by side, its weights kept."""
+    maker = _maker(tmp_path)
+    runs = [(TINY, "mtgc_dt", 1), (TINY, "memoryless_twin", 1)]
+    maker.train(runs)
+    for setting, contender, seed in runs:
+        piece = lh.train_piece(setting, contender, seed)
+        record = maker.store.find("train", piece.name, piece.key)
+        assert record["data"]["summary"]["side_by_side"] == 2
+        assert weights_sha256(maker.kept_checkpoint(setting, contender, seed)) == record["data"]["weights_sha256"]
 
 
 def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, monkeypatch):
@@ -252,12 +269,12 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
     monkeypatch.setattr(rearrange, "collect_rearrange", collect)
     monkeypatch.setattr(convert, "to_dataset", lambda demos, out, **_: converted.append((demos, out)))
     noisy = replace(lh.STUDY[1], demo_episodes=8)
-    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False)
+    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False, 1)
     assert [(s.num_cubes, s.seed, s.episodes, s.backend, s.state, s.perception) for s, _ in collected] == [
-        (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in enumerate(lh.TRAINING_SIZES)]
-    assert converted == [([out for _, out in collected], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
-    os.remove(collected[1][1])  # a size that did not finish: collected again, the others kept
-    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False)
+        (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in reversed(list(enumerate(lh.TRAINING_SIZES)))]
+    assert converted == [([out for _, out in reversed(collected)], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
+    os.remove(collected[2][1])  # a size that did not finish: collected again, the others kept
+    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False, 1)
     assert [s.num_cubes for s, _ in collected[4:]] == [lh.TRAINING_SIZES[1]] and len(converted) == 2
 
 
@@ -309,31 +326,35 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
     monkeypatch.undo()
 
     evaluate, trained = making.evaluate_study_piece, []
-    train = making.train_study_piece
+    train, evaluated = making.train_study_piece, []
 
     def stops_at_the_second(*args):
-        if len(trained) > 1:
+        if evaluated:
             raise KeyboardInterrupt
+        evaluated.append(args[1]["run"])
         return evaluate(*args)
 
     monkeypatch.setattr(making, "train_study_piece", lambda *a: trained.append(a[2]) or train(*a))
     monkeypatch.setattr(making, "evaluate_study_piece", stops_at_the_second)
-    study = (replace(TINY, sizes=(3,)),)
+    study = (replace(TINY, sizes=(3, 8)),)
     maker = _maker(tmp_path)
+    maker.plan.train_processes = 1  # in this process, where the test sees each run start
     with pytest.raises(KeyboardInterrupt):
         maker.make(study)
     kept = {(r["kind"], r["name"]) for r in maker.store.records()}
-    first, second = (lh.train_piece(study[0], c, 0).name for c in list(lh.FROZEN)[:2])
-    assert {("dataset", lh.dataset_piece(study[0]).name), ("train", first), ("train", second),
-            ("eval", lh.eval_piece(study[0], "mtgc_dt", 0, 3).name)} == kept
+    runs = [lh.train_piece(study[0], c, 0).name for c in lh.FROZEN]
+    # every run trained before the evaluations; the primary comparisons' size (8) evaluated first
+    assert [os.path.basename(folder) for folder in trained] == runs
+    assert kept == {("dataset", lh.dataset_piece(study[0]).name), *(("train", name) for name in runs),
+                    ("eval", lh.eval_piece(study[0], "mtgc_dt", 0, 8).name)}
     monkeypatch.setattr(making, "evaluate_study_piece", evaluate)
     monkeypatch.setattr(making, "collect_study_dataset", _refuse)
     trained.clear()
+    shutil.rmtree(maker.runs_dir)  # resumed on a fresh machine: the kept weights, nothing trained again
     maker.make(study)
-    assert [os.path.basename(folder) for folder in trained] == [lh.train_piece(study[0], c, 0).name
-                                                                for c in list(lh.FROZEN)[2:]]
+    assert trained == []
     made = {(r["kind"], r["name"]) for r in maker.store.records()}
     expected = {(p.kind, p.name) for p in [lh.dataset_piece(study[0])] + [
         lh.train_piece(study[0], c, 0) for c in lh.FROZEN] + [
-        lh.eval_piece(study[0], c, 0, 3) for c in (*lh.FROZEN, *lh.PLANNERS)]}
+        lh.eval_piece(study[0], c, 0, n) for c in (*lh.FROZEN, *lh.PLANNERS) for n in (3, 8)]}
     assert made == expected
