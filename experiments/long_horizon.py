@@ -402,154 +402,6 @@ def report(records: str = RECORDS) -> dict:
             "plan_cpu_hours": total(plan_lines), "fits": total(plan_lines) <= capacity}
 
 
-# ---- making the pieces (``dthrl reproduce --sections long-horizon``, not store-only) --------------
-
-@dataclass
-class StudyMaker:
-    """Makes the pieces of a study the ``store`` lacks (``experiments.making``'s study functions), each
-    recorded as it ends, so a stopped run loses at most the piece in progress: datasets in
-    DATA_DIR/datasets, runs (resumed from their last checkpoint) in RUNS/train/<name>."""
-
-    store: object
-    plan: ResultsPlan
-    data_dir: str
-    runs_dir: str
-    progress: bool = False
-
-    def dataset(self, setting: Setting) -> str:
-        """The file of the setting's dataset piece, collected where missing (recorded once)."""
-        from experiments.making import collect_study_dataset, dataset_contents
-        from policies.methods.checkpoint import file_sha256
-
-        piece = dataset_piece(setting)
-        path = os.path.join(self.data_dir, "datasets", f"{piece.name}.h5")
-        record = self.store.find(piece.kind, piece.name, piece.key)
-        if record is None or not os.path.exists(path):  # no record: a file left here may be half written
-            self.store.require_missing(piece.kind, piece.name)
-            collect_study_dataset(piece.key, path, self.progress)
-            if record is None:
-                self.store.write(piece.kind, piece.name, piece.key, dataset_contents(path, file_sha256(path)))
-        return path
-
-    def kept_checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
-        """Where a training piece's weights are kept beside the record store (``export_checkpoint``: no
-        resume states, the same weights): committed with its record, so evaluations on another machine
-        run the recorded weights, not a retrained copy."""
-        name = train_piece(setting, contender, seed).name
-        return os.path.join(os.path.dirname(os.path.abspath(self.store.root)), "checkpoints", f"{name}.pt")
-
-    def checkpoint(self, setting: Setting, contender: str, seed: int) -> str:
-        """The kept checkpoint of a training piece, trained where the store or its kept file lacks it."""
-        kept = self.kept_checkpoint(setting, contender, seed)
-        piece = train_piece(setting, contender, seed)
-        if self.store.find(piece.kind, piece.name, piece.key) is None or not os.path.exists(kept):
-            self.train([(setting, contender, seed)])
-        return kept
-
-    def train(self, runs: list) -> None:
-        """Train the (setting, contender, seed) ``runs`` side by side (``plan.train_processes`` at a
-        time, the cores' torch threads shared), each resumed from its last checkpoint in
-        RUNS/train/<name>, recorded (if new) and kept as it ends; a failure is raised once the rest end."""
-        import concurrent.futures
-        import multiprocessing
-        import shutil
-
-        from experiments import making
-        from experiments.making import train_study_alone, trained_record_data
-        from policies.methods.checkpoint import export_checkpoint, file_sha256
-
-        jobs = []
-        for setting, contender, seed in runs:
-            piece = train_piece(setting, contender, seed)
-            self.store.require_missing(piece.kind, piece.name)
-            folder = os.path.join(self.runs_dir, "train", piece.name)
-            record = self.store.find(piece.kind, piece.name, piece.key)
-            if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
-                shutil.rmtree(folder, ignore_errors=True)
-            jobs.append((setting, contender, seed, piece, folder, record, self.dataset(setting)))
-        processes = max(1, min(self.plan.train_processes, len(jobs)))
-        threads = max(1, (os.cpu_count() or 1) // processes)
-
-        def finished(job, summary: dict) -> None:
-            setting, contender, seed, piece, folder, record, dataset = job
-            kept = self.kept_checkpoint(setting, contender, seed)
-            os.makedirs(os.path.dirname(kept), exist_ok=True)
-            export_checkpoint(os.path.join(folder, "ckpt.pt"), kept)
-            if record is None:
-                self.store.write(piece.kind, piece.name, piece.key,
-                                 trained_record_data({**summary, "side_by_side": processes}, kept, file_sha256(dataset)))
-            if self.progress:
-                print(f"[long horizon] trained {piece.name}", flush=True)
-
-        if processes == 1:  # one run (or one at a time): in this process
-            for job in jobs:
-                finished(job, making.train_study_piece(job[3].key["flags"], job[6], job[4], job[2], self.progress))
-            return
-        failures = []
-        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(train_study_alone, job[3].key["flags"], job[6], job[4], job[2], threads): job
-                       for job in jobs}  # (flags, dataset, folder, seed)
-            for future in concurrent.futures.as_completed(futures):
-                if future.exception() is not None:
-                    failures.append(future.exception())
-                else:
-                    finished(futures[future], future.result())
-        if failures:
-            raise failures[0]
-
-    def evaluation(self, setting: Setting, contender: str, seed: int, n: int) -> dict:
-        """An eval piece's record, evaluated where missing."""
-        from experiments.making import evaluate_study_piece
-
-        piece = eval_piece(setting, contender, seed, n)
-        record = self.store.find(piece.kind, piece.name, piece.key)
-        if record is None:
-            self.store.require_missing(piece.kind, piece.name)
-            data = evaluate_study_piece(self.checkpoint(setting, contender, seed), piece.key, self.plan, self.progress)
-            record = self.store.write(piece.kind, piece.name, piece.key, data)
-        return record
-
-    def planner(self, setting: Setting, contender: str, n: int) -> dict:
-        """A planner piece's record, run where missing."""
-        from experiments.making import run_study_planner
-
-        piece = eval_piece(setting, contender, 0, n)
-        record = self.store.find(piece.kind, piece.name, piece.key)
-        if record is None:
-            self.store.require_missing(piece.kind, piece.name)
-            record = self.store.write(piece.kind, piece.name, piece.key, run_study_planner(piece.key, self.plan, self.progress))
-        return record
-
-    def make(self, study: tuple) -> None:
-        """Every piece of ``study`` this code makes, setting by setting: its dataset, its frozen
-        contenders' runs side by side, their evaluations with the primary comparisons' sizes
-        (``ZERO_SHOT``) first, seed by seed across the contenders (a stopped study holds whole pairs),
-        then the planners (``MAKING_MISSING``: the rest)."""
-        def lacks(piece: Piece) -> bool:
-            return self.store.find(piece.kind, piece.name, piece.key) is None
-
-        for s in study:
-            if s.own_data and lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
-                self.dataset(s)
-            learners = [c for c in s.learners if c in FROZEN and s.own_data]
-            evaluations = sorted(((n, seed, c) for c in learners for seed in range(s.runs_of(c)) for n in s.sizes_of(c)),
-                                 key=lambda e: (e[0] not in ZERO_SHOT, e[0] not in TRAINING_SIZES, e[1], e[0],
-                                                learners.index(e[2])))
-            evaluations = [e for e in evaluations if lacks(eval_piece(s, e[2], e[1], e[0]))]
-            needed = sorted({(c, seed) for _, seed, c in evaluations} | {
-                (c, seed) for c in learners for seed in range(s.runs_of(c)) if lacks(train_piece(s, c, seed))},
-                key=lambda r: (r[1], learners.index(r[0])))
-            untrained = [(s, c, seed) for c, seed in needed if lacks(train_piece(s, c, seed))
-                         or not os.path.exists(self.kept_checkpoint(s, c, seed))]
-            if untrained:
-                self.train(untrained)
-            for n, seed, c in evaluations:
-                self.evaluation(s, c, seed, n)
-            for c in PLANNERS:
-                for n in s.sizes_of(c):
-                    self.planner(s, c, n)
-
-
 # ---- the page's section ---------------------------------------------------------------------------
 
 def _found(store, piece: Piece, cache: dict) -> bool:
@@ -559,7 +411,7 @@ def _found(store, piece: Piece, cache: dict) -> bool:
     return cache[piece.kind, piece.name]
 
 
-def study_rows(store, records: str = RECORDS, maker: StudyMaker = None) -> dict:
+def study_rows(store, records: str = RECORDS, maker=None) -> dict:
     """The section's entry of the results: the plan that fits (``cut_plan``), each of its records
     served from ``store`` or pending with its share of the price; per price line, its records, those
     in the store and the CPU hours still needed. With a ``maker`` (not store-only) the pieces it can
@@ -586,15 +438,6 @@ def study_rows(store, records: str = RECORDS, maker: StudyMaker = None) -> dict:
            "total_cpu_hours": total(price_lines(STUDY, costs)), "cuts": cuts, "making": MAKING_MISSING}
     _print_pending(out)
     return out
-
-
-def section_rows(run) -> dict:
-    """The section's rows in ``dthrl reproduce`` (``run``: a ``pipeline.SectionRun``): its pieces made
-    only when the section is asked for by name (``--sections long-horizon``, not store-only), since
-    the study costs tens of CPU hours; a full rebuild lists them."""
-    c = run.c
-    maker = StudyMaker(c.store, c.plan, c.data_dir, c.runs_dir, c.progress) if "long horizon" in run.named else None
-    return study_rows(c.store, maker=maker)
 
 
 def _print_pending(study: dict) -> None:

@@ -16,7 +16,8 @@ from experiments.costs import estimate, own_seconds, record_span, wall_seconds
 from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
 from experiments.generalization import generalization_datasets, run_generalization, shipped_choice
 from experiments.hac_online import run_online_rows
-from experiments.long_horizon import long_horizon_section, section_rows
+from experiments.long_horizon import long_horizon_section
+from experiments.long_horizon_making import section_rows
 from experiments.making import write_json
 from experiments.plan import (
     SECTIONS,

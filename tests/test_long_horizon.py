@@ -14,6 +14,7 @@ import pytest
 from conftest import load_script
 
 from experiments import long_horizon as lh
+from experiments.long_horizon_making import StudyMaker
 from policies.experiments.records import RecordStore
 from policies.methods.checkpoint import load_checkpoint, weights_sha256
 
@@ -153,7 +154,7 @@ def _maker(tmp_path, store_only=False):
     from experiments.plan import ResultsPlan
 
     store = RecordStore(str(tmp_path / "store"), store_only=store_only)
-    return lh.StudyMaker(store, ResultsPlan(), str(tmp_path / "data"), str(tmp_path / "runs"))
+    return StudyMaker(store, ResultsPlan(), str(tmp_path / "data"), str(tmp_path / "runs"))
 
 
 def _refuse(*_, **__):
@@ -164,7 +165,7 @@ def test_an_eval_piece_is_what_dthrl_eval_reports_and_is_served(tmp_path, monkey
     """The eval piece of a checkpoint at N, the setting and the declared scenes: recorded under its
     declared name and key, its report the `dthrl eval --task rearrange --json` of the same command
     (the failure keys included), its episodes summing to it; the second call serves the record."""
-    from experiments import making
+    from experiments import long_horizon_making as making
     from policies.cli import main
 
     maker = _maker(tmp_path)
@@ -208,7 +209,7 @@ def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, mon
     """Each frozen contender's training piece runs FROZEN's flags (the tiny budget appended, the
     declared seed), recorded under its declared key; its config is what those flags parse to; the
     second call serves the record and the checkpoint."""
-    from experiments import making
+    from experiments import long_horizon_making as making
 
     maker = _maker(tmp_path)
     for contender, (_, flags) in lh.FROZEN.items():
@@ -251,7 +252,7 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
     simulator: one native file per size, seeds in blocks, the setting's noise and failures, then one
     conversion of the four files."""
     from demos import convert, rearrange
-    from experiments.making import collect_study_dataset
+    from experiments.long_horizon_making import collect_study_dataset
     from policies.data.dataset import load_dataset
 
     maker = _maker(tmp_path)
@@ -281,7 +282,7 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
 def test_a_planner_piece_is_what_dthrl_expert_reports(tmp_path, monkeypatch, capsys):
     """The planner reading the camera with injected failures: its record is `dthrl expert --task
     rearrange --json` of its command on the declared scenes; served on the second call."""
-    from experiments import making
+    from experiments import long_horizon_making as making
     from policies.cli import main
 
     maker = _maker(tmp_path)
@@ -304,16 +305,16 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
     """`--sections long-horizon` (not store-only) makes the plan that fits; a full or store-only
     rebuild makes nothing. A run stopped mid-study keeps every piece finished before, and the next
     run makes only the rest (no finished run trained again)."""
-    from experiments import making
+    from experiments import long_horizon_making as making
     from experiments.pipeline import SectionRun
     from experiments.plan import ResultsPlan
     from experiments.scheduler import collector
 
     asked = []
-    monkeypatch.setattr(lh.StudyMaker, "make", lambda self, study: asked.append(study))
+    monkeypatch.setattr(StudyMaker, "make", lambda self, study: asked.append(study))
     for store_only, named in ((False, ()), (True, ("long horizon",)), (False, ("long horizon",))):
         c = collector(ResultsPlan(), str(tmp_path / "runs"), str(tmp_path / f"store{store_only}"), (), False, store_only)
-        lh.section_rows(SectionRun(c, c.plan, False, None, named=named))
+        making.section_rows(SectionRun(c, c.plan, False, None, named=named))
     _, fits = lh.cut_plan(lh.STUDY, lh.read_costs(lh.RECORDS), lh.TARGET_HOURS * lh.CORES)
     assert asked == [fits]
     from experiments import pipeline
