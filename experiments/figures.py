@@ -1,6 +1,7 @@
 """The figures of ``dthrl reproduce`` (PNG): the main comparison, the learning curves, the settings with
-headroom, the generalization to more cubes. Each ``plot_*`` returns the file written, or None with
-nothing to draw; matplotlib is imported only when a figure is drawn (Agg backend)."""
+headroom, the generalization to more cubes, the long-horizon study's success against N. Each
+``plot_*`` returns the file written, or None with nothing to draw; matplotlib is imported only when
+a figure is drawn (Agg backend)."""
 
 from __future__ import annotations
 
@@ -179,4 +180,31 @@ def plot_generalization(results: dict, path: str) -> Optional[str]:
     seeds = max(len(row["runs"]) for row in g["rows"].values())
     fig.suptitle(f"Zero-shot to more cubes (ManiSkill, fresh seeds, greedy): mean over {seeds} training seeds, 95 % interval",
                  fontsize=10)
+    return _save_figure(fig, path)
+
+
+def plot_success_against_n(results: dict, path: str) -> Optional[str]:
+    """Success against N per contender in the primary setting, mean over seeds with its Student-t
+    interval, the planners dashed, the training sizes shaded."""
+    from experiments.long_horizon import PLANNERS, TRAINING_SIZES
+    from experiments.long_horizon_results import LABELS
+
+    primary = next((r for r in results.values() if "verdict" in r), None)
+    if not primary:
+        return None
+    fig, ax = _pyplot().subplots(figsize=(7, 4))
+    ax.axvspan(min(TRAINING_SIZES) - 0.5, max(TRAINING_SIZES) + 0.5, color="0.9", label="training sizes")
+    for j, (contender, by_n) in enumerate(primary["cells"].items()):
+        xs = sorted(int(n) for n in by_n)
+        cis = [by_n[str(n)]["success"] for n in xs]
+        style = {"ls": ":", "color": "k" if contender == "planner_camera" else "0.5"} if contender in PLANNERS else \
+            {"marker": "os^vD"[j % 5], "capsize": 3}
+        ax.errorbar(xs, [100 * c["mean"] for c in cis], yerr=_error_bars(cis), lw=1.2, label=LABELS.get(contender, contender),
+                    **style)
+    ax.set_xlabel("cubes in the scene")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("Long-horizon rearrangement, ManiSkill, camera state: mean over training seeds, t 95 %", fontsize=9)
     return _save_figure(fig, path)

@@ -42,7 +42,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from experiments.markdown import prose, table
 from experiments.plan import ResultsPlan
 from policies.core.rearrange import macro_step_limit
 from policies.methods.hac import HACConfig
@@ -400,68 +399,3 @@ def report(records: str = RECORDS) -> dict:
             "eval_startup_s": costs.eval_startup_s,
             "lines": lines, "total_cpu_hours": total(lines), "cuts": cuts, "plan_lines": plan_lines,
             "plan_cpu_hours": total(plan_lines), "fits": total(plan_lines) <= capacity}
-
-
-# ---- the page's section ---------------------------------------------------------------------------
-
-def _found(store, piece: Piece, cache: dict) -> bool:
-    """Whether the store holds ``piece``'s record (each record looked up once)."""
-    if (piece.kind, piece.name) not in cache:
-        cache[piece.kind, piece.name] = store.find(piece.kind, piece.name, piece.key) is not None
-    return cache[piece.kind, piece.name]
-
-
-def study_rows(store, records: str = RECORDS, maker=None) -> dict:
-    """The section's entry of the results: the plan that fits (``cut_plan``), each of its records
-    served from ``store`` or pending with its share of the price; per price line, its records, those
-    in the store and the CPU hours still needed. With a ``maker`` (not store-only) the pieces it can
-    make are made first (``StudyMaker.make``; not the rest: ``MAKING_MISSING``). Prints the pending lines."""
-    costs = read_costs(records)
-    capacity = TARGET_HOURS * CORES
-    cuts, plan = cut_plan(STUDY, costs, capacity)
-    if maker is not None and not store.store_only:
-        maker.make(plan)
-    found: dict = {}
-    lines = []
-    for line in priced_lines(plan, costs):
-        recorded = [p for p in line["pieces"] if _found(store, p, found)]
-        pending_s = sum(p.cpu_s for p in line["pieces"] if not _found(store, p, found))
-        lines.append({"setting": line["setting"], "piece": line["piece"], "records": line["count"],
-                      "recorded": len(recorded), "cpu_hours": line["cpu_hours"], "pending_cpu_hours": pending_s / 3600})
-    pending = sorted(f"{kind}/{name}" for (kind, name), held in found.items() if not held)
-    out = {"settings": [s.name for s in plan], "scenes": SCENES, "test_base_seed": TEST_BASE_SEED,
-           "tuning_seeds": [TUNING_SEEDS[0], TUNING_SEEDS[-1]], "training_seeds": SEEDS,
-           "contenders": {c: flags for c, (_, flags) in FROZEN.items()}, "lines": lines,
-           "recorded": sorted(f"{kind}/{name}" for (kind, name), held in found.items() if held), "pending": pending,
-           "pending_cpu_hours": sum(line["pending_cpu_hours"] for line in lines),
-           "plan_cpu_hours": sum(line["cpu_hours"] for line in lines), "capacity_cpu_hours": capacity,
-           "total_cpu_hours": total(price_lines(STUDY, costs)), "cuts": cuts, "making": MAKING_MISSING}
-    _print_pending(out)
-    return out
-
-
-def _print_pending(study: dict) -> None:
-    print(f"long-horizon study: {len(study['recorded'])} of {len(study['recorded']) + len(study['pending'])} records "
-          f"in the store; pending, priced at {study['pending_cpu_hours']:.1f} CPU h of {study['plan_cpu_hours']:.1f}:")
-    for line in study["lines"]:
-        if line["recorded"] < line["records"]:
-            print(f"  {line['setting']:<24} {line['piece']:<78} {line['records'] - line['recorded']:>5} records "
-                  f"{line['pending_cpu_hours']:7.2f} CPU h")
-    print(f"  not made by dthrl reproduce --sections long-horizon: {study['making']}")
-
-
-def long_horizon_section(results: dict, out: str = "", figures: dict = None) -> list[str]:
-    """RESULTS.md's "Long-horizon study (issue 51)": what is recorded, what is pending and its price."""
-    study = results.get("long_horizon")
-    if not study:
-        return []
-    records = len(study["recorded"]) + len(study["pending"])
-    rows = [[line["setting"], line["piece"], f"{line['recorded']} of {line['records']}", f"{line['pending_cpu_hours']:.2f}"]
-            for line in study["lines"]]
-    fields = dict(study, records=records, held=len(study["recorded"]), first_seed=study["test_base_seed"],
-                  last_seed=study["test_base_seed"] + study["scenes"] - 1, tuning_first=study["tuning_seeds"][0],
-                  tuning_last=study["tuning_seeds"][1], settings=", ".join(study["settings"]))
-    cuts = "; ".join(c["cut"] for c in study["cuts"]) or "none"
-    return ["", prose("long_horizon", "heading"), "", prose("long_horizon", "intro", fields), "",
-            *table(["setting", "piece", "records in the store", "CPU h still needed"], rows),
-            "", prose("long_horizon", "cuts", fields, cuts=cuts), "", prose("long_horizon", "making", fields)]

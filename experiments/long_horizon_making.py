@@ -24,9 +24,9 @@ from experiments.long_horizon import (
     Setting,
     dataset_piece,
     eval_piece,
-    study_rows,
     train_piece,
 )
+from experiments.long_horizon_results import study_rows
 from experiments.making import dataset_contents, trained_record_data, write_json
 from experiments.plan import ResultsPlan
 from policies.experiments.records import episode_columns, key_sha256

@@ -13,11 +13,11 @@ from typing import Callable, Optional
 
 from experiments.blocks import result_blocks, rewrite_quotes
 from experiments.costs import estimate, own_seconds, record_span, wall_seconds
-from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves
+from experiments.figures import plot_comparison, plot_generalization, plot_headroom, plot_seeded_curves, plot_success_against_n
 from experiments.generalization import generalization_datasets, run_generalization, shipped_choice
 from experiments.hac_online import run_online_rows
-from experiments.long_horizon import long_horizon_section
 from experiments.long_horizon_making import section_rows
+from experiments.long_horizon_results import long_horizon_section
 from experiments.making import write_json
 from experiments.plan import (
     SECTIONS,
@@ -103,6 +103,8 @@ def run_reproduce(
         "comparison": plot_comparison(results, os.path.join(figures_dir, "comparison.png")),
         "headroom": plot_headroom(results, os.path.join(figures_dir, "headroom.png")),
         "generalization": plot_generalization(results, os.path.join(figures_dir, "generalization.png")),
+        "long_horizon": plot_success_against_n((results.get("long_horizon") or {}).get("results") or {},
+                                               os.path.join(figures_dir, "long_horizon.png")),
     }
     write_markdown(results, out, figures, [s.render for s in SECTION_DECLARATIONS if s.render])
     for path in quote_in:

@@ -14,6 +14,7 @@ import pytest
 from conftest import load_script
 
 from experiments import long_horizon as lh
+from experiments import long_horizon_results as lhr
 from experiments.long_horizon_making import StudyMaker
 from policies.experiments.records import RecordStore
 from policies.methods.checkpoint import load_checkpoint, weights_sha256
@@ -32,7 +33,7 @@ def plan():
 
 @pytest.fixture(scope="module")
 def empty(tmp_path_factory):
-    return lh.study_rows(RecordStore(str(tmp_path_factory.mktemp("store")), store_only=True))
+    return lhr.study_rows(RecordStore(str(tmp_path_factory.mktemp("store")), store_only=True))
 
 
 def test_the_contenders_are_the_frozen_ones():
@@ -116,9 +117,9 @@ def test_a_store_holding_one_piece_serves_it(tmp_path, empty):
     store = RecordStore(str(tmp_path), store_only=True)
     piece = lh.dataset_piece(lh.STUDY[0])
     store.write("dataset", piece.name, {**piece.key, "episodes": 10}, {"sha256": "0" * 64, "episodes": 10})
-    assert lh.study_rows(store)["recorded"] == []
+    assert lhr.study_rows(store)["recorded"] == []
     store.write("dataset", piece.name, piece.key, {"sha256": "0" * 64, "episodes": lh.DEMO_EPISODES})
-    served = lh.study_rows(store)
+    served = lhr.study_rows(store)
     assert served["recorded"] == [f"dataset/{piece.name}"]
     assert set(empty["pending"]) - set(served["pending"]) == {f"dataset/{piece.name}"}
     line = next(line for line in served["lines"] if line["setting"] == lh.STUDY[0].name and "demonstrations" in line["piece"])
@@ -134,8 +135,8 @@ def test_the_section_is_declared_and_on_the_page():
 
     assert section_named("long-horizon") == "long horizon"
     section = next(s for s in SECTION_DECLARATIONS if s.name == "long horizon")
-    assert (section.key, section.render) == ("long_horizon", lh.long_horizon_section)
-    rendered = lh.long_horizon_section({"long_horizon": lh.study_rows(RecordStore(os.path.join(ROOT, DEFAULT_ROOT)))})
+    assert (section.key, section.render) == ("long_horizon", lhr.long_horizon_section)
+    rendered = lhr.long_horizon_section({"long_horizon": lhr.study_rows(RecordStore(os.path.join(ROOT, DEFAULT_ROOT)))})
     page = open(os.path.join(ROOT, "docs", "RESULTS.md")).read()
     assert rendered[1] == "## Long-horizon study (issue 51)"
     assert "\n".join(rendered[1:]) in page
