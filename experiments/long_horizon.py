@@ -92,6 +92,12 @@ MAKING_MISSING = ("HAC online (the method exists, `hac_online --network objects`
 """What ``StudyMaker`` does not make (those pieces stay pending)."""
 
 
+SIMULATOR_WAITS = {"maniskill": {"early_stop": False}, "robosuite": {"early_stop": False}}
+"""Every evaluation in a simulator runs the primitives' full waits (`--no-early-stop`): the
+demonstrations are recorded with them (a recording controller's default), so training and test see
+one physics, and the price reads records made with them (the symbolic backend has no waits)."""
+
+
 @dataclass(frozen=True)
 class Setting:
     name: str
@@ -168,7 +174,7 @@ def eval_piece(setting: Setting, contender: str, seed: int, n: int) -> Piece:
     """An evaluation of a training run (or a planner: kind ``planner``, ``seed`` unused) at N = ``n``."""
     run = f"long_horizon_{setting.slug}_{contender}" + ("" if contender in PLANNERS else f"_s{seed}")
     key = {"run": run, "backend": setting.backend, "task": "rearrange", "num_cubes": n, "episodes": setting.scenes,
-           "base_seed": TEST_BASE_SEED, **dict(setting.options)}
+           "base_seed": TEST_BASE_SEED, **dict(setting.options), **SIMULATOR_WAITS.get(setting.backend, {})}
     if contender in PLANNERS:  # a planner reads the state its name says, whatever the setting's learners read
         key["state"] = contender.removeprefix("planner_")
     return Piece("planner" if contender in PLANNERS else "eval", f"{run}__{setting.backend}__rearrange__n{n}", key)

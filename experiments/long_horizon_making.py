@@ -44,13 +44,15 @@ def dthrl_args(argv: list[str]):
 def _study_scene_argv(key: dict) -> list[str]:
     """A long-horizon evaluation key's scenes as `dthrl eval` / `dthrl expert` options: ``episodes``
     scenes from ``base_seed``; a noise grade reads the camera through that sensor, a failure rate
-    injects failures of each grasp and placement."""
+    injects failures of each grasp and placement; a simulator key runs the full waits (``SIMULATOR_WAITS``)."""
     argv = ["--task", key["task"], "--backend", key["backend"], "--num-cubes", str(key["num_cubes"]),
             "--episodes", str(key["episodes"]), "--seed", str(key["base_seed"]), "--state", key.get("state", "camera")]
     if key.get("noise"):
         argv += ["--perception", f"camera_noise_{key['noise']}"]
     if key.get("failure_rate"):
         argv += ["--failure-rate", str(key["failure_rate"])]
+    if key.get("early_stop") is False:
+        argv += ["--no-early-stop"]
     return argv
 
 

@@ -360,3 +360,17 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
         lh.train_piece(study[0], c, 0) for c in lh.FROZEN] + [
         lh.eval_piece(study[0], c, 0, n) for c in (*lh.FROZEN, *lh.PLANNERS) for n in (3, 8)]}
     assert made == expected
+
+
+def test_simulator_evaluations_run_the_full_waits_the_demonstrations_were_recorded_with():
+    """A ManiSkill eval or planner key says `early_stop: False` and its command passes --no-early-stop
+    (a symbolic key has no waits and neither); `dthrl`'s own parser turns it into the controller option."""
+    from experiments.long_horizon_making import dthrl_args, study_eval_argv
+
+    primary = lh.eval_piece(lh.STUDY[0], "mtgc_dt", 0, 8).key
+    planner = lh.eval_piece(lh.STUDY[0], "planner_camera", 0, 8).key
+    assert primary["early_stop"] is False and planner["early_stop"] is False
+    argv = study_eval_argv("ckpt.pt", primary)
+    assert "--no-early-stop" in argv and dthrl_args(argv).early_stop is False
+    tiny = lh.eval_piece(TINY, "mtgc_dt", 0, 3).key
+    assert "early_stop" not in tiny and "--no-early-stop" not in study_eval_argv("ckpt.pt", tiny)
