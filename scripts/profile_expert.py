@@ -5,6 +5,7 @@ the share of its time in the policy's decisions.
 
     .venv/bin/python scripts/profile_expert.py --backend maniskill --inner-loop lean --episodes 10
     .venv/bin/python scripts/profile_expert.py --policy default --episodes 10
+    .venv/bin/python scripts/profile_expert.py --task rearrange --num-cubes 8 --episodes 3   # camera state
 
 Run it from an older checkout (``PYTHONPATH=<checkout>``) for the profile before a change; an
 option the checkout lacks (``--inner-loop``) is left out by passing ``--inner-loop none``.
@@ -15,6 +16,8 @@ import io
 import pstats
 import time
 
+RENDER = ("<built-in method sapien.pysapien.render.take_picture>", "<built-in method sapien.pysapien.render.get_picture>")
+"""SAPIEN's pictures of the perception cameras (the rearrangement's camera state; Mesa's software Vulkan here)."""
 PHYSICS = ("<built-in method sapien.pysapien.step>", "<built-in method mujoco._functions.mj_step1>",
            "<built-in method mujoco._functions.mj_step2>", "<built-in method mujoco._functions.mj_step>")
 
@@ -26,7 +29,12 @@ def _expert_episodes(backend: str, task: str, episodes: int, kwargs: dict) -> tu
     from policies.core.expert import run_expert_episode
     from policies.core.tasks import get_task
 
-    env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **kwargs)
+    if task == "rearrange":  # the family's expert on its default state, the camera's estimate
+        from policies.core.rearrange_expert import run_rearrange_episode as run_expert_episode
+
+        env = gym.make("DTHRL-Rearrange-v0", backend=backend, disable_env_checker=True, **kwargs)
+    else:
+        env = gym.make(get_task(task).gym_id, backend=backend, disable_env_checker=True, **kwargs)
     try:
         run_expert_episode(env, 10**6)  # warm-up: imports, first scene, caches
         with _profiled() as run:
@@ -69,7 +77,7 @@ def profile(backend: str, task: str, inner_loop: str, episodes: int, num_cubes: 
     """The report: the rate (profiled), the physics' share (and the policy's), then the ``top``
     entries by own time."""
     kwargs = {} if inner_loop == "none" else {"inner_loop": inner_loop}
-    if num_cubes != 3:
+    if num_cubes != 3 or task == "rearrange":
         kwargs["num_cubes"] = num_cubes
     if policy:
         run, what, steps = _policy_episodes(policy, backend, task, episodes, kwargs)
@@ -78,11 +86,13 @@ def profile(backend: str, task: str, inner_loop: str, episodes: int, num_cubes: 
     out = io.StringIO()
     stats = pstats.Stats(run.profiler, stream=out).sort_stats("tottime")
     physics = sum(row[2] for func, row in stats.stats.items() if func[2] in PHYSICS)
+    render = sum(row[2] for func, row in stats.stats.items() if func[2] in RENDER)
     deciding = sum(row[3] for func, row in stats.stats.items() if func[2] == "act" and "policies/models/policy.py" in func[0])
     stats.print_stats(top)
     rate = f" ({steps / run.seconds:.0f} control steps/s)" if steps else ""
     head = (f"{backend} {task} N={num_cubes} inner loop {inner_loop}: {what} in {run.seconds:.2f} s profiled{rate}; "
             f"physics {physics:.2f} s = {physics / run.seconds:.0%} of it"
+            + (f"; the cameras' pictures {render:.2f} s = {render / run.seconds:.0%}" if render else "")
             + (f"; the policy's decisions {deciding:.2f} s = {deciding / run.seconds:.0%}" if policy else ""))
     return head + "\n" + out.getvalue()
 
@@ -90,7 +100,7 @@ def profile(backend: str, task: str, inner_loop: str, episodes: int, num_cubes: 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--backend", choices=["maniskill", "robosuite"], default="maniskill")
-    parser.add_argument("--task", choices=["stack", "sort"], default="stack")
+    parser.add_argument("--task", choices=["stack", "sort", "rearrange"], default="stack")
     parser.add_argument("--inner-loop", default="lean", help="lean, legacy, or none (a checkout without the option)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--num-cubes", type=int, default=3)
