@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
-import multiprocessing
 import os
 import shutil
 import time
@@ -29,6 +28,7 @@ from experiments.long_horizon import (
 from experiments.long_horizon_results import study_rows
 from experiments.making import dataset_contents, trained_record_data, write_json
 from experiments.plan import ResultsPlan
+from policies.core.executor import worker_context
 from policies.experiments.records import episode_columns, key_sha256
 from policies.methods import get_method
 from policies.methods.checkpoint import export_checkpoint, file_sha256, weights_sha256
@@ -157,7 +157,7 @@ def collect_study_dataset(key: dict, out: str, progress: bool, processes: Option
     missing.sort(key=lambda job: -job[0].num_cubes)
     processes = min(len(missing), processes or os.cpu_count() or 1)
     if processes > 1:
-        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=worker_context()) as pool:
             for job in [pool.submit(collect_rearrange, spec, demo) for spec, demo in missing]:  # in the order sent
                 job.result()
     else:
@@ -255,7 +255,7 @@ class StudyMaker:
                 finished(job, train_study_piece(job[3].key["flags"], job[6], job[4], job[2], self.progress))
             return
         failures = []
-        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=worker_context()) as pool:
             futures = {pool.submit(train_study_alone, job[3].key["flags"], job[6], job[4], job[2], threads): job
                        for job in jobs}  # (flags, dataset, folder, seed)
             for future in concurrent.futures.as_completed(futures):

@@ -237,7 +237,7 @@ def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, mon
 
 
 def test_runs_train_side_by_side_in_processes_of_their_own(tmp_path):
-    """Two runs in two spawned processes: each recorded as trained side by side, its weights kept."""
+    """Two runs in two worker processes: each recorded as trained side by side, its weights kept."""
     maker = _maker(tmp_path)
     runs = [(TINY, "mtgc_dt", 1), (TINY, "memoryless_twin", 1)]
     maker.train(runs)
