@@ -61,7 +61,7 @@ def study_eval_argv(checkpoint: str, key: dict) -> list[str]:
     return ["eval", "--checkpoint", checkpoint, *_study_scene_argv(key), "--seeds", "1"]
 
 
-STUDY_EPISODE_COLUMNS = ("failed_primitives", "injected_failures", "disturbed_steps")
+STUDY_EPISODE_COLUMNS = ("failed_primitives", "injected_failures", "disturbed_steps", "hidden_misplaced")
 """Per-episode outcomes a study eval record keeps beside ``records.EPISODE_COLUMNS``."""
 
 
@@ -178,7 +178,7 @@ def run_study_planner(key: dict, plan: ResultsPlan, progress: bool) -> dict:
     report, episodes = run_rearrange_expert(args.num_cubes, args.backend, episodes=args.episodes, seed=args.seed,
                                             progress=progress, workers=plan.fan_out(args.episodes), **rearrange_kwargs(args))
     columns = {c: [getattr(e, c) for e in episodes]
-               for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure")}
+               for c in ("seed", "success", "macro_steps", "optimal_steps", "low_level_steps", "failure", "hidden_misplaced")}
     columns.update(failed_primitives=[len(e.primitive_failures) for e in episodes],
                    injected_failures=[sum(f.endswith(" (injected)") for f in e.primitive_failures) for e in episodes])
     return {"report": report.to_dict(), "episodes": columns, "command": ["dthrl", *argv]}

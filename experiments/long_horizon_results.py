@@ -64,12 +64,21 @@ def _episodes(store, setting, contender: str, seed: int, n: int) -> Optional[dic
 
 
 def _cell(per_seed: dict, planner: Optional[dict]) -> dict:
-    """A (contender, N) cell from its seeds' episode columns (seed -> columns)."""
+    """A (contender, N) cell from its seeds' episode columns (seed -> columns): success per seed and
+    its interval; pooled over the episodes, the normalised score, the recovery rate after a failed
+    primitive, the share of episodes ending with a hidden cube off its goal, and macro steps against
+    the camera planner's."""
     success = [float(np.mean(e["success"])) for e in per_seed.values()]
     failed = [(f > 0, s) for e in per_seed.values() for f, s in zip(e["failed_primitives"], e["success"])]
+    episodes = [s for e in per_seed.values() for s in e["success"]]
+    scores = [100.0 * s * min(1.0, o / max(1, m)) if o is not None else 0.0
+              for e in per_seed.values() for s, o, m in zip(e["success"], e["optimal_steps"], e["macro_steps"])]
+    hidden = [h > 0 for e in per_seed.values() for h in e.get("hidden_misplaced", [])]
     cell = {"seeds": sorted(per_seed), "per_seed": success, "success": t_interval(success).to_dict(),
+            "episodes": len(episodes), "normalized_score": float(np.mean(scores)),  # as policies.evaluation.metrics
             "recovery_rate": (float(np.mean([s for f, s in failed if f])) if any(f for f, _ in failed) else None),
-            "failed_episodes": int(sum(f for f, _ in failed))}
+            "failed_episodes": int(sum(f for f, _ in failed)),
+            "hidden_left_wrong": float(np.mean(hidden)) if hidden else None}
     if planner is not None:  # macro steps against the camera planner's, on the scenes both solved
         ratios = [m / p for e in per_seed.values()
                   for m, s, p, ps in zip(e["macro_steps"], e["success"], planner["macro_steps"], planner["success"])
@@ -251,6 +260,13 @@ def _points(x: Optional[float]) -> str:
     return "-" if x is None else f"{100 * x:+.1f}"
 
 
+def _share(x: Optional[float], digits: int = 0) -> str:
+    """A share as a percentage (``digits`` > 0: a ratio with that many decimals); "-" for None."""
+    if x is None:
+        return "-"
+    return f"{x:.{digits}f}" if digits else f"{100 * x:.0f} %"
+
+
 def _cell_text(cell: Optional[dict], contender: str) -> str:
     if cell is None:
         return ""
@@ -268,6 +284,13 @@ def results_lines(results: dict, out: str = "", figure: Optional[str] = None) ->
         rows = [[LABELS.get(c, c)] + [_cell_text(by_n.get(str(n)), c) for n in sizes] for c, by_n in r["cells"].items()]
         lines += ["", prose("long_horizon_results", "cells", setting=name), "",
                   *table(["contender"] + [f"N = {n}" for n in sizes], rows)]
+        rows = [[LABELS.get(c, c), str(n), f"{cell['normalized_score']:.1f}", _share(cell.get("steps_over_planner"), 2),
+                 _share(cell["recovery_rate"]) + f" of {cell['failed_episodes']}", _share(cell["hidden_left_wrong"])]
+                for c, by_n in r["cells"].items() for n in ZERO_SHOT if (cell := by_n.get(str(n)))]
+        if rows:
+            lines += ["", prose("long_horizon_results", "secondary"), "",
+                      *table(["contender", "N", "normalised score", "macro steps / camera planner's",
+                              "recovery after a failed primitive", "ended with a hidden cube off its goal"], rows)]
         if r["comparisons"]:
             rows = [[f"ours - {LABELS[c['other']]}", str(c["n"]), f"{len(c['seeds'])}" + ("" if c["complete"] else " (partial)"),
                      ci(c["t_interval"]), f"{c['a_better']}/{c['b_better']}/{c['ties']}", f"{c['p']:.4f}",

@@ -38,6 +38,15 @@ def test_a_lost_cube_ends_the_episode_as_a_failure():
     env = _ScriptedEnv([(50, True, False, False, False, False), (40, False, False, True, False, True)])
     o = run_policy_episode(env, _Policy(), seed=3)
     assert not o.success and o.macro_steps == 2 and o.failed_primitives == 1 and o.disturbed_steps == 1
+    assert o.hidden_misplaced == 0  # an env that does not say: none
+
+
+def test_the_episode_keeps_the_hidden_misplaced_cubes_of_its_last_step():
+    env = _ScriptedEnv([(50, True, False, False, False, False), (40, True, False, False, False, False)])
+    hidden = iter([2, 1])
+    step = env.step
+    env.step = lambda action: (lambda out: (*out[:4], {**out[4], "hidden_misplaced": next(hidden)}))(step(action))
+    assert run_policy_episode(env, _Policy(), seed=3).hidden_misplaced == 1
 
 
 def test_failed_primitives_count_executed_and_injected_ones_not_refusals():

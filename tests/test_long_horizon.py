@@ -183,7 +183,7 @@ def test_an_eval_piece_is_what_dthrl_eval_reports_and_is_served(tmp_path, monkey
     timing = "episodes_per_second"
     assert {k: v for k, v in printed.items() if k != timing} == {k: v for k, v in data["report"].items() if k != timing}
     assert data["report"]["injected_failures"] > 0  # a failure rate of 0.5 over every grasp and placement
-    for column in ("failed_primitives", "injected_failures", "disturbed_steps"):
+    for column in ("failed_primitives", "injected_failures", "disturbed_steps"):  # summed in the report
         assert sum(data["episodes"][column]) == data["report"][column]
     assert data["episodes"]["seed"] == list(lh.scene_seeds(piece))
     monkeypatch.setattr(making, "evaluate_study_piece", _refuse)

@@ -34,7 +34,9 @@ class KnownStore:
                     success = [i < wins for i in range(SCENES)]
                     piece = lh.eval_piece(setting, contender, seed, n)
                     self.records[piece.name] = {"data": {"episodes": {
-                        "success": success, "macro_steps": [2 * n] * SCENES, "failed_primitives": [i % 2 for i in range(SCENES)]}}}
+                        "success": success, "macro_steps": [2 * n] * SCENES, "optimal_steps": [n] * SCENES,
+                        "failed_primitives": [i % 2 for i in range(SCENES)],
+                        "hidden_misplaced": [int(not won) for won in success]}}}
 
     def find(self, kind, name, key):
         return self.records.get(name)
@@ -97,7 +99,12 @@ def test_the_verdict_waits_for_every_seed_and_the_page_says_partial(tmp_path):
     assert any("| ours - discrete CQL | 10 | 9 (partial) |" in line for line in lines)
     assert any(line.startswith("**Verdict: pending.** 5 of the 6") for line in lines)
     assert "![success against N](figures/long_horizon.png)" in lines and (tmp_path / "figures" / "long_horizon.png").exists()
-    assert r["cells"]["mtgc_dt"]["8"]["recovery_rate"] is not None  # half the episodes had a failed primitive
+    cell = r["cells"]["mtgc_dt"]["8"]
+    # half the episodes had a failed primitive; every failure left a hidden cube; a win took 2 N steps for N
+    wins = float(np.mean(cell["per_seed"]))
+    assert cell["recovery_rate"] is not None and cell["hidden_left_wrong"] == pytest.approx(1 - wins)
+    assert cell["normalized_score"] == pytest.approx(50 * wins) and cell["steps_over_planner"] == pytest.approx(1.0)
+    assert any(line.startswith("| MTGC-DT with history (ours) | 8 | ") for line in lines)
 
 
 def test_the_detectable_difference_is_detected_with_its_stated_power():

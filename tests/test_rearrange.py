@@ -211,6 +211,17 @@ def test_cubes_inside_a_tower_are_hidden_and_remembered_where_last_seen():
     assert SUPPORT_KINDS[o.support_kind[1]] == "unknown" and _field(obs, 1, "seen")[0] == 0.0
 
 
+@pytest.mark.parametrize("state, counts", [("camera", [1, 1, 0]), ("true", [0, 0, 0])])
+def test_hidden_misplaced_counts_the_buried_cubes_off_their_goal(state, counts):
+    """Red under green under blue, the goal the other way up: picking blue uncovers green (seen, so
+    not counted), red stays buried off its goal until green is picked. The true state hides nothing."""
+    env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=4, num_places=4, state=state)
+    env.reset(seed=0, options={"episode_config": TOWER})
+    got = [env.step(env.unwrapped.task.decode(name).index)[4]["hidden_misplaced"]
+           for name in ("pick(blue)", "put_down(table)", "pick(green)")]
+    assert got == counts
+
+
 def test_true_state_sees_everything_with_pointers():
     env = gym.make("DTHRL-Rearrange-v0", backend="symbolic", num_cubes=4, num_places=4, state="true")
     obs, info = env.reset(seed=0, options={"episode_config": TOWER})

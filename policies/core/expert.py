@@ -46,6 +46,8 @@ class EpisodeRecord:
     """``"macro_action: reason"`` per failed primitive; ``" (injected)"`` ends the reason of an injected one."""
     disturbances: list[str] = field(default_factory=list)
     """``"macro_action: n"`` per primitive that moved ``n`` cubes it should not have (rearrangement only)."""
+    hidden_misplaced: int = 0
+    """Cubes the camera did not see at the end that were off their goal (rearrangement only)."""
 
 
 def run_expert_episode(env: gym.Env, seed: int) -> EpisodeRecord:

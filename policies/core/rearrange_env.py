@@ -20,8 +20,9 @@ Observation: ``Box(-5, 5, (REARRANGE_STATE_DIM,))``. Action: ``Discrete(2N + P +
 (``rearrange_observation.observed_action_mask``). ``info`` also holds ``duration``, ``success``,
 ``primitive_success``, ``failure_reason``, ``injected`` (the failure was injected by
 ``failure_probs``), ``disturbed`` (cubes the primitive moved although it should not have:
-``rearrange.disturbed_cubes``, from the true state), ``macro_action``, ``macro_steps``, ``low_level_steps``,
-``goal`` ((N,) support codes) and, after a reset, ``optimal_plan_length`` (from the true start).
+``rearrange.disturbed_cubes``, from the true state), ``hidden_misplaced`` (cubes the camera does
+not see whose true support is not their goal's: ``hidden_misplaced``), ``macro_action``,
+``macro_steps``, ``low_level_steps``, ``goal`` ((N,) support codes) and, after a reset, ``optimal_plan_length`` (from the true start).
 
 Backends: ``symbolic`` (:class:`SymbolicRearrangeController`, here); ``maniskill``
 (``maniskill_dthrl.rearrange_controller``, over ``RearrangeCubes-v1``: the camera state from its
@@ -61,7 +62,14 @@ from policies.core.rearrange import (
     load_structure,
     transition,
 )
-from policies.core.rearrange_observation import REARRANGE_STATE_DIM, Camera, checked_setting, mask_of, observed_action_mask
+from policies.core.rearrange_observation import (
+    REARRANGE_STATE_DIM,
+    Camera,
+    checked_setting,
+    mask_of,
+    observed_action_mask,
+    read_observation,
+)
 from policies.core.rearrange_planner import planner_for
 from policies.core.scene import CUBE_COLOUR_RGBA
 from policies.core.state import STATE_BOUND
@@ -101,6 +109,13 @@ def rearrange_failure_probs(failure_probs: Optional[dict]) -> dict[str, float]:
     if not 0.0 <= at <= 1.0:
         raise ValueError(f"failure_probs['place_at'] must lie in [0, 1], got {at}")
     return {name: (at if name == PLACE_AT else full[name]) for name in REARRANGE_PRIMITIVES}
+
+
+def hidden_misplaced(sym: RState, goal, seen, codes) -> int:
+    """Cubes the camera does not see (``seen`` (N,) bool) whose true support is not their goal's:
+    buried cubes the policy has yet to move (the held cube aside)."""
+    return sum(1 for cube, (support, wanted) in enumerate(zip(sym.supports, goal))
+               if cube != sym.held and not seen[cube] and wanted != codes.any and support != wanted)
 
 
 class SymbolicRearrangeController(PrimitiveController):
@@ -335,7 +350,8 @@ class RearrangeEnv(ControllerEnv):
         macro = self.task.decode(action)
         before = self.controller.symbolic()
         result = self.controller.execute(macro)
-        disturbed = disturbed_cubes(before, self.controller.symbolic(), macro)
+        after = self.controller.symbolic()
+        disturbed = disturbed_cubes(before, after, macro)
         self._macro_steps += 1
         self._low_level_steps += result.steps
         self._obs = self.controller.abstract_state()
@@ -346,5 +362,7 @@ class RearrangeEnv(ControllerEnv):
         info = self._info(self._obs)
         info.update(duration=int(result.steps), success=success, fail=fail, primitive_success=bool(result.success),
                     failure_reason=result.reason, macro_action=macro.name, injected=bool(result.injected),
-                    disturbed=disturbed)
+                    disturbed=disturbed,
+                    hidden_misplaced=hidden_misplaced(after, self.controller.goal, read_observation(self._obs).seen,
+                                                      self.task.codes))
         return self._obs, float(success), terminated, truncated, info

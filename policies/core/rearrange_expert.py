@@ -189,6 +189,7 @@ def run_rearrange_episode(env: gym.Env, seed: int, expert: Optional[RearrangeExp
             record.primitive_failures.append(f"{info['macro_action']}: {info['failure_reason']}{injected}")
         if info["disturbed"]:
             record.disturbances.append(f"{info['macro_action']}: {len(info['disturbed'])}")
+        record.hidden_misplaced = int(info["hidden_misplaced"])
         if info["success"]:
             record.success = True
             break

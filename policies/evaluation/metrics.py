@@ -16,7 +16,9 @@ episodes each, reported as mean ± std across runs:
   an inapplicable one is not executed), ``injected_failures`` the injected ones among them;
   ``recovery_rate``: of the episodes with at least one failed primitive, the share that still
   succeeded (None without such episodes); ``disturbed_steps``: macro steps that moved a cube they
-  should not have (the rearrangement family's ``info["disturbed"]``; 0 elsewhere).
+  should not have (the rearrangement family's ``info["disturbed"]``; 0 elsewhere);
+  ``hidden_misplaced_episodes``: episodes that ended with a cube the camera did not see off its
+  goal support (a hidden cube left wrong: the rearrangement family's ``info["hidden_misplaced"]``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class EpisodeOutcome:
     injected_failures: int = 0
     disturbed_steps: int = 0
     """Macro steps that moved a cube they should not have (rearrangement family)."""
+    hidden_misplaced: int = 0
+    """Cubes the camera did not see at the episode's end that were off their goal (rearrangement family)."""
 
 
 @dataclass
@@ -71,6 +75,7 @@ class TaskReport:
     injected_failures: int = 0
     recovery_rate: Optional[float] = None
     disturbed_steps: int = 0
+    hidden_misplaced_episodes: int = 0
     runs: Optional[list] = field(default=None, repr=False, compare=False)
     """The episodes behind the figures (per run, its ``EpisodeOutcome``s), for the record store;
     not one of the JSON keys."""
@@ -114,5 +119,6 @@ def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], se
         injected_failures=sum(o.injected_failures for o in episodes),
         recovery_rate=float(np.mean([o.success for o in hit])) if hit else None,
         disturbed_steps=sum(o.disturbed_steps for o in episodes),
+        hidden_misplaced_episodes=sum(o.hidden_misplaced > 0 for o in episodes),
         runs=runs,
     )

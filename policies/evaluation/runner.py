@@ -92,7 +92,8 @@ def run_policy_episode(env, policy: MacroPolicy, seed: int) -> EpisodeOutcome:
         disturbed += bool(step_info.get("disturbed"))
         if terminated or truncated:
             return EpisodeOutcome(seed, bool(terminated and step_info["success"]), steps, info["optimal_plan_length"],
-                                  control, inapplicable, looping and not terminated, failed, injected, disturbed)
+                                  control, inapplicable, looping and not terminated, failed, injected, disturbed,
+                                  int(step_info.get("hidden_misplaced", 0)))
 
 
 def evaluate_policy(
