@@ -184,11 +184,24 @@ def run_study_planner(key: dict, plan: ResultsPlan, progress: bool) -> dict:
     return {"report": report.to_dict(), "episodes": columns, "command": ["dthrl", *argv]}
 
 
+@dataclass(frozen=True)
+class _Run:
+    """One training piece to make: where it trains, its record if the store has one, its dataset."""
+
+    setting: Setting
+    contender: str
+    seed: int
+    piece: Piece
+    folder: str
+    record: Optional[dict]
+    dataset: str
+
+
 @dataclass
 class StudyMaker:
-    """Makes the pieces of a study the ``store`` lacks (``experiments.making``'s study functions), each
-    recorded as it ends, so a stopped run loses at most the piece in progress: datasets in
-    DATA_DIR/datasets, runs (resumed from their last checkpoint) in RUNS/train/<name>."""
+    """Makes the pieces of a study the ``store`` lacks (the functions above), each recorded as it
+    ends, so a stopped run loses at most the piece in progress: datasets in DATA_DIR/datasets, runs
+    (resumed from their last checkpoint) in RUNS/train/<name>, their weights kept beside the store."""
 
     store: object
     plan: ResultsPlan
@@ -235,29 +248,28 @@ class StudyMaker:
             record = self.store.find(piece.kind, piece.name, piece.key)
             if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
                 shutil.rmtree(folder, ignore_errors=True)
-            jobs.append((setting, contender, seed, piece, folder, record, self.dataset(setting)))
+            jobs.append(_Run(setting, contender, seed, piece, folder, record, self.dataset(setting)))
         processes = max(1, min(self.plan.train_processes, len(jobs)))
         threads = max(1, (os.cpu_count() or 1) // processes)
 
-        def finished(job, summary: dict) -> None:
-            setting, contender, seed, piece, folder, record, dataset = job
-            kept = self.kept_checkpoint(setting, contender, seed)
+        def finished(job: _Run, summary: dict) -> None:
+            kept = self.kept_checkpoint(job.setting, job.contender, job.seed)
             os.makedirs(os.path.dirname(kept), exist_ok=True)
-            export_checkpoint(os.path.join(folder, "ckpt.pt"), kept)
-            if record is None:
-                self.store.write(piece.kind, piece.name, piece.key,
-                                 trained_record_data({**summary, "side_by_side": processes}, kept, file_sha256(dataset)))
+            export_checkpoint(os.path.join(job.folder, "ckpt.pt"), kept)
+            if job.record is None:
+                self.store.write(job.piece.kind, job.piece.name, job.piece.key,
+                                 trained_record_data({**summary, "side_by_side": processes}, kept, file_sha256(job.dataset)))
             if self.progress:
-                print(f"[long horizon] trained {piece.name}", flush=True)
+                print(f"[long horizon] trained {job.piece.name}", flush=True)
 
         if processes == 1:  # one run (or one at a time): in this process
             for job in jobs:
-                finished(job, train_study_piece(job[3].key["flags"], job[6], job[4], job[2], self.progress))
+                finished(job, train_study_piece(job.piece.key["flags"], job.dataset, job.folder, job.seed, self.progress))
             return
         failures = []
         with concurrent.futures.ProcessPoolExecutor(processes, mp_context=worker_context()) as pool:
-            futures = {pool.submit(train_study_alone, job[3].key["flags"], job[6], job[4], job[2], threads): job
-                       for job in jobs}  # (flags, dataset, folder, seed)
+            futures = {pool.submit(train_study_alone, job.piece.key["flags"], job.dataset, job.folder, job.seed, threads): job
+                       for job in jobs}
             for future in concurrent.futures.as_completed(futures):
                 if future.exception() is not None:
                     failures.append(future.exception())
@@ -287,9 +299,9 @@ class StudyMaker:
 
     def make(self, study: tuple) -> None:
         """Every piece of ``study`` this code makes, setting by setting: its dataset, its frozen
-        contenders' runs side by side, their evaluations with the primary comparisons' sizes
-        (``ZERO_SHOT``) first, seed by seed across the contenders (a stopped study holds whole pairs),
-        then the planners (``MAKING_MISSING``: the rest)."""
+        contenders' runs side by side, the planners at the primary comparisons' sizes (``ZERO_SHOT``),
+        the evaluations with those sizes first, seed by seed across the contenders (a stopped study
+        holds whole pairs), then the planners' other sizes (``MAKING_MISSING``: the rest)."""
         def lacks(piece: Piece) -> bool:
             return self.store.find(piece.kind, piece.name, piece.key) is None
 
@@ -308,11 +320,14 @@ class StudyMaker:
                          or not os.path.exists(self.kept_checkpoint(s, c, seed))]
             if untrained:
                 self.train(untrained)
+            planners = [(n, c) for n in sorted(s.sizes) for c in PLANNERS if n in s.sizes_of(c)]
+            for n, c in planners:  # the gap the learners are to close, first
+                if n in ZERO_SHOT:
+                    self.planner(s, c, n)
             for n, seed, c in evaluations:
                 self.evaluation(s, c, seed, n)
-            for c in PLANNERS:
-                for n in s.sizes_of(c):
-                    self.planner(s, c, n)
+            for n, c in planners:  # the rest (the zero-shot ones served)
+                self.planner(s, c, n)
 
 
 def section_rows(run) -> dict:

@@ -345,9 +345,10 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
         maker.make(study)
     kept = {(r["kind"], r["name"]) for r in maker.store.records()}
     runs = [lh.train_piece(study[0], c, 0).name for c in lh.FROZEN]
-    # every run trained before the evaluations; the primary comparisons' size (8) evaluated first
+    # every run trained before the evaluations; the planners and the primary comparisons' size (8) first
     assert [os.path.basename(folder) for folder in trained] == runs
     assert kept == {("dataset", lh.dataset_piece(study[0]).name), *(("train", name) for name in runs),
+                    *(("planner", lh.eval_piece(study[0], c, 0, 8).name) for c in lh.PLANNERS),
                     ("eval", lh.eval_piece(study[0], "mtgc_dt", 0, 8).name)}
     monkeypatch.setattr(making, "evaluate_study_piece", evaluate)
     monkeypatch.setattr(making, "collect_study_dataset", _refuse)
