@@ -23,8 +23,9 @@ Every cost comes from a committed record, never a typed number:
 - Training: the user CPU seconds of each frozen contender's own training command at its frozen
   budget (sequences and distances included; ``FROZEN``'s run in docs/records/long_horizon_freeze,
   ``*_train_load.txt``); HAC online: its ManiSkill budget (``ResultsPlan``) of macro steps, each a
-  ManiSkill step plus ``HACConfig.updates_per_step`` updates at the CPU seconds per update that
-  its ManiSkill camera-state probe measured (docs/records/hac_objects_probe/maniskill_price.json).
+  ManiSkill step plus FROZEN's updates per step (``frozen_updates_per_step``) at the CPU seconds
+  per update that its ManiSkill camera-state probe measured
+  (docs/records/hac_objects_probe/maniskill_price.json).
 - Demonstrations: the symbolic collection's macro steps per episode (the probe's collect record)
   at the ManiSkill step cost of the largest training size.
 
@@ -82,13 +83,18 @@ FROZEN = {  # contender -> (its key in docs/records/long_horizon_freeze, its `dt
     "bc_step_filtered": ("bc_step_data", f"--method bc --network objects --step-filter --relabel --pel-distance data "
                                          f"--batch-size 335 {_SHARED} --steps 600"),
     "cql": ("cql", f"--method cql --network objects --batch-size 335 {_SHARED} --steps 1800"),
+    "hac_online": ("hac_online", f"--method hac_online --network objects --backend maniskill --scene-sizes 3-6 "
+                                 f"--env-steps 20000 {_SHARED} --updates-per-step 1"),
 }
 """The frozen contenders (docs/baselines.md "Frozen on tuning scenes (issue 51)"): the shared 32-wide
-set encoder, the action mask for all, 600 updates of 335 macro steps (1800 for CQL). HAC online and
-the planners were not part of the freeze: HAC online trains to ``ResultsPlan``'s ManiSkill budget."""
-MAKING_MISSING = ("HAC online (the method exists, `hac_online --network objects`, but it was not part of the "
-                  "freeze: the study declares no `dthrl train` flags for it) and learners trained on a dataset's "
-                  "true states (the true-state reference; the plan that fits trains none there)")
+set encoder, the action mask for all, 600 updates of 335 macro steps (1800 for CQL); HAC online acts
+in ManiSkill for ``ResultsPlan.hac_maniskill_env_steps`` macro steps (20000), its updates per step
+frozen in the symbolic backend (docs/records/long_horizon_freeze/hac_online_design.json). The
+planners need no freeze."""
+ONLINE = ("hac_online",)
+"""The FROZEN contenders that learn by acting, from no dataset (priced from their ManiSkill probe)."""
+MAKING_MISSING = ("learners trained on a dataset's true states (the true-state reference; the plan that fits "
+                  "trains none there)")
 """What ``StudyMaker`` does not make (those pieces stay pending)."""
 
 
@@ -119,7 +125,9 @@ class Setting:
     scenes: int = SCENES
     demo_episodes: int = DEMO_EPISODES
     train_flags: str = ""
-    """Appended to each frozen contender's flags (the tests' tiny budgets; the study: none)."""
+    """Appended to each offline frozen contender's flags (the tests' tiny budgets; the study: none)."""
+    hac_train_flags: str = ""
+    """Appended to HAC online's (the tests' tiny symbolic run; the study: none)."""
 
     def runs_of(self, contender: str) -> int:
         """Trained models to evaluate (a planner is one)."""
@@ -163,11 +171,13 @@ def dataset_piece(setting: Setting) -> Piece:
 
 
 def train_piece(setting: Setting, contender: str, seed: int) -> Piece:
+    """A frozen contender's training run: FROZEN's flags and the setting's (tiny) ones; ``data``: the
+    dataset piece it learns from (None: HAC online acts in the simulator)."""
     name = f"long_horizon_{setting.slug}_{contender}_s{seed}"
-    flags = (" ".join((FROZEN[contender][1], setting.train_flags)).strip() if contender in FROZEN
-             else "dthrl train --method hac_online (ResultsPlan's ManiSkill budget)")
-    return Piece("train", name, {"run": name, "flags": flags, "seed": seed, "data": dataset_piece(setting).name,
-                                 **dict(setting.options)})
+    tiny = setting.hac_train_flags if contender in ONLINE else setting.train_flags
+    flags = " ".join((FROZEN[contender][1], tiny)).strip()
+    data = None if contender in ONLINE else dataset_piece(setting).name
+    return Piece("train", name, {"run": name, "flags": flags, "seed": seed, "data": data, **dict(setting.options)})
 
 
 def eval_piece(setting: Setting, contender: str, seed: int, n: int) -> Piece:
@@ -267,7 +277,7 @@ def read_costs(records: str) -> Costs:
     for n in FIGURE_SIZES:  # no record between the measured sizes: the larger neighbour's, per cube
         learner[n] = learner[n + 1] * n / (n + 1)
     probe = os.path.join(records, "rearrange_maniskill_probe")
-    train_s = {c: frozen_training_cpu(records, c) for c in FROZEN}
+    train_s = {c: frozen_training_cpu(records, c) for c in FROZEN if c not in ONLINE}
     hac = json.load(open(os.path.join(records, "hac_objects_probe", "maniskill_price.json")))
     collect = open(os.path.join(probe, "collect_symbolic.txt")).read()
     episodes, steps = re.search(r"(\d+) episodes, success.*?(\d+) macro steps", collect, re.S).groups()
@@ -282,6 +292,12 @@ def frozen_training_cpu(records: str, contender: str) -> float:
     updates = re.search(r"--steps (\d+)", flags).group(1)
     text = open(os.path.join(records, "long_horizon_freeze", f"{key}_mask_u{updates}_s0_train_load.txt")).read()
     return float(re.search(r"([\d.]+) s wall, ([\d.]+) s user", text).group(2))
+
+
+def frozen_updates_per_step() -> int:
+    """HAC online's updates per macro step: FROZEN's flag, else its default."""
+    found = re.search(r"--updates-per-step (\d+)", FROZEN["hac_online"][1])
+    return int(found.group(1)) if found else HACConfig().updates_per_step
 
 
 # ---- the price ----------------------------------------------------------------------------------
@@ -309,7 +325,7 @@ def _evaluations(s: Setting, costs: Costs, add) -> None:
 def priced_lines(study: tuple, costs: Costs) -> list:
     """One dict per line of the price: setting, piece (what it is), count (the records it covers),
     unit CPU s, CPU hours, and ``pieces`` (each record's share)."""
-    plan, hac = ResultsPlan(), HACConfig()
+    plan = ResultsPlan()
     lines = []
 
     def add(setting, piece, pieces):
@@ -329,7 +345,7 @@ def priced_lines(study: tuple, costs: Costs) -> list:
                 [replace(train_piece(s, c, seed), cpu_s=train_s[c]) for seed in range(s.seeds)])
         if "hac_online" in s.learners:
             env_steps = plan.hac_maniskill_env_steps
-            per_step = costs.step_cpu(largest) + hac.updates_per_step * costs.hac_update_s
+            per_step = costs.step_cpu(largest) + frozen_updates_per_step() * costs.hac_update_s
             curve = plan.hac_curve_points * plan.curve_episodes * macro_step_limit(largest) * costs.step_cpu(largest)
             add(s, f"HAC online in ManiSkill, {env_steps} macro steps + curve x {s.hac_seeds} seeds",
                 [replace(train_piece(s, "hac_online", seed), cpu_s=env_steps * per_step + curve)

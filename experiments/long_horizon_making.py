@@ -82,9 +82,10 @@ def evaluate_study_piece(checkpoint: str, key: dict, plan: ResultsPlan, progress
             "checkpoint_sha256": file_sha256(checkpoint), "weights_sha256": weights_sha256(checkpoint)}
 
 
-def study_train_argv(flags: str, dataset: str, folder: str, seed: int) -> list[str]:
-    """The `dthrl train` command of a long-horizon contender's ``flags`` (``long_horizon.FROZEN``)."""
-    return ["train", *flags.split(), "--seed", str(seed), "--dataset", dataset, "--out", folder]
+def study_train_argv(flags: str, dataset: Optional[str], folder: str, seed: int) -> list[str]:
+    """The `dthrl train` command of a long-horizon contender's ``flags`` (``long_horizon.FROZEN``);
+    ``dataset`` None: one that reads none (HAC online)."""
+    return ["train", *flags.split(), "--seed", str(seed), *(["--dataset", dataset] if dataset else []), "--out", folder]
 
 
 def train_study_piece(flags: str, dataset: str, folder: str, seed: int, progress: bool) -> dict:
@@ -194,7 +195,8 @@ class _Run:
     piece: Piece
     folder: str
     record: Optional[dict]
-    dataset: str
+    dataset: Optional[str]
+    """None: a contender that reads no dataset (HAC online acts)."""
 
 
 @dataclass
@@ -248,7 +250,8 @@ class StudyMaker:
             record = self.store.find(piece.kind, piece.name, piece.key)
             if record is None and self.store.rerunning(piece.name):  # from scratch, not resumed at its end
                 shutil.rmtree(folder, ignore_errors=True)
-            jobs.append(_Run(setting, contender, seed, piece, folder, record, self.dataset(setting)))
+            dataset = self.dataset(setting) if piece.key["data"] else None  # HAC online reads none
+            jobs.append(_Run(setting, contender, seed, piece, folder, record, dataset))
         processes = max(1, min(self.plan.train_processes, len(jobs)))
         threads = max(1, (os.cpu_count() or 1) // processes)
 
@@ -258,7 +261,8 @@ class StudyMaker:
             export_checkpoint(os.path.join(job.folder, "ckpt.pt"), kept)
             if job.record is None:
                 self.store.write(job.piece.kind, job.piece.name, job.piece.key,
-                                 trained_record_data({**summary, "side_by_side": processes}, kept, file_sha256(job.dataset)))
+                                 trained_record_data({**summary, "side_by_side": processes}, kept,
+                                                     file_sha256(job.dataset) if job.dataset else None))
             if self.progress:
                 print(f"[long horizon] trained {job.piece.name}", flush=True)
 

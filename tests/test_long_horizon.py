@@ -21,6 +21,8 @@ from policies.methods.checkpoint import load_checkpoint, weights_sha256
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 FREEZE = os.path.join(ROOT, "docs", "records", "long_horizon_freeze")
+OFFLINE = {c: frozen for c, frozen in lh.FROZEN.items() if c not in lh.ONLINE}
+"""The contenders of design.json's freeze (HAC online: hac_online_design.json's)."""
 
 
 @pytest.fixture(scope="module")
@@ -48,14 +50,38 @@ def test_the_contenders_are_the_frozen_ones():
     cells, sizes = table.load_cells(), [4, 6, 8, 10]
     rule, _ = table.decoding_decision(cells, sizes)
     assert rule == "mask"
-    assert set(lh.FROZEN) == {"mtgc_dt", "memoryless_twin", "bc_step_filtered", "cql"}
-    for contender, (key, declared) in lh.FROZEN.items():
+    assert set(lh.FROZEN) == {"mtgc_dt", "memoryless_twin", "bc_step_filtered", "cql", "hac_online"}
+    for contender, (key, declared) in OFFLINE.items():
         assert key in design["contenders"]
         budget = table.pick({b: table.score(cells, (key, rule, b), sizes) for b in table.BUDGETS}, table.BUDGETS)
         expected = f"{flags[key]} {shared} --action-mask --steps {budget[1:]}"
         assert sorted(declared.split()) == sorted(expected.split()), contender
         encoder = design["shared_architecture"]["set_encoder"]
         assert f"--embed-dim {encoder['embed_dim']}" in declared and f"--set-layers {encoder['set_layers']}" in declared
+
+
+def test_hac_online_is_frozen_by_its_records():
+    """HAC online trains in ManiSkill with hac_online_freeze.sh's flags (the symbolic backend swapped
+    for ManiSkill), the study's ManiSkill budget, and the updates per step its tuning records choose
+    by hac_online_design.json's rule: the higher mean success over N = 4, 6, 8, 10, within 1 point
+    tied and the tie to 1 update per step."""
+    from experiments.plan import ResultsPlan
+
+    design = json.load(open(os.path.join(FREEZE, "hac_online_design.json")))["hac_online"]
+    script = open(os.path.join(FREEZE, "hac_online_freeze.sh")).read()
+    shared, hac = (re.search(rf'^{name}="([^"]+)"', script, re.M).group(1) for name in ("SHARED", "HAC"))
+    sizes = design["evaluation"]["num_cubes"]
+    score = {ups: 100 * sum(json.load(open(os.path.join(FREEZE, f"hac_online_mask_ups{ups}_s0_n{n}_greedy.json")))
+                            ["success_rate_mean"] for n in sizes) / len(sizes) for ups in (1, 2)}
+    chosen = 1 if score[1] >= score[2] - 1 else 2
+    key, declared = lh.FROZEN["hac_online"]
+    expected = f"{hac.replace('--backend symbolic', '--backend maniskill')} {shared} --updates-per-step {chosen}"
+    assert key == "hac_online" and sorted(declared.split()) == sorted(expected.split())
+    assert f"--env-steps {ResultsPlan().hac_maniskill_env_steps}" in declared
+    assert shared == re.search(r'^SHARED="([^"]+)"', open(os.path.join(FREEZE, "freeze.sh")).read(), re.M).group(1) \
+        + " --action-mask"  # the others' set encoder and decoding rule
+    assert lh.frozen_updates_per_step() == chosen  # what the price charges per macro step
+    assert lh.train_piece(lh.STUDY[0], "hac_online", 0).key["data"] is None  # it acts: no dataset
 
 
 def test_every_contender_gets_the_same_seeds_and_scenes(plan):
@@ -74,12 +100,13 @@ def test_every_contender_gets_the_same_seeds_and_scenes(plan):
     primary = study[0]
     assert primary.primary and primary.options == (("state", "camera"),)
     for n in lh.ZERO_SHOT:  # the primary comparisons: the frozen four on seeds 0-9 at N = 8 and 10
-        for c in lh.FROZEN:
+        for c in OFFLINE:
             assert evaluations[primary.name, n][c] == set(range(lh.SEEDS))
     for n in lh.TEST_SIZES:  # in distribution and zero-shot: ours and its twin at every test size
         assert evaluations[primary.name, n]["mtgc_dt"] == evaluations[primary.name, n]["memoryless_twin"]
     trained = {p.name for line in lines for p in line["pieces"] if p.kind == "train"}
-    assert {f"long_horizon_camera_{c}_s{seed}" for c in lh.FROZEN for seed in range(lh.SEEDS)} <= trained
+    assert {f"long_horizon_camera_{c}_s{seed}" for c in OFFLINE for seed in range(lh.SEEDS)} <= trained
+    assert {f"long_horizon_camera_hac_online_s{seed}" for seed in range(primary.hac_seeds)} <= trained
 
 
 def test_the_rows_count_what_the_price_counts(plan, empty):
@@ -144,9 +171,11 @@ def test_the_section_is_declared_and_on_the_page():
 
 # ---- making the pieces (tiny symbolic studies; the real one runs in ManiSkill) --------------------
 
-TINY = replace(lh.STUDY[0], sizes=(3, 4), seeds=1, hac_seeds=0, learners=tuple(lh.FROZEN), backend="symbolic",
-               scenes=3, demo_episodes=8, train_flags="--steps 2")
-"""The primary setting shrunk: 8 symbolic demonstrations, 2 updates per contender, 3 test scenes at N = 3, 4."""
+TINY = replace(lh.STUDY[0], sizes=(3, 4), seeds=1, hac_seeds=1, learners=tuple(lh.FROZEN), backend="symbolic",
+               scenes=3, demo_episodes=8, train_flags="--steps 2",
+               hac_train_flags="--backend symbolic --env-steps 3 --learning-starts 1")
+"""The primary setting shrunk: 8 symbolic demonstrations, 2 updates per offline contender, HAC online 3
+symbolic macro steps (2 updates), 3 test scenes at N = 3, 4."""
 FAILING = replace(TINY, learners=("mtgc_dt",), sizes=(3,), slug="failing", scenes=4,
                   options=(("state", "camera"), ("failure_rate", 0.5)))
 
@@ -219,9 +248,12 @@ def test_the_training_pieces_train_the_frozen_flags_and_are_served(tmp_path, mon
         record = maker.store.find("train", piece.name, piece.key)
         assert record is not None and os.path.exists(checkpoint)
         summary = record["data"]["summary"]
-        assert " ".join(summary["command"]).startswith(f"dthrl train {flags} --steps 2 --seed 0 --dataset ")
-        expected = {**_flag_values(flags), "steps": "2", "seed": "0"}
+        tiny = TINY.hac_train_flags if contender in lh.ONLINE else TINY.train_flags
+        data = "--out " if contender in lh.ONLINE else "--dataset "  # HAC online acts: it reads no dataset
+        assert " ".join(summary["command"]).startswith(f"dthrl train {flags} {tiny} --seed 0 {data}")
+        expected = {**_flag_values(flags), **_flag_values(tiny), "seed": "0"}
         expected.pop("method")
+        assert summary.get("backend", "symbolic") == expected.pop("backend", "symbolic")
         for name, value in expected.items():
             got = summary["config"][name]
             assert got == (value if isinstance(value, bool) else type(got)(value)), (contender, name)
