@@ -16,6 +16,7 @@ from typing import Optional
 
 from experiments.long_horizon import (
     FROZEN,
+    ONLINE,
     PLANNERS,
     TRAINING_SIZES,
     ZERO_SHOT,
@@ -302,36 +303,43 @@ class StudyMaker:
         return record
 
     def make(self, study: tuple) -> None:
-        """Every piece of ``study`` this code makes, setting by setting: its dataset, its frozen
-        contenders' runs side by side, the planners at the primary comparisons' sizes (``ZERO_SHOT``),
-        the evaluations with those sizes first, seed by seed across the contenders (a stopped study
-        holds whole pairs), then the planners' other sizes (``MAKING_MISSING``: the rest)."""
-        def lacks(piece: Piece) -> bool:
-            return self.store.find(piece.kind, piece.name, piece.key) is None
-
+        """Every piece of ``study`` this code makes, setting by setting: its dataset, the planners at
+        the primary comparisons' sizes (``ZERO_SHOT``: the gap the learners are to close), then the
+        offline contenders and after them HAC online (hours of acting per seed; a secondary
+        comparison), each group's runs side by side and then their evaluations, then the planners'
+        other sizes (``MAKING_MISSING``: the rest)."""
         for s in study:
-            if s.own_data and lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
+            if s.own_data and self._lacks(dataset_piece(s)):  # a recorded dataset's file: made only when a run needs it
                 self.dataset(s)
             learners = [c for c in s.learners if c in FROZEN and s.own_data]
-            evaluations = sorted(((n, seed, c) for c in learners for seed in range(s.runs_of(c)) for n in s.sizes_of(c)),
-                                 key=lambda e: (e[0] not in ZERO_SHOT, e[0] not in TRAINING_SIZES, e[1], e[0],
-                                                learners.index(e[2])))
-            evaluations = [e for e in evaluations if lacks(eval_piece(s, e[2], e[1], e[0]))]
-            needed = sorted({(c, seed) for _, seed, c in evaluations} | {
-                (c, seed) for c in learners for seed in range(s.runs_of(c)) if lacks(train_piece(s, c, seed))},
-                key=lambda r: (r[1], learners.index(r[0])))
-            untrained = [(s, c, seed) for c, seed in needed if lacks(train_piece(s, c, seed))
-                         or not os.path.exists(self.kept_checkpoint(s, c, seed))]
-            if untrained:
-                self.train(untrained)
             planners = [(n, c) for n in sorted(s.sizes) for c in PLANNERS if n in s.sizes_of(c)]
-            for n, c in planners:  # the gap the learners are to close, first
+            for n, c in planners:
                 if n in ZERO_SHOT:
                     self.planner(s, c, n)
-            for n, seed, c in evaluations:
-                self.evaluation(s, c, seed, n)
+            self._train_and_evaluate(s, [c for c in learners if c not in ONLINE])
+            self._train_and_evaluate(s, [c for c in learners if c in ONLINE])
             for n, c in planners:  # the rest (the zero-shot ones served)
                 self.planner(s, c, n)
+
+    def _lacks(self, piece: Piece) -> bool:
+        return self.store.find(piece.kind, piece.name, piece.key) is None
+
+    def _train_and_evaluate(self, s: Setting, learners: list) -> None:
+        """``learners``' missing runs side by side, then their missing evaluations: the zero-shot
+        sizes first, seed by seed across the contenders (a stopped study holds whole pairs)."""
+        evaluations = sorted(((n, seed, c) for c in learners for seed in range(s.runs_of(c)) for n in s.sizes_of(c)),
+                             key=lambda e: (e[0] not in ZERO_SHOT, e[0] not in TRAINING_SIZES, e[1], e[0],
+                                            learners.index(e[2])))
+        evaluations = [e for e in evaluations if self._lacks(eval_piece(s, e[2], e[1], e[0]))]
+        needed = sorted({(c, seed) for _, seed, c in evaluations} | {
+            (c, seed) for c in learners for seed in range(s.runs_of(c)) if self._lacks(train_piece(s, c, seed))},
+            key=lambda r: (r[1], learners.index(r[0])))
+        untrained = [(s, c, seed) for c, seed in needed if self._lacks(train_piece(s, c, seed))
+                     or not os.path.exists(self.kept_checkpoint(s, c, seed))]
+        if untrained:
+            self.train(untrained)
+        for n, seed, c in evaluations:
+            self.evaluation(s, c, seed, n)
 
 
 def section_rows(run) -> dict:

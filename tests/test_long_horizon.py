@@ -376,8 +376,9 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
     with pytest.raises(KeyboardInterrupt):
         maker.make(study)
     kept = {(r["kind"], r["name"]) for r in maker.store.records()}
-    runs = [lh.train_piece(study[0], c, 0).name for c in lh.FROZEN]
-    # every run trained before the evaluations; the planners and the primary comparisons' size (8) first
+    runs = [lh.train_piece(study[0], c, 0).name for c in lh.FROZEN if c not in lh.ONLINE]
+    # the planners at the primary comparisons' size (8) first, then every offline run before their
+    # evaluations (size 8 first); HAC online (acting for hours) only after those
     assert [os.path.basename(folder) for folder in trained] == runs
     assert kept == {("dataset", lh.dataset_piece(study[0]).name), *(("train", name) for name in runs),
                     *(("planner", lh.eval_piece(study[0], c, 0, 8).name) for c in lh.PLANNERS),
@@ -387,7 +388,7 @@ def test_reproduce_makes_the_study_only_when_named_and_resumes(tmp_path, monkeyp
     trained.clear()
     shutil.rmtree(maker.runs_dir)  # resumed on a fresh machine: the kept weights, nothing trained again
     maker.make(study)
-    assert trained == []
+    assert [os.path.basename(folder) for folder in trained] == [lh.train_piece(study[0], c, 0).name for c in lh.ONLINE]
     made = {(r["kind"], r["name"]) for r in maker.store.records()}
     expected = {(p.kind, p.name) for p in [lh.dataset_piece(study[0])] + [
         lh.train_piece(study[0], c, 0) for c in lh.FROZEN] + [
