@@ -122,11 +122,12 @@ def train_study_alone(flags: str, dataset: str, folder: str, seed: int, threads:
     return train_study_piece(flags, dataset, folder, seed, progress=False)
 
 
-def collect_study_dataset(key: dict, out: str, progress: bool, processes: Optional[int] = None) -> str:
+def collect_study_dataset(key: dict, out: str, progress: bool, processes: Optional[int] = None,
+                          demo_dir: Optional[str] = None) -> str:
     """The training dataset ``out`` of a long-horizon dataset ``key`` (``long_horizon.dataset_piece``),
     the camera's estimate as its states (the true state beside them). Symbolic: one collection over
     the sizes in turn (`dthrl collect --task rearrange --backend symbolic`). A simulator: one native
-    file per size in DATA_DIR/demos/long_horizon, named by the key's hash (`dthrl collect --task
+    file per size in ``demo_dir`` (None: OUT/../../demos/long_horizon), named by the key's hash (`dthrl collect --task
     rearrange --backend maniskill`; size k of K takes ``episodes // K`` episodes from seed
     ``seed + k * (episodes // K)``), each kept once whole, then converted together (`dthrl convert
     dataset`); an interrupted size is collected again. The missing sizes are collected ``processes``
@@ -145,9 +146,9 @@ def collect_study_dataset(key: dict, out: str, progress: bool, processes: Option
     from demos.rearrange import RearrangeDemoSpec, collect_rearrange
 
     per_size, demos, missing = key["episodes"] // len(sizes), [], []
+    demo_dir = demo_dir or os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "demos", "long_horizon")
     for k, n in enumerate(sizes):
-        demo = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "demos", "long_horizon",
-                            f"{os.path.basename(out)[:-3]}_{key_sha256(key)[:12]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
+        demo = os.path.join(demo_dir, f"{os.path.basename(out)[:-3]}_{key_sha256(key)[:12]}_n{n}{NATIVE_SUFFIX[key['backend']]}")
         if not os.path.exists(demo):
             shutil.rmtree(demo + ".parts", ignore_errors=True)  # an interrupted collection of this size
             os.makedirs(os.path.dirname(demo), exist_ok=True)
@@ -203,8 +204,8 @@ class _Run:
 @dataclass
 class StudyMaker:
     """Makes the pieces of a study the ``store`` lacks (the functions above), each recorded as it
-    ends, so a stopped run loses at most the piece in progress: datasets in DATA_DIR/datasets, runs
-    (resumed from their last checkpoint) in RUNS/train/<name>, their weights kept beside the store."""
+    ends, so a stopped run loses at most the piece in progress: runs (resumed from their last
+    checkpoint) in RUNS/train/<name>; the datasets and the runs' weights kept beside the store."""
 
     store: object
     plan: ResultsPlan
@@ -213,13 +214,15 @@ class StudyMaker:
     progress: bool = False
 
     def dataset(self, setting: Setting) -> str:
-        """The file of the setting's dataset piece, collected where missing (recorded once)."""
+        """The file of the setting's dataset piece, kept beside the record store (committed with its
+        record: a few MB, against hours of collection), collected where missing (recorded once;
+        the native files in DATA_DIR/demos)."""
         piece = dataset_piece(setting)
-        path = os.path.join(self.data_dir, "datasets", f"{piece.name}.h5")
+        path = os.path.join(os.path.dirname(os.path.abspath(self.store.root)), "datasets", f"{piece.name}.h5")
         record = self.store.find(piece.kind, piece.name, piece.key)
         if record is None or not os.path.exists(path):  # no record: a file left here may be half written
             self.store.require_missing(piece.kind, piece.name)
-            collect_study_dataset(piece.key, path, self.progress)
+            collect_study_dataset(piece.key, path, self.progress, demo_dir=os.path.join(self.data_dir, "demos", "long_horizon"))
             if record is None:
                 self.store.write(piece.kind, piece.name, piece.key, dataset_contents(path, file_sha256(path)))
         return path

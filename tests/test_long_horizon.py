@@ -290,6 +290,7 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
 
     maker = _maker(tmp_path)
     path = maker.dataset(TINY)
+    assert path == str(tmp_path / "datasets" / f"{lh.dataset_piece(TINY).name}.h5")  # beside the store, committed
     piece = lh.dataset_piece(TINY)
     record = maker.store.find("dataset", piece.name, piece.key)
     dataset = load_dataset(path)
@@ -303,12 +304,15 @@ def test_the_dataset_piece_collects_the_sizes_with_the_setting_mix(tmp_path, mon
     monkeypatch.setattr(rearrange, "collect_rearrange", collect)
     monkeypatch.setattr(convert, "to_dataset", lambda demos, out, **_: converted.append((demos, out)))
     noisy = replace(lh.STUDY[1], demo_episodes=8)
+    natives = tmp_path / "data" / "demos" / "long_horizon"
     collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False, 1)
+    assert all(os.path.dirname(out) == str(natives) for _, out in collected)
     assert [(s.num_cubes, s.seed, s.episodes, s.backend, s.state, s.perception) for s, _ in collected] == [
         (n, 2 * k, 2, "maniskill", "camera", "camera_noise_high") for k, n in reversed(list(enumerate(lh.TRAINING_SIZES)))]
     assert converted == [([out for _, out in reversed(collected)], str(tmp_path / "data" / "datasets" / "noisy.h5"))]
     os.remove(collected[2][1])  # a size that did not finish: collected again, the others kept
-    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "data" / "datasets" / "noisy.h5"), False, 1)
+    collect_study_dataset(lh.dataset_piece(noisy).key, str(tmp_path / "results" / "datasets" / "noisy.h5"), False, 1,
+                          demo_dir=str(natives))  # the maker's call: the dataset beside the store, the natives not
     assert [s.num_cubes for s, _ in collected[4:]] == [lh.TRAINING_SIZES[1]] and len(converted) == 2
 
 
