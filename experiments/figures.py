@@ -197,10 +197,13 @@ def plot_success_against_n(results: dict, path: str) -> Optional[str]:
     for j, (contender, by_n) in enumerate(primary["cells"].items()):
         xs = sorted(int(n) for n in by_n)
         cis = [by_n[str(n)]["success"] for n in xs]
-        style = {"ls": ":", "color": "k" if contender == "planner_camera" else "0.5"} if contender in PLANNERS else \
-            {"marker": "os^vD"[j % 5], "capsize": 3}
+        style = {"ls": ":", "marker": "+", "color": "k" if contender == "planner_camera" else "0.5"} \
+            if contender in PLANNERS else {"marker": "os^vD"[j % 5], "capsize": 3}
         ax.errorbar(xs, [100 * c["mean"] for c in cis], yerr=_error_bars(cis), lw=1.2, label=LABELS.get(contender, contender),
                     **style)
+    sizes = range(min(TRAINING_SIZES), max(int(n) for by_n in primary["cells"].values() for n in by_n) + 1)
+    ax.set_xticks(list(sizes))
+    ax.set_xlim(sizes[0] - 0.5, sizes[-1] + 0.5)
     ax.set_xlabel("cubes in the scene")
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
