@@ -690,7 +690,8 @@ def test_a_dataset_spec_without_a_union_keeps_the_key_of_the_committed_records()
     for path in glob.glob("results/records/dataset/*.json"):
         with open(path) as f:
             record = json.load(f)
-        committed[record["name"]] = record["key"]["spec"]
+        if "spec" in record["key"]:  # the protocol's datasets (the long-horizon study's declare their own keys)
+            committed[record["name"]] = record["key"]["spec"]
     specs = [DataSpec("maniskill", "maniskill")] + [h.data for h in headroom_settings(ResultsPlan())]
     for spec in specs:
         if spec.name in committed:
