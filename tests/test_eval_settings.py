@@ -12,10 +12,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _store_settings() -> set[str]:
     """Every setting name of the committed store's evaluation and planner records (the last part of
-    a record's name before its key hash: ``<run>__<backend>__<task>__<setting>``)."""
+    a record's name before its key hash: ``<run>__<backend>__<task>__<setting>``), the long-horizon
+    study's aside (its names end in the scene size, ``n8``)."""
     names = set()
     for kind in ("eval", "planner"):
         for path in glob.glob(os.path.join(ROOT, "results", "records", kind, "*.json")):
+            if os.path.basename(path).startswith("long_horizon_"):  # the study names its own (long_horizon.eval_piece)
+                continue
             names.add(os.path.basename(path).rsplit("__", 1)[0].split("__")[-1])
     return names
 
