@@ -40,6 +40,7 @@ from experiments.long_horizon import (
     total,
 )
 from experiments.markdown import ci, prose, table
+from policies.evaluation.metrics import episode_score
 from policies.evaluation.stats import LEVEL, holm, paired_difference, t_interval
 
 OURS = "mtgc_dt"
@@ -71,11 +72,11 @@ def _cell(per_seed: dict, planner: Optional[dict]) -> dict:
     success = [float(np.mean(e["success"])) for e in per_seed.values()]
     failed = [(f > 0, s) for e in per_seed.values() for f, s in zip(e["failed_primitives"], e["success"])]
     episodes = [s for e in per_seed.values() for s in e["success"]]
-    scores = [100.0 * s * min(1.0, o / max(1, m)) if o is not None else 0.0
+    scores = [episode_score(s, o, m)
               for e in per_seed.values() for s, o, m in zip(e["success"], e["optimal_steps"], e["macro_steps"])]
     hidden = [h > 0 for e in per_seed.values() for h in e.get("hidden_misplaced", [])]
     cell = {"seeds": sorted(per_seed), "per_seed": success, "success": t_interval(success).to_dict(),
-            "episodes": len(episodes), "normalized_score": float(np.mean(scores)),  # as policies.evaluation.metrics
+            "episodes": len(episodes), "normalized_score": float(np.mean(scores)),
             "recovery_rate": (float(np.mean([s for f, s in failed if f])) if any(f for f, _ in failed) else None),
             "failed_episodes": int(sum(f for f, _ in failed)),
             "hidden_left_wrong": float(np.mean(hidden)) if hidden else None}

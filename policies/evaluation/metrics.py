@@ -90,10 +90,15 @@ def _episode_return(o: EpisodeOutcome) -> float:
     return RETURN_DISCOUNT ** max(0, o.macro_steps - o.optimal_steps)
 
 
-def _episode_score(o: EpisodeOutcome) -> float:
-    if not o.success or o.optimal_steps is None:
+def episode_score(success: bool, optimal_steps: Optional[int], macro_steps: int) -> float:
+    """One episode's normalised score: 100 * min(1, optimal / steps) on success, else 0."""
+    if not success or optimal_steps is None:
         return 0.0
-    return 100.0 * min(1.0, o.optimal_steps / max(1, o.macro_steps))
+    return 100.0 * min(1.0, optimal_steps / max(1, macro_steps))
+
+
+def _episode_score(o: EpisodeOutcome) -> float:
+    return episode_score(o.success, o.optimal_steps, o.macro_steps)
 
 
 def summarize_runs(task: str, backend: str, runs: list[list[EpisodeOutcome]], seconds: float) -> TaskReport:
